@@ -1,0 +1,36 @@
+"""The estimated vehicle state that every controller consumes, in the paper's frames."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What the companion knows of the vehicle at time ``t_s``.
+
+    Attributes:
+        t_s: the vehicle's clock, seconds since boot.
+        pos_nwu_m: centre of mass position, inertial NWU.
+        vel_nwu_m_s: centre of mass velocity, inertial NWU.
+        euler_rad: (phi, theta, psi) of body FLU relative to NWU, ZYX order.
+        rate_flu_rad_s: body angular velocity Omega, FLU.
+    """
+
+    t_s: float
+    pos_nwu_m: np.ndarray
+    vel_nwu_m_s: np.ndarray
+    euler_rad: np.ndarray
+    rate_flu_rad_s: np.ndarray
+
+    def is_finite(self) -> bool:
+        """True when every component is a finite number."""
+        return bool(
+            np.isfinite(self.t_s)
+            and np.all(np.isfinite(self.pos_nwu_m))
+            and np.all(np.isfinite(self.vel_nwu_m_s))
+            and np.all(np.isfinite(self.euler_rad))
+            and np.all(np.isfinite(self.rate_flu_rad_s))
+        )

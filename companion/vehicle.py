@@ -1,0 +1,396 @@
+"""The vehicle file: one versioned, validated TOML description of a multirotor.
+
+The same format carries the SITL's truth and the companion's nominal belief; the bench
+writes its motor section. Every quantity is SI, in the paper's frames: positions and
+inertia about the centre of mass, in the body frame FLU (x forward, y left, z up).
+
+Schema version 1::
+
+    schema_version = 1
+    name = "..."
+    [body]
+    mass_kg, gravity_m_s2, inertia_kg_m2 (3x3, FLU, about the CoM),
+    drag_coefficient_n_s2_m2 (k_res of eq 8, per FLU body axis)
+    [rotors]
+    k1_n_m_s2 (yaw torque per omega^2), k2_n_s2 (thrust per omega^2),
+    motor_inertia_kg_m2, omega_min_rad_s, omega_max_rad_s, time_constant_s,
+    pwm_min_us, pwm_max_us
+    [[motor]]  (four of them, index 1..4 in PX4 quad-X order)
+    index, position_flu_m (from the CoM), spin ("ccw" or "cw" seen from above),
+    thrust_curve_pwm_us, thrust_curve_n (strictly increasing table)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+MOTOR_COUNT = 4
+SPIN_SIGN = {"ccw": 1, "cw": -1}
+"""Sign of the rotor's angular momentum about body z (up): ccw seen from above is +z."""
+
+DEFAULT_TRUTH_VEHICLE = "paper_truth.toml"
+DEFAULT_NOMINAL_VEHICLE = "paper_nominal.toml"
+
+
+class VehicleFileError(ValueError):
+    """A vehicle file is missing, unreadable or has an entry out of range; names the entry."""
+
+    def __init__(self, entry: str, message: str, source: str | None = None) -> None:
+        self.entry = entry
+        self.source = source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{entry}: {message}")
+
+
+@dataclass(frozen=True)
+class MotorCurve:
+    """Static thrust of one motor against its command: a strictly increasing table.
+
+    Thrust between table points is linearly interpolated; commands outside the table are
+    clipped to its ends.
+    """
+
+    pwm_us: np.ndarray
+    thrust_n: np.ndarray
+
+    def thrust_at_pwm_n(self, pwm_us: float | np.ndarray) -> float | np.ndarray:
+        """Thrust in N for a PWM pulse width in microseconds."""
+        return np.interp(pwm_us, self.pwm_us, self.thrust_n)
+
+    def pwm_for_thrust_us(self, thrust_n: float | np.ndarray) -> float | np.ndarray:
+        """Inverse of :meth:`thrust_at_pwm_n`; clipped to the table's ends."""
+        return np.interp(thrust_n, self.thrust_n, self.pwm_us)
+
+
+@dataclass(frozen=True)
+class Motor:
+    """One rotor: where it is, which way it spins and what thrust its command gives."""
+
+    index: int
+    position_flu_m: np.ndarray
+    spin: str
+    curve: MotorCurve
+
+    @property
+    def spin_sign(self) -> int:
+        """+1 for ccw (angular momentum along +z body), -1 for cw."""
+        return SPIN_SIGN[self.spin]
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A validated vehicle description (see the module docstring for the file format)."""
+
+    name: str
+    mass_kg: float
+    inertia_kg_m2: np.ndarray
+    gravity_m_s2: float
+    drag_coefficient_n_s2_m2: np.ndarray
+    k1_n_m_s2: float
+    k2_n_s2: float
+    motor_inertia_kg_m2: float
+    omega_min_rad_s: float
+    omega_max_rad_s: float
+    time_constant_s: float
+    pwm_min_us: float
+    pwm_max_us: float
+    motors: tuple[Motor, ...]
+    schema_version: int = SCHEMA_VERSION
+    source: str | None = field(default=None, compare=False)
+
+    @property
+    def motor_positions_flu_m(self) -> np.ndarray:
+        """4x3 array of motor positions from the centre of mass, FLU, in motor order."""
+        return np.array([m.position_flu_m for m in self.motors])
+
+    @property
+    def spin_signs(self) -> np.ndarray:
+        """Rotor angular-momentum signs s_i (+1 ccw, -1 cw) in motor order."""
+        return np.array([m.spin_sign for m in self.motors], dtype=float)
+
+    def pwm_from_normalized_us(self, command: float | np.ndarray) -> float | np.ndarray:
+        """Map a normalised motor command 0..1 to PWM microseconds (linear)."""
+        return self.pwm_min_us + np.asarray(command) * (self.pwm_max_us - self.pwm_min_us)
+
+    def normalized_from_pwm(self, pwm_us: float | np.ndarray) -> float | np.ndarray:
+        """Map PWM microseconds to the normalised motor command 0..1 (linear)."""
+        return (np.asarray(pwm_us) - self.pwm_min_us) / (self.pwm_max_us - self.pwm_min_us)
+
+    def with_body(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> Vehicle:
+        """The same vehicle with another mass and inertia tensor (validated)."""
+        out = replace(self, mass_kg=float(mass_kg), inertia_kg_m2=np.array(inertia_kg_m2))
+        _check_body(out.mass_kg, out.inertia_kg_m2, out.source)
+        return out
+
+    def with_param_error(self, error: float) -> Vehicle:
+        """Mass and inertia scaled by (1 + error): the paper's wrong-parameter belief."""
+        if not math.isfinite(error) or error <= -1.0:
+            raise VehicleFileError("param_error", f"must be finite and > -1, got {error}")
+        return self.with_body(self.mass_kg * (1 + error), self.inertia_kg_m2 * (1 + error))
+
+    def with_motor_curves(self, curves: Mapping[int, MotorCurve]) -> Vehicle:
+        """The same vehicle with the thrust curves of the given motors (by index) replaced."""
+        motors = tuple(
+            replace(m, curve=curves[m.index]) if m.index in curves else m for m in self.motors
+        )
+        for m in motors:
+            _check_curve(m.curve, f"motor[{m.index}]", self.pwm_min_us, self.pwm_max_us, None)
+        return replace(self, motors=motors)
+
+
+def _require(table: Mapping[str, Any], key: str, prefix: str, source: str | None) -> Any:
+    if key not in table:
+        raise VehicleFileError(f"{prefix}{key}", "missing", source)
+    return table[key]
+
+
+def _number(
+    table: Mapping[str, Any],
+    key: str,
+    prefix: str,
+    source: str | None,
+    lo: float | None = None,
+    hi: float | None = None,
+) -> float:
+    value = _require(table, key, prefix, source)
+    entry = f"{prefix}{key}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise VehicleFileError(entry, f"must be a number, got {value!r}", source)
+    value = float(value)
+    if not math.isfinite(value):
+        raise VehicleFileError(entry, f"must be finite, got {value}", source)
+    if lo is not None and value <= lo:
+        raise VehicleFileError(entry, f"must be > {lo}, got {value}", source)
+    if hi is not None and value > hi:
+        raise VehicleFileError(entry, f"must be <= {hi}, got {value}", source)
+    return value
+
+
+def _array(
+    table: Mapping[str, Any], key: str, prefix: str, source: str | None, shape: tuple[int, ...]
+) -> np.ndarray:
+    value = _require(table, key, prefix, source)
+    entry = f"{prefix}{key}"
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise VehicleFileError(entry, f"must be numbers, got {value!r}", source) from exc
+    if shape and arr.shape != shape:
+        raise VehicleFileError(entry, f"must have shape {shape}, got {arr.shape}", source)
+    if arr.ndim == 0:
+        raise VehicleFileError(entry, "must be a list", source)
+    if not np.all(np.isfinite(arr)):
+        raise VehicleFileError(entry, "must be finite", source)
+    return arr
+
+
+def _check_body(mass_kg: float, inertia: np.ndarray, source: str | None) -> None:
+    if not (math.isfinite(mass_kg) and mass_kg > 0):
+        raise VehicleFileError("body.mass_kg", f"must be > 0, got {mass_kg}", source)
+    if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
+        raise VehicleFileError("body.inertia_kg_m2", "must be a finite 3x3 matrix", source)
+    if not np.allclose(inertia, inertia.T, rtol=0, atol=1e-12):
+        raise VehicleFileError("body.inertia_kg_m2", "must be symmetric", source)
+    eig = np.linalg.eigvalsh(inertia)
+    if eig.min() <= 0:
+        raise VehicleFileError(
+            "body.inertia_kg_m2", f"must be positive definite, eigenvalues {eig}", source
+        )
+    # A physical rigid body's principal moments obey the triangle inequality.
+    if eig.max() > eig.sum() - eig.max() + 1e-12:
+        raise VehicleFileError(
+            "body.inertia_kg_m2", f"violates the triangle inequality, eigenvalues {eig}", source
+        )
+
+
+def _check_curve(
+    curve: MotorCurve, prefix: str, pwm_min: float, pwm_max: float, source: str | None
+) -> None:
+    pwm, thrust = curve.pwm_us, curve.thrust_n
+    if pwm.ndim != 1 or pwm.shape != thrust.shape or pwm.size < 2:
+        raise VehicleFileError(
+            f"{prefix}.thrust_curve_pwm_us",
+            "and thrust_curve_n must be lists of the same length, at least 2",
+            source,
+        )
+    if np.any(np.diff(pwm) <= 0):
+        raise VehicleFileError(f"{prefix}.thrust_curve_pwm_us", "must strictly increase", source)
+    if pwm[0] < pwm_min or pwm[-1] > pwm_max:
+        raise VehicleFileError(
+            f"{prefix}.thrust_curve_pwm_us",
+            f"must lie within rotors.pwm_min_us..pwm_max_us ({pwm_min}..{pwm_max})",
+            source,
+        )
+    if np.any(thrust < 0) or np.any(np.diff(thrust) <= 0):
+        raise VehicleFileError(
+            f"{prefix}.thrust_curve_n", "must be >= 0 and strictly increase", source
+        )
+
+
+def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Vehicle:
+    """Validate a parsed vehicle file; raise :class:`VehicleFileError` naming the bad entry."""
+    version = _require(data, "schema_version", "", source)
+    if version != SCHEMA_VERSION:
+        raise VehicleFileError(
+            "schema_version", f"unsupported {version!r}, this build reads {SCHEMA_VERSION}", source
+        )
+    name = str(data.get("name", "unnamed"))
+    body = _require(data, "body", "", source)
+    rotors = _require(data, "rotors", "", source)
+    if not isinstance(body, Mapping) or not isinstance(rotors, Mapping):
+        raise VehicleFileError("body/rotors", "must be tables", source)
+
+    mass = _number(body, "mass_kg", "body.", source, lo=0)
+    inertia = _array(body, "inertia_kg_m2", "body.", source, (3, 3))
+    _check_body(mass, inertia, source)
+    gravity = _number(body, "gravity_m_s2", "body.", source, lo=0, hi=100)
+    drag = _array(body, "drag_coefficient_n_s2_m2", "body.", source, (3,))
+    if np.any(drag < 0):
+        raise VehicleFileError("body.drag_coefficient_n_s2_m2", "must be >= 0", source)
+
+    k1 = _number(rotors, "k1_n_m_s2", "rotors.", source, lo=0)
+    k2 = _number(rotors, "k2_n_s2", "rotors.", source, lo=0)
+    motor_inertia = _number(rotors, "motor_inertia_kg_m2", "rotors.", source, lo=-1e-300)
+    omega_min = _number(rotors, "omega_min_rad_s", "rotors.", source, lo=-1e-300)
+    omega_max = _number(rotors, "omega_max_rad_s", "rotors.", source, lo=omega_min)
+    tau = _number(rotors, "time_constant_s", "rotors.", source, lo=0, hi=10)
+    pwm_min = _number(rotors, "pwm_min_us", "rotors.", source, lo=0)
+    pwm_max = _number(rotors, "pwm_max_us", "rotors.", source, lo=pwm_min)
+
+    motor_tables = _require(data, "motor", "", source)
+    if not isinstance(motor_tables, Sequence) or len(motor_tables) != MOTOR_COUNT:
+        raise VehicleFileError("motor", f"must list exactly {MOTOR_COUNT} motors", source)
+    motors: dict[int, Motor] = {}
+    for pos, table in enumerate(motor_tables):
+        index = table.get("index") if isinstance(table, Mapping) else None
+        if index not in range(1, MOTOR_COUNT + 1) or isinstance(index, bool):
+            raise VehicleFileError(f"motor[{pos}].index", f"must be 1..4, got {index!r}", source)
+        prefix = f"motor[{index}]."
+        if index in motors:
+            raise VehicleFileError(f"{prefix}index", "appears twice", source)
+        position = _array(table, "position_flu_m", prefix, source, (3,))
+        spin = _require(table, "spin", prefix, source)
+        if spin not in SPIN_SIGN:
+            raise VehicleFileError(f"{prefix}spin", f"must be 'ccw' or 'cw', got {spin!r}", source)
+        pwm = _array(table, "thrust_curve_pwm_us", prefix, source, ())
+        thrust = _array(table, "thrust_curve_n", prefix, source, ())
+        curve = MotorCurve(pwm_us=pwm, thrust_n=thrust)
+        _check_curve(curve, f"motor[{index}]", pwm_min, pwm_max, source)
+        motors[index] = Motor(index=index, position_flu_m=position, spin=spin, curve=curve)
+
+    ordered = tuple(motors[i] for i in range(1, MOTOR_COUNT + 1))
+    return Vehicle(
+        name=name,
+        mass_kg=mass,
+        inertia_kg_m2=inertia,
+        gravity_m_s2=gravity,
+        drag_coefficient_n_s2_m2=drag,
+        k1_n_m_s2=k1,
+        k2_n_s2=k2,
+        motor_inertia_kg_m2=motor_inertia,
+        omega_min_rad_s=omega_min,
+        omega_max_rad_s=omega_max,
+        time_constant_s=tau,
+        pwm_min_us=pwm_min,
+        pwm_max_us=pwm_max,
+        motors=ordered,
+        source=source,
+    )
+
+
+def load_vehicle(path: str | Path) -> Vehicle:
+    """Read and validate a vehicle file; :class:`VehicleFileError` names what is wrong."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise VehicleFileError("file", f"cannot read: {exc.strerror or exc}", source) from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise VehicleFileError("file", f"not valid TOML: {exc}", source) from exc
+    return vehicle_from_dict(data, source)
+
+
+def packaged_vehicle_path(name: str) -> Path:
+    """Path of a vehicle file shipped with the package (e.g. ``paper_truth.toml``)."""
+    return Path(str(resources.files("companion") / "vehicles" / name))
+
+
+def default_truth_path() -> Path:
+    """The shipped truth vehicle the SITL flies by default."""
+    return packaged_vehicle_path(DEFAULT_TRUTH_VEHICLE)
+
+
+def default_nominal_path() -> Path:
+    """The shipped nominal belief the companion uses by default."""
+    return packaged_vehicle_path(DEFAULT_NOMINAL_VEHICLE)
+
+
+def _fmt(value: float) -> str:
+    return repr(float(value))
+
+
+def _fmt_list(values: np.ndarray) -> str:
+    return "[" + ", ".join(_fmt(v) for v in np.ravel(values)) + "]"
+
+
+def vehicle_to_toml(vehicle: Vehicle) -> str:
+    """Serialise a vehicle to TOML text that :func:`load_vehicle` reads back identically."""
+    inertia = ", ".join(_fmt_list(row) for row in vehicle.inertia_kg_m2)
+    lines = [
+        f"schema_version = {SCHEMA_VERSION}",
+        f"name = {_toml_string(vehicle.name)}",
+        "",
+        "[body]",
+        f"mass_kg = {_fmt(vehicle.mass_kg)}",
+        f"gravity_m_s2 = {_fmt(vehicle.gravity_m_s2)}",
+        "# about the centre of mass, body FLU axes",
+        f"inertia_kg_m2 = [{inertia}]",
+        "# k_res of eq (8) per body FLU axis",
+        f"drag_coefficient_n_s2_m2 = {_fmt_list(vehicle.drag_coefficient_n_s2_m2)}",
+        "",
+        "[rotors]",
+        f"k1_n_m_s2 = {_fmt(vehicle.k1_n_m_s2)}",
+        f"k2_n_s2 = {_fmt(vehicle.k2_n_s2)}",
+        f"motor_inertia_kg_m2 = {_fmt(vehicle.motor_inertia_kg_m2)}",
+        f"omega_min_rad_s = {_fmt(vehicle.omega_min_rad_s)}",
+        f"omega_max_rad_s = {_fmt(vehicle.omega_max_rad_s)}",
+        f"time_constant_s = {_fmt(vehicle.time_constant_s)}",
+        f"pwm_min_us = {_fmt(vehicle.pwm_min_us)}",
+        f"pwm_max_us = {_fmt(vehicle.pwm_max_us)}",
+    ]
+    for m in vehicle.motors:
+        lines += [
+            "",
+            "[[motor]]",
+            f"index = {m.index}",
+            f"position_flu_m = {_fmt_list(m.position_flu_m)}",
+            f'spin = "{m.spin}"',
+            f"thrust_curve_pwm_us = {_fmt_list(m.curve.pwm_us)}",
+            f"thrust_curve_n = {_fmt_list(m.curve.thrust_n)}",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_string(text: str) -> str:
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"')
+    return f'"{escaped}"'
+
+
+def save_vehicle(vehicle: Vehicle, path: str | Path) -> None:
+    """Write a vehicle file atomically (a crash leaves the old file or the new one)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(vehicle_to_toml(vehicle), encoding="utf-8")
+    tmp.replace(path)

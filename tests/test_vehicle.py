@@ -1,0 +1,77 @@
+import tomllib
+
+import numpy as np
+import pytest
+
+from companion.vehicle import (
+    VehicleFileError,
+    default_nominal_path,
+    default_truth_path,
+    load_vehicle,
+    save_vehicle,
+    vehicle_from_dict,
+)
+
+
+def _truth_dict():
+    return tomllib.loads(default_truth_path().read_text())
+
+
+def test_shipped_vehicles_load_with_paper_numbers():
+    for path in (default_truth_path(), default_nominal_path()):
+        v = load_vehicle(path)
+        assert v.mass_kg == 0.7
+        assert v.inertia_kg_m2[0, 1] == -0.0012
+        assert v.k2_n_s2 == 1.485e-5
+        assert [m.spin for m in v.motors] == ["ccw", "ccw", "cw", "cw"]
+
+
+def test_default_curve_gives_hover_near_340_rad_s():
+    v = load_vehicle(default_truth_path())
+    hover_thrust_n = v.mass_kg * v.gravity_m_s2 / 4
+    assert np.sqrt(hover_thrust_n / v.k2_n_s2) == pytest.approx(340, abs=5)
+    pwm = v.motors[0].curve.pwm_for_thrust_us(hover_thrust_n)
+    assert v.motors[0].curve.thrust_at_pwm_n(pwm) == pytest.approx(hover_thrust_n)
+
+
+def test_save_and_load_round_trip(tmp_path):
+    v = load_vehicle(default_truth_path())
+    out = tmp_path / "v.toml"
+    save_vehicle(v.with_param_error(0.3), out)
+    w = load_vehicle(out)
+    assert w.mass_kg == pytest.approx(0.91)
+    assert np.allclose(w.inertia_kg_m2, v.inertia_kg_m2 * 1.3)
+    assert np.allclose(w.motors[2].curve.thrust_n, v.motors[2].curve.thrust_n)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "entry"),
+    [
+        (lambda d: d["body"].update(mass_kg=-1.0), "body.mass_kg"),
+        (lambda d: d["body"].pop("mass_kg"), "body.mass_kg"),
+        (lambda d: d["body"].update(mass_kg=float("nan")), "body.mass_kg"),
+        (lambda d: d["body"].update(inertia_kg_m2=[[1, 0, 0], [0, 1, 0], [0, 0, -1]]), "body.inertia_kg_m2"),
+        (lambda d: d["body"].update(inertia_kg_m2=[[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]), "body.inertia_kg_m2"),
+        (lambda d: d["rotors"].update(omega_max_rad_s=100.0), "rotors.omega_max_rad_s"),
+        (lambda d: d["motor"][1].update(spin="up"), "motor[2].spin"),
+        (lambda d: d["motor"][0].update(thrust_curve_n=[1.0, 0.5] + [2.0] * 19), "motor[1].thrust_curve_n"),
+        (lambda d: d["motor"].pop(), "motor"),
+        (lambda d: d.update(schema_version=99), "schema_version"),
+    ],
+)
+def test_bad_entry_is_named(mutate, entry):
+    data = _truth_dict()
+    mutate(data)
+    with pytest.raises(VehicleFileError) as err:
+        vehicle_from_dict(data, "x.toml")
+    assert err.value.entry == entry
+    assert entry in str(err.value)
+
+
+def test_broken_file_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("schema_version = 1\n[body\n")
+    with pytest.raises(VehicleFileError, match="not valid TOML"):
+        load_vehicle(bad)
+    with pytest.raises(VehicleFileError, match="cannot read"):
+        load_vehicle(tmp_path / "missing.toml")
