@@ -34,7 +34,10 @@ def test_euler_conversion_matches_conjugated_rotation(e_ned):
 def test_quaternion_conversion_matches_euler_conversion(e_ned):
     q_ned = frames.quat_from_euler(e_ned)
     q_nwu = frames.quat_ned_frd_to_nwu_flu(q_ned)
-    assert np.allclose(frames.rotation_from_quat(q_nwu), frames.FLIP @ frames.rotation_from_quat(q_ned) @ frames.FLIP)
+    assert np.allclose(
+        frames.rotation_from_quat(q_nwu),
+        frames.FLIP @ frames.rotation_from_quat(q_ned) @ frames.FLIP,
+    )
     assert np.allclose(frames.quat_nwu_flu_to_ned_frd(q_nwu), q_ned)
     assert np.allclose(frames.euler_from_quat(q_nwu), frames.euler_ned_frd_to_nwu_flu(e_ned))
 
@@ -49,11 +52,13 @@ def test_quaternion_and_matrix_agree_with_euler(e):
 
 def test_third_column_of_rotation_is_papers_g():
     phi, theta, psi = 0.2, -0.3, 0.7
-    g = np.array([
-        np.cos(phi) * np.sin(theta) * np.cos(psi) + np.sin(phi) * np.sin(psi),
-        np.cos(phi) * np.sin(theta) * np.sin(psi) - np.sin(phi) * np.cos(psi),
-        np.cos(phi) * np.cos(theta),
-    ])
+    g = np.array(
+        [
+            np.cos(phi) * np.sin(theta) * np.cos(psi) + np.sin(phi) * np.sin(psi),
+            np.cos(phi) * np.sin(theta) * np.sin(psi) - np.sin(phi) * np.cos(psi),
+            np.cos(phi) * np.cos(theta),
+        ]
+    )
     assert np.allclose(frames.rotation_from_euler([phi, theta, psi])[:, 2], g)
 
 

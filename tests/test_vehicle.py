@@ -50,11 +50,20 @@ def test_save_and_load_round_trip(tmp_path):
         (lambda d: d["body"].update(mass_kg=-1.0), "body.mass_kg"),
         (lambda d: d["body"].pop("mass_kg"), "body.mass_kg"),
         (lambda d: d["body"].update(mass_kg=float("nan")), "body.mass_kg"),
-        (lambda d: d["body"].update(inertia_kg_m2=[[1, 0, 0], [0, 1, 0], [0, 0, -1]]), "body.inertia_kg_m2"),
-        (lambda d: d["body"].update(inertia_kg_m2=[[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]), "body.inertia_kg_m2"),
+        (
+            lambda d: d["body"].update(inertia_kg_m2=[[1, 0, 0], [0, 1, 0], [0, 0, -1]]),
+            "body.inertia_kg_m2",
+        ),
+        (
+            lambda d: d["body"].update(inertia_kg_m2=[[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]),
+            "body.inertia_kg_m2",
+        ),
         (lambda d: d["rotors"].update(omega_max_rad_s=100.0), "rotors.omega_max_rad_s"),
         (lambda d: d["motor"][1].update(spin="up"), "motor[2].spin"),
-        (lambda d: d["motor"][0].update(thrust_curve_n=[1.0, 0.5] + [2.0] * 19), "motor[1].thrust_curve_n"),
+        (
+            lambda d: d["motor"][0].update(thrust_curve_n=[1.0, 0.5] + [2.0] * 19),
+            "motor[1].thrust_curve_n",
+        ),
         (lambda d: d["motor"].pop(), "motor"),
         (lambda d: d.update(schema_version=99), "schema_version"),
     ],

@@ -1,0 +1,24 @@
+"""The ``companion`` console script."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from companion._dispatch import dispatch
+
+COMMANDS = {
+    "fly": ("companion.fly_cli", "fly a trajectory on a vehicle over MAVLink"),
+    "demo": ("companion.demo_cli", "fly the figure-eight against the built-in SITL"),
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``companion``."""
+    return dispatch("companion", "Adaptive-control companion for multirotors.", COMMANDS, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
