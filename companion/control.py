@@ -1,0 +1,113 @@
+"""What passes between trajectory, controllers and the output paths, in the paper's frames.
+
+Every controller (inverse dynamics, state feedback, their adaptive variants) implements
+:class:`Controller`; the MAVLink runtime and the in-process harness use nothing else of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from companion.state import VehicleState
+from companion.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class TrajectoryPoint:
+    """The reference at time ``t_s``: centre of mass in NWU and yaw, with derivatives."""
+
+    t_s: float
+    pos_nwu_m: np.ndarray
+    vel_nwu_m_s: np.ndarray
+    acc_nwu_m_s2: np.ndarray
+    jerk_nwu_m_s3: np.ndarray
+    snap_nwu_m_s4: np.ndarray
+    yaw_rad: float
+    yaw_rate_rad_s: float
+    yaw_acc_rad_s2: float
+
+
+class Trajectory(Protocol):
+    """A reference trajectory, sampled at any time (seconds since its start)."""
+
+    duration_s: float
+
+    def sample(self, t_s: float) -> TrajectoryPoint:
+        """The reference at ``t_s``."""
+        ...
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    """A controller's current belief about the rigid body.
+
+    Attributes:
+        mass_kg: mass.
+        inertia_kg_m2: 3x3 inertia tensor about the CoM, FLU.
+        covariance: the identifier's P matrix (7x7, order Ix, Ixy, Ixz, Iy, Iyz, Iz, M),
+            or None for a non-adaptive controller.
+        healthy: False once the identifier has been frozen by a guard (wind-up, divergence,
+            a non-physical estimate); the controller then flies on its last good belief.
+    """
+
+    mass_kg: float
+    inertia_kg_m2: np.ndarray
+    covariance: np.ndarray | None = None
+    healthy: bool = True
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One control update's result.
+
+    Attributes:
+        t_s: the state's time the output answers.
+        torque_flu_n_m: (U1, U2, U3) the motors give after saturation, body FLU.
+        thrust_n: U0, collective thrust the motors give after saturation.
+        motor_thrust_n: (4,) thrust each motor must give, PX4 quad-X order.
+        saturated: (4,) True where a motor was clipped at its speed limit.
+        attitude_target_nwu_flu: (4,) desired attitude quaternion (w, x, y, z) of FLU in
+            NWU, for the attitude path.
+        rate_target_flu_rad_s: (3,) desired body rates, feed-forward for the attitude path.
+    """
+
+    t_s: float
+    torque_flu_n_m: np.ndarray
+    thrust_n: float
+    motor_thrust_n: np.ndarray
+    saturated: np.ndarray
+    attitude_target_nwu_flu: np.ndarray
+    rate_target_flu_rad_s: np.ndarray
+
+
+class Controller(Protocol):
+    """A trajectory-tracking control law with its (possibly adaptive) parameter belief."""
+
+    def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
+        """Compute the command for ``state`` against the reference ``ref``."""
+        ...
+
+    def estimate(self) -> ParameterEstimate:
+        """The belief about mass and inertia the controller flies on now."""
+        ...
+
+
+def max_collective_thrust_n(vehicle: Vehicle) -> float:
+    """Sum of every motor's thrust at full command: what normalised thrust 1.0 means."""
+    return float(sum(m.curve.thrust_n[-1] for m in vehicle.motors))
+
+
+def normalized_thrust(vehicle: Vehicle, thrust_n: float) -> float:
+    """Collective thrust in N as the 0..1 fraction of the maximum (the attitude path)."""
+    return float(np.clip(thrust_n / max_collective_thrust_n(vehicle), 0.0, 1.0))
+
+
+def normalized_motor_commands(vehicle: Vehicle, motor_thrust_n: np.ndarray) -> np.ndarray:
+    """Per-motor thrust (N) to normalised 0..1 commands through each motor's thrust curve."""
+    pwm_us = np.array(
+        [m.curve.pwm_for_thrust_us(f) for m, f in zip(vehicle.motors, motor_thrust_n, strict=True)]
+    )
+    return np.clip(vehicle.normalized_from_pwm(pwm_us), 0.0, 1.0)
