@@ -1,0 +1,216 @@
+"""The controller's model of the quadcopter, eq (1)-(4) of the paper with DESIGN section 3.
+
+Frames: inertial NWU, body FLU, ZYX Euler angles eta = (phi, theta, psi). Units SI.
+
+- :func:`thrust_direction` is G(eta) of eq (3): the body z axis in NWU.
+- :func:`euler_rate_matrix` is Lambda(eta) of eq (4): Omega = Lambda * d(eta)/dt.
+- :func:`euler_rate_matrix_dot` is its time derivative along d(eta)/dt.
+- :class:`Allocation` holds the matrix A of eq (2) mapping (w1^2..w4^2) to (U1, U2, U3, U0)
+  for a :class:`~companion.vehicle.Vehicle`, and its saturating inverse.
+- :func:`rotational_acceleration` solves eq (1) (rotation) for dOmega/dt.
+- :func:`drag_force_nwu` is F_res of eq (8) evaluated per body axis and returned in NWU.
+
+The hot paths (:meth:`Allocation.solve`) use plain floats: numpy costs about a microsecond
+per call on arrays this small, and the controller update has a budget of 50 us.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.frames import rotation_from_euler
+from companion.vehicle import Vehicle
+
+_PITCH_LIMIT_RAD = 1.5
+"""|theta| above which Lambda is treated as singular (gimbal lock at pi/2)."""
+
+
+class ModelError(ValueError):
+    """The model cannot be evaluated (singular Euler rates, singular allocation)."""
+
+
+def thrust_direction(euler_rad: np.ndarray) -> np.ndarray:
+    """G(eta), eq (3): the unit body z axis expressed in NWU."""
+    phi, theta, psi = euler_rad
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array([cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct])
+
+
+def euler_rate_matrix(euler_rad: np.ndarray) -> np.ndarray:
+    """Lambda(eta), eq (4): body rates Omega_FLU = Lambda @ (dphi, dtheta, dpsi)."""
+    phi, theta, _ = euler_rad
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    return np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])
+
+
+def euler_rate_matrix_dot(euler_rad: np.ndarray, euler_rate_rad_s: np.ndarray) -> np.ndarray:
+    """d Lambda / dt for Euler angles ``euler_rad`` moving at ``euler_rate_rad_s``."""
+    phi, theta, _ = euler_rad
+    dphi, dtheta, _ = euler_rate_rad_s
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    return np.array(
+        [
+            [0.0, 0.0, -ct * dtheta],
+            [0.0, -sf * dphi, cf * ct * dphi - sf * st * dtheta],
+            [0.0, -cf * dphi, -sf * ct * dphi - cf * st * dtheta],
+        ]
+    )
+
+
+def euler_rates_from_body_rates(euler_rad: np.ndarray, rate_flu_rad_s: np.ndarray) -> np.ndarray:
+    """d(eta)/dt = Lambda(eta)^-1 Omega (eq 1, kinematics); raises near gimbal lock."""
+    phi, theta, _ = euler_rad
+    if abs(theta) > _PITCH_LIMIT_RAD:
+        raise ModelError(f"pitch {theta:.3f} rad is too close to the Euler singularity")
+    p, q, r = rate_flu_rad_s
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, tt = math.cos(theta), math.tan(theta)
+    return np.array([p + (sf * q + cf * r) * tt, cf * q - sf * r, (sf * q + cf * r) / ct])
+
+
+def rotor_momentum_flu(vehicle: Vehicle, omega_rad_s: np.ndarray) -> np.ndarray:
+    """h = (0, 0, Im * sum(s_i * w_i)): the rotors' angular momentum, body FLU (DESIGN 3)."""
+    return np.array(
+        [0.0, 0.0, vehicle.motor_inertia_kg_m2 * float(np.dot(vehicle.spin_signs, omega_rad_s))]
+    )
+
+
+def rotational_acceleration(
+    inertia_kg_m2: np.ndarray,
+    rate_flu_rad_s: np.ndarray,
+    torque_flu_n_m: np.ndarray,
+    rotor_momentum_flu: np.ndarray | None = None,
+) -> np.ndarray:
+    """dOmega/dt from eq (1): I dOmega + Omega x I Omega + Omega x h = U_rot."""
+    omega = np.asarray(rate_flu_rad_s, dtype=float)
+    h = np.zeros(3) if rotor_momentum_flu is None else rotor_momentum_flu
+    rhs = torque_flu_n_m - np.cross(omega, inertia_kg_m2 @ omega) - np.cross(omega, h)
+    return np.linalg.solve(inertia_kg_m2, rhs)
+
+
+def drag_force_nwu(
+    drag_coefficient_n_s2_m2: np.ndarray, euler_rad: np.ndarray, air_vel_nwu_m_s: np.ndarray
+) -> np.ndarray:
+    """F_res of eq (8): k_res * Va^2 * sign(Va) per body FLU axis, returned in NWU.
+
+    ``air_vel_nwu_m_s`` is the vehicle's velocity relative to the air (the controller, which
+    does not know the wind, passes its ground velocity).
+    """
+    rot = rotation_from_euler(euler_rad)
+    va_flu = rot.T @ np.asarray(air_vel_nwu_m_s, dtype=float)
+    return rot @ (np.asarray(drag_coefficient_n_s2_m2) * va_flu * np.abs(va_flu))
+
+
+def allocation_matrix(vehicle: Vehicle) -> np.ndarray:
+    """A of eq (2): (U1, U2, U3, U0) = A @ (w1^2, ..., w4^2), rows torque x, y, z, thrust.
+
+    U1 = k2 * sum(w^2 y_i), U2 = -k2 * sum(w^2 x_i), U3 = -k1 * sum(s_i w^2) (a ccw rotor,
+    s_i = +1, pushes the body clockwise), U0 = k2 * sum(w^2), positions FLU from the CoM.
+    """
+    pos = vehicle.motor_positions_flu_m
+    k1, k2 = vehicle.k1_n_m_s2, vehicle.k2_n_s2
+    return np.array(
+        [
+            k2 * pos[:, 1],
+            -k2 * pos[:, 0],
+            -k1 * vehicle.spin_signs,
+            k2 * np.ones(4),
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class AllocationResult:
+    """What the motors can give for a requested (U1, U2, U3, U0).
+
+    Attributes:
+        omega_sq_rad2_s2: (4,) squared motor speeds after clipping, motor order.
+        wrench: (4,) (U1, U2, U3, U0) these speeds give (N*m, N*m, N*m, N).
+        saturated: (4,) True for a motor held at a speed limit because the request was
+            outside what the motors can give.
+    """
+
+    omega_sq_rad2_s2: tuple[float, float, float, float]
+    wrench: tuple[float, float, float, float]
+    saturated: tuple[bool, bool, bool, bool]
+
+
+def _scale_interval(
+    base: list[float], direction: list[float], lo: float, hi: float
+) -> tuple[float, float]:
+    """The interval of s for which lo <= base_i + s * direction_i <= hi for every i."""
+    s_lo, s_hi = -math.inf, math.inf
+    for b, d in zip(base, direction, strict=True):
+        if abs(d) < 1e-300:
+            if b < lo - 1e-9 or b > hi + 1e-9:
+                return 1.0, 0.0  # empty
+            continue
+        a1, a2 = (lo - b) / d, (hi - b) / d
+        if a1 > a2:
+            a1, a2 = a2, a1
+        s_lo, s_hi = max(s_lo, a1), min(s_hi, a2)
+    return s_lo, s_hi
+
+
+class Allocation:
+    """Eq (2) for one vehicle and its inverse that respects the motors' speed limits.
+
+    When the requested wrench needs a motor outside [omega_min^2, omega_max^2], the inverse
+    keeps the collective thrust and the roll/pitch torques and gives up yaw torque first
+    (the largest fraction of U3 that fits); if that is not enough it scales roll/pitch as
+    well; a thrust the motors cannot give at all is clipped per motor.
+    """
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self.matrix = allocation_matrix(vehicle)
+        if abs(np.linalg.det(self.matrix)) < 1e-300 or np.linalg.cond(self.matrix) > 1e12:
+            raise ModelError("the allocation matrix of eq (2) is singular for this vehicle")
+        self.inverse = np.linalg.inv(self.matrix)
+        self.omega_sq_min = vehicle.omega_min_rad_s**2
+        self.omega_sq_max = vehicle.omega_max_rad_s**2
+        self.k2_n_s2 = vehicle.k2_n_s2
+        self._a = [[float(v) for v in row] for row in self.matrix]
+        self._inv_cols = [[float(self.inverse[i, j]) for i in range(4)] for j in range(4)]
+
+    def forward(self, omega_sq_rad2_s2: np.ndarray) -> np.ndarray:
+        """(U1, U2, U3, U0) for the given squared motor speeds."""
+        return self.matrix @ np.asarray(omega_sq_rad2_s2, dtype=float)
+
+    def solve(self, u1: float, u2: float, u3: float, u0: float) -> AllocationResult:
+        """Squared motor speeds for (U1, U2, U3, U0), with the saturation policy above."""
+        lo, hi = self.omega_sq_min, self.omega_sq_max
+        c1, c2, c3, c0 = self._inv_cols
+        thrust = [c0[i] * u0 for i in range(4)]
+        rp = [c1[i] * u1 + c2[i] * u2 for i in range(4)]
+        yaw = [c3[i] * u3 for i in range(4)]
+        w = [thrust[i] + rp[i] + yaw[i] for i in range(4)]
+        if min(w) >= lo and max(w) <= hi:
+            return AllocationResult(tuple(w), (u1, u2, u3, u0), (False, False, False, False))
+        base = [thrust[i] + rp[i] for i in range(4)]
+        s_lo, s_hi = _scale_interval(base, yaw, lo, hi)
+        if s_lo <= s_hi and s_hi >= 0.0 and s_lo <= 1.0:
+            s = min(1.0, s_hi)
+            s = max(s, max(s_lo, 0.0))
+            w = [base[i] + s * yaw[i] for i in range(4)]
+        else:
+            r_lo, r_hi = _scale_interval(thrust, rp, lo, hi)
+            if r_lo <= r_hi and r_hi >= 0.0 and r_lo <= 1.0:
+                r = max(min(1.0, r_hi), max(r_lo, 0.0))
+                w = [thrust[i] + r * rp[i] for i in range(4)]
+            else:
+                w = thrust
+        w = [min(max(x, lo), hi) for x in w]
+        tol = 1e-9 * hi
+        sat = tuple(x <= lo + tol or x >= hi - tol for x in w)
+        a = self._a
+        wrench = tuple(
+            a[r][0] * w[0] + a[r][1] * w[1] + a[r][2] * w[2] + a[r][3] * w[3] for r in range(4)
+        )
+        return AllocationResult(tuple(w), wrench, sat)
