@@ -32,8 +32,9 @@ lag with the vehicle's time constant (exact for a command held over the step).
 Integration, fixed step dt = 1 / physics_rate_hz:
 1. motor speeds by the exact lag; thrusts and torques use the step's mean of omega^2, the
    gyroscopic momentum its mean omega and the reaction torque (omega_1 - omega_0) / dt;
-2. attitude and body rates by classical RK4 (the rotational equations do not depend on the
-   position or velocity), quaternion renormalised after the step;
+2. body rates by classical RK4 (Euler's equations do not involve the attitude, position or
+   velocity); the attitude by the exponential map of the step's rotation vector
+   dt/2 (W0 + W1) + dt^2/12 (W0 x W1), third-order accurate, renormalised;
 3. velocity by explicit Euler with the attitude at mid-step, position by the trapezoid rule
    (exact for a constant acceleration, so free fall is exact).
 
@@ -342,7 +343,10 @@ class Plant:
         """Normalised commands whose steady-state thrusts are ``thrust_n`` (through each curve)."""
         values = _finite_vector(thrust_n, MOTOR_COUNT, "thrust_n")
         pwm = np.array(
-            [float(m.curve.pwm_for_thrust_us(f)) for m, f in zip(self.vehicle.motors, values)]
+            [
+                float(m.curve.pwm_for_thrust_us(f))
+                for m, f in zip(self.vehicle.motors, values, strict=True)
+            ]
         )
         return np.asarray(self.vehicle.normalized_from_pwm(pwm), dtype=float)
 
@@ -362,7 +366,7 @@ class Plant:
         out = []
         k2 = self._k2
         lo, hi = self._omega_min, self._omega_max
-        for c, (pwm_tab, thrust_tab) in zip(cmd, self._curves):
+        for c, (pwm_tab, thrust_tab) in zip(cmd, self._curves, strict=True):
             if not math.isfinite(c):
                 raise PlantError(f"motor_command must be finite, got {cmd}")
             c = min(max(c, 0.0), 1.0)
@@ -399,31 +403,33 @@ class Plant:
             self._last_armed = armed
         dt = self.dt_s
 
-        # 1. motors: exact first-order lag towards the held target
+        # 1. motors: exact first-order lag towards the held target (unrolled: hot loop)
         keep = self._lag_keep
-        om0 = self._om
-        om1 = [t + (w - t) * keep for w, t in zip(om0, self._target)]
-        self._om = om1
-        k1, k2, Im = self._k1, self._k2, self._Im
-        sp = self._spin
-        px_, py_ = self._pos_x, self._pos_y
-        thrust = 0.0
-        tx = ty = tz = 0.0
-        hz = 0.0
-        dhz = 0.0
-        for i in range(MOTOR_COUNT):
-            a, b = om0[i], om1[i]
-            w2 = 0.5 * (a * a + b * b)
-            f = k2 * w2
-            thrust += f
-            tx += py_[i] * f
-            ty -= px_[i] * f
-            tz -= sp[i] * k1 * w2
-            hz += sp[i] * 0.5 * (a + b)
-            dhz += sp[i] * (b - a)
-        hz *= Im
+        a1, a2, a3, a4 = self._om
+        t1, t2, t3, t4 = self._target
+        b1 = t1 + (a1 - t1) * keep
+        b2 = t2 + (a2 - t2) * keep
+        b3 = t3 + (a3 - t3) * keep
+        b4 = t4 + (a4 - t4) * keep
+        self._om = [b1, b2, b3, b4]
+        w1 = 0.5 * (a1 * a1 + b1 * b1)
+        w2 = 0.5 * (a2 * a2 + b2 * b2)
+        w3 = 0.5 * (a3 * a3 + b3 * b3)
+        w4 = 0.5 * (a4 * a4 + b4 * b4)
+        k2 = self._k2
+        k1 = self._k1
+        x1, x2, x3, x4 = self._pos_x
+        y1, y2, y3, y4 = self._pos_y
+        s1, s2, s3, s4 = self._spin
+        f1, f2, f3, f4 = k2 * w1, k2 * w2, k2 * w3, k2 * w4
+        thrust = f1 + f2 + f3 + f4
+        tx = y1 * f1 + y2 * f2 + y3 * f3 + y4 * f4
+        ty = -(x1 * f1 + x2 * f2 + x3 * f3 + x4 * f4)
+        tz = -k1 * (s1 * w1 + s2 * w2 + s3 * w3 + s4 * w4)
+        Im = self._Im
+        hz = 0.5 * Im * (s1 * (a1 + b1) + s2 * (a2 + b2) + s3 * (a3 + b3) + s4 * (a4 + b4))
         if self.motor_reaction_torque:
-            tz -= Im * dhz / dt
+            tz -= Im * (s1 * (b1 - a1) + s2 * (b2 - a2) + s3 * (b3 - a3) + s4 * (b4 - a4)) / dt
 
         if self.wind is not None:
             self._wind_v = self._sample_wind()
@@ -438,75 +444,80 @@ class Plant:
                 return
             self._on_ground = False
 
-        # 2. rotation: RK4 on (q, Omega) with the step's constant torque and rotor momentum
+        # 2. rotation. Body rates by RK4 (their equation does not involve the attitude), with
+        # the step's constant torque and rotor momentum; stages written out because function
+        # calls dominate the cost in plain Python. Attitude by the exponential map of the
+        # rotation vector dt/2 (W0 + W1) + dt^2/12 (W0 x W1) (Magnus to third order for rates
+        # varying linearly over the step), which keeps the quaternion on the unit sphere.
         I0, I1, I2, I3, I4, I5, I6, I7, I8 = self._I
         J0, J1, J2, J3, J4, J5, J6, J7, J8 = self._Iinv
-
-        def deriv(
-            qw: float, qx: float, qy: float, qz: float, p: float, q: float, r: float
-        ) -> tuple[float, float, float, float, float, float, float]:
-            lx = I0 * p + I1 * q + I2 * r
-            ly = I3 * p + I4 * q + I5 * r
-            lz = I6 * p + I7 * q + I8 * r + hz
-            mx = tx - (q * lz - r * ly)
-            my = ty - (r * lx - p * lz)
-            mz = tz - (p * ly - q * lx)
-            return (
-                0.5 * (-qx * p - qy * q - qz * r),
-                0.5 * (qw * p + qy * r - qz * q),
-                0.5 * (qw * q - qx * r + qz * p),
-                0.5 * (qw * r + qx * q - qy * p),
-                J0 * mx + J1 * my + J2 * mz,
-                J3 * mx + J4 * my + J5 * mz,
-                J6 * mx + J7 * my + J8 * mz,
-            )
-
-        p0, q0, r0 = self._w
         h2 = 0.5 * dt
-        a0, a1, a2, a3, a4, a5, a6 = deriv(qw, qx, qy, qz, p0, q0, r0)
-        b0, b1, b2, b3, b4, b5, b6 = deriv(
-            qw + h2 * a0,
-            qx + h2 * a1,
-            qy + h2 * a2,
-            qz + h2 * a3,
-            p0 + h2 * a4,
-            q0 + h2 * a5,
-            r0 + h2 * a6,
-        )
-        c0, c1, c2, c3, c4, c5, c6 = deriv(
-            qw + h2 * b0,
-            qx + h2 * b1,
-            qy + h2 * b2,
-            qz + h2 * b3,
-            p0 + h2 * b4,
-            q0 + h2 * b5,
-            r0 + h2 * b6,
-        )
-        d0, d1, d2, d3, d4, d5, d6 = deriv(
-            qw + dt * c0,
-            qx + dt * c1,
-            qy + dt * c2,
-            qz + dt * c3,
-            p0 + dt * c4,
-            q0 + dt * c5,
-            r0 + dt * c6,
-        )
+        p0, q0, r0 = self._w
+        p, q, r = p0, q0, r0
+        lx = I0 * p + I1 * q + I2 * r
+        ly = I3 * p + I4 * q + I5 * r
+        lz = I6 * p + I7 * q + I8 * r + hz
+        mx = tx - (q * lz - r * ly)
+        my = ty - (r * lx - p * lz)
+        mz = tz - (p * ly - q * lx)
+        kp1 = J0 * mx + J1 * my + J2 * mz
+        kq1 = J3 * mx + J4 * my + J5 * mz
+        kr1 = J6 * mx + J7 * my + J8 * mz
+        p, q, r = p0 + h2 * kp1, q0 + h2 * kq1, r0 + h2 * kr1
+        lx = I0 * p + I1 * q + I2 * r
+        ly = I3 * p + I4 * q + I5 * r
+        lz = I6 * p + I7 * q + I8 * r + hz
+        mx = tx - (q * lz - r * ly)
+        my = ty - (r * lx - p * lz)
+        mz = tz - (p * ly - q * lx)
+        kp2 = J0 * mx + J1 * my + J2 * mz
+        kq2 = J3 * mx + J4 * my + J5 * mz
+        kr2 = J6 * mx + J7 * my + J8 * mz
+        p, q, r = p0 + h2 * kp2, q0 + h2 * kq2, r0 + h2 * kr2
+        lx = I0 * p + I1 * q + I2 * r
+        ly = I3 * p + I4 * q + I5 * r
+        lz = I6 * p + I7 * q + I8 * r + hz
+        mx = tx - (q * lz - r * ly)
+        my = ty - (r * lx - p * lz)
+        mz = tz - (p * ly - q * lx)
+        kp3 = J0 * mx + J1 * my + J2 * mz
+        kq3 = J3 * mx + J4 * my + J5 * mz
+        kr3 = J6 * mx + J7 * my + J8 * mz
+        p, q, r = p0 + dt * kp3, q0 + dt * kq3, r0 + dt * kr3
+        lx = I0 * p + I1 * q + I2 * r
+        ly = I3 * p + I4 * q + I5 * r
+        lz = I6 * p + I7 * q + I8 * r + hz
+        mx = tx - (q * lz - r * ly)
+        my = ty - (r * lx - p * lz)
+        mz = tz - (p * ly - q * lx)
         s6 = dt / 6.0
-        nw = qw + s6 * (a0 + 2.0 * (b0 + c0) + d0)
-        nx = qx + s6 * (a1 + 2.0 * (b1 + c1) + d1)
-        ny = qy + s6 * (a2 + 2.0 * (b2 + c2) + d2)
-        nz = qz + s6 * (a3 + 2.0 * (b3 + c3) + d3)
+        p1 = p0 + s6 * (kp1 + 2.0 * (kp2 + kp3) + J0 * mx + J1 * my + J2 * mz)
+        q1 = q0 + s6 * (kq1 + 2.0 * (kq2 + kq3) + J3 * mx + J4 * my + J5 * mz)
+        r1 = r0 + s6 * (kr1 + 2.0 * (kr2 + kr3) + J6 * mx + J7 * my + J8 * mz)
+        self._w = [p1, q1, r1]
+        c12 = dt * dt / 12.0
+        ex = h2 * (p0 + p1) + c12 * (q0 * r1 - r0 * q1)
+        ey = h2 * (q0 + q1) + c12 * (r0 * p1 - p0 * r1)
+        ez = h2 * (r0 + r1) + c12 * (p0 * q1 - q0 * p1)
+        angle = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if angle > 1e-12:
+            half = 0.5 * angle
+            dw = math.cos(half)
+            k = math.sin(half) / angle
+            dx, dy, dz = k * ex, k * ey, k * ez
+        else:
+            dw, dx, dy, dz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
+        # q1 = q0 (x) dq: the increment is a body-frame rotation
+        nw = qw * dw - qx * dx - qy * dy - qz * dz
+        nx = qw * dx + qx * dw + qy * dz - qz * dy
+        ny = qw * dy - qx * dz + qy * dw + qz * dx
+        nz = qw * dz + qx * dy - qy * dx + qz * dw
         inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
         nw *= inv
         nx *= inv
         ny *= inv
         nz *= inv
         self._q = [nw, nx, ny, nz]
-        self._w = [
-            p0 + s6 * (a4 + 2.0 * (b4 + c4) + d4),
-            q0 + s6 * (a5 + 2.0 * (b5 + c5) + d5),
-            r0 + s6 * (a6 + 2.0 * (b6 + c6) + d6),
-        ]
 
         # 3. translation with the mid-step attitude (normalised mean of the two quaternions)
         mw, mx_, my_, mz_ = qw + nw, qx + nx, qy + ny, qz + nz
