@@ -1,0 +1,563 @@
+"""The host side of the rig: a pyserial client that keeps the motor safe on every way out.
+
+Safety rules it enforces:
+
+- it waits for the board's READY (opening the port resets an Arduino through DTR) and
+  checks the protocol version before anything else;
+- a keepalive thread pings every :data:`KEEPALIVE_S` so the board's 500 ms watchdog stays
+  fed, but only while the main thread shows progress: a hung host lets the watchdog fire;
+- PWM commands are clamped by a slew limit (ramps) and refused above the PWM limit;
+  thrust and current are checked on every sample;
+- any fault (a bad line, a lost port, late samples, a stuck sensor, a limit, the board's
+  watchdog) trips the client from whichever thread saw it: PWM minimum and DISARM are sent
+  at once, and the main thread gets the typed error at its next call;
+- :meth:`BenchClient.close` (and leaving the ``with`` block, by a normal end, an exception,
+  Ctrl-C or SIGTERM via :func:`terminate_on_sigterm`) stops the motor the same way.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import TextIO
+
+import serial
+
+from bench import protocol as p
+from bench.deadline import DeadlineScheduler
+from bench.errors import (
+    ArmingRefusedError,
+    BenchError,
+    BoardError,
+    HandshakeError,
+    LimitError,
+    LinkError,
+    PortLostError,
+    ProtocolError,
+    SamplesLateError,
+    StuckSensorError,
+    TerminatedError,
+    WatchdogTrippedError,
+)
+
+BAUD = 115200
+READ_TIMEOUT_S = 0.01
+READY_TIMEOUT_S = 3.0
+"""An Arduino's bootloader takes about 1.6 s after the DTR reset."""
+REPLY_TIMEOUT_S = 1.0
+KEEPALIVE_S = 0.1
+HEARTBEAT_STALE_S = 1.0
+"""If the main thread has not shown progress for this long the keepalive stops."""
+SAMPLE_TIMEOUT_S = 0.25
+STUCK_WINDOW_S = 0.2
+RAMP_PERIOD_S = 0.02
+SAMPLE_BUFFER = 100000
+DEFAULT_STREAM_MS = 2
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Hard limits of a run; a breach stops the motor with :class:`LimitError`."""
+
+    pwm_min_us: int = 1000
+    pwm_max_us: int = 2000
+    max_thrust_n: float | None = None
+    max_current_a: float | None = None
+    slew_us_s: float = 1000.0
+
+
+@dataclass(frozen=True)
+class BoardInfo:
+    """What the board said in VER."""
+
+    version: int
+    firmware: str
+    motors: int
+    sensors_per_motor: int
+    r_m_ohm: int
+    adc_max: int
+    fields: str
+
+    @property
+    def sensor_count(self) -> int:
+        """Force sensors on the rig, motor after motor."""
+        return self.motors * self.sensors_per_motor
+
+    def sensors_of(self, motor: int) -> range:
+        """0-based indices of the sensors under ``motor`` (1-based)."""
+        first = (motor - 1) * self.sensors_per_motor
+        return range(first, first + self.sensors_per_motor)
+
+
+@dataclass(frozen=True)
+class TimedSample:
+    """A sample with the host's monotonic receive time (s)."""
+
+    host_s: float
+    sample: p.Sample
+
+
+def confirm_arming(
+    assume_yes: bool, stdin: TextIO | None = None, stderr: TextIO | None = None
+) -> None:
+    """Ask the user to type ``yes`` before a motor may spin (skipped with ``--yes``)."""
+    if assume_yes:
+        return
+    stdin = stdin or sys.stdin
+    stderr = stderr or sys.stderr
+    stderr.write(
+        "The motor will spin. Fasten it, clear the propeller's path, and type yes to arm: "
+    )
+    stderr.flush()
+    answer = stdin.readline()
+    if answer.strip().lower() != "yes":
+        raise ArmingRefusedError(f"arming not confirmed (got {answer.strip()!r}); nothing spun")
+
+
+@contextlib.contextmanager
+def terminate_on_sigterm() -> Iterator[None]:
+    """Turn SIGTERM into :class:`TerminatedError` in the main thread, for clean stops."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise TerminatedError("terminated by SIGTERM; motor stopped")
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class BenchClient:
+    """A session with the rig board over a pyserial port (see the module docstring)."""
+
+    def __init__(
+        self,
+        link: serial.SerialBase,
+        limits: Limits | None = None,
+        *,
+        keepalive_s: float = KEEPALIVE_S,
+        sample_timeout_s: float = SAMPLE_TIMEOUT_S,
+        stuck_window_s: float = STUCK_WINDOW_S,
+        log: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.link = link
+        self.limits = limits or Limits()
+        self.keepalive_s = keepalive_s
+        self.sample_timeout_s = sample_timeout_s
+        self.stuck_window_s = stuck_window_s
+        self._log = log or (lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))
+        self._clock = clock
+        self._write_lock = threading.Lock()
+        self._state_lock = threading.Lock()
+        self._samples: collections.deque[TimedSample] = collections.deque(maxlen=SAMPLE_BUFFER)
+        self._sample_cv = threading.Condition()
+        self._replies: collections.deque[p.Message] = collections.deque(maxlen=1000)
+        self._reply_cv = threading.Condition()
+        self._framer = p.LineFramer()
+        self._fault: BenchError | None = None
+        self._closing = threading.Event()
+        self._heartbeat_s = clock()
+        self._streaming = False
+        self._last_sample_s = clock()
+        self._stuck_since: dict[int, tuple[int, float]] = {}
+        self.info: BoardInfo | None = None
+        self.armed = False
+        self.active_motor = 0
+        self.commanded_us = self.limits.pwm_min_us
+        self.thrust_of: Callable[[p.Sample], float] | None = None
+        """Set by the sweep: thrust (N) of a sample, for the thrust limit."""
+        self.stopped_reason: str | None = None
+        self._reader = threading.Thread(target=self._read_loop, name="bench-reader", daemon=True)
+        self._keeper = threading.Thread(target=self._keep_loop, name="bench-keepalive", daemon=True)
+        self._reader.start()
+
+    # -- opening ----------------------------------------------------------------------
+    @classmethod
+    def open(
+        cls,
+        port: str,
+        limits: Limits | None = None,
+        baud: int = BAUD,
+        ready_timeout_s: float = READY_TIMEOUT_S,
+        **kwargs: object,
+    ) -> BenchClient:
+        """Open ``port`` (a device path or any pyserial URL), wait for READY, handshake."""
+        try:
+            link = serial.serial_for_url(port, baudrate=baud, timeout=READ_TIMEOUT_S)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkError(f"cannot open {port}: {exc}") from exc
+        with contextlib.suppress(serial.SerialException, OSError):
+            link.reset_input_buffer()
+        client = cls(link, limits, **kwargs)  # type: ignore[arg-type]
+        try:
+            client._handshake(port, ready_timeout_s)
+        except BaseException:
+            client.close()
+            raise
+        return client
+
+    def _handshake(self, port: str, ready_timeout_s: float) -> None:
+        ready = self._wait_reply(lambda m: isinstance(m, p.Ready), ready_timeout_s)
+        if ready is None:
+            self._log(f"no READY from {port} within {ready_timeout_s:.1f} s; trying HELLO")
+        self.send(p.Hello(p.PROTOCOL_VERSION))
+        ver = self._wait_reply(lambda m: isinstance(m, p.Version | p.Err), REPLY_TIMEOUT_S)
+        if ver is None:
+            raise HandshakeError(
+                f"no answer from {port}: is it the rig, at {self.link.baudrate} baud?"
+            )
+        if isinstance(ver, p.Err):
+            raise HandshakeError(
+                f"board refused HELLO,{p.PROTOCOL_VERSION}: {ver.code} {ver.detail}"
+            )
+        assert isinstance(ver, p.Version)
+        if ver.version != p.PROTOCOL_VERSION:
+            raise HandshakeError(
+                f"board speaks protocol {ver.version}, this host {p.PROTOCOL_VERSION}"
+            )
+        self.info = BoardInfo(
+            ver.version,
+            ver.firmware,
+            ver.motors,
+            ver.sensors_per_motor,
+            ver.r_m_ohm,
+            ver.adc_max,
+            ver.fields,
+        )
+        self._keeper.start()
+
+    # -- plumbing -----------------------------------------------------------------------
+    def beat(self) -> None:
+        """Show the keepalive thread that the main thread is alive."""
+        self._heartbeat_s = self._clock()
+
+    def check(self) -> None:
+        """Raise the fault that tripped the client, if any."""
+        if self._fault is not None:
+            raise self._fault
+
+    @property
+    def fault(self) -> BenchError | None:
+        """The error that tripped the client, or None."""
+        return self._fault
+
+    def send(self, msg: p.Message) -> None:
+        """Write one framed line; a failing port trips :class:`PortLostError`."""
+        line = p.encode(msg)
+        try:
+            with self._write_lock:
+                self.link.write(line)
+        except (serial.SerialException, OSError) as exc:
+            self.trip(PortLostError(f"serial port lost while writing: {exc}"))
+            raise self._fault from exc  # type: ignore[misc]
+
+    def _wait_reply(self, match: Callable[[p.Message], bool], timeout_s: float) -> p.Message | None:
+        deadline = self._clock() + timeout_s
+        with self._reply_cv:
+            while True:
+                while self._replies:
+                    msg = self._replies.popleft()
+                    if match(msg):
+                        return msg
+                self.check()
+                left = deadline - self._clock()
+                if left <= 0:
+                    return None
+                self._reply_cv.wait(min(left, 0.05))
+
+    def request(self, msg: p.Message, expect: str, timeout_s: float = REPLY_TIMEOUT_S) -> p.Ack:
+        """Send a command and wait for its ACK; ``ERR`` raises :class:`BoardError`."""
+        self.beat()
+        self.check()
+        with self._reply_cv:
+            self._replies.clear()
+        self.send(msg)
+        reply = self._wait_reply(
+            lambda m: isinstance(m, p.Err) or (isinstance(m, p.Ack) and m.command == expect),
+            timeout_s,
+        )
+        if reply is None:
+            err = LinkError(f"no ACK to {p.body_of(msg)} within {timeout_s:.1f} s")
+            self.trip(err)
+            raise err
+        if isinstance(reply, p.Err):
+            raise BoardError(reply.code, reply.detail)
+        assert isinstance(reply, p.Ack)
+        return reply
+
+    def trip(self, err: BenchError) -> None:
+        """Record the first fault, stop the motor at once, tell the user."""
+        with self._state_lock:
+            if self._fault is not None:
+                return
+            self._fault = err
+        self._log(f"{err}; stopping the motor")
+        self.stop_motor(f"fault: {type(err).__name__}")
+        with self._reply_cv:
+            self._reply_cv.notify_all()
+        with self._sample_cv:
+            self._sample_cv.notify_all()
+
+    def stop_motor(self, reason: str = "stop") -> bool:
+        """PWM minimum and DISARM, without waiting for replies (safe from any thread).
+
+        Returns True when both lines were written; False if the port is gone (the board's
+        link-loss stop or watchdog then stops the motor)."""
+        ok = True
+        lines = []
+        if self.active_motor:
+            lines.append(p.encode(p.Pwm(self.active_motor, self.limits.pwm_min_us)))
+        lines.append(p.encode(p.Disarm()))
+        try:
+            with self._write_lock:
+                for line in lines:
+                    self.link.write(line)
+                self.link.flush()
+        except (serial.SerialException, OSError, TypeError, AttributeError):
+            ok = False
+            self._log("port gone: the board's own stop (link loss / 500 ms watchdog) applies")
+        self.armed = False
+        self.commanded_us = self.limits.pwm_min_us
+        self.stopped_reason = reason
+        return ok
+
+    # -- threads ------------------------------------------------------------------------
+    def _read_loop(self) -> None:
+        while not self._closing.is_set():
+            try:
+                waiting = self.link.in_waiting
+                data = self.link.read(max(1, min(waiting, 4096)))
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                if not self._closing.is_set():
+                    self.trip(PortLostError(f"serial port lost: {exc}"))
+                return
+            now = self._clock()
+            for line in self._framer.feed(data):
+                try:
+                    msg = p.decode(line)
+                except ProtocolError as exc:
+                    self.trip(type(exc)(f"bad line from the board: {exc}"))
+                    continue
+                self._dispatch(msg, now)
+            late = now - self._last_sample_s
+            if self._streaming and self._fault is None and late > self.sample_timeout_s:
+                self.trip(
+                    SamplesLateError(
+                        f"no sample from the board for {late:.2f} s"
+                        f" (timeout {self.sample_timeout_s:.2f} s)"
+                    )
+                )
+
+    def _dispatch(self, msg: p.Message, now: float) -> None:
+        if isinstance(msg, p.Sample):
+            self._last_sample_s = now
+            self._monitor(msg, now)
+            with self._sample_cv:
+                self._samples.append(TimedSample(now, msg))
+                self._sample_cv.notify_all()
+            return
+        if isinstance(msg, p.WatchdogFired):
+            self.trip(
+                WatchdogTrippedError(
+                    "the board's watchdog stopped the motor (no host line for 500 ms);"
+                    " re-arm needed"
+                )
+            )
+            return
+        if isinstance(msg, p.Ready) and self.info is not None:
+            self.trip(LinkError("the board reset itself (READY in mid-session)"))
+            return
+        with self._reply_cv:
+            self._replies.append(msg)
+            self._reply_cv.notify_all()
+
+    def _monitor(self, s: p.Sample, now: float) -> None:
+        lim = self.limits
+        current_a = None if s.current_ma is None else s.current_ma / 1000.0
+        if (
+            lim.max_current_a is not None
+            and current_a is not None
+            and current_a > lim.max_current_a
+        ):
+            self.trip(LimitError(f"current {current_a:.2f} A above {lim.max_current_a} A"))
+            return
+        if not (s.armed and s.pwm_us > lim.pwm_min_us and self.info is not None):
+            self._stuck_since.clear()
+            return
+        if lim.max_thrust_n is not None and self.thrust_of is not None:
+            thrust = self.thrust_of(s)
+            if thrust > lim.max_thrust_n:
+                self.trip(LimitError(f"thrust {thrust:.2f} N above {lim.max_thrust_n} N"))
+                return
+        for i in self.info.sensors_of(s.motor) if s.motor else ():
+            value = s.adc[i]
+            seen = self._stuck_since.get(i)
+            if seen is None or seen[0] != value:
+                self._stuck_since[i] = (value, now)
+            elif now - seen[1] >= self.stuck_window_s:
+                self.trip(
+                    StuckSensorError(
+                        f"sensor {i + 1} has read {value} counts for {now - seen[1]:.2f} s"
+                        f" while motor {s.motor} runs at {s.pwm_us} us"
+                    )
+                )
+                return
+
+    def _keep_loop(self) -> None:
+        sched = DeadlineScheduler(self.keepalive_s, self._clock)
+        seq = 0
+        while not self._closing.is_set() and self._fault is None:
+            sched.wait()
+            if self._clock() - self._heartbeat_s > HEARTBEAT_STALE_S:
+                continue
+            seq += 1
+            try:
+                with self._write_lock:
+                    self.link.write(p.encode(p.Ping(seq % 100000)))
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                if not self._closing.is_set():
+                    self.trip(PortLostError(f"serial port lost: {exc}"))
+                return
+
+    # -- commands -----------------------------------------------------------------------
+    def stream(self, period_ms: int = DEFAULT_STREAM_MS) -> None:
+        """Start (or with 0 stop) the sample stream."""
+        self.request(p.Stream(period_ms), "STREAM")
+        self._last_sample_s = self._clock()
+        self._streaming = period_ms > 0
+
+    def arm(self) -> None:
+        """ARM the board (after :func:`confirm_arming`)."""
+        self.request(p.Arm(), "ARM")
+        self.armed = True
+
+    def disarm(self) -> None:
+        """PWM minimum and DISARM, waiting for the ACK."""
+        if self.active_motor:
+            self.set_pwm(self.active_motor, self.limits.pwm_min_us)
+        self.request(p.Disarm(), "DISARM")
+        self.armed = False
+
+    def load(self, grams: float | None) -> bool:
+        """Ask the rig to put ``grams`` on every sensor (None lifts it); False if the rig
+        cannot (a manual rig: the user places the weights)."""
+        try:
+            self.request(p.Load(grams), "LOAD")
+        except BoardError as exc:
+            if exc.code == "UNSUPPORTED":
+                return False
+            raise
+        return True
+
+    def set_pwm(self, motor: int, pwm_us: int) -> None:
+        """One PWM command (no ramp); refused above the PWM limit, which trips the client."""
+        lim = self.limits
+        if not lim.pwm_min_us <= pwm_us <= lim.pwm_max_us:
+            err = LimitError(
+                f"PWM {pwm_us} us outside the limit {lim.pwm_min_us}..{lim.pwm_max_us}"
+            )
+            self.trip(err)
+            raise err
+        if self.info is not None and not 1 <= motor <= self.info.motors:
+            raise BenchError(f"motor {motor} not on this rig (1..{self.info.motors})")
+        self.active_motor = motor
+        try:
+            self.request(p.Pwm(motor, int(pwm_us)), "PWM")
+        except BoardError as exc:
+            self.trip(exc)
+            raise
+        self.commanded_us = int(pwm_us)
+
+    def ramp_to(
+        self, motor: int, pwm_us: int, on_sample: Callable[[TimedSample], None] | None = None
+    ) -> None:
+        """Move ``motor`` to ``pwm_us`` no faster than the slew limit."""
+        if pwm_us > self.limits.pwm_max_us:
+            err = LimitError(f"PWM {pwm_us} us above the limit {self.limits.pwm_max_us}")
+            self.trip(err)
+            raise err
+        if motor != self.active_motor:
+            self.commanded_us = self.limits.pwm_min_us
+        step = max(1, int(self.limits.slew_us_s * RAMP_PERIOD_S))
+        sched = DeadlineScheduler(RAMP_PERIOD_S, self._clock)
+        current = self.commanded_us
+        while True:
+            delta = pwm_us - current
+            current += max(-step, min(step, delta))
+            self.set_pwm(motor, current)
+            self._drain(on_sample)
+            if current == pwm_us:
+                return
+            sched.wait()
+            self.beat()
+
+    def _drain(self, on_sample: Callable[[TimedSample], None] | None) -> None:
+        with self._sample_cv:
+            batch = list(self._samples)
+            self._samples.clear()
+        if on_sample is not None:
+            for ts in batch:
+                on_sample(ts)
+
+    def discard_samples(self) -> None:
+        """Forget buffered samples."""
+        self._drain(None)
+
+    def collect(
+        self, duration_s: float, on_sample: Callable[[TimedSample], None] | None = None
+    ) -> list[TimedSample]:
+        """Samples received over the next ``duration_s`` seconds (faults raise)."""
+        out: list[TimedSample] = []
+        end = self._clock() + duration_s
+        while True:
+            self.beat()
+            self.check()
+            with self._sample_cv:
+                if not self._samples:
+                    self._sample_cv.wait(min(0.05, max(0.0, end - self._clock())))
+                batch = list(self._samples)
+                self._samples.clear()
+            for ts in batch:
+                if on_sample is not None:
+                    on_sample(ts)
+                out.append(ts)
+            self.check()
+            if self._clock() >= end:
+                return out
+
+    # -- closing ------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the motor (PWM minimum + DISARM), stop streaming, close the port."""
+        if self._closing.is_set():
+            return
+        if self.armed or self.active_motor:
+            self.stop_motor("close")
+        with (
+            contextlib.suppress(serial.SerialException, OSError, TypeError, AttributeError),
+            self._write_lock,
+        ):
+            self.link.write(p.encode(p.Stream(0)))
+            self.link.flush()
+        self._closing.set()
+        for t in (self._reader, self._keeper):
+            if t.is_alive() and t is not threading.current_thread():
+                t.join(timeout=1.0)
+        with contextlib.suppress(serial.SerialException, OSError):
+            self.link.close()
+
+    def __enter__(self) -> BenchClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
