@@ -1,0 +1,995 @@
+"""The flight state machine of ``companion fly``: the shell around the controllers.
+
+Connect, wait for the vehicle, set message intervals, stream setpoints, ask for OFFBOARD
+(PX4 DO_SET_MODE, custom main mode 6), arm, take off (a smooth transition to the
+trajectory's start, flown with the nominal non-adaptive controller so the identifier never
+sees ground contact), fly the trajectory (the chosen, possibly adaptive, controller), land
+(a descent flown on the last healthy belief), disarm.
+
+The control loop is driven by the vehicle's clock: every fresh pair of ATTITUDE and
+LOCAL_POSITION_NED is offered to a :class:`~companion.scheduler.DeadlineScheduler` at the
+control rate, and a due tick computes and sends one setpoint. Against a lock-step simulator
+(which advances one period per setpoint) the loop therefore runs as fast as both sides can;
+against a real-time vehicle at its pace, with late ticks counted as overruns.
+
+Failsafes (each reported on stderr, in the log's ``event`` column, as a STATUSTEXT on the
+link, and in the report):
+
+- stale telemetry or a lost link while flying: the companion cannot control, so it asks the
+  vehicle to land (MAV_CMD_NAV_LAND) and stops;
+- a NaN estimate or output, or an identifier that froze itself (ParameterEstimate.healthy
+  False): identification stops, the nominal non-adaptive controller takes over, holds the
+  position, then lands and disarms;
+- SIGINT/SIGTERM: land and disarm (a second one asks the vehicle to land and stops);
+- a refused or unanswered command: the flight is aborted (landing first when airborne).
+
+The reference helpers at the top (:class:`Brake`, :func:`identification_error`) are pure.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, TextIO
+
+import numpy as np
+
+from companion import frames
+from companion.control import (
+    Controller,
+    ControlOutput,
+    ParameterEstimate,
+    Trajectory,
+    TrajectoryPoint,
+    normalized_motor_commands,
+    normalized_thrust,
+)
+from companion.flightlog import FlightLog, TableRow
+from companion.link import (
+    PX4_MAIN_MODE_OFFBOARD,
+    CommandError,
+    Link,
+    LinkError,
+    PendingCommand,
+    mavlink,
+)
+from companion.scheduler import DeadlineScheduler
+from companion.state import VehicleState
+from companion.trajectory import Transition
+from companion.vehicle import Vehicle, VehicleFileError
+
+ControllerFactory = Callable[[Vehicle, bool], Controller]
+"""Builds a controller on a vehicle belief; the bool asks for the adaptive variant."""
+
+OUTPUT_MOTORS = "motors"
+OUTPUT_ATTITUDE = "attitude"
+
+EXIT_OK = 0
+EXIT_ABORTED = 3
+EXIT_FAILSAFE = 4
+EXIT_INTERRUPTED = 130
+
+SLOW_TELEMETRY_HZ = 2.0
+TELEMETRY_CONTROL = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+TELEMETRY_SLOW = (
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+)
+QUINTIC_PEAK_SPEED = 1.875
+"""Peak speed of a rest-to-rest septic/quintic profile over its mean speed (conservative)."""
+LANDED_ALTITUDE_M = 0.08
+LANDED_SPEED_M_S = 0.15
+LANDED_CONFIRM_S = 0.3
+
+
+class Phase(Enum):
+    """Where the flight is."""
+
+    CONFIGURE = "configure"
+    PRESTREAM = "prestream"
+    OFFBOARD = "offboard"
+    ARMING = "arming"
+    TAKEOFF = "takeoff"
+    TRAJECTORY = "trajectory"
+    HOLD = "hold"
+    LANDING = "landing"
+    DISARMING = "disarming"
+    DONE = "done"
+
+
+AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD, Phase.LANDING})
+
+
+class RuntimeConfigError(ValueError):
+    """The flight was configured with impossible settings."""
+
+
+# ----- pure helpers ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Brake:
+    """From a moving reference point to rest in ``duration_s`` (quintic per axis and yaw).
+
+    It starts at the point's position, velocity and acceleration and ends at rest where a
+    constant deceleration would stop, ``pos + vel * duration / 2``. Time is local.
+    """
+
+    start: TrajectoryPoint
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise RuntimeConfigError(f"Brake.duration_s must be > 0, got {self.duration_s}")
+
+    @property
+    def end_pos_nwu_m(self) -> np.ndarray:
+        """Where it stops."""
+        return self.start.pos_nwu_m + 0.5 * self.duration_s * self.start.vel_nwu_m_s
+
+    @property
+    def end_yaw_rad(self) -> float:
+        """The heading it stops at."""
+        return self.start.yaw_rad + 0.5 * self.duration_s * self.start.yaw_rate_rad_s
+
+    def _coefficients(self, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, p1: np.ndarray):
+        T = self.duration_s
+        d = p1 - p0
+        c3 = (20 * d - 12 * v0 * T - 3 * a0 * T**2) / (2 * T**3)
+        c4 = (-30 * d + 16 * v0 * T + 3 * a0 * T**2) / (2 * T**4)
+        c5 = (12 * d - 6 * v0 * T - a0 * T**2) / (2 * T**5)
+        return p0, v0, a0 / 2, c3, c4, c5
+
+    def sample(self, t_s: float) -> TrajectoryPoint:
+        """The reference ``t_s`` seconds after braking began (at rest after the end)."""
+        s = self.start
+        t = min(max(t_s, 0.0), self.duration_s)
+        p0 = np.append(s.pos_nwu_m, s.yaw_rad)
+        v0 = np.append(s.vel_nwu_m_s, s.yaw_rate_rad_s)
+        a0 = np.append(s.acc_nwu_m_s2, s.yaw_acc_rad_s2)
+        p1 = np.append(self.end_pos_nwu_m, self.end_yaw_rad)
+        c0, c1, c2, c3, c4, c5 = self._coefficients(p0, v0, a0, p1)
+        pos = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        vel = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
+        acc = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
+        jerk = 6 * c3 + t * (24 * c4 + t * 60 * c5)
+        snap = 24 * c4 + t * 120 * c5
+        if t_s >= self.duration_s:
+            vel = np.zeros(4)
+            acc = np.zeros(4)
+            jerk = np.zeros(4)
+            snap = np.zeros(4)
+        return TrajectoryPoint(
+            t_s=t_s,
+            pos_nwu_m=pos[:3],
+            vel_nwu_m_s=vel[:3],
+            acc_nwu_m_s2=acc[:3],
+            jerk_nwu_m_s3=jerk[:3],
+            snap_nwu_m_s4=snap[:3],
+            yaw_rad=float(pos[3]),
+            yaw_rate_rad_s=float(vel[3]),
+            yaw_acc_rad_s2=float(acc[3]),
+        )
+
+
+def transition_duration_s(distance_m: float, max_speed_m_s: float, minimum_s: float) -> float:
+    """Time for a smooth rest-to-rest move whose peak speed stays below ``max_speed_m_s``."""
+    return max(minimum_s, QUINTIC_PEAK_SPEED * abs(distance_m) / max_speed_m_s)
+
+
+def wrap_angle_rad(angle: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def position_errors_m(state_pos_nwu_m: np.ndarray, ref_pos_nwu_m: np.ndarray) -> np.ndarray:
+    """Euclidean distance between rows of positions (n, 3) and references (n, 3)."""
+    diff = np.asarray(state_pos_nwu_m, dtype=float) - np.asarray(ref_pos_nwu_m, dtype=float)
+    return np.linalg.norm(diff.reshape(-1, 3), axis=1)
+
+
+def estimate_is_finite(est: ParameterEstimate) -> bool:
+    """Mass, inertia and (when present) covariance are finite numbers."""
+    ok = math.isfinite(est.mass_kg) and bool(np.all(np.isfinite(est.inertia_kg_m2)))
+    if est.covariance is not None:
+        ok = ok and bool(np.all(np.isfinite(est.covariance)))
+    return ok
+
+
+def output_is_finite(out: ControlOutput) -> bool:
+    """Every number of a control output is finite."""
+    return bool(
+        math.isfinite(out.thrust_n)
+        and np.all(np.isfinite(out.motor_thrust_n))
+        and np.all(np.isfinite(out.torque_flu_n_m))
+        and np.all(np.isfinite(out.attitude_target_nwu_flu))
+        and np.all(np.isfinite(out.rate_target_flu_rad_s))
+    )
+
+
+def identification_error(
+    mass_kg: float,
+    inertia_kg_m2: np.ndarray,
+    truth_mass_kg: float,
+    truth_inertia_kg_m2: np.ndarray,
+) -> dict[str, float]:
+    """Relative errors of an identified body against the truth.
+
+    ``mass``: |dM|/M. ``principal_max``: the largest |dI_ii|/I_ii over the diagonal
+    (Ix, Iy, Iz as identified). ``product_max``: the largest |dI_ij|/|I_ij| over the products
+    of inertia. ``tensor_norm``: ||dI||_F / ||I||_F.
+    """
+    ident = np.asarray(inertia_kg_m2, dtype=float)
+    truth = np.asarray(truth_inertia_kg_m2, dtype=float)
+    diag = np.abs(np.diag(ident) - np.diag(truth)) / np.abs(np.diag(truth))
+    iu = np.triu_indices(3, k=1)
+    products = np.abs(ident[iu] - truth[iu]) / np.maximum(np.abs(truth[iu]), 1e-12)
+    return {
+        "mass": float(abs(mass_kg - truth_mass_kg) / truth_mass_kg),
+        "principal_max": float(diag.max()),
+        "product_max": float(products.max()),
+        "tensor_norm": float(np.linalg.norm(ident - truth) / np.linalg.norm(truth)),
+    }
+
+
+def body_json(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
+    """A body as the report's JSON shape."""
+    return {
+        "mass_kg": float(mass_kg),
+        "inertia_kg_m2": [[float(v) for v in row] for row in np.asarray(inertia_kg_m2)],
+    }
+
+
+# ----- configuration and report ----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """Settings of one flight (times on the vehicle's clock unless they say wall)."""
+
+    output: str = OUTPUT_MOTORS
+    rate_hz: float = 250.0
+    adaptive: bool = True
+    lockstep: bool = False
+    prestream_s: float = 0.5
+    takeoff_speed_m_s: float = 0.8
+    takeoff_min_s: float = 2.0
+    settle_s: float = 1.0
+    descent_speed_m_s: float = 0.6
+    land_below_ground_m: float = 0.15
+    land_timeout_s: float = 10.0
+    brake_s: float = 1.5
+    hold_s: float = 2.0
+    stale_timeout_wall_s: float = 1.0
+    link_timeout_wall_s: float = 3.0
+    kick_wall_s: float = 0.1
+    command_timeout_wall_s: float = 1.0
+    command_retries: int = 3
+    slow_telemetry_hz: float = SLOW_TELEMETRY_HZ
+
+    def __post_init__(self) -> None:
+        if self.output not in (OUTPUT_MOTORS, OUTPUT_ATTITUDE):
+            raise RuntimeConfigError(f"output must be motors or attitude, got {self.output!r}")
+        positive = (
+            "rate_hz",
+            "takeoff_speed_m_s",
+            "takeoff_min_s",
+            "descent_speed_m_s",
+            "brake_s",
+            "stale_timeout_wall_s",
+            "link_timeout_wall_s",
+            "kick_wall_s",
+            "command_timeout_wall_s",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise RuntimeConfigError(f"{name} must be finite and > 0, got {value!r}")
+
+
+@dataclass
+class FailsafeEvent:
+    """One failsafe or abnormal event of a flight."""
+
+    t_s: float | None
+    kind: str
+    detail: str
+    action: str
+
+    def as_json(self) -> dict[str, Any]:
+        """JSON shape."""
+        return {"t_s": self.t_s, "kind": self.kind, "detail": self.detail, "action": self.action}
+
+
+@dataclass
+class FlightReport:
+    """What a flight measured; :meth:`as_json` is the ``--json`` object."""
+
+    exit_code: int = EXIT_OK
+    outcome: str = "not started"
+    phase_reached: str = Phase.CONFIGURE.value
+    rms_position_error_m: float | None = None
+    max_position_error_m: float | None = None
+    trajectory_ticks: int = 0
+    ticks: int = 0
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    overruns: int = 0
+    missed_ticks: int = 0
+    saturation_fraction: float | None = None
+    identified: ParameterEstimate | None = None
+    truth: tuple[float, np.ndarray] | None = None
+    failsafes: list[FailsafeEvent] = field(default_factory=list)
+    link: dict[str, Any] = field(default_factory=dict)
+    compute_us_median: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_json(self) -> dict[str, Any]:
+        """The one JSON object ``--json`` prints."""
+        ident = self.identified
+        ident_json = None if ident is None else body_json(ident.mass_kg, ident.inertia_kg_m2)
+        truth_json = None if self.truth is None else body_json(*self.truth)
+        err = None
+        if ident is not None and self.truth is not None and estimate_is_finite(ident):
+            err = identification_error(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
+        out: dict[str, Any] = {
+            "outcome": self.outcome,
+            "exit_code": self.exit_code,
+            "phase_reached": self.phase_reached,
+            "rms_position_error_m": self.rms_position_error_m,
+            "max_position_error_m": self.max_position_error_m,
+            "sim_s": self.sim_s,
+            "wall_s": self.wall_s,
+            "realtime_factor": self.sim_s / self.wall_s if self.wall_s > 0 else None,
+            "identified": ident_json,
+            "identifier_healthy": None if ident is None else bool(ident.healthy),
+            "truth": truth_json,
+            "identification_error": err,
+            "saturation_fraction": self.saturation_fraction,
+            "overruns": self.overruns,
+            "missed_ticks": self.missed_ticks,
+            "ticks": self.ticks,
+            "trajectory_ticks": self.trajectory_ticks,
+            "compute_us_median": self.compute_us_median,
+            "failsafes": [e.as_json() for e in self.failsafes],
+            "link": self.link,
+        }
+        out.update(self.extra)
+        return out
+
+
+# ----- the runtime -------------------------------------------------------------------------
+
+
+class FlightRuntime:
+    """Flies one flight over a :class:`~companion.link.Link` (see the module docstring)."""
+
+    def __init__(
+        self,
+        link: Link,
+        nominal: Vehicle,
+        trajectory: Trajectory,
+        controller_factory: ControllerFactory,
+        config: FlightConfig | None = None,
+        *,
+        log: FlightLog | None = None,
+        err: TextIO | None = None,
+        wall_clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        """Set up a flight; nothing is sent before :meth:`run`."""
+        self.link = link
+        self.nominal = nominal
+        self.trajectory = trajectory
+        self.factory = controller_factory
+        self.config = config or FlightConfig()
+        self.log = log
+        self.err = sys.stderr if err is None else err
+        self.clock = wall_clock
+        self.report = FlightReport()
+        self.phase = Phase.CONFIGURE
+        self._scheduler = DeadlineScheduler(1.0 / self.config.rate_hz)
+        self._controller: Controller | None = None
+        self._flight_controller: Controller | None = None
+        self._ref_fn: Callable[[float], TrajectoryPoint] | None = None
+        self._ref_t0 = 0.0
+        self._phase_end_s = math.inf
+        self._last_ref: TrajectoryPoint | None = None
+        self._last_state: VehicleState | None = None
+        self._last_state_wall = -math.inf
+        self._last_setpoint_wall = -math.inf
+        self._last_setpoint: Callable[[], None] | None = None
+        self._pending: PendingCommand | None = None
+        self._config_queue: list[tuple[int, float, bool]] = []
+        self._phase_start_s: float | None = None
+        self._ground: VehicleState | None = None
+        self._landed_since: float | None = None
+        self._interrupts = 0
+        self._handled_interrupts = 0
+        self._pending_event = ""
+        self._traj_err: list[float] = []
+        self._traj_sat: list[bool] = []
+        self._compute_us: list[float] = []
+        self._first_tick: tuple[float, float] | None = None
+        self._last_tick: tuple[float, float] | None = None
+        self._identified: ParameterEstimate | None = None
+        self._seen_offboard = False
+        self._failsafe_land_sent = False
+
+    # ----- reporting ---------------------------------------------------------------------
+
+    def _say(self, text: str) -> None:
+        print(f"companion: {text}", file=self.err, flush=True)
+
+    def _event(self, kind: str, detail: str, action: str) -> None:
+        t = None if self._last_state is None else self._last_state.t_s
+        self.report.failsafes.append(FailsafeEvent(t, kind, detail, action))
+        self._say(f"FAILSAFE {kind}: {detail} -> {action}")
+        self._pending_event = f"{kind}: {action}"
+        self.link.send_statustext(f"companion {kind}: {action}")
+
+    def _set_phase(self, phase: Phase) -> None:
+        self.phase = phase
+        self._phase_start_s = None if self._last_state is None else self._last_state.t_s
+        if phase is Phase.PRESTREAM:
+            # Telemetry is judged stale from here on, not from the (slow) configuration.
+            self._last_state_wall = self.clock()
+        if phase is not Phase.DONE:
+            self.report.phase_reached = phase.value
+
+    # ----- signals -----------------------------------------------------------------------
+
+    def interrupt(self) -> None:
+        """Ask the flight to land and disarm (a second call: ask the vehicle to land)."""
+        self._interrupts += 1
+
+    def _install_signals(self) -> dict[int, Any]:
+        previous = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):  # not the main thread
+                previous[sig] = signal.signal(sig, lambda _s, _f: self.interrupt())
+        return previous
+
+    # ----- references ----------------------------------------------------------------------
+
+    def _follow(self, fn: Callable[[float], TrajectoryPoint], t0: float, duration: float):
+        self._ref_fn = fn
+        self._ref_t0 = t0
+        self._phase_end_s = t0 + duration
+
+    def _reference(self, t_s: float) -> TrajectoryPoint:
+        assert self._ref_fn is not None
+        ref = self._ref_fn(t_s - self._ref_t0)
+        self._last_ref = ref
+        return ref
+
+    def _start_takeoff(self, state: VehicleState) -> None:
+        self._ground = state
+        start = self.trajectory.sample(0.0)
+        yaw0 = float(state.euler_rad[2])
+        yaw1 = yaw0 + wrap_angle_rad(start.yaw_rad - yaw0)
+        dist = float(np.linalg.norm(start.pos_nwu_m - state.pos_nwu_m))
+        cfg = self.config
+        duration = transition_duration_s(dist, cfg.takeoff_speed_m_s, cfg.takeoff_min_s)
+        climb = Transition(tuple(state.pos_nwu_m), tuple(start.pos_nwu_m), duration, yaw0, yaw1)
+        shift = yaw1 - start.yaw_rad
+
+        def fn(t: float) -> TrajectoryPoint:
+            p = climb.sample(t)
+            if t <= duration:
+                return p
+            # Settle at the trajectory's start before it begins.
+            s = self.trajectory.sample(0.0)
+            return TrajectoryPoint(
+                t, s.pos_nwu_m, s.vel_nwu_m_s * 0, s.acc_nwu_m_s2 * 0, s.jerk_nwu_m_s3 * 0,
+                s.snap_nwu_m_s4 * 0, s.yaw_rad + shift, 0.0, 0.0,
+            )  # fmt: skip
+
+        self._yaw_shift = shift
+        self._follow(fn, state.t_s, duration + cfg.settle_s)
+        self._controller = self.factory(self.nominal, False)
+        self._set_phase(Phase.TAKEOFF)
+        self._say(f"armed; taking off to {np.round(start.pos_nwu_m, 2)} (NWU) in {duration:.1f} s")
+
+    def _start_trajectory(self, t_s: float) -> None:
+        shift = getattr(self, "_yaw_shift", 0.0)
+
+        def fn(t: float) -> TrajectoryPoint:
+            p = self.trajectory.sample(t)
+            if shift == 0.0:
+                return p
+            return TrajectoryPoint(
+                p.t_s, p.pos_nwu_m, p.vel_nwu_m_s, p.acc_nwu_m_s2, p.jerk_nwu_m_s3,
+                p.snap_nwu_m_s4, p.yaw_rad + shift, p.yaw_rate_rad_s, p.yaw_acc_rad_s2,
+            )  # fmt: skip
+
+        self._follow(fn, t_s, float(self.trajectory.duration_s))
+        self._flight_controller = self.factory(self.nominal, self.config.adaptive)
+        self._controller = self._flight_controller
+        self._set_phase(Phase.TRAJECTORY)
+        self._say("flying the trajectory")
+
+    def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
+        if self._ref_fn is not None:
+            return self._reference(t_s)
+        s = self._last_state
+        assert s is not None
+        zero = np.zeros(3)
+        return TrajectoryPoint(t_s, s.pos_nwu_m, zero, zero, zero, zero, s.euler_rad[2], 0, 0)
+
+    def _start_hold(self, t_s: float) -> None:
+        brake = Brake(self._current_ref_point(t_s), self.config.brake_s)
+        self._follow(brake.sample, t_s, self.config.brake_s + self.config.hold_s)
+        self._set_phase(Phase.HOLD)
+
+    def _landing_controller(self) -> Controller:
+        est = self._identified
+        if est is not None and est.healthy and estimate_is_finite(est):
+            try:
+                return self.factory(self.nominal.with_body(est.mass_kg, est.inertia_kg_m2), False)
+            except VehicleFileError:
+                pass
+        return self.factory(self.nominal, False)
+
+    def _start_landing(self, t_s: float, controller: Controller | None = None) -> None:
+        if self._ground is None:
+            return
+        cfg = self.config
+        brake = Brake(self._current_ref_point(t_s), cfg.brake_s)
+        stop = brake.end_pos_nwu_m
+        ground_z = float(self._ground.pos_nwu_m[2]) - cfg.land_below_ground_m
+        end = np.array([stop[0], stop[1], ground_z])
+        duration = transition_duration_s(stop[2] - ground_z, cfg.descent_speed_m_s, 1.0)
+        yaw = brake.end_yaw_rad
+        descent = Transition(tuple(stop), tuple(end), duration, yaw, yaw)
+
+        def fn(t: float) -> TrajectoryPoint:
+            return brake.sample(t) if t < cfg.brake_s else descent.sample(t - cfg.brake_s)
+
+        self._follow(fn, t_s, cfg.brake_s + duration)
+        self._controller = controller or self._landing_controller()
+        self._landed_since = None
+        self._set_phase(Phase.LANDING)
+        self._say("landing")
+
+    # ----- commands ------------------------------------------------------------------------
+
+    def _command(self, command: int, params: tuple[float, ...]) -> PendingCommand:
+        return self.link.start_command(
+            command,
+            params,
+            timeout_s=self.config.command_timeout_wall_s,
+            retries=self.config.command_retries,
+        )
+
+    def _abort(self, kind: str, detail: str) -> None:
+        airborne = self.phase in AIRBORNE
+        if airborne and self.phase is not Phase.LANDING and self._last_state is not None:
+            self._event(kind, detail, "landing")
+            self._start_landing(self._last_state.t_s, self.factory(self.nominal, False))
+            self.report.exit_code = EXIT_ABORTED
+            return
+        self._event(kind, detail, "abort")
+        self._finish(EXIT_ABORTED, f"aborted: {detail}")
+
+    def _finish(self, code: int, outcome: str) -> None:
+        if self.report.exit_code == EXIT_OK or code != EXIT_OK:
+            self.report.exit_code = max(self.report.exit_code, code)
+        self.report.outcome = outcome
+        self._set_phase(Phase.DONE)
+
+    def _vehicle_land(self, kind: str, detail: str) -> None:
+        """We cannot control: ask the vehicle to land by itself, then stop."""
+        self._event(kind, detail, "vehicle asked to land (MAV_CMD_NAV_LAND)")
+        if not self._failsafe_land_sent:
+            self._failsafe_land_sent = True
+            pending = self._command(
+                mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, 0)
+            )
+            while pending.pending:
+                self.link.drain(0.01)
+                self.link.service()
+            if pending.error is not None:
+                self._say(f"the vehicle did not accept NAV_LAND: {pending.error}")
+        self._finish(EXIT_ABORTED, f"failsafe: {detail}")
+
+    def _advance_commands(self) -> None:
+        pending = self._pending
+        if pending is not None and pending.pending:
+            return
+        if pending is not None and pending.error is not None:
+            self._pending = None
+            self._on_command_error(pending.error)
+            return
+        self._pending = None
+        if self.phase is Phase.CONFIGURE:
+            if pending is not None:
+                self._config_queue.pop(0)
+            if self._config_queue:
+                msg_id, rate, _ = self._config_queue[0]
+                self._pending = self.link.set_message_interval(
+                    msg_id,
+                    rate,
+                    timeout_s=self.config.command_timeout_wall_s,
+                    retries=self.config.command_retries,
+                )
+            else:
+                self._set_phase(Phase.PRESTREAM)
+        elif self.phase is Phase.OFFBOARD:
+            if pending is None:
+                self._pending = self._command(
+                    mavlink.MAV_CMD_DO_SET_MODE,
+                    (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD, 0),
+                )
+            else:
+                self._say("vehicle accepted OFFBOARD")
+                self._set_phase(Phase.ARMING)
+                self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+        elif self.phase is Phase.ARMING and pending is not None:
+            self._arm_accepted = True
+        elif self.phase is Phase.DISARMING and pending is not None:
+            code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
+            if self._interrupts:
+                code = EXIT_INTERRUPTED
+            self._say("landed and disarmed")
+            self._finish(code, "landed and disarmed")
+
+    def _on_command_error(self, error: CommandError) -> None:
+        if self.phase is Phase.CONFIGURE:
+            msg_id, _, essential = self._config_queue.pop(0)
+            name = mavlink.mavlink_map[msg_id].msgname if msg_id in mavlink.mavlink_map else msg_id
+            self._say(f"message interval for {name} not set: {error}")
+            if essential:
+                self._abort("command refused", str(error))
+                return
+            self._advance_commands()
+            return
+        self._abort("command refused", str(error))
+
+    # ----- setpoints -----------------------------------------------------------------------
+
+    def _send_idle(self, state: VehicleState | None) -> None:
+        t = 0.0 if state is None else state.t_s
+        armed = self.link.vehicle is not None and self.link.vehicle.armed
+        if self.config.output == OUTPUT_MOTORS:
+
+            def send() -> None:
+                self.link.send_actuator_controls(t, np.zeros(4), armed, self.config.lockstep)
+        else:
+            yaw = 0.0 if state is None else float(state.euler_rad[2])
+            q = frames.quat_from_euler(np.array([0.0, 0.0, yaw]))
+
+            def send() -> None:
+                self.link.send_attitude_target(t, q, np.zeros(3), 0.0)
+
+        self._emit(send)
+
+    def _send_output(self, out: ControlOutput) -> tuple[np.ndarray, float]:
+        cfg = self.config
+        if cfg.output == OUTPUT_MOTORS:
+            cmds = normalized_motor_commands(self.nominal, out.motor_thrust_n)
+            thrust_norm = normalized_thrust(self.nominal, out.thrust_n)
+
+            def send() -> None:
+                self.link.send_actuator_controls(out.t_s, cmds, True, cfg.lockstep)
+        else:
+            cmds = np.full(4, math.nan)
+            thrust_norm = normalized_thrust(self.nominal, out.thrust_n)
+
+            def send() -> None:
+                self.link.send_attitude_target(
+                    out.t_s, out.attitude_target_nwu_flu, out.rate_target_flu_rad_s, thrust_norm
+                )
+
+        self._emit(send)
+        return cmds, thrust_norm
+
+    def _emit(self, send: Callable[[], None]) -> None:
+        send()
+        self._last_setpoint = send
+        self._last_setpoint_wall = self.clock()
+
+    # ----- the control tick ----------------------------------------------------------------
+
+    def _tick(self, state: VehicleState) -> None:
+        wall0 = self.clock()
+        t = state.t_s
+        if self._first_tick is None:
+            self._first_tick = (t, wall0)
+        self._last_tick = (t, wall0)
+        self.report.ticks += 1
+        if self.phase not in AIRBORNE:
+            self._send_idle(state)
+            self._idle_transitions(state)
+            return
+        if self.phase is Phase.TAKEOFF and t >= self._phase_end_s:
+            self._start_trajectory(t)
+        elif self.phase is Phase.TRAJECTORY and t >= self._phase_end_s:
+            self._identified = self._controller_estimate()
+            self._start_landing(t)
+        elif self.phase is Phase.HOLD and t >= self._phase_end_s:
+            self._start_landing(t, self._controller)
+        ref = self._reference(t)
+        controller = self._controller
+        assert controller is not None
+        out = controller.update(state, ref)
+        est = controller.estimate()
+        if not output_is_finite(out) or not estimate_is_finite(est) or not est.healthy:
+            if not self._identification_failsafe(state, out, est):
+                return
+            controller = self._controller
+            assert controller is not None
+            ref = self._reference(t)
+            out = controller.update(state, ref)
+            est = controller.estimate()
+            if not output_is_finite(out):
+                self._vehicle_land("non-finite output", "the nominal controller gave NaN")
+                return
+        cmds, thrust_norm = self._send_output(out)
+        compute_us = (self.clock() - wall0) * 1e6
+        self._compute_us.append(compute_us)
+        if self.phase is Phase.TRAJECTORY:
+            self._traj_err.append(float(np.linalg.norm(state.pos_nwu_m - ref.pos_nwu_m)))
+            self._traj_sat.append(bool(np.any(out.saturated)))
+            if controller is self._flight_controller:
+                self._identified = est
+        self._log_row(state, ref, out, cmds, thrust_norm, est)
+        if self.phase is Phase.LANDING:
+            self._check_landed(state)
+
+    def _controller_estimate(self) -> ParameterEstimate | None:
+        if self._flight_controller is None:
+            return self._identified
+        est = self._flight_controller.estimate()
+        return est if estimate_is_finite(est) else self._identified
+
+    def _identification_failsafe(
+        self, state: VehicleState, out: ControlOutput, est: ParameterEstimate
+    ) -> bool:
+        """Swap to the nominal controller and hold; False when there is nothing to swap to."""
+        if self._controller is not self._flight_controller or self._flight_controller is None:
+            self._vehicle_land("non-finite output", f"{self.phase.value} controller gave NaN")
+            return False
+        if not estimate_is_finite(est):
+            kind, detail = "NaN estimate", "the identifier's estimate is not finite"
+        elif not est.healthy:
+            kind, detail = "identifier unhealthy", "the identifier froze itself (diverging)"
+            if estimate_is_finite(est):
+                self._identified = est
+        else:
+            kind, detail = "non-finite output", "the adaptive controller gave NaN"
+        self._event(kind, detail, "identification stopped; nominal parameters; hold then land")
+        self._controller = self.factory(self.nominal, False)
+        self._flight_controller = None
+        self.report.extra["identifier_healthy"] = False
+        self._start_hold(state.t_s)
+        return True
+
+    def _log_row(
+        self,
+        state: VehicleState,
+        ref: TrajectoryPoint,
+        out: ControlOutput,
+        cmds: np.ndarray,
+        thrust_norm: float,
+        est: ParameterEstimate,
+    ) -> None:
+        if self.log is None:
+            return
+        p_diag = None if est.covariance is None else np.diag(est.covariance)
+        self.log.row(
+            TableRow(
+                t_s=state.t_s,
+                phase=self.phase.value,
+                ref_pos_nwu_m=ref.pos_nwu_m,
+                ref_vel_nwu_m_s=ref.vel_nwu_m_s,
+                ref_yaw_rad=ref.yaw_rad,
+                pos_nwu_m=state.pos_nwu_m,
+                vel_nwu_m_s=state.vel_nwu_m_s,
+                euler_rad=state.euler_rad,
+                rate_flu_rad_s=state.rate_flu_rad_s,
+                thrust_n=out.thrust_n,
+                torque_flu_n_m=out.torque_flu_n_m,
+                motor_thrust_n=out.motor_thrust_n,
+                commands=cmds,
+                thrust_norm=thrust_norm,
+                q_target_nwu_flu=out.attitude_target_nwu_flu,
+                saturated=out.saturated,
+                mass_kg=est.mass_kg,
+                inertia_kg_m2=est.inertia_kg_m2,
+                p_diagonal=p_diag,
+                healthy=est.healthy,
+                event=self._pending_event,
+            ),
+            self.clock(),
+        )
+        self._pending_event = ""
+
+    def _check_landed(self, state: VehicleState) -> None:
+        assert self._ground is not None
+        cfg = self.config
+        t = state.t_s
+        vehicle = self.link.vehicle
+        on_ground = vehicle is not None and (
+            vehicle.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+        )
+        low = abs(state.pos_nwu_m[2] - self._ground.pos_nwu_m[2]) < LANDED_ALTITUDE_M
+        slow = float(np.linalg.norm(state.vel_nwu_m_s)) < LANDED_SPEED_M_S
+        descended = t >= self._phase_end_s - 0.25 * (self._phase_end_s - self._ref_t0)
+        if descended and (on_ground or (low and slow)):
+            if self._landed_since is None:
+                self._landed_since = t
+            if t - self._landed_since >= LANDED_CONFIRM_S:
+                self._say("touched down; disarming")
+                self._set_phase(Phase.DISARMING)
+                self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
+        else:
+            self._landed_since = None
+        if t > self._phase_end_s + cfg.land_timeout_s and self.phase is Phase.LANDING:
+            self._vehicle_land("landing timeout", "no touchdown detected")
+
+    def _idle_transitions(self, state: VehicleState) -> None:
+        if self.phase is Phase.PRESTREAM:
+            if self._phase_start_s is None:
+                self._phase_start_s = state.t_s
+            if state.t_s - self._phase_start_s >= self.config.prestream_s:
+                self._set_phase(Phase.OFFBOARD)
+                self._advance_commands()
+        elif self.phase is Phase.ARMING and getattr(self, "_arm_accepted", False):
+            self._start_takeoff(state)
+
+    # ----- the loop ---------------------------------------------------------------------------
+
+    def _check_link(self, now: float) -> None:
+        cfg = self.config
+        vehicle = self.link.vehicle
+        if vehicle is None:
+            return
+        if now - vehicle.last_heartbeat_s > cfg.link_timeout_wall_s:
+            if self.phase in AIRBORNE:
+                self._vehicle_land("lost link", f"no heartbeat for {cfg.link_timeout_wall_s:g} s")
+            else:
+                self._event("lost link", "no vehicle heartbeat", "abort")
+                self._finish(EXIT_ABORTED, "aborted: lost link")
+            return
+        if now - self._last_state_wall > cfg.stale_timeout_wall_s:
+            if self.phase in AIRBORNE:
+                self._vehicle_land(
+                    "stale telemetry", f"no fresh state for {cfg.stale_timeout_wall_s:g} s"
+                )
+            elif self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING):
+                self._event("stale telemetry", "no ATTITUDE + LOCAL_POSITION_NED", "abort")
+                self._finish(EXIT_ABORTED, "aborted: no telemetry")
+        if self._seen_offboard and not vehicle.offboard and self.phase in AIRBORNE:
+            self._event("offboard lost", "the vehicle left OFFBOARD", "stop (vehicle in charge)")
+            self._finish(EXIT_ABORTED, "vehicle left offboard")
+        elif vehicle.offboard:
+            self._seen_offboard = True
+
+    def _handle_interrupts(self) -> None:
+        if self._interrupts == self._handled_interrupts:
+            return
+        self._handled_interrupts = self._interrupts
+        if self._interrupts >= 2:
+            if self.phase in AIRBORNE or self.phase is Phase.DISARMING:
+                self._vehicle_land("interrupted twice", "second interrupt")
+            else:
+                self._finish(EXIT_INTERRUPTED, "interrupted")
+            return
+        if self.phase in (Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD):
+            assert self._last_state is not None
+            self._say("interrupted: landing and disarming")
+            self.report.failsafes.append(
+                FailsafeEvent(self._last_state.t_s, "interrupted", "signal", "land and disarm")
+            )
+            self._pending_event = "interrupted: land and disarm"
+            if self.phase is Phase.TRAJECTORY:
+                self._identified = self._controller_estimate()
+            self._start_landing(self._last_state.t_s)
+        elif self.phase is Phase.ARMING:
+            # Arming may already be accepted: disarm rather than leave it spinning.
+            self._set_phase(Phase.DISARMING)
+            self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
+        elif self.phase not in (Phase.LANDING, Phase.DISARMING):
+            self._finish(EXIT_INTERRUPTED, "interrupted before take-off")
+
+    def _configure(self) -> None:
+        rate = self.config.rate_hz
+        self._config_queue = [(m, rate, True) for m in TELEMETRY_CONTROL] + [
+            (m, self.config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW
+        ]
+        self._set_phase(Phase.CONFIGURE)
+        self._advance_commands()
+
+    def run(self, wait_vehicle_s: float = 30.0, handle_signals: bool = True) -> FlightReport:
+        """Fly; returns the report (its exit_code says how it ended). Never raises on the
+        vehicle's behaviour; raises :class:`~companion.link.LinkError` subclasses only for
+        a vehicle that never appears."""
+        previous = self._install_signals() if handle_signals else {}
+        try:
+            self._run(wait_vehicle_s)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            self._fill_report()
+        return self.report
+
+    def _run(self, wait_vehicle_s: float) -> None:
+        self._say(f"waiting for a vehicle on {self.link.url}")
+        try:
+            vehicle = self.link.wait_vehicle(wait_vehicle_s)
+        except LinkError as exc:
+            self._event("no vehicle", str(exc), "abort")
+            self._finish(EXIT_ABORTED, f"aborted: {exc}")
+            return
+        self._say(f"vehicle {vehicle.system_id}/{vehicle.component_id} found")
+        self._last_state_wall = self.clock()
+        self._configure()
+        while self.phase is not Phase.DONE:
+            if self._interrupts != self._handled_interrupts:
+                self._handle_interrupts()
+                if self.phase is Phase.DONE:
+                    break
+            now = self.clock()
+            wait = max(0.0, min(0.01, self._last_setpoint_wall + self.config.kick_wall_s - now))
+            self.link.drain(wait)
+            states = self.link.take_states()
+            if states:
+                state = states[-1]
+                self._last_state = state
+                self._last_state_wall = self.clock()
+                if self._scheduler.poll(state.t_s) is not None:
+                    self._tick(state)
+                elif self._last_setpoint is not None:
+                    # Hold the last command between ticks; a lock-step vehicle needs one
+                    # setpoint per step to advance.
+                    self._emit(self._last_setpoint)
+            now = self.clock()
+            self.link.service(now)
+            if self.phase is Phase.DONE:
+                break
+            self._advance_commands()
+            if self.phase is Phase.DONE:
+                break
+            if now - self._last_setpoint_wall >= self.config.kick_wall_s:
+                # Keep setpoints flowing (a lock-step vehicle advances only on them).
+                if self._last_setpoint is None:
+                    self._send_idle(self._last_state)
+                else:
+                    self._emit(self._last_setpoint)
+            self._check_link(now)
+            if self.log is not None:
+                self.log.poll(now)
+
+    def _fill_report(self) -> None:
+        rep = self.report
+        rep.overruns = self._scheduler.overruns
+        rep.missed_ticks = self._scheduler.missed_ticks
+        if self._first_tick is not None and self._last_tick is not None:
+            rep.sim_s = self._last_tick[0] - self._first_tick[0]
+            rep.wall_s = self._last_tick[1] - self._first_tick[1]
+        if self._traj_err:
+            err = np.asarray(self._traj_err)
+            rep.rms_position_error_m = float(np.sqrt(np.mean(err**2)))
+            rep.max_position_error_m = float(err.max())
+            rep.saturation_fraction = float(np.mean(self._traj_sat))
+        rep.trajectory_ticks = len(self._traj_err)
+        if self._compute_us:
+            rep.compute_us_median = float(np.median(self._compute_us))
+        rep.identified = self._identified
+        s = self.link.stats
+        rep.link = {
+            "received": s.received,
+            "sent": s.sent,
+            "bad_packets": s.bad_packets,
+            "foreign": s.foreign,
+            "command_resends": s.command_resends,
+            "statustext": s.statustexts[-20:],
+        }
+        if self.log is not None:
+            self.log.poll(math.inf)

@@ -1,0 +1,313 @@
+"""Test doubles for the companion runtime: a scripted PX4-like vehicle on real loopback UDP
+(pymavlink on both ends) and a small point-mass controller implementing the Controller
+protocol. Used by tests/test_runtime.py and tests/test_companion_fly_cli.py (also from a
+``companion fly`` subprocess through ``--controller companion_fakes:make_pd_controller``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+from companion import frames
+from companion.control import (
+    ControlOutput,
+    ParameterEstimate,
+    max_collective_thrust_n,
+)
+from companion.state import VehicleState
+from companion.vehicle import (
+    Vehicle,
+    default_nominal_path,
+    load_vehicle,
+)
+
+mavlink = mavutil.mavlink
+PX4_OFFBOARD = 6 << 16
+STEP_S = 0.004
+
+
+class PointMassController:
+    """PD position control to a thrust vector; equal motor thrusts; no torque.
+
+    ``fail_after`` updates in, the estimate turns unhealthy (``fail="unhealthy"``) or NaN
+    (``fail="nan"``): a stand-in for a diverging identifier.
+    """
+
+    def __init__(
+        self, vehicle: Vehicle, adaptive: bool, fail_after: int | None = None, fail: str = ""
+    ) -> None:
+        self.vehicle = vehicle
+        self.adaptive = adaptive
+        self.fail_after = fail_after if adaptive else None
+        self.fail = fail
+        self.updates = 0
+
+    def update(self, state: VehicleState, ref) -> ControlOutput:
+        self.updates += 1
+        m, g = self.vehicle.mass_kg, self.vehicle.gravity_m_s2
+        acc = ref.acc_nwu_m_s2 + 6.0 * (ref.pos_nwu_m - state.pos_nwu_m)
+        acc = acc + 4.0 * (ref.vel_nwu_m_s - state.vel_nwu_m_s)
+        force = m * (acc + np.array([0.0, 0.0, g]))
+        force[2] = max(force[2], 0.05 * m * g)
+        thrust = float(np.linalg.norm(force))
+        z_b = force / thrust
+        yaw = ref.yaw_rad
+        x_c = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        y_b = np.cross(z_b, x_c)
+        y_b /= np.linalg.norm(y_b)
+        x_b = np.cross(y_b, z_b)
+        euler = frames.euler_from_rotation(np.column_stack([x_b, y_b, z_b]))
+        max_each = max_collective_thrust_n(self.vehicle) / 4
+        motor = np.full(4, thrust / 4)
+        sat = motor > max_each
+        motor = np.minimum(motor, max_each)
+        return ControlOutput(
+            t_s=state.t_s,
+            torque_flu_n_m=np.zeros(3),
+            thrust_n=float(motor.sum()),
+            motor_thrust_n=motor,
+            saturated=sat,
+            attitude_target_nwu_flu=frames.quat_from_euler(euler),
+            rate_target_flu_rad_s=np.zeros(3),
+        )
+
+    def estimate(self) -> ParameterEstimate:
+        failed = self.fail_after is not None and self.updates > self.fail_after
+        mass = self.vehicle.mass_kg
+        if failed and self.fail == "nan":
+            mass = math.nan
+        return ParameterEstimate(
+            mass_kg=mass,
+            inertia_kg_m2=self.vehicle.inertia_kg_m2,
+            covariance=np.eye(7) if self.adaptive else None,
+            healthy=not (failed and self.fail == "unhealthy"),
+        )
+
+
+def make_pd_controller(vehicle: Vehicle, adaptive: bool) -> PointMassController:
+    """Factory for ``--controller companion_fakes:make_pd_controller``."""
+    fail = os.environ.get("COMPANION_FAKE_FAIL", "")
+    after = int(os.environ.get("COMPANION_FAKE_FAIL_AFTER", "0")) if fail else None
+    return PointMassController(vehicle, adaptive, after, fail)
+
+
+@dataclass
+class Script:
+    """How the fake vehicle behaves."""
+
+    deny_offboard: bool = False
+    ignore_commands: frozenset[int] = frozenset()
+    offboard_needs_setpoints: int = 10
+    telemetry_stops_at_s: float | None = None
+    heartbeats_stop_at_s: float | None = None
+    garbage_every: int = 0
+    never_send_telemetry: bool = False
+
+
+@dataclass
+class Record:
+    """What the fake vehicle saw."""
+
+    commands: list[tuple[int, tuple[float, ...], int]] = field(default_factory=list)
+    setpoints: int = 0
+    attitude_setpoints: int = 0
+    motor_setpoints: int = 0
+    companion_heartbeats: list[tuple[int, int, int]] = field(default_factory=list)
+    setpoints_before_offboard: int | None = None
+    armed_at_s: float | None = None
+    disarmed_at_s: float | None = None
+    max_altitude_m: float = 0.0
+    altitude_at_disarm_m: float | None = None
+    lockstep_flags: set[int] = field(default_factory=set)
+    statustexts: list[str] = field(default_factory=list)
+    message_intervals: dict[int, float] = field(default_factory=dict)
+
+    def command_ids(self) -> list[int]:
+        return [c for c, _, _ in self.commands]
+
+
+class FakeVehicle:
+    """A lock-step PX4-like vehicle on ``udpin:127.0.0.1:<port>`` with a point-mass plant.
+
+    Each setpoint advances the plant one 4 ms step and sends ATTITUDE + LOCAL_POSITION_NED
+    at once (as ``sitl serve --lockstep``); heartbeats once per simulated second and once
+    per wall second while idle.
+    """
+
+    def __init__(self, script: Script | None = None, vehicle: Vehicle | None = None) -> None:
+        self.script = script or Script()
+        self.vehicle = vehicle or load_vehicle(default_nominal_path())
+        self.conn = mavutil.mavlink_connection(
+            "udpin:127.0.0.1:0", source_system=1, source_component=1
+        )
+        self.port = self.conn.port.getsockname()[1]
+        self.record = Record()
+        self.t_s = 0.0
+        self.pos_ned = np.zeros(3)
+        self.vel_ned = np.zeros(3)
+        self.q_ned_frd = np.array([1.0, 0.0, 0.0, 0.0])
+        self.thrust_n = 0.0
+        self.armed = False
+        self.custom_mode = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._last_hb_sim = -1.0
+        self._last_hb_wall = 0.0
+        self._sent = 0
+
+    @property
+    def url(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def __enter__(self) -> FakeVehicle:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.conn.close()
+
+    # ----- plant ----------------------------------------------------------------------
+
+    def _step(self) -> None:
+        g = self.vehicle.gravity_m_s2
+        m = self.vehicle.mass_kg
+        rot = frames.rotation_from_quat(self.q_ned_frd)
+        thrust = self.thrust_n if self.armed else 0.0
+        acc = rot @ np.array([0.0, 0.0, -thrust / m]) + np.array([0.0, 0.0, g])
+        self.vel_ned = self.vel_ned + acc * STEP_S
+        self.pos_ned = self.pos_ned + self.vel_ned * STEP_S
+        if self.pos_ned[2] > 0.0:
+            self.pos_ned[2] = 0.0
+            self.vel_ned = np.zeros(3)
+        self.t_s = round(self.t_s + STEP_S, 6)
+        self.record.max_altitude_m = max(self.record.max_altitude_m, -self.pos_ned[2])
+
+    # ----- MAVLink --------------------------------------------------------------------
+
+    def _heartbeat(self) -> None:
+        stop = self.script.heartbeats_stop_at_s
+        if stop is not None and self.t_s >= stop:
+            return
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        self.conn.mav.heartbeat_send(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, self.custom_mode, status
+        )
+
+    def _telemetry(self) -> None:
+        if self.script.never_send_telemetry:
+            return
+        stop = self.script.telemetry_stops_at_s
+        if stop is not None and self.t_s >= stop:
+            return
+        ms = round(self.t_s * 1000)
+        roll, pitch, yaw = frames.euler_from_quat(self.q_ned_frd)
+        self.conn.mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
+        p, v = self.pos_ned, self.vel_ned
+        self.conn.mav.local_position_ned_send(ms, p[0], p[1], p[2], v[0], v[1], v[2])
+        self._sent += 1
+        if self.script.garbage_every and self._sent % self.script.garbage_every == 0:
+            self.conn.write(bytes([0xFD, 9, 0, 0, 7]) + os.urandom(20))
+        if self._sent % 125 == 0:
+            landed = (
+                mavlink.MAV_LANDED_STATE_ON_GROUND
+                if self.pos_ned[2] > -0.02
+                else mavlink.MAV_LANDED_STATE_IN_AIR
+            )
+            self.conn.mav.extended_sys_state_send(0, landed)
+
+    def _on_setpoint(self) -> None:
+        self.record.setpoints += 1
+        self._step()
+        self._telemetry()
+        if self.t_s - self._last_hb_sim >= 1.0:
+            self._last_hb_sim = self.t_s
+            self._heartbeat()
+
+    def _on_command(self, msg) -> None:
+        cmd = int(msg.command)
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6)
+        self.record.commands.append((cmd, params, int(msg.confirmation)))
+        if cmd in self.script.ignore_commands:
+            return
+        result = mavlink.MAV_RESULT_ACCEPTED
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if int(msg.param2) == 6:
+                enough = self.record.setpoints >= self.script.offboard_needs_setpoints
+                if self.script.deny_offboard or not enough:
+                    result = mavlink.MAV_RESULT_DENIED
+                else:
+                    self.custom_mode = PX4_OFFBOARD
+                    self.record.setpoints_before_offboard = self.record.setpoints
+            elif int(msg.param2) == 4:
+                self.custom_mode = (4 << 16) | (int(msg.param3) << 24)
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.param1 == 1:
+                self.armed = True
+                self.record.armed_at_s = self.t_s
+            else:
+                self.armed = False
+                self.record.disarmed_at_s = self.t_s
+                self.record.altitude_at_disarm_m = -self.pos_ned[2]
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            self.custom_mode = (4 << 16) | (6 << 24)
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self.record.message_intervals[int(msg.param1)] = float(msg.param2)
+        self.conn.mav.command_ack_send(
+            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+        self._heartbeat()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now - self._last_hb_wall >= 1.0:
+                self._last_hb_wall = now
+                if self.conn.clients:
+                    self._heartbeat()
+            msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            if msg is None:
+                continue
+            mtype = msg.get_type()
+            if mtype == "HEARTBEAT":
+                self.record.companion_heartbeats.append(
+                    (msg.type, msg.get_srcSystem(), msg.get_srcComponent())
+                )
+            elif mtype == "COMMAND_LONG":
+                self._on_command(msg)
+            elif mtype == "SET_ATTITUDE_TARGET":
+                self.record.attitude_setpoints += 1
+                q = np.array(msg.q, dtype=float)
+                if np.linalg.norm(q) > 0.5:
+                    self.q_ned_frd = q / np.linalg.norm(q)
+                self.thrust_n = msg.thrust * max_collective_thrust_n(self.vehicle)
+                self._on_setpoint()
+            elif mtype == "HIL_ACTUATOR_CONTROLS":
+                self.record.motor_setpoints += 1
+                self.record.lockstep_flags.add(int(msg.flags))
+                cmds = np.clip(np.array(msg.controls[:4], dtype=float), 0, 1)
+                pwm = self.vehicle.pwm_from_normalized_us(cmds)
+                self.thrust_n = float(
+                    sum(
+                        float(mo.curve.thrust_at_pwm_n(p))
+                        for mo, p in zip(self.vehicle.motors, pwm, strict=True)
+                    )
+                )
+                self.q_ned_frd = np.array([1.0, 0.0, 0.0, 0.0])
+                self._on_setpoint()
+            elif mtype == "STATUSTEXT":
+                self.record.statustexts.append(msg.text)
