@@ -1,0 +1,160 @@
+"""RLS identification, eq (15)-(19): recovery, noise, wind-up, physical guards."""
+
+import numpy as np
+import pytest
+
+from companion.identification import (
+    Identifier,
+    IdentifierConfig,
+    RecursiveLeastSquares,
+    inertia_from_phi,
+    is_physical_inertia,
+    phi_from_parameters,
+    rotation_regressor,
+)
+from companion.state import VehicleState
+from companion.vehicle import default_nominal_path, load_vehicle
+
+NOMINAL = load_vehicle(default_nominal_path())
+PHI_TRUE = phi_from_parameters(NOMINAL.mass_kg, NOMINAL.inertia_kg_m2)
+
+
+def _synthetic_rls(noise, steps=400, seed=1):
+    rng = np.random.default_rng(seed)
+    rls = RecursiveLeastSquares(np.zeros(7))  # paper: lambda 0.95, P0 1e5 E, Phi0 = 0
+    for _ in range(steps):
+        gamma = rng.normal(size=(4, 7))
+        u = gamma @ PHI_TRUE + noise * rng.normal(size=4)
+        rls.update(gamma, u)
+    return rls
+
+
+def test_rls_recovers_known_phi_from_noise_free_data_to_1e_6():
+    rls = _synthetic_rls(0.0)
+    assert np.max(np.abs(rls.phi - PHI_TRUE)) < 1e-6
+
+
+def test_rls_degrades_gracefully_with_noise():
+    errors = [np.max(np.abs(_synthetic_rls(n).phi - PHI_TRUE)) for n in (1e-5, 1e-4, 1e-3)]
+    assert errors[0] < 1e-4
+    # roughly proportional to the noise, never blowing up
+    assert errors[0] < errors[1] < errors[2] < 1e-2
+    assert errors[2] / errors[1] == pytest.approx(10.0, rel=0.6)
+
+
+def test_rotation_regressor_is_eulers_equation():
+    rng = np.random.default_rng(3)
+    inertia = NOMINAL.inertia_kg_m2
+    for _ in range(20):
+        w, dw = rng.normal(size=3), rng.normal(size=3)
+        prods = np.array([w[0] * w[1], w[0] * w[2], w[1] * w[2], w[0] ** 2, w[1] ** 2, w[2] ** 2])
+        lhs = inertia @ dw + np.cross(w, inertia @ w)
+        assert np.allclose(rotation_regressor(dw, prods) @ PHI_TRUE[:6], lhs, atol=1e-15)
+
+
+def test_physical_inertia_check():
+    assert is_physical_inertia(NOMINAL.inertia_kg_m2)
+    assert not is_physical_inertia(np.diag([0.01, 0.01, 0.03]))  # triangle inequality
+    assert not is_physical_inertia(np.diag([0.01, -0.01, 0.015]))
+    assert not is_physical_inertia(np.array([[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.015]]))
+
+
+def _rigid_body_flight(duration_s, rate_hz=250.0, physics_hz=500.0):
+    """Exact Euler equations and translation under a known multi-sine wrench (no noise)."""
+    inertia, mass, g = NOMINAL.inertia_kg_m2, NOMINAL.mass_kg, NOMINAL.gravity_m_s2
+    nominal = NOMINAL.with_param_error(0.3)
+    cfg = IdentifierConfig(motor_reaction_torque=False)
+    ident = Identifier(
+        NOMINAL.__class__(**{**nominal.__dict__, "drag_coefficient_n_s2_m2": np.zeros(3),
+                             "motor_inertia_kg_m2": 0.0}),
+        cfg,
+    )  # fmt: skip
+    inv = np.linalg.inv(inertia)
+
+    def dw(w, torque):
+        return inv @ (torque - np.cross(w, inertia @ w))
+
+    w = np.zeros(3)
+    vel = np.zeros(3)
+    dt = 1.0 / physics_hz
+    sub = round(physics_hz / rate_hz)
+    t = 0.0
+    for k in range(round(duration_s * rate_hz)):
+        tk = k / rate_hz
+        torque = 0.02 * np.array(
+            [np.sin(2.1 * tk), np.sin(1.3 * tk + 1), np.sin(0.9 * tk + 2) + 0.5 * np.sin(3.1 * tk)]
+        )
+        thrust = mass * g * (1 + 0.2 * np.sin(1.7 * tk))
+        for _ in range(sub):
+            k1 = dw(w, torque)
+            k2 = dw(w + dt / 2 * k1, torque)
+            k3 = dw(w + dt / 2 * k2, torque)
+            k4 = dw(w + dt * k3, torque)
+            w = w + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            t += dt
+        vel = vel + sub * dt * np.array([0.0, 0.0, thrust / mass - g])  # level: thrust along z
+        st = VehicleState(t, np.zeros(3), vel, np.zeros(3), w)
+        ident.update(st, torque, thrust, np.zeros(4))
+    return ident
+
+
+def test_identifier_recovers_inertia_and_mass_from_exact_rigid_body_data():
+    ident = _rigid_body_flight(12.0)
+    est = ident.estimate()
+    assert est.healthy
+    assert est.mass_kg == pytest.approx(NOMINAL.mass_kg, rel=1e-3)
+    assert np.linalg.norm(est.inertia_kg_m2 - NOMINAL.inertia_kg_m2) < 0.01 * np.linalg.norm(
+        NOMINAL.inertia_kg_m2
+    )
+
+
+def test_ten_minute_hover_without_excitation_keeps_p_and_phi_bounded():
+    rng = np.random.default_rng(7)
+    nominal = NOMINAL.with_param_error(0.2)
+    ident = Identifier(nominal)
+    rate_hz = 50.0
+    weight = NOMINAL.mass_kg * NOMINAL.gravity_m_s2
+    hover_omega = np.full(4, np.sqrt(weight / 4 / NOMINAL.k2_n_s2))
+    for k in range(round(600.0 * rate_hz)):
+        st = VehicleState(
+            k / rate_hz,
+            1e-3 * rng.normal(size=3),
+            1e-2 * rng.normal(size=3),
+            2e-3 * rng.normal(size=3),
+            2e-3 * rng.normal(size=3),
+        )
+        ident.update(st, 1e-4 * rng.normal(size=3), weight + 0.01 * rng.normal(), hover_omega)
+    est = ident.estimate()
+    p = est.covariance
+    assert np.all(np.isfinite(p)) and np.trace(p) <= 7 * 1e5 * (1 + 1e-9)
+    assert est.healthy
+    assert is_physical_inertia(est.inertia_kg_m2)
+    assert np.all(np.abs(est.inertia_kg_m2) < 4 * np.abs(nominal.inertia_kg_m2).max())
+    # the excited mass is found; the unexcited inertia stays where it was believed
+    assert est.mass_kg == pytest.approx(NOMINAL.mass_kg, rel=0.02)
+    assert np.allclose(est.inertia_kg_m2, nominal.inertia_kg_m2, rtol=0.5, atol=5e-4)
+
+
+def test_non_physical_estimates_are_rejected():
+    ident = Identifier(NOMINAL, IdentifierConfig(max_rejections=2))
+    for k in range(200):
+        st = VehicleState(k * 0.004, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+        ident.update(st, np.zeros(3), -5.0, np.zeros(4))  # a "negative weight"
+        assert ident.estimate().mass_kg == NOMINAL.mass_kg
+    est = ident.estimate()
+    assert ident.rejected == 2
+    assert not est.healthy and "non-physical" in ident.reason
+    assert inertia_from_phi(ident.phi).shape == (3, 3)
+
+
+def test_non_finite_state_marks_identifier_unhealthy():
+    ident = Identifier(NOMINAL)
+    st = VehicleState(0.0, np.zeros(3), np.array([np.nan, 0, 0]), np.zeros(3), np.zeros(3))
+    ident.update(st, np.zeros(3), 6.8, np.zeros(4))
+    ident.update(
+        VehicleState(0.01, np.zeros(3), np.array([np.nan, 0, 0]), np.zeros(3), np.zeros(3)),
+        np.zeros(3),
+        6.8,
+        np.zeros(4),
+    )
+    assert not ident.estimate().healthy
