@@ -143,11 +143,17 @@ class Plant:
         self.motor_reaction_torque = bool(motor_reaction_torque)
 
         self._mass = float(vehicle.mass_kg)
+        self._m_inv = 1.0 / self._mass
         self._g = float(vehicle.gravity_m_s2)
+        self._weight = self._mass * self._g
+        self._dt2_12 = self.dt_s * self.dt_s / 12.0
         inertia = np.asarray(vehicle.inertia_kg_m2, dtype=float)
-        inv = np.linalg.inv(inertia)
-        self._I = tuple(float(v) for v in inertia.ravel())
-        self._Iinv = tuple(float(v) for v in inv.ravel())
+        # principal axes: I = P diag(D) P^T with P a proper rotation
+        moments, axes = np.linalg.eigh(inertia)
+        if np.linalg.det(axes) < 0.0:
+            axes[:, 2] = -axes[:, 2]
+        self._P = tuple(float(v) for v in axes.ravel())
+        self._D = (*(float(m) for m in moments), *(1.0 / float(m) for m in moments))
         self._k1 = float(vehicle.k1_n_m_s2)
         self._k2 = float(vehicle.k2_n_s2)
         self._Im = float(vehicle.motor_inertia_kg_m2)
@@ -157,6 +163,18 @@ class Plant:
         self._pos_x = tuple(float(m.position_flu_m[0]) for m in vehicle.motors)
         self._pos_y = tuple(float(m.position_flu_m[1]) for m in vehicle.motors)
         self._spin = tuple(float(m.spin_sign) for m in vehicle.motors)
+        k1, k2, Im = self._k1, self._k2, self._Im
+        reaction = Im / self.dt_s if self.motor_reaction_torque else 0.0
+        # per motor, acting on the step's mean omega^2 (w) and speeds a -> b:
+        # roll k2 y_i w, pitch -k2 x_i w, yaw -s_i k1 w - s_i Im (b - a)/dt, h_z s_i Im (a+b)/2
+        self._motor_coef = (
+            k2,
+            *(k2 * y for y in self._pos_y),
+            *(-k2 * x for x in self._pos_x),
+            *(-s * k1 for s in self._spin),
+            *(0.5 * s * Im for s in self._spin),
+            *(-s * reaction for s in self._spin),
+        )
         drag = [float(v) for v in vehicle.drag_coefficient_n_s2_m2]
         self._drag = (drag[0], drag[1], drag[2])
         self._curves = tuple(
@@ -217,13 +235,13 @@ class Plant:
         self._p = [px, py, pz]
         self._v = vel
         self._q = q
-        self._w = rate
+        self._set_rate(rate)
         self._om = omega
         self._on_ground = (pz <= 0.0) and not hovering
         self._last_cmd: tuple[float, ...] | None = None
         self._last_armed: bool | None = None
         self._target = [0.0] * MOTOR_COUNT
-        self._wind_v = [0.0, 0.0, 0.0]
+        self._wind_v: Sequence[float] = (0.0, 0.0, 0.0)
         self.last_touchdown_speed_m_s = 0.0
         if self._on_ground:
             self._settle_on_ground()
@@ -245,7 +263,7 @@ class Plant:
         if n < 1e-9:
             raise PlantError("quat_nwu_flu must not be zero")
         self._q = [c / n for c in q]
-        self._w = _finite_vector(state.rate_flu_rad_s, 3, "rate_flu_rad_s")
+        self._set_rate(_finite_vector(state.rate_flu_rad_s, 3, "rate_flu_rad_s"))
         om = _finite_vector(state.omega_rad_s, MOTOR_COUNT, "omega_rad_s")
         if min(om) < 0.0:
             raise PlantError(f"omega_rad_s must be >= 0, got {om}")
@@ -364,23 +382,31 @@ class Plant:
         if not armed:
             return [0.0] * MOTOR_COUNT
         out = []
-        k2 = self._k2
+        inv_k2 = 1.0 / self._k2
         lo, hi = self._omega_min, self._omega_max
+        pwm_min, span = self._pwm_min, self._pwm_span
         for c, (pwm_tab, thrust_tab) in zip(cmd, self._curves, strict=True):
             if not math.isfinite(c):
                 raise PlantError(f"motor_command must be finite, got {cmd}")
-            c = min(max(c, 0.0), 1.0)
-            f = _interp(pwm_tab, thrust_tab, self._pwm_min + c * self._pwm_span)
-            w = math.sqrt(f / k2)
-            out.append(min(max(w, lo), hi))
+            # an ESC clips its input to the valid range
+            if c < 0.0:
+                c = 0.0
+            elif c > 1.0:
+                c = 1.0
+            w = math.sqrt(_interp(pwm_tab, thrust_tab, pwm_min + c * span) * inv_k2)
+            if w < lo:
+                w = lo
+            elif w > hi:
+                w = hi
+            out.append(w)
         return out
 
-    def _sample_wind(self) -> list[float]:
+    def _sample_wind(self) -> tuple[float, float, float]:
         assert self.wind is not None
         if self._wind_fast is not None:
-            return list(self._wind_fast(self.dt_s, self._p, self._v))
+            return tuple(self._wind_fast(self.dt_s, self._p, self._v))
         out = self.wind.step(self.dt_s, np.array(self._p), np.array(self._v), np.array(self._q))
-        return [float(out[0]), float(out[1]), float(out[2])]
+        return (float(out[0]), float(out[1]), float(out[2]))
 
     def step(self, motor_command: np.ndarray, armed: bool) -> None:
         """Advance one physics step of 1 / physics_rate_hz with this command.
@@ -390,20 +416,21 @@ class Plant:
                 a non-finite entry raises :class:`PlantError` and changes nothing).
             armed: False spins every rotor down to 0 whatever the command.
         """
+        # The body of this method is the simulator's hot loop: plain floats, no calls, the
+        # arithmetic written out (numpy on 3-vectors costs far more than the maths here).
         try:
             cmd = tuple(motor_command.tolist())  # type: ignore[union-attr]
         except AttributeError:
             cmd = tuple(float(c) for c in motor_command)
-        armed = bool(armed)
         if cmd != self._last_cmd or armed != self._last_armed:
             if len(cmd) != MOTOR_COUNT:
                 raise PlantError(f"motor_command must have {MOTOR_COUNT} entries, got {cmd}")
-            self._target = self._targets(cmd, armed)
+            self._target = self._targets(cmd, bool(armed))
             self._last_cmd = cmd
             self._last_armed = armed
         dt = self.dt_s
 
-        # 1. motors: exact first-order lag towards the held target (unrolled: hot loop)
+        # 1. motors: exact first-order lag towards the held target
         keep = self._lag_keep
         a1, a2, a3, a4 = self._om
         t1, t2, t3, t4 = self._target
@@ -416,94 +443,98 @@ class Plant:
         w2 = 0.5 * (a2 * a2 + b2 * b2)
         w3 = 0.5 * (a3 * a3 + b3 * b3)
         w4 = 0.5 * (a4 * a4 + b4 * b4)
-        k2 = self._k2
-        k1 = self._k1
-        x1, x2, x3, x4 = self._pos_x
-        y1, y2, y3, y4 = self._pos_y
-        s1, s2, s3, s4 = self._spin
-        f1, f2, f3, f4 = k2 * w1, k2 * w2, k2 * w3, k2 * w4
-        thrust = f1 + f2 + f3 + f4
-        tx = y1 * f1 + y2 * f2 + y3 * f3 + y4 * f4
-        ty = -(x1 * f1 + x2 * f2 + x3 * f3 + x4 * f4)
-        tz = -k1 * (s1 * w1 + s2 * w2 + s3 * w3 + s4 * w4)
-        Im = self._Im
-        hz = 0.5 * Im * (s1 * (a1 + b1) + s2 * (a2 + b2) + s3 * (a3 + b3) + s4 * (a4 + b4))
-        if self.motor_reaction_torque:
-            tz -= Im * (s1 * (b1 - a1) + s2 * (b2 - a2) + s3 * (b3 - a3) + s4 * (b4 - a4)) / dt
+        (
+            k2,
+            cx1, cx2, cx3, cx4,
+            cy1, cy2, cy3, cy4,
+            cz1, cz2, cz3, cz4,
+            ch1, ch2, ch3, ch4,
+            cr1, cr2, cr3, cr4,
+        ) = self._motor_coef  # fmt: skip
+        thrust = k2 * (w1 + w2 + w3 + w4)
+        tx = cx1 * w1 + cx2 * w2 + cx3 * w3 + cx4 * w4
+        ty = cy1 * w1 + cy2 * w2 + cy3 * w3 + cy4 * w4
+        tz = (
+            cz1 * w1
+            + cz2 * w2
+            + cz3 * w3
+            + cz4 * w4
+            + cr1 * (b1 - a1)
+            + cr2 * (b2 - a2)
+            + cr3 * (b3 - a3)
+            + cr4 * (b4 - a4)
+        )
+        hz = ch1 * (a1 + b1) + ch2 * (a2 + b2) + ch3 * (a3 + b3) + ch4 * (a4 + b4)
 
-        if self.wind is not None:
+        wind_fast = self._wind_fast
+        if wind_fast is not None:
+            self._wind_v = wind_fast(dt, self._p, self._v)
+        elif self.wind is not None:
             self._wind_v = self._sample_wind()
 
         qw, qx, qy, qz = self._q
         if self._on_ground:
             # vertical component of the thrust against the weight; friction holds the rest
-            r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
-            if thrust * r33 <= self._mass * self._g:
+            if thrust * (1.0 - 2.0 * (qx * qx + qy * qy)) <= self._weight:
                 self._t += dt
-                self._update_specific_force_at_rest()
+                self._sf = [0.0, 0.0, self._g]
                 return
             self._on_ground = False
 
-        # 2. rotation. Body rates by RK4 (their equation does not involve the attitude), with
-        # the step's constant torque and rotor momentum; stages written out because function
-        # calls dominate the cost in plain Python. Attitude by the exponential map of the
-        # rotation vector dt/2 (W0 + W1) + dt^2/12 (W0 x W1) (Magnus to third order for rates
-        # varying linearly over the step), which keeps the quaternion on the unit sphere.
-        I0, I1, I2, I3, I4, I5, I6, I7, I8 = self._I
-        J0, J1, J2, J3, J4, J5, J6, J7, J8 = self._Iinv
-        h2 = 0.5 * dt
+        # 2. rotation. Euler's equations by RK4 in the principal axes of inertia (I = P D P^T,
+        # so a stage costs a third of the full-tensor form); they involve neither attitude nor
+        # position, and torque and rotor momentum are held over the step. Then the attitude by
+        # the exponential map of the rotation vector dt/2 (W0 + W1) + dt^2/12 (W0 x W1)
+        # (Magnus to third order for rates varying linearly over the step).
+        P0, P1, P2, P3, P4, P5, P6, P7, P8 = self._P
+        d0, d1, d2, e0, e1, e2 = self._D
+        # the rates are kept in both frames; the principal-axis copy is the integrated one,
+        # since converting back and forth every step drifts by the rounding of P
         p0, q0, r0 = self._w
-        p, q, r = p0, q0, r0
-        lx = I0 * p + I1 * q + I2 * r
-        ly = I3 * p + I4 * q + I5 * r
-        lz = I6 * p + I7 * q + I8 * r + hz
-        mx = tx - (q * lz - r * ly)
-        my = ty - (r * lx - p * lz)
-        mz = tz - (p * ly - q * lx)
-        kp1 = J0 * mx + J1 * my + J2 * mz
-        kq1 = J3 * mx + J4 * my + J5 * mz
-        kr1 = J6 * mx + J7 * my + J8 * mz
-        p, q, r = p0 + h2 * kp1, q0 + h2 * kq1, r0 + h2 * kr1
-        lx = I0 * p + I1 * q + I2 * r
-        ly = I3 * p + I4 * q + I5 * r
-        lz = I6 * p + I7 * q + I8 * r + hz
-        mx = tx - (q * lz - r * ly)
-        my = ty - (r * lx - p * lz)
-        mz = tz - (p * ly - q * lx)
-        kp2 = J0 * mx + J1 * my + J2 * mz
-        kq2 = J3 * mx + J4 * my + J5 * mz
-        kr2 = J6 * mx + J7 * my + J8 * mz
-        p, q, r = p0 + h2 * kp2, q0 + h2 * kq2, r0 + h2 * kr2
-        lx = I0 * p + I1 * q + I2 * r
-        ly = I3 * p + I4 * q + I5 * r
-        lz = I6 * p + I7 * q + I8 * r + hz
-        mx = tx - (q * lz - r * ly)
-        my = ty - (r * lx - p * lz)
-        mz = tz - (p * ly - q * lx)
-        kp3 = J0 * mx + J1 * my + J2 * mz
-        kq3 = J3 * mx + J4 * my + J5 * mz
-        kr3 = J6 * mx + J7 * my + J8 * mz
-        p, q, r = p0 + dt * kp3, q0 + dt * kq3, r0 + dt * kr3
-        lx = I0 * p + I1 * q + I2 * r
-        ly = I3 * p + I4 * q + I5 * r
-        lz = I6 * p + I7 * q + I8 * r + hz
-        mx = tx - (q * lz - r * ly)
-        my = ty - (r * lx - p * lz)
-        mz = tz - (p * ly - q * lx)
+        u0, v0, s0 = self._wp
+        # principal-axis components: x' = P^T x
+        mxp = P0 * tx + P3 * ty + P6 * tz
+        myp = P1 * tx + P4 * ty + P7 * tz
+        mzp = P2 * tx + P5 * ty + P8 * tz
+        hx, hy, hzp = P6 * hz, P7 * hz, P8 * hz
+        h2 = 0.5 * dt
+        # stage 1
+        lx, ly, lz = d0 * u0 + hx, d1 * v0 + hy, d2 * s0 + hzp
+        ku1 = e0 * (mxp - v0 * lz + s0 * ly)
+        kv1 = e1 * (myp - s0 * lx + u0 * lz)
+        ks1 = e2 * (mzp - u0 * ly + v0 * lx)
+        # stage 2
+        u, v, s = u0 + h2 * ku1, v0 + h2 * kv1, s0 + h2 * ks1
+        lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
+        ku2 = e0 * (mxp - v * lz + s * ly)
+        kv2 = e1 * (myp - s * lx + u * lz)
+        ks2 = e2 * (mzp - u * ly + v * lx)
+        # stage 3
+        u, v, s = u0 + h2 * ku2, v0 + h2 * kv2, s0 + h2 * ks2
+        lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
+        ku3 = e0 * (mxp - v * lz + s * ly)
+        kv3 = e1 * (myp - s * lx + u * lz)
+        ks3 = e2 * (mzp - u * ly + v * lx)
+        # stage 4
+        u, v, s = u0 + dt * ku3, v0 + dt * kv3, s0 + dt * ks3
+        lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
         s6 = dt / 6.0
-        p1 = p0 + s6 * (kp1 + 2.0 * (kp2 + kp3) + J0 * mx + J1 * my + J2 * mz)
-        q1 = q0 + s6 * (kq1 + 2.0 * (kq2 + kq3) + J3 * mx + J4 * my + J5 * mz)
-        r1 = r0 + s6 * (kr1 + 2.0 * (kr2 + kr3) + J6 * mx + J7 * my + J8 * mz)
+        u1 = u0 + s6 * (ku1 + 2.0 * (ku2 + ku3) + e0 * (mxp - v * lz + s * ly))
+        v1 = v0 + s6 * (kv1 + 2.0 * (kv2 + kv3) + e1 * (myp - s * lx + u * lz))
+        s1 = s0 + s6 * (ks1 + 2.0 * (ks2 + ks3) + e2 * (mzp - u * ly + v * lx))
+        p1 = P0 * u1 + P1 * v1 + P2 * s1
+        q1 = P3 * u1 + P4 * v1 + P5 * s1
+        r1 = P6 * u1 + P7 * v1 + P8 * s1
         self._w = [p1, q1, r1]
-        c12 = dt * dt / 12.0
+        self._wp = [u1, v1, s1]
+        c12 = self._dt2_12
         ex = h2 * (p0 + p1) + c12 * (q0 * r1 - r0 * q1)
         ey = h2 * (q0 + q1) + c12 * (r0 * p1 - p0 * r1)
         ez = h2 * (r0 + r1) + c12 * (p0 * q1 - q0 * p1)
         angle = math.sqrt(ex * ex + ey * ey + ez * ez)
         if angle > 1e-12:
-            half = 0.5 * angle
-            dw = math.cos(half)
-            k = math.sin(half) / angle
+            dw = math.cos(0.5 * angle)
+            k = math.sin(0.5 * angle) / angle
             dx, dy, dz = k * ex, k * ey, k * ez
         else:
             dw, dx, dy, dz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
@@ -512,52 +543,51 @@ class Plant:
         nx = qw * dx + qx * dw + qy * dz - qz * dy
         ny = qw * dy - qx * dz + qy * dw + qz * dx
         nz = qw * dz + qx * dy - qy * dx + qz * dw
-        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        nw *= inv
-        nx *= inv
-        ny *= inv
-        nz *= inv
+        k = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        nw *= k
+        nx *= k
+        ny *= k
+        nz *= k
         self._q = [nw, nx, ny, nz]
 
         # 3. translation with the mid-step attitude (normalised mean of the two quaternions)
-        mw, mx_, my_, mz_ = qw + nw, qx + nx, qy + ny, qz + nz
-        inv = 1.0 / math.sqrt(mw * mw + mx_ * mx_ + my_ * my_ + mz_ * mz_)
-        mw *= inv
-        mx_ *= inv
-        my_ *= inv
-        mz_ *= inv
-        r00 = 1.0 - 2.0 * (my_ * my_ + mz_ * mz_)
-        r01 = 2.0 * (mx_ * my_ - mw * mz_)
-        r02 = 2.0 * (mx_ * mz_ + mw * my_)
-        r10 = 2.0 * (mx_ * my_ + mw * mz_)
-        r11 = 1.0 - 2.0 * (mx_ * mx_ + mz_ * mz_)
-        r12 = 2.0 * (my_ * mz_ - mw * mx_)
-        r20 = 2.0 * (mx_ * mz_ - mw * my_)
-        r21 = 2.0 * (my_ * mz_ + mw * mx_)
-        r22 = 1.0 - 2.0 * (mx_ * mx_ + my_ * my_)
+        mw, mx, my, mz = qw + nw, qx + nx, qy + ny, qz + nz
+        k = 2.0 / (mw * mw + mx * mx + my * my + mz * mz)
+        xx, yy, zz = k * mx * mx, k * my * my, k * mz * mz
+        xy, xz, yz = k * mx * my, k * mx * mz, k * my * mz
+        wx, wy, wz = k * mw * mx, k * mw * my, k * mw * mz
+        r00 = 1.0 - yy - zz
+        r01 = xy - wz
+        r02 = xz + wy
+        r10 = xy + wz
+        r11 = 1.0 - xx - zz
+        r12 = yz - wx
+        r20 = xz - wy
+        r21 = yz + wx
+        r22 = 1.0 - xx - yy
         vx, vy, vz = self._v
-        wx, wy, wz = self._wind_v
-        ax_, ay_, az_ = vx - wx, vy - wy, vz - wz
-        # body-frame air-relative velocity: R^T (v - wind)
-        ub = r00 * ax_ + r10 * ay_ + r20 * az_
-        vb = r01 * ax_ + r11 * ay_ + r21 * az_
-        wb = r02 * ax_ + r12 * ay_ + r22 * az_
+        ax, ay, az = self._wind_v
+        ax, ay, az = vx - ax, vy - ay, vz - az
+        # body-frame air-relative velocity R^T (v - wind), drag -k Va |Va| per body axis
+        ub = r00 * ax + r10 * ay + r20 * az
+        vb = r01 * ax + r11 * ay + r21 * az
+        wb = r02 * ax + r12 * ay + r22 * az
         kx, ky, kz = self._drag
-        fbx = -kx * ub * abs(ub)
-        fby = -ky * vb * abs(vb)
-        fbz = thrust - kz * wb * abs(wb)
-        m_inv = 1.0 / self._mass
-        self._sf = [fbx * m_inv, fby * m_inv, fbz * m_inv]
-        acc_x = (r00 * fbx + r01 * fby + r02 * fbz) * m_inv
-        acc_y = (r10 * fbx + r11 * fby + r12 * fbz) * m_inv
-        acc_z = (r20 * fbx + r21 * fby + r22 * fbz) * m_inv - self._g
-        nvx = vx + dt * acc_x
-        nvy = vy + dt * acc_y
-        nvz = vz + dt * acc_z
+        fbx = -kx * ub * (ub if ub > 0.0 else -ub)
+        fby = -ky * vb * (vb if vb > 0.0 else -vb)
+        fbz = thrust - kz * wb * (wb if wb > 0.0 else -wb)
+        m_inv = self._m_inv
+        fbx *= m_inv
+        fby *= m_inv
+        fbz *= m_inv
+        self._sf = [fbx, fby, fbz]
+        nvx = vx + dt * (r00 * fbx + r01 * fby + r02 * fbz)
+        nvy = vy + dt * (r10 * fbx + r11 * fby + r12 * fbz)
+        nvz = vz + dt * (r20 * fbx + r21 * fby + r22 * fbz - self._g)
         px, py, pz = self._p
-        px += 0.5 * dt * (vx + nvx)
-        py += 0.5 * dt * (vy + nvy)
-        pz += 0.5 * dt * (vz + nvz)
+        px += h2 * (vx + nvx)
+        py += h2 * (vy + nvy)
+        pz += h2 * (vz + nvz)
         self._t += dt
         if pz <= 0.0 and nvz <= 0.0:
             self.last_touchdown_speed_m_s = math.sqrt(nvx * nvx + nvy * nvy + nvz * nvz)
@@ -571,6 +601,12 @@ class Plant:
 
     # ------------------------------------------------------------------ internals
 
+    def _set_rate(self, rate_flu_rad_s: list[float]) -> None:
+        p, q, r = rate_flu_rad_s
+        P0, P1, P2, P3, P4, P5, P6, P7, P8 = self._P
+        self._w = [p, q, r]
+        self._wp = [P0 * p + P3 * q + P6 * r, P1 * p + P4 * q + P7 * r, P2 * p + P5 * q + P8 * r]
+
     def _settle_on_ground(self) -> None:
         """Rest on the plane: level at the current yaw, no motion (inelastic, with friction)."""
         qw, qx, qy, qz = self._q
@@ -578,7 +614,7 @@ class Plant:
         self._q = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
         self._p[2] = 0.0
         self._v = [0.0, 0.0, 0.0]
-        self._w = [0.0, 0.0, 0.0]
+        self._set_rate([0.0, 0.0, 0.0])
 
     def _update_specific_force_at_rest(self) -> None:
         # level at rest: the ground pushes up with g per unit mass

@@ -1,0 +1,94 @@
+"""Benchmark: the SITL plant alone against the wall clock.
+
+1 kHz physics with moderate Dryden turbulence (MIL-F-8785C, W20 = 30 kt) and a 3 m/s mean
+wind, sensors with their default noise sampled at 250 Hz, the motor command changed at
+250 Hz around the exact hover command (a small seeded dither, as a controller would send).
+Prints the real-time factor and the cost per physics step against the target (>= 50x real
+time on one core, i.e. < 20 us per step including wind and sensors).
+
+Usage: python perf/perf_plant.py [--seconds N] [--smoke]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from companion.vehicle import default_truth_path, load_vehicle
+from sitl.plant import Plant
+from sitl.sensors import SensorConfig, Sensors
+from sitl.wind import Wind, WindConfig
+
+TARGET_REALTIME_FACTOR = 50.0
+PHYSICS_RATE_HZ = 1000.0
+CONTROL_RATE_HZ = 250.0
+DITHER = 0.01
+"""Normalised command dither around hover, so the command changes every control period."""
+
+
+def run(seconds: float, seed: int = 0) -> dict[str, float]:
+    """Fly ``seconds`` simulated seconds; return timings and a sanity figure."""
+    vehicle = load_vehicle(default_truth_path())
+    rng = np.random.default_rng(seed)
+    wind_rng, sensor_rng, cmd_rng = rng.spawn(3)
+    wind = Wind(WindConfig.preset("moderate", mean_speed_m_s=3.0), wind_rng)
+    plant = Plant(vehicle, wind=wind, physics_rate_hz=PHYSICS_RATE_HZ)
+    sensors = Sensors(SensorConfig(), sensor_rng)
+    plant.reset(pos_nwu_m=(0.0, 0.0, 20.0), hovering=True)
+    hover = plant.hover_command()
+    steps_per_control = round(PHYSICS_RATE_HZ / CONTROL_RATE_HZ)
+    periods = round(seconds * CONTROL_RATE_HZ)
+    dithers = cmd_rng.uniform(-DITHER, DITHER, size=(periods, 4))
+    commands = [hover + d for d in dithers]
+    n_meas = 0
+    start = time.perf_counter()
+    for k in range(periods):
+        sensors.measure(plant.t_s, plant.state, plant.specific_force_flu_m_s2)
+        n_meas += 1
+        cmd = commands[k]
+        for _ in range(steps_per_control):
+            plant.step(cmd, True)
+    wall = time.perf_counter() - start
+    steps = periods * steps_per_control
+    sim = steps / PHYSICS_RATE_HZ
+    return {
+        "simulated_s": sim,
+        "wall_s": wall,
+        "steps": float(steps),
+        "us_per_step": wall / steps * 1e6,
+        "realtime_factor": sim / wall,
+        "measurements": float(n_meas),
+        "final_height_m": float(plant.state.pos_nwu_m[2]),
+        "wind_speed_m_s": float(np.linalg.norm(plant.wind_nwu_m_s)),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds")
+    parser.add_argument("--smoke", action="store_true", help="a 1 s run")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    seconds = 1.0 if args.smoke else args.seconds
+    r = run(seconds, args.seed)
+    ok = r["realtime_factor"] >= TARGET_REALTIME_FACTOR
+    print("plant benchmark: 1 kHz physics, moderate Dryden + 3 m/s mean wind, sensors at 250 Hz")
+    print(
+        f"  simulated {r['simulated_s']:.1f} s in {r['wall_s']:.3f} s wall ({r['steps']:.0f} steps)"
+    )
+    print(
+        f"  cost per physics step: {r['us_per_step']:.2f} us (target < {1e6 / PHYSICS_RATE_HZ / TARGET_REALTIME_FACTOR:.1f} us)"
+    )
+    print(
+        f"  real-time factor: {r['realtime_factor']:.1f}x (target >= {TARGET_REALTIME_FACTOR:.0f}x)"
+        f"  {'PASS' if ok else 'FAIL'}"
+    )
+    print(f"  sanity: final height {r['final_height_m']:.2f} m, wind {r['wind_speed_m_s']:.2f} m/s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,257 @@
+"""What the flight controller measures of the plant: IMU, position, velocity and attitude.
+
+Pure core: :meth:`Sensors.measure` takes the time and the true state and returns a noisy
+:class:`Measurement`; it is called only when a measurement is wanted (e.g. 250 Hz), not at
+every physics step. Every sensor draws from its own random stream, spawned from the Generator
+passed in, so turning one sensor's noise on or off leaves the others' sequences unchanged.
+
+Models (all per sample; set a figure to 0 to switch that part off, or use
+:meth:`SensorConfig.ideal`):
+- gyro, body FLU: true rate + bias + white noise. The bias starts at a random turn-on value
+  (the residual after the boot calibration) and random-walks with ``gyro_bias_walk``
+  (rad/s per sqrt(s), over the time between measurements);
+- accelerometer, body FLU: true specific force + bias + white noise, the bias as the gyro's;
+- position and velocity, NWU: truth + white noise, like a motion-capture system (or a GPS
+  with larger figures, see :meth:`SensorConfig.gps_like`);
+- attitude: the true quaternion turned by a small random body-frame rotation vector.
+
+Default figures: an MPU-6000-class IMU in a flying airframe at 250 Hz (gyro noise 0.003 rad/s,
+about 0.17 deg/s with vibration; accelerometer 0.05 m/s^2, about 400 ug/sqrt(Hz) over a
+125 Hz band), motion-capture position 2 mm, velocity 1.5 cm/s, attitude 0.2 deg per axis.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.plant import PlantState
+
+NOISE_BLOCK_SAMPLES = 1024
+_STREAMS = ("gyro", "accel", "position", "velocity", "attitude")
+
+
+class SensorError(ValueError):
+    """A bad sensor configuration or measurement request; the message names the entry."""
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Noise and bias figures; the default is a realistic IMU with motion capture.
+
+    Attributes:
+        gyro_noise_rad_s: white noise std per sample, rad/s.
+        gyro_bias_rad_s: std of the turn-on bias per axis, rad/s.
+        gyro_bias_walk_rad_s_sqrt_s: bias random walk, rad/s per sqrt(s).
+        accel_noise_m_s2: white noise std per sample, m/s^2.
+        accel_bias_m_s2: std of the turn-on bias per axis, m/s^2.
+        accel_bias_walk_m_s2_sqrt_s: bias random walk, m/s^2 per sqrt(s).
+        position_noise_m: std per axis and sample, m.
+        velocity_noise_m_s: std per axis and sample, m/s.
+        attitude_noise_rad: std of the small rotation per body axis and sample, rad.
+    """
+
+    gyro_noise_rad_s: float = 0.003
+    gyro_bias_rad_s: float = 0.002
+    gyro_bias_walk_rad_s_sqrt_s: float = 4e-5
+    accel_noise_m_s2: float = 0.05
+    accel_bias_m_s2: float = 0.05
+    accel_bias_walk_m_s2_sqrt_s: float = 0.006
+    position_noise_m: float = 0.002
+    velocity_noise_m_s: float = 0.015
+    attitude_noise_rad: float = math.radians(0.2)
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            v = float(value)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise SensorError(f"{name} must be finite and >= 0, got {value!r}")
+
+    @classmethod
+    def ideal(cls) -> SensorConfig:
+        """Every sensor exact: no noise, no bias."""
+        return cls(**{name: 0.0 for name in cls.__dataclass_fields__})
+
+    @classmethod
+    def gps_like(cls) -> SensorConfig:
+        """The default IMU with GPS-class position (0.5 m) and velocity (0.1 m/s) noise."""
+        return cls(position_noise_m=0.5, velocity_noise_m_s=0.1)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One sample of every sensor.
+
+    Attributes:
+        t_s: the simulator's time of the sample, s.
+        gyro_flu_rad_s: measured body rates, FLU.
+        accel_flu_m_s2: measured specific force, FLU (about +g on z at rest).
+        pos_nwu_m: measured position, NWU.
+        vel_nwu_m_s: measured velocity, NWU.
+        quat_nwu_flu: measured attitude (w, x, y, z), unit.
+    """
+
+    t_s: float
+    gyro_flu_rad_s: np.ndarray
+    accel_flu_m_s2: np.ndarray
+    pos_nwu_m: np.ndarray
+    vel_nwu_m_s: np.ndarray
+    quat_nwu_flu: np.ndarray
+
+
+class _Normals:
+    """Standard normals from one stream, drawn in blocks so a sample costs no numpy call."""
+
+    __slots__ = ("_buf", "_i", "_rng")
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._buf: list[float] = []
+        self._i = 0
+
+    def take3(self) -> tuple[float, float, float]:
+        i = self._i
+        buf = self._buf
+        if i + 3 > len(buf):
+            buf = self._buf = self._rng.standard_normal(3 * NOISE_BLOCK_SAMPLES).tolist()
+            i = 0
+        self._i = i + 3
+        return buf[i], buf[i + 1], buf[i + 2]
+
+
+def _floats3(value: Sequence[float] | np.ndarray) -> list[float]:
+    try:
+        out = value.tolist()  # type: ignore[union-attr]
+    except AttributeError:
+        out = [float(v) for v in value]
+    if len(out) != 3:
+        raise SensorError(f"expected 3 components, got {out}")
+    return out
+
+
+class Sensors:
+    """Noisy, biased measurements of the plant (see the module docstring).
+
+    Args:
+        config: noise and bias figures.
+        rng: parent Generator; each sensor gets its own stream spawned from it.
+    """
+
+    def __init__(self, config: SensorConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        streams = rng.spawn(len(_STREAMS))
+        self._gyro_rng, self._accel_rng, pos_rng, vel_rng, att_rng = streams
+        self._gyro_n = _Normals(self._gyro_rng)
+        self._accel_n = _Normals(self._accel_rng)
+        self._pos_n = _Normals(pos_rng)
+        self._vel_n = _Normals(vel_rng)
+        self._att_n = _Normals(att_rng)
+        c = config
+        # turn-on biases come first in their sensor's stream
+        self._gyro_bias = [c.gyro_bias_rad_s * n for n in self._gyro_n.take3()]
+        self._accel_bias = [c.accel_bias_m_s2 * n for n in self._accel_n.take3()]
+        self._last_t: float | None = None
+
+    @property
+    def gyro_bias_flu_rad_s(self) -> np.ndarray:
+        """The gyro's true bias now, FLU rad/s."""
+        return np.array(self._gyro_bias)
+
+    @property
+    def accel_bias_flu_m_s2(self) -> np.ndarray:
+        """The accelerometer's true bias now, FLU m/s^2."""
+        return np.array(self._accel_bias)
+
+    def measure(
+        self, t_s: float, state: PlantState, specific_force_flu_m_s2: np.ndarray
+    ) -> Measurement:
+        """Sample every sensor at time ``t_s`` (s, not decreasing) from the true state."""
+        t = float(t_s)
+        if not math.isfinite(t):
+            raise SensorError(f"t_s must be finite, got {t_s}")
+        last = self._last_t
+        if last is not None and t < last:
+            raise SensorError(f"t_s went backwards: {t} after {last}")
+        elapsed = 0.0 if last is None else t - last
+        self._last_t = t
+        c = self.config
+        root = math.sqrt(elapsed)
+
+        gyro = _floats3(state.rate_flu_rad_s)
+        gb = self._gyro_bias
+        if c.gyro_bias_walk_rad_s_sqrt_s > 0.0 and elapsed > 0.0:
+            k = c.gyro_bias_walk_rad_s_sqrt_s * root
+            n0, n1, n2 = self._gyro_n.take3()
+            gb[0] += k * n0
+            gb[1] += k * n1
+            gb[2] += k * n2
+        s = c.gyro_noise_rad_s
+        if s > 0.0:
+            n0, n1, n2 = self._gyro_n.take3()
+            gyro = [gyro[0] + gb[0] + s * n0, gyro[1] + gb[1] + s * n1, gyro[2] + gb[2] + s * n2]
+        else:
+            gyro = [gyro[0] + gb[0], gyro[1] + gb[1], gyro[2] + gb[2]]
+
+        accel = _floats3(specific_force_flu_m_s2)
+        ab = self._accel_bias
+        if c.accel_bias_walk_m_s2_sqrt_s > 0.0 and elapsed > 0.0:
+            k = c.accel_bias_walk_m_s2_sqrt_s * root
+            n0, n1, n2 = self._accel_n.take3()
+            ab[0] += k * n0
+            ab[1] += k * n1
+            ab[2] += k * n2
+        s = c.accel_noise_m_s2
+        if s > 0.0:
+            n0, n1, n2 = self._accel_n.take3()
+            accel = [
+                accel[0] + ab[0] + s * n0,
+                accel[1] + ab[1] + s * n1,
+                accel[2] + ab[2] + s * n2,
+            ]
+        else:
+            accel = [accel[0] + ab[0], accel[1] + ab[1], accel[2] + ab[2]]
+
+        pos = _floats3(state.pos_nwu_m)
+        s = c.position_noise_m
+        if s > 0.0:
+            n0, n1, n2 = self._pos_n.take3()
+            pos = [pos[0] + s * n0, pos[1] + s * n1, pos[2] + s * n2]
+
+        vel = _floats3(state.vel_nwu_m_s)
+        s = c.velocity_noise_m_s
+        if s > 0.0:
+            n0, n1, n2 = self._vel_n.take3()
+            vel = [vel[0] + s * n0, vel[1] + s * n1, vel[2] + s * n2]
+
+        qw, qx, qy, qz = np.asarray(state.quat_nwu_flu, dtype=float).tolist()
+        s = c.attitude_noise_rad
+        if s > 0.0:
+            n0, n1, n2 = self._att_n.take3()
+            ex, ey, ez = s * n0, s * n1, s * n2
+            angle = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if angle > 1e-12:
+                k = math.sin(0.5 * angle) / angle
+                dw, dx, dy, dz = math.cos(0.5 * angle), k * ex, k * ey, k * ez
+                # q (x) dq: a small rotation about body axes
+                qw, qx, qy, qz = (
+                    qw * dw - qx * dx - qy * dy - qz * dz,
+                    qw * dx + qx * dw + qy * dz - qz * dy,
+                    qw * dy - qx * dz + qy * dw + qz * dx,
+                    qw * dz + qx * dy - qy * dx + qz * dw,
+                )
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if not norm > 0.0:
+            raise SensorError("state.quat_nwu_flu must be a non-zero quaternion")
+        quat = [qw / norm, qx / norm, qy / norm, qz / norm]
+
+        return Measurement(
+            t_s=t,
+            gyro_flu_rad_s=np.array(gyro),
+            accel_flu_m_s2=np.array(accel),
+            pos_nwu_m=np.array(pos),
+            vel_nwu_m_s=np.array(vel),
+            quat_nwu_flu=np.array(quat),
+        )

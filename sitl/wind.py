@@ -1,0 +1,398 @@
+"""Wind at the vehicle: a log-profile mean plus Dryden turbulence (eq 5-7, DESIGN section 4).
+
+Pure core: the state advances only through :meth:`Wind.step`, with the step length as an
+input; randomness comes only from the Generator passed in.
+
+Mean wind, eq (6): speed(z) = V0 / k * ln((z + z0) / z0), k = 0.38 (the paper's Karman
+constant), V0 the friction velocity, z0 the roughness length, z the height above ground
+(clamped at 0). It is horizontal; its heading follows meteorology: ``heading_from_rad`` is the
+direction the wind blows FROM, measured clockwise from north (0 = a north wind blowing
+towards the south, pi/2 = an east wind blowing towards the west, i.e. along +y NWU).
+
+Turbulence, eq (7) with MIL-F-8785C low-altitude figures (h in feet, clamped to 10..1000 ft):
+sigma_w = 0.1 W20, sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4, L_w = h,
+L_u = L_v = h / (0.177 + 0.000823 h)^1.2; W20 is the wind speed at 20 ft (15/30/45 kt for
+light/moderate/severe). Explicit sigma and L replace these. Spectra (Dryden)::
+
+    H_u(s) = sigma_u sqrt(2 L_u / (pi V)) / (1 + T_u s)                    T = L / V
+    H_v(s) = sigma_v sqrt(L_v / (pi V)) (1 + sqrt(3) T_v s) / (1 + T_v s)^2   (H_w alike)
+
+so the autocorrelations are sigma^2 exp(-tau/T) for u and sigma^2 (1 - tau/(2T)) exp(-tau/T)
+for v and w. The axes are the mean wind's: u along the horizontal downwind direction given by
+the heading (north-going when the heading is pi), v horizontal and to its left, w up (NWU z).
+The airspeed of the frozen-turbulence scaling is V = max(|mean wind - vehicle velocity|,
+airspeed_floor_m_s), so a hovering vehicle still meets turbulence.
+
+Discretisation: each filter is run in dimensionless time t / T with unit output variance,
+and the output is multiplied by sigma. For a step dt the filters are advanced by their exact
+discrete equivalents (transition e^{A dt/T} and the discrete noise covariance from the
+continuous one, in closed form), so the output standard deviation is sigma and the
+autocorrelation is Dryden's for ANY step, and a change of V, L or sigma leaves the state's
+statistics stationary. u: x <- a x + sqrt(1 - a^2) n with a = exp(-dt/T). v, w:
+x1' = x2, x2' = -x1 - 2 x2 + xi, y = x1 + sqrt(3) x2 (stationary covariance I/4).
+The coefficients are recomputed when dt/T moves by more than
+``COEFFICIENT_TOLERANCE`` (relative) from the value they were computed for, and the
+MIL-F-8785C intensities and scales when the height moves by more than ``HEIGHT_TOLERANCE_M``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+KARMAN = 0.38
+"""The paper's Karman constant k of eq (6)."""
+KNOT_M_S = 0.514444
+FOOT_M = 0.3048
+REFERENCE_HEIGHT_M = 20.0 * FOOT_M
+"""MIL-F-8785C's W20 is the wind speed at 20 ft."""
+DEFAULT_ROUGHNESS_M = 0.03
+"""Roughness length z0 of open flat grassland."""
+DEFAULT_AIRSPEED_FLOOR_M_S = 1.0
+MIL_HEIGHT_MIN_FT = 10.0
+MIL_HEIGHT_MAX_FT = 1000.0
+PRESET_W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
+COEFFICIENT_TOLERANCE = 1e-3
+HEIGHT_TOLERANCE_M = 0.01
+NOISE_BLOCK_STEPS = 2048
+_NORMALS_PER_STEP = 5
+_SQRT3 = math.sqrt(3.0)
+
+
+class WindConfigError(ValueError):
+    """A wind configuration entry is out of range; the message names it."""
+
+
+def _check(name: str, value: float, lo: float, inclusive: bool = True) -> float:
+    value = float(value)
+    ok = math.isfinite(value) and (value >= lo if inclusive else value > lo)
+    if not ok:
+        rel = ">=" if inclusive else ">"
+        raise WindConfigError(f"{name} must be finite and {rel} {lo}, got {value}")
+    return value
+
+
+def friction_velocity_for(
+    speed_m_s: float, height_m: float = REFERENCE_HEIGHT_M, roughness_m: float = DEFAULT_ROUGHNESS_M
+) -> float:
+    """Friction velocity V0 (m/s) that makes the log profile blow ``speed_m_s`` at ``height_m``."""
+    _check("speed_m_s", speed_m_s, 0.0)
+    _check("height_m", height_m, 0.0, inclusive=False)
+    _check("roughness_m", roughness_m, 0.0, inclusive=False)
+    return speed_m_s * KARMAN / math.log((height_m + roughness_m) / roughness_m)
+
+
+def mil_f_8785c_low_altitude(
+    height_m: float, w20_m_s: float
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """MIL-F-8785C low-altitude intensities and scales at a height.
+
+    Returns ((sigma_u, sigma_v, sigma_w) m/s, (L_u, L_v, L_w) m); h is clamped to 10..1000 ft.
+    """
+    h_ft = min(max(height_m / FOOT_M, MIL_HEIGHT_MIN_FT), MIL_HEIGHT_MAX_FT)
+    base = 0.177 + 0.000823 * h_ft
+    sigma_w = 0.1 * w20_m_s
+    sigma_u = sigma_w / base**0.4
+    length_w = h_ft * FOOT_M
+    length_u = h_ft / base**1.2 * FOOT_M
+    return (sigma_u, sigma_u, sigma_w), (length_u, length_u, length_w)
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """How the wind blows. The default is still air.
+
+    Attributes:
+        friction_velocity_m_s: V0 of eq (6), m/s (0: no mean wind).
+        roughness_m: z0 of eq (6), m.
+        heading_from_rad: direction the wind blows FROM, rad clockwise from north.
+        turbulence_w20_m_s: MIL-F-8785C W20 (wind speed at 20 ft) that sets the turbulence
+            intensities and scales at the vehicle's height; 0 with no explicit sigma: none.
+        sigma_m_s: explicit (sigma_u, sigma_v, sigma_w), m/s; replaces the W20 figures.
+        length_m: explicit (L_u, L_v, L_w), m; required with ``sigma_m_s``.
+        airspeed_floor_m_s: V_min of the frozen-turbulence airspeed, m/s.
+    """
+
+    friction_velocity_m_s: float = 0.0
+    roughness_m: float = DEFAULT_ROUGHNESS_M
+    heading_from_rad: float = 0.0
+    turbulence_w20_m_s: float = 0.0
+    sigma_m_s: tuple[float, float, float] | None = None
+    length_m: tuple[float, float, float] | None = None
+    airspeed_floor_m_s: float = DEFAULT_AIRSPEED_FLOOR_M_S
+
+    def __post_init__(self) -> None:
+        _check("friction_velocity_m_s", self.friction_velocity_m_s, 0.0)
+        _check("roughness_m", self.roughness_m, 0.0, inclusive=False)
+        if not math.isfinite(float(self.heading_from_rad)):
+            raise WindConfigError(f"heading_from_rad must be finite, got {self.heading_from_rad}")
+        _check("turbulence_w20_m_s", self.turbulence_w20_m_s, 0.0)
+        _check("airspeed_floor_m_s", self.airspeed_floor_m_s, 0.0, inclusive=False)
+        if (self.sigma_m_s is None) != (self.length_m is None):
+            raise WindConfigError("sigma_m_s and length_m must be given together")
+        if self.sigma_m_s is not None and self.length_m is not None:
+            if len(self.sigma_m_s) != 3 or len(self.length_m) != 3:
+                raise WindConfigError("sigma_m_s and length_m must have 3 entries (u, v, w)")
+            for axis, s, length in zip("uvw", self.sigma_m_s, self.length_m, strict=True):
+                _check(f"sigma_m_s[{axis}]", s, 0.0)
+                _check(f"length_m[{axis}]", length, 0.0, inclusive=False)
+            object.__setattr__(self, "sigma_m_s", tuple(float(s) for s in self.sigma_m_s))
+            object.__setattr__(self, "length_m", tuple(float(v) for v in self.length_m))
+
+    @property
+    def turbulent(self) -> bool:
+        """True when the configuration has any turbulence."""
+        if self.sigma_m_s is not None:
+            return any(s > 0.0 for s in self.sigma_m_s)
+        return self.turbulence_w20_m_s > 0.0
+
+    @classmethod
+    def preset(
+        cls,
+        name: str,
+        mean_speed_m_s: float = 0.0,
+        heading_from_rad: float = 0.0,
+        reference_height_m: float = REFERENCE_HEIGHT_M,
+        roughness_m: float = DEFAULT_ROUGHNESS_M,
+    ) -> WindConfig:
+        """Turbulence "none", "light", "moderate" or "severe" (W20 = 0/15/30/45 kt).
+
+        The mean wind is separate: ``mean_speed_m_s`` at ``reference_height_m`` (default 20 ft)
+        with the log profile through ``roughness_m``; 0 by default.
+        """
+        key = str(name).strip().lower()
+        if key not in PRESET_W20_KT:
+            raise WindConfigError(
+                f"unknown turbulence preset {name!r}; choose one of {sorted(PRESET_W20_KT)}"
+            )
+        return cls(
+            friction_velocity_m_s=friction_velocity_for(
+                mean_speed_m_s, reference_height_m, roughness_m
+            ),
+            roughness_m=roughness_m,
+            heading_from_rad=heading_from_rad,
+            turbulence_w20_m_s=PRESET_W20_KT[key] * KNOT_M_S,
+        )
+
+    @classmethod
+    def from_mean_speed(
+        cls,
+        speed_m_s: float,
+        heading_from_rad: float = 0.0,
+        reference_height_m: float = REFERENCE_HEIGHT_M,
+        roughness_m: float = DEFAULT_ROUGHNESS_M,
+    ) -> WindConfig:
+        """A steady log-profile wind of ``speed_m_s`` at ``reference_height_m``, no turbulence."""
+        return cls(
+            friction_velocity_m_s=friction_velocity_for(speed_m_s, reference_height_m, roughness_m),
+            roughness_m=roughness_m,
+            heading_from_rad=heading_from_rad,
+        )
+
+    def mean_speed_at(self, height_m: float) -> float:
+        """Mean wind speed of eq (6) at a height above ground (m; clamped at 0), m/s."""
+        z = max(float(height_m), 0.0)
+        return (
+            self.friction_velocity_m_s
+            / KARMAN
+            * math.log((z + self.roughness_m) / self.roughness_m)
+        )
+
+    def intensities(
+        self, height_m: float
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """((sigma_u, sigma_v, sigma_w) m/s, (L_u, L_v, L_w) m) at a height."""
+        if self.sigma_m_s is not None and self.length_m is not None:
+            return self.sigma_m_s, self.length_m
+        return mil_f_8785c_low_altitude(height_m, self.turbulence_w20_m_s)
+
+
+def _exp_moment(n: int, tau: float) -> float:
+    """Integral of s^n exp(-2 s) over [0, tau]; a series for small tau avoids cancellation."""
+    if tau < 0.5:
+        total = 0.0
+        term_coef = 1.0  # (-2)^k / k!
+        k = 0
+        while True:
+            term = term_coef * tau ** (n + k + 1) / (n + k + 1)
+            total += term
+            if abs(term) <= 1e-18 * abs(total) or k > 60:
+                return total
+            k += 1
+            term_coef *= -2.0 / k
+    e = math.exp(-2.0 * tau)
+    if n == 0:
+        return (1.0 - e) / 2.0
+    if n == 1:
+        return (1.0 - e * (1.0 + 2.0 * tau)) / 4.0
+    return (1.0 - e * (1.0 + 2.0 * tau + 2.0 * tau * tau)) / 4.0
+
+
+def second_order_coefficients(tau: float) -> tuple[float, ...]:
+    """Exact discrete update of the unit-variance v/w Dryden filter for a step tau = dt / T.
+
+    Returns (f11, f12, f21, f22, l11, l21, l22): x <- F x + Lc n with n ~ N(0, I2), where
+    F = exp(A tau) and Lc Lc^T the discrete noise covariance, Lc lower triangular.
+    """
+    e = math.exp(-tau)
+    f11, f12, f21, f22 = e * (1.0 + tau), e * tau, -e * tau, e * (1.0 - tau)
+    m0, m1, m2 = _exp_moment(0, tau), _exp_moment(1, tau), _exp_moment(2, tau)
+    # exp(A s) B = exp(-s) (s, 1 - s) for B = (0, 1)
+    q11 = m2
+    q12 = m1 - m2
+    q22 = m0 - 2.0 * m1 + m2
+    l11 = math.sqrt(q11)
+    l21 = q12 / l11
+    l22 = math.sqrt(max(q22 - l21 * l21, 0.0))
+    return f11, f12, f21, f22, l11, l21, l22
+
+
+class Wind:
+    """Wind velocity at the vehicle, advanced step by step (see the module docstring).
+
+    Args:
+        config: the wind's configuration.
+        rng: the only source of randomness (turbulence noise and its initial state).
+    """
+
+    def __init__(self, config: WindConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        self._rng = rng
+        self._turbulent = config.turbulent
+        self._v0k = config.friction_velocity_m_s / KARMAN
+        self._z0 = config.roughness_m
+        h = config.heading_from_rad
+        self._dx, self._dy = -math.cos(h), math.sin(h)  # downwind unit vector, NWU
+        self._floor = config.airspeed_floor_m_s
+        self._explicit = config.sigma_m_s is not None
+        self._sigma, self._length = config.intensities(0.0)
+        self._z_scales = 0.0
+        self._dt_key = -1.0
+        self._dt_over_l = (0.0, 0.0, 0.0)
+        self._w20 = config.turbulence_w20_m_s
+        self._noise: list[float] = []
+        self._k = 0
+        # stationary start: unit variance for u, covariance I/4 for the v and w states
+        if self._turbulent:
+            n = rng.standard_normal(_NORMALS_PER_STEP).tolist()
+            self._xu = n[0]
+            self._xv = [0.5 * n[1], 0.5 * n[2]]
+            self._xw = [0.5 * n[3], 0.5 * n[4]]
+        else:
+            self._xu = 0.0
+            self._xv = [0.0, 0.0]
+            self._xw = [0.0, 0.0]
+        self._tau_u = -1.0
+        self._tau_v = -1.0
+        self._tau_w = -1.0
+        self._cu = (1.0, 0.0)
+        self._cv = (1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+        self._cw = self._cv
+        self._last = (0.0, 0.0, 0.0)
+
+    @property
+    def wind_nwu_m_s(self) -> np.ndarray:
+        """The wind returned by the last step, NWU m/s."""
+        return np.array(self._last)
+
+    def mean_nwu_m_s(self, pos_nwu_m: Sequence[float]) -> np.ndarray:
+        """The mean (log-profile) wind at a position, NWU m/s."""
+        speed = self.config.mean_speed_at(float(pos_nwu_m[2]))
+        return np.array([speed * self._dx, speed * self._dy, 0.0])
+
+    def step(
+        self,
+        dt_s: float,
+        pos_nwu_m: np.ndarray,
+        vel_nwu_m_s: np.ndarray,
+        quat_nwu_flu: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Advance the turbulence by ``dt_s`` and return the wind at the vehicle, NWU m/s.
+
+        The turbulence axes are the mean wind's (MIL-F-8785C low altitude), so the attitude
+        ``quat_nwu_flu`` does not enter; it is accepted for the plant's contract.
+        """
+        out = self.step_xyz(
+            dt_s,
+            [float(v) for v in np.asarray(pos_nwu_m).reshape(3)],
+            [float(v) for v in np.asarray(vel_nwu_m_s).reshape(3)],
+        )
+        return np.array(out)
+
+    def _normals(self) -> list[float]:
+        self._noise = self._rng.standard_normal(_NORMALS_PER_STEP * NOISE_BLOCK_STEPS).tolist()
+        self._k = 0
+        return self._noise
+
+    def step_xyz(
+        self, dt_s: float, pos_nwu_m: Sequence[float], vel_nwu_m_s: Sequence[float]
+    ) -> tuple[float, float, float]:
+        """:meth:`step` on plain floats (the plant's fast path): returns (x, y, z) NWU m/s."""
+        if not dt_s > 0.0 or not math.isfinite(dt_s):
+            raise WindConfigError(f"dt_s must be finite and > 0, got {dt_s}")
+        z = pos_nwu_m[2]
+        if z < 0.0:
+            z = 0.0
+        speed = self._v0k * math.log((z + self._z0) / self._z0)
+        mx = speed * self._dx
+        my = speed * self._dy
+        if not self._turbulent:
+            self._last = (mx, my, 0.0)
+            return self._last
+        ax = mx - vel_nwu_m_s[0]
+        ay = my - vel_nwu_m_s[1]
+        az = vel_nwu_m_s[2]
+        airspeed = math.sqrt(ax * ax + ay * ay + az * az)
+        if airspeed < self._floor:
+            airspeed = self._floor
+        if not self._explicit and abs(z - self._z_scales) > HEIGHT_TOLERANCE_M:
+            self._sigma, self._length = mil_f_8785c_low_altitude(z, self._w20)
+            self._z_scales = z
+            self._dt_key = -1.0
+        if dt_s != self._dt_key:
+            lu, lv, lw = self._length
+            self._dt_over_l = (dt_s / lu, dt_s / lv, dt_s / lw)
+            self._dt_key = dt_s
+        cu, cv, cw = self._dt_over_l
+        tau_u = airspeed * cu
+        tau_v = airspeed * cv
+        tau_w = airspeed * cw
+        tol = COEFFICIENT_TOLERANCE
+        if abs(tau_u - self._tau_u) > tol * tau_u:
+            self._cu = (math.exp(-tau_u), math.sqrt(-math.expm1(-2.0 * tau_u)))
+            self._tau_u = tau_u
+        if abs(tau_v - self._tau_v) > tol * tau_v:
+            self._cv = second_order_coefficients(tau_v)
+            self._tau_v = tau_v
+        if abs(tau_w - self._tau_w) > tol * tau_w:
+            self._cw = second_order_coefficients(tau_w)
+            self._tau_w = tau_w
+        noise = self._noise
+        k = self._k
+        if k + _NORMALS_PER_STEP > len(noise):
+            noise = self._normals()
+            k = 0
+        n0, n1, n2, n3, n4 = noise[k : k + _NORMALS_PER_STEP]
+        self._k = k + _NORMALS_PER_STEP
+        au, bu = self._cu
+        xu = au * self._xu + bu * n0
+        self._xu = xu
+        f11, f12, f21, f22, l11, l21, l22 = self._cv
+        v1, v2 = self._xv
+        v1, v2 = f11 * v1 + f12 * v2 + l11 * n1, f21 * v1 + f22 * v2 + l21 * n1 + l22 * n2
+        self._xv = [v1, v2]
+        f11, f12, f21, f22, l11, l21, l22 = self._cw
+        w1, w2 = self._xw
+        w1, w2 = f11 * w1 + f12 * w2 + l11 * n3, f21 * w1 + f22 * w2 + l21 * n3 + l22 * n4
+        self._xw = [w1, w2]
+        su, sv, sw = self._sigma
+        tu = su * xu
+        tv = sv * (v1 + _SQRT3 * v2)
+        tw = sw * (w1 + _SQRT3 * w2)
+        dx, dy = self._dx, self._dy
+        # u downwind, v to its left (z x d), w up
+        self._last = (mx + tu * dx - tv * dy, my + tu * dy + tv * dx, tw)
+        return self._last
