@@ -1,0 +1,123 @@
+"""Adaptive control (section 4.4): a control law flying on the parameters identified on-line.
+
+:class:`AdaptiveController` wraps either law (inverse dynamics or state feedback). Each update
+it first feeds the identifier (:mod:`companion.identification`) with the state measured now
+and the wrench and rotor speeds the motors were commanded in the previous period, i.e. the
+applied command after saturation, then adopts the identified parameters when they are
+trustworthy, then runs the law:
+
+- a block of parameters (mass; inertia) is adopted once its estimated relative standard
+  deviation is below ``adopt_relative_std`` and the identifier is healthy; before that, and
+  after the identifier has been frozen by a guard, the law flies on the last adopted belief
+  (at first the nominal one);
+- the law is re-parametrised only when the belief moved by more than
+  ``redesign_threshold`` (relative, per block): the inverse dynamics law takes the new M and I
+  directly, the state feedback law re-designs its gains (a Riccati solve) then.
+
+``mass_only=True`` identifies the mass only: the attitude path, where the companion does not
+command the torques and the inertia cannot be identified.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint
+from companion.identification import Identifier, IdentifierConfig, inertia_from_phi
+from companion.state import VehicleState
+from companion.vehicle import Vehicle
+
+
+class AdaptiveController:
+    """Identification plus a control law; implements :class:`companion.control.Controller`.
+
+    Args:
+        inner: the law; must offer ``update``, ``set_parameters(mass_kg, inertia_kg_m2)``,
+            ``estimate`` and ``omega_rad_s`` (the rotor speeds it commanded last).
+        nominal: the initial belief (the identifier starts from it).
+        identifier: identifier settings (defaults: the paper's lambda and P0).
+        mass_only: identify M only.
+        adopt_relative_std: adopt a block when its relative standard deviation is below this.
+        redesign_threshold: re-parametrise the law when a block moved by more than this.
+    """
+
+    def __init__(
+        self,
+        inner: Any,
+        nominal: Vehicle,
+        identifier: IdentifierConfig | None = None,
+        mass_only: bool = False,
+        adopt_relative_std: float = 0.02,
+        redesign_threshold: float = 0.005,
+    ) -> None:
+        cfg = identifier or IdentifierConfig()
+        if mass_only and not cfg.mass_only:
+            cfg = replace(cfg, mass_only=True)
+        self.inner = inner
+        self.identifier = Identifier(nominal, cfg)
+        self.adopt_relative_std = float(adopt_relative_std)
+        self.redesign_threshold = float(redesign_threshold)
+        self._mass = float(nominal.mass_kg)
+        self._inertia = np.array(nominal.inertia_kg_m2, dtype=float)
+        self._last: ControlOutput | None = None
+        self._last_omega = np.array(inner.omega_rad_s, dtype=float)
+        self.redesigns = 0
+
+    def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
+        """Identify from the last applied command, adopt, then run the law."""
+        last = self._last
+        if last is not None:
+            ran = self.identifier.update(
+                state, last.torque_flu_n_m, last.thrust_n, self._last_omega
+            )
+            if ran and self.identifier.healthy:
+                self._adopt()
+        out = self.inner.update(state, ref)
+        self._last = out
+        self._last_omega = np.array(self.inner.omega_rad_s, dtype=float)
+        return out
+
+    def _adopt(self) -> None:
+        rel = self.identifier.relative_std()
+        phi = self.identifier.phi
+        mass, inertia = self._mass, self._inertia
+        if rel[6] < self.adopt_relative_std:
+            mass = float(phi[6])
+        if (
+            not self.identifier.config.mass_only
+            and max(rel[0], rel[3], rel[5]) < self.adopt_relative_std
+        ):
+            inertia = inertia_from_phi(phi)
+        dm = abs(mass - self._mass) / self._mass
+        di = float(np.linalg.norm(inertia - self._inertia) / np.linalg.norm(self._inertia))
+        if dm > self.redesign_threshold or di > self.redesign_threshold:
+            self._mass, self._inertia = mass, inertia
+            self.inner.set_parameters(mass, inertia)
+            self.redesigns += 1
+
+    @property
+    def omega_rad_s(self) -> list[float]:
+        """Rotor speeds the law commanded last, rad/s."""
+        return self.inner.omega_rad_s
+
+    def set_parameters(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> None:
+        """Impose a belief (e.g. a failsafe back to nominal); identification carries on."""
+        self._mass, self._inertia = float(mass_kg), np.array(inertia_kg_m2, dtype=float)
+        self.inner.set_parameters(self._mass, self._inertia)
+
+    def estimate(self) -> ParameterEstimate:
+        """The belief flown now, with the identifier's P and health."""
+        ident = self.identifier.estimate()
+        return ParameterEstimate(
+            mass_kg=self._mass,
+            inertia_kg_m2=self._inertia.copy(),
+            covariance=ident.covariance,
+            healthy=ident.healthy,
+        )
+
+    def identified(self) -> ParameterEstimate:
+        """The identifier's last good estimate (which may not be adopted yet)."""
+        return self.identifier.estimate()

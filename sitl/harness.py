@@ -1,0 +1,352 @@
+"""In-process harness: the companion's controllers against the SITL plant, no MAVLink between.
+
+:func:`run_flight` is a pure function of its :class:`FlightConfig` (apart from the wall time
+it reports): the seed spawns independent streams for the wind and the sensors, so a flight
+is reproduced exactly. The vehicle starts hovering at the figure-eight's start point, holds
+0.1 s, then flies the eight (as many laps as fit in the duration, then hovers at the end).
+
+The controller sees only what a companion would: sensor measurements turned into a
+:class:`~companion.state.VehicleState` (position, velocity, Euler angles from the measured
+quaternion, gyro rates). Output paths:
+
+- ``motors``: the per-motor thrusts through the nominal vehicle's thrust curves
+  (:func:`companion.control.normalized_motor_commands`) to the plant's motors;
+- ``attitude``: the attitude target and the normalised collective thrust to the SITL's own
+  PX4-like attitude loop (:class:`sitl.fc.FlightController`, configured with the truth vehicle
+  file as the SITL does), which drives the motors; the identifier then estimates the mass only.
+
+The tracking error is measured on the true position (not the noisy measurement).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from companion import frames
+from companion.control import normalized_motor_commands, normalized_thrust
+from companion.controllers import CONTROLLER_NAMES, make_controller
+from companion.identification import IdentifierConfig, phi_from_parameters
+from companion.state import VehicleState
+from companion.trajectory import FigureEight
+from companion.vehicle import (
+    Vehicle,
+    VehicleFileError,
+    default_nominal_path,
+    default_truth_path,
+    load_vehicle,
+)
+from sitl.plant import Plant
+from sitl.sensors import SensorConfig, Sensors
+from sitl.wind import PRESET_W20_KT, Wind, WindConfig
+
+OUTPUTS = ("motors", "attitude")
+PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
+
+
+class HarnessError(ValueError):
+    """A flight configuration that cannot be flown; the message names the setting."""
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """One in-process flight (see the module docstring).
+
+    Attributes:
+        controller: "inverse-dynamics" or "state-feedback".
+        adaptive: identify mass and inertia on-line and fly on them.
+        param_error: the nominal belief's mass and inertia scaled by (1 + E).
+        param_error_target: which parameter the error applies to: "all", "mass", "Ix",
+            "Iy", "Iz" or "products" (the off-diagonal inertia entries).
+        output: "motors" or "attitude" (see the module docstring).
+        duration_s: simulated flight time, s.
+        turbulence: "none", "light", "moderate" or "severe" (MIL-F-8785C presets).
+        wind_speed_m_s: mean wind at 20 ft (log profile), m/s.
+        wind_heading_from_rad: where the mean wind blows from, rad clockwise from north.
+        sensor_noise: realistic sensor noise and bias (False: ideal sensors).
+        seed: seed of every random stream.
+        physics_rate_hz: plant integration rate.
+        control_rate_hz: controller rate (the measurement rate too).
+        truth_path: the vehicle the plant flies (default: the shipped truth).
+        nominal_path: the companion's belief before ``param_error`` (default: shipped nominal).
+        size_m, period_s, altitude_m, yaw_amplitude_rad, ramp_s: the figure-eight.
+        identifier: identifier settings for the adaptive controllers (None: defaults).
+        record: keep the time series (``FlightResult.series``).
+    """
+
+    controller: str = "inverse-dynamics"
+    adaptive: bool = True
+    param_error: float = 0.0
+    param_error_target: str = "all"
+    output: str = "motors"
+    duration_s: float = 30.0
+    turbulence: str = "none"
+    wind_speed_m_s: float = 0.0
+    wind_heading_from_rad: float = 0.0
+    sensor_noise: bool = True
+    seed: int = 0
+    physics_rate_hz: float = 1000.0
+    control_rate_hz: float = 250.0
+    truth_path: str | None = None
+    nominal_path: str | None = None
+    size_m: float = 3.0
+    period_s: float = 8.0
+    altitude_m: float = 1.5
+    yaw_amplitude_rad: float = 0.6
+    ramp_s: float = 1.0
+    identifier: IdentifierConfig | None = None
+    record: bool = False
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLER_NAMES:
+            raise HarnessError(
+                f"controller must be one of {CONTROLLER_NAMES}, got {self.controller!r}"
+            )
+        if self.output not in OUTPUTS:
+            raise HarnessError(f"output must be one of {OUTPUTS}, got {self.output!r}")
+        if self.param_error_target not in PARAM_ERROR_TARGETS:
+            raise HarnessError(
+                f"param_error_target must be one of {PARAM_ERROR_TARGETS}, got {self.param_error_target!r}"
+            )
+        if self.turbulence not in PRESET_W20_KT:
+            raise HarnessError(
+                f"turbulence must be one of {sorted(PRESET_W20_KT)}, got {self.turbulence!r}"
+            )
+        if not (math.isfinite(self.param_error) and self.param_error > -1.0):
+            raise HarnessError(f"param_error must be finite and > -1, got {self.param_error}")
+        for name in ("duration_s", "physics_rate_hz", "control_rate_hz", "period_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise HarnessError(f"{name} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.wind_speed_m_s) and self.wind_speed_m_s >= 0):
+            raise HarnessError(f"wind_speed_m_s must be finite and >= 0, got {self.wind_speed_m_s}")
+        ratio = self.physics_rate_hz / self.control_rate_hz
+        if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
+            raise HarnessError(
+                "physics_rate_hz must be an integer multiple of control_rate_hz "
+                f"({self.physics_rate_hz} / {self.control_rate_hz})"
+            )
+
+
+@dataclass
+class FlightResult:
+    """What a flight gives.
+
+    Attributes:
+        summary: the JSON object of issue 3 part 6 (see :func:`run_flight`).
+        series: the time series when ``record`` was set, else None.
+    """
+
+    summary: dict[str, Any]
+    series: dict[str, np.ndarray] | None = field(default=None)
+
+
+def nominal_with_error(nominal: Vehicle, error: float, target: str) -> Vehicle:
+    """The nominal belief with mass and/or inertia scaled by (1 + error)."""
+    scale = 1.0 + error
+    mass, inertia = nominal.mass_kg, np.array(nominal.inertia_kg_m2, dtype=float)
+    if target == "all":
+        mass, inertia = mass * scale, inertia * scale
+    elif target == "mass":
+        mass *= scale
+    elif target in ("Ix", "Iy", "Iz"):
+        k = "xyz".index(target[1])
+        inertia[k, k] *= scale
+    elif target == "products":
+        diag = np.diag(np.diag(inertia))
+        inertia = diag + (inertia - diag) * scale
+    else:
+        raise HarnessError(f"unknown param_error_target {target!r}")
+    try:
+        return nominal.with_body(mass, inertia)
+    except VehicleFileError as exc:
+        raise HarnessError(
+            f"param_error {error} on {target} gives a non-physical body: {exc}"
+        ) from exc
+
+
+def identification_errors(
+    mass_kg: float, inertia_kg_m2: np.ndarray, truth_mass_kg: float, truth_inertia_kg_m2: np.ndarray
+) -> dict[str, float]:
+    """Relative errors of an estimate against the truth.
+
+    mass: |dM| / M. principal_max: max over the diagonal of |dI_ii| / I_ii. product_max:
+    max over the off-diagonal of |dI_ij| / |I_ij| (entries that are zero in the truth are
+    skipped). tensor_norm: ||dI||_F / ||I||_F. norm_difference: | ||I_est|| - ||I|| | / ||I||
+    (the paper's "modulus of the inertia tensor"; weaker than tensor_norm).
+    """
+    est = np.asarray(inertia_kg_m2, dtype=float)
+    true = np.asarray(truth_inertia_kg_m2, dtype=float)
+    diff = est - true
+    off = [(0, 1), (0, 2), (1, 2)]
+    products = [abs(diff[i, j]) / abs(true[i, j]) for i, j in off if true[i, j] != 0.0]
+    norm = float(np.linalg.norm(true))
+    return {
+        "mass": abs(mass_kg - truth_mass_kg) / truth_mass_kg,
+        "principal_max": float(max(abs(diff[k, k]) / true[k, k] for k in range(3))),
+        "product_max": float(max(products)) if products else 0.0,
+        "tensor_norm": float(np.linalg.norm(diff)) / norm,
+        "norm_difference": abs(float(np.linalg.norm(est)) - norm) / norm,
+    }
+
+
+def _body(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
+    return {"mass_kg": float(mass_kg), "inertia_kg_m2": np.asarray(inertia_kg_m2).tolist()}
+
+
+def _config_echo(config: FlightConfig) -> dict[str, Any]:
+    out = dataclasses.asdict(config)
+    out["identifier"] = None if config.identifier is None else dataclasses.asdict(config.identifier)
+    return out
+
+
+def _laps(config: FlightConfig, hold_s: float) -> float:
+    usable = config.duration_s - hold_s - config.ramp_s
+    return float(max(1, math.ceil(usable / config.period_s - 1e-9)))
+
+
+class _AttitudePath:
+    """The SITL's PX4-like attitude loop fed with the companion's attitude targets."""
+
+    def __init__(self, truth: Vehicle, nominal: Vehicle, t_s: float) -> None:
+        from sitl.fc import OFFBOARD, FlightController
+
+        self.fc = FlightController(truth)
+        self.nominal = nominal
+        self.fc.start_airborne(t_s)
+        self._offboard = OFFBOARD
+        self._in_offboard = False
+
+    def command(self, t_s: float, out: Any, meas: Any) -> np.ndarray:
+        q = frames.quat_nwu_flu_to_ned_frd(out.attitude_target_nwu_flu)
+        rates = frames.flu_to_frd(out.rate_target_flu_rad_s)
+        thrust = normalized_thrust(self.nominal, out.thrust_n)
+        self.fc.attitude_setpoint(t_s, q, rates, thrust, 0)
+        if not self._in_offboard and self.fc.offboard_stream_ok(t_s):
+            self._in_offboard = self.fc.command_set_mode(t_s, self._offboard).accepted
+        return np.array(self.fc.update(t_s, meas))
+
+
+def run_flight(config: FlightConfig) -> FlightResult:
+    """Fly one configuration; return the summary (and the series when ``record``).
+
+    The summary has ``rms_position_error_m`` and ``max_position_error_m`` (true position
+    against the reference, over the whole flight), ``sim_s``, ``wall_s``, ``identified`` and
+    ``truth`` (``mass_kg``, ``inertia_kg_m2`` 3x3), ``identification_error`` (see
+    :func:`identification_errors`; for a non-adaptive controller, of the belief it flew on),
+    ``saturation_fraction`` (share of control periods with a motor at a limit), ``overruns``
+    (always 0 in-process), ``healthy`` (the identifier's flag) and ``config`` (the echo).
+    """
+    wall0 = time.perf_counter()
+    truth = load_vehicle(config.truth_path or default_truth_path())
+    nominal = nominal_with_error(
+        load_vehicle(config.nominal_path or default_nominal_path()),
+        config.param_error,
+        config.param_error_target,
+    )
+    rng = np.random.default_rng(config.seed)
+    wind_rng, sensor_rng = rng.spawn(2)
+    wind = None
+    if config.turbulence != "none" or config.wind_speed_m_s > 0.0:
+        wind = Wind(
+            WindConfig.preset(
+                config.turbulence, config.wind_speed_m_s, config.wind_heading_from_rad
+            ),
+            wind_rng,
+        )
+    sensors = Sensors(SensorConfig() if config.sensor_noise else SensorConfig.ideal(), sensor_rng)
+    plant = Plant(truth, wind, config.physics_rate_hz)
+    hold_s = 0.1
+    traj = FigureEight(
+        size_m=config.size_m,
+        period_s=config.period_s,
+        altitude_m=config.altitude_m,
+        yaw_amplitude_rad=config.yaw_amplitude_rad,
+        hold_s=hold_s,
+        ramp_s=config.ramp_s,
+        laps=_laps(config, hold_s),
+    )
+    ref0 = traj.sample(0.0)
+    plant.reset(tuple(ref0.pos_nwu_m), yaw_rad=ref0.yaw_rad, hovering=True)
+
+    options: dict[str, Any] = {}
+    if config.adaptive:
+        options["mass_only"] = config.output == "attitude"
+        if config.identifier is not None:
+            options["identifier"] = config.identifier
+    ctrl: Any = make_controller(config.controller, nominal, config.adaptive, **options)
+    attitude = _AttitudePath(truth, nominal, plant.t_s) if config.output == "attitude" else None
+
+    dt = 1.0 / config.control_rate_hz
+    steps = round(config.duration_s * config.control_rate_hz)
+    sq_err = 0.0
+    max_err = 0.0
+    saturated_steps = 0
+    rec: dict[str, list[Any]] | None = None
+    if config.record:
+        rec = {k: [] for k in ("t_s", "ref_pos_nwu_m", "pos_nwu_m", "euler_rad", "phi",
+                                "P_diag", "P_offdiag", "saturated", "motor_command", "healthy")}  # fmt: skip
+    for k in range(steps):
+        t = k * dt
+        true_state = plant.state
+        meas = sensors.measure(plant.t_s, true_state, plant.specific_force_flu_m_s2)
+        state = VehicleState(
+            t_s=t,
+            pos_nwu_m=meas.pos_nwu_m,
+            vel_nwu_m_s=meas.vel_nwu_m_s,
+            euler_rad=frames.euler_from_quat(meas.quat_nwu_flu),
+            rate_flu_rad_s=meas.gyro_flu_rad_s,
+        )
+        ref = traj.sample(t)
+        out = ctrl.update(state, ref)
+        err = float(np.linalg.norm(true_state.pos_nwu_m - ref.pos_nwu_m))
+        sq_err += err * err
+        max_err = max(max_err, err)
+        sat = bool(out.saturated.any())
+        saturated_steps += sat
+        if attitude is None:
+            cmd = normalized_motor_commands(nominal, out.motor_thrust_n)
+        else:
+            cmd = attitude.command(t, out, meas)
+        if rec is not None:
+            ident = ctrl.identified() if config.adaptive else ctrl.estimate()
+            p = ident.covariance if ident.covariance is not None else np.full((7, 7), np.nan)
+            rec["t_s"].append(t)
+            rec["ref_pos_nwu_m"].append(ref.pos_nwu_m)
+            rec["pos_nwu_m"].append(true_state.pos_nwu_m)
+            rec["euler_rad"].append(frames.euler_from_quat(true_state.quat_nwu_flu))
+            rec["phi"].append(phi_from_parameters(ident.mass_kg, ident.inertia_kg_m2))
+            rec["P_diag"].append(np.diag(p).copy())
+            rec["P_offdiag"].append(np.array([p[0, 1], p[0, 5], p[3, 5], p[1, 2]]))
+            rec["saturated"].append(out.saturated.copy())
+            rec["motor_command"].append(np.asarray(cmd, dtype=float))
+            rec["healthy"].append(ident.healthy)
+        if not np.all(np.isfinite(cmd)):
+            raise HarnessError(f"the controller produced a non-finite command at t = {t:.3f} s")
+        plant.advance(dt, cmd, True)
+
+    ident = ctrl.identified() if config.adaptive else ctrl.estimate()
+    summary: dict[str, Any] = {
+        "rms_position_error_m": math.sqrt(sq_err / max(steps, 1)),
+        "max_position_error_m": max_err,
+        "sim_s": steps * dt,
+        "wall_s": time.perf_counter() - wall0,
+        "identified": _body(ident.mass_kg, ident.inertia_kg_m2),
+        "truth": _body(truth.mass_kg, truth.inertia_kg_m2),
+        "identification_error": identification_errors(
+            ident.mass_kg, ident.inertia_kg_m2, truth.mass_kg, truth.inertia_kg_m2
+        ),
+        "saturation_fraction": saturated_steps / max(steps, 1),
+        "overruns": 0,
+        "healthy": bool(ident.healthy),
+        "config": _config_echo(config),
+    }
+    series = None
+    if rec is not None:
+        series = {k: np.array(v) for k, v in rec.items()}
+    return FlightResult(summary=summary, series=series)
