@@ -1,0 +1,229 @@
+"""``sitl serve``: a simulated PX4 quadrotor answering MAVLink on UDP."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import time
+from types import FrameType
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
+from sitl import fc as fcm
+from sitl.plant import PlantError
+from sitl.sensors import SensorConfig, SensorError
+from sitl.server import (
+    DEFAULT_FC_RATE_HZ,
+    DEFAULT_LOCKSTEP_RATE_HZ,
+    DEFAULT_LOCKSTEP_TIMEOUT_S,
+    MavlinkServer,
+    ServerConfig,
+    ServerError,
+    Simulation,
+    parse_endpoint,
+)
+from sitl.wind import REFERENCE_HEIGHT_M, WindConfig, WindConfigError
+
+DESCRIPTION = (
+    "Simulated PX4-like asymmetric quadcopter (plant, wind, sensors, flight controller) that "
+    "answers MAVLink 2 on UDP as system 1, component 1. Prints a ready line on stdout once "
+    "the sockets are bound."
+)
+DEFAULT_ENDPOINT = "udpout:127.0.0.1:14540"
+TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``sitl serve``."""
+    parser.add_argument(
+        "--mavlink",
+        action="append",
+        metavar="ENDPOINT",
+        help="udpout:HOST:PORT (push, as PX4 to offboard APIs) or udpin:HOST:PORT (listen and "
+        f"answer whoever sent); repeatable; default {DEFAULT_ENDPOINT}",
+    )
+    parser.add_argument(
+        "--vehicle", metavar="FILE", help="truth vehicle file (default: the shipped paper_truth)"
+    )
+    parser.add_argument(
+        "--wind-speed",
+        type=float,
+        default=0.0,
+        metavar="M_S",
+        help=f"mean wind speed in m/s at the reference height {REFERENCE_HEIGHT_M:.2f} m (20 ft), "
+        "log profile below and above",
+    )
+    parser.add_argument(
+        "--wind-heading",
+        type=float,
+        default=0.0,
+        metavar="DEG",
+        help="direction the wind blows FROM, degrees clockwise from north",
+    )
+    parser.add_argument(
+        "--turbulence", choices=TURBULENCE_LEVELS, default="none", help="Dryden turbulence level"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random stream")
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance one control period per setpoint received (deterministic for a seed)",
+    )
+    parser.add_argument(
+        "--lockstep-rate",
+        type=float,
+        default=DEFAULT_LOCKSTEP_RATE_HZ,
+        metavar="HZ",
+        help="control rate of the lock-step",
+    )
+    parser.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=DEFAULT_LOCKSTEP_TIMEOUT_S,
+        metavar="S",
+        help="wall seconds without setpoints while armed before the lock-step runs in real time",
+    )
+    parser.add_argument("--speed", type=float, default=1.0, help="real-time speed factor")
+    parser.add_argument(
+        "--physics-rate", type=float, default=1000.0, metavar="HZ", help="physics step rate"
+    )
+    parser.add_argument(
+        "--fc-rate",
+        type=float,
+        default=DEFAULT_FC_RATE_HZ,
+        metavar="HZ",
+        help="flight-controller loop rate",
+    )
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="stop after this much simulated time"
+    )
+    parser.add_argument(
+        "--no-sensor-noise", action="store_true", help="ideal sensors (no noise, no bias)"
+    )
+    parser.add_argument(
+        "--start-airborne",
+        action="store_true",
+        help="start hovering, armed, in Hold (AUTO.LOITER) at --start-altitude",
+    )
+    parser.add_argument(
+        "--start-altitude", type=float, default=2.0, metavar="M", help="with --start-airborne"
+    )
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"flight-controller parameter ({', '.join(sorted(fcm.PARAM_SPECS))})",
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="print the ready line as one JSON object instead"
+    )
+
+
+class _CliError(ValueError):
+    pass
+
+
+def _params(items: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise _CliError(f"--param {item!r}: expected NAME=VALUE")
+        try:
+            out[name.strip().upper()] = float(value)
+        except ValueError as exc:
+            raise _CliError(f"--param {item!r}: {value!r} is not a number") from exc
+    return out
+
+
+def build_server(args: argparse.Namespace) -> MavlinkServer:
+    """The simulation and server ``args`` describe (sockets not yet bound)."""
+    for name in ("wind_speed", "wind_heading", "speed", "physics_rate", "fc_rate"):
+        if not math.isfinite(getattr(args, name)):
+            raise _CliError(f"--{name.replace('_', '-')} must be finite")
+    if args.wind_speed < 0.0:
+        raise _CliError("--wind-speed must be >= 0")
+    vehicle = load_vehicle(args.vehicle or default_truth_path())
+    wind = WindConfig.preset(args.turbulence, args.wind_speed, math.radians(args.wind_heading))
+    sensors = SensorConfig.ideal() if args.no_sensor_noise else SensorConfig()
+    sim = Simulation(
+        vehicle,
+        physics_rate_hz=args.physics_rate,
+        fc_rate_hz=args.fc_rate,
+        wind_config=wind,
+        sensor_config=sensors,
+        seed=args.seed,
+        start_airborne=args.start_airborne,
+        start_altitude_m=args.start_altitude,
+        fc_params=_params(args.param),
+    )
+    config = ServerConfig(
+        endpoints=tuple(parse_endpoint(e) for e in (args.mavlink or [DEFAULT_ENDPOINT])),
+        lockstep=args.lockstep,
+        lockstep_rate_hz=args.lockstep_rate,
+        lockstep_timeout_s=args.lockstep_timeout,
+        speed=args.speed,
+        duration_s=args.duration,
+    )
+    return MavlinkServer(sim, config)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve until the duration ends (exit 0), SIGINT/SIGTERM (0) or a start-up error (2)."""
+    try:
+        server = build_server(args)
+        endpoints = server.open()
+    except (
+        _CliError,
+        ServerError,
+        VehicleFileError,
+        WindConfigError,
+        SensorError,
+        PlantError,
+        fcm.FlightControllerError,
+    ) as exc:
+        print(f"sitl serve: error: {exc}", file=sys.stderr)
+        return 2
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        server.stop()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    if args.json:
+        ready = {
+            "ready": True,
+            "endpoints": endpoints,
+            "lockstep": bool(args.lockstep),
+            "lockstep_rate_hz": args.lockstep_rate,
+            "physics_rate_hz": args.physics_rate,
+            "system_id": 1,
+            "component_id": 1,
+        }
+        print(json.dumps(ready), flush=True)
+    else:
+        print(server.ready_line, flush=True)
+    wall0 = time.monotonic()
+    try:
+        status = server.run()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        server.close()
+    wall = time.monotonic() - wall0
+    sim_t = server.sim.t_s
+    st = server.stats
+    print(
+        f"sitl: stopped at t={sim_t:.3f} s simulated after {wall:.2f} s wall "
+        f"(x{sim_t / wall if wall > 0 else 0.0:.1f}), {st.messages} messages in, "
+        f"{st.bad_frames} bad frames, {st.rejected_setpoints} rejected setpoints, "
+        f"{server.clock.overruns} overruns",
+        file=sys.stderr,
+        flush=True,
+    )
+    return status
