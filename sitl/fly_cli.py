@@ -1,0 +1,121 @@
+"""``sitl fly``: fly the companion's controllers against the plant in-process (no MAVLink)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from companion.controllers import CONTROLLER_NAMES
+from companion.vehicle import VehicleFileError
+from sitl.harness import OUTPUTS, PARAM_ERROR_TARGETS, FlightConfig, HarnessError, run_flight
+from sitl.wind import PRESET_W20_KT
+
+DESCRIPTION = (
+    "Fly the figure-eight with the paper's controllers against the SITL plant in-process "
+    "and print the tracking and identification errors."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options mirror :class:`sitl.harness.FlightConfig`."""
+    d = FlightConfig()
+    parser.add_argument("--controller", choices=CONTROLLER_NAMES, default=d.controller)
+    parser.add_argument(
+        "--adaptive", action=argparse.BooleanOptionalAction, default=d.adaptive,
+        help="identify mass and inertia on-line (default: on)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--param-error", type=float, default=d.param_error, metavar="E",
+        help="scale the nominal mass and inertia by (1 + E), e.g. -0.4 or 0.8",
+    )  # fmt: skip
+    parser.add_argument(
+        "--param-error-target", choices=PARAM_ERROR_TARGETS, default=d.param_error_target
+    )
+    parser.add_argument("--output", choices=OUTPUTS, default=d.output)
+    parser.add_argument("--duration", type=float, default=d.duration_s, metavar="S")
+    parser.add_argument("--turbulence", choices=sorted(PRESET_W20_KT), default=d.turbulence)
+    parser.add_argument("--wind-speed", type=float, default=d.wind_speed_m_s, metavar="M_S")
+    parser.add_argument(
+        "--sensor-noise", action=argparse.BooleanOptionalAction, default=d.sensor_noise
+    )
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--physics-rate", type=float, default=d.physics_rate_hz, metavar="HZ")
+    parser.add_argument("--control-rate", type=float, default=d.control_rate_hz, metavar="HZ")
+    parser.add_argument(
+        "--truth", default=None, metavar="FILE", help="vehicle file the plant flies"
+    )
+    parser.add_argument("--vehicle", default=None, metavar="FILE", help="the nominal belief")
+    parser.add_argument("--size", type=float, default=d.size_m, metavar="M")
+    parser.add_argument("--period", type=float, default=d.period_s, metavar="S")
+    parser.add_argument("--altitude", type=float, default=d.altitude_m, metavar="M")
+    parser.add_argument("--yaw-amplitude", type=float, default=d.yaw_amplitude_rad, metavar="RAD")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def config_from_args(args: argparse.Namespace) -> FlightConfig:
+    """The :class:`FlightConfig` the options describe."""
+    return FlightConfig(
+        controller=args.controller,
+        adaptive=args.adaptive,
+        param_error=args.param_error,
+        param_error_target=args.param_error_target,
+        output=args.output,
+        duration_s=args.duration,
+        turbulence=args.turbulence,
+        wind_speed_m_s=args.wind_speed,
+        sensor_noise=args.sensor_noise,
+        seed=args.seed,
+        physics_rate_hz=args.physics_rate,
+        control_rate_hz=args.control_rate,
+        truth_path=args.truth,
+        nominal_path=args.vehicle,
+        size_m=args.size,
+        period_s=args.period,
+        altitude_m=args.altitude,
+        yaw_amplitude_rad=args.yaw_amplitude,
+    )
+
+
+def _human(summary: dict) -> str:
+    ident, truth, err = summary["identified"], summary["truth"], summary["identification_error"]
+    cfg = summary["config"]
+    lines = [
+        f"{cfg['controller']} ({'adaptive' if cfg['adaptive'] else 'fixed'}), output {cfg['output']}, "
+        f"param error {cfg['param_error']:+.0%} ({cfg['param_error_target']}), turbulence {cfg['turbulence']}",
+        f"flew {summary['sim_s']:.1f} s in {summary['wall_s']:.2f} s "
+        f"({summary['sim_s'] / max(summary['wall_s'], 1e-9):.1f}x real time)",
+        f"position error: RMS {summary['rms_position_error_m'] * 1000:.1f} mm, "
+        f"max {summary['max_position_error_m'] * 1000:.1f} mm; "
+        f"saturated {summary['saturation_fraction']:.1%} of periods",
+        f"mass: identified {ident['mass_kg']:.4f} kg, truth {truth['mass_kg']:.4f} kg "
+        f"(error {err['mass']:.2%})",
+        "inertia (kg m^2), identified | truth:",
+    ]
+    for row_i, row_t in zip(ident["inertia_kg_m2"], truth["inertia_kg_m2"], strict=True):
+        lines.append(
+            "  "
+            + " ".join(f"{v:+.5f}" for v in row_i)
+            + "  |  "
+            + " ".join(f"{v:+.5f}" for v in row_t)
+        )
+    lines.append(
+        f"inertia errors: principal max {err['principal_max']:.2%}, products max "
+        f"{err['product_max']:.1%}, tensor norm {err['tensor_norm']:.2%}"
+        + ("" if summary["healthy"] else "; identifier frozen by a guard")
+    )
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fly and print; 2 on a bad configuration."""
+    try:
+        result = run_flight(config_from_args(args))
+    except (HarnessError, VehicleFileError) as exc:
+        print(f"sitl fly: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result.summary))
+    else:
+        print(_human(result.summary))
+    return 0
