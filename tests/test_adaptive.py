@@ -1,0 +1,61 @@
+"""Adaptive controllers: identification on the applied command, adoption, re-design."""
+
+import numpy as np
+
+from companion.adaptive import AdaptiveController
+from companion.controllers import make_controller
+from companion.state import VehicleState
+from companion.trajectory import Hover
+from companion.vehicle import default_nominal_path, load_vehicle
+
+NOMINAL = load_vehicle(default_nominal_path())
+
+
+def _hover_run(ctrl, true_mass_kg, seconds=20.0, rate_hz=100.0):
+    """Feed a vertical-only point mass (level attitude) flown by ``ctrl``'s own thrust."""
+    g = NOMINAL.gravity_m_s2
+    ref = Hover((0.0, 0.0, 1.0)).sample(0.0)
+    z, vz = 1.0, 0.0
+    dt = 1.0 / rate_hz
+    rng = np.random.default_rng(0)
+    for k in range(round(seconds * rate_hz)):
+        st = VehicleState(
+            k * dt, np.array([0, 0, z]), np.array([0, 0, vz]), np.zeros(3), np.zeros(3)
+        )
+        out = ctrl.update(st, ref)
+        # gusty vertical disturbance so that the thrust varies
+        acc = out.thrust_n / true_mass_kg - g + 0.5 * rng.normal()
+        vz += acc * dt
+        z += vz * dt
+    return z
+
+
+def test_adaptive_inverse_dynamics_finds_the_mass_and_flies_on_it():
+    wrong = NOMINAL.with_param_error(0.4)
+    ctrl = make_controller("inverse-dynamics", wrong, adaptive=True, mass_only=True)
+    assert isinstance(ctrl, AdaptiveController)
+    z = _hover_run(ctrl, NOMINAL.mass_kg)
+    est = ctrl.estimate()
+    assert abs(est.mass_kg - NOMINAL.mass_kg) / NOMINAL.mass_kg < 0.01
+    assert abs(z - 1.0) < 0.05
+    assert est.healthy and est.covariance.shape == (7, 7)
+    # mass only: the inertia belief is untouched
+    assert np.allclose(est.inertia_kg_m2, wrong.inertia_kg_m2)
+
+
+def test_adaptive_state_feedback_redesigns_its_gains_when_the_mass_changes():
+    wrong = NOMINAL.with_param_error(-0.3)
+    ctrl = make_controller("state-feedback", wrong, adaptive=True, mass_only=True)
+    k0 = ctrl.inner.K.copy()
+    _hover_run(ctrl, NOMINAL.mass_kg)
+    assert ctrl.redesigns >= 1
+    assert not np.allclose(ctrl.inner.K, k0)
+    assert abs(ctrl.estimate().mass_kg - NOMINAL.mass_kg) / NOMINAL.mass_kg < 0.01
+
+
+def test_non_adaptive_controller_keeps_its_belief():
+    wrong = NOMINAL.with_param_error(0.4)
+    ctrl = make_controller("inverse-dynamics", wrong, adaptive=False)
+    _hover_run(ctrl, NOMINAL.mass_kg, seconds=2.0)
+    assert ctrl.estimate().mass_kg == wrong.mass_kg
+    assert ctrl.estimate().covariance is None
