@@ -38,7 +38,7 @@ R_AT_1N_OHM = 8000.0
 EXPONENT = 0.9
 PART_SPREAD = 0.06
 HYSTERESIS = 0.10
-HYSTERESIS_FORCE_N = 0.05
+HYSTERESIS_FORCE_N = 0.03
 CREEP = 0.02
 CREEP_TAU_S = 60.0
 NOISE_REL = 0.01
@@ -167,6 +167,10 @@ class PowerLawFit:
         return np.where(np.isfinite(r) & (r <= 2.0 * self.r_max_ohm), f, 0.0)
 
 
+def _read(coef: np.ndarray, log_r: np.ndarray) -> np.ndarray:
+    return np.exp(coef[0] + coef[1] * log_r)
+
+
 def fit_power_law(
     force_n: np.ndarray, resistance: np.ndarray, loading: np.ndarray | None = None
 ) -> PowerLawFit:
@@ -183,20 +187,22 @@ def fit_power_law(
             f"a power law needs 3 loaded points above turn-on, got {int(use.sum())}"
         )
     x, y = np.log(r[use]), np.log(force[use])
-    design = np.column_stack([np.ones_like(x), x])
+    flags = np.asarray(loading, dtype=bool)[use] if loading is not None else np.ones(x.size, bool)
+    both = bool(flags.sum() >= 2 and (~flags).sum() >= 2)
+    # With both branches, a branch term (+-1) keeps the law in the middle of the loop, so
+    # that the unequal number of rising and falling points does not tilt it.
+    cols = [np.ones_like(x), x] + ([np.where(flags, -1.0, 1.0)] if both else [])
+    design = np.column_stack(cols)
     coef, *_ = np.linalg.lstsq(design, y, rcond=None)
-    pred = np.exp(design @ coef)
-    rel = (pred - force[use]) / force[use]
+    rel = (np.exp(design @ coef) - force[use]) / force[use]
     hyst = 0.0
-    if loading is not None:
-        flags = np.asarray(loading, dtype=bool)[use]
-        f_used = force[use]
-        for load in np.unique(f_used):
-            up = (f_used == load) & flags
-            down = (f_used == load) & ~flags
-            if up.any() and down.any():
-                f_up, f_down = pred[up].mean(), pred[down].mean()
-                hyst = max(hyst, abs(f_down - f_up) / load)
+    f_used = force[use]
+    for load in np.unique(f_used):
+        up = (f_used == load) & flags
+        down = (f_used == load) & ~flags
+        if up.any() and down.any():
+            # The force the law reads on each branch, relative to the true load.
+            hyst = max(hyst, abs(_read(coef, x[down]).mean() - _read(coef, x[up]).mean()) / load)
     return PowerLawFit(
         log_a=float(coef[0]),
         b=float(coef[1]),

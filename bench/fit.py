@@ -1,0 +1,389 @@
+"""Thrust-curve fits from a sweep: pure least squares on numbers.
+
+Per motor, from the step means of a sweep (rising and falling steps):
+
+- a curved model ``T = c0 + c1 s + c2 s^2`` (``s = (PWM - 1500 us) / 500 us``) that captures
+  the fall-off at high speed, fitted jointly with a branch term ``d (e0 + e1 s + e2 s^2)``
+  (``d`` = -1 rising, +1 falling) that absorbs what is left of the sensors' hysteresis and
+  creep; the thrust curve is the model at ``d = 0``;
+- the usable range: from the lowest step with thrust, to where the curve's slope has fallen
+  to :data:`FLAT_FRACTION` of its largest (thrust stops rising);
+- a straight line over the usable range, with its residual checks (a low Durbin-Watson
+  statistic says the line misses the curvature);
+- 95 % confidence intervals from the least squares covariance (Student t);
+- where rpm was measured, ``F = k2 omega^2`` through the origin, its log-log slope (near 2)
+  and a free-intercept check for a tare error; where torque was, the yaw torque ratio
+  ``Q = r F`` through the origin;
+- ArduPilot's MOT_THST_EXPO / MOT_SPIN_MIN / MOT_SPIN_MAX and PX4's THR_MDL_FAC by their
+  closed forms (DESIGN section 6).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from bench.errors import CalibrationError
+
+PWM_CENTRE_US = 1500.0
+PWM_HALF_SPAN_US = 500.0
+FLAT_FRACTION = 0.10
+MIN_THRUST_N = 0.05
+CONFIDENCE = 0.95
+DW_STRUCTURE = 1.0
+"""A Durbin-Watson statistic below this flags structure the model misses."""
+CURVE_TABLE_STEP_US = 50.0
+TURNAROUND_US = 150.0
+"""Falling steps this close to the top are left out: there the sensors' hysteresis is
+between its branches (neither the rising nor the falling one)."""
+
+
+@dataclass(frozen=True)
+class StepMean:
+    """The averaging window of one step: mean thrust (N) and the optional channels."""
+
+    pwm_us: float
+    direction: int
+    """-1 rising, +1 falling."""
+    thrust_n: float
+    thrust_se_n: float
+    n: int
+    rpm: float | None = None
+    torque_n_m: float | None = None
+    current_a: float | None = None
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A fitted value, its standard error and 95 % interval."""
+
+    value: float
+    se: float
+    ci95: tuple[float, float]
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"value": self.value, "se": self.se, "ci95": list(self.ci95)}
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """Residual checks of a model (N)."""
+
+    rms_n: float
+    max_abs_n: float
+    max_rel: float
+    durbin_watson: float
+    structured: bool
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class MotorFit:
+    """Everything fitted for one motor."""
+
+    motor: int
+    coef: np.ndarray
+    """c0, c1, c2 of the curved model (N)."""
+    cov: np.ndarray
+    branch: np.ndarray
+    """e0, e1, e2 of the hysteresis branch term (N)."""
+    curved_residuals: Residuals
+    usable_range_us: tuple[float, float]
+    linear_intercept: Estimate
+    linear_slope_n_per_us: Estimate
+    linear_residuals: Residuals
+    curved_params: dict[str, Estimate]
+    k2_n_s2: Estimate | None = None
+    k2_loglog_slope: Estimate | None = None
+    k2_intercept_flag: bool = False
+    torque_ratio_m: Estimate | None = None
+    ardupilot: dict[str, float] = field(default_factory=dict)
+    px4_thr_mdl_fac: float = 0.0
+    px4_thr_mdl_fac_raw: float = 0.0
+    warnings: tuple[str, ...] = ()
+    pwm_range_us: tuple[float, float] = (0.0, 0.0)
+
+    def thrust_n(self, pwm_us: float | np.ndarray) -> np.ndarray:
+        """Fitted thrust (N) at PWM (us), hysteresis removed."""
+        s = _s(np.asarray(pwm_us, dtype=float))
+        return self.coef[0] + self.coef[1] * s + self.coef[2] * s**2
+
+    def thrust_se_n(self, pwm_us: float | np.ndarray) -> np.ndarray:
+        """Standard error (N) of :meth:`thrust_n`."""
+        s = _s(np.atleast_1d(np.asarray(pwm_us, dtype=float)))
+        rows = np.column_stack([np.ones_like(s), s, s**2])
+        cov = self.cov[:3, :3]
+        return np.sqrt(np.einsum("ij,jk,ik->i", rows, cov, rows))
+
+    def curve_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """PWM (us) and thrust (N) table over the usable range for the vehicle file."""
+        lo, hi = self.usable_range_us
+        grid = np.arange(
+            np.ceil(lo / CURVE_TABLE_STEP_US) * CURVE_TABLE_STEP_US, hi, CURVE_TABLE_STEP_US
+        )
+        pwm = np.unique(np.concatenate([[lo], grid, [hi]]))
+        thrust = self.thrust_n(pwm)
+        keep = np.concatenate([[True], np.diff(thrust) > 0])
+        return pwm[keep], thrust[keep]
+
+
+def _s(pwm_us: np.ndarray) -> np.ndarray:
+    return (pwm_us - PWM_CENTRE_US) / PWM_HALF_SPAN_US
+
+
+def _residuals(res: np.ndarray, y: np.ndarray) -> Residuals:
+    rms = float(np.sqrt(np.mean(res**2)))
+    denom = float(np.sum(res**2))
+    dw = float(np.sum(np.diff(res) ** 2) / denom) if denom > 0 else 2.0
+    rel = np.abs(res) / np.maximum(np.abs(y), MIN_THRUST_N)
+    return Residuals(
+        rms_n=rms,
+        max_abs_n=float(np.max(np.abs(res))),
+        max_rel=float(np.max(rel)),
+        durbin_watson=dw,
+        structured=bool(dw < DW_STRUCTURE and res.size >= 6),
+    )
+
+
+def _lstsq(design: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    n, k = design.shape
+    if n <= k:
+        raise CalibrationError(f"{n} points cannot fit {k} parameters")
+    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+    res = y - design @ coef
+    dof = n - k
+    sigma2 = float(res @ res) / dof
+    cov = sigma2 * np.linalg.pinv(design.T @ design)
+    tval = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+    return coef, cov, res, tval
+
+
+def _estimate(value: float, se: float, tval: float) -> Estimate:
+    return Estimate(float(value), float(se), (float(value - tval * se), float(value + tval * se)))
+
+
+def through_origin(x: np.ndarray, y: np.ndarray) -> Estimate:
+    """``y = k x`` by least squares: ``k = sum(x y) / sum(x^2)``, with its SE and 95 % CI."""
+    if x.size < 2:
+        raise CalibrationError("a through-origin fit needs 2 points")
+    k = float(np.sum(x * y) / np.sum(x * x))
+    res = y - k * x
+    sigma2 = float(res @ res) / (x.size - 1)
+    se = float(np.sqrt(sigma2 / np.sum(x * x)))
+    return _estimate(k, se, float(stats.t.ppf(0.5 + CONFIDENCE / 2, x.size - 1)))
+
+
+def closed_form_expo(a: np.ndarray, y: np.ndarray) -> float:
+    """Least squares ``e`` of ``y = (1 - e) a + e a^2``: sum((a^2-a)(y-a)) / sum((a^2-a)^2)."""
+    basis = a * a - a
+    denom = float(np.sum(basis * basis))
+    if denom <= 0:
+        raise CalibrationError("the thrust model needs commands strictly inside 0..1")
+    return float(np.sum(basis * (y - a)) / denom)
+
+
+def fit_motor(
+    motor: int,
+    steps: Iterable[StepMean],
+    pwm_min_us: float = 1000.0,
+    pwm_max_us: float = 2000.0,
+    flat_fraction: float = FLAT_FRACTION,
+    turnaround_us: float = TURNAROUND_US,
+) -> MotorFit:
+    """Fit one motor's step means (see the module docstring)."""
+    steps = [s for s in steps if np.isfinite(s.thrust_n)]
+    rising = [s.pwm_us for s in steps if s.direction < 0]
+    if rising:
+        top = max(rising)
+        steps = [s for s in steps if not (s.direction > 0 and s.pwm_us > top - turnaround_us)]
+    if len(steps) < 4:
+        raise CalibrationError(f"motor {motor}: {len(steps)} steps, need at least 4")
+    pwm = np.array([s.pwm_us for s in steps], dtype=float)
+    y = np.array([s.thrust_n for s in steps], dtype=float)
+    d = np.array([s.direction for s in steps], dtype=float)
+    s = _s(pwm)
+    has_branch = bool((d > 0).sum() >= 3 and (d < 0).sum() >= 3)
+    cols = [np.ones_like(s), s, s**2]
+    if has_branch:
+        cols += [d, d * s, d * s**2]
+    design = np.column_stack(cols)
+    coef, cov, res, tval = _lstsq(design, y)
+    branch = coef[3:] if has_branch else np.zeros(3)
+    corrected = y - (design[:, 3:] @ branch if has_branch else 0.0)
+    order = np.argsort(pwm, kind="stable")
+    curved_res = _residuals(res[order], y[order])
+    warnings: list[str] = []
+
+    def curve(p: np.ndarray) -> np.ndarray:
+        ss = _s(p)
+        return coef[0] + coef[1] * ss + coef[2] * ss**2
+
+    # Usable range: lowest step giving thrust, up to where the slope has flattened.
+    p_min, p_max = float(pwm.min()), float(pwm.max())
+    floor = max(MIN_THRUST_N, 0.02 * float(np.max(corrected)))
+    with_thrust = pwm[corrected > floor]
+    p_lo = float(with_thrust.min()) if with_thrust.size else p_min
+    fine = np.arange(p_lo, p_max + 0.5, 1.0)
+    slope = np.gradient(curve(fine), fine)
+    peak = float(np.max(slope))
+    if peak <= 0:
+        raise CalibrationError(f"motor {motor}: thrust does not rise with PWM")
+    flat = np.nonzero(slope < flat_fraction * peak)[0]
+    after_peak = flat[flat > int(np.argmax(slope))]
+    p_hi = float(fine[after_peak[0]]) if after_peak.size else p_max
+    if p_hi <= p_lo:
+        raise CalibrationError(f"motor {motor}: no usable range ({p_lo}..{p_hi} us)")
+
+    # Straight line over the usable range, on the hysteresis-corrected step means.
+    use = (pwm >= p_lo) & (pwm <= p_hi)
+    if use.sum() < 3:
+        raise CalibrationError(f"motor {motor}: {int(use.sum())} steps in the usable range")
+    lin_design = np.column_stack([np.ones(int(use.sum())), pwm[use]])
+    lin_coef, lin_cov, lin_res, lin_t = _lstsq(lin_design, corrected[use])
+    lo_order = np.argsort(pwm[use], kind="stable")
+    lin_residuals = _residuals(lin_res[lo_order], corrected[use][lo_order])
+    if lin_residuals.structured:
+        warnings.append(
+            f"motor {motor}: the straight line misses the curvature "
+            f"(Durbin-Watson {lin_residuals.durbin_watson:.2f}); use the curved model"
+        )
+    if curved_res.structured:
+        warnings.append(
+            f"motor {motor}: curved-model residuals show structure "
+            f"(Durbin-Watson {curved_res.durbin_watson:.2f})"
+        )
+    names = ["c0_n", "c1_n", "c2_n", "e0_n", "e1_n", "e2_n"]
+    curved_params = {
+        names[i]: _estimate(coef[i], np.sqrt(cov[i, i]), tval) for i in range(coef.size)
+    }
+
+    fit_kwargs: dict = {}
+    rpm = np.array([np.nan if st.rpm is None else st.rpm for st in steps], dtype=float)
+    if np.isfinite(rpm).sum() >= 3:
+        ok = np.isfinite(rpm) & (rpm > 0) & (corrected > floor)
+        omega = rpm[ok] * 2 * np.pi / 60.0
+        x, f = omega**2, corrected[ok]
+        fit_kwargs["k2_n_s2"] = through_origin(x, f)
+        ll_coef, ll_cov, _, ll_t = _lstsq(
+            np.column_stack([np.ones_like(x), np.log(omega)]), np.log(f)
+        )
+        fit_kwargs["k2_loglog_slope"] = _estimate(ll_coef[1], np.sqrt(ll_cov[1, 1]), ll_t)
+        fi_coef, fi_cov, _, _ = _lstsq(np.column_stack([np.ones_like(x), x]), f)
+        flag = abs(fi_coef[0]) > 2 * np.sqrt(fi_cov[0, 0]) and abs(fi_coef[0]) > 0.02 * f.max()
+        fit_kwargs["k2_intercept_flag"] = bool(flag)
+        if flag:
+            warnings.append(
+                f"motor {motor}: F vs omega^2 has an intercept of {fi_coef[0]:.3f} N: tare error?"
+            )
+        slope_ll = fit_kwargs["k2_loglog_slope"].value
+        if abs(slope_ll - 2.0) > 0.2:
+            warnings.append(f"motor {motor}: log F vs log omega slope {slope_ll:.2f}, expected 2")
+    torque = np.array(
+        [np.nan if st.torque_n_m is None else st.torque_n_m for st in steps], dtype=float
+    )
+    if np.isfinite(torque).sum() >= 3:
+        ok = np.isfinite(torque) & (corrected > floor)
+        fit_kwargs["torque_ratio_m"] = through_origin(corrected[ok], torque[ok])
+
+    # ArduPilot: t over MOT_PWM_MIN..MAX, a over SPIN_MIN..SPIN_MAX, y = T / T(SPIN_MAX).
+    span = pwm_max_us - pwm_min_us
+    spin_min = (p_lo - pwm_min_us) / span
+    spin_max = (p_hi - pwm_min_us) / span
+    t_hi = float(curve(np.array([p_hi]))[0])
+    a = ((pwm[use] - pwm_min_us) / span - spin_min) / (spin_max - spin_min)
+    inner = (a > 0) & (a < 1)
+    expo_raw = closed_form_expo(a[inner], corrected[use][inner] / t_hi) if inner.sum() >= 2 else 0.0
+    expo = float(np.clip(expo_raw, -1.0, 1.0))
+    # PX4: s over PWM_MIN..PWM_MAX, rel_thrust = T / T(PWM_MAX).
+    t_max = float(curve(np.array([min(pwm_max_us, p_max)]))[0])
+    s_px4 = (pwm - pwm_min_us) / span
+    inner_px4 = (s_px4 > 0) & (s_px4 < 1)
+    fac_raw = closed_form_expo(s_px4[inner_px4], corrected[inner_px4] / t_max)
+    fac = float(np.clip(fac_raw, 0.0, 1.0))
+    if fac != fac_raw:
+        warnings.append(
+            f"motor {motor}: THR_MDL_FAC {fac_raw:.3f} is outside PX4's 0..1 "
+            f"(thrust is {'concave' if fac_raw < 0 else 'too convex'} in PWM); {fac:.2f} used"
+        )
+    return MotorFit(
+        motor=motor,
+        coef=coef[:3].copy(),
+        cov=cov,
+        branch=branch,
+        curved_residuals=curved_res,
+        usable_range_us=(p_lo, p_hi),
+        linear_intercept=_estimate(lin_coef[0], np.sqrt(lin_cov[0, 0]), lin_t),
+        linear_slope_n_per_us=_estimate(lin_coef[1], np.sqrt(lin_cov[1, 1]), lin_t),
+        linear_residuals=lin_residuals,
+        curved_params=curved_params,
+        ardupilot={
+            "MOT_THST_EXPO": expo,
+            "MOT_THST_EXPO_raw": expo_raw,
+            "MOT_SPIN_MIN": float(spin_min),
+            "MOT_SPIN_MAX": float(spin_max),
+        },
+        px4_thr_mdl_fac=fac,
+        px4_thr_mdl_fac_raw=fac_raw,
+        warnings=tuple(warnings),
+        pwm_range_us=(p_min, p_max),
+        **fit_kwargs,
+    )
+
+
+def step_means(rows: Iterable[Mapping[str, str]]) -> dict[int, list[StepMean]]:
+    """Per motor step means from sweep-log rows (see :mod:`bench.sweep`).
+
+    Rising steps are referenced to the opening tare of their run and falling steps to the
+    closing tare (the opening one if the run was cut before it).
+    """
+    force: dict[tuple, list[float]] = defaultdict(list)
+    extra: dict[tuple, list[tuple[float, float, float]]] = defaultdict(list)
+    tares: dict[tuple, list[float]] = defaultdict(list)
+    for r in rows:
+        motor, run, phase = int(r["motor"]), int(r["run"]), r["phase"]
+        f = float(r["force_n"])
+        if phase in ("tare_open", "tare_close"):
+            tares[(motor, run, phase)].append(f)
+        elif phase == "avg":
+            key = (motor, run, int(r["step"]), r["direction"], int(r["pwm_us"]))
+            force[key].append(f)
+            extra[key].append(
+                tuple(
+                    float(r[c]) if r.get(c) not in (None, "") else np.nan
+                    for c in ("rpm", "torque_n_m", "current_a")
+                )
+            )
+    out: dict[int, list[StepMean]] = defaultdict(list)
+    for key, values in sorted(force.items()):
+        motor, run, _, direction, pwm = key
+        opening = tares.get((motor, run, "tare_open"))
+        closing = tares.get((motor, run, "tare_close"))
+        if not opening:
+            continue
+        tare = np.mean(closing if direction == "down" and closing else opening)
+        vals = np.array(values)
+        ex = np.array(extra[key])
+        means = [
+            float(np.nanmean(ex[:, i])) if np.isfinite(ex[:, i]).any() else None for i in range(3)
+        ]
+        out[motor].append(
+            StepMean(
+                pwm_us=float(pwm),
+                direction=-1 if direction == "up" else 1,
+                thrust_n=float(vals.mean() - tare),
+                thrust_se_n=float(vals.std(ddof=1) / np.sqrt(vals.size)) if vals.size > 1 else 0.0,
+                n=int(vals.size),
+                rpm=means[0],
+                torque_n_m=means[1],
+                current_a=means[2],
+            )
+        )
+    return dict(out)

@@ -1,0 +1,363 @@
+"""PWM sweeps: per motor, steps up and back down, every sample logged to CSV as it arrives.
+
+Pure part: :class:`SweepSettings` and :func:`plan` (which steps, in which order). Shell:
+:func:`run_sweep` drives a :class:`~bench.client.BenchClient`, writes one CSV row per sample
+(flushed per row, so a lost port keeps every row already measured) and a manifest beside the
+CSV (``<csv>.json``) listing the steps done, which ``resume=True`` continues from.
+
+Per motor: an opening tare (disarmed, the plate's weight alone), then each step: ramp at the
+slew limit, a settle window, an averaging window; after the top, the steps back down, a ramp
+to the minimum and a closing tare. The fit references rising steps to the opening tare and
+falling ones to the closing tare, which cancels the sensors' hysteresis in the tare.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bench import protocol as p
+from bench.client import BenchClient, TimedSample
+from bench.errors import SweepFileError
+from bench.sensor_cal import SensorCalibration
+
+SWEEP_SCHEMA = "bench-sweep/1"
+PHASES = ("tare_open", "settle", "avg", "tare_close")
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """Range and windows of a sweep (PWM in microseconds, windows in seconds)."""
+
+    pwm_start_us: int = 1100
+    pwm_stop_us: int = 2000
+    pwm_step_us: int = 50
+    settle_s: float = 1.0
+    average_s: float = 1.0
+    tare_s: float = 1.0
+    motors: tuple[int, ...] = (1, 2, 3, 4)
+
+    def validate(self) -> None:
+        """Raise :class:`SweepFileError` for an impossible sweep."""
+        if self.pwm_step_us <= 0 or self.pwm_stop_us <= self.pwm_start_us:
+            raise SweepFileError(
+                f"PWM range {self.pwm_start_us}..{self.pwm_stop_us} step {self.pwm_step_us}"
+                " must rise with a positive step"
+            )
+        if min(self.settle_s, self.average_s, self.tare_s) <= 0:
+            raise SweepFileError("settle, average and tare windows must be > 0 s")
+        if not self.motors or len(set(self.motors)) != len(self.motors):
+            raise SweepFileError(f"motors must be distinct, got {self.motors}")
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        d = asdict(self)
+        d["motors"] = list(self.motors)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SweepSettings:
+        """Inverse of :meth:`to_dict`."""
+        data = dict(data)
+        data["motors"] = tuple(int(m) for m in data["motors"])
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of a motor's sweep: ``index`` counts from 0 over up then down."""
+
+    motor: int
+    index: int
+    pwm_us: int
+    direction: str
+
+
+def plan(settings: SweepSettings) -> list[Step]:
+    """Every step of the sweep, motor after motor: up to the top, then back down."""
+    settings.validate()
+    ups = list(range(settings.pwm_start_us, settings.pwm_stop_us + 1, settings.pwm_step_us))
+    if ups[-1] != settings.pwm_stop_us:
+        ups.append(settings.pwm_stop_us)
+    downs = list(reversed(ups[:-1]))
+    steps = []
+    for m in settings.motors:
+        seq = [(p, "up") for p in ups] + [(p, "down") for p in downs]
+        steps += [Step(m, i, p, d) for i, (p, d) in enumerate(seq)]
+    return steps
+
+
+def csv_header(n_sensors: int) -> list[str]:
+    """Column names of the sweep log, units in the names."""
+    return [
+        "host_time_s",
+        "run",
+        "motor",
+        "step",
+        "direction",
+        "phase",
+        "pwm_us",
+        "board_time_ms",
+        "armed",
+        *(f"adc_{i + 1}_counts" for i in range(n_sensors)),
+        "force_n",
+        "thrust_n",
+        "rpm",
+        "voltage_v",
+        "current_a",
+        "torque_n_m",
+    ]
+
+
+def manifest_path(csv_path: Path) -> Path:
+    """Where the manifest of a sweep log lives."""
+    return csv_path.with_name(csv_path.name + ".json")
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    tmp.replace(path)
+
+
+def read_manifest(csv_path: Path) -> dict:
+    """The manifest of an existing sweep log."""
+    path = manifest_path(csv_path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SweepFileError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise SweepFileError(f"{path}: not JSON: {exc}") from exc
+    if data.get("schema") != SWEEP_SCHEMA:
+        raise SweepFileError(f"{path}: not a {SWEEP_SCHEMA} manifest")
+    return data
+
+
+def read_log(csv_path: Path) -> list[dict[str, str]]:
+    """Rows of a sweep log (a last row cut by a crash is dropped)."""
+    try:
+        with open(csv_path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            fields = reader.fieldnames or []
+    except OSError as exc:
+        raise SweepFileError(f"{csv_path}: cannot read: {exc.strerror or exc}") from exc
+    if "thrust_n" not in fields:
+        raise SweepFileError(f"{csv_path}: not a sweep log (no thrust_n column)")
+    if rows and None in rows[-1].values():
+        rows.pop()
+    return rows
+
+
+def _opt(value: int | None, scale: float) -> str:
+    return "" if value is None else f"{value * scale:.6g}"
+
+
+class SweepLog:
+    """CSV writer that flushes every row."""
+
+    def __init__(self, path: Path, n_sensors: int, append: bool) -> None:
+        self.path = path
+        self._fh = open(path, "a" if append else "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._w = csv.writer(self._fh)
+        if not append:
+            self._w.writerow(csv_header(n_sensors))
+            self._fh.flush()
+        self.rows = 0
+
+    def write(
+        self,
+        ts: TimedSample,
+        run: int,
+        step: Step | None,
+        motor: int,
+        phase: str,
+        force_n: float,
+        tare_n: float | None,
+    ) -> None:
+        """One row for one sample."""
+        s = ts.sample
+        self._w.writerow(
+            [
+                f"{ts.host_s:.6f}",
+                run,
+                motor,
+                "" if step is None else step.index,
+                "" if step is None else step.direction,
+                phase,
+                s.pwm_us,
+                s.t_ms,
+                int(s.armed),
+                *s.adc,
+                f"{force_n:.6f}",
+                "" if tare_n is None else f"{force_n - tare_n:.6f}",
+                "" if s.rpm is None else s.rpm,
+                _opt(s.voltage_mv, 1e-3),
+                _opt(s.current_ma, 1e-3),
+                _opt(s.torque_unm, 1e-6),
+            ]
+        )
+        self._fh.flush()
+        self.rows += 1
+
+    def close(self) -> None:
+        """Close the file."""
+        self._fh.close()
+
+
+def run_sweep(
+    client: BenchClient,
+    cal: SensorCalibration,
+    settings: SweepSettings,
+    csv_path: str | Path,
+    resume: bool = False,
+    progress: Callable[[int, int, str], None] | None = None,
+    sensor_cal_path: str | None = None,
+) -> Path:
+    """Sweep every motor of ``settings``; the caller has confirmed arming already."""
+    csv_path = Path(csv_path)
+    info = client.info
+    if info is None:
+        raise SweepFileError("the client has not completed its handshake")
+    if len(cal.fits) != info.sensor_count:
+        raise SweepFileError(
+            f"the calibration has {len(cal.fits)} sensors, the rig {info.sensor_count}"
+        )
+    if cal.r_m_ohm != info.r_m_ohm:
+        raise SweepFileError(
+            f"the calibration was made for R_M = {cal.r_m_ohm} ohm, the rig has {info.r_m_ohm}"
+        )
+    if any(m > info.motors for m in settings.motors):
+        raise SweepFileError(f"motors {settings.motors}: the rig has {info.motors}")
+    steps = plan(settings)
+    if resume:
+        manifest = read_manifest(csv_path)
+        if SweepSettings.from_dict(manifest["settings"]) != settings:
+            raise SweepFileError(
+                f"{csv_path}: the log was made with other settings: {manifest['settings']}"
+            )
+        if not csv_path.exists():
+            raise SweepFileError(f"{csv_path}: the log is missing; cannot resume")
+    else:
+        if csv_path.exists():
+            raise SweepFileError(f"{csv_path} exists: pass --resume to continue it, or remove it")
+        manifest = {
+            "schema": SWEEP_SCHEMA,
+            "settings": settings.to_dict(),
+            "sensor_cal": sensor_cal_path,
+            "board": {
+                "firmware": info.firmware,
+                "r_m_ohm": info.r_m_ohm,
+                "adc_max": info.adc_max,
+                "sensors_per_motor": info.sensors_per_motor,
+            },
+            "runs": 0,
+            "done": {str(m): [] for m in settings.motors},
+            "closed": {str(m): False for m in settings.motors},
+        }
+    manifest["runs"] += 1
+    run = manifest["runs"]
+    mpath = manifest_path(csv_path)
+    _write_json(mpath, manifest)
+    log = SweepLog(csv_path, info.sensor_count, append=resume)
+    total = len(steps)
+    done_count = sum(len(v) for v in manifest["done"].values())
+    try:
+        for motor in settings.motors:
+            key = str(motor)
+            pending = [
+                s for s in steps if s.motor == motor and s.index not in manifest["done"][key]
+            ]
+            if not pending and manifest["closed"][key]:
+                continue
+            for step in _sweep_motor(client, cal, settings, log, run, motor, pending):
+                manifest["done"][key].append(step.index)
+                _write_json(mpath, manifest)
+                done_count += 1
+                if progress is not None:
+                    progress(done_count, total, f"motor {motor} {step.pwm_us} us {step.direction}")
+            manifest["closed"][key] = True
+            _write_json(mpath, manifest)
+    finally:
+        client.thrust_of = None
+        log.close()
+    return csv_path
+
+
+class _RowWriter:
+    """Writes the samples of one phase of one motor, with the live thrust."""
+
+    def __init__(self, log: SweepLog, cal: SensorCalibration, run: int, motor: int, sensors: range):
+        self.log, self.cal, self.run, self.motor, self.sensors = log, cal, run, motor, sensors
+        self.tare_n: float | None = None
+
+    def force_n(self, sample: p.Sample) -> float:
+        """Summed calibrated force on the motor's sensors (N)."""
+        return self.cal.station_force_n(sample.adc, self.sensors)
+
+    def thrust_n(self, sample: p.Sample) -> float:
+        """Force minus the opening tare (N), for the client's thrust limit."""
+        return self.force_n(sample) - (self.tare_n or 0.0)
+
+    def phase(self, phase: str, step: Step | None) -> Callable[[TimedSample], None]:
+        """A sample callback writing rows of ``phase``."""
+
+        def on(ts: TimedSample) -> None:
+            self.log.write(
+                ts, self.run, step, self.motor, phase, self.force_n(ts.sample), self.tare_n
+            )
+
+        return on
+
+
+def _sweep_motor(
+    client: BenchClient,
+    cal: SensorCalibration,
+    settings: SweepSettings,
+    log: SweepLog,
+    run: int,
+    motor: int,
+    pending: list[Step],
+) -> Iterator[Step]:
+    """Tare, arm, every pending step (yielded when done), back to minimum, tare, disarm."""
+    assert client.info is not None
+    rows = _RowWriter(log, cal, run, motor, client.info.sensors_of(motor))
+    client.discard_samples()
+    window = client.collect(settings.tare_s, rows.phase("tare_open", None))
+    rows.tare_n = float(np.mean([rows.force_n(ts.sample) for ts in window])) if window else 0.0
+    client.thrust_of = rows.thrust_n
+    client.arm()
+    for step in pending:
+        client.ramp_to(motor, step.pwm_us, rows.phase("settle", step))
+        client.collect(settings.settle_s, rows.phase("settle", step))
+        client.collect(settings.average_s, rows.phase("avg", step))
+        yield step
+    client.ramp_to(motor, client.limits.pwm_min_us, rows.phase("settle", None))
+    client.collect(settings.settle_s, rows.phase("settle", None))
+    client.collect(settings.tare_s, rows.phase("tare_close", None))
+    client.disarm()
+
+
+def progress_bar(stream) -> Callable[[int, int, str], None]:  # type: ignore[no-untyped-def]
+    """A one-line progress bar on ``stream`` (stderr)."""
+    width = 30
+    started = time.monotonic()
+
+    def show(done: int, total: int, text: str) -> None:
+        filled = int(width * done / max(total, 1))
+        elapsed = time.monotonic() - started
+        stream.write(
+            f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {text:<28} {elapsed:5.1f} s"
+        )
+        if done >= total:
+            stream.write("\n")
+        stream.flush()
+
+    return show
