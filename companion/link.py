@@ -336,6 +336,7 @@ class Link:
         self.url = url
         self._mav = self._conn.mav
         self._mav.robust_parsing = True
+        self._datagrams = isinstance(self._conn, mavutil.mavudp)
         self._log = log
         self.clock = clock
         self.wall = wall
@@ -399,9 +400,27 @@ class Link:
             out.append(msg)
         return out
 
+    def _next_message(self) -> Any | None:
+        if not self._datagrams:
+            return self._conn.recv_msg()
+        msg = self._mav.parse_char(b"")
+        if msg is not None:
+            return msg
+        if self._mav.buf_len() > 0:
+            # Over UDP a frame never continues in the next datagram: a cut one is garbage,
+            # and keeping it would swallow the valid frames that follow.
+            self._mav.buf = bytearray()
+            self._mav.buf_index = 0
+            self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            self.stats.bad_packets += 1
+        data = self._conn.recv()
+        if not data:
+            return None
+        return self._mav.parse_char(data)
+
     def _recv_one(self) -> Any | None:
         try:
-            msg = self._conn.recv_msg()
+            msg = self._next_message()
         except _PARSE_ERRORS:
             self.stats.bad_packets += 1
             return None

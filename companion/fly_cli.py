@@ -1,0 +1,272 @@
+"""``companion fly``: fly the figure-eight on a vehicle over MAVLink.
+
+Progress and failsafes go to stderr; the result (a summary, or with ``--json`` one JSON
+object) to stdout. The exit code is 0 for a flight that landed and disarmed, 3 when it was
+aborted (a refused command, lost link, stale telemetry), 4 when it landed after a failsafe
+took over, 130 after an interrupt (it lands and disarms first), 1 for a bad vehicle file or
+connection, 2 for bad options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import sys
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+DESCRIPTION = (
+    "Fly the paper's figure-eight with an (adaptive) controller over MAVLink: heartbeat, "
+    "message intervals, setpoint streaming, OFFBOARD, arm, take-off, trajectory, landing, "
+    "disarm, with failsafes. The nominal vehicle file is the controller's belief."
+)
+
+CONTROLLERS = ("inverse-dynamics", "state-feedback")
+EXIT_BAD_INPUT = 1
+EXIT_USAGE = 2
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``companion fly``."""
+    from companion.link import DEFAULT_URL
+
+    parser.add_argument(
+        "--connect",
+        default=DEFAULT_URL,
+        metavar="URL",
+        help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a "
+        f"serial device (default {DEFAULT_URL})",
+    )
+    parser.add_argument("--baud", type=int, default=57600, help="serial baud rate")
+    parser.add_argument(
+        "--controller",
+        default="inverse-dynamics",
+        metavar="NAME",
+        help="inverse-dynamics (eq 9-13) or state-feedback (eq 14); or MODULE:FACTORY, a "
+        "callable (vehicle, adaptive) -> Controller (default inverse-dynamics)",
+    )
+    parser.add_argument(
+        "--adaptive",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="identify mass and inertia on-line and fly on the estimate (default on)",
+    )
+    parser.add_argument(
+        "--output",
+        choices=("motors", "attitude"),
+        default="motors",
+        help="motors: HIL_ACTUATOR_CONTROLS per motor (full identification); attitude: "
+        "SET_ATTITUDE_TARGET with normalised thrust (mass only) (default motors)",
+    )
+    parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
+    parser.add_argument(
+        "--param-error",
+        type=float,
+        default=0.0,
+        metavar="E",
+        help="scale the belief's mass and inertia by 1+E (e.g. 0.3 for 30 %% too heavy)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="trajectory time in s (hold + eights + ramp; default one eight)",
+    )
+    parser.add_argument("--size", type=float, default=3.0, help="eight's extent north, m")
+    parser.add_argument("--period", type=float, default=8.0, help="one eight at speed, s")
+    parser.add_argument("--altitude", type=float, default=1.5, help="eight's height, m")
+    parser.add_argument("--rate", type=float, default=250.0, help="control rate, Hz")
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="flag HIL_ACTUATOR_CONTROLS as lock-step (a lock-step simulator)",
+    )
+    parser.add_argument(
+        "--wait", type=float, default=30.0, metavar="S", help="wait for the vehicle, s"
+    )
+    parser.add_argument(
+        "--stale-timeout",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="wall seconds without fresh telemetry before the failsafe (default 1)",
+    )
+    parser.add_argument(
+        "--log", metavar="PATH", help="write PATH.tlog (all MAVLink) and PATH.csv (per tick)"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _factory(name: str, output: str) -> Any:
+    """The (vehicle, adaptive) -> Controller factory for ``--controller``."""
+    if name in CONTROLLERS:
+        from companion.controllers import make_controller
+
+        def build(vehicle: Any, adaptive: bool) -> Any:
+            options = {"mass_only": True} if adaptive and output == "attitude" else {}
+            return make_controller(name, vehicle, adaptive, **options)
+
+        return build
+    module_name, sep, attr = name.partition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"--controller must be one of {', '.join(CONTROLLERS)} or MODULE:FACTORY")
+    try:
+        return getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"--controller {name}: {exc}") from exc
+
+
+def trajectory_for(duration_s: float | None, size_m: float, period_s: float, altitude_m: float):
+    """The figure-eight; ``duration_s`` sets the (possibly fractional) number of laps."""
+    from companion.trajectory import FigureEight
+
+    base = FigureEight(size_m=size_m, period_s=period_s, altitude_m=altitude_m)
+    if duration_s is None:
+        return base
+    laps = (duration_s - base.hold_s - base.ramp_s) / period_s
+    if not math.isfinite(laps) or laps * period_s < base.ramp_s:
+        raise ValueError(
+            f"--duration {duration_s:g} s is too short: at least {base.hold_s + 2 * base.ramp_s:g} s"
+        )
+    return FigureEight(size_m=size_m, period_s=period_s, altitude_m=altitude_m, laps=laps)
+
+
+def summary_lines(result: dict[str, Any]) -> list[str]:
+    """A human summary of a flight's JSON result."""
+
+    def num(key: str, fmt: str) -> str:
+        value = result.get(key)
+        return "n/a" if value is None else format(value, fmt)
+
+    lines = [
+        f"outcome: {result['outcome']}",
+        f"tracking (trajectory): rms {num('rms_position_error_m', '.4f')} m, "
+        f"max {num('max_position_error_m', '.4f')} m",
+        f"time: {num('sim_s', '.2f')} s simulated/flown in {num('wall_s', '.2f')} s wall "
+        f"(x{num('realtime_factor', '.1f')}), overruns {result['overruns']}",
+        f"saturation: {num('saturation_fraction', '.3f')} of trajectory ticks",
+    ]
+    ident = result.get("identified")
+    truth = result.get("truth")
+    if ident is not None:
+        lines.append(f"identified mass: {ident['mass_kg']:.4f} kg")
+        if truth is not None:
+            lines.append(f"true mass:       {truth['mass_kg']:.4f} kg")
+        names = ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
+        idx = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+        for n, (i, j) in zip(names, idx, strict=True):
+            row = f"identified {n}: {ident['inertia_kg_m2'][i][j]: .6f} kg m^2"
+            if truth is not None:
+                row += f"   true {truth['inertia_kg_m2'][i][j]: .6f}"
+            lines.append(row)
+    err = result.get("identification_error")
+    if err is not None:
+        lines.append(
+            "identification error: mass {mass:.2%}, principal max {principal_max:.2%}, "
+            "products max {product_max:.2%}, tensor norm {tensor_norm:.2%}".format(**err)
+        )
+    for event in result.get("failsafes", []):
+        lines.append(f"failsafe: {event['kind']} ({event['detail']}) -> {event['action']}")
+    return lines
+
+
+def fly(args: argparse.Namespace, truth: Any = None) -> tuple[int, dict[str, Any]]:
+    """Run one flight from parsed options; returns (exit code, JSON result)."""
+    from companion.flightlog import FlightLog, FlightLogError
+    from companion.link import ConnectError, Link
+    from companion.runtime import FlightConfig, FlightRuntime, RuntimeConfigError
+    from companion.trajectory import TrajectoryError
+    from companion.vehicle import VehicleFileError, default_nominal_path, load_vehicle
+
+    try:
+        nominal = load_vehicle(args.vehicle or default_nominal_path())
+        if args.param_error:
+            nominal = nominal.with_param_error(args.param_error)
+    except VehicleFileError as exc:
+        raise _InputError(str(exc)) from exc
+    try:
+        factory = _factory(args.controller, args.output)
+        trajectory = trajectory_for(args.duration, args.size, args.period, args.altitude)
+        config = FlightConfig(
+            output=args.output,
+            rate_hz=args.rate,
+            adaptive=args.adaptive,
+            lockstep=args.lockstep,
+            stale_timeout_wall_s=args.stale_timeout,
+        )
+    except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
+        raise _InputError(str(exc)) from exc
+    log = None
+    if args.log:
+        try:
+            log = FlightLog(args.log)
+        except FlightLogError as exc:
+            raise _InputError(str(exc)) from exc
+    try:
+        link = Link(args.connect, baud=args.baud, log=log)
+    except ConnectError as exc:
+        if log is not None:
+            log.close()
+        raise _InputError(str(exc)) from exc
+    try:
+        runtime = FlightRuntime(link, nominal, trajectory, factory, config, log=log)
+        report = runtime.run(wait_vehicle_s=args.wait)
+    finally:
+        link.close()
+        if log is not None:
+            log.close()
+    if truth is not None:
+        report.truth = (truth.mass_kg, truth.inertia_kg_m2)
+    result = report.as_json()
+    result.update(
+        controller=args.controller,
+        adaptive=args.adaptive,
+        output=args.output,
+        param_error=args.param_error,
+        nominal={"mass_kg": nominal.mass_kg, "inertia_kg_m2": nominal.inertia_kg_m2.tolist()},
+        log=None if log is None else {"tlog": str(log.tlog_path), "csv": str(log.table_path)},
+    )
+    return report.exit_code, result
+
+
+class _InputError(Exception):
+    """Bad options or files: reported as one line, exit code 1."""
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``companion fly``."""
+    try:
+        code, result = fly(args)
+    except _InputError as exc:
+        print(f"companion fly: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.json:
+        print(json.dumps(finite_or_none(result), allow_nan=False, default=_json_default))
+    else:
+        print("\n".join(summary_lines(result)))
+    return code
+
+
+def finite_or_none(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (strict JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_or_none(v) for v in value]
+    return value
+
+
+def _json_default(value: Any) -> Any:
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

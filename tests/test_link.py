@@ -1,0 +1,313 @@
+"""The MAVLink link against a scripted pymavlink peer on loopback UDP."""
+
+import math
+import os
+import threading
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink import mavutil
+
+from companion import frames
+from companion.link import (
+    COMPANION_COMPONENT_ID,
+    CommandDeniedError,
+    CommandFailedError,
+    CommandTimeoutError,
+    CommandUnsupportedError,
+    ConnectError,
+    Link,
+    LinkError,
+    TelemetryAssembler,
+    VehicleNotFoundError,
+    state_from_mavlink,
+)
+
+mavlink = mavutil.mavlink
+
+
+class FakeClock:
+    """A clock the test moves by hand."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def peer():
+    """A vehicle-side pymavlink endpoint listening on a free loopback port."""
+    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
+    yield conn
+    conn.close()
+
+
+def _link(peer, **kwargs) -> Link:
+    port = peer.port.getsockname()[1]
+    return Link(f"udpout:127.0.0.1:{port}", **kwargs)
+
+
+def _recv(conn, mtype, timeout=2.0):
+    msg = conn.recv_match(type=mtype, blocking=True, timeout=timeout)
+    assert msg is not None, f"no {mtype}"
+    return msg
+
+
+def _vehicle_heartbeat(conn, custom_mode=0, base_mode=0):
+    conn.mav.heartbeat_send(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode, custom_mode, 3
+    )
+
+
+def _connected(peer, **kwargs) -> Link:
+    link = _link(peer, **kwargs)
+    link.send_heartbeat()
+    _recv(peer, "HEARTBEAT")
+    _vehicle_heartbeat(peer)
+    link.wait_vehicle(2.0)
+    return link
+
+
+def test_state_from_mavlink_converts_ned_frd_to_nwu_flu():
+    s = state_from_mavlink(1234, (0.1, 0.2, 0.3), (0.4, 0.5, 0.6), (1, 2, 3), (4, 5, 6))
+    assert s.t_s == 1.234
+    np.testing.assert_allclose(s.pos_nwu_m, [1, -2, -3])
+    np.testing.assert_allclose(s.vel_nwu_m_s, [4, -5, -6])
+    np.testing.assert_allclose(s.euler_rad, frames.euler_ned_frd_to_nwu_flu([0.1, 0.2, 0.3]))
+    np.testing.assert_allclose(s.rate_flu_rad_s, [0.4, -0.5, -0.6])
+
+
+def test_assembler_pairs_attitude_and_position_of_the_same_step_once():
+    asm = TelemetryAssembler()
+    assert asm.attitude(4, (0, 0, 0), (0, 0, 0)) is None
+    state = asm.local_position(4, (1, 2, 3), (0, 0, 0))
+    assert state is not None and state.t_s == 0.004
+    # The same stamps again are not fresh.
+    assert asm.attitude(4, (0, 0, 0), (0, 0, 0)) is None
+    assert asm.local_position(8, (1, 2, 3), (0, 0, 0)) is None
+    assert asm.attitude(8, (0, 0, 0), (0, 0, 0)).t_s == 0.008
+    assert asm.states == 2
+
+
+def test_assembler_rejects_non_finite_fields_and_far_apart_stamps():
+    asm = TelemetryAssembler()
+    assert asm.attitude(4, (math.nan, 0, 0), (0, 0, 0)) is None
+    assert asm.rejected == 1
+    assert asm.attitude(4, (0, 0, 0), (0, 0, 0)) is None
+    assert asm.local_position(400, (0, 0, 0), (0, 0, 0)) is None  # 0.4 s apart
+    assert asm.attitude(400, (0, 0, 0), (0, 0, 0)).t_s == 0.4
+
+
+def test_heartbeat_says_onboard_controller_from_component_191_once_a_second(peer):
+    clock = FakeClock()
+    link = _link(peer, clock=clock)
+    link.service()
+    hb = _recv(peer, "HEARTBEAT")
+    assert hb.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+    assert hb.get_srcComponent() == COMPANION_COMPONENT_ID == 191
+    clock.t += 0.5
+    link.service()
+    assert peer.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2) is None
+    clock.t += 0.5
+    link.service()
+    _recv(peer, "HEARTBEAT")
+    link.close()
+
+
+def test_wait_vehicle_ignores_ground_stations_and_other_companions(peer):
+    link = _link(peer)
+    link.send_heartbeat()
+    _recv(peer, "HEARTBEAT")
+    peer.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4)
+    peer.mav.heartbeat_send(
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4
+    )
+    _vehicle_heartbeat(peer, custom_mode=6 << 16, base_mode=1 | 128)
+    vehicle = link.wait_vehicle(2.0)
+    assert (vehicle.system_id, vehicle.component_id) == (1, 1)
+    assert vehicle.offboard and vehicle.armed
+    assert link.stats.foreign == 2
+    link.close()
+
+
+def test_no_vehicle_is_a_typed_error_after_the_timeout(peer):
+    link = _link(peer)
+    with pytest.raises(VehicleNotFoundError, match="no vehicle heartbeat"):
+        link.wait_vehicle(0.2)
+    link.close()
+
+
+def test_accepted_command_settles_and_unused_params_travel_as_nan(peer):
+    link = _connected(peer)
+    pending = link.start_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+    cmd = _recv(peer, "COMMAND_LONG")
+    assert cmd.command == 400 and cmd.param1 == 1 and math.isnan(cmd.param2)
+    assert (cmd.target_system, cmd.target_component) == (1, 1)
+    peer.mav.command_ack_send(400, mavlink.MAV_RESULT_ACCEPTED, 0, 0, 1, 191)
+    while pending.pending:
+        link.recv(0.1)
+    assert pending.accepted
+    link.close()
+
+
+@pytest.mark.parametrize(
+    ("result", "error"),
+    [
+        (mavlink.MAV_RESULT_DENIED, CommandDeniedError),
+        (mavlink.MAV_RESULT_UNSUPPORTED, CommandUnsupportedError),
+        (mavlink.MAV_RESULT_FAILED, CommandFailedError),
+        (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, CommandFailedError),
+    ],
+)
+def test_refusals_raise_typed_errors_from_command_long(peer, result, error):
+    link = _connected(peer)
+
+    def answer():
+        cmd = _recv(peer, "COMMAND_LONG")
+        peer.mav.command_ack_send(cmd.command, result, 0, 0, 1, 191)
+
+    thread = threading.Thread(target=answer)
+    thread.start()
+    with pytest.raises(error, match="DO_SET_MODE refused"):
+        link.command_long(mavlink.MAV_CMD_DO_SET_MODE, (1, 6, 0), timeout_s=2.0)
+    thread.join()
+    link.close()
+
+
+def test_unanswered_command_is_resent_with_rising_confirmation_then_times_out(peer):
+    clock = FakeClock()
+    link = _connected(peer, clock=clock)
+    pending = link.start_command(mavlink.MAV_CMD_DO_SET_MODE, (1, 6), timeout_s=0.5, retries=2)
+    confirmations = [_recv(peer, "COMMAND_LONG").confirmation]
+    for _ in range(2):
+        clock.t += 0.5
+        link.service()
+        confirmations.append(_recv(peer, "COMMAND_LONG").confirmation)
+    assert confirmations == [0, 1, 2] and pending.pending
+    clock.t += 0.5
+    link.service()
+    assert isinstance(pending.error, CommandTimeoutError)
+    assert "no acknowledgement after 3 sends" in str(pending.error)
+    assert link.stats.command_resends == 2
+    link.close()
+
+
+def test_in_progress_extends_the_wait(peer):
+    clock = FakeClock()
+    link = _connected(peer, clock=clock)
+    pending = link.start_command(mavlink.MAV_CMD_NAV_LAND, (), timeout_s=0.5, retries=0)
+    _recv(peer, "COMMAND_LONG")
+    clock.t += 0.4
+    peer.mav.command_ack_send(21, mavlink.MAV_RESULT_IN_PROGRESS, 50, 0, 1, 191)
+    while link.recv(0.2) is not None:
+        pass
+    clock.t += 0.4
+    link.service()
+    assert pending.pending  # 0.8 s after sending, but only 0.4 s after the progress report
+    peer.mav.command_ack_send(21, mavlink.MAV_RESULT_ACCEPTED, 0, 0, 1, 191)
+    while pending.pending and link.recv(0.2) is not None:
+        pass
+    assert pending.accepted
+    link.close()
+
+
+def test_ack_for_another_system_is_not_ours(peer):
+    link = _connected(peer)
+    pending = link.start_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+    _recv(peer, "COMMAND_LONG")
+    peer.mav.command_ack_send(400, mavlink.MAV_RESULT_DENIED, 0, 0, 42, 191)
+    while link.recv(0.2) is not None:
+        pass
+    assert pending.pending
+    link.close()
+
+
+def test_telemetry_becomes_states_in_the_papers_frames(peer):
+    link = _connected(peer)
+    peer.mav.attitude_send(2000, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03)
+    peer.mav.local_position_ned_send(2000, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3)
+    states = []
+    for _ in range(20):
+        link.recv(0.1)
+        states += link.take_states()
+        if states:
+            break
+    (state,) = states
+    assert state.t_s == 2.0
+    np.testing.assert_allclose(state.pos_nwu_m, [1.0, -2.0, 3.0], atol=1e-6)
+    np.testing.assert_allclose(state.euler_rad, [0.1, -0.2, -0.3], atol=1e-6)
+    link.close()
+
+
+def test_attitude_setpoint_is_sent_as_frd_in_ned(peer):
+    link = _connected(peer)
+    euler_nwu_flu = np.array([0.1, 0.2, 0.3])
+    link.send_attitude_target(
+        1.5, frames.quat_from_euler(euler_nwu_flu), np.array([0.4, 0.5, 0.6]), 0.45
+    )
+    msg = _recv(peer, "SET_ATTITUDE_TARGET")
+    assert msg.time_boot_ms == 1500 and (msg.target_system, msg.target_component) == (1, 1)
+    euler_ned_frd = frames.euler_from_quat(np.array(msg.q))
+    np.testing.assert_allclose(euler_ned_frd, [0.1, -0.2, -0.3], atol=1e-6)
+    np.testing.assert_allclose(
+        (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), [0.4, -0.5, -0.6], atol=1e-6
+    )
+    assert msg.thrust == pytest.approx(0.45) and msg.type_mask == 0
+    link.close()
+
+
+def test_motor_setpoint_carries_px4_order_armed_mode_and_lockstep_flag(peer):
+    link = _connected(peer)
+    link.send_actuator_controls(2.0, np.array([0.1, 0.2, 1.3, -0.1]), armed=True, lockstep=True)
+    msg = _recv(peer, "HIL_ACTUATOR_CONTROLS")
+    assert msg.time_usec == 2_000_000
+    np.testing.assert_allclose(msg.controls[:4], [0.1, 0.2, 1.0, 0.0], atol=1e-6)
+    assert all(c == 0 for c in msg.controls[4:])
+    assert msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert msg.flags == mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+    link.send_actuator_controls(2.004, np.zeros(4), armed=False, lockstep=False)
+    msg = _recv(peer, "HIL_ACTUATOR_CONTROLS")
+    assert msg.mode == 0 and msg.flags == 0
+    link.close()
+
+
+def test_setpoints_need_a_vehicle_first(peer):
+    link = _link(peer)
+    with pytest.raises(LinkError, match="no vehicle"):
+        link.send_attitude_target(0.0, np.array([1.0, 0, 0, 0]), np.zeros(3), 0.0)
+    link.close()
+
+
+def test_an_unopenable_url_is_a_connect_error():
+    with pytest.raises(ConnectError, match="cannot open"):
+        Link("udpin:256.1.1.1:14540")
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.binary(min_size=1, max_size=300), min_size=1, max_size=5))
+def test_garbage_datagrams_never_raise_and_valid_traffic_still_flows(blobs):
+    # A fresh peer per example: a udpin endpoint stops writing to anyone after a dead client.
+    peer = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
+    link = _connected(peer)
+    for blob in blobs:
+        peer.write(blob)
+    # A v2 frame with a valid layout but an unknown message id and a bad checksum.
+    peer.write(bytes([0xFD, 4, 0, 0, 9, 1, 1, 0xFF, 0xFF, 0xFF, 1, 2, 3, 4, 0, 0]))
+    peer.mav.attitude_send(5000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    peer.mav.local_position_ned_send(5000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    states = []
+    for _ in range(50):
+        link.recv(0.05)
+        states += link.take_states()
+        if states:
+            break
+    assert [s.t_s for s in states] == [5.0]
+    link.close()
+    peer.close()
