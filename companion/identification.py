@@ -235,6 +235,9 @@ class IdentifierConfig:
         mass_band: estimates outside [M_nom / band, M_nom * band] are rejected as non-physical.
         inertia_band: likewise for trace(I).
         max_rejections: this many non-physical estimates in a row mark the identifier unhealthy.
+        command_lag_s: time constant of a first-order lag applied to the commanded wrench
+            before the regression (a model of the motors' response; 0: none, the default,
+            since the controller is not told the motors' lag).
     """
 
     forgetting: float = PAPER_FORGETTING
@@ -248,6 +251,7 @@ class IdentifierConfig:
     mass_band: float = 4.0
     inertia_band: float = 4.0
     max_rejections: int = 50
+    command_lag_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forgetting <= 1.0:
@@ -327,6 +331,7 @@ class Identifier:
         self._last_t: float | None = None
         self._next_rls_t: float | None = None
         self._rejections = 0
+        self._lagged: list[float] | None = None
         self.rejected = 0
         self.healthy = True
         self.reason = ""
@@ -413,6 +418,17 @@ class Identifier:
         bz = r02 * vx + r12 * vy + r22 * vz
         fbx, fby, fbz = kx * bx * abs(bx), ky * by * abs(by), kz * bz * abs(bz)
         u0 = float(thrust_n)
+        lag = self.config.command_lag_s
+        if lag > 0.0:
+            if self._lagged is None or dt <= 0.0:
+                self._lagged = [u1, u2, u3, u0, hz]
+            else:
+                a = math.exp(-dt / lag)
+                cur = (u1, u2, u3, u0, hz)
+                self._lagged = [
+                    a * o + (1.0 - a) * c for o, c in zip(self._lagged, cur, strict=True)
+                ]
+            u1, u2, u3, u0, hz = self._lagged
         sample = np.array(
             [
                 p, q, r,

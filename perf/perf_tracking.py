@@ -1,0 +1,44 @@
+"""Tracking with wrong initial parameters: adaptive RMS error within 1.25x of perfect knowledge.
+
+For both controllers, initial mass and inertia errors from -40 % to +80 %; non-adaptive
+numbers beside. Motor path, light turbulence, sensor noise on, seeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sitl.harness import FlightConfig, run_flight
+
+TARGET_RATIO = 1.25
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--smoke", action="store_true", help="a very short run")
+    args = parser.parse_args()
+    errors = (-0.4, 0.8) if args.smoke else (-0.4, -0.2, 0.2, 0.4, 0.6, 0.8)
+    duration = 2.0 if args.smoke else 20.0
+    ok_all = True
+    for controller in ("inverse-dynamics", "state-feedback"):
+
+        def rms(err, adaptive, controller=controller):
+            cfg = FlightConfig(controller=controller, adaptive=adaptive, param_error=err,
+                               duration_s=duration, turbulence="light", seed=3)  # fmt: skip
+            return run_flight(cfg).summary["rms_position_error_m"]
+
+        perfect = rms(0.0, False)
+        print(f"{controller}: perfect parameters RMS {perfect * 1000:.1f} mm")
+        for err in errors:
+            a, n = rms(err, True), rms(err, False)
+            ok = a <= TARGET_RATIO * perfect
+            ok_all &= ok
+            print(f"  error {err:+.0%}: adaptive {a * 1000:.1f} mm ({a / perfect:.2f}x, target <= "
+                  f"{TARGET_RATIO}x) {'PASS' if ok else 'FAIL'}; non-adaptive {n * 1000:.1f} mm "
+                  f"({n / perfect:.2f}x)")  # fmt: skip
+    return 0 if ok_all or args.smoke else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

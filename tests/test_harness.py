@@ -1,0 +1,73 @@
+"""In-process harness: seeded closed-loop flights assert tracking and identification."""
+
+import numpy as np
+import pytest
+
+from companion.vehicle import default_nominal_path, load_vehicle
+from sitl.harness import FlightConfig, HarnessError, nominal_with_error, run_flight
+
+REQUIRED = (
+    "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified", "truth",
+    "identification_error", "saturation_fraction", "overruns",
+)  # fmt: skip
+
+
+def test_perfect_parameters_track_the_eight_within_millimetres():
+    s = run_flight(FlightConfig(adaptive=False, duration_s=4.0, seed=1)).summary
+    for key in REQUIRED:
+        assert key in s
+    assert s["rms_position_error_m"] < 0.005
+    assert s["saturation_fraction"] == 0.0 and s["overruns"] == 0
+    assert s["sim_s"] == pytest.approx(4.0)
+
+
+def test_adaptive_flight_identifies_mass_from_a_wrong_belief():
+    s = run_flight(FlightConfig(adaptive=True, param_error=0.3, duration_s=4.0, seed=2)).summary
+    err = s["identification_error"]
+    assert err["mass"] < 0.01
+    assert err["tensor_norm"] < 0.3  # started 30 % off
+    assert s["healthy"]
+    assert s["rms_position_error_m"] < 0.1
+
+
+def test_flights_are_deterministic_for_a_seed():
+    cfg = FlightConfig(duration_s=1.0, turbulence="light", seed=5, record=True)
+    a, b = run_flight(cfg), run_flight(cfg)
+    assert a.summary["rms_position_error_m"] == b.summary["rms_position_error_m"]
+    assert np.array_equal(a.series["pos_nwu_m"], b.series["pos_nwu_m"])
+    assert a.series["phi"].shape == (250, 7) and a.series["P_diag"].shape == (250, 7)
+    c = run_flight(FlightConfig(duration_s=1.0, turbulence="light", seed=6))
+    assert c.summary["rms_position_error_m"] != a.summary["rms_position_error_m"]
+
+
+def test_attitude_path_flies_through_the_sitl_attitude_loop():
+    s = run_flight(FlightConfig(output="attitude", duration_s=3.0, param_error=0.2, seed=3)).summary
+    assert s["rms_position_error_m"] < 0.1
+    assert s["identification_error"]["mass"] < 0.02
+    # mass only on this path: the inertia belief stays the nominal's
+    assert s["identification_error"]["principal_max"] == pytest.approx(0.2, rel=1e-6)
+
+
+def test_state_feedback_flies_the_eight():
+    s = run_flight(
+        FlightConfig(controller="state-feedback", adaptive=False, duration_s=3.0)
+    ).summary
+    assert s["rms_position_error_m"] < 0.02
+
+
+def test_param_error_targets_one_parameter():
+    nominal = load_vehicle(default_nominal_path())
+    v = nominal_with_error(nominal, 0.2, "Ix")
+    assert v.inertia_kg_m2[0, 0] == pytest.approx(1.2 * nominal.inertia_kg_m2[0, 0])
+    assert v.mass_kg == nominal.mass_kg and v.inertia_kg_m2[2, 2] == nominal.inertia_kg_m2[2, 2]
+    with pytest.raises(HarnessError, match="non-physical"):
+        nominal_with_error(nominal, 1.5, "Iz")  # violates the triangle inequality
+
+
+def test_bad_configuration_is_a_clear_error():
+    with pytest.raises(HarnessError, match="controller"):
+        FlightConfig(controller="pid")
+    with pytest.raises(HarnessError, match="turbulence"):
+        FlightConfig(turbulence="hurricane")
+    with pytest.raises(HarnessError, match="multiple"):
+        FlightConfig(physics_rate_hz=1000.0, control_rate_hz=300.0)
