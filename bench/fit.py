@@ -293,20 +293,22 @@ def fit_motor(
         ok = np.isfinite(torque) & (corrected > floor)
         fit_kwargs["torque_ratio_m"] = through_origin(corrected[ok], torque[ok])
 
-    # ArduPilot: t over MOT_PWM_MIN..MAX, a over SPIN_MIN..SPIN_MAX, y = T / T(SPIN_MAX).
+    # ArduPilot: t over MOT_PWM_MIN..MAX, a over SPIN_MIN..SPIN_MAX; the thrust fraction
+    # runs from 0 at SPIN_MIN to 1 at SPIN_MAX: y = (T - T(lo)) / (T(hi) - T(lo)).
     span = pwm_max_us - pwm_min_us
     spin_min = (p_lo - pwm_min_us) / span
     spin_max = (p_hi - pwm_min_us) / span
-    t_hi = float(curve(np.array([p_hi]))[0])
+    t_lo, t_hi = (float(v) for v in curve(np.array([p_lo, p_hi])))
     a = ((pwm[use] - pwm_min_us) / span - spin_min) / (spin_max - spin_min)
+    y_rel = (corrected[use] - t_lo) / (t_hi - t_lo)
     inner = (a > 0) & (a < 1)
-    expo_raw = closed_form_expo(a[inner], corrected[use][inner] / t_hi) if inner.sum() >= 2 else 0.0
+    expo_raw = closed_form_expo(a[inner], y_rel[inner]) if inner.sum() >= 2 else 0.0
     expo = float(np.clip(expo_raw, -1.0, 1.0))
-    # PX4: s over PWM_MIN..PWM_MAX, rel_thrust = T / T(PWM_MAX).
-    t_max = float(curve(np.array([min(pwm_max_us, p_max)]))[0])
-    s_px4 = (pwm - pwm_min_us) / span
-    inner_px4 = (s_px4 > 0) & (s_px4 < 1)
-    fac_raw = closed_form_expo(s_px4[inner_px4], corrected[inner_px4] / t_max)
+    if expo != expo_raw:
+        warnings.append(f"motor {motor}: MOT_THST_EXPO {expo_raw:.3f} clipped to {expo:.2f}")
+    # PX4: the same closed form with PWM_MIN..PWM_MAX set to the usable range; PX4 takes
+    # 0..1 only (a concave curve gives a negative factor).
+    fac_raw = expo_raw
     fac = float(np.clip(fac_raw, 0.0, 1.0))
     if fac != fac_raw:
         warnings.append(

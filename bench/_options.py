@@ -1,0 +1,147 @@
+"""Options and error handling shared by the bench's subcommands (a thin shell)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+
+from bench.client import (
+    BAUD,
+    DEFAULT_STREAM_MS,
+    READY_TIMEOUT_S,
+    SAMPLE_TIMEOUT_S,
+    STUCK_WINDOW_S,
+    BenchClient,
+    Limits,
+    terminate_on_sigterm,
+)
+from bench.errors import ArmingRefusedError, BenchError, TerminatedError
+from bench.sweep import SweepSettings
+from companion.vehicle import VehicleFileError
+
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+EXIT_REFUSED = 3
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
+def add_port(parser: argparse.ArgumentParser) -> None:
+    """--port and the link's settings."""
+    parser.add_argument(
+        "--port", required=True, help="serial device (/dev/ttyUSB0) or a pty from bench emulate"
+    )
+    parser.add_argument("--baud", type=int, default=BAUD, help=f"baud rate (default {BAUD})")
+    parser.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=READY_TIMEOUT_S,
+        help="seconds to wait for the board's READY after opening (default %(default)s)",
+    )
+    parser.add_argument(
+        "--stream-period-ms",
+        type=int,
+        default=DEFAULT_STREAM_MS,
+        help="sample period asked of the board, ms (default %(default)s; 10 on a real 115200 link)",
+    )
+    parser.add_argument(
+        "--sample-timeout",
+        type=float,
+        default=SAMPLE_TIMEOUT_S,
+        help="stop if no sample arrives for this many seconds (default %(default)s)",
+    )
+    parser.add_argument(
+        "--stuck-window",
+        type=float,
+        default=STUCK_WINDOW_S,
+        help="stop if a sensor repeats one count this long while a motor runs (default %(default)s)",
+    )
+
+
+def add_limits(parser: argparse.ArgumentParser) -> None:
+    """Safety limits and the arming confirmation."""
+    parser.add_argument("--max-pwm", type=int, default=2000, help="PWM limit, us (default 2000)")
+    parser.add_argument(
+        "--min-pwm", type=int, default=1000, help="motor-off PWM, us (default 1000)"
+    )
+    parser.add_argument("--max-thrust", type=float, default=None, help="thrust limit, N")
+    parser.add_argument("--max-current", type=float, default=None, help="current limit, A")
+    parser.add_argument(
+        "--slew", type=float, default=1000.0, help="PWM slew limit, us/s (default %(default)s)"
+    )
+    parser.add_argument("--yes", action="store_true", help="arm without asking to type yes")
+
+
+def add_sweep(parser: argparse.ArgumentParser) -> None:
+    """Sweep range and windows."""
+    d = SweepSettings()
+    parser.add_argument("--pwm-start", type=int, default=d.pwm_start_us, help="first step, us")
+    parser.add_argument("--pwm-stop", type=int, default=d.pwm_stop_us, help="top step, us")
+    parser.add_argument("--pwm-step", type=int, default=d.pwm_step_us, help="step, us")
+    parser.add_argument("--settle", type=float, default=d.settle_s, help="settle window, s")
+    parser.add_argument("--average", type=float, default=d.average_s, help="averaging window, s")
+    parser.add_argument("--tare", type=float, default=d.tare_s, help="tare window, s")
+    parser.add_argument(
+        "--motors", default=",".join(map(str, d.motors)), help="motors to sweep (default 1,2,3,4)"
+    )
+
+
+def sweep_settings(args: argparse.Namespace) -> SweepSettings:
+    """Settings from parsed options."""
+    try:
+        motors = tuple(int(m) for m in args.motors.split(","))
+    except ValueError as exc:
+        raise BenchError(f"--motors: expected e.g. 1,2,3,4, got {args.motors!r}") from exc
+    settings = SweepSettings(
+        args.pwm_start, args.pwm_stop, args.pwm_step, args.settle, args.average, args.tare, motors
+    )
+    settings.validate()
+    return settings
+
+
+def limits(args: argparse.Namespace) -> Limits:
+    """Limits from parsed options."""
+    if not args.min_pwm < args.max_pwm:
+        raise BenchError(f"--min-pwm {args.min_pwm} must be below --max-pwm {args.max_pwm}")
+    return Limits(args.min_pwm, args.max_pwm, args.max_thrust, args.max_current, args.slew)
+
+
+def open_client(args: argparse.Namespace) -> BenchClient:
+    """Open the port, handshake, start the stream."""
+    client = BenchClient.open(
+        args.port,
+        limits(args) if hasattr(args, "max_pwm") else None,
+        baud=args.baud,
+        ready_timeout_s=args.ready_timeout,
+        sample_timeout_s=args.sample_timeout,
+        stuck_window_s=args.stuck_window,
+    )
+    try:
+        client.stream(args.stream_period_ms)
+    except BaseException:
+        client.close()
+        raise
+    return client
+
+
+def guarded(body: Callable[[], int]) -> int:
+    """Run a command body; every way out is a clear message and an exit code.
+
+    The body opens its client in a ``with`` block, so the motor is stopped before we get
+    here on any exception."""
+    try:
+        with terminate_on_sigterm():
+            return body()
+    except ArmingRefusedError as exc:
+        print(f"bench: {exc}", file=sys.stderr)
+        return EXIT_REFUSED
+    except TerminatedError as exc:
+        print(f"bench: {exc}", file=sys.stderr)
+        return EXIT_TERMINATED
+    except KeyboardInterrupt:
+        print("bench: interrupted (Ctrl-C); motor stopped", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (BenchError, VehicleFileError) as exc:
+        print(f"bench: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR

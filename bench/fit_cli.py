@@ -1,0 +1,81 @@
+"""``bench fit``: thrust curves from a sweep log; writes the vehicle file and autopilot params."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bench import _options
+from bench.outputs import fit_rows, write_outputs
+from bench.sweep import read_log
+from companion.vehicle import default_nominal_path, load_vehicle
+
+DESCRIPTION = (
+    "Fit each motor's thrust against PWM (a line over the usable range and a curved model "
+    "with the high-speed fall-off, 95 % intervals, residual checks, k2 and the yaw torque "
+    "ratio where measured); write vehicle.toml (the base vehicle with the fitted motor "
+    "section), ardupilot.parm, px4.params, fit.json and a plot per motor."
+)
+
+
+def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options shared with calibrate."""
+    parser.add_argument(
+        "--base-vehicle",
+        type=Path,
+        default=None,
+        help="vehicle file whose motor section is replaced (default: the shipped nominal)",
+    )
+    parser.add_argument("--out-dir", type=Path, default=Path("bench-out"), help="output folder")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``bench fit``."""
+    parser.add_argument("--csv", type=Path, default=Path("sweep.csv"), help="sweep log")
+    add_fit_arguments(parser)
+
+
+def text_summary(report: dict) -> str:
+    """Human-readable table of a fit report."""
+    lines = ["motor  usable range (us)   T(1500) N   T(2000) N   expo    k2 (N s^2)"]
+    for m, r in report["motors"].items():
+        lo, hi = r["usable_range_pwm_us"]
+        t = dict(zip(r["pwm_grid_us"], r["thrust_n_at_pwm"], strict=True))
+        k2 = r.get("k2_n_s2", {}).get("value")
+        k2_text = f"{k2:.3e}" if k2 else "-"
+        lines.append(
+            f"{m:>5}  {lo:6.0f} .. {hi:6.0f}   {t[1500]:9.3f}   {t[2000]:9.3f}   "
+            f"{r['ardupilot']['MOT_THST_EXPO']:+.2f}   {k2_text}"
+        )
+        lines += [f"       warning: {w}" for w in r["warnings"]]
+    return "\n".join(lines)
+
+
+def fit_and_write(args: argparse.Namespace, extra: dict | None = None) -> dict:
+    """Fit the log in ``args.csv`` and write every output; return the report."""
+    base = args.base_vehicle or default_nominal_path()
+    fits, means = fit_rows(read_log(args.csv), load_vehicle(base))
+    report, _ = write_outputs(
+        fits, base, args.out_dir, plots=not args.no_plots, extra=extra, means=means
+    )
+    return report
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fit and write."""
+
+    def body() -> int:
+        report = fit_and_write(args, {"sweep_csv": str(args.csv)})
+        print(text_summary(report), file=sys.stderr)
+        if args.json:
+            print(json.dumps(report))
+        else:
+            for name, path in report["files"].items():
+                print(f"{name}: {path}")
+        return 0
+
+    return _options.guarded(body)
