@@ -40,6 +40,7 @@ def run(seconds: float, seed: int = 0) -> dict[str, float]:
     plant.reset(pos_nwu_m=(0.0, 0.0, 20.0), hovering=True)
     hover = plant.hover_command()
     steps_per_control = round(PHYSICS_RATE_HZ / CONTROL_RATE_HZ)
+    control_period_s = 1.0 / CONTROL_RATE_HZ
     periods = round(seconds * CONTROL_RATE_HZ)
     dithers = cmd_rng.uniform(-DITHER, DITHER, size=(periods, 4))
     commands = [hover + d for d in dithers]
@@ -48,9 +49,9 @@ def run(seconds: float, seed: int = 0) -> dict[str, float]:
     for k in range(periods):
         sensors.measure(plant.t_s, plant.state, plant.specific_force_flu_m_s2)
         n_meas += 1
-        cmd = commands[k]
-        for _ in range(steps_per_control):
-            plant.step(cmd, True)
+        # one control period of physics with the period's command, as the harness and the
+        # lock-step server drive the plant
+        plant.advance(control_period_s, commands[k], True)
     wall = time.perf_counter() - start
     steps = periods * steps_per_control
     sim = steps / PHYSICS_RATE_HZ

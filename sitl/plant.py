@@ -90,18 +90,6 @@ class PlantState:
     on_ground: bool = True
 
 
-def _interp(xs: Sequence[float], ys: Sequence[float], x: float) -> float:
-    """Piecewise-linear table lookup, clipped to the table's ends (as numpy.interp)."""
-    if x <= xs[0]:
-        return ys[0]
-    if x >= xs[-1]:
-        return ys[-1]
-    i = bisect_right(xs, x)
-    x0 = xs[i - 1]
-    y0 = ys[i - 1]
-    return y0 + (ys[i] - y0) * (x - x0) / (xs[i] - x0)
-
-
 def _finite_vector(value: object, size: int, name: str) -> list[float]:
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
@@ -177,16 +165,19 @@ class Plant:
         )
         drag = [float(v) for v in vehicle.drag_coefficient_n_s2_m2]
         self._drag = (drag[0], drag[1], drag[2])
-        self._curves = tuple(
+        self._pwm_min = float(vehicle.pwm_min_us)
+        self._pwm_span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
+        # per motor: (normalised command breakpoints, thrust / k2 at them); commands beyond
+        # the table's ends get its end values, as MotorCurve.thrust_at_pwm_n does
+        self._omega2_tables = tuple(
             (
-                [float(v) for v in m.curve.pwm_us],
-                [float(v) for v in m.curve.thrust_n],
+                [(float(x) - self._pwm_min) / self._pwm_span for x in m.curve.pwm_us],
+                [float(y) / k2 for y in m.curve.thrust_n],
             )
             for m in vehicle.motors
         )
-        self._pwm_min = float(vehicle.pwm_min_us)
-        self._pwm_span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
-        self._wind_fast = getattr(wind, "step_xyz", None) if wind is not None else None
+        # the wind's plain-float entry point when it has one (sitl.wind.Wind does)
+        self._wind_fast = getattr(wind, "step_floats", None) if wind is not None else None
         self.reset()
 
     # ------------------------------------------------------------------ set-up
@@ -245,8 +236,10 @@ class Plant:
         self.last_touchdown_speed_m_s = 0.0
         if self._on_ground:
             self._settle_on_ground()
-        if self.wind is not None:
-            self._wind_v = self._sample_wind()
+        mean = getattr(self.wind, "mean_nwu_m_s", None)
+        if mean is not None:
+            # until the first step: the mean wind here (the turbulence advances only in steps)
+            self._wind_v = tuple(float(c) for c in mean(self._p))
         if self._on_ground:
             self._update_specific_force_at_rest()
         else:
@@ -288,14 +281,19 @@ class Plant:
     @property
     def state(self) -> PlantState:
         """A copy of the current state."""
-        return PlantState(
-            pos_nwu_m=np.array(self._p),
-            vel_nwu_m_s=np.array(self._v),
-            quat_nwu_flu=np.array(self._q),
-            rate_flu_rad_s=np.array(self._w),
-            omega_rad_s=np.array(self._om),
+        # one array for all, then views: far cheaper than five small arrays
+        flat = np.array([*self._p, *self._v, *self._q, *self._w, *self._om])
+        # PlantState(...) without the generated __init__'s default-factory checks (a hot path)
+        out = object.__new__(PlantState)
+        out.__dict__.update(
+            pos_nwu_m=flat[0:3],
+            vel_nwu_m_s=flat[3:6],
+            quat_nwu_flu=flat[6:10],
+            rate_flu_rad_s=flat[10:13],
+            omega_rad_s=flat[13:17],
             on_ground=self._on_ground,
         )
+        return out
 
     @property
     def specific_force_flu_m_s2(self) -> np.ndarray:
@@ -375,38 +373,10 @@ class Plant:
         duration = float(duration_s)
         if not (math.isfinite(duration) and duration >= 0.0):
             raise PlantError(f"duration_s must be finite and >= 0, got {duration_s}")
-        for _ in range(round(duration * self.physics_rate_hz)):
-            self.step(motor_command, armed)
-
-    def _targets(self, cmd: tuple[float, ...], armed: bool) -> list[float]:
-        if not armed:
-            return [0.0] * MOTOR_COUNT
-        out = []
-        inv_k2 = 1.0 / self._k2
-        lo, hi = self._omega_min, self._omega_max
-        pwm_min, span = self._pwm_min, self._pwm_span
-        for c, (pwm_tab, thrust_tab) in zip(cmd, self._curves, strict=True):
-            if not math.isfinite(c):
-                raise PlantError(f"motor_command must be finite, got {cmd}")
-            # an ESC clips its input to the valid range
-            if c < 0.0:
-                c = 0.0
-            elif c > 1.0:
-                c = 1.0
-            w = math.sqrt(_interp(pwm_tab, thrust_tab, pwm_min + c * span) * inv_k2)
-            if w < lo:
-                w = lo
-            elif w > hi:
-                w = hi
-            out.append(w)
-        return out
-
-    def _sample_wind(self) -> tuple[float, float, float]:
-        assert self.wind is not None
-        if self._wind_fast is not None:
-            return tuple(self._wind_fast(self.dt_s, self._p, self._v))
-        out = self.wind.step(self.dt_s, np.array(self._p), np.array(self._v), np.array(self._q))
-        return (float(out[0]), float(out[1]), float(out[2]))
+        n = round(duration * self.physics_rate_hz)
+        if n > 0:
+            self._set_command(motor_command, armed)
+            self._integrate(n)
 
     def step(self, motor_command: np.ndarray, armed: bool) -> None:
         """Advance one physics step of 1 / physics_rate_hz with this command.
@@ -416,33 +386,68 @@ class Plant:
                 a non-finite entry raises :class:`PlantError` and changes nothing).
             armed: False spins every rotor down to 0 whatever the command.
         """
-        # The body of this method is the simulator's hot loop: plain floats, no calls, the
-        # arithmetic written out (numpy on 3-vectors costs far more than the maths here).
+        self._set_command(motor_command, armed)
+        self._integrate(1)
+
+    def _set_command(self, motor_command: np.ndarray, armed: bool) -> None:
         try:
             cmd = tuple(motor_command.tolist())  # type: ignore[union-attr]
         except AttributeError:
-            cmd = tuple(float(c) for c in motor_command)
+            try:
+                cmd = tuple(float(c) for c in motor_command)
+            except (TypeError, ValueError) as exc:
+                raise PlantError(f"motor_command must be 4 numbers, got {motor_command!r}") from exc
         if cmd != self._last_cmd or armed != self._last_armed:
             if len(cmd) != MOTOR_COUNT:
                 raise PlantError(f"motor_command must have {MOTOR_COUNT} entries, got {cmd}")
             self._target = self._targets(cmd, bool(armed))
             self._last_cmd = cmd
             self._last_armed = armed
-        dt = self.dt_s
 
-        # 1. motors: exact first-order lag towards the held target
+    def _targets(self, cmd: tuple[float, ...], armed: bool) -> list[float]:
+        """Steady-state rotor speeds for a command: thrust curve, then sqrt(F / k2), limits."""
+        if not armed:
+            return [0.0] * MOTOR_COUNT
+        out = []
+        lo, hi = self._omega_min, self._omega_max
+        for c, (xs, ys) in zip(cmd, self._omega2_tables, strict=True):
+            if not -math.inf < c < math.inf:
+                raise PlantError(f"motor_command must be finite, got {cmd}")
+            # an ESC clips its input to the valid range; the table is thrust / k2 against the
+            # normalised command, interpolated linearly in thrust like MotorCurve
+            if c <= xs[0]:
+                w2 = ys[0]
+            elif c >= xs[-1]:
+                w2 = ys[-1]
+            else:
+                k = bisect_right(xs, c)
+                x0 = xs[k - 1]
+                y0 = ys[k - 1]
+                w2 = y0 + (ys[k] - y0) * (c - x0) / (xs[k] - x0)
+            w = math.sqrt(w2)
+            if w < lo:
+                w = lo
+            elif w > hi:
+                w = hi
+            out.append(w)
+        return out
+
+    def _integrate(self, n_steps: int) -> None:
+        """``n_steps`` physics steps with the held motor targets (the simulator's hot loop).
+
+        Plain floats in local variables, no calls but the wind's, the arithmetic written out:
+        numpy on 3-vectors and Python function calls cost far more than the maths here.
+        """
+        dt = self.dt_s
+        h2 = 0.5 * dt
+        s6 = dt / 6.0
+        c12 = self._dt2_12
         keep = self._lag_keep
-        a1, a2, a3, a4 = self._om
+        g = self._g
+        weight = self._weight
+        m_inv = self._m_inv
+        kx, ky, kz = self._drag
         t1, t2, t3, t4 = self._target
-        b1 = t1 + (a1 - t1) * keep
-        b2 = t2 + (a2 - t2) * keep
-        b3 = t3 + (a3 - t3) * keep
-        b4 = t4 + (a4 - t4) * keep
-        self._om = [b1, b2, b3, b4]
-        w1 = 0.5 * (a1 * a1 + b1 * b1)
-        w2 = 0.5 * (a2 * a2 + b2 * b2)
-        w3 = 0.5 * (a3 * a3 + b3 * b3)
-        w4 = 0.5 * (a4 * a4 + b4 * b4)
         (
             k2,
             cx1, cx2, cx3, cx4,
@@ -451,153 +456,175 @@ class Plant:
             ch1, ch2, ch3, ch4,
             cr1, cr2, cr3, cr4,
         ) = self._motor_coef  # fmt: skip
-        thrust = k2 * (w1 + w2 + w3 + w4)
-        tx = cx1 * w1 + cx2 * w2 + cx3 * w3 + cx4 * w4
-        ty = cy1 * w1 + cy2 * w2 + cy3 * w3 + cy4 * w4
-        tz = (
-            cz1 * w1
-            + cz2 * w2
-            + cz3 * w3
-            + cz4 * w4
-            + cr1 * (b1 - a1)
-            + cr2 * (b2 - a2)
-            + cr3 * (b3 - a3)
-            + cr4 * (b4 - a4)
-        )
-        hz = ch1 * (a1 + b1) + ch2 * (a2 + b2) + ch3 * (a3 + b3) + ch4 * (a4 + b4)
-
-        wind_fast = self._wind_fast
-        if wind_fast is not None:
-            self._wind_v = wind_fast(dt, self._p, self._v)
-        elif self.wind is not None:
-            self._wind_v = self._sample_wind()
-
-        qw, qx, qy, qz = self._q
-        if self._on_ground:
-            # vertical component of the thrust against the weight; friction holds the rest
-            if thrust * (1.0 - 2.0 * (qx * qx + qy * qy)) <= self._weight:
-                self._t += dt
-                self._sf = [0.0, 0.0, self._g]
-                return
-            self._on_ground = False
-
-        # 2. rotation. Euler's equations by RK4 in the principal axes of inertia (I = P D P^T,
-        # so a stage costs a third of the full-tensor form); they involve neither attitude nor
-        # position, and torque and rotor momentum are held over the step. Then the attitude by
-        # the exponential map of the rotation vector dt/2 (W0 + W1) + dt^2/12 (W0 x W1)
-        # (Magnus to third order for rates varying linearly over the step).
         P0, P1, P2, P3, P4, P5, P6, P7, P8 = self._P
         d0, d1, d2, e0, e1, e2 = self._D
-        # the rates are kept in both frames; the principal-axis copy is the integrated one,
-        # since converting back and forth every step drifts by the rounding of P
+        wind_fast = self._wind_fast
+        wind_slow = self.wind if wind_fast is None else None
+        wx, wy, wz = self._wind_v
+
+        a1, a2, a3, a4 = self._om
         p0, q0, r0 = self._w
         u0, v0, s0 = self._wp
-        # principal-axis components: x' = P^T x
-        mxp = P0 * tx + P3 * ty + P6 * tz
-        myp = P1 * tx + P4 * ty + P7 * tz
-        mzp = P2 * tx + P5 * ty + P8 * tz
-        hx, hy, hzp = P6 * hz, P7 * hz, P8 * hz
-        h2 = 0.5 * dt
-        # stage 1
-        lx, ly, lz = d0 * u0 + hx, d1 * v0 + hy, d2 * s0 + hzp
-        ku1 = e0 * (mxp - v0 * lz + s0 * ly)
-        kv1 = e1 * (myp - s0 * lx + u0 * lz)
-        ks1 = e2 * (mzp - u0 * ly + v0 * lx)
-        # stage 2
-        u, v, s = u0 + h2 * ku1, v0 + h2 * kv1, s0 + h2 * ks1
-        lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
-        ku2 = e0 * (mxp - v * lz + s * ly)
-        kv2 = e1 * (myp - s * lx + u * lz)
-        ks2 = e2 * (mzp - u * ly + v * lx)
-        # stage 3
-        u, v, s = u0 + h2 * ku2, v0 + h2 * kv2, s0 + h2 * ks2
-        lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
-        ku3 = e0 * (mxp - v * lz + s * ly)
-        kv3 = e1 * (myp - s * lx + u * lz)
-        ks3 = e2 * (mzp - u * ly + v * lx)
-        # stage 4
-        u, v, s = u0 + dt * ku3, v0 + dt * kv3, s0 + dt * ks3
-        lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
-        s6 = dt / 6.0
-        u1 = u0 + s6 * (ku1 + 2.0 * (ku2 + ku3) + e0 * (mxp - v * lz + s * ly))
-        v1 = v0 + s6 * (kv1 + 2.0 * (kv2 + kv3) + e1 * (myp - s * lx + u * lz))
-        s1 = s0 + s6 * (ks1 + 2.0 * (ks2 + ks3) + e2 * (mzp - u * ly + v * lx))
-        p1 = P0 * u1 + P1 * v1 + P2 * s1
-        q1 = P3 * u1 + P4 * v1 + P5 * s1
-        r1 = P6 * u1 + P7 * v1 + P8 * s1
-        self._w = [p1, q1, r1]
-        self._wp = [u1, v1, s1]
-        c12 = self._dt2_12
-        ex = h2 * (p0 + p1) + c12 * (q0 * r1 - r0 * q1)
-        ey = h2 * (q0 + q1) + c12 * (r0 * p1 - p0 * r1)
-        ez = h2 * (r0 + r1) + c12 * (p0 * q1 - q0 * p1)
-        angle = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if angle > 1e-12:
-            dw = math.cos(0.5 * angle)
-            k = math.sin(0.5 * angle) / angle
-            dx, dy, dz = k * ex, k * ey, k * ez
-        else:
-            dw, dx, dy, dz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
-        # q1 = q0 (x) dq: the increment is a body-frame rotation
-        nw = qw * dw - qx * dx - qy * dy - qz * dz
-        nx = qw * dx + qx * dw + qy * dz - qz * dy
-        ny = qw * dy - qx * dz + qy * dw + qz * dx
-        nz = qw * dz + qx * dy - qy * dx + qz * dw
-        k = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        nw *= k
-        nx *= k
-        ny *= k
-        nz *= k
-        self._q = [nw, nx, ny, nz]
-
-        # 3. translation with the mid-step attitude (normalised mean of the two quaternions)
-        mw, mx, my, mz = qw + nw, qx + nx, qy + ny, qz + nz
-        k = 2.0 / (mw * mw + mx * mx + my * my + mz * mz)
-        xx, yy, zz = k * mx * mx, k * my * my, k * mz * mz
-        xy, xz, yz = k * mx * my, k * mx * mz, k * my * mz
-        wx, wy, wz = k * mw * mx, k * mw * my, k * mw * mz
-        r00 = 1.0 - yy - zz
-        r01 = xy - wz
-        r02 = xz + wy
-        r10 = xy + wz
-        r11 = 1.0 - xx - zz
-        r12 = yz - wx
-        r20 = xz - wy
-        r21 = yz + wx
-        r22 = 1.0 - xx - yy
-        vx, vy, vz = self._v
-        ax, ay, az = self._wind_v
-        ax, ay, az = vx - ax, vy - ay, vz - az
-        # body-frame air-relative velocity R^T (v - wind), drag -k Va |Va| per body axis
-        ub = r00 * ax + r10 * ay + r20 * az
-        vb = r01 * ax + r11 * ay + r21 * az
-        wb = r02 * ax + r12 * ay + r22 * az
-        kx, ky, kz = self._drag
-        fbx = -kx * ub * (ub if ub > 0.0 else -ub)
-        fby = -ky * vb * (vb if vb > 0.0 else -vb)
-        fbz = thrust - kz * wb * (wb if wb > 0.0 else -wb)
-        m_inv = self._m_inv
-        fbx *= m_inv
-        fby *= m_inv
-        fbz *= m_inv
-        self._sf = [fbx, fby, fbz]
-        nvx = vx + dt * (r00 * fbx + r01 * fby + r02 * fbz)
-        nvy = vy + dt * (r10 * fbx + r11 * fby + r12 * fbz)
-        nvz = vz + dt * (r20 * fbx + r21 * fby + r22 * fbz - self._g)
+        qw, qx, qy, qz = self._q
         px, py, pz = self._p
-        px += h2 * (vx + nvx)
-        py += h2 * (vy + nvy)
-        pz += h2 * (vz + nvz)
-        self._t += dt
-        if pz <= 0.0 and nvz <= 0.0:
-            self.last_touchdown_speed_m_s = math.sqrt(nvx * nvx + nvy * nvy + nvz * nvz)
-            self._p = [px, py, 0.0]
-            self._on_ground = True
-            self._settle_on_ground()
-            self._update_specific_force_at_rest()
-            return
+        vx, vy, vz = self._v
+        sfx, sfy, sfz = self._sf
+        t = self._t
+        on_ground = self._on_ground
+        touchdown = -1.0
+
+        for _ in range(n_steps):
+            t += dt
+            # 1. motors: exact first-order lag towards the held target
+            b1 = t1 + (a1 - t1) * keep
+            b2 = t2 + (a2 - t2) * keep
+            b3 = t3 + (a3 - t3) * keep
+            b4 = t4 + (a4 - t4) * keep
+            w1 = 0.5 * (a1 * a1 + b1 * b1)
+            w2 = 0.5 * (a2 * a2 + b2 * b2)
+            w3 = 0.5 * (a3 * a3 + b3 * b3)
+            w4 = 0.5 * (a4 * a4 + b4 * b4)
+            thrust = k2 * (w1 + w2 + w3 + w4)
+            tx = cx1 * w1 + cx2 * w2 + cx3 * w3 + cx4 * w4
+            ty = cy1 * w1 + cy2 * w2 + cy3 * w3 + cy4 * w4
+            tz = (
+                cz1 * w1
+                + cz2 * w2
+                + cz3 * w3
+                + cz4 * w4
+                + cr1 * (b1 - a1)
+                + cr2 * (b2 - a2)
+                + cr3 * (b3 - a3)
+                + cr4 * (b4 - a4)
+            )
+            hz = ch1 * (a1 + b1) + ch2 * (a2 + b2) + ch3 * (a3 + b3) + ch4 * (a4 + b4)
+            a1, a2, a3, a4 = b1, b2, b3, b4
+
+            if wind_fast is not None:
+                wx, wy, wz = wind_fast(dt, pz, vx, vy, vz)
+            elif wind_slow is not None:
+                out = wind_slow.step(
+                    dt, np.array([px, py, pz]), np.array([vx, vy, vz]), np.array([qw, qx, qy, qz])
+                )
+                wx, wy, wz = float(out[0]), float(out[1]), float(out[2])
+
+            if on_ground:
+                # vertical component of the thrust against the weight; friction holds the rest
+                if thrust * (1.0 - 2.0 * (qx * qx + qy * qy)) <= weight:
+                    sfx, sfy, sfz = 0.0, 0.0, g
+                    continue
+                on_ground = False
+
+            # 2. rotation. Euler's equations by RK4 in the principal axes of inertia
+            # (I = P D P^T, a stage costs a third of the full-tensor form); they involve
+            # neither attitude nor position, and torque and rotor momentum are held over the
+            # step. The principal-axis rates are the integrated copy (converting back and
+            # forth every step would drift by the rounding of P).
+            mxp = P0 * tx + P3 * ty + P6 * tz
+            myp = P1 * tx + P4 * ty + P7 * tz
+            mzp = P2 * tx + P5 * ty + P8 * tz
+            hx, hy, hzp = P6 * hz, P7 * hz, P8 * hz
+            lx, ly, lz = d0 * u0 + hx, d1 * v0 + hy, d2 * s0 + hzp
+            ku1 = e0 * (mxp - v0 * lz + s0 * ly)
+            kv1 = e1 * (myp - s0 * lx + u0 * lz)
+            ks1 = e2 * (mzp - u0 * ly + v0 * lx)
+            u, v, s = u0 + h2 * ku1, v0 + h2 * kv1, s0 + h2 * ks1
+            lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
+            ku2 = e0 * (mxp - v * lz + s * ly)
+            kv2 = e1 * (myp - s * lx + u * lz)
+            ks2 = e2 * (mzp - u * ly + v * lx)
+            u, v, s = u0 + h2 * ku2, v0 + h2 * kv2, s0 + h2 * ks2
+            lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
+            ku3 = e0 * (mxp - v * lz + s * ly)
+            kv3 = e1 * (myp - s * lx + u * lz)
+            ks3 = e2 * (mzp - u * ly + v * lx)
+            u, v, s = u0 + dt * ku3, v0 + dt * kv3, s0 + dt * ks3
+            lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
+            u1 = u0 + s6 * (ku1 + 2.0 * (ku2 + ku3) + e0 * (mxp - v * lz + s * ly))
+            v1 = v0 + s6 * (kv1 + 2.0 * (kv2 + kv3) + e1 * (myp - s * lx + u * lz))
+            s1 = s0 + s6 * (ks1 + 2.0 * (ks2 + ks3) + e2 * (mzp - u * ly + v * lx))
+            u0, v0, s0 = u1, v1, s1
+            p1 = P0 * u1 + P1 * v1 + P2 * s1
+            q1 = P3 * u1 + P4 * v1 + P5 * s1
+            r1 = P6 * u1 + P7 * v1 + P8 * s1
+            # attitude: exponential map of the rotation vector dt/2 (W0 + W1) + dt^2/12 (W0 x W1)
+            # (Magnus to third order for rates varying linearly over the step)
+            ex = h2 * (p0 + p1) + c12 * (q0 * r1 - r0 * q1)
+            ey = h2 * (q0 + q1) + c12 * (r0 * p1 - p0 * r1)
+            ez = h2 * (r0 + r1) + c12 * (p0 * q1 - q0 * p1)
+            p0, q0, r0 = p1, q1, r1
+            angle = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if angle > 1e-12:
+                dw = math.cos(0.5 * angle)
+                k = math.sin(0.5 * angle) / angle
+                dx, dy, dz = k * ex, k * ey, k * ez
+            else:
+                dw, dx, dy, dz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
+            # q1 = q0 (x) dq: the increment is a body-frame rotation
+            nw = qw * dw - qx * dx - qy * dy - qz * dz
+            nx = qw * dx + qx * dw + qy * dz - qz * dy
+            ny = qw * dy - qx * dz + qy * dw + qz * dx
+            nz = qw * dz + qx * dy - qy * dx + qz * dw
+            k = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            nw *= k
+            nx *= k
+            ny *= k
+            nz *= k
+
+            # 3. translation with the mid-step attitude (the mean of the two quaternions; the
+            # rotation-matrix formula below is scaled for a non-unit quaternion)
+            mw, mx, my, mz = qw + nw, qx + nx, qy + ny, qz + nz
+            qw, qx, qy, qz = nw, nx, ny, nz
+            k = 2.0 / (mw * mw + mx * mx + my * my + mz * mz)
+            xx, yy, zz = k * mx * mx, k * my * my, k * mz * mz
+            xy, xz, yz = k * mx * my, k * mx * mz, k * my * mz
+            xw, yw, zw = k * mw * mx, k * mw * my, k * mw * mz
+            r00 = 1.0 - yy - zz
+            r01 = xy - zw
+            r02 = xz + yw
+            r10 = xy + zw
+            r11 = 1.0 - xx - zz
+            r12 = yz - xw
+            r20 = xz - yw
+            r21 = yz + xw
+            r22 = 1.0 - xx - yy
+            ax, ay, az = vx - wx, vy - wy, vz - wz
+            # body-frame air-relative velocity R^T (v - wind), drag -k Va |Va| per body axis
+            ub = r00 * ax + r10 * ay + r20 * az
+            vb = r01 * ax + r11 * ay + r21 * az
+            wb = r02 * ax + r12 * ay + r22 * az
+            sfx = -kx * ub * (ub if ub > 0.0 else -ub) * m_inv
+            sfy = -ky * vb * (vb if vb > 0.0 else -vb) * m_inv
+            sfz = (thrust - kz * wb * (wb if wb > 0.0 else -wb)) * m_inv
+            nvx = vx + dt * (r00 * sfx + r01 * sfy + r02 * sfz)
+            nvy = vy + dt * (r10 * sfx + r11 * sfy + r12 * sfz)
+            nvz = vz + dt * (r20 * sfx + r21 * sfy + r22 * sfz - g)
+            px += h2 * (vx + nvx)
+            py += h2 * (vy + nvy)
+            pz += h2 * (vz + nvz)
+            vx, vy, vz = nvx, nvy, nvz
+            if pz <= 0.0 and vz <= 0.0:
+                # touchdown: perfectly inelastic, settles level at its yaw
+                touchdown = math.sqrt(vx * vx + vy * vy + vz * vz)
+                yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+                qw, qx, qy, qz = math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)
+                pz = vx = vy = vz = 0.0
+                p0 = q0 = r0 = u0 = v0 = s0 = 0.0
+                sfx, sfy, sfz = 0.0, 0.0, g
+                on_ground = True
+
+        self._om = [a1, a2, a3, a4]
+        self._w = [p0, q0, r0]
+        self._wp = [u0, v0, s0]
+        self._q = [qw, qx, qy, qz]
         self._p = [px, py, pz]
-        self._v = [nvx, nvy, nvz]
+        self._v = [vx, vy, vz]
+        self._sf = [sfx, sfy, sfz]
+        self._wind_v = (wx, wy, wz)
+        self._t = t
+        self._on_ground = on_ground
+        if touchdown >= 0.0:
+            self.last_touchdown_speed_m_s = touchdown
 
     # ------------------------------------------------------------------ internals
 

@@ -102,33 +102,34 @@ class Measurement:
     quat_nwu_flu: np.ndarray
 
 
-class _Normals:
-    """Standard normals from one stream, drawn in blocks so a sample costs no numpy call."""
+def _new_measurement(
+    t_s: float,
+    gyro: np.ndarray,
+    accel: np.ndarray,
+    pos: np.ndarray,
+    vel: np.ndarray,
+    quat: np.ndarray,
+) -> Measurement:
+    """Measurement(...) without the frozen dataclass's per-field setattr (a hot path)."""
+    m = object.__new__(Measurement)
+    m.__dict__.update(
+        t_s=t_s,
+        gyro_flu_rad_s=gyro,
+        accel_flu_m_s2=accel,
+        pos_nwu_m=pos,
+        vel_nwu_m_s=vel,
+        quat_nwu_flu=quat,
+    )
+    return m
 
-    __slots__ = ("_buf", "_i", "_rng")
 
-    def __init__(self, rng: np.random.Generator) -> None:
-        self._rng = rng
-        self._buf: list[float] = []
-        self._i = 0
-
-    def take3(self) -> tuple[float, float, float]:
-        i = self._i
-        buf = self._buf
-        if i + 3 > len(buf):
-            buf = self._buf = self._rng.standard_normal(3 * NOISE_BLOCK_SAMPLES).tolist()
-            i = 0
-        self._i = i + 3
-        return buf[i], buf[i + 1], buf[i + 2]
-
-
-def _floats3(value: Sequence[float] | np.ndarray) -> list[float]:
+def _floats(value: Sequence[float] | np.ndarray, size: int, name: str) -> list[float]:
     try:
         out = value.tolist()  # type: ignore[union-attr]
     except AttributeError:
         out = [float(v) for v in value]
-    if len(out) != 3:
-        raise SensorError(f"expected 3 components, got {out}")
+    if len(out) != size:
+        raise SensorError(f"{name} must have {size} components, got {out}")
     return out
 
 
@@ -142,17 +143,17 @@ class Sensors:
 
     def __init__(self, config: SensorConfig, rng: np.random.Generator) -> None:
         self.config = config
-        streams = rng.spawn(len(_STREAMS))
-        self._gyro_rng, self._accel_rng, pos_rng, vel_rng, att_rng = streams
-        self._gyro_n = _Normals(self._gyro_rng)
-        self._accel_n = _Normals(self._accel_rng)
-        self._pos_n = _Normals(pos_rng)
-        self._vel_n = _Normals(vel_rng)
-        self._att_n = _Normals(att_rng)
+        gyro_rng, accel_rng, pos_rng, vel_rng, att_rng = rng.spawn(len(_STREAMS))
         c = config
-        # turn-on biases come first in their sensor's stream
-        self._gyro_bias = [c.gyro_bias_rad_s * n for n in self._gyro_n.take3()]
-        self._accel_bias = [c.accel_bias_m_s2 * n for n in self._accel_n.take3()]
+        # turn-on biases come first in their sensor's stream, then rows of
+        # (bias walk x3, white noise x3) per sample
+        self._gyro_bias = (c.gyro_bias_rad_s * gyro_rng.standard_normal(3)).tolist()
+        self._accel_bias = (c.accel_bias_m_s2 * accel_rng.standard_normal(3)).tolist()
+        # each stream is drawn in blocks of rows, one row per sample and stream
+        self._streams = (gyro_rng, accel_rng, pos_rng, vel_rng, att_rng)
+        self._widths = (6, 6, 3, 3, 3)
+        self._rows: list[list[list[float]]] = [[] for _ in self._streams]
+        self._i = NOISE_BLOCK_SAMPLES
         self._last_t: float | None = None
 
     @property
@@ -180,56 +181,50 @@ class Sensors:
         c = self.config
         root = math.sqrt(elapsed)
 
-        gyro = _floats3(state.rate_flu_rad_s)
-        gb = self._gyro_bias
-        if c.gyro_bias_walk_rad_s_sqrt_s > 0.0 and elapsed > 0.0:
-            k = c.gyro_bias_walk_rad_s_sqrt_s * root
-            n0, n1, n2 = self._gyro_n.take3()
-            gb[0] += k * n0
-            gb[1] += k * n1
-            gb[2] += k * n2
-        s = c.gyro_noise_rad_s
-        if s > 0.0:
-            n0, n1, n2 = self._gyro_n.take3()
-            gyro = [gyro[0] + gb[0] + s * n0, gyro[1] + gb[1] + s * n1, gyro[2] + gb[2] + s * n2]
-        else:
-            gyro = [gyro[0] + gb[0], gyro[1] + gb[1], gyro[2] + gb[2]]
-
-        accel = _floats3(specific_force_flu_m_s2)
-        ab = self._accel_bias
-        if c.accel_bias_walk_m_s2_sqrt_s > 0.0 and elapsed > 0.0:
-            k = c.accel_bias_walk_m_s2_sqrt_s * root
-            n0, n1, n2 = self._accel_n.take3()
-            ab[0] += k * n0
-            ab[1] += k * n1
-            ab[2] += k * n2
-        s = c.accel_noise_m_s2
-        if s > 0.0:
-            n0, n1, n2 = self._accel_n.take3()
-            accel = [
-                accel[0] + ab[0] + s * n0,
-                accel[1] + ab[1] + s * n1,
-                accel[2] + ab[2] + s * n2,
+        i = self._i
+        if i >= NOISE_BLOCK_SAMPLES:
+            self._rows = [
+                rng.standard_normal((NOISE_BLOCK_SAMPLES, width)).tolist()
+                for rng, width in zip(self._streams, self._widths, strict=True)
             ]
-        else:
-            accel = [accel[0] + ab[0], accel[1] + ab[1], accel[2] + ab[2]]
+            i = 0
+        self._i = i + 1
+        gyro_rows, accel_rows, pos_rows, vel_rows, att_rows = self._rows
 
-        pos = _floats3(state.pos_nwu_m)
-        s = c.position_noise_m
-        if s > 0.0:
-            n0, n1, n2 = self._pos_n.take3()
-            pos = [pos[0] + s * n0, pos[1] + s * n1, pos[2] + s * n2]
+        px, py, pz = _floats(state.rate_flu_rad_s, 3, "state.rate_flu_rad_s")
+        gb = self._gyro_bias
+        n0, n1, n2, n3, n4, n5 = gyro_rows[i]
+        k = c.gyro_bias_walk_rad_s_sqrt_s * root
+        gb[0] += k * n0
+        gb[1] += k * n1
+        gb[2] += k * n2
+        k = c.gyro_noise_rad_s
+        gyro = (px + gb[0] + k * n3, py + gb[1] + k * n4, pz + gb[2] + k * n5)
 
-        vel = _floats3(state.vel_nwu_m_s)
-        s = c.velocity_noise_m_s
-        if s > 0.0:
-            n0, n1, n2 = self._vel_n.take3()
-            vel = [vel[0] + s * n0, vel[1] + s * n1, vel[2] + s * n2]
+        px, py, pz = _floats(specific_force_flu_m_s2, 3, "specific_force_flu_m_s2")
+        ab = self._accel_bias
+        n0, n1, n2, n3, n4, n5 = accel_rows[i]
+        k = c.accel_bias_walk_m_s2_sqrt_s * root
+        ab[0] += k * n0
+        ab[1] += k * n1
+        ab[2] += k * n2
+        k = c.accel_noise_m_s2
+        accel = (px + ab[0] + k * n3, py + ab[1] + k * n4, pz + ab[2] + k * n5)
 
-        qw, qx, qy, qz = np.asarray(state.quat_nwu_flu, dtype=float).tolist()
+        px, py, pz = _floats(state.pos_nwu_m, 3, "state.pos_nwu_m")
+        n0, n1, n2 = pos_rows[i]
+        k = c.position_noise_m
+        pos = (px + k * n0, py + k * n1, pz + k * n2)
+
+        px, py, pz = _floats(state.vel_nwu_m_s, 3, "state.vel_nwu_m_s")
+        n0, n1, n2 = vel_rows[i]
+        k = c.velocity_noise_m_s
+        vel = (px + k * n0, py + k * n1, pz + k * n2)
+
+        qw, qx, qy, qz = _floats(state.quat_nwu_flu, 4, "state.quat_nwu_flu")
+        n0, n1, n2 = att_rows[i]
         s = c.attitude_noise_rad
         if s > 0.0:
-            n0, n1, n2 = self._att_n.take3()
             ex, ey, ez = s * n0, s * n1, s * n2
             angle = math.sqrt(ex * ex + ey * ey + ez * ez)
             if angle > 1e-12:
@@ -245,13 +240,7 @@ class Sensors:
         norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         if not norm > 0.0:
             raise SensorError("state.quat_nwu_flu must be a non-zero quaternion")
-        quat = [qw / norm, qx / norm, qy / norm, qz / norm]
-
-        return Measurement(
-            t_s=t,
-            gyro_flu_rad_s=np.array(gyro),
-            accel_flu_m_s2=np.array(accel),
-            pos_nwu_m=np.array(pos),
-            vel_nwu_m_s=np.array(vel),
-            quat_nwu_flu=np.array(quat),
-        )
+        k = 1.0 / norm
+        # one array, then views: far cheaper than five small arrays
+        flat = np.array([*gyro, *accel, *pos, *vel, qw * k, qx * k, qy * k, qz * k])
+        return _new_measurement(t, flat[0:3], flat[3:6], flat[6:9], flat[9:12], flat[12:16])

@@ -30,9 +30,11 @@ continuous one, in closed form), so the output standard deviation is sigma and t
 autocorrelation is Dryden's for ANY step, and a change of V, L or sigma leaves the state's
 statistics stationary. u: x <- a x + sqrt(1 - a^2) n with a = exp(-dt/T). v, w:
 x1' = x2, x2' = -x1 - 2 x2 + xi, y = x1 + sqrt(3) x2 (stationary covariance I/4).
-The coefficients are recomputed when dt/T moves by more than
-``COEFFICIENT_TOLERANCE`` (relative) from the value they were computed for, and the
-MIL-F-8785C intensities and scales when the height moves by more than ``HEIGHT_TOLERANCE_M``.
+The coefficients are recomputed when the airspeed V leaves +-``AIRSPEED_TOLERANCE_REL``
+(0.5 %) of the airspeed they were computed for, so the time scale used is within 0.5 % of the
+exact one (the output variance is exact regardless), and the MIL-F-8785C intensities and scales are recomputed when the
+height moves by more than 1 cm or 0.5 % of itself. The white noise is drawn from the
+Generator in blocks of ``NOISE_BLOCK_STEPS`` steps.
 """
 
 from __future__ import annotations
@@ -55,8 +57,11 @@ DEFAULT_AIRSPEED_FLOOR_M_S = 1.0
 MIL_HEIGHT_MIN_FT = 10.0
 MIL_HEIGHT_MAX_FT = 1000.0
 PRESET_W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
-COEFFICIENT_TOLERANCE = 1e-3
+AIRSPEED_TOLERANCE_REL = 0.005
+"""The filters' coefficients are recomputed when V leaves +-0.5 % of the V they were made for."""
+SERIES_BELOW_TAU = 0.05
 HEIGHT_TOLERANCE_M = 0.01
+HEIGHT_TOLERANCE_REL = 0.005
 NOISE_BLOCK_STEPS = 2048
 _NORMALS_PER_STEP = 5
 _SQRT3 = math.sqrt(3.0)
@@ -212,7 +217,7 @@ class WindConfig:
 
 def _exp_moment(n: int, tau: float) -> float:
     """Integral of s^n exp(-2 s) over [0, tau]; a series for small tau avoids cancellation."""
-    if tau < 0.5:
+    if tau < SERIES_BELOW_TAU:
         total = 0.0
         term_coef = 1.0  # (-2)^k / k!
         k = 0
@@ -269,28 +274,22 @@ class Wind:
         self._floor = config.airspeed_floor_m_s
         self._explicit = config.sigma_m_s is not None
         self._sigma, self._length = config.intensities(0.0)
-        self._z_scales = 0.0
-        self._dt_key = -1.0
-        self._dt_over_l = (0.0, 0.0, 0.0)
         self._w20 = config.turbulence_w20_m_s
-        self._noise: list[float] = []
+        self._noise: list[list[float]] = []
         self._k = 0
+        self._coef: tuple[float, ...] = ()
+        self._gain: tuple[float, ...] = ()
+        self._dt_key = -1.0
+        self._v2_lo = math.inf
+        self._v2_hi = -math.inf
+        self._z_scales = 0.0
+        self._z_tol = -1.0  # forces the first step to compute the scales
         # stationary start: unit variance for u, covariance I/4 for the v and w states
         if self._turbulent:
             n = rng.standard_normal(_NORMALS_PER_STEP).tolist()
-            self._xu = n[0]
-            self._xv = [0.5 * n[1], 0.5 * n[2]]
-            self._xw = [0.5 * n[3], 0.5 * n[4]]
+            self._x = (n[0], 0.5 * n[1], 0.5 * n[2], 0.5 * n[3], 0.5 * n[4])
         else:
-            self._xu = 0.0
-            self._xv = [0.0, 0.0]
-            self._xw = [0.0, 0.0]
-        self._tau_u = -1.0
-        self._tau_v = -1.0
-        self._tau_w = -1.0
-        self._cu = (1.0, 0.0)
-        self._cv = (1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-        self._cw = self._cv
+            self._x = (0.0, 0.0, 0.0, 0.0, 0.0)
         self._last = (0.0, 0.0, 0.0)
 
     @property
@@ -322,77 +321,99 @@ class Wind:
         )
         return np.array(out)
 
-    def _normals(self) -> list[float]:
-        self._noise = self._rng.standard_normal(_NORMALS_PER_STEP * NOISE_BLOCK_STEPS).tolist()
+    def _normals(self) -> list[list[float]]:
+        shape = (NOISE_BLOCK_STEPS, _NORMALS_PER_STEP)
+        self._noise = self._rng.standard_normal(shape).tolist()
         self._k = 0
         return self._noise
+
+    def _update_coefficients(self, dt_s: float, airspeed_sq: float) -> None:
+        """Exact filter coefficients for this airspeed, kept while V stays within tolerance."""
+        airspeed = max(math.sqrt(airspeed_sq), self._floor)
+        lu, lv, lw = self._length
+        tau_u, tau_v, tau_w = airspeed * dt_s / lu, airspeed * dt_s / lv, airspeed * dt_s / lw
+        cv = second_order_coefficients(tau_v)
+        cw = cv if tau_w == tau_v else second_order_coefficients(tau_w)
+        self._coef = (math.exp(-tau_u), math.sqrt(-math.expm1(-2.0 * tau_u)), *cv, *cw)
+        self._dt_key = dt_s
+        if airspeed_sq < self._floor * self._floor:
+            # below the floor V is the floor whatever the vehicle does
+            self._v2_lo = -1.0
+            self._v2_hi = (self._floor * (1.0 + AIRSPEED_TOLERANCE_REL)) ** 2
+        else:
+            self._v2_lo = (airspeed * (1.0 - AIRSPEED_TOLERANCE_REL)) ** 2
+            self._v2_hi = (airspeed * (1.0 + AIRSPEED_TOLERANCE_REL)) ** 2
+
+    def _update_scales(self, z: float) -> None:
+        """Intensities and length scales at height z, and the output gains they give."""
+        if not self._explicit:
+            self._sigma, self._length = mil_f_8785c_low_altitude(z, self._w20)
+        self._z_scales = z
+        self._z_tol = max(HEIGHT_TOLERANCE_M, HEIGHT_TOLERANCE_REL * z)
+        su, sv, sw = self._sigma
+        dx, dy = self._dx, self._dy
+        # u along the downwind direction d, v along z x d (to its left), w up;
+        # y_v = x1 + sqrt(3) x2 for the second-order filters
+        self._gain = (
+            su * dx,
+            su * dy,
+            -sv * dy,
+            -sv * dy * _SQRT3,
+            sv * dx,
+            sv * dx * _SQRT3,
+            sw,
+            sw * _SQRT3,
+        )
+        self._dt_key = -1.0  # the length scales changed: recompute the coefficients
 
     def step_xyz(
         self, dt_s: float, pos_nwu_m: Sequence[float], vel_nwu_m_s: Sequence[float]
     ) -> tuple[float, float, float]:
-        """:meth:`step` on plain floats (the plant's fast path): returns (x, y, z) NWU m/s."""
-        if not dt_s > 0.0 or not math.isfinite(dt_s):
+        """:meth:`step` on plain sequences of floats: returns (x, y, z) NWU m/s."""
+        return self.step_floats(dt_s, pos_nwu_m[2], vel_nwu_m_s[0], vel_nwu_m_s[1], vel_nwu_m_s[2])
+
+    def step_floats(
+        self, dt_s: float, height_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float
+    ) -> tuple[float, float, float]:
+        """:meth:`step` on plain floats (the plant's hot loop): returns (x, y, z) NWU m/s.
+
+        Only the height (NWU z) and the velocity enter: the mean wind does not vary
+        horizontally and the turbulence is frozen-field in the mean wind's axes.
+        """
+        if not 0.0 < dt_s < math.inf:
             raise WindConfigError(f"dt_s must be finite and > 0, got {dt_s}")
-        z = pos_nwu_m[2]
-        if z < 0.0:
-            z = 0.0
+        z = height_m if height_m > 0.0 else 0.0
         speed = self._v0k * math.log((z + self._z0) / self._z0)
         mx = speed * self._dx
         my = speed * self._dy
         if not self._turbulent:
             self._last = (mx, my, 0.0)
             return self._last
-        ax = mx - vel_nwu_m_s[0]
-        ay = my - vel_nwu_m_s[1]
-        az = vel_nwu_m_s[2]
-        airspeed = math.sqrt(ax * ax + ay * ay + az * az)
-        if airspeed < self._floor:
-            airspeed = self._floor
-        if not self._explicit and abs(z - self._z_scales) > HEIGHT_TOLERANCE_M:
-            self._sigma, self._length = mil_f_8785c_low_altitude(z, self._w20)
-            self._z_scales = z
-            self._dt_key = -1.0
-        if dt_s != self._dt_key:
-            lu, lv, lw = self._length
-            self._dt_over_l = (dt_s / lu, dt_s / lv, dt_s / lw)
-            self._dt_key = dt_s
-        cu, cv, cw = self._dt_over_l
-        tau_u = airspeed * cu
-        tau_v = airspeed * cv
-        tau_w = airspeed * cw
-        tol = COEFFICIENT_TOLERANCE
-        if abs(tau_u - self._tau_u) > tol * tau_u:
-            self._cu = (math.exp(-tau_u), math.sqrt(-math.expm1(-2.0 * tau_u)))
-            self._tau_u = tau_u
-        if abs(tau_v - self._tau_v) > tol * tau_v:
-            self._cv = second_order_coefficients(tau_v)
-            self._tau_v = tau_v
-        if abs(tau_w - self._tau_w) > tol * tau_w:
-            self._cw = second_order_coefficients(tau_w)
-            self._tau_w = tau_w
-        noise = self._noise
+        ax = mx - vx_m_s
+        ay = my - vy_m_s
+        airspeed_sq = ax * ax + ay * ay + vz_m_s * vz_m_s
+        dz = z - self._z_scales
+        if dz > self._z_tol or dz < -self._z_tol:
+            self._update_scales(z)
+        if dt_s != self._dt_key or not self._v2_lo <= airspeed_sq < self._v2_hi:
+            self._update_coefficients(dt_s, airspeed_sq)
         k = self._k
-        if k + _NORMALS_PER_STEP > len(noise):
-            noise = self._normals()
+        rows = self._noise
+        if k >= len(rows):
+            rows = self._normals()
             k = 0
-        n0, n1, n2, n3, n4 = noise[k : k + _NORMALS_PER_STEP]
-        self._k = k + _NORMALS_PER_STEP
-        au, bu = self._cu
-        xu = au * self._xu + bu * n0
-        self._xu = xu
-        f11, f12, f21, f22, l11, l21, l22 = self._cv
-        v1, v2 = self._xv
+        n0, n1, n2, n3, n4 = rows[k]
+        self._k = k + 1
+        au, bu, f11, f12, f21, f22, l11, l21, l22, g11, g12, g21, g22, m11, m21, m22 = self._coef
+        xu, v1, v2, w1, w2 = self._x
+        xu = au * xu + bu * n0
         v1, v2 = f11 * v1 + f12 * v2 + l11 * n1, f21 * v1 + f22 * v2 + l21 * n1 + l22 * n2
-        self._xv = [v1, v2]
-        f11, f12, f21, f22, l11, l21, l22 = self._cw
-        w1, w2 = self._xw
-        w1, w2 = f11 * w1 + f12 * w2 + l11 * n3, f21 * w1 + f22 * w2 + l21 * n3 + l22 * n4
-        self._xw = [w1, w2]
-        su, sv, sw = self._sigma
-        tu = su * xu
-        tv = sv * (v1 + _SQRT3 * v2)
-        tw = sw * (w1 + _SQRT3 * w2)
-        dx, dy = self._dx, self._dy
-        # u downwind, v to its left (z x d), w up
-        self._last = (mx + tu * dx - tv * dy, my + tu * dy + tv * dx, tw)
+        w1, w2 = g11 * w1 + g12 * w2 + m11 * n3, g21 * w1 + g22 * w2 + m21 * n3 + m22 * n4
+        self._x = (xu, v1, v2, w1, w2)
+        cux, cuy, cvx, cvx3, cvy, cvy3, cw, cw3 = self._gain
+        self._last = (
+            mx + cux * xu + cvx * v1 + cvx3 * v2,
+            my + cuy * xu + cvy * v1 + cvy3 * v2,
+            cw * w1 + cw3 * w2,
+        )
         return self._last
