@@ -96,7 +96,8 @@ class BoardCore:
         return events
 
     def _err(self, code: str, detail: str = "") -> bytes:
-        return p.encode(p.Err(code, detail.replace(",", ";")[:60]))
+        clean = "".join(c if " " <= c <= "~" and c not in "$*" else "?" for c in detail)
+        return p.encode(p.Err(code, clean.replace(",", ";")[:60]))
 
     # -- inputs -------------------------------------------------------------------------
     def on_line(self, raw: bytes, now_s: float) -> tuple[list[bytes], list[BoardEvent]]:

@@ -1,0 +1,122 @@
+"""The serial client against the virtual rig on a real pty: limits, ramps, keepalive, exits."""
+
+import io
+import itertools
+import os
+import time
+
+import pytest
+
+from bench.client import HEARTBEAT_STALE_S, BenchClient, Limits, confirm_arming
+from bench.errors import (
+    ArmingRefusedError,
+    HandshakeError,
+    LimitError,
+    WatchdogTrippedError,
+)
+from bench.rig import RigOptions, VirtualRig
+from companion.vehicle import default_truth_path, load_vehicle
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle(default_truth_path())
+
+
+@pytest.fixture
+def rig(vehicle):
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
+        yield rig
+
+
+def _client(rig, **limits):
+    client = BenchClient.open(rig.port, Limits(**limits), log=lambda text: None)
+    client.stream(2)
+    return client
+
+
+def _wait_stopped(rig, motor, wait_s=1.0):
+    deadline = time.monotonic() + wait_s
+    while rig.board.pwm_us[motor - 1] != 1000 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed
+
+
+def test_pwm_above_the_limit_is_refused_and_stops_the_motor(rig):
+    with _client(rig, pwm_max_us=1600, slew_us_s=10000) as client:
+        client.arm()
+        client.ramp_to(1, 1500)
+        with pytest.raises(LimitError, match="1700 us"):
+            client.set_pwm(1, 1700)
+        assert _wait_stopped(rig, 1)
+
+
+def test_current_limit_breach_stops_the_motor(rig):
+    with _client(rig, max_current_a=3.0, slew_us_s=5000) as client:
+        client.arm()
+        with pytest.raises(LimitError, match="current"):
+            client.ramp_to(1, 1800)
+            client.collect(0.5)
+        assert _wait_stopped(rig, 1)
+
+
+def test_ramp_respects_the_slew_limit(rig):
+    with _client(rig, slew_us_s=2000) as client:
+        client.arm()
+        seen = []
+        t0 = time.monotonic()
+        client.ramp_to(1, 1400, seen.append)
+        elapsed = time.monotonic() - t0
+        seen += client.collect(0.05)
+        pwms = [ts.sample.pwm_us for ts in seen]
+        assert elapsed >= 400 / 2000 * 0.9
+        assert max(abs(b - a) for a, b in itertools.pairwise(pwms)) <= 2000 * 0.02
+        assert pwms[-1] == 1400
+
+
+def test_leaving_the_with_block_by_ctrl_c_stops_the_motor(rig):
+    with pytest.raises(KeyboardInterrupt), _client(rig, slew_us_s=10000) as client:
+        client.arm()
+        client.ramp_to(2, 1500)
+        raise KeyboardInterrupt
+    assert _wait_stopped(rig, 2)
+    assert any(e["cause"] == "pwm_min" for e in rig.events_of("motor_stop"))
+
+
+def test_keepalive_feeds_the_watchdog_while_the_main_thread_is_briefly_busy(rig):
+    with _client(rig, slew_us_s=10000) as client:
+        client.arm()
+        client.ramp_to(1, 1300)
+        time.sleep(0.8)  # the main thread computing, not talking to the board
+        client.collect(0.05)
+        assert rig.board.armed and rig.board.pwm_us[0] == 1300
+
+
+def test_a_hung_main_thread_lets_the_board_watchdog_stop_the_motor(rig):
+    with _client(rig, slew_us_s=10000) as client:
+        client.arm()
+        client.ramp_to(1, 1300)
+        time.sleep(HEARTBEAT_STALE_S + 0.7)
+        with pytest.raises(WatchdogTrippedError, match="watchdog"):
+            client.collect(0.1)
+        assert rig.events_of("watchdog")
+        assert rig.board.pwm_us[0] == 1000
+
+
+def test_no_board_on_the_port_is_a_handshake_error():
+    master, slave = os.openpty()
+    try:
+        with pytest.raises(HandshakeError, match="no answer"):
+            BenchClient.open(os.ttyname(slave), ready_timeout_s=0.1, log=lambda text: None)
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_arming_needs_a_typed_yes():
+    err = io.StringIO()
+    with pytest.raises(ArmingRefusedError, match="not confirmed"):
+        confirm_arming(False, io.StringIO("y\n"), err)
+    assert "type yes" in err.getvalue()
+    confirm_arming(False, io.StringIO("yes\n"), io.StringIO())
+    confirm_arming(True, io.StringIO(""), io.StringIO())

@@ -1,0 +1,135 @@
+"""Thrust-curve fits on synthetic sweeps with known answers."""
+
+import numpy as np
+import pytest
+
+from bench.errors import CalibrationError
+from bench.fit import StepMean, closed_form_expo, fit_motor, step_means, through_origin
+
+
+def _truth(pwm):
+    # Quadratic that flattens towards 2000 us, like the shipped truth.
+    return 0.334 + 6.42e-3 * (pwm - 1000) - 3.04e-6 * (pwm - 1000) ** 2
+
+
+def _sweep(rng, noise=0.005, hyst=0.05, k2=1.5e-5, ratio=0.02, step=50):
+    ups = np.arange(1100, 2001, step, dtype=float)
+    seq = [(p, -1) for p in ups] + [(p, 1) for p in ups[-2::-1]]
+    out = []
+    for pwm, d in seq:
+        t = _truth(pwm)
+        omega = np.sqrt(t / k2)
+        out.append(
+            StepMean(
+                pwm_us=pwm,
+                direction=d,
+                thrust_n=t * (1 + d * hyst) + noise * rng.standard_normal(),
+                thrust_se_n=noise,
+                n=100,
+                rpm=omega * 60 / (2 * np.pi),
+                torque_n_m=ratio * t,
+            )
+        )
+    return out
+
+
+def test_curved_fit_recovers_the_curve_through_hysteresis_within_half_a_percent():
+    fit = fit_motor(1, _sweep(np.random.default_rng(0)))
+    lo, hi = fit.usable_range_us
+    grid = np.arange(lo, hi + 1, 10.0)
+    err = np.abs(fit.thrust_n(grid) / _truth(grid) - 1)
+    assert err.max() < 0.005
+
+
+def test_confidence_band_covers_the_truth_in_most_seeded_sweeps():
+    covered = 0
+    for seed in range(40):
+        fit = fit_motor(1, _sweep(np.random.default_rng(seed), hyst=0.0))
+        t, se = fit.thrust_n(1500.0), fit.thrust_se_n(1500.0)[0]
+        covered += abs(t - _truth(1500.0)) <= 1.96 * se
+    assert covered >= 34  # 95 % nominal, binomial slack for 40 trials
+
+
+def test_usable_range_ends_where_the_slope_flattens():
+    fit = fit_motor(1, _sweep(np.random.default_rng(1), noise=0.0, hyst=0.0))
+    slope = lambda p: 6.42e-3 - 2 * 3.04e-6 * (p - 1000)  # noqa: E731
+    expected_hi = 1000 + (6.42e-3 - 0.1 * slope(1100)) / (2 * 3.04e-6)
+    assert fit.usable_range_us[0] == 1100
+    assert fit.usable_range_us[1] == pytest.approx(expected_hi, abs=3)
+
+
+def test_straight_line_is_flagged_for_missing_the_curvature():
+    fit = fit_motor(1, _sweep(np.random.default_rng(2), noise=0.001))
+    assert fit.linear_residuals.structured
+    assert not fit.curved_residuals.structured
+    assert any("straight line" in w for w in fit.warnings)
+
+
+def test_k2_and_torque_ratio_through_the_origin():
+    fit = fit_motor(1, _sweep(np.random.default_rng(3), k2=1.7e-5, ratio=0.016))
+    assert fit.k2_n_s2.value == pytest.approx(1.7e-5, rel=0.01)
+    lo, hi = fit.k2_n_s2.ci95
+    assert lo < fit.k2_n_s2.value < hi
+    assert fit.k2_loglog_slope.value == pytest.approx(2.0, abs=0.05)
+    assert not fit.k2_intercept_flag
+    assert fit.torque_ratio_m.value == pytest.approx(0.016, rel=0.01)
+
+
+def test_through_origin_is_the_closed_form():
+    x = np.array([1.0, 2.0, 3.0])
+    y = np.array([2.1, 3.9, 6.0])
+    est = through_origin(x, y)
+    assert est.value == pytest.approx(np.sum(x * y) / np.sum(x * x))
+    assert est.ci95[0] < est.value < est.ci95[1]
+
+
+@pytest.mark.parametrize("expo", [-0.6, 0.0, 0.3, 0.65])
+def test_closed_form_expo_recovers_the_ardupilot_exponent(expo):
+    a = np.linspace(0.05, 0.95, 19)
+    y = (1 - expo) * a + expo * a**2
+    assert closed_form_expo(a, y) == pytest.approx(expo)
+
+
+def test_autopilot_parameters_from_a_concave_curve():
+    fit = fit_motor(1, _sweep(np.random.default_rng(4), noise=0.0, hyst=0.0))
+    assert fit.ardupilot["MOT_SPIN_MIN"] == pytest.approx(0.1)
+    assert fit.ardupilot["MOT_SPIN_MAX"] == pytest.approx(fit.usable_range_us[1] / 1000 - 1)
+    assert -1 <= fit.ardupilot["MOT_THST_EXPO"] < 0  # concave thrust: negative expo
+    assert fit.px4_thr_mdl_fac == 0.0 and fit.px4_thr_mdl_fac_raw < 0
+    pwm, thrust = fit.curve_table()
+    assert np.all(np.diff(pwm) > 0) and np.all(np.diff(thrust) > 0)
+    assert pwm[0] == fit.usable_range_us[0] and pwm[-1] == fit.usable_range_us[1]
+
+
+def test_too_few_steps_is_a_clear_error():
+    with pytest.raises(CalibrationError, match="need at least 4"):
+        fit_motor(2, _sweep(np.random.default_rng(5))[:3])
+
+
+def test_step_means_reference_each_branch_to_its_own_tare():
+    rows = []
+
+    def row(phase, force, step="", direction="", pwm=1000):
+        rows.append(
+            {
+                "motor": "1",
+                "run": "1",
+                "phase": phase,
+                "force_n": str(force),
+                "step": str(step),
+                "direction": direction,
+                "pwm_us": str(pwm),
+                "rpm": "",
+                "torque_n_m": "",
+                "current_a": "",
+            }
+        )
+
+    row("tare_open", 1.0)
+    row("avg", 2.0, 0, "up", 1500)
+    row("avg", 2.2, 0, "up", 1500)
+    row("avg", 2.5, 1, "down", 1500)
+    row("tare_close", 1.3)
+    (up, down) = step_means(rows)[1]
+    assert up.thrust_n == pytest.approx(1.1) and up.direction == -1 and up.n == 2
+    assert down.thrust_n == pytest.approx(1.2) and down.direction == 1

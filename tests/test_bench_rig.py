@@ -1,0 +1,108 @@
+"""The virtual rig on a real pty: every injected fault stops the motor within 0.5 s."""
+
+import time
+
+import pytest
+import serial
+
+from bench import protocol as p
+from bench.board import WATCHDOG_S
+from bench.client import BenchClient, Limits
+from bench.errors import (
+    FramingError,
+    PortLostError,
+    SamplesLateError,
+    StuckSensorError,
+    TruncatedLineError,
+)
+from bench.rig import FAULT_KINDS, RigError, RigOptions, VirtualRig
+from companion.vehicle import default_truth_path, load_vehicle
+
+STOP_WITHIN_S = 0.5
+EXPECTED = {
+    "unplug": (PortLostError, "port lost"),
+    "garbage": (FramingError, "bad line"),
+    "truncated": (TruncatedLineError, "before its checksum"),
+    "stuck": (StuckSensorError, "sensor 1 has read"),
+    "late": (SamplesLateError, "no sample"),
+}
+
+
+def _stop_latency(rig, kind, wait_s=1.0):
+    """The rig's fault-to-stop time, once it has seen the stop (None if it never did)."""
+    deadline = time.monotonic() + wait_s
+    while rig.stop_latency_s(kind) is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return rig.stop_latency_s(kind)
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle(default_truth_path())
+
+
+@pytest.fixture
+def running(vehicle):
+    rig = VirtualRig(vehicle, RigOptions(time_scale=10)).start()
+    client = BenchClient.open(rig.port, Limits(slew_us_s=10000), log=lambda text: None)
+    client.stream(2)
+    client.arm()
+    client.ramp_to(1, 1500)
+    client.collect(0.05)
+    yield rig, client
+    client.close()
+    rig.stop()
+
+
+@pytest.mark.parametrize("kind", FAULT_KINDS)
+def test_injected_fault_stops_the_motor_with_a_clear_message(running, kind):
+    rig, client = running
+    assert rig.board.pwm_us[0] == 1500
+    rig.inject(kind)
+    error, words = EXPECTED[kind]
+    with pytest.raises(error, match=words):
+        client.collect(1.0)
+    latency = _stop_latency(rig, kind)
+    assert latency is not None and latency <= STOP_WITHIN_S
+    assert rig.board.pwm_us[0] == 1000 and not rig.board.armed
+
+
+def test_a_silent_host_is_stopped_by_the_board_watchdog_and_latched(vehicle):
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
+        link = serial.serial_for_url(rig.port, 115200, timeout=0.05)
+        framer = p.LineFramer()
+        for msg in (p.Hello(), p.Arm(), p.Pwm(2, 1600)):
+            link.write(p.encode(msg))
+        time.sleep(0.1)
+        assert rig.board.pwm_us[1] == 1600
+        time.sleep(WATCHDOG_S + 0.2)
+        (wd,) = rig.events_of("watchdog")
+        (stop,) = [e for e in rig.events_of("motor_stop") if e["cause"] == "watchdog"]
+        assert stop["t_s"] - wd["last_valid_s"] == pytest.approx(WATCHDOG_S, abs=0.02)
+        link.write(p.encode(p.Pwm(2, 1600)))
+        time.sleep(0.1)
+        replies = [p.decode(line) for line in framer.feed(link.read(4096))]
+        assert p.WatchdogFired(int(wd["t_s"] * 1000)) in replies
+        assert any(isinstance(r, p.Err) and r.code == "LATCHED" for r in replies)
+        assert rig.board.pwm_us[1] == 1000
+        link.close()
+
+
+def test_scheduled_faults_fire_after_the_first_arm(vehicle):
+    opts = RigOptions(time_scale=10, faults=[("garbage", 0.2)])
+    with VirtualRig(vehicle, opts) as rig:
+        client = BenchClient.open(rig.port, log=lambda text: None)
+        client.stream(2)
+        client.collect(0.4)
+        assert not rig.events_of("fault")
+        client.arm()
+        client.set_pwm(1, 1300)
+        with pytest.raises(FramingError):
+            client.collect(1.0)
+        assert _stop_latency(rig, "garbage") <= STOP_WITHIN_S
+        client.close()
+
+
+def test_unknown_fault_is_refused(vehicle):
+    with pytest.raises(RigError, match="unknown fault"):
+        VirtualRig(vehicle, RigOptions(faults=[("fire", 1.0)]))
