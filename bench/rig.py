@@ -261,7 +261,13 @@ class VirtualRig:
         for ev in events:
             if ev.kind == "arm" and self._first_arm_s is None:
                 self._first_arm_s = ev.t_s
-            entry = {"kind": ev.kind, "t_s": round(ev.t_s, 6), **ev.detail}
+            # mono_s (the system's monotonic clock) lets another process time the events.
+            entry = {
+                "kind": ev.kind,
+                "t_s": round(ev.t_s, 6),
+                "mono_s": round(ev.t_s + self._t0, 6),
+                **ev.detail,
+            }
             with self._events_lock:
                 self.events.append(entry)
             if self._events_file is not None:

@@ -1,0 +1,155 @@
+"""The ``bench`` commands as real subprocesses against ``bench emulate`` on a real pty."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from bench.client import BenchClient, Limits
+from bench.rig import RigOptions, VirtualRig
+from bench.sensor_cal import run_sensor_cal, save_calibration
+from companion.vehicle import default_truth_path, load_vehicle
+
+BENCH = [sys.executable, "-m", "bench.cli"]
+FAST_SWEEP = ["--pwm-step", "100", "--settle", "0.03", "--average", "0.03", "--tare", "0.03"]
+FAST_LINK = ["--slew", "8000", "--ready-timeout", "1"]
+
+
+@pytest.fixture
+def emulator(tmp_path):
+    """Start ``bench emulate --json``; yield (info, events path); stop it with SIGTERM."""
+    procs = []
+
+    def start(*extra):
+        events = tmp_path / f"events{len(procs)}.jsonl"
+        proc = subprocess.Popen(
+            [*BENCH, "emulate", "--json", "--time-scale", "10", "--events", str(events), *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        procs.append(proc)
+        info = json.loads(proc.stdout.readline())
+        return info, events
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=5) == 0, proc.stderr.read()
+
+
+def _events(path):
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def cal_file(tmp_path_factory):
+    """A sensor calibration of the default rig (seed 1), made in-process."""
+    path = tmp_path_factory.mktemp("cal") / "sensor_cal.json"
+    vehicle = load_vehicle(default_truth_path())
+    with (
+        VirtualRig(vehicle, RigOptions(time_scale=10)) as rig,
+        BenchClient.open(rig.port, Limits(), log=lambda t: None) as client,
+    ):
+        client.stream(2)
+        save_calibration(run_sensor_cal(client, settle_s=0.02, average_s=0.03), path)
+    return path
+
+
+def test_emulate_prints_its_port_and_the_truth_grid(emulator):
+    info, _ = emulator()
+    assert info["port"].startswith("/dev/")
+    vehicle = load_vehicle(default_truth_path())
+    for m in vehicle.motors:
+        expected = [m.curve.thrust_at_pwm_n(p) for p in range(1100, 2001, 100)]
+        assert info["truth_thrust_n"][str(m.index)] == pytest.approx(expected)
+
+
+def test_calibrate_recovers_the_rigs_thrust_curves_within_2_percent(emulator, tmp_path):
+    info, _ = emulator()
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--out-dir", str(out),
+         "--cal-settle", "0.02", "--cal-average", "0.03", *FAST_SWEEP, *FAST_LINK],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    grid = np.array(report["pwm_grid_us"])
+    for m in "1234":
+        got = report["motors"][m]
+        lo, hi = got["usable_range_pwm_us"]
+        assert lo == 1100 and hi > 1900
+        use = (grid >= lo) & (grid <= hi)
+        truth = np.array(info["truth_thrust_n"][m])[use]
+        fitted = np.array(got["thrust_n_at_pwm"])[use]
+        assert np.max(np.abs(fitted / truth - 1)) < 0.02, (m, fitted / truth - 1)
+        assert got["k2_n_s2"] == pytest.approx(info["truth_k2_n_s2"][m], rel=0.02)
+    vehicle = load_vehicle(report["files"]["vehicle"])
+    curve = vehicle.motors[0].curve
+    assert curve.thrust_at_pwm_n(1500.0) == pytest.approx(info["truth_thrust_n"]["1"][4], rel=0.02)
+    for key in ("ardupilot", "px4", "fit", "sensor_cal", "sweep_csv", "plot_motor_1"):
+        assert (out / report["files"][key].split("/")[-1]).exists()
+    assert "MOT_THST_EXPO" in (out / "ardupilot.parm").read_text()
+    assert "THR_MDL_FAC" in (out / "px4.params").read_text()
+
+
+def _wait_running(csv_path, timeout_s=10.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if csv_path.exists() and ",avg," in csv_path.read_text():
+            return
+        time.sleep(0.02)
+    raise AssertionError("the sweep never reached a step")
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_mid_sweep_stops_the_motor_within_half_a_second(
+    emulator, cal_file, tmp_path, sig, code
+):
+    info, events = emulator()
+    csv_path = tmp_path / "sweep.csv"
+    proc = subprocess.Popen(
+        [*BENCH, "sweep", "--port", info["port"], "--yes", "--sensor-cal", str(cal_file),
+         "--csv", str(csv_path), "--motors", "1", *FAST_SWEEP, *FAST_LINK],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    _wait_running(csv_path)
+    sent = time.monotonic()
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == code, err
+    assert "motor stopped" in err
+    time.sleep(0.1)
+    stops = [e for e in _events(events) if e["kind"] == "motor_stop" and e["mono_s"] >= sent]
+    assert stops and stops[0]["mono_s"] - sent <= 0.5
+    assert stops[0]["cause"] in ("pwm_min", "disarm")
+
+
+def test_arming_refused_at_the_prompt_spins_nothing(emulator, cal_file, tmp_path):
+    info, events = emulator()
+    proc = subprocess.run(
+        [*BENCH, "sweep", "--port", info["port"], "--sensor-cal", str(cal_file),
+         "--csv", str(tmp_path / "s.csv"), *FAST_LINK],
+        input="no\n", capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert proc.returncode == 3
+    assert "type yes" in proc.stderr and "not confirmed" in proc.stderr
+    assert not [e for e in _events(events) if e["kind"] == "arm"]
+
+
+def test_bad_input_is_a_clear_error():
+    proc = subprocess.run(
+        [*BENCH, "fit", "--csv", "/nonexistent/sweep.csv"], capture_output=True, text=True
+    )
+    assert proc.returncode == 1
+    assert "cannot read" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run([*BENCH, "wobble"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "unknown command" in proc.stderr
+    proc = subprocess.run([*BENCH, "emulate", "--fault", "fire@1"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "choose from" in proc.stderr

@@ -1,0 +1,107 @@
+"""Sweeps on the virtual rig over a real pty: CSV log, lost port, resume, limits."""
+
+import csv
+
+import pytest
+
+from bench.client import BenchClient, Limits
+from bench.errors import LimitError, PortLostError, SweepFileError
+from bench.fit import step_means
+from bench.rig import RigOptions, VirtualRig
+from bench.sensor_cal import run_sensor_cal
+from bench.sweep import SweepSettings, csv_header, plan, read_log, read_manifest, run_sweep
+from companion.vehicle import default_truth_path, load_vehicle
+
+FAST = SweepSettings(pwm_step_us=100, settle_s=0.03, average_s=0.03, tare_s=0.03, motors=(1, 2))
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle(default_truth_path())
+
+
+def _client(rig, **limits):
+    client = BenchClient.open(rig.port, Limits(slew_us_s=8000, **limits), log=lambda t: None)
+    client.stream(2)
+    return client
+
+
+@pytest.fixture(scope="module")
+def cal(vehicle):
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+        return run_sensor_cal(client, settle_s=0.02, average_s=0.03)
+
+
+def test_plan_goes_up_then_back_down_per_motor():
+    steps = plan(SweepSettings(pwm_start_us=1100, pwm_stop_us=1400, pwm_step_us=100, motors=(2,)))
+    assert [(s.pwm_us, s.direction) for s in steps] == [
+        (1100, "up"), (1200, "up"), (1300, "up"), (1400, "up"),
+        (1300, "down"), (1200, "down"), (1100, "down"),
+    ]  # fmt: skip
+    assert [s.index for s in steps] == list(range(7))
+
+
+def test_csv_header_carries_units():
+    header = csv_header(2)
+    for name in ("host_time_s", "pwm_us", "adc_1_counts", "thrust_n", "voltage_v", "current_a"):
+        assert name in header
+    assert "torque_n_m" in header and "board_time_ms" in header
+
+
+def test_lost_port_keeps_every_row_and_resume_completes_the_sweep(vehicle, cal, tmp_path):
+    path = tmp_path / "sweep.csv"
+    opts = RigOptions(time_scale=10, faults=[("unplug", 0.5)])
+    with VirtualRig(vehicle, opts) as rig, _client(rig) as client:
+        with pytest.raises(PortLostError):
+            run_sweep(client, cal, FAST, path)
+        assert rig.stop_latency_s("unplug") == 0.0
+    first_rows = read_log(path)
+    done_first = read_manifest(path)["done"]
+    assert len(first_rows) > 50 and 0 < len(done_first["1"]) < 19
+    # Every sample received before the cut is in the file: the last one is from after the
+    # last completed step.
+    assert first_rows[-1]["phase"] in ("settle", "avg")
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+        run_sweep(client, cal, FAST, path, resume=True)
+    rows = read_log(path)
+    assert rows[: len(first_rows)] == first_rows
+    manifest = read_manifest(path)
+    assert manifest["runs"] == 2
+    assert sorted(manifest["done"]["1"]) == list(range(19))
+    assert sorted(manifest["done"]["2"]) == list(range(19))
+    means = step_means(rows)
+    assert {s.pwm_us for s in means[1]} == set(range(1100, 2001, 100))
+    assert {r["run"] for r in rows} == {"1", "2"}
+
+
+def test_thrust_limit_stops_the_sweep_and_the_motor(vehicle, cal, tmp_path):
+    path = tmp_path / "sweep.csv"
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
+        with _client(rig, max_thrust_n=2.0) as client, pytest.raises(LimitError, match="thrust"):
+            run_sweep(client, cal, FAST, path)
+        assert rig.board.pwm_us[0] == 1000 and not rig.board.armed
+    thrust = [float(r["thrust_n"]) for r in read_log(path) if r["thrust_n"]]
+    assert max(thrust) > 1.5
+
+
+def test_an_existing_log_is_never_overwritten(vehicle, cal, tmp_path):
+    path = tmp_path / "sweep.csv"
+    path.write_text("precious\n")
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+        with pytest.raises(SweepFileError, match="--resume"):
+            run_sweep(client, cal, FAST, path)
+        with pytest.raises(SweepFileError, match="cannot read"):
+            run_sweep(client, cal, FAST, path, resume=True)
+    assert path.read_text() == "precious\n"
+
+
+def test_resume_with_other_settings_is_refused(vehicle, cal, tmp_path):
+    path = tmp_path / "sweep.csv"
+    short = SweepSettings(pwm_start_us=1100, pwm_stop_us=1300, pwm_step_us=100,
+                          settle_s=0.02, average_s=0.02, tare_s=0.02, motors=(1,))  # fmt: skip
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+        run_sweep(client, cal, short, path)
+        with pytest.raises(SweepFileError, match="other settings"):
+            run_sweep(client, cal, FAST, path, resume=True)
+    with open(path, newline="") as fh:
+        assert next(csv.reader(fh)) == csv_header(8)
