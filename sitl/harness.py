@@ -49,6 +49,10 @@ OUTPUTS = ("motors", "attitude")
 PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 
 
+P_OFFDIAG_ENTRIES = ((0, 1), (0, 5), (3, 5), (1, 2))
+"""The off-diagonal entries of P a recorded flight keeps, as (row, column) of Phi's order."""
+
+
 class HarnessError(ValueError):
     """A flight configuration that cannot be flown; the message names the setting."""
 
@@ -322,7 +326,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
             rec["euler_rad"].append(frames.euler_from_quat(true_state.quat_nwu_flu))
             rec["phi"].append(phi_from_parameters(ident.mass_kg, ident.inertia_kg_m2))
             rec["P_diag"].append(np.diag(p).copy())
-            rec["P_offdiag"].append(np.array([p[0, 1], p[0, 5], p[3, 5], p[1, 2]]))
+            rec["P_offdiag"].append(np.array([p[i, j] for i, j in P_OFFDIAG_ENTRIES]))
             rec["saturated"].append(out.saturated.copy())
             rec["motor_command"].append(np.asarray(cmd, dtype=float))
             rec["healthy"].append(ident.healthy)
