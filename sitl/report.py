@@ -1,0 +1,419 @@
+"""The paper's evidence regenerated: figures 5-11 and a table that checks each claim.
+
+The statistics are pure functions of sweep rows and recorded flights; :func:`build_report`
+is the shell that flies the few reference flights the figures need and writes PNGs and a
+Markdown table.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sitl.harness import P_OFFDIAG_ENTRIES, FlightConfig, FlightResult, run_flight
+
+MASS_PRINCIPAL_LIMIT = 0.01
+"""Paper, section 5: mass and principal moments identified within 1 %."""
+TENSOR_NORM_LIMIT = 0.05
+"""Paper, section 5: inertia tensor norm within 5 %."""
+EFFECTIVE_RATIO_LIMIT = 1.25
+"""'Works effectively': adaptive RMS error within 1.25x the error with perfect parameters."""
+EFFECTIVE_RANGE = (-0.4, 0.8)
+EARLY_WINDOW_S = 5.0
+"""'Early in adaptation': the first seconds of a flight from badly wrong parameters."""
+AGGRESSIVE_PERIOD_FACTOR = 0.6
+"""The aggressive manoeuvre flies the eight in this fraction of its nominal period."""
+EARLY_ERRORS = (-0.4, 0.8)
+
+
+class ReportError(RuntimeError):
+    """A report cannot be built from what it was given."""
+
+
+@dataclass(frozen=True)
+class CurvePoint:
+    """RMS position error statistics over seeds at one parameter error."""
+
+    error: float
+    mean_rms_m: float
+    std_rms_m: float
+    seeds: int
+
+
+def error_curves(
+    rows: Iterable[dict[str, Any]], target: str = "all", turbulence: str | None = None
+) -> dict[tuple[str, bool], list[CurvePoint]]:
+    """RMS position error vs parameter error, per (controller, adaptive), averaged over seeds."""
+    groups: dict[tuple[str, bool, float], list[float]] = defaultdict(list)
+    for row in rows:
+        cfg = row["config"]
+        if cfg.get("param_error_target", "all") != target:
+            continue
+        if turbulence is not None and cfg.get("turbulence") != turbulence:
+            continue
+        rms = float(row["summary"]["rms_position_error_m"])
+        key = (cfg["controller"], bool(cfg["adaptive"]), round(float(cfg["param_error"]), 6))
+        groups[key].append(rms)
+    curves: dict[tuple[str, bool], list[CurvePoint]] = defaultdict(list)
+    for (controller, adaptive, error), values in sorted(groups.items()):
+        arr = np.array(values)
+        curves[(controller, adaptive)].append(
+            CurvePoint(error, float(arr.mean()), float(arr.std()), len(values))
+        )
+    return dict(curves)
+
+
+def effectiveness_ratio(curve: Sequence[CurvePoint], lo: float, hi: float) -> float | None:
+    """Worst ratio of RMS error to the perfect-parameter RMS error over ``lo..hi``."""
+    base = [p for p in curve if abs(p.error) < 1e-9]
+    inside = [p for p in curve if lo - 1e-9 <= p.error <= hi + 1e-9]
+    if not base or not inside or base[0].mean_rms_m <= 0:
+        return None
+    return max(p.mean_rms_m for p in inside) / base[0].mean_rms_m
+
+
+def rms_over_window(t_s: np.ndarray, error_m: np.ndarray, start_s: float, stop_s: float) -> float:
+    """RMS of a position error norm series over ``start_s <= t < stop_s``."""
+    mask = (t_s >= start_s) & (t_s < stop_s)
+    if not np.any(mask):
+        raise ReportError(f"no samples between {start_s} s and {stop_s} s")
+    return float(np.sqrt(np.mean(error_m[mask] ** 2)))
+
+
+def position_error_norm(series: dict[str, np.ndarray]) -> np.ndarray:
+    """|pos - ref| at each recorded sample, m."""
+    return np.linalg.norm(series["pos_nwu_m"] - series["ref_pos_nwu_m"], axis=1)
+
+
+def inertia_from_phi(phi: np.ndarray) -> np.ndarray:
+    """N x 3 x 3 inertia tensors from N x 7 Phi = (Ix, Ixy, Ixz, Iy, Iyz, Iz, M) rows."""
+    ix, ixy, ixz, iy, iyz, iz = (phi[:, i] for i in range(6))
+    return np.stack(
+        [
+            np.stack([ix, ixy, ixz], axis=1),
+            np.stack([ixy, iy, iyz], axis=1),
+            np.stack([ixz, iyz, iz], axis=1),
+        ],
+        axis=1,
+    )
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper, what was measured for it and whether it holds."""
+
+    claim: str
+    measured: str
+    criterion: str
+    passed: bool | None
+
+
+def claims_table(claims: Sequence[Claim]) -> str:
+    """The claims as a Markdown table."""
+    lines = ["| claim of the paper | measured | criterion | result |", "|---|---|---|---|"]
+    for c in claims:
+        verdict = "n/a" if c.passed is None else ("pass" if c.passed else "FAIL")
+        lines.append(f"| {c.claim} | {c.measured} | {c.criterion} | {verdict} |")
+    return "\n".join(lines) + "\n"
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f} %"
+
+
+def evaluate_claims(
+    rows: Sequence[dict[str, Any]],
+    reference: dict[str, Any],
+    early_rms: dict[tuple[str, float], float],
+    aggressive_rms: dict[str, float],
+) -> list[Claim]:
+    """Check each claim of the paper against a sweep, the reference flight's summary, the
+    early-adaptation RMS per (controller, error) and the aggressive-manoeuvre RMS per controller.
+    """
+    ident = reference["identification_error"]
+    mass_principal = max(abs(ident["mass"]), abs(ident["principal_max"]))
+    claims = [
+        Claim(
+            "mass and principal moments of inertia identified within 1 %",
+            f"mass {_pct(abs(ident['mass']))}, principal max {_pct(abs(ident['principal_max']))}",
+            "< 1 %",
+            mass_principal < MASS_PRINCIPAL_LIMIT,
+        ),
+        Claim(
+            "inertia tensor norm identified within 5 %",
+            _pct(abs(ident["tensor_norm"])),
+            "< 5 %",
+            abs(ident["tensor_norm"]) < TENSOR_NORM_LIMIT,
+        ),
+    ]
+    curves = error_curves(rows)
+    lo, hi = EFFECTIVE_RANGE
+    for controller in ("inverse-dynamics", "state-feedback"):
+        adaptive = curves.get((controller, True))
+        fixed = curves.get((controller, False))
+        ratio = effectiveness_ratio(adaptive, lo, hi) if adaptive else None
+        fixed_ratio = effectiveness_ratio(fixed, lo, hi) if fixed else None
+        covered = (
+            bool(adaptive)
+            and min(p.error for p in adaptive) <= lo + 1e-9
+            and max(p.error for p in adaptive) >= hi - 1e-9
+        )
+        measured = "not in the sweep" if ratio is None else f"worst {ratio:.2f}x"
+        if fixed_ratio is not None:
+            measured += f" (non-adaptive {fixed_ratio:.2f}x)"
+        claims.append(
+            Claim(
+                f"adaptive {controller} effective for parameter errors -40 % .. +80 %",
+                measured,
+                f"RMS <= {EFFECTIVE_RATIO_LIMIT}x perfect-parameter RMS over the whole range",
+                None if ratio is None or not covered else ratio <= EFFECTIVE_RATIO_LIMIT,
+            )
+        )
+    if {"inverse-dynamics", "state-feedback"} <= aggressive_rms.keys():
+        inv, sfb = aggressive_rms["inverse-dynamics"], aggressive_rms["state-feedback"]
+        claims.append(
+            Claim(
+                "inverse dynamics performs best for aggressive manoeuvres",
+                f"RMS inverse dynamics {inv * 100:.1f} cm, state feedback {sfb * 100:.1f} cm",
+                "inverse dynamics < state feedback",
+                inv < sfb,
+            )
+        )
+    for error in EARLY_ERRORS:
+        inv = early_rms.get(("inverse-dynamics", error))
+        sfb = early_rms.get(("state-feedback", error))
+        if inv is None or sfb is None:
+            continue
+        claims.append(
+            Claim(
+                f"state feedback performs best early in adaptation (start {error:+.0%} wrong)",
+                f"RMS first {EARLY_WINDOW_S:g} s: state feedback {sfb * 100:.1f} cm, "
+                f"inverse dynamics {inv * 100:.1f} cm",
+                "state feedback < inverse dynamics",
+                sfb < inv,
+            )
+        )
+    return claims
+
+
+def _fly(config: FlightConfig) -> FlightResult:
+    return run_flight(config)
+
+
+def reference_configs(base: FlightConfig, reference_error: float) -> dict[str, FlightConfig]:
+    """The recorded flights a report needs, by name."""
+    configs = {
+        "reference": replace(
+            base,
+            controller="inverse-dynamics",
+            adaptive=True,
+            param_error=reference_error,
+            param_error_target="all",
+            record=True,
+        )
+    }
+    for controller in ("inverse-dynamics", "state-feedback"):
+        for error in EARLY_ERRORS:
+            configs[f"early/{controller}/{error:+.2f}"] = replace(
+                base,
+                controller=controller,
+                adaptive=True,
+                param_error=error,
+                param_error_target="all",
+                record=True,
+            )
+        configs[f"aggressive/{controller}"] = replace(
+            base,
+            controller=controller,
+            adaptive=True,
+            param_error=0.0,
+            period_s=base.period_s * AGGRESSIVE_PERIOD_FACTOR,
+            record=True,
+        )
+    return configs
+
+
+def _plot_error_curves(plt, curves, controller: str, title: str, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for adaptive, style in ((True, "o-"), (False, "s--")):
+        pts = curves.get((controller, adaptive), [])
+        if not pts:
+            continue
+        x = [100 * p.error for p in pts]
+        ax.errorbar(
+            x,
+            [100 * p.mean_rms_m for p in pts],
+            yerr=[100 * p.std_rms_m for p in pts],
+            fmt=style,
+            capsize=3,
+            label="adaptive" if adaptive else "non-adaptive",
+        )
+    ax.set_xlabel("initial error of mass and inertia, %")
+    ax.set_ylabel("RMS deviation from the path, cm")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_figures(
+    out_dir: Path, rows: Sequence[dict[str, Any]], reference: FlightResult
+) -> list[Path]:
+    """PNG figures matching the paper's Figs. 5-11; returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    series = reference.series
+    if series is None:
+        raise ReportError("the reference flight was not recorded")
+    truth = reference.summary["truth"]
+    inertia_true = np.array(truth["inertia_kg_m2"])
+    t = series["t_s"]
+    written = []
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    ax.plot(series["ref_pos_nwu_m"][:, 0], series["ref_pos_nwu_m"][:, 1], "k--", label="reference")
+    ax.plot(series["pos_nwu_m"][:, 0], series["pos_nwu_m"][:, 1], label="flown")
+    ax.set_xlabel("x north, m")
+    ax.set_ylabel("y west, m")
+    ax.set_aspect("equal")
+    ax.set_title("Fig. 5: the figure-eight flown")
+    ax.legend()
+    fig.tight_layout()
+    written.append(out_dir / "fig05_trajectory.png")
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+
+    inertia_est = inertia_from_phi(series["phi"])
+    iz_err = np.abs(inertia_est[:, 2, 2] - inertia_true[2, 2]) / inertia_true[2, 2]
+    norm_err = np.abs(
+        np.linalg.norm(inertia_est, axis=(1, 2)) - np.linalg.norm(inertia_true)
+    ) / np.linalg.norm(inertia_true)
+    for name, values, title in (
+        ("fig06_iz_error.png", iz_err, "Fig. 6: identification error of Iz"),
+        ("fig07_tensor_norm_error.png", norm_err, "Fig. 7: error of the inertia tensor norm"),
+    ):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.semilogy(t, np.maximum(100 * values, 1e-6))
+        ax.set_xlabel("time, s")
+        ax.set_ylabel("relative error, %")
+        ax.set_title(title)
+        ax.grid(True, which="both", alpha=0.3)
+        fig.tight_layout()
+        written.append(out_dir / name)
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+
+    curves = error_curves(rows)
+    for name, controller, title in (
+        ("fig08_inverse_dynamics.png", "inverse-dynamics", "Fig. 8: inverse dynamics"),
+        ("fig09_state_feedback.png", "state-feedback", "Fig. 9: full state feedback"),
+    ):
+        written.append(out_dir / name)
+        _plot_error_curves(plt, curves, controller, title, written[-1])
+
+    labels = ("Ix", "Ixy", "Ixz", "Iy", "Iyz", "Iz", "M")
+    p_diag = series["P_diag"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for i, label in enumerate(labels):
+        ax.semilogy(t, np.abs(p_diag[:, i]) + 1e-300, label=f"P[{label}]")
+    ax.set_xlabel("time, s")
+    ax.set_ylabel("|P_ii|")
+    ax.set_title("Fig. 10: diagonal of P")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    written.append(out_dir / "fig10_p_diag.png")
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+
+    p_off = series["P_offdiag"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for j in range(p_off.shape[1]):
+        row, col = P_OFFDIAG_ENTRIES[j]
+        label = f"P[{labels[row]},{labels[col]}]"
+        ax.semilogy(t, np.abs(p_off[:, j]) + 1e-300, label=label)
+    ax.set_xlabel("time, s")
+    ax.set_ylabel("|P_ij|")
+    ax.set_title("Fig. 11: off-diagonal entries of P")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    written.append(out_dir / "fig11_p_offdiag.png")
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+    return written
+
+
+def base_config_from_rows(rows: Sequence[dict[str, Any]]) -> FlightConfig:
+    """The flight settings a sweep shared (vehicle files, duration, path), as a config."""
+    if not rows:
+        raise ReportError("the sweep has no rows")
+    cfg = rows[0]["config"]
+    fields = FlightConfig.__dataclass_fields__
+    shared = {
+        k: v
+        for k, v in cfg.items()
+        if k in fields
+        and k not in ("controller", "adaptive", "param_error", "param_error_target", "seed")
+    }
+    return replace(FlightConfig(), **shared)
+
+
+def build_report(
+    rows: Sequence[dict[str, Any]],
+    out_dir: Path,
+    reference_error: float = 0.3,
+    workers: int = 1,
+    plots: bool = True,
+) -> dict[str, Any]:
+    """Fly the reference flights, write the figures and ``claims.md``; return what was made."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    configs = reference_configs(base_config_from_rows(rows), reference_error)
+    names = list(configs)
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            results = dict(zip(names, pool.map(_fly, [configs[n] for n in names]), strict=True))
+    else:
+        results = {n: _fly(configs[n]) for n in names}
+    early = {}
+    for controller in ("inverse-dynamics", "state-feedback"):
+        for error in EARLY_ERRORS:
+            s = results[f"early/{controller}/{error:+.2f}"].series
+            early[(controller, error)] = rms_over_window(
+                s["t_s"], position_error_norm(s), 0.0, EARLY_WINDOW_S
+            )
+    aggressive = {
+        c: results[f"aggressive/{c}"].summary["rms_position_error_m"]
+        for c in ("inverse-dynamics", "state-feedback")
+    }
+    reference = results["reference"]
+    claims = evaluate_claims(rows, reference.summary, early, aggressive)
+    table = claims_table(claims)
+    (out_dir / "claims.md").write_text(
+        "# The paper's claims, checked\n\n"
+        f"Sweep of {len(rows)} flights; reference flight: adaptive inverse dynamics from "
+        f"{reference_error:+.0%} wrong parameters.\n\n" + table,
+        encoding="utf-8",
+    )
+    figures: list[Path] = []
+    if plots:
+        try:
+            figures = write_figures(out_dir, rows, reference)
+        except ImportError:
+            figures = []
+    return {
+        "claims": [c.__dict__ for c in claims],
+        "table": str(out_dir / "claims.md"),
+        "figures": [str(p) for p in figures],
+        "passed": all(c.passed for c in claims if c.passed is not None),
+        "reference": reference.summary,
+    }

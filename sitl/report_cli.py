@@ -1,0 +1,62 @@
+"""``sitl report``: the paper's figures and a table checking its claims, from a sweep."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from sitl.report import ReportError, build_report
+from sitl.sweep import SweepError, read_results
+
+DESCRIPTION = (
+    "Build PNG figures matching the paper's Figs. 5-11 and claims.md, a table that checks "
+    "each claim with the measured numbers, from a sweep's results and a few reference flights."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``sitl report``."""
+    parser.add_argument(
+        "--results",
+        type=Path,
+        default=Path("sweep.jsonl"),
+        help="results of `sitl sweep` (default sweep.jsonl)",
+    )
+    parser.add_argument("--out", type=Path, default=Path("report"), help="output folder")
+    parser.add_argument(
+        "--reference-error",
+        type=float,
+        default=0.3,
+        help="initial parameter error of the reference flight (default 0.3)",
+    )
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--no-plots", action="store_true", help="only the claims table")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``sitl report``."""
+    try:
+        rows = read_results(args.results)
+        if not rows:
+            raise ReportError(f"{args.results} has no results; run `sitl sweep` first")
+        report = build_report(
+            rows,
+            args.out,
+            reference_error=args.reference_error,
+            workers=max(1, args.workers),
+            plots=not args.no_plots,
+        )
+    except (ReportError, SweepError) as exc:
+        print(f"sitl report: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(report, default=str))
+    else:
+        print(Path(report["table"]).read_text(encoding="utf-8"))
+        for f in report["figures"]:
+            print(f"wrote {f}")
+    return 0

@@ -1,0 +1,196 @@
+"""``sitl sweep``: closed-loop flights over a grid of parameter errors, controllers and seeds."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from sitl.harness import FlightConfig
+from sitl.sweep import (
+    CONTROLLERS,
+    DEFAULT_ERRORS,
+    PARAMETER_TARGETS,
+    ProgressBar,
+    SweepError,
+    SweepSpec,
+    run_sweep,
+)
+
+DESCRIPTION = (
+    "Fly a grid of initial parameter errors x controllers x adaptive/fixed x wind x seeds "
+    "on a local process pool (--workers) or a Dask cluster (--scheduler tcp://HOST:PORT). "
+    "Rows are appended to a JSON-lines file as they finish; --resume skips finished points."
+)
+ONE_AT_A_TIME = ("mass", "Ix", "Iy", "Iz", "products")
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    """'a,b,c' or 'start:stop:step' (stop included) as relative errors."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(x) for x in text.split(":"))
+            if step <= 0:
+                raise ValueError("step must be > 0")
+            count = round((stop - start) / step) + 1
+            return tuple(round(start + i * step, 6) for i in range(count))
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"bad error list {text!r}: {exc}") from exc
+
+
+def _names(choices: tuple[str, ...]):
+    def parse(text: str) -> tuple[str, ...]:
+        names = tuple(x.strip() for x in text.split(",") if x.strip())
+        bad = [n for n in names if n not in choices]
+        if bad or not names:
+            raise argparse.ArgumentTypeError(f"choose from {', '.join(choices)}; got {text!r}")
+        return names
+
+    return parse
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        if "," in text:
+            return tuple(int(x) for x in text.split(","))
+        return tuple(range(int(text)))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"bad seeds {text!r}") from exc
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``sitl sweep``."""
+    default_errors = ",".join(f"{e:g}" for e in DEFAULT_ERRORS)
+    parser.add_argument(
+        "--errors",
+        type=_floats,
+        default=DEFAULT_ERRORS,
+        help=f"relative parameter errors, 'a,b,c' or 'start:stop:step' (default {default_errors})",
+    )
+    parser.add_argument(
+        "--one-at-a-time",
+        action="store_true",
+        help="also apply the error to each parameter alone: " + ", ".join(ONE_AT_A_TIME),
+    )
+    parser.add_argument(
+        "--targets",
+        type=_names(PARAMETER_TARGETS),
+        default=None,
+        help="which parameters the error applies to (default all = mass and inertia together)",
+    )
+    parser.add_argument("--controllers", type=_names(CONTROLLERS), default=CONTROLLERS)
+    parser.add_argument("--adaptive", choices=("both", "on", "off"), default="both")
+    parser.add_argument(
+        "--turbulence",
+        type=_names(("none", "light", "moderate", "severe")),
+        default=("none",),
+        help="wind levels, comma separated",
+    )
+    parser.add_argument("--wind-speed", type=float, default=0.0, help="mean wind, m/s")
+    parser.add_argument(
+        "--seeds",
+        type=_seeds,
+        default=(0, 1, 2),
+        help="a count N (seeds 0..N-1) or a comma list (default 3)",
+    )
+    parser.add_argument("--duration", type=float, default=30.0, help="flight length, s")
+    parser.add_argument(
+        "--output",
+        choices=("motors", "attitude"),
+        default="motors",
+        help="control path of the flights",
+    )
+    parser.add_argument("--vehicle", type=Path, default=None, help="truth vehicle file")
+    parser.add_argument("--nominal", type=Path, default=None, help="nominal vehicle file")
+    parser.add_argument(
+        "--results",
+        type=Path,
+        default=Path("sweep.jsonl"),
+        help="JSON-lines results file (default sweep.jsonl)",
+    )
+    parser.add_argument("--resume", action="store_true", help="skip points already in --results")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="local worker processes (default: one per core)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        help="Dask distributed scheduler address, e.g. tcp://127.0.0.1:8786",
+    )
+    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
+
+
+def spec_from_args(args: argparse.Namespace) -> SweepSpec:
+    """The grid the options describe."""
+    base = replace(
+        FlightConfig(),
+        duration_s=args.duration,
+        output=args.output,
+        wind_speed_m_s=args.wind_speed,
+        truth_path=str(args.vehicle) if args.vehicle else None,
+        nominal_path=str(args.nominal) if args.nominal else None,
+    )
+    targets = args.targets or ("all",)
+    if args.one_at_a_time:
+        targets = tuple(dict.fromkeys((*targets, *ONE_AT_A_TIME)))
+    adaptive = {"both": (True, False), "on": (True,), "off": (False,)}[args.adaptive]
+    return SweepSpec(
+        errors=args.errors,
+        targets=targets,
+        controllers=args.controllers,
+        adaptive=adaptive,
+        turbulence=args.turbulence,
+        seeds=args.seeds,
+        base=base,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``sitl sweep``."""
+    try:
+        spec = spec_from_args(args)
+        progress = None if args.no_progress else ProgressBar(0)
+        outcome = run_sweep(
+            spec,
+            args.results,
+            workers=max(1, args.workers),
+            scheduler=args.scheduler,
+            resume=args.resume,
+            progress=progress,
+        )
+    except SweepError as exc:
+        print(f"sitl sweep: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            f"sitl sweep: interrupted; finished points are in {args.results}, "
+            "run again with --resume",
+            file=sys.stderr,
+        )
+        return 130
+    summary = {
+        "points": outcome.points,
+        "flown": outcome.flown,
+        "skipped": outcome.skipped,
+        "vehicle_s": outcome.vehicle_s,
+        "wall_s": outcome.wall_s,
+        "vehicle_s_per_wall_s": outcome.vehicle_s / outcome.wall_s if outcome.wall_s else 0.0,
+        "output": outcome.output,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"sitl sweep: {outcome.flown} flown, {outcome.skipped} already done, "
+            f"{outcome.vehicle_s:.0f} vehicle-s in {outcome.wall_s:.1f} s wall "
+            f"({summary['vehicle_s_per_wall_s']:.1f} vehicle-s/s) -> {outcome.output}"
+        )
+    return 0
