@@ -1,5 +1,7 @@
 """The rig's line codec: round trips, framing kept apart from transport, typed errors."""
 
+from pathlib import Path
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -128,3 +130,15 @@ def test_overlong_run_without_terminator_costs_one_bad_line_then_resyncs():
     with pytest.raises(FramingError):
         p.decode(out[0])
     assert p.decode(out[1]) == p.Arm()
+
+
+def test_every_example_line_in_the_protocol_document_decodes():
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "bench_protocol.md").read_text()
+    lines = [
+        line.split(":", 1)[1].strip()
+        for line in doc.splitlines()
+        if line.startswith(("board: $", "host:  $"))
+    ]
+    assert len(lines) >= 10
+    for line in lines:
+        p.decode(line.encode())
