@@ -174,8 +174,14 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
     return lines
 
 
-def fly(args: argparse.Namespace, truth: Any = None) -> tuple[int, dict[str, Any]]:
-    """Run one flight from parsed options; returns (exit code, JSON result)."""
+def fly(
+    args: argparse.Namespace, truth: Any = None, link: Any = None
+) -> tuple[int, dict[str, Any]]:
+    """Run one flight from parsed options; returns (exit code, JSON result).
+
+    ``truth`` (a Vehicle) only adds the comparison to the result; the controller never sees
+    it. ``link`` is an already open :class:`~companion.link.Link` (``--connect`` is then
+    ignored, and the link is not logged unless it was opened with the log)."""
     from companion.flightlog import FlightLog, FlightLogError
     from companion.link import ConnectError, Link
     from companion.runtime import FlightConfig, FlightRuntime, RuntimeConfigError
@@ -201,17 +207,20 @@ def fly(args: argparse.Namespace, truth: Any = None) -> tuple[int, dict[str, Any
     except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
         raise _InputError(str(exc)) from exc
     log = None
-    if args.log:
+    if args.log and link is None:
         try:
             log = FlightLog(args.log)
         except FlightLogError as exc:
             raise _InputError(str(exc)) from exc
-    try:
-        link = Link(args.connect, baud=args.baud, log=log)
-    except ConnectError as exc:
-        if log is not None:
-            log.close()
-        raise _InputError(str(exc)) from exc
+    if link is None:
+        try:
+            link = Link(args.connect, baud=args.baud, log=log)
+        except ConnectError as exc:
+            if log is not None:
+                log.close()
+            raise _InputError(str(exc)) from exc
+    else:
+        log = link.log
     try:
         runtime = FlightRuntime(link, nominal, trajectory, factory, config, log=log)
         report = runtime.run(wait_vehicle_s=args.wait)

@@ -337,7 +337,7 @@ class Link:
         self._mav = self._conn.mav
         self._mav.robust_parsing = True
         self._datagrams = isinstance(self._conn, mavutil.mavudp)
-        self._log = log
+        self.log = log
         self.clock = clock
         self.wall = wall
         self.stats = LinkStats()
@@ -366,8 +366,8 @@ class Link:
 
     def _on_send(self, msg: Any) -> None:
         self.stats.sent += 1
-        if self._log is not None:
-            self._log.packet(msg.get_msgbuf(), self.wall(), self.clock())
+        if self.log is not None:
+            self.log.packet(msg.get_msgbuf(), self.wall(), self.clock())
 
     def _send(self, msg: Any) -> None:
         # A link that is down (a serial device unplugged) shows as silence, which the
@@ -434,8 +434,8 @@ class Link:
             return None
         self.stats.received += 1
         now = self.clock()
-        if self._log is not None:
-            self._log.packet(msg.get_msgbuf(), self.wall(), now)
+        if self.log is not None:
+            self.log.packet(msg.get_msgbuf(), self.wall(), now)
         try:
             self._handle(msg, mtype, now)
         except _PARSE_ERRORS:

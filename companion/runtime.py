@@ -86,6 +86,10 @@ QUINTIC_PEAK_SPEED = 1.875
 LANDED_ALTITUDE_M = 0.08
 LANDED_SPEED_M_S = 0.15
 LANDED_CONFIRM_S = 0.3
+DISARM_SPOOL_DOWN_S = 0.3
+DISARM_WAIT_LANDED_S = 3.0
+DISARM_RETRY_S = 0.5
+DISARM_ATTEMPTS = 4
 
 
 class Phase(Enum):
@@ -204,13 +208,15 @@ def estimate_is_finite(est: ParameterEstimate) -> bool:
 
 def output_is_finite(out: ControlOutput) -> bool:
     """Every number of a control output is finite."""
-    return bool(
-        math.isfinite(out.thrust_n)
-        and np.all(np.isfinite(out.motor_thrust_n))
-        and np.all(np.isfinite(out.torque_flu_n_m))
-        and np.all(np.isfinite(out.attitude_target_nwu_flu))
-        and np.all(np.isfinite(out.rate_target_flu_rad_s))
+    # A sum is NaN or infinite as soon as one term is: one check instead of five.
+    total = (
+        out.thrust_n
+        + float(np.sum(out.motor_thrust_n))
+        + float(np.sum(out.torque_flu_n_m))
+        + float(np.sum(out.attitude_target_nwu_flu))
+        + float(np.sum(out.rate_target_flu_rad_s))
     )
+    return math.isfinite(total)
 
 
 def identification_error(
@@ -420,6 +426,10 @@ class FlightRuntime:
         self._identified: ParameterEstimate | None = None
         self._seen_offboard = False
         self._failsafe_land_sent = False
+        self._disarm_at_s = math.inf
+        self._touchdown_s = math.inf
+        self._disarm_attempts = 0
+        self._arm_accepted = False
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -632,7 +642,7 @@ class FlightRuntime:
                 self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
         elif self.phase is Phase.ARMING and pending is not None:
             self._arm_accepted = True
-        elif self.phase is Phase.DISARMING and pending is not None:
+        elif self.phase is Phase.DISARMING and pending is not None and pending.params[0] == 0:
             code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
             if self._interrupts:
                 code = EXIT_INTERRUPTED
@@ -648,6 +658,12 @@ class FlightRuntime:
                 self._abort("command refused", str(error))
                 return
             self._advance_commands()
+            return
+        if self.phase is Phase.DISARMING and self._disarm_attempts < DISARM_ATTEMPTS:
+            # The vehicle's land detector may need a moment longer than ours.
+            self._say(f"{error}; retrying")
+            assert self._last_state is not None
+            self._disarm_at_s = self._last_state.t_s + DISARM_RETRY_S
             return
         self._abort("command refused", str(error))
 
@@ -745,7 +761,10 @@ class FlightRuntime:
     def _controller_estimate(self) -> ParameterEstimate | None:
         if self._flight_controller is None:
             return self._identified
-        est = self._flight_controller.estimate()
+        # The identifier's own estimate when the controller exposes it (it may not be
+        # adopted by the law yet); otherwise the belief flown.
+        identified = getattr(self._flight_controller, "identified", None)
+        est = identified() if callable(identified) else self._flight_controller.estimate()
         return est if estimate_is_finite(est) else self._identified
 
     def _identification_failsafe(
@@ -825,9 +844,10 @@ class FlightRuntime:
             if self._landed_since is None:
                 self._landed_since = t
             if t - self._landed_since >= LANDED_CONFIRM_S:
-                self._say("touched down; disarming")
+                self._say("touched down; motors to idle, disarming")
                 self._set_phase(Phase.DISARMING)
-                self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
+                self._disarm_at_s = t + DISARM_SPOOL_DOWN_S
+                self._touchdown_s = t
         else:
             self._landed_since = None
         if t > self._phase_end_s + cfg.land_timeout_s and self.phase is Phase.LANDING:
@@ -840,8 +860,18 @@ class FlightRuntime:
             if state.t_s - self._phase_start_s >= self.config.prestream_s:
                 self._set_phase(Phase.OFFBOARD)
                 self._advance_commands()
-        elif self.phase is Phase.ARMING and getattr(self, "_arm_accepted", False):
+        elif self.phase is Phase.ARMING and self._arm_accepted:
             self._start_takeoff(state)
+        elif self.phase is Phase.DISARMING and self._pending is None:
+            vehicle = self.link.vehicle
+            landed = vehicle is None or vehicle.landed_state in (
+                mavlink.MAV_LANDED_STATE_UNDEFINED,  # the vehicle does not say: trust ours
+                mavlink.MAV_LANDED_STATE_ON_GROUND,
+            )
+            waited = state.t_s - self._touchdown_s >= DISARM_WAIT_LANDED_S
+            if state.t_s >= self._disarm_at_s and (landed or waited):
+                self._disarm_attempts += 1
+                self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
 
     # ----- the loop ---------------------------------------------------------------------------
 
@@ -894,7 +924,8 @@ class FlightRuntime:
         elif self.phase is Phase.ARMING:
             # Arming may already be accepted: disarm rather than leave it spinning.
             self._set_phase(Phase.DISARMING)
-            self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
+            self._disarm_at_s = -math.inf
+            self._touchdown_s = -math.inf
         elif self.phase not in (Phase.LANDING, Phase.DISARMING):
             self._finish(EXIT_INTERRUPTED, "interrupted before take-off")
 

@@ -1,0 +1,298 @@
+"""``companion demo``: the figure-eight against the built-in SITL, end to end over MAVLink.
+
+It binds a loopback UDP port, starts ``sitl serve --lockstep`` as a subprocess pushing to
+it, and flies the figure-eight with the adaptive inverse-dynamics controller on the motor
+path, starting from the nominal vehicle with mass and inertia 30 % wrong. It prints the
+tracking error and the identified parameters beside the truth. The truth file is read only
+to print that comparison; the controller never sees it. With matplotlib installed it writes
+plots of the trajectory and of the identification.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+DESCRIPTION = (
+    "Fly the paper's figure-eight with the adaptive inverse-dynamics controller against "
+    "`sitl serve --lockstep` on loopback UDP, from a nominal vehicle 30 %% wrong; print the "
+    "tracking error and the identified versus true parameters; plot them."
+)
+READY_PREFIX = "sitl: ready"
+READY_TIMEOUT_S = 60.0
+EXIT_SITL_FAILED = 1
+
+
+class DemoError(RuntimeError):
+    """The SITL could not be started."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``companion demo``."""
+    parser.add_argument(
+        "--param-error",
+        type=float,
+        default=0.3,
+        metavar="E",
+        help="the belief's mass and inertia are (1+E) times the nominal file's (default 0.3)",
+    )
+    parser.add_argument(
+        "--controller", choices=("inverse-dynamics", "state-feedback"), default="inverse-dynamics"
+    )
+    parser.add_argument("--adaptive", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--output", choices=("motors", "attitude"), default="motors")
+    parser.add_argument("--duration", type=float, metavar="S", help="trajectory time, s")
+    parser.add_argument("--size", type=float, default=3.0, help="eight's extent north, m")
+    parser.add_argument("--period", type=float, default=8.0, help="one eight at speed, s")
+    parser.add_argument("--altitude", type=float, default=1.5, help="eight's height, m")
+    parser.add_argument("--rate", type=float, default=250.0, help="control rate, Hz")
+    parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
+    parser.add_argument("--truth", metavar="FILE", help="truth vehicle file the SITL flies")
+    parser.add_argument("--seed", type=int, default=1, help="the SITL's random seed")
+    parser.add_argument(
+        "--turbulence", choices=("none", "light", "moderate", "severe"), default="none"
+    )
+    parser.add_argument("--wind-speed", type=float, default=0.0, metavar="M_S")
+    parser.add_argument("--no-sensor-noise", action="store_true")
+    parser.add_argument(
+        "--out",
+        default="companion-demo",
+        metavar="DIR",
+        help="directory for the flight log and the plots (default ./companion-demo)",
+    )
+    parser.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
+    """The ``sitl serve --lockstep`` command line pushing to ``127.0.0.1:port``."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl.cli",
+        "serve",
+        "--lockstep",
+        "--lockstep-rate",
+        f"{args.rate:g}",
+        "--mavlink",
+        f"udpout:127.0.0.1:{port}",
+        "--seed",
+        str(args.seed),
+        "--turbulence",
+        args.turbulence,
+        "--wind-speed",
+        f"{args.wind_speed:g}",
+    ]
+    if args.truth:
+        cmd += ["--vehicle", args.truth]
+    if args.no_sensor_noise:
+        cmd.append("--no-sensor-noise")
+    return cmd
+
+
+class SitlProcess:
+    """``sitl serve`` as a child process; its output is drained so it never blocks."""
+
+    def __init__(self, cmd: list[str]) -> None:
+        self.cmd = cmd
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1
+        )
+        self.ready = threading.Event()
+        self.stdout: list[str] = []
+        self.stderr: list[str] = []
+        threading.Thread(
+            target=self._pump, args=(self.proc.stdout, self.stdout), daemon=True
+        ).start()
+        threading.Thread(
+            target=self._pump, args=(self.proc.stderr, self.stderr), daemon=True
+        ).start()
+
+    def _pump(self, stream: Any, sink: list[str]) -> None:
+        for line in stream:
+            sink.append(line.rstrip("\n"))
+            if line.startswith(READY_PREFIX):
+                self.ready.set()
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Block until the ready line; :class:`DemoError` if it exits or takes too long."""
+        end = time.monotonic() + timeout_s
+        while not self.ready.wait(0.05):
+            if self.proc.poll() is not None:
+                time.sleep(0.1)  # let the pumps collect its last words
+                raise DemoError(
+                    f"sitl serve exited with {self.proc.returncode}: "
+                    + " | ".join(self.stderr[-5:])
+                )
+            if time.monotonic() > end:
+                raise DemoError(f"sitl serve not ready after {timeout_s:g} s")
+
+    def stop(self) -> None:
+        """Terminate it (SIGTERM, then SIGKILL)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+
+
+def write_plots(table_path: Path, out_dir: Path, truth: Any) -> list[str]:
+    """Trajectory and identification plots from the flight's table; [] without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return []
+    import numpy as np
+
+    from companion.flightlog import read_table, table_columns
+
+    rows = [r for r in read_table(table_path) if r["phase"] in ("takeoff", "trajectory", "hold")]
+    if not rows:
+        return []
+    traj = [r for r in rows if r["phase"] == "trajectory"]
+    t = table_columns(rows, ["t_s"])[:, 0]
+    pos = table_columns(rows, ["x_nwu_m", "y_nwu_m", "z_nwu_m"])
+    ref = table_columns(rows, ["ref_x_nwu_m", "ref_y_nwu_m", "ref_z_nwu_m"])
+    written = []
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax1.plot(ref[:, 1], ref[:, 0], "k--", lw=1, label="reference")
+    ax1.plot(pos[:, 1], pos[:, 0], "C0", lw=1.2, label="flown")
+    ax1.set_xlabel("y west (m)")
+    ax1.set_ylabel("x north (m)")
+    ax1.invert_xaxis()
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.legend()
+    ax1.set_title("figure-eight, NWU, seen from above")
+    ax2.plot(t, np.linalg.norm(pos - ref, axis=1) * 1000, "C3")
+    ax2.set_xlabel("vehicle time (s)")
+    ax2.set_ylabel("position error (mm)")
+    ax2.set_title("tracking error (take-off and trajectory)")
+    fig.tight_layout()
+    path = out_dir / "trajectory.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(str(path))
+
+    if traj:
+        tt = table_columns(traj, ["t_s"])[:, 0]
+        names = [
+            "mass_kg",
+            "Ixx_kg_m2",
+            "Iyy_kg_m2",
+            "Izz_kg_m2",
+            "Ixy_kg_m2",
+            "Ixz_kg_m2",
+            "Iyz_kg_m2",
+        ]
+        est = table_columns(traj, names)
+        ti = truth.inertia_kg_m2
+        true = np.array([truth.mass_kg, ti[0, 0], ti[1, 1], ti[2, 2], ti[0, 1], ti[0, 2], ti[1, 2]])
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        for k, name in enumerate(names):
+            ax.plot(tt, (est[:, k] - true[k]) / abs(true[k]) * 100, label=name.split("_")[0])
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_ylim(-100, 100)
+        ax.set_xlabel("vehicle time (s)")
+        ax.set_ylabel("error relative to truth (%)")
+        ax.set_title("on-line identification during the figure-eight")
+        ax.legend(ncol=4, fontsize=8)
+        fig.tight_layout()
+        path = out_dir / "identification.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(str(path))
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``companion demo``."""
+    from companion.flightlog import FlightLog, FlightLogError
+    from companion.fly_cli import _InputError, finite_or_none, fly, summary_lines
+    from companion.link import ConnectError, Link
+    from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
+
+    try:
+        truth = load_vehicle(args.truth or default_truth_path())
+    except VehicleFileError as exc:
+        print(f"companion demo: {exc}", file=sys.stderr)
+        return 1
+    out_dir = Path(args.out)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        log = FlightLog(out_dir / "flight")
+    except (OSError, FlightLogError) as exc:
+        print(f"companion demo: cannot write to {out_dir}: {exc}", file=sys.stderr)
+        return 1
+    try:
+        link = Link("udpin:127.0.0.1:0", log=log)
+    except ConnectError as exc:
+        log.close()
+        print(f"companion demo: {exc}", file=sys.stderr)
+        return 1
+    port = link.local_port
+    assert port is not None
+    sitl = SitlProcess(sitl_command(args, port))
+    fly_args = argparse.Namespace(
+        connect=f"udpin:127.0.0.1:{port}",
+        baud=57600,
+        controller=args.controller,
+        adaptive=args.adaptive,
+        output=args.output,
+        vehicle=args.vehicle,
+        param_error=args.param_error,
+        duration=args.duration,
+        size=args.size,
+        period=args.period,
+        altitude=args.altitude,
+        rate=args.rate,
+        lockstep=True,
+        wait=30.0,
+        stale_timeout=2.0,
+        log=None,
+        json=args.json,
+    )
+    try:
+        sitl.wait_ready(READY_TIMEOUT_S)
+        print(f"companion demo: {sitl.stdout[0] if sitl.stdout else 'sitl ready'}", file=sys.stderr)
+        code, result = fly(fly_args, truth=truth, link=link)
+    except DemoError as exc:
+        print(f"companion demo: {exc}", file=sys.stderr)
+        return EXIT_SITL_FAILED
+    except _InputError as exc:
+        print(f"companion demo: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        sitl.stop()
+        link.close()
+        log.close()
+    result["log"] = {"tlog": str(log.tlog_path), "csv": str(log.table_path)}
+    result["sitl"] = {"command": sitl.cmd[1:], "output": sitl.stderr[-3:]}
+    plots: list[str] = []
+    if not args.no_plots:
+        plots = write_plots(log.table_path, out_dir, truth)
+    result["plots"] = plots
+    if args.json:
+        print(json.dumps(finite_or_none(result), allow_nan=False))
+    else:
+        print("\n".join(summary_lines(result)))
+        print(f"flight log: {log.tlog_path} and {log.table_path}")
+        if plots:
+            print("plots: " + ", ".join(plots))
+        elif not args.no_plots:
+            print("plots: none (install matplotlib: pip install -e '.[plots]')")
+    return code
