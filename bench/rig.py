@@ -123,6 +123,11 @@ class VirtualRig:
         with self._pending_lock:
             self._pending.append(kind)
 
+    def place_weights(self, grams: float | None) -> None:
+        """What a user's hands do on a manual rig: put ``grams`` on every sensor (None: take
+        the weights off and put the motor plates back)."""
+        self.board.load_g = grams
+
     def start(self) -> VirtualRig:
         """Serve in a background thread."""
         self._thread = threading.Thread(target=self.serve, name="virtual-rig", daemon=True)

@@ -1,0 +1,77 @@
+"""Sensor calibration on the virtual rig: automatic load changer, or the user placing weights."""
+
+import re
+
+import numpy as np
+import pytest
+
+from bench.client import BenchClient, Limits
+from bench.errors import CalibrationError
+from bench.rig import RigOptions, VirtualRig
+from bench.sensor_cal import (
+    SensorCalibration,
+    load_calibration,
+    load_schedule,
+    run_sensor_cal,
+    save_calibration,
+)
+from companion.vehicle import default_truth_path, load_vehicle
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle(default_truth_path())
+
+
+def _calibrate(rig, prompt=None):
+    with BenchClient.open(rig.port, Limits(), log=lambda t: None) as client:
+        client.stream(2)
+        return run_sensor_cal(client, settle_s=0.02, average_s=0.03, prompt=prompt)
+
+
+def _check_against_truth(rig, cal):
+    """Every sensor's fitted law reads the true force within 3 % over the loads used."""
+    truth = rig.truth.sensors
+    force = np.linspace(0.6, 3.2, 14)
+    for i, fit in enumerate(cal.fits):
+        r = truth.r_at_1n_ohm[i] * force ** (-truth.exponent[i])
+        assert np.max(np.abs(fit.force_n(r) / force - 1)) < 0.03
+        assert fit.hysteresis_rel == pytest.approx(truth.hysteresis, abs=0.03)
+
+
+def test_rig_with_a_load_changer_calibrates_every_sensor(vehicle, tmp_path):
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
+        cal = _calibrate(rig)
+        _check_against_truth(rig, cal)
+        assert any(e["kind"] == "load" and e["g"] is None for e in rig.events)
+    path = tmp_path / "cal.json"
+    save_calibration(cal, path)
+    assert load_calibration(path) == cal
+
+
+def test_manual_rig_prompts_the_user_for_each_weight(vehicle):
+    asked = []
+    with VirtualRig(vehicle, RigOptions(time_scale=10, supports_load=False)) as rig:
+
+        def user(text):
+            asked.append(text)
+            grams = re.search(r"([\d.]+) g rests", text)
+            rig.place_weights(float(grams.group(1)) if grams else None)
+
+        cal = _calibrate(rig, prompt=user)
+        _check_against_truth(rig, cal)
+    assert len(asked) == len(load_schedule((50, 100, 150, 200, 250, 300, 350)))
+    assert asked[0].startswith("Add") and "Remove every weight" in asked[-1]
+
+
+def test_bad_schedules_and_files_are_clear_errors(tmp_path):
+    with pytest.raises(CalibrationError, match="3 distinct positive loads"):
+        load_schedule([100, 100, 200])
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"schema": "other"}')
+    with pytest.raises(CalibrationError, match="not a bench-sensor-cal/1 file"):
+        load_calibration(bad)
+    with pytest.raises(CalibrationError, match="cannot read"):
+        load_calibration(tmp_path / "missing.json")
+    with pytest.raises(CalibrationError):
+        SensorCalibration.from_dict({"schema": "bench-sensor-cal/1", "sensors": []})
