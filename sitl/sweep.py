@@ -178,6 +178,7 @@ class ProgressBar:
     """A one-line text progress bar on a terminal stream, redrawn at most every 0.2 s."""
 
     REDRAW_S = 0.2
+    LOG_EVERY_S = 10.0
     WIDTH = 30
 
     def __init__(self, total: int, stream: TextIO = sys.stderr, clock=time.monotonic) -> None:
@@ -187,12 +188,15 @@ class ProgressBar:
         self._clock = clock
         self._start = clock()
         self._last_draw = -1.0
+        self._tty = bool(getattr(stream, "isatty", lambda: False)())
 
     def advance(self, n: int = 1) -> None:
         """Count ``n`` more finished items and redraw if due."""
         self.done += n
         now = self._clock()
-        if now - self._last_draw >= self.REDRAW_S or self.done >= self.total:
+        # A log file gets a line now and then instead of a bar redrawn in place.
+        every = self.REDRAW_S if self._tty else self.LOG_EVERY_S
+        if now - self._last_draw >= every or self.done >= self.total:
             self._last_draw = now
             self._draw(now)
 
@@ -202,11 +206,11 @@ class ProgressBar:
         elapsed = now - self._start
         eta = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
         bar = "#" * filled + "-" * (self.WIDTH - filled)
-        self.stream.write(
-            f"\r[{bar}] {self.done}/{self.total} {elapsed:6.1f}s elapsed, eta {eta:6.1f}s"
-        )
-        if self.done >= self.total:
-            self.stream.write("\n")
+        line = f"[{bar}] {self.done}/{self.total} {elapsed:6.1f}s elapsed, eta {eta:6.1f}s"
+        if self._tty:
+            self.stream.write("\r" + line + ("\n" if self.done >= self.total else ""))
+        else:
+            self.stream.write(line + "\n")
         self.stream.flush()
 
 

@@ -156,3 +156,18 @@ def test_sweep_cli_prints_one_json_object(tmp_path):
     assert summary["vehicle_s"] == pytest.approx(2.0, rel=0.05)
     assert summary["wall_s"] > 0
     assert len(read_results(out)) == 2
+
+
+def test_progress_bar_logs_whole_lines_to_a_file_and_ends_at_the_total():
+    import io
+
+    from sitl.sweep import ProgressBar
+
+    times = iter([0.0, 1.0, 2.0, 30.0])
+    stream = io.StringIO()
+    bar = ProgressBar(2, stream=stream, clock=lambda: next(times))
+    bar.advance()
+    bar.advance()
+    lines = stream.getvalue().splitlines()
+    assert lines[-1].startswith("[" + "#" * ProgressBar.WIDTH + "] 2/2")
+    assert "\r" not in stream.getvalue()
