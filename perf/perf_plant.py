@@ -4,7 +4,9 @@
 wind, sensors with their default noise sampled at 250 Hz, the motor command changed at
 250 Hz around the exact hover command (a small seeded dither, as a controller would send).
 Prints the real-time factor and the cost per physics step against the target (>= 50x real
-time on one core, i.e. < 20 us per step including wind and sensors).
+time on one core, i.e. < 20 us per step including wind and sensors). The figure judged is
+from this process's CPU time, because the machine is shared with other jobs; the wall-clock
+factor is printed beside it.
 
 Usage: python perf/perf_plant.py [--seconds N] [--smoke]
 """
@@ -46,21 +48,25 @@ def run(seconds: float, seed: int = 0) -> dict[str, float]:
     commands = [hover + d for d in dithers]
     n_meas = 0
     start = time.perf_counter()
+    cpu_start = time.process_time()
     for k in range(periods):
         sensors.measure(plant.t_s, plant.state, plant.specific_force_flu_m_s2)
         n_meas += 1
         # one control period of physics with the period's command, as the harness and the
         # lock-step server drive the plant
         plant.advance(control_period_s, commands[k], True)
+    cpu = time.process_time() - cpu_start
     wall = time.perf_counter() - start
     steps = periods * steps_per_control
     sim = steps / PHYSICS_RATE_HZ
     return {
         "simulated_s": sim,
         "wall_s": wall,
+        "cpu_s": cpu,
         "steps": float(steps),
-        "us_per_step": wall / steps * 1e6,
-        "realtime_factor": sim / wall,
+        "us_per_step": cpu / steps * 1e6,
+        "realtime_factor": sim / cpu,
+        "wall_realtime_factor": sim / wall,
         "measurements": float(n_meas),
         "final_height_m": float(plant.state.pos_nwu_m[2]),
         "wind_speed_m_s": float(np.linalg.norm(plant.wind_nwu_m_s)),
@@ -78,15 +84,16 @@ def main(argv: list[str] | None = None) -> int:
     ok = r["realtime_factor"] >= TARGET_REALTIME_FACTOR
     print("plant benchmark: 1 kHz physics, moderate Dryden + 3 m/s mean wind, sensors at 250 Hz")
     print(
-        f"  simulated {r['simulated_s']:.1f} s in {r['wall_s']:.3f} s wall ({r['steps']:.0f} steps)"
+        f"  simulated {r['simulated_s']:.1f} s ({r['steps']:.0f} steps) in {r['cpu_s']:.3f} s"
+        f" of this process's CPU time ({r['wall_s']:.3f} s wall)"
     )
+    target_us = 1e6 / PHYSICS_RATE_HZ / TARGET_REALTIME_FACTOR
+    print(f"  cost per physics step: {r['us_per_step']:.2f} us (target < {target_us:.1f} us)")
     print(
-        f"  cost per physics step: {r['us_per_step']:.2f} us (target < {1e6 / PHYSICS_RATE_HZ / TARGET_REALTIME_FACTOR:.1f} us)"
+        f"  real-time factor (one core, CPU time): {r['realtime_factor']:.1f}x"
+        f" (target >= {TARGET_REALTIME_FACTOR:.0f}x)  {'PASS' if ok else 'FAIL'}"
     )
-    print(
-        f"  real-time factor: {r['realtime_factor']:.1f}x (target >= {TARGET_REALTIME_FACTOR:.0f}x)"
-        f"  {'PASS' if ok else 'FAIL'}"
-    )
+    print(f"  real-time factor (wall clock, machine shared): {r['wall_realtime_factor']:.1f}x")
     print(f"  sanity: final height {r['final_height_m']:.2f} m, wind {r['wind_speed_m_s']:.2f} m/s")
     return 0
 

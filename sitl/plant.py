@@ -24,10 +24,12 @@ Translation (inertial frame)::
 with F_drag_flu = -k_res * Va * |Va| per body axis (eq 8), Va the body-frame velocity of the
 vehicle relative to the air (vehicle velocity minus wind, rotated into FLU).
 
-Motors: the normalised command 0..1 maps linearly to PWM, each motor's own thrust curve gives
-the steady thrust F, the target speed is sqrt(F / k2), clipped to [omega_min, omega_max] while
-armed (target 0 when disarmed), and the speed follows the target through an exact first-order
-lag with the vehicle's time constant (exact for a command held over the step).
+Motors: the normalised command 0..1 (clipped to that range, as an ESC does) maps linearly to
+PWM, each motor's own thrust curve gives the steady thrust F, the target speed is
+sqrt(F / k2), clipped to [omega_min, omega_max] while armed (target 0 when disarmed), and the
+speed follows the target through an exact first-order lag with the vehicle's time constant
+(exact for a command held over the step). The lag applies to the limits too: just after
+arming the rotors are still spinning up towards omega_min.
 
 Integration, fixed step dt = 1 / physics_rate_hz:
 1. motor speeds by the exact lag; thrusts and torques use the step's mean of omega^2, the
@@ -56,7 +58,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from companion.vehicle import MOTOR_COUNT, Vehicle
+from companion.vehicle import MOTOR_COUNT, MotorCurve, Vehicle
 
 if TYPE_CHECKING:
     from sitl.wind import Wind
@@ -169,16 +171,22 @@ class Plant:
         self._pwm_span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
         # per motor: (normalised command breakpoints, thrust / k2 at them); commands beyond
         # the table's ends get its end values, as MotorCurve.thrust_at_pwm_n does
-        self._omega2_tables = tuple(
-            (
-                [(float(x) - self._pwm_min) / self._pwm_span for x in m.curve.pwm_us],
-                [float(y) / k2 for y in m.curve.thrust_n],
-            )
-            for m in vehicle.motors
-        )
+        self._omega2_tables = tuple(self._omega2_table(m.curve) for m in vehicle.motors)
         # the wind's plain-float entry point when it has one (sitl.wind.Wind does)
         self._wind_fast = getattr(wind, "step_floats", None) if wind is not None else None
         self.reset()
+
+    def _omega2_table(
+        self, curve: MotorCurve
+    ) -> tuple[list[float], list[float], list[float], float, float]:
+        """(command breakpoints, omega^2 = thrust / k2 there, slopes, x0, 1/step or 0)."""
+        xs = [(float(x) - self._pwm_min) / self._pwm_span for x in curve.pwm_us]
+        ys = [float(y) / self._k2 for y in curve.thrust_n]
+        slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)]
+        slopes.append(0.0)
+        steps = np.diff(xs)
+        uniform = bool(np.allclose(steps, steps[0], rtol=1e-12, atol=0.0))
+        return xs, ys, slopes, xs[0], (1.0 / float(steps[0]) if uniform else 0.0)
 
     # ------------------------------------------------------------------ set-up
 
@@ -410,7 +418,7 @@ class Plant:
             return [0.0] * MOTOR_COUNT
         out = []
         lo, hi = self._omega_min, self._omega_max
-        for c, (xs, ys) in zip(cmd, self._omega2_tables, strict=True):
+        for c, (xs, ys, slopes, x0, inv_step) in zip(cmd, self._omega2_tables, strict=True):
             if not -math.inf < c < math.inf:
                 raise PlantError(f"motor_command must be finite, got {cmd}")
             # an ESC clips its input to the valid range; the table is thrust / k2 against the
@@ -420,10 +428,9 @@ class Plant:
             elif c >= xs[-1]:
                 w2 = ys[-1]
             else:
-                k = bisect_right(xs, c)
-                x0 = xs[k - 1]
-                y0 = ys[k - 1]
-                w2 = y0 + (ys[k] - y0) * (c - x0) / (xs[k] - x0)
+                # evenly spaced breakpoints (the usual bench table) index directly
+                k = int((c - x0) * inv_step) if inv_step else bisect_right(xs, c) - 1
+                w2 = ys[k] + slopes[k] * (c - xs[k])
             w = math.sqrt(w2)
             if w < lo:
                 w = lo

@@ -31,6 +31,7 @@ import numpy as np
 from sitl.plant import PlantState
 
 NOISE_BLOCK_SAMPLES = 1024
+_SMALL_HALF_ANGLE_RAD = 0.005
 _STREAMS = ("gyro", "accel", "position", "velocity", "attitude")
 
 
@@ -147,8 +148,8 @@ class Sensors:
         c = config
         # turn-on biases come first in their sensor's stream, then rows of
         # (bias walk x3, white noise x3) per sample
-        self._gyro_bias = (c.gyro_bias_rad_s * gyro_rng.standard_normal(3)).tolist()
-        self._accel_bias = (c.accel_bias_m_s2 * accel_rng.standard_normal(3)).tolist()
+        self._gyro_bias = tuple((c.gyro_bias_rad_s * gyro_rng.standard_normal(3)).tolist())
+        self._accel_bias = tuple((c.accel_bias_m_s2 * accel_rng.standard_normal(3)).tolist())
         # each stream is drawn in blocks of rows, one row per sample and stream
         self._streams = (gyro_rng, accel_rng, pos_rng, vel_rng, att_rng)
         self._widths = (6, 6, 3, 3, 3)
@@ -171,12 +172,25 @@ class Sensors:
     ) -> Measurement:
         """Sample every sensor at time ``t_s`` (s, not decreasing) from the true state."""
         t = float(t_s)
-        if not math.isfinite(t):
+        if not -math.inf < t < math.inf:
             raise SensorError(f"t_s must be finite, got {t_s}")
         last = self._last_t
         if last is not None and t < last:
             raise SensorError(f"t_s went backwards: {t} after {last}")
         elapsed = 0.0 if last is None else t - last
+        try:
+            gx, gy, gz = state.rate_flu_rad_s.tolist()  # type: ignore[union-attr]
+            fx, fy, fz = specific_force_flu_m_s2.tolist()  # type: ignore[union-attr]
+            px, py, pz = state.pos_nwu_m.tolist()  # type: ignore[union-attr]
+            vx, vy, vz = state.vel_nwu_m_s.tolist()  # type: ignore[union-attr]
+            qw, qx, qy, qz = state.quat_nwu_flu.tolist()  # type: ignore[union-attr]
+        except (AttributeError, ValueError):
+            # not numpy arrays of the right sizes: convert, or say which entry is wrong
+            gx, gy, gz = _floats(state.rate_flu_rad_s, 3, "state.rate_flu_rad_s")
+            fx, fy, fz = _floats(specific_force_flu_m_s2, 3, "specific_force_flu_m_s2")
+            px, py, pz = _floats(state.pos_nwu_m, 3, "state.pos_nwu_m")
+            vx, vy, vz = _floats(state.vel_nwu_m_s, 3, "state.vel_nwu_m_s")
+            qw, qx, qy, qz = _floats(state.quat_nwu_flu, 4, "state.quat_nwu_flu")
         self._last_t = t
         c = self.config
         root = math.sqrt(elapsed)
@@ -191,56 +205,57 @@ class Sensors:
         self._i = i + 1
         gyro_rows, accel_rows, pos_rows, vel_rows, att_rows = self._rows
 
-        px, py, pz = _floats(state.rate_flu_rad_s, 3, "state.rate_flu_rad_s")
-        gb = self._gyro_bias
         n0, n1, n2, n3, n4, n5 = gyro_rows[i]
         k = c.gyro_bias_walk_rad_s_sqrt_s * root
-        gb[0] += k * n0
-        gb[1] += k * n1
-        gb[2] += k * n2
+        bx, by, bz = self._gyro_bias
+        bx, by, bz = bx + k * n0, by + k * n1, bz + k * n2
+        self._gyro_bias = (bx, by, bz)
         k = c.gyro_noise_rad_s
-        gyro = (px + gb[0] + k * n3, py + gb[1] + k * n4, pz + gb[2] + k * n5)
+        gx, gy, gz = gx + bx + k * n3, gy + by + k * n4, gz + bz + k * n5
 
-        px, py, pz = _floats(specific_force_flu_m_s2, 3, "specific_force_flu_m_s2")
-        ab = self._accel_bias
         n0, n1, n2, n3, n4, n5 = accel_rows[i]
         k = c.accel_bias_walk_m_s2_sqrt_s * root
-        ab[0] += k * n0
-        ab[1] += k * n1
-        ab[2] += k * n2
+        bx, by, bz = self._accel_bias
+        bx, by, bz = bx + k * n0, by + k * n1, bz + k * n2
+        self._accel_bias = (bx, by, bz)
         k = c.accel_noise_m_s2
-        accel = (px + ab[0] + k * n3, py + ab[1] + k * n4, pz + ab[2] + k * n5)
+        fx, fy, fz = fx + bx + k * n3, fy + by + k * n4, fz + bz + k * n5
 
-        px, py, pz = _floats(state.pos_nwu_m, 3, "state.pos_nwu_m")
         n0, n1, n2 = pos_rows[i]
         k = c.position_noise_m
-        pos = (px + k * n0, py + k * n1, pz + k * n2)
+        px, py, pz = px + k * n0, py + k * n1, pz + k * n2
 
-        px, py, pz = _floats(state.vel_nwu_m_s, 3, "state.vel_nwu_m_s")
         n0, n1, n2 = vel_rows[i]
         k = c.velocity_noise_m_s
-        vel = (px + k * n0, py + k * n1, pz + k * n2)
+        vx, vy, vz = vx + k * n0, vy + k * n1, vz + k * n2
 
-        qw, qx, qy, qz = _floats(state.quat_nwu_flu, 4, "state.quat_nwu_flu")
         n0, n1, n2 = att_rows[i]
-        s = c.attitude_noise_rad
-        if s > 0.0:
-            ex, ey, ez = s * n0, s * n1, s * n2
-            angle = math.sqrt(ex * ex + ey * ey + ez * ez)
-            if angle > 1e-12:
-                k = math.sin(0.5 * angle) / angle
-                dw, dx, dy, dz = math.cos(0.5 * angle), k * ex, k * ey, k * ez
-                # q (x) dq: a small rotation about body axes
-                qw, qx, qy, qz = (
-                    qw * dw - qx * dx - qy * dy - qz * dz,
-                    qw * dx + qx * dw + qy * dz - qz * dy,
-                    qw * dy - qx * dz + qy * dw + qz * dx,
-                    qw * dz + qx * dy - qy * dx + qz * dw,
-                )
+        k = 0.5 * c.attitude_noise_rad
+        if k > 0.0:
+            dx, dy, dz = k * n0, k * n1, k * n2
+            if k > _SMALL_HALF_ANGLE_RAD:
+                # exact exponential map for large figures
+                half = math.sqrt(dx * dx + dy * dy + dz * dz)
+                dw = math.cos(half)
+                scale = math.sin(half) / half if half > 0.0 else 1.0
+                dx, dy, dz = scale * dx, scale * dy, scale * dz
+            else:
+                # dq = (1, e/2) for a rotation vector e of a few mrad, renormalised below
+                # (the neglected terms are below 1e-8 rad)
+                dw = 1.0
+            # q (x) dq: a small rotation about body axes
+            qw, qx, qy, qz = (
+                qw * dw - qx * dx - qy * dy - qz * dz,
+                qx * dw + qw * dx + qy * dz - qz * dy,
+                qy * dw - qx * dz + qw * dy + qz * dx,
+                qz * dw + qx * dy - qy * dx + qw * dz,
+            )
         norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         if not norm > 0.0:
             raise SensorError("state.quat_nwu_flu must be a non-zero quaternion")
         k = 1.0 / norm
         # one array, then views: far cheaper than five small arrays
-        flat = np.array([*gyro, *accel, *pos, *vel, qw * k, qx * k, qy * k, qz * k])
+        flat = np.array(
+            [gx, gy, gz, fx, fy, fz, px, py, pz, vx, vy, vz, qw * k, qx * k, qy * k, qz * k]
+        )
         return _new_measurement(t, flat[0:3], flat[3:6], flat[6:9], flat[9:12], flat[12:16])

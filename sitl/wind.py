@@ -31,7 +31,7 @@ autocorrelation is Dryden's for ANY step, and a change of V, L or sigma leaves t
 statistics stationary. u: x <- a x + sqrt(1 - a^2) n with a = exp(-dt/T). v, w:
 x1' = x2, x2' = -x1 - 2 x2 + xi, y = x1 + sqrt(3) x2 (stationary covariance I/4).
 The coefficients are recomputed when the airspeed V leaves +-``AIRSPEED_TOLERANCE_REL``
-(0.5 %) of the airspeed they were computed for, so the time scale used is within 0.5 % of the
+(1 %) of the airspeed they were computed for, so the time scale used is within 1 % of the
 exact one (the output variance is exact regardless), and the MIL-F-8785C intensities and scales are recomputed when the
 height moves by more than 1 cm or 0.5 % of itself. The white noise is drawn from the
 Generator in blocks of ``NOISE_BLOCK_STEPS`` steps.
@@ -57,8 +57,8 @@ DEFAULT_AIRSPEED_FLOOR_M_S = 1.0
 MIL_HEIGHT_MIN_FT = 10.0
 MIL_HEIGHT_MAX_FT = 1000.0
 PRESET_W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
-AIRSPEED_TOLERANCE_REL = 0.005
-"""The filters' coefficients are recomputed when V leaves +-0.5 % of the V they were made for."""
+AIRSPEED_TOLERANCE_REL = 0.01
+"""The filters' coefficients are recomputed when V leaves +-1 % of the V they were made for."""
 SERIES_BELOW_TAU = 0.05
 HEIGHT_TOLERANCE_M = 0.01
 HEIGHT_TOLERANCE_REL = 0.005
@@ -215,40 +215,32 @@ class WindConfig:
         return mil_f_8785c_low_altitude(height_m, self.turbulence_w20_m_s)
 
 
-def _exp_moment(n: int, tau: float) -> float:
-    """Integral of s^n exp(-2 s) over [0, tau]; a series for small tau avoids cancellation."""
+def _q11(tau: float) -> float:
+    """Integral of s^2 exp(-2 s) over [0, tau]; a series for small tau avoids cancellation."""
     if tau < SERIES_BELOW_TAU:
+        # sum over k of (-2)^k tau^(k+3) / (k! (k+3)); 14 terms are exact to rounding here
         total = 0.0
-        term_coef = 1.0  # (-2)^k / k!
-        k = 0
-        while True:
-            term = term_coef * tau ** (n + k + 1) / (n + k + 1)
-            total += term
-            if abs(term) <= 1e-18 * abs(total) or k > 60:
-                return total
-            k += 1
-            term_coef *= -2.0 / k
-    e = math.exp(-2.0 * tau)
-    if n == 0:
-        return (1.0 - e) / 2.0
-    if n == 1:
-        return (1.0 - e * (1.0 + 2.0 * tau)) / 4.0
-    return (1.0 - e * (1.0 + 2.0 * tau + 2.0 * tau * tau)) / 4.0
+        coef = tau * tau * tau
+        for k in range(14):
+            total += coef / (k + 3)
+            coef *= -2.0 * tau / (k + 1)
+        return total
+    return (1.0 - math.exp(-2.0 * tau) * (1.0 + 2.0 * tau + 2.0 * tau * tau)) / 4.0
 
 
 def second_order_coefficients(tau: float) -> tuple[float, ...]:
     """Exact discrete update of the unit-variance v/w Dryden filter for a step tau = dt / T.
 
     Returns (f11, f12, f21, f22, l11, l21, l22): x <- F x + Lc n with n ~ N(0, I2), where
-    F = exp(A tau) and Lc Lc^T the discrete noise covariance, Lc lower triangular.
+    F = exp(A tau) and Lc Lc^T = Q the discrete noise covariance, Lc lower triangular.
+    Q = P - F P F^T with the stationary covariance P = I/4, written so nothing cancels.
     """
     e = math.exp(-tau)
+    e2 = e * e
     f11, f12, f21, f22 = e * (1.0 + tau), e * tau, -e * tau, e * (1.0 - tau)
-    m0, m1, m2 = _exp_moment(0, tau), _exp_moment(1, tau), _exp_moment(2, tau)
-    # exp(A s) B = exp(-s) (s, 1 - s) for B = (0, 1)
-    q11 = m2
-    q12 = m1 - m2
-    q22 = m0 - 2.0 * m1 + m2
+    q11 = _q11(tau)
+    q12 = 0.5 * tau * tau * e2
+    q22 = 0.25 * (-math.expm1(-2.0 * tau) + e2 * (2.0 * tau - 2.0 * tau * tau))
     l11 = math.sqrt(q11)
     l21 = q12 / l11
     l22 = math.sqrt(max(q22 - l21 * l21, 0.0))
