@@ -12,7 +12,7 @@ import pytest
 from bench.client import BenchClient, Limits
 from bench.rig import RigOptions, VirtualRig
 from bench.sensor_cal import run_sensor_cal, save_calibration
-from companion.vehicle import default_truth_path, load_vehicle
+from companion.vehicle import MotorCurve, default_truth_path, load_vehicle, save_vehicle
 
 BENCH = [sys.executable, "-m", "bench.cli"]
 FAST_SWEEP = ["--pwm-step", "100", "--settle", "0.03", "--average", "0.03", "--tare", "0.03"]
@@ -70,16 +70,31 @@ def test_emulate_prints_its_port_and_the_truth_grid(emulator):
         assert info["truth_thrust_n"][str(m.index)] == pytest.approx(expected)
 
 
-def test_calibrate_recovers_the_rigs_thrust_curves_within_2_percent(emulator, tmp_path):
-    info, _ = emulator()
-    out = tmp_path / "out"
-    proc = subprocess.run(
-        [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--out-dir", str(out),
-         "--cal-settle", "0.02", "--cal-average", "0.03", *FAST_SWEEP, *FAST_LINK],
-        capture_output=True, text=True, timeout=120,
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    """``bench calibrate --json`` against a ``bench emulate`` subprocess: (truth, report, dir)."""
+    tmp = tmp_path_factory.mktemp("calibrate")
+    emu = subprocess.Popen(
+        [*BENCH, "emulate", "--json", "--time-scale", "10"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    try:
+        info = json.loads(emu.stdout.readline())
+        out = tmp / "out"
+        proc = subprocess.run(
+            [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--out-dir", str(out),
+             "--cal-settle", "0.02", "--cal-average", "0.03", *FAST_SWEEP, *FAST_LINK],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        assert emu.wait(timeout=5) == 0
     assert proc.returncode == 0, proc.stderr
-    report = json.loads(proc.stdout)
+    return info, json.loads(proc.stdout), out
+
+
+def test_calibrate_recovers_the_rigs_thrust_curves_within_2_percent(calibrated):
+    info, report, out = calibrated
     grid = np.array(report["pwm_grid_us"])
     for m in "1234":
         got = report["motors"][m]
@@ -97,6 +112,29 @@ def test_calibrate_recovers_the_rigs_thrust_curves_within_2_percent(emulator, tm
         assert (out / report["files"][key].split("/")[-1]).exists()
     assert "MOT_THST_EXPO" in (out / "ardupilot.parm").read_text()
     assert "THR_MDL_FAC" in (out / "px4.params").read_text()
+
+
+def test_the_companion_flies_the_sitl_on_the_benchs_vehicle_file(calibrated, tmp_path):
+    from sitl.harness import FlightConfig, run_flight
+
+    _, report, _ = calibrated
+    bench_file = report["files"]["vehicle"]
+    flown = run_flight(
+        FlightConfig(adaptive=False, duration_s=4.0, seed=1, nominal_path=bench_file)
+    )
+    # Control: the same belief with every thrust curve 15 % too strong.
+    base = load_vehicle(bench_file)
+    wrong = base.with_motor_curves(
+        {m.index: MotorCurve(m.curve.pwm_us, 1.15 * m.curve.thrust_n) for m in base.motors}
+    )
+    save_vehicle(wrong, tmp_path / "wrong.toml")
+    control = run_flight(
+        FlightConfig(
+            adaptive=False, duration_s=4.0, seed=1, nominal_path=str(tmp_path / "wrong.toml")
+        )
+    )
+    assert flown.summary["rms_position_error_m"] < 0.01
+    assert control.summary["rms_position_error_m"] > 5 * flown.summary["rms_position_error_m"]
 
 
 def _wait_running(csv_path, timeout_s=10.0):
