@@ -1,0 +1,150 @@
+"""`companion fly` as a real subprocess: against the scripted vehicle (signals, JSON, bad
+input) and closed-loop against `sitl serve --lockstep` on both output paths."""
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from companion_fakes import FakeVehicle
+
+from companion.link import Link, mavlink
+from companion.vehicle import default_nominal_path
+
+TESTS = os.path.dirname(os.path.abspath(__file__))
+ENV = dict(os.environ, PYTHONPATH=TESTS + os.pathsep + os.environ.get("PYTHONPATH", ""))
+FAKE_CONTROLLER = "companion_fakes:make_pd_controller"
+SHORT = ["--duration", "3", "--size", "1", "--period", "2", "--altitude", "0.8"]
+
+
+def _fly(*args, **kwargs):
+    return subprocess.Popen(
+        [sys.executable, "-m", "companion.cli", "fly", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        **kwargs,
+    )
+
+
+def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
+    with FakeVehicle() as fake:
+        proc = _fly(
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--duration", "20", "--json", "--log", str(tmp_path / "f"),
+        )  # fmt: skip
+        try:
+            deadline = time.monotonic() + 30
+            while fake.t_s < 4.0 and time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.02)
+            assert fake.record.max_altitude_m > 0.5, "never took off"
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        rec = fake.record
+    assert proc.returncode == 130, err
+    assert "interrupted: landing and disarming" in err
+    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
+    assert rec.command_ids()[-1] == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    result = json.loads(out)
+    assert result["failsafes"][0]["kind"] == "interrupted"
+    assert (tmp_path / "f.csv").stat().st_size > 0 and (tmp_path / "f.tlog").stat().st_size > 0
+
+
+def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
+    with FakeVehicle() as fake:
+        proc = _fly(
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--json", *SHORT,
+        )  # fmt: skip
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    result = json.loads(out)
+    for key in (
+        "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified",
+        "truth", "identification_error", "saturation_fraction", "overruns", "failsafes",
+    ):  # fmt: skip
+        assert key in result
+    assert result["truth"] is None and result["identification_error"] is None
+    assert len(result["identified"]["inertia_kg_m2"]) == 3
+    assert result["rms_position_error_m"] < 0.01
+    assert result["sim_s"] > 5 and result["wall_s"] > 0
+
+
+def test_a_bad_vehicle_file_is_one_clear_line(tmp_path):
+    bad = tmp_path / "v.toml"
+    text = default_nominal_path().read_text()
+    bad.write_text(re.sub(r"(?m)^mass_kg = .*$", "mass_kg = -1.0", text, count=1))
+    proc = _fly("--vehicle", str(bad), "--connect", "udpin:127.0.0.1:0")
+    _out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1
+    assert "body.mass_kg" in err and "Traceback" not in err
+
+
+def test_an_unknown_controller_is_refused():
+    proc = _fly("--controller", "no_such_module:thing", "--connect", "udpin:127.0.0.1:0")
+    _out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1 and "no_such_module" in err
+
+
+def test_no_vehicle_aborts_after_the_wait():
+    proc = _fly("--connect", "udpin:127.0.0.1:0", "--wait", "0.5", "--json")
+    out, _err = proc.communicate(timeout=30)
+    assert proc.returncode == 3
+    assert json.loads(out)["failsafes"][0]["kind"] == "no vehicle"
+
+
+# ----- closed loop against the SITL --------------------------------------------------------
+
+
+def _sitl_flight(output: str, *extra: str) -> dict:
+    link = Link("udpin:127.0.0.1:0")
+    port = link.local_port
+    link.close()
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "sitl.cli", "serve", "--lockstep", "--seed", "3",
+         "--mavlink", f"udpout:127.0.0.1:{port}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        proc = _fly(
+            "--connect", f"udpin:127.0.0.1:{port}", "--lockstep", "--output", output,
+            "--param-error", "0.3", "--duration", "9.1", "--json", *extra,
+        )  # fmt: skip
+        out, err = proc.communicate(timeout=120)
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=10)
+    assert proc.returncode == 0, err
+    return json.loads(out)
+
+
+@pytest.mark.slow
+def test_adaptive_inverse_dynamics_flies_the_eight_on_the_motor_path():
+    result = _sitl_flight("motors")
+    assert result["outcome"] == "landed and disarmed"
+    assert result["rms_position_error_m"] < 0.08
+    assert result["max_position_error_m"] < 0.3
+    # The belief starts 30 % heavy; the identifier recovers the mass to within 1 %.
+    assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.01
+    assert result["overruns"] <= 2
+
+
+@pytest.mark.slow
+def test_adaptive_inverse_dynamics_flies_the_eight_on_the_attitude_path():
+    result = _sitl_flight("attitude")
+    assert result["outcome"] == "landed and disarmed"
+    assert result["rms_position_error_m"] < 0.15
+    assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.02

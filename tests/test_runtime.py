@@ -1,0 +1,186 @@
+"""The flight state machine against a scripted PX4-like vehicle on loopback UDP."""
+
+import io
+import os
+import sys
+import threading
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from companion_fakes import FakeVehicle, PointMassController, Script
+
+from companion.control import TrajectoryPoint
+from companion.link import Link, mavlink
+from companion.runtime import (
+    EXIT_ABORTED,
+    EXIT_FAILSAFE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    Brake,
+    FlightConfig,
+    FlightRuntime,
+    identification_error,
+)
+from companion.trajectory import FigureEight
+from companion.vehicle import default_nominal_path, load_vehicle
+
+NOMINAL = load_vehicle(default_nominal_path())
+EIGHT = FigureEight(size_m=1.0, period_s=3.0, altitude_m=0.8, ramp_s=0.5)
+FAST = {"takeoff_min_s": 1.5, "settle_s": 0.3, "descent_speed_m_s": 1.0, "brake_s": 0.5}
+
+
+def _fly(script=None, output="attitude", factory=None, interrupt_at_s=None, **cfg):
+    options = {**FAST, "output": output, "lockstep": True, **cfg}
+    with FakeVehicle(script) as fake:
+        link = Link(fake.url)
+        runtime = FlightRuntime(
+            link,
+            NOMINAL,
+            EIGHT,
+            factory or (lambda v, adaptive: PointMassController(v, adaptive)),
+            FlightConfig(**options),
+            err=io.StringIO(),
+        )
+        if interrupt_at_s is not None:
+
+            def watch():
+                while fake.t_s < interrupt_at_s and runtime.phase.value != "done":
+                    threading.Event().wait(0.005)
+                runtime.interrupt()
+
+            threading.Thread(target=watch, daemon=True).start()
+        report = runtime.run(wait_vehicle_s=5.0, handle_signals=False)
+        link.close()
+    return report, fake.record
+
+
+def test_handshake_streams_before_offboard_then_arms_flies_lands_and_disarms():
+    report, rec = _fly()
+    assert report.exit_code == EXIT_OK, report.outcome
+    ids = rec.command_ids()
+    assert ids[:2] == [mavlink.MAV_CMD_SET_MESSAGE_INTERVAL] * 2
+    assert rec.message_intervals[mavlink.MAVLINK_MSG_ID_ATTITUDE] == 4000.0
+    assert rec.message_intervals[mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED] == 4000.0
+    assert ids.index(mavlink.MAV_CMD_DO_SET_MODE) < ids.index(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+    assert rec.setpoints_before_offboard >= 0.5 * 250 - 1  # 0.5 s of setpoints first
+    assert rec.max_altitude_m == pytest.approx(0.8, abs=0.05)
+    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
+    assert report.rms_position_error_m < 0.01
+    assert report.trajectory_ticks == pytest.approx(EIGHT.duration_s * 250, abs=2)
+    assert report.overruns == 0
+    assert {hb for hb in rec.companion_heartbeats} == {(18, 1, 191)}
+
+
+def test_motor_path_sends_armed_lockstep_frames():
+    report, rec = _fly(output="motors")
+    assert report.exit_code == EXIT_OK, report.outcome
+    assert rec.motor_setpoints > 1000 and rec.attitude_setpoints == 0
+    assert rec.lockstep_flags == {mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP}
+    # The fake keeps a motor-path vehicle level, so only the climb and the landing count.
+    assert 0.6 < rec.max_altitude_m < 1.2
+    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
+
+
+def test_denied_offboard_aborts_without_arming():
+    report, rec = _fly(Script(deny_offboard=True))
+    assert report.exit_code == EXIT_ABORTED
+    assert "DENIED" in report.outcome
+    assert mavlink.MAV_CMD_COMPONENT_ARM_DISARM not in rec.command_ids()
+    assert rec.armed_at_s is None
+    assert report.failsafes[0].kind == "command refused"
+
+
+def test_unanswered_arm_is_retried_then_aborts():
+    script = Script(ignore_commands=frozenset({mavlink.MAV_CMD_COMPONENT_ARM_DISARM}))
+    report, rec = _fly(script, command_timeout_wall_s=0.1, command_retries=2)
+    assert report.exit_code == EXIT_ABORTED
+    arms = [conf for cmd, _, conf in rec.commands if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    assert arms == [0, 1, 2]
+    assert "no acknowledgement" in report.outcome
+
+
+def test_telemetry_loss_in_flight_asks_the_vehicle_to_land():
+    report, rec = _fly(Script(telemetry_stops_at_s=3.0), stale_timeout_wall_s=0.3)
+    assert report.exit_code == EXIT_ABORTED
+    assert [e.kind for e in report.failsafes] == ["stale telemetry"]
+    assert rec.command_ids()[-1] == mavlink.MAV_CMD_NAV_LAND
+    assert any("stale telemetry" in t for t in rec.statustexts)
+
+
+def test_lost_link_in_flight_asks_the_vehicle_to_land():
+    report, rec = _fly(Script(heartbeats_stop_at_s=3.0), link_timeout_wall_s=0.5)
+    assert report.exit_code == EXIT_ABORTED
+    assert report.failsafes[0].kind == "lost link"
+    assert mavlink.MAV_CMD_NAV_LAND in rec.command_ids()
+
+
+@pytest.mark.parametrize(
+    ("fail", "kind"), [("unhealthy", "identifier unhealthy"), ("nan", "NaN estimate")]
+)
+def test_diverging_identifier_holds_on_nominal_then_lands(fail, kind):
+    built = []
+
+    def factory(vehicle, adaptive):
+        c = PointMassController(vehicle, adaptive, fail_after=100, fail=fail)
+        built.append(c)
+        return c
+
+    report, rec = _fly(factory=factory)
+    assert report.exit_code == EXIT_FAILSAFE, report.outcome
+    assert [e.kind for e in report.failsafes] == [kind]
+    assert "nominal" in report.failsafes[0].action
+    # take-off, the adaptive one, then the nominal one that held and landed
+    assert [c.adaptive for c in built] == [False, True, False]
+    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
+
+
+def test_interrupt_in_flight_lands_and_disarms():
+    report, rec = _fly(interrupt_at_s=3.5)
+    assert report.exit_code == EXIT_INTERRUPTED
+    assert report.failsafes[0].kind == "interrupted"
+    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
+    assert report.trajectory_ticks < EIGHT.duration_s * 250 / 2
+
+
+def test_garbage_on_the_link_does_not_stop_the_flight():
+    report, _rec = _fly(Script(garbage_every=50))
+    assert report.exit_code == EXIT_OK, report.outcome
+    assert report.link["bad_packets"] > 10
+
+
+def test_brake_stops_a_moving_reference_smoothly():
+    start = TrajectoryPoint(
+        0.0, np.zeros(3), np.array([1.0, -0.5, 0.0]), np.array([0.2, 0, 0]), np.zeros(3),
+        np.zeros(3), 0.0, 0.4, 0.0,
+    )  # fmt: skip
+    brake = Brake(start, 1.0)
+    p0 = brake.sample(0.0)
+    np.testing.assert_allclose(p0.vel_nwu_m_s, start.vel_nwu_m_s, atol=1e-12)
+    np.testing.assert_allclose(p0.acc_nwu_m_s2, start.acc_nwu_m_s2, atol=1e-12)
+    end = brake.sample(1.0)
+    np.testing.assert_allclose(end.pos_nwu_m, [0.5, -0.25, 0.0], atol=1e-12)
+    np.testing.assert_allclose(end.vel_nwu_m_s, 0.0, atol=1e-12)
+    assert end.yaw_rate_rad_s == pytest.approx(0.0, abs=1e-12)
+    # velocity is the derivative of position
+    h = 1e-6
+    fd = (brake.sample(0.3 + h).pos_nwu_m - brake.sample(0.3 - h).pos_nwu_m) / (2 * h)
+    np.testing.assert_allclose(fd, brake.sample(0.3).vel_nwu_m_s, atol=1e-6)
+
+
+def test_identification_error_is_relative_per_kind():
+    truth = np.array([[0.01, -0.001, 0.0002], [-0.001, 0.02, 0.0], [0.0002, 0.0, 0.03]])
+    ident = truth.copy()
+    ident[1, 1] *= 1.02
+    ident[0, 1] = ident[1, 0] = -0.0011
+    err = identification_error(0.707, ident, 0.7, truth)
+    assert err["mass"] == pytest.approx(0.01)
+    assert err["principal_max"] == pytest.approx(0.02)
+    assert err["product_max"] == pytest.approx(0.1)
+    assert err["tensor_norm"] == pytest.approx(
+        np.linalg.norm(ident - truth) / np.linalg.norm(truth)
+    )
