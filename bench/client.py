@@ -321,8 +321,7 @@ class BenchClient:
         lines.append(p.encode(p.Disarm()))
         try:
             with self._write_lock:
-                for line in lines:
-                    self.link.write(line)
+                self.link.write(b"".join(lines))
                 self.link.flush()
         except (serial.SerialException, OSError, TypeError, AttributeError):
             ok = False

@@ -37,9 +37,13 @@ def _client(rig, **limits):
 
 def _wait_stopped(rig, motor, wait_s=1.0):
     deadline = time.monotonic() + wait_s
-    while rig.board.pwm_us[motor - 1] != 1000 and time.monotonic() < deadline:
+
+    def stopped():
+        return rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed
+
+    while not stopped() and time.monotonic() < deadline:
         time.sleep(0.01)
-    return rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed
+    return stopped()
 
 
 def test_pwm_above_the_limit_is_refused_and_stops_the_motor(rig):

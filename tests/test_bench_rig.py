@@ -36,6 +36,16 @@ def _stop_latency(rig, kind, wait_s=1.0):
     return rig.stop_latency_s(kind)
 
 
+def _stopped(rig, motor, wait_s=1.0):
+    """True once the rig's motor is at minimum and the board disarmed."""
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        if rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed:
+            return True
+        time.sleep(0.01)
+    return False
+
+
 @pytest.fixture(scope="module")
 def vehicle():
     return load_vehicle(default_truth_path())
@@ -64,7 +74,7 @@ def test_injected_fault_stops_the_motor_with_a_clear_message(running, kind):
         client.collect(1.0)
     latency = _stop_latency(rig, kind)
     assert latency is not None and latency <= STOP_WITHIN_S
-    assert rig.board.pwm_us[0] == 1000 and not rig.board.armed
+    assert _stopped(rig, 1)
 
 
 def test_a_silent_host_is_stopped_by_the_board_watchdog_and_latched(vehicle):

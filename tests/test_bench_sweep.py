@@ -1,6 +1,7 @@
 """Sweeps on the virtual rig over a real pty: CSV log, lost port, resume, limits."""
 
 import csv
+import time
 
 import pytest
 
@@ -79,6 +80,9 @@ def test_thrust_limit_stops_the_sweep_and_the_motor(vehicle, cal, tmp_path):
     with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
         with _client(rig, max_thrust_n=2.0) as client, pytest.raises(LimitError, match="thrust"):
             run_sweep(client, cal, FAST, path)
+        deadline = time.monotonic() + 1.0
+        while rig.board.armed and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert rig.board.pwm_us[0] == 1000 and not rig.board.armed
     thrust = [float(r["thrust_n"]) for r in read_log(path) if r["thrust_n"]]
     assert max(thrust) > 1.5
