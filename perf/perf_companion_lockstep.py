@@ -1,0 +1,70 @@
+"""Benchmark: `companion fly` against `sitl serve --lockstep` over loopback UDP.
+
+Two real processes, as a user runs them: the SITL pushes to the companion's port, the
+companion flies the figure-eight with the adaptive inverse-dynamics controller on the motor
+path (250 Hz control, 1 kHz physics, sensor noise on). The real-time factor is simulated
+time over wall time from the first control tick to the last (process start-up and the wait
+for the first heartbeat excluded). Target: >= 10x.
+
+    python perf/perf_companion_lockstep.py [--duration 9.1] [--smoke]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+
+TARGET_RTF = 10.0
+
+
+def free_udp_port() -> int:
+    """A loopback UDP port free right now (the companion binds it just after)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=9.1, help="trajectory time, s")
+    parser.add_argument("--smoke", action="store_true", help="a short run (a few seconds)")
+    args = parser.parse_args()
+    duration = 2.5 if args.smoke else args.duration
+    port = free_udp_port()
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "sitl.cli", "serve", "--lockstep", "--seed", "1",
+         "--mavlink", f"udpout:127.0.0.1:{port}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        fly = subprocess.run(
+            [sys.executable, "-m", "companion.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}",
+             "--lockstep", "--param-error", "0.3", "--duration", f"{duration:g}", "--json"],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=10)
+    if fly.returncode != 0:
+        print(fly.stderr, file=sys.stderr)
+        return 1
+    result = json.loads(fly.stdout)
+    rtf = result["sim_s"] / result["wall_s"]
+    verdict = "PASS" if rtf >= TARGET_RTF else "FAIL"
+    print(
+        f"companion fly vs sitl serve --lockstep (UDP, 250 Hz control, 1 kHz physics): "
+        f"{result['sim_s']:.2f} s simulated in {result['wall_s']:.2f} s wall"
+    )
+    print(f"real-time factor: {rtf:.1f}x  (target >= {TARGET_RTF:g}x)  {verdict}")
+    print(
+        f"companion tick (controller + send) median: {result['compute_us_median']:.0f} us; "
+        f"overruns {result['overruns']}; rms error {result['rms_position_error_m'] * 1000:.1f} mm"
+    )
+    return 0 if args.smoke or verdict == "PASS" else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

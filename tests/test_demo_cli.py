@@ -1,0 +1,35 @@
+"""`companion demo` end to end: SITL subprocess, flight, comparison with the truth, plots."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from companion.vehicle import default_truth_path, load_vehicle
+
+
+@pytest.mark.slow
+def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion.cli", "demo", "--json", "--duration", "4",
+         "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=180, env=dict(os.environ, MAVLINK20="1"),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    truth = load_vehicle(default_truth_path())
+    assert result["truth"]["mass_kg"] == truth.mass_kg
+    assert result["nominal"]["mass_kg"] == pytest.approx(1.3 * 0.7)
+    assert set(result["identification_error"]) == {
+        "mass", "principal_max", "product_max", "tensor_norm",
+    }  # fmt: skip
+    assert result["identification_error"]["mass"] < 0.01
+    # A short, partly flown eight from a 30 % wrong belief: looser than the full flight's.
+    assert result["rms_position_error_m"] < 0.12
+    assert result["outcome"] == "landed and disarmed"
+    for name in ("flight.tlog", "flight.csv", "trajectory.png", "identification.png"):
+        path = tmp_path / name
+        assert path.stat().st_size > 1000, name
+    assert (tmp_path / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
