@@ -430,6 +430,7 @@ class FlightRuntime:
         self._touchdown_s = math.inf
         self._disarm_attempts = 0
         self._arm_accepted = False
+        self._controller_error = ""
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -733,19 +734,18 @@ class FlightRuntime:
         ref = self._reference(t)
         controller = self._controller
         assert controller is not None
-        out = controller.update(state, ref)
-        est = controller.estimate()
-        if not output_is_finite(out) or not estimate_is_finite(est) or not est.healthy:
-            if not self._identification_failsafe(state, out, est):
+        step = self._control(controller, state, ref)
+        if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
+            if not self._identification_failsafe(state, step):
                 return
             controller = self._controller
             assert controller is not None
             ref = self._reference(t)
-            out = controller.update(state, ref)
-            est = controller.estimate()
-            if not output_is_finite(out):
-                self._vehicle_land("non-finite output", "the nominal controller gave NaN")
+            step = self._control(controller, state, ref)
+            if step is None:
+                self._vehicle_land("controller failure", "the nominal controller failed too")
                 return
+        out, est = step
         cmds, thrust_norm = self._send_output(out)
         compute_us = (self.clock() - wall0) * 1e6
         self._compute_us.append(compute_us)
@@ -758,6 +758,21 @@ class FlightRuntime:
         if self.phase is Phase.LANDING:
             self._check_landed(state)
 
+    def _control(
+        self, controller: Controller, state: VehicleState, ref: TrajectoryPoint
+    ) -> tuple[ControlOutput, ParameterEstimate] | None:
+        """One update; None when the law raised or gave a non-finite command."""
+        try:
+            out = controller.update(state, ref)
+            est = controller.estimate()
+        except Exception as exc:  # a failing control law must not stop the setpoints
+            self._controller_error = f"{type(exc).__name__}: {exc}"
+            return None
+        if not output_is_finite(out):
+            self._controller_error = "non-finite command"
+            return None
+        return out, est
+
     def _controller_estimate(self) -> ParameterEstimate | None:
         if self._flight_controller is None:
             return self._identified
@@ -768,20 +783,21 @@ class FlightRuntime:
         return est if estimate_is_finite(est) else self._identified
 
     def _identification_failsafe(
-        self, state: VehicleState, out: ControlOutput, est: ParameterEstimate
+        self, state: VehicleState, step: tuple[ControlOutput, ParameterEstimate] | None
     ) -> bool:
         """Swap to the nominal controller and hold; False when there is nothing to swap to."""
         if self._controller is not self._flight_controller or self._flight_controller is None:
-            self._vehicle_land("non-finite output", f"{self.phase.value} controller gave NaN")
+            self._vehicle_land(
+                "controller failure", f"{self.phase.value} controller: {self._controller_error}"
+            )
             return False
-        if not estimate_is_finite(est):
+        if step is None:
+            kind, detail = "controller failure", self._controller_error
+        elif not estimate_is_finite(step[1]):
             kind, detail = "NaN estimate", "the identifier's estimate is not finite"
-        elif not est.healthy:
-            kind, detail = "identifier unhealthy", "the identifier froze itself (diverging)"
-            if estimate_is_finite(est):
-                self._identified = est
         else:
-            kind, detail = "non-finite output", "the adaptive controller gave NaN"
+            kind, detail = "identifier unhealthy", "the identifier froze itself (diverging)"
+            self._identified = step[1]
         self._event(kind, detail, "identification stopped; nominal parameters; hold then land")
         self._controller = self.factory(self.nominal, False)
         self._flight_controller = None

@@ -54,6 +54,8 @@ class PointMassController:
 
     def update(self, state: VehicleState, ref) -> ControlOutput:
         self.updates += 1
+        if self.fail == "raise" and self.fail_after is not None and self.updates > self.fail_after:
+            raise ZeroDivisionError("law blew up")
         m, g = self.vehicle.mass_kg, self.vehicle.gravity_m_s2
         acc = ref.acc_nwu_m_s2 + 6.0 * (ref.pos_nwu_m - state.pos_nwu_m)
         acc = acc + 4.0 * (ref.vel_nwu_m_s - state.vel_nwu_m_s)
