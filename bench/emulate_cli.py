@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
     def on_signal(signum: int, frame: object) -> None:
         stop.set()
-        rig._stop.set()
+        rig.request_stop()
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)

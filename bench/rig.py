@@ -101,6 +101,7 @@ class VirtualRig:
         self._pending: list[str] = []
         self._pending_lock = threading.Lock()
         self._stop = threading.Event()
+        self._close_lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._t0 = time.monotonic()
         self._first_arm_s: float | None = None
@@ -133,6 +134,10 @@ class VirtualRig:
         self._thread = threading.Thread(target=self.serve, name="virtual-rig", daemon=True)
         self._thread.start()
         return self
+
+    def request_stop(self) -> None:
+        """Ask the serve loop to end (safe from a signal handler); it stops within 50 ms."""
+        self._stop.set()
 
     def stop(self) -> None:
         """Stop serving, stop the motors, close the pty."""
@@ -275,9 +280,9 @@ class VirtualRig:
             }
             with self._events_lock:
                 self.events.append(entry)
-            if self._events_file is not None:
-                self._events_file.write(json.dumps(entry) + "\n")
-                self._events_file.flush()
+                if self._events_file is not None:
+                    self._events_file.write(json.dumps(entry) + "\n")
+                    self._events_file.flush()
 
     def _send(self, data: bytes) -> None:
         if data and not self.closed:
@@ -297,13 +302,15 @@ class VirtualRig:
         del self._outbox[:written]
 
     def _close(self) -> None:
-        if self.closed:
-            return
-        self.closed = True
-        self._record(self.board.link_lost(self.now_s()))
-        for fd in (self._master, self._slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        if self._events_file is not None:
-            self._events_file.close()
-            self._events_file = None
+        with self._close_lock:
+            if self.closed:
+                return
+            self.closed = True
+            self._record(self.board.link_lost(self.now_s()))
+            for fd in (self._master, self._slave):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+            with self._events_lock:
+                if self._events_file is not None:
+                    self._events_file.close()
+                    self._events_file = None

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from bench import _options
+from bench.client import BenchClient
 from bench.errors import BenchError
 from bench.sensor_cal import (
     DEFAULT_AVERAGE_S,
@@ -75,7 +76,7 @@ def summary(cal: SensorCalibration) -> str:
     return "\n".join(lines)
 
 
-def calibrate_sensors(client, args: argparse.Namespace) -> SensorCalibration:  # type: ignore[no-untyped-def]
+def calibrate_sensors(client: BenchClient, args: argparse.Namespace) -> SensorCalibration:
     """Run the calibration on an open client and save it to ``args.out``."""
     cal = run_sensor_cal(
         client,

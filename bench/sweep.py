@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -345,7 +346,7 @@ def _sweep_motor(
     client.disarm()
 
 
-def progress_bar(stream) -> Callable[[int, int, str], None]:  # type: ignore[no-untyped-def]
+def progress_bar(stream: TextIO) -> Callable[[int, int, str], None]:
     """A one-line progress bar on ``stream`` (stderr)."""
     width = 30
     started = time.monotonic()
