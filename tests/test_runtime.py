@@ -120,7 +120,12 @@ def test_lost_link_in_flight_asks_the_vehicle_to_land():
 
 
 @pytest.mark.parametrize(
-    ("fail", "kind"), [("unhealthy", "identifier unhealthy"), ("nan", "NaN estimate")]
+    ("fail", "kind"),
+    [
+        ("unhealthy", "identifier unhealthy"),
+        ("nan", "NaN estimate"),
+        ("raise", "controller failure"),
+    ],
 )
 def test_diverging_identifier_holds_on_nominal_then_lands(fail, kind):
     built = []
