@@ -347,18 +347,25 @@ def _sweep_motor(
 
 
 def progress_bar(stream: TextIO) -> Callable[[int, int, str], None]:
-    """A one-line progress bar on ``stream`` (stderr)."""
+    """A one-line progress bar on ``stream`` (stderr); whole lines every 10 % when the
+    stream is not a terminal (a log file)."""
     width = 30
     started = time.monotonic()
+    tty = bool(getattr(stream, "isatty", lambda: False)())
+    shown = [-1]
 
     def show(done: int, total: int, text: str) -> None:
         filled = int(width * done / max(total, 1))
         elapsed = time.monotonic() - started
-        stream.write(
-            f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {text:<28} {elapsed:5.1f} s"
-        )
-        if done >= total:
-            stream.write("\n")
+        bar = f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {text:<28} {elapsed:5.1f} s"
+        if tty:
+            stream.write("\r" + bar + ("\n" if done >= total else ""))
+        else:
+            tenth = 10 * done // max(total, 1)
+            if tenth == shown[0]:
+                return
+            shown[0] = tenth
+            stream.write(bar.rstrip() + "\n")
         stream.flush()
 
     return show

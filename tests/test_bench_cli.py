@@ -114,6 +114,25 @@ def test_calibrate_recovers_the_rigs_thrust_curves_within_2_percent(calibrated):
     assert "THR_MDL_FAC" in (out / "px4.params").read_text()
 
 
+def test_fit_alone_rewrites_the_outputs_from_the_sweep_log(calibrated, tmp_path):
+    _, report, out = calibrated
+    proc = subprocess.run(
+        [*BENCH, "fit", "--csv", str(out / "sweep.csv"), "--out-dir", str(tmp_path),
+         "--no-plots", "--json"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    again = json.loads(proc.stdout)
+    for m in "1234":
+        assert again["motors"][m]["thrust_n_at_pwm"] == pytest.approx(
+            report["motors"][m]["thrust_n_at_pwm"]
+        )
+        ci = again["motors"][m]["curved_params"]["c0_n"]["ci95"]
+        assert ci[0] < again["motors"][m]["curved_params"]["c0_n"]["value"] < ci[1]
+    assert load_vehicle(tmp_path / "vehicle.toml").name.endswith("-bench")
+    assert not list(tmp_path.glob("*.png"))
+
+
 def test_the_companion_flies_the_sitl_on_the_benchs_vehicle_file(calibrated, tmp_path):
     from sitl.harness import FlightConfig, run_flight
 

@@ -133,3 +133,13 @@ def test_step_means_reference_each_branch_to_its_own_tare():
     (up, down) = step_means(rows)[1]
     assert up.thrust_n == pytest.approx(1.1) and up.direction == -1 and up.n == 2
     assert down.thrust_n == pytest.approx(1.2) and down.direction == 1
+
+
+def test_without_rpm_or_torque_there_is_no_k2_and_no_torque_ratio():
+    steps = [
+        StepMean(s.pwm_us, s.direction, s.thrust_n, s.thrust_se_n, s.n)
+        for s in _sweep(np.random.default_rng(6))
+    ]
+    fit = fit_motor(1, steps)
+    assert fit.k2_n_s2 is None and fit.torque_ratio_m is None
+    assert fit.usable_range_us[0] == 1100
