@@ -5,8 +5,8 @@ wind, sensors with their default noise sampled at 250 Hz, the motor command chan
 250 Hz around the exact hover command (a small seeded dither, as a controller would send).
 Prints the real-time factor and the cost per physics step against the target (>= 50x real
 time on one core, i.e. < 20 us per step including wind and sensors). The figure judged is
-from this process's CPU time, because the machine is shared with other jobs; the wall-clock
-factor is printed beside it.
+from this process's CPU time in the fastest of ``--repeat`` identical seeded runs, because
+the machine is shared with other jobs; the wall-clock factor is printed beside it.
 
 Usage: python perf/perf_plant.py [--seconds N] [--smoke]
 """
@@ -50,7 +50,7 @@ def run(seconds: float, seed: int = 0) -> dict[str, float]:
     start = time.perf_counter()
     cpu_start = time.process_time()
     for k in range(periods):
-        sensors.measure(plant.t_s, plant.state, plant.specific_force_flu_m_s2)
+        sensors.measure_plant(plant)
         n_meas += 1
         # one control period of physics with the period's command, as the harness and the
         # lock-step server drive the plant
@@ -78,11 +78,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds")
     parser.add_argument("--smoke", action="store_true", help="a 1 s run")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--repeat", type=int, default=3, help="runs; the fastest is reported (shared machine)"
+    )
     args = parser.parse_args(argv)
     seconds = 1.0 if args.smoke else args.seconds
-    r = run(seconds, args.seed)
+    runs = [run(seconds, args.seed) for _ in range(max(1, args.repeat))]
+    r = min(runs, key=lambda x: x["cpu_s"])
+    if any(x["final_height_m"] != r["final_height_m"] for x in runs):
+        print("runs with the same seed differ: the plant is not deterministic")
+        return 1
     ok = r["realtime_factor"] >= TARGET_REALTIME_FACTOR
     print("plant benchmark: 1 kHz physics, moderate Dryden + 3 m/s mean wind, sensors at 250 Hz")
+    print(f"  fastest of {len(runs)} identical seeded runs")
     print(
         f"  simulated {r['simulated_s']:.1f} s ({r['steps']:.0f} steps) in {r['cpu_s']:.3f} s"
         f" of this process's CPU time ({r['wall_s']:.3f} s wall)"

@@ -64,6 +64,8 @@ if TYPE_CHECKING:
     from sitl.wind import Wind
 
 DEFAULT_PHYSICS_RATE_HZ = 1000.0
+SMALL_ANGLE_SQ = 1e-4
+"""Below this squared rotation per step (10 mrad) the attitude update uses series."""
 MAX_PHYSICS_RATE_HZ = 100_000.0
 
 
@@ -130,7 +132,7 @@ class Plant:
         self.wind = wind
         self.physics_rate_hz = rate
         self.dt_s = 1.0 / rate
-        self.motor_reaction_torque = bool(motor_reaction_torque)
+        self._motor_reaction_torque = bool(motor_reaction_torque)
 
         self._mass = float(vehicle.mass_kg)
         self._m_inv = 1.0 / self._mass
@@ -154,7 +156,7 @@ class Plant:
         self._pos_y = tuple(float(m.position_flu_m[1]) for m in vehicle.motors)
         self._spin = tuple(float(m.spin_sign) for m in vehicle.motors)
         k1, k2, Im = self._k1, self._k2, self._Im
-        reaction = Im / self.dt_s if self.motor_reaction_torque else 0.0
+        reaction = Im / self.dt_s if self._motor_reaction_torque else 0.0
         # per motor, acting on the step's mean omega^2 (w) and speeds a -> b:
         # roll k2 y_i w, pitch -k2 x_i w, yaw -s_i k1 w - s_i Im (b - a)/dt, h_z s_i Im (a+b)/2
         self._motor_coef = (
@@ -172,21 +174,36 @@ class Plant:
         # per motor: (normalised command breakpoints, thrust / k2 at them); commands beyond
         # the table's ends get its end values, as MotorCurve.thrust_at_pwm_n does
         self._omega2_tables = tuple(self._omega2_table(m.curve) for m in vehicle.motors)
+        dt = self.dt_s
+        self._consts = (
+            dt,
+            0.5 * dt,
+            dt / 6.0,
+            self._dt2_12,
+            self._lag_keep,
+            self._g,
+            self._weight,
+            self._m_inv,
+            *self._drag,
+            *self._motor_coef,
+            *self._P,
+            *self._D,
+        )
         # the wind's plain-float entry point when it has one (sitl.wind.Wind does)
-        self._wind_fast = getattr(wind, "step_floats", None) if wind is not None else None
+        self._wind_fast = getattr(wind, "unchecked_step", None) if wind is not None else None
         self.reset()
 
     def _omega2_table(
         self, curve: MotorCurve
-    ) -> tuple[list[float], list[float], list[float], float, float]:
-        """(command breakpoints, omega^2 = thrust / k2 there, slopes, x0, 1/step or 0)."""
+    ) -> tuple[list[float], list[float], list[float], float, float, float]:
+        """(command breakpoints, omega^2 = thrust / k2 there, slopes, x0, 1/step or 0, x_end)."""
         xs = [(float(x) - self._pwm_min) / self._pwm_span for x in curve.pwm_us]
         ys = [float(y) / self._k2 for y in curve.thrust_n]
         slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)]
         slopes.append(0.0)
         steps = np.diff(xs)
         uniform = bool(np.allclose(steps, steps[0], rtol=1e-12, atol=0.0))
-        return xs, ys, slopes, xs[0], (1.0 / float(steps[0]) if uniform else 0.0)
+        return xs, ys, slopes, xs[0], (1.0 / float(steps[0]) if uniform else 0.0), xs[-1]
 
     # ------------------------------------------------------------------ set-up
 
@@ -282,6 +299,11 @@ class Plant:
     # ------------------------------------------------------------------ properties
 
     @property
+    def motor_reaction_torque(self) -> bool:
+        """Whether the airframe feels the rotors' acceleration (fixed at construction)."""
+        return self._motor_reaction_torque
+
+    @property
     def t_s(self) -> float:
         """Simulated time in seconds."""
         return self._t
@@ -311,6 +333,13 @@ class Plant:
         ground's reaction (g upwards, in body axes) at rest.
         """
         return np.array(self._sf)
+
+    def measurement_inputs(self) -> tuple[float, ...]:
+        """(t_s, rate_flu(3), specific_force_flu(3), pos_nwu(3), vel_nwu(3), quat(4)) as floats.
+
+        What :class:`sitl.sensors.Sensors` reads, without building arrays (a hot path).
+        """
+        return (self._t, *self._w, *self._sf, *self._p, *self._v, *self._q)
 
     @property
     def wind_nwu_m_s(self) -> np.ndarray:
@@ -418,20 +447,20 @@ class Plant:
             return [0.0] * MOTOR_COUNT
         out = []
         lo, hi = self._omega_min, self._omega_max
-        for c, (xs, ys, slopes, x0, inv_step) in zip(cmd, self._omega2_tables, strict=True):
-            if not -math.inf < c < math.inf:
-                raise PlantError(f"motor_command must be finite, got {cmd}")
+        sqrt = math.sqrt
+        for c, (xs, ys, slopes, x0, inv_step, x_end) in zip(cmd, self._omega2_tables, strict=True):
             # an ESC clips its input to the valid range; the table is thrust / k2 against the
             # normalised command, interpolated linearly in thrust like MotorCurve
-            if c <= xs[0]:
-                w2 = ys[0]
-            elif c >= xs[-1]:
-                w2 = ys[-1]
-            else:
+            if x0 < c < x_end:
                 # evenly spaced breakpoints (the usual bench table) index directly
                 k = int((c - x0) * inv_step) if inv_step else bisect_right(xs, c) - 1
-                w2 = ys[k] + slopes[k] * (c - xs[k])
-            w = math.sqrt(w2)
+                w = sqrt(ys[k] + slopes[k] * (c - xs[k]))
+            elif -math.inf < c <= x0:
+                w = sqrt(ys[0])
+            elif x_end <= c < math.inf:
+                w = sqrt(ys[-1])
+            else:
+                raise PlantError(f"motor_command must be finite, got {cmd}")
             if w < lo:
                 w = lo
             elif w > hi:
@@ -445,26 +474,19 @@ class Plant:
         Plain floats in local variables, no calls but the wind's, the arithmetic written out:
         numpy on 3-vectors and Python function calls cost far more than the maths here.
         """
-        dt = self.dt_s
-        h2 = 0.5 * dt
-        s6 = dt / 6.0
-        c12 = self._dt2_12
-        keep = self._lag_keep
-        g = self._g
-        weight = self._weight
-        m_inv = self._m_inv
-        kx, ky, kz = self._drag
-        t1, t2, t3, t4 = self._target
         (
+            dt, h2, s6, c12, keep, g, weight, m_inv, kx, ky, kz,
             k2,
             cx1, cx2, cx3, cx4,
             cy1, cy2, cy3, cy4,
             cz1, cz2, cz3, cz4,
             ch1, ch2, ch3, ch4,
             cr1, cr2, cr3, cr4,
-        ) = self._motor_coef  # fmt: skip
-        P0, P1, P2, P3, P4, P5, P6, P7, P8 = self._P
-        d0, d1, d2, e0, e1, e2 = self._D
+            P0, P1, P2, P3, P4, P5, P6, P7, P8,
+            d0, d1, d2, e0, e1, e2,
+        ) = self._consts  # fmt: skip
+        t1, t2, t3, t4 = self._target
+        sqrt, cos, sin = math.sqrt, math.cos, math.sin
         wind_fast = self._wind_fast
         wind_slow = self.wind if wind_fast is None else None
         wx, wy, wz = self._wind_v
@@ -508,7 +530,7 @@ class Plant:
             a1, a2, a3, a4 = b1, b2, b3, b4
 
             if wind_fast is not None:
-                wx, wy, wz = wind_fast(dt, pz, vx, vy, vz)
+                wx, wy, wz = wind_fast((dt, pz, vx, vy, vz))
             elif wind_slow is not None:
                 out = wind_slow.step(
                     dt, np.array([px, py, pz]), np.array([vx, vy, vz]), np.array([qw, qx, qy, qz])
@@ -560,19 +582,24 @@ class Plant:
             ey = h2 * (q0 + q1) + c12 * (r0 * p1 - p0 * r1)
             ez = h2 * (r0 + r1) + c12 * (p0 * q1 - q0 * p1)
             p0, q0, r0 = p1, q1, r1
-            angle = math.sqrt(ex * ex + ey * ey + ez * ez)
-            if angle > 1e-12:
-                dw = math.cos(0.5 * angle)
-                k = math.sin(0.5 * angle) / angle
-                dx, dy, dz = k * ex, k * ey, k * ez
+            sq = ex * ex + ey * ey + ez * ez
+            if sq < SMALL_ANGLE_SQ:
+                # cos(a/2) and sin(a/2)/a by their series: exact to rounding below 10 mrad
+                dw = 1.0 - sq * (0.125 - sq / 384.0)
+                k = 0.5 - sq * (1.0 / 48.0 - sq / 3840.0)
             else:
-                dw, dx, dy, dz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
+                angle = sqrt(sq)
+                dw = cos(0.5 * angle)
+                k = sin(0.5 * angle) / angle
+            dx, dy, dz = k * ex, k * ey, k * ez
             # q1 = q0 (x) dq: the increment is a body-frame rotation
             nw = qw * dw - qx * dx - qy * dy - qz * dz
             nx = qw * dx + qx * dw + qy * dz - qz * dy
             ny = qw * dy - qx * dz + qy * dw + qz * dx
             nz = qw * dz + qx * dy - qy * dx + qz * dw
-            k = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            # the product of unit quaternions is unit to rounding: one Newton step of
+            # 1/sqrt(n) about 1 renormalises it to rounding
+            k = 1.5 - 0.5 * (nw * nw + nx * nx + ny * ny + nz * nz)
             nw *= k
             nx *= k
             ny *= k
@@ -612,9 +639,9 @@ class Plant:
             vx, vy, vz = nvx, nvy, nvz
             if pz <= 0.0 and vz <= 0.0:
                 # touchdown: perfectly inelastic, settles level at its yaw
-                touchdown = math.sqrt(vx * vx + vy * vy + vz * vz)
+                touchdown = sqrt(vx * vx + vy * vy + vz * vz)
                 yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-                qw, qx, qy, qz = math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)
+                qw, qx, qy, qz = cos(0.5 * yaw), 0.0, 0.0, sin(0.5 * yaw)
                 pz = vx = vy = vz = 0.0
                 p0 = q0 = r0 = u0 = v0 = s0 = 0.0
                 sfx, sfy, sfz = 0.0, 0.0, g

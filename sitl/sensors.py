@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.plant import PlantState
+from sitl.plant import Plant, PlantState
 
 NOISE_BLOCK_SAMPLES = 1024
 _SMALL_HALF_ANGLE_RAD = 0.005
@@ -150,9 +150,18 @@ class Sensors:
         # (bias walk x3, white noise x3) per sample
         self._gyro_bias = tuple((c.gyro_bias_rad_s * gyro_rng.standard_normal(3)).tolist())
         self._accel_bias = tuple((c.accel_bias_m_s2 * accel_rng.standard_normal(3)).tolist())
-        # each stream is drawn in blocks of rows, one row per sample and stream
+        # each stream is drawn in blocks of rows, one row per sample and stream, scaled by
+        # (bias walk x3, white noise x3) for the IMU, the noise for the others
         self._streams = (gyro_rng, accel_rng, pos_rng, vel_rng, att_rng)
-        self._widths = (6, 6, 3, 3, 3)
+        self._scales = (
+            np.array([c.gyro_bias_walk_rad_s_sqrt_s] * 3 + [c.gyro_noise_rad_s] * 3),
+            np.array([c.accel_bias_walk_m_s2_sqrt_s] * 3 + [c.accel_noise_m_s2] * 3),
+            np.full(3, c.position_noise_m),
+            np.full(3, c.velocity_noise_m_s),
+            np.full(3, 0.5 * c.attitude_noise_rad),
+        )
+        self._attitude_noise = c.attitude_noise_rad > 0.0
+        self._attitude_exact = 0.5 * c.attitude_noise_rad > _SMALL_HALF_ANGLE_RAD
         self._rows: list[list[list[float]]] = [[] for _ in self._streams]
         self._i = NOISE_BLOCK_SAMPLES
         self._last_t: float | None = None
@@ -171,13 +180,6 @@ class Sensors:
         self, t_s: float, state: PlantState, specific_force_flu_m_s2: np.ndarray
     ) -> Measurement:
         """Sample every sensor at time ``t_s`` (s, not decreasing) from the true state."""
-        t = float(t_s)
-        if not -math.inf < t < math.inf:
-            raise SensorError(f"t_s must be finite, got {t_s}")
-        last = self._last_t
-        if last is not None and t < last:
-            raise SensorError(f"t_s went backwards: {t} after {last}")
-        elapsed = 0.0 if last is None else t - last
         try:
             gx, gy, gz = state.rate_flu_rad_s.tolist()  # type: ignore[union-attr]
             fx, fy, fz = specific_force_flu_m_s2.tolist()  # type: ignore[union-attr]
@@ -191,49 +193,79 @@ class Sensors:
             px, py, pz = _floats(state.pos_nwu_m, 3, "state.pos_nwu_m")
             vx, vy, vz = _floats(state.vel_nwu_m_s, 3, "state.vel_nwu_m_s")
             qw, qx, qy, qz = _floats(state.quat_nwu_flu, 4, "state.quat_nwu_flu")
+        return self._measure(
+            float(t_s), gx, gy, gz, fx, fy, fz, px, py, pz, vx, vy, vz, qw, qx, qy, qz
+        )
+
+    def measure_plant(self, plant: Plant) -> Measurement:
+        """:meth:`measure` of a plant at its current time, without copying its state first.
+
+        The same numbers as ``measure(plant.t_s, plant.state, plant.specific_force_flu_m_s2)``
+        at a fraction of the cost (no intermediate arrays).
+        """
+        return self._measure(*plant.measurement_inputs())
+
+    def _measure(
+        self,
+        t: float,
+        gx: float,
+        gy: float,
+        gz: float,
+        fx: float,
+        fy: float,
+        fz: float,
+        px: float,
+        py: float,
+        pz: float,
+        vx: float,
+        vy: float,
+        vz: float,
+        qw: float,
+        qx: float,
+        qy: float,
+        qz: float,
+    ) -> Measurement:
+        if not -math.inf < t < math.inf:
+            raise SensorError(f"t_s must be finite, got {t}")
+        last = self._last_t
+        if last is not None and t < last:
+            raise SensorError(f"t_s went backwards: {t} after {last}")
+        elapsed = 0.0 if last is None else t - last
         self._last_t = t
-        c = self.config
         root = math.sqrt(elapsed)
 
         i = self._i
         if i >= NOISE_BLOCK_SAMPLES:
+            # pre-scaled by each figure, so a sample only adds
             self._rows = [
-                rng.standard_normal((NOISE_BLOCK_SAMPLES, width)).tolist()
-                for rng, width in zip(self._streams, self._widths, strict=True)
+                (rng.standard_normal((NOISE_BLOCK_SAMPLES, len(scale))) * scale).tolist()
+                for rng, scale in zip(self._streams, self._scales, strict=True)
             ]
             i = 0
         self._i = i + 1
         gyro_rows, accel_rows, pos_rows, vel_rows, att_rows = self._rows
 
         n0, n1, n2, n3, n4, n5 = gyro_rows[i]
-        k = c.gyro_bias_walk_rad_s_sqrt_s * root
         bx, by, bz = self._gyro_bias
-        bx, by, bz = bx + k * n0, by + k * n1, bz + k * n2
+        bx, by, bz = bx + root * n0, by + root * n1, bz + root * n2
         self._gyro_bias = (bx, by, bz)
-        k = c.gyro_noise_rad_s
-        gx, gy, gz = gx + bx + k * n3, gy + by + k * n4, gz + bz + k * n5
+        gx, gy, gz = gx + bx + n3, gy + by + n4, gz + bz + n5
 
         n0, n1, n2, n3, n4, n5 = accel_rows[i]
-        k = c.accel_bias_walk_m_s2_sqrt_s * root
         bx, by, bz = self._accel_bias
-        bx, by, bz = bx + k * n0, by + k * n1, bz + k * n2
+        bx, by, bz = bx + root * n0, by + root * n1, bz + root * n2
         self._accel_bias = (bx, by, bz)
-        k = c.accel_noise_m_s2
-        fx, fy, fz = fx + bx + k * n3, fy + by + k * n4, fz + bz + k * n5
+        fx, fy, fz = fx + bx + n3, fy + by + n4, fz + bz + n5
 
         n0, n1, n2 = pos_rows[i]
-        k = c.position_noise_m
-        px, py, pz = px + k * n0, py + k * n1, pz + k * n2
+        px, py, pz = px + n0, py + n1, pz + n2
 
         n0, n1, n2 = vel_rows[i]
-        k = c.velocity_noise_m_s
-        vx, vy, vz = vx + k * n0, vy + k * n1, vz + k * n2
+        vx, vy, vz = vx + n0, vy + n1, vz + n2
 
-        n0, n1, n2 = att_rows[i]
-        k = 0.5 * c.attitude_noise_rad
-        if k > 0.0:
-            dx, dy, dz = k * n0, k * n1, k * n2
-            if k > _SMALL_HALF_ANGLE_RAD:
+        if self._attitude_noise:
+            dx, dy, dz = att_rows[i]  # half the small rotation vector e
+            if self._attitude_exact:
                 # exact exponential map for large figures
                 half = math.sqrt(dx * dx + dy * dy + dz * dz)
                 dw = math.cos(half)

@@ -40,7 +40,7 @@ Generator in blocks of ``NOISE_BLOCK_STEPS`` steps.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -247,6 +247,47 @@ def second_order_coefficients(tau: float) -> tuple[float, ...]:
     return f11, f12, f21, f22, l11, l21, l22
 
 
+def _output_gains(sigma: Sequence[float], dx: float, dy: float) -> tuple[float, ...]:
+    """Gains from the filter states to the NWU wind for intensities sigma and heading d.
+
+    u is along the downwind direction d, v along z x d (to its left), w up; the
+    second-order filters' output is x1 + sqrt(3) x2.
+    """
+    su, sv, sw = sigma
+    return (
+        su * dx,
+        su * dy,
+        -sv * dy,
+        -sv * dy * _SQRT3,
+        sv * dx,
+        sv * dx * _SQRT3,
+        sw,
+        sw * _SQRT3,
+    )
+
+
+def _filter_coefficients(
+    dt_s: float, airspeed_sq: float, length_m: Sequence[float], floor_m_s: float
+) -> tuple[tuple[float, ...], float, float]:
+    """Exact coefficients for this step and airspeed, and the band of V^2 they stay valid in.
+
+    Returns (coefficients, v2_lo, v2_hi): (a_u, b_u, then the v and w filters' seven each).
+    """
+    airspeed = math.sqrt(airspeed_sq)
+    below = airspeed < floor_m_s
+    if below:
+        airspeed = floor_m_s
+    lu, lv, lw = length_m
+    tau_u, tau_v, tau_w = airspeed * dt_s / lu, airspeed * dt_s / lv, airspeed * dt_s / lw
+    cv = second_order_coefficients(tau_v)
+    cw = cv if tau_w == tau_v else second_order_coefficients(tau_w)
+    coef = (math.exp(-tau_u), math.sqrt(-math.expm1(-2.0 * tau_u)), *cv, *cw)
+    hi = (airspeed * (1.0 + AIRSPEED_TOLERANCE_REL)) ** 2
+    # below the floor V is the floor whatever the vehicle does
+    lo = -1.0 if below else (airspeed * (1.0 - AIRSPEED_TOLERANCE_REL)) ** 2
+    return coef, lo, hi
+
+
 class Wind:
     """Wind velocity at the vehicle, advanced step by step (see the module docstring).
 
@@ -258,31 +299,18 @@ class Wind:
     def __init__(self, config: WindConfig, rng: np.random.Generator) -> None:
         self.config = config
         self._rng = rng
-        self._turbulent = config.turbulent
-        self._v0k = config.friction_velocity_m_s / KARMAN
-        self._z0 = config.roughness_m
         h = config.heading_from_rad
         self._dx, self._dy = -math.cos(h), math.sin(h)  # downwind unit vector, NWU
-        self._floor = config.airspeed_floor_m_s
-        self._explicit = config.sigma_m_s is not None
-        self._sigma, self._length = config.intensities(0.0)
-        self._w20 = config.turbulence_w20_m_s
-        self._noise: list[list[float]] = []
-        self._k = 0
-        self._coef: tuple[float, ...] = ()
-        self._gain: tuple[float, ...] = ()
-        self._dt_key = -1.0
-        self._v2_lo = math.inf
-        self._v2_hi = -math.inf
-        self._z_scales = 0.0
-        self._z_tol = -1.0  # forces the first step to compute the scales
-        # stationary start: unit variance for u, covariance I/4 for the v and w states
-        if self._turbulent:
-            n = rng.standard_normal(_NORMALS_PER_STEP).tolist()
-            self._x = (n[0], 0.5 * n[1], 0.5 * n[2], 0.5 * n[3], 0.5 * n[4])
-        else:
-            self._x = (0.0, 0.0, 0.0, 0.0, 0.0)
         self._last = (0.0, 0.0, 0.0)
+        # stationary start: unit variance for u, covariance I/4 for the v and w states
+        if config.turbulent:
+            n = rng.standard_normal(_NORMALS_PER_STEP).tolist()
+            start = (n[0], 0.5 * n[1], 0.5 * n[2], 0.5 * n[3], 0.5 * n[4])
+        else:
+            start = (0.0, 0.0, 0.0, 0.0, 0.0)
+        engine = self._engine(start)
+        next(engine)
+        self._send = engine.send
 
     @property
     def wind_nwu_m_s(self) -> np.ndarray:
@@ -306,57 +334,9 @@ class Wind:
         The turbulence axes are the mean wind's (MIL-F-8785C low altitude), so the attitude
         ``quat_nwu_flu`` does not enter; it is accepted for the plant's contract.
         """
-        out = self.step_xyz(
-            dt_s,
-            [float(v) for v in np.asarray(pos_nwu_m).reshape(3)],
-            [float(v) for v in np.asarray(vel_nwu_m_s).reshape(3)],
-        )
-        return np.array(out)
-
-    def _normals(self) -> list[list[float]]:
-        shape = (NOISE_BLOCK_STEPS, _NORMALS_PER_STEP)
-        self._noise = self._rng.standard_normal(shape).tolist()
-        self._k = 0
-        return self._noise
-
-    def _update_coefficients(self, dt_s: float, airspeed_sq: float) -> None:
-        """Exact filter coefficients for this airspeed, kept while V stays within tolerance."""
-        airspeed = max(math.sqrt(airspeed_sq), self._floor)
-        lu, lv, lw = self._length
-        tau_u, tau_v, tau_w = airspeed * dt_s / lu, airspeed * dt_s / lv, airspeed * dt_s / lw
-        cv = second_order_coefficients(tau_v)
-        cw = cv if tau_w == tau_v else second_order_coefficients(tau_w)
-        self._coef = (math.exp(-tau_u), math.sqrt(-math.expm1(-2.0 * tau_u)), *cv, *cw)
-        self._dt_key = dt_s
-        if airspeed_sq < self._floor * self._floor:
-            # below the floor V is the floor whatever the vehicle does
-            self._v2_lo = -1.0
-            self._v2_hi = (self._floor * (1.0 + AIRSPEED_TOLERANCE_REL)) ** 2
-        else:
-            self._v2_lo = (airspeed * (1.0 - AIRSPEED_TOLERANCE_REL)) ** 2
-            self._v2_hi = (airspeed * (1.0 + AIRSPEED_TOLERANCE_REL)) ** 2
-
-    def _update_scales(self, z: float) -> None:
-        """Intensities and length scales at height z, and the output gains they give."""
-        if not self._explicit:
-            self._sigma, self._length = mil_f_8785c_low_altitude(z, self._w20)
-        self._z_scales = z
-        self._z_tol = max(HEIGHT_TOLERANCE_M, HEIGHT_TOLERANCE_REL * z)
-        su, sv, sw = self._sigma
-        dx, dy = self._dx, self._dy
-        # u along the downwind direction d, v along z x d (to its left), w up;
-        # y_v = x1 + sqrt(3) x2 for the second-order filters
-        self._gain = (
-            su * dx,
-            su * dy,
-            -sv * dy,
-            -sv * dy * _SQRT3,
-            sv * dx,
-            sv * dx * _SQRT3,
-            sw,
-            sw * _SQRT3,
-        )
-        self._dt_key = -1.0  # the length scales changed: recompute the coefficients
+        pos = np.asarray(pos_nwu_m, dtype=float).reshape(3)
+        vel = np.asarray(vel_nwu_m_s, dtype=float).reshape(3)
+        return np.array(self.step_floats(dt_s, pos[2], vel[0], vel[1], vel[2]))
 
     def step_xyz(
         self, dt_s: float, pos_nwu_m: Sequence[float], vel_nwu_m_s: Sequence[float]
@@ -367,45 +347,87 @@ class Wind:
     def step_floats(
         self, dt_s: float, height_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float
     ) -> tuple[float, float, float]:
-        """:meth:`step` on plain floats (the plant's hot loop): returns (x, y, z) NWU m/s.
+        """:meth:`step` on plain floats: returns (x, y, z) NWU m/s.
 
         Only the height (NWU z) and the velocity enter: the mean wind does not vary
         horizontally and the turbulence is frozen-field in the mean wind's axes.
         """
-        if not 0.0 < dt_s < math.inf:
-            raise WindConfigError(f"dt_s must be finite and > 0, got {dt_s}")
-        z = height_m if height_m > 0.0 else 0.0
-        speed = self._v0k * math.log((z + self._z0) / self._z0)
-        mx = speed * self._dx
-        my = speed * self._dy
-        if not self._turbulent:
-            self._last = (mx, my, 0.0)
-            return self._last
-        ax = mx - vx_m_s
-        ay = my - vy_m_s
-        airspeed_sq = ax * ax + ay * ay + vz_m_s * vz_m_s
-        dz = z - self._z_scales
-        if dz > self._z_tol or dz < -self._z_tol:
-            self._update_scales(z)
-        if dt_s != self._dt_key or not self._v2_lo <= airspeed_sq < self._v2_hi:
-            self._update_coefficients(dt_s, airspeed_sq)
-        k = self._k
-        rows = self._noise
-        if k >= len(rows):
-            rows = self._normals()
-            k = 0
-        n0, n1, n2, n3, n4 = rows[k]
-        self._k = k + 1
-        au, bu, f11, f12, f21, f22, l11, l21, l22, g11, g12, g21, g22, m11, m21, m22 = self._coef
-        xu, v1, v2, w1, w2 = self._x
-        xu = au * xu + bu * n0
-        v1, v2 = f11 * v1 + f12 * v2 + l11 * n1, f21 * v1 + f22 * v2 + l21 * n1 + l22 * n2
-        w1, w2 = g11 * w1 + g12 * w2 + m11 * n3, g21 * w1 + g22 * w2 + m21 * n3 + m22 * n4
-        self._x = (xu, v1, v2, w1, w2)
-        cux, cuy, cvx, cvx3, cvy, cvy3, cw, cw3 = self._gain
-        self._last = (
-            mx + cux * xu + cvx * v1 + cvx3 * v2,
-            my + cuy * xu + cvy * v1 + cvy3 * v2,
-            cw * w1 + cw3 * w2,
-        )
-        return self._last
+        values = (dt_s, height_m, vx_m_s, vy_m_s, vz_m_s)
+        if not (0.0 < dt_s < math.inf and all(-math.inf < v < math.inf for v in values[1:])):
+            raise WindConfigError(f"dt_s must be finite and > 0, the state finite; got {values}")
+        return self._send(values)
+
+    def unchecked_step(self, values: tuple[float, float, float, float, float]) -> tuple[float, ...]:
+        """:meth:`step_floats` on a tuple (dt_s, height_m, vx, vy, vz) already known valid.
+
+        The plant's hot loop calls this with its own fixed step; a bad value here would
+        corrupt the wind's state, so everything else should call :meth:`step_floats`.
+        """
+        return self._send(values)
+
+    def _engine(
+        self, start: tuple[float, float, float, float, float]
+    ) -> Generator[tuple[float, float, float], tuple[float, float, float, float, float], None]:
+        """The wind's state machine: a generator so its state lives in fast local variables.
+
+        Receives (dt_s, height_m, vx, vy, vz), yields the wind (x, y, z) NWU m/s.
+        """
+        config = self.config
+        rng = self._rng
+        turbulent = config.turbulent
+        explicit = config.sigma_m_s is not None
+        w20 = config.turbulence_w20_m_s
+        v0k = config.friction_velocity_m_s / KARMAN
+        z0 = config.roughness_m
+        floor = config.airspeed_floor_m_s
+        dx, dy = self._dx, self._dy
+        sigma, length = config.intensities(0.0)
+        xu, v1, v2, w1, w2 = start
+        rows: list[list[float]] = []
+        k = n_rows = 0
+        coef: tuple[float, ...] = ()
+        gain: tuple[float, ...] = ()
+        dt_key = -1.0
+        v2_lo, v2_hi = math.inf, -math.inf
+        z_scales, z_tol = 0.0, -1.0  # forces the first step to compute the scales
+        out = self._last
+        while True:
+            dt_s, z, vx, vy, vz = yield out
+            if z < 0.0:
+                z = 0.0
+            speed = v0k * math.log((z + z0) / z0)
+            mx = speed * dx
+            my = speed * dy
+            if not turbulent:
+                out = self._last = (mx, my, 0.0)
+                continue
+            dz = z - z_scales
+            if dz > z_tol or dz < -z_tol:
+                if not explicit:
+                    sigma, length = mil_f_8785c_low_altitude(z, w20)
+                z_scales = z
+                z_tol = max(HEIGHT_TOLERANCE_M, HEIGHT_TOLERANCE_REL * z)
+                gain = _output_gains(sigma, dx, dy)
+                dt_key = -1.0  # the length scales changed: recompute the coefficients
+            ax = mx - vx
+            ay = my - vy
+            airspeed_sq = ax * ax + ay * ay + vz * vz
+            if dt_s != dt_key or not v2_lo <= airspeed_sq < v2_hi:
+                coef, v2_lo, v2_hi = _filter_coefficients(dt_s, airspeed_sq, length, floor)
+                dt_key = dt_s
+            if k >= n_rows:
+                rows = rng.standard_normal((NOISE_BLOCK_STEPS, _NORMALS_PER_STEP)).tolist()
+                n_rows = NOISE_BLOCK_STEPS
+                k = 0
+            n0, n1, n2, n3, n4 = rows[k]
+            k += 1
+            au, bu, f11, f12, f21, f22, l11, l21, l22, g11, g12, g21, g22, m11, m21, m22 = coef
+            xu = au * xu + bu * n0
+            v1, v2 = f11 * v1 + f12 * v2 + l11 * n1, f21 * v1 + f22 * v2 + l21 * n1 + l22 * n2
+            w1, w2 = g11 * w1 + g12 * w2 + m11 * n3, g21 * w1 + g22 * w2 + m21 * n3 + m22 * n4
+            cux, cuy, cvx, cvx3, cvy, cvy3, cw, cw3 = gain
+            out = self._last = (
+                mx + cux * xu + cvx * v1 + cvx3 * v2,
+                my + cuy * xu + cvy * v1 + cvy3 * v2,
+                cw * w1 + cw3 * w2,
+            )

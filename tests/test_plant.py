@@ -64,6 +64,23 @@ def test_torque_free_rotation_with_full_tensor_conserves_momentum_and_energy():
     assert np.linalg.norm(plant.state.rate_flu_rad_s - [1.0, -2.0, 3.0]) > 0.5
 
 
+def test_fast_tumble_conserves_momentum_and_energy():
+    # above 10 rad/s a step turns more than 10 mrad: the exact exponential-map branch
+    plant = Plant(VEHICLE)
+    inertia = VEHICLE.inertia_kg_m2
+    rate0 = np.array([15.0, -10.0, 20.0])
+    plant.reset(pos_nwu_m=(0.0, 0.0, 1e5), rate_flu_rad_s=rate0)
+    h0 = inertia @ rate0
+    e0 = 0.5 * rate0 @ inertia @ rate0
+    plant.advance(2.0, np.zeros(4), armed=False)
+    s = plant.state
+    rate = s.rate_flu_rad_s
+    h1 = rotation_from_quat(s.quat_nwu_flu) @ inertia @ rate
+    # about 27 rad/s: the attitude update's third-order error shows, still tiny
+    assert np.linalg.norm(h1 - h0) / np.linalg.norm(h0) < 5e-5
+    assert abs(0.5 * rate @ inertia @ rate - e0) / e0 < 1e-7
+
+
 def test_free_fall_follows_minus_g_t_squared_over_two():
     plant = Plant(_no_drag())
     plant.reset(pos_nwu_m=(1.0, 2.0, 100.0))

@@ -148,6 +148,28 @@ def test_accelerometer_reads_plus_g_at_rest_on_the_ground():
     np.testing.assert_allclose(m.accel_flu_m_s2, [0.0, 0.0, 9.8])
 
 
+def test_measuring_a_plant_directly_gives_the_same_numbers():
+    wind = None
+    plant = Plant(load_vehicle(default_truth_path()), wind)
+    plant.reset(pos_nwu_m=(1.0, 2.0, 3.0), hovering=True, rate_flu_rad_s=(0.1, -0.2, 0.3))
+    plant.advance(0.05, plant.hover_command() * 1.02, armed=True)
+    a = Sensors(SensorConfig(), np.random.default_rng(9))
+    b = Sensors(SensorConfig(), np.random.default_rng(9))
+    for _ in range(3):
+        plant.advance(0.004, plant.hover_command(), armed=True)
+        ma = a.measure(plant.t_s, plant.state, plant.specific_force_flu_m_s2)
+        mb = b.measure_plant(plant)
+        assert ma.t_s == mb.t_s
+        for name in (
+            "gyro_flu_rad_s",
+            "accel_flu_m_s2",
+            "pos_nwu_m",
+            "vel_nwu_m_s",
+            "quat_nwu_flu",
+        ):
+            np.testing.assert_array_equal(getattr(ma, name), getattr(mb, name))
+
+
 def test_bad_requests_are_rejected():
     sensors = Sensors(SensorConfig(), np.random.default_rng(0))
     sensors.measure(1.0, STATE, SPECIFIC_FORCE)
