@@ -456,22 +456,20 @@ class Allocator:
         rp = [c_roll[i] * u1 + c_pitch[i] * u2 for i in range(MOTOR_COUNT)]
         yaw = [c_yaw[i] * u3 for i in range(MOTOR_COUNT)]
 
-        def shift_for(f: list[float]) -> float | None:
-            c_lo = max(lo[i] - f[i] for i in range(MOTOR_COUNT))
-            c_hi = min(hi[i] - f[i] for i in range(MOTOR_COUNT))
-            if c_lo > c_hi:
-                return None
-            return min(max(0.0, c_lo), c_hi)
-
+        # The largest roll/pitch share s in [0, 1] for which one common shift c fits every
+        # motor: lo_i - b_i - s r_i <= hi_j - b_j - s r_j for all pairs (i, j).
         scale = 1.0
-        f = [base[i] + rp[i] for i in range(MOTOR_COUNT)]
-        shift = shift_for(f)
-        while shift is None and scale > 1e-3:
-            scale *= 0.7
-            f = [base[i] + scale * rp[i] for i in range(MOTOR_COUNT)]
-            shift = shift_for(f)
-        if shift is None:
-            shift = 0.0
+        for i in range(MOTOR_COUNT):
+            for j in range(MOTOR_COUNT):
+                slope = rp[j] - rp[i]
+                if slope > 0.0:
+                    room = (hi[j] - base[j]) - (lo[i] - base[i])
+                    scale = min(scale, max(room, 0.0) / slope)
+        f = [base[i] + scale * rp[i] for i in range(MOTOR_COUNT)]
+        c_lo = max(lo[0] - f[0], lo[1] - f[1], lo[2] - f[2], lo[3] - f[3])
+        c_hi = min(hi[0] - f[0], hi[1] - f[1], hi[2] - f[2], hi[3] - f[3])
+        # shift the collective only as far as needed (towards the limits' overlap)
+        shift = min(max(0.0, c_lo), c_hi) if c_lo <= c_hi else 0.5 * (c_lo + c_hi)
         f = [v + shift for v in f]
         # the largest share of the yaw torque that keeps every motor in range
         share = 1.0

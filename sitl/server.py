@@ -40,8 +40,9 @@ from sitl.wind import Wind, WindConfig
 
 SYSTEM_ID = 1
 COMPONENT_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
-DEFAULT_FC_RATE_HZ = 500.0
-"""The flight controller's loop rate (PX4 runs its rate loop at the gyro rate, 250-1000 Hz)."""
+DEFAULT_FC_RATE_HZ = 250.0
+"""The flight controller's loop rate: PX4 runs its rate loop at the gyro rate, which is
+250 Hz in PX4's own lock-step simulation."""
 DEFAULT_LOCKSTEP_RATE_HZ = 250.0
 DEFAULT_LOCKSTEP_TIMEOUT_S = 1.0
 HEARTBEAT_WALL_PERIOD_S = 1.0
@@ -53,6 +54,8 @@ LOG_INTERVAL_S = 1.0
 """Rate limit of repeated log lines and STATUSTEXTs of one kind (wall seconds)."""
 STATUSTEXT_LEN = 50
 MAX_DATAGRAM = 65535
+BATCH_BYTES = 1200
+"""Telemetry due at one tick shares datagrams up to this size (PX4 also packs its UDP sends)."""
 HOME_LAT_DEG_E7 = 473977420
 HOME_LON_DEG_E7 = 85455940
 HOME_ALT_MM = 488000
@@ -293,6 +296,26 @@ class _Endpoint:
         self.sent += 1
         return True
 
+    def send_batch(self, msgs: list[mavlink.MAVLink_message]) -> None:
+        """Send several messages, packed into as few datagrams as :data:`BATCH_BYTES` allows."""
+        if self.remote is None or not msgs:
+            return
+        buf = bytearray()
+        for msg in msgs:
+            packed = msg.pack(self.mav)
+            if buf and len(buf) + len(packed) > BATCH_BYTES:
+                self._sendto(bytes(buf))
+                buf = bytearray()
+            buf += packed
+            self.sent += 1
+        self._sendto(bytes(buf))
+
+    def _sendto(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.remote)  # type: ignore[arg-type]
+        except OSError:
+            self.send_errors += 1
+
     def recompute_next_due(self) -> None:
         due = [s.next_due_us for s in self.streams.values() if s.interval_us > 0]
         self.next_any_due_us = min(due) if due else 1 << 62
@@ -500,8 +523,7 @@ class MavlinkServer:
             None if config.duration_s is None else sim.ticks_for(config.duration_s)
         )
         self.finished = False
-        self._snapshot_tick = -1
-        self._snap: dict[str, Any] = {}
+        self._snap = _Snapshot(-1, None)
         self._handlers: dict[int, Callable[[_Endpoint, Any], None]] = {
             mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS: self._on_actuator_controls,
             mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
@@ -573,8 +595,12 @@ class MavlinkServer:
         self.clock.start(now, self.sim.tick)
         self._last_setpoint_wall = now
         self._send_due_telemetry()
-        socks = [ep.sock for ep in self.endpoints] + [self._wake_r]
-        by_sock = {ep.sock: ep for ep in self.endpoints}
+        poller = select.poll()
+        by_fd: dict[int, _Endpoint | None] = {self._wake_r.fileno(): None}
+        for ep in self.endpoints:
+            by_fd[ep.sock.fileno()] = ep
+        for fd in by_fd:
+            poller.register(fd, select.POLLIN)
         while not self._stop and not self.finished:
             now = time.monotonic()
             if self._realtime_active(now):
@@ -589,14 +615,15 @@ class MavlinkServer:
             self._wall_heartbeats(now)
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
             try:
-                readable, _, _ = select.select(socks, [], [], timeout)
+                events = poller.poll(timeout * 1000.0)
             except InterruptedError:
                 continue
-            for sock in readable:
-                if sock is self._wake_r:
+            for fd, _ in events:
+                ep = by_fd[fd]
+                if ep is None:
                     self._drain_wake()
                 else:
-                    self._receive(by_sock[sock])
+                    self._receive(ep)
         return 0
 
     def _drain_wake(self) -> None:
@@ -943,35 +970,24 @@ class MavlinkServer:
         for ep in self.endpoints:
             if ep.remote is None or t_us < ep.next_any_due_us:
                 continue
+            batch = []
             for msg_id, stream in ep.streams.items():
                 if stream.interval_us <= 0 or stream.next_due_us > t_us:
                     continue
                 behind = (t_us - stream.next_due_us) // stream.interval_us + 1
                 stream.next_due_us += behind * stream.interval_us
                 out = self._builders[msg_id](ep)
-                if out is not None and ep.send(out) and msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-                    ep.last_heartbeat_wall = time.monotonic()
+                if out is not None:
+                    batch.append(out)
+                    if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                        ep.last_heartbeat_wall = time.monotonic()
+            ep.send_batch(batch)
             ep.recompute_next_due()
 
-    def _snapshot(self) -> dict[str, Any]:
-        """Telemetry values at the current tick in MAVLink frames, computed once per tick."""
-        if self._snapshot_tick == self.sim.tick:
-            return self._snap
-        m = self.sim.measurement()
-        q_ned = frames.quat_nwu_flu_to_ned_frd(m.quat_nwu_flu)
-        euler = frames.euler_nwu_flu_to_ned_frd(frames.euler_from_quat(m.quat_nwu_flu))
-        vel_ned = frames.nwu_to_ned(m.vel_nwu_m_s)
-        rot_ned_frd = frames.rotation_from_quat(q_ned)
-        self._snap = {
-            "q": q_ned.tolist(),
-            "euler": euler.tolist(),
-            "rates": frames.flu_to_frd(m.gyro_flu_rad_s).tolist(),
-            "pos": frames.nwu_to_ned(m.pos_nwu_m).tolist(),
-            "vel": vel_ned.tolist(),
-            "vel_body": (rot_ned_frd.T @ vel_ned).tolist(),
-            "acc": frames.flu_to_frd(m.accel_flu_m_s2).tolist(),
-        }
-        self._snapshot_tick = self.sim.tick
+    def _snapshot(self) -> _Snapshot:
+        """Telemetry values at the current tick in MAVLink frames (each computed once)."""
+        if self._snap.tick != self.sim.tick:
+            self._snap = _Snapshot(self.sim.tick, self.sim.measurement())
         return self._snap
 
     def _heartbeat(self, ep: _Endpoint) -> Any:
@@ -1022,22 +1038,22 @@ class MavlinkServer:
 
     def _attitude(self, ep: _Endpoint) -> Any:
         s = self._snapshot()
-        r, p, y = s["euler"]
-        wx, wy, wz = s["rates"]
+        r, p, y = s.euler
+        wx, wy, wz = s.rates
         return ep.mav.attitude_encode(self.sim.t_us // 1000, r, p, y, wx, wy, wz)
 
     def _attitude_quaternion(self, ep: _Endpoint) -> Any:
         s = self._snapshot()
-        q = s["q"]
-        wx, wy, wz = s["rates"]
+        q = s.q
+        wx, wy, wz = s.rates
         return ep.mav.attitude_quaternion_encode(
             self.sim.t_us // 1000, q[0], q[1], q[2], q[3], wx, wy, wz
         )
 
     def _local_position_ned(self, ep: _Endpoint) -> Any:
         s = self._snapshot()
-        x, y, z = s["pos"]
-        vx, vy, vz = s["vel"]
+        x, y, z = s.pos
+        vx, vy, vz = s.vel
         return ep.mav.local_position_ned_encode(self.sim.t_us // 1000, x, y, z, vx, vy, vz)
 
     def _attitude_target(self, ep: _Endpoint) -> Any:
@@ -1072,9 +1088,9 @@ class MavlinkServer:
 
     def _highres_imu(self, ep: _Endpoint) -> Any:
         s = self._snapshot()
-        ax, ay, az = s["acc"]
-        wx, wy, wz = s["rates"]
-        alt_m = -s["pos"][2] + HOME_ALT_MM / 1000.0
+        ax, ay, az = s.acc()
+        wx, wy, wz = s.rates
+        alt_m = -s.pos[2] + HOME_ALT_MM / 1000.0
         pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_m) ** 5.25588
         fields = (
             0x3F | 0x200 | 0x800 | 0x1000
@@ -1099,9 +1115,9 @@ class MavlinkServer:
 
     def _odometry(self, ep: _Endpoint) -> Any:
         s = self._snapshot()
-        x, y, z = s["pos"]
-        vx, vy, vz = s["vel_body"]
-        wx, wy, wz = s["rates"]
+        x, y, z = s.pos
+        vx, vy, vz = s.vel_body()
+        wx, wy, wz = s.rates
         unknown = [math.nan] + [0.0] * 20
         return ep.mav.odometry_encode(
             self.sim.t_us,
@@ -1110,7 +1126,7 @@ class MavlinkServer:
             x,
             y,
             z,
-            s["q"],
+            s.q,
             vx,
             vy,
             vz,
@@ -1133,6 +1149,52 @@ class MavlinkServer:
         return ep.mav.autopilot_version_encode(
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
         )
+
+
+class _Snapshot:
+    """One tick's measurement in MAVLink frames (NED/FRD), converted by :mod:`companion.frames`.
+
+    Attitude, rates, position and velocity are converted at once (every telemetry tick needs
+    them); the body-frame velocity and the specific force only when asked for.
+    """
+
+    __slots__ = ("_m", "euler", "pos", "q", "rates", "tick", "vel")
+
+    def __init__(self, tick: int, meas: Measurement | None) -> None:
+        self.tick = tick
+        self._m = meas
+        if meas is None:
+            return
+        q = frames.quat_nwu_flu_to_ned_frd(meas.quat_nwu_flu).tolist()
+        self.q = q
+        self.euler = _euler_zyx(q)
+        self.rates = frames.flu_to_frd(meas.gyro_flu_rad_s).tolist()
+        self.pos = frames.nwu_to_ned(meas.pos_nwu_m).tolist()
+        self.vel = frames.nwu_to_ned(meas.vel_nwu_m_s).tolist()
+
+    def vel_body(self) -> list[float]:
+        """Velocity in body FRD axes, m/s."""
+        rot_flu = frames.rotation_from_quat(self._m.quat_nwu_flu)
+        return frames.flu_to_frd(rot_flu.T @ self._m.vel_nwu_m_s).tolist()
+
+    def acc(self) -> list[float]:
+        """Specific force FRD, m/s^2."""
+        return frames.flu_to_frd(self._m.accel_flu_m_s2).tolist()
+
+
+def _euler_zyx(q: list[float]) -> list[float]:
+    """ZYX (roll, pitch, yaw) of a unit quaternion (w, x, y, z), in the quaternion's own frames.
+
+    The same formulas as :func:`companion.frames.euler_from_quat`, in plain floats because
+    every ATTITUDE message needs them.
+    """
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return [roll, pitch, yaw]
 
 
 def _param_name(raw: Any) -> str:
