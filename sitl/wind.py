@@ -294,6 +294,9 @@ class Wind:
     Args:
         config: the wind's configuration.
         rng: the only source of randomness (turbulence noise and its initial state).
+
+    The turbulence state lives in a generator (fast local variables), so a Wind cannot be
+    copied or pickled: build one per simulation from its config and a Generator.
     """
 
     def __init__(self, config: WindConfig, rng: np.random.Generator) -> None:
