@@ -214,6 +214,19 @@ class _ScalarRLS:
         self.residual_var = lam * self.residual_var + (1.0 - lam) * e2 / len(gammas)
         return True
 
+    def update_normal(self, gg: float, gu: float, uu: float) -> bool:
+        """One iteration from averaged normal equations sum(g^2), sum(g u), sum(u^2)."""
+        if gg < self.min_excitation:
+            return False
+        lam = self.forgetting
+        phi = self.phi
+        self.info = max(lam * self.info + gg, self.info_min)
+        self.phi = phi + (gu - gg * phi) / self.info
+        self.updates += 1
+        e2 = uu - 2.0 * self.phi * gu + self.phi * self.phi * gg
+        self.residual_var = max(e2, 0.0) / 3.0
+        return True
+
     @property
     def P(self) -> float:
         return 1.0 / self.info
@@ -224,34 +237,47 @@ class IdentifierConfig:
     """Settings of :class:`Identifier` (defaults: the paper's lambda and P0).
 
     Attributes:
-        forgetting: lambda of eq (16)-(17), per RLS step.
+        forgetting: lambda of eq (16)-(17), per RLS iteration.
         p0: P0 = p0 * E (eq 19).
-        update_period_s: time between RLS steps (the regression filter runs every update).
+        update_period_s: one RLS iteration: the filtered regression of every control period
+            in a window of this length, averaged into one block of normal equations
+            (compressed to a square regressor, so eq (16)-(18) apply unchanged). With the
+            paper's lambda = 0.95 the memory is about 20 iterations, i.e. 10 s at 0.5 s.
         filter_hz: corner of the regression filter H(s) = wf^2/(s + wf)^2, wf = 2 pi f.
-        min_excitation_rotation: dead-zone on sum(Gamma_rot^2), (rad/s^2)^2.
-        min_excitation_mass: dead-zone on sum(Gamma_M^2), (m/s^2)^2.
+        min_excitation_rotation: dead-zone on the trace of an iteration's averaged
+            Gamma_rot^T Gamma_rot, (rad/s^2)^2.
+        min_excitation_mass: dead-zone on an iteration's averaged sum(Gamma_M^2), (m/s^2)^2.
         mass_only: identify M only (the attitude path, where torques are not known).
         motor_reaction_torque: include -dh/dt in the torque side.
         mass_band: estimates outside [M_nom / band, M_nom * band] are rejected as non-physical.
         inertia_band: likewise for trace(I).
         max_rejections: this many non-physical estimates in a row mark the identifier unhealthy.
-        command_lag_s: time constant of a first-order lag applied to the commanded wrench
-            before the regression (a model of the motors' response; 0: none, the default,
-            since the controller is not told the motors' lag).
+        command_lag_s: time constant of the first-order lag between the commanded and the
+            actual rotor speeds, modelled in the regression (the applied wrench is the period's
+            mean of A omega^2 along the lag). None: the nominal vehicle file's
+            ``time_constant_s`` (the companion's bench-measured belief); 0: no lag model (the
+            commanded wrench is taken as applied).
+        warmup_s: the regression starts this long after the first sample, once the lag
+            model (which starts at the first command, as if the rotors were already there)
+            has converged to the real rotors; about three motor time constants.
+        horizontal_mass_rows: use the horizontal translational rows for M as well as the
+            vertical one.
     """
 
     forgetting: float = PAPER_FORGETTING
     p0: float = PAPER_P0
-    update_period_s: float = 0.1
-    filter_hz: float = 1.5
-    min_excitation_rotation: float = 0.05
+    update_period_s: float = 0.5
+    filter_hz: float = 2.0
+    min_excitation_rotation: float = 1e-3
     min_excitation_mass: float = 1.0
     mass_only: bool = False
     motor_reaction_torque: bool = True
     mass_band: float = 4.0
     inertia_band: float = 4.0
     max_rejections: int = 50
-    command_lag_s: float = 0.0
+    command_lag_s: float | None = None
+    warmup_s: float = 0.06
+    horizontal_mass_rows: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forgetting <= 1.0:
@@ -262,6 +288,11 @@ class IdentifierConfig:
                 raise IdentificationError(f"{name} must be finite and > 0, got {value}")
         if self.mass_band <= 1.0 or self.inertia_band <= 1.0:
             raise IdentificationError("mass_band and inertia_band must be > 1")
+        lag = self.command_lag_s
+        if lag is not None and not (math.isfinite(lag) and lag >= 0.0):
+            raise IdentificationError(f"command_lag_s must be finite and >= 0, got {lag}")
+        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0.0):
+            raise IdentificationError(f"warmup_s must be finite and >= 0, got {self.warmup_s}")
 
 
 class RegressionFilter:
@@ -292,6 +323,16 @@ class RegressionFilter:
             self.dy = np.zeros_like(self.y)
             self._initialised = True
             return
+        self._advance(dt_s, u)
+
+    def start_at_rest(self) -> None:
+        """Zero state: every channel is taken as 0 before the next sample (a switched-on
+        signal), instead of the default constant-history start."""
+        self.y = np.zeros_like(self.y)
+        self.dy = np.zeros_like(self.dy)
+        self._initialised = True
+
+    def _advance(self, dt_s: float, u: np.ndarray) -> None:
         if abs(dt_s - self._dt) > 1e-9:
             self._discretise(dt_s)
         a11, a12, b1, a21, a22, b2 = self._coef
@@ -300,11 +341,30 @@ class RegressionFilter:
         self.dy = a21 * y + a22 * dy + b2 * u
 
 
+def _compress(gram: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Square rows (C, d) with C^T C = gram and C^T d = rhs: one iteration's normal equations
+    as a regressor for eq (16)-(18). Directions without information are dropped."""
+    vals, vecs = np.linalg.eigh(gram)
+    keep = vals > 1e-12 * max(float(vals[-1]), 1e-300)
+    root = np.sqrt(vals[keep])
+    rows = (vecs[:, keep] * root).T
+    d = (vecs[:, keep].T @ rhs) / root
+    return rows, d
+
+
 class Identifier:
     """Identification of Phi from the applied command and the measured state.
 
     Call :meth:`update` once per control period with the state measured now and the command
     applied since the previous call. :meth:`estimate` is the last good estimate.
+
+    Per control period the regression sample is built (the applied wrench is the period's
+    mean along the modelled motor lag; the state side is the mean of the period's two ends,
+    so both sides describe the same interval), filtered, and its normal equations are
+    accumulated. Every ``update_period_s`` the window's averaged normal equations make one
+    RLS iteration (eq 16-18). The mass, a single parameter, also has a running estimate
+    between iterations (the iteration the window would give if it ended now), so that it is
+    usable a few control periods after the start.
     """
 
     def __init__(self, nominal: Vehicle, config: IdentifierConfig | None = None) -> None:
@@ -315,6 +375,17 @@ class Identifier:
         self._drag = tuple(float(v) for v in nominal.drag_coefficient_n_s2_m2)
         self._im = float(nominal.motor_inertia_kg_m2)
         self._spin = tuple(float(s) for s in nominal.spin_signs)
+        self._lag = float(
+            nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
+        )
+        pos = nominal.motor_positions_flu_m
+        k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
+        self._alloc = (
+            tuple(k2 * float(y) for y in pos[:, 1]),
+            tuple(-k2 * float(x) for x in pos[:, 0]),
+            tuple(-k1 * s for s in self._spin),
+            k2,
+        )
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
         self.rotation = RecursiveLeastSquares(
             phi0[:6],
@@ -328,13 +399,29 @@ class Identifier:
         self._good = phi0.copy()
         self._nominal_mass = float(nominal.mass_kg)
         self._nominal_trace = float(np.trace(nominal.inertia_kg_m2))
+        self._t0: float | None = None
         self._last_t: float | None = None
         self._next_rls_t: float | None = None
         self._rejections = 0
-        self._lagged: list[float] | None = None
+        self._omega_lag: list[float] | None = None
+        self._prev_state: list[float] | None = None
+        self._offsets: tuple[float, ...] | None = None
+        self._window_start: float | None = None
+        self._reset_window()
+        self._mass_samples = 0
+        self.iterations = 0
         self.rejected = 0
         self.healthy = True
         self.reason = ""
+
+    def _reset_window(self) -> None:
+        self._n = 0
+        self._m_gg = 0.0
+        self._m_gu = 0.0
+        self._m_uu = 0.0
+        self._r_gg = np.zeros((6, 6))
+        self._r_gu = np.zeros(6)
+        self._r_uu = 0.0
 
     # ------------------------------------------------------------------ queries
 
@@ -362,17 +449,42 @@ class Identifier:
     def relative_std(self) -> np.ndarray:
         """Estimated standard deviation of each Phi entry relative to its scale (7,).
 
-        sigma^2 P_ii with sigma^2 the running a-priori residual variance; inertia entries are
-        scaled by the trace of the inertia, mass by the mass. Infinite before any update.
+        From the residual variance of the regression and the information gathered, treating
+        the control periods' samples as independent (so an optimistic figure when the
+        disturbance is correlated, e.g. gusts); inertia entries are scaled by a third of the
+        inertia's trace, mass by the mass. Infinite before any data.
         """
         out = np.full(7, math.inf)
+        n_win = self._samples_per_window()
         if self.rotation.updates:
             scale = max(self._good[0] + self._good[3] + self._good[5], 1e-12) / 3.0
-            var = self.rotation.residual_var * np.diag(self.rotation.P)
+            var = self.rotation.residual_var * np.diag(self.rotation.P) / n_win
             out[:6] = np.sqrt(np.maximum(var, 0.0)) / scale
-        if self.mass.updates:
-            out[6] = math.sqrt(self.mass.residual_var * self.mass.P) / max(self._good[6], 1e-12)
+        info = self._mass_info_now()
+        if self._mass_samples >= 2 and info > 0.0:
+            out[6] = math.sqrt(self._mass_residual_var() / (info * n_win)) / max(
+                self._good[6], 1e-12
+            )
         return out
+
+    def _samples_per_window(self) -> float:
+        dt = self._mean_dt if getattr(self, "_mean_dt", 0.0) > 0.0 else 0.004
+        return max(self.config.update_period_s / dt, 1.0)
+
+    def _mass_info_now(self) -> float:
+        """The mass block's information with the open window counted pro rata."""
+        n_win = self._samples_per_window()
+        return self.config.forgetting * self.mass.info + self._m_gg / n_win
+
+    def _mass_residual_var(self) -> float:
+        phi = self.mass.phi
+        var_win = 0.0
+        if self._n:
+            e2 = self._m_uu - 2.0 * phi * self._m_gu + phi * phi * self._m_gg
+            var_win = max(e2, 0.0) / (3.0 * self._n)
+        if self.mass.updates == 0:
+            return var_win
+        return max(self.mass.residual_var, var_win)
 
     # ------------------------------------------------------------------ update
 
@@ -383,29 +495,65 @@ class Identifier:
         thrust_n: float,
         omega_rad_s: np.ndarray,
     ) -> bool:
-        """Feed one period: ``state`` measured now, the wrench and rotor speeds applied since
-        the previous call. Returns True when an RLS step ran."""
+        """Feed one period: ``state`` measured now, the wrench and rotor speeds commanded
+        for the period that ends now. Returns True when an RLS iteration ran.
+
+        With a lag model (``command_lag_s`` > 0, the default) the applied wrench is computed
+        from ``omega_rad_s`` through the lag and the nominal geometry (eq 2), and the
+        ``torque_flu_n_m``/``thrust_n`` arguments are not used.
+        """
         if not self.healthy:
             return False
         t = float(state.t_s)
         if self._last_t is None:
             dt = 0.0
-            self._next_rls_t = t + self.config.update_period_s
+            self._t0 = t
+            self._mean_dt = 0.0
+            self._next_rls_t = t + self.config.warmup_s + self.config.update_period_s
         else:
             dt = t - self._last_t
-            if dt <= 0.0:
+            if not dt > 0.0:
                 return False
+            self._mean_dt = dt if self._mean_dt == 0.0 else 0.9 * self._mean_dt + 0.1 * dt
         self._last_t = t
-        if not state.is_finite():
-            self._fail("non-finite state")
-            return False
         p, q, r = state.rate_flu_rad_s.tolist()
         vx, vy, vz = state.vel_nwu_m_s.tolist()
         phi_e, theta_e, psi_e = state.euler_rad.tolist()
-        u1, u2, u3 = (float(v) for v in torque_flu_n_m)
+        isfinite = math.isfinite
+        if not (isfinite(p + q + r + vx + vy + vz + phi_e + theta_e + psi_e) and isfinite(t)):
+            self._fail("non-finite state")
+            return False
         om = [float(w) for w in omega_rad_s]
         sp = self._spin
-        hz = self._im * (sp[0] * om[0] + sp[1] * om[1] + sp[2] * om[2] + sp[3] * om[3])
+        lag = self._lag
+        if lag > 0.0:
+            # rotor speeds along the lag w' = (w_cmd - w) / tau over the period, the period's
+            # mean of w^2 (thrust, torques) and of w (rotor momentum), in closed form
+            w0 = self._omega_lag
+            if w0 is None or dt <= 0.0:
+                w0 = om
+            a = math.exp(-dt / lag) if dt > 0.0 else 1.0
+            c1 = lag * (1.0 - a) / dt if dt > 0.0 else 1.0
+            c2 = lag * (1.0 - a * a) / (2.0 * dt) if dt > 0.0 else 1.0
+            w_end = []
+            w2m = []
+            wm = []
+            for target, start in zip(om, w0, strict=True):
+                d = start - target
+                w_end.append(target + d * a)
+                w2m.append(target * target + 2.0 * target * d * c1 + d * d * c2)
+                wm.append(target + d * c1)
+            self._omega_lag = w_end
+            ax_, ay_, az_, k2 = self._alloc
+            u1 = ax_[0] * w2m[0] + ax_[1] * w2m[1] + ax_[2] * w2m[2] + ax_[3] * w2m[3]
+            u2 = ay_[0] * w2m[0] + ay_[1] * w2m[1] + ay_[2] * w2m[2] + ay_[3] * w2m[3]
+            u3 = az_[0] * w2m[0] + az_[1] * w2m[1] + az_[2] * w2m[2] + az_[3] * w2m[3]
+            u0 = k2 * (w2m[0] + w2m[1] + w2m[2] + w2m[3])
+            hz = self._im * (sp[0] * wm[0] + sp[1] * wm[1] + sp[2] * wm[2] + sp[3] * wm[3])
+        else:
+            u1, u2, u3 = (float(v) for v in torque_flu_n_m)
+            u0 = float(thrust_n)
+            hz = self._im * (sp[0] * om[0] + sp[1] * om[1] + sp[2] * om[2] + sp[3] * om[3])
         cf, sf = math.cos(phi_e), math.sin(phi_e)
         ct, st = math.cos(theta_e), math.sin(theta_e)
         cp, spsi = math.cos(psi_e), math.sin(psi_e)
@@ -417,34 +565,50 @@ class Identifier:
         by = r01 * vx + r11 * vy + r21 * vz
         bz = r02 * vx + r12 * vy + r22 * vz
         fbx, fby, fbz = kx * bx * abs(bx), ky * by * abs(by), kz * bz * abs(bz)
-        u0 = float(thrust_n)
-        lag = self.config.command_lag_s
-        if lag > 0.0:
-            if self._lagged is None or dt <= 0.0:
-                self._lagged = [u1, u2, u3, u0, hz]
-            else:
-                a = math.exp(-dt / lag)
-                cur = (u1, u2, u3, u0, hz)
-                self._lagged = [
-                    a * o + (1.0 - a) * c for o, c in zip(self._lagged, cur, strict=True)
-                ]
-            u1, u2, u3, u0, hz = self._lagged
+        # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
+        now = [
+            p, q, r,
+            p * q, p * r, q * r, p * p, q * q, r * r,
+            vx, vy, vz,
+            r02, r12, r22,
+            r00 * fbx + r01 * fby + r02 * fbz,
+            r10 * fbx + r11 * fby + r12 * fbz,
+            r20 * fbx + r21 * fby + r22 * fbz,
+        ]  # fmt: skip
+        prev = self._prev_state
+        self._prev_state = now
+        assert self._t0 is not None and self._next_rls_t is not None
+        if prev is None or t - self._t0 < self.config.warmup_s - 1e-9:
+            return False
+        if self._offsets is None:
+            # The filter starts from rest here with the rates and velocity taken relative to
+            # their values at the start of this period: then the filtered equations hold
+            # exactly from the first sample on (no guessed history), whatever the vehicle
+            # was doing. Only the derivatives of those channels are used, so the offsets
+            # change nothing else.
+            self._offsets = (prev[0], prev[1], prev[2], prev[9], prev[10], prev[11])
+            self.filter.start_at_rest()
+        o = self._offsets
+        # the command describes the period that ends now: take the state at its middle
+        mid = [0.5 * (x + y) for x, y in zip(now, prev, strict=True)]
+        mp, mq, mr = mid[0], mid[1], mid[2]
         sample = np.array(
             [
-                p, q, r,
-                p * q, p * r, q * r, p * p, q * q, r * r,
-                u1 - q * hz, u2 + p * hz, u3,
+                mp - o[0], mq - o[1], mr - o[2],
+                mid[3], mid[4], mid[5], mid[6], mid[7], mid[8],
+                u1 - mq * hz, u2 + mp * hz, u3,
                 hz,
-                vx, vy, vz,
-                r02 * u0 - (r00 * fbx + r01 * fby + r02 * fbz),
-                r12 * u0 - (r10 * fbx + r11 * fby + r12 * fbz),
-                r22 * u0 - (r20 * fbx + r21 * fby + r22 * fbz),
+                mid[9] - o[3], mid[10] - o[4], mid[11] - o[5],
+                mid[12] * u0 - mid[15],
+                mid[13] * u0 - mid[16],
+                mid[14] * u0 - mid[17],
                 1.0,
             ]
         )  # fmt: skip
         self.filter.step(dt, sample)
-        assert self._next_rls_t is not None
+        self._accumulate()
         if t + 1e-9 < self._next_rls_t:
+            self._running_mass()
             return False
         self._next_rls_t += self.config.update_period_s
         if self._next_rls_t <= t:
@@ -452,20 +616,67 @@ class Identifier:
         self._rls_step()
         return True
 
-    def _rls_step(self) -> None:
-        y, dy = self.filter.y, self.filter.dy
+    def _accumulate(self) -> None:
+        """Add this period's filtered regression to the open window's normal equations."""
+        y, dy = self.filter.y.tolist(), self.filter.dy.tolist()
         g = self._g
-        one = float(y[_CH_ONE])
-        dv = dy[_CH_VEL]
-        force = y[_CH_FORCE]
-        gammas = (float(dv[0]), float(dv[1]), float(dv[2]) + g * one)
-        self.mass.update(gammas, (float(force[0]), float(force[1]), float(force[2])))
+        one = y[_CH_ONE]
+        gz = dy[15] + g * one
+        if self.config.horizontal_mass_rows:
+            gx, gy = dy[13], dy[14]
+            fx, fy, fz = y[16], y[17], y[18]
+            self._m_gg += gx * gx + gy * gy + gz * gz
+            self._m_gu += gx * fx + gy * fy + gz * fz
+            self._m_uu += fx * fx + fy * fy + fz * fz
+        else:
+            fz = y[18]
+            self._m_gg += gz * gz
+            self._m_gu += gz * fz
+            self._m_uu += fz * fz
+        self._mass_samples += 1
+        self._n += 1
         if not self.config.mass_only:
-            gamma_rot = rotation_regressor(dy[_CH_RATE], y[_CH_PROD])
-            torque = y[_CH_TORQUE].copy()
+            gamma = rotation_regressor(dy[0:3], y[3:9])
+            torque = np.array(y[9:12])
             if self.config.motor_reaction_torque:
-                torque[2] -= float(dy[_CH_H])
-            self.rotation.update(gamma_rot, torque)
+                torque[2] -= dy[_CH_H]
+            self._r_gg += gamma.T @ gamma
+            self._r_gu += gamma.T @ torque
+            self._r_uu += float(torque @ torque)
+
+    def _running_mass(self) -> None:
+        """The mass the open window would give if it ended now (guarded like an iteration)."""
+        info = self._mass_info_now()
+        if self._n == 0 or info <= 0.0 or self._m_gg / self._n < self.config.min_excitation_mass:
+            return
+        n_win = self._samples_per_window()
+        phi = self.mass.phi
+        candidate = phi + (self._m_gu / n_win - (self._m_gg / n_win) * phi) / info
+        band = self.config.mass_band
+        if math.isfinite(candidate) and (
+            self._nominal_mass / band < candidate < self._nominal_mass * band
+        ):
+            self._good[6] = candidate
+
+    def _rls_step(self) -> None:
+        n = self._n
+        self._mass_info_before = self.mass.info
+        if n:
+            inv = 1.0 / n
+            self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
+            if not self.config.mass_only:
+                gram = self._r_gg * inv
+                if float(np.trace(gram)) >= self.rotation.min_excitation:
+                    rows, d = _compress(gram, self._r_gu * inv)
+                    if rows.shape[0]:
+                        self.rotation.update(rows, d)
+                        e2 = self._r_uu * inv - 2.0 * float(self.rotation.phi @ (self._r_gu * inv))
+                        e2 += float(self.rotation.phi @ gram @ self.rotation.phi)
+                        self.rotation.residual_var = max(e2, 0.0) / 3.0
+                else:
+                    self.rotation.skipped += 1
+        self._reset_window()
+        self.iterations += 1
         self._accept_or_reject()
 
     def _accept_or_reject(self) -> None:
@@ -492,7 +703,9 @@ class Identifier:
         self._rejections += 1
         # keep the last good estimate: restart the rejected block from it
         if not mass_ok:
+            # undo the iteration: neither its estimate nor its information is kept
             self.mass.phi = float(self._good[6])
+            self.mass.info = getattr(self, "_mass_info_before", self.mass.info)
         if not inertia_ok:
             self.rotation.phi = self._good[:6].copy()
         if mass_ok:

@@ -23,13 +23,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from bisect import bisect_right
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from companion import frames
-from companion.control import normalized_motor_commands, normalized_thrust
+from companion.control import normalized_thrust
 from companion.controllers import CONTROLLER_NAMES, make_controller
 from companion.identification import IdentifierConfig, phi_from_parameters
 from companion.state import VehicleState
@@ -209,6 +210,56 @@ def _config_echo(config: FlightConfig) -> dict[str, Any]:
     return out
 
 
+class MotorCommandMap:
+    """Per-motor thrust (N) to normalised command 0..1 through each motor's thrust curve.
+
+    The same mapping as :func:`companion.control.normalized_motor_commands` (linear
+    interpolation in each curve, clipped to the table's ends, then to 0..1), precomputed as
+    plain-float tables: ``np.interp`` per motor costs several microseconds a call, this a few
+    hundred nanoseconds.
+    """
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
+        pwm_min = float(vehicle.pwm_min_us)
+        self._tables = []
+        for motor in vehicle.motors:
+            xs = [float(f) for f in motor.curve.thrust_n]
+            ys = [(float(p) - pwm_min) / span for p in motor.curve.pwm_us]
+            slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)]
+            self._tables.append((xs, ys, slopes))
+
+    def commands(self, motor_thrust_n: Any) -> list[float]:
+        """Normalised commands for the four motors' thrusts (N)."""
+        out = []
+        for f, (xs, ys, slopes) in zip(motor_thrust_n, self._tables, strict=True):
+            f = float(f)
+            if f <= xs[0]:
+                c = ys[0]
+            elif f >= xs[-1]:
+                c = ys[-1]
+            else:
+                k = bisect_right(xs, f) - 1
+                c = ys[k] + slopes[k] * (f - xs[k])
+            out.append(0.0 if c < 0.0 else (1.0 if c > 1.0 else c))
+        return out
+
+
+def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[float]:
+    """ZYX Euler angles (phi, theta, psi) of a unit quaternion (w, x, y, z), plain floats.
+
+    :func:`companion.frames.euler_from_quat` without the numpy overhead (the harness's
+    quaternions come normalised from the sensors).
+    """
+    s = 2.0 * (qw * qy - qz * qx)
+    s = -1.0 if s < -1.0 else (1.0 if s > 1.0 else s)
+    return [
+        math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)),
+        math.asin(s),
+        math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)),
+    ]
+
+
 def _laps(config: FlightConfig, hold_s: float) -> float:
     usable = config.duration_s - hold_s - config.ramp_s
     return float(max(1, math.ceil(usable / config.period_s - 1e-9)))
@@ -295,28 +346,35 @@ def run_flight(config: FlightConfig) -> FlightResult:
     if config.record:
         rec = {k: [] for k in ("t_s", "ref_pos_nwu_m", "pos_nwu_m", "euler_rad", "phi",
                                 "P_diag", "P_offdiag", "saturated", "motor_command", "healthy")}  # fmt: skip
+    motor_map = MotorCommandMap(nominal)
+    new_state = object.__new__
     for k in range(steps):
         t = k * dt
         true_state = plant.state
         meas = sensors.measure(plant.t_s, true_state, plant.specific_force_flu_m_s2)
-        state = VehicleState(
+        # VehicleState without the frozen dataclass's per-field __setattr__ (a hot path)
+        state = new_state(VehicleState)
+        state.__dict__.update(
             t_s=t,
             pos_nwu_m=meas.pos_nwu_m,
             vel_nwu_m_s=meas.vel_nwu_m_s,
-            euler_rad=frames.euler_from_quat(meas.quat_nwu_flu),
+            euler_rad=np.array(euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
             rate_flu_rad_s=meas.gyro_flu_rad_s,
         )
         ref = traj.sample(t)
         out = ctrl.update(state, ref)
-        err = float(np.linalg.norm(true_state.pos_nwu_m - ref.pos_nwu_m))
-        sq_err += err * err
-        max_err = max(max_err, err)
-        sat = bool(out.saturated.any())
+        tx, ty, tz = true_state.pos_nwu_m.tolist()
+        rx, ry, rz = ref.pos_nwu_m.tolist()
+        err2 = (tx - rx) ** 2 + (ty - ry) ** 2 + (tz - rz) ** 2
+        sq_err += err2
+        if err2 > max_err:
+            max_err = err2
+        sat = any(out.saturated.tolist())
         saturated_steps += sat
         if attitude is None:
-            cmd = normalized_motor_commands(nominal, out.motor_thrust_n)
+            cmd = motor_map.commands(out.motor_thrust_n.tolist())
         else:
-            cmd = attitude.command(t, out, meas)
+            cmd = attitude.command(t, out, meas).tolist()
         if rec is not None:
             ident = ctrl.identified() if config.adaptive else ctrl.estimate()
             p = ident.covariance if ident.covariance is not None else np.full((7, 7), np.nan)
@@ -330,9 +388,10 @@ def run_flight(config: FlightConfig) -> FlightResult:
             rec["saturated"].append(out.saturated.copy())
             rec["motor_command"].append(np.asarray(cmd, dtype=float))
             rec["healthy"].append(ident.healthy)
-        if not np.all(np.isfinite(cmd)):
+        if not all(map(math.isfinite, cmd)):
             raise HarnessError(f"the controller produced a non-finite command at t = {t:.3f} s")
-        plant.advance(dt, cmd, True)
+        plant.advance(dt, np.array(cmd), True)
+    max_err = math.sqrt(max_err)
 
     ident = ctrl.identified() if config.adaptive else ctrl.estimate()
     summary: dict[str, Any] = {

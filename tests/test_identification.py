@@ -63,7 +63,7 @@ def _rigid_body_flight(duration_s, rate_hz=250.0, physics_hz=500.0):
     """Exact Euler equations and translation under a known multi-sine wrench (no noise)."""
     inertia, mass, g = NOMINAL.inertia_kg_m2, NOMINAL.mass_kg, NOMINAL.gravity_m_s2
     nominal = NOMINAL.with_param_error(0.3)
-    cfg = IdentifierConfig(motor_reaction_torque=False)
+    cfg = IdentifierConfig(motor_reaction_torque=False, command_lag_s=0.0)  # wrench given
     ident = Identifier(
         NOMINAL.__class__(**{**nominal.__dict__, "drag_coefficient_n_s2_m2": np.zeros(3),
                              "motor_inertia_kg_m2": 0.0}),
@@ -136,7 +136,9 @@ def test_ten_minute_hover_without_excitation_keeps_p_and_phi_bounded():
 
 
 def test_non_physical_estimates_are_rejected():
-    ident = Identifier(NOMINAL, IdentifierConfig(max_rejections=2))
+    ident = Identifier(
+        NOMINAL, IdentifierConfig(max_rejections=2, command_lag_s=0.0, update_period_s=0.1)
+    )
     for k in range(200):
         st = VehicleState(k * 0.004, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
         ident.update(st, np.zeros(3), -5.0, np.zeros(4))  # a "negative weight"
