@@ -6,13 +6,21 @@ and the wrench and rotor speeds the motors were commanded in the previous period
 applied command after saturation, then adopts the identified parameters when they are
 trustworthy, then runs the law:
 
-- a block of parameters (mass; inertia) is adopted once its estimated relative standard
-  deviation is below ``adopt_relative_std`` and the identifier is healthy; before that, and
-  after the identifier has been frozen by a guard, the law flies on the last adopted belief
-  (at first the nominal one);
-- the law is re-parametrised only when the belief moved by more than
-  ``redesign_threshold`` (relative, per block): the inverse dynamics law takes the new M and I
-  directly, the state feedback law re-designs its gains (a Riccati solve) then.
+- the mass is identified within a few control periods from the vertical equation (the
+  identifier keeps a running estimate between RLS iterations); it is adopted every period
+  once ``mass_min_samples`` periods have entered the regression and its estimated relative
+  standard deviation is below ``adopt_relative_std``: a wrong mass is what spoils tracking
+  first (a height error until it is corrected);
+- the inertia is adopted at an RLS iteration once its relative standard deviations (the
+  principal moments') are below ``adopt_relative_std``, from the ``inertia_min_iterations``-th
+  iteration on;
+- before adoption, and after the identifier has been frozen by a guard, the law flies on
+  the last adopted belief (at first the nominal one);
+- the law is re-parametrised when the belief moved by more than ``redesign_threshold``
+  (relative, per block): the inverse dynamics law takes the new M and I directly (cheap);
+  the state feedback law re-designs its gains (a Riccati solve, about a millisecond), so for
+  it small moves wait at least ``redesign_interval_s`` (a move above ten times the
+  threshold is taken at once).
 
 ``mass_only=True`` identifies the mass only: the attitude path, where the companion does not
 command the torques and the inertia cannot be identified.
@@ -51,7 +59,10 @@ class AdaptiveController:
         identifier: IdentifierConfig | None = None,
         mass_only: bool = False,
         adopt_relative_std: float = 0.02,
-        redesign_threshold: float = 0.005,
+        redesign_threshold: float = 0.001,
+        mass_min_samples: int = 8,
+        inertia_min_iterations: int = 2,
+        redesign_interval_s: float = 0.5,
     ) -> None:
         cfg = identifier or IdentifierConfig()
         if mass_only and not cfg.mass_only:
@@ -63,40 +74,64 @@ class AdaptiveController:
         self._mass = float(nominal.mass_kg)
         self._inertia = np.array(nominal.inertia_kg_m2, dtype=float)
         self._last: ControlOutput | None = None
-        self._last_omega = np.array(inner.omega_rad_s, dtype=float)
+        self._last_omega = list(inner.omega_rad_s)
         self.redesigns = 0
+        self.mass_min_samples = int(mass_min_samples)
+        self.inertia_min_iterations = int(inertia_min_iterations)
+        self.redesign_interval_s = float(redesign_interval_s)
+        # a law whose re-parametrisation is expensive (a Riccati solve) says so
+        self._costly = bool(getattr(inner, "costly_redesign", False))
+        self._last_redesign_t = -float("inf")
+        self._t = 0.0
 
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
         """Identify from the last applied command, adopt, then run the law."""
         last = self._last
+        self._t = float(state.t_s)
         if last is not None:
-            ran = self.identifier.update(
-                state, last.torque_flu_n_m, last.thrust_n, self._last_omega
-            )
-            if ran and self.identifier.healthy:
-                self._adopt()
+            ident = self.identifier
+            ran = ident.update(state, last.torque_flu_n_m, last.thrust_n, self._last_omega)
+            if ident.healthy:
+                self._adopt(ran)
         out = self.inner.update(state, ref)
         self._last = out
-        self._last_omega = np.array(self.inner.omega_rad_s, dtype=float)
+        self._last_omega = self.inner.omega_rad_s
         return out
 
-    def _adopt(self) -> None:
-        rel = self.identifier.relative_std()
-        phi = self.identifier.phi
+    def _adopt(self, iteration_ran: bool) -> None:
+        ident = self.identifier
         mass, inertia = self._mass, self._inertia
-        if rel[6] < self.adopt_relative_std:
-            mass = float(phi[6])
         if (
-            not self.identifier.config.mass_only
-            and max(rel[0], rel[3], rel[5]) < self.adopt_relative_std
+            ident.mass_samples >= self.mass_min_samples
+            and ident.mass_relative_std() < self.adopt_relative_std
         ):
-            inertia = inertia_from_phi(phi)
+            mass = float(ident._good[6])
+        inertia_moved = False
+        if iteration_ran and not ident.config.mass_only:
+            rel = ident.relative_std()
+            if (
+                ident.iterations >= self.inertia_min_iterations
+                and max(rel[0], rel[3], rel[5]) < self.adopt_relative_std
+            ):
+                inertia = inertia_from_phi(ident.phi)
+                inertia_moved = True
         dm = abs(mass - self._mass) / self._mass
-        di = float(np.linalg.norm(inertia - self._inertia) / np.linalg.norm(self._inertia))
-        if dm > self.redesign_threshold or di > self.redesign_threshold:
-            self._mass, self._inertia = mass, inertia
-            self.inner.set_parameters(mass, inertia)
-            self.redesigns += 1
+        di = 0.0
+        if inertia_moved:
+            di = float(np.linalg.norm(inertia - self._inertia) / np.linalg.norm(self._inertia))
+        threshold = self.redesign_threshold
+        if dm <= threshold and di <= threshold:
+            return
+        if (
+            self._costly
+            and max(dm, di) <= 10.0 * threshold
+            and self._t - self._last_redesign_t < self.redesign_interval_s
+        ):
+            return
+        self._mass, self._inertia = mass, inertia
+        self.inner.set_parameters(mass, inertia)
+        self._last_redesign_t = self._t
+        self.redesigns += 1
 
     @property
     def omega_rad_s(self) -> list[float]:

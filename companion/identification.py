@@ -419,9 +419,7 @@ class Identifier:
         self._m_gg = 0.0
         self._m_gu = 0.0
         self._m_uu = 0.0
-        self._r_gg = np.zeros((6, 6))
-        self._r_gu = np.zeros(6)
-        self._r_uu = 0.0
+        self._r_aug = np.zeros((7, 7))
 
     # ------------------------------------------------------------------ queries
 
@@ -466,6 +464,19 @@ class Identifier:
                 self._good[6], 1e-12
             )
         return out
+
+    def mass_relative_std(self) -> float:
+        """The mass entry of :meth:`relative_std` alone (plain floats, every period)."""
+        info = self._mass_info_now()
+        if self._mass_samples < 2 or info <= 0.0:
+            return math.inf
+        var = self._mass_residual_var() / (info * self._samples_per_window())
+        return math.sqrt(var) / max(float(self._good[6]), 1e-12)
+
+    @property
+    def mass_samples(self) -> int:
+        """Control periods that have entered the mass regression so far."""
+        return self._mass_samples
 
     def _samples_per_window(self) -> float:
         dt = self._mean_dt if getattr(self, "_mean_dt", 0.0) > 0.0 else 0.004
@@ -636,13 +647,19 @@ class Identifier:
         self._mass_samples += 1
         self._n += 1
         if not self.config.mass_only:
-            gamma = rotation_regressor(dy[0:3], y[3:9])
-            torque = np.array(y[9:12])
-            if self.config.motor_reaction_torque:
-                torque[2] -= dy[_CH_H]
-            self._r_gg += gamma.T @ gamma
-            self._r_gu += gamma.T @ torque
-            self._r_uu += float(torque @ torque)
+            a1, a2, a3 = dy[0], dy[1], dy[2]
+            pq, pr, qr, pp, qq, rr = y[3], y[4], y[5], y[6], y[7], y[8]
+            t3 = y[11] - dy[_CH_H] if self.config.motor_reaction_torque else y[11]
+            # [Gamma_rot | U] (rotation_regressor's rows); one product gives the window's
+            # Gamma^T Gamma, Gamma^T U and U^T U together
+            rows = np.array(
+                [
+                    [a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, y[9]],
+                    [pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, y[10]],
+                    [-pq, pp - qq, a1 - qr, pq, a2 + pr, a3, t3],
+                ]
+            )
+            self._r_aug += rows.T @ rows
 
     def _running_mass(self) -> None:
         """The mass the open window would give if it ended now (guarded like an iteration)."""
@@ -665,13 +682,14 @@ class Identifier:
             inv = 1.0 / n
             self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
             if not self.config.mass_only:
-                gram = self._r_gg * inv
+                aug = self._r_aug * inv
+                gram, rhs = aug[:6, :6], aug[:6, 6]
                 if float(np.trace(gram)) >= self.rotation.min_excitation:
-                    rows, d = _compress(gram, self._r_gu * inv)
+                    rows, d = _compress(gram, rhs)
                     if rows.shape[0]:
                         self.rotation.update(rows, d)
-                        e2 = self._r_uu * inv - 2.0 * float(self.rotation.phi @ (self._r_gu * inv))
-                        e2 += float(self.rotation.phi @ gram @ self.rotation.phi)
+                        phi = self.rotation.phi
+                        e2 = float(aug[6, 6] - 2.0 * phi @ rhs + phi @ gram @ phi)
                         self.rotation.residual_var = max(e2, 0.0) / 3.0
                 else:
                     self.rotation.skipped += 1

@@ -1,9 +1,10 @@
 """Identification within the first figure-eight: motor path, moderate turbulence, sensor noise.
 
 Targets: mass and principal moments within 0.5 %, inertia tensor norm within 2 %
-(tensor norm: ||I_est - I||_F / ||I||_F). Printed twice: with the defaults (the identifier
-does not model the motors' lag) and with the regression's command lag set to the vehicle
-file's motor time constant (a bench-measured motor model).
+(tensor norm: ||I_est - I||_F / ||I||_F). Printed for the defaults (the regression models
+the motors' lag with the nominal vehicle file's time constant, a bench-measured belief) and,
+for comparison, without the lag model (command_lag_s = 0). PASS/FAIL is judged on the
+defaults over every seed.
 """
 
 from __future__ import annotations
@@ -27,10 +28,10 @@ def main() -> int:
     base = FlightConfig(turbulence="moderate", sensor_noise=True, param_error=0.3)
     duration = 2.0 if args.smoke else base.period_s + base.ramp_s + 0.1  # one figure-eight
     tau = load_vehicle(default_nominal_path()).time_constant_s
-    ok_default = False
+    ok_default = True
     for label, ident in (
-        ("defaults", IdentifierConfig()),
-        (f"command lag {tau * 1000:.0f} ms", IdentifierConfig(command_lag_s=tau)),
+        (f"defaults: lag model {tau * 1000:.0f} ms", IdentifierConfig()),
+        ("no lag model", IdentifierConfig(command_lag_s=0.0)),
     ):
         seeds = (0,) if args.smoke else (0, 1, 2)
         for seed in seeds:
@@ -39,8 +40,8 @@ def main() -> int:
             e = run_flight(cfg).summary["identification_error"]
             ok = (e["mass"] <= TARGET_MASS and e["principal_max"] <= TARGET_PRINCIPAL
                   and e["tensor_norm"] <= TARGET_NORM)  # fmt: skip
-            if label == "defaults" and seed == 0:
-                ok_default = ok
+            if label.startswith("defaults"):
+                ok_default &= ok
             print(
                 f"[{label}, seed {seed}, {duration:.1f} s] mass {e['mass']:.2%} (<= 0.5 %) "
                 f"{'PASS' if e['mass'] <= TARGET_MASS else 'FAIL'}; principal max "

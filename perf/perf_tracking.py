@@ -1,7 +1,11 @@
 """Tracking with wrong initial parameters: adaptive RMS error within 1.25x of perfect knowledge.
 
 For both controllers, initial mass and inertia errors from -40 % to +80 %; non-adaptive
-numbers beside. Motor path, light turbulence, sensor noise on, seeded.
+numbers beside. Motor path, light turbulence, sensor noise on, seeded, 20 s.
+
+"Perfect parameters" is the same controller, adaptive, started from the true mass and
+inertia (error 0): the ratio judged is adaptive(E) / adaptive(0). The non-adaptive law at
+error 0 is printed too (it differs from the adaptive one only by the identifier's noise).
 """
 
 from __future__ import annotations
@@ -28,8 +32,10 @@ def main() -> int:
                                duration_s=duration, turbulence="light", seed=3)  # fmt: skip
             return run_flight(cfg).summary["rms_position_error_m"]
 
-        perfect = rms(0.0, False)
-        print(f"{controller}: perfect parameters RMS {perfect * 1000:.1f} mm")
+        perfect = rms(0.0, True)
+        fixed = rms(0.0, False)
+        print(f"{controller}: perfect parameters RMS {perfect * 1000:.1f} mm adaptive "
+              f"(the reference), {fixed * 1000:.1f} mm non-adaptive")  # fmt: skip
         for err in errors:
             a, n = rms(err, True), rms(err, False)
             ok = a <= TARGET_RATIO * perfect

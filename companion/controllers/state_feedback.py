@@ -28,6 +28,7 @@ identified M and I (:meth:`StateFeedbackController.set_parameters`).
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,6 +102,9 @@ def _wrap(angle: float) -> float:
 
 class StateFeedbackController:
     """Eq (14) with LQR gains; implements :class:`companion.control.Controller`."""
+
+    costly_redesign = True
+    """:meth:`set_parameters` solves a Riccati equation (the adaptive wrapper paces it)."""
 
     def __init__(self, nominal: Vehicle, gains: StateFeedbackGains | None = None) -> None:
         self.nominal = nominal
@@ -177,8 +181,7 @@ class StateFeedbackController:
             dtheta - theta_j[1],
             dpsi - dpsi_r,
         )
-        k1, k2, k3, k0 = self._K
-        fb = [-sum(row[i] * err[i] for i in range(12)) for row in (k1, k2, k3, k0)]
+        fb = [-sum(map(operator.mul, row, err)) for row in self._K]
 
         # feed-forward torque on the reference attitude: I dOmega_tr + Omega_tr x I Omega_tr
         f0, t0 = phi_j[0], theta_j[0]
