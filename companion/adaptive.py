@@ -60,8 +60,8 @@ class AdaptiveController:
         mass_only: bool = False,
         adopt_relative_std: float = 0.02,
         redesign_threshold: float = 0.001,
-        mass_min_samples: int = 8,
-        inertia_min_iterations: int = 2,
+        mass_min_samples: int = 3,
+        inertia_min_iterations: int = 1,
         redesign_interval_s: float = 0.5,
     ) -> None:
         cfg = identifier or IdentifierConfig()

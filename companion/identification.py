@@ -276,7 +276,7 @@ class IdentifierConfig:
     inertia_band: float = 4.0
     max_rejections: int = 50
     command_lag_s: float | None = None
-    warmup_s: float = 0.06
+    warmup_s: float = 0.02
     horizontal_mass_rows: bool = True
 
     def __post_init__(self) -> None:
@@ -488,7 +488,7 @@ class Identifier:
         return self.config.forgetting * self.mass.info + self._m_gg / n_win
 
     def _mass_residual_var(self) -> float:
-        phi = self.mass.phi
+        phi = float(self._good[6])
         var_win = 0.0
         if self._n:
             e2 = self._m_uu - 2.0 * phi * self._m_gu + phi * phi * self._m_gg
