@@ -574,6 +574,7 @@ class FlightController:
 
         self.motor_command: list[float] = [0.0] * MOTOR_COUNT
         self.collective_thrust = 0.0
+        self._thrust_demand = 0.0
         self._target_q: tuple[float, float, float, float] | None = None
         self._target_rates = (0.0, 0.0, 0.0)
         self._target_type_mask = 0
@@ -848,7 +849,7 @@ class FlightController:
         quiet = (
             abs(vel[2]) < LAND_DETECT_VZ_M_S
             and math.hypot(vel[0], vel[1]) < LAND_DETECT_VXY_M_S
-            and self.collective_thrust < LAND_DETECT_THRUST_FRACTION * hover
+            and self._thrust_demand < LAND_DETECT_THRUST_FRACTION * hover
         )
         if not quiet:
             self._land_candidate_since = None
@@ -898,6 +899,7 @@ class FlightController:
     def _idle(self) -> list[float]:
         self._target_q = None
         self.collective_thrust = 0.0
+        self._thrust_demand = 0.0
         return [0.0] * MOTOR_COUNT
 
     def _output(
@@ -913,6 +915,7 @@ class FlightController:
                 self.collective_thrust = (
                     sum(self.allocator.thrusts_for_commands(cmd)) / self.max_thrust_n
                 )
+                self._thrust_demand = self.collective_thrust
                 return cmd
             if self._sp_kind == SetpointKind.ATTITUDE:
                 return self._offboard_attitude(dt, meas, landed)
@@ -935,6 +938,7 @@ class FlightController:
                 (0.0, 0.0, 1.0), _yaw_of(meas.quat_nwu_flu.tolist())
             )
         self._target_type_mask = self._sp_type_mask
+        self._thrust_demand = thrust
         return self._attitude_control(
             dt, meas, q_sp, self._sp_rates, self._sp_rate_given, thrust, landed
         )
@@ -988,6 +992,9 @@ class FlightController:
                 tx *= scale
                 ty *= scale
             norm = math.sqrt(tx * tx + ty * ty + tz * tz)
+        # the land detector looks at the vertical demand: tilt and torque on the ground
+        # (integrators pushing against it) must not look like flying
+        self._thrust_demand = tz
         return _quat_from_thrust_yaw((tx, ty, tz), self._yaw_target), norm
 
     def _attitude_control(

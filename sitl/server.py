@@ -707,9 +707,11 @@ class MavlinkServer:
             self.stats.messages += 1
             if isinstance(msg, mavlink.MAVLink_unknown):
                 self.stats.unknown_messages += 1
+                msg_id = (
+                    frame[7] | (frame[8] << 8) | (frame[9] << 16) if frame[0] == 0xFD else frame[5]
+                )
                 self.reporter.log(
-                    "unknown",
-                    f"unknown message id {msg.get_msgId()} from {addr[0]}:{addr[1]} ignored",
+                    "unknown", f"unknown message id {msg_id} from {addr[0]}:{addr[1]} ignored"
                 )
                 continue
             if msg.get_srcSystem() == SYSTEM_ID and msg.get_srcComponent() == COMPONENT_ID:
@@ -801,15 +803,17 @@ class MavlinkServer:
                 msg.get_srcComponent(),
             )
         )
-        if not reply.accepted and reply.reason:
+        # a command answered "no" is always ACKed; its log line and STATUSTEXT are
+        # rate-limited per command so a flood of bad commands cannot flood the link
+        if not reply.accepted and reply.reason and self.reporter.allow(f"command-{command}"):
             self.reporter.log(
-                "command", f"command {command} {reply.result.name}: {reply.reason}", limited=False
+                f"command-{command}",
+                f"command {command} {reply.result.name}: {reply.reason}",
+                limited=False,
             )
             if reply.result != Result.UNSUPPORTED:
-                self._statustext(
-                    Severity.WARNING if reply.result != Result.DENIED else Severity.ERROR,
-                    reply.reason,
-                )
+                severity = Severity.ERROR if reply.result == Result.DENIED else Severity.WARNING
+                self._statustext(severity, reply.reason)
         for m in followups:
             ep.send(m)
         self._flush_events()
@@ -922,8 +926,8 @@ class MavlinkServer:
         name = _param_name(msg.param_id)
         reply = self.sim.fc.set_param(name, msg.param_value)
         if not reply.accepted:
-            self.reporter.log("param", f"PARAM_SET rejected: {reply.reason}", limited=False)
-            self._statustext(Severity.WARNING, reply.reason)
+            if self.reporter.log("param-set", f"PARAM_SET rejected: {reply.reason}"):
+                self._statustext(Severity.WARNING, reply.reason)
             if name not in fcm.PARAM_SPECS:
                 return
         else:

@@ -1,0 +1,523 @@
+"""The MAVLink server over real loopback UDP, with a pymavlink client on the other end.
+
+The server runs in-process in a thread (the CLI tests run it as a subprocess).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from companion.control import normalized_motor_commands
+from companion.vehicle import default_truth_path, load_vehicle
+from sitl import fc as fcm
+from sitl.plant import Plant
+from sitl.sensors import SensorConfig
+from sitl.server import (
+    MavlinkServer,
+    ServerConfig,
+    ServerError,
+    Simulation,
+    parse_endpoint,
+    split_frames,
+)
+from sitl.wind import WindConfig
+
+mavlink = mavutil.mavlink
+VEHICLE = load_vehicle(default_truth_path())
+HOVER_THRUSTS_N = Plant(VEHICLE).hover_thrusts_n()
+CONTROL_PERIOD_MS = 4
+LEVEL_NED = [1.0, 0.0, 0.0, 0.0]
+RATES_IGNORED = 7
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+@contextmanager
+def serving(
+    *,
+    lockstep: bool = False,
+    speed: float = 1.0,
+    seed: int = 0,
+    airborne: bool = False,
+    noise: bool = True,
+    wind: WindConfig | None = None,
+    lockstep_timeout_s: float = 1.0,
+    extra_endpoints: tuple[str, ...] = (),
+) -> Iterator[tuple[MavlinkServer, int]]:
+    """A server on an ephemeral loopback udpin port, run in a thread."""
+    sim = Simulation(
+        VEHICLE,
+        seed=seed,
+        start_airborne=airborne,
+        sensor_config=SensorConfig() if noise else SensorConfig.ideal(),
+        wind_config=wind,
+    )
+    config = ServerConfig(
+        endpoints=tuple(parse_endpoint(e) for e in ("udpin:127.0.0.1:0", *extra_endpoints)),
+        lockstep=lockstep,
+        speed=speed,
+        lockstep_timeout_s=lockstep_timeout_s,
+    )
+    server = MavlinkServer(sim, config, log=io.StringIO())
+    server.open()
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    try:
+        yield server, server.endpoints[0].local_address[1]
+    finally:
+        server.stop()
+        thread.join(5.0)
+        assert not thread.is_alive()
+        server.close()
+
+
+class Client:
+    """A ground-station-like pymavlink client talking to the server's udpin port."""
+
+    def __init__(self, port: int, sysid: int = 255) -> None:
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=190
+        )
+        self.mav = self.conn.mav
+        self.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        self.last_ms = -1
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def wait(self, kind: str | list[str], timeout: float = 2.0, cond=None) -> Any:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            msg = self.conn.recv_match(type=kind, blocking=True, timeout=end - time.monotonic())
+            if msg is not None and (cond is None or cond(msg)):
+                return msg
+        return None
+
+    def command(
+        self, command: int, *params: float, target: tuple[int, int] = (1, 1), timeout: float = 2.0
+    ) -> Any:
+        p = [*params] + [0.0] * (7 - len(params))
+        self.mav.command_long_send(target[0], target[1], command, 0, *p)
+        return self.wait("COMMAND_ACK", timeout, lambda m: m.command == command)
+
+    def set_rate(self, msg_id: int, hz: float) -> None:
+        interval = -1 if hz < 0 else (0 if hz == 0 else round(1e6 / hz))
+        ack = self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+    def param(self, name: str) -> float:
+        self.mav.param_request_read_send(1, 1, name.encode(), -1)
+        msg = self.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == name)
+        assert msg is not None
+        return msg.param_value
+
+    def step(self, send) -> Any:
+        """Lock-step: send one setpoint, return the fresh LOCAL_POSITION_NED it produces."""
+        send()
+        msg = self.wait("LOCAL_POSITION_NED", 2.0, lambda m: m.time_boot_ms > self.last_ms)
+        assert msg is not None, "no fresh telemetry after a setpoint"
+        self.last_ms = msg.time_boot_ms
+        return msg
+
+    def attitude_setpoint(self, thrust: float, q=LEVEL_NED, mask: int = RATES_IGNORED) -> None:
+        self.mav.set_attitude_target_send(0, 1, 1, mask, q, 0.0, 0.0, 0.0, thrust)
+
+    def motor_setpoint(self, controls, armed: bool = True) -> None:
+        self.mav.hil_actuator_controls_send(
+            0, [*controls] + [0.0] * (16 - len(controls)), ARMED if armed else 0, 1
+        )
+
+
+@pytest.fixture
+def client_factory():
+    made: list[Client] = []
+
+    def make(port: int, sysid: int = 255) -> Client:
+        c = Client(port, sysid)
+        made.append(c)
+        return c
+
+    yield make
+    for c in made:
+        c.close()
+
+
+def test_heartbeat_says_px4_quadrotor_in_posctl_standby(client_factory):
+    with serving() as (_, port):
+        c = client_factory(port)
+        hb = c.wait("HEARTBEAT", 3.0)
+        assert hb is not None
+        assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+        assert hb.type == mavlink.MAV_TYPE_QUADROTOR
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+        assert hb.custom_mode == fcm.POSCTL.custom_mode
+        assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert not hb.base_mode & ARMED
+        assert hb.system_status == mavlink.MAV_STATE_STANDBY
+        assert c.conn.mavlink20()
+
+
+def test_telemetry_arrives_at_the_requested_rates_in_sim_time(client_factory):
+    with serving(speed=3.0, airborne=True) as (_, port):
+        c = client_factory(port)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE, 50.0)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 25.0)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 100.0)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, -1)
+        stamps: dict[str, list[int]] = {}
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            msg = c.conn.recv_match(blocking=True, timeout=0.1)
+            if msg is None:
+                continue
+            t = getattr(msg, "time_boot_ms", None)
+            t = msg.time_usec // 1000 if msg.get_type() == "HIGHRES_IMU" else t
+            stamps.setdefault(msg.get_type(), []).append(t)
+        for kind, hz in (("ATTITUDE", 50.0), ("LOCAL_POSITION_NED", 25.0), ("HIGHRES_IMU", 100.0)):
+            t = np.array(stamps[kind][2:], dtype=float) / 1000.0
+            assert len(t) > 20, kind
+            assert np.diff(t).mean() == pytest.approx(1.0 / hz, rel=0.03), kind
+            assert np.all(np.diff(t) > 0), kind
+        assert len(stamps.get("ATTITUDE_QUATERNION", [])) <= 2  # disabled (maybe one in flight)
+        assert "ODOMETRY" not in stamps  # off by default
+        # the simulator's clock runs 3x the wall clock
+        span = (stamps["ATTITUDE"][-1] - stamps["ATTITUDE"][0]) / 1000.0
+        assert 2.0 < span < 3.5
+
+
+def test_arm_ack_and_offboard_refused_without_setpoints_then_accepted(client_factory):
+    with serving(lockstep=True) as (_, port):
+        c = client_factory(port)
+        ack = c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        assert ack.target_system == 255 and ack.target_component == 190
+        assert c.wait("HEARTBEAT", 3.0, lambda m: m.base_mode & ARMED) is not None
+        ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        text = c.wait("STATUSTEXT", 1.0)
+        assert text is not None and "Offboard denied" in text.text
+        c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250.0)
+        for _ in range(3):
+            c.step(lambda: c.attitude_setpoint(0.1))
+        ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        hb = c.wait("HEARTBEAT", 3.0, lambda m: m.custom_mode == fcm.OFFBOARD.custom_mode)
+        assert hb is not None
+
+
+def _arm_offboard(c: Client, send) -> None:
+    c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE, 250.0)
+    c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250.0)
+    for _ in range(3):
+        c.step(send)
+    assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6).result == 0
+
+
+def test_climbs_on_the_attitude_path_with_more_than_hover_thrust(client_factory):
+    with serving(lockstep=True, seed=1) as (_, port):
+        c = client_factory(port)
+        hover = c.param("MPC_THR_HOVER")
+        assert hover == pytest.approx(0.464, abs=0.01)
+        _arm_offboard(c, lambda: c.attitude_setpoint(hover * 0.5))
+        t0 = c.last_ms
+        for _ in range(250):
+            pos = c.step(lambda: c.attitude_setpoint(hover * 1.3))
+        assert pos.time_boot_ms - t0 == 250 * CONTROL_PERIOD_MS
+        assert pos.z < -0.8  # NED: up is negative
+        assert pos.vz < -1.5
+        assert abs(pos.x) < 0.2 and abs(pos.y) < 0.2
+
+
+def test_climbs_on_the_motor_path_with_more_than_hover_thrust(client_factory):
+    climb = normalized_motor_commands(VEHICLE, HOVER_THRUSTS_N * 1.3).tolist()
+    idle = [0.0] * 4
+    with serving(lockstep=True, seed=2) as (_, port):
+        c = client_factory(port)
+        _arm_offboard(c, lambda: c.motor_setpoint(idle))
+        for _ in range(250):
+            pos = c.step(lambda: c.motor_setpoint(climb))
+        assert pos.z < -0.8
+        c.set_rate(mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 250.0)
+        c.step(lambda: c.motor_setpoint(climb))
+        out = c.wait("ACTUATOR_OUTPUT_STATUS", 2.0)
+        expected_pwm = [1000.0 + 1000.0 * u for u in climb]
+        assert out.actuator[:4] == pytest.approx(expected_pwm, abs=1e-3)
+
+
+def test_setpoint_loss_fails_safe_hold_then_land_then_disarm(client_factory):
+    # lock-step: the clock free-runs (here at 5x) once the client goes quiet while armed
+    with serving(lockstep=True, speed=5.0, airborne=True, lockstep_timeout_s=0.2) as (_, port):
+        c = client_factory(port)
+        c.mav.param_set_send(1, 1, b"COM_FAIL_ACT_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        echo = c.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == "COM_FAIL_ACT_T")
+        assert echo.param_value == pytest.approx(1.0)
+        hover = c.param("MPC_THR_HOVER")
+        _arm_offboard(c, lambda: c.attitude_setpoint(hover))
+        for _ in range(50):
+            c.step(lambda: c.attitude_setpoint(hover))
+        texts = []
+        modes = []
+        end = time.monotonic() + 6.0
+        while time.monotonic() < end:
+            msg = c.conn.recv_match(type=["STATUSTEXT", "HEARTBEAT"], blocking=True, timeout=0.2)
+            if msg is None:
+                continue
+            if msg.get_type() == "STATUSTEXT":
+                texts.append(msg.text)
+            elif not modes or modes[-1] != (msg.custom_mode, bool(msg.base_mode & ARMED)):
+                modes.append((msg.custom_mode, bool(msg.base_mode & ARMED)))
+            if texts and texts[-1] == "Disarmed by landing":
+                break
+        assert texts[:2] == ["Failsafe: offboard setpoints lost, Hold", "Failsafe: landing"]
+        assert texts[-2:] == ["Landing detected", "Disarmed by landing"]
+        seen = [m for m, _ in modes]
+        assert fcm.HOLD.custom_mode in seen and fcm.LAND.custom_mode in seen
+        assert seen.index(fcm.HOLD.custom_mode) < seen.index(fcm.LAND.custom_mode)
+        last = c.wait("HEARTBEAT", 3.0)
+        assert not last.base_mode & ARMED
+        # disarmed on the ground the lock-step clock stands still; ask for the state
+        c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+        ext = c.wait("EXTENDED_SYS_STATE", 1.0)
+        assert ext.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+def _scripted_lockstep_flight(seed: int, client_factory) -> list[bytes]:
+    wind = WindConfig.preset("moderate", 3.0, math.radians(40.0))
+    with serving(lockstep=True, seed=seed, airborne=True, wind=wind) as (_, port):
+        c = client_factory(port)
+        hover = 0.464
+        _arm_offboard(c, lambda: c.attitude_setpoint(hover))
+        roll_q = [math.cos(0.05), math.sin(0.05), 0.0, 0.0]
+        payloads = []
+        for k in range(150):
+            c.mav.set_attitude_target_send(
+                0, 1, 1, 0, roll_q if k > 50 else LEVEL_NED, 0.0, 0.1, 0.0, hover
+            )
+            got = {}
+            while len(got) < 2:
+                msg = c.wait(["ATTITUDE", "LOCAL_POSITION_NED"], 2.0)
+                assert msg is not None
+                if msg.time_boot_ms > c.last_ms:
+                    assert msg.get_type() not in got, "two fresh messages of a kind in one period"
+                    got[msg.get_type()] = msg
+            att, pos = got["ATTITUDE"], got["LOCAL_POSITION_NED"]
+            assert att.time_boot_ms == pos.time_boot_ms
+            if payloads:
+                assert pos.time_boot_ms == c.last_ms + CONTROL_PERIOD_MS
+            c.last_ms = pos.time_boot_ms
+            payloads += [att.get_payload(), pos.get_payload()]
+        return payloads
+
+
+def test_lockstep_runs_are_deterministic_for_a_seed(client_factory):
+    first = _scripted_lockstep_flight(5, client_factory)
+    second = _scripted_lockstep_flight(5, client_factory)
+    other = _scripted_lockstep_flight(6, client_factory)
+    assert first == second
+    assert first != other
+
+
+def test_parameters_listed_and_set(client_factory):
+    with serving(lockstep=True) as (_, port):
+        c = client_factory(port)
+        c.mav.param_request_list_send(1, 1)
+        values = {}
+        end = time.monotonic() + 2.0
+        while len(values) < len(fcm.PARAM_SPECS) and time.monotonic() < end:
+            msg = c.wait("PARAM_VALUE", 0.5)
+            if msg is not None:
+                values[msg.param_id] = msg
+        assert set(values) == set(fcm.PARAM_SPECS)
+        assert {m.param_count for m in values.values()} == {len(fcm.PARAM_SPECS)}
+        assert values["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
+        assert values["COM_OF_LOSS_T"].param_type == mavlink.MAV_PARAM_TYPE_REAL32
+        c.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 0.5, mavlink.MAV_PARAM_TYPE_REAL32)
+        echo = c.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == "COM_OF_LOSS_T")
+        assert echo.param_value == pytest.approx(0.5)
+        c.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", -3.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        text = c.wait("STATUSTEXT", 2.0, lambda m: "COM_OF_LOSS_T" in m.text)
+        assert "must be in" in text.text
+        assert c.param("COM_OF_LOSS_T") == pytest.approx(0.5)
+
+
+def test_commands_request_message_unsupported_and_wrong_target(client_factory):
+    with serving(lockstep=True) as (server, port):
+        c = client_factory(port)
+        ack = c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        version = c.wait("AUTOPILOT_VERSION", 2.0)
+        for cap in (
+            mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+            mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET,
+            mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+            mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
+        ):
+            assert version.capabilities & cap
+        ack = c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        assert ack.result == 0 and c.wait("HOME_POSITION", 2.0) is not None
+        assert c.command(31010).result == mavlink.MAV_RESULT_UNSUPPORTED
+        ack = c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 12345, 1000)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        # addressed to another vehicle: ignored, no ACK, not applied
+        arm = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        assert c.command(arm, 1, target=(2, 1), timeout=0.3) is None
+        assert c.command(arm, 1, target=(1, 42), timeout=0.3) is None
+        assert not server.sim.fc.armed
+        # COMMAND_INT reaches the same handler
+        c.mav.command_int_send(1, 1, 0, mavlink.MAV_CMD_DO_SET_MODE, 0, 0, 1, 4, 3, 0, 0, 0, 0.0)
+        ack = c.wait("COMMAND_ACK", 2.0, lambda m: m.command == mavlink.MAV_CMD_DO_SET_MODE)
+        assert ack.result == 0
+        hb = c.wait("HEARTBEAT", 3.0, lambda m: m.custom_mode == fcm.HOLD.custom_mode)
+        assert hb is not None
+        # unused COMMAND_LONG params arrive as NaN
+        nan = math.nan
+        c.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, nan, nan, nan, nan, nan, nan
+        )
+        ack = c.wait(
+            "COMMAND_ACK", 2.0, lambda m: m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        )
+        assert ack.result == 0
+
+
+def test_serves_udpin_and_udpout_endpoints_at_once(client_factory):
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    out_port = listener.getsockname()[1]
+    listener.close()
+    ground = mavutil.mavlink_connection(f"udpin:127.0.0.1:{out_port}", source_system=254)
+    try:
+        with serving(extra_endpoints=(f"udpout:127.0.0.1:{out_port}",)) as (server, port):
+            c = client_factory(port)
+            assert c.wait("HEARTBEAT", 3.0) is not None
+            hb = ground.recv_match(type="HEARTBEAT", blocking=True, timeout=3.0)
+            assert hb is not None and hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+            # the ground station can command too, and is answered on its own endpoint
+            ground.mav.command_long_send(
+                1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0
+            )
+            ack = ground.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+            assert ack is not None and ack.target_system == 254
+            assert len(server.ready_line.split()) >= 4
+    finally:
+        ground.close()
+
+
+def _bad_packets(rng: np.random.Generator, count: int) -> list[bytes]:
+    """Random bytes, corrupted and truncated frames, unknown ids and valid-but-wrong messages."""
+    mav = mavlink.MAVLink(None, srcSystem=200, srcComponent=1)
+    nan = math.nan
+    wrong = [
+        # force-disarm addressed to another vehicle: must be ignored
+        mav.command_long_encode(7, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0),
+        mav.command_long_encode(1, 9, 400, 0, 0, 21196, 0, 0, 0, 0, 0),
+        # wrong state: disarm (without force) while flying
+        mav.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0),
+        mav.command_long_encode(1, 1, 176, 0, 1, 99, 0, 0, 0, 0, 0),
+        mav.command_long_encode(1, 1, 176, 0, nan, nan, nan, nan, nan, nan, nan),
+        mav.set_attitude_target_encode(0, 1, 1, 0, [nan, 0, 0, 0], 0, 0, 0, 0.5),
+        mav.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 3.0),
+        mav.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], math.inf, 0, 0, 0.5),
+        mav.hil_actuator_controls_encode(0, [5.0] * 16, ARMED, 1),
+        mav.hil_actuator_controls_encode(0, [nan] * 16, ARMED, 1),
+        mav.param_set_encode(1, 1, b"COM_OF_LOSS_T", nan, 9),
+        mav.param_set_encode(1, 1, b"NOT_A_PARAM", 1.0, 9),
+        mav.param_request_read_encode(1, 1, b"", 9999),
+    ]
+    valid = [m.pack(mav) for m in wrong]
+    out = []
+    for _ in range(count):
+        kind = rng.integers(6)
+        if kind == 0:
+            out.append(rng.bytes(int(rng.integers(1, 300))))
+        elif kind == 1:  # one byte changed: CRC-16 always catches it
+            frame = bytearray(valid[rng.integers(len(valid))])
+            i = int(rng.integers(len(frame)))
+            frame[i] ^= int(rng.integers(1, 256))
+            out.append(bytes(frame))
+        elif kind == 2:
+            frame = valid[rng.integers(len(valid))]
+            out.append(frame[: int(rng.integers(1, len(frame)))])
+        elif kind == 3:  # an unknown message id with a plausible header
+            payload = rng.bytes(20)
+            header = bytes([0xFD, len(payload), 0, 0, 0, 200, 1, 0xDE, 0xBC, 0x0A])
+            out.append(header + payload + rng.bytes(2))
+        elif kind == 4:
+            out.append(valid[rng.integers(len(valid))])
+        else:  # several frames glued together with garbage between them
+            parts = [valid[rng.integers(len(valid))], rng.bytes(7), valid[rng.integers(len(valid))]]
+            out.append(b"".join(parts))
+    return out
+
+
+def test_bad_input_blast_keeps_it_flying_and_answering(client_factory):
+    rng = np.random.default_rng(20240611)
+    packets = _bad_packets(rng, 1500)
+    with serving(airborne=True, speed=2.0, seed=4) as (server, port):
+        c = client_factory(port)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0)
+        start = c.wait("LOCAL_POSITION_NED", 2.0)
+        assert start.z == pytest.approx(-2.0, abs=0.1)
+        blaster = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for i, pkt in enumerate(packets):
+                blaster.sendto(pkt, ("127.0.0.1", port))
+                if i % 50 == 49:
+                    time.sleep(0.02)
+        finally:
+            blaster.close()
+        # still flying, still holding, still answering
+        assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148).result == 0
+        c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0)
+        pos = c.wait("LOCAL_POSITION_NED", 2.0)
+        assert pos.z == pytest.approx(-2.0, abs=0.3)
+        assert math.hypot(pos.x, pos.y) < 0.3
+        hb = c.wait("HEARTBEAT", 3.0)
+        assert hb.base_mode & ARMED and hb.custom_mode == fcm.HOLD.custom_mode
+        assert c.param("COM_OF_LOSS_T") == pytest.approx(1.0)
+        stats = server.stats
+        assert stats.bad_frames > 100 and stats.garbage_bytes > 1000
+        assert stats.unknown_messages > 100 and stats.wrong_target > 50
+        assert stats.rejected_setpoints > 50
+        log_lines = server.reporter.out.getvalue().splitlines()
+        assert any("bad frame" in line for line in log_lines)
+        assert any("Setpoint rejected" in line for line in log_lines)
+        assert len(log_lines) < 200  # rate-limited
+
+
+def test_split_frames_separates_glued_frames_and_counts_garbage():
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    a = mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav)
+    b = mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+    frames, garbage = split_frames(b"xyz" + a + b"\x00\x01" + b + a[:5])
+    assert [bytes(f) for f in frames] == [a, b]
+    assert garbage == 3 + 2 + 5
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "udp:1.2.3.4:5",
+        "udpin:127.0.0.1",
+        "udpin:127.0.0.1:notaport",
+        "udpout:127.0.0.1:0",
+        "tcp:x:1",
+    ],
+)
+def test_bad_endpoints_are_refused_with_a_clear_error(text):
+    with pytest.raises(ServerError, match="endpoint"):
+        parse_endpoint(text)
