@@ -1,4 +1,5 @@
 import json
+import logging
 import subprocess
 import sys
 from dataclasses import replace
@@ -69,7 +70,11 @@ def test_dask_cluster_gives_identical_results_for_identical_seeds(tmp_path):
     spec = _small_spec(seeds=(3,))
     local = run_sweep(spec, tmp_path / "local.jsonl", workers=1)
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
     ) as cluster:
         remote = run_sweep(spec, tmp_path / "dask.jsonl", scheduler=cluster.scheduler_address)
     assert local.flown == remote.flown == 2
