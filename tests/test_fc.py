@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion import frames
+from companion.trajectory import FigureEight
 from companion.vehicle import default_truth_path, load_vehicle
 from sitl import fc as fcm
 from sitl.fc import Allocator, FlightController, FlightMode, Result
@@ -300,3 +301,34 @@ def test_allocation_commands_reproduce_the_thrust_through_each_curve():
     thrust = [1.2, 2.0, 1.7, 2.5]
     cmd = alloc.commands_for_thrusts(thrust)
     assert alloc.thrusts_for_commands(cmd) == pytest.approx(thrust, rel=1e-9)
+
+
+def test_attitude_path_lets_an_outer_position_loop_track_a_figure_eight():
+    """A companion-like outer loop (PD + feed-forward) on SET_ATTITUDE_TARGET semantics."""
+    sim = Simulation(VEHICLE, seed=8, start_airborne=True, start_altitude_m=1.5)
+    _enter_offboard_hovering(sim)
+    traj = FigureEight()
+    g = VEHICLE.gravity_m_s2
+    max_thrust = sim.fc.max_thrust_n
+    kp, kd = 6.0, 4.5
+    t0 = sim.t_s
+    errors = []
+    while sim.t_s - t0 < traj.duration_s:
+        ref = traj.sample(sim.t_s - t0)
+        state = sim.plant.state
+        acc = (
+            ref.acc_nwu_m_s2
+            + kp * (ref.pos_nwu_m - state.pos_nwu_m)
+            + kd * (ref.vel_nwu_m_s - state.vel_nwu_m_s)
+        )
+        force = VEHICLE.mass_kg * (acc + np.array([0.0, 0.0, g]))
+        q_nwu = fcm._quat_from_thrust_yaw(force.tolist(), ref.yaw_rad)
+        q_ned = frames.quat_nwu_flu_to_ned_frd(np.array(q_nwu))
+        yaw_rate_frd = frames.flu_to_frd(np.array([0.0, 0.0, ref.yaw_rate_rad_s]))
+        thrust = float(np.linalg.norm(force)) / max_thrust
+        sim.fc.attitude_setpoint(sim.t_s, q_ned, yaw_rate_frd, thrust, 3)  # yaw rate as ff
+        sim.advance(sim.fc_every)
+        errors.append(np.linalg.norm(ref.pos_nwu_m - sim.plant.state.pos_nwu_m))
+    rms = float(np.sqrt(np.mean(np.square(errors))))
+    assert rms < 0.08, rms
+    assert max(errors) < 0.2

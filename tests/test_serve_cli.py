@@ -1,0 +1,100 @@
+"""``sitl serve`` as a real subprocess: ready line, endpoints, duration, errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import socket
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+mavlink = mavutil.mavlink
+READY_TIMEOUT_S = 20.0
+
+
+def _serve(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "sitl.cli", "serve", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _ready_line(proc: subprocess.Popen[str]) -> str:
+    assert proc.stdout is not None
+    ready, _, _ = select.select([proc.stdout], [], [], READY_TIMEOUT_S)
+    assert ready, "no ready line"
+    return proc.stdout.readline()
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_serve_prints_a_json_ready_line_answers_and_exits_after_its_duration():
+    proc = _serve("--mavlink", "udpin:127.0.0.1:0", "--json", "--duration", "3", "--speed", "3")
+    try:
+        ready = json.loads(_ready_line(proc))
+        assert ready["ready"] is True and ready["system_id"] == 1
+        port = int(ready["endpoints"][0].rsplit(":", 1)[1])
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
+        conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0)
+        assert hb is not None and hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+        conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        conn.close()
+        assert proc.wait(timeout=10) == 0
+        assert "stopped at t=3.000 s simulated" in proc.stderr.read()
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_serve_pushes_to_a_udpout_endpoint_like_px4_and_stops_on_sigterm():
+    port = _free_udp_port()
+    listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    proc = _serve("--mavlink", f"udpout:127.0.0.1:{port}", "--lockstep", "--start-airborne")
+    try:
+        line = _ready_line(proc)
+        assert line.startswith("sitl: ready udpout:127.0.0.1:") and "lockstep 250 Hz" in line
+        hb = listener.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0)
+        assert hb is not None and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        proc.terminate()
+        assert proc.wait(timeout=10) == 0
+    finally:
+        listener.close()
+        proc.kill()
+        proc.wait()
+
+
+def test_serve_refuses_bad_options_with_a_clear_message():
+    cases = [
+        (["--mavlink", "serial:/dev/null"], "expected udpin:HOST:PORT"),
+        (["--param", "NO_SUCH=1"], "unknown parameter NO_SUCH"),
+        (["--param", "COM_OF_LOSS_T=-5"], "COM_OF_LOSS_T must be in"),
+        (["--vehicle", "/nonexistent/vehicle.toml"], "cannot read"),
+        (["--speed", "0"], "speed must be"),
+    ]
+    for args, message in cases:
+        t0 = time.monotonic()
+        proc = subprocess.run(
+            [sys.executable, "-m", "sitl.cli", "serve", *args],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert message in proc.stderr, (args, proc.stderr)
+        assert proc.stdout == ""
+        assert time.monotonic() - t0 < 30
