@@ -47,7 +47,11 @@ def main() -> int:
             ctrl.update(st, ref)
             times.append(time.perf_counter() - t0)
         results[label] = statistics.median(times) * 1e6
-    worst = results["RLS step every update"]
+        ident = ctrl.identifier
+        # random states are not a flight: a frozen identifier (guards tripped) skips its work
+        # and makes the median meaningless, so say so
+        print(f"  [{label}] identifier healthy: {ident.healthy} {ident.reason}".rstrip())
+    worst = max(results.values())
     ok = worst <= TARGET_US
     for label, us in results.items():
         print(f"controller update median ({label}): {us:.1f} us")
