@@ -159,6 +159,8 @@ def run(seconds: float, seed: int) -> float:
         client_cpu0 = time.process_time()
         wall0 = time.perf_counter()
         controls = hover + [0.0] * 12
+        # one message object, its controls list updated in place: no per-step allocation
+        setpoint = client.mav.hil_actuator_controls_encode(0, controls, armed_flag, 1)
         decode = client.parser.decode
         for _ in range(steps):
             # hover with a little altitude hold, so the flight stays a flight
@@ -169,7 +171,7 @@ def run(seconds: float, seed: int) -> float:
             )
             for i in range(4):
                 controls[i] = min(max(hover[i] * k, 0.0), 1.0)
-            client.send(client.mav.hil_actuator_controls_encode(0, controls, armed_flag, 1))
+            client.send(setpoint)
             got_att = got_pos = False
             give_up = time.monotonic() + REPLY_TIMEOUT_S
             while not (got_att and got_pos):

@@ -268,6 +268,8 @@ class _Endpoint:
         for msg_id, hz in DEFAULT_RATES_HZ.items():
             self.streams[msg_id] = _Stream(round(1e6 / hz) if hz > 0 else 0)
         self.next_any_due_us = 0
+        self.active: list[tuple[int, _Stream]] = []
+        self.recompute_next_due()
         self.last_heartbeat_wall = -math.inf
         self.sent = 0
         self.send_errors = 0
@@ -317,8 +319,8 @@ class _Endpoint:
             self.send_errors += 1
 
     def recompute_next_due(self) -> None:
-        due = [s.next_due_us for s in self.streams.values() if s.interval_us > 0]
-        self.next_any_due_us = min(due) if due else 1 << 62
+        self.active = [(i, s) for i, s in self.streams.items() if s.interval_us > 0]
+        self.next_any_due_us = min((s.next_due_us for _, s in self.active), default=1 << 62)
 
 
 # ---------------------------------------------------------------- rate-limited reporting
@@ -681,7 +683,9 @@ class MavlinkServer:
             if ep.spec.kind == "udpin":
                 ep.remote = addr[:2]
             self._handle_datagram(ep, data, addr)
-            if self._stop or self.finished:
+            if self._stop or self.finished or self.config.lockstep:
+                # lock-step: back to poll (level-triggered) rather than a receive that
+                # would almost always find the socket empty while the client thinks
                 return
 
     def _handle_datagram(self, ep: _Endpoint, data: bytes, addr: tuple[str, int]) -> None:
@@ -975,18 +979,21 @@ class MavlinkServer:
             if ep.remote is None or t_us < ep.next_any_due_us:
                 continue
             batch = []
-            for msg_id, stream in ep.streams.items():
-                if stream.interval_us <= 0 or stream.next_due_us > t_us:
+            next_due = 1 << 62
+            for msg_id, stream in ep.active:
+                if stream.next_due_us > t_us:
+                    next_due = min(next_due, stream.next_due_us)
                     continue
                 behind = (t_us - stream.next_due_us) // stream.interval_us + 1
                 stream.next_due_us += behind * stream.interval_us
+                next_due = min(next_due, stream.next_due_us)
                 out = self._builders[msg_id](ep)
                 if out is not None:
                     batch.append(out)
                     if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                         ep.last_heartbeat_wall = time.monotonic()
             ep.send_batch(batch)
-            ep.recompute_next_due()
+            ep.next_any_due_us = next_due
 
     def _snapshot(self) -> _Snapshot:
         """Telemetry values at the current tick in MAVLink frames (each computed once)."""
