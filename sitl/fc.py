@@ -575,6 +575,7 @@ class FlightController:
         self.motor_command: list[float] = [0.0] * MOTOR_COUNT
         self.collective_thrust = 0.0
         self._thrust_demand = 0.0
+        self._last_motor_cmd: list[float] | None = None
         self._target_q: tuple[float, float, float, float] | None = None
         self._target_rates = (0.0, 0.0, 0.0)
         self._target_type_mask = 0
@@ -900,6 +901,7 @@ class FlightController:
         self._target_q = None
         self.collective_thrust = 0.0
         self._thrust_demand = 0.0
+        self._last_motor_cmd = None
         return [0.0] * MOTOR_COUNT
 
     def _output(
@@ -912,9 +914,11 @@ class FlightController:
             if self._sp_kind == SetpointKind.MOTORS:
                 self._target_q = None
                 cmd = list(self._sp_motors) if self._sp_motors_armed else [0.0] * MOTOR_COUNT
-                self.collective_thrust = (
-                    sum(self.allocator.thrusts_for_commands(cmd)) / self.max_thrust_n
-                )
+                if cmd != self._last_motor_cmd:
+                    self._last_motor_cmd = cmd
+                    self.collective_thrust = (
+                        sum(self.allocator.thrusts_for_commands(cmd)) / self.max_thrust_n
+                    )
                 self._thrust_demand = self.collective_thrust
                 return cmd
             if self._sp_kind == SetpointKind.ATTITUDE:
@@ -1060,4 +1064,5 @@ class FlightController:
         thrust_n = thrust * self.max_thrust_n
         motor_thrust = self.allocator.motor_thrusts_n(torque, thrust_n)
         self.collective_thrust = sum(motor_thrust) / self.max_thrust_n
+        self._last_motor_cmd = None
         return self.allocator.commands_for_thrusts(motor_thrust)

@@ -159,6 +159,7 @@ class Simulation:
         self._meas: Measurement | None = None
         self._meas_tick = -1
         self._cmd: list[float] = [0.0] * 4
+        self._cmd_array = np.zeros(4)
         if start_airborne:
             if not (math.isfinite(start_altitude_m) and start_altitude_m > 0.0):
                 raise ServerError(f"start altitude must be > 0 m, got {start_altitude_m}")
@@ -192,10 +193,13 @@ class Simulation:
         plant = self.plant
         fc = self.fc
         every = self.fc_every
+        cmd = self._cmd_array
         for _ in range(ticks):
             if self.tick % every == 0:
                 self._cmd = fc.update(self.t_s, self.measurement())
-            plant.step(self._cmd, fc.armed)
+                # the plant reads an ndarray without a per-step conversion
+                cmd = self._cmd_array = np.array(self._cmd)
+            plant.step(cmd, fc.armed)
             self.tick += 1
 
     @property
