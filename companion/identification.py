@@ -299,46 +299,67 @@ class RegressionFilter:
     """H(s) = wf^2/(s+wf)^2 on many channels at once, exact ZOH discretisation per dt.
 
     After :meth:`step`, ``y`` is H[u] and ``dy`` is s H[u] (the filtered derivative).
+    The state is kept as plain-float lists (:meth:`advance_floats` is the identifier's hot
+    path: numpy costs about a microsecond per call on arrays this small).
     """
 
     def __init__(self, n_channels: int, corner_hz: float) -> None:
         self.wf = 2.0 * math.pi * corner_hz
-        self.y = np.zeros(n_channels)
-        self.dy = np.zeros(n_channels)
+        self._n = int(n_channels)
+        self._y = [0.0] * self._n
+        self._dy = [0.0] * self._n
         self._initialised = False
         self._dt = -1.0
         self._coef = (0.0,) * 6
+
+    @property
+    def y(self) -> np.ndarray:
+        """H[u] after the last step, one entry per channel."""
+        return np.array(self._y)
+
+    @property
+    def dy(self) -> np.ndarray:
+        """s H[u] (the filtered derivative) after the last step."""
+        return np.array(self._dy)
 
     def _discretise(self, dt_s: float) -> None:
         wf = self.wf
         a = np.array([[0.0, 1.0, 0.0], [-wf * wf, -2.0 * wf, wf * wf], [0.0, 0.0, 0.0]])
         ed = scipy.linalg.expm(a * dt_s)
-        self._coef = (ed[0, 0], ed[0, 1], ed[0, 2], ed[1, 0], ed[1, 1], ed[1, 2])
+        self._coef = tuple(
+            float(v) for v in (ed[0, 0], ed[0, 1], ed[0, 2], ed[1, 0], ed[1, 1], ed[1, 2])
+        )
         self._dt = dt_s
 
     def step(self, dt_s: float, u: np.ndarray) -> None:
         """Feed sample ``u`` held for ``dt_s`` seconds."""
+        values = [float(v) for v in np.asarray(u, dtype=float).ravel()]
+        if len(values) != self._n:
+            raise IdentificationError(f"the filter has {self._n} channels, got {len(values)}")
         if not self._initialised:
-            self.y = np.array(u, dtype=float)
-            self.dy = np.zeros_like(self.y)
+            self._y = values
+            self._dy = [0.0] * self._n
             self._initialised = True
             return
-        self._advance(dt_s, u)
+        self.advance_floats(dt_s, values)
 
     def start_at_rest(self) -> None:
         """Zero state: every channel is taken as 0 before the next sample (a switched-on
         signal), instead of the default constant-history start."""
-        self.y = np.zeros_like(self.y)
-        self.dy = np.zeros_like(self.dy)
+        self._y = [0.0] * self._n
+        self._dy = [0.0] * self._n
         self._initialised = True
 
-    def _advance(self, dt_s: float, u: np.ndarray) -> None:
+    def advance_floats(self, dt_s: float, u: list[float]) -> tuple[list[float], list[float]]:
+        """One step from the current state with sample ``u`` (plain floats, one per
+        channel); returns the new (y, dy) lists (owned by the filter: do not modify)."""
         if abs(dt_s - self._dt) > 1e-9:
             self._discretise(dt_s)
         a11, a12, b1, a21, a22, b2 = self._coef
-        y, dy = self.y, self.dy
-        self.y = a11 * y + a12 * dy + b1 * u
-        self.dy = a21 * y + a22 * dy + b2 * u
+        y, dy = self._y, self._dy
+        self._y = ny = [a11 * a + a12 * b + b1 * c for a, b, c in zip(y, dy, u, strict=True)]
+        self._dy = ndy = [a21 * a + a22 * b + b2 * c for a, b, c in zip(y, dy, u, strict=True)]
+        return ny, ndy
 
 
 def _compress(gram: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -409,6 +430,8 @@ class Identifier:
         self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
+        self._mean_dt = 0.0
+        self._mass_info_before = self.mass.info
         self.iterations = 0
         self.rejected = 0
         self.healthy = True
@@ -419,7 +442,9 @@ class Identifier:
         self._m_gg = 0.0
         self._m_gu = 0.0
         self._m_uu = 0.0
-        self._r_aug = np.zeros((7, 7))
+        # the window's rotation rows [Gamma_rot | U], 21 floats per control period; the
+        # window's normal equations are one product of them at the iteration
+        self._rows: list[float] = []
 
     # ------------------------------------------------------------------ queries
 
@@ -479,7 +504,7 @@ class Identifier:
         return self._mass_samples
 
     def _samples_per_window(self) -> float:
-        dt = self._mean_dt if getattr(self, "_mean_dt", 0.0) > 0.0 else 0.004
+        dt = self._mean_dt if self._mean_dt > 0.0 else 0.004
         return max(self.config.update_period_s / dt, 1.0)
 
     def _mass_info_now(self) -> float:
@@ -577,7 +602,7 @@ class Identifier:
         bz = r02 * vx + r12 * vy + r22 * vz
         fbx, fby, fbz = kx * bx * abs(bx), ky * by * abs(by), kz * bz * abs(bz)
         # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
-        now = [
+        now = (
             p, q, r,
             p * q, p * r, q * r, p * p, q * q, r * r,
             vx, vy, vz,
@@ -585,7 +610,7 @@ class Identifier:
             r00 * fbx + r01 * fby + r02 * fbz,
             r10 * fbx + r11 * fby + r12 * fbz,
             r20 * fbx + r21 * fby + r22 * fbz,
-        ]  # fmt: skip
+        )  # fmt: skip
         prev = self._prev_state
         self._prev_state = now
         assert self._t0 is not None and self._next_rls_t is not None
@@ -601,23 +626,21 @@ class Identifier:
             self.filter.start_at_rest()
         o = self._offsets
         # the command describes the period that ends now: take the state at its middle
-        mid = [0.5 * (x + y) for x, y in zip(now, prev, strict=True)]
-        mp, mq, mr = mid[0], mid[1], mid[2]
-        sample = np.array(
-            [
-                mp - o[0], mq - o[1], mr - o[2],
-                mid[3], mid[4], mid[5], mid[6], mid[7], mid[8],
-                u1 - mq * hz, u2 + mp * hz, u3,
-                hz,
-                mid[9] - o[3], mid[10] - o[4], mid[11] - o[5],
-                mid[12] * u0 - mid[15],
-                mid[13] * u0 - mid[16],
-                mid[14] * u0 - mid[17],
-                1.0,
-            ]
-        )  # fmt: skip
-        self.filter.step(dt, sample)
-        self._accumulate()
+        m = [0.5 * (x + y) for x, y in zip(now, prev, strict=True)]
+        mp, mq = m[0], m[1]
+        sample = [
+            mp - o[0], mq - o[1], m[2] - o[2],
+            m[3], m[4], m[5], m[6], m[7], m[8],
+            u1 - mq * hz, u2 + mp * hz, u3,
+            hz,
+            m[9] - o[3], m[10] - o[4], m[11] - o[5],
+            m[12] * u0 - m[15],
+            m[13] * u0 - m[16],
+            m[14] * u0 - m[17],
+            1.0,
+        ]  # fmt: skip
+        y, dy = self.filter.advance_floats(dt, sample)
+        self._accumulate(y, dy)
         if t + 1e-9 < self._next_rls_t:
             self._running_mass()
             return False
@@ -627,13 +650,12 @@ class Identifier:
         self._rls_step()
         return True
 
-    def _accumulate(self) -> None:
-        """Add this period's filtered regression to the open window's normal equations."""
-        y, dy = self.filter.y.tolist(), self.filter.dy.tolist()
-        g = self._g
-        one = y[_CH_ONE]
-        gz = dy[15] + g * one
-        if self.config.horizontal_mass_rows:
+    def _accumulate(self, y: list[float], dy: list[float]) -> None:
+        """Add this period's filtered regression (``y`` = H[sample], ``dy`` = s H[sample])
+        to the open window's normal equations."""
+        cfg = self.config
+        gz = dy[15] + self._g * y[_CH_ONE]
+        if cfg.horizontal_mass_rows:
             gx, gy = dy[13], dy[14]
             fx, fy, fz = y[16], y[17], y[18]
             self._m_gg += gx * gx + gy * gy + gz * gz
@@ -646,34 +668,45 @@ class Identifier:
             self._m_uu += fz * fz
         self._mass_samples += 1
         self._n += 1
-        if not self.config.mass_only:
+        if not cfg.mass_only:
             a1, a2, a3 = dy[0], dy[1], dy[2]
             pq, pr, qr, pp, qq, rr = y[3], y[4], y[5], y[6], y[7], y[8]
-            t3 = y[11] - dy[_CH_H] if self.config.motor_reaction_torque else y[11]
-            # [Gamma_rot | U] (rotation_regressor's rows); one product gives the window's
-            # Gamma^T Gamma, Gamma^T U and U^T U together
-            rows = np.array(
-                [
-                    [a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, y[9]],
-                    [pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, y[10]],
-                    [-pq, pp - qq, a1 - qr, pq, a2 + pr, a3, t3],
-                ]
-            )
-            self._r_aug += rows.T @ rows
+            t3 = y[11] - dy[_CH_H] if cfg.motor_reaction_torque else y[11]
+            # [Gamma_rot | U] (rotation_regressor's rows), kept for the iteration's product
+            self._rows.extend(
+                (
+                    a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, y[9],
+                    pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, y[10],
+                    -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, t3,
+                )
+            )  # fmt: skip
 
     def _running_mass(self) -> None:
         """The mass the open window would give if it ended now (guarded like an iteration)."""
-        info = self._mass_info_now()
-        if self._n == 0 or info <= 0.0 or self._m_gg / self._n < self.config.min_excitation_mass:
+        n = self._n
+        m_gg = self._m_gg
+        cfg = self.config
+        if n == 0 or m_gg / n < cfg.min_excitation_mass:
             return
         n_win = self._samples_per_window()
-        phi = self.mass.phi
-        candidate = phi + (self._m_gu / n_win - (self._m_gg / n_win) * phi) / info
-        band = self.config.mass_band
+        mass = self.mass
+        info = cfg.forgetting * mass.info + m_gg / n_win
+        if info <= 0.0:
+            return
+        phi = mass.phi
+        candidate = phi + (self._m_gu / n_win - (m_gg / n_win) * phi) / info
+        band = cfg.mass_band
         if math.isfinite(candidate) and (
             self._nominal_mass / band < candidate < self._nominal_mass * band
         ):
             self._good[6] = candidate
+
+    def _window_normal_equations(self) -> np.ndarray:
+        """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (7x7)."""
+        if not self._rows:
+            return np.zeros((7, 7))
+        rows = np.array(self._rows).reshape(-1, 7)
+        return rows.T @ rows
 
     def _rls_step(self) -> None:
         n = self._n
@@ -682,7 +715,7 @@ class Identifier:
             inv = 1.0 / n
             self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
             if not self.config.mass_only:
-                aug = self._r_aug * inv
+                aug = self._window_normal_equations() * inv
                 gram, rhs = aug[:6, :6], aug[:6, 6]
                 if float(np.trace(gram)) >= self.rotation.min_excitation:
                     rows, d = _compress(gram, rhs)

@@ -53,6 +53,11 @@ PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 P_OFFDIAG_ENTRIES = ((0, 1), (0, 5), (3, 5), (1, 2))
 """The off-diagonal entries of P a recorded flight keeps, as (row, column) of Phi's order."""
 
+MEASURED_SERIES = ("meas_pos_nwu_m", "meas_vel_nwu_m_s", "meas_euler_rad", "meas_rate_flu_rad_s")
+"""Series of a recorded flight with the state the controller was given (the VehicleState's
+fields: measured position and velocity NWU, Euler angles, gyro rates FLU), so that a
+controller can be replayed on exactly what it saw."""
+
 
 class HarnessError(ValueError):
     """A flight configuration that cannot be flown; the message names the setting."""
@@ -345,13 +350,22 @@ def run_flight(config: FlightConfig) -> FlightResult:
     rec: dict[str, list[Any]] | None = None
     if config.record:
         rec = {k: [] for k in ("t_s", "ref_pos_nwu_m", "pos_nwu_m", "euler_rad", "phi",
-                                "P_diag", "P_offdiag", "saturated", "motor_command", "healthy")}  # fmt: skip
+                                "P_diag", "P_offdiag", "saturated", "motor_command", "healthy",
+                                *MEASURED_SERIES)}  # fmt: skip
     motor_map = MotorCommandMap(nominal)
     new_state = object.__new__
+    measure_plant = sensors.measure_plant
+    plant_inputs = plant.measurement_inputs
+    sample = traj.sample
+    update = ctrl.update
+    commands = motor_map.commands
+    advance = plant.advance
+    isfinite = math.isfinite
     for k in range(steps):
         t = k * dt
-        true_state = plant.state
-        meas = sensors.measure(plant.t_s, true_state, plant.specific_force_flu_m_s2)
+        # the true position (for the tracking error) from the plant's own floats
+        tx, ty, tz = plant_inputs()[7:10]
+        meas = measure_plant(plant)
         # VehicleState without the frozen dataclass's per-field __setattr__ (a hot path)
         state = new_state(VehicleState)
         state.__dict__.update(
@@ -361,21 +375,22 @@ def run_flight(config: FlightConfig) -> FlightResult:
             euler_rad=np.array(euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
             rate_flu_rad_s=meas.gyro_flu_rad_s,
         )
-        ref = traj.sample(t)
-        out = ctrl.update(state, ref)
-        tx, ty, tz = true_state.pos_nwu_m.tolist()
+        ref = sample(t)
+        out = update(state, ref)
         rx, ry, rz = ref.pos_nwu_m.tolist()
         err2 = (tx - rx) ** 2 + (ty - ry) ** 2 + (tz - rz) ** 2
         sq_err += err2
         if err2 > max_err:
             max_err = err2
-        sat = any(out.saturated.tolist())
-        saturated_steps += sat
+        s0, s1, s2, s3 = out.saturated.tolist()
+        if s0 or s1 or s2 or s3:
+            saturated_steps += 1
         if attitude is None:
-            cmd = motor_map.commands(out.motor_thrust_n.tolist())
+            cmd = commands(out.motor_thrust_n.tolist())
         else:
             cmd = attitude.command(t, out, meas).tolist()
         if rec is not None:
+            true_state = plant.state
             ident = ctrl.identified() if config.adaptive else ctrl.estimate()
             p = ident.covariance if ident.covariance is not None else np.full((7, 7), np.nan)
             rec["t_s"].append(t)
@@ -388,9 +403,14 @@ def run_flight(config: FlightConfig) -> FlightResult:
             rec["saturated"].append(out.saturated.copy())
             rec["motor_command"].append(np.asarray(cmd, dtype=float))
             rec["healthy"].append(ident.healthy)
-        if not all(map(math.isfinite, cmd)):
+            rec["meas_pos_nwu_m"].append(state.pos_nwu_m.copy())
+            rec["meas_vel_nwu_m_s"].append(state.vel_nwu_m_s.copy())
+            rec["meas_euler_rad"].append(state.euler_rad.copy())
+            rec["meas_rate_flu_rad_s"].append(state.rate_flu_rad_s.copy())
+        c0, c1, c2, c3 = cmd
+        if not (isfinite(c0) and isfinite(c1) and isfinite(c2) and isfinite(c3)):
             raise HarnessError(f"the controller produced a non-finite command at t = {t:.3f} s")
-        plant.advance(dt, np.array(cmd), True)
+        advance(dt, np.array(cmd), True)
     max_err = math.sqrt(max_err)
 
     ident = ctrl.identified() if config.adaptive else ctrl.estimate()
