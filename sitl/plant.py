@@ -415,6 +415,16 @@ class Plant:
             self._set_command(motor_command, armed)
             self._integrate(n)
 
+    def advance_steps(self, n_steps: int, motor_command: Sequence[float], armed: bool) -> None:
+        """``n_steps`` physics steps with the same command: ``n_steps`` calls of :meth:`step`
+        to the last bit, without the per-call overhead (the lock-step server's path)."""
+        n = int(n_steps)
+        if n < 0:
+            raise PlantError(f"n_steps must be >= 0, got {n_steps}")
+        if n > 0:
+            self._set_command(motor_command, armed)
+            self._integrate(n)
+
     def step(self, motor_command: np.ndarray, armed: bool) -> None:
         """Advance one physics step of 1 / physics_rate_hz with this command.
 
@@ -426,20 +436,32 @@ class Plant:
         self._set_command(motor_command, armed)
         self._integrate(1)
 
-    def _set_command(self, motor_command: np.ndarray, armed: bool) -> None:
-        try:
-            cmd = tuple(motor_command.tolist())  # type: ignore[union-attr]
-        except AttributeError:
+    def _set_command(self, motor_command: np.ndarray | Sequence[float], armed: bool) -> None:
+        kind = type(motor_command)
+        if kind is list or kind is tuple:
+            # the flight controller's plain list: skip the ndarray attempt's exception
             try:
                 cmd = tuple(float(c) for c in motor_command)
             except (TypeError, ValueError) as exc:
                 raise PlantError(f"motor_command must be 4 numbers, got {motor_command!r}") from exc
+        else:
+            cmd = self._command_tuple(motor_command)
         if cmd != self._last_cmd or armed != self._last_armed:
             if len(cmd) != MOTOR_COUNT:
                 raise PlantError(f"motor_command must have {MOTOR_COUNT} entries, got {cmd}")
             self._target = self._targets(cmd, bool(armed))
             self._last_cmd = cmd
             self._last_armed = armed
+
+    @staticmethod
+    def _command_tuple(motor_command: object) -> tuple[float, ...]:
+        try:
+            return tuple(motor_command.tolist())  # type: ignore[attr-defined]
+        except AttributeError:
+            try:
+                return tuple(float(c) for c in motor_command)  # type: ignore[attr-defined]
+            except (TypeError, ValueError) as exc:
+                raise PlantError(f"motor_command must be 4 numbers, got {motor_command!r}") from exc
 
     def _targets(self, cmd: tuple[float, ...], armed: bool) -> list[float]:
         """Steady-state rotor speeds for a command: thrust curve, then sqrt(F / k2), limits."""

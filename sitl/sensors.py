@@ -197,13 +197,17 @@ class Sensors:
             float(t_s), gx, gy, gz, fx, fy, fz, px, py, pz, vx, vy, vz, qw, qx, qy, qz
         )
 
-    def measure_plant(self, plant: Plant) -> Measurement:
-        """:meth:`measure` of a plant at its current time, without copying its state first.
+    def measure_plant(self, plant: Plant, t_s: float | None = None) -> Measurement:
+        """:meth:`measure` of a plant, without copying its state first.
 
-        The same numbers as ``measure(plant.t_s, plant.state, plant.specific_force_flu_m_s2)``
-        at a fraction of the cost (no intermediate arrays).
+        The same numbers as ``measure(t, plant.state, plant.specific_force_flu_m_s2)`` at a
+        fraction of the cost (no intermediate arrays), with ``t`` the plant's own time or
+        ``t_s`` when given (a caller with an exact tick clock, s).
         """
-        return self._measure(*plant.measurement_inputs())
+        inputs = plant.measurement_inputs()
+        if t_s is None:
+            return self._measure(*inputs)
+        return self._measure(float(t_s), *inputs[1:])
 
     def _measure(
         self,

@@ -33,6 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion import frames
 from companion.vehicle import Vehicle
 from sitl import fc as fcm
+from sitl import wire
 from sitl.fc import FlightController, FlightMode, Reply, Result, Severity
 from sitl.plant import Plant
 from sitl.sensors import Measurement, SensorConfig, Sensors
@@ -98,6 +99,15 @@ DEFAULT_RATES_HZ: dict[int, float] = {
 REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
 ENDPOINT_KINDS = ("udpin", "udpout")
+_ID_HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+_SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+# the frame conversions of companion.frames are per-axis sign flips: taken from it once so the
+# per-tick telemetry converts plain floats (bit for bit what the ndarray functions give)
+_NED_SIGN = tuple(frames.nwu_to_ned(np.ones(3)).tolist())
+_FRD_SIGN = tuple(frames.flu_to_frd(np.ones(3)).tolist())
+_QUAT_SIGN = tuple(frames.quat_nwu_flu_to_ned_frd(np.ones(4)).tolist())
+_ATTITUDE_STRUCT = wire.ATTITUDE.struct
+_LOCAL_POSITION_STRUCT = wire.LOCAL_POSITION_NED.struct
 
 
 class ServerError(RuntimeError):
@@ -159,7 +169,6 @@ class Simulation:
         self._meas: Measurement | None = None
         self._meas_tick = -1
         self._cmd: list[float] = [0.0] * 4
-        self._cmd_array = np.zeros(4)
         if start_airborne:
             if not (math.isfinite(start_altitude_m) and start_altitude_m > 0.0):
                 raise ServerError(f"start altitude must be > 0 m, got {start_altitude_m}")
@@ -183,24 +192,32 @@ class Simulation:
     def measurement(self) -> Measurement:
         """The sensors' sample at the current tick (drawn once per tick, then reused)."""
         if self._meas_tick != self.tick or self._meas is None:
-            plant = self.plant
-            self._meas = self.sensors.measure(self.t_s, plant.state, plant.specific_force_flu_m_s2)
+            # the plant's state read in place, stamped with the exact tick clock
+            self._meas = self.sensors.measure_plant(self.plant, self.tick / self.physics_rate_hz)
             self._meas_tick = self.tick
         return self._meas
 
     def advance(self, ticks: int) -> None:
-        """Run ``ticks`` physics steps, with a flight-controller cycle every ``fc_every``."""
-        plant = self.plant
+        """Run ``ticks`` physics steps, with a flight-controller cycle every ``fc_every``.
+
+        The plant runs the steps between two controller cycles in one call (the motor
+        command is held over them), the same numbers as stepping it tick by tick.
+        """
+        plant_steps = self.plant.advance_steps
         fc = self.fc
         every = self.fc_every
-        cmd = self._cmd_array
-        for _ in range(ticks):
-            if self.tick % every == 0:
-                self._cmd = fc.update(self.t_s, self.measurement())
-                # the plant reads an ndarray without a per-step conversion
-                cmd = self._cmd_array = np.array(self._cmd)
-            plant.step(cmd, fc.armed)
-            self.tick += 1
+        rate = self.physics_rate_hz
+        tick = self.tick
+        end = tick + ticks
+        while tick < end:
+            phase = tick % every
+            if phase == 0:
+                self.tick = tick
+                self._cmd = fc.update(tick / rate, self.measurement())
+            n = min(end - tick, every - phase)
+            plant_steps(n, self._cmd, fc.armed)
+            tick += n
+        self.tick = tick
 
     @property
     def motor_command(self) -> list[float]:
@@ -302,13 +319,15 @@ class _Endpoint:
         self.sent += 1
         return True
 
-    def send_batch(self, msgs: list[mavlink.MAVLink_message]) -> None:
+    def send_batch(self, msgs: list[mavlink.MAVLink_message | bytes]) -> None:
         """Send several messages, packed into as few datagrams as :data:`BATCH_BYTES` allows."""
         if self.remote is None or not msgs:
             return
         buf = bytearray()
+        mav = self.mav
         for msg in msgs:
-            packed = msg.pack(self.mav)
+            # the hot telemetry comes pre-packed (sitl.wire), the rest as pymavlink messages
+            packed = msg if type(msg) is bytes else msg.pack(mav)
             if buf and len(buf) + len(packed) > BATCH_BYTES:
                 self._sendto(bytes(buf))
                 buf = bytearray()
@@ -700,6 +719,9 @@ class MavlinkServer:
                 "garbage", f"{garbage} bytes of non-MAVLink data from {addr[0]}:{addr[1]} dropped"
             )
         for frame in frames_in:
+            fast = wire.unpack_setpoint(frame)
+            if fast is not None and self._fast_setpoint(fast):
+                continue
             try:
                 msg = ep.parser.decode(frame)
             except mavlink.MAVError as exc:
@@ -727,6 +749,26 @@ class MavlinkServer:
             handler = self._handlers.get(msg.get_msgId())
             if handler is not None:
                 handler(ep, msg)
+
+    def _fast_setpoint(self, decoded: tuple[int, int, int, tuple]) -> bool:
+        """Apply a setpoint :func:`sitl.wire.unpack_setpoint` decoded; False: not handled here
+        (looped back, addressed elsewhere), the full parser's path takes it."""
+        msg_id, src_system, src_component, f = decoded
+        if src_system == SYSTEM_ID and src_component == COMPONENT_ID:
+            return False
+        if msg_id == _ID_HIL_ACTUATOR_CONTROLS:
+            # (time_usec, flags, controls x16, mode)
+            self.stats.messages += 1
+            armed_flag = bool(f[18] & _SAFETY_ARMED)
+            reply = self.sim.fc.actuator_setpoint(self.sim.t_s, f[2:18], armed_flag)
+        else:
+            # (time_boot_ms, q x4, roll, pitch, yaw rate, thrust, target sys, comp, type mask)
+            if f[9] not in (0, SYSTEM_ID) or f[10] not in (0, COMPONENT_ID):
+                return False
+            self.stats.messages += 1
+            reply = self.sim.fc.attitude_setpoint(self.sim.t_s, f[1:5], f[5:8], f[8], f[11])
+        self._setpoint_done(reply)
+        return True
 
     def _addressed_to_us(self, msg: Any) -> bool:
         ok = msg.target_system in (0, SYSTEM_ID) and msg.target_component in (0, COMPONENT_ID)
@@ -1055,6 +1097,9 @@ class MavlinkServer:
         s = self._snapshot()
         r, p, y = s.euler
         wx, wy, wz = s.rates
+        if wire.can_pack_fast(ep.mav):
+            payload = _ATTITUDE_STRUCT.pack(self.sim.t_us // 1000, r, p, y, wx, wy, wz)
+            return wire.pack_frame(ep.mav, wire.ATTITUDE, payload)
         return ep.mav.attitude_encode(self.sim.t_us // 1000, r, p, y, wx, wy, wz)
 
     def _attitude_quaternion(self, ep: _Endpoint) -> Any:
@@ -1069,6 +1114,9 @@ class MavlinkServer:
         s = self._snapshot()
         x, y, z = s.pos
         vx, vy, vz = s.vel
+        if wire.can_pack_fast(ep.mav):
+            payload = _LOCAL_POSITION_STRUCT.pack(self.sim.t_us // 1000, x, y, z, vx, vy, vz)
+            return wire.pack_frame(ep.mav, wire.LOCAL_POSITION_NED, payload)
         return ep.mav.local_position_ned_encode(self.sim.t_us // 1000, x, y, z, vx, vy, vz)
 
     def _attitude_target(self, ep: _Endpoint) -> Any:
@@ -1180,12 +1228,19 @@ class _Snapshot:
         self._m = meas
         if meas is None:
             return
-        q = frames.quat_nwu_flu_to_ned_frd(meas.quat_nwu_flu).tolist()
+        qw, qx, qy, qz = meas.quat_nwu_flu.tolist()
+        sw, sx, sy, sz = _QUAT_SIGN
+        q = [qw * sw, qx * sx, qy * sy, qz * sz]
         self.q = q
         self.euler = _euler_zyx(q)
-        self.rates = frames.flu_to_frd(meas.gyro_flu_rad_s).tolist()
-        self.pos = frames.nwu_to_ned(meas.pos_nwu_m).tolist()
-        self.vel = frames.nwu_to_ned(meas.vel_nwu_m_s).tolist()
+        gx, gy, gz = meas.gyro_flu_rad_s.tolist()
+        rx, ry, rz = _FRD_SIGN
+        self.rates = [gx * rx, gy * ry, gz * rz]
+        nx, ny, nz = _NED_SIGN
+        px, py, pz = meas.pos_nwu_m.tolist()
+        self.pos = [px * nx, py * ny, pz * nz]
+        vx, vy, vz = meas.vel_nwu_m_s.tolist()
+        self.vel = [vx * nx, vy * ny, vz * nz]
 
     def vel_body(self) -> list[float]:
         """Velocity in body FRD axes, m/s."""

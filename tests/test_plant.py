@@ -255,6 +255,32 @@ def test_step_and_advance_agree():
     assert a.t_s == pytest.approx(0.1)
 
 
+def test_advance_steps_with_a_list_equals_single_steps_in_turbulence():
+    def plant(seed: int) -> Plant:
+        wind = Wind(WindConfig.preset("moderate", mean_speed_m_s=3.0), np.random.default_rng(seed))
+        p = Plant(VEHICLE, wind=wind)
+        p.reset(pos_nwu_m=(0.0, 0.0, 5.0), hovering=True, rate_flu_rad_s=(0.1, 0.2, -0.1))
+        return p
+
+    a, b = plant(7), plant(7)
+    hover = a.hover_command()
+    for k in range(50):
+        cmd = hover * (1.0 + 0.02 * math.sin(0.3 * k))
+        # chunks that do not line up with any internal update period
+        n = 1 + k % 5
+        a.advance_steps(n, cmd.tolist(), True)
+        for _ in range(n):
+            b.step(cmd, armed=True)
+    sa, sb = a.state, b.state
+    for name in ("pos_nwu_m", "vel_nwu_m_s", "quat_nwu_flu", "rate_flu_rad_s", "omega_rad_s"):
+        np.testing.assert_array_equal(getattr(sa, name), getattr(sb, name))
+    np.testing.assert_array_equal(a.wind_nwu_m_s, b.wind_nwu_m_s)
+    with pytest.raises(PlantError):
+        a.advance_steps(-1, hover.tolist(), True)
+    with pytest.raises(PlantError):
+        a.advance_steps(1, [0.5, math.nan, 0.5, 0.5], True)
+
+
 def test_runs_are_deterministic_for_a_seed():
     def fly(seed: int) -> np.ndarray:
         wind = Wind(WindConfig.preset("moderate", mean_speed_m_s=3.0), np.random.default_rng(seed))
