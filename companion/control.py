@@ -83,6 +83,37 @@ class ControlOutput:
     rate_target_flu_rad_s: np.ndarray
 
 
+def make_control_output(
+    t_s: float,
+    torque_flu_n_m: tuple[float, float, float],
+    thrust_n: float,
+    motor_thrust_n: tuple[float, float, float, float],
+    saturated: tuple[bool, bool, bool, bool],
+    attitude_target_nwu_flu: tuple[float, float, float, float],
+    rate_target_flu_rad_s: tuple[float, float, float],
+) -> ControlOutput:
+    """A :class:`ControlOutput` from plain floats, as the control laws build it each period.
+
+    The same object as ``ControlOutput(t_s, np.array(torque), ...)``, for a fraction of the
+    cost (a hot path): the float fields are views of one array (so they share memory), and
+    the frozen dataclass's per-field ``__setattr__`` is bypassed.
+    """
+    flat = np.array(
+        (*torque_flu_n_m, *motor_thrust_n, *attitude_target_nwu_flu, *rate_target_flu_rad_s)
+    )
+    out = object.__new__(ControlOutput)
+    out.__dict__.update(
+        t_s=t_s,
+        torque_flu_n_m=flat[0:3],
+        thrust_n=thrust_n,
+        motor_thrust_n=flat[3:7],
+        saturated=np.array(saturated),
+        attitude_target_nwu_flu=flat[7:11],
+        rate_target_flu_rad_s=flat[11:14],
+    )
+    return out
+
+
 class Controller(Protocol):
     """A trajectory-tracking control law with its (possibly adaptive) parameter belief."""
 

@@ -306,60 +306,61 @@ class RegressionFilter:
     def __init__(self, n_channels: int, corner_hz: float) -> None:
         self.wf = 2.0 * math.pi * corner_hz
         self._n = int(n_channels)
-        self._y = [0.0] * self._n
-        self._dy = [0.0] * self._n
+        # two (3, n) buffers used alternately: rows y, dy and the sample; one step is one
+        # (2, 3) @ (3, n) product into the other buffer's first two rows
+        self._bufs = (np.zeros((3, self._n)), np.zeros((3, self._n)))
+        self._cur = 0
         self._initialised = False
         self._dt = -1.0
-        self._coef = (0.0,) * 6
+        self._coef = np.zeros((2, 3))
 
     @property
     def y(self) -> np.ndarray:
         """H[u] after the last step, one entry per channel."""
-        return np.array(self._y)
+        return self._bufs[self._cur][0].copy()
 
     @property
     def dy(self) -> np.ndarray:
         """s H[u] (the filtered derivative) after the last step."""
-        return np.array(self._dy)
+        return self._bufs[self._cur][1].copy()
 
     def _discretise(self, dt_s: float) -> None:
         wf = self.wf
         a = np.array([[0.0, 1.0, 0.0], [-wf * wf, -2.0 * wf, wf * wf], [0.0, 0.0, 0.0]])
         ed = scipy.linalg.expm(a * dt_s)
-        self._coef = tuple(
-            float(v) for v in (ed[0, 0], ed[0, 1], ed[0, 2], ed[1, 0], ed[1, 1], ed[1, 2])
-        )
+        self._coef = np.ascontiguousarray(ed[:2, :3])
         self._dt = dt_s
 
     def step(self, dt_s: float, u: np.ndarray) -> None:
         """Feed sample ``u`` held for ``dt_s`` seconds."""
-        values = [float(v) for v in np.asarray(u, dtype=float).ravel()]
-        if len(values) != self._n:
-            raise IdentificationError(f"the filter has {self._n} channels, got {len(values)}")
+        values = np.asarray(u, dtype=float).ravel()
+        if values.size != self._n:
+            raise IdentificationError(f"the filter has {self._n} channels, got {values.size}")
         if not self._initialised:
-            self._y = values
-            self._dy = [0.0] * self._n
+            buf = self._bufs[self._cur]
+            buf[0] = values
+            buf[1] = 0.0
             self._initialised = True
             return
-        self.advance_floats(dt_s, values)
+        self.advance_floats(dt_s, values.tolist())
 
     def start_at_rest(self) -> None:
         """Zero state: every channel is taken as 0 before the next sample (a switched-on
         signal), instead of the default constant-history start."""
-        self._y = [0.0] * self._n
-        self._dy = [0.0] * self._n
+        self._bufs[self._cur][:2] = 0.0
         self._initialised = True
 
-    def advance_floats(self, dt_s: float, u: list[float]) -> tuple[list[float], list[float]]:
+    def advance_floats(self, dt_s: float, u: list[float]) -> list[list[float]]:
         """One step from the current state with sample ``u`` (plain floats, one per
-        channel); returns the new (y, dy) lists (owned by the filter: do not modify)."""
+        channel); returns the new [y, dy] as plain-float lists."""
         if abs(dt_s - self._dt) > 1e-9:
             self._discretise(dt_s)
-        a11, a12, b1, a21, a22, b2 = self._coef
-        y, dy = self._y, self._dy
-        self._y = ny = [a11 * a + a12 * b + b1 * c for a, b, c in zip(y, dy, u, strict=True)]
-        self._dy = ndy = [a21 * a + a22 * b + b2 * c for a, b, c in zip(y, dy, u, strict=True)]
-        return ny, ndy
+        cur = self._bufs[self._cur]
+        self._cur ^= 1
+        nxt = self._bufs[self._cur]
+        cur[2] = u
+        np.dot(self._coef, cur, out=nxt[:2])
+        return nxt[:2].tolist()
 
 
 def _compress(gram: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -424,7 +425,7 @@ class Identifier:
         self._last_t: float | None = None
         self._next_rls_t: float | None = None
         self._rejections = 0
-        self._omega_lag: list[float] | None = None
+        self._omega_lag: tuple[float, ...] | None = None
         self._prev_state: list[float] | None = None
         self._offsets: tuple[float, ...] | None = None
         self._window_start: float | None = None
@@ -559,7 +560,7 @@ class Identifier:
         if not (isfinite(p + q + r + vx + vy + vz + phi_e + theta_e + psi_e) and isfinite(t)):
             self._fail("non-finite state")
             return False
-        om = [float(w) for w in omega_rad_s]
+        o0, o1, o2, o3 = (float(w) for w in omega_rad_s)
         sp = self._spin
         lag = self._lag
         if lag > 0.0:
@@ -567,29 +568,31 @@ class Identifier:
             # mean of w^2 (thrust, torques) and of w (rotor momentum), in closed form
             w0 = self._omega_lag
             if w0 is None or dt <= 0.0:
-                w0 = om
+                w0 = (o0, o1, o2, o3)
             a = math.exp(-dt / lag) if dt > 0.0 else 1.0
             c1 = lag * (1.0 - a) / dt if dt > 0.0 else 1.0
             c2 = lag * (1.0 - a * a) / (2.0 * dt) if dt > 0.0 else 1.0
-            w_end = []
-            w2m = []
-            wm = []
-            for target, start in zip(om, w0, strict=True):
-                d = start - target
-                w_end.append(target + d * a)
-                w2m.append(target * target + 2.0 * target * d * c1 + d * d * c2)
-                wm.append(target + d * c1)
-            self._omega_lag = w_end
+            d0, d1, d2, d3 = w0[0] - o0, w0[1] - o1, w0[2] - o2, w0[3] - o3
+            self._omega_lag = (o0 + d0 * a, o1 + d1 * a, o2 + d2 * a, o3 + d3 * a)
+            m0 = o0 * o0 + 2.0 * o0 * d0 * c1 + d0 * d0 * c2
+            m1 = o1 * o1 + 2.0 * o1 * d1 * c1 + d1 * d1 * c2
+            m2 = o2 * o2 + 2.0 * o2 * d2 * c1 + d2 * d2 * c2
+            m3 = o3 * o3 + 2.0 * o3 * d3 * c1 + d3 * d3 * c2
             ax_, ay_, az_, k2 = self._alloc
-            u1 = ax_[0] * w2m[0] + ax_[1] * w2m[1] + ax_[2] * w2m[2] + ax_[3] * w2m[3]
-            u2 = ay_[0] * w2m[0] + ay_[1] * w2m[1] + ay_[2] * w2m[2] + ay_[3] * w2m[3]
-            u3 = az_[0] * w2m[0] + az_[1] * w2m[1] + az_[2] * w2m[2] + az_[3] * w2m[3]
-            u0 = k2 * (w2m[0] + w2m[1] + w2m[2] + w2m[3])
-            hz = self._im * (sp[0] * wm[0] + sp[1] * wm[1] + sp[2] * wm[2] + sp[3] * wm[3])
+            u1 = ax_[0] * m0 + ax_[1] * m1 + ax_[2] * m2 + ax_[3] * m3
+            u2 = ay_[0] * m0 + ay_[1] * m1 + ay_[2] * m2 + ay_[3] * m3
+            u3 = az_[0] * m0 + az_[1] * m1 + az_[2] * m2 + az_[3] * m3
+            u0 = k2 * (m0 + m1 + m2 + m3)
+            hz = self._im * (
+                sp[0] * (o0 + d0 * c1)
+                + sp[1] * (o1 + d1 * c1)
+                + sp[2] * (o2 + d2 * c1)
+                + sp[3] * (o3 + d3 * c1)
+            )
         else:
             u1, u2, u3 = (float(v) for v in torque_flu_n_m)
             u0 = float(thrust_n)
-            hz = self._im * (sp[0] * om[0] + sp[1] * om[1] + sp[2] * om[2] + sp[3] * om[3])
+            hz = self._im * (sp[0] * o0 + sp[1] * o1 + sp[2] * o2 + sp[3] * o3)
         cf, sf = math.cos(phi_e), math.sin(phi_e)
         ct, st = math.cos(theta_e), math.sin(theta_e)
         cp, spsi = math.cos(psi_e), math.sin(psi_e)

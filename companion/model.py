@@ -28,6 +28,9 @@ _PITCH_LIMIT_RAD = 1.5
 """|theta| above which Lambda is treated as singular (gimbal lock at pi/2)."""
 
 
+_NONE_SATURATED = (False, False, False, False)
+
+
 class ModelError(ValueError):
     """The model cannot be evaluated (singular Euler rates, singular allocation)."""
 
@@ -187,12 +190,26 @@ class Allocation:
         """Squared motor speeds for (U1, U2, U3, U0), with the saturation policy above."""
         lo, hi = self.omega_sq_min, self.omega_sq_max
         c1, c2, c3, c0 = self._inv_cols
-        thrust = [c0[i] * u0 for i in range(4)]
-        rp = [c1[i] * u1 + c2[i] * u2 for i in range(4)]
-        yaw = [c3[i] * u3 for i in range(4)]
-        w = [thrust[i] + rp[i] + yaw[i] for i in range(4)]
-        if min(w) >= lo and max(w) <= hi:
-            return AllocationResult(tuple(w), (u1, u2, u3, u0), (False, False, False, False))
+        t0, t1, t2, t3 = c0[0] * u0, c0[1] * u0, c0[2] * u0, c0[3] * u0
+        r0 = c1[0] * u1 + c2[0] * u2
+        r1 = c1[1] * u1 + c2[1] * u2
+        r2 = c1[2] * u1 + c2[2] * u2
+        r3 = c1[3] * u1 + c2[3] * u2
+        y0, y1, y2, y3 = c3[0] * u3, c3[1] * u3, c3[2] * u3, c3[3] * u3
+        w0, w1, w2, w3 = t0 + r0 + y0, t1 + r1 + y1, t2 + r2 + y2, t3 + r3 + y3
+        if (
+            lo <= w0 <= hi and lo <= w1 <= hi and lo <= w2 <= hi and lo <= w3 <= hi
+        ):  # the common case: no motor at a limit
+            out = object.__new__(AllocationResult)
+            out.__dict__.update(
+                omega_sq_rad2_s2=(w0, w1, w2, w3),
+                wrench=(u1, u2, u3, u0),
+                saturated=_NONE_SATURATED,
+            )
+            return out
+        thrust = [t0, t1, t2, t3]
+        rp = [r0, r1, r2, r3]
+        yaw = [y0, y1, y2, y3]
         base = [thrust[i] + rp[i] for i in range(4)]
         s_lo, s_hi = _scale_interval(base, yaw, lo, hi)
         if s_lo <= s_hi and s_hi >= 0.0 and s_lo <= 1.0:

@@ -96,17 +96,22 @@ def _point(
     snap: Sequence[float],
     yaw: Sequence[float],
 ) -> TrajectoryPoint:
-    return TrajectoryPoint(
+    # one array and five views, and no per-field __setattr__ of the frozen dataclass: the
+    # harness samples the reference every control period
+    flat = np.array((*pos, *vel, *acc, *jerk, *snap), dtype=float)
+    out = object.__new__(TrajectoryPoint)
+    out.__dict__.update(
         t_s=t_s,
-        pos_nwu_m=np.array(pos, dtype=float),
-        vel_nwu_m_s=np.array(vel, dtype=float),
-        acc_nwu_m_s2=np.array(acc, dtype=float),
-        jerk_nwu_m_s3=np.array(jerk, dtype=float),
-        snap_nwu_m_s4=np.array(snap, dtype=float),
+        pos_nwu_m=flat[0:3],
+        vel_nwu_m_s=flat[3:6],
+        acc_nwu_m_s2=flat[6:9],
+        jerk_nwu_m_s3=flat[9:12],
+        snap_nwu_m_s4=flat[12:15],
         yaw_rad=float(yaw[0]),
         yaw_rate_rad_s=float(yaw[1]),
         yaw_acc_rad_s2=float(yaw[2]),
     )
+    return out
 
 
 @dataclass(frozen=True)
@@ -190,7 +195,8 @@ class FigureEight:
         b = 0.25 * self.size_m
         sx = _sin_derivatives(1.0, *ph)
         sy = _sin_derivatives(2.0, *ph)
-        sp = _sin_derivatives(self.yaw_cycles_per_eight, *ph)
+        k_yaw = self.yaw_cycles_per_eight
+        sp = sy if k_yaw == 2.0 else _sin_derivatives(k_yaw, *ph)
         cx, cy = self.center_nwu_m
         z = self.altitude_m
         amp = self.yaw_amplitude_rad

@@ -1,19 +1,37 @@
-"""Controller update cost: inverse dynamics + one RLS step per call. Target: <= 50 us median."""
+"""Controller update cost: the default adaptive inverse dynamics (eq 9-13 plus the identifier's
+per-period filtering, accumulation and RLS iterations). Target: <= 50 us median.
+
+The states are physical: a harness flight (motor path, moderate turbulence, sensor noise,
+nominal belief 30 % wrong) is recorded with the state the controller was given each period,
+then a fresh controller of the same configuration is replayed on those states and timed per
+update. The replay reproduces the flight's motor commands exactly (checked), and the
+identifier must stay healthy throughout (a frozen identifier skips its work and would make
+the figure meaningless). Median and 99th percentile are printed, and separately the cost of
+the updates in which an RLS iteration ran.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from companion.controllers import make_controller
-from companion.identification import IdentifierConfig
-from companion.state import VehicleState
-from companion.trajectory import FigureEight
-from companion.vehicle import default_nominal_path, load_vehicle
+import numpy as np  # noqa: E402
+
+from companion.controllers import make_controller  # noqa: E402
+from companion.state import VehicleState  # noqa: E402
+from sitl.harness import (  # noqa: E402
+    FlightConfig,
+    MotorCommandMap,
+    flight_nominal,
+    flight_trajectory,
+    run_flight,
+)
 
 TARGET_US = 50.0
 
@@ -23,40 +41,57 @@ def main() -> int:
     parser.add_argument("--smoke", action="store_true", help="a very short run")
     args = parser.parse_args()
     n = 500 if args.smoke else 20000
-    nominal = load_vehicle(default_nominal_path()).with_param_error(0.3)
-    traj = FigureEight()
-    rng = np.random.default_rng(0)
-    results = {}
-    for label, cfg in (
-        ("RLS step every update", IdentifierConfig(update_period_s=1e-9)),
-        ("default (RLS every 0.1 s)", IdentifierConfig()),
-    ):
-        ctrl = make_controller("inverse-dynamics", nominal, adaptive=True, identifier=cfg)
-        times = []
-        for k in range(n):
-            t = 0.004 * k
-            ref = traj.sample(t)
-            st = VehicleState(
-                t,
-                ref.pos_nwu_m + 0.01 * rng.normal(size=3),
-                ref.vel_nwu_m_s + 0.05 * rng.normal(size=3),
-                0.05 * rng.normal(size=3),
-                0.3 * rng.normal(size=3),
-            )
-            t0 = time.perf_counter()
-            ctrl.update(st, ref)
-            times.append(time.perf_counter() - t0)
-        results[label] = statistics.median(times) * 1e6
-        ident = ctrl.identifier
-        # random states are not a flight: a frozen identifier (guards tripped) skips its work
-        # and makes the median meaningless, so say so
-        print(f"  [{label}] identifier healthy: {ident.healthy} {ident.reason}".rstrip())
-    worst = max(results.values())
-    ok = worst <= TARGET_US
-    for label, us in results.items():
-        print(f"controller update median ({label}): {us:.1f} us")
-    print(f"inverse dynamics + RLS step median: {worst:.1f} us (target <= {TARGET_US:.0f} us) "
-          f"{'PASS' if ok else 'FAIL'}")  # fmt: skip
+    cfg = FlightConfig(controller="inverse-dynamics", adaptive=True, param_error=0.3,
+                       turbulence="moderate", duration_s=n / 250.0, record=True, seed=0)  # fmt: skip
+    series = run_flight(cfg).series
+    assert series is not None
+    traj = flight_trajectory(cfg)
+    nominal = flight_nominal(cfg)
+    states = [
+        VehicleState(float(t), pos, vel, eul, rate)
+        for t, pos, vel, eul, rate in zip(
+            series["t_s"], series["meas_pos_nwu_m"], series["meas_vel_nwu_m_s"],
+            series["meas_euler_rad"], series["meas_rate_flu_rad_s"], strict=True,
+        )
+    ]  # fmt: skip
+    refs = [traj.sample(s.t_s) for s in states]
+    ctrl = make_controller("inverse-dynamics", nominal, adaptive=True)
+    ident = ctrl.identifier
+    times = []
+    outs = []
+    iteration_times = []
+    unhealthy_at = None
+    clock = time.perf_counter
+    for st, ref in zip(states, refs, strict=True):
+        before = ident.iterations
+        t0 = clock()
+        out = ctrl.update(st, ref)
+        dt = clock() - t0
+        times.append(dt)
+        outs.append(out)
+        if ident.iterations != before:
+            iteration_times.append(dt)
+        if unhealthy_at is None and not ident.healthy:
+            unhealthy_at = st.t_s
+    cmd_map = MotorCommandMap(nominal)
+    replayed = np.array([cmd_map.commands(o.motor_thrust_n.tolist()) for o in outs])
+    replay_diff = float(np.max(np.abs(replayed - series["motor_command"])))
+    times_us = np.array(times) * 1e6
+    median = float(statistics.median(times_us))
+    p99 = float(np.percentile(times_us, 99))
+    healthy = unhealthy_at is None
+    print(f"  {n} updates on recorded states ({n / 250.0:.0f} s of flight); replay reproduces "
+          f"the flight's motor commands: max difference {replay_diff:.1e}")  # fmt: skip
+    print(f"  identifier healthy throughout: {healthy}"
+          + ("" if healthy else f" (frozen at t = {unhealthy_at:.2f} s: {ident.reason})")
+          + f"; {ident.iterations} RLS iterations, {ident.rejected} rejected")  # fmt: skip
+    if iteration_times:
+        print(f"  updates with an RLS iteration: median {statistics.median(iteration_times) * 1e6:.1f} us, "
+              f"max {max(iteration_times) * 1e6:.1f} us")  # fmt: skip
+    print(f"  controller update p99: {p99:.1f} us; mean {float(np.mean(times_us)):.1f} us")
+    ok = median <= TARGET_US and healthy and replay_diff == 0.0
+    print(f"adaptive inverse dynamics + identifier update median: {median:.1f} us "
+          f"(target <= {TARGET_US:.0f} us) {'PASS' if ok else 'FAIL'}")  # fmt: skip
     return 0 if ok or args.smoke else 1
 
 

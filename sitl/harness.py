@@ -292,6 +292,32 @@ class _AttitudePath:
         return np.array(self.fc.update(t_s, meas))
 
 
+HOLD_S = 0.1
+"""The hold at the start point before the eight (the paper's 0.1 s)."""
+
+
+def flight_trajectory(config: FlightConfig) -> FigureEight:
+    """The reference a flight of ``config`` follows: the hold, then as many eights as fit."""
+    return FigureEight(
+        size_m=config.size_m,
+        period_s=config.period_s,
+        altitude_m=config.altitude_m,
+        yaw_amplitude_rad=config.yaw_amplitude_rad,
+        hold_s=HOLD_S,
+        ramp_s=config.ramp_s,
+        laps=_laps(config, HOLD_S),
+    )
+
+
+def flight_nominal(config: FlightConfig) -> Vehicle:
+    """The companion's belief in a flight of ``config`` (nominal file with the error)."""
+    return nominal_with_error(
+        load_vehicle(config.nominal_path or default_nominal_path()),
+        config.param_error,
+        config.param_error_target,
+    )
+
+
 def run_flight(config: FlightConfig) -> FlightResult:
     """Fly one configuration; return the summary (and the series when ``record``).
 
@@ -304,11 +330,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
     """
     wall0 = time.perf_counter()
     truth = load_vehicle(config.truth_path or default_truth_path())
-    nominal = nominal_with_error(
-        load_vehicle(config.nominal_path or default_nominal_path()),
-        config.param_error,
-        config.param_error_target,
-    )
+    nominal = flight_nominal(config)
     rng = np.random.default_rng(config.seed)
     wind_rng, sensor_rng = rng.spawn(2)
     wind = None
@@ -321,16 +343,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
         )
     sensors = Sensors(SensorConfig() if config.sensor_noise else SensorConfig.ideal(), sensor_rng)
     plant = Plant(truth, wind, config.physics_rate_hz)
-    hold_s = 0.1
-    traj = FigureEight(
-        size_m=config.size_m,
-        period_s=config.period_s,
-        altitude_m=config.altitude_m,
-        yaw_amplitude_rad=config.yaw_amplitude_rad,
-        hold_s=hold_s,
-        ramp_s=config.ramp_s,
-        laps=_laps(config, hold_s),
-    )
+    traj = flight_trajectory(config)
     ref0 = traj.sample(0.0)
     plant.reset(tuple(ref0.pos_nwu_m), yaw_rad=ref0.yaw_rad, hovering=True)
 

@@ -28,7 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint
+from companion.control import (
+    ControlOutput,
+    ParameterEstimate,
+    TrajectoryPoint,
+    make_control_output,
+)
 from companion.model import Allocation, AllocationResult
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
@@ -107,22 +112,38 @@ def desired_tilt_jets(
 
     ``force`` is A (NWU, N) with its derivatives; ``psi`` is (psi, dpsi, ddpsi).
     """
-    cp, sp = math.cos(psi[0]), math.sin(psi[0])
-    c = (cp, -sp * psi[1], -cp * psi[1] ** 2 - sp * psi[2])
-    s = (sp, cp * psi[1], -sp * psi[1] ** 2 + cp * psi[2])
-    ax = (force[0], dforce[0], ddforce[0])
-    ay = (force[1], dforce[1], ddforce[1])
-    az = (max(force[2], _MIN_VERTICAL_FORCE_N), dforce[2], ddforce[2])
-    a_xc, a_ys = _mul_jet(ax, c), _mul_jet(ay, s)
-    a_xs, a_yc = _mul_jet(ax, s), _mul_jet(ay, c)
-    num_t = (a_xc[0] + a_ys[0], a_xc[1] + a_ys[1], a_xc[2] + a_ys[2])
-    theta = _atan_jet(*_div_jet(num_t, az))
-    ct = math.cos(theta[0])
-    st = math.sin(theta[0])
-    cos_t = (ct, -st * theta[1], -ct * theta[1] ** 2 - st * theta[2])
-    num_f = _mul_jet((a_xs[0] - a_yc[0], a_xs[1] - a_yc[1], a_xs[2] - a_yc[2]), cos_t)
-    phi = _atan_jet(*_div_jet(num_f, az))
-    return phi, theta
+    # the jets of _mul_jet, _div_jet and _atan_jet written out in plain floats (a hot path),
+    # operation for operation
+    p0, p1, p2 = psi
+    cp, sp = math.cos(p0), math.sin(p0)
+    c0, c1, c2 = cp, -sp * p1, -cp * p1**2 - sp * p2
+    s0, s1, s2 = sp, cp * p1, -sp * p1**2 + cp * p2
+    x0, x1, x2 = force[0], dforce[0], ddforce[0]
+    y0, y1, y2 = force[1], dforce[1], ddforce[1]
+    z0, z1, z2 = max(force[2], _MIN_VERTICAL_FORCE_N), dforce[2], ddforce[2]
+    # num_t = ax c + ay s, num_f0 = ax s - ay c
+    n0 = x0 * c0 + y0 * s0
+    n1 = (x1 * c0 + x0 * c1) + (y1 * s0 + y0 * s1)
+    n2 = (x2 * c0 + 2.0 * x1 * c1 + x0 * c2) + (y2 * s0 + 2.0 * y1 * s1 + y0 * s2)
+    f0 = x0 * s0 - y0 * c0
+    f1 = (x1 * s0 + x0 * s1) - (y1 * c0 + y0 * c1)
+    f2 = (x2 * s0 + 2.0 * x1 * s1 + x0 * s2) - (y2 * c0 + 2.0 * y1 * c1 + y0 * c2)
+    # theta = atan(num_t / az)
+    q = n0 / z0
+    dq = (n1 - q * z1) / z0
+    ddq = (n2 - 2.0 * dq * z1 - q * z2) / z0
+    d = 1.0 / (1.0 + q * q)
+    t0, t1, t2 = math.atan(q), dq * d, ddq * d - 2.0 * q * dq * dq * d * d
+    ct = math.cos(t0)
+    st = math.sin(t0)
+    k0, k1, k2 = ct, -st * t1, -ct * t1**2 - st * t2
+    # phi = atan(num_f0 cos(theta) / az)
+    m0, m1, m2 = f0 * k0, f1 * k0 + f0 * k1, f2 * k0 + 2.0 * f1 * k1 + f0 * k2
+    q = m0 / z0
+    dq = (m1 - q * z1) / z0
+    ddq = (m2 - 2.0 * dq * z1 - q * z2) / z0
+    d = 1.0 / (1.0 + q * q)
+    return (math.atan(q), dq * d, ddq * d - 2.0 * q * dq * dq * d * d), (t0, t1, t2)
 
 
 class InverseDynamicsController:
@@ -296,12 +317,12 @@ class InverseDynamicsController:
             cft * theta_j[1] + sft * ctt * dyaw,
             -sft * theta_j[1] + cft * ctt * dyaw,
         )
-        return ControlOutput(
-            t_s=state.t_s,
-            torque_flu_n_m=np.array(wr[:3]),
-            thrust_n=wr[3],
-            motor_thrust_n=np.array([k2 * w2[0], k2 * w2[1], k2 * w2[2], k2 * w2[3]]),
-            saturated=np.array(alloc.saturated),
-            attitude_target_nwu_flu=np.array(quat),
-            rate_target_flu_rad_s=np.array(rate_t),
+        return make_control_output(
+            state.t_s,
+            wr[:3],
+            wr[3],
+            (k2 * w2[0], k2 * w2[1], k2 * w2[2], k2 * w2[3]),
+            alloc.saturated,
+            quat,
+            rate_t,
         )

@@ -34,7 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint
+from companion.control import (
+    ControlOutput,
+    ParameterEstimate,
+    TrajectoryPoint,
+    make_control_output,
+)
 from companion.controllers.inverse_dynamics import InverseDynamicsGains, desired_tilt_jets
 from companion.model import Allocation, AllocationResult
 from companion.state import VehicleState
@@ -241,12 +246,12 @@ class StateFeedbackController:
             chf * sht * chp + shf * cht * shp,
             chf * cht * shp - shf * sht * chp,
         )
-        return ControlOutput(
-            t_s=state.t_s,
-            torque_flu_n_m=np.array(wr[:3]),
-            thrust_n=wr[3],
-            motor_thrust_n=np.array([kk * w2s[0], kk * w2s[1], kk * w2s[2], kk * w2s[3]]),
-            saturated=np.array(alloc.saturated),
-            attitude_target_nwu_flu=np.array(quat),
-            rate_target_flu_rad_s=np.array((w0, w1, w2)),
+        return make_control_output(
+            state.t_s,
+            wr[:3],
+            wr[3],
+            (kk * w2s[0], kk * w2s[1], kk * w2s[2], kk * w2s[3]),
+            alloc.saturated,
+            quat,
+            (w0, w1, w2),
         )
