@@ -493,11 +493,23 @@ class Identifier:
 
     def mass_relative_std(self) -> float:
         """The mass entry of :meth:`relative_std` alone (plain floats, every period)."""
-        info = self._mass_info_now()
-        if self._mass_samples < 2 or info <= 0.0:
+        if self._mass_samples < 2:
             return math.inf
-        var = self._mass_residual_var() / (info * self._samples_per_window())
-        return math.sqrt(var) / max(float(self._good[6]), 1e-12)
+        # _mass_info_now and _mass_residual_var written out (called every control period)
+        n_win = self._samples_per_window()
+        mass = self.mass
+        m_gg = self._m_gg
+        info = self.config.forgetting * mass.info + m_gg / n_win
+        if info <= 0.0:
+            return math.inf
+        phi = float(self._good[6])
+        var_win = 0.0
+        n = self._n
+        if n:
+            e2 = self._m_uu - 2.0 * phi * self._m_gu + phi * phi * m_gg
+            var_win = max(e2, 0.0) / (3.0 * n)
+        res = var_win if mass.updates == 0 else max(mass.residual_var, var_win)
+        return math.sqrt(res / (info * n_win)) / max(phi, 1e-12)
 
     @property
     def mass_samples(self) -> int:
