@@ -40,6 +40,10 @@ Integration, fixed step dt = 1 / physics_rate_hz:
 3. velocity by explicit Euler with the attitude at mid-step, position by the trapezoid rule
    (exact for a constant acceleration, so free fall is exact).
 
+The wind is advanced every :data:`WIND_UPDATE_PERIOD_S` (4 steps at 1 kHz) over that whole
+period and held in between: its Dryden filters are discretised exactly for any step, so the
+samples keep Dryden's statistics, and its correlation times are far longer than the period.
+
 Ground: the plane z = 0 (the centre of mass is on it when the vehicle rests; the landing gear
 height is not modelled). The vehicle rests there, level at its yaw, with zero velocity and
 rates (friction holds it) until the vertical component of its thrust exceeds its weight. A
@@ -67,6 +71,12 @@ DEFAULT_PHYSICS_RATE_HZ = 1000.0
 SMALL_ANGLE_SQ = 1e-4
 """Below this squared rotation per step (10 mrad) the attitude update uses series."""
 MAX_PHYSICS_RATE_HZ = 100_000.0
+WIND_UPDATE_PERIOD_S = 0.004
+"""The wind is advanced every this many seconds (a whole number of physics steps, at least
+one) and held in between. Dryden's correlation times T = L / V are >= 0.1 s at low altitude
+(L >= 3 m, V <= 30 m/s), 25x this period, and its discretisation is exact for any step, so
+the held samples have Dryden's variance and autocorrelation exactly; the hold only smooths
+the spectrum above 125 Hz where it has no power to speak of."""
 
 
 class PlantError(ValueError):
@@ -111,7 +121,8 @@ class Plant:
 
     Args:
         vehicle: the truth vehicle (mass, inertia, rotors, drag, thrust curves).
-        wind: wind model evaluated once per physics step at the vehicle; None for still air.
+        wind: wind model evaluated at the vehicle every :data:`WIND_UPDATE_PERIOD_S` (over
+            that whole period, held in between); None for still air.
         physics_rate_hz: integration rate; one :meth:`step` advances 1 / physics_rate_hz s.
         motor_reaction_torque: include the airframe's reaction to the rotors' angular
             acceleration, -Im * sum(s_i * domega_i/dt) about body z.
@@ -191,6 +202,8 @@ class Plant:
         )
         # the wind's plain-float entry point when it has one (sitl.wind.Wind does)
         self._wind_fast = getattr(wind, "unchecked_step", None) if wind is not None else None
+        self._wind_every = max(1, round(WIND_UPDATE_PERIOD_S * rate))
+        self._wind_phase = 0
         self.reset()
 
     def _omega2_table(
@@ -258,6 +271,7 @@ class Plant:
         self._last_armed: bool | None = None
         self._target = [0.0] * MOTOR_COUNT
         self._wind_v: Sequence[float] = (0.0, 0.0, 0.0)
+        self._wind_phase = 0
         self.last_touchdown_speed_m_s = 0.0
         if self._on_ground:
             self._settle_on_ground()
@@ -512,6 +526,9 @@ class Plant:
         wind_fast = self._wind_fast
         wind_slow = self.wind if wind_fast is None else None
         wx, wy, wz = self._wind_v
+        wind_every = self._wind_every
+        wind_dt = dt * wind_every
+        wind_phase = self._wind_phase
 
         a1, a2, a3, a4 = self._om
         p0, q0, r0 = self._w
@@ -551,13 +568,21 @@ class Plant:
             hz = ch1 * (a1 + b1) + ch2 * (a2 + b2) + ch3 * (a3 + b3) + ch4 * (a4 + b4)
             a1, a2, a3, a4 = b1, b2, b3, b4
 
-            if wind_fast is not None:
-                wx, wy, wz = wind_fast((dt, pz, vx, vy, vz))
+            if wind_phase:
+                wind_phase -= 1
+            elif wind_fast is not None:
+                # the wind for the next wind_every steps, advanced over all of them at once
+                wx, wy, wz = wind_fast((wind_dt, pz, vx, vy, vz))
+                wind_phase = wind_every - 1
             elif wind_slow is not None:
                 out = wind_slow.step(
-                    dt, np.array([px, py, pz]), np.array([vx, vy, vz]), np.array([qw, qx, qy, qz])
+                    wind_dt,
+                    np.array([px, py, pz]),
+                    np.array([vx, vy, vz]),
+                    np.array([qw, qx, qy, qz]),
                 )
                 wx, wy, wz = float(out[0]), float(out[1]), float(out[2])
+                wind_phase = wind_every - 1
 
             if on_ground:
                 # vertical component of the thrust against the weight; friction holds the rest
@@ -677,6 +702,7 @@ class Plant:
         self._v = [vx, vy, vz]
         self._sf = [sfx, sfy, sfz]
         self._wind_v = (wx, wy, wz)
+        self._wind_phase = wind_phase
         self._t = t
         self._on_ground = on_ground
         if touchdown >= 0.0:
