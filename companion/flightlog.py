@@ -64,8 +64,47 @@ class FlightLogError(OSError):
     """A log file cannot be created or written."""
 
 
+NUMBER_FORMAT = "%.9g"
+"""How the table writes a number (nine significant digits: float32 telemetry exactly)."""
+ROW_NUMBERS = 36
+"""Numbers between ``phase`` and the saturation flags (reference .. q_target)."""
+ROW_TAIL = 14
+"""Numbers after the saturation flags (mass, the six inertias, P's diagonal)."""
+_NUMBERS_FORMAT = ",".join([NUMBER_FORMAT] * ROW_NUMBERS)
+_TAIL_FORMAT = ",".join([NUMBER_FORMAT] * ROW_TAIL)
+_LINE_END = "\r\n"  # what csv.writer ends a row with
+
+
 def _fmt(value: float) -> str:
     return format(float(value), ".9g")
+
+
+def _csv_text(text: str) -> str:
+    if "," in text or '"' in text or "\n" in text or "\r" in text:
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def table_line(
+    t_s: float,
+    phase: str,
+    numbers: Sequence[float],
+    saturated: Sequence[bool],
+    tail: Sequence[float],
+    healthy: bool,
+    event: str = "",
+) -> str:
+    """One CSV row of the table in :data:`TABLE_COLUMNS` order, with its line end.
+
+    ``numbers`` are the :data:`ROW_NUMBERS` values from ``ref_x_nwu_m`` to
+    ``q_target_z_nwu_flu``, ``tail`` the :data:`ROW_TAIL` values from ``mass_kg`` on. One
+    %-format per group: formatting number by number costs several times more.
+    """
+    sat = ",".join(["1" if s else "0" for s in saturated])
+    return (
+        f"{NUMBER_FORMAT % t_s},{_csv_text(phase)},{_NUMBERS_FORMAT % tuple(numbers)},{sat},"
+        f"{_TAIL_FORMAT % tuple(tail)},{'1' if healthy else '0'},{_csv_text(event)}{_LINE_END}"
+    )
 
 
 class _Flusher:
@@ -112,6 +151,15 @@ class TlogWriter:
         self.packets += 1
         self._flusher.wrote(wall_s if now_s is None else now_s)
 
+    def write_many(
+        self, packets: Sequence[bytes], wall_s: float, now_s: float | None = None
+    ) -> None:
+        """Append several raw packets (one datagram's) with the same stamp, in one write."""
+        stamp = TLOG_STAMP.pack(int(wall_s * USEC_PER_S) & ~3)
+        self._handle.write(stamp + stamp.join(packets))
+        self.packets += len(packets)
+        self._flusher.wrote(wall_s if now_s is None else now_s)
+
     def poll(self, now_s: float) -> None:
         """Flush if data has waited a full interval."""
         self._flusher.poll(now_s)
@@ -149,17 +197,16 @@ class TableRow:
     healthy: bool
     event: str = ""
 
-    def cells(self) -> list[str]:
-        """The row as CSV cells in :data:`TABLE_COLUMNS` order."""
+    def _groups(self) -> tuple[list[float], list[bool], list[float]]:
         inertia = np.asarray(self.inertia_kg_m2, dtype=float)
-        phi6 = (
+        phi6 = [
             inertia[0, 0],
             inertia[0, 1],
             inertia[0, 2],
             inertia[1, 1],
             inertia[1, 2],
             inertia[2, 2],
-        )
+        ]
         p_diag = [math.nan] * len(PHI_NAMES) if self.p_diagonal is None else list(self.p_diagonal)
         numbers = [
             *self.ref_pos_nwu_m,
@@ -176,17 +223,29 @@ class TableRow:
             self.thrust_norm,
             *self.q_target_nwu_flu,
         ]
-        sat = ["1" if s else "0" for s in self.saturated]
-        tail = [self.mass_kg, *phi6, *p_diag]
+        return (
+            [float(v) for v in numbers],
+            list(self.saturated),
+            [float(v) for v in (self.mass_kg, *phi6, *p_diag)],
+        )
+
+    def cells(self) -> list[str]:
+        """The row as CSV cells in :data:`TABLE_COLUMNS` order."""
+        numbers, saturated, tail = self._groups()
         return [
             _fmt(self.t_s),
             self.phase,
             *map(_fmt, numbers),
-            *sat,
+            *["1" if s else "0" for s in saturated],
             *map(_fmt, tail),
             "1" if self.healthy else "0",
             self.event,
         ]
+
+    def line(self) -> str:
+        """The row as one CSV line (see :func:`table_line`)."""
+        numbers, saturated, tail = self._groups()
+        return table_line(self.t_s, self.phase, numbers, saturated, tail, self.healthy, self.event)
 
 
 class TableWriter:
@@ -207,7 +266,11 @@ class TableWriter:
 
     def write(self, row: TableRow, now_s: float) -> None:
         """Append one row; ``now_s`` is the clock the flush interval is measured on."""
-        self._writer.writerow(row.cells())
+        self.write_line(row.line(), now_s)
+
+    def write_line(self, line: str, now_s: float) -> None:
+        """Append one row already formatted by :func:`table_line`."""
+        self._handle.write(line)
         self.rows += 1
         self._flusher.wrote(now_s)
 
@@ -247,9 +310,17 @@ class FlightLog:
         """Log one MAVLink packet (either direction)."""
         self.tlog.write(packet, wall_s, now_s)
 
+    def packets(self, packets: Sequence[bytes], wall_s: float, now_s: float) -> None:
+        """Log the packets of one datagram (either direction), stamped alike."""
+        self.tlog.write_many(packets, wall_s, now_s)
+
     def row(self, row: TableRow, now_s: float) -> None:
         """Log one control tick."""
         self.table.write(row, now_s)
+
+    def row_line(self, line: str, now_s: float) -> None:
+        """Log one control tick already formatted by :func:`table_line`."""
+        self.table.write_line(line, now_s)
 
     def poll(self, now_s: float) -> None:
         """Flush whatever has waited a full interval."""

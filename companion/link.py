@@ -13,11 +13,14 @@ The wall clock is injected (``clock``) so timeouts are testable; the maths it ca
 
 from __future__ import annotations
 
+import binascii
 import contextlib
 import math
 import os
+import select
 import struct
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -46,6 +49,10 @@ MS_PER_S = 1000.0
 US_PER_S = 1_000_000
 MAX_MESSAGES_PER_RECV = 64
 """Bound on how many buffered messages one :meth:`Link.drain` call handles."""
+MAX_DATAGRAMS_PER_PUMP = 64
+"""Bound on how many waiting datagrams one :meth:`Link.pump` call handles."""
+UDP_MAX_DATAGRAM = 65535
+MS_PER_S_INT = 1000
 
 PX4_MAIN_MODE_AUTO = 4
 PX4_MAIN_MODE_OFFBOARD = 6
@@ -77,6 +84,122 @@ _PARSE_ERRORS = (
     AttributeError,
 )
 """What pymavlink raises on garbage; caught so bad input never stops the companion."""
+
+
+# ----- fast MAVLink v2 framing ---------------------------------------------------------
+# pymavlink parses byte by byte and builds an object per message: tens of microseconds per
+# message. The control loop's own traffic (ATTITUDE, LOCAL_POSITION_NED in; the two
+# setpoints out) is framed here with precompiled structs and a C-speed CRC instead; every
+# other message still goes through pymavlink.
+
+MAGIC_V1 = 0xFE
+MAGIC_V2 = 0xFD
+V2_HEADER_LEN = 10
+V2_CHECKSUM_LEN = 2
+V2_SIGNATURE_LEN = 13
+V1_HEADER_LEN = 6
+INCOMPAT_SIGNED = 0x01
+_V2_HEADER = struct.Struct("<BBBBBBBBBB")
+_CRC16 = struct.Struct("<H")
+_BIT_REVERSED = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+
+
+def x25_crc(data: bytes) -> int:
+    """MAVLink's checksum (CRC-16/MCRF4XX, the reflected CCITT CRC with init 0xFFFF).
+
+    binascii's crc_hqx is the same polynomial unreflected: reflecting the input bytes and
+    the result gives the reflected CRC at C speed.
+    """
+    crc = binascii.crc_hqx(data.translate(_BIT_REVERSED), 0xFFFF)
+    return (_BIT_REVERSED[crc & 0xFF] << 8) | _BIT_REVERSED[crc >> 8]
+
+
+class FrameEncoder:
+    """Unsigned MAVLink v2 frames of one message type, byte for byte what pymavlink packs.
+
+    ``fields`` go in the wire order of pymavlink's ``unpacker`` (largest types first).
+    """
+
+    def __init__(self, msg_class: Any, system_id: int, component_id: int) -> None:
+        self._payload = msg_class.unpacker
+        self._crc_extra = bytes([msg_class.crc_extra])
+        msg_id = int(msg_class.id)
+        self._head = (system_id, component_id, msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16)
+
+    def frame(self, seq: int, *fields: Any) -> bytes:
+        """The frame with sequence number ``seq`` carrying ``fields``."""
+        # MAVLink 2 drops trailing zero bytes of the payload (keeping at least one).
+        payload = self._payload.pack(*fields).rstrip(b"\0") or b"\0"
+        sysid, compid, id0, id1, id2 = self._head
+        header = _V2_HEADER.pack(MAGIC_V2, len(payload), 0, 0, seq, sysid, compid, id0, id1, id2)
+        body = header + payload
+        return body + _CRC16.pack(x25_crc(body[1:] + self._crc_extra))
+
+
+class FrameDecoder:
+    """Checks and unpacks the payload of one v2 message type into a tuple (wire order)."""
+
+    def __init__(self, msg_class: Any) -> None:
+        self._unpacker = msg_class.unpacker
+        self._size = msg_class.unpacker.size
+        self._crc_extra = bytes([msg_class.crc_extra])
+
+    def decode(self, data: bytes, start: int, payload_len: int) -> tuple | None:
+        """Fields of the unsigned frame at ``data[start:]``, or None when its CRC is wrong."""
+        end = start + V2_HEADER_LEN + payload_len
+        (crc,) = _CRC16.unpack_from(data, end)
+        if crc != x25_crc(data[start + 1 : end] + self._crc_extra):
+            return None
+        if payload_len >= self._size:
+            return self._unpacker.unpack_from(data, start + V2_HEADER_LEN)
+        payload = data[start + V2_HEADER_LEN : end] + bytes(self._size - payload_len)
+        return self._unpacker.unpack(payload)
+
+
+def frame_size(data: bytes, start: int) -> int:
+    """Length of the MAVLink frame starting at ``data[start]`` (a magic byte), from its header;
+    0 when the header itself is cut."""
+    magic = data[start]
+    if magic == MAGIC_V2:
+        if start + 3 > len(data):
+            return 0
+        signed = V2_SIGNATURE_LEN if data[start + 2] & INCOMPAT_SIGNED else 0
+        return V2_HEADER_LEN + data[start + 1] + V2_CHECKSUM_LEN + signed
+    if start + 2 > len(data):
+        return 0
+    return V1_HEADER_LEN + data[start + 1] + V2_CHECKSUM_LEN
+
+
+def next_magic(data: bytes, start: int) -> int:
+    """Index of the next v1 or v2 start byte at or after ``start``; -1 when none."""
+    v2 = data.find(MAGIC_V2, start)
+    v1 = data.find(MAGIC_V1, start)
+    if v1 < 0:
+        return v2
+    if v2 < 0:
+        return v1
+    return min(v1, v2)
+
+
+@dataclass(frozen=True)
+class FastFrame:
+    """A message handled on the fast path (no pymavlink object): its type and sender."""
+
+    mtype: str
+    src_system: int
+    src_component: int
+
+    def get_type(self) -> str:
+        """The message type name, as pymavlink messages say it."""
+        return self.mtype
+
+    def get_srcSystem(self) -> int:  # pymavlink's spelling
+        """The sender's system id."""
+        return self.src_system
+
+    def get_srcComponent(self) -> int:  # pymavlink's spelling
+        """The sender's component id."""
+        return self.src_component
 
 
 class LinkError(RuntimeError):
@@ -207,6 +330,47 @@ def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
     return mav_type not in _NOT_VEHICLE_TYPES and autopilot != mavlink.MAV_AUTOPILOT_INVALID
 
 
+def _state_signs() -> np.ndarray | None:
+    """The conversions of :mod:`companion.frames` that a state needs, as one sign vector
+    over (pos, vel, euler, rate); None if any of them is not an elementwise sign change."""
+    ones = np.ones(3)
+    signs = np.concatenate(
+        [
+            frames.ned_to_nwu(ones),
+            frames.ned_to_nwu(ones),
+            frames.euler_ned_frd_to_nwu_flu(ones),
+            frames.frd_to_flu(ones),
+        ]
+    )
+    probe = np.array([0.3, -0.7, 1.1])
+    convert = (
+        frames.ned_to_nwu,
+        frames.ned_to_nwu,
+        frames.euler_ned_frd_to_nwu_flu,
+        frames.frd_to_flu,
+    )
+    for k, fn in enumerate(convert):
+        if not np.array_equal(fn(probe), probe * signs[3 * k : 3 * k + 3]):
+            return None
+    return signs
+
+
+_STATE_SIGNS = _state_signs()
+
+
+def state_from_fields(attitude: Sequence[float], local_position: Sequence[float]) -> VehicleState:
+    """A state from the unpacked ATTITUDE and LOCAL_POSITION_NED fields (wire order:
+    time_boot_ms, then roll, pitch, yaw, rollspeed, pitchspeed, yawspeed / x, y, z, vx, vy,
+    vz; NED/FRD) in NWU/FLU, at the attitude's time."""
+    if _STATE_SIGNS is None:
+        return state_from_mavlink(
+            int(attitude[0]), attitude[1:4], attitude[4:7], local_position[1:4], local_position[4:7]
+        )
+    # One array for the four vectors: the frames' sign changes in one multiplication.
+    v = np.array((*local_position[1:7], *attitude[1:7]), dtype=float) * _STATE_SIGNS
+    return VehicleState(attitude[0] / MS_PER_S, v[0:3], v[3:6], v[6:9], v[9:12])
+
+
 def state_from_mavlink(
     time_boot_ms: int,
     euler_ned_frd_rad: Sequence[float],
@@ -233,8 +397,9 @@ class TelemetryAssembler:
     """
 
     def __init__(self) -> None:
-        self._attitude: tuple[int, tuple[float, ...], tuple[float, ...]] | None = None
-        self._position: tuple[int, tuple[float, ...], tuple[float, ...]] | None = None
+        # The messages' fields in wire order: (time_boot_ms, three floats, three floats).
+        self._attitude: tuple | None = None
+        self._position: tuple | None = None
         self._last_ms = -1
         self.rejected = 0
         self.states = 0
@@ -251,31 +416,42 @@ class TelemetryAssembler:
         rate_frd_rad_s: Sequence[float],
     ) -> VehicleState | None:
         """Feed ATTITUDE; returns a fresh state when this completes one."""
-        if not self._usable(time_boot_ms, (*euler_ned_frd_rad, *rate_frd_rad_s)):
-            return None
-        self._attitude = (int(time_boot_ms), tuple(euler_ned_frd_rad), tuple(rate_frd_rad_s))
-        return self._emit()
+        return self.attitude_fields((int(time_boot_ms), *euler_ned_frd_rad, *rate_frd_rad_s))
 
     def local_position(
         self, time_boot_ms: int, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float]
     ) -> VehicleState | None:
         """Feed LOCAL_POSITION_NED; returns a fresh state when this completes one."""
-        if not self._usable(time_boot_ms, (*pos_ned_m, *vel_ned_m_s)):
-            return None
-        self._position = (int(time_boot_ms), tuple(pos_ned_m), tuple(vel_ned_m_s))
-        return self._emit()
+        return self.local_position_fields((int(time_boot_ms), *pos_ned_m, *vel_ned_m_s))
 
-    def _usable(self, time_boot_ms: int, values: Sequence[float]) -> bool:
-        if not all(math.isfinite(v) for v in values) or time_boot_ms <= self._last_ms:
+    def attitude_fields(self, fields: tuple) -> VehicleState | None:
+        """Feed ATTITUDE as its 7 wire-order fields (time_boot_ms first)."""
+        if not self._usable(fields):
+            return None
+        self._attitude = fields
+        return self._emit() if self._position is not None else None
+
+    def local_position_fields(self, fields: tuple) -> VehicleState | None:
+        """Feed LOCAL_POSITION_NED as its 7 wire-order fields (time_boot_ms first)."""
+        if not self._usable(fields):
+            return None
+        self._position = fields
+        return self._emit() if self._attitude is not None else None
+
+    def _usable(self, fields: tuple) -> bool:
+        # A sum is finite only when every term is (an overflow to inf is rejected too).
+        if fields[0] <= self._last_ms or not math.isfinite(sum(fields)):
             self.rejected += 1
             return False
         return True
 
     def _emit(self) -> VehicleState | None:
-        if self._attitude is None or self._position is None:
+        att = self._attitude
+        pos = self._position
+        if att is None or pos is None:
             return None
-        t_att, euler, rate = self._attitude
-        t_pos, pos, vel = self._position
+        t_att = att[0]
+        t_pos = pos[0]
         if abs(t_att - t_pos) > MAX_SKEW_S * MS_PER_S:
             # Keep the newer half: the older one can never pair with anything fresh.
             if t_att < t_pos:
@@ -287,7 +463,7 @@ class TelemetryAssembler:
         self._position = None
         self._last_ms = t_att
         self.states += 1
-        return state_from_mavlink(t_att, euler, rate, pos, vel)
+        return state_from_fields(att, pos)
 
 
 @dataclass
@@ -348,6 +524,33 @@ class Link:
         self.last_rx_s = -math.inf
         self._fresh: list[VehicleState] = []
         self._mav.set_send_callback(self._on_send)
+        # The fast path: datagrams straight from the socket, the loop's messages framed here.
+        self._sock = self._conn.port if self._datagrams else None
+        self._poller: Any = None
+        if self._sock is not None:
+            self._poller = select.poll()
+            self._poller.register(self._sock.fileno(), select.POLLIN)
+        self._inbox: deque[Any] = deque()
+        self._fast_rx = {
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: (
+                FrameDecoder(mavlink.MAVLink_attitude_message),
+                "ATTITUDE",
+                self.telemetry.attitude_fields,
+            ),
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (
+                FrameDecoder(mavlink.MAVLink_local_position_ned_message),
+                "LOCAL_POSITION_NED",
+                self.telemetry.local_position_fields,
+            ),
+        }
+        v2 = float(mavlink.WIRE_PROTOCOL_VERSION) == 2.0
+        self._fast_tx = v2 and self._sock is not None
+        self._actuator_encoder = FrameEncoder(
+            mavlink.MAVLink_hil_actuator_controls_message, source_system, source_component
+        )
+        self._attitude_encoder = FrameEncoder(
+            mavlink.MAVLink_set_attitude_target_message, source_system, source_component
+        )
 
     # ----- plumbing -------------------------------------------------------------------
 
@@ -375,17 +578,47 @@ class Link:
         with contextlib.suppress(OSError):
             self._mav.send(msg)
 
+    def _send_frame(self, frame: bytes) -> None:
+        """Send a frame built by a :class:`FrameEncoder` (it used ``self._mav.seq``)."""
+        mav = self._mav
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(frame)
+        conn = self._conn
+        try:
+            if conn.udp_server and conn.timeout <= 0:
+                for address in conn.clients:
+                    self._sock.sendto(frame, address)
+            else:
+                conn.write(frame)
+        except OSError:
+            pass
+        self.stats.sent += 1
+        if self.log is not None:
+            self.log.packet(frame, self.wall(), self.clock())
+
+    def _fast_sending(self) -> bool:
+        return self._fast_tx and not self._mav.signing.sign_outgoing
+
     def recv(self, timeout_s: float = 0.0) -> Any | None:
         """Receive and handle one message, waiting up to ``timeout_s``; None when nothing
-        (or nothing valid) arrived. Never raises on bad input."""
+        (or nothing valid) arrived. Never raises on bad input. Telemetry decoded on the fast
+        path comes back as a :class:`FastFrame`, the rest as pymavlink messages."""
         msg = self._recv_one()
         if msg is None and timeout_s > 0:
-            try:
-                self._conn.select(timeout_s)
-            except (OSError, ValueError):
+            if not self._wait_readable(timeout_s):
                 return None
             msg = self._recv_one()
         return msg
+
+    def _wait_readable(self, timeout_s: float) -> bool:
+        try:
+            if self._poller is not None:
+                return bool(self._poller.poll(timeout_s * MS_PER_S))
+            self._conn.select(timeout_s)
+        except (OSError, ValueError):
+            return False
+        return True
 
     def drain(self, timeout_s: float = 0.0) -> list[Any]:
         """Every message already waiting (after waiting up to ``timeout_s`` for the first)."""
@@ -400,25 +633,129 @@ class Link:
             out.append(msg)
         return out
 
-    def _next_message(self) -> Any | None:
-        if not self._datagrams:
-            return self._conn.recv_msg()
-        msg = self._mav.parse_char(b"")
-        if msg is not None:
-            return msg
-        if self._mav.buf_len() > 0:
-            # Over UDP a frame never continues in the next datagram: a cut one is garbage,
-            # and keeping it would swallow the valid frames that follow.
-            self._mav.buf = bytearray()
-            self._mav.buf_index = 0
-            self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-            self.stats.bad_packets += 1
-        data = self._conn.recv()
-        if not data:
+    def pump(self, timeout_s: float = 0.0) -> int:
+        """Handle every waiting datagram (after waiting up to ``timeout_s`` for the first)
+        without returning the messages; how many messages were handled. The control loop's
+        receive: states come out of :meth:`take_states`."""
+        if self._sock is None:
+            return len(self.drain(timeout_s))
+        handled = len(self._inbox)
+        self._inbox.clear()
+        poll = self._poller.poll
+        try:
+            ready = poll(timeout_s * MS_PER_S if timeout_s > 0 else 0)
+        except (OSError, ValueError):
+            return handled
+        datagrams = 0
+        while ready and datagrams < MAX_DATAGRAMS_PER_PUMP:
+            data = self._read_datagram()
+            if data is None:
+                break
+            datagrams += 1
+            handled += self._process_datagram(data, None)
+            ready = poll(0)
+        return handled
+
+    def _read_datagram(self) -> bytes | None:
+        conn = self._conn
+        try:
+            data, address = self._sock.recvfrom(UDP_MAX_DATAGRAM)
+        except OSError:  # nothing waiting (EAGAIN), or ICMP refused from a dead peer
             return None
-        return self._mav.parse_char(data)
+        if conn.udp_server:
+            if address not in conn.clients:
+                conn.clients.add(address)
+            if conn.timeout > 0:
+                conn.clients_last_alive[address] = time.time()
+        elif conn.broadcast:
+            conn.last_address = address
+        return data
+
+    def _process_datagram(self, data: bytes, inbox: deque[Any] | None) -> int:
+        """Handle every frame of one datagram (a frame never continues in the next one over
+        UDP); frames go to ``inbox`` when given. How many valid messages it held."""
+        now = self.clock()
+        stats = self.stats
+        size_total = len(data)
+        pos = 0
+        handled = 0
+        records: list[bytes] | None = [] if self.log is not None else None
+        while pos < size_total:
+            magic = data[pos]
+            if magic != MAGIC_V2 and magic != MAGIC_V1:
+                stats.bad_packets += 1
+                pos = next_magic(data, pos + 1)
+                if pos < 0:
+                    break
+                continue
+            size = frame_size(data, pos)
+            if size == 0 or pos + size > size_total:
+                stats.bad_packets += 1  # a cut frame: the rest of the datagram is lost
+                break
+            msg = self._frame(data, pos, size, now, inbox is not None)
+            if msg is None:
+                stats.bad_packets += 1
+                pos += 1  # resynchronise on the next start byte
+                continue
+            stats.received += 1
+            handled += 1
+            if records is not None:
+                records.append(data[pos : pos + size])
+            if inbox is not None and msg is not True:
+                inbox.append(msg)
+            pos += size
+        if records:
+            self.log.packets(records, self.wall(), now)
+        return handled
+
+    def _frame(self, data: bytes, pos: int, size: int, now: float, want: bool) -> Any | None:
+        """Handle one complete frame; the message (True for a fast one no one asked to
+        see), None when it is not valid."""
+        if data[pos] == MAGIC_V2 and not data[pos + 2] & INCOMPAT_SIGNED:
+            msg_id = data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16
+            fast = self._fast_rx.get(msg_id)
+            if fast is not None:
+                decoder, mtype, feed = fast
+                fields = decoder.decode(data, pos, data[pos + 1])
+                if fields is None:
+                    return None
+                sysid = data[pos + 5]
+                vehicle = self.vehicle
+                if vehicle is None or sysid != vehicle.system_id:
+                    self.stats.foreign += 1
+                else:
+                    self.last_rx_s = now
+                    state = feed(fields)
+                    if state is not None:
+                        self._fresh.append(state)
+                return FastFrame(mtype, sysid, data[pos + 6]) if want else True
+        try:
+            msg = self._mav.decode(bytearray(data[pos : pos + size]))
+        except _PARSE_ERRORS:
+            return None
+        if msg is None:
+            return None
+        mtype = msg.get_type()
+        if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
+            return None
+        try:
+            self._handle(msg, mtype, now)
+        except _PARSE_ERRORS:
+            return None
+        return msg
+
+    def _next_message(self) -> Any | None:
+        return self._conn.recv_msg()
 
     def _recv_one(self) -> Any | None:
+        if self._sock is not None:
+            inbox = self._inbox
+            while not inbox:
+                data = self._read_datagram()
+                if data is None:
+                    return None
+                self._process_datagram(data, inbox)
+            return inbox.popleft()
         try:
             msg = self._next_message()
         except _PARSE_ERRORS:
@@ -660,34 +997,48 @@ class Link:
         """SET_ATTITUDE_TARGET from the paper's frames: q of FRD in NED, FRD body rates,
         collective thrust as the 0..1 fraction of the maximum."""
         system, component = self._target()
-        q = frames.quat_nwu_flu_to_ned_frd(attitude_nwu_flu)
-        rates = frames.flu_to_frd(rate_flu_rad_s)
+        q = frames.quat_nwu_flu_to_ned_frd(attitude_nwu_flu).tolist()
+        rates = frames.flu_to_frd(rate_flu_rad_s).tolist()
+        thrust = float(thrust_norm)
+        thrust = 0.0 if thrust < 0.0 else (1.0 if thrust > 1.0 else thrust)
+        time_ms = int(time_s * MS_PER_S) & 0xFFFFFFFF
+        if self._fast_sending():
+            # Wire order: time_boot_ms, q, rates, thrust, target system, component, type_mask.
+            self._send_frame(
+                self._attitude_encoder.frame(
+                    self._mav.seq, time_ms, *q, *rates, thrust, system, component, 0
+                )
+            )
+            return
         self._send(
             self._mav.set_attitude_target_encode(
-                int(time_s * MS_PER_S) & 0xFFFFFFFF,
-                system,
-                component,
-                0,
-                [float(v) for v in q],
-                float(rates[0]),
-                float(rates[1]),
-                float(rates[2]),
-                float(np.clip(thrust_norm, 0.0, 1.0)),
+                time_ms, system, component, 0, q, rates[0], rates[1], rates[2], thrust
             )
         )
 
     def send_actuator_controls(
-        self, time_s: float, motor_commands: np.ndarray, armed: bool, lockstep: bool
+        self,
+        time_s: float,
+        motor_commands: np.ndarray | Sequence[float],
+        armed: bool,
+        lockstep: bool,
     ) -> None:
         """HIL_ACTUATOR_CONTROLS: controls[0..3] the 0..1 motor commands in PX4 order."""
-        controls = [0.0] * HIL_CONTROLS_COUNT
-        cmds = np.clip(np.asarray(motor_commands, dtype=float), 0.0, 1.0)
-        controls[:MOTOR_COUNT] = [float(c) for c in cmds[:MOTOR_COUNT]]
+        values = (
+            motor_commands.tolist() if isinstance(motor_commands, np.ndarray) else motor_commands
+        )
+        cmds = [0.0 if c < 0.0 else (1.0 if c > 1.0 else float(c)) for c in values[:MOTOR_COUNT]]
+        controls = cmds + [0.0] * (HIL_CONTROLS_COUNT - len(cmds))
         mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
         flags = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
-        self._send(
-            self._mav.hil_actuator_controls_encode(int(time_s * US_PER_S), controls, mode, flags)
-        )
+        time_us = int(time_s * US_PER_S)
+        if self._fast_sending():
+            # Wire order: time_usec, flags, controls[16], mode.
+            self._send_frame(
+                self._actuator_encoder.frame(self._mav.seq, time_us, flags, *controls, mode)
+            )
+            return
+        self._send(self._mav.hil_actuator_controls_encode(time_us, controls, mode, flags))
 
     def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:
         """A STATUSTEXT for the vehicle and ground stations (50 characters at most)."""

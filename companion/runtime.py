@@ -33,6 +33,7 @@ import math
 import signal
 import sys
 import time
+from bisect import bisect_right
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -47,10 +48,9 @@ from companion.control import (
     ParameterEstimate,
     Trajectory,
     TrajectoryPoint,
-    normalized_motor_commands,
-    normalized_thrust,
+    max_collective_thrust_n,
 )
-from companion.flightlog import FlightLog, TableRow
+from companion.flightlog import FlightLog, table_line
 from companion.link import (
     PX4_MAIN_MODE_OFFBOARD,
     CommandError,
@@ -69,6 +69,10 @@ ControllerFactory = Callable[[Vehicle, bool], Controller]
 
 OUTPUT_MOTORS = "motors"
 OUTPUT_ATTITUDE = "attitude"
+NO_MOTOR_COMMANDS = [math.nan] * 4
+"""The table's motor commands on the attitude path (the vehicle allocates)."""
+NO_P_DIAGONAL = [math.nan] * 7
+"""The table's P diagonal for a controller without an identifier."""
 
 EXIT_OK = 0
 EXIT_ABORTED = 3
@@ -90,6 +94,8 @@ DISARM_SPOOL_DOWN_S = 0.3
 DISARM_WAIT_LANDED_S = 3.0
 DISARM_RETRY_S = 0.5
 DISARM_ATTEMPTS = 4
+MAX_WAIT_S = 0.01
+"""Longest the loop waits for telemetry before it checks timers, signals and failsafes."""
 
 
 class Phase(Enum):
@@ -198,12 +204,19 @@ def position_errors_m(state_pos_nwu_m: np.ndarray, ref_pos_nwu_m: np.ndarray) ->
     return np.linalg.norm(diff.reshape(-1, 3), axis=1)
 
 
+def _total(values: Any) -> float:
+    """Sum of an array's (or a sequence's) elements; ndarray.sum skips np.sum's dispatch."""
+    return float(values.sum()) if isinstance(values, np.ndarray) else float(np.sum(values))
+
+
 def estimate_is_finite(est: ParameterEstimate) -> bool:
     """Mass, inertia and (when present) covariance are finite numbers."""
-    ok = math.isfinite(est.mass_kg) and bool(np.all(np.isfinite(est.inertia_kg_m2)))
+    # A sum is NaN or infinite as soon as one term is (or when finite terms overflow, which
+    # no physical estimate does): one check per array instead of one per element.
+    total = est.mass_kg + _total(est.inertia_kg_m2)
     if est.covariance is not None:
-        ok = ok and bool(np.all(np.isfinite(est.covariance)))
-    return ok
+        total += _total(est.covariance)
+    return math.isfinite(total)
 
 
 def output_is_finite(out: ControlOutput) -> bool:
@@ -211,12 +224,48 @@ def output_is_finite(out: ControlOutput) -> bool:
     # A sum is NaN or infinite as soon as one term is: one check instead of five.
     total = (
         out.thrust_n
-        + float(np.sum(out.motor_thrust_n))
-        + float(np.sum(out.torque_flu_n_m))
-        + float(np.sum(out.attitude_target_nwu_flu))
-        + float(np.sum(out.rate_target_flu_rad_s))
+        + _total(out.motor_thrust_n)
+        + _total(out.torque_flu_n_m)
+        + _total(out.attitude_target_nwu_flu)
+        + _total(out.rate_target_flu_rad_s)
     )
     return math.isfinite(total)
+
+
+class MotorCommandMap:
+    """Per-motor thrust (N) to normalised 0..1 commands through each motor's thrust curve.
+
+    The mapping of :func:`companion.control.normalized_motor_commands` (linear interpolation
+    in each curve, clipped to the table's ends, then to 0..1) on plain-float tables built
+    once: ``np.interp`` per motor per tick costs several microseconds, this a fraction.
+    """
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
+        pwm_min = float(vehicle.pwm_min_us)
+        self._tables: list[tuple[list[float], list[float], list[float]]] = []
+        for motor in vehicle.motors:
+            xs = [float(f) for f in motor.curve.thrust_n]
+            ys = [(float(p) - pwm_min) / span for p in motor.curve.pwm_us]
+            slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)]
+            self._tables.append((xs, ys, slopes))
+
+    def commands(self, motor_thrust_n: Any) -> list[float]:
+        """Normalised commands for the motors' thrusts (N), PX4 order."""
+        thrusts = (
+            motor_thrust_n.tolist() if isinstance(motor_thrust_n, np.ndarray) else motor_thrust_n
+        )
+        out = []
+        for f, (xs, ys, slopes) in zip(thrusts, self._tables, strict=True):
+            if f <= xs[0]:
+                c = ys[0]
+            elif f >= xs[-1]:
+                c = ys[-1]
+            else:
+                k = bisect_right(xs, f) - 1
+                c = ys[k] + slopes[k] * (f - xs[k])
+            out.append(0.0 if c < 0.0 else (1.0 if c > 1.0 else c))
+        return out
 
 
 def identification_error(
@@ -421,6 +470,9 @@ class FlightRuntime:
         self._traj_err: list[float] = []
         self._traj_sat: list[bool] = []
         self._compute_us: list[float] = []
+        self._controller_us: list[float] = []
+        self._motor_map = MotorCommandMap(nominal)
+        self._max_thrust_n = max_collective_thrust_n(nominal)
         self._first_tick: tuple[float, float] | None = None
         self._last_tick: tuple[float, float] | None = None
         self._identified: ParameterEstimate | None = None
@@ -686,35 +738,38 @@ class FlightRuntime:
 
         self._emit(send)
 
-    def _send_output(self, out: ControlOutput) -> tuple[np.ndarray, float]:
+    def _send_output(self, out: ControlOutput) -> tuple[list[float], float]:
         cfg = self.config
+        link = self.link
+        # normalized_thrust of companion.control, on plain floats.
+        thrust_norm = out.thrust_n / self._max_thrust_n
+        thrust_norm = 0.0 if thrust_norm < 0.0 else (1.0 if thrust_norm > 1.0 else thrust_norm)
         if cfg.output == OUTPUT_MOTORS:
-            cmds = normalized_motor_commands(self.nominal, out.motor_thrust_n)
-            thrust_norm = normalized_thrust(self.nominal, out.thrust_n)
+            cmds = self._motor_map.commands(out.motor_thrust_n)
+            t_s, lockstep = out.t_s, cfg.lockstep
 
             def send() -> None:
-                self.link.send_actuator_controls(out.t_s, cmds, True, cfg.lockstep)
+                link.send_actuator_controls(t_s, cmds, True, lockstep)
         else:
-            cmds = np.full(4, math.nan)
-            thrust_norm = normalized_thrust(self.nominal, out.thrust_n)
+            cmds = NO_MOTOR_COMMANDS
 
             def send() -> None:
-                self.link.send_attitude_target(
+                link.send_attitude_target(
                     out.t_s, out.attitude_target_nwu_flu, out.rate_target_flu_rad_s, thrust_norm
                 )
 
         self._emit(send)
         return cmds, thrust_norm
 
-    def _emit(self, send: Callable[[], None]) -> None:
+    def _emit(self, send: Callable[[], None], now: float | None = None) -> None:
         send()
         self._last_setpoint = send
-        self._last_setpoint_wall = self.clock()
+        self._last_setpoint_wall = self.clock() if now is None else now
 
     # ----- the control tick ----------------------------------------------------------------
 
-    def _tick(self, state: VehicleState) -> None:
-        wall0 = self.clock()
+    def _tick(self, state: VehicleState, wall0: float) -> None:
+        """One control tick on a fresh ``state`` noticed at ``wall0`` (the wall clock)."""
         t = state.t_s
         if self._first_tick is None:
             self._first_tick = (t, wall0)
@@ -734,7 +789,10 @@ class FlightRuntime:
         ref = self._reference(t)
         controller = self._controller
         assert controller is not None
+        clock = self.clock
+        law0 = clock()
         step = self._control(controller, state, ref)
+        law_us = (clock() - law0) * 1e6
         if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
             if not self._identification_failsafe(state, step):
                 return
@@ -747,14 +805,15 @@ class FlightRuntime:
                 return
         out, est = step
         cmds, thrust_norm = self._send_output(out)
-        compute_us = (self.clock() - wall0) * 1e6
-        self._compute_us.append(compute_us)
+        self._compute_us.append((self._last_setpoint_wall - wall0) * 1e6)
+        self._controller_us.append(law_us)
         if self.phase is Phase.TRAJECTORY:
-            self._traj_err.append(float(np.linalg.norm(state.pos_nwu_m - ref.pos_nwu_m)))
+            self._traj_err.append(math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist()))
             self._traj_sat.append(bool(np.any(out.saturated)))
             if controller is self._flight_controller:
                 self._identified = est
-        self._log_row(state, ref, out, cmds, thrust_norm, est)
+        if self.log is not None:
+            self._log_row(state, ref, out, cmds, thrust_norm, est)
         if self.phase is Phase.LANDING:
             self._check_landed(state)
 
@@ -810,39 +869,40 @@ class FlightRuntime:
         state: VehicleState,
         ref: TrajectoryPoint,
         out: ControlOutput,
-        cmds: np.ndarray,
+        cmds: list[float],
         thrust_norm: float,
         est: ParameterEstimate,
     ) -> None:
         if self.log is None:
             return
-        p_diag = None if est.covariance is None else np.diag(est.covariance)
-        self.log.row(
-            TableRow(
-                t_s=state.t_s,
-                phase=self.phase.value,
-                ref_pos_nwu_m=ref.pos_nwu_m,
-                ref_vel_nwu_m_s=ref.vel_nwu_m_s,
-                ref_yaw_rad=ref.yaw_rad,
-                pos_nwu_m=state.pos_nwu_m,
-                vel_nwu_m_s=state.vel_nwu_m_s,
-                euler_rad=state.euler_rad,
-                rate_flu_rad_s=state.rate_flu_rad_s,
-                thrust_n=out.thrust_n,
-                torque_flu_n_m=out.torque_flu_n_m,
-                motor_thrust_n=out.motor_thrust_n,
-                commands=cmds,
-                thrust_norm=thrust_norm,
-                q_target_nwu_flu=out.attitude_target_nwu_flu,
-                saturated=out.saturated,
-                mass_kg=est.mass_kg,
-                inertia_kg_m2=est.inertia_kg_m2,
-                p_diagonal=p_diag,
-                healthy=est.healthy,
-                event=self._pending_event,
-            ),
-            self.clock(),
+        numbers = [
+            *ref.pos_nwu_m.tolist(),
+            *ref.vel_nwu_m_s.tolist(),
+            ref.yaw_rad,
+            *state.pos_nwu_m.tolist(),
+            *state.vel_nwu_m_s.tolist(),
+            *state.euler_rad.tolist(),
+            *state.rate_flu_rad_s.tolist(),
+            out.thrust_n,
+            *np.asarray(out.torque_flu_n_m, dtype=float).tolist(),
+            *np.asarray(out.motor_thrust_n, dtype=float).tolist(),
+            *cmds,
+            thrust_norm,
+            *np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(),
+        ]
+        inertia = np.asarray(est.inertia_kg_m2, dtype=float).tolist()
+        (ixx, ixy, ixz), (_, iyy, iyz), (_, _, izz) = inertia
+        p_diag = NO_P_DIAGONAL if est.covariance is None else np.diag(est.covariance).tolist()
+        line = table_line(
+            state.t_s,
+            self.phase.value,
+            numbers,
+            np.asarray(out.saturated).tolist(),
+            [est.mass_kg, ixx, ixy, ixz, iyy, iyz, izz, *p_diag],
+            est.healthy,
+            self._pending_event,
         )
+        self.log.row_line(line, self._last_setpoint_wall)
         self._pending_event = ""
 
     def _check_landed(self, state: VehicleState) -> None:
@@ -977,27 +1037,31 @@ class FlightRuntime:
         self._say(f"vehicle {vehicle.system_id}/{vehicle.component_id} found")
         self._last_state_wall = self.clock()
         self._configure()
+        clock = self.clock
+        link = self.link
+        kick_s = self.config.kick_wall_s
+        scheduler = self._scheduler
         while self.phase is not Phase.DONE:
             if self._interrupts != self._handled_interrupts:
                 self._handle_interrupts()
                 if self.phase is Phase.DONE:
                     break
-            now = self.clock()
-            wait = max(0.0, min(0.01, self._last_setpoint_wall + self.config.kick_wall_s - now))
-            self.link.drain(wait)
-            states = self.link.take_states()
+            wait = self._last_setpoint_wall + kick_s - clock()
+            link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
+            states = link.take_states()
             if states:
                 state = states[-1]
+                now = clock()
                 self._last_state = state
-                self._last_state_wall = self.clock()
-                if self._scheduler.poll(state.t_s) is not None:
-                    self._tick(state)
+                self._last_state_wall = now
+                if scheduler.poll(state.t_s) is not None:
+                    self._tick(state, now)
                 elif self._last_setpoint is not None:
                     # Hold the last command between ticks; a lock-step vehicle needs one
                     # setpoint per step to advance.
                     self._emit(self._last_setpoint)
-            now = self.clock()
-            self.link.service(now)
+            now = clock()
+            link.service(now)
             if self.phase is Phase.DONE:
                 break
             self._advance_commands()
@@ -1028,6 +1092,7 @@ class FlightRuntime:
         rep.trajectory_ticks = len(self._traj_err)
         if self._compute_us:
             rep.compute_us_median = float(np.median(self._compute_us))
+            rep.extra["controller_us_median"] = float(np.median(self._controller_us))
         rep.identified = self._identified
         s = self.link.stats
         rep.link = {
