@@ -71,3 +71,28 @@ def test_bad_configuration_is_a_clear_error():
         FlightConfig(turbulence="hurricane")
     with pytest.raises(HarnessError, match="multiple"):
         FlightConfig(physics_rate_hz=1000.0, control_rate_hz=300.0)
+
+
+def test_recorded_measured_states_replay_the_flight_exactly():
+    from companion.controllers import make_controller
+    from companion.state import VehicleState
+    from sitl.harness import MotorCommandMap, flight_nominal, flight_trajectory
+
+    cfg = FlightConfig(param_error=0.3, duration_s=1.0, turbulence="moderate", seed=4, record=True)
+    series = run_flight(cfg).series
+    nominal = flight_nominal(cfg)
+    traj = flight_trajectory(cfg)
+    ctrl = make_controller(cfg.controller, nominal, adaptive=True)
+    cmd_map = MotorCommandMap(nominal)
+    replayed = []
+    for k, t in enumerate(series["t_s"]):
+        state = VehicleState(
+            float(t), series["meas_pos_nwu_m"][k], series["meas_vel_nwu_m_s"][k],
+            series["meas_euler_rad"][k], series["meas_rate_flu_rad_s"][k],
+        )  # fmt: skip
+        out = ctrl.update(state, traj.sample(float(t)))
+        replayed.append(cmd_map.commands(out.motor_thrust_n.tolist()))
+    assert np.array_equal(np.array(replayed), series["motor_command"])
+    assert ctrl.identifier.healthy and ctrl.identifier.iterations >= 1
+    # the measurement is noisy but close to the truth
+    assert np.max(np.abs(series["meas_pos_nwu_m"] - series["pos_nwu_m"])) < 0.1
