@@ -37,6 +37,7 @@ from bisect import bisect_right
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import cached_property
 from typing import Any, TextIO
 
 import numpy as np
@@ -156,15 +157,20 @@ class Brake:
         c5 = (12 * d - 6 * v0 * T - a0 * T**2) / (2 * T**5)
         return p0, v0, a0 / 2, c3, c4, c5
 
-    def sample(self, t_s: float) -> TrajectoryPoint:
-        """The reference ``t_s`` seconds after braking began (at rest after the end)."""
+    @cached_property
+    def _polynomial(self) -> tuple[np.ndarray, ...]:
+        # Computed once per brake, not once per control tick.
         s = self.start
-        t = min(max(t_s, 0.0), self.duration_s)
         p0 = np.append(s.pos_nwu_m, s.yaw_rad)
         v0 = np.append(s.vel_nwu_m_s, s.yaw_rate_rad_s)
         a0 = np.append(s.acc_nwu_m_s2, s.yaw_acc_rad_s2)
         p1 = np.append(self.end_pos_nwu_m, self.end_yaw_rad)
-        c0, c1, c2, c3, c4, c5 = self._coefficients(p0, v0, a0, p1)
+        return self._coefficients(p0, v0, a0, p1)
+
+    def sample(self, t_s: float) -> TrajectoryPoint:
+        """The reference ``t_s`` seconds after braking began (at rest after the end)."""
+        t = min(max(t_s, 0.0), self.duration_s)
+        c0, c1, c2, c3, c4, c5 = self._polynomial
         pos = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
         vel = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
         acc = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
@@ -483,6 +489,7 @@ class FlightRuntime:
         self._disarm_attempts = 0
         self._arm_accepted = False
         self._controller_error = ""
+        self._prebuilt: dict[str, Controller] = {}
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -541,23 +548,35 @@ class FlightRuntime:
         duration = transition_duration_s(dist, cfg.takeoff_speed_m_s, cfg.takeoff_min_s)
         climb = Transition(tuple(state.pos_nwu_m), tuple(start.pos_nwu_m), duration, yaw0, yaw1)
         shift = yaw1 - start.yaw_rad
+        z = np.zeros(3)
+        settle = (start.pos_nwu_m, z, z, z, z, start.yaw_rad + shift, 0.0, 0.0)
 
         def fn(t: float) -> TrajectoryPoint:
-            p = climb.sample(t)
             if t <= duration:
-                return p
+                return climb.sample(t)
             # Settle at the trajectory's start before it begins.
-            s = self.trajectory.sample(0.0)
-            return TrajectoryPoint(
-                t, s.pos_nwu_m, s.vel_nwu_m_s * 0, s.acc_nwu_m_s2 * 0, s.jerk_nwu_m_s3 * 0,
-                s.snap_nwu_m_s4 * 0, s.yaw_rad + shift, 0.0, 0.0,
-            )  # fmt: skip
+            return TrajectoryPoint(t, *settle)
 
         self._yaw_shift = shift
         self._follow(fn, state.t_s, duration + cfg.settle_s)
-        self._controller = self.factory(self.nominal, False)
+        self._controller = self._take_prebuilt("takeoff") or self.factory(self.nominal, False)
         self._set_phase(Phase.TAKEOFF)
         self._say(f"armed; taking off to {np.round(start.pos_nwu_m, 2)} (NWU) in {duration:.1f} s")
+
+    def _prebuild_controllers(self) -> None:
+        """Build the take-off and flight controllers before the loop starts: the first build
+        of a law can take a large fraction of a second (imports, gain design), which in the
+        loop would stall a lock-step vehicle and count as an overrun against a real one."""
+        try:
+            self._prebuilt = {
+                "takeoff": self.factory(self.nominal, False),
+                "flight": self.factory(self.nominal, self.config.adaptive),
+            }
+        except Exception:  # built again when needed, where a failure is reported as before
+            self._prebuilt = {}
+
+    def _take_prebuilt(self, which: str) -> Controller | None:
+        return self._prebuilt.pop(which, None)
 
     def _start_trajectory(self, t_s: float) -> None:
         shift = getattr(self, "_yaw_shift", 0.0)
@@ -572,7 +591,9 @@ class FlightRuntime:
             )  # fmt: skip
 
         self._follow(fn, t_s, float(self.trajectory.duration_s))
-        self._flight_controller = self.factory(self.nominal, self.config.adaptive)
+        self._flight_controller = self._take_prebuilt("flight") or self.factory(
+            self.nominal, self.config.adaptive
+        )
         self._controller = self._flight_controller
         self._set_phase(Phase.TRAJECTORY)
         self._say("flying the trajectory")
@@ -1035,6 +1056,7 @@ class FlightRuntime:
             self._finish(EXIT_ABORTED, f"aborted: {exc}")
             return
         self._say(f"vehicle {vehicle.system_id}/{vehicle.component_id} found")
+        self._prebuild_controllers()
         self._last_state_wall = self.clock()
         self._configure()
         clock = self.clock
