@@ -170,6 +170,8 @@ _RATE_IGNORE_BITS = (
 
 SETPOINT_TOLERANCE = 1e-4
 """How far outside 0..1 a normalised thrust or motor command may be (rounding) and be clipped."""
+_MOTOR_SETPOINT_LO = -SETPOINT_TOLERANCE
+_MOTOR_SETPOINT_HI = 1.0 + SETPOINT_TOLERANCE
 QUATERNION_NORM_TOLERANCE = 0.05
 """A setpoint quaternion whose norm is further than this from 1 is rejected, not renormalised."""
 MAX_SETPOINT_RATE_RAD_S = 20.0
@@ -573,8 +575,11 @@ class FlightController:
         self._prev_rate: list[float] | None = None
 
         self.motor_command: list[float] = [0.0] * MOTOR_COUNT
-        self.collective_thrust = 0.0
-        self._thrust_demand = 0.0
+        self._collective = 0.0
+        # motor path: the command whose collective is not computed yet (done when read)
+        self._collective_cmd: list[float] | None = None
+        # None: the demand is the collective (the motor path)
+        self._thrust_demand: float | None = 0.0
         self._last_motor_cmd: list[float] | None = None
         self._target_q: tuple[float, float, float, float] | None = None
         self._target_rates = (0.0, 0.0, 0.0)
@@ -619,6 +624,22 @@ class FlightController:
             if self.mode == TAKEOFF:
                 return LandedState.TAKEOFF
         return self.landed_state
+
+    @property
+    def collective_thrust(self) -> float:
+        """The collective thrust now, fraction 0..1 of the maximum (ATTITUDE_TARGET.thrust)."""
+        cmd = self._collective_cmd
+        if cmd is not None:
+            # computed when read: the motor path changes its command every cycle, and only
+            # the land detector and ATTITUDE_TARGET look at this
+            self._collective = sum(self.allocator.thrusts_for_commands(cmd)) / self.max_thrust_n
+            self._collective_cmd = None
+        return self._collective
+
+    @collective_thrust.setter
+    def collective_thrust(self, value: float) -> None:
+        self._collective = value
+        self._collective_cmd = None
 
     @property
     def attitude_target(self) -> AttitudeTarget | None:
@@ -780,10 +801,19 @@ class FlightController:
         values = [float(v) for v in controls[:MOTOR_COUNT]]
         if len(values) != MOTOR_COUNT:
             return Reply(Result.DENIED, "Setpoint rejected: need 4 motor commands")
-        for v in values:
-            if not (math.isfinite(v) and -SETPOINT_TOLERANCE <= v <= 1.0 + SETPOINT_TOLERANCE):
-                return Reply(Result.DENIED, f"Setpoint rejected: motor command {v:.3g}")
-        self._sp_motors = [min(max(v, 0.0), 1.0) for v in values]
+        a, b, c, d = values
+        lo, hi = _MOTOR_SETPOINT_LO, _MOTOR_SETPOINT_HI
+        # the range test is False for NaN too, so it is the finiteness test as well
+        if not (lo <= a <= hi and lo <= b <= hi and lo <= c <= hi and lo <= d <= hi):
+            for v in values:
+                if not lo <= v <= hi:
+                    return Reply(Result.DENIED, f"Setpoint rejected: motor command {v:.3g}")
+        self._sp_motors = [
+            0.0 if a < 0.0 else (1.0 if a > 1.0 else a),
+            0.0 if b < 0.0 else (1.0 if b > 1.0 else b),
+            0.0 if c < 0.0 else (1.0 if c > 1.0 else c),
+            0.0 if d < 0.0 else (1.0 if d > 1.0 else d),
+        ]
         self._sp_motors_armed = bool(armed_flag)
         self._note_setpoint(t_s, SetpointKind.MOTORS)
         return ACCEPTED
@@ -850,7 +880,8 @@ class FlightController:
         quiet = (
             abs(vel[2]) < LAND_DETECT_VZ_M_S
             and math.hypot(vel[0], vel[1]) < LAND_DETECT_VXY_M_S
-            and self._thrust_demand < LAND_DETECT_THRUST_FRACTION * hover
+            and (self.collective_thrust if self._thrust_demand is None else self._thrust_demand)
+            < LAND_DETECT_THRUST_FRACTION * hover
         )
         if not quiet:
             self._land_candidate_since = None
@@ -916,10 +947,8 @@ class FlightController:
                 cmd = list(self._sp_motors) if self._sp_motors_armed else [0.0] * MOTOR_COUNT
                 if cmd != self._last_motor_cmd:
                     self._last_motor_cmd = cmd
-                    self.collective_thrust = (
-                        sum(self.allocator.thrusts_for_commands(cmd)) / self.max_thrust_n
-                    )
-                self._thrust_demand = self.collective_thrust
+                    self._collective_cmd = cmd
+                self._thrust_demand = None
                 return cmd
             if self._sp_kind == SetpointKind.ATTITUDE:
                 return self._offboard_attitude(dt, meas, landed)

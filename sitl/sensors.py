@@ -162,7 +162,7 @@ class Sensors:
         )
         self._attitude_noise = c.attitude_noise_rad > 0.0
         self._attitude_exact = 0.5 * c.attitude_noise_rad > _SMALL_HALF_ANGLE_RAD
-        self._rows: list[list[list[float]]] = [[] for _ in self._streams]
+        self._rows: list[list[float]] = []
         self._i = NOISE_BLOCK_SAMPLES
         self._last_t: float | None = None
 
@@ -240,35 +240,39 @@ class Sensors:
 
         i = self._i
         if i >= NOISE_BLOCK_SAMPLES:
-            # pre-scaled by each figure, so a sample only adds
-            self._rows = [
-                (rng.standard_normal((NOISE_BLOCK_SAMPLES, len(scale))) * scale).tolist()
-                for rng, scale in zip(self._streams, self._scales, strict=True)
-            ]
+            # pre-scaled by each figure, so a sample only adds; each stream draws its own
+            # block, side by side in one row per sample (one lookup and unpack per sample)
+            self._rows = np.hstack(
+                [
+                    rng.standard_normal((NOISE_BLOCK_SAMPLES, len(scale))) * scale
+                    for rng, scale in zip(self._streams, self._scales, strict=True)
+                ]
+            ).tolist()
             i = 0
         self._i = i + 1
-        gyro_rows, accel_rows, pos_rows, vel_rows, att_rows = self._rows
+        (
+            n0, n1, n2, n3, n4, n5,
+            a0, a1, a2, a3, a4, a5,
+            p0, p1, p2,
+            v0, v1, v2,
+            dx, dy, dz,
+        ) = self._rows[i]  # fmt: skip
 
-        n0, n1, n2, n3, n4, n5 = gyro_rows[i]
         bx, by, bz = self._gyro_bias
         bx, by, bz = bx + root * n0, by + root * n1, bz + root * n2
         self._gyro_bias = (bx, by, bz)
         gx, gy, gz = gx + bx + n3, gy + by + n4, gz + bz + n5
 
-        n0, n1, n2, n3, n4, n5 = accel_rows[i]
         bx, by, bz = self._accel_bias
-        bx, by, bz = bx + root * n0, by + root * n1, bz + root * n2
+        bx, by, bz = bx + root * a0, by + root * a1, bz + root * a2
         self._accel_bias = (bx, by, bz)
-        fx, fy, fz = fx + bx + n3, fy + by + n4, fz + bz + n5
+        fx, fy, fz = fx + bx + a3, fy + by + a4, fz + bz + a5
 
-        n0, n1, n2 = pos_rows[i]
-        px, py, pz = px + n0, py + n1, pz + n2
-
-        n0, n1, n2 = vel_rows[i]
-        vx, vy, vz = vx + n0, vy + n1, vz + n2
+        px, py, pz = px + p0, py + p1, pz + p2
+        vx, vy, vz = vx + v0, vy + v1, vz + v2
 
         if self._attitude_noise:
-            dx, dy, dz = att_rows[i]  # half the small rotation vector e
+            # (dx, dy, dz) is half the small rotation vector e
             if self._attitude_exact:
                 # exact exponential map for large figures
                 half = math.sqrt(dx * dx + dy * dy + dz * dz)

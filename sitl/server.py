@@ -100,6 +100,7 @@ REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VE
 
 ENDPOINT_KINDS = ("udpin", "udpout")
 _ID_HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+_ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 # the frame conversions of companion.frames are per-axis sign flips: taken from it once so the
 # per-tick telemetry converts plain floats (bit for bit what the ndarray functions give)
@@ -1019,25 +1020,28 @@ class MavlinkServer:
                 ep.last_heartbeat_wall = now
 
     def _send_due_telemetry(self) -> None:
-        self._flush_events()
+        if self.sim.fc.events:
+            self._flush_events()
         t_us = self.sim.t_us
+        builders = self._builders
         for ep in self.endpoints:
             if ep.remote is None or t_us < ep.next_any_due_us:
                 continue
             batch = []
             next_due = 1 << 62
             for msg_id, stream in ep.active:
-                if stream.next_due_us > t_us:
-                    next_due = min(next_due, stream.next_due_us)
-                    continue
-                behind = (t_us - stream.next_due_us) // stream.interval_us + 1
-                stream.next_due_us += behind * stream.interval_us
-                next_due = min(next_due, stream.next_due_us)
-                out = self._builders[msg_id](ep)
-                if out is not None:
-                    batch.append(out)
-                    if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-                        ep.last_heartbeat_wall = time.monotonic()
+                due = stream.next_due_us
+                if due <= t_us:
+                    interval = stream.interval_us
+                    due += ((t_us - due) // interval + 1) * interval
+                    stream.next_due_us = due
+                    out = builders[msg_id](ep)
+                    if out is not None:
+                        batch.append(out)
+                        if msg_id == _ID_HEARTBEAT:
+                            ep.last_heartbeat_wall = time.monotonic()
+                if due < next_due:
+                    next_due = due
             ep.send_batch(batch)
             ep.next_any_due_us = next_due
 
