@@ -223,7 +223,7 @@ def fly(
         log = link.log
     try:
         runtime = FlightRuntime(link, nominal, trajectory, factory, config, log=log)
-        report = runtime.run(wait_vehicle_s=args.wait)
+        report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
     finally:
         link.close()
         if log is not None:

@@ -60,6 +60,7 @@ PX4_SUB_MODE_AUTO_LOITER = 3
 PX4_SUB_MODE_AUTO_LAND = 6
 HIL_CONTROLS_COUNT = 16
 MOTOR_COUNT = 4
+_IDLE_12 = (0.0,) * (HIL_CONTROLS_COUNT - MOTOR_COUNT)
 MAX_SKEW_S = 0.05
 """ATTITUDE and LOCAL_POSITION_NED further apart than this do not make one state."""
 
@@ -99,7 +100,8 @@ V2_CHECKSUM_LEN = 2
 V2_SIGNATURE_LEN = 13
 V1_HEADER_LEN = 6
 INCOMPAT_SIGNED = 0x01
-_V2_HEADER = struct.Struct("<BBBBBBBBBB")
+_V2_START = struct.Struct("<BBBB")
+"""The v2 header after the start byte up to the sender: length, flags, flags, sequence."""
 _CRC16 = struct.Struct("<H")
 _BIT_REVERSED = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 
@@ -124,36 +126,18 @@ class FrameEncoder:
         self._payload = msg_class.unpacker
         self._crc_extra = bytes([msg_class.crc_extra])
         msg_id = int(msg_class.id)
-        self._head = (system_id, component_id, msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16)
+        self._tail = bytes(
+            (system_id, component_id, msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16)
+        )
 
     def frame(self, seq: int, *fields: Any) -> bytes:
         """The frame with sequence number ``seq`` carrying ``fields``."""
         # MAVLink 2 drops trailing zero bytes of the payload (keeping at least one).
         payload = self._payload.pack(*fields).rstrip(b"\0") or b"\0"
-        sysid, compid, id0, id1, id2 = self._head
-        header = _V2_HEADER.pack(MAGIC_V2, len(payload), 0, 0, seq, sysid, compid, id0, id1, id2)
-        body = header + payload
-        return body + _CRC16.pack(x25_crc(body[1:] + self._crc_extra))
-
-
-class FrameDecoder:
-    """Checks and unpacks the payload of one v2 message type into a tuple (wire order)."""
-
-    def __init__(self, msg_class: Any) -> None:
-        self._unpacker = msg_class.unpacker
-        self._size = msg_class.unpacker.size
-        self._crc_extra = bytes([msg_class.crc_extra])
-
-    def decode(self, data: bytes, start: int, payload_len: int) -> tuple | None:
-        """Fields of the unsigned frame at ``data[start:]``, or None when its CRC is wrong."""
-        end = start + V2_HEADER_LEN + payload_len
-        (crc,) = _CRC16.unpack_from(data, end)
-        if crc != x25_crc(data[start + 1 : end] + self._crc_extra):
-            return None
-        if payload_len >= self._size:
-            return self._unpacker.unpack_from(data, start + V2_HEADER_LEN)
-        payload = data[start + V2_HEADER_LEN : end] + bytes(self._size - payload_len)
-        return self._unpacker.unpack(payload)
+        body = _V2_START.pack(len(payload), 0, 0, seq) + self._tail + payload
+        crc = binascii.crc_hqx((body + self._crc_extra).translate(_BIT_REVERSED), 0xFFFF)
+        # The reflected CRC, little-endian: each byte of the unreflected one, bit-reversed.
+        return b"\xfd" + body + bytes((_BIT_REVERSED[crc >> 8], _BIT_REVERSED[crc & 0xFF]))
 
 
 def frame_size(data: bytes, start: int) -> int:
@@ -531,17 +515,16 @@ class Link:
             self._poller = select.poll()
             self._poller.register(self._sock.fileno(), select.POLLIN)
         self._inbox: deque[Any] = deque()
+        # msg id -> (unpacker, full payload size, crc_extra byte, assembler input, type name)
         self._fast_rx = {
-            mavlink.MAVLINK_MSG_ID_ATTITUDE: (
-                FrameDecoder(mavlink.MAVLink_attitude_message),
-                "ATTITUDE",
-                self.telemetry.attitude_fields,
-            ),
-            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (
-                FrameDecoder(mavlink.MAVLink_local_position_ned_message),
-                "LOCAL_POSITION_NED",
-                self.telemetry.local_position_fields,
-            ),
+            cls.id: (cls.unpacker, cls.unpacker.size, bytes([cls.crc_extra]), feed, cls.msgname)
+            for cls, feed in (
+                (mavlink.MAVLink_attitude_message, self.telemetry.attitude_fields),
+                (
+                    mavlink.MAVLink_local_position_ned_message,
+                    self.telemetry.local_position_fields,
+                ),
+            )
         }
         v2 = float(mavlink.WIRE_PROTOCOL_VERSION) == 2.0
         self._fast_tx = v2 and self._sock is not None
@@ -680,8 +663,48 @@ class Link:
         pos = 0
         handled = 0
         records: list[bytes] | None = [] if self.log is not None else None
+        fast_rx = self._fast_rx
+        crc_hqx = binascii.crc_hqx
         while pos < size_total:
             magic = data[pos]
+            if magic == MAGIC_V2 and pos + V2_HEADER_LEN <= size_total:
+                # The loop's telemetry, inline: this runs twice per control period.
+                payload_end = pos + V2_HEADER_LEN + data[pos + 1]
+                fast = fast_rx.get(data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16)
+                if (
+                    fast is not None
+                    and payload_end + V2_CHECKSUM_LEN <= size_total
+                    and not data[pos + 2] & INCOMPAT_SIGNED
+                ):
+                    unpacker, full, crc_extra, feed, mtype = fast
+                    frame_end = payload_end + V2_CHECKSUM_LEN
+                    # The CRC over header, payload, crc_extra and the sent CRC is 0 when intact.
+                    checked = data[pos + 1 : payload_end] + crc_extra + data[payload_end:frame_end]
+                    if crc_hqx(checked.translate(_BIT_REVERSED), 0xFFFF) != 0:
+                        stats.bad_packets += 1
+                        pos += 1
+                        continue
+                    if payload_end - pos - V2_HEADER_LEN >= full:
+                        fields = unpacker.unpack_from(data, pos + V2_HEADER_LEN)
+                    else:  # MAVLink 2 trims trailing zeros
+                        payload = data[pos + V2_HEADER_LEN : payload_end]
+                        fields = unpacker.unpack(payload + bytes(full - len(payload)))
+                    sysid = data[pos + 5]
+                    vehicle = self.vehicle
+                    if vehicle is None or sysid != vehicle.system_id:
+                        stats.foreign += 1
+                    else:
+                        self.last_rx_s = now
+                        state = feed(fields)
+                        if state is not None:
+                            self._fresh.append(state)
+                    handled += 1
+                    if records is not None:
+                        records.append(data[pos:frame_end])
+                    if inbox is not None:
+                        inbox.append(FastFrame(mtype, sysid, data[pos + 6]))
+                    pos = frame_end
+                    continue
             if magic != MAGIC_V2 and magic != MAGIC_V1:
                 stats.bad_packets += 1
                 pos = next_magic(data, pos + 1)
@@ -692,43 +715,24 @@ class Link:
             if size == 0 or pos + size > size_total:
                 stats.bad_packets += 1  # a cut frame: the rest of the datagram is lost
                 break
-            msg = self._frame(data, pos, size, now, inbox is not None)
+            msg = self._frame(data, pos, size, now)
             if msg is None:
                 stats.bad_packets += 1
                 pos += 1  # resynchronise on the next start byte
                 continue
-            stats.received += 1
             handled += 1
             if records is not None:
                 records.append(data[pos : pos + size])
-            if inbox is not None and msg is not True:
+            if inbox is not None:
                 inbox.append(msg)
             pos += size
+        stats.received += handled
         if records:
             self.log.packets(records, self.wall(), now)
         return handled
 
-    def _frame(self, data: bytes, pos: int, size: int, now: float, want: bool) -> Any | None:
-        """Handle one complete frame; the message (True for a fast one no one asked to
-        see), None when it is not valid."""
-        if data[pos] == MAGIC_V2 and not data[pos + 2] & INCOMPAT_SIGNED:
-            msg_id = data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16
-            fast = self._fast_rx.get(msg_id)
-            if fast is not None:
-                decoder, mtype, feed = fast
-                fields = decoder.decode(data, pos, data[pos + 1])
-                if fields is None:
-                    return None
-                sysid = data[pos + 5]
-                vehicle = self.vehicle
-                if vehicle is None or sysid != vehicle.system_id:
-                    self.stats.foreign += 1
-                else:
-                    self.last_rx_s = now
-                    state = feed(fields)
-                    if state is not None:
-                        self._fresh.append(state)
-                return FastFrame(mtype, sysid, data[pos + 6]) if want else True
+    def _frame(self, data: bytes, pos: int, size: int, now: float) -> Any | None:
+        """Decode and handle one complete frame with pymavlink; None when it is not valid."""
         try:
             msg = self._mav.decode(bytearray(data[pos : pos + size]))
         except _PARSE_ERRORS:
@@ -855,6 +859,8 @@ class Link:
         now = self.clock() if now_s is None else now_s
         if self._heartbeat.poll(now) is not None:
             self.send_heartbeat()
+        if not self._pending:
+            return
         for pending in list(self._pending.values()):
             if now < pending.deadline_s:
                 continue
@@ -1028,16 +1034,16 @@ class Link:
             motor_commands.tolist() if isinstance(motor_commands, np.ndarray) else motor_commands
         )
         cmds = [0.0 if c < 0.0 else (1.0 if c > 1.0 else float(c)) for c in values[:MOTOR_COUNT]]
-        controls = cmds + [0.0] * (HIL_CONTROLS_COUNT - len(cmds))
         mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
         flags = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
         time_us = int(time_s * US_PER_S)
-        if self._fast_sending():
-            # Wire order: time_usec, flags, controls[16], mode.
+        if self._fast_sending() and len(cmds) == MOTOR_COUNT:
+            # Wire order: time_usec, flags, controls[16], mode; the unused controls are 0.
             self._send_frame(
-                self._actuator_encoder.frame(self._mav.seq, time_us, flags, *controls, mode)
+                self._actuator_encoder.frame(self._mav.seq, time_us, flags, *cmds, *_IDLE_12, mode)
             )
             return
+        controls = cmds + [0.0] * (HIL_CONTROLS_COUNT - len(cmds))
         self._send(self._mav.hil_actuator_controls_encode(time_us, controls, mode, flags))
 
     def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:

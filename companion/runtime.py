@@ -29,7 +29,9 @@ The reference helpers at the top (:class:`Brake`, :func:`identification_error`) 
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
+import os
 import signal
 import sys
 import time
@@ -210,9 +212,21 @@ def position_errors_m(state_pos_nwu_m: np.ndarray, ref_pos_nwu_m: np.ndarray) ->
     return np.linalg.norm(diff.reshape(-1, 3), axis=1)
 
 
+def _cpu_times_s() -> tuple[float, float]:
+    """User and system CPU time of this process so far, s."""
+    t = os.times()
+    return t.user, t.system
+
+
 def _total(values: Any) -> float:
-    """Sum of an array's (or a sequence's) elements; ndarray.sum skips np.sum's dispatch."""
-    return float(values.sum()) if isinstance(values, np.ndarray) else float(np.sum(values))
+    """Sum of an array's (or a sequence's) elements.
+
+    On plain floats: for the handful of elements of a control output, numpy's reduction
+    costs several times more than converting to a list and summing that.
+    """
+    if isinstance(values, np.ndarray):
+        return float(sum(values.ravel().tolist() if values.ndim > 1 else values.tolist()))
+    return float(np.sum(values))
 
 
 def estimate_is_finite(est: ParameterEstimate) -> bool:
@@ -490,6 +504,8 @@ class FlightRuntime:
         self._arm_accepted = False
         self._controller_error = ""
         self._prebuilt: dict[str, Controller] = {}
+        self._first_tick_cpu_s: tuple[float, float] | None = None
+        self._freeze_gc = False
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -581,14 +597,17 @@ class FlightRuntime:
     def _start_trajectory(self, t_s: float) -> None:
         shift = getattr(self, "_yaw_shift", 0.0)
 
+        sample = self.trajectory.sample
+
         def fn(t: float) -> TrajectoryPoint:
-            p = self.trajectory.sample(t)
+            p = sample(t)
             if shift == 0.0:
                 return p
-            return TrajectoryPoint(
-                p.t_s, p.pos_nwu_m, p.vel_nwu_m_s, p.acc_nwu_m_s2, p.jerk_nwu_m_s3,
-                p.snap_nwu_m_s4, p.yaw_rad + shift, p.yaw_rate_rad_s, p.yaw_acc_rad_s2,
-            )  # fmt: skip
+            # A copy with the heading shifted, without the frozen dataclass's per-field
+            # __init__: this runs every control period.
+            out = object.__new__(TrajectoryPoint)
+            out.__dict__.update(p.__dict__, yaw_rad=p.yaw_rad + shift)
+            return out
 
         self._follow(fn, t_s, float(self.trajectory.duration_s))
         self._flight_controller = self._take_prebuilt("flight") or self.factory(
@@ -794,6 +813,7 @@ class FlightRuntime:
         t = state.t_s
         if self._first_tick is None:
             self._first_tick = (t, wall0)
+            self._first_tick_cpu_s = _cpu_times_s()
         self._last_tick = (t, wall0)
         self.report.ticks += 1
         if self.phase not in AIRBORNE:
@@ -830,7 +850,7 @@ class FlightRuntime:
         self._controller_us.append(law_us)
         if self.phase is Phase.TRAJECTORY:
             self._traj_err.append(math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist()))
-            self._traj_sat.append(bool(np.any(out.saturated)))
+            self._traj_sat.append(any(np.asarray(out.saturated).tolist()))
             if controller is self._flight_controller:
                 self._identified = est
         if self.log is not None:
@@ -1034,11 +1054,18 @@ class FlightRuntime:
         self._set_phase(Phase.CONFIGURE)
         self._advance_commands()
 
-    def run(self, wait_vehicle_s: float = 30.0, handle_signals: bool = True) -> FlightReport:
+    def run(
+        self, wait_vehicle_s: float = 30.0, handle_signals: bool = True, freeze_gc: bool = False
+    ) -> FlightReport:
         """Fly; returns the report (its exit_code says how it ended). Never raises on the
         vehicle's behaviour; raises :class:`~companion.link.LinkError` subclasses only for
-        a vehicle that never appears."""
+        a vehicle that never appears.
+
+        ``freeze_gc`` (for a process that exists to fly, like ``companion fly``): once the
+        controllers are built, everything allocated so far is exempt from the cyclic garbage
+        collector, whose full passes over the imported libraries would stall the loop."""
         previous = self._install_signals() if handle_signals else {}
+        self._freeze_gc = freeze_gc
         try:
             self._run(wait_vehicle_s)
         finally:
@@ -1057,6 +1084,9 @@ class FlightRuntime:
             return
         self._say(f"vehicle {vehicle.system_id}/{vehicle.component_id} found")
         self._prebuild_controllers()
+        if self._freeze_gc:
+            gc.collect()
+            gc.freeze()
         self._last_state_wall = self.clock()
         self._configure()
         clock = self.clock
@@ -1098,6 +1128,15 @@ class FlightRuntime:
             self._check_link(now)
             if self.log is not None:
                 self.log.poll(now)
+        if self._first_tick_cpu_s is not None and self.report.ticks > 0:
+            user_s, system_s = _cpu_times_s()
+            ticks = self.report.ticks
+            self.report.extra["cpu_us_per_tick"] = (
+                (user_s + system_s - sum(self._first_tick_cpu_s)) / ticks * 1e6
+            )
+            self.report.extra["system_cpu_us_per_tick"] = (
+                (system_s - self._first_tick_cpu_s[1]) / ticks * 1e6
+            )
 
     def _fill_report(self) -> None:
         rep = self.report
@@ -1115,6 +1154,7 @@ class FlightRuntime:
         if self._compute_us:
             rep.compute_us_median = float(np.median(self._compute_us))
             rep.extra["controller_us_median"] = float(np.median(self._controller_us))
+            rep.extra["controller_us_mean"] = float(np.mean(self._controller_us))
         rep.identified = self._identified
         s = self.link.stats
         rep.link = {

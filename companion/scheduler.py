@@ -14,7 +14,7 @@ whose work finishes after the next deadline also counts as an overrun.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 TIME_TOLERANCE_S = 1e-6
 """Slack when comparing times: telemetry stamped in whole milliseconds lands on deadlines."""
@@ -24,9 +24,8 @@ class SchedulerError(ValueError):
     """A scheduler was configured or fed with an impossible value."""
 
 
-@dataclass(frozen=True)
-class Tick:
-    """One due tick.
+class Tick(NamedTuple):
+    """One due tick (a named tuple: it is made every control period).
 
     Attributes:
         index: k of the deadline this tick serves.

@@ -18,6 +18,10 @@ import subprocess
 import sys
 
 TARGET_RTF = 10.0
+PERIOD_US = 4000.0
+"""The lock-step period (250 Hz control)."""
+TARGET_REST_US = 80.0
+"""The companion's share of a period outside the controller that 10x leaves it."""
 
 
 def free_udp_port() -> int:
@@ -59,9 +63,22 @@ def main() -> int:
         f"{result['sim_s']:.2f} s simulated in {result['wall_s']:.2f} s wall"
     )
     print(f"real-time factor: {rtf:.1f}x  (target >= {TARGET_RTF:g}x)  {verdict}")
+    law_us = result["controller_us_median"]
+    tick_us = result["compute_us_median"]
     print(
-        f"companion tick (controller + send) median: {result['compute_us_median']:.0f} us; "
+        f"companion tick (controller + send) median: {tick_us:.0f} us = controller "
+        f"{law_us:.0f} us + the rest {tick_us - law_us:.0f} us; "
         f"overruns {result['overruns']}; rms error {result['rms_position_error_m'] * 1000:.1f} mm"
+    )
+    wall_us = result["wall_s"] / max(result["ticks"], 1) * 1e6
+    cpu_us = result["cpu_us_per_tick"]
+    rest_us = cpu_us - result["controller_us_mean"]
+    rest_verdict = "PASS" if rest_us <= TARGET_REST_US else "FAIL"
+    print(
+        f"per lock-step period: {wall_us:.0f} us wall (target <= {PERIOD_US / TARGET_RTF:.0f} us); "
+        f"companion CPU {cpu_us:.0f} us mean ({result['system_cpu_us_per_tick']:.0f} us in the "
+        f"kernel) = controller {result['controller_us_mean']:.0f} us mean + the rest "
+        f"{rest_us:.0f} us (target <= {TARGET_REST_US:g} us)  {rest_verdict}"
     )
     return 0 if args.smoke or verdict == "PASS" else 1
 
