@@ -50,6 +50,7 @@ import numpy as np
 from companion import frames
 from companion.control import max_collective_thrust_n
 from companion.vehicle import MOTOR_COUNT, Vehicle
+from sitl.sensors import FlatMeasurement
 
 if TYPE_CHECKING:
     from sitl.sensors import Measurement
@@ -115,12 +116,24 @@ class AutoSubMode(IntEnum):
     LAND = 6
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FlightMode:
     """A PX4 flight mode: main mode and (for AUTO) sub mode."""
 
     main: int
     sub: int = 0
+
+    def __eq__(self, other: object) -> bool:
+        # the controller compares its mode with the named constants every cycle: identity
+        # first (the modes it holds are those constants), then the fields
+        if self is other:
+            return True
+        if other.__class__ is not FlightMode:
+            return NotImplemented
+        return self.main == other.main and self.sub == other.sub  # type: ignore[attr-defined]
+
+    def __hash__(self) -> int:
+        return hash((self.main, self.sub))
 
     @property
     def custom_mode(self) -> int:
@@ -151,6 +164,7 @@ MODE_NAMES = {
     LAND: "AUTO.LAND",
 }
 SUPPORTED_MODES = frozenset(MODE_NAMES)
+_CANONICAL_MODES = {mode: mode for mode in MODE_NAMES}
 POSITION_MODES = frozenset({POSCTL, TAKEOFF, HOLD, LAND})
 
 FORCE_DISARM_MAGIC = 21196
@@ -709,6 +723,7 @@ class FlightController:
         """DO_SET_MODE with a PX4 custom mode (also used for NAV_LAND and NAV_TAKEOFF)."""
         if mode not in SUPPORTED_MODES:
             return Reply(Result.DENIED, f"Mode {mode.name} not supported by this vehicle")
+        mode = _CANONICAL_MODES[mode]
         if mode == OFFBOARD and not self.offboard_stream_ok(t_s):
             return Reply(Result.DENIED, "Offboard denied: no setpoint stream (need >= 2 Hz)")
         if mode == TAKEOFF and not self.armed:
@@ -828,8 +843,12 @@ class FlightController:
         """
         dt = 0.0 if self._last_t is None else min(max(t_s - self._last_t, 0.0), 0.05)
         self._last_t = t_s
-        pos = meas.pos_nwu_m.tolist()
-        vel = meas.vel_nwu_m_s.tolist()
+        if type(meas) is FlatMeasurement:
+            flat = meas.flat
+            pos, vel = flat[6:9], flat[9:12]
+        else:
+            pos = meas.pos_nwu_m.tolist()
+            vel = meas.vel_nwu_m_s.tolist()
         self._check_offboard_loss(t_s)
         self._check_failsafe_escalation(t_s)
         if self._capture_pending:
@@ -1041,8 +1060,12 @@ class FlightController:
         landed: bool,
     ) -> list[float]:
         """Attitude P (PX4) + rate PID on angular acceleration, then allocation."""
-        q = meas.quat_nwu_flu.tolist()
-        rate = meas.gyro_flu_rad_s.tolist()
+        if type(meas) is FlatMeasurement:
+            flat = meas.flat
+            q, rate = flat[12:16], flat[0:3]
+        else:
+            q = meas.quat_nwu_flu.tolist()
+            rate = meas.gyro_flu_rad_s.tolist()
         p = self.params
         limits = (
             math.radians(p["MC_ROLLRATE_MAX"]),

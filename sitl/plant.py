@@ -196,7 +196,10 @@ class Plant:
             self._weight,
             self._m_inv,
             *self._drag,
-            *self._motor_coef,
+            # the coefficients of omega^2 halved: the loop sums a^2 + b^2, not their mean
+            # (a power of two, so bit for bit the same products)
+            *(0.5 * c for c in self._motor_coef[:13]),
+            *self._motor_coef[13:],
             *self._P,
             *self._D,
         )
@@ -522,6 +525,7 @@ class Plant:
             d0, d1, d2, e0, e1, e2,
         ) = self._consts  # fmt: skip
         t1, t2, t3, t4 = self._target
+        nkx, nky = -kx, -ky
         sqrt, cos, sin = math.sqrt, math.cos, math.sin
         wind_fast = self._wind_fast
         wind_slow = self.wind if wind_fast is None else None
@@ -548,10 +552,11 @@ class Plant:
             b2 = t2 + (a2 - t2) * keep
             b3 = t3 + (a3 - t3) * keep
             b4 = t4 + (a4 - t4) * keep
-            w1 = 0.5 * (a1 * a1 + b1 * b1)
-            w2 = 0.5 * (a2 * a2 + b2 * b2)
-            w3 = 0.5 * (a3 * a3 + b3 * b3)
-            w4 = 0.5 * (a4 * a4 + b4 * b4)
+            # twice the step's mean omega^2 (the coefficients are halved to match)
+            w1 = a1 * a1 + b1 * b1
+            w2 = a2 * a2 + b2 * b2
+            w3 = a3 * a3 + b3 * b3
+            w4 = a4 * a4 + b4 * b4
             thrust = k2 * (w1 + w2 + w3 + w4)
             tx = cx1 * w1 + cx2 * w2 + cx3 * w3 + cx4 * w4
             ty = cy1 * w1 + cy2 * w2 + cy3 * w3 + cy4 * w4
@@ -657,9 +662,11 @@ class Plant:
             mw, mx, my, mz = qw + nw, qx + nx, qy + ny, qz + nz
             qw, qx, qy, qz = nw, nx, ny, nz
             k = 2.0 / (mw * mw + mx * mx + my * my + mz * mz)
-            xx, yy, zz = k * mx * mx, k * my * my, k * mz * mz
-            xy, xz, yz = k * mx * my, k * mx * mz, k * my * mz
-            xw, yw, zw = k * mw * mx, k * mw * my, k * mw * mz
+            # (k * a) * b, as k * a * b evaluates: the same products with 5 fewer multiplications
+            kmx, kmy, kmz, kmw = k * mx, k * my, k * mz, k * mw
+            xx, yy, zz = kmx * mx, kmy * my, kmz * mz
+            xy, xz, yz = kmx * my, kmx * mz, kmy * mz
+            xw, yw, zw = kmw * mx, kmw * my, kmw * mz
             r00 = 1.0 - yy - zz
             r01 = xy - zw
             r02 = xz + yw
@@ -674,8 +681,8 @@ class Plant:
             ub = r00 * ax + r10 * ay + r20 * az
             vb = r01 * ax + r11 * ay + r21 * az
             wb = r02 * ax + r12 * ay + r22 * az
-            sfx = -kx * ub * (ub if ub > 0.0 else -ub) * m_inv
-            sfy = -ky * vb * (vb if vb > 0.0 else -vb) * m_inv
+            sfx = nkx * ub * (ub if ub > 0.0 else -ub) * m_inv
+            sfy = nky * vb * (vb if vb > 0.0 else -vb) * m_inv
             sfz = (thrust - kz * wb * (wb if wb > 0.0 else -wb)) * m_inv
             nvx = vx + dt * (r00 * sfx + r01 * sfy + r02 * sfz)
             nvy = vy + dt * (r10 * sfx + r11 * sfy + r12 * sfz)

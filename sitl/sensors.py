@@ -103,6 +103,49 @@ class Measurement:
     quat_nwu_flu: np.ndarray
 
 
+class FlatMeasurement(Measurement):
+    """A :class:`Measurement` held as plain floats; each array is made when first read.
+
+    ``flat`` is (gyro FLU x3, accel FLU x3, pos NWU x3, vel NWU x3, quat x4), the numbers the
+    arrays would hold. For consumers that want floats anyway (the SITL server and its
+    flight controller read ``flat`` directly and never build the arrays).
+    """
+
+    flat: list[float]
+
+    def _array(self, name: str, lo: int, hi: int) -> np.ndarray:
+        cache = self.__dict__
+        arr = cache.get(name)
+        if arr is None:
+            arr = cache[name] = np.array(self.flat[lo:hi])
+        return arr
+
+    @property  # type: ignore[override]
+    def gyro_flu_rad_s(self) -> np.ndarray:
+        """Measured body rates, FLU rad/s."""
+        return self._array("_gyro", 0, 3)
+
+    @property  # type: ignore[override]
+    def accel_flu_m_s2(self) -> np.ndarray:
+        """Measured specific force, FLU m/s^2."""
+        return self._array("_accel", 3, 6)
+
+    @property  # type: ignore[override]
+    def pos_nwu_m(self) -> np.ndarray:
+        """Measured position, NWU m."""
+        return self._array("_pos", 6, 9)
+
+    @property  # type: ignore[override]
+    def vel_nwu_m_s(self) -> np.ndarray:
+        """Measured velocity, NWU m/s."""
+        return self._array("_vel", 9, 12)
+
+    @property  # type: ignore[override]
+    def quat_nwu_flu(self) -> np.ndarray:
+        """Measured attitude (w, x, y, z), unit."""
+        return self._array("_quat", 12, 16)
+
+
 def _new_measurement(
     t_s: float,
     gyro: np.ndarray,
@@ -209,7 +252,23 @@ class Sensors:
             return self._measure(*inputs)
         return self._measure(float(t_s), *inputs[1:])
 
-    def _measure(
+    def measure_plant_flat(self, plant: Plant, t_s: float) -> FlatMeasurement:
+        """:meth:`measure_plant` at time ``t_s`` (s) as a :class:`FlatMeasurement`.
+
+        The same numbers and the same random draws; the arrays are only made if read.
+        """
+        inputs = plant.measurement_inputs()
+        t = float(t_s)
+        m = object.__new__(FlatMeasurement)
+        m.__dict__.update(t_s=t, flat=self._measure_flat(t, *inputs[1:]))
+        return m
+
+    def _measure(self, t: float, *inputs: float) -> Measurement:
+        # one array, then views: far cheaper than five small arrays
+        flat = np.array(self._measure_flat(t, *inputs))
+        return _new_measurement(t, flat[0:3], flat[3:6], flat[6:9], flat[9:12], flat[12:16])
+
+    def _measure_flat(
         self,
         t: float,
         gx: float,
@@ -228,7 +287,7 @@ class Sensors:
         qx: float,
         qy: float,
         qz: float,
-    ) -> Measurement:
+    ) -> list[float]:
         if not -math.inf < t < math.inf:
             raise SensorError(f"t_s must be finite, got {t}")
         last = self._last_t
@@ -294,8 +353,4 @@ class Sensors:
         if not norm > 0.0:
             raise SensorError("state.quat_nwu_flu must be a non-zero quaternion")
         k = 1.0 / norm
-        # one array, then views: far cheaper than five small arrays
-        flat = np.array(
-            [gx, gy, gz, fx, fy, fz, px, py, pz, vx, vy, vz, qw * k, qx * k, qy * k, qz * k]
-        )
-        return _new_measurement(t, flat[0:3], flat[3:6], flat[6:9], flat[9:12], flat[12:16])
+        return [gx, gy, gz, fx, fy, fz, px, py, pz, vx, vy, vz, qw * k, qx * k, qy * k, qz * k]

@@ -36,7 +36,7 @@ from sitl import fc as fcm
 from sitl import wire
 from sitl.fc import FlightController, FlightMode, Reply, Result, Severity
 from sitl.plant import Plant
-from sitl.sensors import Measurement, SensorConfig, Sensors
+from sitl.sensors import FlatMeasurement, Measurement, SensorConfig, Sensors
 from sitl.wind import Wind, WindConfig
 
 SYSTEM_ID = 1
@@ -101,6 +101,7 @@ REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VE
 ENDPOINT_KINDS = ("udpin", "udpout")
 _ID_HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+_SIGNED_FLAG = mavlink.MAVLINK_IFLAG_SIGNED
 _SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 # the frame conversions of companion.frames are per-axis sign flips: taken from it once so the
 # per-tick telemetry converts plain floats (bit for bit what the ndarray functions give)
@@ -194,7 +195,9 @@ class Simulation:
         """The sensors' sample at the current tick (drawn once per tick, then reused)."""
         if self._meas_tick != self.tick or self._meas is None:
             # the plant's state read in place, stamped with the exact tick clock
-            self._meas = self.sensors.measure_plant(self.plant, self.tick / self.physics_rate_hz)
+            self._meas = self.sensors.measure_plant_flat(
+                self.plant, self.tick / self.physics_rate_hz
+            )
             self._meas_tick = self.tick
         return self._meas
 
@@ -385,10 +388,18 @@ def split_frames(data: bytes) -> tuple[list[bytearray], int]:
     Returns the frames (CRC not yet checked) and the number of bytes that could not be part
     of any frame (garbage before a magic byte, a truncated tail).
     """
+    n = len(data)
+    if (
+        n >= 12
+        and data[0] == mavlink.PROTOCOL_MARKER_V2
+        and not data[2] & _SIGNED_FLAG
+        and n == 12 + data[1]
+    ):
+        # the usual datagram: one whole unsigned MAVLink 2 frame
+        return [bytearray(data)], 0
     frames_out: list[bytearray] = []
     garbage = 0
     i = 0
-    n = len(data)
     while i < n:
         magic = data[i]
         if magic == mavlink.PROTOCOL_MARKER_V2:
@@ -1232,18 +1243,21 @@ class _Snapshot:
         self._m = meas
         if meas is None:
             return
-        qw, qx, qy, qz = meas.quat_nwu_flu.tolist()
+        if type(meas) is FlatMeasurement:
+            gx, gy, gz, _, _, _, px, py, pz, vx, vy, vz, qw, qx, qy, qz = meas.flat
+        else:
+            gx, gy, gz = meas.gyro_flu_rad_s.tolist()
+            px, py, pz = meas.pos_nwu_m.tolist()
+            vx, vy, vz = meas.vel_nwu_m_s.tolist()
+            qw, qx, qy, qz = meas.quat_nwu_flu.tolist()
         sw, sx, sy, sz = _QUAT_SIGN
         q = [qw * sw, qx * sx, qy * sy, qz * sz]
         self.q = q
         self.euler = _euler_zyx(q)
-        gx, gy, gz = meas.gyro_flu_rad_s.tolist()
         rx, ry, rz = _FRD_SIGN
         self.rates = [gx * rx, gy * ry, gz * rz]
         nx, ny, nz = _NED_SIGN
-        px, py, pz = meas.pos_nwu_m.tolist()
         self.pos = [px * nx, py * ny, pz * nz]
-        vx, vy, vz = meas.vel_nwu_m_s.tolist()
         self.vel = [vx * nx, vy * ny, vz * nz]
 
     def vel_body(self) -> list[float]:

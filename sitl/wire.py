@@ -51,11 +51,12 @@ def crc16(data: bytes) -> int:
 class MessageLayout:
     """A message's wire layout from pymavlink: id, CRC extra, payload struct (wire order)."""
 
-    __slots__ = ("crc_extra", "id", "id_high", "id_low", "size", "struct")
+    __slots__ = ("crc_extra", "extra_byte", "id", "id_high", "id_low", "size", "struct")
 
     def __init__(self, cls: type) -> None:
         self.id: int = cls.id  # type: ignore[attr-defined]
         self.crc_extra: int = cls.crc_extra  # type: ignore[attr-defined]
+        self.extra_byte = bytes((self.crc_extra,))
         self.struct: struct.Struct = cls.unpacker  # type: ignore[attr-defined]
         self.size = self.struct.size
         self.id_low = self.id & 0xFFFF
@@ -90,7 +91,8 @@ def pack_frame(mav: mavlink.MAVLink, layout: MessageLayout, payload: bytes) -> b
         )
         + body
     )
-    crc = crc16(frame[1:] + bytes((layout.crc_extra,)))
+    data = frame[1:] + layout.extra_byte
+    crc = _MCRF4XX(data, 0xFFFF) if _MCRF4XX is not None else _crc_python(data)
     return frame + crc.to_bytes(2, "little")
 
 
@@ -118,9 +120,9 @@ def unpack_setpoint(frame: bytes | bytearray) -> tuple[int, int, int, tuple] | N
     if layout is None or frame[1] != n - HEADER_LEN - CRC_LEN:
         return None
     end = n - CRC_LEN
-    if crc16(bytes(frame[1:end]) + bytes((layout.crc_extra,))) != frame[end] | (
-        frame[end + 1] << 8
-    ):
+    data = bytes(frame[1:end]) + layout.extra_byte
+    crc = _MCRF4XX(data, 0xFFFF) if _MCRF4XX is not None else _crc_python(data)
+    if crc != frame[end] | (frame[end + 1] << 8):
         return None
     payload = bytes(frame[HEADER_LEN:end])
     if len(payload) < layout.size:
