@@ -99,26 +99,25 @@ class AdaptiveController:
         return out
 
     def _adopt(self, iteration_ran: bool) -> None:
+        # plain floats: this runs every control period
         ident = self.identifier
-        mass, inertia = self._mass, self._inertia
+        mass = self._mass
         if (
-            ident.mass_samples >= self.mass_min_samples
-            and ident.mass_relative_std() < self.adopt_relative_std
+            ident._mass_samples >= self.mass_min_samples
+            and ident.mass_std_now < self.adopt_relative_std
         ):
             mass = float(ident._good[6])
-        inertia_moved = False
+        dm = abs(mass - self._mass) / self._mass
+        inertia = self._inertia
+        di = 0.0
         if iteration_ran and not ident.config.mass_only:
             rel = ident.relative_std()
             if (
                 ident.iterations >= self.inertia_min_iterations
                 and max(rel[0], rel[3], rel[5]) < self.adopt_relative_std
             ):
-                inertia = inertia_from_phi(ident.phi)
-                inertia_moved = True
-        dm = abs(mass - self._mass) / self._mass
-        di = 0.0
-        if inertia_moved:
-            di = float(np.linalg.norm(inertia - self._inertia) / np.linalg.norm(self._inertia))
+                inertia = inertia_from_phi(ident._good)
+                di = float(np.linalg.norm(inertia - self._inertia) / np.linalg.norm(self._inertia))
         threshold = self.redesign_threshold
         if dm <= threshold and di <= threshold:
             return

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg import lapack
 
 from companion.control import ParameterEstimate
 from companion.state import VehicleState
@@ -63,6 +64,9 @@ _CH_VEL = slice(13, 16)
 _CH_FORCE = slice(16, 19)
 _CH_ONE = 19
 _N_CH = 20
+_ROW_CHUNK_FLOATS = 21 * 25
+"""Pending rotation rows (21 floats per control period) folded into the window's normal
+equations at once: 25 periods, 0.1 s at 250 Hz."""
 
 
 class IdentificationError(ValueError):
@@ -88,7 +92,12 @@ def is_physical_inertia(inertia_kg_m2: np.ndarray) -> bool:
     semi-definite for a real body; that is the triangle inequality. Both checks use
     principal minors in plain floats (cheaper than an eigen-decomposition).
     """
-    (a, b, c), (_, d, e), (_, _, f) = inertia_kg_m2.tolist()
+    (a, b, c), (_, d, e), (_, _, f) = np.asarray(inertia_kg_m2, dtype=float).tolist()
+    return _is_physical_entries(a, b, c, d, e, f)
+
+
+def _is_physical_entries(a: float, b: float, c: float, d: float, e: float, f: float) -> bool:
+    """:func:`is_physical_inertia` on (Ix, Ixy, Ixz, Iy, Iyz, Iz) as plain floats."""
     if not (a > 0.0 and a * d - b * b > 0.0):
         return False
     det = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)
@@ -156,6 +165,9 @@ class RecursiveLeastSquares:
         self.updates = 0
         self.skipped = 0
         self.residual_var = 0.0
+        # P^-1, kept by update_normal for the P object it belongs to
+        self._info = np.eye(n) / p0
+        self._info_of: np.ndarray | None = None
 
     def update(self, gamma: np.ndarray, u: np.ndarray) -> bool:
         """One step with rows ``gamma`` (m x n) and ``u`` (m,); False if dead-zoned."""
@@ -181,6 +193,65 @@ class RecursiveLeastSquares:
         m = err.size
         self.residual_var = lam * self.residual_var + (1.0 - lam) * float(err @ err) / m
         return True
+
+    def update_normal(self, gram: np.ndarray, rhs: np.ndarray) -> bool:
+        """One step from normal equations (G^T G, G^T U) instead of the rows G, U.
+
+        The same step as :meth:`update` with any rows whose normal equations these are,
+        written in information form (matrix inversion lemma): P <- (lambda P^-1 + G^T G)^-1,
+        Phi <- Phi + P (G^T U - G^T G Phi). One Cholesky factorisation, which is also the
+        positive-definiteness test, instead of a gain solve and an eigen-decomposition.
+        False if dead-zoned (trace(G^T G) = sum(G^2) below ``min_excitation``) or if the
+        information matrix is not positive definite (non-finite data); the state is then
+        left as it was.
+        """
+        gram = np.asarray(gram, dtype=float)
+        if float(gram.trace()) < self.min_excitation:
+            self.skipped += 1
+            return False
+        P = self.P
+        if self._info_of is not P:
+            # P was set from outside (or this is the first step): its inverse afresh
+            inv_p = _spd_inverse(P)
+            if inv_p is None:
+                return False
+            self._info = inv_p
+        info = self._info * self.forgetting
+        info += gram
+        P = _spd_inverse(info)
+        if P is None:
+            return False
+        tr = float(P.trace())
+        if tr > self.trace_max:
+            k = self.trace_max / tr
+            P *= k
+            info = info / k
+        self.phi = self.phi + P @ (np.asarray(rhs, dtype=float) - gram @ self.phi)
+        self.P = P
+        self._info = info
+        self._info_of = P
+        self.updates += 1
+        return True
+
+
+_EYE6 = np.eye(6)
+_EYE6.setflags(write=False)
+
+
+def _spd_inverse(a: np.ndarray) -> np.ndarray | None:
+    """The inverse of a symmetric positive definite matrix (symmetrised), or None if ``a``
+    is not positive definite. LAPACK's Cholesky routines directly: numpy's and scipy's
+    wrappers cost ten times the factorisation of a 6x6 matrix."""
+    c, bad = lapack.dpotrf(a)
+    if bad:
+        return None
+    # the solve for E gives the full inverse, symmetric to rounding (no symmetrisation is
+    # needed: the information form recomputes P from P^-1 afresh, nothing accumulates)
+    n = a.shape[0]
+    x, bad = lapack.dpotrs(c, _EYE6 if n == 6 else np.eye(n))
+    if bad:
+        return None
+    return x
 
 
 class _ScalarRLS:
@@ -363,17 +434,6 @@ class RegressionFilter:
         return nxt[:2].tolist()
 
 
-def _compress(gram: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Square rows (C, d) with C^T C = gram and C^T d = rhs: one iteration's normal equations
-    as a regressor for eq (16)-(18). Directions without information are dropped."""
-    vals, vecs = np.linalg.eigh(gram)
-    keep = vals > 1e-12 * max(float(vals[-1]), 1e-300)
-    root = np.sqrt(vals[keep])
-    rows = (vecs[:, keep] * root).T
-    d = (vecs[:, keep].T @ rhs) / root
-    return rows, d
-
-
 class Identifier:
     """Identification of Phi from the applied command and the measured state.
 
@@ -437,15 +497,20 @@ class Identifier:
         self.rejected = 0
         self.healthy = True
         self.reason = ""
+        self.mass_std_now = math.inf
+        """:meth:`mass_relative_std` as of the last :meth:`update` (kept by it, so that the
+        adaptive wrapper reads it every period for free)."""
 
     def _reset_window(self) -> None:
         self._n = 0
         self._m_gg = 0.0
         self._m_gu = 0.0
         self._m_uu = 0.0
-        # the window's rotation rows [Gamma_rot | U], 21 floats per control period; the
-        # window's normal equations are one product of them at the iteration
+        # the window's rotation rows [Gamma_rot | U], 21 floats per control period, folded
+        # into the window's normal equations (one product) every 25 periods (_ROW_CHUNK_FLOATS), so
+        # that no single period carries the whole window's conversion to an array
         self._rows: list[float] = []
+        self._aug = np.zeros((7, 7))
 
     # ------------------------------------------------------------------ queries
 
@@ -478,18 +543,20 @@ class Identifier:
         disturbance is correlated, e.g. gusts); inertia entries are scaled by a third of the
         inertia's trace, mass by the mass. Infinite before any data.
         """
-        out = np.full(7, math.inf)
+        out = [math.inf] * 7
         n_win = self._samples_per_window()
         if self.rotation.updates:
-            scale = max(self._good[0] + self._good[3] + self._good[5], 1e-12) / 3.0
-            var = self.rotation.residual_var * np.diag(self.rotation.P) / n_win
-            out[:6] = np.sqrt(np.maximum(var, 0.0)) / scale
+            good = self._good
+            scale = max(float(good[0] + good[3] + good[5]), 1e-12) / 3.0
+            k = self.rotation.residual_var / n_win
+            sqrt = math.sqrt
+            out[:6] = [sqrt(max(k * v, 0.0)) / scale for v in self.rotation.P.diagonal().tolist()]
         info = self._mass_info_now()
         if self._mass_samples >= 2 and info > 0.0:
             out[6] = math.sqrt(self._mass_residual_var() / (info * n_win)) / max(
-                self._good[6], 1e-12
+                float(self._good[6]), 1e-12
             )
-        return out
+        return np.array(out)
 
     def mass_relative_std(self) -> float:
         """The mass entry of :meth:`relative_std` alone (plain floats, every period)."""
@@ -663,6 +730,7 @@ class Identifier:
         if self._next_rls_t <= t:
             self._next_rls_t = t + self.config.update_period_s
         self._rls_step()
+        self.mass_std_now = self.mass_relative_std()
         return True
 
     def _accumulate(self, y: list[float], dy: list[float]) -> None:
@@ -695,33 +763,53 @@ class Identifier:
                     -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, t3,
                 )
             )  # fmt: skip
+            if len(self._rows) >= _ROW_CHUNK_FLOATS:
+                self._fold_rows()
+
+    def _fold_rows(self) -> None:
+        """Add the pending rotation rows' [Gamma_rot | U]^T [Gamma_rot | U] to the window's."""
+        if self._rows:
+            rows = np.array(self._rows).reshape(-1, 7)
+            self._aug += rows.T @ rows
+            self._rows = []
 
     def _running_mass(self) -> None:
-        """The mass the open window would give if it ended now (guarded like an iteration)."""
+        """The mass the open window would give if it ended now (guarded like an iteration),
+        and :attr:`mass_std_now` in the same pass."""
         n = self._n
         m_gg = self._m_gg
         cfg = self.config
-        if n == 0 or m_gg / n < cfg.min_excitation_mass:
-            return
-        n_win = self._samples_per_window()
+        dt = self._mean_dt if self._mean_dt > 0.0 else 0.004
+        n_win = max(cfg.update_period_s / dt, 1.0)
         mass = self.mass
         info = cfg.forgetting * mass.info + m_gg / n_win
         if info <= 0.0:
+            self.mass_std_now = math.inf
             return
-        phi = mass.phi
-        candidate = phi + (self._m_gu / n_win - (m_gg / n_win) * phi) / info
-        band = cfg.mass_band
-        if math.isfinite(candidate) and (
-            self._nominal_mass / band < candidate < self._nominal_mass * band
-        ):
-            self._good[6] = candidate
+        good = float(self._good[6])
+        if n and m_gg / n >= cfg.min_excitation_mass:
+            phi = mass.phi
+            candidate = phi + (self._m_gu / n_win - (m_gg / n_win) * phi) / info
+            band = cfg.mass_band
+            if math.isfinite(candidate) and (
+                self._nominal_mass / band < candidate < self._nominal_mass * band
+            ):
+                self._good[6] = good = candidate
+        if self._mass_samples < 2:
+            self.mass_std_now = math.inf
+            return
+        # mass_relative_std on the values at hand
+        var_win = 0.0
+        if n:
+            e2 = self._m_uu - 2.0 * good * self._m_gu + good * good * m_gg
+            var_win = max(e2, 0.0) / (3.0 * n)
+        res = var_win if mass.updates == 0 else max(mass.residual_var, var_win)
+        self.mass_std_now = math.sqrt(res / (info * n_win)) / max(good, 1e-12)
 
     def _window_normal_equations(self) -> np.ndarray:
         """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (7x7)."""
-        if not self._rows:
-            return np.zeros((7, 7))
-        rows = np.array(self._rows).reshape(-1, 7)
-        return rows.T @ rows
+        self._fold_rows()
+        return self._aug.copy()
 
     def _rls_step(self) -> None:
         n = self._n
@@ -730,37 +818,36 @@ class Identifier:
             inv = 1.0 / n
             self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
             if not self.config.mass_only:
-                aug = self._window_normal_equations() * inv
+                self._fold_rows()
+                aug = self._aug * inv
                 gram, rhs = aug[:6, :6], aug[:6, 6]
-                if float(np.trace(gram)) >= self.rotation.min_excitation:
-                    rows, d = _compress(gram, rhs)
-                    if rows.shape[0]:
-                        self.rotation.update(rows, d)
-                        phi = self.rotation.phi
-                        e2 = float(aug[6, 6] - 2.0 * phi @ rhs + phi @ gram @ phi)
-                        self.rotation.residual_var = max(e2, 0.0) / 3.0
-                else:
-                    self.rotation.skipped += 1
+                rot = self.rotation
+                if rot.update_normal(gram, rhs):
+                    # the residual of the averaged rows: w^T aug w with w = (-Phi, 1)
+                    w = np.append(-rot.phi, 1.0)
+                    e2 = float(w @ aug @ w)
+                    rot.residual_var = max(e2, 0.0) / 3.0
         self._reset_window()
         self.iterations += 1
         self._accept_or_reject()
 
     def _accept_or_reject(self) -> None:
-        candidate = self._good.copy()
-        candidate[6] = self.mass.phi
-        if not self.config.mass_only:
-            candidate[:6] = self.rotation.phi
-        if not (np.all(np.isfinite(candidate)) and np.all(np.isfinite(self.rotation.P))):
+        # plain floats: this runs in the control period of every RLS iteration
+        mass_c = self.mass.phi
+        block = self._good[:6] if self.config.mass_only else self.rotation.phi
+        inertia_c = block.tolist()
+        ix, ixy, ixz, iy, iyz, iz = inertia_c
+        total = ix + ixy + ixz + iy + iyz + iz + mass_c
+        if not (math.isfinite(total) and math.isfinite(float(self.rotation.P.sum()))):
             self._fail("non-finite estimate or covariance")
             return
         band_m, band_i = self.config.mass_band, self.config.inertia_band
-        mass_ok = self._nominal_mass / band_m < candidate[6] < self._nominal_mass * band_m
-        inertia = inertia_from_phi(candidate)
-        trace = float(np.trace(inertia))
-        inertia_ok = (
-            self._nominal_trace / band_i < trace < self._nominal_trace * band_i
-            and is_physical_inertia(inertia)
+        mass_ok = self._nominal_mass / band_m < mass_c < self._nominal_mass * band_m
+        trace = ix + iy + iz
+        inertia_ok = self._nominal_trace / band_i < trace < self._nominal_trace * band_i and (
+            _is_physical_entries(ix, ixy, ixz, iy, iyz, iz)
         )
+        candidate = np.array((*inertia_c, mass_c))
         if mass_ok and inertia_ok:
             self._good = candidate
             self._rejections = 0

@@ -188,7 +188,7 @@ class InverseDynamicsController:
         """Fly on another mass and inertia tensor from now on (the adaptive variant's hook)."""
         self._mass = float(mass_kg)
         self._inertia = np.array(inertia_kg_m2, dtype=float)
-        self._I = tuple(tuple(float(v) for v in row) for row in self._inertia)
+        self._I = tuple(map(tuple, self._inertia.tolist()))
 
     def estimate(self) -> ParameterEstimate:
         """The mass and inertia this controller flies on."""
