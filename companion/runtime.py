@@ -468,6 +468,8 @@ class FlightRuntime:
         self.clock = wall_clock
         self.report = FlightReport()
         self.phase = Phase.CONFIGURE
+        self._airborne = False
+        self._offboard_checked: tuple[int, bool] | None = None
         self._scheduler = DeadlineScheduler(1.0 / self.config.rate_hz)
         self._controller: Controller | None = None
         self._flight_controller: Controller | None = None
@@ -521,6 +523,8 @@ class FlightRuntime:
 
     def _set_phase(self, phase: Phase) -> None:
         self.phase = phase
+        # Enum members hash in Python: the loop asks this every period, so keep the answer.
+        self._airborne = phase in AIRBORNE
         self._phase_start_s = None if self._last_state is None else self._last_state.t_s
         if phase is Phase.PRESTREAM:
             # Telemetry is judged stale from here on, not from the (slow) configuration.
@@ -816,7 +820,7 @@ class FlightRuntime:
             self._first_tick_cpu_s = _cpu_times_s()
         self._last_tick = (t, wall0)
         self.report.ticks += 1
-        if self.phase not in AIRBORNE:
+        if not self._airborne:
             self._send_idle(state)
             self._idle_transitions(state)
             return
@@ -998,21 +1002,26 @@ class FlightRuntime:
         if vehicle is None:
             return
         if now - vehicle.last_heartbeat_s > cfg.link_timeout_wall_s:
-            if self.phase in AIRBORNE:
+            if self._airborne:
                 self._vehicle_land("lost link", f"no heartbeat for {cfg.link_timeout_wall_s:g} s")
             else:
                 self._event("lost link", "no vehicle heartbeat", "abort")
                 self._finish(EXIT_ABORTED, "aborted: lost link")
             return
         if now - self._last_state_wall > cfg.stale_timeout_wall_s:
-            if self.phase in AIRBORNE:
+            if self._airborne:
                 self._vehicle_land(
                     "stale telemetry", f"no fresh state for {cfg.stale_timeout_wall_s:g} s"
                 )
             elif self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING):
                 self._event("stale telemetry", "no ATTITUDE + LOCAL_POSITION_NED", "abort")
                 self._finish(EXIT_ABORTED, "aborted: no telemetry")
-        if self._seen_offboard and not vehicle.offboard and self.phase in AIRBORNE:
+        # The mode changes only with a heartbeat: judge it once per heartbeat and phase kind.
+        seen = (vehicle.heartbeats, self._airborne)
+        if seen == self._offboard_checked:
+            return
+        self._offboard_checked = seen
+        if self._seen_offboard and not vehicle.offboard and self._airborne:
             self._event("offboard lost", "the vehicle left OFFBOARD", "stop (vehicle in charge)")
             self._finish(EXIT_ABORTED, "vehicle left offboard")
         elif vehicle.offboard:
