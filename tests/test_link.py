@@ -20,11 +20,14 @@ from companion.link import (
     CommandTimeoutError,
     CommandUnsupportedError,
     ConnectError,
+    FrameEncoder,
     Link,
     LinkError,
     TelemetryAssembler,
+    VehicleInfo,
     VehicleNotFoundError,
     state_from_mavlink,
+    x25_crc,
 )
 
 mavlink = mavutil.mavlink
@@ -311,3 +314,127 @@ def test_garbage_datagrams_never_raise_and_valid_traffic_still_flows(blobs):
     assert [s.t_s for s in states] == [5.0]
     link.close()
     peer.close()
+
+
+def _pymavlink_frame(msg, seq, system=1, component=191):
+    mav = mavlink.MAVLink(None, system, component)
+    mav.seq = seq
+    return msg.pack(mav)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.integers(0, 255),
+    st.integers(0, 2**63),
+    st.lists(st.floats(0.0, 1.0, width=32), min_size=4, max_size=4),
+    st.booleans(),
+)
+def test_fast_actuator_frames_are_byte_identical_to_pymavlink(seq, time_us, cmds, armed):
+    # Trailing zero commands exercise MAVLink 2's payload trimming.
+    mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    encoder = FrameEncoder(mavlink.MAVLink_hil_actuator_controls_message, 1, 191)
+    controls = cmds + [0.0] * 12
+    ours = encoder.frame(seq, time_us, 1, *controls, mode)
+    theirs = _pymavlink_frame(
+        mavlink.MAVLink_hil_actuator_controls_message(time_us, controls, mode, 1), seq
+    )
+    assert ours == theirs
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 255), st.lists(st.floats(-1.0, 1.0, width=32), min_size=8, max_size=8))
+def test_fast_attitude_target_frames_are_byte_identical_to_pymavlink(seq, v):
+    encoder = FrameEncoder(mavlink.MAVLink_set_attitude_target_message, 1, 191)
+    ours = encoder.frame(seq, 1234, *v[:4], *v[4:7], abs(v[7]), 1, 1, 0)
+    msg = mavlink.MAVLink_set_attitude_target_message(1234, 1, 1, 0, v[:4], *v[4:7], abs(v[7]))
+    assert ours == _pymavlink_frame(msg, seq)
+
+
+def test_x25_crc_is_mavlinks_checksum():
+    from pymavlink.generator.mavcrc import x25crc
+
+    for data in (b"", b"\x00", b"123456789", bytes(range(256))):
+        assert x25_crc(data) == x25crc(data).crc
+
+
+def _datagram(mav, t_ms, zeros=False):
+    z = 0.0 if zeros else 0.25
+    return (
+        mav.attitude_encode(t_ms, 0.1, 0.2, 0.3, 0.0, 0.0, z).pack(mav)
+        + mav.heartbeat_encode(2, 12, 0, 0, 3).pack(mav)
+        + mav.local_position_ned_encode(t_ms, 1.0, 2.0, -3.0, 0.1, 0.0, z).pack(mav)
+    )
+
+
+def _bare_link(peer, **kwargs):
+    link = _link(peer, **kwargs)
+    link.vehicle = VehicleInfo(1, 1, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
+    return link
+
+
+def test_a_batched_datagram_gives_its_state_and_every_message(peer):
+    link = _bare_link(peer)
+    mav = mavlink.MAVLink(None, 1, 1)
+    # Trailing zeros trimmed from the payloads must decode as zeros.
+    assert link._process_datagram(_datagram(mav, 4000, zeros=True), None) == 3
+    (state,) = link.take_states()
+    assert state.t_s == 4.0
+    np.testing.assert_allclose(state.pos_nwu_m, [1.0, -2.0, 3.0], atol=1e-6)
+    np.testing.assert_allclose(state.vel_nwu_m_s, [0.1, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(state.rate_flu_rad_s, [0.0, 0.0, 0.0], atol=1e-6)
+    assert link.vehicle.heartbeats == 1 and link.stats.received == 3
+    link.close()
+
+
+def test_a_corrupted_telemetry_frame_is_counted_and_the_rest_still_decodes(peer):
+    link = _bare_link(peer)
+    mav = mavlink.MAVLink(None, 1, 1)
+    data = bytearray(_datagram(mav, 8000))
+    data[14] ^= 0x40  # a bit of ATTITUDE's payload
+    link._process_datagram(bytes(data), None)
+    assert link.stats.bad_packets >= 1 and link.take_states() == []
+    assert link.vehicle.heartbeats == 1  # the frames after it were found again
+    link.close()
+
+
+def test_a_cut_frame_at_the_end_of_a_datagram_is_bad_not_fatal(peer):
+    link = _bare_link(peer)
+    mav = mavlink.MAVLink(None, 1, 1)
+    data = _datagram(mav, 12000)
+    link._process_datagram(data[:-5], None)
+    assert link.stats.bad_packets == 1 and link.take_states() == []
+    link._process_datagram(_datagram(mav, 16000), None)
+    assert [s.t_s for s in link.take_states()] == [16.0]
+    link.close()
+
+
+def test_telemetry_of_another_system_is_foreign(peer):
+    link = _bare_link(peer)
+    other = mavlink.MAVLink(None, 7, 1)
+    link._process_datagram(_datagram(other, 4000), None)
+    assert link.take_states() == [] and link.stats.foreign == 3
+    link.close()
+
+
+def test_pump_logs_each_packet_of_a_datagram_with_one_stamp(peer, tmp_path):
+    from companion.flightlog import FlightLog, read_tlog
+
+    log = FlightLog(tmp_path / "f")
+    link = _connected(peer, log=log)
+    mav = peer.mav
+    peer.write(_datagram(mav, 4000))
+    for _ in range(50):
+        if link.pump(0.05):
+            break
+    link.send_actuator_controls(4.0, [0.5, 0.5, 0.5, 0.5], armed=True, lockstep=True)
+    link.close()
+    log.close()
+    records = list(read_tlog(log.tlog_path))
+    types = [mavlink.MAVLink(None).decode(bytearray(p)).get_type() for _, p in records]
+    assert types[-4:] == ["ATTITUDE", "HEARTBEAT", "LOCAL_POSITION_NED", "HIL_ACTUATOR_CONTROLS"]
+    assert len({u for u, _ in records[-4:-1]}) == 1
+    log_reader = mavutil.mavlink_connection(str(log.tlog_path))
+    seen = []
+    while (msg := log_reader.recv_match()) is not None:
+        seen.append(msg.get_type())
+    assert seen.count("LOCAL_POSITION_NED") == 1 and "HIL_ACTUATOR_CONTROLS" in seen
