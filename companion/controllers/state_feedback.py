@@ -85,19 +85,55 @@ def linearized_hover_model(
     return a, b
 
 
+_NEWTON_MAX_STEPS = 8
+_NEWTON_REL_TOL = 1e-8
+"""Newton-Kleinman refinement of a re-design from the previous Riccati solution: at most
+this many steps, done when a step changes K by less than this (relative, max-norm); the
+convergence is quadratic, so the gain is then exact to about the square of it."""
+
+
+def _riccati(
+    a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, p_start: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(K, P) of the continuous LQR: P the stabilising solution of the Riccati equation.
+
+    From a previous solution ``p_start`` (a re-design after a small parameter move) by
+    Newton-Kleinman steps, each one Lyapunov solve, converging quadratically to the same
+    stabilising solution for a fraction of a full Riccati solve; from scratch (or when the
+    start does not stabilise the new model, or the steps do not converge) by
+    ``scipy.linalg.solve_continuous_are``.
+    """
+    r_inv = np.diag(1.0 / np.diag(r))
+    if p_start is not None:
+        k = r_inv @ b.T @ p_start
+        # Newton-Kleinman: if the start stabilises (A, B), every iterate does
+        if np.max(np.linalg.eigvals(a - b @ k).real) < 0.0:
+            for _ in range(_NEWTON_MAX_STEPS):
+                p = scipy.linalg.solve_continuous_lyapunov((a - b @ k).T, -(q + k.T @ r @ k))
+                k_next = r_inv @ b.T @ p
+                change = np.max(np.abs(k_next - k)) / max(np.max(np.abs(k_next)), 1e-300)
+                k = k_next
+                if change < _NEWTON_REL_TOL:
+                    return k, 0.5 * (p + p.T)
+    p = scipy.linalg.solve_continuous_are(a, b, q, r)
+    return np.linalg.solve(r, b.T @ p), p
+
+
+def _weights(gains: StateFeedbackGains) -> tuple[np.ndarray, np.ndarray]:
+    state_max = np.array(
+        [*gains.position_m, *gains.velocity_m_s, *gains.angle_rad, *gains.angle_rate_rad_s]
+    )
+    input_max = np.array([*gains.torque_n_m, gains.thrust_n])
+    return np.diag(1.0 / state_max**2), np.diag(1.0 / input_max**2)
+
+
 def lqr_gain(
     mass_kg: float, inertia_kg_m2: np.ndarray, gravity_m_s2: float, gains: StateFeedbackGains
 ) -> tuple[np.ndarray, np.ndarray]:
     """The LQR gain K (4x12) and the closed-loop poles eig(A - B K)."""
     a, b = linearized_hover_model(mass_kg, inertia_kg_m2, gravity_m_s2)
-    state_max = np.array(
-        [*gains.position_m, *gains.velocity_m_s, *gains.angle_rad, *gains.angle_rate_rad_s]
-    )
-    input_max = np.array([*gains.torque_n_m, gains.thrust_n])
-    q = np.diag(1.0 / state_max**2)
-    r = np.diag(1.0 / input_max**2)
-    p = scipy.linalg.solve_continuous_are(a, b, q, r)
-    k = np.linalg.solve(r, b.T @ p)
+    q, r = _weights(gains)
+    k, _ = _riccati(a, b, q, r, None)
     return k, np.linalg.eigvals(a - b @ k)
 
 
@@ -108,10 +144,22 @@ def _wrap(angle: float) -> float:
 class StateFeedbackController:
     """Eq (14) with LQR gains; implements :class:`companion.control.Controller`."""
 
-    costly_redesign = True
-    """:meth:`set_parameters` solves a Riccati equation (the adaptive wrapper paces it)."""
+    costly_redesign = False
+    """:meth:`set_parameters` is cheap for small moves (the feed-forward takes the new belief
+    at once; the Riccati solve waits for a move beyond ``gain_tolerance``), so the adaptive
+    wrapper need not pace it."""
 
-    def __init__(self, nominal: Vehicle, gains: StateFeedbackGains | None = None) -> None:
+    def __init__(
+        self,
+        nominal: Vehicle,
+        gains: StateFeedbackGains | None = None,
+        *,
+        gain_tolerance: float = 0.01,
+    ) -> None:
+        if not (math.isfinite(gain_tolerance) and gain_tolerance >= 0.0):
+            raise ValueError(f"gain_tolerance must be finite and >= 0, got {gain_tolerance}")
+        self.gain_tolerance = float(gain_tolerance)
+        self._design: tuple[float, np.ndarray] | None = None
         self.nominal = nominal
         self.gains = gains or StateFeedbackGains()
         self.allocation = Allocation(nominal)
@@ -123,17 +171,34 @@ class StateFeedbackController:
         self.redesigns = 0
         outer = InverseDynamicsGains()
         self._outer = (outer.c1, outer.c2)
+        self._q, self._r = _weights(self.gains)
+        # the last design's Riccati solution: a re-design starts from it
+        self._riccati_p: np.ndarray | None = None
         self.set_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
 
     def set_parameters(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> None:
-        """Fly on another mass and inertia: re-design K (a Riccati solve, about a millisecond)."""
+        """Fly on another mass and inertia.
+
+        The feed-forward (thrust and torque of the reference) takes them at once; K is
+        re-designed (a Riccati solve, refined from the last design's solution) when mass or
+        inertia (Frobenius norm) moved by more than ``gain_tolerance`` (relative) from the
+        values of the last design: the LQR gain, with its margins, hardly changes below that.
+        """
         self._mass = float(mass_kg)
         self._inertia = np.array(inertia_kg_m2, dtype=float)
-        self._I = tuple(tuple(float(v) for v in row) for row in self._inertia)
-        k, poles = lqr_gain(self._mass, self._inertia, self._g, self.gains)
+        self._I = tuple(map(tuple, self._inertia.tolist()))
+        if self._design is not None:
+            m0, i0 = self._design
+            dm = abs(self._mass - m0) / m0
+            di = float(np.linalg.norm(self._inertia - i0) / np.linalg.norm(i0))
+            if dm <= self.gain_tolerance and di <= self.gain_tolerance:
+                return
+        self._design = (self._mass, self._inertia.copy())
+        a, b = linearized_hover_model(self._mass, self._inertia, self._g)
+        k, self._riccati_p = _riccati(a, b, self._q, self._r, self._riccati_p)
         self.K = k
-        self.poles = poles
-        self._K = tuple(tuple(float(v) for v in row) for row in k)
+        self.poles = np.linalg.eigvals(a - b @ k)
+        self._K = tuple(map(tuple, k.tolist()))
         self.redesigns += 1
 
     def estimate(self) -> ParameterEstimate:
