@@ -98,6 +98,7 @@ DISARM_WAIT_LANDED_S = 3.0
 DISARM_RETRY_S = 0.5
 DISARM_ATTEMPTS = 4
 MAX_WAIT_S = 0.01
+MS_PER_S = 1000.0
 """Longest the loop waits for telemetry before it checks timers, signals and failsafes."""
 
 
@@ -470,6 +471,10 @@ class FlightRuntime:
         self.phase = Phase.CONFIGURE
         self._airborne = False
         self._offboard_checked: tuple[int, bool] | None = None
+        self._next_ref: tuple[float, TrajectoryPoint] | None = None
+        period_ms = MS_PER_S / self.config.rate_hz
+        # Prefetching needs the period in whole milliseconds (the telemetry's resolution).
+        self._period_ms = round(period_ms) if abs(period_ms - round(period_ms)) < 1e-9 else None
         self._scheduler = DeadlineScheduler(1.0 / self.config.rate_hz)
         self._controller: Controller | None = None
         self._flight_controller: Controller | None = None
@@ -551,12 +556,31 @@ class FlightRuntime:
         self._ref_fn = fn
         self._ref_t0 = t0
         self._phase_end_s = t0 + duration
+        self._next_ref = None
 
     def _reference(self, t_s: float) -> TrajectoryPoint:
         assert self._ref_fn is not None
-        ref = self._ref_fn(t_s - self._ref_t0)
+        ahead = self._next_ref
+        if ahead is not None and ahead[0] == t_s:
+            ref = ahead[1]
+        else:
+            ref = self._ref_fn(t_s - self._ref_t0)
+        self._next_ref = None
         self._last_ref = ref
         return ref
+
+    def _prefetch_reference(self, t_s: float) -> None:
+        """Sample the reference for the next period's expected state time now, after the
+        setpoint went out: the vehicle is busy then, and the next tick finds it ready.
+
+        The reference is a function of time only, so a prefetched point is the point the
+        tick would compute; a state at another time computes its own."""
+        step_ms = self._period_ms
+        if step_ms is None or self._ref_fn is None:
+            return
+        # The states' times are whole milliseconds over MS_PER_S (see link.state_from_fields).
+        t_next = (round(t_s * MS_PER_S) + step_ms) / MS_PER_S
+        self._next_ref = (t_next, self._ref_fn(t_next - self._ref_t0))
 
     def _start_takeoff(self, state: VehicleState) -> None:
         self._ground = state
@@ -861,6 +885,8 @@ class FlightRuntime:
             self._log_row(state, ref, out, cmds, thrust_norm, est)
         if self.phase is Phase.LANDING:
             self._check_landed(state)
+        if self._airborne:
+            self._prefetch_reference(t)
 
     def _control(
         self, controller: Controller, state: VehicleState, ref: TrajectoryPoint
