@@ -30,6 +30,25 @@ class TrajectoryPoint:
     yaw_acc_rad_s2: float
 
 
+def reference_floats(ref: TrajectoryPoint) -> list[float]:
+    """Position, velocity, acceleration, jerk and snap of ``ref`` as 15 plain floats (NWU).
+
+    One conversion when the point was built by the trajectories of
+    :mod:`companion.trajectory` (its vectors are views of one array, kept as ``_flat``),
+    five otherwise.
+    """
+    flat = ref.__dict__.get("_flat")
+    if flat is not None:
+        return flat.tolist()
+    return [
+        *ref.pos_nwu_m.tolist(),
+        *ref.vel_nwu_m_s.tolist(),
+        *ref.acc_nwu_m_s2.tolist(),
+        *ref.jerk_nwu_m_s3.tolist(),
+        *ref.snap_nwu_m_s4.tolist(),
+    ]
+
+
 class Trajectory(Protocol):
     """A reference trajectory, sampled at any time (seconds since its start)."""
 
@@ -83,6 +102,20 @@ class ControlOutput:
     rate_target_flu_rad_s: np.ndarray
 
 
+def _saturation_flags() -> dict[tuple[bool, ...], np.ndarray]:
+    flags = {}
+    for k in range(16):
+        key = tuple(bool(k >> i & 1) for i in range(4))
+        arr = np.array(key)
+        arr.setflags(write=False)
+        flags[key] = arr
+    return flags
+
+
+_SATURATION_FLAGS = _saturation_flags()
+"""The 16 possible (4,) saturation flag arrays, read-only, shared by every output."""
+
+
 def make_control_output(
     t_s: float,
     torque_flu_n_m: tuple[float, float, float],
@@ -95,8 +128,9 @@ def make_control_output(
     """A :class:`ControlOutput` from plain floats, as the control laws build it each period.
 
     The same object as ``ControlOutput(t_s, np.array(torque), ...)``, for a fraction of the
-    cost (a hot path): the float fields are views of one array (so they share memory), and
-    the frozen dataclass's per-field ``__setattr__`` is bypassed.
+    cost (a hot path): the float fields are views of one array (so they share memory),
+    ``saturated`` is one of 16 shared read-only arrays, and the frozen dataclass's per-field
+    ``__setattr__`` is bypassed.
     """
     flat = np.array(
         (*torque_flu_n_m, *motor_thrust_n, *attitude_target_nwu_flu, *rate_target_flu_rad_s)
@@ -107,7 +141,7 @@ def make_control_output(
         torque_flu_n_m=flat[0:3],
         thrust_n=thrust_n,
         motor_thrust_n=flat[3:7],
-        saturated=np.array(saturated),
+        saturated=_SATURATION_FLAGS[tuple(saturated)],
         attitude_target_nwu_flu=flat[7:11],
         rate_target_flu_rad_s=flat[11:14],
     )

@@ -110,6 +110,7 @@ def _point(
         yaw_rad=float(yaw[0]),
         yaw_rate_rad_s=float(yaw[1]),
         yaw_acc_rad_s2=float(yaw[2]),
+        _flat=flat,  # for companion.control.reference_floats (not a field)
     )
     return out
 
@@ -288,14 +289,8 @@ class TrajectorySequence:
         seg = self.segments[i]
         local = min(local, float(seg.duration_s)) if i == len(self.segments) - 1 else local
         p = seg.sample(max(local, 0.0))
-        return TrajectoryPoint(
-            t_s=t_s,
-            pos_nwu_m=p.pos_nwu_m,
-            vel_nwu_m_s=p.vel_nwu_m_s,
-            acc_nwu_m_s2=p.acc_nwu_m_s2,
-            jerk_nwu_m_s3=p.jerk_nwu_m_s3,
-            snap_nwu_m_s4=p.snap_nwu_m_s4,
-            yaw_rad=p.yaw_rad,
-            yaw_rate_rad_s=p.yaw_rate_rad_s,
-            yaw_acc_rad_s2=p.yaw_acc_rad_s2,
-        )
+        # the segment's point re-stamped with the sequence's time (its views and flat kept)
+        out = object.__new__(TrajectoryPoint)
+        out.__dict__.update(p.__dict__)
+        out.__dict__["t_s"] = t_s
+        return out

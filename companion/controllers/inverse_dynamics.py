@@ -33,6 +33,7 @@ from companion.control import (
     ParameterEstimate,
     TrajectoryPoint,
     make_control_output,
+    reference_floats,
 )
 from companion.model import Allocation, AllocationResult
 from companion.state import VehicleState
@@ -202,11 +203,7 @@ class InverseDynamicsController:
         vx, vy, vz = state.vel_nwu_m_s.tolist()
         phi, theta, psi = state.euler_rad.tolist()
         p, q, r = state.rate_flu_rad_s.tolist()
-        rx, ry, rz = ref.pos_nwu_m.tolist()
-        rvx, rvy, rvz = ref.vel_nwu_m_s.tolist()
-        rax, ray, raz = ref.acc_nwu_m_s2.tolist()
-        jx, jy, jz = ref.jerk_nwu_m_s3.tolist()
-        sx, sy, sz = ref.snap_nwu_m_s4.tolist()
+        rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, jx, jy, jz, sx, sy, sz = reference_floats(ref)
 
         # eq (9)
         ddx = rax - c1[0] * (px - rx) - c2[0] * (vx - rvx)

@@ -39,6 +39,7 @@ from companion.control import (
     ParameterEstimate,
     TrajectoryPoint,
     make_control_output,
+    reference_floats,
 )
 from companion.controllers.inverse_dynamics import InverseDynamicsGains, desired_tilt_jets
 from companion.model import Allocation, AllocationResult
@@ -212,11 +213,7 @@ class StateFeedbackController:
         vx, vy, vz = state.vel_nwu_m_s.tolist()
         phi, theta, psi = state.euler_rad.tolist()
         p, q, r = state.rate_flu_rad_s.tolist()
-        rx, ry, rz = ref.pos_nwu_m.tolist()
-        rvx, rvy, rvz = ref.vel_nwu_m_s.tolist()
-        rax, ray, raz = ref.acc_nwu_m_s2.tolist()
-        jx, jy, jz = ref.jerk_nwu_m_s3.tolist()
-        sx, sy, sz = ref.snap_nwu_m_s4.tolist()
+        rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, jx, jy, jz, sx, sy, sz = reference_floats(ref)
         psi_r, dpsi_r, ddpsi_r = ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2
 
         # reference tilt from the reference's acceleration (flat outputs)
