@@ -63,6 +63,9 @@ def main() -> int:
         f"{result['sim_s']:.2f} s simulated in {result['wall_s']:.2f} s wall"
     )
     print(f"real-time factor: {rtf:.1f}x  (target >= {TARGET_RTF:g}x)  {verdict}")
+    if result.get("compute_us_median") is None or "cpu_us_per_tick" not in result:
+        print("no control tick was flown", file=sys.stderr)
+        return 1
     law_us = result["controller_us_median"]
     tick_us = result["compute_us_median"]
     print(
