@@ -849,13 +849,18 @@ class FlightController:
         else:
             pos = meas.pos_nwu_m.tolist()
             vel = meas.vel_nwu_m_s.tolist()
-        self._check_offboard_loss(t_s)
-        self._check_failsafe_escalation(t_s)
+        # each check is called only when its first condition holds (a cycle every 4 ms)
+        if self.mode == OFFBOARD:
+            self._check_offboard_loss(t_s)
+        if self._failsafe_since is not None:
+            self._check_failsafe_escalation(t_s)
         if self._capture_pending:
             self._capture(pos, meas)
         self._update_landed(t_s, pos, vel)
-        self._check_auto_disarm(t_s)
-        self._check_takeoff_done(t_s, pos)
+        if self.armed and self.landed_state == LandedState.ON_GROUND:
+            self._check_auto_disarm(t_s)
+        if self.mode == TAKEOFF:
+            self._check_takeoff_done(t_s, pos)
         self.motor_command = self._output(dt, pos, vel, meas)
         return self.motor_command
 

@@ -288,6 +288,8 @@ class _Endpoint:
             self.sock.close()
             raise ServerError(f"endpoint {spec}: {exc.strerror or exc}") from exc
         self.mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
+        # sitl.wire's framing applies (MAVLink 2; signing is checked again per frame)
+        self.fast_pack = wire.can_pack_fast(self.mav)
         self.parser = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
         self.streams: dict[int, _Stream] = {}
         for msg_id, hz in DEFAULT_RATES_HZ.items():
@@ -560,7 +562,7 @@ class MavlinkServer:
             None if config.duration_s is None else sim.ticks_for(config.duration_s)
         )
         self.finished = False
-        self._snap = _Snapshot(-1, None)
+        self._snap = _Snapshot(-1, None, 0)
         self._handlers: dict[int, Callable[[_Endpoint, Any], None]] = {
             mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS: self._on_actuator_controls,
             mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
@@ -797,7 +799,7 @@ class MavlinkServer:
 
     def _setpoint_done(self, reply: Reply) -> None:
         self.stats.setpoints += 1
-        if not reply.accepted:
+        if reply is not fcm.ACCEPTED and not reply.accepted:
             self.stats.rejected_setpoints += 1
             if self.reporter.log("setpoint", reply.reason):
                 self._statustext(Severity.WARNING, reply.reason)
@@ -1059,7 +1061,7 @@ class MavlinkServer:
     def _snapshot(self) -> _Snapshot:
         """Telemetry values at the current tick in MAVLink frames (each computed once)."""
         if self._snap.tick != self.sim.tick:
-            self._snap = _Snapshot(self.sim.tick, self.sim.measurement())
+            self._snap = _Snapshot(self.sim.tick, self.sim.measurement(), self.sim.t_us // 1000)
         return self._snap
 
     def _heartbeat(self, ep: _Endpoint) -> Any:
@@ -1112,10 +1114,10 @@ class MavlinkServer:
         s = self._snapshot()
         r, p, y = s.euler
         wx, wy, wz = s.rates
-        if wire.can_pack_fast(ep.mav):
-            payload = _ATTITUDE_STRUCT.pack(self.sim.t_us // 1000, r, p, y, wx, wy, wz)
+        if ep.fast_pack and not ep.mav.signing.sign_outgoing:
+            payload = _ATTITUDE_STRUCT.pack(s.t_ms, r, p, y, wx, wy, wz)
             return wire.pack_frame(ep.mav, wire.ATTITUDE, payload)
-        return ep.mav.attitude_encode(self.sim.t_us // 1000, r, p, y, wx, wy, wz)
+        return ep.mav.attitude_encode(s.t_ms, r, p, y, wx, wy, wz)
 
     def _attitude_quaternion(self, ep: _Endpoint) -> Any:
         s = self._snapshot()
@@ -1129,10 +1131,10 @@ class MavlinkServer:
         s = self._snapshot()
         x, y, z = s.pos
         vx, vy, vz = s.vel
-        if wire.can_pack_fast(ep.mav):
-            payload = _LOCAL_POSITION_STRUCT.pack(self.sim.t_us // 1000, x, y, z, vx, vy, vz)
+        if ep.fast_pack and not ep.mav.signing.sign_outgoing:
+            payload = _LOCAL_POSITION_STRUCT.pack(s.t_ms, x, y, z, vx, vy, vz)
             return wire.pack_frame(ep.mav, wire.LOCAL_POSITION_NED, payload)
-        return ep.mav.local_position_ned_encode(self.sim.t_us // 1000, x, y, z, vx, vy, vz)
+        return ep.mav.local_position_ned_encode(s.t_ms, x, y, z, vx, vy, vz)
 
     def _attitude_target(self, ep: _Endpoint) -> Any:
         target = self.sim.fc.attitude_target
@@ -1236,10 +1238,11 @@ class _Snapshot:
     them); the body-frame velocity and the specific force only when asked for.
     """
 
-    __slots__ = ("_m", "euler", "pos", "q", "rates", "tick", "vel")
+    __slots__ = ("_m", "euler", "pos", "q", "rates", "t_ms", "tick", "vel")
 
-    def __init__(self, tick: int, meas: Measurement | None) -> None:
+    def __init__(self, tick: int, meas: Measurement | None, t_ms: int) -> None:
         self.tick = tick
+        self.t_ms = t_ms
         self._m = meas
         if meas is None:
             return
