@@ -9,8 +9,10 @@ trustworthy, then runs the law:
 - the mass is identified within a few control periods from the vertical equation (the
   identifier keeps a running estimate between RLS iterations); it is adopted every period
   once ``mass_min_samples`` periods have entered the regression and its estimated relative
-  standard deviation is below ``adopt_relative_std``: a wrong mass is what spoils tracking
-  first (a height error until it is corrected);
+  standard deviation is below ``adopt_relative_std``, or earlier when it differs from the
+  belief flown by more than ``adopt_significance`` standard deviations (the belief is then
+  known to be worse): a wrong mass is what spoils tracking first (a height error until it
+  is corrected);
 - the inertia is adopted at an RLS iteration once its relative standard deviations (the
   principal moments') are below ``adopt_relative_std``, from the ``inertia_min_iterations``-th
   iteration on;
@@ -18,9 +20,10 @@ trustworthy, then runs the law:
   the last adopted belief (at first the nominal one);
 - the law is re-parametrised when the belief moved by more than ``redesign_threshold``
   (relative, per block): the inverse dynamics law takes the new M and I directly (cheap);
-  the state feedback law re-designs its gains (a Riccati solve, about a millisecond), so for
-  it small moves wait at least ``redesign_interval_s`` (a move above ten times the
-  threshold is taken at once).
+  the state feedback law takes them into its feed-forward at once and re-designs its gains
+  (a Riccati solve) beyond its own tolerance. A law that declares ``costly_redesign`` has
+  small moves paced: they wait at least ``redesign_interval_s`` (a move above ten times
+  the threshold is taken at once).
 
 ``mass_only=True`` identifies the mass only: the attitude path, where the companion does not
 command the torques and the inertia cannot be identified.
@@ -50,6 +53,11 @@ class AdaptiveController:
         mass_only: identify M only.
         adopt_relative_std: adopt a block when its relative standard deviation is below this.
         redesign_threshold: re-parametrise the law when a block moved by more than this.
+        mass_min_samples: periods in the mass regression before the mass may be adopted.
+        inertia_min_iterations: RLS iterations before the inertia may be adopted.
+        redesign_interval_s: pacing of small moves for a law with ``costly_redesign``.
+        adopt_significance: adopt the mass early when it differs from the belief flown by
+            more than this many of its estimated standard deviations.
     """
 
     def __init__(
@@ -63,6 +71,7 @@ class AdaptiveController:
         mass_min_samples: int = 3,
         inertia_min_iterations: int = 1,
         redesign_interval_s: float = 0.5,
+        adopt_significance: float = 3.0,
     ) -> None:
         cfg = identifier or IdentifierConfig()
         if mass_only and not cfg.mass_only:
@@ -79,6 +88,7 @@ class AdaptiveController:
         self.mass_min_samples = int(mass_min_samples)
         self.inertia_min_iterations = int(inertia_min_iterations)
         self.redesign_interval_s = float(redesign_interval_s)
+        self.adopt_significance = float(adopt_significance)
         # a law whose re-parametrisation is expensive (a Riccati solve) says so
         self._costly = bool(getattr(inner, "costly_redesign", False))
         self._last_redesign_t = -float("inf")
@@ -88,25 +98,30 @@ class AdaptiveController:
         """Identify from the last applied command, adopt, then run the law."""
         last = self._last
         self._t = float(state.t_s)
+        inner = self.inner
         if last is not None:
             ident = self.identifier
             ran = ident.update(state, last.torque_flu_n_m, last.thrust_n, self._last_omega)
             if ident.healthy:
                 self._adopt(ran)
-        out = self.inner.update(state, ref)
+        out = inner.update(state, ref)
         self._last = out
-        self._last_omega = self.inner.omega_rad_s
+        self._last_omega = inner.omega_rad_s
         return out
 
     def _adopt(self, iteration_ran: bool) -> None:
         # plain floats: this runs every control period
         ident = self.identifier
         mass = self._mass
-        if (
-            ident._mass_samples >= self.mass_min_samples
-            and ident.mass_std_now < self.adopt_relative_std
-        ):
-            mass = float(ident._good[6])
+        if ident._mass_samples >= self.mass_min_samples:
+            std = ident.mass_std_now
+            identified = float(ident._good[6])
+            # adopt a precise estimate, or one that is significantly better than the belief
+            # flown (a wrong belief at take-off: every period on it costs height)
+            if std < self.adopt_relative_std or (
+                abs(identified - mass) > self.adopt_significance * std * identified
+            ):
+                mass = identified
         dm = abs(mass - self._mass) / self._mass
         inertia = self._inertia
         di = 0.0

@@ -318,6 +318,12 @@ class IdentifierConfig:
         min_excitation_rotation: dead-zone on the trace of an iteration's averaged
             Gamma_rot^T Gamma_rot, (rad/s^2)^2.
         min_excitation_mass: dead-zone on an iteration's averaged sum(Gamma_M^2), (m/s^2)^2.
+        running_mass_min_excitation: the same dead-zone for the running mass estimate
+            between iterations. Lower: gravity excites the vertical equation from the first
+            sample, only the regression filter's rise from rest delays the information, and
+            adopting the estimate is guarded by its standard deviation
+            (:attr:`Identifier.mass_std_now`); a wrong mass at take-off costs height every
+            period it is flown.
         mass_only: identify M only (the attitude path, where torques are not known).
         motor_reaction_torque: include -dh/dt in the torque side.
         mass_band: estimates outside [M_nom / band, M_nom * band] are rejected as non-physical.
@@ -341,6 +347,7 @@ class IdentifierConfig:
     filter_hz: float = 2.0
     min_excitation_rotation: float = 1e-3
     min_excitation_mass: float = 1.0
+    running_mass_min_excitation: float = 0.1
     mass_only: bool = False
     motor_reaction_torque: bool = True
     mass_band: float = 4.0
@@ -362,6 +369,9 @@ class IdentifierConfig:
         lag = self.command_lag_s
         if lag is not None and not (math.isfinite(lag) and lag >= 0.0):
             raise IdentificationError(f"command_lag_s must be finite and >= 0, got {lag}")
+        gate = self.running_mass_min_excitation
+        if not (math.isfinite(gate) and gate >= 0.0):
+            raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
         if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0.0):
             raise IdentificationError(f"warmup_s must be finite and >= 0, got {self.warmup_s}")
 
@@ -639,7 +649,9 @@ class Identifier:
         if not (isfinite(p + q + r + vx + vy + vz + phi_e + theta_e + psi_e) and isfinite(t)):
             self._fail("non-finite state")
             return False
-        o0, o1, o2, o3 = (float(w) for w in omega_rad_s)
+        if type(omega_rad_s) is not list:
+            omega_rad_s = [float(w) for w in omega_rad_s]
+        o0, o1, o2, o3 = omega_rad_s
         sp = self._spin
         lag = self._lag
         if lag > 0.0:
@@ -787,7 +799,7 @@ class Identifier:
             self.mass_std_now = math.inf
             return
         good = float(self._good[6])
-        if n and m_gg / n >= cfg.min_excitation_mass:
+        if n and m_gg / n >= cfg.running_mass_min_excitation:
             phi = mass.phi
             candidate = phi + (self._m_gu / n_win - (m_gg / n_win) * phi) / info
             band = cfg.mass_band

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from companion.identification import (
+    IdentificationError,
     Identifier,
     IdentifierConfig,
     RecursiveLeastSquares,
@@ -160,3 +161,21 @@ def test_non_finite_state_marks_identifier_unhealthy():
         np.zeros(4),
     )
     assert not ident.estimate().healthy
+
+
+def test_rls_normal_equation_step_equals_the_row_step():
+    rng = np.random.default_rng(7)
+    gamma = rng.normal(size=(9, 6))
+    u = gamma @ np.arange(1.0, 7.0) + 0.01 * rng.normal(size=9)
+    by_rows = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
+    by_normal = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
+    for _ in range(3):
+        by_rows.update(gamma, u)
+        by_normal.update_normal(gamma.T @ gamma, gamma.T @ u)
+    assert np.allclose(by_normal.phi, by_rows.phi, rtol=1e-9, atol=1e-12)
+    assert np.allclose(by_normal.P, by_rows.P, rtol=1e-7, atol=1e-12)
+
+
+def test_running_mass_gate_must_be_non_negative():
+    with pytest.raises(IdentificationError, match="running_mass_min_excitation"):
+        IdentifierConfig(running_mass_min_excitation=-1.0)
