@@ -43,6 +43,8 @@ DEFAULT_BAUD = 57600
 COMPANION_SYSTEM_ID = 1
 COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_PERIOD_S = 1.0
+HEARTBEAT_SLACK_S = 1e-3
+"""Polled this early before a heartbeat deadline (the scheduler has its own tolerance)."""
 COMMAND_TIMEOUT_S = 1.0
 COMMAND_RETRIES = 3
 MS_PER_S = 1000.0
@@ -514,6 +516,7 @@ class Link:
         self.telemetry = TelemetryAssembler()
         self.vehicle: VehicleInfo | None = None
         self._heartbeat = DeadlineScheduler(heartbeat_period_s)
+        self._heartbeat_due_s = -math.inf
         self._pending: dict[int, PendingCommand] = {}
         self.last_rx_s = -math.inf
         self._fresh: list[VehicleState] = []
@@ -591,6 +594,7 @@ class Link:
             self.log.packet(frame, self.wall(), self.clock())
 
     def _fast_sending(self) -> bool:
+        # Signed links keep pymavlink's packing (it signs); the fast frames are unsigned.
         return self._fast_tx and not self._mav.signing.sign_outgoing
 
     def recv(self, timeout_s: float = 0.0) -> Any | None:
@@ -867,8 +871,10 @@ class Link:
     def service(self, now_s: float | None = None) -> None:
         """Send the heartbeat when due and resend or time out pending commands."""
         now = self.clock() if now_s is None else now_s
-        if self._heartbeat.poll(now) is not None:
+        if now >= self._heartbeat_due_s and self._heartbeat.poll(now) is not None:
             self.send_heartbeat()
+            # Until the next deadline, polling the scheduler every loop would only say "no".
+            self._heartbeat_due_s = self._heartbeat.next_deadline_s() - HEARTBEAT_SLACK_S
         if not self._pending:
             return
         for pending in list(self._pending.values()):

@@ -1151,7 +1151,9 @@ class FlightRuntime:
             link.service(now)
             if self.phase is Phase.DONE:
                 break
-            self._advance_commands()
+            if self._pending is not None or not self._airborne:
+                # In flight with no command out, there is nothing to advance.
+                self._advance_commands()
             if self.phase is Phase.DONE:
                 break
             if now - self._last_setpoint_wall >= self.config.kick_wall_s:
