@@ -458,7 +458,7 @@ class Plant:
         if kind is list or kind is tuple:
             # the flight controller's plain list: skip the ndarray attempt's exception
             try:
-                cmd = tuple(float(c) for c in motor_command)
+                cmd = tuple(map(float, motor_command))
             except (TypeError, ValueError) as exc:
                 raise PlantError(f"motor_command must be 4 numbers, got {motor_command!r}") from exc
         else:

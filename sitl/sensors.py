@@ -248,9 +248,10 @@ class Sensors:
         ``t_s`` when given (a caller with an exact tick clock, s).
         """
         inputs = plant.measurement_inputs()
-        if t_s is None:
-            return self._measure(*inputs)
-        return self._measure(float(t_s), *inputs[1:])
+        t = inputs[0] if t_s is None else float(t_s)
+        # one array, then views: far cheaper than five small arrays
+        flat = np.array(self._measure_flat(t, *inputs[1:]))
+        return _new_measurement(t, flat[0:3], flat[3:6], flat[6:9], flat[9:12], flat[12:16])
 
     def measure_plant_flat(self, plant: Plant, t_s: float) -> FlatMeasurement:
         """:meth:`measure_plant` at time ``t_s`` (s) as a :class:`FlatMeasurement`.
