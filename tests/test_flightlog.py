@@ -1,16 +1,21 @@
 """The flight log: a tlog pymavlink reads, a CSV table, flushed so a kill loses < 0.1 s."""
 
+import csv
+import io
 import os
 import signal
 import subprocess
 import sys
 import textwrap
 import time
+from dataclasses import replace
 
 os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink import mavutil
 
 from companion.flightlog import (
@@ -189,3 +194,15 @@ def test_a_killed_writer_loses_at_most_the_last_tenth_of_a_second(tmp_path):
     assert FLUSH_INTERVAL_S <= 0.1
     packets = list(read_tlog(base.with_suffix(".tlog")))
     assert len(packets) >= len(rows) - 100
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=4, max_size=4),
+    st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=20),
+)
+def test_a_fast_row_reads_back_as_the_cells(values, event):
+    row = _row(0.004, event)
+    row = replace(row, ref_pos_nwu_m=np.array(values[:3]), mass_kg=values[3])
+    (cells,) = list(csv.reader(io.StringIO(row.line(), newline="")))
+    assert cells == row.cells()

@@ -1,6 +1,7 @@
 """The flight state machine against a scripted PX4-like vehicle on loopback UDP."""
 
 import io
+import math
 import os
 import sys
 import threading
@@ -9,12 +10,14 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 sys.path.insert(0, os.path.dirname(__file__))
 
 from companion_fakes import FakeVehicle, PointMassController, Script
 
-from companion.control import TrajectoryPoint
+from companion.control import ParameterEstimate, TrajectoryPoint, normalized_motor_commands
 from companion.link import Link, mavlink
 from companion.runtime import (
     EXIT_ABORTED,
@@ -24,6 +27,8 @@ from companion.runtime import (
     Brake,
     FlightConfig,
     FlightRuntime,
+    MotorCommandMap,
+    estimate_is_finite,
     identification_error,
 )
 from companion.trajectory import FigureEight
@@ -189,3 +194,49 @@ def test_identification_error_is_relative_per_kind():
     assert err["tensor_norm"] == pytest.approx(
         np.linalg.norm(ident - truth) / np.linalg.norm(truth)
     )
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1.0, 12.0), min_size=4, max_size=4))
+def test_motor_command_map_is_the_thrust_curves_inverse(thrusts_n):
+    expected = normalized_motor_commands(NOMINAL, np.array(thrusts_n))
+    np.testing.assert_allclose(MotorCommandMap(NOMINAL).commands(thrusts_n), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("where", ["mass", "inertia", "covariance"])
+def test_a_non_finite_number_anywhere_in_an_estimate_is_caught(bad, where):
+    inertia = np.diag([0.01, 0.01, 0.02])
+    cov = np.eye(7)
+    mass = 0.7
+    if where == "mass":
+        mass = bad
+    elif where == "inertia":
+        inertia[1, 2] = bad
+    else:
+        cov[6, 3] = bad
+    assert estimate_is_finite(ParameterEstimate(0.7, np.diag([0.01, 0.01, 0.02]), np.eye(7)))
+    assert not estimate_is_finite(ParameterEstimate(mass, inertia, cov))
+
+
+def test_a_prefetched_reference_is_the_reference_the_tick_would_compute():
+    runtime = FlightRuntime(None, NOMINAL, EIGHT, PointMassController, FlightConfig())
+    asked = []
+
+    def sample(t_s):
+        asked.append(t_s)
+        return EIGHT.sample(t_s)
+
+    runtime._follow(sample, 10.0, EIGHT.duration_s)
+    runtime._prefetch_reference(11.0)  # the next state is expected at 11.004 s
+    t_next = 11004 / 1000.0  # as the link stamps states: whole milliseconds
+    ahead = runtime._reference(t_next)
+    assert len(asked) == 1  # served from the prefetch
+    direct = EIGHT.sample(t_next - 10.0)
+    np.testing.assert_array_equal(ahead.pos_nwu_m, direct.pos_nwu_m)
+    assert ahead.t_s == direct.t_s
+    # A state at another time gets its own point.
+    runtime._prefetch_reference(11.0)
+    other = runtime._reference(11.5)
+    assert len(asked) == 3
+    np.testing.assert_array_equal(other.pos_nwu_m, EIGHT.sample(1.5).pos_nwu_m)
