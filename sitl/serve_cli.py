@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -208,6 +209,9 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(ready), flush=True)
     else:
         print(server.ready_line, flush=True)
+    # everything built so far lives until exit: keep it out of the collector's full passes,
+    # which would otherwise rescan the MAVLink dialect's tables every few thousand periods
+    gc.freeze()
     wall0 = time.monotonic()
     try:
         status = server.run()

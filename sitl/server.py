@@ -726,6 +726,10 @@ class MavlinkServer:
                 return
 
     def _handle_datagram(self, ep: _Endpoint, data: bytes, addr: tuple[str, int]) -> None:
+        # the lock-step's usual datagram is one setpoint frame: decoded without a copy
+        fast = wire.unpack_setpoint(data)
+        if fast is not None and self._fast_setpoint(fast):
+            return
         frames_in, garbage = split_frames(data)
         if garbage:
             self.stats.garbage_bytes += garbage

@@ -189,9 +189,13 @@ def test_telemetry_arrives_at_the_requested_rates_in_sim_time(client_factory):
         for kind, hz in (("ATTITUDE", 50.0), ("LOCAL_POSITION_NED", 25.0), ("HIGHRES_IMU", 100.0)):
             t = np.array(stamps[kind][2:], dtype=float) / 1000.0
             assert len(t) > 20, kind
-            # the median: on a loaded machine a late wake-up can merge two due times into one
-            # send (the stream then skips one, as PX4's does), which would bias a mean
-            assert np.median(np.diff(t)) == pytest.approx(1.0 / hz, rel=0.03), kind
+            # on a loaded machine a late wake-up can merge two due times into one send (the
+            # stream then skips one, as PX4's does): judge the spacing without those, and
+            # require them to be rare
+            d = np.diff(t)
+            regular = d[d < 1.5 / hz]
+            assert len(regular) >= 0.8 * len(d), kind
+            assert regular.mean() == pytest.approx(1.0 / hz, rel=0.03), kind
             assert np.all(np.diff(t) > 0), kind
         assert len(stamps.get("ATTITUDE_QUATERNION", [])) <= 2  # disabled (maybe one in flight)
         assert "ODOMETRY" not in stamps  # off by default
