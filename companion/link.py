@@ -528,6 +528,8 @@ class Link:
             self._poller = select.poll()
             self._poller.register(self._sock.fileno(), select.POLLIN)
         self._inbox: deque[Any] = deque()
+        self.last_datagram_s = 0.0
+        """How long handling the last datagram took (decode, states, log), s."""
         # msg id -> (unpacker, full payload size, crc_extra byte, assembler input, type name)
         self._fast_rx = {
             cls.id: (cls.unpacker, cls.unpacker.size, bytes([cls.crc_extra]), feed, cls.msgname)
@@ -743,6 +745,7 @@ class Link:
         stats.received += handled
         if records:
             self.log.packets(records, self.wall(), now)
+        self.last_datagram_s = self.clock() - now
         return handled
 
     def _frame(self, data: bytes, pos: int, size: int, now: float) -> Any | None:

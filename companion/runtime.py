@@ -498,6 +498,9 @@ class FlightRuntime:
         self._traj_sat: list[bool] = []
         self._compute_us: list[float] = []
         self._controller_us: list[float] = []
+        self._presend_us: list[float] = []
+        self._decode_us: list[float] = []
+        self._presend_wall = 0.0
         self._motor_map = MotorCommandMap(nominal)
         self._max_thrust_n = max_collective_thrust_n(nominal)
         self._first_tick: tuple[float, float] | None = None
@@ -826,6 +829,7 @@ class FlightRuntime:
                     out.t_s, out.attitude_target_nwu_flu, out.rate_target_flu_rad_s, thrust_norm
                 )
 
+        self._presend_wall = self.clock()
         self._emit(send)
         return cmds, thrust_norm
 
@@ -875,6 +879,8 @@ class FlightRuntime:
         out, est = step
         cmds, thrust_norm = self._send_output(out)
         self._compute_us.append((self._last_setpoint_wall - wall0) * 1e6)
+        self._presend_us.append((self._presend_wall - wall0) * 1e6)
+        self._decode_us.append(getattr(self.link, "last_datagram_s", 0.0) * 1e6)
         self._controller_us.append(law_us)
         if self.phase is Phase.TRAJECTORY:
             self._traj_err.append(math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist()))
@@ -1192,6 +1198,8 @@ class FlightRuntime:
             rep.compute_us_median = float(np.median(self._compute_us))
             rep.extra["controller_us_median"] = float(np.median(self._controller_us))
             rep.extra["controller_us_mean"] = float(np.mean(self._controller_us))
+            rep.extra["presend_us_median"] = float(np.median(self._presend_us))
+            rep.extra["decode_us_median"] = float(np.median(self._decode_us))
         rep.identified = self._identified
         s = self.link.stats
         rep.link = {

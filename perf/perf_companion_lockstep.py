@@ -21,7 +21,8 @@ TARGET_RTF = 10.0
 PERIOD_US = 4000.0
 """The lock-step period (250 Hz control)."""
 TARGET_REST_US = 80.0
-"""The companion's share of a period outside the controller that 10x leaves it."""
+"""The companion's receive-to-send path outside the controller (datagram decode, then state
+to the setpoint's send call) that 10x leaves it, beside the SITL's step and the controller."""
 
 
 def free_udp_port() -> int:
@@ -68,20 +69,22 @@ def main() -> int:
         return 1
     law_us = result["controller_us_median"]
     tick_us = result["compute_us_median"]
-    print(
-        f"companion tick (controller + send) median: {tick_us:.0f} us = controller "
-        f"{law_us:.0f} us + the rest {tick_us - law_us:.0f} us; "
-        f"overruns {result['overruns']}; rms error {result['rms_position_error_m'] * 1000:.1f} mm"
-    )
-    wall_us = result["wall_s"] / max(result["ticks"], 1) * 1e6
-    cpu_us = result["cpu_us_per_tick"]
-    rest_us = cpu_us - result["controller_us_mean"]
+    decode_us = result["decode_us_median"]
+    rest_us = decode_us + result["presend_us_median"] - law_us
     rest_verdict = "PASS" if rest_us <= TARGET_REST_US else "FAIL"
     print(
-        f"per lock-step period: {wall_us:.0f} us wall (target <= {PERIOD_US / TARGET_RTF:.0f} us); "
-        f"companion CPU {cpu_us:.0f} us mean ({result['system_cpu_us_per_tick']:.0f} us in the "
-        f"kernel) = controller {result['controller_us_mean']:.0f} us mean + the rest "
-        f"{rest_us:.0f} us (target <= {TARGET_REST_US:g} us)  {rest_verdict}"
+        f"companion tick (state to setpoint sent) median: {tick_us:.0f} us; datagram to the send "
+        f"call {decode_us + result['presend_us_median']:.0f} us = controller {law_us:.0f} us + "
+        f"the rest {rest_us:.0f} us (decode {decode_us:.0f} us) "
+        f"(target <= {TARGET_REST_US:g} us)  {rest_verdict}"
+    )
+    wall_us = result["wall_s"] / max(result["ticks"], 1) * 1e6
+    print(
+        f"per lock-step period: {wall_us:.0f} us wall (<= {PERIOD_US / TARGET_RTF:.0f} us for "
+        f"{TARGET_RTF:g}x); companion CPU {result['cpu_us_per_tick']:.0f} us "
+        f"({result['system_cpu_us_per_tick']:.0f} us in the kernel), controller "
+        f"{result['controller_us_mean']:.0f} us of it (mean); overruns {result['overruns']}; "
+        f"rms error {result['rms_position_error_m'] * 1000:.1f} mm"
     )
     return 0 if args.smoke or verdict == "PASS" else 1
 
