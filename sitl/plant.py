@@ -201,13 +201,37 @@ class Plant:
             *(0.5 * c for c in self._motor_coef[:13]),
             *self._motor_coef[13:],
             *self._P,
-            *self._D,
+            *self._rotation_coefficients(),
         )
         # the wind's plain-float entry point when it has one (sitl.wind.Wind does)
         self._wind_fast = getattr(wind, "unchecked_step", None) if wind is not None else None
         self._wind_every = max(1, round(WIND_UPDATE_PERIOD_S * rate))
         self._wind_phase = 0
         self.reset()
+
+    def _rotation_coefficients(self) -> tuple[float, ...]:
+        """Euler's equations in the principal axes, pre-multiplied by dt/2 for the RK4 stages.
+
+        With K = dt/2 * dOmega'/dt per axis (Omega' the principal-axis rates, D the principal
+        moments, h' = P^T (0, 0, h_z) the rotor momentum, m' = P^T tau):
+        K_u = f0 m'_x + f0 (D1 - D2) v s - f0 h'_z v + f0 h'_y s, f_i = dt / (2 D_i), and
+        cyclically. Returns the rows of f_i P^T (9), the three f_i (D_j - D_k), the six
+        coefficients of h_z in the h' terms, and 1/3.
+        """
+        P0, P1, P2, P3, P4, P5, P6, P7, P8 = self._P
+        d0, d1, d2 = self._D[:3]
+        h2 = 0.5 * self.dt_s
+        f0, f1, f2 = h2 / d0, h2 / d1, h2 / d2
+        return (
+            f0 * P0, f0 * P3, f0 * P6,
+            f1 * P1, f1 * P4, f1 * P7,
+            f2 * P2, f2 * P5, f2 * P8,
+            f0 * (d1 - d2), f1 * (d2 - d0), f2 * (d0 - d1),
+            -f0 * P8, f0 * P7,
+            -f1 * P6, f1 * P8,
+            -f2 * P7, f2 * P6,
+            1.0 / 3.0,
+        )  # fmt: skip
 
     def _omega2_table(
         self, curve: MotorCurve
@@ -514,7 +538,7 @@ class Plant:
         numpy on 3-vectors and Python function calls cost far more than the maths here.
         """
         (
-            dt, h2, s6, c12, keep, g, weight, m_inv, kx, ky, kz,
+            dt, h2, _s6, c12, keep, g, weight, m_inv, kx, ky, kz,
             k2,
             cx1, cx2, cx3, cx4,
             cy1, cy2, cy3, cy4,
@@ -522,7 +546,10 @@ class Plant:
             ch1, ch2, ch3, ch4,
             cr1, cr2, cr3, cr4,
             P0, P1, P2, P3, P4, P5, P6, P7, P8,
-            d0, d1, d2, e0, e1, e2,
+            mu0, mu1, mu2, mv0, mv1, mv2, ms0, ms1, ms2,
+            au, av, as_,
+            bu, cu, bv, cv, bs, cs,
+            third,
         ) = self._consts  # fmt: skip
         t1, t2, t3, t4 = self._target
         nkx, nky = -kx, -ky
@@ -601,29 +628,26 @@ class Plant:
             # neither attitude nor position, and torque and rotor momentum are held over the
             # step. The principal-axis rates are the integrated copy (converting back and
             # forth every step would drift by the rounding of P).
-            mxp = P0 * tx + P3 * ty + P6 * tz
-            myp = P1 * tx + P4 * ty + P7 * tz
-            mzp = P2 * tx + P5 * ty + P8 * tz
-            hx, hy, hzp = P6 * hz, P7 * hz, P8 * hz
-            lx, ly, lz = d0 * u0 + hx, d1 * v0 + hy, d2 * s0 + hzp
-            ku1 = e0 * (mxp - v0 * lz + s0 * ly)
-            kv1 = e1 * (myp - s0 * lx + u0 * lz)
-            ks1 = e2 * (mzp - u0 * ly + v0 * lx)
-            u, v, s = u0 + h2 * ku1, v0 + h2 * kv1, s0 + h2 * ks1
-            lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
-            ku2 = e0 * (mxp - v * lz + s * ly)
-            kv2 = e1 * (myp - s * lx + u * lz)
-            ks2 = e2 * (mzp - u * ly + v * lx)
-            u, v, s = u0 + h2 * ku2, v0 + h2 * kv2, s0 + h2 * ks2
-            lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
-            ku3 = e0 * (mxp - v * lz + s * ly)
-            kv3 = e1 * (myp - s * lx + u * lz)
-            ks3 = e2 * (mzp - u * ly + v * lx)
-            u, v, s = u0 + dt * ku3, v0 + dt * kv3, s0 + dt * ks3
-            lx, ly, lz = d0 * u + hx, d1 * v + hy, d2 * s + hzp
-            u1 = u0 + s6 * (ku1 + 2.0 * (ku2 + ku3) + e0 * (mxp - v * lz + s * ly))
-            v1 = v0 + s6 * (kv1 + 2.0 * (kv2 + kv3) + e1 * (myp - s * lx + u * lz))
-            s1 = s0 + s6 * (ks1 + 2.0 * (ks2 + ks3) + e2 * (mzp - u * ly + v * lx))
+            # K = dt/2 * dOmega'/dt, the torque and the rotor momentum held over the step
+            mu = mu0 * tx + mu1 * ty + mu2 * tz
+            mv = mv0 * tx + mv1 * ty + mv2 * tz
+            ms = ms0 * tx + ms1 * ty + ms2 * tz
+            bhu, chu, bhv, chv, bhs, chs = bu * hz, cu * hz, bv * hz, cv * hz, bs * hz, cs * hz
+            ku1 = mu + v0 * (au * s0 + bhu) + chu * s0
+            kv1 = mv + s0 * (av * u0 + bhv) + chv * u0
+            ks1 = ms + u0 * (as_ * v0 + bhs) + chs * v0
+            u, v, s = u0 + ku1, v0 + kv1, s0 + ks1
+            ku2 = mu + v * (au * s + bhu) + chu * s
+            kv2 = mv + s * (av * u + bhv) + chv * u
+            ks2 = ms + u * (as_ * v + bhs) + chs * v
+            u, v, s = u0 + ku2, v0 + kv2, s0 + ks2
+            ku3 = mu + v * (au * s + bhu) + chu * s
+            kv3 = mv + s * (av * u + bhv) + chv * u
+            ks3 = ms + u * (as_ * v + bhs) + chs * v
+            u, v, s = u0 + (ku3 + ku3), v0 + (kv3 + kv3), s0 + (ks3 + ks3)
+            u1 = u0 + third * (ku1 + 2.0 * (ku2 + ku3) + mu + v * (au * s + bhu) + chu * s)
+            v1 = v0 + third * (kv1 + 2.0 * (kv2 + kv3) + mv + s * (av * u + bhv) + chv * u)
+            s1 = s0 + third * (ks1 + 2.0 * (ks2 + ks3) + ms + u * (as_ * v + bhs) + chs * v)
             u0, v0, s0 = u1, v1, s1
             p1 = P0 * u1 + P1 * v1 + P2 * s1
             q1 = P3 * u1 + P4 * v1 + P5 * s1
