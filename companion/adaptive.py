@@ -38,6 +38,7 @@ import numpy as np
 
 from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint
 from companion.identification import Identifier, IdentifierConfig, inertia_from_phi
+from companion.model import state_kinematics
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
@@ -92,6 +93,10 @@ class AdaptiveController:
         # a law whose re-parametrisation is expensive (a Riccati solve) says so
         self._costly = bool(getattr(inner, "costly_redesign", False))
         self._last_redesign_t = -float("inf")
+        # a law that takes the state's kinematics precomputed, on the identifier's drag
+        self._shares_kinematics = hasattr(inner, "update_kinematics") and tuple(
+            getattr(inner, "drag_coefficients", ())
+        ) == tuple(self.identifier.drag_coefficients)
         self._t = 0.0
 
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
@@ -99,12 +104,25 @@ class AdaptiveController:
         last = self._last
         self._t = float(state.t_s)
         inner = self.inner
+        kin = None
         if last is not None:
             ident = self.identifier
-            ran = ident.update(state, last.torque_flu_n_m, last.thrust_n, self._last_omega)
             if ident.healthy:
-                self._adopt(ran)
-        out = inner.update(state, ref)
+                # the state's trigonometry, rotation and drag once for the identifier and
+                # the law (when both use the same drag coefficients)
+                try:
+                    kin = state_kinematics(state, ident.drag_coefficients)
+                except ValueError:  # an infinite angle: the identifier reports it
+                    kin = None
+                ran = ident.update_kinematics(
+                    state.t_s, kin, last.torque_flu_n_m, last.thrust_n, self._last_omega
+                )
+                if ident.healthy:
+                    self._adopt(ran)
+        if kin is not None and self._shares_kinematics:
+            out = inner.update_kinematics(state, ref, kin)
+        else:
+            out = inner.update(state, ref)
         self._last = out
         self._last_omega = inner.omega_rad_s
         return out

@@ -47,6 +47,7 @@ import scipy.linalg
 from scipy.linalg import lapack
 
 from companion.control import ParameterEstimate
+from companion.model import state_kinematics
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
@@ -630,21 +631,51 @@ class Identifier:
         """
         if not self.healthy:
             return False
-        t = float(state.t_s)
-        if self._last_t is None:
+        try:
+            kin: tuple[float, ...] | None = state_kinematics(state, self._drag)
+        except ValueError:  # an infinite angle: reported as a non-finite state below
+            kin = None
+        return self.update_kinematics(state.t_s, kin, torque_flu_n_m, thrust_n, omega_rad_s)
+
+    @property
+    def drag_coefficients(self) -> tuple[float, float, float]:
+        """The nominal F_res coefficients (N s^2/m^2, body FLU) of the translational rows."""
+        return self._drag
+
+    def update_kinematics(
+        self,
+        t_s: float,
+        kin: tuple[float, ...] | None,
+        torque_flu_n_m: np.ndarray,
+        thrust_n: float,
+        omega_rad_s: np.ndarray | list[float],
+    ) -> bool:
+        """:meth:`update` with the state at ``t_s`` given as ``kin`` =
+        :func:`companion.model.state_kinematics` on :attr:`drag_coefficients` (computed
+        once by the caller and shared with the law), or None for a state it could not be
+        computed from (an infinite angle)."""
+        if not self.healthy:
+            return False
+        cfg = self.config
+        t = float(t_s)
+        last_t = self._last_t
+        if last_t is None:
             dt = 0.0
             self._t0 = t
             self._mean_dt = 0.0
-            self._next_rls_t = t + self.config.warmup_s + self.config.update_period_s
+            self._next_rls_t = t + cfg.warmup_s + cfg.update_period_s
         else:
-            dt = t - self._last_t
+            dt = t - last_t
             if not dt > 0.0:
                 return False
-            self._mean_dt = dt if self._mean_dt == 0.0 else 0.9 * self._mean_dt + 0.1 * dt
+            mean_dt = self._mean_dt
+            self._mean_dt = dt if mean_dt == 0.0 else 0.9 * mean_dt + 0.1 * dt
         self._last_t = t
-        p, q, r = state.rate_flu_rad_s.tolist()
-        vx, vy, vz = state.vel_nwu_m_s.tolist()
-        phi_e, theta_e, psi_e = state.euler_rad.tolist()
+        if kin is None:
+            self._fail("non-finite state")
+            return False
+        (_, _, _, vx, vy, vz, phi_e, theta_e, psi_e, p, q, r,
+         _, _, _, _, r02, r12, r22, fx, fy, fz) = kin  # fmt: skip
         isfinite = math.isfinite
         if not (isfinite(p + q + r + vx + vy + vz + phi_e + theta_e + psi_e) and isfinite(t)):
             self._fail("non-finite state")
@@ -652,7 +683,7 @@ class Identifier:
         if type(omega_rad_s) is not list:
             omega_rad_s = [float(w) for w in omega_rad_s]
         o0, o1, o2, o3 = omega_rad_s
-        sp = self._spin
+        s0, s1, s2, s3 = self._spin
         lag = self._lag
         if lag > 0.0:
             # rotor speeds along the lag w' = (w_cmd - w) / tau over the period, the period's
@@ -660,9 +691,12 @@ class Identifier:
             w0 = self._omega_lag
             if w0 is None or dt <= 0.0:
                 w0 = (o0, o1, o2, o3)
-            a = math.exp(-dt / lag) if dt > 0.0 else 1.0
-            c1 = lag * (1.0 - a) / dt if dt > 0.0 else 1.0
-            c2 = lag * (1.0 - a * a) / (2.0 * dt) if dt > 0.0 else 1.0
+            if dt > 0.0:
+                a = math.exp(-dt / lag)
+                c1 = lag * (1.0 - a) / dt
+                c2 = lag * (1.0 - a * a) / (2.0 * dt)
+            else:
+                a = c1 = c2 = 1.0
             d0, d1, d2, d3 = w0[0] - o0, w0[1] - o1, w0[2] - o2, w0[3] - o3
             self._omega_lag = (o0 + d0 * a, o1 + d1 * a, o2 + d2 * a, o3 + d3 * a)
             m0 = o0 * o0 + 2.0 * o0 * d0 * c1 + d0 * d0 * c2
@@ -675,108 +709,114 @@ class Identifier:
             u3 = az_[0] * m0 + az_[1] * m1 + az_[2] * m2 + az_[3] * m3
             u0 = k2 * (m0 + m1 + m2 + m3)
             hz = self._im * (
-                sp[0] * (o0 + d0 * c1)
-                + sp[1] * (o1 + d1 * c1)
-                + sp[2] * (o2 + d2 * c1)
-                + sp[3] * (o3 + d3 * c1)
+                s0 * (o0 + d0 * c1)
+                + s1 * (o1 + d1 * c1)
+                + s2 * (o2 + d2 * c1)
+                + s3 * (o3 + d3 * c1)
             )
         else:
             u1, u2, u3 = (float(v) for v in torque_flu_n_m)
             u0 = float(thrust_n)
-            hz = self._im * (sp[0] * o0 + sp[1] * o1 + sp[2] * o2 + sp[3] * o3)
-        cf, sf = math.cos(phi_e), math.sin(phi_e)
-        ct, st = math.cos(theta_e), math.sin(theta_e)
-        cp, spsi = math.cos(psi_e), math.sin(psi_e)
-        r00, r01, r02 = ct * cp, sf * st * cp - cf * spsi, cf * st * cp + sf * spsi
-        r10, r11, r12 = ct * spsi, sf * st * spsi + cf * cp, cf * st * spsi - sf * cp
-        r20, r21, r22 = -st, sf * ct, cf * ct
-        kx, ky, kz = self._drag
-        bx = r00 * vx + r10 * vy + r20 * vz
-        by = r01 * vx + r11 * vy + r21 * vz
-        bz = r02 * vx + r12 * vy + r22 * vz
-        fbx, fby, fbz = kx * bx * abs(bx), ky * by * abs(by), kz * bz * abs(bz)
+            hz = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
         # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
-        now = (
-            p, q, r,
-            p * q, p * r, q * r, p * p, q * q, r * r,
-            vx, vy, vz,
-            r02, r12, r22,
-            r00 * fbx + r01 * fby + r02 * fbz,
-            r10 * fbx + r11 * fby + r12 * fbz,
-            r20 * fbx + r21 * fby + r22 * fbz,
-        )  # fmt: skip
+        pq, pr, qr, pp, qq, rr = p * q, p * r, q * r, p * p, q * q, r * r
         prev = self._prev_state
-        self._prev_state = now
-        assert self._t0 is not None and self._next_rls_t is not None
-        if prev is None or t - self._t0 < self.config.warmup_s - 1e-9:
+        self._prev_state = (p, q, r, pq, pr, qr, pp, qq, rr, vx, vy, vz, r02, r12, r22, fx, fy, fz)
+        if prev is None or t - self._t0 < cfg.warmup_s - 1e-9:
             return False
-        if self._offsets is None:
+        (p_, q_, r_, pq_, pr_, qr_, pp_, qq_, rr_,
+         vx_, vy_, vz_, r02_, r12_, r22_, fx_, fy_, fz_) = prev  # fmt: skip
+        o = self._offsets
+        if o is None:
             # The filter starts from rest here with the rates and velocity taken relative to
             # their values at the start of this period: then the filtered equations hold
             # exactly from the first sample on (no guessed history), whatever the vehicle
             # was doing. Only the derivatives of those channels are used, so the offsets
             # change nothing else.
-            self._offsets = (prev[0], prev[1], prev[2], prev[9], prev[10], prev[11])
+            self._offsets = o = (p_, q_, r_, vx_, vy_, vz_)
             self.filter.start_at_rest()
-        o = self._offsets
         # the command describes the period that ends now: take the state at its middle
-        m = [0.5 * (x + y) for x, y in zip(now, prev, strict=True)]
-        mp, mq = m[0], m[1]
+        mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
         sample = [
-            mp - o[0], mq - o[1], m[2] - o[2],
-            m[3], m[4], m[5], m[6], m[7], m[8],
+            mp - o[0], mq - o[1], 0.5 * (r + r_) - o[2],
+            0.5 * (pq + pq_), 0.5 * (pr + pr_), 0.5 * (qr + qr_),
+            0.5 * (pp + pp_), 0.5 * (qq + qq_), 0.5 * (rr + rr_),
             u1 - mq * hz, u2 + mp * hz, u3,
             hz,
-            m[9] - o[3], m[10] - o[4], m[11] - o[5],
-            m[12] * u0 - m[15],
-            m[13] * u0 - m[16],
-            m[14] * u0 - m[17],
+            0.5 * (vx + vx_) - o[3], 0.5 * (vy + vy_) - o[4], 0.5 * (vz + vz_) - o[5],
+            0.5 * (r02 + r02_) * u0 - 0.5 * (fx + fx_),
+            0.5 * (r12 + r12_) * u0 - 0.5 * (fy + fy_),
+            0.5 * (r22 + r22_) * u0 - 0.5 * (fz + fz_),
             1.0,
         ]  # fmt: skip
         y, dy = self.filter.advance_floats(dt, sample)
-        self._accumulate(y, dy)
-        if t + 1e-9 < self._next_rls_t:
-            self._running_mass()
-            return False
-        self._next_rls_t += self.config.update_period_s
-        if self._next_rls_t <= t:
-            self._next_rls_t = t + self.config.update_period_s
-        self._rls_step()
-        self.mass_std_now = self.mass_relative_std()
-        return True
 
-    def _accumulate(self, y: list[float], dy: list[float]) -> None:
-        """Add this period's filtered regression (``y`` = H[sample], ``dy`` = s H[sample])
-        to the open window's normal equations."""
-        cfg = self.config
-        gz = dy[15] + self._g * y[_CH_ONE]
+        # the window's normal equations (plain floats, written out: a hot path)
+        gz = dy[15] + self._g * y[19]
         if cfg.horizontal_mass_rows:
             gx, gy = dy[13], dy[14]
             fx, fy, fz = y[16], y[17], y[18]
-            self._m_gg += gx * gx + gy * gy + gz * gz
+            m_gg = self._m_gg + (gx * gx + gy * gy + gz * gz)
             self._m_gu += gx * fx + gy * fy + gz * fz
             self._m_uu += fx * fx + fy * fy + fz * fz
         else:
             fz = y[18]
-            self._m_gg += gz * gz
+            m_gg = self._m_gg + gz * gz
             self._m_gu += gz * fz
             self._m_uu += fz * fz
+        self._m_gg = m_gg
         self._mass_samples += 1
-        self._n += 1
+        self._n = n = self._n + 1
         if not cfg.mass_only:
             a1, a2, a3 = dy[0], dy[1], dy[2]
-            pq, pr, qr, pp, qq, rr = y[3], y[4], y[5], y[6], y[7], y[8]
-            t3 = y[11] - dy[_CH_H] if cfg.motor_reaction_torque else y[11]
+            _, _, _, pq, pr, qr, pp, qq, rr, t1, t2, t3 = y[:12]
+            if cfg.motor_reaction_torque:
+                t3 -= dy[12]
             # [Gamma_rot | U] (rotation_regressor's rows), kept for the iteration's product
-            self._rows.extend(
-                (
-                    a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, y[9],
-                    pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, y[10],
-                    -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, t3,
-                )
+            rows = self._rows
+            rows += (
+                a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, t1,
+                pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, t2,
+                -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, t3,
             )  # fmt: skip
-            if len(self._rows) >= _ROW_CHUNK_FLOATS:
+            if len(rows) >= _ROW_CHUNK_FLOATS:
                 self._fold_rows()
+
+        if t + 1e-9 < self._next_rls_t:
+            # the running mass: the mass the open window would give if it ended now
+            # (guarded like an iteration), and mass_std_now in the same pass
+            mean_dt = self._mean_dt
+            n_win = cfg.update_period_s / (mean_dt if mean_dt > 0.0 else 0.004)
+            if n_win < 1.0:
+                n_win = 1.0
+            mass = self.mass
+            info = cfg.forgetting * mass.info + m_gg / n_win
+            if info <= 0.0:
+                self.mass_std_now = math.inf
+                return False
+            good_phi = self._good
+            good = float(good_phi[6])
+            if m_gg / n >= cfg.running_mass_min_excitation:
+                phi = mass.phi
+                candidate = phi + (self._m_gu / n_win - (m_gg / n_win) * phi) / info
+                band = cfg.mass_band
+                nominal = self._nominal_mass
+                if isfinite(candidate) and (nominal / band < candidate < nominal * band):
+                    good_phi[6] = good = candidate
+            if self._mass_samples < 2:
+                self.mass_std_now = math.inf
+                return False
+            e2 = self._m_uu - 2.0 * good * self._m_gu + good * good * m_gg
+            var_win = max(e2, 0.0) / (3.0 * n)
+            res = max(mass.residual_var, var_win) if mass.updates else var_win
+            self.mass_std_now = math.sqrt(res / (info * n_win)) / max(good, 1e-12)
+            return False
+        self._next_rls_t += cfg.update_period_s
+        if self._next_rls_t <= t:
+            self._next_rls_t = t + cfg.update_period_s
+        self._rls_step()
+        self.mass_std_now = self.mass_relative_std()
+        return True
 
     def _fold_rows(self) -> None:
         """Add the pending rotation rows' [Gamma_rot | U]^T [Gamma_rot | U] to the window's."""
@@ -784,39 +824,6 @@ class Identifier:
             rows = np.array(self._rows).reshape(-1, 7)
             self._aug += rows.T @ rows
             self._rows = []
-
-    def _running_mass(self) -> None:
-        """The mass the open window would give if it ended now (guarded like an iteration),
-        and :attr:`mass_std_now` in the same pass."""
-        n = self._n
-        m_gg = self._m_gg
-        cfg = self.config
-        dt = self._mean_dt if self._mean_dt > 0.0 else 0.004
-        n_win = max(cfg.update_period_s / dt, 1.0)
-        mass = self.mass
-        info = cfg.forgetting * mass.info + m_gg / n_win
-        if info <= 0.0:
-            self.mass_std_now = math.inf
-            return
-        good = float(self._good[6])
-        if n and m_gg / n >= cfg.running_mass_min_excitation:
-            phi = mass.phi
-            candidate = phi + (self._m_gu / n_win - (m_gg / n_win) * phi) / info
-            band = cfg.mass_band
-            if math.isfinite(candidate) and (
-                self._nominal_mass / band < candidate < self._nominal_mass * band
-            ):
-                self._good[6] = good = candidate
-        if self._mass_samples < 2:
-            self.mass_std_now = math.inf
-            return
-        # mass_relative_std on the values at hand
-        var_win = 0.0
-        if n:
-            e2 = self._m_uu - 2.0 * good * self._m_gu + good * good * m_gg
-            var_win = max(e2, 0.0) / (3.0 * n)
-        res = var_win if mass.updates == 0 else max(mass.residual_var, var_win)
-        self.mass_std_now = math.sqrt(res / (info * n_win)) / max(good, 1e-12)
 
     def _window_normal_equations(self) -> np.ndarray:
         """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (7x7)."""

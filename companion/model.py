@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.frames import rotation_from_euler
+from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
 _PITCH_LIMIT_RAD = 1.5
@@ -109,6 +110,42 @@ def drag_force_nwu(
     rot = rotation_from_euler(euler_rad)
     va_flu = rot.T @ np.asarray(air_vel_nwu_m_s, dtype=float)
     return rot @ (np.asarray(drag_coefficient_n_s2_m2) * va_flu * np.abs(va_flu))
+
+
+def state_kinematics(
+    state: VehicleState, drag_coefficient_n_s2_m2: tuple[float, float, float]
+) -> tuple[float, ...]:
+    """The state as plain floats with what every law and the identifier derive from it.
+
+    Returns the 22-tuple (px, py, pz, vx, vy, vz, phi, theta, psi, p, q, r, cos phi, sin phi,
+    cos theta, sin theta, R02, R12, R22, Fx, Fy, Fz): position and velocity NWU, ZYX Euler
+    angles, body rates FLU, the thrust axis G(eta) (the third column of R), and F_res of
+    eq (8) in NWU for the drag coefficients given (per body axis, on the ground velocity).
+    Computed once per control period and shared by the identifier and the law (a hot path,
+    plain floats).
+    """
+    px, py, pz = state.pos_nwu_m.tolist()
+    vx, vy, vz = state.vel_nwu_m_s.tolist()
+    phi, theta, psi = state.euler_rad.tolist()
+    p, q, r = state.rate_flu_rad_s.tolist()
+    cos, sin = math.cos, math.sin
+    cf, sf = cos(phi), sin(phi)
+    ct, st = cos(theta), sin(theta)
+    cp, sp = cos(psi), sin(psi)
+    r00, r01, r02 = ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp
+    r10, r11, r12 = ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp
+    r20, r21, r22 = -st, sf * ct, cf * ct
+    kx, ky, kz = drag_coefficient_n_s2_m2
+    bx = r00 * vx + r10 * vy + r20 * vz
+    by = r01 * vx + r11 * vy + r21 * vz
+    bz = r02 * vx + r12 * vy + r22 * vz
+    fbx, fby, fbz = kx * bx * abs(bx), ky * by * abs(by), kz * bz * abs(bz)
+    return (
+        px, py, pz, vx, vy, vz, phi, theta, psi, p, q, r, cf, sf, ct, st, r02, r12, r22,
+        r00 * fbx + r01 * fby + r02 * fbz,
+        r10 * fbx + r11 * fby + r12 * fbz,
+        r20 * fbx + r21 * fby + r22 * fbz,
+    )  # fmt: skip
 
 
 def allocation_matrix(vehicle: Vehicle) -> np.ndarray:

@@ -29,20 +29,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.control import (
+    _SATURATION_FLAGS,
     ControlOutput,
     ParameterEstimate,
     TrajectoryPoint,
-    make_control_output,
     reference_floats,
 )
-from companion.model import Allocation, AllocationResult
+from companion.model import Allocation, AllocationResult, state_kinematics
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
+_PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _MIN_VERTICAL_FORCE_N = 1e-3
 _MAX_TILT_RAD = 1.2
 """The tilt the outer loop may ask for, and where U0's 1/(cos phi cos theta) is capped."""
+_TAN_MAX_TILT = math.tan(_MAX_TILT_RAD)
+_COS_MAX_TILT = math.cos(_MAX_TILT_RAD)
+_array = np.array
+_new = object.__new__
 
 
 @dataclass(frozen=True)
@@ -190,6 +195,7 @@ class InverseDynamicsController:
         self._mass = float(mass_kg)
         self._inertia = np.array(inertia_kg_m2, dtype=float)
         self._I = tuple(map(tuple, self._inertia.tolist()))
+        self._I_flat = tuple(self._inertia.ravel().tolist())
 
     def estimate(self) -> ParameterEstimate:
         """The mass and inertia this controller flies on."""
@@ -197,67 +203,91 @@ class InverseDynamicsController:
 
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
         """Eq (9)-(13) and the saturating inverse of eq (2) for one control period."""
+        return self.update_kinematics(state, ref, state_kinematics(state, self._drag))
+
+    @property
+    def drag_coefficients(self) -> tuple[float, float, float]:
+        """The F_res coefficients (N s^2/m^2, body FLU) the law uses; zero without drag."""
+        return self._drag
+
+    def update_kinematics(
+        self, state: VehicleState, ref: TrajectoryPoint, kin: tuple[float, ...]
+    ) -> ControlOutput:
+        """:meth:`update` with ``kin`` = :func:`companion.model.state_kinematics` of
+        ``state`` on :attr:`drag_coefficients`, computed once by the caller (the adaptive
+        wrapper shares it with the identifier)."""
+        # plain floats and locals throughout: the budget of the whole update is 50 us
         M, g = self._mass, self._g
         c1, c2, c3, c4 = self._c1, self._c2, self._c3, self._c4
-        px, py, pz = state.pos_nwu_m.tolist()
-        vx, vy, vz = state.vel_nwu_m_s.tolist()
-        phi, theta, psi = state.euler_rad.tolist()
-        p, q, r = state.rate_flu_rad_s.tolist()
-        rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, jx, jy, jz, sx, sy, sz = reference_floats(ref)
+        (px, py, pz, vx, vy, vz, phi, theta, psi, p, q, r,
+         cf, sf, ct, st, _, _, _, fx, fy, fz) = kin  # fmt: skip
+        flat = ref.__dict__.get("_flat")
+        rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, jx, jy, jz, sx, sy, sz = (
+            flat.tolist() if flat is not None else reference_floats(ref)
+        )
+        yaw, dyaw, ddyaw = ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2
+        cos, sin, atan = math.cos, math.sin, math.atan
 
-        # eq (9)
+        # eq (9); F_res of eq (8) comes with kin
         ddx = rax - c1[0] * (px - rx) - c2[0] * (vx - rvx)
         ddy = ray - c1[1] * (py - ry) - c2[1] * (vy - rvy)
         ddz = raz - c1[2] * (pz - rz) - c2[2] * (vz - rvz)
 
-        cf, sf = math.cos(phi), math.sin(phi)
-        ct, st = math.cos(theta), math.sin(theta)
-        cp, sp = math.cos(psi), math.sin(psi)
-        # F_res of eq (8): per body axis on the ground velocity, rotated back to NWU.
-        kx, ky, kz = self._drag
-        r00, r01, r02 = ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp
-        r10, r11, r12 = ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp
-        r20, r21, r22 = -st, sf * ct, cf * ct
-        bx = r00 * vx + r10 * vy + r20 * vz
-        by = r01 * vx + r11 * vy + r21 * vz
-        bz = r02 * vx + r12 * vy + r22 * vz
-        fbx, fby, fbz = kx * bx * abs(bx), ky * by * abs(by), kz * bz * abs(bz)
-        fx = r00 * fbx + r01 * fby + r02 * fbz
-        fy = r10 * fbx + r11 * fby + r12 * fbz
-        fz = r20 * fbx + r21 * fby + r22 * fbz
-
         ax, ay, az = M * ddx + fx, M * ddy + fy, M * ddz + fz + M * g
         # Keep the request within a tilt the outer loop is allowed to ask for.
-        az = max(az, _MIN_VERTICAL_FORCE_N)
+        if az < _MIN_VERTICAL_FORCE_N:
+            az = _MIN_VERTICAL_FORCE_N
         horiz = math.hypot(ax, ay)
-        max_h = az * math.tan(_MAX_TILT_RAD)
+        max_h = az * _TAN_MAX_TILT
         if horiz > max_h:
             ax, ay = ax * max_h / horiz, ay * max_h / horiz
 
-        # eq (10) with derivatives from the reference's jerk and snap
-        phi_j, theta_j = desired_tilt_jets(
-            (ax, ay, az),
-            (M * jx, M * jy, M * jz),
-            (M * sx, M * sy, M * sz),
-            (ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2),
-        )
+        # eq (10) with derivatives from the reference's jerk and snap: desired_tilt_jets
+        # written out (operation for operation) with A's jets (M jerk, M snap), keeping
+        # the trigonometry of the desired angles for the targets below
+        cp, sp = cos(yaw), sin(yaw)
+        c0_, c1_, c2_ = cp, -sp * dyaw, -cp * dyaw**2 - sp * ddyaw
+        s0_, s1_, s2_ = sp, cp * dyaw, -sp * dyaw**2 + cp * ddyaw
+        x1, x2 = M * jx, M * sx
+        y1, y2 = M * jy, M * sy
+        z0, z1, z2 = az, M * jz, M * sz
+        n0 = ax * c0_ + ay * s0_
+        n1 = (x1 * c0_ + ax * c1_) + (y1 * s0_ + ay * s1_)
+        n2 = (x2 * c0_ + 2.0 * x1 * c1_ + ax * c2_) + (y2 * s0_ + 2.0 * y1 * s1_ + ay * s2_)
+        f0 = ax * s0_ - ay * c0_
+        f1 = (x1 * s0_ + ax * s1_) - (y1 * c0_ + ay * c1_)
+        f2 = (x2 * s0_ + 2.0 * x1 * s1_ + ax * s2_) - (y2 * c0_ + 2.0 * y1 * c1_ + ay * c2_)
+        qq = n0 / z0
+        dq = (n1 - qq * z1) / z0
+        ddq = (n2 - 2.0 * dq * z1 - qq * z2) / z0
+        d = 1.0 / (1.0 + qq * qq)
+        th0, th1, th2 = atan(qq), dq * d, ddq * d - 2.0 * qq * dq * dq * d * d
+        ctt, stt = cos(th0), sin(th0)
+        k0, k1, k2_ = ctt, -stt * th1, -ctt * th1**2 - stt * th2
+        m0, m1, m2 = f0 * k0, f1 * k0 + f0 * k1, f2 * k0 + 2.0 * f1 * k1 + f0 * k2_
+        qq = m0 / z0
+        dq = (m1 - qq * z1) / z0
+        ddq = (m2 - 2.0 * dq * z1 - qq * z2) / z0
+        d = 1.0 / (1.0 + qq * qq)
+        ph0, ph1, ph2 = atan(qq), dq * d, ddq * d - 2.0 * qq * dq * dq * d * d
 
         # eq (12), corrected: the measured attitude's cos(phi) cos(theta)
-        tilt_cos = max(cf * ct, math.cos(_MAX_TILT_RAD))
+        tilt_cos = cf * ct
+        if tilt_cos < _COS_MAX_TILT:
+            tilt_cos = _COS_MAX_TILT
         u0 = az / tilt_cos
 
         # measured Euler rates, deta = Lambda^-1 Omega
         tt = st / ct
-        dphi = p + (sf * q + cf * r) * tt
+        sq_cr = sf * q + cf * r
+        dphi = p + sq_cr * tt
         dtheta = cf * q - sf * r
-        dpsi = (sf * q + cf * r) / ct
+        dpsi = sq_cr / ct
 
         # eq (11)
-        ddphi = phi_j[2] - c3 * (phi - phi_j[0]) - c4 * (dphi - phi_j[1])
-        ddtheta = theta_j[2] - c3 * (theta - theta_j[0]) - c4 * (dtheta - theta_j[1])
-        ddpsi = (
-            ref.yaw_acc_rad_s2 - c3 * _wrap(psi - ref.yaw_rad) - c4 * (dpsi - ref.yaw_rate_rad_s)
-        )
+        ddphi = ph2 - c3 * (phi - ph0) - c4 * (dphi - ph1)
+        ddtheta = th2 - c3 * (theta - th0) - c4 * (dtheta - th1)
+        ddpsi = ddyaw - c3 * ((psi - yaw + _PI) % _TWO_PI - _PI) - c4 * (dpsi - dyaw)
 
         # dOmega* = Lambda ddeta* + dLambda deta
         aw0 = ddphi - st * ddpsi - ct * dtheta * dpsi
@@ -275,13 +305,13 @@ class InverseDynamicsController:
         )
 
         # eq (13): I dOmega* + Omega x (I Omega) + Omega x h
-        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self._I
+        i00, i01, i02, i10, i11, i12, i20, i21, i22 = self._I_flat
         lx = i00 * p + i01 * q + i02 * r
         ly = i10 * p + i11 * q + i12 * r
         lz = i20 * p + i21 * q + i22 * r
-        om = self.omega_rad_s
-        sp_ = self._spin
-        hz = self._im * (sp_[0] * om[0] + sp_[1] * om[1] + sp_[2] * om[2] + sp_[3] * om[3])
+        o0, o1, o2, o3 = self.omega_rad_s
+        s0, s1, s2, s3 = self._spin
+        hz = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
         lz_h = lz + hz
         u1 = i00 * aw0 + i01 * aw1 + i02 * aw2 + (q * lz_h - r * ly)
         u2 = i10 * aw0 + i11 * aw1 + i12 * aw2 + (r * lx - p * lz_h)
@@ -289,37 +319,41 @@ class InverseDynamicsController:
 
         alloc = self.allocation.solve(u1, u2, u3, u0)
         self.last_allocation = alloc
-        w2 = alloc.omega_sq_rad2_s2
-        self.omega_rad_s = [math.sqrt(x) for x in w2]
+        d = alloc.__dict__
+        w0, w1, w2, w3 = d["omega_sq_rad2_s2"]
+        sqrt = math.sqrt
+        self.omega_rad_s = [sqrt(w0), sqrt(w1), sqrt(w2), sqrt(w3)]
         k2 = self._k2
-        wr = alloc.wrench
+        wr0, wr1, wr2, wr3 = d["wrench"]
 
         # attitude target for the attitude path: quaternion of (phi~, theta~, psi_tr)
-        hf, ht, hp = 0.5 * phi_j[0], 0.5 * theta_j[0], 0.5 * ref.yaw_rad
-        chf, shf = math.cos(hf), math.sin(hf)
-        cht, sht = math.cos(ht), math.sin(ht)
-        chp, shp = math.cos(hp), math.sin(hp)
-        quat = (
-            chf * cht * chp + shf * sht * shp,
-            shf * cht * chp - chf * sht * shp,
-            chf * sht * chp + shf * cht * shp,
-            chf * cht * shp - shf * sht * chp,
-        )
+        hf, ht, hp = 0.5 * ph0, 0.5 * th0, 0.5 * yaw
+        chf, shf = cos(hf), sin(hf)
+        cht, sht = cos(ht), sin(ht)
+        chp, shp = cos(hp), sin(hp)
         # desired body rates Lambda(eta~) deta~
-        cft, sft = math.cos(phi_j[0]), math.sin(phi_j[0])
-        ctt, stt = math.cos(theta_j[0]), math.sin(theta_j[0])
-        dyaw = ref.yaw_rate_rad_s
-        rate_t = (
-            phi_j[1] - stt * dyaw,
-            cft * theta_j[1] + sft * ctt * dyaw,
-            -sft * theta_j[1] + cft * ctt * dyaw,
-        )
-        return make_control_output(
-            state.t_s,
-            wr[:3],
-            wr[3],
-            (k2 * w2[0], k2 * w2[1], k2 * w2[2], k2 * w2[3]),
-            alloc.saturated,
-            quat,
-            rate_t,
-        )
+        cft, sft = cos(ph0), sin(ph0)
+        # the ControlOutput of make_control_output, built here (a hot path)
+        flat = _array(
+            (
+                wr0, wr1, wr2,
+                k2 * w0, k2 * w1, k2 * w2, k2 * w3,
+                chf * cht * chp + shf * sht * shp,
+                shf * cht * chp - chf * sht * shp,
+                chf * sht * chp + shf * cht * shp,
+                chf * cht * shp - shf * sht * chp,
+                ph1 - stt * dyaw,
+                cft * th1 + sft * ctt * dyaw,
+                -sft * th1 + cft * ctt * dyaw,
+            )
+        )  # fmt: skip
+        out = _new(ControlOutput)
+        od = out.__dict__
+        od["t_s"] = state.t_s
+        od["torque_flu_n_m"] = flat[0:3]
+        od["thrust_n"] = wr3
+        od["motor_thrust_n"] = flat[3:7]
+        od["saturated"] = _SATURATION_FLAGS[d["saturated"]]
+        od["attitude_target_nwu_flu"] = flat[7:11]
+        od["rate_target_flu_rad_s"] = flat[11:14]
+        return out
