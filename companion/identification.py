@@ -235,6 +235,7 @@ class RecursiveLeastSquares:
         return True
 
 
+_dot = np.dot
 _EYE6 = np.eye(6)
 _EYE6.setflags(write=False)
 
@@ -391,6 +392,9 @@ class RegressionFilter:
         # two (3, n) buffers used alternately: rows y, dy and the sample; one step is one
         # (2, 3) @ (3, n) product into the other buffer's first two rows
         self._bufs = (np.zeros((3, self._n)), np.zeros((3, self._n)))
+        # views of each buffer's state rows (y, dy) and sample row, made once
+        self._states = (self._bufs[0][:2], self._bufs[1][:2])
+        self._inputs = (self._bufs[0][2], self._bufs[1][2])
         self._cur = 0
         self._initialised = False
         self._dt = -1.0
@@ -437,12 +441,12 @@ class RegressionFilter:
         channel); returns the new [y, dy] as plain-float lists."""
         if abs(dt_s - self._dt) > 1e-9:
             self._discretise(dt_s)
-        cur = self._bufs[self._cur]
-        self._cur ^= 1
-        nxt = self._bufs[self._cur]
-        cur[2] = u
-        np.dot(self._coef, cur, out=nxt[:2])
-        return nxt[:2].tolist()
+        cur = self._cur
+        self._cur = nxt = cur ^ 1
+        self._inputs[cur][:] = u
+        out = self._states[nxt]
+        _dot(self._coef, self._bufs[cur], out=out)
+        return out.tolist()
 
 
 class Identifier:

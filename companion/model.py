@@ -30,6 +30,7 @@ _PITCH_LIMIT_RAD = 1.5
 
 
 _NONE_SATURATED = (False, False, False, False)
+_new = object.__new__
 
 
 class ModelError(ValueError):
@@ -218,6 +219,8 @@ class Allocation:
         self.k2_n_s2 = vehicle.k2_n_s2
         self._a = [[float(v) for v in row] for row in self.matrix]
         self._inv_cols = [[float(self.inverse[i, j]) for i in range(4)] for j in range(4)]
+        # the columns in one flat tuple (column j, row i at 4 j + i), unpacked at once
+        self._inv_flat = tuple(v for col in self._inv_cols for v in col)
 
     def forward(self, omega_sq_rad2_s2: np.ndarray) -> np.ndarray:
         """(U1, U2, U3, U0) for the given squared motor speeds."""
@@ -226,23 +229,23 @@ class Allocation:
     def solve(self, u1: float, u2: float, u3: float, u0: float) -> AllocationResult:
         """Squared motor speeds for (U1, U2, U3, U0), with the saturation policy above."""
         lo, hi = self.omega_sq_min, self.omega_sq_max
-        c1, c2, c3, c0 = self._inv_cols
-        t0, t1, t2, t3 = c0[0] * u0, c0[1] * u0, c0[2] * u0, c0[3] * u0
-        r0 = c1[0] * u1 + c2[0] * u2
-        r1 = c1[1] * u1 + c2[1] * u2
-        r2 = c1[2] * u1 + c2[2] * u2
-        r3 = c1[3] * u1 + c2[3] * u2
-        y0, y1, y2, y3 = c3[0] * u3, c3[1] * u3, c3[2] * u3, c3[3] * u3
+        (a00, a01, a02, a03, a10, a11, a12, a13,
+         a20, a21, a22, a23, a30, a31, a32, a33) = self._inv_flat  # fmt: skip
+        t0, t1, t2, t3 = a30 * u0, a31 * u0, a32 * u0, a33 * u0
+        r0 = a00 * u1 + a10 * u2
+        r1 = a01 * u1 + a11 * u2
+        r2 = a02 * u1 + a12 * u2
+        r3 = a03 * u1 + a13 * u2
+        y0, y1, y2, y3 = a20 * u3, a21 * u3, a22 * u3, a23 * u3
         w0, w1, w2, w3 = t0 + r0 + y0, t1 + r1 + y1, t2 + r2 + y2, t3 + r3 + y3
         if (
             lo <= w0 <= hi and lo <= w1 <= hi and lo <= w2 <= hi and lo <= w3 <= hi
         ):  # the common case: no motor at a limit
-            out = object.__new__(AllocationResult)
-            out.__dict__.update(
-                omega_sq_rad2_s2=(w0, w1, w2, w3),
-                wrench=(u1, u2, u3, u0),
-                saturated=_NONE_SATURATED,
-            )
+            out = _new(AllocationResult)
+            d = out.__dict__
+            d["omega_sq_rad2_s2"] = (w0, w1, w2, w3)
+            d["wrench"] = (u1, u2, u3, u0)
+            d["saturated"] = _NONE_SATURATED
             return out
         thrust = [t0, t1, t2, t3]
         rp = [r0, r1, r2, r3]
