@@ -94,6 +94,7 @@ class AdaptiveController:
         self._costly = bool(getattr(inner, "costly_redesign", False))
         self._last_redesign_t = -float("inf")
         # a law that takes the state's kinematics precomputed, on the identifier's drag
+        self._kin_drag = tuple(self.identifier.drag_coefficients)
         self._shares_kinematics = hasattr(inner, "update_kinematics") and tuple(
             getattr(inner, "drag_coefficients", ())
         ) == tuple(self.identifier.drag_coefficients)
@@ -111,7 +112,7 @@ class AdaptiveController:
                 # the state's trigonometry, rotation and drag once for the identifier and
                 # the law (when both use the same drag coefficients)
                 try:
-                    kin = state_kinematics(state, ident.drag_coefficients)
+                    kin = state_kinematics(state, self._kin_drag)
                 except ValueError:  # an infinite angle: the identifier reports it
                     kin = None
                 ran = ident.update_kinematics(

@@ -483,6 +483,9 @@ class Identifier:
             tuple(-k1 * s for s in self._spin),
             k2,
         )
+        self._alloc_flat = (*self._alloc[0], *self._alloc[1], *self._alloc[2], k2)
+        # (dt, exp(-dt/lag), c1, c2) of the lag model for the last period length
+        self._lag_coef = (-1.0, 1.0, 1.0, 1.0)
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
         self.rotation = RecursiveLeastSquares(
             phi0[:6],
@@ -696,9 +699,14 @@ class Identifier:
             if w0 is None or dt <= 0.0:
                 w0 = (o0, o1, o2, o3)
             if dt > 0.0:
-                a = math.exp(-dt / lag)
-                c1 = lag * (1.0 - a) / dt
-                c2 = lag * (1.0 - a * a) / (2.0 * dt)
+                lag_coef = self._lag_coef
+                if lag_coef[0] == dt:  # the usual case: the same period as the last
+                    _, a, c1, c2 = lag_coef
+                else:
+                    a = math.exp(-dt / lag)
+                    c1 = lag * (1.0 - a) / dt
+                    c2 = lag * (1.0 - a * a) / (2.0 * dt)
+                    self._lag_coef = (dt, a, c1, c2)
             else:
                 a = c1 = c2 = 1.0
             d0, d1, d2, d3 = w0[0] - o0, w0[1] - o1, w0[2] - o2, w0[3] - o3
@@ -707,10 +715,11 @@ class Identifier:
             m1 = o1 * o1 + 2.0 * o1 * d1 * c1 + d1 * d1 * c2
             m2 = o2 * o2 + 2.0 * o2 * d2 * c1 + d2 * d2 * c2
             m3 = o3 * o3 + 2.0 * o3 * d3 * c1 + d3 * d3 * c2
-            ax_, ay_, az_, k2 = self._alloc
-            u1 = ax_[0] * m0 + ax_[1] * m1 + ax_[2] * m2 + ax_[3] * m3
-            u2 = ay_[0] * m0 + ay_[1] * m1 + ay_[2] * m2 + ay_[3] * m3
-            u3 = az_[0] * m0 + az_[1] * m1 + az_[2] * m2 + az_[3] * m3
+            (bx0, bx1, bx2, bx3, by0, by1, by2, by3,
+             bz0, bz1, bz2, bz3, k2) = self._alloc_flat  # fmt: skip
+            u1 = bx0 * m0 + bx1 * m1 + bx2 * m2 + bx3 * m3
+            u2 = by0 * m0 + by1 * m1 + by2 * m2 + by3 * m3
+            u3 = bz0 * m0 + bz1 * m1 + bz2 * m2 + bz3 * m3
             u0 = k2 * (m0 + m1 + m2 + m3)
             hz = self._im * (
                 s0 * (o0 + d0 * c1)
