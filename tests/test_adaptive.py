@@ -59,3 +59,33 @@ def test_non_adaptive_controller_keeps_its_belief():
     _hover_run(ctrl, NOMINAL.mass_kg, seconds=2.0)
     assert ctrl.estimate().mass_kg == wrong.mass_kg
     assert ctrl.estimate().covariance is None
+
+
+def test_adaptive_law_on_shared_kinematics_commands_what_it_commands_on_its_own():
+    wrong = NOMINAL.with_param_error(0.3)
+    shared = make_controller("inverse-dynamics", wrong, adaptive=True)
+    alone = make_controller("inverse-dynamics", wrong, adaptive=True)
+    assert shared._shares_kinematics
+    alone._shares_kinematics = False  # the law computes the state's kinematics itself
+    _hover_run(shared, NOMINAL.mass_kg, seconds=3.0)
+    _hover_run(alone, NOMINAL.mass_kg, seconds=3.0)
+    ref = Hover((0.0, 0.0, 1.0)).sample(3.0)
+    st = VehicleState(3.0, np.array([0.1, -0.1, 0.9]), np.array([0.2, 0.1, -0.1]),
+                      np.array([0.05, -0.04, 0.3]), np.array([0.1, 0.2, -0.1]))  # fmt: skip
+    a, b = shared.update(st, ref), alone.update(st, ref)
+    assert shared.identifier.iterations == alone.identifier.iterations >= 1
+    assert np.array_equal(a.motor_thrust_n, b.motor_thrust_n)
+    assert np.array_equal(a.attitude_target_nwu_flu, b.attitude_target_nwu_flu)
+    assert shared.estimate().mass_kg == alone.estimate().mass_kg
+
+
+def test_identifier_freezes_on_an_infinite_angle_without_a_crash_of_its_own():
+    ctrl = make_controller("inverse-dynamics", NOMINAL, adaptive=True)
+    ref = Hover((0.0, 0.0, 1.0)).sample(0.0)
+    level = VehicleState(0.0, np.array([0, 0, 1.0]), np.zeros(3), np.zeros(3), np.zeros(3))
+    ctrl.update(level, ref)
+    bad = VehicleState(0.004, np.array([0, 0, 1.0]), np.zeros(3),
+                       np.array([np.inf, 0.0, 0.0]), np.zeros(3))  # fmt: skip
+    ident = ctrl.identifier
+    assert not ident.update(bad, np.zeros(3), 10.0, [400.0] * 4)
+    assert not ident.healthy and ident.reason == "non-finite state"

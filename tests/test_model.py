@@ -10,12 +10,15 @@ from companion.model import (
     Allocation,
     ModelError,
     allocation_matrix,
+    drag_force_nwu,
     euler_rate_matrix,
     euler_rate_matrix_dot,
     euler_rates_from_body_rates,
     rotational_acceleration,
+    state_kinematics,
     thrust_direction,
 )
+from companion.state import VehicleState
 from companion.vehicle import default_truth_path, load_vehicle
 
 VEHICLE = load_vehicle(default_truth_path())
@@ -111,3 +114,18 @@ def test_rotational_acceleration_solves_euler_equation():
     dw = rotational_acceleration(inertia, omega, torque, h)
     lhs = inertia @ dw + np.cross(omega, inertia @ omega) + np.cross(omega, h)
     assert np.allclose(lhs, torque, atol=1e-12)
+
+
+@given(angles, angles, st.floats(-3.1, 3.1), st.floats(-8, 8), st.floats(-8, 8), st.floats(-8, 8))
+def test_state_kinematics_gives_thrust_axis_and_drag_of_the_vector_functions(
+    phi, theta, psi, vx, vy, vz
+):
+    eta = np.array([phi, theta, psi])
+    vel = np.array([vx, vy, vz])
+    state = VehicleState(0.5, np.array([1.0, -2.0, 3.0]), vel, eta, np.array([0.1, -0.2, 0.3]))
+    drag = (0.12, 0.15, 0.3)
+    kin = state_kinematics(state, drag)
+    assert kin[:12] == (1.0, -2.0, 3.0, vx, vy, vz, phi, theta, psi, 0.1, -0.2, 0.3)
+    assert np.allclose(kin[12:16], [np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)])
+    assert np.allclose(kin[16:19], thrust_direction(eta), atol=1e-12)
+    assert np.allclose(kin[19:22], drag_force_nwu(np.array(drag), eta, vel), atol=1e-9)
