@@ -400,6 +400,39 @@ def test_commands_request_message_unsupported_and_wrong_target(client_factory):
         assert ack.result == 0
 
 
+def _wait_for(cond, timeout: float = 2.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+def test_setpoints_that_the_fast_decoder_declines_get_the_full_checks(client_factory):
+    with serving(lockstep=True) as (server, port):
+        c = client_factory(port)
+        c.wait("HEARTBEAT", 2.0)
+        sim, stats = server.sim, server.stats
+        # a good setpoint advances the lock-step by one period
+        c.mav.set_attitude_target_send(0, 1, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0.5)
+        assert _wait_for(lambda: sim.tick == server.period_ticks)
+        # addressed to another vehicle: counted, not applied, the clock stands still
+        c.mav.set_attitude_target_send(0, 7, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0.9)
+        assert _wait_for(lambda: stats.wrong_target == 1)
+        # a corrupted CRC: dropped as a bad frame
+        frame = bytearray(c.mav.hil_actuator_controls_encode(0, [0.5] * 16, 128, 1).pack(c.mav))
+        frame[-1] ^= 0xFF
+        c.conn.write(bytes(frame))
+        assert _wait_for(lambda: stats.bad_frames == 1)
+        assert sim.tick == server.period_ticks
+        # NaN motors: rejected by the flight controller, the clock still advances
+        c.mav.hil_actuator_controls_send(0, [math.nan] * 4 + [0.0] * 12, 128, 1)
+        assert _wait_for(lambda: stats.rejected_setpoints == 1)
+        assert _wait_for(lambda: sim.tick == 2 * server.period_ticks)
+        assert sim.fc._sp_thrust == pytest.approx(0.5)
+
+
 def test_serves_udpin_and_udpout_endpoints_at_once(client_factory):
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     listener.bind(("127.0.0.1", 0))
