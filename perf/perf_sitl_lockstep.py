@@ -28,6 +28,8 @@ from companion.vehicle import default_truth_path, load_vehicle
 from sitl.plant import Plant
 
 TARGET_RTF = 10.0
+SERVER_BUDGET_US = 150.0
+"""Server CPU per lock-step period that leaves the companion its share of a 400 us period."""
 CONTROL_RATE_HZ = 250.0
 PHYSICS_RATE_HZ = 1000.0
 READY_TIMEOUT_S = 30.0
@@ -195,7 +197,12 @@ def run(seconds: float, seed: int) -> float:
         print(f"steps: {steps}, simulated {sim_s:.2f} s in {wall:.3f} s wall")
         print(f"per control period: {wall / steps * 1e6:.0f} us (client + server, round trip)")
         if server_cpu0 is not None and server_cpu1 is not None:
-            print(f"server CPU per period: {(server_cpu1 - server_cpu0) / steps * 1e6:.0f} us")
+            server_us = (server_cpu1 - server_cpu0) / steps * 1e6
+            verdict = "PASS" if server_us <= SERVER_BUDGET_US else "FAIL"
+            print(
+                f"server CPU per period: {server_us:.0f} us (budget <= {SERVER_BUDGET_US:g} us, "
+                f"so that companion fly can reach {TARGET_RTF:g}x) {verdict}"
+            )
         print(f"client CPU per period: {client_cpu / steps * 1e6:.0f} us")
         print(f"final altitude: {-z_ned:.2f} m (target {ALTITUDE_TARGET_M} m)")
         return sim_s / wall
