@@ -269,6 +269,10 @@ class _Stream:
         self.next_due_us = 0
 
 
+_SEQ_MASK = 0xFF
+"""MAVLink sequence numbers wrap at 256."""
+
+
 class _Endpoint:
     """One UDP socket with its own MAVLink sequence, peer and telemetry rates."""
 
@@ -317,23 +321,30 @@ class _Endpoint:
     def send(self, msg: mavlink.MAVLink_message) -> bool:
         if self.remote is None:
             return False
+        mav = self.mav
+        packed = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & _SEQ_MASK
         try:
-            self.sock.sendto(msg.pack(self.mav), self.remote)
+            self.sock.sendto(packed, self.remote)
         except OSError:
             self.send_errors += 1
             return False
         self.sent += 1
         return True
 
-    def send_batch(self, msgs: list[mavlink.MAVLink_message | bytes]) -> None:
+    def send_batch(
+        self, msgs: list[mavlink.MAVLink_message | tuple[wire.MessageLayout, bytes]]
+    ) -> None:
         """Send several messages, packed into as few datagrams as :data:`BATCH_BYTES` allows."""
         if self.remote is None or not msgs:
             return
         buf = bytearray()
         mav = self.mav
         for msg in msgs:
-            # the hot telemetry comes pre-packed (sitl.wire), the rest as pymavlink messages
-            packed = msg if type(msg) is bytes else msg.pack(mav)
+            # the hot telemetry comes as (layout, payload) for sitl.wire, the rest as pymavlink
+            # messages; both are framed here so sequence numbers follow the order sent
+            packed = wire.pack_frame(mav, *msg) if type(msg) is tuple else msg.pack(mav)
+            mav.seq = (mav.seq + 1) & _SEQ_MASK
             if buf and len(buf) + len(packed) > BATCH_BYTES:
                 self._sendto(bytes(buf))
                 buf = bytearray()
@@ -1120,7 +1131,7 @@ class MavlinkServer:
         wx, wy, wz = s.rates
         if ep.fast_pack and not ep.mav.signing.sign_outgoing:
             payload = _ATTITUDE_STRUCT.pack(s.t_ms, r, p, y, wx, wy, wz)
-            return wire.pack_frame(ep.mav, wire.ATTITUDE, payload)
+            return (wire.ATTITUDE, payload)
         return ep.mav.attitude_encode(s.t_ms, r, p, y, wx, wy, wz)
 
     def _attitude_quaternion(self, ep: _Endpoint) -> Any:
@@ -1137,7 +1148,7 @@ class MavlinkServer:
         vx, vy, vz = s.vel
         if ep.fast_pack and not ep.mav.signing.sign_outgoing:
             payload = _LOCAL_POSITION_STRUCT.pack(s.t_ms, x, y, z, vx, vy, vz)
-            return wire.pack_frame(ep.mav, wire.LOCAL_POSITION_NED, payload)
+            return (wire.LOCAL_POSITION_NED, payload)
         return ep.mav.local_position_ned_encode(s.t_ms, x, y, z, vx, vy, vz)
 
     def _attitude_target(self, ep: _Endpoint) -> Any:

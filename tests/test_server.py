@@ -560,3 +560,26 @@ def test_split_frames_separates_glued_frames_and_counts_garbage():
 def test_bad_endpoints_are_refused_with_a_clear_error(text):
     with pytest.raises(ServerError, match="endpoint"):
         parse_endpoint(text)
+
+
+def test_sequence_numbers_count_up_across_messages_and_datagrams(client_factory):
+    with serving(lockstep=True, airborne=True) as (_, port):
+        c = client_factory(port)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE, 250.0)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250.0)
+        seqs = []
+        for _ in range(100):
+            c.motor_setpoint([0.3] * 4)
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                msg = c.conn.recv_match(blocking=True, timeout=0.2)
+                if msg is None:
+                    break
+                if msg.get_srcSystem() == 1:
+                    seqs.append(msg.get_seq())
+                if msg.get_type() == "LOCAL_POSITION_NED":
+                    break
+        assert len(seqs) > 150
+        steps = np.diff(seqs) % 256
+        # one sequence for every frame the endpoint sends, in the order sent
+        assert np.all(steps == 1), steps[steps != 1]
