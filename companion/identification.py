@@ -32,7 +32,11 @@ Guards (DESIGN section 3 names the hazards):
 - noisy derivatives: the filter above;
 - non-physical estimates: M <= 0 or outside a plausible band around the nominal, an inertia
   that is not positive definite or violates the triangle inequality of its principal moments
-  are rejected: the identifier keeps the last good estimate;
+  are rejected: the identifier keeps the last good estimate and drops the rejected
+  iteration's data with it (its information too: keeping that, as if the data had said the
+  last good estimate, pinned the estimate there; the early, poorly excited windows of some
+  seeds were rejected and left a bias of +1.5 % on every principal moment a figure-eight
+  later);
 - divergence: NaN/inf in Phi or P, or a run of rejected estimates, sets ``healthy = False``
   and freezes the identifier; the controller flies on its last good belief.
 """
@@ -169,10 +173,13 @@ class RecursiveLeastSquares:
         # P^-1, kept by update_normal for the P object it belongs to
         self._info = np.eye(n) / p0
         self._info_of: np.ndarray | None = None
+        # the state before the last update_normal (references: every step makes new arrays)
+        self._before: tuple[object, ...] | None = None
 
     def update(self, gamma: np.ndarray, u: np.ndarray) -> bool:
         """One step with rows ``gamma`` (m x n) and ``u`` (m,); False if dead-zoned."""
         gamma = np.atleast_2d(gamma)
+        self._before = None  # revert undoes update_normal only
         if float(np.sum(gamma * gamma)) < self.min_excitation:
             self.skipped += 1
             return False
@@ -207,6 +214,7 @@ class RecursiveLeastSquares:
         left as it was.
         """
         gram = np.asarray(gram, dtype=float)
+        self._before = None
         if float(gram.trace()) < self.min_excitation:
             self.skipped += 1
             return False
@@ -227,11 +235,37 @@ class RecursiveLeastSquares:
             k = self.trace_max / tr
             P *= k
             info = info / k
+        self._before = (
+            self.phi,
+            self.P,
+            self._info,
+            self._info_of,
+            self.updates,
+            self.residual_var,
+        )
         self.phi = self.phi + P @ (np.asarray(rhs, dtype=float) - gram @ self.phi)
         self.P = P
         self._info = info
         self._info_of = P
         self.updates += 1
+        return True
+
+    def revert(self) -> bool:
+        """Undo the last :meth:`update_normal`: estimate, P, its information and the residual
+        as they were before it (False if there is nothing to undo).
+
+        For an iteration whose estimate a guard rejects: its data are dropped together with
+        its estimate. Restoring only the estimate would keep the information the rejected
+        data carried and pin the estimate there, with the confidence of data that said
+        something else.
+        """
+        before = self._before
+        if before is None:
+            return False
+        phi, P, info, info_of, updates, residual_var = before
+        self.phi, self.P, self._info, self._info_of = phi, P, info, info_of  # type: ignore[assignment]
+        self.updates, self.residual_var = updates, residual_var  # type: ignore[assignment]
+        self._before = None
         return True
 
 
@@ -891,7 +925,8 @@ class Identifier:
             # undo the iteration: neither its estimate nor its information is kept
             self.mass.phi = float(self._good[6])
             self.mass.info = getattr(self, "_mass_info_before", self.mass.info)
-        if not inertia_ok:
+        # undo the iteration, its information with its estimate (see revert)
+        if not (inertia_ok or self.config.mass_only or self.rotation.revert()):
             self.rotation.phi = self._good[:6].copy()
         if mass_ok:
             self._good[6] = candidate[6]

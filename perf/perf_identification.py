@@ -1,10 +1,15 @@
 """Identification within the first figure-eight: motor path, moderate turbulence, sensor noise.
 
 Targets: mass and principal moments within 0.5 %, inertia tensor norm within 2 %
-(tensor norm: ||I_est - I||_F / ||I||_F). Printed for the defaults (the regression models
-the motors' lag with the nominal vehicle file's time constant, a bench-measured belief) and,
-for comparison, without the lag model (command_lag_s = 0). PASS/FAIL is judged on the
-defaults over every seed.
+(tensor norm: ||I_est - I||_F / ||I||_F), at the end of one figure-eight (ramp 1 s, hold
+0.1 s, period 8 s) flown from a nominal belief 30 % wrong. Judged on the identifier's
+defaults (the paper's lambda = 0.95 and P0 = 1e5 E; the regression models the motors' lag
+with the nominal vehicle file's time constant, a bench-measured belief) over seeds 0..9: the
+seed draws the turbulence and the sensors' noise and turn-on biases, so one lucky seed says
+little. Every seed is printed; PASS only if every seed meets every target.
+
+``--turbulence`` flies another preset; ``--compare`` adds the same seeds without the lag
+model (command_lag_s = 0) for comparison (printed, not judged).
 """
 
 from __future__ import annotations
@@ -15,42 +20,72 @@ import sys
 from companion.identification import IdentifierConfig
 from companion.vehicle import default_nominal_path, load_vehicle
 from sitl.harness import FlightConfig, run_flight
+from sitl.wind import PRESET_W20_KT
 
 TARGET_MASS = 0.005
 TARGET_PRINCIPAL = 0.005
 TARGET_NORM = 0.02
+SEEDS = tuple(range(10))
+PARAM_ERROR = 0.3
+
+
+def _verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def run_seeds(
+    label: str, ident: IdentifierConfig, seeds: tuple[int, ...], turbulence: str, duration_s: float
+) -> int:
+    """Fly every seed, print its figures; return how many seeds met every target."""
+    passed = 0
+    worst = {"mass": 0.0, "principal_max": 0.0, "tensor_norm": 0.0}
+    for seed in seeds:
+        cfg = FlightConfig(turbulence=turbulence, sensor_noise=True, param_error=PARAM_ERROR,
+                           duration_s=duration_s, identifier=ident, seed=seed)  # fmt: skip
+        e = run_flight(cfg).summary["identification_error"]
+        ok_m = e["mass"] <= TARGET_MASS
+        ok_p = e["principal_max"] <= TARGET_PRINCIPAL
+        ok_n = e["tensor_norm"] <= TARGET_NORM
+        passed += ok_m and ok_p and ok_n
+        for key in worst:
+            worst[key] = max(worst[key], e[key])
+        print(
+            f"[{label}, {turbulence}, seed {seed}, {duration_s:.1f} s] "
+            f"mass {e['mass']:.2%} (<= 0.5 %) {_verdict(ok_m)}; "
+            f"principal max {e['principal_max']:.2%} (<= 0.5 %) {_verdict(ok_p)}; "
+            f"tensor norm {e['tensor_norm']:.2%} (<= 2 %) {_verdict(ok_n)}; "
+            f"products max {e['product_max']:.0%}"
+        )
+    print(
+        f"[{label}, {turbulence}] {passed}/{len(seeds)} seeds pass; worst: mass "
+        f"{worst['mass']:.2%}, principal max {worst['principal_max']:.2%}, "
+        f"tensor norm {worst['tensor_norm']:.2%}"
+    )
+    return passed
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--smoke", action="store_true", help="a very short run")
+    parser.add_argument("--smoke", action="store_true", help="a very short run (one seed, 2 s)")
+    parser.add_argument("--turbulence", default="moderate", choices=sorted(PRESET_W20_KT))
+    parser.add_argument("--compare", action="store_true", help="also without the lag model")
     args = parser.parse_args()
-    base = FlightConfig(turbulence="moderate", sensor_noise=True, param_error=0.3)
-    duration = 2.0 if args.smoke else base.period_s + base.ramp_s + 0.1  # one figure-eight
+    base = FlightConfig()
+    duration = 2.0 if args.smoke else base.ramp_s + 0.1 + base.period_s  # one figure-eight
+    seeds = (0,) if args.smoke else SEEDS
     tau = load_vehicle(default_nominal_path()).time_constant_s
-    ok_default = True
-    for label, ident in (
-        (f"defaults: lag model {tau * 1000:.0f} ms", IdentifierConfig()),
-        ("no lag model", IdentifierConfig(command_lag_s=0.0)),
-    ):
-        seeds = (0,) if args.smoke else (0, 1, 2)
-        for seed in seeds:
-            cfg = FlightConfig(turbulence="moderate", sensor_noise=True, param_error=0.3,
-                               duration_s=duration, identifier=ident, seed=seed)  # fmt: skip
-            e = run_flight(cfg).summary["identification_error"]
-            ok = (e["mass"] <= TARGET_MASS and e["principal_max"] <= TARGET_PRINCIPAL
-                  and e["tensor_norm"] <= TARGET_NORM)  # fmt: skip
-            if label.startswith("defaults"):
-                ok_default &= ok
-            print(
-                f"[{label}, seed {seed}, {duration:.1f} s] mass {e['mass']:.2%} (<= 0.5 %) "
-                f"{'PASS' if e['mass'] <= TARGET_MASS else 'FAIL'}; principal max "
-                f"{e['principal_max']:.2%} (<= 0.5 %) "
-                f"{'PASS' if e['principal_max'] <= TARGET_PRINCIPAL else 'FAIL'}; tensor norm "
-                f"{e['tensor_norm']:.2%} (<= 2 %) {'PASS' if e['tensor_norm'] <= TARGET_NORM else 'FAIL'}; "
-                f"products max {e['product_max']:.0%}"
-            )
-    return 0 if ok_default or args.smoke else 1
+    passed = run_seeds(
+        f"defaults: lag model {tau * 1000:.0f} ms", IdentifierConfig(), seeds, args.turbulence,
+        duration,
+    )  # fmt: skip
+    all_pass = passed == len(seeds)
+    if args.compare:
+        run_seeds("no lag model", IdentifierConfig(command_lag_s=0.0), seeds, args.turbulence,
+                  duration)  # fmt: skip
+    if not args.smoke:
+        print(f"identification within the first figure-eight over {len(seeds)} seeds "
+              f"({args.turbulence} turbulence): {_verdict(all_pass)}")  # fmt: skip
+    return 0 if all_pass or args.smoke else 1
 
 
 if __name__ == "__main__":

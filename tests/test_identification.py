@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from companion.identification import (
+    PAPER_P0,
     IdentificationError,
     Identifier,
     IdentifierConfig,
@@ -60,8 +61,11 @@ def test_physical_inertia_check():
     assert not is_physical_inertia(np.array([[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.015]]))
 
 
-def _rigid_body_flight(duration_s, rate_hz=250.0, physics_hz=500.0):
-    """Exact Euler equations and translation under a known multi-sine wrench (no noise)."""
+def _rigid_body_flight(duration_s, rate_hz=250.0, physics_hz=500.0, reported_torque_scale=1.0):
+    """Exact Euler equations and translation under a known multi-sine wrench (no noise).
+
+    The identifier is told ``reported_torque_scale`` times the torque applied (-1: data
+    that imply a negative, non-physical inertia)."""
     inertia, mass, g = NOMINAL.inertia_kg_m2, NOMINAL.mass_kg, NOMINAL.gravity_m_s2
     nominal = NOMINAL.with_param_error(0.3)
     cfg = IdentifierConfig(motor_reaction_torque=False, command_lag_s=0.0)  # wrench given
@@ -95,7 +99,7 @@ def _rigid_body_flight(duration_s, rate_hz=250.0, physics_hz=500.0):
             t += dt
         vel = vel + sub * dt * np.array([0.0, 0.0, thrust / mass - g])  # level: thrust along z
         st = VehicleState(t, np.zeros(3), vel, np.zeros(3), w)
-        ident.update(st, torque, thrust, np.zeros(4))
+        ident.update(st, reported_torque_scale * torque, thrust, np.zeros(4))
     return ident
 
 
@@ -107,6 +111,40 @@ def test_identifier_recovers_inertia_and_mass_from_exact_rigid_body_data():
     assert np.linalg.norm(est.inertia_kg_m2 - NOMINAL.inertia_kg_m2) < 0.01 * np.linalg.norm(
         NOMINAL.inertia_kg_m2
     )
+
+
+def test_rejected_iteration_leaves_neither_its_estimate_nor_its_information():
+    # one window of data implying -I: non-physical, rejected; restoring only the estimate
+    # would keep the window's information and pin the estimate at the nominal
+    ident = _rigid_body_flight(0.6, reported_torque_scale=-1.0)
+    assert ident.iterations == 1 and ident.rejected == 1 and ident.healthy
+    nominal = NOMINAL.with_param_error(0.3)
+    assert np.array_equal(ident.rotation.phi, PHI_TRUE[:6] * 1.3)
+    assert np.allclose(ident.phi[:6], phi_from_parameters(1.0, nominal.inertia_kg_m2)[:6])
+    assert np.array_equal(ident.rotation.P, PAPER_P0 * np.eye(6))
+    assert ident.rotation.updates == 0
+
+
+def test_rls_revert_restores_the_state_before_the_last_normal_step():
+    rng = np.random.default_rng(2)
+    rls = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
+    gamma = rng.normal(size=(9, 6))
+    rls.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ np.ones(6)))
+    phi, p = rls.phi.copy(), rls.P.copy()
+    rls.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ -np.ones(6)))
+    assert rls.revert()
+    assert np.array_equal(rls.phi, phi) and np.array_equal(rls.P, p) and rls.updates == 1
+    assert not rls.revert()  # one step back only
+    # the next step goes on from the restored information
+    again = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
+    again.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ np.ones(6)))
+    for r in (rls, again):
+        r.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ np.full(6, 2.0)))
+    assert np.allclose(rls.phi, again.phi, rtol=1e-12) and np.allclose(rls.P, again.P, rtol=1e-12)
+    # a dead-zoned step has nothing to undo (the step before it stays)
+    rls.min_excitation = 1e9
+    assert not rls.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ np.ones(6)))
+    assert not rls.revert()
 
 
 def test_ten_minute_hover_without_excitation_keeps_p_and_phi_bounded():
