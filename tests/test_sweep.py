@@ -176,3 +176,18 @@ def test_progress_bar_logs_whole_lines_to_a_file_and_ends_at_the_total():
     lines = stream.getvalue().splitlines()
     assert lines[-1].startswith("[" + "#" * ProgressBar.WIDTH + "] 2/2")
     assert "\r" not in stream.getvalue()
+
+
+def test_sweep_flies_any_vehicle_file(tmp_path):
+    from companion.vehicle import default_truth_path, load_vehicle, save_vehicle
+
+    heavy = load_vehicle(default_truth_path()).with_param_error(0.15)
+    path = tmp_path / "heavy.toml"
+    save_vehicle(heavy, path)
+    base = replace(SHORT, truth_path=str(path), nominal_path=str(path))
+    spec = _small_spec(errors=(0.0,), seeds=(0,), base=base)
+    run_sweep(spec, tmp_path / "heavy.jsonl", workers=1)
+    (row,) = read_results(tmp_path / "heavy.jsonl")
+    assert row["summary"]["truth"]["mass_kg"] == pytest.approx(0.7 * 1.15)
+    assert row["config"]["truth_path"] == str(path)
+    assert row["summary"]["rms_position_error_m"] < 0.05
