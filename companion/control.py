@@ -6,8 +6,9 @@ Every controller (inverse dynamics, state feedback, their adaptive variants) imp
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -176,3 +177,39 @@ def normalized_motor_commands(vehicle: Vehicle, motor_thrust_n: np.ndarray) -> n
         [m.curve.pwm_for_thrust_us(f) for m, f in zip(vehicle.motors, motor_thrust_n, strict=True)]
     )
     return np.clip(vehicle.normalized_from_pwm(pwm_us), 0.0, 1.0)
+
+
+class MotorCommandMap:
+    """Per-motor thrust (N) to normalised 0..1 commands through each motor's thrust curve.
+
+    The mapping of :func:`companion.control.normalized_motor_commands` (linear interpolation
+    in each curve, clipped to the table's ends, then to 0..1) on plain-float tables built
+    once: ``np.interp`` per motor per tick costs several microseconds, this a fraction.
+    """
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
+        pwm_min = float(vehicle.pwm_min_us)
+        self._tables: list[tuple[list[float], list[float], list[float]]] = []
+        for motor in vehicle.motors:
+            xs = [float(f) for f in motor.curve.thrust_n]
+            ys = [(float(p) - pwm_min) / span for p in motor.curve.pwm_us]
+            slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)]
+            self._tables.append((xs, ys, slopes))
+
+    def commands(self, motor_thrust_n: Any) -> list[float]:
+        """Normalised commands for the motors' thrusts (N), PX4 order."""
+        thrusts = (
+            motor_thrust_n.tolist() if isinstance(motor_thrust_n, np.ndarray) else motor_thrust_n
+        )
+        out = []
+        for f, (xs, ys, slopes) in zip(thrusts, self._tables, strict=True):
+            if f <= xs[0]:
+                c = ys[0]
+            elif f >= xs[-1]:
+                c = ys[-1]
+            else:
+                k = bisect_right(xs, f) - 1
+                c = ys[k] + slopes[k] * (f - xs[k])
+            out.append(0.0 if c < 0.0 else (1.0 if c > 1.0 else c))
+        return out

@@ -23,7 +23,7 @@ link, and in the report):
 - SIGINT/SIGTERM: land and disarm (a second one asks the vehicle to land and stops);
 - a refused or unanswered command: the flight is aborted (landing first when airborne).
 
-The reference helpers at the top (:class:`Brake`, :func:`identification_error`) are pure.
+The reference helper at the top (:class:`Brake`) is pure.
 """
 
 from __future__ import annotations
@@ -35,7 +35,6 @@ import os
 import signal
 import sys
 import time
-from bisect import bisect_right
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -48,11 +47,13 @@ from companion import frames
 from companion.control import (
     Controller,
     ControlOutput,
+    MotorCommandMap,
     ParameterEstimate,
     Trajectory,
     TrajectoryPoint,
     max_collective_thrust_n,
 )
+from companion.evaluation import identification_errors
 from companion.flightlog import FlightLog, table_line
 from companion.link import (
     PX4_MAIN_MODE_OFFBOARD,
@@ -253,67 +254,6 @@ def output_is_finite(out: ControlOutput) -> bool:
     return math.isfinite(total)
 
 
-class MotorCommandMap:
-    """Per-motor thrust (N) to normalised 0..1 commands through each motor's thrust curve.
-
-    The mapping of :func:`companion.control.normalized_motor_commands` (linear interpolation
-    in each curve, clipped to the table's ends, then to 0..1) on plain-float tables built
-    once: ``np.interp`` per motor per tick costs several microseconds, this a fraction.
-    """
-
-    def __init__(self, vehicle: Vehicle) -> None:
-        span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
-        pwm_min = float(vehicle.pwm_min_us)
-        self._tables: list[tuple[list[float], list[float], list[float]]] = []
-        for motor in vehicle.motors:
-            xs = [float(f) for f in motor.curve.thrust_n]
-            ys = [(float(p) - pwm_min) / span for p in motor.curve.pwm_us]
-            slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)]
-            self._tables.append((xs, ys, slopes))
-
-    def commands(self, motor_thrust_n: Any) -> list[float]:
-        """Normalised commands for the motors' thrusts (N), PX4 order."""
-        thrusts = (
-            motor_thrust_n.tolist() if isinstance(motor_thrust_n, np.ndarray) else motor_thrust_n
-        )
-        out = []
-        for f, (xs, ys, slopes) in zip(thrusts, self._tables, strict=True):
-            if f <= xs[0]:
-                c = ys[0]
-            elif f >= xs[-1]:
-                c = ys[-1]
-            else:
-                k = bisect_right(xs, f) - 1
-                c = ys[k] + slopes[k] * (f - xs[k])
-            out.append(0.0 if c < 0.0 else (1.0 if c > 1.0 else c))
-        return out
-
-
-def identification_error(
-    mass_kg: float,
-    inertia_kg_m2: np.ndarray,
-    truth_mass_kg: float,
-    truth_inertia_kg_m2: np.ndarray,
-) -> dict[str, float]:
-    """Relative errors of an identified body against the truth.
-
-    ``mass``: |dM|/M. ``principal_max``: the largest |dI_ii|/I_ii over the diagonal
-    (Ix, Iy, Iz as identified). ``product_max``: the largest |dI_ij|/|I_ij| over the products
-    of inertia. ``tensor_norm``: ||dI||_F / ||I||_F.
-    """
-    ident = np.asarray(inertia_kg_m2, dtype=float)
-    truth = np.asarray(truth_inertia_kg_m2, dtype=float)
-    diag = np.abs(np.diag(ident) - np.diag(truth)) / np.abs(np.diag(truth))
-    iu = np.triu_indices(3, k=1)
-    products = np.abs(ident[iu] - truth[iu]) / np.maximum(np.abs(truth[iu]), 1e-12)
-    return {
-        "mass": float(abs(mass_kg - truth_mass_kg) / truth_mass_kg),
-        "principal_max": float(diag.max()),
-        "product_max": float(products.max()),
-        "tensor_norm": float(np.linalg.norm(ident - truth) / np.linalg.norm(truth)),
-    }
-
-
 def body_json(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
     """A body as the report's JSON shape."""
     return {
@@ -413,7 +353,7 @@ class FlightReport:
         truth_json = None if self.truth is None else body_json(*self.truth)
         err = None
         if ident is not None and self.truth is not None and estimate_is_finite(ident):
-            err = identification_error(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
+            err = identification_errors(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
         out: dict[str, Any] = {
             "outcome": self.outcome,
             "exit_code": self.exit_code,

@@ -198,7 +198,7 @@ def run(seconds: float, seed: int) -> float:
         print(f"per control period: {wall / steps * 1e6:.0f} us (client + server, round trip)")
         if server_cpu0 is not None and server_cpu1 is not None:
             server_us = (server_cpu1 - server_cpu0) / steps * 1e6
-            verdict = "PASS" if server_us <= SERVER_BUDGET_US else "FAIL"
+            verdict = "within budget" if server_us <= SERVER_BUDGET_US else "over budget"
             print(
                 f"server CPU per period: {server_us:.0f} us (budget <= {SERVER_BUDGET_US:g} us, "
                 f"so that companion fly can reach {TARGET_RTF:g}x) {verdict}"

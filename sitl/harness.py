@@ -23,15 +23,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from bisect import bisect_right
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from companion import frames
-from companion.control import normalized_thrust
+from companion.control import MotorCommandMap, normalized_thrust
 from companion.controllers import CONTROLLER_NAMES, make_controller
+from companion.evaluation import identification_errors
 from companion.identification import IdentifierConfig, phi_from_parameters
 from companion.state import VehicleState
 from companion.trajectory import FigureEight
@@ -180,31 +180,6 @@ def nominal_with_error(nominal: Vehicle, error: float, target: str) -> Vehicle:
         ) from exc
 
 
-def identification_errors(
-    mass_kg: float, inertia_kg_m2: np.ndarray, truth_mass_kg: float, truth_inertia_kg_m2: np.ndarray
-) -> dict[str, float]:
-    """Relative errors of an estimate against the truth.
-
-    mass: |dM| / M. principal_max: max over the diagonal of |dI_ii| / I_ii. product_max:
-    max over the off-diagonal of |dI_ij| / |I_ij| (entries that are zero in the truth are
-    skipped). tensor_norm: ||dI||_F / ||I||_F. norm_difference: | ||I_est|| - ||I|| | / ||I||
-    (the paper's "modulus of the inertia tensor"; weaker than tensor_norm).
-    """
-    est = np.asarray(inertia_kg_m2, dtype=float)
-    true = np.asarray(truth_inertia_kg_m2, dtype=float)
-    diff = est - true
-    off = [(0, 1), (0, 2), (1, 2)]
-    products = [abs(diff[i, j]) / abs(true[i, j]) for i, j in off if true[i, j] != 0.0]
-    norm = float(np.linalg.norm(true))
-    return {
-        "mass": abs(mass_kg - truth_mass_kg) / truth_mass_kg,
-        "principal_max": float(max(abs(diff[k, k]) / true[k, k] for k in range(3))),
-        "product_max": float(max(products)) if products else 0.0,
-        "tensor_norm": float(np.linalg.norm(diff)) / norm,
-        "norm_difference": abs(float(np.linalg.norm(est)) - norm) / norm,
-    }
-
-
 def _body(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
     return {"mass_kg": float(mass_kg), "inertia_kg_m2": np.asarray(inertia_kg_m2).tolist()}
 
@@ -213,41 +188,6 @@ def _config_echo(config: FlightConfig) -> dict[str, Any]:
     out = dataclasses.asdict(config)
     out["identifier"] = None if config.identifier is None else dataclasses.asdict(config.identifier)
     return out
-
-
-class MotorCommandMap:
-    """Per-motor thrust (N) to normalised command 0..1 through each motor's thrust curve.
-
-    The same mapping as :func:`companion.control.normalized_motor_commands` (linear
-    interpolation in each curve, clipped to the table's ends, then to 0..1), precomputed as
-    plain-float tables: ``np.interp`` per motor costs several microseconds a call, this a few
-    hundred nanoseconds.
-    """
-
-    def __init__(self, vehicle: Vehicle) -> None:
-        span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
-        pwm_min = float(vehicle.pwm_min_us)
-        self._tables = []
-        for motor in vehicle.motors:
-            xs = [float(f) for f in motor.curve.thrust_n]
-            ys = [(float(p) - pwm_min) / span for p in motor.curve.pwm_us]
-            slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)]
-            self._tables.append((xs, ys, slopes))
-
-    def commands(self, motor_thrust_n: Any) -> list[float]:
-        """Normalised commands for the four motors' thrusts (N)."""
-        out = []
-        for f, (xs, ys, slopes) in zip(motor_thrust_n, self._tables, strict=True):
-            f = float(f)
-            if f <= xs[0]:
-                c = ys[0]
-            elif f >= xs[-1]:
-                c = ys[-1]
-            else:
-                k = bisect_right(xs, f) - 1
-                c = ys[k] + slopes[k] * (f - xs[k])
-            out.append(0.0 if c < 0.0 else (1.0 if c > 1.0 else c))
-        return out
 
 
 def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[float]:

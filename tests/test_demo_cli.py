@@ -22,9 +22,9 @@ def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
     truth = load_vehicle(default_truth_path())
     assert result["truth"]["mass_kg"] == truth.mass_kg
     assert result["nominal"]["mass_kg"] == pytest.approx(1.3 * 0.7)
-    assert set(result["identification_error"]) == {
-        "mass", "principal_max", "product_max", "tensor_norm",
-    }  # fmt: skip
+    assert {"mass", "principal_max", "product_max", "tensor_norm"} <= set(
+        result["identification_error"]
+    )
     assert result["identification_error"]["mass"] < 0.01
     # A short, partly flown eight from a 30 % wrong belief: looser than the full flight's.
     assert result["rms_position_error_m"] < 0.12

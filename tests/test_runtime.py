@@ -10,14 +10,12 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 sys.path.insert(0, os.path.dirname(__file__))
 
 from companion_fakes import FakeVehicle, PointMassController, Script
 
-from companion.control import ParameterEstimate, TrajectoryPoint, normalized_motor_commands
+from companion.control import ParameterEstimate, TrajectoryPoint
 from companion.link import Link, mavlink
 from companion.runtime import (
     EXIT_ABORTED,
@@ -27,9 +25,7 @@ from companion.runtime import (
     Brake,
     FlightConfig,
     FlightRuntime,
-    MotorCommandMap,
     estimate_is_finite,
-    identification_error,
 )
 from companion.trajectory import FigureEight
 from companion.vehicle import default_nominal_path, load_vehicle
@@ -180,27 +176,6 @@ def test_brake_stops_a_moving_reference_smoothly():
     h = 1e-6
     fd = (brake.sample(0.3 + h).pos_nwu_m - brake.sample(0.3 - h).pos_nwu_m) / (2 * h)
     np.testing.assert_allclose(fd, brake.sample(0.3).vel_nwu_m_s, atol=1e-6)
-
-
-def test_identification_error_is_relative_per_kind():
-    truth = np.array([[0.01, -0.001, 0.0002], [-0.001, 0.02, 0.0], [0.0002, 0.0, 0.03]])
-    ident = truth.copy()
-    ident[1, 1] *= 1.02
-    ident[0, 1] = ident[1, 0] = -0.0011
-    err = identification_error(0.707, ident, 0.7, truth)
-    assert err["mass"] == pytest.approx(0.01)
-    assert err["principal_max"] == pytest.approx(0.02)
-    assert err["product_max"] == pytest.approx(0.1)
-    assert err["tensor_norm"] == pytest.approx(
-        np.linalg.norm(ident - truth) / np.linalg.norm(truth)
-    )
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(-1.0, 12.0), min_size=4, max_size=4))
-def test_motor_command_map_is_the_thrust_curves_inverse(thrusts_n):
-    expected = normalized_motor_commands(NOMINAL, np.array(thrusts_n))
-    np.testing.assert_allclose(MotorCommandMap(NOMINAL).commands(thrusts_n), expected, atol=1e-12)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
