@@ -2,8 +2,9 @@
 
 Connect, wait for the vehicle, set message intervals, stream setpoints, ask for OFFBOARD
 (PX4 DO_SET_MODE, custom main mode 6), arm, take off (a smooth transition to the
-trajectory's start, flown with the nominal non-adaptive controller so the identifier never
-sees ground contact), fly the trajectory (the chosen, possibly adaptive, controller), land
+trajectory's start: off the ground on the nominal non-adaptive controller so the identifier
+never sees ground contact, then, once clear of it, on the flight law, which identifies during
+the climb), fly the trajectory (the chosen, possibly adaptive, controller), land
 (a descent flown on the last healthy belief), disarm.
 
 The control loop is driven by the vehicle's clock: every fresh pair of ATTITUDE and
@@ -118,6 +119,8 @@ class Phase(Enum):
     DONE = "done"
 
 
+LIFTOFF_HEIGHT_M = 0.2
+"""Height above the take-off point from which the flight law (and identification) takes over."""
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD, Phase.LANDING})
 
 
@@ -581,12 +584,23 @@ class FlightRuntime:
             return out
 
         self._follow(fn, t_s, float(self.trajectory.duration_s))
+        if self._flight_controller is None:
+            self._start_flight_law()
+        self._controller = self._flight_controller
+        self._set_phase(Phase.TRAJECTORY)
+        self._say("flying the trajectory")
+
+    def _lifted(self, state: VehicleState) -> bool:
+        """Clear of the ground it took off from (so no contact force reaches the identifier)."""
+        return float(state.pos_nwu_m[2] - self._ground.pos_nwu_m[2]) > LIFTOFF_HEIGHT_M
+
+    def _start_flight_law(self) -> None:
+        """Hand the climb to the flight law once airborne: the paper identifies at take-off,
+        so the trajectory starts on identified parameters rather than on the nominal ones."""
         self._flight_controller = self._take_prebuilt("flight") or self.factory(
             self.nominal, self.config.adaptive
         )
         self._controller = self._flight_controller
-        self._set_phase(Phase.TRAJECTORY)
-        self._say("flying the trajectory")
 
     def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
         if self._ref_fn is not None:
@@ -794,6 +808,10 @@ class FlightRuntime:
             return
         if self.phase is Phase.TAKEOFF and t >= self._phase_end_s:
             self._start_trajectory(t)
+        elif (
+            self.phase is Phase.TAKEOFF and self._flight_controller is None and self._lifted(state)
+        ):
+            self._start_flight_law()
         elif self.phase is Phase.TRAJECTORY and t >= self._phase_end_s:
             self._identified = self._controller_estimate()
             self._start_landing(t)

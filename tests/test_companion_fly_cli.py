@@ -11,6 +11,7 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -18,7 +19,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from companion_fakes import FakeVehicle
 
 from companion.link import Link, mavlink
-from companion.vehicle import default_nominal_path
+from companion.vehicle import default_nominal_path, default_truth_path, load_vehicle
 
 TESTS = os.path.dirname(os.path.abspath(__file__))
 ENV = dict(os.environ, PYTHONPATH=TESTS + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -135,10 +136,14 @@ def _sitl_flight(output: str, *extra: str) -> dict:
 def test_adaptive_inverse_dynamics_flies_the_eight_on_the_motor_path():
     result = _sitl_flight("motors")
     assert result["outcome"] == "landed and disarmed"
-    assert result["rms_position_error_m"] < 0.08
-    assert result["max_position_error_m"] < 0.3
-    # The belief starts 30 % heavy; the identifier recovers the mass to within 1 %.
+    # The belief starts 30 % heavy; identification during the climb means the eight
+    # starts on identified parameters.
+    assert result["rms_position_error_m"] < 0.015
+    assert result["max_position_error_m"] < 0.05
     assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.01
+    truth = np.diag(load_vehicle(default_truth_path()).inertia_kg_m2)
+    identified = np.diag(np.array(result["identified"]["inertia_kg_m2"]))
+    np.testing.assert_allclose(identified, truth, rtol=0.01)
     assert result["overruns"] <= 2
 
 
@@ -146,5 +151,5 @@ def test_adaptive_inverse_dynamics_flies_the_eight_on_the_motor_path():
 def test_adaptive_inverse_dynamics_flies_the_eight_on_the_attitude_path():
     result = _sitl_flight("attitude")
     assert result["outcome"] == "landed and disarmed"
-    assert result["rms_position_error_m"] < 0.15
+    assert result["rms_position_error_m"] < 0.03
     assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.02

@@ -26,8 +26,8 @@ def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
         result["identification_error"]
     )
     assert result["identification_error"]["mass"] < 0.01
-    # A short, partly flown eight from a 30 % wrong belief: looser than the full flight's.
-    assert result["rms_position_error_m"] < 0.12
+    # Identified during the climb, so even a short eight from a 30 % wrong belief is tight.
+    assert result["rms_position_error_m"] < 0.02
     assert result["outcome"] == "landed and disarmed"
     for name in ("flight.tlog", "flight.csv", "trajectory.png", "identification.png"):
         path = tmp_path / name
