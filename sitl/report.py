@@ -264,6 +264,29 @@ def _plot_error_curves(plt, curves, controller: str, title: str, path: Path) -> 
     plt.close(fig)
 
 
+def _save_log_plot(
+    plt,
+    path: Path,
+    t_s: np.ndarray,
+    lines: list[tuple[np.ndarray, str | None]],
+    ylabel: str,
+    title: str,
+) -> None:
+    """One figure of series against time on a logarithmic y axis, saved as PNG."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for values, label in lines:
+        ax.semilogy(t_s, values, label=label)
+    ax.set_xlabel("time, s")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    if any(label for _, label in lines):
+        ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def write_figures(
     out_dir: Path, rows: Sequence[dict[str, Any]], reference: FlightResult
 ) -> list[Path]:
@@ -303,16 +326,15 @@ def write_figures(
         ("fig06_iz_error.png", iz_err, "Fig. 6: identification error of Iz"),
         ("fig07_tensor_norm_error.png", norm_err, "Fig. 7: error of the inertia tensor norm"),
     ):
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.semilogy(t, np.maximum(100 * values, 1e-6))
-        ax.set_xlabel("time, s")
-        ax.set_ylabel("relative error, %")
-        ax.set_title(title)
-        ax.grid(True, which="both", alpha=0.3)
-        fig.tight_layout()
         written.append(out_dir / name)
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        _save_log_plot(
+            plt,
+            written[-1],
+            t,
+            [(np.maximum(100 * values, 1e-6), None)],
+            "relative error, %",
+            title,
+        )
 
     curves = error_curves(rows)
     for name, controller, title in (
@@ -324,32 +346,16 @@ def write_figures(
 
     labels = ("Ix", "Ixy", "Ixz", "Iy", "Iyz", "Iz", "M")
     p_diag = series["P_diag"]
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for i, label in enumerate(labels):
-        ax.semilogy(t, np.abs(p_diag[:, i]) + 1e-300, label=f"P[{label}]")
-    ax.set_xlabel("time, s")
-    ax.set_ylabel("|P_ii|")
-    ax.set_title("Fig. 10: diagonal of P")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
     written.append(out_dir / "fig10_p_diag.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
-
+    diag_lines = [(np.abs(p_diag[:, i]) + 1e-300, f"P[{name}]") for i, name in enumerate(labels)]
+    _save_log_plot(plt, written[-1], t, diag_lines, "|P_ii|", "Fig. 10: diagonal of P")
     p_off = series["P_offdiag"]
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for j in range(p_off.shape[1]):
-        row, col = P_OFFDIAG_ENTRIES[j]
-        label = f"P[{labels[row]},{labels[col]}]"
-        ax.semilogy(t, np.abs(p_off[:, j]) + 1e-300, label=label)
-    ax.set_xlabel("time, s")
-    ax.set_ylabel("|P_ij|")
-    ax.set_title("Fig. 11: off-diagonal entries of P")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
+    off_lines = [
+        (np.abs(p_off[:, j]) + 1e-300, f"P[{labels[row]},{labels[col]}]")
+        for j, (row, col) in enumerate(P_OFFDIAG_ENTRIES)
+    ]
     written.append(out_dir / "fig11_p_offdiag.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    _save_log_plot(plt, written[-1], t, off_lines, "|P_ij|", "Fig. 11: off-diagonal entries of P")
     return written
 
 
