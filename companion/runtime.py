@@ -66,7 +66,8 @@ from companion.link import (
 )
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
-from companion.trajectory import Transition
+from companion.takeoff import SETTLE_S, TAKEOFF_MIN_S, TAKEOFF_SPEED_M_S, Takeoff
+from companion.trajectory import Transition, transition_duration_s
 from companion.vehicle import Vehicle, VehicleFileError
 
 ControllerFactory = Callable[[Vehicle, bool], Controller]
@@ -90,8 +91,6 @@ TELEMETRY_SLOW = (
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS,
 )
-QUINTIC_PEAK_SPEED = 1.875
-"""Peak speed of a rest-to-rest septic/quintic profile over its mean speed (conservative)."""
 LANDED_ALTITUDE_M = 0.08
 LANDED_SPEED_M_S = 0.15
 LANDED_CONFIRM_S = 0.3
@@ -119,8 +118,6 @@ class Phase(Enum):
     DONE = "done"
 
 
-LIFTOFF_HEIGHT_M = 0.2
-"""Height above the take-off point from which the flight law (and identification) takes over."""
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD, Phase.LANDING})
 
 
@@ -201,16 +198,6 @@ class Brake:
         )
 
 
-def transition_duration_s(distance_m: float, max_speed_m_s: float, minimum_s: float) -> float:
-    """Time for a smooth rest-to-rest move whose peak speed stays below ``max_speed_m_s``."""
-    return max(minimum_s, QUINTIC_PEAK_SPEED * abs(distance_m) / max_speed_m_s)
-
-
-def wrap_angle_rad(angle: float) -> float:
-    """An angle in [-pi, pi)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
 def position_errors_m(state_pos_nwu_m: np.ndarray, ref_pos_nwu_m: np.ndarray) -> np.ndarray:
     """Euclidean distance between rows of positions (n, 3) and references (n, 3)."""
     diff = np.asarray(state_pos_nwu_m, dtype=float) - np.asarray(ref_pos_nwu_m, dtype=float)
@@ -277,9 +264,9 @@ class FlightConfig:
     adaptive: bool = True
     lockstep: bool = False
     prestream_s: float = 0.5
-    takeoff_speed_m_s: float = 0.8
-    takeoff_min_s: float = 2.0
-    settle_s: float = 1.0
+    takeoff_speed_m_s: float = TAKEOFF_SPEED_M_S
+    takeoff_min_s: float = TAKEOFF_MIN_S
+    settle_s: float = SETTLE_S
     descent_speed_m_s: float = 0.6
     land_below_ground_m: float = 0.15
     land_timeout_s: float = 10.0
@@ -433,6 +420,7 @@ class FlightRuntime:
         self._config_queue: list[tuple[int, float, bool]] = []
         self._phase_start_s: float | None = None
         self._ground: VehicleState | None = None
+        self._takeoff: Takeoff | None = None
         self._landed_since: float | None = None
         self._interrupts = 0
         self._handled_interrupts = 0
@@ -529,29 +517,19 @@ class FlightRuntime:
         self._next_ref = (t_next, self._ref_fn(t_next - self._ref_t0))
 
     def _start_takeoff(self, state: VehicleState) -> None:
-        self._ground = state
-        start = self.trajectory.sample(0.0)
-        yaw0 = float(state.euler_rad[2])
-        yaw1 = yaw0 + wrap_angle_rad(start.yaw_rad - yaw0)
-        dist = float(np.linalg.norm(start.pos_nwu_m - state.pos_nwu_m))
         cfg = self.config
-        duration = transition_duration_s(dist, cfg.takeoff_speed_m_s, cfg.takeoff_min_s)
-        climb = Transition(tuple(state.pos_nwu_m), tuple(start.pos_nwu_m), duration, yaw0, yaw1)
-        shift = yaw1 - start.yaw_rad
-        z = np.zeros(3)
-        settle = (start.pos_nwu_m, z, z, z, z, start.yaw_rad + shift, 0.0, 0.0)
-
-        def fn(t: float) -> TrajectoryPoint:
-            if t <= duration:
-                return climb.sample(t)
-            # Settle at the trajectory's start before it begins.
-            return TrajectoryPoint(t, *settle)
-
-        self._yaw_shift = shift
-        self._follow(fn, state.t_s, duration + cfg.settle_s)
+        takeoff = Takeoff.plan(
+            state.pos_nwu_m, float(state.euler_rad[2]), self.trajectory.sample(0.0),
+            cfg.takeoff_speed_m_s, cfg.takeoff_min_s, cfg.settle_s,
+        )  # fmt: skip
+        self._takeoff = takeoff
+        self._ground = state
+        self._yaw_shift = takeoff.yaw_shift_rad
+        self._follow(takeoff.sample, state.t_s, takeoff.duration_s)
         self._controller = self._take_prebuilt("takeoff") or self.factory(self.nominal, False)
         self._set_phase(Phase.TAKEOFF)
-        self._say(f"armed; taking off to {np.round(start.pos_nwu_m, 2)} (NWU) in {duration:.1f} s")
+        end = np.round(takeoff.climb.end_nwu_m, 2)
+        self._say(f"armed; taking off to {end} (NWU) in {takeoff.climb.duration_s:.1f} s")
 
     def _prebuild_controllers(self) -> None:
         """Build the take-off and flight controllers before the loop starts: the first build
@@ -589,10 +567,6 @@ class FlightRuntime:
         self._controller = self._flight_controller
         self._set_phase(Phase.TRAJECTORY)
         self._say("flying the trajectory")
-
-    def _lifted(self, state: VehicleState) -> bool:
-        """Clear of the ground it took off from (so no contact force reaches the identifier)."""
-        return float(state.pos_nwu_m[2] - self._ground.pos_nwu_m[2]) > LIFTOFF_HEIGHT_M
 
     def _start_flight_law(self) -> None:
         """Hand the climb to the flight law once airborne: the paper identifies at take-off,
@@ -809,7 +783,10 @@ class FlightRuntime:
         if self.phase is Phase.TAKEOFF and t >= self._phase_end_s:
             self._start_trajectory(t)
         elif (
-            self.phase is Phase.TAKEOFF and self._flight_controller is None and self._lifted(state)
+            self.phase is Phase.TAKEOFF
+            and self._flight_controller is None
+            and self._takeoff is not None
+            and self._takeoff.lifted(state.pos_nwu_m)
         ):
             self._start_flight_law()
         elif self.phase is Phase.TRAJECTORY and t >= self._phase_end_s:

@@ -230,6 +230,16 @@ class Hover:
         return _point(t_s, self.pos_nwu_m, zero, zero, zero, zero, (self.yaw_rad, 0.0, 0.0))
 
 
+SEPTIC_PEAK_SPEED = 35.0 / 16.0
+"""Peak speed of a :class:`Transition` over its mean speed (the septic smoothstep's s'(1/2))."""
+
+
+def transition_duration_s(distance_m: float, max_speed_m_s: float, minimum_s: float) -> float:
+    """Time for a :class:`Transition` over ``distance_m`` whose peak speed stays at or below
+    ``max_speed_m_s``, and at least ``minimum_s``."""
+    return max(minimum_s, SEPTIC_PEAK_SPEED * abs(distance_m) / max_speed_m_s)
+
+
 @dataclass(frozen=True)
 class Transition:
     """From rest at (start, yaw) to rest at (end, yaw) in ``duration_s`` (septic profile)."""

@@ -8,7 +8,14 @@ import sys
 
 from companion.controllers import CONTROLLER_NAMES
 from companion.vehicle import VehicleFileError
-from sitl.harness import OUTPUTS, PARAM_ERROR_TARGETS, FlightConfig, HarnessError, run_flight
+from sitl.harness import (
+    OUTPUTS,
+    PARAM_ERROR_TARGETS,
+    STARTS,
+    FlightConfig,
+    HarnessError,
+    run_flight,
+)
 from sitl.wind import PRESET_W20_KT
 
 DESCRIPTION = (
@@ -33,6 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--param-error-target", choices=PARAM_ERROR_TARGETS, default=d.param_error_target
     )
     parser.add_argument("--output", choices=OUTPUTS, default=d.output)
+    parser.add_argument(
+        "--start", choices=STARTS, default=d.start,
+        help="hover: airborne at the eight's start on the wrong belief; takeoff: from the "
+        "ground as companion fly does, identifying during the climb (default: hover)",
+    )  # fmt: skip
     parser.add_argument("--duration", type=float, default=d.duration_s, metavar="S")
     parser.add_argument("--turbulence", choices=sorted(PRESET_W20_KT), default=d.turbulence)
     parser.add_argument("--wind-speed", type=float, default=d.wind_speed_m_s, metavar="M_S")
@@ -61,6 +73,7 @@ def config_from_args(args: argparse.Namespace) -> FlightConfig:
         param_error=args.param_error,
         param_error_target=args.param_error_target,
         output=args.output,
+        start=args.start,
         duration_s=args.duration,
         turbulence=args.turbulence,
         wind_speed_m_s=args.wind_speed,
@@ -84,7 +97,12 @@ def _human(summary: dict) -> str:
         f"{cfg['controller']} ({'adaptive' if cfg['adaptive'] else 'fixed'}), output {cfg['output']}, "
         f"param error {cfg['param_error']:+.0%} ({cfg['param_error_target']}), turbulence {cfg['turbulence']}",
         f"flew {summary['sim_s']:.1f} s in {summary['wall_s']:.2f} s "
-        f"({summary['sim_s'] / max(summary['wall_s'], 1e-9):.1f}x real time)",
+        f"({summary['sim_s'] / max(summary['wall_s'], 1e-9):.1f}x real time)"
+        + (
+            f"; the first {summary['takeoff_s']:.1f} s a take-off, not in the error below"
+            if summary.get("takeoff_s")
+            else ""
+        ),
         f"position error: RMS {summary['rms_position_error_m'] * 1000:.1f} mm, "
         f"max {summary['max_position_error_m'] * 1000:.1f} mm; "
         f"saturated {summary['saturation_fraction']:.1%} of periods",

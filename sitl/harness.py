@@ -2,8 +2,16 @@
 
 :func:`run_flight` is a pure function of its :class:`FlightConfig` (apart from the wall time
 it reports): the seed spawns independent streams for the wind and the sensors, so a flight
-is reproduced exactly. The vehicle starts hovering at the figure-eight's start point, holds
-0.1 s, then flies the eight (as many laps as fit in the duration, then hovers at the end).
+is reproduced exactly. Two starts (``FlightConfig.start``):
+
+- ``hover``: the vehicle starts hovering at the figure-eight's start point on the wrong
+  belief, holds 0.1 s, then flies the eight (as many laps as fit in the duration, then hovers
+  at the end). The hardest start: the belief is wrong while the vehicle is already in the air.
+- ``takeoff``: the vehicle rests on the ground below the start point and takes off as
+  ``companion fly`` does (:class:`companion.takeoff.Takeoff`: off the ground on the nominal
+  non-adaptive controller, then the flight law, identifying during the climb), then holds
+  and flies the eight. The tracking error is measured over the hold and the eights only,
+  as ``companion fly`` reports it.
 
 The controller sees only what a companion would: sensor measurements turned into a
 :class:`~companion.state.VehicleState` (position, velocity, Euler angles from the measured
@@ -34,6 +42,7 @@ from companion.controllers import CONTROLLER_NAMES, make_controller
 from companion.evaluation import identification_errors
 from companion.identification import IdentifierConfig, phi_from_parameters
 from companion.state import VehicleState
+from companion.takeoff import Takeoff
 from companion.trajectory import FigureEight
 from companion.vehicle import (
     Vehicle,
@@ -47,6 +56,7 @@ from sitl.sensors import SensorConfig, Sensors
 from sitl.wind import PRESET_W20_KT, Wind, WindConfig
 
 OUTPUTS = ("motors", "attitude")
+STARTS = ("hover", "takeoff")
 PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 
 
@@ -74,7 +84,8 @@ class FlightConfig:
         param_error_target: which parameter the error applies to: "all", "mass", "Ix",
             "Iy", "Iz" or "products" (the off-diagonal inertia entries).
         output: "motors" or "attitude" (see the module docstring).
-        duration_s: simulated flight time, s.
+        start: "hover" or "takeoff" (see the module docstring).
+        duration_s: simulated time of the hold and the eights, s (a take-off comes on top).
         turbulence: "none", "light", "moderate" or "severe" (MIL-F-8785C presets).
         wind_speed_m_s: mean wind at 20 ft (log profile), m/s.
         wind_heading_from_rad: where the mean wind blows from, rad clockwise from north.
@@ -94,6 +105,7 @@ class FlightConfig:
     param_error: float = 0.0
     param_error_target: str = "all"
     output: str = "motors"
+    start: str = "hover"
     duration_s: float = 30.0
     turbulence: str = "none"
     wind_speed_m_s: float = 0.0
@@ -119,6 +131,8 @@ class FlightConfig:
             )
         if self.output not in OUTPUTS:
             raise HarnessError(f"output must be one of {OUTPUTS}, got {self.output!r}")
+        if self.start not in STARTS:
+            raise HarnessError(f"start must be one of {STARTS}, got {self.start!r}")
         if self.param_error_target not in PARAM_ERROR_TARGETS:
             raise HarnessError(
                 f"param_error_target must be one of {PARAM_ERROR_TARGETS}, got {self.param_error_target!r}"
@@ -213,12 +227,13 @@ def _laps(config: FlightConfig, hold_s: float) -> float:
 class _AttitudePath:
     """The SITL's PX4-like attitude loop fed with the companion's attitude targets."""
 
-    def __init__(self, truth: Vehicle, nominal: Vehicle, t_s: float) -> None:
+    def __init__(self, truth: Vehicle, nominal: Vehicle, t_s: float, airborne: bool) -> None:
         from sitl.fc import OFFBOARD, FlightController
 
         self.fc = FlightController(truth)
         self.nominal = nominal
-        self.fc.start_airborne(t_s)
+        if airborne:
+            self.fc.start_airborne(t_s)
         self._offboard = OFFBOARD
         self._in_offboard = False
 
@@ -229,6 +244,8 @@ class _AttitudePath:
         self.fc.attitude_setpoint(t_s, q, rates, thrust, 0)
         if not self._in_offboard and self.fc.offboard_stream_ok(t_s):
             self._in_offboard = self.fc.command_set_mode(t_s, self._offboard).accepted
+        if self._in_offboard and not self.fc.armed:
+            self.fc.command_arm(t_s, True)
         return np.array(self.fc.update(t_s, meas))
 
 
@@ -262,7 +279,8 @@ def run_flight(config: FlightConfig) -> FlightResult:
     """Fly one configuration; return the summary (and the series when ``record``).
 
     The summary has ``rms_position_error_m`` and ``max_position_error_m`` (true position
-    against the reference, over the whole flight), ``sim_s``, ``wall_s``, ``identified`` and
+    against the reference, over the hold and the eights), ``sim_s`` (a take-off included),
+    ``takeoff_s`` (0 for a hover start), ``wall_s``, ``identified`` and
     ``truth`` (``mass_kg``, ``inertia_kg_m2`` 3x3), ``identification_error`` (see
     :func:`identification_errors`; for a non-adaptive controller, of the belief it flew on),
     ``saturation_fraction`` (share of control periods with a motor at a limit), ``overruns``
@@ -285,7 +303,9 @@ def run_flight(config: FlightConfig) -> FlightResult:
     plant = Plant(truth, wind, config.physics_rate_hz)
     traj = flight_trajectory(config)
     ref0 = traj.sample(0.0)
-    plant.reset(tuple(ref0.pos_nwu_m), yaw_rad=ref0.yaw_rad, hovering=True)
+    airborne = config.start == "hover"
+    ground = (float(ref0.pos_nwu_m[0]), float(ref0.pos_nwu_m[1]), 0.0)
+    plant.reset(tuple(ref0.pos_nwu_m) if airborne else ground, ref0.yaw_rad, hovering=airborne)
 
     options: dict[str, Any] = {}
     if config.adaptive:
@@ -293,10 +313,19 @@ def run_flight(config: FlightConfig) -> FlightResult:
         if config.identifier is not None:
             options["identifier"] = config.identifier
     ctrl: Any = make_controller(config.controller, nominal, config.adaptive, **options)
-    attitude = _AttitudePath(truth, nominal, plant.t_s) if config.output == "attitude" else None
+    attitude = (
+        _AttitudePath(truth, nominal, plant.t_s, airborne) if config.output == "attitude" else None
+    )
 
     dt = 1.0 / config.control_rate_hz
     steps = round(config.duration_s * config.control_rate_hz)
+    takeoff = None
+    takeoff_steps = 0
+    if not airborne:
+        takeoff = Takeoff.plan(np.array(ground), ref0.yaw_rad, ref0)
+        takeoff_steps = math.ceil(takeoff.duration_s * config.control_rate_hz - 1e-9)
+        climb_update = make_controller(config.controller, nominal, False).update
+    t_traj0 = takeoff_steps * dt
     sq_err = 0.0
     max_err = 0.0
     saturated_steps = 0
@@ -310,12 +339,14 @@ def run_flight(config: FlightConfig) -> FlightResult:
     measure_plant = sensors.measure_plant
     plant_inputs = plant.measurement_inputs
     sample = traj.sample
-    update = ctrl.update
+    flight_update = ctrl.update
+    update = flight_update if takeoff is None else climb_update
     commands = motor_map.commands
     advance = plant.advance
     isfinite = math.isfinite
-    for k in range(steps):
+    for k in range(takeoff_steps + steps):
         t = k * dt
+        in_takeoff = k < takeoff_steps
         # the true position (for the tracking error) from the plant's own floats
         tx, ty, tz = plant_inputs()[7:10]
         meas = measure_plant(plant)
@@ -328,16 +359,25 @@ def run_flight(config: FlightConfig) -> FlightResult:
             euler_rad=np.array(euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
             rate_flu_rad_s=meas.gyro_flu_rad_s,
         )
-        ref = sample(t)
+        if in_takeoff:
+            assert takeoff is not None
+            ref = takeoff.sample(t)
+            # off the ground on the nominal law, then the flight law identifies the climb
+            lifted = update is flight_update or takeoff.lifted(meas.pos_nwu_m)
+            update = flight_update if lifted else climb_update
+        else:
+            ref = sample(t - t_traj0)
+            update = flight_update
         out = update(state, ref)
         rx, ry, rz = ref.pos_nwu_m.tolist()
-        err2 = (tx - rx) ** 2 + (ty - ry) ** 2 + (tz - rz) ** 2
-        sq_err += err2
-        if err2 > max_err:
-            max_err = err2
-        s0, s1, s2, s3 = out.saturated.tolist()
-        if s0 or s1 or s2 or s3:
-            saturated_steps += 1
+        if not in_takeoff:
+            err2 = (tx - rx) ** 2 + (ty - ry) ** 2 + (tz - rz) ** 2
+            sq_err += err2
+            if err2 > max_err:
+                max_err = err2
+            s0, s1, s2, s3 = out.saturated.tolist()
+            if s0 or s1 or s2 or s3:
+                saturated_steps += 1
         if attitude is None:
             cmd = commands(out.motor_thrust_n.tolist())
         else:
@@ -346,7 +386,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
             true_state = plant.state
             ident = ctrl.identified() if config.adaptive else ctrl.estimate()
             p = ident.covariance if ident.covariance is not None else np.full((7, 7), np.nan)
-            rec["t_s"].append(t)
+            rec["t_s"].append(t - t_traj0)
             rec["ref_pos_nwu_m"].append(ref.pos_nwu_m)
             rec["pos_nwu_m"].append(true_state.pos_nwu_m)
             rec["euler_rad"].append(frames.euler_from_quat(true_state.quat_nwu_flu))
@@ -370,7 +410,8 @@ def run_flight(config: FlightConfig) -> FlightResult:
     summary: dict[str, Any] = {
         "rms_position_error_m": math.sqrt(sq_err / max(steps, 1)),
         "max_position_error_m": max_err,
-        "sim_s": steps * dt,
+        "sim_s": (takeoff_steps + steps) * dt,
+        "takeoff_s": t_traj0,
         "wall_s": time.perf_counter() - wall0,
         "identified": _body(ident.mass_kg, ident.inertia_kg_m2),
         "truth": _body(truth.mass_kg, truth.inertia_kg_m2),

@@ -9,7 +9,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from sitl.harness import FlightConfig
+from sitl.harness import STARTS, FlightConfig
 from sitl.sweep import (
     CONTROLLERS,
     DEFAULT_ERRORS,
@@ -104,6 +104,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="motors",
         help="control path of the flights",
     )
+    parser.add_argument(
+        "--start",
+        choices=STARTS,
+        default="hover",
+        help="hover: airborne on the wrong belief; takeoff: from the ground as companion fly",
+    )
     parser.add_argument("--vehicle", type=Path, default=None, help="truth vehicle file")
     parser.add_argument("--nominal", type=Path, default=None, help="nominal vehicle file")
     parser.add_argument(
@@ -134,6 +140,7 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         FlightConfig(),
         duration_s=args.duration,
         output=args.output,
+        start=args.start,
         wind_speed_m_s=args.wind_speed,
         truth_path=str(args.vehicle) if args.vehicle else None,
         nominal_path=str(args.nominal) if args.nominal else None,
