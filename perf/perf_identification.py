@@ -8,6 +8,10 @@ with the nominal vehicle file's time constant, a bench-measured belief) over see
 seed draws the turbulence and the sensors' noise and turn-on biases, so one lucky seed says
 little. Every seed is printed; PASS only if every seed meets every target.
 
+Two starts, each judged: ``hover`` (airborne at the eight's start, the identifier sees the
+hold and one eight) and ``takeoff`` (from the ground as ``companion fly`` flies: the
+identifier also sees the climb, through the lowest, roughest air). ``--start`` picks one.
+
 ``--turbulence`` flies another preset; ``--compare`` adds the same seeds without the lag
 model (command_lag_s = 0) for comparison (printed, not judged).
 """
@@ -19,7 +23,7 @@ import sys
 
 from companion.identification import IdentifierConfig
 from companion.vehicle import default_nominal_path, load_vehicle
-from sitl.harness import FlightConfig, run_flight
+from sitl.harness import STARTS, FlightConfig, run_flight
 from sitl.wind import PRESET_W20_KT
 
 TARGET_MASS = 0.005
@@ -34,14 +38,20 @@ def _verdict(ok: bool) -> str:
 
 
 def run_seeds(
-    label: str, ident: IdentifierConfig, seeds: tuple[int, ...], turbulence: str, duration_s: float
+    label: str,
+    ident: IdentifierConfig,
+    seeds: tuple[int, ...],
+    turbulence: str,
+    duration_s: float,
+    start: str = "hover",
 ) -> int:
     """Fly every seed, print its figures; return how many seeds met every target."""
     passed = 0
     worst = {"mass": 0.0, "principal_max": 0.0, "tensor_norm": 0.0}
     for seed in seeds:
         cfg = FlightConfig(turbulence=turbulence, sensor_noise=True, param_error=PARAM_ERROR,
-                           duration_s=duration_s, identifier=ident, seed=seed)  # fmt: skip
+                           duration_s=duration_s, identifier=ident, seed=seed,
+                           start=start)  # fmt: skip
         e = run_flight(cfg).summary["identification_error"]
         ok_m = e["mass"] <= TARGET_MASS
         ok_p = e["principal_max"] <= TARGET_PRINCIPAL
@@ -50,14 +60,14 @@ def run_seeds(
         for key in worst:
             worst[key] = max(worst[key], e[key])
         print(
-            f"[{label}, {turbulence}, seed {seed}, {duration_s:.1f} s] "
+            f"[{label}, {start}, {turbulence}, seed {seed}, {duration_s:.1f} s] "
             f"mass {e['mass']:.2%} (<= 0.5 %) {_verdict(ok_m)}; "
             f"principal max {e['principal_max']:.2%} (<= 0.5 %) {_verdict(ok_p)}; "
             f"tensor norm {e['tensor_norm']:.2%} (<= 2 %) {_verdict(ok_n)}; "
             f"products max {e['product_max']:.0%}"
         )
     print(
-        f"[{label}, {turbulence}] {passed}/{len(seeds)} seeds pass; worst: mass "
+        f"[{label}, {start}, {turbulence}] {passed}/{len(seeds)} seeds pass; worst: mass "
         f"{worst['mass']:.2%}, principal max {worst['principal_max']:.2%}, "
         f"tensor norm {worst['tensor_norm']:.2%}"
     )
@@ -69,23 +79,28 @@ def main() -> int:
     parser.add_argument("--smoke", action="store_true", help="a very short run (one seed, 2 s)")
     parser.add_argument("--turbulence", default="moderate", choices=sorted(PRESET_W20_KT))
     parser.add_argument("--compare", action="store_true", help="also without the lag model")
+    parser.add_argument("--start", choices=(*STARTS, "both"), default="both")
     args = parser.parse_args()
     base = FlightConfig()
     duration = 2.0 if args.smoke else base.ramp_s + 0.1 + base.period_s  # one figure-eight
     seeds = (0,) if args.smoke else SEEDS
     tau = load_vehicle(default_nominal_path()).time_constant_s
-    passed = run_seeds(
-        f"defaults: lag model {tau * 1000:.0f} ms", IdentifierConfig(), seeds, args.turbulence,
-        duration,
-    )  # fmt: skip
-    all_pass = passed == len(seeds)
-    if args.compare:
-        run_seeds("no lag model", IdentifierConfig(command_lag_s=0.0), seeds, args.turbulence,
-                  duration)  # fmt: skip
+    starts = STARTS if args.start == "both" else (args.start,)
+    verdicts = {}
+    for start in starts:
+        passed = run_seeds(
+            f"defaults: lag model {tau * 1000:.0f} ms", IdentifierConfig(), seeds,
+            args.turbulence, duration, start,
+        )  # fmt: skip
+        verdicts[start] = passed == len(seeds)
+        if args.compare:
+            run_seeds("no lag model", IdentifierConfig(command_lag_s=0.0), seeds,
+                      args.turbulence, duration, start)  # fmt: skip
     if not args.smoke:
-        print(f"identification within the first figure-eight over {len(seeds)} seeds "
-              f"({args.turbulence} turbulence): {_verdict(all_pass)}")  # fmt: skip
-    return 0 if all_pass or args.smoke else 1
+        for start, ok in verdicts.items():
+            print(f"identification within the first figure-eight over {len(seeds)} seeds "
+                  f"({args.turbulence} turbulence, start {start}): {_verdict(ok)}")  # fmt: skip
+    return 0 if all(verdicts.values()) or args.smoke else 1
 
 
 if __name__ == "__main__":

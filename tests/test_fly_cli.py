@@ -43,3 +43,13 @@ def test_sitl_fly_rejects_a_bad_param_error():
     proc = _sitl("--param-error", "-1.5")
     assert proc.returncode == 2
     assert "param_error" in proc.stderr
+
+
+def test_sitl_fly_takeoff_start_reports_the_takeoff_apart_from_the_eight():
+    proc = _sitl("--start", "takeoff", "--duration", "1", "--seed", "2")
+    assert proc.returncode == 0, proc.stderr
+    assert "a take-off, not in the error below" in proc.stdout
+    proc = _sitl("--start", "takeoff", "--duration", "1", "--seed", "2", "--json")
+    out = json.loads(proc.stdout)
+    assert out["config"]["start"] == "takeoff"
+    assert out["sim_s"] > out["takeoff_s"] > 2.0

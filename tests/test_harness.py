@@ -96,3 +96,42 @@ def test_recorded_measured_states_replay_the_flight_exactly():
     assert ctrl.identifier.healthy and ctrl.identifier.iterations >= 1
     # the measurement is noisy but close to the truth
     assert np.max(np.abs(series["meas_pos_nwu_m"] - series["pos_nwu_m"])) < 0.1
+
+
+def test_takeoff_start_climbs_from_the_ground_and_judges_the_eight_only():
+    cfg = FlightConfig(start="takeoff", param_error=-0.4, duration_s=2.0, seed=3, record=True)
+    result = run_flight(cfg)
+    s, series = result.summary, result.series
+    assert s["takeoff_s"] > 2.0
+    assert s["sim_s"] == pytest.approx(s["takeoff_s"] + 2.0)
+    t = series["t_s"]
+    assert t[0] == pytest.approx(-s["takeoff_s"])
+    assert series["pos_nwu_m"][0, 2] == pytest.approx(0.0, abs=1e-6)
+    # a belief 40 % light leaves the ground late, far below the climb's reference; the error
+    # over the eight after the identified climb is millimetres
+    climb_err = np.linalg.norm(series["pos_nwu_m"] - series["ref_pos_nwu_m"], axis=1)[t < 0]
+    assert climb_err.max() > 0.1
+    assert s["rms_position_error_m"] < 0.005
+    assert s["identification_error"]["mass"] < 0.005
+
+
+def test_adaptive_takeoff_from_a_wrong_belief_tracks_as_well_as_perfect_parameters():
+    def rms(error):
+        cfg = FlightConfig(start="takeoff", param_error=error, duration_s=6.0, seed=3)
+        return run_flight(cfg).summary["rms_position_error_m"]
+
+    perfect = rms(0.0)
+    for error in (-0.4, 0.8):
+        assert rms(error) <= 1.25 * perfect
+
+
+def test_attitude_path_takes_off_through_the_sitl_arming_and_offboard():
+    cfg = FlightConfig(output="attitude", start="takeoff", param_error=0.3, duration_s=2.0, seed=3)
+    s = run_flight(cfg).summary
+    assert s["rms_position_error_m"] < 0.02
+    assert s["identification_error"]["mass"] < 0.01
+
+
+def test_unknown_start_is_a_clear_error():
+    with pytest.raises(HarnessError, match="start"):
+        FlightConfig(start="catapult")

@@ -191,3 +191,17 @@ def test_sweep_flies_any_vehicle_file(tmp_path):
     assert row["summary"]["truth"]["mass_kg"] == pytest.approx(0.7 * 1.15)
     assert row["config"]["truth_path"] == str(path)
     assert row["summary"]["rms_position_error_m"] < 0.05
+
+
+def test_sweep_cli_start_option_reaches_every_flight():
+    import argparse
+
+    from sitl.sweep_cli import add_arguments, spec_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    spec = spec_from_args(parser.parse_args(["--start", "takeoff", "--errors", "0,0.4"]))
+    points = sweep_points(spec)
+    assert points and all(p.config.start == "takeoff" for p in points)
+    default = spec_from_args(parser.parse_args(["--errors", "0"]))
+    assert all(p.config.start == "hover" for p in sweep_points(default))
