@@ -267,6 +267,23 @@ def _dask_results(points: Sequence[SweepPoint], scheduler: str) -> Iterator[dict
         client.close()
 
 
+def _check_resumable(rows: list[dict[str, Any]], points: list[SweepPoint], output: Path) -> None:
+    by_key = {p.key: _config_dict(p.config) for p in points}
+    for row in rows:
+        wanted = by_key.get(row.get("key"))
+        flown = row.get("config", {})
+        if wanted is None:
+            continue
+        differ = sorted(k for k in wanted if k in flown and flown[k] != wanted[k])
+        if differ:
+            were = ", ".join(f"{k}={flown[k]!r}" for k in differ)
+            now = ", ".join(f"{k}={wanted[k]!r}" for k in differ)
+            raise SweepError(
+                f"{output}: {row['key']} was flown with {were}; this sweep has {now}. "
+                "Resume with the same settings, or choose another file"
+            )
+
+
 def run_sweep(
     spec: SweepSpec,
     output: Path,
@@ -278,12 +295,16 @@ def run_sweep(
 ) -> SweepOutcome:
     """Fly every point of ``spec`` not already in ``output`` (with ``resume``), appending rows.
 
-    Without ``resume`` an existing results file is an error rather than silently mixed in.
+    Without ``resume`` an existing results file is an error rather than silently mixed in;
+    with it, a finished row flown with other settings than its point's (another start,
+    duration, output, vehicle file...) is an error too.
     """
     points = sweep_points(spec)
     if output.exists() and output.stat().st_size > 0 and not resume:
         raise SweepError(f"{output} exists: pass --resume to continue it, or choose another file")
-    finished = {row["key"] for row in read_results(output)} if resume else set()
+    rows = read_results(output) if resume else []
+    _check_resumable(rows, points, output)
+    finished = {row["key"] for row in rows}
     todo = [p for p in points if p.key not in finished]
     start = time.perf_counter()
     writer = ResultWriter(output)

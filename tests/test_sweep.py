@@ -205,3 +205,15 @@ def test_sweep_cli_start_option_reaches_every_flight():
     assert points and all(p.config.start == "takeoff" for p in points)
     default = spec_from_args(parser.parse_args(["--errors", "0"]))
     assert all(p.config.start == "hover" for p in sweep_points(default))
+
+
+def test_resume_with_other_flight_settings_is_refused(tmp_path):
+    from dataclasses import replace
+
+    spec = _small_spec(errors=(0.3,), seeds=(0,))
+    out = tmp_path / "sweep.jsonl"
+    run_sweep(spec, out, workers=1)
+    other = _small_spec(errors=(0.3,), seeds=(0,), base=replace(SHORT, start="takeoff"))
+    with pytest.raises(SweepError, match=r"start='hover'.*start='takeoff'"):
+        run_sweep(other, out, workers=1, resume=True)
+    assert run_sweep(spec, out, workers=1, resume=True).skipped == 1
