@@ -383,7 +383,8 @@ def build_report(
 ) -> dict[str, Any]:
     """Fly the reference flights, write the figures and ``claims.md``; return what was made."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    configs = reference_configs(base_config_from_rows(rows), reference_error)
+    base = base_config_from_rows(rows)
+    configs = reference_configs(base, reference_error)
     names = list(configs)
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -406,8 +407,8 @@ def build_report(
     table = claims_table(claims)
     (out_dir / "claims.md").write_text(
         "# The paper's claims, checked\n\n"
-        f"Sweep of {len(rows)} flights; reference flight: adaptive inverse dynamics from "
-        f"{reference_error:+.0%} wrong parameters.\n\n" + table,
+        f"Sweep of {len(rows)} flights, {base.start} start (docs/sitl.md); reference flight: "
+        f"adaptive inverse dynamics from {reference_error:+.0%} wrong parameters.\n\n" + table,
         encoding="utf-8",
     )
     figures: list[Path] = []
