@@ -21,8 +21,9 @@ os.environ.setdefault("MAVLINK20", "1")
 
 DESCRIPTION = (
     "Fly the paper's figure-eight with an (adaptive) controller over MAVLink: heartbeat, "
-    "message intervals, setpoint streaming, OFFBOARD, arm, take-off, trajectory, landing, "
-    "disarm, with failsafes. The nominal vehicle file is the controller's belief."
+    "message intervals, setpoint streaming, OFFBOARD (PX4) or GUIDED (ArduCopter), arm, "
+    "take-off, trajectory, landing, disarm, with failsafes. The nominal vehicle file is the "
+    "controller's belief."
 )
 
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
@@ -32,7 +33,7 @@ EXIT_USAGE = 2
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``companion fly``."""
-    from companion.link import DEFAULT_URL
+    from companion.link import AUTOPILOT_AUTO, AUTOPILOT_CHOICES, DEFAULT_URL
 
     parser.add_argument(
         "--connect",
@@ -59,8 +60,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--output",
         choices=("motors", "attitude"),
         default="motors",
-        help="motors: HIL_ACTUATOR_CONTROLS per motor (full identification); attitude: "
-        "SET_ATTITUDE_TARGET with normalised thrust (mass only) (default motors)",
+        help="motors: HIL_ACTUATOR_CONTROLS per motor (full identification; PX4 SITL only, "
+        "refused on ArduPilot); attitude: SET_ATTITUDE_TARGET with normalised thrust (mass "
+        "only) (default motors)",
+    )
+    parser.add_argument(
+        "--autopilot",
+        choices=AUTOPILOT_CHOICES,
+        default=AUTOPILOT_AUTO,
+        help="flight stack: auto (from the vehicle's HEARTBEAT.autopilot), px4 (OFFBOARD) or "
+        "ardupilot (ArduCopter GUIDED) (default auto)",
     )
     parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
     parser.add_argument(
@@ -183,7 +192,7 @@ def fly(
     it. ``link`` is an already open :class:`~companion.link.Link` (``--connect`` is then
     ignored, and the link is not logged unless it was opened with the log)."""
     from companion.flightlog import FlightLog, FlightLogError
-    from companion.link import ConnectError, Link
+    from companion.link import AUTOPILOT_AUTO, ConnectError, Link
     from companion.runtime import FlightConfig, FlightRuntime, RuntimeConfigError
     from companion.trajectory import TrajectoryError
     from companion.vehicle import VehicleFileError, default_nominal_path, load_vehicle
@@ -203,6 +212,8 @@ def fly(
             adaptive=args.adaptive,
             lockstep=args.lockstep,
             stale_timeout_wall_s=args.stale_timeout,
+            # Callers that build their own namespace (companion demo) leave the choice to auto.
+            autopilot=getattr(args, "autopilot", AUTOPILOT_AUTO),
         )
     except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
         raise _InputError(str(exc)) from exc

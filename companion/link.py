@@ -2,9 +2,14 @@
 
 It identifies itself as an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER, component
 MAV_COMP_ID_ONBOARD_COMPUTER) with a 1 Hz heartbeat, finds the vehicle by its heartbeat,
-sends COMMAND_LONG with acknowledgement, retries and typed errors, decodes ATTITUDE and
-LOCAL_POSITION_NED into the paper's frames (through :mod:`companion.frames`, the only
-converter) and sends the two setpoint messages of the contract (DESIGN section 5).
+sends COMMAND_LONG with acknowledgement, retries and typed errors, reads parameters
+(PARAM_REQUEST_READ), decodes ATTITUDE and LOCAL_POSITION_NED into the paper's frames (through
+:mod:`companion.frames`, the only converter) and sends the two setpoint messages of the
+contract (DESIGN section 5).
+
+How a flight stack hands control to the companion (PX4 OFFBOARD, ArduCopter GUIDED) is an
+:class:`AutopilotProfile`, chosen from the heartbeat's autopilot by :func:`resolve_autopilot`;
+the profiles and the pre-flight verdicts on ArduPilot parameters are pure.
 
 Every packet in either direction can go to a :class:`companion.flightlog.FlightLog`.
 Malformed or unknown input is counted and dropped; it never raises out of :meth:`Link.recv`.
@@ -60,6 +65,23 @@ PX4_MAIN_MODE_AUTO = 4
 PX4_MAIN_MODE_OFFBOARD = 6
 PX4_SUB_MODE_AUTO_LOITER = 3
 PX4_SUB_MODE_AUTO_LAND = 6
+COPTER_MODE_GUIDED = mavlink.COPTER_MODE_GUIDED
+"""ArduCopter's GUIDED: the custom_mode number (4) in HEARTBEAT and MAV_CMD_DO_SET_MODE."""
+COPTER_MODE_LAND = mavlink.COPTER_MODE_LAND
+"""ArduCopter's LAND (9): descends where it is and disarms on touchdown."""
+GUID_OPTIONS = "GUID_OPTIONS"
+GUID_OPTIONS_THRUST_AS_THRUST = 1 << 3
+"""GUID_OPTIONS bit 3 (8): SET_ATTITUDE_TARGET's thrust is thrust, not a climb rate."""
+ATC_ANGLE_BOOST = "ATC_ANGLE_BOOST"
+"""ArduCopter's angle boost (default 1): divides the thrust by the cosine of the tilt."""
+PARAM_ID_LEN = 16
+"""PARAM_REQUEST_READ and PARAM_VALUE carry names of 16 characters at most."""
+PARAM_INDEX_BY_NAME = -1
+"""PARAM_REQUEST_READ's param_index that asks by name."""
+AUTOPILOT_AUTO = "auto"
+AUTOPILOT_PX4 = "px4"
+AUTOPILOT_ARDUPILOT = "ardupilot"
+AUTOPILOT_CHOICES = (AUTOPILOT_AUTO, AUTOPILOT_PX4, AUTOPILOT_ARDUPILOT)
 HIL_CONTROLS_COUNT = 16
 MOTOR_COUNT = 4
 _IDLE_12 = (0.0,) * (HIL_CONTROLS_COUNT - MOTOR_COUNT)
@@ -225,6 +247,18 @@ class CommandTimeoutError(CommandError):
     """No acknowledgement after every retry."""
 
 
+class ParamTimeoutError(LinkError):
+    """No PARAM_VALUE for a PARAM_REQUEST_READ after every retry; ``name`` says which."""
+
+    def __init__(self, name: str, message: str) -> None:
+        self.name = name
+        super().__init__(message)
+
+
+class UnknownAutopilotError(ValueError):
+    """An autopilot choice other than auto, px4 or ardupilot."""
+
+
 def command_name(command: int) -> str:
     """MAV_CMD name of a command id (its number when unknown)."""
     entry = mavlink.enums["MAV_CMD"].get(command)
@@ -273,6 +307,30 @@ class PendingCommand:
 
 
 @dataclass
+class PendingParam:
+    """A PARAM_REQUEST_READ in flight: resent on timeout, settled by a PARAM_VALUE of its name."""
+
+    name: str
+    timeout_s: float
+    retries: int
+    deadline_s: float
+    sends: int = 1
+    done: bool = False
+    value: float | None = None
+    error: ParamTimeoutError | None = None
+
+    @property
+    def pending(self) -> bool:
+        """True until answered or timed out."""
+        return not self.done
+
+    @property
+    def waited_s(self) -> float:
+        """How long an unanswered read waits in all, s (every send's timeout)."""
+        return self.timeout_s * (self.retries + 1)
+
+
+@dataclass
 class VehicleInfo:
     """What the vehicle's heartbeats say."""
 
@@ -305,10 +363,195 @@ class VehicleInfo:
     @property
     def offboard(self) -> bool:
         """The vehicle reports PX4 OFFBOARD."""
-        return (
-            bool(self.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-            and self.px4_main_mode == PX4_MAIN_MODE_OFFBOARD
+        return px4_offboard(self.base_mode, self.custom_mode)
+
+    @property
+    def guided(self) -> bool:
+        """The vehicle reports ArduCopter GUIDED."""
+        return copter_guided(self.base_mode, self.custom_mode)
+
+
+def px4_offboard(base_mode: int, custom_mode: int) -> bool:
+    """HEARTBEAT modes that say PX4 OFFBOARD: the custom-mode flag and main mode 6 (PX4 packs
+    main_mode << 16 | sub_mode << 24 into custom_mode)."""
+    return (
+        bool(base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        and (custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
+    )
+
+
+def copter_guided(base_mode: int, custom_mode: int) -> bool:
+    """HEARTBEAT modes that say ArduCopter GUIDED: the custom-mode flag and custom_mode 4
+    (ArduCopter's custom_mode is its mode number, nothing packed)."""
+    return (
+        bool(base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        and custom_mode == COPTER_MODE_GUIDED
+    )
+
+
+@dataclass(frozen=True)
+class AutopilotProfile:
+    """How one flight stack hands control to the companion and takes it back (pure data).
+
+    ``control_mode_params`` are MAV_CMD_DO_SET_MODE's param1..3 for the mode in which the
+    vehicle follows the companion's setpoints; ``in_charge`` tells that mode from the
+    HEARTBEAT's base_mode and custom_mode; ``land_command`` and ``land_params`` ask the
+    vehicle to land by itself (the failsafes that cannot control any more).
+    """
+
+    name: str
+    control_mode: str
+    control_mode_params: tuple[float, ...]
+    in_charge: Callable[[int, int], bool]
+    land_command: int
+    land_params: tuple[float, ...]
+    land_action: str
+    motor_output: bool
+    preflight_params: tuple[str, ...] = ()
+
+
+PX4_PROFILE = AutopilotProfile(
+    name=AUTOPILOT_PX4,
+    control_mode="OFFBOARD",
+    control_mode_params=(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD, 0),
+    in_charge=px4_offboard,
+    land_command=mavlink.MAV_CMD_NAV_LAND,
+    land_params=(0, 0, 0, math.nan, math.nan, math.nan, 0),
+    land_action="MAV_CMD_NAV_LAND",
+    motor_output=True,
+)
+"""PX4: OFFBOARD (main mode 6); per-motor HIL_ACTUATOR_CONTROLS exists (the SITL takes it)."""
+
+ARDUPILOT_PROFILE = AutopilotProfile(
+    name=AUTOPILOT_ARDUPILOT,
+    control_mode="GUIDED",
+    # Zeros, not NaN, for the unused params: ArduPilot converts COMMAND_LONG to COMMAND_INT,
+    # whose x and y are integers.
+    control_mode_params=(
+        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        COPTER_MODE_GUIDED,
+        0,
+        0,
+        0,
+        0,
+        0,
+    ),
+    in_charge=copter_guided,
+    # ArduCopter answers MAV_CMD_NAV_LAND by switching to LAND too; asking for the mode
+    # directly goes through the same DO_SET_MODE path that entered GUIDED.
+    land_command=mavlink.MAV_CMD_DO_SET_MODE,
+    land_params=(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODE_LAND, 0, 0, 0, 0, 0),
+    land_action="LAND mode",
+    motor_output=False,
+    preflight_params=(GUID_OPTIONS, ATC_ANGLE_BOOST),
+)
+"""ArduCopter: GUIDED (custom mode 4) with SET_ATTITUDE_TARGET; no per-motor offboard input."""
+
+
+def resolve_autopilot(heartbeat_autopilot: int, choice: str = AUTOPILOT_AUTO) -> AutopilotProfile:
+    """The profile to fly with: ``choice`` px4 or ardupilot as asked; auto from the
+    HEARTBEAT's autopilot (MAV_AUTOPILOT_ARDUPILOTMEGA is ArduPilot, anything else keeps
+    the PX4 behaviour this companion always had). :class:`UnknownAutopilotError` otherwise."""
+    if choice == AUTOPILOT_PX4:
+        return PX4_PROFILE
+    if choice == AUTOPILOT_ARDUPILOT:
+        return ARDUPILOT_PROFILE
+    if choice != AUTOPILOT_AUTO:
+        raise UnknownAutopilotError(
+            f"autopilot must be one of {', '.join(AUTOPILOT_CHOICES)}, got {choice!r}"
         )
+    if heartbeat_autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return ARDUPILOT_PROFILE
+    return PX4_PROFILE
+
+
+def autopilot_name(heartbeat_autopilot: int) -> str:
+    """MAV_AUTOPILOT name of a heartbeat's autopilot (its number when unknown)."""
+    entry = mavlink.enums["MAV_AUTOPILOT"].get(heartbeat_autopilot)
+    return entry.name if entry is not None else str(heartbeat_autopilot)
+
+
+def motor_output_refusal(profile: AutopilotProfile) -> str | None:
+    """Why the per-motor output cannot fly this stack, or None when it can."""
+    if profile.motor_output:
+        return None
+    return (
+        f"{profile.name} takes no per-motor commands from a companion (HIL_ACTUATOR_CONTROLS "
+        f"is PX4's simulator input); use --output attitude (SET_ATTITUDE_TARGET in "
+        f"{profile.control_mode})"
+    )
+
+
+@dataclass(frozen=True)
+class ParamVerdict:
+    """A pre-flight verdict on one parameter: ``ok`` False refuses the flight with
+    ``message``; ``ok`` True with a message is a warning."""
+
+    ok: bool
+    message: str = ""
+
+
+def param_int(value: float | None) -> int | None:
+    """An integer parameter from PARAM_VALUE's float as ArduPilot sends it (a C cast of the
+    value, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST); None for no or a non-finite value."""
+    if value is None or not math.isfinite(value):
+        return None
+    return round(value)
+
+
+def guid_options_verdict(value: float | None, waited_s: float) -> ParamVerdict:
+    """GUID_OPTIONS must have bit 3 set, or ArduCopter flies SET_ATTITUDE_TARGET's thrust as a
+    climb rate (0.5 holds the altitude) and the companion's thrust law means nothing."""
+    options = param_int(value)
+    if options is None:
+        return ParamVerdict(
+            False,
+            f"no answer to PARAM_REQUEST_READ {GUID_OPTIONS} in {waited_s:g} s, so the thrust "
+            f"of SET_ATTITUDE_TARGET may be taken as a climb rate; make sure {GUID_OPTIONS} "
+            f"has bit 3 set (add {GUID_OPTIONS_THRUST_AS_THRUST}) and retry",
+        )
+    if options & GUID_OPTIONS_THRUST_AS_THRUST:
+        return ParamVerdict(True)
+    return ParamVerdict(
+        False,
+        f"{GUID_OPTIONS} is {options}: bit 3 (SetAttitudeTarget interprets Thrust As Thrust) is "
+        f"clear, so ArduPilot would fly the thrust of SET_ATTITUDE_TARGET as a climb rate; "
+        f"set {GUID_OPTIONS} = {options | GUID_OPTIONS_THRUST_AS_THRUST}",
+    )
+
+
+def angle_boost_verdict(value: float | None, waited_s: float) -> ParamVerdict:
+    """ATC_ANGLE_BOOST on divides the thrust by the cosine of the tilt; the companion already
+    sends the collective thrust, so a tilted vehicle would get too much (a warning only:
+    the identifier absorbs part of it as mass)."""
+    boost = param_int(value)
+    if boost is None:
+        return ParamVerdict(
+            True,
+            f"no answer to PARAM_REQUEST_READ {ATC_ANGLE_BOOST} in {waited_s:g} s; if angle "
+            f"boost is on, set {ATC_ANGLE_BOOST} = 0",
+        )
+    if boost == 0:
+        return ParamVerdict(True)
+    return ParamVerdict(
+        True,
+        f"{ATC_ANGLE_BOOST} is {boost}: ArduPilot divides the collective thrust sent by the "
+        f"cosine of the tilt, so tilted flight gets too much thrust; set {ATC_ANGLE_BOOST} = 0",
+    )
+
+
+_PARAM_VERDICTS: dict[str, Callable[[float | None, float], ParamVerdict]] = {
+    GUID_OPTIONS: guid_options_verdict,
+    ATC_ANGLE_BOOST: angle_boost_verdict,
+}
+
+
+def preflight_verdict(name: str, value: float | None, waited_s: float) -> ParamVerdict:
+    """The verdict on parameter ``name`` read as ``value`` (None: no answer in ``waited_s``)."""
+    judge = _PARAM_VERDICTS.get(name)
+    if judge is None:
+        raise KeyError(f"no pre-flight verdict for parameter {name!r}")
+    return judge(value, waited_s)
 
 
 def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
@@ -518,6 +761,9 @@ class Link:
         self._heartbeat = DeadlineScheduler(heartbeat_period_s)
         self._heartbeat_due_s = -math.inf
         self._pending: dict[int, PendingCommand] = {}
+        self._pending_params: dict[str, PendingParam] = {}
+        self.params: dict[str, float] = {}
+        """Every parameter value the vehicle sent (PARAM_VALUE), by name."""
         self.last_rx_s = -math.inf
         self._fresh: list[VehicleState] = []
         self._mav.set_send_callback(self._on_send)
@@ -832,6 +1078,8 @@ class Link:
             self._on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
             self.vehicle.landed_state = int(msg.landed_state)
+        elif mtype == "PARAM_VALUE":
+            self._on_param_value(msg)
         elif mtype == "STATUSTEXT":
             self.stats.statustexts.append(str(msg.text))
 
@@ -878,6 +1126,8 @@ class Link:
             self.send_heartbeat()
             # Until the next deadline, polling the scheduler every loop would only say "no".
             self._heartbeat_due_s = self._heartbeat.next_deadline_s() - HEARTBEAT_SLACK_S
+        if self._pending_params:
+            self._service_params(now)
         if not self._pending:
             return
         for pending in list(self._pending.values()):
@@ -977,6 +1227,79 @@ class Link:
             pending.deadline_s = now + pending.timeout_s
         else:
             self._settle(pending, result, error_for_result(pending.command, result))
+
+    # ----- parameters ------------------------------------------------------------------
+
+    def start_param_read(
+        self,
+        name: str,
+        *,
+        timeout_s: float = COMMAND_TIMEOUT_S,
+        retries: int = COMMAND_RETRIES,
+    ) -> PendingParam:
+        """Send PARAM_REQUEST_READ for ``name`` (by name, index -1) and return its
+        :class:`PendingParam`; :meth:`recv` settles it, :meth:`service` resends it."""
+        if not name or len(name) > PARAM_ID_LEN:
+            raise ValueError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
+        pending = PendingParam(
+            name=name, timeout_s=timeout_s, retries=retries, deadline_s=self.clock() + timeout_s
+        )
+        self._pending_params[name] = pending
+        self._send_param_request(name)
+        return pending
+
+    def read_param(
+        self,
+        name: str,
+        *,
+        timeout_s: float = COMMAND_TIMEOUT_S,
+        retries: int = COMMAND_RETRIES,
+    ) -> float:
+        """Read a parameter and wait for its value (as PARAM_VALUE's float carries it);
+        :class:`ParamTimeoutError` after every retry."""
+        pending = self.start_param_read(name, timeout_s=timeout_s, retries=retries)
+        while pending.pending:
+            self.recv(min(0.01, timeout_s))
+            self.service()
+        if pending.error is not None:
+            raise pending.error
+        assert pending.value is not None
+        return pending.value
+
+    def _send_param_request(self, name: str) -> None:
+        system, component = self._target()
+        self._send(
+            self._mav.param_request_read_encode(
+                system, component, name.encode("ascii"), PARAM_INDEX_BY_NAME
+            )
+        )
+
+    def _service_params(self, now: float) -> None:
+        for pending in list(self._pending_params.values()):
+            if now < pending.deadline_s:
+                continue
+            if pending.sends <= pending.retries:
+                pending.sends += 1
+                pending.deadline_s = now + pending.timeout_s
+                self.stats.command_resends += 1
+                self._send_param_request(pending.name)
+                continue
+            pending.done = True
+            pending.error = ParamTimeoutError(
+                pending.name,
+                f"PARAM_REQUEST_READ {pending.name}: no PARAM_VALUE after {pending.sends} "
+                f"sends of {pending.timeout_s:g} s",
+            )
+            del self._pending_params[pending.name]
+
+    def _on_param_value(self, msg: Any) -> None:
+        name = str(msg.param_id).rstrip("\0")
+        value = float(msg.param_value)
+        self.params[name] = value
+        pending = self._pending_params.pop(name, None)
+        if pending is not None:
+            pending.done = True
+            pending.value = value
 
     def command_long(
         self,

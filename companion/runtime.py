@@ -1,7 +1,10 @@
 """The flight state machine of ``companion fly``: the shell around the controllers.
 
-Connect, wait for the vehicle, set message intervals, stream setpoints, ask for OFFBOARD
-(PX4 DO_SET_MODE, custom main mode 6), arm, take off (a smooth transition to the
+Connect, wait for the vehicle, check that its flight stack can fly this output (the
+:class:`~companion.link.AutopilotProfile` of its HEARTBEAT.autopilot: PX4 or ArduCopter; on
+ArduPilot, pre-flight parameter reads), set message intervals, stream setpoints, ask for the
+companion's control mode (MAV_CMD_DO_SET_MODE: PX4 OFFBOARD, custom main mode 6; ArduCopter
+GUIDED, custom mode 4), arm, take off (a smooth transition to the
 trajectory's start: off the ground on the nominal non-adaptive controller so the identifier
 never sees ground contact, then, once clear of it, on the flight law, which identifies during
 the climb), fly the trajectory (the chosen, possibly adaptive, controller), land
@@ -17,12 +20,17 @@ Failsafes (each reported on stderr, in the log's ``event`` column, as a STATUSTE
 link, and in the report):
 
 - stale telemetry or a lost link while flying: the companion cannot control, so it asks the
-  vehicle to land (MAV_CMD_NAV_LAND) and stops;
+  vehicle to land (PX4: MAV_CMD_NAV_LAND; ArduCopter: LAND mode) and stops;
+- the vehicle leaves the control mode (OFFBOARD, GUIDED) while flying: it is in charge, the
+  companion stops;
 - a NaN estimate or output, or an identifier that froze itself (ParameterEstimate.healthy
   False): identification stops, the nominal non-adaptive controller takes over, holds the
   position, then lands and disarms;
 - SIGINT/SIGTERM: land and disarm (a second one asks the vehicle to land and stops);
-- a refused or unanswered command: the flight is aborted (landing first when airborne).
+- a refused or unanswered command: the flight is aborted (landing first when airborne);
+- an output the flight stack cannot take, or an ArduPilot parameter that would make the
+  setpoints mean something else (GUID_OPTIONS bit 3 clear, or unread): refused before
+  anything is armed.
 
 The reference helper at the top (:class:`Brake`) is pure.
 """
@@ -57,12 +65,20 @@ from companion.control import (
 from companion.evaluation import identification_errors
 from companion.flightlog import FlightLog, table_line
 from companion.link import (
-    PX4_MAIN_MODE_OFFBOARD,
+    AUTOPILOT_AUTO,
+    AUTOPILOT_CHOICES,
+    PX4_PROFILE,
+    AutopilotProfile,
     CommandError,
     Link,
     LinkError,
     PendingCommand,
+    PendingParam,
+    autopilot_name,
     mavlink,
+    motor_output_refusal,
+    preflight_verdict,
+    resolve_autopilot,
 )
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
@@ -107,8 +123,10 @@ class Phase(Enum):
     """Where the flight is."""
 
     CONFIGURE = "configure"
+    PREFLIGHT = "preflight"
     PRESTREAM = "prestream"
     OFFBOARD = "offboard"
+    """Asking for the control mode: OFFBOARD on PX4, GUIDED on ArduCopter."""
     ARMING = "arming"
     TAKEOFF = "takeoff"
     TRAJECTORY = "trajectory"
@@ -278,10 +296,16 @@ class FlightConfig:
     command_timeout_wall_s: float = 1.0
     command_retries: int = 3
     slow_telemetry_hz: float = SLOW_TELEMETRY_HZ
+    autopilot: str = AUTOPILOT_AUTO
+    """auto (from HEARTBEAT.autopilot), px4 or ardupilot."""
 
     def __post_init__(self) -> None:
         if self.output not in (OUTPUT_MOTORS, OUTPUT_ATTITUDE):
             raise RuntimeConfigError(f"output must be motors or attitude, got {self.output!r}")
+        if self.autopilot not in AUTOPILOT_CHOICES:
+            raise RuntimeConfigError(
+                f"autopilot must be one of {', '.join(AUTOPILOT_CHOICES)}, got {self.autopilot!r}"
+            )
         positive = (
             "rate_hz",
             "takeoff_speed_m_s",
@@ -418,6 +442,10 @@ class FlightRuntime:
         self._last_setpoint: Callable[[], None] | None = None
         self._pending: PendingCommand | None = None
         self._config_queue: list[tuple[int, float, bool]] = []
+        self.profile: AutopilotProfile = PX4_PROFILE
+        """The flight stack's profile; resolved from the vehicle's heartbeat in :meth:`run`."""
+        self._preflight_queue: list[str] = []
+        self._param_read: PendingParam | None = None
         self._phase_start_s: float | None = None
         self._ground: VehicleState | None = None
         self._takeoff: Takeoff | None = None
@@ -647,20 +675,22 @@ class FlightRuntime:
 
     def _vehicle_land(self, kind: str, detail: str) -> None:
         """We cannot control: ask the vehicle to land by itself, then stop."""
-        self._event(kind, detail, "vehicle asked to land (MAV_CMD_NAV_LAND)")
+        profile = self.profile
+        self._event(kind, detail, f"vehicle asked to land ({profile.land_action})")
         if not self._failsafe_land_sent:
             self._failsafe_land_sent = True
-            pending = self._command(
-                mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, 0)
-            )
+            pending = self._command(profile.land_command, profile.land_params)
             while pending.pending:
                 self.link.drain(0.01)
                 self.link.service()
             if pending.error is not None:
-                self._say(f"the vehicle did not accept NAV_LAND: {pending.error}")
+                self._say(f"the vehicle did not accept {profile.land_action}: {pending.error}")
         self._finish(EXIT_ABORTED, f"failsafe: {detail}")
 
     def _advance_commands(self) -> None:
+        if self.phase is Phase.PREFLIGHT:
+            self._advance_preflight()
+            return
         pending = self._pending
         if pending is not None and pending.pending:
             return
@@ -685,11 +715,10 @@ class FlightRuntime:
         elif self.phase is Phase.OFFBOARD:
             if pending is None:
                 self._pending = self._command(
-                    mavlink.MAV_CMD_DO_SET_MODE,
-                    (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD, 0),
+                    mavlink.MAV_CMD_DO_SET_MODE, self.profile.control_mode_params
                 )
             else:
-                self._say("vehicle accepted OFFBOARD")
+                self._say(f"vehicle accepted {self.profile.control_mode}")
                 self._set_phase(Phase.ARMING)
                 self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
         elif self.phase is Phase.ARMING and pending is not None:
@@ -700,6 +729,33 @@ class FlightRuntime:
                 code = EXIT_INTERRUPTED
             self._say("landed and disarmed")
             self._finish(code, "landed and disarmed")
+
+    def _advance_preflight(self) -> None:
+        """Judge the parameter read that came back, then read the next one or configure."""
+        read = self._param_read
+        if read is not None and read.pending:
+            return
+        if read is not None:
+            self._param_read = None
+            name = self._preflight_queue.pop(0)
+            verdict = preflight_verdict(name, read.value, read.waited_s)
+            if not verdict.ok:
+                self._event("preflight refused", verdict.message, "abort")
+                self._finish(EXIT_ABORTED, f"refused: {verdict.message}")
+                return
+            if verdict.message:
+                self._say(f"warning: {verdict.message}")
+                self.report.extra.setdefault("warnings", []).append(verdict.message)
+            else:
+                self._say(f"{name} = {read.value:g}: ok")
+        if self._preflight_queue:
+            self._param_read = self.link.start_param_read(
+                self._preflight_queue[0],
+                timeout_s=self.config.command_timeout_wall_s,
+                retries=self.config.command_retries,
+            )
+            return
+        self._configure()
 
     def _on_command_error(self, error: CommandError) -> None:
         if self.phase is Phase.CONFIGURE:
@@ -988,10 +1044,14 @@ class FlightRuntime:
         if seen == self._offboard_checked:
             return
         self._offboard_checked = seen
-        if self._seen_offboard and not vehicle.offboard and self._airborne:
-            self._event("offboard lost", "the vehicle left OFFBOARD", "stop (vehicle in charge)")
-            self._finish(EXIT_ABORTED, "vehicle left offboard")
-        elif vehicle.offboard:
+        in_charge = self.profile.in_charge(vehicle.base_mode, vehicle.custom_mode)
+        if self._seen_offboard and not in_charge and self._airborne:
+            mode = self.profile.control_mode
+            self._event(
+                f"{mode.lower()} lost", f"the vehicle left {mode}", "stop (vehicle in charge)"
+            )
+            self._finish(EXIT_ABORTED, f"vehicle left {mode.lower()}")
+        elif in_charge:
             self._seen_offboard = True
 
     def _handle_interrupts(self) -> None:
@@ -1021,6 +1081,38 @@ class FlightRuntime:
             self._touchdown_s = -math.inf
         elif self.phase not in (Phase.LANDING, Phase.DISARMING):
             self._finish(EXIT_INTERRUPTED, "interrupted before take-off")
+
+    def _choose_profile(self, heartbeat_autopilot: int) -> bool:
+        """Take the flight stack's profile; False (the flight refused) when it cannot fly the
+        chosen output."""
+        self.profile = resolve_autopilot(heartbeat_autopilot, self.config.autopilot)
+        self.report.extra["autopilot"] = self.profile.name
+        detected = resolve_autopilot(heartbeat_autopilot)
+        self._say(
+            f"autopilot {autopilot_name(heartbeat_autopilot)}: flying it as "
+            f"{self.profile.name} ({self.profile.control_mode})"
+        )
+        if detected is not self.profile:
+            self._say(
+                f"warning: the heartbeat says {detected.name}, flying as {self.profile.name} "
+                f"as asked; its mode numbers mean other modes there"
+            )
+        if self.config.output == OUTPUT_MOTORS:
+            refusal = motor_output_refusal(self.profile)
+            if refusal is not None:
+                self._event("unsupported output", refusal, "abort")
+                self._finish(EXIT_ABORTED, f"refused: {refusal}")
+                return False
+        return True
+
+    def _start_preflight(self) -> None:
+        """Read the stack's pre-flight parameters (none on PX4), then configure."""
+        self._preflight_queue = list(self.profile.preflight_params)
+        if not self._preflight_queue:
+            self._configure()
+            return
+        self._set_phase(Phase.PREFLIGHT)
+        self._advance_preflight()
 
     def _configure(self) -> None:
         rate = self.config.rate_hz
@@ -1059,12 +1151,14 @@ class FlightRuntime:
             self._finish(EXIT_ABORTED, f"aborted: {exc}")
             return
         self._say(f"vehicle {vehicle.system_id}/{vehicle.component_id} found")
+        if not self._choose_profile(vehicle.autopilot):
+            return
         self._prebuild_controllers()
         if self._freeze_gc:
             gc.collect()
             gc.freeze()
         self._last_state_wall = self.clock()
-        self._configure()
+        self._start_preflight()
         clock = self.clock
         link = self.link
         kick_s = self.config.kick_wall_s

@@ -1,7 +1,8 @@
-"""Test doubles for the companion runtime: a scripted PX4-like vehicle on real loopback UDP
-(pymavlink on both ends) and a small point-mass controller implementing the Controller
-protocol. Used by tests/test_runtime.py and tests/test_companion_fly_cli.py (also from a
-``companion fly`` subprocess through ``--controller companion_fakes:make_pd_controller``).
+"""Test doubles for the companion runtime: scripted PX4-like and ArduCopter-like vehicles on
+real loopback UDP (pymavlink on both ends) and a small point-mass controller implementing the
+Controller protocol. Used by tests/test_runtime.py, tests/test_runtime_ardupilot.py and
+tests/test_companion_fly_cli.py (also from a ``companion fly`` subprocess through
+``--controller companion_fakes:make_pd_controller``).
 """
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ import math
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 
 import numpy as np
 
@@ -34,6 +36,15 @@ from companion.vehicle import (
 mavlink = mavutil.mavlink
 PX4_OFFBOARD = 6 << 16
 STEP_S = 0.004
+COPTER_STABILIZE = mavlink.COPTER_MODE_STABILIZE
+COPTER_GUIDED = mavlink.COPTER_MODE_GUIDED
+COPTER_LOITER = mavlink.COPTER_MODE_LOITER
+COPTER_LAND = mavlink.COPTER_MODE_LAND
+GUID_OPTIONS_THRUST_AS_THRUST = 8
+ARDUCOPTER_PARAMS = MappingProxyType(
+    {"GUID_OPTIONS": float(GUID_OPTIONS_THRUST_AS_THRUST), "ATC_ANGLE_BOOST": 0.0}
+)
+"""What the ArduCopter fake answers unless the script says otherwise: ready for the companion."""
 
 
 class PointMassController:
@@ -114,6 +125,14 @@ class Script:
     heartbeats_stop_at_s: float | None = None
     garbage_every: int = 0
     never_send_telemetry: bool = False
+    params: dict[str, float] = field(default_factory=dict)
+    """Parameters answered to PARAM_REQUEST_READ (by name; others get no answer)."""
+    answer_params: bool = True
+    leave_guided_at_s: float | None = None
+    """ArduCopter fake: the pilot switches to LOITER at this simulated time."""
+    spool_up_s: float = 0.0
+    """ArduCopter fake: after the first positive thrust on the ground, motors spool this long
+    before thrust is applied (MOT_SPOOL_TIME)."""
 
 
 @dataclass
@@ -133,9 +152,17 @@ class Record:
     lockstep_flags: set[int] = field(default_factory=set)
     statustexts: list[str] = field(default_factory=list)
     message_intervals: dict[int, float] = field(default_factory=dict)
+    param_requests: list[tuple[str, int]] = field(default_factory=list)
+    """(param_id, param_index) of every PARAM_REQUEST_READ."""
+    modes: list[int] = field(default_factory=list)
+    """ArduCopter fake: every custom mode it entered, in order."""
 
     def command_ids(self) -> list[int]:
         return [c for c, _, _ in self.commands]
+
+    def mode_requests(self) -> list[tuple[float, float]]:
+        """(param1 base mode, param2 custom mode) of every MAV_CMD_DO_SET_MODE."""
+        return [(p[0], p[1]) for c, p, _ in self.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
 
 
 class FakeVehicle:
@@ -145,6 +172,8 @@ class FakeVehicle:
     at once (as ``sitl serve --lockstep``); heartbeats once per simulated second and once
     per wall second while idle.
     """
+
+    AUTOPILOT = mavlink.MAV_AUTOPILOT_PX4
 
     def __init__(self, script: Script | None = None, vehicle: Vehicle | None = None) -> None:
         self.script = script or Script()
@@ -207,7 +236,7 @@ class FakeVehicle:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
         self.conn.mav.heartbeat_send(
-            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, self.custom_mode, status
+            mavlink.MAV_TYPE_QUADROTOR, self.AUTOPILOT, base, self.custom_mode, status
         )
 
     def _telemetry(self) -> None:
@@ -274,13 +303,49 @@ class FakeVehicle:
         )
         self._heartbeat()
 
+    def _on_param_request(self, msg) -> None:
+        name = str(msg.param_id)
+        self.record.param_requests.append((name, int(msg.param_index)))
+        if not self.script.answer_params or name not in self.script.params:
+            return
+        names = sorted(self.script.params)
+        self.conn.mav.param_value_send(
+            name.encode("ascii"),
+            float(self.script.params[name]),
+            mavlink.MAV_PARAM_TYPE_INT32,
+            len(names),
+            names.index(name),
+        )
+
+    def _on_attitude_target(self, msg) -> None:
+        self.record.attitude_setpoints += 1
+        q = np.array(msg.q, dtype=float)
+        if np.linalg.norm(q) > 0.5:
+            self.q_ned_frd = q / np.linalg.norm(q)
+        self.thrust_n = msg.thrust * max_collective_thrust_n(self.vehicle)
+        self._on_setpoint()
+
+    def _on_actuator_controls(self, msg) -> None:
+        self.record.motor_setpoints += 1
+        self.record.lockstep_flags.add(int(msg.flags))
+        cmds = np.clip(np.array(msg.controls[:4], dtype=float), 0, 1)
+        pwm = self.vehicle.pwm_from_normalized_us(cmds)
+        self.thrust_n = float(
+            sum(
+                float(mo.curve.thrust_at_pwm_n(p))
+                for mo, p in zip(self.vehicle.motors, pwm, strict=True)
+            )
+        )
+        self.q_ned_frd = np.array([1.0, 0.0, 0.0, 0.0])
+        self._on_setpoint()
+
     def _run(self) -> None:
         while not self._stop.is_set():
             now = time.monotonic()
-            if now - self._last_hb_wall >= 1.0:
+            # The first heartbeat goes out as soon as the companion is heard from.
+            if now - self._last_hb_wall >= 1.0 and self.conn.clients:
                 self._last_hb_wall = now
-                if self.conn.clients:
-                    self._heartbeat()
+                self._heartbeat()
             msg = self.conn.recv_match(blocking=True, timeout=0.05)
             if msg is None:
                 continue
@@ -292,24 +357,112 @@ class FakeVehicle:
             elif mtype == "COMMAND_LONG":
                 self._on_command(msg)
             elif mtype == "SET_ATTITUDE_TARGET":
-                self.record.attitude_setpoints += 1
-                q = np.array(msg.q, dtype=float)
-                if np.linalg.norm(q) > 0.5:
-                    self.q_ned_frd = q / np.linalg.norm(q)
-                self.thrust_n = msg.thrust * max_collective_thrust_n(self.vehicle)
-                self._on_setpoint()
+                self._on_attitude_target(msg)
             elif mtype == "HIL_ACTUATOR_CONTROLS":
-                self.record.motor_setpoints += 1
-                self.record.lockstep_flags.add(int(msg.flags))
-                cmds = np.clip(np.array(msg.controls[:4], dtype=float), 0, 1)
-                pwm = self.vehicle.pwm_from_normalized_us(cmds)
-                self.thrust_n = float(
-                    sum(
-                        float(mo.curve.thrust_at_pwm_n(p))
-                        for mo, p in zip(self.vehicle.motors, pwm, strict=True)
-                    )
-                )
-                self.q_ned_frd = np.array([1.0, 0.0, 0.0, 0.0])
-                self._on_setpoint()
+                self._on_actuator_controls(msg)
+            elif mtype == "PARAM_REQUEST_READ":
+                self._on_param_request(msg)
             elif mtype == "STATUSTEXT":
                 self.record.statustexts.append(msg.text)
+
+
+class ArduCopterFake(FakeVehicle):
+    """A lock-step ArduCopter-like vehicle: HEARTBEAT autopilot ARDUPILOTMEGA (3), type
+    quadrotor, custom_mode the ArduCopter mode number (starting in STABILIZE).
+
+    As ArduCopter does: MAV_CMD_DO_SET_MODE (param1 CUSTOM_MODE_ENABLED, param2 the mode)
+    switches modes without needing setpoints first; MAV_CMD_NAV_LAND switches to LAND; arming
+    is refused in LAND; SET_ATTITUDE_TARGET is followed only in GUIDED, its thrust as thrust
+    only with GUID_OPTIONS bit 3 (otherwise as a climb rate about 0.5, here a hover); a positive
+    thrust on the ground starts the take-off after ``spool_up_s``; HIL_ACTUATOR_CONTROLS is
+    ignored. GUID_OPTIONS and ATC_ANGLE_BOOST answer PARAM_REQUEST_READ (``Script.params``
+    overrides them). Every setpoint still advances the simulated clock one 4 ms step, so the
+    companion's lock-step loop runs whatever the mode.
+    """
+
+    AUTOPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+    def __init__(self, script: Script | None = None, vehicle: Vehicle | None = None) -> None:
+        script = script or Script()
+        script = replace(script, params={**ARDUCOPTER_PARAMS, **script.params})
+        super().__init__(script, vehicle)
+        self.custom_mode = COPTER_STABILIZE
+        self._spool_started_s: float | None = None
+
+    @property
+    def guided(self) -> bool:
+        return self.custom_mode == COPTER_GUIDED
+
+    def _set_mode(self, mode: int) -> None:
+        self.custom_mode = mode
+        self.record.modes.append(mode)
+        self._heartbeat()
+
+    def _hover(self) -> None:
+        """A mode other than GUIDED flies itself: level, holding height."""
+        self.q_ned_frd = np.array([1.0, 0.0, 0.0, 0.0])
+        self.vel_ned = np.zeros(3)
+        self.thrust_n = (
+            self.vehicle.mass_kg * self.vehicle.gravity_m_s2 if self.pos_ned[2] < 0 else 0.0
+        )
+
+    def _on_attitude_target(self, msg) -> None:
+        leave = self.script.leave_guided_at_s
+        if leave is not None and self.guided and self.t_s >= leave:
+            self._set_mode(COPTER_LOITER)
+        thrust_as_thrust = int(self.script.params["GUID_OPTIONS"]) & GUID_OPTIONS_THRUST_AS_THRUST
+        if not self.guided or not thrust_as_thrust:
+            self._hover()
+            self._on_setpoint()
+            return
+        self.record.attitude_setpoints += 1
+        q = np.array(msg.q, dtype=float)
+        if np.linalg.norm(q) > 0.5:
+            self.q_ned_frd = q / np.linalg.norm(q)
+        thrust = msg.thrust * max_collective_thrust_n(self.vehicle)
+        on_ground = self.pos_ned[2] >= 0.0
+        if on_ground and thrust > 0 and self._spool_started_s is None:
+            self._spool_started_s = self.t_s
+        spooling = (
+            on_ground
+            and self._spool_started_s is not None
+            and self.t_s - self._spool_started_s < self.script.spool_up_s
+        )
+        self.thrust_n = 0.0 if spooling else thrust
+        if on_ground and thrust <= 0:
+            self._spool_started_s = None
+        self._on_setpoint()
+
+    def _on_actuator_controls(self, msg) -> None:
+        # ArduPilot has no such input: counted, not flown; the clock still steps.
+        self.record.motor_setpoints += 1
+        self._on_setpoint()
+
+    def _on_command(self, msg) -> None:
+        cmd = int(msg.command)
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6)
+        if cmd not in (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_NAV_LAND) and not (
+            cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and msg.param1 == 1
+        ):
+            super()._on_command(msg)
+            return
+        self.record.commands.append((cmd, params, int(msg.confirmation)))
+        if cmd in self.script.ignore_commands:
+            return
+        result = mavlink.MAV_RESULT_ACCEPTED
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                self._set_mode(int(msg.param2))
+            else:
+                result = mavlink.MAV_RESULT_DENIED
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            self._set_mode(COPTER_LAND)
+        elif self.custom_mode == COPTER_LAND:
+            result = mavlink.MAV_RESULT_DENIED
+        else:
+            self.armed = True
+            self.record.armed_at_s = self.t_s
+        self.conn.mav.command_ack_send(
+            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+        self._heartbeat()

@@ -16,7 +16,7 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from companion_fakes import FakeVehicle
+from companion_fakes import ArduCopterFake, FakeVehicle
 
 from companion.link import Link, mavlink
 from companion.vehicle import default_nominal_path, default_truth_path, load_vehicle
@@ -105,6 +105,25 @@ def test_no_vehicle_aborts_after_the_wait():
     out, _err = proc.communicate(timeout=30)
     assert proc.returncode == 3
     assert json.loads(out)["failsafes"][0]["kind"] == "no vehicle"
+
+
+def test_an_ardupilot_vehicle_refuses_the_default_motor_output_in_one_clear_line():
+    with ArduCopterFake() as fake:
+        proc = _fly("--connect", fake.url, "--json", "--wait", "5")
+        out, err = proc.communicate(timeout=30)
+        rec = fake.record
+    assert proc.returncode == 3, err
+    assert "use --output attitude" in err and "Traceback" not in err
+    result = json.loads(out)
+    assert result["autopilot"] == "ardupilot"
+    assert result["failsafes"][0]["kind"] == "unsupported output"
+    assert rec.commands == [] and rec.armed_at_s is None
+
+
+def test_an_unknown_autopilot_is_a_usage_error():
+    proc = _fly("--autopilot", "betaflight", "--connect", "udpin:127.0.0.1:0")
+    _out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 2 and "--autopilot" in err
 
 
 # ----- closed loop against the SITL --------------------------------------------------------

@@ -14,7 +14,9 @@ from pymavlink import mavutil
 
 from companion import frames
 from companion.link import (
+    ARDUPILOT_PROFILE,
     COMPANION_COMPONENT_ID,
+    PX4_PROFILE,
     CommandDeniedError,
     CommandFailedError,
     CommandTimeoutError,
@@ -23,9 +25,18 @@ from companion.link import (
     FrameEncoder,
     Link,
     LinkError,
+    ParamTimeoutError,
     TelemetryAssembler,
+    UnknownAutopilotError,
     VehicleInfo,
     VehicleNotFoundError,
+    angle_boost_verdict,
+    copter_guided,
+    guid_options_verdict,
+    motor_output_refusal,
+    preflight_verdict,
+    px4_offboard,
+    resolve_autopilot,
     state_from_mavlink,
     x25_crc,
 )
@@ -438,3 +449,124 @@ def test_pump_logs_each_packet_of_a_datagram_with_one_stamp(peer, tmp_path):
     while (msg := log_reader.recv_match()) is not None:
         seen.append(msg.get_type())
     assert seen.count("LOCAL_POSITION_NED") == 1 and "HIL_ACTUATOR_CONTROLS" in seen
+
+
+# ----- flight stacks: PX4 and ArduCopter --------------------------------------------------
+
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+def test_the_heartbeat_autopilot_chooses_the_profile_unless_one_is_asked_for():
+    ardupilot, px4 = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_AUTOPILOT_PX4
+    assert resolve_autopilot(ardupilot) is ARDUPILOT_PROFILE
+    assert resolve_autopilot(px4) is PX4_PROFILE
+    # Any other stack keeps the PX4 behaviour the companion always had.
+    assert resolve_autopilot(mavlink.MAV_AUTOPILOT_GENERIC) is PX4_PROFILE
+    assert resolve_autopilot(ardupilot, "px4") is PX4_PROFILE
+    assert resolve_autopilot(px4, "ardupilot") is ARDUPILOT_PROFILE
+    with pytest.raises(UnknownAutopilotError, match="auto, px4, ardupilot"):
+        resolve_autopilot(px4, "betaflight")
+
+
+def test_guided_is_arducopter_custom_mode_4_with_the_custom_mode_flag():
+    assert copter_guided(CUSTOM, 4)
+    assert copter_guided(CUSTOM | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 4)
+    assert not copter_guided(0, 4)  # no custom-mode flag: not a mode number
+    assert not copter_guided(CUSTOM, 9)  # LAND
+    assert not copter_guided(CUSTOM, 6 << 16)  # PX4's OFFBOARD
+    vehicle = VehicleInfo(1, 1, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    vehicle.base_mode, vehicle.custom_mode = CUSTOM, 4
+    assert vehicle.guided and not vehicle.offboard
+    assert ARDUPILOT_PROFILE.in_charge(CUSTOM, 4) and not ARDUPILOT_PROFILE.in_charge(CUSTOM, 5)
+
+
+def test_px4_offboard_is_main_mode_6_not_arducopter_mode_6():
+    assert px4_offboard(CUSTOM, 6 << 16)
+    assert not px4_offboard(CUSTOM, 6)  # ArduCopter's RTL
+    assert PX4_PROFILE.in_charge(CUSTOM, 6 << 16) and not PX4_PROFILE.in_charge(CUSTOM, 4)
+
+
+def test_each_profile_asks_for_its_own_mode_and_landing():
+    assert PX4_PROFILE.control_mode_params[:2] == (CUSTOM, 6)
+    assert PX4_PROFILE.land_command == mavlink.MAV_CMD_NAV_LAND
+    assert ARDUPILOT_PROFILE.control_mode_params[:2] == (CUSTOM, 4)
+    assert ARDUPILOT_PROFILE.land_command == mavlink.MAV_CMD_DO_SET_MODE
+    assert ARDUPILOT_PROFILE.land_params[:2] == (CUSTOM, 9)
+    # ArduPilot turns COMMAND_LONG into COMMAND_INT (integer x, y): no NaN for it.
+    assert not any(math.isnan(p) for p in ARDUPILOT_PROFILE.control_mode_params)
+    assert not any(math.isnan(p) for p in ARDUPILOT_PROFILE.land_params)
+
+
+def test_motor_output_is_refused_on_ardupilot_only_and_points_to_the_attitude_output():
+    assert motor_output_refusal(PX4_PROFILE) is None
+    refusal = motor_output_refusal(ARDUPILOT_PROFILE)
+    assert refusal is not None and "--output attitude" in refusal
+
+
+@pytest.mark.parametrize(("value", "to_set"), [(0.0, 8), (1.0, 9), (7.0, 15), (64.0, 72)])
+def test_guid_options_with_bit3_clear_refuses_and_names_the_value_to_set(value, to_set):
+    verdict = guid_options_verdict(value, 1.0)
+    assert not verdict.ok
+    assert f"GUID_OPTIONS is {int(value)}" in verdict.message
+    assert f"set GUID_OPTIONS = {to_set}" in verdict.message
+
+
+@pytest.mark.parametrize("value", [8.0, 9.0, 255.0])
+def test_guid_options_with_bit3_set_passes(value):
+    assert guid_options_verdict(value, 1.0).ok
+    assert guid_options_verdict(value, 1.0).message == ""
+
+
+@pytest.mark.parametrize("value", [None, math.nan])
+def test_unread_guid_options_refuses(value):
+    verdict = guid_options_verdict(value, 4.0)
+    assert (
+        not verdict.ok and "no answer to PARAM_REQUEST_READ GUID_OPTIONS in 4 s" in verdict.message
+    )
+
+
+def test_angle_boost_is_a_warning_and_only_when_on_or_unread():
+    assert angle_boost_verdict(0.0, 1.0).message == ""
+    on = angle_boost_verdict(1.0, 1.0)
+    assert on.ok and "set ATC_ANGLE_BOOST = 0" in on.message
+    unread = angle_boost_verdict(None, 1.0)
+    assert unread.ok and "no answer" in unread.message
+    assert preflight_verdict("ATC_ANGLE_BOOST", 1.0, 1.0) == on
+    with pytest.raises(KeyError):
+        preflight_verdict("NO_SUCH_PARAM", 0.0, 1.0)
+
+
+def test_param_read_asks_by_name_and_settles_on_its_own_param_value(peer):
+    link = _connected(peer)
+    pending = link.start_param_read("GUID_OPTIONS")
+    req = _recv(peer, "PARAM_REQUEST_READ")
+    assert req.param_id == "GUID_OPTIONS" and req.param_index == -1
+    assert (req.target_system, req.target_component) == (1, 1)
+    peer.mav.param_value_send(b"ATC_ANGLE_BOOST", 1.0, mavlink.MAV_PARAM_TYPE_INT32, 2, 0)
+    while link.recv(0.2) is not None:
+        pass
+    assert pending.pending  # another parameter's value
+    peer.mav.param_value_send(b"GUID_OPTIONS", 8.0, mavlink.MAV_PARAM_TYPE_INT32, 2, 1)
+    while pending.pending and link.recv(0.2) is not None:
+        pass
+    assert not pending.pending and pending.value == 8.0 and pending.error is None
+    assert link.params == {"ATC_ANGLE_BOOST": 1.0, "GUID_OPTIONS": 8.0}
+    link.close()
+
+
+def test_unanswered_param_read_is_resent_then_times_out(peer):
+    clock = FakeClock()
+    link = _connected(peer, clock=clock)
+    pending = link.start_param_read("GUID_OPTIONS", timeout_s=0.5, retries=1)
+    _recv(peer, "PARAM_REQUEST_READ")
+    clock.t += 0.5
+    link.service()
+    assert _recv(peer, "PARAM_REQUEST_READ").param_id == "GUID_OPTIONS" and pending.pending
+    clock.t += 0.5
+    link.service()
+    assert isinstance(pending.error, ParamTimeoutError) and pending.value is None
+    assert "no PARAM_VALUE after 2 sends" in str(pending.error)
+    assert pending.waited_s == 1.0
+    with pytest.raises(ValueError, match="1 to 16 characters"):
+        link.start_param_read("A_NAME_LONGER_THAN_16")
+    link.close()

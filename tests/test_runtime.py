@@ -75,6 +75,9 @@ def test_handshake_streams_before_offboard_then_arms_flies_lands_and_disarms():
     assert report.trajectory_ticks == pytest.approx(EIGHT.duration_s * 250, abs=2)
     assert report.overruns == 0
     assert {hb for hb in rec.companion_heartbeats} == {(18, 1, 191)}
+    # PX4 is flown as before: OFFBOARD, no ArduPilot parameter checks.
+    assert report.extra["autopilot"] == "px4" and rec.param_requests == []
+    assert rec.mode_requests() == [(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6.0)]
 
 
 def test_motor_path_sends_armed_lockstep_frames():
