@@ -12,6 +12,14 @@ Two starts, each judged: ``hover`` (airborne at the eight's start, the identifie
 hold and one eight) and ``takeoff`` (from the ground as ``companion fly`` flies: the
 identifier also sees the climb, through the lowest, roughest air). ``--start`` picks one.
 
+Beside each seed's mass error the script prints the floor the turbulence sets: the
+identifier models drag on the ground velocity (the wind is unknown to the companion), so
+the drag of the gusts is an unmodelled force. Its mean over the flight, projected on the
+mass regressor and weighted as the identifier's forgetting weights the data
+(:func:`gust_drag_floor`, computed from the truth: an evaluation, not something the
+companion could know), is the mass error that an estimator with the same data cannot get
+below.
+
 ``--turbulence`` flies another preset; ``--compare`` adds the same seeds without the lag
 model (command_lag_s = 0) for comparison (printed, not judged).
 """
@@ -19,10 +27,13 @@ model (command_lag_s = 0) for comparison (printed, not judged).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
+import numpy as np
+
 from companion.identification import IdentifierConfig
-from companion.vehicle import default_nominal_path, load_vehicle
+from companion.vehicle import Vehicle, default_nominal_path, default_truth_path, load_vehicle
 from sitl.harness import STARTS, FlightConfig, run_flight
 from sitl.wind import PRESET_W20_KT
 
@@ -37,6 +48,49 @@ def _verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
 
 
+def _rotation(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices FLU -> NWU of unit quaternions (n, 4), (w, x, y, z)."""
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def gust_drag_floor(
+    series: dict[str, np.ndarray], truth: Vehicle, forgetting: float, period_s: float
+) -> float:
+    """Relative mass error the unmodelled gust drag alone gives a least-squares estimate.
+
+    The identifier's translational rows read M (dv/dt + g e_z) = R T e_z + R F_res(v), F_res
+    of eq (8) on the ground velocity v; the plant's drag acts on the air-relative velocity
+    v - w. The difference n = R (F_res(v - w) - F_res(v)) (NWU, N) is a force the regression
+    cannot explain, and the estimate it leaves is M - sum(r . n) / sum(|r|^2), r the mass
+    regressor (dv/dt + g e_z), with each sample weighted by ``forgetting`` per ``period_s``
+    of its age, as the RLS iterations weight it. Returns -sum(r . n) / (M sum(|r|^2)).
+    """
+    t = series["t_s"]
+    vel = series["vel_nwu_m_s"]
+    rot = _rotation(series["quat_nwu_flu"])
+    k = np.asarray(truth.drag_coefficient_n_s2_m2, dtype=float)
+
+    def drag_nwu(v_nwu: np.ndarray) -> np.ndarray:
+        v_flu = np.einsum("nji,nj->ni", rot, v_nwu)
+        return np.einsum("nij,nj->ni", rot, -k * v_flu * np.abs(v_flu))
+
+    n = drag_nwu(vel - series["wind_nwu_m_s"]) - drag_nwu(vel)
+    r = np.gradient(vel, t, axis=0)
+    r[:, 2] += truth.gravity_m_s2
+    weight = forgetting ** np.floor((t[-1] - t) / period_s)
+    num = float(np.sum(weight * np.einsum("ni,ni->n", r, n)))
+    den = float(np.sum(weight * np.einsum("ni,ni->n", r, r)))
+    return -num / (truth.mass_kg * den) if den > 0.0 else math.nan
+
+
 def run_seeds(
     label: str,
     ident: IdentifierConfig,
@@ -47,12 +101,17 @@ def run_seeds(
 ) -> int:
     """Fly every seed, print its figures; return how many seeds met every target."""
     passed = 0
+    above_floor = 0
     worst = {"mass": 0.0, "principal_max": 0.0, "tensor_norm": 0.0}
+    truth = load_vehicle(default_truth_path())
     for seed in seeds:
         cfg = FlightConfig(turbulence=turbulence, sensor_noise=True, param_error=PARAM_ERROR,
                            duration_s=duration_s, identifier=ident, seed=seed,
-                           start=start)  # fmt: skip
-        e = run_flight(cfg).summary["identification_error"]
+                           start=start, record=True)  # fmt: skip
+        result = run_flight(cfg)
+        e = result.summary["identification_error"]
+        floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
+        above_floor += floor > TARGET_MASS
         ok_m = e["mass"] <= TARGET_MASS
         ok_p = e["principal_max"] <= TARGET_PRINCIPAL
         ok_n = e["tensor_norm"] <= TARGET_NORM
@@ -61,7 +120,7 @@ def run_seeds(
             worst[key] = max(worst[key], e[key])
         print(
             f"[{label}, {start}, {turbulence}, seed {seed}, {duration_s:.1f} s] "
-            f"mass {e['mass']:.2%} (<= 0.5 %) {_verdict(ok_m)}; "
+            f"mass {e['mass']:.2%} (<= 0.5 %) {_verdict(ok_m)} (gust-drag floor {floor:.2%}); "
             f"principal max {e['principal_max']:.2%} (<= 0.5 %) {_verdict(ok_p)}; "
             f"tensor norm {e['tensor_norm']:.2%} (<= 2 %) {_verdict(ok_n)}; "
             f"products max {e['product_max']:.0%}"
@@ -69,7 +128,8 @@ def run_seeds(
     print(
         f"[{label}, {start}, {turbulence}] {passed}/{len(seeds)} seeds pass; worst: mass "
         f"{worst['mass']:.2%}, principal max {worst['principal_max']:.2%}, "
-        f"tensor norm {worst['tensor_norm']:.2%}"
+        f"tensor norm {worst['tensor_norm']:.2%}; the gust-drag floor alone is above the mass "
+        f"target on {above_floor}/{len(seeds)} seeds"
     )
     return passed
 
