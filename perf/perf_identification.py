@@ -17,8 +17,9 @@ identifier models drag on the ground velocity (the wind is unknown to the compan
 the drag of the gusts is an unmodelled force. Its mean over the flight, projected on the
 mass regressor and weighted as the identifier's forgetting weights the data
 (:func:`gust_drag_floor`, computed from the truth: an evaluation, not something the
-companion could know), is the mass error that an estimator with the same data cannot get
-below.
+companion could know), is the mass error the gusts alone leave a least-squares estimate on
+the same data. The identifier's error sits at it; where it is above the target, only
+knowing the wind (or flying longer) would bring the mass within it.
 
 ``--turbulence`` flies another preset; ``--compare`` adds the same seeds without the lag
 model (command_lag_s = 0) for comparison (printed, not judged).
