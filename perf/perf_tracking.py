@@ -16,19 +16,27 @@ Two starts (``sitl fly --start``), each with its own verdict:
 - ``hover``: airborne at the eight's start on the wrong belief from the first instant, a
   harder case: the error of the first second, before the mass is identified, weighs on a
   millimetre-level RMS in still air.
+
+``--udp`` flies the take-off case the way a user does instead: ``companion demo --json``
+as a subprocess per flight, i.e. ``companion fly`` against ``sitl serve --lockstep`` over
+MAVLink on loopback UDP (the error is then the companion's own, on the measured position).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
-from concurrent.futures import ProcessPoolExecutor
+import tempfile
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 from sitl.harness import STARTS, FlightConfig, run_flight
 
 TARGET_RATIO = 1.25
 SEED = 3
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
+UDP_FLIGHT_TIMEOUT_S = 600.0
 
 
 def _rms(job: tuple[str, str, str, bool, float, float]) -> float:
@@ -38,16 +46,42 @@ def _rms(job: tuple[str, str, str, bool, float, float]) -> float:
     return run_flight(cfg).summary["rms_position_error_m"]
 
 
+def _rms_udp(job: tuple[str, str, str, bool, float, float]) -> float:
+    _, turbulence, controller, adaptive, error, duration = job
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-m", "companion.cli", "demo", "--json", "--no-plots",
+               "--out", out, "--controller", controller, "--param-error", str(error),
+               "--duration", str(duration), "--turbulence", turbulence, "--seed", str(SEED),
+               "--adaptive" if adaptive else "--no-adaptive"]  # fmt: skip
+        proc = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=UDP_FLIGHT_TIMEOUT_S, check=False
+        )
+    try:
+        # a non-adaptive flight on a belief far too heavy may not touch down (its height error
+        # outlasts the landing) and ends in the landing failsafe: its eight still counts
+        return float(json.loads(proc.stdout)["rms_position_error_m"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise RuntimeError(
+            f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-2000:]}"
+        ) from exc
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--smoke", action="store_true", help="a very short run")
     parser.add_argument("--start", choices=(*STARTS, "both"), default="both")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes")
+    parser.add_argument("--workers", type=int, default=2, help="flights at once")
+    parser.add_argument(
+        "--udp", action="store_true",
+        help="the take-off start through companion demo over MAVLink instead of in-process",
+    )  # fmt: skip
     args = parser.parse_args()
     errors = (-0.4, 0.8) if args.smoke else (-0.4, -0.2, 0.2, 0.4, 0.6, 0.8)
-    duration = 2.0 if args.smoke else 20.0
+    duration = (3.0 if args.udp else 2.0) if args.smoke else 20.0
     conditions = ("light",) if args.smoke else ("light", "none")
     starts = ("takeoff", "hover") if args.start == "both" else (args.start,)
+    if args.udp:
+        starts = ("takeoff",)
     jobs = [
         (start, turbulence, controller, adaptive, err, duration)
         for start in starts
@@ -56,13 +90,16 @@ def main() -> int:
         for err in (0.0, *errors)
         for adaptive in (True, False)
     ]
-    with ProcessPoolExecutor(max(1, args.workers)) as pool:
-        rms = dict(zip(jobs, pool.map(_rms, jobs), strict=True))
+    # a UDP flight is two subprocesses already: threads only wait for them
+    pool_type = ThreadPoolExecutor if args.udp else ProcessPoolExecutor
+    with pool_type(max(1, args.workers)) as pool:
+        rms = dict(zip(jobs, pool.map(_rms_udp if args.udp else _rms, jobs), strict=True))
     verdicts = {}
     for start in starts:
         ok_start = True
         for turbulence in conditions:
-            print(f"start {start}, turbulence {turbulence}:")
+            where = ", companion demo over UDP" if args.udp else ""
+            print(f"start {start}{where}, turbulence {turbulence}:")
             for controller in CONTROLLERS:
 
                 def get(err, adaptive, start=start, turbulence=turbulence, controller=controller):
