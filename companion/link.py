@@ -422,25 +422,27 @@ PX4_PROFILE = AutopilotProfile(
 )
 """PX4: OFFBOARD (main mode 6); per-motor HIL_ACTUATOR_CONTROLS exists (the SITL takes it)."""
 
+_UNUSED_PARAMS_3_TO_7 = (0.0,) * 5
+"""Zeros, not NaN, for DO_SET_MODE's unused params on ArduPilot: it converts COMMAND_LONG to
+COMMAND_INT, whose x and y are integers."""
+
 ARDUPILOT_PROFILE = AutopilotProfile(
     name=AUTOPILOT_ARDUPILOT,
     control_mode="GUIDED",
-    # Zeros, not NaN, for the unused params: ArduPilot converts COMMAND_LONG to COMMAND_INT,
-    # whose x and y are integers.
     control_mode_params=(
         mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
         COPTER_MODE_GUIDED,
-        0,
-        0,
-        0,
-        0,
-        0,
+        *_UNUSED_PARAMS_3_TO_7,
     ),
     in_charge=copter_guided,
     # ArduCopter answers MAV_CMD_NAV_LAND by switching to LAND too; asking for the mode
     # directly goes through the same DO_SET_MODE path that entered GUIDED.
     land_command=mavlink.MAV_CMD_DO_SET_MODE,
-    land_params=(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODE_LAND, 0, 0, 0, 0, 0),
+    land_params=(
+        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        COPTER_MODE_LAND,
+        *_UNUSED_PARAMS_3_TO_7,
+    ),
     land_action="LAND mode",
     motor_output=False,
     preflight_params=(GUID_OPTIONS, ATC_ANGLE_BOOST),

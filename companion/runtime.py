@@ -123,7 +123,9 @@ class Phase(Enum):
     """Where the flight is."""
 
     CONFIGURE = "configure"
+    """Before the first command; then setting the message intervals."""
     PREFLIGHT = "preflight"
+    """Reading the flight stack's parameters (ArduPilot), before the message intervals."""
     PRESTREAM = "prestream"
     OFFBOARD = "offboard"
     """Asking for the control mode: OFFBOARD on PX4, GUIDED on ArduCopter."""
@@ -1094,8 +1096,9 @@ class FlightRuntime:
         )
         if detected is not self.profile:
             self._say(
-                f"warning: the heartbeat says {detected.name}, flying as {self.profile.name} "
-                f"as asked; its mode numbers mean other modes there"
+                f"warning: the heartbeat says {detected.name}; flying it as {self.profile.name} "
+                f"as asked, although {self.profile.control_mode}'s mode number may mean another "
+                f"mode on {detected.name}"
             )
         if self.config.output == OUTPUT_MOTORS:
             refusal = motor_output_refusal(self.profile)

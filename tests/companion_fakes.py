@@ -454,7 +454,7 @@ class ArduCopterFake(FakeVehicle):
             if int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 self._set_mode(int(msg.param2))
             else:
-                result = mavlink.MAV_RESULT_DENIED
+                result = mavlink.MAV_RESULT_UNSUPPORTED
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             self._set_mode(COPTER_LAND)
         elif self.custom_mode == COPTER_LAND:
