@@ -281,24 +281,30 @@ def error_for_result(command: int, result: int) -> CommandError:
     return CommandFailedError(command, result, text)
 
 
-@dataclass
-class PendingCommand:
-    """A COMMAND_LONG in flight: resent on timeout, settled by its COMMAND_ACK."""
+@dataclass(kw_only=True)
+class _Resent:
+    """A request resent on timeout (``retries`` times, ``timeout_s`` apart) until settled."""
 
-    command: int
-    params: tuple[float, ...]
     timeout_s: float
     retries: int
     deadline_s: float
     sends: int = 1
     done: bool = False
-    result: int | None = None
-    error: CommandError | None = None
 
     @property
     def pending(self) -> bool:
-        """True until accepted, refused or timed out."""
+        """True until answered, refused or timed out."""
         return not self.done
+
+
+@dataclass(kw_only=True)
+class PendingCommand(_Resent):
+    """A COMMAND_LONG in flight: resent on timeout, settled by its COMMAND_ACK."""
+
+    command: int
+    params: tuple[float, ...]
+    result: int | None = None
+    error: CommandError | None = None
 
     @property
     def accepted(self) -> bool:
@@ -306,23 +312,13 @@ class PendingCommand:
         return self.done and self.error is None
 
 
-@dataclass
-class PendingParam:
+@dataclass(kw_only=True)
+class PendingParam(_Resent):
     """A PARAM_REQUEST_READ in flight: resent on timeout, settled by a PARAM_VALUE of its name."""
 
     name: str
-    timeout_s: float
-    retries: int
-    deadline_s: float
-    sends: int = 1
-    done: bool = False
     value: float | None = None
     error: ParamTimeoutError | None = None
-
-    @property
-    def pending(self) -> bool:
-        """True until answered or timed out."""
-        return not self.done
 
     @property
     def waited_s(self) -> float:
