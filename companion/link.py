@@ -28,6 +28,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 import numpy as np
@@ -281,6 +282,11 @@ def error_for_result(command: int, result: int) -> CommandError:
     return CommandFailedError(command, result, text)
 
 
+class _Due(Enum):
+    RESEND = "resend"
+    EXPIRE = "expire"
+
+
 @dataclass(kw_only=True)
 class _Resent:
     """A request resent on timeout (``retries`` times, ``timeout_s`` apart) until settled."""
@@ -295,6 +301,17 @@ class _Resent:
     def pending(self) -> bool:
         """True until answered, refused or timed out."""
         return not self.done
+
+    def poll(self, now_s: float) -> _Due | None:
+        """At ``now_s``: RESEND when the deadline passed with a retry left (counted, deadline
+        moved on), EXPIRE when it passed with none left, else None."""
+        if now_s < self.deadline_s:
+            return None
+        if self.sends <= self.retries:
+            self.sends += 1
+            self.deadline_s = now_s + self.timeout_s
+            return _Due.RESEND
+        return _Due.EXPIRE
 
 
 @dataclass(kw_only=True)
@@ -1129,14 +1146,11 @@ class Link:
         if not self._pending:
             return
         for pending in list(self._pending.values()):
-            if now < pending.deadline_s:
-                continue
-            if pending.sends <= pending.retries:
-                pending.sends += 1
-                pending.deadline_s = now + pending.timeout_s
+            due = pending.poll(now)
+            if due is _Due.RESEND:
                 self.stats.command_resends += 1
                 self._send_command(pending.command, pending.params, pending.sends - 1)
-            else:
+            elif due is _Due.EXPIRE:
                 self._settle(
                     pending,
                     None,
@@ -1274,13 +1288,12 @@ class Link:
 
     def _service_params(self, now: float) -> None:
         for pending in list(self._pending_params.values()):
-            if now < pending.deadline_s:
-                continue
-            if pending.sends <= pending.retries:
-                pending.sends += 1
-                pending.deadline_s = now + pending.timeout_s
+            due = pending.poll(now)
+            if due is _Due.RESEND:
                 self.stats.command_resends += 1
                 self._send_param_request(pending.name)
+                continue
+            if due is None:
                 continue
             pending.done = True
             pending.error = ParamTimeoutError(
