@@ -466,3 +466,34 @@ class ArduCopterFake(FakeVehicle):
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
         )
         self._heartbeat()
+
+
+def fly_runtime(fake, nominal, trajectory, config, factory=None, interrupt_at_s=None):
+    """Fly a :class:`~companion.runtime.FlightRuntime` against a started fake vehicle (on the
+    point-mass controller unless ``factory`` is given), interrupting it at the fake's
+    ``interrupt_at_s``; return the report and the fake's record."""
+    import io
+
+    from companion.link import Link
+    from companion.runtime import FlightRuntime
+
+    link = Link(fake.url)
+    runtime = FlightRuntime(
+        link,
+        nominal,
+        trajectory,
+        factory or (lambda v, adaptive: PointMassController(v, adaptive)),
+        config,
+        err=io.StringIO(),
+    )
+    if interrupt_at_s is not None:
+
+        def watch():
+            while fake.t_s < interrupt_at_s and runtime.phase.value != "done":
+                threading.Event().wait(0.005)
+            runtime.interrupt()
+
+        threading.Thread(target=watch, daemon=True).start()
+    report = runtime.run(wait_vehicle_s=5.0, handle_signals=False)
+    link.close()
+    return report, fake.record

@@ -1,10 +1,8 @@
 """The flight state machine against a scripted PX4-like vehicle on loopback UDP."""
 
-import io
 import math
 import os
 import sys
-import threading
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -13,10 +11,10 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from companion_fakes import FakeVehicle, PointMassController, Script
+from companion_fakes import FakeVehicle, PointMassController, Script, fly_runtime
 
 from companion.control import ParameterEstimate, TrajectoryPoint
-from companion.link import Link, mavlink
+from companion.link import mavlink
 from companion.runtime import (
     EXIT_ABORTED,
     EXIT_FAILSAFE,
@@ -38,26 +36,7 @@ FAST = {"takeoff_min_s": 1.5, "settle_s": 0.3, "descent_speed_m_s": 1.0, "brake_
 def _fly(script=None, output="attitude", factory=None, interrupt_at_s=None, **cfg):
     options = {**FAST, "output": output, "lockstep": True, **cfg}
     with FakeVehicle(script) as fake:
-        link = Link(fake.url)
-        runtime = FlightRuntime(
-            link,
-            NOMINAL,
-            EIGHT,
-            factory or (lambda v, adaptive: PointMassController(v, adaptive)),
-            FlightConfig(**options),
-            err=io.StringIO(),
-        )
-        if interrupt_at_s is not None:
-
-            def watch():
-                while fake.t_s < interrupt_at_s and runtime.phase.value != "done":
-                    threading.Event().wait(0.005)
-                runtime.interrupt()
-
-            threading.Thread(target=watch, daemon=True).start()
-        report = runtime.run(wait_vehicle_s=5.0, handle_signals=False)
-        link.close()
-    return report, fake.record
+        return fly_runtime(fake, NOMINAL, EIGHT, FlightConfig(**options), factory, interrupt_at_s)
 
 
 def test_handshake_streams_before_offboard_then_arms_flies_lands_and_disarms():

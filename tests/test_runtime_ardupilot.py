@@ -1,9 +1,7 @@
 """The flight state machine against a scripted ArduCopter-like vehicle on loopback UDP."""
 
-import io
 import os
 import sys
-import threading
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -15,12 +13,12 @@ from companion_fakes import (
     COPTER_GUIDED,
     COPTER_LAND,
     ArduCopterFake,
-    PointMassController,
     Script,
+    fly_runtime,
 )
 
-from companion.link import Link, mavlink
-from companion.runtime import EXIT_ABORTED, EXIT_INTERRUPTED, EXIT_OK, FlightConfig, FlightRuntime
+from companion.link import mavlink
+from companion.runtime import EXIT_ABORTED, EXIT_INTERRUPTED, EXIT_OK, FlightConfig
 from companion.trajectory import FigureEight
 from companion.vehicle import default_nominal_path, load_vehicle
 
@@ -40,26 +38,9 @@ ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 def _fly(script=None, output="attitude", interrupt_at_s=None, **cfg):
     options = {**FAST, "output": output, "lockstep": True, **cfg}
     with ArduCopterFake(script) as fake:
-        link = Link(fake.url)
-        runtime = FlightRuntime(
-            link,
-            NOMINAL,
-            SHORT_EIGHT,
-            lambda v, adaptive: PointMassController(v, adaptive),
-            FlightConfig(**options),
-            err=io.StringIO(),
+        return fly_runtime(
+            fake, NOMINAL, SHORT_EIGHT, FlightConfig(**options), None, interrupt_at_s
         )
-        if interrupt_at_s is not None:
-
-            def watch():
-                while fake.t_s < interrupt_at_s and runtime.phase.value != "done":
-                    threading.Event().wait(0.005)
-                runtime.interrupt()
-
-            threading.Thread(target=watch, daemon=True).start()
-        report = runtime.run(wait_vehicle_s=5.0, handle_signals=False)
-        link.close()
-    return report, fake.record
 
 
 def test_ardupilot_vehicle_is_asked_for_guided_not_offboard():
