@@ -64,12 +64,13 @@ class Takeoff:
     ) -> Takeoff:
         """The take-off from rest at ``ground_pos_nwu_m`` / ``ground_yaw_rad`` to ``start``
         (the trajectory's first point), peak speed at most ``speed_m_s``."""
-        ground = tuple(float(v) for v in ground_pos_nwu_m)
+        gx, gy, gz = (float(v) for v in ground_pos_nwu_m)
+        ground = (gx, gy, gz)
         yaw1 = ground_yaw_rad + wrap_angle_rad(start.yaw_rad - ground_yaw_rad)
         dist = float(np.linalg.norm(np.asarray(start.pos_nwu_m) - np.asarray(ground)))
         duration = transition_duration_s(dist, speed_m_s, min_s)
         climb = Transition(ground, tuple(start.pos_nwu_m), duration, ground_yaw_rad, yaw1)
-        return cls(climb, float(settle_s), ground, yaw1 - start.yaw_rad)  # type: ignore[arg-type]
+        return cls(climb, float(settle_s), ground, yaw1 - start.yaw_rad)
 
     @property
     def duration_s(self) -> float:
