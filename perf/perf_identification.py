@@ -34,6 +34,7 @@ import sys
 import numpy as np
 
 from companion.identification import IdentifierConfig
+from companion.model import drag_force_nwu
 from companion.vehicle import Vehicle, default_nominal_path, default_truth_path, load_vehicle
 from sitl.harness import STARTS, FlightConfig, run_flight
 from sitl.wind import PRESET_W20_KT
@@ -49,47 +50,33 @@ def _verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
 
 
-def _rotation(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices FLU -> NWU of unit quaternions (n, 4), (w, x, y, z)."""
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
 def gust_drag_floor(
     series: dict[str, np.ndarray], truth: Vehicle, forgetting: float, period_s: float
 ) -> float:
     """Relative mass error the unmodelled gust drag alone gives a least-squares estimate.
 
-    The identifier's translational rows read M (dv/dt + g e_z) = R T e_z + R F_res(v), F_res
+    The identifier's translational rows read M (dv/dt + g e_z) = R T e_z - F_res(v), F_res
     of eq (8) on the ground velocity v; the plant's drag acts on the air-relative velocity
-    v - w. The difference n = R (F_res(v - w) - F_res(v)) (NWU, N) is a force the regression
-    cannot explain, and the estimate it leaves is M - sum(r . n) / sum(|r|^2), r the mass
+    v - w. The difference d = F_res(v - w) - F_res(v) (NWU, N) is a force the regression
+    cannot explain, and the estimate it leaves is M + sum(r . d) / sum(|r|^2), r the mass
     regressor (dv/dt + g e_z), with each sample weighted by ``forgetting`` per ``period_s``
-    of its age, as the RLS iterations weight it. Returns -sum(r . n) / (M sum(|r|^2)).
+    of its age, as the RLS iterations weight it. Returns sum(r . d) / (M sum(|r|^2)).
     """
     t = series["t_s"]
     vel = series["vel_nwu_m_s"]
-    rot = _rotation(series["quat_nwu_flu"])
     k = np.asarray(truth.drag_coefficient_n_s2_m2, dtype=float)
-
-    def drag_nwu(v_nwu: np.ndarray) -> np.ndarray:
-        v_flu = np.einsum("nji,nj->ni", rot, v_nwu)
-        return np.einsum("nij,nj->ni", rot, -k * v_flu * np.abs(v_flu))
-
-    n = drag_nwu(vel - series["wind_nwu_m_s"]) - drag_nwu(vel)
+    d = np.array(
+        [
+            drag_force_nwu(k, euler, v - w) - drag_force_nwu(k, euler, v)
+            for euler, v, w in zip(series["euler_rad"], vel, series["wind_nwu_m_s"], strict=True)
+        ]
+    )
     r = np.gradient(vel, t, axis=0)
     r[:, 2] += truth.gravity_m_s2
     weight = forgetting ** np.floor((t[-1] - t) / period_s)
-    num = float(np.sum(weight * np.einsum("ni,ni->n", r, n)))
+    num = float(np.sum(weight * np.einsum("ni,ni->n", r, d)))
     den = float(np.sum(weight * np.einsum("ni,ni->n", r, r)))
-    return -num / (truth.mass_kg * den) if den > 0.0 else math.nan
+    return num / (truth.mass_kg * den) if den > 0.0 else math.nan
 
 
 def run_seeds(

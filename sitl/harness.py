@@ -164,10 +164,10 @@ class FlightResult:
     Attributes:
         summary: the JSON object of issue 3 part 6 (see :func:`run_flight`).
         series: the time series when ``record`` was set, else None: one row per control
-            period; the truth (``pos_nwu_m``, ``vel_nwu_m_s``, ``quat_nwu_flu``,
-            ``euler_rad``, ``wind_nwu_m_s`` at the vehicle) for evaluation, the reference,
-            the identifier's Phi and P entries, the commands, and the measured state the
-            controller was given (:data:`MEASURED_SERIES`).
+            period; the truth (``pos_nwu_m``, ``vel_nwu_m_s``, ``euler_rad``, and
+            ``wind_nwu_m_s`` at the vehicle) for evaluation, the reference, the identifier's
+            Phi and P entries, the commands, and the measured state the controller was given
+            (:data:`MEASURED_SERIES`).
     """
 
     summary: dict[str, Any]
@@ -336,7 +336,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
     rec: dict[str, list[Any]] | None = None
     if config.record:
         rec = {k: [] for k in ("t_s", "ref_pos_nwu_m", "pos_nwu_m", "vel_nwu_m_s",
-                                "quat_nwu_flu", "wind_nwu_m_s", "euler_rad", "phi",
+                                "wind_nwu_m_s", "euler_rad", "phi",
                                 "P_diag", "P_offdiag", "saturated", "motor_command", "healthy",
                                 *MEASURED_SERIES)}  # fmt: skip
     motor_map = MotorCommandMap(nominal)
@@ -395,7 +395,6 @@ def run_flight(config: FlightConfig) -> FlightResult:
             rec["ref_pos_nwu_m"].append(ref.pos_nwu_m)
             rec["pos_nwu_m"].append(true_state.pos_nwu_m)
             rec["vel_nwu_m_s"].append(true_state.vel_nwu_m_s)
-            rec["quat_nwu_flu"].append(true_state.quat_nwu_flu)
             rec["wind_nwu_m_s"].append(plant.wind_nwu_m_s)
             rec["euler_rad"].append(frames.euler_from_quat(true_state.quat_nwu_flu))
             rec["phi"].append(phi_from_parameters(ident.mass_kg, ident.inertia_kg_m2))
