@@ -6,6 +6,7 @@ Every controller (inverse dynamics, state feedback, their adaptive variants) imp
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -29,6 +30,11 @@ class TrajectoryPoint:
     yaw_rad: float
     yaw_rate_rad_s: float
     yaw_acc_rad_s2: float
+
+
+def wrap_angle_rad(angle: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def reference_floats(ref: TrajectoryPoint) -> list[float]:

@@ -12,12 +12,11 @@ identified parameters.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from companion.control import TrajectoryPoint
+from companion.control import TrajectoryPoint, wrap_angle_rad
 from companion.trajectory import Transition, transition_duration_s
 
 LIFTOFF_HEIGHT_M = 0.2
@@ -28,11 +27,6 @@ TAKEOFF_MIN_S = 2.0
 """Shortest climb, s."""
 SETTLE_S = 1.0
 """Hold at the trajectory's start after the climb, s."""
-
-
-def wrap_angle_rad(angle: float) -> float:
-    """An angle in [-pi, pi)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)

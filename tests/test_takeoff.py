@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.control import TrajectoryPoint
-from companion.takeoff import LIFTOFF_HEIGHT_M, Takeoff, wrap_angle_rad
+from companion.control import TrajectoryPoint, wrap_angle_rad
+from companion.takeoff import LIFTOFF_HEIGHT_M, Takeoff
 from companion.trajectory import SEPTIC_PEAK_SPEED, transition_duration_s
 
 

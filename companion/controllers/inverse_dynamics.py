@@ -85,10 +85,6 @@ class InverseDynamicsGains:
         return 2.0 * self.attitude_damping * self.attitude_rad_s
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % _TWO_PI - math.pi
-
-
 def _atan_jet(x: float, dx: float, ddx: float) -> tuple[float, float, float]:
     d = 1.0 / (1.0 + x * x)
     return math.atan(x), dx * d, ddx * d - 2.0 * x * dx * dx * d * d

@@ -40,13 +40,13 @@ from companion.control import (
     TrajectoryPoint,
     make_control_output,
     reference_floats,
+    wrap_angle_rad,
 )
 from companion.controllers.inverse_dynamics import InverseDynamicsGains, desired_tilt_jets
 from companion.model import Allocation, AllocationResult
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
-_TWO_PI = 2.0 * math.pi
 _MAX_TILT_RAD = 1.2
 
 
@@ -136,10 +136,6 @@ def lqr_gain(
     q, r = _weights(gains)
     k, _ = _riccati(a, b, q, r, None)
     return k, np.linalg.eigvals(a - b @ k)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % _TWO_PI - math.pi
 
 
 class StateFeedbackController:
@@ -243,7 +239,7 @@ class StateFeedbackController:
             vz - rvz,
             phi - phi_j[0],
             theta - theta_j[0],
-            _wrap(psi - psi_r),
+            wrap_angle_rad(psi - psi_r),
             dphi - phi_j[1],
             dtheta - theta_j[1],
             dpsi - dpsi_r,
