@@ -368,8 +368,8 @@ def run_flight(config: FlightConfig) -> FlightResult:
             assert takeoff is not None
             ref = takeoff.sample(t)
             # off the ground on the nominal law, then the flight law identifies the climb
-            lifted = update is flight_update or takeoff.lifted(meas.pos_nwu_m)
-            update = flight_update if lifted else climb_update
+            if update is climb_update and takeoff.lifted(meas.pos_nwu_m):
+                update = flight_update
         else:
             ref = sample(t - t_traj0)
             update = flight_update
