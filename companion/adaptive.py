@@ -26,7 +26,12 @@ trustworthy, then runs the law:
   the threshold is taken at once).
 
 ``mass_only=True`` identifies the mass only: the attitude path, where the companion does not
-command the torques and the inertia cannot be identified.
+command the torques and the inertia cannot be identified from its own commands.
+
+``applied_input=True``: the identifier is not fed from the law's own commands but by the
+caller, through :meth:`AdaptiveController.observe`, with the command the vehicle reports it
+applied (the attitude path with the flight controller's motor outputs,
+:mod:`companion.motor_outputs`); :meth:`update` then adopts nothing itself and runs the law.
 """
 
 from __future__ import annotations
@@ -59,6 +64,8 @@ class AdaptiveController:
         redesign_interval_s: pacing of small moves for a law with ``costly_redesign``.
         adopt_significance: adopt the mass early when it differs from the belief flown by
             more than this many of its estimated standard deviations.
+        applied_input: the caller feeds the identifier (:meth:`observe`); :meth:`update`
+            only runs the law.
     """
 
     def __init__(
@@ -73,6 +80,7 @@ class AdaptiveController:
         inertia_min_iterations: int = 1,
         redesign_interval_s: float = 0.5,
         adopt_significance: float = 3.0,
+        applied_input: bool = False,
     ) -> None:
         cfg = identifier or IdentifierConfig()
         if mass_only and not cfg.mass_only:
@@ -99,6 +107,26 @@ class AdaptiveController:
             getattr(inner, "drag_coefficients", ())
         ) == tuple(self.identifier.drag_coefficients)
         self._t = 0.0
+        self.applied_input = bool(applied_input)
+
+    def observe(
+        self,
+        state: VehicleState,
+        torque_flu_n_m: Any,
+        thrust_n: float,
+        omega_rad_s: list[float],
+    ) -> bool:
+        """Feed the identifier one period the vehicle reports (``state`` at the period's end,
+        the wrench and rotor speeds applied over it), then adopt; True when an RLS
+        iteration ran. For ``applied_input``; the periods come in time order."""
+        ident = self.identifier
+        if not ident.healthy:
+            return False
+        self._t = float(state.t_s)
+        ran = ident.update(state, torque_flu_n_m, thrust_n, omega_rad_s)
+        if ident.healthy:
+            self._adopt(ran)
+        return ran
 
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
         """Identify from the last applied command, adopt, then run the law."""
@@ -106,7 +134,7 @@ class AdaptiveController:
         self._t = float(state.t_s)
         inner = self.inner
         kin = None
-        if last is not None:
+        if last is not None and not self.applied_input:
             ident = self.identifier
             if ident.healthy:
                 # the state's trigonometry, rotation and drag once for the identifier and

@@ -71,6 +71,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="flight stack: auto (from the vehicle's HEARTBEAT.autopilot), px4 (OFFBOARD) or "
         "ardupilot (ArduCopter GUIDED) (default auto)",
     )
+    parser.add_argument(
+        "--motor-outputs",
+        choices=("auto", "off"),
+        default="auto",
+        help="attitude path: auto asks for the stack's motor outputs (PX4 "
+        "ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW) and, when they come at >= 20 Hz, "
+        "identifies mass and inertia from them; off identifies the mass only (default auto)",
+    )
+    parser.add_argument(
+        "--motor-output-rate",
+        type=float,
+        default=250.0,
+        metavar="HZ",
+        help="rate asked for the motor outputs (default 250)",
+    )
+    parser.add_argument(
+        "--write-rate-params",
+        metavar="FILE",
+        help="write the flight controller's rate-loop gains scaled to the identified inertia: "
+        "a QGroundControl .params file (PX4) or a Mission Planner .parm file (ArduPilot), "
+        "for review; nothing is set on the vehicle",
+    )
     parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
     parser.add_argument(
         "--param-error",
@@ -127,6 +149,23 @@ def _factory(name: str, output: str) -> Any:
         return getattr(importlib.import_module(module_name), attr)
     except (ImportError, AttributeError) as exc:
         raise ValueError(f"--controller {name}: {exc}") from exc
+
+
+def _applied_factory(name: str) -> Any:
+    """The (vehicle, kind) -> adaptive law fed with the vehicle's motor outputs, for a
+    built-in ``--controller`` (None for MODULE:FACTORY: the attitude path then identifies
+    the mass only)."""
+    if name not in CONTROLLERS:
+        return None
+    from companion.controllers import make_controller
+    from companion.identification import IdentifierConfig
+    from companion.motor_outputs import identifier_for_motor_outputs
+
+    def build(vehicle: Any, kind: str) -> Any:
+        ident = identifier_for_motor_outputs(IdentifierConfig(), kind)
+        return make_controller(name, vehicle, True, applied_input=True, identifier=ident)
+
+    return build
 
 
 def trajectory_for(duration_s: float | None, size_m: float, period_s: float, altitude_m: float):
@@ -214,6 +253,8 @@ def fly(
             stale_timeout_wall_s=args.stale_timeout,
             # Callers that build their own namespace (companion demo) leave the choice to auto.
             autopilot=getattr(args, "autopilot", AUTOPILOT_AUTO),
+            motor_outputs=getattr(args, "motor_outputs", "auto"),
+            motor_output_rate_hz=getattr(args, "motor_output_rate", 250.0),
         )
     except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
         raise _InputError(str(exc)) from exc
@@ -233,7 +274,10 @@ def fly(
     else:
         log = link.log
     try:
-        runtime = FlightRuntime(link, nominal, trajectory, factory, config, log=log)
+        runtime = FlightRuntime(
+            link, nominal, trajectory, factory, config, log=log,
+            applied_factory=_applied_factory(args.controller),
+        )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
     finally:
         link.close()

@@ -421,6 +421,9 @@ class AutopilotProfile:
     land_action: str
     motor_output: bool
     preflight_params: tuple[str, ...] = ()
+    motor_report_message: int = mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
+    """The message in which the stack reports its mixer's outputs (PWM): PX4's
+    ACTUATOR_OUTPUT_STATUS, ArduPilot's SERVO_OUTPUT_RAW."""
 
 
 PX4_PROFILE = AutopilotProfile(
@@ -459,6 +462,7 @@ ARDUPILOT_PROFILE = AutopilotProfile(
     land_action="LAND mode",
     motor_output=False,
     preflight_params=(GUID_OPTIONS, ATC_ANGLE_BOOST),
+    motor_report_message=mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
 )
 """ArduCopter: GUIDED (custom mode 4) with SET_ATTITUDE_TARGET; no per-motor offboard input."""
 
@@ -720,6 +724,57 @@ class TelemetryAssembler:
         return state_from_fields(att, pos)
 
 
+MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
+"""Messages with the mixer's outputs. ESC_STATUS (PX4's ESC telemetry, rpm) is decoded when
+the dialect in use defines it (the pymavlink common dialect shipped here does not)."""
+
+
+@dataclass(frozen=True)
+class MotorReport:
+    """The first four motor outputs of one report, stamped on the vehicle's clock.
+
+    Attributes:
+        message: ACTUATOR_OUTPUT_STATUS or SERVO_OUTPUT_RAW (PWM, us) or ESC_STATUS (rpm).
+        kind: ``pwm`` or ``rpm`` (:mod:`companion.motor_outputs`).
+        t_s: the message's time_usec, s since the vehicle booted.
+        values: PWM pulse widths (us) or rotor speeds (rpm), motor order.
+    """
+
+    message: str
+    kind: str
+    t_s: float
+    values: tuple[float, float, float, float]
+
+
+def motor_report_from_message(msg: Any, mtype: str) -> MotorReport | None:
+    """The report a motor-output message carries; None for one that says nothing about
+    motors 1-4 (fewer than four active outputs, another port or ESC batch, no time)."""
+    t_s = float(msg.time_usec) / US_PER_S
+    if mtype == "ACTUATOR_OUTPUT_STATUS":
+        if msg.active < 4:
+            return None
+        values = tuple(float(v) for v in msg.actuator[:4])
+        kind = "pwm"
+    elif mtype == "SERVO_OUTPUT_RAW":
+        if msg.port != 0:
+            return None
+        values = (
+            float(msg.servo1_raw),
+            float(msg.servo2_raw),
+            float(msg.servo3_raw),
+            float(msg.servo4_raw),
+        )
+        kind = "pwm"
+    else:
+        if msg.index != 0:
+            return None
+        values = tuple(float(v) for v in msg.rpm[:4])
+        kind = "rpm"
+    if t_s <= 0.0 or not all(math.isfinite(v) for v in values):
+        return None
+    return MotorReport(mtype, kind, t_s, values)  # type: ignore[arg-type]
+
+
 @dataclass
 class LinkStats:
     """Counters of the link, reported at the end of a flight."""
@@ -781,6 +836,7 @@ class Link:
         """Every parameter value the vehicle sent (PARAM_VALUE), by name."""
         self.last_rx_s = -math.inf
         self._fresh: list[VehicleState] = []
+        self._motor_reports: list[MotorReport] = []
         self._mav.set_send_callback(self._on_send)
         # The fast path: datagrams straight from the socket, the loop's messages framed here.
         self._sock = self._conn.port if self._datagrams else None
@@ -1089,6 +1145,10 @@ class Link:
             )
             if state is not None:
                 self._fresh.append(state)
+        elif mtype in MOTOR_REPORT_TYPES:
+            report = motor_report_from_message(msg, mtype)
+            if report is not None:
+                self._motor_reports.append(report)
         elif mtype == "COMMAND_ACK":
             self._on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
@@ -1118,6 +1178,12 @@ class Link:
     def take_states(self) -> list[VehicleState]:
         """Fresh states assembled since the last call, oldest first."""
         out, self._fresh = self._fresh, []
+        return out
+
+    def take_motor_reports(self) -> list[MotorReport]:
+        """Motor-output reports (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, ESC_STATUS)
+        received since the last call, in arrival order."""
+        out, self._motor_reports = self._motor_reports, []
         return out
 
     # ----- heartbeat, commands ----------------------------------------------------------

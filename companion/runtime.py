@@ -32,6 +32,14 @@ link, and in the report):
   setpoints mean something else (GUID_OPTIONS bit 3 clear, or unread): refused before
   anything is armed.
 
+On the attitude path the companion does not command the motors, so it asks for the stack's
+report of its mixer's outputs (PX4 ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW, at
+``motor_output_rate_hz``), counts them while it streams before arming, and when they come
+at least at :data:`MIN_MOTOR_OUTPUT_RATE_HZ` flies a flight law whose identifier is fed
+with them (:mod:`companion.motor_outputs`: PWM through the nominal motor curves, buffered
+states paired with each output's timestamp): the whole rigid body is identified. Otherwise
+it says so once and identifies the mass only.
+
 The reference helper at the top (:class:`Brake`) is pure.
 """
 
@@ -80,6 +88,7 @@ from companion.link import (
     preflight_verdict,
     resolve_autopilot,
 )
+from companion.motor_outputs import MotorOutputAligner, MotorOutputModel
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.takeoff import SETTLE_S, TAKEOFF_MIN_S, TAKEOFF_SPEED_M_S, Takeoff
@@ -88,6 +97,18 @@ from companion.vehicle import Vehicle, VehicleFileError
 
 ControllerFactory = Callable[[Vehicle, bool], Controller]
 """Builds a controller on a vehicle belief; the bool asks for the adaptive variant."""
+AppliedControllerFactory = Callable[[Vehicle, str], Controller]
+"""Builds the adaptive flight law whose identifier the runtime feeds with the vehicle's
+reported motor outputs of the given kind (``pwm`` or ``rpm``; see
+:meth:`companion.adaptive.AdaptiveController.observe`)."""
+
+MIN_MOTOR_OUTPUT_RATE_HZ = 20.0
+"""Motor outputs slower than this say too little about the rate loop's torques: the
+attitude path then identifies the mass only."""
+MOTOR_OUTPUT_STALE_S = 1.0
+"""Motor outputs this much older than the state (vehicle clock) have stopped: said once."""
+MOTOR_OUTPUTS_AUTO = "auto"
+MOTOR_OUTPUTS_OFF = "off"
 
 OUTPUT_MOTORS = "motors"
 OUTPUT_ATTITUDE = "attitude"
@@ -300,8 +321,18 @@ class FlightConfig:
     slow_telemetry_hz: float = SLOW_TELEMETRY_HZ
     autopilot: str = AUTOPILOT_AUTO
     """auto (from HEARTBEAT.autopilot), px4 or ardupilot."""
+    motor_outputs: str = MOTOR_OUTPUTS_AUTO
+    """Attitude path: auto (ask for the stack's motor outputs and identify the whole body
+    from them when they come) or off (mass only)."""
+    motor_output_rate_hz: float = 250.0
+    """The rate asked for the motor-output report (PX4 sends it at most once per mixer
+    cycle, ArduPilot at most 0.8 SCHED_LOOP_RATE; see docs/sitl.md)."""
 
     def __post_init__(self) -> None:
+        if self.motor_outputs not in (MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_OFF):
+            raise RuntimeConfigError(
+                f"motor_outputs must be auto or off, got {self.motor_outputs!r}"
+            )
         if self.output not in (OUTPUT_MOTORS, OUTPUT_ATTITUDE):
             raise RuntimeConfigError(f"output must be motors or attitude, got {self.output!r}")
         if self.autopilot not in AUTOPILOT_CHOICES:
@@ -318,6 +349,7 @@ class FlightConfig:
             "link_timeout_wall_s",
             "kick_wall_s",
             "command_timeout_wall_s",
+            "motor_output_rate_hz",
         )
         for name in positive:
             value = getattr(self, name)
@@ -413,8 +445,11 @@ class FlightRuntime:
         log: FlightLog | None = None,
         err: TextIO | None = None,
         wall_clock: Callable[[], float] = time.monotonic,
+        applied_factory: AppliedControllerFactory | None = None,
     ) -> None:
-        """Set up a flight; nothing is sent before :meth:`run`."""
+        """Set up a flight; nothing is sent before :meth:`run`. ``applied_factory`` builds
+        the flight law that identifies from the vehicle's motor outputs (attitude path;
+        without it the attitude path identifies the mass only)."""
         self.link = link
         self.nominal = nominal
         self.trajectory = trajectory
@@ -477,6 +512,13 @@ class FlightRuntime:
         self._prebuilt: dict[str, Controller] = {}
         self._first_tick_cpu_s: tuple[float, float] | None = None
         self._freeze_gc = False
+        self.applied_factory = applied_factory
+        self._motor_watch = self._wants_motor_outputs()
+        # per motor-output message seen while streaming before arming: (count, first, last t)
+        self._motor_seen: dict[str, tuple[int, float, float]] = {}
+        self._aligner: MotorOutputAligner | None = None
+        self._motor_message = ""
+        self._motor_stopped_said = False
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -601,10 +643,97 @@ class FlightRuntime:
     def _start_flight_law(self) -> None:
         """Hand the climb to the flight law once airborne: the paper identifies at take-off,
         so the trajectory starts on identified parameters rather than on the nominal ones."""
-        self._flight_controller = self._take_prebuilt("flight") or self.factory(
-            self.nominal, self.config.adaptive
-        )
+        self._flight_controller = self._take_prebuilt("flight") or self._build_flight_law()
         self._controller = self._flight_controller
+
+    def _build_flight_law(self) -> Controller:
+        """The flight law: fed with the reported motor outputs when they are used."""
+        aligner = self._aligner
+        if aligner is not None and self.applied_factory is not None:
+            return self.applied_factory(self.nominal, aligner.kind)
+        return self.factory(self.nominal, self.config.adaptive)
+
+    # ----- motor outputs (the attitude path's identification) --------------------------------
+
+    def _wants_motor_outputs(self) -> bool:
+        cfg = self.config
+        return (
+            cfg.output == OUTPUT_ATTITUDE
+            and cfg.adaptive
+            and cfg.motor_outputs == MOTOR_OUTPUTS_AUTO
+        )
+
+    def _take_motor_reports(self, states: list[VehicleState]) -> None:
+        """Buffer the states and motor-output reports for the identifier, or (while streaming
+        before arming) count the reports to judge their rate."""
+        reports = self.link.take_motor_reports()
+        aligner = self._aligner
+        if aligner is not None:
+            for st in states:
+                aligner.add_state(st.t_s, st)
+            for r in reports:
+                if r.message == self._motor_message:
+                    aligner.add_report(r.t_s, r.values)
+            return
+        if self.phase is not Phase.PRESTREAM:
+            return
+        seen = self._motor_seen
+        for r in reports:
+            n, t0, t1 = seen.get(r.message, (0, r.t_s, r.t_s))
+            seen[r.message] = (n + 1, min(t0, r.t_s), max(t1, r.t_s))
+
+    def _decide_motor_outputs(self) -> None:
+        """After streaming before arming: identify from the motor outputs if they come fast
+        enough, else say once that the attitude path identifies the mass only."""
+        self._motor_watch = False
+        best: tuple[float, str] | None = None
+        for message, (n, t0, t1) in self._motor_seen.items():
+            rate = (n - 1) / (t1 - t0) if n >= 2 and t1 > t0 else 0.0
+            if best is None or rate > best[0]:
+                best = (rate, message)
+        rate, message = best if best is not None else (0.0, "")
+        wanted = mavlink.mavlink_map[self.profile.motor_report_message].msgname
+        info: dict[str, Any] = {"message": message or wanted, "rate_hz": rate, "used": False}
+        self.report.extra["motor_outputs"] = info
+        if rate < MIN_MOTOR_OUTPUT_RATE_HZ or self.applied_factory is None:
+            why = (
+                "the controller cannot take them"
+                if self.applied_factory is None and rate >= MIN_MOTOR_OUTPUT_RATE_HZ
+                else f"{message or wanted} {'at ' + format(rate, '.0f') + ' Hz' if message else 'absent'}"
+                f" (need >= {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz)"
+            )
+            self._say(f"motor outputs not used: {why}; identifying the mass only")
+            return
+        kind = "rpm" if message == "ESC_STATUS" else "pwm"
+        try:
+            flight = self.applied_factory(self.nominal, kind)
+        except Exception as exc:  # a law that cannot be built so: mass only, as without
+            self._say(f"motor outputs not used: {type(exc).__name__}: {exc}; mass only")
+            return
+        self._prebuilt["flight"] = flight
+        self._aligner = MotorOutputAligner(MotorOutputModel(self.nominal), kind)
+        self._motor_message = message
+        info.update(used=True, kind=kind)
+        self._say(
+            f"motor outputs: {message} at {rate:.0f} Hz; identifying mass and inertia from them"
+        )
+
+    def _feed_identifier(self, controller: Controller, t_s: float) -> None:
+        """The periods the motor outputs cover now, to the flight law's identifier."""
+        aligner = self._aligner
+        assert aligner is not None
+        ready = aligner.take_ready()
+        latest = aligner.latest_report_s
+        if not self._motor_stopped_said and (latest is None or t_s - latest > MOTOR_OUTPUT_STALE_S):
+            self._motor_stopped_said = True
+            self._say(f"motor outputs stopped (none for {MOTOR_OUTPUT_STALE_S:g} s): "
+                      "identification waits for them")  # fmt: skip
+            self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
+        if controller is not self._flight_controller:
+            return  # the nominal take-off law: the flight law identifies from its start
+        observe = controller.observe  # type: ignore[attr-defined]
+        for s in ready:
+            observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
 
     def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
         if self._ref_fn is not None:
@@ -857,6 +986,12 @@ class FlightRuntime:
         assert controller is not None
         clock = self.clock
         law0 = clock()
+        if self._aligner is not None:
+            try:
+                self._feed_identifier(controller, t)
+            except Exception as exc:  # reported through the identifier failsafe below
+                self._controller_error = f"motor-output identification: {exc}"
+                self._aligner = None
         step = self._control(controller, state, ref)
         law_us = (clock() - law0) * 1e6
         if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
@@ -1004,6 +1139,8 @@ class FlightRuntime:
             if self._phase_start_s is None:
                 self._phase_start_s = state.t_s
             if state.t_s - self._phase_start_s >= self.config.prestream_s:
+                if self._motor_watch:
+                    self._decide_motor_outputs()
                 self._set_phase(Phase.OFFBOARD)
                 self._advance_commands()
         elif self.phase is Phase.ARMING and self._arm_accepted:
@@ -1122,6 +1259,11 @@ class FlightRuntime:
         self._config_queue = [(m, rate, True) for m in TELEMETRY_CONTROL] + [
             (m, self.config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW
         ]
+        if self._motor_watch:
+            # not essential: without it the attitude path identifies the mass only
+            self._config_queue.append(
+                (self.profile.motor_report_message, self.config.motor_output_rate_hz, False)
+            )
         self._set_phase(Phase.CONFIGURE)
         self._advance_commands()
 
@@ -1174,6 +1316,8 @@ class FlightRuntime:
             wait = self._last_setpoint_wall + kick_s - clock()
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
             states = link.take_states()
+            if self._motor_watch or self._aligner is not None:
+                self._take_motor_reports(states)
             if states:
                 state = states[-1]
                 now = clock()
@@ -1233,6 +1377,12 @@ class FlightRuntime:
             rep.extra["presend_us_median"] = float(np.median(self._presend_us))
             rep.extra["decode_us_median"] = float(np.median(self._decode_us))
         rep.identified = self._identified
+        if self._aligner is not None:
+            rep.extra["motor_outputs"].update(
+                paired=self._aligner.paired,
+                dropped=self._aligner.dropped,
+                reports=self._aligner.reports,
+            )
         s = self.link.stats
         rep.link = {
             "received": s.received,

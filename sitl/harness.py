@@ -21,7 +21,15 @@ quaternion, gyro rates). Output paths:
   (:func:`companion.control.normalized_motor_commands`) to the plant's motors;
 - ``attitude``: the attitude target and the normalised collective thrust to the SITL's own
   PX4-like attitude loop (:class:`sitl.fc.FlightController`, configured with the truth vehicle
-  file as the SITL does), which drives the motors; the identifier then estimates the mass only.
+  file as the SITL does), which drives the motors. With ``motor_outputs`` ``pwm`` (PX4
+  ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW) or ``rpm`` (ESC_STATUS) the flight
+  controller's motor outputs are reported to the companion as over MAVLink, every
+  ``1 / motor_output_rate_hz`` (a stream sends the newest output when its interval has
+  passed) and ``motor_output_latency_s`` late, and paired with the states through
+  :class:`companion.motor_outputs.MotorOutputAligner`, as ``companion fly`` does: the
+  identifier estimates the whole rigid body from them (the lag model on for PWM, off for
+  measured speeds). With ``none`` it estimates the mass only, from the companion's own
+  thrust.
 
 The tracking error is measured on the true position (not the noisy measurement).
 """
@@ -41,6 +49,14 @@ from companion.control import MotorCommandMap, normalized_thrust
 from companion.controllers import CONTROLLER_NAMES, make_controller
 from companion.evaluation import identification_errors
 from companion.identification import IdentifierConfig, phi_from_parameters
+from companion.motor_outputs import (
+    KIND_PWM,
+    KIND_RPM,
+    RAD_S_PER_RPM,
+    MotorOutputAligner,
+    MotorOutputModel,
+    identifier_for_motor_outputs,
+)
 from companion.state import VehicleState
 from companion.takeoff import Takeoff
 from companion.trajectory import FigureEight
@@ -56,6 +72,7 @@ from sitl.sensors import SensorConfig, Sensors
 from sitl.wind import PRESET_W20_KT, Wind, WindConfig
 
 OUTPUTS = ("motors", "attitude")
+MOTOR_OUTPUTS = ("none", KIND_PWM, KIND_RPM)
 STARTS = ("hover", "takeoff")
 PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 
@@ -84,6 +101,11 @@ class FlightConfig:
         param_error_target: which parameter the error applies to: "all", "mass", "Ix",
             "Iy", "Iz" or "products" (the off-diagonal inertia entries).
         output: "motors" or "attitude" (see the module docstring).
+        motor_outputs: on the attitude path, what the flight controller reports of its
+            motors: "pwm", "rpm" or "none" (see the module docstring).
+        motor_output_rate_hz: the motor-output stream's rate (at most the control rate).
+        motor_output_latency_s: how much later than the states of the same instant the
+            motor outputs reach the companion, s.
         start: "hover" or "takeoff" (see the module docstring).
         duration_s: simulated time of the hold and the eights, s (a take-off comes on top).
         turbulence: "none", "light", "moderate" or "severe" (MIL-F-8785C presets).
@@ -105,6 +127,9 @@ class FlightConfig:
     param_error: float = 0.0
     param_error_target: str = "all"
     output: str = "motors"
+    motor_outputs: str = KIND_PWM
+    motor_output_rate_hz: float = 250.0
+    motor_output_latency_s: float = 0.0
     start: str = "hover"
     duration_s: float = 30.0
     turbulence: str = "none"
@@ -131,6 +156,18 @@ class FlightConfig:
             )
         if self.output not in OUTPUTS:
             raise HarnessError(f"output must be one of {OUTPUTS}, got {self.output!r}")
+        if self.motor_outputs not in MOTOR_OUTPUTS:
+            raise HarnessError(
+                f"motor_outputs must be one of {MOTOR_OUTPUTS}, got {self.motor_outputs!r}"
+            )
+        if not (math.isfinite(self.motor_output_rate_hz) and self.motor_output_rate_hz > 0):
+            raise HarnessError(
+                f"motor_output_rate_hz must be finite and > 0, got {self.motor_output_rate_hz}"
+            )
+        if not (math.isfinite(self.motor_output_latency_s) and self.motor_output_latency_s >= 0):
+            raise HarnessError(
+                f"motor_output_latency_s must be finite and >= 0, got {self.motor_output_latency_s}"
+            )
         if self.start not in STARTS:
             raise HarnessError(f"start must be one of {STARTS}, got {self.start!r}")
         if self.param_error_target not in PARAM_ERROR_TARGETS:
@@ -229,9 +266,12 @@ def _laps(config: FlightConfig, hold_s: float) -> float:
 
 
 class _AttitudePath:
-    """The SITL's PX4-like attitude loop fed with the companion's attitude targets."""
+    """The SITL's PX4-like attitude loop fed with the companion's attitude targets, and its
+    motor outputs reported back (when ``config.motor_outputs`` is not "none")."""
 
-    def __init__(self, truth: Vehicle, nominal: Vehicle, t_s: float, airborne: bool) -> None:
+    def __init__(
+        self, truth: Vehicle, nominal: Vehicle, t_s: float, airborne: bool, config: FlightConfig
+    ) -> None:
         from sitl.fc import OFFBOARD, FlightController
 
         self.fc = FlightController(truth)
@@ -240,6 +280,43 @@ class _AttitudePath:
             self.fc.start_airborne(t_s)
         self._offboard = OFFBOARD
         self._in_offboard = False
+        self.kind = config.motor_outputs
+        self.aligner = (
+            None
+            if self.kind == "none"
+            else MotorOutputAligner(MotorOutputModel(nominal), self.kind)
+        )
+        self._interval_s = 1.0 / config.motor_output_rate_hz
+        self._latency_s = config.motor_output_latency_s
+        self._next_report_s = -math.inf
+        # reports sent, not yet arrived: (arrival time, stamp, values)
+        self._in_flight: list[tuple[float, float, list[float]]] = []
+
+    def report(self, t_s: float, cmd: list[float], omega_rad_s: list[float]) -> None:
+        """The motor-output stream at FC time ``t_s``: the command the mixer wrote (as PWM)
+        or the rotors' speeds (as rpm), sent when the stream's interval has passed."""
+        if self.aligner is None or t_s + 1e-9 < self._next_report_s:
+            return
+        self._next_report_s = max(self._next_report_s + self._interval_s, t_s)
+        if self.kind == KIND_PWM:
+            values = self.fc.allocator.pwm_for_commands_us(cmd)
+        else:
+            values = [float(round(w / RAD_S_PER_RPM)) for w in omega_rad_s]  # int32 rpm
+        self._in_flight.append((t_s + self._latency_s, t_s, values))
+
+    def observe(self, ctrl: Any, t_s: float, state: VehicleState) -> None:
+        """Buffer the state, take the reports that arrived by ``t_s`` and feed the periods
+        they cover to the controller's identifier."""
+        aligner = self.aligner
+        if aligner is None:
+            return
+        aligner.add_state(t_s, state)
+        flight = self._in_flight
+        while flight and flight[0][0] <= t_s + 1e-9:
+            _, stamp, values = flight.pop(0)
+            aligner.add_report(stamp, values)
+        for s in aligner.take_ready():
+            ctrl.observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
 
     def command(self, t_s: float, out: Any, meas: Any) -> np.ndarray:
         q = frames.quat_nwu_flu_to_ned_frd(out.attitude_target_nwu_flu)
@@ -312,14 +389,22 @@ def run_flight(config: FlightConfig) -> FlightResult:
     plant.reset(tuple(ref0.pos_nwu_m) if airborne else ground, ref0.yaw_rad, hovering=airborne)
 
     options: dict[str, Any] = {}
+    reported = config.output == "attitude" and config.motor_outputs != "none"
     if config.adaptive:
-        options["mass_only"] = config.output == "attitude"
-        if config.identifier is not None:
-            options["identifier"] = config.identifier
+        options["mass_only"] = config.output == "attitude" and not reported
+        options["applied_input"] = reported
+        ident_cfg = config.identifier or IdentifierConfig()
+        if reported:
+            ident_cfg = identifier_for_motor_outputs(ident_cfg, config.motor_outputs)
+        if config.identifier is not None or reported:
+            options["identifier"] = ident_cfg
     ctrl: Any = make_controller(config.controller, nominal, config.adaptive, **options)
     attitude = (
-        _AttitudePath(truth, nominal, plant.t_s, airborne) if config.output == "attitude" else None
+        _AttitudePath(truth, nominal, plant.t_s, airborne, config)
+        if config.output == "attitude"
+        else None
     )
+    observe = attitude.observe if attitude is not None and config.adaptive else None
 
     dt = 1.0 / config.control_rate_hz
     steps = round(config.duration_s * config.control_rate_hz)
@@ -373,6 +458,9 @@ def run_flight(config: FlightConfig) -> FlightResult:
         else:
             ref = sample(t - t_traj0)
             update = flight_update
+        if observe is not None and update is flight_update:
+            # the flight law identifies from the reports, as it would from its own commands
+            observe(ctrl, t, state)
         out = update(state, ref)
         rx, ry, rz = ref.pos_nwu_m.tolist()
         if not in_takeoff:
@@ -387,6 +475,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
             cmd = commands(out.motor_thrust_n.tolist())
         else:
             cmd = attitude.command(t, out, meas).tolist()
+            attitude.report(t, cmd, plant.omega_rad_s)
         if rec is not None:
             true_state = plant.state
             ident = ctrl.identified() if config.adaptive else ctrl.estimate()

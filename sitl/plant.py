@@ -388,6 +388,11 @@ class Plant:
         return np.array(self._wind_v)
 
     @property
+    def omega_rad_s(self) -> list[float]:
+        """Rotor speeds now, rad/s, PX4 motor order (plain floats: what ESC telemetry reads)."""
+        return list(self._om)
+
+    @property
     def thrust_n(self) -> np.ndarray:
         """Per-motor thrust k2 * omega_i^2 now, N, PX4 motor order."""
         k2 = self._k2

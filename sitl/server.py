@@ -95,7 +95,18 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 0.0,
     mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.0,
     mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 0.0,
+    mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.0,
 }
+MOTOR_OUTPUT_STREAMS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
+        mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+    }
+)
+"""Streams of the mixer's outputs: like PX4's (which send only when the uORB topic was
+published since), each sends at most once per flight-controller cycle, however short the
+interval asked for; see docs/sitl.md for the rates PX4 and ArduPilot allow."""
+
 REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
 ENDPOINT_KINDS = ("udpin", "udpout")
@@ -171,6 +182,7 @@ class Simulation:
         self._meas: Measurement | None = None
         self._meas_tick = -1
         self._cmd: list[float] = [0.0] * 4
+        self._cmd_tick = 0
         if start_airborne:
             if not (math.isfinite(start_altitude_m) and start_altitude_m > 0.0):
                 raise ServerError(f"start altitude must be > 0 m, got {start_altitude_m}")
@@ -218,6 +230,7 @@ class Simulation:
             if phase == 0:
                 self.tick = tick
                 self._cmd = fc.update(tick / rate, self.measurement())
+                self._cmd_tick = tick
             n = min(end - tick, every - phase)
             plant_steps(n, self._cmd, fc.armed)
             tick += n
@@ -227,6 +240,12 @@ class Simulation:
     def motor_command(self) -> list[float]:
         """The normalised motor command the plant is getting now."""
         return self._cmd
+
+    @property
+    def motor_command_t_us(self) -> int:
+        """When the mixer wrote :attr:`motor_command` (its flight-controller cycle), us since
+        boot: what PX4 stamps actuator_outputs with."""
+        return round(self._cmd_tick * self._us_per_tick)
 
 
 # ---------------------------------------------------------------- endpoints
@@ -299,6 +318,8 @@ class _Endpoint:
         for msg_id, hz in DEFAULT_RATES_HZ.items():
             self.streams[msg_id] = _Stream(round(1e6 / hz) if hz > 0 else 0)
         self.next_any_due_us = 0
+        # the flight-controller cycle (tick) each motor-output stream last reported
+        self.motor_sent_tick: dict[int, int] = {}
         self.active: list[tuple[int, _Stream]] = []
         self.recompute_next_due()
         self.last_heartbeat_wall = -math.inf
@@ -597,6 +618,7 @@ class MavlinkServer:
             mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: self._highres_imu,
             mavlink.MAVLINK_MSG_ID_ODOMETRY: self._odometry,
             mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
+            mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
 
@@ -1235,10 +1257,34 @@ class MavlinkServer:
             0,
         )
 
+    def _fresh_motor_output(self, ep: _Endpoint, msg_id: int, tick: int) -> bool:
+        """True once per flight-controller cycle and stream (PX4 sends on a new topic)."""
+        if ep.motor_sent_tick.get(msg_id) == tick:
+            return False
+        ep.motor_sent_tick[msg_id] = tick
+        return True
+
+    def _motor_pwm_us(self) -> list[float]:
+        """The mixer's outputs as PWM pulse widths (us); 0 while disarmed."""
+        if not self.sim.fc.armed:
+            return [0.0] * 4
+        return self.sim.fc.allocator.pwm_for_commands_us(self.sim.motor_command)
+
     def _actuator_output_status(self, ep: _Endpoint) -> Any:
-        cmd = self.sim.motor_command if self.sim.fc.armed else [0.0] * 4
-        pwm = self.sim.fc.allocator.pwm_for_commands_us(cmd) if self.sim.fc.armed else [0.0] * 4
-        return ep.mav.actuator_output_status_encode(self.sim.t_us, 4, pwm + [0.0] * 28)
+        # PX4: time_usec = actuator_outputs.timestamp (when the mixer wrote them), the
+        # outputs as the output driver's values (PWM us here), active = outputs in use
+        t_us = self.sim.motor_command_t_us
+        if not self._fresh_motor_output(ep, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, t_us):
+            return None
+        return ep.mav.actuator_output_status_encode(t_us, 4, self._motor_pwm_us() + [0.0] * 28)
+
+    def _servo_output_raw(self, ep: _Endpoint) -> Any:
+        # ArduPilot style: uint32 time_usec, uint16 pulse widths, port 0 = servos 1-8
+        t_us = self.sim.motor_command_t_us
+        if not self._fresh_motor_output(ep, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, t_us):
+            return None
+        pwm = [round(v) for v in self._motor_pwm_us()]
+        return ep.mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0, *([0] * 8))
 
     def _autopilot_version(self, ep: _Endpoint) -> Any:
         return ep.mav.autopilot_version_encode(
