@@ -308,11 +308,40 @@ def run(args: argparse.Namespace) -> int:
     except _InputError as exc:
         print(f"companion fly: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    path = getattr(args, "write_rate_params", None)
+    if path:
+        result["rate_params"] = write_rate_params(path, result)
     if args.json:
         print(json.dumps(finite_or_none(result), allow_nan=False, default=_json_default))
     else:
         print("\n".join(summary_lines(result)))
     return code
+
+
+def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
+    """Write the rate-loop gains scaled to the identified inertia (companion.rate_params)
+    for the flight's stack; returns what was done, for the result (a problem is said on
+    stderr in one line and nothing is written)."""
+    from companion.rate_params import RateParamsError, rate_params_text
+
+    ident = result.get("identified")
+    stack = result.get("autopilot", "px4")
+    done: dict[str, Any] = {"path": path, "written": False}
+    if ident is None or not result.get("identifier_healthy"):
+        done["reason"] = "no healthy inertia estimate"
+    else:
+        identified = [ident["inertia_kg_m2"][i][i] for i in range(3)]
+        tuned = [result["nominal"]["inertia_kg_m2"][i][i] for i in range(3)]
+        try:
+            text = rate_params_text(stack, identified, tuned)
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(text)
+            done["written"] = True
+        except (RateParamsError, OSError) as exc:
+            done["reason"] = str(exc)
+    if not done["written"]:
+        print(f"companion fly: rate parameters not written: {done['reason']}", file=sys.stderr)
+    return done
 
 
 def finite_or_none(value: Any) -> Any:
