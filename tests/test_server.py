@@ -6,6 +6,7 @@ The server runs in-process in a thread (the CLI tests run it as a subprocess).
 from __future__ import annotations
 
 import io
+import itertools
 import math
 import os
 import socket
@@ -583,3 +584,42 @@ def test_sequence_numbers_count_up_across_messages_and_datagrams(client_factory)
         steps = np.diff(seqs) % 256
         # one sequence for every frame the endpoint sends, in the order sent
         assert np.all(steps == 1), steps[steps != 1]
+
+
+def test_motor_outputs_are_stamped_with_the_mixer_cycle_and_sent_once_per_cycle(client_factory):
+    climb = normalized_motor_commands(VEHICLE, HOVER_THRUSTS_N * 1.1).tolist()
+    with serving(lockstep=True, seed=4) as (_, port):
+        c = client_factory(port)
+        _arm_offboard(c, lambda: c.motor_setpoint(climb))
+        # faster than the mixer: PX4 sends only when the outputs were written since
+        c.set_rate(mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 1000.0)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 1000.0)
+        got: dict[str, list[Any]] = {"ACTUATOR_OUTPUT_STATUS": [], "SERVO_OUTPUT_RAW": []}
+        kinds = [*got, "LOCAL_POSITION_NED"]
+        states_ms = []
+        for _ in range(20):
+            c.motor_setpoint(climb)
+            while True:  # this step's messages up to its fresh state
+                msg = c.wait(kinds, 2.0)
+                assert msg is not None
+                if msg.get_type() != "LOCAL_POSITION_NED":
+                    got[msg.get_type()].append(msg)
+                elif msg.time_boot_ms > c.last_ms:
+                    c.last_ms = msg.time_boot_ms
+                    states_ms.append(c.last_ms)
+                    break
+    expected_pwm = [1000.0 + 1000.0 * u for u in climb]
+    for kind, msgs in got.items():
+        stamps = [m.time_usec for m in msgs]
+        assert len(stamps) >= 15, kind
+        assert len(set(stamps)) == len(stamps), f"{kind} repeated a mixer cycle"
+        # one per 4 ms cycle, each stamped with its cycle: the one that ended at a state
+        assert all(b - a == CONTROL_PERIOD_MS * 1000 for a, b in itertools.pairwise(stamps))
+        assert {t + CONTROL_PERIOD_MS * 1000 for t in stamps} <= {t * 1000 for t in states_ms}
+    status, raw = got["ACTUATOR_OUTPUT_STATUS"][-1], got["SERVO_OUTPUT_RAW"][-1]
+    assert status.active == 4
+    assert status.actuator[:4] == pytest.approx(expected_pwm, abs=1e-3)
+    assert raw.port == 0
+    assert [raw.servo1_raw, raw.servo2_raw, raw.servo3_raw, raw.servo4_raw] == [
+        round(v) for v in expected_pwm
+    ]

@@ -1,0 +1,120 @@
+"""The flight controller's motor outputs as the identifier's applied command."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.identification import IdentifierConfig
+from companion.model import allocation_matrix
+from companion.motor_outputs import (
+    RAD_S_PER_RPM,
+    MotorOutputAligner,
+    MotorOutputError,
+    MotorOutputModel,
+    identifier_for_motor_outputs,
+)
+from companion.vehicle import default_nominal_path, load_vehicle
+
+NOMINAL = load_vehicle(default_nominal_path())
+MODEL = MotorOutputModel(NOMINAL)
+LO, HI = NOMINAL.omega_min_rad_s, NOMINAL.omega_max_rad_s
+# speeds whose thrust every motor's curve covers
+CURVE_LO = max(LO, *(math.sqrt(m.curve.thrust_n[0] / NOMINAL.k2_n_s2) for m in NOMINAL.motors))
+CURVE_HI = min(HI, *(math.sqrt(m.curve.thrust_n[-1] / NOMINAL.k2_n_s2) for m in NOMINAL.motors))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(CURVE_LO * 1.01, CURVE_HI * 0.99), min_size=4, max_size=4))
+def test_pwm_of_a_rotor_speed_through_the_curves_gives_the_speed_back(omega):
+    pwm = [
+        float(m.curve.pwm_for_thrust_us(NOMINAL.k2_n_s2 * w * w))
+        for m, w in zip(NOMINAL.motors, omega, strict=True)
+    ]
+    assert MODEL.omega_from_pwm(pwm) == pytest.approx(omega, rel=1e-9)
+
+
+def test_pwm_below_the_curve_settles_at_the_minimum_speed_and_rpm_converts():
+    floor = [max(LO, math.sqrt(m.curve.thrust_n[0] / NOMINAL.k2_n_s2)) for m in NOMINAL.motors]
+    assert MODEL.omega_from_pwm([0.0] * 4) == pytest.approx(floor)
+    assert MODEL.omega_from_rpm([6000, 0, -60, 60]) == pytest.approx(
+        [6000 * RAD_S_PER_RPM, 0.0, 60 * RAD_S_PER_RPM, 60 * RAD_S_PER_RPM]
+    )
+    with pytest.raises(MotorOutputError):
+        MODEL.omega_from_pwm([1500.0, math.nan, 1500.0, 1500.0])
+    with pytest.raises(MotorOutputError):
+        MODEL.omega("dshot", [1, 2, 3, 4])
+
+
+def test_wrench_is_eq_2_of_the_nominal_file():
+    omega = np.array([610.0, 640.0, 600.0, 655.0])
+    assert MODEL.wrench(omega.tolist()) == pytest.approx(allocation_matrix(NOMINAL) @ omega**2)
+
+
+def test_measured_speeds_switch_the_lag_model_off_and_commanded_ones_keep_it():
+    base = IdentifierConfig(mass_only=True)
+    assert identifier_for_motor_outputs(base, "rpm").command_lag_s == 0.0
+    assert identifier_for_motor_outputs(base, "rpm").mass_only is False
+    assert identifier_for_motor_outputs(base, "pwm").command_lag_s is None
+
+
+def _pwm(t_s: float) -> list[float]:
+    """A known PWM signal, a different ramp per motor."""
+    return [1400.0 + 100.0 * t_s * (i + 1) for i in range(4)]
+
+
+def test_a_pwm_period_gets_the_output_written_at_its_start_once_the_late_report_comes():
+    aligner = MotorOutputAligner(MODEL, "pwm")
+    dt = 0.004
+    out = []
+    for k in range(50):
+        t = k * dt
+        aligner.add_state(t, f"state {k}")
+        # the outputs come at a fifth of the state rate and 10 ms late
+        for j in range(k + 1):
+            tj = j * dt
+            if j % 5 == 0 and tj + 0.010 <= t + 1e-12:
+                aligner.add_report(tj, _pwm(tj))
+        out += aligner.take_ready()
+    assert [s.state for s in out] == [f"state {k}" for k in range(1, len(out) + 1)]
+    assert len(out) >= 40  # all but the ones the late reports do not cover yet
+    for s in out:
+        start = s.t_s - dt  # between reports interpolated (holding the last would be 1e-3 off)
+        assert s.omega_rad_s == pytest.approx(MODEL.omega_from_pwm(_pwm(start)), rel=1e-4)
+        u = MODEL.wrench(s.omega_rad_s)
+        assert s.torque_flu_n_m == pytest.approx(u[:3]) and s.thrust_n == pytest.approx(u[3])
+    assert aligner.dropped == 0
+
+
+def test_an_rpm_period_gets_the_mean_wrench_of_its_two_ends():
+    aligner = MotorOutputAligner(MODEL, "rpm")
+    rpm = [[6000.0 + 10 * k * (i + 1) for i in range(4)] for k in range(3)]
+    for k in range(3):
+        aligner.add_report(0.004 * k, rpm[k])
+    aligner.add_state(0.004, "a")
+    aligner.add_state(0.008, "b")
+    aligner.add_state(0.012, "c")  # not covered: its end has no report yet
+    (s,) = [x for x in aligner.take_ready()]
+    w0, w1 = MODEL.omega_from_rpm(rpm[1]), MODEL.omega_from_rpm(rpm[2])
+    mean = 0.5 * (np.array(MODEL.wrench(w0)) + np.array(MODEL.wrench(w1)))
+    assert s.state == "b" and s.thrust_n == pytest.approx(mean[3])
+    assert s.torque_flu_n_m == pytest.approx(mean[:3])
+
+
+def test_sparse_reports_leave_periods_unpaired_and_stale_states_are_dropped():
+    aligner = MotorOutputAligner(MODEL, "pwm", max_gap_s=0.05, buffer_s=0.2)
+    aligner.add_report(0.0, _pwm(0.0))
+    aligner.add_report(0.1, _pwm(0.1))  # 100 ms apart: too sparse to interpolate
+    for k in range(1, 26):
+        aligner.add_state(0.004 * k, k)
+    assert aligner.take_ready() == []
+    assert aligner.dropped == 24  # the periods inside the gap
+    for k in range(26, 100):  # no report any more: states older than buffer_s go
+        aligner.add_state(0.004 * k, k)
+    (first,) = aligner.take_ready()  # its period starts at the report at 0.1 s
+    assert first.state == 26
+    assert aligner.dropped > 24 + 20
+    aligner.add_report(0.05, _pwm(0.05))  # out of order: ignored
+    assert aligner.reports == 2
