@@ -1,16 +1,21 @@
 import tomllib
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from companion.vehicle import (
+    FAMILY,
     VehicleFileError,
     default_nominal_path,
     default_truth_path,
+    family_paths,
     load_vehicle,
     save_vehicle,
     vehicle_from_dict,
+    vehicle_to_toml,
 )
+from sitl.plant import Plant
 
 
 def _truth_dict():
@@ -84,3 +89,52 @@ def test_broken_file_is_a_clear_error(tmp_path):
         load_vehicle(bad)
     with pytest.raises(VehicleFileError, match="cannot read"):
         load_vehicle(tmp_path / "missing.toml")
+
+
+REAL_MEMBERS = [name for name in FAMILY if name != "paper"]
+
+
+def test_family_lists_the_paper_first_and_its_paths_are_the_defaults():
+    assert FAMILY[0] == "paper"
+    assert family_paths("paper") == (default_truth_path(), default_nominal_path())
+
+
+def test_unknown_family_member_is_a_clear_error():
+    with pytest.raises(VehicleFileError, match="racer5"):
+        family_paths("nope")
+
+
+@pytest.mark.parametrize("name", REAL_MEMBERS)
+def test_family_member_is_a_plausible_propeller_vehicle(name):
+    truth_path, nominal_path = family_paths(name)
+    truth, nominal = load_vehicle(truth_path), load_vehicle(nominal_path)
+    assert 0.3 <= truth.mass_kg <= 3.0
+    assert 0.01 <= truth.k1_n_m_s2 / truth.k2_n_s2 <= 0.03
+    assert 5e-6 <= truth.motor_inertia_kg_m2 <= 2e-4
+    assert 0.015 <= truth.time_constant_s <= 0.06
+    # the centre of mass within 3 cm of the frame centre (the motors' mean position)
+    assert np.linalg.norm(truth.motor_positions_flu_m.mean(axis=0)) <= 0.03
+    off_diagonal = truth.inertia_kg_m2[np.triu_indices(3, k=1)]
+    assert np.all(off_diagonal != 0)
+    tops = np.array([m.curve.thrust_n[-1] for m in truth.motors])
+    assert 0.02 <= np.max(np.abs(tops / tops.mean() - 1)) <= 0.04
+    weight_n = truth.mass_kg * truth.gravity_m_s2
+    assert 2.0 <= tops.sum() / weight_n <= 5.0
+    # the belief: the truth's geometry, rotors, curves, mass and inertia
+    assert vehicle_to_toml(replace(nominal, name=truth.name)) == vehicle_to_toml(truth)
+
+
+@pytest.mark.parametrize("name", FAMILY)
+def test_family_member_hovers_within_its_motor_limits_with_margin(name):
+    plant = Plant(load_vehicle(family_paths(name)[0]))
+    omega = plant.hover_omega_rad_s()
+    v = plant.vehicle
+    span = v.omega_max_rad_s - v.omega_min_rad_s
+    assert np.all(omega >= v.omega_min_rad_s + 0.2 * span)
+    assert np.all(omega <= v.omega_max_rad_s - 0.2 * span)
+
+
+@pytest.mark.parametrize("name", REAL_MEMBERS)
+def test_family_member_hovers_at_40_to_60_percent_throttle(name):
+    command = Plant(load_vehicle(family_paths(name)[0])).hover_command()
+    assert np.all((command >= 0.38) & (command <= 0.62))
