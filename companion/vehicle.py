@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -45,6 +46,29 @@ FAMILY: tuple[str, ...] = ("paper", "racer5", "x450", "x650")
 flies) and ``<name>_nominal.toml`` (the companion's belief) in companion/vehicles/. Besides
 the paper's vehicle: a 5-inch (0.68 kg), a 450-class (1.4 kg) and a 650-class camera carrier
 (2.75 kg) with propeller-realistic rotors; each file says where its numbers come from."""
+
+
+YAW_RATIO_RANGE_M = (0.005, 0.05)
+"""Plausible k1/k2 (yaw torque per thrust) for a propeller: C_P D / (2 pi C_T), which is
+0.01-0.03 m for real propellers from 5 to 18 inches (C_P/C_T 0.3-0.6, D 0.13-0.46 m)."""
+ROTOR_INERTIA_PER_HOVER_THRUST_MAX_KG_M2_N = 1e-4
+"""Plausible rotor inertia per newton of hover thrust. A rotor's inertia is about half a
+uniform rod's, 0.5 m_p D^2 / 12, plus the motor bell's; at hover (40-60 % throttle) real rotors
+give 0.5e-5 (5-inch) .. 3.5e-5 (18-inch carbon, 35 g, ~12 N) kg m^2/N, and heavier rotors
+would need more mass per newton than any propeller has. The bound is 3x the heaviest."""
+THRUST_TO_WEIGHT_RANGE = (1.5, 8.0)
+"""Below 1.5 a multirotor has no authority left to manoeuvre; above 8 only racers fly."""
+HOVER_OMEGA_MARGIN = 0.1
+"""Hover rotor speeds closer than this fraction of omega_min..omega_max to either limit
+leave the controller too little room to steer."""
+
+
+class VehiclePlausibilityWarning(UserWarning):
+    """A vehicle file's numbers are implausible for a propeller multirotor; it still loads.
+
+    :func:`load_vehicle` warns once per finding of :func:`plausibility_findings`; the console
+    scripts print each as one line on stderr.
+    """
 
 
 class VehicleFileError(ValueError):
@@ -130,6 +154,18 @@ class Vehicle:
     def normalized_from_pwm(self, pwm_us: float | np.ndarray) -> float | np.ndarray:
         """Map PWM microseconds to the normalised motor command 0..1 (linear)."""
         return (np.asarray(pwm_us) - self.pwm_min_us) / (self.pwm_max_us - self.pwm_min_us)
+
+    def hover_thrusts_n(self) -> np.ndarray:
+        """Rotor thrusts (N, motor order) of zero torque and a collective equal to the weight.
+
+        Eq (2) in thrust F_i = k2 omega_i^2: sum y_i F_i = 0, sum x_i F_i = 0,
+        sum s_i (k1/k2) F_i = 0, sum F_i = M g. Not checked: an entry <= 0 means no hover.
+        """
+        pos = self.motor_positions_flu_m
+        rows = np.vstack(
+            [pos[:, 1], pos[:, 0], self.spin_signs * (self.k1_n_m_s2 / self.k2_n_s2), np.ones(4)]
+        )
+        return np.linalg.solve(rows, np.array([0.0, 0.0, 0.0, self.mass_kg * self.gravity_m_s2]))
 
     def with_body(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> Vehicle:
         """The same vehicle with another mass and inertia tensor (validated)."""
@@ -313,8 +349,57 @@ def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Veh
     )
 
 
+def plausibility_findings(vehicle: Vehicle) -> tuple[str, ...]:
+    """What is implausible about a valid vehicle for a propeller multirotor, one line each.
+
+    Checks the yaw ratio k1/k2 (:data:`YAW_RATIO_RANGE_M`), the rotor inertia per newton of
+    hover thrust (:data:`ROTOR_INERTIA_PER_HOVER_THRUST_MAX_KG_M2_N`), the thrust-to-weight
+    ratio of the motors' curves capped at k2 omega_max^2 (:data:`THRUST_TO_WEIGHT_RANGE`) and
+    the hover speeds' distance to the limits (:data:`HOVER_OMEGA_MARGIN`). A vehicle that
+    cannot hover at all is not judged on its hover speeds here.
+    """
+    findings = []
+    ratio_m = vehicle.k1_n_m_s2 / vehicle.k2_n_s2
+    lo, hi = YAW_RATIO_RANGE_M
+    if not lo <= ratio_m <= hi:
+        findings.append(
+            f"yaw ratio k1/k2 = {ratio_m:.3g} m is outside {lo}..{hi} m "
+            "(real propellers: 0.01-0.03 m)"
+        )
+    weight_n = vehicle.mass_kg * vehicle.gravity_m_s2
+    per_n = vehicle.motor_inertia_kg_m2 / (weight_n / MOTOR_COUNT)
+    if per_n > ROTOR_INERTIA_PER_HOVER_THRUST_MAX_KG_M2_N:
+        findings.append(
+            f"rotor inertia {vehicle.motor_inertia_kg_m2:.3g} kg m^2 is {per_n:.3g} kg m^2 "
+            f"per N of hover thrust, above {ROTOR_INERTIA_PER_HOVER_THRUST_MAX_KG_M2_N:g} "
+            "(real rotors: 0.5e-5..3.5e-5)"
+        )
+    top_n = vehicle.k2_n_s2 * vehicle.omega_max_rad_s**2
+    max_thrust_n = sum(min(float(m.curve.thrust_n[-1]), top_n) for m in vehicle.motors)
+    lo, hi = THRUST_TO_WEIGHT_RANGE
+    if not lo <= max_thrust_n / weight_n <= hi:
+        findings.append(f"thrust-to-weight {max_thrust_n / weight_n:.2f} is outside {lo}..{hi}")
+    thrust = vehicle.hover_thrusts_n()
+    if np.all(thrust > 0):
+        omega = np.sqrt(thrust / vehicle.k2_n_s2)
+        span = vehicle.omega_max_rad_s - vehicle.omega_min_rad_s
+        low = vehicle.omega_min_rad_s + HOVER_OMEGA_MARGIN * span
+        high = vehicle.omega_max_rad_s - HOVER_OMEGA_MARGIN * span
+        if omega.min() < low or omega.max() > high:
+            findings.append(
+                f"hover rotor speeds {omega.min():.0f}..{omega.max():.0f} rad/s are within "
+                f"{HOVER_OMEGA_MARGIN:.0%} of the limits {vehicle.omega_min_rad_s:g}.."
+                f"{vehicle.omega_max_rad_s:g} rad/s"
+            )
+    return tuple(findings)
+
+
 def load_vehicle(path: str | Path) -> Vehicle:
-    """Read and validate a vehicle file; :class:`VehicleFileError` names what is wrong."""
+    """Read and validate a vehicle file; :class:`VehicleFileError` names what is wrong.
+
+    Each of :func:`plausibility_findings` is a :class:`VehiclePlausibilityWarning` naming the
+    file (the vehicle still loads: the paper's own numbers are not a propeller's).
+    """
     path = Path(path)
     source = str(path)
     try:
@@ -325,7 +410,10 @@ def load_vehicle(path: str | Path) -> Vehicle:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise VehicleFileError("file", f"not valid TOML: {exc}", source) from exc
-    return vehicle_from_dict(data, source)
+    vehicle = vehicle_from_dict(data, source)
+    for finding in plausibility_findings(vehicle):
+        warnings.warn(f"{path.name}: {finding}", VehiclePlausibilityWarning, stacklevel=2)
+    return vehicle
 
 
 def packaged_vehicle_path(name: str) -> Path:

@@ -37,6 +37,9 @@ def test_sitl_fly_prints_a_human_summary():
     proc = _sitl("--duration", "0.5", "--no-adaptive", "--controller", "state-feedback")
     assert proc.returncode == 0, proc.stderr
     assert "position error: RMS" in proc.stdout and "state-feedback (fixed)" in proc.stdout
+    # the paper's rotors are no propeller's: said once, in one line
+    assert proc.stderr.count("sitl fly: warning: paper_truth.toml: yaw ratio k1/k2 = 5 m") == 1
+    assert "VehiclePlausibilityWarning" not in proc.stderr
 
 
 def test_sitl_fly_rejects_a_bad_param_error():

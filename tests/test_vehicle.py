@@ -1,4 +1,5 @@
 import tomllib
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -7,10 +8,12 @@ import pytest
 from companion.vehicle import (
     FAMILY,
     VehicleFileError,
+    VehiclePlausibilityWarning,
     default_nominal_path,
     default_truth_path,
     family_paths,
     load_vehicle,
+    plausibility_findings,
     save_vehicle,
     vehicle_from_dict,
     vehicle_to_toml,
@@ -138,3 +141,47 @@ def test_family_member_hovers_within_its_motor_limits_with_margin(name):
 def test_family_member_hovers_at_40_to_60_percent_throttle(name):
     command = Plant(load_vehicle(family_paths(name)[0])).hover_command()
     assert np.all((command >= 0.38) & (command <= 0.62))
+
+
+def test_paper_vehicle_warns_that_its_rotors_are_no_propellers():
+    with pytest.warns(VehiclePlausibilityWarning) as record:
+        load_vehicle(default_truth_path())
+    messages = [str(w.message) for w in record]
+    assert len(messages) == 2
+    assert messages[0].startswith("paper_truth.toml: yaw ratio k1/k2 = 5 m")
+    assert "rotor inertia 0.001 kg m^2" in messages[1]
+
+
+@pytest.mark.parametrize("name", REAL_MEMBERS)
+def test_family_member_loads_without_plausibility_warnings(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", VehiclePlausibilityWarning)
+        for path in family_paths(name):
+            load_vehicle(path)
+
+
+def _family_dict(name="x450"):
+    return tomllib.loads(family_paths(name)[0].read_text())
+
+
+def test_weak_motors_are_implausible():
+    data = _family_dict()
+    data["body"]["mass_kg"] = 2.9  # hover within 10 % of omega_max
+    findings = plausibility_findings(vehicle_from_dict(data))
+    assert any(f.startswith("thrust-to-weight 1.27") for f in findings)
+    assert any(f.startswith("hover rotor speeds") for f in findings)
+
+
+def test_overpowered_motors_are_implausible():
+    data = _family_dict()
+    data["body"]["mass_kg"] = 0.25
+    findings = plausibility_findings(vehicle_from_dict(data))
+    assert any(f.startswith("thrust-to-weight 14.7") for f in findings)
+    assert any(f.startswith("hover rotor speeds") for f in findings)
+
+
+def test_a_weak_yaw_ratio_is_implausible():
+    data = _family_dict()
+    data["rotors"]["k1_n_m_s2"] = data["rotors"]["k2_n_s2"] * 0.004
+    (finding,) = plausibility_findings(vehicle_from_dict(data))
+    assert finding.startswith("yaw ratio k1/k2 = 0.004 m")
