@@ -25,7 +25,15 @@ What it emulates (PX4 v1.14 behaviour, simplified where noted):
   and each motor's thrust through the inverse of its own thrust curve to the normalised
   command.
 * The motor path (HIL_ACTUATOR_CONTROLS): the four commands pass through unchanged while armed
-  in OFFBOARD.
+  in OFFBOARD, for ``COM_MOT_EXP_T`` s after each frame (a few control periods; this SITL's own
+  parameter, PX4 has none). A motor command that stops coming is not held open-loop for the
+  whole ``COM_OF_LOSS_T``: the SITL's attitude loop holds the vehicle level at hover thrust
+  until the setpoint-loss failsafe takes over.
+* Only usable setpoints count for the offboard stream: a SET_ATTITUDE_TARGET must carry an
+  attitude or at least roll and pitch rates (PX4's ``handle_message_set_attitude_target``
+  publishes nothing else), so a frame whose type_mask ignores them is rejected.
+* Failsafe parameters (:data:`FAILSAFE_PARAMS`) can be tightened but not loosened while armed,
+  so no PARAM_SET can switch the setpoint-loss failsafe off in flight.
 * Hold, land and take-off use the SITL's own cascaded position controller (P on position,
   PID on velocity, PX4's default gains) on top of the same attitude loop.
 * A land detector like PX4's: landed when the vertical speed is small and the thrust is well
@@ -241,6 +249,9 @@ class ParamSpec:
 PARAM_SPECS: dict[str, ParamSpec] = {
     "COM_OF_LOSS_T": ParamSpec(1.0, 0.1, 60.0, "s without offboard setpoints before failsafe"),
     "COM_FAIL_ACT_T": ParamSpec(5.0, 0.0, 60.0, "s of Hold after a failsafe before landing"),
+    "COM_MOT_EXP_T": ParamSpec(
+        0.02, 0.004, 1.0, "s a per-motor command stays applied (then level hold; SITL only)"
+    ),
     "COM_DISARM_LAND": ParamSpec(2.0, -1.0, 20.0, "s landed before auto-disarm (<= 0: off)"),
     "COM_DISARM_PRFLT": ParamSpec(10.0, -1.0, 60.0, "s armed without take-off before disarm"),
     "MPC_THR_HOVER": ParamSpec(0.5, 0.05, 0.95, "normalised hover thrust (derived default)"),
@@ -253,6 +264,10 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "MC_PITCHRATE_MAX": ParamSpec(220.0, 0.0, 1800.0, "deg/s pitch rate limit"),
     "MC_YAWRATE_MAX": ParamSpec(200.0, 0.0, 1800.0, "deg/s yaw rate limit"),
 }
+
+
+FAILSAFE_PARAMS = frozenset({"COM_OF_LOSS_T", "COM_FAIL_ACT_T", "COM_MOT_EXP_T"})
+"""Timeouts of the setpoint-loss failsafes: larger is looser, refused while armed."""
 
 
 @dataclass(frozen=True)
@@ -548,6 +563,7 @@ class FlightController:
         self._inertia = np.asarray(vehicle.inertia_kg_m2, dtype=float)
         self._I = tuple(float(v) for v in self._inertia.ravel())
         self.params: dict[str, float] = {name: spec.default for name, spec in PARAM_SPECS.items()}
+        self.armed = False
         hover = vehicle.mass_kg * vehicle.gravity_m_s2 / self.max_thrust_n
         self.params["MPC_THR_HOVER"] = float(min(max(hover, 0.05), 0.95))
         for name, value in (params or {}).items():
@@ -557,7 +573,6 @@ class FlightController:
         self._g = float(vehicle.gravity_m_s2)
 
         self.mode: FlightMode = POSCTL
-        self.armed = False
         self.landed_state = LandedState.ON_GROUND
         self.events: list[StatusEvent] = []
 
@@ -578,6 +593,8 @@ class FlightController:
         self._sp_type_mask = 0
         self._sp_motors: list[float] = [0.0] * MOTOR_COUNT
         self._sp_motors_armed = False
+        # yaw the motor path's expiry hold keeps; None while motor commands are fresh
+        self._motor_hold_yaw: float | None = None
 
         self._capture_pending = True
         self._pos_target = [0.0, 0.0, 0.0]
@@ -602,7 +619,7 @@ class FlightController:
     # ------------------------------------------------------------ parameters
 
     def set_param(self, name: str, value: float) -> Reply:
-        """Set a parameter within its range (PARAM_SET)."""
+        """Set a parameter within its range (PARAM_SET); failsafe timeouts only down while armed."""
         spec = PARAM_SPECS.get(name)
         if spec is None:
             return Reply(Result.DENIED, f"unknown parameter {name}")
@@ -610,6 +627,12 @@ class FlightController:
         if not (math.isfinite(value) and spec.lo <= value <= spec.hi):
             return Reply(
                 Result.DENIED, f"{name} must be in [{spec.lo:g}, {spec.hi:g}], got {value:g}"
+            )
+        if self.armed and name in FAILSAFE_PARAMS and value > self.params[name]:
+            return Reply(
+                Result.DENIED,
+                f"{name} cannot be raised while armed ({self.params[name]:g} -> {value:g}): "
+                "it would weaken a failsafe",
             )
         self.params[name] = value
         return ACCEPTED
@@ -772,6 +795,14 @@ class FlightController:
         use_att = not type_mask & TYPEMASK_ATTITUDE_IGNORE
         use_thrust = not type_mask & TYPEMASK_THRUST_IGNORE
         rate_given = tuple(not type_mask & bit for bit in _RATE_IGNORE_BITS)
+        if not (use_att or (rate_given[0] and rate_given[1])):
+            # PX4 publishes neither an attitude nor a rate setpoint for such a frame, so it
+            # does not keep OFFBOARD alive either
+            return Reply(
+                Result.DENIED,
+                f"Setpoint rejected: type_mask {type_mask} ignores the attitude and the "
+                "roll and pitch rates",
+            )
         q_new = None
         if use_att:
             q = [float(v) for v in q_ned_frd]
@@ -861,7 +892,7 @@ class FlightController:
             self._check_auto_disarm(t_s)
         if self.mode == TAKEOFF:
             self._check_takeoff_done(t_s, pos)
-        self.motor_command = self._output(dt, pos, vel, meas)
+        self.motor_command = self._output(t_s, dt, pos, vel, meas)
         return self.motor_command
 
     def _check_offboard_loss(self, t_s: float) -> None:
@@ -960,13 +991,16 @@ class FlightController:
         return [0.0] * MOTOR_COUNT
 
     def _output(
-        self, dt: float, pos: list[float], vel: list[float], meas: Measurement
+        self, t_s: float, dt: float, pos: list[float], vel: list[float], meas: Measurement
     ) -> list[float]:
         if not self.armed:
             return self._idle()
         landed = self.landed_state == LandedState.ON_GROUND
         if self.mode == OFFBOARD:
             if self._sp_kind == SetpointKind.MOTORS:
+                if t_s - self._sp_times[0] > self.params["COM_MOT_EXP_T"]:
+                    return self._motors_expired(t_s, dt, meas, landed)
+                self._motor_hold_yaw = None
                 self._target_q = None
                 cmd = list(self._sp_motors) if self._sp_motors_armed else [0.0] * MOTOR_COUNT
                 if cmd != self._last_motor_cmd:
@@ -986,14 +1020,31 @@ class FlightController:
             dt, meas, q_sp, (0.0, 0.0, 0.0), (False, False, False), thrust, landed
         )
 
+    def _motors_expired(
+        self, t_s: float, dt: float, meas: Measurement, landed: bool
+    ) -> list[float]:
+        """The motor path's command is older than COM_MOT_EXP_T: level at hover thrust (idle
+        on the ground) until new commands come or the setpoint-loss failsafe takes over."""
+        if self._motor_hold_yaw is None:
+            self._motor_hold_yaw = _yaw_of(meas.quat_nwu_flu.tolist())
+            # the rate loop has not run on the motor path: its integrators are stale
+            self._reset_integrators()
+            self._say(t_s, Severity.WARNING, "Motor commands stopped: holding level")
+        if landed:
+            return self._idle()
+        hover = self.params["MPC_THR_HOVER"]
+        self._target_type_mask = 0
+        self._thrust_demand = hover
+        q_level = _quat_from_thrust_yaw((0.0, 0.0, 1.0), self._motor_hold_yaw)
+        return self._attitude_control(
+            dt, meas, q_level, (0.0, 0.0, 0.0), (False, False, False), hover, landed
+        )
+
     def _offboard_attitude(self, dt: float, meas: Measurement, landed: bool) -> list[float]:
         thrust = self._sp_thrust if self._sp_thrust is not None else self.params["MPC_THR_HOVER"]
+        # attitude_setpoint admits only an attitude or roll and pitch rates: q_sp None means
+        # a rate setpoint
         q_sp = self._sp_q
-        if q_sp is None and not any(self._sp_rate_given):
-            # neither attitude nor rates: keep the last attitude target, or level at this yaw
-            q_sp = self._target_q or _quat_from_thrust_yaw(
-                (0.0, 0.0, 1.0), _yaw_of(meas.quat_nwu_flu.tolist())
-            )
         self._target_type_mask = self._sp_type_mask
         self._thrust_demand = thrust
         return self._attitude_control(

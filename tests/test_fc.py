@@ -164,6 +164,10 @@ def test_motor_path_applies_commands_only_in_offboard_while_armed():
         (LEVEL_NED, (0.0, 0.0, 0.0), math.inf, RATES_IGNORED),
         (LEVEL_NED, (math.nan, 0.0, 0.0), 0.5, 0),
         (LEVEL_NED, (0.0, 100.0, 0.0), 0.5, 0),
+        # every field masked (199 = rates, thrust and attitude ignored): nothing to fly
+        (LEVEL_NED, (0.0, 0.0, 0.0), 0.5, 199),
+        # a yaw rate alone: PX4 publishes no rate setpoint without roll and pitch rates
+        (LEVEL_NED, (0.0, 0.0, 0.3), 0.5, fcm.TYPEMASK_ATTITUDE_IGNORE | 3),
     ],
 )
 def test_bad_attitude_setpoints_are_rejected_and_never_applied(q, rates, thrust, mask):
@@ -175,6 +179,78 @@ def test_bad_attitude_setpoints_are_rejected_and_never_applied(q, rates, thrust,
     assert (sim.fc._sp_q, sim.fc._sp_thrust, sim.fc._sp_times) == before
     sim.advance(sim.ticks_for(0.5))
     assert abs(sim.plant.state.pos_nwu_m[2] - 2.0) < 0.2
+
+
+def test_a_fully_masked_setpoint_stream_does_not_allow_offboard():
+    sim = _sim(airborne=False)
+    for _ in range(10):
+        reply = sim.fc.attitude_setpoint(sim.t_s, LEVEL_NED, (0.0, 0.0, 0.0), 0.5, 199)
+        assert reply.result == Result.DENIED
+        sim.advance(sim.fc_every)
+    assert not sim.fc.offboard_stream_ok(sim.t_s)
+    assert sim.fc.command_set_mode(sim.t_s, fcm.OFFBOARD).result == Result.DENIED
+    # roll and pitch rates (yaw rate and attitude ignored) are a usable rate setpoint
+    rates_only = fcm.TYPEMASK_ATTITUDE_IGNORE | fcm.TYPEMASK_YAW_RATE_IGNORE
+    for _ in range(2):
+        assert sim.fc.attitude_setpoint(
+            sim.t_s, LEVEL_NED, (0.0, 0.0, 0.0), 0.5, rates_only
+        ).accepted
+        sim.advance(sim.fc_every)
+    assert sim.fc.command_set_mode(sim.t_s, fcm.OFFBOARD).accepted
+
+
+def _max_tilt_after_motor_commands_stop(expiry_s: float) -> tuple[float, list[str]]:
+    """Hover on the motor path, send one roll-heavy command, go silent: the largest tilt over
+    the next 1.5 s (the offboard-loss failsafe comes at 1 s) and the events."""
+    sim = Simulation(
+        VEHICLE,
+        sensor_config=SensorConfig.ideal(),
+        start_airborne=True,
+        fc_params={"COM_MOT_EXP_T": expiry_s},
+    )
+    hover_cmd = sim.fc.allocator.commands_for_thrusts(sim.plant.hover_thrusts_n())
+    for _ in range(3):
+        sim.fc.actuator_setpoint(sim.t_s, hover_cmd, True)
+        sim.advance(sim.fc_every)
+    assert sim.fc.command_set_mode(sim.t_s, fcm.OFFBOARD).accepted
+    for _ in range(50):
+        sim.fc.actuator_setpoint(sim.t_s, hover_cmd, True)
+        sim.advance(sim.fc_every)
+    sim.fc.take_events()
+    # right motors (PX4 quad-x 0 and 3) up, left ones down: a pure roll torque
+    last = [c + d for c, d in zip(hover_cmd, (0.05, -0.05, -0.05, 0.05), strict=True)]
+    sim.fc.actuator_setpoint(sim.t_s, last, True)
+    tilt = 0.0
+    for _ in range(round(1.5 / FC_PERIOD_S)):
+        sim.advance(sim.fc_every)
+        rot = frames.rotation_from_quat(sim.plant.state.quat_nwu_flu)
+        tilt = max(tilt, math.degrees(math.acos(min(max(rot[2, 2], -1.0), 1.0))))
+    return tilt, [e.text for e in sim.fc.take_events()]
+
+
+def test_a_stale_motor_command_expires_and_the_vehicle_is_held_level():
+    tilt, texts = _max_tilt_after_motor_commands_stop(fcm.PARAM_SPECS["COM_MOT_EXP_T"].default)
+    assert tilt < 10.0
+    assert texts[0] == "Motor commands stopped: holding level"
+    assert texts[1].startswith("Failsafe: offboard setpoints lost")
+    # the same command held open-loop for the whole loss timeout flips the vehicle
+    held_tilt, _ = _max_tilt_after_motor_commands_stop(1.0)
+    assert held_tilt > 60.0
+
+
+def test_failsafe_timeouts_can_be_tightened_but_not_loosened_while_armed():
+    sim = _sim()
+    fc = sim.fc
+    for name in sorted(fcm.FAILSAFE_PARAMS):
+        before = fc.params[name]
+        reply = fc.set_param(name, fcm.PARAM_SPECS[name].hi)
+        assert reply.result == Result.DENIED and "cannot be raised while armed" in reply.reason
+        assert fc.params[name] == before
+        lower = max(before / 2.0, fcm.PARAM_SPECS[name].lo)
+        assert fc.set_param(name, lower).accepted
+    assert fc.set_param("MIS_TAKEOFF_ALT", 10.0).accepted  # not a failsafe: free
+    assert fc.command_arm(sim.t_s, False, force=True).accepted
+    assert fc.set_param("COM_OF_LOSS_T", 60.0).accepted
 
 
 @pytest.mark.parametrize("bad", [math.nan, -math.inf, 1.01, -0.05])
