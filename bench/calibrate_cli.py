@@ -13,6 +13,8 @@ from bench.sensor_cal import load_calibration
 from bench.sensor_cal_cli import add_cal_arguments, calibrate_sensors, summary
 from bench.sweep import progress_bar, run_sweep
 
+DEPRECATED = {"--base-vehicle": "--nominal"}
+
 DESCRIPTION = (
     "The whole flow on one port: calibrate the force sensors, sweep every motor up and "
     "down, fit, and write the vehicle file, the autopilot parameters, the plots and the logs."
@@ -27,7 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_cal_arguments(parser)
     add_fit_arguments(parser)
     parser.add_argument(
-        "--sensor-cal", default=None, help="reuse this sensor calibration instead of making one"
+        "--sensor-cal",
+        default=None,
+        metavar="FILE",
+        help="reuse this sensor calibration JSON instead of making one",
     )
     parser.add_argument("--resume", action="store_true", help="continue a cut sweep in --out-dir")
 
@@ -47,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
             elif args.resume and args.out.exists():
                 cal = load_calibration(args.out)
             else:
-                cal = calibrate_sensors(client, args)
+                cal = calibrate_sensors(client, args, args.out)
                 print(summary(cal), file=sys.stderr)
             confirm_arming(args.yes)
             run_sweep(

@@ -15,6 +15,8 @@ from bench.rig import FAULT_KINDS, RigError, RigOptions, VirtualRig
 from bench.rig_model import PWM_GRID_US
 from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
 
+DEPRECATED = {"--vehicle": "--truth"}
+
 DESCRIPTION = (
     "Serve a virtual thrust rig (motors from a vehicle file's truth, FSR-402 sensors, the "
     "board's watchdog and injectable faults) on a pseudo-terminal, and print its path."
@@ -33,7 +35,13 @@ def _fault(text: str) -> tuple[str, float]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bench emulate``."""
-    parser.add_argument("--vehicle", type=Path, default=None, help="truth vehicle file")
+    parser.add_argument(
+        "--truth",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="truth vehicle file the rig's motors follow (default: the shipped paper_truth)",
+    )
     parser.add_argument("--seed", type=int, default=1, help="seed of the rig's spreads and noise")
     parser.add_argument(
         "--time-scale",
@@ -66,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"bench emulate: --fields {args.fields!r}: letters from RVIT", file=sys.stderr)
         return EXIT_USAGE
     try:
-        vehicle = load_vehicle(args.vehicle or default_truth_path())
+        vehicle = load_vehicle(args.truth or default_truth_path())
         rig = VirtualRig(
             vehicle,
             RigOptions(

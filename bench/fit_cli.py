@@ -12,6 +12,8 @@ from bench.outputs import fit_rows, write_outputs
 from bench.sweep import read_log
 from companion.vehicle import default_nominal_path, load_vehicle
 
+DEPRECATED = {"--base-vehicle": "--nominal"}
+
 DESCRIPTION = (
     "Fit each motor's thrust against PWM (a line over the usable range and a curved model "
     "with the high-speed fall-off, 95 % intervals, residual checks, k2 and the yaw torque "
@@ -23,19 +25,29 @@ DESCRIPTION = (
 def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared with calibrate."""
     parser.add_argument(
-        "--base-vehicle",
+        "--nominal",
         type=Path,
         default=None,
-        help="vehicle file whose motor section is replaced (default: the shipped nominal)",
+        metavar="FILE",
+        help="nominal vehicle file whose motor section is replaced (default: the shipped "
+        "paper_nominal)",
     )
-    parser.add_argument("--out-dir", type=Path, default=Path("bench-out"), help="output folder")
+    parser.add_argument(
+        "--out-dir",
+        type=Path,
+        default=Path("bench-out"),
+        metavar="DIR",
+        help="folder for vehicle.toml, the parameter files, fit.json and the plots",
+    )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bench fit``."""
-    parser.add_argument("--csv", type=Path, default=Path("sweep.csv"), help="sweep log")
+    parser.add_argument(
+        "--csv", type=Path, default=Path("sweep.csv"), metavar="FILE", help="sweep log to fit"
+    )
     add_fit_arguments(parser)
 
 
@@ -57,7 +69,7 @@ def text_summary(report: dict) -> str:
 
 def fit_and_write(args: argparse.Namespace, extra: dict | None = None) -> dict:
     """Fit the log in ``args.csv`` and write every output; return the report."""
-    base = args.base_vehicle or default_nominal_path()
+    base = args.nominal or default_nominal_path()
     fits, means = fit_rows(read_log(args.csv), load_vehicle(base))
     report, _ = write_outputs(
         fits, base, args.out_dir, plots=not args.no_plots, extra=extra, means=means

@@ -20,6 +20,8 @@ from bench.sensor_cal import (
 )
 from bench.sweep import progress_bar
 
+DEPRECATED = {"--out": "--sensor-cal"}
+
 DESCRIPTION = (
     "Calibrate the rig's FSR-402 sensors: known loads (placed by the rig, or by you when "
     "asked), rising then falling; fits log F against log R per sensor for the rig's "
@@ -40,13 +42,17 @@ def add_cal_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--loads-g",
         default=",".join(f"{g:g}" for g in DEFAULT_LOADS_G),
-        help="calibration masses per sensor, grams (default %(default)s)",
+        help="calibration masses per sensor, grams",
     )
     parser.add_argument(
-        "--cal-settle", type=float, default=DEFAULT_SETTLE_S, help="settle per load, s"
+        "--cal-settle", type=float, default=DEFAULT_SETTLE_S, metavar="S", help="settle per load, s"
     )
     parser.add_argument(
-        "--cal-average", type=float, default=DEFAULT_AVERAGE_S, help="averaging per load, s"
+        "--cal-average",
+        type=float,
+        default=DEFAULT_AVERAGE_S,
+        metavar="S",
+        help="averaging per load, s",
     )
 
 
@@ -54,7 +60,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bench sensor-cal``."""
     _options.add_port(parser)
     add_cal_arguments(parser)
-    parser.add_argument("--out", type=Path, default=Path("sensor_cal.json"), help="output JSON")
+    parser.add_argument(
+        "--sensor-cal",
+        type=Path,
+        default=Path("sensor_cal.json"),
+        metavar="FILE",
+        help="sensor calibration JSON to write",
+    )
     parser.add_argument("--json", action="store_true", help="print the calibration as JSON")
 
 
@@ -76,8 +88,10 @@ def summary(cal: SensorCalibration) -> str:
     return "\n".join(lines)
 
 
-def calibrate_sensors(client: BenchClient, args: argparse.Namespace) -> SensorCalibration:
-    """Run the calibration on an open client and save it to ``args.out``."""
+def calibrate_sensors(
+    client: BenchClient, args: argparse.Namespace, path: Path
+) -> SensorCalibration:
+    """Run the calibration on an open client and save it to ``path``."""
     cal = run_sensor_cal(
         client,
         parse_loads(args.loads_g),
@@ -86,7 +100,7 @@ def calibrate_sensors(client: BenchClient, args: argparse.Namespace) -> SensorCa
         prompt=prompt_user,
         progress=progress_bar(sys.stderr),
     )
-    save_calibration(cal, args.out)
+    save_calibration(cal, path)
     return cal
 
 
@@ -95,12 +109,12 @@ def run(args: argparse.Namespace) -> int:
 
     def body() -> int:
         with _options.open_client(args) as client:
-            cal = calibrate_sensors(client, args)
+            cal = calibrate_sensors(client, args, args.sensor_cal)
         print(summary(cal), file=sys.stderr)
         if args.json:
-            print(json.dumps({**cal.to_dict(), "file": str(args.out)}))
+            print(json.dumps({**cal.to_dict(), "file": str(args.sensor_cal)}))
         else:
-            print(f"sensor calibration written to {args.out}")
+            print(f"sensor calibration written to {args.sensor_cal}")
         return 0
 
     return _options.guarded(body)

@@ -22,8 +22,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _options.add_port(parser)
     _options.add_limits(parser)
     _options.add_sweep(parser)
-    parser.add_argument("--sensor-cal", type=Path, required=True, help="JSON from bench sensor-cal")
-    parser.add_argument("--csv", type=Path, default=Path("sweep.csv"), help="sample log")
+    parser.add_argument(
+        "--sensor-cal",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="sensor calibration JSON from bench sensor-cal",
+    )
+    parser.add_argument(
+        "--csv", type=Path, default=Path("sweep.csv"), metavar="FILE", help="sample log to write"
+    )
     parser.add_argument("--resume", action="store_true", help="continue the sweep in --csv")
 
 

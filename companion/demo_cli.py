@@ -24,12 +24,13 @@ os.environ.setdefault("MAVLINK20", "1")
 
 DESCRIPTION = (
     "Fly the paper's figure-eight with the adaptive inverse-dynamics controller against "
-    "`sitl serve --lockstep` on loopback UDP, from a nominal vehicle 30 %% wrong; print the "
+    "`sitl serve --lockstep` on loopback UDP, from a nominal vehicle 30 % wrong; print the "
     "tracking error and the identified versus true parameters; plot them."
 )
 READY_PREFIX = "sitl: ready"
 READY_TIMEOUT_S = 60.0
 EXIT_SITL_FAILED = 1
+DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate", "--out": "--out-dir"}
 
 
 class DemoError(RuntimeError):
@@ -43,31 +44,73 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.3,
         metavar="E",
-        help="the belief's mass and inertia are (1+E) times the nominal file's (default 0.3)",
+        help="relative error of the belief: its mass and inertia are (1+E) times the nominal "
+        "file's",
     )
     parser.add_argument(
-        "--controller", choices=("inverse-dynamics", "state-feedback"), default="inverse-dynamics"
+        "--controller",
+        choices=("inverse-dynamics", "state-feedback"),
+        default="inverse-dynamics",
+        help="inverse-dynamics (eq 9-13) or state-feedback (eq 14)",
     )
-    parser.add_argument("--adaptive", action=argparse.BooleanOptionalAction, default=True)
-    parser.add_argument("--output", choices=("motors", "attitude"), default="motors")
-    parser.add_argument("--duration", type=float, metavar="S", help="trajectory time, s")
-    parser.add_argument("--size", type=float, default=3.0, help="eight's extent north, m")
-    parser.add_argument("--period", type=float, default=8.0, help="one eight at speed, s")
-    parser.add_argument("--altitude", type=float, default=1.5, help="eight's height, m")
-    parser.add_argument("--rate", type=float, default=250.0, help="control rate, Hz")
-    parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
-    parser.add_argument("--truth", metavar="FILE", help="truth vehicle file the SITL flies")
+    parser.add_argument(
+        "--adaptive",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="identify mass and inertia on-line and fly on the estimate",
+    )
+    parser.add_argument(
+        "--output",
+        choices=("motors", "attitude"),
+        default="motors",
+        help="control path: motors (HIL_ACTUATOR_CONTROLS) or attitude (SET_ATTITUDE_TARGET)",
+    )
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="trajectory time, s (default one eight)"
+    )
+    parser.add_argument(
+        "--size", type=float, default=3.0, metavar="M", help="eight's extent north, m"
+    )
+    parser.add_argument(
+        "--period", type=float, default=8.0, metavar="S", help="one eight at speed, s"
+    )
+    parser.add_argument(
+        "--altitude", type=float, default=1.5, metavar="M", help="eight's height, m"
+    )
+    parser.add_argument(
+        "--control-rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz"
+    )
+    parser.add_argument(
+        "--nominal",
+        metavar="FILE",
+        help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
+    )
+    parser.add_argument(
+        "--truth",
+        metavar="FILE",
+        help="truth vehicle file the SITL flies (default: the shipped paper_truth)",
+    )
     parser.add_argument("--seed", type=int, default=1, help="the SITL's random seed")
     parser.add_argument(
-        "--turbulence", choices=("none", "light", "moderate", "severe"), default="none"
+        "--turbulence",
+        choices=("none", "light", "moderate", "severe"),
+        default="none",
+        help="Dryden turbulence level",
     )
-    parser.add_argument("--wind-speed", type=float, default=0.0, metavar="M_S")
-    parser.add_argument("--no-sensor-noise", action="store_true")
     parser.add_argument(
-        "--out",
+        "--wind-speed", type=float, default=0.0, metavar="M_S", help="mean wind speed, m/s"
+    )
+    parser.add_argument(
+        "--sensor-noise",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the SITL's sensor noise and biases",
+    )
+    parser.add_argument(
+        "--out-dir",
         default="companion-demo",
         metavar="DIR",
-        help="directory for the flight log and the plots (default ./companion-demo)",
+        help="folder for the flight log and the plots",
     )
     parser.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -81,8 +124,8 @@ def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
         "sitl.cli",
         "serve",
         "--lockstep",
-        "--lockstep-rate",
-        f"{args.rate:g}",
+        "--control-rate",
+        f"{args.control_rate:g}",
         "--mavlink",
         f"udpout:127.0.0.1:{port}",
         "--seed",
@@ -93,8 +136,8 @@ def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
         f"{args.wind_speed:g}",
     ]
     if args.truth:
-        cmd += ["--vehicle", args.truth]
-    if args.no_sensor_noise:
+        cmd += ["--truth", args.truth]
+    if not args.sensor_noise:
         cmd.append("--no-sensor-noise")
     return cmd
 
@@ -231,7 +274,7 @@ def run(args: argparse.Namespace) -> int:
     except VehicleFileError as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return 1
-    out_dir = Path(args.out)
+    out_dir = Path(args.out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         log = FlightLog(out_dir / "flight")
@@ -253,13 +296,13 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller,
         adaptive=args.adaptive,
         output=args.output,
-        vehicle=args.vehicle,
+        nominal=args.nominal,
         param_error=args.param_error,
         duration=args.duration,
         size=args.size,
         period=args.period,
         altitude=args.altitude,
-        rate=args.rate,
+        control_rate=args.control_rate,
         lockstep=True,
         wait=30.0,
         stale_timeout=2.0,

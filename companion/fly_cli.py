@@ -27,6 +27,7 @@ DESCRIPTION = (
 )
 
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
+DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate"}
 EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
 
@@ -39,22 +40,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--connect",
         default=DEFAULT_URL,
         metavar="URL",
-        help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a "
-        f"serial device (default {DEFAULT_URL})",
+        help="pymavlink connection: udpin:HOST:PORT (listen: the vehicle sends first), "
+        "udpout:HOST:PORT (send first), tcp:HOST:PORT or a serial device",
     )
-    parser.add_argument("--baud", type=int, default=57600, help="serial baud rate")
+    parser.add_argument("--baud", type=int, default=57600, help="serial baud rate, bit/s")
     parser.add_argument(
         "--controller",
         default="inverse-dynamics",
         metavar="NAME",
         help="inverse-dynamics (eq 9-13) or state-feedback (eq 14); or MODULE:FACTORY, a "
-        "callable (vehicle, adaptive) -> Controller (default inverse-dynamics)",
+        "callable (vehicle, adaptive) -> Controller",
     )
     parser.add_argument(
         "--adaptive",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="identify mass and inertia on-line and fly on the estimate (default on)",
+        help="identify mass and inertia on-line and fly on the estimate",
     )
     parser.add_argument(
         "--output",
@@ -62,22 +63,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="motors",
         help="motors: HIL_ACTUATOR_CONTROLS per motor (full identification; PX4 SITL only, "
         "refused on ArduPilot); attitude: SET_ATTITUDE_TARGET with normalised thrust (mass "
-        "only) (default motors)",
+        "only)",
     )
     parser.add_argument(
         "--autopilot",
         choices=AUTOPILOT_CHOICES,
         default=AUTOPILOT_AUTO,
         help="flight stack: auto (from the vehicle's HEARTBEAT.autopilot), px4 (OFFBOARD) or "
-        "ardupilot (ArduCopter GUIDED) (default auto)",
+        "ardupilot (ArduCopter GUIDED)",
     )
-    parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
+    parser.add_argument(
+        "--nominal",
+        metavar="FILE",
+        help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
+    )
     parser.add_argument(
         "--param-error",
         type=float,
         default=0.0,
         metavar="E",
-        help="scale the belief's mass and inertia by 1+E (e.g. 0.3 for 30 %% too heavy)",
+        help="relative error of the belief: its mass and inertia scaled by 1+E (0.3: 30 %% "
+        "too heavy)",
     )
     parser.add_argument(
         "--duration",
@@ -85,24 +91,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="trajectory time in s (hold + eights + ramp; default one eight)",
     )
-    parser.add_argument("--size", type=float, default=3.0, help="eight's extent north, m")
-    parser.add_argument("--period", type=float, default=8.0, help="one eight at speed, s")
-    parser.add_argument("--altitude", type=float, default=1.5, help="eight's height, m")
-    parser.add_argument("--rate", type=float, default=250.0, help="control rate, Hz")
+    parser.add_argument(
+        "--size", type=float, default=3.0, metavar="M", help="eight's extent north, m"
+    )
+    parser.add_argument(
+        "--period", type=float, default=8.0, metavar="S", help="one eight at speed, s"
+    )
+    parser.add_argument(
+        "--altitude", type=float, default=1.5, metavar="M", help="eight's height, m"
+    )
+    parser.add_argument(
+        "--control-rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz"
+    )
     parser.add_argument(
         "--lockstep",
         action="store_true",
         help="flag HIL_ACTUATOR_CONTROLS as lock-step (a lock-step simulator)",
     )
     parser.add_argument(
-        "--wait", type=float, default=30.0, metavar="S", help="wait for the vehicle, s"
+        "--wait", type=float, default=30.0, metavar="S", help="wait for the vehicle's heartbeat, s"
     )
     parser.add_argument(
         "--stale-timeout",
         type=float,
         default=1.0,
         metavar="S",
-        help="wall seconds without fresh telemetry before the failsafe (default 1)",
+        help="wall seconds without fresh telemetry before the failsafe",
     )
     parser.add_argument(
         "--log", metavar="PATH", help="write PATH.tlog (all MAVLink) and PATH.csv (per tick)"
@@ -198,7 +212,7 @@ def fly(
     from companion.vehicle import VehicleFileError, default_nominal_path, load_vehicle
 
     try:
-        nominal = load_vehicle(args.vehicle or default_nominal_path())
+        nominal = load_vehicle(args.nominal or default_nominal_path())
         if args.param_error:
             nominal = nominal.with_param_error(args.param_error)
     except VehicleFileError as exc:
@@ -208,7 +222,7 @@ def fly(
         trajectory = trajectory_for(args.duration, args.size, args.period, args.altitude)
         config = FlightConfig(
             output=args.output,
-            rate_hz=args.rate,
+            rate_hz=args.control_rate,
             adaptive=args.adaptive,
             lockstep=args.lockstep,
             stale_timeout_wall_s=args.stale_timeout,

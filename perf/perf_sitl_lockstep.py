@@ -68,7 +68,7 @@ def _start_sitl(seed: int) -> tuple[subprocess.Popen[str], int]:
         "sitl.cli",
         "serve",
         "--lockstep",
-        "--lockstep-rate",
+        "--control-rate",
         str(CONTROL_RATE_HZ),
         "--physics-rate",
         str(PHYSICS_RATE_HZ),

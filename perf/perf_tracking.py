@@ -50,7 +50,7 @@ def _rms_udp(job: tuple[str, str, str, bool, float, float]) -> float:
     _, turbulence, controller, adaptive, error, duration = job
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, "-m", "companion.cli", "demo", "--json", "--no-plots",
-               "--out", out, "--controller", controller, "--param-error", str(error),
+               "--out-dir", out, "--controller", controller, "--param-error", str(error),
                "--duration", str(duration), "--turbulence", turbulence, "--seed", str(SEED),
                "--adaptive" if adaptive else "--no-adaptive"]  # fmt: skip
         proc = subprocess.run(

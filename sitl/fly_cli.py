@@ -22,46 +22,82 @@ DESCRIPTION = (
     "Fly the figure-eight with the paper's controllers against the SITL plant in-process "
     "and print the tracking and identification errors."
 )
+DEPRECATED = {"--vehicle": "--nominal"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options mirror :class:`sitl.harness.FlightConfig`."""
     d = FlightConfig()
-    parser.add_argument("--controller", choices=CONTROLLER_NAMES, default=d.controller)
+    parser.add_argument(
+        "--controller", choices=CONTROLLER_NAMES, default=d.controller,
+        help="inverse-dynamics (eq 9-13) or state-feedback (eq 14)",
+    )  # fmt: skip
     parser.add_argument(
         "--adaptive", action=argparse.BooleanOptionalAction, default=d.adaptive,
-        help="identify mass and inertia on-line (default: on)",
+        help="identify mass and inertia on-line",
     )  # fmt: skip
     parser.add_argument(
         "--param-error", type=float, default=d.param_error, metavar="E",
-        help="scale the nominal mass and inertia by (1 + E), e.g. -0.4 or 0.8",
+        help="relative error of the belief: nominal mass and inertia scaled by (1 + E), e.g. -0.4 or 0.8",
     )  # fmt: skip
     parser.add_argument(
-        "--param-error-target", choices=PARAM_ERROR_TARGETS, default=d.param_error_target
-    )
-    parser.add_argument("--output", choices=OUTPUTS, default=d.output)
+        "--param-error-target", choices=PARAM_ERROR_TARGETS, default=d.param_error_target,
+        help="which parameters --param-error scales",
+    )  # fmt: skip
+    parser.add_argument(
+        "--output", choices=OUTPUTS, default=d.output,
+        help="control path: motors (per-motor commands) or attitude (attitude and thrust)",
+    )  # fmt: skip
     parser.add_argument(
         "--start", choices=STARTS, default=d.start,
         help="hover: airborne at the eight's start on the wrong belief; takeoff: from the "
-        "ground as companion fly does, identifying during the climb (default: hover)",
+        "ground as companion fly does, identifying during the climb",
     )  # fmt: skip
-    parser.add_argument("--duration", type=float, default=d.duration_s, metavar="S")
-    parser.add_argument("--turbulence", choices=sorted(PRESET_W20_KT), default=d.turbulence)
-    parser.add_argument("--wind-speed", type=float, default=d.wind_speed_m_s, metavar="M_S")
     parser.add_argument(
-        "--sensor-noise", action=argparse.BooleanOptionalAction, default=d.sensor_noise
+        "--duration", type=float, default=d.duration_s, metavar="S", help="flight time, s"
     )
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--physics-rate", type=float, default=d.physics_rate_hz, metavar="HZ")
-    parser.add_argument("--control-rate", type=float, default=d.control_rate_hz, metavar="HZ")
     parser.add_argument(
-        "--truth", default=None, metavar="FILE", help="vehicle file the plant flies"
+        "--turbulence", choices=sorted(PRESET_W20_KT), default=d.turbulence,
+        help="Dryden turbulence level",
+    )  # fmt: skip
+    parser.add_argument(
+        "--wind-speed", type=float, default=d.wind_speed_m_s, metavar="M_S",
+        help="mean wind speed, m/s",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sensor-noise", action=argparse.BooleanOptionalAction, default=d.sensor_noise,
+        help="sensor noise and biases",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=d.seed, help="seed of every random stream")
+    parser.add_argument(
+        "--physics-rate", type=float, default=d.physics_rate_hz, metavar="HZ",
+        help="physics step rate, Hz",
+    )  # fmt: skip
+    parser.add_argument(
+        "--control-rate", type=float, default=d.control_rate_hz, metavar="HZ",
+        help="control rate, Hz",
+    )  # fmt: skip
+    parser.add_argument(
+        "--truth", default=None, metavar="FILE",
+        help="truth vehicle file the plant flies (default: the shipped paper_truth)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--nominal", default=None, metavar="FILE",
+        help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--size", type=float, default=d.size_m, metavar="M", help="eight's extent north, m"
     )
-    parser.add_argument("--vehicle", default=None, metavar="FILE", help="the nominal belief")
-    parser.add_argument("--size", type=float, default=d.size_m, metavar="M")
-    parser.add_argument("--period", type=float, default=d.period_s, metavar="S")
-    parser.add_argument("--altitude", type=float, default=d.altitude_m, metavar="M")
-    parser.add_argument("--yaw-amplitude", type=float, default=d.yaw_amplitude_rad, metavar="RAD")
+    parser.add_argument(
+        "--period", type=float, default=d.period_s, metavar="S", help="one eight at speed, s"
+    )
+    parser.add_argument(
+        "--altitude", type=float, default=d.altitude_m, metavar="M", help="eight's height, m"
+    )
+    parser.add_argument(
+        "--yaw-amplitude", type=float, default=d.yaw_amplitude_rad, metavar="RAD",
+        help="yaw swing of the eight, rad",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -82,7 +118,7 @@ def config_from_args(args: argparse.Namespace) -> FlightConfig:
         physics_rate_hz=args.physics_rate,
         control_rate_hz=args.control_rate,
         truth_path=args.truth,
-        nominal_path=args.vehicle,
+        nominal_path=args.nominal,
         size_m=args.size,
         period_s=args.period,
         altitude_m=args.altitude,

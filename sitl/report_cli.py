@@ -15,6 +15,7 @@ DESCRIPTION = (
     "Build PNG figures matching the paper's Figs. 5-11 and claims.md, a table that checks "
     "each claim with the measured numbers, from a sweep's results and a few reference flights."
 )
+DEPRECATED = {"--out": "--out-dir", "--reference-error": "--param-error"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,16 +24,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--results",
         type=Path,
         default=Path("sweep.jsonl"),
-        help="results of `sitl sweep` (default sweep.jsonl)",
+        metavar="FILE",
+        help="results of `sitl sweep`",
     )
-    parser.add_argument("--out", type=Path, default=Path("report"), help="output folder")
     parser.add_argument(
-        "--reference-error",
+        "--out-dir",
+        type=Path,
+        default=Path("report"),
+        metavar="DIR",
+        help="folder for the figures and claims.md",
+    )
+    parser.add_argument(
+        "--param-error",
         type=float,
         default=0.3,
-        help="initial parameter error of the reference flight (default 0.3)",
+        metavar="E",
+        help="relative error of the belief in the reference flights",
     )
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        metavar="N",
+        help="worker processes for the reference flights (default: one per core)",
+    )
     parser.add_argument("--no-plots", action="store_true", help="only the claims table")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -45,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
             raise ReportError(f"{args.results} has no results; run `sitl sweep` first")
         report = build_report(
             rows,
-            args.out,
-            reference_error=args.reference_error,
+            args.out_dir,
+            reference_error=args.param_error,
             workers=max(1, args.workers),
             plots=not args.no_plots,
         )

@@ -37,6 +37,7 @@ DESCRIPTION = (
 )
 DEFAULT_ENDPOINT = "udpout:127.0.0.1:14540"
 TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
+DEPRECATED = {"--vehicle": "--truth", "--lockstep-rate": "--control-rate"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"answer whoever sent); repeatable; default {DEFAULT_ENDPOINT}",
     )
     parser.add_argument(
-        "--vehicle", metavar="FILE", help="truth vehicle file (default: the shipped paper_truth)"
+        "--truth", metavar="FILE", help="truth vehicle file (default: the shipped paper_truth)"
     )
     parser.add_argument(
         "--wind-speed",
@@ -76,11 +77,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="advance one control period per setpoint received (deterministic for a seed)",
     )
     parser.add_argument(
-        "--lockstep-rate",
+        "--control-rate",
         type=float,
         default=DEFAULT_LOCKSTEP_RATE_HZ,
         metavar="HZ",
-        help="control rate of the lock-step",
+        help="control rate of the lock-step, Hz: one period per setpoint",
     )
     parser.add_argument(
         "--lockstep-timeout",
@@ -89,22 +90,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wall seconds without setpoints while armed before the lock-step runs in real time",
     )
-    parser.add_argument("--speed", type=float, default=1.0, help="real-time speed factor")
     parser.add_argument(
-        "--physics-rate", type=float, default=1000.0, metavar="HZ", help="physics step rate"
+        "--speed", type=float, default=1.0, metavar="X", help="real-time speed factor"
+    )
+    parser.add_argument(
+        "--physics-rate", type=float, default=1000.0, metavar="HZ", help="physics step rate, Hz"
     )
     parser.add_argument(
         "--fc-rate",
         type=float,
         default=DEFAULT_FC_RATE_HZ,
         metavar="HZ",
-        help="flight-controller loop rate",
+        help="flight-controller loop rate, Hz",
     )
     parser.add_argument(
-        "--duration", type=float, metavar="S", help="stop after this much simulated time"
+        "--duration", type=float, metavar="S", help="stop after this much simulated time, s"
     )
     parser.add_argument(
-        "--no-sensor-noise", action="store_true", help="ideal sensors (no noise, no bias)"
+        "--sensor-noise",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="sensor noise and biases (--no-sensor-noise: ideal sensors)",
     )
     parser.add_argument(
         "--start-airborne",
@@ -112,7 +118,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start hovering, armed, in Hold (AUTO.LOITER) at --start-altitude",
     )
     parser.add_argument(
-        "--start-altitude", type=float, default=2.0, metavar="M", help="with --start-airborne"
+        "--start-altitude",
+        type=float,
+        default=2.0,
+        metavar="M",
+        help="height of the --start-airborne hover, m",
     )
     parser.add_argument(
         "--param",
@@ -150,9 +160,9 @@ def build_server(args: argparse.Namespace) -> MavlinkServer:
             raise _CliError(f"--{name.replace('_', '-')} must be finite")
     if args.wind_speed < 0.0:
         raise _CliError("--wind-speed must be >= 0")
-    vehicle = load_vehicle(args.vehicle or default_truth_path())
+    vehicle = load_vehicle(args.truth or default_truth_path())
     wind = WindConfig.preset(args.turbulence, args.wind_speed, math.radians(args.wind_heading))
-    sensors = SensorConfig.ideal() if args.no_sensor_noise else SensorConfig()
+    sensors = SensorConfig() if args.sensor_noise else SensorConfig.ideal()
     sim = Simulation(
         vehicle,
         physics_rate_hz=args.physics_rate,
@@ -167,7 +177,7 @@ def build_server(args: argparse.Namespace) -> MavlinkServer:
     config = ServerConfig(
         endpoints=tuple(parse_endpoint(e) for e in (args.mavlink or [DEFAULT_ENDPOINT])),
         lockstep=args.lockstep,
-        lockstep_rate_hz=args.lockstep_rate,
+        lockstep_rate_hz=args.control_rate,
         lockstep_timeout_s=args.lockstep_timeout,
         speed=args.speed,
         duration_s=args.duration,
@@ -201,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
             "ready": True,
             "endpoints": endpoints,
             "lockstep": bool(args.lockstep),
-            "lockstep_rate_hz": args.lockstep_rate,
+            "lockstep_rate_hz": args.control_rate,
             "physics_rate_hz": args.physics_rate,
             "system_id": 1,
             "component_id": 1,

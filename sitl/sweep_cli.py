@@ -26,6 +26,12 @@ DESCRIPTION = (
     "Rows are appended to a JSON-lines file as they finish; --resume skips finished points."
 )
 ONE_AT_A_TIME = ("mass", "Ix", "Iy", "Iz", "products")
+DEPRECATED = {
+    "--errors": "--param-errors",
+    "--targets": "--param-error-targets",
+    "--vehicle": "--truth",
+    "--no-progress": "--quiet",
+}
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -66,10 +72,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``sitl sweep``."""
     default_errors = ",".join(f"{e:g}" for e in DEFAULT_ERRORS)
     parser.add_argument(
-        "--errors",
+        "--param-errors",
         type=_floats,
         default=DEFAULT_ERRORS,
-        help=f"relative parameter errors, 'a,b,c' or 'start:stop:step' (default {default_errors})",
+        metavar="LIST",
+        help="relative errors of the belief's parameters, 'a,b,c' or 'start:stop:step' "
+        f"(default {default_errors})",
     )
     parser.add_argument(
         "--one-at-a-time",
@@ -77,61 +85,98 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also apply the error to each parameter alone: " + ", ".join(ONE_AT_A_TIME),
     )
     parser.add_argument(
-        "--targets",
+        "--param-error-targets",
         type=_names(PARAMETER_TARGETS),
         default=None,
-        help="which parameters the error applies to (default all = mass and inertia together)",
+        metavar="LIST",
+        help="which parameters the error applies to, comma separated "
+        f"({', '.join(PARAMETER_TARGETS)}; default all = mass and inertia together)",
     )
-    parser.add_argument("--controllers", type=_names(CONTROLLERS), default=CONTROLLERS)
-    parser.add_argument("--adaptive", choices=("both", "on", "off"), default="both")
+    parser.add_argument(
+        "--controllers",
+        type=_names(CONTROLLERS),
+        default=CONTROLLERS,
+        metavar="LIST",
+        help=f"controllers, comma separated (default {','.join(CONTROLLERS)})",
+    )
+    parser.add_argument(
+        "--adaptive",
+        choices=("both", "on", "off"),
+        default="both",
+        help="fly adaptive (on), fixed (off) or each point both ways",
+    )
     parser.add_argument(
         "--turbulence",
         type=_names(("none", "light", "moderate", "severe")),
         default=("none",),
-        help="wind levels, comma separated",
+        metavar="LIST",
+        help="turbulence levels, comma separated (none, light, moderate, severe; default none)",
     )
-    parser.add_argument("--wind-speed", type=float, default=0.0, help="mean wind, m/s")
+    parser.add_argument(
+        "--wind-speed", type=float, default=0.0, metavar="M_S", help="mean wind speed, m/s"
+    )
     parser.add_argument(
         "--seeds",
         type=_seeds,
         default=(0, 1, 2),
-        help="a count N (seeds 0..N-1) or a comma list (default 3)",
+        metavar="N|LIST",
+        help="a count N (seeds 0..N-1) or a comma list (default 3: seeds 0,1,2)",
     )
-    parser.add_argument("--duration", type=float, default=30.0, help="flight length, s")
+    parser.add_argument(
+        "--duration", type=float, default=30.0, metavar="S", help="flight length, s"
+    )
     parser.add_argument(
         "--output",
         choices=("motors", "attitude"),
         default="motors",
-        help="control path of the flights",
+        help="control path of the flights: motors (per-motor) or attitude (attitude and thrust)",
     )
     parser.add_argument(
         "--start",
         choices=STARTS,
         default="hover",
-        help="hover: airborne on the wrong belief; takeoff: from the ground as companion fly",
+        help="hover: airborne on the wrong belief; takeoff: from the ground as companion fly "
+        "(the paper's claims are checked on takeoff: docs/sweeps.md)",
     )
-    parser.add_argument("--vehicle", type=Path, default=None, help="truth vehicle file")
-    parser.add_argument("--nominal", type=Path, default=None, help="nominal vehicle file")
+    parser.add_argument(
+        "--truth",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="truth vehicle file the plant flies (default: the shipped paper_truth)",
+    )
+    parser.add_argument(
+        "--nominal",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="nominal vehicle file, the controllers' belief (default: the shipped paper_nominal)",
+    )
     parser.add_argument(
         "--results",
         type=Path,
         default=Path("sweep.jsonl"),
-        help="JSON-lines results file (default sweep.jsonl)",
+        metavar="FILE",
+        help="JSON-lines results file written row by row",
     )
     parser.add_argument("--resume", action="store_true", help="skip points already in --results")
     parser.add_argument(
         "--workers",
         type=int,
         default=os.cpu_count() or 1,
+        metavar="N",
         help="local worker processes (default: one per core)",
     )
     parser.add_argument(
         "--scheduler",
         default=None,
+        metavar="ADDRESS",
         help="Dask distributed scheduler address, e.g. tcp://127.0.0.1:8786",
     )
-    parser.add_argument("--no-progress", action="store_true")
-    parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    parser.add_argument(
+        "--json", action="store_true", help="print one JSON object at the end (no progress bar)"
+    )
 
 
 def spec_from_args(args: argparse.Namespace) -> SweepSpec:
@@ -142,15 +187,15 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         output=args.output,
         start=args.start,
         wind_speed_m_s=args.wind_speed,
-        truth_path=str(args.vehicle) if args.vehicle else None,
+        truth_path=str(args.truth) if args.truth else None,
         nominal_path=str(args.nominal) if args.nominal else None,
     )
-    targets = args.targets or ("all",)
+    targets = args.param_error_targets or ("all",)
     if args.one_at_a_time:
         targets = tuple(dict.fromkeys((*targets, *ONE_AT_A_TIME)))
     adaptive = {"both": (True, False), "on": (True,), "off": (False,)}[args.adaptive]
     return SweepSpec(
-        errors=args.errors,
+        errors=args.param_errors,
         targets=targets,
         controllers=args.controllers,
         adaptive=adaptive,
@@ -164,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``sitl sweep``."""
     try:
         spec = spec_from_args(args)
-        progress = None if args.no_progress else ProgressBar(0)
+        progress = None if args.quiet or args.json else ProgressBar(0)
         outcome = run_sweep(
             spec,
             args.results,

@@ -88,7 +88,7 @@ def test_a_bad_vehicle_file_is_one_clear_line(tmp_path):
     bad = tmp_path / "v.toml"
     text = default_nominal_path().read_text()
     bad.write_text(re.sub(r"(?m)^mass_kg = .*$", "mass_kg = -1.0", text, count=1))
-    proc = _fly("--vehicle", str(bad), "--connect", "udpin:127.0.0.1:0")
+    proc = _fly("--nominal", str(bad), "--connect", "udpin:127.0.0.1:0")
     _out, err = proc.communicate(timeout=30)
     assert proc.returncode == 1
     assert "body.mass_kg" in err and "Traceback" not in err

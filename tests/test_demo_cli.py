@@ -14,7 +14,7 @@ from companion.vehicle import default_truth_path, load_vehicle
 def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "companion.cli", "demo", "--json", "--duration", "4",
-         "--out", str(tmp_path)],
+         "--out-dir", str(tmp_path)],
         capture_output=True, text=True, timeout=180, env=dict(os.environ, MAVLINK20="1"),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr

@@ -132,7 +132,7 @@ def test_sweep_cli_prints_one_json_object(tmp_path):
             "-m",
             "sitl.cli",
             "sweep",
-            "--errors",
+            "--param-errors",
             "0,0.4",
             "--controllers",
             "state-feedback",
@@ -147,7 +147,7 @@ def test_sweep_cli_prints_one_json_object(tmp_path):
             "--results",
             str(out),
             "--json",
-            "--no-progress",
+            "--quiet",
         ],
         capture_output=True,
         text=True,
@@ -200,10 +200,10 @@ def test_sweep_cli_start_option_reaches_every_flight():
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)
-    spec = spec_from_args(parser.parse_args(["--start", "takeoff", "--errors", "0,0.4"]))
+    spec = spec_from_args(parser.parse_args(["--start", "takeoff", "--param-errors", "0,0.4"]))
     points = sweep_points(spec)
     assert points and all(p.config.start == "takeoff" for p in points)
-    default = spec_from_args(parser.parse_args(["--errors", "0"]))
+    default = spec_from_args(parser.parse_args(["--param-errors", "0"]))
     assert all(p.config.start == "hover" for p in sweep_points(default))
 
 
