@@ -40,12 +40,29 @@ def test_flights_are_deterministic_for_a_seed():
     assert c.summary["rms_position_error_m"] != a.summary["rms_position_error_m"]
 
 
-def test_attitude_path_flies_through_the_sitl_attitude_loop():
-    s = run_flight(FlightConfig(output="attitude", duration_s=3.0, param_error=0.2, seed=3)).summary
+def test_attitude_path_without_motor_outputs_identifies_the_mass_only():
+    cfg = FlightConfig(
+        output="attitude", motor_outputs="none", duration_s=3.0, param_error=0.2, seed=3
+    )
+    s = run_flight(cfg).summary
     assert s["rms_position_error_m"] < 0.1
     assert s["identification_error"]["mass"] < 0.02
-    # mass only on this path: the inertia belief stays the nominal's
+    # mass only: the inertia belief stays the nominal's
     assert s["identification_error"]["principal_max"] == pytest.approx(0.2, rel=1e-6)
+
+
+@pytest.mark.parametrize(("kind", "rate_hz"), [("pwm", 250.0), ("rpm", 50.0)])
+def test_attitude_path_identifies_the_inertia_from_late_motor_outputs(kind, rate_hz):
+    cfg = FlightConfig(
+        output="attitude", motor_outputs=kind, motor_output_rate_hz=rate_hz,
+        motor_output_latency_s=0.015, duration_s=5.0, param_error=0.3,
+        turbulence="light", seed=3,
+    )  # fmt: skip
+    s = run_flight(cfg).summary
+    assert s["rms_position_error_m"] < 0.05
+    assert s["identification_error"]["mass"] < 0.01
+    # from 30 % wrong: the moments come from the reported outputs, paired with the states
+    assert s["identification_error"]["principal_max"] < 0.03
 
 
 def test_state_feedback_flies_the_eight():
