@@ -133,6 +133,10 @@ class Script:
     spool_up_s: float = 0.0
     """ArduCopter fake: after the first positive thrust on the ground, motors spool this long
     before thrust is applied (MOT_SPOOL_TIME)."""
+    servo_output_hz: float = 0.0
+    """Send SERVO_OUTPUT_RAW (port 0, ``servo_output_pwm_us`` on servos 1-4) at this rate of
+    simulated time; 0: never (the fake has no motors of its own)."""
+    servo_output_pwm_us: tuple[int, int, int, int] = (1500, 1500, 1500, 1500)
 
 
 @dataclass
@@ -195,6 +199,7 @@ class FakeVehicle:
         self._last_hb_sim = -1.0
         self._last_hb_wall = 0.0
         self._sent = 0
+        self._last_servo_s = -math.inf
 
     @property
     def url(self) -> str:
@@ -250,6 +255,11 @@ class FakeVehicle:
         self.conn.mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
         p, v = self.pos_ned, self.vel_ned
         self.conn.mav.local_position_ned_send(ms, p[0], p[1], p[2], v[0], v[1], v[2])
+        hz = self.script.servo_output_hz
+        if hz > 0.0 and self.t_s - self._last_servo_s >= 1.0 / hz - 1e-9:
+            self._last_servo_s = self.t_s
+            pwm = self.script.servo_output_pwm_us
+            self.conn.mav.servo_output_raw_send(round(self.t_s * 1e6), 0, *pwm, 0, 0, 0, 0)
         self._sent += 1
         if self.script.garbage_every and self._sent % self.script.garbage_every == 0:
             self.conn.write(bytes([0xFD, 9, 0, 0, 7]) + os.urandom(20))
@@ -468,10 +478,13 @@ class ArduCopterFake(FakeVehicle):
         self._heartbeat()
 
 
-def fly_runtime(fake, nominal, trajectory, config, factory=None, interrupt_at_s=None):
+def fly_runtime(
+    fake, nominal, trajectory, config, factory=None, interrupt_at_s=None, applied_factory=None
+):
     """Fly a :class:`~companion.runtime.FlightRuntime` against a started fake vehicle (on the
-    point-mass controller unless ``factory`` is given), interrupting it at the fake's
-    ``interrupt_at_s``; return the report and the fake's record."""
+    point-mass controller unless ``factory`` is given; ``applied_factory`` as the runtime's),
+    interrupting it at the fake's ``interrupt_at_s``; return the report and the fake's
+    record."""
     import io
 
     from companion.link import Link
@@ -485,6 +498,7 @@ def fly_runtime(fake, nominal, trajectory, config, factory=None, interrupt_at_s=
         factory or (lambda v, adaptive: PointMassController(v, adaptive)),
         config,
         err=io.StringIO(),
+        applied_factory=applied_factory,
     )
     if interrupt_at_s is not None:
 

@@ -13,6 +13,7 @@ from companion_fakes import (
     COPTER_GUIDED,
     COPTER_LAND,
     ArduCopterFake,
+    PointMassController,
     Script,
     fly_runtime,
 )
@@ -119,3 +120,57 @@ def test_ardupilot_stale_telemetry_in_flight_asks_for_land_mode():
     assert rec.mode_requests()[-1] == (CUSTOM, float(COPTER_LAND))
     assert rec.modes[-1] == COPTER_LAND
     assert mavlink.MAV_CMD_NAV_LAND not in rec.command_ids()
+
+
+class _ObservingController(PointMassController):
+    """The point-mass law that records the periods the runtime feeds it."""
+
+    def __init__(self, vehicle, kind: str) -> None:
+        super().__init__(vehicle, True)
+        self.kind = kind
+        self.observed: list[tuple[float, float]] = []
+
+    def observe(self, state, torque, thrust_n, omega) -> bool:
+        self.observed.append((state.t_s, thrust_n))
+        return False
+
+
+def test_ardupilot_servo_outputs_feed_the_identifier_paired_with_the_states():
+    made: list[_ObservingController] = []
+
+    def applied(vehicle, kind):
+        made.append(_ObservingController(vehicle, kind))
+        return made[-1]
+
+    pwm = (1450, 1500, 1550, 1600)
+    with ArduCopterFake(Script(servo_output_hz=50.0, servo_output_pwm_us=pwm)) as fake:
+        report, rec = fly_runtime(
+            fake, NOMINAL, SHORT_EIGHT, FlightConfig(**FAST, output="attitude", lockstep=True),
+            applied_factory=applied,
+        )  # fmt: skip
+    assert report.exit_code == EXIT_OK, report.outcome
+    # asked for SERVO_OUTPUT_RAW (ArduPilot's report of its outputs) at 250 Hz
+    assert rec.message_intervals[mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW] == 4000.0
+    info = report.extra["motor_outputs"]
+    assert info["used"] and info["kind"] == "pwm" and info["message"] == "SERVO_OUTPUT_RAW"
+    assert info["rate_hz"] == pytest.approx(50.0, rel=0.05)
+    (law,) = made
+    # only the first periods, before the first report, are not paired
+    assert len(law.observed) > 300 and info["dropped"] <= 5
+    times = [t for t, _ in law.observed]
+    assert times == sorted(set(times))
+    expected = sum(float(m.curve.thrust_at_pwm_n(p)) for m, p in zip(NOMINAL.motors, pwm))
+    assert law.observed[-1][1] == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("hz", [0.0, 5.0])
+def test_ardupilot_without_fast_servo_outputs_identifies_the_mass_only(hz):
+    made = []
+    with ArduCopterFake(Script(servo_output_hz=hz)) as fake:
+        report, _ = fly_runtime(
+            fake, NOMINAL, SHORT_EIGHT, FlightConfig(**FAST, output="attitude", lockstep=True),
+            applied_factory=lambda v, kind: made.append(kind),
+        )  # fmt: skip
+    assert report.exit_code == EXIT_OK, report.outcome
+    assert report.extra["motor_outputs"]["used"] is False
+    assert made == []
