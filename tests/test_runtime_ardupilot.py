@@ -159,7 +159,9 @@ def test_ardupilot_servo_outputs_feed_the_identifier_paired_with_the_states():
     assert len(law.observed) > 300 and info["dropped"] <= 5
     times = [t for t, _ in law.observed]
     assert times == sorted(set(times))
-    expected = sum(float(m.curve.thrust_at_pwm_n(p)) for m, p in zip(NOMINAL.motors, pwm))
+    expected = sum(
+        float(m.curve.thrust_at_pwm_n(p)) for m, p in zip(NOMINAL.motors, pwm, strict=True)
+    )
     assert law.observed[-1][1] == pytest.approx(expected, rel=1e-9)
 
 
