@@ -19,6 +19,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from companion_fakes import ArduCopterFake, FakeVehicle
 
 from companion.link import Link, mavlink
+from companion.rate_params import PX4_DEFAULT_GAINS, parse_parameter_file
 from companion.vehicle import default_nominal_path, default_truth_path, load_vehicle
 
 TESTS = os.path.dirname(os.path.abspath(__file__))
@@ -167,8 +168,23 @@ def test_adaptive_inverse_dynamics_flies_the_eight_on_the_motor_path():
 
 
 @pytest.mark.slow
-def test_adaptive_inverse_dynamics_flies_the_eight_on_the_attitude_path():
-    result = _sitl_flight("attitude")
+def test_adaptive_inverse_dynamics_identifies_the_whole_body_on_the_attitude_path(tmp_path):
+    params = tmp_path / "rates.params"
+    result = _sitl_flight("attitude", "--write-rate-params", str(params))
     assert result["outcome"] == "landed and disarmed"
     assert result["rms_position_error_m"] < 0.03
-    assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.02
+    assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.01
+    # the inertia, 30 % wrong at the start, from the SITL's ACTUATOR_OUTPUT_STATUS
+    outputs = result["motor_outputs"]
+    assert outputs["used"] and outputs["message"] == "ACTUATOR_OUTPUT_STATUS"
+    assert outputs["rate_hz"] == pytest.approx(250.0, rel=0.01)
+    truth = np.diag(load_vehicle(default_truth_path()).inertia_kg_m2)
+    identified = np.diag(np.array(result["identified"]["inertia_kg_m2"]))
+    np.testing.assert_allclose(identified, truth, rtol=0.01)
+    # the PX4 rate gains for it, scaled from the belief flown (30 % heavy): about 1/1.3
+    assert result["rate_params"]["written"]
+    gains = parse_parameter_file(params.read_text())
+    ratio = gains["MC_ROLLRATE_P"] / PX4_DEFAULT_GAINS["MC_ROLLRATE_P"]
+    believed = result["nominal"]["inertia_kg_m2"][0][0]
+    assert ratio == pytest.approx(identified[0] / believed, rel=1e-5)
+    assert ratio == pytest.approx(1.0 / 1.3, rel=0.03)
