@@ -38,6 +38,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from companion import frames
+from companion.esc_status import ESC_STATUS_CRC_EXTRA, ESC_STATUS_ID, unpack_esc_status
 from companion.flightlog import FlightLog
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
@@ -421,9 +422,13 @@ class AutopilotProfile:
     land_action: str
     motor_output: bool
     preflight_params: tuple[str, ...] = ()
-    motor_report_message: int = mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
-    """The message in which the stack reports its mixer's outputs (PWM): PX4's
-    ACTUATOR_OUTPUT_STATUS, ArduPilot's SERVO_OUTPUT_RAW."""
+    motor_report_messages: tuple[int, ...] = (
+        mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
+        ESC_STATUS_ID,
+    )
+    """The messages in which the stack reports its motors: PX4's ACTUATOR_OUTPUT_STATUS
+    (the mixer's PWM) and ESC_STATUS (rotor speeds, with ESC telemetry); ArduPilot's
+    SERVO_OUTPUT_RAW."""
 
 
 PX4_PROFILE = AutopilotProfile(
@@ -462,7 +467,7 @@ ARDUPILOT_PROFILE = AutopilotProfile(
     land_action="LAND mode",
     motor_output=False,
     preflight_params=(GUID_OPTIONS, ATC_ANGLE_BOOST),
-    motor_report_message=mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+    motor_report_messages=(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
 )
 """ArduCopter: GUIDED (custom mode 4) with SET_ATTITUDE_TARGET; no per-motor offboard input."""
 
@@ -725,8 +730,30 @@ class TelemetryAssembler:
 
 
 MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
-"""Messages with the mixer's outputs. ESC_STATUS (PX4's ESC telemetry, rpm) is decoded when
-the dialect in use defines it (the pymavlink common dialect shipped here does not)."""
+"""Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
+_ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
+_V2_HEADER_LEN = 10
+
+
+def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
+    """(source system, report) of a raw unsigned MAVLink 2 ESC_STATUS frame with ESCs 1-4;
+    None for anything else or a bad checksum."""
+    n = len(frame)
+    if n < _V2_HEADER_LEN + 2 or frame[0] != mavlink.PROTOCOL_MARKER_V2 or frame[2] & 1:
+        return None
+    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != ESC_STATUS_ID:
+        return None
+    if frame[1] != n - _V2_HEADER_LEN - 2:
+        return None
+    crc = mavutil.x25crc(bytes(frame[1 : n - 2]))
+    crc.accumulate(bytes([ESC_STATUS_CRC_EXTRA]))
+    if crc.crc != frame[n - 2] | (frame[n - 1] << 8):
+        return None
+    index, t_us, rpm = unpack_esc_status(bytes(frame[_V2_HEADER_LEN : n - 2]))
+    if index != 0 or t_us <= 0:
+        return None
+    values = (float(rpm[0]), float(rpm[1]), float(rpm[2]), float(rpm[3]))
+    return frame[5], MotorReport("ESC_STATUS", "rpm", t_us / US_PER_S, values)
 
 
 @dataclass(frozen=True)
@@ -1074,6 +1101,9 @@ class Link:
         if msg is None:
             return None
         mtype = msg.get_type()
+        if mtype == _ESC_STATUS_UNKNOWN:
+            self._on_esc_status_frame(msg.data)
+            return None
         if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
             return None
         try:
@@ -1104,6 +1134,9 @@ class Link:
         if msg is None:
             return None
         mtype = msg.get_type()
+        if mtype == _ESC_STATUS_UNKNOWN:
+            self._on_esc_status_frame(msg.data)
+            return None
         if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
             self.stats.bad_packets += 1
             return None
@@ -1179,6 +1212,13 @@ class Link:
         """Fresh states assembled since the last call, oldest first."""
         out, self._fresh = self._fresh, []
         return out
+
+    def _on_esc_status_frame(self, frame: bytes | bytearray) -> None:
+        decoded = esc_status_from_frame(frame)
+        if decoded is None:
+            self.stats.bad_packets += 1
+        elif self.vehicle is not None and decoded[0] == self.vehicle.system_id:
+            self._motor_reports.append(decoded[1])
 
     def take_motor_reports(self) -> list[MotorReport]:
         """Motor-output reports (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, ESC_STATUS)

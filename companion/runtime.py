@@ -166,6 +166,28 @@ class RuntimeConfigError(ValueError):
     """The flight was configured with impossible settings."""
 
 
+FAST_MOTOR_OUTPUT_RATE_HZ = 100.0
+"""PWM outputs this fast are preferred to rotor speeds: the lag model on every mixer cycle
+beats measured speeds (docs/companion.md); slower, the rotors' own smoothing of the measured
+speeds beats the sampled commands."""
+
+
+def choose_motor_outputs(rates_hz: dict[str, float]) -> tuple[str, str] | None:
+    """(message, kind) to identify from, given each motor-output message's rate; None when
+    none comes at :data:`MIN_MOTOR_OUTPUT_RATE_HZ`."""
+    usable = {m: r for m, r in rates_hz.items() if r >= MIN_MOTOR_OUTPUT_RATE_HZ}
+    if not usable:
+        return None
+    pwm = {m: r for m, r in usable.items() if m != "ESC_STATUS"}
+    best_pwm = max(pwm, key=pwm.__getitem__) if pwm else None
+    if best_pwm is not None and pwm[best_pwm] >= FAST_MOTOR_OUTPUT_RATE_HZ:
+        return best_pwm, "pwm"
+    if "ESC_STATUS" in usable:
+        return "ESC_STATUS", "rpm"
+    assert best_pwm is not None
+    return best_pwm, "pwm"
+
+
 # ----- pure helpers ----------------------------------------------------------------------
 
 
@@ -519,6 +541,7 @@ class FlightRuntime:
         self._aligner: MotorOutputAligner | None = None
         self._motor_message = ""
         self._motor_stopped_said = False
+        self._motor_since_s: float | None = None
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -686,25 +709,24 @@ class FlightRuntime:
         """After streaming before arming: identify from the motor outputs if they come fast
         enough, else say once that the attitude path identifies the mass only."""
         self._motor_watch = False
-        best: tuple[float, str] | None = None
-        for message, (n, t0, t1) in self._motor_seen.items():
-            rate = (n - 1) / (t1 - t0) if n >= 2 and t1 > t0 else 0.0
-            if best is None or rate > best[0]:
-                best = (rate, message)
-        rate, message = best if best is not None else (0.0, "")
-        wanted = mavlink.mavlink_map[self.profile.motor_report_message].msgname
-        info: dict[str, Any] = {"message": message or wanted, "rate_hz": rate, "used": False}
+        rates = {
+            message: ((n - 1) / (t1 - t0) if n >= 2 and t1 > t0 else 0.0)
+            for message, (n, t0, t1) in self._motor_seen.items()
+        }
+        choice = choose_motor_outputs(rates)
+        info: dict[str, Any] = {"rates_hz": rates, "used": False}
         self.report.extra["motor_outputs"] = info
-        if rate < MIN_MOTOR_OUTPUT_RATE_HZ or self.applied_factory is None:
+        if choice is None or self.applied_factory is None:
             why = (
                 "the controller cannot take them"
-                if self.applied_factory is None and rate >= MIN_MOTOR_OUTPUT_RATE_HZ
-                else f"{message or wanted} {'at ' + format(rate, '.0f') + ' Hz' if message else 'absent'}"
-                f" (need >= {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz)"
+                if choice is not None
+                else f"none at >= {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz ("
+                + (", ".join(f"{m} {r:.0f} Hz" for m, r in rates.items()) or "none came")
+                + ")"
             )
             self._say(f"motor outputs not used: {why}; identifying the mass only")
             return
-        kind = "rpm" if message == "ESC_STATUS" else "pwm"
+        message, kind = choice
         try:
             flight = self.applied_factory(self.nominal, kind)
         except Exception as exc:  # a law that cannot be built so: mass only, as without
@@ -713,9 +735,10 @@ class FlightRuntime:
         self._prebuilt["flight"] = flight
         self._aligner = MotorOutputAligner(MotorOutputModel(self.nominal), kind)
         self._motor_message = message
-        info.update(used=True, kind=kind)
+        info.update(used=True, kind=kind, message=message, rate_hz=rates[message])
         self._say(
-            f"motor outputs: {message} at {rate:.0f} Hz; identifying mass and inertia from them"
+            f"motor outputs: {message} at {rates[message]:.0f} Hz; "
+            "identifying mass and inertia from them"
         )
 
     def _feed_identifier(self, controller: Controller, t_s: float) -> None:
@@ -726,7 +749,8 @@ class FlightRuntime:
         latest = aligner.latest_report_s
         if not self._motor_stopped_said and (latest is None or t_s - latest > MOTOR_OUTPUT_STALE_S):
             self._motor_stopped_said = True
-            self._say(f"motor outputs stopped (none for {MOTOR_OUTPUT_STALE_S:g} s): "
+            last = "none yet" if latest is None else f"the last at {latest:.3f} s"
+            self._say(f"motor outputs stopped at {t_s:.3f} s ({last}): "
                       "identification waits for them")  # fmt: skip
             self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
         if controller is not self._flight_controller:
@@ -1260,10 +1284,11 @@ class FlightRuntime:
             (m, self.config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW
         ]
         if self._motor_watch:
-            # not essential: without it the attitude path identifies the mass only
-            self._config_queue.append(
-                (self.profile.motor_report_message, self.config.motor_output_rate_hz, False)
-            )
+            # not essential: without them the attitude path identifies the mass only
+            self._config_queue += [
+                (m, self.config.motor_output_rate_hz, False)
+                for m in self.profile.motor_report_messages
+            ]
         self._set_phase(Phase.CONFIGURE)
         self._advance_commands()
 

@@ -31,6 +31,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion import frames
+from companion.esc_status import ESC_STATUS_ID, pack_esc_status
 from companion.vehicle import Vehicle
 from sitl import fc as fcm
 from sitl import wire
@@ -96,16 +97,20 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.0,
     mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 0.0,
     mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.0,
+    ESC_STATUS_ID: 0.0,
 }
 MOTOR_OUTPUT_STREAMS = frozenset(
     {
         mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
         mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+        ESC_STATUS_ID,
     }
 )
 """Streams of the mixer's outputs: like PX4's (which send only when the uORB topic was
 published since), each sends at most once per flight-controller cycle, however short the
 interval asked for; see docs/sitl.md for the rates PX4 and ArduPilot allow."""
+RAD_S_PER_RPM = 2.0 * math.pi / 60.0
+ESC_VOLTAGE_V = BATTERY_MV / 1000.0
 
 REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
@@ -619,6 +624,7 @@ class MavlinkServer:
             mavlink.MAVLINK_MSG_ID_ODOMETRY: self._odometry,
             mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
             mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            ESC_STATUS_ID: self._esc_status,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
 
@@ -1285,6 +1291,18 @@ class MavlinkServer:
             return None
         pwm = [round(v) for v in self._motor_pwm_us()]
         return ep.mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0, *([0] * 8))
+
+    def _esc_status(self, ep: _Endpoint) -> Any:
+        # PX4 with ESC telemetry: the rotors' speeds now (int32 rpm), ESCs 1-4 (index 0).
+        # Framed by sitl.wire (pymavlink here lacks the message), so unsigned links only.
+        t_us = self.sim.t_us
+        if not ep.fast_pack or ep.mav.signing.sign_outgoing:
+            return None
+        if not self._fresh_motor_output(ep, ESC_STATUS_ID, t_us):
+            return None
+        rpm = [round(w / RAD_S_PER_RPM) for w in self.sim.plant.omega_rad_s]
+        payload = pack_esc_status(0, t_us, rpm, [ESC_VOLTAGE_V] * 4, [0.0] * 4)
+        return (wire.ESC_STATUS, payload)
 
     def _autopilot_version(self, ep: _Endpoint) -> Any:
         return ep.mav.autopilot_version_encode(

@@ -23,6 +23,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.esc_status import ESC_STATUS_CRC_EXTRA, ESC_STATUS_ID, ESC_STATUS_STRUCT
+
 MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
 HEADER_LEN = 10
 CRC_LEN = 2
@@ -67,6 +69,18 @@ ATTITUDE = MessageLayout(mavlink.MAVLink_attitude_message)
 LOCAL_POSITION_NED = MessageLayout(mavlink.MAVLink_local_position_ned_message)
 HIL_ACTUATOR_CONTROLS = MessageLayout(mavlink.MAVLink_hil_actuator_controls_message)
 SET_ATTITUDE_TARGET = MessageLayout(mavlink.MAVLink_set_attitude_target_message)
+
+
+class _EscStatusDefinition:
+    """PX4's ESC_STATUS as :class:`MessageLayout` reads a pymavlink class (the installed
+    pymavlink's XML lacks it; the layout is :mod:`companion.esc_status`'s)."""
+
+    id = ESC_STATUS_ID
+    crc_extra = ESC_STATUS_CRC_EXTRA
+    unpacker = ESC_STATUS_STRUCT
+
+
+ESC_STATUS = MessageLayout(_EscStatusDefinition)
 
 
 def pack_frame(mav: mavlink.MAVLink, layout: MessageLayout, payload: bytes) -> bytes:
