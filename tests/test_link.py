@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 
 from companion import frames
+from companion.esc_status import pack_esc_status
 from companion.link import (
     ARDUPILOT_PROFILE,
     COMPANION_COMPONENT_ID,
@@ -32,6 +33,7 @@ from companion.link import (
     VehicleNotFoundError,
     angle_boost_verdict,
     copter_guided,
+    esc_status_from_frame,
     guid_options_verdict,
     motor_output_refusal,
     preflight_verdict,
@@ -40,6 +42,8 @@ from companion.link import (
     state_from_mavlink,
     x25_crc,
 )
+from companion.runtime import choose_motor_outputs
+from sitl import wire
 
 mavlink = mavutil.mavlink
 
@@ -570,3 +574,61 @@ def test_unanswered_param_read_is_resent_then_times_out(peer):
     with pytest.raises(ValueError, match="1 to 16 characters"):
         link.start_param_read("A_NAME_LONGER_THAN_16")
     link.close()
+
+
+def test_motor_output_reports_arrive_stamped_on_the_vehicle_clock(peer):
+    link = _connected(peer)
+    peer.mav.actuator_output_status_send(
+        1_234_000, 4, [1500.0, 1510.0, 1520.0, 1530.0] + [0.0] * 28
+    )
+    peer.mav.servo_output_raw_send(1_238_000, 0, 1400, 1410, 1420, 1430, 0, 0, 0, 0)
+    peer.mav.servo_output_raw_send(1_238_000, 1, 1, 2, 3, 4, 0, 0, 0, 0)  # AUX port: not motors
+    frame = wire.pack_frame(peer.mav, wire.ESC_STATUS, pack_esc_status(
+        0, 1_242_000, [6000, -6100, 6200, 6300], [12.1] * 4, [1.0] * 4))  # fmt: skip
+    peer.write(frame)
+    peer.write(frame[:-1] + bytes([frame[-1] ^ 0xFF]))  # a bad checksum: dropped
+    reports = []
+    for _ in range(40):
+        link.recv(0.05)
+        reports += link.take_motor_reports()
+        if len(reports) >= 3:
+            break
+    link.recv(0.1)
+    reports += link.take_motor_reports()
+    assert [(r.message, r.kind, r.t_s) for r in reports] == [
+        ("ACTUATOR_OUTPUT_STATUS", "pwm", 1.234),
+        ("SERVO_OUTPUT_RAW", "pwm", 1.238),
+        ("ESC_STATUS", "rpm", 1.242),
+    ]
+    assert reports[0].values == (1500.0, 1510.0, 1520.0, 1530.0)
+    assert reports[2].values == (6000.0, -6100.0, 6200.0, 6300.0)
+    link.close()
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.integers(1, 2**40),
+    st.lists(st.integers(-(2**31), 2**31 - 1), min_size=4, max_size=4),
+    st.integers(0, 255),
+)
+def test_esc_status_frames_round_trip(time_usec, rpm, seq):
+    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    mav.seq = seq
+    frame = wire.pack_frame(mav, wire.ESC_STATUS, pack_esc_status(0, time_usec, rpm, [0.0] * 4,
+                                                                  [0.0] * 4))  # fmt: skip
+    system, report = esc_status_from_frame(frame)
+    assert system == 7 and report.t_s == time_usec / 1e6
+    assert report.values == tuple(float(v) for v in rpm)
+    other = wire.pack_frame(mav, wire.ESC_STATUS, pack_esc_status(4, time_usec, rpm, [0.0] * 4,
+                                                                  [0.0] * 4))  # fmt: skip
+    assert esc_status_from_frame(other) is None  # ESCs 5-8
+
+
+def test_motor_report_choice_prefers_fast_pwm_then_measured_speeds():
+    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 250.0, "ESC_STATUS": 250.0}) == (
+        "ACTUATOR_OUTPUT_STATUS", "pwm")  # fmt: skip
+    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 50.0, "ESC_STATUS": 50.0}) == (
+        "ESC_STATUS", "rpm")  # fmt: skip
+    assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 50.0}) == ("SERVO_OUTPUT_RAW", "pwm")
+    assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 5.0, "ESC_STATUS": 10.0}) is None
+    assert choose_motor_outputs({}) is None

@@ -23,6 +23,8 @@ import pytest
 from pymavlink import mavutil
 
 from companion.control import normalized_motor_commands
+from companion.esc_status import ESC_STATUS_ID
+from companion.link import esc_status_from_frame
 from companion.vehicle import default_truth_path, load_vehicle
 from sitl import fc as fcm
 from sitl.plant import Plant
@@ -594,7 +596,10 @@ def test_motor_outputs_are_stamped_with_the_mixer_cycle_and_sent_once_per_cycle(
         # faster than the mixer: PX4 sends only when the outputs were written since
         c.set_rate(mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 1000.0)
         c.set_rate(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 1000.0)
-        got: dict[str, list[Any]] = {"ACTUATOR_OUTPUT_STATUS": [], "SERVO_OUTPUT_RAW": []}
+        c.set_rate(ESC_STATUS_ID, 1000.0)
+        got: dict[str, list[Any]] = {
+            "ACTUATOR_OUTPUT_STATUS": [], "SERVO_OUTPUT_RAW": [], f"UNKNOWN_{ESC_STATUS_ID}": []
+        }  # fmt: skip
         kinds = [*got, "LOCAL_POSITION_NED"]
         states_ms = []
         for _ in range(20):
@@ -608,6 +613,15 @@ def test_motor_outputs_are_stamped_with_the_mixer_cycle_and_sent_once_per_cycle(
                     c.last_ms = msg.time_boot_ms
                     states_ms.append(c.last_ms)
                     break
+    # ESC_STATUS (not in this pymavlink: decoded as the companion does) has the rotors'
+    # speeds at each state's time
+    escs = [esc_status_from_frame(m.data)[1] for m in got.pop(f"UNKNOWN_{ESC_STATUS_ID}")]
+    assert len(escs) >= 15
+    esc_us = [round(r.t_s * 1e6) for r in escs]
+    assert all(b - a == CONTROL_PERIOD_MS * 1000 for a, b in itertools.pairwise(esc_us))
+    assert set(esc_us) <= {t * 1000 for t in states_ms}
+    hover_rpm = np.sqrt(HOVER_THRUSTS_N / VEHICLE.k2_n_s2) * 60.0 / (2.0 * math.pi)
+    assert np.all(np.array(escs[-1].values) / hover_rpm == pytest.approx(1.05, abs=0.05))
     expected_pwm = [1000.0 + 1000.0 * u for u in climb]
     for kind, msgs in got.items():
         stamps = [m.time_usec for m in msgs]
