@@ -28,6 +28,8 @@ DESCRIPTION = (
 
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
 DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate"}
+DISARMED_HEARTBEAT_WAIT_S = 3.0
+"""How long --apply-rate-params waits for a heartbeat that says disarmed."""
 EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
 
@@ -98,6 +100,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="write the flight controller's rate-loop gains scaled to the identified inertia: "
         "a QGroundControl .params file (PX4) or a Mission Planner .parm file (ArduPilot), "
         "for review; nothing is set on the vehicle",
+    )
+    parser.add_argument(
+        "--apply-rate-params",
+        action="store_true",
+        help="after the flight (landed, disarmed), set those rate-loop gains on the vehicle "
+        "with PARAM_SET and read each one back; off unless given",
     )
     parser.add_argument(
         "--param-error",
@@ -293,6 +301,8 @@ def fly(
             applied_factory=_applied_factory(args.controller),
         )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
+        if getattr(args, "apply_rate_params", False):
+            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal)
     finally:
         link.close()
         if log is not None:
@@ -332,27 +342,73 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
+def proposed_rate_gains(
+    stack: str, identified: Any, healthy: bool | None, nominal_inertia: Any
+) -> dict[str, float]:
+    """The stack's rate gains scaled to the identified moments (companion.rate_params);
+    RateParamsError when there is no healthy estimate to scale them to."""
+    from companion.rate_params import RateParamsError, scaled_rate_gains
+
+    if identified is None or not healthy:
+        raise RateParamsError("no healthy inertia estimate")
+    ident = [float(identified[i][i]) for i in range(3)]
+    tuned = [float(nominal_inertia[i][i]) for i in range(3)]
+    return scaled_rate_gains(stack, ident, tuned)
+
+
+def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
+    """Set the proposed rate gains on the vehicle, each read back, once it has landed and
+    disarmed; what was set (or why not) for the result."""
+    from companion.link import LinkError
+    from companion.rate_params import RateParamsError
+
+    done: dict[str, Any] = {"applied": {}, "error": None}
+    vehicle = link.vehicle
+    # the heartbeat that says disarmed may still be on its way after the disarm's ACK
+    deadline = link.clock() + DISARMED_HEARTBEAT_WAIT_S
+    while vehicle is not None and vehicle.armed and link.clock() < deadline:
+        link.recv(0.05)
+    if report.outcome != "landed and disarmed" or vehicle is None or vehicle.armed:
+        done["error"] = f"not landed and disarmed ({report.outcome})"
+    else:
+        est = report.identified
+        try:
+            gains = proposed_rate_gains(
+                report.extra.get("autopilot", "px4"),
+                None if est is None else est.inertia_kg_m2,
+                None if est is None else est.healthy,
+                nominal.inertia_kg_m2,
+            )
+            for name, value in gains.items():
+                done["applied"][name] = link.set_param(name, value)
+        except (RateParamsError, LinkError, ValueError) as exc:
+            done["error"] = str(exc)
+    if done["error"]:
+        print(f"companion fly: rate parameters not applied: {done['error']}", file=sys.stderr)
+    return done
+
+
 def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
     """Write the rate-loop gains scaled to the identified inertia (companion.rate_params)
     for the flight's stack; returns what was done, for the result (a problem is said on
     stderr in one line and nothing is written)."""
-    from companion.rate_params import RateParamsError, rate_params_text
+    from companion.rate_params import RateParamsError, parameter_file_text
 
     ident = result.get("identified")
     stack = result.get("autopilot", "px4")
     done: dict[str, Any] = {"path": path, "written": False}
-    if ident is None or not result.get("identifier_healthy"):
-        done["reason"] = "no healthy inertia estimate"
-    else:
-        identified = [ident["inertia_kg_m2"][i][i] for i in range(3)]
-        tuned = [result["nominal"]["inertia_kg_m2"][i][i] for i in range(3)]
-        try:
-            text = rate_params_text(stack, identified, tuned)
-            with open(path, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            done["written"] = True
-        except (RateParamsError, OSError) as exc:
-            done["reason"] = str(exc)
+    try:
+        gains = proposed_rate_gains(
+            stack,
+            None if ident is None else ident["inertia_kg_m2"],
+            result.get("identifier_healthy"),
+            result["nominal"]["inertia_kg_m2"],
+        )
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(parameter_file_text(stack, gains))
+        done["written"] = True
+    except (RateParamsError, OSError) as exc:
+        done["reason"] = str(exc)
     if not done["written"]:
         print(f"companion fly: rate parameters not written: {done['reason']}", file=sys.stderr)
     return done

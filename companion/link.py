@@ -79,6 +79,8 @@ ATC_ANGLE_BOOST = "ATC_ANGLE_BOOST"
 PARAM_ID_LEN = 16
 """PARAM_REQUEST_READ and PARAM_VALUE carry names of 16 characters at most."""
 PARAM_INDEX_BY_NAME = -1
+PARAM_FLOAT_TOLERANCE = 1e-6
+"""Relative difference a PARAM_VALUE (float32) may have from the value set."""
 """PARAM_REQUEST_READ's param_index that asks by name."""
 AUTOPILOT_AUTO = "auto"
 AUTOPILOT_PX4 = "px4"
@@ -255,6 +257,10 @@ class ParamTimeoutError(LinkError):
     def __init__(self, name: str, message: str) -> None:
         self.name = name
         super().__init__(message)
+
+
+class ParamMismatchError(ParamTimeoutError):
+    """A parameter the vehicle reads back with another value than the one set."""
 
 
 class UnknownAutopilotError(ValueError):
@@ -1382,6 +1388,43 @@ class Link:
         if pending.error is not None:
             raise pending.error
         assert pending.value is not None
+        return pending.value
+
+    def set_param(
+        self,
+        name: str,
+        value: float,
+        *,
+        timeout_s: float = COMMAND_TIMEOUT_S,
+        retries: int = COMMAND_RETRIES,
+    ) -> float:
+        """PARAM_SET ``name`` to ``value`` (REAL32) and read it back: the vehicle's
+        PARAM_VALUE answer (or, if that is lost, a PARAM_REQUEST_READ's). Returns the value
+        read back; :class:`ParamTimeoutError` without one, :class:`ParamMismatchError` when
+        the vehicle kept another value (a refusal or a clamp)."""
+        if not name or len(name) > PARAM_ID_LEN:
+            raise ValueError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
+        pending = PendingParam(
+            name=name, timeout_s=timeout_s, retries=retries, deadline_s=self.clock() + timeout_s
+        )
+        self._pending_params[name] = pending
+        system, component = self._target()
+        self._send(
+            self._mav.param_set_encode(
+                system, component, name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32
+            )
+        )
+        while pending.pending:
+            self.recv(min(0.01, timeout_s))
+            self.service()
+        if pending.error is not None:
+            raise pending.error
+        assert pending.value is not None
+        # PARAM_VALUE carries a float32: compare at its precision
+        if abs(pending.value - value) > PARAM_FLOAT_TOLERANCE * max(1.0, abs(value)):
+            raise ParamMismatchError(
+                name, f"{name}: set to {value:g}, the vehicle reads back {pending.value:g}"
+            )
         return pending.value
 
     def _send_param_request(self, name: str) -> None:

@@ -114,17 +114,13 @@ def format_mission_planner_parm(gains: Mapping[str, float]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def rate_params_text(
-    stack: str,
-    identified_moments_kg_m2: Sequence[float],
-    tuned_moments_kg_m2: Sequence[float],
-    current: Mapping[str, float] | None = None,
-) -> str:
-    """The parameter file for ``stack`` (PX4: .params, ArduPilot: .parm)."""
-    gains = scaled_rate_gains(stack, identified_moments_kg_m2, tuned_moments_kg_m2, current)
+def parameter_file_text(stack: str, gains: Mapping[str, float]) -> str:
+    """The parameter file for ``stack``: PX4 QGroundControl .params, ArduPilot .parm."""
     if stack == STACK_PX4:
         return format_qgc_params(gains)
-    return format_mission_planner_parm(gains)
+    if stack == STACK_ARDUPILOT:
+        return format_mission_planner_parm(gains)
+    raise RateParamsError(f"stack must be {STACK_PX4} or {STACK_ARDUPILOT}, got {stack!r}")
 
 
 def parse_parameter_file(text: str) -> dict[str, float]:

@@ -158,6 +158,8 @@ class Record:
     message_intervals: dict[int, float] = field(default_factory=dict)
     param_requests: list[tuple[str, int]] = field(default_factory=list)
     """(param_id, param_index) of every PARAM_REQUEST_READ."""
+    param_sets: list[tuple[str, float, bool]] = field(default_factory=list)
+    """(param_id, value, armed then) of every PARAM_SET (answered with the value kept)."""
     modes: list[int] = field(default_factory=list)
     """ArduCopter fake: every custom mode it entered, in order."""
 
@@ -327,6 +329,16 @@ class FakeVehicle:
             names.index(name),
         )
 
+    def _on_param_set(self, msg) -> None:
+        name = str(msg.param_id)
+        self.record.param_sets.append((name, float(msg.param_value), self.armed))
+        self.script.params[name] = float(msg.param_value)
+        names = sorted(self.script.params)
+        self.conn.mav.param_value_send(
+            name.encode("ascii"), float(msg.param_value), mavlink.MAV_PARAM_TYPE_REAL32,
+            len(names), names.index(name),
+        )  # fmt: skip
+
     def _on_attitude_target(self, msg) -> None:
         self.record.attitude_setpoints += 1
         q = np.array(msg.q, dtype=float)
@@ -372,6 +384,8 @@ class FakeVehicle:
                 self._on_actuator_controls(msg)
             elif mtype == "PARAM_REQUEST_READ":
                 self._on_param_request(msg)
+            elif mtype == "PARAM_SET":
+                self._on_param_set(msg)
             elif mtype == "STATUSTEXT":
                 self.record.statustexts.append(msg.text)
 
@@ -415,6 +429,16 @@ class ArduCopterFake(FakeVehicle):
         self.thrust_n = (
             self.vehicle.mass_kg * self.vehicle.gravity_m_s2 if self.pos_ned[2] < 0 else 0.0
         )
+
+    def _on_param_set(self, msg) -> None:
+        name = str(msg.param_id)
+        self.record.param_sets.append((name, float(msg.param_value), self.armed))
+        self.script.params[name] = float(msg.param_value)
+        names = sorted(self.script.params)
+        self.conn.mav.param_value_send(
+            name.encode("ascii"), float(msg.param_value), mavlink.MAV_PARAM_TYPE_REAL32,
+            len(names), names.index(name),
+        )  # fmt: skip
 
     def _on_attitude_target(self, msg) -> None:
         leave = self.script.leave_guided_at_s

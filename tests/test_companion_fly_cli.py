@@ -65,6 +65,25 @@ def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
     assert (tmp_path / "f.csv").stat().st_size > 0 and (tmp_path / "f.tlog").stat().st_size > 0
 
 
+@pytest.mark.slow
+def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
+    with FakeVehicle() as fake:
+        proc = _fly(
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--json", *SHORT, "--apply-rate-params",
+        )  # fmt: skip
+        out, err = proc.communicate(timeout=60)
+        sets = fake.record.param_sets
+    assert proc.returncode == 0, err
+    # the point-mass law's estimate is its belief: the gains stay the defaults
+    assert [n for n, _, _ in sets] == list(PX4_DEFAULT_GAINS)
+    assert [v for _, v, _ in sets] == pytest.approx(list(PX4_DEFAULT_GAINS.values()))
+    assert not any(armed for _, _, armed in sets)
+    applied = json.loads(out)["rate_params_applied"]
+    assert applied["error"] is None
+    assert applied["applied"] == pytest.approx(PX4_DEFAULT_GAINS, rel=1e-6)
+
+
 def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
     with FakeVehicle() as fake:
         proc = _fly(
@@ -72,8 +91,10 @@ def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
             "--json", *SHORT,
         )  # fmt: skip
         out, err = proc.communicate(timeout=60)
+        assert fake.record.param_sets == []  # no parameter is set unless asked
     assert proc.returncode == 0, err
     result = json.loads(out)
+    assert "rate_params_applied" not in result
     for key in (
         "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified",
         "truth", "identification_error", "saturation_fraction", "overruns", "failsafes",

@@ -9,8 +9,8 @@ from companion.rate_params import (
     axis_of,
     format_mission_planner_parm,
     format_qgc_params,
+    parameter_file_text,
     parse_parameter_file,
-    rate_params_text,
     scaled_rate_gains,
 )
 
@@ -45,6 +45,7 @@ def test_parameter_files_read_back_what_was_written():
     assert parse_parameter_file(qgc) == pytest.approx(gains, rel=1e-5)
     parm = format_mission_planner_parm(scaled_rate_gains("ardupilot", TUNED, TUNED))
     assert "ATC_RAT_YAW_P,0.18\n" in parm
-    assert parse_parameter_file(rate_params_text("ardupilot", TUNED, TUNED)) == pytest.approx(
-        ARDUPILOT_DEFAULT_GAINS
-    )
+    text = parameter_file_text("ardupilot", scaled_rate_gains("ardupilot", TUNED, TUNED))
+    assert parse_parameter_file(text) == pytest.approx(ARDUPILOT_DEFAULT_GAINS)
+    with pytest.raises(RateParamsError):
+        parameter_file_text("inav", {})
