@@ -656,7 +656,7 @@ class MavlinkServer:
             if self._realtime_active(now):
                 due = self.clock.ticks_due(now, self.sim.tick)
                 if due:
-                    self._advance(due)
+                    self._catch_up(due)
                 timeout = self.clock.next_deadline - time.monotonic()
             else:
                 timeout = SELECT_MAX_S
@@ -714,6 +714,21 @@ class MavlinkServer:
         self._send_due_telemetry()
         if self._duration_ticks is not None and self.sim.tick >= self._duration_ticks:
             self.finished = True
+
+    def _catch_up(self, ticks: int) -> None:
+        """:meth:`_advance` for the real-time clock, in steps that end where telemetry falls
+        due: after a late wake-up the messages still carry the simulator time they were due
+        at, not the catch-up's end."""
+        sim = self.sim
+        us_per_tick = 1e6 / sim.physics_rate_hz
+        end = sim.tick + ticks
+        while sim.tick < end and not self.finished:
+            next_due_us = min(
+                (ep.next_any_due_us for ep in self.endpoints if ep.remote is not None),
+                default=1 << 62,
+            )
+            to_due = math.ceil((next_due_us - sim.t_us) / us_per_tick - 1e-9)
+            self._advance(max(1, min(end - sim.tick, to_due)))
 
     # ------------------------------------------------------------ receiving
 
