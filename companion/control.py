@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -85,6 +85,24 @@ class ParameterEstimate:
     healthy: bool = True
 
 
+def _saturation_flags() -> dict[tuple[bool, ...], np.ndarray]:
+    flags = {}
+    for k in range(16):
+        key = tuple(bool(k >> i & 1) for i in range(4))
+        arr = np.array(key)
+        arr.setflags(write=False)
+        flags[key] = arr
+    return flags
+
+
+_SATURATION_FLAGS = _saturation_flags()
+"""The 16 possible (4,) saturation flag arrays, read-only, shared by every output."""
+_NO_FLAGS = (False, False, False, False)
+
+SATURATION_AXES = ("roll", "pitch", "yaw", "thrust")
+"""The axes of the wrench (U1, U2, U3, U0) in :attr:`ControlOutput.saturated_axes` order."""
+
+
 @dataclass(frozen=True)
 class ControlOutput:
     """One control update's result.
@@ -98,6 +116,8 @@ class ControlOutput:
         attitude_target_nwu_flu: (4,) desired attitude quaternion (w, x, y, z) of FLU in
             NWU, for the attitude path.
         rate_target_flu_rad_s: (3,) desired body rates, feed-forward for the attitude path.
+        saturated_axes: (4,) True for an axis of :data:`SATURATION_AXES` (roll, pitch, yaw
+            torque, collective thrust) the motors could not deliver as requested.
     """
 
     t_s: float
@@ -107,20 +127,7 @@ class ControlOutput:
     saturated: np.ndarray
     attitude_target_nwu_flu: np.ndarray
     rate_target_flu_rad_s: np.ndarray
-
-
-def _saturation_flags() -> dict[tuple[bool, ...], np.ndarray]:
-    flags = {}
-    for k in range(16):
-        key = tuple(bool(k >> i & 1) for i in range(4))
-        arr = np.array(key)
-        arr.setflags(write=False)
-        flags[key] = arr
-    return flags
-
-
-_SATURATION_FLAGS = _saturation_flags()
-"""The 16 possible (4,) saturation flag arrays, read-only, shared by every output."""
+    saturated_axes: np.ndarray = field(default_factory=lambda: _SATURATION_FLAGS[_NO_FLAGS])
 
 
 def make_control_output(
@@ -131,6 +138,7 @@ def make_control_output(
     saturated: tuple[bool, bool, bool, bool],
     attitude_target_nwu_flu: tuple[float, float, float, float],
     rate_target_flu_rad_s: tuple[float, float, float],
+    saturated_axes: tuple[bool, bool, bool, bool] = _NO_FLAGS,
 ) -> ControlOutput:
     """A :class:`ControlOutput` from plain floats, as the control laws build it each period.
 
@@ -151,6 +159,7 @@ def make_control_output(
         saturated=_SATURATION_FLAGS[tuple(saturated)],
         attitude_target_nwu_flu=flat[7:11],
         rate_target_flu_rad_s=flat[11:14],
+        saturated_axes=_SATURATION_FLAGS[tuple(saturated_axes)],
     )
     return out
 

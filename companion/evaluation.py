@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 
@@ -28,3 +30,10 @@ def identification_errors(
         "tensor_norm": float(np.linalg.norm(diff)) / norm,
         "norm_difference": abs(float(np.linalg.norm(est)) - norm) / norm,
     }
+
+
+def saturation_line(saturation_s: Mapping[str, float]) -> str:
+    """The console line of a flight's per-axis saturation times (``saturation_s``)."""
+    return "axes not delivered: " + ", ".join(
+        f"{axis} {seconds:.2f} s" for axis, seconds in saturation_s.items()
+    )

@@ -146,6 +146,7 @@ def trajectory_for(duration_s: float | None, size_m: float, period_s: float, alt
 
 def summary_lines(result: dict[str, Any]) -> list[str]:
     """A human summary of a flight's JSON result."""
+    from companion.evaluation import saturation_line
 
     def num(key: str, fmt: str) -> str:
         value = result.get(key)
@@ -159,6 +160,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         f"(x{num('realtime_factor', '.1f')}), overruns {result['overruns']}",
         f"saturation: {num('saturation_fraction', '.3f')} of trajectory ticks",
     ]
+    if result.get("saturation_s") is not None:
+        lines.append(saturation_line(result["saturation_s"]))
     ident = result.get("identified")
     truth = result.get("truth")
     if ident is not None:

@@ -30,6 +30,10 @@ _PITCH_LIMIT_RAD = 1.5
 
 
 _NONE_SATURATED = (False, False, False, False)
+AXIS_SHORTFALL_FRACTION = 1e-3
+"""An axis of the wrench counts as saturated when what the motors give falls short of the
+request by more than this fraction of the axis' whole authority (every motor's full speed
+range): well above rounding, well below anything a pilot would notice."""
 _new = object.__new__
 
 
@@ -176,11 +180,15 @@ class AllocationResult:
         wrench: (4,) (U1, U2, U3, U0) these speeds give (N*m, N*m, N*m, N).
         saturated: (4,) True for a motor held at a speed limit because the request was
             outside what the motors can give.
+        saturated_axes: (4,) True for an axis of the wrench, (U1, U2, U3, U0) = (roll,
+            pitch, yaw, thrust), the motors could not deliver (see
+            :data:`AXIS_SHORTFALL_FRACTION`).
     """
 
     omega_sq_rad2_s2: tuple[float, float, float, float]
     wrench: tuple[float, float, float, float]
     saturated: tuple[bool, bool, bool, bool]
+    saturated_axes: tuple[bool, bool, bool, bool] = _NONE_SATURATED
 
 
 def _scale_interval(
@@ -221,6 +229,10 @@ class Allocation:
         self._inv_cols = [[float(self.inverse[i, j]) for i in range(4)] for j in range(4)]
         # the columns in one flat tuple (column j, row i at 4 j + i), unpacked at once
         self._inv_flat = tuple(v for col in self._inv_cols for v in col)
+        span = self.omega_sq_max - self.omega_sq_min
+        self._axis_tolerance = tuple(
+            AXIS_SHORTFALL_FRACTION * span * sum(abs(v) for v in row) for row in self._a
+        )
 
     def forward(self, omega_sq_rad2_s2: np.ndarray) -> np.ndarray:
         """(U1, U2, U3, U0) for the given squared motor speeds."""
@@ -246,6 +258,7 @@ class Allocation:
             d["omega_sq_rad2_s2"] = (w0, w1, w2, w3)
             d["wrench"] = (u1, u2, u3, u0)
             d["saturated"] = _NONE_SATURATED
+            d["saturated_axes"] = _NONE_SATURATED
             return out
         thrust = [t0, t1, t2, t3]
         rp = [r0, r1, r2, r3]
@@ -270,4 +283,8 @@ class Allocation:
         wrench = tuple(
             a[r][0] * w[0] + a[r][1] * w[1] + a[r][2] * w[2] + a[r][3] * w[3] for r in range(4)
         )
-        return AllocationResult(tuple(w), wrench, sat)
+        axes = tuple(
+            abs(got - want) > tol
+            for got, want, tol in zip(wrench, (u1, u2, u3, u0), self._axis_tolerance, strict=True)
+        )
+        return AllocationResult(tuple(w), wrench, sat, axes)

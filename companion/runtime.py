@@ -54,6 +54,7 @@ import numpy as np
 
 from companion import frames
 from companion.control import (
+    SATURATION_AXES,
     Controller,
     ControlOutput,
     MotorCommandMap,
@@ -355,6 +356,7 @@ class FlightReport:
     overruns: int = 0
     missed_ticks: int = 0
     saturation_fraction: float | None = None
+    saturation_s: dict[str, float] | None = None
     identified: ParameterEstimate | None = None
     truth: tuple[float, np.ndarray] | None = None
     failsafes: list[FailsafeEvent] = field(default_factory=list)
@@ -384,6 +386,7 @@ class FlightReport:
             "truth": truth_json,
             "identification_error": err,
             "saturation_fraction": self.saturation_fraction,
+            "saturation_s": self.saturation_s,
             "overruns": self.overruns,
             "missed_ticks": self.missed_ticks,
             "ticks": self.ticks,
@@ -457,6 +460,7 @@ class FlightRuntime:
         self._pending_event = ""
         self._traj_err: list[float] = []
         self._traj_sat: list[bool] = []
+        self._traj_sat_axes = [0] * len(SATURATION_AXES)
         self._compute_us: list[float] = []
         self._controller_us: list[float] = []
         self._presend_us: list[float] = []
@@ -878,6 +882,8 @@ class FlightRuntime:
         if self.phase is Phase.TRAJECTORY:
             self._traj_err.append(math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist()))
             self._traj_sat.append(any(np.asarray(out.saturated).tolist()))
+            for i, short in enumerate(np.asarray(out.saturated_axes).tolist()):
+                self._traj_sat_axes[i] += short
             if controller is self._flight_controller:
                 self._identified = est
         if self.log is not None:
@@ -1225,6 +1231,11 @@ class FlightRuntime:
             rep.rms_position_error_m = float(np.sqrt(np.mean(err**2)))
             rep.max_position_error_m = float(err.max())
             rep.saturation_fraction = float(np.mean(self._traj_sat))
+            period_s = 1.0 / self.config.rate_hz
+            rep.saturation_s = {
+                axis: n * period_s
+                for axis, n in zip(SATURATION_AXES, self._traj_sat_axes, strict=True)
+            }
         rep.trajectory_ticks = len(self._traj_err)
         if self._compute_us:
             rep.compute_us_median = float(np.median(self._compute_us))

@@ -7,6 +7,7 @@ import json
 import sys
 
 from companion.controllers import CONTROLLER_NAMES
+from companion.evaluation import saturation_line
 from companion.vehicle import VehicleFileError
 from sitl.harness import (
     OUTPUTS,
@@ -106,6 +107,7 @@ def _human(summary: dict) -> str:
         f"position error: RMS {summary['rms_position_error_m'] * 1000:.1f} mm, "
         f"max {summary['max_position_error_m'] * 1000:.1f} mm; "
         f"saturated {summary['saturation_fraction']:.1%} of periods",
+        saturation_line(summary["saturation_s"]),
         f"mass: identified {ident['mass_kg']:.4f} kg, truth {truth['mass_kg']:.4f} kg "
         f"(error {err['mass']:.2%})",
         "inertia (kg m^2), identified | truth:",

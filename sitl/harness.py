@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from companion import frames
-from companion.control import MotorCommandMap, normalized_thrust
+from companion.control import SATURATION_AXES, MotorCommandMap, normalized_thrust
 from companion.controllers import CONTROLLER_NAMES, make_controller
 from companion.evaluation import identification_errors
 from companion.identification import IdentifierConfig, phi_from_parameters
@@ -287,7 +287,9 @@ def run_flight(config: FlightConfig) -> FlightResult:
     ``takeoff_s`` (0 for a hover start), ``wall_s``, ``identified`` and
     ``truth`` (``mass_kg``, ``inertia_kg_m2`` 3x3), ``identification_error`` (see
     :func:`identification_errors`; for a non-adaptive controller, of the belief it flew on),
-    ``saturation_fraction`` (share of control periods with a motor at a limit), ``overruns``
+    ``saturation_fraction`` (share of control periods with a motor at a limit),
+    ``saturation_s`` (seconds, per axis of :data:`companion.control.SATURATION_AXES`, in
+    which the motors could not deliver that axis of the requested wrench), ``overruns``
     (always 0 in-process), ``healthy`` (the identifier's flag) and ``config`` (the echo).
     """
     wall0 = time.perf_counter()
@@ -333,6 +335,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
     sq_err = 0.0
     max_err = 0.0
     saturated_steps = 0
+    roll_steps = pitch_steps = yaw_steps = thrust_steps = 0
     rec: dict[str, list[Any]] | None = None
     if config.record:
         rec = {k: [] for k in ("t_s", "ref_pos_nwu_m", "pos_nwu_m", "vel_nwu_m_s",
@@ -383,6 +386,11 @@ def run_flight(config: FlightConfig) -> FlightResult:
             s0, s1, s2, s3 = out.saturated.tolist()
             if s0 or s1 or s2 or s3:
                 saturated_steps += 1
+                a0, a1, a2, a3 = out.saturated_axes.tolist()
+                roll_steps += a0
+                pitch_steps += a1
+                yaw_steps += a2
+                thrust_steps += a3
         if attitude is None:
             cmd = commands(out.motor_thrust_n.tolist())
         else:
@@ -426,6 +434,13 @@ def run_flight(config: FlightConfig) -> FlightResult:
             ident.mass_kg, ident.inertia_kg_m2, truth.mass_kg, truth.inertia_kg_m2
         ),
         "saturation_fraction": saturated_steps / max(steps, 1),
+        "saturation_s": dict(
+            zip(
+                SATURATION_AXES,
+                (n * dt for n in (roll_steps, pitch_steps, yaw_steps, thrust_steps)),
+                strict=True,
+            )
+        ),
         "overruns": 0,
         "healthy": bool(ident.healthy),
         "config": _config_echo(config),

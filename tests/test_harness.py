@@ -1,14 +1,22 @@
 """In-process harness: seeded closed-loop flights assert tracking and identification."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from companion.vehicle import default_nominal_path, load_vehicle
+from companion.vehicle import (
+    default_nominal_path,
+    default_truth_path,
+    family_paths,
+    load_vehicle,
+    save_vehicle,
+)
 from sitl.harness import FlightConfig, HarnessError, nominal_with_error, run_flight
 
 REQUIRED = (
     "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified", "truth",
-    "identification_error", "saturation_fraction", "overruns",
+    "identification_error", "saturation_fraction", "saturation_s", "overruns",
 )  # fmt: skip
 
 
@@ -135,3 +143,29 @@ def test_attitude_path_takes_off_through_the_sitl_arming_and_offboard():
 def test_unknown_start_is_a_clear_error():
     with pytest.raises(HarnessError, match="start"):
         FlightConfig(start="catapult")
+
+
+def test_heavy_rotors_with_a_propellers_yaw_ratio_saturate_yaw_and_stay_safe(tmp_path):
+    # the paper's vehicle with a 10-inch propeller's k1/k2 (0.016 m) but its 1e-3 kg m^2
+    # rotors: the rotors' reaction torque is more than the weak yaw can answer
+    paths = []
+    for name, source in (("truth", default_truth_path()), ("nominal", default_nominal_path())):
+        vehicle = load_vehicle(source)
+        heavy = dataclasses.replace(vehicle, k1_n_m_s2=0.016 * vehicle.k2_n_s2)
+        paths.append(tmp_path / f"heavy_{name}.toml")
+        save_vehicle(heavy, paths[-1])
+    s = run_flight(
+        FlightConfig(truth_path=str(paths[0]), nominal_path=str(paths[1]), duration_s=8.0, seed=3)
+    ).summary
+    assert s["saturation_s"]["yaw"] > 4.0
+    assert s["saturation_s"]["thrust"] == 0.0
+    assert s["rms_position_error_m"] < 0.3 and s["max_position_error_m"] < 0.5
+
+
+def test_a_family_member_flies_the_eight_without_saturating():
+    truth, nominal = family_paths("x450")
+    s = run_flight(
+        FlightConfig(truth_path=str(truth), nominal_path=str(nominal), duration_s=8.0, seed=3)
+    ).summary
+    assert sum(s["saturation_s"].values()) == 0.0
+    assert s["rms_position_error_m"] < 0.03

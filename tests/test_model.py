@@ -98,12 +98,19 @@ def test_saturation_gives_up_yaw_before_thrust_and_roll_pitch():
     assert res.wrench[0] == pytest.approx(u1, rel=1e-9)
     assert res.wrench[1] == pytest.approx(u2, rel=1e-9)
     assert 0 < res.wrench[2] < 40.0
+    assert res.saturated_axes == (False, False, True, False)
+
+
+def test_a_deliverable_wrench_saturates_no_axis():
+    hover = VEHICLE.mass_kg * VEHICLE.gravity_m_s2
+    assert ALLOC.solve(0.05, -0.03, 0.1, hover).saturated_axes == (False,) * 4
 
 
 def test_saturation_reports_motors_when_thrust_is_impossible():
     res = ALLOC.solve(0.0, 0.0, 0.0, 100.0)
     assert all(res.saturated)
     assert np.allclose(res.omega_sq_rad2_s2, ALLOC.omega_sq_max)
+    assert res.saturated_axes[3]
 
 
 def test_rotational_acceleration_solves_euler_equation():

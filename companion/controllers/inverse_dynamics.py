@@ -350,6 +350,7 @@ class InverseDynamicsController:
         od["thrust_n"] = wr3
         od["motor_thrust_n"] = flat[3:7]
         od["saturated"] = _SATURATION_FLAGS[d["saturated"]]
+        od["saturated_axes"] = _SATURATION_FLAGS[d["saturated_axes"]]
         od["attitude_target_nwu_flu"] = flat[7:11]
         od["rate_target_flu_rad_s"] = flat[11:14]
         return out

@@ -312,4 +312,5 @@ class StateFeedbackController:
             alloc.saturated,
             quat,
             (w0, w1, w2),
+            alloc.saturated_axes,
         )
