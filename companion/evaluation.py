@@ -6,11 +6,14 @@ from collections.abc import Mapping
 
 import numpy as np
 
+PERCENT = 100.0
 
-def identification_errors(
+
+def identification_errors_pct(
     mass_kg: float, inertia_kg_m2: np.ndarray, truth_mass_kg: float, truth_inertia_kg_m2: np.ndarray
 ) -> dict[str, float]:
-    """Relative errors of an estimate against the truth.
+    """Relative errors of an estimate against the truth, in percent (the JSON's
+    ``identification_error_pct``, as the consoles print them).
 
     mass: |dM| / M. principal_max: max over the diagonal of |dI_ii| / I_ii. product_max:
     max over the off-diagonal of |dI_ij| / |I_ij| (entries that are zero in the truth are
@@ -23,13 +26,14 @@ def identification_errors(
     off = [(0, 1), (0, 2), (1, 2)]
     products = [abs(diff[i, j]) / abs(true[i, j]) for i, j in off if true[i, j] != 0.0]
     norm = float(np.linalg.norm(true))
-    return {
+    fractions = {
         "mass": abs(mass_kg - truth_mass_kg) / truth_mass_kg,
         "principal_max": float(max(abs(diff[k, k]) / true[k, k] for k in range(3))),
         "product_max": float(max(products)) if products else 0.0,
         "tensor_norm": float(np.linalg.norm(diff)) / norm,
         "norm_difference": abs(float(np.linalg.norm(est)) - norm) / norm,
     }
+    return {key: PERCENT * value for key, value in fractions.items()}
 
 
 def saturation_line(saturation_s: Mapping[str, float]) -> str:

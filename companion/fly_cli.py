@@ -189,11 +189,11 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             if truth is not None:
                 row += f"   true {truth['inertia_kg_m2'][i][j]: .6f}"
             lines.append(row)
-    err = result.get("identification_error")
+    err = result.get("identification_error_pct")
     if err is not None:
         lines.append(
-            "identification error: mass {mass:.2%}, principal max {principal_max:.2%}, "
-            "products max {product_max:.2%}, tensor norm {tensor_norm:.2%}".format(**err)
+            "identification error: mass {mass:.2f} %, principal max {principal_max:.2f} %, "
+            "products max {product_max:.2f} %, tensor norm {tensor_norm:.2f} %".format(**err)
         )
     for event in result.get("failsafes", []):
         lines.append(f"failsafe: {event['kind']} ({event['detail']}) -> {event['action']}")

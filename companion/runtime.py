@@ -63,7 +63,7 @@ from companion.control import (
     TrajectoryPoint,
     max_collective_thrust_n,
 )
-from companion.evaluation import identification_errors
+from companion.evaluation import identification_errors_pct
 from companion.flightlog import FlightLog, table_line
 from companion.link import (
     AUTOPILOT_AUTO,
@@ -371,7 +371,7 @@ class FlightReport:
         truth_json = None if self.truth is None else body_json(*self.truth)
         err = None
         if ident is not None and self.truth is not None and estimate_is_finite(ident):
-            err = identification_errors(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
+            err = identification_errors_pct(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
         out: dict[str, Any] = {
             "outcome": self.outcome,
             "exit_code": self.exit_code,
@@ -384,7 +384,7 @@ class FlightReport:
             "identified": ident_json,
             "identifier_healthy": None if ident is None else bool(ident.healthy),
             "truth": truth_json,
-            "identification_error": err,
+            "identification_error_pct": err,
             "saturation_fraction": self.saturation_fraction,
             "saturation_s": self.saturation_s,
             "overruns": self.overruns,

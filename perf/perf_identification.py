@@ -97,7 +97,7 @@ def run_seeds(
                            duration_s=duration_s, identifier=ident, seed=seed,
                            start=start, record=True)  # fmt: skip
         result = run_flight(cfg)
-        e = result.summary["identification_error"]
+        e = {k: v / 100 for k, v in result.summary["identification_error_pct"].items()}
         floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
         above_floor += floor > TARGET_MASS
         ok_m = e["mass"] <= TARGET_MASS

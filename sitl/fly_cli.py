@@ -128,7 +128,7 @@ def config_from_args(args: argparse.Namespace) -> FlightConfig:
 
 
 def _human(summary: dict) -> str:
-    ident, truth, err = summary["identified"], summary["truth"], summary["identification_error"]
+    ident, truth, err = summary["identified"], summary["truth"], summary["identification_error_pct"]
     cfg = summary["config"]
     lines = [
         f"{cfg['controller']} ({'adaptive' if cfg['adaptive'] else 'fixed'}), output {cfg['output']}, "
@@ -145,7 +145,7 @@ def _human(summary: dict) -> str:
         f"saturated {summary['saturation_fraction']:.1%} of periods",
         saturation_line(summary["saturation_s"]),
         f"mass: identified {ident['mass_kg']:.4f} kg, truth {truth['mass_kg']:.4f} kg "
-        f"(error {err['mass']:.2%})",
+        f"(error {err['mass']:.2f} %)",
         "inertia (kg m^2), identified | truth:",
     ]
     for row_i, row_t in zip(ident["inertia_kg_m2"], truth["inertia_kg_m2"], strict=True):
@@ -156,8 +156,8 @@ def _human(summary: dict) -> str:
             + " ".join(f"{v:+.5f}" for v in row_t)
         )
     lines.append(
-        f"inertia errors: principal max {err['principal_max']:.2%}, products max "
-        f"{err['product_max']:.1%}, tensor norm {err['tensor_norm']:.2%}"
+        f"inertia errors: principal max {err['principal_max']:.2f} %, products max "
+        f"{err['product_max']:.1f} %, tensor norm {err['tensor_norm']:.2f} %"
         + ("" if summary["healthy"] else "; identifier frozen by a guard")
     )
     return "\n".join(lines)

@@ -39,7 +39,7 @@ import numpy as np
 from companion import frames
 from companion.control import SATURATION_AXES, MotorCommandMap, normalized_thrust
 from companion.controllers import CONTROLLER_NAMES, make_controller
-from companion.evaluation import identification_errors
+from companion.evaluation import identification_errors_pct
 from companion.identification import IdentifierConfig, phi_from_parameters
 from companion.state import VehicleState
 from companion.takeoff import Takeoff
@@ -285,8 +285,8 @@ def run_flight(config: FlightConfig) -> FlightResult:
     The summary has ``rms_position_error_m`` and ``max_position_error_m`` (true position
     against the reference, over the hold and the eights), ``sim_s`` (a take-off included),
     ``takeoff_s`` (0 for a hover start), ``wall_s``, ``identified`` and
-    ``truth`` (``mass_kg``, ``inertia_kg_m2`` 3x3), ``identification_error`` (see
-    :func:`identification_errors`; for a non-adaptive controller, of the belief it flew on),
+    ``truth`` (``mass_kg``, ``inertia_kg_m2`` 3x3), ``identification_error_pct`` (percent,
+    see :func:`identification_errors_pct`; for a non-adaptive controller, of the belief it flew on),
     ``saturation_fraction`` (share of control periods with a motor at a limit),
     ``saturation_s`` (seconds, per axis of :data:`companion.control.SATURATION_AXES`, in
     which the motors could not deliver that axis of the requested wrench), ``overruns``
@@ -430,7 +430,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
         "wall_s": time.perf_counter() - wall0,
         "identified": _body(ident.mass_kg, ident.inertia_kg_m2),
         "truth": _body(truth.mass_kg, truth.inertia_kg_m2),
-        "identification_error": identification_errors(
+        "identification_error_pct": identification_errors_pct(
             ident.mass_kg, ident.inertia_kg_m2, truth.mass_kg, truth.inertia_kg_m2
         ),
         "saturation_fraction": saturated_steps / max(steps, 1),

@@ -18,9 +18,9 @@ import numpy as np
 
 from sitl.harness import P_OFFDIAG_ENTRIES, FlightConfig, FlightResult, run_flight
 
-MASS_PRINCIPAL_LIMIT = 0.01
+MASS_PRINCIPAL_LIMIT_PCT = 1.0
 """Paper, section 5: mass and principal moments identified within 1 %."""
-TENSOR_NORM_LIMIT = 0.05
+TENSOR_NORM_LIMIT_PCT = 5.0
 """Paper, section 5: inertia tensor norm within 5 %."""
 EFFECTIVE_RATIO_LIMIT = 1.25
 """'Works effectively': adaptive RMS error within 1.25x the error with perfect parameters."""
@@ -124,7 +124,7 @@ def claims_table(claims: Sequence[Claim]) -> str:
 
 
 def _pct(x: float) -> str:
-    return f"{100 * x:.2f} %"
+    return f"{x:.2f} %"
 
 
 def evaluate_claims(
@@ -136,20 +136,20 @@ def evaluate_claims(
     """Check each claim of the paper against a sweep, the reference flight's summary, the
     early-adaptation RMS per (controller, error) and the aggressive-manoeuvre RMS per controller.
     """
-    ident = reference["identification_error"]
+    ident = reference["identification_error_pct"]
     mass_principal = max(abs(ident["mass"]), abs(ident["principal_max"]))
     claims = [
         Claim(
             "mass and principal moments of inertia identified within 1 %",
             f"mass {_pct(abs(ident['mass']))}, principal max {_pct(abs(ident['principal_max']))}",
             "< 1 %",
-            mass_principal < MASS_PRINCIPAL_LIMIT,
+            mass_principal < MASS_PRINCIPAL_LIMIT_PCT,
         ),
         Claim(
             "inertia tensor norm identified within 5 %",
             _pct(abs(ident["tensor_norm"])),
             "< 5 %",
-            abs(ident["tensor_norm"]) < TENSOR_NORM_LIMIT,
+            abs(ident["tensor_norm"]) < TENSOR_NORM_LIMIT_PCT,
         ),
     ]
     curves = error_curves(rows)

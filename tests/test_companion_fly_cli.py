@@ -75,10 +75,11 @@ def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
     result = json.loads(out)
     for key in (
         "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified",
-        "truth", "identification_error", "saturation_fraction", "overruns", "failsafes",
+        "truth", "identification_error_pct", "saturation_fraction", "saturation_s", "overruns",
+        "failsafes",
     ):  # fmt: skip
         assert key in result
-    assert result["truth"] is None and result["identification_error"] is None
+    assert result["truth"] is None and result["identification_error_pct"] is None
     assert len(result["identified"]["inertia_kg_m2"]) == 3
     assert result["rms_position_error_m"] < 0.01
     assert result["sim_s"] > 5 and result["wall_s"] > 0

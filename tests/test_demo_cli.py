@@ -23,9 +23,11 @@ def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
     assert result["truth"]["mass_kg"] == truth.mass_kg
     assert result["nominal"]["mass_kg"] == pytest.approx(1.3 * 0.7)
     assert {"mass", "principal_max", "product_max", "tensor_norm"} <= set(
-        result["identification_error"]
+        result["identification_error_pct"]
     )
-    assert result["identification_error"]["mass"] < 0.01
+    assert result["identification_error_pct"]["mass"] < 1.0
+    # the paper's vehicle delivers every axis of the wrench the eight asks for
+    assert result["saturation_s"] == {"roll": 0.0, "pitch": 0.0, "yaw": 0.0, "thrust": 0.0}
     # Identified during the climb, so even a short eight from a 30 % wrong belief is tight.
     assert result["rms_position_error_m"] < 0.02
     assert result["outcome"] == "landed and disarmed"

@@ -21,9 +21,10 @@ def test_sitl_fly_json_prints_the_issue_fields():
     for key in ("rms_position_error_m", "max_position_error_m", "sim_s", "wall_s",
                 "saturation_fraction", "overruns"):  # fmt: skip
         assert isinstance(out[key], int | float)
+    assert set(out["saturation_s"]) == {"roll", "pitch", "yaw", "thrust"}
     assert len(out["identified"]["inertia_kg_m2"]) == 3
     assert out["truth"]["mass_kg"] == 0.7
-    assert set(out["identification_error"]) >= {
+    assert set(out["identification_error_pct"]) >= {
         "mass",
         "principal_max",
         "product_max",

@@ -16,7 +16,7 @@ from sitl.harness import FlightConfig, HarnessError, nominal_with_error, run_fli
 
 REQUIRED = (
     "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified", "truth",
-    "identification_error", "saturation_fraction", "saturation_s", "overruns",
+    "identification_error_pct", "saturation_fraction", "saturation_s", "overruns",
 )  # fmt: skip
 
 
@@ -31,9 +31,9 @@ def test_perfect_parameters_track_the_eight_within_millimetres():
 
 def test_adaptive_flight_identifies_mass_from_a_wrong_belief():
     s = run_flight(FlightConfig(adaptive=True, param_error=0.3, duration_s=4.0, seed=2)).summary
-    err = s["identification_error"]
-    assert err["mass"] < 0.01
-    assert err["tensor_norm"] < 0.3  # started 30 % off
+    err = s["identification_error_pct"]
+    assert err["mass"] < 1.0
+    assert err["tensor_norm"] < 30.0  # started 30 % off
     assert s["healthy"]
     assert s["rms_position_error_m"] < 0.1
 
@@ -51,9 +51,9 @@ def test_flights_are_deterministic_for_a_seed():
 def test_attitude_path_flies_through_the_sitl_attitude_loop():
     s = run_flight(FlightConfig(output="attitude", duration_s=3.0, param_error=0.2, seed=3)).summary
     assert s["rms_position_error_m"] < 0.1
-    assert s["identification_error"]["mass"] < 0.02
+    assert s["identification_error_pct"]["mass"] < 2.0
     # mass only on this path: the inertia belief stays the nominal's
-    assert s["identification_error"]["principal_max"] == pytest.approx(0.2, rel=1e-6)
+    assert s["identification_error_pct"]["principal_max"] == pytest.approx(20.0, rel=1e-6)
 
 
 def test_state_feedback_flies_the_eight():
@@ -120,7 +120,7 @@ def test_takeoff_start_climbs_from_the_ground_and_judges_the_eight_only():
     climb_err = np.linalg.norm(series["pos_nwu_m"] - series["ref_pos_nwu_m"], axis=1)[t < 0]
     assert climb_err.max() > 0.1
     assert s["rms_position_error_m"] < 0.005
-    assert s["identification_error"]["mass"] < 0.005
+    assert s["identification_error_pct"]["mass"] < 0.5
 
 
 def test_adaptive_takeoff_from_a_wrong_belief_tracks_as_well_as_perfect_parameters():
@@ -137,7 +137,7 @@ def test_attitude_path_takes_off_through_the_sitl_arming_and_offboard():
     cfg = FlightConfig(output="attitude", start="takeoff", param_error=0.3, duration_s=2.0, seed=3)
     s = run_flight(cfg).summary
     assert s["rms_position_error_m"] < 0.02
-    assert s["identification_error"]["mass"] < 0.01
+    assert s["identification_error_pct"]["mass"] < 1.0
 
 
 def test_unknown_start_is_a_clear_error():

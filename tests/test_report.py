@@ -53,19 +53,19 @@ def test_claims_fail_when_numbers_miss_and_pass_when_they_meet():
         for e in (-0.4, 0.0, 0.8)
     ]
     good = {
-        "identification_error": {
-            "mass": 0.001,
-            "principal_max": 0.004,
-            "product_max": 0.2,
-            "tensor_norm": 0.01,
+        "identification_error_pct": {
+            "mass": 0.1,
+            "principal_max": 0.4,
+            "product_max": 20.0,
+            "tensor_norm": 1.0,
         }
     }
     bad = {
-        "identification_error": {
-            "mass": 0.02,
-            "principal_max": 0.004,
-            "product_max": 0.2,
-            "tensor_norm": 0.09,
+        "identification_error_pct": {
+            "mass": 2.0,
+            "principal_max": 0.4,
+            "product_max": 20.0,
+            "tensor_norm": 9.0,
         }
     }
     early = {("inverse-dynamics", -0.4): 0.3, ("state-feedback", -0.4): 0.2}
