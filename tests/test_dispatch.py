@@ -41,8 +41,9 @@ def test_every_option_has_help_and_abbreviations_are_refused(prog, name, module_
     long_options = [s for a in parser._actions for s in a.option_strings if s.startswith("--")]
     # the longest option cut by one letter must not be taken as the option itself
     option = max(long_options, key=len)
+    required = [word for a in parser._actions if a.required for word in (a.option_strings[0], "x")]
     with pytest.raises(SystemExit):
-        parser.parse_args([option[:-1], "1"])
+        parser.parse_args([*required, option[:-1], "1"])
     assert f"unrecognized arguments: {option[:-1]}" in capsys.readouterr().err
 
 
