@@ -70,7 +70,8 @@ def text_summary(report: dict) -> str:
 def fit_and_write(args: argparse.Namespace, extra: dict | None = None) -> dict:
     """Fit the log in ``args.csv`` and write every output; return the report."""
     base = args.nominal or default_nominal_path()
-    fits, means = fit_rows(read_log(args.csv), load_vehicle(base))
+    nominal = load_vehicle(base)
+    fits, means = fit_rows(read_log(args.csv), nominal)
     report, _ = write_outputs(
         fits, base, args.out_dir, plots=not args.no_plots, extra=extra, means=means
     )

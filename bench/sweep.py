@@ -213,6 +213,16 @@ class SweepLog:
         self._fh.close()
 
 
+def check_log_path(csv_path: str | Path, resume: bool) -> None:
+    """:class:`SweepFileError` unless ``csv_path`` can take a new sweep (or, with ``resume``,
+    continue one): checked before the port is opened, so a mistake costs no handshake."""
+    csv_path = Path(csv_path)
+    if resume and not csv_path.exists():
+        raise SweepFileError(f"{csv_path}: the log is missing; cannot resume")
+    if not resume and csv_path.exists():
+        raise SweepFileError(f"{csv_path} exists: pass --resume to continue it, or remove it")
+
+
 def run_sweep(
     client: BenchClient,
     cal: SensorCalibration,
@@ -244,11 +254,8 @@ def run_sweep(
             raise SweepFileError(
                 f"{csv_path}: the log was made with other settings: {manifest['settings']}"
             )
-        if not csv_path.exists():
-            raise SweepFileError(f"{csv_path}: the log is missing; cannot resume")
-    else:
-        if csv_path.exists():
-            raise SweepFileError(f"{csv_path} exists: pass --resume to continue it, or remove it")
+    check_log_path(csv_path, resume)
+    if not resume:
         manifest = {
             "schema": SWEEP_SCHEMA,
             "settings": settings.to_dict(),

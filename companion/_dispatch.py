@@ -43,6 +43,7 @@ def _one_line_warnings(prog: str) -> Callable[..., str]:
 
 
 DISTRIBUTION = "asymquad"
+EXIT_ERROR = 1
 EXIT_USAGE = 2
 
 # A value such as "-0.4,0.0,0.8": argparse takes anything starting with "-" that is not a
@@ -130,4 +131,11 @@ def dispatch(
     parser = make_parser(f"{prog} {name}", module.DESCRIPTION)
     module.add_arguments(parser)
     rest = rewrite_argv(args[1:], getattr(module, "DEPRECATED", {}), f"{prog} {name}")
-    return int(module.run(parser.parse_args(rest)) or 0)
+    parsed = parser.parse_args(rest)
+    try:
+        return int(module.run(parsed) or 0)
+    except OSError as exc:
+        # a path or device the user named that the command did not check itself: the
+        # message names it (strerror and filename), which is all a traceback would add
+        print(f"{prog} {name}: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR

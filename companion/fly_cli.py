@@ -32,12 +32,22 @@ EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
 
 
+def _connect_url(text: str) -> str:
+    from companion.connect_url import ConnectUrlError, check_connect_url
+
+    try:
+        return check_connect_url(text)
+    except ConnectUrlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``companion fly``."""
     from companion.link import AUTOPILOT_AUTO, AUTOPILOT_CHOICES, DEFAULT_URL
 
     parser.add_argument(
         "--connect",
+        type=_connect_url,
         default=DEFAULT_URL,
         metavar="URL",
         help="pymavlink connection: udpin:HOST:PORT (listen: the vehicle sends first), "
@@ -280,9 +290,19 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     if args.json:
         print(json.dumps(finite_or_none(result), allow_nan=False, default=_json_default))
+    elif no_vehicle(result):
+        # nothing flew: the failsafe line already said why; an all-n/a summary adds nothing
+        event = result["failsafes"][0]
+        print(f"companion fly: {event['detail']}; nothing flown", file=sys.stderr)
     else:
         print("\n".join(summary_lines(result)))
     return code
+
+
+def no_vehicle(result: dict[str, Any]) -> bool:
+    """True when the flight ended before any vehicle answered."""
+    failsafes = result.get("failsafes", [])
+    return bool(failsafes) and failsafes[0]["kind"] == "no vehicle"
 
 
 def finite_or_none(value: Any) -> Any:

@@ -757,7 +757,7 @@ class Link:
                 source_component=source_component,
                 autoreconnect=True,
             )
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, OverflowError) as exc:  # OverflowError: port > 65535
             raise ConnectError(f"cannot open {url!r}: {exc}") from exc
         except Exception as exc:  # pyserial's SerialException and friends
             if type(exc).__module__.startswith("serial"):

@@ -53,6 +53,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from companion import frames
+from companion.connect_url import waiting_text
 from companion.control import (
     Controller,
     ControlOutput,
@@ -1146,7 +1147,7 @@ class FlightRuntime:
         return self.report
 
     def _run(self, wait_vehicle_s: float) -> None:
-        self._say(f"waiting for a vehicle on {self.link.url}")
+        self._say(waiting_text(self.link.url, wait_vehicle_s))
         try:
             vehicle = self.link.wait_vehicle(wait_vehicle_s)
         except LinkError as exc:

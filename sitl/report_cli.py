@@ -55,6 +55,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``sitl report``."""
     try:
+        args.out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"sitl report: cannot write to --out-dir {args.out_dir}: {exc}", file=sys.stderr)
+        return 2
+    try:
         rows = read_results(args.results)
         if not rows:
             raise ReportError(f"{args.results} has no results; run `sitl sweep` first")

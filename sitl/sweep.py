@@ -257,7 +257,7 @@ def _dask_results(points: Sequence[SweepPoint], scheduler: str) -> Iterator[dict
         ) from exc
     try:
         client = Client(scheduler, timeout="10s")
-    except OSError as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not an address
         raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
     try:
         futures = client.map(run_point, list(points), pure=False)

@@ -9,6 +9,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from companion.vehicle import VehicleFileError, load_vehicle
 from sitl.harness import STARTS, FlightConfig
 from sitl.sweep import (
     CONTROLLERS,
@@ -205,9 +206,18 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     )
 
 
+def check_vehicle_files(args: argparse.Namespace) -> None:
+    """Load the truth and nominal files once here, so a bad one is one line now rather than
+    an error in every worker (VehicleFileError)."""
+    for path in (args.truth, args.nominal):
+        if path is not None:
+            load_vehicle(path)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``sitl sweep``."""
     try:
+        check_vehicle_files(args)
         spec = spec_from_args(args)
         progress = None if args.quiet or args.json else ProgressBar(0)
         outcome = run_sweep(
@@ -218,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             progress=progress,
         )
-    except SweepError as exc:
+    except (SweepError, VehicleFileError) as exc:
         print(f"sitl sweep: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
