@@ -881,7 +881,9 @@ class FlightController:
             pos = meas.pos_nwu_m.tolist()
             vel = meas.vel_nwu_m_s.tolist()
         # each check is called only when its first condition holds (a cycle every 4 ms)
-        if self.mode == OFFBOARD:
+        # PX4 raises offboard loss only while armed: a companion that landed, disarmed and
+        # stopped streaming leaves the vehicle quietly in Offboard
+        if self.mode == OFFBOARD and self.armed:
             self._check_offboard_loss(t_s)
         if self._failsafe_since is not None:
             self._check_failsafe_escalation(t_s)

@@ -408,3 +408,18 @@ def test_attitude_path_lets_an_outer_position_loop_track_a_figure_eight():
     rms = float(np.sqrt(np.mean(np.square(errors))))
     assert rms < 0.08, rms
     assert max(errors) < 0.2
+
+
+def test_no_offboard_loss_is_raised_once_disarmed_on_the_ground():
+    sim = _sim(airborne=False, noise=False)
+    _enter_offboard_hovering(sim)
+    assert sim.fc.command_arm(sim.t_s, True).accepted
+    _fly_attitude(sim, 0.2, LEVEL_NED, 0.0)
+    assert sim.fc.command_arm(sim.t_s, False).accepted
+    sim.fc.take_events()
+    quiet_from = sim.t_s
+    while sim.t_s < quiet_from + 3.0 * sim.fc.params["COM_OF_LOSS_T"]:
+        sim.advance(sim.fc_every)
+    texts = [e.text for e in sim.fc.take_events()]
+    assert not any("setpoints lost" in t for t in texts), texts
+    assert sim.fc.mode == fcm.OFFBOARD and not sim.fc.armed
