@@ -81,6 +81,16 @@ SENSORS_PRESENT = (
     | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
 )
+SENSORS_HEALTHY = (
+    SENSORS_PRESENT
+    | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_LOGGING
+    | mavlink.MAV_SYS_STATUS_GEOFENCE
+    | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+)
+"""SYS_STATUS health: as PX4 (streams/SYS_STATUS.hpp), a component without an error is healthy
+whether present or not, so the health bits are a superset of the present ones. The geofence
+has no fence and so no breach: a clear bit is what ground stations (MAVProxy) read as a breach."""
 
 # Telemetry the server can stream, and its default rate in Hz (0: off until requested).
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -1104,10 +1114,11 @@ class MavlinkServer:
         )
 
     def _sys_status(self, ep: _Endpoint) -> Any:
+        # present, enabled (PX4: every present component), health
         return ep.mav.sys_status_encode(
             SENSORS_PRESENT,
             SENSORS_PRESENT,
-            SENSORS_PRESENT,
+            SENSORS_HEALTHY,
             0,
             BATTERY_MV,
             -1,

@@ -583,3 +583,17 @@ def test_sequence_numbers_count_up_across_messages_and_datagrams(client_factory)
         steps = np.diff(seqs) % 256
         # one sequence for every frame the endpoint sends, in the order sent
         assert np.all(steps == 1), steps[steps != 1]
+
+
+def test_sys_status_reports_the_geofence_healthy_and_health_covers_what_is_present(
+    client_factory,
+):
+    with serving() as (_, port):
+        c = client_factory(port)
+        status = c.wait("SYS_STATUS", 3.0)
+    assert status is not None
+    present = status.onboard_control_sensors_present
+    fence = mavlink.MAV_SYS_STATUS_GEOFENCE
+    assert status.onboard_control_sensors_health & fence  # no fence, so no breach
+    assert status.onboard_control_sensors_enabled == present
+    assert status.onboard_control_sensors_health & present == present
