@@ -1399,6 +1399,12 @@ class Link:
         controls = cmds + [0.0] * (HIL_CONTROLS_COUNT - len(cmds))
         self._send(self._mav.hil_actuator_controls_encode(time_us, controls, mode, flags))
 
+    def send_named_values(self, time_boot_ms: int, values: list[tuple[str, float]]) -> None:
+        """One NAMED_VALUE_FLOAT per (name, value): names of at most 10 characters, for a
+        ground station to plot."""
+        for name, value in values:
+            self._send(self._mav.named_value_float_encode(time_boot_ms, name.encode(), value))
+
     def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:
         """A STATUSTEXT for the vehicle and ground stations (50 characters at most)."""
         self._send(self._mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))

@@ -65,6 +65,7 @@ from companion.control import (
 )
 from companion.evaluation import identification_errors
 from companion.flightlog import FlightLog, table_line
+from companion.gcs_stream import EventWatch, IdentifierReport, StreamSchedule, named_values
 from companion.link import (
     AUTOPILOT_AUTO,
     AUTOPILOT_CHOICES,
@@ -456,6 +457,8 @@ class FlightRuntime:
         self._interrupts = 0
         self._handled_interrupts = 0
         self._pending_event = ""
+        self._gcs_schedule = StreamSchedule()
+        self._gcs_events = EventWatch()
         self._traj_err: list[float] = []
         self._traj_sat: list[bool] = []
         self._compute_us: list[float] = []
@@ -883,10 +886,33 @@ class FlightRuntime:
                 self._identified = est
         if self.log is not None:
             self._log_row(state, ref, out, cmds, thrust_norm, est)
+        if controller is self._flight_controller and self._gcs_schedule.due(t):
+            self._report_identification(t, controller)
         if self.phase is Phase.LANDING:
             self._check_landed(state)
         if self._airborne:
             self._prefetch_reference(t)
+
+    def _report_identification(self, t_s: float, controller: Controller) -> None:
+        """The identifier's estimate, confidence and health to the ground station
+        (:mod:`companion.gcs_stream`); nothing for a controller without an identifier."""
+        ident = getattr(controller, "identifier", None)
+        if ident is None:
+            return
+        est = ident.estimate()
+        report = IdentifierReport(
+            mass_kg=est.mass_kg,
+            inertia_kg_m2=est.inertia_kg_m2,
+            relative_std=ident.relative_std().tolist(),
+            healthy=bool(ident.healthy),
+            iterations=int(ident.iterations),
+            rejected=int(ident.rejected),
+            reason=str(ident.reason),
+        )
+        self.link.send_named_values(round(t_s * 1000.0), named_values(report))
+        for text in self._gcs_events.texts(report):
+            self._say(text)
+            self.link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
 
     def _control(
         self, controller: Controller, state: VehicleState, ref: TrajectoryPoint

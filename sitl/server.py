@@ -92,6 +92,21 @@ SENSORS_HEALTHY = (
 whether present or not, so the health bits are a superset of the present ones. The geofence
 has no fence and so no breach: a clear bit is what ground stations (MAVProxy) read as a breach."""
 
+FORWARDED_IDS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+        mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT,
+        mavlink.MAVLINK_MSG_ID_DEBUG,
+        mavlink.MAVLINK_MSG_ID_DEBUG_VECT,
+        mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
+        mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+    }
+)
+"""Messages another component (the companion) sends that are passed on, frame as received, to
+every other endpoint with a peer, as PX4 does with MAVLink forwarding on (MAV_x_FORWARD): a
+ground station on 14550 sees the companion's reports. Only reports: forwarding heartbeats
+or commands would let one client see another as a vehicle."""
+
 # Telemetry the server can stream, and its default rate in Hz (0: off until requested).
 DEFAULT_RATES_HZ: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -356,13 +371,13 @@ class _Endpoint:
             packed = wire.pack_frame(mav, *msg) if type(msg) is tuple else msg.pack(mav)
             mav.seq = (mav.seq + 1) & _SEQ_MASK
             if buf and len(buf) + len(packed) > BATCH_BYTES:
-                self._sendto(bytes(buf))
+                self.send_bytes(bytes(buf))
                 buf = bytearray()
             buf += packed
             self.sent += 1
-        self._sendto(bytes(buf))
+        self.send_bytes(bytes(buf))
 
-    def _sendto(self, data: bytes) -> None:
+    def send_bytes(self, data: bytes) -> None:
         try:
             self.sock.sendto(data, self.remote)  # type: ignore[arg-type]
         except OSError:
@@ -549,6 +564,7 @@ class ServerStats:
     bad_frames: int = 0
     garbage_bytes: int = 0
     unknown_messages: int = 0
+    forwarded: int = 0
     wrong_target: int = 0
     setpoints: int = 0
     rejected_setpoints: int = 0
@@ -785,9 +801,17 @@ class MavlinkServer:
                 continue
             if msg.get_srcSystem() == SYSTEM_ID and msg.get_srcComponent() == COMPONENT_ID:
                 continue  # our own traffic looped back
+            if msg.get_msgId() in FORWARDED_IDS:
+                self._forward(ep, frame)
             handler = self._handlers.get(msg.get_msgId())
             if handler is not None:
                 handler(ep, msg)
+
+    def _forward(self, source: _Endpoint, frame: bytes) -> None:
+        for ep in self.endpoints:
+            if ep is not source and ep.remote is not None:
+                ep.send_bytes(frame)
+                self.stats.forwarded += 1
 
     def _fast_setpoint(self, decoded: tuple[int, int, int, tuple]) -> bool:
         """Apply a setpoint :func:`sitl.wire.unpack_setpoint` decoded; False: not handled here
