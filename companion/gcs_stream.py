@@ -30,6 +30,9 @@ STREAM_PERIOD_S = 0.2
 CONVERGED_RELATIVE_STD = 0.02
 """The estimate is reported converged once the mass's and the principal moments' relative
 standard deviations are all below this (the adaptive law's adoption threshold)."""
+REJECTED_TEXT_EVERY_S = 5.0
+"""Rejected iterations are said at most this often (vehicle time): a poorly excited phase can
+reject one every window, and a ground station's message list is no log."""
 NO_STD = -1.0
 """Sent for a standard deviation not known yet (infinite)."""
 
@@ -105,23 +108,29 @@ def converged(relative_std: Sequence[float]) -> bool:
 
 class EventWatch:
     """The STATUSTEXT texts a sequence of reports calls for: the estimate converged, an
-    iteration was rejected by a guard, the identifier froze itself. Each is said once
-    (a rejection again only when more follow)."""
+    iteration was rejected by a guard, the identifier froze itself. Each is said once;
+    rejections again when more follow, at most every :data:`REJECTED_TEXT_EVERY_S`."""
 
     def __init__(self) -> None:
         self._converged = False
         self._rejected = 0
+        self._rejected_said_s = -math.inf
         self._frozen = False
 
-    def texts(self, report: IdentifierReport) -> list[str]:
-        """The texts ``report`` adds (0 to 3), each at most 50 characters."""
+    def texts(self, report: IdentifierReport, t_s: float) -> list[str]:
+        """The texts ``report`` at vehicle time ``t_s`` adds (0 to 3), each at most 50
+        characters."""
         out = []
         if not self._converged and report.healthy and converged(report.relative_std):
             self._converged = True
             sd = max(report.relative_std[k] for k in PRINCIPAL_AND_MASS)
             out.append(f"id converged: mass {report.mass_kg:.3f} kg, sd {sd:.1%}")
-        if report.rejected > self._rejected:
+        if (
+            report.rejected > self._rejected
+            and t_s >= self._rejected_said_s + REJECTED_TEXT_EVERY_S
+        ):
             self._rejected = report.rejected
+            self._rejected_said_s = t_s
             out.append(f"id rejected an update ({report.rejected} so far)")
         if not report.healthy and not self._frozen:
             self._frozen = True

@@ -910,7 +910,7 @@ class FlightRuntime:
             reason=str(ident.reason),
         )
         self.link.send_named_values(round(t_s * 1000.0), named_values(report))
-        for text in self._gcs_events.texts(report):
+        for text in self._gcs_events.texts(report, t_s):
             self._say(text)
             self.link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
 

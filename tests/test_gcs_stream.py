@@ -23,6 +23,7 @@ from companion.gcs_stream import (
     NAME_MAX_CHARS,
     NAMES,
     NO_STD,
+    REJECTED_TEXT_EVERY_S,
     STATUSTEXT_MAX_CHARS,
     EventWatch,
     IdentifierReport,
@@ -63,16 +64,20 @@ def test_an_unknown_deviation_is_sent_as_minus_one():
 
 def test_events_say_converged_once_then_rejections_then_frozen():
     watch = EventWatch()
-    assert watch.texts(_report()) == []
+    assert watch.texts(_report(), 0.0) == []
     good = (CONVERGED_RELATIVE_STD / 2,) * 7
-    first = watch.texts(_report(good))
+    first = watch.texts(_report(good), 0.2)
     assert len(first) == 1 and first[0].startswith("id converged: mass 0.700 kg")
-    assert watch.texts(_report(good)) == []
-    assert watch.texts(_report(good, rejected=1)) == ["id rejected an update (1 so far)"]
-    assert watch.texts(_report(good, rejected=1)) == []
-    frozen = watch.texts(_report(good, healthy=False, rejected=1, reason="x" * 80))
+    assert watch.texts(_report(good), 0.4) == []
+    assert watch.texts(_report(good, rejected=1), 0.6) == ["id rejected an update (1 so far)"]
+    assert watch.texts(_report(good, rejected=1), 0.8) == []
+    # more rejections: said again, but not more often than every REJECTED_TEXT_EVERY_S
+    assert watch.texts(_report(good, rejected=2), 1.0) == []
+    later = 0.6 + REJECTED_TEXT_EVERY_S
+    assert watch.texts(_report(good, rejected=3), later) == ["id rejected an update (3 so far)"]
+    frozen = watch.texts(_report(good, healthy=False, rejected=3, reason="x" * 80), later)
     assert frozen[0].startswith("id frozen: x") and len(frozen[0]) == STATUSTEXT_MAX_CHARS
-    assert watch.texts(_report(good, healthy=False, rejected=1)) == []
+    assert watch.texts(_report(good, healthy=False, rejected=3), later + 0.2) == []
 
 
 @given(st.lists(st.floats(0.0, 0.05), min_size=1, max_size=200))
