@@ -277,7 +277,7 @@ def run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        log = FlightLog(out_dir / "flight")
+        log = FlightLog(out_dir / "flight", sim_time=True)
     except (OSError, FlightLogError) as exc:
         print(f"companion demo: cannot write to {out_dir}: {exc}", file=sys.stderr)
         return 1

@@ -1,8 +1,10 @@
 """The flight log: every MAVLink packet as a tlog, and a CSV table of the control loop.
 
 The tlog is the format pymavlink's ``mavutil`` writes and ``mavlogdump.py`` reads: each
-record is an 8-byte big-endian timestamp in microseconds (wall clock, UNIX epoch) followed by
-the raw MAVLink packet. The table has one row per control tick: time, phase, reference,
+record is an 8-byte big-endian timestamp in microseconds (UNIX epoch) followed by the raw
+MAVLink packet. The stamps are the wall clock, or for a lock-step flight (``sim_time``) the
+log's start plus the vehicle time elapsed, so that a 22.5 s lock-step flight spans 22.5 s of
+log time however fast it was flown, and log tools' rates and plots are the vehicle's. The table has one row per control tick: time, phase, reference,
 state, command, saturation, parameter estimates, the diagonal of the identifier's P, and
 events (failsafes) in their own column.
 
@@ -294,10 +296,20 @@ def log_paths(base: str | Path) -> tuple[Path, Path]:
 
 
 class FlightLog:
-    """The tlog and the table of one flight, flushed together."""
+    """The tlog and the table of one flight, flushed together.
 
-    def __init__(self, base: str | Path, flush_interval_s: float = FLUSH_INTERVAL_S) -> None:
+    With ``sim_time`` the tlog is stamped in vehicle time (see the module's docstring): the
+    caller reports it with :meth:`vehicle_time`; the wall clock passed with each packet then
+    only places the log's start."""
+
+    def __init__(
+        self, base: str | Path, flush_interval_s: float = FLUSH_INTERVAL_S, sim_time: bool = False
+    ) -> None:
         """Create ``BASE.tlog`` and ``BASE.csv`` (the directory must exist)."""
+        self.sim_time = sim_time
+        self._epoch_s: float | None = None
+        self._vehicle_t0_s: float | None = None
+        self._vehicle_dt_s = 0.0
         self.tlog_path, self.table_path = log_paths(base)
         self.tlog = TlogWriter(self.tlog_path, flush_interval_s)
         try:
@@ -306,13 +318,28 @@ class FlightLog:
             self.tlog.close()
             raise
 
+    def vehicle_time(self, t_s: float) -> None:
+        """The vehicle's clock now (its telemetry's time): the stamp of what follows, with
+        ``sim_time``."""
+        if self._vehicle_t0_s is None:
+            self._vehicle_t0_s = t_s
+        self._vehicle_dt_s = max(self._vehicle_dt_s, t_s - self._vehicle_t0_s)
+
+    def stamp_s(self, wall_s: float) -> float:
+        """The tlog stamp (UNIX s) of a packet logged at ``wall_s``."""
+        if not self.sim_time:
+            return wall_s
+        if self._epoch_s is None:
+            self._epoch_s = wall_s
+        return self._epoch_s + self._vehicle_dt_s
+
     def packet(self, packet: bytes, wall_s: float, now_s: float) -> None:
         """Log one MAVLink packet (either direction)."""
-        self.tlog.write(packet, wall_s, now_s)
+        self.tlog.write(packet, self.stamp_s(wall_s), now_s)
 
     def packets(self, packets: Sequence[bytes], wall_s: float, now_s: float) -> None:
         """Log the packets of one datagram (either direction), stamped alike."""
-        self.tlog.write_many(packets, wall_s, now_s)
+        self.tlog.write_many(packets, self.stamp_s(wall_s), now_s)
 
     def row(self, row: TableRow, now_s: float) -> None:
         """Log one control tick."""

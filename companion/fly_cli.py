@@ -244,7 +244,7 @@ def fly(
     log = None
     if args.log and link is None:
         try:
-            log = FlightLog(args.log)
+            log = FlightLog(args.log, sim_time=args.lockstep)
         except FlightLogError as exc:
             raise _InputError(str(exc)) from exc
     if link is None:

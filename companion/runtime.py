@@ -838,6 +838,8 @@ class FlightRuntime:
             self._first_tick_cpu_s = _cpu_times_s()
         self._last_tick = (t, wall0)
         self.report.ticks += 1
+        if self.log is not None:
+            self.log.vehicle_time(t)
         if not self._airborne:
             self._send_idle(state)
             self._idle_transitions(state)

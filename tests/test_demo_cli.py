@@ -7,6 +7,7 @@ import sys
 
 import pytest
 
+from companion.flightlog import read_tlog
 from companion.vehicle import default_truth_path, load_vehicle
 
 
@@ -33,3 +34,6 @@ def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
         path = tmp_path / name
         assert path.stat().st_size > 1000, name
     assert (tmp_path / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
+    # a lock-step log carries vehicle time: its span is the flight's, not the wall's
+    stamps = [usec / 1e6 for usec, _ in read_tlog(tmp_path / "flight.tlog")]
+    assert stamps[-1] - stamps[0] == pytest.approx(result["sim_s"], abs=0.5)

@@ -206,3 +206,30 @@ def test_a_fast_row_reads_back_as_the_cells(values, event):
     row = replace(row, ref_pos_nwu_m=np.array(values[:3]), mass_kg=values[3])
     (cells,) = list(csv.reader(io.StringIO(row.line(), newline="")))
     assert cells == row.cells()
+
+
+def test_a_lock_step_log_is_stamped_in_vehicle_time(tmp_path):
+    log = FlightLog(tmp_path / "flight", sim_time=True)
+    pkt = _packets()[0]
+    log.vehicle_time(3.0)
+    log.packet(pkt, wall_s=1000.0, now_s=0.0)
+    log.vehicle_time(25.5)  # 22.5 s of flight, flown in 9 s of wall time
+    log.packet(pkt, wall_s=1009.0, now_s=9.0)
+    log.vehicle_time(25.0)  # an older state never moves the stamps back
+    log.packet(pkt, wall_s=1009.5, now_s=9.5)
+    log.close()
+    stamps = [usec / 1e6 for usec, _ in read_tlog(tmp_path / "flight.tlog")]
+    assert stamps[0] == pytest.approx(1000.0, abs=1e-5)
+    assert stamps[1] - stamps[0] == pytest.approx(22.5, abs=1e-5)
+    assert stamps[2] == stamps[1]
+
+
+def test_a_real_time_log_is_stamped_by_the_wall_clock(tmp_path):
+    log = FlightLog(tmp_path / "flight")
+    log.vehicle_time(3.0)
+    log.packet(_packets()[0], wall_s=1000.0, now_s=0.0)
+    log.vehicle_time(25.5)
+    log.packet(_packets()[0], wall_s=1009.0, now_s=9.0)
+    log.close()
+    stamps = [usec / 1e6 for usec, _ in read_tlog(tmp_path / "flight.tlog")]
+    assert stamps[1] - stamps[0] == pytest.approx(9.0, abs=1e-5)
