@@ -57,6 +57,7 @@ def add_port(parser: argparse.ArgumentParser) -> None:
         default=STUCK_WINDOW_S,
         help="stop if a sensor repeats one count this long while a motor runs (default %(default)s)",
     )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
 
 
 def add_limits(parser: argparse.ArgumentParser) -> None:

@@ -10,8 +10,9 @@ from bench import _options
 from bench.client import confirm_arming
 from bench.fit_cli import add_fit_arguments, fit_and_write, text_summary
 from bench.sensor_cal import load_calibration
-from bench.sensor_cal_cli import add_cal_arguments, calibrate_sensors, summary
-from bench.sweep import check_log_path, progress_bar, run_sweep
+from bench.sensor_cal_cli import add_cal_arguments, calibrate_sensors, quiet, summary
+from bench.sweep import check_log_path, run_sweep
+from companion.progress import Progress
 
 DEPRECATED = {"--base-vehicle": "--nominal"}
 
@@ -56,15 +57,16 @@ def run(args: argparse.Namespace) -> int:
                 cal = calibrate_sensors(client, args, args.out)
                 print(summary(cal), file=sys.stderr)
             confirm_arming(args.yes)
-            run_sweep(
-                client,
-                cal,
-                settings,
-                args.csv,
-                resume=args.resume,
-                progress=progress_bar(sys.stderr),
-                sensor_cal_path=str(args.out),
-            )
+            with Progress("bench sweep", unit="step", enabled=not quiet(args)) as bar:
+                run_sweep(
+                    client,
+                    cal,
+                    settings,
+                    args.csv,
+                    resume=args.resume,
+                    progress=bar.callback(),
+                    sensor_cal_path=str(args.out),
+                )
         report = fit_and_write(args, {"sweep_csv": str(args.csv), "sensor_cal": str(args.out)})
         report["files"]["sensor_cal"] = str(args.out)
         report["files"]["sweep_csv"] = str(args.csv)

@@ -18,7 +18,7 @@ from bench.sensor_cal import (
     run_sensor_cal,
     save_calibration,
 )
-from bench.sweep import progress_bar
+from companion.progress import Progress
 
 DEPRECATED = {"--out": "--sensor-cal"}
 
@@ -70,6 +70,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the calibration as JSON")
 
 
+def quiet(args: argparse.Namespace) -> bool:
+    """No progress bar: ``--quiet``, or ``--json`` (where the command has it)."""
+    return bool(args.quiet or getattr(args, "json", False))
+
+
 def prompt_user(text: str) -> None:
     """Ask on stderr, wait for Enter on stdin."""
     print(f"bench: {text}", file=sys.stderr, flush=True)
@@ -92,14 +97,15 @@ def calibrate_sensors(
     client: BenchClient, args: argparse.Namespace, path: Path
 ) -> SensorCalibration:
     """Run the calibration on an open client and save it to ``path``."""
-    cal = run_sensor_cal(
-        client,
-        parse_loads(args.loads_g),
-        args.cal_settle,
-        args.cal_average,
-        prompt=prompt_user,
-        progress=progress_bar(sys.stderr),
-    )
+    with Progress("bench sensor-cal", unit="load", enabled=not quiet(args)) as bar:
+        cal = run_sensor_cal(
+            client,
+            parse_loads(args.loads_g),
+            args.cal_settle,
+            args.cal_average,
+            prompt=prompt_user,
+            progress=bar.callback(),
+        )
     save_calibration(cal, path)
     return cal
 

@@ -15,11 +15,9 @@ from __future__ import annotations
 
 import csv
 import json
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
@@ -351,28 +349,3 @@ def _sweep_motor(
     client.collect(settings.settle_s, rows.phase("settle", None))
     client.collect(settings.tare_s, rows.phase("tare_close", None))
     client.disarm()
-
-
-def progress_bar(stream: TextIO) -> Callable[[int, int, str], None]:
-    """A one-line progress bar on ``stream`` (stderr); whole lines every 10 % when the
-    stream is not a terminal (a log file)."""
-    width = 30
-    started = time.monotonic()
-    tty = bool(getattr(stream, "isatty", lambda: False)())
-    shown = [-1]
-
-    def show(done: int, total: int, text: str) -> None:
-        filled = int(width * done / max(total, 1))
-        elapsed = time.monotonic() - started
-        bar = f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {text:<28} {elapsed:5.1f} s"
-        if tty:
-            stream.write("\r" + bar + ("\n" if done >= total else ""))
-        else:
-            tenth = 10 * done // max(total, 1)
-            if tenth == shown[0]:
-                return
-            shown[0] = tenth
-            stream.write(bar.rstrip() + "\n")
-        stream.flush()
-
-    return show

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from bench import _options
 from bench.client import confirm_arming
 from bench.sensor_cal import load_calibration
-from bench.sweep import check_log_path, progress_bar, run_sweep
+from bench.sweep import check_log_path, run_sweep
+from companion.progress import Progress
 
 DESCRIPTION = (
     "Sweep each motor's PWM up and back down in steps (settle, then average), logging one "
@@ -44,15 +44,16 @@ def run(args: argparse.Namespace) -> int:
         check_log_path(args.csv, args.resume)
         with _options.open_client(args) as client:
             confirm_arming(args.yes)
-            run_sweep(
-                client,
-                cal,
-                settings,
-                args.csv,
-                resume=args.resume,
-                progress=progress_bar(sys.stderr),
-                sensor_cal_path=str(args.sensor_cal),
-            )
+            with Progress("bench sweep", unit="step", enabled=not args.quiet) as bar:
+                run_sweep(
+                    client,
+                    cal,
+                    settings,
+                    args.csv,
+                    resume=args.resume,
+                    progress=bar.callback(),
+                    sensor_cal_path=str(args.sensor_cal),
+                )
         print(f"sweep written to {args.csv}")
         return 0
 

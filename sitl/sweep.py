@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -18,6 +17,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
+from companion.progress import Progress
 from sitl.harness import FlightConfig, run_flight
 
 DEFAULT_ERRORS = tuple(round(-0.4 + 0.1 * i, 2) for i in range(13))
@@ -174,46 +174,6 @@ class ResultWriter:
         self._file.close()
 
 
-class ProgressBar:
-    """A one-line text progress bar on a terminal stream, redrawn at most every 0.2 s."""
-
-    REDRAW_S = 0.2
-    LOG_EVERY_S = 10.0
-    WIDTH = 30
-
-    def __init__(self, total: int, stream: TextIO = sys.stderr, clock=time.monotonic) -> None:
-        self.total = total
-        self.done = 0
-        self.stream = stream
-        self._clock = clock
-        self._start = clock()
-        self._last_draw = -1.0
-        self._tty = bool(getattr(stream, "isatty", lambda: False)())
-
-    def advance(self, n: int = 1) -> None:
-        """Count ``n`` more finished items and redraw if due."""
-        self.done += n
-        now = self._clock()
-        # A log file gets a line now and then instead of a bar redrawn in place.
-        every = self.REDRAW_S if self._tty else self.LOG_EVERY_S
-        if now - self._last_draw >= every or self.done >= self.total:
-            self._last_draw = now
-            self._draw(now)
-
-    def _draw(self, now: float) -> None:
-        frac = self.done / self.total if self.total else 1.0
-        filled = round(frac * self.WIDTH)
-        elapsed = now - self._start
-        eta = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
-        bar = "#" * filled + "-" * (self.WIDTH - filled)
-        line = f"[{bar}] {self.done}/{self.total} {elapsed:6.1f}s elapsed, eta {eta:6.1f}s"
-        if self._tty:
-            self.stream.write("\r" + line + ("\n" if self.done >= self.total else ""))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-
 @dataclass(frozen=True)
 class SweepOutcome:
     """What a sweep did: points in the grid, newly flown, skipped on resume, and totals."""
@@ -291,7 +251,7 @@ def run_sweep(
     scheduler: str | None = None,
     resume: bool = False,
     on_row: Callable[[dict[str, Any]], None] | None = None,
-    progress: ProgressBar | None = None,
+    progress: Progress | None = None,
 ) -> SweepOutcome:
     """Fly every point of ``spec`` not already in ``output`` (with ``resume``), appending rows.
 

@@ -9,13 +9,13 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from companion.progress import Progress
 from companion.vehicle import VehicleFileError, load_vehicle
 from sitl.harness import STARTS, FlightConfig
 from sitl.sweep import (
     CONTROLLERS,
     DEFAULT_ERRORS,
     PARAMETER_TARGETS,
-    ProgressBar,
     SweepError,
     SweepSpec,
     run_sweep,
@@ -219,15 +219,15 @@ def run(args: argparse.Namespace) -> int:
     try:
         check_vehicle_files(args)
         spec = spec_from_args(args)
-        progress = None if args.quiet or args.json else ProgressBar(0)
-        outcome = run_sweep(
-            spec,
-            args.results,
-            workers=max(1, args.workers),
-            scheduler=args.scheduler,
-            resume=args.resume,
-            progress=progress,
-        )
+        with Progress("sitl sweep", unit="flight", enabled=not (args.quiet or args.json)) as bar:
+            outcome = run_sweep(
+                spec,
+                args.results,
+                workers=max(1, args.workers),
+                scheduler=args.scheduler,
+                resume=args.resume,
+                progress=bar,
+            )
     except (SweepError, VehicleFileError) as exc:
         print(f"sitl sweep: {exc}", file=sys.stderr)
         return 2

@@ -163,21 +163,6 @@ def test_sweep_cli_prints_one_json_object(tmp_path):
     assert len(read_results(out)) == 2
 
 
-def test_progress_bar_logs_whole_lines_to_a_file_and_ends_at_the_total():
-    import io
-
-    from sitl.sweep import ProgressBar
-
-    times = iter([0.0, 1.0, 2.0, 30.0])
-    stream = io.StringIO()
-    bar = ProgressBar(2, stream=stream, clock=lambda: next(times))
-    bar.advance()
-    bar.advance()
-    lines = stream.getvalue().splitlines()
-    assert lines[-1].startswith("[" + "#" * ProgressBar.WIDTH + "] 2/2")
-    assert "\r" not in stream.getvalue()
-
-
 def test_sweep_flies_any_vehicle_file(tmp_path):
     from companion.vehicle import default_truth_path, load_vehicle, save_vehicle
 
