@@ -14,6 +14,7 @@ from types import FrameType
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from companion.signing import SigningKeyError, load_key
 from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
 from sitl import fc as fcm
 from sitl.plant import PlantError
@@ -46,7 +47,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="ENDPOINT",
         help="udpout:HOST:PORT (push, as PX4 to offboard APIs) or udpin:HOST:PORT (listen and "
-        f"answer whoever sent); repeatable; default {DEFAULT_ENDPOINT}",
+        "answer the first peers that sent valid frames); repeatable; default "
+        f"{DEFAULT_ENDPOINT}",
+    )
+    parser.add_argument(
+        "--trust-sysid",
+        action="append",
+        type=int,
+        default=[],
+        metavar="N",
+        help="obey commands, parameters and setpoints only from MAVLink system id N (the "
+        "companion's, the ground station's); repeatable; default: any system id, as PX4",
+    )
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing: sign every frame and accept only frames signed with the "
+        "32-byte secret in FILE (64 hexadecimal digits, readable by its owner only)",
     )
     parser.add_argument(
         "--vehicle", metavar="FILE", help="truth vehicle file (default: the shipped paper_truth)"
@@ -122,7 +139,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"flight-controller parameter ({', '.join(sorted(fcm.PARAM_SPECS))})",
     )
     parser.add_argument(
-        "--json", action="store_true", help="print the ready line as one JSON object instead"
+        "--json",
+        action="store_true",
+        help="print the ready line, and the counters at exit, as JSON objects on stdout",
     )
 
 
@@ -171,6 +190,8 @@ def build_server(args: argparse.Namespace) -> MavlinkServer:
         lockstep_timeout_s=args.lockstep_timeout,
         speed=args.speed,
         duration_s=args.duration,
+        trusted_sysids=frozenset(args.trust_sysid),
+        signing_key=load_key(args.signing_key) if args.signing_key else None,
     )
     return MavlinkServer(sim, config)
 
@@ -188,6 +209,7 @@ def run(args: argparse.Namespace) -> int:
         SensorError,
         PlantError,
         fcm.FlightControllerError,
+        SigningKeyError,
     ) as exc:
         print(f"sitl serve: error: {exc}", file=sys.stderr)
         return 2
@@ -205,6 +227,8 @@ def run(args: argparse.Namespace) -> int:
             "physics_rate_hz": args.physics_rate,
             "system_id": 1,
             "component_id": 1,
+            "trusted_sysids": sorted(args.trust_sysid),
+            "signing": bool(args.signing_key),
         }
         print(json.dumps(ready), flush=True)
     else:
@@ -226,8 +250,18 @@ def run(args: argparse.Namespace) -> int:
         f"sitl: stopped at t={sim_t:.3f} s simulated after {wall:.2f} s wall "
         f"(x{sim_t / wall if wall > 0 else 0.0:.1f}), {st.messages} messages in, "
         f"{st.bad_frames} bad frames, {st.rejected_setpoints} rejected setpoints, "
+        f"{st.untrusted} from untrusted systems, {st.signing.rejected} failed signing, "
         f"{server.clock.overruns} overruns",
         file=sys.stderr,
         flush=True,
     )
+    if args.json:
+        summary = {
+            "stopped": True,
+            "t_s": sim_t,
+            "wall_s": wall,
+            "overruns": server.clock.overruns,
+            "stats": st.as_dict(),
+        }
+        print(json.dumps(summary), flush=True)
     return status

@@ -21,7 +21,7 @@ import socket
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from struct import error as struct_error
 from typing import Any, TextIO
 
@@ -31,6 +31,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion import frames
+from companion.signing import LinkSigning, SigningCounters
 from companion.vehicle import Vehicle
 from sitl import fc as fcm
 from sitl import wire
@@ -99,8 +100,20 @@ DEFAULT_RATES_HZ: dict[int, float] = {
 REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
 ENDPOINT_KINDS = ("udpin", "udpout")
+MAX_UDP_PARTNERS = 4
+"""A udpin endpoint answers at most this many peers at once."""
+PARTNER_TIMEOUT_S = 10.0
+"""A udpin partner silent for this long (wall seconds) gives its place up (a restarted client
+on a new port can join again)."""
+INT32_MAX = 2**31 - 1
+"""MESSAGE_INTERVAL.interval_us is an int32: longer intervals cannot be reported."""
+TIMESYNC_HAS_TARGET = "target_system" in mavlink.MAVLink_timesync_message.fieldnames
+"""pymavlink >= 2.4.4x's TIMESYNC carries target ids (timesync_encode takes 4 arguments)."""
+SIGNATURE_ERROR = "Invalid signature"
+"""pymavlink's MAVError text for a frame its signing check refused."""
 _ID_HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+_COMMAND_IDS = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT})
 _SIGNED_FLAG = mavlink.MAVLINK_IFLAG_SIGNED
 _SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 # the frame conversions of companion.frames are per-axis sign flips: taken from it once so the
@@ -234,7 +247,8 @@ class Simulation:
 
 @dataclass(frozen=True)
 class EndpointSpec:
-    """``udpin:HOST:PORT`` (listen, answer the latest sender) or ``udpout:HOST:PORT`` (push)."""
+    """``udpin:HOST:PORT`` (listen, answer the peers that sent valid frames) or
+    ``udpout:HOST:PORT`` (push)."""
 
     kind: str
     host: str
@@ -269,25 +283,37 @@ class _Stream:
         self.next_due_us = 0
 
 
+Address = tuple[str, int]
+"""A UDP peer: (host, port)."""
+
 _SEQ_MASK = 0xFF
 """MAVLink sequence numbers wrap at 256."""
 
 
 class _Endpoint:
-    """One UDP socket with its own MAVLink sequence, peer and telemetry rates."""
+    """One UDP socket with its own MAVLink sequence, peers and telemetry rates.
+
+    A udpout endpoint sends to its one fixed address. A udpin endpoint answers its partners:
+    the first peers (at most :data:`MAX_UDP_PARTNERS`) whose frames passed every check
+    (CRC, signature, trusted system id), each until it falls silent for
+    :data:`PARTNER_TIMEOUT_S`. A packet from another address never takes their place; PX4
+    likewise keeps the first partner address of a UDP link.
+    """
 
     def __init__(self, spec: EndpointSpec) -> None:
         self.spec = spec
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
+        # partner address -> wall time of its last valid frame (udpin only)
+        self.partners: dict[Address, float] = {}
+        self.remotes: list[Address] = []
         try:
             if spec.kind == "udpin":
                 self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 self.sock.bind((spec.host, spec.port))
-                self.remote: tuple[str, int] | None = None
             else:
                 self.sock.bind(("0.0.0.0", 0))
-                self.remote = (socket.gethostbyname(spec.host), spec.port)
+                self.remotes = [(socket.gethostbyname(spec.host), spec.port)]
         except OSError as exc:
             self.sock.close()
             raise ServerError(f"endpoint {spec}: {exc.strerror or exc}") from exc
@@ -306,7 +332,7 @@ class _Endpoint:
         self.send_errors = 0
 
     @property
-    def local_address(self) -> tuple[str, int]:
+    def local_address(self) -> Address:
         """The bound (host, port) of the socket."""
         host, port = self.sock.getsockname()[:2]
         return host, port
@@ -318,25 +344,62 @@ class _Endpoint:
             return f"udpin:{host}:{port}"
         return str(self.spec)
 
-    def send(self, msg: mavlink.MAVLink_message) -> bool:
-        if self.remote is None:
+    def admit(self, addr: Address, now: float) -> bool:
+        """Note a valid frame from ``addr``; True if ``addr`` is (now) answered here."""
+        if self.spec.kind != "udpin":
+            return True
+        partners = self.partners
+        if addr in partners:
+            partners[addr] = now
+            return True
+        for old, seen in list(partners.items()):
+            if now - seen > PARTNER_TIMEOUT_S:
+                del partners[old]
+        if len(partners) >= MAX_UDP_PARTNERS:
+            self.remotes = list(partners)
             return False
-        mav = self.mav
-        packed = msg.pack(mav)
-        mav.seq = (mav.seq + 1) & _SEQ_MASK
+        partners[addr] = now
+        self.remotes = list(partners)
+        return True
+
+    def send(self, msg: mavlink.MAVLink_message) -> bool:
+        if not self.remotes:
+            return False
+        packed = self.pack(msg)
+        ok = False
+        for remote in self.remotes:
+            ok = self.send_to(packed, remote) or ok
+        if ok:
+            self.sent += 1
+        return ok
+
+    def reply(self, addr: Address, msg: mavlink.MAVLink_message) -> bool:
+        """``msg`` to the peer at ``addr`` only (an answer to what it asked)."""
+        if self.send_to(self.pack(msg), addr):
+            self.sent += 1
+            return True
+        return False
+
+    def send_to(self, packed: bytes, remote: Address) -> bool:
+        """One datagram to ``remote``; a send error is counted, not raised."""
         try:
-            self.sock.sendto(packed, self.remote)
+            self.sock.sendto(packed, remote)
         except OSError:
             self.send_errors += 1
             return False
-        self.sent += 1
         return True
+
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        """``msg`` framed with this endpoint's next sequence number (and signature)."""
+        packed = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & _SEQ_MASK
+        return packed
 
     def send_batch(
         self, msgs: list[mavlink.MAVLink_message | tuple[wire.MessageLayout, bytes]]
     ) -> None:
         """Send several messages, packed into as few datagrams as :data:`BATCH_BYTES` allows."""
-        if self.remote is None or not msgs:
+        if not self.remotes or not msgs:
             return
         buf = bytearray()
         mav = self.mav
@@ -353,10 +416,8 @@ class _Endpoint:
         self._sendto(bytes(buf))
 
     def _sendto(self, data: bytes) -> None:
-        try:
-            self.sock.sendto(data, self.remote)  # type: ignore[arg-type]
-        except OSError:
-            self.send_errors += 1
+        for remote in self.remotes:
+            self.send_to(data, remote)
 
     def recompute_next_due(self) -> None:
         self.active = [(i, s) for i, s in self.streams.items() if s.interval_us > 0]
@@ -508,6 +569,10 @@ class ServerConfig:
             lock-step free-runs in real time (so the failsafe plays out); setpoints resume it.
         speed: real-time speed factor (2 = twice as fast as the wall clock).
         duration_s: stop after this much simulated time (None: run until stopped).
+        trusted_sysids: the only system ids whose commands, parameters and setpoints are
+            obeyed (and who become udpin partners); empty: any, as PX4.
+        signing_key: the 32-byte MAVLink 2 signing secret; every frame out is signed and
+            every frame in must be validly signed (see :mod:`companion.signing`).
     """
 
     endpoints: tuple[EndpointSpec, ...]
@@ -516,10 +581,18 @@ class ServerConfig:
     lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S
     speed: float = 1.0
     duration_s: float | None = None
+    trusted_sysids: frozenset[int] = frozenset()
+    signing_key: bytes | None = None
 
     def __post_init__(self) -> None:
         if not self.endpoints:
             raise ServerError("at least one --mavlink endpoint is needed")
+        for sysid in self.trusted_sysids:
+            if not 1 <= sysid <= 255 or sysid == SYSTEM_ID:
+                raise ServerError(
+                    f"trusted system id must be 1..255 and not the vehicle's own {SYSTEM_ID}, "
+                    f"got {sysid}"
+                )
         for name in ("lockstep_rate_hz", "lockstep_timeout_s", "speed"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0.0):
@@ -532,7 +605,13 @@ class ServerConfig:
 
 @dataclass
 class ServerStats:
-    """Counters of one run (printed at exit)."""
+    """Counters of one run (printed at exit).
+
+    ``untrusted``: frames from a system id not in ``--trust-sysid``, refused;
+    ``foreign_peers``: valid frames from an address a full udpin endpoint does not answer;
+    ``handler_errors``: frames a handler could not process (always a defect: the fuzz tests
+    expect 0); ``signing``: signed frames accepted and frames rejected by kind.
+    """
 
     datagrams: int = 0
     messages: int = 0
@@ -542,8 +621,20 @@ class ServerStats:
     wrong_target: int = 0
     setpoints: int = 0
     rejected_setpoints: int = 0
+    rejected_commands: int = 0
+    rejected_params: int = 0
+    untrusted: int = 0
+    foreign_peers: int = 0
+    handler_errors: int = 0
     lockstep_steps: int = 0
     free_run_episodes: int = 0
+    signing: SigningCounters = field(default_factory=SigningCounters)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Every counter, for a JSON report."""
+        out: dict[str, Any] = {k: v for k, v in vars(self).items() if k != "signing"}
+        out["signing"] = self.signing.as_dict()
+        return out
 
 
 class MavlinkServer:
@@ -558,6 +649,11 @@ class MavlinkServer:
         self.config = config
         self.reporter = _Reporter(log if log is not None else sys.stderr)
         self.stats = ServerStats()
+        self._trusted = config.trusted_sysids
+        self._signing: LinkSigning | None = None
+        if config.signing_key is not None:
+            self._signing = LinkSigning(config.signing_key)
+            self.stats.signing = self._signing.counters
         self.endpoints: list[_Endpoint] = []
         self._stop = False
         self._wake_r, self._wake_w = socket.socketpair()
@@ -574,7 +670,7 @@ class MavlinkServer:
         )
         self.finished = False
         self._snap = _Snapshot(-1, None, 0)
-        self._handlers: dict[int, Callable[[_Endpoint, Any], None]] = {
+        self._handlers: dict[int, Callable[[_Endpoint, Any, Address], None]] = {
             mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS: self._on_actuator_controls,
             mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
@@ -610,6 +706,22 @@ class MavlinkServer:
         except ServerError:
             self.close()
             raise
+        if self._signing is not None:
+            now = time.time()
+            for link_id, ep in enumerate(self.endpoints):
+                # ep.mav signs what goes out, ep.parser checks what comes in
+                self._signing.attach(ep.mav, link_id=link_id, unix_time_s=now)
+                self._signing.attach(
+                    ep.parser, link_id=link_id, unix_time_s=now, sign_outgoing=False
+                )
+                ep.fast_pack = False
+        if not self._trusted:
+            self.reporter.log(
+                "trust",
+                "warning: no --trust-sysid given: commands, parameters and setpoints from any "
+                "system id are obeyed (as PX4 does)",
+                limited=False,
+            )
         return [ep.describe() for ep in self.endpoints]
 
     def close(self) -> None:
@@ -728,18 +840,18 @@ class MavlinkServer:
                 self.reporter.log("recv", f"{ep.describe()}: receive error: {exc}")
                 return
             self.stats.datagrams += 1
-            if ep.spec.kind == "udpin":
-                ep.remote = addr[:2]
-            self._handle_datagram(ep, data, addr)
+            self._handle_datagram(ep, data, addr[:2])
             if self._stop or self.finished or self.config.lockstep:
                 # lock-step: back to poll (level-triggered) rather than a receive that
                 # would almost always find the socket empty while the client thinks
                 return
 
-    def _handle_datagram(self, ep: _Endpoint, data: bytes, addr: tuple[str, int]) -> None:
-        # the lock-step's usual datagram is one setpoint frame: decoded without a copy
-        fast = wire.unpack_setpoint(data)
-        if fast is not None and self._fast_setpoint(fast):
+    def _handle_datagram(self, ep: _Endpoint, data: bytes, addr: Address) -> None:
+        # the lock-step's usual datagram is one setpoint frame: decoded without a copy (never
+        # with signing on: the fast decoder does not check signatures)
+        signed = self._signing is not None
+        fast = None if signed else wire.unpack_setpoint(data)
+        if fast is not None and self._fast_setpoint(ep, addr, fast):
             return
         frames_in, garbage = split_frames(data)
         if garbage:
@@ -748,38 +860,102 @@ class MavlinkServer:
                 "garbage", f"{garbage} bytes of non-MAVLink data from {addr[0]}:{addr[1]} dropped"
             )
         for frame in frames_in:
-            fast = wire.unpack_setpoint(frame)
-            if fast is not None and self._fast_setpoint(fast):
+            fast = None if signed else wire.unpack_setpoint(frame)
+            if fast is not None and self._fast_setpoint(ep, addr, fast):
                 continue
-            try:
-                msg = ep.parser.decode(frame)
-            except mavlink.MAVError as exc:
-                self.stats.bad_frames += 1
-                self.reporter.log("bad-frame", f"bad frame from {addr[0]}:{addr[1]} dropped: {exc}")
-                continue
-            except (struct_error, ValueError, TypeError, IndexError, UnicodeDecodeError) as exc:
-                self.stats.bad_frames += 1
-                self.reporter.log(
-                    "bad-frame", f"undecodable frame from {addr[0]}:{addr[1]} dropped: {exc!r}"
-                )
-                continue
-            self.stats.messages += 1
-            if isinstance(msg, mavlink.MAVLink_unknown):
-                self.stats.unknown_messages += 1
-                msg_id = (
-                    frame[7] | (frame[8] << 8) | (frame[9] << 16) if frame[0] == 0xFD else frame[5]
-                )
-                self.reporter.log(
-                    "unknown", f"unknown message id {msg_id} from {addr[0]}:{addr[1]} ignored"
-                )
+            msg = self._decode(ep, frame, addr)
+            if msg is None:
                 continue
             if msg.get_srcSystem() == SYSTEM_ID and msg.get_srcComponent() == COMPONENT_ID:
                 continue  # our own traffic looped back
+            if not self._accept_source(ep, addr, msg.get_srcSystem(), msg.get_type()):
+                if msg.get_msgId() in _COMMAND_IDS and self._addressed_to_us(msg):
+                    self._deny_untrusted_command(ep, addr, msg)
+                continue
             handler = self._handlers.get(msg.get_msgId())
-            if handler is not None:
-                handler(ep, msg)
+            if handler is None:
+                continue
+            try:
+                handler(ep, msg, addr)
+            except (struct_error, ValueError, TypeError, OverflowError, IndexError) as exc:
+                # a defect, not an input error: counted (the fuzz tests expect none) and the
+                # server keeps serving
+                self.stats.handler_errors += 1
+                self.reporter.log(
+                    "handler", f"{msg.get_type()} from {addr[0]}:{addr[1]} not handled: {exc!r}"
+                )
 
-    def _fast_setpoint(self, decoded: tuple[int, int, int, tuple]) -> bool:
+    def _decode(self, ep: _Endpoint, frame: bytearray, addr: Address) -> Any:
+        """The message in ``frame``, or None (bad, unsigned or unknown: counted and logged)."""
+        try:
+            msg = ep.parser.decode(frame)
+        except mavlink.MAVError as exc:
+            if str(exc) == SIGNATURE_ERROR:
+                # counted by kind in stats.signing
+                self.reporter.log(
+                    "signing", f"frame from {addr[0]}:{addr[1]} dropped: {self._signing_kinds()}"
+                )
+                return None
+            self.stats.bad_frames += 1
+            self.reporter.log("bad-frame", f"bad frame from {addr[0]}:{addr[1]} dropped: {exc}")
+            return None
+        except (struct_error, ValueError, TypeError, IndexError, UnicodeDecodeError) as exc:
+            self.stats.bad_frames += 1
+            self.reporter.log(
+                "bad-frame", f"undecodable frame from {addr[0]}:{addr[1]} dropped: {exc!r}"
+            )
+            return None
+        self.stats.messages += 1
+        if isinstance(msg, mavlink.MAVLink_unknown):
+            self.stats.unknown_messages += 1
+            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16) if frame[0] == 0xFD else frame[5]
+            self.reporter.log(
+                "unknown", f"unknown message id {msg_id} from {addr[0]}:{addr[1]} ignored"
+            )
+            return None
+        return msg
+
+    def _signing_kinds(self) -> str:
+        c = self.stats.signing
+        return (
+            f"unsigned or wrongly signed (so far {c.unsigned} unsigned, "
+            f"{c.bad_signature} bad signatures, {c.replay} replays)"
+        )
+
+    def _accept_source(self, ep: _Endpoint, addr: Address, src_system: int, what: str) -> bool:
+        """True for a frame from a trusted system id; its sender becomes a partner if room."""
+        if self._trusted and src_system not in self._trusted:
+            self.stats.untrusted += 1
+            self.reporter.log(
+                "untrusted",
+                f"{what} from untrusted system {src_system} ({addr[0]}:{addr[1]}) refused",
+            )
+            return False
+        if not ep.admit(addr, time.monotonic()):
+            self.stats.foreign_peers += 1
+            self.reporter.log(
+                "peers",
+                f"{what} from {addr[0]}:{addr[1]} ignored: {ep.describe()} already answers "
+                f"{len(ep.partners)} peers",
+            )
+            return False
+        return True
+
+    def _deny_untrusted_command(self, ep: _Endpoint, addr: Address, msg: Any) -> None:
+        self.stats.rejected_commands += 1
+        ack = ep.mav.command_ack_encode(
+            msg.command,
+            int(Result.DENIED),
+            0,
+            0,
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+        )
+        ep.reply(addr, ack)
+
+    def _fast_setpoint(
+        self, ep: _Endpoint, addr: Address, decoded: tuple[int, int, int, tuple]
+    ) -> bool:
         """Apply a setpoint :func:`sitl.wire.unpack_setpoint` decoded; False: not handled here
         (looped back, addressed elsewhere), the full parser's path takes it."""
         msg_id, src_system, src_component, f = decoded
@@ -788,6 +964,8 @@ class MavlinkServer:
         if msg_id == _ID_HIL_ACTUATOR_CONTROLS:
             # (time_usec, flags, controls x16, mode)
             self.stats.messages += 1
+            if not self._accept_source(ep, addr, src_system, "HIL_ACTUATOR_CONTROLS"):
+                return True
             armed_flag = bool(f[18] & _SAFETY_ARMED)
             reply = self.sim.fc.actuator_setpoint(self.sim.t_s, f[2:18], armed_flag)
         else:
@@ -795,6 +973,8 @@ class MavlinkServer:
             if f[9] not in (0, SYSTEM_ID) or f[10] not in (0, COMPONENT_ID):
                 return False
             self.stats.messages += 1
+            if not self._accept_source(ep, addr, src_system, "SET_ATTITUDE_TARGET"):
+                return True
             reply = self.sim.fc.attitude_setpoint(self.sim.t_s, f[1:5], f[5:8], f[8], f[11])
         self._setpoint_done(reply)
         return True
@@ -830,12 +1010,12 @@ class MavlinkServer:
         else:
             self._flush_events()
 
-    def _on_actuator_controls(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_actuator_controls(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
         armed_flag = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         reply = self.sim.fc.actuator_setpoint(self.sim.t_s, msg.controls, armed_flag)
         self._setpoint_done(reply)
 
-    def _on_set_attitude_target(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_set_attitude_target(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
         if not self._addressed_to_us(msg):
             return
         reply = self.sim.fc.attitude_setpoint(
@@ -849,7 +1029,7 @@ class MavlinkServer:
 
     # ------------------------------------------------------------ commands
 
-    def _on_command_long(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_command_long(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
         if not self._addressed_to_us(msg):
             return
         params = (
@@ -861,18 +1041,23 @@ class MavlinkServer:
             msg.param6,
             msg.param7,
         )
-        self._command(ep, msg, msg.command, params)
+        self._command(ep, msg, addr, msg.command, params)
 
-    def _on_command_int(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_command_int(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
         if not self._addressed_to_us(msg):
             return
         params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        self._command(ep, msg, msg.command, params)
+        self._command(ep, msg, addr, msg.command, params)
 
-    def _command(self, ep: _Endpoint, msg: Any, command: int, p: tuple[float, ...]) -> None:
+    def _command(
+        self, ep: _Endpoint, msg: Any, addr: Address, command: int, p: tuple[float, ...]
+    ) -> None:
         followups: list[Any] = []
         reply = self._execute(ep, command, p, followups)
-        ep.send(
+        if not reply.accepted:
+            self.stats.rejected_commands += 1
+        ep.reply(
+            addr,
             ep.mav.command_ack_encode(
                 command,
                 int(reply.result),
@@ -880,7 +1065,7 @@ class MavlinkServer:
                 0,
                 msg.get_srcSystem(),
                 msg.get_srcComponent(),
-            )
+            ),
         )
         # a command answered "no" is always ACKed; its log line and STATUSTEXT are
         # rate-limited per command so a flood of bad commands cannot flood the link
@@ -894,7 +1079,7 @@ class MavlinkServer:
                 severity = Severity.ERROR if reply.result == Result.DENIED else Severity.WARNING
                 self._statustext(severity, reply.reason)
         for m in followups:
-            ep.send(m)
+            ep.reply(addr, m)
         self._flush_events()
 
     def _execute(
@@ -925,7 +1110,7 @@ class MavlinkServer:
             stream = ep.streams.get(msg_id)
             if stream is None:
                 return Reply(Result.DENIED, f"Message {p[0]:g} is not streamed")
-            interval = stream.interval_us if stream.interval_us > 0 else -1
+            interval = min(stream.interval_us, INT32_MAX) if stream.interval_us > 0 else -1
             followups.append(ep.mav.message_interval_encode(msg_id, interval))
             return fcm.ACCEPTED
         if command in (
@@ -958,6 +1143,11 @@ class MavlinkServer:
             interval = round(1e6 / hz) if hz > 0 else 0
         elif interval_param < 0:
             interval = 0
+        elif interval_param > INT32_MAX:
+            return Reply(
+                Result.DENIED,
+                f"Message interval {interval_param:g} us is longer than MESSAGE_INTERVAL can report",
+            )
         else:
             tick_us = max(1, round(1e6 / self.sim.physics_rate_hz))
             interval = max(round(interval_param), tick_us)
@@ -978,13 +1168,13 @@ class MavlinkServer:
             names.index(name),
         )
 
-    def _on_param_request_list(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_param_request_list(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
         if not self._addressed_to_us(msg):
             return
         for name in sorted(fcm.PARAM_SPECS):
-            ep.send(self._param_value(ep, name))
+            ep.reply(addr, self._param_value(ep, name))
 
-    def _on_param_request_read(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_param_request_read(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
         if not self._addressed_to_us(msg):
             return
         names = sorted(fcm.PARAM_SPECS)
@@ -997,32 +1187,38 @@ class MavlinkServer:
                 "param", f"PARAM_REQUEST_READ for unknown {msg.param_id!r}/{msg.param_index}"
             )
             return
-        ep.send(self._param_value(ep, name))
+        ep.reply(addr, self._param_value(ep, name))
 
-    def _on_param_set(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_param_set(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
         if not self._addressed_to_us(msg):
             return
         name = _param_name(msg.param_id)
         reply = self.sim.fc.set_param(name, msg.param_value)
         if not reply.accepted:
+            self.stats.rejected_params += 1
             if self.reporter.log("param-set", f"PARAM_SET rejected: {reply.reason}"):
                 self._statustext(Severity.WARNING, reply.reason)
             if name not in fcm.PARAM_SPECS:
                 return
         else:
             self._statustext(Severity.INFO, f"{name} set to {self.sim.fc.params[name]:g}")
-        ep.send(self._param_value(ep, name))
+        ep.reply(addr, self._param_value(ep, name))
 
-    def _on_timesync(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_timesync(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
+        """Answer a TIMESYNC request (tc1 == 0) as PX4's MavlinkTimesync does: tc1 = our
+        clock in ns, ts1 echoed, addressed to the sender where the dialect has target ids."""
         if msg.tc1 != 0:
             return
-        ep.send(
-            ep.mav.timesync_encode(
-                self.sim.t_us * 1000, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()
+        now_ns = self.sim.t_us * 1000
+        if TIMESYNC_HAS_TARGET:
+            reply = ep.mav.timesync_encode(
+                now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()
             )
-        )
+        else:
+            reply = ep.mav.timesync_encode(now_ns, msg.ts1)
+        ep.reply(addr, reply)
 
-    def _on_ignore(self, ep: _Endpoint, msg: Any) -> None:
+    def _on_ignore(self, ep: _Endpoint, msg: Any, addr: Address) -> None:
         return
 
     # ------------------------------------------------------------ sending
@@ -1053,7 +1249,7 @@ class MavlinkServer:
         t_us = self.sim.t_us
         builders = self._builders
         for ep in self.endpoints:
-            if ep.remote is None or t_us < ep.next_any_due_us:
+            if not ep.remotes or t_us < ep.next_any_due_us:
                 continue
             batch = []
             next_due = 1 << 62

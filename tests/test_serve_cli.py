@@ -14,6 +14,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
+from companion.signing import LinkSigning, write_key
+
 mavlink = mavutil.mavlink
 READY_TIMEOUT_S = 20.0
 
@@ -78,8 +80,15 @@ def test_serve_pushes_to_a_udpout_endpoint_like_px4_and_stops_on_sigterm():
         proc.wait()
 
 
-def test_serve_refuses_bad_options_with_a_clear_message():
+def test_serve_refuses_bad_options_with_a_clear_message(tmp_path):
+    open_key = tmp_path / "open.key"
+    open_key.write_text("ab" * 32)
+    open_key.chmod(0o644)
     cases = [
+        (["--signing-key", str(open_key)], "let group or others read it; run: chmod 600"),
+        (["--signing-key", str(tmp_path / "none.key")], "no such file"),
+        (["--trust-sysid", "1"], "not the vehicle's own 1"),
+        (["--trust-sysid", "300"], "trusted system id must be 1..255"),
         (["--mavlink", "serial:/dev/null"], "expected udpin:HOST:PORT"),
         (["--param", "NO_SUCH=1"], "unknown parameter NO_SUCH"),
         (["--param", "COM_OF_LOSS_T=-5"], "COM_OF_LOSS_T must be in"),
@@ -98,3 +107,51 @@ def test_serve_refuses_bad_options_with_a_clear_message():
         assert message in proc.stderr, (args, proc.stderr)
         assert proc.stdout == ""
         assert time.monotonic() - t0 < 30
+
+
+def test_serve_signs_trusts_and_reports_refusals_by_kind_in_its_json_summary(tmp_path):
+    key = bytes(range(7, 39))
+    key_file = tmp_path / "link.key"
+    write_key(key_file, key)
+    proc = _serve(
+        "--mavlink",
+        "udpin:127.0.0.1:0",
+        "--json",
+        "--duration",
+        "4",
+        "--speed",
+        "2",
+        "--trust-sysid",
+        "255",
+        "--signing-key",
+        str(key_file),
+    )
+    try:
+        ready = json.loads(_ready_line(proc))
+        assert ready["signing"] is True and ready["trusted_sysids"] == [255]
+        port = int(ready["endpoints"][0].rsplit(":", 1)[1])
+        conns = {
+            name: mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid)
+            for name, sysid in (("owner", 255), ("plain", 255), ("foreign", 66))
+        }
+        LinkSigning(key).attach(conns["owner"].mav, link_id=1, unix_time_s=time.time())
+        LinkSigning(key).attach(conns["foreign"].mav, link_id=2, unix_time_s=time.time())
+        for conn in conns.values():
+            conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        hb = conns["owner"].recv_match(type="HEARTBEAT", blocking=True, timeout=5.0)
+        assert hb is not None and hb._signed
+        # signed but from a foreign system id: denied
+        conns["foreign"].mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        ack = conns["foreign"].recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_DENIED
+        assert proc.wait(timeout=15) == 0
+        summary = json.loads(proc.stdout.readline())
+        stats = summary["stats"]
+        assert summary["stopped"] is True and summary["t_s"] == 4.0
+        assert stats["untrusted"] == 2  # the foreign heartbeat and command
+        assert stats["signing"]["unsigned"] == 1 and stats["signing"]["accepted"] >= 3
+        for conn in conns.values():
+            conn.close()
+    finally:
+        proc.kill()
+        proc.wait()

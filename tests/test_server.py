@@ -22,6 +22,7 @@ import pytest
 from pymavlink import mavutil
 
 from companion.control import normalized_motor_commands
+from companion.signing import LinkSigning
 from companion.vehicle import default_truth_path, load_vehicle
 from sitl import fc as fcm
 from sitl.plant import Plant
@@ -56,6 +57,8 @@ def serving(
     wind: WindConfig | None = None,
     lockstep_timeout_s: float = 1.0,
     extra_endpoints: tuple[str, ...] = (),
+    trusted: frozenset[int] = frozenset(),
+    signing_key: bytes | None = None,
 ) -> Iterator[tuple[MavlinkServer, int]]:
     """A server on an ephemeral loopback udpin port, run in a thread."""
     sim = Simulation(
@@ -70,6 +73,8 @@ def serving(
         lockstep=lockstep,
         speed=speed,
         lockstep_timeout_s=lockstep_timeout_s,
+        trusted_sysids=trusted,
+        signing_key=signing_key,
     )
     server = MavlinkServer(sim, config, log=io.StringIO())
     server.open()
@@ -87,11 +92,15 @@ def serving(
 class Client:
     """A ground-station-like pymavlink client talking to the server's udpin port."""
 
-    def __init__(self, port: int, sysid: int = 255) -> None:
+    def __init__(self, port: int, sysid: int = 255, key: bytes | None = None) -> None:
         self.conn = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=190
         )
         self.mav = self.conn.mav
+        self.signing = None
+        if key is not None:
+            self.signing = LinkSigning(key)
+            self.signing.attach(self.mav, link_id=7, unix_time_s=time.time())
         self.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         self.last_ms = -1
 
@@ -145,8 +154,8 @@ class Client:
 def client_factory():
     made: list[Client] = []
 
-    def make(port: int, sysid: int = 255) -> Client:
-        c = Client(port, sysid)
+    def make(port: int, sysid: int = 255, key: bytes | None = None) -> Client:
+        c = Client(port, sysid, key)
         made.append(c)
         return c
 
@@ -583,3 +592,137 @@ def test_sequence_numbers_count_up_across_messages_and_datagrams(client_factory)
         steps = np.diff(seqs) % 256
         # one sequence for every frame the endpoint sends, in the order sent
         assert np.all(steps == 1), steps[steps != 1]
+
+
+# ---------------------------------------------------------------- hostile and odd peers
+
+ATTACKER_SYSID = 66
+SIGNING_KEY = bytes(range(100, 132))
+
+
+def test_timesync_request_is_answered_with_our_clock_and_the_echoed_stamp(client_factory):
+    # MAVROS sends TIMESYNC by default: a request (tc1 = 0) once crashed the server
+    with serving(lockstep=True, airborne=True) as (server, port):
+        c = client_factory(port)
+        c.wait("HEARTBEAT", 2.0)
+        for _ in range(5):
+            c.motor_setpoint([0.3] * 4)
+        _wait_for(lambda: server.sim.tick >= 5 * server.period_ticks)
+        ts1 = 123_456_789_012
+        c.conn.write(c.mav.timesync_encode(0, ts1).pack(c.mav))
+        reply = c.wait("TIMESYNC", 2.0, lambda m: m.ts1 == ts1)
+        assert reply is not None
+        assert reply.tc1 == server.sim.t_us * 1000 > 0
+        # a reply (tc1 != 0) is not answered again
+        c.conn.write(c.mav.timesync_encode(5, 77).pack(c.mav))
+        assert c.wait("TIMESYNC", 0.5, lambda m: m.ts1 == 77) is None
+        assert server.stats.handler_errors == 0
+
+
+def test_message_intervals_beyond_int32_are_denied_and_reports_stay_bounded(client_factory):
+    with serving() as (server, port):
+        c = client_factory(port)
+        att = mavlink.MAVLINK_MSG_ID_ATTITUDE
+        ack = c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 3e9)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        assert c.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, att).result == 0
+        assert c.wait("MESSAGE_INTERVAL", 2.0).interval_us == 50_000  # unchanged 20 Hz
+        # a long interval that fits (COMMAND_LONG params are float32: 2**31 - 1 is not one)
+        assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 2e9).result == 0
+        assert c.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, att).result == 0
+        assert c.wait("MESSAGE_INTERVAL", 2.0).interval_us == 2_000_000_000
+        assert server.stats.handler_errors == 0
+
+
+def test_a_spoofed_peer_does_not_steal_the_udpin_stream(client_factory):
+    with serving(airborne=True, speed=2.0) as (server, port):
+        owner = client_factory(port)
+        assert owner.wait("HEARTBEAT", 2.0) is not None
+        thief = client_factory(port, sysid=ATTACKER_SYSID)
+        # the thief asks for something: the answer goes to it, the telemetry keeps going to
+        # the first peer (the thief, with no --trust-sysid, is answered as a second partner)
+        assert thief.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148).result == 0
+        owner.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0)
+        assert owner.wait("LOCAL_POSITION_NED", 1.0) is not None
+        assert next(iter(server.endpoints[0].partners))[1] == owner.conn.port.getsockname()[1]
+
+
+def test_with_trust_set_a_foreign_system_gets_no_telemetry_and_no_obedience(client_factory):
+    with serving(airborne=True, speed=2.0, trusted=frozenset({255})) as (server, port):
+        owner = client_factory(port)
+        assert owner.wait("HEARTBEAT", 2.0) is not None
+        thief = client_factory(port, sysid=ATTACKER_SYSID)
+        # every mode change and arming command from the foreign system: COMMAND_ACK DENIED
+        for command, params in (
+            (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0, fcm.FORCE_DISARM_MAGIC)),
+            (mavlink.MAV_CMD_DO_SET_MODE, (1, 4, 6)),  # AUTO.LAND
+            (mavlink.MAV_CMD_NAV_LAND, ()),
+            (mavlink.MAV_CMD_NAV_TAKEOFF, ()),
+        ):
+            ack = thief.command(command, *params)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_DENIED, command
+        # a parameter that would switch the setpoint-loss failsafe off: refused silently
+        thief.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 60.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        thief.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+        assert thief.wait("PARAM_VALUE", 0.5) is None
+        assert owner.param("COM_OF_LOSS_T") == pytest.approx(1.0)
+        # a motor flood: never applied
+        for _ in range(50):
+            thief.motor_setpoint([1.0, 0.0, 1.0, 0.0])
+        assert _wait_for(lambda: server.stats.untrusted >= 50 + 6)
+        assert server.stats.setpoints == 0
+        # nothing of the vehicle's reaches the foreign system; the owner still flies
+        assert thief.wait("HEARTBEAT", 1.5) is None
+        hb = owner.wait("HEARTBEAT", 2.0)
+        assert hb.base_mode & ARMED and hb.custom_mode == fcm.HOLD.custom_mode
+        assert len(server.endpoints[0].partners) == 1
+
+
+def test_failsafe_parameters_cannot_be_loosened_in_flight_even_by_a_trusted_peer(client_factory):
+    with serving(airborne=True, speed=2.0, trusted=frozenset({255})) as (server, port):
+        c = client_factory(port)
+        c.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 60.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        text = c.wait("STATUSTEXT", 2.0, lambda m: "COM_OF_LOSS_T" in m.text)
+        assert text is not None and "cannot be raised while armed" in text.text
+        echo = c.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == "COM_OF_LOSS_T")
+        assert echo.param_value == pytest.approx(1.0)  # the value kept
+        assert server.stats.rejected_params == 1
+
+
+def test_a_fully_masked_attitude_stream_does_not_allow_offboard(client_factory):
+    with serving(lockstep=True) as (server, port):
+        c = client_factory(port)
+        for _ in range(5):
+            c.attitude_setpoint(0.5, mask=199)
+        assert _wait_for(lambda: server.stats.rejected_setpoints == 5)
+        ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+
+
+def test_signed_link_accepts_the_key_holder_and_rejects_everything_else(client_factory):
+    with serving(signing_key=SIGNING_KEY, trusted=frozenset({255})) as (server, port):
+        c = client_factory(port, key=SIGNING_KEY)
+        hb = c.wait("HEARTBEAT", 2.0)
+        assert hb is not None and hb._signed  # the vehicle signs what it sends
+        assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148).result == 0
+        # the same system id without the key, and with a wrong key: refused, counted by kind
+        plain = client_factory(port)
+        wrong = client_factory(port, key=bytes(32))
+        for other in (plain, wrong):
+            assert other.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=0.5) is None
+        # a captured signed frame sent again: a replay
+        arm = c.mav.command_long_encode(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+        )
+        frame = arm.pack(c.mav)
+        c.conn.write(frame)
+        assert c.wait("COMMAND_ACK", 2.0).result == 0
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert c.wait("COMMAND_ACK", 2.0).result == 0  # disarmed by the key holder
+        c.conn.write(frame)
+        assert c.wait("COMMAND_ACK", 0.5) is None
+        assert not server.sim.fc.armed
+        counts = server.stats.signing
+        assert counts.unsigned >= 2 and counts.bad_signature >= 2 and counts.replay == 1
+        assert counts.accepted >= 4
+        assert server.stats.as_dict()["signing"]["replay"] == 1
