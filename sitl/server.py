@@ -588,11 +588,10 @@ class ServerConfig:
         if not self.endpoints:
             raise ServerError("at least one --mavlink endpoint is needed")
         for sysid in self.trusted_sysids:
-            if not 1 <= sysid <= 255 or sysid == SYSTEM_ID:
-                raise ServerError(
-                    f"trusted system id must be 1..255 and not the vehicle's own {SYSTEM_ID}, "
-                    f"got {sysid}"
-                )
+            # the vehicle's own id is allowed: a companion computer shares it (PX4's
+            # convention), only component 1 (the autopilot) is the vehicle itself
+            if not 1 <= sysid <= 255:
+                raise ServerError(f"trusted system id must be 1..255, got {sysid}")
         for name in ("lockstep_rate_hz", "lockstep_timeout_s", "speed"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0.0):

@@ -87,7 +87,7 @@ def test_serve_refuses_bad_options_with_a_clear_message(tmp_path):
     cases = [
         (["--signing-key", str(open_key)], "let group or others read it; run: chmod 600"),
         (["--signing-key", str(tmp_path / "none.key")], "no such file"),
-        (["--trust-sysid", "1"], "not the vehicle's own 1"),
+        (["--trust-sysid", "0"], "trusted system id must be 1..255"),
         (["--trust-sysid", "300"], "trusted system id must be 1..255"),
         (["--mavlink", "serial:/dev/null"], "expected udpin:HOST:PORT"),
         (["--param", "NO_SUCH=1"], "unknown parameter NO_SUCH"),
