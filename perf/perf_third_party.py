@@ -1,0 +1,374 @@
+"""Benchmark: third parties and crashes against a flying `sitl serve` + `companion fly` pair.
+
+Three parts, each on real processes over loopback UDP (`sitl serve` in real time pushing to
+`companion fly`, plus a third socket on a second SITL endpoint that watches ATTITUDE and
+LOCAL_POSITION_NED and attacks as system 66):
+
+* detection: a third-party force-disarm, a mode change to Hold, a per-motor flood and an
+  attitude flood, each once the companion flies its trajectory, with a SITL that obeys
+  anyone (PX4's default): the companion must notice within 0.1 s (from the first attacking
+  packet to its exit) and exit non-zero, every trial;
+* signing: a signed client and an attacker sending unsigned and wrongly signed frames to a
+  `sitl serve --signing-key`: 100 % of the attacker's frames rejected, 0 signed frames lost;
+* kill: `companion fly` on the motor path SIGKILLed mid-trajectory: the largest tilt the
+  watcher sees until the SITL's failsafe holds must stay below 30 deg, every trial.
+
+    python perf/perf_third_party.py [--trials 20] [--part detection|signing|kill] [--smoke]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+from companion.signing import LinkSigning, write_key
+from sitl import fc as fcm
+
+mavlink = mavutil.mavlink
+TARGET_DETECTION_S = 0.1
+TARGET_TILT_DEG = 30.0
+ATTACKER_SYSID = 66
+WATCH_RATE_HZ = 200.0
+FLYING_ALTITUDE_M = 1.0
+"""The trajectory is under way once the vehicle is this high in OFFBOARD (it flies at 1.5 m)."""
+SETTLE_S = 1.0
+"""Wall seconds of trajectory flown before the attack or the kill."""
+AFTER_KILL_S = 3.0
+"""Watched after the kill: the motor command expiry, the level hold and the loss failsafe."""
+FLOOD_RATE_HZ = 250.0
+FLOOD_S = 1.0
+START_TIMEOUT_S = 60.0
+EXIT_TIMEOUT_S = 10.0
+SIGNING_FRAMES = 500
+SECRET = bytes(range(50, 82))
+WRONG_SECRET = bytes(range(51, 83))
+
+
+def free_udp_port() -> int:
+    """A loopback UDP port free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@contextmanager
+def _process(args: list[str], *, ready_line: bool = False):
+    """A subprocess, ended (SIGTERM, then SIGKILL) on leaving; with ``ready_line`` the
+    context starts once it printed its first stdout line (sitl serve: its sockets bound)."""
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        if ready_line:
+            assert proc.stdout is not None
+            if not proc.stdout.readline():
+                raise RuntimeError(f"{args[2]} did not start: {proc.communicate()[1]}")
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+        try:
+            proc.communicate(timeout=EXIT_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+
+
+def _sitl(comp_port: int, watch_port: int, seed: int, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "sitl.cli", "serve", "--seed", str(seed),
+            "--mavlink", f"udpout:127.0.0.1:{comp_port}",
+            "--mavlink", f"udpin:127.0.0.1:{watch_port}", "--json", *extra]  # fmt: skip
+
+
+def _companion(comp_port: int, duration_s: float) -> list[str]:
+    return [sys.executable, "-m", "companion.cli", "fly", "--connect",
+            f"udpin:127.0.0.1:{comp_port}", "--duration", f"{duration_s:g}", "--json"]  # fmt: skip
+
+
+class Watcher:
+    """The third socket: watches the vehicle and attacks it as a foreign system."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=ATTACKER_SYSID, source_component=1
+        )
+        self.mav = self.conn.mav
+        self.max_tilt_deg = 0.0
+        self.altitude_m = 0.0
+        self.offboard_armed = False
+        self._heartbeat_due = 0.0
+
+    def start(self) -> None:
+        self._heartbeat()
+        for msg_id, hz in (
+            (mavlink.MAVLINK_MSG_ID_ATTITUDE, WATCH_RATE_HZ),
+            (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0),
+        ):
+            self.mav.command_long_send(
+                1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0
+            )
+
+    def _heartbeat(self) -> None:
+        # a ground station's 1 Hz heartbeat: it keeps the watcher a partner of the endpoint
+        self.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        self._heartbeat_due = time.monotonic() + 1.0
+
+    def pump(self, timeout_s: float) -> None:
+        """Read what arrives for ``timeout_s`` wall seconds."""
+        end = time.monotonic() + timeout_s
+        while True:
+            if time.monotonic() >= self._heartbeat_due:
+                self._heartbeat()
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            msg = self.conn.recv_match(blocking=True, timeout=min(left, 0.05))
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "ATTITUDE":
+                tilt = math.degrees(math.acos(min(1.0, math.cos(msg.roll) * math.cos(msg.pitch))))
+                self.max_tilt_deg = max(self.max_tilt_deg, tilt)
+            elif kind == "LOCAL_POSITION_NED":
+                self.altitude_m = -msg.z
+            elif kind == "HEARTBEAT" and msg.get_srcSystem() == 1:
+                self.offboard_armed = (
+                    bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                    and msg.custom_mode == fcm.OFFBOARD.custom_mode
+                )
+
+    def wait_flying(self, proc: subprocess.Popen[str]) -> bool:
+        """Until the companion flies its trajectory (or exits, or START_TIMEOUT_S)."""
+        end = time.monotonic() + START_TIMEOUT_S
+        self.start()
+        while time.monotonic() < end and proc.poll() is None:
+            self.pump(0.1)
+            if self.offboard_armed and self.altitude_m > FLYING_ALTITUDE_M:
+                self.pump(SETTLE_S)
+                return proc.poll() is None
+        return False
+
+    def close(self) -> None:
+        self.conn.close()
+
+    # the attacks: each sends its first packet at once
+
+    def disarm(self) -> None:
+        self.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, fcm.FORCE_DISARM_MAGIC, 0, 0, 0, 0, 0
+        )
+
+    def mode_change(self) -> None:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        self.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, base, fcm.HOLD.main, fcm.HOLD.sub, 0, 0, 0, 0
+        )
+
+    def motor_flood(self, k: int) -> None:
+        controls = [0.7, 0.3, 0.3, 0.7] + [0.0] * 12
+        self.mav.hil_actuator_controls_send(0, controls, mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0)
+
+    def attitude_flood(self, k: int) -> None:
+        tilted = [math.cos(0.3), math.sin(0.3), 0.0, 0.0]
+        self.mav.set_attitude_target_send(0, 1, 1, 7, tilted, 0.0, 0.0, 0.0, 0.6)
+
+
+@dataclass
+class Trial:
+    """One attack's outcome."""
+
+    detected_s: float | None
+    exit_code: int | None
+    note: str = ""
+
+
+def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
+    t0 = time.monotonic()
+    if kind in ("disarm", "mode change"):
+        (watcher.disarm if kind == "disarm" else watcher.mode_change)()
+    else:
+        flood: Callable[[int], None] = (
+            watcher.motor_flood if kind == "motor flood" else watcher.attitude_flood
+        )
+        k = 0
+        while proc.poll() is None and time.monotonic() - t0 < FLOOD_S:
+            flood(k)
+            k += 1
+            watcher.pump(max(0.0, t0 + k / FLOOD_RATE_HZ - time.monotonic()))
+    try:
+        proc.wait(timeout=EXIT_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        return Trial(None, None, "still flying")
+    # the exit comes after the detection: an upper bound of it
+    return Trial(time.monotonic() - t0, proc.returncode)
+
+
+def detection(trials: int, seed: int) -> bool:
+    ok = True
+    for kind in ("disarm", "mode change", "motor flood", "attitude flood"):
+        results = []
+        for i in range(trials):
+            comp_port, watch_port = free_udp_port(), free_udp_port()
+            with (
+                _process(_sitl(comp_port, watch_port, seed + i), ready_line=True),
+                _process(_companion(comp_port, 30.0)) as fly,
+            ):
+                watcher = Watcher(watch_port)
+                try:
+                    if not watcher.wait_flying(fly):
+                        results.append(Trial(None, fly.poll(), "never flew the trajectory"))
+                        continue
+                    results.append(_attack(watcher, fly, kind))
+                finally:
+                    watcher.close()
+        good = [
+            r for r in results
+            if r.detected_s is not None and r.detected_s <= TARGET_DETECTION_S and r.exit_code
+        ]  # fmt: skip
+        times = [r.detected_s for r in results if r.detected_s is not None]
+        worst = f"{max(times) * 1000:.0f} ms" if times else "n/a"
+        verdict = "PASS" if len(good) == trials else "FAIL"
+        ok = ok and verdict == "PASS"
+        codes = sorted({r.exit_code for r in results}, key=str)
+        print(
+            f"third-party {kind}: detected and exited non-zero within "
+            f"{TARGET_DETECTION_S * 1000:.0f} ms in {len(good)}/{trials} trials "
+            f"(slowest {worst}; exit codes {codes})  {verdict}"
+        )
+        for r in results:
+            if r.note:
+                print(f"  trial: {r.note}")
+    return ok
+
+
+def _signed_client(port: int, secret: bytes | None, sysid: int, link_id: int) -> Any:
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid)
+    if secret is not None:
+        LinkSigning(secret).attach(conn.mav, link_id=link_id, unix_time_s=time.time())
+    return conn
+
+
+def signing_part(frames: int, seed: int) -> bool:
+    comp_port, port = free_udp_port(), free_udp_port()
+    with tempfile.TemporaryDirectory() as tmp:
+        key_file = Path(tmp) / "link.key"
+        write_key(key_file, SECRET)
+        args = _sitl(comp_port, port, seed, "--signing-key", str(key_file), "--trust-sysid", "255")
+        with _process(args, ready_line=True) as sitl:
+            good = _signed_client(port, SECRET, 255, 1)
+            plain = _signed_client(port, None, 255, 0)
+            wrong = _signed_client(port, WRONG_SECRET, 255, 2)
+            try:
+                sent = 0
+                for k in range(frames):
+                    for conn in (good, plain, wrong):
+                        conn.mav.timesync_send(0, k + 1)
+                    sent += 1
+                    if k % 50 == 49:
+                        # paced so loopback never drops: the replies come back first
+                        good.recv_match(type="TIMESYNC", blocking=True, timeout=1.0)
+                answered = 0
+                end = time.monotonic() + 3.0
+                while time.monotonic() < end:
+                    msg = good.recv_match(type="TIMESYNC", blocking=True, timeout=0.2)
+                    if msg is not None:
+                        answered += 1
+            finally:
+                for conn in (good, plain, wrong):
+                    conn.close()
+            sitl.terminate()
+            out, _ = sitl.communicate(timeout=EXIT_TIMEOUT_S)
+    stats = json.loads(out.strip().splitlines()[-1])["stats"]
+    s = stats["signing"]
+    lost = sent - s["accepted"]
+    rejected_share = (s["unsigned"] + s["bad_signature"]) / (2 * frames)
+    verdict = "PASS" if rejected_share == 1.0 and lost == 0 else "FAIL"
+    print(
+        f"signing: {frames} signed, {frames} unsigned and {frames} wrongly signed frames: "
+        f"rejected {s['unsigned']} unsigned + {s['bad_signature']} bad signatures "
+        f"({rejected_share:.1%} of the attacker's), signed accepted {s['accepted']}, lost {lost}, "
+        f"replays {s['replay']}  {verdict}"
+    )
+    return verdict == "PASS"
+
+
+def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
+    tilts = []
+    notes = []
+    extra = () if expiry_s is None else ("--param", f"COM_MOT_EXP_T={expiry_s:g}")
+    for i in range(trials):
+        comp_port, watch_port = free_udp_port(), free_udp_port()
+        with (
+            _process(_sitl(comp_port, watch_port, seed + i, *extra), ready_line=True),
+            _process(_companion(comp_port, 30.0)) as fly,
+        ):
+            watcher = Watcher(watch_port)
+            try:
+                if not watcher.wait_flying(fly):
+                    notes.append(f"trial {i}: never flew the trajectory (exit {fly.poll()})")
+                    continue
+                watcher.max_tilt_deg = 0.0
+                fly.send_signal(signal.SIGKILL)
+                watcher.pump(AFTER_KILL_S)
+                tilts.append(watcher.max_tilt_deg)
+            finally:
+                watcher.close()
+    good = [t for t in tilts if t < TARGET_TILT_DEG]
+    verdict = "PASS" if len(good) == trials else "FAIL"
+    worst = f"{max(tilts):.1f} deg" if tilts else "n/a"
+    expiry = "" if expiry_s is None else f" (COM_MOT_EXP_T {expiry_s:g} s)"
+    print(
+        f"companion SIGKILL on the motor path{expiry}: tilt below {TARGET_TILT_DEG:g} deg in "
+        f"{len(good)}/{trials} trials (largest {worst})  {verdict}"
+    )
+    for note in notes:
+        print(f"  {note}")
+    return verdict == "PASS"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=20, help="trials per attack and for the kill")
+    parser.add_argument("--part", choices=("detection", "signing", "kill"), action="append")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--motor-expiry",
+        type=float,
+        metavar="S",
+        help="kill part: the SITL's COM_MOT_EXP_T (1 holds the last command for the whole loss "
+        "timeout, as before the expiry existed)",
+    )
+    parser.add_argument("--smoke", action="store_true", help="signing and one kill trial")
+    args = parser.parse_args()
+    if args.smoke:
+        ok_sign = signing_part(50, args.seed)
+        ok_kill = kill_part(1, args.seed)
+        return 0 if ok_sign and ok_kill else 1
+    parts = args.part or ["signing", "kill", "detection"]
+    results = []
+    if "signing" in parts:
+        results.append(signing_part(SIGNING_FRAMES, args.seed))
+    if "kill" in parts:
+        results.append(kill_part(args.trials, args.seed, args.motor_expiry))
+    if "detection" in parts:
+        results.append(detection(args.trials, args.seed))
+    return 0 if all(results) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
