@@ -114,6 +114,7 @@ class Flight:
     crashes: list[str]
     wall_s: float
     fuzzer: Fuzzer | None
+    fly_stderr: str = ""
 
 
 def _crashes(name: str, code: int, stderr: str, allowed: set[int]) -> list[str]:
@@ -177,7 +178,9 @@ def fly(seed: int, duration_s: float, packets: list | None, spread_s: float) -> 
     except json.JSONDecodeError:
         result = {}
         crashes.append("companion fly printed no JSON result")
-    return Flight(sitl.returncode, companion.returncode, result, summary, crashes, wall, fuzzer)
+    return Flight(
+        sitl.returncode, companion.returncode, result, summary, crashes, wall, fuzzer, fly_err
+    )
 
 
 def _counts(d: dict[str, Any], prefix: str = "") -> dict[str, int]:
@@ -231,6 +234,13 @@ def main() -> int:
         f"fuzzed {COMPANION_EXIT_CODES.get(fuzzed.fly_code, fuzzed.fly_code)}  "
         f"{'PASS' if completed else 'FAIL'}"
     )
+    for name, flight in (("clean", clean), ("fuzzed", fuzzed)):
+        if flight.fly_code != 0:
+            print(f"  {name} flight: outcome {flight.fly.get('outcome')}")
+            for event in flight.fly.get("failsafes", []):
+                print(f"    failsafe: {event}")
+            for line in flight.fly_stderr.strip().splitlines()[-3:]:
+                print(f"    {line}")
     rms_clean = clean.fly.get("rms_position_error_m")
     rms_fuzzed = fuzzed.fly.get("rms_position_error_m")
     ratio_ok = False
