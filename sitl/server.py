@@ -835,7 +835,7 @@ class MavlinkServer:
         end = sim.tick + ticks
         while sim.tick < end and not self.finished:
             next_due_us = min(
-                (ep.next_any_due_us for ep in self.endpoints if ep.remote is not None),
+                (ep.next_any_due_us for ep in self.endpoints if ep.remotes),
                 default=1 << 62,
             )
             to_due = math.ceil((next_due_us - sim.t_us) / us_per_tick - 1e-9)
