@@ -34,12 +34,22 @@ EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
 
 
+def _connect_url(text: str) -> str:
+    from companion.connect_url import ConnectUrlError, check_connect_url
+
+    try:
+        return check_connect_url(text)
+    except ConnectUrlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``companion fly``."""
     from companion.link import AUTOPILOT_AUTO, AUTOPILOT_CHOICES, DEFAULT_URL
 
     parser.add_argument(
         "--connect",
+        type=_connect_url,
         default=DEFAULT_URL,
         metavar="URL",
         help="pymavlink connection: udpin:HOST:PORT (listen: the vehicle sends first), "
@@ -207,6 +217,7 @@ def trajectory_for(duration_s: float | None, size_m: float, period_s: float, alt
 
 def summary_lines(result: dict[str, Any]) -> list[str]:
     """A human summary of a flight's JSON result."""
+    from companion.evaluation import saturation_line
 
     def num(key: str, fmt: str) -> str:
         value = result.get(key)
@@ -220,6 +231,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         f"(x{num('realtime_factor', '.1f')}), overruns {result['overruns']}",
         f"saturation: {num('saturation_fraction', '.3f')} of trajectory ticks",
     ]
+    if result.get("saturation_s") is not None:
+        lines.append(saturation_line(result["saturation_s"]))
     ident = result.get("identified")
     truth = result.get("truth")
     if ident is not None:
@@ -233,11 +246,11 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             if truth is not None:
                 row += f"   true {truth['inertia_kg_m2'][i][j]: .6f}"
             lines.append(row)
-    err = result.get("identification_error")
+    err = result.get("identification_error_pct")
     if err is not None:
         lines.append(
-            "identification error: mass {mass:.2%}, principal max {principal_max:.2%}, "
-            "products max {product_max:.2%}, tensor norm {tensor_norm:.2%}".format(**err)
+            "identification error: mass {mass:.2f} %, principal max {principal_max:.2f} %, "
+            "products max {product_max:.2f} %, tensor norm {tensor_norm:.2f} %".format(**err)
         )
     for event in result.get("failsafes", []):
         lines.append(f"failsafe: {event['kind']} ({event['detail']}) -> {event['action']}")
@@ -283,7 +296,7 @@ def fly(
     log = None
     if args.log and link is None:
         try:
-            log = FlightLog(args.log)
+            log = FlightLog(args.log, sim_time=args.lockstep)
         except FlightLogError as exc:
             raise _InputError(str(exc)) from exc
     if link is None:
@@ -337,11 +350,16 @@ def run(args: argparse.Namespace) -> int:
         result["rate_params"] = write_rate_params(path, result)
     if args.json:
         print(json.dumps(finite_or_none(result), allow_nan=False, default=_json_default))
+    elif no_vehicle(result):
+        # nothing flew: the failsafe line already said why; an all-n/a summary adds nothing
+        event = result["failsafes"][0]
+        print(f"companion fly: {event['detail']}; nothing flown", file=sys.stderr)
     else:
         print("\n".join(summary_lines(result)))
     return code
 
 
+<<<<<<< HEAD
 def proposed_rate_gains(
     stack: str, identified: Any, healthy: bool | None, nominal_inertia: Any
 ) -> dict[str, float]:
@@ -412,6 +430,12 @@ def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
     if not done["written"]:
         print(f"companion fly: rate parameters not written: {done['reason']}", file=sys.stderr)
     return done
+=======
+def no_vehicle(result: dict[str, Any]) -> bool:
+    """True when the flight ended before any vehicle answered."""
+    failsafes = result.get("failsafes", [])
+    return bool(failsafes) and failsafes[0]["kind"] == "no vehicle"
+>>>>>>> main
 
 
 def finite_or_none(value: Any) -> Any:

@@ -9,12 +9,13 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from companion.progress import Progress
+from companion.vehicle import VehicleFileError, load_vehicle
 from sitl.harness import STARTS, FlightConfig
 from sitl.sweep import (
     CONTROLLERS,
     DEFAULT_ERRORS,
     PARAMETER_TARGETS,
-    ProgressBar,
     SweepError,
     SweepSpec,
     run_sweep,
@@ -205,20 +206,29 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     )
 
 
+def check_vehicle_files(args: argparse.Namespace) -> None:
+    """Load the truth and nominal files once here, so a bad one is one line now rather than
+    an error in every worker (VehicleFileError)."""
+    for path in (args.truth, args.nominal):
+        if path is not None:
+            load_vehicle(path)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``sitl sweep``."""
     try:
+        check_vehicle_files(args)
         spec = spec_from_args(args)
-        progress = None if args.quiet or args.json else ProgressBar(0)
-        outcome = run_sweep(
-            spec,
-            args.results,
-            workers=max(1, args.workers),
-            scheduler=args.scheduler,
-            resume=args.resume,
-            progress=progress,
-        )
-    except SweepError as exc:
+        with Progress("sitl sweep", unit="flight", enabled=not (args.quiet or args.json)) as bar:
+            outcome = run_sweep(
+                spec,
+                args.results,
+                workers=max(1, args.workers),
+                scheduler=args.scheduler,
+                resume=args.resume,
+                progress=bar,
+            )
+    except (SweepError, VehicleFileError) as exc:
         print(f"sitl sweep: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

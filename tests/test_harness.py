@@ -1,14 +1,22 @@
 """In-process harness: seeded closed-loop flights assert tracking and identification."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from companion.vehicle import default_nominal_path, load_vehicle
+from companion.vehicle import (
+    default_nominal_path,
+    default_truth_path,
+    family_paths,
+    load_vehicle,
+    save_vehicle,
+)
 from sitl.harness import FlightConfig, HarnessError, nominal_with_error, run_flight
 
 REQUIRED = (
     "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified", "truth",
-    "identification_error", "saturation_fraction", "overruns",
+    "identification_error_pct", "saturation_fraction", "saturation_s", "overruns",
 )  # fmt: skip
 
 
@@ -23,9 +31,9 @@ def test_perfect_parameters_track_the_eight_within_millimetres():
 
 def test_adaptive_flight_identifies_mass_from_a_wrong_belief():
     s = run_flight(FlightConfig(adaptive=True, param_error=0.3, duration_s=4.0, seed=2)).summary
-    err = s["identification_error"]
-    assert err["mass"] < 0.01
-    assert err["tensor_norm"] < 0.3  # started 30 % off
+    err = s["identification_error_pct"]
+    assert err["mass"] < 1.0
+    assert err["tensor_norm"] < 30.0  # started 30 % off
     assert s["healthy"]
     assert s["rms_position_error_m"] < 0.1
 
@@ -46,9 +54,15 @@ def test_attitude_path_without_motor_outputs_identifies_the_mass_only():
     )
     s = run_flight(cfg).summary
     assert s["rms_position_error_m"] < 0.1
+<<<<<<< HEAD
     assert s["identification_error"]["mass"] < 0.02
     # mass only: the inertia belief stays the nominal's
     assert s["identification_error"]["principal_max"] == pytest.approx(0.2, rel=1e-6)
+=======
+    assert s["identification_error_pct"]["mass"] < 2.0
+    # mass only on this path: the inertia belief stays the nominal's
+    assert s["identification_error_pct"]["principal_max"] == pytest.approx(20.0, rel=1e-6)
+>>>>>>> main
 
 
 @pytest.mark.parametrize(("kind", "rate_hz"), [("pwm", 250.0), ("rpm", 50.0)])
@@ -129,7 +143,7 @@ def test_takeoff_start_climbs_from_the_ground_and_judges_the_eight_only():
     climb_err = np.linalg.norm(series["pos_nwu_m"] - series["ref_pos_nwu_m"], axis=1)[t < 0]
     assert climb_err.max() > 0.1
     assert s["rms_position_error_m"] < 0.005
-    assert s["identification_error"]["mass"] < 0.005
+    assert s["identification_error_pct"]["mass"] < 0.5
 
 
 def test_adaptive_takeoff_from_a_wrong_belief_tracks_as_well_as_perfect_parameters():
@@ -146,9 +160,35 @@ def test_attitude_path_takes_off_through_the_sitl_arming_and_offboard():
     cfg = FlightConfig(output="attitude", start="takeoff", param_error=0.3, duration_s=2.0, seed=3)
     s = run_flight(cfg).summary
     assert s["rms_position_error_m"] < 0.02
-    assert s["identification_error"]["mass"] < 0.01
+    assert s["identification_error_pct"]["mass"] < 1.0
 
 
 def test_unknown_start_is_a_clear_error():
     with pytest.raises(HarnessError, match="start"):
         FlightConfig(start="catapult")
+
+
+def test_heavy_rotors_with_a_propellers_yaw_ratio_saturate_yaw_and_stay_safe(tmp_path):
+    # the paper's vehicle with a 10-inch propeller's k1/k2 (0.016 m) but its 1e-3 kg m^2
+    # rotors: the rotors' reaction torque is more than the weak yaw can answer
+    paths = []
+    for name, source in (("truth", default_truth_path()), ("nominal", default_nominal_path())):
+        vehicle = load_vehicle(source)
+        heavy = dataclasses.replace(vehicle, k1_n_m_s2=0.016 * vehicle.k2_n_s2)
+        paths.append(tmp_path / f"heavy_{name}.toml")
+        save_vehicle(heavy, paths[-1])
+    s = run_flight(
+        FlightConfig(truth_path=str(paths[0]), nominal_path=str(paths[1]), duration_s=8.0, seed=3)
+    ).summary
+    assert s["saturation_s"]["yaw"] > 4.0
+    assert s["saturation_s"]["thrust"] == 0.0
+    assert s["rms_position_error_m"] < 0.3 and s["max_position_error_m"] < 0.5
+
+
+def test_a_family_member_flies_the_eight_without_saturating():
+    truth, nominal = family_paths("x450")
+    s = run_flight(
+        FlightConfig(truth_path=str(truth), nominal_path=str(nominal), duration_s=8.0, seed=3)
+    ).summary
+    assert sum(s["saturation_s"].values()) == 0.0
+    assert s["rms_position_error_m"] < 0.03
