@@ -359,7 +359,6 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
-<<<<<<< HEAD
 def proposed_rate_gains(
     stack: str, identified: Any, healthy: bool | None, nominal_inertia: Any
 ) -> dict[str, float]:
@@ -430,12 +429,12 @@ def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
     if not done["written"]:
         print(f"companion fly: rate parameters not written: {done['reason']}", file=sys.stderr)
     return done
-=======
+
+
 def no_vehicle(result: dict[str, Any]) -> bool:
     """True when the flight ended before any vehicle answered."""
     failsafes = result.get("failsafes", [])
     return bool(failsafes) and failsafes[0]["kind"] == "no vehicle"
->>>>>>> main
 
 
 def finite_or_none(value: Any) -> Any:

@@ -121,13 +121,9 @@ def run_seeds(
                            duration_s=duration_s, identifier=ident, seed=seed,
                            start=start, record=True, **flight)  # fmt: skip
         result = run_flight(cfg)
-<<<<<<< HEAD
         if rms_out is not None:
             rms_out.append(result.summary["rms_position_error_m"])
-        e = result.summary["identification_error"]
-=======
         e = {k: v / 100 for k, v in result.summary["identification_error_pct"].items()}
->>>>>>> main
         floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
         above_floor += floor > target_m
         ok_m = e["mass"] <= target_m

@@ -31,11 +31,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion import frames
-<<<<<<< HEAD
 from companion.esc_status import ESC_STATUS_ID, pack_esc_status
-=======
 from companion.signing import LinkSigning, SigningCounters
->>>>>>> main
 from companion.vehicle import Vehicle
 from sitl import fc as fcm
 from sitl import wire

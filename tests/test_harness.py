@@ -54,15 +54,9 @@ def test_attitude_path_without_motor_outputs_identifies_the_mass_only():
     )
     s = run_flight(cfg).summary
     assert s["rms_position_error_m"] < 0.1
-<<<<<<< HEAD
-    assert s["identification_error"]["mass"] < 0.02
-    # mass only: the inertia belief stays the nominal's
-    assert s["identification_error"]["principal_max"] == pytest.approx(0.2, rel=1e-6)
-=======
     assert s["identification_error_pct"]["mass"] < 2.0
     # mass only on this path: the inertia belief stays the nominal's
     assert s["identification_error_pct"]["principal_max"] == pytest.approx(20.0, rel=1e-6)
->>>>>>> main
 
 
 @pytest.mark.parametrize(("kind", "rate_hz"), [("pwm", 250.0), ("rpm", 50.0)])
@@ -74,9 +68,9 @@ def test_attitude_path_identifies_the_inertia_from_late_motor_outputs(kind, rate
     )  # fmt: skip
     s = run_flight(cfg).summary
     assert s["rms_position_error_m"] < 0.05
-    assert s["identification_error"]["mass"] < 0.01
+    assert s["identification_error_pct"]["mass"] < 1.0
     # from 30 % wrong: the moments come from the reported outputs, paired with the states
-    assert s["identification_error"]["principal_max"] < 0.03
+    assert s["identification_error_pct"]["principal_max"] < 3.0
 
 
 def test_state_feedback_flies_the_eight():
