@@ -1381,9 +1381,12 @@ class Link:
     ) -> float:
         """Read a parameter and wait for its value (as PARAM_VALUE's float carries it);
         :class:`ParamTimeoutError` after every retry."""
-        pending = self.start_param_read(name, timeout_s=timeout_s, retries=retries)
+        return self._wait_param(self.start_param_read(name, timeout_s=timeout_s, retries=retries))
+
+    def _wait_param(self, pending: PendingParam) -> float:
+        """Receive until ``pending`` settles; its value, or its error raised."""
         while pending.pending:
-            self.recv(min(0.01, timeout_s))
+            self.recv(min(0.01, pending.timeout_s))
             self.service()
         if pending.error is not None:
             raise pending.error
@@ -1414,18 +1417,13 @@ class Link:
                 system, component, name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32
             )
         )
-        while pending.pending:
-            self.recv(min(0.01, timeout_s))
-            self.service()
-        if pending.error is not None:
-            raise pending.error
-        assert pending.value is not None
+        read = self._wait_param(pending)
         # PARAM_VALUE carries a float32: compare at its precision
-        if abs(pending.value - value) > PARAM_FLOAT_TOLERANCE * max(1.0, abs(value)):
+        if abs(read - value) > PARAM_FLOAT_TOLERANCE * max(1.0, abs(value)):
             raise ParamMismatchError(
-                name, f"{name}: set to {value:g}, the vehicle reads back {pending.value:g}"
+                name, f"{name}: set to {value:g}, the vehicle reads back {read:g}"
             )
-        return pending.value
+        return read
 
     def _send_param_request(self, name: str) -> None:
         system, component = self._target()

@@ -430,16 +430,6 @@ class ArduCopterFake(FakeVehicle):
             self.vehicle.mass_kg * self.vehicle.gravity_m_s2 if self.pos_ned[2] < 0 else 0.0
         )
 
-    def _on_param_set(self, msg) -> None:
-        name = str(msg.param_id)
-        self.record.param_sets.append((name, float(msg.param_value), self.armed))
-        self.script.params[name] = float(msg.param_value)
-        names = sorted(self.script.params)
-        self.conn.mav.param_value_send(
-            name.encode("ascii"), float(msg.param_value), mavlink.MAV_PARAM_TYPE_REAL32,
-            len(names), names.index(name),
-        )  # fmt: skip
-
     def _on_attitude_target(self, msg) -> None:
         leave = self.script.leave_guided_at_s
         if leave is not None and self.guided and self.t_s >= leave:

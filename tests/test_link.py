@@ -26,6 +26,7 @@ from companion.link import (
     FrameEncoder,
     Link,
     LinkError,
+    ParamMismatchError,
     ParamTimeoutError,
     TelemetryAssembler,
     UnknownAutopilotError,
@@ -632,3 +633,25 @@ def test_motor_report_choice_prefers_fast_pwm_then_measured_speeds():
     assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 50.0}) == ("SERVO_OUTPUT_RAW", "pwm")
     assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 5.0, "ESC_STATUS": 10.0}) is None
     assert choose_motor_outputs({}) is None
+
+
+@pytest.mark.parametrize(("kept", "ok"), [(0.12, True), (0.5, False)])
+def test_a_parameter_set_is_read_back_and_a_kept_other_value_is_an_error(peer, kept, ok):
+    link = _connected(peer)
+    got = []
+
+    def answer():
+        msg = _recv(peer, "PARAM_SET")
+        got.append((msg.param_id, msg.param_value, msg.param_type))
+        peer.mav.param_value_send(msg.param_id.encode(), kept, msg.param_type, 1, 0)
+
+    thread = threading.Thread(target=answer)
+    thread.start()
+    if ok:
+        assert link.set_param("MC_ROLLRATE_P", 0.12, timeout_s=2.0) == pytest.approx(0.12)
+    else:
+        with pytest.raises(ParamMismatchError, match=r"reads back 0\.5"):
+            link.set_param("MC_ROLLRATE_P", 0.12, timeout_s=2.0)
+    thread.join()
+    assert got == [("MC_ROLLRATE_P", pytest.approx(0.12), mavlink.MAV_PARAM_TYPE_REAL32)]
+    link.close()
