@@ -17,3 +17,23 @@ def test_benchmark_runs_in_smoke_mode(script):
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip(), "a benchmark must print its figures"
+
+
+def test_identification_benchmark_judges_the_attitude_path_on_the_motor_outputs():
+    script = PERF / "perf_identification.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), "--smoke", "--output", "attitude", "--start", "hover",
+         "--turbulence", "light"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    with_outputs = next(
+        x for x in lines if x.startswith("[attitude, pwm at 250 Hz") and "seed 0" in x
+    )
+    assert "principal max" in with_outputs and "(<= 1.0%) PASS" in with_outputs
+    without = next(
+        x for x in lines if x.startswith("[attitude, no motor outputs") and "seed 0" in x
+    )
+    assert "principal max 30.00%" in without  # mass only: the inertia stays 30 % wrong
+    assert any("rms tracking with the motor outputs / without" in x for x in lines)
