@@ -252,6 +252,15 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             "identification error: mass {mass:.2f} %, principal max {principal_max:.2f} %, "
             "products max {product_max:.2f} %, tensor norm {tensor_norm:.2f} %".format(**err)
         )
+    outputs = result.get("motor_outputs")
+    if outputs is not None:
+        if outputs["used"]:
+            lines.append(
+                f"motor outputs: {outputs['message']} at {outputs['rate_hz']:.0f} Hz "
+                f"({outputs['kind']}), {outputs.get('paired', 0)} periods identified from"
+            )
+        else:
+            lines.append("motor outputs: none usable, the mass only identified")
     for event in result.get("failsafes", []):
         lines.append(f"failsafe: {event['kind']} ({event['detail']}) -> {event['action']}")
     return lines

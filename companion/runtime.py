@@ -725,13 +725,11 @@ class FlightRuntime:
         info: dict[str, Any] = {"rates_hz": rates, "used": False}
         self.report.extra["motor_outputs"] = info
         if choice is None or self.applied_factory is None:
-            why = (
-                "the controller cannot take them"
-                if choice is not None
-                else f"none at >= {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz ("
-                + (", ".join(f"{m} {r:.0f} Hz" for m, r in rates.items()) or "none came")
-                + ")"
-            )
+            if choice is not None:
+                why = "the controller cannot take them"
+            else:
+                came = ", ".join(f"{m} at {r:.0f} Hz" for m, r in rates.items()) or "none came"
+                why = f"none at {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz or more ({came})"
             self._say(f"motor outputs not used: {why}; identifying the mass only")
             return
         message, kind = choice

@@ -210,3 +210,15 @@ def test_adaptive_inverse_dynamics_identifies_the_whole_body_on_the_attitude_pat
     believed = result["nominal"]["inertia_kg_m2"][0][0]
     assert ratio == pytest.approx(identified[0] / believed, rel=1e-5)
     assert ratio == pytest.approx(1.0 / 1.3, rel=0.03)
+
+
+def test_summary_says_what_the_attitude_path_identified_from():
+    from companion.fly_cli import summary_lines
+
+    base = {"outcome": "landed and disarmed", "overruns": 0}
+    used = {"used": True, "message": "ESC_STATUS", "rate_hz": 50.2, "kind": "rpm", "paired": 7}
+    lines = summary_lines({**base, "motor_outputs": used})
+    assert "motor outputs: ESC_STATUS at 50 Hz (rpm), 7 periods identified from" in lines
+    lines = summary_lines({**base, "motor_outputs": {"used": False, "rates_hz": {}}})
+    assert "motor outputs: none usable, the mass only identified" in lines
+    assert not any(x.startswith("motor outputs") for x in summary_lines(base))
