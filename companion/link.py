@@ -357,6 +357,10 @@ class VehicleInfo:
     last_heartbeat_s: float = -math.inf
     heartbeats: int = 0
     landed_state: int = mavlink.MAV_LANDED_STATE_UNDEFINED
+    sys_states: int = 0
+    """How many EXTENDED_SYS_STATE messages said the landed state."""
+    address: tuple[str, int] | None = None
+    """The UDP address its heartbeat came from (None on a stream link): the only one heard."""
 
     @property
     def armed(self) -> bool:
@@ -728,6 +732,9 @@ class LinkStats:
     sent: int = 0
     bad_packets: int = 0
     foreign: int = 0
+    """Messages from another system or component than the vehicle's."""
+    foreign_address: int = 0
+    """Datagrams from another UDP address than the vehicle's (dropped unread)."""
     command_resends: int = 0
     statustexts: list[str] = field(default_factory=list)
 
@@ -780,6 +787,8 @@ class Link:
         self.params: dict[str, float] = {}
         """Every parameter value the vehicle sent (PARAM_VALUE), by name."""
         self.last_rx_s = -math.inf
+        self._datagram_address: tuple[str, int] | None = None
+        """The sender of the datagram being handled (None on a stream link)."""
         self._fresh: list[VehicleState] = []
         self._mav.set_send_callback(self._on_send)
         # The fast path: datagrams straight from the socket, the loop's messages framed here.
@@ -917,11 +926,18 @@ class Link:
         return handled
 
     def _read_datagram(self) -> bytes | None:
+        """The next datagram (empty when it came from an address other than the vehicle's,
+        counted in ``stats.foreign_address``); None when nothing is waiting."""
         conn = self._conn
         try:
             data, address = self._sock.recvfrom(UDP_MAX_DATAGRAM)
         except OSError:  # nothing waiting (EAGAIN), or ICMP refused from a dead peer
             return None
+        vehicle = self.vehicle
+        if vehicle is not None and vehicle.address is not None and address != vehicle.address:
+            self.stats.foreign_address += 1
+            return b""
+        self._datagram_address = address
         if conn.udp_server:
             if address not in conn.clients:
                 conn.clients.add(address)
@@ -968,7 +984,11 @@ class Link:
                         fields = unpacker.unpack(payload + bytes(full - len(payload)))
                     sysid = data[pos + 5]
                     vehicle = self.vehicle
-                    if vehicle is None or sysid != vehicle.system_id:
+                    if (
+                        vehicle is None
+                        or sysid != vehicle.system_id
+                        or data[pos + 6] != vehicle.component_id
+                    ):
                         stats.foreign += 1
                     else:
                         self.last_rx_s = now
@@ -1063,9 +1083,13 @@ class Link:
         return msg
 
     def _from_vehicle(self, msg: Any) -> bool:
-        if self.vehicle is None:
+        vehicle = self.vehicle
+        if vehicle is None:
             return False
-        return msg.get_srcSystem() == self.vehicle.system_id
+        return (msg.get_srcSystem(), msg.get_srcComponent()) == (
+            vehicle.system_id,
+            vehicle.component_id,
+        )
 
     def _handle(self, msg: Any, mtype: str, now: float) -> None:
         if mtype == "HEARTBEAT":
@@ -1093,6 +1117,7 @@ class Link:
             self._on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
             self.vehicle.landed_state = int(msg.landed_state)
+            self.vehicle.sys_states += 1
         elif mtype == "PARAM_VALUE":
             self._on_param_value(msg)
         elif mtype == "STATUSTEXT":
@@ -1105,6 +1130,7 @@ class Link:
                 self.stats.foreign += 1
                 return
             self.vehicle = VehicleInfo(src[0], src[1], int(msg.type), int(msg.autopilot))
+            self._bind(self._datagram_address)
         elif src != (self.vehicle.system_id, self.vehicle.component_id):
             self.stats.foreign += 1
             return
@@ -1114,6 +1140,14 @@ class Link:
         self.vehicle.last_heartbeat_s = now
         self.vehicle.heartbeats += 1
         self.last_rx_s = now
+
+    def _bind(self, address: tuple[str, int] | None) -> None:
+        """From now on hear only the vehicle's UDP address, and send only there."""
+        assert self.vehicle is not None
+        self.vehicle.address = address
+        conn = self._conn
+        if address is not None and self._datagrams and conn.udp_server:
+            conn.clients.intersection_update({address})
 
     def take_states(self) -> list[VehicleState]:
         """Fresh states assembled since the last call, oldest first."""

@@ -83,6 +83,7 @@ from companion.link import (
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.takeoff import SETTLE_S, TAKEOFF_MIN_S, TAKEOFF_SPEED_M_S, Takeoff
+from companion.telemetry_gate import GateLimits, TelemetryGate
 from companion.trajectory import Transition, transition_duration_s
 from companion.vehicle import Vehicle, VehicleFileError
 
@@ -99,9 +100,13 @@ NO_P_DIAGONAL = [math.nan] * 7
 EXIT_OK = 0
 EXIT_ABORTED = 3
 EXIT_FAILSAFE = 4
+EXIT_UNTRUSTED = 5
+"""The vehicle stopped obeying (disarmed, landed or off the commanded path while flying) or
+its telemetry failed the plausibility gate."""
 EXIT_INTERRUPTED = 130
 
 SLOW_TELEMETRY_HZ = 2.0
+DEFAULT_GATE = GateLimits()
 TELEMETRY_CONTROL = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 TELEMETRY_SLOW = (
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
@@ -300,6 +305,12 @@ class FlightConfig:
     slow_telemetry_hz: float = SLOW_TELEMETRY_HZ
     autopilot: str = AUTOPILOT_AUTO
     """auto (from HEARTBEAT.autopilot), px4 or ardupilot."""
+    gate: GateLimits = DEFAULT_GATE
+    """What telemetry the companion believes (see :mod:`companion.telemetry_gate`)."""
+    max_tilt_rad: float = math.radians(75.0)
+    """Airborne tilt beyond this: the vehicle is not following the commands."""
+    max_tracking_error_m: float = 3.0
+    """Airborne distance from the reference beyond this: the vehicle is not following."""
 
     def __post_init__(self) -> None:
         if self.output not in (OUTPUT_MOTORS, OUTPUT_ATTITUDE):
@@ -318,6 +329,8 @@ class FlightConfig:
             "link_timeout_wall_s",
             "kick_wall_s",
             "command_timeout_wall_s",
+            "max_tilt_rad",
+            "max_tracking_error_m",
         )
         for name in positive:
             value = getattr(self, name)
@@ -477,6 +490,12 @@ class FlightRuntime:
         self._prebuilt: dict[str, Controller] = {}
         self._first_tick_cpu_s: tuple[float, float] | None = None
         self._freeze_gc = False
+        self._gate = TelemetryGate(self.config.gate)
+        self._armed_seen = False
+        self._sys_states_judged = 0
+        self._hover_thrust_norm = min(
+            1.0, nominal.mass_kg * nominal.gravity_m_s2 / self._max_thrust_n
+        )
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -675,8 +694,8 @@ class FlightRuntime:
         self.report.outcome = outcome
         self._set_phase(Phase.DONE)
 
-    def _vehicle_land(self, kind: str, detail: str) -> None:
-        """We cannot control: ask the vehicle to land by itself, then stop."""
+    def _vehicle_land(self, kind: str, detail: str, code: int = EXIT_ABORTED) -> None:
+        """We cannot control: ask the vehicle to land by itself, then stop (exit ``code``)."""
         profile = self.profile
         self._event(kind, detail, f"vehicle asked to land ({profile.land_action})")
         if not self._failsafe_land_sent:
@@ -687,7 +706,54 @@ class FlightRuntime:
                 self.link.service()
             if pending.error is not None:
                 self._say(f"the vehicle did not accept {profile.land_action}: {pending.error}")
-        self._finish(EXIT_ABORTED, f"failsafe: {detail}")
+        self._finish(code, f"failsafe: {detail}")
+
+    def _distrust(self, kind: str, detail: str) -> None:
+        """The vehicle does not obey or its telemetry is implausible: never fly on it.
+
+        Airborne (or disarming): ask the vehicle to land by itself and stop; before take-off:
+        abort. Whatever the identifier saw since is not trusted either."""
+        if self._identified is not None or self._flight_controller is not None:
+            self.report.extra["identifier_healthy"] = False
+            self.report.extra["identification_trusted"] = False
+        if self._airborne or self.phase is Phase.DISARMING:
+            self._vehicle_land(kind, detail, EXIT_UNTRUSTED)
+            return
+        self._event(kind, detail, "abort")
+        self._finish(EXIT_UNTRUSTED, f"aborted: {detail}")
+
+    def _believe(self, states: list[VehicleState], now: float) -> bool:
+        """Pass fresh states through the plausibility gate; False (after the failsafe) when one
+        fails."""
+        gate = self._gate
+        for state in states:
+            verdict = gate.check(state, now)
+            if not verdict.ok:
+                self._distrust("implausible telemetry", verdict.reason)
+                return False
+        return True
+
+    def _check_obeys(self, state: VehicleState, ref: TrajectoryPoint) -> bool:
+        """Airborne: the vehicle is where the commands take it (not tilted beyond
+        ``max_tilt_rad``, within ``max_tracking_error_m`` of the reference); False after the
+        failsafe when it is not."""
+        cfg = self.config
+        roll, pitch, _ = state.euler_rad.tolist()
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))
+        if tilt > cfg.max_tilt_rad:
+            self._distrust(
+                "not following commands",
+                f"tilt {math.degrees(tilt):.0f} deg beyond {math.degrees(cfg.max_tilt_rad):.0f}",
+            )
+            return False
+        error = math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist())
+        if error > cfg.max_tracking_error_m:
+            self._distrust(
+                "not following commands",
+                f"{error:.2f} m from the reference (at most {cfg.max_tracking_error_m:g} m)",
+            )
+            return False
+        return True
 
     def _advance_commands(self) -> None:
         if self.phase is Phase.PREFLIGHT:
@@ -795,6 +861,21 @@ class FlightRuntime:
 
         self._emit(send)
 
+    def _send_level_hold(self, state: VehicleState | None) -> None:
+        """Level attitude at the nominal hover thrust: what the motor path sends while no
+        fresh state arrives (the vehicle's own attitude loop keeps it upright; a per-motor
+        command from an old state could flip it)."""
+        t = 0.0 if state is None else state.t_s
+        yaw = 0.0 if state is None else float(state.euler_rad[2])
+        q = frames.quat_from_euler(np.array([0.0, 0.0, yaw]))
+        thrust = self._hover_thrust_norm
+        link = self.link
+
+        def send() -> None:
+            link.send_attitude_target(t, q, np.zeros(3), thrust)
+
+        self._emit(send)
+
     def _send_output(self, out: ControlOutput) -> tuple[list[float], float]:
         cfg = self.config
         link = self.link
@@ -853,6 +934,8 @@ class FlightRuntime:
         elif self.phase is Phase.HOLD and t >= self._phase_end_s:
             self._start_landing(t, self._controller)
         ref = self._reference(t)
+        if not self._check_obeys(state, ref):
+            return
         controller = self._controller
         assert controller is not None
         clock = self.clock
@@ -1041,11 +1124,17 @@ class FlightRuntime:
             elif self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING):
                 self._event("stale telemetry", "no ATTITUDE + LOCAL_POSITION_NED", "abort")
                 self._finish(EXIT_ABORTED, "aborted: no telemetry")
+        if vehicle.sys_states != self._sys_states_judged:
+            self._sys_states_judged = vehicle.sys_states
+            if self._landed_while_flying(vehicle.landed_state):
+                return
         # The mode changes only with a heartbeat: judge it once per heartbeat and phase kind.
         seen = (vehicle.heartbeats, self._airborne)
         if seen == self._offboard_checked:
             return
         self._offboard_checked = seen
+        if self._disarmed_while_flying(vehicle.armed):
+            return
         in_charge = self.profile.in_charge(vehicle.base_mode, vehicle.custom_mode)
         if self._seen_offboard and not in_charge and self._airborne:
             mode = self.profile.control_mode
@@ -1055,6 +1144,34 @@ class FlightRuntime:
             self._finish(EXIT_ABORTED, f"vehicle left {mode.lower()}")
         elif in_charge:
             self._seen_offboard = True
+
+    def _disarmed_while_flying(self, armed: bool) -> bool:
+        """Judge a heartbeat's armed flag; True when it ended the flight.
+
+        Airborne, a vehicle seen armed that reports disarmed was disarmed by someone else
+        (or by its own failsafe): nothing the companion sends flies it any more. In the
+        landing, on the ground, it is the vehicle's own auto-disarm: landed."""
+        if armed:
+            self._armed_seen = self._armed_seen or self._airborne
+            return False
+        if not (self._airborne and self._armed_seen):
+            return False
+        if self.phase is Phase.LANDING and self._landed_since is not None:
+            self._say("the vehicle disarmed itself on the ground")
+            code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
+            self._finish(code, "landed and disarmed")
+            return True
+        self._distrust("disarmed", "the vehicle reports disarmed while flying")
+        return True
+
+    def _landed_while_flying(self, landed_state: int) -> bool:
+        """Judge EXTENDED_SYS_STATE's landed state; True when it ended the flight: on the
+        trajectory (well clear of the ground) a vehicle that says it is on the ground is not
+        where the companion flies it."""
+        if self.phase is not Phase.TRAJECTORY or landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
+            return False
+        self._distrust("landed", "the vehicle reports on the ground during the trajectory")
+        return True
 
     def _handle_interrupts(self) -> None:
         if self._interrupts == self._handled_interrupts:
@@ -1175,8 +1292,10 @@ class FlightRuntime:
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
             states = link.take_states()
             if states:
-                state = states[-1]
                 now = clock()
+                if not self._believe(states, now):
+                    break
+                state = states[-1]
                 self._last_state = state
                 self._last_state_wall = now
                 if scheduler.poll(state.t_s) is not None:
@@ -1195,9 +1314,13 @@ class FlightRuntime:
             if self.phase is Phase.DONE:
                 break
             if now - self._last_setpoint_wall >= self.config.kick_wall_s:
-                # Keep setpoints flowing (a lock-step vehicle advances only on them).
+                # Keep setpoints flowing (a lock-step vehicle advances only on them). No
+                # state came for a kick period: a per-motor command computed from the last
+                # one is not resent; the vehicle is asked to hold level instead.
                 if self._last_setpoint is None:
                     self._send_idle(self._last_state)
+                elif self._airborne and self.config.output == OUTPUT_MOTORS:
+                    self._send_level_hold(self._last_state)
                 else:
                     self._emit(self._last_setpoint)
             self._check_link(now)
@@ -1239,6 +1362,8 @@ class FlightRuntime:
             "sent": s.sent,
             "bad_packets": s.bad_packets,
             "foreign": s.foreign,
+            "foreign_address": s.foreign_address,
+            "implausible_states": self._gate.failed,
             "command_resends": s.command_resends,
             "statustext": s.statustexts[-20:],
         }
