@@ -361,6 +361,12 @@ class VehicleInfo:
     """How many EXTENDED_SYS_STATE messages said the landed state."""
     address: tuple[str, int] | None = None
     """The UDP address its heartbeat came from (None on a stream link): the only one heard."""
+    attitude_target: tuple[tuple[float, ...], float] | None = None
+    """The last ATTITUDE_TARGET: the attitude it flies (q of FRD in NED) and thrust 0..1."""
+    attitude_targets: int = 0
+    motor_outputs_pwm_us: tuple[float, ...] | None = None
+    """The last ACTUATOR_OUTPUT_STATUS: the motors' outputs in PX4 order, us."""
+    motor_output_reports: int = 0
 
     @property
     def armed(self) -> bool:
@@ -1118,6 +1124,13 @@ class Link:
         elif mtype == "EXTENDED_SYS_STATE":
             self.vehicle.landed_state = int(msg.landed_state)
             self.vehicle.sys_states += 1
+        elif mtype == "ATTITUDE_TARGET":
+            self.vehicle.attitude_target = (tuple(float(v) for v in msg.q), float(msg.thrust))
+            self.vehicle.attitude_targets += 1
+        elif mtype == "ACTUATOR_OUTPUT_STATUS":
+            outputs = tuple(float(v) for v in msg.actuator[:MOTOR_COUNT])
+            self.vehicle.motor_outputs_pwm_us = outputs
+            self.vehicle.motor_output_reports += 1
         elif mtype == "PARAM_VALUE":
             self._on_param_value(msg)
         elif mtype == "STATUSTEXT":

@@ -83,7 +83,7 @@ from companion.link import (
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.takeoff import SETTLE_S, TAKEOFF_MIN_S, TAKEOFF_SPEED_M_S, Takeoff
-from companion.telemetry_gate import GateLimits, TelemetryGate
+from companion.telemetry_gate import FollowMonitor, GateLimits, TelemetryGate
 from companion.trajectory import Transition, transition_duration_s
 from companion.vehicle import Vehicle, VehicleFileError
 
@@ -107,6 +107,11 @@ EXIT_INTERRUPTED = 130
 
 SLOW_TELEMETRY_HZ = 2.0
 DEFAULT_GATE = GateLimits()
+ECHO_HZ = 20.0
+"""Rate asked for the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET on the
+attitude path, ACTUATOR_OUTPUT_STATUS on the motor path)."""
+OUTPUTS_OFF_FRACTION = 0.5
+"""Motor outputs below this fraction of pwm_min_us are off (a disarmed vehicle reports 0)."""
 TELEMETRY_CONTROL = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 TELEMETRY_SLOW = (
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
@@ -491,6 +496,8 @@ class FlightRuntime:
         self._first_tick_cpu_s: tuple[float, float] | None = None
         self._freeze_gc = False
         self._gate = TelemetryGate(self.config.gate)
+        self._echo_check = FollowMonitor()
+        self._echoes_judged = (0, 0)
         self._armed_seen = False
         self._sys_states_judged = 0
         self._hover_thrust_norm = min(
@@ -846,6 +853,7 @@ class FlightRuntime:
     # ----- setpoints -----------------------------------------------------------------------
 
     def _send_idle(self, state: VehicleState | None) -> None:
+        self._echo_check.forget()
         t = 0.0 if state is None else state.t_s
         armed = self.link.vehicle is not None and self.link.vehicle.armed
         if self.config.output == OUTPUT_MOTORS:
@@ -865,6 +873,7 @@ class FlightRuntime:
         """Level attitude at the nominal hover thrust: what the motor path sends while no
         fresh state arrives (the vehicle's own attitude loop keeps it upright; a per-motor
         command from an old state could flip it)."""
+        self._echo_check.forget()
         t = 0.0 if state is None else state.t_s
         yaw = 0.0 if state is None else float(state.euler_rad[2])
         q = frames.quat_from_euler(np.array([0.0, 0.0, yaw]))
@@ -884,12 +893,16 @@ class FlightRuntime:
         thrust_norm = 0.0 if thrust_norm < 0.0 else (1.0 if thrust_norm > 1.0 else thrust_norm)
         if cfg.output == OUTPUT_MOTORS:
             cmds = self._motor_map.commands(out.motor_thrust_n)
+            self._echo_check.sent_motors(cmds)
             t_s, lockstep = out.t_s, cfg.lockstep
 
             def send() -> None:
                 link.send_actuator_controls(t_s, cmds, True, lockstep)
         else:
             cmds = NO_MOTOR_COMMANDS
+            self._echo_check.sent_attitude(
+                np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(), thrust_norm
+            )
 
             def send() -> None:
                 link.send_attitude_target(
@@ -1129,6 +1142,11 @@ class FlightRuntime:
             if self._landed_while_flying(vehicle.landed_state):
                 return
         # The mode changes only with a heartbeat: judge it once per heartbeat and phase kind.
+        echoes = (vehicle.attitude_targets, vehicle.motor_output_reports)
+        if self._airborne and echoes != self._echoes_judged:
+            judged, self._echoes_judged = self._echoes_judged, echoes
+            if self._flies_someone_else(vehicle, judged):
+                return
         seen = (vehicle.heartbeats, self._airborne)
         if seen == self._offboard_checked:
             return
@@ -1171,6 +1189,31 @@ class FlightRuntime:
         if self.phase is not Phase.TRAJECTORY or landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
             return False
         self._distrust("landed", "the vehicle reports on the ground during the trajectory")
+        return True
+
+    def _flies_someone_else(self, vehicle: Any, judged: tuple[int, int]) -> bool:
+        """Judge the vehicle's new echo of the setpoints it flies; True when it ended the
+        flight (the echo matched none of the recent setpoints twice in a row)."""
+        follow = self._echo_check
+        if self.config.output == OUTPUT_MOTORS:
+            pwm = vehicle.motor_outputs_pwm_us
+            if vehicle.motor_output_reports == judged[1] or pwm is None:
+                return False
+            verdict = follow.reported_motors(
+                self.nominal.normalized_from_pwm(np.array(pwm)).tolist()
+            )
+            if not verdict.ok and max(pwm) < self.nominal.pwm_min_us * OUTPUTS_OFF_FRACTION:
+                self._distrust("disarmed", "the vehicle's motor outputs are off while flying")
+                return True
+        else:
+            target = vehicle.attitude_target
+            if vehicle.attitude_targets == judged[0] or target is None:
+                return False
+            q = frames.quat_ned_frd_to_nwu_flu(np.array(target[0])).tolist()
+            verdict = follow.reported_attitude(q, target[1])
+        if verdict.ok:
+            return False
+        self._distrust("not following commands", verdict.reason)
         return True
 
     def _handle_interrupts(self) -> None:
@@ -1236,9 +1279,16 @@ class FlightRuntime:
 
     def _configure(self) -> None:
         rate = self.config.rate_hz
+        echo = (
+            mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
+            if self.config.output == OUTPUT_MOTORS
+            else mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET
+        )
         self._config_queue = [(m, rate, True) for m in TELEMETRY_CONTROL] + [
             (m, self.config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW
         ]
+        # Non-essential: a vehicle that does not echo is flown unchecked on this point.
+        self._config_queue.append((echo, ECHO_HZ, False))
         self._set_phase(Phase.CONFIGURE)
         self._advance_commands()
 
@@ -1364,6 +1414,7 @@ class FlightRuntime:
             "foreign": s.foreign,
             "foreign_address": s.foreign_address,
             "implausible_states": self._gate.failed,
+            "echoes_judged": self._echo_check.reports,
             "command_resends": s.command_resends,
             "statustext": s.statustexts[-20:],
         }

@@ -13,11 +13,15 @@ A state passes when
   a lock-step vehicle may run faster than the wall, never by a thousand seconds in one
   message); the position moved by no more than the speed bound allows over that time
   (plus a margin for noise); each Euler angle by no more than the rate bound allows.
+
+:class:`FollowMonitor` asks the other question: does the vehicle fly the setpoints the
+companion sent, as its echoes (ATTITUDE_TARGET, the motor outputs) say?
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from companion.state import VehicleState
@@ -143,3 +147,100 @@ class TelemetryGate:
         else:
             self.failed += 1
         return verdict
+
+
+# ----- does the vehicle fly what was sent? ---------------------------------------------------
+
+FOLLOW_HISTORY = 16
+"""How many recent setpoints a report may echo (a real-time vehicle reports a little late)."""
+FOLLOW_MISSES = 2
+"""Consecutive reports that match nothing sent before the vehicle is judged not to follow."""
+
+
+@dataclass(frozen=True)
+class FollowLimits:
+    """How closely the vehicle's reports must echo what was sent."""
+
+    attitude_rad: float = 0.2
+    """ATTITUDE_TARGET's attitude against a sent SET_ATTITUDE_TARGET's."""
+    thrust: float = 0.15
+    """ATTITUDE_TARGET's thrust (fraction 0..1) against the sent one."""
+    motor_command: float = 0.15
+    """A reported motor output (normalised 0..1) against the sent HIL_ACTUATOR_CONTROLS."""
+
+
+def quat_angle_rad(q1: list[float], q2: list[float]) -> float:
+    """The rotation angle between two unit quaternions (w, x, y, z), in [0, pi]."""
+    n1 = math.sqrt(sum(v * v for v in q1))
+    n2 = math.sqrt(sum(v * v for v in q2))
+    if not (n1 > 0 and n2 > 0):
+        return math.pi
+    dot = abs(sum(a * b for a, b in zip(q1, q2, strict=True))) / (n1 * n2)
+    return 2.0 * math.acos(min(1.0, dot))
+
+
+class FollowMonitor:
+    """Compares the vehicle's echoes (ATTITUDE_TARGET, motor outputs) with the setpoints sent.
+
+    Pure: the runtime tells it what it sent (:meth:`sent_attitude`, :meth:`sent_motors`, or
+    :meth:`forget` after anything else, such as a level hold) and what the vehicle reported;
+    a report that matches none of the last :data:`FOLLOW_HISTORY` setpoints is a miss, and
+    :data:`FOLLOW_MISSES` misses in a row a verdict that the vehicle flies someone else's
+    setpoints.
+    """
+
+    def __init__(self, limits: FollowLimits | None = None) -> None:
+        self.limits = limits or FollowLimits()
+        self._attitude: deque[tuple[list[float], float]] = deque(maxlen=FOLLOW_HISTORY)
+        self._motors: deque[list[float]] = deque(maxlen=FOLLOW_HISTORY)
+        self._misses = 0
+        self.reports = 0
+
+    def sent_attitude(self, q_nwu_flu: list[float], thrust: float) -> None:
+        """A SET_ATTITUDE_TARGET went out."""
+        self._attitude.append((q_nwu_flu, thrust))
+
+    def sent_motors(self, commands: list[float]) -> None:
+        """A HIL_ACTUATOR_CONTROLS went out (normalised commands)."""
+        self._motors.append(commands)
+
+    def forget(self) -> None:
+        """Something else was sent: earlier setpoints are no longer what the vehicle flies."""
+        self._attitude.clear()
+        self._motors.clear()
+        self._misses = 0
+
+    def reported_attitude(self, q_nwu_flu: list[float], thrust: float) -> GateVerdict:
+        """Judge an ATTITUDE_TARGET (converted to NWU/FLU); nothing sent: nothing to judge."""
+        if not self._attitude:
+            return PASS
+        lim = self.limits
+        gaps = [(quat_angle_rad(q, q_nwu_flu), abs(t - thrust)) for q, t in self._attitude]
+        ok = any(a <= lim.attitude_rad and t <= lim.thrust for a, t in gaps)
+        best = min(gaps)
+        return self._judge(
+            ok,
+            f"ATTITUDE_TARGET {best[0]:.2f} rad and thrust {best[1]:.2f} from what was sent",
+        )
+
+    def reported_motors(self, commands: list[float]) -> GateVerdict:
+        """Judge the reported motor outputs (normalised 0..1, PX4 order)."""
+        if not self._motors:
+            return PASS
+        worst = [
+            max(abs(a - b) for a, b in zip(sent, commands, strict=False)) for sent in self._motors
+        ]
+        return self._judge(
+            min(worst) <= self.limits.motor_command,
+            f"motor outputs {min(worst):.2f} (of full scale) from what was sent",
+        )
+
+    def _judge(self, ok: bool, reason: str) -> GateVerdict:
+        self.reports += 1
+        if ok:
+            self._misses = 0
+            return PASS
+        self._misses += 1
+        if self._misses >= FOLLOW_MISSES:
+            return GateVerdict(False, reason)
+        return PASS

@@ -133,6 +133,12 @@ class Script:
     spool_up_s: float = 0.0
     """ArduCopter fake: after the first positive thrust on the ground, motors spool this long
     before thrust is applied (MOT_SPOOL_TIME)."""
+    spoof_at_s: float | None = None
+    """From this simulated time, for ``spoof_for_s``, the telemetry is corrupted (``spoof``)."""
+    spoof_for_s: float = 0.05
+    spoof: str = ""
+    """position: LOCAL_POSITION_NED at 1e30 m; attitude: ATTITUDE at 1e30 rad; clock:
+    timestamps 1000 s ahead."""
 
 
 @dataclass
@@ -247,8 +253,16 @@ class FakeVehicle:
             return
         ms = round(self.t_s * 1000)
         roll, pitch, yaw = frames.euler_from_quat(self.q_ned_frd)
-        self.conn.mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
         p, v = self.pos_ned, self.vel_ned
+        at = self.script.spoof_at_s
+        if at is not None and at <= self.t_s < at + self.script.spoof_for_s:
+            if self.script.spoof == "position":
+                p = np.full(3, 1e30)
+            elif self.script.spoof == "attitude":
+                roll = 1e30
+            elif self.script.spoof == "clock":
+                ms += 1_000_000
+        self.conn.mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
         self.conn.mav.local_position_ned_send(ms, p[0], p[1], p[2], v[0], v[1], v[2])
         self._sent += 1
         if self.script.garbage_every and self._sent % self.script.garbage_every == 0:
@@ -497,3 +511,16 @@ def fly_runtime(fake, nominal, trajectory, config, factory=None, interrupt_at_s=
     report = runtime.run(wait_vehicle_s=5.0, handle_signals=False)
     link.close()
     return report, fake.record
+
+
+class ThirdParty:
+    """Another MAVLink sender on loopback: a ground station or an attacker, with the vehicle's
+    own system and component ids unless told otherwise."""
+
+    def __init__(self, port: int, system_id: int = 1, component_id: int = 1) -> None:
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=system_id, source_component=component_id
+        )
+
+    def close(self) -> None:
+        self.conn.close()

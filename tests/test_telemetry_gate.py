@@ -8,7 +8,14 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.state import VehicleState
-from companion.telemetry_gate import GateLimits, TelemetryGate, check_bounds, check_step
+from companion.telemetry_gate import (
+    FollowMonitor,
+    GateLimits,
+    TelemetryGate,
+    check_bounds,
+    check_step,
+    quat_angle_rad,
+)
 
 LIMITS = GateLimits()
 
@@ -86,3 +93,44 @@ def test_the_gate_compares_with_the_last_state_that_passed():
 def test_limits_must_be_positive():
     with pytest.raises(ValueError, match="max_speed_m_s"):
         GateLimits(max_speed_m_s=-1.0)
+
+
+# ----- FollowMonitor ----------------------------------------------------------------------
+
+LEVEL = [1.0, 0.0, 0.0, 0.0]
+
+
+def test_an_echo_of_a_recent_setpoint_follows():
+    monitor = FollowMonitor()
+    for k in range(5):
+        monitor.sent_motors([0.5 + 0.01 * k] * 4)
+    assert monitor.reported_motors([0.51] * 4).ok
+    monitor.sent_attitude(LEVEL, 0.4)
+    assert monitor.reported_attitude([0.999, 0.04, 0.0, 0.0], 0.45).ok
+
+
+def test_two_echoes_in_a_row_of_something_never_sent_do_not_follow():
+    monitor = FollowMonitor()
+    monitor.sent_motors([0.5] * 4)
+    assert monitor.reported_motors([0.0] * 4).ok  # one miss: a report in flight
+    verdict = monitor.reported_motors([0.0] * 4)
+    assert not verdict.ok and "motor outputs" in verdict.reason
+
+
+def test_an_inverted_attitude_target_does_not_follow_and_forget_clears_the_history():
+    monitor = FollowMonitor()
+    monitor.sent_attitude(LEVEL, 0.4)
+    inverted = [0.0, 1.0, 0.0, 0.0]
+    monitor.reported_attitude(inverted, 0.4)
+    assert not monitor.reported_attitude(inverted, 0.4).ok
+    monitor.forget()
+    assert monitor.reported_attitude(inverted, 0.4).ok  # nothing sent: nothing to judge
+
+
+@given(
+    st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
+        lambda q: sum(v * v for v in q) > 0.01
+    )
+)
+def test_a_quaternion_and_its_negative_are_the_same_attitude(q):
+    assert quat_angle_rad(q, [-v for v in q]) == pytest.approx(0.0, abs=1e-6)
