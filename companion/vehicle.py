@@ -23,6 +23,8 @@ Schema version 1::
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -39,6 +41,20 @@ SPIN_SIGN = {"ccw": 1, "cw": -1}
 
 DEFAULT_TRUTH_VEHICLE = "paper_truth.toml"
 DEFAULT_NOMINAL_VEHICLE = "paper_nominal.toml"
+
+MAX_FILE_BYTES = 1 << 20
+"""A vehicle file is a few kilobytes; anything above 1 MiB is not one (and /dev/zero never
+ends)."""
+MAX_NESTING_DEPTH = 8
+"""Tables and arrays nest three deep in a vehicle file; deeper is not one."""
+MIN_MASS_KG = 1e-3
+MAX_MASS_KG = 1000.0
+MIN_INERTIA_KG_M2 = 1e-9
+MAX_INERTIA_KG_M2 = 1e4
+"""Principal moments of inertia outside these bounds belong to no multirotor."""
+HOVER_THRUST_MARGIN = 1.1
+"""The motors together must lift this many times the weight: at hover thrust alone nothing
+is left to control with."""
 
 
 class VehicleFileError(ValueError):
@@ -196,6 +212,12 @@ def _array(
 def _check_body(mass_kg: float, inertia: np.ndarray, source: str | None) -> None:
     if not (math.isfinite(mass_kg) and mass_kg > 0):
         raise VehicleFileError("body.mass_kg", f"must be > 0, got {mass_kg}", source)
+    if not MIN_MASS_KG <= mass_kg <= MAX_MASS_KG:
+        raise VehicleFileError(
+            "body.mass_kg",
+            f"must be within {MIN_MASS_KG:g}..{MAX_MASS_KG:g} kg, got {mass_kg:g}",
+            source,
+        )
     if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
         raise VehicleFileError("body.inertia_kg_m2", "must be a finite 3x3 matrix", source)
     if not np.allclose(inertia, inertia.T, rtol=0, atol=1e-12):
@@ -204,6 +226,13 @@ def _check_body(mass_kg: float, inertia: np.ndarray, source: str | None) -> None
     if eig.min() <= 0:
         raise VehicleFileError(
             "body.inertia_kg_m2", f"must be positive definite, eigenvalues {eig}", source
+        )
+    if eig.min() < MIN_INERTIA_KG_M2 or eig.max() > MAX_INERTIA_KG_M2:
+        raise VehicleFileError(
+            "body.inertia_kg_m2",
+            f"principal moments must be within {MIN_INERTIA_KG_M2:g}..{MAX_INERTIA_KG_M2:g} "
+            f"kg m^2, got {eig}",
+            source,
         )
     # A physical rigid body's principal moments obey the triangle inequality.
     if eig.max() > eig.sum() - eig.max() + 1e-12:
@@ -288,6 +317,7 @@ def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Veh
         motors[index] = Motor(index=index, position_flu_m=position, spin=spin, curve=curve)
 
     ordered = tuple(motors[i] for i in range(1, MOTOR_COUNT + 1))
+    _check_can_hover(mass, gravity, ordered, source)
     return Vehicle(
         name=name,
         mass_kg=mass,
@@ -307,18 +337,72 @@ def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Veh
     )
 
 
+def _check_can_hover(
+    mass_kg: float, gravity_m_s2: float, motors: Sequence[Motor], source: str | None
+) -> None:
+    """The motors' curves at full command must lift the weight with a margin."""
+    max_thrust_n = sum(float(m.curve.thrust_n[-1]) for m in motors)
+    weight_n = mass_kg * gravity_m_s2
+    if max_thrust_n < HOVER_THRUST_MARGIN * weight_n:
+        raise VehicleFileError(
+            "body.mass_kg",
+            f"the vehicle cannot hover: its motors give at most {max_thrust_n:.3g} N together, "
+            f"it weighs {weight_n:.3g} N (at least {HOVER_THRUST_MARGIN:g} times that is needed)",
+            source,
+        )
+
+
+def _depth(value: Any) -> int:
+    """How deeply tables and arrays nest in a parsed TOML value (a scalar is 0)."""
+    if isinstance(value, Mapping):
+        return 1 + max((_depth(v) for v in value.values()), default=0)
+    if isinstance(value, list):
+        return 1 + max((_depth(v) for v in value), default=0)
+    return 0
+
+
+def read_limited_text(path: Path, limit_bytes: int = MAX_FILE_BYTES) -> str:
+    """The UTF-8 text of a regular file of at most ``limit_bytes``; :class:`VehicleFileError`
+    (entry ``file``) otherwise. Devices and FIFOs are refused before reading; at most
+    ``limit_bytes + 1`` bytes are read."""
+    source = str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise VehicleFileError("file", f"cannot read: {exc.strerror or exc}", source) from exc
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise VehicleFileError("file", "not a regular file", source)
+        data = os.read(fd, limit_bytes + 1)
+    except OSError as exc:
+        raise VehicleFileError("file", f"cannot read: {exc.strerror or exc}", source) from exc
+    finally:
+        os.close(fd)
+    if len(data) > limit_bytes:
+        raise VehicleFileError("file", f"larger than {limit_bytes} bytes", source)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise VehicleFileError(
+            "file", f"not UTF-8 text (byte {exc.start}: {data[exc.start]:#04x})", source
+        ) from exc
+
+
 def load_vehicle(path: str | Path) -> Vehicle:
     """Read and validate a vehicle file; :class:`VehicleFileError` names what is wrong."""
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise VehicleFileError("file", f"cannot read: {exc.strerror or exc}", source) from exc
+    text = read_limited_text(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise VehicleFileError("file", f"not valid TOML: {exc}", source) from exc
+    except RecursionError as exc:
+        raise VehicleFileError("file", "not a vehicle file: nested too deeply", source) from exc
+    if _depth(data) > MAX_NESTING_DEPTH:
+        raise VehicleFileError(
+            "file", f"not a vehicle file: nested deeper than {MAX_NESTING_DEPTH}", source
+        )
     return vehicle_from_dict(data, source)
 
 

@@ -1,9 +1,11 @@
+import os
 import tomllib
 
 import numpy as np
 import pytest
 
 from companion.vehicle import (
+    MAX_FILE_BYTES,
     VehicleFileError,
     default_nominal_path,
     default_truth_path,
@@ -84,3 +86,47 @@ def test_broken_file_is_a_clear_error(tmp_path):
         load_vehicle(bad)
     with pytest.raises(VehicleFileError, match="cannot read"):
         load_vehicle(tmp_path / "missing.toml")
+
+
+@pytest.mark.parametrize(
+    ("mutate", "words"),
+    [
+        (lambda d: d["body"].update(mass_kg=100.0), "cannot hover"),
+        (lambda d: d["body"].update(mass_kg=1e300), "0.001..1000 kg"),
+        (
+            lambda d: d["body"].update(inertia_kg_m2=[[1e6, 0, 0], [0, 1e6, 0], [0, 0, 1e6]]),
+            "principal moments",
+        ),
+    ],
+)
+def test_a_body_no_multirotor_has_is_refused_saying_why(mutate, words):
+    data = _truth_dict()
+    mutate(data)
+    with pytest.raises(VehicleFileError, match=words):
+        vehicle_from_dict(data, "x.toml")
+
+
+def test_a_file_that_is_no_vehicle_file_is_refused_before_it_is_parsed(tmp_path):
+    cases = {
+        "/dev/zero": "not a regular file",
+        str(tmp_path): "not a regular file",
+    }
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (MAX_FILE_BYTES + 1))
+    cases[str(big)] = "larger than"
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(b'name = "caf\xe9"\n')
+    cases[str(latin)] = "not UTF-8 text"
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 5000 + "]" * 5000)
+    cases[str(deep)] = "nested too deeply"
+    nested = tmp_path / "nested.toml"
+    nested.write_text("a = " + "[" * 12 + "]" * 12)
+    cases[str(nested)] = "nested deeper than"
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    cases[str(fifo)] = "not a regular file"
+    for path, words in cases.items():
+        with pytest.raises(VehicleFileError, match=words) as err:
+            load_vehicle(path)
+        assert str(err.value).startswith(path) and "\n" not in str(err.value)
