@@ -11,6 +11,16 @@ import argparse
 import importlib
 import sys
 from collections.abc import Mapping, Sequence
+from typing import NoReturn
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (naming the option and the value)
+    and exit 2; ``--help`` shows the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``prog: error: message`` and exit 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def dispatch(
@@ -28,6 +38,6 @@ def dispatch(
         return 0 if out is sys.stdout else 2
     name = args[0]
     module = importlib.import_module(commands[name][0])
-    parser = argparse.ArgumentParser(prog=f"{prog} {name}", description=module.DESCRIPTION)
+    parser = OneLineParser(prog=f"{prog} {name}", description=module.DESCRIPTION)
     module.add_arguments(parser)
     return int(module.run(parser.parse_args(args[1:])) or 0)

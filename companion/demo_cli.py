@@ -22,6 +22,8 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from companion import arguments
+
 DESCRIPTION = (
     "Fly the paper's figure-eight with the adaptive inverse-dynamics controller against "
     "`sitl serve --lockstep` on loopback UDP, from a nominal vehicle 30 %% wrong; print the "
@@ -40,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``companion demo``."""
     parser.add_argument(
         "--param-error",
-        type=float,
+        type=arguments.param_error,
         default=0.3,
         metavar="E",
         help="the belief's mass and inertia are (1+E) times the nominal file's (default 0.3)",
@@ -50,18 +52,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--adaptive", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--output", choices=("motors", "attitude"), default="motors")
-    parser.add_argument("--duration", type=float, metavar="S", help="trajectory time, s")
-    parser.add_argument("--size", type=float, default=3.0, help="eight's extent north, m")
-    parser.add_argument("--period", type=float, default=8.0, help="one eight at speed, s")
-    parser.add_argument("--altitude", type=float, default=1.5, help="eight's height, m")
-    parser.add_argument("--rate", type=float, default=250.0, help="control rate, Hz")
+    parser.add_argument(
+        "--duration", type=arguments.duration, metavar="S", help="trajectory time, s"
+    )
+    parser.add_argument(
+        "--size", type=arguments.distance, default=3.0, help="eight's extent north, m"
+    )
+    parser.add_argument(
+        "--period", type=arguments.positive, default=8.0, help="one eight at speed, s"
+    )
+    parser.add_argument(
+        "--altitude", type=arguments.distance, default=1.5, help="eight's height, m"
+    )
+    parser.add_argument(
+        "--rate", type=arguments.control_rate, default=250.0, help="control rate, Hz"
+    )
     parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
     parser.add_argument("--truth", metavar="FILE", help="truth vehicle file the SITL flies")
-    parser.add_argument("--seed", type=int, default=1, help="the SITL's random seed")
+    parser.add_argument("--seed", type=arguments.seed, default=1, help="the SITL's random seed")
     parser.add_argument(
         "--turbulence", choices=("none", "light", "moderate", "severe"), default="none"
     )
-    parser.add_argument("--wind-speed", type=float, default=0.0, metavar="M_S")
+    parser.add_argument("--wind-speed", type=arguments.non_negative, default=0.0, metavar="M_S")
     parser.add_argument("--no-sensor-noise", action="store_true")
     parser.add_argument(
         "--out",

@@ -19,6 +19,8 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from companion import arguments
+
 DESCRIPTION = (
     "Fly the paper's figure-eight with an (adaptive) controller over MAVLink: heartbeat, "
     "message intervals, setpoint streaming, OFFBOARD (PX4) or GUIDED (ArduCopter), arm, "
@@ -42,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a "
         f"serial device (default {DEFAULT_URL})",
     )
-    parser.add_argument("--baud", type=int, default=57600, help="serial baud rate")
+    parser.add_argument("--baud", type=arguments.baud, default=57600, help="serial baud rate")
     parser.add_argument(
         "--controller",
         default="inverse-dynamics",
@@ -74,32 +76,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
     parser.add_argument(
         "--param-error",
-        type=float,
+        type=arguments.param_error,
         default=0.0,
         metavar="E",
         help="scale the belief's mass and inertia by 1+E (e.g. 0.3 for 30 %% too heavy)",
     )
     parser.add_argument(
         "--duration",
-        type=float,
+        type=arguments.duration,
         metavar="S",
         help="trajectory time in s (hold + eights + ramp; default one eight)",
     )
-    parser.add_argument("--size", type=float, default=3.0, help="eight's extent north, m")
-    parser.add_argument("--period", type=float, default=8.0, help="one eight at speed, s")
-    parser.add_argument("--altitude", type=float, default=1.5, help="eight's height, m")
-    parser.add_argument("--rate", type=float, default=250.0, help="control rate, Hz")
+    parser.add_argument(
+        "--size", type=arguments.distance, default=3.0, help="eight's extent north, m"
+    )
+    parser.add_argument(
+        "--period", type=arguments.positive, default=8.0, help="one eight at speed, s"
+    )
+    parser.add_argument(
+        "--altitude", type=arguments.distance, default=1.5, help="eight's height, m"
+    )
+    parser.add_argument(
+        "--rate", type=arguments.control_rate, default=250.0, help="control rate, Hz"
+    )
     parser.add_argument(
         "--lockstep",
         action="store_true",
         help="flag HIL_ACTUATOR_CONTROLS as lock-step (a lock-step simulator)",
     )
     parser.add_argument(
-        "--wait", type=float, default=30.0, metavar="S", help="wait for the vehicle, s"
+        "--wait", type=arguments.duration, default=30.0, metavar="S", help="wait for the vehicle, s"
     )
     parser.add_argument(
         "--stale-timeout",
-        type=float,
+        type=arguments.positive,
         default=1.0,
         metavar="S",
         help="wall seconds without fresh telemetry before the failsafe (default 1)",

@@ -60,6 +60,7 @@ MAX_MESSAGES_PER_RECV = 64
 MAX_DATAGRAMS_PER_PUMP = 64
 """Bound on how many waiting datagrams one :meth:`Link.pump` call handles."""
 UDP_MAX_DATAGRAM = 65535
+MAX_PORT = 65535
 MS_PER_S_INT = 1000
 
 PX4_MAIN_MODE_AUTO = 4
@@ -730,6 +731,30 @@ class TelemetryAssembler:
         return state_from_fields(att, pos)
 
 
+_LISTEN_SCHEMES = ("udpin", "tcpin")
+_NETWORK_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+
+
+def url_problem(url: str) -> str | None:
+    """What is wrong with a network connection URL's port (``udpin:HOST:PORT`` and the
+    like: 1..65535, or 0 to listen on any free port), or None; other URLs (serial devices)
+    are left to the opening."""
+    scheme, sep, rest = url.partition(":")
+    if not sep or scheme not in _NETWORK_SCHEMES:
+        return None
+    _host, sep, port_text = rest.rpartition(":")
+    if not sep:
+        return "expected HOST:PORT after the scheme"
+    try:
+        port = int(port_text)
+    except ValueError:
+        return f"port {port_text!r} is not a number"
+    lowest = 0 if scheme in _LISTEN_SCHEMES else 1
+    if not lowest <= port <= MAX_PORT:
+        return f"port {port} outside {lowest}..{MAX_PORT}"
+    return None
+
+
 @dataclass
 class LinkStats:
     """Counters of the link, reported at the end of a flight."""
@@ -762,6 +787,9 @@ class Link:
     ) -> None:
         """Open ``url`` (any pymavlink connection string: udpin:, udpout:, tcp:, a serial
         device); :class:`ConnectError` when it cannot be opened."""
+        problem = url_problem(url)
+        if problem is not None:
+            raise ConnectError(f"cannot open {url!r}: {problem}")
         try:
             self._conn = mavutil.mavlink_connection(
                 url,
@@ -770,7 +798,7 @@ class Link:
                 source_component=source_component,
                 autoreconnect=True,
             )
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, OverflowError) as exc:
             raise ConnectError(f"cannot open {url!r}: {exc}") from exc
         except Exception as exc:  # pyserial's SerialException and friends
             if type(exc).__module__.startswith("serial"):

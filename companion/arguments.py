@@ -1,0 +1,98 @@
+"""Range-checked option types shared by the console scripts (``companion``, ``sitl``, ``bench``).
+
+Each factory returns an argparse ``type``: a bad value (not a number, NaN or infinite, out of
+range) becomes argparse's one-line usage error naming the option, before anything starts, so
+nothing is armed or flown on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+
+MAX_PORT = 65535
+MAX_SEED = 2**64 - 1
+"""numpy's generators take any non-negative seed; a 64-bit one is plenty and prints."""
+
+
+def _fmt(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else f"{value:g}"
+
+
+def _bounds_text(above: float | None, at_least: float | None, at_most: float | None) -> str:
+    parts = []
+    if above is not None:
+        parts.append(f"> {_fmt(above)}")
+    if at_least is not None:
+        parts.append(f">= {_fmt(at_least)}")
+    if at_most is not None:
+        parts.append(f"<= {_fmt(at_most)}")
+    return " and ".join(parts)
+
+
+def number(
+    *, above: float | None = None, at_least: float | None = None, at_most: float | None = None
+) -> Callable[[str], float]:
+    """A finite float within the bounds given (``above`` is exclusive, the others inclusive)."""
+    bounds = _bounds_text(above, at_least, at_most)
+    wanted = "a finite number" + (f" {bounds}" if bounds else "")
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {wanted}, got {text!r}") from None
+        ok = math.isfinite(value)
+        ok = ok and (above is None or value > above)
+        ok = ok and (at_least is None or value >= at_least)
+        ok = ok and (at_most is None or value <= at_most)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {wanted}, got {text!r}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def integer(*, at_least: int | None = None, at_most: int | None = None) -> Callable[[str], int]:
+    """An integer within the bounds given (inclusive)."""
+    bounds = _bounds_text(None, at_least, at_most)
+    wanted = "an integer" + (f" {bounds}" if bounds else "")
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {wanted}, got {text!r}") from None
+        if (at_least is not None and value < at_least) or (at_most is not None and value > at_most):
+            raise argparse.ArgumentTypeError(f"must be {wanted}, got {text!r}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+positive = number(above=0.0)
+"""A finite number > 0 (durations, rates, sizes, timeouts)."""
+non_negative = number(at_least=0.0)
+"""A finite number >= 0 (wind speeds, margins)."""
+finite = number()
+"""Any finite number (headings, offsets)."""
+port = integer(at_least=1, at_most=MAX_PORT)
+"""A UDP or TCP port, 1..65535."""
+seed = integer(at_least=0, at_most=MAX_SEED)
+"""A random seed, 0..2**64-1."""
+param_error = number(above=-1.0, at_most=10.0)
+"""A belief's relative mass and inertia error E (the belief is 1+E times the file's)."""
+baud = integer(at_least=1, at_most=10_000_000)
+"""A serial baud rate."""
+MAX_CONTROL_RATE_HZ = 10_000.0
+control_rate = number(above=0.0, at_most=MAX_CONTROL_RATE_HZ)
+"""A control or simulation rate, Hz."""
+MAX_DISTANCE_M = 1000.0
+distance = number(above=0.0, at_most=MAX_DISTANCE_M)
+"""A trajectory's size or altitude, m: within the telemetry gate's local bounds."""
+MAX_DURATION_S = 86_400.0
+duration = number(above=0.0, at_most=MAX_DURATION_S)
+"""A flight's or a wait's length, s (a day at most)."""
