@@ -127,6 +127,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    from companion.fly_cli import add_signing_argument
+
+    add_signing_argument(parser)
 
 
 def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
@@ -150,6 +153,8 @@ def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
     ]
     if args.truth:
         cmd += ["--truth", args.truth]
+    if getattr(args, "signing_key", None):
+        cmd += ["--signing-key", args.signing_key]
     if not args.sensor_noise:
         cmd.append("--no-sensor-noise")
     return cmd
@@ -278,13 +283,14 @@ def write_plots(table_path: Path, out_dir: Path, truth: Any) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion demo``."""
     from companion.flightlog import FlightLog, FlightLogError
-    from companion.fly_cli import _InputError, finite_or_none, fly, summary_lines
+    from companion.fly_cli import InputError, finite_or_none, fly, link_signing, summary_lines
     from companion.link import ConnectError, Link
     from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
 
     try:
         truth = load_vehicle(args.truth or default_truth_path())
-    except VehicleFileError as exc:
+        signing = link_signing(args.signing_key)
+    except (VehicleFileError, InputError) as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return 1
     out_dir = Path(args.out_dir)
@@ -295,7 +301,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"companion demo: cannot write to {out_dir}: {exc}", file=sys.stderr)
         return 1
     try:
-        link = Link("udpin:127.0.0.1:0", log=log)
+        link = Link("udpin:127.0.0.1:0", log=log, signing=signing)
     except ConnectError as exc:
         log.close()
         print(f"companion demo: {exc}", file=sys.stderr)
@@ -329,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
     except DemoError as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return EXIT_SITL_FAILED
-    except _InputError as exc:
+    except InputError as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return 1
     finally:

@@ -133,7 +133,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--log", metavar="PATH", help="write PATH.tlog (all MAVLink) and PATH.csv (per tick)"
     )
+    add_signing_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_signing_argument(parser: argparse.ArgumentParser) -> None:
+    """``--signing-key FILE``: MAVLink 2 signing with the vehicle."""
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing: sign every frame and accept only frames signed with the "
+        "32-byte key in FILE (64 hexadecimal digits, readable by its owner only); unsigned "
+        "and wrongly signed frames are dropped and counted",
+    )
+
+
+def link_signing(path: str | None) -> Any:
+    """The :class:`~companion.signing.LinkSigning` of ``--signing-key`` (None without one);
+    a bad key file is an :class:`InputError`."""
+    if not path:
+        return None
+    from companion.signing import LinkSigning, SigningKeyError, load_key
+
+    try:
+        return LinkSigning(load_key(path))
+    except SigningKeyError as exc:
+        raise InputError(str(exc)) from exc
 
 
 def _factory(name: str, output: str) -> Any:
@@ -228,7 +253,7 @@ def fly(
         if args.param_error:
             nominal = nominal.with_param_error(args.param_error)
     except VehicleFileError as exc:
-        raise _InputError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     try:
         factory = _factory(args.controller, args.output)
         trajectory = trajectory_for(args.duration, args.size, args.period, args.altitude)
@@ -242,20 +267,25 @@ def fly(
             autopilot=getattr(args, "autopilot", AUTOPILOT_AUTO),
         )
     except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
-        raise _InputError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     log = None
     if args.log and link is None:
         try:
             log = FlightLog(args.log)
         except FlightLogError as exc:
-            raise _InputError(str(exc)) from exc
+            raise InputError(str(exc)) from exc
     if link is None:
         try:
-            link = Link(args.connect, baud=args.baud, log=log)
-        except ConnectError as exc:
+            link = Link(
+                args.connect,
+                baud=args.baud,
+                log=log,
+                signing=link_signing(getattr(args, "signing_key", None)),
+            )
+        except (ConnectError, InputError) as exc:
             if log is not None:
                 log.close()
-            raise _InputError(str(exc)) from exc
+            raise InputError(str(exc)) from exc
     else:
         log = link.log
     try:
@@ -279,7 +309,7 @@ def fly(
     return report.exit_code, result
 
 
-class _InputError(Exception):
+class InputError(Exception):
     """Bad options or files: reported as one line, exit code 1."""
 
 
@@ -287,7 +317,7 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion fly``."""
     try:
         code, result = fly(args)
-    except _InputError as exc:
+    except InputError as exc:
         print(f"companion fly: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.json:

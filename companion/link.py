@@ -40,6 +40,7 @@ from pymavlink import mavutil
 from companion import frames
 from companion.flightlog import FlightLog
 from companion.scheduler import DeadlineScheduler
+from companion.signing import LinkSigning
 from companion.state import VehicleState
 
 mavlink = mavutil.mavlink
@@ -49,6 +50,8 @@ DEFAULT_BAUD = 57600
 COMPANION_SYSTEM_ID = 1
 COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_PERIOD_S = 1.0
+COMPANION_SIGNING_LINK_ID = 1
+"""The companion's MAVLink signing link id (the SITL's streams have their own)."""
 HEARTBEAT_SLACK_S = 1e-3
 """Polled this early before a heartbeat deadline (the scheduler has its own tolerance)."""
 COMMAND_TIMEOUT_S = 1.0
@@ -784,6 +787,7 @@ class Link:
         clock: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
         heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
+        signing: LinkSigning | None = None,
     ) -> None:
         """Open ``url`` (any pymavlink connection string: udpin:, udpout:, tcp:, a serial
         device); :class:`ConnectError` when it cannot be opened."""
@@ -807,6 +811,10 @@ class Link:
         self.url = url
         self._mav = self._conn.mav
         self._mav.robust_parsing = True
+        self.signing = signing
+        """MAVLink 2 signing (every frame out signed, every frame in checked), or None."""
+        if signing is not None:
+            signing.attach(self._mav, link_id=COMPANION_SIGNING_LINK_ID, unix_time_s=wall())
         self._datagrams = isinstance(self._conn, mavutil.mavudp)
         self.log = log
         self.clock = clock
@@ -845,6 +853,10 @@ class Link:
                 ),
             )
         }
+        if signing is not None:
+            # The fast path takes only unsigned frames: on a signed link every frame goes
+            # through pymavlink, whose decode asks the signing check.
+            self._fast_rx = {}
         v2 = float(mavlink.WIRE_PROTOCOL_VERSION) == 2.0
         self._fast_tx = v2 and self._sock is not None
         self._actuator_encoder = FrameEncoder(

@@ -1418,5 +1418,8 @@ class FlightRuntime:
             "command_resends": s.command_resends,
             "statustext": s.statustexts[-20:],
         }
+        signing = getattr(self.link, "signing", None)
+        if signing is not None:
+            rep.link["signing"] = signing.counters.as_dict()
         if self.log is not None:
             self.log.poll(math.inf)

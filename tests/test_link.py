@@ -3,6 +3,7 @@
 import math
 import os
 import threading
+import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -40,6 +41,7 @@ from companion.link import (
     state_from_mavlink,
     x25_crc,
 )
+from companion.signing import LinkSigning
 
 mavlink = mavutil.mavlink
 
@@ -569,4 +571,95 @@ def test_unanswered_param_read_is_resent_then_times_out(peer):
     assert pending.waited_s == 1.0
     with pytest.raises(ValueError, match="1 to 16 characters"):
         link.start_param_read("A_NAME_LONGER_THAN_16")
+    link.close()
+
+
+# ----- trust: the vehicle's address, system and component; signing ------------------------
+
+
+def _states_after(link, peer_send, tries=20):
+    peer_send()
+    states = []
+    for _ in range(tries):
+        link.recv(0.05)
+        states += link.take_states()
+        if states:
+            break
+    return states
+
+
+def _telemetry(mav, t_ms):
+    mav.attitude_send(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    mav.local_position_ned_send(t_ms, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
+
+
+def test_once_bound_the_link_hears_only_the_vehicles_address(peer):
+    link = _connected(peer)
+    intruder = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{link.local_port}", source_system=1, source_component=1
+    )
+    try:
+        # The vehicle's own ids from another socket: a disarming heartbeat and a state.
+        intruder.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0)
+        assert _states_after(link, lambda: _telemetry(intruder.mav, 5000), tries=5) == []
+        assert link.stats.foreign_address >= 3
+        assert link.vehicle.heartbeats == 1
+        assert len(_states_after(link, lambda: _telemetry(peer.mav, 6000))) == 1
+    finally:
+        intruder.close()
+        link.close()
+
+
+def test_telemetry_from_another_component_of_the_vehicles_system_is_foreign(peer):
+    link = _connected(peer)
+    other = mavutil.mavlink.MAVLink(peer, srcSystem=1, srcComponent=42)
+    assert _states_after(link, lambda: _telemetry(other, 5000), tries=5) == []
+    assert link.stats.foreign >= 2
+    link.close()
+
+
+def test_a_listening_link_answers_only_the_vehicle_once_bound():
+    link = Link("udpin:127.0.0.1:0")
+    vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{link.local_port}", source_system=1)
+    stranger = mavutil.mavlink_connection(f"udpout:127.0.0.1:{link.local_port}", source_system=9)
+    try:
+        stranger.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        link.recv(0.5)
+        _vehicle_heartbeat(vehicle)
+        link.wait_vehicle(2.0)
+        # Before the vehicle was found the stranger was heard and answered too.
+        while stranger.recv_match(blocking=True, timeout=0.1) is not None:
+            pass
+        link.send_heartbeat()
+        assert _recv(vehicle, "HEARTBEAT").type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+        assert stranger.recv_match(type="HEARTBEAT", blocking=True, timeout=0.3) is None
+    finally:
+        vehicle.close()
+        stranger.close()
+        link.close()
+
+
+def _signed(conn, secret):
+    LinkSigning(secret).attach(conn.mav, link_id=0, unix_time_s=time.time())
+    return conn
+
+
+def test_a_signed_link_takes_only_frames_signed_with_its_key(peer):
+    secret, wrong = bytes(range(32)), bytes(32)
+    signing = LinkSigning(secret)
+    link = _link(peer, signing=signing)
+    _signed(peer, secret)
+    link.send_heartbeat()
+    hb = _recv(peer, "HEARTBEAT")
+    assert hb.get_header().incompat_flags & 1  # the companion signs what it sends
+    _vehicle_heartbeat(peer)
+    link.wait_vehicle(2.0)
+    assert len(_states_after(link, lambda: _telemetry(peer.mav, 2000))) == 1
+    unsigned = mavutil.mavlink.MAVLink(peer, srcSystem=1, srcComponent=1)
+    assert _states_after(link, lambda: _telemetry(unsigned, 3000), tries=5) == []
+    forger = mavutil.mavlink.MAVLink(peer, srcSystem=1, srcComponent=1)
+    LinkSigning(wrong).attach(forger, link_id=0, unix_time_s=time.time())
+    assert _states_after(link, lambda: _telemetry(forger, 4000), tries=5) == []
+    assert signing.counters.unsigned >= 2 and signing.counters.bad_signature >= 2
+    assert len(_states_after(link, lambda: _telemetry(peer.mav, 5000))) == 1
     link.close()
