@@ -18,6 +18,7 @@ from bench.client import (
 )
 from bench.errors import ArmingRefusedError, BenchError, TerminatedError
 from bench.sweep import SweepSettings
+from companion import arguments
 from companion.vehicle import VehicleFileError
 
 EXIT_ERROR = 1
@@ -32,28 +33,30 @@ def add_port(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--port", required=True, help="serial device (/dev/ttyUSB0) or a pty from bench emulate"
     )
-    parser.add_argument("--baud", type=int, default=BAUD, help=f"baud rate (default {BAUD})")
+    parser.add_argument(
+        "--baud", type=arguments.baud, default=BAUD, help=f"baud rate (default {BAUD})"
+    )
     parser.add_argument(
         "--ready-timeout",
-        type=float,
+        type=arguments.positive,
         default=READY_TIMEOUT_S,
         help="seconds to wait for the board's READY after opening (default %(default)s)",
     )
     parser.add_argument(
         "--stream-period-ms",
-        type=int,
+        type=arguments.stream_period_ms,
         default=DEFAULT_STREAM_MS,
         help="sample period asked of the board, ms (default %(default)s; 10 on a real 115200 link)",
     )
     parser.add_argument(
         "--sample-timeout",
-        type=float,
+        type=arguments.positive,
         default=SAMPLE_TIMEOUT_S,
         help="stop if no sample arrives for this many seconds (default %(default)s)",
     )
     parser.add_argument(
         "--stuck-window",
-        type=float,
+        type=arguments.positive,
         default=STUCK_WINDOW_S,
         help="stop if a sensor repeats one count this long while a motor runs (default %(default)s)",
     )
@@ -61,14 +64,23 @@ def add_port(parser: argparse.ArgumentParser) -> None:
 
 def add_limits(parser: argparse.ArgumentParser) -> None:
     """Safety limits and the arming confirmation."""
-    parser.add_argument("--max-pwm", type=int, default=2000, help="PWM limit, us (default 2000)")
     parser.add_argument(
-        "--min-pwm", type=int, default=1000, help="motor-off PWM, us (default 1000)"
+        "--max-pwm", type=arguments.pwm_us, default=2000, help="PWM limit, us (default 2000)"
     )
-    parser.add_argument("--max-thrust", type=float, default=None, help="thrust limit, N")
-    parser.add_argument("--max-current", type=float, default=None, help="current limit, A")
     parser.add_argument(
-        "--slew", type=float, default=1000.0, help="PWM slew limit, us/s (default %(default)s)"
+        "--min-pwm", type=arguments.pwm_us, default=1000, help="motor-off PWM, us (default 1000)"
+    )
+    parser.add_argument(
+        "--max-thrust", type=arguments.positive, default=None, help="thrust limit, N"
+    )
+    parser.add_argument(
+        "--max-current", type=arguments.positive, default=None, help="current limit, A"
+    )
+    parser.add_argument(
+        "--slew",
+        type=arguments.positive,
+        default=1000.0,
+        help="PWM slew limit, us/s (default %(default)s)",
     )
     parser.add_argument("--yes", action="store_true", help="arm without asking to type yes")
 
@@ -76,12 +88,22 @@ def add_limits(parser: argparse.ArgumentParser) -> None:
 def add_sweep(parser: argparse.ArgumentParser) -> None:
     """Sweep range and windows."""
     d = SweepSettings()
-    parser.add_argument("--pwm-start", type=int, default=d.pwm_start_us, help="first step, us")
-    parser.add_argument("--pwm-stop", type=int, default=d.pwm_stop_us, help="top step, us")
-    parser.add_argument("--pwm-step", type=int, default=d.pwm_step_us, help="step, us")
-    parser.add_argument("--settle", type=float, default=d.settle_s, help="settle window, s")
-    parser.add_argument("--average", type=float, default=d.average_s, help="averaging window, s")
-    parser.add_argument("--tare", type=float, default=d.tare_s, help="tare window, s")
+    parser.add_argument(
+        "--pwm-start", type=arguments.pwm_us, default=d.pwm_start_us, help="first step, us"
+    )
+    parser.add_argument(
+        "--pwm-stop", type=arguments.pwm_us, default=d.pwm_stop_us, help="top step, us"
+    )
+    parser.add_argument(
+        "--pwm-step", type=arguments.pwm_step_us, default=d.pwm_step_us, help="step, us"
+    )
+    parser.add_argument(
+        "--settle", type=arguments.duration, default=d.settle_s, help="settle window, s"
+    )
+    parser.add_argument(
+        "--average", type=arguments.duration, default=d.average_s, help="averaging window, s"
+    )
+    parser.add_argument("--tare", type=arguments.duration, default=d.tare_s, help="tare window, s")
     parser.add_argument(
         "--motors", default=",".join(map(str, d.motors)), help="motors to sweep (default 1,2,3,4)"
     )

@@ -13,6 +13,7 @@ from pathlib import Path
 from bench._options import EXIT_ERROR, EXIT_USAGE
 from bench.rig import FAULT_KINDS, RigError, RigOptions, VirtualRig
 from bench.rig_model import PWM_GRID_US
+from companion import arguments
 from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
 
 DEPRECATED = {"--vehicle": "--truth"}
@@ -42,10 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="truth vehicle file the rig's motors follow (default: the shipped paper_truth)",
     )
-    parser.add_argument("--seed", type=int, default=1, help="seed of the rig's spreads and noise")
+    parser.add_argument(
+        "--seed", type=arguments.seed, default=1, help="seed of the rig's spreads and noise"
+    )
     parser.add_argument(
         "--time-scale",
-        type=float,
+        type=arguments.time_scale,
         default=1.0,
         help="physics seconds per wall second (e.g. 10 for quick tests; default 1)",
     )
@@ -57,7 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KIND@SECONDS",
         help=f"inject a fault this long after the first ARM ({', '.join(FAULT_KINDS)})",
     )
-    parser.add_argument("--late-s", type=float, default=1.0, help="length of a 'late' gap, s")
+    parser.add_argument(
+        "--late-s", type=arguments.positive, default=1.0, help="length of a 'late' gap, s"
+    )
     parser.add_argument("--events", type=Path, default=None, help="append rig events (JSON lines)")
     parser.add_argument(
         "--fields", default="RVIT", help="optional channels: R rpm, V volts, I amps, T torque"

@@ -96,3 +96,16 @@ distance = number(above=0.0, at_most=MAX_DISTANCE_M)
 MAX_DURATION_S = 86_400.0
 duration = number(above=0.0, at_most=MAX_DURATION_S)
 """A flight's or a wait's length, s (a day at most)."""
+MAX_WORKERS = 1024
+workers = integer(at_least=1, at_most=MAX_WORKERS)
+"""A number of worker processes."""
+MAX_PWM_US = 3000
+pwm_us = integer(at_least=0, at_most=MAX_PWM_US)
+"""A PWM pulse width, us."""
+pwm_step_us = integer(at_least=1, at_most=MAX_PWM_US)
+"""A PWM step, us."""
+stream_period_ms = integer(at_least=1, at_most=60_000)
+"""A sample period, ms."""
+MAX_TIME_SCALE = 1000.0
+time_scale = number(above=0.0, at_most=MAX_TIME_SCALE)
+"""Simulated seconds per wall second."""

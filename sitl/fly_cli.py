@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from companion import arguments
 from companion.controllers import CONTROLLER_NAMES
 from companion.vehicle import VehicleFileError
 from sitl.harness import (
@@ -37,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="identify mass and inertia on-line",
     )  # fmt: skip
     parser.add_argument(
-        "--param-error", type=float, default=d.param_error, metavar="E",
+        "--param-error", type=arguments.param_error, default=d.param_error, metavar="E",
         help="relative error of the belief: nominal mass and inertia scaled by (1 + E), e.g. -0.4 or 0.8",
     )  # fmt: skip
     parser.add_argument(
@@ -54,27 +55,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "ground as companion fly does, identifying during the climb",
     )  # fmt: skip
     parser.add_argument(
-        "--duration", type=float, default=d.duration_s, metavar="S", help="flight time, s"
+        "--duration",
+        type=arguments.duration,
+        default=d.duration_s,
+        metavar="S",
+        help="flight time, s",
     )
     parser.add_argument(
         "--turbulence", choices=sorted(PRESET_W20_KT), default=d.turbulence,
         help="Dryden turbulence level",
     )  # fmt: skip
     parser.add_argument(
-        "--wind-speed", type=float, default=d.wind_speed_m_s, metavar="M_S",
+        "--wind-speed", type=arguments.non_negative, default=d.wind_speed_m_s, metavar="M_S",
         help="mean wind speed, m/s",
     )  # fmt: skip
     parser.add_argument(
         "--sensor-noise", action=argparse.BooleanOptionalAction, default=d.sensor_noise,
         help="sensor noise and biases",
     )  # fmt: skip
-    parser.add_argument("--seed", type=int, default=d.seed, help="seed of every random stream")
     parser.add_argument(
-        "--physics-rate", type=float, default=d.physics_rate_hz, metavar="HZ",
+        "--seed", type=arguments.seed, default=d.seed, help="seed of every random stream"
+    )
+    parser.add_argument(
+        "--physics-rate", type=arguments.control_rate, default=d.physics_rate_hz, metavar="HZ",
         help="physics step rate, Hz",
     )  # fmt: skip
     parser.add_argument(
-        "--control-rate", type=float, default=d.control_rate_hz, metavar="HZ",
+        "--control-rate", type=arguments.control_rate, default=d.control_rate_hz, metavar="HZ",
         help="control rate, Hz",
     )  # fmt: skip
     parser.add_argument(
@@ -86,16 +93,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
     )  # fmt: skip
     parser.add_argument(
-        "--size", type=float, default=d.size_m, metavar="M", help="eight's extent north, m"
+        "--size",
+        type=arguments.distance,
+        default=d.size_m,
+        metavar="M",
+        help="eight's extent north, m",
     )
     parser.add_argument(
-        "--period", type=float, default=d.period_s, metavar="S", help="one eight at speed, s"
+        "--period",
+        type=arguments.positive,
+        default=d.period_s,
+        metavar="S",
+        help="one eight at speed, s",
     )
     parser.add_argument(
-        "--altitude", type=float, default=d.altitude_m, metavar="M", help="eight's height, m"
+        "--altitude",
+        type=arguments.distance,
+        default=d.altitude_m,
+        metavar="M",
+        help="eight's height, m",
     )
     parser.add_argument(
-        "--yaw-amplitude", type=float, default=d.yaw_amplitude_rad, metavar="RAD",
+        "--yaw-amplitude", type=arguments.finite, default=d.yaw_amplitude_rad, metavar="RAD",
         help="yaw swing of the eight, rad",
     )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print one JSON object")

@@ -12,6 +12,8 @@ import sys
 import time
 from types import FrameType
 
+from companion import arguments
+
 os.environ.setdefault("MAVLINK20", "1")
 
 from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
@@ -54,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--wind-speed",
-        type=float,
+        type=arguments.non_negative,
         default=0.0,
         metavar="M_S",
         help=f"mean wind speed in m/s at the reference height {REFERENCE_HEIGHT_M:.2f} m (20 ft), "
@@ -62,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--wind-heading",
-        type=float,
+        type=arguments.finite,
         default=0.0,
         metavar="DEG",
         help="direction the wind blows FROM, degrees clockwise from north",
@@ -70,7 +72,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--turbulence", choices=TURBULENCE_LEVELS, default="none", help="Dryden turbulence level"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random stream")
+    parser.add_argument(
+        "--seed", type=arguments.seed, default=0, help="seed of every random stream"
+    )
     parser.add_argument(
         "--lockstep",
         action="store_true",
@@ -78,33 +82,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--control-rate",
-        type=float,
+        type=arguments.control_rate,
         default=DEFAULT_LOCKSTEP_RATE_HZ,
         metavar="HZ",
         help="control rate of the lock-step, Hz: one period per setpoint",
     )
     parser.add_argument(
         "--lockstep-timeout",
-        type=float,
+        type=arguments.positive,
         default=DEFAULT_LOCKSTEP_TIMEOUT_S,
         metavar="S",
         help="wall seconds without setpoints while armed before the lock-step runs in real time",
     )
     parser.add_argument(
-        "--speed", type=float, default=1.0, metavar="X", help="real-time speed factor"
+        "--speed", type=arguments.positive, default=1.0, metavar="X", help="real-time speed factor"
     )
     parser.add_argument(
-        "--physics-rate", type=float, default=1000.0, metavar="HZ", help="physics step rate, Hz"
+        "--physics-rate",
+        type=arguments.control_rate,
+        default=1000.0,
+        metavar="HZ",
+        help="physics step rate, Hz",
     )
     parser.add_argument(
         "--fc-rate",
-        type=float,
+        type=arguments.control_rate,
         default=DEFAULT_FC_RATE_HZ,
         metavar="HZ",
         help="flight-controller loop rate, Hz",
     )
     parser.add_argument(
-        "--duration", type=float, metavar="S", help="stop after this much simulated time, s"
+        "--duration",
+        type=arguments.duration,
+        metavar="S",
+        help="stop after this much simulated time, s",
     )
     parser.add_argument(
         "--sensor-noise",
@@ -119,7 +130,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--start-altitude",
-        type=float,
+        type=arguments.distance,
         default=2.0,
         metavar="M",
         help="height of the --start-airborne hover, m",

@@ -9,6 +9,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from companion import arguments
 from sitl.harness import STARTS, FlightConfig
 from sitl.sweep import (
     CONTROLLERS,
@@ -34,17 +35,26 @@ DEPRECATED = {
 }
 
 
+MAX_LIST_LENGTH = 10_000
+"""More errors or seeds than this in one sweep is a typo, not a plan (and would not fit)."""
+
+
 def _floats(text: str) -> tuple[float, ...]:
-    """'a,b,c' or 'start:stop:step' (stop included) as relative errors."""
+    """'a,b,c' or 'start:stop:step' (stop included) as relative errors, each > -1 and <= 10."""
     try:
         if ":" in text:
-            start, stop, step = (float(x) for x in text.split(":"))
-            if step <= 0:
-                raise ValueError("step must be > 0")
+            start, stop, step = (arguments.param_error(x) for x in text.split(":"))
+            if step <= 0 or stop < start:
+                raise ValueError("step must be > 0 and stop >= start")
             count = round((stop - start) / step) + 1
+            if count > MAX_LIST_LENGTH:
+                raise ValueError(f"{count} values, at most {MAX_LIST_LENGTH}")
             return tuple(round(start + i * step, 6) for i in range(count))
-        return tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError as exc:
+        values = tuple(arguments.param_error(x) for x in text.split(",") if x.strip())
+        if not values or len(values) > MAX_LIST_LENGTH:
+            raise ValueError(f"1 to {MAX_LIST_LENGTH} values")
+        return values
+    except (ValueError, argparse.ArgumentTypeError) as exc:
         raise argparse.ArgumentTypeError(f"bad error list {text!r}: {exc}") from exc
 
 
@@ -60,12 +70,17 @@ def _names(choices: tuple[str, ...]):
 
 
 def _seeds(text: str) -> tuple[int, ...]:
+    """A count N (seeds 0..N-1, 1 <= N <= MAX_LIST_LENGTH) or a comma list of seeds."""
     try:
         if "," in text:
-            return tuple(int(x) for x in text.split(","))
-        return tuple(range(int(text)))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"bad seeds {text!r}") from exc
+            seeds = tuple(arguments.seed(x) for x in text.split(","))
+        else:
+            seeds = tuple(range(arguments.integer(at_least=1, at_most=MAX_LIST_LENGTH)(text)))
+        if len(seeds) > MAX_LIST_LENGTH:
+            raise ValueError(f"at most {MAX_LIST_LENGTH} seeds")
+        return seeds
+    except (ValueError, argparse.ArgumentTypeError) as exc:
+        raise argparse.ArgumentTypeError(f"bad seeds {text!r}: {exc}") from exc
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -113,7 +128,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="turbulence levels, comma separated (none, light, moderate, severe; default none)",
     )
     parser.add_argument(
-        "--wind-speed", type=float, default=0.0, metavar="M_S", help="mean wind speed, m/s"
+        "--wind-speed",
+        type=arguments.non_negative,
+        default=0.0,
+        metavar="M_S",
+        help="mean wind speed, m/s",
     )
     parser.add_argument(
         "--seeds",
@@ -123,7 +142,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a count N (seeds 0..N-1) or a comma list (default 3: seeds 0,1,2)",
     )
     parser.add_argument(
-        "--duration", type=float, default=30.0, metavar="S", help="flight length, s"
+        "--duration", type=arguments.duration, default=30.0, metavar="S", help="flight length, s"
     )
     parser.add_argument(
         "--output",
@@ -162,7 +181,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="skip points already in --results")
     parser.add_argument(
         "--workers",
-        type=int,
+        type=arguments.workers,
         default=os.cpu_count() or 1,
         metavar="N",
         help="local worker processes (default: one per core)",

@@ -45,7 +45,7 @@ def test_sitl_fly_prints_a_human_summary():
 def test_sitl_fly_rejects_a_bad_param_error():
     proc = _sitl("--param-error", "-1.5")
     assert proc.returncode == 2
-    assert "param_error" in proc.stderr
+    assert "--param-error" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_sitl_fly_takeoff_start_reports_the_takeoff_apart_from_the_eight():

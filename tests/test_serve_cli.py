@@ -84,7 +84,7 @@ def test_serve_refuses_bad_options_with_a_clear_message():
         (["--param", "NO_SUCH=1"], "unknown parameter NO_SUCH"),
         (["--param", "COM_OF_LOSS_T=-5"], "COM_OF_LOSS_T must be in"),
         (["--truth", "/nonexistent/vehicle.toml"], "cannot read"),
-        (["--speed", "0"], "speed must be"),
+        (["--speed", "0"], "--speed: must be"),
     ]
     for args, message in cases:
         t0 = time.monotonic()
