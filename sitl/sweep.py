@@ -121,27 +121,39 @@ def _is_json_scalar(value: Any) -> bool:
     return value is None or isinstance(value, bool | int | float | str)
 
 
+def parse_result_line(line: bytes) -> dict[str, Any]:
+    """One results line as its row; ValueError saying why it is not one."""
+    row = json.loads(line.decode("utf-8"))
+    if not isinstance(row, dict):
+        raise ValueError("not a JSON object")
+    if not isinstance(row.get("key"), str) or not isinstance(row.get("summary"), dict):
+        raise ValueError('no "key" string and "summary" object')
+    return row
+
+
 def read_results(path: Path) -> list[dict[str, Any]]:
-    """Rows of a results file; a torn last line (the sweep was killed mid-write) is dropped."""
+    """Rows of a results file, each checked; :class:`SweepError` names the first bad line.
+
+    Only a last line without its newline that is not a row is taken for a torn write (the
+    sweep was killed mid-write) and dropped; a complete last row without its newline counts.
+    """
     if not path.exists():
         return []
-    rows = []
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        data = path.read_bytes()
     except OSError as exc:
-        raise SweepError(f"cannot read results {path}: {exc}") from exc
+        raise SweepError(f"cannot read results {path}: {exc.strerror or exc}") from exc
+    lines = data.split(b"\n")
+    rows = []
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            if number == len(lines):
+            rows.append(parse_result_line(line))
+        except ValueError as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+            if number == len(lines):  # the unterminated tail: a torn write
                 break
             raise SweepError(f"{path}:{number}: not a result row: {exc}") from exc
-        if not isinstance(row, dict) or "key" not in row or "summary" not in row:
-            raise SweepError(f"{path}:{number}: not a result row")
-        rows.append(row)
     return rows
 
 
@@ -155,13 +167,21 @@ class ResultWriter:
         self._file: TextIO = path.open("a", encoding="utf-8")
 
     def _trim_torn_tail(self) -> None:
+        """End the file with a newline: a complete last row keeps its place, a torn one goes."""
         if not self.path.exists():
             return
         data = self.path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            keep = data.rfind(b"\n") + 1
+        if not data or data.endswith(b"\n"):
+            return
+        keep = data.rfind(b"\n") + 1
+        try:
+            parse_result_line(data[keep:])
+        except ValueError:
             with self.path.open("r+b") as f:
                 f.truncate(keep)
+            return
+        with self.path.open("ab") as f:
+            f.write(b"\n")
 
     def write(self, row: dict[str, Any]) -> None:
         """Append one row durably."""

@@ -124,6 +124,35 @@ def test_torn_last_line_is_dropped_and_overwritten(tmp_path):
     assert [r["key"] for r in read_results(out)] == ["a", "c"]
 
 
+def test_a_complete_last_row_without_its_newline_is_kept(tmp_path):
+    out = tmp_path / "sweep.jsonl"
+    out.write_text('{"key": "a", "config": {}, "summary": {}}')
+    assert [r["key"] for r in read_results(out)] == ["a"]
+    writer = ResultWriter(out)
+    writer.write({"key": "b", "config": {}, "summary": {}})
+    writer.close()
+    assert [r["key"] for r in read_results(out)] == ["a", "b"]
+
+
+@pytest.mark.parametrize(
+    ("text", "line"),
+    [
+        ('{"key": "a", "config": {}, "summary": {}}\ngarbage\n', 2),
+        ('{"key": "a", "config": {}, "summary": {}}\n[1, 2]\n{"key": "b"}', 2),
+        ('{"key": "a", "summary": {}}\n{"key": 3, "summary": {}}\n', 2),
+        ('\xff\n{"key": "a", "summary": {}}\n', 1),
+    ],
+)
+def test_a_bad_line_of_a_results_file_is_named_before_anything_is_appended(tmp_path, text, line):
+    out = tmp_path / "sweep.jsonl"
+    out.write_bytes(text.encode("latin-1"))
+    with pytest.raises(SweepError, match=f"sweep.jsonl:{line}: not a result row"):
+        read_results(out)
+    with pytest.raises(SweepError, match=f":{line}:"):
+        run_sweep(_small_spec(), out, workers=1, resume=True)
+    assert out.read_bytes() == text.encode("latin-1")
+
+
 def test_sweep_cli_prints_one_json_object(tmp_path):
     out = tmp_path / "cli.jsonl"
     proc = subprocess.run(
