@@ -11,7 +11,7 @@ from bench.client import confirm_arming
 from bench.fit_cli import add_fit_arguments, fit_and_write, text_summary
 from bench.sensor_cal import load_calibration
 from bench.sensor_cal_cli import add_cal_arguments, calibrate_sensors, summary
-from bench.sweep import progress_bar, run_sweep
+from bench.sweep import check_log, manifest_path, progress_bar, read_manifest, run_sweep
 
 DEPRECATED = {"--base-vehicle": "--nominal"}
 
@@ -45,6 +45,10 @@ def run(args: argparse.Namespace) -> int:
         args.out_dir.mkdir(parents=True, exist_ok=True)
         args.out = args.out_dir / "sensor_cal.json"
         args.csv = args.out_dir / "sweep.csv"
+        if args.resume and manifest_path(args.csv).exists():
+            # every file to continue checked before the rig is opened
+            read_manifest(args.csv)
+            check_log(args.csv)
         with _options.open_client(args) as client:
             if args.sensor_cal:
                 cal = load_calibration(args.sensor_cal)

@@ -128,17 +128,100 @@ def _write_json(path: Path, data: dict) -> None:
 
 
 def read_manifest(csv_path: Path) -> dict:
-    """The manifest of an existing sweep log."""
+    """The manifest of an existing sweep log, every entry checked (:class:`SweepFileError`
+    names the first bad one)."""
     path = manifest_path(csv_path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(path.read_bytes().decode("utf-8"))
     except OSError as exc:
         raise SweepFileError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-    except json.JSONDecodeError as exc:
+    except ValueError as exc:  # not UTF-8, not JSON
         raise SweepFileError(f"{path}: not JSON: {exc}") from exc
-    if data.get("schema") != SWEEP_SCHEMA:
+    if not isinstance(data, dict) or data.get("schema") != SWEEP_SCHEMA:
         raise SweepFileError(f"{path}: not a {SWEEP_SCHEMA} manifest")
+    _check_manifest(data, path)
     return data
+
+
+def _check_manifest(data: dict, path: Path) -> None:
+    try:
+        settings = SweepSettings.from_dict(data["settings"])
+        settings.validate()
+    except (KeyError, TypeError, ValueError, SweepFileError) as exc:
+        raise SweepFileError(f"{path}: settings: not a sweep's settings ({exc})") from exc
+    runs = data.get("runs")
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 0:
+        raise SweepFileError(f"{path}: runs: must be a count >= 0, got {runs!r}")
+    for name, is_entry in (
+        ("done", lambda v: isinstance(v, list) and all(type(i) is int for i in v)),
+        ("closed", lambda v: isinstance(v, bool)),
+    ):
+        table = data.get(name)
+        if not isinstance(table, dict):
+            raise SweepFileError(f"{path}: {name}: must be a table by motor")
+        for motor in settings.motors:
+            if not is_entry(table.get(str(motor))):
+                raise SweepFileError(f"{path}: {name}.{motor}: missing or malformed")
+
+
+_OPTIONAL_NUMBERS = frozenset({"step", "thrust_n", "rpm", "voltage_v", "current_a", "torque_n_m"})
+_TEXT_COLUMNS = frozenset({"direction", "phase"})
+
+
+def check_log(csv_path: Path) -> int:
+    """Check every row of a sweep log before more is appended to it; the number of sensors
+    its header has. :class:`SweepFileError` names the first bad line (not UTF-8, another
+    number of fields than the header, a field that is not a number). An unterminated last
+    line is not judged: :class:`SweepLog` completes or drops it when it appends."""
+    try:
+        data = csv_path.read_bytes()
+    except OSError as exc:
+        raise SweepFileError(f"{csv_path}: cannot read: {exc.strerror or exc}") from exc
+    lines = data.split(b"\n")
+    header = _decoded(lines[0], csv_path, 1).rstrip("\r").split(",")
+    sensors = sum(1 for name in header if name.startswith("adc_"))
+    if header != csv_header(sensors):
+        raise SweepFileError(f"{csv_path}:1: not a sweep log header")
+    for number, raw in enumerate(lines[1:-1], start=2):
+        _check_row(_decoded(raw, csv_path, number).rstrip("\r"), header, csv_path, number)
+    return sensors
+
+
+def _decoded(raw: bytes, path: Path, number: int) -> str:
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SweepFileError(f"{path}:{number}: not UTF-8 text (byte {exc.start + 1})") from exc
+
+
+def _check_row(line: str, header: list[str], path: Path, number: int) -> None:
+    (fields,) = csv.reader([line]) if line else ([],)
+    if len(fields) != len(header):
+        raise SweepFileError(f"{path}:{number}: {len(fields)} fields, the header has {len(header)}")
+    for name, value in zip(header, fields, strict=True):
+        if name in _TEXT_COLUMNS or (not value and name in _OPTIONAL_NUMBERS):
+            continue
+        try:
+            float(value)
+        except ValueError:
+            raise SweepFileError(f"{path}:{number}: {name} {value!r} is not a number") from None
+
+
+def _complete_tail(csv_path: Path, n_fields: int) -> None:
+    """End the log with a newline before appending: a last row cut by a crash is dropped, a
+    complete one without its newline terminated (appending to it would merge two rows)."""
+    data = csv_path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return
+    keep = data.rfind(b"\n") + 1
+    tail = data[keep:].decode("utf-8", errors="replace")
+    (fields,) = csv.reader([tail])
+    if len(fields) == n_fields:
+        with open(csv_path, "ab") as fh:
+            fh.write(b"\r\n")
+    else:
+        with open(csv_path, "r+b") as fh:
+            fh.truncate(keep)
 
 
 def read_log(csv_path: Path) -> list[dict[str, str]]:
@@ -146,10 +229,18 @@ def read_log(csv_path: Path) -> list[dict[str, str]]:
     try:
         with open(csv_path, newline="", encoding="utf-8") as fh:
             reader = csv.DictReader(fh)
-            rows = list(reader)
+            rows = []
+            for row in reader:
+                rows.append(row)
+                if None in row:  # more fields than the header: two rows merged
+                    raise SweepFileError(
+                        f"{csv_path}:{reader.line_num}: more fields than the header"
+                    )
             fields = reader.fieldnames or []
     except OSError as exc:
         raise SweepFileError(f"{csv_path}: cannot read: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise SweepFileError(f"{csv_path}: not UTF-8 text (byte {exc.start + 1})") from exc
     if "thrust_n" not in fields:
         raise SweepFileError(f"{csv_path}: not a sweep log (no thrust_n column)")
     if rows and None in rows[-1].values():
@@ -166,6 +257,8 @@ class SweepLog:
 
     def __init__(self, path: Path, n_sensors: int, append: bool) -> None:
         self.path = path
+        if append:
+            _complete_tail(path, len(csv_header(n_sensors)))
         self._fh = open(path, "a" if append else "w", newline="", encoding="utf-8")  # noqa: SIM115
         self._w = csv.writer(self._fh)
         if not append:
@@ -246,6 +339,11 @@ def run_sweep(
             )
         if not csv_path.exists():
             raise SweepFileError(f"{csv_path}: the log is missing; cannot resume")
+        logged_sensors = check_log(csv_path)
+        if logged_sensors != info.sensor_count:
+            raise SweepFileError(
+                f"{csv_path}: the log has {logged_sensors} sensors, the rig {info.sensor_count}"
+            )
     else:
         if csv_path.exists():
             raise SweepFileError(f"{csv_path} exists: pass --resume to continue it, or remove it")

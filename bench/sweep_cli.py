@@ -9,7 +9,7 @@ from pathlib import Path
 from bench import _options
 from bench.client import confirm_arming
 from bench.sensor_cal import load_calibration
-from bench.sweep import progress_bar, run_sweep
+from bench.sweep import check_log, progress_bar, read_manifest, run_sweep
 
 DESCRIPTION = (
     "Sweep each motor's PWM up and back down in steps (settle, then average), logging one "
@@ -41,6 +41,9 @@ def run(args: argparse.Namespace) -> int:
     def body() -> int:
         settings = _options.sweep_settings(args)
         cal = load_calibration(args.sensor_cal)
+        if args.resume:  # every file to continue checked before the rig is opened
+            read_manifest(args.csv)
+            check_log(args.csv)
         with _options.open_client(args) as client:
             confirm_arming(args.yes)
             run_sweep(

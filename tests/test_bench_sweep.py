@@ -1,6 +1,7 @@
 """Sweeps on the virtual rig over a real pty: CSV log, lost port, resume, limits."""
 
 import csv
+import json
 import time
 
 import pytest
@@ -109,3 +110,79 @@ def test_resume_with_other_settings_is_refused(vehicle, cal, tmp_path):
             run_sweep(client, cal, FAST, path, resume=True)
     with open(path, newline="") as fh:
         assert next(csv.reader(fh)) == csv_header(8)
+
+
+SHORT = SweepSettings(pwm_start_us=1100, pwm_stop_us=1300, pwm_step_us=100,
+                      settle_s=0.02, average_s=0.02, tare_s=0.02, motors=(1,))  # fmt: skip
+
+
+@pytest.fixture
+def swept(vehicle, cal, tmp_path):
+    """A finished short sweep log and its manifest."""
+    path = tmp_path / "sweep.csv"
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+        run_sweep(client, cal, SHORT, path)
+    return path
+
+
+def _resume(vehicle, cal, path):
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+        run_sweep(client, cal, SHORT, path, resume=True)
+
+
+def test_resume_after_a_row_cut_by_a_crash_never_merges_two_rows(vehicle, cal, swept):
+    data = swept.read_bytes()
+    swept.write_bytes(data[: data.rstrip(b"\r\n").rfind(b",")])  # the last row cut mid-field
+    manifest = read_manifest(swept)
+    manifest["done"]["1"] = manifest["done"]["1"][:-1]
+    manifest["closed"]["1"] = False
+    swept.with_name("sweep.csv.json").write_text(json.dumps(manifest))
+    _resume(vehicle, cal, swept)
+    rows = read_log(swept)  # refuses a row with more fields than the header
+    assert all(None not in r and None not in r.values() for r in rows)
+    assert {r["run"] for r in rows} == {"1", "2"}
+
+
+def test_a_complete_last_row_without_its_newline_is_kept_on_resume(vehicle, cal, swept):
+    before = read_log(swept)
+    swept.write_bytes(swept.read_bytes().rstrip(b"\r\n"))
+    _resume(vehicle, cal, swept)
+    assert read_log(swept)[: len(before)] == before
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "words"),
+    [
+        (lambda d: d.replace(b",settle,", b",set\xfftle,", 1), "not UTF-8"),
+        (lambda d: d.replace(b",settle,", b",settle,,", 1), "24 fields, the header has 23"),
+        (lambda d: d.replace(b",avg,1100,", b",avg,11x0,", 1), "pwm_us '11x0' is not a number"),
+    ],
+)
+def test_a_bad_log_line_refuses_the_resume_before_a_motor_spins(
+    vehicle, cal, swept, corrupt, words
+):
+    bad = corrupt(swept.read_bytes())
+    swept.write_bytes(bad)
+    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+        with pytest.raises(SweepFileError, match=rf"sweep.csv:\d+: {words}"):
+            run_sweep(client, cal, SHORT, swept, resume=True)
+        assert not rig.board.armed and max(rig.board.pwm_us) <= SHORT.pwm_start_us - 100
+    assert swept.read_bytes() == bad
+
+
+@pytest.mark.parametrize(
+    ("mutate", "entry"),
+    [
+        (lambda m: m.pop("settings"), "settings"),
+        (lambda m: m.update(runs="two"), "runs"),
+        (lambda m: m["done"].pop("1"), "done.1"),
+        (lambda m: m.update(closed=[]), "closed"),
+    ],
+)
+def test_a_malformed_manifest_is_a_clear_error_naming_the_entry(swept, mutate, entry):
+    path = swept.with_name("sweep.csv.json")
+    manifest = json.loads(path.read_text())
+    mutate(manifest)
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(SweepFileError, match=f"sweep.csv.json: {entry}"):
+        read_manifest(swept)
