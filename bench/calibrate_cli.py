@@ -11,7 +11,7 @@ from bench.client import confirm_arming
 from bench.fit_cli import add_fit_arguments, fit_and_write, text_summary
 from bench.sensor_cal import load_calibration
 from bench.sensor_cal_cli import add_cal_arguments, calibrate_sensors, quiet, summary
-from bench.sweep import check_log_path, run_sweep
+from bench.sweep import check_log, manifest_path, read_manifest, run_sweep
 from companion.progress import Progress
 
 DEPRECATED = {"--base-vehicle": "--nominal"}
@@ -46,7 +46,10 @@ def run(args: argparse.Namespace) -> int:
         args.out_dir.mkdir(parents=True, exist_ok=True)
         args.out = args.out_dir / "sensor_cal.json"
         args.csv = args.out_dir / "sweep.csv"
-        check_log_path(args.csv, args.resume)
+        if args.resume and manifest_path(args.csv).exists():
+            # every file to continue checked before the rig is opened
+            read_manifest(args.csv)
+            check_log(args.csv)
         with _options.open_client(args) as client:
             if args.sensor_cal:
                 cal = load_calibration(args.sensor_cal)

@@ -20,6 +20,7 @@ import sys
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from importlib import metadata
+from typing import NoReturn
 
 _OWN_PACKAGES = ("companion", "sitl", "bench")
 
@@ -99,9 +100,19 @@ def rewrite_argv(args: Sequence[str], deprecated: Mapping[str, str], prog: str) 
     return out
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (naming the option and the value)
+    and exit 2; ``--help`` shows the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``prog: error: message`` and exit 2."""
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """The parser every subcommand gets: no abbreviations, defaults shown, ``--version``."""
-    parser = argparse.ArgumentParser(
+    """The parser every subcommand gets: no abbreviations, defaults shown, ``--version``,
+    one-line usage errors."""
+    parser = OneLineParser(
         prog=prog, description=description, formatter_class=HelpFormatter, allow_abbrev=False
     )
     parser.add_argument("--version", action="version", version=version_text(prog.split()[0]))
