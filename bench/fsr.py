@@ -203,8 +203,12 @@ def fit_power_law(
         if up.any() and down.any():
             # The force the law reads on each branch, relative to the true load.
             hyst = max(hyst, abs(_read(coef, x[down]).mean() - _read(coef, x[up]).mean()) / load)
+    # The fitted law is the geometric mean of the branches, F sqrt(1 - h^2) for branches
+    # F (1 -+ h); the sweep averages its rising and falling steps arithmetically, so the law
+    # is moved to F: log a + log cosh(branch), as 1 - tanh^2 = 1 / cosh^2.
+    log_a = float(coef[0] - np.log(np.cosh(coef[2]))) if both else float(coef[0])
     return PowerLawFit(
-        log_a=float(coef[0]),
+        log_a=log_a,
         b=float(coef[1]),
         residual_rms_rel=float(np.sqrt(np.mean(rel**2))),
         hysteresis_rel=float(hyst),

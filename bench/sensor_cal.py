@@ -119,15 +119,19 @@ def load_calibration(path: str | Path) -> SensorCalibration:
 
 
 def load_schedule(loads_g: Sequence[float]) -> list[tuple[float, bool]]:
-    """(grams, loading) pairs: every load rising, back down (the top once), then 0 g.
+    """(grams, loading) pairs: 0 g, every load rising, back down (the top once), then 0 g.
 
-    The final 0 g (all weights off) is below turn-on and not fitted; it leaves the sensors
-    to be loaded from zero by the plates, so the sweep's opening tare is on the loading
-    branch of their hysteresis, as its rising steps are."""
+    The opening 0 g (plates and weights off) puts every sensor below turn-on, so the first
+    load is reached from below, on the loading branch of the hysteresis: with the plates'
+    weight (about 50 g) still on, the smallest load would be reached from above and read on
+    the unloading branch. The final 0 g leaves the sensors to be loaded from zero by the
+    plates, so the sweep's opening tare is on the loading branch too, as its rising steps
+    are. Neither 0 g point is fitted (below turn-on)."""
     loads = sorted(float(g) for g in loads_g)
     if len(loads) < 3 or loads[0] <= 0 or len(set(loads)) != len(loads):
         raise CalibrationError(f"need at least 3 distinct positive loads, got {list(loads_g)}")
-    return [(g, True) for g in loads] + [(g, False) for g in reversed(loads[:-1])] + [(0.0, False)]
+    rising = [(0.0, True)] + [(g, True) for g in loads]
+    return rising + [(g, False) for g in reversed(loads[:-1])] + [(0.0, False)]
 
 
 def fit_calibration(
@@ -151,6 +155,16 @@ def fit_calibration(
             raise CalibrationError(f"sensor {i + 1}: {exc}") from exc
     loads = tuple(sorted(set(grams[grams > 0].tolist())))
     return SensorCalibration(r_m_ohm, adc_max, tuple(fits), loads)
+
+
+def _instruction(grams: float, up: bool) -> str:
+    """What to ask the user to do for one point of the schedule."""
+    if grams > 0:
+        verb = "Add" if up else "Remove"
+        return f"{verb} weights so that {grams:g} g rests on every sensor, then press Enter"
+    if up:
+        return "Lift the motor plates off every sensor (nothing on them), then press Enter"
+    return "Remove every weight, put the motor plates back, then press Enter"
 
 
 def run_sensor_cal(
@@ -179,12 +193,7 @@ def run_sensor_cal(
             if not automatic:
                 if prompt is None:
                     raise CalibrationError("the rig cannot place weights and nobody to ask")
-                verb = "Add" if up else "Remove"
-                prompt(
-                    f"{verb} weights so that {grams:g} g rests on every sensor, then press Enter"
-                    if grams > 0
-                    else "Remove every weight, put the motor plates back, then press Enter"
-                )
+                prompt(_instruction(grams, up))
             client.collect(settle_s)
             window = client.collect(average_s)
             if not window:

@@ -1,21 +1,28 @@
 """Sensor calibration on the virtual rig: automatic load changer, or the user placing weights."""
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from bench.client import BenchClient, Limits
 from bench.errors import CalibrationError
+from bench.fsr import HYSTERESIS, felt_force_n, resistance_ohm
 from bench.rig import RigOptions, VirtualRig
+from bench.rig_model import advance, initial_rig_state, make_rig_truth
 from bench.sensor_cal import (
+    DEFAULT_LOADS_G,
     SensorCalibration,
+    fit_calibration,
     load_calibration,
     load_schedule,
     run_sensor_cal,
     save_calibration,
 )
 from companion.vehicle import default_truth_path, load_vehicle
+
+HYST = HYSTERESIS / 2
 
 
 @pytest.fixture(scope="module")
@@ -56,12 +63,38 @@ def test_manual_rig_prompts_the_user_for_each_weight(vehicle):
         def user(text):
             asked.append(text)
             grams = re.search(r"([\d.]+) g rests", text)
-            rig.place_weights(float(grams.group(1)) if grams else None)
+            lifted = 0.0 if text.startswith("Lift the motor plates") else None
+            rig.place_weights(float(grams.group(1)) if grams else lifted)
 
         cal = _calibrate(rig, prompt=user)
         _check_against_truth(rig, cal)
     assert len(asked) == len(load_schedule((50, 100, 150, 200, 250, 300, 350)))
-    assert asked[0].startswith("Add") and "Remove every weight" in asked[-1]
+    assert asked[0].startswith("Lift the motor plates") and asked[1].startswith("Add")
+    assert "Remove every weight" in asked[-1]
+
+
+def test_the_schedule_reaches_every_load_from_below_first_so_the_law_is_unbiased(vehicle):
+    # Plates heavier than the smallest load (60 g on a 50 g point): without the opening
+    # 0 g, the 50 g "loading" point is read on the unloading branch and tilts the law.
+    truth = make_rig_truth(vehicle, np.random.default_rng(3), creep=0.0)
+    truth = replace(truth, preload_n=np.full_like(truth.preload_n, 0.6))
+    state = initial_rig_state(truth)
+    points = []
+    for grams, up in load_schedule(DEFAULT_LOADS_G):
+        state = advance(truth, state, np.zeros(truth.motors), False, 1.0, grams)
+        felt = felt_force_n(truth.sensors, state.sensors)
+        r = resistance_ohm(truth.sensors, felt)
+        adc = truth.adc_max * truth.r_m_ohm / (truth.r_m_ohm + r)  # the mean of many readings
+        points.append((grams, up, adc.tolist()))
+    cal = fit_calibration(points, truth.r_m_ohm, truth.adc_max)
+    # The law sits half-way between the branches: it reads the true force on average.
+    n = truth.sensors.count
+    loading = resistance_ohm(truth.sensors, np.full(n, 2.0 * (1 - HYST)))
+    unloading = resistance_ohm(truth.sensors, np.full(n, 2.0 * (1 + HYST)))
+    for i, fit in enumerate(cal.fits):
+        assert fit.b == pytest.approx(-1.0 / truth.sensors.exponent[i], rel=1e-4)
+        mean = (fit.force_n(loading[i]) + fit.force_n(unloading[i])) / 2
+        assert mean == pytest.approx(2.0, rel=1e-4)
 
 
 def test_bad_schedules_and_files_are_clear_errors(tmp_path):
