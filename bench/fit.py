@@ -2,10 +2,13 @@
 
 Per motor, from the step means of a sweep (rising and falling steps):
 
-- a curved model ``T = c0 + c1 s + c2 s^2`` (``s = (PWM - 1500 us) / 500 us``) that captures
-  the fall-off at high speed, fitted jointly with a branch term ``d (e0 + e1 s + e2 s^2)``
-  (``d`` = -1 rising, +1 falling) that absorbs what is left of the sensors' hysteresis and
-  creep; the thrust curve is the model at ``d = 0``;
+- a curved model: one thrust level per step PWM, linearly interpolated between the steps
+  (the vehicle file's own form), so any shape of curve is followed (a quadratic in PWM misses
+  the S-shaped curves of real propellers by up to 5 % at the low end); fitted jointly with a
+  branch term ``d (e0 + e1 s + e2 s^2)`` (``s = (PWM - 1500 us) / 500 us``, ``d`` = -1
+  rising, +1 falling) that absorbs what is left of the sensors' hysteresis and creep; the
+  thrust curve is the model at ``d = 0``. A sweep without enough falling steps has no
+  branch term, and each level's standard error is its averaging window's;
 - the usable range: from the lowest step with thrust, to where the curve's slope has fallen
   to :data:`FLAT_FRACTION` of its largest (thrust stops rising);
 - a straight line over the usable range, with its residual checks (a low Durbin-Watson
@@ -90,8 +93,10 @@ class MotorFit:
     """Everything fitted for one motor."""
 
     motor: int
+    knots_us: np.ndarray
+    """The step PWMs of the curved model (us, increasing)."""
     coef: np.ndarray
-    """c0, c1, c2 of the curved model (N)."""
+    """The curved model's thrust level at each knot (N)."""
     cov: np.ndarray
     branch: np.ndarray
     """e0, e1, e2 of the hysteresis branch term (N)."""
@@ -112,24 +117,24 @@ class MotorFit:
     pwm_range_us: tuple[float, float] = (0.0, 0.0)
 
     def thrust_n(self, pwm_us: float | np.ndarray) -> np.ndarray:
-        """Fitted thrust (N) at PWM (us), hysteresis removed."""
-        s = _s(np.asarray(pwm_us, dtype=float))
-        return self.coef[0] + self.coef[1] * s + self.coef[2] * s**2
+        """Fitted thrust (N) at PWM (us), hysteresis removed (the end levels outside)."""
+        return np.interp(np.asarray(pwm_us, dtype=float), self.knots_us, self.coef)
 
     def thrust_se_n(self, pwm_us: float | np.ndarray) -> np.ndarray:
         """Standard error (N) of :meth:`thrust_n`."""
-        s = _s(np.atleast_1d(np.asarray(pwm_us, dtype=float)))
-        rows = np.column_stack([np.ones_like(s), s, s**2])
-        cov = self.cov[:3, :3]
-        return np.sqrt(np.einsum("ij,jk,ik->i", rows, cov, rows))
+        rows = _hat_basis(np.atleast_1d(np.asarray(pwm_us, dtype=float)), self.knots_us)
+        k = self.knots_us.size
+        return np.sqrt(np.einsum("ij,jk,ik->i", rows, self.cov[:k, :k], rows))
 
     def curve_table(self) -> tuple[np.ndarray, np.ndarray]:
-        """PWM (us) and thrust (N) table over the usable range for the vehicle file."""
+        """PWM (us) and thrust (N) table over the usable range for the vehicle file: every
+        knot inside it and a point every :data:`CURVE_TABLE_STEP_US`."""
         lo, hi = self.usable_range_us
         grid = np.arange(
             np.ceil(lo / CURVE_TABLE_STEP_US) * CURVE_TABLE_STEP_US, hi, CURVE_TABLE_STEP_US
         )
-        pwm = np.unique(np.concatenate([[lo], grid, [hi]]))
+        inside = self.knots_us[(self.knots_us > lo) & (self.knots_us < hi)]
+        pwm = np.unique(np.concatenate([[lo], grid, inside, [hi]]))
         thrust = self.thrust_n(pwm)
         keep = np.concatenate([[True], np.diff(thrust) > 0])
         return pwm[keep], thrust[keep]
@@ -137,6 +142,12 @@ class MotorFit:
 
 def _s(pwm_us: np.ndarray) -> np.ndarray:
     return (pwm_us - PWM_CENTRE_US) / PWM_HALF_SPAN_US
+
+
+def _hat_basis(pwm_us: np.ndarray, knots_us: np.ndarray) -> np.ndarray:
+    """Rows of linear-interpolation weights: ``thrust = rows @ levels`` (ends clipped)."""
+    eye = np.eye(knots_us.size)
+    return np.column_stack([np.interp(pwm_us, knots_us, eye[j]) for j in range(knots_us.size)])
 
 
 def _residuals(res: np.ndarray, y: np.ndarray) -> Residuals:
@@ -210,21 +221,31 @@ def fit_motor(
     y = np.array([s.thrust_n for s in steps], dtype=float)
     d = np.array([s.direction for s in steps], dtype=float)
     s = _s(pwm)
-    has_branch = bool((d > 0).sum() >= 3 and (d < 0).sum() >= 3)
-    cols = [np.ones_like(s), s, s**2]
+    knots = np.unique(pwm)
+    k = knots.size
+    has_branch = bool((d > 0).sum() >= 3 and (d < 0).sum() >= 3 and len(steps) > k + 3)
+    cols = [_hat_basis(pwm, knots)]
     if has_branch:
-        cols += [d, d * s, d * s**2]
+        cols.append(np.column_stack([d, d * s, d * s**2]))
     design = np.column_stack(cols)
-    coef, cov, res, tval = _lstsq(design, y)
-    branch = coef[3:] if has_branch else np.zeros(3)
-    corrected = y - (design[:, 3:] @ branch if has_branch else 0.0)
+    if has_branch or len(steps) > k:
+        coef, cov, res, tval = _lstsq(design, y)
+    else:
+        # One step per level: the levels are the step means, their errors the windows'.
+        se = np.array([st.thrust_se_n for st in steps], dtype=float)
+        coef = design.T @ y
+        cov = np.diag((design.T @ se) ** 2)
+        res = np.zeros_like(y)
+        tval = float(stats.norm.ppf(0.5 + CONFIDENCE / 2))
+    branch = coef[k:] if has_branch else np.zeros(3)
+    corrected = y - (design[:, k:] @ branch if has_branch else 0.0)
     order = np.argsort(pwm, kind="stable")
     curved_res = _residuals(res[order], y[order])
     warnings: list[str] = []
+    levels = coef[:k]
 
     def curve(p: np.ndarray) -> np.ndarray:
-        ss = _s(p)
-        return coef[0] + coef[1] * ss + coef[2] * ss**2
+        return np.interp(p, knots, levels)
 
     # Usable range: lowest step giving thrust, up to where the slope has flattened.
     p_min, p_max = float(pwm.min()), float(pwm.max())
@@ -260,7 +281,7 @@ def fit_motor(
             f"motor {motor}: curved-model residuals show structure "
             f"(Durbin-Watson {curved_res.durbin_watson:.2f})"
         )
-    names = ["c0_n", "c1_n", "c2_n", "e0_n", "e1_n", "e2_n"]
+    names = [f"thrust_{p:.0f}_us_n" for p in knots] + ["e0_n", "e1_n", "e2_n"]
     curved_params = {
         names[i]: _estimate(coef[i], np.sqrt(cov[i, i]), tval) for i in range(coef.size)
     }
@@ -317,7 +338,8 @@ def fit_motor(
         )
     return MotorFit(
         motor=motor,
-        coef=coef[:3].copy(),
+        knots_us=knots,
+        coef=levels.copy(),
         cov=cov,
         branch=branch,
         curved_residuals=curved_res,

@@ -44,7 +44,8 @@ def motor_report(fit: MotorFit) -> dict:
         "thrust_se_n_at_pwm": [float(v) for v in fit.thrust_se_n(grid)],
         "usable_range_pwm_us": [lo, hi],
         "measured_range_pwm_us": list(fit.pwm_range_us),
-        "curved_model": "T = c0 + c1*s + c2*s^2, s = (PWM - 1500)/500",
+        "curved_model": "T linear between a level per step PWM (thrust_<PWM>_us_n); branch "
+        "term d*(e0 + e1*s + e2*s^2), s = (PWM - 1500)/500, d = -1 rising, +1 falling",
         "curved_params": {k: v.to_dict() for k, v in fit.curved_params.items()},
         "curved_residuals": fit.curved_residuals.to_dict(),
         "linear_model": "T = intercept + slope*PWM over the usable range",

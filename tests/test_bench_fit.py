@@ -41,6 +41,31 @@ def test_curved_fit_recovers_the_curve_through_hysteresis_within_half_a_percent(
     assert err.max() < 0.005
 
 
+def _s_curve(pwm):
+    # A propeller's throttle curve: convex at the bottom, flattening at the top (the
+    # family's shape); a quadratic in PWM misses it by up to 5 % near 1200 us.
+    u = (np.asarray(pwm) - 1000.0) / 1000.0
+    v = u**1.7
+    return 0.1 + 5.0 * 1.3 * v / (1 + 0.3 * v)
+
+
+def test_curved_fit_follows_an_s_shaped_curve_at_every_step():
+    ups = np.arange(1100, 2001, 50, dtype=float)
+    seq = [(p, -1) for p in ups] + [(p, 1) for p in ups[-2::-1]]
+    steps = [StepMean(p, d, _s_curve(p) * (1 + 0.05 * d), 0.0, 100) for p, d in seq]
+    fit = fit_motor(1, steps)
+    grid = np.arange(1200, 1901, 50.0)
+    np.testing.assert_allclose(fit.thrust_n(grid), _s_curve(grid), rtol=2e-3)
+
+
+def test_rising_steps_alone_give_the_step_means_with_their_window_errors():
+    steps = [StepMean(p, -1, _s_curve(p), 0.01, 100) for p in np.arange(1100, 2001, 100.0)]
+    fit = fit_motor(1, steps)
+    np.testing.assert_allclose(fit.thrust_n(1500.0), _s_curve(1500.0))
+    np.testing.assert_allclose(fit.thrust_se_n(1500.0), 0.01)
+    np.testing.assert_allclose(fit.thrust_se_n(1550.0), 0.01 / np.sqrt(2))
+
+
 def test_confidence_band_covers_the_truth_in_most_seeded_sweeps():
     covered = 0
     for seed in range(40):
@@ -55,7 +80,8 @@ def test_usable_range_ends_where_the_slope_flattens():
     slope = lambda p: 6.42e-3 - 2 * 3.04e-6 * (p - 1000)  # noqa: E731
     expected_hi = 1000 + (6.42e-3 - 0.1 * slope(1100)) / (2 * 3.04e-6)
     assert fit.usable_range_us[0] == 1100
-    assert fit.usable_range_us[1] == pytest.approx(expected_hi, abs=3)
+    # The curve is linear between the 50 us steps: the end is found to within a step.
+    assert fit.usable_range_us[1] == pytest.approx(expected_hi, abs=50)
 
 
 def test_straight_line_is_flagged_for_missing_the_curvature():
