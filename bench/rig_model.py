@@ -12,8 +12,10 @@ every puck instead.
 Motors follow the thrust curves of a vehicle file's truth (which flatten towards
 2000 us), with a first-order lag (time constant from the file, spread per motor). They give
 no thrust when disarmed or at or below the minimum PWM. Rpm follows from ``F = k2 omega^2``
-(k2 spread per motor), the yaw torque from ``Q = (k1/k2) F`` (spread per motor), the current
-from an ``F^1.5`` law and the battery voltage from its internal resistance.
+and the yaw torque from ``Q = (k1/k2) F`` with the file's k1 and k2: the rig's motors are
+the vehicle's motors that the SITL flies (the file gives them one k1 and one k2; a spread
+invented here would make the bench measure other motors than the ones that fly). The
+current follows an ``F^1.5`` law and the battery voltage its internal resistance.
 """
 
 from __future__ import annotations
@@ -30,8 +32,6 @@ SENSORS_PER_MOTOR = 2
 PRELOAD_N = 0.5
 """Mean plate weight on each puck (N)."""
 SHARE_SPREAD = 0.05
-K2_SPREAD = 0.03
-TORQUE_SPREAD = 0.05
 TAU_SPREAD = 0.10
 IDLE_CURRENT_A = 0.3
 CURRENT_PER_N15_A = 1.1
@@ -105,9 +105,8 @@ def make_rig_truth(
         pwm_min_us=vehicle.pwm_min_us,
         pwm_max_us=vehicle.pwm_max_us,
         tau_s=vehicle.time_constant_s * (1.0 + TAU_SPREAD * rng.uniform(-1, 1, n)),
-        k2_n_s2=vehicle.k2_n_s2 * (1.0 + K2_SPREAD * rng.standard_normal(n)),
-        torque_ratio_m=(vehicle.k1_n_m_s2 / vehicle.k2_n_s2)
-        * (1.0 + TORQUE_SPREAD * rng.standard_normal(n)),
+        k2_n_s2=np.full(n, vehicle.k2_n_s2),
+        torque_ratio_m=np.full(n, vehicle.k1_n_m_s2 / vehicle.k2_n_s2),
         share=share,
         preload_n=np.clip(preload, 0.3, None),
         sensors=fsr.sample_fsr_params(rng, n * sensors_per_motor, **fsr_overrides),

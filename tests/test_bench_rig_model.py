@@ -21,6 +21,13 @@ def test_truth_grid_is_the_vehicle_files_curve(truth):
         assert grid[str(m.index)] == pytest.approx(expected)
 
 
+def test_the_rigs_motors_have_the_vehicle_files_k2_and_yaw_torque_ratio(truth):
+    # The bench measures the motors the SITL flies: one k1 and one k2, as in the file.
+    vehicle = load_vehicle(default_truth_path())
+    np.testing.assert_allclose(truth.k2_n_s2, vehicle.k2_n_s2)
+    np.testing.assert_allclose(truth.torque_ratio_m, vehicle.k1_n_m_s2 / vehicle.k2_n_s2)
+
+
 def test_thrust_follows_the_command_with_a_first_order_lag(truth):
     state = rig_model.initial_rig_state(truth)
     pwm = np.array([1600.0, 1000.0, 1000.0, 1000.0])
