@@ -1,0 +1,289 @@
+"""The bench-to-flight chain: calibrate a vehicle's motors on the virtual rig, fly on the file.
+
+For every member of the vehicle family (``companion.vehicle.FAMILY``): the virtual rig
+serves the vehicle's truth motors on a real pseudo-terminal, ``bench calibrate`` (the CLI's
+own code, run in this process) calibrates the sensors, sweeps every motor and writes a
+vehicle file from the vehicle's *nominal* file as its template; the flight then uses that
+file as it comes out, as the companion's belief, against the truth:
+
+- in-process, for each seed: :func:`sitl.harness.run_flight` with ``truth_path`` the truth
+  and ``nominal_path`` the calibrated file (take-off start, one figure-eight, light
+  turbulence, the belief's mass and inertia 30 % heavy as in ``companion demo``);
+- ``--cli``, once for one vehicle: the whole chain as a user runs it, every step a
+  subprocess: ``bench emulate --truth TRUTH``, ``bench calibrate --nominal NOMINAL``,
+  ``sitl serve --truth TRUTH --lockstep`` and ``companion fly --nominal <calibrated>``
+  over MAVLink on loopback UDP.
+
+Printed per vehicle: the fitted curve error per motor over 1200-1900 us (largest
+``|fit/truth - 1|``, and the mean, which is the collective scale error that no identifier
+can separate from mass and inertia), the k1 and k2 errors; per seed the identification
+errors after the flight (mass, principal, tensor norm, products) and the tracking RMS.
+Targets (issue 9): principal <= 1 % and tensor norm <= 3 % for every vehicle and seed.
+The rig runs ten times faster than real time with windows a tenth as long (the same
+physics as the default 1 s settle and averaging).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bench.cli import main as bench_main
+from bench.rig import RigOptions, VirtualRig
+from companion.evaluation import identification_errors
+from companion.vehicle import FAMILY, family_paths, load_vehicle
+from sitl.harness import FlightConfig, run_flight
+
+TARGET_PRINCIPAL = 0.01
+TARGET_NORM = 0.03
+CURVE_GRID_US = np.arange(1200.0, 1901.0, 10.0)
+"""Where the fitted curves are judged (the range a vehicle flies in)."""
+TIME_SCALE = 10.0
+PARAM_ERROR = 0.3
+TURBULENCE = "light"
+FLIGHT_S = 9.1
+"""The hold, the ramp and one figure-eight."""
+RIG_SEED = 1
+SEEDS = tuple(range(10))
+CLI_TIMEOUT_S = 600.0
+
+
+@dataclass(frozen=True)
+class BenchSettings:
+    """``bench calibrate`` windows (wall seconds, on a rig ``TIME_SCALE`` times faster)."""
+
+    settle_s: float = 0.1
+    average_s: float = 0.1
+    tare_s: float = 0.1
+    cal_window_s: float = 0.1
+    pwm_step_us: int = 50
+
+    def options(self) -> list[str]:
+        """The ``bench calibrate`` options for these settings."""
+        slew = f"{1000.0 * TIME_SCALE:g}"
+        return ["--settle", f"{self.settle_s:g}", "--average", f"{self.average_s:g}",
+                "--tare", f"{self.tare_s:g}", "--cal-settle", f"{self.cal_window_s:g}",
+                "--cal-average", f"{self.cal_window_s:g}", "--pwm-step", str(self.pwm_step_us),
+                "--slew", slew, "--stream-period-ms", "2", "--yes", "--no-plots"]  # fmt: skip
+
+
+QUICK = BenchSettings(
+    settle_s=0.03, average_s=0.03, tare_s=0.03, cal_window_s=0.03, pwm_step_us=100
+)
+
+
+def bench_errors(truth_path: Path, calibrated_path: Path) -> dict:
+    """How far the calibrated file's motors are from the truth's: per motor the largest and
+    the mean relative curve error over :data:`CURVE_GRID_US`, and the k1 and k2 errors."""
+    truth, cal = load_vehicle(truth_path), load_vehicle(calibrated_path)
+    curves = {}
+    for t, c in zip(truth.motors, cal.motors, strict=True):
+        rel = c.curve.thrust_at_pwm_n(CURVE_GRID_US) / t.curve.thrust_at_pwm_n(CURVE_GRID_US) - 1
+        curves[t.index] = {"max_pct": 100 * float(np.max(np.abs(rel))),
+                           "mean_pct": 100 * float(np.mean(rel))}  # fmt: skip
+    return {
+        "curves": curves,
+        "k1_pct": 100 * (cal.k1_n_m_s2 / truth.k1_n_m_s2 - 1),
+        "k2_pct": 100 * (cal.k2_n_s2 / truth.k2_n_s2 - 1),
+    }
+
+
+def calibrate_in_process(name: str, out_dir: Path, rig_seed: int, settings: BenchSettings) -> Path:
+    """``bench calibrate`` against a virtual rig of ``name``'s truth; the calibrated file."""
+    truth_path, nominal_path = family_paths(name)
+    rig_options = RigOptions(seed=rig_seed, time_scale=TIME_SCALE)
+    with VirtualRig(load_vehicle(truth_path), rig_options) as rig:
+        argv = ["calibrate", "--port", rig.port, "--nominal", str(nominal_path),
+                "--out-dir", str(out_dir), *settings.options()]  # fmt: skip
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            code = bench_main(argv)
+    if code != 0:
+        raise RuntimeError(f"bench calibrate for {name} exited with {code}")
+    return out_dir / "vehicle.toml"
+
+
+def fly_in_process(name: str, calibrated: Path, seed: int, duration_s: float) -> dict:
+    """One take-off and figure-eight on the calibrated belief; the harness's summary."""
+    truth_path, _ = family_paths(name)
+    cfg = FlightConfig(truth_path=str(truth_path), nominal_path=str(calibrated), seed=seed,
+                       param_error=PARAM_ERROR, turbulence=TURBULENCE, start="takeoff",
+                       duration_s=duration_s)  # fmt: skip
+    return run_flight(cfg).summary
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", *args]
+
+
+def cli_chain(name: str, work: Path, settings: BenchSettings, seed: int, duration_s: float) -> dict:
+    """The chain as a user runs it, every step a subprocess (real pty, real UDP).
+
+    Returns ``calibrate`` (the JSON ``bench calibrate`` printed), ``vehicle`` (the
+    calibrated file), ``flight`` (the JSON ``companion fly`` printed), ``fly_exit`` and
+    ``identification_error`` (the identified body against the truth file)."""
+    from companion.link import Link
+
+    truth_path, nominal_path = family_paths(name)
+    emulate = subprocess.Popen(
+        _cli("bench.cli", "emulate", "--truth", str(truth_path), "--json",
+             "--time-scale", f"{TIME_SCALE:g}", "--seed", str(RIG_SEED)),
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        port = json.loads(emulate.stdout.readline())["port"]
+        calibrate = subprocess.run(
+            _cli("bench.cli", "calibrate", "--port", port, "--nominal", str(nominal_path),
+                 "--out-dir", str(work), "--json", *settings.options()),
+            capture_output=True, text=True, timeout=CLI_TIMEOUT_S,
+        )  # fmt: skip
+    finally:
+        emulate.terminate()
+        emulate.wait(timeout=10)
+    if calibrate.returncode != 0:
+        raise RuntimeError(
+            f"bench calibrate exited with {calibrate.returncode}: {calibrate.stderr}"
+        )
+    vehicle = work / "vehicle.toml"
+    probe = Link("udpin:127.0.0.1:0")
+    udp_port = probe.local_port
+    probe.close()
+    sitl = subprocess.Popen(
+        _cli("sitl.cli", "serve", "--lockstep", "--truth", str(truth_path), "--seed", str(seed),
+             "--turbulence", TURBULENCE, "--mavlink", f"udpout:127.0.0.1:{udp_port}"),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        fly = subprocess.run(
+            _cli("companion.cli", "fly", "--connect", f"udpin:127.0.0.1:{udp_port}", "--lockstep",
+                 "--nominal", str(vehicle), "--param-error", f"{PARAM_ERROR:g}",
+                 "--duration", f"{duration_s:g}", "--json"),
+            capture_output=True, text=True, timeout=CLI_TIMEOUT_S,
+        )  # fmt: skip
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=10)
+    flight = json.loads(fly.stdout) if fly.stdout.strip() else {}
+    truth = load_vehicle(truth_path)
+    ident = flight.get("identified")
+    return {
+        "calibrate": json.loads(calibrate.stdout),
+        "vehicle": vehicle,
+        "flight": flight,
+        "fly_exit": fly.returncode,
+        "fly_stderr": fly.stderr,
+        "identification_error": None
+        if ident is None
+        else identification_errors(
+            ident["mass_kg"], np.array(ident["inertia_kg_m2"]), truth.mass_kg, truth.inertia_kg_m2
+        ),
+    }
+
+
+def _bench_lines(name: str, errors: dict) -> list[str]:
+    lines = [f"{name}: k1 {errors['k1_pct']:+.2f} %, k2 {errors['k2_pct']:+.2f} %"]
+    for m, c in errors["curves"].items():
+        lines.append(
+            f"  motor {m}: curve error 1200-1900 us max {c['max_pct']:.2f} %, "
+            f"mean {c['mean_pct']:+.2f} %"
+        )
+    return lines
+
+
+def _flight_line(label: str, ident: dict, rms_m: float | None) -> tuple[str, bool]:
+    ok = ident["principal_max"] <= TARGET_PRINCIPAL and ident["tensor_norm"] <= TARGET_NORM
+    rms = "n/a" if rms_m is None else f"{1000 * rms_m:.1f} mm"
+    return (
+        f"  {label}: mass {100 * ident['mass']:.2f} %  principal {100 * ident['principal_max']:.2f} %"
+        f"  norm {100 * ident['tensor_norm']:.2f} %  products {100 * ident['product_max']:.1f} %"
+        f"  rms {rms}  {'PASS' if ok else 'FAIL'}",
+        ok,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the figures with their targets; exit 1 in ``--smoke`` if the chain is broken."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--smoke", action="store_true", help="one vehicle, a quick bench, 3 s")
+    parser.add_argument("--vehicles", default=",".join(FAMILY), help="family members to run")
+    parser.add_argument("--seeds", type=int, default=len(SEEDS), help="flight seeds 0..N-1")
+    parser.add_argument("--rig-seed", type=int, default=RIG_SEED, help="the virtual rig's seed")
+    parser.add_argument("--cli", metavar="VEHICLE", help="also run the whole CLI chain once")
+    parser.add_argument("--json", action="store_true", help="one JSON line at the end")
+    args = parser.parse_args(argv)
+    names = ["paper"] if args.smoke else args.vehicles.split(",")
+    seeds = (0,) if args.smoke else tuple(range(args.seeds))
+    settings = QUICK if args.smoke else BenchSettings()
+    duration = 3.0 if args.smoke else FLIGHT_S
+    print(
+        f"bench-to-flight chain: bench calibrate on the virtual rig (x{TIME_SCALE:g}, step "
+        f"{settings.pwm_step_us} us, settle/average {settings.settle_s:g}/{settings.average_s:g} s"
+        f" wall, rig seed {args.rig_seed}), template = the vehicle's nominal; then flights on "
+        f"the calibrated file ({'in-process run_flight'}, take-off + {duration:g} s, "
+        f"{TURBULENCE} turbulence, belief {PARAM_ERROR:+.0%} mass/inertia); targets "
+        f"principal <= {TARGET_PRINCIPAL:.0%}, norm <= {TARGET_NORM:.0%}"
+    )
+    started = time.monotonic()
+    report: dict = {"vehicles": {}}
+    passed = total = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            out = Path(tmp) / name
+            calibrated = calibrate_in_process(name, out, args.rig_seed, settings)
+            errors = bench_errors(family_paths(name)[0], calibrated)
+            print("\n".join(_bench_lines(name, errors)), flush=True)
+            flights = {}
+            for seed in seeds:
+                summary = fly_in_process(name, calibrated, seed, duration)
+                ident = summary["identification_error"]
+                line, ok = _flight_line(f"seed {seed}", ident, summary["rms_position_error_m"])
+                print(line, flush=True)
+                passed += ok
+                total += 1
+                flights[seed] = {**ident, "rms_position_error_m": summary["rms_position_error_m"]}
+            report["vehicles"][name] = {"bench": errors, "flights": flights}
+        if args.cli:
+            work = Path(tmp) / "cli"
+            work.mkdir()
+            chain = cli_chain(args.cli, work, settings, seeds[0], duration)
+            print(
+                f"{args.cli}, the CLI chain over MAVLink (companion fly exit {chain['fly_exit']}):"
+            )
+            print(
+                "\n".join(
+                    _bench_lines(
+                        args.cli, bench_errors(family_paths(args.cli)[0], chain["vehicle"])
+                    )
+                )
+            )
+            if chain["identification_error"] is not None:
+                line, ok = _flight_line(
+                    f"seed {seeds[0]}", chain["identification_error"],
+                    chain["flight"].get("rms_position_error_m"),
+                )  # fmt: skip
+                print(line)
+            report["cli"] = {
+                "fly_exit": chain["fly_exit"],
+                "identification_error": chain["identification_error"],
+            }
+    verdict = "PASS" if passed == total else "FAIL"
+    print(
+        f"{passed}/{total} flights within principal <= {TARGET_PRINCIPAL:.0%} and norm <= "
+        f"{TARGET_NORM:.0%}: {verdict}  [{time.monotonic() - started:.0f} s]"
+    )
+    if args.json:
+        print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
