@@ -125,15 +125,26 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", *args]
 
 
-def cli_chain(name: str, work: Path, settings: BenchSettings, seed: int, duration_s: float) -> dict:
+def cli_chain(
+    name: str,
+    work: Path,
+    settings: BenchSettings,
+    seed: int,
+    duration_s: float,
+    nominal_path: Path | None = None,
+    param_error: float = PARAM_ERROR,
+) -> dict:
     """The chain as a user runs it, every step a subprocess (real pty, real UDP).
 
-    Returns ``calibrate`` (the JSON ``bench calibrate`` printed), ``vehicle`` (the
-    calibrated file), ``flight`` (the JSON ``companion fly`` printed), ``fly_exit`` and
+    ``nominal_path`` is the template ``bench calibrate`` is given (default: ``name``'s
+    nominal) and ``param_error`` the ``companion fly --param-error``. Returns ``calibrate``
+    (the JSON ``bench calibrate`` printed), ``vehicle`` (the calibrated file), ``flight``
+    (the JSON ``companion fly`` printed), ``fly_exit``, ``fly_stderr`` and
     ``identification_error`` (the identified body against the truth file)."""
     from companion.link import Link
 
-    truth_path, nominal_path = family_paths(name)
+    truth_path, family_nominal = family_paths(name)
+    nominal_path = nominal_path or family_nominal
     emulate = subprocess.Popen(
         _cli("bench.cli", "emulate", "--truth", str(truth_path), "--json",
              "--time-scale", f"{TIME_SCALE:g}", "--seed", str(RIG_SEED)),
@@ -165,7 +176,7 @@ def cli_chain(name: str, work: Path, settings: BenchSettings, seed: int, duratio
     try:
         fly = subprocess.run(
             _cli("companion.cli", "fly", "--connect", f"udpin:127.0.0.1:{udp_port}", "--lockstep",
-                 "--nominal", str(vehicle), "--param-error", f"{PARAM_ERROR:g}",
+                 "--nominal", str(vehicle), "--param-error", f"{param_error:g}",
                  "--duration", f"{duration_s:g}", "--json"),
             capture_output=True, text=True, timeout=CLI_TIMEOUT_S,
         )  # fmt: skip
