@@ -127,8 +127,8 @@ def test_fit_alone_rewrites_the_outputs_from_the_sweep_log(calibrated, tmp_path)
         assert again["motors"][m]["thrust_n_at_pwm"] == pytest.approx(
             report["motors"][m]["thrust_n_at_pwm"]
         )
-        ci = again["motors"][m]["curved_params"]["c0_n"]["ci95"]
-        assert ci[0] < again["motors"][m]["curved_params"]["c0_n"]["value"] < ci[1]
+        ci = again["motors"][m]["curved_params"]["thrust_1500_us_n"]["ci95"]
+        assert ci[0] < again["motors"][m]["curved_params"]["thrust_1500_us_n"]["value"] < ci[1]
     assert load_vehicle(tmp_path / "vehicle.toml").name.endswith("-bench")
     assert not list(tmp_path.glob("*.png"))
 
