@@ -40,6 +40,9 @@ CONFIDENCE = 0.95
 DW_STRUCTURE = 1.0
 """A Durbin-Watson statistic below this flags structure the model misses."""
 CURVE_TABLE_STEP_US = 50.0
+SMOOTH_MIN_KNOTS = 6
+SMOOTH_LAMBDAS = np.concatenate([[0.0], np.logspace(-6, 2, 33)])
+"""Penalty weights tried (relative to the design's scale); 0 is the plain table."""
 TURNAROUND_US = 150.0
 """Falling steps this close to the top are left out: there the sensors' hysteresis is
 between its branches (neither the rising nor the falling one)."""
@@ -177,6 +180,45 @@ def _lstsq(design: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return coef, cov, res, tval
 
 
+def _smoothed_lstsq(
+    design: np.ndarray, y: np.ndarray, knots_us: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """:func:`_lstsq` with a penalty ``lam * |third differences of the levels|^2``, ``lam``
+    chosen by generalised cross-validation.
+
+    The levels of neighbouring steps share their noise: a quadratic (the old model) is
+    not penalised at all, a large ``lam`` gives it back and ``lam = 0`` is the plain table.
+    The covariance is the penalised estimator's (``sigma^2 A A^T``), with ``sigma^2`` from
+    the residuals over the effective degrees of freedom."""
+    n, p = design.shape
+    k = knots_us.size
+    if k < SMOOTH_MIN_KNOTS:
+        return _lstsq(design, y)
+    diff = np.diff(np.eye(k), n=3, axis=0)
+    penalty = np.zeros((p, p))
+    penalty[:k, :k] = diff.T @ diff
+    gram = design.T @ design
+    scale = float(np.trace(gram) / np.trace(penalty))
+    best = None
+    for lam in scale * SMOOTH_LAMBDAS:
+        solve = np.linalg.pinv(gram + lam * penalty) @ design.T
+        coef = solve @ y
+        res = y - design @ coef
+        edf = float(np.trace(design @ solve))
+        if n - edf < 1.0:
+            continue
+        gcv = n * float(res @ res) / (n - edf) ** 2
+        if best is None or gcv < best[0]:
+            best = (gcv, coef, res, solve, edf)
+    if best is None:
+        return _lstsq(design, y)
+    _, coef, res, solve, edf = best
+    dof = n - edf
+    cov = float(res @ res) / dof * (solve @ solve.T)
+    tval = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+    return coef, cov, res, tval
+
+
 def _estimate(value: float, se: float, tval: float) -> Estimate:
     return Estimate(float(value), float(se), (float(value - tval * se), float(value + tval * se)))
 
@@ -229,7 +271,7 @@ def fit_motor(
         cols.append(np.column_stack([d, d * s, d * s**2]))
     design = np.column_stack(cols)
     if has_branch or len(steps) > k:
-        coef, cov, res, tval = _lstsq(design, y)
+        coef, cov, res, tval = _smoothed_lstsq(design, y, knots)
     else:
         # One step per level: the levels are the step means, their errors the windows'.
         se = np.array([st.thrust_se_n for st in steps], dtype=float)

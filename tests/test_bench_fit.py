@@ -169,3 +169,19 @@ def test_without_rpm_or_torque_there_is_no_k2_and_no_torque_ratio():
     fit = fit_motor(1, steps)
     assert fit.k2_n_s2 is None and fit.torque_ratio_m is None
     assert fit.usable_range_us[0] == 1100
+
+
+def test_smoothing_the_levels_halves_the_noise_of_the_step_means():
+    ups = np.arange(1100, 2001, 50, dtype=float)
+    seq = [(p, -1) for p in ups] + [(p, 1) for p in ups[-2::-1]]
+    fit_err, raw_err = [], []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        steps = [StepMean(p, d, _s_curve(p) + 0.01 * rng.standard_normal(), 0.01, 100)
+                 for p, d in seq]  # fmt: skip
+        fit = fit_motor(1, steps)
+        raw = {p: np.mean([s.thrust_n for s in steps if s.pwm_us == p]) for p in ups}
+        grid = ups[(ups >= 1200) & (ups <= 1850)]  # both branches measured
+        fit_err.append(fit.thrust_n(grid) - _s_curve(grid))
+        raw_err.append(np.array([raw[p] for p in grid]) - _s_curve(grid))
+    assert np.sqrt(np.mean(np.square(fit_err))) < 0.7 * np.sqrt(np.mean(np.square(raw_err)))
