@@ -1,9 +1,11 @@
 // Reference firmware of the thrust rig: the board side of docs/bench_protocol.md.
 //
 // Board: an Arduino Mega 2560 (8 analog inputs for 4 motors x 2 FSR-402 pucks) or any
-// Arduino-class board with enough analog pins. Each FSR is in a voltage divider: FSR from
-// +5 V to the analog pin, R_M from the pin to ground, so Vout = Vcc * R_M / (R_M + R_FSR).
-// ESCs on the Servo pins below. Optional channels are compiled in with the HAVE_* macros.
+// Arduino-class board with enough analog pins (an Uno's ATmega328P in TQFP has A6/A7).
+// Each FSR is in a voltage divider: FSR from +5 V to the analog pin, R_M from the pin to
+// ground, so Vout = Vcc * R_M / (R_M + R_FSR). ESCs on ESC_PINS, driven by the Timer1 servo
+// driver below. Optional channels are compiled in with the HAVE_* macros.
+// Build: bench/firmware/Makefile (Debian's gcc-avr and arduino-core-avr, no IDE needed).
 //
 // The same behaviour is implemented in Python by bench/board.py (the virtual rig); keep
 // them in step. Protocol version 1.
@@ -12,8 +14,6 @@
 // runs at a time; no valid host line for 500 ms while armed -> all motors to minimum,
 // disarmed, "WDT" sent, and PWM refused until an explicit ARM (latched). On boards with
 // native USB (Leonardo, Micro, Due native port) a closed port (DTR drop) stops at once.
-
-#include <Servo.h>
 
 #define PROTOCOL_VERSION 1
 #define FIRMWARE "thrust-rig-ino"
@@ -26,17 +26,120 @@
 #define WATCHDOG_MS 500UL
 #define READY_REPEAT_MS 1000UL
 #define LINE_MAX 160
-#define BAUD 115200
+#define BAUD 115200UL
+#define PWM_FIELD_MIN 800
+#define PWM_FIELD_MAX 2200
+#define MOTOR_FIELD_MAX 16
+#define STREAM_FIELD_MAX_MS 60000
+#define LOAD_FIELD_MAX_G 100000.0
+#define LONG_FIELD_MAX 2147483647L
+#define SENSORS (MOTORS * SENSORS_PER_MOTOR)
+#define UART_BITS_PER_BYTE 10UL  // 8N1: start, 8 data, stop
 
 // #define HAVE_RPM      // optical tachometer on an interrupt pin
 // #define HAVE_VOLTAGE  // battery divider on A8
 // #define HAVE_CURRENT  // current sensor on A9
 // #define HAVE_TORQUE   // HX711 torque cell
 
+// The longest sample line: "$S," + 10-digit ms + ",m,pwm,a,n" + ",adc" per sensor +
+// the optional fields + "*HH\n" (32 bytes + 5 per sensor for fewer than 10 sensors, 4-digit
+// counts); the widths of the optional channels count only when measured.
+#define OPTIONAL_DIGITS (OPT_RPM_DIGITS + OPT_MV_DIGITS + OPT_MA_DIGITS + OPT_TORQUE_DIGITS)
+#ifdef HAVE_RPM
+#define OPT_RPM_DIGITS 6
+#else
+#define OPT_RPM_DIGITS 0
+#endif
+#ifdef HAVE_VOLTAGE
+#define OPT_MV_DIGITS 5
+#else
+#define OPT_MV_DIGITS 0
+#endif
+#ifdef HAVE_CURRENT
+#define OPT_MA_DIGITS 6
+#else
+#define OPT_MA_DIGITS 0
+#endif
+#ifdef HAVE_TORQUE
+#define OPT_TORQUE_DIGITS 8
+#else
+#define OPT_TORQUE_DIGITS 0
+#endif
+#define SAMPLE_LINE_MAX_BYTES (32UL + 5UL * SENSORS + OPTIONAL_DIGITS)
+// The shortest stream period the link carries: a whole sample line in one period.
+#define STREAM_MIN_MS \
+  ((SAMPLE_LINE_MAX_BYTES * UART_BITS_PER_BYTE * 1000UL + BAUD - 1) / BAUD)
+
 const uint8_t ESC_PINS[MOTORS] = {2, 3, 5, 6};
 const uint8_t FSR_PINS[MOTORS * SENSORS_PER_MOTOR] = {A0, A1, A2, A3, A4, A5, A6, A7};
 
-Servo escs[MOTORS];
+// --- ESC pulses: a Timer1 servo driver --------------------------------------------------
+// Timer1 counts in 0.5 us ticks (prescaler 8 at 16 MHz). A frame is the channels' pulses one
+// after another, then low until SERVO_FRAME_US (50 Hz, as the Arduino Servo library). The
+// compare-match interrupt ends one pulse and starts the next, so a new width takes effect
+// at that channel's next pulse; servoRestartFrame() starts a frame at once so that a stop
+// does not wait for the rest of a 20 ms frame.
+#define SERVO_FRAME_US 20000UL
+#define SERVO_PRESCALER 8UL
+#define SERVO_TICKS_PER_US (F_CPU / SERVO_PRESCALER / 1000000UL)
+#define SERVO_RESTART_TICKS 32  // 16 us: time for the ISR to be entered after a restart
+#define SERVO_IDLE (-1)
+
+static volatile uint8_t *servoPort[MOTORS];
+static uint8_t servoMask[MOTORS];
+static volatile uint16_t servoTicks[MOTORS];
+static volatile int8_t servoChannel = SERVO_IDLE;
+
+void servoWrite(uint8_t channel, int us) {
+  uint16_t ticks = (uint16_t)us * SERVO_TICKS_PER_US;
+  uint8_t sreg = SREG;
+  cli();
+  servoTicks[channel] = ticks;
+  SREG = sreg;
+}
+
+void servoBegin(int us) {
+  for (uint8_t i = 0; i < MOTORS; i++) {
+    pinMode(ESC_PINS[i], OUTPUT);
+    digitalWrite(ESC_PINS[i], LOW);
+    servoPort[i] = portOutputRegister(digitalPinToPort(ESC_PINS[i]));
+    servoMask[i] = digitalPinToBitMask(ESC_PINS[i]);
+    servoWrite(i, us);
+  }
+  uint8_t sreg = SREG;
+  cli();
+  TCCR1A = 0;
+  TCCR1B = _BV(CS11);  // normal mode, clk/8
+  TCNT1 = 0;
+  OCR1A = SERVO_RESTART_TICKS;
+  TIFR1 = _BV(OCF1A);
+  TIMSK1 |= _BV(OCIE1A);
+  SREG = sreg;
+}
+
+void servoRestartFrame() {
+  uint8_t sreg = SREG;
+  cli();
+  if (servoChannel == SERVO_IDLE) OCR1A = TCNT1 + SERVO_RESTART_TICKS;
+  SREG = sreg;
+}
+
+ISR(TIMER1_COMPA_vect) {
+  if (servoChannel == SERVO_IDLE) TCNT1 = 0;  // a frame starts
+  else *servoPort[servoChannel] &= ~servoMask[servoChannel];
+  servoChannel++;
+  if (servoChannel < MOTORS) {
+    *servoPort[servoChannel] |= servoMask[servoChannel];
+    OCR1A = TCNT1 + servoTicks[servoChannel];
+  } else {
+    servoChannel = SERVO_IDLE;
+    uint16_t frameEnd = SERVO_FRAME_US * SERVO_TICKS_PER_US;
+    uint16_t now = TCNT1;
+    OCR1A = now + SERVO_RESTART_TICKS < frameEnd ? frameEnd : now + SERVO_RESTART_TICKS;
+  }
+}
+
+// --- rig state ------------------------------------------------------------------------
 int pwmUs[MOTORS];
 int activeMotor = 0;
 bool inSession = false;
@@ -76,8 +179,9 @@ void sendErr(const char *code, const char *detail) {
 void stopAll() {
   for (int i = 0; i < MOTORS; i++) {
     pwmUs[i] = PWM_MIN_US;
-    escs[i].writeMicroseconds(PWM_MIN_US);
+    servoWrite(i, PWM_MIN_US);
   }
+  servoRestartFrame();
   armed = false;
 }
 
@@ -109,49 +213,83 @@ bool parseInt(const char *text, long lo, long hi, long *out) {
   return true;
 }
 
+// Fields (type included) of each host message; 0 for a type the host does not send.
+int fieldCount(const char *type) {
+  if (!strcmp(type, "ARM") || !strcmp(type, "DISARM")) return 1;
+  if (!strcmp(type, "HELLO") || !strcmp(type, "PING") || !strcmp(type, "STREAM") ||
+      !strcmp(type, "LOAD"))
+    return 2;
+  if (!strcmp(type, "PWM")) return 3;
+  return 0;
+}
+
+bool validLoad(const char *text) {
+  if (!strcmp(text, "OFF")) return true;
+  if (!*text) return false;
+  char *end;
+  double grams = strtod(text, &end);
+  return !*end && grams >= 0.0 && grams <= LOAD_FIELD_MAX_G;
+}
+
+void startSession() {
+  stopAll();
+  inSession = true;
+  latched = false;
+  streamPeriodMs = 0;
+  activeMotor = 0;
+  lastValidMs = millis();
+  char ver[80];
+  const char *fields =
+#if defined(HAVE_RPM) || defined(HAVE_VOLTAGE) || defined(HAVE_CURRENT) || defined(HAVE_TORQUE)
+      ""
+#ifdef HAVE_RPM
+      "R"
+#endif
+#ifdef HAVE_VOLTAGE
+      "V"
+#endif
+#ifdef HAVE_CURRENT
+      "I"
+#endif
+#ifdef HAVE_TORQUE
+      "T"
+#endif
+#else
+      "-"
+#endif
+      ;
+  snprintf(ver, sizeof(ver), "VER,%d,%s,%d,%d,%ld,%d,%s", PROTOCOL_VERSION, FIRMWARE, MOTORS,
+           SENSORS_PER_MOTOR, R_M_OHM, ADC_MAX, fields);
+  sendBody(ver);
+}
+
+// Checks in the order bench/board.py makes them: the message's form (UNKNOWN, MALFORMED),
+// then HELLO, then the session, then what the command asks.
 void handleBody(char *body) {
   char *f[8];
   int n = splitFields(body, f, 8);
-  long v, m;
-  if (!strcmp(f[0], "HELLO")) {
-    if (n != 2 || !parseInt(f[1], 0, 1000, &v)) return sendErr("MALFORMED", "HELLO version");
+  int want = fieldCount(f[0]);
+  if (!want) return sendErr("UNKNOWN", f[0]);
+  if (n != want) return sendErr("MALFORMED", "field count");
+  bool hello = !strcmp(f[0], "HELLO"), ping = !strcmp(f[0], "PING");
+  bool stream = !strcmp(f[0], "STREAM"), load = !strcmp(f[0], "LOAD");
+  bool pwm = !strcmp(f[0], "PWM");
+  long v = 0, m = 0;
+  if ((hello || ping) && !parseInt(f[1], 0, LONG_FIELD_MAX, &v))
+    return sendErr("MALFORMED", "not a count");
+  if (stream && !parseInt(f[1], 0, STREAM_FIELD_MAX_MS, &v))
+    return sendErr("MALFORMED", "STREAM period");
+  if (load && !validLoad(f[1])) return sendErr("MALFORMED", "LOAD grams");
+  if (pwm && (!parseInt(f[1], 1, MOTOR_FIELD_MAX, &m) ||
+              !parseInt(f[2], PWM_FIELD_MIN, PWM_FIELD_MAX, &v)))
+    return sendErr("MALFORMED", "PWM motor us");
+  if (hello) {
     if (v != PROTOCOL_VERSION) return sendErr("VERSION", "board speaks 1");
-    stopAll();
-    inSession = true;
-    latched = false;
-    streamPeriodMs = 0;
-    activeMotor = 0;
-    lastValidMs = millis();
-    char ver[80];
-    const char *fields =
-#if defined(HAVE_RPM) || defined(HAVE_VOLTAGE) || defined(HAVE_CURRENT) || defined(HAVE_TORQUE)
-        ""
-#ifdef HAVE_RPM
-        "R"
-#endif
-#ifdef HAVE_VOLTAGE
-        "V"
-#endif
-#ifdef HAVE_CURRENT
-        "I"
-#endif
-#ifdef HAVE_TORQUE
-        "T"
-#endif
-#else
-        "-"
-#endif
-        ;
-    snprintf(ver, sizeof(ver), "VER,%d,%s,%d,%d,%ld,%d,%s", PROTOCOL_VERSION, FIRMWARE, MOTORS,
-             SENSORS_PER_MOTOR, R_M_OHM, ADC_MAX, fields);
-    return sendBody(ver);
+    return startSession();
   }
   if (!inSession) return sendErr("NO_SESSION", "send HELLO first");
-  bool known = !strcmp(f[0], "PING") || !strcmp(f[0], "ARM") || !strcmp(f[0], "DISARM") ||
-               !strcmp(f[0], "PWM") || !strcmp(f[0], "STREAM") || !strcmp(f[0], "LOAD");
-  if (!known) return sendErr("UNKNOWN", f[0]);
   lastValidMs = millis();  // a valid host line feeds the watchdog
-  if (!strcmp(f[0], "PING")) return;
+  if (ping) return;
   if (!strcmp(f[0], "ARM")) {
     armed = true;
     latched = false;
@@ -161,25 +299,26 @@ void handleBody(char *body) {
     stopAll();
     return sendBody("ACK,DISARM");
   }
-  if (!strcmp(f[0], "STREAM")) {
-    if (n != 2 || !parseInt(f[1], 0, 60000, &v)) return sendErr("MALFORMED", "STREAM period");
+  if (stream) {
+    // A period shorter than a sample line takes on the wire is raised to the shortest the
+    // link carries; the ACK says which period the board holds.
+    if (v && v < (long)STREAM_MIN_MS) v = STREAM_MIN_MS;
     streamPeriodMs = v;
     nextSampleMs = millis();
     char ack[24];
     snprintf(ack, sizeof(ack), "ACK,STREAM,%ld", v);
     return sendBody(ack);
   }
-  if (!strcmp(f[0], "LOAD")) return sendErr("UNSUPPORTED", "place the weights by hand");
+  if (load) return sendErr("UNSUPPORTED", "place the weights by hand");
   // PWM,motor,us
-  if (n != 3 || !parseInt(f[1], 1, MOTORS, &m) || !parseInt(f[2], 800, 2200, &v))
-    return sendErr("MALFORMED", "PWM motor us");
+  if (m > MOTORS) return sendErr("RANGE", "motor not on this rig");
   if (v < PWM_MIN_US || v > PWM_MAX_US) return sendErr("RANGE", "pwm outside 1000..2000");
   if (v > PWM_MIN_US) {
     if (!armed) return sendErr(latched ? "LATCHED" : "NOT_ARMED", "send ARM first");
     if (anyOtherRunning(m)) return sendErr("BUSY", "another motor is running");
   }
   pwmUs[m - 1] = v;
-  escs[m - 1].writeMicroseconds(v);
+  servoWrite(m - 1, v);
   activeMotor = m;
   char ack[24];
   snprintf(ack, sizeof(ack), "ACK,PWM,%ld,%ld", m, v);
@@ -192,7 +331,12 @@ void handleLine(char *raw, uint8_t len) {
   char *star = strrchr(raw, '*');
   if (!star || (raw + len) - star - 1 < 2) return sendErr("TRUNCATED", "no checksum");
   if ((raw + len) - star - 1 > 2) return sendErr("FRAMING", "bytes after checksum");
-  long want = strtol(star + 1, NULL, 16);
+  for (char *c = raw + 1; c < star; c++)
+    if (*c < 0x20 || *c > 0x7E || *c == '$' || *c == '*')
+      return sendErr("FRAMING", "reserved or unprintable byte");
+  char *hexEnd;
+  long want = strtol(star + 1, &hexEnd, 16);
+  if (*hexEnd) return sendErr("FRAMING", "checksum is not hex");
   if (checksumOf(raw + 1, star - raw - 1) != want) return sendErr("CHECKSUM", "");
   *star = '\0';
   handleBody(raw + 1);
@@ -211,11 +355,8 @@ void sendSample(unsigned long now) {
 }
 
 void setup() {
-  for (int i = 0; i < MOTORS; i++) {
-    escs[i].attach(ESC_PINS[i]);
-    escs[i].writeMicroseconds(PWM_MIN_US);
-    pwmUs[i] = PWM_MIN_US;
-  }
+  for (int i = 0; i < MOTORS; i++) pwmUs[i] = PWM_MIN_US;
+  servoBegin(PWM_MIN_US);
   Serial.begin(BAUD);
   nextReadyMs = millis();
 }
