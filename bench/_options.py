@@ -8,7 +8,6 @@ from collections.abc import Callable
 
 from bench.client import (
     BAUD,
-    DEFAULT_STREAM_MS,
     READY_TIMEOUT_S,
     SAMPLE_TIMEOUT_S,
     STUCK_WINDOW_S,
@@ -37,13 +36,14 @@ def add_port(parser: argparse.ArgumentParser) -> None:
         "--ready-timeout",
         type=float,
         default=READY_TIMEOUT_S,
-        help="seconds to wait for the board's READY after opening (default %(default)s)",
+        help="seconds the handshake may take after opening (default %(default)s)",
     )
     parser.add_argument(
         "--stream-period-ms",
         type=int,
-        default=DEFAULT_STREAM_MS,
-        help="sample period asked of the board, ms (default %(default)s; 10 on a real 115200 link)",
+        default=None,
+        help="sample period asked of the board, ms (default: the shortest the link carries"
+        " at --baud; the board may hold a longer one and says so)",
     )
     parser.add_argument(
         "--sample-timeout",

@@ -9,6 +9,7 @@ Rules (see docs/bench_protocol.md):
 - until a valid HELLO the board announces ``READY`` every :data:`READY_REPEAT_S`;
 - ``HELLO`` with another version gets ``ERR,VERSION``; with ours, ``VER`` and a new session
   (disarmed, stream off, known load off);
+- ``STREAM`` below the shortest period the link carries is raised to it (the ACK says);
 - ``ARM`` allows PWM above the minimum and clears a watchdog latch; ``DISARM`` puts every
   motor to the minimum; a PWM above the minimum while disarmed gets ``ERR,NOT_ARMED``;
 - one motor at a time: a PWM above the minimum for a motor while another runs gets
@@ -63,6 +64,18 @@ class BoardConfig:
     firmware: str = FIRMWARE_NAME
     supports_load: bool = True
     ready_repeat_s: float = READY_REPEAT_S
+    link_baud: int | None = None
+    """The serial link's baud rate, which bounds the stream period as on the firmware;
+    None for a pseudo-terminal, which carries any rate."""
+
+    def min_stream_period_ms(self) -> int:
+        """The shortest stream period the link carries (1 ms without a baud limit)."""
+        if self.link_baud is None:
+            return 1
+        line = p.sample_line_max_bytes(
+            self.motors, self.motors * self.sensors_per_motor, self.fields, self.adc_max
+        )
+        return p.min_stream_period_ms(line, self.link_baud)
 
 
 class BoardCore:
@@ -161,7 +174,10 @@ class BoardCore:
             case p.Disarm():
                 events = self._stop_all(now_s, "disarm")
                 return [p.encode(p.Ack("DISARM"))], events
-            case p.Stream(period_ms=ms):
+            case p.Stream(period_ms=asked):
+                # As the firmware: a period the link cannot carry is raised to one it can,
+                # and the ACK says which.
+                ms = max(asked, c.min_stream_period_ms()) if asked else 0
                 self.stream_period_s = ms / 1000.0
                 self._next_sample_s = now_s
                 return [p.encode(p.Ack("STREAM", (str(ms),)))], []

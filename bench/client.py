@@ -2,8 +2,12 @@
 
 Safety rules it enforces:
 
-- it waits for the board's READY (opening the port resets an Arduino through DTR) and
-  checks the protocol version before anything else;
+- it says HELLO at once and again every :data:`HELLO_RETRY_S` (and on a READY) until the
+  board answers, for up to :data:`READY_TIMEOUT_S` (opening the port resets an Arduino
+  through DTR and its bootloader takes a while), and checks the protocol version before
+  anything else;
+- it asks for the shortest stream period the link carries and uses the one the board says
+  it holds;
 - a keepalive thread pings every :data:`KEEPALIVE_S` so the board's 500 ms watchdog stays
   fed, but only while the main thread shows progress: a hung host lets the watchdog fire;
 - PWM commands are clamped by a slew limit (ramps) and refused above the PWM limit;
@@ -49,7 +53,10 @@ from bench.errors import (
 BAUD = 115200
 READ_TIMEOUT_S = 0.01
 READY_TIMEOUT_S = 3.0
-"""An Arduino's bootloader takes about 1.6 s after the DTR reset."""
+"""How long the handshake may take: an Arduino's bootloader takes about 1.6 s after the
+DTR reset."""
+HELLO_RETRY_S = 0.25
+"""HELLO is repeated this often until the board answers (a resetting board drops it)."""
 REPLY_TIMEOUT_S = 1.0
 KEEPALIVE_S = 0.1
 HEARTBEAT_STALE_S = 1.0
@@ -58,7 +65,6 @@ SAMPLE_TIMEOUT_S = 0.25
 STUCK_WINDOW_S = 0.2
 RAMP_PERIOD_S = 0.02
 SAMPLE_BUFFER = 100000
-DEFAULT_STREAM_MS = 2
 
 
 @dataclass(frozen=True)
@@ -175,6 +181,8 @@ class BenchClient:
         self.armed = False
         self.active_motor = 0
         self.commanded_us = self.limits.pwm_min_us
+        self.stream_period_ms = 0
+        """The sample period the board holds (its ACK to STREAM), 0 when not streaming."""
         self.thrust_of: Callable[[p.Sample], float] | None = None
         """Set by the sweep: thrust (N) of a sample, for the thrust limit."""
         self.stopped_reason: str | None = None
@@ -208,14 +216,24 @@ class BenchClient:
         return client
 
     def _handshake(self, port: str, ready_timeout_s: float) -> None:
-        ready = self._wait_reply(lambda m: isinstance(m, p.Ready), ready_timeout_s)
-        if ready is None:
-            self._log(f"no READY from {port} within {ready_timeout_s:.1f} s; trying HELLO")
-        self.send(p.Hello(p.PROTOCOL_VERSION))
-        ver = self._wait_reply(lambda m: isinstance(m, p.Version | p.Err), REPLY_TIMEOUT_S)
+        # A leading newline ends whatever partial line the board holds; a board that is
+        # up answers HELLO at once, one that resets sends READY and then hears the next.
+        deadline = self._clock() + ready_timeout_s
+        ver: p.Message | None = None
+        while ver is None:
+            self._write_raw(p.TERMINATOR + p.encode(p.Hello(p.PROTOCOL_VERSION)))
+            left = deadline - self._clock()
+            if left <= 0:
+                break
+            reply = self._wait_reply(
+                lambda m: isinstance(m, p.Version | p.Err | p.Ready), min(HELLO_RETRY_S, left)
+            )
+            if not isinstance(reply, p.Ready):
+                ver = reply
         if ver is None:
             raise HandshakeError(
-                f"no answer from {port}: is it the rig, at {self.link.baudrate} baud?"
+                f"no answer from {port} within {ready_timeout_s:.1f} s: is it the rig,"
+                f" at {self.link.baudrate} baud?"
             )
         if isinstance(ver, p.Err):
             raise HandshakeError(
@@ -254,10 +272,12 @@ class BenchClient:
 
     def send(self, msg: p.Message) -> None:
         """Write one framed line; a failing port trips :class:`PortLostError`."""
-        line = p.encode(msg)
+        self._write_raw(p.encode(msg))
+
+    def _write_raw(self, data: bytes) -> None:
         try:
             with self._write_lock:
-                self.link.write(line)
+                self.link.write(data)
         except (serial.SerialException, OSError) as exc:
             self.trip(PortLostError(f"serial port lost while writing: {exc}"))
             raise self._fault from exc  # type: ignore[misc]
@@ -430,11 +450,30 @@ class BenchClient:
                 return
 
     # -- commands -----------------------------------------------------------------------
-    def stream(self, period_ms: int = DEFAULT_STREAM_MS) -> None:
-        """Start (or with 0 stop) the sample stream."""
-        self.request(p.Stream(period_ms), "STREAM")
+    def link_period_ms(self) -> int:
+        """The shortest sample period this link's baud rate carries for the board's samples."""
+        if self.info is None:
+            raise BenchError("the client has not completed its handshake")
+        line = p.sample_line_max_bytes(
+            self.info.motors, self.info.sensor_count, self.info.fields, self.info.adc_max
+        )
+        return p.min_stream_period_ms(line, self.link.baudrate)
+
+    def stream(self, period_ms: int | None = None) -> int:
+        """Start (or with 0 stop) the sample stream, by default at the shortest period the
+        link carries; returns the period the board holds (its ACK), which may be longer."""
+        asked = self.link_period_ms() if period_ms is None else period_ms
+        ack = self.request(p.Stream(asked), "STREAM")
+        try:
+            held = int(ack.detail[0])
+        except (IndexError, ValueError) as exc:
+            raise ProtocolError(f"ACK,STREAM without a period: {ack}") from exc
+        if held != asked:
+            self._log(f"asked for a sample every {asked} ms; the board holds {held} ms")
+        self.stream_period_ms = held
         self._last_sample_s = self._clock()
-        self._streaming = period_ms > 0
+        self._streaming = held > 0
+        return held
 
     def arm(self) -> None:
         """ARM the board (after :func:`confirm_arming`)."""

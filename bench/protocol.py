@@ -33,6 +33,13 @@ PWM_FLOOR_US = 800
 PWM_CEIL_US = 2200
 OPTIONAL_FIELDS = "RVIT"
 """Letters of the optional sample fields a board declares in VER: rpm, voltage, current, torque."""
+UART_BITS_PER_BYTE = 10
+"""8N1: a start bit, 8 data bits, a stop bit."""
+TIME_DIGITS = 10
+"""A board's millisecond clock is 32 bits: up to 10 digits."""
+PWM_DIGITS = 4
+OPTIONAL_DIGITS = {"R": 6, "V": 5, "I": 6, "T": 8}
+"""Widest value of each optional sample field (rpm, mV, mA, uN*m)."""
 
 
 def checksum(body: bytes) -> int:
@@ -75,6 +82,27 @@ def unframe(line: bytes) -> str:
     if got != expected:
         raise ChecksumError(f"checksum {expected:02X} given, body sums to {got:02X}: {line[:40]!r}")
     return body.decode("ascii")
+
+
+def sample_line_max_bytes(motors: int, sensors: int, fields: str, adc_max: int) -> int:
+    """Bytes of the longest ``S`` line a board with this VER sends, terminator included."""
+    digits = (
+        TIME_DIGITS
+        + len(str(motors))
+        + PWM_DIGITS
+        + len("1")
+        + len(str(sensors))
+        + sensors * len(str(adc_max))
+        + sum(OPTIONAL_DIGITS[c] for c in fields)
+    )
+    # One comma before each of t, motor, pwm, armed, n, every count and every optional field.
+    commas = 5 + sensors + len(OPTIONAL_FIELDS)
+    return len("$S") + commas + digits + len("*HH\n")
+
+
+def min_stream_period_ms(line_bytes: int, baud: int) -> int:
+    """Shortest whole-millisecond period at which lines of ``line_bytes`` fit the link."""
+    return -(-line_bytes * UART_BITS_PER_BYTE * 1000 // baud)
 
 
 class LineFramer:

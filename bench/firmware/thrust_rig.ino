@@ -15,6 +15,8 @@
 // disarmed, "WDT" sent, and PWM refused until an explicit ARM (latched). On boards with
 // native USB (Leonardo, Micro, Due native port) a closed port (DTR drop) stops at once.
 
+#include <avr/sleep.h>
+
 #define PROTOCOL_VERSION 1
 #define FIRMWARE "thrust-rig-ino"
 #define MOTORS 4
@@ -74,14 +76,17 @@ const uint8_t ESC_PINS[MOTORS] = {2, 3, 5, 6};
 const uint8_t FSR_PINS[MOTORS * SENSORS_PER_MOTOR] = {A0, A1, A2, A3, A4, A5, A6, A7};
 
 // --- ESC pulses: a Timer1 servo driver --------------------------------------------------
-// Timer1 counts in 0.5 us ticks (prescaler 8 at 16 MHz). A frame is the channels' pulses one
-// after another, then low until SERVO_FRAME_US (50 Hz, as the Arduino Servo library). The
-// compare-match interrupt ends one pulse and starts the next, so a new width takes effect
-// at that channel's next pulse; servoRestartFrame() starts a frame at once so that a stop
-// does not wait for the rest of a 20 ms frame.
+// Timer1 runs free in 0.5 us ticks (prescaler 8 at 16 MHz). A frame is the channels' pulses
+// one after another, then low until SERVO_FRAME_US (50 Hz, as the Arduino Servo library).
+// Each compare match ends one pulse and starts the next, and the next compare is set from
+// this one (not from the counter's present value), so the interrupt's entry latency
+// cancels out of the widths. A new width takes effect at that
+// channel's next pulse; servoRestartFrame() starts a frame at once so that a stop does not
+// wait for the rest of a 20 ms frame.
 #define SERVO_FRAME_US 20000UL
 #define SERVO_PRESCALER 8UL
 #define SERVO_TICKS_PER_US (F_CPU / SERVO_PRESCALER / 1000000UL)
+#define SERVO_FRAME_TICKS ((uint16_t)(SERVO_FRAME_US * SERVO_TICKS_PER_US))
 #define SERVO_RESTART_TICKS 32  // 16 us: time for the ISR to be entered after a restart
 #define SERVO_IDLE (-1)
 
@@ -89,6 +94,7 @@ static volatile uint8_t *servoPort[MOTORS];
 static uint8_t servoMask[MOTORS];
 static volatile uint16_t servoTicks[MOTORS];
 static volatile int8_t servoChannel = SERVO_IDLE;
+static volatile uint16_t servoFrameStart;
 
 void servoWrite(uint8_t channel, int us) {
   uint16_t ticks = (uint16_t)us * SERVO_TICKS_PER_US;
@@ -125,17 +131,27 @@ void servoRestartFrame() {
 }
 
 ISR(TIMER1_COMPA_vect) {
-  if (servoChannel == SERVO_IDLE) TCNT1 = 0;  // a frame starts
-  else *servoPort[servoChannel] &= ~servoMask[servoChannel];
-  servoChannel++;
-  if (servoChannel < MOTORS) {
-    *servoPort[servoChannel] |= servoMask[servoChannel];
-    OCR1A = TCNT1 + servoTicks[servoChannel];
+  static uint8_t nowhere;  // the pin "cleared" at a frame's start, the pin "set" at its end
+  int8_t ch = servoChannel;
+  int8_t next = ch + 1;
+  volatile uint8_t *offPort = ch != SERVO_IDLE ? servoPort[ch] : &nowhere;
+  uint8_t offMask = ch != SERVO_IDLE ? servoMask[ch] : 0;
+  volatile uint8_t *onPort = next < MOTORS ? servoPort[next] : &nowhere;
+  uint8_t onMask = next < MOTORS ? servoMask[next] : 0;
+  // One pulse ends and the next starts in back-to-back stores, at the same point of every
+  // interrupt: the widths are the compare intervals.
+  *offPort &= ~offMask;
+  *onPort |= onMask;
+  if (next < MOTORS) {
+    if (next == 0) servoFrameStart = OCR1A;
+    OCR1A += servoTicks[next];
+    servoChannel = next;
   } else {
     servoChannel = SERVO_IDLE;
-    uint16_t frameEnd = SERVO_FRAME_US * SERVO_TICKS_PER_US;
-    uint16_t now = TCNT1;
-    OCR1A = now + SERVO_RESTART_TICKS < frameEnd ? frameEnd : now + SERVO_RESTART_TICKS;
+    // The frame's end, or at once if the pulses overran it (modular 16-bit arithmetic).
+    uint16_t end = servoFrameStart + SERVO_FRAME_TICKS;
+    uint16_t soonest = TCNT1 + SERVO_RESTART_TICKS;
+    OCR1A = (int16_t)(end - soonest) > 0 ? end : soonest;
   }
 }
 
@@ -354,8 +370,43 @@ void sendSample(unsigned long now) {
   sendBody(body);
 }
 
+// Everything the loop does is due at a millisecond tick (Timer0), a received byte or a sent
+// one, so the CPU idles until the next interrupt instead of spinning. Interrupts are off
+// from the check to the sleep instruction (sei takes effect after the next instruction), so
+// a byte that arrives in between wakes the sleep rather than waiting for the next tick.
+void idleUntilInterrupt() {
+  set_sleep_mode(SLEEP_MODE_IDLE);
+  cli();
+  if (!Serial.available()) {
+    sleep_enable();
+    sei();
+    sleep_cpu();
+    sleep_disable();
+  }
+  sei();
+}
+
+// The Arduino core starts every timer for analogWrite(); this sketch uses Timer0 (millis)
+// and Timer1 (servo pulses) only, so the others are stopped: no interrupts or output
+// compares from them (and a simulator has no timers to run for them).
+void stopUnusedTimers() {
+#ifdef TCCR2B
+  TCCR2B = 0;
+#endif
+#ifdef TCCR3B
+  TCCR3B = 0;
+#endif
+#ifdef TCCR4B
+  TCCR4B = 0;
+#endif
+#ifdef TCCR5B
+  TCCR5B = 0;
+#endif
+}
+
 void setup() {
   for (int i = 0; i < MOTORS; i++) pwmUs[i] = PWM_MIN_US;
+  stopUnusedTimers();
   servoBegin(PWM_MIN_US);
   Serial.begin(BAUD);
   nextReadyMs = millis();
@@ -406,4 +457,5 @@ void loop() {
     if (nextSampleMs < now) nextSampleMs = now + streamPeriodMs;
     sendSample(now);
   }
+  idleUntilInterrupt();
 }
