@@ -366,7 +366,10 @@ class BenchClient:
                 try:
                     msg = p.decode(line)
                 except ProtocolError as exc:
-                    self.trip(type(exc)(f"bad line from the board: {exc}"))
+                    # Before VER, a torn line is the port's opening (the tail of a line the
+                    # board was sending, boot noise): the handshake's HELLO starts afresh.
+                    if self.info is not None:
+                        self.trip(type(exc)(f"bad line from the board: {exc}"))
                     continue
                 self._dispatch(msg, now)
             late = now - self._last_sample_s

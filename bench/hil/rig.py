@@ -38,10 +38,11 @@ from companion.vehicle import Vehicle
 
 PHYSICS_STEP_US = 2000
 """Board time between two physics steps (the ADC inputs change at this rate)."""
-PULSE_JITTER_US = 6.0
+PULSE_JITTER_US = 10.0
 """Width changes up to this are interrupt latency on the pin, not a new command."""
-MOTOR_OFF_MARGIN_US = 8.0
-"""A pulse within this of the minimum is the motor-off command."""
+MOTOR_OFF_MARGIN_US = 20.0
+"""A pulse within this of the minimum is the motor-off command: an ESC's dead band (2 %
+of the range), which also covers the interrupt latency of the firmware's software pulses."""
 ESC_SIGNAL_TIMEOUT_US = 60000.0
 """An ESC without a pulse for three 50 Hz frames stops its motor."""
 START_TIMEOUT_S = 30.0
@@ -89,11 +90,13 @@ def parse_step(line: str, escs: int) -> StepReport:
 
 
 def esc_commands_us(report: StepReport, pwm_min_us: float) -> np.ndarray:
-    """What each ESC obeys: its last pulse width, or the minimum with no recent pulse."""
+    """What each ESC obeys: its last pulse width to the microsecond, the minimum within
+    :data:`MOTOR_OFF_MARGIN_US` of it (an ESC's dead band) or with no recent pulse."""
     out = np.full(len(report.widths_us), float(pwm_min_us))
     for i, (width, end) in enumerate(zip(report.widths_us, report.pulse_end_us, strict=True)):
-        if width > 0 and report.t_us - end <= ESC_SIGNAL_TIMEOUT_US:
-            out[i] = width
+        fresh = report.t_us - end <= ESC_SIGNAL_TIMEOUT_US
+        if fresh and width > pwm_min_us + MOTOR_OFF_MARGIN_US:
+            out[i] = round(width)
     return out
 
 
@@ -124,11 +127,13 @@ class FirmwareRig:
             else None
         )
         self.load_g: float | None = None
+        self._plates_pending = False
         self.board_s = 0.0
         self.widths_us: tuple[float, ...] = ()
         self._recorded_us = [0.0] * self.truth.motors
         self._host_lines = 0
         self._stderr = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115
+        self._stderr_tail = ""
         self._proc = subprocess.Popen(
             [
                 str(simulator),
@@ -148,11 +153,12 @@ class FirmwareRig:
         first = self._proc.stdout.readline() if self._proc.stdout else ""
         if not first.startswith("PORT "):
             self.stop()
-            raise RigError(f"the simulator did not start: {self._harness_error() or first!r}")
+            raise RigError(f"the simulator did not start: {self.harness_error() or first!r}")
         self.port = first.split(maxsplit=1)[1].strip()
         self._started_mono_s = time.monotonic()
         self.closed = False
-        self._thread = threading.Thread(target=self._serve, name="firmware-rig", daemon=True)
+        self._stop_requested = threading.Event()
+        self._thread = threading.Thread(target=self.serve, name="firmware-rig", daemon=True)
 
     # -- public -----------------------------------------------------------------------
     def start(self) -> FirmwareRig:
@@ -161,6 +167,10 @@ class FirmwareRig:
         self._thread.start()
         return self
 
+    def request_stop(self) -> None:
+        """Ask :meth:`serve` to return at its next step (safe from a signal handler)."""
+        self._stop_requested.set()
+
     def __enter__(self) -> FirmwareRig:
         return self.start()
 
@@ -168,9 +178,12 @@ class FirmwareRig:
         self.stop()
 
     def place_weights(self, grams: float | None) -> None:
-        """Put ``grams`` on every sensor (plates lifted off); None puts the plates back."""
+        """Put ``grams`` on every sensor (plates lifted off). None takes the weights off and
+        puts the plates back as hands do: the sensors unload for a physics step, then the
+        plates load them from zero (so their hysteresis is on the loading branch)."""
         with self._lock:
-            self.load_g = grams
+            self.load_g = 0.0 if grams is None else grams
+            self._plates_pending = grams is None
             self._record({"kind": "load", "t_s": self.board_s, "g": grams})
 
     def wait_board_s(self, t_s: float, timeout_s: float = 60.0) -> bool:
@@ -226,6 +239,7 @@ class FirmwareRig:
             if self._events_file is not None:
                 self._events_file.close()
                 self._events_file = None
+        self._stderr_tail = self.harness_error()
         self._stderr.close()
 
     def running(self) -> bool:
@@ -233,17 +247,22 @@ class FirmwareRig:
         return self._proc.poll() is None
 
     # -- loop -------------------------------------------------------------------------
-    def _serve(self) -> None:
+    def serve(self) -> None:
+        """Answer the simulator's steps until it ends or :meth:`request_stop`."""
         assert self._proc.stdout is not None and self._proc.stdin is not None
         last_us = 0.0
         try:
             for line in self._proc.stdout:
+                if self._stop_requested.is_set():
+                    break
                 report = parse_step(line, self.truth.motors)
                 commands = esc_commands_us(report, self.truth.pwm_min_us)
                 dt_s = (report.t_us - last_us) * 1e-6 * self.options.time_scale
                 last_us = report.t_us
                 with self._lock:
                     load_g = self.load_g
+                    if self._plates_pending:
+                        self.load_g, self._plates_pending = None, False
                 self.state = rig_model.advance(self.truth, self.state, commands, True, dt_s, load_g)
                 reading = rig_model.read(self.truth, self.state, 0, self._rng)
                 self._proc.stdin.write("A " + " ".join(map(str, reading.adc)) + "\n")
@@ -282,7 +301,10 @@ class FirmwareRig:
             self._events_file.write(json.dumps(event) + "\n")
             self._events_file.flush()
 
-    def _harness_error(self) -> str:
+    def harness_error(self) -> str:
+        """The end of what the simulator wrote on stderr (why it stopped, if it did)."""
+        if self._stderr.closed:
+            return self._stderr_tail
         with contextlib.suppress(OSError, ValueError):
             self._stderr.seek(0)
             return self._stderr.read().strip()[-400:]
