@@ -343,7 +343,7 @@ void handleBody(char *body) {
 
 void handleLine(char *raw, uint8_t len) {
   if (len == 0) return;
-  if (raw[0] != '$') return sendErr("FRAMING", "no leading $");
+  if (raw[0] != '$') return sendErr("FRAMING", "no leading dollar sign");
   char *star = strrchr(raw, '*');
   if (!star || (raw + len) - star - 1 < 2) return sendErr("TRUNCATED", "no checksum");
   if ((raw + len) - star - 1 > 2) return sendErr("FRAMING", "bytes after checksum");

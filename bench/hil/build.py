@@ -57,8 +57,14 @@ class BuildError(BenchError):
     """The firmware or the harness cannot be built (a missing package, a compile error)."""
 
 
+BUILD_DIR_ENV = "BENCH_HIL_BUILD_DIR"
+
+
 def default_build_dir() -> Path:
-    """A per-user cache: ``$XDG_CACHE_HOME/asymquad/bench-hil`` (or ``~/.cache/...``)."""
+    """``$BENCH_HIL_BUILD_DIR`` if set (a test session shares one), else a per-user cache:
+    ``$XDG_CACHE_HOME/asymquad/bench-hil`` (or ``~/.cache/...``)."""
+    if os.environ.get(BUILD_DIR_ENV):
+        return Path(os.environ[BUILD_DIR_ENV])
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "asymquad" / "bench-hil"
 

@@ -51,4 +51,4 @@ def parse_command(line: str) -> float | None:
 
 def command_for(grams: float | None) -> str:
     """The stdin line of ``bench emulate --firmware`` that places ``grams`` (None: off)."""
-    return "load off" if grams is None else f"load {grams:g}"
+    return "load off" if grams is None else f"load {float(grams)!r}"

@@ -26,6 +26,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -193,22 +194,28 @@ class FirmwareRig:
                 lambda: self.board_s >= t_s or self.closed, timeout=timeout_s
             ) and (self.board_s >= t_s)
 
-    def wait_event(self, match: dict, after_s: float = 0.0, timeout_s: float = 60.0) -> dict:
-        """The first event at or after board time ``after_s`` whose fields include ``match``;
+    def wait_event(
+        self,
+        kind: str,
+        match: Callable[[dict], bool],
+        after_s: float = 0.0,
+        timeout_s: float = 60.0,
+    ) -> dict:
+        """The first ``kind`` event at or after board time ``after_s`` that ``match`` accepts;
         raises :class:`RigError` if none comes within ``timeout_s`` of wall time."""
 
         def found() -> dict | None:
             for event in self.events:
-                if event["t_s"] >= after_s and all(event.get(k) == v for k, v in match.items()):
+                if event["kind"] == kind and event["t_s"] >= after_s and match(event):
                     return event
             return None
 
         with self._lock:
             if not self._lock.wait_for(lambda: found() is not None or self.closed, timeout_s):
-                raise RigError(f"no event {match} after {after_s:.3f} s of board time")
+                raise RigError(f"no {kind} event after {after_s:.3f} s of board time")
             event = found()
         if event is None:
-            raise RigError(f"the simulator ended before an event {match}")
+            raise RigError(f"the simulator ended before a {kind} event")
         return event
 
     def events_of(self, kind: str) -> list[dict]:
