@@ -28,6 +28,7 @@ DEBIAN_PACKAGES = (
     "pkg-config",
     "make",
     "gcc",
+    "libc6-dev",
 )
 ARDUINO_CORE = Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino")
 BUILD_TIMEOUT_S = 600.0
