@@ -10,11 +10,9 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -29,6 +27,7 @@ from bench.hil.hands import (
     parse_command,
     weights_asked,
 )
+from bench.hil.raw import REPLY_WAIT_S, RawLink, watchdog_trial
 from bench.hil.rig import (
     PULSE_JITTER_US,
     FirmwareRig,
@@ -45,8 +44,6 @@ needs_toolchain = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
 BENCH = [sys.executable, "-m", "bench.cli"]
 SERVO_FRAME_S = 0.020
 ELF_MACHINE_AVR = 83
-REPLY_WAIT_S = 30.0
-"""Wall-clock patience for a reply: generous, the simulator may run at a tenth of real time."""
 SLOW_LINK = ["--sample-timeout", "5", "--stuck-window", "5", "--ready-timeout", "10"]
 """The client's wall-clock safety windows, widened for a board slower than real time."""
 
@@ -140,46 +137,6 @@ def firmware_rig(vehicle):
         yield rig
 
 
-class RawHost:
-    """A host that writes raw lines and reads the board's replies (no client logic)."""
-
-    def __init__(self, port):
-        self.link = serial.Serial(port, 115200, timeout=0.05)
-        self.framer = p.LineFramer()
-
-    def send(self, raw: bytes) -> None:
-        self.link.write(raw)
-
-    def reply(self, raw: bytes, skip=(p.Sample, p.Ready)) -> p.Message:
-        """Send ``raw``; the board's next line that is not a sample or a READY."""
-        self.send(raw)
-        return self.next(skip)
-
-    def next(self, skip=(p.Sample, p.Ready)) -> p.Message:
-        deadline = time.monotonic() + REPLY_WAIT_S
-        while time.monotonic() < deadline:
-            for line in self.framer.feed(self.link.read(4096)):
-                msg = p.decode(line)
-                if not isinstance(msg, skip):
-                    return msg
-        raise AssertionError(f"no reply within {REPLY_WAIT_S} s")
-
-    def silence(self, raw: bytes, board_s: float, rig) -> list[p.Message]:
-        """Send ``raw``; every non-sample line of the next ``board_s`` of board time."""
-        self.send(raw)
-        until = rig.board_s + board_s
-        assert rig.wait_board_s(until, REPLY_WAIT_S)
-        out = []
-        for line in self.framer.feed(self.link.read(4096)):
-            msg = p.decode(line)
-            if not isinstance(msg, p.Sample | p.Ready):
-                out.append(msg)
-        return out
-
-    def close(self):
-        self.link.close()
-
-
 def _line(body: str) -> bytes:
     return p.frame(body)
 
@@ -214,7 +171,7 @@ EXCHANGE = [
 ]
 
 
-def _check_exchange(host: RawHost) -> None:
+def _check_exchange(host: RawLink) -> None:
     for raw, (kind, what) in EXCHANGE:
         msg = host.reply(raw)
         if kind == "ERR":
@@ -229,17 +186,19 @@ def test_the_firmware_answers_every_command_and_error_of_the_protocol(vehicle):
     if MISSING is not None:
         pytest.skip(MISSING)
     with FirmwareRig(vehicle, FirmwareRigOptions(time_scale=10)) as rig:
-        host = RawHost(rig.port)
+        host = RawLink(rig.port)
         try:
             _check_exchange(host)
-            assert host.silence(_line("PING,7"), 0.05, rig) == []
+            host.send(_line("PING,7"))
+            assert rig.wait_board_s(rig.board_s + 0.05, REPLY_WAIT_S)
+            assert host.drain() == []
         finally:
             host.close()
 
 
 def test_the_virtual_rig_answers_the_same_exchange_as_the_firmware(vehicle):
     with VirtualRig(vehicle, RigOptions(supports_load=False)) as rig:
-        host = RawHost(rig.port)
+        host = RawLink(rig.port)
         try:
             _check_exchange(host)
         finally:
@@ -247,7 +206,7 @@ def test_the_virtual_rig_answers_the_same_exchange_as_the_firmware(vehicle):
 
 
 def test_the_firmware_raises_a_stream_period_it_cannot_carry_and_holds_it(firmware_rig):
-    host = RawHost(firmware_rig.port)
+    host = RawLink(firmware_rig.port)
     try:
         assert isinstance(host.reply(b"\n" + _line("HELLO,1")), p.Version)
         ack = host.reply(_line("STREAM,2"))
@@ -282,31 +241,16 @@ def _motor(m):
 def test_the_watchdog_stops_the_motor_500_ms_after_the_host_goes_quiet_and_latches(
     firmware_rig,
 ):
-    rig = firmware_rig
-    host = RawHost(rig.port)
-    try:
-        assert isinstance(host.reply(b"\n" + _line("HELLO,1")), p.Version)
-        assert host.reply(_line("ARM")) == p.Ack("ARM")
-        started = rig.board_s
-        assert host.reply(_line("PWM,1,1500")) == p.Ack("PWM", ("1", "1500"))
-        rig.wait_event("pulse", _motor(1), after_s=started, timeout_s=REPLY_WAIT_S)
-        wdt = host.next()
-        assert isinstance(wdt, p.WatchdogFired)
-        stop = rig.wait_event("motor_stop", _motor(1), after_s=started)
-        quiet = [e for e in rig.events_of("host_line") if e["t_s"] <= stop["t_s"]][-1]
-        latency_s = stop["t_s"] - quiet["t_s"]
-        assert WATCHDOG_S - SERVO_FRAME_S <= latency_s <= WATCHDOG_S + SERVO_FRAME_S
-        assert host.reply(_line("PWM,1,1500")) == p.Err("LATCHED", "send ARM first")
-        assert host.reply(_line("ARM")) == p.Ack("ARM")
-        assert host.reply(_line("PWM,1,1000")) == p.Ack("PWM", ("1", "1000"))
-        assert host.reply(_line("DISARM")) == p.Ack("DISARM")
-    finally:
-        host.close()
+    with RawLink(firmware_rig.port) as host:
+        trial = watchdog_trial(firmware_rig, host)
+    assert WATCHDOG_S - SERVO_FRAME_S <= trial.latency_s <= WATCHDOG_S + SERVO_FRAME_S
+    assert trial.after == p.Err("LATCHED", "send ARM first")
+    assert trial.rearm == p.Ack("ARM")
 
 
 def test_each_pwm_command_reaches_the_esc_pin_within_a_frame_and_is_read_back(firmware_rig):
     rig = firmware_rig
-    host = RawHost(rig.port)
+    host = RawLink(rig.port)
     step_us, top_us = 80, 1400
     try:
         assert isinstance(host.reply(b"\n" + _line("HELLO,1")), p.Version)
