@@ -1,0 +1,208 @@
+"""The rig's real firmware in the loop: calibration accuracy, the watchdog, simulator speed.
+
+The sketch (bench/firmware/thrust_rig.ino), built with Debian's AVR toolchain, runs on a
+simulated ATmega2560 (simavr) with the virtual rig's physics. It prints:
+
+- the worst thrust error over 1200-1900 us of a sensor calibration, sweep and fit against
+  the firmware, and of the same flow against the Python rig (``bench emulate``), per motor;
+  targets: <= 2 % each, and the two within 0.5 points;
+- the watchdog: board seconds from the host's last line to the end of the first motor-off
+  pulse, over repeated trials; target: 500 ms +- one 20 ms servo frame, in every trial;
+- the simulated board's speed in CPU cycles per wall second.
+
+The host's windows are wall-clock seconds while the simulated board runs slower than real
+time, so both flows get the same windows in board time: the firmware's wall windows are the
+board windows divided by the simulator's measured speed (board seconds per wall second).
+``--smoke`` runs one motor, four calibration loads and one watchdog trial.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bench.board import WATCHDOG_S
+from bench.client import BenchClient, Limits
+from bench.hil.build import missing_tools
+from bench.hil.hands import weights_asked
+from bench.hil.raw import RawLink, watchdog_trial
+from bench.hil.rig import FirmwareRig, FirmwareRigOptions
+from bench.outputs import fit_rows
+from bench.rig import RigOptions, VirtualRig
+from bench.sensor_cal import DEFAULT_LOADS_G, run_sensor_cal
+from bench.sweep import SweepSettings, read_log, run_sweep
+from companion.vehicle import Vehicle, default_truth_path, load_vehicle
+
+TARGET_REL = 0.02
+SAME_FIT_POINTS = 0.5
+SERVO_FRAME_S = 0.020
+TIME_SCALE = 10.0
+JUDGED_RANGE_US = (1200.0, 1900.0)
+SMOKE_LOADS_G = (50.0, 150.0, 250.0, 350.0)
+SPEED_PROBE_S = 2.0
+"""Wall seconds over which the simulator's speed is measured before the flows."""
+SLOW_LINK_S = 10.0
+"""The client's wall-clock safety windows (late samples, stuck sensor, handshake), widened
+for a board that runs slower than real time."""
+
+
+@dataclass(frozen=True)
+class BoardWindows:
+    """Windows of the flow in board seconds."""
+
+    cal_settle_s: float
+    cal_average_s: float
+    settle_s: float
+    average_s: float
+    tare_s: float
+
+    def wall(self, board_per_wall: float) -> BoardWindows:
+        """The same windows in wall seconds for a board running ``board_per_wall``."""
+        k = 1.0 / board_per_wall
+        return BoardWindows(*(k * v for v in vars(self).values()))
+
+
+def calibrate(
+    rig: FirmwareRig | VirtualRig,
+    vehicle: Vehicle,
+    windows: BoardWindows,
+    step_us: int,
+    motors: tuple[int, ...],
+    loads_g: tuple[float, ...],
+    stream_ms: int,
+    csv_path: Path,
+) -> dict[int, float]:
+    """Sensor calibration, sweep and fit; per motor the worst relative thrust error over
+    :data:`JUDGED_RANGE_US` (within the fit's usable range)."""
+
+    def hands(prompt: str) -> None:
+        asked, grams = weights_asked(prompt)
+        if asked:
+            rig.place_weights(grams)
+
+    limits = Limits(slew_us_s=8000)
+    with BenchClient.open(
+        rig.port,
+        limits,
+        log=lambda text: None,
+        sample_timeout_s=SLOW_LINK_S,
+        stuck_window_s=SLOW_LINK_S,
+        ready_timeout_s=SLOW_LINK_S,
+    ) as client:
+        client.stream(stream_ms)
+        cal = run_sensor_cal(
+            client, loads_g, windows.cal_settle_s, windows.cal_average_s, prompt=hands
+        )
+        settings = SweepSettings(
+            pwm_step_us=step_us,
+            settle_s=windows.settle_s,
+            average_s=windows.average_s,
+            tare_s=windows.tare_s,
+            motors=motors,
+        )
+        run_sweep(client, cal, settings, csv_path)
+    fits, _ = fit_rows(read_log(csv_path), vehicle)
+    worst = {}
+    for m, fit in fits.items():
+        lo, hi = fit.usable_range_us
+        grid = np.arange(max(lo, JUDGED_RANGE_US[0]), min(hi, JUDGED_RANGE_US[1]) + 0.5, 5.0)
+        true = rig.truth.static_thrust_n(m, grid)
+        worst[m] = float(np.max(np.abs(fit.thrust_n(grid) / true - 1)))
+    return worst
+
+
+def board_speed(rig: FirmwareRig) -> float:
+    """Board seconds per wall second, over :data:`SPEED_PROBE_S` of wall time."""
+    board0, wall0 = rig.board_s, time.monotonic()
+    time.sleep(SPEED_PROBE_S)  # one measuring interval
+    return (rig.board_s - board0) / (time.monotonic() - wall0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the figures with their targets."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument(
+        "--smoke", action="store_true", help="one motor, four loads, one watchdog trial"
+    )
+    parser.add_argument("--seed", type=int, default=1, help="seed of the rig")
+    parser.add_argument("--trials", type=int, default=20, help="watchdog trials (full mode)")
+    args = parser.parse_args(argv)
+    reason = missing_tools()
+    if reason is not None:
+        print(f"perf_firmware: skipped: {reason}")
+        return 0
+    if args.smoke:
+        motors, step_us, trials, loads_g = (1,), 200, 1, SMOKE_LOADS_G
+        windows = BoardWindows(0.03, 0.05, 0.03, 0.06, 0.06)
+    else:
+        motors, step_us, trials, loads_g = (1, 2, 3, 4), 100, args.trials, DEFAULT_LOADS_G
+        windows = BoardWindows(0.05, 0.08, 0.04, 0.12, 0.12)
+    vehicle = load_vehicle(default_truth_path())
+    started = time.monotonic()
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        FirmwareRig(vehicle, FirmwareRigOptions(seed=args.seed, time_scale=TIME_SCALE)) as rig,
+    ):
+        speed = board_speed(rig)
+        print(
+            f"firmware in the loop: {rig.elf.name} on a simulated {rig.board.name}, "
+            f"{speed * rig.board.f_cpu_hz / 1e6:.2f} M cycles per wall second "
+            f"({speed:.2f} x real time)"
+        )
+        with RawLink(rig.port) as link:
+            latencies = [watchdog_trial(rig, link).latency_s for _ in range(trials)]
+        held_ms = 0
+        with BenchClient.open(rig.port, log=lambda t: None, ready_timeout_s=SLOW_LINK_S) as c:
+            held_ms = c.stream()
+        fw = calibrate(
+            rig,
+            vehicle,
+            windows.wall(speed),
+            step_us,
+            motors,
+            loads_g,
+            held_ms,
+            Path(tmp) / "fw.csv",
+        )
+        speed_end = rig.speed_cycles_per_s()
+        with VirtualRig(vehicle, RigOptions(seed=args.seed, time_scale=TIME_SCALE)) as virtual:
+            py = calibrate(
+                virtual, vehicle, windows, step_us, motors, loads_g, held_ms, Path(tmp) / "py.csv"
+            )
+    lo_ms = 1000 * (WATCHDOG_S - SERVO_FRAME_S)
+    hi_ms = 1000 * (WATCHDOG_S + SERVO_FRAME_S)
+    ms = 1000 * np.array(latencies)
+    within = int(np.sum((ms >= lo_ms) & (ms <= hi_ms)))
+    verdict = "PASS" if within == len(ms) else "FAIL"
+    print(
+        f"watchdog, host quiet -> motor-off pulse: {within} of {len(ms)} trials within "
+        f"{lo_ms:.0f}..{hi_ms:.0f} ms of board time (min {ms.min():.1f}, "
+        f"max {ms.max():.1f} ms) {verdict}"
+    )
+    print(
+        f"stream: the board holds {held_ms} ms at 115200 baud; windows in board time: "
+        f"settle {windows.settle_s} s, average {windows.average_s} s; step {step_us} us"
+    )
+    print("motor  firmware max |fit/truth - 1|   python rig   difference   target")
+    for m in motors:
+        diff = 100 * abs(fw[m] - py[m])
+        ok = fw[m] <= TARGET_REL and diff <= SAME_FIT_POINTS
+        print(
+            f"{m:>5}  {100 * fw[m]:14.2f} %          {100 * py[m]:6.2f} %   "
+            f"{diff:6.2f} pts   <= 2 %, <= 0.5 pts  {'PASS' if ok else 'FAIL'}"
+        )
+    print(
+        f"simulated board: {speed_end / 1e6:.2f} M cycles per wall second over the run "
+        f"[{time.monotonic() - started:.1f} s]"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
