@@ -108,3 +108,24 @@ def test_known_load_needs_a_load_changer(supports):
         assert reply == p.Ack("LOAD", ("100",)) and board.load_g == 100.0
     else:
         assert reply.code == "UNSUPPORTED" and board.load_g is None
+
+
+def test_a_stream_period_the_link_cannot_carry_is_raised_and_acknowledged():
+    board = BoardCore(BoardConfig(fields="", link_baud=115200))
+    board.on_line(p.encode(p.Hello()), 0.0)
+    assert _replies(board.on_line(p.encode(p.Stream(2)), 0.0)) == [p.Ack("STREAM", ("7",))]
+    assert board.stream_period_s == pytest.approx(0.007)
+    assert _replies(board.on_line(p.encode(p.Stream(20)), 0.0)) == [p.Ack("STREAM", ("20",))]
+    assert _replies(board.on_line(p.encode(p.Stream(0)), 0.0)) == [p.Ack("STREAM", ("0",))]
+
+
+def test_a_pty_link_carries_any_period():
+    board = _session()
+    assert _replies(board.on_line(p.encode(p.Stream(1)), 0.0)) == [p.Ack("STREAM", ("1",))]
+
+
+def test_hello_is_answered_in_mid_session_with_a_fresh_session():
+    board = _session()
+    board.on_line(p.encode(p.Arm()), 0.1)
+    (ver,) = _replies(board.on_line(p.encode(p.Hello()), 0.2))
+    assert isinstance(ver, p.Version) and not board.armed

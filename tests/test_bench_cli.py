@@ -16,7 +16,7 @@ from companion.vehicle import MotorCurve, default_truth_path, load_vehicle, save
 
 BENCH = [sys.executable, "-m", "bench.cli"]
 FAST_SWEEP = ["--pwm-step", "100", "--settle", "0.03", "--average", "0.03", "--tare", "0.03"]
-FAST_LINK = ["--slew", "8000", "--ready-timeout", "1"]
+FAST_LINK = ["--slew", "8000", "--ready-timeout", "1", "--stream-period-ms", "2"]
 
 
 @pytest.fixture

@@ -3,10 +3,15 @@
 import io
 import itertools
 import os
+import select
+import threading
 import time
+import tty
 
 import pytest
 
+from bench import protocol as p
+from bench.board import BoardConfig, BoardCore
 from bench.client import HEARTBEAT_STALE_S, BenchClient, Limits, confirm_arming
 from bench.errors import (
     ArmingRefusedError,
@@ -124,3 +129,66 @@ def test_arming_needs_a_typed_yes():
     assert "type yes" in err.getvalue()
     confirm_arming(False, io.StringIO("yes\n"), io.StringIO())
     confirm_arming(True, io.StringIO(""), io.StringIO())
+
+
+class _DeafFirstBoard:
+    """A board on a real pty that misses the first HELLO (as one resetting does), starts
+    the port with a torn line, and answers the next HELLO; it holds a 7 ms stream."""
+
+    def __init__(self, vehicle):
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.port = os.ttyname(self.slave)
+        self.hellos = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self):
+        framer = p.LineFramer()
+        board = BoardCore(BoardConfig(fields="", link_baud=115200))
+        os.write(self.master, b"rust-rig-ino*72\n")
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self.master], [], [], 0.05)
+            if not ready:
+                continue
+            for line in framer.feed(os.read(self.master, 4096)):
+                if line.startswith(b"$HELLO"):
+                    self.hellos += 1
+                    if self.hellos == 1:
+                        continue
+                out, _ = board.on_line(line, 0.0)
+                os.write(self.master, b"".join(out))
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(timeout=1)
+        os.close(self.master)
+        os.close(self.slave)
+
+
+def test_the_client_repeats_hello_until_the_board_answers_and_takes_its_stream_period(
+    vehicle,
+):
+    board = _DeafFirstBoard(vehicle)
+    logs = []
+    try:
+        with BenchClient.open(board.port, ready_timeout_s=3.0, log=logs.append) as client:
+            assert client.info.fields == ""
+            assert client.link_period_ms() == 7
+            assert client.stream(2) == 7 and client.stream_period_ms == 7
+        assert board.hellos >= 2
+        assert any("holds 7 ms" in text for text in logs)
+    finally:
+        board.close()
+
+
+def test_a_second_session_opens_without_waiting_for_ready(rig):
+    with _client(rig):
+        pass
+    opened = time.monotonic()
+    with _client(rig) as client:
+        assert client.info is not None
+    # The board sends READY only until the first HELLO: the client no longer waits for one
+    # (it used to wait its whole 3 s READY timeout here).
+    assert time.monotonic() - opened < 1.5

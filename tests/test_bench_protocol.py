@@ -142,3 +142,37 @@ def test_every_example_line_in_the_protocol_document_decodes():
     assert len(lines) >= 10
     for line in lines:
         p.decode(line.encode())
+
+
+@given(
+    st.integers(1, 4),
+    st.integers(1, 4),
+    st.sets(st.sampled_from(p.OPTIONAL_FIELDS)).map(lambda s: "".join(sorted(s))),
+    st.sampled_from([255, 1023, 4095]),
+)
+def test_the_longest_sample_line_is_what_the_widest_values_encode_to(
+    motors, per_motor, fields, adc_max
+):
+    sensors = motors * per_motor
+    widest = {c: 10 ** p.OPTIONAL_DIGITS[c] - 1 for c in fields}
+    line = p.encode(
+        p.Sample(
+            t_ms=10**p.TIME_DIGITS - 1,
+            motor=motors,
+            pwm_us=10**p.PWM_DIGITS - 1,
+            adc=(adc_max,) * sensors,
+            rpm=widest.get("R"),
+            voltage_mv=widest.get("V"),
+            current_ma=widest.get("I"),
+            torque_unm=widest.get("T"),
+        )
+    )
+    assert p.sample_line_max_bytes(motors, sensors, fields, adc_max) == len(line)
+
+
+def test_the_shortest_stream_period_carries_a_whole_line_at_the_baud_rate():
+    # 72 bytes of 10 bits at 115200 baud take 6.25 ms: 7 whole milliseconds.
+    assert p.sample_line_max_bytes(4, 8, "", 1023) == 72
+    assert p.min_stream_period_ms(72, 115200) == 7
+    assert p.min_stream_period_ms(115, 115200) == 10
+    assert p.min_stream_period_ms(72, 1_000_000) == 1
