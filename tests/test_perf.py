@@ -6,8 +6,14 @@ from pathlib import Path
 
 import pytest
 
+from bench.hil.build import missing_tools
+
 PERF = Path(__file__).resolve().parent.parent / "perf"
 SCRIPTS = sorted(p for p in PERF.glob("*.py") if not p.name.startswith("_"))
+MUST_PRINT = {
+    "perf_firmware": ("1 of 1 trials within 480..520 ms", "cycles per wall second"),
+}
+"""What a script's smoke run must print, beyond something (its judged figures)."""
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
@@ -17,3 +23,7 @@ def test_benchmark_runs_in_smoke_mode(script):
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip(), "a benchmark must print its figures"
+    if script.stem == "perf_firmware" and missing_tools() is not None:
+        pytest.skip(missing_tools())
+    for text in MUST_PRINT.get(script.stem, ()):
+        assert text in proc.stdout, proc.stdout
