@@ -15,11 +15,9 @@ from __future__ import annotations
 
 import csv
 import json
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
@@ -213,6 +211,16 @@ class SweepLog:
         self._fh.close()
 
 
+def check_log_path(csv_path: str | Path, resume: bool) -> None:
+    """:class:`SweepFileError` unless ``csv_path`` can take a new sweep (or, with ``resume``,
+    continue one): checked before the port is opened, so a mistake costs no handshake."""
+    csv_path = Path(csv_path)
+    if resume and not csv_path.exists():
+        raise SweepFileError(f"{csv_path}: the log is missing; cannot resume")
+    if not resume and csv_path.exists():
+        raise SweepFileError(f"{csv_path} exists: pass --resume to continue it, or remove it")
+
+
 def run_sweep(
     client: BenchClient,
     cal: SensorCalibration,
@@ -244,11 +252,8 @@ def run_sweep(
             raise SweepFileError(
                 f"{csv_path}: the log was made with other settings: {manifest['settings']}"
             )
-        if not csv_path.exists():
-            raise SweepFileError(f"{csv_path}: the log is missing; cannot resume")
-    else:
-        if csv_path.exists():
-            raise SweepFileError(f"{csv_path} exists: pass --resume to continue it, or remove it")
+    check_log_path(csv_path, resume)
+    if not resume:
         manifest = {
             "schema": SWEEP_SCHEMA,
             "settings": settings.to_dict(),
@@ -344,28 +349,3 @@ def _sweep_motor(
     client.collect(settings.settle_s, rows.phase("settle", None))
     client.collect(settings.tare_s, rows.phase("tare_close", None))
     client.disarm()
-
-
-def progress_bar(stream: TextIO) -> Callable[[int, int, str], None]:
-    """A one-line progress bar on ``stream`` (stderr); whole lines every 10 % when the
-    stream is not a terminal (a log file)."""
-    width = 30
-    started = time.monotonic()
-    tty = bool(getattr(stream, "isatty", lambda: False)())
-    shown = [-1]
-
-    def show(done: int, total: int, text: str) -> None:
-        filled = int(width * done / max(total, 1))
-        elapsed = time.monotonic() - started
-        bar = f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {text:<28} {elapsed:5.1f} s"
-        if tty:
-            stream.write("\r" + bar + ("\n" if done >= total else ""))
-        else:
-            tenth = 10 * done // max(total, 1)
-            if tenth == shown[0]:
-                return
-            shown[0] = tenth
-            stream.write(bar.rstrip() + "\n")
-        stream.flush()
-
-    return show

@@ -27,8 +27,18 @@ DESCRIPTION = (
 )
 
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
+DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate"}
 EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
+
+
+def _connect_url(text: str) -> str:
+    from companion.connect_url import ConnectUrlError, check_connect_url
+
+    try:
+        return check_connect_url(text)
+    except ConnectUrlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,24 +47,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "--connect",
+        type=_connect_url,
         default=DEFAULT_URL,
         metavar="URL",
-        help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a "
-        f"serial device (default {DEFAULT_URL})",
+        help="pymavlink connection: udpin:HOST:PORT (listen: the vehicle sends first), "
+        "udpout:HOST:PORT (send first), tcp:HOST:PORT or a serial device",
     )
-    parser.add_argument("--baud", type=int, default=57600, help="serial baud rate")
+    parser.add_argument("--baud", type=int, default=57600, help="serial baud rate, bit/s")
     parser.add_argument(
         "--controller",
         default="inverse-dynamics",
         metavar="NAME",
         help="inverse-dynamics (eq 9-13) or state-feedback (eq 14); or MODULE:FACTORY, a "
-        "callable (vehicle, adaptive) -> Controller (default inverse-dynamics)",
+        "callable (vehicle, adaptive) -> Controller",
     )
     parser.add_argument(
         "--adaptive",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="identify mass and inertia on-line and fly on the estimate (default on)",
+        help="identify mass and inertia on-line and fly on the estimate",
     )
     parser.add_argument(
         "--output",
@@ -62,22 +73,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="motors",
         help="motors: HIL_ACTUATOR_CONTROLS per motor (full identification; PX4 SITL only, "
         "refused on ArduPilot); attitude: SET_ATTITUDE_TARGET with normalised thrust (mass "
-        "only) (default motors)",
+        "only)",
     )
     parser.add_argument(
         "--autopilot",
         choices=AUTOPILOT_CHOICES,
         default=AUTOPILOT_AUTO,
         help="flight stack: auto (from the vehicle's HEARTBEAT.autopilot), px4 (OFFBOARD) or "
-        "ardupilot (ArduCopter GUIDED) (default auto)",
+        "ardupilot (ArduCopter GUIDED)",
     )
-    parser.add_argument("--vehicle", metavar="FILE", help="nominal vehicle file (the belief)")
+    parser.add_argument(
+        "--nominal",
+        metavar="FILE",
+        help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
+    )
     parser.add_argument(
         "--param-error",
         type=float,
         default=0.0,
         metavar="E",
-        help="scale the belief's mass and inertia by 1+E (e.g. 0.3 for 30 %% too heavy)",
+        help="relative error of the belief: its mass and inertia scaled by 1+E (0.3: 30 %% "
+        "too heavy)",
     )
     parser.add_argument(
         "--duration",
@@ -85,24 +101,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="trajectory time in s (hold + eights + ramp; default one eight)",
     )
-    parser.add_argument("--size", type=float, default=3.0, help="eight's extent north, m")
-    parser.add_argument("--period", type=float, default=8.0, help="one eight at speed, s")
-    parser.add_argument("--altitude", type=float, default=1.5, help="eight's height, m")
-    parser.add_argument("--rate", type=float, default=250.0, help="control rate, Hz")
+    parser.add_argument(
+        "--size", type=float, default=3.0, metavar="M", help="eight's extent north, m"
+    )
+    parser.add_argument(
+        "--period", type=float, default=8.0, metavar="S", help="one eight at speed, s"
+    )
+    parser.add_argument(
+        "--altitude", type=float, default=1.5, metavar="M", help="eight's height, m"
+    )
+    parser.add_argument(
+        "--control-rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz"
+    )
     parser.add_argument(
         "--lockstep",
         action="store_true",
         help="flag HIL_ACTUATOR_CONTROLS as lock-step (a lock-step simulator)",
     )
     parser.add_argument(
-        "--wait", type=float, default=30.0, metavar="S", help="wait for the vehicle, s"
+        "--wait", type=float, default=30.0, metavar="S", help="wait for the vehicle's heartbeat, s"
     )
     parser.add_argument(
         "--stale-timeout",
         type=float,
         default=1.0,
         metavar="S",
-        help="wall seconds without fresh telemetry before the failsafe (default 1)",
+        help="wall seconds without fresh telemetry before the failsafe",
     )
     parser.add_argument(
         "--log", metavar="PATH", help="write PATH.tlog (all MAVLink) and PATH.csv (per tick)"
@@ -146,6 +170,7 @@ def trajectory_for(duration_s: float | None, size_m: float, period_s: float, alt
 
 def summary_lines(result: dict[str, Any]) -> list[str]:
     """A human summary of a flight's JSON result."""
+    from companion.evaluation import saturation_line
 
     def num(key: str, fmt: str) -> str:
         value = result.get(key)
@@ -159,6 +184,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         f"(x{num('realtime_factor', '.1f')}), overruns {result['overruns']}",
         f"saturation: {num('saturation_fraction', '.3f')} of trajectory ticks",
     ]
+    if result.get("saturation_s") is not None:
+        lines.append(saturation_line(result["saturation_s"]))
     ident = result.get("identified")
     truth = result.get("truth")
     if ident is not None:
@@ -172,11 +199,11 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             if truth is not None:
                 row += f"   true {truth['inertia_kg_m2'][i][j]: .6f}"
             lines.append(row)
-    err = result.get("identification_error")
+    err = result.get("identification_error_pct")
     if err is not None:
         lines.append(
-            "identification error: mass {mass:.2%}, principal max {principal_max:.2%}, "
-            "products max {product_max:.2%}, tensor norm {tensor_norm:.2%}".format(**err)
+            "identification error: mass {mass:.2f} %, principal max {principal_max:.2f} %, "
+            "products max {product_max:.2f} %, tensor norm {tensor_norm:.2f} %".format(**err)
         )
     for event in result.get("failsafes", []):
         lines.append(f"failsafe: {event['kind']} ({event['detail']}) -> {event['action']}")
@@ -198,7 +225,7 @@ def fly(
     from companion.vehicle import VehicleFileError, default_nominal_path, load_vehicle
 
     try:
-        nominal = load_vehicle(args.vehicle or default_nominal_path())
+        nominal = load_vehicle(args.nominal or default_nominal_path())
         if args.param_error:
             nominal = nominal.with_param_error(args.param_error)
     except VehicleFileError as exc:
@@ -208,7 +235,7 @@ def fly(
         trajectory = trajectory_for(args.duration, args.size, args.period, args.altitude)
         config = FlightConfig(
             output=args.output,
-            rate_hz=args.rate,
+            rate_hz=args.control_rate,
             adaptive=args.adaptive,
             lockstep=args.lockstep,
             stale_timeout_wall_s=args.stale_timeout,
@@ -220,7 +247,7 @@ def fly(
     log = None
     if args.log and link is None:
         try:
-            log = FlightLog(args.log)
+            log = FlightLog(args.log, sim_time=args.lockstep)
         except FlightLogError as exc:
             raise _InputError(str(exc)) from exc
     if link is None:
@@ -266,9 +293,19 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     if args.json:
         print(json.dumps(finite_or_none(result), allow_nan=False, default=_json_default))
+    elif no_vehicle(result):
+        # nothing flew: the failsafe line already said why; an all-n/a summary adds nothing
+        event = result["failsafes"][0]
+        print(f"companion fly: {event['detail']}; nothing flown", file=sys.stderr)
     else:
         print("\n".join(summary_lines(result)))
     return code
+
+
+def no_vehicle(result: dict[str, Any]) -> bool:
+    """True when the flight ended before any vehicle answered."""
+    failsafes = result.get("failsafes", [])
+    return bool(failsafes) and failsafes[0]["kind"] == "no vehicle"
 
 
 def finite_or_none(value: Any) -> Any:

@@ -14,6 +14,7 @@ from types import FrameType
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from companion.signing import SigningKeyError, load_key
 from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
 from sitl import fc as fcm
 from sitl.plant import PlantError
@@ -37,6 +38,7 @@ DESCRIPTION = (
 )
 DEFAULT_ENDPOINT = "udpout:127.0.0.1:14540"
 TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
+DEPRECATED = {"--vehicle": "--truth", "--lockstep-rate": "--control-rate"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,10 +48,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="ENDPOINT",
         help="udpout:HOST:PORT (push, as PX4 to offboard APIs) or udpin:HOST:PORT (listen and "
-        f"answer whoever sent); repeatable; default {DEFAULT_ENDPOINT}",
+        "answer the first peers that sent valid frames); repeatable; default "
+        f"{DEFAULT_ENDPOINT}",
     )
     parser.add_argument(
-        "--vehicle", metavar="FILE", help="truth vehicle file (default: the shipped paper_truth)"
+        "--trust-sysid",
+        action="append",
+        type=int,
+        default=[],
+        metavar="N",
+        help="obey commands, parameters and setpoints only from MAVLink system id N (the "
+        "companion's, the ground station's); repeatable; default: any system id, as PX4",
+    )
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing: sign every frame and accept only frames signed with the "
+        "32-byte secret in FILE (64 hexadecimal digits, readable by its owner only)",
+    )
+    parser.add_argument(
+        "--truth", metavar="FILE", help="truth vehicle file (default: the shipped paper_truth)"
     )
     parser.add_argument(
         "--wind-speed",
@@ -76,11 +94,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="advance one control period per setpoint received (deterministic for a seed)",
     )
     parser.add_argument(
-        "--lockstep-rate",
+        "--control-rate",
         type=float,
         default=DEFAULT_LOCKSTEP_RATE_HZ,
         metavar="HZ",
-        help="control rate of the lock-step",
+        help="control rate of the lock-step, Hz: one period per setpoint",
     )
     parser.add_argument(
         "--lockstep-timeout",
@@ -89,22 +107,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wall seconds without setpoints while armed before the lock-step runs in real time",
     )
-    parser.add_argument("--speed", type=float, default=1.0, help="real-time speed factor")
     parser.add_argument(
-        "--physics-rate", type=float, default=1000.0, metavar="HZ", help="physics step rate"
+        "--speed", type=float, default=1.0, metavar="X", help="real-time speed factor"
+    )
+    parser.add_argument(
+        "--physics-rate", type=float, default=1000.0, metavar="HZ", help="physics step rate, Hz"
     )
     parser.add_argument(
         "--fc-rate",
         type=float,
         default=DEFAULT_FC_RATE_HZ,
         metavar="HZ",
-        help="flight-controller loop rate",
+        help="flight-controller loop rate, Hz",
     )
     parser.add_argument(
-        "--duration", type=float, metavar="S", help="stop after this much simulated time"
+        "--duration", type=float, metavar="S", help="stop after this much simulated time, s"
     )
     parser.add_argument(
-        "--no-sensor-noise", action="store_true", help="ideal sensors (no noise, no bias)"
+        "--sensor-noise",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="sensor noise and biases (--no-sensor-noise: ideal sensors)",
     )
     parser.add_argument(
         "--start-airborne",
@@ -112,7 +135,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start hovering, armed, in Hold (AUTO.LOITER) at --start-altitude",
     )
     parser.add_argument(
-        "--start-altitude", type=float, default=2.0, metavar="M", help="with --start-airborne"
+        "--start-altitude",
+        type=float,
+        default=2.0,
+        metavar="M",
+        help="height of the --start-airborne hover, m",
     )
     parser.add_argument(
         "--param",
@@ -122,7 +149,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"flight-controller parameter ({', '.join(sorted(fcm.PARAM_SPECS))})",
     )
     parser.add_argument(
-        "--json", action="store_true", help="print the ready line as one JSON object instead"
+        "--json",
+        action="store_true",
+        help="print the ready line, and the counters at exit, as JSON objects on stdout",
     )
 
 
@@ -150,9 +179,9 @@ def build_server(args: argparse.Namespace) -> MavlinkServer:
             raise _CliError(f"--{name.replace('_', '-')} must be finite")
     if args.wind_speed < 0.0:
         raise _CliError("--wind-speed must be >= 0")
-    vehicle = load_vehicle(args.vehicle or default_truth_path())
+    vehicle = load_vehicle(args.truth or default_truth_path())
     wind = WindConfig.preset(args.turbulence, args.wind_speed, math.radians(args.wind_heading))
-    sensors = SensorConfig.ideal() if args.no_sensor_noise else SensorConfig()
+    sensors = SensorConfig() if args.sensor_noise else SensorConfig.ideal()
     sim = Simulation(
         vehicle,
         physics_rate_hz=args.physics_rate,
@@ -167,10 +196,12 @@ def build_server(args: argparse.Namespace) -> MavlinkServer:
     config = ServerConfig(
         endpoints=tuple(parse_endpoint(e) for e in (args.mavlink or [DEFAULT_ENDPOINT])),
         lockstep=args.lockstep,
-        lockstep_rate_hz=args.lockstep_rate,
+        lockstep_rate_hz=args.control_rate,
         lockstep_timeout_s=args.lockstep_timeout,
         speed=args.speed,
         duration_s=args.duration,
+        trusted_sysids=frozenset(args.trust_sysid),
+        signing_key=load_key(args.signing_key) if args.signing_key else None,
     )
     return MavlinkServer(sim, config)
 
@@ -188,6 +219,7 @@ def run(args: argparse.Namespace) -> int:
         SensorError,
         PlantError,
         fcm.FlightControllerError,
+        SigningKeyError,
     ) as exc:
         print(f"sitl serve: error: {exc}", file=sys.stderr)
         return 2
@@ -201,10 +233,12 @@ def run(args: argparse.Namespace) -> int:
             "ready": True,
             "endpoints": endpoints,
             "lockstep": bool(args.lockstep),
-            "lockstep_rate_hz": args.lockstep_rate,
+            "lockstep_rate_hz": args.control_rate,
             "physics_rate_hz": args.physics_rate,
             "system_id": 1,
             "component_id": 1,
+            "trusted_sysids": sorted(args.trust_sysid),
+            "signing": bool(args.signing_key),
         }
         print(json.dumps(ready), flush=True)
     else:
@@ -226,8 +260,18 @@ def run(args: argparse.Namespace) -> int:
         f"sitl: stopped at t={sim_t:.3f} s simulated after {wall:.2f} s wall "
         f"(x{sim_t / wall if wall > 0 else 0.0:.1f}), {st.messages} messages in, "
         f"{st.bad_frames} bad frames, {st.rejected_setpoints} rejected setpoints, "
+        f"{st.untrusted} from untrusted systems, {st.signing.rejected} failed signing, "
         f"{server.clock.overruns} overruns",
         file=sys.stderr,
         flush=True,
     )
+    if args.json:
+        summary = {
+            "stopped": True,
+            "t_s": sim_t,
+            "wall_s": wall,
+            "overruns": server.clock.overruns,
+            "stats": st.as_dict(),
+        }
+        print(json.dumps(summary), flush=True)
     return status

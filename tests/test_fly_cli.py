@@ -21,9 +21,10 @@ def test_sitl_fly_json_prints_the_issue_fields():
     for key in ("rms_position_error_m", "max_position_error_m", "sim_s", "wall_s",
                 "saturation_fraction", "overruns"):  # fmt: skip
         assert isinstance(out[key], int | float)
+    assert set(out["saturation_s"]) == {"roll", "pitch", "yaw", "thrust"}
     assert len(out["identified"]["inertia_kg_m2"]) == 3
     assert out["truth"]["mass_kg"] == 0.7
-    assert set(out["identification_error"]) >= {
+    assert set(out["identification_error_pct"]) >= {
         "mass",
         "principal_max",
         "product_max",
@@ -37,6 +38,9 @@ def test_sitl_fly_prints_a_human_summary():
     proc = _sitl("--duration", "0.5", "--no-adaptive", "--controller", "state-feedback")
     assert proc.returncode == 0, proc.stderr
     assert "position error: RMS" in proc.stdout and "state-feedback (fixed)" in proc.stdout
+    # the paper's rotors are no propeller's: said once, in one line
+    assert proc.stderr.count("sitl fly: warning: paper_truth.toml: yaw ratio k1/k2 = 5 m") == 1
+    assert "VehiclePlausibilityWarning" not in proc.stderr
 
 
 def test_sitl_fly_rejects_a_bad_param_error():

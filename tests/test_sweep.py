@@ -132,7 +132,7 @@ def test_sweep_cli_prints_one_json_object(tmp_path):
             "-m",
             "sitl.cli",
             "sweep",
-            "--errors",
+            "--param-errors",
             "0,0.4",
             "--controllers",
             "state-feedback",
@@ -147,7 +147,7 @@ def test_sweep_cli_prints_one_json_object(tmp_path):
             "--results",
             str(out),
             "--json",
-            "--no-progress",
+            "--quiet",
         ],
         capture_output=True,
         text=True,
@@ -161,21 +161,6 @@ def test_sweep_cli_prints_one_json_object(tmp_path):
     assert summary["vehicle_s"] == pytest.approx(2.0, rel=0.05)
     assert summary["wall_s"] > 0
     assert len(read_results(out)) == 2
-
-
-def test_progress_bar_logs_whole_lines_to_a_file_and_ends_at_the_total():
-    import io
-
-    from sitl.sweep import ProgressBar
-
-    times = iter([0.0, 1.0, 2.0, 30.0])
-    stream = io.StringIO()
-    bar = ProgressBar(2, stream=stream, clock=lambda: next(times))
-    bar.advance()
-    bar.advance()
-    lines = stream.getvalue().splitlines()
-    assert lines[-1].startswith("[" + "#" * ProgressBar.WIDTH + "] 2/2")
-    assert "\r" not in stream.getvalue()
 
 
 def test_sweep_flies_any_vehicle_file(tmp_path):
@@ -200,10 +185,10 @@ def test_sweep_cli_start_option_reaches_every_flight():
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)
-    spec = spec_from_args(parser.parse_args(["--start", "takeoff", "--errors", "0,0.4"]))
+    spec = spec_from_args(parser.parse_args(["--start", "takeoff", "--param-errors", "0,0.4"]))
     points = sweep_points(spec)
     assert points and all(p.config.start == "takeoff" for p in points)
-    default = spec_from_args(parser.parse_args(["--errors", "0"]))
+    default = spec_from_args(parser.parse_args(["--param-errors", "0"]))
     assert all(p.config.start == "hover" for p in sweep_points(default))
 
 
