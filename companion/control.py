@@ -77,12 +77,20 @@ class ParameterEstimate:
             or None for a non-adaptive controller.
         healthy: False once the identifier has been frozen by a guard (wind-up, divergence,
             a non-physical estimate); the controller then flies on its last good belief.
+        com_offset_xy_flu_m: the identified offset (x, y, body FLU, m) of the centre of mass
+            from the one the nominal motor positions are measured from, or None.
+        yaw_torque_per_thrust_m: an identified yaw torque proportional to the thrust
+            (N m per N: a thrust mismatch between the motors), or None.
+        k1_n_m_s2: the identified yaw torque coefficient k1, or None.
     """
 
     mass_kg: float
     inertia_kg_m2: np.ndarray
     covariance: np.ndarray | None = None
     healthy: bool = True
+    com_offset_xy_flu_m: tuple[float, float] | None = None
+    yaw_torque_per_thrust_m: float | None = None
+    k1_n_m_s2: float | None = None
 
 
 @dataclass(frozen=True)

@@ -68,9 +68,24 @@ _CH_H = 12
 _CH_VEL = slice(13, 16)
 _CH_FORCE = slice(16, 19)
 _CH_ONE = 19
-_N_CH = 20
-_ROW_CHUNK_FLOATS = 21 * 25
-"""Pending rotation rows (21 floats per control period) folded into the window's normal
+_CH_THRUST = 20
+_CH_OMEGA_SQ = slice(21, 25)  # the period's mean omega_i^2 per motor
+_N_CH = 25
+ACTUATION_NAMES = (
+    "com_x_m", "com_y_m", "yaw_per_thrust_m", "k1_error",
+    "thrust_error_1", "thrust_error_2", "thrust_error_3",
+)  # fmt: skip
+"""The rotation block's parameters beyond the inertia (see the module docstring): the CoM's
+offset from the nominal one (x, y body FLU, m), a yaw torque proportional to the thrust
+(N m per N), the relative error of the nominal yaw coefficient k1, and the relative thrust
+errors of motors 1-3 about the motors' mean (motor 4's is minus their sum)."""
+_COLS_COM = (6, 7, 8)
+_COLS_K1 = (9,)
+_COLS_THRUST = (10, 11, 12)
+_N_ROT_COLS = 6 + len(ACTUATION_NAMES)
+_ROW_FLOATS = 3 * (_N_ROT_COLS + 1)
+_ROW_CHUNK_FLOATS = _ROW_FLOATS * 25
+"""Pending rotation rows (42 floats per control period) folded into the window's normal
 equations at once: 25 periods, 0.1 s at 250 Hz."""
 
 
@@ -202,20 +217,24 @@ class RecursiveLeastSquares:
         self.residual_var = lam * self.residual_var + (1.0 - lam) * float(err @ err) / m
         return True
 
-    def update_normal(self, gram: np.ndarray, rhs: np.ndarray) -> bool:
+    def update_normal(
+        self, gram: np.ndarray, rhs: np.ndarray, excitation: float | None = None
+    ) -> bool:
         """One step from normal equations (G^T G, G^T U) instead of the rows G, U.
 
         The same step as :meth:`update` with any rows whose normal equations these are,
         written in information form (matrix inversion lemma): P <- (lambda P^-1 + G^T G)^-1,
         Phi <- Phi + P (G^T U - G^T G Phi). One Cholesky factorisation, which is also the
         positive-definiteness test, instead of a gain solve and an eigen-decomposition.
-        False if dead-zoned (trace(G^T G) = sum(G^2) below ``min_excitation``) or if the
-        information matrix is not positive definite (non-finite data); the state is then
-        left as it was.
+        False if dead-zoned (``excitation``, by default trace(G^T G) = sum(G^2), below
+        ``min_excitation``) or if the information matrix is not positive definite
+        (non-finite data); the state is then left as it was.
         """
         gram = np.asarray(gram, dtype=float)
         self._before = None
-        if float(gram.trace()) < self.min_excitation:
+        if excitation is None:
+            excitation = float(gram.trace())
+        if excitation < self.min_excitation:
             self.skipped += 1
             return False
         P = self.P
@@ -270,8 +289,15 @@ class RecursiveLeastSquares:
 
 
 _dot = np.dot
-_EYE6 = np.eye(6)
-_EYE6.setflags(write=False)
+
+
+def _frozen_eye(n: int) -> np.ndarray:
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
+
+
+_EYES = {n: _frozen_eye(n) for n in range(1, _N_ROT_COLS + 1)}
 
 
 def _spd_inverse(a: np.ndarray) -> np.ndarray | None:
@@ -284,7 +310,8 @@ def _spd_inverse(a: np.ndarray) -> np.ndarray | None:
     # the solve for E gives the full inverse, symmetric to rounding (no symmetrisation is
     # needed: the information form recomputes P from P^-1 afresh, nothing accumulates)
     n = a.shape[0]
-    x, bad = lapack.dpotrs(c, _EYE6 if n == 6 else np.eye(n))
+    eye = _EYES.get(n)
+    x, bad = lapack.dpotrs(c, np.eye(n) if eye is None else eye)
     if bad:
         return None
     return x
@@ -352,7 +379,7 @@ class IdentifierConfig:
             paper's lambda = 0.95 the memory is about 20 iterations, i.e. 10 s at 0.5 s.
         filter_hz: corner of the regression filter H(s) = wf^2/(s + wf)^2, wf = 2 pi f.
         min_excitation_rotation: dead-zone on the trace of an iteration's averaged
-            Gamma_rot^T Gamma_rot, (rad/s^2)^2.
+            Gamma_rot^T Gamma_rot over the inertia's columns, (rad/s^2)^2.
         min_excitation_mass: dead-zone on an iteration's averaged sum(Gamma_M^2), (m/s^2)^2.
         running_mass_min_excitation: the same dead-zone for the running mass estimate
             between iterations. Lower: gravity excites the vertical equation from the first
@@ -375,6 +402,16 @@ class IdentifierConfig:
             has converged to the real rotors; about three motor time constants.
         horizontal_mass_rows: use the horizontal translational rows for M as well as the
             vertical one.
+        identify_com_offset: identify the torques proportional to the thrust that the
+            nominal geometry and curves leave out: the CoM's offset (x, y) from the nominal
+            one and a yaw torque per newton of thrust (a thrust mismatch between the motors
+            shows up as both).
+        identify_yaw_coefficient: identify the relative error of the nominal k1.
+        identify_thrust_mismatch: identify each motor's thrust error relative to the
+            motors' mean (the mean itself is not separable from M and I).
+        com_offset_max_m: an identified CoM offset beyond this is rejected as non-physical
+            (None: a quarter of the shortest motor arm of the nominal geometry).
+        yaw_coefficient_band: an identified k1 outside [k1 / band, k1 * band] is rejected.
     """
 
     forgetting: float = PAPER_FORGETTING
@@ -392,16 +429,29 @@ class IdentifierConfig:
     command_lag_s: float | None = None
     warmup_s: float = 0.02
     horizontal_mass_rows: bool = True
+    identify_com_offset: bool = True
+    identify_yaw_coefficient: bool = True
+    identify_thrust_mismatch: bool = True
+    com_offset_max_m: float | None = None
+    yaw_coefficient_band: float = 2.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forgetting <= 1.0:
             raise IdentificationError(f"forgetting must be in (0, 1], got {self.forgetting}")
-        for name in ("p0", "update_period_s", "filter_hz", "mass_band", "inertia_band"):
+        for name in (
+            "p0", "update_period_s", "filter_hz", "mass_band", "inertia_band",
+            "yaw_coefficient_band",
+        ):  # fmt: skip
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise IdentificationError(f"{name} must be finite and > 0, got {value}")
-        if self.mass_band <= 1.0 or self.inertia_band <= 1.0:
-            raise IdentificationError("mass_band and inertia_band must be > 1")
+        if self.mass_band <= 1.0 or self.inertia_band <= 1.0 or self.yaw_coefficient_band <= 1.0:
+            raise IdentificationError(
+                "mass_band, inertia_band and yaw_coefficient_band must be > 1"
+            )
+        com_max = self.com_offset_max_m
+        if com_max is not None and not (math.isfinite(com_max) and com_max > 0.0):
+            raise IdentificationError(f"com_offset_max_m must be finite and > 0, got {com_max}")
         lag = self.command_lag_s
         if lag is not None and not (math.isfinite(lag) and lag >= 0.0):
             raise IdentificationError(f"command_lag_s must be finite and >= 0, got {lag}")
@@ -518,16 +568,42 @@ class Identifier:
             k2,
         )
         self._alloc_flat = (*self._alloc[0], *self._alloc[1], *self._alloc[2], k2)
+        self._k1 = k1
+        # the speeds each motor can reach: the allocation's limits, and the ends of the
+        # motor's thrust curve (a thrust beyond the curve is clipped to its end by the
+        # command map, whatever the allocation asked)
+        w_lo, w_hi = float(nominal.omega_min_rad_s), float(nominal.omega_max_rad_s)
+        limits = []
+        for m in nominal.motors:
+            lo = math.sqrt(float(m.curve.thrust_n[0]) / k2) if k2 > 0.0 else w_lo
+            hi = math.sqrt(float(m.curve.thrust_n[-1]) / k2) if k2 > 0.0 else w_hi
+            limits += [min(max(lo, w_lo), w_hi), min(max(hi, w_lo), w_hi)]
+        self._omega_limits = tuple(limits)
         # (dt, exp(-dt/lag), c1, c2) of the lag model for the last period length
         self._lag_coef = (-1.0, 1.0, 1.0, 1.0)
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
+        # the rotation block's columns of the full regression (inertia, then the actuation
+        # parameters asked for) and the column of U after them
+        extra = [
+            *(_COLS_COM if cfg.identify_com_offset else ()),
+            *(_COLS_K1 if cfg.identify_yaw_coefficient else ()),
+            *(_COLS_THRUST if cfg.identify_thrust_mismatch else ()),
+        ]
+        self._rot_cols = np.array([0, 1, 2, 3, 4, 5, *extra, _N_ROT_COLS])
+        self._extra_cols = tuple(extra)
+        n_rot = 6 + len(extra)
+        arms = np.hypot(*nominal.motor_positions_flu_m[:, :2].T)
+        self._com_max = (
+            0.25 * float(arms.min()) if cfg.com_offset_max_m is None else cfg.com_offset_max_m
+        )
         self.rotation = RecursiveLeastSquares(
-            phi0[:6],
+            np.concatenate([phi0[:6], np.zeros(len(extra))]),
             cfg.forgetting,
             cfg.p0,
-            trace_max=6 * cfg.p0,
+            trace_max=n_rot * cfg.p0,
             min_excitation=cfg.min_excitation_rotation,
         )
+        self._good_actuation = [0.0] * len(ACTUATION_NAMES)
         self.mass = _ScalarRLS(float(phi0[6]), cfg.forgetting, cfg.p0, cfg.min_excitation_mass)
         self.filter = RegressionFilter(_N_CH, cfg.filter_hz)
         self._good = phi0.copy()
@@ -558,11 +634,12 @@ class Identifier:
         self._m_gg = 0.0
         self._m_gu = 0.0
         self._m_uu = 0.0
-        # the window's rotation rows [Gamma_rot | U], 21 floats per control period, folded
-        # into the window's normal equations (one product) every 25 periods (_ROW_CHUNK_FLOATS), so
-        # that no single period carries the whole window's conversion to an array
+        # the window's rotation rows [Gamma_rot | U] (all ten columns), 33 floats per control
+        # period, folded into the window's normal equations (one product) every 25 periods
+        # (_ROW_CHUNK_FLOATS), so that no single period carries the whole window's
+        # conversion to an array
         self._rows: list[float] = []
-        self._aug = np.zeros((7, 7))
+        self._aug = np.zeros((_N_ROT_COLS + 1, _N_ROT_COLS + 1))
 
     # ------------------------------------------------------------------ queries
 
@@ -574,18 +651,36 @@ class Identifier:
     def covariance(self) -> np.ndarray:
         """The 7x7 P (block diagonal: inertia block and mass)."""
         p = np.zeros((7, 7))
-        p[:6, :6] = self.rotation.P
+        p[:6, :6] = self.rotation.P[:6, :6]
         p[6, 6] = self.mass.P
         return p
 
     def estimate(self) -> ParameterEstimate:
-        """The last good mass and inertia with P and the health flag."""
+        """The last good mass and inertia with P, the health flag and the identified
+        actuation (:attr:`actuation`)."""
+        com_x, com_y, yaw_per_thrust, k1_error = self._good_actuation[:4]
+        cfg = self.config
         return ParameterEstimate(
             mass_kg=float(self._good[6]),
             inertia_kg_m2=inertia_from_phi(self._good),
             covariance=self.covariance(),
             healthy=self.healthy,
+            com_offset_xy_flu_m=(com_x, com_y) if cfg.identify_com_offset else None,
+            yaw_torque_per_thrust_m=yaw_per_thrust if cfg.identify_com_offset else None,
+            k1_n_m_s2=self._k1 * (1.0 + k1_error) if cfg.identify_yaw_coefficient else None,
         )
+
+    def motor_thrust_errors(self) -> tuple[float, float, float, float]:
+        """Each motor's identified relative thrust error about the motors' mean (sum 0)."""
+        e1, e2, e3 = self._good_actuation[4:]
+        return (e1, e2, e3, -(e1 + e2 + e3))
+
+    @property
+    def actuation(self) -> dict[str, float]:
+        """The last good actuation parameters by :data:`ACTUATION_NAMES` (zero when not
+        identified): the CoM's offset from the nominal one (x, y body FLU, m), the yaw
+        torque per newton of thrust (m) and the relative error of the nominal k1."""
+        return dict(zip(ACTUATION_NAMES, self._good_actuation, strict=True))
 
     def relative_std(self) -> np.ndarray:
         """Estimated standard deviation of each Phi entry relative to its scale (7,).
@@ -602,7 +697,8 @@ class Identifier:
             scale = max(float(good[0] + good[3] + good[5]), 1e-12) / 3.0
             k = self.rotation.residual_var / n_win
             sqrt = math.sqrt
-            out[:6] = [sqrt(max(k * v, 0.0)) / scale for v in self.rotation.P.diagonal().tolist()]
+            diag = self.rotation.P.diagonal()[:6].tolist()
+            out[:6] = [sqrt(max(k * v, 0.0)) / scale for v in diag]
         info = self._mass_info_now()
         if self._mass_samples >= 2 and info > 0.0:
             out[6] = math.sqrt(self._mass_residual_var() / (info * n_win)) / max(
@@ -724,6 +820,12 @@ class Identifier:
         if type(omega_rad_s) is not list:
             omega_rad_s = [float(w) for w in omega_rad_s]
         o0, o1, o2, o3 = omega_rad_s
+        # the speeds the motors can reach (a saturated command gives no more)
+        lo0, hi0, lo1, hi1, lo2, hi2, lo3, hi3 = self._omega_limits
+        o0 = lo0 if o0 < lo0 else (hi0 if o0 > hi0 else o0)
+        o1 = lo1 if o1 < lo1 else (hi1 if o1 > hi1 else o1)
+        o2 = lo2 if o2 < lo2 else (hi2 if o2 > hi2 else o2)
+        o3 = lo3 if o3 < lo3 else (hi3 if o3 > hi3 else o3)
         s0, s1, s2, s3 = self._spin
         lag = self._lag
         if lag > 0.0:
@@ -765,6 +867,7 @@ class Identifier:
             u1, u2, u3 = (float(v) for v in torque_flu_n_m)
             u0 = float(thrust_n)
             hz = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
+            m0, m1, m2, m3 = o0 * o0, o1 * o1, o2 * o2, o3 * o3
         # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
         pq, pr, qr, pp, qq, rr = p * q, p * r, q * r, p * p, q * q, r * r
         prev = self._prev_state
@@ -795,6 +898,8 @@ class Identifier:
             0.5 * (r12 + r12_) * u0 - 0.5 * (fy + fy_),
             0.5 * (r22 + r22_) * u0 - 0.5 * (fz + fz_),
             1.0,
+            u0,
+            m0, m1, m2, m3,
         ]  # fmt: skip
         y, dy = self.filter.advance_floats(dt, sample)
 
@@ -816,15 +921,30 @@ class Identifier:
         self._n = n = self._n + 1
         if not cfg.mass_only:
             a1, a2, a3 = dy[0], dy[1], dy[2]
-            _, _, _, pq, pr, qr, pp, qq, rr, t1, t2, t3 = y[:12]
-            if cfg.motor_reaction_torque:
-                t3 -= dy[12]
-            # [Gamma_rot | U] (rotation_regressor's rows), kept for the iteration's product
+            _, _, _, pq, pr, qr, pp, qq, rr, t1, t2, yaw = y[:12]
+            thrust = y[20]
+            t3 = yaw - dy[12] if cfg.motor_reaction_torque else yaw
+            # each motor's share of the torque commands: omega_i^2 about the motors' mean,
+            # filtered alike; a motor's thrust error e_i adds e_i A_i d_i to the torque
+            # (A_i its column of eq 2), taken relative to motor 4's (the errors sum to 0)
+            w0, w1, w2, w3 = y[21], y[22], y[23], y[24]
+            mean = 0.25 * (w0 + w1 + w2 + w3)
+            d3 = w3 - mean
+            (bx0, bx1, bx2, bx3, by0, by1, by2, by3,
+             bz0, bz1, bz2, bz3, _) = self._alloc_flat  # fmt: skip
+            x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
+            d0, d1, d2 = w0 - mean, w1 - mean, w2 - mean
+            # [Gamma_rot | U] (rotation_regressor's rows, then the actuation columns: CoM
+            # offset x, y, yaw per thrust, k1 error, thrust errors 1-3), kept for the
+            # iteration's product
             rows = self._rows
             rows += (
-                a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, t1,
-                pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, t2,
-                -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, t3,
+                a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, 0.0, thrust, 0.0, 0.0,
+                x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2, t1,
+                pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, -thrust, 0.0, 0.0, 0.0,
+                y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2, t2,
+                -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, 0.0, 0.0, -thrust, -yaw,
+                z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2, t3,
             )  # fmt: skip
             if len(rows) >= _ROW_CHUNK_FLOATS:
                 self._fold_rows()
@@ -868,12 +988,13 @@ class Identifier:
     def _fold_rows(self) -> None:
         """Add the pending rotation rows' [Gamma_rot | U]^T [Gamma_rot | U] to the window's."""
         if self._rows:
-            rows = np.array(self._rows).reshape(-1, 7)
+            rows = np.array(self._rows).reshape(-1, _N_ROT_COLS + 1)
             self._aug += rows.T @ rows
             self._rows = []
 
     def _window_normal_equations(self) -> np.ndarray:
-        """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (7x7)."""
+        """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (11x11: the
+        inertia's six columns, the four actuation columns, U)."""
         self._fold_rows()
         return self._aug.copy()
 
@@ -885,10 +1006,13 @@ class Identifier:
             self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
             if not self.config.mass_only:
                 self._fold_rows()
-                aug = self._aug * inv
-                gram, rhs = aug[:6, :6], aug[:6, 6]
+                cols = self._rot_cols
+                aug = self._aug[np.ix_(cols, cols)] * inv
+                gram, rhs = aug[:-1, :-1], aug[:-1, -1]
                 rot = self.rotation
-                if rot.update_normal(gram, rhs):
+                # the dead-zone on the inertia's columns: the thrust's columns are excited by
+                # gravity alone, and would let P forget without the rotation excited
+                if rot.update_normal(gram, rhs, float(gram[:6, :6].trace())):
                     # the residual of the averaged rows: w^T aug w with w = (-Phi, 1)
                     w = np.append(-rot.phi, 1.0)
                     e2 = float(w @ aug @ w)
@@ -900,22 +1024,32 @@ class Identifier:
     def _accept_or_reject(self) -> None:
         # plain floats: this runs in the control period of every RLS iteration
         mass_c = self.mass.phi
-        block = self._good[:6] if self.config.mass_only else self.rotation.phi
-        inertia_c = block.tolist()
-        ix, ixy, ixz, iy, iyz, iz = inertia_c
-        total = ix + ixy + ixz + iy + iyz + iz + mass_c
+        mass_only = self.config.mass_only
+        block = self._good[:6].tolist() if mass_only else self.rotation.phi.tolist()
+        ix, ixy, ixz, iy, iyz, iz = block[:6]
+        actuation = list(self._good_actuation)
+        if not mass_only:
+            for col, value in zip(self._extra_cols, block[6:], strict=True):
+                actuation[col - 6] = value
+        total = ix + ixy + ixz + iy + iyz + iz + mass_c + sum(actuation)
         if not (math.isfinite(total) and math.isfinite(float(self.rotation.P.sum()))):
             self._fail("non-finite estimate or covariance")
             return
-        band_m, band_i = self.config.mass_band, self.config.inertia_band
+        cfg = self.config
+        band_m, band_i, band_k = cfg.mass_band, cfg.inertia_band, cfg.yaw_coefficient_band
         mass_ok = self._nominal_mass / band_m < mass_c < self._nominal_mass * band_m
         trace = ix + iy + iz
-        inertia_ok = self._nominal_trace / band_i < trace < self._nominal_trace * band_i and (
-            _is_physical_entries(ix, ixy, ixz, iy, iyz, iz)
+        com_x, com_y, _, k1_error = actuation[:4]
+        inertia_ok = (
+            self._nominal_trace / band_i < trace < self._nominal_trace * band_i
+            and _is_physical_entries(ix, ixy, ixz, iy, iyz, iz)
+            and math.hypot(com_x, com_y) <= self._com_max
+            and 1.0 / band_k < 1.0 + k1_error < band_k
         )
-        candidate = np.array((*inertia_c, mass_c))
+        candidate = np.array((ix, ixy, ixz, iy, iyz, iz, mass_c))
         if mass_ok and inertia_ok:
             self._good = candidate
+            self._good_actuation = actuation
             self._rejections = 0
             return
         self.rejected += 1
@@ -926,12 +1060,15 @@ class Identifier:
             self.mass.phi = float(self._good[6])
             self.mass.info = getattr(self, "_mass_info_before", self.mass.info)
         # undo the iteration, its information with its estimate (see revert)
-        if not (inertia_ok or self.config.mass_only or self.rotation.revert()):
-            self.rotation.phi = self._good[:6].copy()
+        if not (inertia_ok or mass_only or self.rotation.revert()):
+            self.rotation.phi = np.array(
+                [*self._good[:6], *(self._good_actuation[c - 6] for c in self._extra_cols)]
+            )
         if mass_ok:
             self._good[6] = candidate[6]
         if inertia_ok:
             self._good[:6] = candidate[:6]
+            self._good_actuation = actuation
         if self._rejections >= self.config.max_rejections:
             self._fail(f"{self._rejections} non-physical estimates in a row")
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from companion.identification import (
+    ACTUATION_NAMES,
     PAPER_P0,
     IdentificationError,
     Identifier,
@@ -119,9 +120,11 @@ def test_rejected_iteration_leaves_neither_its_estimate_nor_its_information():
     ident = _rigid_body_flight(0.6, reported_torque_scale=-1.0)
     assert ident.iterations == 1 and ident.rejected == 1 and ident.healthy
     nominal = NOMINAL.with_param_error(0.3)
-    assert np.array_equal(ident.rotation.phi, PHI_TRUE[:6] * 1.3)
+    # the rotation block: the inertia, then the actuation parameters (none yet identified)
+    n_rot = 6 + len(ACTUATION_NAMES)
+    assert np.array_equal(ident.rotation.phi, np.r_[PHI_TRUE[:6] * 1.3, np.zeros(n_rot - 6)])
     assert np.allclose(ident.phi[:6], phi_from_parameters(1.0, nominal.inertia_kg_m2)[:6])
-    assert np.array_equal(ident.rotation.P, PAPER_P0 * np.eye(6))
+    assert np.array_equal(ident.rotation.P, PAPER_P0 * np.eye(n_rot))
     assert ident.rotation.updates == 0
 
 
