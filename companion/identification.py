@@ -409,6 +409,10 @@ class IdentifierConfig:
         identify_yaw_coefficient: identify the relative error of the nominal k1.
         identify_thrust_mismatch: identify each motor's thrust error relative to the
             motors' mean (the mean itself is not separable from M and I).
+        thrust_error_prior_std: the prior belief in those errors: 0 with this relative
+            standard deviation, kept through the forgetting (None: no prior). The errors are
+            seen through the products of inertia only (see the module docstring), so a
+            short flight without it trades them against the products.
         com_offset_max_m: an identified CoM offset beyond this is rejected as non-physical
             (None: a quarter of the shortest motor arm of the nominal geometry).
         yaw_coefficient_band: an identified k1 outside [k1 / band, k1 * band] is rejected.
@@ -432,6 +436,7 @@ class IdentifierConfig:
     identify_com_offset: bool = True
     identify_yaw_coefficient: bool = True
     identify_thrust_mismatch: bool = True
+    thrust_error_prior_std: float | None = 0.005
     com_offset_max_m: float | None = None
     yaw_coefficient_band: float = 2.0
 
@@ -591,6 +596,12 @@ class Identifier:
         ]
         self._rot_cols = np.array([0, 1, 2, 3, 4, 5, *extra, _N_ROT_COLS])
         self._extra_cols = tuple(extra)
+        # the rotation block's slots of the thrust errors, for their prior
+        self._thrust_prior_slots = (
+            [6 + extra.index(c) for c in _COLS_THRUST]
+            if cfg.identify_thrust_mismatch and cfg.thrust_error_prior_std is not None
+            else []
+        )
         n_rot = 6 + len(extra)
         arms = np.hypot(*nominal.motor_positions_flu_m[:, :2].T)
         self._com_max = (
@@ -1010,6 +1021,10 @@ class Identifier:
                 aug = self._aug[np.ix_(cols, cols)] * inv
                 gram, rhs = aug[:-1, :-1], aug[:-1, -1]
                 rot = self.rotation
+                prior = self._thrust_prior_slots
+                if prior:
+                    gram = gram.copy()
+                    gram[prior, prior] += self._thrust_prior_weight(aug, n)
                 # the dead-zone on the inertia's columns: the thrust's columns are excited by
                 # gravity alone, and would let P forget without the rotation excited
                 if rot.update_normal(gram, rhs, float(gram[:6, :6].trace())):
@@ -1020,6 +1035,19 @@ class Identifier:
         self._reset_window()
         self.iterations += 1
         self._accept_or_reject()
+
+    def _thrust_prior_weight(self, aug: np.ndarray, n: int) -> float:
+        """The information per iteration (in the averaged rows' units) of the prior that
+        the motors' thrust errors about their mean are 0 with ``thrust_error_prior_std``:
+        (1 - lambda) sigma_e^2 / (n sigma^2), so that with forgetting the prior keeps the
+        weight of one observation of each error with that deviation."""
+        rot = self.rotation
+        res = rot.residual_var
+        if not rot.updates:
+            w = np.append(-rot.phi, 1.0)
+            res = max(float(w @ aug @ w), 0.0) / 3.0
+        std = self.config.thrust_error_prior_std
+        return (1.0 - self.config.forgetting) * res / (n * std * std)
 
     def _accept_or_reject(self) -> None:
         # plain floats: this runs in the control period of every RLS iteration
