@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from companion import frames
-from companion.control import MotorCommandMap, normalized_thrust
+from companion.control import MotorCommandMap, ParameterEstimate, normalized_thrust
 from companion.controllers import CONTROLLER_NAMES, make_controller
 from companion.evaluation import identification_errors
 from companion.identification import IdentifierConfig, phi_from_parameters
@@ -200,6 +200,18 @@ def nominal_with_error(nominal: Vehicle, error: float, target: str) -> Vehicle:
 
 def _body(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
     return {"mass_kg": float(mass_kg), "inertia_kg_m2": np.asarray(inertia_kg_m2).tolist()}
+
+
+def _identified(ident: ParameterEstimate) -> dict[str, Any]:
+    """The body of an estimate with what the identifier found of the actuation."""
+    out = _body(ident.mass_kg, ident.inertia_kg_m2)
+    if ident.com_offset_xy_flu_m is not None:
+        out["com_offset_xy_flu_m"] = [float(v) for v in ident.com_offset_xy_flu_m]
+    if ident.yaw_torque_per_thrust_m is not None:
+        out["yaw_torque_per_thrust_m"] = float(ident.yaw_torque_per_thrust_m)
+    if ident.k1_n_m_s2 is not None:
+        out["k1_n_m_s2"] = float(ident.k1_n_m_s2)
+    return out
 
 
 def _config_echo(config: FlightConfig) -> dict[str, Any]:
@@ -420,7 +432,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
         "sim_s": (takeoff_steps + steps) * dt,
         "takeoff_s": t_traj0,
         "wall_s": time.perf_counter() - wall0,
-        "identified": _body(ident.mass_kg, ident.inertia_kg_m2),
+        "identified": _identified(ident),
         "truth": _body(truth.mass_kg, truth.inertia_kg_m2),
         "identification_error": identification_errors(
             ident.mass_kg, ident.inertia_kg_m2, truth.mass_kg, truth.inertia_kg_m2

@@ -1,7 +1,11 @@
-"""RLS identification, eq (15)-(19): recovery, noise, wind-up, physical guards."""
+"""RLS identification, eq (15)-(19): recovery, noise, wind-up, physical guards, and the
+actuation parameters on a realistic airframe."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from airframes import realistic_airframe, with_com_error, with_curve_scales, write_pair
 
 from companion.identification import (
     ACTUATION_NAMES,
@@ -17,6 +21,7 @@ from companion.identification import (
 )
 from companion.state import VehicleState
 from companion.vehicle import default_nominal_path, load_vehicle
+from sitl.harness import FlightConfig, run_flight
 
 NOMINAL = load_vehicle(default_nominal_path())
 PHI_TRUE = phi_from_parameters(NOMINAL.mass_kg, NOMINAL.inertia_kg_m2)
@@ -220,3 +225,78 @@ def test_rls_normal_equation_step_equals_the_row_step():
 def test_running_mass_gate_must_be_non_negative():
     with pytest.raises(IdentificationError, match="running_mass_min_excitation"):
         IdentifierConfig(running_mass_min_excitation=-1.0)
+
+
+# ---------------------------------------------------------------- a realistic airframe
+# Closed-loop flights of the first figure-eight (hover start, belief 30 % wrong) on the
+# realistic airframe of tests/airframes.py; the nominal differs from the truth as a bench
+# would leave it.
+
+FIRST_EIGHT_S = 9.1
+"""Ramp 1 s, hold 0.1 s, one 8 s eight."""
+TARGET_PRINCIPAL = 0.005
+TARGET_NORM = 0.02
+
+
+def _fly_realistic(tmp_path, nominal, identifier=None, turbulence="none", seed=0):
+    truth_path, nominal_path = write_pair(tmp_path, REALISTIC, nominal)
+    cfg = FlightConfig(
+        truth_path=truth_path, nominal_path=nominal_path, param_error=0.3,
+        duration_s=FIRST_EIGHT_S, turbulence=turbulence, seed=seed, identifier=identifier,
+    )  # fmt: skip
+    return run_flight(cfg).summary
+
+
+REALISTIC = realistic_airframe()
+PAPER_SEVEN = IdentifierConfig(
+    identify_com_offset=False, identify_yaw_coefficient=False, identify_thrust_mismatch=False
+)
+"""The paper's seven parameters only."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 4])
+def test_identifier_recovers_inertia_within_half_percent_on_realistic_airframe(tmp_path, seed):
+    s = _fly_realistic(tmp_path, REALISTIC, turbulence="light", seed=seed)
+    err = s["identification_error"]
+    assert s["healthy"]
+    assert err["principal_max"] <= TARGET_PRINCIPAL
+    assert err["tensor_norm"] <= TARGET_NORM
+
+
+@pytest.mark.slow
+def test_curve_error_on_one_motor_no_longer_biases_the_principal_moments(tmp_path):
+    # motor 1 believed 0.4 % stronger than it is: less than a bench fit leaves
+    nominal = with_curve_scales(REALISTIC, (1.004, 1.0, 1.0, 1.0))
+    err = _fly_realistic(tmp_path, nominal)["identification_error"]
+    assert err["principal_max"] <= TARGET_PRINCIPAL and err["tensor_norm"] <= TARGET_NORM
+    # the paper's seven parameters fit the motor's error as inertia
+    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["identification_error"]
+    assert seven["principal_max"] > 2 * TARGET_PRINCIPAL
+
+
+@pytest.mark.slow
+def test_identifier_finds_the_com_offset_and_the_yaw_coefficient(tmp_path):
+    # the CoM 3 mm forward and 2 mm right of where it is believed, k1 believed 5 % low
+    offset = (0.003, -0.002, 0.0)
+    nominal = replace(with_com_error(REALISTIC, offset), k1_n_m_s2=0.95 * REALISTIC.k1_n_m_s2)
+    s = _fly_realistic(tmp_path, nominal)
+    err = s["identification_error"]
+    assert err["principal_max"] <= TARGET_PRINCIPAL and err["tensor_norm"] <= TARGET_NORM
+    ident = s["identified"]
+    assert np.allclose(ident["com_offset_xy_flu_m"], offset[:2], atol=1e-4)
+    assert ident["k1_n_m_s2"] == pytest.approx(REALISTIC.k1_n_m_s2, rel=0.01)
+    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["identification_error"]
+    assert seven["principal_max"] > 2 * TARGET_PRINCIPAL
+
+
+@pytest.mark.slow
+def test_a_common_thrust_error_scales_mass_and_inertia_alike(tmp_path):
+    # every curve believed 1 % weaker than it is: the motors give 1/0.99 of the thrust and
+    # torque believed, and c T = M (a + g) cannot tell c from M, nor c U_rot from I
+    s = _fly_realistic(tmp_path, with_curve_scales(REALISTIC, (0.99,) * 4))
+    ident = s["identified"]
+    mass_ratio = ident["mass_kg"] / REALISTIC.mass_kg
+    moments = np.diag(ident["inertia_kg_m2"]) / np.diag(REALISTIC.inertia_kg_m2)
+    assert mass_ratio == pytest.approx(0.99, abs=0.002)
+    assert np.allclose(moments, 0.99, atol=0.004)
