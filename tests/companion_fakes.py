@@ -139,6 +139,10 @@ class Script:
     spoof: str = ""
     """position: LOCAL_POSITION_NED at 1e30 m; attitude: ATTITUDE at 1e30 rad; clock:
     timestamps 1000 s ahead."""
+    servo_output_hz: float = 0.0
+    """Send SERVO_OUTPUT_RAW (port 0, ``servo_output_pwm_us`` on servos 1-4) at this rate of
+    simulated time; 0: never (the fake has no motors of its own)."""
+    servo_output_pwm_us: tuple[int, int, int, int] = (1500, 1500, 1500, 1500)
 
 
 @dataclass
@@ -160,6 +164,8 @@ class Record:
     message_intervals: dict[int, float] = field(default_factory=dict)
     param_requests: list[tuple[str, int]] = field(default_factory=list)
     """(param_id, param_index) of every PARAM_REQUEST_READ."""
+    param_sets: list[tuple[str, float, bool]] = field(default_factory=list)
+    """(param_id, value, armed then) of every PARAM_SET (answered with the value kept)."""
     modes: list[int] = field(default_factory=list)
     """ArduCopter fake: every custom mode it entered, in order."""
 
@@ -201,6 +207,7 @@ class FakeVehicle:
         self._last_hb_sim = -1.0
         self._last_hb_wall = 0.0
         self._sent = 0
+        self._last_servo_s = -math.inf
 
     @property
     def url(self) -> str:
@@ -264,6 +271,11 @@ class FakeVehicle:
                 ms += 1_000_000
         self.conn.mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
         self.conn.mav.local_position_ned_send(ms, p[0], p[1], p[2], v[0], v[1], v[2])
+        hz = self.script.servo_output_hz
+        if hz > 0.0 and self.t_s - self._last_servo_s >= 1.0 / hz - 1e-9:
+            self._last_servo_s = self.t_s
+            pwm = self.script.servo_output_pwm_us
+            self.conn.mav.servo_output_raw_send(round(self.t_s * 1e6), 0, *pwm, 0, 0, 0, 0)
         self._sent += 1
         if self.script.garbage_every and self._sent % self.script.garbage_every == 0:
             self.conn.write(bytes([0xFD, 9, 0, 0, 7]) + os.urandom(20))
@@ -331,6 +343,16 @@ class FakeVehicle:
             names.index(name),
         )
 
+    def _on_param_set(self, msg) -> None:
+        name = str(msg.param_id)
+        self.record.param_sets.append((name, float(msg.param_value), self.armed))
+        self.script.params[name] = float(msg.param_value)
+        names = sorted(self.script.params)
+        self.conn.mav.param_value_send(
+            name.encode("ascii"), float(msg.param_value), mavlink.MAV_PARAM_TYPE_REAL32,
+            len(names), names.index(name),
+        )  # fmt: skip
+
     def _on_attitude_target(self, msg) -> None:
         self.record.attitude_setpoints += 1
         q = np.array(msg.q, dtype=float)
@@ -376,6 +398,8 @@ class FakeVehicle:
                 self._on_actuator_controls(msg)
             elif mtype == "PARAM_REQUEST_READ":
                 self._on_param_request(msg)
+            elif mtype == "PARAM_SET":
+                self._on_param_set(msg)
             elif mtype == "STATUSTEXT":
                 self.record.statustexts.append(msg.text)
 
@@ -419,6 +443,16 @@ class ArduCopterFake(FakeVehicle):
         self.thrust_n = (
             self.vehicle.mass_kg * self.vehicle.gravity_m_s2 if self.pos_ned[2] < 0 else 0.0
         )
+
+    def _on_param_set(self, msg) -> None:
+        name = str(msg.param_id)
+        self.record.param_sets.append((name, float(msg.param_value), self.armed))
+        self.script.params[name] = float(msg.param_value)
+        names = sorted(self.script.params)
+        self.conn.mav.param_value_send(
+            name.encode("ascii"), float(msg.param_value), mavlink.MAV_PARAM_TYPE_REAL32,
+            len(names), names.index(name),
+        )  # fmt: skip
 
     def _on_attitude_target(self, msg) -> None:
         leave = self.script.leave_guided_at_s
@@ -482,10 +516,13 @@ class ArduCopterFake(FakeVehicle):
         self._heartbeat()
 
 
-def fly_runtime(fake, nominal, trajectory, config, factory=None, interrupt_at_s=None):
+def fly_runtime(
+    fake, nominal, trajectory, config, factory=None, interrupt_at_s=None, applied_factory=None
+):
     """Fly a :class:`~companion.runtime.FlightRuntime` against a started fake vehicle (on the
-    point-mass controller unless ``factory`` is given), interrupting it at the fake's
-    ``interrupt_at_s``; return the report and the fake's record."""
+    point-mass controller unless ``factory`` is given; ``applied_factory`` as the runtime's),
+    interrupting it at the fake's ``interrupt_at_s``; return the report and the fake's
+    record."""
     import io
 
     from companion.link import Link
@@ -499,6 +536,7 @@ def fly_runtime(fake, nominal, trajectory, config, factory=None, interrupt_at_s=
         factory or (lambda v, adaptive: PointMassController(v, adaptive)),
         config,
         err=io.StringIO(),
+        applied_factory=applied_factory,
     )
     if interrupt_at_s is not None:
 
