@@ -19,6 +19,8 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from companion import arguments
+
 DESCRIPTION = (
     "Fly the paper's figure-eight with an (adaptive) controller over MAVLink: heartbeat, "
     "message intervals, setpoint streaming, OFFBOARD (PX4) or GUIDED (ArduCopter), arm, "
@@ -55,7 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pymavlink connection: udpin:HOST:PORT (listen: the vehicle sends first), "
         "udpout:HOST:PORT (send first), tcp:HOST:PORT or a serial device",
     )
-    parser.add_argument("--baud", type=int, default=57600, help="serial baud rate, bit/s")
+    parser.add_argument(
+        "--baud", type=arguments.baud, default=57600, help="serial baud rate, bit/s"
+    )
     parser.add_argument(
         "--controller",
         default="inverse-dynamics",
@@ -119,7 +123,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--param-error",
-        type=float,
+        type=arguments.param_error,
         default=0.0,
         metavar="E",
         help="relative error of the belief: its mass and inertia scaled by 1+E (0.3: 30 %% "
@@ -127,21 +131,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--duration",
-        type=float,
+        type=arguments.duration,
         metavar="S",
         help="trajectory time in s (hold + eights + ramp; default one eight)",
     )
     parser.add_argument(
-        "--size", type=float, default=3.0, metavar="M", help="eight's extent north, m"
+        "--size", type=arguments.distance, default=3.0, metavar="M", help="eight's extent north, m"
     )
     parser.add_argument(
-        "--period", type=float, default=8.0, metavar="S", help="one eight at speed, s"
+        "--period", type=arguments.positive, default=8.0, metavar="S", help="one eight at speed, s"
     )
     parser.add_argument(
-        "--altitude", type=float, default=1.5, metavar="M", help="eight's height, m"
+        "--altitude", type=arguments.distance, default=1.5, metavar="M", help="eight's height, m"
     )
     parser.add_argument(
-        "--control-rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz"
+        "--control-rate",
+        type=arguments.control_rate,
+        default=250.0,
+        metavar="HZ",
+        help="control rate, Hz",
     )
     parser.add_argument(
         "--lockstep",
@@ -149,11 +157,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="flag HIL_ACTUATOR_CONTROLS as lock-step (a lock-step simulator)",
     )
     parser.add_argument(
-        "--wait", type=float, default=30.0, metavar="S", help="wait for the vehicle's heartbeat, s"
+        "--wait",
+        type=arguments.duration,
+        default=30.0,
+        metavar="S",
+        help="wait for the vehicle's heartbeat, s",
     )
     parser.add_argument(
         "--stale-timeout",
-        type=float,
+        type=arguments.positive,
         default=1.0,
         metavar="S",
         help="wall seconds without fresh telemetry before the failsafe",
@@ -161,7 +173,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--log", metavar="PATH", help="write PATH.tlog (all MAVLink) and PATH.csv (per tick)"
     )
+    add_signing_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_signing_argument(parser: argparse.ArgumentParser) -> None:
+    """``--signing-key FILE``: MAVLink 2 signing with the vehicle."""
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing: sign every frame and accept only frames signed with the "
+        "32-byte key in FILE (64 hexadecimal digits, readable by its owner only); unsigned "
+        "and wrongly signed frames are dropped and counted",
+    )
+
+
+def link_signing(path: str | None) -> Any:
+    """The :class:`~companion.signing.LinkSigning` of ``--signing-key`` (None without one);
+    a bad key file is an :class:`InputError`."""
+    if not path:
+        return None
+    from companion.signing import LinkSigning, SigningKeyError, load_key
+
+    try:
+        return LinkSigning(load_key(path))
+    except SigningKeyError as exc:
+        raise InputError(str(exc)) from exc
 
 
 def _factory(name: str, output: str) -> Any:
@@ -285,7 +322,7 @@ def fly(
         if args.param_error:
             nominal = nominal.with_param_error(args.param_error)
     except VehicleFileError as exc:
-        raise _InputError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     try:
         factory = _factory(args.controller, args.output)
         trajectory = trajectory_for(args.duration, args.size, args.period, args.altitude)
@@ -301,20 +338,25 @@ def fly(
             motor_output_rate_hz=getattr(args, "motor_output_rate", 250.0),
         )
     except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
-        raise _InputError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     log = None
     if args.log and link is None:
         try:
             log = FlightLog(args.log, sim_time=args.lockstep)
         except FlightLogError as exc:
-            raise _InputError(str(exc)) from exc
+            raise InputError(str(exc)) from exc
     if link is None:
         try:
-            link = Link(args.connect, baud=args.baud, log=log)
-        except ConnectError as exc:
+            link = Link(
+                args.connect,
+                baud=args.baud,
+                log=log,
+                signing=link_signing(getattr(args, "signing_key", None)),
+            )
+        except (ConnectError, InputError) as exc:
             if log is not None:
                 log.close()
-            raise _InputError(str(exc)) from exc
+            raise InputError(str(exc)) from exc
     else:
         log = link.log
     try:
@@ -343,7 +385,7 @@ def fly(
     return report.exit_code, result
 
 
-class _InputError(Exception):
+class InputError(Exception):
     """Bad options or files: reported as one line, exit code 1."""
 
 
@@ -351,7 +393,7 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion fly``."""
     try:
         code, result = fly(args)
-    except _InputError as exc:
+    except InputError as exc:
         print(f"companion fly: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     path = getattr(args, "write_rate_params", None)

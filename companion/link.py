@@ -41,6 +41,7 @@ from companion import frames
 from companion.esc_status import ESC_STATUS_CRC_EXTRA, ESC_STATUS_ID, unpack_esc_status
 from companion.flightlog import FlightLog
 from companion.scheduler import DeadlineScheduler
+from companion.signing import LinkSigning
 from companion.state import VehicleState
 
 mavlink = mavutil.mavlink
@@ -50,6 +51,8 @@ DEFAULT_BAUD = 57600
 COMPANION_SYSTEM_ID = 1
 COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_PERIOD_S = 1.0
+COMPANION_SIGNING_LINK_ID = 1
+"""The companion's MAVLink signing link id (the SITL's streams have their own)."""
 HEARTBEAT_SLACK_S = 1e-3
 """Polled this early before a heartbeat deadline (the scheduler has its own tolerance)."""
 COMMAND_TIMEOUT_S = 1.0
@@ -61,6 +64,7 @@ MAX_MESSAGES_PER_RECV = 64
 MAX_DATAGRAMS_PER_PUMP = 64
 """Bound on how many waiting datagrams one :meth:`Link.pump` call handles."""
 UDP_MAX_DATAGRAM = 65535
+MAX_PORT = 65535
 MS_PER_S_INT = 1000
 
 PX4_MAIN_MODE_AUTO = 4
@@ -364,6 +368,16 @@ class VehicleInfo:
     last_heartbeat_s: float = -math.inf
     heartbeats: int = 0
     landed_state: int = mavlink.MAV_LANDED_STATE_UNDEFINED
+    sys_states: int = 0
+    """How many EXTENDED_SYS_STATE messages said the landed state."""
+    address: tuple[str, int] | None = None
+    """The UDP address its heartbeat came from (None on a stream link): the only one heard."""
+    attitude_target: tuple[tuple[float, ...], float] | None = None
+    """The last ATTITUDE_TARGET: the attitude it flies (q of FRD in NED) and thrust 0..1."""
+    attitude_targets: int = 0
+    motor_outputs_pwm_us: tuple[float, ...] | None = None
+    """The last ACTUATOR_OUTPUT_STATUS: the motors' outputs in PX4 order, us."""
+    motor_output_reports: int = 0
 
     @property
     def armed(self) -> bool:
@@ -735,6 +749,30 @@ class TelemetryAssembler:
         return state_from_fields(att, pos)
 
 
+_LISTEN_SCHEMES = ("udpin", "tcpin")
+_NETWORK_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+
+
+def url_problem(url: str) -> str | None:
+    """What is wrong with a network connection URL's port (``udpin:HOST:PORT`` and the
+    like: 1..65535, or 0 to listen on any free port), or None; other URLs (serial devices)
+    are left to the opening."""
+    scheme, sep, rest = url.partition(":")
+    if not sep or scheme not in _NETWORK_SCHEMES:
+        return None
+    _host, sep, port_text = rest.rpartition(":")
+    if not sep:
+        return "expected HOST:PORT after the scheme"
+    try:
+        port = int(port_text)
+    except ValueError:
+        return f"port {port_text!r} is not a number"
+    lowest = 0 if scheme in _LISTEN_SCHEMES else 1
+    if not lowest <= port <= MAX_PORT:
+        return f"port {port} outside {lowest}..{MAX_PORT}"
+    return None
+
+
 MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
 """Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
 _ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
@@ -816,6 +854,9 @@ class LinkStats:
     sent: int = 0
     bad_packets: int = 0
     foreign: int = 0
+    """Messages from another system or component than the vehicle's."""
+    foreign_address: int = 0
+    """Datagrams from another UDP address than the vehicle's (dropped unread)."""
     command_resends: int = 0
     statustexts: list[str] = field(default_factory=list)
 
@@ -834,9 +875,13 @@ class Link:
         clock: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
         heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
+        signing: LinkSigning | None = None,
     ) -> None:
         """Open ``url`` (any pymavlink connection string: udpin:, udpout:, tcp:, a serial
         device); :class:`ConnectError` when it cannot be opened."""
+        problem = url_problem(url)
+        if problem is not None:
+            raise ConnectError(f"cannot open {url!r}: {problem}")
         try:
             self._conn = mavutil.mavlink_connection(
                 url,
@@ -854,6 +899,10 @@ class Link:
         self.url = url
         self._mav = self._conn.mav
         self._mav.robust_parsing = True
+        self.signing = signing
+        """MAVLink 2 signing (every frame out signed, every frame in checked), or None."""
+        if signing is not None:
+            signing.attach(self._mav, link_id=COMPANION_SIGNING_LINK_ID, unix_time_s=wall())
         self._datagrams = isinstance(self._conn, mavutil.mavudp)
         self.log = log
         self.clock = clock
@@ -868,6 +917,8 @@ class Link:
         self.params: dict[str, float] = {}
         """Every parameter value the vehicle sent (PARAM_VALUE), by name."""
         self.last_rx_s = -math.inf
+        self._datagram_address: tuple[str, int] | None = None
+        """The sender of the datagram being handled (None on a stream link)."""
         self._fresh: list[VehicleState] = []
         self._motor_reports: list[MotorReport] = []
         self._mav.set_send_callback(self._on_send)
@@ -891,6 +942,10 @@ class Link:
                 ),
             )
         }
+        if signing is not None:
+            # The fast path takes only unsigned frames: on a signed link every frame goes
+            # through pymavlink, whose decode asks the signing check.
+            self._fast_rx = {}
         v2 = float(mavlink.WIRE_PROTOCOL_VERSION) == 2.0
         self._fast_tx = v2 and self._sock is not None
         self._actuator_encoder = FrameEncoder(
@@ -1006,11 +1061,18 @@ class Link:
         return handled
 
     def _read_datagram(self) -> bytes | None:
+        """The next datagram (empty when it came from an address other than the vehicle's,
+        counted in ``stats.foreign_address``); None when nothing is waiting."""
         conn = self._conn
         try:
             data, address = self._sock.recvfrom(UDP_MAX_DATAGRAM)
         except OSError:  # nothing waiting (EAGAIN), or ICMP refused from a dead peer
             return None
+        vehicle = self.vehicle
+        if vehicle is not None and vehicle.address is not None and address != vehicle.address:
+            self.stats.foreign_address += 1
+            return b""
+        self._datagram_address = address
         if conn.udp_server:
             if address not in conn.clients:
                 conn.clients.add(address)
@@ -1057,7 +1119,11 @@ class Link:
                         fields = unpacker.unpack(payload + bytes(full - len(payload)))
                     sysid = data[pos + 5]
                     vehicle = self.vehicle
-                    if vehicle is None or sysid != vehicle.system_id:
+                    if (
+                        vehicle is None
+                        or sysid != vehicle.system_id
+                        or data[pos + 6] != vehicle.component_id
+                    ):
                         stats.foreign += 1
                     else:
                         self.last_rx_s = now
@@ -1158,9 +1224,13 @@ class Link:
         return msg
 
     def _from_vehicle(self, msg: Any) -> bool:
-        if self.vehicle is None:
+        vehicle = self.vehicle
+        if vehicle is None:
             return False
-        return msg.get_srcSystem() == self.vehicle.system_id
+        return (msg.get_srcSystem(), msg.get_srcComponent()) == (
+            vehicle.system_id,
+            vehicle.component_id,
+        )
 
     def _handle(self, msg: Any, mtype: str, now: float) -> None:
         if mtype == "HEARTBEAT":
@@ -1192,6 +1262,14 @@ class Link:
             self._on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
             self.vehicle.landed_state = int(msg.landed_state)
+            self.vehicle.sys_states += 1
+        elif mtype == "ATTITUDE_TARGET":
+            self.vehicle.attitude_target = (tuple(float(v) for v in msg.q), float(msg.thrust))
+            self.vehicle.attitude_targets += 1
+        elif mtype == "ACTUATOR_OUTPUT_STATUS":
+            outputs = tuple(float(v) for v in msg.actuator[:MOTOR_COUNT])
+            self.vehicle.motor_outputs_pwm_us = outputs
+            self.vehicle.motor_output_reports += 1
         elif mtype == "PARAM_VALUE":
             self._on_param_value(msg)
         elif mtype == "STATUSTEXT":
@@ -1204,6 +1282,7 @@ class Link:
                 self.stats.foreign += 1
                 return
             self.vehicle = VehicleInfo(src[0], src[1], int(msg.type), int(msg.autopilot))
+            self._bind(self._datagram_address)
         elif src != (self.vehicle.system_id, self.vehicle.component_id):
             self.stats.foreign += 1
             return
@@ -1213,6 +1292,14 @@ class Link:
         self.vehicle.last_heartbeat_s = now
         self.vehicle.heartbeats += 1
         self.last_rx_s = now
+
+    def _bind(self, address: tuple[str, int] | None) -> None:
+        """From now on hear only the vehicle's UDP address, and send only there."""
+        assert self.vehicle is not None
+        self.vehicle.address = address
+        conn = self._conn
+        if address is not None and self._datagrams and conn.udp_server:
+            conn.clients.intersection_update({address})
 
     def take_states(self) -> list[VehicleState]:
         """Fresh states assembled since the last call, oldest first."""
