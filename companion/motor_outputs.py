@@ -64,15 +64,26 @@ class MotorOutputError(ValueError):
 
 
 def identifier_for_motor_outputs(config: IdentifierConfig, kind: str) -> IdentifierConfig:
-    """The identifier's settings for outputs of ``kind``: measured rotor speeds (rpm) need
-    no lag model (``command_lag_s`` = 0); commanded PWM outputs keep it."""
+    """The identifier's settings for outputs of ``kind``.
+
+    Commanded PWM keeps the lag model (the rotors lag the command) and the terms for the
+    torques a bench calibration leaves wrong. Measured rotor speeds (rpm) need no lag model
+    (``command_lag_s`` = 0), and their thrust k2 omega^2 bypasses the PWM thrust curves whose
+    per-motor errors those terms mostly absorb: they are off (measured with outputs at
+    50 Hz: the worst principal moment 3.6 % with them, 1.2 % without, on the same seeds).
+    """
     if kind not in KINDS:
         raise MotorOutputError(f"kind must be one of {KINDS}, got {kind!r}")
-    return (
-        replace(config, command_lag_s=0.0, mass_only=False)
-        if kind == KIND_RPM
-        else replace(config, mass_only=False)
-    )
+    if kind == KIND_RPM:
+        return replace(
+            config,
+            mass_only=False,
+            command_lag_s=0.0,
+            identify_com_offset=False,
+            identify_yaw_coefficient=False,
+            identify_thrust_mismatch=False,
+        )
+    return replace(config, mass_only=False)
 
 
 class MotorOutputModel:

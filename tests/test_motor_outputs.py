@@ -57,7 +57,9 @@ def test_measured_speeds_switch_the_lag_model_off_and_commanded_ones_keep_it():
     base = IdentifierConfig(mass_only=True)
     assert identifier_for_motor_outputs(base, "rpm").command_lag_s == 0.0
     assert identifier_for_motor_outputs(base, "rpm").mass_only is False
-    assert identifier_for_motor_outputs(base, "pwm").command_lag_s is None
+    assert not identifier_for_motor_outputs(base, "rpm").identify_thrust_mismatch
+    pwm = identifier_for_motor_outputs(base, "pwm")
+    assert pwm.command_lag_s is None and pwm.identify_thrust_mismatch and not pwm.mass_only
 
 
 def _pwm(t_s: float) -> list[float]:
