@@ -38,8 +38,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from companion import frames
+from companion.esc_status import ESC_STATUS_CRC_EXTRA, ESC_STATUS_ID, unpack_esc_status
 from companion.flightlog import FlightLog
 from companion.scheduler import DeadlineScheduler
+from companion.signing import LinkSigning
 from companion.state import VehicleState
 
 mavlink = mavutil.mavlink
@@ -49,6 +51,8 @@ DEFAULT_BAUD = 57600
 COMPANION_SYSTEM_ID = 1
 COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_PERIOD_S = 1.0
+COMPANION_SIGNING_LINK_ID = 1
+"""The companion's MAVLink signing link id (the SITL's streams have their own)."""
 HEARTBEAT_SLACK_S = 1e-3
 """Polled this early before a heartbeat deadline (the scheduler has its own tolerance)."""
 COMMAND_TIMEOUT_S = 1.0
@@ -60,6 +64,7 @@ MAX_MESSAGES_PER_RECV = 64
 MAX_DATAGRAMS_PER_PUMP = 64
 """Bound on how many waiting datagrams one :meth:`Link.pump` call handles."""
 UDP_MAX_DATAGRAM = 65535
+MAX_PORT = 65535
 MS_PER_S_INT = 1000
 
 PX4_MAIN_MODE_AUTO = 4
@@ -78,6 +83,8 @@ ATC_ANGLE_BOOST = "ATC_ANGLE_BOOST"
 PARAM_ID_LEN = 16
 """PARAM_REQUEST_READ and PARAM_VALUE carry names of 16 characters at most."""
 PARAM_INDEX_BY_NAME = -1
+PARAM_FLOAT_TOLERANCE = 1e-6
+"""Relative difference a PARAM_VALUE (float32) may have from the value set."""
 """PARAM_REQUEST_READ's param_index that asks by name."""
 AUTOPILOT_AUTO = "auto"
 AUTOPILOT_PX4 = "px4"
@@ -256,6 +263,10 @@ class ParamTimeoutError(LinkError):
         super().__init__(message)
 
 
+class ParamMismatchError(ParamTimeoutError):
+    """A parameter the vehicle reads back with another value than the one set."""
+
+
 class UnknownAutopilotError(ValueError):
     """An autopilot choice other than auto, px4 or ardupilot."""
 
@@ -357,6 +368,16 @@ class VehicleInfo:
     last_heartbeat_s: float = -math.inf
     heartbeats: int = 0
     landed_state: int = mavlink.MAV_LANDED_STATE_UNDEFINED
+    sys_states: int = 0
+    """How many EXTENDED_SYS_STATE messages said the landed state."""
+    address: tuple[str, int] | None = None
+    """The UDP address its heartbeat came from (None on a stream link): the only one heard."""
+    attitude_target: tuple[tuple[float, ...], float] | None = None
+    """The last ATTITUDE_TARGET: the attitude it flies (q of FRD in NED) and thrust 0..1."""
+    attitude_targets: int = 0
+    motor_outputs_pwm_us: tuple[float, ...] | None = None
+    """The last ACTUATOR_OUTPUT_STATUS: the motors' outputs in PX4 order, us."""
+    motor_output_reports: int = 0
 
     @property
     def armed(self) -> bool:
@@ -421,6 +442,13 @@ class AutopilotProfile:
     land_action: str
     motor_output: bool
     preflight_params: tuple[str, ...] = ()
+    motor_report_messages: tuple[int, ...] = (
+        mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
+        ESC_STATUS_ID,
+    )
+    """The messages in which the stack reports its motors: PX4's ACTUATOR_OUTPUT_STATUS
+    (the mixer's PWM) and ESC_STATUS (rotor speeds, with ESC telemetry); ArduPilot's
+    SERVO_OUTPUT_RAW."""
 
 
 PX4_PROFILE = AutopilotProfile(
@@ -459,6 +487,7 @@ ARDUPILOT_PROFILE = AutopilotProfile(
     land_action="LAND mode",
     motor_output=False,
     preflight_params=(GUID_OPTIONS, ATC_ANGLE_BOOST),
+    motor_report_messages=(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
 )
 """ArduCopter: GUIDED (custom mode 4) with SET_ATTITUDE_TARGET; no per-motor offboard input."""
 
@@ -720,6 +749,103 @@ class TelemetryAssembler:
         return state_from_fields(att, pos)
 
 
+_LISTEN_SCHEMES = ("udpin", "tcpin")
+_NETWORK_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+
+
+def url_problem(url: str) -> str | None:
+    """What is wrong with a network connection URL's port (``udpin:HOST:PORT`` and the
+    like: 1..65535, or 0 to listen on any free port), or None; other URLs (serial devices)
+    are left to the opening."""
+    scheme, sep, rest = url.partition(":")
+    if not sep or scheme not in _NETWORK_SCHEMES:
+        return None
+    _host, sep, port_text = rest.rpartition(":")
+    if not sep:
+        return "expected HOST:PORT after the scheme"
+    try:
+        port = int(port_text)
+    except ValueError:
+        return f"port {port_text!r} is not a number"
+    lowest = 0 if scheme in _LISTEN_SCHEMES else 1
+    if not lowest <= port <= MAX_PORT:
+        return f"port {port} outside {lowest}..{MAX_PORT}"
+    return None
+
+
+MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
+"""Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
+_ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
+_V2_HEADER_LEN = 10
+
+
+def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
+    """(source system, report) of a raw unsigned MAVLink 2 ESC_STATUS frame with ESCs 1-4;
+    None for anything else or a bad checksum."""
+    n = len(frame)
+    if n < _V2_HEADER_LEN + 2 or frame[0] != mavlink.PROTOCOL_MARKER_V2 or frame[2] & 1:
+        return None
+    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != ESC_STATUS_ID:
+        return None
+    if frame[1] != n - _V2_HEADER_LEN - 2:
+        return None
+    crc = mavutil.x25crc(bytes(frame[1 : n - 2]))
+    crc.accumulate(bytes([ESC_STATUS_CRC_EXTRA]))
+    if crc.crc != frame[n - 2] | (frame[n - 1] << 8):
+        return None
+    index, t_us, rpm = unpack_esc_status(bytes(frame[_V2_HEADER_LEN : n - 2]))
+    if index != 0 or t_us <= 0:
+        return None
+    values = (float(rpm[0]), float(rpm[1]), float(rpm[2]), float(rpm[3]))
+    return frame[5], MotorReport("ESC_STATUS", "rpm", t_us / US_PER_S, values)
+
+
+@dataclass(frozen=True)
+class MotorReport:
+    """The first four motor outputs of one report, stamped on the vehicle's clock.
+
+    Attributes:
+        message: ACTUATOR_OUTPUT_STATUS or SERVO_OUTPUT_RAW (PWM, us) or ESC_STATUS (rpm).
+        kind: ``pwm`` or ``rpm`` (:mod:`companion.motor_outputs`).
+        t_s: the message's time_usec, s since the vehicle booted.
+        values: PWM pulse widths (us) or rotor speeds (rpm), motor order.
+    """
+
+    message: str
+    kind: str
+    t_s: float
+    values: tuple[float, float, float, float]
+
+
+def motor_report_from_message(msg: Any, mtype: str) -> MotorReport | None:
+    """The report a motor-output message carries; None for one that says nothing about
+    motors 1-4 (fewer than four active outputs, another port or ESC batch, no time)."""
+    t_s = float(msg.time_usec) / US_PER_S
+    if mtype == "ACTUATOR_OUTPUT_STATUS":
+        if msg.active < 4:
+            return None
+        values = tuple(float(v) for v in msg.actuator[:4])
+        kind = "pwm"
+    elif mtype == "SERVO_OUTPUT_RAW":
+        if msg.port != 0:
+            return None
+        values = (
+            float(msg.servo1_raw),
+            float(msg.servo2_raw),
+            float(msg.servo3_raw),
+            float(msg.servo4_raw),
+        )
+        kind = "pwm"
+    else:
+        if msg.index != 0:
+            return None
+        values = tuple(float(v) for v in msg.rpm[:4])
+        kind = "rpm"
+    if t_s <= 0.0 or not all(math.isfinite(v) for v in values):
+        return None
+    return MotorReport(mtype, kind, t_s, values)  # type: ignore[arg-type]
+
+
 @dataclass
 class LinkStats:
     """Counters of the link, reported at the end of a flight."""
@@ -728,6 +854,9 @@ class LinkStats:
     sent: int = 0
     bad_packets: int = 0
     foreign: int = 0
+    """Messages from another system or component than the vehicle's."""
+    foreign_address: int = 0
+    """Datagrams from another UDP address than the vehicle's (dropped unread)."""
     command_resends: int = 0
     statustexts: list[str] = field(default_factory=list)
 
@@ -746,9 +875,13 @@ class Link:
         clock: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
         heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
+        signing: LinkSigning | None = None,
     ) -> None:
         """Open ``url`` (any pymavlink connection string: udpin:, udpout:, tcp:, a serial
         device); :class:`ConnectError` when it cannot be opened."""
+        problem = url_problem(url)
+        if problem is not None:
+            raise ConnectError(f"cannot open {url!r}: {problem}")
         try:
             self._conn = mavutil.mavlink_connection(
                 url,
@@ -757,7 +890,7 @@ class Link:
                 source_component=source_component,
                 autoreconnect=True,
             )
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, OverflowError) as exc:  # OverflowError: port > 65535
             raise ConnectError(f"cannot open {url!r}: {exc}") from exc
         except Exception as exc:  # pyserial's SerialException and friends
             if type(exc).__module__.startswith("serial"):
@@ -766,6 +899,10 @@ class Link:
         self.url = url
         self._mav = self._conn.mav
         self._mav.robust_parsing = True
+        self.signing = signing
+        """MAVLink 2 signing (every frame out signed, every frame in checked), or None."""
+        if signing is not None:
+            signing.attach(self._mav, link_id=COMPANION_SIGNING_LINK_ID, unix_time_s=wall())
         self._datagrams = isinstance(self._conn, mavutil.mavudp)
         self.log = log
         self.clock = clock
@@ -780,7 +917,10 @@ class Link:
         self.params: dict[str, float] = {}
         """Every parameter value the vehicle sent (PARAM_VALUE), by name."""
         self.last_rx_s = -math.inf
+        self._datagram_address: tuple[str, int] | None = None
+        """The sender of the datagram being handled (None on a stream link)."""
         self._fresh: list[VehicleState] = []
+        self._motor_reports: list[MotorReport] = []
         self._mav.set_send_callback(self._on_send)
         # The fast path: datagrams straight from the socket, the loop's messages framed here.
         self._sock = self._conn.port if self._datagrams else None
@@ -802,6 +942,10 @@ class Link:
                 ),
             )
         }
+        if signing is not None:
+            # The fast path takes only unsigned frames: on a signed link every frame goes
+            # through pymavlink, whose decode asks the signing check.
+            self._fast_rx = {}
         v2 = float(mavlink.WIRE_PROTOCOL_VERSION) == 2.0
         self._fast_tx = v2 and self._sock is not None
         self._actuator_encoder = FrameEncoder(
@@ -917,11 +1061,18 @@ class Link:
         return handled
 
     def _read_datagram(self) -> bytes | None:
+        """The next datagram (empty when it came from an address other than the vehicle's,
+        counted in ``stats.foreign_address``); None when nothing is waiting."""
         conn = self._conn
         try:
             data, address = self._sock.recvfrom(UDP_MAX_DATAGRAM)
         except OSError:  # nothing waiting (EAGAIN), or ICMP refused from a dead peer
             return None
+        vehicle = self.vehicle
+        if vehicle is not None and vehicle.address is not None and address != vehicle.address:
+            self.stats.foreign_address += 1
+            return b""
+        self._datagram_address = address
         if conn.udp_server:
             if address not in conn.clients:
                 conn.clients.add(address)
@@ -968,7 +1119,11 @@ class Link:
                         fields = unpacker.unpack(payload + bytes(full - len(payload)))
                     sysid = data[pos + 5]
                     vehicle = self.vehicle
-                    if vehicle is None or sysid != vehicle.system_id:
+                    if (
+                        vehicle is None
+                        or sysid != vehicle.system_id
+                        or data[pos + 6] != vehicle.component_id
+                    ):
                         stats.foreign += 1
                     else:
                         self.last_rx_s = now
@@ -1018,6 +1173,9 @@ class Link:
         if msg is None:
             return None
         mtype = msg.get_type()
+        if mtype == _ESC_STATUS_UNKNOWN:
+            self._on_esc_status_frame(msg.data)
+            return None
         if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
             return None
         try:
@@ -1048,6 +1206,9 @@ class Link:
         if msg is None:
             return None
         mtype = msg.get_type()
+        if mtype == _ESC_STATUS_UNKNOWN:
+            self._on_esc_status_frame(msg.data)
+            return None
         if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
             self.stats.bad_packets += 1
             return None
@@ -1063,9 +1224,13 @@ class Link:
         return msg
 
     def _from_vehicle(self, msg: Any) -> bool:
-        if self.vehicle is None:
+        vehicle = self.vehicle
+        if vehicle is None:
             return False
-        return msg.get_srcSystem() == self.vehicle.system_id
+        return (msg.get_srcSystem(), msg.get_srcComponent()) == (
+            vehicle.system_id,
+            vehicle.component_id,
+        )
 
     def _handle(self, msg: Any, mtype: str, now: float) -> None:
         if mtype == "HEARTBEAT":
@@ -1089,10 +1254,22 @@ class Link:
             )
             if state is not None:
                 self._fresh.append(state)
+        elif mtype in MOTOR_REPORT_TYPES:
+            report = motor_report_from_message(msg, mtype)
+            if report is not None:
+                self._motor_reports.append(report)
         elif mtype == "COMMAND_ACK":
             self._on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
             self.vehicle.landed_state = int(msg.landed_state)
+            self.vehicle.sys_states += 1
+        elif mtype == "ATTITUDE_TARGET":
+            self.vehicle.attitude_target = (tuple(float(v) for v in msg.q), float(msg.thrust))
+            self.vehicle.attitude_targets += 1
+        elif mtype == "ACTUATOR_OUTPUT_STATUS":
+            outputs = tuple(float(v) for v in msg.actuator[:MOTOR_COUNT])
+            self.vehicle.motor_outputs_pwm_us = outputs
+            self.vehicle.motor_output_reports += 1
         elif mtype == "PARAM_VALUE":
             self._on_param_value(msg)
         elif mtype == "STATUSTEXT":
@@ -1105,6 +1282,7 @@ class Link:
                 self.stats.foreign += 1
                 return
             self.vehicle = VehicleInfo(src[0], src[1], int(msg.type), int(msg.autopilot))
+            self._bind(self._datagram_address)
         elif src != (self.vehicle.system_id, self.vehicle.component_id):
             self.stats.foreign += 1
             return
@@ -1115,9 +1293,30 @@ class Link:
         self.vehicle.heartbeats += 1
         self.last_rx_s = now
 
+    def _bind(self, address: tuple[str, int] | None) -> None:
+        """From now on hear only the vehicle's UDP address, and send only there."""
+        assert self.vehicle is not None
+        self.vehicle.address = address
+        conn = self._conn
+        if address is not None and self._datagrams and conn.udp_server:
+            conn.clients.intersection_update({address})
+
     def take_states(self) -> list[VehicleState]:
         """Fresh states assembled since the last call, oldest first."""
         out, self._fresh = self._fresh, []
+        return out
+
+    def _on_esc_status_frame(self, frame: bytes | bytearray) -> None:
+        decoded = esc_status_from_frame(frame)
+        if decoded is None:
+            self.stats.bad_packets += 1
+        elif self.vehicle is not None and decoded[0] == self.vehicle.system_id:
+            self._motor_reports.append(decoded[1])
+
+    def take_motor_reports(self) -> list[MotorReport]:
+        """Motor-output reports (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, ESC_STATUS)
+        received since the last call, in arrival order."""
+        out, self._motor_reports = self._motor_reports, []
         return out
 
     # ----- heartbeat, commands ----------------------------------------------------------
@@ -1278,6 +1477,43 @@ class Link:
         assert pending.value is not None
         return pending.value
 
+    def set_param(
+        self,
+        name: str,
+        value: float,
+        *,
+        timeout_s: float = COMMAND_TIMEOUT_S,
+        retries: int = COMMAND_RETRIES,
+    ) -> float:
+        """PARAM_SET ``name`` to ``value`` (REAL32) and read it back: the vehicle's
+        PARAM_VALUE answer (or, if that is lost, a PARAM_REQUEST_READ's). Returns the value
+        read back; :class:`ParamTimeoutError` without one, :class:`ParamMismatchError` when
+        the vehicle kept another value (a refusal or a clamp)."""
+        if not name or len(name) > PARAM_ID_LEN:
+            raise ValueError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
+        pending = PendingParam(
+            name=name, timeout_s=timeout_s, retries=retries, deadline_s=self.clock() + timeout_s
+        )
+        self._pending_params[name] = pending
+        system, component = self._target()
+        self._send(
+            self._mav.param_set_encode(
+                system, component, name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32
+            )
+        )
+        while pending.pending:
+            self.recv(min(0.01, timeout_s))
+            self.service()
+        if pending.error is not None:
+            raise pending.error
+        assert pending.value is not None
+        # PARAM_VALUE carries a float32: compare at its precision
+        if abs(pending.value - value) > PARAM_FLOAT_TOLERANCE * max(1.0, abs(value)):
+            raise ParamMismatchError(
+                name, f"{name}: set to {value:g}, the vehicle reads back {pending.value:g}"
+            )
+        return pending.value
+
     def _send_param_request(self, name: str) -> None:
         system, component = self._target()
         self._send(
@@ -1398,6 +1634,12 @@ class Link:
             return
         controls = cmds + [0.0] * (HIL_CONTROLS_COUNT - len(cmds))
         self._send(self._mav.hil_actuator_controls_encode(time_us, controls, mode, flags))
+
+    def send_named_values(self, time_boot_ms: int, values: list[tuple[str, float]]) -> None:
+        """One NAMED_VALUE_FLOAT per (name, value): names of at most 10 characters, for a
+        ground station to plot."""
+        for name, value in values:
+            self._send(self._mav.named_value_float_encode(time_boot_ms, name.encode(), value))
 
     def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:
         """A STATUSTEXT for the vehicle and ground stations (50 characters at most)."""

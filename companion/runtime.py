@@ -32,6 +32,14 @@ link, and in the report):
   setpoints mean something else (GUID_OPTIONS bit 3 clear, or unread): refused before
   anything is armed.
 
+On the attitude path the companion does not command the motors, so it asks for the stack's
+report of its mixer's outputs (PX4 ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW, at
+``motor_output_rate_hz``), counts them while it streams before arming, and when they come
+at least at :data:`MIN_MOTOR_OUTPUT_RATE_HZ` flies a flight law whose identifier is fed
+with them (:mod:`companion.motor_outputs`: PWM through the nominal motor curves, buffered
+states paired with each output's timestamp): the whole rigid body is identified. Otherwise
+it says so once and identifies the mass only.
+
 The reference helper at the top (:class:`Brake`) is pure.
 """
 
@@ -53,6 +61,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from companion import frames
+from companion.connect_url import waiting_text
 from companion.control import (
     SATURATION_AXES,
     Controller,
@@ -65,6 +74,7 @@ from companion.control import (
 )
 from companion.evaluation import identification_errors_pct
 from companion.flightlog import FlightLog, table_line
+from companion.gcs_stream import EventWatch, IdentifierReport, StreamSchedule, named_values
 from companion.link import (
     AUTOPILOT_AUTO,
     AUTOPILOT_CHOICES,
@@ -81,14 +91,28 @@ from companion.link import (
     preflight_verdict,
     resolve_autopilot,
 )
+from companion.motor_outputs import MotorOutputAligner, MotorOutputModel
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.takeoff import SETTLE_S, TAKEOFF_MIN_S, TAKEOFF_SPEED_M_S, Takeoff
+from companion.telemetry_gate import FollowMonitor, GateLimits, TelemetryGate
 from companion.trajectory import Transition, transition_duration_s
 from companion.vehicle import Vehicle, VehicleFileError
 
 ControllerFactory = Callable[[Vehicle, bool], Controller]
 """Builds a controller on a vehicle belief; the bool asks for the adaptive variant."""
+AppliedControllerFactory = Callable[[Vehicle, str], Controller]
+"""Builds the adaptive flight law whose identifier the runtime feeds with the vehicle's
+reported motor outputs of the given kind (``pwm`` or ``rpm``; see
+:meth:`companion.adaptive.AdaptiveController.observe`)."""
+
+MIN_MOTOR_OUTPUT_RATE_HZ = 20.0
+"""Motor outputs slower than this say too little about the rate loop's torques: the
+attitude path then identifies the mass only."""
+MOTOR_OUTPUT_STALE_S = 1.0
+"""Motor outputs this much older than the state (vehicle clock) have stopped: said once."""
+MOTOR_OUTPUTS_AUTO = "auto"
+MOTOR_OUTPUTS_OFF = "off"
 
 OUTPUT_MOTORS = "motors"
 OUTPUT_ATTITUDE = "attitude"
@@ -100,9 +124,18 @@ NO_P_DIAGONAL = [math.nan] * 7
 EXIT_OK = 0
 EXIT_ABORTED = 3
 EXIT_FAILSAFE = 4
+EXIT_UNTRUSTED = 5
+"""The vehicle stopped obeying (disarmed, landed or off the commanded path while flying) or
+its telemetry failed the plausibility gate."""
 EXIT_INTERRUPTED = 130
 
 SLOW_TELEMETRY_HZ = 2.0
+DEFAULT_GATE = GateLimits()
+ECHO_HZ = 20.0
+"""Rate asked for the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET on the
+attitude path, ACTUATOR_OUTPUT_STATUS on the motor path)."""
+OUTPUTS_OFF_FRACTION = 0.5
+"""Motor outputs below this fraction of pwm_min_us are off (a disarmed vehicle reports 0)."""
 TELEMETRY_CONTROL = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 TELEMETRY_SLOW = (
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
@@ -144,6 +177,28 @@ AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD, Phase.LANDING
 
 class RuntimeConfigError(ValueError):
     """The flight was configured with impossible settings."""
+
+
+FAST_MOTOR_OUTPUT_RATE_HZ = 100.0
+"""PWM outputs this fast are preferred to rotor speeds: the lag model on every mixer cycle
+beats measured speeds (docs/companion.md); slower, the rotors' own smoothing of the measured
+speeds beats the sampled commands."""
+
+
+def choose_motor_outputs(rates_hz: dict[str, float]) -> tuple[str, str] | None:
+    """(message, kind) to identify from, given each motor-output message's rate; None when
+    none comes at :data:`MIN_MOTOR_OUTPUT_RATE_HZ`."""
+    usable = {m: r for m, r in rates_hz.items() if r >= MIN_MOTOR_OUTPUT_RATE_HZ}
+    if not usable:
+        return None
+    pwm = {m: r for m, r in usable.items() if m != "ESC_STATUS"}
+    best_pwm = max(pwm, key=pwm.__getitem__) if pwm else None
+    if best_pwm is not None and pwm[best_pwm] >= FAST_MOTOR_OUTPUT_RATE_HZ:
+        return best_pwm, "pwm"
+    if "ESC_STATUS" in usable:
+        return "ESC_STATUS", "rpm"
+    assert best_pwm is not None
+    return best_pwm, "pwm"
 
 
 # ----- pure helpers ----------------------------------------------------------------------
@@ -301,8 +356,24 @@ class FlightConfig:
     slow_telemetry_hz: float = SLOW_TELEMETRY_HZ
     autopilot: str = AUTOPILOT_AUTO
     """auto (from HEARTBEAT.autopilot), px4 or ardupilot."""
+    gate: GateLimits = DEFAULT_GATE
+    """What telemetry the companion believes (see :mod:`companion.telemetry_gate`)."""
+    max_tilt_rad: float = math.radians(75.0)
+    """Airborne tilt beyond this: the vehicle is not following the commands."""
+    max_tracking_error_m: float = 3.0
+    """Airborne distance from the reference beyond this: the vehicle is not following."""
+    motor_outputs: str = MOTOR_OUTPUTS_AUTO
+    """Attitude path: auto (ask for the stack's motor outputs and identify the whole body
+    from them when they come) or off (mass only)."""
+    motor_output_rate_hz: float = 250.0
+    """The rate asked for the motor-output report (PX4 sends it at most once per mixer
+    cycle, ArduPilot at most 0.8 SCHED_LOOP_RATE; see docs/sitl.md)."""
 
     def __post_init__(self) -> None:
+        if self.motor_outputs not in (MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_OFF):
+            raise RuntimeConfigError(
+                f"motor_outputs must be auto or off, got {self.motor_outputs!r}"
+            )
         if self.output not in (OUTPUT_MOTORS, OUTPUT_ATTITUDE):
             raise RuntimeConfigError(f"output must be motors or attitude, got {self.output!r}")
         if self.autopilot not in AUTOPILOT_CHOICES:
@@ -319,6 +390,9 @@ class FlightConfig:
             "link_timeout_wall_s",
             "kick_wall_s",
             "command_timeout_wall_s",
+            "max_tilt_rad",
+            "max_tracking_error_m",
+            "motor_output_rate_hz",
         )
         for name in positive:
             value = getattr(self, name)
@@ -416,8 +490,11 @@ class FlightRuntime:
         log: FlightLog | None = None,
         err: TextIO | None = None,
         wall_clock: Callable[[], float] = time.monotonic,
+        applied_factory: AppliedControllerFactory | None = None,
     ) -> None:
-        """Set up a flight; nothing is sent before :meth:`run`."""
+        """Set up a flight; nothing is sent before :meth:`run`. ``applied_factory`` builds
+        the flight law that identifies from the vehicle's motor outputs (attitude path;
+        without it the attitude path identifies the mass only)."""
         self.link = link
         self.nominal = nominal
         self.trajectory = trajectory
@@ -458,6 +535,8 @@ class FlightRuntime:
         self._interrupts = 0
         self._handled_interrupts = 0
         self._pending_event = ""
+        self._gcs_schedule = StreamSchedule()
+        self._gcs_events = EventWatch()
         self._traj_err: list[float] = []
         self._traj_sat: list[bool] = []
         self._traj_sat_axes = [0] * len(SATURATION_AXES)
@@ -481,6 +560,22 @@ class FlightRuntime:
         self._prebuilt: dict[str, Controller] = {}
         self._first_tick_cpu_s: tuple[float, float] | None = None
         self._freeze_gc = False
+        self._gate = TelemetryGate(self.config.gate)
+        self._echo_check = FollowMonitor()
+        self._echoes_judged = (0, 0)
+        self._armed_seen = False
+        self._sys_states_judged = 0
+        self._hover_thrust_norm = min(
+            1.0, nominal.mass_kg * nominal.gravity_m_s2 / self._max_thrust_n
+        )
+        self.applied_factory = applied_factory
+        self._motor_watch = self._wants_motor_outputs()
+        # per motor-output message seen while streaming before arming: (count, first, last t)
+        self._motor_seen: dict[str, tuple[int, float, float]] = {}
+        self._aligner: MotorOutputAligner | None = None
+        self._motor_message = ""
+        self._motor_stopped_said = False
+        self._motor_since_s: float | None = None
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -605,10 +700,98 @@ class FlightRuntime:
     def _start_flight_law(self) -> None:
         """Hand the climb to the flight law once airborne: the paper identifies at take-off,
         so the trajectory starts on identified parameters rather than on the nominal ones."""
-        self._flight_controller = self._take_prebuilt("flight") or self.factory(
-            self.nominal, self.config.adaptive
-        )
+        self._flight_controller = self._take_prebuilt("flight") or self._build_flight_law()
         self._controller = self._flight_controller
+
+    def _build_flight_law(self) -> Controller:
+        """The flight law: fed with the reported motor outputs when they are used."""
+        aligner = self._aligner
+        if aligner is not None and self.applied_factory is not None:
+            return self.applied_factory(self.nominal, aligner.kind)
+        return self.factory(self.nominal, self.config.adaptive)
+
+    # ----- motor outputs (the attitude path's identification) --------------------------------
+
+    def _wants_motor_outputs(self) -> bool:
+        cfg = self.config
+        return (
+            cfg.output == OUTPUT_ATTITUDE
+            and cfg.adaptive
+            and cfg.motor_outputs == MOTOR_OUTPUTS_AUTO
+        )
+
+    def _take_motor_reports(self, states: list[VehicleState]) -> None:
+        """Buffer the states and motor-output reports for the identifier, or (while streaming
+        before arming) count the reports to judge their rate."""
+        reports = self.link.take_motor_reports()
+        aligner = self._aligner
+        if aligner is not None:
+            for st in states:
+                aligner.add_state(st.t_s, st)
+            for r in reports:
+                if r.message == self._motor_message:
+                    aligner.add_report(r.t_s, r.values)
+            return
+        if self.phase is not Phase.PRESTREAM:
+            return
+        seen = self._motor_seen
+        for r in reports:
+            n, t0, t1 = seen.get(r.message, (0, r.t_s, r.t_s))
+            seen[r.message] = (n + 1, min(t0, r.t_s), max(t1, r.t_s))
+
+    def _decide_motor_outputs(self) -> None:
+        """After streaming before arming: identify from the motor outputs if they come fast
+        enough, else say once that the attitude path identifies the mass only."""
+        self._motor_watch = False
+        rates = {
+            message: ((n - 1) / (t1 - t0) if n >= 2 and t1 > t0 else 0.0)
+            for message, (n, t0, t1) in self._motor_seen.items()
+        }
+        choice = choose_motor_outputs(rates)
+        info: dict[str, Any] = {"rates_hz": rates, "used": False}
+        self.report.extra["motor_outputs"] = info
+        if choice is None or self.applied_factory is None:
+            why = (
+                "the controller cannot take them"
+                if choice is not None
+                else f"none at >= {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz ("
+                + (", ".join(f"{m} {r:.0f} Hz" for m, r in rates.items()) or "none came")
+                + ")"
+            )
+            self._say(f"motor outputs not used: {why}; identifying the mass only")
+            return
+        message, kind = choice
+        try:
+            flight = self.applied_factory(self.nominal, kind)
+        except Exception as exc:  # a law that cannot be built so: mass only, as without
+            self._say(f"motor outputs not used: {type(exc).__name__}: {exc}; mass only")
+            return
+        self._prebuilt["flight"] = flight
+        self._aligner = MotorOutputAligner(MotorOutputModel(self.nominal), kind)
+        self._motor_message = message
+        info.update(used=True, kind=kind, message=message, rate_hz=rates[message])
+        self._say(
+            f"motor outputs: {message} at {rates[message]:.0f} Hz; "
+            "identifying mass and inertia from them"
+        )
+
+    def _feed_identifier(self, controller: Controller, t_s: float) -> None:
+        """The periods the motor outputs cover now, to the flight law's identifier."""
+        aligner = self._aligner
+        assert aligner is not None
+        ready = aligner.take_ready()
+        latest = aligner.latest_report_s
+        if not self._motor_stopped_said and (latest is None or t_s - latest > MOTOR_OUTPUT_STALE_S):
+            self._motor_stopped_said = True
+            last = "none yet" if latest is None else f"the last at {latest:.3f} s"
+            self._say(f"motor outputs stopped at {t_s:.3f} s ({last}): "
+                      "identification waits for them")  # fmt: skip
+            self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
+        if controller is not self._flight_controller:
+            return  # the nominal take-off law: the flight law identifies from its start
+        observe = controller.observe  # type: ignore[attr-defined]
+        for s in ready:
+            observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
 
     def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
         if self._ref_fn is not None:
@@ -679,8 +862,8 @@ class FlightRuntime:
         self.report.outcome = outcome
         self._set_phase(Phase.DONE)
 
-    def _vehicle_land(self, kind: str, detail: str) -> None:
-        """We cannot control: ask the vehicle to land by itself, then stop."""
+    def _vehicle_land(self, kind: str, detail: str, code: int = EXIT_ABORTED) -> None:
+        """We cannot control: ask the vehicle to land by itself, then stop (exit ``code``)."""
         profile = self.profile
         self._event(kind, detail, f"vehicle asked to land ({profile.land_action})")
         if not self._failsafe_land_sent:
@@ -691,7 +874,54 @@ class FlightRuntime:
                 self.link.service()
             if pending.error is not None:
                 self._say(f"the vehicle did not accept {profile.land_action}: {pending.error}")
-        self._finish(EXIT_ABORTED, f"failsafe: {detail}")
+        self._finish(code, f"failsafe: {detail}")
+
+    def _distrust(self, kind: str, detail: str) -> None:
+        """The vehicle does not obey or its telemetry is implausible: never fly on it.
+
+        Airborne (or disarming): ask the vehicle to land by itself and stop; before take-off:
+        abort. Whatever the identifier saw since is not trusted either."""
+        if self._identified is not None or self._flight_controller is not None:
+            self.report.extra["identifier_healthy"] = False
+            self.report.extra["identification_trusted"] = False
+        if self._airborne or self.phase is Phase.DISARMING:
+            self._vehicle_land(kind, detail, EXIT_UNTRUSTED)
+            return
+        self._event(kind, detail, "abort")
+        self._finish(EXIT_UNTRUSTED, f"aborted: {detail}")
+
+    def _believe(self, states: list[VehicleState], now: float) -> bool:
+        """Pass fresh states through the plausibility gate; False (after the failsafe) when one
+        fails."""
+        gate = self._gate
+        for state in states:
+            verdict = gate.check(state, now)
+            if not verdict.ok:
+                self._distrust("implausible telemetry", verdict.reason)
+                return False
+        return True
+
+    def _check_obeys(self, state: VehicleState, ref: TrajectoryPoint) -> bool:
+        """Airborne: the vehicle is where the commands take it (not tilted beyond
+        ``max_tilt_rad``, within ``max_tracking_error_m`` of the reference); False after the
+        failsafe when it is not."""
+        cfg = self.config
+        roll, pitch, _ = state.euler_rad.tolist()
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))
+        if tilt > cfg.max_tilt_rad:
+            self._distrust(
+                "not following commands",
+                f"tilt {math.degrees(tilt):.0f} deg beyond {math.degrees(cfg.max_tilt_rad):.0f}",
+            )
+            return False
+        error = math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist())
+        if error > cfg.max_tracking_error_m:
+            self._distrust(
+                "not following commands",
+                f"{error:.2f} m from the reference (at most {cfg.max_tracking_error_m:g} m)",
+            )
+            return False
+        return True
 
     def _advance_commands(self) -> None:
         if self.phase is Phase.PREFLIGHT:
@@ -784,6 +1014,7 @@ class FlightRuntime:
     # ----- setpoints -----------------------------------------------------------------------
 
     def _send_idle(self, state: VehicleState | None) -> None:
+        self._echo_check.forget()
         t = 0.0 if state is None else state.t_s
         armed = self.link.vehicle is not None and self.link.vehicle.armed
         if self.config.output == OUTPUT_MOTORS:
@@ -799,6 +1030,22 @@ class FlightRuntime:
 
         self._emit(send)
 
+    def _send_level_hold(self, state: VehicleState | None) -> None:
+        """Level attitude at the nominal hover thrust: what the motor path sends while no
+        fresh state arrives (the vehicle's own attitude loop keeps it upright; a per-motor
+        command from an old state could flip it)."""
+        self._echo_check.forget()
+        t = 0.0 if state is None else state.t_s
+        yaw = 0.0 if state is None else float(state.euler_rad[2])
+        q = frames.quat_from_euler(np.array([0.0, 0.0, yaw]))
+        thrust = self._hover_thrust_norm
+        link = self.link
+
+        def send() -> None:
+            link.send_attitude_target(t, q, np.zeros(3), thrust)
+
+        self._emit(send)
+
     def _send_output(self, out: ControlOutput) -> tuple[list[float], float]:
         cfg = self.config
         link = self.link
@@ -807,12 +1054,16 @@ class FlightRuntime:
         thrust_norm = 0.0 if thrust_norm < 0.0 else (1.0 if thrust_norm > 1.0 else thrust_norm)
         if cfg.output == OUTPUT_MOTORS:
             cmds = self._motor_map.commands(out.motor_thrust_n)
+            self._echo_check.sent_motors(cmds)
             t_s, lockstep = out.t_s, cfg.lockstep
 
             def send() -> None:
                 link.send_actuator_controls(t_s, cmds, True, lockstep)
         else:
             cmds = NO_MOTOR_COMMANDS
+            self._echo_check.sent_attitude(
+                np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(), thrust_norm
+            )
 
             def send() -> None:
                 link.send_attitude_target(
@@ -838,6 +1089,8 @@ class FlightRuntime:
             self._first_tick_cpu_s = _cpu_times_s()
         self._last_tick = (t, wall0)
         self.report.ticks += 1
+        if self.log is not None:
+            self.log.vehicle_time(t)
         if not self._airborne:
             self._send_idle(state)
             self._idle_transitions(state)
@@ -857,10 +1110,18 @@ class FlightRuntime:
         elif self.phase is Phase.HOLD and t >= self._phase_end_s:
             self._start_landing(t, self._controller)
         ref = self._reference(t)
+        if not self._check_obeys(state, ref):
+            return
         controller = self._controller
         assert controller is not None
         clock = self.clock
         law0 = clock()
+        if self._aligner is not None:
+            try:
+                self._feed_identifier(controller, t)
+            except Exception as exc:  # reported through the identifier failsafe below
+                self._controller_error = f"motor-output identification: {exc}"
+                self._aligner = None
         step = self._control(controller, state, ref)
         law_us = (clock() - law0) * 1e6
         if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
@@ -888,10 +1149,33 @@ class FlightRuntime:
                 self._identified = est
         if self.log is not None:
             self._log_row(state, ref, out, cmds, thrust_norm, est)
+        if controller is self._flight_controller and self._gcs_schedule.due(t):
+            self._report_identification(t, controller)
         if self.phase is Phase.LANDING:
             self._check_landed(state)
         if self._airborne:
             self._prefetch_reference(t)
+
+    def _report_identification(self, t_s: float, controller: Controller) -> None:
+        """The identifier's estimate, confidence and health to the ground station
+        (:mod:`companion.gcs_stream`); nothing for a controller without an identifier."""
+        ident = getattr(controller, "identifier", None)
+        if ident is None:
+            return
+        est = ident.estimate()
+        report = IdentifierReport(
+            mass_kg=est.mass_kg,
+            inertia_kg_m2=est.inertia_kg_m2,
+            relative_std=ident.relative_std().tolist(),
+            healthy=bool(ident.healthy),
+            iterations=int(ident.iterations),
+            rejected=int(ident.rejected),
+            reason=str(ident.reason),
+        )
+        self.link.send_named_values(round(t_s * 1000.0), named_values(report))
+        for text in self._gcs_events.texts(report, t_s):
+            self._say(text)
+            self.link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
 
     def _control(
         self, controller: Controller, state: VehicleState, ref: TrajectoryPoint
@@ -1010,6 +1294,8 @@ class FlightRuntime:
             if self._phase_start_s is None:
                 self._phase_start_s = state.t_s
             if state.t_s - self._phase_start_s >= self.config.prestream_s:
+                if self._motor_watch:
+                    self._decide_motor_outputs()
                 self._set_phase(Phase.OFFBOARD)
                 self._advance_commands()
         elif self.phase is Phase.ARMING and self._arm_accepted:
@@ -1047,11 +1333,22 @@ class FlightRuntime:
             elif self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING):
                 self._event("stale telemetry", "no ATTITUDE + LOCAL_POSITION_NED", "abort")
                 self._finish(EXIT_ABORTED, "aborted: no telemetry")
+        if vehicle.sys_states != self._sys_states_judged:
+            self._sys_states_judged = vehicle.sys_states
+            if self._landed_while_flying(vehicle.landed_state):
+                return
         # The mode changes only with a heartbeat: judge it once per heartbeat and phase kind.
+        echoes = (vehicle.attitude_targets, vehicle.motor_output_reports)
+        if self._airborne and echoes != self._echoes_judged:
+            judged, self._echoes_judged = self._echoes_judged, echoes
+            if self._flies_someone_else(vehicle, judged):
+                return
         seen = (vehicle.heartbeats, self._airborne)
         if seen == self._offboard_checked:
             return
         self._offboard_checked = seen
+        if self._disarmed_while_flying(vehicle.armed):
+            return
         in_charge = self.profile.in_charge(vehicle.base_mode, vehicle.custom_mode)
         if self._seen_offboard and not in_charge and self._airborne:
             mode = self.profile.control_mode
@@ -1061,6 +1358,59 @@ class FlightRuntime:
             self._finish(EXIT_ABORTED, f"vehicle left {mode.lower()}")
         elif in_charge:
             self._seen_offboard = True
+
+    def _disarmed_while_flying(self, armed: bool) -> bool:
+        """Judge a heartbeat's armed flag; True when it ended the flight.
+
+        Airborne, a vehicle seen armed that reports disarmed was disarmed by someone else
+        (or by its own failsafe): nothing the companion sends flies it any more. In the
+        landing, on the ground, it is the vehicle's own auto-disarm: landed."""
+        if armed:
+            self._armed_seen = self._armed_seen or self._airborne
+            return False
+        if not (self._airborne and self._armed_seen):
+            return False
+        if self.phase is Phase.LANDING and self._landed_since is not None:
+            self._say("the vehicle disarmed itself on the ground")
+            code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
+            self._finish(code, "landed and disarmed")
+            return True
+        self._distrust("disarmed", "the vehicle reports disarmed while flying")
+        return True
+
+    def _landed_while_flying(self, landed_state: int) -> bool:
+        """Judge EXTENDED_SYS_STATE's landed state; True when it ended the flight: on the
+        trajectory (well clear of the ground) a vehicle that says it is on the ground is not
+        where the companion flies it."""
+        if self.phase is not Phase.TRAJECTORY or landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
+            return False
+        self._distrust("landed", "the vehicle reports on the ground during the trajectory")
+        return True
+
+    def _flies_someone_else(self, vehicle: Any, judged: tuple[int, int]) -> bool:
+        """Judge the vehicle's new echo of the setpoints it flies; True when it ended the
+        flight (the echo matched none of the recent setpoints twice in a row)."""
+        follow = self._echo_check
+        if self.config.output == OUTPUT_MOTORS:
+            pwm = vehicle.motor_outputs_pwm_us
+            if vehicle.motor_output_reports == judged[1] or pwm is None:
+                return False
+            verdict = follow.reported_motors(
+                self.nominal.normalized_from_pwm(np.array(pwm)).tolist()
+            )
+            if not verdict.ok and max(pwm) < self.nominal.pwm_min_us * OUTPUTS_OFF_FRACTION:
+                self._distrust("disarmed", "the vehicle's motor outputs are off while flying")
+                return True
+        else:
+            target = vehicle.attitude_target
+            if vehicle.attitude_targets == judged[0] or target is None:
+                return False
+            q = frames.quat_ned_frd_to_nwu_flu(np.array(target[0])).tolist()
+            verdict = follow.reported_attitude(q, target[1])
+        if verdict.ok:
+            return False
+        self._distrust("not following commands", verdict.reason)
+        return True
 
     def _handle_interrupts(self) -> None:
         if self._interrupts == self._handled_interrupts:
@@ -1125,9 +1475,22 @@ class FlightRuntime:
 
     def _configure(self) -> None:
         rate = self.config.rate_hz
+        echo = (
+            mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
+            if self.config.output == OUTPUT_MOTORS
+            else mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET
+        )
         self._config_queue = [(m, rate, True) for m in TELEMETRY_CONTROL] + [
             (m, self.config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW
         ]
+        # Non-essential: a vehicle that does not echo is flown unchecked on this point.
+        self._config_queue.append((echo, ECHO_HZ, False))
+        if self._motor_watch:
+            # not essential: without them the attitude path identifies the mass only
+            self._config_queue += [
+                (m, self.config.motor_output_rate_hz, False)
+                for m in self.profile.motor_report_messages
+            ]
         self._set_phase(Phase.CONFIGURE)
         self._advance_commands()
 
@@ -1152,7 +1515,7 @@ class FlightRuntime:
         return self.report
 
     def _run(self, wait_vehicle_s: float) -> None:
-        self._say(f"waiting for a vehicle on {self.link.url}")
+        self._say(waiting_text(self.link.url, wait_vehicle_s))
         try:
             vehicle = self.link.wait_vehicle(wait_vehicle_s)
         except LinkError as exc:
@@ -1180,9 +1543,13 @@ class FlightRuntime:
             wait = self._last_setpoint_wall + kick_s - clock()
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
             states = link.take_states()
+            if self._motor_watch or self._aligner is not None:
+                self._take_motor_reports(states)
             if states:
-                state = states[-1]
                 now = clock()
+                if not self._believe(states, now):
+                    break
+                state = states[-1]
                 self._last_state = state
                 self._last_state_wall = now
                 if scheduler.poll(state.t_s) is not None:
@@ -1201,9 +1568,13 @@ class FlightRuntime:
             if self.phase is Phase.DONE:
                 break
             if now - self._last_setpoint_wall >= self.config.kick_wall_s:
-                # Keep setpoints flowing (a lock-step vehicle advances only on them).
+                # Keep setpoints flowing (a lock-step vehicle advances only on them). No
+                # state came for a kick period: a per-motor command computed from the last
+                # one is not resent; the vehicle is asked to hold level instead.
                 if self._last_setpoint is None:
                     self._send_idle(self._last_state)
+                elif self._airborne and self.config.output == OUTPUT_MOTORS:
+                    self._send_level_hold(self._last_state)
                 else:
                     self._emit(self._last_setpoint)
             self._check_link(now)
@@ -1244,14 +1615,26 @@ class FlightRuntime:
             rep.extra["presend_us_median"] = float(np.median(self._presend_us))
             rep.extra["decode_us_median"] = float(np.median(self._decode_us))
         rep.identified = self._identified
+        if self._aligner is not None:
+            rep.extra["motor_outputs"].update(
+                paired=self._aligner.paired,
+                dropped=self._aligner.dropped,
+                reports=self._aligner.reports,
+            )
         s = self.link.stats
         rep.link = {
             "received": s.received,
             "sent": s.sent,
             "bad_packets": s.bad_packets,
             "foreign": s.foreign,
+            "foreign_address": s.foreign_address,
+            "implausible_states": self._gate.failed,
+            "echoes_judged": self._echo_check.reports,
             "command_resends": s.command_resends,
             "statustext": s.statustexts[-20:],
         }
+        signing = getattr(self.link, "signing", None)
+        if signing is not None:
+            rep.link["signing"] = signing.counters.as_dict()
         if self.log is not None:
             self.log.poll(math.inf)

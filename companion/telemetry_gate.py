@@ -1,0 +1,246 @@
+"""The plausibility gate on telemetry: is a state one the vehicle could have reported?
+
+Pure: numbers in, a verdict out. The runtime offers it every fresh state (the vehicle's
+clock ``t_s`` and the wall time ``wall_s`` at which the companion noticed it) and flies only
+on states that pass; a state that fails is a failsafe, never a control input.
+
+A state passes when
+
+- every number is finite and within the bounds of a multirotor (position, speed, angles,
+  body rates: :class:`GateLimits`);
+- against the last state that passed: its time moved forward, by no more than the wall
+  time since then allows (``max_ahead_s`` plus ``max_clock_ratio`` times the wall time;
+  a lock-step vehicle may run faster than the wall, never by a thousand seconds in one
+  message); the position moved by no more than the speed bound allows over that time
+  (plus a margin for noise); each Euler angle by no more than the rate bound allows.
+
+:class:`FollowMonitor` asks the other question: does the vehicle fly the setpoints the
+companion sent, as its echoes (ATTITUDE_TARGET, the motor outputs) say?
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from companion.state import VehicleState
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class GateLimits:
+    """What a multirotor can report (SI units, the paper's frames)."""
+
+    max_abs_pos_m: float = 10_000.0
+    """Farthest a position may be from the local origin, per axis."""
+    max_speed_m_s: float = 30.0
+    """Fastest the vehicle can move, per axis (bounds the velocity and the position jump)."""
+    max_rate_rad_s: float = 35.0
+    """Fastest body rate, per axis (about 2000 deg/s, a gyro's usual full scale)."""
+    pos_margin_m: float = 0.5
+    """Position noise allowed on top of max_speed_m_s * dt."""
+    angle_margin_rad: float = 0.35
+    """Attitude noise allowed on top of max_rate_rad_s * dt."""
+    max_ahead_s: float = 0.25
+    """How far the vehicle's clock may step ahead beyond what the wall time explains."""
+    max_clock_ratio: float = 50.0
+    """How much faster than the wall the vehicle's clock may run (a lock-step simulator)."""
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"GateLimits.{name} must be finite and > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class GateVerdict:
+    """``ok`` False with ``reason`` saying which number was implausible and why."""
+
+    ok: bool
+    reason: str = ""
+
+
+PASS = GateVerdict(True)
+
+
+def _angle_step_rad(a: float, b: float) -> float:
+    """The smallest rotation from angle ``a`` to angle ``b``, in [0, pi]."""
+    d = (b - a) % TWO_PI
+    return TWO_PI - d if d > math.pi else d
+
+
+def check_bounds(state: VehicleState, limits: GateLimits) -> GateVerdict:
+    """Finite and within the multirotor's bounds, regardless of history."""
+    pos = state.pos_nwu_m.tolist()
+    vel = state.vel_nwu_m_s.tolist()
+    euler = state.euler_rad.tolist()
+    rate = state.rate_flu_rad_s.tolist()
+    if not math.isfinite(state.t_s + sum(pos) + sum(vel) + sum(euler) + sum(rate)):
+        return GateVerdict(False, "a number is not finite")
+    if max(map(abs, pos)) > limits.max_abs_pos_m:
+        return GateVerdict(False, f"position {pos} m beyond {limits.max_abs_pos_m:g} m")
+    if max(map(abs, vel)) > limits.max_speed_m_s:
+        return GateVerdict(False, f"velocity {vel} m/s beyond {limits.max_speed_m_s:g} m/s")
+    roll, pitch, yaw = euler
+    if abs(roll) > math.pi + 1e-6 or abs(pitch) > math.pi / 2 + 1e-6 or abs(yaw) > math.pi + 1e-6:
+        return GateVerdict(False, f"Euler angles {euler} rad outside roll/yaw +-pi, pitch +-pi/2")
+    if max(map(abs, rate)) > limits.max_rate_rad_s:
+        return GateVerdict(False, f"body rate {rate} rad/s beyond {limits.max_rate_rad_s:g} rad/s")
+    return PASS
+
+
+def check_step(
+    previous: VehicleState,
+    previous_wall_s: float,
+    state: VehicleState,
+    wall_s: float,
+    limits: GateLimits,
+) -> GateVerdict:
+    """Consistent with ``previous`` (a state that passed, noticed at ``previous_wall_s``)."""
+    dt = state.t_s - previous.t_s
+    if dt <= 0:
+        return GateVerdict(False, f"time {state.t_s:.3f} s not after {previous.t_s:.3f} s")
+    wall_dt = max(0.0, wall_s - previous_wall_s)
+    allowed_dt = limits.max_ahead_s + limits.max_clock_ratio * wall_dt
+    if dt > allowed_dt:
+        return GateVerdict(
+            False,
+            f"time jumped {dt:.3f} s ahead in {wall_dt:.3f} s of wall time "
+            f"(at most {allowed_dt:.3f} s)",
+        )
+    jump_m = max(
+        abs(a - b)
+        for a, b in zip(state.pos_nwu_m.tolist(), previous.pos_nwu_m.tolist(), strict=True)
+    )
+    allowed_m = limits.max_speed_m_s * dt + limits.pos_margin_m
+    if jump_m > allowed_m:
+        return GateVerdict(False, f"position jumped {jump_m:.3f} m in {dt:.3f} s")
+    turn = max(
+        _angle_step_rad(a, b)
+        for a, b in zip(previous.euler_rad.tolist(), state.euler_rad.tolist(), strict=True)
+    )
+    allowed_rad = limits.max_rate_rad_s * dt + limits.angle_margin_rad
+    if turn > allowed_rad:
+        return GateVerdict(False, f"attitude jumped {turn:.3f} rad in {dt:.3f} s")
+    return PASS
+
+
+class TelemetryGate:
+    """The gate with its memory: the last state that passed (pure: no clock of its own)."""
+
+    def __init__(self, limits: GateLimits | None = None) -> None:
+        self.limits = limits or GateLimits()
+        self._last: tuple[VehicleState, float] | None = None
+        self.passed = 0
+        self.failed = 0
+
+    def check(self, state: VehicleState, wall_s: float) -> GateVerdict:
+        """The verdict on ``state`` noticed at ``wall_s``; a state that passes is remembered."""
+        verdict = check_bounds(state, self.limits)
+        if verdict.ok and self._last is not None:
+            verdict = check_step(self._last[0], self._last[1], state, wall_s, self.limits)
+        if verdict.ok:
+            self._last = (state, wall_s)
+            self.passed += 1
+        else:
+            self.failed += 1
+        return verdict
+
+
+# ----- does the vehicle fly what was sent? ---------------------------------------------------
+
+FOLLOW_HISTORY = 16
+"""How many recent setpoints a report may echo (a real-time vehicle reports a little late)."""
+FOLLOW_MISSES = 2
+"""Consecutive reports that match nothing sent before the vehicle is judged not to follow."""
+
+
+@dataclass(frozen=True)
+class FollowLimits:
+    """How closely the vehicle's reports must echo what was sent."""
+
+    attitude_rad: float = 0.2
+    """ATTITUDE_TARGET's attitude against a sent SET_ATTITUDE_TARGET's."""
+    thrust: float = 0.15
+    """ATTITUDE_TARGET's thrust (fraction 0..1) against the sent one."""
+    motor_command: float = 0.15
+    """A reported motor output (normalised 0..1) against the sent HIL_ACTUATOR_CONTROLS."""
+
+
+def quat_angle_rad(q1: list[float], q2: list[float]) -> float:
+    """The rotation angle between two unit quaternions (w, x, y, z), in [0, pi]."""
+    n1 = math.sqrt(sum(v * v for v in q1))
+    n2 = math.sqrt(sum(v * v for v in q2))
+    if not (n1 > 0 and n2 > 0):
+        return math.pi
+    dot = abs(sum(a * b for a, b in zip(q1, q2, strict=True))) / (n1 * n2)
+    return 2.0 * math.acos(min(1.0, dot))
+
+
+class FollowMonitor:
+    """Compares the vehicle's echoes (ATTITUDE_TARGET, motor outputs) with the setpoints sent.
+
+    Pure: the runtime tells it what it sent (:meth:`sent_attitude`, :meth:`sent_motors`, or
+    :meth:`forget` after anything else, such as a level hold) and what the vehicle reported;
+    a report that matches none of the last :data:`FOLLOW_HISTORY` setpoints is a miss, and
+    :data:`FOLLOW_MISSES` misses in a row a verdict that the vehicle flies someone else's
+    setpoints.
+    """
+
+    def __init__(self, limits: FollowLimits | None = None) -> None:
+        self.limits = limits or FollowLimits()
+        self._attitude: deque[tuple[list[float], float]] = deque(maxlen=FOLLOW_HISTORY)
+        self._motors: deque[list[float]] = deque(maxlen=FOLLOW_HISTORY)
+        self._misses = 0
+        self.reports = 0
+
+    def sent_attitude(self, q_nwu_flu: list[float], thrust: float) -> None:
+        """A SET_ATTITUDE_TARGET went out."""
+        self._attitude.append((q_nwu_flu, thrust))
+
+    def sent_motors(self, commands: list[float]) -> None:
+        """A HIL_ACTUATOR_CONTROLS went out (normalised commands)."""
+        self._motors.append(commands)
+
+    def forget(self) -> None:
+        """Something else was sent: earlier setpoints are no longer what the vehicle flies."""
+        self._attitude.clear()
+        self._motors.clear()
+        self._misses = 0
+
+    def reported_attitude(self, q_nwu_flu: list[float], thrust: float) -> GateVerdict:
+        """Judge an ATTITUDE_TARGET (converted to NWU/FLU); nothing sent: nothing to judge."""
+        if not self._attitude:
+            return PASS
+        lim = self.limits
+        gaps = [(quat_angle_rad(q, q_nwu_flu), abs(t - thrust)) for q, t in self._attitude]
+        ok = any(a <= lim.attitude_rad and t <= lim.thrust for a, t in gaps)
+        best = min(gaps)
+        return self._judge(
+            ok,
+            f"ATTITUDE_TARGET {best[0]:.2f} rad and thrust {best[1]:.2f} from what was sent",
+        )
+
+    def reported_motors(self, commands: list[float]) -> GateVerdict:
+        """Judge the reported motor outputs (normalised 0..1, PX4 order)."""
+        if not self._motors:
+            return PASS
+        worst = [
+            max(abs(a - b) for a, b in zip(sent, commands, strict=False)) for sent in self._motors
+        ]
+        return self._judge(
+            min(worst) <= self.limits.motor_command,
+            f"motor outputs {min(worst):.2f} (of full scale) from what was sent",
+        )
+
+    def _judge(self, ok: bool, reason: str) -> GateVerdict:
+        self.reports += 1
+        if ok:
+            self._misses = 0
+            return PASS
+        self._misses += 1
+        if self._misses >= FOLLOW_MISSES:
+            return GateVerdict(False, reason)
+        return PASS
