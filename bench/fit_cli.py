@@ -75,6 +75,12 @@ def fit_and_write(args: argparse.Namespace, extra: dict | None = None) -> dict:
     report, _ = write_outputs(
         fits, base, args.out_dir, plots=not args.no_plots, extra=extra, means=means
     )
+    if not args.no_plots and fits and not any(k.startswith("plot_") for k in report["files"]):
+        # plot_motor writes nothing without matplotlib: say so once, not per motor
+        print(
+            "bench: no plots: matplotlib is not installed; pip install 'asymquad[plots]'",
+            file=sys.stderr,
+        )
     return report
 
 

@@ -25,10 +25,12 @@ class _Lines:
 
     def __init__(self, stream: TextIO) -> None:
         self.stream = stream
+        self._last = ""
 
     def write(self, text: str) -> None:
         text = text.replace("\r", "").rstrip()
-        if text:
+        if text and text != self._last:  # closing redraws the last state once more
+            self._last = text
             self.stream.write(text + "\n")
 
     def flush(self) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.progress import Progress
 from sitl.harness import P_OFFDIAG_ENTRIES, FlightConfig, FlightResult, run_flight
 
 MASS_PRINCIPAL_LIMIT = 0.01
@@ -30,6 +31,15 @@ EARLY_WINDOW_S = 5.0
 AGGRESSIVE_PERIOD_FACTOR = 0.6
 """The aggressive manoeuvre flies the eight in this fraction of its nominal period."""
 EARLY_ERRORS = (-0.4, 0.8)
+TENSOR_NORM_ERROR = "inertia tensor norm error norm(I_est - I) / norm(I)"
+"""The quantity the tensor-norm claim checks (companion.evaluation's ``tensor_norm``, Frobenius
+norms): claims.md and Fig. 7 call it by this one name."""
+NORM_DIFFERENCE = "norm difference abs(norm(I_est) - norm(I)) / norm(I)"
+"""The paper's 'modulus of the inertia tensor' error: weaker (a wrong tensor of the right size
+scores zero), drawn in Fig. 7 beside the claimed quantity and never called by its name."""
+LOG_FLOOR_DECADES = 10
+"""A log axis shows at most this many decades below the largest value: exact zeros and
+round-off (P's off-diagonal entries start at exactly 0) would drag it to 1e-300."""
 
 
 class ReportError(RuntimeError):
@@ -44,6 +54,8 @@ class CurvePoint:
     mean_rms_m: float
     std_rms_m: float
     seeds: int
+    values_m: tuple[float, ...] = ()
+    """Each seed's RMS error."""
 
 
 def error_curves(
@@ -64,7 +76,7 @@ def error_curves(
     for (controller, adaptive, error), values in sorted(groups.items()):
         arr = np.array(values)
         curves[(controller, adaptive)].append(
-            CurvePoint(error, float(arr.mean()), float(arr.std()), len(values))
+            CurvePoint(error, float(arr.mean()), float(arr.std()), len(values), tuple(values))
         )
     return dict(curves)
 
@@ -146,7 +158,7 @@ def evaluate_claims(
             mass_principal < MASS_PRINCIPAL_LIMIT,
         ),
         Claim(
-            "inertia tensor norm identified within 5 %",
+            f"{TENSOR_NORM_ERROR} within 5 %",
             _pct(abs(ident["tensor_norm"])),
             "< 5 %",
             abs(ident["tensor_norm"]) < TENSOR_NORM_LIMIT,
@@ -206,6 +218,19 @@ def _fly(config: FlightConfig) -> FlightResult:
     return run_flight(config)
 
 
+class _InProcess:
+    """The executor interface's ``map`` in this process (one worker: no pool to start)."""
+
+    def map(self, fn, items):
+        return map(fn, items)
+
+    def __enter__(self) -> _InProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
 def reference_configs(base: FlightConfig, reference_error: float) -> dict[str, FlightConfig]:
     """The recorded flights a report needs, by name."""
     configs = {
@@ -239,26 +264,60 @@ def reference_configs(base: FlightConfig, reference_error: float) -> dict[str, F
     return configs
 
 
+def tensor_norm_error(inertia_est: np.ndarray, inertia_true: np.ndarray) -> np.ndarray:
+    """:data:`TENSOR_NORM_ERROR` of N x 3 x 3 estimates against the true 3 x 3 tensor (N,)."""
+    return np.linalg.norm(inertia_est - inertia_true, axis=(1, 2)) / np.linalg.norm(inertia_true)
+
+
+def positive_or_nan(values: np.ndarray) -> np.ndarray:
+    """``values`` with every non-positive or non-finite entry as NaN (a gap on a log axis)."""
+    out = np.asarray(values, dtype=float).copy()
+    out[~np.isfinite(out) | (out <= 0.0)] = np.nan
+    return out
+
+
+def log_limits(arrays: Sequence[np.ndarray]) -> tuple[float, float] | None:
+    """Y limits for a log axis: whole decades around the positive values, reaching at most
+    :data:`LOG_FLOOR_DECADES` below the largest; None when there is nothing positive."""
+    data = np.concatenate([np.ravel(positive_or_nan(a)) for a in arrays]) if arrays else []
+    data = np.asarray(data)[np.isfinite(data)]
+    if data.size == 0:
+        return None
+    hi = float(np.max(data))
+    lo = max(float(np.min(data)), hi * 10.0**-LOG_FLOOR_DECADES)
+    return 10.0 ** np.floor(np.log10(lo)), 10.0 ** np.ceil(np.log10(hi) + 1e-12)
+
+
 def _plot_error_curves(plt, curves, controller: str, title: str, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for adaptive, style in ((True, "o-"), (False, "s--")):
+    """RMS error vs initial parameter error on a log axis: each seed as a dot, the mean as a
+    line, the seeds' spread as a bar from the smallest to the largest."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    arrays = []
+    for adaptive, style, color in ((True, "o-", "C0"), (False, "s--", "C1")):
         pts = curves.get((controller, adaptive), [])
         if not pts:
             continue
-        x = [100 * p.error for p in pts]
+        x = np.array([100 * p.error for p in pts])
+        mean = np.array([100 * p.mean_rms_m for p in pts])
+        lo = np.array([100 * min(p.values_m) for p in pts])
+        hi = np.array([100 * max(p.values_m) for p in pts])
+        arrays += [lo, hi]
+        seeds = max(p.seeds for p in pts)
         ax.errorbar(
-            x,
-            [100 * p.mean_rms_m for p in pts],
-            yerr=[100 * p.std_rms_m for p in pts],
-            fmt=style,
-            capsize=3,
-            label="adaptive" if adaptive else "non-adaptive",
-        )
+            x, mean, yerr=[mean - lo, hi - mean], fmt=style, color=color, capsize=3, ms=4,
+            label=f"{'adaptive' if adaptive else 'non-adaptive'}: mean, min..max of {seeds} seeds",
+        )  # fmt: skip
+        for p, xi in zip(pts, x, strict=True):
+            ax.plot([xi] * len(p.values_m), 100 * np.array(p.values_m), ".", color=color, ms=3)
+    ax.set_yscale("log")
+    limits = log_limits(arrays)
+    if limits is not None:
+        ax.set_ylim(*limits)
     ax.set_xlabel("initial error of mass and inertia, %")
-    ax.set_ylabel("RMS deviation from the path, cm")
+    ax.set_ylabel("RMS position error (path), cm")
     ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -268,19 +327,28 @@ def _save_log_plot(
     plt,
     path: Path,
     t_s: np.ndarray,
-    lines: list[tuple[np.ndarray, str | None]],
+    lines: list[tuple[np.ndarray, str | None, str]],
     ylabel: str,
     title: str,
+    limit: tuple[float, str] | None = None,
 ) -> None:
-    """One figure of series against time on a logarithmic y axis, saved as PNG."""
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for values, label in lines:
-        ax.semilogy(t_s, values, label=label)
-    ax.set_xlabel("time, s")
+    """Series (values, label, line style) against time on a log y axis whose range the data
+    set (zeros are gaps, not 1e-300); ``limit`` a horizontal (value, label) line. PNG."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for values, label, style in lines:
+        ax.semilogy(t_s, positive_or_nan(values), style, label=label, lw=1.2)
+    arrays = [v for v, _, _ in lines]
+    if limit is not None:
+        ax.axhline(limit[0], color="k", lw=0.8, ls=":", label=limit[1])
+        arrays.append(np.array([limit[0]]))
+    limits = log_limits(arrays)
+    if limits is not None:
+        ax.set_ylim(*limits)
+    ax.set_xlabel("vehicle time, s")
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    if any(label for _, label in lines):
+    if any(label for _, label, _ in lines) or limit is not None:
         ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -304,37 +372,48 @@ def write_figures(
     t = series["t_s"]
     written = []
 
-    fig, ax = plt.subplots(figsize=(6, 5))
-    ax.plot(series["ref_pos_nwu_m"][:, 0], series["ref_pos_nwu_m"][:, 1], "k--", label="reference")
-    ax.plot(series["pos_nwu_m"][:, 0], series["pos_nwu_m"][:, 1], label="flown")
+    ref, pos = series["ref_pos_nwu_m"], series["pos_nwu_m"]
+    fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(11, 4.4), width_ratios=(1.3, 1))
+    # the reference as a wide light band under the flown line, so both stay visible
+    ax.plot(ref[:, 0], ref[:, 1], color="0.75", lw=5, solid_capstyle="round", label="reference")
+    ax.plot(pos[:, 0], pos[:, 1], "C0", lw=1, label="flown")
+    ax.plot(pos[0, 0], pos[0, 1], "o", color="C3", ms=5, label="start")
     ax.set_xlabel("x north, m")
     ax.set_ylabel("y west, m")
-    ax.set_aspect("equal")
-    ax.set_title("Fig. 5: the figure-eight flown")
-    ax.legend()
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("Fig. 5: the figure-eight, seen from above", fontsize=10)
+    ax.legend(fontsize=8)
+    ax_err.semilogy(t, positive_or_nan(1000 * position_error_norm(series)), "C3", lw=1)
+    ax_err.set_xlabel("vehicle time, s")
+    ax_err.set_ylabel("position error |p - p_ref|, mm")
+    ax_err.set_title(
+        f"adaptive inverse dynamics from {reference.summary['config']['param_error']:+.0%} wrong",
+        fontsize=10,
+    )
+    ax_err.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     written.append(out_dir / "fig05_trajectory.png")
     fig.savefig(written[-1], dpi=120)
     plt.close(fig)
 
     inertia_est = inertia_from_phi(series["phi"])
+    norm_true = np.linalg.norm(inertia_true)
     iz_err = np.abs(inertia_est[:, 2, 2] - inertia_true[2, 2]) / inertia_true[2, 2]
-    norm_err = np.abs(
-        np.linalg.norm(inertia_est, axis=(1, 2)) - np.linalg.norm(inertia_true)
-    ) / np.linalg.norm(inertia_true)
-    for name, values, title in (
-        ("fig06_iz_error.png", iz_err, "Fig. 6: identification error of Iz"),
-        ("fig07_tensor_norm_error.png", norm_err, "Fig. 7: error of the inertia tensor norm"),
-    ):
-        written.append(out_dir / name)
-        _save_log_plot(
-            plt,
-            written[-1],
-            t,
-            [(np.maximum(100 * values, 1e-6), None)],
-            "relative error, %",
-            title,
-        )
+    tensor_err = tensor_norm_error(inertia_est, inertia_true)
+    norm_diff = np.abs(np.linalg.norm(inertia_est, axis=(1, 2)) - norm_true) / norm_true
+    written.append(out_dir / "fig06_iz_error.png")
+    _save_log_plot(
+        plt, written[-1], t, [(100 * iz_err, "|Iz_est - Iz| / Iz", "C0-")],
+        "relative error, %", "Fig. 6: identification error of Iz",
+        (100 * MASS_PRINCIPAL_LIMIT, "claim: principal moments within 1 %"),
+    )  # fmt: skip
+    written.append(out_dir / "fig07_tensor_norm_error.png")
+    _save_log_plot(
+        plt, written[-1], t,
+        [(100 * tensor_err, TENSOR_NORM_ERROR, "C0-"), (100 * norm_diff, NORM_DIFFERENCE, "C1--")],
+        "relative error, %", f"Fig. 7: {TENSOR_NORM_ERROR}",
+        (100 * TENSOR_NORM_LIMIT, "claim: tensor norm error within 5 %"),
+    )  # fmt: skip
 
     curves = error_curves(rows)
     for name, controller, title in (
@@ -345,17 +424,24 @@ def write_figures(
         _plot_error_curves(plt, curves, controller, title, written[-1])
 
     labels = ("Ix", "Ixy", "Ixz", "Iy", "Iyz", "Iz", "M")
+    styles = ("-", "--", "-.", ":")
     p_diag = series["P_diag"]
     written.append(out_dir / "fig10_p_diag.png")
-    diag_lines = [(np.abs(p_diag[:, i]) + 1e-300, f"P[{name}]") for i, name in enumerate(labels)]
+    diag_lines = [
+        (np.abs(p_diag[:, i]), f"P[{name}]", f"C{i}{styles[i % 4]}")
+        for i, name in enumerate(labels)
+    ]
     _save_log_plot(plt, written[-1], t, diag_lines, "|P_ii|", "Fig. 10: diagonal of P")
     p_off = series["P_offdiag"]
     off_lines = [
-        (np.abs(p_off[:, j]) + 1e-300, f"P[{labels[row]},{labels[col]}]")
+        (np.abs(p_off[:, j]), f"P[{labels[row]},{labels[col]}]", f"C{j}{styles[j % 4]}")
         for j, (row, col) in enumerate(P_OFFDIAG_ENTRIES)
     ]
     written.append(out_dir / "fig11_p_offdiag.png")
-    _save_log_plot(plt, written[-1], t, off_lines, "|P_ij|", "Fig. 11: off-diagonal entries of P")
+    _save_log_plot(
+        plt, written[-1], t, off_lines, "|P_ij|",
+        "Fig. 11: off-diagonal entries of P (0 before the first update: not drawn)",
+    )  # fmt: skip
     return written
 
 
@@ -380,17 +466,25 @@ def build_report(
     reference_error: float = 0.3,
     workers: int = 1,
     plots: bool = True,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
-    """Fly the reference flights, write the figures and ``claims.md``; return what was made."""
+    """Fly the reference flights, write the figures and ``claims.md``; return what was made.
+
+    ``progress`` counts the reference flights and then the figures. Without matplotlib the
+    figures are skipped and the result's ``figures_skipped`` says why."""
     out_dir.mkdir(parents=True, exist_ok=True)
     base = base_config_from_rows(rows)
     configs = reference_configs(base, reference_error)
     names = list(configs)
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = dict(zip(names, pool.map(_fly, [configs[n] for n in names]), strict=True))
-    else:
-        results = {n: _fly(configs[n]) for n in names}
+    if progress is not None:
+        progress.total = len(names) + (1 if plots else 0)
+    flights = [configs[n] for n in names]
+    results: dict[str, FlightResult] = {}
+    with ProcessPoolExecutor(max_workers=workers) if workers > 1 else _InProcess() as pool:
+        for name, result in zip(names, pool.map(_fly, flights), strict=True):
+            results[name] = result
+            if progress is not None:
+                progress.advance(text=f"flew {name}")
     early = {}
     for controller in ("inverse-dynamics", "state-feedback"):
         for error in EARLY_ERRORS:
@@ -412,15 +506,19 @@ def build_report(
         encoding="utf-8",
     )
     figures: list[Path] = []
+    skipped = None
     if plots:
         try:
             figures = write_figures(out_dir, rows, reference)
-        except ImportError:
-            figures = []
+        except ImportError as exc:
+            skipped = f"matplotlib is not installed ({exc}); pip install 'asymquad[plots]'"
+        if progress is not None:
+            progress.advance(text="figures")
     return {
         "claims": [c.__dict__ for c in claims],
         "table": str(out_dir / "claims.md"),
         "figures": [str(p) for p in figures],
+        "figures_skipped": skipped,
         "passed": all(c.passed for c in claims if c.passed is not None),
         "reference": reference.summary,
     }

@@ -8,6 +8,7 @@ import os
 import sys
 from pathlib import Path
 
+from companion.progress import Progress
 from sitl.report import ReportError, build_report
 from sitl.sweep import SweepError, read_results
 
@@ -49,7 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="worker processes for the reference flights (default: one per core)",
     )
     parser.add_argument("--no-plots", action="store_true", help="only the claims table")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    parser.add_argument(
+        "--json", action="store_true", help="print one JSON object (no progress bar)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,16 +67,21 @@ def run(args: argparse.Namespace) -> int:
         rows = read_results(args.results)
         if not rows:
             raise ReportError(f"{args.results} has no results; run `sitl sweep` first")
-        report = build_report(
-            rows,
-            args.out_dir,
-            reference_error=args.param_error,
-            workers=max(1, args.workers),
-            plots=not args.no_plots,
-        )
+        enabled = not (args.quiet or args.json)
+        with Progress("sitl report", unit="step", enabled=enabled) as bar:
+            report = build_report(
+                rows,
+                args.out_dir,
+                reference_error=args.param_error,
+                workers=max(1, args.workers),
+                plots=not args.no_plots,
+                progress=bar,
+            )
     except (ReportError, SweepError) as exc:
         print(f"sitl report: {exc}", file=sys.stderr)
         return 2
+    if report["figures_skipped"]:
+        print(f"sitl report: no figures: {report['figures_skipped']}", file=sys.stderr)
     if args.json:
         print(json.dumps(report, default=str))
     else:

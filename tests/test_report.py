@@ -111,3 +111,57 @@ def test_report_builds_figures_and_claims_from_a_small_sweep(tmp_path):
     table = (tmp_path / "report" / "claims.md").read_text()
     assert "tensor norm" in table
     assert table.count("| pass |") + table.count("| FAIL |") >= 5
+
+
+def test_a_log_axis_ignores_zeros_and_round_off_but_keeps_every_real_decade():
+    from sitl.report import LOG_FLOOR_DECADES, log_limits, positive_or_nan
+
+    values = np.array([0.0, 1e-300, 2e-4, 3.0, np.nan])
+    assert np.isnan(positive_or_nan(values)[[0, 4]]).all()
+    lo, hi = log_limits([values, np.array([-1.0, 40.0])])
+    assert hi == 100.0
+    assert lo >= 40.0 * 10.0**-LOG_FLOOR_DECADES / 10.0  # the 1e-300 offset cannot drag it
+    assert lo <= 2e-4  # the smallest real value stays on the axis
+    assert log_limits([np.zeros(3)]) is None
+
+
+def test_fig7_and_the_claims_table_name_and_compute_one_quantity():
+    from companion.evaluation import identification_errors
+    from sitl.report import TENSOR_NORM_ERROR, tensor_norm_error
+
+    true = np.diag([0.0123, 0.0135, 0.0227])
+    true[0, 1] = true[1, 0] = -0.0012
+    est = true * 1.02
+    est[2, 2] *= 0.97
+    series = tensor_norm_error(np.stack([true, est]), true)
+    assert series[0] == 0.0
+    assert series[1] == pytest.approx(identification_errors(0.7, est, 0.7, true)["tensor_norm"])
+    rows = [_row("inverse-dynamics", True, 0.0, 0.1)]
+    ident = {"mass": 0.0, "principal_max": 0.0, "product_max": 0.0, "tensor_norm": 0.01}
+    claims = evaluate_claims(rows, {"identification_error": ident}, {}, {})
+    assert any(c.claim.startswith(TENSOR_NORM_ERROR) for c in claims)
+    assert "|" not in TENSOR_NORM_ERROR  # it sits in a Markdown table
+
+
+def test_report_without_matplotlib_says_so_once_on_stderr(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    rows = tmp_path / "rows.jsonl"
+    base = replace(FlightConfig(), duration_s=1.0)
+    run_sweep(SweepSpec(errors=(0.0,), seeds=(0,), base=base), rows, workers=1)
+    code = (
+        "import sys; sys.modules['matplotlib'] = None; from sitl.cli import main; "
+        f"raise SystemExit(main(['report', '--results', {str(rows)!r}, '--out-dir', "
+        f"{str(tmp_path / 'r')!r}, '--workers', '1']))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+        env={**os.environ, "MAVLINK20": "1"}, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    notes = [line for line in proc.stderr.splitlines() if "matplotlib" in line]
+    assert len(notes) == 1 and "no figures" in notes[0]
+    assert "sitl report: 100%" in proc.stderr  # and the progress bar ran to the end
+    assert not list((tmp_path / "r").glob("*.png"))
