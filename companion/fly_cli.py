@@ -170,6 +170,7 @@ def trajectory_for(duration_s: float | None, size_m: float, period_s: float, alt
 
 def summary_lines(result: dict[str, Any]) -> list[str]:
     """A human summary of a flight's JSON result."""
+    from companion.evaluation import saturation_line
 
     def num(key: str, fmt: str) -> str:
         value = result.get(key)
@@ -183,6 +184,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         f"(x{num('realtime_factor', '.1f')}), overruns {result['overruns']}",
         f"saturation: {num('saturation_fraction', '.3f')} of trajectory ticks",
     ]
+    if result.get("saturation_s") is not None:
+        lines.append(saturation_line(result["saturation_s"]))
     ident = result.get("identified")
     truth = result.get("truth")
     if ident is not None:
@@ -196,11 +199,11 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             if truth is not None:
                 row += f"   true {truth['inertia_kg_m2'][i][j]: .6f}"
             lines.append(row)
-    err = result.get("identification_error")
+    err = result.get("identification_error_pct")
     if err is not None:
         lines.append(
-            "identification error: mass {mass:.2%}, principal max {principal_max:.2%}, "
-            "products max {product_max:.2%}, tensor norm {tensor_norm:.2%}".format(**err)
+            "identification error: mass {mass:.2f} %, principal max {principal_max:.2f} %, "
+            "products max {product_max:.2f} %, tensor norm {tensor_norm:.2f} %".format(**err)
         )
     for event in result.get("failsafes", []):
         lines.append(f"failsafe: {event['kind']} ({event['detail']}) -> {event['action']}")

@@ -7,6 +7,7 @@ import json
 import sys
 
 from companion.controllers import CONTROLLER_NAMES
+from companion.evaluation import saturation_line
 from companion.vehicle import VehicleFileError
 from sitl.harness import (
     OUTPUTS,
@@ -127,7 +128,7 @@ def config_from_args(args: argparse.Namespace) -> FlightConfig:
 
 
 def _human(summary: dict) -> str:
-    ident, truth, err = summary["identified"], summary["truth"], summary["identification_error"]
+    ident, truth, err = summary["identified"], summary["truth"], summary["identification_error_pct"]
     cfg = summary["config"]
     lines = [
         f"{cfg['controller']} ({'adaptive' if cfg['adaptive'] else 'fixed'}), output {cfg['output']}, "
@@ -142,8 +143,9 @@ def _human(summary: dict) -> str:
         f"position error: RMS {summary['rms_position_error_m'] * 1000:.1f} mm, "
         f"max {summary['max_position_error_m'] * 1000:.1f} mm; "
         f"saturated {summary['saturation_fraction']:.1%} of periods",
+        saturation_line(summary["saturation_s"]),
         f"mass: identified {ident['mass_kg']:.4f} kg, truth {truth['mass_kg']:.4f} kg "
-        f"(error {err['mass']:.2%})",
+        f"(error {err['mass']:.2f} %)",
         "inertia (kg m^2), identified | truth:",
     ]
     for row_i, row_t in zip(ident["inertia_kg_m2"], truth["inertia_kg_m2"], strict=True):
@@ -154,8 +156,8 @@ def _human(summary: dict) -> str:
             + " ".join(f"{v:+.5f}" for v in row_t)
         )
     lines.append(
-        f"inertia errors: principal max {err['principal_max']:.2%}, products max "
-        f"{err['product_max']:.1%}, tensor norm {err['tensor_norm']:.2%}"
+        f"inertia errors: principal max {err['principal_max']:.2f} %, products max "
+        f"{err['product_max']:.1f} %, tensor norm {err['tensor_norm']:.2f} %"
         + ("" if summary["healthy"] else "; identifier frozen by a guard")
     )
     return "\n".join(lines)
