@@ -405,14 +405,14 @@ def write_figures(
     _save_log_plot(
         plt, written[-1], t, [(100 * iz_err, "|Iz_est - Iz| / Iz", "C0-")],
         "relative error, %", "Fig. 6: identification error of Iz",
-        (100 * MASS_PRINCIPAL_LIMIT, "claim: principal moments within 1 %"),
+        (MASS_PRINCIPAL_LIMIT_PCT, "claim: principal moments within 1 %"),
     )  # fmt: skip
     written.append(out_dir / "fig07_tensor_norm_error.png")
     _save_log_plot(
         plt, written[-1], t,
         [(100 * tensor_err, TENSOR_NORM_ERROR, "C0-"), (100 * norm_diff, NORM_DIFFERENCE, "C1--")],
         "relative error, %", f"Fig. 7: {TENSOR_NORM_ERROR}",
-        (100 * TENSOR_NORM_LIMIT, "claim: tensor norm error within 5 %"),
+        (TENSOR_NORM_LIMIT_PCT, "claim: tensor norm error within 5 %"),
     )  # fmt: skip
 
     curves = error_curves(rows)

@@ -133,6 +133,22 @@ def test_fit_alone_rewrites_the_outputs_from_the_sweep_log(calibrated, tmp_path)
     assert not list(tmp_path.glob("*.png"))
 
 
+def test_fit_without_matplotlib_says_so_once_and_writes_the_rest(calibrated, tmp_path):
+    _, _, out = calibrated
+    code = (
+        "import sys; sys.modules['matplotlib'] = None; from bench.cli import main; "
+        f"raise SystemExit(main(['fit', '--csv', {str(out / 'sweep.csv')!r}, '--out-dir', "
+        f"{str(tmp_path)!r}]))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
+    notes = [line for line in proc.stderr.splitlines() if "matplotlib" in line]
+    assert notes == ["bench: no plots: matplotlib is not installed; pip install 'asymquad[plots]'"]
+    assert (tmp_path / "vehicle.toml").exists() and not list(tmp_path.glob("*.png"))
+
+
 def test_the_companion_flies_the_sitl_on_the_benchs_vehicle_file(calibrated, tmp_path):
     from sitl.harness import FlightConfig, run_flight
 

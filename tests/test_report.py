@@ -126,7 +126,7 @@ def test_a_log_axis_ignores_zeros_and_round_off_but_keeps_every_real_decade():
 
 
 def test_fig7_and_the_claims_table_name_and_compute_one_quantity():
-    from companion.evaluation import identification_errors
+    from companion.evaluation import identification_errors_pct
     from sitl.report import TENSOR_NORM_ERROR, tensor_norm_error
 
     true = np.diag([0.0123, 0.0135, 0.0227])
@@ -135,10 +135,11 @@ def test_fig7_and_the_claims_table_name_and_compute_one_quantity():
     est[2, 2] *= 0.97
     series = tensor_norm_error(np.stack([true, est]), true)
     assert series[0] == 0.0
-    assert series[1] == pytest.approx(identification_errors(0.7, est, 0.7, true)["tensor_norm"])
+    errors = identification_errors_pct(0.7, est, 0.7, true)
+    assert 100 * series[1] == pytest.approx(errors["tensor_norm"])
     rows = [_row("inverse-dynamics", True, 0.0, 0.1)]
-    ident = {"mass": 0.0, "principal_max": 0.0, "product_max": 0.0, "tensor_norm": 0.01}
-    claims = evaluate_claims(rows, {"identification_error": ident}, {}, {})
+    ident = {"mass": 0.0, "principal_max": 0.0, "product_max": 0.0, "tensor_norm": 1.0}
+    claims = evaluate_claims(rows, {"identification_error_pct": ident}, {}, {})
     assert any(c.claim.startswith(TENSOR_NORM_ERROR) for c in claims)
     assert "|" not in TENSOR_NORM_ERROR  # it sits in a Markdown table
 
