@@ -22,6 +22,7 @@ Schema version 1::
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 import warnings
@@ -283,8 +284,38 @@ def _check_curve(
         )
 
 
+TOP_KEYS = ("schema_version", "name", "body", "rotors", "motor")
+BODY_KEYS = ("mass_kg", "inertia_kg_m2", "gravity_m_s2", "drag_coefficient_n_s2_m2")
+ROTOR_KEYS = (
+    "k1_n_m_s2",
+    "k2_n_s2",
+    "motor_inertia_kg_m2",
+    "omega_min_rad_s",
+    "omega_max_rad_s",
+    "time_constant_s",
+    "pwm_min_us",
+    "pwm_max_us",
+)
+MOTOR_KEYS = ("index", "position_flu_m", "spin", "thrust_curve_pwm_us", "thrust_curve_n")
+
+
+def _check_keys(
+    table: Mapping[str, Any], known: Sequence[str], prefix: str, source: str | None
+) -> None:
+    """:class:`VehicleFileError` for a key the format does not have (``mass_g = 700`` would
+    otherwise be ignored while the file's real mass flies), with the nearest known key."""
+    for key in table:
+        if key in known:
+            continue
+        close = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
+        hint = f"; did you mean {prefix}{close[0]}?" if close else f"; known: {', '.join(known)}"
+        raise VehicleFileError(f"{prefix}{key}", f"unknown key{hint}", source)
+
+
 def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Vehicle:
-    """Validate a parsed vehicle file; raise :class:`VehicleFileError` naming the bad entry."""
+    """Validate a parsed vehicle file; raise :class:`VehicleFileError` naming the bad entry,
+    an unknown key included."""
+    _check_keys(data, TOP_KEYS, "", source)
     version = _require(data, "schema_version", "", source)
     if version != SCHEMA_VERSION:
         raise VehicleFileError(
@@ -295,6 +326,8 @@ def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Veh
     rotors = _require(data, "rotors", "", source)
     if not isinstance(body, Mapping) or not isinstance(rotors, Mapping):
         raise VehicleFileError("body/rotors", "must be tables", source)
+    _check_keys(body, BODY_KEYS, "body.", source)
+    _check_keys(rotors, ROTOR_KEYS, "rotors.", source)
 
     mass = _number(body, "mass_kg", "body.", source, lo=0)
     inertia = _array(body, "inertia_kg_m2", "body.", source, (3, 3))
@@ -322,6 +355,7 @@ def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Veh
         if index not in range(1, MOTOR_COUNT + 1) or isinstance(index, bool):
             raise VehicleFileError(f"motor[{pos}].index", f"must be 1..4, got {index!r}", source)
         prefix = f"motor[{index}]."
+        _check_keys(table, MOTOR_KEYS, prefix, source)
         if index in motors:
             raise VehicleFileError(f"{prefix}index", "appears twice", source)
         position = _array(table, "position_flu_m", prefix, source, (3,))

@@ -185,3 +185,38 @@ def test_a_weak_yaw_ratio_is_implausible():
     data["rotors"]["k1_n_m_s2"] = data["rotors"]["k2_n_s2"] * 0.004
     (finding,) = plausibility_findings(vehicle_from_dict(data))
     assert finding.startswith("yaw ratio k1/k2 = 0.004 m")
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "named", "suggestion"),
+    [
+        ("[body]", "mass_g = 700", "body.mass_g", "did you mean body.mass_kg?"),
+        ("[rotors]", "k2_n_s = 1e-5", "rotors.k2_n_s", "did you mean rotors.k2_n_s2?"),
+        ("", "schema = 1", "schema", "did you mean schema_version?"),
+        ("[body]", "colour = 'red'", "body.colour", "known: mass_kg"),
+    ],
+)
+def test_an_unknown_key_is_an_error_naming_it_with_the_nearest_known_key(
+    tmp_path, section, key, named, suggestion
+):
+    from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
+
+    text = default_truth_path().read_text(encoding="utf-8")
+    # a top-level key goes first; a table's key right under its header
+    text = text.replace(f"{section}\n", f"{section}\n{key}\n", 1) if section else f"{key}\n{text}"
+    path = tmp_path / "v.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(VehicleFileError) as err:
+        load_vehicle(path)
+    assert named in str(err.value) and suggestion in str(err.value)
+
+
+def test_an_unknown_motor_key_is_named_with_its_motor(tmp_path):
+    from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
+
+    text = default_truth_path().read_text(encoding="utf-8")
+    text = text.replace("spin =", "spinn = 'cw'\nspin =", 1)
+    path = tmp_path / "v.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(VehicleFileError, match=r"motor\[\d\]\.spinn: unknown key; did you mean"):
+        load_vehicle(path)
