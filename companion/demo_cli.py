@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 os.environ.setdefault("MAVLINK20", "1")
 
 DESCRIPTION = (
@@ -190,6 +192,36 @@ class SitlProcess:
                 self.proc.wait(timeout=5)
 
 
+AIRBORNE_PHASES = ("takeoff", "trajectory", "hold", "landing")
+PRINCIPAL = (("mass_kg", "mass"), ("Ixx_kg_m2", "Ixx"), ("Iyy_kg_m2", "Iyy"), ("Izz_kg_m2", "Izz"))
+PRODUCTS = (("Ixy_kg_m2", "Ixy"), ("Ixz_kg_m2", "Ixz"), ("Iyz_kg_m2", "Iyz"))
+SMOOTH_S = 0.5
+"""The tracking plot's running RMS window (the raw error carries the sensor noise)."""
+CLAIM_PCT = 1.0
+"""The paper's claim for the mass and principal moments: within 1 %."""
+
+
+def relative_errors_pct(rows: list[dict[str, str]], columns, truth: Any) -> dict[str, np.ndarray]:
+    """|estimate - truth| / |truth| in % over ``rows`` for each (column, label) of ``columns``."""
+    from companion.flightlog import table_columns
+
+    ti = truth.inertia_kg_m2
+    true = {
+        "mass_kg": truth.mass_kg,
+        "Ixx_kg_m2": ti[0, 0],
+        "Iyy_kg_m2": ti[1, 1],
+        "Izz_kg_m2": ti[2, 2],
+        "Ixy_kg_m2": ti[0, 1],
+        "Ixz_kg_m2": ti[0, 2],
+        "Iyz_kg_m2": ti[1, 2],
+    }
+    est = table_columns(rows, [c for c, _ in columns])
+    return {
+        label: np.abs(est[:, k] - true[c]) / abs(true[c]) * 100.0
+        for k, (c, label) in enumerate(columns)
+    }
+
+
 def write_plots(table_path: Path, out_dir: Path, truth: Any) -> list[str]:
     """Trajectory and identification plots from the flight's table; [] without matplotlib."""
     try:
@@ -199,66 +231,81 @@ def write_plots(table_path: Path, out_dir: Path, truth: Any) -> list[str]:
         import matplotlib.pyplot as plt
     except ImportError:
         return []
-    import numpy as np
-
     from companion.flightlog import read_table, table_columns
+    from companion.plotting import log_limits, positive_or_nan
 
-    rows = [r for r in read_table(table_path) if r["phase"] in ("takeoff", "trajectory", "hold")]
+    rows = [r for r in read_table(table_path) if r["phase"] in AIRBORNE_PHASES]
     if not rows:
         return []
-    traj = [r for r in rows if r["phase"] == "trajectory"]
     t = table_columns(rows, ["t_s"])[:, 0]
     pos = table_columns(rows, ["x_nwu_m", "y_nwu_m", "z_nwu_m"])
     ref = table_columns(rows, ["ref_x_nwu_m", "ref_y_nwu_m", "ref_z_nwu_m"])
+    phases = [r["phase"] for r in rows]
+    starts = [(t[k], p) for k, p in enumerate(phases) if k == 0 or phases[k - 1] != p]
     written = []
 
+    def mark_phases(ax) -> None:
+        for t0, phase in starts:
+            ax.axvline(t0, color="0.6", lw=0.8, ls=":")
+            ax.text(t0, 1.0, f" {phase}", transform=ax.get_xaxis_transform(), fontsize=7,
+                    va="top", color="0.35")  # fmt: skip
+
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
-    ax1.plot(ref[:, 1], ref[:, 0], "k--", lw=1, label="reference")
-    ax1.plot(pos[:, 1], pos[:, 0], "C0", lw=1.2, label="flown")
+    # the reference as a wide light band under the flown line, so both stay visible
+    ax1.plot(ref[:, 1], ref[:, 0], color="0.75", lw=5, solid_capstyle="round", label="reference")
+    ax1.plot(pos[:, 1], pos[:, 0], "C0", lw=1, label="flown")
     ax1.set_xlabel("y west (m)")
     ax1.set_ylabel("x north (m)")
     ax1.invert_xaxis()
     ax1.set_aspect("equal", adjustable="datalim")
-    ax1.legend()
-    ax1.set_title("figure-eight, NWU, seen from above")
-    ax2.plot(t, np.linalg.norm(pos - ref, axis=1) * 1000, "C3")
+    ax1.legend(fontsize=8)
+    ax1.set_title("figure-eight, NWU, seen from above", fontsize=10)
+    error_mm = np.linalg.norm(pos - ref, axis=1) * 1000
+    ax2.semilogy(t, positive_or_nan(error_mm), "C3", lw=0.6, alpha=0.35, label="each tick")
+    window = max(1, int(SMOOTH_S * len(t) / max(t[-1] - t[0], 1e-9)))
+    smooth = np.sqrt(np.convolve(error_mm**2, np.ones(window) / window, mode="same"))
+    ax2.semilogy(t, positive_or_nan(smooth), "C3", lw=1.4, label=f"RMS over {SMOOTH_S:g} s")
+    ax2.legend(fontsize=8, loc="upper right")
+    mark_phases(ax2)
     ax2.set_xlabel("vehicle time (s)")
-    ax2.set_ylabel("position error (mm)")
-    ax2.set_title("tracking error (take-off and trajectory)")
+    ax2.set_ylabel("position error |p - p_ref| (mm)")
+    ax2.set_title("tracking error, take-off to landing", fontsize=10)
+    ax2.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     path = out_dir / "trajectory.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     written.append(str(path))
 
-    if traj:
-        tt = table_columns(traj, ["t_s"])[:, 0]
-        names = [
-            "mass_kg",
-            "Ixx_kg_m2",
-            "Iyy_kg_m2",
-            "Izz_kg_m2",
-            "Ixy_kg_m2",
-            "Ixz_kg_m2",
-            "Iyz_kg_m2",
-        ]
-        est = table_columns(traj, names)
-        ti = truth.inertia_kg_m2
-        true = np.array([truth.mass_kg, ti[0, 0], ti[1, 1], ti[2, 2], ti[0, 1], ti[0, 2], ti[1, 2]])
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        for k, name in enumerate(names):
-            ax.plot(tt, (est[:, k] - true[k]) / abs(true[k]) * 100, label=name.split("_")[0])
-        ax.axhline(0, color="k", lw=0.8)
-        ax.set_ylim(-100, 100)
+    principal = relative_errors_pct(rows, PRINCIPAL, truth)
+    products = relative_errors_pct(rows, PRODUCTS, truth)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    for ax, errors, title in (
+        (axes[0], principal, "mass and principal moments"),
+        (axes[1], products, "products of inertia"),
+    ):
+        for label, values in errors.items():
+            ax.semilogy(t, positive_or_nan(values), lw=1.2, label=label)
+        ax.axhline(CLAIM_PCT, color="k", lw=0.8, ls="--", label="1 % (the paper's claim)")
+        mark_phases(ax)
         ax.set_xlabel("vehicle time (s)")
-        ax.set_ylabel("error relative to truth (%)")
-        ax.set_title("on-line identification during the figure-eight")
-        ax.legend(ncol=4, fontsize=8)
-        fig.tight_layout()
-        path = out_dir / "identification.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(str(path))
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, ncol=2)
+    limits = log_limits([*principal.values(), *products.values()])
+    if limits is not None:
+        axes[0].set_ylim(*limits)
+    axes[0].set_ylabel("|estimate - truth| / |truth| (%)")
+    start_pct = principal["mass"][0]
+    fig.suptitle(
+        f"on-line identification from a belief {start_pct:.0f} % wrong: the estimate the "
+        "controller flies", fontsize=11,
+    )  # fmt: skip
+    fig.tight_layout()
+    path = out_dir / "identification.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(str(path))
     return written
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.plotting import log_limits, positive_or_nan
 from companion.progress import Progress
 from sitl.harness import P_OFFDIAG_ENTRIES, FlightConfig, FlightResult, run_flight
 
@@ -37,9 +38,6 @@ norms): claims.md and Fig. 7 call it by this one name."""
 NORM_DIFFERENCE = "norm difference abs(norm(I_est) - norm(I)) / norm(I)"
 """The paper's 'modulus of the inertia tensor' error: weaker (a wrong tensor of the right size
 scores zero), drawn in Fig. 7 beside the claimed quantity and never called by its name."""
-LOG_FLOOR_DECADES = 10
-"""A log axis shows at most this many decades below the largest value: exact zeros and
-round-off (P's off-diagonal entries start at exactly 0) would drag it to 1e-300."""
 
 
 class ReportError(RuntimeError):
@@ -267,25 +265,6 @@ def reference_configs(base: FlightConfig, reference_error: float) -> dict[str, F
 def tensor_norm_error(inertia_est: np.ndarray, inertia_true: np.ndarray) -> np.ndarray:
     """:data:`TENSOR_NORM_ERROR` of N x 3 x 3 estimates against the true 3 x 3 tensor (N,)."""
     return np.linalg.norm(inertia_est - inertia_true, axis=(1, 2)) / np.linalg.norm(inertia_true)
-
-
-def positive_or_nan(values: np.ndarray) -> np.ndarray:
-    """``values`` with every non-positive or non-finite entry as NaN (a gap on a log axis)."""
-    out = np.asarray(values, dtype=float).copy()
-    out[~np.isfinite(out) | (out <= 0.0)] = np.nan
-    return out
-
-
-def log_limits(arrays: Sequence[np.ndarray]) -> tuple[float, float] | None:
-    """Y limits for a log axis: whole decades around the positive values, reaching at most
-    :data:`LOG_FLOOR_DECADES` below the largest; None when there is nothing positive."""
-    data = np.concatenate([np.ravel(positive_or_nan(a)) for a in arrays]) if arrays else []
-    data = np.asarray(data)[np.isfinite(data)]
-    if data.size == 0:
-        return None
-    hi = float(np.max(data))
-    lo = max(float(np.min(data)), hi * 10.0**-LOG_FLOOR_DECADES)
-    return 10.0 ** np.floor(np.log10(lo)), 10.0 ** np.ceil(np.log10(hi) + 1e-12)
 
 
 def _plot_error_curves(plt, curves, controller: str, title: str, path: Path) -> None:

@@ -39,3 +39,19 @@ def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
     # a lock-step log carries vehicle time: its span is the flight's, not the wall's
     stamps = [usec / 1e6 for usec, _ in read_tlog(tmp_path / "flight.tlog")]
     assert stamps[-1] - stamps[0] == pytest.approx(result["sim_s"], abs=0.5)
+
+
+def test_identification_errors_start_from_the_wrong_belief():
+    from companion.demo_cli import PRINCIPAL, PRODUCTS, relative_errors_pct
+
+    truth = load_vehicle(default_truth_path())
+    wrong = truth.with_param_error(0.3)
+    i = wrong.inertia_kg_m2
+    row = {
+        "mass_kg": str(wrong.mass_kg),
+        "Ixx_kg_m2": str(i[0, 0]), "Iyy_kg_m2": str(i[1, 1]), "Izz_kg_m2": str(i[2, 2]),
+        "Ixy_kg_m2": str(i[0, 1]), "Ixz_kg_m2": str(i[0, 2]), "Iyz_kg_m2": str(i[1, 2]),
+    }  # fmt: skip
+    for columns in (PRINCIPAL, PRODUCTS):
+        for values in relative_errors_pct([row], columns, truth).values():
+            assert values[0] == pytest.approx(30.0)

@@ -113,18 +113,6 @@ def test_report_builds_figures_and_claims_from_a_small_sweep(tmp_path):
     assert table.count("| pass |") + table.count("| FAIL |") >= 5
 
 
-def test_a_log_axis_ignores_zeros_and_round_off_but_keeps_every_real_decade():
-    from sitl.report import LOG_FLOOR_DECADES, log_limits, positive_or_nan
-
-    values = np.array([0.0, 1e-300, 2e-4, 3.0, np.nan])
-    assert np.isnan(positive_or_nan(values)[[0, 4]]).all()
-    lo, hi = log_limits([values, np.array([-1.0, 40.0])])
-    assert hi == 100.0
-    assert lo >= 40.0 * 10.0**-LOG_FLOOR_DECADES / 10.0  # the 1e-300 offset cannot drag it
-    assert lo <= 2e-4  # the smallest real value stays on the axis
-    assert log_limits([np.zeros(3)]) is None
-
-
 def test_fig7_and_the_claims_table_name_and_compute_one_quantity():
     from companion.evaluation import identification_errors_pct
     from sitl.report import TENSOR_NORM_ERROR, tensor_norm_error
