@@ -159,3 +159,18 @@ def test_sweep_on_a_bad_vehicle_leaves_no_empty_results_file(tmp_path):
     )  # fmt: skip
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert not results.exists()
+
+
+def test_fly_without_a_vehicle_says_at_once_what_it_waits_for_and_prints_no_empty_summary(
+    tmp_path,
+):
+    sock, port = _bound_udp_port()
+    sock.close()  # a port free now, for the companion to listen on
+    proc = _run(
+        ["companion", "fly", "--connect", f"udpin:127.0.0.1:{port}", "--wait", "1"], tmp_path
+    )
+    waiting = next(line for line in proc.stderr.splitlines() if "waiting" in line)
+    assert f"waiting up to 1 s for a vehicle heartbeat on 127.0.0.1:{port}" in waiting
+    assert "the vehicle must send first" in waiting and f"udpout:127.0.0.1:{port}" in waiting
+    assert proc.returncode != 0 and proc.stdout == ""
+    assert "n/a" not in proc.stderr and "nothing flown" in proc.stderr.splitlines()[-1]
