@@ -44,7 +44,8 @@ def motor_report(fit: MotorFit) -> dict:
         "thrust_se_n_at_pwm": [float(v) for v in fit.thrust_se_n(grid)],
         "usable_range_pwm_us": [lo, hi],
         "measured_range_pwm_us": list(fit.pwm_range_us),
-        "curved_model": "T = c0 + c1*s + c2*s^2, s = (PWM - 1500)/500",
+        "curved_model": "T linear between a level per step PWM (thrust_<PWM>_us_n); branch "
+        "term d*(e0 + e1*s + e2*s^2), s = (PWM - 1500)/500, d = -1 rising, +1 falling",
         "curved_params": {k: v.to_dict() for k, v in fit.curved_params.items()},
         "curved_residuals": fit.curved_residuals.to_dict(),
         "linear_model": "T = intercept + slope*PWM over the usable range",
@@ -65,7 +66,13 @@ def motor_report(fit: MotorFit) -> dict:
 
 
 def fitted_vehicle(base: Vehicle, fits: dict[int, MotorFit]) -> Vehicle:
-    """The base vehicle with the fitted curves (and k2, k1 where rpm and torque were measured)."""
+    """The base vehicle with the fitted curves (and k2, k1 where rpm and torque were measured).
+
+    Body, geometry and the other rotor entries are the base's (the user's nominal). The
+    rotor speed limits become the ones the measured curves reach, ``omega^2 = T / k2`` at
+    the highest of the curves' lowest points and the lowest of their top points: the
+    controller allocates within omega_min..omega_max, and thrust the tables cannot give
+    (below the first step swept, above the flat top) would be clipped unseen."""
     curves = {m: MotorCurve(*f.curve_table()) for m, f in fits.items()}
     vehicle = base.with_motor_curves(curves)
     k2 = [f.k2_n_s2.value for f in fits.values() if f.k2_n_s2 is not None]
@@ -74,7 +81,14 @@ def fitted_vehicle(base: Vehicle, fits: dict[int, MotorFit]) -> Vehicle:
         ratio = [f.torque_ratio_m.value for f in fits.values() if f.torque_ratio_m is not None]
         k1 = float(np.mean(ratio)) * k2_mean if len(ratio) == len(fits) else vehicle.k1_n_m_s2
         vehicle = replace(vehicle, k2_n_s2=k2_mean, k1_n_m_s2=k1)
-    return replace(vehicle, name=f"{base.name}-bench")
+    floor_n = max(float(m.curve.thrust_n[0]) for m in vehicle.motors)
+    top_n = min(float(m.curve.thrust_n[-1]) for m in vehicle.motors)
+    return replace(
+        vehicle,
+        name=f"{base.name}-bench",
+        omega_min_rad_s=float(np.sqrt(floor_n / vehicle.k2_n_s2)),
+        omega_max_rad_s=float(np.sqrt(top_n / vehicle.k2_n_s2)),
+    )
 
 
 def _ap_params(fits: dict[int, MotorFit]) -> dict[str, float]:
