@@ -5,7 +5,9 @@ Two real processes as a user runs them (`sitl serve --lockstep --trust-sysid 1` 
 socket, the fuzzer, sending seeded fuzzed datagrams (sitl.fuzz: random bytes, truncated
 frames, bad CRCs, forged signatures, valid frames of every message either side handles with
 mutated fields, from untrusted system ids) alternately to the SITL's udpin port and to the
-companion's port, from the start of the connection to the landing.
+companion's port, from the moment the pair flies OFFBOARD to the landing (a watcher on the
+SITL's udpin endpoint, a trusted ground station, sees the mode; with ``--from-start`` the
+fuzzing starts with the processes, before the companion has found its vehicle).
 
 Prints: crashes (a process killed by a signal, a traceback, an exit the CLI does not define,
 a SITL handler error; target 0), whether the flight completed, the tracking RMS against a
@@ -32,6 +34,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl import fuzz
@@ -40,8 +43,12 @@ TARGET_RMS_RATIO = 1.2
 COMPANION_SYSID = 1
 """The companion's MAVLink system id (it shares the vehicle's, PX4's convention): the only
 one the SITL trusts here."""
-UNTRUSTED_SOURCES = tuple(range(2, 256))
-COMPANION_EXIT_CODES = {0: "landed", 3: "aborted", 4: "failsafe landing"}
+UNTRUSTED_SOURCES = tuple(range(2, 250))
+OFFBOARD_CUSTOM_MODE = 6 << 16
+"""PX4's OFFBOARD in HEARTBEAT.custom_mode (main mode 6)."""
+WATCHER_SYSID = 250
+"""The watcher, a trusted ground station on the SITL's udpin endpoint."""
+COMPANION_EXIT_CODES = {0: "landed", 3: "aborted", 4: "failsafe landing", 5: "obey failsafe"}
 FLIGHT_TIMEOUT_S = 600.0
 READY_TIMEOUT_S = 30.0
 SMOKE_PACKETS = 2000
@@ -115,6 +122,8 @@ class Flight:
     wall_s: float
     fuzzer: Fuzzer | None
     fly_stderr: str = ""
+    offboard_wall_s: float = 0.0
+    """Wall seconds from OFFBOARD (as the watcher saw it) to the companion's exit."""
 
 
 def _crashes(name: str, code: int, stderr: str, allowed: set[int]) -> list[str]:
@@ -128,18 +137,40 @@ def _crashes(name: str, code: int, stderr: str, allowed: set[int]) -> list[str]:
     return out
 
 
-def fly(seed: int, duration_s: float, packets: list | None, spread_s: float) -> Flight:
+def _wait_offboard(watcher: Any, companion: subprocess.Popen[str]) -> bool:
+    """Until the vehicle reports OFFBOARD and armed (False: the companion exited first)."""
+    armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    next_heartbeat = 0.0
+    while companion.poll() is None:
+        if time.monotonic() >= next_heartbeat:
+            # a ground station's 1 Hz heartbeat keeps it a partner of the endpoint
+            watcher.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            next_heartbeat = time.monotonic() + 1.0
+        hb = watcher.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
+        vehicle = hb is not None and hb.get_srcSystem() == 1
+        if vehicle and hb.base_mode & armed and hb.custom_mode == OFFBOARD_CUSTOM_MODE:
+            return True
+    return False
+
+
+def fly(
+    seed: int, duration_s: float, packets: list | None, spread_s: float, from_start: bool = False
+) -> Flight:
     """Fly once; with ``packets``, fuzz both processes while they fly."""
     comp_port, sitl_port = free_udp_port(), free_udp_port()
     sitl = subprocess.Popen(
         [sys.executable, "-m", "sitl.cli", "serve", "--lockstep", "--seed", str(seed),
          "--mavlink", f"udpout:127.0.0.1:{comp_port}",
          "--mavlink", f"udpin:127.0.0.1:{sitl_port}",
-         "--trust-sysid", str(COMPANION_SYSID), "--json"],
+         "--trust-sysid", str(COMPANION_SYSID), "--trust-sysid", str(WATCHER_SYSID), "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     fuzzer = None
     thread = None
+    watcher = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{sitl_port}", source_system=WATCHER_SYSID, source_component=190
+    )
+    t_offboard = None
     try:
         assert sitl.stdout is not None
         ready = json.loads(sitl.stdout.readline() or "{}")
@@ -157,13 +188,20 @@ def fly(seed: int, duration_s: float, packets: list | None, spread_s: float) -> 
         if packets:
             fuzzer = Fuzzer(packets, (("127.0.0.1", sitl_port), ("127.0.0.1", comp_port)), spread_s)
             thread = threading.Thread(target=fuzzer.run, daemon=True)
+        if thread is not None and from_start:
             thread.start()
+        if _wait_offboard(watcher, companion):
+            t_offboard = time.monotonic()
+            if thread is not None and not from_start:
+                thread.start()
         fly_out, fly_err = companion.communicate(timeout=FLIGHT_TIMEOUT_S)
         wall = time.monotonic() - t0
+        offboard_wall = time.monotonic() - t_offboard if t_offboard is not None else 0.0
     finally:
+        watcher.close()
         if fuzzer is not None:
             fuzzer.stop.set()
-        if thread is not None:
+        if thread is not None and thread.is_alive():
             thread.join()
         sitl.terminate()
         sitl_out, sitl_err = sitl.communicate(timeout=30)
@@ -179,7 +217,15 @@ def fly(seed: int, duration_s: float, packets: list | None, spread_s: float) -> 
         result = {}
         crashes.append("companion fly printed no JSON result")
     return Flight(
-        sitl.returncode, companion.returncode, result, summary, crashes, wall, fuzzer, fly_err
+        sitl.returncode,
+        companion.returncode,
+        result,
+        summary,
+        crashes,
+        wall,
+        fuzzer,
+        fly_err,
+        offboard_wall,
     )
 
 
@@ -209,6 +255,11 @@ def main() -> int:
     parser.add_argument(
         "--smoke", action="store_true", help=f"{SMOKE_PACKETS} packets, short flight"
     )
+    parser.add_argument(
+        "--from-start",
+        action="store_true",
+        help="fuzz from the processes' start (the companion's vehicle discovery included)",
+    )
     args = parser.parse_args()
     count = SMOKE_PACKETS if args.smoke else args.packets
     duration = 4.0 if args.smoke else args.duration
@@ -216,8 +267,8 @@ def main() -> int:
     packets = make_packets(args.seed, count)
     print(f"{count} fuzzed packets generated in {time.monotonic() - t0:.1f} s (seed {args.seed})")
     clean = fly(args.seed, duration, None, 0.0)
-    spread = FUZZ_SHARE_OF_CLEAN_WALL * clean.wall_s
-    fuzzed = fly(args.seed, duration, packets, spread)
+    spread = FUZZ_SHARE_OF_CLEAN_WALL * (clean.wall_s if args.from_start else clean.offboard_wall_s)
+    fuzzed = fly(args.seed, duration, packets, spread, args.from_start)
     sent = fuzzed.fuzzer.sent if fuzzed.fuzzer else Counter()
     print(
         f"sent {sum(sent.values())} of {count} over {spread:.1f} s wall "
