@@ -231,7 +231,7 @@ def detection(trials: int, seed: int) -> bool:
                 watcher = Watcher(watch_port)
                 try:
                     if not watcher.wait_flying(fly):
-                        results.append(Trial(None, fly.poll(), "never flew the trajectory"))
+                        results.append(Trial(None, fly.poll(), f"never flew: {_why(fly)}"))
                         continue
                     results.append(_attack(watcher, fly, kind))
                 finally:
@@ -307,11 +307,25 @@ def signing_part(frames: int, seed: int) -> bool:
     return verdict == "PASS"
 
 
+def _why(proc: subprocess.Popen[str]) -> str:
+    """How a companion that stopped early ended: its exit code and last stderr line."""
+    if proc.poll() is None:
+        return "still starting"
+    assert proc.stderr is not None
+    lines = proc.stderr.read().strip().splitlines()
+    return f"exit {proc.returncode}: {lines[-1] if lines else ''}"
+
+
 def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
     tilts = []
     notes = []
     extra = () if expiry_s is None else ("--param", f"COM_MOT_EXP_T={expiry_s:g}")
-    for i in range(trials):
+    attempt = 0
+    # a start that never reaches the trajectory measures nothing: it is reported and another
+    # attempt made (at most as many again)
+    while len(tilts) < trials and attempt < 2 * trials:
+        i = attempt
+        attempt += 1
         comp_port, watch_port = free_udp_port(), free_udp_port()
         with (
             _process(_sitl(comp_port, watch_port, seed + i, *extra), ready_line=True),
@@ -320,7 +334,7 @@ def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
             watcher = Watcher(watch_port)
             try:
                 if not watcher.wait_flying(fly):
-                    notes.append(f"trial {i}: never flew the trajectory (exit {fly.poll()})")
+                    notes.append(f"attempt {i}: never flew the trajectory, {_why(fly)}")
                     continue
                 watcher.max_tilt_deg = 0.0
                 fly.send_signal(signal.SIGKILL)
@@ -330,12 +344,14 @@ def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
                 watcher.close()
     good = [t for t in tilts if t < TARGET_TILT_DEG]
     verdict = "PASS" if len(good) == trials else "FAIL"
+    tilts_text = ", ".join(f"{t:.1f}" for t in tilts)
     worst = f"{max(tilts):.1f} deg" if tilts else "n/a"
     expiry = "" if expiry_s is None else f" (COM_MOT_EXP_T {expiry_s:g} s)"
     print(
         f"companion SIGKILL on the motor path{expiry}: tilt below {TARGET_TILT_DEG:g} deg in "
         f"{len(good)}/{trials} trials (largest {worst})  {verdict}"
     )
+    print(f"  largest tilt per trial, deg: {tilts_text}")
     for note in notes:
         print(f"  {note}")
     return verdict == "PASS"
