@@ -53,7 +53,9 @@ from typing import Any, TextIO
 import numpy as np
 
 from companion import frames
+from companion.connect_url import waiting_text
 from companion.control import (
+    SATURATION_AXES,
     Controller,
     ControlOutput,
     MotorCommandMap,
@@ -62,8 +64,9 @@ from companion.control import (
     TrajectoryPoint,
     max_collective_thrust_n,
 )
-from companion.evaluation import identification_errors
+from companion.evaluation import identification_errors_pct
 from companion.flightlog import FlightLog, table_line
+from companion.gcs_stream import EventWatch, IdentifierReport, StreamSchedule, named_values
 from companion.link import (
     AUTOPILOT_AUTO,
     AUTOPILOT_CHOICES,
@@ -355,6 +358,7 @@ class FlightReport:
     overruns: int = 0
     missed_ticks: int = 0
     saturation_fraction: float | None = None
+    saturation_s: dict[str, float] | None = None
     identified: ParameterEstimate | None = None
     truth: tuple[float, np.ndarray] | None = None
     failsafes: list[FailsafeEvent] = field(default_factory=list)
@@ -369,7 +373,7 @@ class FlightReport:
         truth_json = None if self.truth is None else body_json(*self.truth)
         err = None
         if ident is not None and self.truth is not None and estimate_is_finite(ident):
-            err = identification_errors(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
+            err = identification_errors_pct(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
         out: dict[str, Any] = {
             "outcome": self.outcome,
             "exit_code": self.exit_code,
@@ -382,8 +386,9 @@ class FlightReport:
             "identified": ident_json,
             "identifier_healthy": None if ident is None else bool(ident.healthy),
             "truth": truth_json,
-            "identification_error": err,
+            "identification_error_pct": err,
             "saturation_fraction": self.saturation_fraction,
+            "saturation_s": self.saturation_s,
             "overruns": self.overruns,
             "missed_ticks": self.missed_ticks,
             "ticks": self.ticks,
@@ -455,8 +460,11 @@ class FlightRuntime:
         self._interrupts = 0
         self._handled_interrupts = 0
         self._pending_event = ""
+        self._gcs_schedule = StreamSchedule()
+        self._gcs_events = EventWatch()
         self._traj_err: list[float] = []
         self._traj_sat: list[bool] = []
+        self._traj_sat_axes = [0] * len(SATURATION_AXES)
         self._compute_us: list[float] = []
         self._controller_us: list[float] = []
         self._presend_us: list[float] = []
@@ -834,6 +842,8 @@ class FlightRuntime:
             self._first_tick_cpu_s = _cpu_times_s()
         self._last_tick = (t, wall0)
         self.report.ticks += 1
+        if self.log is not None:
+            self.log.vehicle_time(t)
         if not self._airborne:
             self._send_idle(state)
             self._idle_transitions(state)
@@ -878,14 +888,39 @@ class FlightRuntime:
         if self.phase is Phase.TRAJECTORY:
             self._traj_err.append(math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist()))
             self._traj_sat.append(any(np.asarray(out.saturated).tolist()))
+            for i, short in enumerate(np.asarray(out.saturated_axes).tolist()):
+                self._traj_sat_axes[i] += short
             if controller is self._flight_controller:
                 self._identified = est
         if self.log is not None:
             self._log_row(state, ref, out, cmds, thrust_norm, est)
+        if controller is self._flight_controller and self._gcs_schedule.due(t):
+            self._report_identification(t, controller)
         if self.phase is Phase.LANDING:
             self._check_landed(state)
         if self._airborne:
             self._prefetch_reference(t)
+
+    def _report_identification(self, t_s: float, controller: Controller) -> None:
+        """The identifier's estimate, confidence and health to the ground station
+        (:mod:`companion.gcs_stream`); nothing for a controller without an identifier."""
+        ident = getattr(controller, "identifier", None)
+        if ident is None:
+            return
+        est = ident.estimate()
+        report = IdentifierReport(
+            mass_kg=est.mass_kg,
+            inertia_kg_m2=est.inertia_kg_m2,
+            relative_std=ident.relative_std().tolist(),
+            healthy=bool(ident.healthy),
+            iterations=int(ident.iterations),
+            rejected=int(ident.rejected),
+            reason=str(ident.reason),
+        )
+        self.link.send_named_values(round(t_s * 1000.0), named_values(report))
+        for text in self._gcs_events.texts(report, t_s):
+            self._say(text)
+            self.link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
 
     def _control(
         self, controller: Controller, state: VehicleState, ref: TrajectoryPoint
@@ -1146,7 +1181,7 @@ class FlightRuntime:
         return self.report
 
     def _run(self, wait_vehicle_s: float) -> None:
-        self._say(f"waiting for a vehicle on {self.link.url}")
+        self._say(waiting_text(self.link.url, wait_vehicle_s))
         try:
             vehicle = self.link.wait_vehicle(wait_vehicle_s)
         except LinkError as exc:
@@ -1225,6 +1260,11 @@ class FlightRuntime:
             rep.rms_position_error_m = float(np.sqrt(np.mean(err**2)))
             rep.max_position_error_m = float(err.max())
             rep.saturation_fraction = float(np.mean(self._traj_sat))
+            period_s = 1.0 / self.config.rate_hz
+            rep.saturation_s = {
+                axis: n * period_s
+                for axis, n in zip(SATURATION_AXES, self._traj_sat_axes, strict=True)
+            }
         rep.trajectory_ticks = len(self._traj_err)
         if self._compute_us:
             rep.compute_us_median = float(np.median(self._compute_us))

@@ -82,6 +82,31 @@ SENSORS_PRESENT = (
     | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
 )
+SENSORS_HEALTHY = (
+    SENSORS_PRESENT
+    | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_LOGGING
+    | mavlink.MAV_SYS_STATUS_GEOFENCE
+    | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+)
+"""SYS_STATUS health: as PX4 (streams/SYS_STATUS.hpp), a component without an error is healthy
+whether present or not, so the health bits are a superset of the present ones. The geofence
+has no fence and so no breach: a clear bit is what ground stations (MAVProxy) read as a breach."""
+
+FORWARDED_IDS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+        mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT,
+        mavlink.MAVLINK_MSG_ID_DEBUG,
+        mavlink.MAVLINK_MSG_ID_DEBUG_VECT,
+        mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
+        mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+    }
+)
+"""Messages another component (the companion) sends that are passed on, frame as received, to
+every other endpoint with a peer, as PX4 does with MAVLink forwarding on (MAV_x_FORWARD): a
+ground station on 14550 sees the companion's reports. Only reports: forwarding heartbeats
+or commands would let one client see another as a vehicle."""
 
 # Telemetry the server can stream, and its default rate in Hz (0: off until requested).
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -409,13 +434,14 @@ class _Endpoint:
             packed = wire.pack_frame(mav, *msg) if type(msg) is tuple else msg.pack(mav)
             mav.seq = (mav.seq + 1) & _SEQ_MASK
             if buf and len(buf) + len(packed) > BATCH_BYTES:
-                self._sendto(bytes(buf))
+                self.send_bytes(bytes(buf))
                 buf = bytearray()
             buf += packed
             self.sent += 1
-        self._sendto(bytes(buf))
+        self.send_bytes(bytes(buf))
 
-    def _sendto(self, data: bytes) -> None:
+    def send_bytes(self, data: bytes) -> None:
+        """Send packed frames to every partner."""
         for remote in self.remotes:
             self.send_to(data, remote)
 
@@ -617,6 +643,7 @@ class ServerStats:
     bad_frames: int = 0
     garbage_bytes: int = 0
     unknown_messages: int = 0
+    forwarded: int = 0
     wrong_target: int = 0
     setpoints: int = 0
     rejected_setpoints: int = 0
@@ -886,6 +913,8 @@ class MavlinkServer:
                 if msg.get_msgId() in _COMMAND_IDS and self._addressed_to_us(msg):
                     self._deny_untrusted_command(ep, addr, msg)
                 continue
+            if msg.get_msgId() in FORWARDED_IDS:
+                self._forward(ep, frame)
             handler = self._handlers.get(msg.get_msgId())
             if handler is None:
                 continue
@@ -898,6 +927,12 @@ class MavlinkServer:
                 self.reporter.log(
                     "handler", f"{msg.get_type()} from {addr[0]}:{addr[1]} not handled: {exc!r}"
                 )
+
+    def _forward(self, source: _Endpoint, frame: bytes) -> None:
+        for ep in self.endpoints:
+            if ep is not source and ep.remotes:
+                ep.send_bytes(frame)
+                self.stats.forwarded += 1
 
     def _decode(self, ep: _Endpoint, frame: bytearray, addr: Address) -> Any:
         """The message in ``frame``, or None (bad, unsigned or unknown: counted and logged)."""
@@ -1314,10 +1349,11 @@ class MavlinkServer:
         )
 
     def _sys_status(self, ep: _Endpoint) -> Any:
+        # present, enabled (PX4: every present component), health
         return ep.mav.sys_status_encode(
             SENSORS_PRESENT,
             SENSORS_PRESENT,
-            SENSORS_PRESENT,
+            SENSORS_HEALTHY,
             0,
             BATTERY_MV,
             -1,
