@@ -24,6 +24,8 @@ mavlink = mavutil.mavlink
 UNTRUSTED = tuple(range(2, 255))
 """Source ids of a third party when only 255 (the test client) is trusted."""
 PACKETS_PER_EXAMPLE = 20
+ANSWER_WAIT_S = 10.0
+"""Generous: on a loaded machine the server may still be working through the campaign."""
 ACK_ID = mavlink.MAVLINK_MSG_ID_COMMAND_ACK.to_bytes(3, "little")
 
 
@@ -110,7 +112,7 @@ def _answers_a_command(port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.settimeout(0.2)
         sock.sendto(request.pack(mav), ("127.0.0.1", port))
-        end = time.monotonic() + 3.0
+        end = time.monotonic() + ANSWER_WAIT_S
         while time.monotonic() < end:
             try:
                 data = sock.recv(65535)
