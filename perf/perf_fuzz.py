@@ -14,7 +14,7 @@ a SITL handler error; target 0), whether the flight completed, the tracking RMS 
 clean flight of the same seed (lock-step: the same trajectory; target within 1.2x) and the
 rejected inputs counted by kind from both sides' JSON.
 
-    python perf/perf_fuzz.py [--packets 100000] [--seed 1] [--duration 20] [--smoke]
+    python perf/perf_fuzz.py [--packets 100000] [--seed 1] [--duration 60] [--from-start] [--smoke]
 """
 
 from __future__ import annotations
@@ -251,7 +251,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--packets", type=int, default=100_000, help="fuzzed packets to send")
     parser.add_argument("--seed", type=int, default=1, help="flight and fuzz seed")
-    parser.add_argument("--duration", type=float, default=20.0, help="trajectory time, s")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=60.0,
+        help="trajectory time, s (100 000 packets over it: about 2000 a second)",
+    )
     parser.add_argument(
         "--smoke", action="store_true", help=f"{SMOKE_PACKETS} packets, short flight"
     )
