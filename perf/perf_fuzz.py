@@ -267,7 +267,7 @@ def main() -> int:
     )
     args = parser.parse_args()
     count = SMOKE_PACKETS if args.smoke else args.packets
-    duration = 4.0 if args.smoke else args.duration
+    duration = 2.5 if args.smoke else args.duration
     t0 = time.monotonic()
     packets = make_packets(args.seed, count)
     print(f"{count} fuzzed packets generated in {time.monotonic() - t0:.1f} s (seed {args.seed})")
