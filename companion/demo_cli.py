@@ -22,6 +22,8 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from companion import arguments
+
 DESCRIPTION = (
     "Fly the paper's figure-eight with the adaptive inverse-dynamics controller against "
     "`sitl serve --lockstep` on loopback UDP, from a nominal vehicle 30 % wrong; print the "
@@ -41,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``companion demo``."""
     parser.add_argument(
         "--param-error",
-        type=float,
+        type=arguments.param_error,
         default=0.3,
         metavar="E",
         help="relative error of the belief: its mass and inertia are (1+E) times the nominal "
@@ -66,19 +68,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="control path: motors (HIL_ACTUATOR_CONTROLS) or attitude (SET_ATTITUDE_TARGET)",
     )
     parser.add_argument(
-        "--duration", type=float, metavar="S", help="trajectory time, s (default one eight)"
+        "--duration",
+        type=arguments.duration,
+        metavar="S",
+        help="trajectory time, s (default one eight)",
     )
     parser.add_argument(
-        "--size", type=float, default=3.0, metavar="M", help="eight's extent north, m"
+        "--size", type=arguments.distance, default=3.0, metavar="M", help="eight's extent north, m"
     )
     parser.add_argument(
-        "--period", type=float, default=8.0, metavar="S", help="one eight at speed, s"
+        "--period", type=arguments.positive, default=8.0, metavar="S", help="one eight at speed, s"
     )
     parser.add_argument(
-        "--altitude", type=float, default=1.5, metavar="M", help="eight's height, m"
+        "--altitude", type=arguments.distance, default=1.5, metavar="M", help="eight's height, m"
     )
     parser.add_argument(
-        "--control-rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz"
+        "--control-rate",
+        type=arguments.control_rate,
+        default=250.0,
+        metavar="HZ",
+        help="control rate, Hz",
     )
     parser.add_argument(
         "--nominal",
@@ -90,7 +99,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="truth vehicle file the SITL flies (default: the shipped paper_truth)",
     )
-    parser.add_argument("--seed", type=int, default=1, help="the SITL's random seed")
+    parser.add_argument("--seed", type=arguments.seed, default=1, help="the SITL's random seed")
     parser.add_argument(
         "--turbulence",
         choices=("none", "light", "moderate", "severe"),
@@ -98,7 +107,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Dryden turbulence level",
     )
     parser.add_argument(
-        "--wind-speed", type=float, default=0.0, metavar="M_S", help="mean wind speed, m/s"
+        "--wind-speed",
+        type=arguments.non_negative,
+        default=0.0,
+        metavar="M_S",
+        help="mean wind speed, m/s",
     )
     parser.add_argument(
         "--sensor-noise",
@@ -114,6 +127,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    from companion.fly_cli import add_signing_argument
+
+    add_signing_argument(parser)
 
 
 def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
@@ -137,6 +153,8 @@ def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
     ]
     if args.truth:
         cmd += ["--truth", args.truth]
+    if getattr(args, "signing_key", None):
+        cmd += ["--signing-key", args.signing_key]
     if not args.sensor_noise:
         cmd.append("--no-sensor-noise")
     return cmd
@@ -265,13 +283,14 @@ def write_plots(table_path: Path, out_dir: Path, truth: Any) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion demo``."""
     from companion.flightlog import FlightLog, FlightLogError
-    from companion.fly_cli import _InputError, finite_or_none, fly, summary_lines
+    from companion.fly_cli import InputError, finite_or_none, fly, link_signing, summary_lines
     from companion.link import ConnectError, Link
     from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
 
     try:
         truth = load_vehicle(args.truth or default_truth_path())
-    except VehicleFileError as exc:
+        signing = link_signing(args.signing_key)
+    except (VehicleFileError, InputError) as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return 1
     out_dir = Path(args.out_dir)
@@ -282,7 +301,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"companion demo: cannot write to {out_dir}: {exc}", file=sys.stderr)
         return 1
     try:
-        link = Link("udpin:127.0.0.1:0", log=log)
+        link = Link("udpin:127.0.0.1:0", log=log, signing=signing)
     except ConnectError as exc:
         log.close()
         print(f"companion demo: {exc}", file=sys.stderr)
@@ -316,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
     except DemoError as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return EXIT_SITL_FAILED
-    except _InputError as exc:
+    except InputError as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return 1
     finally:

@@ -3,6 +3,7 @@
 import math
 import os
 import threading
+import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -13,6 +14,7 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 
 from companion import frames
+from companion.esc_status import pack_esc_status
 from companion.link import (
     ARDUPILOT_PROFILE,
     COMPANION_COMPONENT_ID,
@@ -32,6 +34,7 @@ from companion.link import (
     VehicleNotFoundError,
     angle_boost_verdict,
     copter_guided,
+    esc_status_from_frame,
     guid_options_verdict,
     motor_output_refusal,
     preflight_verdict,
@@ -40,6 +43,9 @@ from companion.link import (
     state_from_mavlink,
     x25_crc,
 )
+from companion.runtime import choose_motor_outputs
+from companion.signing import LinkSigning
+from sitl import wire
 
 mavlink = mavutil.mavlink
 
@@ -570,3 +576,152 @@ def test_unanswered_param_read_is_resent_then_times_out(peer):
     with pytest.raises(ValueError, match="1 to 16 characters"):
         link.start_param_read("A_NAME_LONGER_THAN_16")
     link.close()
+
+
+# ----- trust: the vehicle's address, system and component; signing ------------------------
+
+
+def _states_after(link, peer_send, tries=20):
+    peer_send()
+    states = []
+    for _ in range(tries):
+        link.recv(0.05)
+        states += link.take_states()
+        if states:
+            break
+    return states
+
+
+def _telemetry(mav, t_ms):
+    mav.attitude_send(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    mav.local_position_ned_send(t_ms, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
+
+
+def test_once_bound_the_link_hears_only_the_vehicles_address(peer):
+    link = _connected(peer)
+    intruder = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{link.local_port}", source_system=1, source_component=1
+    )
+    try:
+        # The vehicle's own ids from another socket: a disarming heartbeat and a state.
+        intruder.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0)
+        assert _states_after(link, lambda: _telemetry(intruder.mav, 5000), tries=5) == []
+        assert link.stats.foreign_address >= 3
+        assert link.vehicle.heartbeats == 1
+        assert len(_states_after(link, lambda: _telemetry(peer.mav, 6000))) == 1
+    finally:
+        intruder.close()
+        link.close()
+
+
+def test_telemetry_from_another_component_of_the_vehicles_system_is_foreign(peer):
+    link = _connected(peer)
+    other = mavutil.mavlink.MAVLink(peer, srcSystem=1, srcComponent=42)
+    assert _states_after(link, lambda: _telemetry(other, 5000), tries=5) == []
+    assert link.stats.foreign >= 2
+    link.close()
+
+
+def test_a_listening_link_answers_only_the_vehicle_once_bound():
+    link = Link("udpin:127.0.0.1:0")
+    vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{link.local_port}", source_system=1)
+    stranger = mavutil.mavlink_connection(f"udpout:127.0.0.1:{link.local_port}", source_system=9)
+    try:
+        stranger.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        link.recv(0.5)
+        _vehicle_heartbeat(vehicle)
+        link.wait_vehicle(2.0)
+        # Before the vehicle was found the stranger was heard and answered too.
+        while stranger.recv_match(blocking=True, timeout=0.1) is not None:
+            pass
+        link.send_heartbeat()
+        assert _recv(vehicle, "HEARTBEAT").type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+        assert stranger.recv_match(type="HEARTBEAT", blocking=True, timeout=0.3) is None
+    finally:
+        vehicle.close()
+        stranger.close()
+        link.close()
+
+
+def _signed(conn, secret):
+    LinkSigning(secret).attach(conn.mav, link_id=0, unix_time_s=time.time())
+    return conn
+
+
+def test_a_signed_link_takes_only_frames_signed_with_its_key(peer):
+    secret, wrong = bytes(range(32)), bytes(32)
+    signing = LinkSigning(secret)
+    link = _link(peer, signing=signing)
+    _signed(peer, secret)
+    link.send_heartbeat()
+    hb = _recv(peer, "HEARTBEAT")
+    assert hb.get_header().incompat_flags & 1  # the companion signs what it sends
+    _vehicle_heartbeat(peer)
+    link.wait_vehicle(2.0)
+    assert len(_states_after(link, lambda: _telemetry(peer.mav, 2000))) == 1
+    unsigned = mavutil.mavlink.MAVLink(peer, srcSystem=1, srcComponent=1)
+    assert _states_after(link, lambda: _telemetry(unsigned, 3000), tries=5) == []
+    forger = mavutil.mavlink.MAVLink(peer, srcSystem=1, srcComponent=1)
+    LinkSigning(wrong).attach(forger, link_id=0, unix_time_s=time.time())
+    assert _states_after(link, lambda: _telemetry(forger, 4000), tries=5) == []
+    assert signing.counters.unsigned >= 2 and signing.counters.bad_signature >= 2
+    assert len(_states_after(link, lambda: _telemetry(peer.mav, 5000))) == 1
+    link.close()
+
+
+def test_motor_output_reports_arrive_stamped_on_the_vehicle_clock(peer):
+    link = _connected(peer)
+    peer.mav.actuator_output_status_send(
+        1_234_000, 4, [1500.0, 1510.0, 1520.0, 1530.0] + [0.0] * 28
+    )
+    peer.mav.servo_output_raw_send(1_238_000, 0, 1400, 1410, 1420, 1430, 0, 0, 0, 0)
+    peer.mav.servo_output_raw_send(1_238_000, 1, 1, 2, 3, 4, 0, 0, 0, 0)  # AUX port: not motors
+    frame = wire.pack_frame(peer.mav, wire.ESC_STATUS, pack_esc_status(
+        0, 1_242_000, [6000, -6100, 6200, 6300], [12.1] * 4, [1.0] * 4))  # fmt: skip
+    peer.write(frame)
+    peer.write(frame[:-1] + bytes([frame[-1] ^ 0xFF]))  # a bad checksum: dropped
+    reports = []
+    for _ in range(40):
+        link.recv(0.05)
+        reports += link.take_motor_reports()
+        if len(reports) >= 3:
+            break
+    link.recv(0.1)
+    reports += link.take_motor_reports()
+    assert [(r.message, r.kind, r.t_s) for r in reports] == [
+        ("ACTUATOR_OUTPUT_STATUS", "pwm", 1.234),
+        ("SERVO_OUTPUT_RAW", "pwm", 1.238),
+        ("ESC_STATUS", "rpm", 1.242),
+    ]
+    assert reports[0].values == (1500.0, 1510.0, 1520.0, 1530.0)
+    assert reports[2].values == (6000.0, -6100.0, 6200.0, 6300.0)
+    link.close()
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.integers(1, 2**40),
+    st.lists(st.integers(-(2**31), 2**31 - 1), min_size=4, max_size=4),
+    st.integers(0, 255),
+)
+def test_esc_status_frames_round_trip(time_usec, rpm, seq):
+    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    mav.seq = seq
+    frame = wire.pack_frame(mav, wire.ESC_STATUS, pack_esc_status(0, time_usec, rpm, [0.0] * 4,
+                                                                  [0.0] * 4))  # fmt: skip
+    system, report = esc_status_from_frame(frame)
+    assert system == 7 and report.t_s == time_usec / 1e6
+    assert report.values == tuple(float(v) for v in rpm)
+    other = wire.pack_frame(mav, wire.ESC_STATUS, pack_esc_status(4, time_usec, rpm, [0.0] * 4,
+                                                                  [0.0] * 4))  # fmt: skip
+    assert esc_status_from_frame(other) is None  # ESCs 5-8
+
+
+def test_motor_report_choice_prefers_fast_pwm_then_measured_speeds():
+    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 250.0, "ESC_STATUS": 250.0}) == (
+        "ACTUATOR_OUTPUT_STATUS", "pwm")  # fmt: skip
+    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 50.0, "ESC_STATUS": 50.0}) == (
+        "ESC_STATUS", "rpm")  # fmt: skip
+    assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 50.0}) == ("SERVO_OUTPUT_RAW", "pwm")
+    assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 5.0, "ESC_STATUS": 10.0}) is None
+    assert choose_motor_outputs({}) is None
