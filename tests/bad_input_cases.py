@@ -1,0 +1,272 @@
+"""A table of bad files and arguments for the real console scripts, and how to run one.
+
+Shared by tests/test_bad_inputs.py (every case must end in one clear error line naming the
+input and a non-zero exit, with no traceback and no hang) and perf/perf_bad_inputs.py
+(which prints the table's totals). ``{tmp}`` in a case's arguments or expected words is the
+directory :func:`make_files` filled.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from companion.vehicle import default_truth_path
+
+TIMEOUT_S = 60.0
+"""A case still running after this long hangs (a rejected input takes about a second)."""
+NOT_A_PORT = "udpin:127.0.0.1:0"
+"""A connection that opens but where no vehicle ever answers."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One bad input: the console script and its arguments, and what the error must name."""
+
+    name: str
+    program: str
+    """companion, sitl or bench (run as ``python -m <program>.cli``)."""
+    args: tuple[str, ...]
+    names: str
+    """Text the error line must contain: the option or the file (``{tmp}`` expanded)."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How a case ended."""
+
+    exit_code: int | None
+    """None when it hung (killed after TIMEOUT_S)."""
+    traceback: bool
+    error_line: str
+    """The last line on stderr that is not a warning."""
+    named: bool
+    """The error line names the input."""
+
+    @property
+    def ok(self) -> bool:
+        """A clear refusal: one error line naming the input, a non-zero exit, no traceback."""
+        return self.exit_code not in (None, 0) and not self.traceback and self.named
+
+
+def _vehicle_variant(pattern: str, replacement: str) -> str:
+    text = default_truth_path().read_text(encoding="utf-8")
+    out, count = re.subn(pattern, replacement, text, count=1, flags=re.M)
+    if count != 1:
+        raise ValueError(f"no {pattern!r} in the truth vehicle file")
+    return out
+
+
+_RESULT_ROW = '{"key": "a", "config": {}, "summary": {}}\n'
+_SWEEP_HEADER = ",".join(
+    ["host_time_s", "run", "motor", "step", "direction", "phase", "pwm_us", "board_time_ms",
+     "armed", *(f"adc_{i + 1}_counts" for i in range(8)), "force_n", "thrust_n", "rpm",
+     "voltage_v", "current_a", "torque_n_m"]
+)  # fmt: skip
+_SWEEP_ROW = "1.0,1,1,0,up,avg,1100,10,1," + ",".join(["100"] * 8) + ",0.5,0.5,,,,"
+
+
+def make_files(tmp: Path) -> None:
+    """Write every bad file the cases use into ``tmp``."""
+    files = {
+        "latin1.toml": b'schema_version = 1\nname = "caf\xe9"\n',
+        "garbage.bin": bytes(range(256)) * 4,
+        "deep.toml": ("a = " + "[" * 5000 + "]" * 5000).encode(),
+        "nested.toml": ("a = " + "[" * 12 + "]" * 12).encode(),
+        "huge.toml": b"#" * (2 << 20),
+        "empty.toml": b"",
+        "not_toml.toml": b"schema_version = 1\n[body\n",
+    }
+    variants = {
+        "mass_1e300.toml": (r"^mass_kg = .*$", "mass_kg = 1e300"),
+        "mass_100.toml": (r"^mass_kg = .*$", "mass_kg = 100.0"),
+        "mass_negative.toml": (r"^mass_kg = .*$", "mass_kg = -1.0"),
+        "mass_nan.toml": (r"^mass_kg = .*$", "mass_kg = nan"),
+        "mass_text.toml": (r"^mass_kg = .*$", 'mass_kg = "heavy"'),
+        "inertia_huge.toml": (
+            r"^inertia_kg_m2 = .*$",
+            "inertia_kg_m2 = [[1e6, 0.0, 0.0], [0.0, 1e6, 0.0], [0.0, 0.0, 1e6]]",
+        ),
+        "inertia_skew.toml": (
+            r"^inertia_kg_m2 = .*$",
+            "inertia_kg_m2 = [[0.01, 0.005, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.02]]",
+        ),
+        "schema_99.toml": (r"^schema_version = .*$", "schema_version = 99"),
+        "spin_up.toml": (r'^spin = ".*"$', 'spin = "up"'),
+        "curve_falls.toml": (r"^thrust_curve_n = \[", "thrust_curve_n = [9.0, "),
+    }
+    for name, (pattern, replacement) in variants.items():
+        files[name] = _vehicle_variant(pattern, replacement).encode()
+    files["results_garbage.jsonl"] = (_RESULT_ROW + "garbage\n" + _RESULT_ROW).encode()
+    files["results_bad_byte.jsonl"] = (_RESULT_ROW + '{"key": "\xff"}\n').encode("latin-1")
+    files["merged.csv"] = (
+        _SWEEP_HEADER + "\r\n" + _SWEEP_ROW[:-8] + _SWEEP_ROW + "\r\n" + _SWEEP_ROW + "\r\n"
+    ).encode()
+    files["latin1.csv"] = (_SWEEP_HEADER + "\r\n" + _SWEEP_ROW.replace("avg", "\xe4vg")).encode(
+        "latin-1"
+    )
+    files["short.key"] = b"00\n"
+    for name, data in files.items():
+        (tmp / name).write_bytes(data)
+    for name in ("short.key",):
+        (tmp / name).chmod(0o600)
+    (tmp / "calib").mkdir(exist_ok=True)
+    (tmp / "calib" / "sweep.csv").write_text(_SWEEP_HEADER + "\r\n")
+    (tmp / "calib" / "sweep.csv.json").write_text('{"schema": "bench-sweep/1", "runs": 1}')
+    fifo = tmp / "fifo.toml"
+    if not fifo.exists():
+        os.mkfifo(fifo)
+
+
+def _fly(name: str, *args: str, names: str) -> Case:
+    return Case(name, "companion", ("fly", "--connect", NOT_A_PORT, "--wait", "1", *args), names)
+
+
+def _nominal(file: str) -> Case:
+    return _fly(f"vehicle file {file}", "--nominal", f"{{tmp}}/{file}", names=f"{{tmp}}/{file}")
+
+
+VEHICLE_FILES = (
+    "latin1.toml", "garbage.bin", "deep.toml", "nested.toml", "huge.toml", "empty.toml",
+    "not_toml.toml", "mass_1e300.toml", "mass_100.toml", "mass_negative.toml", "mass_nan.toml",
+    "mass_text.toml", "inertia_huge.toml", "inertia_skew.toml", "schema_99.toml",
+    "spin_up.toml", "curve_falls.toml", "fifo.toml", "missing.toml",
+)  # fmt: skip
+
+CASES: tuple[Case, ...] = (
+    *(_nominal(f) for f in VEHICLE_FILES),
+    _fly("vehicle file /dev/zero", "--nominal", "/dev/zero", names="/dev/zero"),
+    _fly("vehicle file a directory", "--nominal", "{tmp}", names="{tmp}"),
+    _fly("--wait nan", "--wait", "nan", names="--wait"),
+    _fly("--wait 0", "--wait", "0", names="--wait"),
+    _fly("--altitude=-5", "--altitude=-5", names="--altitude"),
+    _fly("--altitude nan", "--altitude", "nan", names="--altitude"),
+    _fly("--param-error 1e308", "--param-error", "1e308", names="--param-error"),
+    _fly("--param-error -1", "--param-error=-1", names="--param-error"),
+    _fly("--control-rate 0", "--control-rate", "0", names="--control-rate"),
+    _fly("--control-rate inf", "--control-rate", "inf", names="--control-rate"),
+    _fly("--duration nan", "--duration", "nan", names="--duration"),
+    _fly("--size 1e9", "--size", "1e9", names="--size"),
+    _fly("--stale-timeout 0", "--stale-timeout", "0", names="--stale-timeout"),
+    _fly("--baud abc", "--baud", "abc", names="--baud"),
+    Case(
+        "--connect port 99999",
+        "companion",
+        ("fly", "--connect", "udpin:127.0.0.1:99999"),
+        "udpin:127.0.0.1:99999",
+    ),
+    Case(
+        "--connect udpout port 0",
+        "companion",
+        ("fly", "--connect", "udpout:127.0.0.1:0"),
+        "udpout:127.0.0.1:0",
+    ),
+    _fly("--signing-key missing", "--signing-key", "{tmp}/no.key", names="{tmp}/no.key"),
+    _fly("--signing-key short", "--signing-key", "{tmp}/short.key", names="{tmp}/short.key"),
+    Case("demo --seed -1", "companion", ("demo", "--seed=-1"), "--seed"),
+    Case("demo --wind-speed -3", "companion", ("demo", "--wind-speed=-3"), "--wind-speed"),
+    Case(
+        "demo truth 100 kg",
+        "companion",
+        ("demo", "--truth", "{tmp}/mass_100.toml"),
+        "{tmp}/mass_100.toml",
+    ),
+    Case("serve --seed -1", "sitl", ("serve", "--seed=-1"), "--seed"),
+    Case("serve --speed 0", "sitl", ("serve", "--speed", "0"), "--speed"),
+    Case("serve --physics-rate nan", "sitl", ("serve", "--physics-rate", "nan"), "--physics-rate"),
+    Case("serve truth nested", "sitl", ("serve", "--truth", "{tmp}/deep.toml"), "{tmp}/deep.toml"),
+    Case("serve truth /dev/zero", "sitl", ("serve", "--truth", "/dev/zero"), "/dev/zero"),
+    Case(
+        "sitl fly --param-error 1e308", "sitl", ("fly", "--param-error", "1e308"), "--param-error"
+    ),
+    Case("sitl fly --duration nan", "sitl", ("fly", "--duration", "nan"), "--duration"),
+    Case(
+        "sitl fly truth 100 kg",
+        "sitl",
+        ("fly", "--truth", "{tmp}/mass_100.toml"),
+        "{tmp}/mass_100.toml",
+    ),
+    Case(
+        "sitl fly truth 1e300 kg",
+        "sitl",
+        ("fly", "--truth", "{tmp}/mass_1e300.toml"),
+        "{tmp}/mass_1e300.toml",
+    ),
+    Case(
+        "sweep --param-errors 0:1e9:1e-9",
+        "sitl",
+        ("sweep", "--param-errors", "0:1e9:1e-9"),
+        "--param-errors",
+    ),
+    Case("sweep --seeds 1e9", "sitl", ("sweep", "--seeds", "1e9"), "--seeds"),
+    Case("sweep --workers 0", "sitl", ("sweep", "--workers", "0"), "--workers"),
+    Case(
+        "sweep --resume garbage line",
+        "sitl",
+        ("sweep", "--resume", "--results", "{tmp}/results_garbage.jsonl"),
+        "{tmp}/results_garbage.jsonl:2",
+    ),
+    Case(
+        "sweep --resume bad byte",
+        "sitl",
+        ("sweep", "--resume", "--results", "{tmp}/results_bad_byte.jsonl"),
+        "{tmp}/results_bad_byte.jsonl:2",
+    ),
+    Case(
+        "bench fit merged row",
+        "bench",
+        ("fit", "--csv", "{tmp}/merged.csv", "--out-dir", "{tmp}/fit_out"),
+        "{tmp}/merged.csv:2",
+    ),
+    Case(
+        "bench fit non-UTF-8 log",
+        "bench",
+        ("fit", "--csv", "{tmp}/latin1.csv", "--out-dir", "{tmp}/fit_out"),
+        "{tmp}/latin1.csv",
+    ),
+    Case(
+        "bench calibrate --resume bad manifest",
+        "bench",
+        ("calibrate", "--port", "/dev/null", "--resume", "--out-dir", "{tmp}/calib"),
+        "{tmp}/calib/sweep.csv.json: settings",
+    ),
+    Case(
+        "bench sweep --pwm-step 0",
+        "bench",
+        ("sweep", "--port", "/dev/null", "--sensor-cal", "x", "--pwm-step", "0"),
+        "--pwm-step",
+    ),
+    Case(
+        "bench sweep --baud -5",
+        "bench",
+        ("sweep", "--port", "/dev/null", "--sensor-cal", "x", "--baud=-5"),
+        "--baud",
+    ),
+    Case("bench emulate --time-scale 0", "bench", ("emulate", "--time-scale", "0"), "--time-scale"),
+)
+
+
+def run_case(case: Case, tmp: Path, timeout_s: float = TIMEOUT_S) -> Outcome:
+    """Run one case as a subprocess of this interpreter; how it ended."""
+    args = [a.replace("{tmp}", str(tmp)) for a in case.args]
+    names = case.names.replace("{tmp}", str(tmp))
+    env = dict(os.environ, MAVLINK20="1")
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", f"{case.program}.cli", *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            env=env,
+            stdin=subprocess.DEVNULL,
+        )
+    except subprocess.TimeoutExpired as exc:
+        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else ""
+        return Outcome(None, "Traceback" in (err or ""), "", False)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and "warning:" not in ln]
+    line = lines[-1] if lines else ""
+    return Outcome(proc.returncode, "Traceback" in proc.stderr, line, names in line)
