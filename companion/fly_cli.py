@@ -3,8 +3,9 @@
 Progress and failsafes go to stderr; the result (a summary, or with ``--json`` one JSON
 object) to stdout. The exit code is 0 for a flight that landed and disarmed, 3 when it was
 aborted (a refused command, lost link, stale telemetry), 4 when it landed after a failsafe
-took over, 130 after an interrupt (it lands and disarms first), 1 for a bad vehicle file or
-connection, 2 for bad options.
+took over, 5 when the vehicle stopped obeying (disarmed, grounded or flying someone else's
+setpoints) or reported implausible telemetry, 130 after an interrupt (it lands and disarms
+first), 1 for a bad vehicle file, key or connection, 2 for bad options.
 """
 
 from __future__ import annotations
