@@ -370,6 +370,8 @@ class VehicleInfo:
     attitude_targets: int = 0
     motor_outputs_pwm_us: tuple[float, ...] | None = None
     """The last ACTUATOR_OUTPUT_STATUS: the motors' outputs in PX4 order, us."""
+    motor_outputs_time_s: float = -math.inf
+    """Its time_usec, on the vehicle's clock, s."""
     motor_output_reports: int = 0
 
     @property
@@ -1170,6 +1172,7 @@ class Link:
         elif mtype == "ACTUATOR_OUTPUT_STATUS":
             outputs = tuple(float(v) for v in msg.actuator[:MOTOR_COUNT])
             self.vehicle.motor_outputs_pwm_us = outputs
+            self.vehicle.motor_outputs_time_s = int(msg.time_usec) / US_PER_S
             self.vehicle.motor_output_reports += 1
         elif mtype == "PARAM_VALUE":
             self._on_param_value(msg)

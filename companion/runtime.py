@@ -110,11 +110,9 @@ EXIT_INTERRUPTED = 130
 
 SLOW_TELEMETRY_HZ = 2.0
 DEFAULT_GATE = GateLimits()
-ECHO_HZ = 20.0
+ECHO_HZ = 50.0
 """Rate asked for the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET on the
 attitude path, ACTUATOR_OUTPUT_STATUS on the motor path)."""
-OUTPUTS_OFF_FRACTION = 0.5
-"""Motor outputs below this fraction of pwm_min_us are off (a disarmed vehicle reports 0)."""
 TELEMETRY_CONTROL = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 TELEMETRY_SLOW = (
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
@@ -504,7 +502,7 @@ class FlightRuntime:
         self._first_tick_cpu_s: tuple[float, float] | None = None
         self._freeze_gc = False
         self._gate = TelemetryGate(self.config.gate)
-        self._echo_check = FollowMonitor()
+        self._echo_check = FollowMonitor(expiring=not self.config.lockstep)
         self._echoes_judged = (0, 0)
         self._armed_seen = False
         self._sys_states_judged = 0
@@ -901,7 +899,7 @@ class FlightRuntime:
         thrust_norm = 0.0 if thrust_norm < 0.0 else (1.0 if thrust_norm > 1.0 else thrust_norm)
         if cfg.output == OUTPUT_MOTORS:
             cmds = self._motor_map.commands(out.motor_thrust_n)
-            self._echo_check.sent_motors(cmds)
+            self._echo_check.sent_motors(cmds, out.t_s)
             t_s, lockstep = out.t_s, cfg.lockstep
 
             def send() -> None:
@@ -1235,9 +1233,10 @@ class FlightRuntime:
             if vehicle.motor_output_reports == judged[1] or pwm is None:
                 return False
             verdict = follow.reported_motors(
-                self.nominal.normalized_from_pwm(np.array(pwm)).tolist()
+                self.nominal.normalized_from_pwm(np.array(pwm)).tolist(),
+                vehicle.motor_outputs_time_s,
             )
-            if not verdict.ok and max(pwm) < self.nominal.pwm_min_us * OUTPUTS_OFF_FRACTION:
+            if verdict.reason.startswith("motor outputs off"):
                 self._distrust("disarmed", "the vehicle's motor outputs are off while flying")
                 return True
         else:

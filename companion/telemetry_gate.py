@@ -155,18 +155,30 @@ FOLLOW_HISTORY = 16
 """How many recent setpoints a report may echo (a real-time vehicle reports a little late)."""
 FOLLOW_MISSES = 2
 """Consecutive reports that match nothing sent before the vehicle is judged not to follow."""
+FOLLOW_FRESH_S = 0.015
+"""A motor-output report is judged only when a motor command stamped at most this long
+before it (vehicle clock) was sent: after a longer gap the vehicle may have expired the
+command and hold level on its own (the SITL's COM_MOT_EXP_T is 20 ms)."""
 
 
 @dataclass(frozen=True)
 class FollowLimits:
     """How closely the vehicle's reports must echo what was sent."""
 
-    attitude_rad: float = 0.2
-    """ATTITUDE_TARGET's attitude against a sent SET_ATTITUDE_TARGET's."""
-    thrust: float = 0.15
+    attitude_rad: float = 0.1
+    """ATTITUDE_TARGET's attitude against a sent SET_ATTITUDE_TARGET's (an echo is exact but
+    for the float conversions; an attacker's setpoint is tilted tenths of a radian)."""
+    thrust: float = 0.05
     """ATTITUDE_TARGET's thrust (fraction 0..1) against the sent one."""
     motor_command: float = 0.15
-    """A reported motor output (normalised 0..1) against the sent HIL_ACTUATOR_CONTROLS."""
+    """A reported motor output (normalised 0..1) against the sent HIL_ACTUATOR_CONTROLS; the
+    level hold of a real-time vehicle whose last command expired (a late setpoint) stays
+    within it."""
+    outputs_off: float = 0.01
+    """Reported motor outputs all at or below this (normalised) are off."""
+    disarmed: float = -0.5
+    """Reported motor outputs all below this (normalised: well below pwm_min) are a disarmed
+    vehicle's."""
 
 
 def quat_angle_rad(q1: list[float], q2: list[float]) -> float:
@@ -186,29 +198,39 @@ class FollowMonitor:
     :meth:`forget` after anything else, such as a level hold) and what the vehicle reported;
     a report that matches none of the last :data:`FOLLOW_HISTORY` setpoints is a miss, and
     :data:`FOLLOW_MISSES` misses in a row a verdict that the vehicle flies someone else's
-    setpoints.
+    setpoints. Reports are judged only once one matched since the setpoints began (the first
+    echoes may still show what the vehicle did before, such as outputs off before arming).
     """
 
-    def __init__(self, limits: FollowLimits | None = None) -> None:
+    def __init__(self, limits: FollowLimits | None = None, *, expiring: bool = False) -> None:
+        """``expiring``: a real-time vehicle that may expire a late per-motor command and then
+        report zero commands while its own attitude loop holds level, so armed outputs at zero
+        say nothing; a lock-step vehicle advances only on setpoints and never expires one."""
         self.limits = limits or FollowLimits()
+        self.expiring = expiring
         self._attitude: deque[tuple[list[float], float]] = deque(maxlen=FOLLOW_HISTORY)
         self._motors: deque[list[float]] = deque(maxlen=FOLLOW_HISTORY)
+        self._motor_times_s: deque[float] = deque(maxlen=FOLLOW_HISTORY)
         self._misses = 0
+        self._followed = False
         self.reports = 0
 
     def sent_attitude(self, q_nwu_flu: list[float], thrust: float) -> None:
         """A SET_ATTITUDE_TARGET went out."""
         self._attitude.append((q_nwu_flu, thrust))
 
-    def sent_motors(self, commands: list[float]) -> None:
-        """A HIL_ACTUATOR_CONTROLS went out (normalised commands)."""
+    def sent_motors(self, commands: list[float], t_s: float) -> None:
+        """A HIL_ACTUATOR_CONTROLS went out (normalised commands, stamped ``t_s``)."""
         self._motors.append(commands)
+        self._motor_times_s.append(t_s)
 
     def forget(self) -> None:
         """Something else was sent: earlier setpoints are no longer what the vehicle flies."""
         self._attitude.clear()
         self._motors.clear()
+        self._motor_times_s.clear()
         self._misses = 0
+        self._followed = False
 
     def reported_attitude(self, q_nwu_flu: list[float], thrust: float) -> GateVerdict:
         """Judge an ATTITUDE_TARGET (converted to NWU/FLU); nothing sent: nothing to judge."""
@@ -223,22 +245,42 @@ class FollowMonitor:
             f"ATTITUDE_TARGET {best[0]:.2f} rad and thrust {best[1]:.2f} from what was sent",
         )
 
-    def reported_motors(self, commands: list[float]) -> GateVerdict:
-        """Judge the reported motor outputs (normalised 0..1, PX4 order)."""
+    def reported_motors(self, commands: list[float], t_s: float) -> GateVerdict:
+        """Judge the motor outputs reported at ``t_s`` (normalised 0..1, PX4 order). Outputs
+        all off while something was sent fail at once (reason ``motor outputs off ...``); a
+        report without a command sent in the :data:`FOLLOW_FRESH_S` before it is not judged."""
         if not self._motors:
             return PASS
+        lim = self.limits
+        top = max(commands)
+        if top < lim.disarmed and self._followed:  # unambiguous, however late the report
+            self.reports += 1
+            return GateVerdict(False, "motor outputs off while flying (disarmed)")
+        if not any(t_s - FOLLOW_FRESH_S <= t <= t_s for t in self._motor_times_s):
+            return PASS
+        off = top <= lim.outputs_off
+        if off and self.expiring and top >= lim.disarmed:
+            return PASS
+        # Zero outputs from a vehicle that flew the commands, when every recent one was on.
+        if off and self._followed and all(max(s) > lim.motor_command for s in self._motors):
+            self.reports += 1
+            return GateVerdict(False, "motor outputs off while flying")
         worst = [
             max(abs(a - b) for a, b in zip(sent, commands, strict=False)) for sent in self._motors
         ]
         return self._judge(
             min(worst) <= self.limits.motor_command,
             f"motor outputs {min(worst):.2f} (of full scale) from what was sent",
+            counts_as_followed=not off,
         )
 
-    def _judge(self, ok: bool, reason: str) -> GateVerdict:
+    def _judge(self, ok: bool, reason: str, counts_as_followed: bool = True) -> GateVerdict:
         self.reports += 1
         if ok:
             self._misses = 0
+            self._followed = self._followed or counts_as_followed
+            return PASS
+        if not self._followed:
             return PASS
         self._misses += 1
         if self._misses >= FOLLOW_MISSES:

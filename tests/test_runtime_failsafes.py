@@ -216,7 +216,8 @@ def test_a_third_party_flood_of_zero_motor_commands_ends_companion_fly_with_a_fa
     )
     code, result, err = _attacked_sitl_flight("motors", zero)
     assert code == EXIT_UNTRUSTED, err
-    assert result["failsafes"][0]["kind"] == "not following commands"
+    # The echo shows the attacker's zeros, or the vehicle disarmed once it fell.
+    assert result["failsafes"][0]["kind"] in ("not following commands", "disarmed")
     assert result["identifier_healthy"] is False
 
 

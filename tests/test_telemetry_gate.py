@@ -103,23 +103,25 @@ LEVEL = [1.0, 0.0, 0.0, 0.0]
 def test_an_echo_of_a_recent_setpoint_follows():
     monitor = FollowMonitor()
     for k in range(5):
-        monitor.sent_motors([0.5 + 0.01 * k] * 4)
-    assert monitor.reported_motors([0.51] * 4).ok
+        monitor.sent_motors([0.5 + 0.01 * k] * 4, 1.0)
+    assert monitor.reported_motors([0.51] * 4, 1.0).ok
     monitor.sent_attitude(LEVEL, 0.4)
     assert monitor.reported_attitude([0.999, 0.04, 0.0, 0.0], 0.45).ok
 
 
 def test_two_echoes_in_a_row_of_something_never_sent_do_not_follow():
     monitor = FollowMonitor()
-    monitor.sent_motors([0.5] * 4)
-    assert monitor.reported_motors([0.0] * 4).ok  # one miss: a report in flight
-    verdict = monitor.reported_motors([0.0] * 4)
+    monitor.sent_motors([0.5] * 4, 1.0)
+    assert monitor.reported_motors([0.5] * 4, 1.0).ok
+    assert monitor.reported_motors([0.3] * 4, 1.0).ok  # one miss: a report in flight
+    verdict = monitor.reported_motors([0.3] * 4, 1.0)
     assert not verdict.ok and "motor outputs" in verdict.reason
 
 
 def test_an_inverted_attitude_target_does_not_follow_and_forget_clears_the_history():
     monitor = FollowMonitor()
     monitor.sent_attitude(LEVEL, 0.4)
+    assert monitor.reported_attitude(LEVEL, 0.4).ok
     inverted = [0.0, 1.0, 0.0, 0.0]
     monitor.reported_attitude(inverted, 0.4)
     assert not monitor.reported_attitude(inverted, 0.4).ok
@@ -134,3 +136,30 @@ def test_an_inverted_attitude_target_does_not_follow_and_forget_clears_the_histo
 )
 def test_a_quaternion_and_its_negative_are_the_same_attitude(q):
     assert quat_angle_rad(q, [-v for v in q]) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_report_long_after_the_last_command_is_not_judged():
+    monitor = FollowMonitor()
+    monitor.sent_motors([0.5] * 4, 1.0)
+    assert monitor.reported_motors([0.5] * 4, 1.0).ok
+    for _ in range(3):  # the vehicle holds level on its own once the command expired
+        assert monitor.reported_motors([0.3] * 4, 1.1).ok
+
+
+def test_outputs_off_fail_at_once_but_only_once_the_vehicle_followed():
+    monitor = FollowMonitor()
+    monitor.sent_motors([0.2] * 4, 1.0)
+    assert monitor.reported_motors([0.0] * 4, 1.0).ok  # the echo of before the arming
+    assert monitor.reported_motors([0.2] * 4, 1.0).ok
+    verdict = monitor.reported_motors([0.0] * 4, 1.0)
+    assert not verdict.ok and verdict.reason.startswith("motor outputs off")
+
+
+def test_a_real_time_vehicle_reporting_zero_commands_while_armed_is_not_judged():
+    monitor = FollowMonitor(expiring=True)
+    monitor.sent_motors([0.3] * 4, 1.0)
+    assert monitor.reported_motors([0.3] * 4, 1.0).ok
+    for _ in range(3):  # an expired command: zeros reported, the vehicle holds level itself
+        assert monitor.reported_motors([0.0] * 4, 1.0).ok
+    verdict = monitor.reported_motors([-1.0] * 4, 1.0)  # pwm 0: disarmed
+    assert not verdict.ok and verdict.reason.startswith("motor outputs off")
