@@ -31,6 +31,8 @@ DESCRIPTION = (
 
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
 DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate"}
+DISARMED_HEARTBEAT_WAIT_S = 3.0
+"""How long --apply-rate-params waits for a heartbeat that says disarmed."""
 EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
 
@@ -78,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="motors",
         help="motors: HIL_ACTUATOR_CONTROLS per motor (full identification; PX4 SITL only, "
         "refused on ArduPilot); attitude: SET_ATTITUDE_TARGET with normalised thrust (mass "
-        "only)",
+        "and inertia from the stack's motor outputs, see --motor-outputs)",
     )
     parser.add_argument(
         "--autopilot",
@@ -91,6 +93,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--nominal",
         metavar="FILE",
         help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
+    )
+    parser.add_argument(
+        "--motor-outputs",
+        choices=("auto", "off"),
+        default="auto",
+        help="attitude path: auto asks for the stack's motor outputs (PX4 "
+        "ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW) and, when they come at >= 20 Hz, "
+        "identifies mass and inertia from them; off identifies the mass only",
+    )
+    parser.add_argument(
+        "--motor-output-rate",
+        type=float,
+        default=250.0,
+        metavar="HZ",
+        help="rate asked for the motor outputs, Hz",
+    )
+    parser.add_argument(
+        "--write-rate-params",
+        metavar="FILE",
+        help="write the flight controller's rate-loop gains scaled to the identified inertia: "
+        "a QGroundControl .params file (PX4) or a Mission Planner .parm file (ArduPilot), "
+        "for review; nothing is set on the vehicle",
+    )
+    parser.add_argument(
+        "--apply-rate-params",
+        action="store_true",
+        help="after the flight (landed, disarmed), set those rate-loop gains on the vehicle "
+        "with PARAM_SET and read each one back; off unless given",
     )
     parser.add_argument(
         "--param-error",
@@ -191,6 +221,23 @@ def _factory(name: str, output: str) -> Any:
         raise ValueError(f"--controller {name}: {exc}") from exc
 
 
+def _applied_factory(name: str) -> Any:
+    """The (vehicle, kind) -> adaptive law fed with the vehicle's motor outputs, for a
+    built-in ``--controller`` (None for MODULE:FACTORY: the attitude path then identifies
+    the mass only)."""
+    if name not in CONTROLLERS:
+        return None
+    from companion.controllers import make_controller
+    from companion.identification import IdentifierConfig
+    from companion.motor_outputs import identifier_for_motor_outputs
+
+    def build(vehicle: Any, kind: str) -> Any:
+        ident = identifier_for_motor_outputs(IdentifierConfig(), kind)
+        return make_controller(name, vehicle, True, applied_input=True, identifier=ident)
+
+    return build
+
+
 def trajectory_for(duration_s: float | None, size_m: float, period_s: float, altitude_m: float):
     """The figure-eight; ``duration_s`` sets the (possibly fractional) number of laps."""
     from companion.trajectory import FigureEight
@@ -279,6 +326,8 @@ def fly(
             stale_timeout_wall_s=args.stale_timeout,
             # Callers that build their own namespace (companion demo) leave the choice to auto.
             autopilot=getattr(args, "autopilot", AUTOPILOT_AUTO),
+            motor_outputs=getattr(args, "motor_outputs", "auto"),
+            motor_output_rate_hz=getattr(args, "motor_output_rate", 250.0),
         )
     except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
         raise InputError(str(exc)) from exc
@@ -303,8 +352,13 @@ def fly(
     else:
         log = link.log
     try:
-        runtime = FlightRuntime(link, nominal, trajectory, factory, config, log=log)
+        runtime = FlightRuntime(
+            link, nominal, trajectory, factory, config, log=log,
+            applied_factory=_applied_factory(args.controller),
+        )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
+        if getattr(args, "apply_rate_params", False):
+            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal)
     finally:
         link.close()
         if log is not None:
@@ -334,6 +388,9 @@ def run(args: argparse.Namespace) -> int:
     except InputError as exc:
         print(f"companion fly: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    path = getattr(args, "write_rate_params", None)
+    if path:
+        result["rate_params"] = write_rate_params(path, result)
     if args.json:
         print(json.dumps(finite_or_none(result), allow_nan=False, default=_json_default))
     elif no_vehicle(result):
@@ -343,6 +400,78 @@ def run(args: argparse.Namespace) -> int:
     else:
         print("\n".join(summary_lines(result)))
     return code
+
+
+def proposed_rate_gains(
+    stack: str, identified: Any, healthy: bool | None, nominal_inertia: Any
+) -> dict[str, float]:
+    """The stack's rate gains scaled to the identified moments (companion.rate_params);
+    RateParamsError when there is no healthy estimate to scale them to."""
+    from companion.rate_params import RateParamsError, scaled_rate_gains
+
+    if identified is None or not healthy:
+        raise RateParamsError("no healthy inertia estimate")
+    ident = [float(identified[i][i]) for i in range(3)]
+    tuned = [float(nominal_inertia[i][i]) for i in range(3)]
+    return scaled_rate_gains(stack, ident, tuned)
+
+
+def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
+    """Set the proposed rate gains on the vehicle, each read back, once it has landed and
+    disarmed; what was set (or why not) for the result."""
+    from companion.link import LinkError
+    from companion.rate_params import RateParamsError
+
+    done: dict[str, Any] = {"applied": {}, "error": None}
+    vehicle = link.vehicle
+    # the heartbeat that says disarmed may still be on its way after the disarm's ACK
+    deadline = link.clock() + DISARMED_HEARTBEAT_WAIT_S
+    while vehicle is not None and vehicle.armed and link.clock() < deadline:
+        link.recv(0.05)
+    if report.outcome != "landed and disarmed" or vehicle is None or vehicle.armed:
+        done["error"] = f"not landed and disarmed ({report.outcome})"
+    else:
+        est = report.identified
+        try:
+            gains = proposed_rate_gains(
+                report.extra.get("autopilot", "px4"),
+                None if est is None else est.inertia_kg_m2,
+                None if est is None else est.healthy,
+                nominal.inertia_kg_m2,
+            )
+            for name, value in gains.items():
+                done["applied"][name] = link.set_param(name, value)
+        except (RateParamsError, LinkError, ValueError) as exc:
+            done["error"] = str(exc)
+    if done["error"]:
+        print(f"companion fly: rate parameters not applied: {done['error']}", file=sys.stderr)
+    return done
+
+
+def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
+    """Write the rate-loop gains scaled to the identified inertia (companion.rate_params)
+    for the flight's stack; returns what was done, for the result (a problem is said on
+    stderr in one line and nothing is written)."""
+    from companion.rate_params import RateParamsError, parameter_file_text
+
+    ident = result.get("identified")
+    stack = result.get("autopilot", "px4")
+    done: dict[str, Any] = {"path": path, "written": False}
+    try:
+        gains = proposed_rate_gains(
+            stack,
+            None if ident is None else ident["inertia_kg_m2"],
+            result.get("identifier_healthy"),
+            result["nominal"]["inertia_kg_m2"],
+        )
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(parameter_file_text(stack, gains))
+        done["written"] = True
+    except (RateParamsError, OSError) as exc:
+        done["reason"] = str(exc)
+    if not done["written"]:
+        print(f"companion fly: rate parameters not written: {done['reason']}", file=sys.stderr)
+    return done
 
 
 def no_vehicle(result: dict[str, Any]) -> bool:

@@ -38,6 +38,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from companion import frames
+from companion.esc_status import ESC_STATUS_CRC_EXTRA, ESC_STATUS_ID, unpack_esc_status
 from companion.flightlog import FlightLog
 from companion.scheduler import DeadlineScheduler
 from companion.signing import LinkSigning
@@ -82,6 +83,8 @@ ATC_ANGLE_BOOST = "ATC_ANGLE_BOOST"
 PARAM_ID_LEN = 16
 """PARAM_REQUEST_READ and PARAM_VALUE carry names of 16 characters at most."""
 PARAM_INDEX_BY_NAME = -1
+PARAM_FLOAT_TOLERANCE = 1e-6
+"""Relative difference a PARAM_VALUE (float32) may have from the value set."""
 """PARAM_REQUEST_READ's param_index that asks by name."""
 AUTOPILOT_AUTO = "auto"
 AUTOPILOT_PX4 = "px4"
@@ -258,6 +261,10 @@ class ParamTimeoutError(LinkError):
     def __init__(self, name: str, message: str) -> None:
         self.name = name
         super().__init__(message)
+
+
+class ParamMismatchError(ParamTimeoutError):
+    """A parameter the vehicle reads back with another value than the one set."""
 
 
 class UnknownAutopilotError(ValueError):
@@ -437,6 +444,13 @@ class AutopilotProfile:
     land_action: str
     motor_output: bool
     preflight_params: tuple[str, ...] = ()
+    motor_report_messages: tuple[int, ...] = (
+        mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
+        ESC_STATUS_ID,
+    )
+    """The messages in which the stack reports its motors: PX4's ACTUATOR_OUTPUT_STATUS
+    (the mixer's PWM) and ESC_STATUS (rotor speeds, with ESC telemetry); ArduPilot's
+    SERVO_OUTPUT_RAW."""
 
 
 PX4_PROFILE = AutopilotProfile(
@@ -475,6 +489,7 @@ ARDUPILOT_PROFILE = AutopilotProfile(
     land_action="LAND mode",
     motor_output=False,
     preflight_params=(GUID_OPTIONS, ATC_ANGLE_BOOST),
+    motor_report_messages=(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
 )
 """ArduCopter: GUIDED (custom mode 4) with SET_ATTITUDE_TARGET; no per-motor offboard input."""
 
@@ -760,6 +775,79 @@ def url_problem(url: str) -> str | None:
     return None
 
 
+MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
+"""Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
+_ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
+_V2_HEADER_LEN = 10
+
+
+def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
+    """(source system, report) of a raw unsigned MAVLink 2 ESC_STATUS frame with ESCs 1-4;
+    None for anything else or a bad checksum."""
+    n = len(frame)
+    if n < _V2_HEADER_LEN + 2 or frame[0] != mavlink.PROTOCOL_MARKER_V2 or frame[2] & 1:
+        return None
+    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != ESC_STATUS_ID:
+        return None
+    if frame[1] != n - _V2_HEADER_LEN - 2:
+        return None
+    crc = mavutil.x25crc(bytes(frame[1 : n - 2]))
+    crc.accumulate(bytes([ESC_STATUS_CRC_EXTRA]))
+    if crc.crc != frame[n - 2] | (frame[n - 1] << 8):
+        return None
+    index, t_us, rpm = unpack_esc_status(bytes(frame[_V2_HEADER_LEN : n - 2]))
+    if index != 0 or t_us <= 0:
+        return None
+    values = (float(rpm[0]), float(rpm[1]), float(rpm[2]), float(rpm[3]))
+    return frame[5], MotorReport("ESC_STATUS", "rpm", t_us / US_PER_S, values)
+
+
+@dataclass(frozen=True)
+class MotorReport:
+    """The first four motor outputs of one report, stamped on the vehicle's clock.
+
+    Attributes:
+        message: ACTUATOR_OUTPUT_STATUS or SERVO_OUTPUT_RAW (PWM, us) or ESC_STATUS (rpm).
+        kind: ``pwm`` or ``rpm`` (:mod:`companion.motor_outputs`).
+        t_s: the message's time_usec, s since the vehicle booted.
+        values: PWM pulse widths (us) or rotor speeds (rpm), motor order.
+    """
+
+    message: str
+    kind: str
+    t_s: float
+    values: tuple[float, float, float, float]
+
+
+def motor_report_from_message(msg: Any, mtype: str) -> MotorReport | None:
+    """The report a motor-output message carries; None for one that says nothing about
+    motors 1-4 (fewer than four active outputs, another port or ESC batch, no time)."""
+    t_s = float(msg.time_usec) / US_PER_S
+    if mtype == "ACTUATOR_OUTPUT_STATUS":
+        if msg.active < 4:
+            return None
+        values = tuple(float(v) for v in msg.actuator[:4])
+        kind = "pwm"
+    elif mtype == "SERVO_OUTPUT_RAW":
+        if msg.port != 0:
+            return None
+        values = (
+            float(msg.servo1_raw),
+            float(msg.servo2_raw),
+            float(msg.servo3_raw),
+            float(msg.servo4_raw),
+        )
+        kind = "pwm"
+    else:
+        if msg.index != 0:
+            return None
+        values = tuple(float(v) for v in msg.rpm[:4])
+        kind = "rpm"
+    if t_s <= 0.0 or not all(math.isfinite(v) for v in values):
+        return None
+    return MotorReport(mtype, kind, t_s, values)  # type: ignore[arg-type]
+
+
 @dataclass
 class LinkStats:
     """Counters of the link, reported at the end of a flight."""
@@ -834,6 +922,7 @@ class Link:
         self._datagram_address: tuple[str, int] | None = None
         """The sender of the datagram being handled (None on a stream link)."""
         self._fresh: list[VehicleState] = []
+        self._motor_reports: list[MotorReport] = []
         self._mav.set_send_callback(self._on_send)
         # The fast path: datagrams straight from the socket, the loop's messages framed here.
         self._sock = self._conn.port if self._datagrams else None
@@ -1086,6 +1175,9 @@ class Link:
         if msg is None:
             return None
         mtype = msg.get_type()
+        if mtype == _ESC_STATUS_UNKNOWN:
+            self._on_esc_status_frame(msg.data)
+            return None
         if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
             return None
         try:
@@ -1116,6 +1208,9 @@ class Link:
         if msg is None:
             return None
         mtype = msg.get_type()
+        if mtype == _ESC_STATUS_UNKNOWN:
+            self._on_esc_status_frame(msg.data)
+            return None
         if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
             self.stats.bad_packets += 1
             return None
@@ -1161,6 +1256,10 @@ class Link:
             )
             if state is not None:
                 self._fresh.append(state)
+        elif mtype in MOTOR_REPORT_TYPES:
+            report = motor_report_from_message(msg, mtype)
+            if report is not None:
+                self._motor_reports.append(report)
         elif mtype == "COMMAND_ACK":
             self._on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
@@ -1208,6 +1307,19 @@ class Link:
     def take_states(self) -> list[VehicleState]:
         """Fresh states assembled since the last call, oldest first."""
         out, self._fresh = self._fresh, []
+        return out
+
+    def _on_esc_status_frame(self, frame: bytes | bytearray) -> None:
+        decoded = esc_status_from_frame(frame)
+        if decoded is None:
+            self.stats.bad_packets += 1
+        elif self.vehicle is not None and decoded[0] == self.vehicle.system_id:
+            self._motor_reports.append(decoded[1])
+
+    def take_motor_reports(self) -> list[MotorReport]:
+        """Motor-output reports (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, ESC_STATUS)
+        received since the last call, in arrival order."""
+        out, self._motor_reports = self._motor_reports, []
         return out
 
     # ----- heartbeat, commands ----------------------------------------------------------
@@ -1366,6 +1478,43 @@ class Link:
         if pending.error is not None:
             raise pending.error
         assert pending.value is not None
+        return pending.value
+
+    def set_param(
+        self,
+        name: str,
+        value: float,
+        *,
+        timeout_s: float = COMMAND_TIMEOUT_S,
+        retries: int = COMMAND_RETRIES,
+    ) -> float:
+        """PARAM_SET ``name`` to ``value`` (REAL32) and read it back: the vehicle's
+        PARAM_VALUE answer (or, if that is lost, a PARAM_REQUEST_READ's). Returns the value
+        read back; :class:`ParamTimeoutError` without one, :class:`ParamMismatchError` when
+        the vehicle kept another value (a refusal or a clamp)."""
+        if not name or len(name) > PARAM_ID_LEN:
+            raise ValueError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
+        pending = PendingParam(
+            name=name, timeout_s=timeout_s, retries=retries, deadline_s=self.clock() + timeout_s
+        )
+        self._pending_params[name] = pending
+        system, component = self._target()
+        self._send(
+            self._mav.param_set_encode(
+                system, component, name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32
+            )
+        )
+        while pending.pending:
+            self.recv(min(0.01, timeout_s))
+            self.service()
+        if pending.error is not None:
+            raise pending.error
+        assert pending.value is not None
+        # PARAM_VALUE carries a float32: compare at its precision
+        if abs(pending.value - value) > PARAM_FLOAT_TOLERANCE * max(1.0, abs(value)):
+            raise ParamMismatchError(
+                name, f"{name}: set to {value:g}, the vehicle reads back {pending.value:g}"
+            )
         return pending.value
 
     def _send_param_request(self, name: str) -> None:
