@@ -376,7 +376,8 @@ class VehicleInfo:
     """The last ATTITUDE_TARGET: the attitude it flies (q of FRD in NED) and thrust 0..1."""
     attitude_targets: int = 0
     motor_outputs_pwm_us: tuple[float, ...] | None = None
-    """The last ACTUATOR_OUTPUT_STATUS: the motors' outputs in PX4 order, us."""
+    """The last PWM motor report (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW): the motors'
+    outputs in PX4 order, us."""
     motor_outputs_time_s: float = -math.inf
     """Its time_usec, on the vehicle's clock, s."""
     motor_output_reports: int = 0
@@ -1260,6 +1261,10 @@ class Link:
             report = motor_report_from_message(msg, mtype)
             if report is not None:
                 self._motor_reports.append(report)
+                if report.kind == "pwm":  # the echo the runtime checks obedience against
+                    self.vehicle.motor_outputs_pwm_us = report.values
+                    self.vehicle.motor_outputs_time_s = report.t_s
+                    self.vehicle.motor_output_reports += 1
         elif mtype == "COMMAND_ACK":
             self._on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
@@ -1268,11 +1273,6 @@ class Link:
         elif mtype == "ATTITUDE_TARGET":
             self.vehicle.attitude_target = (tuple(float(v) for v in msg.q), float(msg.thrust))
             self.vehicle.attitude_targets += 1
-        elif mtype == "ACTUATOR_OUTPUT_STATUS":
-            outputs = tuple(float(v) for v in msg.actuator[:MOTOR_COUNT])
-            self.vehicle.motor_outputs_pwm_us = outputs
-            self.vehicle.motor_outputs_time_s = int(msg.time_usec) / US_PER_S
-            self.vehicle.motor_output_reports += 1
         elif mtype == "PARAM_VALUE":
             self._on_param_value(msg)
         elif mtype == "STATUSTEXT":
