@@ -9,6 +9,8 @@ file as it comes out, as the companion's belief, against the truth:
 - in-process, for each seed: :func:`sitl.harness.run_flight` with ``truth_path`` the truth
   and ``nominal_path`` the calibrated file (take-off start, one figure-eight, light
   turbulence, the belief's mass and inertia 30 % heavy as in ``companion demo``);
+- beside them, the seed-0 flight on the vehicle's shipped nominal (the truth's motors): what
+  the identifier reaches without the bench's errors;
 - ``--cli``, once for one vehicle: the whole chain as a user runs it, every step a
   subprocess: ``bench emulate --truth TRUTH``, ``bench calibrate --nominal NOMINAL``,
   ``sitl serve --truth TRUTH --lockstep`` and ``companion fly --nominal <calibrated>``
@@ -261,7 +263,16 @@ def main(argv: list[str] | None = None) -> int:
                 passed += ok
                 total += 1
                 flights[seed] = {**ident, "rms_position_error_m": summary["rms_position_error_m"]}
-            report["vehicles"][name] = {"bench": errors, "flights": flights}
+            # The same flight on the shipped nominal (the truth's motors): the identifier's own
+            # floor, to tell the bench's share of the errors from the identifier's.
+            base = fly_in_process(name, family_paths(name)[1], seeds[0], duration)
+            line, _ = _flight_line(
+                f"seed {seeds[0]} on the shipped nominal (reference)",
+                base["identification_error"], base["rms_position_error_m"],
+            )  # fmt: skip
+            print(line, flush=True)
+            report["vehicles"][name] = {"bench": errors, "flights": flights,
+                                        "reference": base["identification_error"]}  # fmt: skip
         if args.cli:
             work = Path(tmp) / "cli"
             work.mkdir()
