@@ -20,6 +20,7 @@ import sys
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from importlib import metadata
+from typing import NoReturn
 
 _OWN_PACKAGES = ("companion", "sitl", "bench")
 
@@ -43,6 +44,7 @@ def _one_line_warnings(prog: str) -> Callable[..., str]:
 
 
 DISTRIBUTION = "asymquad"
+EXIT_ERROR = 1
 EXIT_USAGE = 2
 
 # A value such as "-0.4,0.0,0.8": argparse takes anything starting with "-" that is not a
@@ -98,9 +100,19 @@ def rewrite_argv(args: Sequence[str], deprecated: Mapping[str, str], prog: str) 
     return out
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (naming the option and the value)
+    and exit 2; ``--help`` shows the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``prog: error: message`` and exit 2."""
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """The parser every subcommand gets: no abbreviations, defaults shown, ``--version``."""
-    parser = argparse.ArgumentParser(
+    """The parser every subcommand gets: no abbreviations, defaults shown, ``--version``,
+    one-line usage errors."""
+    parser = OneLineParser(
         prog=prog, description=description, formatter_class=HelpFormatter, allow_abbrev=False
     )
     parser.add_argument("--version", action="version", version=version_text(prog.split()[0]))
@@ -130,4 +142,11 @@ def dispatch(
     parser = make_parser(f"{prog} {name}", module.DESCRIPTION)
     module.add_arguments(parser)
     rest = rewrite_argv(args[1:], getattr(module, "DEPRECATED", {}), f"{prog} {name}")
-    return int(module.run(parser.parse_args(rest)) or 0)
+    parsed = parser.parse_args(rest)
+    try:
+        return int(module.run(parsed) or 0)
+    except OSError as exc:
+        # a path or device the user named that the command did not check itself: the
+        # message names it (strerror and filename), which is all a traceback would add
+        print(f"{prog} {name}: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR

@@ -37,9 +37,14 @@ from typing import Any
 import numpy as np
 
 from companion import frames
-from companion.control import MotorCommandMap, normalized_thrust
+from companion.control import (
+    SATURATION_AXES,
+    MotorCommandMap,
+    ParameterEstimate,
+    normalized_thrust,
+)
 from companion.controllers import CONTROLLER_NAMES, make_controller
-from companion.evaluation import identification_errors
+from companion.evaluation import identification_errors_pct
 from companion.identification import IdentifierConfig, phi_from_parameters
 from companion.state import VehicleState
 from companion.takeoff import Takeoff
@@ -202,6 +207,18 @@ def _body(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
     return {"mass_kg": float(mass_kg), "inertia_kg_m2": np.asarray(inertia_kg_m2).tolist()}
 
 
+def _identified(ident: ParameterEstimate) -> dict[str, Any]:
+    """The body of an estimate with what the identifier found of the actuation."""
+    out = _body(ident.mass_kg, ident.inertia_kg_m2)
+    if ident.com_offset_xy_flu_m is not None:
+        out["com_offset_xy_flu_m"] = [float(v) for v in ident.com_offset_xy_flu_m]
+    if ident.yaw_torque_per_thrust_m is not None:
+        out["yaw_torque_per_thrust_m"] = float(ident.yaw_torque_per_thrust_m)
+    if ident.k1_n_m_s2 is not None:
+        out["k1_n_m_s2"] = float(ident.k1_n_m_s2)
+    return out
+
+
 def _config_echo(config: FlightConfig) -> dict[str, Any]:
     out = dataclasses.asdict(config)
     out["identifier"] = None if config.identifier is None else dataclasses.asdict(config.identifier)
@@ -285,9 +302,11 @@ def run_flight(config: FlightConfig) -> FlightResult:
     The summary has ``rms_position_error_m`` and ``max_position_error_m`` (true position
     against the reference, over the hold and the eights), ``sim_s`` (a take-off included),
     ``takeoff_s`` (0 for a hover start), ``wall_s``, ``identified`` and
-    ``truth`` (``mass_kg``, ``inertia_kg_m2`` 3x3), ``identification_error`` (see
-    :func:`identification_errors`; for a non-adaptive controller, of the belief it flew on),
-    ``saturation_fraction`` (share of control periods with a motor at a limit), ``overruns``
+    ``truth`` (``mass_kg``, ``inertia_kg_m2`` 3x3), ``identification_error_pct`` (percent,
+    see :func:`identification_errors_pct`; for a non-adaptive controller, of the belief it flew on),
+    ``saturation_fraction`` (share of control periods with a motor at a limit),
+    ``saturation_s`` (seconds, per axis of :data:`companion.control.SATURATION_AXES`, in
+    which the motors could not deliver that axis of the requested wrench), ``overruns``
     (always 0 in-process), ``healthy`` (the identifier's flag) and ``config`` (the echo).
     """
     wall0 = time.perf_counter()
@@ -333,6 +352,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
     sq_err = 0.0
     max_err = 0.0
     saturated_steps = 0
+    roll_steps = pitch_steps = yaw_steps = thrust_steps = 0
     rec: dict[str, list[Any]] | None = None
     if config.record:
         rec = {k: [] for k in ("t_s", "ref_pos_nwu_m", "pos_nwu_m", "vel_nwu_m_s",
@@ -383,6 +403,11 @@ def run_flight(config: FlightConfig) -> FlightResult:
             s0, s1, s2, s3 = out.saturated.tolist()
             if s0 or s1 or s2 or s3:
                 saturated_steps += 1
+                a0, a1, a2, a3 = out.saturated_axes.tolist()
+                roll_steps += a0
+                pitch_steps += a1
+                yaw_steps += a2
+                thrust_steps += a3
         if attitude is None:
             cmd = commands(out.motor_thrust_n.tolist())
         else:
@@ -420,12 +445,19 @@ def run_flight(config: FlightConfig) -> FlightResult:
         "sim_s": (takeoff_steps + steps) * dt,
         "takeoff_s": t_traj0,
         "wall_s": time.perf_counter() - wall0,
-        "identified": _body(ident.mass_kg, ident.inertia_kg_m2),
+        "identified": _identified(ident),
         "truth": _body(truth.mass_kg, truth.inertia_kg_m2),
-        "identification_error": identification_errors(
+        "identification_error_pct": identification_errors_pct(
             ident.mass_kg, ident.inertia_kg_m2, truth.mass_kg, truth.inertia_kg_m2
         ),
         "saturation_fraction": saturated_steps / max(steps, 1),
+        "saturation_s": dict(
+            zip(
+                SATURATION_AXES,
+                (n * dt for n in (roll_steps, pitch_steps, yaw_steps, thrust_steps)),
+                strict=True,
+            )
+        ),
         "overruns": 0,
         "healthy": bool(ident.healthy),
         "config": _config_echo(config),

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -18,6 +17,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
+from companion.progress import Progress
 from sitl.harness import FlightConfig, run_flight
 
 DEFAULT_ERRORS = tuple(round(-0.4 + 0.1 * i, 2) for i in range(13))
@@ -121,27 +121,39 @@ def _is_json_scalar(value: Any) -> bool:
     return value is None or isinstance(value, bool | int | float | str)
 
 
+def parse_result_line(line: bytes) -> dict[str, Any]:
+    """One results line as its row; ValueError saying why it is not one."""
+    row = json.loads(line.decode("utf-8"))
+    if not isinstance(row, dict):
+        raise ValueError("not a JSON object")
+    if not isinstance(row.get("key"), str) or not isinstance(row.get("summary"), dict):
+        raise ValueError('no "key" string and "summary" object')
+    return row
+
+
 def read_results(path: Path) -> list[dict[str, Any]]:
-    """Rows of a results file; a torn last line (the sweep was killed mid-write) is dropped."""
+    """Rows of a results file, each checked; :class:`SweepError` names the first bad line.
+
+    Only a last line without its newline that is not a row is taken for a torn write (the
+    sweep was killed mid-write) and dropped; a complete last row without its newline counts.
+    """
     if not path.exists():
         return []
-    rows = []
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        data = path.read_bytes()
     except OSError as exc:
-        raise SweepError(f"cannot read results {path}: {exc}") from exc
+        raise SweepError(f"cannot read results {path}: {exc.strerror or exc}") from exc
+    lines = data.split(b"\n")
+    rows = []
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            if number == len(lines):
+            rows.append(parse_result_line(line))
+        except ValueError as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+            if number == len(lines):  # the unterminated tail: a torn write
                 break
             raise SweepError(f"{path}:{number}: not a result row: {exc}") from exc
-        if not isinstance(row, dict) or "key" not in row or "summary" not in row:
-            raise SweepError(f"{path}:{number}: not a result row")
-        rows.append(row)
     return rows
 
 
@@ -155,13 +167,21 @@ class ResultWriter:
         self._file: TextIO = path.open("a", encoding="utf-8")
 
     def _trim_torn_tail(self) -> None:
+        """End the file with a newline: a complete last row keeps its place, a torn one goes."""
         if not self.path.exists():
             return
         data = self.path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            keep = data.rfind(b"\n") + 1
+        if not data or data.endswith(b"\n"):
+            return
+        keep = data.rfind(b"\n") + 1
+        try:
+            parse_result_line(data[keep:])
+        except ValueError:
             with self.path.open("r+b") as f:
                 f.truncate(keep)
+            return
+        with self.path.open("ab") as f:
+            f.write(b"\n")
 
     def write(self, row: dict[str, Any]) -> None:
         """Append one row durably."""
@@ -172,46 +192,6 @@ class ResultWriter:
     def close(self) -> None:
         """Close the file."""
         self._file.close()
-
-
-class ProgressBar:
-    """A one-line text progress bar on a terminal stream, redrawn at most every 0.2 s."""
-
-    REDRAW_S = 0.2
-    LOG_EVERY_S = 10.0
-    WIDTH = 30
-
-    def __init__(self, total: int, stream: TextIO = sys.stderr, clock=time.monotonic) -> None:
-        self.total = total
-        self.done = 0
-        self.stream = stream
-        self._clock = clock
-        self._start = clock()
-        self._last_draw = -1.0
-        self._tty = bool(getattr(stream, "isatty", lambda: False)())
-
-    def advance(self, n: int = 1) -> None:
-        """Count ``n`` more finished items and redraw if due."""
-        self.done += n
-        now = self._clock()
-        # A log file gets a line now and then instead of a bar redrawn in place.
-        every = self.REDRAW_S if self._tty else self.LOG_EVERY_S
-        if now - self._last_draw >= every or self.done >= self.total:
-            self._last_draw = now
-            self._draw(now)
-
-    def _draw(self, now: float) -> None:
-        frac = self.done / self.total if self.total else 1.0
-        filled = round(frac * self.WIDTH)
-        elapsed = now - self._start
-        eta = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
-        bar = "#" * filled + "-" * (self.WIDTH - filled)
-        line = f"[{bar}] {self.done}/{self.total} {elapsed:6.1f}s elapsed, eta {eta:6.1f}s"
-        if self._tty:
-            self.stream.write("\r" + line + ("\n" if self.done >= self.total else ""))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
 
 
 @dataclass(frozen=True)
@@ -257,7 +237,7 @@ def _dask_results(points: Sequence[SweepPoint], scheduler: str) -> Iterator[dict
         ) from exc
     try:
         client = Client(scheduler, timeout="10s")
-    except OSError as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not an address
         raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
     try:
         futures = client.map(run_point, list(points), pure=False)
@@ -291,7 +271,7 @@ def run_sweep(
     scheduler: str | None = None,
     resume: bool = False,
     on_row: Callable[[dict[str, Any]], None] | None = None,
-    progress: ProgressBar | None = None,
+    progress: Progress | None = None,
 ) -> SweepOutcome:
     """Fly every point of ``spec`` not already in ``output`` (with ``resume``), appending rows.
 

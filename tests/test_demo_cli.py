@@ -7,6 +7,7 @@ import sys
 
 import pytest
 
+from companion.flightlog import read_tlog
 from companion.vehicle import default_truth_path, load_vehicle
 
 
@@ -23,9 +24,11 @@ def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
     assert result["truth"]["mass_kg"] == truth.mass_kg
     assert result["nominal"]["mass_kg"] == pytest.approx(1.3 * 0.7)
     assert {"mass", "principal_max", "product_max", "tensor_norm"} <= set(
-        result["identification_error"]
+        result["identification_error_pct"]
     )
-    assert result["identification_error"]["mass"] < 0.01
+    assert result["identification_error_pct"]["mass"] < 1.0
+    # the paper's vehicle delivers every axis of the wrench the eight asks for
+    assert result["saturation_s"] == {"roll": 0.0, "pitch": 0.0, "yaw": 0.0, "thrust": 0.0}
     # Identified during the climb, so even a short eight from a 30 % wrong belief is tight.
     assert result["rms_position_error_m"] < 0.02
     assert result["outcome"] == "landed and disarmed"
@@ -33,3 +36,6 @@ def test_demo_flies_identifies_the_mass_and_writes_log_and_plots(tmp_path):
         path = tmp_path / name
         assert path.stat().st_size > 1000, name
     assert (tmp_path / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
+    # a lock-step log carries vehicle time: its span is the flight's, not the wall's
+    stamps = [usec / 1e6 for usec, _ in read_tlog(tmp_path / "flight.tlog")]
+    assert stamps[-1] - stamps[0] == pytest.approx(result["sim_s"], abs=0.5)
