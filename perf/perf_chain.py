@@ -42,12 +42,12 @@ import numpy as np
 
 from bench.cli import main as bench_main
 from bench.rig import RigOptions, VirtualRig
-from companion.evaluation import identification_errors
+from companion.evaluation import identification_errors_pct
 from companion.vehicle import FAMILY, family_paths, load_vehicle
 from sitl.harness import FlightConfig, run_flight
 
-TARGET_PRINCIPAL = 0.01
-TARGET_NORM = 0.03
+TARGET_PRINCIPAL_PCT = 1.0
+TARGET_NORM_PCT = 3.0
 CURVE_GRID_US = np.arange(1200.0, 1901.0, 10.0)
 """Where the fitted curves are judged (the range a vehicle flies in)."""
 TIME_SCALE = 10.0
@@ -58,6 +58,11 @@ FLIGHT_S = 9.1
 RIG_SEED = 1
 SEEDS = tuple(range(10))
 CLI_TIMEOUT_S = 600.0
+SMOKE_CURVE_PCT = 3.0
+SMOKE_MASS_PCT = 5.0
+"""The smoke run's bounds: a quick bench (100 us steps) and 3 s of flight; loose, but a
+broken chain (a wrong template, a biased fit, a flight on thrust the file cannot give)
+exceeds them."""
 
 
 @dataclass(frozen=True)
@@ -142,7 +147,7 @@ def cli_chain(
     nominal) and ``param_error`` the ``companion fly --param-error``. Returns ``calibrate``
     (the JSON ``bench calibrate`` printed), ``vehicle`` (the calibrated file), ``flight``
     (the JSON ``companion fly`` printed), ``fly_exit``, ``fly_stderr`` and
-    ``identification_error`` (the identified body against the truth file)."""
+    ``identification_error_pct`` (the identified body against the truth file)."""
     from companion.link import Link
 
     truth_path, family_nominal = family_paths(name)
@@ -194,9 +199,9 @@ def cli_chain(
         "flight": flight,
         "fly_exit": fly.returncode,
         "fly_stderr": fly.stderr,
-        "identification_error": None
+        "identification_error_pct": None
         if ident is None
-        else identification_errors(
+        else identification_errors_pct(
             ident["mass_kg"], np.array(ident["inertia_kg_m2"]), truth.mass_kg, truth.inertia_kg_m2
         ),
     }
@@ -212,12 +217,15 @@ def _bench_lines(name: str, errors: dict) -> list[str]:
     return lines
 
 
-def _flight_line(label: str, ident: dict, rms_m: float | None) -> tuple[str, bool]:
-    ok = ident["principal_max"] <= TARGET_PRINCIPAL and ident["tensor_norm"] <= TARGET_NORM
+def _flight_line(label: str, error_pct: dict, rms_m: float | None) -> tuple[str, bool]:
+    ok = (
+        error_pct["principal_max"] <= TARGET_PRINCIPAL_PCT
+        and error_pct["tensor_norm"] <= TARGET_NORM_PCT
+    )
     rms = "n/a" if rms_m is None else f"{1000 * rms_m:.1f} mm"
     return (
-        f"  {label}: mass {100 * ident['mass']:.2f} %  principal {100 * ident['principal_max']:.2f} %"
-        f"  norm {100 * ident['tensor_norm']:.2f} %  products {100 * ident['product_max']:.1f} %"
+        f"  {label}: mass {error_pct['mass']:.2f} %  principal {error_pct['principal_max']:.2f} %"
+        f"  norm {error_pct['tensor_norm']:.2f} %  products {error_pct['product_max']:.1f} %"
         f"  rms {rms}  {'PASS' if ok else 'FAIL'}",
         ok,
     )
@@ -240,70 +248,81 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"bench-to-flight chain: bench calibrate on the virtual rig (x{TIME_SCALE:g}, step "
         f"{settings.pwm_step_us} us, settle/average {settings.settle_s:g}/{settings.average_s:g} s"
-        f" wall, rig seed {args.rig_seed}), template = the vehicle's nominal; then flights on "
-        f"the calibrated file ({'in-process run_flight'}, take-off + {duration:g} s, "
-        f"{TURBULENCE} turbulence, belief {PARAM_ERROR:+.0%} mass/inertia); targets "
-        f"principal <= {TARGET_PRINCIPAL:.0%}, norm <= {TARGET_NORM:.0%}"
+        f" wall, rig seed {args.rig_seed}), template = the vehicle's nominal; then in-process "
+        f"flights on the calibrated file (take-off + {duration:g} s, {TURBULENCE} turbulence, "
+        f"belief {PARAM_ERROR:+.0%} mass/inertia); targets principal <= "
+        f"{TARGET_PRINCIPAL_PCT:g} %, norm <= {TARGET_NORM_PCT:g} %"
     )
     started = time.monotonic()
     report: dict = {"vehicles": {}}
     passed = total = 0
+    broken: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            out = Path(tmp) / name
-            calibrated = calibrate_in_process(name, out, args.rig_seed, settings)
-            errors = bench_errors(family_paths(name)[0], calibrated)
+            truth_path, nominal_path = family_paths(name)
+            calibrated = calibrate_in_process(name, Path(tmp) / name, args.rig_seed, settings)
+            errors = bench_errors(truth_path, calibrated)
             print("\n".join(_bench_lines(name, errors)), flush=True)
+            worst_curve = max(c["max_pct"] for c in errors["curves"].values())
+            if worst_curve > SMOKE_CURVE_PCT:
+                broken.append(f"{name}: curve error {worst_curve:.2f} %")
             flights = {}
             for seed in seeds:
                 summary = fly_in_process(name, calibrated, seed, duration)
-                ident = summary["identification_error"]
-                line, ok = _flight_line(f"seed {seed}", ident, summary["rms_position_error_m"])
+                error_pct = summary["identification_error_pct"]
+                rms_m = summary["rms_position_error_m"]
+                line, ok = _flight_line(f"seed {seed}", error_pct, rms_m)
                 print(line, flush=True)
                 passed += ok
                 total += 1
-                flights[seed] = {**ident, "rms_position_error_m": summary["rms_position_error_m"]}
+                if not error_pct["mass"] <= SMOKE_MASS_PCT:
+                    broken.append(f"{name} seed {seed}: mass error {error_pct['mass']:.1f} %")
+                flights[seed] = {
+                    "identification_error_pct": error_pct,
+                    "rms_position_error_m": rms_m,
+                }
             # The same flight on the shipped nominal (the truth's motors): the identifier's own
             # floor, to tell the bench's share of the errors from the identifier's.
-            base = fly_in_process(name, family_paths(name)[1], seeds[0], duration)
+            ref = fly_in_process(name, nominal_path, seeds[0], duration)
             line, _ = _flight_line(
                 f"seed {seeds[0]} on the shipped nominal (reference)",
-                base["identification_error"], base["rms_position_error_m"],
+                ref["identification_error_pct"], ref["rms_position_error_m"],
             )  # fmt: skip
             print(line, flush=True)
-            report["vehicles"][name] = {"bench": errors, "flights": flights,
-                                        "reference": base["identification_error"]}  # fmt: skip
+            report["vehicles"][name] = {
+                "bench": errors,
+                "flights": flights,
+                "reference_pct": ref["identification_error_pct"],
+            }
         if args.cli:
             work = Path(tmp) / "cli"
             work.mkdir()
             chain = cli_chain(args.cli, work, settings, seeds[0], duration)
-            print(
-                f"{args.cli}, the CLI chain over MAVLink (companion fly exit {chain['fly_exit']}):"
-            )
-            print(
-                "\n".join(
-                    _bench_lines(
-                        args.cli, bench_errors(family_paths(args.cli)[0], chain["vehicle"])
-                    )
-                )
-            )
-            if chain["identification_error"] is not None:
-                line, ok = _flight_line(
-                    f"seed {seeds[0]}", chain["identification_error"],
+            print(f"{args.cli}, the whole CLI chain over MAVLink (companion fly exit "
+                  f"{chain['fly_exit']}):")  # fmt: skip
+            cli_errors = bench_errors(family_paths(args.cli)[0], chain["vehicle"])
+            print("\n".join(_bench_lines(args.cli, cli_errors)))
+            if chain["identification_error_pct"] is not None:
+                line, _ = _flight_line(
+                    f"seed {seeds[0]}", chain["identification_error_pct"],
                     chain["flight"].get("rms_position_error_m"),
                 )  # fmt: skip
                 print(line)
             report["cli"] = {
+                "bench": cli_errors,
                 "fly_exit": chain["fly_exit"],
-                "identification_error": chain["identification_error"],
+                "identification_error_pct": chain["identification_error_pct"],
             }
     verdict = "PASS" if passed == total else "FAIL"
     print(
-        f"{passed}/{total} flights within principal <= {TARGET_PRINCIPAL:.0%} and norm <= "
-        f"{TARGET_NORM:.0%}: {verdict}  [{time.monotonic() - started:.0f} s]"
+        f"{passed}/{total} flights within principal <= {TARGET_PRINCIPAL_PCT:g} % and norm <= "
+        f"{TARGET_NORM_PCT:g} %: {verdict}  [{time.monotonic() - started:.0f} s]"
     )
     if args.json:
         print(json.dumps(report))
+    if args.smoke and broken:
+        print("smoke: the chain is broken: " + "; ".join(broken), file=sys.stderr)
+        return 1
     return 0
 
 
