@@ -163,7 +163,7 @@ def _instruction(grams: float, up: bool) -> str:
         verb = "Add" if up else "Remove"
         return f"{verb} weights so that {grams:g} g rests on every sensor, then press Enter"
     if up:
-        return "Lift the motor plates off every sensor (nothing on them), then press Enter"
+        return "Lift the motor plates off so that 0 g rests on every sensor, then press Enter"
     return "Remove every weight, put the motor plates back, then press Enter"
 
 

@@ -63,8 +63,7 @@ def test_manual_rig_prompts_the_user_for_each_weight(vehicle):
         def user(text):
             asked.append(text)
             grams = re.search(r"([\d.]+) g rests", text)
-            lifted = 0.0 if text.startswith("Lift the motor plates") else None
-            rig.place_weights(float(grams.group(1)) if grams else lifted)
+            rig.place_weights(float(grams.group(1)) if grams else None)
 
         cal = _calibrate(rig, prompt=user)
         _check_against_truth(rig, cal)
