@@ -52,9 +52,9 @@ def test_a_bench_calibrated_file_flies_and_the_identification_finds_the_truth(tm
     # The flight completes on that file, and the identification lands near the truth.
     assert result["fly_exit"] == 0, result["fly_stderr"]
     assert result["flight"]["outcome"] == "landed and disarmed"
-    error = result["identification_error"]
-    assert error["mass"] < 0.01
-    assert error["principal_max"] < 0.03
-    assert error["tensor_norm"] < 0.03
+    error_pct = result["identification_error_pct"]
+    assert error_pct["mass"] < 1.0, error_pct
+    assert error_pct["principal_max"] < 3.0, error_pct
+    assert error_pct["tensor_norm"] < 3.0, error_pct
     assert result["flight"]["rms_position_error_m"] < 0.05
     assert truth.mass_kg != pytest.approx(template.mass_kg)
