@@ -68,11 +68,11 @@ def motor_report(fit: MotorFit) -> dict:
 def fitted_vehicle(base: Vehicle, fits: dict[int, MotorFit]) -> Vehicle:
     """The base vehicle with the fitted curves (and k2, k1 where rpm and torque were measured).
 
-    Body, geometry and the other rotor entries are the base's (the user's nominal). The
-    rotor speed limits become the ones the measured curves reach, ``omega^2 = T / k2`` at
-    the highest of the curves' lowest points and the lowest of their top points: the
-    controller allocates within omega_min..omega_max, and thrust the tables cannot give
-    (below the first step swept, above the flat top) would be clipped unseen."""
+    Everything else (body, geometry, the other rotor entries) is the base's: the user's
+    nominal. The rotor speed limits stay the base's too: thrust beyond a measured table's
+    ends is clipped by the companion's command map, and its identifier takes the speeds the
+    tables reach into account (an allocation held above the first step swept gave up yaw
+    and tracked a 5-inch quad's eight 5x worse)."""
     curves = {m: MotorCurve(*f.curve_table()) for m, f in fits.items()}
     vehicle = base.with_motor_curves(curves)
     k2 = [f.k2_n_s2.value for f in fits.values() if f.k2_n_s2 is not None]
@@ -81,14 +81,7 @@ def fitted_vehicle(base: Vehicle, fits: dict[int, MotorFit]) -> Vehicle:
         ratio = [f.torque_ratio_m.value for f in fits.values() if f.torque_ratio_m is not None]
         k1 = float(np.mean(ratio)) * k2_mean if len(ratio) == len(fits) else vehicle.k1_n_m_s2
         vehicle = replace(vehicle, k2_n_s2=k2_mean, k1_n_m_s2=k1)
-    floor_n = max(float(m.curve.thrust_n[0]) for m in vehicle.motors)
-    top_n = min(float(m.curve.thrust_n[-1]) for m in vehicle.motors)
-    return replace(
-        vehicle,
-        name=f"{base.name}-bench",
-        omega_min_rad_s=float(np.sqrt(floor_n / vehicle.k2_n_s2)),
-        omega_max_rad_s=float(np.sqrt(top_n / vehicle.k2_n_s2)),
-    )
+    return replace(vehicle, name=f"{base.name}-bench")
 
 
 def _ap_params(fits: dict[int, MotorFit]) -> dict[str, float]:

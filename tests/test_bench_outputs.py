@@ -33,18 +33,11 @@ def test_body_and_geometry_are_the_templates_and_the_motors_the_benchs():
     np.testing.assert_array_equal(out.motor_positions_flu_m, template.motor_positions_flu_m)
     assert out.k2_n_s2 == pytest.approx(truth.k2_n_s2, rel=1e-3)
     assert out.k1_n_m_s2 == pytest.approx(truth.k1_n_m_s2, rel=1e-3)
+    assert (out.omega_min_rad_s, out.omega_max_rad_s) == (
+        template.omega_min_rad_s,
+        template.omega_max_rad_s,
+    )
     for got, want in zip(out.motors, truth.motors, strict=True):
         assert got.curve.thrust_at_pwm_n(1500.0) == pytest.approx(
             want.curve.thrust_at_pwm_n(1500.0), rel=1e-3
         )
-
-
-def test_rotor_speed_limits_are_where_the_measured_curves_end():
-    # Swept from 1100 us: the controller must not allocate below the lowest measured thrust.
-    truth = load_vehicle(family_paths("racer5")[0])
-    out = fitted_vehicle(truth, _fits(truth, 1.0))
-    floor = max(m.curve.thrust_n[0] for m in out.motors)
-    top = min(m.curve.thrust_n[-1] for m in out.motors)
-    assert out.k2_n_s2 * out.omega_min_rad_s**2 == pytest.approx(floor)
-    assert out.k2_n_s2 * out.omega_max_rad_s**2 == pytest.approx(top)
-    assert out.omega_min_rad_s > truth.omega_min_rad_s  # the table starts at 1100 us
