@@ -58,6 +58,7 @@ FLIGHT_S = 9.1
 RIG_SEED = 1
 SEEDS = tuple(range(10))
 CLI_TIMEOUT_S = 600.0
+LINK_TIMEOUT_S = 2.0
 SMOKE_CURVE_PCT = 3.0
 SMOKE_MASS_PCT = 5.0
 """The smoke run's bounds: a quick bench (100 us steps) and 3 s of flight; loose, but a
@@ -81,7 +82,9 @@ class BenchSettings:
         return ["--settle", f"{self.settle_s:g}", "--average", f"{self.average_s:g}",
                 "--tare", f"{self.tare_s:g}", "--cal-settle", f"{self.cal_window_s:g}",
                 "--cal-average", f"{self.cal_window_s:g}", "--pwm-step", str(self.pwm_step_us),
-                "--slew", slew, "--stream-period-ms", "2", "--yes", "--no-plots"]  # fmt: skip
+                "--slew", slew, "--stream-period-ms", "2", "--yes", "--no-plots",
+                # wall-clock link checks, loose: the rig shares the machine with the flights
+                "--sample-timeout", f"{LINK_TIMEOUT_S:g}", "--stuck-window", f"{LINK_TIMEOUT_S:g}"]  # fmt: skip
 
 
 QUICK = BenchSettings(
@@ -112,10 +115,12 @@ def calibrate_in_process(name: str, out_dir: Path, rig_seed: int, settings: Benc
     with VirtualRig(load_vehicle(truth_path), rig_options) as rig:
         argv = ["calibrate", "--port", rig.port, "--nominal", str(nominal_path),
                 "--out-dir", str(out_dir), *settings.options()]  # fmt: skip
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        err = io.StringIO()
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
             code = bench_main(argv)
     if code != 0:
-        raise RuntimeError(f"bench calibrate for {name} exited with {code}")
+        last = err.getvalue().strip().splitlines()[-1:]
+        raise RuntimeError(f"bench calibrate for {name} exited with {code}: {' '.join(last)}")
     return out_dir / "vehicle.toml"
 
 
