@@ -32,6 +32,14 @@ link, and in the report):
   setpoints mean something else (GUID_OPTIONS bit 3 clear, or unread): refused before
   anything is armed.
 
+On the attitude path the companion does not command the motors, so it asks for the stack's
+report of its mixer's outputs (PX4 ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW, at
+``motor_output_rate_hz``), counts them while it streams before arming, and when they come
+at least at :data:`MIN_MOTOR_OUTPUT_RATE_HZ` flies a flight law whose identifier is fed
+with them (:mod:`companion.motor_outputs`: PWM through the nominal motor curves, buffered
+states paired with each output's timestamp): the whole rigid body is identified. Otherwise
+it says so once and identifies the mass only.
+
 The reference helper at the top (:class:`Brake`) is pure.
 """
 
@@ -83,6 +91,7 @@ from companion.link import (
     preflight_verdict,
     resolve_autopilot,
 )
+from companion.motor_outputs import MotorOutputAligner, MotorOutputModel
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.takeoff import SETTLE_S, TAKEOFF_MIN_S, TAKEOFF_SPEED_M_S, Takeoff
@@ -92,6 +101,18 @@ from companion.vehicle import Vehicle, VehicleFileError
 
 ControllerFactory = Callable[[Vehicle, bool], Controller]
 """Builds a controller on a vehicle belief; the bool asks for the adaptive variant."""
+AppliedControllerFactory = Callable[[Vehicle, str], Controller]
+"""Builds the adaptive flight law whose identifier the runtime feeds with the vehicle's
+reported motor outputs of the given kind (``pwm`` or ``rpm``; see
+:meth:`companion.adaptive.AdaptiveController.observe`)."""
+
+MIN_MOTOR_OUTPUT_RATE_HZ = 20.0
+"""Motor outputs slower than this say too little about the rate loop's torques: the
+attitude path then identifies the mass only."""
+MOTOR_OUTPUT_STALE_S = 1.0
+"""Motor outputs this much older than the state (vehicle clock) have stopped: said once."""
+MOTOR_OUTPUTS_AUTO = "auto"
+MOTOR_OUTPUTS_OFF = "off"
 
 OUTPUT_MOTORS = "motors"
 OUTPUT_ATTITUDE = "attitude"
@@ -156,6 +177,28 @@ AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD, Phase.LANDING
 
 class RuntimeConfigError(ValueError):
     """The flight was configured with impossible settings."""
+
+
+FAST_MOTOR_OUTPUT_RATE_HZ = 100.0
+"""PWM outputs this fast are preferred to rotor speeds: the lag model on every mixer cycle
+beats measured speeds (docs/companion.md); slower, the rotors' own smoothing of the measured
+speeds beats the sampled commands."""
+
+
+def choose_motor_outputs(rates_hz: dict[str, float]) -> tuple[str, str] | None:
+    """(message, kind) to identify from, given each motor-output message's rate; None when
+    none comes at :data:`MIN_MOTOR_OUTPUT_RATE_HZ`."""
+    usable = {m: r for m, r in rates_hz.items() if r >= MIN_MOTOR_OUTPUT_RATE_HZ}
+    if not usable:
+        return None
+    pwm = {m: r for m, r in usable.items() if m != "ESC_STATUS"}
+    best_pwm = max(pwm, key=pwm.__getitem__) if pwm else None
+    if best_pwm is not None and pwm[best_pwm] >= FAST_MOTOR_OUTPUT_RATE_HZ:
+        return best_pwm, "pwm"
+    if "ESC_STATUS" in usable:
+        return "ESC_STATUS", "rpm"
+    assert best_pwm is not None
+    return best_pwm, "pwm"
 
 
 # ----- pure helpers ----------------------------------------------------------------------
@@ -319,8 +362,18 @@ class FlightConfig:
     """Airborne tilt beyond this: the vehicle is not following the commands."""
     max_tracking_error_m: float = 3.0
     """Airborne distance from the reference beyond this: the vehicle is not following."""
+    motor_outputs: str = MOTOR_OUTPUTS_AUTO
+    """Attitude path: auto (ask for the stack's motor outputs and identify the whole body
+    from them when they come) or off (mass only)."""
+    motor_output_rate_hz: float = 250.0
+    """The rate asked for the motor-output report (PX4 sends it at most once per mixer
+    cycle, ArduPilot at most 0.8 SCHED_LOOP_RATE; see docs/sitl.md)."""
 
     def __post_init__(self) -> None:
+        if self.motor_outputs not in (MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_OFF):
+            raise RuntimeConfigError(
+                f"motor_outputs must be auto or off, got {self.motor_outputs!r}"
+            )
         if self.output not in (OUTPUT_MOTORS, OUTPUT_ATTITUDE):
             raise RuntimeConfigError(f"output must be motors or attitude, got {self.output!r}")
         if self.autopilot not in AUTOPILOT_CHOICES:
@@ -339,6 +392,7 @@ class FlightConfig:
             "command_timeout_wall_s",
             "max_tilt_rad",
             "max_tracking_error_m",
+            "motor_output_rate_hz",
         )
         for name in positive:
             value = getattr(self, name)
@@ -436,8 +490,11 @@ class FlightRuntime:
         log: FlightLog | None = None,
         err: TextIO | None = None,
         wall_clock: Callable[[], float] = time.monotonic,
+        applied_factory: AppliedControllerFactory | None = None,
     ) -> None:
-        """Set up a flight; nothing is sent before :meth:`run`."""
+        """Set up a flight; nothing is sent before :meth:`run`. ``applied_factory`` builds
+        the flight law that identifies from the vehicle's motor outputs (attitude path;
+        without it the attitude path identifies the mass only)."""
         self.link = link
         self.nominal = nominal
         self.trajectory = trajectory
@@ -511,6 +568,14 @@ class FlightRuntime:
         self._hover_thrust_norm = min(
             1.0, nominal.mass_kg * nominal.gravity_m_s2 / self._max_thrust_n
         )
+        self.applied_factory = applied_factory
+        self._motor_watch = self._wants_motor_outputs()
+        # per motor-output message seen while streaming before arming: (count, first, last t)
+        self._motor_seen: dict[str, tuple[int, float, float]] = {}
+        self._aligner: MotorOutputAligner | None = None
+        self._motor_message = ""
+        self._motor_stopped_said = False
+        self._motor_since_s: float | None = None
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -635,10 +700,98 @@ class FlightRuntime:
     def _start_flight_law(self) -> None:
         """Hand the climb to the flight law once airborne: the paper identifies at take-off,
         so the trajectory starts on identified parameters rather than on the nominal ones."""
-        self._flight_controller = self._take_prebuilt("flight") or self.factory(
-            self.nominal, self.config.adaptive
-        )
+        self._flight_controller = self._take_prebuilt("flight") or self._build_flight_law()
         self._controller = self._flight_controller
+
+    def _build_flight_law(self) -> Controller:
+        """The flight law: fed with the reported motor outputs when they are used."""
+        aligner = self._aligner
+        if aligner is not None and self.applied_factory is not None:
+            return self.applied_factory(self.nominal, aligner.kind)
+        return self.factory(self.nominal, self.config.adaptive)
+
+    # ----- motor outputs (the attitude path's identification) --------------------------------
+
+    def _wants_motor_outputs(self) -> bool:
+        cfg = self.config
+        return (
+            cfg.output == OUTPUT_ATTITUDE
+            and cfg.adaptive
+            and cfg.motor_outputs == MOTOR_OUTPUTS_AUTO
+        )
+
+    def _take_motor_reports(self, states: list[VehicleState]) -> None:
+        """Buffer the states and motor-output reports for the identifier, or (while streaming
+        before arming) count the reports to judge their rate."""
+        reports = self.link.take_motor_reports()
+        aligner = self._aligner
+        if aligner is not None:
+            for st in states:
+                aligner.add_state(st.t_s, st)
+            for r in reports:
+                if r.message == self._motor_message:
+                    aligner.add_report(r.t_s, r.values)
+            return
+        if self.phase is not Phase.PRESTREAM:
+            return
+        seen = self._motor_seen
+        for r in reports:
+            n, t0, t1 = seen.get(r.message, (0, r.t_s, r.t_s))
+            seen[r.message] = (n + 1, min(t0, r.t_s), max(t1, r.t_s))
+
+    def _decide_motor_outputs(self) -> None:
+        """After streaming before arming: identify from the motor outputs if they come fast
+        enough, else say once that the attitude path identifies the mass only."""
+        self._motor_watch = False
+        rates = {
+            message: ((n - 1) / (t1 - t0) if n >= 2 and t1 > t0 else 0.0)
+            for message, (n, t0, t1) in self._motor_seen.items()
+        }
+        choice = choose_motor_outputs(rates)
+        info: dict[str, Any] = {"rates_hz": rates, "used": False}
+        self.report.extra["motor_outputs"] = info
+        if choice is None or self.applied_factory is None:
+            why = (
+                "the controller cannot take them"
+                if choice is not None
+                else f"none at >= {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz ("
+                + (", ".join(f"{m} {r:.0f} Hz" for m, r in rates.items()) or "none came")
+                + ")"
+            )
+            self._say(f"motor outputs not used: {why}; identifying the mass only")
+            return
+        message, kind = choice
+        try:
+            flight = self.applied_factory(self.nominal, kind)
+        except Exception as exc:  # a law that cannot be built so: mass only, as without
+            self._say(f"motor outputs not used: {type(exc).__name__}: {exc}; mass only")
+            return
+        self._prebuilt["flight"] = flight
+        self._aligner = MotorOutputAligner(MotorOutputModel(self.nominal), kind)
+        self._motor_message = message
+        info.update(used=True, kind=kind, message=message, rate_hz=rates[message])
+        self._say(
+            f"motor outputs: {message} at {rates[message]:.0f} Hz; "
+            "identifying mass and inertia from them"
+        )
+
+    def _feed_identifier(self, controller: Controller, t_s: float) -> None:
+        """The periods the motor outputs cover now, to the flight law's identifier."""
+        aligner = self._aligner
+        assert aligner is not None
+        ready = aligner.take_ready()
+        latest = aligner.latest_report_s
+        if not self._motor_stopped_said and (latest is None or t_s - latest > MOTOR_OUTPUT_STALE_S):
+            self._motor_stopped_said = True
+            last = "none yet" if latest is None else f"the last at {latest:.3f} s"
+            self._say(f"motor outputs stopped at {t_s:.3f} s ({last}): "
+                      "identification waits for them")  # fmt: skip
+            self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
+        if controller is not self._flight_controller:
+            return  # the nominal take-off law: the flight law identifies from its start
+        observe = controller.observe  # type: ignore[attr-defined]
+        for s in ready:
+            observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
 
     def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
         if self._ref_fn is not None:
@@ -963,6 +1116,12 @@ class FlightRuntime:
         assert controller is not None
         clock = self.clock
         law0 = clock()
+        if self._aligner is not None:
+            try:
+                self._feed_identifier(controller, t)
+            except Exception as exc:  # reported through the identifier failsafe below
+                self._controller_error = f"motor-output identification: {exc}"
+                self._aligner = None
         step = self._control(controller, state, ref)
         law_us = (clock() - law0) * 1e6
         if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
@@ -1135,6 +1294,8 @@ class FlightRuntime:
             if self._phase_start_s is None:
                 self._phase_start_s = state.t_s
             if state.t_s - self._phase_start_s >= self.config.prestream_s:
+                if self._motor_watch:
+                    self._decide_motor_outputs()
                 self._set_phase(Phase.OFFBOARD)
                 self._advance_commands()
         elif self.phase is Phase.ARMING and self._arm_accepted:
@@ -1324,6 +1485,12 @@ class FlightRuntime:
         ]
         # Non-essential: a vehicle that does not echo is flown unchecked on this point.
         self._config_queue.append((echo, ECHO_HZ, False))
+        if self._motor_watch:
+            # not essential: without them the attitude path identifies the mass only
+            self._config_queue += [
+                (m, self.config.motor_output_rate_hz, False)
+                for m in self.profile.motor_report_messages
+            ]
         self._set_phase(Phase.CONFIGURE)
         self._advance_commands()
 
@@ -1376,6 +1543,8 @@ class FlightRuntime:
             wait = self._last_setpoint_wall + kick_s - clock()
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
             states = link.take_states()
+            if self._motor_watch or self._aligner is not None:
+                self._take_motor_reports(states)
             if states:
                 now = clock()
                 if not self._believe(states, now):
@@ -1446,6 +1615,12 @@ class FlightRuntime:
             rep.extra["presend_us_median"] = float(np.median(self._presend_us))
             rep.extra["decode_us_median"] = float(np.median(self._decode_us))
         rep.identified = self._identified
+        if self._aligner is not None:
+            rep.extra["motor_outputs"].update(
+                paired=self._aligner.paired,
+                dropped=self._aligner.dropped,
+                reports=self._aligner.reports,
+            )
         s = self.link.stats
         rep.link = {
             "received": s.received,
