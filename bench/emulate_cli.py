@@ -174,7 +174,7 @@ def _run_firmware(args: argparse.Namespace) -> int:
         )
         return EXIT_USAGE
     try:
-        vehicle = load_vehicle(args.vehicle or default_truth_path())
+        vehicle = load_vehicle(args.truth or default_truth_path())
         rig = FirmwareRig(
             vehicle,
             FirmwareRigOptions(

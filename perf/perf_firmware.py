@@ -22,7 +22,6 @@ import argparse
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ from bench.hil.build import missing_tools
 from bench.hil.hands import weights_asked
 from bench.hil.raw import RawLink, watchdog_trial
 from bench.hil.rig import FirmwareRig, FirmwareRigOptions
+from bench.hil.timing import SLOW_LINK_S, BoardWindows, board_speed
 from bench.outputs import fit_rows
 from bench.rig import RigOptions, VirtualRig
 from bench.sensor_cal import DEFAULT_LOADS_G, run_sensor_cal
@@ -45,27 +45,6 @@ SERVO_FRAME_S = 0.020
 TIME_SCALE = 10.0
 JUDGED_RANGE_US = (1200.0, 1900.0)
 SMOKE_LOADS_G = (50.0, 150.0, 250.0, 350.0)
-SPEED_PROBE_S = 2.0
-"""Wall seconds over which the simulator's speed is measured before the flows."""
-SLOW_LINK_S = 10.0
-"""The client's wall-clock safety windows (late samples, stuck sensor, handshake), widened
-for a board that runs slower than real time."""
-
-
-@dataclass(frozen=True)
-class BoardWindows:
-    """Windows of the flow in board seconds."""
-
-    cal_settle_s: float
-    cal_average_s: float
-    settle_s: float
-    average_s: float
-    tare_s: float
-
-    def wall(self, board_per_wall: float) -> BoardWindows:
-        """The same windows in wall seconds for a board running ``board_per_wall``."""
-        k = 1.0 / board_per_wall
-        return BoardWindows(*(k * v for v in vars(self).values()))
 
 
 def calibrate(
@@ -117,13 +96,6 @@ def calibrate(
     return worst
 
 
-def board_speed(rig: FirmwareRig) -> float:
-    """Board seconds per wall second, over :data:`SPEED_PROBE_S` of wall time."""
-    board0, wall0 = rig.board_s, time.monotonic()
-    time.sleep(SPEED_PROBE_S)  # one measuring interval
-    return (rig.board_s - board0) / (time.monotonic() - wall0)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Print the figures with their targets."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -139,17 +111,17 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.smoke:
         motors, step_us, trials, loads_g = (1,), 200, 1, SMOKE_LOADS_G
-        windows = BoardWindows(0.03, 0.05, 0.03, 0.06, 0.06)
+        windows = BoardWindows()
     else:
         motors, step_us, trials, loads_g = (1, 2, 3, 4), 100, args.trials, DEFAULT_LOADS_G
-        windows = BoardWindows(0.05, 0.08, 0.04, 0.12, 0.12)
+        windows = BoardWindows(0.06, 0.1, 0.06, 0.12, 0.12)
     vehicle = load_vehicle(default_truth_path())
     started = time.monotonic()
     with (
         tempfile.TemporaryDirectory() as tmp,
         FirmwareRig(vehicle, FirmwareRigOptions(seed=args.seed, time_scale=TIME_SCALE)) as rig,
     ):
-        speed = board_speed(rig)
+        speed = board_speed(rig.port)
         print(
             f"firmware in the loop: {rig.elf.name} on a simulated {rig.board.name}, "
             f"{speed * rig.board.f_cpu_hz / 1e6:.2f} M cycles per wall second "

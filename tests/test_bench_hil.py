@@ -36,6 +36,7 @@ from bench.hil.rig import (
     esc_commands_us,
     parse_step,
 )
+from bench.hil.timing import BoardWindows, board_speed
 from bench.rig import RigOptions, VirtualRig
 from companion.vehicle import default_truth_path, load_vehicle
 
@@ -349,11 +350,11 @@ def test_bench_calibrate_against_the_firmware_recovers_the_truth_curves_within_2
     try:
         info = json.loads(emulator.stdout.readline())
         assert info["board"] == "mega2560" and set(info["truth_thrust_n"]) == set("1234")
+        windows = BoardWindows().wall(board_speed(info["port"]))
         calibrate = subprocess.Popen(
             [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--no-plots",
-             "--out-dir", str(tmp_path), "--motors", "1,2", "--cal-settle", "0.2",
-             "--cal-average", "0.3", "--pwm-step", "100", "--settle", "0.3", "--average",
-             "0.5", "--tare", "0.5", "--slew", "8000", *SLOW_LINK],
+             "--out-dir", str(tmp_path), "--motors", "1,2", "--pwm-step", "150",
+             *windows.cli_options(), "--slew", "8000", *SLOW_LINK],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         )  # fmt: skip
         log = _answer_weight_prompts(calibrate, emulator)

@@ -15,7 +15,7 @@ from bench.errors import ProtocolError
 from bench.hil.rig import FirmwareRig
 from bench.rig import RigError
 
-REPLY_WAIT_S = 30.0
+REPLY_WAIT_S = 120.0
 """Wall-clock patience for a reply: generous, the simulator may run at a tenth of real time."""
 READ_TIMEOUT_S = 0.05
 WATCHDOG_PWM_US = 1500
