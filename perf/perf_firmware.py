@@ -27,12 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from bench.board import WATCHDOG_S
-from bench.client import BenchClient, Limits
+from bench.client import Limits
 from bench.hil.build import missing_tools
 from bench.hil.hands import weights_asked
 from bench.hil.raw import RawLink, watchdog_trial
 from bench.hil.rig import FirmwareRig, FirmwareRigOptions
-from bench.hil.timing import SLOW_LINK_S, BoardWindows, board_speed
+from bench.hil.timing import BoardWindows, board_speed, open_slow_client
 from bench.outputs import fit_rows
 from bench.rig import RigOptions, VirtualRig
 from bench.sensor_cal import DEFAULT_LOADS_G, run_sensor_cal
@@ -65,15 +65,7 @@ def calibrate(
         if asked:
             rig.place_weights(grams)
 
-    limits = Limits(slew_us_s=8000)
-    with BenchClient.open(
-        rig.port,
-        limits,
-        log=lambda text: None,
-        sample_timeout_s=SLOW_LINK_S,
-        stuck_window_s=SLOW_LINK_S,
-        ready_timeout_s=SLOW_LINK_S,
-    ) as client:
+    with open_slow_client(rig.port, Limits(slew_us_s=8000)) as client:
         client.stream(stream_ms)
         cal = run_sensor_cal(
             client, loads_g, windows.cal_settle_s, windows.cal_average_s, prompt=hands
@@ -130,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         with RawLink(rig.port) as link:
             latencies = [watchdog_trial(rig, link).latency_s for _ in range(trials)]
         held_ms = 0
-        with BenchClient.open(rig.port, log=lambda t: None, ready_timeout_s=SLOW_LINK_S) as c:
+        with open_slow_client(rig.port) as c:
             held_ms = c.stream()
         fw = calibrate(
             rig,

@@ -36,7 +36,7 @@ from bench.hil.rig import (
     esc_commands_us,
     parse_step,
 )
-from bench.hil.timing import BoardWindows, board_speed
+from bench.hil.timing import BoardWindows, board_speed, open_slow_client
 from bench.rig import RigOptions, VirtualRig
 from companion.vehicle import default_truth_path, load_vehicle
 
@@ -282,10 +282,7 @@ def test_a_client_ramp_rises_on_the_pin_to_the_target_and_the_samples_read_it_ba
     firmware_rig,
 ):
     rig = firmware_rig
-    with BenchClient.open(
-        rig.port, Limits(slew_us_s=4000), log=lambda t: None, sample_timeout_s=5,
-        stuck_window_s=5, ready_timeout_s=10,
-    ) as client:  # fmt: skip
+    with open_slow_client(rig.port, Limits(slew_us_s=4000)) as client:
         client.stream()
         client.arm()
         started = rig.board_s

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from bench.client import BenchClient
+from bench.client import BenchClient, Limits
 
 SPEED_PROBE_S = 1.5
 """Wall seconds of samples over which the board's speed is measured."""
@@ -41,15 +41,21 @@ class BoardWindows:
         ]  # fmt: skip
 
 
-def board_speed(port: str, wall_s: float = SPEED_PROBE_S) -> float:
-    """Board seconds per wall second, from the time stamps of the board's samples."""
-    with BenchClient.open(
+def open_slow_client(port: str, limits: Limits | None = None) -> BenchClient:
+    """A quiet client whose wall-clock safety windows allow for a slow simulated board."""
+    return BenchClient.open(
         port,
+        limits,
         log=lambda text: None,
         ready_timeout_s=SLOW_LINK_S,
         sample_timeout_s=SLOW_LINK_S,
         stuck_window_s=SLOW_LINK_S,
-    ) as client:
+    )
+
+
+def board_speed(port: str, wall_s: float = SPEED_PROBE_S) -> float:
+    """Board seconds per wall second, from the time stamps of the board's samples."""
+    with open_slow_client(port) as client:
         client.stream()
         samples = client.collect(wall_s)
     if len(samples) < 2:
