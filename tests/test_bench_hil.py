@@ -209,7 +209,7 @@ def test_the_virtual_rig_answers_the_same_exchange_as_the_firmware(vehicle):
 def test_the_firmware_raises_a_stream_period_it_cannot_carry_and_holds_it(firmware_rig):
     host = RawLink(firmware_rig.port)
     try:
-        assert isinstance(host.reply(b"\n" + _line("HELLO,1")), p.Version)
+        host.hello()
         ack = host.reply(_line("STREAM,2"))
         held = int(ack.detail[0])
         line = p.sample_line_max_bytes(4, 8, "", 1023)
@@ -254,7 +254,7 @@ def test_each_pwm_command_reaches_the_esc_pin_within_a_frame_and_is_read_back(fi
     host = RawLink(rig.port)
     step_us, top_us = 80, 1400
     try:
-        assert isinstance(host.reply(b"\n" + _line("HELLO,1")), p.Version)
+        host.hello()
         host.reply(_line("ARM"))
         host.reply(_line("STREAM,10"))
         for width in range(1000 + step_us, top_us + 1, step_us):

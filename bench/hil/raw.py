@@ -66,6 +66,16 @@ class RawLink:
         self.send(raw)
         return self.next(skip)
 
+    def hello(self) -> p.Version:
+        """A newline and HELLO; the board's VER, past what an earlier session left in flight
+        (its last samples and replies)."""
+        self.send(p.TERMINATOR + p.frame("HELLO,1"))
+        while not isinstance(msg := self.next(), p.Version | p.Err):
+            continue
+        if not isinstance(msg, p.Version):
+            raise RigError(f"the board refused HELLO: {msg}")
+        return msg
+
     def drain(self) -> list[p.Message]:
         """Every line already received, samples and READY left out."""
         messages = self._messages()
@@ -96,8 +106,7 @@ class WatchdogTrial:
 
 def watchdog_trial(rig: FirmwareRig, link: RawLink, motor: int = 1) -> WatchdogTrial:
     """Start a session, run ``motor``, go quiet until the board's watchdog stops it."""
-    if not isinstance(link.reply(p.TERMINATOR + p.frame("HELLO,1")), p.Version):
-        raise RigError("the board did not answer HELLO")
+    link.hello()
     link.reply(p.frame("ARM"))
     started = rig.board_s
     link.reply(p.frame(f"PWM,{motor},{WATCHDOG_PWM_US}"))
