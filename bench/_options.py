@@ -9,6 +9,7 @@ from collections.abc import Callable
 from bench.client import (
     BAUD,
     READY_TIMEOUT_S,
+    REPLY_TIMEOUT_S,
     SAMPLE_TIMEOUT_S,
     STUCK_WINDOW_S,
     BenchClient,
@@ -56,6 +57,13 @@ def add_port(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=STUCK_WINDOW_S,
         help="stop if a sensor repeats one count this long while a motor runs (default %(default)s)",
+    )
+    parser.add_argument(
+        "--reply-timeout",
+        type=float,
+        default=REPLY_TIMEOUT_S,
+        help="stop if the board does not answer a command within this many seconds"
+        " (default %(default)s)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
 
@@ -117,6 +125,7 @@ def open_client(args: argparse.Namespace) -> BenchClient:
         ready_timeout_s=args.ready_timeout,
         sample_timeout_s=args.sample_timeout,
         stuck_window_s=args.stuck_window,
+        reply_timeout_s=args.reply_timeout,
     )
     try:
         client.stream(args.stream_period_ms)

@@ -154,12 +154,14 @@ class BenchClient:
         keepalive_s: float = KEEPALIVE_S,
         sample_timeout_s: float = SAMPLE_TIMEOUT_S,
         stuck_window_s: float = STUCK_WINDOW_S,
+        reply_timeout_s: float = REPLY_TIMEOUT_S,
         log: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.link = link
         self.limits = limits or Limits()
         self.keepalive_s = keepalive_s
+        self.reply_timeout_s = reply_timeout_s
         self.sample_timeout_s = sample_timeout_s
         self.stuck_window_s = stuck_window_s
         self._log = log or (lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))
@@ -296,8 +298,10 @@ class BenchClient:
                     return None
                 self._reply_cv.wait(min(left, 0.05))
 
-    def request(self, msg: p.Message, expect: str, timeout_s: float = REPLY_TIMEOUT_S) -> p.Ack:
-        """Send a command and wait for its ACK; ``ERR`` raises :class:`BoardError`."""
+    def request(self, msg: p.Message, expect: str, timeout_s: float | None = None) -> p.Ack:
+        """Send a command and wait for its ACK (by default :attr:`reply_timeout_s`); ``ERR``
+        raises :class:`BoardError`."""
+        timeout_s = self.reply_timeout_s if timeout_s is None else timeout_s
         self.beat()
         self.check()
         with self._reply_cv:

@@ -45,7 +45,10 @@ needs_toolchain = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
 BENCH = [sys.executable, "-m", "bench.cli"]
 SERVO_FRAME_S = 0.020
 ELF_MACHINE_AVR = 83
-SLOW_LINK = ["--sample-timeout", "5", "--stuck-window", "5", "--ready-timeout", "10"]
+SLOW_LINK = [
+    "--sample-timeout", "10", "--stuck-window", "10", "--ready-timeout", "10",
+    "--reply-timeout", "10",
+]  # fmt: skip
 """The client's wall-clock safety windows, widened for a board slower than real time."""
 
 
@@ -228,7 +231,7 @@ def test_the_firmware_raises_a_stream_period_it_cannot_carry_and_holds_it(firmwa
 def test_a_second_session_needs_no_ready_and_starts_at_once(firmware_rig):
     for _ in range(2):
         opened = firmware_rig.board_s
-        with BenchClient.open(firmware_rig.port, log=lambda t: None, ready_timeout_s=10) as c:
+        with open_slow_client(firmware_rig.port) as c:
             assert c.info.firmware == "thrust-rig-ino" and c.info.fields == ""
         # READY comes every 1 s of board time before the first HELLO only: had the client
         # waited for one, a second of board time would have passed.

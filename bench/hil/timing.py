@@ -11,8 +11,8 @@ from bench.client import BenchClient, Limits
 SPEED_PROBE_S = 1.5
 """Wall seconds of samples over which the board's speed is measured."""
 SLOW_LINK_S = 10.0
-"""The client's wall-clock safety windows (late samples, stuck sensor, handshake), widened
-for a board that runs slower than real time."""
+"""The client's wall-clock safety windows (late samples, stuck sensor, handshake, replies),
+widened for a board that runs slower than real time."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,7 @@ def open_slow_client(port: str, limits: Limits | None = None) -> BenchClient:
         ready_timeout_s=SLOW_LINK_S,
         sample_timeout_s=SLOW_LINK_S,
         stuck_window_s=SLOW_LINK_S,
+        reply_timeout_s=SLOW_LINK_S,
     )
 
 
