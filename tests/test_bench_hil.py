@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from bench import protocol as p
 from bench.board import WATCHDOG_S
-from bench.client import BenchClient, Limits
+from bench.client import Limits
 from bench.hil.build import BOARDS, FIRMWARE_DIR, BuildError, build_firmware, missing_tools
 from bench.hil.hands import (
     PROMPT_END,
