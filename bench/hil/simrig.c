@@ -31,6 +31,7 @@
 #include <unistd.h>
 
 #include <avr_adc.h>
+#include <avr_extint.h>
 #include <avr_ioport.h>
 #include <avr_uart.h>
 #include <sim_avr.h>
@@ -220,6 +221,11 @@ int main(int argc, char **argv) {
   avr->log = LOG_ERROR;
   avr->sleep = no_wall_sleep;
   avr_load_firmware(avr, &fw);
+  /* simavr polls a level-triggered external interrupt pin every cycle while it is low, even
+   * masked; the firmware masks them all (ESC pins 2 and 3 are INT pins), so a low level
+   * need not repeat: without this the sleeping CPU could not skip ahead. */
+  for (uint8_t i = 0; avr_extint_is_strict_lvl_trig(avr, i) >= 0; i++)
+    avr_extint_set_strict_lvl_trig(avr, i, 0);
   adcs = atoi(argv[5]);
   step_us = (uint32_t)atol(argv[6]);
   if (adcs < 0 || adcs > MAX_ADC || step_us == 0) die("bad ADC count or step");
