@@ -17,7 +17,8 @@
  *                                                  the last one's newline reached the UART
  * stdin (from the physics), one line per S line:
  *   A <count 1> ... <count n>                      the ADC count each analog input is to read
- * End of stdin ends the program. The board never runs ahead of the wall clock.
+ * End of stdin ends the program. The board runs at real time at most, slower when the
+ * machine cannot keep up.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -47,6 +48,7 @@
 #define RX_BUFFER 4096
 #define TX_BUFFER 65536
 #define LINE_MAX 512
+#define MAX_CATCH_UP_US 5000.0 /* how far behind the wall clock the board may run fast */
 
 static avr_t *avr;
 static int master_fd;
@@ -149,12 +151,20 @@ static void pump_pty(void) {
   tx_len = 0;
 }
 
+/* The board never runs ahead of the wall clock, and after a stall (the machine busy, the
+ * physics late) it does not sprint to catch up either: a host's keepalive, timed in wall
+ * seconds, would then look late in board time. It resumes at real time. */
 static void hold_to_wall_clock(void) {
   struct timespec now;
   clock_gettime(CLOCK_MONOTONIC, &now);
   double wall_us = (now.tv_sec - wall0.tv_sec) * 1e6 + (now.tv_nsec - wall0.tv_nsec) / 1e3;
   double ahead_us = usec_of(avr->cycle) - wall_us;
-  if (ahead_us > 0) {
+  if (ahead_us < -MAX_CATCH_UP_US) {
+    double shift_us = -ahead_us - MAX_CATCH_UP_US;
+    long long ns = wall0.tv_nsec + (long long)(shift_us * 1e3);
+    wall0.tv_sec += ns / 1000000000LL;
+    wall0.tv_nsec = ns % 1000000000LL;
+  } else if (ahead_us > 0) {
     struct timespec pause = {(time_t)(ahead_us / 1e6), (long)(ahead_us * 1e3) % 1000000000L};
     nanosleep(&pause, NULL);
   }
