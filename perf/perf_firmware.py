@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         windows = BoardWindows()
     else:
         motors, step_us, trials, loads_g = (1, 2, 3, 4), 100, args.trials, DEFAULT_LOADS_G
-        windows = BoardWindows(0.06, 0.1, 0.06, 0.12, 0.12)
+        windows = BoardWindows(0.1, 0.2, 0.1, 0.2, 0.2)
     vehicle = load_vehicle(default_truth_path())
     started = time.monotonic()
     with (

@@ -81,8 +81,9 @@ const uint8_t FSR_PINS[MOTORS * SENSORS_PER_MOTOR] = {A0, A1, A2, A3, A4, A5, A6
 // Each compare match ends one pulse and starts the next, and the next compare is set from
 // this one (not from the counter's present value), so the interrupt's entry latency
 // cancels out of the widths. A new width takes effect at that
-// channel's next pulse; servoRestartFrame() starts a frame at once so that a stop does not
-// wait for the rest of a 20 ms frame.
+// channel's next pulse; servoRestartFrame() ends the frame (a pulse under way is cut short,
+// which an ESC takes as no throttle) and starts a new one at once, so that a stop reaches
+// every ESC within the next pulses instead of up to a 20 ms frame later.
 #define SERVO_FRAME_US 20000UL
 #define SERVO_PRESCALER 8UL
 #define SERVO_TICKS_PER_US (F_CPU / SERVO_PRESCALER / 1000000UL)
@@ -126,7 +127,9 @@ void servoBegin(int us) {
 void servoRestartFrame() {
   uint8_t sreg = SREG;
   cli();
-  if (servoChannel == SERVO_IDLE) OCR1A = TCNT1 + SERVO_RESTART_TICKS;
+  for (uint8_t i = 0; i < MOTORS; i++) *servoPort[i] &= ~servoMask[i];  // cut a pulse short
+  servoChannel = SERVO_IDLE;
+  OCR1A = TCNT1 + SERVO_RESTART_TICKS;
   SREG = sreg;
 }
 

@@ -20,11 +20,11 @@ class BoardWindows:
     """The windows of a calibration flow, in board seconds. Each is longer than a 20 ms
     servo frame plus the motor's lag, so a new PWM has reached the ESC and settled."""
 
-    cal_settle_s: float = 0.05
-    cal_average_s: float = 0.06
-    settle_s: float = 0.06
-    average_s: float = 0.08
-    tare_s: float = 0.08
+    cal_settle_s: float = 0.1
+    cal_average_s: float = 0.15
+    settle_s: float = 0.1
+    average_s: float = 0.15
+    tare_s: float = 0.15
 
     def wall(self, board_per_wall: float) -> BoardWindows:
         """The same windows in wall seconds for a board running ``board_per_wall``."""
