@@ -19,6 +19,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from companion_fakes import ArduCopterFake, FakeVehicle
 
 from companion.link import Link, mavlink
+from companion.rate_params import PX4_DEFAULT_GAINS, parse_parameter_file
 from companion.vehicle import default_nominal_path, default_truth_path, load_vehicle
 
 TESTS = os.path.dirname(os.path.abspath(__file__))
@@ -64,6 +65,25 @@ def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
     assert (tmp_path / "f.csv").stat().st_size > 0 and (tmp_path / "f.tlog").stat().st_size > 0
 
 
+@pytest.mark.slow
+def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
+    with FakeVehicle() as fake:
+        proc = _fly(
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--json", *SHORT, "--apply-rate-params",
+        )  # fmt: skip
+        out, err = proc.communicate(timeout=60)
+        sets = fake.record.param_sets
+    assert proc.returncode == 0, err
+    # the point-mass law's estimate is its belief: the gains stay the defaults
+    assert [n for n, _, _ in sets] == list(PX4_DEFAULT_GAINS)
+    assert [v for _, v, _ in sets] == pytest.approx(list(PX4_DEFAULT_GAINS.values()))
+    assert not any(armed for _, _, armed in sets)
+    applied = json.loads(out)["rate_params_applied"]
+    assert applied["error"] is None
+    assert applied["applied"] == pytest.approx(PX4_DEFAULT_GAINS, rel=1e-6)
+
+
 def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
     with FakeVehicle() as fake:
         proc = _fly(
@@ -71,8 +91,10 @@ def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
             "--json", *SHORT,
         )  # fmt: skip
         out, err = proc.communicate(timeout=60)
+        assert fake.record.param_sets == []  # no parameter is set unless asked
     assert proc.returncode == 0, err
     result = json.loads(out)
+    assert "rate_params_applied" not in result
     for key in (
         "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified",
         "truth", "identification_error_pct", "saturation_fraction", "saturation_s", "overruns",
@@ -168,8 +190,23 @@ def test_adaptive_inverse_dynamics_flies_the_eight_on_the_motor_path():
 
 
 @pytest.mark.slow
-def test_adaptive_inverse_dynamics_flies_the_eight_on_the_attitude_path():
-    result = _sitl_flight("attitude")
+def test_adaptive_inverse_dynamics_identifies_the_whole_body_on_the_attitude_path(tmp_path):
+    params = tmp_path / "rates.params"
+    result = _sitl_flight("attitude", "--write-rate-params", str(params))
     assert result["outcome"] == "landed and disarmed"
     assert result["rms_position_error_m"] < 0.03
-    assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.02
+    assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.01
+    # the inertia, 30 % wrong at the start, from the SITL's ACTUATOR_OUTPUT_STATUS
+    outputs = result["motor_outputs"]
+    assert outputs["used"] and outputs["message"] == "ACTUATOR_OUTPUT_STATUS"
+    assert outputs["rate_hz"] == pytest.approx(250.0, rel=0.01)
+    truth = np.diag(load_vehicle(default_truth_path()).inertia_kg_m2)
+    identified = np.diag(np.array(result["identified"]["inertia_kg_m2"]))
+    np.testing.assert_allclose(identified, truth, rtol=0.01)
+    # the PX4 rate gains for it, scaled from the belief flown (30 % heavy): about 1/1.3
+    assert result["rate_params"]["written"]
+    gains = parse_parameter_file(params.read_text())
+    ratio = gains["MC_ROLLRATE_P"] / PX4_DEFAULT_GAINS["MC_ROLLRATE_P"]
+    believed = result["nominal"]["inertia_kg_m2"][0][0]
+    assert ratio == pytest.approx(identified[0] / believed, rel=1e-5)
+    assert ratio == pytest.approx(1.0 / 1.3, rel=0.03)
