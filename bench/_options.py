@@ -63,7 +63,7 @@ def add_port(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--reply-timeout",
-        type=float,
+        type=arguments.positive,
         default=REPLY_TIMEOUT_S,
         help="stop if the board does not answer a command within this many seconds"
         " (default %(default)s)",
