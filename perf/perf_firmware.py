@@ -10,9 +10,9 @@ simulated ATmega2560 (simavr) with the virtual rig's physics. It prints:
   pulse, over repeated trials; target: 500 ms +- one 20 ms servo frame, in every trial;
 - the simulated board's speed in CPU cycles per wall second.
 
-The host's windows are wall-clock seconds while the simulated board runs slower than real
-time, so both flows get the same windows in board time: the firmware's wall windows are the
-board windows divided by the simulator's measured speed (board seconds per wall second).
+The simulated board runs slower than real time when the machine is busy, so the client of
+the firmware flow is timed by the board's clock (``FirmwareRig.board_clock``): both flows
+get the same windows, ramps and timeouts in board seconds.
 ``--smoke`` runs one motor, four calibration loads and one watchdog trial.
 """
 
@@ -22,17 +22,18 @@ import argparse
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from bench.board import WATCHDOG_S
-from bench.client import Limits
+from bench.client import BenchClient, Limits
 from bench.hil.build import missing_tools
 from bench.hil.hands import weights_asked
 from bench.hil.raw import RawLink, watchdog_trial
 from bench.hil.rig import FirmwareRig, FirmwareRigOptions
-from bench.hil.timing import BoardWindows, board_speed, open_slow_client
+from bench.hil.timing import BoardWindows, open_slow_client
 from bench.outputs import fit_rows
 from bench.rig import RigOptions, VirtualRig
 from bench.sensor_cal import DEFAULT_LOADS_G, run_sensor_cal
@@ -56,16 +57,20 @@ def calibrate(
     loads_g: tuple[float, ...],
     stream_ms: int,
     csv_path: Path,
+    clock: Callable[[], float],
 ) -> dict[int, float]:
-    """Sensor calibration, sweep and fit; per motor the worst relative thrust error over
-    :data:`JUDGED_RANGE_US` (within the fit's usable range)."""
+    """Sensor calibration, sweep and fit, the client timed by ``clock`` (the rig's board
+    time); per motor the worst relative thrust error over :data:`JUDGED_RANGE_US` (within
+    the fit's usable range)."""
 
     def hands(prompt: str) -> None:
         asked, grams = weights_asked(prompt)
         if asked:
             rig.place_weights(grams)
 
-    with open_slow_client(rig.port, Limits(slew_us_s=8000)) as client:
+    with BenchClient.open(
+        rig.port, Limits(slew_us_s=8000), log=lambda text: None, clock=clock
+    ) as client:
         client.stream(stream_ms)
         cal = run_sensor_cal(
             client, loads_g, windows.cal_settle_s, windows.cal_average_s, prompt=hands
@@ -113,32 +118,18 @@ def main(argv: list[str] | None = None) -> int:
         tempfile.TemporaryDirectory() as tmp,
         FirmwareRig(vehicle, FirmwareRigOptions(seed=args.seed, time_scale=TIME_SCALE)) as rig,
     ):
-        speed = board_speed(rig.port)
-        print(
-            f"firmware in the loop: {rig.elf.name} on a simulated {rig.board.name}, "
-            f"{speed * rig.board.f_cpu_hz / 1e6:.2f} M cycles per wall second "
-            f"({speed:.2f} x real time)"
-        )
+        print(f"firmware in the loop: {rig.elf.name} on a simulated {rig.board.name}")
         with RawLink(rig.port) as link:
             latencies = [watchdog_trial(rig, link).latency_s for _ in range(trials)]
         held_ms = 0
         with open_slow_client(rig.port) as c:
             held_ms = c.stream()
-        fw = calibrate(
-            rig,
-            vehicle,
-            windows.wall(speed),
-            step_us,
-            motors,
-            loads_g,
-            held_ms,
-            Path(tmp) / "fw.csv",
-        )
-        speed_end = rig.speed_cycles_per_s()
+        flow = (windows, step_us, motors, loads_g, held_ms)
+        fw = calibrate(rig, vehicle, *flow, Path(tmp) / "fw.csv", rig.board_clock)
+        cycles_per_s = rig.speed_cycles_per_s()
+        real_time = cycles_per_s / rig.board.f_cpu_hz
         with VirtualRig(vehicle, RigOptions(seed=args.seed, time_scale=TIME_SCALE)) as virtual:
-            py = calibrate(
-                virtual, vehicle, windows, step_us, motors, loads_g, held_ms, Path(tmp) / "py.csv"
-            )
+            py = calibrate(virtual, vehicle, *flow, Path(tmp) / "py.csv", time.monotonic)
     lo_ms = 1000 * (WATCHDOG_S - SERVO_FRAME_S)
     hi_ms = 1000 * (WATCHDOG_S + SERVO_FRAME_S)
     ms = 1000 * np.array(latencies)
@@ -162,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{diff:6.2f} pts   <= 2 %, <= 0.5 pts  {'PASS' if ok else 'FAIL'}"
         )
     print(
-        f"simulated board: {speed_end / 1e6:.2f} M cycles per wall second over the run "
+        f"simulated board: {cycles_per_s / 1e6:.2f} M cycles per wall second over the run "
+        f"({real_time:.2f} x real time) "
         f"[{time.monotonic() - started:.1f} s]"
     )
     return 0
