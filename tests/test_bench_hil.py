@@ -44,6 +44,7 @@ MISSING = missing_tools()
 needs_toolchain = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
 BENCH = [sys.executable, "-m", "bench.cli"]
 SERVO_FRAME_S = 0.020
+SPEED_MARGIN = 2.0
 ELF_MACHINE_AVR = 83
 SLOW_LINK = [
     "--sample-timeout", "10", "--stuck-window", "10", "--ready-timeout", "10",
@@ -350,7 +351,9 @@ def test_bench_calibrate_against_the_firmware_recovers_the_truth_curves_within_2
     try:
         info = json.loads(emulator.stdout.readline())
         assert info["board"] == "mega2560" and set(info["truth_thrust_n"]) == set("1234")
-        windows = BoardWindows().wall(board_speed(info["port"]))
+        # Windows in board time, stretched by the board's speed, with room for the speed to
+        # halve while the machine's load changes.
+        windows = BoardWindows().wall(board_speed(info["port"]) / SPEED_MARGIN)
         calibrate = subprocess.Popen(
             [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--no-plots",
              "--out-dir", str(tmp_path), "--motors", "1,2", "--pwm-step", "150",
