@@ -45,6 +45,9 @@ SAME_FIT_POINTS = 0.5
 SERVO_FRAME_S = 0.020
 TIME_SCALE = 10.0
 JUDGED_RANGE_US = (1200.0, 1900.0)
+LOADED_HOST_S = 2.0
+"""Late-sample and stuck-sensor windows of both flows: on a busy 2-core machine the host's
+reader thread itself can stall for longer than the client's 0.25 s default."""
 SMOKE_LOADS_G = (50.0, 150.0, 250.0, 350.0)
 
 
@@ -69,7 +72,12 @@ def calibrate(
             rig.place_weights(grams)
 
     with BenchClient.open(
-        rig.port, Limits(slew_us_s=8000), log=lambda text: None, clock=clock
+        rig.port,
+        Limits(slew_us_s=8000),
+        log=lambda text: None,
+        clock=clock,
+        sample_timeout_s=LOADED_HOST_S,
+        stuck_window_s=LOADED_HOST_S,
     ) as client:
         client.stream(stream_ms)
         cal = run_sensor_cal(

@@ -142,13 +142,16 @@ static void pump_pty(void) {
     feeding = 1;
     avr_cycle_timer_register(avr, byte_cycles, feed_byte, NULL);
   }
+  /* What the pty does not take now waits for the next step (a USB serial driver buffers
+   * too); only a full buffer, a host that stopped reading, loses bytes (on_uart_out). */
   size_t sent = 0;
   while (sent < tx_len) {
     ssize_t n = write(master_fd, tx + sent, tx_len - sent);
-    if (n <= 0) break; /* nobody reading: like a UART, the bytes are lost */
+    if (n <= 0) break;
     sent += (size_t)n;
   }
-  tx_len = 0;
+  memmove(tx, tx + sent, tx_len - sent);
+  tx_len -= sent;
 }
 
 /* The board never runs ahead of the wall clock, and after a stall (the machine busy, the
