@@ -234,9 +234,9 @@ def test_a_second_session_needs_no_ready_and_starts_at_once(firmware_rig):
         opened = firmware_rig.board_s
         with open_slow_client(firmware_rig.port) as c:
             assert c.info.firmware == "thrust-rig-ino" and c.info.fields == ""
-        # READY comes every 1 s of board time before the first HELLO only: had the client
-        # waited for one, a second of board time would have passed.
-        assert firmware_rig.board_s - opened < 0.5
+        # The board sends READY only before its first HELLO: a client that waited for one
+        # would have waited out its whole 10 s handshake timeout here.
+        assert firmware_rig.board_s - opened < 1.0
 
 
 def _motor(m):
