@@ -109,6 +109,7 @@ class VirtualRig:
         self._stuck: dict[int, int] = {}
         self._late_until_s = -1.0
         self._truncate_next = False
+        self._plates_pending = False
         self._outbox = bytearray()
         self.closed = False
 
@@ -126,8 +127,12 @@ class VirtualRig:
 
     def place_weights(self, grams: float | None) -> None:
         """What a user's hands do on a manual rig: put ``grams`` on every sensor (None: take
-        the weights off and put the motor plates back)."""
-        self.board.load_g = grams
+        the weights off and put the motor plates back). The weights come off before the
+        plates go back: the sensors unload for a physics step, then the plates load them
+        from zero (so their hysteresis is on the loading branch, as after an automatic
+        ``LOAD,0``)."""
+        self.board.load_g = 0.0 if grams is None else grams
+        self._plates_pending = grams is None
 
     def start(self) -> VirtualRig:
         """Serve in a background thread."""
@@ -211,6 +216,8 @@ class VirtualRig:
                 dt,
                 self.board.load_g,
             )
+            if self._plates_pending:
+                self.board.load_g, self._plates_pending = None, False
             last_phys_s = now
             if self.board.sample_due(now):
                 self._emit_sample(now)

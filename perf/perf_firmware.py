@@ -5,7 +5,9 @@ simulated ATmega2560 (simavr) with the virtual rig's physics. It prints:
 
 - the worst thrust error over 1200-1900 us of a sensor calibration, sweep and fit against
   the firmware, and of the same flow against the Python rig (``bench emulate``), per motor;
-  targets: <= 2 % each, and the two within 0.5 points;
+  targets: <= 2 % each, and the two within 0.5 points. The firmware has no load changer,
+  so its weights are placed by hands (``bench.hil.hands``); the Python rig runs the flow
+  both so (the like-for-like comparison) and with its load changer;
 - the watchdog: board seconds from the host's last line to the end of the first motor-off
   pulse, over repeated trials; target: 500 ms +- one 20 ms servo frame, in every trial;
 - the simulated board's speed in CPU cycles per wall second.
@@ -136,8 +138,12 @@ def main(argv: list[str] | None = None) -> int:
         fw = calibrate(rig, vehicle, *flow, Path(tmp) / "fw.csv", rig.board_clock)
         cycles_per_s = rig.speed_cycles_per_s()
         real_time = cycles_per_s / rig.board.f_cpu_hz
-        with VirtualRig(vehicle, RigOptions(seed=args.seed, time_scale=TIME_SCALE)) as virtual:
-            py = calibrate(virtual, vehicle, *flow, Path(tmp) / "py.csv", time.monotonic)
+        py = {}
+        for hands, supports_load in (("hands", False), ("load changer", True)):
+            options = RigOptions(seed=args.seed, time_scale=TIME_SCALE, supports_load=supports_load)
+            with VirtualRig(vehicle, options) as virtual:
+                csv_path = Path(tmp) / f"py_{supports_load}.csv"
+                py[hands] = calibrate(virtual, vehicle, *flow, csv_path, time.monotonic)
     lo_ms = 1000 * (WATCHDOG_S - SERVO_FRAME_S)
     hi_ms = 1000 * (WATCHDOG_S + SERVO_FRAME_S)
     ms = 1000 * np.array(latencies)
@@ -152,13 +158,18 @@ def main(argv: list[str] | None = None) -> int:
         f"stream: the board holds {held_ms} ms at 115200 baud; windows in board time: "
         f"settle {windows.settle_s} s, average {windows.average_s} s; step {step_us} us"
     )
-    print("motor  firmware max |fit/truth - 1|   python rig   difference   target")
+    print(
+        "max |fit/truth - 1| over 1200-1900 us; the Python rig with weights placed by hands"
+        " (as the firmware's) and with its load changer"
+    )
+    print("motor   firmware   python, hands   difference   python, load changer   target")
     for m in motors:
-        diff = 100 * abs(fw[m] - py[m])
+        diff = 100 * abs(fw[m] - py["hands"][m])
         ok = fw[m] <= TARGET_REL and diff <= SAME_FIT_POINTS
         print(
-            f"{m:>5}  {100 * fw[m]:14.2f} %          {100 * py[m]:6.2f} %   "
-            f"{diff:6.2f} pts   <= 2 %, <= 0.5 pts  {'PASS' if ok else 'FAIL'}"
+            f"{m:>5}  {100 * fw[m]:7.2f} %   {100 * py['hands'][m]:9.2f} %   {diff:6.2f} pts"
+            f"   {100 * py['load changer'][m]:14.2f} %        <= 2 %, <= 0.5 pts"
+            f"  {'PASS' if ok else 'FAIL'}"
         )
     print(
         f"simulated board: {cycles_per_s / 1e6:.2f} M cycles per wall second over the run "
