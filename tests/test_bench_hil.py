@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -45,6 +46,8 @@ needs_toolchain = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
 BENCH = [sys.executable, "-m", "bench.cli"]
 SERVO_FRAME_S = 0.020
 SPEED_MARGIN = 2.0
+SLOWEST_BOARD = 0.2
+CALIBRATE_TIMEOUT_S = 400.0
 ELF_MACHINE_AVR = 83
 SLOW_LINK = [
     "--sample-timeout", "10", "--stuck-window", "10", "--ready-timeout", "10",
@@ -352,15 +355,22 @@ def test_bench_calibrate_against_the_firmware_recovers_the_truth_curves_within_2
         info = json.loads(emulator.stdout.readline())
         assert info["board"] == "mega2560" and set(info["truth_thrust_n"]) == set("1234")
         # Windows in board time, stretched by the board's speed, with room for the speed to
-        # halve while the machine's load changes.
-        windows = BoardWindows().wall(board_speed(info["port"]) / SPEED_MARGIN)
+        # halve while the machine's load changes; a probe caught in a stall does not make
+        # them endless (the board runs at 0.3-1x real time even on a loaded machine).
+        speed = max(board_speed(info["port"]), SLOWEST_BOARD)
+        windows = BoardWindows().wall(speed / SPEED_MARGIN)
         calibrate = subprocess.Popen(
             [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--no-plots",
              "--out-dir", str(tmp_path), "--motors", "1,2", "--pwm-step", "150",
              *windows.cli_options(), "--slew", "8000", *SLOW_LINK],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         )  # fmt: skip
-        log = _answer_weight_prompts(calibrate, emulator)
+        guard = threading.Timer(CALIBRATE_TIMEOUT_S, calibrate.kill)
+        guard.start()
+        try:
+            log = _answer_weight_prompts(calibrate, emulator)
+        finally:
+            guard.cancel()
         report = json.loads(calibrate.stdout.read())
         assert calibrate.wait(timeout=60) == 0, log
     finally:
