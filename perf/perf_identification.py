@@ -1,35 +1,46 @@
-"""Identification within the first figure-eight: motor path, moderate turbulence, sensor noise.
+"""Identification within the first figure-eight, every vehicle of the family: motor path,
+sensor noise, seeds 0-9, light and moderate turbulence.
 
-Targets: mass and principal moments within 0.5 %, inertia tensor norm within 2 %
-(tensor norm: ||I_est - I||_F / ||I||_F), at the end of one figure-eight (ramp 1 s, hold
-0.1 s, period 8 s) flown from a nominal belief 30 % wrong. Judged on the identifier's
-defaults (the paper's lambda = 0.95 and P0 = 1e5 E; the regression models the motors' lag
-with the nominal vehicle file's time constant, a bench-measured belief) over seeds 0..9: the
-seed draws the turbulence and the sensors' noise and turn-on biases, so one lucky seed says
-little. Every seed is printed; PASS only if every seed meets every target.
+Targets (issue 9 part 5): after one figure-eight (ramp 1 s, hold 0.1 s, period 8 s) flown
+from a nominal belief 30 % wrong, in light turbulence the mass and the principal moments
+within 0.5 % and the inertia tensor norm (||I_est - I||_F / ||I||_F) within 2 %; in
+moderate turbulence the mass within 1.1x the gust-drag floor below (or the 0.5 % target
+where the floor is under it) and the inertia to the same targets as in light turbulence.
+Judged on the identifier's defaults (the paper's lambda = 0.95 and P0 = 1e5 E, the lag model
+on the nominal file's time constant, the actuation parameters of
+:mod:`companion.identification`) for every seed: the seed draws the turbulence and the
+sensors' noise and turn-on biases, so one lucky seed says little. PASS only if every seed of
+every vehicle meets every target.
+
+Vehicles: ``--vehicle NAME`` (repeatable, or a comma list) from the vehicle family (each a
+truth file the plant flies and a nominal file the companion believes), default all of them;
+``--truth FILE --nominal FILE`` flies one pair of files instead.
 
 Two starts, each judged: ``hover`` (airborne at the eight's start, the identifier sees the
 hold and one eight) and ``takeoff`` (from the ground as ``companion fly`` flies: the
 identifier also sees the climb, through the lowest, roughest air). ``--start`` picks one.
 
-Beside each seed's mass error the script prints the floor the turbulence sets: the
-identifier models drag on the ground velocity (the wind is unknown to the companion), so
-the drag of the gusts is an unmodelled force. Its mean over the flight, projected on the
-mass regressor and weighted as the identifier's forgetting weights the data
+The floors. The identifier models drag on the ground velocity (the wind is unknown to the
+companion), so the drag of the gusts is an unmodelled force. Its mean over the flight,
+projected on the mass regressor and weighted as the identifier's forgetting weights the data
 (:func:`gust_drag_floor`, computed from the truth: an evaluation, not something the
 companion could know), is the mass error the gusts alone leave a least-squares estimate on
-the same data. The identifier's error sits at it; where it is above the target, only
-knowing the wind (or flying longer) would bring the mass within it.
-
-``--turbulence`` flies another preset; ``--compare`` adds the same seeds without the lag
-model (command_lag_s = 0) for comparison (printed, not judged).
+the same data; it is printed beside each seed's mass error. The inertia has no such floor
+from the wind: the drag acts at the centre of mass (the plant's model, eq 8), so the gusts
+exert no moment and the rotation rows see the wind only through the motion it causes, which
+they model exactly; what limits the inertia is the sensors' noise and the excitation of one
+eight.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -37,13 +48,62 @@ from companion.identification import IdentifierConfig
 from companion.model import drag_force_nwu
 from companion.vehicle import Vehicle, default_nominal_path, default_truth_path, load_vehicle
 from sitl.harness import STARTS, FlightConfig, run_flight
-from sitl.wind import PRESET_W20_KT
 
 TARGET_MASS = 0.005
 TARGET_PRINCIPAL = 0.005
 TARGET_NORM = 0.02
+FLOOR_FACTOR = 1.1
+"""In moderate turbulence the mass must be within this factor of the gust-drag floor."""
 SEEDS = tuple(range(10))
 PARAM_ERROR = 0.3
+TURBULENCES = ("light", "moderate")
+SMOKE_DURATION_S = 2.0
+
+
+def family() -> dict[str, tuple[str, str]]:
+    """The vehicles judged: name -> (truth file, nominal file)."""
+    return {"paper": (str(default_truth_path()), str(default_nominal_path()))}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One flight of the benchmark."""
+
+    vehicle: str
+    truth_path: str
+    nominal_path: str
+    start: str
+    turbulence: str
+    seed: int
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """A flight's errors (relative) and its floor."""
+
+    case: Case
+    mass: float
+    principal_max: float
+    tensor_norm: float
+    product_max: float
+    floor: float
+    com_offset_xy_flu_m: tuple[float, float] | None
+
+    @property
+    def mass_limit(self) -> float:
+        """The mass error this flight is judged against."""
+        if self.case.turbulence == "moderate":
+            return max(TARGET_MASS, FLOOR_FACTOR * self.floor)
+        return TARGET_MASS
+
+    @property
+    def ok(self) -> bool:
+        return (
+            self.mass <= self.mass_limit
+            and self.principal_max <= TARGET_PRINCIPAL
+            and self.tensor_norm <= TARGET_NORM
+        )
 
 
 def _verdict(ok: bool) -> str:
@@ -79,76 +139,134 @@ def gust_drag_floor(
     return num / (truth.mass_kg * den) if den > 0.0 else math.nan
 
 
-def run_seeds(
-    label: str,
-    ident: IdentifierConfig,
-    seeds: tuple[int, ...],
-    turbulence: str,
-    duration_s: float,
-    start: str = "hover",
-) -> int:
-    """Fly every seed, print its figures; return how many seeds met every target."""
-    passed = 0
-    above_floor = 0
-    worst = {"mass": 0.0, "principal_max": 0.0, "tensor_norm": 0.0}
-    truth = load_vehicle(default_truth_path())
-    for seed in seeds:
-        cfg = FlightConfig(turbulence=turbulence, sensor_noise=True, param_error=PARAM_ERROR,
-                           duration_s=duration_s, identifier=ident, seed=seed,
-                           start=start, record=True)  # fmt: skip
-        result = run_flight(cfg)
-        e = result.summary["identification_error"]
-        floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
-        above_floor += floor > TARGET_MASS
-        ok_m = e["mass"] <= TARGET_MASS
-        ok_p = e["principal_max"] <= TARGET_PRINCIPAL
-        ok_n = e["tensor_norm"] <= TARGET_NORM
-        passed += ok_m and ok_p and ok_n
-        for key in worst:
-            worst[key] = max(worst[key], e[key])
-        print(
-            f"[{label}, {start}, {turbulence}, seed {seed}, {duration_s:.1f} s] "
-            f"mass {e['mass']:.2%} (<= 0.5 %) {_verdict(ok_m)} (gust-drag floor {floor:.2%}); "
-            f"principal max {e['principal_max']:.2%} (<= 0.5 %) {_verdict(ok_p)}; "
-            f"tensor norm {e['tensor_norm']:.2%} (<= 2 %) {_verdict(ok_n)}; "
-            f"products max {e['product_max']:.0%}"
-        )
-    print(
-        f"[{label}, {start}, {turbulence}] {passed}/{len(seeds)} seeds pass; worst: mass "
-        f"{worst['mass']:.2%}, principal max {worst['principal_max']:.2%}, "
-        f"tensor norm {worst['tensor_norm']:.2%}; the gust-drag floor alone is above the mass "
-        f"target on {above_floor}/{len(seeds)} seeds"
+def fly(case: Case) -> Outcome:
+    """Fly one case on the identifier's defaults; its errors and floor."""
+    ident = IdentifierConfig()
+    cfg = FlightConfig(
+        truth_path=case.truth_path, nominal_path=case.nominal_path, turbulence=case.turbulence,
+        sensor_noise=True, param_error=PARAM_ERROR, duration_s=case.duration_s,
+        identifier=ident, seed=case.seed, start=case.start, record=True,
+    )  # fmt: skip
+    result = run_flight(cfg)
+    e = result.summary["identification_error"]
+    truth = load_vehicle(case.truth_path)
+    floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
+    com = result.summary["identified"].get("com_offset_xy_flu_m")
+    return Outcome(
+        case=case, mass=e["mass"], principal_max=e["principal_max"],
+        tensor_norm=e["tensor_norm"], product_max=e["product_max"], floor=floor,
+        com_offset_xy_flu_m=None if com is None else (com[0], com[1]),
+    )  # fmt: skip
+
+
+def _line(o: Outcome) -> str:
+    c = o.case
+    mass_rule = f"<= {o.mass_limit:.2%}, 1.1x floor" if c.turbulence == "moderate" else "<= 0.5 %"
+    com = (
+        ""
+        if o.com_offset_xy_flu_m is None
+        else f"; CoM offset ({o.com_offset_xy_flu_m[0] * 1e3:+.2f}, "
+        f"{o.com_offset_xy_flu_m[1] * 1e3:+.2f}) mm"
     )
-    return passed
+    return (
+        f"[{c.vehicle}, {c.start}, {c.turbulence}, seed {c.seed}, {c.duration_s:.1f} s] "
+        f"mass {o.mass:.2%} ({mass_rule}) {_verdict(o.mass <= o.mass_limit)} "
+        f"(gust-drag floor {o.floor:.2%}); "
+        f"principal max {o.principal_max:.2%} (<= 0.5 %) "
+        f"{_verdict(o.principal_max <= TARGET_PRINCIPAL)} (floor 0); "
+        f"tensor norm {o.tensor_norm:.2%} (<= 2 %) {_verdict(o.tensor_norm <= TARGET_NORM)}; "
+        f"products max {o.product_max:.0%}{com}"
+    )
+
+
+def _summary(label: str, outcomes: list[Outcome]) -> str:
+    passed = sum(o.ok for o in outcomes)
+    return (
+        f"[{label}] {passed}/{len(outcomes)} seeds pass; worst: mass "
+        f"{max(o.mass for o in outcomes):.2%} (floor up to {max(o.floor for o in outcomes):.2%}), "
+        f"principal max {max(o.principal_max for o in outcomes):.2%}, "
+        f"tensor norm {max(o.tensor_norm for o in outcomes):.2%}"
+    )
+
+
+def _vehicle_names(values: list[str] | None, known: dict[str, tuple[str, str]]) -> list[str]:
+    if not values:
+        return list(known)
+    names = [n.strip() for v in values for n in v.split(",") if n.strip()]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"unknown vehicle {', '.join(unknown)}; the family: {', '.join(known)}")
+    return names
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--smoke", action="store_true", help="a very short run (one seed, 2 s)")
-    parser.add_argument("--turbulence", default="moderate", choices=sorted(PRESET_W20_KT))
-    parser.add_argument("--compare", action="store_true", help="also without the lag model")
+    parser.add_argument(
+        "--smoke", action="store_true",
+        help="a very short run: seed 0, 2 s, light turbulence, hover start, first vehicle",
+    )  # fmt: skip
+    parser.add_argument(
+        "--vehicle", action="append", metavar="NAME",
+        help="a vehicle of the family (repeatable, or a comma list; default: all)",
+    )  # fmt: skip
+    parser.add_argument("--truth", metavar="FILE", help="fly this truth file (with --nominal)")
+    parser.add_argument("--nominal", metavar="FILE", help="the belief for --truth")
+    parser.add_argument("--turbulence", choices=(*TURBULENCES, "both"), default="both")
     parser.add_argument("--start", choices=(*STARTS, "both"), default="both")
+    parser.add_argument(
+        "--jobs", type=int, default=min(2, os.cpu_count() or 1), metavar="N",
+        help="flights in parallel (default: 2)",
+    )  # fmt: skip
     args = parser.parse_args()
+    if (args.truth is None) != (args.nominal is None):
+        parser.error("--truth and --nominal go together")
+    if args.jobs < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.truth is not None:
+        for path in (args.truth, args.nominal):
+            if not Path(path).is_file():
+                parser.error(f"no such vehicle file: {path}")
+        known = {Path(args.truth).stem: (args.truth, args.nominal)}
+    else:
+        known = family()
+    names = _vehicle_names(args.vehicle, known)
     base = FlightConfig()
-    duration = 2.0 if args.smoke else base.ramp_s + 0.1 + base.period_s  # one figure-eight
-    seeds = (0,) if args.smoke else SEEDS
-    tau = load_vehicle(default_nominal_path()).time_constant_s
-    starts = STARTS if args.start == "both" else (args.start,)
-    verdicts = {}
-    for start in starts:
-        passed = run_seeds(
-            f"defaults: lag model {tau * 1000:.0f} ms", IdentifierConfig(), seeds,
-            args.turbulence, duration, start,
-        )  # fmt: skip
-        verdicts[start] = passed == len(seeds)
-        if args.compare:
-            run_seeds("no lag model", IdentifierConfig(command_lag_s=0.0), seeds,
-                      args.turbulence, duration, start)  # fmt: skip
-    if not args.smoke:
-        for start, ok in verdicts.items():
-            print(f"identification within the first figure-eight over {len(seeds)} seeds "
-                  f"({args.turbulence} turbulence, start {start}): {_verdict(ok)}")  # fmt: skip
-    return 0 if all(verdicts.values()) or args.smoke else 1
+    duration = base.ramp_s + 0.1 + base.period_s  # one figure-eight
+    seeds, starts = SEEDS, STARTS if args.start == "both" else (args.start,)
+    turbulences = TURBULENCES if args.turbulence == "both" else (args.turbulence,)
+    if args.smoke:
+        names, seeds, starts, duration = names[:1], (0,), ("hover",), SMOKE_DURATION_S
+        turbulences = ("light",)
+    cases = [
+        Case(name, *known[name], start, turb, seed, duration)
+        for name in names for turb in turbulences for start in starts for seed in seeds
+    ]  # fmt: skip
+    if args.jobs == 1:
+        outcomes = [fly(c) for c in cases]
+    else:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            outcomes = list(pool.map(fly, cases))
+    for o in outcomes:
+        print(_line(o))
+    verdicts = []
+    for name in names:
+        for turb in turbulences:
+            for start in starts:
+                group = [
+                    o for o in outcomes
+                    if (o.case.vehicle, o.case.turbulence, o.case.start) == (name, turb, start)
+                ]  # fmt: skip
+                print(_summary(f"{name}, {start}, {turb}", group))
+                verdicts.append(all(o.ok for o in group))
+    if args.smoke:
+        return 0
+    ok = all(verdicts)
+    print(
+        f"identification within the first figure-eight, {len(names)} vehicle(s) x "
+        f"{len(seeds)} seeds x {len(starts)} start(s) x {len(turbulences)} turbulence(s): "
+        f"{_verdict(ok)}"
+    )
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
