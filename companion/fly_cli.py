@@ -19,6 +19,8 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from companion import arguments
+
 DESCRIPTION = (
     "Fly the paper's figure-eight with an (adaptive) controller over MAVLink: heartbeat, "
     "message intervals, setpoint streaming, OFFBOARD (PX4) or GUIDED (ArduCopter), arm, "
@@ -28,8 +30,19 @@ DESCRIPTION = (
 
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
 DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate"}
+DISARMED_HEARTBEAT_WAIT_S = 3.0
+"""How long --apply-rate-params waits for a heartbeat that says disarmed."""
 EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
+
+
+def _connect_url(text: str) -> str:
+    from companion.connect_url import ConnectUrlError, check_connect_url
+
+    try:
+        return check_connect_url(text)
+    except ConnectUrlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,12 +51,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "--connect",
+        type=_connect_url,
         default=DEFAULT_URL,
         metavar="URL",
         help="pymavlink connection: udpin:HOST:PORT (listen: the vehicle sends first), "
         "udpout:HOST:PORT (send first), tcp:HOST:PORT or a serial device",
     )
-    parser.add_argument("--baud", type=int, default=57600, help="serial baud rate, bit/s")
+    parser.add_argument(
+        "--baud", type=arguments.baud, default=57600, help="serial baud rate, bit/s"
+    )
     parser.add_argument(
         "--controller",
         default="inverse-dynamics",
@@ -63,7 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="motors",
         help="motors: HIL_ACTUATOR_CONTROLS per motor (full identification; PX4 SITL only, "
         "refused on ArduPilot); attitude: SET_ATTITUDE_TARGET with normalised thrust (mass "
-        "only)",
+        "and inertia from the stack's motor outputs, see --motor-outputs)",
     )
     parser.add_argument(
         "--autopilot",
@@ -78,8 +94,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
     )
     parser.add_argument(
-        "--param-error",
+        "--motor-outputs",
+        choices=("auto", "off"),
+        default="auto",
+        help="attitude path: auto asks for the stack's motor outputs (PX4 "
+        "ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW) and, when they come at >= 20 Hz, "
+        "identifies mass and inertia from them; off identifies the mass only",
+    )
+    parser.add_argument(
+        "--motor-output-rate",
         type=float,
+        default=250.0,
+        metavar="HZ",
+        help="rate asked for the motor outputs, Hz",
+    )
+    parser.add_argument(
+        "--write-rate-params",
+        metavar="FILE",
+        help="write the flight controller's rate-loop gains scaled to the identified inertia: "
+        "a QGroundControl .params file (PX4) or a Mission Planner .parm file (ArduPilot), "
+        "for review; nothing is set on the vehicle",
+    )
+    parser.add_argument(
+        "--apply-rate-params",
+        action="store_true",
+        help="after the flight (landed, disarmed), set those rate-loop gains on the vehicle "
+        "with PARAM_SET and read each one back; off unless given",
+    )
+    parser.add_argument(
+        "--param-error",
+        type=arguments.param_error,
         default=0.0,
         metavar="E",
         help="relative error of the belief: its mass and inertia scaled by 1+E (0.3: 30 %% "
@@ -87,21 +131,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--duration",
-        type=float,
+        type=arguments.duration,
         metavar="S",
         help="trajectory time in s (hold + eights + ramp; default one eight)",
     )
     parser.add_argument(
-        "--size", type=float, default=3.0, metavar="M", help="eight's extent north, m"
+        "--size", type=arguments.distance, default=3.0, metavar="M", help="eight's extent north, m"
     )
     parser.add_argument(
-        "--period", type=float, default=8.0, metavar="S", help="one eight at speed, s"
+        "--period", type=arguments.positive, default=8.0, metavar="S", help="one eight at speed, s"
     )
     parser.add_argument(
-        "--altitude", type=float, default=1.5, metavar="M", help="eight's height, m"
+        "--altitude", type=arguments.distance, default=1.5, metavar="M", help="eight's height, m"
     )
     parser.add_argument(
-        "--control-rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz"
+        "--control-rate",
+        type=arguments.control_rate,
+        default=250.0,
+        metavar="HZ",
+        help="control rate, Hz",
     )
     parser.add_argument(
         "--lockstep",
@@ -109,11 +157,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="flag HIL_ACTUATOR_CONTROLS as lock-step (a lock-step simulator)",
     )
     parser.add_argument(
-        "--wait", type=float, default=30.0, metavar="S", help="wait for the vehicle's heartbeat, s"
+        "--wait",
+        type=arguments.duration,
+        default=30.0,
+        metavar="S",
+        help="wait for the vehicle's heartbeat, s",
     )
     parser.add_argument(
         "--stale-timeout",
-        type=float,
+        type=arguments.positive,
         default=1.0,
         metavar="S",
         help="wall seconds without fresh telemetry before the failsafe",
@@ -121,7 +173,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--log", metavar="PATH", help="write PATH.tlog (all MAVLink) and PATH.csv (per tick)"
     )
+    add_signing_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_signing_argument(parser: argparse.ArgumentParser) -> None:
+    """``--signing-key FILE``: MAVLink 2 signing with the vehicle."""
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing: sign every frame and accept only frames signed with the "
+        "32-byte key in FILE (64 hexadecimal digits, readable by its owner only); unsigned "
+        "and wrongly signed frames are dropped and counted",
+    )
+
+
+def link_signing(path: str | None) -> Any:
+    """The :class:`~companion.signing.LinkSigning` of ``--signing-key`` (None without one);
+    a bad key file is an :class:`InputError`."""
+    if not path:
+        return None
+    from companion.signing import LinkSigning, SigningKeyError, load_key
+
+    try:
+        return LinkSigning(load_key(path))
+    except SigningKeyError as exc:
+        raise InputError(str(exc)) from exc
 
 
 def _factory(name: str, output: str) -> Any:
@@ -143,6 +220,23 @@ def _factory(name: str, output: str) -> Any:
         raise ValueError(f"--controller {name}: {exc}") from exc
 
 
+def _applied_factory(name: str) -> Any:
+    """The (vehicle, kind) -> adaptive law fed with the vehicle's motor outputs, for a
+    built-in ``--controller`` (None for MODULE:FACTORY: the attitude path then identifies
+    the mass only)."""
+    if name not in CONTROLLERS:
+        return None
+    from companion.controllers import make_controller
+    from companion.identification import IdentifierConfig
+    from companion.motor_outputs import identifier_for_motor_outputs
+
+    def build(vehicle: Any, kind: str) -> Any:
+        ident = identifier_for_motor_outputs(IdentifierConfig(), kind)
+        return make_controller(name, vehicle, True, applied_input=True, identifier=ident)
+
+    return build
+
+
 def trajectory_for(duration_s: float | None, size_m: float, period_s: float, altitude_m: float):
     """The figure-eight; ``duration_s`` sets the (possibly fractional) number of laps."""
     from companion.trajectory import FigureEight
@@ -160,6 +254,7 @@ def trajectory_for(duration_s: float | None, size_m: float, period_s: float, alt
 
 def summary_lines(result: dict[str, Any]) -> list[str]:
     """A human summary of a flight's JSON result."""
+    from companion.evaluation import saturation_line
 
     def num(key: str, fmt: str) -> str:
         value = result.get(key)
@@ -173,6 +268,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         f"(x{num('realtime_factor', '.1f')}), overruns {result['overruns']}",
         f"saturation: {num('saturation_fraction', '.3f')} of trajectory ticks",
     ]
+    if result.get("saturation_s") is not None:
+        lines.append(saturation_line(result["saturation_s"]))
     ident = result.get("identified")
     truth = result.get("truth")
     if ident is not None:
@@ -186,11 +283,11 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             if truth is not None:
                 row += f"   true {truth['inertia_kg_m2'][i][j]: .6f}"
             lines.append(row)
-    err = result.get("identification_error")
+    err = result.get("identification_error_pct")
     if err is not None:
         lines.append(
-            "identification error: mass {mass:.2%}, principal max {principal_max:.2%}, "
-            "products max {product_max:.2%}, tensor norm {tensor_norm:.2%}".format(**err)
+            "identification error: mass {mass:.2f} %, principal max {principal_max:.2f} %, "
+            "products max {product_max:.2f} %, tensor norm {tensor_norm:.2f} %".format(**err)
         )
     for event in result.get("failsafes", []):
         lines.append(f"failsafe: {event['kind']} ({event['detail']}) -> {event['action']}")
@@ -216,7 +313,7 @@ def fly(
         if args.param_error:
             nominal = nominal.with_param_error(args.param_error)
     except VehicleFileError as exc:
-        raise _InputError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     try:
         factory = _factory(args.controller, args.output)
         trajectory = trajectory_for(args.duration, args.size, args.period, args.altitude)
@@ -228,27 +325,39 @@ def fly(
             stale_timeout_wall_s=args.stale_timeout,
             # Callers that build their own namespace (companion demo) leave the choice to auto.
             autopilot=getattr(args, "autopilot", AUTOPILOT_AUTO),
+            motor_outputs=getattr(args, "motor_outputs", "auto"),
+            motor_output_rate_hz=getattr(args, "motor_output_rate", 250.0),
         )
     except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
-        raise _InputError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     log = None
     if args.log and link is None:
         try:
-            log = FlightLog(args.log)
+            log = FlightLog(args.log, sim_time=args.lockstep)
         except FlightLogError as exc:
-            raise _InputError(str(exc)) from exc
+            raise InputError(str(exc)) from exc
     if link is None:
         try:
-            link = Link(args.connect, baud=args.baud, log=log)
-        except ConnectError as exc:
+            link = Link(
+                args.connect,
+                baud=args.baud,
+                log=log,
+                signing=link_signing(getattr(args, "signing_key", None)),
+            )
+        except (ConnectError, InputError) as exc:
             if log is not None:
                 log.close()
-            raise _InputError(str(exc)) from exc
+            raise InputError(str(exc)) from exc
     else:
         log = link.log
     try:
-        runtime = FlightRuntime(link, nominal, trajectory, factory, config, log=log)
+        runtime = FlightRuntime(
+            link, nominal, trajectory, factory, config, log=log,
+            applied_factory=_applied_factory(args.controller),
+        )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
+        if getattr(args, "apply_rate_params", False):
+            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal)
     finally:
         link.close()
         if log is not None:
@@ -267,7 +376,7 @@ def fly(
     return report.exit_code, result
 
 
-class _InputError(Exception):
+class InputError(Exception):
     """Bad options or files: reported as one line, exit code 1."""
 
 
@@ -275,14 +384,99 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion fly``."""
     try:
         code, result = fly(args)
-    except _InputError as exc:
+    except InputError as exc:
         print(f"companion fly: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    path = getattr(args, "write_rate_params", None)
+    if path:
+        result["rate_params"] = write_rate_params(path, result)
     if args.json:
         print(json.dumps(finite_or_none(result), allow_nan=False, default=_json_default))
+    elif no_vehicle(result):
+        # nothing flew: the failsafe line already said why; an all-n/a summary adds nothing
+        event = result["failsafes"][0]
+        print(f"companion fly: {event['detail']}; nothing flown", file=sys.stderr)
     else:
         print("\n".join(summary_lines(result)))
     return code
+
+
+def proposed_rate_gains(
+    stack: str, identified: Any, healthy: bool | None, nominal_inertia: Any
+) -> dict[str, float]:
+    """The stack's rate gains scaled to the identified moments (companion.rate_params);
+    RateParamsError when there is no healthy estimate to scale them to."""
+    from companion.rate_params import RateParamsError, scaled_rate_gains
+
+    if identified is None or not healthy:
+        raise RateParamsError("no healthy inertia estimate")
+    ident = [float(identified[i][i]) for i in range(3)]
+    tuned = [float(nominal_inertia[i][i]) for i in range(3)]
+    return scaled_rate_gains(stack, ident, tuned)
+
+
+def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
+    """Set the proposed rate gains on the vehicle, each read back, once it has landed and
+    disarmed; what was set (or why not) for the result."""
+    from companion.link import LinkError
+    from companion.rate_params import RateParamsError
+
+    done: dict[str, Any] = {"applied": {}, "error": None}
+    vehicle = link.vehicle
+    # the heartbeat that says disarmed may still be on its way after the disarm's ACK
+    deadline = link.clock() + DISARMED_HEARTBEAT_WAIT_S
+    while vehicle is not None and vehicle.armed and link.clock() < deadline:
+        link.recv(0.05)
+    if report.outcome != "landed and disarmed" or vehicle is None or vehicle.armed:
+        done["error"] = f"not landed and disarmed ({report.outcome})"
+    else:
+        est = report.identified
+        try:
+            gains = proposed_rate_gains(
+                report.extra.get("autopilot", "px4"),
+                None if est is None else est.inertia_kg_m2,
+                None if est is None else est.healthy,
+                nominal.inertia_kg_m2,
+            )
+            for name, value in gains.items():
+                done["applied"][name] = link.set_param(name, value)
+        except (RateParamsError, LinkError, ValueError) as exc:
+            done["error"] = str(exc)
+    if done["error"]:
+        print(f"companion fly: rate parameters not applied: {done['error']}", file=sys.stderr)
+    return done
+
+
+def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
+    """Write the rate-loop gains scaled to the identified inertia (companion.rate_params)
+    for the flight's stack; returns what was done, for the result (a problem is said on
+    stderr in one line and nothing is written)."""
+    from companion.rate_params import RateParamsError, parameter_file_text
+
+    ident = result.get("identified")
+    stack = result.get("autopilot", "px4")
+    done: dict[str, Any] = {"path": path, "written": False}
+    try:
+        gains = proposed_rate_gains(
+            stack,
+            None if ident is None else ident["inertia_kg_m2"],
+            result.get("identifier_healthy"),
+            result["nominal"]["inertia_kg_m2"],
+        )
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(parameter_file_text(stack, gains))
+        done["written"] = True
+    except (RateParamsError, OSError) as exc:
+        done["reason"] = str(exc)
+    if not done["written"]:
+        print(f"companion fly: rate parameters not written: {done['reason']}", file=sys.stderr)
+    return done
+
+
+def no_vehicle(result: dict[str, Any]) -> bool:
+    """True when the flight ended before any vehicle answered."""
+    failsafes = result.get("failsafes", [])
+    return bool(failsafes) and failsafes[0]["kind"] == "no vehicle"
 
 
 def finite_or_none(value: Any) -> Any:

@@ -30,6 +30,19 @@ from the wind: the drag acts at the centre of mass (the plant's model, eq 8), so
 exert no moment and the rotation rows see the wind only through the motion it causes, which
 they model exactly; what limits the inertia is the sensors' noise and the excitation of one
 eight.
+
+``--turbulence`` flies one preset; ``--compare`` adds the same seeds without the lag model
+(command_lag_s = 0) for comparison (printed, not judged).
+
+``--output attitude`` judges the attitude path (SET_ATTITUDE_TARGET to the SITL's PX4-like
+attitude loop), where the identifier is fed with the flight controller's reported motor
+outputs (``--motor-outputs pwm``: ACTUATOR_OUTPUT_STATUS / SERVO_OUTPUT_RAW, the lag model on;
+``rpm``: ESC_STATUS, measured speeds, the lag model off) at ``--motor-output-rate`` Hz,
+``--motor-output-latency`` s later than the states (see :mod:`companion.motor_outputs`).
+Targets there: mass 0.5 %, principal moments 1 %, tensor norm 3 % with the outputs at 100 Hz
+or more; principal 2 %, norm 5 % below (ArduPilot's SRx_ streams stop at 50 Hz). The same
+seeds are also flown without motor outputs (the mass-only attitude path as it was) and the
+tracking ratio printed: judged against 1.05.
 """
 
 from __future__ import annotations
@@ -39,15 +52,16 @@ import math
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from companion.identification import IdentifierConfig
 from companion.model import drag_force_nwu
-from companion.vehicle import Vehicle, default_nominal_path, default_truth_path, load_vehicle
-from sitl.harness import STARTS, FlightConfig, run_flight
+from companion.motor_outputs import KIND_PWM, KIND_RPM
+from companion.vehicle import FAMILY, Vehicle, family_paths, load_vehicle
+from sitl.harness import OUTPUTS, STARTS, FlightConfig, run_flight
 
 TARGET_MASS = 0.005
 TARGET_PRINCIPAL = 0.005
@@ -58,11 +72,22 @@ SEEDS = tuple(range(10))
 PARAM_ERROR = 0.3
 TURBULENCES = ("light", "moderate")
 SMOKE_DURATION_S = 2.0
+MOTOR_TARGETS = (TARGET_MASS, TARGET_PRINCIPAL, TARGET_NORM)
+ATTITUDE_TARGETS = (0.005, 0.01, 0.03)
+"""Attitude path, motor outputs at FAST_OUTPUTS_HZ or more: mass, principal max, tensor norm."""
+ATTITUDE_TARGETS_SLOW = (0.005, 0.02, 0.05)
+FAST_OUTPUTS_HZ = 100.0
+TRACKING_RATIO_MAX = 1.05
+"""Attitude path: rms tracking with the motor outputs over the mass-only path's, at most."""
 
 
 def family() -> dict[str, tuple[str, str]]:
-    """The vehicles judged: name -> (truth file, nominal file)."""
-    return {"paper": (str(default_truth_path()), str(default_nominal_path()))}
+    """The vehicles judged (:data:`companion.vehicle.FAMILY`): name -> (truth, nominal)."""
+    out = {}
+    for name in FAMILY:
+        truth, nominal = family_paths(name)
+        out[name] = (str(truth), str(nominal))
+    return out
 
 
 @dataclass(frozen=True)
@@ -76,6 +101,12 @@ class Case:
     turbulence: str
     seed: int
     duration_s: float
+    targets: tuple[float, float, float] = MOTOR_TARGETS
+    """mass (light turbulence), principal max, tensor norm."""
+    flight: tuple[tuple[str, object], ...] = ()
+    """Further :class:`FlightConfig` settings (the output path and its motor outputs)."""
+    lag_model: bool = True
+    label: str = ""
 
 
 @dataclass(frozen=True)
@@ -89,20 +120,23 @@ class Outcome:
     product_max: float
     floor: float
     com_offset_xy_flu_m: tuple[float, float] | None
+    rms_m: float
 
     @property
     def mass_limit(self) -> float:
         """The mass error this flight is judged against."""
+        target = self.case.targets[0]
         if self.case.turbulence == "moderate":
-            return max(TARGET_MASS, FLOOR_FACTOR * self.floor)
-        return TARGET_MASS
+            return max(target, FLOOR_FACTOR * self.floor)
+        return target
 
     @property
     def ok(self) -> bool:
+        _, target_p, target_n = self.case.targets
         return (
             self.mass <= self.mass_limit
-            and self.principal_max <= TARGET_PRINCIPAL
-            and self.tensor_norm <= TARGET_NORM
+            and self.principal_max <= target_p
+            and self.tensor_norm <= target_n
         )
 
 
@@ -141,14 +175,14 @@ def gust_drag_floor(
 
 def fly(case: Case) -> Outcome:
     """Fly one case on the identifier's defaults; its errors and floor."""
-    ident = IdentifierConfig()
+    ident = IdentifierConfig() if case.lag_model else IdentifierConfig(command_lag_s=0.0)
     cfg = FlightConfig(
         truth_path=case.truth_path, nominal_path=case.nominal_path, turbulence=case.turbulence,
         sensor_noise=True, param_error=PARAM_ERROR, duration_s=case.duration_s,
-        identifier=ident, seed=case.seed, start=case.start, record=True,
+        identifier=ident, seed=case.seed, start=case.start, record=True, **dict(case.flight),
     )  # fmt: skip
     result = run_flight(cfg)
-    e = result.summary["identification_error"]
+    e = {k: v / 100 for k, v in result.summary["identification_error_pct"].items()}
     truth = load_vehicle(case.truth_path)
     floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
     com = result.summary["identified"].get("com_offset_xy_flu_m")
@@ -156,12 +190,18 @@ def fly(case: Case) -> Outcome:
         case=case, mass=e["mass"], principal_max=e["principal_max"],
         tensor_norm=e["tensor_norm"], product_max=e["product_max"], floor=floor,
         com_offset_xy_flu_m=None if com is None else (com[0], com[1]),
+        rms_m=result.summary["rms_position_error_m"],
     )  # fmt: skip
 
 
 def _line(o: Outcome) -> str:
     c = o.case
-    mass_rule = f"<= {o.mass_limit:.2%}, 1.1x floor" if c.turbulence == "moderate" else "<= 0.5 %"
+    _, target_p, target_n = c.targets
+    mass_rule = (
+        f"<= {o.mass_limit:.2%}, 1.1x floor"
+        if c.turbulence == "moderate"
+        else f"<= {c.targets[0]:.1%}"
+    )
     com = (
         ""
         if o.com_offset_xy_flu_m is None
@@ -169,13 +209,15 @@ def _line(o: Outcome) -> str:
         f"{o.com_offset_xy_flu_m[1] * 1e3:+.2f}) mm"
     )
     return (
-        f"[{c.vehicle}, {c.start}, {c.turbulence}, seed {c.seed}, {c.duration_s:.1f} s] "
+        f"[{c.vehicle}{c.label}, {c.start}, {c.turbulence}, seed {c.seed}, "
+        f"{c.duration_s:.1f} s] "
         f"mass {o.mass:.2%} ({mass_rule}) {_verdict(o.mass <= o.mass_limit)} "
         f"(gust-drag floor {o.floor:.2%}); "
-        f"principal max {o.principal_max:.2%} (<= 0.5 %) "
-        f"{_verdict(o.principal_max <= TARGET_PRINCIPAL)} (floor 0); "
-        f"tensor norm {o.tensor_norm:.2%} (<= 2 %) {_verdict(o.tensor_norm <= TARGET_NORM)}; "
-        f"products max {o.product_max:.0%}{com}"
+        f"principal max {o.principal_max:.2%} (<= {target_p:.1%}) "
+        f"{_verdict(o.principal_max <= target_p)} (floor 0); "
+        f"tensor norm {o.tensor_norm:.2%} (<= {target_n:.1%}) "
+        f"{_verdict(o.tensor_norm <= target_n)}; "
+        f"products max {o.product_max:.0%}{com}; rms tracking {o.rms_m * 1000:.1f} mm"
     )
 
 
@@ -187,6 +229,32 @@ def _summary(label: str, outcomes: list[Outcome]) -> str:
         f"principal max {max(o.principal_max for o in outcomes):.2%}, "
         f"tensor norm {max(o.tensor_norm for o in outcomes):.2%}"
     )
+
+
+def _variants(args: argparse.Namespace) -> list[Case]:
+    """The flights per vehicle, start, turbulence and seed (templates: those fields unset):
+    the judged one first; on the attitude path the mass-only path as its tracking
+    reference; with ``--compare`` the same without the lag model."""
+    blank = Case("", "", "", "", "", 0, 0.0)
+    if args.output != "attitude":
+        variants = [blank]
+    else:
+        flight = (("output", "attitude"), ("motor_outputs", args.motor_outputs),
+                  ("motor_output_rate_hz", args.motor_output_rate),
+                  ("motor_output_latency_s", args.motor_output_latency))  # fmt: skip
+        fast = args.motor_output_rate >= FAST_OUTPUTS_HZ
+        targets = ATTITUDE_TARGETS if fast else ATTITUDE_TARGETS_SLOW
+        label = (f", attitude, {args.motor_outputs} at {args.motor_output_rate:g} Hz, "
+                 f"{args.motor_output_latency * 1000:g} ms late")  # fmt: skip
+        variants = [
+            replace(blank, targets=targets, flight=flight, label=label),
+            replace(blank, targets=targets, label=", attitude, no motor outputs (mass only)",
+                    flight=(("output", "attitude"), ("motor_outputs", "none"))),
+        ]  # fmt: skip
+    if args.compare:
+        judged = variants[0]
+        variants.append(replace(judged, lag_model=False, label=judged.label + ", no lag model"))
+    return variants
 
 
 def _vehicle_names(values: list[str] | None, known: dict[str, tuple[str, str]]) -> list[str]:
@@ -217,6 +285,14 @@ def main() -> int:
         "--jobs", type=int, default=min(2, os.cpu_count() or 1), metavar="N",
         help="flights in parallel (default: 2)",
     )  # fmt: skip
+    parser.add_argument("--compare", action="store_true", help="also without the lag model")
+    parser.add_argument("--output", choices=OUTPUTS, default="motors", help="control path")
+    parser.add_argument("--motor-outputs", choices=(KIND_PWM, KIND_RPM), default=KIND_PWM,
+                        help="attitude path: what the flight controller reports")  # fmt: skip
+    parser.add_argument("--motor-output-rate", type=float, default=250.0, metavar="HZ",
+                        help="attitude path: the motor-output stream's rate")  # fmt: skip
+    parser.add_argument("--motor-output-latency", type=float, default=0.01, metavar="S",
+                        help="attitude path: the outputs' delay behind the states")  # fmt: skip
     args = parser.parse_args()
     if (args.truth is None) != (args.nominal is None):
         parser.error("--truth and --nominal go together")
@@ -237,9 +313,12 @@ def main() -> int:
     if args.smoke:
         names, seeds, starts, duration = names[:1], (0,), ("hover",), SMOKE_DURATION_S
         turbulences = ("light",)
+    variants = _variants(args)
     cases = [
-        Case(name, *known[name], start, turb, seed, duration)
-        for name in names for turb in turbulences for start in starts for seed in seeds
+        replace(variant, vehicle=name, truth_path=known[name][0], nominal_path=known[name][1],
+                start=start, turbulence=turb, seed=seed, duration_s=duration)
+        for variant in variants for name in names for turb in turbulences
+        for start in starts for seed in seeds
     ]  # fmt: skip
     if args.jobs == 1:
         outcomes = [fly(c) for c in cases]
@@ -252,12 +331,25 @@ def main() -> int:
     for name in names:
         for turb in turbulences:
             for start in starts:
-                group = [
-                    o for o in outcomes
-                    if (o.case.vehicle, o.case.turbulence, o.case.start) == (name, turb, start)
+                groups = [
+                    [o for o in outcomes if o.case.label == v.label
+                     and (o.case.vehicle, o.case.turbulence, o.case.start) == (name, turb, start)]
+                    for v in variants
                 ]  # fmt: skip
-                print(_summary(f"{name}, {start}, {turb}", group))
-                verdicts.append(all(o.ok for o in group))
+                for variant, group in zip(variants, groups, strict=True):
+                    print(_summary(f"{name}{variant.label}, {start}, {turb}", group))
+                # the first variant is judged; on the attitude path the second (no motor
+                # outputs) is its tracking reference
+                verdicts.append(all(o.ok for o in groups[0]))
+                if args.output == "attitude":
+                    ratio = float(
+                        np.mean([o.rms_m for o in groups[0]])
+                        / np.mean([o.rms_m for o in groups[1]])
+                    )
+                    ok = ratio <= TRACKING_RATIO_MAX
+                    verdicts.append(ok)
+                    print(f"[{name}, {start}, {turb}] rms tracking with the motor outputs / "
+                          f"without: {ratio:.3f} (<= {TRACKING_RATIO_MAX}) {_verdict(ok)}")  # fmt: skip
     if args.smoke:
         return 0
     ok = all(verdicts)

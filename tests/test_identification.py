@@ -244,7 +244,10 @@ def _fly_realistic(tmp_path, nominal, identifier=None, turbulence="none", seed=0
         truth_path=truth_path, nominal_path=nominal_path, param_error=0.3,
         duration_s=FIRST_EIGHT_S, turbulence=turbulence, seed=seed, identifier=identifier,
     )  # fmt: skip
-    return run_flight(cfg).summary
+    summary = run_flight(cfg).summary
+    # relative errors, as the targets are written
+    summary["error"] = {k: v / 100 for k, v in summary["identification_error_pct"].items()}
+    return summary
 
 
 REALISTIC = realistic_airframe()
@@ -258,7 +261,7 @@ PAPER_SEVEN = IdentifierConfig(
 @pytest.mark.parametrize("seed", [3, 4])
 def test_identifier_recovers_inertia_within_half_percent_on_realistic_airframe(tmp_path, seed):
     s = _fly_realistic(tmp_path, REALISTIC, turbulence="light", seed=seed)
-    err = s["identification_error"]
+    err = s["error"]
     assert s["healthy"]
     assert err["principal_max"] <= TARGET_PRINCIPAL
     assert err["tensor_norm"] <= TARGET_NORM
@@ -268,10 +271,10 @@ def test_identifier_recovers_inertia_within_half_percent_on_realistic_airframe(t
 def test_curve_error_on_one_motor_no_longer_biases_the_principal_moments(tmp_path):
     # motor 1 believed 0.4 % stronger than it is: less than a bench fit leaves
     nominal = with_curve_scales(REALISTIC, (1.004, 1.0, 1.0, 1.0))
-    err = _fly_realistic(tmp_path, nominal)["identification_error"]
+    err = _fly_realistic(tmp_path, nominal)["error"]
     assert err["principal_max"] <= TARGET_PRINCIPAL and err["tensor_norm"] <= TARGET_NORM
     # the paper's seven parameters fit the motor's error as inertia
-    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["identification_error"]
+    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["error"]
     assert seven["principal_max"] > 2 * TARGET_PRINCIPAL
 
 
@@ -281,12 +284,12 @@ def test_identifier_finds_the_com_offset_and_the_yaw_coefficient(tmp_path):
     offset = (0.003, -0.002, 0.0)
     nominal = replace(with_com_error(REALISTIC, offset), k1_n_m_s2=0.95 * REALISTIC.k1_n_m_s2)
     s = _fly_realistic(tmp_path, nominal)
-    err = s["identification_error"]
+    err = s["error"]
     assert err["principal_max"] <= TARGET_PRINCIPAL and err["tensor_norm"] <= TARGET_NORM
     ident = s["identified"]
     assert np.allclose(ident["com_offset_xy_flu_m"], offset[:2], atol=1e-4)
     assert ident["k1_n_m_s2"] == pytest.approx(REALISTIC.k1_n_m_s2, rel=0.01)
-    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["identification_error"]
+    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["error"]
     assert seven["principal_max"] > 2 * TARGET_PRINCIPAL
 
 

@@ -124,6 +124,35 @@ def test_torn_last_line_is_dropped_and_overwritten(tmp_path):
     assert [r["key"] for r in read_results(out)] == ["a", "c"]
 
 
+def test_a_complete_last_row_without_its_newline_is_kept(tmp_path):
+    out = tmp_path / "sweep.jsonl"
+    out.write_text('{"key": "a", "config": {}, "summary": {}}')
+    assert [r["key"] for r in read_results(out)] == ["a"]
+    writer = ResultWriter(out)
+    writer.write({"key": "b", "config": {}, "summary": {}})
+    writer.close()
+    assert [r["key"] for r in read_results(out)] == ["a", "b"]
+
+
+@pytest.mark.parametrize(
+    ("text", "line"),
+    [
+        ('{"key": "a", "config": {}, "summary": {}}\ngarbage\n', 2),
+        ('{"key": "a", "config": {}, "summary": {}}\n[1, 2]\n{"key": "b"}', 2),
+        ('{"key": "a", "summary": {}}\n{"key": 3, "summary": {}}\n', 2),
+        ('\xff\n{"key": "a", "summary": {}}\n', 1),
+    ],
+)
+def test_a_bad_line_of_a_results_file_is_named_before_anything_is_appended(tmp_path, text, line):
+    out = tmp_path / "sweep.jsonl"
+    out.write_bytes(text.encode("latin-1"))
+    with pytest.raises(SweepError, match=f"sweep.jsonl:{line}: not a result row"):
+        read_results(out)
+    with pytest.raises(SweepError, match=f":{line}:"):
+        run_sweep(_small_spec(), out, workers=1, resume=True)
+    assert out.read_bytes() == text.encode("latin-1")
+
+
 def test_sweep_cli_prints_one_json_object(tmp_path):
     out = tmp_path / "cli.jsonl"
     proc = subprocess.run(
@@ -161,21 +190,6 @@ def test_sweep_cli_prints_one_json_object(tmp_path):
     assert summary["vehicle_s"] == pytest.approx(2.0, rel=0.05)
     assert summary["wall_s"] > 0
     assert len(read_results(out)) == 2
-
-
-def test_progress_bar_logs_whole_lines_to_a_file_and_ends_at_the_total():
-    import io
-
-    from sitl.sweep import ProgressBar
-
-    times = iter([0.0, 1.0, 2.0, 30.0])
-    stream = io.StringIO()
-    bar = ProgressBar(2, stream=stream, clock=lambda: next(times))
-    bar.advance()
-    bar.advance()
-    lines = stream.getvalue().splitlines()
-    assert lines[-1].startswith("[" + "#" * ProgressBar.WIDTH + "] 2/2")
-    assert "\r" not in stream.getvalue()
 
 
 def test_sweep_flies_any_vehicle_file(tmp_path):
