@@ -27,7 +27,7 @@ off by e turns that differential into a roll/pitch torque e k2 r_i x (omega_i^2 
 which an Ixz, Iyz explains almost as well; a mean thrust error or a CoM offset adds a torque
 proportional to the thrust, which leaks into the inertia through the columns with a non-zero
 mean (p^2, q^2, r^2, products); a k1 error scales the yaw torque. Fitted as inertia, on a
-1.4 kg airframe (k1/k2 0.015 m, first figure-eight, still air): curves off by 0.4 % on one
+1.4 kg airframe (k1/k2 0.015 m, 30 s from take-off, still air): curves off by 0.4 % on one
 motor biased the principal moments 4.8 % (tensor norm 5.1 %, products 370 %), k1 5 % low
 4.7 %, a bench file's curves (0.7-2.5 % low) and k1 (5 % low) 6.7 % (products 670 %). So the
 rotation rows also identify, with their columns filtered alike:
@@ -43,8 +43,8 @@ rotation rows also identify, with their columns filtered alike:
   trades them against the products; a prior (``thrust_error_prior_std``, 0.5 %, the spread
   a bench fit leaves between motors) is kept through the forgetting.
 
-With them the cases above identify to 0.12-0.17 % (principal) and the bench file's to 1.6 %,
-which is its mean curve error: a thrust error common to all motors, c T = M (a + g) and
+With them the cases above identify to 0.06-0.12 % (principal) and the bench file's to 1.7 %,
+about its mean curve error (1.6 %): a thrust error common to all motors, c T = M (a + g) and
 c U_rot = Gamma I, is not separable from the mass and the inertia (only the rotors' reaction
 torque, known through their inertia, would tell, and it is far too small). It scales M and I
 alike, which the law does not mind (it flies on M and I against the same believed thrust),
