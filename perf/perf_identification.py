@@ -320,13 +320,12 @@ def main() -> int:
         for variant in variants for name in names for turb in turbulences
         for start in starts for seed in seeds
     ]  # fmt: skip
-    if args.jobs == 1:
-        outcomes = [fly(c) for c in cases]
-    else:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            outcomes = list(pool.map(fly, cases))
-    for o in outcomes:
-        print(_line(o))
+    outcomes = []
+    with ProcessPoolExecutor(args.jobs) as pool:
+        # each flight's line as it lands (in the cases' order)
+        for o in map(fly, cases) if args.jobs == 1 else pool.map(fly, cases):
+            print(_line(o), flush=True)
+            outcomes.append(o)
     verdicts = []
     for name in names:
         for turb in turbulences:

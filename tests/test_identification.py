@@ -20,7 +20,7 @@ from companion.identification import (
     rotation_regressor,
 )
 from companion.state import VehicleState
-from companion.vehicle import default_nominal_path, load_vehicle
+from companion.vehicle import FAMILY, default_nominal_path, family_paths, load_vehicle
 from sitl.harness import FlightConfig, run_flight
 
 NOMINAL = load_vehicle(default_nominal_path())
@@ -255,6 +255,21 @@ PAPER_SEVEN = IdentifierConfig(
     identify_com_offset=False, identify_yaw_coefficient=False, identify_thrust_mismatch=False
 )
 """The paper's seven parameters only."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("vehicle", FAMILY)
+def test_identifier_recovers_inertia_within_half_percent_on_each_family_member(vehicle):
+    truth_path, nominal_path = family_paths(vehicle)
+    cfg = FlightConfig(
+        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
+        duration_s=FIRST_EIGHT_S, turbulence="light", seed=1,
+    )  # fmt: skip
+    s = run_flight(cfg).summary
+    err = {k: v / 100 for k, v in s["identification_error_pct"].items()}
+    assert s["healthy"]
+    assert err["principal_max"] <= TARGET_PRINCIPAL
+    assert err["tensor_norm"] <= TARGET_NORM
 
 
 @pytest.mark.slow
