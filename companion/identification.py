@@ -126,10 +126,12 @@ _COLS_COM = (6, 7, 8)
 _COLS_K1 = (9,)
 _COLS_THRUST = (10, 11, 12)
 _N_ROT_COLS = 6 + len(ACTUATION_NAMES)
-_ROW_FLOATS = 3 * (_N_ROT_COLS + 1)
-_ROW_CHUNK_FLOATS = _ROW_FLOATS * 25
-"""Pending rotation rows (42 floats per control period) folded into the window's normal
-equations at once: 25 periods, 0.1 s at 250 Hz."""
+_N_Z = 18
+"""Filtered quantities per control period the rotation rows are linear in (see
+:func:`rotation_rows`)."""
+_Z_CHUNK_FLOATS = _N_Z * 25
+"""Pending per-period quantities folded into the window's second moments at once: 25
+periods, 0.1 s at 250 Hz."""
 
 
 class IdentificationError(ValueError):
@@ -175,6 +177,35 @@ def _is_physical_entries(a: float, b: float, c: float, d: float, e: float, f: fl
         return False
     det_s = sa * (sd * sf - e * e) - b * (b * sf - e * c) + c * (b * e - sd * c)
     return det_s >= tol * h
+
+
+def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[float, ...]:
+    """The three rotation rows [Gamma_rot | U] (14 floats each: the six inertia columns of
+    :func:`rotation_regressor`, the actuation columns of ``ACTUATION_NAMES``, U) of one
+    control period, from its filtered quantities ``z`` = (dp, dq, dr, pq, pr, qr, p^2, q^2,
+    r^2, U1, U2, U3 of the rotors' drag, U3 net of the reaction torque, U0, omega_1^2 ..
+    omega_4^2) and the nominal allocation ``alloc_flat`` (k2 y_i, -k2 x_i, -k1 s_i, k2).
+
+    Linear in ``z``: the identifier keeps only sum(z z^T) per window and gets the rows'
+    normal equations from it (:attr:`Identifier` ``_row_map``).
+    """
+    a1, a2, a3, pq, pr, qr, pp, qq, rr, t1, t2, yaw, t3, thrust, w0, w1, w2, w3 = z
+    bx0, bx1, bx2, bx3, by0, by1, by2, by3, bz0, bz1, bz2, bz3, _ = alloc_flat
+    # each motor's share of the torque commands: omega_i^2 about the motors' mean; a motor's
+    # thrust error e_i adds e_i A_i d_i to the torque (A_i its column of eq 2), taken
+    # relative to motor 4's (the errors sum to 0)
+    mean = 0.25 * (w0 + w1 + w2 + w3)
+    d0, d1, d2, d3 = w0 - mean, w1 - mean, w2 - mean, w3 - mean
+    x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
+    # the CoM offset x, y, the yaw per thrust, the k1 error, the thrust errors 1-3
+    return (
+        a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, 0.0, thrust, 0.0, 0.0,
+        x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2, t1,
+        pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, -thrust, 0.0, 0.0, 0.0,
+        y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2, t2,
+        -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, 0.0, 0.0, -thrust, -yaw,
+        z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2, t3,
+    )  # fmt: skip
 
 
 def rotation_regressor(rate_dot_flu: np.ndarray, products: np.ndarray) -> np.ndarray:
@@ -635,6 +666,9 @@ class Identifier:
         # (dt, exp(-dt/lag), c1, c2) of the lag model for the last period length
         self._lag_coef = (-1.0, 1.0, 1.0, 1.0)
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
+        # rows r of [Gamma_rot | U] = _row_map[r] @ z (rotation_rows is linear in z)
+        basis = [rotation_rows(tuple(e), self._alloc_flat) for e in np.eye(_N_Z).tolist()]
+        self._row_map = np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
         # the rotation block's columns of the full regression (inertia, then the actuation
         # parameters asked for) and the column of U after them
         extra = [
@@ -696,12 +730,12 @@ class Identifier:
         self._m_gg = 0.0
         self._m_gu = 0.0
         self._m_uu = 0.0
-        # the window's rotation rows [Gamma_rot | U] (all ten columns), 33 floats per control
-        # period, folded into the window's normal equations (one product) every 25 periods
-        # (_ROW_CHUNK_FLOATS), so that no single period carries the whole window's
+        # the window's per-period quantities z of rotation_rows, 18 floats per control
+        # period, folded into the window's sum(z z^T) (one product) every 25 periods
+        # (_Z_CHUNK_FLOATS), so that no single period carries the whole window's
         # conversion to an array
-        self._rows: list[float] = []
-        self._aug = np.zeros((_N_ROT_COLS + 1, _N_ROT_COLS + 1))
+        self._zs: list[float] = []
+        self._zz = np.zeros((_N_Z, _N_Z))
 
     # ------------------------------------------------------------------ queries
 
@@ -982,33 +1016,13 @@ class Identifier:
         self._mass_samples += 1
         self._n = n = self._n + 1
         if not cfg.mass_only:
-            a1, a2, a3 = dy[0], dy[1], dy[2]
-            _, _, _, pq, pr, qr, pp, qq, rr, t1, t2, yaw = y[:12]
-            thrust = y[20]
-            t3 = yaw - dy[12] if cfg.motor_reaction_torque else yaw
-            # each motor's share of the torque commands: omega_i^2 about the motors' mean,
-            # filtered alike; a motor's thrust error e_i adds e_i A_i d_i to the torque
-            # (A_i its column of eq 2), taken relative to motor 4's (the errors sum to 0)
-            w0, w1, w2, w3 = y[21], y[22], y[23], y[24]
-            mean = 0.25 * (w0 + w1 + w2 + w3)
-            d3 = w3 - mean
-            (bx0, bx1, bx2, bx3, by0, by1, by2, by3,
-             bz0, bz1, bz2, bz3, _) = self._alloc_flat  # fmt: skip
-            x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
-            d0, d1, d2 = w0 - mean, w1 - mean, w2 - mean
-            # [Gamma_rot | U] (rotation_regressor's rows, then the actuation columns: CoM
-            # offset x, y, yaw per thrust, k1 error, thrust errors 1-3), kept for the
-            # iteration's product
-            rows = self._rows
-            rows += (
-                a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, 0.0, thrust, 0.0, 0.0,
-                x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2, t1,
-                pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, -thrust, 0.0, 0.0, 0.0,
-                y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2, t2,
-                -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, 0.0, 0.0, -thrust, -yaw,
-                z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2, t3,
-            )  # fmt: skip
-            if len(rows) >= _ROW_CHUNK_FLOATS:
+            # z of rotation_rows (its rows are built per window from sum(z z^T))
+            zs = self._zs
+            zs += dy[:3]
+            zs += y[3:12]
+            zs.append(y[11] - dy[12] if cfg.motor_reaction_torque else y[11])
+            zs += y[20:25]
+            if len(zs) >= _Z_CHUNK_FLOATS:
                 self._fold_rows()
 
         if t + 1e-9 < self._next_rls_t:
@@ -1048,17 +1062,19 @@ class Identifier:
         return True
 
     def _fold_rows(self) -> None:
-        """Add the pending rotation rows' [Gamma_rot | U]^T [Gamma_rot | U] to the window's."""
-        if self._rows:
-            rows = np.array(self._rows).reshape(-1, _N_ROT_COLS + 1)
-            self._aug += rows.T @ rows
-            self._rows = []
+        """Add the pending periods' z z^T to the window's sum."""
+        if self._zs:
+            z = np.array(self._zs).reshape(-1, _N_Z)
+            self._zz += z.T @ z
+            self._zs = []
 
     def _window_normal_equations(self) -> np.ndarray:
-        """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (11x11: the
-        inertia's six columns, the four actuation columns, U)."""
+        """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (14x14: the
+        inertia's six columns, the seven actuation columns, U): sum over the three rows r of
+        L_r (sum z z^T) L_r^T."""
         self._fold_rows()
-        return self._aug.copy()
+        m = self._row_map
+        return np.einsum("rij,jk,rlk->il", m, self._zz, m)
 
     def _rls_step(self) -> None:
         n = self._n
@@ -1067,9 +1083,8 @@ class Identifier:
             inv = 1.0 / n
             self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
             if not self.config.mass_only:
-                self._fold_rows()
                 cols = self._rot_cols
-                aug = self._aug[np.ix_(cols, cols)] * inv
+                aug = self._window_normal_equations()[np.ix_(cols, cols)] * inv
                 gram, rhs = aug[:-1, :-1], aug[:-1, -1]
                 rot = self.rotation
                 prior = self._prior_slots
