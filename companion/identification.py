@@ -1,4 +1,5 @@
-"""On-line identification of mass and inertia tensor: recursive least squares, eq (15)-(19).
+"""On-line identification of mass and inertia tensor: recursive least squares, eq (15)-(19),
+with the actuation errors a bench leaves in the vehicle file identified beside them.
 
 Phi = (Ix, Ixy, Ixz, Iy, Iyz, Iz, M), the inertia entries as printed in the matrix (body FLU,
 about the CoM; the off-diagonals of the paper's vehicle are negative).
@@ -6,12 +7,52 @@ about the CoM; the off-diagonals of the paper's vehicle are negative).
 Regression (eq 15, U = Gamma Phi, DESIGN section 3), from the applied (saturated) command and
 the measured state, body FLU / inertial NWU:
 
-- rotation, three rows linear in the six inertia entries:
-  U_rot - Omega x h - dh/dt = I dOmega + Omega x (I Omega), h the rotors' momentum from the
-  commanded speeds (the reaction dh/dt to the rotors' acceleration is on by default; eq (1)
-  leaves it out, a real airframe feels it);
+- rotation, three rows linear in the six inertia entries and the actuation parameters below:
+  U_rot - Omega x h - dh/dt = I dOmega + Omega x (I Omega) + (actuation terms), h the rotors'
+  momentum from the modelled rotor speeds (the reaction dh/dt to the rotors' acceleration is
+  on by default; eq (1) leaves it out, a real airframe feels it);
 - translation, three rows in M: G(eta) U0 - F_res = M (dv + g e_z), F_res of eq (8) on the
   nominal drag coefficients and the ground velocity (the wind is unknown).
+
+The applied wrench is the nominal allocation (eq 2) of the rotor speeds along the modelled
+motor lag, each speed first limited to what its motor can reach: the allocation's limits and
+the ends of the motor's nominal thrust curve (a weaker motor tops out below omega_max, and a
+command beyond the curve's end gives no more thrust).
+
+Actuation parameters (``ACTUATION_NAMES``). The paper's seven parameters cannot absorb what
+a bench leaves wrong on a real quadcopter. A real propeller's yaw torque per newton of thrust,
+k1/k2, is 0.01-0.03 m (the paper's k1, k2 give 5 m), so a yaw command is a differential
+thrust about 15 times what the same roll torque needs on a 0.2 m arm. A motor whose thrust is
+off by e turns that differential into a roll/pitch torque e k2 r_i x (omega_i^2 - mean),
+which an Ixz, Iyz explains almost as well; a mean thrust error or a CoM offset adds a torque
+proportional to the thrust, which leaks into the inertia through the columns with a non-zero
+mean (p^2, q^2, r^2, products); a k1 error scales the yaw torque. Fitted as inertia, on a
+1.4 kg airframe (k1/k2 0.015 m, 30 s from take-off, still air): curves off by 0.4 % on one
+motor biased the principal moments 4.8 % (tensor norm 5.1 %, products 370 %), k1 5 % low
+4.7 %, a bench file's curves (0.7-2.5 % low) and k1 (5 % low) 6.7 % (products 670 %). So the
+rotation rows also identify, with their columns filtered alike:
+
+- the CoM's offset (x, y, body FLU, m) from the point the nominal motor positions are
+  measured from: the torque -c x (0, 0, U0). Its z is not observable (the thrust has no
+  moment arm along z);
+- a yaw torque per newton of thrust (m), the yaw part of a thrust mismatch;
+- the relative error of the nominal k1 (the yaw torque's scale);
+- each motor's relative thrust error about the motors' mean (three parameters, motor 4's is
+  minus their sum), acting on the motor's share of the torque commands, omega_i^2 about the
+  mean. They are seen only through the products of inertia (above), so one figure-eight
+  trades them against the products; a prior (``thrust_error_prior_std``, 0.5 %, the spread
+  a bench fit leaves between motors) is kept through the forgetting.
+
+With them the cases above identify to 0.06-0.12 % (principal) and the bench file's to 1.7 %,
+about its mean curve error (1.6 %): a thrust error common to all motors, c T = M (a + g) and
+c U_rot = Gamma I, is not separable from the mass and the inertia (only the rotors' reaction
+torque, known through their inertia, would tell, and it is far too small). It scales M and I
+alike, which the law does not mind (it flies on M and I against the same believed thrust),
+but the identified values carry it. A CoM offset of the nominal geometry is identified to
+about 1 % of itself, but the inertia identified in the same flight is biased by 0.1-0.3 %
+per mm of offset on the first eight with the sensors' noise on, more on longer flights
+(2.4 % after 20 s at 8 mm; 0.2 % without sensor noise), for a reason not found yet: the
+nominal CoM should be within a few millimetres for the 0.5 % target.
 
 Both sides go through the same critically damped second-order low-pass filter
 H(s) = wf^2 / (s + wf)^2, so derivatives of measured rates and velocities are never taken
@@ -20,19 +61,21 @@ in Phi, so filtering both sides alike leaves Phi unchanged.
 
 RLS, eq (16)-(18) with forgetting lambda and P0 = p0 * E (eq 19; the paper's lambda = 0.95
 and P0 = 1e5 E are the defaults). Rows of the two blocks share no parameter, so P stays block
-diagonal and is kept as a 6x6 inertia block and a scalar mass block (the 7x7 matrix is
-assembled on request). The RLS step runs every ``update_period_s`` on the filtered regression
+diagonal and is kept as a rotation block (the inertia and the actuation parameters) and a
+scalar mass block (the 7x7 matrix of Phi is assembled on request). The RLS step runs every ``update_period_s`` on the filtered regression
 (the filter is the anti-aliasing for that decimation); the forgetting factor is per RLS step.
 
 Guards (DESIGN section 3 names the hazards):
 
 - covariance wind-up without excitation: a block is updated, and forgets, only when its
-  regressor's energy exceeds a dead-zone (``min_excitation_*``); trace(P) of each block is
+  regressor's energy exceeds a dead-zone (``min_excitation_*``; for the rotation block the
+  inertia's columns: the thrust's are excited by gravity alone); trace(P) of each block is
   bounded by its initial value;
 - noisy derivatives: the filter above;
 - non-physical estimates: M <= 0 or outside a plausible band around the nominal, an inertia
-  that is not positive definite or violates the triangle inequality of its principal moments
-  are rejected: the identifier keeps the last good estimate and drops the rejected
+  that is not positive definite or violates the triangle inequality of its principal moments,
+  a CoM offset beyond a quarter of the shortest arm or a k1 outside a band are rejected:
+  the identifier keeps the last good estimate and drops the rejected
   iteration's data with it (its information too: keeping that, as if the data had said the
   last good estimate, pinned the estimate there; the early, poorly excited windows of some
   seeds were rejected and left a bias of +1.5 % on every principal moment a figure-eight
@@ -83,10 +126,12 @@ _COLS_COM = (6, 7, 8)
 _COLS_K1 = (9,)
 _COLS_THRUST = (10, 11, 12)
 _N_ROT_COLS = 6 + len(ACTUATION_NAMES)
-_ROW_FLOATS = 3 * (_N_ROT_COLS + 1)
-_ROW_CHUNK_FLOATS = _ROW_FLOATS * 25
-"""Pending rotation rows (42 floats per control period) folded into the window's normal
-equations at once: 25 periods, 0.1 s at 250 Hz."""
+_N_Z = 18
+"""Filtered quantities per control period the rotation rows are linear in (see
+:func:`rotation_rows`)."""
+_Z_CHUNK_FLOATS = _N_Z * 25
+"""Pending per-period quantities folded into the window's second moments at once: 25
+periods, 0.1 s at 250 Hz."""
 
 
 class IdentificationError(ValueError):
@@ -132,6 +177,35 @@ def _is_physical_entries(a: float, b: float, c: float, d: float, e: float, f: fl
         return False
     det_s = sa * (sd * sf - e * e) - b * (b * sf - e * c) + c * (b * e - sd * c)
     return det_s >= tol * h
+
+
+def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[float, ...]:
+    """The three rotation rows [Gamma_rot | U] (14 floats each: the six inertia columns of
+    :func:`rotation_regressor`, the actuation columns of ``ACTUATION_NAMES``, U) of one
+    control period, from its filtered quantities ``z`` = (dp, dq, dr, pq, pr, qr, p^2, q^2,
+    r^2, U1, U2, U3 of the rotors' drag, U3 net of the reaction torque, U0, omega_1^2 ..
+    omega_4^2) and the nominal allocation ``alloc_flat`` (k2 y_i, -k2 x_i, -k1 s_i, k2).
+
+    Linear in ``z``: the identifier keeps only sum(z z^T) per window and gets the rows'
+    normal equations from it (:attr:`Identifier` ``_row_map``).
+    """
+    a1, a2, a3, pq, pr, qr, pp, qq, rr, t1, t2, yaw, t3, thrust, w0, w1, w2, w3 = z
+    bx0, bx1, bx2, bx3, by0, by1, by2, by3, bz0, bz1, bz2, bz3, _ = alloc_flat
+    # each motor's share of the torque commands: omega_i^2 about the motors' mean; a motor's
+    # thrust error e_i adds e_i A_i d_i to the torque (A_i its column of eq 2), taken
+    # relative to motor 4's (the errors sum to 0)
+    mean = 0.25 * (w0 + w1 + w2 + w3)
+    d0, d1, d2, d3 = w0 - mean, w1 - mean, w2 - mean, w3 - mean
+    x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
+    # the CoM offset x, y, the yaw per thrust, the k1 error, the thrust errors 1-3
+    return (
+        a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, 0.0, thrust, 0.0, 0.0,
+        x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2, t1,
+        pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, -thrust, 0.0, 0.0, 0.0,
+        y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2, t2,
+        -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, 0.0, 0.0, -thrust, -yaw,
+        z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2, t3,
+    )  # fmt: skip
 
 
 def rotation_regressor(rate_dot_flu: np.ndarray, products: np.ndarray) -> np.ndarray:
@@ -413,6 +487,10 @@ class IdentifierConfig:
             standard deviation, kept through the forgetting (None: no prior). The errors are
             seen through the products of inertia only (see the module docstring), so a
             short flight without it trades them against the products.
+        k1_error_prior_std: the same for the relative k1 error (the scale a bench leaves:
+            5 %). Where k1/k2 is large (the paper's 5 m) yaw torque and Iz are told apart
+            only by the gyroscopic and reaction terms, and one eight without it traded them
+            (Iz 1.4 % low on a seed); on a real propeller's ratio the data decide.
         com_offset_max_m: an identified CoM offset beyond this is rejected as non-physical
             (None: a quarter of the shortest motor arm of the nominal geometry).
         yaw_coefficient_band: an identified k1 outside [k1 / band, k1 * band] is rejected.
@@ -437,6 +515,7 @@ class IdentifierConfig:
     identify_yaw_coefficient: bool = True
     identify_thrust_mismatch: bool = True
     thrust_error_prior_std: float | None = 0.005
+    k1_error_prior_std: float | None = 0.05
     com_offset_max_m: float | None = None
     yaw_coefficient_band: float = 2.0
 
@@ -587,6 +666,9 @@ class Identifier:
         # (dt, exp(-dt/lag), c1, c2) of the lag model for the last period length
         self._lag_coef = (-1.0, 1.0, 1.0, 1.0)
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
+        # rows r of [Gamma_rot | U] = _row_map[r] @ z (rotation_rows is linear in z)
+        basis = [rotation_rows(tuple(e), self._alloc_flat) for e in np.eye(_N_Z).tolist()]
+        self._row_map = np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
         # the rotation block's columns of the full regression (inertia, then the actuation
         # parameters asked for) and the column of U after them
         extra = [
@@ -597,11 +679,14 @@ class Identifier:
         self._rot_cols = np.array([0, 1, 2, 3, 4, 5, *extra, _N_ROT_COLS])
         self._extra_cols = tuple(extra)
         # the rotation block's slots of the thrust errors, for their prior
-        self._thrust_prior_slots = (
-            [6 + extra.index(c) for c in _COLS_THRUST]
-            if cfg.identify_thrust_mismatch and cfg.thrust_error_prior_std is not None
-            else []
-        )
+        # the rotation block's slots with a prior (thrust errors, k1 error) and its std
+        priors = []
+        if cfg.identify_thrust_mismatch and cfg.thrust_error_prior_std is not None:
+            priors += [(c, cfg.thrust_error_prior_std) for c in _COLS_THRUST]
+        if cfg.identify_yaw_coefficient and cfg.k1_error_prior_std is not None:
+            priors += [(c, cfg.k1_error_prior_std) for c in _COLS_K1]
+        self._prior_slots = [6 + extra.index(c) for c, _ in priors]
+        self._prior_inv_var = np.array([1.0 / (std * std) for _, std in priors])
         n_rot = 6 + len(extra)
         arms = np.hypot(*nominal.motor_positions_flu_m[:, :2].T)
         self._com_max = (
@@ -645,12 +730,12 @@ class Identifier:
         self._m_gg = 0.0
         self._m_gu = 0.0
         self._m_uu = 0.0
-        # the window's rotation rows [Gamma_rot | U] (all ten columns), 33 floats per control
-        # period, folded into the window's normal equations (one product) every 25 periods
-        # (_ROW_CHUNK_FLOATS), so that no single period carries the whole window's
+        # the window's per-period quantities z of rotation_rows, 18 floats per control
+        # period, folded into the window's sum(z z^T) (one product) every 25 periods
+        # (_Z_CHUNK_FLOATS), so that no single period carries the whole window's
         # conversion to an array
-        self._rows: list[float] = []
-        self._aug = np.zeros((_N_ROT_COLS + 1, _N_ROT_COLS + 1))
+        self._zs: list[float] = []
+        self._zz = np.zeros((_N_Z, _N_Z))
 
     # ------------------------------------------------------------------ queries
 
@@ -931,33 +1016,13 @@ class Identifier:
         self._mass_samples += 1
         self._n = n = self._n + 1
         if not cfg.mass_only:
-            a1, a2, a3 = dy[0], dy[1], dy[2]
-            _, _, _, pq, pr, qr, pp, qq, rr, t1, t2, yaw = y[:12]
-            thrust = y[20]
-            t3 = yaw - dy[12] if cfg.motor_reaction_torque else yaw
-            # each motor's share of the torque commands: omega_i^2 about the motors' mean,
-            # filtered alike; a motor's thrust error e_i adds e_i A_i d_i to the torque
-            # (A_i its column of eq 2), taken relative to motor 4's (the errors sum to 0)
-            w0, w1, w2, w3 = y[21], y[22], y[23], y[24]
-            mean = 0.25 * (w0 + w1 + w2 + w3)
-            d3 = w3 - mean
-            (bx0, bx1, bx2, bx3, by0, by1, by2, by3,
-             bz0, bz1, bz2, bz3, _) = self._alloc_flat  # fmt: skip
-            x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
-            d0, d1, d2 = w0 - mean, w1 - mean, w2 - mean
-            # [Gamma_rot | U] (rotation_regressor's rows, then the actuation columns: CoM
-            # offset x, y, yaw per thrust, k1 error, thrust errors 1-3), kept for the
-            # iteration's product
-            rows = self._rows
-            rows += (
-                a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, 0.0, thrust, 0.0, 0.0,
-                x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2, t1,
-                pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, -thrust, 0.0, 0.0, 0.0,
-                y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2, t2,
-                -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, 0.0, 0.0, -thrust, -yaw,
-                z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2, t3,
-            )  # fmt: skip
-            if len(rows) >= _ROW_CHUNK_FLOATS:
+            # z of rotation_rows (its rows are built per window from sum(z z^T))
+            zs = self._zs
+            zs += dy[:3]
+            zs += y[3:12]
+            zs.append(y[11] - dy[12] if cfg.motor_reaction_torque else y[11])
+            zs += y[20:25]
+            if len(zs) >= _Z_CHUNK_FLOATS:
                 self._fold_rows()
 
         if t + 1e-9 < self._next_rls_t:
@@ -997,17 +1062,19 @@ class Identifier:
         return True
 
     def _fold_rows(self) -> None:
-        """Add the pending rotation rows' [Gamma_rot | U]^T [Gamma_rot | U] to the window's."""
-        if self._rows:
-            rows = np.array(self._rows).reshape(-1, _N_ROT_COLS + 1)
-            self._aug += rows.T @ rows
-            self._rows = []
+        """Add the pending periods' z z^T to the window's sum."""
+        if self._zs:
+            z = np.array(self._zs).reshape(-1, _N_Z)
+            self._zz += z.T @ z
+            self._zs = []
 
     def _window_normal_equations(self) -> np.ndarray:
-        """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (11x11: the
-        inertia's six columns, the four actuation columns, U)."""
+        """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (14x14: the
+        inertia's six columns, the seven actuation columns, U): sum over the three rows r of
+        L_r (sum z z^T) L_r^T."""
         self._fold_rows()
-        return self._aug.copy()
+        m = self._row_map
+        return np.einsum("rij,jk,rlk->il", m, self._zz, m)
 
     def _rls_step(self) -> None:
         n = self._n
@@ -1016,15 +1083,14 @@ class Identifier:
             inv = 1.0 / n
             self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
             if not self.config.mass_only:
-                self._fold_rows()
                 cols = self._rot_cols
-                aug = self._aug[np.ix_(cols, cols)] * inv
+                aug = self._window_normal_equations()[np.ix_(cols, cols)] * inv
                 gram, rhs = aug[:-1, :-1], aug[:-1, -1]
                 rot = self.rotation
-                prior = self._thrust_prior_slots
+                prior = self._prior_slots
                 if prior:
                     gram = gram.copy()
-                    gram[prior, prior] += self._thrust_prior_weight(aug, n)
+                    gram[prior, prior] += self._prior_weight(aug, n) * self._prior_inv_var
                 # the dead-zone on the inertia's columns: the thrust's columns are excited by
                 # gravity alone, and would let P forget without the rotation excited
                 if rot.update_normal(gram, rhs, float(gram[:6, :6].trace())):
@@ -1036,18 +1102,17 @@ class Identifier:
         self.iterations += 1
         self._accept_or_reject()
 
-    def _thrust_prior_weight(self, aug: np.ndarray, n: int) -> float:
-        """The information per iteration (in the averaged rows' units) of the prior that
-        the motors' thrust errors about their mean are 0 with ``thrust_error_prior_std``:
-        (1 - lambda) sigma_e^2 / (n sigma^2), so that with forgetting the prior keeps the
-        weight of one observation of each error with that deviation."""
+    def _prior_weight(self, aug: np.ndarray, n: int) -> float:
+        """sigma_e^2 (1 - lambda) / n: times 1 / std^2, the information per iteration (in the
+        averaged rows' units) of a prior that a parameter is 0 with that deviation, so that
+        with forgetting the prior keeps the weight of one observation of it (sigma_e^2 the
+        rows' residual variance)."""
         rot = self.rotation
         res = rot.residual_var
         if not rot.updates:
             w = np.append(-rot.phi, 1.0)
             res = max(float(w @ aug @ w), 0.0) / 3.0
-        std = self.config.thrust_error_prior_std
-        return (1.0 - self.config.forgetting) * res / (n * std * std)
+        return (1.0 - self.config.forgetting) * res / n
 
     def _accept_or_reject(self) -> None:
         # plain floats: this runs in the control period of every RLS iteration

@@ -5,14 +5,16 @@ simulated ATmega2560 (simavr) with the virtual rig's physics. It prints:
 
 - the worst thrust error over 1200-1900 us of a sensor calibration, sweep and fit against
   the firmware, and of the same flow against the Python rig (``bench emulate``), per motor;
-  targets: <= 2 % each, and the two within 0.5 points;
+  targets: <= 2 % each, and the two within 0.5 points. The firmware has no load changer,
+  so its weights are placed by hands (``bench.hil.hands``); the Python rig runs the flow
+  both so (the like-for-like comparison) and with its load changer;
 - the watchdog: board seconds from the host's last line to the end of the first motor-off
   pulse, over repeated trials; target: 500 ms +- one 20 ms servo frame, in every trial;
 - the simulated board's speed in CPU cycles per wall second.
 
-The host's windows are wall-clock seconds while the simulated board runs slower than real
-time, so both flows get the same windows in board time: the firmware's wall windows are the
-board windows divided by the simulator's measured speed (board seconds per wall second).
+The simulated board runs slower than real time when the machine is busy, so the client of
+the firmware flow is timed by the board's clock (``FirmwareRig.board_clock``): both flows
+get the same windows, ramps and timeouts in board seconds.
 ``--smoke`` runs one motor, four calibration loads and one watchdog trial.
 """
 
@@ -22,7 +24,7 @@ import argparse
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +35,7 @@ from bench.hil.build import missing_tools
 from bench.hil.hands import weights_asked
 from bench.hil.raw import RawLink, watchdog_trial
 from bench.hil.rig import FirmwareRig, FirmwareRigOptions
+from bench.hil.timing import BoardWindows, open_slow_client
 from bench.outputs import fit_rows
 from bench.rig import RigOptions, VirtualRig
 from bench.sensor_cal import DEFAULT_LOADS_G, run_sensor_cal
@@ -44,28 +47,10 @@ SAME_FIT_POINTS = 0.5
 SERVO_FRAME_S = 0.020
 TIME_SCALE = 10.0
 JUDGED_RANGE_US = (1200.0, 1900.0)
+LOADED_HOST_S = 2.0
+"""Late-sample and stuck-sensor windows of both flows: on a busy 2-core machine the host's
+reader thread itself can stall for longer than the client's 0.25 s default."""
 SMOKE_LOADS_G = (50.0, 150.0, 250.0, 350.0)
-SPEED_PROBE_S = 2.0
-"""Wall seconds over which the simulator's speed is measured before the flows."""
-SLOW_LINK_S = 10.0
-"""The client's wall-clock safety windows (late samples, stuck sensor, handshake), widened
-for a board that runs slower than real time."""
-
-
-@dataclass(frozen=True)
-class BoardWindows:
-    """Windows of the flow in board seconds."""
-
-    cal_settle_s: float
-    cal_average_s: float
-    settle_s: float
-    average_s: float
-    tare_s: float
-
-    def wall(self, board_per_wall: float) -> BoardWindows:
-        """The same windows in wall seconds for a board running ``board_per_wall``."""
-        k = 1.0 / board_per_wall
-        return BoardWindows(*(k * v for v in vars(self).values()))
 
 
 def calibrate(
@@ -77,23 +62,24 @@ def calibrate(
     loads_g: tuple[float, ...],
     stream_ms: int,
     csv_path: Path,
+    clock: Callable[[], float],
 ) -> dict[int, float]:
-    """Sensor calibration, sweep and fit; per motor the worst relative thrust error over
-    :data:`JUDGED_RANGE_US` (within the fit's usable range)."""
+    """Sensor calibration, sweep and fit, the client timed by ``clock`` (the rig's board
+    time); per motor the worst relative thrust error over :data:`JUDGED_RANGE_US` (within
+    the fit's usable range)."""
 
     def hands(prompt: str) -> None:
         asked, grams = weights_asked(prompt)
         if asked:
             rig.place_weights(grams)
 
-    limits = Limits(slew_us_s=8000)
     with BenchClient.open(
         rig.port,
-        limits,
+        Limits(slew_us_s=8000),
         log=lambda text: None,
-        sample_timeout_s=SLOW_LINK_S,
-        stuck_window_s=SLOW_LINK_S,
-        ready_timeout_s=SLOW_LINK_S,
+        clock=clock,
+        sample_timeout_s=LOADED_HOST_S,
+        stuck_window_s=LOADED_HOST_S,
     ) as client:
         client.stream(stream_ms)
         cal = run_sensor_cal(
@@ -117,13 +103,6 @@ def calibrate(
     return worst
 
 
-def board_speed(rig: FirmwareRig) -> float:
-    """Board seconds per wall second, over :data:`SPEED_PROBE_S` of wall time."""
-    board0, wall0 = rig.board_s, time.monotonic()
-    time.sleep(SPEED_PROBE_S)  # one measuring interval
-    return (rig.board_s - board0) / (time.monotonic() - wall0)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Print the figures with their targets."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -139,42 +118,32 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.smoke:
         motors, step_us, trials, loads_g = (1,), 200, 1, SMOKE_LOADS_G
-        windows = BoardWindows(0.03, 0.05, 0.03, 0.06, 0.06)
+        windows = BoardWindows()
     else:
         motors, step_us, trials, loads_g = (1, 2, 3, 4), 100, args.trials, DEFAULT_LOADS_G
-        windows = BoardWindows(0.05, 0.08, 0.04, 0.12, 0.12)
+        windows = BoardWindows(0.1, 0.2, 0.1, 0.2, 0.2)
     vehicle = load_vehicle(default_truth_path())
     started = time.monotonic()
     with (
         tempfile.TemporaryDirectory() as tmp,
         FirmwareRig(vehicle, FirmwareRigOptions(seed=args.seed, time_scale=TIME_SCALE)) as rig,
     ):
-        speed = board_speed(rig)
-        print(
-            f"firmware in the loop: {rig.elf.name} on a simulated {rig.board.name}, "
-            f"{speed * rig.board.f_cpu_hz / 1e6:.2f} M cycles per wall second "
-            f"({speed:.2f} x real time)"
-        )
+        print(f"firmware in the loop: {rig.elf.name} on a simulated {rig.board.name}")
         with RawLink(rig.port) as link:
             latencies = [watchdog_trial(rig, link).latency_s for _ in range(trials)]
         held_ms = 0
-        with BenchClient.open(rig.port, log=lambda t: None, ready_timeout_s=SLOW_LINK_S) as c:
+        with open_slow_client(rig.port) as c:
             held_ms = c.stream()
-        fw = calibrate(
-            rig,
-            vehicle,
-            windows.wall(speed),
-            step_us,
-            motors,
-            loads_g,
-            held_ms,
-            Path(tmp) / "fw.csv",
-        )
-        speed_end = rig.speed_cycles_per_s()
-        with VirtualRig(vehicle, RigOptions(seed=args.seed, time_scale=TIME_SCALE)) as virtual:
-            py = calibrate(
-                virtual, vehicle, windows, step_us, motors, loads_g, held_ms, Path(tmp) / "py.csv"
-            )
+        flow = (windows, step_us, motors, loads_g, held_ms)
+        fw = calibrate(rig, vehicle, *flow, Path(tmp) / "fw.csv", rig.board_clock)
+        cycles_per_s = rig.speed_cycles_per_s()
+        real_time = cycles_per_s / rig.board.f_cpu_hz
+        py = {}
+        for hands, supports_load in (("hands", False), ("load changer", True)):
+            options = RigOptions(seed=args.seed, time_scale=TIME_SCALE, supports_load=supports_load)
+            with VirtualRig(vehicle, options) as virtual:
+                csv_path = Path(tmp) / f"py_{supports_load}.csv"
+                py[hands] = calibrate(virtual, vehicle, *flow, csv_path, time.monotonic)
     lo_ms = 1000 * (WATCHDOG_S - SERVO_FRAME_S)
     hi_ms = 1000 * (WATCHDOG_S + SERVO_FRAME_S)
     ms = 1000 * np.array(latencies)
@@ -189,16 +158,22 @@ def main(argv: list[str] | None = None) -> int:
         f"stream: the board holds {held_ms} ms at 115200 baud; windows in board time: "
         f"settle {windows.settle_s} s, average {windows.average_s} s; step {step_us} us"
     )
-    print("motor  firmware max |fit/truth - 1|   python rig   difference   target")
+    print(
+        "max |fit/truth - 1| over 1200-1900 us; the Python rig with weights placed by hands"
+        " (as the firmware's) and with its load changer"
+    )
+    print("motor   firmware   python, hands   difference   python, load changer   target")
     for m in motors:
-        diff = 100 * abs(fw[m] - py[m])
+        diff = 100 * abs(fw[m] - py["hands"][m])
         ok = fw[m] <= TARGET_REL and diff <= SAME_FIT_POINTS
         print(
-            f"{m:>5}  {100 * fw[m]:14.2f} %          {100 * py[m]:6.2f} %   "
-            f"{diff:6.2f} pts   <= 2 %, <= 0.5 pts  {'PASS' if ok else 'FAIL'}"
+            f"{m:>5}  {100 * fw[m]:7.2f} %   {100 * py['hands'][m]:9.2f} %   {diff:6.2f} pts"
+            f"   {100 * py['load changer'][m]:14.2f} %        <= 2 %, <= 0.5 pts"
+            f"  {'PASS' if ok else 'FAIL'}"
         )
     print(
-        f"simulated board: {speed_end / 1e6:.2f} M cycles per wall second over the run "
+        f"simulated board: {cycles_per_s / 1e6:.2f} M cycles per wall second over the run "
+        f"({real_time:.2f} x real time) "
         f"[{time.monotonic() - started:.1f} s]"
     )
     return 0

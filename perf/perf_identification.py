@@ -1,28 +1,38 @@
-"""Identification within the first figure-eight: motor path, moderate turbulence, sensor noise.
+"""Identification within the first figure-eight, every vehicle of the family: motor path,
+sensor noise, seeds 0-9, light and moderate turbulence.
 
-Targets: mass and principal moments within 0.5 %, inertia tensor norm within 2 %
-(tensor norm: ||I_est - I||_F / ||I||_F), at the end of one figure-eight (ramp 1 s, hold
-0.1 s, period 8 s) flown from a nominal belief 30 % wrong. Judged on the identifier's
-defaults (the paper's lambda = 0.95 and P0 = 1e5 E; the regression models the motors' lag
-with the nominal vehicle file's time constant, a bench-measured belief) over seeds 0..9: the
-seed draws the turbulence and the sensors' noise and turn-on biases, so one lucky seed says
-little. Every seed is printed; PASS only if every seed meets every target.
+Targets (issue 9 part 5): after one figure-eight (ramp 1 s, hold 0.1 s, period 8 s) flown
+from a nominal belief 30 % wrong, in light turbulence the mass and the principal moments
+within 0.5 % and the inertia tensor norm (||I_est - I||_F / ||I||_F) within 2 %; in
+moderate turbulence the mass within 1.1x the gust-drag floor below (or the 0.5 % target
+where the floor is under it) and the inertia to the same targets as in light turbulence.
+Judged on the identifier's defaults (the paper's lambda = 0.95 and P0 = 1e5 E, the lag model
+on the nominal file's time constant, the actuation parameters of
+:mod:`companion.identification`) for every seed: the seed draws the turbulence and the
+sensors' noise and turn-on biases, so one lucky seed says little. PASS only if every seed of
+every vehicle meets every target.
+
+Vehicles: ``--vehicle NAME`` (repeatable, or a comma list) from the vehicle family (each a
+truth file the plant flies and a nominal file the companion believes), default all of them;
+``--truth FILE --nominal FILE`` flies one pair of files instead.
 
 Two starts, each judged: ``hover`` (airborne at the eight's start, the identifier sees the
 hold and one eight) and ``takeoff`` (from the ground as ``companion fly`` flies: the
 identifier also sees the climb, through the lowest, roughest air). ``--start`` picks one.
 
-Beside each seed's mass error the script prints the floor the turbulence sets: the
-identifier models drag on the ground velocity (the wind is unknown to the companion), so
-the drag of the gusts is an unmodelled force. Its mean over the flight, projected on the
-mass regressor and weighted as the identifier's forgetting weights the data
+The floors. The identifier models drag on the ground velocity (the wind is unknown to the
+companion), so the drag of the gusts is an unmodelled force. Its mean over the flight,
+projected on the mass regressor and weighted as the identifier's forgetting weights the data
 (:func:`gust_drag_floor`, computed from the truth: an evaluation, not something the
 companion could know), is the mass error the gusts alone leave a least-squares estimate on
-the same data. The identifier's error sits at it; where it is above the target, only
-knowing the wind (or flying longer) would bring the mass within it.
+the same data; it is printed beside each seed's mass error. The inertia has no such floor
+from the wind: the drag acts at the centre of mass (the plant's model, eq 8), so the gusts
+exert no moment and the rotation rows see the wind only through the motion it causes, which
+they model exactly; what limits the inertia is the sensors' noise and the excitation of one
+eight.
 
-``--turbulence`` flies another preset; ``--compare`` adds the same seeds without the lag
-model (command_lag_s = 0) for comparison (printed, not judged).
+``--turbulence`` flies one preset; ``--compare`` adds the same seeds without the lag model
+(command_lag_s = 0) for comparison (printed, not judged).
 
 ``--output attitude`` judges the attitude path (SET_ATTITUDE_TARGET to the SITL's PX4-like
 attitude loop), where the identifier is fed with the flight controller's reported motor
@@ -39,28 +49,95 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
 from companion.identification import IdentifierConfig
 from companion.model import drag_force_nwu
 from companion.motor_outputs import KIND_PWM, KIND_RPM
-from companion.vehicle import Vehicle, default_nominal_path, default_truth_path, load_vehicle
+from companion.vehicle import FAMILY, Vehicle, family_paths, load_vehicle
 from sitl.harness import OUTPUTS, STARTS, FlightConfig, run_flight
-from sitl.wind import PRESET_W20_KT
 
 TARGET_MASS = 0.005
 TARGET_PRINCIPAL = 0.005
 TARGET_NORM = 0.02
+FLOOR_FACTOR = 1.1
+"""In moderate turbulence the mass must be within this factor of the gust-drag floor."""
 SEEDS = tuple(range(10))
 PARAM_ERROR = 0.3
+TURBULENCES = ("light", "moderate")
+SMOKE_DURATION_S = 2.0
+MOTOR_TARGETS = (TARGET_MASS, TARGET_PRINCIPAL, TARGET_NORM)
 ATTITUDE_TARGETS = (0.005, 0.01, 0.03)
 """Attitude path, motor outputs at FAST_OUTPUTS_HZ or more: mass, principal max, tensor norm."""
 ATTITUDE_TARGETS_SLOW = (0.005, 0.02, 0.05)
 FAST_OUTPUTS_HZ = 100.0
 TRACKING_RATIO_MAX = 1.05
 """Attitude path: rms tracking with the motor outputs over the mass-only path's, at most."""
+
+
+def family() -> dict[str, tuple[str, str]]:
+    """The vehicles judged (:data:`companion.vehicle.FAMILY`): name -> (truth, nominal)."""
+    out = {}
+    for name in FAMILY:
+        truth, nominal = family_paths(name)
+        out[name] = (str(truth), str(nominal))
+    return out
+
+
+@dataclass(frozen=True)
+class Case:
+    """One flight of the benchmark."""
+
+    vehicle: str
+    truth_path: str
+    nominal_path: str
+    start: str
+    turbulence: str
+    seed: int
+    duration_s: float
+    targets: tuple[float, float, float] = MOTOR_TARGETS
+    """mass (light turbulence), principal max, tensor norm."""
+    flight: tuple[tuple[str, object], ...] = ()
+    """Further :class:`FlightConfig` settings (the output path and its motor outputs)."""
+    lag_model: bool = True
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """A flight's errors (relative) and its floor."""
+
+    case: Case
+    mass: float
+    principal_max: float
+    tensor_norm: float
+    product_max: float
+    floor: float
+    com_offset_xy_flu_m: tuple[float, float] | None
+    rms_m: float
+
+    @property
+    def mass_limit(self) -> float:
+        """The mass error this flight is judged against."""
+        target = self.case.targets[0]
+        if self.case.turbulence == "moderate":
+            return max(target, FLOOR_FACTOR * self.floor)
+        return target
+
+    @property
+    def ok(self) -> bool:
+        _, target_p, target_n = self.case.targets
+        return (
+            self.mass <= self.mass_limit
+            and self.principal_max <= target_p
+            and self.tensor_norm <= target_n
+        )
 
 
 def _verdict(ok: bool) -> str:
@@ -96,66 +173,119 @@ def gust_drag_floor(
     return num / (truth.mass_kg * den) if den > 0.0 else math.nan
 
 
-def run_seeds(
-    label: str,
-    ident: IdentifierConfig,
-    seeds: tuple[int, ...],
-    turbulence: str,
-    duration_s: float,
-    start: str = "hover",
-    targets: tuple[float, float, float] = (TARGET_MASS, TARGET_PRINCIPAL, TARGET_NORM),
-    rms_out: list[float] | None = None,
-    **flight: object,
-) -> int:
-    """Fly every seed, print its figures; return how many seeds met every target.
+def fly(case: Case) -> Outcome:
+    """Fly one case on the identifier's defaults; its errors and floor."""
+    ident = IdentifierConfig() if case.lag_model else IdentifierConfig(command_lag_s=0.0)
+    cfg = FlightConfig(
+        truth_path=case.truth_path, nominal_path=case.nominal_path, turbulence=case.turbulence,
+        sensor_noise=True, param_error=PARAM_ERROR, duration_s=case.duration_s,
+        identifier=ident, seed=case.seed, start=case.start, record=True, **dict(case.flight),
+    )  # fmt: skip
+    result = run_flight(cfg)
+    e = {k: v / 100 for k, v in result.summary["identification_error_pct"].items()}
+    truth = load_vehicle(case.truth_path)
+    floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
+    com = result.summary["identified"].get("com_offset_xy_flu_m")
+    return Outcome(
+        case=case, mass=e["mass"], principal_max=e["principal_max"],
+        tensor_norm=e["tensor_norm"], product_max=e["product_max"], floor=floor,
+        com_offset_xy_flu_m=None if com is None else (com[0], com[1]),
+        rms_m=result.summary["rms_position_error_m"],
+    )  # fmt: skip
 
-    ``flight`` are further :class:`FlightConfig` settings (the output path and its motor
-    outputs); each seed's rms tracking error is appended to ``rms_out`` when given."""
-    target_m, target_p, target_n = targets
-    passed = 0
-    above_floor = 0
-    worst = {"mass": 0.0, "principal_max": 0.0, "tensor_norm": 0.0}
-    truth = load_vehicle(default_truth_path())
-    for seed in seeds:
-        cfg = FlightConfig(turbulence=turbulence, sensor_noise=True, param_error=PARAM_ERROR,
-                           duration_s=duration_s, identifier=ident, seed=seed,
-                           start=start, record=True, **flight)  # fmt: skip
-        result = run_flight(cfg)
-        if rms_out is not None:
-            rms_out.append(result.summary["rms_position_error_m"])
-        e = {k: v / 100 for k, v in result.summary["identification_error_pct"].items()}
-        floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
-        above_floor += floor > target_m
-        ok_m = e["mass"] <= target_m
-        ok_p = e["principal_max"] <= target_p
-        ok_n = e["tensor_norm"] <= target_n
-        passed += ok_m and ok_p and ok_n
-        for key in worst:
-            worst[key] = max(worst[key], e[key])
-        print(
-            f"[{label}, {start}, {turbulence}, seed {seed}, {duration_s:.1f} s] "
-            f"mass {e['mass']:.2%} (<= {target_m:.1%}) {_verdict(ok_m)} "
-            f"(gust-drag floor {floor:.2%}); "
-            f"principal max {e['principal_max']:.2%} (<= {target_p:.1%}) {_verdict(ok_p)}; "
-            f"tensor norm {e['tensor_norm']:.2%} (<= {target_n:.1%}) {_verdict(ok_n)}; "
-            f"products max {e['product_max']:.0%}; "
-            f"rms tracking {result.summary['rms_position_error_m'] * 1000:.1f} mm"
-        )
-    print(
-        f"[{label}, {start}, {turbulence}] {passed}/{len(seeds)} seeds pass; worst: mass "
-        f"{worst['mass']:.2%}, principal max {worst['principal_max']:.2%}, "
-        f"tensor norm {worst['tensor_norm']:.2%}; the gust-drag floor alone is above the mass "
-        f"target on {above_floor}/{len(seeds)} seeds"
+
+def _line(o: Outcome) -> str:
+    c = o.case
+    _, target_p, target_n = c.targets
+    mass_rule = (
+        f"<= {o.mass_limit:.2%}, 1.1x floor"
+        if c.turbulence == "moderate"
+        else f"<= {c.targets[0]:.1%}"
     )
-    return passed
+    com = (
+        ""
+        if o.com_offset_xy_flu_m is None
+        else f"; CoM offset ({o.com_offset_xy_flu_m[0] * 1e3:+.2f}, "
+        f"{o.com_offset_xy_flu_m[1] * 1e3:+.2f}) mm"
+    )
+    return (
+        f"[{c.vehicle}{c.label}, {c.start}, {c.turbulence}, seed {c.seed}, "
+        f"{c.duration_s:.1f} s] "
+        f"mass {o.mass:.2%} ({mass_rule}) {_verdict(o.mass <= o.mass_limit)} "
+        f"(gust-drag floor {o.floor:.2%}); "
+        f"principal max {o.principal_max:.2%} (<= {target_p:.1%}) "
+        f"{_verdict(o.principal_max <= target_p)} (floor 0); "
+        f"tensor norm {o.tensor_norm:.2%} (<= {target_n:.1%}) "
+        f"{_verdict(o.tensor_norm <= target_n)}; "
+        f"products max {o.product_max:.0%}{com}; rms tracking {o.rms_m * 1000:.1f} mm"
+    )
+
+
+def _summary(label: str, outcomes: list[Outcome]) -> str:
+    passed = sum(o.ok for o in outcomes)
+    return (
+        f"[{label}] {passed}/{len(outcomes)} seeds pass; worst: mass "
+        f"{max(o.mass for o in outcomes):.2%} (floor up to {max(o.floor for o in outcomes):.2%}), "
+        f"principal max {max(o.principal_max for o in outcomes):.2%}, "
+        f"tensor norm {max(o.tensor_norm for o in outcomes):.2%}"
+    )
+
+
+def _variants(args: argparse.Namespace) -> list[Case]:
+    """The flights per vehicle, start, turbulence and seed (templates: those fields unset):
+    the judged one first; on the attitude path the mass-only path as its tracking
+    reference; with ``--compare`` the same without the lag model."""
+    blank = Case("", "", "", "", "", 0, 0.0)
+    if args.output != "attitude":
+        variants = [blank]
+    else:
+        flight = (("output", "attitude"), ("motor_outputs", args.motor_outputs),
+                  ("motor_output_rate_hz", args.motor_output_rate),
+                  ("motor_output_latency_s", args.motor_output_latency))  # fmt: skip
+        fast = args.motor_output_rate >= FAST_OUTPUTS_HZ
+        targets = ATTITUDE_TARGETS if fast else ATTITUDE_TARGETS_SLOW
+        label = (f", attitude, {args.motor_outputs} at {args.motor_output_rate:g} Hz, "
+                 f"{args.motor_output_latency * 1000:g} ms late")  # fmt: skip
+        variants = [
+            replace(blank, targets=targets, flight=flight, label=label),
+            replace(blank, targets=targets, label=", attitude, no motor outputs (mass only)",
+                    flight=(("output", "attitude"), ("motor_outputs", "none"))),
+        ]  # fmt: skip
+    if args.compare:
+        judged = variants[0]
+        variants.append(replace(judged, lag_model=False, label=judged.label + ", no lag model"))
+    return variants
+
+
+def _vehicle_names(values: list[str] | None, known: dict[str, tuple[str, str]]) -> list[str]:
+    if not values:
+        return list(known)
+    names = [n.strip() for v in values for n in v.split(",") if n.strip()]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"unknown vehicle {', '.join(unknown)}; the family: {', '.join(known)}")
+    return names
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--smoke", action="store_true", help="a very short run (one seed, 2 s)")
-    parser.add_argument("--turbulence", default="moderate", choices=sorted(PRESET_W20_KT))
-    parser.add_argument("--compare", action="store_true", help="also without the lag model")
+    parser.add_argument(
+        "--smoke", action="store_true",
+        help="a very short run: seed 0, 2 s, light turbulence, hover start, first vehicle",
+    )  # fmt: skip
+    parser.add_argument(
+        "--vehicle", action="append", metavar="NAME",
+        help="a vehicle of the family (repeatable, or a comma list; default: all)",
+    )  # fmt: skip
+    parser.add_argument("--truth", metavar="FILE", help="fly this truth file (with --nominal)")
+    parser.add_argument("--nominal", metavar="FILE", help="the belief for --truth")
+    parser.add_argument("--turbulence", choices=(*TURBULENCES, "both"), default="both")
     parser.add_argument("--start", choices=(*STARTS, "both"), default="both")
+    parser.add_argument(
+        "--jobs", type=int, default=min(2, os.cpu_count() or 1), metavar="N",
+        help="flights in parallel (default: 2)",
+    )  # fmt: skip
+    parser.add_argument("--compare", action="store_true", help="also without the lag model")
     parser.add_argument("--output", choices=OUTPUTS, default="motors", help="control path")
     parser.add_argument("--motor-outputs", choices=(KIND_PWM, KIND_RPM), default=KIND_PWM,
                         help="attitude path: what the flight controller reports")  # fmt: skip
@@ -164,52 +294,70 @@ def main() -> int:
     parser.add_argument("--motor-output-latency", type=float, default=0.01, metavar="S",
                         help="attitude path: the outputs' delay behind the states")  # fmt: skip
     args = parser.parse_args()
-    flight: dict[str, object] = {"output": args.output}
-    targets = (TARGET_MASS, TARGET_PRINCIPAL, TARGET_NORM)
-    if args.output == "attitude":
-        flight.update(motor_outputs=args.motor_outputs,
-                      motor_output_rate_hz=args.motor_output_rate,
-                      motor_output_latency_s=args.motor_output_latency)  # fmt: skip
-        fast = args.motor_output_rate >= FAST_OUTPUTS_HZ
-        targets = ATTITUDE_TARGETS if fast else ATTITUDE_TARGETS_SLOW
+    if (args.truth is None) != (args.nominal is None):
+        parser.error("--truth and --nominal go together")
+    if args.jobs < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.truth is not None:
+        for path in (args.truth, args.nominal):
+            if not Path(path).is_file():
+                parser.error(f"no such vehicle file: {path}")
+        known = {Path(args.truth).stem: (args.truth, args.nominal)}
+    else:
+        known = family()
+    names = _vehicle_names(args.vehicle, known)
     base = FlightConfig()
-    duration = 2.0 if args.smoke else base.ramp_s + 0.1 + base.period_s  # one figure-eight
-    seeds = (0,) if args.smoke else SEEDS
-    tau = load_vehicle(default_nominal_path()).time_constant_s
-    starts = STARTS if args.start == "both" else (args.start,)
-    verdicts = {}
-    label = f"defaults: lag model {tau * 1000:.0f} ms"
-    if args.output == "attitude":
-        lag = (
-            "lag model off" if args.motor_outputs == KIND_RPM else f"lag model {tau * 1000:.0f} ms"
-        )
-        label = (f"attitude, {args.motor_outputs} at {args.motor_output_rate:g} Hz, "
-                 f"{args.motor_output_latency * 1000:g} ms late, {lag}")  # fmt: skip
-    for start in starts:
-        rms: list[float] = []
-        passed = run_seeds(
-            label, IdentifierConfig(), seeds, args.turbulence, duration, start, targets,
-            rms, **flight,
-        )  # fmt: skip
-        verdicts[start] = passed == len(seeds)
-        if args.output == "attitude":
-            before: list[float] = []
-            run_seeds("attitude, no motor outputs (mass only)", IdentifierConfig(), seeds,
-                      args.turbulence, duration, start, targets, before,
-                      output="attitude", motor_outputs="none")  # fmt: skip
-            ratio = float(np.mean(rms) / np.mean(before))
-            ok = ratio <= TRACKING_RATIO_MAX
-            verdicts[start] = verdicts[start] and ok
-            print(f"[{start}] rms tracking with the motor outputs / without: {ratio:.3f} "
-                  f"(<= {TRACKING_RATIO_MAX}) {_verdict(ok)}")  # fmt: skip
-        if args.compare:
-            run_seeds("no lag model", IdentifierConfig(command_lag_s=0.0), seeds,
-                      args.turbulence, duration, start)  # fmt: skip
-    if not args.smoke:
-        for start, ok in verdicts.items():
-            print(f"identification within the first figure-eight over {len(seeds)} seeds "
-                  f"({args.turbulence} turbulence, start {start}): {_verdict(ok)}")  # fmt: skip
-    return 0 if all(verdicts.values()) or args.smoke else 1
+    duration = base.ramp_s + 0.1 + base.period_s  # one figure-eight
+    seeds, starts = SEEDS, STARTS if args.start == "both" else (args.start,)
+    turbulences = TURBULENCES if args.turbulence == "both" else (args.turbulence,)
+    if args.smoke:
+        names, seeds, starts, duration = names[:1], (0,), ("hover",), SMOKE_DURATION_S
+        turbulences = ("light",)
+    variants = _variants(args)
+    cases = [
+        replace(variant, vehicle=name, truth_path=known[name][0], nominal_path=known[name][1],
+                start=start, turbulence=turb, seed=seed, duration_s=duration)
+        for variant in variants for name in names for turb in turbulences
+        for start in starts for seed in seeds
+    ]  # fmt: skip
+    outcomes = []
+    with ProcessPoolExecutor(args.jobs) as pool:
+        # each flight's line as it lands (in the cases' order)
+        for o in map(fly, cases) if args.jobs == 1 else pool.map(fly, cases):
+            print(_line(o), flush=True)
+            outcomes.append(o)
+    verdicts = []
+    for name in names:
+        for turb in turbulences:
+            for start in starts:
+                groups = [
+                    [o for o in outcomes if o.case.label == v.label
+                     and (o.case.vehicle, o.case.turbulence, o.case.start) == (name, turb, start)]
+                    for v in variants
+                ]  # fmt: skip
+                for variant, group in zip(variants, groups, strict=True):
+                    print(_summary(f"{name}{variant.label}, {start}, {turb}", group))
+                # the first variant is judged; on the attitude path the second (no motor
+                # outputs) is its tracking reference
+                verdicts.append(all(o.ok for o in groups[0]))
+                if args.output == "attitude":
+                    ratio = float(
+                        np.mean([o.rms_m for o in groups[0]])
+                        / np.mean([o.rms_m for o in groups[1]])
+                    )
+                    ok = ratio <= TRACKING_RATIO_MAX
+                    verdicts.append(ok)
+                    print(f"[{name}, {start}, {turb}] rms tracking with the motor outputs / "
+                          f"without: {ratio:.3f} (<= {TRACKING_RATIO_MAX}) {_verdict(ok)}")  # fmt: skip
+    if args.smoke:
+        return 0
+    ok = all(verdicts)
+    print(
+        f"identification within the first figure-eight, {len(names)} vehicle(s) x "
+        f"{len(seeds)} seeds x {len(starts)} start(s) x {len(turbulences)} turbulence(s): "
+        f"{_verdict(ok)}"
+    )
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from hypothesis import strategies as st
 
 from bench import protocol as p
 from bench.board import WATCHDOG_S
-from bench.client import BenchClient, Limits
+from bench.client import Limits
 from bench.hil.build import BOARDS, FIRMWARE_DIR, BuildError, build_firmware, missing_tools
 from bench.hil.hands import (
     PROMPT_END,
@@ -36,6 +37,7 @@ from bench.hil.rig import (
     esc_commands_us,
     parse_step,
 )
+from bench.hil.timing import BoardWindows, board_speed, open_slow_client
 from bench.rig import RigOptions, VirtualRig
 from companion.vehicle import default_truth_path, load_vehicle
 
@@ -43,8 +45,14 @@ MISSING = missing_tools()
 needs_toolchain = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
 BENCH = [sys.executable, "-m", "bench.cli"]
 SERVO_FRAME_S = 0.020
+SPEED_MARGIN = 2.0
+SLOWEST_BOARD = 0.2
+CALIBRATE_TIMEOUT_S = 400.0
 ELF_MACHINE_AVR = 83
-SLOW_LINK = ["--sample-timeout", "5", "--stuck-window", "5", "--ready-timeout", "10"]
+SLOW_LINK = [
+    "--sample-timeout", "10", "--stuck-window", "10", "--ready-timeout", "10",
+    "--reply-timeout", "10",
+]  # fmt: skip
 """The client's wall-clock safety windows, widened for a board slower than real time."""
 
 
@@ -208,7 +216,7 @@ def test_the_virtual_rig_answers_the_same_exchange_as_the_firmware(vehicle):
 def test_the_firmware_raises_a_stream_period_it_cannot_carry_and_holds_it(firmware_rig):
     host = RawLink(firmware_rig.port)
     try:
-        assert isinstance(host.reply(b"\n" + _line("HELLO,1")), p.Version)
+        host.hello()
         ack = host.reply(_line("STREAM,2"))
         held = int(ack.detail[0])
         line = p.sample_line_max_bytes(4, 8, "", 1023)
@@ -227,11 +235,11 @@ def test_the_firmware_raises_a_stream_period_it_cannot_carry_and_holds_it(firmwa
 def test_a_second_session_needs_no_ready_and_starts_at_once(firmware_rig):
     for _ in range(2):
         opened = firmware_rig.board_s
-        with BenchClient.open(firmware_rig.port, log=lambda t: None, ready_timeout_s=10) as c:
+        with open_slow_client(firmware_rig.port) as c:
             assert c.info.firmware == "thrust-rig-ino" and c.info.fields == ""
-        # READY comes every 1 s of board time before the first HELLO only: had the client
-        # waited for one, a second of board time would have passed.
-        assert firmware_rig.board_s - opened < 0.5
+        # The board sends READY only before its first HELLO: a client that waited for one
+        # would have waited out its whole 10 s handshake timeout here.
+        assert firmware_rig.board_s - opened < 1.0
 
 
 def _motor(m):
@@ -253,7 +261,7 @@ def test_each_pwm_command_reaches_the_esc_pin_within_a_frame_and_is_read_back(fi
     host = RawLink(rig.port)
     step_us, top_us = 80, 1400
     try:
-        assert isinstance(host.reply(b"\n" + _line("HELLO,1")), p.Version)
+        host.hello()
         host.reply(_line("ARM"))
         host.reply(_line("STREAM,10"))
         for width in range(1000 + step_us, top_us + 1, step_us):
@@ -281,10 +289,7 @@ def test_a_client_ramp_rises_on_the_pin_to_the_target_and_the_samples_read_it_ba
     firmware_rig,
 ):
     rig = firmware_rig
-    with BenchClient.open(
-        rig.port, Limits(slew_us_s=4000), log=lambda t: None, sample_timeout_s=5,
-        stuck_window_s=5, ready_timeout_s=10,
-    ) as client:  # fmt: skip
+    with open_slow_client(rig.port, Limits(slew_us_s=4000)) as client:
         client.stream()
         client.arm()
         started = rig.board_s
@@ -349,14 +354,23 @@ def test_bench_calibrate_against_the_firmware_recovers_the_truth_curves_within_2
     try:
         info = json.loads(emulator.stdout.readline())
         assert info["board"] == "mega2560" and set(info["truth_thrust_n"]) == set("1234")
+        # Windows in board time, stretched by the board's speed, with room for the speed to
+        # halve while the machine's load changes; a probe caught in a stall does not make
+        # them endless (the board runs at 0.3-1x real time even on a loaded machine).
+        speed = max(board_speed(info["port"]), SLOWEST_BOARD)
+        windows = BoardWindows().wall(speed / SPEED_MARGIN)
         calibrate = subprocess.Popen(
             [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--no-plots",
-             "--out-dir", str(tmp_path), "--motors", "1,2", "--cal-settle", "0.2",
-             "--cal-average", "0.3", "--pwm-step", "100", "--settle", "0.3", "--average",
-             "0.5", "--tare", "0.5", "--slew", "8000", *SLOW_LINK],
+             "--out-dir", str(tmp_path), "--motors", "1,2", "--pwm-step", "150",
+             *windows.cli_options(), "--slew", "8000", *SLOW_LINK],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         )  # fmt: skip
-        log = _answer_weight_prompts(calibrate, emulator)
+        guard = threading.Timer(CALIBRATE_TIMEOUT_S, calibrate.kill)
+        guard.start()
+        try:
+            log = _answer_weight_prompts(calibrate, emulator)
+        finally:
+            guard.cancel()
         report = json.loads(calibrate.stdout.read())
         assert calibrate.wait(timeout=60) == 0, log
     finally:

@@ -20,7 +20,7 @@ from companion.identification import (
     rotation_regressor,
 )
 from companion.state import VehicleState
-from companion.vehicle import default_nominal_path, load_vehicle
+from companion.vehicle import FAMILY, default_nominal_path, family_paths, load_vehicle
 from sitl.harness import FlightConfig, run_flight
 
 NOMINAL = load_vehicle(default_nominal_path())
@@ -234,8 +234,8 @@ def test_running_mass_gate_must_be_non_negative():
 
 FIRST_EIGHT_S = 9.1
 """Ramp 1 s, hold 0.1 s, one 8 s eight."""
-TARGET_PRINCIPAL = 0.005
-TARGET_NORM = 0.02
+TARGET_PRINCIPAL_PCT = 0.5
+TARGET_NORM_PCT = 2.0
 
 
 def _fly_realistic(tmp_path, nominal, identifier=None, turbulence="none", seed=0):
@@ -255,24 +255,39 @@ PAPER_SEVEN = IdentifierConfig(
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("vehicle", FAMILY)
+def test_identifier_recovers_inertia_within_half_percent_on_each_family_member(vehicle):
+    truth_path, nominal_path = family_paths(vehicle)
+    cfg = FlightConfig(
+        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
+        duration_s=FIRST_EIGHT_S, turbulence="light", seed=1,
+    )  # fmt: skip
+    s = run_flight(cfg).summary
+    err = s["identification_error_pct"]
+    assert s["healthy"]
+    assert err["principal_max"] <= TARGET_PRINCIPAL_PCT
+    assert err["tensor_norm"] <= TARGET_NORM_PCT
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 4])
 def test_identifier_recovers_inertia_within_half_percent_on_realistic_airframe(tmp_path, seed):
     s = _fly_realistic(tmp_path, REALISTIC, turbulence="light", seed=seed)
-    err = s["identification_error"]
+    err = s["identification_error_pct"]
     assert s["healthy"]
-    assert err["principal_max"] <= TARGET_PRINCIPAL
-    assert err["tensor_norm"] <= TARGET_NORM
+    assert err["principal_max"] <= TARGET_PRINCIPAL_PCT
+    assert err["tensor_norm"] <= TARGET_NORM_PCT
 
 
 @pytest.mark.slow
 def test_curve_error_on_one_motor_no_longer_biases_the_principal_moments(tmp_path):
     # motor 1 believed 0.4 % stronger than it is: less than a bench fit leaves
     nominal = with_curve_scales(REALISTIC, (1.004, 1.0, 1.0, 1.0))
-    err = _fly_realistic(tmp_path, nominal)["identification_error"]
-    assert err["principal_max"] <= TARGET_PRINCIPAL and err["tensor_norm"] <= TARGET_NORM
+    err = _fly_realistic(tmp_path, nominal)["identification_error_pct"]
+    assert err["principal_max"] <= TARGET_PRINCIPAL_PCT and err["tensor_norm"] <= TARGET_NORM_PCT
     # the paper's seven parameters fit the motor's error as inertia
-    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["identification_error"]
-    assert seven["principal_max"] > 2 * TARGET_PRINCIPAL
+    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["identification_error_pct"]
+    assert seven["principal_max"] > 2 * TARGET_PRINCIPAL_PCT
 
 
 @pytest.mark.slow
@@ -281,13 +296,13 @@ def test_identifier_finds_the_com_offset_and_the_yaw_coefficient(tmp_path):
     offset = (0.003, -0.002, 0.0)
     nominal = replace(with_com_error(REALISTIC, offset), k1_n_m_s2=0.95 * REALISTIC.k1_n_m_s2)
     s = _fly_realistic(tmp_path, nominal)
-    err = s["identification_error"]
-    assert err["principal_max"] <= TARGET_PRINCIPAL and err["tensor_norm"] <= TARGET_NORM
+    err = s["identification_error_pct"]
+    assert err["principal_max"] <= TARGET_PRINCIPAL_PCT and err["tensor_norm"] <= TARGET_NORM_PCT
     ident = s["identified"]
     assert np.allclose(ident["com_offset_xy_flu_m"], offset[:2], atol=1e-4)
     assert ident["k1_n_m_s2"] == pytest.approx(REALISTIC.k1_n_m_s2, rel=0.01)
-    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["identification_error"]
-    assert seven["principal_max"] > 2 * TARGET_PRINCIPAL
+    seven = _fly_realistic(tmp_path, nominal, PAPER_SEVEN)["identification_error_pct"]
+    assert seven["principal_max"] > 2 * TARGET_PRINCIPAL_PCT
 
 
 @pytest.mark.slow

@@ -17,7 +17,8 @@
  *                                                  the last one's newline reached the UART
  * stdin (from the physics), one line per S line:
  *   A <count 1> ... <count n>                      the ADC count each analog input is to read
- * End of stdin ends the program. The board never runs ahead of the wall clock.
+ * End of stdin ends the program. The board runs at real time at most, slower when the
+ * machine cannot keep up.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -31,6 +32,7 @@
 #include <unistd.h>
 
 #include <avr_adc.h>
+#include <avr_extint.h>
 #include <avr_ioport.h>
 #include <avr_uart.h>
 #include <sim_avr.h>
@@ -46,6 +48,7 @@
 #define RX_BUFFER 4096
 #define TX_BUFFER 65536
 #define LINE_MAX 512
+#define MAX_CATCH_UP_US 5000.0 /* how far behind the wall clock the board may run fast */
 
 static avr_t *avr;
 static int master_fd;
@@ -139,21 +142,32 @@ static void pump_pty(void) {
     feeding = 1;
     avr_cycle_timer_register(avr, byte_cycles, feed_byte, NULL);
   }
+  /* What the pty does not take now waits for the next step (a USB serial driver buffers
+   * too); only a full buffer, a host that stopped reading, loses bytes (on_uart_out). */
   size_t sent = 0;
   while (sent < tx_len) {
     ssize_t n = write(master_fd, tx + sent, tx_len - sent);
-    if (n <= 0) break; /* nobody reading: like a UART, the bytes are lost */
+    if (n <= 0) break;
     sent += (size_t)n;
   }
-  tx_len = 0;
+  memmove(tx, tx + sent, tx_len - sent);
+  tx_len -= sent;
 }
 
+/* The board never runs ahead of the wall clock, and after a stall (the machine busy, the
+ * physics late) it does not sprint to catch up either: a host's keepalive, timed in wall
+ * seconds, would then look late in board time. It resumes at real time. */
 static void hold_to_wall_clock(void) {
   struct timespec now;
   clock_gettime(CLOCK_MONOTONIC, &now);
   double wall_us = (now.tv_sec - wall0.tv_sec) * 1e6 + (now.tv_nsec - wall0.tv_nsec) / 1e3;
   double ahead_us = usec_of(avr->cycle) - wall_us;
-  if (ahead_us > 0) {
+  if (ahead_us < -MAX_CATCH_UP_US) {
+    double shift_us = -ahead_us - MAX_CATCH_UP_US;
+    long long ns = wall0.tv_nsec + (long long)(shift_us * 1e3);
+    wall0.tv_sec += ns / 1000000000LL;
+    wall0.tv_nsec = ns % 1000000000LL;
+  } else if (ahead_us > 0) {
     struct timespec pause = {(time_t)(ahead_us / 1e6), (long)(ahead_us * 1e3) % 1000000000L};
     nanosleep(&pause, NULL);
   }
@@ -220,6 +234,11 @@ int main(int argc, char **argv) {
   avr->log = LOG_ERROR;
   avr->sleep = no_wall_sleep;
   avr_load_firmware(avr, &fw);
+  /* simavr polls a level-triggered external interrupt pin every cycle while it is low, even
+   * masked; the firmware masks them all (ESC pins 2 and 3 are INT pins), so a low level
+   * need not repeat: without this the sleeping CPU could not skip ahead. */
+  for (uint8_t i = 0; avr_extint_is_strict_lvl_trig(avr, i) >= 0; i++)
+    avr_extint_set_strict_lvl_trig(avr, i, 0);
   adcs = atoi(argv[5]);
   step_us = (uint32_t)atol(argv[6]);
   if (adcs < 0 || adcs > MAX_ADC || step_us == 0) die("bad ADC count or step");
