@@ -91,11 +91,11 @@ def test_identification_benchmark_judges_the_attitude_path_on_the_motor_outputs(
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     with_outputs = next(
-        x for x in lines if x.startswith("[attitude, pwm at 250 Hz") and "seed 0" in x
+        x for x in lines if x.startswith("[paper, attitude, pwm at 250 Hz") and "seed 0" in x
     )
     assert "principal max" in with_outputs and "(<= 1.0%) PASS" in with_outputs
     without = next(
-        x for x in lines if x.startswith("[attitude, no motor outputs") and "seed 0" in x
+        x for x in lines if x.startswith("[paper, attitude, no motor outputs") and "seed 0" in x
     )
     assert "principal max 30.00%" in without  # mass only: the inertia stays 30 % wrong
     assert any("rms tracking with the motor outputs / without" in x for x in lines)
