@@ -90,9 +90,9 @@ def test_schedule_is_due_once_per_period_of_vehicle_time(steps):
         if schedule.due(t):
             due.append(t)
     assert due and due[0] == steps[0]
-    gaps = np.diff(due)
-    assert np.all(gaps >= 0.2 - 1e-9)
-    assert len(due) >= math.floor((t - due[0]) / 0.2 - 1e-9) // 2 + 1
+    # on a 0.2 s grid from the first report: never ahead of it, at most one step behind
+    for k, t_k in enumerate(due):
+        assert due[0] + 0.2 * k - 1e-9 <= t_k <= due[0] + 0.2 * k + 0.05 + 1e-9
 
 
 def _server(endpoints: list[str], lockstep: bool) -> MavlinkServer:
