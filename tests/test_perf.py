@@ -53,7 +53,7 @@ def test_chain_benchmark_smoke_calibrates_and_flies_within_its_bounds():
     paper = report["vehicles"]["paper"]
     assert set(paper["bench"]["curves"]) == {"1", "2", "3", "4"}
     assert abs(paper["bench"]["k1_pct"]) < 1.0
-    assert paper["flights"]["0"]["mass"] < 5.0  # percent
+    assert paper["flights"]["0"]["identification_error_pct"]["mass"] < 5.0
 
 
 def test_identification_benchmark_smoke_prints_each_error_beside_its_floor():
