@@ -361,7 +361,7 @@ def test_bench_calibrate_against_the_firmware_recovers_the_truth_curves_within_2
         windows = BoardWindows().wall(speed / SPEED_MARGIN)
         calibrate = subprocess.Popen(
             [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--no-plots",
-             "--out-dir", str(tmp_path), "--motors", "1,2", "--pwm-step", "150",
+             "--out-dir", str(tmp_path), "--motors", "1,2", "--pwm-step", "100",
              *windows.cli_options(), "--slew", "8000", *SLOW_LINK],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         )  # fmt: skip
