@@ -16,6 +16,7 @@ import json
 import math
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -392,12 +393,19 @@ class InputError(Exception):
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion fly``."""
+    path = getattr(args, "write_rate_params", None)
+    if path and not Path(path).resolve().parent.is_dir():
+        # said before anything is armed, not after the flight the file was for
+        print(
+            f"companion fly: --write-rate-params {path}: folder {Path(path).parent} does not exist",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
     try:
         code, result = fly(args)
     except InputError as exc:
         print(f"companion fly: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    path = getattr(args, "write_rate_params", None)
     if path:
         result["rate_params"] = write_rate_params(path, result)
     if args.json:

@@ -143,6 +143,12 @@ CASES: tuple[Case, ...] = (
     _fly("vehicle file a directory", "--nominal", "{tmp}", names="{tmp}"),
     _fly("--wait nan", "--wait", "nan", names="--wait"),
     _fly("--wait 0", "--wait", "0", names="--wait"),
+    _fly(
+        "--write-rate-params into a missing folder",
+        "--write-rate-params",
+        "{tmp}/no/such/rate.params",
+        names="--write-rate-params",
+    ),
     _fly("--altitude=-5", "--altitude=-5", names="--altitude"),
     _fly("--altitude nan", "--altitude", "nan", names="--altitude"),
     _fly("--param-error 1e308", "--param-error", "1e308", names="--param-error"),
