@@ -137,14 +137,7 @@ def run(args: argparse.Namespace) -> int:
     except (VehicleFileError, RigError) as exc:
         print(f"bench emulate: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-        rig.request_stop()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop = _stop_on_signals(rig)
     if args.json:
         print(json.dumps(_truth_info(rig.truth, args, rig.port)), flush=True)
     else:
@@ -193,14 +186,7 @@ def _run_firmware(args: argparse.Namespace) -> int:
     except (VehicleFileError, RigError, BuildError) as exc:
         print(f"bench emulate: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-        rig.request_stop()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop = _stop_on_signals(rig)
     out_lock = threading.Lock()
     if args.json:
         info = {**_truth_info(rig.truth, args, rig.port), "board": args.board, "elf": str(rig.elf)}
@@ -243,3 +229,16 @@ def _place_loads_from_stdin(rig: FirmwareRig, as_json: bool, out_lock: threading
                 print(json.dumps({"load_g": grams}), flush=True)
             else:
                 print(f"bench emulate: {command_for(grams)} placed", file=sys.stderr, flush=True)
+
+
+def _stop_on_signals(rig: VirtualRig | FirmwareRig) -> threading.Event:
+    """SIGTERM and SIGINT stop ``rig``; the event returned is set when one came."""
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+        rig.request_stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    return stop

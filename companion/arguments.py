@@ -109,3 +109,24 @@ stream_period_ms = integer(at_least=1, at_most=60_000)
 MAX_TIME_SCALE = 1000.0
 time_scale = number(above=0.0, at_most=MAX_TIME_SCALE)
 """Simulated seconds per wall second."""
+
+
+def add_figure_eight(parser: argparse.ArgumentParser) -> None:
+    """The figure-eight and control-rate options ``companion fly`` and ``companion demo``
+    share."""
+    parser.add_argument(
+        "--size", type=distance, default=3.0, metavar="M", help="eight's extent north, m"
+    )
+    parser.add_argument(
+        "--period", type=positive, default=8.0, metavar="S", help="one eight at speed, s"
+    )
+    parser.add_argument(
+        "--altitude", type=distance, default=1.5, metavar="M", help="eight's height, m"
+    )
+    parser.add_argument(
+        "--control-rate",
+        type=control_rate,
+        default=250.0,
+        metavar="HZ",
+        help="control rate, Hz",
+    )

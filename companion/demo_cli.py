@@ -75,22 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="trajectory time, s (default one eight)",
     )
-    parser.add_argument(
-        "--size", type=arguments.distance, default=3.0, metavar="M", help="eight's extent north, m"
-    )
-    parser.add_argument(
-        "--period", type=arguments.positive, default=8.0, metavar="S", help="one eight at speed, s"
-    )
-    parser.add_argument(
-        "--altitude", type=arguments.distance, default=1.5, metavar="M", help="eight's height, m"
-    )
-    parser.add_argument(
-        "--control-rate",
-        type=arguments.control_rate,
-        default=250.0,
-        metavar="HZ",
-        help="control rate, Hz",
-    )
+    arguments.add_figure_eight(parser)
     parser.add_argument(
         "--nominal",
         metavar="FILE",
