@@ -31,6 +31,25 @@ period, then paired:
 A period whose bracketing reports are further apart than ``max_gap_s`` is not paired (the
 outputs are too sparse there); states older than ``buffer_s`` behind the newest that the
 outputs never covered are dropped. Both are counted.
+
+Between sparse reports (:class:`InterSampleFit`). The rate loop's output carries the sensors'
+noise and the companion's own setpoint noise through the flight controller's gains, most of
+it above 25 Hz (on the paper vehicle in light turbulence about 2 rad/s^2 rms of angular
+acceleration equivalent, as large as the manoeuvre's content below 2 Hz). Reports at 50 Hz
+sample one mixer cycle in five, so that content aliases into the identifier's band, where the
+measured motion has no counterpart (the rotors' lag and the body filter it out of the gyro):
+an equation error of random sign, 6-26 % on the principal moments after one eight, none
+without sensor noise (0.2 %). No filter after the sampling can take it out. What does is
+that the flight controller's command is a fixed, nearly linear function of inputs the
+companion knows at every control period: the measured attitude and rates it corrects and the
+setpoint the companion sent (:func:`rate_loop_inputs`). So the aligner fits, on the reports
+themselves, each motor's speed as a linear function of those inputs (on second differences
+between consecutive reports, where the slow content cancels), and adds to the interpolation
+between two reports what that fit says the inputs did in between:
+omega^2(t) = interp(omega^2)(t) + K (x(t) - interp(x)(t)). At every report the correction is 0;
+with reports at every control period it vanishes. Measured rotor speeds (rpm) need none:
+the rotors' lag filters that content before the sampling (fitted on them all the same, the
+worst principal moment at 50 Hz over seeds 0-9 went from 1.8 % to 2.6 %).
 """
 
 from __future__ import annotations
@@ -42,6 +61,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
+from companion import frames
 from companion.identification import IdentifierConfig
 from companion.model import allocation_matrix
 from companion.vehicle import MOTOR_COUNT, Vehicle
@@ -57,6 +79,17 @@ DEFAULT_BUFFER_S = 1.0
 """States the outputs have not covered within this much newer data are dropped."""
 _HISTORY = 64
 """Motor-output reports kept for interpolation (a quarter second at 250 Hz)."""
+
+
+FIT_MEMORY_S = 2.0
+"""Time constant of the inter-sample fit's forgetting (the rate loop's gains in motor speed
+change with the operating point: omega goes as the square root of the thrust)."""
+FIT_MIN_REPORTS_PER_INPUT = 2
+"""The inter-sample fit is used once it has this many second differences per input."""
+_FIT_RIDGE = 1e-9
+"""Relative ridge on the fit's normal equations (inputs of very different scales)."""
+RATE_LOOP_INPUTS = 13
+"""Length of :func:`rate_loop_inputs`'s vector."""
 
 
 class MotorOutputError(ValueError):
@@ -131,6 +164,107 @@ class MotorOutputModel:
         )
 
 
+def rate_loop_inputs(
+    euler_rad: Sequence[float],
+    rate_flu_rad_s: Sequence[float],
+    rate_dot_flu_rad_s2: Sequence[float],
+    attitude_target_nwu_flu: Sequence[float],
+    rate_target_flu_rad_s: Sequence[float],
+    thrust_n: float,
+) -> list[float]:
+    """What the flight controller's attitude and rate loops act on, at one control period.
+
+    The attitude error 2 vec(q^-1 q_sp) (body FLU, rad; ``q`` of the measured ZYX Euler
+    angles, ``q_sp`` the attitude target sent), the rate target sent (FLU, rad/s), the
+    measured rates (FLU, rad/s), their difference quotient (rad/s^2) and the thrust sent (N):
+    13 floats (:data:`RATE_LOOP_INPUTS`). The loops are close to linear in these, which is
+    what :class:`InterSampleFit` relies on.
+    """
+    qw, qx, qy, qz = (float(v) for v in frames.quat_from_euler(np.asarray(euler_rad, float)))
+    sw, sx, sy, sz = (float(v) for v in attitude_target_nwu_flu)
+    # q^-1 (x) q_sp
+    ew = qw * sw + qx * sx + qy * sy + qz * sz
+    ex = qw * sx - qx * sw - qy * sz + qz * sy
+    ey = qw * sy + qx * sz - qy * sw - qz * sx
+    ez = qw * sz - qx * sy + qy * sx - qz * sw
+    k = 2.0 if ew >= 0.0 else -2.0
+    return [
+        k * ex, k * ey, k * ez,
+        *(float(v) for v in rate_target_flu_rad_s),
+        *(float(v) for v in rate_flu_rad_s),
+        *(float(v) for v in rate_dot_flu_rad_s2),
+        float(thrust_n),
+    ]  # fmt: skip
+
+
+class InterSampleFit:
+    """Rotor speeds as a linear function of the rate loop's inputs, fitted on sparse reports.
+
+    For three consecutive reports a, b, c at t_a < t_b < t_c the second difference
+    d(v) = v_b - ((t_c - t_b) v_a + (t_b - t_a) v_c) / (t_c - t_a) of the squared speeds
+    (omega^2, in which the wrench is linear) and of the inputs x is formed (the content slow
+    against the report interval cancels), and d(omega^2) = K^T d(x) is fitted by least squares with exponential forgetting
+    (:data:`FIT_MEMORY_S`). :meth:`gain` is None until there are
+    :data:`FIT_MIN_REPORTS_PER_INPUT` second differences per input.
+    """
+
+    def __init__(self, n_inputs: int, memory_s: float = FIT_MEMORY_S) -> None:
+        if n_inputs < 1:
+            raise MotorOutputError(f"n_inputs must be >= 1, got {n_inputs}")
+        if not (math.isfinite(memory_s) and memory_s > 0.0):
+            raise MotorOutputError(f"memory_s must be finite and > 0, got {memory_s}")
+        self.n_inputs = n_inputs
+        self.memory_s = float(memory_s)
+        self._gram = np.zeros((n_inputs, n_inputs))
+        self._cross = np.zeros((n_inputs, MOTOR_COUNT))
+        self._last: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._gain: np.ndarray | None = None
+        self._stale = True
+        self.differences = 0
+
+    def add(self, t_s: float, x: Sequence[float], omega_rad_s: Sequence[float]) -> None:
+        """A report at ``t_s``: its speeds and the inputs at its time."""
+        xa = np.asarray(x, dtype=float)
+        wa = np.asarray(omega_rad_s, dtype=float) ** 2
+        if xa.shape != (self.n_inputs,) or not np.all(np.isfinite(xa)):
+            return
+        last = self._last
+        last.append((float(t_s), xa, wa))
+        if len(last) > 3:
+            del last[0]
+        if len(last) < 3:
+            return
+        (ta, xa_, wa_), (tb, xb, wb), (tc, xc, wc) = last
+        span = tc - ta
+        if not span > 0.0:
+            return
+        fa, fc = (tc - tb) / span, (tb - ta) / span
+        dx = xb - (fa * xa_ + fc * xc)
+        dw = wb - (fa * wa_ + fc * wc)
+        keep = math.exp(-(tc - tb) / self.memory_s)
+        self._gram *= keep
+        self._gram += np.outer(dx, dx)
+        self._cross *= keep
+        self._cross += np.outer(dx, dw)
+        self.differences += 1
+        self._stale = True
+
+    def gain(self) -> np.ndarray | None:
+        """K (inputs x motors, in omega^2), or None while the fit has too few differences."""
+        if self.differences < FIT_MIN_REPORTS_PER_INPUT * self.n_inputs:
+            return None
+        if self._stale:
+            g = self._gram.copy()
+            diag = np.diag(g)
+            g[np.diag_indices_from(g)] += _FIT_RIDGE * diag + 1e-300
+            try:
+                self._gain = np.linalg.solve(g, self._cross)
+            except np.linalg.LinAlgError:
+                self._gain = None
+            self._stale = False
+        return self._gain
+
+
 @dataclass(frozen=True)
 class AlignedSample:
     """One period for the identifier: the state at its end and the command over it.
@@ -180,6 +314,14 @@ class MotorOutputAligner:
         self._prev_t: float | None = None
         self._times: list[float] = []
         self._omegas: list[list[float]] = []
+        # the rate loop's inputs: at each report (None where not known) and their history
+        self._xs: list[np.ndarray | None] = []
+        self._in_times: list[float] = []
+        self._in_xs: list[np.ndarray] = []
+        self._prev_rate: tuple[float, list[float]] | None = None
+        # reports newer than the newest inputs: fitted once the inputs reach them
+        self._waiting: deque[tuple[float, list[float]]] = deque()
+        self.fit = InterSampleFit(RATE_LOOP_INPUTS)
         self.paired = 0
         self.dropped = 0
         self.reports = 0
@@ -197,6 +339,70 @@ class MotorOutputAligner:
             return
         self._states.append((t, state))
 
+    def add_inputs(
+        self,
+        t_s: float,
+        euler_rad: Sequence[float],
+        rate_flu_rad_s: Sequence[float],
+        attitude_target_nwu_flu: Sequence[float],
+        rate_target_flu_rad_s: Sequence[float],
+        thrust_n: float,
+    ) -> None:
+        """What the flight controller's loops act on at ``t_s`` (the state measured then
+        and the setpoint sent for it, see :func:`rate_loop_inputs`), for the fit between
+        sparse reports. Optional: without them the periods between reports are interpolated
+        linearly. In time order (a repeat is ignored). Used for commanded outputs (pwm)
+        only: measured speeds (rpm) come through the rotors' lag, which filtered that
+        content before the sampling."""
+        t = float(t_s)
+        times = self._in_times
+        if self.kind != KIND_PWM or (times and not t > times[-1]):
+            return
+        rate = [float(v) for v in rate_flu_rad_s]
+        prev = self._prev_rate
+        if prev is None:
+            rate_dot = [0.0, 0.0, 0.0]
+        else:
+            dt = t - prev[0]
+            rate_dot = [(a - b) / dt for a, b in zip(rate, prev[1], strict=True)]
+        self._prev_rate = (t, rate)
+        x = np.array(
+            rate_loop_inputs(
+                euler_rad, rate, rate_dot, attitude_target_nwu_flu, rate_target_flu_rad_s,
+                thrust_n,
+            )
+        )  # fmt: skip
+        times.append(t)
+        self._in_xs.append(x)
+        waiting = self._waiting
+        while waiting and waiting[0][0] <= t:
+            t_r, omega = waiting.popleft()
+            x_r = self._inputs_at(t_r)
+            i = bisect_right(self._times, t_r) - 1
+            if x_r is not None and i >= 0 and self._times[i] == t_r:
+                self._xs[i] = x_r
+                self.fit.add(t_r, x_r, omega)
+        # keep what the states and reports still waiting can ask for
+        if t - times[0] > 2.0 * self.buffer_s:
+            cut = bisect_right(times, t - self.buffer_s)
+            del times[:cut], self._in_xs[:cut]
+
+    def _inputs_at(self, t: float) -> np.ndarray | None:
+        """The rate loop's inputs at ``t``, interpolated between the bracketing ones (None
+        outside their span)."""
+        times = self._in_times
+        i = bisect_right(times, t)
+        if i == 0:
+            return None
+        if times[i - 1] == t:
+            return self._in_xs[i - 1]
+        if i == len(times):
+            return None
+        t0, t1 = times[i - 1], times[i]
+        a = (t - t0) / (t1 - t0)
+        x0 = self._in_xs[i - 1]
+        return x0 + a * (self._in_xs[i] - x0)
+
     def add_report(self, t_s: float, values: Sequence[float]) -> None:
         """A motor-output report (PWM us or rpm, motor order) stamped ``t_s``; reports out of
         order or repeated are ignored."""
@@ -204,11 +410,17 @@ class MotorOutputAligner:
         if self._times and not t > self._times[-1]:
             return
         omega = self.model.omega(self.kind, values)
+        x = self._inputs_at(t)
         self._times.append(t)
         self._omegas.append(omega)
+        self._xs.append(x)
+        if x is not None:
+            self.fit.add(t, x, omega)
+        elif not self._in_times or t > self._in_times[-1]:
+            self._waiting.append((t, omega))
         self.reports += 1
         if len(self._times) > _HISTORY:
-            del self._times[0], self._omegas[0]
+            del self._times[0], self._omegas[0], self._xs[0]
 
     def take_ready(self) -> list[AlignedSample]:
         """The periods the reports now cover, in time order (each returned once)."""
@@ -254,8 +466,10 @@ class MotorOutputAligner:
         return out
 
     def _at(self, t: float) -> list[float] | None:
-        """Rotor speeds at ``t`` interpolated between the bracketing reports (None: no
-        report at or before ``t``, or the bracket wider than ``max_gap_s``)."""
+        """Rotor speeds at ``t`` between the bracketing reports (None: no report at or
+        before ``t``, or the bracket wider than ``max_gap_s``): their squares (the thrusts,
+        in which the wrench is linear) interpolated linearly, plus what the rate loop's
+        inputs did in between through :attr:`fit` when it has them."""
         times = self._times
         i = bisect_right(times, t)
         if i == 0:
@@ -269,7 +483,15 @@ class MotorOutputAligner:
         if t1 - t0 > self.max_gap_s:
             return None
         a = (t - t0) / (t1 - t0)
-        return [x + a * (y - x) for x, y in zip(w0, w1, strict=True)]
+        w2 = [x * x + a * (y * y - x * x) for x, y in zip(w0, w1, strict=True)]
+        gain = self.fit.gain()
+        x0, x1 = self._xs[i - 1], self._xs[i]
+        x = None if gain is None or x0 is None or x1 is None else self._inputs_at(t)
+        if x is not None:
+            # what the inputs did between the two reports, through the fitted rate loop
+            correction = ((x - (x0 + a * (x1 - x0))) @ gain).tolist()
+            w2 = [v + c for v, c in zip(w2, correction, strict=True)]
+        return [math.sqrt(v) if v > 0.0 else 0.0 for v in w2]
 
 
 def _four(values: Sequence[float], what: str) -> list[float]:

@@ -1132,6 +1132,10 @@ class FlightRuntime:
                 return
         out, est = step
         cmds, thrust_norm = self._send_output(out)
+        if self._aligner is not None:  # what the flight controller acts on, between reports
+            self._aligner.add_inputs(t, state.euler_rad, state.rate_flu_rad_s,
+                                     out.attitude_target_nwu_flu, out.rate_target_flu_rad_s,
+                                     out.thrust_n)  # fmt: skip
         self._compute_us.append((self._last_setpoint_wall - wall0) * 1e6)
         self._presend_us.append((self._presend_wall - wall0) * 1e6)
         self._decode_us.append(getattr(self.link, "last_datagram_s", 0.0) * 1e6)

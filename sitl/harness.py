@@ -335,7 +335,13 @@ class _AttitudePath:
         for s in aligner.take_ready():
             ctrl.observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
 
-    def command(self, t_s: float, out: Any, meas: Any) -> np.ndarray:
+    def command(self, t_s: float, out: Any, meas: Any, state: VehicleState) -> np.ndarray:
+        if self.aligner is not None:
+            # what the flight controller's loops act on, for the fit between sparse reports
+            self.aligner.add_inputs(
+                t_s, state.euler_rad, state.rate_flu_rad_s, out.attitude_target_nwu_flu,
+                out.rate_target_flu_rad_s, out.thrust_n,
+            )  # fmt: skip
         q = frames.quat_nwu_flu_to_ned_frd(out.attitude_target_nwu_flu)
         rates = frames.flu_to_frd(out.rate_target_flu_rad_s)
         thrust = normalized_thrust(self.nominal, out.thrust_n)
@@ -499,7 +505,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
         if attitude is None:
             cmd = commands(out.motor_thrust_n.tolist())
         else:
-            cmd = attitude.command(t, out, meas).tolist()
+            cmd = attitude.command(t, out, meas, state).tolist()
             attitude.report(t, cmd, plant.omega_rad_s)
         if rec is not None:
             true_state = plant.state

@@ -10,11 +10,15 @@ from hypothesis import strategies as st
 from companion.identification import IdentifierConfig
 from companion.model import allocation_matrix
 from companion.motor_outputs import (
+    FIT_MIN_REPORTS_PER_INPUT,
     RAD_S_PER_RPM,
+    RATE_LOOP_INPUTS,
+    InterSampleFit,
     MotorOutputAligner,
     MotorOutputError,
     MotorOutputModel,
     identifier_for_motor_outputs,
+    rate_loop_inputs,
 )
 from companion.vehicle import default_nominal_path, load_vehicle
 
@@ -120,3 +124,78 @@ def test_sparse_reports_leave_periods_unpaired_and_stale_states_are_dropped():
     assert aligner.dropped > 24 + 20
     aligner.add_report(0.05, _pwm(0.05))  # out of order: ignored
     assert aligner.reports == 2
+
+
+def test_rate_loop_inputs_are_the_attitude_error_the_targets_the_rates_and_the_thrust():
+    roll = 0.02  # the target rolled 0.02 rad from level, the vehicle level
+    target = (math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0)
+    x = rate_loop_inputs((0.0, 0.0, 0.3), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0),
+                         target, (0.4, 0.5, 0.6), 12.0)  # fmt: skip
+    assert len(x) == RATE_LOOP_INPUTS
+    # the yaw of the vehicle is 0.3 rad off the target's: the error shows it, and the roll
+    assert x[0] == pytest.approx(roll, abs=1e-3) and x[2] == pytest.approx(-0.3, abs=1e-2)
+    assert x[3:] == pytest.approx([0.4, 0.5, 0.6, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0, 12.0])
+
+
+def _fc_inputs(rng: np.random.Generator, t_s: float) -> tuple:
+    """A flight controller's inputs: slow manoeuvre plus white noise (as a sensor's)."""
+    slow = 0.05 * math.sin(2.0 * math.pi * 0.5 * t_s)
+    euler = (slow + 0.003 * rng.standard_normal(), 0.003 * rng.standard_normal(), 0.0)
+    rates = tuple((0.3 * slow + 0.01 * rng.standard_normal(3)).tolist())
+    target = (1.0, 0.0, 0.0, 0.0)
+    return euler, rates, target, (0.0, 0.0, 0.0), 8.0 + rng.standard_normal()
+
+
+def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between():
+    """A flight controller whose motor speeds are linear in its inputs (as a rate loop
+    about its operating point), reported every fifth period: with the inputs the periods
+    in between are reconstructed; without, interpolation misses the noise they carry."""
+    rng = np.random.default_rng(3)
+    gain = rng.normal(0.0, 1.0, (RATE_LOOP_INPUTS, 4)) * 1e3
+    gain[-1] = 2e3  # the thrust sent, per newton
+    dt = 0.004
+    with_inputs, without = MotorOutputAligner(MODEL, "pwm"), MotorOutputAligner(MODEL, "pwm")
+    truth = {}
+    prev_rates = None
+    for k in range(400):
+        t = k * dt
+        euler, rates, target, rate_sp, thrust = _fc_inputs(rng, t)
+        rate_dot = [0.0] * 3 if prev_rates is None else [
+            (a - b) / dt for a, b in zip(rates, prev_rates, strict=True)
+        ]  # fmt: skip
+        prev_rates = rates
+        x = np.array(rate_loop_inputs(euler, rates, rate_dot, target, rate_sp, thrust))
+        w2 = 350.0**2 + x @ gain
+        omega = np.sqrt(w2)
+        truth[k] = omega
+        pwm = [
+            float(m.curve.pwm_for_thrust_us(NOMINAL.k2_n_s2 * w * w))
+            for m, w in zip(NOMINAL.motors, omega, strict=True)
+        ]
+        for aligner in (with_inputs, without):
+            aligner.add_state(t, k)
+            if k % 5 == 0:
+                aligner.add_report(t, pwm)
+        with_inputs.add_inputs(t, euler, rates, target, rate_sp, thrust)
+    assert with_inputs.fit.gain() is not None and without.fit.gain() is None
+    errors = {}
+    for name, aligner in (("with", with_inputs), ("without", without)):
+        late = [s for s in aligner.take_ready() if s.state > 200 and (s.state - 1) % 5]
+        errors[name] = max(
+            float(np.max(np.abs(np.array(s.omega_rad_s) - truth[s.state - 1]))) for s in late
+        )
+    assert errors["with"] < 0.1  # rad/s, of about 350
+    assert errors["without"] > 5.0
+
+
+def test_the_inter_sample_fit_waits_for_enough_reports_and_rejects_bad_settings():
+    fit = InterSampleFit(2)
+    for k in range(2 * FIT_MIN_REPORTS_PER_INPUT + 2):  # two reports before a difference
+        assert fit.gain() is None
+        fit.add(0.02 * k, [math.sin(k), math.cos(3 * k)], [600.0 + math.sin(k)] * 4)
+    assert fit.gain() is not None and fit.gain().shape == (2, 4)
+    fit.add(1.0, [math.nan, 0.0], [600.0] * 4)  # a bad input is skipped
+    with pytest.raises(MotorOutputError):
+        InterSampleFit(0)
+    with pytest.raises(MotorOutputError):
+        InterSampleFit(3, memory_s=0.0)
