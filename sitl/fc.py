@@ -57,6 +57,7 @@ import numpy as np
 
 from companion import frames
 from companion.control import max_collective_thrust_n
+from companion.rate_params import PX4_DEFAULT_GAINS
 from companion.vehicle import MOTOR_COUNT, Vehicle
 from sitl.sensors import FlatMeasurement
 
@@ -246,6 +247,18 @@ class ParamSpec:
     doc: str
 
 
+PX4_RATE_GAIN_RANGES: dict[str, tuple[float, float]] = {
+    "MC_ROLLRATE_P": (0.01, 0.5), "MC_ROLLRATE_I": (0.0, math.inf),
+    "MC_ROLLRATE_D": (0.0, 0.01), "MC_PITCHRATE_P": (0.01, 0.6),
+    "MC_PITCHRATE_I": (0.0, math.inf), "MC_PITCHRATE_D": (0.0, math.inf),
+    "MC_YAWRATE_P": (0.0, 0.6), "MC_YAWRATE_I": (0.0, math.inf),
+    "MC_YAWRATE_D": (0.0, math.inf),
+}  # fmt: skip
+"""PX4's rate-loop gains and their ranges (mc_rate_control_params.yaml; no max: inf), the
+defaults those of :data:`companion.rate_params.PX4_DEFAULT_GAINS`. This rate loop works on
+angular acceleration with the truth inertia, so they do not change it; they are there for a
+companion that proposes and sets them (``companion fly --apply-rate-params``)."""
+
 PARAM_SPECS: dict[str, ParamSpec] = {
     "COM_OF_LOSS_T": ParamSpec(1.0, 0.1, 60.0, "s without offboard setpoints before failsafe"),
     "COM_FAIL_ACT_T": ParamSpec(5.0, 0.0, 60.0, "s of Hold after a failsafe before landing"),
@@ -263,6 +276,11 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "MC_ROLLRATE_MAX": ParamSpec(220.0, 0.0, 1800.0, "deg/s roll rate limit"),
     "MC_PITCHRATE_MAX": ParamSpec(220.0, 0.0, 1800.0, "deg/s pitch rate limit"),
     "MC_YAWRATE_MAX": ParamSpec(200.0, 0.0, 1800.0, "deg/s yaw rate limit"),
+    # PX4's rate-loop gains, answered and kept as PX4 does (see PX4_RATE_GAIN_RANGES)
+    **{
+        name: ParamSpec(PX4_DEFAULT_GAINS[name], lo, hi, "PX4 rate-loop gain")
+        for name, (lo, hi) in PX4_RATE_GAIN_RANGES.items()
+    },
 }
 
 

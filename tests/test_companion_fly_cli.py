@@ -190,9 +190,11 @@ def test_adaptive_inverse_dynamics_flies_the_eight_on_the_motor_path():
 
 
 @pytest.mark.slow
-def test_adaptive_inverse_dynamics_identifies_the_whole_body_on_the_attitude_path(tmp_path):
+def test_attitude_path_identifies_the_whole_body_and_sets_the_rate_gains_on_the_sitl(tmp_path):
     params = tmp_path / "rates.params"
-    result = _sitl_flight("attitude", "--write-rate-params", str(params))
+    result = _sitl_flight(
+        "attitude", "--write-rate-params", str(params), "--apply-rate-params"
+    )
     assert result["outcome"] == "landed and disarmed"
     assert result["rms_position_error_m"] < 0.03
     assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.01
@@ -210,6 +212,11 @@ def test_adaptive_inverse_dynamics_identifies_the_whole_body_on_the_attitude_pat
     believed = result["nominal"]["inertia_kg_m2"][0][0]
     assert ratio == pytest.approx(identified[0] / believed, rel=1e-5)
     assert ratio == pytest.approx(1.0 / 1.3, rel=0.03)
+    # and set on the SITL after it disarmed, each read back from its PARAM_VALUE as PX4's
+    applied = result["rate_params_applied"]
+    assert applied["error"] is None
+    assert applied["applied"] == pytest.approx(gains, rel=1e-5)  # the file has 6 digits
+    assert list(applied["applied"]) == list(PX4_DEFAULT_GAINS)
 
 
 def test_summary_says_what_the_attitude_path_identified_from():
