@@ -36,13 +36,19 @@ eight.
 
 ``--output attitude`` judges the attitude path (SET_ATTITUDE_TARGET to the SITL's PX4-like
 attitude loop), where the identifier is fed with the flight controller's reported motor
-outputs (``--motor-outputs pwm``: ACTUATOR_OUTPUT_STATUS / SERVO_OUTPUT_RAW, the lag model on;
-``rpm``: ESC_STATUS, measured speeds, the lag model off) at ``--motor-output-rate`` Hz,
-``--motor-output-latency`` s later than the states (see :mod:`companion.motor_outputs`).
+outputs (``pwm``: ACTUATOR_OUTPUT_STATUS / SERVO_OUTPUT_RAW, the lag model on; ``rpm``:
+ESC_STATUS, measured speeds, the lag model off), ``--motor-output-latency`` s later than the
+states (see :mod:`companion.motor_outputs`). By default three streams are flown, each judged:
+PWM at 250 Hz (PX4, once per mixer cycle), rpm at 50 Hz and PWM at 50 Hz (ArduPilot's SRx_
+streams stop at 50 Hz); ``--motor-outputs pwm|rpm --motor-output-rate HZ`` flies one.
 Targets there: mass 0.5 %, principal moments 1 %, tensor norm 3 % with the outputs at 100 Hz
-or more; principal 2 %, norm 5 % below (ArduPilot's SRx_ streams stop at 50 Hz). The same
-seeds are also flown without motor outputs (the mass-only attitude path as it was) and the
-tracking ratio printed: judged against 1.05.
+or more; mass 0.5 %, principal 2 %, norm 5 % below. The same seeds are also flown without
+motor outputs (the mass-only attitude path as it was) and each stream's tracking ratio to it
+printed: judged against 1.05.
+
+Every flight prints one row (vehicle, stream, start, turbulence, seed: each error against its
+target, then the row's verdict), each group its count of passing seeds, and at the end a
+table of the groups (worst errors, seeds passing, tracking ratio) with the overall verdict.
 """
 
 from __future__ import annotations
@@ -79,6 +85,9 @@ ATTITUDE_TARGETS_SLOW = (0.005, 0.02, 0.05)
 FAST_OUTPUTS_HZ = 100.0
 TRACKING_RATIO_MAX = 1.05
 """Attitude path: rms tracking with the motor outputs over the mass-only path's, at most."""
+ATTITUDE_STREAMS = ((KIND_PWM, 250.0), (KIND_RPM, 50.0), (KIND_PWM, 50.0))
+"""The motor-output streams the attitude path is judged on by default: (kind, rate Hz)."""
+STREAMS_ALL = "all"
 
 
 def family() -> dict[str, tuple[str, str]]:
@@ -107,6 +116,8 @@ class Case:
     """Further :class:`FlightConfig` settings (the output path and its motor outputs)."""
     lag_model: bool = True
     label: str = ""
+    reference: bool = False
+    """Flown for comparison (the mass-only path, the runs without the lag model): not judged."""
 
 
 @dataclass(frozen=True)
@@ -218,6 +229,7 @@ def _line(o: Outcome) -> str:
         f"tensor norm {o.tensor_norm:.2%} (<= {target_n:.1%}) "
         f"{_verdict(o.tensor_norm <= target_n)}; "
         f"products max {o.product_max:.0%}{com}; rms tracking {o.rms_m * 1000:.1f} mm"
+        + ("" if c.reference else f" => {_verdict(o.ok)}")
     )
 
 
@@ -231,29 +243,41 @@ def _summary(label: str, outcomes: list[Outcome]) -> str:
     )
 
 
+def _streams(args: argparse.Namespace) -> list[tuple[str, float]]:
+    """The attitude path's motor-output streams flown: (kind, rate Hz)."""
+    if args.motor_outputs == STREAMS_ALL:
+        return list(ATTITUDE_STREAMS)
+    rate = 250.0 if args.motor_output_rate is None else args.motor_output_rate
+    return [(args.motor_outputs, rate)]
+
+
 def _variants(args: argparse.Namespace) -> list[Case]:
     """The flights per vehicle, start, turbulence and seed (templates: those fields unset):
-    the judged one first; on the attitude path the mass-only path as its tracking
-    reference; with ``--compare`` the same without the lag model."""
+    the judged ones first; on the attitude path one per motor-output stream and the
+    mass-only path as their tracking reference; with ``--compare`` the first without the
+    lag model."""
     blank = Case("", "", "", "", "", 0, 0.0)
     if args.output != "attitude":
         variants = [blank]
     else:
-        flight = (("output", "attitude"), ("motor_outputs", args.motor_outputs),
-                  ("motor_output_rate_hz", args.motor_output_rate),
-                  ("motor_output_latency_s", args.motor_output_latency))  # fmt: skip
-        fast = args.motor_output_rate >= FAST_OUTPUTS_HZ
-        targets = ATTITUDE_TARGETS if fast else ATTITUDE_TARGETS_SLOW
-        label = (f", attitude, {args.motor_outputs} at {args.motor_output_rate:g} Hz, "
-                 f"{args.motor_output_latency * 1000:g} ms late")  # fmt: skip
-        variants = [
-            replace(blank, targets=targets, flight=flight, label=label),
-            replace(blank, targets=targets, label=", attitude, no motor outputs (mass only)",
-                    flight=(("output", "attitude"), ("motor_outputs", "none"))),
-        ]  # fmt: skip
+        variants = []
+        for kind, rate in _streams(args):
+            flight = (("output", "attitude"), ("motor_outputs", kind),
+                      ("motor_output_rate_hz", rate),
+                      ("motor_output_latency_s", args.motor_output_latency))  # fmt: skip
+            targets = ATTITUDE_TARGETS if rate >= FAST_OUTPUTS_HZ else ATTITUDE_TARGETS_SLOW
+            label = (f", attitude, {kind} at {rate:g} Hz, "
+                     f"{args.motor_output_latency * 1000:g} ms late")  # fmt: skip
+            variants.append(replace(blank, targets=targets, flight=flight, label=label))
+        variants.append(
+            replace(blank, label=", attitude, no motor outputs (mass only)", reference=True,
+                    targets=ATTITUDE_TARGETS,
+                    flight=(("output", "attitude"), ("motor_outputs", "none")))
+        )  # fmt: skip
     if args.compare:
         judged = variants[0]
-        variants.append(replace(judged, lag_model=False, label=judged.label + ", no lag model"))
+        variants.append(replace(judged, lag_model=False, reference=True,
+                                label=judged.label + ", no lag model"))  # fmt: skip
     return variants
 
 
@@ -287,10 +311,14 @@ def main() -> int:
     )  # fmt: skip
     parser.add_argument("--compare", action="store_true", help="also without the lag model")
     parser.add_argument("--output", choices=OUTPUTS, default="motors", help="control path")
-    parser.add_argument("--motor-outputs", choices=(KIND_PWM, KIND_RPM), default=KIND_PWM,
-                        help="attitude path: what the flight controller reports")  # fmt: skip
-    parser.add_argument("--motor-output-rate", type=float, default=250.0, metavar="HZ",
-                        help="attitude path: the motor-output stream's rate")  # fmt: skip
+    parser.add_argument(
+        "--motor-outputs", choices=(KIND_PWM, KIND_RPM, STREAMS_ALL), default=STREAMS_ALL,
+        help="attitude path: what the flight controller reports (default all: PWM at 250 Hz, "
+        "rpm at 50 Hz, PWM at 50 Hz)",
+    )  # fmt: skip
+    parser.add_argument("--motor-output-rate", type=float, default=None, metavar="HZ",
+                        help="attitude path, with --motor-outputs pwm or rpm: the stream's "
+                        "rate (default 250)")  # fmt: skip
     parser.add_argument("--motor-output-latency", type=float, default=0.01, metavar="S",
                         help="attitude path: the outputs' delay behind the states")  # fmt: skip
     args = parser.parse_args()
@@ -298,6 +326,11 @@ def main() -> int:
         parser.error("--truth and --nominal go together")
     if args.jobs < 1:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.motor_output_rate is not None:
+        if args.motor_outputs == STREAMS_ALL:
+            parser.error("--motor-output-rate goes with --motor-outputs pwm or rpm")
+        if not (math.isfinite(args.motor_output_rate) and args.motor_output_rate > 0.0):
+            parser.error(f"--motor-output-rate must be > 0, got {args.motor_output_rate}")
     if args.truth is not None:
         for path in (args.truth, args.nominal):
             if not Path(path).is_file():
@@ -327,28 +360,45 @@ def main() -> int:
             print(_line(o), flush=True)
             outcomes.append(o)
     verdicts = []
+    table = []
+    judged = [v for v in variants if not v.reference]
+    reference = next((v for v in variants if v.label.endswith("(mass only)")), None)
     for name in names:
         for turb in turbulences:
             for start in starts:
-                groups = [
-                    [o for o in outcomes if o.case.label == v.label
-                     and (o.case.vehicle, o.case.turbulence, o.case.start) == (name, turb, start)]
+                groups = {
+                    v.label: [o for o in outcomes if o.case.label == v.label
+                              and (o.case.vehicle, o.case.turbulence, o.case.start)
+                              == (name, turb, start)]
                     for v in variants
-                ]  # fmt: skip
-                for variant, group in zip(variants, groups, strict=True):
-                    print(_summary(f"{name}{variant.label}, {start}, {turb}", group))
-                # the first variant is judged; on the attitude path the second (no motor
-                # outputs) is its tracking reference
-                verdicts.append(all(o.ok for o in groups[0]))
-                if args.output == "attitude":
-                    ratio = float(
-                        np.mean([o.rms_m for o in groups[0]])
-                        / np.mean([o.rms_m for o in groups[1]])
-                    )
-                    ok = ratio <= TRACKING_RATIO_MAX
-                    verdicts.append(ok)
-                    print(f"[{name}, {start}, {turb}] rms tracking with the motor outputs / "
-                          f"without: {ratio:.3f} (<= {TRACKING_RATIO_MAX}) {_verdict(ok)}")  # fmt: skip
+                }  # fmt: skip
+                for variant in variants:
+                    print(_summary(f"{name}{variant.label}, {start}, {turb}",
+                                   groups[variant.label]))  # fmt: skip
+                for variant in judged:
+                    group = groups[variant.label]
+                    verdicts.append(all(o.ok for o in group))
+                    ratio = None
+                    if reference is not None:
+                        # on the attitude path the mass-only path is the tracking reference
+                        ratio = float(np.mean([o.rms_m for o in group])
+                                      / np.mean([o.rms_m for o in groups[reference.label]]))  # fmt: skip
+                        ok = ratio <= TRACKING_RATIO_MAX
+                        verdicts.append(ok)
+                        print(f"[{name}{variant.label}, {start}, {turb}] rms tracking with the "
+                              f"motor outputs / without: {ratio:.3f} (<= {TRACKING_RATIO_MAX}) "
+                              f"{_verdict(ok)}")  # fmt: skip
+                    table.append((name, variant.label.lstrip(", "), start, turb, group, ratio))
+    print()
+    print("| vehicle | flight | start | turbulence | mass worst | principal worst "
+          "| norm worst | seeds passing | tracking vs mass-only |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for name, label, start, turb, group, ratio in table:
+        track = "-" if ratio is None else f"{ratio:.3f} {_verdict(ratio <= TRACKING_RATIO_MAX)}"
+        print(f"| {name} | {label or 'motors'} | {start} | {turb} "
+              f"| {max(o.mass for o in group):.2%} | {max(o.principal_max for o in group):.2%} "
+              f"| {max(o.tensor_norm for o in group):.2%} "
+              f"| {sum(o.ok for o in group)}/{len(group)} | {track} |")  # fmt: skip
     if args.smoke:
         return 0
     ok = all(verdicts)
