@@ -24,7 +24,6 @@ from companion.link import (
     CommandTimeoutError,
     CommandUnsupportedError,
     ConnectError,
-    FrameEncoder,
     Link,
     LinkError,
     ParamMismatchError,
@@ -42,10 +41,10 @@ from companion.link import (
     px4_offboard,
     resolve_autopilot,
     state_from_mavlink,
-    x25_crc,
 )
 from companion.runtime import choose_motor_outputs
 from companion.signing import LinkSigning
+from companion.wire import FrameEncoder, x25_crc
 from sitl import wire
 
 mavlink = mavutil.mavlink
