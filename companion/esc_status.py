@@ -3,7 +3,7 @@
 PX4 streams ESC telemetry as ESC_STATUS (``src/modules/mavlink/streams/ESC_STATUS.hpp``:
 time_usec = esc_status.timestamp, rpm/voltage/current per ESC, four ESCs per message with
 ``index`` the first). The pymavlink release this project pins ships a common.xml without it,
-so its wire layout is kept here, once, for the SITL that sends it (:mod:`sitl.wire`) and the
+so its wire layout is kept here, once, for the SITL that sends it (:mod:`sitl.server`, framed by :mod:`companion.wire`) and the
 companion that reads it (:mod:`companion.link`). Pure.
 
 The definition (MAVLink common.xml)::

@@ -30,12 +30,11 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion import frames
+from companion import frames, wire
 from companion.esc_status import ESC_STATUS_ID, pack_esc_status
 from companion.signing import LinkSigning, SigningCounters
 from companion.vehicle import Vehicle
 from sitl import fc as fcm
-from sitl import wire
 from sitl.fc import FlightController, FlightMode, Reply, Result, Severity
 from sitl.plant import Plant
 from sitl.sensors import FlatMeasurement, Measurement, SensorConfig, Sensors
@@ -152,10 +151,8 @@ TIMESYNC_HAS_TARGET = "target_system" in mavlink.MAVLink_timesync_message.fieldn
 """pymavlink >= 2.4.4x's TIMESYNC carries target ids (timesync_encode takes 4 arguments)."""
 SIGNATURE_ERROR = "Invalid signature"
 """pymavlink's MAVError text for a frame its signing check refused."""
-_ID_HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _COMMAND_IDS = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT})
-_SIGNED_FLAG = mavlink.MAVLINK_IFLAG_SIGNED
 _SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 # the frame conversions of companion.frames are per-axis sign flips: taken from it once so the
 # per-tick telemetry converts plain floats (bit for bit what the ndarray functions give)
@@ -164,6 +161,10 @@ _FRD_SIGN = tuple(frames.flu_to_frd(np.ones(3)).tolist())
 _QUAT_SIGN = tuple(frames.quat_nwu_flu_to_ned_frd(np.ones(4)).tolist())
 _ATTITUDE_STRUCT = wire.ATTITUDE.struct
 _LOCAL_POSITION_STRUCT = wire.LOCAL_POSITION_NED.struct
+_ATTITUDE_ENCODER = wire.FrameEncoder(wire.ATTITUDE, SYSTEM_ID, COMPONENT_ID)
+_LOCAL_POSITION_ENCODER = wire.FrameEncoder(wire.LOCAL_POSITION_NED, SYSTEM_ID, COMPONENT_ID)
+_ESC_STATUS_ENCODER = wire.FrameEncoder(wire.ESC_STATUS, SYSTEM_ID, COMPONENT_ID)
+_SETPOINT_LAYOUTS = {m.id: m for m in (wire.HIL_ACTUATOR_CONTROLS, wire.SET_ATTITUDE_TARGET)}
 
 
 class ServerError(RuntimeError):
@@ -367,8 +368,8 @@ class _Endpoint:
             self.sock.close()
             raise ServerError(f"endpoint {spec}: {exc.strerror or exc}") from exc
         self.mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
-        # sitl.wire's framing applies (MAVLink 2; signing is checked again per frame)
-        self.fast_pack = wire.can_pack_fast(self.mav)
+        # companion.wire's framing applies (MAVLink 2; signing is checked again per frame)
+        self.fast_pack = wire.can_frame_fast(self.mav)
         self.parser = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
         self.streams: dict[int, _Stream] = {}
         for msg_id, hz in DEFAULT_RATES_HZ.items():
@@ -447,7 +448,7 @@ class _Endpoint:
         return packed
 
     def send_batch(
-        self, msgs: list[mavlink.MAVLink_message | tuple[wire.MessageLayout, bytes]]
+        self, msgs: list[mavlink.MAVLink_message | tuple[wire.FrameEncoder, bytes]]
     ) -> None:
         """Send several messages, packed into as few datagrams as :data:`BATCH_BYTES` allows."""
         if not self.remotes or not msgs:
@@ -455,9 +456,9 @@ class _Endpoint:
         buf = bytearray()
         mav = self.mav
         for msg in msgs:
-            # the hot telemetry comes as (layout, payload) for sitl.wire, the rest as pymavlink
-            # messages; both are framed here so sequence numbers follow the order sent
-            packed = wire.pack_frame(mav, *msg) if type(msg) is tuple else msg.pack(mav)
+            # the hot telemetry comes as (encoder, payload) for companion.wire, the rest as
+            # pymavlink messages; both are framed here so sequence numbers follow the order sent
+            packed = msg[0].frame_payload(mav.seq, msg[1]) if type(msg) is tuple else msg.pack(mav)
             mav.seq = (mav.seq + 1) & _SEQ_MASK
             if buf and len(buf) + len(packed) > BATCH_BYTES:
                 self.send_bytes(bytes(buf))
@@ -503,61 +504,6 @@ class _Reporter:
         suffix = f" ({extra} similar suppressed)" if extra else ""
         print(f"sitl: {text}{suffix}", file=self.out, flush=True)
         return True
-
-
-# ---------------------------------------------------------------- datagram framing
-
-
-def split_frames(data: bytes) -> tuple[list[bytearray], int]:
-    """Cut a UDP datagram into candidate MAVLink frames (v1 or v2 by their magic byte).
-
-    Returns the frames (CRC not yet checked) and the number of bytes that could not be part
-    of any frame (garbage before a magic byte, a truncated tail).
-    """
-    n = len(data)
-    if (
-        n >= 12
-        and data[0] == mavlink.PROTOCOL_MARKER_V2
-        and not data[2] & _SIGNED_FLAG
-        and n == 12 + data[1]
-    ):
-        # the usual datagram: one whole unsigned MAVLink 2 frame
-        return [bytearray(data)], 0
-    frames_out: list[bytearray] = []
-    garbage = 0
-    i = 0
-    while i < n:
-        magic = data[i]
-        if magic == mavlink.PROTOCOL_MARKER_V2:
-            if n - i < 12:
-                garbage += n - i
-                break
-            length = 12 + data[i + 1]
-            if data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
-                length += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-        elif magic == mavlink.PROTOCOL_MARKER_V1:
-            if n - i < 8:
-                garbage += n - i
-                break
-            length = 8 + data[i + 1]
-        else:
-            nxt = _next_magic(data, i + 1)
-            garbage += nxt - i
-            i = nxt
-            continue
-        if i + length > n:
-            garbage += n - i
-            break
-        frames_out.append(bytearray(data[i : i + length]))
-        i += length
-    return frames_out, garbage
-
-
-def _next_magic(data: bytes, start: int) -> int:
-    a = data.find(b"\xfd", start)
-    b = data.find(b"\xfe", start)
-    candidates = [x for x in (a, b) if x >= 0]
-    return min(candidates) if candidates else len(data)
 
 
 # ---------------------------------------------------------------- the real-time clock
@@ -919,17 +865,17 @@ class MavlinkServer:
         # the lock-step's usual datagram is one setpoint frame: decoded without a copy (never
         # with signing on: the fast decoder does not check signatures)
         signed = self._signing is not None
-        fast = None if signed else wire.unpack_setpoint(data)
+        fast = None if signed else wire.decode_frame(data, _SETPOINT_LAYOUTS)
         if fast is not None and self._fast_setpoint(ep, addr, fast):
             return
-        frames_in, garbage = split_frames(data)
+        frames_in, garbage = wire.split_frames(data)
         if garbage:
             self.stats.garbage_bytes += garbage
             self.reporter.log(
                 "garbage", f"{garbage} bytes of non-MAVLink data from {addr[0]}:{addr[1]} dropped"
             )
         for frame in frames_in:
-            fast = None if signed else wire.unpack_setpoint(frame)
+            fast = None if signed else wire.decode_frame(frame, _SETPOINT_LAYOUTS)
             if fast is not None and self._fast_setpoint(ep, addr, fast):
                 continue
             msg = self._decode(ep, frame, addr)
@@ -1031,14 +977,14 @@ class MavlinkServer:
         ep.reply(addr, ack)
 
     def _fast_setpoint(
-        self, ep: _Endpoint, addr: Address, decoded: tuple[int, int, int, tuple]
+        self, ep: _Endpoint, addr: Address, decoded: tuple[wire.MessageLayout, int, int, tuple]
     ) -> bool:
-        """Apply a setpoint :func:`sitl.wire.unpack_setpoint` decoded; False: not handled here
-        (looped back, addressed elsewhere), the full parser's path takes it."""
-        msg_id, src_system, src_component, f = decoded
+        """Apply a setpoint :func:`companion.wire.decode_frame` decoded; False: not handled
+        here (looped back, addressed elsewhere), the full parser's path takes it."""
+        layout, src_system, src_component, f = decoded
         if src_system == SYSTEM_ID and src_component == COMPONENT_ID:
             return False
-        if msg_id == _ID_HIL_ACTUATOR_CONTROLS:
+        if layout is wire.HIL_ACTUATOR_CONTROLS:
             # (time_usec, flags, controls x16, mode)
             self.stats.messages += 1
             if not self._accept_source(ep, addr, src_system, "HIL_ACTUATOR_CONTROLS"):
@@ -1405,7 +1351,7 @@ class MavlinkServer:
         wx, wy, wz = s.rates
         if ep.fast_pack and not ep.mav.signing.sign_outgoing:
             payload = _ATTITUDE_STRUCT.pack(s.t_ms, r, p, y, wx, wy, wz)
-            return (wire.ATTITUDE, payload)
+            return (_ATTITUDE_ENCODER, payload)
         return ep.mav.attitude_encode(s.t_ms, r, p, y, wx, wy, wz)
 
     def _attitude_quaternion(self, ep: _Endpoint) -> Any:
@@ -1422,7 +1368,7 @@ class MavlinkServer:
         vx, vy, vz = s.vel
         if ep.fast_pack and not ep.mav.signing.sign_outgoing:
             payload = _LOCAL_POSITION_STRUCT.pack(s.t_ms, x, y, z, vx, vy, vz)
-            return (wire.LOCAL_POSITION_NED, payload)
+            return (_LOCAL_POSITION_ENCODER, payload)
         return ep.mav.local_position_ned_encode(s.t_ms, x, y, z, vx, vy, vz)
 
     def _attitude_target(self, ep: _Endpoint) -> Any:
@@ -1540,7 +1486,7 @@ class MavlinkServer:
 
     def _esc_status(self, ep: _Endpoint) -> Any:
         # PX4 with ESC telemetry: the rotors' speeds now (int32 rpm), ESCs 1-4 (index 0).
-        # Framed by sitl.wire (pymavlink here lacks the message), so unsigned links only.
+        # Framed by companion.wire (pymavlink here lacks the message), so unsigned links only.
         t_us = self.sim.t_us
         if not ep.fast_pack or ep.mav.signing.sign_outgoing:
             return None
@@ -1548,7 +1494,7 @@ class MavlinkServer:
             return None
         rpm = [round(w / RAD_S_PER_RPM) for w in self.sim.plant.omega_rad_s]
         payload = pack_esc_status(0, t_us, rpm, [ESC_VOLTAGE_V] * 4, [0.0] * 4)
-        return (wire.ESC_STATUS, payload)
+        return (_ESC_STATUS_ENCODER, payload)
 
     def _autopilot_version(self, ep: _Endpoint) -> Any:
         return ep.mav.autopilot_version_encode(

@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 from test_server import Client, _wait_for, serving
 
+from companion.wire import split_frames
 from sitl import fc as fcm
 from sitl import fuzz
-from sitl.server import split_frames
 
 mavlink = mavutil.mavlink
 UNTRUSTED = tuple(range(2, 255))

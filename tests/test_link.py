@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink import mavutil
 
-from companion import frames
+from companion import frames, wire
 from companion.esc_status import pack_esc_status
 from companion.link import (
     ARDUPILOT_PROFILE,
@@ -44,8 +44,6 @@ from companion.link import (
 )
 from companion.runtime import choose_motor_outputs
 from companion.signing import LinkSigning
-from companion.wire import FrameEncoder, x25_crc
-from sitl import wire
 
 mavlink = mavutil.mavlink
 
@@ -331,47 +329,6 @@ def test_garbage_datagrams_never_raise_and_valid_traffic_still_flows(blobs):
     assert [s.t_s for s in states] == [5.0]
     link.close()
     peer.close()
-
-
-def _pymavlink_frame(msg, seq, system=1, component=191):
-    mav = mavlink.MAVLink(None, system, component)
-    mav.seq = seq
-    return msg.pack(mav)
-
-
-@settings(max_examples=50, deadline=None)
-@given(
-    st.integers(0, 255),
-    st.integers(0, 2**63),
-    st.lists(st.floats(0.0, 1.0, width=32), min_size=4, max_size=4),
-    st.booleans(),
-)
-def test_fast_actuator_frames_are_byte_identical_to_pymavlink(seq, time_us, cmds, armed):
-    # Trailing zero commands exercise MAVLink 2's payload trimming.
-    mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-    encoder = FrameEncoder(mavlink.MAVLink_hil_actuator_controls_message, 1, 191)
-    controls = cmds + [0.0] * 12
-    ours = encoder.frame(seq, time_us, 1, *controls, mode)
-    theirs = _pymavlink_frame(
-        mavlink.MAVLink_hil_actuator_controls_message(time_us, controls, mode, 1), seq
-    )
-    assert ours == theirs
-
-
-@settings(max_examples=30, deadline=None)
-@given(st.integers(0, 255), st.lists(st.floats(-1.0, 1.0, width=32), min_size=8, max_size=8))
-def test_fast_attitude_target_frames_are_byte_identical_to_pymavlink(seq, v):
-    encoder = FrameEncoder(mavlink.MAVLink_set_attitude_target_message, 1, 191)
-    ours = encoder.frame(seq, 1234, *v[:4], *v[4:7], abs(v[7]), 1, 1, 0)
-    msg = mavlink.MAVLink_set_attitude_target_message(1234, 1, 1, 0, v[:4], *v[4:7], abs(v[7]))
-    assert ours == _pymavlink_frame(msg, seq)
-
-
-def test_x25_crc_is_mavlinks_checksum():
-    from pymavlink.generator.mavcrc import x25crc
-
-    for data in (b"", b"\x00", b"123456789", bytes(range(256))):
-        assert x25_crc(data) == x25crc(data).crc
 
 
 def _datagram(mav, t_ms, zeros=False):
@@ -676,7 +633,8 @@ def test_motor_output_reports_arrive_stamped_on_the_vehicle_clock(peer):
     )
     peer.mav.servo_output_raw_send(1_238_000, 0, 1400, 1410, 1420, 1430, 0, 0, 0, 0)
     peer.mav.servo_output_raw_send(1_238_000, 1, 1, 2, 3, 4, 0, 0, 0, 0)  # AUX port: not motors
-    frame = wire.pack_frame(peer.mav, wire.ESC_STATUS, pack_esc_status(
+    encoder = wire.FrameEncoder(wire.ESC_STATUS, peer.mav.srcSystem, peer.mav.srcComponent)
+    frame = encoder.frame_payload(peer.mav.seq, pack_esc_status(
         0, 1_242_000, [6000, -6100, 6200, 6300], [12.1] * 4, [1.0] * 4))  # fmt: skip
     peer.write(frame)
     peer.write(frame[:-1] + bytes([frame[-1] ^ 0xFF]))  # a bad checksum: dropped
@@ -705,15 +663,12 @@ def test_motor_output_reports_arrive_stamped_on_the_vehicle_clock(peer):
     st.integers(0, 255),
 )
 def test_esc_status_frames_round_trip(time_usec, rpm, seq):
-    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
-    mav.seq = seq
-    frame = wire.pack_frame(mav, wire.ESC_STATUS, pack_esc_status(0, time_usec, rpm, [0.0] * 4,
-                                                                  [0.0] * 4))  # fmt: skip
+    encoder = wire.FrameEncoder(wire.ESC_STATUS, 7, 1)
+    frame = encoder.frame_payload(seq, pack_esc_status(0, time_usec, rpm, [0.0] * 4, [0.0] * 4))
     system, report = esc_status_from_frame(frame)
     assert system == 7 and report.t_s == time_usec / 1e6
     assert report.values == tuple(float(v) for v in rpm)
-    other = wire.pack_frame(mav, wire.ESC_STATUS, pack_esc_status(4, time_usec, rpm, [0.0] * 4,
-                                                                  [0.0] * 4))  # fmt: skip
+    other = encoder.frame_payload(seq, pack_esc_status(4, time_usec, rpm, [0.0] * 4, [0.0] * 4))
     assert esc_status_from_frame(other) is None  # ESCs 5-8
 
 

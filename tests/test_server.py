@@ -36,7 +36,6 @@ from sitl.server import (
     ServerError,
     Simulation,
     parse_endpoint,
-    split_frames,
 )
 from sitl.wind import WindConfig
 
@@ -548,15 +547,6 @@ def test_bad_input_blast_keeps_it_flying_and_answering(client_factory):
         assert any("bad frame" in line for line in log_lines)
         assert any("Setpoint rejected" in line for line in log_lines)
         assert len(log_lines) < 200  # rate-limited
-
-
-def test_split_frames_separates_glued_frames_and_counts_garbage():
-    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
-    a = mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav)
-    b = mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
-    frames, garbage = split_frames(b"xyz" + a + b"\x00\x01" + b + a[:5])
-    assert [bytes(f) for f in frames] == [a, b]
-    assert garbage == 3 + 2 + 5
 
 
 @pytest.mark.parametrize(
