@@ -58,14 +58,11 @@ import numpy as np
 from companion import frames
 from companion.control import max_collective_thrust_n
 from companion.vehicle import MOTOR_COUNT, Vehicle
+from sitl.errors import FlightControllerError
 from sitl.sensors import FlatMeasurement
 
 if TYPE_CHECKING:
     from sitl.sensors import Measurement
-
-
-class FlightControllerError(ValueError):
-    """A flight-controller configuration that cannot be used (e.g. a parameter out of range)."""
 
 
 class Severity(IntEnum):

@@ -8,14 +8,14 @@ import sys
 
 from companion import arguments
 from companion.controllers import CONTROLLER_NAMES
+from companion.errors import CompanionError
 from companion.evaluation import saturation_line
-from companion.vehicle import VehicleFileError
+from sitl.errors import SitlError
 from sitl.harness import (
     OUTPUTS,
     PARAM_ERROR_TARGETS,
     STARTS,
     FlightConfig,
-    HarnessError,
     run_flight,
 )
 from sitl.wind import PRESET_W20_KT
@@ -186,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
     """Fly and print; 2 on a bad configuration."""
     try:
         result = run_flight(config_from_args(args))
-    except (HarnessError, VehicleFileError) as exc:
+    except (SitlError, CompanionError) as exc:
         print(f"sitl fly: {exc}", file=sys.stderr)
         return 2
     if args.json:

@@ -72,6 +72,7 @@ from companion.vehicle import (
     default_truth_path,
     load_vehicle,
 )
+from sitl.errors import HarnessError
 from sitl.plant import Plant
 from sitl.sensors import SensorConfig, Sensors
 from sitl.wind import PRESET_W20_KT, Wind, WindConfig
@@ -89,10 +90,6 @@ MEASURED_SERIES = ("meas_pos_nwu_m", "meas_vel_nwu_m_s", "meas_euler_rad", "meas
 """Series of a recorded flight with the state the controller was given (the VehicleState's
 fields: measured position and velocity NWU, Euler angles, gyro rates FLU), so that a
 controller can be replayed on exactly what it saw."""
-
-
-class HarnessError(ValueError):
-    """A flight configuration that cannot be flown; the message names the setting."""
 
 
 @dataclass(frozen=True)

@@ -63,6 +63,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from companion.vehicle import MOTOR_COUNT, MotorCurve, Vehicle
+from sitl.errors import PlantError
 
 if TYPE_CHECKING:
     from sitl.wind import Wind
@@ -77,10 +78,6 @@ one) and held in between. Dryden's correlation times T = L / V are >= 0.1 s at l
 (L >= 3 m, V <= 30 m/s), 25x this period, and its discretisation is exact for any step, so
 the held samples have Dryden's variance and autocorrelation exactly; the hold only smooths
 the spectrum above 125 Hz where it has no power to speak of."""
-
-
-class PlantError(ValueError):
-    """A bad input to the plant (a non-finite command, an impossible state or rate)."""
 
 
 @dataclass

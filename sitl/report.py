@@ -18,6 +18,7 @@ import numpy as np
 
 from companion.plotting import log_limits, positive_or_nan
 from companion.progress import Progress
+from sitl.errors import ReportError
 from sitl.harness import P_OFFDIAG_ENTRIES, FlightConfig, FlightResult, run_flight
 
 MASS_PRINCIPAL_LIMIT_PCT = 1.0
@@ -38,10 +39,6 @@ norms): claims.md and Fig. 7 call it by this one name."""
 NORM_DIFFERENCE = "norm difference abs(norm(I_est) - norm(I)) / norm(I)"
 """The paper's 'modulus of the inertia tensor' error: weaker (a wrong tensor of the right size
 scores zero), drawn in Fig. 7 beside the claimed quantity and never called by its name."""
-
-
-class ReportError(RuntimeError):
-    """A report cannot be built from what it was given."""
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,9 @@ import sys
 from pathlib import Path
 
 from companion.progress import Progress
+from sitl.errors import SitlError
 from sitl.report import ReportError, build_report
-from sitl.sweep import SweepError, read_results
+from sitl.sweep import read_results
 
 DESCRIPTION = (
     "Build PNG figures matching the paper's Figs. 5-11 and claims.md, a table that checks "
@@ -77,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
                 plots=not args.no_plots,
                 progress=bar,
             )
-    except (ReportError, SweepError) as exc:
+    except SitlError as exc:
         print(f"sitl report: {exc}", file=sys.stderr)
         return 2
     if report["figures_skipped"]:

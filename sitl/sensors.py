@@ -28,15 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sitl.errors import SensorError
 from sitl.plant import Plant, PlantState
 
 NOISE_BLOCK_SAMPLES = 1024
 _SMALL_HALF_ANGLE_RAD = 0.005
 _STREAMS = ("gyro", "accel", "position", "velocity", "attitude")
-
-
-class SensorError(ValueError):
-    """A bad sensor configuration or measurement request; the message names the entry."""
 
 
 @dataclass(frozen=True)

@@ -13,25 +13,25 @@ import time
 from types import FrameType
 
 from companion import arguments
+from companion.errors import CompanionError
+from sitl.errors import CliError, SitlError
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from companion.signing import SigningKeyError, load_key
-from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
+from companion.signing import load_key
+from companion.vehicle import default_truth_path, load_vehicle
 from sitl import fc as fcm
-from sitl.plant import PlantError
-from sitl.sensors import SensorConfig, SensorError
+from sitl.sensors import SensorConfig
 from sitl.server import (
     DEFAULT_FC_RATE_HZ,
     DEFAULT_LOCKSTEP_RATE_HZ,
     DEFAULT_LOCKSTEP_TIMEOUT_S,
     MavlinkServer,
     ServerConfig,
-    ServerError,
     Simulation,
     parse_endpoint,
 )
-from sitl.wind import REFERENCE_HEIGHT_M, WindConfig, WindConfigError
+from sitl.wind import REFERENCE_HEIGHT_M, WindConfig
 
 DESCRIPTION = (
     "Simulated PX4-like asymmetric quadcopter (plant, wind, sensors, flight controller) that "
@@ -166,20 +166,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-class _CliError(ValueError):
-    pass
-
-
 def _params(items: list[str]) -> dict[str, float]:
     out: dict[str, float] = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep:
-            raise _CliError(f"--param {item!r}: expected NAME=VALUE")
+            raise CliError(f"--param {item!r}: expected NAME=VALUE")
         try:
             out[name.strip().upper()] = float(value)
         except ValueError as exc:
-            raise _CliError(f"--param {item!r}: {value!r} is not a number") from exc
+            raise CliError(f"--param {item!r}: {value!r} is not a number") from exc
     return out
 
 
@@ -187,9 +183,9 @@ def build_server(args: argparse.Namespace) -> MavlinkServer:
     """The simulation and server ``args`` describe (sockets not yet bound)."""
     for name in ("wind_speed", "wind_heading", "speed", "physics_rate", "fc_rate"):
         if not math.isfinite(getattr(args, name)):
-            raise _CliError(f"--{name.replace('_', '-')} must be finite")
+            raise CliError(f"--{name.replace('_', '-')} must be finite")
     if args.wind_speed < 0.0:
-        raise _CliError("--wind-speed must be >= 0")
+        raise CliError("--wind-speed must be >= 0")
     vehicle = load_vehicle(args.truth or default_truth_path())
     wind = WindConfig.preset(args.turbulence, args.wind_speed, math.radians(args.wind_heading))
     sensors = SensorConfig() if args.sensor_noise else SensorConfig.ideal()
@@ -222,16 +218,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         server = build_server(args)
         endpoints = server.open()
-    except (
-        _CliError,
-        ServerError,
-        VehicleFileError,
-        WindConfigError,
-        SensorError,
-        PlantError,
-        fcm.FlightControllerError,
-        SigningKeyError,
-    ) as exc:
+    except (SitlError, CompanionError) as exc:
         print(f"sitl serve: error: {exc}", file=sys.stderr)
         return 2
 

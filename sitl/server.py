@@ -35,6 +35,7 @@ from companion.esc_status import ESC_STATUS_ID, pack_esc_status
 from companion.signing import LinkSigning, SigningCounters
 from companion.vehicle import Vehicle
 from sitl import fc as fcm
+from sitl.errors import ServerError
 from sitl.fc import FlightController, FlightMode, Reply, Result, Severity
 from sitl.plant import Plant
 from sitl.sensors import FlatMeasurement, Measurement, SensorConfig, Sensors
@@ -165,10 +166,6 @@ _ATTITUDE_ENCODER = wire.FrameEncoder(wire.ATTITUDE, SYSTEM_ID, COMPONENT_ID)
 _LOCAL_POSITION_ENCODER = wire.FrameEncoder(wire.LOCAL_POSITION_NED, SYSTEM_ID, COMPONENT_ID)
 _ESC_STATUS_ENCODER = wire.FrameEncoder(wire.ESC_STATUS, SYSTEM_ID, COMPONENT_ID)
 _SETPOINT_LAYOUTS = {m.id: m for m in (wire.HIL_ACTUATOR_CONTROLS, wire.SET_ATTITUDE_TARGET)}
-
-
-class ServerError(RuntimeError):
-    """The server cannot start: a bad endpoint, a port in use, an impossible option."""
 
 
 # ---------------------------------------------------------------- the simulation (pure)

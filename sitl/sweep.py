@@ -18,16 +18,13 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from companion.progress import Progress
+from sitl.errors import SweepError
 from sitl.harness import FlightConfig, run_flight
 
 DEFAULT_ERRORS = tuple(round(-0.4 + 0.1 * i, 2) for i in range(13))
 """-40 % .. +80 % in 10 % steps, as the paper's Figs. 8-9."""
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
 PARAMETER_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
-
-
-class SweepError(RuntimeError):
-    """A sweep cannot start or go on: bad grid, unreadable results file, lost cluster."""
 
 
 @dataclass(frozen=True)

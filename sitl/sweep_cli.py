@@ -10,14 +10,15 @@ from dataclasses import replace
 from pathlib import Path
 
 from companion import arguments
+from companion.errors import CompanionError
 from companion.progress import Progress
-from companion.vehicle import VehicleFileError, load_vehicle
+from companion.vehicle import load_vehicle
+from sitl.errors import SitlError
 from sitl.harness import STARTS, FlightConfig
 from sitl.sweep import (
     CONTROLLERS,
     DEFAULT_ERRORS,
     PARAMETER_TARGETS,
-    SweepError,
     SweepSpec,
     run_sweep,
 )
@@ -247,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
                 resume=args.resume,
                 progress=bar,
             )
-    except (SweepError, VehicleFileError) as exc:
+    except (SitlError, CompanionError) as exc:
         print(f"sitl sweep: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

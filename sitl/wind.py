@@ -45,6 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sitl.errors import WindConfigError
+
 KARMAN = 0.38
 """The paper's Karman constant k of eq (6)."""
 KNOT_M_S = 0.514444
@@ -65,10 +67,6 @@ HEIGHT_TOLERANCE_REL = 0.005
 NOISE_BLOCK_STEPS = 2048
 _NORMALS_PER_STEP = 5
 _SQRT3 = math.sqrt(3.0)
-
-
-class WindConfigError(ValueError):
-    """A wind configuration entry is out of range; the message names it."""
 
 
 def _check(name: str, value: float, lo: float, inclusive: bool = True) -> float:
