@@ -1097,7 +1097,7 @@ class FlightRuntime:
             self.phase is Phase.TAKEOFF
             and self._flight_controller is None
             and self._takeoff is not None
-            and self._takeoff.lifted(state.pos_nwu_m)
+            and self._takeoff.flight_law_takes_over(t - self._ref_t0, state.pos_nwu_m)
         ):
             self._start_flight_law()
         elif self.phase is Phase.TRAJECTORY and t >= self._phase_end_s:

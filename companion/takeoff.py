@@ -78,3 +78,12 @@ class Takeoff:
     def lifted(self, pos_nwu_m: np.ndarray) -> bool:
         """Clear of the ground it took off from (so no contact force reaches the identifier)."""
         return float(pos_nwu_m[2]) - self.ground_pos_nwu_m[2] > LIFTOFF_HEIGHT_M
+
+    def flight_law_takes_over(self, t_s: float, pos_nwu_m: np.ndarray) -> bool:
+        """The hand-over: True once the flight law (and identification) should fly, ``t_s``
+        seconds after the take-off began with the vehicle at ``pos_nwu_m``: as soon as it is
+        :meth:`lifted`, at the end of the take-off at the latest. Until then the nominal
+        non-adaptive law climbs. ``companion fly`` and the in-process harness both ask this;
+        once it has said True the flight law keeps flying.
+        """
+        return t_s >= self.duration_s or self.lifted(pos_nwu_m)

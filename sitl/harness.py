@@ -73,9 +73,10 @@ from companion.vehicle import (
     load_vehicle,
 )
 from sitl.errors import HarnessError
-from sitl.plant import Plant
-from sitl.sensors import SensorConfig, Sensors
-from sitl.wind import PRESET_W20_KT, Wind, WindConfig
+from sitl.fc import OFFBOARD, FlightController
+from sitl.sensors import SensorConfig
+from sitl.simulation import Simulation
+from sitl.wind import PRESET_W20_KT, WindConfig
 
 OUTPUTS = ("motors", "attitude")
 MOTOR_OUTPUTS = ("none", KIND_PWM, KIND_RPM)
@@ -283,15 +284,9 @@ class _AttitudePath:
     """The SITL's PX4-like attitude loop fed with the companion's attitude targets, and its
     motor outputs reported back (when ``config.motor_outputs`` is not "none")."""
 
-    def __init__(
-        self, truth: Vehicle, nominal: Vehicle, t_s: float, airborne: bool, config: FlightConfig
-    ) -> None:
-        from sitl.fc import OFFBOARD, FlightController
-
-        self.fc = FlightController(truth)
+    def __init__(self, fc: FlightController, nominal: Vehicle, config: FlightConfig) -> None:
+        self.fc = fc
         self.nominal = nominal
-        if airborne:
-            self.fc.start_airborne(t_s)
         self._offboard = OFFBOARD
         self._in_offboard = False
         self.kind = config.motor_outputs
@@ -386,23 +381,24 @@ def run_flight(config: FlightConfig) -> FlightResult:
     wall0 = time.perf_counter()
     truth = load_vehicle(config.truth_path or default_truth_path())
     nominal = flight_nominal(config)
-    rng = np.random.default_rng(config.seed)
-    wind_rng, sensor_rng = rng.spawn(2)
-    wind = None
-    if config.turbulence != "none" or config.wind_speed_m_s > 0.0:
-        wind = Wind(
-            WindConfig.preset(
-                config.turbulence, config.wind_speed_m_s, config.wind_heading_from_rad
-            ),
-            wind_rng,
-        )
-    sensors = Sensors(SensorConfig() if config.sensor_noise else SensorConfig.ideal(), sensor_rng)
-    plant = Plant(truth, wind, config.physics_rate_hz)
     traj = flight_trajectory(config)
     ref0 = traj.sample(0.0)
     airborne = config.start == "hover"
     ground = (float(ref0.pos_nwu_m[0]), float(ref0.pos_nwu_m[1]), 0.0)
-    plant.reset(tuple(ref0.pos_nwu_m) if airborne else ground, ref0.yaw_rad, hovering=airborne)
+    sim = Simulation(
+        truth,
+        physics_rate_hz=config.physics_rate_hz,
+        wind_config=WindConfig.preset(
+            config.turbulence, config.wind_speed_m_s, config.wind_heading_from_rad
+        ),
+        sensor_config=SensorConfig() if config.sensor_noise else SensorConfig.ideal(),
+        seed=config.seed,
+        start_airborne=airborne,
+        start_pos_nwu_m=tuple(ref0.pos_nwu_m) if airborne else ground,
+        start_yaw_rad=ref0.yaw_rad,
+    )
+    plant = sim.plant
+    sensors = sim.sensors
 
     options: dict[str, Any] = {}
     reported = config.output == "attitude" and config.motor_outputs != "none"
@@ -415,11 +411,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
         if config.identifier is not None or reported:
             options["identifier"] = ident_cfg
     ctrl: Any = make_controller(config.controller, nominal, config.adaptive, **options)
-    attitude = (
-        _AttitudePath(truth, nominal, plant.t_s, airborne, config)
-        if config.output == "attitude"
-        else None
-    )
+    attitude = _AttitudePath(sim.fc, nominal, config) if config.output == "attitude" else None
     observe = attitude.observe if attitude is not None and config.adaptive else None
 
     dt = 1.0 / config.control_rate_hz
@@ -466,15 +458,10 @@ def run_flight(config: FlightConfig) -> FlightResult:
             euler_rad=np.array(euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
             rate_flu_rad_s=meas.gyro_flu_rad_s,
         )
-        if in_takeoff:
-            assert takeoff is not None
-            ref = takeoff.sample(t)
-            # off the ground on the nominal law, then the flight law identifies the climb
-            if update is climb_update and takeoff.lifted(meas.pos_nwu_m):
-                update = flight_update
-        else:
-            ref = sample(t - t_traj0)
+        # off the ground on the nominal law, then the flight law identifies the climb
+        if update is not flight_update and takeoff.flight_law_takes_over(t, meas.pos_nwu_m):
             update = flight_update
+        ref = takeoff.sample(t) if in_takeoff else sample(t - t_traj0)
         if observe is not None and update is flight_update:
             # the flight law identifies from the reports, as it would from its own commands
             observe(ctrl, t, state)

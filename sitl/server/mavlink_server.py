@@ -1,0 +1,602 @@
+"""The SITL's MAVLink shell: a simulated PX4 quadrotor answering on UDP.
+
+:class:`MavlinkServer` drives a :class:`~sitl.simulation.Simulation` (pure, no I/O) and owns
+the sockets and the clocks: it decodes MAVLink 2 from every endpoint, turns messages into flight
+controller calls, advances the simulation in real time (deadline scheduler, speed factor) or
+in lock-step (one control period per setpoint received) and sends the telemetry that is due,
+stamped with the simulator's clock.
+
+Frames: the simulation is in the paper's NWU/FLU; everything on the wire is NED/FRD,
+converted with :mod:`companion.frames` only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import select
+import socket
+import sys
+import time
+from collections.abc import Callable
+from struct import error as struct_error
+from typing import Any, TextIO
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion import wire
+from companion.signing import LinkSigning
+from sitl import fc as fcm
+from sitl.errors import ServerError
+from sitl.fc import Reply, Result, Severity
+from sitl.server.clock import RealtimeClock
+from sitl.server.commands import execute, param_name, param_value
+from sitl.server.config import ServerConfig, ServerStats
+from sitl.server.endpoint import COMPONENT_ID, SYSTEM_ID, Address, Endpoint
+from sitl.server.reporter import Reporter
+from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry
+from sitl.simulation import Simulation
+
+HEARTBEAT_WALL_PERIOD_S = 1.0
+SELECT_MAX_S = 0.2
+STATUSTEXT_LEN = 50
+MAX_DATAGRAM = 65535
+FORWARDED_IDS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+        mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT,
+        mavlink.MAVLINK_MSG_ID_DEBUG,
+        mavlink.MAVLINK_MSG_ID_DEBUG_VECT,
+        mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
+        mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+    }
+)
+"""Messages another component (the companion) sends that are passed on, frame as received, to
+every other endpoint with a peer, as PX4 does with MAVLink forwarding on (MAV_x_FORWARD): a
+ground station on 14550 sees the companion's reports. Only reports: forwarding heartbeats
+or commands would let one client see another as a vehicle."""
+TIMESYNC_HAS_TARGET = "target_system" in mavlink.MAVLink_timesync_message.fieldnames
+"""pymavlink >= 2.4.4x's TIMESYNC carries target ids (timesync_encode takes 4 arguments)."""
+SIGNATURE_ERROR = "Invalid signature"
+"""pymavlink's MAVError text for a frame its signing check refused."""
+_COMMAND_IDS = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT})
+_SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+_SETPOINT_LAYOUTS = {m.id: m for m in (wire.HIL_ACTUATOR_CONTROLS, wire.SET_ATTITUDE_TARGET)}
+
+
+class MavlinkServer:
+    """The SITL's MAVLink server (see the module docstring).
+
+    Typical use: ``server = MavlinkServer(sim, config); server.open(); server.run()``;
+    :meth:`stop` may be called from another thread (tests run the server in a thread).
+    """
+
+    def __init__(self, sim: Simulation, config: ServerConfig, log: TextIO | None = None) -> None:
+        self.sim = sim
+        self.config = config
+        self.reporter = Reporter(log if log is not None else sys.stderr)
+        self.stats = ServerStats()
+        self._trusted = config.trusted_sysids
+        self._signing: LinkSigning | None = None
+        if config.signing_key is not None:
+            self._signing = LinkSigning(config.signing_key)
+            self.stats.signing = self._signing.counters
+        self.endpoints: list[Endpoint] = []
+        self._stop = False
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self.period_ticks = sim.ticks_for(1.0 / config.lockstep_rate_hz)
+        self.clock = RealtimeClock(
+            sim.physics_rate_hz * config.speed,
+            self.period_ticks / sim.physics_rate_hz / config.speed,
+        )
+        self._free_running = False
+        self._last_setpoint_wall = time.monotonic()
+        self._duration_ticks = (
+            None if config.duration_s is None else sim.ticks_for(config.duration_s)
+        )
+        self.finished = False
+        self.telemetry = Telemetry(sim)
+        self._handlers: dict[int, Callable[[Endpoint, Any, Address], None]] = {
+            mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS: self._on_actuator_controls,
+            mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
+            mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
+            mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
+            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
+            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
+            mavlink.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
+            mavlink.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_ignore,
+        }
+
+    # ------------------------------------------------------------ life cycle
+
+    def open(self) -> list[str]:
+        """Bind every endpoint; returns their descriptions with the ports actually bound."""
+        try:
+            for spec in self.config.endpoints:
+                self.endpoints.append(Endpoint(spec, DEFAULT_RATES_HZ))
+        except ServerError:
+            self.close()
+            raise
+        if self._signing is not None:
+            now = time.time()
+            for link_id, ep in enumerate(self.endpoints):
+                # ep.mav signs what goes out, ep.parser checks what comes in
+                self._signing.attach(ep.mav, link_id=link_id, unix_time_s=now)
+                self._signing.attach(
+                    ep.parser, link_id=link_id, unix_time_s=now, sign_outgoing=False
+                )
+                ep.fast_pack = False
+        if not self._trusted:
+            self.reporter.log(
+                "trust",
+                "warning: no --trust-sysid given: commands, parameters and setpoints from any "
+                "system id are obeyed (as PX4 does)",
+                limited=False,
+            )
+        return [ep.describe() for ep in self.endpoints]
+
+    def close(self) -> None:
+        """Close every socket."""
+        for ep in self.endpoints:
+            ep.sock.close()
+        self.endpoints = []
+        self._wake_r.close()
+        self._wake_w.close()
+
+    def stop(self) -> None:
+        """Ask :meth:`run` to return (thread-safe)."""
+        self._stop = True
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"\0")
+
+    @property
+    def ready_line(self) -> str:
+        """The line ``sitl serve`` prints once the sockets are bound."""
+        mode = (
+            f"lockstep {self.config.lockstep_rate_hz:g} Hz"
+            if self.config.lockstep
+            else f"realtime x{self.config.speed:g}"
+        )
+        eps = " ".join(ep.describe() for ep in self.endpoints)
+        return f"sitl: ready {eps} ({mode}, physics {self.sim.physics_rate_hz:g} Hz)"
+
+    def run(self) -> int:
+        """Serve until :meth:`stop` or the configured duration; returns the exit status 0."""
+        if not self.endpoints:
+            self.open()
+        now = time.monotonic()
+        self.clock.start(now, self.sim.tick)
+        self._last_setpoint_wall = now
+        self._send_due_telemetry()
+        poller = select.poll()
+        by_fd: dict[int, Endpoint | None] = {self._wake_r.fileno(): None}
+        for ep in self.endpoints:
+            by_fd[ep.sock.fileno()] = ep
+        for fd in by_fd:
+            poller.register(fd, select.POLLIN)
+        while not self._stop and not self.finished:
+            now = time.monotonic()
+            if self._realtime_active(now):
+                due = self.clock.ticks_due(now, self.sim.tick)
+                if due:
+                    self._catch_up(due)
+                timeout = self.clock.next_deadline - time.monotonic()
+            else:
+                timeout = SELECT_MAX_S
+                if self.sim.fc.armed:
+                    timeout = self._last_setpoint_wall + self.config.lockstep_timeout_s - now
+            self._wall_heartbeats(now)
+            timeout = min(max(timeout, 0.0), SELECT_MAX_S)
+            try:
+                events = poller.poll(timeout * 1000.0)
+            except InterruptedError:
+                continue
+            for fd, _ in events:
+                ep = by_fd[fd]
+                if ep is None:
+                    self._drain_wake()
+                else:
+                    self._receive(ep)
+        return 0
+
+    def _drain_wake(self) -> None:
+        try:
+            while self._wake_r.recv(64):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
+    def _realtime_active(self, now: float) -> bool:
+        if not self.config.lockstep:
+            return True
+        if self._free_running:
+            if not (self.sim.fc.armed or self.sim.fc.landed_state != fcm.LandedState.ON_GROUND):
+                self._free_running = False
+                self.reporter.log(
+                    "lockstep", "lock-step: vehicle disarmed, clock frozen", limited=False
+                )
+            return self._free_running
+        if self.sim.fc.armed and now - self._last_setpoint_wall > self.config.lockstep_timeout_s:
+            self._free_running = True
+            self.stats.free_run_episodes += 1
+            self.clock.start(now, self.sim.tick)
+            self.reporter.log(
+                "lockstep",
+                f"lock-step: no setpoint for {self.config.lockstep_timeout_s:g} s while armed, "
+                "running in real time",
+                limited=False,
+            )
+            return True
+        return False
+
+    def _advance(self, ticks: int) -> None:
+        if self._duration_ticks is not None:
+            ticks = min(ticks, self._duration_ticks - self.sim.tick)
+        if ticks > 0:
+            self.sim.advance(ticks)
+        self._send_due_telemetry()
+        if self._duration_ticks is not None and self.sim.tick >= self._duration_ticks:
+            self.finished = True
+
+    def _catch_up(self, ticks: int) -> None:
+        """:meth:`_advance` for the real-time clock, in steps that end where telemetry falls
+        due: after a late wake-up the messages still carry the simulator time they were due
+        at, not the catch-up's end."""
+        sim = self.sim
+        us_per_tick = 1e6 / sim.physics_rate_hz
+        end = sim.tick + ticks
+        while sim.tick < end and not self.finished:
+            next_due_us = min(
+                (ep.next_any_due_us for ep in self.endpoints if ep.remotes),
+                default=1 << 62,
+            )
+            to_due = math.ceil((next_due_us - sim.t_us) / us_per_tick - 1e-9)
+            self._advance(max(1, min(end - sim.tick, to_due)))
+
+    # ------------------------------------------------------------ receiving
+
+    def _receive(self, ep: Endpoint) -> None:
+        while True:
+            try:
+                data, addr = ep.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                # e.g. ICMP port unreachable reported on a later receive: keep serving
+                self.reporter.log("recv", f"{ep.describe()}: receive error: {exc}")
+                return
+            self.stats.datagrams += 1
+            self._handle_datagram(ep, data, addr[:2])
+            if self._stop or self.finished or self.config.lockstep:
+                # lock-step: back to poll (level-triggered) rather than a receive that
+                # would almost always find the socket empty while the client thinks
+                return
+
+    def _handle_datagram(self, ep: Endpoint, data: bytes, addr: Address) -> None:
+        # the lock-step's usual datagram is one setpoint frame: decoded without a copy (never
+        # with signing on: the fast decoder does not check signatures)
+        signed = self._signing is not None
+        fast = None if signed else wire.decode_frame(data, _SETPOINT_LAYOUTS)
+        if fast is not None and self._fast_setpoint(ep, addr, fast):
+            return
+        frames_in, garbage = wire.split_frames(data)
+        if garbage:
+            self.stats.garbage_bytes += garbage
+            self.reporter.log(
+                "garbage", f"{garbage} bytes of non-MAVLink data from {addr[0]}:{addr[1]} dropped"
+            )
+        for frame in frames_in:
+            fast = None if signed else wire.decode_frame(frame, _SETPOINT_LAYOUTS)
+            if fast is not None and self._fast_setpoint(ep, addr, fast):
+                continue
+            msg = self._decode(ep, frame, addr)
+            if msg is None:
+                continue
+            if msg.get_srcSystem() == SYSTEM_ID and msg.get_srcComponent() == COMPONENT_ID:
+                continue  # our own traffic looped back
+            if not self._accept_source(ep, addr, msg.get_srcSystem(), msg.get_type()):
+                if msg.get_msgId() in _COMMAND_IDS and self._addressed_to_us(msg):
+                    self._deny_untrusted_command(ep, addr, msg)
+                continue
+            if msg.get_msgId() in FORWARDED_IDS:
+                self._forward(ep, frame)
+            handler = self._handlers.get(msg.get_msgId())
+            if handler is None:
+                continue
+            try:
+                handler(ep, msg, addr)
+            except (struct_error, ValueError, TypeError, OverflowError, IndexError) as exc:
+                # a defect, not an input error: counted (the fuzz tests expect none) and the
+                # server keeps serving
+                self.stats.handler_errors += 1
+                self.reporter.log(
+                    "handler", f"{msg.get_type()} from {addr[0]}:{addr[1]} not handled: {exc!r}"
+                )
+
+    def _forward(self, source: Endpoint, frame: bytes) -> None:
+        for ep in self.endpoints:
+            if ep is not source and ep.remotes:
+                ep.send_bytes(frame)
+                self.stats.forwarded += 1
+
+    def _decode(self, ep: Endpoint, frame: bytearray, addr: Address) -> Any:
+        """The message in ``frame``, or None (bad, unsigned or unknown: counted and logged)."""
+        try:
+            msg = ep.parser.decode(frame)
+        except mavlink.MAVError as exc:
+            if str(exc) == SIGNATURE_ERROR:
+                # counted by kind in stats.signing
+                self.reporter.log(
+                    "signing", f"frame from {addr[0]}:{addr[1]} dropped: {self._signing_kinds()}"
+                )
+                return None
+            self.stats.bad_frames += 1
+            self.reporter.log("bad-frame", f"bad frame from {addr[0]}:{addr[1]} dropped: {exc}")
+            return None
+        except (struct_error, ValueError, TypeError, IndexError, UnicodeDecodeError) as exc:
+            self.stats.bad_frames += 1
+            self.reporter.log(
+                "bad-frame", f"undecodable frame from {addr[0]}:{addr[1]} dropped: {exc!r}"
+            )
+            return None
+        self.stats.messages += 1
+        if isinstance(msg, mavlink.MAVLink_unknown):
+            self.stats.unknown_messages += 1
+            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16) if frame[0] == 0xFD else frame[5]
+            self.reporter.log(
+                "unknown", f"unknown message id {msg_id} from {addr[0]}:{addr[1]} ignored"
+            )
+            return None
+        return msg
+
+    def _signing_kinds(self) -> str:
+        c = self.stats.signing
+        return (
+            f"unsigned or wrongly signed (so far {c.unsigned} unsigned, "
+            f"{c.bad_signature} bad signatures, {c.replay} replays)"
+        )
+
+    def _accept_source(self, ep: Endpoint, addr: Address, src_system: int, what: str) -> bool:
+        """True for a frame from a trusted system id; its sender becomes a partner if room."""
+        if self._trusted and src_system not in self._trusted:
+            self.stats.untrusted += 1
+            self.reporter.log(
+                "untrusted",
+                f"{what} from untrusted system {src_system} ({addr[0]}:{addr[1]}) refused",
+            )
+            return False
+        if not ep.admit(addr, time.monotonic()):
+            self.stats.foreign_peers += 1
+            self.reporter.log(
+                "peers",
+                f"{what} from {addr[0]}:{addr[1]} ignored: {ep.describe()} already answers "
+                f"{len(ep.partners)} peers",
+            )
+            return False
+        return True
+
+    def _deny_untrusted_command(self, ep: Endpoint, addr: Address, msg: Any) -> None:
+        self.stats.rejected_commands += 1
+        ack = ep.mav.command_ack_encode(
+            msg.command,
+            int(Result.DENIED),
+            0,
+            0,
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+        )
+        ep.reply(addr, ack)
+
+    def _fast_setpoint(
+        self, ep: Endpoint, addr: Address, decoded: tuple[wire.MessageLayout, int, int, tuple]
+    ) -> bool:
+        """Apply a setpoint :func:`companion.wire.decode_frame` decoded; False: not handled
+        here (looped back, addressed elsewhere), the full parser's path takes it."""
+        layout, src_system, src_component, f = decoded
+        if src_system == SYSTEM_ID and src_component == COMPONENT_ID:
+            return False
+        if layout is wire.HIL_ACTUATOR_CONTROLS:
+            # (time_usec, flags, controls x16, mode)
+            self.stats.messages += 1
+            if not self._accept_source(ep, addr, src_system, "HIL_ACTUATOR_CONTROLS"):
+                return True
+            armed_flag = bool(f[18] & _SAFETY_ARMED)
+            reply = self.sim.fc.actuator_setpoint(self.sim.t_s, f[2:18], armed_flag)
+        else:
+            # (time_boot_ms, q x4, roll, pitch, yaw rate, thrust, target sys, comp, type mask)
+            if f[9] not in (0, SYSTEM_ID) or f[10] not in (0, COMPONENT_ID):
+                return False
+            self.stats.messages += 1
+            if not self._accept_source(ep, addr, src_system, "SET_ATTITUDE_TARGET"):
+                return True
+            reply = self.sim.fc.attitude_setpoint(self.sim.t_s, f[1:5], f[5:8], f[8], f[11])
+        self._setpoint_done(reply)
+        return True
+
+    def _addressed_to_us(self, msg: Any) -> bool:
+        ok = msg.target_system in (0, SYSTEM_ID) and msg.target_component in (0, COMPONENT_ID)
+        if not ok:
+            self.stats.wrong_target += 1
+            self.reporter.log(
+                "target",
+                f"{msg.get_type()} for {msg.target_system}/{msg.target_component} ignored "
+                f"(this vehicle is {SYSTEM_ID}/{COMPONENT_ID})",
+            )
+        return ok
+
+    # ------------------------------------------------------------ setpoints
+
+    def _setpoint_done(self, reply: Reply) -> None:
+        self.stats.setpoints += 1
+        if reply is not fcm.ACCEPTED and not reply.accepted:
+            self.stats.rejected_setpoints += 1
+            if self.reporter.log("setpoint", reply.reason):
+                self._statustext(Severity.WARNING, reply.reason)
+        if self.config.lockstep:
+            self._last_setpoint_wall = time.monotonic()
+            if self._free_running:
+                self._free_running = False
+                self.reporter.log(
+                    "lockstep", "lock-step: setpoints back, lock-step resumed", limited=False
+                )
+            self.stats.lockstep_steps += 1
+            self._advance(self.period_ticks)
+        else:
+            self._flush_events()
+
+    def _on_actuator_controls(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        armed_flag = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        reply = self.sim.fc.actuator_setpoint(self.sim.t_s, msg.controls, armed_flag)
+        self._setpoint_done(reply)
+
+    def _on_set_attitude_target(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        if not self._addressed_to_us(msg):
+            return
+        reply = self.sim.fc.attitude_setpoint(
+            self.sim.t_s,
+            msg.q,
+            (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+            msg.thrust,
+            msg.type_mask,
+        )
+        self._setpoint_done(reply)
+
+    # ------------------------------------------------------------ commands
+
+    def _on_command_long(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        if not self._addressed_to_us(msg):
+            return
+        params = (
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            msg.param5,
+            msg.param6,
+            msg.param7,
+        )
+        self._command(ep, msg, addr, msg.command, params)
+
+    def _on_command_int(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        if not self._addressed_to_us(msg):
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(ep, msg, addr, msg.command, params)
+
+    def _command(
+        self, ep: Endpoint, msg: Any, addr: Address, command: int, p: tuple[float, ...]
+    ) -> None:
+        followups: list[Any] = []
+        reply = execute(self.sim, self.telemetry, ep, command, p, followups)
+        if not reply.accepted:
+            self.stats.rejected_commands += 1
+        ep.reply(
+            addr,
+            ep.mav.command_ack_encode(
+                command,
+                int(reply.result),
+                0,
+                0,
+                msg.get_srcSystem(),
+                msg.get_srcComponent(),
+            ),
+        )
+        # a command answered "no" is always ACKed; its log line and STATUSTEXT are
+        # rate-limited per command so a flood of bad commands cannot flood the link
+        if not reply.accepted and reply.reason and self.reporter.allow(f"command-{command}"):
+            self.reporter.log(
+                f"command-{command}",
+                f"command {command} {reply.result.name}: {reply.reason}",
+                limited=False,
+            )
+            if reply.result != Result.UNSUPPORTED:
+                severity = Severity.ERROR if reply.result == Result.DENIED else Severity.WARNING
+                self._statustext(severity, reply.reason)
+        for m in followups:
+            ep.reply(addr, m)
+        self._flush_events()
+
+    def _on_param_request_list(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        if not self._addressed_to_us(msg):
+            return
+        for name in sorted(fcm.PARAM_SPECS):
+            ep.reply(addr, param_value(self.sim, ep, name))
+
+    def _on_param_request_read(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        if not self._addressed_to_us(msg):
+            return
+        names = sorted(fcm.PARAM_SPECS)
+        if msg.param_index >= 0:
+            name = names[msg.param_index] if msg.param_index < len(names) else None
+        else:
+            name = param_name(msg.param_id)
+        if name not in fcm.PARAM_SPECS:
+            self.reporter.log(
+                "param", f"PARAM_REQUEST_READ for unknown {msg.param_id!r}/{msg.param_index}"
+            )
+            return
+        ep.reply(addr, param_value(self.sim, ep, name))
+
+    def _on_param_set(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        if not self._addressed_to_us(msg):
+            return
+        name = param_name(msg.param_id)
+        reply = self.sim.fc.set_param(name, msg.param_value)
+        if not reply.accepted:
+            self.stats.rejected_params += 1
+            if self.reporter.log("param-set", f"PARAM_SET rejected: {reply.reason}"):
+                self._statustext(Severity.WARNING, reply.reason)
+            if name not in fcm.PARAM_SPECS:
+                return
+        else:
+            self._statustext(Severity.INFO, f"{name} set to {self.sim.fc.params[name]:g}")
+        ep.reply(addr, param_value(self.sim, ep, name))
+
+    def _on_timesync(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        """Answer a TIMESYNC request (tc1 == 0) as PX4's MavlinkTimesync does: tc1 = our
+        clock in ns, ts1 echoed, addressed to the sender where the dialect has target ids."""
+        if msg.tc1 != 0:
+            return
+        now_ns = self.sim.t_us * 1000
+        if TIMESYNC_HAS_TARGET:
+            reply = ep.mav.timesync_encode(
+                now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        else:
+            reply = ep.mav.timesync_encode(now_ns, msg.ts1)
+        ep.reply(addr, reply)
+
+    def _on_ignore(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        return
+
+    # ------------------------------------------------------------ sending
+
+    def _statustext(self, severity: Severity, text: str) -> None:
+        """STATUSTEXT to every endpoint; long texts go out in MAVLink 2 chunks."""
+        raw = text.encode("utf-8", errors="replace")
+        chunks = [raw[i : i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)] or [b""]
+        text_id = 0 if len(chunks) == 1 else (self.stats.messages % 65535) + 1
+        for ep in self.endpoints:
+            for seq, chunk in enumerate(chunks):
+                ep.send(ep.mav.statustext_encode(int(severity), chunk, text_id, seq))
+
+    def _flush_events(self) -> None:
+        for event in self.sim.fc.take_events():
+            self.reporter.log("event", f"t={event.t_s:.3f} s: {event.text}", limited=False)
+            self._statustext(event.severity, event.text)
+
+    def _wall_heartbeats(self, now: float) -> None:
+        for ep in self.endpoints:
+            due = now - ep.last_heartbeat_wall >= HEARTBEAT_WALL_PERIOD_S
+            if due and ep.send(self.telemetry.heartbeat(ep)):
+                ep.last_heartbeat_wall = now
+
+    def _send_due_telemetry(self) -> None:
+        if self.sim.fc.events:
+            self._flush_events()
+        self.telemetry.send_due(self.endpoints)
