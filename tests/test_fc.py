@@ -398,7 +398,7 @@ def test_attitude_path_lets_an_outer_position_loop_track_a_figure_eight():
             + kd * (ref.vel_nwu_m_s - state.vel_nwu_m_s)
         )
         force = VEHICLE.mass_kg * (acc + np.array([0.0, 0.0, g]))
-        q_nwu = fcm._quat_from_thrust_yaw(force.tolist(), ref.yaw_rad)
+        q_nwu = fcm.quat_from_thrust_yaw(force.tolist(), ref.yaw_rad)
         q_ned = frames.quat_nwu_flu_to_ned_frd(np.array(q_nwu))
         yaw_rate_frd = frames.flu_to_frd(np.array([0.0, 0.0, ref.yaw_rate_rad_s]))
         thrust = float(np.linalg.norm(force)) / max_thrust
