@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from companion._dispatch import dispatch
+from companion.dispatch import dispatch
 
 COMMANDS = {
     "emulate": ("bench.emulate_cli", "serve a virtual rig on a pseudo-terminal"),

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from companion._dispatch import dispatch
+from companion.dispatch import dispatch
 
 COMMANDS = {
     "fly": ("companion.fly_cli", "fly a trajectory on a vehicle over MAVLink"),

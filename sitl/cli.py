@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from companion._dispatch import dispatch
+from companion.dispatch import dispatch
 
 COMMANDS = {
     "serve": ("sitl.serve_cli", "simulated PX4-like vehicle answering MAVLink on UDP"),

@@ -9,8 +9,8 @@ import sys
 import pytest
 
 from bench.cli import COMMANDS as BENCH
-from companion._dispatch import make_parser, rewrite_argv
 from companion.cli import COMMANDS as COMPANION
+from companion.dispatch import make_parser, rewrite_argv
 from sitl.cli import COMMANDS as SITL
 
 ALL = [
