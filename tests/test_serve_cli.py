@@ -96,7 +96,6 @@ def test_serve_refuses_bad_options_with_a_clear_message(tmp_path):
         (["--speed", "0"], "--speed: must be"),
     ]
     for args, message in cases:
-        t0 = time.monotonic()
         proc = subprocess.run(
             [sys.executable, "-m", "sitl.cli", "serve", *args],
             capture_output=True,
@@ -106,7 +105,10 @@ def test_serve_refuses_bad_options_with_a_clear_message(tmp_path):
         assert proc.returncode == 2, (args, proc.stderr)
         assert message in proc.stderr, (args, proc.stderr)
         assert proc.stdout == ""
-        assert time.monotonic() - t0 < 30
+        # one error line (after argparse's usage line for its own checks), never a traceback
+        assert "Traceback" not in proc.stderr, (args, proc.stderr)
+        last = proc.stderr.strip().splitlines()[-1]
+        assert last.startswith("sitl serve: error: ") and message in last, (args, proc.stderr)
 
 
 def test_serve_signs_trusts_and_reports_refusals_by_kind_in_its_json_summary(tmp_path):
