@@ -192,9 +192,7 @@ def test_adaptive_inverse_dynamics_flies_the_eight_on_the_motor_path():
 @pytest.mark.slow
 def test_attitude_path_identifies_the_whole_body_and_sets_the_rate_gains_on_the_sitl(tmp_path):
     params = tmp_path / "rates.params"
-    result = _sitl_flight(
-        "attitude", "--write-rate-params", str(params), "--apply-rate-params"
-    )
+    result = _sitl_flight("attitude", "--write-rate-params", str(params), "--apply-rate-params")
     assert result["outcome"] == "landed and disarmed"
     assert result["rms_position_error_m"] < 0.03
     assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.01

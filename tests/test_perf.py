@@ -92,6 +92,13 @@ def test_identification_benchmark_judges_the_attitude_path_on_the_motor_outputs(
     lines = proc.stdout.splitlines()
     with_outputs = next(x for x in lines if "attitude, pwm at 250 Hz" in x and "seed 0" in x)
     assert "principal max" in with_outputs and "(<= 1.0%) PASS" in with_outputs
+    # the slower streams are flown by default too, judged on their own targets
+    slow = next(x for x in lines if "attitude, pwm at 50 Hz" in x and "seed 0" in x)
+    assert "(<= 2.0%)" in slow and re.search(r"=> (PASS|FAIL)$", slow)
+    assert any("attitude, rpm at 50 Hz" in x and "seed 0" in x for x in lines)
     without = next(x for x in lines if "attitude, no motor outputs" in x and "seed 0" in x)
     assert "principal max 30.00%" in without  # mass only: the inertia stays 30 % wrong
-    assert any("rms tracking with the motor outputs / without" in x for x in lines)
+    assert not without.endswith(("PASS", "FAIL"))  # the reference, not judged
+    assert sum("rms tracking with the motor outputs / without" in x for x in lines) == 3
+    rows = [x for x in lines if x.startswith("| paper | attitude")]
+    assert len(rows) == 3 and all(x.endswith(("PASS |", "FAIL |")) for x in rows)
