@@ -88,7 +88,12 @@ FIT_MIN_REPORTS_PER_INPUT = 2
 """The inter-sample fit is used once it has this many second differences per input."""
 _FIT_RIDGE = 1e-9
 """Relative ridge on the fit's normal equations (inputs of very different scales)."""
-RATE_LOOP_INPUTS = 13
+RATE_DOT_TERMS = 4
+"""Difference quotients of the measured rates among the inputs: this period's and the three
+before. A rate loop's D term low-passes them (PX4: IMU_DGYRO_CUTOFF), so it reaches back a
+few periods; with this period's alone the inputs between two reports at 50 Hz were
+reconstructed 3 times less closely (x650, roll and pitch)."""
+RATE_LOOP_INPUTS = 10 + 3 * RATE_DOT_TERMS
 """Length of :func:`rate_loop_inputs`'s vector."""
 
 
@@ -167,7 +172,7 @@ class MotorOutputModel:
 def rate_loop_inputs(
     euler_rad: Sequence[float],
     rate_flu_rad_s: Sequence[float],
-    rate_dot_flu_rad_s2: Sequence[float],
+    rate_dots_flu_rad_s2: Sequence[Sequence[float]],
     attitude_target_nwu_flu: Sequence[float],
     rate_target_flu_rad_s: Sequence[float],
     thrust_n: float,
@@ -176,9 +181,10 @@ def rate_loop_inputs(
 
     The attitude error 2 vec(q^-1 q_sp) (body FLU, rad; ``q`` of the measured ZYX Euler
     angles, ``q_sp`` the attitude target sent), the rate target sent (FLU, rad/s), the
-    measured rates (FLU, rad/s), their difference quotient (rad/s^2) and the thrust sent (N):
-    13 floats (:data:`RATE_LOOP_INPUTS`). The loops are close to linear in these, which is
-    what :class:`InterSampleFit` relies on.
+    measured rates (FLU, rad/s), their difference quotients (rad/s^2, this period's and
+    earlier ones', newest first: :data:`RATE_DOT_TERMS` of them in the aligner) and the
+    thrust sent (N). The loops are close to linear in these, which is what
+    :class:`InterSampleFit` relies on.
     """
     qw, qx, qy, qz = (float(v) for v in frames.quat_from_euler(np.asarray(euler_rad, float)))
     sw, sx, sy, sz = (float(v) for v in attitude_target_nwu_flu)
@@ -192,7 +198,7 @@ def rate_loop_inputs(
         k * ex, k * ey, k * ez,
         *(float(v) for v in rate_target_flu_rad_s),
         *(float(v) for v in rate_flu_rad_s),
-        *(float(v) for v in rate_dot_flu_rad_s2),
+        *(float(v) for rate_dot in rate_dots_flu_rad_s2 for v in rate_dot),
         float(thrust_n),
     ]  # fmt: skip
 
@@ -319,6 +325,9 @@ class MotorOutputAligner:
         self._in_times: list[float] = []
         self._in_xs: list[np.ndarray] = []
         self._prev_rate: tuple[float, list[float]] | None = None
+        self._rate_dots: deque[list[float]] = deque(
+            [[0.0, 0.0, 0.0]] * RATE_DOT_TERMS, maxlen=RATE_DOT_TERMS
+        )
         # reports newer than the newest inputs: fitted once the inputs reach them
         self._waiting: deque[tuple[float, list[float]]] = deque()
         self.fit = InterSampleFit(RATE_LOOP_INPUTS)
@@ -360,18 +369,16 @@ class MotorOutputAligner:
             return
         rate = [float(v) for v in rate_flu_rad_s]
         prev = self._prev_rate
-        if prev is None:
-            rate_dot = [0.0, 0.0, 0.0]
-        else:
+        dots = self._rate_dots
+        if prev is not None:
             dt = t - prev[0]
-            rate_dot = [(a - b) / dt for a, b in zip(rate, prev[1], strict=True)]
+            dots.appendleft([(a - b) / dt for a, b in zip(rate, prev[1], strict=True)])
         self._prev_rate = (t, rate)
         x = np.array(
             rate_loop_inputs(
-                euler_rad, rate, rate_dot, attitude_target_nwu_flu, rate_target_flu_rad_s,
-                thrust_n,
+                euler_rad, rate, dots, attitude_target_nwu_flu, rate_target_flu_rad_s, thrust_n
             )
-        )  # fmt: skip
+        )
         times.append(t)
         self._in_xs.append(x)
         waiting = self._waiting

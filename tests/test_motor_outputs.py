@@ -12,6 +12,7 @@ from companion.model import allocation_matrix
 from companion.motor_outputs import (
     FIT_MIN_REPORTS_PER_INPUT,
     RAD_S_PER_RPM,
+    RATE_DOT_TERMS,
     RATE_LOOP_INPUTS,
     InterSampleFit,
     MotorOutputAligner,
@@ -129,12 +130,13 @@ def test_sparse_reports_leave_periods_unpaired_and_stale_states_are_dropped():
 def test_rate_loop_inputs_are_the_attitude_error_the_targets_the_rates_and_the_thrust():
     roll = 0.02  # the target rolled 0.02 rad from level, the vehicle level
     target = (math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0)
-    x = rate_loop_inputs((0.0, 0.0, 0.3), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0),
-                         target, (0.4, 0.5, 0.6), 12.0)  # fmt: skip
+    dots = [(1.0, 2.0, 3.0)] + [(0.0, 0.0, 0.0)] * (RATE_DOT_TERMS - 1)
+    x = rate_loop_inputs((0.0, 0.0, 0.3), (0.1, 0.2, 0.3), dots, target, (0.4, 0.5, 0.6), 12.0)
     assert len(x) == RATE_LOOP_INPUTS
     # the yaw of the vehicle is 0.3 rad off the target's: the error shows it, and the roll
     assert x[0] == pytest.approx(roll, abs=1e-3) and x[2] == pytest.approx(-0.3, abs=1e-2)
-    assert x[3:] == pytest.approx([0.4, 0.5, 0.6, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0, 12.0])
+    assert x[3:12] == pytest.approx([0.4, 0.5, 0.6, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0])
+    assert x[12:-1] == [0.0] * (3 * RATE_DOT_TERMS - 3) and x[-1] == 12.0
 
 
 def _fc_inputs(rng: np.random.Generator, t_s: float) -> tuple:
@@ -156,15 +158,15 @@ def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between():
     dt = 0.004
     with_inputs, without = MotorOutputAligner(MODEL, "pwm"), MotorOutputAligner(MODEL, "pwm")
     truth = {}
+    dots = [(0.0, 0.0, 0.0)] * RATE_DOT_TERMS
     prev_rates = None
     for k in range(400):
         t = k * dt
         euler, rates, target, rate_sp, thrust = _fc_inputs(rng, t)
-        rate_dot = [0.0] * 3 if prev_rates is None else [
-            (a - b) / dt for a, b in zip(rates, prev_rates, strict=True)
-        ]  # fmt: skip
+        if prev_rates is not None:
+            dots = [tuple((a - b) / dt for a, b in zip(rates, prev_rates, strict=True)), *dots]
         prev_rates = rates
-        x = np.array(rate_loop_inputs(euler, rates, rate_dot, target, rate_sp, thrust))
+        x = np.array(rate_loop_inputs(euler, rates, dots[:RATE_DOT_TERMS], target, rate_sp, thrust))
         w2 = 350.0**2 + x @ gain
         omega = np.sqrt(w2)
         truth[k] = omega
