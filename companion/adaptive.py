@@ -115,15 +115,18 @@ class AdaptiveController:
         torque_flu_n_m: Any,
         thrust_n: float,
         omega_rad_s: list[float],
+        rotation_known: bool = True,
     ) -> bool:
         """Feed the identifier one period the vehicle reports (``state`` at the period's end,
         the wrench and rotor speeds applied over it), then adopt; True when an RLS
-        iteration ran. For ``applied_input``; the periods come in time order."""
+        iteration ran. For ``applied_input``; the periods come in time order.
+        ``rotation_known`` False: the period's torques are not known, only its thrust
+        (:meth:`companion.identification.Identifier.update`)."""
         ident = self.identifier
         if not ident.healthy:
             return False
         self._t = float(state.t_s)
-        ran = ident.update(state, torque_flu_n_m, thrust_n, omega_rad_s)
+        ran = ident.update(state, torque_flu_n_m, thrust_n, omega_rad_s, rotation_known)
         if ident.healthy:
             self._adopt(ran)
         return ran

@@ -129,6 +129,10 @@ _N_ROT_COLS = 6 + len(ACTUATION_NAMES)
 _N_Z = 18
 """Filtered quantities per control period the rotation rows are linear in (see
 :func:`rotation_rows`)."""
+ROTATION_SETTLE_FILTER_TAUS = 6.0
+"""After a period whose torques are not known the rotation rows wait this many time
+constants 1/wf of the regression filter (its impulse response t wf^2 exp(-wf t) is then
+down to 1.5 % of its peak), so that what the filter kept of that period has died out."""
 _Z_CHUNK_FLOATS = _N_Z * 25
 """Pending per-period quantities folded into the window's second moments at once: 25
 periods, 0.1 s at 250 Hz."""
@@ -712,6 +716,7 @@ class Identifier:
         self._omega_lag: tuple[float, ...] | None = None
         self._prev_state: list[float] | None = None
         self._offsets: tuple[float, ...] | None = None
+        self._rotation_from = -math.inf
         self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
@@ -854,6 +859,7 @@ class Identifier:
         torque_flu_n_m: np.ndarray,
         thrust_n: float,
         omega_rad_s: np.ndarray,
+        rotation_known: bool = True,
     ) -> bool:
         """Feed one period: ``state`` measured now, the wrench and rotor speeds commanded
         for the period that ends now. Returns True when an RLS iteration ran.
@@ -861,6 +867,11 @@ class Identifier:
         With a lag model (``command_lag_s`` > 0, the default) the applied wrench is computed
         from ``omega_rad_s`` through the lag and the nominal geometry (eq 2), and the
         ``torque_flu_n_m``/``thrust_n`` arguments are not used.
+
+        ``rotation_known`` False: the period's thrust is good but its torques are not (motor
+        outputs too sparse to tell, :mod:`companion.motor_outputs`): the mass rows take it,
+        the rotation rows skip it and the regression filter's settling after it
+        (:data:`ROTATION_SETTLE_FILTER_TAUS`).
         """
         if not self.healthy:
             return False
@@ -868,7 +879,9 @@ class Identifier:
             kin: tuple[float, ...] | None = state_kinematics(state, self._drag)
         except ValueError:  # an infinite angle: reported as a non-finite state below
             kin = None
-        return self.update_kinematics(state.t_s, kin, torque_flu_n_m, thrust_n, omega_rad_s)
+        return self.update_kinematics(
+            state.t_s, kin, torque_flu_n_m, thrust_n, omega_rad_s, rotation_known
+        )
 
     @property
     def drag_coefficients(self) -> tuple[float, float, float]:
@@ -882,6 +895,7 @@ class Identifier:
         torque_flu_n_m: np.ndarray,
         thrust_n: float,
         omega_rad_s: np.ndarray | list[float],
+        rotation_known: bool = True,
     ) -> bool:
         """:meth:`update` with the state at ``t_s`` given as ``kin`` =
         :func:`companion.model.state_kinematics` on :attr:`drag_coefficients` (computed
@@ -891,6 +905,8 @@ class Identifier:
             return False
         cfg = self.config
         t = float(t_s)
+        if not rotation_known:
+            self._rotation_from = t + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
         last_t = self._last_t
         if last_t is None:
             dt = 0.0
@@ -1015,7 +1031,7 @@ class Identifier:
         self._m_gg = m_gg
         self._mass_samples += 1
         self._n = n = self._n + 1
-        if not cfg.mass_only:
+        if not cfg.mass_only and t >= self._rotation_from:
             # z of rotation_rows (its rows are built per window from sum(z z^T))
             zs = self._zs
             zs += dy[:3]

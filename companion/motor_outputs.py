@@ -281,6 +281,9 @@ class AlignedSample:
         omega_rad_s: rotor speeds: the commanded ones (pwm) or the period's mean (rpm).
         torque_flu_n_m: the period's torque, FLU, N m (eq 2 on the speeds).
         thrust_n: the period's collective thrust, N.
+        torque_known: False while the period lies between two sparse reports and the
+            inter-sample fit is not ready: its thrust is good, its torques carry the aliased
+            rate-loop noise (for the identifier's mass rows only).
     """
 
     state: Any
@@ -288,6 +291,7 @@ class AlignedSample:
     omega_rad_s: list[float]
     torque_flu_n_m: tuple[float, float, float]
     thrust_n: float
+    torque_known: bool = True
 
 
 class MotorOutputAligner:
@@ -469,8 +473,21 @@ class MotorOutputAligner:
                 omega = start
                 u = list(self.model.wrench(omega))
             self.paired += 1
-            out.append(AlignedSample(state, t, omega, (u[0], u[1], u[2]), u[3]))
+            known = not self._fit_pending(prev)
+            out.append(AlignedSample(state, t, omega, (u[0], u[1], u[2]), u[3], known))
         return out
+
+    def _fit_pending(self, t: float) -> bool:
+        """True for a period starting at ``t`` between two reports while the inputs come but
+        the inter-sample fit is not ready: interpolated alone, its torques carry the aliased
+        noise the fit takes out (on the x650 at 50 Hz 35 times the fitted error; used for
+        the inertia, the first second of a hover start biased the estimate after the whole
+        eight by 3-4 %), so they are marked unknown (:attr:`AlignedSample.torque_known`)."""
+        if self._prev_rate is None or self.fit.gain() is not None:
+            return False
+        times = self._times
+        i = bisect_right(times, t)
+        return not (i > 0 and times[i - 1] == t)
 
     def _at(self, t: float) -> list[float] | None:
         """Rotor speeds at ``t`` between the bracketing reports (None: no report at or

@@ -787,7 +787,7 @@ class FlightRuntime:
             return  # the nominal take-off law: the flight law identifies from its start
         observe = controller.observe  # type: ignore[attr-defined]
         for s in ready:
-            observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
+            observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s, s.torque_known)
 
     def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
         if self._ref_fn is not None:

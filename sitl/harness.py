@@ -325,7 +325,7 @@ class _AttitudePath:
             _, stamp, values = flight.pop(0)
             aligner.add_report(stamp, values)
         for s in aligner.take_ready():
-            ctrl.observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
+            ctrl.observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s, s.torque_known)
 
     def command(self, t_s: float, out: Any, meas: Any, state: VehicleState) -> np.ndarray:
         if self.aligner is not None:

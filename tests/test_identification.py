@@ -67,11 +67,15 @@ def test_physical_inertia_check():
     assert not is_physical_inertia(np.array([[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.015]]))
 
 
-def _rigid_body_flight(duration_s, rate_hz=250.0, physics_hz=500.0, reported_torque_scale=1.0):
+def _rigid_body_flight(
+    duration_s, rate_hz=250.0, physics_hz=500.0, reported_torque_scale=1.0,
+    wrong_torque_s=0.0, flagged=True,
+):  # fmt: skip
     """Exact Euler equations and translation under a known multi-sine wrench (no noise).
 
     The identifier is told ``reported_torque_scale`` times the torque applied (-1: data
-    that imply a negative, non-physical inertia)."""
+    that imply a negative, non-physical inertia); for the first ``wrong_torque_s`` a torque
+    half the applied one, said to be unknown when ``flagged``."""
     inertia, mass, g = NOMINAL.inertia_kg_m2, NOMINAL.mass_kg, NOMINAL.gravity_m_s2
     nominal = NOMINAL.with_param_error(0.3)
     cfg = IdentifierConfig(motor_reaction_torque=False, command_lag_s=0.0)  # wrench given
@@ -105,7 +109,9 @@ def _rigid_body_flight(duration_s, rate_hz=250.0, physics_hz=500.0, reported_tor
             t += dt
         vel = vel + sub * dt * np.array([0.0, 0.0, thrust / mass - g])  # level: thrust along z
         st = VehicleState(t, np.zeros(3), vel, np.zeros(3), w)
-        ident.update(st, reported_torque_scale * torque, thrust, np.zeros(4))
+        wrong = tk < wrong_torque_s
+        told = (0.5 if wrong else reported_torque_scale) * torque
+        ident.update(st, told, thrust, np.zeros(4), rotation_known=not (wrong and flagged))
     return ident
 
 
@@ -117,6 +123,20 @@ def test_identifier_recovers_inertia_and_mass_from_exact_rigid_body_data():
     assert np.linalg.norm(est.inertia_kg_m2 - NOMINAL.inertia_kg_m2) < 0.01 * np.linalg.norm(
         NOMINAL.inertia_kg_m2
     )
+
+
+@pytest.mark.slow
+def test_periods_with_unknown_torques_feed_the_mass_and_not_the_inertia():
+    unknown = _rigid_body_flight(12.0, wrong_torque_s=3.0)
+    taken = _rigid_body_flight(12.0, wrong_torque_s=3.0, flagged=False)
+    est = unknown.estimate()
+    assert est.mass_kg == pytest.approx(NOMINAL.mass_kg, rel=1e-3)
+    assert unknown.mass_samples == taken.mass_samples  # the mass rows take every period
+    error = np.linalg.norm(est.inertia_kg_m2 - NOMINAL.inertia_kg_m2)
+    assert error < 0.01 * np.linalg.norm(NOMINAL.inertia_kg_m2)
+    # the same torques taken as known leave their bias in the inertia
+    biased = np.linalg.norm(taken.estimate().inertia_kg_m2 - NOMINAL.inertia_kg_m2)
+    assert biased > 5 * error
 
 
 def test_rejected_iteration_leaves_neither_its_estimate_nor_its_information():

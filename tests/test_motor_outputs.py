@@ -158,6 +158,7 @@ def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between():
     dt = 0.004
     with_inputs, without = MotorOutputAligner(MODEL, "pwm"), MotorOutputAligner(MODEL, "pwm")
     truth = {}
+    paired = {with_inputs: [], without: []}
     dots = [(0.0, 0.0, 0.0)] * RATE_DOT_TERMS
     prev_rates = None
     for k in range(400):
@@ -179,10 +180,18 @@ def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between():
             if k % 5 == 0:
                 aligner.add_report(t, pwm)
         with_inputs.add_inputs(t, euler, rates, target, rate_sp, thrust)
+        for aligner in (with_inputs, without):
+            paired[aligner] += aligner.take_ready()
     assert with_inputs.fit.gain() is not None and without.fit.gain() is None
     errors = {}
     for name, aligner in (("with", with_inputs), ("without", without)):
-        late = [s for s in aligner.take_ready() if s.state > 200 and (s.state - 1) % 5]
+        ready = paired[aligner]
+        # before the fit has enough reports, a period between two is paired for its thrust,
+        # its torques marked unknown (with the inputs coming; without, as interpolated)
+        early = [s.torque_known for s in ready if s.state < 20 and (s.state - 1) % 5]
+        assert early and all(early) == (name == "without")
+        late = [s for s in ready if s.state > 300 and (s.state - 1) % 5]
+        assert all(s.torque_known for s in late)
         errors[name] = max(
             float(np.max(np.abs(np.array(s.omega_rad_s) - truth[s.state - 1]))) for s in late
         )
