@@ -177,10 +177,11 @@ class RuntimeConfigError(ValueError):
     """The flight was configured with impossible settings."""
 
 
-FAST_MOTOR_OUTPUT_RATE_HZ = 100.0
-"""PWM outputs this fast are preferred to rotor speeds: the lag model on every mixer cycle
-beats measured speeds (docs/companion.md); slower, the rotors' own smoothing of the measured
-speeds beats the sampled commands."""
+FAST_MOTOR_OUTPUT_RATE_HZ = 45.0
+"""PWM outputs this fast (a 50 Hz stream measures a little under 50) are preferred to rotor
+speeds: the lag model on the commands, with the periods between reports reconstructed from
+the rate loop's inputs (:class:`companion.motor_outputs.InterSampleFit`), beats measured
+speeds (docs/companion.md: at 50 Hz PWM 0.17 % principal against rpm 1.1 % over loopback)."""
 
 
 def choose_motor_outputs(rates_hz: dict[str, float]) -> tuple[str, str] | None:

@@ -217,6 +217,21 @@ def test_attitude_path_identifies_the_whole_body_and_sets_the_rate_gains_on_the_
     assert list(applied["applied"]) == list(PX4_DEFAULT_GAINS)
 
 
+@pytest.mark.slow
+def test_attitude_path_identifies_the_whole_body_from_pwm_at_50_hz():
+    # one mixer cycle in five: the periods between are reconstructed from the rate loop's
+    # inputs (companion.motor_outputs.InterSampleFit); PWM is then preferred to ESC_STATUS
+    result = _sitl_flight("attitude", "--motor-output-rate", "50")
+    assert result["outcome"] == "landed and disarmed"
+    outputs = result["motor_outputs"]
+    assert outputs["used"] and outputs["message"] == "ACTUATOR_OUTPUT_STATUS"
+    assert outputs["rate_hz"] == pytest.approx(50.0, rel=0.01)
+    truth = load_vehicle(default_truth_path()).inertia_kg_m2
+    identified = np.array(result["identified"]["inertia_kg_m2"])
+    np.testing.assert_allclose(np.diag(identified), np.diag(truth), rtol=0.01)
+    assert np.linalg.norm(identified - truth) < 0.01 * np.linalg.norm(truth)
+
+
 def test_summary_says_what_the_attitude_path_identified_from():
     from companion.fly_cli import summary_lines
 

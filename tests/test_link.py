@@ -675,7 +675,9 @@ def test_esc_status_frames_round_trip(time_usec, rpm, seq):
 def test_motor_report_choice_prefers_fast_pwm_then_measured_speeds():
     assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 250.0, "ESC_STATUS": 250.0}) == (
         "ACTUATOR_OUTPUT_STATUS", "pwm")  # fmt: skip
-    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 50.0, "ESC_STATUS": 50.0}) == (
+    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 49.9, "ESC_STATUS": 50.0}) == (
+        "ACTUATOR_OUTPUT_STATUS", "pwm")  # fmt: skip
+    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 25.0, "ESC_STATUS": 50.0}) == (
         "ESC_STATUS", "rpm")  # fmt: skip
     assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 50.0}) == ("SERVO_OUTPUT_RAW", "pwm")
     assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 5.0, "ESC_STATUS": 10.0}) is None
