@@ -11,6 +11,8 @@ frame. Euler angles are (roll phi, pitch theta, yaw psi), ZYX order: R = Rz(psi)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 FLIP = np.diag([1.0, -1.0, -1.0])
@@ -120,6 +122,19 @@ def euler_from_quat(q: np.ndarray) -> np.ndarray:
     theta = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
     psi = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return np.array([phi, theta, psi])
+
+
+def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[float]:
+    """:func:`euler_from_quat` of a unit quaternion in plain floats (no numpy overhead): the
+    fast path for callers that convert every control period (the SITL's telemetry, the
+    in-process harness). Pinned equal to :func:`euler_from_quat` by a property test."""
+    s = 2.0 * (qw * qy - qz * qx)
+    s = -1.0 if s < -1.0 else (1.0 if s > 1.0 else s)
+    return [
+        math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)),
+        math.asin(s),
+        math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)),
+    ]
 
 
 def rotation_from_quat(q: np.ndarray) -> np.ndarray:

@@ -260,21 +260,6 @@ def _config_echo(config: FlightConfig) -> dict[str, Any]:
     return out
 
 
-def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[float]:
-    """ZYX Euler angles (phi, theta, psi) of a unit quaternion (w, x, y, z), plain floats.
-
-    :func:`companion.frames.euler_from_quat` without the numpy overhead (the harness's
-    quaternions come normalised from the sensors).
-    """
-    s = 2.0 * (qw * qy - qz * qx)
-    s = -1.0 if s < -1.0 else (1.0 if s > 1.0 else s)
-    return [
-        math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)),
-        math.asin(s),
-        math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)),
-    ]
-
-
 def _laps(config: FlightConfig, hold_s: float) -> float:
     usable = config.duration_s - hold_s - config.ramp_s
     return float(max(1, math.ceil(usable / config.period_s - 1e-9)))
@@ -455,7 +440,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
             t_s=t,
             pos_nwu_m=meas.pos_nwu_m,
             vel_nwu_m_s=meas.vel_nwu_m_s,
-            euler_rad=np.array(euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
+            euler_rad=np.array(frames.euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
             rate_flu_rad_s=meas.gyro_flu_rad_s,
         )
         # off the ground on the nominal law, then the flight law identifies the climb

@@ -1,5 +1,5 @@
 import numpy as np
-from hypothesis import given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from companion import frames
@@ -69,3 +69,14 @@ def test_inertia_flip_changes_xy_and_xz_sign_only(vals):
     i_flu = frames.inertia_frd_to_flu(i_frd)
     assert np.allclose(i_flu, [[ixx, -ixy, -ixz], [-ixy, iyy, iyz], [-ixz, iyz, izz]])
     assert np.allclose(frames.inertia_flu_to_frd(i_flu), i_frd)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.tuples(*[st.floats(-1.0, 1.0)] * 4).filter(lambda q: sum(v * v for v in q) > 1e-3))
+def test_euler_from_unit_quat_fast_path_equals_euler_from_quat(q):
+    unit = np.array(q) / np.linalg.norm(q)
+    w, x, y, z = unit
+    # away from gimbal lock, where roll and yaw are atan2 of two near-zero numbers
+    assume(abs(2.0 * (w * y - z * x)) < 0.999)
+    fast = frames.euler_from_unit_quat(*unit.tolist())
+    assert np.allclose(fast, frames.euler_from_quat(unit), rtol=0.0, atol=1e-12)

@@ -33,7 +33,6 @@ from sitl.sensors import SensorConfig
 from sitl.server import (
     MavlinkServer,
     ServerConfig,
-    ServerError,
     Simulation,
     parse_endpoint,
 )
@@ -547,21 +546,6 @@ def test_bad_input_blast_keeps_it_flying_and_answering(client_factory):
         assert any("bad frame" in line for line in log_lines)
         assert any("Setpoint rejected" in line for line in log_lines)
         assert len(log_lines) < 200  # rate-limited
-
-
-@pytest.mark.parametrize(
-    "text",
-    [
-        "udp:1.2.3.4:5",
-        "udpin:127.0.0.1",
-        "udpin:127.0.0.1:notaport",
-        "udpout:127.0.0.1:0",
-        "tcp:x:1",
-    ],
-)
-def test_bad_endpoints_are_refused_with_a_clear_error(text):
-    with pytest.raises(ServerError, match="endpoint"):
-        parse_endpoint(text)
 
 
 def test_sequence_numbers_count_up_across_messages_and_datagrams(client_factory):

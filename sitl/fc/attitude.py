@@ -39,6 +39,7 @@ class AttitudeTarget:
 
 
 def qmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
+    """Hamilton product ``a * b`` of quaternions (w, x, y, z)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
     return (
@@ -50,6 +51,7 @@ def qmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, f
 
 
 def qconj(q: Sequence[float]) -> tuple[float, float, float, float]:
+    """Conjugate of a quaternion (w, x, y, z): the inverse rotation of a unit one."""
     return (q[0], -q[1], -q[2], -q[3])
 
 
@@ -117,6 +119,7 @@ def quat_from_rotation(r: np.ndarray) -> tuple[float, float, float, float]:
 
 
 def yaw_of(q: Sequence[float]) -> float:
+    """Heading (ZYX yaw, rad) of a unit quaternion (w, x, y, z)."""
     w, x, y, z = q
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 

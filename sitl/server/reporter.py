@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import TextIO
 
 LOG_INTERVAL_S = 1.0
@@ -11,15 +12,19 @@ LOG_INTERVAL_S = 1.0
 
 
 class Reporter:
-    """Log lines on stderr, at most one per kind per :data:`LOG_INTERVAL_S` (wall clock)."""
+    """Log lines on ``out``, at most one per kind per :data:`LOG_INTERVAL_S` of ``clock``
+    (the wall clock's monotonic seconds unless told)."""
 
-    def __init__(self, out: TextIO) -> None:
+    def __init__(self, out: TextIO, clock: Callable[[], float] = time.monotonic) -> None:
         self.out = out
+        self.clock = clock
         self._last: dict[str, float] = {}
         self._suppressed: dict[str, int] = {}
 
     def allow(self, kind: str) -> bool:
-        now = time.monotonic()
+        """True (and the kind's interval restarts) unless a line of ``kind`` went out less
+        than :data:`LOG_INTERVAL_S` ago; a refusal is counted for the next line's suffix."""
+        now = self.clock()
         if now - self._last.get(kind, -math.inf) < LOG_INTERVAL_S:
             self._suppressed[kind] = self._suppressed.get(kind, 0) + 1
             return False

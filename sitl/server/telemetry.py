@@ -393,7 +393,8 @@ class Snapshot:
         sw, sx, sy, sz = _QUAT_SIGN
         q = [qw * sw, qx * sx, qy * sy, qz * sz]
         self.q = q
-        self.euler = _euler_zyx(q)
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        self.euler = frames.euler_from_unit_quat(q[0] / n, q[1] / n, q[2] / n, q[3] / n)
         rx, ry, rz = _FRD_SIGN
         self.rates = [gx * rx, gy * ry, gz * rz]
         nx, ny, nz = _NED_SIGN
@@ -408,18 +409,3 @@ class Snapshot:
     def acc(self) -> list[float]:
         """Specific force FRD, m/s^2."""
         return frames.flu_to_frd(self._m.accel_flu_m_s2).tolist()
-
-
-def _euler_zyx(q: list[float]) -> list[float]:
-    """ZYX (roll, pitch, yaw) of a unit quaternion (w, x, y, z), in the quaternion's own frames.
-
-    The same formulas as :func:`companion.frames.euler_from_quat`, in plain floats because
-    every ATTITUDE message needs them.
-    """
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return [roll, pitch, yaw]

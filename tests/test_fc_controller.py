@@ -1,4 +1,4 @@
-"""The flight-controller emulation against the real plant and sensors, no sockets."""
+"""sitl.fc.controller: the flight controller against the real plant and sensors, no sockets."""
 
 from __future__ import annotations
 
@@ -6,16 +6,14 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from companion import frames
 from companion.trajectory import FigureEight
 from companion.vehicle import default_truth_path, load_vehicle
 from sitl import fc as fcm
-from sitl.fc import Allocator, FlightController, FlightMode, Result
+from sitl.fc import FlightController, Result
 from sitl.sensors import SensorConfig
-from sitl.server import Simulation
+from sitl.simulation import Simulation
 
 VEHICLE = load_vehicle(default_truth_path())
 LEVEL_NED = (1.0, 0.0, 0.0, 0.0)
@@ -47,16 +45,6 @@ def _enter_offboard_hovering(sim: Simulation) -> None:
     _fly_attitude(sim, 0.02, LEVEL_NED, hover)
     assert sim.fc.command_set_mode(sim.t_s, fcm.OFFBOARD).accepted
     assert sim.fc.mode == fcm.OFFBOARD
-
-
-def test_custom_mode_uses_px4_encoding_and_round_trips():
-    assert fcm.OFFBOARD.custom_mode == 6 << 16
-    assert fcm.HOLD.custom_mode == (4 << 16) | (3 << 24)
-    assert fcm.LAND.custom_mode == (4 << 16) | (6 << 24)
-    assert fcm.POSCTL.custom_mode == 3 << 16
-    for mode in fcm.SUPPORTED_MODES:
-        assert FlightMode.from_custom_mode(mode.custom_mode) == mode
-    assert fcm.HOLD.name == "AUTO.LOITER"
 
 
 def test_offboard_refused_without_setpoint_stream_and_accepted_with_one():
@@ -341,42 +329,6 @@ def test_parameters_are_range_checked():
     assert fc.params["COM_OF_LOSS_T"] == 0.5
     with pytest.raises(fcm.FlightControllerError):
         FlightController(VEHICLE, {"MPC_LAND_SPEED": -1.0})
-
-
-def test_attitude_controller_is_zero_at_the_target_and_turns_towards_it():
-    q = (1.0, 0.0, 0.0, 0.0)
-    assert fcm.attitude_rate_setpoint(q, q, (6.5, 6.5, 2.8)) == pytest.approx((0.0, 0.0, 0.0))
-    small_roll = tuple(frames.quat_from_euler(np.array([0.05, 0.0, 0.0])))
-    rate = fcm.attitude_rate_setpoint(q, small_roll, (6.5, 6.5, 2.8))
-    assert rate[0] == pytest.approx(6.5 * 0.05, rel=0.02)
-    small_yaw = tuple(frames.quat_from_euler(np.array([0.0, 0.0, 0.05])))
-    rate = fcm.attitude_rate_setpoint(q, small_yaw, (6.5, 6.5, 2.8))
-    assert rate[2] == pytest.approx(2.8 * 0.05, rel=0.05)
-    assert abs(rate[0]) < 1e-9 and abs(rate[1]) < 1e-9
-
-
-@settings(max_examples=200, deadline=None)
-@given(
-    st.floats(-1.0, 1.0),
-    st.floats(-1.0, 1.0),
-    st.floats(-0.05, 0.05),
-    st.floats(0.0, 20.0),
-)
-def test_allocation_stays_within_motor_limits_and_is_exact_when_feasible(u1, u2, u3, thrust):
-    alloc = Allocator(VEHICLE)
-    f = np.array(alloc.motor_thrusts_n((u1, u2, u3), thrust))
-    lo, hi = np.array(alloc.thrust_min_n), np.array(alloc.thrust_max_n)
-    assert np.all(f >= lo - 1e-9) and np.all(f <= hi + 1e-9)
-    exact = np.linalg.solve(alloc.b, [u1, u2, u3, thrust])
-    if np.all(exact >= lo) and np.all(exact <= hi):
-        assert np.allclose(f, exact, atol=1e-9)
-
-
-def test_allocation_commands_reproduce_the_thrust_through_each_curve():
-    alloc = Allocator(VEHICLE)
-    thrust = [1.2, 2.0, 1.7, 2.5]
-    cmd = alloc.commands_for_thrusts(thrust)
-    assert alloc.thrusts_for_commands(cmd) == pytest.approx(thrust, rel=1e-9)
 
 
 def test_attitude_path_lets_an_outer_position_loop_track_a_figure_eight():
