@@ -165,6 +165,7 @@ class Telemetry:
         return self._snap
 
     def heartbeat(self, ep: Endpoint) -> Any:
+        """HEARTBEAT: PX4 quadrotor, its mode, armed flag and state."""
         fc = self.sim.fc
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         if fc.mode == fcm.POSCTL:
@@ -189,6 +190,7 @@ class Telemetry:
         )
 
     def sys_status(self, ep: Endpoint) -> Any:
+        """SYS_STATUS: the sensors present and healthy, the battery."""
         # present, enabled (PX4: every present component), health
         return ep.mav.sys_status_encode(
             SENSORS_PRESENT,
@@ -207,11 +209,13 @@ class Telemetry:
         )
 
     def extended_sys_state(self, ep: Endpoint) -> Any:
+        """EXTENDED_SYS_STATE: the landed state."""
         return ep.mav.extended_sys_state_encode(
             mavlink.MAV_VTOL_STATE_UNDEFINED, int(self.sim.fc.extended_landed_state)
         )
 
     def attitude(self, ep: Endpoint) -> Any:
+        """ATTITUDE (Euler NED/FRD, rates FRD): a wire frame's payload on unsigned links."""
         s = self.snapshot()
         r, p, y = s.euler
         wx, wy, wz = s.rates
@@ -221,6 +225,7 @@ class Telemetry:
         return ep.mav.attitude_encode(s.t_ms, r, p, y, wx, wy, wz)
 
     def attitude_quaternion(self, ep: Endpoint) -> Any:
+        """ATTITUDE_QUATERNION (NED/FRD)."""
         s = self.snapshot()
         q = s.q
         wx, wy, wz = s.rates
@@ -229,6 +234,7 @@ class Telemetry:
         )
 
     def local_position_ned(self, ep: Endpoint) -> Any:
+        """LOCAL_POSITION_NED: a wire frame's payload on unsigned links."""
         s = self.snapshot()
         x, y, z = s.pos
         vx, vy, vz = s.vel
@@ -238,6 +244,7 @@ class Telemetry:
         return ep.mav.local_position_ned_encode(s.t_ms, x, y, z, vx, vy, vz)
 
     def attitude_target(self, ep: Endpoint) -> Any:
+        """ATTITUDE_TARGET: what the attitude loop tracks; None while it is idle."""
         target = self.sim.fc.attitude_target
         if target is None:
             return None
@@ -253,6 +260,7 @@ class Telemetry:
         )
 
     def home_position(self, ep: Endpoint) -> Any:
+        """HOME_POSITION: PX4 SITL's default home, the local origin."""
         return ep.mav.home_position_encode(
             HOME_LAT_DEG_E7,
             HOME_LON_DEG_E7,
@@ -268,6 +276,7 @@ class Telemetry:
         )
 
     def highres_imu(self, ep: Endpoint) -> Any:
+        """HIGHRES_IMU: gyro, accelerometer and the barometer of the altitude."""
         s = self.snapshot()
         ax, ay, az = s.acc()
         wx, wy, wz = s.rates
@@ -295,6 +304,7 @@ class Telemetry:
         )
 
     def odometry(self, ep: Endpoint) -> Any:
+        """ODOMETRY: position NED, attitude, velocity and rates in body FRD."""
         s = self.snapshot()
         x, y, z = s.pos
         vx, vy, vz = s.vel_body()
@@ -335,6 +345,7 @@ class Telemetry:
         return self.sim.fc.allocator.pwm_for_commands_us(self.sim.motor_command)
 
     def actuator_output_status(self, ep: Endpoint) -> Any:
+        """ACTUATOR_OUTPUT_STATUS (PX4): the mixer's outputs as PWM, once per cycle."""
         # PX4: time_usec = actuator_outputs.timestamp (when the mixer wrote them), the
         # outputs as the output driver's values (PWM us here), active = outputs in use
         t_us = self.sim.motor_command_t_us
@@ -343,6 +354,7 @@ class Telemetry:
         return ep.mav.actuator_output_status_encode(t_us, 4, self.motor_pwm_us() + [0.0] * 28)
 
     def servo_output_raw(self, ep: Endpoint) -> Any:
+        """SERVO_OUTPUT_RAW (ArduPilot): the mixer's outputs as PWM, once per cycle."""
         # ArduPilot style: uint32 time_usec, uint16 pulse widths, port 0 = servos 1-8
         t_us = self.sim.motor_command_t_us
         if not self.fresh_motor_output(ep, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, t_us):
@@ -351,6 +363,7 @@ class Telemetry:
         return ep.mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0, *([0] * 8))
 
     def esc_status(self, ep: Endpoint) -> Any:
+        """ESC_STATUS (PX4): the rotors' speeds in rpm, once per cycle; unsigned links only."""
         # PX4 with ESC telemetry: the rotors' speeds now (int32 rpm), ESCs 1-4 (index 0).
         # Framed by companion.wire (pymavlink here lacks the message), so unsigned links only.
         t_us = self.sim.t_us
@@ -363,6 +376,7 @@ class Telemetry:
         return (_ESC_STATUS_ENCODER, payload)
 
     def autopilot_version(self, ep: Endpoint) -> Any:
+        """AUTOPILOT_VERSION: capabilities and a PX4 v1.14 version."""
         return ep.mav.autopilot_version_encode(
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
         )
