@@ -18,7 +18,6 @@ The wall clock is injected (``clock``) so timeouts are testable; the maths it ca
 
 from __future__ import annotations
 
-import binascii
 import contextlib
 import math
 import os
@@ -43,7 +42,6 @@ from companion.flightlog import FlightLog
 from companion.scheduler import DeadlineScheduler
 from companion.signing import LinkSigning
 from companion.state import VehicleState
-from companion.wire import BIT_REVERSED as _BIT_REVERSED
 from companion.wire import (
     INCOMPAT_SIGNED,
     MAGIC_V1,
@@ -54,6 +52,7 @@ from companion.wire import (
     FrameEncoder,
     frame_size,
     next_magic,
+    x25_crc,
 )
 
 mavlink = mavutil.mavlink
@@ -1008,7 +1007,7 @@ class Link:
         handled = 0
         records: list[bytes] | None = [] if self.log is not None else None
         fast_rx = self._fast_rx
-        crc_hqx = binascii.crc_hqx
+        crc = x25_crc
         while pos < size_total:
             magic = data[pos]
             if magic == MAGIC_V2 and pos + V2_HEADER_LEN <= size_total:
@@ -1024,7 +1023,7 @@ class Link:
                     frame_end = payload_end + V2_CHECKSUM_LEN
                     # The CRC over header, payload, crc_extra and the sent CRC is 0 when intact.
                     checked = data[pos + 1 : payload_end] + crc_extra + data[payload_end:frame_end]
-                    if crc_hqx(checked.translate(_BIT_REVERSED), 0xFFFF) != 0:
+                    if crc(checked) != 0:
                         stats.bad_packets += 1
                         pos += 1
                         continue

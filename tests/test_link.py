@@ -360,6 +360,32 @@ def test_a_batched_datagram_gives_its_state_and_every_message(peer):
     link.close()
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.lists(st.one_of(st.just(0.0), st.floats(-10.0, 10.0, width=32)), min_size=12, max_size=12),
+)
+def test_the_fast_telemetry_path_gives_the_states_pymavlinks_parser_gives(t_ms, v):
+    # the inline decoder (companion.wire's CRC, precompiled structs) against pymavlink's
+    peer = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
+    mav = mavlink.MAVLink(None, 1, 1)
+    data = mav.attitude_encode(t_ms, *v[:6]).pack(mav) + mav.local_position_ned_encode(
+        t_ms, *v[6:]
+    ).pack(mav)
+    fast, general = _bare_link(peer), _bare_link(peer)
+    general._fast_rx = {}
+    try:
+        assert fast._process_datagram(data, None) == general._process_datagram(data, None) == 2
+        (a,), (b,) = fast.take_states(), general.take_states()
+        assert a.t_s == b.t_s
+        for name in ("pos_nwu_m", "vel_nwu_m_s", "euler_rad", "rate_flu_rad_s"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    finally:
+        fast.close()
+        general.close()
+        peer.close()
+
+
 def test_a_corrupted_telemetry_frame_is_counted_and_the_rest_still_decodes(peer):
     link = _bare_link(peer)
     mav = mavlink.MAVLink(None, 1, 1)
