@@ -1,6 +1,7 @@
 """Flight-controller emulation: what a PX4 multicopter does between MAVLink and its motors.
 
 The package: :mod:`~sitl.fc.controller` (:class:`FlightController`, the mode machine),
+:mod:`~sitl.fc.setpoints` (offboard setpoints checked and converted),
 :mod:`~sitl.fc.position` (position loop), :mod:`~sitl.fc.attitude` (attitude and rate
 loops), :mod:`~sitl.fc.mixer` (:class:`Allocator`), :mod:`~sitl.fc.modes` (modes, results,
 replies) and :mod:`~sitl.fc.params` (parameters); the public names are importable from
@@ -64,19 +65,7 @@ from sitl.fc.attitude import (
     quat_from_thrust_yaw,
     yaw_of,
 )
-from sitl.fc.controller import (
-    LAND_DETECT_TIME_S,
-    MAX_SETPOINT_RATE_RAD_S,
-    OFFBOARD_STREAM_MAX_GAP_S,
-    QUATERNION_NORM_TOLERANCE,
-    SETPOINT_TOLERANCE,
-    TYPEMASK_ATTITUDE_IGNORE,
-    TYPEMASK_PITCH_RATE_IGNORE,
-    TYPEMASK_ROLL_RATE_IGNORE,
-    TYPEMASK_THRUST_IGNORE,
-    TYPEMASK_YAW_RATE_IGNORE,
-    FlightController,
-)
+from sitl.fc.controller import LAND_DETECT_TIME_S, OFFBOARD_STREAM_MAX_GAP_S, FlightController
 from sitl.fc.mixer import Allocator
 from sitl.fc.modes import (
     ACCEPTED,
@@ -101,6 +90,19 @@ from sitl.fc.modes import (
 )
 from sitl.fc.params import FAILSAFE_PARAMS, PARAM_SPECS, ParamSpec
 from sitl.fc.position import PositionController
+from sitl.fc.setpoints import (
+    MAX_SETPOINT_RATE_RAD_S,
+    QUATERNION_NORM_TOLERANCE,
+    SETPOINT_TOLERANCE,
+    TYPEMASK_ATTITUDE_IGNORE,
+    TYPEMASK_PITCH_RATE_IGNORE,
+    TYPEMASK_ROLL_RATE_IGNORE,
+    TYPEMASK_THRUST_IGNORE,
+    TYPEMASK_YAW_RATE_IGNORE,
+    AttitudeSetpoint,
+    parse_attitude_setpoint,
+    parse_motor_setpoint,
+)
 
 __all__ = [
     "ACCEPTED",
@@ -130,6 +132,7 @@ __all__ = [
     "TYPEMASK_YAW_RATE_IGNORE",
     "YAW_WEIGHT",
     "Allocator",
+    "AttitudeSetpoint",
     "AttitudeTarget",
     "AutoSubMode",
     "FlightController",
@@ -146,6 +149,8 @@ __all__ = [
     "Severity",
     "StatusEvent",
     "attitude_rate_setpoint",
+    "parse_attitude_setpoint",
+    "parse_motor_setpoint",
     "quat_from_thrust_yaw",
     "yaw_of",
 ]

@@ -47,31 +47,12 @@ from sitl.fc.modes import (
 )
 from sitl.fc.params import FAILSAFE_PARAMS, PARAM_SPECS
 from sitl.fc.position import PositionController
+from sitl.fc.setpoints import parse_attitude_setpoint, parse_motor_setpoint
 from sitl.sensors import FlatMeasurement
 
 if TYPE_CHECKING:
     from sitl.sensors import Measurement
 
-# SET_ATTITUDE_TARGET type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK).
-TYPEMASK_ROLL_RATE_IGNORE = 1
-TYPEMASK_PITCH_RATE_IGNORE = 2
-TYPEMASK_YAW_RATE_IGNORE = 4
-TYPEMASK_THRUST_IGNORE = 64
-TYPEMASK_ATTITUDE_IGNORE = 128
-_RATE_IGNORE_BITS = (
-    TYPEMASK_ROLL_RATE_IGNORE,
-    TYPEMASK_PITCH_RATE_IGNORE,
-    TYPEMASK_YAW_RATE_IGNORE,
-)
-
-SETPOINT_TOLERANCE = 1e-4
-"""How far outside 0..1 a normalised thrust or motor command may be (rounding) and be clipped."""
-_MOTOR_SETPOINT_LO = -SETPOINT_TOLERANCE
-_MOTOR_SETPOINT_HI = 1.0 + SETPOINT_TOLERANCE
-QUATERNION_NORM_TOLERANCE = 0.05
-"""A setpoint quaternion whose norm is further than this from 1 is rejected, not renormalised."""
-MAX_SETPOINT_RATE_RAD_S = 20.0
-"""Body-rate setpoints beyond this magnitude are rejected as out of range."""
 OFFBOARD_STREAM_MAX_GAP_S = 0.5
 """OFFBOARD needs setpoints at >= 2 Hz: the last two at most this far apart, the newest too."""
 
@@ -324,50 +305,15 @@ class FlightController:
             thrust: collective thrust, fraction 0..1 of the maximum (ignored with bit 64).
             type_mask: ATTITUDE_TARGET_TYPEMASK bits.
         """
-        type_mask = int(type_mask)
-        use_att = not type_mask & TYPEMASK_ATTITUDE_IGNORE
-        use_thrust = not type_mask & TYPEMASK_THRUST_IGNORE
-        rate_given = tuple(not type_mask & bit for bit in _RATE_IGNORE_BITS)
-        if not (use_att or (rate_given[0] and rate_given[1])):
-            # PX4 publishes neither an attitude nor a rate setpoint for such a frame, so it
-            # does not keep OFFBOARD alive either
-            return Reply(
-                Result.DENIED,
-                f"Setpoint rejected: type_mask {type_mask} ignores the attitude and the "
-                "roll and pitch rates",
-            )
-        q_new = None
-        if use_att:
-            q = [float(v) for v in q_ned_frd]
-            if not all(math.isfinite(v) for v in q):
-                return Reply(Result.DENIED, "Setpoint rejected: attitude not finite")
-            norm = math.sqrt(sum(v * v for v in q))
-            if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-                return Reply(Result.DENIED, f"Setpoint rejected: quaternion norm {norm:.3g}")
-            q_flu = frames.quat_ned_frd_to_nwu_flu(np.array(q) / norm).tolist()
-            q_new = (q_flu[0], q_flu[1], q_flu[2], q_flu[3])
-        rates = [float(v) for v in rate_frd_rad_s]
-        for given, value in zip(rate_given, rates, strict=True):
-            if given and not (math.isfinite(value) and abs(value) <= MAX_SETPOINT_RATE_RAD_S):
-                return Reply(Result.DENIED, f"Setpoint rejected: body rate {value:.3g} rad/s")
-        thrust_value = None
-        if use_thrust:
-            thrust_value = float(thrust)
-            if not (
-                math.isfinite(thrust_value)
-                and -SETPOINT_TOLERANCE <= thrust_value <= 1.0 + SETPOINT_TOLERANCE
-            ):
-                return Reply(Result.DENIED, f"Setpoint rejected: thrust {thrust_value:.3g}")
-            thrust_value = min(max(thrust_value, 0.0), 1.0)
-        rates_flu = frames.frd_to_flu(
-            np.array([r if g else 0.0 for r, g in zip(rates, rate_given, strict=True)])
-        ).tolist()
-        self._sp_q = q_new if use_att else None
-        self._sp_rates = (rates_flu[0], rates_flu[1], rates_flu[2])
-        self._sp_rate_given = rate_given  # type: ignore[assignment]
-        if thrust_value is not None:
-            self._sp_thrust = thrust_value
-        self._sp_type_mask = type_mask
+        sp = parse_attitude_setpoint(q_ned_frd, rate_frd_rad_s, thrust, type_mask)
+        if type(sp) is Reply:
+            return sp
+        self._sp_q = sp.q_nwu_flu
+        self._sp_rates = sp.rate_flu_rad_s
+        self._sp_rate_given = sp.rate_given
+        if sp.thrust is not None:
+            self._sp_thrust = sp.thrust
+        self._sp_type_mask = sp.type_mask
         self._note_setpoint(t_s, SetpointKind.ATTITUDE)
         return ACCEPTED
 
@@ -377,22 +323,10 @@ class FlightController:
         ``armed_flag`` is the frame's MAV_MODE_FLAG_SAFETY_ARMED: a frame that says its
         outputs are disarmed commands every motor to 0.
         """
-        values = [float(v) for v in controls[:MOTOR_COUNT]]
-        if len(values) != MOTOR_COUNT:
-            return Reply(Result.DENIED, "Setpoint rejected: need 4 motor commands")
-        a, b, c, d = values
-        lo, hi = _MOTOR_SETPOINT_LO, _MOTOR_SETPOINT_HI
-        # the range test is False for NaN too, so it is the finiteness test as well
-        if not (lo <= a <= hi and lo <= b <= hi and lo <= c <= hi and lo <= d <= hi):
-            for v in values:
-                if not lo <= v <= hi:
-                    return Reply(Result.DENIED, f"Setpoint rejected: motor command {v:.3g}")
-        self._sp_motors = [
-            0.0 if a < 0.0 else (1.0 if a > 1.0 else a),
-            0.0 if b < 0.0 else (1.0 if b > 1.0 else b),
-            0.0 if c < 0.0 else (1.0 if c > 1.0 else c),
-            0.0 if d < 0.0 else (1.0 if d > 1.0 else d),
-        ]
+        motors = parse_motor_setpoint(controls)
+        if type(motors) is Reply:
+            return motors
+        self._sp_motors = motors
         self._sp_motors_armed = bool(armed_flag)
         self._note_setpoint(t_s, SetpointKind.MOTORS)
         return ACCEPTED
