@@ -117,6 +117,10 @@ class FrameEncoder:
         self._system_id = system_id
         self._component_id = component_id
 
+    def payload(self, *fields: Any) -> bytes:
+        """The full-length payload of ``fields`` (wire order)."""
+        return self._payload.pack(*fields)
+
     def frame(self, seq: int, *fields: Any) -> bytes:
         """The frame with sequence number ``seq`` carrying ``fields``."""
         return self.frame_payload(seq, self._payload.pack(*fields))

@@ -99,11 +99,17 @@ _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _NED_SIGN = tuple(frames.nwu_to_ned(np.ones(3)).tolist())
 _FRD_SIGN = tuple(frames.flu_to_frd(np.ones(3)).tolist())
 _QUAT_SIGN = tuple(frames.quat_nwu_flu_to_ned_frd(np.ones(4)).tolist())
-_ATTITUDE_STRUCT = wire.ATTITUDE.struct
-_LOCAL_POSITION_STRUCT = wire.LOCAL_POSITION_NED.struct
 _ATTITUDE_ENCODER = wire.FrameEncoder(wire.ATTITUDE, SYSTEM_ID, COMPONENT_ID)
 _LOCAL_POSITION_ENCODER = wire.FrameEncoder(wire.LOCAL_POSITION_NED, SYSTEM_ID, COMPONENT_ID)
 _ESC_STATUS_ENCODER = wire.FrameEncoder(wire.ESC_STATUS, SYSTEM_ID, COMPONENT_ID)
+
+
+def _hot(ep: Endpoint, encoder: wire.FrameEncoder, encode: Callable[..., Any], *fields: Any) -> Any:
+    """A message sent every control period: ``(encoder, payload)`` for :mod:`companion.wire`
+    on an unsigned link (the endpoint frames it), else pymavlink's ``encode(*fields)``."""
+    if ep.fast_pack and not ep.mav.signing.sign_outgoing:
+        return (encoder, encoder.payload(*fields))
+    return encode(*fields)
 
 
 class Telemetry:
@@ -219,10 +225,7 @@ class Telemetry:
         s = self.snapshot()
         r, p, y = s.euler
         wx, wy, wz = s.rates
-        if ep.fast_pack and not ep.mav.signing.sign_outgoing:
-            payload = _ATTITUDE_STRUCT.pack(s.t_ms, r, p, y, wx, wy, wz)
-            return (_ATTITUDE_ENCODER, payload)
-        return ep.mav.attitude_encode(s.t_ms, r, p, y, wx, wy, wz)
+        return _hot(ep, _ATTITUDE_ENCODER, ep.mav.attitude_encode, s.t_ms, r, p, y, wx, wy, wz)
 
     def attitude_quaternion(self, ep: Endpoint) -> Any:
         """ATTITUDE_QUATERNION (NED/FRD)."""
@@ -238,10 +241,8 @@ class Telemetry:
         s = self.snapshot()
         x, y, z = s.pos
         vx, vy, vz = s.vel
-        if ep.fast_pack and not ep.mav.signing.sign_outgoing:
-            payload = _LOCAL_POSITION_STRUCT.pack(s.t_ms, x, y, z, vx, vy, vz)
-            return (_LOCAL_POSITION_ENCODER, payload)
-        return ep.mav.local_position_ned_encode(s.t_ms, x, y, z, vx, vy, vz)
+        encode = ep.mav.local_position_ned_encode
+        return _hot(ep, _LOCAL_POSITION_ENCODER, encode, s.t_ms, x, y, z, vx, vy, vz)
 
     def attitude_target(self, ep: Endpoint) -> Any:
         """ATTITUDE_TARGET: what the attitude loop tracks; None while it is idle."""
