@@ -13,7 +13,15 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.vehicle import default_truth_path, load_vehicle
 from sitl import fc as fcm
 from sitl.fc import Result
-from sitl.server.commands import INT32_MAX, execute, param_name, param_value, set_interval
+from sitl.server.commands import (
+    INT32_MAX,
+    execute,
+    param_name,
+    param_value,
+    requested_param_name,
+    set_interval,
+    timesync_reply,
+)
 from sitl.server.endpoint import Endpoint, parse_endpoint
 from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry
 from sitl.simulation import Simulation
@@ -102,3 +110,26 @@ def test_parameters_are_named_and_valued_as_the_flight_controller_holds_them(rig
     names = sorted(fcm.PARAM_SPECS)
     assert (msg.param_count, msg.param_index) == (len(names), names.index("COM_OF_LOSS_T"))
     assert msg.param_value == pytest.approx(sim.fc.params["COM_OF_LOSS_T"])
+
+
+def test_a_parameter_is_requested_by_index_or_by_name_and_unknown_ones_are_none():
+    names = sorted(fcm.PARAM_SPECS)
+    assert requested_param_name(0, b"") == names[0]
+    assert requested_param_name(len(names), b"") is None
+    assert requested_param_name(-1, b"MPC_LAND_SPEED\x00\x00") == "MPC_LAND_SPEED"
+    assert requested_param_name(-1, b"NO_SUCH") is None
+
+
+def test_timesync_requests_get_our_clock_in_ns_and_their_stamp_back(rig):
+    sim, _, ep = rig
+    sim.advance(1234)
+    client = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    request = mavlink.MAVLink(None).decode(
+        bytearray(client.timesync_encode(0, 987_654_321).pack(client))
+    )
+    reply = timesync_reply(sim, ep, request)
+    assert (reply.tc1, reply.ts1) == (sim.t_us * 1000, 987_654_321)
+    answer = mavlink.MAVLink(None).decode(
+        bytearray(client.timesync_encode(5, 987_654_321).pack(client))
+    )
+    assert timesync_reply(sim, ep, answer) is None

@@ -18,7 +18,13 @@ from companion.vehicle import default_truth_path, load_vehicle
 from sitl import fc as fcm
 from sitl.sensors import Measurement
 from sitl.server.endpoint import Endpoint, parse_endpoint
-from sitl.server.telemetry import DEFAULT_RATES_HZ, Snapshot, Telemetry
+from sitl.server.telemetry import (
+    DEFAULT_RATES_HZ,
+    STATUSTEXT_LEN,
+    Snapshot,
+    Telemetry,
+    statustext_chunks,
+)
 from sitl.simulation import Simulation
 from sitl.wind import WindConfig
 
@@ -99,3 +105,11 @@ def test_motor_outputs_are_reported_once_per_flight_controller_cycle(endpoint):
     assert telemetry.actuator_output_status(endpoint) is None
     sim.advance(sim.fc_every)
     assert telemetry.actuator_output_status(endpoint) is not None
+
+
+def test_statustext_is_cut_into_fifty_byte_chunks_that_join_to_the_text():
+    text = "Failsafe: " + "é" * 60
+    chunks = statustext_chunks(text)
+    assert all(len(c) <= STATUSTEXT_LEN for c in chunks) and len(chunks) == 3
+    assert b"".join(chunks) == text.encode("utf-8")
+    assert statustext_chunks("") == [b""]

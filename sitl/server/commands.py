@@ -21,6 +21,8 @@ from sitl.server.endpoint import Endpoint
 from sitl.server.telemetry import DEFAULT_RATES_HZ, REQUESTABLE, Telemetry
 from sitl.simulation import Simulation
 
+TIMESYNC_HAS_TARGET = "target_system" in mavlink.MAVLink_timesync_message.fieldnames
+"""pymavlink >= 2.4.4x's TIMESYNC carries target ids (timesync_encode takes 4 arguments)."""
 INT32_MAX = 2**31 - 1
 """MESSAGE_INTERVAL.interval_us is an int32: longer intervals cannot be reported."""
 
@@ -127,3 +129,25 @@ def param_name(raw: Any) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", errors="replace")
     return str(raw).rstrip("\x00")
+
+
+def requested_param_name(param_index: int, param_id: Any) -> str | None:
+    """The parameter PARAM_REQUEST_READ asks for (by index when >= 0, else by name); None
+    when there is no such parameter."""
+    names = sorted(fcm.PARAM_SPECS)
+    if param_index >= 0:
+        return names[param_index] if param_index < len(names) else None
+    name = param_name(param_id)
+    return name if name in fcm.PARAM_SPECS else None
+
+
+def timesync_reply(sim: Simulation, ep: Endpoint, msg: Any) -> Any:
+    """The answer to a TIMESYNC request (tc1 == 0) as PX4's MavlinkTimesync gives it: tc1 =
+    our clock in ns, ts1 echoed, addressed to the sender where the dialect has target ids;
+    None for anything else (a reply to someone's request)."""
+    if msg.tc1 != 0:
+        return None
+    now_ns = sim.t_us * 1000
+    if TIMESYNC_HAS_TARGET:
+        return ep.mav.timesync_encode(now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent())
+    return ep.mav.timesync_encode(now_ns, msg.ts1)

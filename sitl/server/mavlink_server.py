@@ -33,16 +33,21 @@ from sitl import fc as fcm
 from sitl.errors import ServerError
 from sitl.fc import Reply, Result, Severity
 from sitl.server.clock import RealtimeClock
-from sitl.server.commands import execute, param_name, param_value
+from sitl.server.commands import (
+    execute,
+    param_name,
+    param_value,
+    requested_param_name,
+    timesync_reply,
+)
 from sitl.server.config import ServerConfig, ServerStats
 from sitl.server.endpoint import COMPONENT_ID, SYSTEM_ID, Address, Endpoint
 from sitl.server.reporter import Reporter
-from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry
+from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry, statustext_chunks
 from sitl.simulation import Simulation
 
 HEARTBEAT_WALL_PERIOD_S = 1.0
 SELECT_MAX_S = 0.2
-STATUSTEXT_LEN = 50
 MAX_DATAGRAM = 65535
 FORWARDED_IDS = frozenset(
     {
@@ -58,8 +63,6 @@ FORWARDED_IDS = frozenset(
 every other endpoint with a peer, as PX4 does with MAVLink forwarding on (MAV_x_FORWARD): a
 ground station on 14550 sees the companion's reports. Only reports: forwarding heartbeats
 or commands would let one client see another as a vehicle."""
-TIMESYNC_HAS_TARGET = "target_system" in mavlink.MAVLink_timesync_message.fieldnames
-"""pymavlink >= 2.4.4x's TIMESYNC carries target ids (timesync_encode takes 4 arguments)."""
 SIGNATURE_ERROR = "Invalid signature"
 """pymavlink's MAVError text for a frame its signing check refused."""
 _COMMAND_IDS = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT})
@@ -530,12 +533,8 @@ class MavlinkServer:
     def _on_param_request_read(self, ep: Endpoint, msg: Any, addr: Address) -> None:
         if not self._addressed_to_us(msg):
             return
-        names = sorted(fcm.PARAM_SPECS)
-        if msg.param_index >= 0:
-            name = names[msg.param_index] if msg.param_index < len(names) else None
-        else:
-            name = param_name(msg.param_id)
-        if name not in fcm.PARAM_SPECS:
+        name = requested_param_name(msg.param_index, msg.param_id)
+        if name is None:
             self.reporter.log(
                 "param", f"PARAM_REQUEST_READ for unknown {msg.param_id!r}/{msg.param_index}"
             )
@@ -558,18 +557,9 @@ class MavlinkServer:
         ep.reply(addr, param_value(self.sim, ep, name))
 
     def _on_timesync(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        """Answer a TIMESYNC request (tc1 == 0) as PX4's MavlinkTimesync does: tc1 = our
-        clock in ns, ts1 echoed, addressed to the sender where the dialect has target ids."""
-        if msg.tc1 != 0:
-            return
-        now_ns = self.sim.t_us * 1000
-        if TIMESYNC_HAS_TARGET:
-            reply = ep.mav.timesync_encode(
-                now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()
-            )
-        else:
-            reply = ep.mav.timesync_encode(now_ns, msg.ts1)
-        ep.reply(addr, reply)
+        reply = timesync_reply(self.sim, ep, msg)
+        if reply is not None:
+            ep.reply(addr, reply)
 
     def _on_ignore(self, ep: Endpoint, msg: Any, addr: Address) -> None:
         return
@@ -578,8 +568,7 @@ class MavlinkServer:
 
     def _statustext(self, severity: Severity, text: str) -> None:
         """STATUSTEXT to every endpoint; long texts go out in MAVLink 2 chunks."""
-        raw = text.encode("utf-8", errors="replace")
-        chunks = [raw[i : i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)] or [b""]
+        chunks = statustext_chunks(text)
         text_id = 0 if len(chunks) == 1 else (self.stats.messages % 65535) + 1
         for ep in self.endpoints:
             for seq, chunk in enumerate(chunks):

@@ -94,6 +94,8 @@ ESC_VOLTAGE_V = BATTERY_MV / 1000.0
 
 REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+STATUSTEXT_LEN = 50
+"""STATUSTEXT's text field, bytes: longer texts go out in MAVLink 2 chunks."""
 # the frame conversions of companion.frames are per-axis sign flips: taken from it once so the
 # per-tick telemetry converts plain floats (bit for bit what the ndarray functions give)
 _NED_SIGN = tuple(frames.nwu_to_ned(np.ones(3)).tolist())
@@ -102,6 +104,12 @@ _QUAT_SIGN = tuple(frames.quat_nwu_flu_to_ned_frd(np.ones(4)).tolist())
 _ATTITUDE_ENCODER = wire.FrameEncoder(wire.ATTITUDE, SYSTEM_ID, COMPONENT_ID)
 _LOCAL_POSITION_ENCODER = wire.FrameEncoder(wire.LOCAL_POSITION_NED, SYSTEM_ID, COMPONENT_ID)
 _ESC_STATUS_ENCODER = wire.FrameEncoder(wire.ESC_STATUS, SYSTEM_ID, COMPONENT_ID)
+
+
+def statustext_chunks(text: str) -> list[bytes]:
+    """``text`` (UTF-8) cut into STATUSTEXT's 50-byte pieces; one empty piece for ""."""
+    raw = text.encode("utf-8", errors="replace")
+    return [raw[i : i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)] or [b""]
 
 
 def _hot(ep: Endpoint, encoder: wire.FrameEncoder, encode: Callable[..., Any], *fields: Any) -> Any:
