@@ -89,6 +89,11 @@ class VehiclePlausibilityWarning(UserWarning):
     """
 
 
+PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
+"""What :meth:`Vehicle.with_param_error` can scale: mass and inertia, the mass, one principal
+moment of inertia, or the products of inertia."""
+
+
 class VehicleFileError(CompanionError):
     """A vehicle file is missing, unreadable or has an entry out of range; names the entry."""
 
@@ -196,11 +201,29 @@ class Vehicle:
         _check_body(out.mass_kg, out.inertia_kg_m2, out.source)
         return out
 
-    def with_param_error(self, error: float) -> Vehicle:
-        """Mass and inertia scaled by (1 + error): the paper's wrong-parameter belief."""
+    def with_param_error(self, error: float, target: str = "all") -> Vehicle:
+        """Parameters scaled by (1 + error): mass and inertia (``target`` "all", the paper's
+        wrong-parameter belief), the mass, one principal moment ("Ix", "Iy", "Iz") or the
+        products of inertia ("products"); see :data:`PARAM_ERROR_TARGETS`."""
         if not math.isfinite(error) or error <= -1.0:
             raise VehicleFileError("param_error", f"must be finite and > -1, got {error}")
-        return self.with_body(self.mass_kg * (1 + error), self.inertia_kg_m2 * (1 + error))
+        if target not in PARAM_ERROR_TARGETS:
+            raise VehicleFileError(
+                "param_error_target", f"must be one of {PARAM_ERROR_TARGETS}, got {target!r}"
+            )
+        scale = 1.0 + error
+        mass, inertia = self.mass_kg, np.array(self.inertia_kg_m2, dtype=float)
+        if target == "all":
+            mass, inertia = mass * scale, inertia * scale
+        elif target == "mass":
+            mass *= scale
+        elif target == "products":
+            diag = np.diag(np.diag(inertia))
+            inertia = diag + (inertia - diag) * scale
+        else:
+            k = "xyz".index(target[1])
+            inertia[k, k] *= scale
+        return self.with_body(mass, inertia)
 
     def with_motor_curves(self, curves: Mapping[int, MotorCurve]) -> Vehicle:
         """The same vehicle with the thrust curves of the given motors (by index) replaced."""

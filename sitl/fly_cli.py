@@ -10,10 +10,10 @@ from companion import arguments
 from companion.controllers import CONTROLLER_NAMES
 from companion.errors import CompanionError
 from companion.evaluation import saturation_line
+from companion.vehicle import PARAM_ERROR_TARGETS
 from sitl.errors import SitlError
 from sitl.harness import (
     OUTPUTS,
-    PARAM_ERROR_TARGETS,
     STARTS,
     FlightConfig,
     run_flight,

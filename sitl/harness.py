@@ -66,6 +66,7 @@ from companion.state import VehicleState
 from companion.takeoff import Takeoff
 from companion.trajectory import FigureEight
 from companion.vehicle import (
+    PARAM_ERROR_TARGETS,
     Vehicle,
     VehicleFileError,
     default_nominal_path,
@@ -81,7 +82,6 @@ from sitl.wind import PRESET_W20_KT, WindConfig
 OUTPUTS = ("motors", "attitude")
 MOTOR_OUTPUTS = ("none", KIND_PWM, KIND_RPM)
 STARTS = ("hover", "takeoff")
-PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 
 
 P_OFFDIAG_ENTRIES = ((0, 1), (0, 5), (3, 5), (1, 2))
@@ -215,23 +215,12 @@ class FlightResult:
 
 
 def nominal_with_error(nominal: Vehicle, error: float, target: str) -> Vehicle:
-    """The nominal belief with mass and/or inertia scaled by (1 + error)."""
-    scale = 1.0 + error
-    mass, inertia = nominal.mass_kg, np.array(nominal.inertia_kg_m2, dtype=float)
-    if target == "all":
-        mass, inertia = mass * scale, inertia * scale
-    elif target == "mass":
-        mass *= scale
-    elif target in ("Ix", "Iy", "Iz"):
-        k = "xyz".index(target[1])
-        inertia[k, k] *= scale
-    elif target == "products":
-        diag = np.diag(np.diag(inertia))
-        inertia = diag + (inertia - diag) * scale
-    else:
+    """The nominal belief with ``target`` (see :data:`PARAM_ERROR_TARGETS`) scaled by
+    (1 + error), through :meth:`Vehicle.with_param_error`."""
+    if target not in PARAM_ERROR_TARGETS:
         raise HarnessError(f"unknown param_error_target {target!r}")
     try:
-        return nominal.with_body(mass, inertia)
+        return nominal.with_param_error(error, target)
     except VehicleFileError as exc:
         raise HarnessError(
             f"param_error {error} on {target} gives a non-physical body: {exc}"

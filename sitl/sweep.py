@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from companion.progress import Progress
+from companion.vehicle import PARAM_ERROR_TARGETS
 from sitl.errors import SweepError
 from sitl.harness import FlightConfig, run_flight
 
 DEFAULT_ERRORS = tuple(round(-0.4 + 0.1 * i, 2) for i in range(13))
 """-40 % .. +80 % in 10 % steps, as the paper's Figs. 8-9."""
 CONTROLLERS = ("inverse-dynamics", "state-feedback")
-PARAMETER_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 
 
 @dataclass(frozen=True)
@@ -57,8 +57,8 @@ class SweepSpec:
             if not e > -1.0:
                 raise SweepError(f"sweep grid: parameter error {e} must be > -1")
         for t in self.targets:
-            if t not in PARAMETER_TARGETS:
-                raise SweepError(f"sweep grid: unknown target {t!r}, one of {PARAMETER_TARGETS}")
+            if t not in PARAM_ERROR_TARGETS:
+                raise SweepError(f"sweep grid: unknown target {t!r}, one of {PARAM_ERROR_TARGETS}")
         for c in self.controllers:
             if c not in CONTROLLERS:
                 raise SweepError(f"sweep grid: unknown controller {c!r}, one of {CONTROLLERS}")

@@ -12,13 +12,12 @@ from pathlib import Path
 from companion import arguments
 from companion.errors import CompanionError
 from companion.progress import Progress
-from companion.vehicle import load_vehicle
+from companion.vehicle import PARAM_ERROR_TARGETS, load_vehicle
 from sitl.errors import SitlError
 from sitl.harness import STARTS, FlightConfig
 from sitl.sweep import (
     CONTROLLERS,
     DEFAULT_ERRORS,
-    PARAMETER_TARGETS,
     SweepSpec,
     run_sweep,
 )
@@ -103,11 +102,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--param-error-targets",
-        type=_names(PARAMETER_TARGETS),
+        type=_names(PARAM_ERROR_TARGETS),
         default=None,
         metavar="LIST",
         help="which parameters the error applies to, comma separated "
-        f"({', '.join(PARAMETER_TARGETS)}; default all = mass and inertia together)",
+        f"({', '.join(PARAM_ERROR_TARGETS)}; default all = mass and inertia together)",
     )
     parser.add_argument(
         "--controllers",

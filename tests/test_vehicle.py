@@ -266,3 +266,22 @@ def test_an_unknown_motor_key_is_named_with_its_motor(tmp_path):
     path.write_text(text, encoding="utf-8")
     with pytest.raises(VehicleFileError, match=r"motor\[\d\]\.spinn: unknown key; did you mean"):
         load_vehicle(path)
+
+
+def test_a_param_error_scales_the_target_parameter_only():
+    v = load_vehicle(default_nominal_path())
+    inertia = v.inertia_kg_m2
+    both = v.with_param_error(0.3)
+    assert both.mass_kg == v.mass_kg * 1.3 and np.array_equal(both.inertia_kg_m2, inertia * 1.3)
+    mass = v.with_param_error(0.3, "mass")
+    assert mass.mass_kg == v.mass_kg * 1.3 and np.array_equal(mass.inertia_kg_m2, inertia)
+    iy = v.with_param_error(-0.2, "Iy")
+    expected = inertia.copy()
+    expected[1, 1] *= 0.8
+    assert iy.mass_kg == v.mass_kg and np.array_equal(iy.inertia_kg_m2, expected)
+    products = v.with_param_error(0.5, "products")
+    assert np.array_equal(np.diag(products.inertia_kg_m2), np.diag(inertia))
+    off = ~np.eye(3, dtype=bool)
+    assert np.allclose(products.inertia_kg_m2[off], inertia[off] * 1.5)
+    with pytest.raises(VehicleFileError, match="param_error_target"):
+        v.with_param_error(0.1, "Ixy")
