@@ -1,45 +1,58 @@
-"""The MAVLink shell: a pymavlink connection speaking for the companion.
-
-It identifies itself as an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER, component
-MAV_COMP_ID_ONBOARD_COMPUTER) with a 1 Hz heartbeat, finds the vehicle by its heartbeat,
-sends COMMAND_LONG with acknowledgement, retries and typed errors, reads parameters
-(PARAM_REQUEST_READ), decodes ATTITUDE and LOCAL_POSITION_NED into the paper's frames (through
-:mod:`companion.frames`, the only converter) and sends the two setpoint messages of the
-contract (DESIGN section 5).
-
-How a flight stack hands control to the companion (PX4 OFFBOARD, ArduCopter GUIDED) is an
-:class:`AutopilotProfile`, chosen from the heartbeat's autopilot by :func:`resolve_autopilot`;
-the profiles and the pre-flight verdicts on ArduPilot parameters are pure.
-
-Every packet in either direction can go to a :class:`companion.flightlog.FlightLog`.
-Malformed or unknown input is counted and dropped; it never raises out of :meth:`Link.recv`.
-The wall clock is injected (``clock``) so timeouts are testable; the maths it calls is pure.
-"""
+"""The transport: a pymavlink connection speaking for the companion."""
 
 from __future__ import annotations
 
 import binascii
 import contextlib
 import math
-import os
 import select
 import struct
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from enum import Enum
 from typing import Any
 
 import numpy as np
-
-os.environ.setdefault("MAVLINK20", "1")
-
 from pymavlink import mavutil
 
 from companion import frames
-from companion.esc_status import ESC_STATUS_CRC_EXTRA, ESC_STATUS_ID, unpack_esc_status
 from companion.flightlog import FlightLog
+from companion.link.errors import (
+    CommandError,
+    CommandFailedError,
+    CommandTimeoutError,
+    ConnectError,
+    LinkError,
+    ParamMismatchError,
+    ParamTimeoutError,
+    VehicleNotFoundError,
+    command_name,
+    error_for_result,
+)
+from companion.link.framing import (
+    _BIT_REVERSED,
+    INCOMPAT_SIGNED,
+    MAGIC_V1,
+    MAGIC_V2,
+    V2_CHECKSUM_LEN,
+    V2_HEADER_LEN,
+    FastFrame,
+    FrameEncoder,
+    frame_size,
+    next_magic,
+)
+from companion.link.motor_reports import (
+    _ESC_STATUS_UNKNOWN,
+    MOTOR_REPORT_TYPES,
+    US_PER_S,
+    MotorReport,
+    esc_status_from_frame,
+    motor_report_from_message,
+)
+from companion.link.resend import PendingCommand, PendingParam, _Due
+from companion.link.telemetry import MS_PER_S, TelemetryAssembler
+from companion.link.vehicle_info import VehicleInfo, is_vehicle_heartbeat
 from companion.scheduler import DeadlineScheduler
 from companion.signing import LinkSigning
 from companion.state import VehicleState
@@ -57,8 +70,8 @@ HEARTBEAT_SLACK_S = 1e-3
 """Polled this early before a heartbeat deadline (the scheduler has its own tolerance)."""
 COMMAND_TIMEOUT_S = 1.0
 COMMAND_RETRIES = 3
-MS_PER_S = 1000.0
-US_PER_S = 1_000_000
+
+
 MAX_MESSAGES_PER_RECV = 64
 """Bound on how many buffered messages one :meth:`Link.drain` call handles."""
 MAX_DATAGRAMS_PER_PUMP = 64
@@ -67,44 +80,19 @@ UDP_MAX_DATAGRAM = 65535
 MAX_PORT = 65535
 MS_PER_S_INT = 1000
 
-PX4_MAIN_MODE_AUTO = 4
-PX4_MAIN_MODE_OFFBOARD = 6
-PX4_SUB_MODE_AUTO_LOITER = 3
-PX4_SUB_MODE_AUTO_LAND = 6
-COPTER_MODE_GUIDED = mavlink.COPTER_MODE_GUIDED
-"""ArduCopter's GUIDED: the custom_mode number (4) in HEARTBEAT and MAV_CMD_DO_SET_MODE."""
-COPTER_MODE_LAND = mavlink.COPTER_MODE_LAND
-"""ArduCopter's LAND (9): descends where it is and disarms on touchdown."""
-GUID_OPTIONS = "GUID_OPTIONS"
-GUID_OPTIONS_THRUST_AS_THRUST = 1 << 3
-"""GUID_OPTIONS bit 3 (8): SET_ATTITUDE_TARGET's thrust is thrust, not a climb rate."""
-ATC_ANGLE_BOOST = "ATC_ANGLE_BOOST"
-"""ArduCopter's angle boost (default 1): divides the thrust by the cosine of the tilt."""
+
 PARAM_ID_LEN = 16
 """PARAM_REQUEST_READ and PARAM_VALUE carry names of 16 characters at most."""
 PARAM_INDEX_BY_NAME = -1
 PARAM_FLOAT_TOLERANCE = 1e-6
 """Relative difference a PARAM_VALUE (float32) may have from the value set."""
 """PARAM_REQUEST_READ's param_index that asks by name."""
-AUTOPILOT_AUTO = "auto"
-AUTOPILOT_PX4 = "px4"
-AUTOPILOT_ARDUPILOT = "ardupilot"
-AUTOPILOT_CHOICES = (AUTOPILOT_AUTO, AUTOPILOT_PX4, AUTOPILOT_ARDUPILOT)
+
+
 HIL_CONTROLS_COUNT = 16
 MOTOR_COUNT = 4
 _IDLE_12 = (0.0,) * (HIL_CONTROLS_COUNT - MOTOR_COUNT)
-MAX_SKEW_S = 0.05
-"""ATTITUDE and LOCAL_POSITION_NED further apart than this do not make one state."""
 
-_NOT_VEHICLE_TYPES = frozenset(
-    {
-        mavlink.MAV_TYPE_GCS,
-        mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-        mavlink.MAV_TYPE_GIMBAL,
-        mavlink.MAV_TYPE_ADSB,
-        mavlink.MAV_TYPE_CAMERA,
-    }
-)
 
 _PARSE_ERRORS = (
     mavlink.MAVError,
@@ -117,639 +105,6 @@ _PARSE_ERRORS = (
     AttributeError,
 )
 """What pymavlink raises on garbage; caught so bad input never stops the companion."""
-
-
-# ----- fast MAVLink v2 framing ---------------------------------------------------------
-# pymavlink parses byte by byte and builds an object per message: tens of microseconds per
-# message. The control loop's own traffic (ATTITUDE, LOCAL_POSITION_NED in; the two
-# setpoints out) is framed here with precompiled structs and a C-speed CRC instead; every
-# other message still goes through pymavlink.
-
-MAGIC_V1 = 0xFE
-MAGIC_V2 = 0xFD
-V2_HEADER_LEN = 10
-V2_CHECKSUM_LEN = 2
-V2_SIGNATURE_LEN = 13
-V1_HEADER_LEN = 6
-INCOMPAT_SIGNED = 0x01
-_V2_START = struct.Struct("<BBBB")
-"""The v2 header after the start byte up to the sender: length, flags, flags, sequence."""
-_CRC16 = struct.Struct("<H")
-_BIT_REVERSED = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
-
-
-def x25_crc(data: bytes) -> int:
-    """MAVLink's checksum (CRC-16/MCRF4XX, the reflected CCITT CRC with init 0xFFFF).
-
-    binascii's crc_hqx is the same polynomial unreflected: reflecting the input bytes and
-    the result gives the reflected CRC at C speed.
-    """
-    crc = binascii.crc_hqx(data.translate(_BIT_REVERSED), 0xFFFF)
-    return (_BIT_REVERSED[crc & 0xFF] << 8) | _BIT_REVERSED[crc >> 8]
-
-
-class FrameEncoder:
-    """Unsigned MAVLink v2 frames of one message type, byte for byte what pymavlink packs.
-
-    ``fields`` go in the wire order of pymavlink's ``unpacker`` (largest types first).
-    """
-
-    def __init__(self, msg_class: Any, system_id: int, component_id: int) -> None:
-        self._payload = msg_class.unpacker
-        self._crc_extra = bytes([msg_class.crc_extra])
-        msg_id = int(msg_class.id)
-        self._tail = bytes(
-            (system_id, component_id, msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16)
-        )
-
-    def frame(self, seq: int, *fields: Any) -> bytes:
-        """The frame with sequence number ``seq`` carrying ``fields``."""
-        # MAVLink 2 drops trailing zero bytes of the payload (keeping at least one).
-        payload = self._payload.pack(*fields).rstrip(b"\0") or b"\0"
-        body = _V2_START.pack(len(payload), 0, 0, seq) + self._tail + payload
-        crc = binascii.crc_hqx((body + self._crc_extra).translate(_BIT_REVERSED), 0xFFFF)
-        # The reflected CRC, little-endian: each byte of the unreflected one, bit-reversed.
-        return b"\xfd" + body + bytes((_BIT_REVERSED[crc >> 8], _BIT_REVERSED[crc & 0xFF]))
-
-
-def frame_size(data: bytes, start: int) -> int:
-    """Length of the MAVLink frame starting at ``data[start]`` (a magic byte), from its header;
-    0 when the header itself is cut."""
-    magic = data[start]
-    if magic == MAGIC_V2:
-        if start + 3 > len(data):
-            return 0
-        signed = V2_SIGNATURE_LEN if data[start + 2] & INCOMPAT_SIGNED else 0
-        return V2_HEADER_LEN + data[start + 1] + V2_CHECKSUM_LEN + signed
-    if start + 2 > len(data):
-        return 0
-    return V1_HEADER_LEN + data[start + 1] + V2_CHECKSUM_LEN
-
-
-def next_magic(data: bytes, start: int) -> int:
-    """Index of the next v1 or v2 start byte at or after ``start``; -1 when none."""
-    v2 = data.find(MAGIC_V2, start)
-    v1 = data.find(MAGIC_V1, start)
-    if v1 < 0:
-        return v2
-    if v2 < 0:
-        return v1
-    return min(v1, v2)
-
-
-@dataclass(frozen=True)
-class FastFrame:
-    """A message handled on the fast path (no pymavlink object): its type and sender."""
-
-    mtype: str
-    src_system: int
-    src_component: int
-
-    def get_type(self) -> str:
-        """The message type name, as pymavlink messages say it."""
-        return self.mtype
-
-    def get_srcSystem(self) -> int:  # pymavlink's spelling
-        """The sender's system id."""
-        return self.src_system
-
-    def get_srcComponent(self) -> int:  # pymavlink's spelling
-        """The sender's component id."""
-        return self.src_component
-
-
-class LinkError(RuntimeError):
-    """Base of every error of the MAVLink link."""
-
-
-class ConnectError(LinkError):
-    """The connection URL cannot be opened."""
-
-
-class VehicleNotFoundError(LinkError):
-    """No vehicle heartbeat arrived in time."""
-
-
-class CommandError(LinkError):
-    """A command was not accepted; ``command`` and ``result`` say which and how."""
-
-    def __init__(self, command: int, result: int | None, message: str) -> None:
-        self.command = command
-        self.result = result
-        super().__init__(message)
-
-
-class CommandDeniedError(CommandError):
-    """The vehicle answered MAV_RESULT_DENIED."""
-
-
-class CommandUnsupportedError(CommandError):
-    """The vehicle answered MAV_RESULT_UNSUPPORTED."""
-
-
-class CommandFailedError(CommandError):
-    """The vehicle answered FAILED, TEMPORARILY_REJECTED or CANCELLED."""
-
-
-class CommandTimeoutError(CommandError):
-    """No acknowledgement after every retry."""
-
-
-class ParamTimeoutError(LinkError):
-    """No PARAM_VALUE for a PARAM_REQUEST_READ after every retry; ``name`` says which."""
-
-    def __init__(self, name: str, message: str) -> None:
-        self.name = name
-        super().__init__(message)
-
-
-class ParamMismatchError(ParamTimeoutError):
-    """A parameter the vehicle reads back with another value than the one set."""
-
-
-class UnknownAutopilotError(ValueError):
-    """An autopilot choice other than auto, px4 or ardupilot."""
-
-
-def command_name(command: int) -> str:
-    """MAV_CMD name of a command id (its number when unknown)."""
-    entry = mavlink.enums["MAV_CMD"].get(command)
-    return entry.name if entry is not None else str(command)
-
-
-def result_name(result: int) -> str:
-    """MAV_RESULT name of an acknowledgement result."""
-    entry = mavlink.enums["MAV_RESULT"].get(result)
-    return entry.name if entry is not None else str(result)
-
-
-def error_for_result(command: int, result: int) -> CommandError:
-    """The typed error for a refusing COMMAND_ACK result."""
-    text = f"{command_name(command)} refused: {result_name(result)}"
-    if result == mavlink.MAV_RESULT_DENIED:
-        return CommandDeniedError(command, result, text)
-    if result == mavlink.MAV_RESULT_UNSUPPORTED:
-        return CommandUnsupportedError(command, result, text)
-    return CommandFailedError(command, result, text)
-
-
-class _Due(Enum):
-    RESEND = "resend"
-    EXPIRE = "expire"
-
-
-@dataclass(kw_only=True)
-class _Resent:
-    """A request resent on timeout (``retries`` times, ``timeout_s`` apart) until settled."""
-
-    timeout_s: float
-    retries: int
-    deadline_s: float
-    sends: int = 1
-    done: bool = False
-
-    @property
-    def pending(self) -> bool:
-        """True until answered, refused or timed out."""
-        return not self.done
-
-    def poll(self, now_s: float) -> _Due | None:
-        """At ``now_s``: RESEND when the deadline passed with a retry left (counted, deadline
-        moved on), EXPIRE when it passed with none left, else None."""
-        if now_s < self.deadline_s:
-            return None
-        if self.sends <= self.retries:
-            self.sends += 1
-            self.deadline_s = now_s + self.timeout_s
-            return _Due.RESEND
-        return _Due.EXPIRE
-
-
-@dataclass(kw_only=True)
-class PendingCommand(_Resent):
-    """A COMMAND_LONG in flight: resent on timeout, settled by its COMMAND_ACK."""
-
-    command: int
-    params: tuple[float, ...]
-    result: int | None = None
-    error: CommandError | None = None
-
-    @property
-    def accepted(self) -> bool:
-        """True once the vehicle answered MAV_RESULT_ACCEPTED."""
-        return self.done and self.error is None
-
-
-@dataclass(kw_only=True)
-class PendingParam(_Resent):
-    """A PARAM_REQUEST_READ in flight: resent on timeout, settled by a PARAM_VALUE of its name."""
-
-    name: str
-    value: float | None = None
-    error: ParamTimeoutError | None = None
-
-    @property
-    def waited_s(self) -> float:
-        """How long an unanswered read waits in all, s (every send's timeout)."""
-        return self.timeout_s * (self.retries + 1)
-
-
-@dataclass
-class VehicleInfo:
-    """What the vehicle's heartbeats say."""
-
-    system_id: int
-    component_id: int
-    mav_type: int
-    autopilot: int
-    base_mode: int = 0
-    custom_mode: int = 0
-    system_status: int = 0
-    last_heartbeat_s: float = -math.inf
-    heartbeats: int = 0
-    landed_state: int = mavlink.MAV_LANDED_STATE_UNDEFINED
-    sys_states: int = 0
-    """How many EXTENDED_SYS_STATE messages said the landed state."""
-    address: tuple[str, int] | None = None
-    """The UDP address its heartbeat came from (None on a stream link): the only one heard."""
-    attitude_target: tuple[tuple[float, ...], float] | None = None
-    """The last ATTITUDE_TARGET: the attitude it flies (q of FRD in NED) and thrust 0..1."""
-    attitude_targets: int = 0
-    motor_outputs_pwm_us: tuple[float, ...] | None = None
-    """The last PWM motor report (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW): the motors'
-    outputs in PX4 order, us."""
-    motor_outputs_time_s: float = -math.inf
-    """Its time_usec, on the vehicle's clock, s."""
-    motor_output_reports: int = 0
-
-    @property
-    def armed(self) -> bool:
-        """SAFETY_ARMED is set in base_mode."""
-        return bool(self.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    @property
-    def px4_main_mode(self) -> int:
-        """PX4 main mode from custom_mode (main_mode << 16 | sub_mode << 24)."""
-        return (self.custom_mode >> 16) & 0xFF
-
-    @property
-    def px4_sub_mode(self) -> int:
-        """PX4 sub mode from custom_mode."""
-        return (self.custom_mode >> 24) & 0xFF
-
-    @property
-    def offboard(self) -> bool:
-        """The vehicle reports PX4 OFFBOARD."""
-        return px4_offboard(self.base_mode, self.custom_mode)
-
-    @property
-    def guided(self) -> bool:
-        """The vehicle reports ArduCopter GUIDED."""
-        return copter_guided(self.base_mode, self.custom_mode)
-
-
-def px4_offboard(base_mode: int, custom_mode: int) -> bool:
-    """HEARTBEAT modes that say PX4 OFFBOARD: the custom-mode flag and main mode 6 (PX4 packs
-    main_mode << 16 | sub_mode << 24 into custom_mode)."""
-    return (
-        bool(base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-        and (custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
-    )
-
-
-def copter_guided(base_mode: int, custom_mode: int) -> bool:
-    """HEARTBEAT modes that say ArduCopter GUIDED: the custom-mode flag and custom_mode 4
-    (ArduCopter's custom_mode is its mode number, nothing packed)."""
-    return (
-        bool(base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-        and custom_mode == COPTER_MODE_GUIDED
-    )
-
-
-@dataclass(frozen=True)
-class AutopilotProfile:
-    """How one flight stack hands control to the companion and takes it back (pure data).
-
-    ``control_mode_params`` are MAV_CMD_DO_SET_MODE's param1..3 for the mode in which the
-    vehicle follows the companion's setpoints; ``in_charge`` tells that mode from the
-    HEARTBEAT's base_mode and custom_mode; ``land_command`` and ``land_params`` ask the
-    vehicle to land by itself (the failsafes that cannot control any more).
-    """
-
-    name: str
-    control_mode: str
-    control_mode_params: tuple[float, ...]
-    in_charge: Callable[[int, int], bool]
-    land_command: int
-    land_params: tuple[float, ...]
-    land_action: str
-    motor_output: bool
-    preflight_params: tuple[str, ...] = ()
-    motor_report_messages: tuple[int, ...] = (
-        mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
-        ESC_STATUS_ID,
-    )
-    """The messages in which the stack reports its motors: PX4's ACTUATOR_OUTPUT_STATUS
-    (the mixer's PWM) and ESC_STATUS (rotor speeds, with ESC telemetry); ArduPilot's
-    SERVO_OUTPUT_RAW."""
-
-
-PX4_PROFILE = AutopilotProfile(
-    name=AUTOPILOT_PX4,
-    control_mode="OFFBOARD",
-    control_mode_params=(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD, 0),
-    in_charge=px4_offboard,
-    land_command=mavlink.MAV_CMD_NAV_LAND,
-    land_params=(0, 0, 0, math.nan, math.nan, math.nan, 0),
-    land_action="MAV_CMD_NAV_LAND",
-    motor_output=True,
-)
-"""PX4: OFFBOARD (main mode 6); per-motor HIL_ACTUATOR_CONTROLS exists (the SITL takes it)."""
-
-_UNUSED_PARAMS_3_TO_7 = (0.0,) * 5
-"""Zeros, not NaN, for DO_SET_MODE's unused params on ArduPilot: it converts COMMAND_LONG to
-COMMAND_INT, whose x and y are integers."""
-
-ARDUPILOT_PROFILE = AutopilotProfile(
-    name=AUTOPILOT_ARDUPILOT,
-    control_mode="GUIDED",
-    control_mode_params=(
-        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        COPTER_MODE_GUIDED,
-        *_UNUSED_PARAMS_3_TO_7,
-    ),
-    in_charge=copter_guided,
-    # ArduCopter answers MAV_CMD_NAV_LAND by switching to LAND too; asking for the mode
-    # directly goes through the same DO_SET_MODE path that entered GUIDED.
-    land_command=mavlink.MAV_CMD_DO_SET_MODE,
-    land_params=(
-        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        COPTER_MODE_LAND,
-        *_UNUSED_PARAMS_3_TO_7,
-    ),
-    land_action="LAND mode",
-    motor_output=False,
-    preflight_params=(GUID_OPTIONS, ATC_ANGLE_BOOST),
-    motor_report_messages=(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
-)
-"""ArduCopter: GUIDED (custom mode 4) with SET_ATTITUDE_TARGET; no per-motor offboard input."""
-
-
-def resolve_autopilot(heartbeat_autopilot: int, choice: str = AUTOPILOT_AUTO) -> AutopilotProfile:
-    """The profile to fly with: ``choice`` px4 or ardupilot as asked; auto from the
-    HEARTBEAT's autopilot (MAV_AUTOPILOT_ARDUPILOTMEGA is ArduPilot, anything else keeps
-    the PX4 behaviour this companion always had). :class:`UnknownAutopilotError` otherwise."""
-    if choice == AUTOPILOT_PX4:
-        return PX4_PROFILE
-    if choice == AUTOPILOT_ARDUPILOT:
-        return ARDUPILOT_PROFILE
-    if choice != AUTOPILOT_AUTO:
-        raise UnknownAutopilotError(
-            f"autopilot must be one of {', '.join(AUTOPILOT_CHOICES)}, got {choice!r}"
-        )
-    if heartbeat_autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return ARDUPILOT_PROFILE
-    return PX4_PROFILE
-
-
-def autopilot_name(heartbeat_autopilot: int) -> str:
-    """MAV_AUTOPILOT name of a heartbeat's autopilot (its number when unknown)."""
-    entry = mavlink.enums["MAV_AUTOPILOT"].get(heartbeat_autopilot)
-    return entry.name if entry is not None else str(heartbeat_autopilot)
-
-
-def motor_output_refusal(profile: AutopilotProfile) -> str | None:
-    """Why the per-motor output cannot fly this stack, or None when it can."""
-    if profile.motor_output:
-        return None
-    return (
-        f"{profile.name} takes no per-motor commands from a companion (HIL_ACTUATOR_CONTROLS "
-        f"is PX4's simulator input); use --output attitude (SET_ATTITUDE_TARGET in "
-        f"{profile.control_mode})"
-    )
-
-
-@dataclass(frozen=True)
-class ParamVerdict:
-    """A pre-flight verdict on one parameter: ``ok`` False refuses the flight with
-    ``message``; ``ok`` True with a message is a warning."""
-
-    ok: bool
-    message: str = ""
-
-
-def param_int(value: float | None) -> int | None:
-    """An integer parameter from PARAM_VALUE's float as ArduPilot sends it (a C cast of the
-    value, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST); None for no or a non-finite value."""
-    if value is None or not math.isfinite(value):
-        return None
-    return round(value)
-
-
-def guid_options_verdict(value: float | None, waited_s: float) -> ParamVerdict:
-    """GUID_OPTIONS must have bit 3 set, or ArduCopter flies SET_ATTITUDE_TARGET's thrust as a
-    climb rate (0.5 holds the altitude) and the companion's thrust law means nothing."""
-    options = param_int(value)
-    if options is None:
-        return ParamVerdict(
-            False,
-            f"no answer to PARAM_REQUEST_READ {GUID_OPTIONS} in {waited_s:g} s, so the thrust "
-            f"of SET_ATTITUDE_TARGET may be taken as a climb rate; make sure {GUID_OPTIONS} "
-            f"has bit 3 set (add {GUID_OPTIONS_THRUST_AS_THRUST}) and retry",
-        )
-    if options & GUID_OPTIONS_THRUST_AS_THRUST:
-        return ParamVerdict(True)
-    return ParamVerdict(
-        False,
-        f"{GUID_OPTIONS} is {options}: bit 3 (SetAttitudeTarget interprets Thrust As Thrust) is "
-        f"clear, so ArduPilot would fly the thrust of SET_ATTITUDE_TARGET as a climb rate; "
-        f"set {GUID_OPTIONS} = {options | GUID_OPTIONS_THRUST_AS_THRUST}",
-    )
-
-
-def angle_boost_verdict(value: float | None, waited_s: float) -> ParamVerdict:
-    """ATC_ANGLE_BOOST on divides the thrust by the cosine of the tilt; the companion already
-    sends the collective thrust, so a tilted vehicle would get too much (a warning only:
-    the identifier absorbs part of it as mass)."""
-    boost = param_int(value)
-    if boost is None:
-        return ParamVerdict(
-            True,
-            f"no answer to PARAM_REQUEST_READ {ATC_ANGLE_BOOST} in {waited_s:g} s; if angle "
-            f"boost is on, set {ATC_ANGLE_BOOST} = 0",
-        )
-    if boost == 0:
-        return ParamVerdict(True)
-    return ParamVerdict(
-        True,
-        f"{ATC_ANGLE_BOOST} is {boost}: ArduPilot divides the collective thrust sent by the "
-        f"cosine of the tilt, so tilted flight gets too much thrust; set {ATC_ANGLE_BOOST} = 0",
-    )
-
-
-_PARAM_VERDICTS: dict[str, Callable[[float | None, float], ParamVerdict]] = {
-    GUID_OPTIONS: guid_options_verdict,
-    ATC_ANGLE_BOOST: angle_boost_verdict,
-}
-
-
-def preflight_verdict(name: str, value: float | None, waited_s: float) -> ParamVerdict:
-    """The verdict on parameter ``name`` read as ``value`` (None: no answer in ``waited_s``)."""
-    judge = _PARAM_VERDICTS.get(name)
-    if judge is None:
-        raise KeyError(f"no pre-flight verdict for parameter {name!r}")
-    return judge(value, waited_s)
-
-
-def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
-    """True for a heartbeat of an autopilot, not of a ground station or companion."""
-    return mav_type not in _NOT_VEHICLE_TYPES and autopilot != mavlink.MAV_AUTOPILOT_INVALID
-
-
-def _state_signs() -> np.ndarray | None:
-    """The conversions of :mod:`companion.frames` that a state needs, as one sign vector
-    over (pos, vel, euler, rate); None if any of them is not an elementwise sign change."""
-    ones = np.ones(3)
-    signs = np.concatenate(
-        [
-            frames.ned_to_nwu(ones),
-            frames.ned_to_nwu(ones),
-            frames.euler_ned_frd_to_nwu_flu(ones),
-            frames.frd_to_flu(ones),
-        ]
-    )
-    probe = np.array([0.3, -0.7, 1.1])
-    convert = (
-        frames.ned_to_nwu,
-        frames.ned_to_nwu,
-        frames.euler_ned_frd_to_nwu_flu,
-        frames.frd_to_flu,
-    )
-    for k, fn in enumerate(convert):
-        if not np.array_equal(fn(probe), probe * signs[3 * k : 3 * k + 3]):
-            return None
-    return signs
-
-
-_STATE_SIGNS = _state_signs()
-
-
-def state_from_fields(attitude: Sequence[float], local_position: Sequence[float]) -> VehicleState:
-    """A state from the unpacked ATTITUDE and LOCAL_POSITION_NED fields (wire order:
-    time_boot_ms, then roll, pitch, yaw, rollspeed, pitchspeed, yawspeed / x, y, z, vx, vy,
-    vz; NED/FRD) in NWU/FLU, at the attitude's time."""
-    if _STATE_SIGNS is None:
-        return state_from_mavlink(
-            int(attitude[0]), attitude[1:4], attitude[4:7], local_position[1:4], local_position[4:7]
-        )
-    # One array for the four vectors: the frames' sign changes in one multiplication; and no
-    # per-field __setattr__ of the frozen dataclass (this runs every control period).
-    v = np.array((*local_position[1:7], *attitude[1:7]), dtype=float)
-    v *= _STATE_SIGNS
-    state = object.__new__(VehicleState)
-    state.__dict__.update(
-        t_s=attitude[0] / MS_PER_S,
-        pos_nwu_m=v[0:3],
-        vel_nwu_m_s=v[3:6],
-        euler_rad=v[6:9],
-        rate_flu_rad_s=v[9:12],
-    )
-    return state
-
-
-def state_from_mavlink(
-    time_boot_ms: int,
-    euler_ned_frd_rad: Sequence[float],
-    rate_frd_rad_s: Sequence[float],
-    pos_ned_m: Sequence[float],
-    vel_ned_m_s: Sequence[float],
-) -> VehicleState:
-    """ATTITUDE and LOCAL_POSITION_NED fields to a :class:`VehicleState` in NWU/FLU."""
-    return VehicleState(
-        t_s=time_boot_ms / MS_PER_S,
-        pos_nwu_m=frames.ned_to_nwu(pos_ned_m),
-        vel_nwu_m_s=frames.ned_to_nwu(vel_ned_m_s),
-        euler_rad=frames.euler_ned_frd_to_nwu_flu(euler_ned_frd_rad),
-        rate_flu_rad_s=frames.frd_to_flu(rate_frd_rad_s),
-    )
-
-
-class TelemetryAssembler:
-    """Pairs ATTITUDE with LOCAL_POSITION_NED into fresh states (pure: fields in, state out).
-
-    A state is fresh when both messages arrived since the previous state, both stamped later
-    than it and within :data:`MAX_SKEW_S` of each other; its time is the attitude's.
-    Non-finite fields are rejected (counted in ``rejected``).
-    """
-
-    def __init__(self) -> None:
-        # The messages' fields in wire order: (time_boot_ms, three floats, three floats).
-        self._attitude: tuple | None = None
-        self._position: tuple | None = None
-        self._last_ms = -1
-        self.rejected = 0
-        self.states = 0
-
-    @property
-    def last_time_s(self) -> float | None:
-        """Time of the last fresh state, or None."""
-        return None if self._last_ms < 0 else self._last_ms / MS_PER_S
-
-    def attitude(
-        self,
-        time_boot_ms: int,
-        euler_ned_frd_rad: Sequence[float],
-        rate_frd_rad_s: Sequence[float],
-    ) -> VehicleState | None:
-        """Feed ATTITUDE; returns a fresh state when this completes one."""
-        return self.attitude_fields((int(time_boot_ms), *euler_ned_frd_rad, *rate_frd_rad_s))
-
-    def local_position(
-        self, time_boot_ms: int, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float]
-    ) -> VehicleState | None:
-        """Feed LOCAL_POSITION_NED; returns a fresh state when this completes one."""
-        return self.local_position_fields((int(time_boot_ms), *pos_ned_m, *vel_ned_m_s))
-
-    def attitude_fields(self, fields: tuple) -> VehicleState | None:
-        """Feed ATTITUDE as its 7 wire-order fields (time_boot_ms first)."""
-        if not self._usable(fields):
-            return None
-        self._attitude = fields
-        return self._emit() if self._position is not None else None
-
-    def local_position_fields(self, fields: tuple) -> VehicleState | None:
-        """Feed LOCAL_POSITION_NED as its 7 wire-order fields (time_boot_ms first)."""
-        if not self._usable(fields):
-            return None
-        self._position = fields
-        return self._emit() if self._attitude is not None else None
-
-    def _usable(self, fields: tuple) -> bool:
-        # A sum is finite only when every term is (an overflow to inf is rejected too).
-        if fields[0] <= self._last_ms or not math.isfinite(sum(fields)):
-            self.rejected += 1
-            return False
-        return True
-
-    def _emit(self) -> VehicleState | None:
-        att = self._attitude
-        pos = self._position
-        if att is None or pos is None:
-            return None
-        t_att = att[0]
-        t_pos = pos[0]
-        if abs(t_att - t_pos) > MAX_SKEW_S * MS_PER_S:
-            # Keep the newer half: the older one can never pair with anything fresh.
-            if t_att < t_pos:
-                self._attitude = None
-            else:
-                self._position = None
-            return None
-        self._attitude = None
-        self._position = None
-        self._last_ms = t_att
-        self.states += 1
-        return state_from_fields(att, pos)
 
 
 _LISTEN_SCHEMES = ("udpin", "tcpin")
@@ -774,79 +129,6 @@ def url_problem(url: str) -> str | None:
     if not lowest <= port <= MAX_PORT:
         return f"port {port} outside {lowest}..{MAX_PORT}"
     return None
-
-
-MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
-"""Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
-_ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
-_V2_HEADER_LEN = 10
-
-
-def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
-    """(source system, report) of a raw unsigned MAVLink 2 ESC_STATUS frame with ESCs 1-4;
-    None for anything else or a bad checksum."""
-    n = len(frame)
-    if n < _V2_HEADER_LEN + 2 or frame[0] != mavlink.PROTOCOL_MARKER_V2 or frame[2] & 1:
-        return None
-    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != ESC_STATUS_ID:
-        return None
-    if frame[1] != n - _V2_HEADER_LEN - 2:
-        return None
-    crc = mavutil.x25crc(bytes(frame[1 : n - 2]))
-    crc.accumulate(bytes([ESC_STATUS_CRC_EXTRA]))
-    if crc.crc != frame[n - 2] | (frame[n - 1] << 8):
-        return None
-    index, t_us, rpm = unpack_esc_status(bytes(frame[_V2_HEADER_LEN : n - 2]))
-    if index != 0 or t_us <= 0:
-        return None
-    values = (float(rpm[0]), float(rpm[1]), float(rpm[2]), float(rpm[3]))
-    return frame[5], MotorReport("ESC_STATUS", "rpm", t_us / US_PER_S, values)
-
-
-@dataclass(frozen=True)
-class MotorReport:
-    """The first four motor outputs of one report, stamped on the vehicle's clock.
-
-    Attributes:
-        message: ACTUATOR_OUTPUT_STATUS or SERVO_OUTPUT_RAW (PWM, us) or ESC_STATUS (rpm).
-        kind: ``pwm`` or ``rpm`` (:mod:`companion.motor_outputs`).
-        t_s: the message's time_usec, s since the vehicle booted.
-        values: PWM pulse widths (us) or rotor speeds (rpm), motor order.
-    """
-
-    message: str
-    kind: str
-    t_s: float
-    values: tuple[float, float, float, float]
-
-
-def motor_report_from_message(msg: Any, mtype: str) -> MotorReport | None:
-    """The report a motor-output message carries; None for one that says nothing about
-    motors 1-4 (fewer than four active outputs, another port or ESC batch, no time)."""
-    t_s = float(msg.time_usec) / US_PER_S
-    if mtype == "ACTUATOR_OUTPUT_STATUS":
-        if msg.active < 4:
-            return None
-        values = tuple(float(v) for v in msg.actuator[:4])
-        kind = "pwm"
-    elif mtype == "SERVO_OUTPUT_RAW":
-        if msg.port != 0:
-            return None
-        values = (
-            float(msg.servo1_raw),
-            float(msg.servo2_raw),
-            float(msg.servo3_raw),
-            float(msg.servo4_raw),
-        )
-        kind = "pwm"
-    else:
-        if msg.index != 0:
-            return None
-        values = tuple(float(v) for v in msg.rpm[:4])
-        kind = "rpm"
-    if t_s <= 0.0 or not all(math.isfinite(v) for v in values):
-        return None
-    return MotorReport(mtype, kind, t_s, values)  # type: ignore[arg-type]
 
 
 @dataclass

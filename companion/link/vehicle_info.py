@@ -1,0 +1,81 @@
+"""What the vehicle's heartbeats and status messages say."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pymavlink import mavutil
+
+from companion.link.profiles import copter_guided, px4_offboard
+
+mavlink = mavutil.mavlink
+
+_NOT_VEHICLE_TYPES = frozenset(
+    {
+        mavlink.MAV_TYPE_GCS,
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+        mavlink.MAV_TYPE_GIMBAL,
+        mavlink.MAV_TYPE_ADSB,
+        mavlink.MAV_TYPE_CAMERA,
+    }
+)
+
+
+@dataclass
+class VehicleInfo:
+    """What the vehicle's heartbeats say."""
+
+    system_id: int
+    component_id: int
+    mav_type: int
+    autopilot: int
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    last_heartbeat_s: float = -math.inf
+    heartbeats: int = 0
+    landed_state: int = mavlink.MAV_LANDED_STATE_UNDEFINED
+    sys_states: int = 0
+    """How many EXTENDED_SYS_STATE messages said the landed state."""
+    address: tuple[str, int] | None = None
+    """The UDP address its heartbeat came from (None on a stream link): the only one heard."""
+    attitude_target: tuple[tuple[float, ...], float] | None = None
+    """The last ATTITUDE_TARGET: the attitude it flies (q of FRD in NED) and thrust 0..1."""
+    attitude_targets: int = 0
+    motor_outputs_pwm_us: tuple[float, ...] | None = None
+    """The last PWM motor report (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW): the motors'
+    outputs in PX4 order, us."""
+    motor_outputs_time_s: float = -math.inf
+    """Its time_usec, on the vehicle's clock, s."""
+    motor_output_reports: int = 0
+
+    @property
+    def armed(self) -> bool:
+        """SAFETY_ARMED is set in base_mode."""
+        return bool(self.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def px4_main_mode(self) -> int:
+        """PX4 main mode from custom_mode (main_mode << 16 | sub_mode << 24)."""
+        return (self.custom_mode >> 16) & 0xFF
+
+    @property
+    def px4_sub_mode(self) -> int:
+        """PX4 sub mode from custom_mode."""
+        return (self.custom_mode >> 24) & 0xFF
+
+    @property
+    def offboard(self) -> bool:
+        """The vehicle reports PX4 OFFBOARD."""
+        return px4_offboard(self.base_mode, self.custom_mode)
+
+    @property
+    def guided(self) -> bool:
+        """The vehicle reports ArduCopter GUIDED."""
+        return copter_guided(self.base_mode, self.custom_mode)
+
+
+def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
+    """True for a heartbeat of an autopilot, not of a ground station or companion."""
+    return mav_type not in _NOT_VEHICLE_TYPES and autopilot != mavlink.MAV_AUTOPILOT_INVALID
