@@ -1,61 +1,14 @@
-"""The flight state machine of ``companion fly``: the shell around the controllers.
-
-Connect, wait for the vehicle, check that its flight stack can fly this output (the
-:class:`~companion.link.AutopilotProfile` of its HEARTBEAT.autopilot: PX4 or ArduCopter; on
-ArduPilot, pre-flight parameter reads), set message intervals, stream setpoints, ask for the
-companion's control mode (MAV_CMD_DO_SET_MODE: PX4 OFFBOARD, custom main mode 6; ArduCopter
-GUIDED, custom mode 4), arm, take off (a smooth transition to the
-trajectory's start: off the ground on the nominal non-adaptive controller so the identifier
-never sees ground contact, then, once clear of it, on the flight law, which identifies during
-the climb), fly the trajectory (the chosen, possibly adaptive, controller), land
-(a descent flown on the last healthy belief), disarm.
-
-The control loop is driven by the vehicle's clock: every fresh pair of ATTITUDE and
-LOCAL_POSITION_NED is offered to a :class:`~companion.scheduler.DeadlineScheduler` at the
-control rate, and a due tick computes and sends one setpoint. Against a lock-step simulator
-(which advances one period per setpoint) the loop therefore runs as fast as both sides can;
-against a real-time vehicle at its pace, with late ticks counted as overruns.
-
-Failsafes (each reported on stderr, in the log's ``event`` column, as a STATUSTEXT on the
-link, and in the report):
-
-- stale telemetry or a lost link while flying: the companion cannot control, so it asks the
-  vehicle to land (PX4: MAV_CMD_NAV_LAND; ArduCopter: LAND mode) and stops;
-- the vehicle leaves the control mode (OFFBOARD, GUIDED) while flying: it is in charge, the
-  companion stops;
-- a NaN estimate or output, or an identifier that froze itself (ParameterEstimate.healthy
-  False): identification stops, the nominal non-adaptive controller takes over, holds the
-  position, then lands and disarms;
-- SIGINT/SIGTERM: land and disarm (a second one asks the vehicle to land and stops);
-- a refused or unanswered command: the flight is aborted (landing first when airborne);
-- an output the flight stack cannot take, or an ArduPilot parameter that would make the
-  setpoints mean something else (GUID_OPTIONS bit 3 clear, or unread): refused before
-  anything is armed.
-
-On the attitude path the companion does not command the motors, so it asks for the stack's
-report of its mixer's outputs (PX4 ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW, at
-``motor_output_rate_hz``), counts them while it streams before arming, and when they come
-at least at :data:`MIN_MOTOR_OUTPUT_RATE_HZ` flies a flight law whose identifier is fed
-with them (:mod:`companion.motor_outputs`: PWM through the nominal motor curves, buffered
-states paired with each output's timestamp): the whole rigid body is identified. Otherwise
-it says so once and identifies the mass only.
-
-The reference helper at the top (:class:`Brake`) is pure.
-"""
+"""The flight runtime: the coordinator that flies one flight over a link."""
 
 from __future__ import annotations
 
 import contextlib
 import gc
 import math
-import os
 import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from enum import Enum
-from functools import cached_property
 from typing import Any, TextIO
 
 import numpy as np
@@ -72,12 +25,9 @@ from companion.control import (
     TrajectoryPoint,
     max_collective_thrust_n,
 )
-from companion.evaluation import identification_errors_pct
 from companion.flightlog import FlightLog, table_line
 from companion.gcs_stream import EventWatch, IdentifierReport, StreamSchedule, named_values
 from companion.link import (
-    AUTOPILOT_AUTO,
-    AUTOPILOT_CHOICES,
     PX4_PROFILE,
     AutopilotProfile,
     CommandError,
@@ -92,10 +42,31 @@ from companion.link import (
     resolve_autopilot,
 )
 from companion.motor_outputs import MotorOutputAligner, MotorOutputModel
+from companion.runtime.config import (
+    EXIT_ABORTED,
+    EXIT_FAILSAFE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_UNTRUSTED,
+    OUTPUT_ATTITUDE,
+    OUTPUT_MOTORS,
+    FlightConfig,
+)
+from companion.runtime.finite import estimate_is_finite, output_is_finite
+from companion.runtime.motor_feed import (
+    MIN_MOTOR_OUTPUT_RATE_HZ,
+    MOTOR_OUTPUT_STALE_S,
+    MOTOR_OUTPUTS_AUTO,
+    choose_motor_outputs,
+)
+from companion.runtime.phase import AIRBORNE, Phase
+from companion.runtime.profiling import _cpu_times_s
+from companion.runtime.references import Brake
+from companion.runtime.report import FailsafeEvent, FlightReport
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
-from companion.takeoff import SETTLE_S, TAKEOFF_MIN_S, TAKEOFF_SPEED_M_S, Takeoff
-from companion.telemetry_gate import FollowMonitor, GateLimits, TelemetryGate
+from companion.takeoff import Takeoff
+from companion.telemetry_gate import FollowMonitor, TelemetryGate
 from companion.trajectory import Transition, transition_duration_s
 from companion.vehicle import Vehicle, VehicleFileError
 
@@ -106,31 +77,13 @@ AppliedControllerFactory = Callable[[Vehicle, str], Controller]
 reported motor outputs of the given kind (``pwm`` or ``rpm``; see
 :meth:`companion.adaptive.AdaptiveController.observe`)."""
 
-MIN_MOTOR_OUTPUT_RATE_HZ = 20.0
-"""Motor outputs slower than this say too little about the rate loop's torques: the
-attitude path then identifies the mass only."""
-MOTOR_OUTPUT_STALE_S = 1.0
-"""Motor outputs this much older than the state (vehicle clock) have stopped: said once."""
-MOTOR_OUTPUTS_AUTO = "auto"
-MOTOR_OUTPUTS_OFF = "off"
 
-OUTPUT_MOTORS = "motors"
-OUTPUT_ATTITUDE = "attitude"
 NO_MOTOR_COMMANDS = [math.nan] * 4
 """The table's motor commands on the attitude path (the vehicle allocates)."""
 NO_P_DIAGONAL = [math.nan] * 7
 """The table's P diagonal for a controller without an identifier."""
 
-EXIT_OK = 0
-EXIT_ABORTED = 3
-EXIT_FAILSAFE = 4
-EXIT_UNTRUSTED = 5
-"""The vehicle stopped obeying (disarmed, landed or off the commanded path while flying) or
-its telemetry failed the plausibility gate."""
-EXIT_INTERRUPTED = 130
 
-SLOW_TELEMETRY_HZ = 2.0
-DEFAULT_GATE = GateLimits()
 ECHO_HZ = 50.0
 """Rate asked for the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET on the
 attitude path, ACTUATOR_OUTPUT_STATUS on the motor path)."""
@@ -148,327 +101,6 @@ DISARM_RETRY_S = 0.5
 DISARM_ATTEMPTS = 4
 MAX_WAIT_S = 0.01
 MS_PER_S = 1000.0
-"""Longest the loop waits for telemetry before it checks timers, signals and failsafes."""
-
-
-class Phase(Enum):
-    """Where the flight is."""
-
-    CONFIGURE = "configure"
-    """Before the first command; then setting the message intervals."""
-    PREFLIGHT = "preflight"
-    """Reading the flight stack's parameters (ArduPilot), before the message intervals."""
-    PRESTREAM = "prestream"
-    OFFBOARD = "offboard"
-    """Asking for the control mode: OFFBOARD on PX4, GUIDED on ArduCopter."""
-    ARMING = "arming"
-    TAKEOFF = "takeoff"
-    TRAJECTORY = "trajectory"
-    HOLD = "hold"
-    LANDING = "landing"
-    DISARMING = "disarming"
-    DONE = "done"
-
-
-AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD, Phase.LANDING})
-
-
-class RuntimeConfigError(ValueError):
-    """The flight was configured with impossible settings."""
-
-
-FAST_MOTOR_OUTPUT_RATE_HZ = 100.0
-"""PWM outputs this fast are preferred to rotor speeds: the lag model on every mixer cycle
-beats measured speeds (docs/companion.md); slower, the rotors' own smoothing of the measured
-speeds beats the sampled commands."""
-
-
-def choose_motor_outputs(rates_hz: dict[str, float]) -> tuple[str, str] | None:
-    """(message, kind) to identify from, given each motor-output message's rate; None when
-    none comes at :data:`MIN_MOTOR_OUTPUT_RATE_HZ`."""
-    usable = {m: r for m, r in rates_hz.items() if r >= MIN_MOTOR_OUTPUT_RATE_HZ}
-    if not usable:
-        return None
-    pwm = {m: r for m, r in usable.items() if m != "ESC_STATUS"}
-    best_pwm = max(pwm, key=pwm.__getitem__) if pwm else None
-    if best_pwm is not None and pwm[best_pwm] >= FAST_MOTOR_OUTPUT_RATE_HZ:
-        return best_pwm, "pwm"
-    if "ESC_STATUS" in usable:
-        return "ESC_STATUS", "rpm"
-    assert best_pwm is not None
-    return best_pwm, "pwm"
-
-
-# ----- pure helpers ----------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Brake:
-    """From a moving reference point to rest in ``duration_s`` (quintic per axis and yaw).
-
-    It starts at the point's position, velocity and acceleration and ends at rest where a
-    constant deceleration would stop, ``pos + vel * duration / 2``. Time is local.
-    """
-
-    start: TrajectoryPoint
-    duration_s: float
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise RuntimeConfigError(f"Brake.duration_s must be > 0, got {self.duration_s}")
-
-    @property
-    def end_pos_nwu_m(self) -> np.ndarray:
-        """Where it stops."""
-        return self.start.pos_nwu_m + 0.5 * self.duration_s * self.start.vel_nwu_m_s
-
-    @property
-    def end_yaw_rad(self) -> float:
-        """The heading it stops at."""
-        return self.start.yaw_rad + 0.5 * self.duration_s * self.start.yaw_rate_rad_s
-
-    def _coefficients(self, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, p1: np.ndarray):
-        T = self.duration_s
-        d = p1 - p0
-        c3 = (20 * d - 12 * v0 * T - 3 * a0 * T**2) / (2 * T**3)
-        c4 = (-30 * d + 16 * v0 * T + 3 * a0 * T**2) / (2 * T**4)
-        c5 = (12 * d - 6 * v0 * T - a0 * T**2) / (2 * T**5)
-        return p0, v0, a0 / 2, c3, c4, c5
-
-    @cached_property
-    def _polynomial(self) -> tuple[np.ndarray, ...]:
-        # Computed once per brake, not once per control tick.
-        s = self.start
-        p0 = np.append(s.pos_nwu_m, s.yaw_rad)
-        v0 = np.append(s.vel_nwu_m_s, s.yaw_rate_rad_s)
-        a0 = np.append(s.acc_nwu_m_s2, s.yaw_acc_rad_s2)
-        p1 = np.append(self.end_pos_nwu_m, self.end_yaw_rad)
-        return self._coefficients(p0, v0, a0, p1)
-
-    def sample(self, t_s: float) -> TrajectoryPoint:
-        """The reference ``t_s`` seconds after braking began (at rest after the end)."""
-        t = min(max(t_s, 0.0), self.duration_s)
-        c0, c1, c2, c3, c4, c5 = self._polynomial
-        pos = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
-        vel = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
-        acc = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
-        jerk = 6 * c3 + t * (24 * c4 + t * 60 * c5)
-        snap = 24 * c4 + t * 120 * c5
-        if t_s >= self.duration_s:
-            vel = np.zeros(4)
-            acc = np.zeros(4)
-            jerk = np.zeros(4)
-            snap = np.zeros(4)
-        return TrajectoryPoint(
-            t_s=t_s,
-            pos_nwu_m=pos[:3],
-            vel_nwu_m_s=vel[:3],
-            acc_nwu_m_s2=acc[:3],
-            jerk_nwu_m_s3=jerk[:3],
-            snap_nwu_m_s4=snap[:3],
-            yaw_rad=float(pos[3]),
-            yaw_rate_rad_s=float(vel[3]),
-            yaw_acc_rad_s2=float(acc[3]),
-        )
-
-
-def position_errors_m(state_pos_nwu_m: np.ndarray, ref_pos_nwu_m: np.ndarray) -> np.ndarray:
-    """Euclidean distance between rows of positions (n, 3) and references (n, 3)."""
-    diff = np.asarray(state_pos_nwu_m, dtype=float) - np.asarray(ref_pos_nwu_m, dtype=float)
-    return np.linalg.norm(diff.reshape(-1, 3), axis=1)
-
-
-def _cpu_times_s() -> tuple[float, float]:
-    """User and system CPU time of this process so far, s."""
-    t = os.times()
-    return t.user, t.system
-
-
-def _total(values: Any) -> float:
-    """Sum of an array's (or a sequence's) elements.
-
-    On plain floats: for the handful of elements of a control output, numpy's reduction
-    costs several times more than converting to a list and summing that.
-    """
-    if isinstance(values, np.ndarray):
-        return float(sum(values.ravel().tolist() if values.ndim > 1 else values.tolist()))
-    return float(np.sum(values))
-
-
-def estimate_is_finite(est: ParameterEstimate) -> bool:
-    """Mass, inertia and (when present) covariance are finite numbers."""
-    # A sum is NaN or infinite as soon as one term is (or when finite terms overflow, which
-    # no physical estimate does): one check per array instead of one per element.
-    total = est.mass_kg + _total(est.inertia_kg_m2)
-    if est.covariance is not None:
-        total += _total(est.covariance)
-    return math.isfinite(total)
-
-
-def output_is_finite(out: ControlOutput) -> bool:
-    """Every number of a control output is finite."""
-    # A sum is NaN or infinite as soon as one term is: one check instead of five.
-    total = (
-        out.thrust_n
-        + _total(out.motor_thrust_n)
-        + _total(out.torque_flu_n_m)
-        + _total(out.attitude_target_nwu_flu)
-        + _total(out.rate_target_flu_rad_s)
-    )
-    return math.isfinite(total)
-
-
-def body_json(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
-    """A body as the report's JSON shape."""
-    return {
-        "mass_kg": float(mass_kg),
-        "inertia_kg_m2": [[float(v) for v in row] for row in np.asarray(inertia_kg_m2)],
-    }
-
-
-# ----- configuration and report ----------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FlightConfig:
-    """Settings of one flight (times on the vehicle's clock unless they say wall)."""
-
-    output: str = OUTPUT_MOTORS
-    rate_hz: float = 250.0
-    adaptive: bool = True
-    lockstep: bool = False
-    prestream_s: float = 0.5
-    takeoff_speed_m_s: float = TAKEOFF_SPEED_M_S
-    takeoff_min_s: float = TAKEOFF_MIN_S
-    settle_s: float = SETTLE_S
-    descent_speed_m_s: float = 0.6
-    land_below_ground_m: float = 0.15
-    land_timeout_s: float = 10.0
-    brake_s: float = 1.5
-    hold_s: float = 2.0
-    stale_timeout_wall_s: float = 1.0
-    link_timeout_wall_s: float = 3.0
-    kick_wall_s: float = 0.1
-    command_timeout_wall_s: float = 1.0
-    command_retries: int = 3
-    slow_telemetry_hz: float = SLOW_TELEMETRY_HZ
-    autopilot: str = AUTOPILOT_AUTO
-    """auto (from HEARTBEAT.autopilot), px4 or ardupilot."""
-    gate: GateLimits = DEFAULT_GATE
-    """What telemetry the companion believes (see :mod:`companion.telemetry_gate`)."""
-    max_tilt_rad: float = math.radians(75.0)
-    """Airborne tilt beyond this: the vehicle is not following the commands."""
-    max_tracking_error_m: float = 3.0
-    """Airborne distance from the reference beyond this: the vehicle is not following."""
-    motor_outputs: str = MOTOR_OUTPUTS_AUTO
-    """Attitude path: auto (ask for the stack's motor outputs and identify the whole body
-    from them when they come) or off (mass only)."""
-    motor_output_rate_hz: float = 250.0
-    """The rate asked for the motor-output report (PX4 sends it at most once per mixer
-    cycle, ArduPilot at most 0.8 SCHED_LOOP_RATE; see docs/sitl.md)."""
-
-    def __post_init__(self) -> None:
-        if self.motor_outputs not in (MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_OFF):
-            raise RuntimeConfigError(
-                f"motor_outputs must be auto or off, got {self.motor_outputs!r}"
-            )
-        if self.output not in (OUTPUT_MOTORS, OUTPUT_ATTITUDE):
-            raise RuntimeConfigError(f"output must be motors or attitude, got {self.output!r}")
-        if self.autopilot not in AUTOPILOT_CHOICES:
-            raise RuntimeConfigError(
-                f"autopilot must be one of {', '.join(AUTOPILOT_CHOICES)}, got {self.autopilot!r}"
-            )
-        positive = (
-            "rate_hz",
-            "takeoff_speed_m_s",
-            "takeoff_min_s",
-            "descent_speed_m_s",
-            "brake_s",
-            "stale_timeout_wall_s",
-            "link_timeout_wall_s",
-            "kick_wall_s",
-            "command_timeout_wall_s",
-            "max_tilt_rad",
-            "max_tracking_error_m",
-            "motor_output_rate_hz",
-        )
-        for name in positive:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise RuntimeConfigError(f"{name} must be finite and > 0, got {value!r}")
-
-
-@dataclass
-class FailsafeEvent:
-    """One failsafe or abnormal event of a flight."""
-
-    t_s: float | None
-    kind: str
-    detail: str
-    action: str
-
-    def as_json(self) -> dict[str, Any]:
-        """JSON shape."""
-        return {"t_s": self.t_s, "kind": self.kind, "detail": self.detail, "action": self.action}
-
-
-@dataclass
-class FlightReport:
-    """What a flight measured; :meth:`as_json` is the ``--json`` object."""
-
-    exit_code: int = EXIT_OK
-    outcome: str = "not started"
-    phase_reached: str = Phase.CONFIGURE.value
-    rms_position_error_m: float | None = None
-    max_position_error_m: float | None = None
-    trajectory_ticks: int = 0
-    ticks: int = 0
-    sim_s: float = 0.0
-    wall_s: float = 0.0
-    overruns: int = 0
-    missed_ticks: int = 0
-    saturation_fraction: float | None = None
-    saturation_s: dict[str, float] | None = None
-    identified: ParameterEstimate | None = None
-    truth: tuple[float, np.ndarray] | None = None
-    failsafes: list[FailsafeEvent] = field(default_factory=list)
-    link: dict[str, Any] = field(default_factory=dict)
-    compute_us_median: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def as_json(self) -> dict[str, Any]:
-        """The one JSON object ``--json`` prints."""
-        ident = self.identified
-        ident_json = None if ident is None else body_json(ident.mass_kg, ident.inertia_kg_m2)
-        truth_json = None if self.truth is None else body_json(*self.truth)
-        err = None
-        if ident is not None and self.truth is not None and estimate_is_finite(ident):
-            err = identification_errors_pct(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
-        out: dict[str, Any] = {
-            "outcome": self.outcome,
-            "exit_code": self.exit_code,
-            "phase_reached": self.phase_reached,
-            "rms_position_error_m": self.rms_position_error_m,
-            "max_position_error_m": self.max_position_error_m,
-            "sim_s": self.sim_s,
-            "wall_s": self.wall_s,
-            "realtime_factor": self.sim_s / self.wall_s if self.wall_s > 0 else None,
-            "identified": ident_json,
-            "identifier_healthy": None if ident is None else bool(ident.healthy),
-            "truth": truth_json,
-            "identification_error_pct": err,
-            "saturation_fraction": self.saturation_fraction,
-            "saturation_s": self.saturation_s,
-            "overruns": self.overruns,
-            "missed_ticks": self.missed_ticks,
-            "ticks": self.ticks,
-            "trajectory_ticks": self.trajectory_ticks,
-            "compute_us_median": self.compute_us_median,
-            "failsafes": [e.as_json() for e in self.failsafes],
-            "link": self.link,
-        }
-        out.update(self.extra)
-        return out
 
 
 # ----- the runtime -------------------------------------------------------------------------

@@ -1,0 +1,154 @@
+"""The flight state machine of ``companion fly``: the shell around the controllers.
+
+Connect, wait for the vehicle, check that its flight stack can fly this output (the
+:class:`~companion.link.AutopilotProfile` of its HEARTBEAT.autopilot: PX4 or ArduCopter; on
+ArduPilot, pre-flight parameter reads), set message intervals, stream setpoints, ask for the
+companion's control mode (MAV_CMD_DO_SET_MODE: PX4 OFFBOARD, custom main mode 6; ArduCopter
+GUIDED, custom mode 4), arm, take off (a smooth transition to the
+trajectory's start: off the ground on the nominal non-adaptive controller so the identifier
+never sees ground contact, then, once clear of it, on the flight law, which identifies during
+the climb), fly the trajectory (the chosen, possibly adaptive, controller), land
+(a descent flown on the last healthy belief), disarm.
+
+The control loop is driven by the vehicle's clock: every fresh pair of ATTITUDE and
+LOCAL_POSITION_NED is offered to a :class:`~companion.scheduler.DeadlineScheduler` at the
+control rate, and a due tick computes and sends one setpoint. Against a lock-step simulator
+(which advances one period per setpoint) the loop therefore runs as fast as both sides can;
+against a real-time vehicle at its pace, with late ticks counted as overruns.
+
+Failsafes (each reported on stderr, in the log's ``event`` column, as a STATUSTEXT on the
+link, and in the report):
+
+- stale telemetry or a lost link while flying: the companion cannot control, so it asks the
+  vehicle to land (PX4: MAV_CMD_NAV_LAND; ArduCopter: LAND mode) and stops;
+- the vehicle leaves the control mode (OFFBOARD, GUIDED) while flying: it is in charge, the
+  companion stops;
+- a NaN estimate or output, or an identifier that froze itself (ParameterEstimate.healthy
+  False): identification stops, the nominal non-adaptive controller takes over, holds the
+  position, then lands and disarms;
+- SIGINT/SIGTERM: land and disarm (a second one asks the vehicle to land and stops);
+- a refused or unanswered command: the flight is aborted (landing first when airborne);
+- an output the flight stack cannot take, or an ArduPilot parameter that would make the
+  setpoints mean something else (GUID_OPTIONS bit 3 clear, or unread): refused before
+  anything is armed.
+
+On the attitude path the companion does not command the motors, so it asks for the stack's
+report of its mixer's outputs (PX4 ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW, at
+``motor_output_rate_hz``), counts them while it streams before arming, and when they come
+at least at :data:`MIN_MOTOR_OUTPUT_RATE_HZ` flies a flight law whose identifier is fed
+with them (:mod:`companion.motor_outputs`: PWM through the nominal motor curves, buffered
+states paired with each output's timestamp): the whole rigid body is identified. Otherwise
+it says so once and identifies the mass only.
+
+The reference helper at the top (:class:`Brake`) is pure.
+
+The package, one concept per module: :mod:`.flight` (:class:`FlightRuntime`, the
+coordinator), :mod:`.config`, :mod:`.phase`, :mod:`.references` (:class:`Brake`),
+:mod:`.finite`, :mod:`.motor_feed`, :mod:`.profiling` and :mod:`.report`.
+"""
+
+from __future__ import annotations
+
+from companion.runtime.config import (
+    DEFAULT_GATE,
+    EXIT_ABORTED,
+    EXIT_FAILSAFE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_UNTRUSTED,
+    OUTPUT_ATTITUDE,
+    OUTPUT_MOTORS,
+    SLOW_TELEMETRY_HZ,
+    FlightConfig,
+    RuntimeConfigError,
+)
+from companion.runtime.finite import (
+    estimate_is_finite,
+    output_is_finite,
+)
+from companion.runtime.flight import (
+    DISARM_ATTEMPTS,
+    DISARM_RETRY_S,
+    DISARM_SPOOL_DOWN_S,
+    DISARM_WAIT_LANDED_S,
+    ECHO_HZ,
+    LANDED_ALTITUDE_M,
+    LANDED_CONFIRM_S,
+    LANDED_SPEED_M_S,
+    MAX_WAIT_S,
+    MS_PER_S,
+    NO_MOTOR_COMMANDS,
+    NO_P_DIAGONAL,
+    TELEMETRY_CONTROL,
+    TELEMETRY_SLOW,
+    AppliedControllerFactory,
+    ControllerFactory,
+    FlightRuntime,
+)
+from companion.runtime.motor_feed import (
+    FAST_MOTOR_OUTPUT_RATE_HZ,
+    MIN_MOTOR_OUTPUT_RATE_HZ,
+    MOTOR_OUTPUT_STALE_S,
+    MOTOR_OUTPUTS_AUTO,
+    MOTOR_OUTPUTS_OFF,
+    choose_motor_outputs,
+)
+from companion.runtime.phase import (
+    AIRBORNE,
+    Phase,
+)
+from companion.runtime.references import (
+    Brake,
+    position_errors_m,
+)
+from companion.runtime.report import (
+    FailsafeEvent,
+    FlightReport,
+    body_json,
+)
+
+__all__ = [
+    "AIRBORNE",
+    "DEFAULT_GATE",
+    "DISARM_ATTEMPTS",
+    "DISARM_RETRY_S",
+    "DISARM_SPOOL_DOWN_S",
+    "DISARM_WAIT_LANDED_S",
+    "ECHO_HZ",
+    "EXIT_ABORTED",
+    "EXIT_FAILSAFE",
+    "EXIT_INTERRUPTED",
+    "EXIT_OK",
+    "EXIT_UNTRUSTED",
+    "FAST_MOTOR_OUTPUT_RATE_HZ",
+    "LANDED_ALTITUDE_M",
+    "LANDED_CONFIRM_S",
+    "LANDED_SPEED_M_S",
+    "MAX_WAIT_S",
+    "MIN_MOTOR_OUTPUT_RATE_HZ",
+    "MOTOR_OUTPUTS_AUTO",
+    "MOTOR_OUTPUTS_OFF",
+    "MOTOR_OUTPUT_STALE_S",
+    "MS_PER_S",
+    "NO_MOTOR_COMMANDS",
+    "NO_P_DIAGONAL",
+    "OUTPUT_ATTITUDE",
+    "OUTPUT_MOTORS",
+    "SLOW_TELEMETRY_HZ",
+    "TELEMETRY_CONTROL",
+    "TELEMETRY_SLOW",
+    "AppliedControllerFactory",
+    "Brake",
+    "ControllerFactory",
+    "FailsafeEvent",
+    "FlightConfig",
+    "FlightReport",
+    "FlightRuntime",
+    "Phase",
+    "RuntimeConfigError",
+    "body_json",
+    "choose_motor_outputs",
+    "estimate_is_finite",
+    "output_is_finite",
+    "position_errors_m",
+]

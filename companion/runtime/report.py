@@ -1,0 +1,97 @@
+"""What a flight measured: the report and its failsafe events."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from companion.control import (
+    ParameterEstimate,
+)
+from companion.evaluation import identification_errors_pct
+from companion.runtime.config import EXIT_OK
+from companion.runtime.finite import estimate_is_finite
+from companion.runtime.phase import Phase
+
+
+def body_json(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
+    """A body as the report's JSON shape."""
+    return {
+        "mass_kg": float(mass_kg),
+        "inertia_kg_m2": [[float(v) for v in row] for row in np.asarray(inertia_kg_m2)],
+    }
+
+
+@dataclass
+class FailsafeEvent:
+    """One failsafe or abnormal event of a flight."""
+
+    t_s: float | None
+    kind: str
+    detail: str
+    action: str
+
+    def as_json(self) -> dict[str, Any]:
+        """JSON shape."""
+        return {"t_s": self.t_s, "kind": self.kind, "detail": self.detail, "action": self.action}
+
+
+@dataclass
+class FlightReport:
+    """What a flight measured; :meth:`as_json` is the ``--json`` object."""
+
+    exit_code: int = EXIT_OK
+    outcome: str = "not started"
+    phase_reached: str = Phase.CONFIGURE.value
+    rms_position_error_m: float | None = None
+    max_position_error_m: float | None = None
+    trajectory_ticks: int = 0
+    ticks: int = 0
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    overruns: int = 0
+    missed_ticks: int = 0
+    saturation_fraction: float | None = None
+    saturation_s: dict[str, float] | None = None
+    identified: ParameterEstimate | None = None
+    truth: tuple[float, np.ndarray] | None = None
+    failsafes: list[FailsafeEvent] = field(default_factory=list)
+    link: dict[str, Any] = field(default_factory=dict)
+    compute_us_median: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_json(self) -> dict[str, Any]:
+        """The one JSON object ``--json`` prints."""
+        ident = self.identified
+        ident_json = None if ident is None else body_json(ident.mass_kg, ident.inertia_kg_m2)
+        truth_json = None if self.truth is None else body_json(*self.truth)
+        err = None
+        if ident is not None and self.truth is not None and estimate_is_finite(ident):
+            err = identification_errors_pct(ident.mass_kg, ident.inertia_kg_m2, *self.truth)
+        out: dict[str, Any] = {
+            "outcome": self.outcome,
+            "exit_code": self.exit_code,
+            "phase_reached": self.phase_reached,
+            "rms_position_error_m": self.rms_position_error_m,
+            "max_position_error_m": self.max_position_error_m,
+            "sim_s": self.sim_s,
+            "wall_s": self.wall_s,
+            "realtime_factor": self.sim_s / self.wall_s if self.wall_s > 0 else None,
+            "identified": ident_json,
+            "identifier_healthy": None if ident is None else bool(ident.healthy),
+            "truth": truth_json,
+            "identification_error_pct": err,
+            "saturation_fraction": self.saturation_fraction,
+            "saturation_s": self.saturation_s,
+            "overruns": self.overruns,
+            "missed_ticks": self.missed_ticks,
+            "ticks": self.ticks,
+            "trajectory_ticks": self.trajectory_ticks,
+            "compute_us_median": self.compute_us_median,
+            "failsafes": [e.as_json() for e in self.failsafes],
+            "link": self.link,
+        }
+        out.update(self.extra)
+        return out
