@@ -27,6 +27,10 @@ from dataclasses import dataclass
 from companion.state import VehicleState
 
 TWO_PI = 2.0 * math.pi
+ANGLE_SLACK_RAD = 1e-6
+"""Euler angles may pass their range by this much (float conversions at the wrap)."""
+ROLL_YAW_BOUND_RAD = math.pi + ANGLE_SLACK_RAD
+PITCH_BOUND_RAD = math.pi / 2 + ANGLE_SLACK_RAD
 
 
 @dataclass(frozen=True)
@@ -73,21 +77,33 @@ def _angle_step_rad(a: float, b: float) -> float:
 
 def check_bounds(state: VehicleState, limits: GateLimits) -> GateVerdict:
     """Finite and within the multirotor's bounds, regardless of history."""
+    # Unpacked floats and plain comparisons: this runs on every state, twice per period.
     pos = state.pos_nwu_m.tolist()
     vel = state.vel_nwu_m_s.tolist()
     euler = state.euler_rad.tolist()
     rate = state.rate_flu_rad_s.tolist()
-    if not math.isfinite(state.t_s + sum(pos) + sum(vel) + sum(euler) + sum(rate)):
-        return GateVerdict(False, "a number is not finite")
-    if max(map(abs, pos)) > limits.max_abs_pos_m:
-        return GateVerdict(False, f"position {pos} m beyond {limits.max_abs_pos_m:g} m")
-    if max(map(abs, vel)) > limits.max_speed_m_s:
-        return GateVerdict(False, f"velocity {vel} m/s beyond {limits.max_speed_m_s:g} m/s")
+    px, py, pz = pos
+    vx, vy, vz = vel
     roll, pitch, yaw = euler
-    if abs(roll) > math.pi + 1e-6 or abs(pitch) > math.pi / 2 + 1e-6 or abs(yaw) > math.pi + 1e-6:
+    wx, wy, wz = rate
+    total = state.t_s + px + py + pz + vx + vy + vz + roll + pitch + yaw + wx + wy + wz
+    if not math.isfinite(total):
+        return GateVerdict(False, "a number is not finite")
+    bound = limits.max_abs_pos_m
+    if abs(px) > bound or abs(py) > bound or abs(pz) > bound:
+        return GateVerdict(False, f"position {pos} m beyond {bound:g} m")
+    bound = limits.max_speed_m_s
+    if abs(vx) > bound or abs(vy) > bound or abs(vz) > bound:
+        return GateVerdict(False, f"velocity {vel} m/s beyond {bound:g} m/s")
+    if (
+        abs(roll) > ROLL_YAW_BOUND_RAD
+        or abs(pitch) > PITCH_BOUND_RAD
+        or abs(yaw) > ROLL_YAW_BOUND_RAD
+    ):
         return GateVerdict(False, f"Euler angles {euler} rad outside roll/yaw +-pi, pitch +-pi/2")
-    if max(map(abs, rate)) > limits.max_rate_rad_s:
-        return GateVerdict(False, f"body rate {rate} rad/s beyond {limits.max_rate_rad_s:g} rad/s")
+    bound = limits.max_rate_rad_s
+    if abs(wx) > bound or abs(wy) > bound or abs(wz) > bound:
+        return GateVerdict(False, f"body rate {rate} rad/s beyond {bound:g} rad/s")
     return PASS
 
 
@@ -110,17 +126,15 @@ def check_step(
             f"time jumped {dt:.3f} s ahead in {wall_dt:.3f} s of wall time "
             f"(at most {allowed_dt:.3f} s)",
         )
-    jump_m = max(
-        abs(a - b)
-        for a, b in zip(state.pos_nwu_m.tolist(), previous.pos_nwu_m.tolist(), strict=True)
-    )
+    px, py, pz = state.pos_nwu_m.tolist()
+    qx, qy, qz = previous.pos_nwu_m.tolist()
+    jump_m = max(abs(px - qx), abs(py - qy), abs(pz - qz))
     allowed_m = limits.max_speed_m_s * dt + limits.pos_margin_m
     if jump_m > allowed_m:
         return GateVerdict(False, f"position jumped {jump_m:.3f} m in {dt:.3f} s")
-    turn = max(
-        _angle_step_rad(a, b)
-        for a, b in zip(previous.euler_rad.tolist(), state.euler_rad.tolist(), strict=True)
-    )
+    r0, p0, y0 = previous.euler_rad.tolist()
+    r1, p1, y1 = state.euler_rad.tolist()
+    turn = max(_angle_step_rad(r0, r1), _angle_step_rad(p0, p1), _angle_step_rad(y0, y1))
     allowed_rad = limits.max_rate_rad_s * dt + limits.angle_margin_rad
     if turn > allowed_rad:
         return GateVerdict(False, f"attitude jumped {turn:.3f} rad in {dt:.3f} s")
