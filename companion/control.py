@@ -17,9 +17,15 @@ from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TrajectoryPoint:
-    """The reference at time ``t_s``: centre of mass in NWU and yaw, with derivatives."""
+    """The reference at time ``t_s``: centre of mass in NWU and yaw, with derivatives.
+
+    A value type (see :mod:`companion.state`): never changed after construction. The five
+    vectors are views of one array, :attr:`flat_nwu` (position, velocity, acceleration,
+    jerk and snap, 15 floats), which the control laws read in one conversion. Built from
+    the vectors (which are copied into it) or, on the hot path, by :meth:`from_flat`.
+    """
 
     t_s: float
     pos_nwu_m: np.ndarray
@@ -30,30 +36,69 @@ class TrajectoryPoint:
     yaw_rad: float
     yaw_rate_rad_s: float
     yaw_acc_rad_s2: float
+    flat_nwu: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        flat = np.concatenate(
+            [
+                np.asarray(v, dtype=float).reshape(3)
+                for v in (
+                    self.pos_nwu_m,
+                    self.vel_nwu_m_s,
+                    self.acc_nwu_m_s2,
+                    self.jerk_nwu_m_s3,
+                    self.snap_nwu_m_s4,
+                )
+            ]
+        )
+        self._set_flat(flat)
+
+    def _set_flat(self, flat: np.ndarray) -> None:
+        self.flat_nwu = flat
+        self.pos_nwu_m = flat[0:3]
+        self.vel_nwu_m_s = flat[3:6]
+        self.acc_nwu_m_s2 = flat[6:9]
+        self.jerk_nwu_m_s3 = flat[9:12]
+        self.snap_nwu_m_s4 = flat[12:15]
+
+    @classmethod
+    def from_flat(
+        cls,
+        t_s: float,
+        flat_nwu: np.ndarray,
+        yaw_rad: float,
+        yaw_rate_rad_s: float,
+        yaw_acc_rad_s2: float,
+    ) -> TrajectoryPoint:
+        """The point whose :attr:`flat_nwu` is ``flat_nwu`` (15 floats, shared, not copied).
+
+        The one fast constructor (the trajectories sample a point every control period):
+        the vectors become views of ``flat_nwu`` without the general constructor's copy.
+        """
+        out = object.__new__(cls)
+        out.t_s = t_s
+        out.yaw_rad = yaw_rad
+        out.yaw_rate_rad_s = yaw_rate_rad_s
+        out.yaw_acc_rad_s2 = yaw_acc_rad_s2
+        out._set_flat(flat_nwu)
+        return out
+
+    def at_time(self, t_s: float) -> TrajectoryPoint:
+        """The same point stamped ``t_s`` (its arrays shared)."""
+        return TrajectoryPoint.from_flat(
+            t_s, self.flat_nwu, self.yaw_rad, self.yaw_rate_rad_s, self.yaw_acc_rad_s2
+        )
+
+    def with_yaw(self, yaw_rad: float) -> TrajectoryPoint:
+        """The same point with the heading ``yaw_rad`` (its arrays shared)."""
+        return TrajectoryPoint.from_flat(
+            self.t_s, self.flat_nwu, yaw_rad, self.yaw_rate_rad_s, self.yaw_acc_rad_s2
+        )
 
 
 def wrap_angle_rad(angle: float) -> float:
     """An angle in [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def reference_floats(ref: TrajectoryPoint) -> list[float]:
-    """Position, velocity, acceleration, jerk and snap of ``ref`` as 15 plain floats (NWU).
-
-    One conversion when the point was built by the trajectories of
-    :mod:`companion.trajectory` (its vectors are views of one array, kept as ``_flat``),
-    five otherwise.
-    """
-    flat = ref.__dict__.get("_flat")
-    if flat is not None:
-        return flat.tolist()
-    return [
-        *ref.pos_nwu_m.tolist(),
-        *ref.vel_nwu_m_s.tolist(),
-        *ref.acc_nwu_m_s2.tolist(),
-        *ref.jerk_nwu_m_s3.tolist(),
-        *ref.snap_nwu_m_s4.tolist(),
-    ]
 
 
 class Trajectory(Protocol):
@@ -106,14 +151,18 @@ def _saturation_flags() -> dict[tuple[bool, ...], np.ndarray]:
 _SATURATION_FLAGS = _saturation_flags()
 """The 16 possible (4,) saturation flag arrays, read-only, shared by every output."""
 _NO_FLAGS = (False, False, False, False)
+_array = np.array
 
 SATURATION_AXES = ("roll", "pitch", "yaw", "thrust")
 """The axes of the wrench (U1, U2, U3, U0) in :attr:`ControlOutput.saturated_axes` order."""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ControlOutput:
     """One control update's result.
+
+    A value type (see :mod:`companion.state`); the control laws build it each period with
+    the fast constructor :meth:`from_floats`.
 
     Attributes:
         t_s: the state's time the output answers.
@@ -137,39 +186,33 @@ class ControlOutput:
     rate_target_flu_rad_s: np.ndarray
     saturated_axes: np.ndarray = field(default_factory=lambda: _SATURATION_FLAGS[_NO_FLAGS])
 
+    @classmethod
+    def from_floats(
+        cls,
+        t_s: float,
+        floats: tuple[float, ...],
+        thrust_n: float,
+        saturated: tuple[bool, bool, bool, bool],
+        saturated_axes: tuple[bool, bool, bool, bool] = _NO_FLAGS,
+    ) -> ControlOutput:
+        """The output from plain floats, as the control laws build it each period.
 
-def make_control_output(
-    t_s: float,
-    torque_flu_n_m: tuple[float, float, float],
-    thrust_n: float,
-    motor_thrust_n: tuple[float, float, float, float],
-    saturated: tuple[bool, bool, bool, bool],
-    attitude_target_nwu_flu: tuple[float, float, float, float],
-    rate_target_flu_rad_s: tuple[float, float, float],
-    saturated_axes: tuple[bool, bool, bool, bool] = _NO_FLAGS,
-) -> ControlOutput:
-    """A :class:`ControlOutput` from plain floats, as the control laws build it each period.
-
-    The same object as ``ControlOutput(t_s, np.array(torque), ...)``, for a fraction of the
-    cost (a hot path): the float fields are views of one array (so they share memory),
-    ``saturated`` is one of 16 shared read-only arrays, and the frozen dataclass's per-field
-    ``__setattr__`` is bypassed.
-    """
-    flat = np.array(
-        (*torque_flu_n_m, *motor_thrust_n, *attitude_target_nwu_flu, *rate_target_flu_rad_s)
-    )
-    out = object.__new__(ControlOutput)
-    out.__dict__.update(
-        t_s=t_s,
-        torque_flu_n_m=flat[0:3],
-        thrust_n=thrust_n,
-        motor_thrust_n=flat[3:7],
-        saturated=_SATURATION_FLAGS[tuple(saturated)],
-        attitude_target_nwu_flu=flat[7:11],
-        rate_target_flu_rad_s=flat[11:14],
-        saturated_axes=_SATURATION_FLAGS[tuple(saturated_axes)],
-    )
-    return out
+        ``floats`` is (U1, U2, U3, the four motor thrusts, the attitude quaternion, the
+        three body rates): 14 floats in the order of the fields. The one fast constructor:
+        the vector fields are views of one array made from them, and the flags are shared
+        read-only arrays (one of 16).
+        """
+        flat = _array(floats)
+        return cls(
+            t_s,
+            flat[0:3],
+            thrust_n,
+            flat[3:7],
+            _SATURATION_FLAGS[saturated],
+            flat[7:11],
+            flat[11:14],
+            _SATURATION_FLAGS[saturated_axes],
+        )
 
 
 class Controller(Protocol):

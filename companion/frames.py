@@ -11,6 +11,8 @@ frame. Euler angles are (roll phi, pitch theta, yaw psi), ZYX order: R = Rz(psi)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 FLIP = np.diag([1.0, -1.0, -1.0])
@@ -99,27 +101,45 @@ def euler_from_rotation(rot: np.ndarray) -> np.ndarray:
 
 def quat_from_euler(euler_rad: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) for ZYX Euler angles (phi, theta, psi)."""
-    phi, theta, psi = np.asarray(euler_rad, dtype=float) / 2.0
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return np.array(
-        [
-            cf * ct * cp + sf * st * sp,
-            sf * ct * cp - cf * st * sp,
-            cf * st * cp + sf * ct * sp,
-            cf * ct * sp - sf * st * cp,
-        ]
+    phi, theta, psi = (float(v) for v in euler_rad)
+    return np.array(unit_quat_from_euler(phi, theta, psi))
+
+
+def unit_quat_from_euler(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """:func:`quat_from_euler` in plain floats (the control laws' attitude target, every
+    control period)."""
+    cos, sin = math.cos, math.sin
+    hf, ht, hp = 0.5 * phi, 0.5 * theta, 0.5 * psi
+    cf, sf = cos(hf), sin(hf)
+    ct, st = cos(ht), sin(ht)
+    cp, sp = cos(hp), sin(hp)
+    return (
+        cf * ct * cp + sf * st * sp,
+        sf * ct * cp - cf * st * sp,
+        cf * st * cp + sf * ct * sp,
+        cf * ct * sp - sf * st * cp,
     )
 
 
 def euler_from_quat(q: np.ndarray) -> np.ndarray:
     """ZYX Euler angles (phi, theta, psi) of a quaternion (w, x, y, z); need not be unit."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    phi = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    theta = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    psi = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([phi, theta, psi])
+    w, x, y, z = (np.asarray(q, dtype=float) / np.linalg.norm(q)).tolist()
+    return np.array(euler_from_unit_quat(w, x, y, z))
+
+
+def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[float]:
+    """ZYX Euler angles (phi, theta, psi) of a unit quaternion (w, x, y, z), plain floats.
+
+    :func:`euler_from_quat` without the normalisation and the numpy overhead (for callers
+    whose quaternions are unit already, every period).
+    """
+    s = 2.0 * (qw * qy - qz * qx)
+    s = -1.0 if s < -1.0 else (1.0 if s > 1.0 else s)
+    return [
+        math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)),
+        math.asin(s),
+        math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)),
+    ]
 
 
 def rotation_from_quat(q: np.ndarray) -> np.ndarray:

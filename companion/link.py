@@ -642,19 +642,11 @@ def state_from_fields(attitude: Sequence[float], local_position: Sequence[float]
         return state_from_mavlink(
             int(attitude[0]), attitude[1:4], attitude[4:7], local_position[1:4], local_position[4:7]
         )
-    # One array for the four vectors: the frames' sign changes in one multiplication; and no
-    # per-field __setattr__ of the frozen dataclass (this runs every control period).
+    # One array for the four vectors: the frames' sign changes in one multiplication (this
+    # runs every control period).
     v = np.array((*local_position[1:7], *attitude[1:7]), dtype=float)
     v *= _STATE_SIGNS
-    state = object.__new__(VehicleState)
-    state.__dict__.update(
-        t_s=attitude[0] / MS_PER_S,
-        pos_nwu_m=v[0:3],
-        vel_nwu_m_s=v[3:6],
-        euler_rad=v[6:9],
-        rate_flu_rad_s=v[9:12],
-    )
-    return state
+    return VehicleState(attitude[0] / MS_PER_S, v[0:3], v[3:6], v[6:9], v[9:12])
 
 
 def state_from_mavlink(

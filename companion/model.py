@@ -34,7 +34,6 @@ AXIS_SHORTFALL_FRACTION = 1e-3
 """An axis of the wrench counts as saturated when what the motors give falls short of the
 request by more than this fraction of the axis' whole authority (every motor's full speed
 range): well above rounding, well below anything a pilot would notice."""
-_new = object.__new__
 
 
 class ModelError(ValueError):
@@ -75,13 +74,46 @@ def euler_rate_matrix_dot(euler_rad: np.ndarray, euler_rate_rad_s: np.ndarray) -
 
 def euler_rates_from_body_rates(euler_rad: np.ndarray, rate_flu_rad_s: np.ndarray) -> np.ndarray:
     """d(eta)/dt = Lambda(eta)^-1 Omega (eq 1, kinematics); raises near gimbal lock."""
-    phi, theta, _ = euler_rad
+    phi, theta, _ = (float(v) for v in euler_rad)
     if abs(theta) > _PITCH_LIMIT_RAD:
         raise ModelError(f"pitch {theta:.3f} rad is too close to the Euler singularity")
+    p, q, r = (float(v) for v in rate_flu_rad_s)
+    trig = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta))
+    return np.array(euler_rates(trig, (p, q, r)))
+
+
+Trig = tuple[float, float, float, float]
+"""(cos phi, sin phi, cos theta, sin theta) of an attitude: what Lambda(eta) depends on."""
+Vec3 = tuple[float, float, float]
+
+
+def euler_rates(trig: Trig, rate_flu_rad_s: Vec3) -> Vec3:
+    """d(eta)/dt = Lambda(eta)^-1 Omega, eq (4) inverted, in plain floats (the control
+    laws, every period; no gimbal-lock check: the laws cap the tilt they ask for)."""
+    cf, sf, ct, st = trig
     p, q, r = rate_flu_rad_s
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, tt = math.cos(theta), math.tan(theta)
-    return np.array([p + (sf * q + cf * r) * tt, cf * q - sf * r, (sf * q + cf * r) / ct])
+    sq_cr = sf * q + cf * r
+    return (p + sq_cr * (st / ct), cf * q - sf * r, sq_cr / ct)
+
+
+def body_rates(trig: Trig, euler_rate_rad_s: Vec3) -> Vec3:
+    """Omega = Lambda(eta) d(eta)/dt, eq (4), in plain floats."""
+    cf, sf, ct, st = trig
+    dphi, dtheta, dpsi = euler_rate_rad_s
+    return (dphi - st * dpsi, cf * dtheta + sf * ct * dpsi, -sf * dtheta + cf * ct * dpsi)
+
+
+def body_acceleration(trig: Trig, euler_rate_rad_s: Vec3, euler_acc_rad_s2: Vec3) -> Vec3:
+    """dOmega/dt = Lambda(eta) dd(eta) + dLambda/dt d(eta), eq (4) differentiated, in plain
+    floats (:func:`euler_rate_matrix` and :func:`euler_rate_matrix_dot` applied)."""
+    cf, sf, ct, st = trig
+    dphi, dtheta, dpsi = euler_rate_rad_s
+    ddphi, ddtheta, ddpsi = euler_acc_rad_s2
+    return (
+        ddphi - st * ddpsi - ct * dtheta * dpsi,
+        cf * ddtheta + sf * ct * ddpsi - sf * dphi * dtheta + (cf * ct * dphi - sf * st * dtheta) * dpsi,
+        -sf * ddtheta + cf * ct * ddpsi - cf * dphi * dtheta + (-sf * ct * dphi - cf * st * dtheta) * dpsi,
+    )  # fmt: skip
 
 
 def rotor_momentum_flu(vehicle: Vehicle, omega_rad_s: np.ndarray) -> np.ndarray:
@@ -171,9 +203,11 @@ def allocation_matrix(vehicle: Vehicle) -> np.ndarray:
     )
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class AllocationResult:
     """What the motors can give for a requested (U1, U2, U3, U0).
+
+    A value type (see :mod:`companion.state`), made by :meth:`Allocation.solve` each period.
 
     Attributes:
         omega_sq_rad2_s2: (4,) squared motor speeds after clipping, motor order.
@@ -253,13 +287,9 @@ class Allocation:
         if (
             lo <= w0 <= hi and lo <= w1 <= hi and lo <= w2 <= hi and lo <= w3 <= hi
         ):  # the common case: no motor at a limit
-            out = _new(AllocationResult)
-            d = out.__dict__
-            d["omega_sq_rad2_s2"] = (w0, w1, w2, w3)
-            d["wrench"] = (u1, u2, u3, u0)
-            d["saturated"] = _NONE_SATURATED
-            d["saturated_axes"] = _NONE_SATURATED
-            return out
+            return AllocationResult(
+                (w0, w1, w2, w3), (u1, u2, u3, u0), _NONE_SATURATED, _NONE_SATURATED
+            )
         thrust = [t0, t1, t2, t3]
         rp = [r0, r1, r2, r3]
         yaw = [y0, y1, y2, y3]

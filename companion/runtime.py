@@ -682,11 +682,7 @@ class FlightRuntime:
             p = sample(t)
             if shift == 0.0:
                 return p
-            # A copy with the heading shifted, without the frozen dataclass's per-field
-            # __init__: this runs every control period.
-            out = object.__new__(TrajectoryPoint)
-            out.__dict__.update(p.__dict__, yaw_rad=p.yaw_rad + shift)
-            return out
+            return p.with_yaw(p.yaw_rad + shift)
 
         self._follow(fn, t_s, float(self.trajectory.duration_s))
         if self._flight_controller is None:

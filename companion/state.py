@@ -1,4 +1,10 @@
-"""The estimated vehicle state that every controller consumes, in the paper's frames."""
+"""The estimated vehicle state that every controller consumes, in the paper's frames.
+
+A value type: a ``__slots__`` dataclass, built once per control period and never changed
+after (nothing assigns to its fields); plain slots rather than ``frozen=True`` because a
+frozen dataclass's per-field ``object.__setattr__`` costs several times its construction on
+this hot path.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class VehicleState:
     """What the companion knows of the vehicle at time ``t_s``.
 

@@ -96,23 +96,13 @@ def _point(
     snap: Sequence[float],
     yaw: Sequence[float],
 ) -> TrajectoryPoint:
-    # one array and five views, and no per-field __setattr__ of the frozen dataclass: the
-    # harness samples the reference every control period
-    flat = np.array((*pos, *vel, *acc, *jerk, *snap), dtype=float)
-    out = object.__new__(TrajectoryPoint)
-    out.__dict__.update(
-        t_s=t_s,
-        pos_nwu_m=flat[0:3],
-        vel_nwu_m_s=flat[3:6],
-        acc_nwu_m_s2=flat[6:9],
-        jerk_nwu_m_s3=flat[9:12],
-        snap_nwu_m_s4=flat[12:15],
-        yaw_rad=float(yaw[0]),
-        yaw_rate_rad_s=float(yaw[1]),
-        yaw_acc_rad_s2=float(yaw[2]),
-        _flat=flat,  # for companion.control.reference_floats (not a field)
+    return TrajectoryPoint.from_flat(
+        t_s,
+        np.array((*pos, *vel, *acc, *jerk, *snap), dtype=float),
+        float(yaw[0]),
+        float(yaw[1]),
+        float(yaw[2]),
     )
-    return out
 
 
 @dataclass(frozen=True)
@@ -299,8 +289,4 @@ class TrajectorySequence:
         seg = self.segments[i]
         local = min(local, float(seg.duration_s)) if i == len(self.segments) - 1 else local
         p = seg.sample(max(local, 0.0))
-        # the segment's point re-stamped with the sequence's time (its views and flat kept)
-        out = object.__new__(TrajectoryPoint)
-        out.__dict__.update(p.__dict__)
-        out.__dict__["t_s"] = t_s
-        return out
+        return p.at_time(t_s)

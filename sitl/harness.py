@@ -262,21 +262,6 @@ def _config_echo(config: FlightConfig) -> dict[str, Any]:
     return out
 
 
-def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[float]:
-    """ZYX Euler angles (phi, theta, psi) of a unit quaternion (w, x, y, z), plain floats.
-
-    :func:`companion.frames.euler_from_quat` without the numpy overhead (the harness's
-    quaternions come normalised from the sensors).
-    """
-    s = 2.0 * (qw * qy - qz * qx)
-    s = -1.0 if s < -1.0 else (1.0 if s > 1.0 else s)
-    return [
-        math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)),
-        math.asin(s),
-        math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)),
-    ]
-
-
 def _laps(config: FlightConfig, hold_s: float) -> float:
     usable = config.duration_s - hold_s - config.ramp_s
     return float(max(1, math.ceil(usable / config.period_s - 1e-9)))
@@ -445,8 +430,8 @@ def run_flight(config: FlightConfig) -> FlightResult:
                                 "P_diag", "P_offdiag", "saturated", "motor_command", "healthy",
                                 *MEASURED_SERIES)}  # fmt: skip
     motor_map = MotorCommandMap(nominal)
-    new_state = object.__new__
     measure_plant = sensors.measure_plant
+    euler_of = frames.euler_from_unit_quat
     plant_inputs = plant.measurement_inputs
     sample = traj.sample
     flight_update = ctrl.update
@@ -460,14 +445,12 @@ def run_flight(config: FlightConfig) -> FlightResult:
         # the true position (for the tracking error) from the plant's own floats
         tx, ty, tz = plant_inputs()[7:10]
         meas = measure_plant(plant)
-        # VehicleState without the frozen dataclass's per-field __setattr__ (a hot path)
-        state = new_state(VehicleState)
-        state.__dict__.update(
-            t_s=t,
-            pos_nwu_m=meas.pos_nwu_m,
-            vel_nwu_m_s=meas.vel_nwu_m_s,
-            euler_rad=np.array(euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
-            rate_flu_rad_s=meas.gyro_flu_rad_s,
+        state = VehicleState(
+            t,
+            meas.pos_nwu_m,
+            meas.vel_nwu_m_s,
+            np.array(euler_of(*meas.quat_nwu_flu.tolist())),
+            meas.gyro_flu_rad_s,
         )
         if in_takeoff:
             assert takeoff is not None

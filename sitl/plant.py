@@ -83,9 +83,9 @@ class PlantError(ValueError):
     """A bad input to the plant (a non-finite command, an impossible state or rate)."""
 
 
-@dataclass
+@dataclass(slots=True)
 class PlantState:
-    """The plant's full state.
+    """The plant's full state (a value type: :attr:`Plant.state` makes a fresh one per call).
 
     Attributes:
         pos_nwu_m: centre of mass position, inertial NWU, m.
@@ -354,17 +354,9 @@ class Plant:
         """A copy of the current state."""
         # one array for all, then views: far cheaper than five small arrays
         flat = np.array([*self._p, *self._v, *self._q, *self._w, *self._om])
-        # PlantState(...) without the generated __init__'s default-factory checks (a hot path)
-        out = object.__new__(PlantState)
-        out.__dict__.update(
-            pos_nwu_m=flat[0:3],
-            vel_nwu_m_s=flat[3:6],
-            quat_nwu_flu=flat[6:10],
-            rate_flu_rad_s=flat[10:13],
-            omega_rad_s=flat[13:17],
-            on_ground=self._on_ground,
+        return PlantState(
+            flat[0:3], flat[3:6], flat[6:10], flat[10:13], flat[13:17], self._on_ground
         )
-        return out
 
     @property
     def specific_force_flu_m_s2(self) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -494,7 +494,7 @@ def build_report(
         if progress is not None:
             progress.advance(text="figures")
     return {
-        "claims": [c.__dict__ for c in claims],
+        "claims": [asdict(c) for c in claims],
         "table": str(out_dir / "claims.md"),
         "figures": [str(p) for p in figures],
         "figures_skipped": skipped,

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -66,7 +66,8 @@ class SensorConfig:
     attitude_noise_rad: float = math.radians(0.2)
 
     def __post_init__(self) -> None:
-        for name, value in self.__dict__.items():
+        for f in fields(self):
+            name, value = f.name, getattr(self, f.name)
             v = float(value)
             if not (math.isfinite(v) and v >= 0.0):
                 raise SensorError(f"{name} must be finite and >= 0, got {value!r}")
@@ -82,9 +83,9 @@ class SensorConfig:
         return cls(position_noise_m=0.5, velocity_noise_m_s=0.1)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Measurement:
-    """One sample of every sensor.
+    """One sample of every sensor (a value type: never changed after construction).
 
     Attributes:
         t_s: the simulator's time of the sample, s.
@@ -102,69 +103,61 @@ class Measurement:
     vel_nwu_m_s: np.ndarray
     quat_nwu_flu: np.ndarray
 
+    @classmethod
+    def from_flat(cls, t_s: float, flat: Sequence[float]) -> Measurement:
+        """The measurement of ``flat`` = (gyro FLU x3, accel FLU x3, pos NWU x3, vel NWU x3,
+        quat x4): the fast constructor, one array and five views of it (far cheaper than
+        five small arrays)."""
+        a = np.array(flat, dtype=float)
+        return cls(t_s, a[0:3], a[3:6], a[6:9], a[9:12], a[12:16])
 
-class FlatMeasurement(Measurement):
-    """A :class:`Measurement` held as plain floats; each array is made when first read.
+
+class FlatMeasurement:
+    """A :class:`Measurement` held as plain floats, with the same attributes; the arrays
+    are made when one is first read.
 
     ``flat`` is (gyro FLU x3, accel FLU x3, pos NWU x3, vel NWU x3, quat x4), the numbers the
     arrays would hold. For consumers that want floats anyway (the SITL server and its
     flight controller read ``flat`` directly and never build the arrays).
     """
 
-    flat: list[float]
+    __slots__ = ("_arrays", "flat", "t_s")
 
-    def _array(self, name: str, lo: int, hi: int) -> np.ndarray:
-        cache = self.__dict__
-        arr = cache.get(name)
-        if arr is None:
-            arr = cache[name] = np.array(self.flat[lo:hi])
-        return arr
+    def __init__(self, t_s: float, flat: list[float]) -> None:
+        self.t_s = t_s
+        self.flat = flat
+        self._arrays: Measurement | None = None
 
-    @property  # type: ignore[override]
+    def _measurement(self) -> Measurement:
+        arrays = self._arrays
+        if arrays is None:
+            arrays = self._arrays = Measurement.from_flat(self.t_s, self.flat)
+        return arrays
+
+    @property
     def gyro_flu_rad_s(self) -> np.ndarray:
         """Measured body rates, FLU rad/s."""
-        return self._array("_gyro", 0, 3)
+        return self._measurement().gyro_flu_rad_s
 
-    @property  # type: ignore[override]
+    @property
     def accel_flu_m_s2(self) -> np.ndarray:
         """Measured specific force, FLU m/s^2."""
-        return self._array("_accel", 3, 6)
+        return self._measurement().accel_flu_m_s2
 
-    @property  # type: ignore[override]
+    @property
     def pos_nwu_m(self) -> np.ndarray:
         """Measured position, NWU m."""
-        return self._array("_pos", 6, 9)
+        return self._measurement().pos_nwu_m
 
-    @property  # type: ignore[override]
+    @property
     def vel_nwu_m_s(self) -> np.ndarray:
         """Measured velocity, NWU m/s."""
-        return self._array("_vel", 9, 12)
+        return self._measurement().vel_nwu_m_s
 
-    @property  # type: ignore[override]
+    @property
     def quat_nwu_flu(self) -> np.ndarray:
         """Measured attitude (w, x, y, z), unit."""
-        return self._array("_quat", 12, 16)
-
-
-def _new_measurement(
-    t_s: float,
-    gyro: np.ndarray,
-    accel: np.ndarray,
-    pos: np.ndarray,
-    vel: np.ndarray,
-    quat: np.ndarray,
-) -> Measurement:
-    """Measurement(...) without the frozen dataclass's per-field setattr (a hot path)."""
-    m = object.__new__(Measurement)
-    m.__dict__.update(
-        t_s=t_s,
-        gyro_flu_rad_s=gyro,
-        accel_flu_m_s2=accel,
-        pos_nwu_m=pos,
-        vel_nwu_m_s=vel,
-        quat_nwu_flu=quat,
-    )
-    return m
+        return self._measurement().quat_nwu_flu
 
 
 def _floats(value: Sequence[float] | np.ndarray, size: int, name: str) -> list[float]:
@@ -249,9 +242,7 @@ class Sensors:
         """
         inputs = plant.measurement_inputs()
         t = inputs[0] if t_s is None else float(t_s)
-        # one array, then views: far cheaper than five small arrays
-        flat = np.array(self._measure_flat(t, *inputs[1:]))
-        return _new_measurement(t, flat[0:3], flat[3:6], flat[6:9], flat[9:12], flat[12:16])
+        return Measurement.from_flat(t, self._measure_flat(t, *inputs[1:]))
 
     def measure_plant_flat(self, plant: Plant, t_s: float) -> FlatMeasurement:
         """:meth:`measure_plant` at time ``t_s`` (s) as a :class:`FlatMeasurement`.
@@ -260,14 +251,10 @@ class Sensors:
         """
         inputs = plant.measurement_inputs()
         t = float(t_s)
-        m = object.__new__(FlatMeasurement)
-        m.__dict__.update(t_s=t, flat=self._measure_flat(t, *inputs[1:]))
-        return m
+        return FlatMeasurement(t, self._measure_flat(t, *inputs[1:]))
 
     def _measure(self, t: float, *inputs: float) -> Measurement:
-        # one array, then views: far cheaper than five small arrays
-        flat = np.array(self._measure_flat(t, *inputs))
-        return _new_measurement(t, flat[0:3], flat[3:6], flat[6:9], flat[9:12], flat[12:16])
+        return Measurement.from_flat(t, self._measure_flat(t, *inputs))
 
     def _measure_flat(
         self,

@@ -18,7 +18,8 @@ Omega = Lambda deta (so that on its own model the closed loop is exactly the lin
 dynamics of eq 9 and 11). h is the rotors' momentum from the speeds commanded last.
 
 The wrench goes through the saturating inverse of eq (2) (:class:`companion.model.Allocation`).
-All of :meth:`InverseDynamicsController.update` is written in plain floats for speed.
+Each equation is one function of :mod:`companion.controllers.laws` (eq 4's kinematics are in
+:mod:`companion.model`); :meth:`InverseDynamicsController.update` composes them.
 """
 
 from __future__ import annotations
@@ -28,26 +29,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.control import (
-    _SATURATION_FLAGS,
-    ControlOutput,
-    ParameterEstimate,
-    TrajectoryPoint,
-    reference_floats,
+from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint
+from companion.controllers.laws import (
+    collective_thrust,
+    desired_acceleration,
+    desired_euler_acceleration,
+    desired_tilt_jets,
+    limit_tilt,
+    rotation_torque,
+    rotor_force,
 )
-from companion.model import Allocation, AllocationResult, state_kinematics
+from companion.frames import unit_quat_from_euler
+from companion.model import (
+    Allocation,
+    AllocationResult,
+    body_acceleration,
+    body_rates,
+    euler_rates,
+    state_kinematics,
+)
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
-_MIN_VERTICAL_FORCE_N = 1e-3
-_MAX_TILT_RAD = 1.2
-"""The tilt the outer loop may ask for, and where U0's 1/(cos phi cos theta) is capped."""
-_TAN_MAX_TILT = math.tan(_MAX_TILT_RAD)
-_COS_MAX_TILT = math.cos(_MAX_TILT_RAD)
-_array = np.array
-_new = object.__new__
+__all__ = ["InverseDynamicsController", "InverseDynamicsGains", "desired_tilt_jets"]
 
 
 @dataclass(frozen=True)
@@ -83,69 +87,6 @@ class InverseDynamicsGains:
     def c4(self) -> float:
         """Attitude damping, 1/s."""
         return 2.0 * self.attitude_damping * self.attitude_rad_s
-
-
-def _atan_jet(x: float, dx: float, ddx: float) -> tuple[float, float, float]:
-    d = 1.0 / (1.0 + x * x)
-    return math.atan(x), dx * d, ddx * d - 2.0 * x * dx * dx * d * d
-
-
-def _div_jet(
-    a: tuple[float, float, float], b: tuple[float, float, float]
-) -> tuple[float, float, float]:
-    q = a[0] / b[0]
-    dq = (a[1] - q * b[1]) / b[0]
-    return q, dq, (a[2] - 2.0 * dq * b[1] - q * b[2]) / b[0]
-
-
-def _mul_jet(
-    a: tuple[float, float, float], b: tuple[float, float, float]
-) -> tuple[float, float, float]:
-    return a[0] * b[0], a[1] * b[0] + a[0] * b[1], a[2] * b[0] + 2.0 * a[1] * b[1] + a[0] * b[2]
-
-
-def desired_tilt_jets(
-    force: tuple[float, float, float],
-    dforce: tuple[float, float, float],
-    ddforce: tuple[float, float, float],
-    psi: tuple[float, float, float],
-) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """(phi~, theta~) of eq (10, corrected) and their first two time derivatives.
-
-    ``force`` is A (NWU, N) with its derivatives; ``psi`` is (psi, dpsi, ddpsi).
-    """
-    # the jets of _mul_jet, _div_jet and _atan_jet written out in plain floats (a hot path),
-    # operation for operation
-    p0, p1, p2 = psi
-    cp, sp = math.cos(p0), math.sin(p0)
-    c0, c1, c2 = cp, -sp * p1, -cp * p1**2 - sp * p2
-    s0, s1, s2 = sp, cp * p1, -sp * p1**2 + cp * p2
-    x0, x1, x2 = force[0], dforce[0], ddforce[0]
-    y0, y1, y2 = force[1], dforce[1], ddforce[1]
-    z0, z1, z2 = max(force[2], _MIN_VERTICAL_FORCE_N), dforce[2], ddforce[2]
-    # num_t = ax c + ay s, num_f0 = ax s - ay c
-    n0 = x0 * c0 + y0 * s0
-    n1 = (x1 * c0 + x0 * c1) + (y1 * s0 + y0 * s1)
-    n2 = (x2 * c0 + 2.0 * x1 * c1 + x0 * c2) + (y2 * s0 + 2.0 * y1 * s1 + y0 * s2)
-    f0 = x0 * s0 - y0 * c0
-    f1 = (x1 * s0 + x0 * s1) - (y1 * c0 + y0 * c1)
-    f2 = (x2 * s0 + 2.0 * x1 * s1 + x0 * s2) - (y2 * c0 + 2.0 * y1 * c1 + y0 * c2)
-    # theta = atan(num_t / az)
-    q = n0 / z0
-    dq = (n1 - q * z1) / z0
-    ddq = (n2 - 2.0 * dq * z1 - q * z2) / z0
-    d = 1.0 / (1.0 + q * q)
-    t0, t1, t2 = math.atan(q), dq * d, ddq * d - 2.0 * q * dq * dq * d * d
-    ct = math.cos(t0)
-    st = math.sin(t0)
-    k0, k1, k2 = ct, -st * t1, -ct * t1**2 - st * t2
-    # phi = atan(num_f0 cos(theta) / az)
-    m0, m1, m2 = f0 * k0, f1 * k0 + f0 * k1, f2 * k0 + 2.0 * f1 * k1 + f0 * k2
-    q = m0 / z0
-    dq = (m1 - q * z1) / z0
-    ddq = (m2 - 2.0 * dq * z1 - q * z2) / z0
-    d = 1.0 / (1.0 + q * q)
-    return (math.atan(q), dq * d, ddq * d - 2.0 * q * dq * dq * d * d), (t0, t1, t2)
 
 
 class InverseDynamicsController:
@@ -190,7 +131,6 @@ class InverseDynamicsController:
         """Fly on another mass and inertia tensor from now on (the adaptive variant's hook)."""
         self._mass = float(mass_kg)
         self._inertia = np.array(inertia_kg_m2, dtype=float)
-        self._I = tuple(map(tuple, self._inertia.tolist()))
         self._I_flat = tuple(self._inertia.ravel().tolist())
 
     def estimate(self) -> ParameterEstimate:
@@ -212,145 +152,54 @@ class InverseDynamicsController:
         """:meth:`update` with ``kin`` = :func:`companion.model.state_kinematics` of
         ``state`` on :attr:`drag_coefficients`, computed once by the caller (the adaptive
         wrapper shares it with the identifier)."""
-        # plain floats and locals throughout: the budget of the whole update is 50 us
-        M, g = self._mass, self._g
-        c1, c2, c3, c4 = self._c1, self._c2, self._c3, self._c4
-        (px, py, pz, vx, vy, vz, phi, theta, psi, p, q, r,
-         cf, sf, ct, st, _, _, _, fx, fy, fz) = kin  # fmt: skip
-        flat = ref.__dict__.get("_flat")
-        rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, jx, jy, jz, sx, sy, sz = (
-            flat.tolist() if flat is not None else reference_floats(ref)
+        M = self._mass
+        pos, vel = kin[0:3], kin[3:6]
+        euler, rate, trig, drag = kin[6:9], kin[9:12], kin[12:16], kin[19:22]
+        flat = ref.flat_nwu.tolist()
+        yaw_ref = (ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
+        jx, jy, jz, sx, sy, sz = flat[9:15]
+
+        acc = desired_acceleration(
+            pos, vel, flat[0:3], flat[3:6], flat[6:9], self._c1, self._c2
+        )  # eq (9)
+        force = limit_tilt(rotor_force(M, acc, drag, self._g))
+        # eq (10) with derivatives from the reference's jerk and snap (A's jets)
+        phi_d, theta_d = desired_tilt_jets(
+            force, (M * jx, M * jy, M * jz), (M * sx, M * sy, M * sz), yaw_ref
         )
-        yaw, dyaw, ddyaw = ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2
-        cos, sin, atan = math.cos, math.sin, math.atan
-
-        # eq (9); F_res of eq (8) comes with kin
-        ddx = rax - c1[0] * (px - rx) - c2[0] * (vx - rvx)
-        ddy = ray - c1[1] * (py - ry) - c2[1] * (vy - rvy)
-        ddz = raz - c1[2] * (pz - rz) - c2[2] * (vz - rvz)
-
-        ax, ay, az = M * ddx + fx, M * ddy + fy, M * ddz + fz + M * g
-        # Keep the request within a tilt the outer loop is allowed to ask for.
-        if az < _MIN_VERTICAL_FORCE_N:
-            az = _MIN_VERTICAL_FORCE_N
-        horiz = math.hypot(ax, ay)
-        max_h = az * _TAN_MAX_TILT
-        if horiz > max_h:
-            ax, ay = ax * max_h / horiz, ay * max_h / horiz
-
-        # eq (10) with derivatives from the reference's jerk and snap: desired_tilt_jets
-        # written out (operation for operation) with A's jets (M jerk, M snap), keeping
-        # the trigonometry of the desired angles for the targets below
-        cp, sp = cos(yaw), sin(yaw)
-        c0_, c1_, c2_ = cp, -sp * dyaw, -cp * dyaw**2 - sp * ddyaw
-        s0_, s1_, s2_ = sp, cp * dyaw, -sp * dyaw**2 + cp * ddyaw
-        x1, x2 = M * jx, M * sx
-        y1, y2 = M * jy, M * sy
-        z0, z1, z2 = az, M * jz, M * sz
-        n0 = ax * c0_ + ay * s0_
-        n1 = (x1 * c0_ + ax * c1_) + (y1 * s0_ + ay * s1_)
-        n2 = (x2 * c0_ + 2.0 * x1 * c1_ + ax * c2_) + (y2 * s0_ + 2.0 * y1 * s1_ + ay * s2_)
-        f0 = ax * s0_ - ay * c0_
-        f1 = (x1 * s0_ + ax * s1_) - (y1 * c0_ + ay * c1_)
-        f2 = (x2 * s0_ + 2.0 * x1 * s1_ + ax * s2_) - (y2 * c0_ + 2.0 * y1 * c1_ + ay * c2_)
-        qq = n0 / z0
-        dq = (n1 - qq * z1) / z0
-        ddq = (n2 - 2.0 * dq * z1 - qq * z2) / z0
-        d = 1.0 / (1.0 + qq * qq)
-        th0, th1, th2 = atan(qq), dq * d, ddq * d - 2.0 * qq * dq * dq * d * d
-        ctt, stt = cos(th0), sin(th0)
-        k0, k1, k2_ = ctt, -stt * th1, -ctt * th1**2 - stt * th2
-        m0, m1, m2 = f0 * k0, f1 * k0 + f0 * k1, f2 * k0 + 2.0 * f1 * k1 + f0 * k2_
-        qq = m0 / z0
-        dq = (m1 - qq * z1) / z0
-        ddq = (m2 - 2.0 * dq * z1 - qq * z2) / z0
-        d = 1.0 / (1.0 + qq * qq)
-        ph0, ph1, ph2 = atan(qq), dq * d, ddq * d - 2.0 * qq * dq * dq * d * d
-
-        # eq (12), corrected: the measured attitude's cos(phi) cos(theta)
-        tilt_cos = cf * ct
-        if tilt_cos < _COS_MAX_TILT:
-            tilt_cos = _COS_MAX_TILT
-        u0 = az / tilt_cos
-
-        # measured Euler rates, deta = Lambda^-1 Omega
-        tt = st / ct
-        sq_cr = sf * q + cf * r
-        dphi = p + sq_cr * tt
-        dtheta = cf * q - sf * r
-        dpsi = sq_cr / ct
-
-        # eq (11)
-        ddphi = ph2 - c3 * (phi - ph0) - c4 * (dphi - ph1)
-        ddtheta = th2 - c3 * (theta - th0) - c4 * (dtheta - th1)
-        ddpsi = ddyaw - c3 * ((psi - yaw + _PI) % _TWO_PI - _PI) - c4 * (dpsi - dyaw)
-
-        # dOmega* = Lambda ddeta* + dLambda deta
-        aw0 = ddphi - st * ddpsi - ct * dtheta * dpsi
-        aw1 = (
-            cf * ddtheta
-            + sf * ct * ddpsi
-            - sf * dphi * dtheta
-            + (cf * ct * dphi - sf * st * dtheta) * dpsi
-        )
-        aw2 = (
-            -sf * ddtheta
-            + cf * ct * ddpsi
-            - cf * dphi * dtheta
-            + (-sf * ct * dphi - cf * st * dtheta) * dpsi
-        )
-
-        # eq (13): I dOmega* + Omega x (I Omega) + Omega x h
-        i00, i01, i02, i10, i11, i12, i20, i21, i22 = self._I_flat
-        lx = i00 * p + i01 * q + i02 * r
-        ly = i10 * p + i11 * q + i12 * r
-        lz = i20 * p + i21 * q + i22 * r
+        u0 = collective_thrust(force[2], trig[0], trig[2])  # eq (12)
+        deta = euler_rates(trig, rate)
+        ddeta = desired_euler_acceleration(
+            euler, deta, phi_d, theta_d, yaw_ref, self._c3, self._c4
+        )  # eq (11)
         o0, o1, o2, o3 = self.omega_rad_s
         s0, s1, s2, s3 = self._spin
         hz = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
-        lz_h = lz + hz
-        u1 = i00 * aw0 + i01 * aw1 + i02 * aw2 + (q * lz_h - r * ly)
-        u2 = i10 * aw0 + i11 * aw1 + i12 * aw2 + (r * lx - p * lz_h)
-        u3 = i20 * aw0 + i21 * aw1 + i22 * aw2 + (p * ly - q * lx)
+        u1, u2, u3 = rotation_torque(
+            self._I_flat, rate, body_acceleration(trig, deta, ddeta), hz
+        )  # eq (13)
 
         alloc = self.allocation.solve(u1, u2, u3, u0)
         self.last_allocation = alloc
-        d = alloc.__dict__
-        w0, w1, w2, w3 = d["omega_sq_rad2_s2"]
+        w0, w1, w2, w3 = alloc.omega_sq_rad2_s2
         sqrt = math.sqrt
         self.omega_rad_s = [sqrt(w0), sqrt(w1), sqrt(w2), sqrt(w3)]
         k2 = self._k2
-        wr0, wr1, wr2, wr3 = d["wrench"]
-
-        # attitude target for the attitude path: quaternion of (phi~, theta~, psi_tr)
-        hf, ht, hp = 0.5 * ph0, 0.5 * th0, 0.5 * yaw
-        chf, shf = cos(hf), sin(hf)
-        cht, sht = cos(ht), sin(ht)
-        chp, shp = cos(hp), sin(hp)
-        # desired body rates Lambda(eta~) deta~
-        cft, sft = cos(ph0), sin(ph0)
-        # the ControlOutput of make_control_output, built here (a hot path)
-        flat = _array(
+        wr0, wr1, wr2, wr3 = alloc.wrench
+        # the attitude path's targets: the attitude (phi~, theta~, psi_tr) and the body
+        # rates Lambda(eta~) d(eta~)
+        ph0, th0 = phi_d[0], theta_d[0]
+        cos, sin = math.cos, math.sin
+        target_trig = (cos(ph0), sin(ph0), cos(th0), sin(th0))
+        return ControlOutput.from_floats(
+            state.t_s,
             (
                 wr0, wr1, wr2,
                 k2 * w0, k2 * w1, k2 * w2, k2 * w3,
-                chf * cht * chp + shf * sht * shp,
-                shf * cht * chp - chf * sht * shp,
-                chf * sht * chp + shf * cht * shp,
-                chf * cht * shp - shf * sht * chp,
-                ph1 - stt * dyaw,
-                cft * th1 + sft * ctt * dyaw,
-                -sft * th1 + cft * ctt * dyaw,
-            )
+                *unit_quat_from_euler(ph0, th0, yaw_ref[0]),
+                *body_rates(target_trig, (phi_d[1], theta_d[1], yaw_ref[1])),
+            ),
+            wr3,
+            alloc.saturated,
+            alloc.saturated_axes,
         )  # fmt: skip
-        out = _new(ControlOutput)
-        od = out.__dict__
-        od["t_s"] = state.t_s
-        od["torque_flu_n_m"] = flat[0:3]
-        od["thrust_n"] = wr3
-        od["motor_thrust_n"] = flat[3:7]
-        od["saturated"] = _SATURATION_FLAGS[d["saturated"]]
-        od["saturated_axes"] = _SATURATION_FLAGS[d["saturated_axes"]]
-        od["attitude_target_nwu_flu"] = flat[7:11]
-        od["rate_target_flu_rad_s"] = flat[11:14]
-        return out

@@ -28,26 +28,28 @@ identified M and I (:meth:`StateFeedbackController.set_parameters`).
 from __future__ import annotations
 
 import math
-import operator
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
-from companion.control import (
-    ControlOutput,
-    ParameterEstimate,
-    TrajectoryPoint,
-    make_control_output,
-    reference_floats,
-    wrap_angle_rad,
+from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint, wrap_angle_rad
+from companion.controllers.inverse_dynamics import InverseDynamicsGains
+from companion.controllers.laws import (
+    collective_thrust,
+    desired_acceleration,
+    desired_tilt,
+    desired_tilt_jets,
+    rotation_torque,
+    rotor_force,
+    state_feedback,
 )
-from companion.controllers.inverse_dynamics import InverseDynamicsGains, desired_tilt_jets
-from companion.model import Allocation, AllocationResult
+from companion.frames import unit_quat_from_euler
+from companion.model import Allocation, AllocationResult, body_acceleration, body_rates, euler_rates
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
-_MAX_TILT_RAD = 1.2
+_NO_FORCE = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -183,7 +185,7 @@ class StateFeedbackController:
         """
         self._mass = float(mass_kg)
         self._inertia = np.array(inertia_kg_m2, dtype=float)
-        self._I = tuple(map(tuple, self._inertia.tolist()))
+        self._I_flat = tuple(self._inertia.ravel().tolist())
         if self._design is not None:
             m0, i0 = self._design
             dm = abs(self._mass - m0) / m0
@@ -205,80 +207,65 @@ class StateFeedbackController:
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
         """Eq (14) plus feed-forward, then the saturating inverse of eq (2)."""
         M, g = self._mass, self._g
-        px, py, pz = state.pos_nwu_m.tolist()
-        vx, vy, vz = state.vel_nwu_m_s.tolist()
+        pos = px, py, pz = state.pos_nwu_m.tolist()
+        vel = vx, vy, vz = state.vel_nwu_m_s.tolist()
         phi, theta, psi = state.euler_rad.tolist()
-        p, q, r = state.rate_flu_rad_s.tolist()
-        rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, jx, jy, jz, sx, sy, sz = reference_floats(ref)
-        psi_r, dpsi_r, ddpsi_r = ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2
+        rate = state.rate_flu_rad_s.tolist()
+        flat = ref.flat_nwu.tolist()
+        rx, ry, rz, rvx, rvy, rvz, _, _, raz, jx, jy, jz, sx, sy, sz = flat
+        yaw_ref = psi_r, dpsi_r, ddpsi_r = ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2
+        cos, sin = math.cos, math.sin
 
-        # reference tilt from the reference's acceleration (flat outputs)
+        # the reference tilt (eq 10) from the reference's acceleration (flat outputs)
         phi_j, theta_j = desired_tilt_jets(
-            (M * rax, M * ray, M * (raz + g)),
+            rotor_force(M, flat[6:9], _NO_FORCE, g),
             (M * jx, M * jy, M * jz),
             (M * sx, M * sy, M * sz),
-            (psi_r, dpsi_r, ddpsi_r),
+            yaw_ref,
         )
-        cf, sf = math.cos(phi), math.sin(phi)
-        ct, st = math.cos(theta), math.sin(theta)
-        tt = st / ct
-        dphi = p + (sf * q + cf * r) * tt
-        dtheta = cf * q - sf * r
-        dpsi = (sf * q + cf * r) / ct
+        cf, ct = cos(phi), cos(theta)
+        dphi, dtheta, dpsi = euler_rates((cf, sin(phi), ct, sin(theta)), rate)
 
-        # errors, horizontal ones in the heading frame of the measured yaw
-        cp, sp = math.cos(psi), math.sin(psi)
+        # eq (14): errors, horizontal ones in the heading frame of the measured yaw
+        cp, sp = cos(psi), sin(psi)
         ex, ey = px - rx, py - ry
         evx, evy = vx - rvx, vy - rvy
-        err = (
-            cp * ex + sp * ey,
-            -sp * ex + cp * ey,
-            pz - rz,
-            cp * evx + sp * evy,
-            -sp * evx + cp * evy,
-            vz - rvz,
-            phi - phi_j[0],
-            theta - theta_j[0],
-            wrap_angle_rad(psi - psi_r),
-            dphi - phi_j[1],
-            dtheta - theta_j[1],
-            dpsi - dpsi_r,
+        fb = state_feedback(
+            self._K,
+            (
+                cp * ex + sp * ey,
+                -sp * ex + cp * ey,
+                pz - rz,
+                cp * evx + sp * evy,
+                -sp * evx + cp * evy,
+                vz - rvz,
+                phi - phi_j[0],
+                theta - theta_j[0],
+                wrap_angle_rad(psi - psi_r),
+                dphi - phi_j[1],
+                dtheta - theta_j[1],
+                dpsi - dpsi_r,
+            ),
         )
-        fb = [-sum(map(operator.mul, row, err)) for row in self._K]
 
-        # feed-forward torque on the reference attitude: I dOmega_tr + Omega_tr x I Omega_tr
+        # feed-forward torque on the reference attitude: eq (13) without feedback or rotor
+        # momentum, I dOmega_tr + Omega_tr x I Omega_tr
         f0, t0 = phi_j[0], theta_j[0]
-        cf0, sf0, ct0, st0 = math.cos(f0), math.sin(f0), math.cos(t0), math.sin(t0)
-        df0, dt0 = phi_j[1], theta_j[1]
-        w0 = df0 - st0 * dpsi_r
-        w1 = cf0 * dt0 + sf0 * ct0 * dpsi_r
-        w2 = -sf0 * dt0 + cf0 * ct0 * dpsi_r
-        aw0 = phi_j[2] - st0 * ddpsi_r - ct0 * dt0 * dpsi_r
-        aw1 = (
-            cf0 * theta_j[2]
-            + sf0 * ct0 * ddpsi_r
-            - sf0 * df0 * dt0
-            + (cf0 * ct0 * df0 - sf0 * st0 * dt0) * dpsi_r
+        ref_trig = (cos(f0), sin(f0), cos(t0), sin(t0))
+        ref_deta = (phi_j[1], theta_j[1], dpsi_r)
+        ref_rate = body_rates(ref_trig, ref_deta)
+        ff = rotation_torque(
+            self._I_flat,
+            ref_rate,
+            body_acceleration(ref_trig, ref_deta, (phi_j[2], theta_j[2], ddpsi_r)),
+            0.0,
         )
-        aw2 = (
-            -sf0 * theta_j[2]
-            + cf0 * ct0 * ddpsi_r
-            - cf0 * df0 * dt0
-            + (-sf0 * ct0 * df0 - cf0 * st0 * dt0) * dpsi_r
-        )
-        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self._I
-        lx = i00 * w0 + i01 * w1 + i02 * w2
-        ly = i10 * w0 + i11 * w1 + i12 * w2
-        lz = i20 * w0 + i21 * w1 + i22 * w2
-        u1 = i00 * aw0 + i01 * aw1 + i02 * aw2 + (w1 * lz - w2 * ly) + fb[0]
-        u2 = i10 * aw0 + i11 * aw1 + i12 * aw2 + (w2 * lx - w0 * lz) + fb[1]
-        u3 = i20 * aw0 + i21 * aw1 + i22 * aw2 + (w0 * ly - w1 * lx) + fb[2]
+        u1, u2, u3 = ff[0] + fb[0], ff[1] + fb[1], ff[2] + fb[2]
 
-        # thrust: eq (14)'s M g - p (z - z_tr) - ..., plus the reference's vertical need and drag
+        # thrust: eq (14)'s M g - p (z - z_tr) - ..., plus the reference's vertical need and
+        # drag, over the tilt as in eq (12)
         kz = self._drag[2]
-        fz = kz * vz * abs(vz)
-        tilt_cos = max(cf * ct, math.cos(_MAX_TILT_RAD))
-        u0 = (M * (raz + g) + fz + fb[3]) / tilt_cos
+        u0 = collective_thrust(M * (raz + g) + kz * vz * abs(vz) + fb[3], cf, ct)
 
         alloc = self.allocation.solve(u1, u2, u3, u0)
         self.last_allocation = alloc
@@ -287,30 +274,19 @@ class StateFeedbackController:
         kk = self._k2
         wr = alloc.wrench
         # the attitude target for the attitude path (where the SITL's own loop makes the
-        # torques): the tilt of the reference's acceleration with a PD on the position error
+        # torques): eq (10) on the force of eq (9)'s acceleration (a PD on the position error)
         c1, c2 = self._outer
-        ax = M * (rax - c1[0] * ex - c2[0] * evx)
-        ay = M * (ray - c1[1] * ey - c2[1] * evy)
-        az = max(M * (raz - c1[2] * (pz - rz) - c2[2] * (vz - rvz) + g), 1e-3)
-        cpr, spr = math.cos(psi_r), math.sin(psi_r)
-        th_t = math.atan((ax * cpr + ay * spr) / az)
-        ph_t = math.atan((ax * spr - ay * cpr) * math.cos(th_t) / az)
-        hf, ht, hp = 0.5 * ph_t, 0.5 * th_t, 0.5 * psi_r
-        chf, shf, cht, sht = math.cos(hf), math.sin(hf), math.cos(ht), math.sin(ht)
-        chp, shp = math.cos(hp), math.sin(hp)
-        quat = (
-            chf * cht * chp + shf * sht * shp,
-            shf * cht * chp - chf * sht * shp,
-            chf * sht * chp + shf * cht * shp,
-            chf * cht * shp - shf * sht * chp,
-        )
-        return make_control_output(
+        acc = desired_acceleration(pos, vel, flat[0:3], flat[3:6], flat[6:9], c1, c2)
+        ph_t, th_t = desired_tilt(rotor_force(M, acc, _NO_FORCE, g), psi_r)
+        return ControlOutput.from_floats(
             state.t_s,
-            wr[:3],
+            (
+                *wr[:3],
+                kk * w2s[0], kk * w2s[1], kk * w2s[2], kk * w2s[3],
+                *unit_quat_from_euler(ph_t, th_t, psi_r),
+                *ref_rate,
+            ),
             wr[3],
-            (kk * w2s[0], kk * w2s[1], kk * w2s[2], kk * w2s[3]),
             alloc.saturated,
-            quat,
-            (w0, w1, w2),
             alloc.saturated_axes,
-        )
+        )  # fmt: skip
