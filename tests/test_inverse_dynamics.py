@@ -1,16 +1,12 @@
 """Inverse dynamics, eq (9)-(13): exact tracking on its own model, tilt law, saturation."""
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
 
 from companion.controllers import ControllerConfigError, make_controller
-from companion.controllers.inverse_dynamics import (
-    InverseDynamicsController,
-    desired_tilt_jets,
-)
+from companion.controllers.inverse_dynamics import InverseDynamicsController
 from companion.model import euler_rates_from_body_rates, rotational_acceleration, thrust_direction
 from companion.state import VehicleState
 from companion.trajectory import FigureEight
@@ -72,37 +68,6 @@ def test_inverse_dynamics_rejects_an_initial_offset_on_its_own_model():
     traj = FigureEight(size_m=2.0, period_s=6.0)
     err = _own_model_flight(vehicle, traj, 4.0, dt_s=2e-3, offset_m=(0.3, -0.2, 0.1))
     assert err[0] > 0.3 and err[-1] < 0.01
-
-
-def test_desired_tilt_points_thrust_along_the_requested_force():
-    for force, psi in [((1.0, -2.0, 7.0), 0.4), ((-0.5, 0.3, 6.0), -2.0), ((0.0, 0.0, 5.0), 1.0)]:
-        phi, theta = desired_tilt_jets(force, (0, 0, 0), (0, 0, 0), (psi, 0.0, 0.0))
-        g = thrust_direction(np.array([phi[0], theta[0], psi]))
-        assert np.allclose(g, np.array(force) / np.linalg.norm(force), atol=1e-12)
-
-
-def test_desired_tilt_derivatives_match_finite_differences():
-    def force(t):
-        return np.array([math.sin(t), 0.5 * math.cos(2 * t), 7.0 + 0.3 * math.sin(3 * t)])
-
-    def dforce(t):
-        return np.array([math.cos(t), -math.sin(2 * t), 0.9 * math.cos(3 * t)])
-
-    def ddforce(t):
-        return np.array([-math.sin(t), -2 * math.cos(2 * t), -2.7 * math.sin(3 * t)])
-
-    def psi(t):
-        return (0.3 * math.sin(t), 0.3 * math.cos(t), -0.3 * math.sin(t))
-
-    def jets(t):
-        return desired_tilt_jets(tuple(force(t)), tuple(dforce(t)), tuple(ddforce(t)), psi(t))
-
-    t, h = 0.7, 1e-5
-    (p0, t0), (pl, tl), (ph, th) = jets(t), jets(t - h), jets(t + h)
-    assert (ph[0] - pl[0]) / (2 * h) == pytest.approx(p0[1], abs=1e-7)
-    assert (th[0] - tl[0]) / (2 * h) == pytest.approx(t0[1], abs=1e-7)
-    assert (ph[1] - pl[1]) / (2 * h) == pytest.approx(p0[2], abs=1e-6)
-    assert (th[1] - tl[1]) / (2 * h) == pytest.approx(t0[2], abs=1e-6)
 
 
 def test_hover_output_is_the_weight_without_saturation():

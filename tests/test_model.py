@@ -1,5 +1,7 @@
 """Model of eq (1)-(4): G, Lambda and its derivative, allocation and its saturating inverse."""
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -10,9 +12,12 @@ from companion.model import (
     Allocation,
     ModelError,
     allocation_matrix,
+    body_acceleration,
+    body_rates,
     drag_force_nwu,
     euler_rate_matrix,
     euler_rate_matrix_dot,
+    euler_rates,
     euler_rates_from_body_rates,
     rotational_acceleration,
     state_kinematics,
@@ -136,3 +141,24 @@ def test_state_kinematics_gives_thrust_axis_and_drag_of_the_vector_functions(
     assert np.allclose(kin[12:16], [np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)])
     assert np.allclose(kin[16:19], thrust_direction(eta), atol=1e-12)
     assert np.allclose(kin[19:22], drag_force_nwu(np.array(drag), eta, vel), atol=1e-9)
+
+
+@settings(deadline=None, max_examples=100)
+@given(
+    st.tuples(st.floats(-1.0, 1.0), st.floats(-1.2, 1.2), st.floats(-3.0, 3.0)),
+    st.tuples(*[st.floats(-3.0, 3.0)] * 3),
+    st.tuples(*[st.floats(-3.0, 3.0)] * 3),
+)
+def test_plain_float_kinematics_are_the_euler_rate_matrices(euler, deta, ddeta):
+    phi, theta, _ = euler
+    trig = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta))
+    lam = euler_rate_matrix(np.array(euler))
+    lam_dot = euler_rate_matrix_dot(np.array(euler), np.array(deta))
+    omega = body_rates(trig, deta)
+    assert np.allclose(omega, lam @ np.array(deta), atol=1e-12)
+    assert np.allclose(euler_rates(trig, omega), deta, atol=1e-9)
+    assert np.allclose(
+        body_acceleration(trig, deta, ddeta),
+        lam @ np.array(ddeta) + lam_dot @ np.array(deta),
+        atol=1e-12,
+    )

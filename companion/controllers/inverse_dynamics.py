@@ -51,8 +51,6 @@ from companion.model import (
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
-__all__ = ["InverseDynamicsController", "InverseDynamicsGains", "desired_tilt_jets"]
-
 
 @dataclass(frozen=True)
 class InverseDynamicsGains:
