@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint
+from companion.control import ControlLaw, ControlOutput, ParameterEstimate, TrajectoryPoint
 from companion.identification import Identifier, IdentifierConfig, inertia_from_phi
 from companion.model import state_kinematics
 from companion.state import VehicleState
@@ -49,11 +49,10 @@ from companion.vehicle import Vehicle
 
 
 class AdaptiveController:
-    """Identification plus a control law; implements :class:`companion.control.Controller`.
+    """Identification plus a control law; implements :class:`companion.control.AdaptiveControl`.
 
     Args:
-        inner: the law; must offer ``update``, ``set_parameters(mass_kg, inertia_kg_m2)``,
-            ``estimate`` and ``omega_rad_s`` (the rotor speeds it commanded last).
+        inner: the law (:class:`companion.control.ControlLaw`).
         nominal: the initial belief (the identifier starts from it).
         identifier: identifier settings (defaults: the paper's lambda and P0).
         mass_only: identify M only.
@@ -70,7 +69,7 @@ class AdaptiveController:
 
     def __init__(
         self,
-        inner: Any,
+        inner: ControlLaw,
         nominal: Vehicle,
         identifier: IdentifierConfig | None = None,
         mass_only: bool = False,
@@ -99,13 +98,12 @@ class AdaptiveController:
         self.redesign_interval_s = float(redesign_interval_s)
         self.adopt_significance = float(adopt_significance)
         # a law whose re-parametrisation is expensive (a Riccati solve) says so
-        self._costly = bool(getattr(inner, "costly_redesign", False))
+        self._costly = bool(inner.costly_redesign)
         self._last_redesign_t = -float("inf")
-        # a law that takes the state's kinematics precomputed, on the identifier's drag
+        # the state's kinematics computed once for the identifier and the law, when both
+        # take them on the same drag coefficients
         self._kin_drag = tuple(self.identifier.drag_coefficients)
-        self._shares_kinematics = hasattr(inner, "update_kinematics") and tuple(
-            getattr(inner, "drag_coefficients", ())
-        ) == tuple(self.identifier.drag_coefficients)
+        self._shares_kinematics = tuple(inner.drag_coefficients) == self._kin_drag
         self._t = 0.0
         self.applied_input = bool(applied_input)
 

@@ -9,12 +9,15 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from companion.identification import Identifier
 
 
 @dataclass(slots=True)
@@ -216,7 +219,12 @@ class ControlOutput:
 
 
 class Controller(Protocol):
-    """A trajectory-tracking control law with its (possibly adaptive) parameter belief."""
+    """A trajectory-tracking control law with its (possibly adaptive) parameter belief:
+    everything the MAVLink runtime and the in-process harness use of a controller (and what
+    a controller plugged in with ``companion fly --controller module:factory`` offers)."""
+
+    identifier: Identifier | None
+    """The on-line identifier the controller flies with; None for fixed parameters."""
 
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
         """Compute the command for ``state`` against the reference ``ref``."""
@@ -225,6 +233,71 @@ class Controller(Protocol):
     def estimate(self) -> ParameterEstimate:
         """The belief about mass and inertia the controller flies on now."""
         ...
+
+    def identified(self) -> ParameterEstimate:
+        """The identifier's last good estimate, which may not be flown yet (the belief flown,
+        :meth:`estimate`, without an identifier)."""
+        ...
+
+
+class AdaptiveControl(Controller, Protocol):
+    """A controller that identifies on-line (:class:`companion.adaptive.AdaptiveController`)."""
+
+    identifier: Identifier
+
+    def observe(
+        self, state: VehicleState, torque_flu_n_m: Any, thrust_n: float, omega_rad_s: list[float]
+    ) -> bool:
+        """Feed the identifier one period the vehicle reports it applied (the attitude path,
+        built with ``applied_input=True``); True when an RLS iteration ran."""
+        ...
+
+    def set_parameters(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> None:
+        """Impose a belief; identification carries on."""
+        ...
+
+
+class ControlLaw(Controller, Protocol):
+    """What the adaptive wrapper needs of the law it wraps (both laws of
+    :mod:`companion.controllers` offer it)."""
+
+    costly_redesign: bool
+    """True when :meth:`set_parameters` is expensive, so that the wrapper paces small moves."""
+    omega_rad_s: list[float]
+    """The rotor speeds the law commanded last, rad/s (the identifier's rotor momentum)."""
+
+    @property
+    def drag_coefficients(self) -> tuple[float, float, float]:
+        """The F_res coefficients (N s^2/m^2, body FLU) of :meth:`update_kinematics`'s ``kin``."""
+        ...
+
+    def set_parameters(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> None:
+        """Fly on another mass and inertia from now on."""
+        ...
+
+    def update_kinematics(
+        self, state: VehicleState, ref: TrajectoryPoint, kin: tuple[float, ...]
+    ) -> ControlOutput:
+        """:meth:`update` with ``kin`` = :func:`companion.model.state_kinematics` of ``state``
+        on :attr:`drag_coefficients`, computed once by the caller."""
+        ...
+
+
+class FixedBelief:
+    """The part of :class:`ControlLaw` that a law without identification shares: it flies
+    on the mass and inertia of its last :meth:`set_parameters` (``_mass``, ``_inertia``)."""
+
+    identifier: None = None
+    _mass: float
+    _inertia: np.ndarray
+
+    def estimate(self) -> ParameterEstimate:
+        """The mass and inertia the law flies on."""
+        return ParameterEstimate(mass_kg=self._mass, inertia_kg_m2=self._inertia.copy())
+
+    def identified(self) -> ParameterEstimate:
+        """No identifier: the belief flown."""
+        return self.estimate()
 
 
 def max_collective_thrust_n(vehicle: Vehicle) -> float:

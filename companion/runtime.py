@@ -1151,7 +1151,7 @@ class FlightRuntime:
     def _report_identification(self, t_s: float, controller: Controller) -> None:
         """The identifier's estimate, confidence and health to the ground station
         (:mod:`companion.gcs_stream`); nothing for a controller without an identifier."""
-        ident = getattr(controller, "identifier", None)
+        ident = controller.identifier
         if ident is None:
             return
         est = ident.estimate()
@@ -1187,10 +1187,8 @@ class FlightRuntime:
     def _controller_estimate(self) -> ParameterEstimate | None:
         if self._flight_controller is None:
             return self._identified
-        # The identifier's own estimate when the controller exposes it (it may not be
-        # adopted by the law yet); otherwise the belief flown.
-        identified = getattr(self._flight_controller, "identified", None)
-        est = identified() if callable(identified) else self._flight_controller.estimate()
+        # The identifier's own estimate (it may not be adopted by the law yet)
+        est = self._flight_controller.identified()
         return est if estimate_is_finite(est) else self._identified
 
     def _identification_failsafe(

@@ -486,7 +486,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
             attitude.report(t, cmd, plant.omega_rad_s)
         if rec is not None:
             true_state = plant.state
-            ident = ctrl.identified() if config.adaptive else ctrl.estimate()
+            ident = ctrl.identified()
             p = ident.covariance if ident.covariance is not None else np.full((7, 7), np.nan)
             rec["t_s"].append(t - t_traj0)
             rec["ref_pos_nwu_m"].append(ref.pos_nwu_m)
@@ -510,7 +510,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
         advance(dt, np.array(cmd), True)
     max_err = math.sqrt(max_err)
 
-    ident = ctrl.identified() if config.adaptive else ctrl.estimate()
+    ident = ctrl.identified()
     summary: dict[str, Any] = {
         "rms_position_error_m": math.sqrt(sq_err / max(steps, 1)),
         "max_position_error_m": max_err,

@@ -94,6 +94,11 @@ class PointMassController:
             rate_target_flu_rad_s=np.zeros(3),
         )
 
+    identifier = None
+
+    def identified(self) -> ParameterEstimate:
+        return self.estimate()
+
     def estimate(self) -> ParameterEstimate:
         failed = self.fail_after is not None and self.updates > self.fail_after
         mass = self.vehicle.mass_kg

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint
+from companion.control import ControlOutput, FixedBelief, TrajectoryPoint
 from companion.controllers.laws import (
     collective_thrust,
     desired_acceleration,
@@ -87,8 +87,8 @@ class InverseDynamicsGains:
         return 2.0 * self.attitude_damping * self.attitude_rad_s
 
 
-class InverseDynamicsController:
-    """Eq (9)-(13) on a nominal vehicle; implements :class:`companion.control.Controller`.
+class InverseDynamicsController(FixedBelief):
+    """Eq (9)-(13) on a nominal vehicle; implements :class:`companion.control.ControlLaw`.
 
     Args:
         nominal: the belief: mass, inertia, geometry, k1, k2, motor inertia and limits, drag.
@@ -96,6 +96,9 @@ class InverseDynamicsController:
         use_drag: include the nominal F_res (eq 8, evaluated on the ground velocity; the
             wind is unknown) in the force A.
     """
+
+    costly_redesign = False
+    """:meth:`set_parameters` only stores the new belief."""
 
     def __init__(
         self,
@@ -130,10 +133,6 @@ class InverseDynamicsController:
         self._mass = float(mass_kg)
         self._inertia = np.array(inertia_kg_m2, dtype=float)
         self._I_flat = tuple(self._inertia.ravel().tolist())
-
-    def estimate(self) -> ParameterEstimate:
-        """The mass and inertia this controller flies on."""
-        return ParameterEstimate(mass_kg=self._mass, inertia_kg_m2=self._inertia.copy())
 
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
         """Eq (9)-(13) and the saturating inverse of eq (2) for one control period."""

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from companion.control import ControlOutput, ParameterEstimate, TrajectoryPoint, wrap_angle_rad
+from companion.control import ControlOutput, FixedBelief, TrajectoryPoint, wrap_angle_rad
 from companion.controllers.inverse_dynamics import InverseDynamicsGains
 from companion.controllers.laws import (
     collective_thrust,
@@ -45,7 +45,14 @@ from companion.controllers.laws import (
     state_feedback,
 )
 from companion.frames import unit_quat_from_euler
-from companion.model import Allocation, AllocationResult, body_acceleration, body_rates, euler_rates
+from companion.model import (
+    Allocation,
+    AllocationResult,
+    body_acceleration,
+    body_rates,
+    euler_rates,
+    state_kinematics,
+)
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
@@ -140,8 +147,8 @@ def lqr_gain(
     return k, np.linalg.eigvals(a - b @ k)
 
 
-class StateFeedbackController:
-    """Eq (14) with LQR gains; implements :class:`companion.control.Controller`."""
+class StateFeedbackController(FixedBelief):
+    """Eq (14) with LQR gains; implements :class:`companion.control.ControlLaw`."""
 
     costly_redesign = False
     """:meth:`set_parameters` is cheap for small moves (the feed-forward takes the new belief
@@ -200,17 +207,28 @@ class StateFeedbackController:
         self._K = tuple(map(tuple, k.tolist()))
         self.redesigns += 1
 
-    def estimate(self) -> ParameterEstimate:
-        """The mass and inertia the gains are designed for."""
-        return ParameterEstimate(mass_kg=self._mass, inertia_kg_m2=self._inertia.copy())
-
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
         """Eq (14) plus feed-forward, then the saturating inverse of eq (2)."""
+        return self.update_kinematics(state, ref, state_kinematics(state, self._drag))
+
+    @property
+    def drag_coefficients(self) -> tuple[float, float, float]:
+        """The nominal F_res coefficients (N s^2/m^2, body FLU); the thrust's feed-forward
+        uses the vertical one on the vertical velocity."""
+        return self._drag
+
+    def update_kinematics(
+        self, state: VehicleState, ref: TrajectoryPoint, kin: tuple[float, ...]
+    ) -> ControlOutput:
+        """:meth:`update` with ``kin`` = :func:`companion.model.state_kinematics` of
+        ``state`` on :attr:`drag_coefficients`, computed once by the caller (the adaptive
+        wrapper shares it with the identifier)."""
         M, g = self._mass, self._g
-        pos = px, py, pz = state.pos_nwu_m.tolist()
-        vel = vx, vy, vz = state.vel_nwu_m_s.tolist()
-        phi, theta, psi = state.euler_rad.tolist()
-        rate = state.rate_flu_rad_s.tolist()
+        pos, vel, rate, trig = kin[0:3], kin[3:6], kin[9:12], kin[12:16]
+        px, py, pz = pos
+        vx, vy, vz = vel
+        phi, theta, psi = kin[6:9]
+        cf, _, ct, _ = trig
         flat = ref.flat_nwu.tolist()
         rx, ry, rz, rvx, rvy, rvz, _, _, raz, jx, jy, jz, sx, sy, sz = flat
         yaw_ref = psi_r, dpsi_r, ddpsi_r = ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2
@@ -223,8 +241,7 @@ class StateFeedbackController:
             (M * sx, M * sy, M * sz),
             yaw_ref,
         )
-        cf, ct = cos(phi), cos(theta)
-        dphi, dtheta, dpsi = euler_rates((cf, sin(phi), ct, sin(theta)), rate)
+        dphi, dtheta, dpsi = euler_rates(trig, rate)
 
         # eq (14): errors, horizontal ones in the heading frame of the measured yaw
         cp, sp = cos(psi), sin(psi)
