@@ -25,6 +25,7 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 
 from companion import arguments
+from companion.controllers import CONTROLLER_NAMES
 
 DESCRIPTION = (
     "Fly the paper's figure-eight with the adaptive inverse-dynamics controller against "
@@ -53,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--controller",
-        choices=("inverse-dynamics", "state-feedback"),
+        choices=CONTROLLER_NAMES,
         default="inverse-dynamics",
         help="inverse-dynamics (eq 9-13) or state-feedback (eq 14)",
     )

@@ -22,6 +22,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 
 from companion import arguments
+from companion.controllers import CONTROLLER_NAMES
 
 DESCRIPTION = (
     "Fly the paper's figure-eight with an (adaptive) controller over MAVLink: heartbeat, "
@@ -30,7 +31,7 @@ DESCRIPTION = (
     "controller's belief."
 )
 
-CONTROLLERS = ("inverse-dynamics", "state-feedback")
+CONTROLLERS = CONTROLLER_NAMES
 DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate"}
 DISARMED_HEARTBEAT_WAIT_S = 3.0
 """How long --apply-rate-params waits for a heartbeat that says disarmed."""

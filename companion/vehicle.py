@@ -137,6 +137,10 @@ class Motor:
         return SPIN_SIGN[self.spin]
 
 
+PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
+"""What :meth:`Vehicle.with_param_error` can make wrong."""
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """A validated vehicle description (see the module docstring for the file format)."""
@@ -194,11 +198,29 @@ class Vehicle:
         _check_body(out.mass_kg, out.inertia_kg_m2, out.source)
         return out
 
-    def with_param_error(self, error: float) -> Vehicle:
-        """Mass and inertia scaled by (1 + error): the paper's wrong-parameter belief."""
+    def with_param_error(self, error: float, target: str = "all") -> Vehicle:
+        """The paper's wrong-parameter belief: mass and inertia scaled by (1 + error), or
+        only the part of them ``target`` names (:data:`PARAM_ERROR_TARGETS`: "mass", a
+        principal moment "Ix", "Iy", "Iz", or the "products" of inertia)."""
         if not math.isfinite(error) or error <= -1.0:
             raise VehicleFileError("param_error", f"must be finite and > -1, got {error}")
-        return self.with_body(self.mass_kg * (1 + error), self.inertia_kg_m2 * (1 + error))
+        scale = 1.0 + error
+        mass, inertia = self.mass_kg, np.array(self.inertia_kg_m2, dtype=float)
+        if target == "all":
+            mass, inertia = mass * scale, inertia * scale
+        elif target == "mass":
+            mass *= scale
+        elif target in ("Ix", "Iy", "Iz"):
+            k = "xyz".index(target[1])
+            inertia[k, k] *= scale
+        elif target == "products":
+            diag = np.diag(np.diag(inertia))
+            inertia = diag + (inertia - diag) * scale
+        else:
+            raise VehicleFileError(
+                "param_error_target", f"must be one of {PARAM_ERROR_TARGETS}, got {target!r}"
+            )
+        return self.with_body(mass, inertia)
 
     def with_motor_curves(self, curves: Mapping[int, MotorCurve]) -> Vehicle:
         """The same vehicle with the thrust curves of the given motors (by index) replaced."""

@@ -13,6 +13,7 @@ import time
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+from companion.controllers import CONTROLLER_NAMES  # noqa: E402
 from sitl.harness import FlightConfig, run_flight  # noqa: E402
 
 TARGET_RATIO = 20.0
@@ -24,7 +25,7 @@ def main() -> int:
     args = parser.parse_args()
     duration = 2.0 if args.smoke else 30.0
     ok_all = True
-    for controller in ("inverse-dynamics", "state-feedback"):
+    for controller in CONTROLLER_NAMES:
         cpu0 = time.process_time()
         s = run_flight(FlightConfig(controller=controller, adaptive=True, duration_s=duration,
                                     turbulence="moderate", param_error=0.3)).summary  # fmt: skip

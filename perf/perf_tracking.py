@@ -39,6 +39,7 @@ import warnings
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any, NamedTuple
 
+from companion.controllers import CONTROLLER_NAMES
 from companion.vehicle import (
     FAMILY,
     VehicleFileError,
@@ -51,7 +52,7 @@ from sitl.harness import STARTS, FlightConfig, run_flight
 
 TARGET_RATIO = 1.25
 SEED = 3
-CONTROLLERS = ("inverse-dynamics", "state-feedback")
+CONTROLLERS = CONTROLLER_NAMES
 UDP_FLIGHT_TIMEOUT_S = 600.0
 SATURATION_NOTE_S = 0.05
 """Axes not delivered for longer than this are printed beside the flight's ratio."""

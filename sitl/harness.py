@@ -66,6 +66,7 @@ from companion.state import VehicleState
 from companion.takeoff import Takeoff
 from companion.trajectory import FigureEight
 from companion.vehicle import (
+    PARAM_ERROR_TARGETS,
     Vehicle,
     VehicleFileError,
     default_nominal_path,
@@ -79,7 +80,6 @@ from sitl.wind import PRESET_W20_KT, Wind, WindConfig
 OUTPUTS = ("motors", "attitude")
 MOTOR_OUTPUTS = ("none", KIND_PWM, KIND_RPM)
 STARTS = ("hover", "takeoff")
-PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 
 
 P_OFFDIAG_ENTRIES = ((0, 1), (0, 5), (3, 5), (1, 2))
@@ -216,30 +216,6 @@ class FlightResult:
     series: dict[str, np.ndarray] | None = field(default=None)
 
 
-def nominal_with_error(nominal: Vehicle, error: float, target: str) -> Vehicle:
-    """The nominal belief with mass and/or inertia scaled by (1 + error)."""
-    scale = 1.0 + error
-    mass, inertia = nominal.mass_kg, np.array(nominal.inertia_kg_m2, dtype=float)
-    if target == "all":
-        mass, inertia = mass * scale, inertia * scale
-    elif target == "mass":
-        mass *= scale
-    elif target in ("Ix", "Iy", "Iz"):
-        k = "xyz".index(target[1])
-        inertia[k, k] *= scale
-    elif target == "products":
-        diag = np.diag(np.diag(inertia))
-        inertia = diag + (inertia - diag) * scale
-    else:
-        raise HarnessError(f"unknown param_error_target {target!r}")
-    try:
-        return nominal.with_body(mass, inertia)
-    except VehicleFileError as exc:
-        raise HarnessError(
-            f"param_error {error} on {target} gives a non-physical body: {exc}"
-        ) from exc
-
-
 def _body(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
     return {"mass_kg": float(mass_kg), "inertia_kg_m2": np.asarray(inertia_kg_m2).tolist()}
 
@@ -351,11 +327,14 @@ def flight_trajectory(config: FlightConfig) -> FigureEight:
 
 def flight_nominal(config: FlightConfig) -> Vehicle:
     """The companion's belief in a flight of ``config`` (nominal file with the error)."""
-    return nominal_with_error(
-        load_vehicle(config.nominal_path or default_nominal_path()),
-        config.param_error,
-        config.param_error_target,
-    )
+    nominal = load_vehicle(config.nominal_path or default_nominal_path())
+    try:
+        return nominal.with_param_error(config.param_error, config.param_error_target)
+    except VehicleFileError as exc:
+        raise HarnessError(
+            f"param_error {config.param_error} on {config.param_error_target} gives a "
+            f"non-physical body: {exc}"
+        ) from exc
 
 
 def run_flight(config: FlightConfig) -> FlightResult:

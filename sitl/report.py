@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.controllers import CONTROLLER_NAMES
 from companion.plotting import log_limits, positive_or_nan
 from companion.progress import Progress
 from sitl.harness import P_OFFDIAG_ENTRIES, FlightConfig, FlightResult, run_flight
@@ -164,7 +165,7 @@ def evaluate_claims(
     ]
     curves = error_curves(rows)
     lo, hi = EFFECTIVE_RANGE
-    for controller in ("inverse-dynamics", "state-feedback"):
+    for controller in CONTROLLER_NAMES:
         adaptive = curves.get((controller, True))
         fixed = curves.get((controller, False))
         ratio = effectiveness_ratio(adaptive, lo, hi) if adaptive else None
@@ -241,7 +242,7 @@ def reference_configs(base: FlightConfig, reference_error: float) -> dict[str, F
             record=True,
         )
     }
-    for controller in ("inverse-dynamics", "state-feedback"):
+    for controller in CONTROLLER_NAMES:
         for error in EARLY_ERRORS:
             configs[f"early/{controller}/{error:+.2f}"] = replace(
                 base,
@@ -465,15 +466,14 @@ def build_report(
             if progress is not None:
                 progress.advance(text=f"flew {name}")
     early = {}
-    for controller in ("inverse-dynamics", "state-feedback"):
+    for controller in CONTROLLER_NAMES:
         for error in EARLY_ERRORS:
             s = results[f"early/{controller}/{error:+.2f}"].series
             early[(controller, error)] = rms_over_window(
                 s["t_s"], position_error_norm(s), 0.0, EARLY_WINDOW_S
             )
     aggressive = {
-        c: results[f"aggressive/{c}"].summary["rms_position_error_m"]
-        for c in ("inverse-dynamics", "state-feedback")
+        c: results[f"aggressive/{c}"].summary["rms_position_error_m"] for c in CONTROLLER_NAMES
     }
     reference = results["reference"]
     claims = evaluate_claims(rows, reference.summary, early, aggressive)

@@ -17,12 +17,13 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
+from companion.controllers import CONTROLLER_NAMES
 from companion.progress import Progress
 from sitl.harness import FlightConfig, run_flight
 
 DEFAULT_ERRORS = tuple(round(-0.4 + 0.1 * i, 2) for i in range(13))
 """-40 % .. +80 % in 10 % steps, as the paper's Figs. 8-9."""
-CONTROLLERS = ("inverse-dynamics", "state-feedback")
+CONTROLLERS = CONTROLLER_NAMES
 PARAMETER_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 
 

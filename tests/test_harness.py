@@ -12,7 +12,7 @@ from companion.vehicle import (
     load_vehicle,
     save_vehicle,
 )
-from sitl.harness import FlightConfig, HarnessError, nominal_with_error, run_flight
+from sitl.harness import FlightConfig, HarnessError, flight_nominal, run_flight
 
 REQUIRED = (
     "rms_position_error_m", "max_position_error_m", "sim_s", "wall_s", "identified", "truth",
@@ -80,13 +80,10 @@ def test_state_feedback_flies_the_eight():
     assert s["rms_position_error_m"] < 0.02
 
 
-def test_param_error_targets_one_parameter():
-    nominal = load_vehicle(default_nominal_path())
-    v = nominal_with_error(nominal, 0.2, "Ix")
-    assert v.inertia_kg_m2[0, 0] == pytest.approx(1.2 * nominal.inertia_kg_m2[0, 0])
-    assert v.mass_kg == nominal.mass_kg and v.inertia_kg_m2[2, 2] == nominal.inertia_kg_m2[2, 2]
+def test_a_param_error_making_a_non_physical_body_is_a_clear_error():
+    config = FlightConfig(param_error=1.5, param_error_target="Iz")  # the triangle inequality
     with pytest.raises(HarnessError, match="non-physical"):
-        nominal_with_error(nominal, 1.5, "Iz")  # violates the triangle inequality
+        flight_nominal(config)
 
 
 def test_bad_configuration_is_a_clear_error():

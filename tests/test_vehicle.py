@@ -266,3 +266,15 @@ def test_an_unknown_motor_key_is_named_with_its_motor(tmp_path):
     path.write_text(text, encoding="utf-8")
     with pytest.raises(VehicleFileError, match=r"motor\[\d\]\.spinn: unknown key; did you mean"):
         load_vehicle(path)
+
+
+def test_param_error_targets_one_parameter():
+    nominal = load_vehicle(default_nominal_path())
+    v = nominal.with_param_error(0.2, "Ix")
+    assert v.inertia_kg_m2[0, 0] == pytest.approx(1.2 * nominal.inertia_kg_m2[0, 0])
+    assert v.mass_kg == nominal.mass_kg and v.inertia_kg_m2[2, 2] == nominal.inertia_kg_m2[2, 2]
+    products = nominal.with_param_error(-0.5, "products").inertia_kg_m2
+    assert products[0, 1] == pytest.approx(0.5 * nominal.inertia_kg_m2[0, 1])
+    assert products[1, 1] == nominal.inertia_kg_m2[1, 1]
+    with pytest.raises(VehicleFileError, match="param_error_target"):
+        nominal.with_param_error(0.1, "Ixx")
