@@ -34,7 +34,6 @@ from typing import TextIO
 import serial
 
 from bench import protocol as p
-from bench.deadline import DeadlineScheduler
 from bench.errors import (
     ArmingRefusedError,
     BenchError,
@@ -49,6 +48,7 @@ from bench.errors import (
     TerminatedError,
     WatchdogTrippedError,
 )
+from bench.pacing import PacedLoop
 
 BAUD = 115200
 READ_TIMEOUT_S = 0.01
@@ -441,7 +441,7 @@ class BenchClient:
                 return
 
     def _keep_loop(self) -> None:
-        sched = DeadlineScheduler(self.keepalive_s, self._clock)
+        sched = PacedLoop(self.keepalive_s, self._clock)
         seq = 0
         while not self._closing.is_set() and self._fault is None:
             sched.wait()
@@ -535,7 +535,7 @@ class BenchClient:
         if motor != self.active_motor:
             self.commanded_us = self.limits.pwm_min_us
         step = max(1, int(self.limits.slew_us_s * RAMP_PERIOD_S))
-        sched = DeadlineScheduler(RAMP_PERIOD_S, self._clock)
+        sched = PacedLoop(RAMP_PERIOD_S, self._clock)
         current = self.commanded_us
         while True:
             delta = pwm_us - current
