@@ -314,11 +314,7 @@ class FlightRuntime:
             p = sample(t)
             if shift == 0.0:
                 return p
-            # A copy with the heading shifted, without the frozen dataclass's per-field
-            # __init__: this runs every control period.
-            out = object.__new__(TrajectoryPoint)
-            out.__dict__.update(p.__dict__, yaw_rad=p.yaw_rad + shift)
-            return out
+            return p.with_yaw(p.yaw_rad + shift)
 
         self._follow(fn, t_s, float(self.trajectory.duration_s))
         if self._flight_controller is None:
@@ -787,7 +783,7 @@ class FlightRuntime:
     def _report_identification(self, t_s: float, controller: Controller) -> None:
         """The identifier's estimate, confidence and health to the ground station
         (:mod:`companion.gcs_stream`); nothing for a controller without an identifier."""
-        ident = getattr(controller, "identifier", None)
+        ident = controller.identifier
         if ident is None:
             return
         est = ident.estimate()
@@ -823,10 +819,8 @@ class FlightRuntime:
     def _controller_estimate(self) -> ParameterEstimate | None:
         if self._flight_controller is None:
             return self._identified
-        # The identifier's own estimate when the controller exposes it (it may not be
-        # adopted by the law yet); otherwise the belief flown.
-        identified = getattr(self._flight_controller, "identified", None)
-        est = identified() if callable(identified) else self._flight_controller.estimate()
+        # The identifier's own estimate (it may not be adopted by the law yet)
+        est = self._flight_controller.identified()
         return est if estimate_is_finite(est) else self._identified
 
     def _identification_failsafe(
