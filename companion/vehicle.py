@@ -89,11 +89,6 @@ class VehiclePlausibilityWarning(UserWarning):
     """
 
 
-PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
-"""What :meth:`Vehicle.with_param_error` can scale: mass and inertia, the mass, one principal
-moment of inertia, or the products of inertia."""
-
-
 class VehicleFileError(CompanionError):
     """A vehicle file is missing, unreadable or has an entry out of range; names the entry."""
 
@@ -142,6 +137,10 @@ class Motor:
     def spin_sign(self) -> int:
         """+1 for ccw (angular momentum along +z body), -1 for cw."""
         return SPIN_SIGN[self.spin]
+
+
+PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
+"""What :meth:`Vehicle.with_param_error` can make wrong."""
 
 
 @dataclass(frozen=True)
@@ -202,27 +201,27 @@ class Vehicle:
         return out
 
     def with_param_error(self, error: float, target: str = "all") -> Vehicle:
-        """Parameters scaled by (1 + error): mass and inertia (``target`` "all", the paper's
-        wrong-parameter belief), the mass, one principal moment ("Ix", "Iy", "Iz") or the
-        products of inertia ("products"); see :data:`PARAM_ERROR_TARGETS`."""
+        """The paper's wrong-parameter belief: mass and inertia scaled by (1 + error), or
+        only the part of them ``target`` names (:data:`PARAM_ERROR_TARGETS`: "mass", a
+        principal moment "Ix", "Iy", "Iz", or the "products" of inertia)."""
         if not math.isfinite(error) or error <= -1.0:
             raise VehicleFileError("param_error", f"must be finite and > -1, got {error}")
-        if target not in PARAM_ERROR_TARGETS:
-            raise VehicleFileError(
-                "param_error_target", f"must be one of {PARAM_ERROR_TARGETS}, got {target!r}"
-            )
         scale = 1.0 + error
         mass, inertia = self.mass_kg, np.array(self.inertia_kg_m2, dtype=float)
         if target == "all":
             mass, inertia = mass * scale, inertia * scale
         elif target == "mass":
             mass *= scale
+        elif target in ("Ix", "Iy", "Iz"):
+            k = "xyz".index(target[1])
+            inertia[k, k] *= scale
         elif target == "products":
             diag = np.diag(np.diag(inertia))
             inertia = diag + (inertia - diag) * scale
         else:
-            k = "xyz".index(target[1])
-            inertia[k, k] *= scale
+            raise VehicleFileError(
+                "param_error_target", f"must be one of {PARAM_ERROR_TARGETS}, got {target!r}"
+            )
         return self.with_body(mass, inertia)
 
     def with_motor_curves(self, curves: Mapping[int, MotorCurve]) -> Vehicle:

@@ -214,19 +214,6 @@ class FlightResult:
     series: dict[str, np.ndarray] | None = field(default=None)
 
 
-def nominal_with_error(nominal: Vehicle, error: float, target: str) -> Vehicle:
-    """The nominal belief with ``target`` (see :data:`PARAM_ERROR_TARGETS`) scaled by
-    (1 + error), through :meth:`Vehicle.with_param_error`."""
-    if target not in PARAM_ERROR_TARGETS:
-        raise HarnessError(f"unknown param_error_target {target!r}")
-    try:
-        return nominal.with_param_error(error, target)
-    except VehicleFileError as exc:
-        raise HarnessError(
-            f"param_error {error} on {target} gives a non-physical body: {exc}"
-        ) from exc
-
-
 def _body(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
     return {"mass_kg": float(mass_kg), "inertia_kg_m2": np.asarray(inertia_kg_m2).tolist()}
 
@@ -332,11 +319,14 @@ def flight_trajectory(config: FlightConfig) -> FigureEight:
 
 def flight_nominal(config: FlightConfig) -> Vehicle:
     """The companion's belief in a flight of ``config`` (nominal file with the error)."""
-    return nominal_with_error(
-        load_vehicle(config.nominal_path or default_nominal_path()),
-        config.param_error,
-        config.param_error_target,
-    )
+    nominal = load_vehicle(config.nominal_path or default_nominal_path())
+    try:
+        return nominal.with_param_error(config.param_error, config.param_error_target)
+    except VehicleFileError as exc:
+        raise HarnessError(
+            f"param_error {config.param_error} on {config.param_error_target} gives a "
+            f"non-physical body: {exc}"
+        ) from exc
 
 
 def run_flight(config: FlightConfig) -> FlightResult:
@@ -408,8 +398,8 @@ def run_flight(config: FlightConfig) -> FlightResult:
                                 "P_diag", "P_offdiag", "saturated", "motor_command", "healthy",
                                 *MEASURED_SERIES)}  # fmt: skip
     motor_map = MotorCommandMap(nominal)
-    new_state = object.__new__
     measure_plant = sensors.measure_plant
+    euler_of = frames.euler_from_unit_quat
     plant_inputs = plant.measurement_inputs
     sample = traj.sample
     flight_update = ctrl.update
@@ -423,14 +413,12 @@ def run_flight(config: FlightConfig) -> FlightResult:
         # the true position (for the tracking error) from the plant's own floats
         tx, ty, tz = plant_inputs()[7:10]
         meas = measure_plant(plant)
-        # VehicleState without the frozen dataclass's per-field __setattr__ (a hot path)
-        state = new_state(VehicleState)
-        state.__dict__.update(
-            t_s=t,
-            pos_nwu_m=meas.pos_nwu_m,
-            vel_nwu_m_s=meas.vel_nwu_m_s,
-            euler_rad=np.array(frames.euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
-            rate_flu_rad_s=meas.gyro_flu_rad_s,
+        state = VehicleState(
+            t,
+            meas.pos_nwu_m,
+            meas.vel_nwu_m_s,
+            np.array(euler_of(*meas.quat_nwu_flu.tolist())),
+            meas.gyro_flu_rad_s,
         )
         # off the ground on the nominal law, then the flight law identifies the climb
         if update is not flight_update and takeoff.flight_law_takes_over(t, meas.pos_nwu_m):
@@ -461,7 +449,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
             attitude.report(t, cmd, plant.omega_rad_s)
         if rec is not None:
             true_state = plant.state
-            ident = ctrl.identified() if config.adaptive else ctrl.estimate()
+            ident = ctrl.identified()
             p = ident.covariance if ident.covariance is not None else np.full((7, 7), np.nan)
             rec["t_s"].append(t - t_traj0)
             rec["ref_pos_nwu_m"].append(ref.pos_nwu_m)
@@ -485,7 +473,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
         advance(dt, np.array(cmd), True)
     max_err = math.sqrt(max_err)
 
-    ident = ctrl.identified() if config.adaptive else ctrl.estimate()
+    ident = ctrl.identified()
     summary: dict[str, Any] = {
         "rms_position_error_m": math.sqrt(sq_err / max(steps, 1)),
         "max_position_error_m": max_err,

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
+from companion.controllers import CONTROLLER_NAMES
 from companion.progress import Progress
 from companion.vehicle import PARAM_ERROR_TARGETS
 from sitl.errors import SweepError
@@ -24,7 +25,7 @@ from sitl.harness import FlightConfig, run_flight
 
 DEFAULT_ERRORS = tuple(round(-0.4 + 0.1 * i, 2) for i in range(13))
 """-40 % .. +80 % in 10 % steps, as the paper's Figs. 8-9."""
-CONTROLLERS = ("inverse-dynamics", "state-feedback")
+CONTROLLERS = CONTROLLER_NAMES
 
 
 @dataclass(frozen=True)
