@@ -41,10 +41,3 @@ def pack_esc_status(
 ) -> bytes:
     """ESC_STATUS's full payload (before MAVLink 2 trims its trailing zeros)."""
     return ESC_STATUS_STRUCT.pack(time_usec, *rpm, *voltage_v, *current_a, index)
-
-
-def unpack_esc_status(payload: bytes) -> tuple[int, int, tuple[int, ...]]:
-    """(index, time_usec, rpm x4) of a payload, zero-padded to full length as MAVLink 2 does."""
-    full = payload[: ESC_STATUS_STRUCT.size].ljust(ESC_STATUS_STRUCT.size, b"\x00")
-    fields = ESC_STATUS_STRUCT.unpack(full)
-    return fields[13], fields[0], tuple(fields[1:5])

@@ -142,19 +142,6 @@ def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[flo
     ]
 
 
-def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[float]:
-    """:func:`euler_from_quat` of a unit quaternion in plain floats (no numpy overhead): the
-    fast path for callers that convert every control period (the SITL's telemetry, the
-    in-process harness). Pinned equal to :func:`euler_from_quat` by a property test."""
-    s = 2.0 * (qw * qy - qz * qx)
-    s = -1.0 if s < -1.0 else (1.0 if s > 1.0 else s)
-    return [
-        math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)),
-        math.asin(s),
-        math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)),
-    ]
-
-
 def rotation_from_quat(q: np.ndarray) -> np.ndarray:
     """Body-to-inertial rotation matrix of a quaternion (w, x, y, z); need not be unit."""
     w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)

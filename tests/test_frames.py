@@ -73,10 +73,11 @@ def test_inertia_flip_changes_xy_and_xz_sign_only(vals):
 
 @settings(max_examples=300, deadline=None)
 @given(st.tuples(*[st.floats(-1.0, 1.0)] * 4).filter(lambda q: sum(v * v for v in q) > 1e-3))
-def test_euler_from_unit_quat_fast_path_equals_euler_from_quat(q):
+def test_euler_from_unit_quat_agrees_with_the_rotation_matrix_of_the_quaternion(q):
     unit = np.array(q) / np.linalg.norm(q)
     w, x, y, z = unit
     # away from gimbal lock, where roll and yaw are atan2 of two near-zero numbers
     assume(abs(2.0 * (w * y - z * x)) < 0.999)
     fast = frames.euler_from_unit_quat(*unit.tolist())
-    assert np.allclose(fast, frames.euler_from_quat(unit), rtol=0.0, atol=1e-12)
+    rot = frames.rotation_from_quat(unit)
+    assert np.allclose(fast, frames.euler_from_rotation(rot), rtol=0.0, atol=1e-9)

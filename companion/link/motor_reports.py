@@ -8,7 +8,8 @@ from typing import Any
 
 from pymavlink import mavutil
 
-from companion.esc_status import ESC_STATUS_CRC_EXTRA, ESC_STATUS_ID, unpack_esc_status
+from companion import wire
+from companion.esc_status import ESC_STATUS_ID
 
 mavlink = mavutil.mavlink
 
@@ -18,28 +19,22 @@ US_PER_S = 1_000_000
 MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
 """Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
 _ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
-_V2_HEADER_LEN = 10
+_ESC_STATUS_LAYOUTS = {wire.ESC_STATUS.id: wire.ESC_STATUS}
 
 
 def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
     """(source system, report) of a raw unsigned MAVLink 2 ESC_STATUS frame with ESCs 1-4;
-    None for anything else or a bad checksum."""
-    n = len(frame)
-    if n < _V2_HEADER_LEN + 2 or frame[0] != mavlink.PROTOCOL_MARKER_V2 or frame[2] & 1:
+    None for anything else or a bad checksum (decoded by :func:`companion.wire.decode_frame`)."""
+    decoded = wire.decode_frame(frame, _ESC_STATUS_LAYOUTS)
+    if decoded is None:
         return None
-    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != ESC_STATUS_ID:
-        return None
-    if frame[1] != n - _V2_HEADER_LEN - 2:
-        return None
-    crc = mavutil.x25crc(bytes(frame[1 : n - 2]))
-    crc.accumulate(bytes([ESC_STATUS_CRC_EXTRA]))
-    if crc.crc != frame[n - 2] | (frame[n - 1] << 8):
-        return None
-    index, t_us, rpm = unpack_esc_status(bytes(frame[_V2_HEADER_LEN : n - 2]))
+    _, system, _, fields = decoded
+    # wire order: time_usec, rpm x4, voltage x4, current x4, index
+    index, t_us, rpm = fields[13], fields[0], fields[1:5]
     if index != 0 or t_us <= 0:
         return None
     values = (float(rpm[0]), float(rpm[1]), float(rpm[2]), float(rpm[3]))
-    return frame[5], MotorReport("ESC_STATUS", "rpm", t_us / US_PER_S, values)
+    return system, MotorReport("ESC_STATUS", "rpm", t_us / US_PER_S, values)
 
 
 @dataclass(frozen=True)
