@@ -7,13 +7,15 @@ for ``udpout`` port 0, not at all (the heartbeats go nowhere). These checks say 
 
 from __future__ import annotations
 
+from companion.errors import CompanionError
+
 PORT_MAX = 65535
 LISTENING_KINDS = ("udpin", "udp", "tcpin")
 SENDING_KINDS = ("udpout", "udpbcast", "tcp")
 NETWORK_KINDS = LISTENING_KINDS + SENDING_KINDS
 
 
-class ConnectUrlError(ValueError):
+class ConnectUrlError(CompanionError, ValueError):
     """A ``--connect`` URL that cannot name a MAVLink link; the message quotes it."""
 
 

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from companion.errors import CompanionError
+
 os.environ.setdefault("MAVLINK20", "1")
 
 from companion import arguments
@@ -37,7 +39,16 @@ EXIT_SITL_FAILED = 1
 DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate", "--out": "--out-dir"}
 
 
-class DemoError(RuntimeError):
+def make_folder(path: Path) -> None:
+    """Create the output folder (and its parents); a :class:`DemoError` naming it when it
+    cannot be."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DemoError(f"cannot create {path}: {exc.strerror or exc}") from exc
+
+
+class DemoError(CompanionError, RuntimeError):
     """The SITL could not be started."""
 
 
@@ -314,27 +325,27 @@ def write_plots(table_path: Path, out_dir: Path, truth: Any) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion demo``."""
-    from companion.flightlog import FlightLog, FlightLogError
-    from companion.fly_cli import InputError, finite_or_none, fly, link_signing, summary_lines
-    from companion.link import ConnectError, Link
-    from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
+    from companion.flightlog import FlightLog
+    from companion.fly_cli import finite_or_none, fly, link_signing, summary_lines
+    from companion.link import Link
+    from companion.vehicle import default_truth_path, load_vehicle
 
     try:
         truth = load_vehicle(args.truth or default_truth_path())
         signing = link_signing(args.signing_key)
-    except (VehicleFileError, InputError) as exc:
+    except CompanionError as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return 1
     out_dir = Path(args.out_dir)
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        make_folder(out_dir)
         log = FlightLog(out_dir / "flight", sim_time=True)
-    except (OSError, FlightLogError) as exc:
+    except CompanionError as exc:
         print(f"companion demo: cannot write to {out_dir}: {exc}", file=sys.stderr)
         return 1
     try:
         link = Link("udpin:127.0.0.1:0", log=log, signing=signing)
-    except ConnectError as exc:
+    except CompanionError as exc:
         log.close()
         print(f"companion demo: {exc}", file=sys.stderr)
         return 1
@@ -367,7 +378,7 @@ def run(args: argparse.Namespace) -> int:
     except DemoError as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return EXIT_SITL_FAILED
-    except InputError as exc:
+    except CompanionError as exc:
         print(f"companion demo: {exc}", file=sys.stderr)
         return 1
     finally:

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.errors import CompanionError
+
 FLUSH_INTERVAL_S = 0.05
 """Longest time written data stays in the process's buffers (the guarantee is 0.1 s)."""
 
@@ -62,7 +64,7 @@ TABLE_COLUMNS: tuple[str, ...] = (
 )
 
 
-class FlightLogError(OSError):
+class FlightLogError(CompanionError, OSError):
     """A log file cannot be created or written."""
 
 

@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from companion.errors import CompanionError
+
 os.environ.setdefault("MAVLINK20", "1")
 
 from companion import arguments
@@ -180,11 +182,11 @@ def link_signing(path: str | None) -> Any:
     a bad key file is an :class:`InputError`."""
     if not path:
         return None
-    from companion.signing import LinkSigning, SigningKeyError, load_key
+    from companion.signing import LinkSigning, load_key
 
     try:
         return LinkSigning(load_key(path))
-    except SigningKeyError as exc:
+    except CompanionError as exc:
         raise InputError(str(exc)) from exc
 
 
@@ -200,11 +202,11 @@ def _factory(name: str, output: str) -> Any:
         return build
     module_name, sep, attr = name.partition(":")
     if not sep or not module_name or not attr:
-        raise ValueError(f"--controller must be one of {', '.join(CONTROLLERS)} or MODULE:FACTORY")
+        raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)} or MODULE:FACTORY")
     try:
         return getattr(importlib.import_module(module_name), attr)
     except (ImportError, AttributeError) as exc:
-        raise ValueError(f"--controller {name}: {exc}") from exc
+        raise InputError(f"--controller {name}: {exc}") from exc
 
 
 def _applied_factory(name: str) -> Any:
@@ -233,7 +235,7 @@ def trajectory_for(duration_s: float | None, size_m: float, period_s: float, alt
         return base
     laps = (duration_s - base.hold_s - base.ramp_s) / period_s
     if not math.isfinite(laps) or laps * period_s < base.ramp_s:
-        raise ValueError(
+        raise InputError(
             f"--duration {duration_s:g} s is too short: at least {base.hold_s + 2 * base.ramp_s:g} s"
         )
     return FigureEight(size_m=size_m, period_s=period_s, altitude_m=altitude_m, laps=laps)
@@ -298,17 +300,16 @@ def fly(
     ``truth`` (a Vehicle) only adds the comparison to the result; the controller never sees
     it. ``link`` is an already open :class:`~companion.link.Link` (``--connect`` is then
     ignored, and the link is not logged unless it was opened with the log)."""
-    from companion.flightlog import FlightLog, FlightLogError
-    from companion.link import AUTOPILOT_AUTO, ConnectError, Link
-    from companion.runtime import FlightConfig, FlightRuntime, RuntimeConfigError
-    from companion.trajectory import TrajectoryError
-    from companion.vehicle import VehicleFileError, default_nominal_path, load_vehicle
+    from companion.flightlog import FlightLog
+    from companion.link import AUTOPILOT_AUTO, Link
+    from companion.runtime import FlightConfig, FlightRuntime
+    from companion.vehicle import default_nominal_path, load_vehicle
 
     try:
         nominal = load_vehicle(args.nominal or default_nominal_path())
         if args.param_error:
             nominal = nominal.with_param_error(args.param_error)
-    except VehicleFileError as exc:
+    except CompanionError as exc:
         raise InputError(str(exc)) from exc
     try:
         factory = _factory(args.controller, args.output)
@@ -324,13 +325,13 @@ def fly(
             motor_outputs=getattr(args, "motor_outputs", "auto"),
             motor_output_rate_hz=getattr(args, "motor_output_rate", 250.0),
         )
-    except (ValueError, TrajectoryError, RuntimeConfigError) as exc:
+    except CompanionError as exc:
         raise InputError(str(exc)) from exc
     log = None
     if args.log and link is None:
         try:
             log = FlightLog(args.log, sim_time=args.lockstep)
-        except FlightLogError as exc:
+        except CompanionError as exc:
             raise InputError(str(exc)) from exc
     if link is None:
         try:
@@ -340,7 +341,7 @@ def fly(
                 log=log,
                 signing=link_signing(getattr(args, "signing_key", None)),
             )
-        except (ConnectError, InputError) as exc:
+        except CompanionError as exc:
             if log is not None:
                 log.close()
             raise InputError(str(exc)) from exc
@@ -372,7 +373,7 @@ def fly(
     return report.exit_code, result
 
 
-class InputError(Exception):
+class InputError(CompanionError):
     """Bad options or files: reported as one line, exit code 1."""
 
 
@@ -388,7 +389,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:
         code, result = fly(args)
-    except InputError as exc:
+    except CompanionError as exc:
         print(f"companion fly: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if path:
@@ -421,8 +422,6 @@ def proposed_rate_gains(
 def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
     """Set the proposed rate gains on the vehicle, each read back, once it has landed and
     disarmed; what was set (or why not) for the result."""
-    from companion.link import LinkError
-    from companion.rate_params import RateParamsError
 
     done: dict[str, Any] = {"applied": {}, "error": None}
     vehicle = link.vehicle
@@ -443,7 +442,7 @@ def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
             )
             for name, value in gains.items():
                 done["applied"][name] = link.set_param(name, value)
-        except (RateParamsError, LinkError, ValueError) as exc:
+        except CompanionError as exc:
             done["error"] = str(exc)
     if done["error"]:
         print(f"companion fly: rate parameters not applied: {done['error']}", file=sys.stderr)
@@ -454,7 +453,7 @@ def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
     """Write the rate-loop gains scaled to the identified inertia (companion.rate_params)
     for the flight's stack; returns what was done, for the result (a problem is said on
     stderr in one line and nothing is written)."""
-    from companion.rate_params import RateParamsError, parameter_file_text
+    from companion.rate_params import write_parameter_file
 
     ident = result.get("identified")
     stack = result.get("autopilot", "px4")
@@ -466,10 +465,9 @@ def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
             result.get("identifier_healthy"),
             result["nominal"]["inertia_kg_m2"],
         )
-        with open(path, "w", encoding="utf-8") as fh:
-            fh.write(parameter_file_text(stack, gains))
+        write_parameter_file(path, stack, gains)
         done["written"] = True
-    except (RateParamsError, OSError) as exc:
+    except CompanionError as exc:
         done["reason"] = str(exc)
     if not done["written"]:
         print(f"companion fly: rate parameters not written: {done['reason']}", file=sys.stderr)

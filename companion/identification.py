@@ -94,6 +94,7 @@ import scipy.linalg
 from scipy.linalg import lapack
 
 from companion.control import ParameterEstimate
+from companion.errors import CompanionError
 from companion.model import state_kinematics
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
@@ -134,7 +135,7 @@ _Z_CHUNK_FLOATS = _N_Z * 25
 periods, 0.1 s at 250 Hz."""
 
 
-class IdentificationError(ValueError):
+class IdentificationError(CompanionError, ValueError):
     """Bad identifier settings or regression data of the wrong shape."""
 
 

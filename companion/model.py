@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.errors import CompanionError
 from companion.frames import rotation_from_euler
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
@@ -37,7 +38,7 @@ range): well above rounding, well below anything a pilot would notice."""
 _new = object.__new__
 
 
-class ModelError(ValueError):
+class ModelError(CompanionError, ValueError):
     """The model cannot be evaluated (singular Euler rates, singular allocation)."""
 
 

@@ -42,6 +42,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
+from companion.errors import CompanionError
 from companion.identification import IdentifierConfig
 from companion.model import allocation_matrix
 from companion.vehicle import MOTOR_COUNT, Vehicle
@@ -59,7 +60,7 @@ _HISTORY = 64
 """Motor-output reports kept for interpolation (a quarter second at 250 Hz)."""
 
 
-class MotorOutputError(ValueError):
+class MotorOutputError(CompanionError, ValueError):
     """Motor outputs of the wrong shape or kind."""
 
 

@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
+from companion.errors import CompanionError
+
 STACK_PX4 = "px4"
 STACK_ARDUPILOT = "ardupilot"
 AXES = ("roll", "pitch", "yaw")
@@ -43,7 +45,7 @@ airframe, is then the likely culprit."""
 MAV_PARAM_TYPE_REAL32 = 9
 
 
-class RateParamsError(ValueError):
+class RateParamsError(CompanionError, ValueError):
     """Bad inertia, an unknown stack, or a scale outside :data:`RATIO_LIMITS`."""
 
 
@@ -121,6 +123,16 @@ def parameter_file_text(stack: str, gains: Mapping[str, float]) -> str:
     if stack == STACK_ARDUPILOT:
         return format_mission_planner_parm(gains)
     raise RateParamsError(f"stack must be {STACK_PX4} or {STACK_ARDUPILOT}, got {stack!r}")
+
+
+def write_parameter_file(path: str, stack: str, gains: Mapping[str, float]) -> None:
+    """Write :func:`parameter_file_text` to ``path``; :class:`RateParamsError` naming the
+    file when it cannot be written."""
+    try:
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(parameter_file_text(stack, gains))
+    except OSError as exc:
+        raise RateParamsError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
 
 def parse_parameter_file(text: str) -> dict[str, float]:

@@ -16,11 +16,13 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from companion.errors import CompanionError
+
 TIME_TOLERANCE_S = 1e-6
 """Slack when comparing times: telemetry stamped in whole milliseconds lands on deadlines."""
 
 
-class SchedulerError(ValueError):
+class SchedulerError(CompanionError, ValueError):
     """A scheduler was configured or fed with an impossible value."""
 
 

@@ -33,6 +33,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from companion.errors import CompanionError
+
 KEY_BYTES = 32
 KEY_HEX_DIGITS = 2 * KEY_BYTES
 SIGNATURE_BYTES = 6
@@ -50,7 +52,7 @@ PRIVATE_MODE_MASK = stat.S_IRWXG | stat.S_IRWXO
 _TIMESTAMP = struct.Struct("<IH")
 
 
-class SigningKeyError(ValueError):
+class SigningKeyError(CompanionError, ValueError):
     """A signing key file is missing, malformed or readable by others."""
 
 

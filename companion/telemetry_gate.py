@@ -24,6 +24,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from companion.errors import CompanionError
 from companion.state import VehicleState
 
 TWO_PI = 2.0 * math.pi
@@ -31,6 +32,10 @@ ANGLE_SLACK_RAD = 1e-6
 """Euler angles may pass their range by this much (float conversions at the wrap)."""
 ROLL_YAW_BOUND_RAD = math.pi + ANGLE_SLACK_RAD
 PITCH_BOUND_RAD = math.pi / 2 + ANGLE_SLACK_RAD
+
+
+class GateLimitsError(CompanionError, ValueError):
+    """A gate limit that is not a finite positive number."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +60,7 @@ class GateLimits:
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"GateLimits.{name} must be finite and > 0, got {value!r}")
+                raise GateLimitsError(f"GateLimits.{name} must be finite and > 0, got {value!r}")
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.control import Trajectory, TrajectoryPoint
+from companion.errors import CompanionError
 
 __all__ = [
     "FigureEight",
@@ -36,7 +37,7 @@ __all__ = [
 ]
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(CompanionError, ValueError):
     """A trajectory was built with impossible settings."""
 
 

@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from companion.errors import CompanionError
+
 SCHEMA_VERSION = 1
 MOTOR_COUNT = 4
 SPIN_SIGN = {"ccw": 1, "cw": -1}
@@ -87,7 +89,7 @@ class VehiclePlausibilityWarning(UserWarning):
     """
 
 
-class VehicleFileError(ValueError):
+class VehicleFileError(CompanionError, ValueError):
     """A vehicle file is missing, unreadable or has an entry out of range; names the entry."""
 
     def __init__(self, entry: str, message: str, source: str | None = None) -> None:

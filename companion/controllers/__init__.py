@@ -9,12 +9,13 @@ from __future__ import annotations
 from typing import Any
 
 from companion.control import Controller
+from companion.errors import CompanionError
 from companion.vehicle import Vehicle
 
 CONTROLLER_NAMES = ("inverse-dynamics", "state-feedback")
 
 
-class ControllerConfigError(ValueError):
+class ControllerConfigError(CompanionError, ValueError):
     """An unknown controller name or option."""
 
 

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from pymavlink import mavutil
 
+from companion.errors import CompanionError
+
 mavlink = mavutil.mavlink
 
 
-class LinkError(RuntimeError):
+class LinkError(CompanionError, RuntimeError):
     """Base of every error of the MAVLink link."""
 
 
@@ -56,7 +58,11 @@ class ParamMismatchError(ParamTimeoutError):
     """A parameter the vehicle reads back with another value than the one set."""
 
 
-class UnknownAutopilotError(ValueError):
+class RequestError(LinkError, ValueError):
+    """A request the link cannot send (too many COMMAND_LONG params, a bad parameter name)."""
+
+
+class UnknownAutopilotError(LinkError, ValueError):
     """An autopilot choice other than auto, px4 or ardupilot."""
 
 

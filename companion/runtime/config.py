@@ -5,16 +5,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from companion.errors import CompanionError
 from companion.link import (
     AUTOPILOT_AUTO,
     AUTOPILOT_CHOICES,
 )
-from companion.runtime.motor_feed import MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_OFF
 from companion.takeoff import SETTLE_S, TAKEOFF_MIN_S, TAKEOFF_SPEED_M_S
 from companion.telemetry_gate import GateLimits
 
 OUTPUT_MOTORS = "motors"
 OUTPUT_ATTITUDE = "attitude"
+MOTOR_OUTPUTS_AUTO = "auto"
+MOTOR_OUTPUTS_OFF = "off"
 
 
 EXIT_OK = 0
@@ -30,7 +32,7 @@ SLOW_TELEMETRY_HZ = 2.0
 DEFAULT_GATE = GateLimits()
 
 
-class RuntimeConfigError(ValueError):
+class RuntimeConfigError(CompanionError, ValueError):
     """The flight was configured with impossible settings."""
 
 
