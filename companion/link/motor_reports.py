@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,6 +16,8 @@ mavlink = mavutil.mavlink
 US_PER_S = 1_000_000
 
 
+MOTOR_COUNT = 4
+"""The motors a report is read for (a quadrotor's)."""
 MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
 """Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
 _ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
@@ -36,10 +39,8 @@ def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] |
     if crc.crc != frame[n - 2] | (frame[n - 1] << 8):
         return None
     index, t_us, rpm = unpack_esc_status(bytes(frame[_V2_HEADER_LEN : n - 2]))
-    if index != 0 or t_us <= 0:
-        return None
-    values = (float(rpm[0]), float(rpm[1]), float(rpm[2]), float(rpm[3]))
-    return frame[5], MotorReport("ESC_STATUS", "rpm", t_us / US_PER_S, values)
+    report = motor_report("ESC_STATUS", "rpm", t_us, rpm[:MOTOR_COUNT]) if index == 0 else None
+    return None if report is None else (frame[5], report)
 
 
 @dataclass(frozen=True)
@@ -59,30 +60,37 @@ class MotorReport:
     values: tuple[float, float, float, float]
 
 
+def motor_report(
+    message: str, kind: str, time_usec: int, values: Sequence[float]
+) -> MotorReport | None:
+    """The report of motors 1-4 (``values``, motor order) stamped ``time_usec`` on the
+    vehicle's clock; None without a time or with a value that is not finite."""
+    v1, v2, v3, v4 = values
+    t_s = time_usec / US_PER_S
+    # A sum is finite only when every term is.
+    if t_s <= 0.0 or not math.isfinite(v1 + v2 + v3 + v4):
+        return None
+    return MotorReport(message, kind, t_s, (float(v1), float(v2), float(v3), float(v4)))
+
+
+def actuator_output_report(fields: Sequence[Any]) -> MotorReport | None:
+    """The report of an ACTUATOR_OUTPUT_STATUS in its wire-order fields (time_usec, active,
+    actuator[32], as its unpacker gives them); None with fewer than four active outputs."""
+    if fields[1] < MOTOR_COUNT:
+        return None
+    return motor_report("ACTUATOR_OUTPUT_STATUS", "pwm", fields[0], fields[2:6])
+
+
 def motor_report_from_message(msg: Any, mtype: str) -> MotorReport | None:
     """The report a motor-output message carries; None for one that says nothing about
     motors 1-4 (fewer than four active outputs, another port or ESC batch, no time)."""
-    t_s = float(msg.time_usec) / US_PER_S
     if mtype == "ACTUATOR_OUTPUT_STATUS":
-        if msg.active < 4:
-            return None
-        values = tuple(float(v) for v in msg.actuator[:4])
-        kind = "pwm"
-    elif mtype == "SERVO_OUTPUT_RAW":
+        return actuator_output_report((msg.time_usec, msg.active, *msg.actuator[:MOTOR_COUNT]))
+    if mtype == "SERVO_OUTPUT_RAW":
         if msg.port != 0:
             return None
-        values = (
-            float(msg.servo1_raw),
-            float(msg.servo2_raw),
-            float(msg.servo3_raw),
-            float(msg.servo4_raw),
-        )
-        kind = "pwm"
-    else:
-        if msg.index != 0:
-            return None
-        values = tuple(float(v) for v in msg.rpm[:4])
-        kind = "rpm"
-    if t_s <= 0.0 or not all(math.isfinite(v) for v in values):
+        servos = (msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw)
+        return motor_report(mtype, "pwm", msg.time_usec, servos)
+    if msg.index != 0:
         return None
-    return MotorReport(mtype, kind, t_s, values)  # type: ignore[arg-type]
+    return motor_report(mtype, "rpm", msg.time_usec, msg.rpm[:MOTOR_COUNT])

@@ -26,6 +26,7 @@ from companion.link.errors import (
     LinkError,
     ParamMismatchError,
     ParamTimeoutError,
+    RequestError,
     VehicleNotFoundError,
     command_name,
     error_for_result,
@@ -44,9 +45,11 @@ from companion.link.framing import (
 )
 from companion.link.motor_reports import (
     _ESC_STATUS_UNKNOWN,
+    MOTOR_COUNT,
     MOTOR_REPORT_TYPES,
     US_PER_S,
     MotorReport,
+    actuator_output_report,
     esc_status_from_frame,
     motor_report_from_message,
 )
@@ -90,7 +93,6 @@ PARAM_FLOAT_TOLERANCE = 1e-6
 
 
 HIL_CONTROLS_COUNT = 16
-MOTOR_COUNT = 4
 _IDLE_12 = (0.0,) * (HIL_CONTROLS_COUNT - MOTOR_COUNT)
 
 
@@ -216,7 +218,8 @@ class Link:
         self._inbox: deque[Any] = deque()
         self.last_datagram_s = 0.0
         """How long handling the last datagram took (decode, states, log), s."""
-        # msg id -> (unpacker, full payload size, crc_extra byte, assembler input, type name)
+        # msg id -> (unpacker, full payload size, crc_extra byte, handler, type name); the
+        # handler takes the wire-order fields and returns a fresh state or None.
         self._fast_rx = {
             cls.id: (cls.unpacker, cls.unpacker.size, bytes([cls.crc_extra]), feed, cls.msgname)
             for cls, feed in (
@@ -225,6 +228,8 @@ class Link:
                     mavlink.MAVLink_local_position_ned_message,
                     self.telemetry.local_position_fields,
                 ),
+                # the motor path's echo, at the echo rate
+                (mavlink.MAVLink_actuator_output_status_message, self._on_actuator_outputs),
             )
         }
         if signing is not None:
@@ -542,11 +547,7 @@ class Link:
         elif mtype in MOTOR_REPORT_TYPES:
             report = motor_report_from_message(msg, mtype)
             if report is not None:
-                self._motor_reports.append(report)
-                if report.kind == "pwm":  # the echo the runtime checks obedience against
-                    self.vehicle.motor_outputs_pwm_us = report.values
-                    self.vehicle.motor_outputs_time_s = report.t_s
-                    self.vehicle.motor_output_reports += 1
+                self._on_motor_report(report)
         elif mtype == "COMMAND_ACK":
             self._on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
@@ -590,6 +591,21 @@ class Link:
         """Fresh states assembled since the last call, oldest first."""
         out, self._fresh = self._fresh, []
         return out
+
+    def _on_motor_report(self, report: MotorReport) -> None:
+        self._motor_reports.append(report)
+        if report.kind == "pwm":  # the echo the runtime checks obedience against
+            vehicle = self.vehicle
+            assert vehicle is not None
+            vehicle.motor_outputs_pwm_us = report.values
+            vehicle.motor_outputs_time_s = report.t_s
+            vehicle.motor_output_reports += 1
+
+    def _on_actuator_outputs(self, fields: tuple) -> None:
+        """An ACTUATOR_OUTPUT_STATUS from the vehicle, in wire-order fields (fast path)."""
+        report = actuator_output_report(fields)
+        if report is not None:
+            self._on_motor_report(report)
 
     def _on_esc_status_frame(self, frame: bytes | bytearray) -> None:
         decoded = esc_status_from_frame(frame)
@@ -682,7 +698,7 @@ class Link:
         """Send a COMMAND_LONG and return its :class:`PendingCommand`; :meth:`recv` settles
         it, :meth:`service` resends it. Unused params go as NaN, as the spec wants."""
         if len(params) > 7:
-            raise ValueError("COMMAND_LONG has 7 params")
+            raise RequestError("COMMAND_LONG has 7 params")
         full = tuple(float(p) for p in params) + (math.nan,) * (7 - len(params))
         previous = self._pending.get(command)
         if previous is not None:
@@ -736,7 +752,7 @@ class Link:
         """Send PARAM_REQUEST_READ for ``name`` (by name, index -1) and return its
         :class:`PendingParam`; :meth:`recv` settles it, :meth:`service` resends it."""
         if not name or len(name) > PARAM_ID_LEN:
-            raise ValueError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
+            raise RequestError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
         pending = PendingParam(
             name=name, timeout_s=timeout_s, retries=retries, deadline_s=self.clock() + timeout_s
         )
@@ -778,7 +794,7 @@ class Link:
         read back; :class:`ParamTimeoutError` without one, :class:`ParamMismatchError` when
         the vehicle kept another value (a refusal or a clamp)."""
         if not name or len(name) > PARAM_ID_LEN:
-            raise ValueError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
+            raise RequestError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
         pending = PendingParam(
             name=name, timeout_s=timeout_s, retries=retries, deadline_s=self.clock() + timeout_s
         )
