@@ -19,7 +19,6 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 
 from companion.flightlog import (
-    FLUSH_INTERVAL_S,
     TABLE_COLUMNS,
     FlightLog,
     FlightLogError,
@@ -191,9 +190,23 @@ def test_a_killed_writer_loses_at_most_the_last_tenth_of_a_second(tmp_path):
     last_on_disk = float(rows[-1]["t_s"]) - first
     # Everything written more than 0.1 s before the last report is on disk.
     assert last_on_disk >= last_reported - 0.1
-    assert FLUSH_INTERVAL_S <= 0.1
     packets = list(read_tlog(base.with_suffix(".tlog")))
     assert len(packets) >= len(rows) - 100
+
+
+def test_rows_reach_the_disk_within_a_tenth_of_a_second_of_the_callers_clock(tmp_path):
+    log = FlightLog(tmp_path / "flight")
+    try:
+        log.row(_row(0.0), 0.0)
+        log.poll(0.0)
+        log.row(_row(0.004), 0.004)
+        log.packet(_packets()[1], 1000.0, 0.004)
+        log.poll(0.1)
+        # read by another handle while the log is still open, as after a SIGKILL
+        assert [float(r["t_s"]) for r in read_table(tmp_path / "flight.csv")] == [0.0, 0.004]
+        assert len(list(read_tlog(tmp_path / "flight.tlog"))) == 1
+    finally:
+        log.close()
 
 
 @settings(max_examples=40, deadline=None)

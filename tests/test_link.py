@@ -44,7 +44,6 @@ from companion.link import (
     state_from_mavlink,
     x25_crc,
 )
-from companion.runtime import choose_motor_outputs
 from companion.signing import LinkSigning
 from sitl import wire
 
@@ -716,16 +715,6 @@ def test_esc_status_frames_round_trip(time_usec, rpm, seq):
     other = wire.pack_frame(mav, wire.ESC_STATUS, pack_esc_status(4, time_usec, rpm, [0.0] * 4,
                                                                   [0.0] * 4))  # fmt: skip
     assert esc_status_from_frame(other) is None  # ESCs 5-8
-
-
-def test_motor_report_choice_prefers_fast_pwm_then_measured_speeds():
-    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 250.0, "ESC_STATUS": 250.0}) == (
-        "ACTUATOR_OUTPUT_STATUS", "pwm")  # fmt: skip
-    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 50.0, "ESC_STATUS": 50.0}) == (
-        "ESC_STATUS", "rpm")  # fmt: skip
-    assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 50.0}) == ("SERVO_OUTPUT_RAW", "pwm")
-    assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 5.0, "ESC_STATUS": 10.0}) is None
-    assert choose_motor_outputs({}) is None
 
 
 @pytest.mark.parametrize(("kept", "ok"), [(0.12, True), (0.5, False)])

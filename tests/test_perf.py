@@ -4,6 +4,7 @@ import json
 import re
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,80 @@ MUST_MATCH = {
     "perf_tracking": [rf"(?m)^  {name}\s+3 takeoff\s+\d+\.\d\dx\s+\d+\.\d\dx$" for name in FAMILY],
 }
 """Regular expressions a script's smoke output must match."""
+NUMBER = r"([-+]?[0-9]*\.?[0-9]+(?:e[-+]?[0-9]+)?)"
+FIGURES: dict[str, list[tuple[str, Callable[[float], bool]]]] = {
+    # (a pattern with NUMBER for one printed figure, what that figure must satisfy); the
+    # judgements hold on a loaded machine: counts, simulated or deterministic figures, not
+    # wall-clock rates
+    "perf_bad_inputs": [
+        (rf"(?m)^tracebacks\s+{NUMBER}$", lambda v: v == 0),
+        (rf"(?m)^hangs\s+{NUMBER}$", lambda v: v == 0),
+        (rf"(?m)^clear errors naming input\s+{NUMBER}$", lambda v: v >= 1),
+    ],
+    "perf_bench_faults": [
+        (rf"motor stopped within 0\.5 s: {NUMBER} % of", lambda v: v == 100),
+    ],
+    "perf_bench_fit": [
+        (rf"worst fitted thrust error over the usable range: {NUMBER} %", lambda v: 0 <= v <= 2),
+    ],
+    "perf_companion_lockstep": [
+        (rf"real-time factor: {NUMBER}x", lambda v: v > 0),
+        (rf"the rest {NUMBER} us", lambda v: v > 0),
+        (rf"rms error {NUMBER} mm", lambda v: 0 < v < 20),  # lock-step: deterministic flight
+    ],
+    "perf_controller": [
+        (rf"motor commands: max difference {NUMBER}", lambda v: v == 0),
+        (rf"update median: {NUMBER} us", lambda v: v > 0),
+    ],
+    "perf_fuzz": [
+        (rf"crashes: {NUMBER}", lambda v: v == 0),
+        (rf"tracking rms: .* ratio {NUMBER}", lambda v: v <= 1.2),
+    ],
+    "perf_gcs_stream": [(rf"{NUMBER} Hz vehicle time", lambda v: v >= 2)],
+    "perf_harness": [
+        (
+            rf"inverse-dynamics adaptive, 2 s simulated in .*; {NUMBER}x on this process's CPU",
+            lambda v: v > 1,
+        ),
+    ],
+    "perf_plant": [
+        (rf"simulated 1\.0 s \({NUMBER} steps\)", lambda v: v == 1000),
+        (rf"cost per physics step: {NUMBER} us", lambda v: v > 0),
+    ],
+    "perf_sitl_lockstep": [
+        (rf"steps: {NUMBER}, simulated 1\.00 s", lambda v: v == 250),
+        (rf"server CPU per period: {NUMBER} us", lambda v: v > 0),
+    ],
+    "perf_sweep": [
+        (rf"points flown:\s+{NUMBER}", lambda v: v == 2),
+        (rf"vehicle seconds:\s+{NUMBER}", lambda v: v == 2.0),
+        (rf"throughput:\s+{NUMBER} vehicle-s/s", lambda v: v > 0),
+    ],
+    "perf_third_party": [
+        (rf"\({NUMBER}% of the attacker's\)", lambda v: v == 100),
+        (rf"signed accepted 50, lost {NUMBER}", lambda v: v == 0),
+    ],
+}
+"""Figures a script's smoke run must print, parsed, each with the judgement it must pass."""
+
+
+def figure(pattern: str, text: str) -> float:
+    """The number ``pattern`` captures in ``text`` (the first match)."""
+    match = re.search(pattern, text)
+    assert match, f"no {pattern!r} in:\n{text}"
+    return float(match.group(1))
+
+
+def test_every_benchmark_smoke_judges_a_printed_figure():
+    judged = set(MUST_PRINT) | set(MUST_MATCH) | set(FIGURES)
+    separate = {"perf_identification"}  # judged by its own tests below
+    assert {s.stem for s in SCRIPTS} - separate <= judged
+
+
+def test_a_figure_is_parsed_from_the_printed_line():
+    line = "tracking rms: clean 3.8 mm, fuzzed 3.9 mm, ratio 1.026  (target <= 1.2)  PASS"
+    assert figure(FIGURES["perf_fuzz"][1][0], line) == 1.026
+    assert figure(rf"max difference {NUMBER}", "max difference 0.0e+00") == 0.0
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
@@ -40,6 +115,9 @@ def test_benchmark_runs_in_smoke_mode(script):
         assert text in proc.stdout, proc.stdout
     for pattern in MUST_MATCH.get(script.stem, ()):
         assert re.search(pattern, proc.stdout), (pattern, proc.stdout)
+    for pattern, judge in FIGURES.get(script.stem, ()):
+        value = figure(pattern, proc.stdout)
+        assert judge(value), (pattern, value, proc.stdout)
 
 
 def test_chain_benchmark_smoke_calibrates_and_flies_within_its_bounds():

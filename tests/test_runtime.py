@@ -13,16 +13,14 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 from companion_fakes import FakeVehicle, PointMassController, Script, fly_runtime
 
-from companion.control import ParameterEstimate, TrajectoryPoint
+from companion.control import ParameterEstimate
 from companion.link import mavlink
 from companion.runtime import (
     EXIT_ABORTED,
     EXIT_FAILSAFE,
     EXIT_INTERRUPTED,
     EXIT_OK,
-    Brake,
     FlightConfig,
-    FlightRuntime,
     estimate_is_finite,
 )
 from companion.trajectory import FigureEight
@@ -141,25 +139,6 @@ def test_garbage_on_the_link_does_not_stop_the_flight():
     assert report.link["bad_packets"] > 10
 
 
-def test_brake_stops_a_moving_reference_smoothly():
-    start = TrajectoryPoint(
-        0.0, np.zeros(3), np.array([1.0, -0.5, 0.0]), np.array([0.2, 0, 0]), np.zeros(3),
-        np.zeros(3), 0.0, 0.4, 0.0,
-    )  # fmt: skip
-    brake = Brake(start, 1.0)
-    p0 = brake.sample(0.0)
-    np.testing.assert_allclose(p0.vel_nwu_m_s, start.vel_nwu_m_s, atol=1e-12)
-    np.testing.assert_allclose(p0.acc_nwu_m_s2, start.acc_nwu_m_s2, atol=1e-12)
-    end = brake.sample(1.0)
-    np.testing.assert_allclose(end.pos_nwu_m, [0.5, -0.25, 0.0], atol=1e-12)
-    np.testing.assert_allclose(end.vel_nwu_m_s, 0.0, atol=1e-12)
-    assert end.yaw_rate_rad_s == pytest.approx(0.0, abs=1e-12)
-    # velocity is the derivative of position
-    h = 1e-6
-    fd = (brake.sample(0.3 + h).pos_nwu_m - brake.sample(0.3 - h).pos_nwu_m) / (2 * h)
-    np.testing.assert_allclose(fd, brake.sample(0.3).vel_nwu_m_s, atol=1e-6)
-
-
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 @pytest.mark.parametrize("where", ["mass", "inertia", "covariance"])
 def test_a_non_finite_number_anywhere_in_an_estimate_is_caught(bad, where):
@@ -174,26 +153,3 @@ def test_a_non_finite_number_anywhere_in_an_estimate_is_caught(bad, where):
         cov[6, 3] = bad
     assert estimate_is_finite(ParameterEstimate(0.7, np.diag([0.01, 0.01, 0.02]), np.eye(7)))
     assert not estimate_is_finite(ParameterEstimate(mass, inertia, cov))
-
-
-def test_a_prefetched_reference_is_the_reference_the_tick_would_compute():
-    runtime = FlightRuntime(None, NOMINAL, EIGHT, PointMassController, FlightConfig())
-    asked = []
-
-    def sample(t_s):
-        asked.append(t_s)
-        return EIGHT.sample(t_s)
-
-    runtime._follow(sample, 10.0, EIGHT.duration_s)
-    runtime._prefetch_reference(11.0)  # the next state is expected at 11.004 s
-    t_next = 11004 / 1000.0  # as the link stamps states: whole milliseconds
-    ahead = runtime._reference(t_next)
-    assert len(asked) == 1  # served from the prefetch
-    direct = EIGHT.sample(t_next - 10.0)
-    np.testing.assert_array_equal(ahead.pos_nwu_m, direct.pos_nwu_m)
-    assert ahead.t_s == direct.t_s
-    # A state at another time gets its own point.
-    runtime._prefetch_reference(11.0)
-    other = runtime._reference(11.5)
-    assert len(asked) == 3
-    np.testing.assert_array_equal(other.pos_nwu_m, EIGHT.sample(1.5).pos_nwu_m)

@@ -43,8 +43,11 @@ it says so once and identifies the mass only.
 The reference helper at the top (:class:`Brake`) is pure.
 
 The package, one concept per module: :mod:`.flight` (:class:`FlightRuntime`, the
-coordinator), :mod:`.config`, :mod:`.phase`, :mod:`.references` (:class:`Brake`),
-:mod:`.finite`, :mod:`.motor_feed`, :mod:`.profiling` and :mod:`.report`.
+coordinator of the phase machine and the command handshake), :mod:`.config`, :mod:`.phase`,
+:mod:`.references` (:class:`Brake`, the landing descent, the follower), :mod:`.obedience`
+(the failsafe policy on what the vehicle reports), :mod:`.setpoints` (output encoding),
+:mod:`.motor_feed` (the attitude path's motor outputs), :mod:`.finite`, :mod:`.profiling`
+and :mod:`.report`.
 """
 
 from __future__ import annotations
@@ -56,6 +59,8 @@ from companion.runtime.config import (
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_UNTRUSTED,
+    MOTOR_OUTPUTS_AUTO,
+    MOTOR_OUTPUTS_OFF,
     OUTPUT_ATTITUDE,
     OUTPUT_MOTORS,
     SLOW_TELEMETRY_HZ,
@@ -77,11 +82,8 @@ from companion.runtime.flight import (
     LANDED_SPEED_M_S,
     MAX_WAIT_S,
     MS_PER_S,
-    NO_MOTOR_COMMANDS,
-    NO_P_DIAGONAL,
     TELEMETRY_CONTROL,
     TELEMETRY_SLOW,
-    AppliedControllerFactory,
     ControllerFactory,
     FlightRuntime,
 )
@@ -89,8 +91,7 @@ from companion.runtime.motor_feed import (
     FAST_MOTOR_OUTPUT_RATE_HZ,
     MIN_MOTOR_OUTPUT_RATE_HZ,
     MOTOR_OUTPUT_STALE_S,
-    MOTOR_OUTPUTS_AUTO,
-    MOTOR_OUTPUTS_OFF,
+    AppliedControllerFactory,
     choose_motor_outputs,
 )
 from companion.runtime.phase import (
@@ -99,12 +100,15 @@ from companion.runtime.phase import (
 )
 from companion.runtime.references import (
     Brake,
-    position_errors_m,
 )
 from companion.runtime.report import (
+    NO_P_DIAGONAL,
     FailsafeEvent,
     FlightReport,
     body_json,
+)
+from companion.runtime.setpoints import (
+    NO_MOTOR_COMMANDS,
 )
 
 __all__ = [
@@ -150,5 +154,4 @@ __all__ = [
     "choose_motor_outputs",
     "estimate_is_finite",
     "output_is_finite",
-    "position_errors_m",
 ]

@@ -13,19 +13,15 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from companion import frames
 from companion.connect_url import waiting_text
 from companion.control import (
-    SATURATION_AXES,
     Controller,
     ControlOutput,
-    MotorCommandMap,
     ParameterEstimate,
     Trajectory,
     TrajectoryPoint,
-    max_collective_thrust_n,
 )
-from companion.flightlog import FlightLog, table_line
+from companion.flightlog import FlightLog
 from companion.gcs_stream import EventWatch, IdentifierReport, StreamSchedule, named_values
 from companion.link import (
     PX4_PROFILE,
@@ -41,47 +37,40 @@ from companion.link import (
     preflight_verdict,
     resolve_autopilot,
 )
-from companion.motor_outputs import MotorOutputAligner, MotorOutputModel
 from companion.runtime.config import (
     EXIT_ABORTED,
     EXIT_FAILSAFE,
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_UNTRUSTED,
-    OUTPUT_ATTITUDE,
     OUTPUT_MOTORS,
     FlightConfig,
 )
 from companion.runtime.finite import estimate_is_finite, output_is_finite
 from companion.runtime.motor_feed import (
-    MIN_MOTOR_OUTPUT_RATE_HZ,
-    MOTOR_OUTPUT_STALE_S,
-    MOTOR_OUTPUTS_AUTO,
-    choose_motor_outputs,
+    AppliedControllerFactory,
+    MotorOutputFeed,
 )
+from companion.runtime.obedience import ObedienceWatch, Verdict, disobedience
 from companion.runtime.phase import AIRBORNE, Phase
-from companion.runtime.profiling import _cpu_times_s
-from companion.runtime.references import Brake
-from companion.runtime.report import FailsafeEvent, FlightReport
+from companion.runtime.profiling import TickProfile
+from companion.runtime.references import (
+    Brake,
+    ReferenceFollower,
+    at_rest,
+    landing_descent,
+    yaw_shifted,
+)
+from companion.runtime.report import FailsafeEvent, FlightReport, TrackingStats, table_row_line
+from companion.runtime.setpoints import SetpointSender
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.takeoff import Takeoff
 from companion.telemetry_gate import FollowMonitor, TelemetryGate
-from companion.trajectory import Transition, transition_duration_s
 from companion.vehicle import Vehicle, VehicleFileError
 
 ControllerFactory = Callable[[Vehicle, bool], Controller]
 """Builds a controller on a vehicle belief; the bool asks for the adaptive variant."""
-AppliedControllerFactory = Callable[[Vehicle, str], Controller]
-"""Builds the adaptive flight law whose identifier the runtime feeds with the vehicle's
-reported motor outputs of the given kind (``pwm`` or ``rpm``; see
-:meth:`companion.adaptive.AdaptiveController.observe`)."""
-
-
-NO_MOTOR_COMMANDS = [math.nan] * 4
-"""The table's motor commands on the attitude path (the vehicle allocates)."""
-NO_P_DIAGONAL = [math.nan] * 7
-"""The table's P diagonal for a controller without an identifier."""
 
 
 ECHO_HZ = 50.0
@@ -136,22 +125,15 @@ class FlightRuntime:
         self.report = FlightReport()
         self.phase = Phase.CONFIGURE
         self._airborne = False
-        self._offboard_checked: tuple[int, bool] | None = None
-        self._next_ref: tuple[float, TrajectoryPoint] | None = None
         period_ms = MS_PER_S / self.config.rate_hz
         # Prefetching needs the period in whole milliseconds (the telemetry's resolution).
-        self._period_ms = round(period_ms) if abs(period_ms - round(period_ms)) < 1e-9 else None
+        whole_ms = abs(period_ms - round(period_ms)) < 1e-9
+        self.references = ReferenceFollower(round(period_ms) if whole_ms else None)
         self._scheduler = DeadlineScheduler(1.0 / self.config.rate_hz)
         self._controller: Controller | None = None
         self._flight_controller: Controller | None = None
-        self._ref_fn: Callable[[float], TrajectoryPoint] | None = None
-        self._ref_t0 = 0.0
-        self._phase_end_s = math.inf
-        self._last_ref: TrajectoryPoint | None = None
         self._last_state: VehicleState | None = None
         self._last_state_wall = -math.inf
-        self._last_setpoint_wall = -math.inf
-        self._last_setpoint: Callable[[], None] | None = None
         self._pending: PendingCommand | None = None
         self._config_queue: list[tuple[int, float, bool]] = []
         self.profile: AutopilotProfile = PX4_PROFILE
@@ -161,26 +143,16 @@ class FlightRuntime:
         self._phase_start_s: float | None = None
         self._ground: VehicleState | None = None
         self._takeoff: Takeoff | None = None
+        self._yaw_shift_rad = 0.0
         self._landed_since: float | None = None
         self._interrupts = 0
         self._handled_interrupts = 0
         self._pending_event = ""
         self._gcs_schedule = StreamSchedule()
         self._gcs_events = EventWatch()
-        self._traj_err: list[float] = []
-        self._traj_sat: list[bool] = []
-        self._traj_sat_axes = [0] * len(SATURATION_AXES)
-        self._compute_us: list[float] = []
-        self._controller_us: list[float] = []
-        self._presend_us: list[float] = []
-        self._decode_us: list[float] = []
-        self._presend_wall = 0.0
-        self._motor_map = MotorCommandMap(nominal)
-        self._max_thrust_n = max_collective_thrust_n(nominal)
-        self._first_tick: tuple[float, float] | None = None
-        self._last_tick: tuple[float, float] | None = None
+        self.tracking = TrackingStats()
+        self.profiling = TickProfile()
         self._identified: ParameterEstimate | None = None
-        self._seen_offboard = False
         self._failsafe_land_sent = False
         self._disarm_at_s = math.inf
         self._touchdown_s = math.inf
@@ -188,24 +160,12 @@ class FlightRuntime:
         self._arm_accepted = False
         self._controller_error = ""
         self._prebuilt: dict[str, Controller] = {}
-        self._first_tick_cpu_s: tuple[float, float] | None = None
         self._freeze_gc = False
         self._gate = TelemetryGate(self.config.gate)
-        self._echo_check = FollowMonitor(expiring=not self.config.lockstep)
-        self._echoes_judged = (0, 0)
-        self._armed_seen = False
-        self._sys_states_judged = 0
-        self._hover_thrust_norm = min(
-            1.0, nominal.mass_kg * nominal.gravity_m_s2 / self._max_thrust_n
-        )
-        self.applied_factory = applied_factory
-        self._motor_watch = self._wants_motor_outputs()
-        # per motor-output message seen while streaming before arming: (count, first, last t)
-        self._motor_seen: dict[str, tuple[int, float, float]] = {}
-        self._aligner: MotorOutputAligner | None = None
-        self._motor_message = ""
-        self._motor_stopped_said = False
-        self._motor_since_s: float | None = None
+        follow = FollowMonitor(expiring=not self.config.lockstep)
+        self.setpoints = SetpointSender(link, nominal, self.config, follow, wall_clock)
+        self.obedience = ObedienceWatch(nominal, follow, self.config.output == OUTPUT_MOTORS)
+        self.motor_feed = MotorOutputFeed(nominal, self.config, applied_factory, self._say)
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -245,36 +205,6 @@ class FlightRuntime:
 
     # ----- references ----------------------------------------------------------------------
 
-    def _follow(self, fn: Callable[[float], TrajectoryPoint], t0: float, duration: float):
-        self._ref_fn = fn
-        self._ref_t0 = t0
-        self._phase_end_s = t0 + duration
-        self._next_ref = None
-
-    def _reference(self, t_s: float) -> TrajectoryPoint:
-        assert self._ref_fn is not None
-        ahead = self._next_ref
-        if ahead is not None and ahead[0] == t_s:
-            ref = ahead[1]
-        else:
-            ref = self._ref_fn(t_s - self._ref_t0)
-        self._next_ref = None
-        self._last_ref = ref
-        return ref
-
-    def _prefetch_reference(self, t_s: float) -> None:
-        """Sample the reference for the next period's expected state time now, after the
-        setpoint went out: the vehicle is busy then, and the next tick finds it ready.
-
-        The reference is a function of time only, so a prefetched point is the point the
-        tick would compute; a state at another time computes its own."""
-        step_ms = self._period_ms
-        if step_ms is None or self._ref_fn is None:
-            return
-        # The states' times are whole milliseconds over MS_PER_S (see link.state_from_fields).
-        t_next = (round(t_s * MS_PER_S) + step_ms) / MS_PER_S
-        self._next_ref = (t_next, self._ref_fn(t_next - self._ref_t0))
-
     def _start_takeoff(self, state: VehicleState) -> None:
         cfg = self.config
         takeoff = Takeoff.plan(
@@ -283,8 +213,8 @@ class FlightRuntime:
         )  # fmt: skip
         self._takeoff = takeoff
         self._ground = state
-        self._yaw_shift = takeoff.yaw_shift_rad
-        self._follow(takeoff.sample, state.t_s, takeoff.duration_s)
+        self._yaw_shift_rad = takeoff.yaw_shift_rad
+        self.references.follow(takeoff.sample, state.t_s, takeoff.duration_s)
         self._controller = self._take_prebuilt("takeoff") or self.factory(self.nominal, False)
         self._set_phase(Phase.TAKEOFF)
         end = np.round(takeoff.climb.end_nwu_m, 2)
@@ -306,21 +236,8 @@ class FlightRuntime:
         return self._prebuilt.pop(which, None)
 
     def _start_trajectory(self, t_s: float) -> None:
-        shift = getattr(self, "_yaw_shift", 0.0)
-
-        sample = self.trajectory.sample
-
-        def fn(t: float) -> TrajectoryPoint:
-            p = sample(t)
-            if shift == 0.0:
-                return p
-            # A copy with the heading shifted, without the frozen dataclass's per-field
-            # __init__: this runs every control period.
-            out = object.__new__(TrajectoryPoint)
-            out.__dict__.update(p.__dict__, yaw_rad=p.yaw_rad + shift)
-            return out
-
-        self._follow(fn, t_s, float(self.trajectory.duration_s))
+        fn = yaw_shifted(self.trajectory, self._yaw_shift_rad)
+        self.references.follow(fn, t_s, float(self.trajectory.duration_s))
         if self._flight_controller is None:
             self._start_flight_law()
         self._controller = self._flight_controller
@@ -335,103 +252,22 @@ class FlightRuntime:
 
     def _build_flight_law(self) -> Controller:
         """The flight law: fed with the reported motor outputs when they are used."""
-        aligner = self._aligner
-        if aligner is not None and self.applied_factory is not None:
-            return self.applied_factory(self.nominal, aligner.kind)
+        kind = self.motor_feed.kind
+        if kind is not None and self.motor_feed.applied_factory is not None:
+            return self.motor_feed.applied_factory(self.nominal, kind)
         return self.factory(self.nominal, self.config.adaptive)
 
     # ----- motor outputs (the attitude path's identification) --------------------------------
 
-    def _wants_motor_outputs(self) -> bool:
-        cfg = self.config
-        return (
-            cfg.output == OUTPUT_ATTITUDE
-            and cfg.adaptive
-            and cfg.motor_outputs == MOTOR_OUTPUTS_AUTO
-        )
-
-    def _take_motor_reports(self, states: list[VehicleState]) -> None:
-        """Buffer the states and motor-output reports for the identifier, or (while streaming
-        before arming) count the reports to judge their rate."""
-        reports = self.link.take_motor_reports()
-        aligner = self._aligner
-        if aligner is not None:
-            for st in states:
-                aligner.add_state(st.t_s, st)
-            for r in reports:
-                if r.message == self._motor_message:
-                    aligner.add_report(r.t_s, r.values)
-            return
-        if self.phase is not Phase.PRESTREAM:
-            return
-        seen = self._motor_seen
-        for r in reports:
-            n, t0, t1 = seen.get(r.message, (0, r.t_s, r.t_s))
-            seen[r.message] = (n + 1, min(t0, r.t_s), max(t1, r.t_s))
-
-    def _decide_motor_outputs(self) -> None:
-        """After streaming before arming: identify from the motor outputs if they come fast
-        enough, else say once that the attitude path identifies the mass only."""
-        self._motor_watch = False
-        rates = {
-            message: ((n - 1) / (t1 - t0) if n >= 2 and t1 > t0 else 0.0)
-            for message, (n, t0, t1) in self._motor_seen.items()
-        }
-        choice = choose_motor_outputs(rates)
-        info: dict[str, Any] = {"rates_hz": rates, "used": False}
-        self.report.extra["motor_outputs"] = info
-        if choice is None or self.applied_factory is None:
-            if choice is not None:
-                why = "the controller cannot take them"
-            else:
-                came = ", ".join(f"{m} at {r:.0f} Hz" for m, r in rates.items()) or "none came"
-                why = f"none at {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz or more ({came})"
-            self._say(f"motor outputs not used: {why}; identifying the mass only")
-            return
-        message, kind = choice
-        try:
-            flight = self.applied_factory(self.nominal, kind)
-        except Exception as exc:  # a law that cannot be built so: mass only, as without
-            self._say(f"motor outputs not used: {type(exc).__name__}: {exc}; mass only")
-            return
-        self._prebuilt["flight"] = flight
-        self._aligner = MotorOutputAligner(MotorOutputModel(self.nominal), kind)
-        self._motor_message = message
-        info.update(used=True, kind=kind, message=message, rate_hz=rates[message])
-        self._say(
-            f"motor outputs: {message} at {rates[message]:.0f} Hz; "
-            "identifying mass and inertia from them"
-        )
-
-    def _feed_identifier(self, controller: Controller, t_s: float) -> None:
-        """The periods the motor outputs cover now, to the flight law's identifier."""
-        aligner = self._aligner
-        assert aligner is not None
-        ready = aligner.take_ready()
-        latest = aligner.latest_report_s
-        if not self._motor_stopped_said and (latest is None or t_s - latest > MOTOR_OUTPUT_STALE_S):
-            self._motor_stopped_said = True
-            last = "none yet" if latest is None else f"the last at {latest:.3f} s"
-            self._say(f"motor outputs stopped at {t_s:.3f} s ({last}): "
-                      "identification waits for them")  # fmt: skip
-            self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
-        if controller is not self._flight_controller:
-            return  # the nominal take-off law: the flight law identifies from its start
-        observe = controller.observe  # type: ignore[attr-defined]
-        for s in ready:
-            observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
-
     def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
-        if self._ref_fn is not None:
-            return self._reference(t_s)
-        s = self._last_state
-        assert s is not None
-        zero = np.zeros(3)
-        return TrajectoryPoint(t_s, s.pos_nwu_m, zero, zero, zero, zero, s.euler_rad[2], 0, 0)
+        if self.references.fn is not None:
+            return self.references.at(t_s)
+        assert self._last_state is not None
+        return at_rest(self._last_state)
 
     def _start_hold(self, t_s: float) -> None:
         brake = Brake(self._current_ref_point(t_s), self.config.brake_s)
-        self._follow(brake.sample, t_s, self.config.brake_s + self.config.hold_s)
+        self.references.follow(brake.sample, t_s, self.config.brake_s + self.config.hold_s)
         self._set_phase(Phase.HOLD)
 
     def _landing_controller(self) -> Controller:
@@ -447,18 +283,11 @@ class FlightRuntime:
         if self._ground is None:
             return
         cfg = self.config
-        brake = Brake(self._current_ref_point(t_s), cfg.brake_s)
-        stop = brake.end_pos_nwu_m
         ground_z = float(self._ground.pos_nwu_m[2]) - cfg.land_below_ground_m
-        end = np.array([stop[0], stop[1], ground_z])
-        duration = transition_duration_s(stop[2] - ground_z, cfg.descent_speed_m_s, 1.0)
-        yaw = brake.end_yaw_rad
-        descent = Transition(tuple(stop), tuple(end), duration, yaw, yaw)
-
-        def fn(t: float) -> TrajectoryPoint:
-            return brake.sample(t) if t < cfg.brake_s else descent.sample(t - cfg.brake_s)
-
-        self._follow(fn, t_s, cfg.brake_s + duration)
+        fn, duration = landing_descent(
+            self._current_ref_point(t_s), ground_z, cfg.brake_s, cfg.descent_speed_m_s
+        )
+        self.references.follow(fn, t_s, duration)
         self._controller = controller or self._landing_controller()
         self._landed_since = None
         self._set_phase(Phase.LANDING)
@@ -530,26 +359,14 @@ class FlightRuntime:
         return True
 
     def _check_obeys(self, state: VehicleState, ref: TrajectoryPoint) -> bool:
-        """Airborne: the vehicle is where the commands take it (not tilted beyond
-        ``max_tilt_rad``, within ``max_tracking_error_m`` of the reference); False after the
-        failsafe when it is not."""
+        """Airborne: the vehicle is where the commands take it; False after the failsafe
+        when it is not (:func:`~companion.runtime.obedience.disobedience`)."""
         cfg = self.config
-        roll, pitch, _ = state.euler_rad.tolist()
-        tilt = math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))
-        if tilt > cfg.max_tilt_rad:
-            self._distrust(
-                "not following commands",
-                f"tilt {math.degrees(tilt):.0f} deg beyond {math.degrees(cfg.max_tilt_rad):.0f}",
-            )
-            return False
-        error = math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist())
-        if error > cfg.max_tracking_error_m:
-            self._distrust(
-                "not following commands",
-                f"{error:.2f} m from the reference (at most {cfg.max_tracking_error_m:g} m)",
-            )
-            return False
-        return True
+        judgement = disobedience(state, ref, cfg.max_tilt_rad, cfg.max_tracking_error_m)
+        if judgement is None:
+            return True
+        self._distrust(judgement.kind, judgement.detail)
+        return False
 
     def _advance_commands(self) -> None:
         if self.phase is Phase.PREFLIGHT:
@@ -641,89 +458,20 @@ class FlightRuntime:
 
     # ----- setpoints -----------------------------------------------------------------------
 
-    def _send_idle(self, state: VehicleState | None) -> None:
-        self._echo_check.forget()
-        t = 0.0 if state is None else state.t_s
-        armed = self.link.vehicle is not None and self.link.vehicle.armed
-        if self.config.output == OUTPUT_MOTORS:
-
-            def send() -> None:
-                self.link.send_actuator_controls(t, np.zeros(4), armed, self.config.lockstep)
-        else:
-            yaw = 0.0 if state is None else float(state.euler_rad[2])
-            q = frames.quat_from_euler(np.array([0.0, 0.0, yaw]))
-
-            def send() -> None:
-                self.link.send_attitude_target(t, q, np.zeros(3), 0.0)
-
-        self._emit(send)
-
-    def _send_level_hold(self, state: VehicleState | None) -> None:
-        """Level attitude at the nominal hover thrust: what the motor path sends while no
-        fresh state arrives (the vehicle's own attitude loop keeps it upright; a per-motor
-        command from an old state could flip it)."""
-        self._echo_check.forget()
-        t = 0.0 if state is None else state.t_s
-        yaw = 0.0 if state is None else float(state.euler_rad[2])
-        q = frames.quat_from_euler(np.array([0.0, 0.0, yaw]))
-        thrust = self._hover_thrust_norm
-        link = self.link
-
-        def send() -> None:
-            link.send_attitude_target(t, q, np.zeros(3), thrust)
-
-        self._emit(send)
-
-    def _send_output(self, out: ControlOutput) -> tuple[list[float], float]:
-        cfg = self.config
-        link = self.link
-        # normalized_thrust of companion.control, on plain floats.
-        thrust_norm = out.thrust_n / self._max_thrust_n
-        thrust_norm = 0.0 if thrust_norm < 0.0 else (1.0 if thrust_norm > 1.0 else thrust_norm)
-        if cfg.output == OUTPUT_MOTORS:
-            cmds = self._motor_map.commands(out.motor_thrust_n)
-            self._echo_check.sent_motors(cmds, out.t_s)
-            t_s, lockstep = out.t_s, cfg.lockstep
-
-            def send() -> None:
-                link.send_actuator_controls(t_s, cmds, True, lockstep)
-        else:
-            cmds = NO_MOTOR_COMMANDS
-            self._echo_check.sent_attitude(
-                np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(), thrust_norm
-            )
-
-            def send() -> None:
-                link.send_attitude_target(
-                    out.t_s, out.attitude_target_nwu_flu, out.rate_target_flu_rad_s, thrust_norm
-                )
-
-        self._presend_wall = self.clock()
-        self._emit(send)
-        return cmds, thrust_norm
-
-    def _emit(self, send: Callable[[], None], now: float | None = None) -> None:
-        send()
-        self._last_setpoint = send
-        self._last_setpoint_wall = self.clock() if now is None else now
-
     # ----- the control tick ----------------------------------------------------------------
 
     def _tick(self, state: VehicleState, wall0: float) -> None:
         """One control tick on a fresh ``state`` noticed at ``wall0`` (the wall clock)."""
         t = state.t_s
-        if self._first_tick is None:
-            self._first_tick = (t, wall0)
-            self._first_tick_cpu_s = _cpu_times_s()
-        self._last_tick = (t, wall0)
+        self.profiling.tick(t, wall0)
         self.report.ticks += 1
         if self.log is not None:
             self.log.vehicle_time(t)
         if not self._airborne:
-            self._send_idle(state)
+            self.setpoints.idle(state)
             self._idle_transitions(state)
             return
-        if self.phase is Phase.TAKEOFF and t >= self._phase_end_s:
+        if self.phase is Phase.TAKEOFF and t >= self.references.end_s:
             self._start_trajectory(t)
         elif (
             self.phase is Phase.TAKEOFF
@@ -732,24 +480,20 @@ class FlightRuntime:
             and self._takeoff.lifted(state.pos_nwu_m)
         ):
             self._start_flight_law()
-        elif self.phase is Phase.TRAJECTORY and t >= self._phase_end_s:
+        elif self.phase is Phase.TRAJECTORY and t >= self.references.end_s:
             self._identified = self._controller_estimate()
             self._start_landing(t)
-        elif self.phase is Phase.HOLD and t >= self._phase_end_s:
+        elif self.phase is Phase.HOLD and t >= self.references.end_s:
             self._start_landing(t, self._controller)
-        ref = self._reference(t)
+        ref = self.references.at(t)
         if not self._check_obeys(state, ref):
             return
         controller = self._controller
         assert controller is not None
         clock = self.clock
         law0 = clock()
-        if self._aligner is not None:
-            try:
-                self._feed_identifier(controller, t)
-            except Exception as exc:  # reported through the identifier failsafe below
-                self._controller_error = f"motor-output identification: {exc}"
-                self._aligner = None
+        if self.motor_feed.aligner is not None:
+            self._feed_motor_outputs(controller, t)
         step = self._control(controller, state, ref)
         law_us = (clock() - law0) * 1e6
         if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
@@ -757,22 +501,20 @@ class FlightRuntime:
                 return
             controller = self._controller
             assert controller is not None
-            ref = self._reference(t)
+            ref = self.references.at(t)
             step = self._control(controller, state, ref)
             if step is None:
                 self._vehicle_land("controller failure", "the nominal controller failed too")
                 return
         out, est = step
-        cmds, thrust_norm = self._send_output(out)
-        self._compute_us.append((self._last_setpoint_wall - wall0) * 1e6)
-        self._presend_us.append((self._presend_wall - wall0) * 1e6)
-        self._decode_us.append(getattr(self.link, "last_datagram_s", 0.0) * 1e6)
-        self._controller_us.append(law_us)
+        setpoints = self.setpoints
+        cmds, thrust_norm = setpoints.output(out)
+        self.profiling.sent(
+            wall0, setpoints.presend_wall_s, setpoints.last_wall_s, law_us,
+            self.link.last_datagram_s,
+        )  # fmt: skip
         if self.phase is Phase.TRAJECTORY:
-            self._traj_err.append(math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist()))
-            self._traj_sat.append(any(np.asarray(out.saturated).tolist()))
-            for i, short in enumerate(np.asarray(out.saturated_axes).tolist()):
-                self._traj_sat_axes[i] += short
+            self.tracking.add(state, ref, out)
             if controller is self._flight_controller:
                 self._identified = est
         if self.log is not None:
@@ -782,7 +524,17 @@ class FlightRuntime:
         if self.phase is Phase.LANDING:
             self._check_landed(state)
         if self._airborne:
-            self._prefetch_reference(t)
+            self.references.prefetch(t)
+
+    def _feed_motor_outputs(self, controller: Controller, t_s: float) -> None:
+        """The periods the motor outputs cover now, to the flight law's identifier."""
+        flight = controller if controller is self._flight_controller else None
+        try:
+            if self.motor_feed.feed(flight, t_s):
+                self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
+        except Exception as exc:  # reported through the identifier failsafe
+            self._controller_error = f"motor-output identification: {exc}"
+            self.motor_feed.stop()
 
     def _report_identification(self, t_s: float, controller: Controller) -> None:
         """The identifier's estimate, confidence and health to the ground station
@@ -863,34 +615,10 @@ class FlightRuntime:
     ) -> None:
         if self.log is None:
             return
-        numbers = [
-            *ref.pos_nwu_m.tolist(),
-            *ref.vel_nwu_m_s.tolist(),
-            ref.yaw_rad,
-            *state.pos_nwu_m.tolist(),
-            *state.vel_nwu_m_s.tolist(),
-            *state.euler_rad.tolist(),
-            *state.rate_flu_rad_s.tolist(),
-            out.thrust_n,
-            *np.asarray(out.torque_flu_n_m, dtype=float).tolist(),
-            *np.asarray(out.motor_thrust_n, dtype=float).tolist(),
-            *cmds,
-            thrust_norm,
-            *np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(),
-        ]
-        inertia = np.asarray(est.inertia_kg_m2, dtype=float).tolist()
-        (ixx, ixy, ixz), (_, iyy, iyz), (_, _, izz) = inertia
-        p_diag = NO_P_DIAGONAL if est.covariance is None else np.diag(est.covariance).tolist()
-        line = table_line(
-            state.t_s,
-            self.phase.value,
-            numbers,
-            np.asarray(out.saturated).tolist(),
-            [est.mass_kg, ixx, ixy, ixz, iyy, iyz, izz, *p_diag],
-            est.healthy,
-            self._pending_event,
+        line = table_row_line(
+            state, ref, out, cmds, thrust_norm, est, self.phase.value, self._pending_event
         )
-        self.log.row_line(line, self._last_setpoint_wall)
+        self.log.row_line(line, self.setpoints.last_wall_s)
         self._pending_event = ""
 
     def _check_landed(self, state: VehicleState) -> None:
@@ -903,7 +631,9 @@ class FlightRuntime:
         )
         low = abs(state.pos_nwu_m[2] - self._ground.pos_nwu_m[2]) < LANDED_ALTITUDE_M
         slow = float(np.linalg.norm(state.vel_nwu_m_s)) < LANDED_SPEED_M_S
-        descended = t >= self._phase_end_s - 0.25 * (self._phase_end_s - self._ref_t0)
+        descended = t >= self.references.end_s - 0.25 * (
+            self.references.end_s - self.references.t0_s
+        )
         if descended and (on_ground or (low and slow)):
             if self._landed_since is None:
                 self._landed_since = t
@@ -914,7 +644,7 @@ class FlightRuntime:
                 self._touchdown_s = t
         else:
             self._landed_since = None
-        if t > self._phase_end_s + cfg.land_timeout_s and self.phase is Phase.LANDING:
+        if t > self.references.end_s + cfg.land_timeout_s and self.phase is Phase.LANDING:
             self._vehicle_land("landing timeout", "no touchdown detected")
 
     def _idle_transitions(self, state: VehicleState) -> None:
@@ -922,8 +652,10 @@ class FlightRuntime:
             if self._phase_start_s is None:
                 self._phase_start_s = state.t_s
             if state.t_s - self._phase_start_s >= self.config.prestream_s:
-                if self._motor_watch:
-                    self._decide_motor_outputs()
+                if self.motor_feed.watching:
+                    flight = self.motor_feed.decide()
+                    if flight is not None:
+                        self._prebuilt["flight"] = flight
                 self._set_phase(Phase.OFFBOARD)
                 self._advance_commands()
         elif self.phase is Phase.ARMING and self._arm_accepted:
@@ -961,85 +693,21 @@ class FlightRuntime:
             elif self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING):
                 self._event("stale telemetry", "no ATTITUDE + LOCAL_POSITION_NED", "abort")
                 self._finish(EXIT_ABORTED, "aborted: no telemetry")
-        if vehicle.sys_states != self._sys_states_judged:
-            self._sys_states_judged = vehicle.sys_states
-            if self._landed_while_flying(vehicle.landed_state):
-                return
-        # The mode changes only with a heartbeat: judge it once per heartbeat and phase kind.
-        echoes = (vehicle.attitude_targets, vehicle.motor_output_reports)
-        if self._airborne and echoes != self._echoes_judged:
-            judged, self._echoes_judged = self._echoes_judged, echoes
-            if self._flies_someone_else(vehicle, judged):
-                return
-        seen = (vehicle.heartbeats, self._airborne)
-        if seen == self._offboard_checked:
+        judgement = self.obedience.judge(
+            vehicle, self.profile, self.phase, self._airborne, self._landed_since is not None
+        )
+        if judgement is None:
             return
-        self._offboard_checked = seen
-        if self._disarmed_while_flying(vehicle.armed):
-            return
-        in_charge = self.profile.in_charge(vehicle.base_mode, vehicle.custom_mode)
-        if self._seen_offboard and not in_charge and self._airborne:
-            mode = self.profile.control_mode
-            self._event(
-                f"{mode.lower()} lost", f"the vehicle left {mode}", "stop (vehicle in charge)"
-            )
-            self._finish(EXIT_ABORTED, f"vehicle left {mode.lower()}")
-        elif in_charge:
-            self._seen_offboard = True
-
-    def _disarmed_while_flying(self, armed: bool) -> bool:
-        """Judge a heartbeat's armed flag; True when it ended the flight.
-
-        Airborne, a vehicle seen armed that reports disarmed was disarmed by someone else
-        (or by its own failsafe): nothing the companion sends flies it any more. In the
-        landing, on the ground, it is the vehicle's own auto-disarm: landed."""
-        if armed:
-            self._armed_seen = self._armed_seen or self._airborne
-            return False
-        if not (self._airborne and self._armed_seen):
-            return False
-        if self.phase is Phase.LANDING and self._landed_since is not None:
-            self._say("the vehicle disarmed itself on the ground")
+        if judgement.verdict is Verdict.DISTRUST:
+            self._distrust(judgement.kind, judgement.detail)
+        elif judgement.verdict is Verdict.LANDED:
+            self._say(judgement.detail)
             code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
             self._finish(code, "landed and disarmed")
-            return True
-        self._distrust("disarmed", "the vehicle reports disarmed while flying")
-        return True
-
-    def _landed_while_flying(self, landed_state: int) -> bool:
-        """Judge EXTENDED_SYS_STATE's landed state; True when it ended the flight: on the
-        trajectory (well clear of the ground) a vehicle that says it is on the ground is not
-        where the companion flies it."""
-        if self.phase is not Phase.TRAJECTORY or landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
-            return False
-        self._distrust("landed", "the vehicle reports on the ground during the trajectory")
-        return True
-
-    def _flies_someone_else(self, vehicle: Any, judged: tuple[int, int]) -> bool:
-        """Judge the vehicle's new echo of the setpoints it flies; True when it ended the
-        flight (the echo matched none of the recent setpoints twice in a row)."""
-        follow = self._echo_check
-        if self.config.output == OUTPUT_MOTORS:
-            pwm = vehicle.motor_outputs_pwm_us
-            if vehicle.motor_output_reports == judged[1] or pwm is None:
-                return False
-            verdict = follow.reported_motors(
-                self.nominal.normalized_from_pwm(np.array(pwm)).tolist(),
-                vehicle.motor_outputs_time_s,
-            )
-            if verdict.reason.startswith("motor outputs off"):
-                self._distrust("disarmed", "the vehicle's motor outputs are off while flying")
-                return True
         else:
-            target = vehicle.attitude_target
-            if vehicle.attitude_targets == judged[0] or target is None:
-                return False
-            q = frames.quat_ned_frd_to_nwu_flu(np.array(target[0])).tolist()
-            verdict = follow.reported_attitude(q, target[1])
-        if verdict.ok:
-            return False
-        self._distrust("not following commands", verdict.reason)
-        return True
+            mode = self.profile.control_mode
+            self._event(judgement.kind, judgement.detail, "stop (vehicle in charge)")
+            self._finish(EXIT_ABORTED, f"vehicle left {mode.lower()}")
 
     def _handle_interrupts(self) -> None:
         if self._interrupts == self._handled_interrupts:
@@ -1114,7 +782,7 @@ class FlightRuntime:
         ]
         # Non-essential: a vehicle that does not echo is flown unchecked on this point.
         self._config_queue.append((echo, ECHO_HZ, False))
-        if self._motor_watch:
+        if self.motor_feed.watching:
             # not essential: without them the attitude path identifies the mass only
             self._config_queue += [
                 (m, self.config.motor_output_rate_hz, False)
@@ -1164,16 +832,18 @@ class FlightRuntime:
         link = self.link
         kick_s = self.config.kick_wall_s
         scheduler = self._scheduler
+        setpoints = self.setpoints
         while self.phase is not Phase.DONE:
             if self._interrupts != self._handled_interrupts:
                 self._handle_interrupts()
                 if self.phase is Phase.DONE:
                     break
-            wait = self._last_setpoint_wall + kick_s - clock()
+            wait = setpoints.last_wall_s + kick_s - clock()
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
             states = link.take_states()
-            if self._motor_watch or self._aligner is not None:
-                self._take_motor_reports(states)
+            feed = self.motor_feed
+            if feed.active:
+                feed.take(link.take_motor_reports(), states, self.phase is Phase.PRESTREAM)
             if states:
                 now = clock()
                 if not self._believe(states, now):
@@ -1183,10 +853,10 @@ class FlightRuntime:
                 self._last_state_wall = now
                 if scheduler.poll(state.t_s) is not None:
                     self._tick(state, now)
-                elif self._last_setpoint is not None:
+                elif setpoints.last is not None:
                     # Hold the last command between ticks; a lock-step vehicle needs one
                     # setpoint per step to advance.
-                    self._emit(self._last_setpoint)
+                    setpoints.resend()
             now = clock()
             link.service(now)
             if self.phase is Phase.DONE:
@@ -1196,60 +866,29 @@ class FlightRuntime:
                 self._advance_commands()
             if self.phase is Phase.DONE:
                 break
-            if now - self._last_setpoint_wall >= self.config.kick_wall_s:
+            if now - setpoints.last_wall_s >= kick_s:
                 # Keep setpoints flowing (a lock-step vehicle advances only on them). No
                 # state came for a kick period: a per-motor command computed from the last
                 # one is not resent; the vehicle is asked to hold level instead.
-                if self._last_setpoint is None:
-                    self._send_idle(self._last_state)
-                elif self._airborne and self.config.output == OUTPUT_MOTORS:
-                    self._send_level_hold(self._last_state)
+                if setpoints.last is None:
+                    setpoints.idle(self._last_state)
+                elif self._airborne and setpoints.motors:
+                    setpoints.level_hold(self._last_state)
                 else:
-                    self._emit(self._last_setpoint)
+                    setpoints.resend()
             self._check_link(now)
             if self.log is not None:
                 self.log.poll(now)
-        if self._first_tick_cpu_s is not None and self.report.ticks > 0:
-            user_s, system_s = _cpu_times_s()
-            ticks = self.report.ticks
-            self.report.extra["cpu_us_per_tick"] = (
-                (user_s + system_s - sum(self._first_tick_cpu_s)) / ticks * 1e6
-            )
-            self.report.extra["system_cpu_us_per_tick"] = (
-                (system_s - self._first_tick_cpu_s[1]) / ticks * 1e6
-            )
+        self.profiling.stop()
 
     def _fill_report(self) -> None:
         rep = self.report
         rep.overruns = self._scheduler.overruns
         rep.missed_ticks = self._scheduler.missed_ticks
-        if self._first_tick is not None and self._last_tick is not None:
-            rep.sim_s = self._last_tick[0] - self._first_tick[0]
-            rep.wall_s = self._last_tick[1] - self._first_tick[1]
-        if self._traj_err:
-            err = np.asarray(self._traj_err)
-            rep.rms_position_error_m = float(np.sqrt(np.mean(err**2)))
-            rep.max_position_error_m = float(err.max())
-            rep.saturation_fraction = float(np.mean(self._traj_sat))
-            period_s = 1.0 / self.config.rate_hz
-            rep.saturation_s = {
-                axis: n * period_s
-                for axis, n in zip(SATURATION_AXES, self._traj_sat_axes, strict=True)
-            }
-        rep.trajectory_ticks = len(self._traj_err)
-        if self._compute_us:
-            rep.compute_us_median = float(np.median(self._compute_us))
-            rep.extra["controller_us_median"] = float(np.median(self._controller_us))
-            rep.extra["controller_us_mean"] = float(np.mean(self._controller_us))
-            rep.extra["presend_us_median"] = float(np.median(self._presend_us))
-            rep.extra["decode_us_median"] = float(np.median(self._decode_us))
+        self.profiling.fill(rep)
+        self.tracking.fill(rep, 1.0 / self.config.rate_hz)
         rep.identified = self._identified
-        if self._aligner is not None:
-            rep.extra["motor_outputs"].update(
-                paired=self._aligner.paired,
-                dropped=self._aligner.dropped,
-                reports=self._aligner.reports,
-            )
+        self.motor_feed.fill(rep)
         s = self.link.stats
         rep.link = {
             "received": s.received,
@@ -1258,7 +897,7 @@ class FlightRuntime:
             "foreign": s.foreign,
             "foreign_address": s.foreign_address,
             "implausible_states": self._gate.failed,
-            "echoes_judged": self._echo_check.reports,
+            "echoes_judged": self.setpoints.follow.reports,
             "command_resends": s.command_resends,
             "statustext": s.statustexts[-20:],
         }

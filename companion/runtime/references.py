@@ -1,17 +1,27 @@
-"""References the runtime flies besides the trajectory (pure)."""
+"""The references the runtime flies: the trajectory (its heading shifted to the vehicle's),
+the take-off, the brake to a hold, the landing descent.
+
+:class:`Brake` and :func:`landing_descent` are pure: a reference is a function of local time.
+:class:`ReferenceFollower` is the one the runtime follows now, sampled on the vehicle's clock,
+with the next period's point prefetched after a setpoint went out."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
-from companion.control import (
-    TrajectoryPoint,
-)
+from companion.control import Trajectory, TrajectoryPoint
 from companion.runtime.config import RuntimeConfigError
+from companion.state import VehicleState
+from companion.trajectory import Transition, transition_duration_s
+
+MS_PER_S = 1000.0
+Reference = Callable[[float], TrajectoryPoint]
+"""A reference: the point at a local time, s."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +94,96 @@ class Brake:
         )
 
 
-def position_errors_m(state_pos_nwu_m: np.ndarray, ref_pos_nwu_m: np.ndarray) -> np.ndarray:
-    """Euclidean distance between rows of positions (n, 3) and references (n, 3)."""
-    diff = np.asarray(state_pos_nwu_m, dtype=float) - np.asarray(ref_pos_nwu_m, dtype=float)
-    return np.linalg.norm(diff.reshape(-1, 3), axis=1)
+def landing_descent(
+    start: TrajectoryPoint,
+    ground_z_m: float,
+    brake_s: float,
+    descent_speed_m_s: float,
+) -> tuple[Reference, float]:
+    """(reference, duration s) from a moving point to ``ground_z_m`` (NWU z): a
+    :class:`Brake` of ``brake_s``, then a straight descent at ``descent_speed_m_s`` at the
+    heading the brake stops at."""
+    brake = Brake(start, brake_s)
+    stop = brake.end_pos_nwu_m
+    end = np.array([stop[0], stop[1], ground_z_m])
+    duration = transition_duration_s(stop[2] - ground_z_m, descent_speed_m_s, 1.0)
+    yaw = brake.end_yaw_rad
+    descent = Transition(tuple(stop), tuple(end), duration, yaw, yaw)
+
+    def fn(t: float) -> TrajectoryPoint:
+        return brake.sample(t) if t < brake_s else descent.sample(t - brake_s)
+
+    return fn, brake_s + duration
+
+
+def yaw_shifted(trajectory: Trajectory, shift_rad: float) -> Reference:
+    """The trajectory's reference with its heading shifted by ``shift_rad`` (the take-off
+    turns the trajectory to the heading the vehicle stood at)."""
+    sample = trajectory.sample
+    if shift_rad == 0.0:
+        return sample
+
+    def fn(t: float) -> TrajectoryPoint:
+        p = sample(t)
+        # A copy with the heading shifted, without the frozen dataclass's per-field
+        # __init__: this runs every control period.
+        out = object.__new__(TrajectoryPoint)
+        out.__dict__.update(p.__dict__, yaw_rad=p.yaw_rad + shift_rad)
+        return out
+
+    return fn
+
+
+def at_rest(state: VehicleState) -> TrajectoryPoint:
+    """A reference point at rest where the vehicle is, at its heading."""
+    zero = np.zeros(3)
+    return TrajectoryPoint(
+        state.t_s, state.pos_nwu_m, zero, zero, zero, zero, state.euler_rad[2], 0, 0
+    )
+
+
+class ReferenceFollower:
+    """The reference the flight follows now, on the vehicle's clock.
+
+    ``period_ms``: the control period in whole milliseconds (the telemetry's resolution),
+    which lets :meth:`prefetch` sample the next period's point ahead of time; None when
+    the period is not a whole number of milliseconds (no prefetching)."""
+
+    def __init__(self, period_ms: int | None) -> None:
+        self.period_ms = period_ms
+        self.fn: Reference | None = None
+        self.t0_s = 0.0
+        """When the current reference began (vehicle time)."""
+        self.end_s = math.inf
+        """When it ends (vehicle time)."""
+        self.last: TrajectoryPoint | None = None
+        self._next: tuple[float, TrajectoryPoint] | None = None
+
+    def follow(self, fn: Reference, t0_s: float, duration_s: float) -> None:
+        """Follow ``fn`` from vehicle time ``t0_s`` for ``duration_s``."""
+        self.fn = fn
+        self.t0_s = t0_s
+        self.end_s = t0_s + duration_s
+        self._next = None
+
+    def at(self, t_s: float) -> TrajectoryPoint:
+        """The reference at vehicle time ``t_s`` (the prefetched point when it is for then)."""
+        assert self.fn is not None
+        ahead = self._next
+        ref = ahead[1] if ahead is not None and ahead[0] == t_s else self.fn(t_s - self.t0_s)
+        self._next = None
+        self.last = ref
+        return ref
+
+    def prefetch(self, t_s: float) -> None:
+        """Sample the reference for the next period's expected state time now, after the
+        setpoint went out: the vehicle is busy then, and the next tick finds it ready.
+
+        The reference is a function of time only, so a prefetched point is the point the
+        tick would compute; a state at another time computes its own."""
+        step_ms = self.period_ms
+        if step_ms is None or self.fn is None:
+            return
+        # The states' times are whole milliseconds over MS_PER_S (link.state_from_fields).
+        t_next = (round(t_s * MS_PER_S) + step_ms) / MS_PER_S
+        self._next = (t_next, self.fn(t_next - self.t0_s))

@@ -2,18 +2,24 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from companion.control import (
+    SATURATION_AXES,
+    ControlOutput,
     ParameterEstimate,
+    TrajectoryPoint,
 )
 from companion.evaluation import identification_errors_pct
+from companion.flightlog import table_line
 from companion.runtime.config import EXIT_OK
 from companion.runtime.finite import estimate_is_finite
 from companion.runtime.phase import Phase
+from companion.state import VehicleState
 
 
 def body_json(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
@@ -95,3 +101,77 @@ class FlightReport:
         }
         out.update(self.extra)
         return out
+
+
+class TrackingStats:
+    """The trajectory's tracking error and saturation, tick by tick, for the report."""
+
+    def __init__(self) -> None:
+        self.errors_m: list[float] = []
+        self._saturated: list[bool] = []
+        self._saturated_axes = [0] * len(SATURATION_AXES)
+
+    def add(self, state: VehicleState, ref: TrajectoryPoint, out: ControlOutput) -> None:
+        """One trajectory tick's state, reference and output."""
+        self.errors_m.append(math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist()))
+        self._saturated.append(any(np.asarray(out.saturated).tolist()))
+        for i, short in enumerate(np.asarray(out.saturated_axes).tolist()):
+            self._saturated_axes[i] += short
+
+    def fill(self, report: FlightReport, period_s: float) -> None:
+        """RMS and largest error, saturation fraction and time per axis into the report."""
+        report.trajectory_ticks = len(self.errors_m)
+        if not self.errors_m:
+            return
+        err = np.asarray(self.errors_m)
+        report.rms_position_error_m = float(np.sqrt(np.mean(err**2)))
+        report.max_position_error_m = float(err.max())
+        report.saturation_fraction = float(np.mean(self._saturated))
+        report.saturation_s = {
+            axis: n * period_s
+            for axis, n in zip(SATURATION_AXES, self._saturated_axes, strict=True)
+        }
+
+
+NO_P_DIAGONAL = [math.nan] * 7
+"""The table's P diagonal for a controller without an identifier."""
+
+
+def table_row_line(
+    state: VehicleState,
+    ref: TrajectoryPoint,
+    out: ControlOutput,
+    cmds: list[float],
+    thrust_norm: float,
+    est: ParameterEstimate,
+    phase: str,
+    event: str,
+) -> str:
+    """One tick as a line of the flight log's table (:func:`companion.flightlog.table_line`)."""
+    numbers = [
+        *ref.pos_nwu_m.tolist(),
+        *ref.vel_nwu_m_s.tolist(),
+        ref.yaw_rad,
+        *state.pos_nwu_m.tolist(),
+        *state.vel_nwu_m_s.tolist(),
+        *state.euler_rad.tolist(),
+        *state.rate_flu_rad_s.tolist(),
+        out.thrust_n,
+        *np.asarray(out.torque_flu_n_m, dtype=float).tolist(),
+        *np.asarray(out.motor_thrust_n, dtype=float).tolist(),
+        *cmds,
+        thrust_norm,
+        *np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(),
+    ]
+    inertia = np.asarray(est.inertia_kg_m2, dtype=float).tolist()
+    (ixx, ixy, ixz), (_, iyy, iyz), (_, _, izz) = inertia
+    p_diag = NO_P_DIAGONAL if est.covariance is None else np.diag(est.covariance).tolist()
+    return table_line(
+        state.t_s,
+        phase,
+        numbers,
+        np.asarray(out.saturated).tolist(),
+        [est.mass_kg, ixx, ixy, ixz, iyy, iyz, izz, *p_diag],
+        est.healthy,
+        event,
+    )

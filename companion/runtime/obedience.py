@@ -1,0 +1,176 @@
+"""Failsafe policy: does the vehicle obey the companion?
+
+Pure judgements on what the vehicle reports, each returning what it means for the flight
+(a :class:`Judgement`) or None when all is well; the runtime acts on them (a failsafe
+with a clear reason, the vehicle asked to land, a non-zero exit):
+
+- airborne, tilted beyond ``max_tilt_rad`` or further than ``max_tracking_error_m`` from
+  the reference (:func:`disobedience`);
+- the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET, the motor outputs)
+  matches none of those sent, or its motor outputs are off while flying;
+- EXTENDED_SYS_STATE says on the ground during the trajectory;
+- the HEARTBEAT says disarmed while flying (on the ground in the landing: its own
+  auto-disarm, landed), or out of the control mode (OFFBOARD, GUIDED) once seen in it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from companion import frames
+from companion.control import TrajectoryPoint
+from companion.link import AutopilotProfile, VehicleInfo, mavlink
+from companion.runtime.phase import Phase
+from companion.state import VehicleState
+from companion.telemetry_gate import FollowMonitor
+from companion.vehicle import Vehicle
+
+
+class Verdict(Enum):
+    """What a judgement means for the flight."""
+
+    DISTRUST = "distrust"
+    """The vehicle does not obey: never fly on it again."""
+    LANDED = "landed"
+    """The vehicle disarmed itself on the ground in the landing: the flight is over."""
+    LEFT_MODE = "left mode"
+    """The vehicle left the control mode: it is in charge, the companion stops."""
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """A :class:`Verdict` with the failsafe's kind and detail."""
+
+    verdict: Verdict
+    kind: str
+    detail: str
+
+
+def disobedience(
+    state: VehicleState, ref: TrajectoryPoint, max_tilt_rad: float, max_tracking_error_m: float
+) -> Judgement | None:
+    """Airborne: the vehicle is where the commands take it (not tilted beyond
+    ``max_tilt_rad``, within ``max_tracking_error_m`` of the reference), else why not."""
+    roll, pitch, _ = state.euler_rad.tolist()
+    tilt = math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))
+    if tilt > max_tilt_rad:
+        return Judgement(
+            Verdict.DISTRUST,
+            "not following commands",
+            f"tilt {math.degrees(tilt):.0f} deg beyond {math.degrees(max_tilt_rad):.0f}",
+        )
+    error = math.dist(state.pos_nwu_m.tolist(), ref.pos_nwu_m.tolist())
+    if error > max_tracking_error_m:
+        return Judgement(
+            Verdict.DISTRUST,
+            "not following commands",
+            f"{error:.2f} m from the reference (at most {max_tracking_error_m:g} m)",
+        )
+    return None
+
+
+class ObedienceWatch:
+    """Judges each fresh report of the vehicle once (heartbeats, EXTENDED_SYS_STATE, the
+    setpoint echoes) against what the companion asks of it."""
+
+    def __init__(self, nominal: Vehicle, follow: FollowMonitor, motors: bool) -> None:
+        self.nominal = nominal
+        self.follow = follow
+        self.motors = motors
+        self._echoes_judged = (0, 0)
+        self._sys_states_judged = 0
+        self._heartbeat_judged: tuple[int, bool] | None = None
+        self.armed_seen = False
+        """Seen armed while airborne."""
+        self.seen_in_charge = False
+        """Seen in the control mode (OFFBOARD, GUIDED)."""
+
+    def judge(
+        self,
+        vehicle: VehicleInfo,
+        profile: AutopilotProfile,
+        phase: Phase,
+        airborne: bool,
+        touched_down: bool,
+    ) -> Judgement | None:
+        """What the vehicle's reports since the last call say; ``touched_down``: the landing
+        has seen the vehicle on the ground."""
+        if vehicle.sys_states != self._sys_states_judged:
+            self._sys_states_judged = vehicle.sys_states
+            if (
+                phase is Phase.TRAJECTORY
+                and vehicle.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+            ):
+                return Judgement(
+                    Verdict.DISTRUST,
+                    "landed",
+                    "the vehicle reports on the ground during the trajectory",
+                )
+        echoes = (vehicle.attitude_targets, vehicle.motor_output_reports)
+        if airborne and echoes != self._echoes_judged:
+            judged, self._echoes_judged = self._echoes_judged, echoes
+            judgement = self._echo(vehicle, judged)
+            if judgement is not None:
+                return judgement
+        # The mode changes only with a heartbeat: judge it once per heartbeat and phase kind.
+        seen = (vehicle.heartbeats, airborne)
+        if seen == self._heartbeat_judged:
+            return None
+        self._heartbeat_judged = seen
+        judgement = self._armed(vehicle.armed, phase, airborne, touched_down)
+        if judgement is not None:
+            return judgement
+        in_charge = profile.in_charge(vehicle.base_mode, vehicle.custom_mode)
+        if self.seen_in_charge and not in_charge and airborne:
+            mode = profile.control_mode
+            return Judgement(Verdict.LEFT_MODE, f"{mode.lower()} lost", f"the vehicle left {mode}")
+        if in_charge:
+            self.seen_in_charge = True
+        return None
+
+    def _armed(
+        self, armed: bool, phase: Phase, airborne: bool, touched_down: bool
+    ) -> Judgement | None:
+        """Airborne, a vehicle seen armed that reports disarmed was disarmed by someone else
+        (or by its own failsafe): nothing the companion sends flies it any more. In the
+        landing, on the ground, it is the vehicle's own auto-disarm: landed."""
+        if armed:
+            self.armed_seen = self.armed_seen or airborne
+            return None
+        if not (airborne and self.armed_seen):
+            return None
+        if phase is Phase.LANDING and touched_down:
+            return Judgement(
+                Verdict.LANDED, "disarmed", "the vehicle disarmed itself on the ground"
+            )
+        return Judgement(Verdict.DISTRUST, "disarmed", "the vehicle reports disarmed while flying")
+
+    def _echo(self, vehicle: VehicleInfo, judged: tuple[int, int]) -> Judgement | None:
+        """The vehicle's new echo of the setpoints it flies: a judgement when it matched none
+        of the recent setpoints twice in a row, or its motor outputs are off."""
+        follow = self.follow
+        if self.motors:
+            pwm = vehicle.motor_outputs_pwm_us
+            if vehicle.motor_output_reports == judged[1] or pwm is None:
+                return None
+            verdict = follow.reported_motors(
+                self.nominal.normalized_from_pwm(np.array(pwm)).tolist(),
+                vehicle.motor_outputs_time_s,
+            )
+            if verdict.reason.startswith("motor outputs off"):
+                return Judgement(
+                    Verdict.DISTRUST, "disarmed", "the vehicle's motor outputs are off while flying"
+                )
+        else:
+            target = vehicle.attitude_target
+            if vehicle.attitude_targets == judged[0] or target is None:
+                return None
+            q = frames.quat_ned_frd_to_nwu_flu(np.array(target[0])).tolist()
+            verdict = follow.reported_attitude(q, target[1])
+        if verdict.ok:
+            return None
+        return Judgement(Verdict.DISTRUST, "not following commands", verdict.reason)

@@ -1,0 +1,135 @@
+"""Output encoding: what the runtime sends the vehicle each period, and the last of it.
+
+A :class:`SetpointSender` turns a control output into the setpoint of the flown path
+(HIL_ACTUATOR_CONTROLS on the motor path, SET_ATTITUDE_TARGET on the attitude path), tells
+the :class:`~companion.telemetry_gate.FollowMonitor` what went out, and keeps the last
+setpoint so that the loop can hold it between ticks (a lock-step vehicle advances only on
+setpoints). Idle and level-hold setpoints are sent the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from companion import frames
+from companion.control import ControlOutput, MotorCommandMap, max_collective_thrust_n
+from companion.link import Link
+from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
+from companion.state import VehicleState
+from companion.telemetry_gate import FollowMonitor
+from companion.vehicle import Vehicle
+
+NO_MOTOR_COMMANDS = [math.nan] * 4
+"""The table's motor commands on the attitude path (the vehicle allocates)."""
+
+
+class SetpointSender:
+    """Encodes and sends the setpoints of one flight (see the module docstring)."""
+
+    def __init__(
+        self,
+        link: Link,
+        nominal: Vehicle,
+        config: FlightConfig,
+        follow: FollowMonitor,
+        clock: Callable[[], float],
+    ) -> None:
+        self.link = link
+        self.config = config
+        self.follow = follow
+        self.clock = clock
+        self.motors = config.output == OUTPUT_MOTORS
+        self._motor_map = MotorCommandMap(nominal)
+        self._max_thrust_n = max_collective_thrust_n(nominal)
+        self.hover_thrust_norm = min(
+            1.0, nominal.mass_kg * nominal.gravity_m_s2 / self._max_thrust_n
+        )
+        """The nominal hover thrust as a fraction of the maximum (the level hold's)."""
+        self.last: Callable[[], None] | None = None
+        """Sends the last setpoint again; None before the first."""
+        self.last_wall_s = -math.inf
+        """When the last setpoint went out (wall clock)."""
+        self.presend_wall_s = 0.0
+        """When the last control output was encoded and about to be sent (wall clock)."""
+
+    def idle(self, state: VehicleState | None) -> None:
+        """Zero motor commands, or a level attitude at zero thrust (before take-off)."""
+        self.follow.forget()
+        t = 0.0 if state is None else state.t_s
+        link = self.link
+        if self.motors:
+            armed = link.vehicle is not None and link.vehicle.armed
+            lockstep = self.config.lockstep
+
+            def send() -> None:
+                link.send_actuator_controls(t, np.zeros(4), armed, lockstep)
+        else:
+            q = _level(state)
+
+            def send() -> None:
+                link.send_attitude_target(t, q, np.zeros(3), 0.0)
+
+        self.emit(send)
+
+    def level_hold(self, state: VehicleState | None) -> None:
+        """Level attitude at the nominal hover thrust: what the motor path sends while no
+        fresh state arrives (the vehicle's own attitude loop keeps it upright; a per-motor
+        command from an old state could flip it)."""
+        self.follow.forget()
+        t = 0.0 if state is None else state.t_s
+        q = _level(state)
+        thrust = self.hover_thrust_norm
+        link = self.link
+
+        def send() -> None:
+            link.send_attitude_target(t, q, np.zeros(3), thrust)
+
+        self.emit(send)
+
+    def output(self, out: ControlOutput) -> tuple[list[float], float]:
+        """Send a control output; (the motor commands sent, the normalised thrust)."""
+        link = self.link
+        # normalized_thrust of companion.control, on plain floats.
+        thrust_norm = out.thrust_n / self._max_thrust_n
+        thrust_norm = 0.0 if thrust_norm < 0.0 else (1.0 if thrust_norm > 1.0 else thrust_norm)
+        if self.motors:
+            cmds = self._motor_map.commands(out.motor_thrust_n)
+            self.follow.sent_motors(cmds, out.t_s)
+            t_s, lockstep = out.t_s, self.config.lockstep
+
+            def send() -> None:
+                link.send_actuator_controls(t_s, cmds, True, lockstep)
+        else:
+            cmds = NO_MOTOR_COMMANDS
+            self.follow.sent_attitude(
+                np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(), thrust_norm
+            )
+
+            def send() -> None:
+                link.send_attitude_target(
+                    out.t_s, out.attitude_target_nwu_flu, out.rate_target_flu_rad_s, thrust_norm
+                )
+
+        self.presend_wall_s = self.clock()
+        self.emit(send)
+        return cmds, thrust_norm
+
+    def emit(self, send: Callable[[], None]) -> None:
+        """Send now and remember ``send`` as the last setpoint."""
+        send()
+        self.last = send
+        self.last_wall_s = self.clock()
+
+    def resend(self) -> None:
+        """Send the last setpoint again."""
+        assert self.last is not None
+        self.emit(self.last)
+
+
+def _level(state: VehicleState | None) -> np.ndarray:
+    """A level attitude at the state's heading (north without a state)."""
+    yaw = 0.0 if state is None else float(state.euler_rad[2])
+    return frames.quat_from_euler(np.array([0.0, 0.0, yaw]))

@@ -1,0 +1,113 @@
+"""companion.runtime.obedience: the failsafe policy's judgements on what the vehicle reports."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.link import PX4_PROFILE, VehicleInfo, mavlink
+from companion.runtime.obedience import ObedienceWatch, Verdict, disobedience
+from companion.runtime.phase import Phase
+from companion.state import VehicleState
+from companion.telemetry_gate import FollowMonitor
+from companion.trajectory import FigureEight
+from companion.vehicle import default_nominal_path, load_vehicle
+
+NOMINAL = load_vehicle(default_nominal_path())
+REF = FigureEight(size_m=1.0, period_s=3.0, altitude_m=0.8).sample(0.0)
+ARMED_OFFBOARD = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+OFFBOARD = 6 << 16
+
+
+def _state(euler=(0.0, 0.0, 0.0), pos=None) -> VehicleState:
+    pos = REF.pos_nwu_m if pos is None else np.array(pos, dtype=float)
+    return VehicleState(1.0, pos, np.zeros(3), np.array(euler, dtype=float), np.zeros(3))
+
+
+def _vehicle(base_mode=ARMED_OFFBOARD, custom_mode=OFFBOARD) -> VehicleInfo:
+    info = VehicleInfo(1, 1, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
+    info.base_mode, info.custom_mode, info.heartbeats = base_mode, custom_mode, 1
+    return info
+
+
+def test_a_vehicle_on_the_reference_and_upright_obeys():
+    assert disobedience(_state(), REF, math.radians(75), 3.0) is None
+
+
+def test_a_tilt_beyond_the_bound_is_not_following_the_commands():
+    judgement = disobedience(_state(euler=(math.radians(80), 0.0, 0.0)), REF, math.radians(75), 3)
+    assert judgement is not None and judgement.verdict is Verdict.DISTRUST
+    assert judgement.detail == "tilt 80 deg beyond 75"
+
+
+def test_a_vehicle_far_from_the_reference_is_not_following_the_commands():
+    judgement = disobedience(
+        _state(pos=REF.pos_nwu_m + np.array([0.0, 0.0, 4.0])), REF, math.radians(75), 3.0
+    )
+    assert judgement is not None and "4.00 m from the reference" in judgement.detail
+
+
+def _watch() -> ObedienceWatch:
+    return ObedienceWatch(NOMINAL, FollowMonitor(), motors=True)
+
+
+def test_a_disarm_while_flying_is_distrusted_once_per_heartbeat():
+    watch = _watch()
+    vehicle = _vehicle()
+    assert watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False) is None
+    vehicle.base_mode, vehicle.heartbeats = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2
+    judgement = watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+    assert judgement is not None and judgement.verdict is Verdict.DISTRUST
+    assert judgement.kind == "disarmed"
+    assert watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False) is None  # judged
+
+
+def test_a_disarm_on_the_ground_in_the_landing_is_the_vehicles_own():
+    watch = _watch()
+    vehicle = _vehicle()
+    watch.judge(vehicle, PX4_PROFILE, Phase.LANDING, True, True)
+    vehicle.base_mode, vehicle.heartbeats = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2
+    judgement = watch.judge(vehicle, PX4_PROFILE, Phase.LANDING, True, True)
+    assert judgement is not None and judgement.verdict is Verdict.LANDED
+
+
+def test_leaving_offboard_once_seen_in_it_hands_the_vehicle_back():
+    watch = _watch()
+    vehicle = _vehicle()
+    assert watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False) is None
+    vehicle.custom_mode, vehicle.heartbeats = 4 << 16, 2  # AUTO
+    judgement = watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+    assert judgement is not None and judgement.verdict is Verdict.LEFT_MODE
+    assert judgement.kind == "offboard lost"
+
+
+def test_on_the_ground_during_the_trajectory_is_distrusted():
+    watch = _watch()
+    vehicle = _vehicle()
+    vehicle.landed_state, vehicle.sys_states = mavlink.MAV_LANDED_STATE_ON_GROUND, 1
+    judgement = watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+    assert judgement is not None and judgement.kind == "landed"
+    # the same report in the landing says nothing
+    other = _watch()
+    assert other.judge(vehicle, PX4_PROFILE, Phase.LANDING, True, False) is None
+
+
+def test_motor_outputs_off_after_following_are_a_disarm():
+    follow = FollowMonitor()
+    watch = ObedienceWatch(NOMINAL, follow, motors=True)
+    vehicle = _vehicle()
+    sent = [0.5, 0.5, 0.5, 0.5]
+    pwm = NOMINAL.pwm_min_us + 0.5 * (NOMINAL.pwm_max_us - NOMINAL.pwm_min_us)
+    for k in range(3):
+        follow.sent_motors(sent, 1.0 + k * 0.004)
+        vehicle.motor_outputs_pwm_us = (pwm,) * 4
+        vehicle.motor_outputs_time_s = 1.0 + k * 0.004
+        vehicle.motor_output_reports += 1
+        assert watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False) is None
+    follow.sent_motors(sent, 1.012)
+    vehicle.motor_outputs_pwm_us = (900.0,) * 4  # well below pwm_min: disarmed
+    vehicle.motor_outputs_time_s = 1.012
+    vehicle.motor_output_reports += 1
+    judgement = watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+    assert judgement is not None and judgement.kind == "disarmed"
