@@ -24,6 +24,7 @@ from companion.errors import CompanionError
 os.environ.setdefault("MAVLINK20", "1")
 
 from companion import arguments
+from companion.controllers import CONTROLLER_NAMES
 
 DESCRIPTION = (
     "Fly the paper's figure-eight with an (adaptive) controller over MAVLink: heartbeat, "
@@ -32,7 +33,7 @@ DESCRIPTION = (
     "controller's belief."
 )
 
-CONTROLLERS = ("inverse-dynamics", "state-feedback")
+CONTROLLERS = CONTROLLER_NAMES
 DEPRECATED = {"--vehicle": "--nominal", "--rate": "--control-rate"}
 DISARMED_HEARTBEAT_WAIT_S = 3.0
 """How long --apply-rate-params waits for a heartbeat that says disarmed."""

@@ -52,7 +52,7 @@ PRIVATE_MODE_MASK = stat.S_IRWXG | stat.S_IRWXO
 _TIMESTAMP = struct.Struct("<IH")
 
 
-class SigningKeyError(CompanionError, ValueError):
+class SigningKeyError(CompanionError):
     """A signing key file is missing, malformed or readable by others."""
 
 

@@ -10,14 +10,16 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from companion.controllers import CONTROLLER_NAMES
 from companion.plotting import log_limits, positive_or_nan
 from companion.progress import Progress
+from sitl.errors import ReportError
 from sitl.harness import P_OFFDIAG_ENTRIES, FlightConfig, FlightResult, run_flight
 
 MASS_PRINCIPAL_LIMIT_PCT = 1.0
@@ -38,10 +40,6 @@ norms): claims.md and Fig. 7 call it by this one name."""
 NORM_DIFFERENCE = "norm difference abs(norm(I_est) - norm(I)) / norm(I)"
 """The paper's 'modulus of the inertia tensor' error: weaker (a wrong tensor of the right size
 scores zero), drawn in Fig. 7 beside the claimed quantity and never called by its name."""
-
-
-class ReportError(RuntimeError):
-    """A report cannot be built from what it was given."""
 
 
 @dataclass(frozen=True)
@@ -164,7 +162,7 @@ def evaluate_claims(
     ]
     curves = error_curves(rows)
     lo, hi = EFFECTIVE_RANGE
-    for controller in ("inverse-dynamics", "state-feedback"):
+    for controller in CONTROLLER_NAMES:
         adaptive = curves.get((controller, True))
         fixed = curves.get((controller, False))
         ratio = effectiveness_ratio(adaptive, lo, hi) if adaptive else None
@@ -241,7 +239,7 @@ def reference_configs(base: FlightConfig, reference_error: float) -> dict[str, F
             record=True,
         )
     }
-    for controller in ("inverse-dynamics", "state-feedback"):
+    for controller in CONTROLLER_NAMES:
         for error in EARLY_ERRORS:
             configs[f"early/{controller}/{error:+.2f}"] = replace(
                 base,
@@ -465,15 +463,14 @@ def build_report(
             if progress is not None:
                 progress.advance(text=f"flew {name}")
     early = {}
-    for controller in ("inverse-dynamics", "state-feedback"):
+    for controller in CONTROLLER_NAMES:
         for error in EARLY_ERRORS:
             s = results[f"early/{controller}/{error:+.2f}"].series
             early[(controller, error)] = rms_over_window(
                 s["t_s"], position_error_norm(s), 0.0, EARLY_WINDOW_S
             )
     aggressive = {
-        c: results[f"aggressive/{c}"].summary["rms_position_error_m"]
-        for c in ("inverse-dynamics", "state-feedback")
+        c: results[f"aggressive/{c}"].summary["rms_position_error_m"] for c in CONTROLLER_NAMES
     }
     reference = results["reference"]
     claims = evaluate_claims(rows, reference.summary, early, aggressive)
@@ -494,7 +491,7 @@ def build_report(
         if progress is not None:
             progress.advance(text="figures")
     return {
-        "claims": [c.__dict__ for c in claims],
+        "claims": [asdict(c) for c in claims],
         "table": str(out_dir / "claims.md"),
         "figures": [str(p) for p in figures],
         "figures_skipped": skipped,

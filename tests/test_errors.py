@@ -79,9 +79,7 @@ def test_cli_entry_points_catch_only_companion_errors(module_name):
 def test_a_companion_error_keeps_its_builtin_base():
     from companion.flightlog import FlightLogError
     from companion.link import LinkError, RequestError
-    from companion.vehicle import VehicleFileError
 
-    assert issubclass(VehicleFileError, ValueError)
     assert issubclass(FlightLogError, OSError)
     assert issubclass(LinkError, RuntimeError)
     assert issubclass(RequestError, ValueError)

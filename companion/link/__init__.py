@@ -16,7 +16,7 @@ Malformed or unknown input is counted and dropped; it never raises out of :meth:
 The wall clock is injected (``clock``) so timeouts are testable; the maths it calls is pure.
 
 The package, one concept per module: :mod:`.transport` (the connection, :class:`Link`),
-:mod:`.framing` (the fast MAVLink v2 frames), :mod:`.telemetry` (states from ATTITUDE and
+the fast MAVLink v2 frames from :mod:`companion.wire`, :mod:`.telemetry` (states from ATTITUDE and
 LOCAL_POSITION_NED), :mod:`.motor_reports`, :mod:`.vehicle_info` (what the heartbeats say),
 :mod:`.profiles` (PX4, ArduCopter), :mod:`.preflight` (parameter verdicts), :mod:`.resend`
 (requests resent until settled) and :mod:`.errors`.
@@ -46,20 +46,6 @@ from companion.link.errors import (
     command_name,
     error_for_result,
     result_name,
-)
-from companion.link.framing import (
-    INCOMPAT_SIGNED,
-    MAGIC_V1,
-    MAGIC_V2,
-    V1_HEADER_LEN,
-    V2_CHECKSUM_LEN,
-    V2_HEADER_LEN,
-    V2_SIGNATURE_LEN,
-    FastFrame,
-    FrameEncoder,
-    frame_size,
-    next_magic,
-    x25_crc,
 )
 from companion.link.motor_reports import (
     MOTOR_COUNT,
@@ -138,6 +124,20 @@ from companion.link.transport import (
 from companion.link.vehicle_info import (
     VehicleInfo,
     is_vehicle_heartbeat,
+)
+from companion.wire import (
+    INCOMPAT_SIGNED,
+    MAGIC_V1,
+    MAGIC_V2,
+    V1_HEADER_LEN,
+    V2_CHECKSUM_LEN,
+    V2_HEADER_LEN,
+    V2_SIGNATURE_LEN,
+    FastFrame,
+    FrameEncoder,
+    frame_size,
+    next_magic,
+    x25_crc,
 )
 
 mavlink = mavutil.mavlink

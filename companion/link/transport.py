@@ -31,18 +31,6 @@ from companion.link.errors import (
     command_name,
     error_for_result,
 )
-from companion.link.framing import (
-    _BIT_REVERSED,
-    INCOMPAT_SIGNED,
-    MAGIC_V1,
-    MAGIC_V2,
-    V2_CHECKSUM_LEN,
-    V2_HEADER_LEN,
-    FastFrame,
-    FrameEncoder,
-    frame_size,
-    next_magic,
-)
 from companion.link.motor_reports import (
     _ESC_STATUS_UNKNOWN,
     MOTOR_COUNT,
@@ -59,6 +47,18 @@ from companion.link.vehicle_info import VehicleInfo, is_vehicle_heartbeat
 from companion.scheduler import DeadlineScheduler
 from companion.signing import LinkSigning
 from companion.state import VehicleState
+from companion.wire import BIT_REVERSED as _BIT_REVERSED
+from companion.wire import (
+    INCOMPAT_SIGNED,
+    MAGIC_V1,
+    MAGIC_V2,
+    V2_CHECKSUM_LEN,
+    V2_HEADER_LEN,
+    FastFrame,
+    FrameEncoder,
+    frame_size,
+    next_magic,
+)
 
 mavlink = mavutil.mavlink
 

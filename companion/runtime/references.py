@@ -125,11 +125,7 @@ def yaw_shifted(trajectory: Trajectory, shift_rad: float) -> Reference:
 
     def fn(t: float) -> TrajectoryPoint:
         p = sample(t)
-        # A copy with the heading shifted, without the frozen dataclass's per-field
-        # __init__: this runs every control period.
-        out = object.__new__(TrajectoryPoint)
-        out.__dict__.update(p.__dict__, yaw_rad=p.yaw_rad + shift_rad)
-        return out
+        return p.with_yaw(p.yaw_rad + shift_rad)
 
     return fn
 
