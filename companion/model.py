@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.errors import CompanionError
 from companion.frames import rotation_from_euler
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
@@ -36,7 +37,7 @@ request by more than this fraction of the axis' whole authority (every motor's f
 range): well above rounding, well below anything a pilot would notice."""
 
 
-class ModelError(ValueError):
+class ModelError(CompanionError, ValueError):
     """The model cannot be evaluated (singular Euler rates, singular allocation)."""
 
 
