@@ -142,7 +142,7 @@ class AdaptiveController:
                 except ValueError:  # an infinite angle: the identifier reports it
                     kin = None
                 ran = ident.update_kinematics(
-                    state.t_s, kin, last.torque_flu_n_m, last.thrust_n, self._last_omega
+                    state.t_s, kin, last.floats[0:3], last.thrust_n, self._last_omega
                 )
                 if ident.healthy:
                     self._adopt(ran)

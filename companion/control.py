@@ -160,12 +160,12 @@ SATURATION_AXES = ("roll", "pitch", "yaw", "thrust")
 """The axes of the wrench (U1, U2, U3, U0) in :attr:`ControlOutput.saturated_axes` order."""
 
 
-@dataclass(slots=True)
 class ControlOutput:
     """One control update's result.
 
-    A value type (see :mod:`companion.state`); the control laws build it each period with
-    the fast constructor :meth:`from_floats`.
+    A value type: never changed after construction. The control laws build it each period
+    with the fast constructor :meth:`from_floats`, which keeps the numbers as plain floats
+    and makes each vector's array when it is first read (most consumers read one or two).
 
     Attributes:
         t_s: the state's time the output answers.
@@ -178,16 +178,42 @@ class ControlOutput:
         rate_target_flu_rad_s: (3,) desired body rates, feed-forward for the attitude path.
         saturated_axes: (4,) True for an axis of :data:`SATURATION_AXES` (roll, pitch, yaw
             torque, collective thrust) the motors could not deliver as requested.
+        floats: the 14 numbers of the four vectors, in that order (torque, motor thrusts,
+            attitude target, rate target), as plain floats.
     """
 
-    t_s: float
-    torque_flu_n_m: np.ndarray
-    thrust_n: float
-    motor_thrust_n: np.ndarray
-    saturated: np.ndarray
-    attitude_target_nwu_flu: np.ndarray
-    rate_target_flu_rad_s: np.ndarray
-    saturated_axes: np.ndarray = field(default_factory=lambda: _SATURATION_FLAGS[_NO_FLAGS])
+    __slots__ = (
+        "_attitude", "_motor", "_rate", "_torque", "floats", "saturated", "saturated_axes",
+        "t_s", "thrust_n",
+    )  # fmt: skip
+
+    def __init__(
+        self,
+        t_s: float,
+        torque_flu_n_m: Any,
+        thrust_n: float,
+        motor_thrust_n: Any,
+        saturated: Any,
+        attitude_target_nwu_flu: Any,
+        rate_target_flu_rad_s: Any,
+        saturated_axes: Any = None,
+    ) -> None:
+        self.t_s = t_s
+        self.thrust_n = thrust_n
+        self._torque = np.asarray(torque_flu_n_m, dtype=float)
+        self._motor = np.asarray(motor_thrust_n, dtype=float)
+        self._attitude = np.asarray(attitude_target_nwu_flu, dtype=float)
+        self._rate = np.asarray(rate_target_flu_rad_s, dtype=float)
+        self.floats = (
+            *self._torque.tolist(), *self._motor.tolist(), *self._attitude.tolist(),
+            *self._rate.tolist(),
+        )  # fmt: skip
+        self.saturated = np.asarray(saturated, dtype=bool)
+        self.saturated_axes = (
+            _SATURATION_FLAGS[_NO_FLAGS]
+            if saturated_axes is None
+            else np.asarray(saturated_axes, dtype=bool)
+        )
 
     @classmethod
     def from_floats(
@@ -202,19 +228,58 @@ class ControlOutput:
 
         ``floats`` is (U1, U2, U3, the four motor thrusts, the attitude quaternion, the
         three body rates): 14 floats in the order of the fields. The one fast constructor:
-        the vector fields are views of one array made from them, and the flags are shared
-        read-only arrays (one of 16).
+        no array is made until a vector is read, and the flags are shared read-only arrays
+        (one of 16).
         """
-        flat = _array(floats)
-        return cls(
-            t_s,
-            flat[0:3],
-            thrust_n,
-            flat[3:7],
-            _SATURATION_FLAGS[saturated],
-            flat[7:11],
-            flat[11:14],
-            _SATURATION_FLAGS[saturated_axes],
+        out = object.__new__(cls)
+        out.t_s = t_s
+        out.floats = floats
+        out.thrust_n = thrust_n
+        out.saturated = _SATURATION_FLAGS[saturated]
+        out.saturated_axes = _SATURATION_FLAGS[saturated_axes]
+        out._torque = out._motor = out._attitude = out._rate = None
+        return out
+
+    @property
+    def torque_flu_n_m(self) -> np.ndarray:
+        """(U1, U2, U3) the motors give after saturation, body FLU, N m."""
+        v = self._torque
+        if v is None:
+            v = self._torque = _array(self.floats[0:3])
+        return v
+
+    @property
+    def motor_thrust_n(self) -> np.ndarray:
+        """(4,) thrust each motor must give, PX4 quad-X order, N."""
+        v = self._motor
+        if v is None:
+            v = self._motor = _array(self.floats[3:7])
+        return v
+
+    @property
+    def attitude_target_nwu_flu(self) -> np.ndarray:
+        """(4,) desired attitude quaternion (w, x, y, z) of FLU in NWU."""
+        v = self._attitude
+        if v is None:
+            v = self._attitude = _array(self.floats[7:11])
+        return v
+
+    @property
+    def rate_target_flu_rad_s(self) -> np.ndarray:
+        """(3,) desired body rates, FLU rad/s."""
+        v = self._rate
+        if v is None:
+            v = self._rate = _array(self.floats[11:14])
+        return v
+
+    def __repr__(self) -> str:
+        return (
+            f"ControlOutput(t_s={self.t_s!r}, torque_flu_n_m={self.torque_flu_n_m!r}, "
+            f"thrust_n={self.thrust_n!r}, motor_thrust_n={self.motor_thrust_n!r}, "
+            f"saturated={self.saturated!r}, "
+            f"attitude_target_nwu_flu={self.attitude_target_nwu_flu!r}, "
+            f"rate_target_flu_rad_s={self.rate_target_flu_rad_s!r}, "
+            f"saturated_axes={self.saturated_axes!r})"
         )
 
 

@@ -103,19 +103,6 @@ def body_rates(trig: Trig, euler_rate_rad_s: Vec3) -> Vec3:
     return (dphi - st * dpsi, cf * dtheta + sf * ct * dpsi, -sf * dtheta + cf * ct * dpsi)
 
 
-def body_acceleration(trig: Trig, euler_rate_rad_s: Vec3, euler_acc_rad_s2: Vec3) -> Vec3:
-    """dOmega/dt = Lambda(eta) dd(eta) + dLambda/dt d(eta), eq (4) differentiated, in plain
-    floats (:func:`euler_rate_matrix` and :func:`euler_rate_matrix_dot` applied)."""
-    cf, sf, ct, st = trig
-    dphi, dtheta, dpsi = euler_rate_rad_s
-    ddphi, ddtheta, ddpsi = euler_acc_rad_s2
-    return (
-        ddphi - st * ddpsi - ct * dtheta * dpsi,
-        cf * ddtheta + sf * ct * ddpsi - sf * dphi * dtheta + (cf * ct * dphi - sf * st * dtheta) * dpsi,
-        -sf * ddtheta + cf * ct * ddpsi - cf * dphi * dtheta + (-sf * ct * dphi - cf * st * dtheta) * dpsi,
-    )  # fmt: skip
-
-
 def rotor_momentum_flu(vehicle: Vehicle, omega_rad_s: np.ndarray) -> np.ndarray:
     """h = (0, 0, Im * sum(s_i * w_i)): the rotors' angular momentum, body FLU (DESIGN 3)."""
     return np.array(

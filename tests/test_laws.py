@@ -14,12 +14,11 @@ from companion.controllers.laws import (
     desired_euler_acceleration,
     desired_tilt,
     desired_tilt_jets,
-    limit_tilt,
     rotation_torque,
     rotor_force,
     state_feedback,
 )
-from companion.model import rotational_acceleration, thrust_direction
+from companion.model import euler_rate_matrix, euler_rate_matrix_dot, thrust_direction
 from companion.vehicle import default_nominal_path, load_vehicle
 
 NOMINAL = load_vehicle(default_nominal_path())
@@ -80,12 +79,11 @@ def test_rotor_force_holds_the_weight_and_the_drag():
     assert rotor_force(2.0, (0.0, 0.0, 0.0), (0.1, -0.2, 0.3), 9.8) == (0.1, -0.2, 0.3 + 19.6)
 
 
-def test_limit_tilt_keeps_the_direction_within_the_largest_tilt():
-    ax, ay, az = limit_tilt((30.0, -40.0, 1.0))
+def test_rotor_force_keeps_its_direction_within_the_largest_tilt():
+    ax, ay, az = rotor_force(1.0, (30.0, -40.0, -8.8), (0.0, 0.0, 0.0), 9.8)
     assert np.isclose(np.arctan2(np.hypot(ax, ay), az), MAX_TILT_RAD)
     assert np.isclose(ay / ax, -40.0 / 30.0)
-    assert limit_tilt((0.1, 0.1, 5.0)) == (0.1, 0.1, 5.0)
-    assert limit_tilt((0.0, 0.0, -3.0))[2] > 0.0
+    assert rotor_force(1.0, (0.0, 0.0, -20.0), (0.0, 0.0, 0.0), 9.8)[2] > 0.0
 
 
 def test_desired_euler_acceleration_wraps_the_yaw_error():
@@ -106,14 +104,18 @@ def test_collective_thrust_divides_by_the_tilt_and_caps_it():
 
 
 @settings(deadline=None, max_examples=100)
-@given(vec3, vec3, st.floats(-0.01, 0.01))
-def test_rotation_torque_inverts_the_rotational_dynamics(rate, torque, hz):
+@given(st.tuples(st.floats(-1.0, 1.0), st.floats(-1.2, 1.2), finite), vec3, vec3, finite)
+def test_rotation_torque_is_eq_13_on_the_euler_rate_matrices(euler, deta, ddeta, hz):
     inertia = NOMINAL.inertia_kg_m2
-    domega = rotational_acceleration(
-        inertia, np.array(rate), np.array(torque), np.array([0, 0, hz])
-    )
-    out = rotation_torque(tuple(inertia.ravel().tolist()), rate, tuple(domega.tolist()), hz)
-    assert np.allclose(out, torque, atol=1e-9)
+    lam = euler_rate_matrix(np.array(euler))
+    omega = lam @ np.array(deta)
+    domega = lam @ np.array(ddeta) + euler_rate_matrix_dot(np.array(euler), np.array(deta)) @ deta
+    want = inertia @ domega + np.cross(omega, inertia @ omega + np.array([0.0, 0.0, 1e-3 * hz]))
+    phi, theta, _ = euler
+    trig = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta))
+    flat = tuple(inertia.ravel().tolist())
+    got = rotation_torque(flat, trig, deta, ddeta, tuple(omega.tolist()), 1e-3 * hz)
+    assert np.allclose(got, want, atol=1e-9)
 
 
 def test_state_feedback_is_minus_k_times_the_error():

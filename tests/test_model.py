@@ -12,7 +12,6 @@ from companion.model import (
     Allocation,
     ModelError,
     allocation_matrix,
-    body_acceleration,
     body_rates,
     drag_force_nwu,
     euler_rate_matrix,
@@ -147,18 +146,10 @@ def test_state_kinematics_gives_thrust_axis_and_drag_of_the_vector_functions(
 @given(
     st.tuples(st.floats(-1.0, 1.0), st.floats(-1.2, 1.2), st.floats(-3.0, 3.0)),
     st.tuples(*[st.floats(-3.0, 3.0)] * 3),
-    st.tuples(*[st.floats(-3.0, 3.0)] * 3),
 )
-def test_plain_float_kinematics_are_the_euler_rate_matrices(euler, deta, ddeta):
+def test_plain_float_kinematics_are_the_euler_rate_matrix(euler, deta):
     phi, theta, _ = euler
     trig = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta))
-    lam = euler_rate_matrix(np.array(euler))
-    lam_dot = euler_rate_matrix_dot(np.array(euler), np.array(deta))
     omega = body_rates(trig, deta)
-    assert np.allclose(omega, lam @ np.array(deta), atol=1e-12)
+    assert np.allclose(omega, euler_rate_matrix(np.array(euler)) @ np.array(deta), atol=1e-12)
     assert np.allclose(euler_rates(trig, omega), deta, atol=1e-9)
-    assert np.allclose(
-        body_acceleration(trig, deta, ddeta),
-        lam @ np.array(ddeta) + lam_dot @ np.array(deta),
-        atol=1e-12,
-    )

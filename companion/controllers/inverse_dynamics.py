@@ -35,7 +35,6 @@ from companion.controllers.laws import (
     desired_acceleration,
     desired_euler_acceleration,
     desired_tilt_jets,
-    limit_tilt,
     rotation_torque,
     rotor_force,
 )
@@ -43,7 +42,6 @@ from companion.frames import unit_quat_from_euler
 from companion.model import (
     Allocation,
     AllocationResult,
-    body_acceleration,
     body_rates,
     euler_rates,
     state_kinematics,
@@ -149,32 +147,38 @@ class InverseDynamicsController(FixedBelief):
         """:meth:`update` with ``kin`` = :func:`companion.model.state_kinematics` of
         ``state`` on :attr:`drag_coefficients`, computed once by the caller (the adaptive
         wrapper shares it with the identifier)."""
+        # unpacked once; tuples are built from the locals (cheaper than slicing)
         M = self._mass
-        pos, vel = kin[0:3], kin[3:6]
-        euler, rate, trig, drag = kin[6:9], kin[9:12], kin[12:16], kin[19:22]
-        flat = ref.flat_nwu.tolist()
+        (px, py, pz, vx, vy, vz, phi, theta, psi, p, q, r,
+         cf, sf, ct, st, _, _, _, fx, fy, fz) = kin  # fmt: skip
+        rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, jx, jy, jz, sx, sy, sz = ref.flat_nwu.tolist()
         yaw_ref = (ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
-        jx, jy, jz, sx, sy, sz = flat[9:15]
+        trig = (cf, sf, ct, st)
+        rate = (p, q, r)
 
         acc = desired_acceleration(
-            pos, vel, flat[0:3], flat[3:6], flat[6:9], self._c1, self._c2
-        )  # eq (9)
-        force = limit_tilt(rotor_force(M, acc, drag, self._g))
+            (px, py, pz),
+            (vx, vy, vz),
+            (rx, ry, rz),
+            (rvx, rvy, rvz),
+            (rax, ray, raz),
+            self._c1,
+            self._c2,
+        )  # eq (9), fmt: skip
+        force = rotor_force(M, acc, (fx, fy, fz), self._g)
         # eq (10) with derivatives from the reference's jerk and snap (A's jets)
         phi_d, theta_d = desired_tilt_jets(
             force, (M * jx, M * jy, M * jz), (M * sx, M * sy, M * sz), yaw_ref
         )
-        u0 = collective_thrust(force[2], trig[0], trig[2])  # eq (12)
+        u0 = collective_thrust(force[2], cf, ct)  # eq (12)
         deta = euler_rates(trig, rate)
         ddeta = desired_euler_acceleration(
-            euler, deta, phi_d, theta_d, yaw_ref, self._c3, self._c4
+            (phi, theta, psi), deta, phi_d, theta_d, yaw_ref, self._c3, self._c4
         )  # eq (11)
         o0, o1, o2, o3 = self.omega_rad_s
         s0, s1, s2, s3 = self._spin
         hz = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
-        u1, u2, u3 = rotation_torque(
-            self._I_flat, rate, body_acceleration(trig, deta, ddeta), hz
-        )  # eq (13)
+        u1, u2, u3 = rotation_torque(self._I_flat, trig, deta, ddeta, rate, hz)  # eq (13)
 
         alloc = self.allocation.solve(u1, u2, u3, u0)
         self.last_allocation = alloc

@@ -4,8 +4,8 @@ One pure function per equation, in plain floats (the laws run them every control
 budget of 50 us, where numpy costs about a microsecond per call on vectors this small). The
 controllers of :mod:`companion.controllers.inverse_dynamics` and
 :mod:`companion.controllers.state_feedback` are these functions composed; the kinematics of
-eq (4) they use are :func:`companion.model.euler_rates`, :func:`companion.model.body_rates`
-and :func:`companion.model.body_acceleration`.
+eq (4) they use are :func:`companion.model.euler_rates` and :func:`companion.model.body_rates`
+(and, differentiated, inside :func:`rotation_torque`).
 
 Frames: inertial NWU, body FLU, ZYX Euler angles. A jet is (value, first, second time
 derivative).
@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import operator
 
-from companion.model import Vec3
+from companion.model import Trig, Vec3
 
 Jet = tuple[float, float, float]
 """(value, first time derivative, second time derivative)."""
@@ -55,16 +55,15 @@ def desired_acceleration(
 
 def rotor_force(mass_kg: float, acc_nwu_m_s2: Vec3, drag_nwu_n: Vec3, gravity_m_s2: float) -> Vec3:
     """A = M ddX* + F_res + (0, 0, M g), the force the rotors must give (NWU, N): the
-    numerators and the denominator of eq (10), with F_res of eq (8)."""
+    numerators and the denominator of eq (10), with F_res of eq (8).
+
+    Within what the outer loop may ask for: the vertical part at least
+    :data:`MIN_VERTICAL_FORCE_N` and the horizontal part within :data:`MAX_TILT_RAD` of the
+    vertical (its direction kept).
+    """
     ax, ay, az = acc_nwu_m_s2
     fx, fy, fz = drag_nwu_n
-    return mass_kg * ax + fx, mass_kg * ay + fy, mass_kg * az + fz + mass_kg * gravity_m_s2
-
-
-def limit_tilt(force_nwu_n: Vec3) -> Vec3:
-    """The force with its vertical part at least :data:`MIN_VERTICAL_FORCE_N` and its
-    horizontal part within :data:`MAX_TILT_RAD` of the vertical (direction kept)."""
-    ax, ay, az = force_nwu_n
+    ax, ay, az = mass_kg * ax + fx, mass_kg * ay + fy, mass_kg * az + fz + mass_kg * gravity_m_s2
     if az < MIN_VERTICAL_FORCE_N:
         az = MIN_VERTICAL_FORCE_N
     horiz = math.hypot(ax, ay)
@@ -165,15 +164,35 @@ def collective_thrust(vertical_force_n: float, cos_phi: float, cos_theta: float)
 
 def rotation_torque(
     inertia_flat: tuple[float, ...],
+    trig: Trig,
+    euler_rate_rad_s: Vec3,
+    euler_acc_rad_s2: Vec3,
     rate_flu_rad_s: Vec3,
-    rate_dot_flu_rad_s2: Vec3,
     rotor_momentum_z: float,
 ) -> Vec3:
-    """U_rot = I dOmega + Omega x (I Omega) + Omega x h, eq (13) with DESIGN section 3's
-    rotor momentum h = (0, 0, h_z); ``inertia_flat`` is I row by row (9 floats)."""
+    """U_rot = I (Lambda dd(eta) + dLambda/dt d(eta)) + Omega x (I Omega) + Omega x h, eq (13)
+    as corrected in DESIGN section 3, with the rotor momentum h = (0, 0, h_z).
+
+    ``inertia_flat`` is I row by row (9 floats); ``trig`` the attitude's (cos phi, sin phi,
+    cos theta, sin theta) that Lambda of eq (4) depends on. The inverse dynamics law passes
+    the measured Omega and the desired dd(eta)* of eq (11); the state feedback law the
+    reference's (without rotor momentum) for its feed-forward.
+    """
+    cf, sf, ct, st = trig
+    dphi, dtheta, dpsi = euler_rate_rad_s
+    ddphi, ddtheta, ddpsi = euler_acc_rad_s2
+    # dOmega = Lambda dd(eta) + dLambda/dt d(eta)
+    a0 = ddphi - st * ddpsi - ct * dtheta * dpsi
+    a1 = (
+        cf * ddtheta + sf * ct * ddpsi - sf * dphi * dtheta
+        + (cf * ct * dphi - sf * st * dtheta) * dpsi
+    )  # fmt: skip
+    a2 = (
+        -sf * ddtheta + cf * ct * ddpsi - cf * dphi * dtheta
+        + (-sf * ct * dphi - cf * st * dtheta) * dpsi
+    )  # fmt: skip
     i00, i01, i02, i10, i11, i12, i20, i21, i22 = inertia_flat
     p, q, r = rate_flu_rad_s
-    a0, a1, a2 = rate_dot_flu_rad_s2
     lx = i00 * p + i01 * q + i02 * r
     ly = i10 * p + i11 * q + i12 * r
     lz = i20 * p + i21 * q + i22 * r + rotor_momentum_z

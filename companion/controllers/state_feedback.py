@@ -48,7 +48,6 @@ from companion.frames import unit_quat_from_euler
 from companion.model import (
     Allocation,
     AllocationResult,
-    body_acceleration,
     body_rates,
     euler_rates,
     state_kinematics,
@@ -272,10 +271,7 @@ class StateFeedbackController(FixedBelief):
         ref_deta = (phi_j[1], theta_j[1], dpsi_r)
         ref_rate = body_rates(ref_trig, ref_deta)
         ff = rotation_torque(
-            self._I_flat,
-            ref_rate,
-            body_acceleration(ref_trig, ref_deta, (phi_j[2], theta_j[2], ddpsi_r)),
-            0.0,
+            self._I_flat, ref_trig, ref_deta, (phi_j[2], theta_j[2], ddpsi_r), ref_rate, 0.0
         )
         u1, u2, u3 = ff[0] + fb[0], ff[1] + fb[1], ff[2] + fb[2]
 
