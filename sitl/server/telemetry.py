@@ -411,15 +411,9 @@ class Snapshot:
 
 
 def _euler_zyx(q: list[float]) -> list[float]:
-    """ZYX (roll, pitch, yaw) of a unit quaternion (w, x, y, z), in the quaternion's own frames.
-
-    The same formulas as :func:`companion.frames.euler_from_quat`, in plain floats because
-    every ATTITUDE message needs them.
-    """
+    """ZYX (roll, pitch, yaw) of a quaternion (w, x, y, z), in the quaternion's own frames:
+    :func:`companion.frames.euler_from_unit_quat` after normalising (every ATTITUDE message
+    needs them, in plain floats)."""
     w, x, y, z = q
     n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return [roll, pitch, yaw]
+    return frames.euler_from_unit_quat(w / n, x / n, y / n, z / n)
