@@ -12,6 +12,7 @@ from bench.client import (
     REPLY_TIMEOUT_S,
     SAMPLE_TIMEOUT_S,
     STUCK_WINDOW_S,
+    WINDOW_CLOCKS,
     BenchClient,
     Limits,
     terminate_on_sigterm,
@@ -67,6 +68,14 @@ def add_port(parser: argparse.ArgumentParser) -> None:
         default=REPLY_TIMEOUT_S,
         help="stop if the board does not answer a command within this many seconds"
         " (default %(default)s)",
+    )
+    parser.add_argument(
+        "--window-clock",
+        choices=WINDOW_CLOCKS,
+        default="board",
+        help="what times the settle, average and tare windows and the ramps: the board's"
+        " sample timestamps (default; a busy computer or a board slower than real time, as"
+        " a simulated one, then changes no window) or this computer's clock",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
 
@@ -148,6 +157,7 @@ def open_client(args: argparse.Namespace) -> BenchClient:
         sample_timeout_s=args.sample_timeout,
         stuck_window_s=args.stuck_window,
         reply_timeout_s=args.reply_timeout,
+        window_clock=args.window_clock,
     )
     try:
         client.stream(args.stream_period_ms)

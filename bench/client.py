@@ -12,6 +12,11 @@ Safety rules it enforces:
   fed, but only while the main thread shows progress: a hung host lets the watchdog fire;
 - PWM commands are clamped by a slew limit (ramps) and refused above the PWM limit;
   thrust and current are checked on every sample;
+- measurement windows (:meth:`BenchClient.collect`), ramps and the stuck-sensor window are
+  timed by the board's own sample timestamps (``window_clock="board"``, the default), so a
+  busy host or a board slower than real time (a simulated one) changes neither the samples
+  a window holds nor the slew; ``"host"`` times them by the host's clock instead. The
+  timeouts for a silent board (late samples, replies, the handshake) are host time;
 - any fault (a bad line, a lost port, late samples, a stuck sensor, a limit, the board's
   watchdog) trips the client from whichever thread saw it: PWM minimum and DISARM are sent
   at once, and the main thread gets the typed error at its next call;
@@ -65,6 +70,12 @@ SAMPLE_TIMEOUT_S = 0.25
 STUCK_WINDOW_S = 0.2
 RAMP_PERIOD_S = 0.02
 SAMPLE_BUFFER = 100000
+WINDOW_CLOCKS = ("board", "host")
+"""What times the measurement windows and ramps: the samples' board timestamps, or the
+host's clock."""
+SAMPLE_WAIT_S = 0.05
+"""Longest wait for a sample before the main thread checks for faults again (host s)."""
+MS_PER_S = 1000.0
 
 
 @dataclass(frozen=True)
@@ -157,8 +168,14 @@ class BenchClient:
         reply_timeout_s: float = REPLY_TIMEOUT_S,
         log: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        window_clock: str = "board",
     ) -> None:
+        if window_clock not in WINDOW_CLOCKS:
+            raise BenchError(
+                f"window clock {window_clock!r}: choose from {', '.join(WINDOW_CLOCKS)}"
+            )
         self.link = link
+        self.window_clock = window_clock
         self.limits = limits or Limits()
         self.keepalive_s = keepalive_s
         self.reply_timeout_s = reply_timeout_s
@@ -178,6 +195,8 @@ class BenchClient:
         self._heartbeat_s = clock()
         self._streaming = False
         self._last_sample_s = clock()
+        self._board_ms: int | None = None
+        """The timestamp of the newest sample received (board ms)."""
         self._stuck_since: dict[int, tuple[int, float]] = {}
         self.info: BoardInfo | None = None
         self.armed = False
@@ -388,8 +407,9 @@ class BenchClient:
     def _dispatch(self, msg: p.Message, now: float) -> None:
         if isinstance(msg, p.Sample):
             self._last_sample_s = now
-            self._monitor(msg, now)
+            self._monitor(msg, msg.t_ms / MS_PER_S if self._board_timed() else now)
             with self._sample_cv:
+                self._board_ms = msg.t_ms
                 self._samples.append(TimedSample(now, msg))
                 self._sample_cv.notify_all()
             return
@@ -408,7 +428,13 @@ class BenchClient:
             self._replies.append(msg)
             self._reply_cv.notify_all()
 
+    def _board_timed(self) -> bool:
+        """True when windows and ramps go by the samples' timestamps (which need a stream)."""
+        return self.window_clock == "board" and self._streaming
+
     def _monitor(self, s: p.Sample, now: float) -> None:
+        """Limits and the stuck-sensor check for one sample; ``now`` in the window clock's
+        seconds."""
         lim = self.limits
         current_a = None if s.current_ma is None else s.current_ma / 1000.0
         if (
@@ -479,6 +505,8 @@ class BenchClient:
             self._log(f"asked for a sample every {asked} ms; the board holds {held} ms")
         self.stream_period_ms = held
         self._last_sample_s = self._clock()
+        with self._sample_cv:
+            self._board_ms = None  # a window opens at the new stream's first sample
         self._streaming = held > 0
         return held
 
@@ -541,10 +569,14 @@ class BenchClient:
             delta = pwm_us - current
             current += max(-step, min(step, delta))
             self.set_pwm(motor, current)
-            self._drain(on_sample)
             if current == pwm_us:
+                self._drain(on_sample)
                 return
-            sched.wait()
+            if self._board_timed():
+                self.collect(RAMP_PERIOD_S, on_sample)
+            else:
+                self._drain(on_sample)
+                sched.wait()
             self.beat()
 
     def _drain(self, on_sample: Callable[[TimedSample], None] | None) -> None:
@@ -562,7 +594,13 @@ class BenchClient:
     def collect(
         self, duration_s: float, on_sample: Callable[[TimedSample], None] | None = None
     ) -> list[TimedSample]:
-        """Samples received over the next ``duration_s`` seconds (faults raise)."""
+        """The samples not yet handed out and those of the next ``duration_s`` seconds
+        (faults raise). Board-timed (see :attr:`window_clock`), the window runs from the
+        newest sample's timestamp and ends at the first sample stamped at or after its
+        end, which stays buffered for the next window: consecutive windows share no sample
+        and lose none, however late the host reads them."""
+        if self._board_timed():
+            return self._collect_board(duration_s, on_sample)
         out: list[TimedSample] = []
         end = self._clock() + duration_s
         while True:
@@ -570,16 +608,50 @@ class BenchClient:
             self.check()
             with self._sample_cv:
                 if not self._samples:
-                    self._sample_cv.wait(min(0.05, max(0.0, end - self._clock())))
+                    self._sample_cv.wait(min(SAMPLE_WAIT_S, max(0.0, end - self._clock())))
                 batch = list(self._samples)
                 self._samples.clear()
-            for ts in batch:
-                if on_sample is not None:
-                    on_sample(ts)
-                out.append(ts)
+            self._hand_out(batch, on_sample, out)
             self.check()
             if self._clock() >= end:
                 return out
+
+    def _collect_board(
+        self, duration_s: float, on_sample: Callable[[TimedSample], None] | None
+    ) -> list[TimedSample]:
+        out: list[TimedSample] = []
+        with self._sample_cv:
+            start_ms = self._board_ms
+        end_ms = None if start_ms is None else start_ms + duration_s * MS_PER_S
+        while True:
+            self.beat()
+            self.check()
+            with self._sample_cv:
+                if not self._samples:
+                    self._sample_cv.wait(SAMPLE_WAIT_S)
+                batch = list(self._samples)
+                self._samples.clear()
+                if batch and end_ms is None:  # no sample before the window: it opens now
+                    end_ms = batch[0].sample.t_ms + duration_s * MS_PER_S
+                cut = next(
+                    (i for i, ts in enumerate(batch) if ts.sample.t_ms >= end_ms), len(batch)
+                )
+                self._samples.extendleft(reversed(batch[cut:]))
+            self._hand_out(batch[:cut], on_sample, out)
+            self.check()
+            if cut < len(batch):
+                return out
+
+    @staticmethod
+    def _hand_out(
+        batch: list[TimedSample],
+        on_sample: Callable[[TimedSample], None] | None,
+        out: list[TimedSample],
+    ) -> None:
+        for ts in batch:
+            if on_sample is not None:
+                on_sample(ts)
+            out.append(ts)
 
     # -- closing ------------------------------------------------------------------------
     def close(self) -> None:

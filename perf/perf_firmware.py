@@ -12,9 +12,9 @@ simulated ATmega2560 (simavr) with the virtual rig's physics. It prints:
   pulse, over repeated trials; target: 500 ms +- one 20 ms servo frame, in every trial;
 - the simulated board's speed in CPU cycles per wall second.
 
-The simulated board runs slower than real time when the machine is busy, so the client of
-the firmware flow is timed by the board's clock (``FirmwareRig.board_clock``): both flows
-get the same windows, ramps and timeouts in board seconds.
+The simulated board runs slower than real time when the machine is busy; the client times
+its windows and ramps by the samples' board timestamps (its default, as ``bench calibrate``
+does), so both flows get the same windows and ramps in board seconds with the same client.
 ``--smoke`` runs one motor, four calibration loads and one watchdog trial.
 """
 
@@ -24,13 +24,12 @@ import argparse
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from bench.board import WATCHDOG_S
-from bench.client import BenchClient, Limits
+from bench.client import Limits
 from bench.hil.build import missing_tools
 from bench.hil.hands import weights_asked
 from bench.hil.raw import RawLink, watchdog_trial
@@ -47,9 +46,6 @@ SAME_FIT_POINTS = 0.5
 SERVO_FRAME_S = 0.020
 TIME_SCALE = 10.0
 JUDGED_RANGE_US = (1200.0, 1900.0)
-LOADED_HOST_S = 2.0
-"""Late-sample and stuck-sensor windows of both flows: on a busy 2-core machine the host's
-reader thread itself can stall for longer than the client's 0.25 s default."""
 SMOKE_LOADS_G = (50.0, 150.0, 250.0, 350.0)
 
 
@@ -62,25 +58,16 @@ def calibrate(
     loads_g: tuple[float, ...],
     stream_ms: int,
     csv_path: Path,
-    clock: Callable[[], float],
 ) -> dict[int, float]:
-    """Sensor calibration, sweep and fit, the client timed by ``clock`` (the rig's board
-    time); per motor the worst relative thrust error over :data:`JUDGED_RANGE_US` (within
-    the fit's usable range)."""
+    """Sensor calibration, sweep and fit with weights placed by hands; per motor the worst
+    relative thrust error over :data:`JUDGED_RANGE_US` (within the fit's usable range)."""
 
     def hands(prompt: str) -> None:
         asked, grams = weights_asked(prompt)
         if asked:
             rig.place_weights(grams)
 
-    with BenchClient.open(
-        rig.port,
-        Limits(slew_us_s=8000),
-        log=lambda text: None,
-        clock=clock,
-        sample_timeout_s=LOADED_HOST_S,
-        stuck_window_s=LOADED_HOST_S,
-    ) as client:
+    with open_slow_client(rig.port, Limits(slew_us_s=8000)) as client:
         client.stream(stream_ms)
         cal = run_sensor_cal(
             client, loads_g, windows.cal_settle_s, windows.cal_average_s, prompt=hands
@@ -135,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         with open_slow_client(rig.port) as c:
             held_ms = c.stream()
         flow = (windows, step_us, motors, loads_g, held_ms)
-        fw = calibrate(rig, vehicle, *flow, Path(tmp) / "fw.csv", rig.board_clock)
+        fw = calibrate(rig, vehicle, *flow, Path(tmp) / "fw.csv")
         cycles_per_s = rig.speed_cycles_per_s()
         real_time = cycles_per_s / rig.board.f_cpu_hz
         py = {}
@@ -143,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             options = RigOptions(seed=args.seed, time_scale=TIME_SCALE, supports_load=supports_load)
             with VirtualRig(vehicle, options) as virtual:
                 csv_path = Path(tmp) / f"py_{supports_load}.csv"
-                py[hands] = calibrate(virtual, vehicle, *flow, csv_path, time.monotonic)
+                py[hands] = calibrate(virtual, vehicle, *flow, csv_path)
     lo_ms = 1000 * (WATCHDOG_S - SERVO_FRAME_S)
     hi_ms = 1000 * (WATCHDOG_S + SERVO_FRAME_S)
     ms = 1000 * np.array(latencies)
@@ -162,14 +149,17 @@ def main(argv: list[str] | None = None) -> int:
         "max |fit/truth - 1| over 1200-1900 us; the Python rig with weights placed by hands"
         " (as the firmware's) and with its load changer"
     )
-    print("motor   firmware   python, hands   difference   python, load changer   target")
+    print(
+        f"motor   firmware (<= {100 * TARGET_REL:g} %)   python, hands   "
+        f"difference (<= {SAME_FIT_POINTS} pts)   python, load changer"
+    )
     for m in motors:
         diff = 100 * abs(fw[m] - py["hands"][m])
-        ok = fw[m] <= TARGET_REL and diff <= SAME_FIT_POINTS
+        fit_ok = "PASS" if fw[m] <= TARGET_REL else "FAIL"
+        same_ok = "PASS" if diff <= SAME_FIT_POINTS else "FAIL"
         print(
-            f"{m:>5}  {100 * fw[m]:7.2f} %   {100 * py['hands'][m]:9.2f} %   {diff:6.2f} pts"
-            f"   {100 * py['load changer'][m]:14.2f} %        <= 2 %, <= 0.5 pts"
-            f"  {'PASS' if ok else 'FAIL'}"
+            f"{m:>5}   {100 * fw[m]:6.2f} % {fit_ok}         {100 * py['hands'][m]:9.2f} %   "
+            f"{diff:9.2f} pts {same_ok}           {100 * py['load changer'][m]:9.2f} %"
         )
     print(
         f"simulated board: {cycles_per_s / 1e6:.2f} M cycles per wall second over the run "

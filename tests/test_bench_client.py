@@ -11,7 +11,7 @@ import tty
 import pytest
 
 from bench import protocol as p
-from bench.board import BoardConfig, BoardCore
+from bench.board import WATCHDOG_S, BoardConfig, BoardCore
 from bench.client import HEARTBEAT_STALE_S, BenchClient, Limits, confirm_arming
 from bench.errors import (
     ArmingRefusedError,
@@ -21,6 +21,13 @@ from bench.errors import (
 )
 from bench.rig import RigOptions, VirtualRig
 from companion.vehicle import default_truth_path, load_vehicle
+
+BUSY_BEYOND_WATCHDOG_S = 0.2
+"""How far past the watchdog time the busy main thread stays quiet (well under
+HEARTBEAT_STALE_S - WATCHDOG_S, after which the keepalive would rightly stop)."""
+WAIT_S = 10.0
+"""Wall-clock patience for something the rig is to do: never a measure of the time taken."""
+POLL_S = 0.01
 
 
 @pytest.fixture(scope="module")
@@ -40,15 +47,17 @@ def _client(rig, **limits):
     return client
 
 
-def _wait_stopped(rig, motor, wait_s=1.0):
+def _wait_for(condition, wait_s=WAIT_S):
+    """Poll ``condition`` until it holds or ``wait_s`` of wall time (a generous deadline)
+    passes; its last value."""
     deadline = time.monotonic() + wait_s
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(POLL_S)
+    return condition()
 
-    def stopped():
-        return rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed
 
-    while not stopped() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return stopped()
+def _wait_stopped(rig, motor):
+    return _wait_for(lambda: rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed)
 
 
 def test_pwm_above_the_limit_is_refused_and_stops_the_motor(rig):
@@ -73,12 +82,12 @@ def test_ramp_respects_the_slew_limit(rig):
     with _client(rig, slew_us_s=2000) as client:
         client.arm()
         seen = []
-        t0 = time.monotonic()
         client.ramp_to(1, 1400, seen.append)
-        elapsed = time.monotonic() - t0
         seen += client.collect(0.05)
         pwms = [ts.sample.pwm_us for ts in seen]
-        assert elapsed >= 400 / 2000 * 0.9
+        rising_ms = [ts.sample.t_ms for ts in seen if 1000 < ts.sample.pwm_us < 1400]
+        # 40 us per 20 ms of board time: the 9 steps below the top span 160 ms of it
+        assert rising_ms[-1] - rising_ms[0] >= (400 / 40 - 2) * 20
         assert max(abs(b - a) for a, b in itertools.pairwise(pwms)) <= 2000 * 0.02
         assert pwms[-1] == 1400
 
@@ -96,20 +105,27 @@ def test_keepalive_feeds_the_watchdog_while_the_main_thread_is_briefly_busy(rig)
     with _client(rig, slew_us_s=10000) as client:
         client.arm()
         client.ramp_to(1, 1300)
-        time.sleep(0.8)  # the main thread computing, not talking to the board
+        commanded_s = rig.now_s()
+        # The main thread computing, not talking to the board, until the board has gone
+        # past its watchdog time since the last command: only the keepalive fed it.
+        _wait_for(lambda: rig.now_s() - commanded_s > WATCHDOG_S + BUSY_BEYOND_WATCHDOG_S)
         client.collect(0.05)
         assert rig.board.armed and rig.board.pwm_us[0] == 1300
+        assert not rig.events_of("watchdog")
 
 
 def test_a_hung_main_thread_lets_the_board_watchdog_stop_the_motor(rig):
     with _client(rig, slew_us_s=10000) as client:
         client.arm()
         client.ramp_to(1, 1300)
-        time.sleep(HEARTBEAT_STALE_S + 0.7)
+        # The main thread hangs: the keepalive stops after HEARTBEAT_STALE_S, and the board's
+        # watchdog WATCHDOG_S later.
+        assert _wait_for(lambda: rig.events_of("watchdog"), HEARTBEAT_STALE_S + WAIT_S)
         with pytest.raises(WatchdogTrippedError, match="watchdog"):
             client.collect(0.1)
-        assert rig.events_of("watchdog")
         assert rig.board.pwm_us[0] == 1000
+        (watchdog,) = rig.events_of("watchdog")
+        assert watchdog["t_s"] - watchdog["last_valid_s"] >= WATCHDOG_S
 
 
 def test_no_board_on_the_port_is_a_handshake_error():
@@ -192,3 +208,82 @@ def test_a_second_session_opens_without_waiting_for_ready(rig):
     # The board sends READY only until the first HELLO: the client no longer waits for one
     # (it used to wait its whole 3 s READY timeout here).
     assert time.monotonic() - opened < 1.5
+
+
+class _SlowClockBoard:
+    """A board on a real pty whose clock runs at a quarter of the wall clock's speed, as a
+    simulated board on a busy machine: its samples are stamped with its own time."""
+
+    WALL_PER_BOARD = 4.0
+
+    def __init__(self):
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.port = os.ttyname(self.slave)
+        self.board = BoardCore(BoardConfig(fields=""))
+        self.board_s = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self):
+        framer = p.LineFramer()
+        next_wall_s = time.monotonic()
+        while not self._stop.is_set():
+            period_s = self.board.stream_period_s or 0.01
+            ready, _, _ = select.select(
+                [self.master], [], [], max(0.0, next_wall_s - time.monotonic())
+            )
+            if ready:
+                for line in framer.feed(os.read(self.master, 4096)):
+                    out, _ = self.board.on_line(line, self.board_s)
+                    os.write(self.master, b"".join(out))
+            if time.monotonic() >= next_wall_s:
+                # one sample period of board time per WALL_PER_BOARD periods of wall time
+                self.board_s += period_s
+                next_wall_s += period_s * self.WALL_PER_BOARD
+                if self.board.stream_period_s:
+                    os.write(self.master, self.board.sample_line(self.board_s, self._adc(), {}))
+
+    def _adc(self):
+        """Counts that change from sample to sample, as a live sensor's do."""
+        return (500 + round(self.board_s * 100) % 3,) * 8
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(timeout=1)
+        os.close(self.master)
+        os.close(self.slave)
+
+
+@pytest.fixture
+def slow_board():
+    board = _SlowClockBoard()
+    yield board
+    board.close()
+
+
+def test_windows_are_timed_by_the_boards_stamps_and_share_no_sample(slow_board):
+    with BenchClient.open(slow_board.port, log=lambda text: None) as client:
+        client.stream(10)
+        client.collect(0.05)
+        first = client.collect(0.1)
+        second = client.collect(0.1)
+    stamps = [ts.sample.t_ms for ts in first + second]
+    # 10 samples of 10 ms of board time each, however slow the board runs in wall time
+    assert len(first) == len(second) == 10
+    assert stamps[-1] - stamps[0] == 190 and len(set(stamps)) == 20
+
+
+def test_a_ramp_holds_the_slew_limit_in_board_time_on_a_slow_board(slow_board):
+    with BenchClient.open(slow_board.port, Limits(slew_us_s=1000), log=lambda text: None) as c:
+        c.stream(10)
+        c.arm()
+        seen = []
+        c.ramp_to(1, 1200, seen.append)
+        seen += c.collect(0.03)
+    t_ms = [ts.sample.t_ms for ts in seen if ts.sample.pwm_us > 1000]
+    pwm = [ts.sample.pwm_us for ts in seen if ts.sample.pwm_us > 1000]
+    # 20 us per 20 ms of board time: the last step came 180 ms of board time after the first
+    assert pwm[-1] == 1200
+    assert t_ms[pwm.index(1200)] - t_ms[0] >= 180

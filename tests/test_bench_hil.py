@@ -37,7 +37,7 @@ from bench.hil.rig import (
     esc_commands_us,
     parse_step,
 )
-from bench.hil.timing import BoardWindows, board_speed, open_slow_client
+from bench.hil.timing import BoardWindows, open_slow_client, slow_link_options
 from bench.rig import RigOptions, VirtualRig
 from companion.vehicle import default_truth_path, load_vehicle
 
@@ -45,15 +45,8 @@ MISSING = missing_tools()
 needs_toolchain = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
 BENCH = [sys.executable, "-m", "bench.cli"]
 SERVO_FRAME_S = 0.020
-SPEED_MARGIN = 2.0
-SLOWEST_BOARD = 0.2
 CALIBRATE_TIMEOUT_S = 400.0
 ELF_MACHINE_AVR = 83
-SLOW_LINK = [
-    "--sample-timeout", "10", "--stuck-window", "10", "--ready-timeout", "10",
-    "--reply-timeout", "10",
-]  # fmt: skip
-"""The client's wall-clock safety windows, widened for a board slower than real time."""
 
 
 # -- pure parts ---------------------------------------------------------------------------
@@ -354,15 +347,12 @@ def test_bench_calibrate_against_the_firmware_recovers_the_truth_curves_within_2
     try:
         info = json.loads(emulator.stdout.readline())
         assert info["board"] == "mega2560" and set(info["truth_thrust_n"]) == set("1234")
-        # Windows in board time, stretched by the board's speed, with room for the speed to
-        # halve while the machine's load changes; a probe caught in a stall does not make
-        # them endless (the board runs at 0.3-1x real time even on a loaded machine).
-        speed = max(board_speed(info["port"]), SLOWEST_BOARD)
-        windows = BoardWindows().wall(speed / SPEED_MARGIN)
+        # The windows are board seconds (calibrate times them by the samples' timestamps),
+        # whatever the simulator's speed; only the patience with a silent board is host time.
         calibrate = subprocess.Popen(
             [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--no-plots",
              "--out-dir", str(tmp_path), "--motors", "1,2", "--pwm-step", "100",
-             *windows.cli_options(), "--slew", "8000", *SLOW_LINK],
+             *BoardWindows().cli_options(), "--slew", "8000", *slow_link_options()],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         )  # fmt: skip
         guard = threading.Timer(CALIBRATE_TIMEOUT_S, calibrate.kill)

@@ -28,22 +28,30 @@ EXPECTED = {
 }
 
 
-def _stop_latency(rig, kind, wait_s=1.0):
-    """The rig's fault-to-stop time, once it has seen the stop (None if it never did)."""
+WAIT_S = 10.0
+"""Wall-clock patience for something the rig is to do: never a measure of the time taken."""
+POLL_S = 0.01
+
+
+def _wait_for(condition, wait_s=WAIT_S):
+    """Poll ``condition`` until it is truthy or ``wait_s`` of wall time passes; its last
+    value."""
     deadline = time.monotonic() + wait_s
-    while rig.stop_latency_s(kind) is None and time.monotonic() < deadline:
-        time.sleep(0.01)
+    while not (value := condition()) and time.monotonic() < deadline:
+        time.sleep(POLL_S)
+    return value
+
+
+def _stop_latency(rig, kind):
+    """The rig's fault-to-stop time in board seconds, once it has seen the stop (None if it
+    never did)."""
+    _wait_for(lambda: rig.stop_latency_s(kind) is not None)
     return rig.stop_latency_s(kind)
 
 
-def _stopped(rig, motor, wait_s=1.0):
+def _stopped(rig, motor):
     """True once the rig's motor is at minimum and the board disarmed."""
-    deadline = time.monotonic() + wait_s
-    while time.monotonic() < deadline:
-        if rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed:
-            return True
-        time.sleep(0.01)
-    return False
+    return _wait_for(lambda: rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed)
 
 
 @pytest.fixture(scope="module")
@@ -83,17 +91,24 @@ def test_a_silent_host_is_stopped_by_the_board_watchdog_and_latched(vehicle):
         framer = p.LineFramer()
         for msg in (p.Hello(), p.Arm(), p.Pwm(2, 1600)):
             link.write(p.encode(msg))
-        time.sleep(0.1)
-        assert rig.board.pwm_us[1] == 1600
-        time.sleep(WATCHDOG_S + 0.2)
+        assert _wait_for(lambda: rig.board.pwm_us[1] == 1600)
+        assert _wait_for(lambda: rig.events_of("watchdog"))
         (wd,) = rig.events_of("watchdog")
         (stop,) = [e for e in rig.events_of("motor_stop") if e["cause"] == "watchdog"]
-        assert stop["t_s"] - wd["last_valid_s"] == pytest.approx(WATCHDOG_S, abs=0.02)
+        # In board time: not before the watchdog time since the last valid line, and the
+        # motor stopped by the watchdog's own tick (the exact 500 ms is the pure board's,
+        # tests/test_bench_board.py; how late a loaded host serves the tick is not judged).
+        assert stop["t_s"] - wd["last_valid_s"] >= WATCHDOG_S
+        assert stop["t_s"] == wd["t_s"]
         link.write(p.encode(p.Pwm(2, 1600)))
-        time.sleep(0.1)
-        replies = [p.decode(line) for line in framer.feed(link.read(4096))]
+        replies = []
+
+        def latched():
+            replies.extend(p.decode(line) for line in framer.feed(link.read(4096)))
+            return any(isinstance(r, p.Err) and r.code == "LATCHED" for r in replies)
+
+        assert _wait_for(latched)
         assert p.WatchdogFired(int(wd["t_s"] * 1000)) in replies
-        assert any(isinstance(r, p.Err) and r.code == "LATCHED" for r in replies)
         assert rig.board.pwm_us[1] == 1000
         link.close()
 

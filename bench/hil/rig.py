@@ -157,7 +157,6 @@ class FirmwareRig:
             raise RigError(f"the simulator did not start: {self.harness_error() or first!r}")
         self.port = first.split(maxsplit=1)[1].strip()
         self._started_mono_s = time.monotonic()
-        self._closed_mono_s = 0.0
         self.closed = False
         self._stop_requested = threading.Event()
         self._thread = threading.Thread(target=self.serve, name="firmware-rig", daemon=True)
@@ -224,16 +223,6 @@ class FirmwareRig:
         with self._lock:
             return [e for e in self.events if e["kind"] == kind]
 
-    def board_clock(self) -> float:
-        """Board seconds, as a clock for a client timed in board time (``BenchClient(clock=
-        rig.board_clock)``): its windows, ramps and timeouts then hold whatever the
-        simulator's speed. Once the simulator has ended it runs on with the wall clock, so a
-        client waiting for the board times out."""
-        with self._lock:
-            if self.closed:
-                return self.board_s + time.monotonic() - self._closed_mono_s
-            return self.board_s
-
     def speed_cycles_per_s(self) -> float:
         """Simulated CPU cycles per wall second since the board started."""
         wall_s = time.monotonic() - self._started_mono_s
@@ -291,10 +280,8 @@ class FirmwareRig:
             self._close_clock()
 
     def _close_clock(self) -> None:
-        """Mark the simulator ended (the lock is held); the board clock runs on in wall time."""
-        if not self.closed:
-            self.closed = True
-            self._closed_mono_s = time.monotonic()
+        """Mark the simulator ended (the lock is held): waits for board time end."""
+        self.closed = True
         self._lock.notify_all()
 
     def _observe(self, report: StepReport) -> None:

@@ -1,18 +1,20 @@
-"""Host windows in board time: the simulated board runs slower than real time, and the host's
-windows (settle, average, tare) are wall-clock seconds, so a flow against it is set in board
-seconds and stretched by the simulator's measured speed."""
+"""Host windows and safety timeouts for a flow against the simulated board.
+
+The client times its measurement windows and ramps by the board's sample timestamps (see
+:mod:`bench.client`), so the windows here are board seconds whatever the simulator's
+speed. What stays host time is the patience with a silent board (late samples, replies,
+the handshake): the simulator runs at 0.2-1x real time and can stall on a busy machine,
+so those are widened."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 from bench.client import BenchClient, Limits
 
-SPEED_PROBE_S = 1.5
-"""Wall seconds of samples over which the board's speed is measured."""
 SLOW_LINK_S = 10.0
-"""The client's wall-clock safety windows (late samples, stuck sensor, handshake, replies),
-widened for a board that runs slower than real time."""
+"""The client's host-time safety windows (late samples, handshake, replies), widened for
+a board that runs slower than real time."""
 
 
 @dataclass(frozen=True)
@@ -26,12 +28,6 @@ class BoardWindows:
     average_s: float = 0.15
     tare_s: float = 0.15
 
-    def wall(self, board_per_wall: float) -> BoardWindows:
-        """The same windows in wall seconds for a board running ``board_per_wall``."""
-        if not board_per_wall > 0:
-            raise ValueError(f"board speed must be > 0, got {board_per_wall}")
-        return BoardWindows(*(getattr(self, f.name) / board_per_wall for f in fields(self)))
-
     def cli_options(self) -> list[str]:
         """``bench calibrate`` options for these windows."""
         return [
@@ -41,25 +37,21 @@ class BoardWindows:
         ]  # fmt: skip
 
 
+def slow_link_options() -> list[str]:
+    """``bench calibrate`` options for the host-time safety windows of a slow board."""
+    return [
+        "--sample-timeout", f"{SLOW_LINK_S:g}", "--ready-timeout", f"{SLOW_LINK_S:g}",
+        "--reply-timeout", f"{SLOW_LINK_S:g}",
+    ]  # fmt: skip
+
+
 def open_slow_client(port: str, limits: Limits | None = None) -> BenchClient:
-    """A quiet client whose wall-clock safety windows allow for a slow simulated board."""
+    """A quiet client whose host-time safety windows allow for a slow simulated board."""
     return BenchClient.open(
         port,
         limits,
         log=lambda text: None,
         ready_timeout_s=SLOW_LINK_S,
         sample_timeout_s=SLOW_LINK_S,
-        stuck_window_s=SLOW_LINK_S,
         reply_timeout_s=SLOW_LINK_S,
     )
-
-
-def board_speed(port: str, wall_s: float = SPEED_PROBE_S) -> float:
-    """Board seconds per wall second, from the time stamps of the board's samples."""
-    with open_slow_client(port) as client:
-        client.stream()
-        samples = client.collect(wall_s)
-    if len(samples) < 2:
-        raise ValueError(f"too few samples in {wall_s} s to time the board")
-    board = (samples[-1].sample.t_ms - samples[0].sample.t_ms) / 1000.0
-    return board / (samples[-1].host_s - samples[0].host_s)
