@@ -39,6 +39,7 @@ from bench.hil.rig import (
 )
 from bench.hil.timing import BoardWindows, open_slow_client, slow_link_options
 from bench.rig import RigOptions, VirtualRig
+from bench.sweep import read_log
 from companion.vehicle import default_truth_path, load_vehicle
 
 MISSING = missing_tools()
@@ -367,6 +368,17 @@ def test_bench_calibrate_against_the_firmware_recovers_the_truth_curves_within_2
         emulator.send_signal(signal.SIGTERM)
         assert emulator.wait(timeout=30) == 0, emulator.stderr.read()
     assert "Add weights so that 50 g" in log
+    # Every averaging window holds the samples of its board seconds, however slowly the
+    # simulator ran meanwhile: one sample per stream period, none lost at the edges.
+    rows = read_log(tmp_path / "sweep.csv")
+    stamps_ms = {}
+    for row in rows:
+        if row["phase"] == "avg":
+            stamps_ms.setdefault((row["motor"], row["step"]), []).append(int(row["board_time_ms"]))
+    period_ms = np.median(np.diff(next(iter(stamps_ms.values()))))
+    per_window = BoardWindows().average_s * 1000 / period_ms
+    for stamps in stamps_ms.values():
+        assert abs(len(stamps) - per_window) <= 1 and np.all(np.diff(stamps) < 2 * period_ms)
     grid = np.array(report["pwm_grid_us"])
     for m in "12":
         got = report["motors"][m]

@@ -80,12 +80,13 @@ const uint8_t FSR_PINS[MOTORS * SENSORS_PER_MOTOR] = {A0, A1, A2, A3, A4, A5, A6
 // one after another, then low until SERVO_FRAME_US (50 Hz, as the Arduino Servo library).
 // Each compare match ends one pulse and starts the next, and the next compare is set from
 // this one (not from the counter's present value). The interrupt is entered a varying time
-// after its compare (another interrupt running, the serial port's above all: up to ~7 us),
-// so the ISR holds its pin edges until SERVO_EDGE_TICKS after the compare: every edge is
-// then that fixed time late and the widths are the compare intervals to a tick. Without
-// it the widths jittered by +-7 us, which moves a motor's thrust by ~1 % of its range from
-// frame to frame: a load cell's hysteresis turns such jitter into a reading off the
-// loading branch (the thrust curves measured 1-2 % off). A new width takes effect at that
+// after its compare (another interrupt running, the serial port's above all: at times more
+// than 12 us), so the ISR holds its pin edges until SERVO_EDGE_TICKS after the compare:
+// every edge is then that fixed time late and the widths are the compare intervals to
+// within 0.5 us. Without it the widths jittered by +-7 us, which moves a motor's thrust by
+// ~1 % of its range from frame to frame; the force sensors' hysteresis turns such jitter
+// into readings off their loading branch (the thrust curves measured 1-2 % off).
+// A new width takes effect at that
 // channel's next pulse; servoRestartFrame() ends the frame (a pulse under way is cut short,
 // which an ESC takes as no throttle) and starts a new one at once, so that a stop reaches
 // every ESC within the next pulses instead of up to a 20 ms frame later.
@@ -94,7 +95,7 @@ const uint8_t FSR_PINS[MOTORS * SENSORS_PER_MOTOR] = {A0, A1, A2, A3, A4, A5, A6
 #define SERVO_TICKS_PER_US (F_CPU / SERVO_PRESCALER / 1000000UL)
 #define SERVO_FRAME_TICKS ((uint16_t)(SERVO_FRAME_US * SERVO_TICKS_PER_US))
 #define SERVO_RESTART_TICKS 32  // 16 us: time for the ISR to be entered after a restart
-#define SERVO_EDGE_TICKS 24  // 12 us: longer than the ISR's worst entry latency
+#define SERVO_EDGE_TICKS 48  // 24 us: longer than the ISR's worst entry latency
 #define SERVO_IDLE (-1)
 
 static volatile uint8_t *servoPort[MOTORS];
@@ -149,8 +150,10 @@ ISR(TIMER1_COMPA_vect) {
   uint8_t onMask = next < MOTORS ? servoMask[next] : 0;
   // One pulse ends and the next starts in back-to-back stores, SERVO_EDGE_TICKS after the
   // compare whenever the ISR was entered: the widths are the compare intervals.
-  uint16_t edge = OCR1A + SERVO_EDGE_TICKS;
-  while ((int16_t)(TCNT1 - edge) < 0) {
+  // The low byte alone is polled (a 5-cycle loop, so the edge comes within 0.3 us of its
+  // tick): the ISR is entered less than SERVO_EDGE_TICKS (< 128) after the compare.
+  uint8_t edge = (uint8_t)OCR1A + SERVO_EDGE_TICKS;
+  while ((int8_t)(TCNT1L - edge) < 0) {
   }
   *offPort &= ~offMask;
   *onPort |= onMask;
