@@ -196,7 +196,9 @@ class BenchClient:
         self._streaming = False
         self._last_sample_s = clock()
         self._board_ms: int | None = None
-        """The timestamp of the newest sample received (board ms)."""
+        """The timestamp of the newest sample received (board ms)..."""
+        self._board_recv_s = 0.0
+        """...and when it was received (host s)."""
         self._stuck_since: dict[int, tuple[int, float]] = {}
         self.info: BoardInfo | None = None
         self.armed = False
@@ -409,7 +411,7 @@ class BenchClient:
             self._last_sample_s = now
             self._monitor(msg, msg.t_ms / MS_PER_S if self._board_timed() else now)
             with self._sample_cv:
-                self._board_ms = msg.t_ms
+                self._board_ms, self._board_recv_s = msg.t_ms, now
                 self._samples.append(TimedSample(now, msg))
                 self._sample_cv.notify_all()
             return
@@ -595,10 +597,12 @@ class BenchClient:
         self, duration_s: float, on_sample: Callable[[TimedSample], None] | None = None
     ) -> list[TimedSample]:
         """The samples not yet handed out and those of the next ``duration_s`` seconds
-        (faults raise). Board-timed (see :attr:`window_clock`), the window runs from the
-        newest sample's timestamp and ends at the first sample stamped at or after its
-        end, which stays buffered for the next window: consecutive windows share no sample
-        and lose none, however late the host reads them."""
+        (faults raise). Board-timed (see :attr:`window_clock`), the window opens at the
+        board's time now, at most: the newest sample's stamp plus the host time since it
+        came (a board runs at real time or slower, so samples still in the port's buffer
+        when a user has placed a weight fall before it), and it closes at the first sample
+        stamped at or after its end, which stays buffered for the next window: consecutive
+        windows share no sample and lose none, however late the host reads them."""
         if self._board_timed():
             return self._collect_board(duration_s, on_sample)
         out: list[TimedSample] = []
@@ -621,8 +625,11 @@ class BenchClient:
     ) -> list[TimedSample]:
         out: list[TimedSample] = []
         with self._sample_cv:
-            start_ms = self._board_ms
-        end_ms = None if start_ms is None else start_ms + duration_s * MS_PER_S
+            if self._board_ms is None:
+                end_ms = None
+            else:
+                since_s = self._clock() - self._board_recv_s
+                end_ms = self._board_ms + (since_s + duration_s) * MS_PER_S
         while True:
             self.beat()
             self.check()

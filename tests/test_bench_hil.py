@@ -369,16 +369,16 @@ def test_bench_calibrate_against_the_firmware_recovers_the_truth_curves_within_2
         assert emulator.wait(timeout=30) == 0, emulator.stderr.read()
     assert "Add weights so that 50 g" in log
     # Every averaging window holds the samples of its board seconds, however slowly the
-    # simulator ran meanwhile: one sample per stream period, none lost at the edges.
-    rows = read_log(tmp_path / "sweep.csv")
+    # simulator ran meanwhile: one sample per stream period, none missing.
     stamps_ms = {}
-    for row in rows:
+    for row in read_log(tmp_path / "sweep.csv"):
         if row["phase"] == "avg":
             stamps_ms.setdefault((row["motor"], row["step"]), []).append(int(row["board_time_ms"]))
     period_ms = np.median(np.diff(next(iter(stamps_ms.values()))))
-    per_window = BoardWindows().average_s * 1000 / period_ms
+    average_ms = 1000 * BoardWindows().average_s
     for stamps in stamps_ms.values():
-        assert abs(len(stamps) - per_window) <= 1 and np.all(np.diff(stamps) < 2 * period_ms)
+        assert stamps[-1] - stamps[0] >= average_ms - 2 * period_ms
+        assert np.all(np.diff(stamps) < 2 * period_ms)
     grid = np.array(report["pwm_grid_us"])
     for m in "12":
         got = report["motors"][m]

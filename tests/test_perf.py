@@ -16,7 +16,11 @@ SCRIPTS = sorted(
     p for p in PERF.glob("*.py") if not p.name.startswith("_") and p.name != "perf_chain.py"
 )
 MUST_PRINT = {
-    "perf_firmware": ("1 of 1 trials within 480..520 ms", "cycles per wall second"),
+    "perf_firmware": (
+        "1 of 1 trials within 480..520 ms",
+        "difference (<= 0.5 pts)",
+        "cycles per wall second",
+    ),
 }
 """What a script's smoke run must print, beyond something (its judged figures)."""
 MUST_MATCH = {
