@@ -116,13 +116,15 @@ def main(argv: list[str] | None = None) -> int:
         FirmwareRig(vehicle, FirmwareRigOptions(seed=args.seed, time_scale=TIME_SCALE)) as rig,
     ):
         print(f"firmware in the loop: {rig.elf.name} on a simulated {rig.board.name}")
-        with RawLink(rig.port) as link:
-            latencies = [watchdog_trial(rig, link).latency_s for _ in range(trials)]
         held_ms = 0
         with open_slow_client(rig.port) as c:
             held_ms = c.stream()
         flow = (windows, step_us, motors, loads_g, held_ms)
+        # The calibration first, on a rig as fresh as the Python rigs: the watchdog trials
+        # run motor 1 for seconds, which would leave its sensors' creep apart from theirs.
         fw = calibrate(rig, vehicle, *flow, Path(tmp) / "fw.csv")
+        with RawLink(rig.port) as link:
+            latencies = [watchdog_trial(rig, link).latency_s for _ in range(trials)]
         cycles_per_s = rig.speed_cycles_per_s()
         real_time = cycles_per_s / rig.board.f_cpu_hz
         py = {}
