@@ -13,9 +13,16 @@ trustworthy, then runs the law:
   belief flown by more than ``adopt_significance`` standard deviations (the belief is then
   known to be worse): a wrong mass is what spoils tracking first (a height error until it
   is corrected);
-- the inertia is adopted at an RLS iteration once its relative standard deviations (the
-  principal moments') are below ``adopt_relative_std``, from the ``inertia_min_iterations``-th
-  iteration on;
+- the inertia is adopted at an RLS iteration, from the ``inertia_min_iterations``-th on, in
+  two groups (:data:`INERTIA_GROUPS`): the roll-pitch block (Ix, Ixy, Iy) and the yaw row
+  (Ixz, Iyz, Iz), each once its entries' relative standard deviations are below
+  ``adopt_relative_std``. A climb and a hover excite roll and pitch but hardly yaw, so Iz is
+  identified only once the vehicle yaws; waiting for it to fly a correct roll-pitch inertia
+  cost the state feedback 1.45x its perfect-parameter tracking (x650, still air, +80 %). Until
+  each group has been adopted once, the open window's provisional estimate
+  (:meth:`companion.identification.Identifier.provisional_inertia`) is also tried every
+  :data:`PROVISIONAL_PERIODS` periods, so that the first yaw is not flown on the wrong Iz
+  until the next iteration;
 - before adoption, and after the identifier has been frozen by a guard, the law flies on
   the last adopted belief (at first the nominal one);
 - the law is re-parametrised when the belief moved by more than ``redesign_threshold``
@@ -46,6 +53,27 @@ from companion.identification import Identifier, IdentifierConfig, inertia_from_
 from companion.model import state_kinematics
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
+
+PROVISIONAL_PERIODS = 25
+"""Until an identified inertia is first adopted, the open window's provisional estimate
+(:meth:`companion.identification.Identifier.provisional_inertia`) is tried every this many
+control periods (0.1 s at 250 Hz) between the RLS iterations."""
+
+
+INERTIA_GROUPS = ((0, 1, 3), (2, 4, 5))
+"""The inertia's entries (Phi's indices: Ix, Ixy, Ixz, Iy, Iyz, Iz) adopted together: the
+roll-pitch block (Ix, Ixy, Iy) and the yaw row (Ixz, Iyz, Iz). A take-off's climb and hover
+excite roll and pitch (gusts, position holding) long before the first yaw identifies Iz, and
+flying the first moments of a manoeuvre on a wrong roll-pitch inertia is what costs tracking
+(the state feedback's gains and torque feed-forward); so each group is adopted once its own
+entries are identified."""
+_ENTRY_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _positive_definite(inertia: np.ndarray) -> bool:
+    (a, b, c), (_, d, e), (_, _, f) = inertia.tolist()
+    det = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)
+    return a > 0.0 and a * d - b * b > 0.0 and det > 0.0
 
 
 class AdaptiveController:
@@ -108,6 +136,9 @@ class AdaptiveController:
         ) == tuple(self.identifier.drag_coefficients)
         self._t = 0.0
         self.applied_input = bool(applied_input)
+        self._identified_groups: set[int] = set()
+        # the provisional estimate is tried until every group has been adopted once
+        self._provisional = not self.identifier.config.mass_only
 
     def observe(
         self,
@@ -172,13 +203,20 @@ class AdaptiveController:
         dm = abs(mass - self._mass) / self._mass
         inertia = self._inertia
         di = 0.0
-        if iteration_ran and not ident.config.mass_only:
-            rel = ident.relative_std()
-            if (
-                ident.iterations >= self.inertia_min_iterations
-                and max(rel[0], rel[3], rel[5]) < self.adopt_relative_std
-            ):
-                inertia = inertia_from_phi(ident._good)
+        candidate = None
+        if iteration_ran:
+            if not ident.config.mass_only and ident.iterations >= self.inertia_min_iterations:
+                candidate = (inertia_from_phi(ident._good), ident.relative_std())
+        elif (
+            self._provisional
+            and ident._n % PROVISIONAL_PERIODS == 0
+            and ident.iterations + 1 >= self.inertia_min_iterations
+        ):
+            candidate = ident.provisional_inertia()
+        if candidate is not None:
+            # between iterations only the groups not identified yet
+            inertia = self._adoptable(*candidate, only_new=not iteration_ran)
+            if inertia is not self._inertia:
                 di = float(np.linalg.norm(inertia - self._inertia) / np.linalg.norm(self._inertia))
         threshold = self.redesign_threshold
         if dm <= threshold and di <= threshold:
@@ -193,6 +231,36 @@ class AdaptiveController:
         self.inner.set_parameters(mass, inertia)
         self._last_redesign_t = self._t
         self.redesigns += 1
+
+    def _adoptable(
+        self, identified: np.ndarray, rel: np.ndarray, only_new: bool = False
+    ) -> np.ndarray:
+        """The belief's inertia with each group of :data:`INERTIA_GROUPS` whose relative
+        standard deviations are all below ``adopt_relative_std`` taken from ``identified``
+        (``only_new``: of the groups not adopted before); the belief itself if there is
+        none, or if the mix is not positive definite."""
+        threshold = self.adopt_relative_std
+        groups = [
+            k
+            for k, g in enumerate(INERTIA_GROUPS)
+            if max(float(rel[i]) for i in g) < threshold
+            and not (only_new and k in self._identified_groups)
+        ]
+        if not groups:
+            return self._inertia
+        if len(groups) == len(INERTIA_GROUPS):
+            out = np.array(identified, dtype=float)
+        else:
+            out = self._inertia.copy()
+            for k in groups:
+                for i in INERTIA_GROUPS[k]:
+                    r, c = _ENTRY_INDEX[i]
+                    out[r, c] = out[c, r] = identified[r, c]
+            if not _positive_definite(out):
+                return self._inertia
+        self._identified_groups.update(groups)
+        self._provisional = len(self._identified_groups) < len(INERTIA_GROUPS)
+        return out
 
     @property
     def omega_rad_s(self) -> list[float]:

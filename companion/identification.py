@@ -311,23 +311,10 @@ class RecursiveLeastSquares:
         if excitation < self.min_excitation:
             self.skipped += 1
             return False
-        P = self.P
-        if self._info_of is not P:
-            # P was set from outside (or this is the first step): its inverse afresh
-            inv_p = _spd_inverse(P)
-            if inv_p is None:
-                return False
-            self._info = inv_p
-        info = self._info * self.forgetting
-        info += gram
-        P = _spd_inverse(info)
-        if P is None:
+        step = self.peek_normal(gram, rhs)
+        if step is None:
             return False
-        tr = float(P.trace())
-        if tr > self.trace_max:
-            k = self.trace_max / tr
-            P *= k
-            info = info / k
+        phi, P, info = step
         self._before = (
             self.phi,
             self.P,
@@ -336,12 +323,39 @@ class RecursiveLeastSquares:
             self.updates,
             self.residual_var,
         )
-        self.phi = self.phi + P @ (np.asarray(rhs, dtype=float) - gram @ self.phi)
+        self.phi = phi
         self.P = P
         self._info = info
         self._info_of = P
         self.updates += 1
         return True
+
+    def peek_normal(
+        self, gram: np.ndarray, rhs: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(Phi, P, P^-1) that :meth:`update_normal` would make of these normal equations,
+        without the dead-zone and without changing the state; None if the information
+        matrix is not positive definite."""
+        P = self.P
+        if self._info_of is not P:
+            # P was set from outside (or this is the first step): its inverse afresh
+            inv_p = _spd_inverse(P)
+            if inv_p is None:
+                return None
+            self._info = inv_p
+            self._info_of = P
+        info = self._info * self.forgetting
+        info += gram
+        P = _spd_inverse(info)
+        if P is None:
+            return None
+        tr = float(P.trace())
+        if tr > self.trace_max:
+            k = self.trace_max / tr
+            P *= k
+            info = info / k
+        phi = self.phi + P @ (np.asarray(rhs, dtype=float) - gram @ self.phi)
+        return phi, P, info
 
     def revert(self) -> bool:
         """Undo the last :meth:`update_normal`: estimate, P, its information and the residual
@@ -1083,14 +1097,8 @@ class Identifier:
             inv = 1.0 / n
             self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
             if not self.config.mass_only:
-                cols = self._rot_cols
-                aug = self._window_normal_equations()[np.ix_(cols, cols)] * inv
-                gram, rhs = aug[:-1, :-1], aug[:-1, -1]
+                aug, gram, rhs = self._rotation_normal_equations()
                 rot = self.rotation
-                prior = self._prior_slots
-                if prior:
-                    gram = gram.copy()
-                    gram[prior, prior] += self._prior_weight(aug, n) * self._prior_inv_var
                 # the dead-zone on the inertia's columns: the thrust's columns are excited by
                 # gravity alone, and would let P forget without the rotation excited
                 if rot.update_normal(gram, rhs, float(gram[:6, :6].trace())):
@@ -1101,6 +1109,59 @@ class Identifier:
         self._reset_window()
         self.iterations += 1
         self._accept_or_reject()
+
+    def _rotation_normal_equations(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The open window's averaged [Gamma | U]^T [Gamma | U] over the rotation block's
+        columns, and from it the normal equations (gram, rhs) with the priors added."""
+        n = self._n
+        cols = self._rot_cols
+        aug = self._window_normal_equations()[np.ix_(cols, cols)] * (1.0 / n)
+        gram, rhs = aug[:-1, :-1], aug[:-1, -1]
+        prior = self._prior_slots
+        if prior:
+            gram = gram.copy()
+            gram[prior, prior] += self._prior_weight(aug, n) * self._prior_inv_var
+        return aug, gram, rhs
+
+    def provisional_inertia(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The inertia the open window would give if it ended now, and the relative standard
+        deviations of its six entries (as :meth:`relative_std`); None when
+        the window has no data, is below the dead-zone, or the estimate is not physical.
+
+        The window's data count pro rata (its share of a full window), as in the running
+        mass. For a belief that has not adopted an identified inertia yet: the excitation
+        that identifies it (the first yaw of a flight, after a climb that excites nothing)
+        can arrive just after an iteration, and every period flown on the wrong inertia
+        then costs tracking until the next one.
+        """
+        n = self._n
+        if self.config.mass_only or not self.healthy or n == 0:
+            return None
+        aug, gram, rhs = self._rotation_normal_equations()
+        if float(gram[:6, :6].trace()) < self.config.min_excitation_rotation:
+            return None
+        n_win = self._samples_per_window()
+        share = min(n / n_win, 1.0)
+        rot = self.rotation
+        step = rot.peek_normal(gram * share, rhs * share)
+        if step is None:
+            return None
+        phi, p, _ = step
+        ix, ixy, ixz, iy, iyz, iz = phi[:6].tolist()
+        trace = ix + iy + iz
+        band = self.config.inertia_band
+        if not (
+            self._nominal_trace / band < trace < self._nominal_trace * band
+            and _is_physical_entries(ix, ixy, ixz, iy, iyz, iz)
+        ):
+            return None
+        w = np.append(-phi, 1.0)
+        res = max(float(w @ aug @ w), 0.0) / 3.0
+        if rot.updates:
+            res = max(res, rot.residual_var)
+        k = res / n_win
+        rel = np.sqrt(np.maximum(k * p.diagonal()[:6], 0.0)) / (trace / 3.0)
+        return inertia_from_phi(phi), rel
 
     def _prior_weight(self, aug: np.ndarray, n: int) -> float:
         """sigma_e^2 (1 - lambda) / n: times 1 / std^2, the information per iteration (in the

@@ -1,6 +1,8 @@
 """Adaptive controllers: identification on the applied command, adoption, re-design."""
 
 import numpy as np
+import pytest
+from rigid_body import WRENCH_GIVEN, rigid_body_samples, rotorless
 
 from companion.adaptive import AdaptiveController
 from companion.controllers import make_controller
@@ -89,3 +91,32 @@ def test_identifier_freezes_on_an_infinite_angle_without_a_crash_of_its_own():
     ident = ctrl.identifier
     assert not ident.update(bad, np.zeros(3), 10.0, [400.0] * 4)
     assert not ident.healthy and ident.reason == "non-finite state"
+
+
+def _roll_pitch_torque_n_m(t_s):
+    """Roll and pitch excited, no yaw torque (a hover's position holding)."""
+    return 0.02 * np.array([np.sin(2.1 * t_s), np.sin(1.3 * t_s + 1), 0.0])
+
+
+def test_roll_pitch_inertia_is_adopted_before_a_yaw_identifies_iz():
+    # principal axes along the body's and Ix = Iy: no torque about z, no yaw motion
+    # (Iz dr = (Ix - Iy) p q = 0), nothing says Iz
+    ix, _, iz = np.diag(NOMINAL.inertia_kg_m2)
+    truth = rotorless(NOMINAL).with_body(NOMINAL.mass_kg, np.diag([ix, ix, iz]))
+    wrong = truth.with_param_error(0.5)
+    ctrl = AdaptiveController(
+        make_controller("state-feedback", wrong, adaptive=False), wrong, WRENCH_GIVEN,
+        applied_input=True,
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    samples = rigid_body_samples(truth, 3.0, _roll_pitch_torque_n_m, gyro_noise_rad_s=1e-3, rng=rng)
+    for state, torque, thrust in samples:
+        ctrl.observe(state, torque, thrust, [0.0] * 4)
+    belief, true_i = ctrl.estimate().inertia_kg_m2, truth.inertia_kg_m2
+    # the roll-pitch block is flown on what it identified (within 2 % of the moments'
+    # scale; the belief was 50 % heavy); Iz waits for a yaw
+    scale = np.trace(true_i) / 3.0
+    for r, c in ((0, 0), (0, 1), (1, 1)):
+        assert belief[r, c] == pytest.approx(true_i[r, c], abs=0.02 * scale)
+    assert belief[2, 2] == wrong.inertia_kg_m2[2, 2]
+    assert ctrl.identifier.relative_std()[5] > ctrl.adopt_relative_std

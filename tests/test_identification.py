@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from airframes import realistic_airframe, with_com_error, with_curve_scales, write_pair
+from rigid_body import WRENCH_GIVEN, rigid_body_samples, rotorless
 
 from companion.identification import (
     ACTUATION_NAMES,
@@ -67,45 +68,14 @@ def test_physical_inertia_check():
     assert not is_physical_inertia(np.array([[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.015]]))
 
 
-def _rigid_body_flight(duration_s, rate_hz=250.0, physics_hz=500.0, reported_torque_scale=1.0):
+def _rigid_body_flight(duration_s, reported_torque_scale=1.0):
     """Exact Euler equations and translation under a known multi-sine wrench (no noise).
 
     The identifier is told ``reported_torque_scale`` times the torque applied (-1: data
     that imply a negative, non-physical inertia)."""
-    inertia, mass, g = NOMINAL.inertia_kg_m2, NOMINAL.mass_kg, NOMINAL.gravity_m_s2
-    nominal = NOMINAL.with_param_error(0.3)
-    cfg = IdentifierConfig(motor_reaction_torque=False, command_lag_s=0.0)  # wrench given
-    ident = Identifier(
-        NOMINAL.__class__(**{**nominal.__dict__, "drag_coefficient_n_s2_m2": np.zeros(3),
-                             "motor_inertia_kg_m2": 0.0}),
-        cfg,
-    )  # fmt: skip
-    inv = np.linalg.inv(inertia)
-
-    def dw(w, torque):
-        return inv @ (torque - np.cross(w, inertia @ w))
-
-    w = np.zeros(3)
-    vel = np.zeros(3)
-    dt = 1.0 / physics_hz
-    sub = round(physics_hz / rate_hz)
-    t = 0.0
-    for k in range(round(duration_s * rate_hz)):
-        tk = k / rate_hz
-        torque = 0.02 * np.array(
-            [np.sin(2.1 * tk), np.sin(1.3 * tk + 1), np.sin(0.9 * tk + 2) + 0.5 * np.sin(3.1 * tk)]
-        )
-        thrust = mass * g * (1 + 0.2 * np.sin(1.7 * tk))
-        for _ in range(sub):
-            k1 = dw(w, torque)
-            k2 = dw(w + dt / 2 * k1, torque)
-            k3 = dw(w + dt / 2 * k2, torque)
-            k4 = dw(w + dt * k3, torque)
-            w = w + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            t += dt
-        vel = vel + sub * dt * np.array([0.0, 0.0, thrust / mass - g])  # level: thrust along z
-        st = VehicleState(t, np.zeros(3), vel, np.zeros(3), w)
-        ident.update(st, reported_torque_scale * torque, thrust, np.zeros(4))
+    ident = Identifier(rotorless(NOMINAL.with_param_error(0.3)), WRENCH_GIVEN)
+    for state, torque, thrust in rigid_body_samples(NOMINAL, duration_s):
+        ident.update(state, reported_torque_scale * torque, thrust, np.zeros(4))
     return ident
 
 
@@ -315,3 +285,26 @@ def test_a_common_thrust_error_scales_mass_and_inertia_alike(tmp_path):
     moments = np.diag(ident["inertia_kg_m2"]) / np.diag(REALISTIC.inertia_kg_m2)
     assert mass_ratio == pytest.approx(0.99, abs=0.002)
     assert np.allclose(moments, 0.99, atol=0.004)
+
+
+def test_provisional_inertia_anticipates_the_iteration_and_changes_nothing():
+    ident = Identifier(rotorless(NOMINAL.with_param_error(0.3)), WRENCH_GIVEN)
+    assert ident.provisional_inertia() is None  # no data yet
+    provisional = None
+    for state, torque, thrust in rigid_body_samples(NOMINAL, 1.1):
+        iterations = ident.iterations
+        ident.update(state, torque, thrust, np.zeros(4))
+        if ident.iterations == 2:
+            break
+        if ident.iterations == iterations:
+            before = ident.rotation.phi.copy(), ident.rotation.P.copy()
+            provisional = ident.provisional_inertia()
+            # a look at the open window: the identifier's state is left as it was
+            assert np.array_equal(ident.rotation.phi, before[0])
+            assert np.array_equal(ident.rotation.P, before[1])
+    assert ident.iterations == 2
+    # the second window's estimate, one period before its end, is the iteration's
+    inertia, rel = provisional
+    identified = ident.estimate().inertia_kg_m2
+    assert np.linalg.norm(inertia - identified) < 2e-3 * np.linalg.norm(identified)
+    assert rel.shape == (6,) and np.all(np.isfinite(rel)) and np.all(rel > 0.0)
