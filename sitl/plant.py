@@ -63,6 +63,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from companion.vehicle import MOTOR_COUNT, MotorCurve, Vehicle
+from sitl.errors import PlantError
 
 if TYPE_CHECKING:
     from sitl.wind import Wind
@@ -79,13 +80,9 @@ the held samples have Dryden's variance and autocorrelation exactly; the hold on
 the spectrum above 125 Hz where it has no power to speak of."""
 
 
-class PlantError(ValueError):
-    """A bad input to the plant (a non-finite command, an impossible state or rate)."""
-
-
-@dataclass
+@dataclass(slots=True)
 class PlantState:
-    """The plant's full state.
+    """The plant's full state (a value type: :attr:`Plant.state` makes a fresh one per call).
 
     Attributes:
         pos_nwu_m: centre of mass position, inertial NWU, m.
@@ -354,17 +351,9 @@ class Plant:
         """A copy of the current state."""
         # one array for all, then views: far cheaper than five small arrays
         flat = np.array([*self._p, *self._v, *self._q, *self._w, *self._om])
-        # PlantState(...) without the generated __init__'s default-factory checks (a hot path)
-        out = object.__new__(PlantState)
-        out.__dict__.update(
-            pos_nwu_m=flat[0:3],
-            vel_nwu_m_s=flat[3:6],
-            quat_nwu_flu=flat[6:10],
-            rate_flu_rad_s=flat[10:13],
-            omega_rad_s=flat[13:17],
-            on_ground=self._on_ground,
+        return PlantState(
+            flat[0:3], flat[3:6], flat[6:10], flat[10:13], flat[13:17], self._on_ground
         )
-        return out
 
     @property
     def specific_force_flu_m_s2(self) -> np.ndarray:
