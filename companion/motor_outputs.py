@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 
 from companion import frames
+from companion.errors import CompanionError
 from companion.identification import IdentifierConfig
 from companion.model import allocation_matrix
 from companion.vehicle import MOTOR_COUNT, Vehicle
@@ -97,7 +98,7 @@ RATE_LOOP_INPUTS = 10 + 3 * RATE_DOT_TERMS
 """Length of :func:`rate_loop_inputs`'s vector."""
 
 
-class MotorOutputError(ValueError):
+class MotorOutputError(CompanionError, ValueError):
     """Motor outputs of the wrong shape or kind."""
 
 

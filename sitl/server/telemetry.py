@@ -94,16 +94,30 @@ ESC_VOLTAGE_V = BATTERY_MV / 1000.0
 
 REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+STATUSTEXT_LEN = 50
+"""STATUSTEXT's text field, bytes: longer texts go out in MAVLink 2 chunks."""
 # the frame conversions of companion.frames are per-axis sign flips: taken from it once so the
 # per-tick telemetry converts plain floats (bit for bit what the ndarray functions give)
 _NED_SIGN = tuple(frames.nwu_to_ned(np.ones(3)).tolist())
 _FRD_SIGN = tuple(frames.flu_to_frd(np.ones(3)).tolist())
 _QUAT_SIGN = tuple(frames.quat_nwu_flu_to_ned_frd(np.ones(4)).tolist())
-_ATTITUDE_STRUCT = wire.ATTITUDE.struct
-_LOCAL_POSITION_STRUCT = wire.LOCAL_POSITION_NED.struct
 _ATTITUDE_ENCODER = wire.FrameEncoder(wire.ATTITUDE, SYSTEM_ID, COMPONENT_ID)
 _LOCAL_POSITION_ENCODER = wire.FrameEncoder(wire.LOCAL_POSITION_NED, SYSTEM_ID, COMPONENT_ID)
 _ESC_STATUS_ENCODER = wire.FrameEncoder(wire.ESC_STATUS, SYSTEM_ID, COMPONENT_ID)
+
+
+def statustext_chunks(text: str) -> list[bytes]:
+    """``text`` (UTF-8) cut into STATUSTEXT's 50-byte pieces; one empty piece for ""."""
+    raw = text.encode("utf-8", errors="replace")
+    return [raw[i : i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)] or [b""]
+
+
+def _hot(ep: Endpoint, encoder: wire.FrameEncoder, encode: Callable[..., Any], *fields: Any) -> Any:
+    """A message sent every control period: ``(encoder, payload)`` for :mod:`companion.wire`
+    on an unsigned link (the endpoint frames it), else pymavlink's ``encode(*fields)``."""
+    if ep.fast_pack and not ep.mav.signing.sign_outgoing:
+        return (encoder, encoder.payload(*fields))
+    return encode(*fields)
 
 
 class Telemetry:
@@ -165,6 +179,7 @@ class Telemetry:
         return self._snap
 
     def heartbeat(self, ep: Endpoint) -> Any:
+        """HEARTBEAT: PX4 quadrotor, its mode, armed flag and state."""
         fc = self.sim.fc
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         if fc.mode == fcm.POSCTL:
@@ -189,6 +204,7 @@ class Telemetry:
         )
 
     def sys_status(self, ep: Endpoint) -> Any:
+        """SYS_STATUS: the sensors present and healthy, the battery."""
         # present, enabled (PX4: every present component), health
         return ep.mav.sys_status_encode(
             SENSORS_PRESENT,
@@ -207,20 +223,20 @@ class Telemetry:
         )
 
     def extended_sys_state(self, ep: Endpoint) -> Any:
+        """EXTENDED_SYS_STATE: the landed state."""
         return ep.mav.extended_sys_state_encode(
             mavlink.MAV_VTOL_STATE_UNDEFINED, int(self.sim.fc.extended_landed_state)
         )
 
     def attitude(self, ep: Endpoint) -> Any:
+        """ATTITUDE (Euler NED/FRD, rates FRD): a wire frame's payload on unsigned links."""
         s = self.snapshot()
         r, p, y = s.euler
         wx, wy, wz = s.rates
-        if ep.fast_pack and not ep.mav.signing.sign_outgoing:
-            payload = _ATTITUDE_STRUCT.pack(s.t_ms, r, p, y, wx, wy, wz)
-            return (_ATTITUDE_ENCODER, payload)
-        return ep.mav.attitude_encode(s.t_ms, r, p, y, wx, wy, wz)
+        return _hot(ep, _ATTITUDE_ENCODER, ep.mav.attitude_encode, s.t_ms, r, p, y, wx, wy, wz)
 
     def attitude_quaternion(self, ep: Endpoint) -> Any:
+        """ATTITUDE_QUATERNION (NED/FRD)."""
         s = self.snapshot()
         q = s.q
         wx, wy, wz = s.rates
@@ -229,15 +245,15 @@ class Telemetry:
         )
 
     def local_position_ned(self, ep: Endpoint) -> Any:
+        """LOCAL_POSITION_NED: a wire frame's payload on unsigned links."""
         s = self.snapshot()
         x, y, z = s.pos
         vx, vy, vz = s.vel
-        if ep.fast_pack and not ep.mav.signing.sign_outgoing:
-            payload = _LOCAL_POSITION_STRUCT.pack(s.t_ms, x, y, z, vx, vy, vz)
-            return (_LOCAL_POSITION_ENCODER, payload)
-        return ep.mav.local_position_ned_encode(s.t_ms, x, y, z, vx, vy, vz)
+        encode = ep.mav.local_position_ned_encode
+        return _hot(ep, _LOCAL_POSITION_ENCODER, encode, s.t_ms, x, y, z, vx, vy, vz)
 
     def attitude_target(self, ep: Endpoint) -> Any:
+        """ATTITUDE_TARGET: what the attitude loop tracks; None while it is idle."""
         target = self.sim.fc.attitude_target
         if target is None:
             return None
@@ -253,6 +269,7 @@ class Telemetry:
         )
 
     def home_position(self, ep: Endpoint) -> Any:
+        """HOME_POSITION: PX4 SITL's default home, the local origin."""
         return ep.mav.home_position_encode(
             HOME_LAT_DEG_E7,
             HOME_LON_DEG_E7,
@@ -268,6 +285,7 @@ class Telemetry:
         )
 
     def highres_imu(self, ep: Endpoint) -> Any:
+        """HIGHRES_IMU: gyro, accelerometer and the barometer of the altitude."""
         s = self.snapshot()
         ax, ay, az = s.acc()
         wx, wy, wz = s.rates
@@ -295,6 +313,7 @@ class Telemetry:
         )
 
     def odometry(self, ep: Endpoint) -> Any:
+        """ODOMETRY: position NED, attitude, velocity and rates in body FRD."""
         s = self.snapshot()
         x, y, z = s.pos
         vx, vy, vz = s.vel_body()
@@ -335,6 +354,7 @@ class Telemetry:
         return self.sim.fc.allocator.pwm_for_commands_us(self.sim.motor_command)
 
     def actuator_output_status(self, ep: Endpoint) -> Any:
+        """ACTUATOR_OUTPUT_STATUS (PX4): the mixer's outputs as PWM, once per cycle."""
         # PX4: time_usec = actuator_outputs.timestamp (when the mixer wrote them), the
         # outputs as the output driver's values (PWM us here), active = outputs in use
         t_us = self.sim.motor_command_t_us
@@ -343,6 +363,7 @@ class Telemetry:
         return ep.mav.actuator_output_status_encode(t_us, 4, self.motor_pwm_us() + [0.0] * 28)
 
     def servo_output_raw(self, ep: Endpoint) -> Any:
+        """SERVO_OUTPUT_RAW (ArduPilot): the mixer's outputs as PWM, once per cycle."""
         # ArduPilot style: uint32 time_usec, uint16 pulse widths, port 0 = servos 1-8
         t_us = self.sim.motor_command_t_us
         if not self.fresh_motor_output(ep, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, t_us):
@@ -351,6 +372,7 @@ class Telemetry:
         return ep.mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0, *([0] * 8))
 
     def esc_status(self, ep: Endpoint) -> Any:
+        """ESC_STATUS (PX4): the rotors' speeds in rpm, once per cycle; unsigned links only."""
         # PX4 with ESC telemetry: the rotors' speeds now (int32 rpm), ESCs 1-4 (index 0).
         # Framed by companion.wire (pymavlink here lacks the message), so unsigned links only.
         t_us = self.sim.t_us
@@ -363,6 +385,7 @@ class Telemetry:
         return (_ESC_STATUS_ENCODER, payload)
 
     def autopilot_version(self, ep: Endpoint) -> Any:
+        """AUTOPILOT_VERSION: capabilities and a PX4 v1.14 version."""
         return ep.mav.autopilot_version_encode(
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
         )
@@ -393,7 +416,8 @@ class Snapshot:
         sw, sx, sy, sz = _QUAT_SIGN
         q = [qw * sw, qx * sx, qy * sy, qz * sz]
         self.q = q
-        self.euler = _euler_zyx(q)
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        self.euler = frames.euler_from_unit_quat(q[0] / n, q[1] / n, q[2] / n, q[3] / n)
         rx, ry, rz = _FRD_SIGN
         self.rates = [gx * rx, gy * ry, gz * rz]
         nx, ny, nz = _NED_SIGN
@@ -408,18 +432,3 @@ class Snapshot:
     def acc(self) -> list[float]:
         """Specific force FRD, m/s^2."""
         return frames.flu_to_frd(self._m.accel_flu_m_s2).tolist()
-
-
-def _euler_zyx(q: list[float]) -> list[float]:
-    """ZYX (roll, pitch, yaw) of a unit quaternion (w, x, y, z), in the quaternion's own frames.
-
-    The same formulas as :func:`companion.frames.euler_from_quat`, in plain floats because
-    every ATTITUDE message needs them.
-    """
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return [roll, pitch, yaw]
