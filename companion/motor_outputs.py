@@ -47,9 +47,12 @@ themselves, each motor's speed as a linear function of those inputs (on second d
 between consecutive reports, where the slow content cancels), and adds to the interpolation
 between two reports what that fit says the inputs did in between:
 omega^2(t) = interp(omega^2)(t) + K (x(t) - interp(x)(t)). At every report the correction is 0;
-with reports at every control period it vanishes. Measured rotor speeds (rpm) need none:
-the rotors' lag filters that content before the sampling (fitted on them all the same, the
-worst principal moment at 50 Hz over seeds 0-9 went from 1.8 % to 2.6 %).
+with reports at every control period it vanishes. Until the fit has enough reports, such a
+period is paired for its thrust only (:attr:`AlignedSample.torque_known` False: the mass
+adapts from the first period, the inertia waits for the fit). Measured rotor speeds (rpm)
+need none of this: the rotors' lag filters that content before the sampling (fitted on
+them all the same, the inputs passed through the nominal lag, the paper vehicle's worst
+principal moment at 50 Hz over seeds 0-9 went from 1.8 % to 2.6 %).
 """
 
 from __future__ import annotations
@@ -263,7 +266,7 @@ class InterSampleFit:
         if self._stale:
             g = self._gram.copy()
             diag = np.diag(g)
-            g[np.diag_indices_from(g)] += _FIT_RIDGE * diag + 1e-300
+            g[np.diag_indices_from(g)] += _FIT_RIDGE * diag + np.finfo(float).tiny
             try:
                 self._gain = np.linalg.solve(g, self._cross)
             except np.linalg.LinAlgError:
