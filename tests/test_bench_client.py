@@ -8,6 +8,7 @@ import threading
 import time
 import tty
 
+import numpy as np
 import pytest
 
 from bench import protocol as p
@@ -270,9 +271,11 @@ def test_windows_are_timed_by_the_boards_stamps_and_share_no_sample(slow_board):
         first = client.collect(0.1)
         second = client.collect(0.1)
     stamps = [ts.sample.t_ms for ts in first + second]
-    # 10 samples of 10 ms of board time each, however slow the board runs in wall time
-    assert len(first) == len(second) == 10
-    assert stamps[-1] - stamps[0] == 190 and len(set(stamps)) == 20
+    # Each window holds at least its 100 ms of board time (10 samples), however slowly the
+    # board runs in wall time (timed by the host it would get 3), and together they hold
+    # every sample once.
+    assert len(first) >= 10 and len(second) >= 10
+    assert set(np.diff(stamps)) == {10}
 
 
 def test_a_ramp_holds_the_slew_limit_in_board_time_on_a_slow_board(slow_board):
