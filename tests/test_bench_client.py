@@ -10,6 +10,7 @@ import tty
 
 import numpy as np
 import pytest
+from waiting import WAIT_S, wait_for
 
 from bench import protocol as p
 from bench.board import WATCHDOG_S, BoardConfig, BoardCore
@@ -26,9 +27,6 @@ from companion.vehicle import default_truth_path, load_vehicle
 BUSY_BEYOND_WATCHDOG_S = 0.2
 """How far past the watchdog time the busy main thread stays quiet (well under
 HEARTBEAT_STALE_S - WATCHDOG_S, after which the keepalive would rightly stop)."""
-WAIT_S = 10.0
-"""Wall-clock patience for something the rig is to do: never a measure of the time taken."""
-POLL_S = 0.01
 
 
 @pytest.fixture(scope="module")
@@ -48,17 +46,8 @@ def _client(rig, **limits):
     return client
 
 
-def _wait_for(condition, wait_s=WAIT_S):
-    """Poll ``condition`` until it holds or ``wait_s`` of wall time (a generous deadline)
-    passes; its last value."""
-    deadline = time.monotonic() + wait_s
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(POLL_S)
-    return condition()
-
-
 def _wait_stopped(rig, motor):
-    return _wait_for(lambda: rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed)
+    return wait_for(lambda: rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed)
 
 
 def test_pwm_above_the_limit_is_refused_and_stops_the_motor(rig):
@@ -109,7 +98,7 @@ def test_keepalive_feeds_the_watchdog_while_the_main_thread_is_briefly_busy(rig)
         commanded_s = rig.now_s()
         # The main thread computing, not talking to the board, until the board has gone
         # past its watchdog time since the last command: only the keepalive fed it.
-        _wait_for(lambda: rig.now_s() - commanded_s > WATCHDOG_S + BUSY_BEYOND_WATCHDOG_S)
+        wait_for(lambda: rig.now_s() - commanded_s > WATCHDOG_S + BUSY_BEYOND_WATCHDOG_S)
         client.collect(0.05)
         assert rig.board.armed and rig.board.pwm_us[0] == 1300
         assert not rig.events_of("watchdog")
@@ -121,7 +110,7 @@ def test_a_hung_main_thread_lets_the_board_watchdog_stop_the_motor(rig):
         client.ramp_to(1, 1300)
         # The main thread hangs: the keepalive stops after HEARTBEAT_STALE_S, and the board's
         # watchdog WATCHDOG_S later.
-        assert _wait_for(lambda: rig.events_of("watchdog"), HEARTBEAT_STALE_S + WAIT_S)
+        assert wait_for(lambda: rig.events_of("watchdog"), HEARTBEAT_STALE_S + WAIT_S)
         with pytest.raises(WatchdogTrippedError, match="watchdog"):
             client.collect(0.1)
         assert rig.board.pwm_us[0] == 1000
@@ -222,7 +211,7 @@ class _SlowClockBoard:
         tty.setraw(self.slave)
         self.port = os.ttyname(self.slave)
         self.board = BoardCore(BoardConfig(fields=""))
-        self.board_s = 0.0
+        self.board_ms = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, daemon=True)
         self._thread.start()
@@ -231,24 +220,28 @@ class _SlowClockBoard:
         framer = p.LineFramer()
         next_wall_s = time.monotonic()
         while not self._stop.is_set():
-            period_s = self.board.stream_period_s or 0.01
+            period_ms = round(1000 * self.board.stream_period_s) or 10
             ready, _, _ = select.select(
                 [self.master], [], [], max(0.0, next_wall_s - time.monotonic())
             )
             if ready:
                 for line in framer.feed(os.read(self.master, 4096)):
-                    out, _ = self.board.on_line(line, self.board_s)
+                    out, _ = self.board.on_line(line, self._now_s())
                     os.write(self.master, b"".join(out))
             if time.monotonic() >= next_wall_s:
                 # one sample period of board time per WALL_PER_BOARD periods of wall time
-                self.board_s += period_s
-                next_wall_s += period_s * self.WALL_PER_BOARD
+                self.board_ms += period_ms
+                next_wall_s += period_ms / 1000 * self.WALL_PER_BOARD
                 if self.board.stream_period_s:
-                    os.write(self.master, self.board.sample_line(self.board_s, self._adc(), {}))
+                    os.write(self.master, self.board.sample_line(self._now_s(), self._adc(), {}))
+
+    def _now_s(self):
+        """Board seconds, half a millisecond into the tick (so the stamp is the tick)."""
+        return (self.board_ms + 0.5) / 1000
 
     def _adc(self):
         """Counts that change from sample to sample, as a live sensor's do."""
-        return (500 + round(self.board_s * 100) % 3,) * 8
+        return (500 + self.board_ms // 10 % 3,) * 8
 
     def close(self):
         self._stop.set()

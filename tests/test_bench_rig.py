@@ -1,9 +1,8 @@
 """The virtual rig on a real pty: every injected fault stops the motor within 0.5 s."""
 
-import time
-
 import pytest
 import serial
+from waiting import wait_for
 
 from bench import protocol as p
 from bench.board import WATCHDOG_S
@@ -28,30 +27,16 @@ EXPECTED = {
 }
 
 
-WAIT_S = 10.0
-"""Wall-clock patience for something the rig is to do: never a measure of the time taken."""
-POLL_S = 0.01
-
-
-def _wait_for(condition, wait_s=WAIT_S):
-    """Poll ``condition`` until it is truthy or ``wait_s`` of wall time passes; its last
-    value."""
-    deadline = time.monotonic() + wait_s
-    while not (value := condition()) and time.monotonic() < deadline:
-        time.sleep(POLL_S)
-    return value
-
-
 def _stop_latency(rig, kind):
     """The rig's fault-to-stop time in board seconds, once it has seen the stop (None if it
     never did)."""
-    _wait_for(lambda: rig.stop_latency_s(kind) is not None)
+    wait_for(lambda: rig.stop_latency_s(kind) is not None)
     return rig.stop_latency_s(kind)
 
 
 def _stopped(rig, motor):
     """True once the rig's motor is at minimum and the board disarmed."""
-    return _wait_for(lambda: rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed)
+    return wait_for(lambda: rig.board.pwm_us[motor - 1] == 1000 and not rig.board.armed)
 
 
 @pytest.fixture(scope="module")
@@ -91,8 +76,8 @@ def test_a_silent_host_is_stopped_by_the_board_watchdog_and_latched(vehicle):
         framer = p.LineFramer()
         for msg in (p.Hello(), p.Arm(), p.Pwm(2, 1600)):
             link.write(p.encode(msg))
-        assert _wait_for(lambda: rig.board.pwm_us[1] == 1600)
-        assert _wait_for(lambda: rig.events_of("watchdog"))
+        assert wait_for(lambda: rig.board.pwm_us[1] == 1600)
+        assert wait_for(lambda: rig.events_of("watchdog"))
         (wd,) = rig.events_of("watchdog")
         (stop,) = [e for e in rig.events_of("motor_stop") if e["cause"] == "watchdog"]
         # In board time: not before the watchdog time since the last valid line, and the
@@ -107,7 +92,7 @@ def test_a_silent_host_is_stopped_by_the_board_watchdog_and_latched(vehicle):
             replies.extend(p.decode(line) for line in framer.feed(link.read(4096)))
             return any(isinstance(r, p.Err) and r.code == "LATCHED" for r in replies)
 
-        assert _wait_for(latched)
+        assert wait_for(latched)
         assert p.WatchdogFired(int(wd["t_s"] * 1000)) in replies
         assert rig.board.pwm_us[1] == 1000
         link.close()
