@@ -9,17 +9,26 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
+if TYPE_CHECKING:
+    from companion.identification import Identifier
 
-@dataclass(frozen=True)
+
+@dataclass(slots=True)
 class TrajectoryPoint:
-    """The reference at time ``t_s``: centre of mass in NWU and yaw, with derivatives."""
+    """The reference at time ``t_s``: centre of mass in NWU and yaw, with derivatives.
+
+    A value type (see :mod:`companion.state`): never changed after construction. The five
+    vectors are views of one array, :attr:`flat_nwu` (position, velocity, acceleration,
+    jerk and snap, 15 floats), which the control laws read in one conversion. Built from
+    the vectors (which are copied into it) or, on the hot path, by :meth:`from_flat`.
+    """
 
     t_s: float
     pos_nwu_m: np.ndarray
@@ -30,30 +39,69 @@ class TrajectoryPoint:
     yaw_rad: float
     yaw_rate_rad_s: float
     yaw_acc_rad_s2: float
+    flat_nwu: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        flat = np.concatenate(
+            [
+                np.asarray(v, dtype=float).reshape(3)
+                for v in (
+                    self.pos_nwu_m,
+                    self.vel_nwu_m_s,
+                    self.acc_nwu_m_s2,
+                    self.jerk_nwu_m_s3,
+                    self.snap_nwu_m_s4,
+                )
+            ]
+        )
+        self._set_flat(flat)
+
+    def _set_flat(self, flat: np.ndarray) -> None:
+        self.flat_nwu = flat
+        self.pos_nwu_m = flat[0:3]
+        self.vel_nwu_m_s = flat[3:6]
+        self.acc_nwu_m_s2 = flat[6:9]
+        self.jerk_nwu_m_s3 = flat[9:12]
+        self.snap_nwu_m_s4 = flat[12:15]
+
+    @classmethod
+    def from_flat(
+        cls,
+        t_s: float,
+        flat_nwu: np.ndarray,
+        yaw_rad: float,
+        yaw_rate_rad_s: float,
+        yaw_acc_rad_s2: float,
+    ) -> TrajectoryPoint:
+        """The point whose :attr:`flat_nwu` is ``flat_nwu`` (15 floats, shared, not copied).
+
+        The one fast constructor (the trajectories sample a point every control period):
+        the vectors become views of ``flat_nwu`` without the general constructor's copy.
+        """
+        out = object.__new__(cls)
+        out.t_s = t_s
+        out.yaw_rad = yaw_rad
+        out.yaw_rate_rad_s = yaw_rate_rad_s
+        out.yaw_acc_rad_s2 = yaw_acc_rad_s2
+        out._set_flat(flat_nwu)
+        return out
+
+    def at_time(self, t_s: float) -> TrajectoryPoint:
+        """The same point stamped ``t_s`` (its arrays shared)."""
+        return TrajectoryPoint.from_flat(
+            t_s, self.flat_nwu, self.yaw_rad, self.yaw_rate_rad_s, self.yaw_acc_rad_s2
+        )
+
+    def with_yaw(self, yaw_rad: float) -> TrajectoryPoint:
+        """The same point with the heading ``yaw_rad`` (its arrays shared)."""
+        return TrajectoryPoint.from_flat(
+            self.t_s, self.flat_nwu, yaw_rad, self.yaw_rate_rad_s, self.yaw_acc_rad_s2
+        )
 
 
 def wrap_angle_rad(angle: float) -> float:
     """An angle in [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def reference_floats(ref: TrajectoryPoint) -> list[float]:
-    """Position, velocity, acceleration, jerk and snap of ``ref`` as 15 plain floats (NWU).
-
-    One conversion when the point was built by the trajectories of
-    :mod:`companion.trajectory` (its vectors are views of one array, kept as ``_flat``),
-    five otherwise.
-    """
-    flat = ref.__dict__.get("_flat")
-    if flat is not None:
-        return flat.tolist()
-    return [
-        *ref.pos_nwu_m.tolist(),
-        *ref.vel_nwu_m_s.tolist(),
-        *ref.acc_nwu_m_s2.tolist(),
-        *ref.jerk_nwu_m_s3.tolist(),
-        *ref.snap_nwu_m_s4.tolist(),
-    ]
 
 
 class Trajectory(Protocol):
@@ -106,14 +154,18 @@ def _saturation_flags() -> dict[tuple[bool, ...], np.ndarray]:
 _SATURATION_FLAGS = _saturation_flags()
 """The 16 possible (4,) saturation flag arrays, read-only, shared by every output."""
 _NO_FLAGS = (False, False, False, False)
+_array = np.array
 
 SATURATION_AXES = ("roll", "pitch", "yaw", "thrust")
 """The axes of the wrench (U1, U2, U3, U0) in :attr:`ControlOutput.saturated_axes` order."""
 
 
-@dataclass(frozen=True)
 class ControlOutput:
     """One control update's result.
+
+    A value type: never changed after construction. The control laws build it each period
+    with the fast constructor :meth:`from_floats`, which keeps the numbers as plain floats
+    and makes each vector's array when it is first read (most consumers read one or two).
 
     Attributes:
         t_s: the state's time the output answers.
@@ -126,54 +178,118 @@ class ControlOutput:
         rate_target_flu_rad_s: (3,) desired body rates, feed-forward for the attitude path.
         saturated_axes: (4,) True for an axis of :data:`SATURATION_AXES` (roll, pitch, yaw
             torque, collective thrust) the motors could not deliver as requested.
+        floats: the 14 numbers of the four vectors, in that order (torque, motor thrusts,
+            attitude target, rate target), as plain floats.
     """
 
-    t_s: float
-    torque_flu_n_m: np.ndarray
-    thrust_n: float
-    motor_thrust_n: np.ndarray
-    saturated: np.ndarray
-    attitude_target_nwu_flu: np.ndarray
-    rate_target_flu_rad_s: np.ndarray
-    saturated_axes: np.ndarray = field(default_factory=lambda: _SATURATION_FLAGS[_NO_FLAGS])
+    __slots__ = (
+        "_attitude", "_motor", "_rate", "_torque", "floats", "saturated", "saturated_axes",
+        "t_s", "thrust_n",
+    )  # fmt: skip
 
+    def __init__(
+        self,
+        t_s: float,
+        torque_flu_n_m: Any,
+        thrust_n: float,
+        motor_thrust_n: Any,
+        saturated: Any,
+        attitude_target_nwu_flu: Any,
+        rate_target_flu_rad_s: Any,
+        saturated_axes: Any = None,
+    ) -> None:
+        self.t_s = t_s
+        self.thrust_n = thrust_n
+        self._torque = np.asarray(torque_flu_n_m, dtype=float)
+        self._motor = np.asarray(motor_thrust_n, dtype=float)
+        self._attitude = np.asarray(attitude_target_nwu_flu, dtype=float)
+        self._rate = np.asarray(rate_target_flu_rad_s, dtype=float)
+        self.floats = (
+            *self._torque.tolist(), *self._motor.tolist(), *self._attitude.tolist(),
+            *self._rate.tolist(),
+        )  # fmt: skip
+        self.saturated = np.asarray(saturated, dtype=bool)
+        self.saturated_axes = (
+            _SATURATION_FLAGS[_NO_FLAGS]
+            if saturated_axes is None
+            else np.asarray(saturated_axes, dtype=bool)
+        )
 
-def make_control_output(
-    t_s: float,
-    torque_flu_n_m: tuple[float, float, float],
-    thrust_n: float,
-    motor_thrust_n: tuple[float, float, float, float],
-    saturated: tuple[bool, bool, bool, bool],
-    attitude_target_nwu_flu: tuple[float, float, float, float],
-    rate_target_flu_rad_s: tuple[float, float, float],
-    saturated_axes: tuple[bool, bool, bool, bool] = _NO_FLAGS,
-) -> ControlOutput:
-    """A :class:`ControlOutput` from plain floats, as the control laws build it each period.
+    @classmethod
+    def from_floats(
+        cls,
+        t_s: float,
+        floats: tuple[float, ...],
+        thrust_n: float,
+        saturated: tuple[bool, bool, bool, bool],
+        saturated_axes: tuple[bool, bool, bool, bool] = _NO_FLAGS,
+    ) -> ControlOutput:
+        """The output from plain floats, as the control laws build it each period.
 
-    The same object as ``ControlOutput(t_s, np.array(torque), ...)``, for a fraction of the
-    cost (a hot path): the float fields are views of one array (so they share memory),
-    ``saturated`` is one of 16 shared read-only arrays, and the frozen dataclass's per-field
-    ``__setattr__`` is bypassed.
-    """
-    flat = np.array(
-        (*torque_flu_n_m, *motor_thrust_n, *attitude_target_nwu_flu, *rate_target_flu_rad_s)
-    )
-    out = object.__new__(ControlOutput)
-    out.__dict__.update(
-        t_s=t_s,
-        torque_flu_n_m=flat[0:3],
-        thrust_n=thrust_n,
-        motor_thrust_n=flat[3:7],
-        saturated=_SATURATION_FLAGS[tuple(saturated)],
-        attitude_target_nwu_flu=flat[7:11],
-        rate_target_flu_rad_s=flat[11:14],
-        saturated_axes=_SATURATION_FLAGS[tuple(saturated_axes)],
-    )
-    return out
+        ``floats`` is (U1, U2, U3, the four motor thrusts, the attitude quaternion, the
+        three body rates): 14 floats in the order of the fields. The one fast constructor:
+        no array is made until a vector is read, and the flags are shared read-only arrays
+        (one of 16).
+        """
+        out = object.__new__(cls)
+        out.t_s = t_s
+        out.floats = floats
+        out.thrust_n = thrust_n
+        out.saturated = _SATURATION_FLAGS[saturated]
+        out.saturated_axes = _SATURATION_FLAGS[saturated_axes]
+        out._torque = out._motor = out._attitude = out._rate = None
+        return out
+
+    @property
+    def torque_flu_n_m(self) -> np.ndarray:
+        """(U1, U2, U3) the motors give after saturation, body FLU, N m."""
+        v = self._torque
+        if v is None:
+            v = self._torque = _array(self.floats[0:3])
+        return v
+
+    @property
+    def motor_thrust_n(self) -> np.ndarray:
+        """(4,) thrust each motor must give, PX4 quad-X order, N."""
+        v = self._motor
+        if v is None:
+            v = self._motor = _array(self.floats[3:7])
+        return v
+
+    @property
+    def attitude_target_nwu_flu(self) -> np.ndarray:
+        """(4,) desired attitude quaternion (w, x, y, z) of FLU in NWU."""
+        v = self._attitude
+        if v is None:
+            v = self._attitude = _array(self.floats[7:11])
+        return v
+
+    @property
+    def rate_target_flu_rad_s(self) -> np.ndarray:
+        """(3,) desired body rates, FLU rad/s."""
+        v = self._rate
+        if v is None:
+            v = self._rate = _array(self.floats[11:14])
+        return v
+
+    def __repr__(self) -> str:
+        return (
+            f"ControlOutput(t_s={self.t_s!r}, torque_flu_n_m={self.torque_flu_n_m!r}, "
+            f"thrust_n={self.thrust_n!r}, motor_thrust_n={self.motor_thrust_n!r}, "
+            f"saturated={self.saturated!r}, "
+            f"attitude_target_nwu_flu={self.attitude_target_nwu_flu!r}, "
+            f"rate_target_flu_rad_s={self.rate_target_flu_rad_s!r}, "
+            f"saturated_axes={self.saturated_axes!r})"
+        )
 
 
 class Controller(Protocol):
-    """A trajectory-tracking control law with its (possibly adaptive) parameter belief."""
+    """A trajectory-tracking control law with its (possibly adaptive) parameter belief:
+    everything the MAVLink runtime and the in-process harness use of a controller (and what
+    a controller plugged in with ``companion fly --controller module:factory`` offers)."""
+
+    identifier: Identifier | None
+    """The on-line identifier the controller flies with; None for fixed parameters."""
 
     def update(self, state: VehicleState, ref: TrajectoryPoint) -> ControlOutput:
         """Compute the command for ``state`` against the reference ``ref``."""
@@ -182,6 +298,71 @@ class Controller(Protocol):
     def estimate(self) -> ParameterEstimate:
         """The belief about mass and inertia the controller flies on now."""
         ...
+
+    def identified(self) -> ParameterEstimate:
+        """The identifier's last good estimate, which may not be flown yet (the belief flown,
+        :meth:`estimate`, without an identifier)."""
+        ...
+
+
+class AdaptiveControl(Controller, Protocol):
+    """A controller that identifies on-line (:class:`companion.adaptive.AdaptiveController`)."""
+
+    identifier: Identifier
+
+    def observe(
+        self, state: VehicleState, torque_flu_n_m: Any, thrust_n: float, omega_rad_s: list[float]
+    ) -> bool:
+        """Feed the identifier one period the vehicle reports it applied (the attitude path,
+        built with ``applied_input=True``); True when an RLS iteration ran."""
+        ...
+
+    def set_parameters(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> None:
+        """Impose a belief; identification carries on."""
+        ...
+
+
+class ControlLaw(Controller, Protocol):
+    """What the adaptive wrapper needs of the law it wraps (both laws of
+    :mod:`companion.controllers` offer it)."""
+
+    costly_redesign: bool
+    """True when :meth:`set_parameters` is expensive, so that the wrapper paces small moves."""
+    omega_rad_s: list[float]
+    """The rotor speeds the law commanded last, rad/s (the identifier's rotor momentum)."""
+
+    @property
+    def drag_coefficients(self) -> tuple[float, float, float]:
+        """The F_res coefficients (N s^2/m^2, body FLU) of :meth:`update_kinematics`'s ``kin``."""
+        ...
+
+    def set_parameters(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> None:
+        """Fly on another mass and inertia from now on."""
+        ...
+
+    def update_kinematics(
+        self, state: VehicleState, ref: TrajectoryPoint, kin: tuple[float, ...]
+    ) -> ControlOutput:
+        """:meth:`update` with ``kin`` = :func:`companion.model.state_kinematics` of ``state``
+        on :attr:`drag_coefficients`, computed once by the caller."""
+        ...
+
+
+class FixedBelief:
+    """The part of :class:`ControlLaw` that a law without identification shares: it flies
+    on the mass and inertia of its last :meth:`set_parameters` (``_mass``, ``_inertia``)."""
+
+    identifier: None = None
+    _mass: float
+    _inertia: np.ndarray
+
+    def estimate(self) -> ParameterEstimate:
+        """The mass and inertia the law flies on."""
+        return ParameterEstimate(mass_kg=self._mass, inertia_kg_m2=self._inertia.copy())
+
+    def identified(self) -> ParameterEstimate:
+        """No identifier: the belief flown."""
+        return self.estimate()
 
 
 def max_collective_thrust_n(vehicle: Vehicle) -> float:

@@ -66,6 +66,7 @@ from companion.state import VehicleState
 from companion.takeoff import Takeoff
 from companion.trajectory import FigureEight
 from companion.vehicle import (
+    PARAM_ERROR_TARGETS,
     Vehicle,
     VehicleFileError,
     default_nominal_path,
@@ -81,7 +82,6 @@ from sitl.wind import PRESET_W20_KT, WindConfig
 OUTPUTS = ("motors", "attitude")
 MOTOR_OUTPUTS = ("none", KIND_PWM, KIND_RPM)
 STARTS = ("hover", "takeoff")
-PARAM_ERROR_TARGETS = ("all", "mass", "Ix", "Iy", "Iz", "products")
 
 
 P_OFFDIAG_ENTRIES = ((0, 1), (0, 5), (3, 5), (1, 2))
@@ -214,30 +214,6 @@ class FlightResult:
     series: dict[str, np.ndarray] | None = field(default=None)
 
 
-def nominal_with_error(nominal: Vehicle, error: float, target: str) -> Vehicle:
-    """The nominal belief with mass and/or inertia scaled by (1 + error)."""
-    scale = 1.0 + error
-    mass, inertia = nominal.mass_kg, np.array(nominal.inertia_kg_m2, dtype=float)
-    if target == "all":
-        mass, inertia = mass * scale, inertia * scale
-    elif target == "mass":
-        mass *= scale
-    elif target in ("Ix", "Iy", "Iz"):
-        k = "xyz".index(target[1])
-        inertia[k, k] *= scale
-    elif target == "products":
-        diag = np.diag(np.diag(inertia))
-        inertia = diag + (inertia - diag) * scale
-    else:
-        raise HarnessError(f"unknown param_error_target {target!r}")
-    try:
-        return nominal.with_body(mass, inertia)
-    except VehicleFileError as exc:
-        raise HarnessError(
-            f"param_error {error} on {target} gives a non-physical body: {exc}"
-        ) from exc
-
-
 def _body(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
     return {"mass_kg": float(mass_kg), "inertia_kg_m2": np.asarray(inertia_kg_m2).tolist()}
 
@@ -258,21 +234,6 @@ def _config_echo(config: FlightConfig) -> dict[str, Any]:
     out = dataclasses.asdict(config)
     out["identifier"] = None if config.identifier is None else dataclasses.asdict(config.identifier)
     return out
-
-
-def euler_from_unit_quat(qw: float, qx: float, qy: float, qz: float) -> list[float]:
-    """ZYX Euler angles (phi, theta, psi) of a unit quaternion (w, x, y, z), plain floats.
-
-    :func:`companion.frames.euler_from_quat` without the numpy overhead (the harness's
-    quaternions come normalised from the sensors).
-    """
-    s = 2.0 * (qw * qy - qz * qx)
-    s = -1.0 if s < -1.0 else (1.0 if s > 1.0 else s)
-    return [
-        math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)),
-        math.asin(s),
-        math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)),
-    ]
 
 
 def _laps(config: FlightConfig, hold_s: float) -> float:
@@ -358,11 +319,14 @@ def flight_trajectory(config: FlightConfig) -> FigureEight:
 
 def flight_nominal(config: FlightConfig) -> Vehicle:
     """The companion's belief in a flight of ``config`` (nominal file with the error)."""
-    return nominal_with_error(
-        load_vehicle(config.nominal_path or default_nominal_path()),
-        config.param_error,
-        config.param_error_target,
-    )
+    nominal = load_vehicle(config.nominal_path or default_nominal_path())
+    try:
+        return nominal.with_param_error(config.param_error, config.param_error_target)
+    except VehicleFileError as exc:
+        raise HarnessError(
+            f"param_error {config.param_error} on {config.param_error_target} gives a "
+            f"non-physical body: {exc}"
+        ) from exc
 
 
 def run_flight(config: FlightConfig) -> FlightResult:
@@ -434,8 +398,8 @@ def run_flight(config: FlightConfig) -> FlightResult:
                                 "P_diag", "P_offdiag", "saturated", "motor_command", "healthy",
                                 *MEASURED_SERIES)}  # fmt: skip
     motor_map = MotorCommandMap(nominal)
-    new_state = object.__new__
     measure_plant = sensors.measure_plant
+    euler_of = frames.euler_from_unit_quat
     plant_inputs = plant.measurement_inputs
     sample = traj.sample
     flight_update = ctrl.update
@@ -449,14 +413,12 @@ def run_flight(config: FlightConfig) -> FlightResult:
         # the true position (for the tracking error) from the plant's own floats
         tx, ty, tz = plant_inputs()[7:10]
         meas = measure_plant(plant)
-        # VehicleState without the frozen dataclass's per-field __setattr__ (a hot path)
-        state = new_state(VehicleState)
-        state.__dict__.update(
-            t_s=t,
-            pos_nwu_m=meas.pos_nwu_m,
-            vel_nwu_m_s=meas.vel_nwu_m_s,
-            euler_rad=np.array(euler_from_unit_quat(*meas.quat_nwu_flu.tolist())),
-            rate_flu_rad_s=meas.gyro_flu_rad_s,
+        state = VehicleState(
+            t,
+            meas.pos_nwu_m,
+            meas.vel_nwu_m_s,
+            np.array(euler_of(*meas.quat_nwu_flu.tolist())),
+            meas.gyro_flu_rad_s,
         )
         # off the ground on the nominal law, then the flight law identifies the climb
         if update is not flight_update and takeoff.flight_law_takes_over(t, meas.pos_nwu_m):
@@ -487,7 +449,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
             attitude.report(t, cmd, plant.omega_rad_s)
         if rec is not None:
             true_state = plant.state
-            ident = ctrl.identified() if config.adaptive else ctrl.estimate()
+            ident = ctrl.identified()
             p = ident.covariance if ident.covariance is not None else np.full((7, 7), np.nan)
             rec["t_s"].append(t - t_traj0)
             rec["ref_pos_nwu_m"].append(ref.pos_nwu_m)
@@ -511,7 +473,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
         advance(dt, np.array(cmd), True)
     max_err = math.sqrt(max_err)
 
-    ident = ctrl.identified() if config.adaptive else ctrl.estimate()
+    ident = ctrl.identified()
     summary: dict[str, Any] = {
         "rms_position_error_m": math.sqrt(sq_err / max(steps, 1)),
         "max_position_error_m": max_err,

@@ -3,43 +3,39 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from pymavlink import mavutil
 
-from companion.esc_status import ESC_STATUS_CRC_EXTRA, ESC_STATUS_ID, unpack_esc_status
+from companion import wire
+from companion.esc_status import ESC_STATUS_ID
 
 mavlink = mavutil.mavlink
 
 US_PER_S = 1_000_000
 
 
+MOTOR_COUNT = 4
+"""The motors a report is read for (a quadrotor's)."""
 MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
 """Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
 _ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
-_V2_HEADER_LEN = 10
+_ESC_STATUS_LAYOUTS = {wire.ESC_STATUS.id: wire.ESC_STATUS}
 
 
 def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
     """(source system, report) of a raw unsigned MAVLink 2 ESC_STATUS frame with ESCs 1-4;
-    None for anything else or a bad checksum."""
-    n = len(frame)
-    if n < _V2_HEADER_LEN + 2 or frame[0] != mavlink.PROTOCOL_MARKER_V2 or frame[2] & 1:
+    None for anything else or a bad checksum (decoded by :func:`companion.wire.decode_frame`)."""
+    decoded = wire.decode_frame(frame, _ESC_STATUS_LAYOUTS)
+    if decoded is None:
         return None
-    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != ESC_STATUS_ID:
-        return None
-    if frame[1] != n - _V2_HEADER_LEN - 2:
-        return None
-    crc = mavutil.x25crc(bytes(frame[1 : n - 2]))
-    crc.accumulate(bytes([ESC_STATUS_CRC_EXTRA]))
-    if crc.crc != frame[n - 2] | (frame[n - 1] << 8):
-        return None
-    index, t_us, rpm = unpack_esc_status(bytes(frame[_V2_HEADER_LEN : n - 2]))
-    if index != 0 or t_us <= 0:
-        return None
-    values = (float(rpm[0]), float(rpm[1]), float(rpm[2]), float(rpm[3]))
-    return frame[5], MotorReport("ESC_STATUS", "rpm", t_us / US_PER_S, values)
+    _, system, _, fields = decoded
+    # wire order: time_usec, rpm x4, voltage x4, current x4, index
+    index, t_us, rpm = fields[13], fields[0], fields[1:5]
+    report = motor_report("ESC_STATUS", "rpm", t_us, rpm) if index == 0 else None
+    return None if report is None else (system, report)
 
 
 @dataclass(frozen=True)
@@ -59,30 +55,37 @@ class MotorReport:
     values: tuple[float, float, float, float]
 
 
+def motor_report(
+    message: str, kind: str, time_usec: int, values: Sequence[float]
+) -> MotorReport | None:
+    """The report of motors 1-4 (``values``, motor order) stamped ``time_usec`` on the
+    vehicle's clock; None without a time or with a value that is not finite."""
+    v1, v2, v3, v4 = values
+    t_s = time_usec / US_PER_S
+    # A sum is finite only when every term is.
+    if t_s <= 0.0 or not math.isfinite(v1 + v2 + v3 + v4):
+        return None
+    return MotorReport(message, kind, t_s, (float(v1), float(v2), float(v3), float(v4)))
+
+
+def actuator_output_report(fields: Sequence[Any]) -> MotorReport | None:
+    """The report of an ACTUATOR_OUTPUT_STATUS in its wire-order fields (time_usec, active,
+    actuator[32], as its unpacker gives them); None with fewer than four active outputs."""
+    if fields[1] < MOTOR_COUNT:
+        return None
+    return motor_report("ACTUATOR_OUTPUT_STATUS", "pwm", fields[0], fields[2:6])
+
+
 def motor_report_from_message(msg: Any, mtype: str) -> MotorReport | None:
     """The report a motor-output message carries; None for one that says nothing about
     motors 1-4 (fewer than four active outputs, another port or ESC batch, no time)."""
-    t_s = float(msg.time_usec) / US_PER_S
     if mtype == "ACTUATOR_OUTPUT_STATUS":
-        if msg.active < 4:
-            return None
-        values = tuple(float(v) for v in msg.actuator[:4])
-        kind = "pwm"
-    elif mtype == "SERVO_OUTPUT_RAW":
+        return actuator_output_report((msg.time_usec, msg.active, *msg.actuator[:MOTOR_COUNT]))
+    if mtype == "SERVO_OUTPUT_RAW":
         if msg.port != 0:
             return None
-        values = (
-            float(msg.servo1_raw),
-            float(msg.servo2_raw),
-            float(msg.servo3_raw),
-            float(msg.servo4_raw),
-        )
-        kind = "pwm"
-    else:
-        if msg.index != 0:
-            return None
-        values = tuple(float(v) for v in msg.rpm[:4])
-        kind = "rpm"
-    if t_s <= 0.0 or not all(math.isfinite(v) for v in values):
+        servos = (msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw)
+        return motor_report(mtype, "pwm", msg.time_usec, servos)
+    if msg.index != 0:
         return None
-    return MotorReport(mtype, kind, t_s, values)  # type: ignore[arg-type]
+    return motor_report(mtype, "rpm", msg.time_usec, msg.rpm[:MOTOR_COUNT])
