@@ -462,17 +462,25 @@ class Link:
             return None
         if msg is None:
             return None
-        mtype = msg.get_type()
-        if mtype == _ESC_STATUS_UNKNOWN:
-            self._on_esc_status_frame(msg.data)
-            return None
-        if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
+        mtype = self._message_type(msg)
+        if mtype is None:
             return None
         try:
             self._handle(msg, mtype, now)
         except _PARSE_ERRORS:
             return None
         return msg
+
+    def _message_type(self, msg: Any) -> str | None:
+        """The type of a decoded message to handle; None for one that is not: garbage, an
+        unknown message, or an ESC_STATUS (which the dialect may not know: handled here)."""
+        mtype = msg.get_type()
+        if mtype == _ESC_STATUS_UNKNOWN:
+            self._on_esc_status_frame(msg.data)
+            return None
+        if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
+            return None
+        return mtype
 
     def _next_message(self) -> Any | None:
         return self._conn.recv_msg()
@@ -495,12 +503,10 @@ class Link:
             return None
         if msg is None:
             return None
-        mtype = msg.get_type()
-        if mtype == _ESC_STATUS_UNKNOWN:
-            self._on_esc_status_frame(msg.data)
-            return None
-        if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
-            self.stats.bad_packets += 1
+        mtype = self._message_type(msg)
+        if mtype is None:
+            if msg.get_type() != _ESC_STATUS_UNKNOWN:
+                self.stats.bad_packets += 1
             return None
         self.stats.received += 1
         now = self.clock()

@@ -32,22 +32,15 @@ link, and in the report):
   setpoints mean something else (GUID_OPTIONS bit 3 clear, or unread): refused before
   anything is armed.
 
-On the attitude path the companion does not command the motors, so it asks for the stack's
-report of its mixer's outputs (PX4 ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW, at
-``motor_output_rate_hz``), counts them while it streams before arming, and when they come
-at least at :data:`MIN_MOTOR_OUTPUT_RATE_HZ` flies a flight law whose identifier is fed
-with them (:mod:`companion.motor_outputs`: PWM through the nominal motor curves, buffered
-states paired with each output's timestamp): the whole rigid body is identified. Otherwise
-it says so once and identifies the mass only.
-
-The reference helper at the top (:class:`Brake`) is pure.
+On the attitude path the companion identifies from the stack's report of its mixer's
+outputs when they come fast enough (:mod:`.motor_feed`); otherwise the mass only.
 
 The package, one concept per module: :mod:`.flight` (:class:`FlightRuntime`, the
-coordinator of the phase machine and the command handshake), :mod:`.config`, :mod:`.phase`,
-:mod:`.references` (:class:`Brake`, the landing descent, the follower), :mod:`.obedience`
-(the failsafe policy on what the vehicle reports), :mod:`.setpoints` (output encoding),
-:mod:`.motor_feed` (the attitude path's motor outputs), :mod:`.finite`, :mod:`.profiling`
-and :mod:`.report`.
+coordinator of the phase machine), :mod:`.handshake` (the requests to the vehicle),
+:mod:`.config`, :mod:`.phase`, :mod:`.references` (:class:`Brake`, the landing descent,
+the follower), :mod:`.obedience` (the failsafe policy on what the vehicle reports),
+:mod:`.setpoints` (output encoding), :mod:`.motor_feed` (the attitude path's motor
+outputs), :mod:`.finite`, :mod:`.profiling` and :mod:`.report`.
 """
 
 from __future__ import annotations
@@ -76,16 +69,18 @@ from companion.runtime.flight import (
     DISARM_RETRY_S,
     DISARM_SPOOL_DOWN_S,
     DISARM_WAIT_LANDED_S,
-    ECHO_HZ,
     LANDED_ALTITUDE_M,
     LANDED_CONFIRM_S,
     LANDED_SPEED_M_S,
     MAX_WAIT_S,
     MS_PER_S,
-    TELEMETRY_CONTROL,
-    TELEMETRY_SLOW,
     ControllerFactory,
     FlightRuntime,
+)
+from companion.runtime.handshake import (
+    ECHO_HZ,
+    TELEMETRY_CONTROL,
+    TELEMETRY_SLOW,
 )
 from companion.runtime.motor_feed import (
     FAST_MOTOR_OUTPUT_RATE_HZ,

@@ -47,6 +47,7 @@ from companion.runtime.config import (
     FlightConfig,
 )
 from companion.runtime.finite import estimate_is_finite, output_is_finite
+from companion.runtime.handshake import Commander, IntervalRequest, message_intervals
 from companion.runtime.motor_feed import (
     AppliedControllerFactory,
     MotorOutputFeed,
@@ -73,14 +74,6 @@ ControllerFactory = Callable[[Vehicle, bool], Controller]
 """Builds a controller on a vehicle belief; the bool asks for the adaptive variant."""
 
 
-ECHO_HZ = 50.0
-"""Rate asked for the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET on the
-attitude path, ACTUATOR_OUTPUT_STATUS on the motor path)."""
-TELEMETRY_CONTROL = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
-TELEMETRY_SLOW = (
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS,
-)
 LANDED_ALTITUDE_M = 0.08
 LANDED_SPEED_M_S = 0.15
 LANDED_CONFIRM_S = 0.3
@@ -135,7 +128,8 @@ class FlightRuntime:
         self._last_state: VehicleState | None = None
         self._last_state_wall = -math.inf
         self._pending: PendingCommand | None = None
-        self._config_queue: list[tuple[int, float, bool]] = []
+        self._config_queue: list[IntervalRequest] = []
+        self.commander = Commander(link, self.config)
         self.profile: AutopilotProfile = PX4_PROFILE
         """The flight stack's profile; resolved from the vehicle's heartbeat in :meth:`run`."""
         self._preflight_queue: list[str] = []
@@ -296,12 +290,7 @@ class FlightRuntime:
     # ----- commands ------------------------------------------------------------------------
 
     def _command(self, command: int, params: tuple[float, ...]) -> PendingCommand:
-        return self.link.start_command(
-            command,
-            params,
-            timeout_s=self.config.command_timeout_wall_s,
-            retries=self.config.command_retries,
-        )
+        return self.commander.command(command, params)
 
     def _abort(self, kind: str, detail: str) -> None:
         airborne = self.phase in AIRBORNE
@@ -384,13 +373,7 @@ class FlightRuntime:
             if pending is not None:
                 self._config_queue.pop(0)
             if self._config_queue:
-                msg_id, rate, _ = self._config_queue[0]
-                self._pending = self.link.set_message_interval(
-                    msg_id,
-                    rate,
-                    timeout_s=self.config.command_timeout_wall_s,
-                    retries=self.config.command_retries,
-                )
+                self._pending = self.commander.interval(self._config_queue[0])
             else:
                 self._set_phase(Phase.PRESTREAM)
         elif self.phase is Phase.OFFBOARD:
@@ -430,20 +413,15 @@ class FlightRuntime:
             else:
                 self._say(f"{name} = {read.value:g}: ok")
         if self._preflight_queue:
-            self._param_read = self.link.start_param_read(
-                self._preflight_queue[0],
-                timeout_s=self.config.command_timeout_wall_s,
-                retries=self.config.command_retries,
-            )
+            self._param_read = self.commander.read_param(self._preflight_queue[0])
             return
         self._configure()
 
     def _on_command_error(self, error: CommandError) -> None:
         if self.phase is Phase.CONFIGURE:
-            msg_id, _, essential = self._config_queue.pop(0)
-            name = mavlink.mavlink_map[msg_id].msgname if msg_id in mavlink.mavlink_map else msg_id
-            self._say(f"message interval for {name} not set: {error}")
-            if essential:
+            request = self._config_queue.pop(0)
+            self._say(f"message interval for {request.name} not set: {error}")
+            if request.essential:
                 self._abort("command refused", str(error))
                 return
             self._advance_commands()
@@ -769,23 +747,7 @@ class FlightRuntime:
         self._advance_preflight()
 
     def _configure(self) -> None:
-        rate = self.config.rate_hz
-        echo = (
-            mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
-            if self.config.output == OUTPUT_MOTORS
-            else mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET
-        )
-        self._config_queue = [(m, rate, True) for m in TELEMETRY_CONTROL] + [
-            (m, self.config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW
-        ]
-        # Non-essential: a vehicle that does not echo is flown unchecked on this point.
-        self._config_queue.append((echo, ECHO_HZ, False))
-        if self.motor_feed.watching:
-            # not essential: without them the attitude path identifies the mass only
-            self._config_queue += [
-                (m, self.config.motor_output_rate_hz, False)
-                for m in self.profile.motor_report_messages
-            ]
+        self._config_queue = message_intervals(self.config, self.profile, self.motor_feed.watching)
         self._set_phase(Phase.CONFIGURE)
         self._advance_commands()
 
