@@ -27,4 +27,4 @@ def test_the_attitude_path_asks_for_its_echo_and_the_stacks_motor_reports():
 
 
 def test_a_message_the_dialect_does_not_know_is_named_by_its_id():
-    assert IntervalRequest(60_000, 1.0, False).name == "60000"
+    assert IntervalRequest(59_999, 1.0, False).name == "59999"
