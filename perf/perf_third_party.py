@@ -6,8 +6,10 @@ LOCAL_POSITION_NED and attacks as system 66):
 
 * detection: a third-party force-disarm, a mode change to Hold, a per-motor flood and an
   attitude flood, each once the companion flies its trajectory, with a SITL that obeys
-  anyone (PX4's default): the companion must notice within 0.1 s (from the first attacking
-  packet to its exit) and exit non-zero, every trial;
+  anyone (PX4's default): the companion must decide its failsafe within 0.1 s of vehicle
+  time from the attack (the failsafe's ``t_s`` in its JSON against the vehicle time the
+  watcher last saw before the first attacking packet, so an upper bound) and exit non-zero,
+  every trial; the wall time to its exit (the landing request, the report) is printed apart;
 * signing: a signed client and an attacker sending unsigned and wrongly signed frames to a
   `sitl serve --signing-key`: 100 % of the attacker's frames rejected, 0 signed frames lost;
 * kill: `companion fly` on the motor path SIGKILLed mid-trajectory: the largest tilt the
@@ -111,6 +113,8 @@ class Watcher:
         self.max_tilt_deg = 0.0
         self.altitude_m = 0.0
         self.offboard_armed = False
+        self.vehicle_time_s = 0.0
+        """The vehicle's clock in the last ATTITUDE seen (time_boot_ms), s."""
         self._heartbeat_due = 0.0
 
     def start(self) -> None:
@@ -142,6 +146,7 @@ class Watcher:
                 continue
             kind = msg.get_type()
             if kind == "ATTITUDE":
+                self.vehicle_time_s = max(self.vehicle_time_s, msg.time_boot_ms / 1000.0)
                 tilt = math.degrees(math.acos(min(1.0, math.cos(msg.roll) * math.cos(msg.pitch))))
                 self.max_tilt_deg = max(self.max_tilt_deg, tilt)
             elif kind == "LOCAL_POSITION_NED":
@@ -193,11 +198,15 @@ class Trial:
     """One attack's outcome."""
 
     detected_s: float | None
+    """Vehicle time from the attack to the companion's failsafe decision, s."""
+    exit_s: float | None
+    """Wall time from the first attacking packet to the companion's exit, s."""
     exit_code: int | None
     note: str = ""
 
 
 def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
+    attacked_vehicle_s = watcher.vehicle_time_s
     t0 = time.monotonic()
     if kind in ("disarm", "mode change"):
         (watcher.disarm if kind == "disarm" else watcher.mode_change)()
@@ -213,14 +222,31 @@ def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
     try:
         proc.wait(timeout=EXIT_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        return Trial(None, None, "still flying")
-    # the exit comes after the detection: an upper bound of it
-    return Trial(time.monotonic() - t0, proc.returncode)
+        return Trial(None, None, None, "still flying")
+    exit_s = time.monotonic() - t0
+    decided_s = _failsafe_time_s(proc)
+    if decided_s is None:
+        return Trial(None, exit_s, proc.returncode, f"no failsafe reported: {_why(proc)}")
+    return Trial(decided_s - attacked_vehicle_s, exit_s, proc.returncode)
 
 
-def detection(trials: int, seed: int) -> bool:
+def _failsafe_time_s(proc: subprocess.Popen[str]) -> float | None:
+    """Vehicle time of the first failsafe in an exited ``companion fly --json``'s report."""
+    assert proc.stdout is not None
+    try:
+        failsafes = json.loads(proc.stdout.read())["failsafes"]
+    except (ValueError, KeyError):
+        return None
+    times = [f["t_s"] for f in failsafes if f.get("t_s") is not None]
+    return times[0] if times else None
+
+
+ATTACKS = ("disarm", "mode change", "motor flood", "attitude flood")
+
+
+def detection(trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS) -> bool:
     ok = True
-    for kind in ("disarm", "mode change", "motor flood", "attitude flood"):
+    for kind in kinds:
         results = []
         for i in range(trials):
             comp_port, watch_port = free_udp_port(), free_udp_port()
@@ -231,7 +257,7 @@ def detection(trials: int, seed: int) -> bool:
                 watcher = Watcher(watch_port)
                 try:
                     if not watcher.wait_flying(fly):
-                        results.append(Trial(None, fly.poll(), f"never flew: {_why(fly)}"))
+                        results.append(Trial(None, None, fly.poll(), f"never flew: {_why(fly)}"))
                         continue
                     results.append(_attack(watcher, fly, kind))
                 finally:
@@ -241,14 +267,16 @@ def detection(trials: int, seed: int) -> bool:
             if r.detected_s is not None and r.detected_s <= TARGET_DETECTION_S and r.exit_code
         ]  # fmt: skip
         times = [r.detected_s for r in results if r.detected_s is not None]
+        exits = [r.exit_s for r in results if r.exit_s is not None]
         worst = f"{max(times) * 1000:.0f} ms" if times else "n/a"
+        worst_exit = f"{max(exits) * 1000:.0f} ms" if exits else "n/a"
         verdict = "PASS" if len(good) == trials else "FAIL"
         ok = ok and verdict == "PASS"
         codes = sorted({r.exit_code for r in results}, key=str)
         print(
-            f"third-party {kind}: detected and exited non-zero within "
-            f"{TARGET_DETECTION_S * 1000:.0f} ms in {len(good)}/{trials} trials "
-            f"(slowest {worst}; exit codes {codes})  {verdict}"
+            f"third-party {kind}: failsafe decided within {TARGET_DETECTION_S * 1000:.0f} ms "
+            f"of vehicle time and exit non-zero in {len(good)}/{trials} trials (slowest "
+            f"decision {worst}; exit after {worst_exit} wall; exit codes {codes})  {verdict}"
         )
         for r in results:
             if r.note:
@@ -369,12 +397,15 @@ def main() -> int:
         help="kill part: the SITL's COM_MOT_EXP_T (1 holds the last command for the whole loss "
         "timeout, as before the expiry existed)",
     )
-    parser.add_argument("--smoke", action="store_true", help="signing and one kill trial")
+    parser.add_argument(
+        "--smoke", action="store_true", help="signing, one kill and one mode-change trial"
+    )
     args = parser.parse_args()
     if args.smoke:
         ok_sign = signing_part(50, args.seed)
         ok_kill = kill_part(1, args.seed)
-        return 0 if ok_sign and ok_kill else 1
+        ok_mode = detection(1, args.seed, ("mode change",))
+        return 0 if ok_sign and ok_kill and ok_mode else 1
     parts = args.part or ["signing", "kill", "detection"]
     results = []
     if "signing" in parts:

@@ -16,6 +16,10 @@ from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
 ECHO_HZ = 50.0
 """Rate asked for the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET on the
 attitude path, ACTUATOR_OUTPUT_STATUS on the motor path)."""
+HEARTBEAT_HZ = ECHO_HZ
+"""Rate asked for the vehicle's HEARTBEAT (PX4 streams it at 1 Hz unless asked): its armed
+flag and mode are judged on every one, so a third party's disarm or mode change is seen
+within a period of this rate, not a second later."""
 TELEMETRY_CONTROL = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 TELEMETRY_SLOW = (
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
@@ -42,7 +46,7 @@ def message_intervals(
     config: FlightConfig, profile: AutopilotProfile, motor_outputs: bool
 ) -> list[IntervalRequest]:
     """The messages to ask for, in order: the control loop's telemetry at the control rate
-    (essential), the slow status, the setpoint echo, and (``motor_outputs``, the attitude
+    (essential), the slow status, the setpoint echo, the heartbeat, and (``motor_outputs``, the attitude
     path identifying from them) the stack's motor-output reports."""
     echo = (
         mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
@@ -53,6 +57,8 @@ def message_intervals(
     out += [IntervalRequest(m, config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW]
     # Non-essential: a vehicle that does not echo is flown unchecked on this point.
     out.append(IntervalRequest(echo, ECHO_HZ, False))
+    # Non-essential: a vehicle that keeps its 1 Hz heartbeat is judged at that rate.
+    out.append(IntervalRequest(mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_HZ, False))
     if motor_outputs:
         # not essential: without them the attitude path identifies the mass only
         out += [
