@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -20,49 +20,46 @@ if TYPE_CHECKING:
     from companion.identification import Identifier
 
 
-@dataclass(slots=True)
 class TrajectoryPoint:
     """The reference at time ``t_s``: centre of mass in NWU and yaw, with derivatives.
 
-    A value type (see :mod:`companion.state`): never changed after construction. The five
-    vectors are views of one array, :attr:`flat_nwu` (position, velocity, acceleration,
-    jerk and snap, 15 floats), which the control laws read in one conversion. Built from
-    the vectors (which are copied into it) or, on the hot path, by :meth:`from_flat`.
+    A value type: never changed after construction. The five vectors are held as one array,
+    :attr:`flat_nwu` (position, velocity, acceleration, jerk and snap, 15 floats), which
+    the control laws read in one conversion; each vector is a view of it, made when first
+    read. Built from the vectors (copied into it) or, on the hot path, by :meth:`from_flat`.
+
+    Attributes:
+        t_s: time since the trajectory's start, s.
+        pos_nwu_m, vel_nwu_m_s, acc_nwu_m_s2, jerk_nwu_m_s3, snap_nwu_m_s4: (3,) each.
+        yaw_rad, yaw_rate_rad_s, yaw_acc_rad_s2: the heading psi_tr and its derivatives.
+        flat_nwu: (15,) the five vectors in that order.
     """
 
-    t_s: float
-    pos_nwu_m: np.ndarray
-    vel_nwu_m_s: np.ndarray
-    acc_nwu_m_s2: np.ndarray
-    jerk_nwu_m_s3: np.ndarray
-    snap_nwu_m_s4: np.ndarray
-    yaw_rad: float
-    yaw_rate_rad_s: float
-    yaw_acc_rad_s2: float
-    flat_nwu: np.ndarray = field(init=False, repr=False, compare=False)
+    __slots__ = ("_views", "flat_nwu", "t_s", "yaw_acc_rad_s2", "yaw_rad", "yaw_rate_rad_s")
 
-    def __post_init__(self) -> None:
-        flat = np.concatenate(
+    def __init__(
+        self,
+        t_s: float,
+        pos_nwu_m: Any,
+        vel_nwu_m_s: Any,
+        acc_nwu_m_s2: Any,
+        jerk_nwu_m_s3: Any,
+        snap_nwu_m_s4: Any,
+        yaw_rad: float,
+        yaw_rate_rad_s: float,
+        yaw_acc_rad_s2: float,
+    ) -> None:
+        self.t_s = t_s
+        self.flat_nwu = np.concatenate(
             [
                 np.asarray(v, dtype=float).reshape(3)
-                for v in (
-                    self.pos_nwu_m,
-                    self.vel_nwu_m_s,
-                    self.acc_nwu_m_s2,
-                    self.jerk_nwu_m_s3,
-                    self.snap_nwu_m_s4,
-                )
+                for v in (pos_nwu_m, vel_nwu_m_s, acc_nwu_m_s2, jerk_nwu_m_s3, snap_nwu_m_s4)
             ]
         )
-        self._set_flat(flat)
-
-    def _set_flat(self, flat: np.ndarray) -> None:
-        self.flat_nwu = flat
-        self.pos_nwu_m = flat[0:3]
-        self.vel_nwu_m_s = flat[3:6]
-        self.acc_nwu_m_s2 = flat[6:9]
-        self.jerk_nwu_m_s3 = flat[9:12]
-        self.snap_nwu_m_s4 = flat[12:15]
+        self.yaw_rad = yaw_rad
+        self.yaw_rate_rad_s = yaw_rate_rad_s
+        self.yaw_acc_rad_s2 = yaw_acc_rad_s2
+        self._views: tuple[np.ndarray, ...] | None = None
 
     @classmethod
     def from_flat(
@@ -75,27 +72,66 @@ class TrajectoryPoint:
     ) -> TrajectoryPoint:
         """The point whose :attr:`flat_nwu` is ``flat_nwu`` (15 floats, shared, not copied).
 
-        The one fast constructor (the trajectories sample a point every control period):
-        the vectors become views of ``flat_nwu`` without the general constructor's copy.
+        The one fast constructor (the trajectories sample a point every control period).
         """
         out = object.__new__(cls)
         out.t_s = t_s
+        out.flat_nwu = flat_nwu
         out.yaw_rad = yaw_rad
         out.yaw_rate_rad_s = yaw_rate_rad_s
         out.yaw_acc_rad_s2 = yaw_acc_rad_s2
-        out._set_flat(flat_nwu)
+        out._views = None
         return out
 
+    def _vectors(self) -> tuple[np.ndarray, ...]:
+        views = self._views
+        if views is None:
+            f = self.flat_nwu
+            views = self._views = (f[0:3], f[3:6], f[6:9], f[9:12], f[12:15])
+        return views
+
+    @property
+    def pos_nwu_m(self) -> np.ndarray:
+        """(3,) position, NWU m."""
+        return self._vectors()[0]
+
+    @property
+    def vel_nwu_m_s(self) -> np.ndarray:
+        """(3,) velocity, NWU m/s."""
+        return self._vectors()[1]
+
+    @property
+    def acc_nwu_m_s2(self) -> np.ndarray:
+        """(3,) acceleration, NWU m/s^2."""
+        return self._vectors()[2]
+
+    @property
+    def jerk_nwu_m_s3(self) -> np.ndarray:
+        """(3,) jerk, NWU m/s^3."""
+        return self._vectors()[3]
+
+    @property
+    def snap_nwu_m_s4(self) -> np.ndarray:
+        """(3,) snap, NWU m/s^4."""
+        return self._vectors()[4]
+
     def at_time(self, t_s: float) -> TrajectoryPoint:
-        """The same point stamped ``t_s`` (its arrays shared)."""
+        """The same point stamped ``t_s`` (its array shared)."""
         return TrajectoryPoint.from_flat(
             t_s, self.flat_nwu, self.yaw_rad, self.yaw_rate_rad_s, self.yaw_acc_rad_s2
         )
 
     def with_yaw(self, yaw_rad: float) -> TrajectoryPoint:
-        """The same point with the heading ``yaw_rad`` (its arrays shared)."""
+        """The same point with the heading ``yaw_rad`` (its array shared)."""
         return TrajectoryPoint.from_flat(
             self.t_s, self.flat_nwu, yaw_rad, self.yaw_rate_rad_s, self.yaw_acc_rad_s2
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"TrajectoryPoint(t_s={self.t_s!r}, flat_nwu={self.flat_nwu!r}, "
+            f"yaw_rad={self.yaw_rad!r}, yaw_rate_rad_s={self.yaw_rate_rad_s!r}, "
+            f"yaw_acc_rad_s2={self.yaw_acc_rad_s2!r})"
         )
 
 

@@ -222,25 +222,23 @@ class StateFeedbackController(FixedBelief):
         """:meth:`update` with ``kin`` = :func:`companion.model.state_kinematics` of
         ``state`` on :attr:`drag_coefficients`, computed once by the caller (the adaptive
         wrapper shares it with the identifier)."""
+        # unpacked once; tuples are built from the locals (cheaper than slicing)
         M, g = self._mass, self._g
-        pos, vel, rate, trig = kin[0:3], kin[3:6], kin[9:12], kin[12:16]
-        px, py, pz = pos
-        vx, vy, vz = vel
-        phi, theta, psi = kin[6:9]
-        cf, _, ct, _ = trig
-        flat = ref.flat_nwu.tolist()
-        rx, ry, rz, rvx, rvy, rvz, _, _, raz, jx, jy, jz, sx, sy, sz = flat
+        (px, py, pz, vx, vy, vz, phi, theta, psi, p, q, r,
+         cf, sf, ct, st, _, _, _, _, _, _) = kin  # fmt: skip
+        rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, jx, jy, jz, sx, sy, sz = ref.flat_nwu.tolist()
         yaw_ref = psi_r, dpsi_r, ddpsi_r = ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2
+        ref_acc = (rax, ray, raz)
         cos, sin = math.cos, math.sin
 
         # the reference tilt (eq 10) from the reference's acceleration (flat outputs)
         phi_j, theta_j = desired_tilt_jets(
-            rotor_force(M, flat[6:9], _NO_FORCE, g),
+            rotor_force(M, ref_acc, _NO_FORCE, g),
             (M * jx, M * jy, M * jz),
             (M * sx, M * sy, M * sz),
             yaw_ref,
         )
-        dphi, dtheta, dpsi = euler_rates(trig, rate)
+        dphi, dtheta, dpsi = euler_rates((cf, sf, ct, st), (p, q, r))
 
         # eq (14): errors, horizontal ones in the heading frame of the measured yaw
         cp, sp = cos(psi), sin(psi)
@@ -282,24 +280,27 @@ class StateFeedbackController(FixedBelief):
 
         alloc = self.allocation.solve(u1, u2, u3, u0)
         self.last_allocation = alloc
-        w2s = alloc.omega_sq_rad2_s2
-        self.omega_rad_s = [math.sqrt(x) for x in w2s]
-        kk = self._k2
-        wr = alloc.wrench
+        w0, w1, w2, w3 = alloc.omega_sq_rad2_s2
+        sqrt = math.sqrt
+        self.omega_rad_s = [sqrt(w0), sqrt(w1), sqrt(w2), sqrt(w3)]
+        k2 = self._k2
+        wr0, wr1, wr2, wr3 = alloc.wrench
         # the attitude target for the attitude path (where the SITL's own loop makes the
         # torques): eq (10) on the force of eq (9)'s acceleration (a PD on the position error)
         c1, c2 = self._outer
-        acc = desired_acceleration(pos, vel, flat[0:3], flat[3:6], flat[6:9], c1, c2)
+        acc = desired_acceleration(
+            (px, py, pz), (vx, vy, vz), (rx, ry, rz), (rvx, rvy, rvz), ref_acc, c1, c2
+        )
         ph_t, th_t = desired_tilt(rotor_force(M, acc, _NO_FORCE, g), psi_r)
         return ControlOutput.from_floats(
             state.t_s,
             (
-                *wr[:3],
-                kk * w2s[0], kk * w2s[1], kk * w2s[2], kk * w2s[3],
+                wr0, wr1, wr2,
+                k2 * w0, k2 * w1, k2 * w2, k2 * w3,
                 *unit_quat_from_euler(ph_t, th_t, psi_r),
                 *ref_rate,
             ),
-            wr[3],
+            wr3,
             alloc.saturated,
             alloc.saturated_axes,
         )  # fmt: skip
