@@ -398,7 +398,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
                                 "P_diag", "P_offdiag", "saturated", "motor_command", "healthy",
                                 *MEASURED_SERIES)}  # fmt: skip
     motor_map = MotorCommandMap(nominal)
-    measure_plant = sensors.measure_plant
+    measure_flat = sensors.measure_plant_flat
     euler_of = frames.euler_from_unit_quat
     plant_inputs = plant.measurement_inputs
     sample = traj.sample
@@ -411,24 +411,22 @@ def run_flight(config: FlightConfig) -> FlightResult:
         t = k * dt
         in_takeoff = k < takeoff_steps
         # the true position (for the tracking error) from the plant's own floats
-        tx, ty, tz = plant_inputs()[7:10]
-        meas = measure_plant(plant)
-        state = VehicleState(
-            t,
-            meas.pos_nwu_m,
-            meas.vel_nwu_m_s,
-            np.array(euler_of(*meas.quat_nwu_flu.tolist())),
-            meas.gyro_flu_rad_s,
-        )
+        inputs = plant_inputs()
+        tx, ty, tz = inputs[7:10]
+        meas = measure_flat(plant, inputs[0])
+        # (gyro, accel, pos, vel, quat): the state's four vectors as views of one array
+        m = meas.flat
+        v = np.array((*m[6:12], *euler_of(*m[12:16]), *m[0:3]))
+        state = VehicleState(t, v[0:3], v[3:6], v[6:9], v[9:12])
         # off the ground on the nominal law, then the flight law identifies the climb
-        if update is not flight_update and takeoff.flight_law_takes_over(t, meas.pos_nwu_m):
+        if update is not flight_update and takeoff.flight_law_takes_over(t, state.pos_nwu_m):
             update = flight_update
         ref = takeoff.sample(t) if in_takeoff else sample(t - t_traj0)
         if observe is not None and update is flight_update:
             # the flight law identifies from the reports, as it would from its own commands
             observe(ctrl, t, state)
         out = update(state, ref)
-        rx, ry, rz = ref.pos_nwu_m.tolist()
+        rx, ry, rz = ref.flat_nwu[0:3].tolist()
         if not in_takeoff:
             err2 = (tx - rx) ** 2 + (ty - ry) ** 2 + (tz - rz) ** 2
             sq_err += err2
@@ -443,7 +441,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
                 yaw_steps += a2
                 thrust_steps += a3
         if attitude is None:
-            cmd = commands(out.motor_thrust_n.tolist())
+            cmd = commands(out.floats[3:7])
         else:
             cmd = attitude.command(t, out, meas).tolist()
             attitude.report(t, cmd, plant.omega_rad_s)
