@@ -190,9 +190,9 @@ def test_adaptive_inverse_dynamics_flies_the_eight_on_the_motor_path():
 
 
 @pytest.mark.slow
-def test_adaptive_inverse_dynamics_identifies_the_whole_body_on_the_attitude_path(tmp_path):
+def test_attitude_path_identifies_the_whole_body_and_sets_the_rate_gains_on_the_sitl(tmp_path):
     params = tmp_path / "rates.params"
-    result = _sitl_flight("attitude", "--write-rate-params", str(params))
+    result = _sitl_flight("attitude", "--write-rate-params", str(params), "--apply-rate-params")
     assert result["outcome"] == "landed and disarmed"
     assert result["rms_position_error_m"] < 0.03
     assert abs(result["identified"]["mass_kg"] - 0.7) / 0.7 < 0.01
@@ -210,6 +210,26 @@ def test_adaptive_inverse_dynamics_identifies_the_whole_body_on_the_attitude_pat
     believed = result["nominal"]["inertia_kg_m2"][0][0]
     assert ratio == pytest.approx(identified[0] / believed, rel=1e-5)
     assert ratio == pytest.approx(1.0 / 1.3, rel=0.03)
+    # and set on the SITL after it disarmed, each read back from its PARAM_VALUE as PX4's
+    applied = result["rate_params_applied"]
+    assert applied["error"] is None
+    assert applied["applied"] == pytest.approx(gains, rel=1e-5)  # the file has 6 digits
+    assert list(applied["applied"]) == list(PX4_DEFAULT_GAINS)
+
+
+@pytest.mark.slow
+def test_attitude_path_identifies_the_whole_body_from_pwm_at_50_hz():
+    # one mixer cycle in five: the periods between are reconstructed from the rate loop's
+    # inputs (companion.motor_outputs.InterSampleFit); PWM is then preferred to ESC_STATUS
+    result = _sitl_flight("attitude", "--motor-output-rate", "50")
+    assert result["outcome"] == "landed and disarmed"
+    outputs = result["motor_outputs"]
+    assert outputs["used"] and outputs["message"] == "ACTUATOR_OUTPUT_STATUS"
+    assert outputs["rate_hz"] == pytest.approx(50.0, rel=0.01)
+    truth = load_vehicle(default_truth_path()).inertia_kg_m2
+    identified = np.array(result["identified"]["inertia_kg_m2"])
+    np.testing.assert_allclose(np.diag(identified), np.diag(truth), rtol=0.01)
+    assert np.linalg.norm(identified - truth) < 0.01 * np.linalg.norm(truth)
 
 
 def test_summary_says_what_the_attitude_path_identified_from():

@@ -68,14 +68,17 @@ def test_physical_inertia_check():
     assert not is_physical_inertia(np.array([[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.015]]))
 
 
-def _rigid_body_flight(duration_s, reported_torque_scale=1.0):
+def _rigid_body_flight(duration_s, reported_torque_scale=1.0, wrong_torque_s=0.0, flagged=True):
     """Exact Euler equations and translation under a known multi-sine wrench (no noise).
 
     The identifier is told ``reported_torque_scale`` times the torque applied (-1: data
-    that imply a negative, non-physical inertia)."""
+    that imply a negative, non-physical inertia); for the first ``wrong_torque_s`` a torque
+    half the applied one, said to be unknown when ``flagged``."""
     ident = Identifier(rotorless(NOMINAL.with_param_error(0.3)), WRENCH_GIVEN)
     for state, torque, thrust in rigid_body_samples(NOMINAL, duration_s):
-        ident.update(state, reported_torque_scale * torque, thrust, np.zeros(4))
+        wrong = state.t_s < wrong_torque_s
+        told = (0.5 if wrong else reported_torque_scale) * torque
+        ident.update(state, told, thrust, np.zeros(4), rotation_known=not (wrong and flagged))
     return ident
 
 
@@ -87,6 +90,20 @@ def test_identifier_recovers_inertia_and_mass_from_exact_rigid_body_data():
     assert np.linalg.norm(est.inertia_kg_m2 - NOMINAL.inertia_kg_m2) < 0.01 * np.linalg.norm(
         NOMINAL.inertia_kg_m2
     )
+
+
+@pytest.mark.slow
+def test_periods_with_unknown_torques_feed_the_mass_and_not_the_inertia():
+    unknown = _rigid_body_flight(12.0, wrong_torque_s=3.0)
+    taken = _rigid_body_flight(12.0, wrong_torque_s=3.0, flagged=False)
+    est = unknown.estimate()
+    assert est.mass_kg == pytest.approx(NOMINAL.mass_kg, rel=1e-3)
+    assert unknown.mass_samples == taken.mass_samples  # the mass rows take every period
+    error = np.linalg.norm(est.inertia_kg_m2 - NOMINAL.inertia_kg_m2)
+    assert error < 0.01 * np.linalg.norm(NOMINAL.inertia_kg_m2)
+    # the same torques taken as known leave their bias in the inertia
+    biased = np.linalg.norm(taken.estimate().inertia_kg_m2 - NOMINAL.inertia_kg_m2)
+    assert biased > 5 * error
 
 
 def test_rejected_iteration_leaves_neither_its_estimate_nor_its_information():

@@ -487,6 +487,7 @@ class FlightRuntime:
         out, est = step
         setpoints = self.setpoints
         cmds, thrust_norm = setpoints.output(out)
+        self.motor_feed.sent(state, out)
         self.profiling.sent(
             wall0, setpoints.presend_wall_s, setpoints.last_wall_s, law_us,
             self.link.last_datagram_s,
