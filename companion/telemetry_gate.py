@@ -284,12 +284,19 @@ class FollowMonitor:
         if off and self._followed and all(max(s) > lim.motor_command for s in self._motors):
             self.reports += 1
             return GateVerdict(False, "motor outputs off while flying")
-        worst = [
-            max(abs(a - b) for a, b in zip(sent, commands, strict=False)) for sent in self._motors
-        ]
+        # The newest setpoints first: the report usually echoes one of the last few.
+        tolerance = lim.motor_command
+        c1, c2, c3, c4 = commands
+        best = math.inf
+        for s1, s2, s3, s4 in reversed(self._motors):
+            gap = max(abs(s1 - c1), abs(s2 - c2), abs(s3 - c3), abs(s4 - c4))
+            if gap <= tolerance:
+                best = gap
+                break
+            best = min(best, gap)
         return self._judge(
-            min(worst) <= self.limits.motor_command,
-            f"motor outputs {min(worst):.2f} (of full scale) from what was sent",
+            best <= tolerance,
+            f"motor outputs {best:.2f} (of full scale) from what was sent",
             counts_as_followed=not off,
         )
 

@@ -717,3 +717,18 @@ def test_a_parameter_set_is_read_back_and_a_kept_other_value_is_an_error(peer, k
     thread.join()
     assert got == [("MC_ROLLRATE_P", pytest.approx(0.12), mavlink.MAV_PARAM_TYPE_REAL32)]
     link.close()
+
+
+def test_the_attitude_target_echo_is_read_on_the_fast_path_as_pymavlink_reads_it(peer):
+    link = _connected(peer)
+    q = [0.9, 0.1, -0.2, 0.3]
+    peer.mav.attitude_target_send(1234, 0, q, 0.1, 0.2, 0.3, 0.55)
+    for _ in range(40):
+        link.recv(0.05)
+        if link.vehicle.attitude_targets:
+            break
+    target, thrust = link.vehicle.attitude_target
+    np.testing.assert_allclose(target, q, rtol=1e-6)
+    assert thrust == pytest.approx(0.55, rel=1e-6)
+    assert link.vehicle.attitude_targets == 1
+    link.close()

@@ -227,8 +227,9 @@ class Link:
                     mavlink.MAVLink_local_position_ned_message,
                     self.telemetry.local_position_fields,
                 ),
-                # the motor path's echo, at the echo rate
+                # the setpoint echoes, at the echo rate
                 (mavlink.MAVLink_actuator_output_status_message, self._on_actuator_outputs),
+                (mavlink.MAVLink_attitude_target_message, self._on_attitude_target),
             )
         }
         if signing is not None:
@@ -559,8 +560,7 @@ class Link:
             self.vehicle.landed_state = int(msg.landed_state)
             self.vehicle.sys_states += 1
         elif mtype == "ATTITUDE_TARGET":
-            self.vehicle.attitude_target = (tuple(float(v) for v in msg.q), float(msg.thrust))
-            self.vehicle.attitude_targets += 1
+            self._on_attitude_target((msg.time_boot_ms, *msg.q, 0.0, 0.0, 0.0, msg.thrust))
         elif mtype == "PARAM_VALUE":
             self._on_param_value(msg)
         elif mtype == "STATUSTEXT":
@@ -605,6 +605,14 @@ class Link:
             vehicle.motor_outputs_pwm_us = report.values
             vehicle.motor_outputs_time_s = report.t_s
             vehicle.motor_output_reports += 1
+
+    def _on_attitude_target(self, fields: tuple) -> None:
+        """An ATTITUDE_TARGET from the vehicle, in wire-order fields (time_boot_ms, q[4],
+        the three body rates, thrust, ...): the attitude and thrust it flies."""
+        vehicle = self.vehicle
+        assert vehicle is not None
+        vehicle.attitude_target = ((fields[1], fields[2], fields[3], fields[4]), fields[8])
+        vehicle.attitude_targets += 1
 
     def _on_actuator_outputs(self, fields: tuple) -> None:
         """An ACTUATOR_OUTPUT_STATUS from the vehicle, in wire-order fields (fast path)."""
