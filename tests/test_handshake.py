@@ -5,6 +5,7 @@ from __future__ import annotations
 from companion.link import ARDUPILOT_PROFILE, PX4_PROFILE, mavlink
 from companion.runtime.config import FlightConfig
 from companion.runtime.handshake import (
+    ECHO_HZ,
     HEARTBEAT_HZ,
     IntervalRequest,
     message_intervals,
@@ -19,7 +20,7 @@ def test_the_motor_path_asks_for_telemetry_at_the_control_rate_then_status_and_i
         ("LOCAL_POSITION_NED", 250.0, True),
         ("EXTENDED_SYS_STATE", 2.0, False),
         ("SYS_STATUS", 2.0, False),
-        ("ACTUATOR_OUTPUT_STATUS", 250.0, False),
+        ("ACTUATOR_OUTPUT_STATUS", ECHO_HZ, False),
         ("HEARTBEAT", HEARTBEAT_HZ, False),
     ]
 
@@ -27,7 +28,7 @@ def test_the_motor_path_asks_for_telemetry_at_the_control_rate_then_status_and_i
 def test_the_attitude_path_asks_for_its_echo_and_the_stacks_motor_reports():
     config = FlightConfig(output="attitude", rate_hz=100.0, motor_output_rate_hz=200.0)
     got = message_intervals(config, ARDUPILOT_PROFILE, motor_outputs=True)
-    assert got[4] == IntervalRequest(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 100.0, False)
+    assert got[4] == IntervalRequest(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, ECHO_HZ, False)
     assert got[6:] == [IntervalRequest(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 200.0, False)]
 
 
