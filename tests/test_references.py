@@ -72,14 +72,20 @@ def test_a_shifted_trajectory_turns_only_the_heading():
     assert yaw_shifted(EIGHT, 0.0) == EIGHT.sample
 
 
-def test_a_prefetched_reference_is_the_reference_the_tick_would_compute():
-    follower = ReferenceFollower(PERIOD_MS)
-    asked = []
+def _recording(asked: list[float]):
+    """The figure-eight's sample, noting each time it is asked for."""
 
     def sample(t_s):
         asked.append(t_s)
         return EIGHT.sample(t_s)
 
+    return sample
+
+
+def test_a_prefetched_reference_is_the_reference_the_tick_would_compute():
+    follower = ReferenceFollower(PERIOD_MS)
+    asked: list[float] = []
+    sample = _recording(asked)
     follower.follow(sample, 10.0, EIGHT.duration_s)
     follower.prefetch(11.0)  # the next state is expected at 11.004 s
     t_next = 11004 / 1000.0  # as the link stamps states: whole milliseconds
@@ -98,12 +104,8 @@ def test_a_prefetched_reference_is_the_reference_the_tick_would_compute():
 
 def test_without_whole_millisecond_periods_nothing_is_prefetched():
     follower = ReferenceFollower(None)
-    asked = []
-
-    def sample(t_s):
-        asked.append(t_s)
-        return EIGHT.sample(t_s)
-
+    asked: list[float] = []
+    sample = _recording(asked)
     follower.follow(sample, 0.0, math.inf)
     follower.prefetch(1.0)
     assert asked == []
