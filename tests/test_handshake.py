@@ -26,7 +26,7 @@ def test_the_motor_path_asks_for_telemetry_at_the_control_rate_then_status_and_i
 
 
 def test_the_attitude_path_asks_for_its_echo_and_the_stacks_motor_reports():
-    config = FlightConfig(output="attitude", motor_output_rate_hz=200.0)
+    config = FlightConfig(output="attitude", rate_hz=100.0, motor_output_rate_hz=200.0)
     got = message_intervals(config, ARDUPILOT_PROFILE, motor_outputs=True)
     assert got[4] == IntervalRequest(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, ECHO_HZ, False)
     assert got[6:] == [IntervalRequest(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 200.0, False)]

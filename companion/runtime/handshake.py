@@ -15,7 +15,9 @@ from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
 
 ECHO_HZ = 50.0
 """Rate asked for the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET on the
-attitude path, ACTUATOR_OUTPUT_STATUS on the motor path)."""
+attitude path, ACTUATOR_OUTPUT_STATUS on the motor path). Faster, a real-time vehicle on a
+loaded machine echoes its own level hold after a late setpoint often enough to be judged
+not following (seen at 250 Hz)."""
 HEARTBEAT_HZ = ECHO_HZ
 """Rate asked for the vehicle's HEARTBEAT (PX4 streams it at 1 Hz unless asked): its armed
 flag and mode are judged on every one, so a third party's disarm or mode change is seen
