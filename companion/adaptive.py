@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from companion.control import ControlLaw, ControlOutput, ParameterEstimate, TrajectoryPoint
-from companion.identification import Identifier, IdentifierConfig, inertia_from_phi
+from companion.identification import Identifier, IdentifierConfig
 from companion.model import state_kinematics
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
@@ -189,9 +189,9 @@ class AdaptiveController:
         # plain floats: this runs every control period
         ident = self.identifier
         mass = self._mass
-        if ident._mass_samples >= self.mass_min_samples:
+        if ident.mass_samples >= self.mass_min_samples:
             std = ident.mass_std_now
-            identified = float(ident._good[6])
+            identified = ident.mass_kg
             # adopt a precise estimate, or one that is significantly better than the belief
             # flown (a wrong belief at take-off: every period on it costs height)
             if std < self.adopt_relative_std or (
@@ -204,10 +204,10 @@ class AdaptiveController:
         candidate = None
         if iteration_ran:
             if not ident.config.mass_only and ident.iterations >= self.inertia_min_iterations:
-                candidate = (inertia_from_phi(ident._good), ident.relative_std())
+                candidate = (ident.inertia_kg_m2, ident.relative_std())
         elif (
             self._provisional
-            and ident._n % PROVISIONAL_PERIODS == 0
+            and ident.window_periods % PROVISIONAL_PERIODS == 0
             and ident.iterations + 1 >= self.inertia_min_iterations
         ):
             candidate = ident.provisional_inertia()

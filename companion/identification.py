@@ -759,6 +759,21 @@ class Identifier:
         """The last good Phi = (Ix, Ixy, Ixz, Iy, Iyz, Iz, M)."""
         return self._good.copy()
 
+    @property
+    def mass_kg(self) -> float:
+        """The last good mass (the running estimate between RLS iterations)."""
+        return float(self._good[6])
+
+    @property
+    def inertia_kg_m2(self) -> np.ndarray:
+        """The last good inertia tensor (3x3, FLU, about the CoM)."""
+        return inertia_from_phi(self._good)
+
+    @property
+    def window_periods(self) -> int:
+        """Control periods in the RLS window open now."""
+        return self._n
+
     def covariance(self) -> np.ndarray:
         """The 7x7 P (block diagonal: inertia block and mass)."""
         p = np.zeros((7, 7))
