@@ -180,37 +180,9 @@ def _is_physical_entries(a: float, b: float, c: float, d: float, e: float, f: fl
     return det_s >= tol * h
 
 
-def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[float, ...]:
-    """The three rotation rows [Gamma_rot | U] (14 floats each: the six inertia columns of
-    :func:`rotation_regressor`, the actuation columns of ``ACTUATION_NAMES``, U) of one
-    control period, from its filtered quantities ``z`` = (dp, dq, dr, pq, pr, qr, p^2, q^2,
-    r^2, U1, U2, U3 of the rotors' drag, U3 net of the reaction torque, U0, omega_1^2 ..
-    omega_4^2) and the nominal allocation ``alloc_flat`` (k2 y_i, -k2 x_i, -k1 s_i, k2).
-
-    Linear in ``z``: the identifier keeps only sum(z z^T) per window and gets the rows'
-    normal equations from it (:attr:`Identifier` ``_row_map``).
-    """
-    a1, a2, a3, pq, pr, qr, pp, qq, rr, t1, t2, yaw, t3, thrust, w0, w1, w2, w3 = z
-    bx0, bx1, bx2, bx3, by0, by1, by2, by3, bz0, bz1, bz2, bz3, _ = alloc_flat
-    # each motor's share of the torque commands: omega_i^2 about the motors' mean; a motor's
-    # thrust error e_i adds e_i A_i d_i to the torque (A_i its column of eq 2), taken
-    # relative to motor 4's (the errors sum to 0)
-    mean = 0.25 * (w0 + w1 + w2 + w3)
-    d0, d1, d2, d3 = w0 - mean, w1 - mean, w2 - mean, w3 - mean
-    x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
-    # the CoM offset x, y, the yaw per thrust, the k1 error, the thrust errors 1-3
-    return (
-        a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, 0.0, thrust, 0.0, 0.0,
-        x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2, t1,
-        pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, -thrust, 0.0, 0.0, 0.0,
-        y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2, t2,
-        -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, 0.0, 0.0, -thrust, -yaw,
-        z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2, t3,
-    )  # fmt: skip
-
-
 def rotation_regressor(rate_dot_flu: np.ndarray, products: np.ndarray) -> np.ndarray:
-    """Gamma_rot (3x6) with I dOmega + Omega x I Omega = Gamma_rot @ (Ix, Ixy, Ixz, Iy, Iyz, Iz).
+    """Gamma_rot (3x6) of eq (15) with I dOmega + Omega x I Omega = Gamma_rot @ (Ix, Ixy,
+    Ixz, Iy, Iyz, Iz).
 
     ``products`` is (pq, pr, qr, p^2, q^2, r^2) (filtered alike, in the identifier).
     """
@@ -222,6 +194,38 @@ def rotation_regressor(rate_dot_flu: np.ndarray, products: np.ndarray) -> np.nda
             [pr, a1 + qr, rr - pp, a2, a3 - pq, -pr],
             [-pq, pp - qq, a1 - qr, pq, a2 + pr, a3],
         ]
+    )
+
+
+def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[float, ...]:
+    """The three rotation rows [Gamma_rot | U] (14 floats each: the six inertia columns of
+    :func:`rotation_regressor`, the actuation columns of ``ACTUATION_NAMES``, U) of one
+    control period, from its filtered quantities ``z`` = (dp, dq, dr, pq, pr, qr, p^2, q^2,
+    r^2, U1, U2, U3 of the rotors' drag, U3 net of the reaction torque, U0, omega_1^2 ..
+    omega_4^2) and the nominal allocation ``alloc_flat`` (k2 y_i, -k2 x_i, -k1 s_i, k2).
+
+    Linear in ``z``: the identifier keeps only sum(z z^T) per window and gets the rows'
+    normal equations from it (:attr:`Identifier` ``_row_map``, built from this function).
+    """
+    t1, t2, yaw, t3, thrust, w0, w1, w2, w3 = z[9:]
+    inertia_rows = rotation_regressor(z[0:3], z[3:9]).tolist()
+    bx0, bx1, bx2, bx3, by0, by1, by2, by3, bz0, bz1, bz2, bz3, _ = alloc_flat
+    # each motor's share of the torque commands: omega_i^2 about the motors' mean; a motor's
+    # thrust error e_i adds e_i A_i d_i to the torque (A_i its column of eq 2), taken
+    # relative to motor 4's (the errors sum to 0)
+    mean = 0.25 * (w0 + w1 + w2 + w3)
+    d0, d1, d2, d3 = w0 - mean, w1 - mean, w2 - mean, w3 - mean
+    x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
+    # the CoM offset x, y, the yaw per thrust, the k1 error, the thrust errors 1-3
+    actuation = (
+        (0.0, thrust, 0.0, 0.0, x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2),
+        (-thrust, 0.0, 0.0, 0.0, y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2),
+        (0.0, 0.0, -thrust, -yaw, z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2),
+    )
+    return tuple(
+        v
+        for row, act, u in zip(inertia_rows, actuation, (t1, t2, t3), strict=True)
+        for v in (*row, *act, u)
     )
 
 
