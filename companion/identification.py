@@ -271,38 +271,26 @@ class RecursiveLeastSquares:
         self._before: tuple[object, ...] | None = None
 
     def update(self, gamma: np.ndarray, u: np.ndarray) -> bool:
-        """One step with rows ``gamma`` (m x n) and ``u`` (m,); False if dead-zoned."""
-        gamma = np.atleast_2d(gamma)
-        self._before = None  # revert undoes update_normal only
-        if float(np.sum(gamma * gamma)) < self.min_excitation:
-            self.skipped += 1
+        """One step of eq (16)-(18) with rows ``gamma`` (m x n) and ``u`` (m,): the step of
+        :meth:`update_normal` on their normal equations (the same step, by the matrix
+        inversion lemma); also keeps the rows' residual variance (forgotten alike). False
+        if dead-zoned or if the data are not finite."""
+        gamma = np.atleast_2d(np.asarray(gamma, dtype=float))
+        u = np.asarray(u, dtype=float)
+        err = u - gamma @ self.phi
+        if not self.update_normal(gamma.T @ gamma, gamma.T @ u):
             return False
         lam = self.forgetting
-        P = self.P
-        pg = P @ gamma.T
-        s = gamma @ pg
-        s[np.diag_indices_from(s)] += lam
-        gain = np.linalg.solve(s, pg.T).T
-        err = np.asarray(u, dtype=float) - gamma @ self.phi
-        self.phi = self.phi + gain @ err
-        P = (P - gain @ pg.T) / lam
-        P = 0.5 * (P + P.T)
-        tr = float(np.trace(P))
-        if tr > self.trace_max:
-            P *= self.trace_max / tr
-        self.P = P
-        self.updates += 1
-        m = err.size
-        self.residual_var = lam * self.residual_var + (1.0 - lam) * float(err @ err) / m
+        self.residual_var = lam * self.residual_var + (1.0 - lam) * float(err @ err) / err.size
         return True
 
     def update_normal(
         self, gram: np.ndarray, rhs: np.ndarray, excitation: float | None = None
     ) -> bool:
-        """One step from normal equations (G^T G, G^T U) instead of the rows G, U.
+        """One step of eq (16)-(18) from normal equations (G^T G, G^T U) instead of the rows
+        G, U: the one implementation of the step (the identifier's, and :meth:`update`'s).
 
-        The same step as :meth:`update` with any rows whose normal equations these are,
-        written in information form (matrix inversion lemma): P <- (lambda P^-1 + G^T G)^-1,
+        Written in information form (matrix inversion lemma): P <- (lambda P^-1 + G^T G)^-1,
         Phi <- Phi + P (G^T U - G^T G Phi). One Cholesky factorisation, which is also the
         positive-definiteness test, instead of a gain solve and an eigen-decomposition.
         False if dead-zoned (``excitation``, by default trace(G^T G) = sum(G^2), below
@@ -411,7 +399,9 @@ def _spd_inverse(a: np.ndarray) -> np.ndarray | None:
 
 
 class _ScalarRLS:
-    """The mass block: one parameter, several rows, in information form (plain floats)."""
+    """The mass block: :meth:`RecursiveLeastSquares.update_normal` for one parameter in
+    plain floats (its state is read every control period by the running mass estimate);
+    a test pins the two equal. The trace bound of one parameter is a floor on P^-1."""
 
     def __init__(self, phi0: float, forgetting: float, p0: float, min_excitation: float) -> None:
         self.phi = float(phi0)
@@ -422,27 +412,9 @@ class _ScalarRLS:
         self.updates = 0
         self.residual_var = 0.0
 
-    def update(self, gammas: tuple[float, ...], us: tuple[float, ...]) -> bool:
-        energy = sum(g * g for g in gammas)
-        if energy < self.min_excitation:
-            return False
-        phi = self.phi
-        cross = 0.0
-        e2 = 0.0
-        for g, u in zip(gammas, us, strict=True):
-            e = u - g * phi
-            cross += g * e
-            e2 += e * e
-        lam = self.forgetting
-        # P_k^-1 = lambda P^-1 + G^T G (eq 16-17 by the matrix inversion lemma); L = P_k G^T.
-        self.info = max(lam * self.info + energy, self.info_min)
-        self.phi = phi + cross / self.info
-        self.updates += 1
-        self.residual_var = lam * self.residual_var + (1.0 - lam) * e2 / len(gammas)
-        return True
-
     def update_normal(self, gg: float, gu: float, uu: float) -> bool:
-        """One iteration from averaged normal equations sum(g^2), sum(g u), sum(u^2)."""
+        """One iteration (eq 16-18) from averaged normal equations sum(g^2), sum(g u),
+        sum(u^2); also sets the residual variance of the averaged rows."""
         if gg < self.min_excitation:
             return False
         lam = self.forgetting

@@ -15,6 +15,7 @@ from companion.identification import (
     Identifier,
     IdentifierConfig,
     RecursiveLeastSquares,
+    _ScalarRLS,
     inertia_from_phi,
     is_physical_inertia,
     phi_from_parameters,
@@ -179,17 +180,37 @@ def test_non_finite_state_marks_identifier_unhealthy():
     assert not ident.estimate().healthy
 
 
-def test_rls_normal_equation_step_equals_the_row_step():
+def _paper_step(phi, p, gamma, u, lam):
+    """Eq (16)-(18) as the paper prints them (the gain form)."""
+    gain = p @ gamma.T @ np.linalg.inv(lam * np.eye(len(u)) + gamma @ p @ gamma.T)
+    return phi + gain @ (u - gamma @ phi), (p - gain @ gamma @ p) / lam
+
+
+def test_rls_step_is_eq_16_to_18_as_printed():
     rng = np.random.default_rng(7)
     gamma = rng.normal(size=(9, 6))
     u = gamma @ np.arange(1.0, 7.0) + 0.01 * rng.normal(size=9)
-    by_rows = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
-    by_normal = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
+    rls = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3, trace_max=1e9)
+    phi, p = np.zeros(6), 1e3 * np.eye(6)
     for _ in range(3):
-        by_rows.update(gamma, u)
-        by_normal.update_normal(gamma.T @ gamma, gamma.T @ u)
-    assert np.allclose(by_normal.phi, by_rows.phi, rtol=1e-9, atol=1e-12)
-    assert np.allclose(by_normal.P, by_rows.P, rtol=1e-7, atol=1e-12)
+        assert rls.update(gamma, u)
+        phi, p = _paper_step(phi, p, gamma, u, 0.95)
+    assert np.allclose(rls.phi, phi, rtol=1e-9, atol=1e-12)
+    # the gain form loses digits to cancellation (P0 = 1e3 against entries of 1e-5)
+    assert np.allclose(rls.P, p, rtol=1e-6, atol=1e-8)
+
+
+def test_scalar_mass_step_is_the_rls_step_of_one_parameter():
+    rng = np.random.default_rng(4)
+    scalar = _ScalarRLS(0.5, 0.95, 10.0, 0.0)
+    rls = RecursiveLeastSquares(np.array([0.5]), 0.95, 10.0)
+    for k in range(30):
+        g = rng.normal(size=3) * (1e-3 if k % 7 == 3 else 1.0)  # some steps hit the P bound
+        u = 0.7 * g + 0.01 * rng.normal(size=3)
+        gg, gu, uu = float(g @ g), float(g @ u), float(u @ u)
+        assert scalar.update_normal(gg, gu, uu) == rls.update_normal(np.array([[gg]]), [gu])
+        assert scalar.phi == pytest.approx(float(rls.phi[0]), rel=1e-12)
+        assert pytest.approx(float(rls.P[0, 0]), rel=1e-12) == scalar.P
 
 
 def test_running_mass_gate_must_be_non_negative():
