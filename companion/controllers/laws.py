@@ -14,7 +14,6 @@ derivative).
 from __future__ import annotations
 
 import math
-import operator
 
 from companion.model import Trig, Vec3
 
@@ -207,5 +206,12 @@ def state_feedback(gain: tuple[tuple[float, ...], ...], error: tuple[float, ...]
     """-K (s - s_tr), eq (14) with every entry of the designed gain K (4 x 12; eq 14 keeps
     only the diagonal pairs) on the error (x', y', z, dx', dy', dz, phi, theta, psi, dphi,
     dtheta, dpsi): (U1, U2, U3, U0 - M g) less the feed-forward."""
-    mul = operator.mul
-    return [-sum(map(mul, row, error)) for row in gain]
+    e0, e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11 = error
+    # the dot products written out: a third of the cost of sum(map(mul, ...)), same sums
+    return [
+        -(
+            k[0] * e0 + k[1] * e1 + k[2] * e2 + k[3] * e3 + k[4] * e4 + k[5] * e5
+            + k[6] * e6 + k[7] * e7 + k[8] * e8 + k[9] * e9 + k[10] * e10 + k[11] * e11
+        )
+        for k in gain
+    ]  # fmt: skip
