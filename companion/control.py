@@ -1,7 +1,14 @@
 """What passes between trajectory, controllers and the output paths, in the paper's frames.
 
-Every controller (inverse dynamics, state feedback, their adaptive variants) implements
-:class:`Controller`; the MAVLink runtime and the in-process harness use nothing else of it.
+The per-period value types (:class:`TrajectoryPoint`, :class:`ControlOutput`,
+:class:`companion.state.VehicleState`) are ``__slots__`` classes, never changed after
+construction, the first two with one documented fast constructor for the control period
+(:meth:`TrajectoryPoint.from_flat`, :meth:`ControlOutput.from_floats`).
+
+The protocols say what a controller offers: every controller (inverse dynamics, state
+feedback, their adaptive variants, one plugged in by name) implements :class:`Controller`,
+which is all the MAVLink runtime and the in-process harness use of it; the adaptive wrapper
+(:class:`AdaptiveControl`) needs of the law it wraps :class:`ControlLaw`.
 """
 
 from __future__ import annotations
