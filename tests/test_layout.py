@@ -12,7 +12,7 @@ PACKAGES = ("companion", "sitl", "bench")
 PURE_CORES = {
     "companion": (
         "adaptive", "control", "controllers", "evaluation", "frames", "gcs_stream",
-        "identification", "model", "motor_outputs", "scheduler", "state", "takeoff",
+        "identification", "model", "motor_outputs", "rate_params", "scheduler", "state", "takeoff",
         "telemetry_gate", "trajectory",
     ),
     "sitl": ("fc", "plant", "sensors", "simulation", "wind"),
