@@ -354,10 +354,16 @@ class AdaptiveControl(Controller, Protocol):
     identifier: Identifier
 
     def observe(
-        self, state: VehicleState, torque_flu_n_m: Any, thrust_n: float, omega_rad_s: list[float]
+        self,
+        state: VehicleState,
+        torque_flu_n_m: Any,
+        thrust_n: float,
+        omega_rad_s: list[float],
+        rotation_known: bool = True,
     ) -> bool:
         """Feed the identifier one period the vehicle reports it applied (the attitude path,
-        built with ``applied_input=True``); True when an RLS iteration ran."""
+        built with ``applied_input=True``; ``rotation_known`` False: its thrust only, the
+        torques not known); True when an RLS iteration ran."""
         ...
 
     def set_parameters(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> None:

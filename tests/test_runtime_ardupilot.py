@@ -130,7 +130,7 @@ class _ObservingController(PointMassController):
         self.kind = kind
         self.observed: list[tuple[float, float]] = []
 
-    def observe(self, state, torque, thrust_n, omega) -> bool:
+    def observe(self, state, torque, thrust_n, omega, rotation_known=True) -> bool:
         self.observed.append((state.t_s, thrust_n))
         return False
 
