@@ -1,4 +1,4 @@
-"""The simulated vehicle's physics: a rigid body with four lagging rotors, drag and ground.
+"""The plant: a rigid body with four lagging rotors, drag and ground, integrated together.
 
 Pure core: numbers in, numbers out. Time advances only through :meth:`Plant.step`.
 
@@ -55,15 +55,29 @@ vehicle settles level at its yaw; the impact speed is kept in
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from companion.vehicle import MOTOR_COUNT, MotorCurve, Vehicle
+from companion.vehicle import MOTOR_COUNT, Vehicle
 from sitl.errors import PlantError
+from sitl.plant.drag import air_velocity_flu_m_s, drag_force_flu_n
+from sitl.plant.rigid_body import (
+    level_at_yaw,
+    principal_axes,
+    rotation_coefficients,
+    rotation_matrix,
+)
+from sitl.plant.rotors import (
+    command_tuple,
+    commands_for_thrusts,
+    hover_thrusts_n,
+    motor_coefficients,
+    omega2_table,
+    target_speeds_rad_s,
+)
 
 if TYPE_CHECKING:
     from sitl.wind import Wind
@@ -147,41 +161,21 @@ class Plant:
         self._g = float(vehicle.gravity_m_s2)
         self._weight = self._mass * self._g
         self._dt2_12 = self.dt_s * self.dt_s / 12.0
-        inertia = np.asarray(vehicle.inertia_kg_m2, dtype=float)
-        # principal axes: I = P diag(D) P^T with P a proper rotation
-        moments, axes = np.linalg.eigh(inertia)
-        if np.linalg.det(axes) < 0.0:
-            axes[:, 2] = -axes[:, 2]
-        self._P = tuple(float(v) for v in axes.ravel())
-        self._D = (*(float(m) for m in moments), *(1.0 / float(m) for m in moments))
-        self._k1 = float(vehicle.k1_n_m_s2)
+        self._P, self._D = principal_axes(vehicle.inertia_kg_m2)
         self._k2 = float(vehicle.k2_n_s2)
-        self._Im = float(vehicle.motor_inertia_kg_m2)
         self._omega_min = float(vehicle.omega_min_rad_s)
         self._omega_max = float(vehicle.omega_max_rad_s)
         self._lag_keep = math.exp(-self.dt_s / float(vehicle.time_constant_s))
-        self._pos_x = tuple(float(m.position_flu_m[0]) for m in vehicle.motors)
-        self._pos_y = tuple(float(m.position_flu_m[1]) for m in vehicle.motors)
-        self._spin = tuple(float(m.spin_sign) for m in vehicle.motors)
-        k1, k2, Im = self._k1, self._k2, self._Im
-        reaction = Im / self.dt_s if self._motor_reaction_torque else 0.0
-        # per motor, acting on the step's mean omega^2 (w) and speeds a -> b:
-        # roll k2 y_i w, pitch -k2 x_i w, yaw -s_i k1 w - s_i Im (b - a)/dt, h_z s_i Im (a+b)/2
-        self._motor_coef = (
-            k2,
-            *(k2 * y for y in self._pos_y),
-            *(-k2 * x for x in self._pos_x),
-            *(-s * k1 for s in self._spin),
-            *(0.5 * s * Im for s in self._spin),
-            *(-s * reaction for s in self._spin),
+        motor_coef = motor_coefficients(
+            vehicle, self.dt_s, motor_reaction_torque=self._motor_reaction_torque
         )
         drag = [float(v) for v in vehicle.drag_coefficient_n_s2_m2]
         self._drag = (drag[0], drag[1], drag[2])
-        self._pwm_min = float(vehicle.pwm_min_us)
-        self._pwm_span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
-        # per motor: (normalised command breakpoints, thrust / k2 at them); commands beyond
-        # the table's ends get its end values, as MotorCurve.thrust_at_pwm_n does
-        self._omega2_tables = tuple(self._omega2_table(m.curve) for m in vehicle.motors)
+        pwm_min = float(vehicle.pwm_min_us)
+        pwm_span = float(vehicle.pwm_max_us - vehicle.pwm_min_us)
+        self._omega2_tables = tuple(
+            omega2_table(m.curve, pwm_min, pwm_span, self._k2) for m in vehicle.motors
+        )
         dt = self.dt_s
         self._consts = (
             dt,
@@ -195,52 +189,16 @@ class Plant:
             *self._drag,
             # the coefficients of omega^2 halved: the loop sums a^2 + b^2, not their mean
             # (a power of two, so bit for bit the same products)
-            *(0.5 * c for c in self._motor_coef[:13]),
-            *self._motor_coef[13:],
+            *(0.5 * c for c in motor_coef[:13]),
+            *motor_coef[13:],
             *self._P,
-            *self._rotation_coefficients(),
+            *rotation_coefficients(self._P, self._D, dt),
         )
         # the wind's plain-float entry point when it has one (sitl.wind.Wind does)
         self._wind_fast = getattr(wind, "unchecked_step", None) if wind is not None else None
         self._wind_every = max(1, round(WIND_UPDATE_PERIOD_S * rate))
         self._wind_phase = 0
         self.reset()
-
-    def _rotation_coefficients(self) -> tuple[float, ...]:
-        """Euler's equations in the principal axes, pre-multiplied by dt/2 for the RK4 stages.
-
-        With K = dt/2 * dOmega'/dt per axis (Omega' the principal-axis rates, D the principal
-        moments, h' = P^T (0, 0, h_z) the rotor momentum, m' = P^T tau):
-        K_u = f0 m'_x + f0 (D1 - D2) v s - f0 h'_z v + f0 h'_y s, f_i = dt / (2 D_i), and
-        cyclically. Returns the rows of f_i P^T (9), the three f_i (D_j - D_k), the six
-        coefficients of h_z in the h' terms, and 1/3.
-        """
-        P0, P1, P2, P3, P4, P5, P6, P7, P8 = self._P
-        d0, d1, d2 = self._D[:3]
-        h2 = 0.5 * self.dt_s
-        f0, f1, f2 = h2 / d0, h2 / d1, h2 / d2
-        return (
-            f0 * P0, f0 * P3, f0 * P6,
-            f1 * P1, f1 * P4, f1 * P7,
-            f2 * P2, f2 * P5, f2 * P8,
-            f0 * (d1 - d2), f1 * (d2 - d0), f2 * (d0 - d1),
-            -f0 * P8, f0 * P7,
-            -f1 * P6, f1 * P8,
-            -f2 * P7, f2 * P6,
-            1.0 / 3.0,
-        )  # fmt: skip
-
-    def _omega2_table(
-        self, curve: MotorCurve
-    ) -> tuple[list[float], list[float], list[float], float, float, float]:
-        """(command breakpoints, omega^2 = thrust / k2 there, slopes, x0, 1/step or 0, x_end)."""
-        xs = [(float(x) - self._pwm_min) / self._pwm_span for x in curve.pwm_us]
-        ys = [float(y) / self._k2 for y in curve.thrust_n]
-        slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)]
-        slopes.append(0.0)
-        steps = np.diff(xs)
-        uniform = bool(np.allclose(steps, steps[0], rtol=1e-12, atol=0.0))
-        return xs, ys, slopes, xs[0], (1.0 / float(steps[0]) if uniform else 0.0), xs[-1]
 
     # ------------------------------------------------------------------ set-up
 
@@ -390,24 +348,9 @@ class Plant:
     # ------------------------------------------------------------------ hover helpers
 
     def hover_thrusts_n(self) -> np.ndarray:
-        """The four rotor thrusts (N) that give zero torque and a thrust equal to the weight.
-
-        Solves eq (2)'s allocation for the truth vehicle (in thrust F_i = k2 omega_i^2):
-        sum y_i F_i = 0, -sum x_i F_i = 0, -sum s_i (k1/k2) F_i = 0, sum F_i = M g.
-        """
-        ratio = self._k1 / self._k2
-        alloc = np.array(
-            [
-                list(self._pos_y),
-                [-x for x in self._pos_x],
-                [-s * ratio for s in self._spin],
-                [1.0] * MOTOR_COUNT,
-            ]
-        )
-        thrust = np.linalg.solve(alloc, np.array([0.0, 0.0, 0.0, self._mass * self._g]))
-        if np.any(thrust <= 0.0):
-            raise PlantError(f"the vehicle cannot hover: allocation needs thrusts {thrust}")
-        return thrust
+        """The four rotor thrusts (N) of eq (2)'s allocation for hover (see
+        :func:`sitl.plant.rotors.hover_thrusts_n`)."""
+        return hover_thrusts_n(self.vehicle)
 
     def hover_omega_rad_s(self) -> np.ndarray:
         """Rotor speeds (rad/s) of :meth:`hover_thrusts_n`; an error if outside the limits."""
@@ -418,25 +361,11 @@ class Plant:
 
     def hover_command(self) -> np.ndarray:
         """Normalised motor commands 0..1 whose thrust curves give :meth:`hover_thrusts_n`."""
-        thrust = self.hover_thrusts_n()
-        pwm = np.array(
-            [
-                float(m.curve.pwm_for_thrust_us(f))
-                for m, f in zip(self.vehicle.motors, thrust, strict=True)
-            ]
-        )
-        return np.asarray(self.vehicle.normalized_from_pwm(pwm), dtype=float)
+        return commands_for_thrusts(self.vehicle, self.hover_thrusts_n())
 
     def command_from_thrusts(self, thrust_n: Sequence[float]) -> np.ndarray:
         """Normalised commands whose steady-state thrusts are ``thrust_n`` (through each curve)."""
-        values = _finite_vector(thrust_n, MOTOR_COUNT, "thrust_n")
-        pwm = np.array(
-            [
-                float(m.curve.pwm_for_thrust_us(f))
-                for m, f in zip(self.vehicle.motors, values, strict=True)
-            ]
-        )
-        return np.asarray(self.vehicle.normalized_from_pwm(pwm), dtype=float)
+        return commands_for_thrusts(self.vehicle, _finite_vector(thrust_n, MOTOR_COUNT, "thrust_n"))
 
     # ------------------------------------------------------------------ stepping
 
@@ -472,15 +401,7 @@ class Plant:
         self._integrate(1)
 
     def _set_command(self, motor_command: np.ndarray | Sequence[float], armed: bool) -> None:
-        kind = type(motor_command)
-        if kind is list or kind is tuple:
-            # the flight controller's plain list: skip the ndarray attempt's exception
-            try:
-                cmd = tuple(map(float, motor_command))
-            except (TypeError, ValueError) as exc:
-                raise PlantError(f"motor_command must be 4 numbers, got {motor_command!r}") from exc
-        else:
-            cmd = self._command_tuple(motor_command)
+        cmd = command_tuple(motor_command)
         if cmd != self._last_cmd or armed != self._last_armed:
             if len(cmd) != MOTOR_COUNT:
                 raise PlantError(f"motor_command must have {MOTOR_COUNT} entries, got {cmd}")
@@ -488,42 +409,11 @@ class Plant:
             self._last_cmd = cmd
             self._last_armed = armed
 
-    @staticmethod
-    def _command_tuple(motor_command: object) -> tuple[float, ...]:
-        try:
-            return tuple(motor_command.tolist())  # type: ignore[attr-defined]
-        except AttributeError:
-            try:
-                return tuple(float(c) for c in motor_command)  # type: ignore[attr-defined]
-            except (TypeError, ValueError) as exc:
-                raise PlantError(f"motor_command must be 4 numbers, got {motor_command!r}") from exc
-
     def _targets(self, cmd: tuple[float, ...], armed: bool) -> list[float]:
-        """Steady-state rotor speeds for a command: thrust curve, then sqrt(F / k2), limits."""
+        """Steady-state rotor speeds for a command (all 0 when disarmed)."""
         if not armed:
             return [0.0] * MOTOR_COUNT
-        out = []
-        lo, hi = self._omega_min, self._omega_max
-        sqrt = math.sqrt
-        for c, (xs, ys, slopes, x0, inv_step, x_end) in zip(cmd, self._omega2_tables, strict=True):
-            # an ESC clips its input to the valid range; the table is thrust / k2 against the
-            # normalised command, interpolated linearly in thrust like MotorCurve
-            if x0 < c < x_end:
-                # evenly spaced breakpoints (the usual bench table) index directly
-                k = int((c - x0) * inv_step) if inv_step else bisect_right(xs, c) - 1
-                w = sqrt(ys[k] + slopes[k] * (c - xs[k]))
-            elif -math.inf < c <= x0:
-                w = sqrt(ys[0])
-            elif x_end <= c < math.inf:
-                w = sqrt(ys[-1])
-            else:
-                raise PlantError(f"motor_command must be finite, got {cmd}")
-            if w < lo:
-                w = lo
-            elif w > hi:
-                w = hi
-            out.append(w)
-        return out
+        return target_speeds_rad_s(cmd, self._omega2_tables, self._omega_min, self._omega_max)
 
     def _integrate(self, n_steps: int) -> None:
         """``n_steps`` physics steps with the held motor targets (the simulator's hot loop).
@@ -743,9 +633,7 @@ class Plant:
 
     def _settle_on_ground(self) -> None:
         """Rest on the plane: level at the current yaw, no motion (inelastic, with friction)."""
-        qw, qx, qy, qz = self._q
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        self._q = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+        self._q = level_at_yaw(self._q)
         self._p[2] = 0.0
         self._v = [0.0, 0.0, 0.0]
         self._set_rate([0.0, 0.0, 0.0])
@@ -755,15 +643,7 @@ class Plant:
         self._sf = [0.0, 0.0, self._g]
 
     def _update_specific_force(self) -> None:
-        qw, qx, qy, qz = self._q
-        r = np.array(
-            [
-                [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
-                [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
-                [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
-            ]
-        )
-        air_flu = r.T @ (np.array(self._v) - np.array(self._wind_v))
-        drag = -np.asarray(self._drag) * air_flu * np.abs(air_flu)
+        air_flu = air_velocity_flu_m_s(rotation_matrix(self._q), self._v, self._wind_v)
+        drag = drag_force_flu_n(air_flu, self._drag)
         thrust = sum(self._k2 * w * w for w in self._om)
         self._sf = ((drag + np.array([0.0, 0.0, thrust])) / self._mass).tolist()
