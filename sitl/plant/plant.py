@@ -7,29 +7,20 @@ z up). The attitude is a unit quaternion (w, x, y, z) rotating body FLU vectors 
 This module is written from Newton-Euler in the body frame and does not share code with the
 controller's Euler-angle model, so a sign error in one shows up against the other.
 
-Rotation (body frame), with h = (0, 0, Im * sum(s_i * omega_i)) the rotors' angular momentum
-(s_i = +1 for a ccw rotor, -1 for cw)::
-
-    I dOmega/dt = tau - Omega x (I Omega + h) - dh/dt
-
-tau is the sum of r_i x (0, 0, k2 omega_i^2) over the rotors (r_i from the centre of mass)
-plus the yaw reaction -s_i k1 omega_i^2. The term -dh/dt is the reaction torque of the motors'
-angular acceleration on the airframe; eq (1) of the paper leaves it out, the plant keeps it by
+Rotation: Euler's equations with the rotors' momentum (:mod:`sitl.plant.rigid_body`); tau is
+the sum of r_i x (0, 0, k2 omega_i^2) over the rotors plus the yaw reaction -s_i k1 omega_i^2
+(:mod:`sitl.plant.rotors`). The term -dh/dt is the reaction torque of the motors' angular
+acceleration on the airframe; eq (1) of the paper leaves it out, the plant keeps it by
 default (``motor_reaction_torque=True``) because a real airframe feels it.
 
-Translation (inertial frame)::
+Translation (inertial frame), with the drag of eq (8) (:mod:`sitl.plant.drag`)::
 
     M dv/dt = R (0, 0, sum k2 omega_i^2) + R F_drag_flu - (0, 0, M g)
 
-with F_drag_flu = -k_res * Va * |Va| per body axis (eq 8), Va the body-frame velocity of the
-vehicle relative to the air (vehicle velocity minus wind, rotated into FLU).
-
-Motors: the normalised command 0..1 (clipped to that range, as an ESC does) maps linearly to
-PWM, each motor's own thrust curve gives the steady thrust F, the target speed is
-sqrt(F / k2), clipped to [omega_min, omega_max] while armed (target 0 when disarmed), and the
-speed follows the target through an exact first-order lag with the vehicle's time constant
-(exact for a command held over the step). The lag applies to the limits too: just after
-arming the rotors are still spinning up towards omega_min.
+Motors (:mod:`sitl.plant.rotors`): the rotor speed follows the thrust curve's target through
+an exact first-order lag with the vehicle's time constant (exact for a command held over the
+step). The lag applies to the limits too: just after arming the rotors are still spinning up
+towards omega_min.
 
 Integration, fixed step dt = 1 / physics_rate_hz:
 1. motor speeds by the exact lag; thrusts and torques use the step's mean of omega^2, the
