@@ -1,26 +1,20 @@
+"""The vehicle file's schema: reading, validating, writing, clear errors."""
+
 import os
 import tomllib
-import warnings
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from companion.vehicle import (
-    FAMILY,
     MAX_FILE_BYTES,
     VehicleFileError,
-    VehiclePlausibilityWarning,
     default_nominal_path,
     default_truth_path,
-    family_paths,
     load_vehicle,
-    plausibility_findings,
     save_vehicle,
     vehicle_from_dict,
-    vehicle_to_toml,
 )
-from sitl.plant import Plant
 
 
 def _truth_dict():
@@ -34,14 +28,6 @@ def test_shipped_vehicles_load_with_paper_numbers():
         assert v.inertia_kg_m2[0, 1] == -0.0012
         assert v.k2_n_s2 == 1.485e-5
         assert [m.spin for m in v.motors] == ["ccw", "ccw", "cw", "cw"]
-
-
-def test_default_curve_gives_hover_near_340_rad_s():
-    v = load_vehicle(default_truth_path())
-    hover_thrust_n = v.mass_kg * v.gravity_m_s2 / 4
-    assert np.sqrt(hover_thrust_n / v.k2_n_s2) == pytest.approx(340, abs=5)
-    pwm = v.motors[0].curve.pwm_for_thrust_us(hover_thrust_n)
-    assert v.motors[0].curve.thrust_at_pwm_n(pwm) == pytest.approx(hover_thrust_n)
 
 
 def test_save_and_load_round_trip(tmp_path):
@@ -140,99 +126,6 @@ def test_a_file_that_is_no_vehicle_file_is_refused_before_it_is_parsed(tmp_path)
         assert str(err.value).startswith(path) and "\n" not in str(err.value)
 
 
-REAL_MEMBERS = [name for name in FAMILY if name != "paper"]
-
-
-def test_family_lists_the_paper_first_and_its_paths_are_the_defaults():
-    assert FAMILY[0] == "paper"
-    assert family_paths("paper") == (default_truth_path(), default_nominal_path())
-
-
-def test_unknown_family_member_is_a_clear_error():
-    with pytest.raises(VehicleFileError, match="racer5"):
-        family_paths("nope")
-
-
-@pytest.mark.parametrize("name", REAL_MEMBERS)
-def test_family_member_is_a_plausible_propeller_vehicle(name):
-    truth_path, nominal_path = family_paths(name)
-    truth, nominal = load_vehicle(truth_path), load_vehicle(nominal_path)
-    assert 0.3 <= truth.mass_kg <= 3.0
-    assert 0.01 <= truth.k1_n_m_s2 / truth.k2_n_s2 <= 0.03
-    assert 5e-6 <= truth.motor_inertia_kg_m2 <= 2e-4
-    assert 0.015 <= truth.time_constant_s <= 0.06
-    # the centre of mass within 3 cm of the frame centre (the motors' mean position)
-    assert np.linalg.norm(truth.motor_positions_flu_m.mean(axis=0)) <= 0.03
-    off_diagonal = truth.inertia_kg_m2[np.triu_indices(3, k=1)]
-    assert np.all(off_diagonal != 0)
-    tops = np.array([m.curve.thrust_n[-1] for m in truth.motors])
-    assert 0.02 <= np.max(np.abs(tops / tops.mean() - 1)) <= 0.04
-    weight_n = truth.mass_kg * truth.gravity_m_s2
-    assert 2.0 <= tops.sum() / weight_n <= 5.0
-    # the belief: the truth's geometry, rotors, curves, mass and inertia
-    assert vehicle_to_toml(replace(nominal, name=truth.name)) == vehicle_to_toml(truth)
-
-
-@pytest.mark.parametrize("name", FAMILY)
-def test_family_member_hovers_within_its_motor_limits_with_margin(name):
-    plant = Plant(load_vehicle(family_paths(name)[0]))
-    omega = plant.hover_omega_rad_s()
-    v = plant.vehicle
-    span = v.omega_max_rad_s - v.omega_min_rad_s
-    assert np.all(omega >= v.omega_min_rad_s + 0.2 * span)
-    assert np.all(omega <= v.omega_max_rad_s - 0.2 * span)
-
-
-@pytest.mark.parametrize("name", REAL_MEMBERS)
-def test_family_member_hovers_at_40_to_60_percent_throttle(name):
-    command = Plant(load_vehicle(family_paths(name)[0])).hover_command()
-    assert np.all((command >= 0.38) & (command <= 0.62))
-
-
-def test_paper_vehicle_warns_that_its_rotors_are_no_propellers():
-    with pytest.warns(VehiclePlausibilityWarning) as record:
-        load_vehicle(default_truth_path())
-    messages = [str(w.message) for w in record]
-    assert len(messages) == 2
-    assert messages[0].startswith("paper_truth.toml: yaw ratio k1/k2 = 5 m")
-    assert "rotor inertia 0.001 kg m^2" in messages[1]
-
-
-@pytest.mark.parametrize("name", REAL_MEMBERS)
-def test_family_member_loads_without_plausibility_warnings(name):
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", VehiclePlausibilityWarning)
-        for path in family_paths(name):
-            load_vehicle(path)
-
-
-def _family_dict(name="x450"):
-    return tomllib.loads(family_paths(name)[0].read_text())
-
-
-def test_weak_motors_are_implausible():
-    data = _family_dict()
-    data["body"]["mass_kg"] = 2.9  # hover within 10 % of omega_max
-    findings = plausibility_findings(vehicle_from_dict(data))
-    assert any(f.startswith("thrust-to-weight 1.27") for f in findings)
-    assert any(f.startswith("hover rotor speeds") for f in findings)
-
-
-def test_overpowered_motors_are_implausible():
-    data = _family_dict()
-    data["body"]["mass_kg"] = 0.25
-    findings = plausibility_findings(vehicle_from_dict(data))
-    assert any(f.startswith("thrust-to-weight 14.7") for f in findings)
-    assert any(f.startswith("hover rotor speeds") for f in findings)
-
-
-def test_a_weak_yaw_ratio_is_implausible():
-    data = _family_dict()
-    data["rotors"]["k1_n_m_s2"] = data["rotors"]["k2_n_s2"] * 0.004
-    (finding,) = plausibility_findings(vehicle_from_dict(data))
-    assert finding.startswith("yaw ratio k1/k2 = 0.004 m")
-
-
 @pytest.mark.parametrize(
     ("section", "key", "named", "suggestion"),
     [
@@ -266,15 +159,3 @@ def test_an_unknown_motor_key_is_named_with_its_motor(tmp_path):
     path.write_text(text, encoding="utf-8")
     with pytest.raises(VehicleFileError, match=r"motor\[\d\]\.spinn: unknown key; did you mean"):
         load_vehicle(path)
-
-
-def test_param_error_targets_one_parameter():
-    nominal = load_vehicle(default_nominal_path())
-    v = nominal.with_param_error(0.2, "Ix")
-    assert v.inertia_kg_m2[0, 0] == pytest.approx(1.2 * nominal.inertia_kg_m2[0, 0])
-    assert v.mass_kg == nominal.mass_kg and v.inertia_kg_m2[2, 2] == nominal.inertia_kg_m2[2, 2]
-    products = nominal.with_param_error(-0.5, "products").inertia_kg_m2
-    assert products[0, 1] == pytest.approx(0.5 * nominal.inertia_kg_m2[0, 1])
-    assert products[1, 1] == nominal.inertia_kg_m2[1, 1]
-    with pytest.raises(VehicleFileError, match="param_error_target"):
-        nominal.with_param_error(0.1, "Ixx")
