@@ -130,6 +130,10 @@ _N_ROT_COLS = 6 + len(ACTUATION_NAMES)
 _N_Z = 18
 """Filtered quantities per control period the rotation rows are linear in (see
 :func:`rotation_rows`)."""
+ROTATION_SETTLE_FILTER_TAUS = 6.0
+"""After a period whose torques are not known the rotation rows wait this many time
+constants 1/wf of the regression filter (its impulse response t wf^2 exp(-wf t) is then
+down to 1.5 % of its peak), so that what the filter kept of that period has died out."""
 _Z_CHUNK_FLOATS = _N_Z * 25
 """Pending per-period quantities folded into the window's second moments at once: 25
 periods, 0.1 s at 250 Hz."""
@@ -180,37 +184,9 @@ def _is_physical_entries(a: float, b: float, c: float, d: float, e: float, f: fl
     return det_s >= tol * h
 
 
-def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[float, ...]:
-    """The three rotation rows [Gamma_rot | U] (14 floats each: the six inertia columns of
-    :func:`rotation_regressor`, the actuation columns of ``ACTUATION_NAMES``, U) of one
-    control period, from its filtered quantities ``z`` = (dp, dq, dr, pq, pr, qr, p^2, q^2,
-    r^2, U1, U2, U3 of the rotors' drag, U3 net of the reaction torque, U0, omega_1^2 ..
-    omega_4^2) and the nominal allocation ``alloc_flat`` (k2 y_i, -k2 x_i, -k1 s_i, k2).
-
-    Linear in ``z``: the identifier keeps only sum(z z^T) per window and gets the rows'
-    normal equations from it (:attr:`Identifier` ``_row_map``).
-    """
-    a1, a2, a3, pq, pr, qr, pp, qq, rr, t1, t2, yaw, t3, thrust, w0, w1, w2, w3 = z
-    bx0, bx1, bx2, bx3, by0, by1, by2, by3, bz0, bz1, bz2, bz3, _ = alloc_flat
-    # each motor's share of the torque commands: omega_i^2 about the motors' mean; a motor's
-    # thrust error e_i adds e_i A_i d_i to the torque (A_i its column of eq 2), taken
-    # relative to motor 4's (the errors sum to 0)
-    mean = 0.25 * (w0 + w1 + w2 + w3)
-    d0, d1, d2, d3 = w0 - mean, w1 - mean, w2 - mean, w3 - mean
-    x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
-    # the CoM offset x, y, the yaw per thrust, the k1 error, the thrust errors 1-3
-    return (
-        a1, a2 - pr, a3 + pq, -qr, qq - rr, qr, 0.0, thrust, 0.0, 0.0,
-        x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2, t1,
-        pr, a1 + qr, rr - pp, a2, a3 - pq, -pr, -thrust, 0.0, 0.0, 0.0,
-        y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2, t2,
-        -pq, pp - qq, a1 - qr, pq, a2 + pr, a3, 0.0, 0.0, -thrust, -yaw,
-        z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2, t3,
-    )  # fmt: skip
-
-
 def rotation_regressor(rate_dot_flu: np.ndarray, products: np.ndarray) -> np.ndarray:
-    """Gamma_rot (3x6) with I dOmega + Omega x I Omega = Gamma_rot @ (Ix, Ixy, Ixz, Iy, Iyz, Iz).
+    """Gamma_rot (3x6) of eq (15) with I dOmega + Omega x I Omega = Gamma_rot @ (Ix, Ixy,
+    Ixz, Iy, Iyz, Iz).
 
     ``products`` is (pq, pr, qr, p^2, q^2, r^2) (filtered alike, in the identifier).
     """
@@ -222,6 +198,38 @@ def rotation_regressor(rate_dot_flu: np.ndarray, products: np.ndarray) -> np.nda
             [pr, a1 + qr, rr - pp, a2, a3 - pq, -pr],
             [-pq, pp - qq, a1 - qr, pq, a2 + pr, a3],
         ]
+    )
+
+
+def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[float, ...]:
+    """The three rotation rows [Gamma_rot | U] (14 floats each: the six inertia columns of
+    :func:`rotation_regressor`, the actuation columns of ``ACTUATION_NAMES``, U) of one
+    control period, from its filtered quantities ``z`` = (dp, dq, dr, pq, pr, qr, p^2, q^2,
+    r^2, U1, U2, U3 of the rotors' drag, U3 net of the reaction torque, U0, omega_1^2 ..
+    omega_4^2) and the nominal allocation ``alloc_flat`` (k2 y_i, -k2 x_i, -k1 s_i, k2).
+
+    Linear in ``z``: the identifier keeps only sum(z z^T) per window and gets the rows'
+    normal equations from it (:attr:`Identifier` ``_row_map``, built from this function).
+    """
+    t1, t2, yaw, t3, thrust, w0, w1, w2, w3 = z[9:]
+    inertia_rows = rotation_regressor(z[0:3], z[3:9]).tolist()
+    bx0, bx1, bx2, bx3, by0, by1, by2, by3, bz0, bz1, bz2, bz3, _ = alloc_flat
+    # each motor's share of the torque commands: omega_i^2 about the motors' mean; a motor's
+    # thrust error e_i adds e_i A_i d_i to the torque (A_i its column of eq 2), taken
+    # relative to motor 4's (the errors sum to 0)
+    mean = 0.25 * (w0 + w1 + w2 + w3)
+    d0, d1, d2, d3 = w0 - mean, w1 - mean, w2 - mean, w3 - mean
+    x3, y3, z3 = bx3 * d3, by3 * d3, bz3 * d3
+    # the CoM offset x, y, the yaw per thrust, the k1 error, the thrust errors 1-3
+    actuation = (
+        (0.0, thrust, 0.0, 0.0, x3 - bx0 * d0, x3 - bx1 * d1, x3 - bx2 * d2),
+        (-thrust, 0.0, 0.0, 0.0, y3 - by0 * d0, y3 - by1 * d1, y3 - by2 * d2),
+        (0.0, 0.0, -thrust, -yaw, z3 - bz0 * d0, z3 - bz1 * d1, z3 - bz2 * d2),
+    )
+    return tuple(
+        v
+        for row, act, u in zip(inertia_rows, actuation, (t1, t2, t3), strict=True)
+        for v in (*row, *act, u)
     )
 
 
@@ -267,38 +275,26 @@ class RecursiveLeastSquares:
         self._before: tuple[object, ...] | None = None
 
     def update(self, gamma: np.ndarray, u: np.ndarray) -> bool:
-        """One step with rows ``gamma`` (m x n) and ``u`` (m,); False if dead-zoned."""
-        gamma = np.atleast_2d(gamma)
-        self._before = None  # revert undoes update_normal only
-        if float(np.sum(gamma * gamma)) < self.min_excitation:
-            self.skipped += 1
+        """One step of eq (16)-(18) with rows ``gamma`` (m x n) and ``u`` (m,): the step of
+        :meth:`update_normal` on their normal equations (the same step, by the matrix
+        inversion lemma); also keeps the rows' residual variance (forgotten alike). False
+        if dead-zoned or if the data are not finite."""
+        gamma = np.atleast_2d(np.asarray(gamma, dtype=float))
+        u = np.asarray(u, dtype=float)
+        err = u - gamma @ self.phi
+        if not self.update_normal(gamma.T @ gamma, gamma.T @ u):
             return False
         lam = self.forgetting
-        P = self.P
-        pg = P @ gamma.T
-        s = gamma @ pg
-        s[np.diag_indices_from(s)] += lam
-        gain = np.linalg.solve(s, pg.T).T
-        err = np.asarray(u, dtype=float) - gamma @ self.phi
-        self.phi = self.phi + gain @ err
-        P = (P - gain @ pg.T) / lam
-        P = 0.5 * (P + P.T)
-        tr = float(np.trace(P))
-        if tr > self.trace_max:
-            P *= self.trace_max / tr
-        self.P = P
-        self.updates += 1
-        m = err.size
-        self.residual_var = lam * self.residual_var + (1.0 - lam) * float(err @ err) / m
+        self.residual_var = lam * self.residual_var + (1.0 - lam) * float(err @ err) / err.size
         return True
 
     def update_normal(
         self, gram: np.ndarray, rhs: np.ndarray, excitation: float | None = None
     ) -> bool:
-        """One step from normal equations (G^T G, G^T U) instead of the rows G, U.
+        """One step of eq (16)-(18) from normal equations (G^T G, G^T U) instead of the rows
+        G, U: the one implementation of the step (the identifier's, and :meth:`update`'s).
 
-        The same step as :meth:`update` with any rows whose normal equations these are,
-        written in information form (matrix inversion lemma): P <- (lambda P^-1 + G^T G)^-1,
+        Written in information form (matrix inversion lemma): P <- (lambda P^-1 + G^T G)^-1,
         Phi <- Phi + P (G^T U - G^T G Phi). One Cholesky factorisation, which is also the
         positive-definiteness test, instead of a gain solve and an eigen-decomposition.
         False if dead-zoned (``excitation``, by default trace(G^T G) = sum(G^2), below
@@ -407,7 +403,9 @@ def _spd_inverse(a: np.ndarray) -> np.ndarray | None:
 
 
 class _ScalarRLS:
-    """The mass block: one parameter, several rows, in information form (plain floats)."""
+    """The mass block: :meth:`RecursiveLeastSquares.update_normal` for one parameter in
+    plain floats (its state is read every control period by the running mass estimate);
+    a test pins the two equal. The trace bound of one parameter is a floor on P^-1."""
 
     def __init__(self, phi0: float, forgetting: float, p0: float, min_excitation: float) -> None:
         self.phi = float(phi0)
@@ -418,27 +416,9 @@ class _ScalarRLS:
         self.updates = 0
         self.residual_var = 0.0
 
-    def update(self, gammas: tuple[float, ...], us: tuple[float, ...]) -> bool:
-        energy = sum(g * g for g in gammas)
-        if energy < self.min_excitation:
-            return False
-        phi = self.phi
-        cross = 0.0
-        e2 = 0.0
-        for g, u in zip(gammas, us, strict=True):
-            e = u - g * phi
-            cross += g * e
-            e2 += e * e
-        lam = self.forgetting
-        # P_k^-1 = lambda P^-1 + G^T G (eq 16-17 by the matrix inversion lemma); L = P_k G^T.
-        self.info = max(lam * self.info + energy, self.info_min)
-        self.phi = phi + cross / self.info
-        self.updates += 1
-        self.residual_var = lam * self.residual_var + (1.0 - lam) * e2 / len(gammas)
-        return True
-
     def update_normal(self, gg: float, gu: float, uu: float) -> bool:
-        """One iteration from averaged normal equations sum(g^2), sum(g u), sum(u^2)."""
+        """One iteration (eq 16-18) from averaged normal equations sum(g^2), sum(g u),
+        sum(u^2); also sets the residual variance of the averaged rows."""
         if gg < self.min_excitation:
             return False
         lam = self.forgetting
@@ -727,6 +707,7 @@ class Identifier:
         self._omega_lag: tuple[float, ...] | None = None
         self._prev_state: list[float] | None = None
         self._offsets: tuple[float, ...] | None = None
+        self._rotation_from = -math.inf
         self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
@@ -758,6 +739,21 @@ class Identifier:
     def phi(self) -> np.ndarray:
         """The last good Phi = (Ix, Ixy, Ixz, Iy, Iyz, Iz, M)."""
         return self._good.copy()
+
+    @property
+    def mass_kg(self) -> float:
+        """The last good mass (the running estimate between RLS iterations)."""
+        return float(self._good[6])
+
+    @property
+    def inertia_kg_m2(self) -> np.ndarray:
+        """The last good inertia tensor (3x3, FLU, about the CoM)."""
+        return inertia_from_phi(self._good)
+
+    @property
+    def window_periods(self) -> int:
+        """Control periods in the RLS window open now."""
+        return self._n
 
     def covariance(self) -> np.ndarray:
         """The 7x7 P (block diagonal: inertia block and mass)."""
@@ -869,6 +865,7 @@ class Identifier:
         torque_flu_n_m: np.ndarray,
         thrust_n: float,
         omega_rad_s: np.ndarray,
+        rotation_known: bool = True,
     ) -> bool:
         """Feed one period: ``state`` measured now, the wrench and rotor speeds commanded
         for the period that ends now. Returns True when an RLS iteration ran.
@@ -876,6 +873,11 @@ class Identifier:
         With a lag model (``command_lag_s`` > 0, the default) the applied wrench is computed
         from ``omega_rad_s`` through the lag and the nominal geometry (eq 2), and the
         ``torque_flu_n_m``/``thrust_n`` arguments are not used.
+
+        ``rotation_known`` False: the period's thrust is good but its torques are not (motor
+        outputs too sparse to tell, :mod:`companion.motor_outputs`): the mass rows take it,
+        the rotation rows skip it and the regression filter's settling after it
+        (:data:`ROTATION_SETTLE_FILTER_TAUS`).
         """
         if not self.healthy:
             return False
@@ -883,7 +885,9 @@ class Identifier:
             kin: tuple[float, ...] | None = state_kinematics(state, self._drag)
         except ValueError:  # an infinite angle: reported as a non-finite state below
             kin = None
-        return self.update_kinematics(state.t_s, kin, torque_flu_n_m, thrust_n, omega_rad_s)
+        return self.update_kinematics(
+            state.t_s, kin, torque_flu_n_m, thrust_n, omega_rad_s, rotation_known
+        )
 
     @property
     def drag_coefficients(self) -> tuple[float, float, float]:
@@ -897,6 +901,7 @@ class Identifier:
         torque_flu_n_m: np.ndarray,
         thrust_n: float,
         omega_rad_s: np.ndarray | list[float],
+        rotation_known: bool = True,
     ) -> bool:
         """:meth:`update` with the state at ``t_s`` given as ``kin`` =
         :func:`companion.model.state_kinematics` on :attr:`drag_coefficients` (computed
@@ -906,6 +911,8 @@ class Identifier:
             return False
         cfg = self.config
         t = float(t_s)
+        if not rotation_known:
+            self._rotation_from = t + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
         last_t = self._last_t
         if last_t is None:
             dt = 0.0
@@ -1030,7 +1037,7 @@ class Identifier:
         self._m_gg = m_gg
         self._mass_samples += 1
         self._n = n = self._n + 1
-        if not cfg.mass_only:
+        if not cfg.mass_only and t >= self._rotation_from:
             # z of rotation_rows (its rows are built per window from sum(z z^T))
             zs = self._zs
             zs += dy[:3]

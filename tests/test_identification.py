@@ -15,6 +15,7 @@ from companion.identification import (
     Identifier,
     IdentifierConfig,
     RecursiveLeastSquares,
+    _ScalarRLS,
     inertia_from_phi,
     is_physical_inertia,
     phi_from_parameters,
@@ -68,14 +69,17 @@ def test_physical_inertia_check():
     assert not is_physical_inertia(np.array([[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.015]]))
 
 
-def _rigid_body_flight(duration_s, reported_torque_scale=1.0):
+def _rigid_body_flight(duration_s, reported_torque_scale=1.0, wrong_torque_s=0.0, flagged=True):
     """Exact Euler equations and translation under a known multi-sine wrench (no noise).
 
     The identifier is told ``reported_torque_scale`` times the torque applied (-1: data
-    that imply a negative, non-physical inertia)."""
+    that imply a negative, non-physical inertia); for the first ``wrong_torque_s`` a torque
+    half the applied one, said to be unknown when ``flagged``."""
     ident = Identifier(rotorless(NOMINAL.with_param_error(0.3)), WRENCH_GIVEN)
     for state, torque, thrust in rigid_body_samples(NOMINAL, duration_s):
-        ident.update(state, reported_torque_scale * torque, thrust, np.zeros(4))
+        wrong = state.t_s < wrong_torque_s
+        told = (0.5 if wrong else reported_torque_scale) * torque
+        ident.update(state, told, thrust, np.zeros(4), rotation_known=not (wrong and flagged))
     return ident
 
 
@@ -87,6 +91,20 @@ def test_identifier_recovers_inertia_and_mass_from_exact_rigid_body_data():
     assert np.linalg.norm(est.inertia_kg_m2 - NOMINAL.inertia_kg_m2) < 0.01 * np.linalg.norm(
         NOMINAL.inertia_kg_m2
     )
+
+
+@pytest.mark.slow
+def test_periods_with_unknown_torques_feed_the_mass_and_not_the_inertia():
+    unknown = _rigid_body_flight(12.0, wrong_torque_s=3.0)
+    taken = _rigid_body_flight(12.0, wrong_torque_s=3.0, flagged=False)
+    est = unknown.estimate()
+    assert est.mass_kg == pytest.approx(NOMINAL.mass_kg, rel=1e-3)
+    assert unknown.mass_samples == taken.mass_samples  # the mass rows take every period
+    error = np.linalg.norm(est.inertia_kg_m2 - NOMINAL.inertia_kg_m2)
+    assert error < 0.01 * np.linalg.norm(NOMINAL.inertia_kg_m2)
+    # the same torques taken as known leave their bias in the inertia
+    biased = np.linalg.norm(taken.estimate().inertia_kg_m2 - NOMINAL.inertia_kg_m2)
+    assert biased > 5 * error
 
 
 def test_rejected_iteration_leaves_neither_its_estimate_nor_its_information():
@@ -179,17 +197,37 @@ def test_non_finite_state_marks_identifier_unhealthy():
     assert not ident.estimate().healthy
 
 
-def test_rls_normal_equation_step_equals_the_row_step():
+def _paper_step(phi, p, gamma, u, lam):
+    """Eq (16)-(18) as the paper prints them (the gain form)."""
+    gain = p @ gamma.T @ np.linalg.inv(lam * np.eye(len(u)) + gamma @ p @ gamma.T)
+    return phi + gain @ (u - gamma @ phi), (p - gain @ gamma @ p) / lam
+
+
+def test_rls_step_is_eq_16_to_18_as_printed():
     rng = np.random.default_rng(7)
     gamma = rng.normal(size=(9, 6))
     u = gamma @ np.arange(1.0, 7.0) + 0.01 * rng.normal(size=9)
-    by_rows = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
-    by_normal = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
+    rls = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3, trace_max=1e9)
+    phi, p = np.zeros(6), 1e3 * np.eye(6)
     for _ in range(3):
-        by_rows.update(gamma, u)
-        by_normal.update_normal(gamma.T @ gamma, gamma.T @ u)
-    assert np.allclose(by_normal.phi, by_rows.phi, rtol=1e-9, atol=1e-12)
-    assert np.allclose(by_normal.P, by_rows.P, rtol=1e-7, atol=1e-12)
+        assert rls.update(gamma, u)
+        phi, p = _paper_step(phi, p, gamma, u, 0.95)
+    assert np.allclose(rls.phi, phi, rtol=1e-9, atol=1e-12)
+    # the gain form loses digits to cancellation (P0 = 1e3 against entries of 1e-5)
+    assert np.allclose(rls.P, p, rtol=1e-6, atol=1e-8)
+
+
+def test_scalar_mass_step_is_the_rls_step_of_one_parameter():
+    rng = np.random.default_rng(4)
+    scalar = _ScalarRLS(0.5, 0.95, 10.0, 0.0)
+    rls = RecursiveLeastSquares(np.array([0.5]), 0.95, 10.0)
+    for k in range(30):
+        g = rng.normal(size=3) * (1e-3 if k % 7 == 3 else 1.0)  # some steps hit the P bound
+        u = 0.7 * g + 0.01 * rng.normal(size=3)
+        gg, gu, uu = float(g @ g), float(g @ u), float(u @ u)
+        assert scalar.update_normal(gg, gu, uu) == rls.update_normal(np.array([[gg]]), [gu])
+        assert scalar.phi == pytest.approx(float(rls.phi[0]), rel=1e-12)
+        assert pytest.approx(float(rls.P[0, 0]), rel=1e-12) == scalar.P
 
 
 def test_running_mass_gate_must_be_non_negative():

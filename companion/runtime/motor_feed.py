@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from companion.control import Controller
+from companion.control import Controller, ControlOutput
 from companion.link import MotorReport
 from companion.motor_outputs import MotorOutputAligner, MotorOutputModel
 from companion.runtime.config import MOTOR_OUTPUTS_AUTO, OUTPUT_ATTITUDE, FlightConfig
@@ -34,10 +34,11 @@ MOTOR_OUTPUT_STALE_S = 1.0
 """Motor outputs this much older than the state (vehicle clock) have stopped: said once."""
 
 
-FAST_MOTOR_OUTPUT_RATE_HZ = 100.0
-"""PWM outputs this fast are preferred to rotor speeds: the lag model on every mixer cycle
-beats measured speeds (docs/companion.md); slower, the rotors' own smoothing of the measured
-speeds beats the sampled commands."""
+FAST_MOTOR_OUTPUT_RATE_HZ = 45.0
+"""PWM outputs this fast (a 50 Hz stream measures a little under 50) are preferred to rotor
+speeds: the lag model on the commands, with the periods between reports reconstructed from
+the rate loop's inputs (:class:`companion.motor_outputs.InterSampleFit`), beats measured
+speeds (docs/companion.md: at 50 Hz PWM 0.17 % principal against rpm 1.1 % over loopback)."""
 
 
 def choose_motor_outputs(rates_hz: dict[str, float]) -> tuple[str, str] | None:
@@ -166,8 +167,17 @@ class MotorOutputFeed:
             return stopped_now
         observe = controller.observe  # type: ignore[attr-defined]
         for s in ready:
-            observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s)
+            observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s, s.torque_known)
         return stopped_now
+
+    def sent(self, state: VehicleState, out: ControlOutput) -> None:
+        """The setpoint ``out`` sent for ``state``: what the flight controller's loops act
+        on, for the periods between sparse reports (:meth:`MotorOutputAligner.add_inputs`)."""
+        if self.aligner is not None:
+            self.aligner.add_inputs(
+                state.t_s, state.euler_rad, state.rate_flu_rad_s, out.attitude_target_nwu_flu,
+                out.rate_target_flu_rad_s, out.thrust_n,
+            )  # fmt: skip
 
     def stop(self) -> None:
         """Identification from the outputs ends (it failed)."""
