@@ -370,6 +370,21 @@ def test_parameters_listed_and_set(client_factory):
         assert c.param("COM_OF_LOSS_T") == pytest.approx(0.5)
 
 
+def test_request_message_answers_the_fast_path_telemetry(client_factory):
+    # ATTITUDE and LOCAL_POSITION_NED are framed by companion.wire, not pymavlink: a request
+    # for one once crashed the command handler
+    with serving(lockstep=True) as (server, port):
+        c = client_factory(port)
+        for msg_id, name in (
+            (mavlink.MAVLINK_MSG_ID_ATTITUDE, "ATTITUDE"),
+            (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, "LOCAL_POSITION_NED"),
+        ):
+            ack = c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED, name
+            assert c.wait(name, 2.0) is not None, name
+        assert server.stats.handler_errors == 0
+
+
 def test_commands_request_message_unsupported_and_wrong_target(client_factory):
     with serving(lockstep=True) as (server, port):
         c = client_factory(port)

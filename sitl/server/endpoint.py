@@ -163,7 +163,9 @@ class Endpoint:
             self.sent += 1
         return ok
 
-    def reply(self, addr: Address, msg: mavlink.MAVLink_message) -> bool:
+    def reply(
+        self, addr: Address, msg: mavlink.MAVLink_message | tuple[wire.FrameEncoder, bytes]
+    ) -> bool:
         """``msg`` to the peer at ``addr`` only (an answer to what it asked)."""
         if self.send_to(self.pack(msg), addr):
             self.sent += 1
@@ -179,10 +181,13 @@ class Endpoint:
             return False
         return True
 
-    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+    def pack(self, msg: mavlink.MAVLink_message | tuple[wire.FrameEncoder, bytes]) -> bytes:
         """``msg`` framed with this endpoint's next sequence number (and signature)."""
-        packed = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & _SEQ_MASK
+        mav = self.mav
+        # the hot telemetry comes as (encoder, payload) for companion.wire, the rest as
+        # pymavlink messages; both are framed here so sequence numbers follow the order sent
+        packed = msg[0].frame_payload(mav.seq, msg[1]) if type(msg) is tuple else msg.pack(mav)
+        mav.seq = (mav.seq + 1) & _SEQ_MASK
         return packed
 
     def send_batch(
@@ -192,12 +197,8 @@ class Endpoint:
         if not self.remotes or not msgs:
             return
         buf = bytearray()
-        mav = self.mav
         for msg in msgs:
-            # the hot telemetry comes as (encoder, payload) for companion.wire, the rest as
-            # pymavlink messages; both are framed here so sequence numbers follow the order sent
-            packed = msg[0].frame_payload(mav.seq, msg[1]) if type(msg) is tuple else msg.pack(mav)
-            mav.seq = (mav.seq + 1) & _SEQ_MASK
+            packed = self.pack(msg)
             if buf and len(buf) + len(packed) > BATCH_BYTES:
                 self.send_bytes(bytes(buf))
                 buf = bytearray()
