@@ -3,6 +3,7 @@
 import os
 
 import pytest
+from pymavlink import mavutil
 
 from bench.hil.build import BUILD_DIR_ENV
 
@@ -19,3 +20,11 @@ def hil_build_dir(tmp_path_factory):
         os.environ.pop(BUILD_DIR_ENV, None)
     else:
         os.environ[BUILD_DIR_ENV] = before
+
+
+@pytest.fixture
+def peer():
+    """A vehicle-side pymavlink endpoint listening on a free loopback port."""
+    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
+    yield conn
+    conn.close()

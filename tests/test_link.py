@@ -57,14 +57,6 @@ class FakeClock:
         return self.t
 
 
-@pytest.fixture
-def peer():
-    """A vehicle-side pymavlink endpoint listening on a free loopback port."""
-    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
-    yield conn
-    conn.close()
-
-
 def _link(peer, **kwargs) -> Link:
     port = peer.port.getsockname()[1]
     return Link(f"udpout:127.0.0.1:{port}", **kwargs)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from companion.control import ControlOutput
 from companion.link import Link, mavlink
@@ -25,14 +24,6 @@ class StepClock:
     def __call__(self) -> float:
         self.t += 0.001
         return self.t
-
-
-@pytest.fixture
-def peer():
-    """A vehicle-side pymavlink endpoint listening on a free loopback port."""
-    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
-    yield conn
-    conn.close()
 
 
 def _recv(conn, mtype):
