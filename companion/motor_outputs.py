@@ -49,10 +49,16 @@ between two reports what that fit says the inputs did in between:
 omega^2(t) = interp(omega^2)(t) + K (x(t) - interp(x)(t)). At every report the correction is 0;
 with reports at every control period it vanishes. Until the fit has enough reports, such a
 period is paired for its thrust only (:attr:`AlignedSample.torque_known` False: the mass
-adapts from the first period, the inertia waits for the fit). Measured rotor speeds (rpm)
-need none of this: the rotors' lag filters that content before the sampling (fitted on
-them all the same, the inputs passed through the nominal lag, the paper vehicle's worst
-principal moment at 50 Hz over seeds 0-9 went from 1.8 % to 2.6 %).
+adapts from the first period, the inertia waits for the fit).
+
+Measured rotor speeds (rpm) need the same fit. The rotors' lag (18-55 ms in the family)
+passes a sixth to a twelfth of that content at 25-50 Hz, and reports at 50 Hz alias it
+just the same: interpolated alone, on racer5 (hover, seed 2) the principal moments came
+out 2.7 % wrong with the sensors' noise on, 0.23 % with ideal sensors, against 0.09 % for
+PWM at 50 Hz. A speed at t answers the commands before t through the lag, and omega^2
+follows the commanded omega^2 through it to first order, so for rpm the fit takes the
+inputs through the nominal lag, x_lag(t_k) = a x_lag(t_k-1) + (1 - a) x(t_k-1) with
+a = exp(-dt / time_constant_s): racer5's 2.7 % became 0.18 %.
 """
 
 from __future__ import annotations
@@ -137,6 +143,8 @@ class MotorOutputModel:
         self._omega_max = float(vehicle.omega_max_rad_s)
         self._curves = [m.curve for m in vehicle.motors]
         self._rows = [[float(v) for v in row] for row in allocation_matrix(vehicle)]
+        self.time_constant_s = float(vehicle.time_constant_s)
+        """The rotors' lag behind the command (s), the nominal file's."""
 
     def omega_from_pwm(self, pwm_us: Sequence[float]) -> list[float]:
         """Rotor speeds (rad/s) the motors settle at for PWM pulse widths (us), motor order."""
@@ -338,6 +346,8 @@ class MotorOutputAligner:
         )
         # reports newer than the newest inputs: fitted once the inputs reach them
         self._waiting: deque[tuple[float, list[float]]] = deque()
+        # rpm: (time, the inputs then, the inputs through the rotors' lag up to then)
+        self._lagged: tuple[float, np.ndarray, np.ndarray] | None = None
         self.fit = InterSampleFit(RATE_LOOP_INPUTS)
         self.paired = 0
         self.dropped = 0
@@ -368,12 +378,12 @@ class MotorOutputAligner:
         """What the flight controller's loops act on at ``t_s`` (the state measured then
         and the setpoint sent for it, see :func:`rate_loop_inputs`), for the fit between
         sparse reports. Optional: without them the periods between reports are interpolated
-        linearly. In time order (a repeat is ignored). Used for commanded outputs (pwm)
-        only: measured speeds (rpm) come through the rotors' lag, which filtered that
-        content before the sampling."""
+        linearly. In time order (a repeat is ignored). For measured speeds (rpm) the fit
+        takes the inputs through the nominal rotor lag (:attr:`MotorOutputModel.time_constant_s`),
+        as the speeds take the commands."""
         t = float(t_s)
         times = self._in_times
-        if self.kind != KIND_PWM or (times and not t > times[-1]):
+        if times and not t > times[-1]:
             return
         rate = [float(v) for v in rate_flu_rad_s]
         prev = self._prev_rate
@@ -387,6 +397,15 @@ class MotorOutputAligner:
                 euler_rad, rate, dots, attitude_target_nwu_flu, rate_target_flu_rad_s, thrust_n
             )
         )
+        if self.kind == KIND_RPM:
+            # measured speeds follow the commands through the rotors' lag: the speed at t
+            # answers the inputs before t, the lag's discrete step w_k = a w_k-1 + (1-a) c_k-1
+            x_now, lagged = x, self._lagged
+            if lagged is not None:
+                t_prev, x_prev, lagged_prev = lagged
+                a = math.exp(-(t - t_prev) / self.model.time_constant_s)
+                x = a * lagged_prev + (1.0 - a) * x_prev
+            self._lagged = (t, x_now, x)
         times.append(t)
         self._in_xs.append(x)
         waiting = self._waiting
@@ -477,14 +496,15 @@ class MotorOutputAligner:
                 omega = start
                 u = list(self.model.wrench(omega))
             self.paired += 1
-            known = not self._fit_pending(prev)
+            # rpm: the period's wrench is of both its ends
+            known = not (self._fit_pending(prev) or (rpm and self._fit_pending(t)))
             out.append(AlignedSample(state, t, omega, (u[0], u[1], u[2]), u[3], known))
         return out
 
     def _fit_pending(self, t: float) -> bool:
-        """True for a period starting at ``t`` between two reports while the inputs come but
-        the inter-sample fit is not ready: interpolated alone, its torques carry the aliased
-        noise the fit takes out (on the x650 at 50 Hz 35 times the fitted error; used for
+        """True for a period starting (rpm: or ending) at ``t`` between two reports while the
+        inputs come but the inter-sample fit is not ready: interpolated alone, its torques
+        carry the aliased noise the fit takes out (on the x650 at 50 Hz 35 times the fitted error; used for
         the inertia, the first second of a hover start biased the estimate after the whole
         eight by 3-4 %), so they are marked unknown (:attr:`AlignedSample.torque_known`)."""
         if self._prev_rate is None or self.fit.gain() is not None:

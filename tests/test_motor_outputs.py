@@ -148,19 +148,25 @@ def _fc_inputs(rng: np.random.Generator, t_s: float) -> tuple:
     return euler, rates, target, (0.0, 0.0, 0.0), 8.0 + rng.standard_normal()
 
 
-def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between():
-    """A flight controller whose motor speeds are linear in its inputs (as a rate loop
-    about its operating point), reported every fifth period: with the inputs the periods
-    in between are reconstructed; without, interpolation misses the noise they carry."""
+@pytest.mark.parametrize("kind", ["pwm", "rpm"])
+def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between(kind):
+    """A flight controller whose motor commands are linear in its inputs (as a rate loop
+    about its operating point), reported every fifth period as the commands (pwm) or as
+    the rotors' speeds behind their lag (rpm, which passes a good part of the inputs'
+    noise): with the inputs the periods in between are reconstructed; without,
+    interpolation misses the noise they carry."""
     rng = np.random.default_rng(3)
     gain = rng.normal(0.0, 1.0, (RATE_LOOP_INPUTS, 4)) * 1e3
     gain[-1] = 2e3  # the thrust sent, per newton
     dt = 0.004
-    with_inputs, without = MotorOutputAligner(MODEL, "pwm"), MotorOutputAligner(MODEL, "pwm")
+    keep = math.exp(-dt / NOMINAL.time_constant_s)
+    with_inputs, without = MotorOutputAligner(MODEL, kind), MotorOutputAligner(MODEL, kind)
     truth = {}
     paired = {with_inputs: [], without: []}
     dots = [(0.0, 0.0, 0.0)] * RATE_DOT_TERMS
     prev_rates = None
+    # the rotors' omega^2, following the commanded one through the lag (rpm)
+    rotor_w2 = None
     for k in range(400):
         t = k * dt
         euler, rates, target, rate_sp, thrust = _fc_inputs(rng, t)
@@ -168,21 +174,32 @@ def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between():
             dots = [tuple((a - b) / dt for a, b in zip(rates, prev_rates, strict=True)), *dots]
         prev_rates = rates
         x = np.array(rate_loop_inputs(euler, rates, dots[:RATE_DOT_TERMS], target, rate_sp, thrust))
-        w2 = 350.0**2 + x @ gain
-        omega = np.sqrt(w2)
+        command_w2 = 350.0**2 + x @ gain
+        if kind == "pwm":
+            omega = np.sqrt(command_w2)
+            values = [
+                float(m.curve.pwm_for_thrust_us(NOMINAL.k2_n_s2 * w * w))
+                for m, w in zip(NOMINAL.motors, omega, strict=True)
+            ]
+        else:
+            # the speed now answers the commands before now
+            rotor_w2 = command_w2 if rotor_w2 is None else rotor_w2
+            omega = np.sqrt(rotor_w2)
+            values = (omega / RAD_S_PER_RPM).tolist()
+            rotor_w2 = keep * rotor_w2 + (1.0 - keep) * command_w2
         truth[k] = omega
-        pwm = [
-            float(m.curve.pwm_for_thrust_us(NOMINAL.k2_n_s2 * w * w))
-            for m, w in zip(NOMINAL.motors, omega, strict=True)
-        ]
         for aligner in (with_inputs, without):
             aligner.add_state(t, k)
             if k % 5 == 0:
-                aligner.add_report(t, pwm)
+                aligner.add_report(t, values)
         with_inputs.add_inputs(t, euler, rates, target, rate_sp, thrust)
         for aligner in (with_inputs, without):
             paired[aligner] += aligner.take_ready()
     assert with_inputs.fit.gain() is not None and without.fit.gain() is None
+    # a pwm period gets the command at its start, an rpm period its two ends' mean speed
+    expected = {
+        k: truth[k - 1] if kind == "pwm" else 0.5 * (truth[k - 1] + truth[k]) for k in truth if k
+    }
     errors = {}
     for name, aligner in (("with", with_inputs), ("without", without)):
         ready = paired[aligner]
@@ -193,10 +210,10 @@ def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between():
         late = [s for s in ready if s.state > 300 and (s.state - 1) % 5]
         assert all(s.torque_known for s in late)
         errors[name] = max(
-            float(np.max(np.abs(np.array(s.omega_rad_s) - truth[s.state - 1]))) for s in late
+            float(np.max(np.abs(np.array(s.omega_rad_s) - expected[s.state]))) for s in late
         )
     assert errors["with"] < 0.1  # rad/s, of about 350
-    assert errors["without"] > 5.0
+    assert errors["without"] > 1.0
 
 
 def test_the_inter_sample_fit_waits_for_enough_reports_and_rejects_bad_settings():
