@@ -504,9 +504,10 @@ class MotorOutputAligner:
     def _fit_pending(self, t: float) -> bool:
         """True for a period starting (rpm: or ending) at ``t`` between two reports while the
         inputs come but the inter-sample fit is not ready: interpolated alone, its torques
-        carry the aliased noise the fit takes out (on the x650 at 50 Hz 35 times the fitted error; used for
-        the inertia, the first second of a hover start biased the estimate after the whole
-        eight by 3-4 %), so they are marked unknown (:attr:`AlignedSample.torque_known`)."""
+        carry the aliased noise the fit takes out (on the x650 at 50 Hz 35 times the fitted
+        error; used for the inertia, the first second of a hover start biased the estimate
+        after the whole eight by 3-4 %), so they are marked unknown
+        (:attr:`AlignedSample.torque_known`)."""
         if self._prev_rate is None or self.fit.gain() is not None:
             return False
         times = self._times
