@@ -96,8 +96,14 @@ FIT_MEMORY_S = 2.0
 change with the operating point: omega goes as the square root of the thrust)."""
 FIT_MIN_REPORTS_PER_INPUT = 2
 """The inter-sample fit is used once it has this many second differences per input."""
-_FIT_RIDGE = 1e-9
-"""Relative ridge on the fit's normal equations (inputs of very different scales)."""
+_FIT_RIDGE = 1e-4
+"""Relative ridge on the fit's normal equations (each input's own scale). With exact sensors
+the inputs' second differences span few directions (the rate quotients move together), and
+at 1e-9 the gain was left free along the others: a take-off's setpoint steps then put
+errors into the thrust (racer5 take-off, rpm at 50 Hz, ideal sensors, still air: mass
+1.25 %, tracking 26.8 mm against 5.3 mm; PWM on the paper vehicle 0.64 %, 18.2 mm). 1e-4
+takes that out (0.01 %, 5.3 mm) and moved the noisy flights by under 0.01 % (PWM and rpm at
+50 Hz, x650, racer5 and paper, seeds 0-1, both starts)."""
 RATE_DOT_TERMS = 4
 """Difference quotients of the measured rates among the inputs: this period's and the three
 before. A rate loop's D term low-passes them (PX4: IMU_DGYRO_CUTOFF), so it reaches back a

@@ -227,3 +227,23 @@ def test_the_inter_sample_fit_waits_for_enough_reports_and_rejects_bad_settings(
         InterSampleFit(0)
     with pytest.raises(MotorOutputError):
         InterSampleFit(3, memory_s=0.0)
+
+
+def test_the_inter_sample_fit_stays_bounded_along_inputs_its_reports_barely_moved_apart():
+    """Two inputs that moved together in every report but for a trace (as exact sensors'
+    rate quotients do) leave their difference all but unseen: the fit does not read the
+    speeds' noise as a gain along it (which a later step in that direction, a take-off's
+    setpoint step, would turn into a large correction)."""
+    rng = np.random.default_rng(5)
+    fit = InterSampleFit(2)
+    for k in range(200):
+        u = float(rng.standard_normal())
+        x = [u, u + 1e-3 * rng.standard_normal()]
+        # omega^2 = 360^2 + 100 u (+ noise): the gain is 100 along the inputs' common direction
+        w2 = 360.0**2 + 100.0 * u + rng.standard_normal()
+        fit.add(0.02 * k, x, [math.sqrt(w2)] * 4)
+    gain = fit.gain()
+    assert gain is not None
+    assert gain[0] + gain[1] == pytest.approx([100.0] * 4, rel=0.01)
+    # along the difference the data say next to nothing: no gain of the noise's making
+    assert np.all(np.abs(gain[1] - gain[0]) < 10.0)
