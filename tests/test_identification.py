@@ -15,12 +15,12 @@ from companion.identification import (
     Identifier,
     IdentifierConfig,
     RecursiveLeastSquares,
-    _ScalarRLS,
     inertia_from_phi,
     is_physical_inertia,
     phi_from_parameters,
     rotation_regressor,
 )
+from companion.identification.rls import _ScalarRLS
 from companion.state import VehicleState
 from companion.vehicle import FAMILY, default_nominal_path, family_paths, load_vehicle
 from sitl.harness import FlightConfig, run_flight
