@@ -1,5 +1,6 @@
-"""RLS identification, eq (15)-(19): recovery, noise, wind-up, physical guards, and the
-actuation parameters on a realistic airframe."""
+"""The identifier, eq (15)-(19): recovery from rigid-body data, wind-up, physical guards, and
+the actuation parameters on a realistic airframe (the RLS step, the regressors and the
+settings have their own test modules)."""
 
 from dataclasses import replace
 
@@ -11,62 +12,18 @@ from rigid_body import WRENCH_GIVEN, rigid_body_samples, rotorless
 from companion.identification import (
     ACTUATION_NAMES,
     PAPER_P0,
-    IdentificationError,
     Identifier,
     IdentifierConfig,
-    RecursiveLeastSquares,
     inertia_from_phi,
     is_physical_inertia,
     phi_from_parameters,
-    rotation_regressor,
 )
-from companion.identification.rls import _ScalarRLS
 from companion.state import VehicleState
 from companion.vehicle import FAMILY, default_nominal_path, family_paths, load_vehicle
 from sitl.harness import FlightConfig, run_flight
 
 NOMINAL = load_vehicle(default_nominal_path())
 PHI_TRUE = phi_from_parameters(NOMINAL.mass_kg, NOMINAL.inertia_kg_m2)
-
-
-def _synthetic_rls(noise, steps=400, seed=1):
-    rng = np.random.default_rng(seed)
-    rls = RecursiveLeastSquares(np.zeros(7))  # paper: lambda 0.95, P0 1e5 E, Phi0 = 0
-    for _ in range(steps):
-        gamma = rng.normal(size=(4, 7))
-        u = gamma @ PHI_TRUE + noise * rng.normal(size=4)
-        rls.update(gamma, u)
-    return rls
-
-
-def test_rls_recovers_known_phi_from_noise_free_data_to_1e_6():
-    rls = _synthetic_rls(0.0)
-    assert np.max(np.abs(rls.phi - PHI_TRUE)) < 1e-6
-
-
-def test_rls_degrades_gracefully_with_noise():
-    errors = [np.max(np.abs(_synthetic_rls(n).phi - PHI_TRUE)) for n in (1e-5, 1e-4, 1e-3)]
-    assert errors[0] < 1e-4
-    # roughly proportional to the noise, never blowing up
-    assert errors[0] < errors[1] < errors[2] < 1e-2
-    assert errors[2] / errors[1] == pytest.approx(10.0, rel=0.6)
-
-
-def test_rotation_regressor_is_eulers_equation():
-    rng = np.random.default_rng(3)
-    inertia = NOMINAL.inertia_kg_m2
-    for _ in range(20):
-        w, dw = rng.normal(size=3), rng.normal(size=3)
-        prods = np.array([w[0] * w[1], w[0] * w[2], w[1] * w[2], w[0] ** 2, w[1] ** 2, w[2] ** 2])
-        lhs = inertia @ dw + np.cross(w, inertia @ w)
-        assert np.allclose(rotation_regressor(dw, prods) @ PHI_TRUE[:6], lhs, atol=1e-15)
-
-
-def test_physical_inertia_check():
-    assert is_physical_inertia(NOMINAL.inertia_kg_m2)
-    assert not is_physical_inertia(np.diag([0.01, 0.01, 0.03]))  # triangle inequality
-    assert not is_physical_inertia(np.diag([0.01, -0.01, 0.015]))
-    assert not is_physical_inertia(np.array([[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.015]]))
 
 
 def _rigid_body_flight(duration_s, reported_torque_scale=1.0, wrong_torque_s=0.0, flagged=True):
@@ -121,28 +78,6 @@ def test_rejected_iteration_leaves_neither_its_estimate_nor_its_information():
     assert ident.rotation.updates == 0
 
 
-def test_rls_revert_restores_the_state_before_the_last_normal_step():
-    rng = np.random.default_rng(2)
-    rls = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
-    gamma = rng.normal(size=(9, 6))
-    rls.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ np.ones(6)))
-    phi, p = rls.phi.copy(), rls.P.copy()
-    rls.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ -np.ones(6)))
-    assert rls.revert()
-    assert np.array_equal(rls.phi, phi) and np.array_equal(rls.P, p) and rls.updates == 1
-    assert not rls.revert()  # one step back only
-    # the next step goes on from the restored information
-    again = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3)
-    again.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ np.ones(6)))
-    for r in (rls, again):
-        r.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ np.full(6, 2.0)))
-    assert np.allclose(rls.phi, again.phi, rtol=1e-12) and np.allclose(rls.P, again.P, rtol=1e-12)
-    # a dead-zoned step has nothing to undo (the step before it stays)
-    rls.min_excitation = 1e9
-    assert not rls.update_normal(gamma.T @ gamma, gamma.T @ (gamma @ np.ones(6)))
-    assert not rls.revert()
-
-
 def test_ten_minute_hover_without_excitation_keeps_p_and_phi_bounded():
     rng = np.random.default_rng(7)
     nominal = NOMINAL.with_param_error(0.2)
@@ -195,44 +130,6 @@ def test_non_finite_state_marks_identifier_unhealthy():
         np.zeros(4),
     )
     assert not ident.estimate().healthy
-
-
-def _paper_step(phi, p, gamma, u, lam):
-    """Eq (16)-(18) as the paper prints them (the gain form)."""
-    gain = p @ gamma.T @ np.linalg.inv(lam * np.eye(len(u)) + gamma @ p @ gamma.T)
-    return phi + gain @ (u - gamma @ phi), (p - gain @ gamma @ p) / lam
-
-
-def test_rls_step_is_eq_16_to_18_as_printed():
-    rng = np.random.default_rng(7)
-    gamma = rng.normal(size=(9, 6))
-    u = gamma @ np.arange(1.0, 7.0) + 0.01 * rng.normal(size=9)
-    rls = RecursiveLeastSquares(np.zeros(6), 0.95, 1e3, trace_max=1e9)
-    phi, p = np.zeros(6), 1e3 * np.eye(6)
-    for _ in range(3):
-        assert rls.update(gamma, u)
-        phi, p = _paper_step(phi, p, gamma, u, 0.95)
-    assert np.allclose(rls.phi, phi, rtol=1e-9, atol=1e-12)
-    # the gain form loses digits to cancellation (P0 = 1e3 against entries of 1e-5)
-    assert np.allclose(rls.P, p, rtol=1e-6, atol=1e-8)
-
-
-def test_scalar_mass_step_is_the_rls_step_of_one_parameter():
-    rng = np.random.default_rng(4)
-    scalar = _ScalarRLS(0.5, 0.95, 10.0, 0.0)
-    rls = RecursiveLeastSquares(np.array([0.5]), 0.95, 10.0)
-    for k in range(30):
-        g = rng.normal(size=3) * (1e-3 if k % 7 == 3 else 1.0)  # some steps hit the P bound
-        u = 0.7 * g + 0.01 * rng.normal(size=3)
-        gg, gu, uu = float(g @ g), float(g @ u), float(u @ u)
-        assert scalar.update_normal(gg, gu, uu) == rls.update_normal(np.array([[gg]]), [gu])
-        assert scalar.phi == pytest.approx(float(rls.phi[0]), rel=1e-12)
-        assert pytest.approx(float(rls.P[0, 0]), rel=1e-12) == scalar.P
-
-
-def test_running_mass_gate_must_be_non_negative():
-    with pytest.raises(IdentificationError, match="running_mass_min_excitation"):
-        IdentifierConfig(running_mass_min_excitation=-1.0)
 
 
 # ---------------------------------------------------------------- a realistic airframe
