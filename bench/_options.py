@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable
 
+from bench.arming import terminate_on_sigterm
 from bench.client import (
     BAUD,
     READY_TIMEOUT_S,
@@ -15,7 +16,6 @@ from bench.client import (
     WINDOW_CLOCKS,
     BenchClient,
     Limits,
-    terminate_on_sigterm,
 )
 from bench.errors import ArmingRefusedError, BenchError, TerminatedError
 from bench.sweep import SweepSettings

@@ -7,7 +7,7 @@ import json
 import sys
 
 from bench import _options
-from bench.client import confirm_arming
+from bench.arming import confirm_arming
 from bench.fit_cli import add_fit_arguments, fit_and_write, text_summary
 from bench.sensor_cal import load_calibration
 from bench.sensor_cal_cli import add_cal_arguments, calibrate_sensors, quiet, summary

@@ -21,26 +21,27 @@ Safety rules it enforces:
   watchdog) trips the client from whichever thread saw it: PWM minimum and DISARM are sent
   at once, and the main thread gets the typed error at its next call;
 - :meth:`BenchClient.close` (and leaving the ``with`` block, by a normal end, an exception,
-  Ctrl-C or SIGTERM via :func:`terminate_on_sigterm`) stops the motor the same way.
+  Ctrl-C or SIGTERM via :func:`bench.arming.terminate_on_sigterm`) stops the motor the same
+  way.
+
+The per-sample checks are :mod:`bench.limits`, the sample buffer and its windows
+:mod:`bench.windows`, the handshake's verdict on VER :mod:`bench.board_info`.
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
-import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
-from typing import TextIO
+from collections.abc import Callable
 
 import serial
 
 from bench import protocol as p
+from bench.board_info import BoardInfo, board_info_from_reply
 from bench.errors import (
-    ArmingRefusedError,
     BenchError,
     BoardError,
     HandshakeError,
@@ -49,11 +50,11 @@ from bench.errors import (
     PortLostError,
     ProtocolError,
     SamplesLateError,
-    StuckSensorError,
-    TerminatedError,
     WatchdogTrippedError,
 )
+from bench.limits import Limits, SampleMonitor
 from bench.pacing import PacedLoop
+from bench.windows import MS_PER_S, SampleWindows, TimedSample
 
 BAUD = 115200
 READ_TIMEOUT_S = 0.01
@@ -69,89 +70,9 @@ HEARTBEAT_STALE_S = 1.0
 SAMPLE_TIMEOUT_S = 0.25
 STUCK_WINDOW_S = 0.2
 RAMP_PERIOD_S = 0.02
-SAMPLE_BUFFER = 100000
 WINDOW_CLOCKS = ("board", "host")
 """What times the measurement windows and ramps: the samples' board timestamps, or the
 host's clock."""
-SAMPLE_WAIT_S = 0.05
-"""Longest wait for a sample before the main thread checks for faults again (host s)."""
-MS_PER_S = 1000.0
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Hard limits of a run; a breach stops the motor with :class:`LimitError`."""
-
-    pwm_min_us: int = 1000
-    pwm_max_us: int = 2000
-    max_thrust_n: float | None = None
-    max_current_a: float | None = None
-    slew_us_s: float = 1000.0
-
-
-@dataclass(frozen=True)
-class BoardInfo:
-    """What the board said in VER."""
-
-    version: int
-    firmware: str
-    motors: int
-    sensors_per_motor: int
-    r_m_ohm: int
-    adc_max: int
-    fields: str
-
-    @property
-    def sensor_count(self) -> int:
-        """Force sensors on the rig, motor after motor."""
-        return self.motors * self.sensors_per_motor
-
-    def sensors_of(self, motor: int) -> range:
-        """0-based indices of the sensors under ``motor`` (1-based)."""
-        first = (motor - 1) * self.sensors_per_motor
-        return range(first, first + self.sensors_per_motor)
-
-
-@dataclass(frozen=True)
-class TimedSample:
-    """A sample with the host's monotonic receive time (s)."""
-
-    host_s: float
-    sample: p.Sample
-
-
-def confirm_arming(
-    assume_yes: bool, stdin: TextIO | None = None, stderr: TextIO | None = None
-) -> None:
-    """Ask the user to type ``yes`` before a motor may spin (skipped with ``--yes``)."""
-    if assume_yes:
-        return
-    stdin = stdin or sys.stdin
-    stderr = stderr or sys.stderr
-    stderr.write(
-        "The motor will spin. Fasten it, clear the propeller's path, and type yes to arm: "
-    )
-    stderr.flush()
-    answer = stdin.readline()
-    if answer.strip().lower() != "yes":
-        raise ArmingRefusedError(f"arming not confirmed (got {answer.strip()!r}); nothing spun")
-
-
-@contextlib.contextmanager
-def terminate_on_sigterm() -> Iterator[None]:
-    """Turn SIGTERM into :class:`TerminatedError` in the main thread, for clean stops."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise TerminatedError("terminated by SIGTERM; motor stopped")
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 class BenchClient:
@@ -180,13 +101,12 @@ class BenchClient:
         self.keepalive_s = keepalive_s
         self.reply_timeout_s = reply_timeout_s
         self.sample_timeout_s = sample_timeout_s
-        self.stuck_window_s = stuck_window_s
         self._log = log or (lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))
         self._clock = clock
         self._write_lock = threading.Lock()
         self._state_lock = threading.Lock()
-        self._samples: collections.deque[TimedSample] = collections.deque(maxlen=SAMPLE_BUFFER)
-        self._sample_cv = threading.Condition()
+        self._windows = SampleWindows(clock, self.beat, self.check)
+        self._checks = SampleMonitor(self.limits, stuck_window_s)
         self._replies: collections.deque[p.Message] = collections.deque(maxlen=1000)
         self._reply_cv = threading.Condition()
         self._framer = p.LineFramer()
@@ -195,11 +115,6 @@ class BenchClient:
         self._heartbeat_s = clock()
         self._streaming = False
         self._last_sample_s = clock()
-        self._board_ms: int | None = None
-        """The timestamp of the newest sample received (board ms)..."""
-        self._board_recv_s = 0.0
-        """...and when it was received (host s)."""
-        self._stuck_since: dict[int, tuple[int, float]] = {}
         self.info: BoardInfo | None = None
         self.armed = False
         self.active_motor = 0
@@ -258,24 +173,7 @@ class BenchClient:
                 f"no answer from {port} within {ready_timeout_s:.1f} s: is it the rig,"
                 f" at {self.link.baudrate} baud?"
             )
-        if isinstance(ver, p.Err):
-            raise HandshakeError(
-                f"board refused HELLO,{p.PROTOCOL_VERSION}: {ver.code} {ver.detail}"
-            )
-        assert isinstance(ver, p.Version)
-        if ver.version != p.PROTOCOL_VERSION:
-            raise HandshakeError(
-                f"board speaks protocol {ver.version}, this host {p.PROTOCOL_VERSION}"
-            )
-        self.info = BoardInfo(
-            ver.version,
-            ver.firmware,
-            ver.motors,
-            ver.sensors_per_motor,
-            ver.r_m_ohm,
-            ver.adc_max,
-            ver.fields,
-        )
+        self.info = board_info_from_reply(ver)
         self._keeper.start()
 
     # -- plumbing -----------------------------------------------------------------------
@@ -351,8 +249,7 @@ class BenchClient:
         self.stop_motor(f"fault: {type(err).__name__}")
         with self._reply_cv:
             self._reply_cv.notify_all()
-        with self._sample_cv:
-            self._sample_cv.notify_all()
+        self._windows.wake()
 
     def stop_motor(self, reason: str = "stop") -> bool:
         """PWM minimum and DISARM, without waiting for replies (safe from any thread).
@@ -409,11 +306,12 @@ class BenchClient:
     def _dispatch(self, msg: p.Message, now: float) -> None:
         if isinstance(msg, p.Sample):
             self._last_sample_s = now
-            self._monitor(msg, msg.t_ms / MS_PER_S if self._board_timed() else now)
-            with self._sample_cv:
-                self._board_ms, self._board_recv_s = msg.t_ms, now
-                self._samples.append(TimedSample(now, msg))
-                self._sample_cv.notify_all()
+            err = self._checks.check(
+                msg, msg.t_ms / MS_PER_S if self._board_timed() else now, self.info, self.thrust_of
+            )
+            if err is not None:
+                self.trip(err)
+            self._windows.push(TimedSample(now, msg))
             return
         if isinstance(msg, p.WatchdogFired):
             self.trip(
@@ -433,40 +331,6 @@ class BenchClient:
     def _board_timed(self) -> bool:
         """True when windows and ramps go by the samples' timestamps (which need a stream)."""
         return self.window_clock == "board" and self._streaming
-
-    def _monitor(self, s: p.Sample, now: float) -> None:
-        """Limits and the stuck-sensor check for one sample; ``now`` in the window clock's
-        seconds."""
-        lim = self.limits
-        current_a = None if s.current_ma is None else s.current_ma / 1000.0
-        if (
-            lim.max_current_a is not None
-            and current_a is not None
-            and current_a > lim.max_current_a
-        ):
-            self.trip(LimitError(f"current {current_a:.2f} A above {lim.max_current_a} A"))
-            return
-        if not (s.armed and s.pwm_us > lim.pwm_min_us and self.info is not None):
-            self._stuck_since.clear()
-            return
-        if lim.max_thrust_n is not None and self.thrust_of is not None:
-            thrust = self.thrust_of(s)
-            if thrust > lim.max_thrust_n:
-                self.trip(LimitError(f"thrust {thrust:.2f} N above {lim.max_thrust_n} N"))
-                return
-        for i in self.info.sensors_of(s.motor) if s.motor else ():
-            value = s.adc[i]
-            seen = self._stuck_since.get(i)
-            if seen is None or seen[0] != value:
-                self._stuck_since[i] = (value, now)
-            elif now - seen[1] >= self.stuck_window_s:
-                self.trip(
-                    StuckSensorError(
-                        f"sensor {i + 1} has read {value} counts for {now - seen[1]:.2f} s"
-                        f" while motor {s.motor} runs at {s.pwm_us} us"
-                    )
-                )
-                return
 
     def _keep_loop(self) -> None:
         sched = PacedLoop(self.keepalive_s, self._clock)
@@ -507,8 +371,7 @@ class BenchClient:
             self._log(f"asked for a sample every {asked} ms; the board holds {held} ms")
         self.stream_period_ms = held
         self._last_sample_s = self._clock()
-        with self._sample_cv:
-            self._board_ms = None  # a window opens at the new stream's first sample
+        self._windows.restart()  # a window opens at the new stream's first sample
         self._streaming = held > 0
         return held
 
@@ -582,9 +445,7 @@ class BenchClient:
             self.beat()
 
     def _drain(self, on_sample: Callable[[TimedSample], None] | None) -> None:
-        with self._sample_cv:
-            batch = list(self._samples)
-            self._samples.clear()
+        batch = self._windows.drain()
         if on_sample is not None:
             for ts in batch:
                 on_sample(ts)
@@ -604,61 +465,8 @@ class BenchClient:
         stamped at or after its end, which stays buffered for the next window: consecutive
         windows share no sample and lose none, however late the host reads them."""
         if self._board_timed():
-            return self._collect_board(duration_s, on_sample)
-        out: list[TimedSample] = []
-        end = self._clock() + duration_s
-        while True:
-            self.beat()
-            self.check()
-            with self._sample_cv:
-                if not self._samples:
-                    self._sample_cv.wait(min(SAMPLE_WAIT_S, max(0.0, end - self._clock())))
-                batch = list(self._samples)
-                self._samples.clear()
-            self._hand_out(batch, on_sample, out)
-            self.check()
-            if self._clock() >= end:
-                return out
-
-    def _collect_board(
-        self, duration_s: float, on_sample: Callable[[TimedSample], None] | None
-    ) -> list[TimedSample]:
-        out: list[TimedSample] = []
-        with self._sample_cv:
-            if self._board_ms is None:
-                end_ms = None
-            else:
-                since_s = self._clock() - self._board_recv_s
-                end_ms = self._board_ms + (since_s + duration_s) * MS_PER_S
-        while True:
-            self.beat()
-            self.check()
-            with self._sample_cv:
-                if not self._samples:
-                    self._sample_cv.wait(SAMPLE_WAIT_S)
-                batch = list(self._samples)
-                self._samples.clear()
-                if batch and end_ms is None:  # no sample before the window: it opens now
-                    end_ms = batch[0].sample.t_ms + duration_s * MS_PER_S
-                cut = next(
-                    (i for i, ts in enumerate(batch) if ts.sample.t_ms >= end_ms), len(batch)
-                )
-                self._samples.extendleft(reversed(batch[cut:]))
-            self._hand_out(batch[:cut], on_sample, out)
-            self.check()
-            if cut < len(batch):
-                return out
-
-    @staticmethod
-    def _hand_out(
-        batch: list[TimedSample],
-        on_sample: Callable[[TimedSample], None] | None,
-        out: list[TimedSample],
-    ) -> None:
-        for ts in batch:
-            if on_sample is not None:
-                on_sample(ts)
-            out.append(ts)
+            return self._windows.collect_board(duration_s, on_sample)
+        return self._windows.collect_host(duration_s, on_sample)
 
     # -- closing ------------------------------------------------------------------------
     def close(self) -> None:

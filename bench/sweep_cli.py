@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from bench import _options
-from bench.client import confirm_arming
+from bench.arming import confirm_arming
 from bench.sensor_cal import load_calibration
 from bench.sweep import check_log_path, run_sweep
 from companion.progress import Progress

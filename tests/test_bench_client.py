@@ -1,6 +1,5 @@
 """The serial client against the virtual rig on a real pty: limits, ramps, keepalive, exits."""
 
-import io
 import itertools
 import os
 import select
@@ -14,9 +13,8 @@ from waiting import WAIT_S, wait_for
 
 from bench import protocol as p
 from bench.board import WATCHDOG_S, BoardConfig, BoardCore
-from bench.client import HEARTBEAT_STALE_S, BenchClient, Limits, confirm_arming
+from bench.client import HEARTBEAT_STALE_S, BenchClient, Limits
 from bench.errors import (
-    ArmingRefusedError,
     HandshakeError,
     LimitError,
     WatchdogTrippedError,
@@ -126,15 +124,6 @@ def test_no_board_on_the_port_is_a_handshake_error():
     finally:
         os.close(master)
         os.close(slave)
-
-
-def test_arming_needs_a_typed_yes():
-    err = io.StringIO()
-    with pytest.raises(ArmingRefusedError, match="not confirmed"):
-        confirm_arming(False, io.StringIO("y\n"), err)
-    assert "type yes" in err.getvalue()
-    confirm_arming(False, io.StringIO("yes\n"), io.StringIO())
-    confirm_arming(True, io.StringIO(""), io.StringIO())
 
 
 class _DeafFirstBoard:

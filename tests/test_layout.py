@@ -16,7 +16,7 @@ PURE_CORES = {
         "telemetry_gate", "trajectory",
     ),
     "sitl": ("fc", "plant", "sensors", "simulation", "wind"),
-    "bench": ("fit", "fsr", "protocol", "rig_model"),
+    "bench": ("board_info", "fit", "fsr", "limits", "protocol", "rig_model"),
 }  # fmt: skip
 """Modules (or packages) of the model floor: numbers in, numbers out."""
 
