@@ -3,7 +3,8 @@
 The pure simulation (:mod:`sitl.simulation`) apart from the shell around it:
 
 - :mod:`sitl.server.mavlink_server`: :class:`MavlinkServer`, the run loop (real time or
-  lock-step), receiving and dispatching messages, setpoints, parameters, STATUSTEXT;
+  lock-step), receiving and dispatching messages, setpoints, STATUSTEXT;
+- :mod:`sitl.server.handlers`: the answers to commands, parameter requests and TIMESYNC;
 - :mod:`sitl.server.endpoint`: the UDP endpoints, their peers and stream rates;
 - :mod:`sitl.server.clock`: :class:`RealtimeClock`, wall time to physics ticks;
 - :mod:`sitl.server.commands`: what a command or parameter request does;

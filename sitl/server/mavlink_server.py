@@ -19,7 +19,6 @@ import select
 import socket
 import sys
 import time
-from collections.abc import Callable
 from struct import error as struct_error
 from typing import Any, TextIO
 
@@ -33,15 +32,9 @@ from sitl import fc as fcm
 from sitl.errors import ServerError
 from sitl.fc import Reply, Result, Severity
 from sitl.server.clock import RealtimeClock
-from sitl.server.commands import (
-    execute,
-    param_name,
-    param_value,
-    requested_param_name,
-    timesync_reply,
-)
 from sitl.server.config import ServerConfig, ServerStats
 from sitl.server.endpoint import COMPONENT_ID, SYSTEM_ID, Address, Endpoint
+from sitl.server.handlers import Handler, RequestHandlers
 from sitl.server.reporter import Reporter
 from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry, statustext_chunks
 from sitl.simulation import Simulation
@@ -103,16 +96,13 @@ class MavlinkServer:
         )
         self.finished = False
         self.telemetry = Telemetry(sim)
-        self._handlers: dict[int, Callable[[Endpoint, Any, Address], None]] = {
+        self.requests = RequestHandlers(
+            sim, self.telemetry, self.stats, self.reporter, self._statustext, self._flush_events
+        )
+        self._handlers: dict[int, Handler] = {
             mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS: self._on_actuator_controls,
             mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
-            mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
-            mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
-            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
-            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
-            mavlink.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
-            mavlink.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
-            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_ignore,
+            **self.requests.table(),
         }
 
     # ------------------------------------------------------------ life cycle
@@ -303,7 +293,7 @@ class MavlinkServer:
             if msg.get_srcSystem() == SYSTEM_ID and msg.get_srcComponent() == COMPONENT_ID:
                 continue  # our own traffic looped back
             if not self._accept_source(ep, addr, msg.get_srcSystem(), msg.get_type()):
-                if msg.get_msgId() in _COMMAND_IDS and self._addressed_to_us(msg):
+                if msg.get_msgId() in _COMMAND_IDS and self.requests.addressed_to_us(msg):
                     self._deny_untrusted_command(ep, addr, msg)
                 continue
             if msg.get_msgId() in FORWARDED_IDS:
@@ -421,17 +411,6 @@ class MavlinkServer:
         self._setpoint_done(reply)
         return True
 
-    def _addressed_to_us(self, msg: Any) -> bool:
-        ok = msg.target_system in (0, SYSTEM_ID) and msg.target_component in (0, COMPONENT_ID)
-        if not ok:
-            self.stats.wrong_target += 1
-            self.reporter.log(
-                "target",
-                f"{msg.get_type()} for {msg.target_system}/{msg.target_component} ignored "
-                f"(this vehicle is {SYSTEM_ID}/{COMPONENT_ID})",
-            )
-        return ok
-
     # ------------------------------------------------------------ setpoints
 
     def _setpoint_done(self, reply: Reply) -> None:
@@ -458,7 +437,7 @@ class MavlinkServer:
         self._setpoint_done(reply)
 
     def _on_set_attitude_target(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        if not self._addressed_to_us(msg):
+        if not self.requests.addressed_to_us(msg):
             return
         reply = self.sim.fc.attitude_setpoint(
             self.sim.t_s,
@@ -468,101 +447,6 @@ class MavlinkServer:
             msg.type_mask,
         )
         self._setpoint_done(reply)
-
-    # ------------------------------------------------------------ commands
-
-    def _on_command_long(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        if not self._addressed_to_us(msg):
-            return
-        params = (
-            msg.param1,
-            msg.param2,
-            msg.param3,
-            msg.param4,
-            msg.param5,
-            msg.param6,
-            msg.param7,
-        )
-        self._command(ep, msg, addr, msg.command, params)
-
-    def _on_command_int(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        if not self._addressed_to_us(msg):
-            return
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        self._command(ep, msg, addr, msg.command, params)
-
-    def _command(
-        self, ep: Endpoint, msg: Any, addr: Address, command: int, p: tuple[float, ...]
-    ) -> None:
-        followups: list[Any] = []
-        reply = execute(self.sim, self.telemetry, ep, command, p, followups)
-        if not reply.accepted:
-            self.stats.rejected_commands += 1
-        ep.reply(
-            addr,
-            ep.mav.command_ack_encode(
-                command,
-                int(reply.result),
-                0,
-                0,
-                msg.get_srcSystem(),
-                msg.get_srcComponent(),
-            ),
-        )
-        # a command answered "no" is always ACKed; its log line and STATUSTEXT are
-        # rate-limited per command so a flood of bad commands cannot flood the link
-        if not reply.accepted and reply.reason and self.reporter.allow(f"command-{command}"):
-            self.reporter.log(
-                f"command-{command}",
-                f"command {command} {reply.result.name}: {reply.reason}",
-                limited=False,
-            )
-            if reply.result != Result.UNSUPPORTED:
-                severity = Severity.ERROR if reply.result == Result.DENIED else Severity.WARNING
-                self._statustext(severity, reply.reason)
-        for m in followups:
-            ep.reply(addr, m)
-        self._flush_events()
-
-    def _on_param_request_list(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        if not self._addressed_to_us(msg):
-            return
-        for name in sorted(fcm.PARAM_SPECS):
-            ep.reply(addr, param_value(self.sim, ep, name))
-
-    def _on_param_request_read(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        if not self._addressed_to_us(msg):
-            return
-        name = requested_param_name(msg.param_index, msg.param_id)
-        if name is None:
-            self.reporter.log(
-                "param", f"PARAM_REQUEST_READ for unknown {msg.param_id!r}/{msg.param_index}"
-            )
-            return
-        ep.reply(addr, param_value(self.sim, ep, name))
-
-    def _on_param_set(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        if not self._addressed_to_us(msg):
-            return
-        name = param_name(msg.param_id)
-        reply = self.sim.fc.set_param(name, msg.param_value)
-        if not reply.accepted:
-            self.stats.rejected_params += 1
-            if self.reporter.log("param-set", f"PARAM_SET rejected: {reply.reason}"):
-                self._statustext(Severity.WARNING, reply.reason)
-            if name not in fcm.PARAM_SPECS:
-                return
-        else:
-            self._statustext(Severity.INFO, f"{name} set to {self.sim.fc.params[name]:g}")
-        ep.reply(addr, param_value(self.sim, ep, name))
-
-    def _on_timesync(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        reply = timesync_reply(self.sim, ep, msg)
-        if reply is not None:
-            ep.reply(addr, reply)
-
-    def _on_ignore(self, ep: Endpoint, msg: Any, addr: Address) -> None:
-        return
 
     # ------------------------------------------------------------ sending
 
