@@ -19,7 +19,8 @@ The package, one concept per module: :mod:`.transport` (the connection, :class:`
 the fast MAVLink v2 frames from :mod:`companion.wire`, :mod:`.telemetry` (states from ATTITUDE and
 LOCAL_POSITION_NED), :mod:`.motor_reports`, :mod:`.vehicle_info` (what the heartbeats say),
 :mod:`.profiles` (PX4, ArduCopter), :mod:`.preflight` (parameter verdicts), :mod:`.resend`
-(requests resent until settled) and :mod:`.errors`.
+(requests resent until settled), :mod:`.requests` (the command and parameter handshakes) and
+:mod:`.errors`.
 """
 
 from __future__ import annotations
@@ -87,6 +88,7 @@ from companion.link.profiles import (
     px4_offboard,
     resolve_autopilot,
 )
+from companion.link.requests import PARAM_ID_LEN, PARAM_INDEX_BY_NAME, Requests
 from companion.link.resend import (
     PendingCommand,
     PendingParam,
@@ -114,8 +116,6 @@ from companion.link.transport import (
     MAX_PORT,
     MS_PER_S_INT,
     PARAM_FLOAT_TOLERANCE,
-    PARAM_ID_LEN,
-    PARAM_INDEX_BY_NAME,
     UDP_MAX_DATAGRAM,
     Link,
     LinkStats,
@@ -207,6 +207,7 @@ __all__ = [
     "PendingCommand",
     "PendingParam",
     "RequestError",
+    "Requests",
     "TelemetryAssembler",
     "UnknownAutopilotError",
     "VehicleInfo",

@@ -18,17 +18,10 @@ from pymavlink import mavutil
 from companion import frames
 from companion.flightlog import FlightLog
 from companion.link.errors import (
-    CommandError,
-    CommandFailedError,
-    CommandTimeoutError,
     ConnectError,
     LinkError,
     ParamMismatchError,
-    ParamTimeoutError,
-    RequestError,
     VehicleNotFoundError,
-    command_name,
-    error_for_result,
 )
 from companion.link.motor_reports import (
     _ESC_STATUS_UNKNOWN,
@@ -40,7 +33,8 @@ from companion.link.motor_reports import (
     esc_status_from_frame,
     motor_report_from_message,
 )
-from companion.link.resend import PendingCommand, PendingParam, _Due
+from companion.link.requests import Requests
+from companion.link.resend import PendingCommand, PendingParam
 from companion.link.telemetry import MS_PER_S, TelemetryAssembler
 from companion.link.vehicle_info import VehicleInfo, is_vehicle_heartbeat
 from companion.scheduler import DeadlineScheduler
@@ -83,12 +77,8 @@ MAX_PORT = 65535
 MS_PER_S_INT = 1000
 
 
-PARAM_ID_LEN = 16
-"""PARAM_REQUEST_READ and PARAM_VALUE carry names of 16 characters at most."""
-PARAM_INDEX_BY_NAME = -1
 PARAM_FLOAT_TOLERANCE = 1e-6
 """Relative difference a PARAM_VALUE (float32) may have from the value set."""
-"""PARAM_REQUEST_READ's param_index that asks by name."""
 
 
 HIL_CONTROLS_COUNT = 16
@@ -198,9 +188,9 @@ class Link:
         self.vehicle: VehicleInfo | None = None
         self._heartbeat = DeadlineScheduler(heartbeat_period_s)
         self._heartbeat_due_s = -math.inf
-        self._pending: dict[int, PendingCommand] = {}
-        self._pending_params: dict[str, PendingParam] = {}
-        self.params: dict[str, float] = {}
+        self.requests = Requests(self._mav, self._send, self._target, clock, self.stats)
+        """The commands and parameter reads and writes in flight."""
+        self.params = self.requests.params
         """Every parameter value the vehicle sent (PARAM_VALUE), by name."""
         self.last_rx_s = -math.inf
         self._datagram_address: tuple[str, int] | None = None
@@ -555,14 +545,14 @@ class Link:
             if report is not None:
                 self._on_motor_report(report)
         elif mtype == "COMMAND_ACK":
-            self._on_ack(msg, now)
+            self.requests.on_ack(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
             self.vehicle.landed_state = int(msg.landed_state)
             self.vehicle.sys_states += 1
         elif mtype == "ATTITUDE_TARGET":
             self._on_attitude_target((msg.time_boot_ms, *msg.q, 0.0, 0.0, 0.0, msg.thrust))
         elif mtype == "PARAM_VALUE":
-            self._on_param_value(msg)
+            self.requests.on_param_value(msg)
         elif mtype == "STATUSTEXT":
             self.stats.statustexts.append(str(msg.text))
 
@@ -654,26 +644,7 @@ class Link:
             self.send_heartbeat()
             # Until the next deadline, polling the scheduler every loop would only say "no".
             self._heartbeat_due_s = self._heartbeat.next_deadline_s() - HEARTBEAT_SLACK_S
-        if self._pending_params:
-            self._service_params(now)
-        if not self._pending:
-            return
-        for pending in list(self._pending.values()):
-            due = pending.poll(now)
-            if due is _Due.RESEND:
-                self.stats.command_resends += 1
-                self._send_command(pending.command, pending.params, pending.sends - 1)
-            elif due is _Due.EXPIRE:
-                self._settle(
-                    pending,
-                    None,
-                    CommandTimeoutError(
-                        pending.command,
-                        None,
-                        f"{command_name(pending.command)}: no acknowledgement after "
-                        f"{pending.sends} sends of {pending.timeout_s:g} s",
-                    ),
-                )
+        self.requests.service(now)
 
     def wait_vehicle(
         self, timeout_s: float, on_message: Callable[[Any], None] | None = None
@@ -696,10 +667,6 @@ class Link:
             raise LinkError("no vehicle yet: wait for its heartbeat first")
         return self.vehicle.system_id, self.vehicle.component_id
 
-    def _send_command(self, command: int, params: tuple[float, ...], confirmation: int) -> None:
-        system, component = self._target()
-        self._send(self._mav.command_long_encode(system, component, command, confirmation, *params))
-
     def start_command(
         self,
         command: int,
@@ -710,48 +677,7 @@ class Link:
     ) -> PendingCommand:
         """Send a COMMAND_LONG and return its :class:`PendingCommand`; :meth:`recv` settles
         it, :meth:`service` resends it. Unused params go as NaN, as the spec wants."""
-        if len(params) > 7:
-            raise RequestError("COMMAND_LONG has 7 params")
-        full = tuple(float(p) for p in params) + (math.nan,) * (7 - len(params))
-        previous = self._pending.get(command)
-        if previous is not None:
-            self._settle(
-                previous,
-                None,
-                CommandFailedError(command, None, f"{command_name(command)}: superseded"),
-            )
-        pending = PendingCommand(
-            command=command,
-            params=full,
-            timeout_s=timeout_s,
-            retries=retries,
-            deadline_s=self.clock() + timeout_s,
-        )
-        self._pending[command] = pending
-        self._send_command(command, full, 0)
-        return pending
-
-    def _settle(self, pending: PendingCommand, result: int | None, error: CommandError | None):
-        pending.done = True
-        pending.result = result
-        pending.error = error
-        if self._pending.get(pending.command) is pending:
-            del self._pending[pending.command]
-
-    def _on_ack(self, msg: Any, now: float) -> None:
-        pending = self._pending.get(int(msg.command))
-        if pending is None:
-            return
-        target = getattr(msg, "target_system", 0)
-        if target not in (0, self._mav.srcSystem):
-            return
-        result = int(msg.result)
-        if result == mavlink.MAV_RESULT_ACCEPTED:
-            self._settle(pending, result, None)
-        elif result == mavlink.MAV_RESULT_IN_PROGRESS:
-            pending.deadline_s = now + pending.timeout_s
-        else:
-            self._settle(pending, result, error_for_result(pending.command, result))
+        return self.requests.start_command(command, params, timeout_s=timeout_s, retries=retries)
 
     # ----- parameters ------------------------------------------------------------------
 
@@ -764,14 +690,7 @@ class Link:
     ) -> PendingParam:
         """Send PARAM_REQUEST_READ for ``name`` (by name, index -1) and return its
         :class:`PendingParam`; :meth:`recv` settles it, :meth:`service` resends it."""
-        if not name or len(name) > PARAM_ID_LEN:
-            raise RequestError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
-        pending = PendingParam(
-            name=name, timeout_s=timeout_s, retries=retries, deadline_s=self.clock() + timeout_s
-        )
-        self._pending_params[name] = pending
-        self._send_param_request(name)
-        return pending
+        return self.requests.start_param_read(name, timeout_s=timeout_s, retries=retries)
 
     def read_param(
         self,
@@ -806,18 +725,7 @@ class Link:
         PARAM_VALUE answer (or, if that is lost, a PARAM_REQUEST_READ's). Returns the value
         read back; :class:`ParamTimeoutError` without one, :class:`ParamMismatchError` when
         the vehicle kept another value (a refusal or a clamp)."""
-        if not name or len(name) > PARAM_ID_LEN:
-            raise RequestError(f"a parameter name has 1 to {PARAM_ID_LEN} characters: {name!r}")
-        pending = PendingParam(
-            name=name, timeout_s=timeout_s, retries=retries, deadline_s=self.clock() + timeout_s
-        )
-        self._pending_params[name] = pending
-        system, component = self._target()
-        self._send(
-            self._mav.param_set_encode(
-                system, component, name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32
-            )
-        )
+        pending = self.requests.start_param_set(name, value, timeout_s=timeout_s, retries=retries)
         read = self._wait_param(pending)
         # PARAM_VALUE carries a float32: compare at its precision
         if abs(read - value) > PARAM_FLOAT_TOLERANCE * max(1.0, abs(value)):
@@ -825,40 +733,6 @@ class Link:
                 name, f"{name}: set to {value:g}, the vehicle reads back {read:g}"
             )
         return read
-
-    def _send_param_request(self, name: str) -> None:
-        system, component = self._target()
-        self._send(
-            self._mav.param_request_read_encode(
-                system, component, name.encode("ascii"), PARAM_INDEX_BY_NAME
-            )
-        )
-
-    def _service_params(self, now: float) -> None:
-        for pending in list(self._pending_params.values()):
-            due = pending.poll(now)
-            if due is _Due.RESEND:
-                self.stats.command_resends += 1
-                self._send_param_request(pending.name)
-                continue
-            if due is None:
-                continue
-            pending.done = True
-            pending.error = ParamTimeoutError(
-                pending.name,
-                f"PARAM_REQUEST_READ {pending.name}: no PARAM_VALUE after {pending.sends} "
-                f"sends of {pending.timeout_s:g} s",
-            )
-            del self._pending_params[pending.name]
-
-    def _on_param_value(self, msg: Any) -> None:
-        name = str(msg.param_id).rstrip("\0")
-        value = float(msg.param_value)
-        self.params[name] = value
-        pending = self._pending_params.pop(name, None)
-        if pending is not None:
-            pending.done = True
-            pending.value = value
 
     def command_long(
         self,
