@@ -40,7 +40,8 @@ coordinator of the phase machine), :mod:`.handshake` (the requests to the vehicl
 :mod:`.config`, :mod:`.phase`, :mod:`.references` (:class:`Brake`, the landing descent,
 the follower), :mod:`.obedience` (the failsafe policy on what the vehicle reports),
 :mod:`.setpoints` (output encoding), :mod:`.motor_feed` (the attitude path's motor
-outputs), :mod:`.finite`, :mod:`.profiling` and :mod:`.report`.
+outputs), :mod:`.laws` (which control law flies, phase by phase), :mod:`.finite`,
+:mod:`.profiling` and :mod:`.report`.
 """
 
 from __future__ import annotations
@@ -74,7 +75,6 @@ from companion.runtime.flight import (
     LANDED_SPEED_M_S,
     MAX_WAIT_S,
     MS_PER_S,
-    ControllerFactory,
     FlightRuntime,
 )
 from companion.runtime.handshake import (
@@ -82,6 +82,7 @@ from companion.runtime.handshake import (
     TELEMETRY_CONTROL,
     TELEMETRY_SLOW,
 )
+from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import (
     FAST_MOTOR_OUTPUT_RATE_HZ,
     MIN_MOTOR_OUTPUT_RATE_HZ,
@@ -141,6 +142,7 @@ __all__ = [
     "ControllerFactory",
     "FailsafeEvent",
     "FlightConfig",
+    "FlightLaws",
     "FlightReport",
     "FlightRuntime",
     "Phase",

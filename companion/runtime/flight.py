@@ -46,8 +46,9 @@ from companion.runtime.config import (
     OUTPUT_MOTORS,
     FlightConfig,
 )
-from companion.runtime.finite import estimate_is_finite, output_is_finite
+from companion.runtime.finite import estimate_is_finite
 from companion.runtime.handshake import Commander, IntervalRequest, message_intervals
+from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import (
     AppliedControllerFactory,
     MotorOutputFeed,
@@ -68,11 +69,7 @@ from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.takeoff import Takeoff
 from companion.telemetry_gate import FollowMonitor, TelemetryGate
-from companion.vehicle import Vehicle, VehicleFileError
-
-ControllerFactory = Callable[[Vehicle, bool], Controller]
-"""Builds a controller on a vehicle belief; the bool asks for the adaptive variant."""
-
+from companion.vehicle import Vehicle
 
 LANDED_ALTITUDE_M = 0.08
 LANDED_SPEED_M_S = 0.15
@@ -110,7 +107,6 @@ class FlightRuntime:
         self.link = link
         self.nominal = nominal
         self.trajectory = trajectory
-        self.factory = controller_factory
         self.config = config or FlightConfig()
         self.log = log
         self.err = sys.stderr if err is None else err
@@ -123,8 +119,6 @@ class FlightRuntime:
         whole_ms = abs(period_ms - round(period_ms)) < 1e-9
         self.references = ReferenceFollower(round(period_ms) if whole_ms else None)
         self._scheduler = DeadlineScheduler(1.0 / self.config.rate_hz)
-        self._controller: Controller | None = None
-        self._flight_controller: Controller | None = None
         self._last_state: VehicleState | None = None
         self._last_state_wall = -math.inf
         self._pending: PendingCommand | None = None
@@ -146,20 +140,18 @@ class FlightRuntime:
         self._gcs_events = EventWatch()
         self.tracking = TrackingStats()
         self.profiling = TickProfile()
-        self._identified: ParameterEstimate | None = None
         self._failsafe_land_sent = False
         self._disarm_at_s = math.inf
         self._touchdown_s = math.inf
         self._disarm_attempts = 0
         self._arm_accepted = False
-        self._controller_error = ""
-        self._prebuilt: dict[str, Controller] = {}
         self._freeze_gc = False
         self._gate = TelemetryGate(self.config.gate)
         follow = FollowMonitor(expiring=not self.config.lockstep)
         self.setpoints = SetpointSender(link, nominal, self.config, follow, wall_clock)
         self.obedience = ObedienceWatch(nominal, follow, self.config.output == OUTPUT_MOTORS)
         self.motor_feed = MotorOutputFeed(nominal, self.config, applied_factory, self._say)
+        self.laws = FlightLaws(nominal, controller_factory, self.config.adaptive, self.motor_feed)
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -209,47 +201,17 @@ class FlightRuntime:
         self._ground = state
         self._yaw_shift_rad = takeoff.yaw_shift_rad
         self.references.follow(takeoff.sample, state.t_s, takeoff.duration_s)
-        self._controller = self._take_prebuilt("takeoff") or self.factory(self.nominal, False)
+        self.laws.start_takeoff()
         self._set_phase(Phase.TAKEOFF)
         end = np.round(takeoff.climb.end_nwu_m, 2)
         self._say(f"armed; taking off to {end} (NWU) in {takeoff.climb.duration_s:.1f} s")
 
-    def _prebuild_controllers(self) -> None:
-        """Build the take-off and flight controllers before the loop starts: the first build
-        of a law can take a large fraction of a second (imports, gain design), which in the
-        loop would stall a lock-step vehicle and count as an overrun against a real one."""
-        try:
-            self._prebuilt = {
-                "takeoff": self.factory(self.nominal, False),
-                "flight": self.factory(self.nominal, self.config.adaptive),
-            }
-        except Exception:  # built again when needed, where a failure is reported as before
-            self._prebuilt = {}
-
-    def _take_prebuilt(self, which: str) -> Controller | None:
-        return self._prebuilt.pop(which, None)
-
     def _start_trajectory(self, t_s: float) -> None:
         fn = yaw_shifted(self.trajectory, self._yaw_shift_rad)
         self.references.follow(fn, t_s, float(self.trajectory.duration_s))
-        if self._flight_controller is None:
-            self._start_flight_law()
-        self._controller = self._flight_controller
+        self.laws.start_trajectory()
         self._set_phase(Phase.TRAJECTORY)
         self._say("flying the trajectory")
-
-    def _start_flight_law(self) -> None:
-        """Hand the climb to the flight law once airborne: the paper identifies at take-off,
-        so the trajectory starts on identified parameters rather than on the nominal ones."""
-        self._flight_controller = self._take_prebuilt("flight") or self._build_flight_law()
-        self._controller = self._flight_controller
-
-    def _build_flight_law(self) -> Controller:
-        """The flight law: fed with the reported motor outputs when they are used."""
-        kind = self.motor_feed.kind
-        if kind is not None and self.motor_feed.applied_factory is not None:
-            return self.motor_feed.applied_factory(self.nominal, kind)
-        return self.factory(self.nominal, self.config.adaptive)
 
     # ----- motor outputs (the attitude path's identification) --------------------------------
 
@@ -264,15 +226,6 @@ class FlightRuntime:
         self.references.follow(brake.sample, t_s, self.config.brake_s + self.config.hold_s)
         self._set_phase(Phase.HOLD)
 
-    def _landing_controller(self) -> Controller:
-        est = self._identified
-        if est is not None and est.healthy and estimate_is_finite(est):
-            try:
-                return self.factory(self.nominal.with_body(est.mass_kg, est.inertia_kg_m2), False)
-            except VehicleFileError:
-                pass
-        return self.factory(self.nominal, False)
-
     def _start_landing(self, t_s: float, controller: Controller | None = None) -> None:
         if self._ground is None:
             return
@@ -282,7 +235,7 @@ class FlightRuntime:
             self._current_ref_point(t_s), ground_z, cfg.brake_s, cfg.descent_speed_m_s
         )
         self.references.follow(fn, t_s, duration)
-        self._controller = controller or self._landing_controller()
+        self.laws.current = controller or self.laws.landing_law()
         self._landed_since = None
         self._set_phase(Phase.LANDING)
         self._say("landing")
@@ -296,7 +249,7 @@ class FlightRuntime:
         airborne = self.phase in AIRBORNE
         if airborne and self.phase is not Phase.LANDING and self._last_state is not None:
             self._event(kind, detail, "landing")
-            self._start_landing(self._last_state.t_s, self.factory(self.nominal, False))
+            self._start_landing(self._last_state.t_s, self.laws.nominal_law())
             self.report.exit_code = EXIT_ABORTED
             return
         self._event(kind, detail, "abort")
@@ -327,7 +280,7 @@ class FlightRuntime:
 
         Airborne (or disarming): ask the vehicle to land by itself and stop; before take-off:
         abort. Whatever the identifier saw since is not trusted either."""
-        if self._identified is not None or self._flight_controller is not None:
+        if self.laws.identified is not None or self.laws.flight is not None:
             self.report.extra["identifier_healthy"] = False
             self.report.extra["identification_trusted"] = False
         if self._airborne or self.phase is Phase.DISARMING:
@@ -453,34 +406,35 @@ class FlightRuntime:
             self._start_trajectory(t)
         elif (
             self.phase is Phase.TAKEOFF
-            and self._flight_controller is None
+            and self.laws.flight is None
             and self._takeoff is not None
             and self._takeoff.flight_law_takes_over(t - self.references.t0_s, state.pos_nwu_m)
         ):
-            self._start_flight_law()
+            self.laws.start_flight_law()
         elif self.phase is Phase.TRAJECTORY and t >= self.references.end_s:
-            self._identified = self._controller_estimate()
+            self.laws.identified = self.laws.estimate()
             self._start_landing(t)
         elif self.phase is Phase.HOLD and t >= self.references.end_s:
-            self._start_landing(t, self._controller)
+            self._start_landing(t, self.laws.current)
         ref = self.references.at(t)
         if not self._check_obeys(state, ref):
             return
-        controller = self._controller
+        laws = self.laws
+        controller = laws.current
         assert controller is not None
         clock = self.clock
         law0 = clock()
-        if self.motor_feed.aligner is not None:
-            self._feed_motor_outputs(controller, t)
-        step = self._control(controller, state, ref)
+        if self.motor_feed.aligner is not None and laws.feed_motor_outputs(controller, t):
+            self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
+        step = laws.control(controller, state, ref)
         law_us = (clock() - law0) * 1e6
         if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
             if not self._identification_failsafe(state, step):
                 return
-            controller = self._controller
+            controller = laws.current
             assert controller is not None
             ref = self.references.at(t)
-            step = self._control(controller, state, ref)
+            step = laws.control(controller, state, ref)
             if step is None:
                 self._vehicle_land("controller failure", "the nominal controller failed too")
                 return
@@ -494,26 +448,16 @@ class FlightRuntime:
         )  # fmt: skip
         if self.phase is Phase.TRAJECTORY:
             self.tracking.add(state, ref, out)
-            if controller is self._flight_controller:
-                self._identified = est
+            if controller is laws.flight:
+                laws.identified = est
         if self.log is not None:
             self._log_row(state, ref, out, cmds, thrust_norm, est)
-        if controller is self._flight_controller and self._gcs_schedule.due(t):
+        if controller is laws.flight and self._gcs_schedule.due(t):
             self._report_identification(t, controller)
         if self.phase is Phase.LANDING:
             self._check_landed(state)
         if self._airborne:
             self.references.prefetch(t)
-
-    def _feed_motor_outputs(self, controller: Controller, t_s: float) -> None:
-        """The periods the motor outputs cover now, to the flight law's identifier."""
-        flight = controller if controller is self._flight_controller else None
-        try:
-            if self.motor_feed.feed(flight, t_s):
-                self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
-        except Exception as exc:  # reported through the identifier failsafe
-            self._controller_error = f"motor-output identification: {exc}"
-            self.motor_feed.stop()
 
     def _report_identification(self, t_s: float, controller: Controller) -> None:
         """The identifier's estimate, confidence and health to the ground station
@@ -536,47 +480,23 @@ class FlightRuntime:
             self._say(text)
             self.link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
 
-    def _control(
-        self, controller: Controller, state: VehicleState, ref: TrajectoryPoint
-    ) -> tuple[ControlOutput, ParameterEstimate] | None:
-        """One update; None when the law raised or gave a non-finite command."""
-        try:
-            out = controller.update(state, ref)
-            est = controller.estimate()
-        except Exception as exc:  # a failing control law must not stop the setpoints
-            self._controller_error = f"{type(exc).__name__}: {exc}"
-            return None
-        if not output_is_finite(out):
-            self._controller_error = "non-finite command"
-            return None
-        return out, est
-
-    def _controller_estimate(self) -> ParameterEstimate | None:
-        if self._flight_controller is None:
-            return self._identified
-        # The identifier's own estimate (it may not be adopted by the law yet)
-        est = self._flight_controller.identified()
-        return est if estimate_is_finite(est) else self._identified
-
     def _identification_failsafe(
         self, state: VehicleState, step: tuple[ControlOutput, ParameterEstimate] | None
     ) -> bool:
         """Swap to the nominal controller and hold; False when there is nothing to swap to."""
-        if self._controller is not self._flight_controller or self._flight_controller is None:
-            self._vehicle_land(
-                "controller failure", f"{self.phase.value} controller: {self._controller_error}"
-            )
+        laws = self.laws
+        if laws.current is not laws.flight or laws.flight is None:
+            self._vehicle_land("controller failure", f"{self.phase.value} controller: {laws.error}")
             return False
         if step is None:
-            kind, detail = "controller failure", self._controller_error
+            kind, detail = "controller failure", laws.error
         elif not estimate_is_finite(step[1]):
             kind, detail = "NaN estimate", "the identifier's estimate is not finite"
         else:
             kind, detail = "identifier unhealthy", "the identifier froze itself (diverging)"
-            self._identified = step[1]
+            laws.identified = step[1]
         self._event(kind, detail, "identification stopped; nominal parameters; hold then land")
-        self._controller = self.factory(self.nominal, False)
-        self._flight_controller = None
+        laws.fall_back_to_nominal()
         self.report.extra["identifier_healthy"] = False
         self._start_hold(state.t_s)
         return True
@@ -632,7 +552,7 @@ class FlightRuntime:
                 if self.motor_feed.watching:
                     flight = self.motor_feed.decide()
                     if flight is not None:
-                        self._prebuilt["flight"] = flight
+                        self.laws.prebuilt_flight_law(flight)
                 self._set_phase(Phase.OFFBOARD)
                 self._advance_commands()
         elif self.phase is Phase.ARMING and self._arm_accepted:
@@ -704,7 +624,7 @@ class FlightRuntime:
             )
             self._pending_event = "interrupted: land and disarm"
             if self.phase is Phase.TRAJECTORY:
-                self._identified = self._controller_estimate()
+                self.laws.identified = self.laws.estimate()
             self._start_landing(self._last_state.t_s)
         elif self.phase is Phase.ARMING:
             # Arming may already be accepted: disarm rather than leave it spinning.
@@ -783,7 +703,7 @@ class FlightRuntime:
         self._say(f"vehicle {vehicle.system_id}/{vehicle.component_id} found")
         if not self._choose_profile(vehicle.autopilot):
             return
-        self._prebuild_controllers()
+        self.laws.prebuild()
         if self._freeze_gc:
             gc.collect()
             gc.freeze()
@@ -848,7 +768,7 @@ class FlightRuntime:
         rep.missed_ticks = self._scheduler.missed_ticks
         self.profiling.fill(rep)
         self.tracking.fill(rep, 1.0 / self.config.rate_hz)
-        rep.identified = self._identified
+        rep.identified = self.laws.identified
         self.motor_feed.fill(rep)
         s = self.link.stats
         rep.link = {
