@@ -58,7 +58,10 @@ out 2.7 % wrong with the sensors' noise on, 0.23 % with ideal sensors, against 0
 PWM at 50 Hz. A speed at t answers the commands before t through the lag, and omega^2
 follows the commanded omega^2 through it to first order, so for rpm the fit takes the
 inputs through the nominal lag, x_lag(t_k) = a x_lag(t_k-1) + (1 - a) x(t_k-1) with
-a = exp(-dt / time_constant_s): racer5's 2.7 % became 0.18 %.
+a = exp(-dt / time_constant_s): racer5's 2.7 % became 0.18 %. What is left on the paper
+vehicle is ESC_STATUS's whole rpm: with its yaw coefficient k1/k2 = 5 m the rounding is
+white yaw-torque noise in the identifier's band (ideal sensors, 50 Hz: 0.53 % with it,
+0.03 % without).
 """
 
 from __future__ import annotations
