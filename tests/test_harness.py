@@ -59,18 +59,25 @@ def test_attitude_path_without_motor_outputs_identifies_the_mass_only():
     assert s["identification_error_pct"]["principal_max"] == pytest.approx(20.0, rel=1e-6)
 
 
-@pytest.mark.parametrize(("kind", "rate_hz"), [("pwm", 250.0), ("rpm", 50.0)])
-def test_attitude_path_identifies_the_inertia_from_late_motor_outputs(kind, rate_hz):
+# rpm at 50 Hz: the periods between reports feed the inertia once the inter-sample fit is
+# ready (0.9 s of reports), so it is judged after the first eight, on the 50 Hz target
+@pytest.mark.parametrize(
+    ("kind", "rate_hz", "duration_s", "principal_pct"),
+    [("pwm", 250.0, 5.0, 3.0), ("rpm", 50.0, 9.1, 2.0)],
+)
+def test_attitude_path_identifies_the_inertia_from_late_motor_outputs(
+    kind, rate_hz, duration_s, principal_pct
+):
     cfg = FlightConfig(
         output="attitude", motor_outputs=kind, motor_output_rate_hz=rate_hz,
-        motor_output_latency_s=0.015, duration_s=5.0, param_error=0.3,
+        motor_output_latency_s=0.015, duration_s=duration_s, param_error=0.3,
         turbulence="light", seed=3,
     )  # fmt: skip
     s = run_flight(cfg).summary
     assert s["rms_position_error_m"] < 0.05
     assert s["identification_error_pct"]["mass"] < 1.0
     # from 30 % wrong: the moments come from the reported outputs, paired with the states
-    assert s["identification_error_pct"]["principal_max"] < 3.0
+    assert s["identification_error_pct"]["principal_max"] < principal_pct
 
 
 def test_state_feedback_flies_the_eight():
