@@ -36,9 +36,10 @@ MOTOR_OUTPUT_STALE_S = 1.0
 
 FAST_MOTOR_OUTPUT_RATE_HZ = 45.0
 """PWM outputs this fast (a 50 Hz stream measures a little under 50) are preferred to rotor
-speeds: the lag model on the commands, with the periods between reports reconstructed from
-the rate loop's inputs (:class:`companion.motor_outputs.InterSampleFit`), beats measured
-speeds (docs/companion.md: at 50 Hz PWM 0.17 % principal against rpm 1.1 % over loopback)."""
+speeds: with the periods between reports reconstructed from the rate loop's inputs
+(:class:`companion.motor_outputs.InterSampleFit`) both meet the targets at 50 Hz, but the
+speeds' whole rpm cost the paper vehicle (k1/k2 = 5 m) up to 1.2 % on a principal moment
+against PWM's 0.3 % (docs/companion.md, the attitude-path benchmark)."""
 
 
 def choose_motor_outputs(rates_hz: dict[str, float]) -> tuple[str, str] | None:
