@@ -2,7 +2,6 @@
 
 import math
 import os
-import threading
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -11,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from link_peer import FakeClock, connected, link_to, recv_type, vehicle_heartbeat
 from pymavlink import mavutil
 
 from companion import frames, wire
@@ -19,15 +19,9 @@ from companion.link import (
     ARDUPILOT_PROFILE,
     COMPANION_COMPONENT_ID,
     PX4_PROFILE,
-    CommandDeniedError,
-    CommandFailedError,
-    CommandTimeoutError,
-    CommandUnsupportedError,
     ConnectError,
     Link,
     LinkError,
-    ParamMismatchError,
-    ParamTimeoutError,
     TelemetryAssembler,
     UnknownAutopilotError,
     VehicleInfo,
@@ -45,42 +39,6 @@ from companion.link import (
 from companion.signing import LinkSigning
 
 mavlink = mavutil.mavlink
-
-
-class FakeClock:
-    """A clock the test moves by hand."""
-
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-def _link(peer, **kwargs) -> Link:
-    port = peer.port.getsockname()[1]
-    return Link(f"udpout:127.0.0.1:{port}", **kwargs)
-
-
-def _recv(conn, mtype, timeout=2.0):
-    msg = conn.recv_match(type=mtype, blocking=True, timeout=timeout)
-    assert msg is not None, f"no {mtype}"
-    return msg
-
-
-def _vehicle_heartbeat(conn, custom_mode=0, base_mode=0):
-    conn.mav.heartbeat_send(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode, custom_mode, 3
-    )
-
-
-def _connected(peer, **kwargs) -> Link:
-    link = _link(peer, **kwargs)
-    link.send_heartbeat()
-    _recv(peer, "HEARTBEAT")
-    _vehicle_heartbeat(peer)
-    link.wait_vehicle(2.0)
-    return link
 
 
 def test_state_from_mavlink_converts_ned_frd_to_nwu_flu():
@@ -115,9 +73,9 @@ def test_assembler_rejects_non_finite_fields_and_far_apart_stamps():
 
 def test_heartbeat_says_onboard_controller_from_component_191_once_a_second(peer):
     clock = FakeClock()
-    link = _link(peer, clock=clock)
+    link = link_to(peer, clock=clock)
     link.service()
-    hb = _recv(peer, "HEARTBEAT")
+    hb = recv_type(peer, "HEARTBEAT")
     assert hb.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_INVALID
     assert hb.get_srcComponent() == COMPANION_COMPONENT_ID == 191
@@ -126,19 +84,19 @@ def test_heartbeat_says_onboard_controller_from_component_191_once_a_second(peer
     assert peer.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2) is None
     clock.t += 0.5
     link.service()
-    _recv(peer, "HEARTBEAT")
+    recv_type(peer, "HEARTBEAT")
     link.close()
 
 
 def test_wait_vehicle_ignores_ground_stations_and_other_companions(peer):
-    link = _link(peer)
+    link = link_to(peer)
     link.send_heartbeat()
-    _recv(peer, "HEARTBEAT")
+    recv_type(peer, "HEARTBEAT")
     peer.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4)
     peer.mav.heartbeat_send(
         mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4
     )
-    _vehicle_heartbeat(peer, custom_mode=6 << 16, base_mode=1 | 128)
+    vehicle_heartbeat(peer, custom_mode=6 << 16, base_mode=1 | 128)
     vehicle = link.wait_vehicle(2.0)
     assert (vehicle.system_id, vehicle.component_id) == (1, 1)
     assert vehicle.offboard and vehicle.armed
@@ -147,99 +105,14 @@ def test_wait_vehicle_ignores_ground_stations_and_other_companions(peer):
 
 
 def test_no_vehicle_is_a_typed_error_after_the_timeout(peer):
-    link = _link(peer)
+    link = link_to(peer)
     with pytest.raises(VehicleNotFoundError, match="no vehicle heartbeat"):
         link.wait_vehicle(0.2)
     link.close()
 
 
-def test_accepted_command_settles_and_unused_params_travel_as_nan(peer):
-    link = _connected(peer)
-    pending = link.start_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
-    cmd = _recv(peer, "COMMAND_LONG")
-    assert cmd.command == 400 and cmd.param1 == 1 and math.isnan(cmd.param2)
-    assert (cmd.target_system, cmd.target_component) == (1, 1)
-    peer.mav.command_ack_send(400, mavlink.MAV_RESULT_ACCEPTED, 0, 0, 1, 191)
-    while pending.pending:
-        link.recv(0.1)
-    assert pending.accepted
-    link.close()
-
-
-@pytest.mark.parametrize(
-    ("result", "error"),
-    [
-        (mavlink.MAV_RESULT_DENIED, CommandDeniedError),
-        (mavlink.MAV_RESULT_UNSUPPORTED, CommandUnsupportedError),
-        (mavlink.MAV_RESULT_FAILED, CommandFailedError),
-        (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, CommandFailedError),
-    ],
-)
-def test_refusals_raise_typed_errors_from_command_long(peer, result, error):
-    link = _connected(peer)
-
-    def answer():
-        cmd = _recv(peer, "COMMAND_LONG")
-        peer.mav.command_ack_send(cmd.command, result, 0, 0, 1, 191)
-
-    thread = threading.Thread(target=answer)
-    thread.start()
-    with pytest.raises(error, match="DO_SET_MODE refused"):
-        link.command_long(mavlink.MAV_CMD_DO_SET_MODE, (1, 6, 0), timeout_s=2.0)
-    thread.join()
-    link.close()
-
-
-def test_unanswered_command_is_resent_with_rising_confirmation_then_times_out(peer):
-    clock = FakeClock()
-    link = _connected(peer, clock=clock)
-    pending = link.start_command(mavlink.MAV_CMD_DO_SET_MODE, (1, 6), timeout_s=0.5, retries=2)
-    confirmations = [_recv(peer, "COMMAND_LONG").confirmation]
-    for _ in range(2):
-        clock.t += 0.5
-        link.service()
-        confirmations.append(_recv(peer, "COMMAND_LONG").confirmation)
-    assert confirmations == [0, 1, 2] and pending.pending
-    clock.t += 0.5
-    link.service()
-    assert isinstance(pending.error, CommandTimeoutError)
-    assert "no acknowledgement after 3 sends" in str(pending.error)
-    assert link.stats.command_resends == 2
-    link.close()
-
-
-def test_in_progress_extends_the_wait(peer):
-    clock = FakeClock()
-    link = _connected(peer, clock=clock)
-    pending = link.start_command(mavlink.MAV_CMD_NAV_LAND, (), timeout_s=0.5, retries=0)
-    _recv(peer, "COMMAND_LONG")
-    clock.t += 0.4
-    peer.mav.command_ack_send(21, mavlink.MAV_RESULT_IN_PROGRESS, 50, 0, 1, 191)
-    while link.recv(0.2) is not None:
-        pass
-    clock.t += 0.4
-    link.service()
-    assert pending.pending  # 0.8 s after sending, but only 0.4 s after the progress report
-    peer.mav.command_ack_send(21, mavlink.MAV_RESULT_ACCEPTED, 0, 0, 1, 191)
-    while pending.pending and link.recv(0.2) is not None:
-        pass
-    assert pending.accepted
-    link.close()
-
-
-def test_ack_for_another_system_is_not_ours(peer):
-    link = _connected(peer)
-    pending = link.start_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
-    _recv(peer, "COMMAND_LONG")
-    peer.mav.command_ack_send(400, mavlink.MAV_RESULT_DENIED, 0, 0, 42, 191)
-    while link.recv(0.2) is not None:
-        pass
-    assert pending.pending
-    link.close()
-
-
 def test_telemetry_becomes_states_in_the_papers_frames(peer):
-    link = _connected(peer)
+    link = connected(peer)
     peer.mav.attitude_send(2000, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03)
     peer.mav.local_position_ned_send(2000, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3)
     states = []
@@ -256,12 +129,12 @@ def test_telemetry_becomes_states_in_the_papers_frames(peer):
 
 
 def test_attitude_setpoint_is_sent_as_frd_in_ned(peer):
-    link = _connected(peer)
+    link = connected(peer)
     euler_nwu_flu = np.array([0.1, 0.2, 0.3])
     link.send_attitude_target(
         1.5, frames.quat_from_euler(euler_nwu_flu), np.array([0.4, 0.5, 0.6]), 0.45
     )
-    msg = _recv(peer, "SET_ATTITUDE_TARGET")
+    msg = recv_type(peer, "SET_ATTITUDE_TARGET")
     assert msg.time_boot_ms == 1500 and (msg.target_system, msg.target_component) == (1, 1)
     euler_ned_frd = frames.euler_from_quat(np.array(msg.q))
     np.testing.assert_allclose(euler_ned_frd, [0.1, -0.2, -0.3], atol=1e-6)
@@ -273,22 +146,22 @@ def test_attitude_setpoint_is_sent_as_frd_in_ned(peer):
 
 
 def test_motor_setpoint_carries_px4_order_armed_mode_and_lockstep_flag(peer):
-    link = _connected(peer)
+    link = connected(peer)
     link.send_actuator_controls(2.0, np.array([0.1, 0.2, 1.3, -0.1]), armed=True, lockstep=True)
-    msg = _recv(peer, "HIL_ACTUATOR_CONTROLS")
+    msg = recv_type(peer, "HIL_ACTUATOR_CONTROLS")
     assert msg.time_usec == 2_000_000
     np.testing.assert_allclose(msg.controls[:4], [0.1, 0.2, 1.0, 0.0], atol=1e-6)
     assert all(c == 0 for c in msg.controls[4:])
     assert msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert msg.flags == mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
     link.send_actuator_controls(2.004, np.zeros(4), armed=False, lockstep=False)
-    msg = _recv(peer, "HIL_ACTUATOR_CONTROLS")
+    msg = recv_type(peer, "HIL_ACTUATOR_CONTROLS")
     assert msg.mode == 0 and msg.flags == 0
     link.close()
 
 
 def test_setpoints_need_a_vehicle_first(peer):
-    link = _link(peer)
+    link = link_to(peer)
     with pytest.raises(LinkError, match="no vehicle"):
         link.send_attitude_target(0.0, np.array([1.0, 0, 0, 0]), np.zeros(3), 0.0)
     link.close()
@@ -304,7 +177,7 @@ def test_an_unopenable_url_is_a_connect_error():
 def test_garbage_datagrams_never_raise_and_valid_traffic_still_flows(blobs):
     # A fresh peer per example: a udpin endpoint stops writing to anyone after a dead client.
     peer = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
-    link = _connected(peer)
+    link = connected(peer)
     for blob in blobs:
         peer.write(blob)
     # A v2 frame with a valid layout but an unknown message id and a bad checksum.
@@ -332,7 +205,7 @@ def _datagram(mav, t_ms, zeros=False):
 
 
 def _bare_link(peer, **kwargs):
-    link = _link(peer, **kwargs)
+    link = link_to(peer, **kwargs)
     link.vehicle = VehicleInfo(1, 1, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
     return link
 
@@ -411,7 +284,7 @@ def test_pump_logs_each_packet_of_a_datagram_with_one_stamp(peer, tmp_path):
     from companion.flightlog import FlightLog, read_tlog
 
     log = FlightLog(tmp_path / "f")
-    link = _connected(peer, log=log)
+    link = connected(peer, log=log)
     mav = peer.mav
     peer.write(_datagram(mav, 4000))
     for _ in range(50):
@@ -516,42 +389,6 @@ def test_angle_boost_is_a_warning_and_only_when_on_or_unread():
         preflight_verdict("NO_SUCH_PARAM", 0.0, 1.0)
 
 
-def test_param_read_asks_by_name_and_settles_on_its_own_param_value(peer):
-    link = _connected(peer)
-    pending = link.start_param_read("GUID_OPTIONS")
-    req = _recv(peer, "PARAM_REQUEST_READ")
-    assert req.param_id == "GUID_OPTIONS" and req.param_index == -1
-    assert (req.target_system, req.target_component) == (1, 1)
-    peer.mav.param_value_send(b"ATC_ANGLE_BOOST", 1.0, mavlink.MAV_PARAM_TYPE_INT32, 2, 0)
-    while link.recv(0.2) is not None:
-        pass
-    assert pending.pending  # another parameter's value
-    peer.mav.param_value_send(b"GUID_OPTIONS", 8.0, mavlink.MAV_PARAM_TYPE_INT32, 2, 1)
-    while pending.pending and link.recv(0.2) is not None:
-        pass
-    assert not pending.pending and pending.value == 8.0 and pending.error is None
-    assert link.params == {"ATC_ANGLE_BOOST": 1.0, "GUID_OPTIONS": 8.0}
-    link.close()
-
-
-def test_unanswered_param_read_is_resent_then_times_out(peer):
-    clock = FakeClock()
-    link = _connected(peer, clock=clock)
-    pending = link.start_param_read("GUID_OPTIONS", timeout_s=0.5, retries=1)
-    _recv(peer, "PARAM_REQUEST_READ")
-    clock.t += 0.5
-    link.service()
-    assert _recv(peer, "PARAM_REQUEST_READ").param_id == "GUID_OPTIONS" and pending.pending
-    clock.t += 0.5
-    link.service()
-    assert isinstance(pending.error, ParamTimeoutError) and pending.value is None
-    assert "no PARAM_VALUE after 2 sends" in str(pending.error)
-    assert pending.waited_s == 1.0
-    with pytest.raises(ValueError, match="1 to 16 characters"):
-        link.start_param_read("A_NAME_LONGER_THAN_16")
-    link.close()
-
-
 # ----- trust: the vehicle's address, system and component; signing ------------------------
 
 
@@ -572,7 +409,7 @@ def _telemetry(mav, t_ms):
 
 
 def test_once_bound_the_link_hears_only_the_vehicles_address(peer):
-    link = _connected(peer)
+    link = connected(peer)
     intruder = mavutil.mavlink_connection(
         f"udpout:127.0.0.1:{link.local_port}", source_system=1, source_component=1
     )
@@ -589,7 +426,7 @@ def test_once_bound_the_link_hears_only_the_vehicles_address(peer):
 
 
 def test_telemetry_from_another_component_of_the_vehicles_system_is_foreign(peer):
-    link = _connected(peer)
+    link = connected(peer)
     other = mavutil.mavlink.MAVLink(peer, srcSystem=1, srcComponent=42)
     assert _states_after(link, lambda: _telemetry(other, 5000), tries=5) == []
     assert link.stats.foreign >= 2
@@ -603,13 +440,13 @@ def test_a_listening_link_answers_only_the_vehicle_once_bound():
     try:
         stranger.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         link.recv(0.5)
-        _vehicle_heartbeat(vehicle)
+        vehicle_heartbeat(vehicle)
         link.wait_vehicle(2.0)
         # Before the vehicle was found the stranger was heard and answered too.
         while stranger.recv_match(blocking=True, timeout=0.1) is not None:
             pass
         link.send_heartbeat()
-        assert _recv(vehicle, "HEARTBEAT").type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+        assert recv_type(vehicle, "HEARTBEAT").type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
         assert stranger.recv_match(type="HEARTBEAT", blocking=True, timeout=0.3) is None
     finally:
         vehicle.close()
@@ -625,12 +462,12 @@ def _signed(conn, secret):
 def test_a_signed_link_takes_only_frames_signed_with_its_key(peer):
     secret, wrong = bytes(range(32)), bytes(32)
     signing = LinkSigning(secret)
-    link = _link(peer, signing=signing)
+    link = link_to(peer, signing=signing)
     _signed(peer, secret)
     link.send_heartbeat()
-    hb = _recv(peer, "HEARTBEAT")
+    hb = recv_type(peer, "HEARTBEAT")
     assert hb.get_header().incompat_flags & 1  # the companion signs what it sends
-    _vehicle_heartbeat(peer)
+    vehicle_heartbeat(peer)
     link.wait_vehicle(2.0)
     assert len(_states_after(link, lambda: _telemetry(peer.mav, 2000))) == 1
     unsigned = mavutil.mavlink.MAVLink(peer, srcSystem=1, srcComponent=1)
@@ -644,7 +481,7 @@ def test_a_signed_link_takes_only_frames_signed_with_its_key(peer):
 
 
 def test_motor_output_reports_arrive_stamped_on_the_vehicle_clock(peer):
-    link = _connected(peer)
+    link = connected(peer)
     peer.mav.actuator_output_status_send(
         1_234_000, 4, [1500.0, 1510.0, 1520.0, 1530.0] + [0.0] * 28
     )
@@ -689,30 +526,8 @@ def test_esc_status_frames_round_trip(time_usec, rpm, seq):
     assert esc_status_from_frame(other) is None  # ESCs 5-8
 
 
-@pytest.mark.parametrize(("kept", "ok"), [(0.12, True), (0.5, False)])
-def test_a_parameter_set_is_read_back_and_a_kept_other_value_is_an_error(peer, kept, ok):
-    link = _connected(peer)
-    got = []
-
-    def answer():
-        msg = _recv(peer, "PARAM_SET")
-        got.append((msg.param_id, msg.param_value, msg.param_type))
-        peer.mav.param_value_send(msg.param_id.encode(), kept, msg.param_type, 1, 0)
-
-    thread = threading.Thread(target=answer)
-    thread.start()
-    if ok:
-        assert link.set_param("MC_ROLLRATE_P", 0.12, timeout_s=2.0) == pytest.approx(0.12)
-    else:
-        with pytest.raises(ParamMismatchError, match=r"reads back 0\.5"):
-            link.set_param("MC_ROLLRATE_P", 0.12, timeout_s=2.0)
-    thread.join()
-    assert got == [("MC_ROLLRATE_P", pytest.approx(0.12), mavlink.MAV_PARAM_TYPE_REAL32)]
-    link.close()
-
-
 def test_the_attitude_target_echo_is_read_on_the_fast_path_as_pymavlink_reads_it(peer):
-    link = _connected(peer)
+    link = connected(peer)
     q = [0.9, 0.1, -0.2, 0.3]
     peer.mav.attitude_target_send(1234, 0, q, 0.1, 0.2, 0.3, 0.55)
     for _ in range(40):
