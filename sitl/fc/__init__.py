@@ -4,8 +4,8 @@ The package: :mod:`~sitl.fc.controller` (:class:`FlightController`, the mode mac
 :mod:`~sitl.fc.setpoints` (offboard setpoints checked and converted),
 :mod:`~sitl.fc.position` (position loop), :mod:`~sitl.fc.attitude` (attitude and rate
 loops), :mod:`~sitl.fc.mixer` (:class:`Allocator`), :mod:`~sitl.fc.modes` (modes, results,
-replies) and :mod:`~sitl.fc.params` (parameters); the public names are importable from
-``sitl.fc``.
+replies), :mod:`~sitl.fc.land_detector` (:class:`LandDetector`) and :mod:`~sitl.fc.params`
+(parameters and what PARAM_SET refuses); the public names are importable from ``sitl.fc``.
 
 Pure core. Nothing here touches a socket or a clock: every call takes the simulated time
 ``t_s`` and the sensor :class:`~sitl.sensors.Measurement`, and :meth:`FlightController.update`
@@ -65,7 +65,8 @@ from sitl.fc.attitude import (
     quat_from_thrust_yaw,
     yaw_of,
 )
-from sitl.fc.controller import LAND_DETECT_TIME_S, OFFBOARD_STREAM_MAX_GAP_S, FlightController
+from sitl.fc.controller import OFFBOARD_STREAM_MAX_GAP_S, FlightController
+from sitl.fc.land_detector import LAND_DETECT_TIME_S, LandDetector
 from sitl.fc.mixer import Allocator
 from sitl.fc.modes import (
     ACCEPTED,
@@ -138,6 +139,7 @@ __all__ = [
     "FlightController",
     "FlightControllerError",
     "FlightMode",
+    "LandDetector",
     "LandedState",
     "MainMode",
     "ParamSpec",

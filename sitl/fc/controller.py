@@ -26,6 +26,7 @@ from sitl.fc.attitude import (
     quat_from_thrust_yaw,
     yaw_of,
 )
+from sitl.fc.land_detector import LandDetector
 from sitl.fc.mixer import Allocator
 from sitl.fc.modes import (
     ACCEPTED,
@@ -45,7 +46,7 @@ from sitl.fc.modes import (
     Severity,
     StatusEvent,
 )
-from sitl.fc.params import FAILSAFE_PARAMS, PARAM_SPECS
+from sitl.fc.params import PARAM_SPECS, param_refusal
 from sitl.fc.position import PositionController
 from sitl.fc.setpoints import parse_attitude_setpoint, parse_motor_setpoint
 from sitl.sensors import FlatMeasurement
@@ -56,13 +57,6 @@ if TYPE_CHECKING:
 OFFBOARD_STREAM_MAX_GAP_S = 0.5
 """OFFBOARD needs setpoints at >= 2 Hz: the last two at most this far apart, the newest too."""
 
-LAND_DETECT_TIME_S = 0.5
-LAND_DETECT_VZ_M_S = 0.2
-LAND_DETECT_VXY_M_S = 1.0
-LAND_DETECT_THRUST_FRACTION = 0.8
-"""Landed needs the collective thrust below this fraction of hover (the ground carries the rest)."""
-TAKEOFF_DETECT_CLIMB_M = 0.15
-TAKEOFF_DETECT_VZ_M_S = 0.3
 TAKEOFF_REACHED_M = 0.15
 
 
@@ -92,15 +86,12 @@ class FlightController:
                 raise FlightControllerError(reply.reason)
 
         self.mode: FlightMode = POSCTL
-        self.landed_state = LandedState.ON_GROUND
+        self._land = LandDetector()
+        self._land_thrust = self._thrust_for_land_detector
         self.events: list[StatusEvent] = []
 
         self._last_t: float | None = None
         self._armed_at = 0.0
-        self._flew = False
-        self._landed_at = 0.0
-        self._land_candidate_since: float | None = None
-        self._ground_z = 0.0
         self._failsafe_since: float | None = None
 
         self._sp_kind = SetpointKind.NONE
@@ -133,22 +124,12 @@ class FlightController:
     # ------------------------------------------------------------ parameters
 
     def set_param(self, name: str, value: float) -> Reply:
-        """Set a parameter within its range (PARAM_SET); failsafe timeouts only down while armed."""
-        spec = PARAM_SPECS.get(name)
-        if spec is None:
-            return Reply(Result.DENIED, f"unknown parameter {name}")
-        value = float(value)
-        if not (math.isfinite(value) and spec.lo <= value <= spec.hi):
-            return Reply(
-                Result.DENIED, f"{name} must be in [{spec.lo:g}, {spec.hi:g}], got {value:g}"
-            )
-        if self.armed and name in FAILSAFE_PARAMS and value > self.params[name]:
-            return Reply(
-                Result.DENIED,
-                f"{name} cannot be raised while armed ({self.params[name]:g} -> {value:g}): "
-                "it would weaken a failsafe",
-            )
-        self.params[name] = value
+        """Set a parameter within its range (PARAM_SET); failsafe timeouts only down while
+        armed (:func:`sitl.fc.params.param_refusal`)."""
+        refusal = param_refusal(self.params, name, value, self.armed)
+        if refusal is not None:
+            return Reply(Result.DENIED, refusal)
+        self.params[name] = float(value)
         return ACCEPTED
 
     # ------------------------------------------------------------ status
@@ -167,9 +148,14 @@ class FlightController:
         return self._failsafe_since is not None
 
     @property
+    def landed_state(self) -> LandedState:
+        """ON_GROUND or IN_AIR, as the land detector says."""
+        return self._land.state
+
+    @property
     def extended_landed_state(self) -> LandedState:
         """EXTENDED_SYS_STATE's landed_state: take-off and landing phases included."""
-        if self.landed_state == LandedState.IN_AIR and self.armed:
+        if self._land.state == LandedState.IN_AIR and self.armed:
             if self.mode == LAND:
                 return LandedState.LANDING
             if self.mode == TAKEOFF:
@@ -220,8 +206,8 @@ class FlightController:
         """Begin armed, in the air, holding position (the plant is reset hovering)."""
         self.armed = True
         self._armed_at = t_s
-        self._flew = True
-        self.landed_state = LandedState.IN_AIR
+        self._land.flew = True
+        self._land.state = LandedState.IN_AIR
         self.mode = HOLD
         self._capture_pending = True
 
@@ -236,14 +222,14 @@ class FlightController:
                 return Reply(Result.DENIED, "Arming denied: in AUTO.LAND")
             self.armed = True
             self._armed_at = t_s
-            self._flew = self.landed_state != LandedState.ON_GROUND
+            self._land.flew = self._land.state != LandedState.ON_GROUND
             self._reset_integrators()
             self._capture_pending = True
             self._say(t_s, Severity.INFO, "Armed by external command")
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
-        if self.landed_state != LandedState.ON_GROUND and not force:
+        if self._land.state != LandedState.ON_GROUND and not force:
             return Reply(Result.DENIED, "Disarming denied: not landed")
         self._disarm(t_s, "Disarmed by external command")
         return ACCEPTED
@@ -251,8 +237,7 @@ class FlightController:
     def _disarm(self, t_s: float, why: str) -> None:
         self.armed = False
         self._failsafe_since = None
-        self.landed_state = LandedState.ON_GROUND
-        self._land_candidate_since = None
+        self._land.rest()
         self._reset_integrators()
         self._say(t_s, Severity.INFO, why)
 
@@ -356,8 +341,11 @@ class FlightController:
             self._check_failsafe_escalation(t_s)
         if self._capture_pending:
             self._capture(pos, meas)
-        self._update_landed(t_s, pos, vel)
-        if self.armed and self.landed_state == LandedState.ON_GROUND:
+        hover = self.params["MPC_THR_HOVER"]
+        if self._land.update(t_s, pos, vel, self.armed, hover, self._land_thrust):
+            self._reset_integrators()
+            self._say(t_s, Severity.INFO, "Landing detected")
+        if self.armed and self._land.state == LandedState.ON_GROUND:
             self._check_auto_disarm(t_s)
         if self.mode == TAKEOFF:
             self._check_takeoff_done(t_s, pos)
@@ -371,7 +359,7 @@ class FlightController:
             return
         self._enter_mode(t_s, HOLD, "Failsafe: offboard setpoints lost, Hold", Severity.WARNING)
         self._failsafe_since = (
-            t_s if (self.armed and self.landed_state == LandedState.IN_AIR) else None
+            t_s if (self.armed and self._land.state == LandedState.IN_AIR) else None
         )
 
     def _check_failsafe_escalation(self, t_s: float) -> None:
@@ -386,46 +374,20 @@ class FlightController:
         self._pos_target = list(pos)
         self._yaw_target = yaw_of(meas.quat_nwu_flu.tolist())
         if self.mode == TAKEOFF:
-            self._pos_target[2] = self._ground_z + self.params["MIS_TAKEOFF_ALT"]
+            self._pos_target[2] = self._land.ground_z + self.params["MIS_TAKEOFF_ALT"]
 
-    def _update_landed(self, t_s: float, pos: list[float], vel: list[float]) -> None:
-        if not self.armed:
-            self.landed_state = LandedState.ON_GROUND
-            self._ground_z = min(self._ground_z, pos[2]) if self._flew else pos[2]
-            return
-        hover = self.params["MPC_THR_HOVER"]
-        if self.landed_state == LandedState.ON_GROUND:
-            climbed = pos[2] - self._ground_z > TAKEOFF_DETECT_CLIMB_M
-            if climbed or vel[2] > TAKEOFF_DETECT_VZ_M_S:
-                self.landed_state = LandedState.IN_AIR
-                self._flew = True
-                self._land_candidate_since = None
-            return
-        quiet = (
-            abs(vel[2]) < LAND_DETECT_VZ_M_S
-            and math.hypot(vel[0], vel[1]) < LAND_DETECT_VXY_M_S
-            and (self.collective_thrust if self._thrust_demand is None else self._thrust_demand)
-            < LAND_DETECT_THRUST_FRACTION * hover
-        )
-        if not quiet:
-            self._land_candidate_since = None
-            return
-        if self._land_candidate_since is None:
-            self._land_candidate_since = t_s
-        elif t_s - self._land_candidate_since >= LAND_DETECT_TIME_S:
-            self.landed_state = LandedState.ON_GROUND
-            self._landed_at = t_s
-            self._ground_z = pos[2]
-            self._land_candidate_since = None
-            self._reset_integrators()
-            self._say(t_s, Severity.INFO, "Landing detected")
+    def _thrust_for_land_detector(self) -> float:
+        """The collective thrust the land detector judges: the demand, or on the motor path
+        (no demand) the collective of the motor command."""
+        return self.collective_thrust if self._thrust_demand is None else self._thrust_demand
 
     def _check_auto_disarm(self, t_s: float) -> None:
-        if not self.armed or self.landed_state != LandedState.ON_GROUND:
+        land = self._land
+        if not self.armed or land.state != LandedState.ON_GROUND:
             return
-        if self._flew:
+        if land.flew:
             delay = self.params["COM_DISARM_LAND"]
-            if delay > 0.0 and t_s - self._landed_at >= delay:
+            if delay > 0.0 and t_s - land.landed_at >= delay:
                 self._disarm(t_s, "Disarmed by landing")
         else:
             delay = self.params["COM_DISARM_PRFLT"]
@@ -435,7 +397,7 @@ class FlightController:
     def _check_takeoff_done(self, t_s: float, pos: list[float]) -> None:
         if (
             self.mode == TAKEOFF
-            and self.landed_state == LandedState.IN_AIR
+            and self._land.state == LandedState.IN_AIR
             and pos[2] >= self._pos_target[2] - TAKEOFF_REACHED_M
         ):
             self._enter_mode(t_s, HOLD, "Takeoff complete, Hold", Severity.INFO)
@@ -458,7 +420,7 @@ class FlightController:
     ) -> list[float]:
         if not self.armed:
             return self._idle()
-        landed = self.landed_state == LandedState.ON_GROUND
+        landed = self._land.state == LandedState.ON_GROUND
         if self.mode == OFFBOARD:
             if self._sp_kind == SetpointKind.MOTORS:
                 if t_s - self._sp_times[0] > self.params["COM_MOT_EXP_T"]:

@@ -57,3 +57,21 @@ PARAM_SPECS: dict[str, ParamSpec] = {
 
 FAILSAFE_PARAMS = frozenset({"COM_OF_LOSS_T", "COM_FAIL_ACT_T", "COM_MOT_EXP_T"})
 """Timeouts of the setpoint-loss failsafes: larger is looser, refused while armed."""
+
+
+def param_refusal(params: dict[str, float], name: str, value: float, armed: bool) -> str | None:
+    """Why PARAM_SET ``name`` to ``value`` is refused, or None: an unknown name, a value
+    outside its range, or a failsafe timeout raised while ``armed`` (``params`` the values
+    now)."""
+    spec = PARAM_SPECS.get(name)
+    if spec is None:
+        return f"unknown parameter {name}"
+    value = float(value)
+    if not (math.isfinite(value) and spec.lo <= value <= spec.hi):
+        return f"{name} must be in [{spec.lo:g}, {spec.hi:g}], got {value:g}"
+    if armed and name in FAILSAFE_PARAMS and value > params[name]:
+        return (
+            f"{name} cannot be raised while armed ({params[name]:g} -> {value:g}): "
+            "it would weaken a failsafe"
+        )
+    return None
