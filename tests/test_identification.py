@@ -175,6 +175,23 @@ def test_identifier_recovers_inertia_within_half_percent_on_each_family_member(v
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [4, 7])
+def test_hover_start_keeps_the_rotors_start_out_of_the_inertia(seed):
+    # x650 taken over hovering: its rotors spin at the truth's hover speeds and the lag model
+    # starts at the first command of a belief 30 % wrong (seed 4: rotation rows taken while
+    # the two converged put Iz 0.54 % off); the rotor momentum the vehicle had at the start
+    # was taken as a reaction torque impulse (seed 7: Iz 0.54 % off)
+    truth_path, nominal_path = family_paths("x650")
+    cfg = FlightConfig(
+        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
+        duration_s=FIRST_EIGHT_S, turbulence="light", seed=seed, start="hover",
+    )  # fmt: skip
+    s = run_flight(cfg).summary
+    assert s["healthy"]
+    assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 4])
 def test_identifier_recovers_inertia_within_half_percent_on_realistic_airframe(tmp_path, seed):
     s = _fly_realistic(tmp_path, REALISTIC, turbulence="light", seed=seed)

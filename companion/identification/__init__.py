@@ -57,7 +57,13 @@ nominal CoM should be within a few millimetres for the 0.5 % target.
 Both sides go through the same critically damped second-order low-pass filter
 H(s) = wf^2 / (s + wf)^2, so derivatives of measured rates and velocities are never taken
 raw: the filtered derivative s H(s) comes out of the filter's state. The equations are linear
-in Phi, so filtering both sides alike leaves Phi unchanged.
+in Phi, so filtering both sides alike leaves Phi unchanged. The filter starts from rest with
+the rates, the rotor momentum and the velocity taken relative to their values at the start,
+so the filtered equations hold from the first sample on (the rotor momentum a hovering
+vehicle already had, taken whole, was a reaction-torque impulse at the start: Iz 0.54 % off
+on an x650 seed). The rotation rows start later, when the lag model, which starts at the
+first command as if the rotors were there, has reached the rotors' speeds
+(``rotation_lag_settle_taus``), their channels from rest again then.
 
 RLS, eq (16)-(18) with forgetting lambda and P0 = p0 * E (eq 19; the paper's lambda = 0.95
 and P0 = 1e5 E are the defaults). Rows of the two blocks share no parameter, so P stays block

@@ -46,9 +46,18 @@ class IdentifierConfig:
             mean of A omega^2 along the lag). None: the nominal vehicle file's
             ``time_constant_s`` (the companion's bench-measured belief); 0: no lag model (the
             commanded wrench is taken as applied).
-        warmup_s: the regression starts this long after the first sample, once the lag
-            model (which starts at the first command, as if the rotors were already there)
-            has converged to the real rotors; about three motor time constants.
+        warmup_s: the regression starts this long after the first sample (the mass rows;
+            the rotation rows wait longer, ``rotation_lag_settle_taus``).
+        rotation_lag_settle_taus: the rotation rows start this many lag time constants
+            (``command_lag_s``) after the first sample, their filter channels from rest
+            then. The lag model starts at the first command, as if the rotors were already
+            there; a vehicle taken over in flight spins at other speeds (a belief 30 % wrong
+            commands speeds up to 15 % off the hover's), and the difference decays as
+            exp(-t / lag). In the rotation rows it is a torque error, on yaw mostly (the
+            rotors' reaction torque and the differential drag), which the first window,
+            excited by little more than the commands' jitter while hovering, took for
+            inertia and k1 error, and one eight did not undo (x650 from hover, seed 4: Iz
+            0.54 % off, 0.09 % with the wait). 0: no wait.
         horizontal_mass_rows: use the horizontal translational rows for M as well as the
             vertical one.
         identify_com_offset: identify the torques proportional to the thrust that the
@@ -85,6 +94,7 @@ class IdentifierConfig:
     max_rejections: int = 50
     command_lag_s: float | None = None
     warmup_s: float = 0.02
+    rotation_lag_settle_taus: float = 5.0
     horizontal_mass_rows: bool = True
     identify_com_offset: bool = True
     identify_yaw_coefficient: bool = True
@@ -117,5 +127,7 @@ class IdentifierConfig:
         gate = self.running_mass_min_excitation
         if not (math.isfinite(gate) and gate >= 0.0):
             raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
-        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0.0):
-            raise IdentificationError(f"warmup_s must be finite and >= 0, got {self.warmup_s}")
+        for name in ("warmup_s", "rotation_lag_settle_taus"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise IdentificationError(f"{name} must be finite and >= 0, got {value}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -64,10 +65,13 @@ class RegressionFilter:
             return
         self.advance_floats(dt_s, values.tolist())
 
-    def start_at_rest(self) -> None:
-        """Zero state: every channel is taken as 0 before the next sample (a switched-on
-        signal), instead of the default constant-history start."""
-        self._bufs[self._cur][:2] = 0.0
+    def start_at_rest(self, channels: Sequence[int] | None = None) -> None:
+        """Zero state: every channel (or only ``channels``) is taken as 0 before the next
+        sample (a switched-on signal), instead of the default constant-history start."""
+        if channels is None:
+            self._bufs[self._cur][:2] = 0.0
+        else:
+            self._bufs[self._cur][:2, list(channels)] = 0.0
         self._initialised = True
 
     def advance_floats(self, dt_s: float, u: list[float]) -> list[list[float]]:

@@ -40,6 +40,12 @@ _CH_ONE = 19
 _CH_THRUST = 20
 _CH_OMEGA_SQ = slice(21, 25)  # the period's mean omega_i^2 per motor
 _N_CH = 25
+_ROTATION_CHANNELS = (
+    *range(_CH_RATE.start, _CH_H + 1),
+    _CH_THRUST,
+    *range(_CH_OMEGA_SQ.start, _CH_OMEGA_SQ.stop),
+)
+"""The filter channels only the rotation rows read."""
 ROTATION_SETTLE_FILTER_TAUS = 6.0
 """After a period whose torques are not known the rotation rows wait this many time
 constants 1/wf of the regression filter (its impulse response t wf^2 exp(-wf t) is then
@@ -145,6 +151,9 @@ class Identifier:
         self._prev_state: list[float] | None = None
         self._offsets: tuple[float, ...] | None = None
         self._rotation_from = -math.inf
+        self._rotation_start = math.inf
+        """When the rotation rows' filter channels restart from rest (once, after the lag
+        model's settling)."""
         self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
@@ -349,13 +358,19 @@ class Identifier:
         cfg = self.config
         t = float(t_s)
         if not rotation_known:
-            self._rotation_from = t + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
+            settled = t + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
+            self._rotation_from = max(self._rotation_from, settled)
         last_t = self._last_t
         if last_t is None:
             dt = 0.0
             self._t0 = t
             self._mean_dt = 0.0
             self._next_rls_t = t + cfg.warmup_s + cfg.update_period_s
+            lag_settle = cfg.rotation_lag_settle_taus * self._lag
+            if lag_settle > 0.0:
+                # once the lag model's speeds have reached the rotors' (see the setting)
+                self._rotation_start = t + lag_settle
+                self._rotation_from = max(self._rotation_from, t + lag_settle)
         else:
             dt = t - last_t
             if not dt > 0.0:
@@ -401,6 +416,7 @@ class Identifier:
             else:
                 a = c1 = c2 = 1.0
             d0, d1, d2, d3 = w0[0] - o0, w0[1] - o1, w0[2] - o2, w0[3] - o3
+            h_start = self._im * (s0 * w0[0] + s1 * w0[1] + s2 * w0[2] + s3 * w0[3])
             self._omega_lag = (o0 + d0 * a, o1 + d1 * a, o2 + d2 * a, o3 + d3 * a)
             m0 = o0 * o0 + 2.0 * o0 * d0 * c1 + d0 * d0 * c2
             m1 = o1 * o1 + 2.0 * o1 * d1 * c1 + d1 * d1 * c2
@@ -421,7 +437,7 @@ class Identifier:
         else:
             u1, u2, u3 = (float(v) for v in torque_flu_n_m)
             u0 = float(thrust_n)
-            hz = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
+            hz = h_start = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
             m0, m1, m2, m3 = o0 * o0, o1 * o1, o2 * o2, o3 * o3
         # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
         pq, pr, qr, pp, qq, rr = p * q, p * r, q * r, p * p, q * q, r * r
@@ -433,13 +449,19 @@ class Identifier:
          vx_, vy_, vz_, r02_, r12_, r22_, fx_, fy_, fz_) = prev  # fmt: skip
         o = self._offsets
         if o is None:
-            # The filter starts from rest here with the rates and velocity taken relative to
-            # their values at the start of this period: then the filtered equations hold
-            # exactly from the first sample on (no guessed history), whatever the vehicle
-            # was doing. Only the derivatives of those channels are used, so the offsets
-            # change nothing else.
-            self._offsets = o = (p_, q_, r_, vx_, vy_, vz_)
+            # The filter starts from rest here with the rates, the rotor momentum and the
+            # velocity taken relative to their values at the start of this period: then the
+            # filtered equations hold exactly from the first sample on (no guessed history),
+            # whatever the vehicle was doing. Only the derivatives of those channels are
+            # used, so the offsets change nothing else.
+            self._offsets = o = (p_, q_, r_, vx_, vy_, vz_, h_start)
             self.filter.start_at_rest()
+        if self._rotation_start <= t - dt + 1e-9:
+            # the rotation rows' channels start again from rest, as above, at the start of
+            # this period: nothing of the lag model's settling is kept
+            self._offsets = o = (p_, q_, r_, o[3], o[4], o[5], h_start)
+            self.filter.start_at_rest(_ROTATION_CHANNELS)
+            self._rotation_start = math.inf
         # the command describes the period that ends now: take the state at its middle
         mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
         sample = [
@@ -447,7 +469,7 @@ class Identifier:
             0.5 * (pq + pq_), 0.5 * (pr + pr_), 0.5 * (qr + qr_),
             0.5 * (pp + pp_), 0.5 * (qq + qq_), 0.5 * (rr + rr_),
             u1 - mq * hz, u2 + mp * hz, u3,
-            hz,
+            hz - o[6],
             0.5 * (vx + vx_) - o[3], 0.5 * (vy + vy_) - o[4], 0.5 * (vz + vz_) - o[5],
             0.5 * (r02 + r02_) * u0 - 0.5 * (fx + fx_),
             0.5 * (r12 + r12_) * u0 - 0.5 * (fy + fy_),
