@@ -192,6 +192,20 @@ def test_hover_start_keeps_the_rotors_start_out_of_the_inertia(seed):
 
 
 @pytest.mark.slow
+def test_take_off_keeps_the_first_moments_on_the_wrong_belief_out_of_the_inertia():
+    # racer5: rotation rows from the flight law's first moments (the jitter of loop gains
+    # made for a belief 30 % wrong, the gyro's noise in both) put k1 5 % and Iz 1.7 % off
+    truth_path, nominal_path = family_paths("racer5")
+    cfg = FlightConfig(
+        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
+        duration_s=FIRST_EIGHT_S, turbulence="light", seed=5, start="takeoff",
+    )  # fmt: skip
+    s = run_flight(cfg).summary
+    assert s["healthy"]
+    assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 4])
 def test_identifier_recovers_inertia_within_half_percent_on_realistic_airframe(tmp_path, seed):
     s = _fly_realistic(tmp_path, REALISTIC, turbulence="light", seed=seed)

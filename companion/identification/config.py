@@ -58,6 +58,15 @@ class IdentifierConfig:
             excited by little more than the commands' jitter while hovering, took for
             inertia and k1 error, and one eight did not undo (x650 from hover, seed 4: Iz
             0.54 % off, 0.09 % with the wait). 0: no wait.
+        rotation_start_s: the rotation rows start no earlier than this after the first
+            sample (the later of the two; their channels from rest then). In its first
+            moments the law flies on the unidentified belief, with loop gains made for
+            an inertia 30 % wrong: on a small, agile vehicle the commands' jitter, driven by
+            the sensors' noise, was the first window's only excitation, and the gyro's noise
+            in the regressor reaches the commands through the rate feedback, so that window
+            took the correlation for a k1 error (racer5 from take-off, seeds 4, 5, 6, 9: k1
+            +4-6 % after the first window, Iz 0.9-1.7 % off after the eight; 0.08-0.31 % when
+            the rows start after 0.5 s). One RLS window (``update_period_s``) by default.
         horizontal_mass_rows: use the horizontal translational rows for M as well as the
             vertical one.
         identify_com_offset: identify the torques proportional to the thrust that the
@@ -95,6 +104,7 @@ class IdentifierConfig:
     command_lag_s: float | None = None
     warmup_s: float = 0.02
     rotation_lag_settle_taus: float = 5.0
+    rotation_start_s: float = 0.5
     horizontal_mass_rows: bool = True
     identify_com_offset: bool = True
     identify_yaw_coefficient: bool = True
@@ -127,7 +137,7 @@ class IdentifierConfig:
         gate = self.running_mass_min_excitation
         if not (math.isfinite(gate) and gate >= 0.0):
             raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
-        for name in ("warmup_s", "rotation_lag_settle_taus"):
+        for name in ("warmup_s", "rotation_lag_settle_taus", "rotation_start_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise IdentificationError(f"{name} must be finite and >= 0, got {value}")

@@ -366,11 +366,12 @@ class Identifier:
             self._t0 = t
             self._mean_dt = 0.0
             self._next_rls_t = t + cfg.warmup_s + cfg.update_period_s
-            lag_settle = cfg.rotation_lag_settle_taus * self._lag
-            if lag_settle > 0.0:
-                # once the lag model's speeds have reached the rotors' (see the setting)
-                self._rotation_start = t + lag_settle
-                self._rotation_from = max(self._rotation_from, t + lag_settle)
+            # once the lag model's speeds have reached the rotors' and the first moments on
+            # the unidentified belief are over (see the settings)
+            delay = max(cfg.rotation_lag_settle_taus * self._lag, cfg.rotation_start_s)
+            if delay > 0.0:
+                self._rotation_start = t + delay
+                self._rotation_from = max(self._rotation_from, t + delay)
         else:
             dt = t - last_t
             if not dt > 0.0:
