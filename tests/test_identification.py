@@ -192,6 +192,24 @@ def test_hover_start_keeps_the_rotors_start_out_of_the_inertia(seed):
 
 
 @pytest.mark.slow
+def test_a_com_offset_of_the_belief_leaves_the_inertia_unbiased(tmp_path):
+    # x650 believed with its CoM 8 mm forward of the truth's, taken over hovering, exact
+    # sensors: the belief's first commands are off the rotors' speeds motor by motor (the
+    # allocation about the wrong point), a roll/pitch transient the first window took for
+    # inertia before the rotation rows waited for the lag model (Iy 0.99 % off)
+    truth = load_vehicle(family_paths("x650")[0])
+    offset = (0.008, 0.0, 0.0)
+    truth_path, nominal_path = write_pair(tmp_path, truth, with_com_error(truth, offset))
+    cfg = FlightConfig(
+        truth_path=truth_path, nominal_path=nominal_path, param_error=0.3,
+        duration_s=FIRST_EIGHT_S, sensor_noise=False, start="hover",
+    )  # fmt: skip
+    s = run_flight(cfg).summary
+    assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
+    assert np.allclose(s["identified"]["com_offset_xy_flu_m"], offset[:2], atol=1e-4)
+
+
+@pytest.mark.slow
 def test_take_off_keeps_the_first_moments_on_the_wrong_belief_out_of_the_inertia():
     # racer5: rotation rows from the flight law's first moments (the jitter of loop gains
     # made for a belief 30 % wrong, the gyro's noise in both) put k1 5 % and Iz 1.7 % off

@@ -49,10 +49,11 @@ c U_rot = Gamma I, is not separable from the mass and the inertia (only the roto
 torque, known through their inertia, would tell, and it is far too small). It scales M and I
 alike, which the law does not mind (it flies on M and I against the same believed thrust),
 but the identified values carry it. A CoM offset of the nominal geometry is identified to
-about 1 % of itself, but the inertia identified in the same flight is biased by 0.1-0.3 %
-per mm of offset on the first eight with the sensors' noise on, more on longer flights
-(2.4 % after 20 s at 8 mm; 0.2 % without sensor noise), for a reason not found yet: the
-nominal CoM should be within a few millimetres for the 0.5 % target.
+a few hundredths of a millimetre, and leaves the inertia unbiased once the rotation rows
+wait for the lag model (below): the allocation about the wrong point makes the belief's
+first commands differ from the rotors' speeds motor by motor, a roll/pitch transient that
+the first window took for inertia (8 mm on the x450 and x650 from hover: 0.7-1.4 %, now
+0.04-0.10 %).
 
 Both sides go through the same critically damped second-order low-pass filter
 H(s) = wf^2 / (s + wf)^2, so derivatives of measured rates and velocities are never taken
@@ -61,9 +62,10 @@ in Phi, so filtering both sides alike leaves Phi unchanged. The filter starts fr
 the rates, the rotor momentum and the velocity taken relative to their values at the start,
 so the filtered equations hold from the first sample on (the rotor momentum a hovering
 vehicle already had, taken whole, was a reaction-torque impulse at the start: Iz 0.54 % off
-on an x650 seed). The rotation rows start later, when the lag model, which starts at the
-first command as if the rotors were there, has reached the rotors' speeds
-(``rotation_lag_settle_taus``), their channels from rest again then.
+on an x650 seed). The rotation rows start later, their channels from rest again then: when
+the lag model, which starts at the first command as if the rotors were there, has reached
+the rotors' speeds (``rotation_lag_settle_taus``), and not before the law's first moments on
+the unidentified belief are over (``rotation_start_s``; see both settings).
 
 RLS, eq (16)-(18) with forgetting lambda and P0 = p0 * E (eq 19; the paper's lambda = 0.95
 and P0 = 1e5 E are the defaults). Rows of the two blocks share no parameter, so P stays block

@@ -152,8 +152,8 @@ class Identifier:
         self._offsets: tuple[float, ...] | None = None
         self._rotation_from = -math.inf
         self._rotation_start = math.inf
-        """When the rotation rows' filter channels restart from rest (once, after the lag
-        model's settling)."""
+        """When the rotation rows' filter channels restart from rest (once: see
+        ``rotation_lag_settle_taus`` and ``rotation_start_s``)."""
         self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
