@@ -159,15 +159,19 @@ PAPER_SEVEN = IdentifierConfig(
 """The paper's seven parameters only."""
 
 
+def _fly_first_eight(truth_path, nominal_path, **flight):
+    """One eight flown from a belief 30 % wrong; the flight's summary."""
+    cfg = FlightConfig(
+        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
+        duration_s=FIRST_EIGHT_S, **flight,
+    )  # fmt: skip
+    return run_flight(cfg).summary
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("vehicle", FAMILY)
 def test_identifier_recovers_inertia_within_half_percent_on_each_family_member(vehicle):
-    truth_path, nominal_path = family_paths(vehicle)
-    cfg = FlightConfig(
-        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
-        duration_s=FIRST_EIGHT_S, turbulence="light", seed=1,
-    )  # fmt: skip
-    s = run_flight(cfg).summary
+    s = _fly_first_eight(*family_paths(vehicle), turbulence="light", seed=1)
     err = s["identification_error_pct"]
     assert s["healthy"]
     assert err["principal_max"] <= TARGET_PRINCIPAL_PCT
@@ -181,12 +185,7 @@ def test_hover_start_keeps_the_rotors_start_out_of_the_inertia(seed):
     # starts at the first command of a belief 30 % wrong (seed 4: rotation rows taken while
     # the two converged put Iz 0.54 % off); the rotor momentum the vehicle had at the start
     # was taken as a reaction torque impulse (seed 7: Iz 0.54 % off)
-    truth_path, nominal_path = family_paths("x650")
-    cfg = FlightConfig(
-        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
-        duration_s=FIRST_EIGHT_S, turbulence="light", seed=seed, start="hover",
-    )  # fmt: skip
-    s = run_flight(cfg).summary
+    s = _fly_first_eight(*family_paths("x650"), turbulence="light", seed=seed, start="hover")
     assert s["healthy"]
     assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
 
@@ -200,11 +199,7 @@ def test_a_com_offset_of_the_belief_leaves_the_inertia_unbiased(tmp_path):
     truth = load_vehicle(family_paths("x650")[0])
     offset = (0.008, 0.0, 0.0)
     truth_path, nominal_path = write_pair(tmp_path, truth, with_com_error(truth, offset))
-    cfg = FlightConfig(
-        truth_path=truth_path, nominal_path=nominal_path, param_error=0.3,
-        duration_s=FIRST_EIGHT_S, sensor_noise=False, start="hover",
-    )  # fmt: skip
-    s = run_flight(cfg).summary
+    s = _fly_first_eight(truth_path, nominal_path, sensor_noise=False, start="hover")
     assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
     assert np.allclose(s["identified"]["com_offset_xy_flu_m"], offset[:2], atol=1e-4)
 
@@ -213,12 +208,7 @@ def test_a_com_offset_of_the_belief_leaves_the_inertia_unbiased(tmp_path):
 def test_take_off_keeps_the_first_moments_on_the_wrong_belief_out_of_the_inertia():
     # racer5: rotation rows from the flight law's first moments (the jitter of loop gains
     # made for a belief 30 % wrong, the gyro's noise in both) put k1 5 % and Iz 1.7 % off
-    truth_path, nominal_path = family_paths("racer5")
-    cfg = FlightConfig(
-        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
-        duration_s=FIRST_EIGHT_S, turbulence="light", seed=5, start="takeoff",
-    )  # fmt: skip
-    s = run_flight(cfg).summary
+    s = _fly_first_eight(*family_paths("racer5"), turbulence="light", seed=5, start="takeoff")
     assert s["healthy"]
     assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
 
