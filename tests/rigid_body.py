@@ -10,8 +10,11 @@ from companion.identification import IdentifierConfig
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
-WRENCH_GIVEN = IdentifierConfig(motor_reaction_torque=False, command_lag_s=0.0)
-"""The identifier told the applied wrench itself (no rotors, no lag model)."""
+WRENCH_GIVEN = IdentifierConfig(
+    motor_reaction_torque=False, command_lag_s=0.0, rotation_start_s=0.0
+)
+"""The identifier told the applied wrench itself (no rotors, no lag model, no law flying on
+the belief: the rotation rows start at once)."""
 
 
 def multi_sine_torque_n_m(t_s: float) -> np.ndarray:
