@@ -40,6 +40,7 @@ CLIMB_DAMPING_PER_M_S = 0.2
 ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 ID_LOCAL_POSITION = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
+_ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 class BenchmarkError(RuntimeError):
@@ -101,11 +102,12 @@ def _cpu_s(pid: int) -> float | None:
 class Client:
     """A minimal, fast MAVLink client on a plain UDP socket."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, reply_timeout_s: float = REPLY_TIMEOUT_S) -> None:
         self.addr = ("127.0.0.1", port)
+        self.reply_timeout_s = reply_timeout_s
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(REPLY_TIMEOUT_S)
+        self.sock.settimeout(reply_timeout_s)
         self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.parser = mavlink.MAVLink(None)
 
@@ -121,7 +123,7 @@ class Client:
     def command(self, command: int, *params: float) -> int:
         p = list(params) + [0.0] * (7 - len(params))
         self.send(self.mav.command_long_encode(1, 1, command, 0, *p))
-        deadline = time.monotonic() + REPLY_TIMEOUT_S
+        deadline = time.monotonic() + self.reply_timeout_s
         while time.monotonic() < deadline:
             for msg_id, frame in _frames(self.recv()):
                 if msg_id == ID_ACK:
@@ -131,69 +133,79 @@ class Client:
         raise BenchmarkError(f"no COMMAND_ACK for {command}")
 
 
+def hover_commands() -> list[float]:
+    """The truth vehicle's normalised hover commands, one per motor."""
+    vehicle = load_vehicle(default_truth_path())
+    return normalized_motor_commands(vehicle, Plant(vehicle).hover_thrusts_n()).tolist()
+
+
+def arm_offboard(client: Client, hover: list[float]) -> None:
+    """Ask for the lock-step's telemetry at the control rate, arm and switch to OFFBOARD."""
+    client.send(client.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, 0))
+    interval_us = round(1e6 / CONTROL_RATE_HZ)
+    for msg_id in (ID_ATTITUDE, ID_LOCAL_POSITION):
+        if client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us) != 0:
+            raise BenchmarkError("SET_MESSAGE_INTERVAL refused")
+    frame = client.mav.hil_actuator_controls_encode(0, hover + [0.0] * 12, _ARMED_FLAG, 1)
+    for _ in range(3):  # the offboard handshake needs a setpoint stream first
+        client.send(frame)
+        time.sleep(0.01)
+    if client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != 0:
+        raise BenchmarkError("arming refused")
+    if client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) != 0:
+        raise BenchmarkError("OFFBOARD refused")
+
+
+def answer_periods(client: Client, steps: int, hover: list[float]) -> tuple[float, float]:
+    """Answer ``steps`` fresh ATTITUDE + LOCAL_POSITION_NED pairs with a hover setpoint each;
+    returns (simulated seconds, final altitude m)."""
+    z_ned = 0.0
+    vz_ned = 0.0
+    t_first_ms = t_last_ms = None
+    controls = hover + [0.0] * 12
+    # one message object, its controls list updated in place: no per-step allocation
+    setpoint = client.mav.hil_actuator_controls_encode(0, controls, _ARMED_FLAG, 1)
+    decode = client.parser.decode
+    for _ in range(steps):
+        # hover with a little altitude hold, so the flight stays a flight
+        k = 1.0 + ALTITUDE_GAIN_PER_M * (ALTITUDE_TARGET_M + z_ned) + CLIMB_DAMPING_PER_M_S * vz_ned
+        for i in range(4):
+            controls[i] = min(max(hover[i] * k, 0.0), 1.0)
+        client.send(setpoint)
+        got_att = got_pos = False
+        give_up = time.monotonic() + client.reply_timeout_s
+        while not (got_att and got_pos):
+            if time.monotonic() > give_up:
+                raise BenchmarkError("no fresh ATTITUDE + LOCAL_POSITION_NED pair")
+            for msg_id, frame in _frames(client.recv()):
+                if msg_id == ID_LOCAL_POSITION:
+                    pos = decode(bytearray(frame))
+                    z_ned, vz_ned = pos.z, pos.vz
+                    t_last_ms = pos.time_boot_ms
+                    if t_first_ms is None:
+                        t_first_ms = pos.time_boot_ms
+                    got_pos = True
+                elif msg_id == ID_ATTITUDE:
+                    got_att = True
+    assert t_first_ms is not None and t_last_ms is not None
+    return (t_last_ms - t_first_ms) / 1000.0 + 1.0 / CONTROL_RATE_HZ, -z_ned
+
+
 def run(seconds: float, seed: int) -> float:
     """Fly ``seconds`` of simulated time in lock-step; returns the real-time factor."""
-    vehicle = load_vehicle(default_truth_path())
-    hover = normalized_motor_commands(vehicle, Plant(vehicle).hover_thrusts_n()).tolist()
+    hover = hover_commands()
     proc, port = _start_sitl(seed)
     try:
         client = Client(port)
-        client.send(client.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, 0))
-        interval_us = round(1e6 / CONTROL_RATE_HZ)
-        for msg_id in (ID_ATTITUDE, ID_LOCAL_POSITION):
-            if client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us) != 0:
-                raise BenchmarkError("SET_MESSAGE_INTERVAL refused")
-        armed_flag = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        frame = client.mav.hil_actuator_controls_encode(0, hover + [0.0] * 12, armed_flag, 1)
-        for _ in range(3):  # the offboard handshake needs a setpoint stream first
-            client.send(frame)
-            time.sleep(0.01)
-        if client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != 0:
-            raise BenchmarkError("arming refused")
-        if client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) != 0:
-            raise BenchmarkError("OFFBOARD refused")
-
+        arm_offboard(client, hover)
         steps = round(seconds * CONTROL_RATE_HZ)
-        z_ned = 0.0
-        vz_ned = 0.0
-        t_first_ms = t_last_ms = None
         server_cpu0 = _cpu_s(proc.pid)
         client_cpu0 = time.process_time()
         wall0 = time.perf_counter()
-        controls = hover + [0.0] * 12
-        # one message object, its controls list updated in place: no per-step allocation
-        setpoint = client.mav.hil_actuator_controls_encode(0, controls, armed_flag, 1)
-        decode = client.parser.decode
-        for _ in range(steps):
-            # hover with a little altitude hold, so the flight stays a flight
-            k = (
-                1.0
-                + ALTITUDE_GAIN_PER_M * (ALTITUDE_TARGET_M + z_ned)
-                + CLIMB_DAMPING_PER_M_S * vz_ned
-            )
-            for i in range(4):
-                controls[i] = min(max(hover[i] * k, 0.0), 1.0)
-            client.send(setpoint)
-            got_att = got_pos = False
-            give_up = time.monotonic() + REPLY_TIMEOUT_S
-            while not (got_att and got_pos):
-                if time.monotonic() > give_up:
-                    raise BenchmarkError("no fresh ATTITUDE + LOCAL_POSITION_NED pair")
-                for msg_id, frame in _frames(client.recv()):
-                    if msg_id == ID_LOCAL_POSITION:
-                        pos = decode(bytearray(frame))
-                        z_ned, vz_ned = pos.z, pos.vz
-                        t_last_ms = pos.time_boot_ms
-                        if t_first_ms is None:
-                            t_first_ms = pos.time_boot_ms
-                        got_pos = True
-                    elif msg_id == ID_ATTITUDE:
-                        got_att = True
+        sim_s, altitude_m = answer_periods(client, steps, hover)
         wall = time.perf_counter() - wall0
         client_cpu = time.process_time() - client_cpu0
         server_cpu1 = _cpu_s(proc.pid)
-        assert t_first_ms is not None and t_last_ms is not None
-        sim_s = (t_last_ms - t_first_ms) / 1000.0 + 1.0 / CONTROL_RATE_HZ
         print(f"steps: {steps}, simulated {sim_s:.2f} s in {wall:.3f} s wall")
         print(f"per control period: {wall / steps * 1e6:.0f} us (client + server, round trip)")
         if server_cpu0 is not None and server_cpu1 is not None:
@@ -204,7 +216,7 @@ def run(seconds: float, seed: int) -> float:
                 f"so that companion fly can reach {TARGET_RTF:g}x) {verdict}"
             )
         print(f"client CPU per period: {client_cpu / steps * 1e6:.0f} us")
-        print(f"final altitude: {-z_ned:.2f} m (target {ALTITUDE_TARGET_M} m)")
+        print(f"final altitude: {altitude_m:.2f} m (target {ALTITUDE_TARGET_M} m)")
         return sim_s / wall
     finally:
         proc.terminate()

@@ -2,6 +2,7 @@
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from collections.abc import Callable
@@ -16,6 +17,8 @@ PERF = Path(__file__).resolve().parent.parent / "perf"
 SCRIPTS = sorted(
     p for p in PERF.glob("*.py") if not p.name.startswith("_") and p.name != "perf_chain.py"
 )
+SLOW_SMOKES = {"perf_compare"}
+"""Smoke runs that take more than a few seconds (perf_compare: two runs under callgrind)."""
 MUST_PRINT = {
     "perf_firmware": (
         "1 of 1 trials within 480..520 ms",
@@ -50,6 +53,11 @@ FIGURES: dict[str, list[tuple[str, Callable[[float], bool]]]] = {
         (rf"real-time factor: {NUMBER}x", lambda v: v > 0),
         (rf"the rest {NUMBER} us", lambda v: v > 0),
         (rf"rms error {NUMBER} mm", lambda v: 0 < v < 20),  # lock-step: deterministic flight
+    ],
+    "perf_compare": [
+        # this tree against itself: a deterministic workload counts the same instructions
+        (rf"(?m)^  controller\s+\S+ M\s+\S+ M\s+{NUMBER}", lambda v: abs(v - 1.0) <= 0.005),
+        (rf"worst instruction ratio: {NUMBER}", lambda v: abs(v - 1.0) <= 0.005),
     ],
     "perf_controller": [
         (rf"motor commands: max difference {NUMBER}", lambda v: v == 0),
@@ -112,8 +120,14 @@ def test_a_figure_is_parsed_from_the_printed_line():
     assert figure(rf"max difference {NUMBER}", "max difference 0.0e+00") == 0.0
 
 
-@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "script",
+    [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_SMOKES else p for p in SCRIPTS],
+    ids=lambda p: p.stem,
+)
 def test_benchmark_runs_in_smoke_mode(script):
+    if script.stem == "perf_compare" and shutil.which("valgrind") is None:
+        pytest.skip("perf_compare counts instructions under valgrind, which is not installed")
     proc = subprocess.run(
         [sys.executable, str(script), "--smoke"], capture_output=True, text=True, timeout=300
     )
