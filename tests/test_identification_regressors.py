@@ -3,6 +3,7 @@
 import numpy as np
 
 from companion.identification import is_physical_inertia, phi_from_parameters, rotation_regressor
+from companion.identification.regressors import RowMapGram, rotation_rows
 from companion.vehicle import default_nominal_path, load_vehicle
 
 NOMINAL = load_vehicle(default_nominal_path())
@@ -24,3 +25,30 @@ def test_physical_inertia_check():
     assert not is_physical_inertia(np.diag([0.01, 0.01, 0.03]))  # triangle inequality
     assert not is_physical_inertia(np.diag([0.01, -0.01, 0.015]))
     assert not is_physical_inertia(np.array([[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.015]]))
+
+
+def _row_map(alloc_flat: tuple[float, ...]) -> np.ndarray:
+    """rotation_rows as a matrix, the way the identifier builds it (rows linear in z)."""
+    basis = [rotation_rows(tuple(e), alloc_flat) for e in np.eye(18).tolist()]
+    return np.array(basis).T.reshape(3, 14, 18)
+
+
+def test_row_map_gram_equals_einsum_bit_for_bit():
+    rng = np.random.default_rng(5)
+    symmetric = (0.1, -0.1, 0.1, -0.1, 0.1, 0.1, -0.1, -0.1, 0.02, -0.02, 0.02, -0.02, 1e-5)
+    for alloc_flat in (tuple(rng.normal(size=13).tolist()), symmetric):
+        row_map = _row_map(alloc_flat)
+        gram = RowMapGram(row_map)
+        for _ in range(200):
+            z = rng.normal(size=(int(rng.integers(1, 60)), 18)) * rng.uniform(1e-4, 1e4, size=18)
+            s = z.T @ z
+            assert np.array_equal(gram(s), np.einsum("rij,jk,rlk->il", row_map, s, row_map))
+
+
+def test_row_map_gram_leaves_a_non_finite_window_to_einsum():
+    row_map = _row_map(tuple(np.random.default_rng(6).normal(size=13).tolist()))
+    s = np.eye(18)
+    s[3, 4] = np.inf
+    expected = np.einsum("rij,jk,rlk->il", row_map, s, row_map)
+    assert np.array_equal(RowMapGram(row_map)(s), expected, equal_nan=True)
+    assert np.isnan(expected).any()

@@ -18,6 +18,7 @@ from companion.identification.regressors import (
     _N_ROT_COLS,
     _N_Z,
     ACTUATION_NAMES,
+    RowMapGram,
     _is_physical_entries,
     inertia_from_phi,
     phi_from_parameters,
@@ -101,6 +102,7 @@ class Identifier:
         # rows r of [Gamma_rot | U] = _row_map[r] @ z (rotation_rows is linear in z)
         basis = [rotation_rows(tuple(e), self._alloc_flat) for e in np.eye(_N_Z).tolist()]
         self._row_map = np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
+        self._row_map_gram = RowMapGram(self._row_map)
         # the rotation block's columns of the full regression (inertia, then the actuation
         # parameters asked for) and the column of U after them
         extra = [
@@ -532,8 +534,7 @@ class Identifier:
         inertia's six columns, the seven actuation columns, U): sum over the three rows r of
         L_r (sum z z^T) L_r^T."""
         self._fold_rows()
-        m = self._row_map
-        return np.einsum("rij,jk,rlk->il", m, self._zz, m)
+        return self._row_map_gram(self._zz)
 
     def _rls_step(self) -> None:
         n = self._n

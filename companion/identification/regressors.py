@@ -112,3 +112,39 @@ def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[
         for row, act, u in zip(inertia_rows, actuation, (t1, t2, t3), strict=True)
         for v in (*row, *act, u)
     )
+
+
+class RowMapGram:
+    """sum over the rows r of L_r S L_r^T for a fixed row map L (3 x n x m) and any S (m x m),
+    equal bit for bit to ``np.einsum("rij,jk,rlk->il", L, S, L)`` at a fraction of its cost.
+
+    The identifier's row map (:func:`rotation_rows` as a matrix) is mostly zeros: of einsum's
+    products only about one in a hundred can be non-zero. Those are formed here as einsum
+    forms them, (L[r,i,j] S[j,k]) L[r,l,k], and summed per entry (i, l) from 0.0 in einsum's
+    order (j, then k, then r; ``np.bincount`` adds its weights in array order), so the
+    identification's arithmetic is unchanged; a zero product added to a sum does not change
+    it. A non-finite S (where 0 x inf would matter) is left to einsum.
+    """
+
+    def __init__(self, row_map: np.ndarray) -> None:
+        self._row_map = np.array(row_map, dtype=float)
+        _, n, m = self._row_map.shape
+        self._shape = (n, n)
+        # the non-zero products: pairs of non-zero entries (r, i, j), (r, i2, k) of one
+        # row, in einsum's order of summation for every entry (i, i2): by j, then k, then r
+        rows, cols, inner = np.nonzero(self._row_map)
+        a, b = (x.ravel() for x in np.nonzero(rows[:, None] == rows[None, :]))
+        r, i, j, i2, k = rows[a], cols[a], inner[a], cols[b], inner[b]
+        order = np.lexsort((i2, i, r, k, j))
+        r, i, j, i2, k = r[order], i[order], j[order], i2[order], k[order]
+        self._cells = i * n + i2
+        self._left = self._row_map[r, i, j]
+        self._s_index = j * m + k
+        self._right = self._row_map[r, i2, k]
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        if not np.isfinite(s).all():
+            return np.einsum("rij,jk,rlk->il", self._row_map, s, self._row_map)
+        terms = self._left * s.ravel()[self._s_index] * self._right
+        sums = np.bincount(self._cells, weights=terms, minlength=self._shape[0] * self._shape[1])
+        return sums.reshape(self._shape)
