@@ -107,25 +107,11 @@ class Callgrind:
 
 def _controller(size: str) -> Callable[[Measure], None]:
     """perf_controller's replay: the adaptive inverse dynamics updated on a flight's states."""
-    from companion.controllers import make_controller
-    from companion.state import VehicleState
-    from sitl.harness import FlightConfig, flight_nominal, flight_trajectory, run_flight
+    from perf_controller import recorded_flight
 
-    n = CONTROLLER_UPDATES[size]
-    cfg = FlightConfig(controller="inverse-dynamics", adaptive=True, param_error=0.3,
-                       turbulence="moderate", duration_s=n / CONTROL_RATE_HZ, record=True, seed=0)  # fmt: skip
-    series = run_flight(cfg).series
-    assert series is not None
-    traj = flight_trajectory(cfg)
-    nominal = flight_nominal(cfg)
-    states = [
-        VehicleState(float(t), pos, vel, eul, rate)
-        for t, pos, vel, eul, rate in zip(
-            series["t_s"], series["meas_pos_nwu_m"], series["meas_vel_nwu_m_s"],
-            series["meas_euler_rad"], series["meas_rate_flu_rad_s"], strict=True,
-        )
-    ]  # fmt: skip
-    refs = [traj.sample(s.t_s) for s in states]
+    from companion.controllers import make_controller
+
+    _, states, refs, nominal = recorded_flight(CONTROLLER_UPDATES[size])
 
     def run(measure: Measure) -> None:
         ctrl = make_controller("inverse-dynamics", nominal, adaptive=True)
@@ -207,7 +193,6 @@ def _lockstep(size: str) -> Callable[[Measure], None]:
 
 def lockstep_client(port: int, server_pid: int) -> None:
     """Arm, switch to OFFBOARD, answer LOCKSTEP_PERIODS telemetry pairs, stop the server."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from perf_sitl_lockstep import Client, answer_periods, arm_offboard, hover_commands
 
     client = Client(port, CLIENT_REPLY_TIMEOUT_S)

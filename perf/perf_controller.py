@@ -17,6 +17,7 @@ import os
 import statistics
 import sys
 import time
+from typing import TYPE_CHECKING
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -33,20 +34,24 @@ from sitl.harness import (  # noqa: E402
     run_flight,
 )
 
+if TYPE_CHECKING:
+    from companion.control import TrajectoryPoint
+    from companion.vehicle import Vehicle
+
 TARGET_US = 50.0
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--smoke", action="store_true", help="a very short run")
-    args = parser.parse_args()
-    n = 500 if args.smoke else 20000
+def recorded_flight(
+    n: int,
+) -> tuple[dict[str, np.ndarray], list[VehicleState], list[TrajectoryPoint], Vehicle]:
+    """A harness flight of ``n`` control periods (motor path, moderate turbulence, sensor
+    noise, nominal 30 % wrong), recorded: its series, the states the controller was given,
+    their references and the nominal belief (perf_compare's controller workload too)."""
     cfg = FlightConfig(controller="inverse-dynamics", adaptive=True, param_error=0.3,
                        turbulence="moderate", duration_s=n / 250.0, record=True, seed=0)  # fmt: skip
     series = run_flight(cfg).series
     assert series is not None
     traj = flight_trajectory(cfg)
-    nominal = flight_nominal(cfg)
     states = [
         VehicleState(float(t), pos, vel, eul, rate)
         for t, pos, vel, eul, rate in zip(
@@ -54,7 +59,15 @@ def main() -> int:
             series["meas_euler_rad"], series["meas_rate_flu_rad_s"], strict=True,
         )
     ]  # fmt: skip
-    refs = [traj.sample(s.t_s) for s in states]
+    return series, states, [traj.sample(s.t_s) for s in states], flight_nominal(cfg)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--smoke", action="store_true", help="a very short run")
+    args = parser.parse_args()
+    n = 500 if args.smoke else 20000
+    series, states, refs, nominal = recorded_flight(n)
     ctrl = make_controller("inverse-dynamics", nominal, adaptive=True)
     ident = ctrl.identifier
     times = []
