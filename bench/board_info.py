@@ -2,23 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 from bench import protocol as p
 from bench.errors import HandshakeError
 
 
 @dataclass(frozen=True)
-class BoardInfo:
-    """What the board said in VER."""
-
-    version: int
-    firmware: str
-    motors: int
-    sensors_per_motor: int
-    r_m_ohm: int
-    adc_max: int
-    fields: str
+class BoardInfo(p.Version):
+    """What the board said in VER, with where its sensors are."""
 
     @property
     def sensor_count(self) -> int:
@@ -43,12 +35,4 @@ def board_info_from_reply(reply: p.Message) -> BoardInfo:
         raise HandshakeError(
             f"board speaks protocol {reply.version}, this host {p.PROTOCOL_VERSION}"
         )
-    return BoardInfo(
-        reply.version,
-        reply.firmware,
-        reply.motors,
-        reply.sensors_per_motor,
-        reply.r_m_ohm,
-        reply.adc_max,
-        reply.fields,
-    )
+    return BoardInfo(**asdict(reply))
