@@ -119,7 +119,6 @@ from companion.link.transport import (
     UDP_MAX_DATAGRAM,
     Link,
     LinkStats,
-    url_problem,
 )
 from companion.link.vehicle_info import (
     VehicleInfo,
@@ -234,6 +233,5 @@ __all__ = [
     "result_name",
     "state_from_fields",
     "state_from_mavlink",
-    "url_problem",
     "x25_crc",
 ]

@@ -16,6 +16,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from companion import frames
+from companion.connect_url import ConnectUrlError, check_connect_url
 from companion.flightlog import FlightLog
 from companion.link.errors import (
     ConnectError,
@@ -98,30 +99,6 @@ _PARSE_ERRORS = (
 """What pymavlink raises on garbage; caught so bad input never stops the companion."""
 
 
-_LISTEN_SCHEMES = ("udpin", "tcpin")
-_NETWORK_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
-
-
-def url_problem(url: str) -> str | None:
-    """What is wrong with a network connection URL's port (``udpin:HOST:PORT`` and the
-    like: 1..65535, or 0 to listen on any free port), or None; other URLs (serial devices)
-    are left to the opening."""
-    scheme, sep, rest = url.partition(":")
-    if not sep or scheme not in _NETWORK_SCHEMES:
-        return None
-    _host, sep, port_text = rest.rpartition(":")
-    if not sep:
-        return "expected HOST:PORT after the scheme"
-    try:
-        port = int(port_text)
-    except ValueError:
-        return f"port {port_text!r} is not a number"
-    lowest = 0 if scheme in _LISTEN_SCHEMES else 1
-    if not lowest <= port <= MAX_PORT:
-        return f"port {port} outside {lowest}..{MAX_PORT}"
-    return None
-
-
 @dataclass
 class LinkStats:
     """Counters of the link, reported at the end of a flight."""
@@ -155,9 +132,10 @@ class Link:
     ) -> None:
         """Open ``url`` (any pymavlink connection string: udpin:, udpout:, tcp:, a serial
         device); :class:`ConnectError` when it cannot be opened."""
-        problem = url_problem(url)
-        if problem is not None:
-            raise ConnectError(f"cannot open {url!r}: {problem}")
+        try:
+            check_connect_url(url)
+        except ConnectUrlError as exc:
+            raise ConnectError(f"cannot open {exc}") from exc
         try:
             self._conn = mavutil.mavlink_connection(
                 url,
