@@ -21,11 +21,13 @@ hold and one eight) and ``takeoff`` (from the ground as ``companion fly`` flies:
 identifier also sees the climb, through the lowest, roughest air). ``--start`` picks one.
 
 The floors. The identifier models drag on the ground velocity (the wind is unknown to the
-companion), so the drag of the gusts is an unmodelled force. Its mean over the flight,
-projected on the mass regressor and weighted as the identifier's forgetting weights the data
-(:func:`gust_drag_floor`, computed from the truth: an evaluation, not something the
-companion could know), is the mass error the gusts alone leave a least-squares estimate on
-the same data; it is printed beside each seed's mass error. The inertia has no such floor
+companion), so the drag of the gusts is an unmodelled force. Its mean over the rows the
+identifier fits (from its regression's start: not the take-off's rest on the ground and
+climb to the hand-over, which it never sees), projected on the mass regressor and weighted
+as the identifier's forgetting weights the data (:func:`gust_drag_floor`, computed from the
+truth: an evaluation, not something the companion could know), is the mass error the gusts
+alone leave a least-squares estimate on the same data; it is printed beside each seed's mass
+error. The inertia has no such floor
 from the wind: the drag acts at the centre of mass (the plant's model, eq 8), so the gusts
 exert no moment and the rotation rows see the wind only through the motion it causes, which
 they model exactly; what limits the inertia is the sensors' noise and the excitation of one
@@ -156,7 +158,11 @@ def _verdict(ok: bool) -> str:
 
 
 def gust_drag_floor(
-    series: dict[str, np.ndarray], truth: Vehicle, forgetting: float, period_s: float
+    series: dict[str, np.ndarray],
+    truth: Vehicle,
+    forgetting: float,
+    period_s: float,
+    start_s: float,
 ) -> float:
     """Relative mass error the unmodelled gust drag alone gives a least-squares estimate.
 
@@ -164,21 +170,36 @@ def gust_drag_floor(
     of eq (8) on the ground velocity v; the plant's drag acts on the air-relative velocity
     v - w. The difference d = F_res(v - w) - F_res(v) (NWU, N) is a force the regression
     cannot explain, and the estimate it leaves is M + sum(r . d) / sum(|r|^2), r the mass
-    regressor (dv/dt + g e_z), with each sample weighted by ``forgetting`` per ``period_s``
-    of its age, as the RLS iterations weight it. Returns sum(r . d) / (M sum(|r|^2)).
+    regressor (dv/dt + g e_z). Returns sum(r . d) / (M sum(|r|^2)) over the rows the
+    identifier fits and weighted as it weights them: from ``start_s`` (its regression's
+    start, the summary's ``identification_start_s``) on, each row weighted by
+    ``forgetting`` per RLS iteration (every ``period_s`` from ``start_s``) that has run
+    since its window closed; the open window at the end counts in full.
+
+    The rows before ``start_s`` do not count: on the take-off start they are the rest on the
+    ground and the nominal law's climb to the hand-over (about 0.8 s), which no identifier
+    sees, and at rest the ground's contact force, not the gust drag, is what the regression
+    would not explain. Counting them (as this floor first did, over the whole series) put
+    the take-off floors 7-11 % below what the gusts leave on the identifier's own rows.
     """
     t = series["t_s"]
-    vel = series["vel_nwu_m_s"]
+    rows = t >= start_s - 1e-9
+    t = t[rows]
+    vel = series["vel_nwu_m_s"][rows]
     k = np.asarray(truth.drag_coefficient_n_s2_m2, dtype=float)
     d = np.array(
         [
             drag_force_nwu(k, euler, v - w) - drag_force_nwu(k, euler, v)
-            for euler, v, w in zip(series["euler_rad"], vel, series["wind_nwu_m_s"], strict=True)
+            for euler, v, w in zip(
+                series["euler_rad"][rows], vel, series["wind_nwu_m_s"][rows], strict=True
+            )
         ]
     )
     r = np.gradient(vel, t, axis=0)
     r[:, 2] += truth.gravity_m_s2
-    weight = forgetting ** np.floor((t[-1] - t) / period_s)
+    # the RLS window each row falls in (1 for the first), as the identifier closes them
+    window = np.maximum(np.ceil((t - start_s) / period_s - 1e-9), 1.0)
+    weight = forgetting ** (window[-1] - window)
     num = float(np.sum(weight * np.einsum("ni,ni->n", r, d)))
     den = float(np.sum(weight * np.einsum("ni,ni->n", r, r)))
     return num / (truth.mass_kg * den) if den > 0.0 else math.nan
@@ -195,7 +216,12 @@ def fly(case: Case) -> Outcome:
     result = run_flight(cfg)
     e = {k: v / 100 for k, v in result.summary["identification_error_pct"].items()}
     truth = load_vehicle(case.truth_path)
-    floor = abs(gust_drag_floor(result.series, truth, ident.forgetting, ident.update_period_s))
+    floor = abs(
+        gust_drag_floor(
+            result.series, truth, ident.forgetting, ident.update_period_s,
+            result.summary["identification_start_s"],
+        )
+    )  # fmt: skip
     com = result.summary["identified"].get("com_offset_xy_flu_m")
     return Outcome(
         case=case, mass=e["mass"], principal_max=e["principal_max"],

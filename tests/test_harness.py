@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from companion.takeoff import LIFTOFF_HEIGHT_M
 from companion.vehicle import (
     default_nominal_path,
     default_truth_path,
@@ -129,6 +130,10 @@ def test_takeoff_start_climbs_from_the_ground_and_judges_the_eight_only():
     t = series["t_s"]
     assert t[0] == pytest.approx(-s["takeoff_s"])
     assert series["pos_nwu_m"][0, 2] == pytest.approx(0.0, abs=1e-6)
+    # the identifier's rows start in the climb, clear of the ground (the floors count from it)
+    start = s["identification_start_s"]
+    assert -s["takeoff_s"] < start < 0.0
+    assert series["pos_nwu_m"][t >= start][0, 2] > LIFTOFF_HEIGHT_M
     # a belief 40 % light leaves the ground late, far below the climb's reference; the error
     # over the eight after the identified climb is millimetres
     climb_err = np.linalg.norm(series["pos_nwu_m"] - series["ref_pos_nwu_m"], axis=1)[t < 0]

@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bench.hil.build import missing_tools
@@ -157,6 +158,34 @@ def test_identification_benchmark_smoke_prints_each_error_beside_its_floor():
     # two seconds identify the mass to about the floor light gusts leave
     assert 0.0 <= floor < 1.0 and mass < 1.0
     assert "principal max" in line and "CoM offset" in line
+
+
+def test_gust_drag_floor_counts_the_identifiers_rows_weighted_as_it_weights_them():
+    sys.path.insert(0, str(PERF))
+    from perf_identification import gust_drag_floor
+
+    from companion.vehicle import default_truth_path, load_vehicle
+
+    truth = load_vehicle(default_truth_path())
+    lam, period_s, rate_hz = 0.9, 0.5, 250
+    t = np.arange(-250, 751) / rate_hz  # 1 s at rest on the ground, then 3 s of hover
+    wind = np.zeros((t.size, 3))
+    wind[t < 0.0, 2] = 2.0  # an updraft on the ground, where the identifier takes no row
+    last = t > 2.5  # the RLS window open at the end (from the regression's start at 0)
+    wind[last, 2] = -1.0
+    series = {"t_s": t, "vel_nwu_m_s": np.zeros((t.size, 3)), "euler_rad": np.zeros((t.size, 3)),
+              "wind_nwu_m_s": wind}  # fmt: skip
+    # at hover r = g e_z and the gust drag is k_z w^2 along z in the last window only, which
+    # counts in full; each earlier window of the regression once per iteration since
+    windows = np.ceil(np.maximum(t[t >= 0.0], 1e-9) / period_s)
+    weight = lam ** (windows.max() - windows)
+    k_z, g = truth.drag_coefficient_n_s2_m2[2], truth.gravity_m_s2
+    expected = k_z * int(last.sum()) / (truth.mass_kg * g * float(weight.sum()))
+    assert gust_drag_floor(series, truth, lam, period_s, 0.0) == pytest.approx(expected)
+    # the rest on the ground would change it: a floor over the whole series is not the
+    # identifier's
+    whole = gust_drag_floor(series, truth, lam, period_s, float(t[0]))
+    assert abs(whole - expected) > 0.5 * expected
 
 
 def test_identification_benchmark_refuses_an_unknown_vehicle():

@@ -9,6 +9,9 @@ from companion.errors import CompanionError
 
 PAPER_FORGETTING = 0.95
 PAPER_P0 = 1e5
+WARMUP_LAG_TAUS = 3.0
+"""The default warm-up in time constants of the lag model: its start error (the rotors
+taken at the first command) is down to exp(-3) = 5 % of itself."""
 
 
 class IdentificationError(CompanionError, ValueError):
@@ -48,7 +51,11 @@ class IdentifierConfig:
             commanded wrench is taken as applied).
         warmup_s: the regression starts this long after the first sample, once the lag
             model (which starts at the first command, as if the rotors were already there)
-            has converged to the real rotors; about three motor time constants.
+            has converged to the real rotors. None: :data:`WARMUP_LAG_TAUS` time constants
+            of the lag model (none without one). A fixed 0.02 s, one time constant of the
+            paper's motors, was a third of the x650's 55 ms: the rows of its first 0.1 s
+            carried up to 70 % of the start error, 0.05 % on the mass (hover start, still
+            air) and the x650's one moderate-turbulence miss of its gust floor.
         horizontal_mass_rows: use the horizontal translational rows for M as well as the
             vertical one.
         identify_com_offset: identify the torques proportional to the thrust that the
@@ -84,7 +91,7 @@ class IdentifierConfig:
     inertia_band: float = 4.0
     max_rejections: int = 50
     command_lag_s: float | None = None
-    warmup_s: float = 0.02
+    warmup_s: float | None = None
     horizontal_mass_rows: bool = True
     identify_com_offset: bool = True
     identify_yaw_coefficient: bool = True
@@ -117,5 +124,6 @@ class IdentifierConfig:
         gate = self.running_mass_min_excitation
         if not (math.isfinite(gate) and gate >= 0.0):
             raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
-        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0.0):
-            raise IdentificationError(f"warmup_s must be finite and >= 0, got {self.warmup_s}")
+        warmup = self.warmup_s
+        if warmup is not None and not (math.isfinite(warmup) and warmup >= 0.0):
+            raise IdentificationError(f"warmup_s must be finite and >= 0, got {warmup}")
