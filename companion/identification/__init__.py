@@ -96,6 +96,7 @@ from companion.identification.config import (
     PAPER_FORGETTING,
     PAPER_P0,
     WARMUP_LAG_TAUS,
+    WARMUP_MIN_S,
     IdentificationError,
     IdentifierConfig,
 )
@@ -119,6 +120,7 @@ __all__ = [
     "PARAMETER_NAMES",
     "ROTATION_SETTLE_FILTER_TAUS",
     "WARMUP_LAG_TAUS",
+    "WARMUP_MIN_S",
     "IdentificationError",
     "Identifier",
     "IdentifierConfig",

@@ -12,6 +12,9 @@ PAPER_P0 = 1e5
 WARMUP_LAG_TAUS = 3.0
 """The default warm-up in time constants of the lag model: its start error (the rotors
 taken at the first command) is down to exp(-3) = 5 % of itself."""
+WARMUP_MIN_S = 0.02
+"""The shortest default warm-up, s (the fixed one before the lag set it), also without a
+lag model."""
 
 
 class IdentificationError(CompanionError, ValueError):
@@ -52,7 +55,7 @@ class IdentifierConfig:
         warmup_s: the regression starts this long after the first sample, once the lag
             model (which starts at the first command, as if the rotors were already there)
             has converged to the real rotors. None: :data:`WARMUP_LAG_TAUS` time constants
-            of the lag model (none without one). A fixed 0.02 s, one time constant of the
+            of the lag model, at least :data:`WARMUP_MIN_S`. A fixed 0.02 s, one time constant of the
             paper's motors, was a third of the x650's 55 ms: the rows of its first 0.1 s
             carried up to 70 % of the start error, 0.05 % on the mass (hover start, still
             air) and the x650's one moderate-turbulence miss of its gust floor.

@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from companion.control import ParameterEstimate
-from companion.identification.config import WARMUP_LAG_TAUS, IdentifierConfig
+from companion.identification.config import WARMUP_LAG_TAUS, WARMUP_MIN_S, IdentifierConfig
 from companion.identification.filter import RegressionFilter
 from companion.identification.regressors import (
     _COLS_COM,
@@ -75,7 +75,9 @@ class Identifier:
         self._lag = float(
             nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
         )
-        self._warmup_s = WARMUP_LAG_TAUS * self._lag if cfg.warmup_s is None else cfg.warmup_s
+        self._warmup_s = (
+            max(WARMUP_MIN_S, WARMUP_LAG_TAUS * self._lag) if cfg.warmup_s is None else cfg.warmup_s
+        )
         pos = nominal.motor_positions_flu_m
         k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
         self._alloc = (
@@ -191,7 +193,8 @@ class Identifier:
     @property
     def warmup_s(self) -> float:
         """How long after its first sample the regression starts, s (the configured
-        ``warmup_s``, or :data:`WARMUP_LAG_TAUS` time constants of the lag model)."""
+        ``warmup_s``, or :data:`WARMUP_LAG_TAUS` time constants of the lag model, at least
+        :data:`WARMUP_MIN_S`)."""
         return self._warmup_s
 
     @property
