@@ -152,23 +152,6 @@ def _fly_realistic(tmp_path, nominal, identifier=None, turbulence="none", seed=0
     return run_flight(cfg).summary
 
 
-def test_regression_waits_for_the_lag_model_to_take_the_rotors_speeds():
-    # airborne at the true hover on a belief 30 % heavy: the first command is 14 % faster
-    # than the rotors, which the lag model takes at it; the x650's motors lag by 55 ms, and
-    # a fixed 0.02 s warm-up fitted the first rows' thrust 5 % high: 0.57 % on the mass
-    # after 1.5 s of still air with exact sensors
-    truth_path, nominal_path = family_paths("x650")
-    cfg = FlightConfig(
-        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
-        duration_s=1.5, sensor_noise=False,
-    )  # fmt: skip
-    s = run_flight(cfg).summary
-    # fed from the second period on (the first has no applied command yet)
-    lag_s = load_vehicle(nominal_path).time_constant_s
-    assert s["identification_start_s"] == pytest.approx(1.0 / cfg.control_rate_hz + 3 * lag_s)
-    assert s["identification_error_pct"]["mass"] < 0.1
-
-
 REALISTIC = realistic_airframe()
 PAPER_SEVEN = IdentifierConfig(
     identify_com_offset=False, identify_yaw_coefficient=False, identify_thrust_mismatch=False

@@ -95,8 +95,6 @@ guards); the public names are importable from ``companion.identification``.
 from companion.identification.config import (
     PAPER_FORGETTING,
     PAPER_P0,
-    WARMUP_LAG_TAUS,
-    WARMUP_MIN_S,
     IdentificationError,
     IdentifierConfig,
 )
@@ -119,8 +117,6 @@ __all__ = [
     "PAPER_P0",
     "PARAMETER_NAMES",
     "ROTATION_SETTLE_FILTER_TAUS",
-    "WARMUP_LAG_TAUS",
-    "WARMUP_MIN_S",
     "IdentificationError",
     "Identifier",
     "IdentifierConfig",

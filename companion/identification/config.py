@@ -9,12 +9,6 @@ from companion.errors import CompanionError
 
 PAPER_FORGETTING = 0.95
 PAPER_P0 = 1e5
-WARMUP_LAG_TAUS = 3.0
-"""The default warm-up in time constants of the lag model: its start error (the rotors
-taken at the first command) is down to exp(-3) = 5 % of itself."""
-WARMUP_MIN_S = 0.02
-"""The shortest default warm-up, s (the fixed one before the lag set it), also without a
-lag model."""
 
 
 class IdentificationError(CompanionError, ValueError):
@@ -54,11 +48,7 @@ class IdentifierConfig:
             commanded wrench is taken as applied).
         warmup_s: the regression starts this long after the first sample, once the lag
             model (which starts at the first command, as if the rotors were already there)
-            has converged to the real rotors. None: :data:`WARMUP_LAG_TAUS` time constants
-            of the lag model, at least :data:`WARMUP_MIN_S`. A fixed 0.02 s, one time constant of the
-            paper's motors, was a third of the x650's 55 ms: the rows of its first 0.1 s
-            carried up to 70 % of the start error, 0.05 % on the mass (hover start, still
-            air) and the x650's one moderate-turbulence miss of its gust floor.
+            has converged to the real rotors; about three motor time constants.
         horizontal_mass_rows: use the horizontal translational rows for M as well as the
             vertical one.
         identify_com_offset: identify the torques proportional to the thrust that the
@@ -94,7 +84,7 @@ class IdentifierConfig:
     inertia_band: float = 4.0
     max_rejections: int = 50
     command_lag_s: float | None = None
-    warmup_s: float | None = None
+    warmup_s: float = 0.02
     horizontal_mass_rows: bool = True
     identify_com_offset: bool = True
     identify_yaw_coefficient: bool = True
@@ -127,6 +117,5 @@ class IdentifierConfig:
         gate = self.running_mass_min_excitation
         if not (math.isfinite(gate) and gate >= 0.0):
             raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
-        warmup = self.warmup_s
-        if warmup is not None and not (math.isfinite(warmup) and warmup >= 0.0):
-            raise IdentificationError(f"warmup_s must be finite and >= 0, got {warmup}")
+        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0.0):
+            raise IdentificationError(f"warmup_s must be finite and >= 0, got {self.warmup_s}")

@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from companion.control import ParameterEstimate
-from companion.identification.config import WARMUP_LAG_TAUS, WARMUP_MIN_S, IdentifierConfig
+from companion.identification.config import IdentifierConfig
 from companion.identification.filter import RegressionFilter
 from companion.identification.regressors import (
     _COLS_COM,
@@ -74,9 +74,6 @@ class Identifier:
         self._spin = tuple(float(s) for s in nominal.spin_signs)
         self._lag = float(
             nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
-        )
-        self._warmup_s = (
-            max(WARMUP_MIN_S, WARMUP_LAG_TAUS * self._lag) if cfg.warmup_s is None else cfg.warmup_s
         )
         pos = nominal.motor_positions_flu_m
         k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
@@ -191,17 +188,11 @@ class Identifier:
         return inertia_from_phi(self._good)
 
     @property
-    def warmup_s(self) -> float:
-        """How long after its first sample the regression starts, s (the configured
-        ``warmup_s``, or :data:`WARMUP_LAG_TAUS` time constants of the lag model, at least
-        :data:`WARMUP_MIN_S`)."""
-        return self._warmup_s
-
-    @property
     def regression_start_s(self) -> float | None:
         """The time from which periods enter the regression, s on the samples' clock (the
-        first sample's time plus :attr:`warmup_s`); None before the first sample."""
-        return None if self._t0 is None else self._t0 + self._warmup_s
+        first sample's time plus ``warmup_s``; the RLS iterations run every
+        ``update_period_s`` from it); None before the first sample."""
+        return None if self._t0 is None else self._t0 + self.config.warmup_s
 
     @property
     def window_periods(self) -> int:
@@ -371,7 +362,7 @@ class Identifier:
             dt = 0.0
             self._t0 = t
             self._mean_dt = 0.0
-            self._next_rls_t = t + self._warmup_s + cfg.update_period_s
+            self._next_rls_t = t + cfg.warmup_s + cfg.update_period_s
         else:
             dt = t - last_t
             if not dt > 0.0:
@@ -443,7 +434,7 @@ class Identifier:
         pq, pr, qr, pp, qq, rr = p * q, p * r, q * r, p * p, q * q, r * r
         prev = self._prev_state
         self._prev_state = (p, q, r, pq, pr, qr, pp, qq, rr, vx, vy, vz, r02, r12, r22, fx, fy, fz)
-        if prev is None or t - self._t0 < self._warmup_s - 1e-9:
+        if prev is None or t - self._t0 < cfg.warmup_s - 1e-9:
             return False
         (p_, q_, r_, pq_, pr_, qr_, pp_, qq_, rr_,
          vx_, vy_, vz_, r02_, r12_, r22_, fx_, fy_, fz_) = prev  # fmt: skip
