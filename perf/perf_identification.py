@@ -163,6 +163,7 @@ def gust_drag_floor(
     forgetting: float,
     period_s: float,
     start_s: float,
+    rows_start_s: float | None = None,
 ) -> float:
     """Relative mass error the unmodelled gust drag alone gives a least-squares estimate.
 
@@ -171,19 +172,20 @@ def gust_drag_floor(
     v - w. The difference d = F_res(v - w) - F_res(v) (NWU, N) is a force the regression
     cannot explain, and the estimate it leaves is M + sum(r . d) / sum(|r|^2), r the mass
     regressor (dv/dt + g e_z). Returns sum(r . d) / (M sum(|r|^2)) over the rows the
-    identifier fits and weighted as it weights them: from ``start_s`` (its regression's
-    start, the summary's ``identification_start_s``) on, each row weighted by
-    ``forgetting`` per RLS iteration (every ``period_s`` from ``start_s``) that has run
-    since its window closed; the open window at the end counts in full.
+    identifier fits and weighted as it weights them: from ``rows_start_s`` (its mass rows'
+    start, the summary's ``mass_rows_start_s``; default ``start_s``) on, each row weighted
+    by ``forgetting`` per RLS iteration that has run since its window closed, the
+    iterations every ``period_s`` from ``start_s`` (the regression's start, the summary's
+    ``identification_start_s``); the open window at the end counts in full.
 
-    The rows before ``start_s`` do not count: on the take-off start they are the rest on the
-    ground and the nominal law's climb to the hand-over (about 0.8 s), which no identifier
-    sees, and at rest the ground's contact force, not the gust drag, is what the regression
-    would not explain. Counting them (as this floor first did, over the whole series) put
-    the take-off floors 7-11 % below what the gusts leave on the identifier's own rows.
+    The rows before do not count: on the take-off start they are the rest on the ground and
+    the nominal law's climb to the hand-over (about 0.8 s), which no identifier sees, and at
+    rest the ground's contact force, not the gust drag, is what the regression would not
+    explain. Counting them (as this floor first did, over the whole series) put the
+    take-off floors 7-11 % below what the gusts leave on the identifier's own rows.
     """
     t = series["t_s"]
-    rows = t >= start_s - 1e-9
+    rows = t >= (start_s if rows_start_s is None else rows_start_s) - 1e-9
     t = t[rows]
     vel = series["vel_nwu_m_s"][rows]
     k = np.asarray(truth.drag_coefficient_n_s2_m2, dtype=float)
@@ -219,7 +221,7 @@ def fly(case: Case) -> Outcome:
     floor = abs(
         gust_drag_floor(
             result.series, truth, ident.forgetting, ident.update_period_s,
-            result.summary["identification_start_s"],
+            result.summary["identification_start_s"], result.summary["mass_rows_start_s"],
         )
     )  # fmt: skip
     com = result.summary["identified"].get("com_offset_xy_flu_m")

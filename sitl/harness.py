@@ -340,9 +340,10 @@ def run_flight(config: FlightConfig) -> FlightResult:
 
     The summary has ``rms_position_error_m`` and ``max_position_error_m`` (true position
     against the reference, over the hold and the eights), ``sim_s`` (a take-off included),
-    ``takeoff_s`` (0 for a hover start), ``identification_start_s`` (when the identifier's
-    regression began, on the series' clock: 0 at the hold's start, negative in a take-off;
-    None for a non-adaptive controller), ``wall_s``, ``identified`` and
+    ``takeoff_s`` (0 for a hover start), ``identification_start_s`` and
+    ``mass_rows_start_s`` (when the identifier's regression and its mass rows began, on the
+    series' clock: 0 at the hold's start, negative in a take-off; None for a non-adaptive
+    controller), ``wall_s``, ``identified`` and
     ``truth`` (``mass_kg``, ``inertia_kg_m2`` 3x3), ``identification_error_pct`` (percent,
     see :func:`identification_errors_pct`; for a non-adaptive controller, of the belief it flew on),
     ``saturation_fraction`` (share of control periods with a motor at a limit),
@@ -481,13 +482,17 @@ def run_flight(config: FlightConfig) -> FlightResult:
 
     ident = ctrl.identified()
     identifier = getattr(ctrl, "identifier", None)
-    start = None if identifier is None else identifier.regression_start_s
+    starts = [None, None] if identifier is None else [
+        identifier.regression_start_s, identifier.mass_rows_start_s
+    ]  # fmt: skip
+    start, mass_start = (None if t is None else t - t_traj0 for t in starts)
     summary: dict[str, Any] = {
         "rms_position_error_m": math.sqrt(sq_err / max(steps, 1)),
         "max_position_error_m": max_err,
         "sim_s": (takeoff_steps + steps) * dt,
         "takeoff_s": t_traj0,
-        "identification_start_s": None if start is None else start - t_traj0,
+        "identification_start_s": start,
+        "mass_rows_start_s": mass_start,
         "wall_s": time.perf_counter() - wall0,
         "identified": _identified(ident),
         "truth": _body(truth.mass_kg, truth.inertia_kg_m2),

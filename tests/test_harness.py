@@ -131,8 +131,8 @@ def test_takeoff_start_climbs_from_the_ground_and_judges_the_eight_only():
     assert t[0] == pytest.approx(-s["takeoff_s"])
     assert series["pos_nwu_m"][0, 2] == pytest.approx(0.0, abs=1e-6)
     # the identifier's rows start in the climb, clear of the ground (the floors count from it)
-    start = s["identification_start_s"]
-    assert -s["takeoff_s"] < start < 0.0
+    start, mass_start = s["identification_start_s"], s["mass_rows_start_s"]
+    assert -s["takeoff_s"] < start < mass_start < 0.0
     assert series["pos_nwu_m"][t >= start][0, 2] > LIFTOFF_HEIGHT_M
     # a belief 40 % light leaves the ground late, far below the climb's reference; the error
     # over the eight after the identified climb is millimetres

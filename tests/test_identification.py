@@ -2,6 +2,7 @@
 the actuation parameters on a realistic airframe (the RLS step, the regressors and the
 settings have their own test modules)."""
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -150,6 +151,39 @@ def _fly_realistic(tmp_path, nominal, identifier=None, turbulence="none", seed=0
         duration_s=FIRST_EIGHT_S, turbulence=turbulence, seed=seed, identifier=identifier,
     )  # fmt: skip
     return run_flight(cfg).summary
+
+
+def test_mass_rows_wait_for_the_lag_model_to_take_the_rotors_speeds():
+    # airborne at the true hover on a belief 30 % heavy: the first command is 14 % faster
+    # than the rotors, which the lag model takes at it; the x650's motors lag by 55 ms, and
+    # mass rows from 0.02 s on fitted the first rows' thrust up to 5 % high: 0.57 % on the
+    # mass after 1.5 s of still air with exact sensors
+    truth_path, nominal_path = family_paths("x650")
+    cfg = FlightConfig(
+        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
+        duration_s=1.5, sensor_noise=False,
+    )  # fmt: skip
+    s = run_flight(cfg).summary
+    # fed from the second period on (the first has no applied command yet)
+    first_s = 1.0 / cfg.control_rate_hz
+    lag_s = load_vehicle(nominal_path).time_constant_s
+    assert s["identification_start_s"] == pytest.approx(first_s + IdentifierConfig().warmup_s)
+    assert s["mass_rows_start_s"] == pytest.approx(first_s + 3 * lag_s)
+    assert s["identification_error_pct"]["mass"] < 0.1
+
+
+def test_the_mass_rows_warm_up_leaves_the_rotation_rows_as_they_were():
+    truth = load_vehicle(family_paths("x450")[0])
+    early, late = (
+        Identifier(truth, replace(WRENCH_GIVEN, command_lag_s=0.04, mass_warmup_s=w))
+        for w in (WRENCH_GIVEN.warmup_s, 0.3)
+    )
+    for state, torque, thrust in rigid_body_samples(rotorless(truth), 2.0):
+        omega = [math.sqrt(thrust / (4 * truth.k2_n_s2))] * 4
+        for ident in (early, late):
+            ident.update(state, torque, thrust, omega)
+    assert np.array_equal(early.rotation.phi, late.rotation.phi)
+    assert late.mass_samples == early.mass_samples - round(0.28 * 250)
 
 
 REALISTIC = realistic_airframe()

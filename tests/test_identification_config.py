@@ -8,3 +8,17 @@ from companion.identification import IdentificationError, IdentifierConfig
 def test_running_mass_gate_must_be_non_negative():
     with pytest.raises(IdentificationError, match="running_mass_min_excitation"):
         IdentifierConfig(running_mass_min_excitation=-1.0)
+
+
+def test_mass_rows_wait_three_lag_time_constants_by_default():
+    from companion.identification import WARMUP_LAG_TAUS, Identifier
+    from companion.vehicle import family_paths, load_vehicle
+
+    nominal = load_vehicle(family_paths("x650")[1])
+    assert Identifier(nominal).mass_warmup_s == pytest.approx(WARMUP_LAG_TAUS * 0.055)
+    # no lag model (measured rotor speeds): the regression's own warm-up
+    no_lag = IdentifierConfig(command_lag_s=0.0)
+    assert Identifier(nominal, no_lag).mass_warmup_s == no_lag.warmup_s
+    assert Identifier(nominal, IdentifierConfig(mass_warmup_s=0.1)).mass_warmup_s == 0.1
+    with pytest.raises(IdentificationError, match="mass_warmup_s"):
+        IdentifierConfig(mass_warmup_s=-0.01)

@@ -95,6 +95,7 @@ guards); the public names are importable from ``companion.identification``.
 from companion.identification.config import (
     PAPER_FORGETTING,
     PAPER_P0,
+    WARMUP_LAG_TAUS,
     IdentificationError,
     IdentifierConfig,
 )
@@ -117,6 +118,7 @@ __all__ = [
     "PAPER_P0",
     "PARAMETER_NAMES",
     "ROTATION_SETTLE_FILTER_TAUS",
+    "WARMUP_LAG_TAUS",
     "IdentificationError",
     "Identifier",
     "IdentifierConfig",

@@ -9,6 +9,9 @@ from companion.errors import CompanionError
 
 PAPER_FORGETTING = 0.95
 PAPER_P0 = 1e5
+WARMUP_LAG_TAUS = 3.0
+"""The mass rows' default warm-up in time constants of the lag model: its start error (the
+rotors taken at the first command) is then down to exp(-3) = 5 % of itself."""
 
 
 class IdentificationError(CompanionError, ValueError):
@@ -49,6 +52,17 @@ class IdentifierConfig:
         warmup_s: the regression starts this long after the first sample, once the lag
             model (which starts at the first command, as if the rotors were already there)
             has converged to the real rotors; about three motor time constants.
+        mass_warmup_s: the mass rows start this long after the first sample, their channels
+            of the regression filter from rest then (what the filter kept of the earlier
+            periods would carry the start error on), once the lag model has converged: its
+            thrust error goes straight into M. None: :data:`WARMUP_LAG_TAUS` time constants
+            of the lag model, at least ``warmup_s``. ``warmup_s`` (0.02 s, one time constant
+            of the paper's motors) was a third of the x650's 55 ms: its first rows carried
+            up to 70 % of the start error, 0.06 % on the mass after one eight (hover start,
+            still air). The rotation rows keep ``warmup_s``: which rows open them moves the
+            principal moments of one eight by up to 1 % either way (the yaw trades Iz
+            against the k1 error), and three time constants there made more seeds miss
+            0.5 % (9 flights of the motor-path grid instead of 4).
         horizontal_mass_rows: use the horizontal translational rows for M as well as the
             vertical one.
         identify_com_offset: identify the torques proportional to the thrust that the
@@ -85,6 +99,7 @@ class IdentifierConfig:
     max_rejections: int = 50
     command_lag_s: float | None = None
     warmup_s: float = 0.02
+    mass_warmup_s: float | None = None
     horizontal_mass_rows: bool = True
     identify_com_offset: bool = True
     identify_yaw_coefficient: bool = True
@@ -117,5 +132,7 @@ class IdentifierConfig:
         gate = self.running_mass_min_excitation
         if not (math.isfinite(gate) and gate >= 0.0):
             raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
-        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0.0):
-            raise IdentificationError(f"warmup_s must be finite and >= 0, got {self.warmup_s}")
+        for name in ("warmup_s", "mass_warmup_s"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise IdentificationError(f"{name} must be finite and >= 0, got {value}")

@@ -70,6 +70,11 @@ class RegressionFilter:
         self._bufs[self._cur][:2] = 0.0
         self._initialised = True
 
+    def restart_at_rest(self, channels: slice) -> None:
+        """:meth:`start_at_rest` for some channels only: their state zeroed, the others'
+        kept."""
+        self._bufs[self._cur][:2, channels] = 0.0
+
     def advance_floats(self, dt_s: float, u: list[float]) -> list[list[float]]:
         """One step from the current state with sample ``u`` (plain floats, one per
         channel); returns the new [y, dy] as plain-float lists."""

@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from companion.control import ParameterEstimate
-from companion.identification.config import IdentifierConfig
+from companion.identification.config import WARMUP_LAG_TAUS, IdentifierConfig
 from companion.identification.filter import RegressionFilter
 from companion.identification.regressors import (
     _COLS_COM,
@@ -35,6 +35,7 @@ _CH_PROD = slice(3, 9)  # pq, pr, qr, p^2, q^2, r^2
 _CH_TORQUE = slice(9, 12)
 _CH_H = 12
 _CH_VEL = slice(13, 16)
+_CH_MASS = slice(13, 20)  # the mass rows' channels: velocity, force side, the constant 1
 _CH_FORCE = slice(16, 19)
 _CH_ONE = 19
 _CH_THRUST = 20
@@ -75,6 +76,12 @@ class Identifier:
         self._lag = float(
             nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
         )
+        self._mass_warmup_s = (
+            max(cfg.warmup_s, WARMUP_LAG_TAUS * self._lag)
+            if cfg.mass_warmup_s is None
+            else cfg.mass_warmup_s
+        )
+        self._mass_rows = False
         pos = nominal.motor_positions_flu_m
         k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
         self._alloc = (
@@ -193,6 +200,18 @@ class Identifier:
         first sample's time plus ``warmup_s``; the RLS iterations run every
         ``update_period_s`` from it); None before the first sample."""
         return None if self._t0 is None else self._t0 + self.config.warmup_s
+
+    @property
+    def mass_warmup_s(self) -> float:
+        """How long after its first sample the mass rows start, s (``mass_warmup_s``, or
+        :data:`WARMUP_LAG_TAUS` time constants of the lag model, at least ``warmup_s``)."""
+        return self._mass_warmup_s
+
+    @property
+    def mass_rows_start_s(self) -> float | None:
+        """The time from which periods enter the mass rows, s on the samples' clock (the
+        first sample's time plus :attr:`mass_warmup_s`); None before the first sample."""
+        return None if self._t0 is None else self._t0 + self._mass_warmup_s
 
     @property
     def window_periods(self) -> int:
@@ -447,6 +466,13 @@ class Identifier:
             # change nothing else.
             self._offsets = o = (p_, q_, r_, vx_, vy_, vz_)
             self.filter.start_at_rest()
+        if not self._mass_rows and t - self._t0 >= self._mass_warmup_s - 1e-9:
+            # the mass rows start once the lag model has converged, their channels from rest
+            # as the whole filter did above (so that nothing of the periods before, whose
+            # thrust carries the lag model's start error, reaches them)
+            self._mass_rows = True
+            self._offsets = o = (*o[:3], vx_, vy_, vz_)
+            self.filter.restart_at_rest(_CH_MASS)
         # the command describes the period that ends now: take the state at its middle
         mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
         sample = [
@@ -466,20 +492,22 @@ class Identifier:
         y, dy = self.filter.advance_floats(dt, sample)
 
         # the window's normal equations (plain floats, written out: a hot path)
-        gz = dy[15] + self._g * y[19]
-        if cfg.horizontal_mass_rows:
-            gx, gy = dy[13], dy[14]
-            fx, fy, fz = y[16], y[17], y[18]
-            m_gg = self._m_gg + (gx * gx + gy * gy + gz * gz)
-            self._m_gu += gx * fx + gy * fy + gz * fz
-            self._m_uu += fx * fx + fy * fy + fz * fz
-        else:
-            fz = y[18]
-            m_gg = self._m_gg + gz * gz
-            self._m_gu += gz * fz
-            self._m_uu += fz * fz
-        self._m_gg = m_gg
-        self._mass_samples += 1
+        m_gg = self._m_gg
+        if self._mass_rows:
+            gz = dy[15] + self._g * y[19]
+            if cfg.horizontal_mass_rows:
+                gx, gy = dy[13], dy[14]
+                fx, fy, fz = y[16], y[17], y[18]
+                m_gg += gx * gx + gy * gy + gz * gz
+                self._m_gu += gx * fx + gy * fy + gz * fz
+                self._m_uu += fx * fx + fy * fy + fz * fz
+            else:
+                fz = y[18]
+                m_gg += gz * gz
+                self._m_gu += gz * fz
+                self._m_uu += fz * fz
+            self._m_gg = m_gg
+            self._mass_samples += 1
         self._n = n = self._n + 1
         if not cfg.mass_only and t >= self._rotation_from:
             # z of rotation_rows (its rows are built per window from sum(z z^T))
