@@ -55,7 +55,9 @@ class IdentifierConfig:
         mass_warmup_s: the mass rows start this long after the first sample, their channels
             of the regression filter from rest then (what the filter kept of the earlier
             periods would carry the start error on), once the lag model has converged: its
-            thrust error goes straight into M. None: :data:`WARMUP_LAG_TAUS` time constants
+            thrust error goes straight into M. The rows before give the running mass only,
+            and are dropped from the window then (at most ``update_period_s`` after
+            ``warmup_s``: later, the first iteration has taken them). None: :data:`WARMUP_LAG_TAUS` time constants
             of the lag model, at least ``warmup_s``. ``warmup_s`` (0.02 s, one time constant
             of the paper's motors) was a third of the x650's 55 ms: its first rows carried
             up to 70 % of the start error, 0.06 % on the mass after one eight (hover start,

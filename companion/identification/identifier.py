@@ -469,10 +469,13 @@ class Identifier:
         if not self._mass_rows and t - self._t0 >= self._mass_warmup_s - 1e-9:
             # the mass rows start once the lag model has converged, their channels from rest
             # as the whole filter did above (so that nothing of the periods before, whose
-            # thrust carries the lag model's start error, reaches them)
+            # thrust carries the lag model's start error, reaches them); the rows before
+            # gave the running mass only (flying the nominal mass until now would cost
+            # height), and no iteration has taken them (the first closes a window later)
             self._mass_rows = True
             self._offsets = o = (*o[:3], vx_, vy_, vz_)
             self.filter.restart_at_rest(_CH_MASS)
+            self._m_gg = self._m_gu = self._m_uu = 0.0
         # the command describes the period that ends now: take the state at its middle
         mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
         sample = [
@@ -492,22 +495,20 @@ class Identifier:
         y, dy = self.filter.advance_floats(dt, sample)
 
         # the window's normal equations (plain floats, written out: a hot path)
-        m_gg = self._m_gg
-        if self._mass_rows:
-            gz = dy[15] + self._g * y[19]
-            if cfg.horizontal_mass_rows:
-                gx, gy = dy[13], dy[14]
-                fx, fy, fz = y[16], y[17], y[18]
-                m_gg += gx * gx + gy * gy + gz * gz
-                self._m_gu += gx * fx + gy * fy + gz * fz
-                self._m_uu += fx * fx + fy * fy + fz * fz
-            else:
-                fz = y[18]
-                m_gg += gz * gz
-                self._m_gu += gz * fz
-                self._m_uu += fz * fz
-            self._m_gg = m_gg
-            self._mass_samples += 1
+        gz = dy[15] + self._g * y[19]
+        if cfg.horizontal_mass_rows:
+            gx, gy = dy[13], dy[14]
+            fx, fy, fz = y[16], y[17], y[18]
+            m_gg = self._m_gg + (gx * gx + gy * gy + gz * gz)
+            self._m_gu += gx * fx + gy * fy + gz * fz
+            self._m_uu += fx * fx + fy * fy + fz * fz
+        else:
+            fz = y[18]
+            m_gg = self._m_gg + gz * gz
+            self._m_gu += gz * fz
+            self._m_uu += fz * fz
+        self._m_gg = m_gg
+        self._mass_samples += 1
         self._n = n = self._n + 1
         if not cfg.mass_only and t >= self._rotation_from:
             # z of rotation_rows (its rows are built per window from sum(z z^T))
