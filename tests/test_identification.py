@@ -156,7 +156,7 @@ def _fly_realistic(tmp_path, nominal, identifier=None, turbulence="none", seed=0
 def test_mass_rows_wait_for_the_lag_model_to_take_the_rotors_speeds():
     # airborne at the true hover on a belief 30 % heavy: the first command is 14 % faster
     # than the rotors, which the lag model takes at it; the x650's motors lag by 55 ms, and
-    # mass rows from 0.02 s on fitted the first rows' thrust up to 5 % high: 0.57 % on the
+    # mass rows from 0.02 s on took the first rows' thrust up to a fifth high: 0.57 % on the
     # mass after 1.5 s of still air with exact sensors
     truth_path, nominal_path = family_paths("x650")
     cfg = FlightConfig(
