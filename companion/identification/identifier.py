@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from companion.control import ParameterEstimate
-from companion.identification.config import IdentifierConfig
+from companion.identification.config import WARMUP_LAG_TAUS, IdentifierConfig
 from companion.identification.filter import RegressionFilter
 from companion.identification.regressors import (
     _COLS_COM,
@@ -36,6 +36,7 @@ _CH_PROD = slice(3, 9)  # pq, pr, qr, p^2, q^2, r^2
 _CH_TORQUE = slice(9, 12)
 _CH_H = 12
 _CH_VEL = slice(13, 16)
+_CH_MASS = slice(13, 20)  # the mass rows' channels: velocity, force side, the constant 1
 _CH_FORCE = slice(16, 19)
 _CH_ONE = 19
 _CH_THRUST = 20
@@ -76,6 +77,12 @@ class Identifier:
         self._lag = float(
             nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
         )
+        self._mass_warmup_s = (
+            max(cfg.warmup_s, WARMUP_LAG_TAUS * self._lag)
+            if cfg.mass_warmup_s is None
+            else cfg.mass_warmup_s
+        )
+        self._mass_rows = False
         pos = nominal.motor_positions_flu_m
         k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
         self._alloc = (
@@ -188,6 +195,25 @@ class Identifier:
     def inertia_kg_m2(self) -> np.ndarray:
         """The last good inertia tensor (3x3, FLU, about the CoM)."""
         return inertia_from_phi(self._good)
+
+    @property
+    def regression_start_s(self) -> float | None:
+        """The time from which periods enter the regression, s on the samples' clock (the
+        first sample's time plus ``warmup_s``; the RLS iterations run every
+        ``update_period_s`` from it); None before the first sample."""
+        return None if self._t0 is None else self._t0 + self.config.warmup_s
+
+    @property
+    def mass_warmup_s(self) -> float:
+        """How long after its first sample the mass rows start, s (``mass_warmup_s``, or
+        :data:`WARMUP_LAG_TAUS` time constants of the lag model, at least ``warmup_s``)."""
+        return self._mass_warmup_s
+
+    @property
+    def mass_rows_start_s(self) -> float | None:
+        """The time from which periods enter the mass rows, s on the samples' clock (the
+        first sample's time plus :attr:`mass_warmup_s`); None before the first sample."""
+        return None if self._t0 is None else self._t0 + self._mass_warmup_s
 
     @property
     def window_periods(self) -> int:
@@ -442,6 +468,16 @@ class Identifier:
             # change nothing else.
             self._offsets = o = (p_, q_, r_, vx_, vy_, vz_)
             self.filter.start_at_rest()
+        if not self._mass_rows and t - self._t0 >= self._mass_warmup_s - 1e-9:
+            # the mass rows start once the lag model has converged, their channels from rest
+            # as the whole filter did above (so that nothing of the periods before, whose
+            # thrust carries the lag model's start error, reaches them); the rows before
+            # gave the running mass only (flying the nominal mass until now would cost
+            # height), and no iteration has taken them (the first closes a window later)
+            self._mass_rows = True
+            self._offsets = o = (*o[:3], vx_, vy_, vz_)
+            self.filter.restart_at_rest(_CH_MASS)
+            self._m_gg = self._m_gu = self._m_uu = 0.0
         # the command describes the period that ends now: take the state at its middle
         mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
         sample = [
