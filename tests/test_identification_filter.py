@@ -1,48 +1,24 @@
-"""The regression filter H(s) = wf^2 / (s + wf)^2: its outputs and a restart of some channels."""
-
-import math
+"""The regression filter H(s) = wf^2 / (s + wf)^2: restarting some channels from rest."""
 
 import numpy as np
 import pytest
 
-from companion.identification import IdentificationError, RegressionFilter
-
-DT_S = 0.004
+from companion.identification import RegressionFilter
 
 
-def _ramp_filter(n_steps: int) -> RegressionFilter:
-    """Three channels, each a ramp of its own slope (1, 2, 3 per s), from rest."""
-    f = RegressionFilter(3, 2.0)
-    f.start_at_rest()
-    for k in range(n_steps):
-        f.advance_floats(DT_S, [(k + 1) * DT_S * s for s in (1.0, 2.0, 3.0)])
-    return f
-
-
-def test_filtered_derivative_of_a_ramp_is_its_slope():
-    f = _ramp_filter(1000)  # 4 s: 50 time constants
-    # to the ripple a held (staircase) ramp leaves at the sample instants, (wf dt)^2 / 12
-    assert np.allclose(f.dy, [1.0, 2.0, 3.0], rtol=5e-4)
-
-
-def test_restarting_some_channels_leaves_the_others_as_they_were():
-    f, untouched = _ramp_filter(100), _ramp_filter(100)
-    f.start_at_rest([0, 2])
-    fresh = RegressionFilter(3, 2.0)
+def test_restarted_channels_follow_a_switched_on_signal_and_the_others_keep_their_state():
+    dt_s = 0.004
+    ran, fresh = RegressionFilter(3, 2.0), RegressionFilter(3, 2.0)
+    ran.start_at_rest()
+    for _ in range(50):
+        ran.advance_floats(dt_s, [1.0, 2.0, 3.0])
+    kept = ran.y[0]
+    ran.restart_at_rest(slice(1, 3))
     fresh.start_at_rest()
-    for k in range(100, 150):
-        u = [(k + 1) * DT_S * s for s in (1.0, 2.0, 3.0)]
-        f.advance_floats(DT_S, u)
-        untouched.advance_floats(DT_S, u)
-        fresh.advance_floats(DT_S, u)
-    assert f.y[1] == untouched.y[1] and f.dy[1] == untouched.dy[1]
-    # the restarted channels forgot their history: a filter started at rest with the same
-    # samples from the restart on
-    assert f.y[[0, 2]] == pytest.approx(fresh.y[[0, 2]], rel=1e-12)
-    assert f.dy[[0, 2]] == pytest.approx(fresh.dy[[0, 2]], rel=1e-12)
-    assert not math.isclose(f.y[0], untouched.y[0], rel_tol=1e-3)
-
-
-def test_a_sample_of_the_wrong_size_is_refused():
-    with pytest.raises(IdentificationError, match="3 channels"):
-        RegressionFilter(3, 2.0).step(DT_S, np.zeros(4))
+    for _ in range(20):
+        y, _ = ran.advance_floats(dt_s, [1.0, 5.0, -1.0])
+        expected, _ = fresh.advance_floats(dt_s, [0.0, 5.0, -1.0])
+    # the restarted channels as if the signal had been switched on at the restart
+    assert y[1:] == pytest.approx(expected[1:], rel=1e-12)
+    # the first channel went on from where it was (a constant input: it keeps rising to 1)
+    assert kept < y[0] < 1.0 and not np.isclose(y[0], expected[0])

@@ -9,6 +9,9 @@ from companion.errors import CompanionError
 
 PAPER_FORGETTING = 0.95
 PAPER_P0 = 1e5
+WARMUP_LAG_TAUS = 3.0
+"""The mass rows' default warm-up in time constants of the lag model: its start error (the
+rotors taken at the first command) is then down to exp(-3) = 5 % of itself."""
 
 
 class IdentificationError(CompanionError, ValueError):
@@ -46,8 +49,19 @@ class IdentifierConfig:
             mean of A omega^2 along the lag). None: the nominal vehicle file's
             ``time_constant_s`` (the companion's bench-measured belief); 0: no lag model (the
             commanded wrench is taken as applied).
-        warmup_s: the regression starts this long after the first sample (the mass rows;
-            the rotation rows wait longer, ``rotation_lag_settle_taus``).
+        warmup_s: the regression starts this long after the first sample, once the lag
+            model (which starts at the first command, as if the rotors were already there)
+            has converged to the real rotors; about three motor time constants.
+        mass_warmup_s: the mass rows start this long after the first sample, their channels
+            of the regression filter from rest then (what the filter kept of the earlier
+            periods would carry the start error on), once the lag model has converged: its
+            thrust error goes straight into M. The rows before give the running mass only,
+            and are dropped from the window then (at most ``update_period_s`` after
+            ``warmup_s``: later, the first iteration has taken them). None: :data:`WARMUP_LAG_TAUS` time constants
+            of the lag model, at least ``warmup_s``. ``warmup_s`` (0.02 s, one time constant
+            of the paper's motors) was a third of the x650's 55 ms: its first rows carried
+            up to 70 % of the start error, 0.06 % on the mass after one eight (hover start,
+            still air). The rotation rows have their own start (below).
         rotation_lag_settle_taus: the rotation rows start this many lag time constants
             (``command_lag_s``) after the first sample, their filter channels from rest
             then. The lag model starts at the first command, as if the rotors were already
@@ -103,6 +117,7 @@ class IdentifierConfig:
     max_rejections: int = 50
     command_lag_s: float | None = None
     warmup_s: float = 0.02
+    mass_warmup_s: float | None = None
     rotation_lag_settle_taus: float = 5.0
     rotation_start_s: float = 0.5
     horizontal_mass_rows: bool = True
@@ -137,7 +152,7 @@ class IdentifierConfig:
         gate = self.running_mass_min_excitation
         if not (math.isfinite(gate) and gate >= 0.0):
             raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
-        for name in ("warmup_s", "rotation_lag_settle_taus", "rotation_start_s"):
+        for name in ("warmup_s", "mass_warmup_s", "rotation_lag_settle_taus", "rotation_start_s"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
                 raise IdentificationError(f"{name} must be finite and >= 0, got {value}")
