@@ -2,11 +2,13 @@
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bench.hil.build import missing_tools
@@ -16,6 +18,8 @@ PERF = Path(__file__).resolve().parent.parent / "perf"
 SCRIPTS = sorted(
     p for p in PERF.glob("*.py") if not p.name.startswith("_") and p.name != "perf_chain.py"
 )
+SLOW_SMOKES = {"perf_compare"}
+"""Smoke runs that take more than a few seconds (perf_compare: two runs under callgrind)."""
 MUST_PRINT = {
     "perf_firmware": (
         "1 of 1 trials within 480..520 ms",
@@ -50,6 +54,11 @@ FIGURES: dict[str, list[tuple[str, Callable[[float], bool]]]] = {
         (rf"real-time factor: {NUMBER}x", lambda v: v > 0),
         (rf"the rest {NUMBER} us", lambda v: v > 0),
         (rf"rms error {NUMBER} mm", lambda v: 0 < v < 20),  # lock-step: deterministic flight
+    ],
+    "perf_compare": [
+        # this tree against itself: a deterministic workload counts the same instructions
+        (rf"(?m)^  controller\s+\S+ M\s+\S+ M\s+{NUMBER}", lambda v: abs(v - 1.0) <= 0.005),
+        (rf"worst instruction ratio: {NUMBER}", lambda v: abs(v - 1.0) <= 0.005),
     ],
     "perf_controller": [
         (rf"motor commands: max difference {NUMBER}", lambda v: v == 0),
@@ -112,8 +121,14 @@ def test_a_figure_is_parsed_from_the_printed_line():
     assert figure(rf"max difference {NUMBER}", "max difference 0.0e+00") == 0.0
 
 
-@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "script",
+    [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_SMOKES else p for p in SCRIPTS],
+    ids=lambda p: p.stem,
+)
 def test_benchmark_runs_in_smoke_mode(script):
+    if script.stem == "perf_compare" and shutil.which("valgrind") is None:
+        pytest.skip("perf_compare counts instructions under valgrind, which is not installed")
     proc = subprocess.run(
         [sys.executable, str(script), "--smoke"], capture_output=True, text=True, timeout=300
     )
@@ -157,6 +172,34 @@ def test_identification_benchmark_smoke_prints_each_error_beside_its_floor():
     # two seconds identify the mass to about the floor light gusts leave
     assert 0.0 <= floor < 1.0 and mass < 1.0
     assert "principal max" in line and "CoM offset" in line
+
+
+def test_gust_drag_floor_counts_the_identifiers_rows_weighted_as_it_weights_them():
+    sys.path.insert(0, str(PERF))
+    from perf_identification import gust_drag_floor
+
+    from companion.vehicle import default_truth_path, load_vehicle
+
+    truth = load_vehicle(default_truth_path())
+    lam, period_s, rate_hz = 0.9, 0.5, 250
+    t = np.arange(-250, 751) / rate_hz  # 1 s at rest on the ground, then 3 s of hover
+    wind = np.zeros((t.size, 3))
+    wind[t < 0.0, 2] = 2.0  # an updraft on the ground, where the identifier takes no row
+    last = t > 2.5  # the RLS window open at the end (from the regression's start at 0)
+    wind[last, 2] = -1.0
+    series = {"t_s": t, "vel_nwu_m_s": np.zeros((t.size, 3)), "euler_rad": np.zeros((t.size, 3)),
+              "wind_nwu_m_s": wind}  # fmt: skip
+    # at hover r = g e_z and the gust drag is k_z w^2 along z in the last window only, which
+    # counts in full; each earlier window of the regression once per iteration since
+    windows = np.ceil(np.maximum(t[t >= 0.0], 1e-9) / period_s)
+    weight = lam ** (windows.max() - windows)
+    k_z, g = truth.drag_coefficient_n_s2_m2[2], truth.gravity_m_s2
+    expected = k_z * int(last.sum()) / (truth.mass_kg * g * float(weight.sum()))
+    assert gust_drag_floor(series, truth, lam, period_s, 0.0) == pytest.approx(expected)
+    # the rest on the ground would change it: a floor over the whole series is not the
+    # identifier's
+    whole = gust_drag_floor(series, truth, lam, period_s, float(t[0]))
+    assert abs(whole - expected) > 0.5 * expected
 
 
 def test_identification_benchmark_refuses_an_unknown_vehicle():
