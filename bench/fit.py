@@ -234,6 +234,26 @@ def through_origin(x: np.ndarray, y: np.ndarray) -> Estimate:
     return _estimate(k, se, float(stats.t.ppf(0.5 + CONFIDENCE / 2, x.size - 1)))
 
 
+def measured_k1(ratio_m: list[Estimate], k2_n_s2: list[Estimate]) -> tuple[float, float]:
+    """k1 (N m s^2) = mean yaw torque ratio times mean k2, and its standard deviation in
+    percent: the fits' standard errors of the two means and the scatter of the per-motor
+    products (the standard error of their mean) in quadrature.
+
+    The torque over rpm squared that k1 is carries none of the force sensors' errors (the
+    thrust cancels between the ratio and k2), so this is the number the identifier's prior
+    on the k1 error takes (:func:`companion.identification.k1_error_prior_std`)."""
+    n = len(ratio_m)
+    r = np.array([e.value for e in ratio_m])
+    k = np.array([e.value for e in k2_n_s2])
+    r_se = np.sqrt(np.sum(np.square([e.se for e in ratio_m]))) / n
+    k_se = np.sqrt(np.sum(np.square([e.se for e in k2_n_s2]))) / n
+    k1 = float(r.mean() * k.mean())
+    per_motor = r * k
+    scatter = float(per_motor.std(ddof=1) / np.sqrt(n)) / k1 if n > 1 else 0.0
+    rel = float(np.sqrt((r_se / r.mean()) ** 2 + (k_se / k.mean()) ** 2 + scatter**2))
+    return k1, 100.0 * rel
+
+
 def closed_form_expo(a: np.ndarray, y: np.ndarray) -> float:
     """Least squares ``e`` of ``y = (1 - e) a + e a^2``: sum((a^2-a)(y-a)) / sum((a^2-a)^2)."""
     basis = a * a - a

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.errors import CalibrationError
-from bench.fit import MotorFit, StepMean, fit_motor, step_means
+from bench.fit import MotorFit, StepMean, fit_motor, measured_k1, step_means
 from bench.rig_model import PWM_GRID_US
 from companion.vehicle import MotorCurve, Vehicle, load_vehicle, save_vehicle
 
@@ -75,12 +75,13 @@ def fitted_vehicle(base: Vehicle, fits: dict[int, MotorFit]) -> Vehicle:
     and tracked a 5-inch quad's eight 5x worse)."""
     curves = {m: MotorCurve(*f.curve_table()) for m, f in fits.items()}
     vehicle = base.with_motor_curves(curves)
-    k2 = [f.k2_n_s2.value for f in fits.values() if f.k2_n_s2 is not None]
+    k2 = [f.k2_n_s2 for f in fits.values() if f.k2_n_s2 is not None]
     if len(k2) == len(fits) and k2:
-        k2_mean = float(np.mean(k2))
-        ratio = [f.torque_ratio_m.value for f in fits.values() if f.torque_ratio_m is not None]
-        k1 = float(np.mean(ratio)) * k2_mean if len(ratio) == len(fits) else vehicle.k1_n_m_s2
-        vehicle = replace(vehicle, k2_n_s2=k2_mean, k1_n_m_s2=k1)
+        vehicle = replace(vehicle, k2_n_s2=float(np.mean([e.value for e in k2])))
+        ratio = [f.torque_ratio_m for f in fits.values() if f.torque_ratio_m is not None]
+        if len(ratio) == len(fits):
+            k1, k1_std_pct = measured_k1(ratio, k2)
+            vehicle = replace(vehicle, k1_n_m_s2=k1, k1_std_pct=k1_std_pct)
     return replace(vehicle, name=f"{base.name}-bench")
 
 
@@ -147,7 +148,11 @@ def write_outputs(
         "motors": {str(m): motor_report(f) for m, f in fits.items()},
         "ardupilot": ap,
         "px4": {"THR_MDL_FAC": fac},
-        "vehicle": {"k2_n_s2": vehicle.k2_n_s2, "k1_n_m_s2": vehicle.k1_n_m_s2},
+        "vehicle": {
+            "k2_n_s2": vehicle.k2_n_s2,
+            "k1_n_m_s2": vehicle.k1_n_m_s2,
+            "k1_std_pct": vehicle.k1_std_pct,
+        },
         **(extra or {}),
     }
     fit_path = out / "fit.json"

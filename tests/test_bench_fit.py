@@ -4,7 +4,15 @@ import numpy as np
 import pytest
 
 from bench.errors import CalibrationError
-from bench.fit import StepMean, closed_form_expo, fit_motor, step_means, through_origin
+from bench.fit import (
+    Estimate,
+    StepMean,
+    closed_form_expo,
+    fit_motor,
+    measured_k1,
+    step_means,
+    through_origin,
+)
 
 
 def _truth(pwm):
@@ -185,3 +193,21 @@ def test_smoothing_the_levels_halves_the_noise_of_the_step_means():
         fit_err.append(fit.thrust_n(grid) - _s_curve(grid))
         raw_err.append(np.array([raw[p] for p in grid]) - _s_curve(grid))
     assert np.sqrt(np.mean(np.square(fit_err))) < 0.7 * np.sqrt(np.mean(np.square(raw_err)))
+
+
+def _est(value, se):
+    return Estimate(value, se, (value - 2 * se, value + 2 * se))
+
+
+def test_measured_k1_is_the_product_of_the_means_with_their_errors_and_scatter():
+    # one motor's ratio 0.4 % off: the scatter of the per-motor k1 dominates the fits' SEs
+    ratio = [_est(0.02, 1e-6), _est(0.02, 1e-6), _est(0.02, 1e-6), _est(0.02008, 1e-6)]
+    k2 = [_est(1.5e-5, 1e-10)] * 4
+    k1, std_pct = measured_k1(ratio, k2)
+    assert k1 == pytest.approx(0.02002 * 1.5e-5)
+    per_motor = np.array([0.02, 0.02, 0.02, 0.02008]) * 1.5e-5
+    scatter_pct = 100 * per_motor.std(ddof=1) / 2 / k1
+    assert scatter_pct < std_pct < 1.01 * scatter_pct
+    # equal motors: only the fits' standard errors of the means are left
+    _, std_pct = measured_k1([_est(0.02, 2e-5)] * 4, [_est(1.5e-5, 0.0)] * 4)
+    assert std_pct == pytest.approx(100 * (2e-5 / 2) / 0.02)

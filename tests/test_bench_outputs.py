@@ -1,11 +1,13 @@
 """The vehicle file the bench writes: the user's template with the measured motors."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from bench.fit import StepMean, fit_motor
 from bench.outputs import fitted_vehicle
-from companion.vehicle import family_paths, load_vehicle
+from companion.vehicle import family_paths, load_vehicle, save_vehicle
 
 
 def _fits(vehicle, scale):
@@ -41,3 +43,23 @@ def test_body_and_geometry_are_the_templates_and_the_motors_the_benchs():
         assert got.curve.thrust_at_pwm_n(1500.0) == pytest.approx(
             want.curve.thrust_at_pwm_n(1500.0), rel=1e-3
         )
+
+
+def test_a_measured_k1_is_written_with_its_standard_deviation(tmp_path):
+    truth = load_vehicle(family_paths("x450")[0])
+    template = load_vehicle(family_paths("x450")[1])
+    assert template.k1_std_pct is None
+    out = fitted_vehicle(template, _fits(truth, 1.0))
+    # noise-free steps: the fits' errors are at rounding level, far below a percent
+    assert out.k1_std_pct is not None and 0.0 <= out.k1_std_pct < 0.01
+    save_vehicle(out, tmp_path / "v.toml")
+    assert load_vehicle(tmp_path / "v.toml").k1_std_pct == pytest.approx(out.k1_std_pct)
+
+
+def test_without_a_torque_sensor_k1_stays_the_templates_and_unmeasured():
+    truth = load_vehicle(family_paths("x450")[0])
+    template = load_vehicle(family_paths("x450")[1])
+    fits = {m: replace(f, torque_ratio_m=None) for m, f in _fits(truth, 1.0).items()}
+    out = fitted_vehicle(template, fits)
+    assert out.k1_n_m_s2 == template.k1_n_m_s2
+    assert out.k1_std_pct is None

@@ -1,10 +1,28 @@
-"""The identifier's settings: bad values raise IdentificationError."""
+"""The identifier's settings: bad values raise IdentificationError; the k1 prior."""
+
+from dataclasses import replace
 
 import pytest
 
-from companion.identification import IdentificationError, IdentifierConfig
+from companion.identification import IdentificationError, IdentifierConfig, k1_error_prior_std
+from companion.identification.config import K1_PRIOR_STD_MIN
+from companion.vehicle import default_nominal_path, load_vehicle
 
 
 def test_running_mass_gate_must_be_non_negative():
     with pytest.raises(IdentificationError, match="running_mass_min_excitation"):
         IdentifierConfig(running_mass_min_excitation=-1.0)
+
+
+def test_the_k1_prior_is_the_configs_where_the_file_has_no_measured_k1():
+    nominal = load_vehicle(default_nominal_path())
+    assert k1_error_prior_std(nominal, IdentifierConfig()) == 0.05
+    assert k1_error_prior_std(nominal, IdentifierConfig(k1_error_prior_std=None)) is None
+
+
+def test_a_measured_k1_sets_the_prior_to_its_standard_deviation_with_a_floor():
+    nominal = load_vehicle(default_nominal_path())
+    measured = replace(nominal, k1_std_pct=0.04)
+    assert k1_error_prior_std(measured, IdentifierConfig()) == pytest.approx(4e-4)
+    exact = replace(nominal, k1_std_pct=1e-9)
+    assert k1_error_prior_std(exact, IdentifierConfig()) == K1_PRIOR_STD_MIN

@@ -159,3 +159,23 @@ def test_an_unknown_motor_key_is_named_with_its_motor(tmp_path):
     path.write_text(text, encoding="utf-8")
     with pytest.raises(VehicleFileError, match=r"motor\[\d\]\.spinn: unknown key; did you mean"):
         load_vehicle(path)
+
+
+def test_a_measured_k1_std_round_trips_and_is_absent_by_default(tmp_path):
+    from dataclasses import replace
+
+    v = load_vehicle(default_nominal_path())
+    assert v.k1_std_pct is None
+    save_vehicle(v, tmp_path / "plain.toml")
+    assert "k1_std_pct" not in (tmp_path / "plain.toml").read_text()
+    save_vehicle(replace(v, k1_std_pct=0.04), tmp_path / "v.toml")
+    assert load_vehicle(tmp_path / "v.toml").k1_std_pct == 0.04
+
+
+@pytest.mark.parametrize("value", [-0.1, 0.0, 150.0, "1 %"])
+def test_a_k1_std_that_is_no_percentage_is_named(value):
+    data = _truth_dict()
+    data["rotors"]["k1_std_pct"] = value
+    with pytest.raises(VehicleFileError) as err:
+        vehicle_from_dict(data)
+    assert "rotors.k1_std_pct" in str(err.value)

@@ -97,6 +97,7 @@ from companion.identification.config import (
     PAPER_P0,
     IdentificationError,
     IdentifierConfig,
+    k1_error_prior_std,
 )
 from companion.identification.filter import RegressionFilter
 from companion.identification.identifier import ROTATION_SETTLE_FILTER_TAUS, Identifier
@@ -124,6 +125,7 @@ __all__ = [
     "RegressionFilter",
     "inertia_from_phi",
     "is_physical_inertia",
+    "k1_error_prior_std",
     "phi_from_parameters",
     "rotation_regressor",
     "rotation_rows",

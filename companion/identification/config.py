@@ -6,9 +6,13 @@ import math
 from dataclasses import dataclass
 
 from companion.errors import CompanionError
+from companion.vehicle import Vehicle
 
 PAPER_FORGETTING = 0.95
 PAPER_P0 = 1e5
+K1_PRIOR_STD_MIN = 1e-4
+"""A k1 measured better than this (relative) is held to it: the prior then pins the k1
+error without a weight that outgrows the data's by more than a float carries."""
 
 
 class IdentificationError(CompanionError, ValueError):
@@ -62,10 +66,13 @@ class IdentifierConfig:
             standard deviation, kept through the forgetting (None: no prior). The errors are
             seen through the products of inertia only (see :mod:`companion.identification`), so a
             short flight without it trades them against the products.
-        k1_error_prior_std: the same for the relative k1 error (the scale a bench leaves:
-            5 %). Where k1/k2 is large (the paper's 5 m) yaw torque and Iz are told apart
-            only by the gyroscopic and reaction terms, and one eight without it traded them
-            (Iz 1.4 % low on a seed); on a real propeller's ratio the data decide.
+        k1_error_prior_std: the same for the relative k1 error, where the vehicle file
+            does not say how well its k1 is known (a guessed k1; a bench without a torque
+            sensor leaves ~5 %); a file's measured ``k1_std_pct`` is used instead (see
+            :func:`k1_error_prior_std`). Where k1/k2 is large (the paper's 5 m) yaw torque
+            and Iz are told apart only by the gyroscopic and reaction terms, and one eight
+            without it traded them (Iz 1.4 % low on a seed); on a real propeller's ratio the
+            data decide.
         com_offset_max_m: an identified CoM offset beyond this is rejected as non-physical
             (None: a quarter of the shortest motor arm of the nominal geometry).
         yaw_coefficient_band: an identified k1 outside [k1 / band, k1 * band] is rejected.
@@ -119,3 +126,18 @@ class IdentifierConfig:
             raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
         if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0.0):
             raise IdentificationError(f"warmup_s must be finite and >= 0, got {self.warmup_s}")
+
+
+def k1_error_prior_std(nominal: Vehicle, config: IdentifierConfig) -> float | None:
+    """The prior standard deviation of the relative k1 error: the vehicle file's measured
+    ``k1_std_pct`` (at least :data:`K1_PRIOR_STD_MIN`), else ``config.k1_error_prior_std``.
+
+    Why the measurement matters: on the paper's yaw ratio (5 m) a bench file's curve errors
+    of 0.2-0.4 % are yaw torques that the data put on k1 and Iz together (the two are told
+    apart only by the rotors' reaction torque, 3 % of the yaw torque at the eight's yaw
+    frequency): with the generic 5 % prior the chain's k1 came out 2-3 % low and Iz with
+    it, while the bench had measured k1 (torque over rpm squared, which no force-sensor
+    error enters) to 0.02 %."""
+    if nominal.k1_std_pct is not None:
+        return max(nominal.k1_std_pct / 100.0, K1_PRIOR_STD_MIN)
+    return config.k1_error_prior_std

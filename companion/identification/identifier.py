@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from companion.control import ParameterEstimate
-from companion.identification.config import IdentifierConfig
+from companion.identification.config import IdentifierConfig, k1_error_prior_std
 from companion.identification.filter import RegressionFilter
 from companion.identification.regressors import (
     _COLS_COM,
@@ -110,13 +110,13 @@ class Identifier:
         ]
         self._rot_cols = np.array([0, 1, 2, 3, 4, 5, *extra, _N_ROT_COLS])
         self._extra_cols = tuple(extra)
-        # the rotation block's slots of the thrust errors, for their prior
         # the rotation block's slots with a prior (thrust errors, k1 error) and its std
         priors = []
         if cfg.identify_thrust_mismatch and cfg.thrust_error_prior_std is not None:
             priors += [(c, cfg.thrust_error_prior_std) for c in _COLS_THRUST]
-        if cfg.identify_yaw_coefficient and cfg.k1_error_prior_std is not None:
-            priors += [(c, cfg.k1_error_prior_std) for c in _COLS_K1]
+        k1_std = k1_error_prior_std(nominal, cfg)
+        if cfg.identify_yaw_coefficient and k1_std is not None:
+            priors += [(c, k1_std) for c in _COLS_K1]
         self._prior_slots = [6 + extra.index(c) for c, _ in priors]
         self._prior_inv_var = np.array([1.0 / (std * std) for _, std in priors])
         n_rot = 6 + len(extra)

@@ -83,6 +83,10 @@ class Vehicle:
     pwm_min_us: float
     pwm_max_us: float
     motors: tuple[Motor, ...]
+    k1_std_pct: float | None = None
+    """One standard deviation of ``k1_n_m_s2`` as measured (percent of it; a bench with a
+    torque sensor writes it), None where k1 is not a measurement. The identifier's prior
+    on the k1 error."""
     schema_version: int = SCHEMA_VERSION
     source: str | None = field(default=None, compare=False)
 

@@ -13,6 +13,7 @@ Schema version 1::
     drag_coefficient_n_s2_m2 (k_res of eq 8, per FLU body axis)
     [rotors]
     k1_n_m_s2 (yaw torque per omega^2), k2_n_s2 (thrust per omega^2),
+    k1_std_pct (optional: one standard deviation of k1 as measured, percent of k1),
     motor_inertia_kg_m2, omega_min_rad_s, omega_max_rad_s, time_constant_s,
     pwm_min_us, pwm_max_us
     [[motor]]  (four of them, index 1..4 in PX4 quad-X order)
@@ -108,6 +109,7 @@ BODY_KEYS = ("mass_kg", "inertia_kg_m2", "gravity_m_s2", "drag_coefficient_n_s2_
 ROTOR_KEYS = (
     "k1_n_m_s2",
     "k2_n_s2",
+    "k1_std_pct",
     "motor_inertia_kg_m2",
     "omega_min_rad_s",
     "omega_max_rad_s",
@@ -158,6 +160,11 @@ def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Veh
 
     k1 = _number(rotors, "k1_n_m_s2", "rotors.", source, lo=0)
     k2 = _number(rotors, "k2_n_s2", "rotors.", source, lo=0)
+    k1_std = (
+        _number(rotors, "k1_std_pct", "rotors.", source, lo=0, hi=100)
+        if "k1_std_pct" in rotors
+        else None
+    )
     motor_inertia = _number(rotors, "motor_inertia_kg_m2", "rotors.", source, lo=-1e-300)
     omega_min = _number(rotors, "omega_min_rad_s", "rotors.", source, lo=-1e-300)
     omega_max = _number(rotors, "omega_max_rad_s", "rotors.", source, lo=omega_min)
@@ -197,6 +204,7 @@ def vehicle_from_dict(data: Mapping[str, Any], source: str | None = None) -> Veh
         drag_coefficient_n_s2_m2=drag,
         k1_n_m_s2=k1,
         k2_n_s2=k2,
+        k1_std_pct=k1_std,
         motor_inertia_kg_m2=motor_inertia,
         omega_min_rad_s=omega_min,
         omega_max_rad_s=omega_max,
@@ -310,6 +318,13 @@ def vehicle_to_toml(vehicle: Vehicle) -> str:
         "[rotors]",
         f"k1_n_m_s2 = {_fmt(vehicle.k1_n_m_s2)}",
         f"k2_n_s2 = {_fmt(vehicle.k2_n_s2)}",
+    ]
+    if vehicle.k1_std_pct is not None:
+        lines += [
+            "# one standard deviation of k1 as measured, percent of k1",
+            f"k1_std_pct = {_fmt(vehicle.k1_std_pct)}",
+        ]
+    lines += [
         f"motor_inertia_kg_m2 = {_fmt(vehicle.motor_inertia_kg_m2)}",
         f"omega_min_rad_s = {_fmt(vehicle.omega_min_rad_s)}",
         f"omega_max_rad_s = {_fmt(vehicle.omega_max_rad_s)}",
