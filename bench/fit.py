@@ -41,7 +41,7 @@ DW_STRUCTURE = 1.0
 """A Durbin-Watson statistic below this flags structure the model misses."""
 CURVE_TABLE_STEP_US = 50.0
 SMOOTH_MIN_KNOTS = 6
-SMOOTH_LAMBDAS = np.concatenate([[0.0], np.logspace(-6, 2, 33)])
+SMOOTH_LAMBDAS = np.concatenate([[0.0], np.logspace(-6, 4, 41)])
 """Penalty weights tried (relative to the design's scale); 0 is the plain table."""
 TURNAROUND_US = 150.0
 """Falling steps this close to the top are left out: there the sensors' hysteresis is
@@ -181,13 +181,22 @@ def _lstsq(design: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 
 
 def _smoothed_lstsq(
-    design: np.ndarray, y: np.ndarray, knots_us: np.ndarray
+    design: np.ndarray, y: np.ndarray, knots_us: np.ndarray, noise_var: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """:func:`_lstsq` with a penalty ``lam * |third differences of the levels|^2``, ``lam``
-    chosen by generalised cross-validation.
+    chosen by the unbiased risk estimate ``|res|^2 + 2 noise_var edf`` where the step means'
+    noise variance is known (their averaging windows'), else by generalised
+    cross-validation.
 
     The levels of neighbouring steps share their noise: a quadratic (the old model) is
     not penalised at all, a large ``lam`` gives it back and ``lam = 0`` is the plain table.
+    GCV estimates the noise from the residuals, which also hold what the branch term leaves
+    of the sensors' creep; on some motors it then chose a table that followed the steps'
+    noise, kinks of 0.1-0.2 % between 50 us steps, a slope error that changes at every
+    knot (the paper quad's yaw turns it into torque errors no parameter absorbs). The
+    windows' own variance does not take that structure for noise and halved the error of
+    the curves' shape over the flown range on eight rig calibrations (the rms of what is
+    left after the best ``a + b T``: mean 0.018 % to 0.009 %).
     The covariance is the penalised estimator's (``sigma^2 A A^T``), with ``sigma^2`` from
     the residuals over the effective degrees of freedom."""
     n, p = design.shape
@@ -207,9 +216,12 @@ def _smoothed_lstsq(
         edf = float(np.trace(design @ solve))
         if n - edf < 1.0:
             continue
-        gcv = n * float(res @ res) / (n - edf) ** 2
-        if best is None or gcv < best[0]:
-            best = (gcv, coef, res, solve, edf)
+        if noise_var is None:
+            score = n * float(res @ res) / (n - edf) ** 2
+        else:
+            score = float(res @ res) + 2.0 * noise_var * edf
+        if best is None or score < best[0]:
+            best = (score, coef, res, solve, edf)
     if best is None:
         return _lstsq(design, y)
     _, coef, res, solve, edf = best
@@ -291,7 +303,9 @@ def fit_motor(
         cols.append(np.column_stack([d, d * s, d * s**2]))
     design = np.column_stack(cols)
     if has_branch or len(steps) > k:
-        coef, cov, res, tval = _smoothed_lstsq(design, y, knots)
+        se = np.array([st.thrust_se_n for st in steps], dtype=float)
+        noise_var = float(np.mean(se**2)) if np.all(se > 0) else None
+        coef, cov, res, tval = _smoothed_lstsq(design, y, knots, noise_var)
     else:
         # One step per level: the levels are the step means, their errors the windows'.
         se = np.array([st.thrust_se_n for st in steps], dtype=float)

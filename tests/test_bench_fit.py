@@ -211,3 +211,22 @@ def test_measured_k1_is_the_product_of_the_means_with_their_errors_and_scatter()
     # equal motors: only the fits' standard errors of the means are left
     _, std_pct = measured_k1([_est(0.02, 2e-5)] * 4, [_est(1.5e-5, 0.0)] * 4)
     assert std_pct == pytest.approx(100 * (2e-5 / 2) / 0.02)
+
+
+def test_known_window_noise_keeps_the_curve_from_following_it():
+    # The slope between steps is what a flight feels; a table that follows the steps' noise
+    # has a kink at every step. With the windows' variance known the smoothing keeps less.
+    ups = np.arange(1100, 2001, 50, dtype=float)
+    seq = [(p, -1) for p in ups] + [(p, 1) for p in ups[-2::-1]]
+    grid = ups[(ups >= 1200) & (ups <= 1850)]
+    kinks: dict[bool, list[np.ndarray]] = {True: [], False: []}
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        values = [(p, d, _s_curve(p) + 0.01 * rng.standard_normal()) for p, d in seq]
+        for known in (True, False):
+            # a window SE of 0 is an unknown one: the smoothing falls back to GCV
+            steps = [StepMean(p, d, t, 0.01 if known else 0.0, 100) for p, d, t in values]
+            fit = fit_motor(1, steps)
+            kinks[known].append(np.diff(fit.thrust_n(grid) - _s_curve(grid), n=2))
+    rms = {k: np.sqrt(np.mean(np.square(v))) for k, v in kinks.items()}
+    assert rms[True] < 0.8 * rms[False]
