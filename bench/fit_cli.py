@@ -53,17 +53,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def text_summary(report: dict) -> str:
     """Human-readable table of a fit report."""
-    lines = ["motor  usable range (us)   T(1500) N   T(2000) N   expo    k2 (N s^2)"]
+    lines = ["motor  usable range (us)   T(1500) N  +-se %   T(2000) N   expo    k2 (N s^2)"]
     for m, r in report["motors"].items():
         lo, hi = r["usable_range_pwm_us"]
         t = dict(zip(r["pwm_grid_us"], r["thrust_n_at_pwm"], strict=True))
+        se = dict(zip(r["pwm_grid_us"], r["thrust_se_n_at_pwm"], strict=True))
         k2 = r.get("k2_n_s2", {}).get("value")
         k2_text = f"{k2:.3e}" if k2 else "-"
         lines.append(
-            f"{m:>5}  {lo:6.0f} .. {hi:6.0f}   {t[1500]:9.3f}   {t[2000]:9.3f}   "
-            f"{r['ardupilot']['MOT_THST_EXPO']:+.2f}   {k2_text}"
+            f"{m:>5}  {lo:6.0f} .. {hi:6.0f}   {t[1500]:9.3f}  {100 * se[1500] / t[1500]:6.3f}   "
+            f"{t[2000]:9.3f}   {r['ardupilot']['MOT_THST_EXPO']:+.2f}   {k2_text}"
         )
         lines += [f"       warning: {w}" for w in r["warnings"]]
+    vehicle = report.get("vehicle", {})
+    if vehicle.get("k1_std_pct") is not None:
+        lines.append(
+            f"k1 {vehicle['k1_n_m_s2']:.4e} N m s^2 +- {vehicle['k1_std_pct']:.3f} % "
+            "(yaw torque ratio times k2; the identifier's prior on its error)"
+        )
     return "\n".join(lines)
 
 

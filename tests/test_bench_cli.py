@@ -131,6 +131,11 @@ def test_fit_alone_rewrites_the_outputs_from_the_sweep_log(calibrated, tmp_path)
         assert ci[0] < again["motors"][m]["curved_params"]["thrust_1500_us_n"]["value"] < ci[1]
     assert load_vehicle(tmp_path / "vehicle.toml").name.endswith("-bench")
     assert not list(tmp_path.glob("*.png"))
+    # the measured k1 with its uncertainty, in the file, the JSON and the console
+    k1_std_pct = load_vehicle(tmp_path / "vehicle.toml").k1_std_pct
+    assert k1_std_pct is not None and 0.0 < k1_std_pct < 1.0
+    assert again["vehicle"]["k1_std_pct"] == pytest.approx(k1_std_pct)
+    assert f"+- {k1_std_pct:.3f} %" in proc.stderr
 
 
 def test_fit_without_matplotlib_says_so_once_and_writes_the_rest(calibrated, tmp_path):
