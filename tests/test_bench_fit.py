@@ -1,5 +1,7 @@
 """Thrust-curve fits on synthetic sweeps with known answers."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -230,3 +232,18 @@ def test_known_window_noise_keeps_the_curve_from_following_it():
             kinks[known].append(np.diff(fit.thrust_n(grid) - _s_curve(grid), n=2))
     rms = {k: np.sqrt(np.mean(np.square(v))) for k, v in kinks.items()}
     assert rms[True] < 0.8 * rms[False]
+
+
+def test_one_step_far_off_its_window_noise_does_not_bend_the_curve():
+    ups = np.arange(1100, 2001, 50, dtype=float)
+    seq = [(p, -1) for p in ups] + [(p, 1) for p in ups[-2::-1]]
+    se = 0.005
+    rng = np.random.default_rng(4)
+    steps = [StepMean(p, d, _s_curve(p) + se * rng.standard_normal(), se, 100) for p, d in seq]
+    clean = fit_motor(1, steps)
+    # the rising step at 1500 us read 8 window deviations high (a disturbed window)
+    bad = [replace(s, thrust_n=s.thrust_n + 8 * se) if (s.pwm_us, s.direction) == (1500, -1)
+           else s for s in steps]  # fmt: skip
+    fit = fit_motor(1, bad)
+    # without the down-weighting the level moves by 3.6 se (0.5 se with it)
+    assert abs(fit.thrust_n(1500.0) - clean.thrust_n(1500.0)) < 1.5 * se
