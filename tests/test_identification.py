@@ -2,6 +2,7 @@
 the actuation parameters on a realistic airframe (the RLS step, the regressors and the
 settings have their own test modules)."""
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -152,6 +153,39 @@ def _fly_realistic(tmp_path, nominal, identifier=None, turbulence="none", seed=0
     return run_flight(cfg).summary
 
 
+def test_mass_rows_wait_for_the_lag_model_to_take_the_rotors_speeds():
+    # airborne at the true hover on a belief 30 % heavy: the first command is 14 % faster
+    # than the rotors, which the lag model takes at it; the x650's motors lag by 55 ms, and
+    # mass rows from 0.02 s on took the first rows' thrust up to a fifth high: 0.57 % on the
+    # mass after 1.5 s of still air with exact sensors
+    truth_path, nominal_path = family_paths("x650")
+    cfg = FlightConfig(
+        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
+        duration_s=1.5, sensor_noise=False,
+    )  # fmt: skip
+    s = run_flight(cfg).summary
+    # fed from the second period on (the first has no applied command yet)
+    first_s = 1.0 / cfg.control_rate_hz
+    lag_s = load_vehicle(nominal_path).time_constant_s
+    assert s["identification_start_s"] == pytest.approx(first_s + IdentifierConfig().warmup_s)
+    assert s["mass_rows_start_s"] == pytest.approx(first_s + 3 * lag_s)
+    assert s["identification_error_pct"]["mass"] < 0.1
+
+
+def test_the_mass_rows_warm_up_leaves_the_rotation_rows_as_they_were():
+    truth = load_vehicle(family_paths("x450")[0])
+    early, late = (
+        Identifier(truth, replace(WRENCH_GIVEN, command_lag_s=0.04, mass_warmup_s=w))
+        for w in (WRENCH_GIVEN.warmup_s, 0.3)
+    )
+    for state, torque, thrust in rigid_body_samples(rotorless(truth), 2.0):
+        omega = [math.sqrt(thrust / (4 * truth.k2_n_s2))] * 4
+        for ident in (early, late):
+            ident.update(state, torque, thrust, omega)
+    assert np.array_equal(early.rotation.phi, late.rotation.phi)
+    assert late.mass_kg != early.mass_kg  # the mass rows themselves did change
+
+
 REALISTIC = realistic_airframe()
 PAPER_SEVEN = IdentifierConfig(
     identify_com_offset=False, identify_yaw_coefficient=False, identify_thrust_mismatch=False
@@ -159,19 +193,58 @@ PAPER_SEVEN = IdentifierConfig(
 """The paper's seven parameters only."""
 
 
+def _fly_first_eight(truth_path, nominal_path, **flight):
+    """One eight flown from a belief 30 % wrong; the flight's summary."""
+    cfg = FlightConfig(
+        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
+        duration_s=FIRST_EIGHT_S, **flight,
+    )  # fmt: skip
+    return run_flight(cfg).summary
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("vehicle", FAMILY)
 def test_identifier_recovers_inertia_within_half_percent_on_each_family_member(vehicle):
-    truth_path, nominal_path = family_paths(vehicle)
-    cfg = FlightConfig(
-        truth_path=str(truth_path), nominal_path=str(nominal_path), param_error=0.3,
-        duration_s=FIRST_EIGHT_S, turbulence="light", seed=1,
-    )  # fmt: skip
-    s = run_flight(cfg).summary
+    s = _fly_first_eight(*family_paths(vehicle), turbulence="light", seed=1)
     err = s["identification_error_pct"]
     assert s["healthy"]
     assert err["principal_max"] <= TARGET_PRINCIPAL_PCT
     assert err["tensor_norm"] <= TARGET_NORM_PCT
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [4, 7])
+def test_hover_start_keeps_the_rotors_start_out_of_the_inertia(seed):
+    # x650 taken over hovering: its rotors spin at the truth's hover speeds and the lag model
+    # starts at the first command of a belief 30 % wrong (seed 4: rotation rows taken while
+    # the two converged put Iz 0.54 % off); the rotor momentum the vehicle had at the start
+    # was taken as a reaction torque impulse (seed 7: Iz 0.54 % off)
+    s = _fly_first_eight(*family_paths("x650"), turbulence="light", seed=seed, start="hover")
+    assert s["healthy"]
+    assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
+
+
+@pytest.mark.slow
+def test_a_com_offset_of_the_belief_leaves_the_inertia_unbiased(tmp_path):
+    # x650 believed with its CoM 8 mm forward of the truth's, taken over hovering, exact
+    # sensors: the belief's first commands are off the rotors' speeds motor by motor (the
+    # allocation about the wrong point), a roll/pitch transient the first window took for
+    # inertia before the rotation rows waited for the lag model (Iy 0.99 % off)
+    truth = load_vehicle(family_paths("x650")[0])
+    offset = (0.008, 0.0, 0.0)
+    truth_path, nominal_path = write_pair(tmp_path, truth, with_com_error(truth, offset))
+    s = _fly_first_eight(truth_path, nominal_path, sensor_noise=False, start="hover")
+    assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
+    assert np.allclose(s["identified"]["com_offset_xy_flu_m"], offset[:2], atol=1e-4)
+
+
+@pytest.mark.slow
+def test_take_off_keeps_the_first_moments_on_the_wrong_belief_out_of_the_inertia():
+    # racer5: rotation rows from the flight law's first moments (the jitter of loop gains
+    # made for a belief 30 % wrong, the gyro's noise in both) put k1 5 % and Iz 1.7 % off
+    s = _fly_first_eight(*family_paths("racer5"), turbulence="light", seed=5, start="takeoff")
+    assert s["healthy"]
+    assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
 
 
 @pytest.mark.slow

@@ -26,3 +26,24 @@ def test_a_measured_k1_sets_the_prior_to_its_standard_deviation_with_a_floor():
     assert k1_error_prior_std(measured, IdentifierConfig()) == pytest.approx(4e-4)
     exact = replace(nominal, k1_std_pct=1e-9)
     assert k1_error_prior_std(exact, IdentifierConfig()) == K1_PRIOR_STD_MIN
+
+
+@pytest.mark.parametrize("name", ["warmup_s", "rotation_lag_settle_taus", "rotation_start_s"])
+@pytest.mark.parametrize("value", [-1.0, float("nan"), float("inf")])
+def test_start_delays_must_be_finite_and_non_negative(name, value):
+    with pytest.raises(IdentificationError, match=name):
+        IdentifierConfig(**{name: value})
+
+
+def test_mass_rows_wait_three_lag_time_constants_by_default():
+    from companion.identification import WARMUP_LAG_TAUS, Identifier
+    from companion.vehicle import family_paths, load_vehicle
+
+    nominal = load_vehicle(family_paths("x650")[1])
+    assert Identifier(nominal).mass_warmup_s == pytest.approx(WARMUP_LAG_TAUS * 0.055)
+    # no lag model (measured rotor speeds): the regression's own warm-up
+    no_lag = IdentifierConfig(command_lag_s=0.0)
+    assert Identifier(nominal, no_lag).mass_warmup_s == no_lag.warmup_s
+    assert Identifier(nominal, IdentifierConfig(mass_warmup_s=0.1)).mass_warmup_s == 0.1
+    with pytest.raises(IdentificationError, match="mass_warmup_s"):
+        IdentifierConfig(mass_warmup_s=-0.01)

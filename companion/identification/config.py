@@ -13,6 +13,9 @@ PAPER_P0 = 1e5
 K1_PRIOR_STD_MIN = 1e-4
 """A k1 measured better than this (relative) is held to it: the prior then pins the k1
 error without a weight that outgrows the data's by more than a float carries."""
+WARMUP_LAG_TAUS = 3.0
+"""The mass rows' default warm-up in time constants of the lag model: its start error (the
+rotors taken at the first command) is then down to exp(-3) = 5 % of itself."""
 
 
 class IdentificationError(CompanionError, ValueError):
@@ -53,6 +56,35 @@ class IdentifierConfig:
         warmup_s: the regression starts this long after the first sample, once the lag
             model (which starts at the first command, as if the rotors were already there)
             has converged to the real rotors; about three motor time constants.
+        mass_warmup_s: the mass rows start this long after the first sample, their channels
+            of the regression filter from rest then (what the filter kept of the earlier
+            periods would carry the start error on), once the lag model has converged: its
+            thrust error goes straight into M. The rows before give the running mass only,
+            and are dropped from the window then (at most ``update_period_s`` after
+            ``warmup_s``: later, the first iteration has taken them). None: :data:`WARMUP_LAG_TAUS` time constants
+            of the lag model, at least ``warmup_s``. ``warmup_s`` (0.02 s, one time constant
+            of the paper's motors) was a third of the x650's 55 ms: its first rows carried
+            up to 70 % of the start error, 0.06 % on the mass after one eight (hover start,
+            still air). The rotation rows have their own start (below).
+        rotation_lag_settle_taus: the rotation rows start this many lag time constants
+            (``command_lag_s``) after the first sample, their filter channels from rest
+            then. The lag model starts at the first command, as if the rotors were already
+            there; a vehicle taken over in flight spins at other speeds (a belief 30 % wrong
+            commands speeds up to 15 % off the hover's), and the difference decays as
+            exp(-t / lag). In the rotation rows it is a torque error, on yaw mostly (the
+            rotors' reaction torque and the differential drag), which the first window,
+            excited by little more than the commands' jitter while hovering, took for
+            inertia and k1 error, and one eight did not undo (x650 from hover, seed 4: Iz
+            0.54 % off, 0.09 % with the wait). 0: no wait.
+        rotation_start_s: the rotation rows start no earlier than this after the first
+            sample (the later of the two; their channels from rest then). In its first
+            moments the law flies on the unidentified belief, with loop gains made for
+            an inertia 30 % wrong: on a small, agile vehicle the commands' jitter, driven by
+            the sensors' noise, was the first window's only excitation, and the gyro's noise
+            in the regressor reaches the commands through the rate feedback, so that window
+            took the correlation for a k1 error (racer5 from take-off, seeds 4, 5, 6, 9: k1
+            +4-6 % after the first window, Iz 0.9-1.7 % off after the eight; 0.08-0.31 % when
+            the rows start after 0.5 s). One RLS window (``update_period_s``) by default.
         horizontal_mass_rows: use the horizontal translational rows for M as well as the
             vertical one.
         identify_com_offset: identify the torques proportional to the thrust that the
@@ -92,6 +124,9 @@ class IdentifierConfig:
     max_rejections: int = 50
     command_lag_s: float | None = None
     warmup_s: float = 0.02
+    mass_warmup_s: float | None = None
+    rotation_lag_settle_taus: float = 5.0
+    rotation_start_s: float = 0.5
     horizontal_mass_rows: bool = True
     identify_com_offset: bool = True
     identify_yaw_coefficient: bool = True
@@ -124,8 +159,10 @@ class IdentifierConfig:
         gate = self.running_mass_min_excitation
         if not (math.isfinite(gate) and gate >= 0.0):
             raise IdentificationError(f"running_mass_min_excitation must be >= 0, got {gate}")
-        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0.0):
-            raise IdentificationError(f"warmup_s must be finite and >= 0, got {self.warmup_s}")
+        for name in ("warmup_s", "mass_warmup_s", "rotation_lag_settle_taus", "rotation_start_s"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise IdentificationError(f"{name} must be finite and >= 0, got {value}")
 
 
 def k1_error_prior_std(nominal: Vehicle, config: IdentifierConfig) -> float | None:

@@ -9,7 +9,11 @@ import math
 import numpy as np
 
 from companion.control import ParameterEstimate
-from companion.identification.config import IdentifierConfig, k1_error_prior_std
+from companion.identification.config import (
+    WARMUP_LAG_TAUS,
+    IdentifierConfig,
+    k1_error_prior_std,
+)
 from companion.identification.filter import RegressionFilter
 from companion.identification.regressors import (
     _COLS_COM,
@@ -18,6 +22,7 @@ from companion.identification.regressors import (
     _N_ROT_COLS,
     _N_Z,
     ACTUATION_NAMES,
+    RowMapGram,
     _is_physical_entries,
     inertia_from_phi,
     phi_from_parameters,
@@ -35,11 +40,18 @@ _CH_PROD = slice(3, 9)  # pq, pr, qr, p^2, q^2, r^2
 _CH_TORQUE = slice(9, 12)
 _CH_H = 12
 _CH_VEL = slice(13, 16)
+_CH_MASS = slice(13, 20)  # the mass rows' channels: velocity, force side, the constant 1
 _CH_FORCE = slice(16, 19)
 _CH_ONE = 19
 _CH_THRUST = 20
 _CH_OMEGA_SQ = slice(21, 25)  # the period's mean omega_i^2 per motor
 _N_CH = 25
+_ROTATION_CHANNELS = (
+    *range(_CH_RATE.start, _CH_H + 1),
+    _CH_THRUST,
+    *range(_CH_OMEGA_SQ.start, _CH_OMEGA_SQ.stop),
+)
+"""The filter channels only the rotation rows read."""
 ROTATION_SETTLE_FILTER_TAUS = 6.0
 """After a period whose torques are not known the rotation rows wait this many time
 constants 1/wf of the regression filter (its impulse response t wf^2 exp(-wf t) is then
@@ -75,6 +87,12 @@ class Identifier:
         self._lag = float(
             nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
         )
+        self._mass_warmup_s = (
+            max(cfg.warmup_s, WARMUP_LAG_TAUS * self._lag)
+            if cfg.mass_warmup_s is None
+            else cfg.mass_warmup_s
+        )
+        self._mass_rows = False
         pos = nominal.motor_positions_flu_m
         k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
         self._alloc = (
@@ -101,6 +119,7 @@ class Identifier:
         # rows r of [Gamma_rot | U] = _row_map[r] @ z (rotation_rows is linear in z)
         basis = [rotation_rows(tuple(e), self._alloc_flat) for e in np.eye(_N_Z).tolist()]
         self._row_map = np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
+        self._row_map_gram = RowMapGram(self._row_map)
         # the rotation block's columns of the full regression (inertia, then the actuation
         # parameters asked for) and the column of U after them
         extra = [
@@ -145,6 +164,9 @@ class Identifier:
         self._prev_state: list[float] | None = None
         self._offsets: tuple[float, ...] | None = None
         self._rotation_from = -math.inf
+        self._rotation_start = math.inf
+        """When the rotation rows' filter channels restart from rest (once: see
+        ``rotation_lag_settle_taus`` and ``rotation_start_s``)."""
         self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
@@ -186,6 +208,25 @@ class Identifier:
     def inertia_kg_m2(self) -> np.ndarray:
         """The last good inertia tensor (3x3, FLU, about the CoM)."""
         return inertia_from_phi(self._good)
+
+    @property
+    def regression_start_s(self) -> float | None:
+        """The time from which periods enter the regression, s on the samples' clock (the
+        first sample's time plus ``warmup_s``; the RLS iterations run every
+        ``update_period_s`` from it); None before the first sample."""
+        return None if self._t0 is None else self._t0 + self.config.warmup_s
+
+    @property
+    def mass_warmup_s(self) -> float:
+        """How long after its first sample the mass rows start, s (``mass_warmup_s``, or
+        :data:`WARMUP_LAG_TAUS` time constants of the lag model, at least ``warmup_s``)."""
+        return self._mass_warmup_s
+
+    @property
+    def mass_rows_start_s(self) -> float | None:
+        """The time from which periods enter the mass rows, s on the samples' clock (the
+        first sample's time plus :attr:`mass_warmup_s`); None before the first sample."""
+        return None if self._t0 is None else self._t0 + self._mass_warmup_s
 
     @property
     def window_periods(self) -> int:
@@ -349,13 +390,20 @@ class Identifier:
         cfg = self.config
         t = float(t_s)
         if not rotation_known:
-            self._rotation_from = t + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
+            settled = t + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
+            self._rotation_from = max(self._rotation_from, settled)
         last_t = self._last_t
         if last_t is None:
             dt = 0.0
             self._t0 = t
             self._mean_dt = 0.0
             self._next_rls_t = t + cfg.warmup_s + cfg.update_period_s
+            # once the lag model's speeds have reached the rotors' and the first moments on
+            # the unidentified belief are over (see the settings)
+            delay = max(cfg.rotation_lag_settle_taus * self._lag, cfg.rotation_start_s)
+            if delay > 0.0:
+                self._rotation_start = t + delay
+                self._rotation_from = max(self._rotation_from, t + delay)
         else:
             dt = t - last_t
             if not dt > 0.0:
@@ -401,6 +449,7 @@ class Identifier:
             else:
                 a = c1 = c2 = 1.0
             d0, d1, d2, d3 = w0[0] - o0, w0[1] - o1, w0[2] - o2, w0[3] - o3
+            h_start = self._im * (s0 * w0[0] + s1 * w0[1] + s2 * w0[2] + s3 * w0[3])
             self._omega_lag = (o0 + d0 * a, o1 + d1 * a, o2 + d2 * a, o3 + d3 * a)
             m0 = o0 * o0 + 2.0 * o0 * d0 * c1 + d0 * d0 * c2
             m1 = o1 * o1 + 2.0 * o1 * d1 * c1 + d1 * d1 * c2
@@ -421,7 +470,7 @@ class Identifier:
         else:
             u1, u2, u3 = (float(v) for v in torque_flu_n_m)
             u0 = float(thrust_n)
-            hz = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
+            hz = h_start = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
             m0, m1, m2, m3 = o0 * o0, o1 * o1, o2 * o2, o3 * o3
         # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
         pq, pr, qr, pp, qq, rr = p * q, p * r, q * r, p * p, q * q, r * r
@@ -433,13 +482,29 @@ class Identifier:
          vx_, vy_, vz_, r02_, r12_, r22_, fx_, fy_, fz_) = prev  # fmt: skip
         o = self._offsets
         if o is None:
-            # The filter starts from rest here with the rates and velocity taken relative to
-            # their values at the start of this period: then the filtered equations hold
-            # exactly from the first sample on (no guessed history), whatever the vehicle
-            # was doing. Only the derivatives of those channels are used, so the offsets
-            # change nothing else.
-            self._offsets = o = (p_, q_, r_, vx_, vy_, vz_)
+            # The filter starts from rest here with the rates, the rotor momentum and the
+            # velocity taken relative to their values at the start of this period: then the
+            # filtered equations hold exactly from the first sample on (no guessed history),
+            # whatever the vehicle was doing. Only the derivatives of those channels are
+            # used, so the offsets change nothing else.
+            self._offsets = o = (p_, q_, r_, vx_, vy_, vz_, h_start)
             self.filter.start_at_rest()
+        if not self._mass_rows and t - self._t0 >= self._mass_warmup_s - 1e-9:
+            # the mass rows start once the lag model has converged, their channels from rest
+            # as the whole filter did above (so that nothing of the periods before, whose
+            # thrust carries the lag model's start error, reaches them); the rows before
+            # gave the running mass only (flying the nominal mass until now would cost
+            # height), and no iteration has taken them (the first closes a window later)
+            self._mass_rows = True
+            self._offsets = o = (*o[:3], vx_, vy_, vz_, o[6])
+            self.filter.restart_at_rest(_CH_MASS)
+            self._m_gg = self._m_gu = self._m_uu = 0.0
+        if self._rotation_start <= t - dt + 1e-9:
+            # the rotation rows' channels start again from rest, as above, at the start of
+            # this period: nothing of the lag model's settling is kept
+            self._offsets = o = (p_, q_, r_, o[3], o[4], o[5], h_start)
+            self.filter.restart_at_rest(_ROTATION_CHANNELS)
+            self._rotation_start = math.inf
         # the command describes the period that ends now: take the state at its middle
         mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
         sample = [
@@ -447,7 +512,7 @@ class Identifier:
             0.5 * (pq + pq_), 0.5 * (pr + pr_), 0.5 * (qr + qr_),
             0.5 * (pp + pp_), 0.5 * (qq + qq_), 0.5 * (rr + rr_),
             u1 - mq * hz, u2 + mp * hz, u3,
-            hz,
+            hz - o[6],
             0.5 * (vx + vx_) - o[3], 0.5 * (vy + vy_) - o[4], 0.5 * (vz + vz_) - o[5],
             0.5 * (r02 + r02_) * u0 - 0.5 * (fx + fx_),
             0.5 * (r12 + r12_) * u0 - 0.5 * (fy + fy_),
@@ -532,8 +597,7 @@ class Identifier:
         inertia's six columns, the seven actuation columns, U): sum over the three rows r of
         L_r (sum z z^T) L_r^T."""
         self._fold_rows()
-        m = self._row_map
-        return np.einsum("rij,jk,rlk->il", m, self._zz, m)
+        return self._row_map_gram(self._zz)
 
     def _rls_step(self) -> None:
         n = self._n
