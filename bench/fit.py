@@ -41,8 +41,11 @@ DW_STRUCTURE = 1.0
 """A Durbin-Watson statistic below this flags structure the model misses."""
 CURVE_TABLE_STEP_US = 50.0
 SMOOTH_MIN_KNOTS = 6
-SMOOTH_LAMBDAS = np.concatenate([[0.0], np.logspace(-6, 2, 33)])
+SMOOTH_LAMBDAS = np.concatenate([[0.0], np.logspace(-6, 4, 41)])
 """Penalty weights tried (relative to the design's scale); 0 is the plain table."""
+OUTLIER_Z = 3.0
+"""A step mean this many of its window's standard deviations from the fit left out of it
+(leave-one-out) is down-weighted (see :func:`_smoothed_lstsq`)."""
 TURNAROUND_US = 150.0
 """Falling steps this close to the top are left out: there the sensors' hysteresis is
 between its branches (neither the rising nor the falling one)."""
@@ -181,15 +184,29 @@ def _lstsq(design: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 
 
 def _smoothed_lstsq(
-    design: np.ndarray, y: np.ndarray, knots_us: np.ndarray
+    design: np.ndarray, y: np.ndarray, knots_us: np.ndarray, noise_var: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """:func:`_lstsq` with a penalty ``lam * |third differences of the levels|^2``, ``lam``
-    chosen by generalised cross-validation.
+    chosen by the unbiased risk estimate ``|res|^2 + 2 noise_var edf`` where the step means'
+    noise variance is known (their averaging windows'), else by generalised
+    cross-validation.
 
     The levels of neighbouring steps share their noise: a quadratic (the old model) is
     not penalised at all, a large ``lam`` gives it back and ``lam = 0`` is the plain table.
+    GCV estimates the noise from the residuals, which also hold what the branch term leaves
+    of the sensors' creep; on some motors it then chose a table that followed the steps'
+    noise, kinks of 0.1-0.2 % between 50 us steps, a slope error that changes at every
+    knot (the paper quad's yaw turns it into torque errors no parameter absorbs). The
+    windows' own variance does not take that structure for noise.
+
+    With it known, a step whose leave-one-out residual ``r / (1 - h)`` is beyond
+    :data:`OUTLIER_Z` window deviations is down-weighted (weight ``(Z / z)^2``, its
+    influence held at that of a Z-sigma step) and the fit is made once more: one step 3.5
+    sigma off bent the table into a kink the risk estimate found cheaper than the residual.
+    On ten paper-rig calibrations the curves' error left after the best ``a + b T`` over
+    1150-1400 us fell from 0.019 % rms (GCV; up to 0.11 % on a motor) to 0.007 % (0.06 %).
     The covariance is the penalised estimator's (``sigma^2 A A^T``), with ``sigma^2`` from
-    the residuals over the effective degrees of freedom."""
+    the (weighted) residuals over the effective degrees of freedom."""
     n, p = design.shape
     k = knots_us.size
     if k < SMOOTH_MIN_KNOTS:
@@ -197,26 +214,53 @@ def _smoothed_lstsq(
     diff = np.diff(np.eye(k), n=3, axis=0)
     penalty = np.zeros((p, p))
     penalty[:k, :k] = diff.T @ diff
-    gram = design.T @ design
+    best = _penalised_fit(design, y, penalty, noise_var, np.ones(n))
+    if best is None:
+        return _lstsq(design, y)
+    weights = np.ones(n)
+    if noise_var is not None and noise_var > 0:
+        _, res, solve, _ = best
+        leverage = np.einsum("ij,ji->i", design, solve)
+        z = np.abs(res) / np.maximum(1.0 - leverage, 1e-6) / np.sqrt(noise_var)
+        weights = np.where(z > OUTLIER_Z, (OUTLIER_Z / np.maximum(z, OUTLIER_Z)) ** 2, 1.0)
+        if np.any(weights < 1.0):
+            best = _penalised_fit(design, y, penalty, noise_var, weights) or best
+    coef, res, solve, edf = best
+    dof = n - edf
+    cov = float(res @ (weights * res)) / dof * (solve @ solve.T)
+    tval = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+    return coef, cov, res, tval
+
+
+def _penalised_fit(
+    design: np.ndarray,
+    y: np.ndarray,
+    penalty: np.ndarray,
+    noise_var: float | None,
+    weights: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """The weighted penalised fit at the best of :data:`SMOOTH_LAMBDAS` (see
+    :func:`_smoothed_lstsq`): coefficients, residuals, the linear map y -> coefficients and
+    its effective degrees of freedom; None if every weight leaves fewer than one degree
+    of freedom."""
+    n = y.size
+    wd = design * weights[:, None]
+    gram = design.T @ wd
     scale = float(np.trace(gram) / np.trace(penalty))
     best = None
     for lam in scale * SMOOTH_LAMBDAS:
-        solve = np.linalg.pinv(gram + lam * penalty) @ design.T
+        solve = np.linalg.pinv(gram + lam * penalty) @ wd.T
         coef = solve @ y
         res = y - design @ coef
         edf = float(np.trace(design @ solve))
         if n - edf < 1.0:
             continue
-        gcv = n * float(res @ res) / (n - edf) ** 2
-        if best is None or gcv < best[0]:
-            best = (gcv, coef, res, solve, edf)
-    if best is None:
-        return _lstsq(design, y)
-    _, coef, res, solve, edf = best
-    dof = n - edf
-    cov = float(res @ res) / dof * (solve @ solve.T)
-    tval = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
-    return coef, cov, res, tval
+        rss = float(res @ (weights * res))
+        # GCV without the windows' noise, the unbiased risk estimate with it
+        score = n * rss / (n - edf) ** 2 if noise_var is None else rss + 2.0 * noise_var * edf
+        if best is None or score < best[0]:
+            best = (score, coef, res, solve, edf)
+    return None if best is None else best[1:]
 
 
 def _estimate(value: float, se: float, tval: float) -> Estimate:
@@ -232,6 +276,26 @@ def through_origin(x: np.ndarray, y: np.ndarray) -> Estimate:
     sigma2 = float(res @ res) / (x.size - 1)
     se = float(np.sqrt(sigma2 / np.sum(x * x)))
     return _estimate(k, se, float(stats.t.ppf(0.5 + CONFIDENCE / 2, x.size - 1)))
+
+
+def measured_k1(ratio_m: list[Estimate], k2_n_s2: list[Estimate]) -> tuple[float, float]:
+    """k1 (N m s^2) = mean yaw torque ratio times mean k2, and its standard deviation in
+    percent: the fits' standard errors of the two means and the scatter of the per-motor
+    products (the standard error of their mean) in quadrature.
+
+    The torque over rpm squared that k1 is carries none of the force sensors' errors (the
+    thrust cancels between the ratio and k2), so this is the number the identifier's prior
+    on the k1 error takes (:func:`companion.identification.k1_error_prior_std`)."""
+    n = len(ratio_m)
+    r = np.array([e.value for e in ratio_m])
+    k = np.array([e.value for e in k2_n_s2])
+    r_se = np.sqrt(np.sum(np.square([e.se for e in ratio_m]))) / n
+    k_se = np.sqrt(np.sum(np.square([e.se for e in k2_n_s2]))) / n
+    k1 = float(r.mean() * k.mean())
+    per_motor = r * k
+    scatter = float(per_motor.std(ddof=1) / np.sqrt(n)) / k1 if n > 1 else 0.0
+    rel = float(np.sqrt((r_se / r.mean()) ** 2 + (k_se / k.mean()) ** 2 + scatter**2))
+    return k1, 100.0 * rel
 
 
 def closed_form_expo(a: np.ndarray, y: np.ndarray) -> float:
@@ -271,7 +335,9 @@ def fit_motor(
         cols.append(np.column_stack([d, d * s, d * s**2]))
     design = np.column_stack(cols)
     if has_branch or len(steps) > k:
-        coef, cov, res, tval = _smoothed_lstsq(design, y, knots)
+        se = np.array([st.thrust_se_n for st in steps], dtype=float)
+        noise_var = float(np.mean(se**2)) if np.all(se > 0) else None
+        coef, cov, res, tval = _smoothed_lstsq(design, y, knots, noise_var)
     else:
         # One step per level: the levels are the step means, their errors the windows'.
         se = np.array([st.thrust_se_n for st in steps], dtype=float)

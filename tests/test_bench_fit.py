@@ -1,10 +1,20 @@
 """Thrust-curve fits on synthetic sweeps with known answers."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from bench.errors import CalibrationError
-from bench.fit import StepMean, closed_form_expo, fit_motor, step_means, through_origin
+from bench.fit import (
+    Estimate,
+    StepMean,
+    closed_form_expo,
+    fit_motor,
+    measured_k1,
+    step_means,
+    through_origin,
+)
 
 
 def _truth(pwm):
@@ -185,3 +195,55 @@ def test_smoothing_the_levels_halves_the_noise_of_the_step_means():
         fit_err.append(fit.thrust_n(grid) - _s_curve(grid))
         raw_err.append(np.array([raw[p] for p in grid]) - _s_curve(grid))
     assert np.sqrt(np.mean(np.square(fit_err))) < 0.7 * np.sqrt(np.mean(np.square(raw_err)))
+
+
+def _est(value, se):
+    return Estimate(value, se, (value - 2 * se, value + 2 * se))
+
+
+def test_measured_k1_is_the_product_of_the_means_with_their_errors_and_scatter():
+    # one motor's ratio 0.4 % off: the scatter of the per-motor k1 dominates the fits' SEs
+    ratio = [_est(0.02, 1e-6), _est(0.02, 1e-6), _est(0.02, 1e-6), _est(0.02008, 1e-6)]
+    k2 = [_est(1.5e-5, 1e-10)] * 4
+    k1, std_pct = measured_k1(ratio, k2)
+    assert k1 == pytest.approx(0.02002 * 1.5e-5)
+    per_motor = np.array([0.02, 0.02, 0.02, 0.02008]) * 1.5e-5
+    scatter_pct = 100 * per_motor.std(ddof=1) / 2 / k1
+    assert scatter_pct < std_pct < 1.01 * scatter_pct
+    # equal motors: only the fits' standard errors of the means are left
+    _, std_pct = measured_k1([_est(0.02, 2e-5)] * 4, [_est(1.5e-5, 0.0)] * 4)
+    assert std_pct == pytest.approx(100 * (2e-5 / 2) / 0.02)
+
+
+def test_known_window_noise_keeps_the_curve_from_following_it():
+    # The slope between steps is what a flight feels; a table that follows the steps' noise
+    # has a kink at every step. With the windows' variance known the smoothing keeps less.
+    ups = np.arange(1100, 2001, 50, dtype=float)
+    seq = [(p, -1) for p in ups] + [(p, 1) for p in ups[-2::-1]]
+    grid = ups[(ups >= 1200) & (ups <= 1850)]
+    kinks: dict[bool, list[np.ndarray]] = {True: [], False: []}
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        values = [(p, d, _s_curve(p) + 0.01 * rng.standard_normal()) for p, d in seq]
+        for known in (True, False):
+            # a window SE of 0 is an unknown one: the smoothing falls back to GCV
+            steps = [StepMean(p, d, t, 0.01 if known else 0.0, 100) for p, d, t in values]
+            fit = fit_motor(1, steps)
+            kinks[known].append(np.diff(fit.thrust_n(grid) - _s_curve(grid), n=2))
+    rms = {k: np.sqrt(np.mean(np.square(v))) for k, v in kinks.items()}
+    assert rms[True] < 0.8 * rms[False]
+
+
+def test_one_step_far_off_its_window_noise_does_not_bend_the_curve():
+    ups = np.arange(1100, 2001, 50, dtype=float)
+    seq = [(p, -1) for p in ups] + [(p, 1) for p in ups[-2::-1]]
+    se = 0.005
+    rng = np.random.default_rng(4)
+    steps = [StepMean(p, d, _s_curve(p) + se * rng.standard_normal(), se, 100) for p, d in seq]
+    clean = fit_motor(1, steps)
+    # the rising step at 1500 us read 8 window deviations high (a disturbed window)
+    bad = [replace(s, thrust_n=s.thrust_n + 8 * se) if (s.pwm_us, s.direction) == (1500, -1)
+           else s for s in steps]  # fmt: skip
+    fit = fit_motor(1, bad)
+    # without the down-weighting the level moves by 3.6 se (0.5 se with it)
+    assert abs(fit.thrust_n(1500.0) - clean.thrust_n(1500.0)) < 1.5 * se
