@@ -170,14 +170,16 @@ class TelemetryGate:
 
 # ----- does the vehicle fly what was sent? ---------------------------------------------------
 
-FOLLOW_HISTORY = 16
-"""How many recent setpoints a report may echo (a real-time vehicle reports a little late)."""
-FOLLOW_MISSES = 2
-"""Consecutive reports that match nothing sent before the vehicle is judged not to follow."""
-FOLLOW_FRESH_S = 0.015
-"""A motor-output report is judged only when a motor command stamped at most this long
-before it (vehicle clock) was sent: after a longer gap the vehicle may have expired the
-command and hold level on its own (the SITL's COM_MOT_EXP_T is 20 ms)."""
+FOLLOW_HISTORY = 64
+"""Setpoints kept for matching echoes (0.25 s at 250 Hz): an echo shows one sent since the
+newest one the vehicle is known to have (a real-time vehicle reports a little late)."""
+MOTOR_HOLD_AFTER_S = 0.02
+"""How long after a per-motor command arrived the vehicle may stop flying it on its own: the
+SITL's COM_MOT_EXP_T (20 ms) expires it and holds level (PX4 holds an offboard actuator
+setpoint until COM_OF_LOSS_T, so this is the shorter of the two)."""
+ATTITUDE_HOLD_AFTER_S = 0.5
+"""The same for an attitude setpoint: PX4 flies it until COM_OF_LOSS_T (1 s by default),
+ArduPilot until GUID_TIMEOUT (3 s)."""
 
 
 @dataclass(frozen=True)
@@ -185,14 +187,26 @@ class FollowLimits:
     """How closely the vehicle's reports must echo what was sent."""
 
     attitude_rad: float = 0.1
-    """ATTITUDE_TARGET's attitude against a sent SET_ATTITUDE_TARGET's (an echo is exact but
-    for the float conversions; an attacker's setpoint is tilted tenths of a radian)."""
+    """ATTITUDE_TARGET's attitude against a sent SET_ATTITUDE_TARGET's beyond this: not ours
+    (an attacker's setpoint is tilted tenths of a radian)."""
     thrust: float = 0.05
-    """ATTITUDE_TARGET's thrust (fraction 0..1) against the sent one."""
+    """ATTITUDE_TARGET's thrust (fraction 0..1) against the sent one; the vehicle reports the
+    thrust its mixer achieved, which saturation lowers."""
     motor_command: float = 0.15
-    """A reported motor output (normalised 0..1) against the sent HIL_ACTUATOR_CONTROLS; the
-    level hold of a real-time vehicle whose last command expired (a late setpoint) stays
-    within it."""
+    """A reported motor output (normalised 0..1) beyond this from every sent
+    HIL_ACTUATOR_CONTROLS: not ours (an output mapping with a thrust curve or a slew limit,
+    as PX4's may have, stays within it)."""
+    exact_motor: float = 0.002
+    """A reported motor output within this of a sent one (2 us of a 1000 us PWM span: float32
+    and whole-microsecond rounding) is that command: the vehicle had received it."""
+    exact_attitude_rad: float = 0.001
+    """ATTITUDE_TARGET's attitude within this of a sent one is that setpoint (PX4 and the SITL
+    echo the quaternion received, as float32)."""
+    foreign_echoes: int = 2
+    """Echoes of setpoints never sent, within ``foreign_window_s``, that judge the vehicle to
+    fly someone else's (counted, not consecutive: a flood interleaves with ours)."""
+    foreign_window_s: float = 0.05
+    """Vehicle time over which foreign echoes are counted."""
     outputs_off: float = 0.01
     """Reported motor outputs all at or below this (normalised) are off."""
     disarmed: float = -0.5
@@ -213,102 +227,179 @@ def quat_angle_rad(q1: list[float], q2: list[float]) -> float:
 class FollowMonitor:
     """Compares the vehicle's echoes (ATTITUDE_TARGET, motor outputs) with the setpoints sent.
 
-    Pure: the runtime tells it what it sent (:meth:`sent_attitude`, :meth:`sent_motors`, or
-    :meth:`forget` after anything else, such as a level hold) and what the vehicle reported;
-    a report that matches none of the last :data:`FOLLOW_HISTORY` setpoints is a miss, and
-    :data:`FOLLOW_MISSES` misses in a row a verdict that the vehicle flies someone else's
-    setpoints. Reports are judged only once one matched since the setpoints began (the first
-    echoes may still show what the vehicle did before, such as outputs off before arming).
+    Pure: the runtime tells it what it sent, each setpoint stamped with the vehicle time of
+    the state it answers (:meth:`sent_attitude`, :meth:`sent_motors`, or :meth:`forget` after
+    anything else, such as a level hold), and each echo with its vehicle time, in arrival
+    order. An echo is
+
+    - *ours* when it equals a sent setpoint (``exact_*``; of equal ones the oldest sent since
+      the last proven one counts). It proves a lower bound on when the vehicle received the
+      setpoint it flies: no earlier than the state the setpoint answers, and, for a motor
+      output that differs from the previous echo, no earlier than that echo (the mixer's
+      output at that cycle was not this command). A vehicle flies its newest setpoint until
+      ``hold_after_s`` after receiving it, so up to that bound plus ``hold_after_s`` it
+      cannot be holding on its own: its output is a setpoint's, ours or someone else's;
+    - *near* when within the loose limits of one: not judged (an inexact output mapping, or
+      the vehicle's own level hold after a late setpoint);
+    - *foreign* when far from every setpoint sent since the newest proven one while the
+      vehicle cannot be holding on its own: someone else's setpoint. ``foreign_echoes`` of
+      them within ``foreign_window_s`` are the verdict that the vehicle flies someone else's.
+
+    A foreign-looking echo while nothing is proven recent enough (after a late setpoint,
+    before the first match) says nothing: the vehicle may be holding level on its own.
     """
 
-    def __init__(self, limits: FollowLimits | None = None, *, expiring: bool = False) -> None:
-        """``expiring``: a real-time vehicle that may expire a late per-motor command and then
-        report zero commands while its own attitude loop holds level, so armed outputs at zero
-        say nothing; a lock-step vehicle advances only on setpoints and never expires one."""
+    def __init__(self, limits: FollowLimits | None = None) -> None:
         self.limits = limits or FollowLimits()
-        self.expiring = expiring
-        self._attitude: deque[tuple[list[float], float]] = deque(maxlen=FOLLOW_HISTORY)
-        self._motors: deque[list[float]] = deque(maxlen=FOLLOW_HISTORY)
-        self._motor_times_s: deque[float] = deque(maxlen=FOLLOW_HISTORY)
-        self._misses = 0
+        self._attitude: deque[tuple[float, list[float], float]] = deque(maxlen=FOLLOW_HISTORY)
+        self._motors: deque[tuple[float, list[float]]] = deque(maxlen=FOLLOW_HISTORY)
+        self._proven_stamp_s = -math.inf
+        """Stamp of the newest setpoint the vehicle echoed: it flies that one or a newer."""
+        self._received_s = -math.inf
+        """The vehicle received the setpoint it flies no earlier than this (vehicle time)."""
+        self._last_motors: tuple[float, list[float]] | None = None
+        """The previous motor-output echo: its time and outputs."""
+        self._last_echo_s = -math.inf
+        self._foreign_s: deque[float] = deque()
         self._followed = False
         self.reports = 0
+        """Echoes judged."""
+        self.exact = 0
+        """Echoes equal to a setpoint sent (each proves the vehicle had it)."""
+        self.foreign = 0
+        """Echoes judged foreign."""
 
-    def sent_attitude(self, q_nwu_flu: list[float], thrust: float) -> None:
-        """A SET_ATTITUDE_TARGET went out."""
-        self._attitude.append((q_nwu_flu, thrust))
+    def sent_attitude(self, q_nwu_flu: list[float], thrust: float, t_s: float) -> None:
+        """A SET_ATTITUDE_TARGET went out, answering the state of vehicle time ``t_s``."""
+        self._attitude.append((t_s, q_nwu_flu, thrust))
 
     def sent_motors(self, commands: list[float], t_s: float) -> None:
-        """A HIL_ACTUATOR_CONTROLS went out (normalised commands, stamped ``t_s``)."""
-        self._motors.append(commands)
-        self._motor_times_s.append(t_s)
+        """A HIL_ACTUATOR_CONTROLS went out (normalised commands), answering the state of
+        vehicle time ``t_s``."""
+        self._motors.append((t_s, commands))
 
     def forget(self) -> None:
         """Something else was sent: earlier setpoints are no longer what the vehicle flies."""
         self._attitude.clear()
         self._motors.clear()
-        self._motor_times_s.clear()
-        self._misses = 0
+        self._proven_stamp_s = -math.inf
+        self._received_s = -math.inf
+        self._foreign_s.clear()
         self._followed = False
 
-    def reported_attitude(self, q_nwu_flu: list[float], thrust: float) -> GateVerdict:
-        """Judge an ATTITUDE_TARGET (converted to NWU/FLU); nothing sent: nothing to judge."""
-        if not self._attitude:
+    def reported_attitude(self, q_nwu_flu: list[float], thrust: float, t_s: float) -> GateVerdict:
+        """Judge an ATTITUDE_TARGET (converted to NWU/FLU) of vehicle time ``t_s``; nothing
+        sent: nothing to judge."""
+        if not self._attitude or not self._in_order(t_s):
             return PASS
         lim = self.limits
-        gaps = [(quat_angle_rad(q, q_nwu_flu), abs(t - thrust)) for q, t in self._attitude]
-        ok = any(a <= lim.attitude_rad and t <= lim.thrust for a, t in gaps)
-        best = min(gaps)
+        exact_s = math.inf
+        floor_s = self._proven_stamp_s
+        near = False
+        best = (math.inf, math.inf)
+        for stamp_s, q, sent_thrust in self._attitude:
+            gap = (quat_angle_rad(q, q_nwu_flu), abs(sent_thrust - thrust))
+            if gap[0] <= lim.exact_attitude_rad and gap[1] <= lim.thrust and stamp_s >= floor_s:
+                exact_s = min(exact_s, stamp_s)
+            near = near or (gap[0] <= lim.attitude_rad and gap[1] <= lim.thrust)
+            best = min(best, gap)
         return self._judge(
-            ok,
+            t_s,
+            exact_s,
+            exact_s,
+            near,
+            self._attitude[0][0],
+            ATTITUDE_HOLD_AFTER_S,
             f"ATTITUDE_TARGET {best[0]:.2f} rad and thrust {best[1]:.2f} from what was sent",
         )
 
     def reported_motors(self, commands: list[float], t_s: float) -> GateVerdict:
-        """Judge the motor outputs reported at ``t_s`` (normalised 0..1, PX4 order). Outputs
-        all off while something was sent fail at once (reason ``motor outputs off ...``); a
-        report without a command sent in the :data:`FOLLOW_FRESH_S` before it is not judged."""
-        if not self._motors:
+        """Judge the motor outputs of the mixer cycle at vehicle time ``t_s`` (normalised
+        0..1, PX4 order). Outputs all below ``disarmed`` fail at once once the vehicle
+        followed, and so do outputs all off while the vehicle cannot be holding on its own
+        (reason ``motor outputs off ...``)."""
+        if not self._motors or not self._in_order(t_s):
             return PASS
         lim = self.limits
         top = max(commands)
         if top < lim.disarmed and self._followed:  # unambiguous, however late the report
             self.reports += 1
             return GateVerdict(False, "motor outputs off while flying (disarmed)")
-        if not any(t_s - FOLLOW_FRESH_S <= t <= t_s for t in self._motor_times_s):
-            return PASS
-        off = top <= lim.outputs_off
-        if off and self.expiring and top >= lim.disarmed:
-            return PASS
-        # Zero outputs from a vehicle that flew the commands, when every recent one was on.
-        if off and self._followed and all(max(s) > lim.motor_command for s in self._motors):
-            self.reports += 1
-            return GateVerdict(False, "motor outputs off while flying")
-        # The newest setpoints first: the report usually echoes one of the last few.
-        tolerance = lim.motor_command
         c1, c2, c3, c4 = commands
+        exact_s = math.inf
+        floor_s = self._proven_stamp_s
         best = math.inf
-        for s1, s2, s3, s4 in reversed(self._motors):
+        for stamp_s, (s1, s2, s3, s4) in self._motors:
             gap = max(abs(s1 - c1), abs(s2 - c2), abs(s3 - c3), abs(s4 - c4))
-            if gap <= tolerance:
+            if gap <= lim.exact_motor and floor_s <= stamp_s < exact_s:
+                exact_s = stamp_s
+            if gap < best:
                 best = gap
-                break
-            best = min(best, gap)
+        received_s = exact_s
+        last, self._last_motors = self._last_motors, (t_s, commands)
+        if last is not None:
+            p1, p2, p3, p4 = last[1]
+            changed = max(abs(p1 - c1), abs(p2 - c2), abs(p3 - c3), abs(p4 - c4))
+            if changed > lim.exact_motor:  # the previous cycle's output was another one
+                received_s = max(received_s, last[0])
+        off = top <= lim.outputs_off
+        if off and best > lim.exact_motor and self._live(t_s, MOTOR_HOLD_AFTER_S):
+            self.reports += 1
+            self.foreign += 1
+            return GateVerdict(False, "motor outputs off while flying")
         return self._judge(
-            best <= tolerance,
+            t_s,
+            exact_s,
+            received_s,
+            best <= lim.motor_command,
+            self._motors[0][0],
+            MOTOR_HOLD_AFTER_S,
             f"motor outputs {best:.2f} (of full scale) from what was sent",
             counts_as_followed=not off,
         )
 
-    def _judge(self, ok: bool, reason: str, counts_as_followed: bool = True) -> GateVerdict:
+    def _in_order(self, t_s: float) -> bool:
+        """An echo later than the last one (one out of order or repeated is not judged)."""
+        if t_s <= self._last_echo_s:
+            return False
+        self._last_echo_s = t_s
+        return True
+
+    def _live(self, t_s: float, hold_after_s: float) -> bool:
+        """The vehicle cannot be holding on its own at ``t_s``: its setpoint arrived at most
+        ``hold_after_s`` before."""
+        return t_s - self._received_s <= hold_after_s
+
+    def _judge(
+        self,
+        t_s: float,
+        exact_s: float,
+        received_s: float,
+        near: bool,
+        oldest_s: float,
+        hold_after_s: float,
+        reason: str,
+        counts_as_followed: bool = True,
+    ) -> GateVerdict:
+        """The verdict on an echo of time ``t_s`` that equals the setpoint stamped
+        ``exact_s`` (inf: none; then received no earlier than ``received_s``), or is ``near``
+        one, against a history whose oldest stamp is ``oldest_s``."""
         self.reports += 1
-        if ok:
-            self._misses = 0
+        if exact_s < math.inf:
+            self.exact += 1
+            self._proven_stamp_s = max(self._proven_stamp_s, exact_s)
+            # the newest setpoint at a later time arrived no earlier: the bound only grows
+            self._received_s = max(self._received_s, received_s)
             self._followed = self._followed or counts_as_followed
             return PASS
-        if not self._followed:
+        # the history must still hold every setpoint sent since the proven one
+        if near or not self._live(t_s, hold_after_s) or oldest_s > self._proven_stamp_s:
             return PASS
-        self._misses += 1
-        if self._misses >= FOLLOW_MISSES:
+        self.foreign += 1
+        window = self._foreign_s
+        window.append(t_s)
+        while window and window[0] < t_s - self.limits.foreign_window_s:
+            window.popleft()
+        if len(window) >= self.limits.foreign_echoes:
             return GateVerdict(False, reason)
         return PASS

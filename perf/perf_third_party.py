@@ -203,6 +203,9 @@ class Trial:
     """Wall time from the first attacking packet to the companion's exit, s."""
     exit_code: int | None
     note: str = ""
+    """Why the trial measured nothing."""
+    reason: str = ""
+    """The failsafe's decision time, kind and detail."""
 
 
 def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
@@ -224,27 +227,31 @@ def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
     except subprocess.TimeoutExpired:
         return Trial(None, None, None, "still flying")
     exit_s = time.monotonic() - t0
-    decided_s = _failsafe_time_s(proc)
-    if decided_s is None:
+    failsafe = _first_failsafe(proc)
+    if failsafe is None:
         return Trial(None, exit_s, proc.returncode, f"no failsafe reported: {_why(proc)}")
-    return Trial(decided_s - attacked_vehicle_s, exit_s, proc.returncode)
+    detected_s = failsafe["t_s"] - attacked_vehicle_s
+    reason = f"{detected_s * 1000:.0f} ms: {failsafe.get('kind')}: {failsafe.get('detail')}"
+    return Trial(detected_s, exit_s, proc.returncode, reason=reason)
 
 
-def _failsafe_time_s(proc: subprocess.Popen[str]) -> float | None:
-    """Vehicle time of the first failsafe in an exited ``companion fly --json``'s report."""
+def _first_failsafe(proc: subprocess.Popen[str]) -> dict[str, Any] | None:
+    """The first failsafe with a vehicle time in an exited ``companion fly --json``'s report."""
     assert proc.stdout is not None
     try:
         failsafes = json.loads(proc.stdout.read())["failsafes"]
     except (ValueError, KeyError):
         return None
-    times = [f["t_s"] for f in failsafes if f.get("t_s") is not None]
-    return times[0] if times else None
+    timed = [f for f in failsafes if f.get("t_s") is not None]
+    return timed[0] if timed else None
 
 
 ATTACKS = ("disarm", "mode change", "motor flood", "attitude flood")
 
 
-def detection(trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS) -> bool:
+def detection(
+    trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS, verbose: bool = False
+) -> bool:
     ok = True
     for kind in kinds:
         results = []
@@ -281,6 +288,8 @@ def detection(trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS) -> bool:
         for r in results:
             if r.note:
                 print(f"  trial: {r.note}")
+            elif verbose:
+                print(f"  trial: {r.reason}")
     return ok
 
 
@@ -398,6 +407,12 @@ def main() -> int:
         "timeout, as before the expiry existed)",
     )
     parser.add_argument(
+        "--attack", choices=ATTACKS, action="append", help="detection part: only these attacks"
+    )
+    parser.add_argument(
+        "--verbose", action="store_true", help="detection part: every trial's failsafe"
+    )
+    parser.add_argument(
         "--smoke", action="store_true", help="signing, one kill and one mode-change trial"
     )
     args = parser.parse_args()
@@ -413,7 +428,8 @@ def main() -> int:
     if "kill" in parts:
         results.append(kill_part(args.trials, args.seed, args.motor_expiry))
     if "detection" in parts:
-        results.append(detection(args.trials, args.seed))
+        kinds = tuple(args.attack) if args.attack else ATTACKS
+        results.append(detection(args.trials, args.seed, kinds, args.verbose))
     return 0 if all(results) else 1
 
 

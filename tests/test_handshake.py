@@ -5,14 +5,13 @@ from __future__ import annotations
 from companion.link import ARDUPILOT_PROFILE, PX4_PROFILE, mavlink
 from companion.runtime.config import FlightConfig
 from companion.runtime.handshake import (
-    ECHO_HZ,
     HEARTBEAT_HZ,
     IntervalRequest,
     message_intervals,
 )
 
 
-def test_the_motor_path_asks_for_telemetry_at_the_control_rate_then_status_and_its_echo():
+def test_the_motor_path_asks_for_telemetry_and_its_echo_at_the_control_rate_then_status():
     config = FlightConfig(output="motors", rate_hz=250.0, slow_telemetry_hz=2.0)
     got = message_intervals(config, PX4_PROFILE, motor_outputs=False)
     assert [(r.name, r.rate_hz, r.essential) for r in got] == [
@@ -20,7 +19,7 @@ def test_the_motor_path_asks_for_telemetry_at_the_control_rate_then_status_and_i
         ("LOCAL_POSITION_NED", 250.0, True),
         ("EXTENDED_SYS_STATE", 2.0, False),
         ("SYS_STATUS", 2.0, False),
-        ("ACTUATOR_OUTPUT_STATUS", ECHO_HZ, False),
+        ("ACTUATOR_OUTPUT_STATUS", 250.0, False),
         ("HEARTBEAT", HEARTBEAT_HZ, False),
     ]
 
@@ -28,7 +27,7 @@ def test_the_motor_path_asks_for_telemetry_at_the_control_rate_then_status_and_i
 def test_the_attitude_path_asks_for_its_echo_and_the_stacks_motor_reports():
     config = FlightConfig(output="attitude", rate_hz=100.0, motor_output_rate_hz=200.0)
     got = message_intervals(config, ARDUPILOT_PROFILE, motor_outputs=True)
-    assert got[4] == IntervalRequest(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, ECHO_HZ, False)
+    assert got[4] == IntervalRequest(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 100.0, False)
     assert got[6:] == [IntervalRequest(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 200.0, False)]
 
 

@@ -93,21 +93,35 @@ def test_on_the_ground_during_the_trajectory_is_distrusted():
     assert other.judge(vehicle, PX4_PROFILE, Phase.LANDING, True, False) is None
 
 
+def _echo(vehicle: VehicleInfo, commands: list[float], t_s: float) -> None:
+    """The vehicle reports ``commands`` (normalised) as PWM at vehicle time ``t_s``."""
+    span = NOMINAL.pwm_max_us - NOMINAL.pwm_min_us
+    vehicle.motor_echoes.append((t_s, tuple(NOMINAL.pwm_min_us + c * span for c in commands)))
+
+
 def test_motor_outputs_off_after_following_are_a_disarm():
     follow = FollowMonitor()
     watch = ObedienceWatch(NOMINAL, follow, motors=True)
     vehicle = _vehicle()
-    sent = [0.5, 0.5, 0.5, 0.5]
-    pwm = NOMINAL.pwm_min_us + 0.5 * (NOMINAL.pwm_max_us - NOMINAL.pwm_min_us)
     for k in range(3):
-        follow.sent_motors(sent, 1.0 + k * 0.004)
-        vehicle.motor_outputs_pwm_us = (pwm,) * 4
-        vehicle.motor_outputs_time_s = 1.0 + k * 0.004
-        vehicle.motor_output_reports += 1
+        follow.sent_motors([0.5] * 4, 1.0 + k * 0.004)
+        _echo(vehicle, [0.5] * 4, 1.004 + k * 0.004)
         assert watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False) is None
-    follow.sent_motors(sent, 1.012)
-    vehicle.motor_outputs_pwm_us = (900.0,) * 4  # well below pwm_min: disarmed
-    vehicle.motor_outputs_time_s = 1.012
-    vehicle.motor_output_reports += 1
+    _echo(vehicle, [-0.1] * 4, 1.016)  # well below pwm_min: disarmed
     judgement = watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
     assert judgement is not None and judgement.kind == "disarmed"
+
+
+def test_every_echo_since_the_last_tick_is_judged_not_only_the_newest():
+    follow = FollowMonitor()
+    watch = ObedienceWatch(NOMINAL, follow, motors=True)
+    vehicle = _vehicle()
+    follow.sent_motors([0.5] * 4, 1.0)
+    follow.sent_motors([0.52] * 4, 1.004)
+    # two ticks' worth of echoes read at once: ours, a flood's, ours, a flood's
+    for t_s, commands in ((1.004, [0.5] * 4), (1.008, [0.9, 0.1, 0.1, 0.9]),
+                          (1.012, [0.52] * 4), (1.016, [0.9, 0.1, 0.1, 0.9])):  # fmt: skip
+        _echo(vehicle, commands, t_s)
+    judgement = watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+    assert judgement is not None and judgement.kind == "not following commands"
+    assert vehicle.motor_echoes == []

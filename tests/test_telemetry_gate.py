@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from companion.state import VehicleState
 from companion.telemetry_gate import (
+    FOLLOW_HISTORY,
     FollowMonitor,
     GateLimits,
     TelemetryGate,
@@ -98,35 +99,130 @@ def test_limits_must_be_positive():
 # ----- FollowMonitor ----------------------------------------------------------------------
 
 LEVEL = [1.0, 0.0, 0.0, 0.0]
+OURS = [0.5] * 4
+FOREIGN = [0.7, 0.3, 0.3, 0.7]
+"""A third party's motor flood: 0.2 from ours, beyond the 0.15 of a near echo."""
+PERIOD_S = 0.004
 
 
-def test_an_echo_of_a_recent_setpoint_follows():
+def _proven(monitor: FollowMonitor, stamp_s: float = 1.0, commands: list[float] = OURS) -> None:
+    """``commands`` sent answering the state of ``stamp_s`` and echoed a period later."""
+    monitor.sent_motors(commands, stamp_s)
+    assert monitor.reported_motors(commands, stamp_s + PERIOD_S).ok
+
+
+def test_an_exact_echo_is_ours_and_a_near_one_is_not_judged():
     monitor = FollowMonitor()
+    _proven(monitor)
+    for k in range(5):  # within 0.15 of a command: an inexact output mapping, or a level hold
+        assert monitor.reported_motors([0.6] * 4, 1.004 + PERIOD_S * k).ok
+    assert monitor.foreign == 0
+
+
+def test_foreign_echoes_interleaved_with_ours_are_counted_not_needed_in_a_row():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.000)
+    assert monitor.reported_motors(FOREIGN, 1.008).ok  # one foreign echo: not yet
+    _proven(monitor, 1.004, [0.51] * 4)  # ours again in between
+    verdict = monitor.reported_motors(FOREIGN, 1.016)
+    assert not verdict.ok and "motor outputs 0.20" in verdict.reason
+    assert monitor.foreign == 2
+
+
+def test_foreign_echoes_further_apart_than_the_window_are_no_verdict():
+    monitor = FollowMonitor()
+    for k in range(3):
+        t = 1.0 + 0.1 * k
+        _proven(monitor, t, [0.5 + 0.01 * k] * 4)
+        assert monitor.reported_motors(FOREIGN, t + 2 * PERIOD_S).ok
+    assert monitor.foreign == 3
+
+
+def test_after_a_late_setpoint_foreign_looking_echoes_are_the_vehicles_own_hold():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    # more than MOTOR_HOLD_AFTER_S after the state the proven command answered: the vehicle
+    # may have expired it and hold level on its own
     for k in range(5):
-        monitor.sent_motors([0.5 + 0.01 * k] * 4, 1.0)
-    assert monitor.reported_motors([0.51] * 4, 1.0).ok
-    monitor.sent_attitude(LEVEL, 0.4)
-    assert monitor.reported_attitude([0.999, 0.04, 0.0, 0.0], 0.45).ok
+        assert monitor.reported_motors(FOREIGN, 1.021 + PERIOD_S * k).ok
+    assert monitor.foreign == 0
 
 
-def test_two_echoes_in_a_row_of_something_never_sent_do_not_follow():
+def test_echoes_before_any_exact_match_are_not_judged():
     monitor = FollowMonitor()
-    monitor.sent_motors([0.5] * 4, 1.0)
-    assert monitor.reported_motors([0.5] * 4, 1.0).ok
-    assert monitor.reported_motors([0.3] * 4, 1.0).ok  # one miss: a report in flight
-    verdict = monitor.reported_motors([0.3] * 4, 1.0)
-    assert not verdict.ok and "motor outputs" in verdict.reason
+    monitor.sent_motors(OURS, 1.0)
+    for k in range(5):  # what the vehicle flew before the companion's commands arrived
+        assert monitor.reported_motors(FOREIGN, 1.0 + PERIOD_S * k).ok
+
+
+def test_a_command_sent_twice_is_proven_by_its_oldest_stamp():
+    monitor = FollowMonitor()
+    monitor.sent_motors(OURS, 1.0)
+    monitor.sent_motors(OURS, 1.015)
+    assert monitor.reported_motors(OURS, 1.016).ok  # which of the two: the older, to be safe
+    for k in range(3):
+        assert monitor.reported_motors(FOREIGN, 1.021 + PERIOD_S * k).ok
+
+
+def test_a_history_that_lost_the_proven_command_judges_nothing():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    for k in range(FOLLOW_HISTORY):  # a burst of sends before the next echo is read
+        monitor.sent_motors([0.4] * 4, 1.0 + 1e-4 * (k + 1))
+    for _ in range(3):
+        assert monitor.reported_motors(FOREIGN, 1.008).ok
+
+
+def test_outputs_off_fail_at_once_while_the_vehicle_flies_ours_only():
+    monitor = FollowMonitor()
+    monitor.sent_motors([0.2] * 4, 1.0)
+    assert monitor.reported_motors([0.0] * 4, 1.0).ok  # the echo of before the arming
+    assert monitor.reported_motors([0.2] * 4, 1.004).ok
+    verdict = monitor.reported_motors([0.0] * 4, 1.008)
+    assert not verdict.ok and verdict.reason.startswith("motor outputs off")
+    late = FollowMonitor()
+    _proven(late, 1.0)
+    assert late.reported_motors([0.0] * 4, 1.05).ok  # late: the vehicle's own hold may idle
+
+
+def test_a_late_command_is_live_from_the_cycle_it_first_appeared_in():
+    monitor = FollowMonitor()
+    monitor.sent_motors([0.4] * 4, 0.99)
+    monitor.sent_motors(OURS, 1.0)
+    # the round trip took 30 ms, more than MOTOR_HOLD_AFTER_S after the state it answers,
+    # but the cycle before showed the previous command: OURS arrived after 1.028
+    assert monitor.reported_motors([0.4] * 4, 1.028).ok
+    assert monitor.reported_motors(OURS, 1.032).ok
+    assert monitor.reported_motors(FOREIGN, 1.036).ok
+    assert not monitor.reported_motors(FOREIGN, 1.040).ok
+
+
+def test_an_echo_out_of_order_is_not_judged():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    assert monitor.reported_motors(FOREIGN, 1.008).ok
+    assert monitor.reported_motors(FOREIGN, 1.006).ok  # older than the last: skipped
+    assert monitor.foreign == 1
+
+
+def test_outputs_of_a_disarmed_vehicle_fail_however_late():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    verdict = monitor.reported_motors([-1.0] * 4, 2.0)  # pwm 0: disarmed
+    assert not verdict.ok and verdict.reason.startswith("motor outputs off")
 
 
 def test_an_inverted_attitude_target_does_not_follow_and_forget_clears_the_history():
     monitor = FollowMonitor()
-    monitor.sent_attitude(LEVEL, 0.4)
-    assert monitor.reported_attitude(LEVEL, 0.4).ok
+    monitor.sent_attitude(LEVEL, 0.4, 1.0)
+    assert monitor.reported_attitude(LEVEL, 0.4, 1.004).ok
+    assert monitor.reported_attitude([0.999, 0.04, 0.0, 0.0], 0.45, 1.008).ok  # near
     inverted = [0.0, 1.0, 0.0, 0.0]
-    monitor.reported_attitude(inverted, 0.4)
-    assert not monitor.reported_attitude(inverted, 0.4).ok
+    assert monitor.reported_attitude(inverted, 0.4, 1.012).ok
+    verdict = monitor.reported_attitude(inverted, 0.4, 1.016)
+    assert not verdict.ok and "ATTITUDE_TARGET 3.14 rad" in verdict.reason
     monitor.forget()
-    assert monitor.reported_attitude(inverted, 0.4).ok  # nothing sent: nothing to judge
+    assert monitor.reported_attitude(inverted, 0.4, 1.02).ok  # nothing sent: nothing to judge
 
 
 @given(
@@ -136,30 +232,3 @@ def test_an_inverted_attitude_target_does_not_follow_and_forget_clears_the_histo
 )
 def test_a_quaternion_and_its_negative_are_the_same_attitude(q):
     assert quat_angle_rad(q, [-v for v in q]) == pytest.approx(0.0, abs=1e-6)
-
-
-def test_a_report_long_after_the_last_command_is_not_judged():
-    monitor = FollowMonitor()
-    monitor.sent_motors([0.5] * 4, 1.0)
-    assert monitor.reported_motors([0.5] * 4, 1.0).ok
-    for _ in range(3):  # the vehicle holds level on its own once the command expired
-        assert monitor.reported_motors([0.3] * 4, 1.1).ok
-
-
-def test_outputs_off_fail_at_once_but_only_once_the_vehicle_followed():
-    monitor = FollowMonitor()
-    monitor.sent_motors([0.2] * 4, 1.0)
-    assert monitor.reported_motors([0.0] * 4, 1.0).ok  # the echo of before the arming
-    assert monitor.reported_motors([0.2] * 4, 1.0).ok
-    verdict = monitor.reported_motors([0.0] * 4, 1.0)
-    assert not verdict.ok and verdict.reason.startswith("motor outputs off")
-
-
-def test_a_real_time_vehicle_reporting_zero_commands_while_armed_is_not_judged():
-    monitor = FollowMonitor(expiring=True)
-    monitor.sent_motors([0.3] * 4, 1.0)
-    assert monitor.reported_motors([0.3] * 4, 1.0).ok
-    for _ in range(3):  # an expired command: zeros reported, the vehicle holds level itself
-        assert monitor.reported_motors([0.0] * 4, 1.0).ok
-    verdict = monitor.reported_motors([-1.0] * 4, 1.0)  # pwm 0: disarmed
-    assert not verdict.ok and verdict.reason.startswith("motor outputs off")

@@ -605,14 +605,17 @@ class Link:
             vehicle.motor_outputs_pwm_us = report.values
             vehicle.motor_outputs_time_s = report.t_s
             vehicle.motor_output_reports += 1
+            vehicle.add_echo(vehicle.motor_echoes, (report.t_s, report.values))
 
     def _on_attitude_target(self, fields: tuple) -> None:
         """An ATTITUDE_TARGET from the vehicle, in wire-order fields (time_boot_ms, q[4],
         the three body rates, thrust, ...): the attitude and thrust it flies."""
         vehicle = self.vehicle
         assert vehicle is not None
-        vehicle.attitude_target = ((fields[1], fields[2], fields[3], fields[4]), fields[8])
+        q = (fields[1], fields[2], fields[3], fields[4])
+        vehicle.attitude_target = (q, fields[8])
         vehicle.attitude_targets += 1
+        vehicle.add_echo(vehicle.attitude_echoes, (fields[0] / MS_PER_S, q, fields[8]))
 
     def _on_actuator_outputs(self, fields: tuple) -> None:
         """An ACTUATOR_OUTPUT_STATUS from the vehicle, in wire-order fields (fast path)."""

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pymavlink import mavutil
 
@@ -20,6 +20,10 @@ _NOT_VEHICLE_TYPES = frozenset(
         mavlink.MAV_TYPE_CAMERA,
     }
 )
+
+
+ECHO_BACKLOG = 16
+"""Setpoint echoes kept for the runtime to judge (a few control periods at the echo rate)."""
 
 
 @dataclass
@@ -43,12 +47,24 @@ class VehicleInfo:
     attitude_target: tuple[tuple[float, ...], float] | None = None
     """The last ATTITUDE_TARGET: the attitude it flies (q of FRD in NED) and thrust 0..1."""
     attitude_targets: int = 0
+    attitude_echoes: list[tuple[float, tuple[float, ...], float]] = field(default_factory=list)
+    """ATTITUDE_TARGETs not yet judged, oldest first (at most :data:`ECHO_BACKLOG`): vehicle
+    time s, q of FRD in NED, thrust 0..1."""
     motor_outputs_pwm_us: tuple[float, ...] | None = None
     """The last PWM motor report (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW): the motors'
     outputs in PX4 order, us."""
     motor_outputs_time_s: float = -math.inf
     """Its time_usec, on the vehicle's clock, s."""
     motor_output_reports: int = 0
+    motor_echoes: list[tuple[float, tuple[float, ...]]] = field(default_factory=list)
+    """PWM motor reports not yet judged, oldest first (at most :data:`ECHO_BACKLOG`): vehicle
+    time s, PWM us in PX4 order."""
+
+    def add_echo(self, echoes: list, echo: tuple) -> None:
+        """Append ``echo`` to one of the echo lists, dropping the oldest beyond the backlog."""
+        echoes.append(echo)
+        if len(echoes) > ECHO_BACKLOG:
+            del echoes[0]
 
     @property
     def armed(self) -> bool:

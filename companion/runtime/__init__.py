@@ -78,7 +78,6 @@ from companion.runtime.flight import (
     FlightRuntime,
 )
 from companion.runtime.handshake import (
-    ECHO_HZ,
     TELEMETRY_CONTROL,
     TELEMETRY_SLOW,
 )
@@ -113,7 +112,6 @@ __all__ = [
     "DISARM_RETRY_S",
     "DISARM_SPOOL_DOWN_S",
     "DISARM_WAIT_LANDED_S",
-    "ECHO_HZ",
     "EXIT_ABORTED",
     "EXIT_FAILSAFE",
     "EXIT_INTERRUPTED",

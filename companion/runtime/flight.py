@@ -156,7 +156,7 @@ class FlightRuntime:
         self._prebuilt: dict[str, Controller] = {}
         self._freeze_gc = False
         self._gate = TelemetryGate(self.config.gate)
-        follow = FollowMonitor(expiring=not self.config.lockstep)
+        follow = FollowMonitor()
         self.setpoints = SetpointSender(link, nominal, self.config, follow, wall_clock)
         self.obedience = ObedienceWatch(nominal, follow, self.config.output == OUTPUT_MOTORS)
         self.motor_feed = MotorOutputFeed(nominal, self.config, applied_factory, self._say)
@@ -803,8 +803,9 @@ class FlightRuntime:
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
             states = link.take_states()
             feed = self.motor_feed
+            reports = link.take_motor_reports()  # taken always: unused ones are dropped
             if feed.active:
-                feed.take(link.take_motor_reports(), states, self.phase is Phase.PRESTREAM)
+                feed.take(reports, states, self.phase is Phase.PRESTREAM)
             if states:
                 now = clock()
                 if not self._believe(states, now):
@@ -859,6 +860,8 @@ class FlightRuntime:
             "foreign_address": s.foreign_address,
             "implausible_states": self._gate.failed,
             "echoes_judged": self.setpoints.follow.reports,
+            "echoes_exact": self.setpoints.follow.exact,
+            "echoes_foreign": self.setpoints.follow.foreign,
             "command_resends": s.command_resends,
             "statustext": s.statustexts[-20:],
         }

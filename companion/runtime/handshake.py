@@ -13,12 +13,7 @@ from dataclasses import dataclass
 from companion.link import AutopilotProfile, Link, PendingCommand, PendingParam, mavlink
 from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
 
-ECHO_HZ = 50.0
-"""Rate asked for the vehicle's echo of the setpoints it flies (ATTITUDE_TARGET on the
-attitude path, ACTUATOR_OUTPUT_STATUS on the motor path). Faster, a real-time vehicle on a
-loaded machine echoes its own level hold after a late setpoint often enough to be judged
-not following (seen at 250 Hz)."""
-HEARTBEAT_HZ = ECHO_HZ
+HEARTBEAT_HZ = 50.0
 """Rate asked for the vehicle's HEARTBEAT (PX4 streams it at 1 Hz unless asked): its armed
 flag and mode are judged on every one, so a third party's disarm or mode change is seen
 within a period of this rate, not a second later."""
@@ -47,8 +42,8 @@ class IntervalRequest:
 def message_intervals(
     config: FlightConfig, profile: AutopilotProfile, motor_outputs: bool
 ) -> list[IntervalRequest]:
-    """The messages to ask for, in order: the control loop's telemetry at the control rate
-    (essential), the slow status, the setpoint echo, the heartbeat, and (``motor_outputs``, the attitude
+    """The messages to ask for, in order: the control loop's telemetry and the setpoint echo
+    at the control rate (the telemetry essential), the slow status, the heartbeat, and (``motor_outputs``, the attitude
     path identifying from them) the stack's motor-output reports."""
     echo = (
         mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
@@ -57,8 +52,10 @@ def message_intervals(
     )
     out = [IntervalRequest(m, config.rate_hz, True) for m in TELEMETRY_CONTROL]
     out += [IntervalRequest(m, config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW]
-    # Non-essential: a vehicle that does not echo is flown unchecked on this point.
-    out.append(IntervalRequest(echo, ECHO_HZ, False))
+    # The echo at the control rate: each is judged against the setpoint it shows, and one
+    # proves the vehicle flies ours for a few periods only (see FollowMonitor). Non-essential:
+    # a vehicle that does not echo is flown unchecked on this point.
+    out.append(IntervalRequest(echo, config.rate_hz, False))
     # Non-essential: a vehicle that keeps its 1 Hz heartbeat is judged at that rate.
     out.append(IntervalRequest(mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_HZ, False))
     if motor_outputs:

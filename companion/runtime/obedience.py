@@ -26,7 +26,7 @@ from companion.control import TrajectoryPoint
 from companion.link import AutopilotProfile, VehicleInfo, mavlink
 from companion.runtime.phase import Phase
 from companion.state import VehicleState
-from companion.telemetry_gate import FollowMonitor
+from companion.telemetry_gate import PASS, FollowMonitor
 from companion.vehicle import Vehicle
 
 
@@ -81,7 +81,6 @@ class ObedienceWatch:
         self.nominal = nominal
         self.follow = follow
         self.motors = motors
-        self._echoes_judged = (0, 0)
         self._sys_states_judged = 0
         self._heartbeat_judged: tuple[int, bool] | None = None
         self.armed_seen = False
@@ -110,12 +109,11 @@ class ObedienceWatch:
                     "landed",
                     "the vehicle reports on the ground during the trajectory",
                 )
-        echoes = (vehicle.attitude_targets, vehicle.motor_output_reports)
-        if airborne and echoes != self._echoes_judged:
-            judged, self._echoes_judged = self._echoes_judged, echoes
-            judgement = self._echo(vehicle, judged)
-            if judgement is not None:
-                return judgement
+        judgement = self._echoes(vehicle) if airborne else None
+        vehicle.motor_echoes.clear()
+        vehicle.attitude_echoes.clear()
+        if judgement is not None:
+            return judgement
         # The mode changes only with a heartbeat: judge it once per heartbeat and phase kind.
         seen = (vehicle.heartbeats, airborne)
         if seen == self._heartbeat_judged:
@@ -149,28 +147,28 @@ class ObedienceWatch:
             )
         return Judgement(Verdict.DISTRUST, "disarmed", "the vehicle reports disarmed while flying")
 
-    def _echo(self, vehicle: VehicleInfo, judged: tuple[int, int]) -> Judgement | None:
-        """The vehicle's new echo of the setpoints it flies: a judgement when it matched none
-        of the recent setpoints twice in a row, or its motor outputs are off."""
+    def _echoes(self, vehicle: VehicleInfo) -> Judgement | None:
+        """The vehicle's echoes of the setpoints it flies since the last call, each judged
+        (see :class:`~companion.telemetry_gate.FollowMonitor`): a judgement when they say it
+        flies someone else's setpoints, or its motor outputs are off."""
         follow = self.follow
+        verdict = PASS
         if self.motors:
-            pwm = vehicle.motor_outputs_pwm_us
-            if vehicle.motor_output_reports == judged[1] or pwm is None:
-                return None
-            verdict = follow.reported_motors(
-                self.nominal.normalized_from_pwm(np.array(pwm)).tolist(),
-                vehicle.motor_outputs_time_s,
-            )
+            for t_s, pwm in vehicle.motor_echoes:
+                commands = self.nominal.normalized_from_pwm(np.array(pwm)).tolist()
+                verdict = follow.reported_motors(commands, t_s)
+                if not verdict.ok:
+                    break
             if verdict.reason.startswith("motor outputs off"):
                 return Judgement(
                     Verdict.DISTRUST, "disarmed", "the vehicle's motor outputs are off while flying"
                 )
         else:
-            target = vehicle.attitude_target
-            if vehicle.attitude_targets == judged[0] or target is None:
-                return None
-            q = frames.quat_ned_frd_to_nwu_flu(np.array(target[0])).tolist()
-            verdict = follow.reported_attitude(q, target[1])
+            for t_s, q_ned_frd, thrust in vehicle.attitude_echoes:
+                q = frames.quat_ned_frd_to_nwu_flu(np.array(q_ned_frd)).tolist()
+                verdict = follow.reported_attitude(q, thrust, t_s)
+                if not verdict.ok:
+                    break
         if verdict.ok:
             return None
         return Judgement(Verdict.DISTRUST, "not following commands", verdict.reason)

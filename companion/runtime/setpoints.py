@@ -105,7 +105,7 @@ class SetpointSender:
         else:
             cmds = NO_MOTOR_COMMANDS
             self.follow.sent_attitude(
-                np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(), thrust_norm
+                np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(), thrust_norm, out.t_s
             )
 
             def send() -> None:
