@@ -199,6 +199,11 @@ class FollowLimits:
     exact_motor: float = 0.002
     """A reported motor output within this of a sent one (2 us of a 1000 us PWM span: float32
     and whole-microsecond rounding) is that command: the vehicle had received it."""
+    hold_motor: float = 0.35
+    """A reported motor output beyond this from every recent command is not the vehicle's own
+    level hold either (level at hover thrust: measured within 0.06 of the commands of a
+    clean flight, 0.28 while recovering from a tilt), so it is foreign even when the
+    vehicle might be holding."""
     exact_attitude_rad: float = 0.001
     """ATTITUDE_TARGET's attitude within this of a sent one is that setpoint (PX4 and the SITL
     echo the quaternion received, as float32)."""
@@ -298,8 +303,10 @@ class FollowMonitor:
         near = False
         best = (math.inf, math.inf)
         for stamp_s, q, sent_thrust in self._attitude:
+            if stamp_s < floor_s:
+                continue
             gap = (quat_angle_rad(q, q_nwu_flu), abs(sent_thrust - thrust))
-            if gap[0] <= lim.exact_attitude_rad and gap[1] <= lim.thrust and stamp_s >= floor_s:
+            if gap[0] <= lim.exact_attitude_rad and gap[1] <= lim.thrust:
                 exact_s = min(exact_s, stamp_s)
             near = near or (gap[0] <= lim.attitude_rad and gap[1] <= lim.thrust)
             best = min(best, gap)
@@ -308,6 +315,7 @@ class FollowMonitor:
             exact_s,
             exact_s,
             near,
+            False,
             self._attitude[0][0],
             ATTITUDE_HOLD_AFTER_S,
             f"ATTITUDE_TARGET {best[0]:.2f} rad and thrust {best[1]:.2f} from what was sent",
@@ -329,9 +337,12 @@ class FollowMonitor:
         exact_s = math.inf
         floor_s = self._proven_stamp_s
         best = math.inf
+        # only setpoints the vehicle may still fly: the proven one and those sent after it
         for stamp_s, (s1, s2, s3, s4) in self._motors:
+            if stamp_s < floor_s:
+                continue
             gap = max(abs(s1 - c1), abs(s2 - c2), abs(s3 - c3), abs(s4 - c4))
-            if gap <= lim.exact_motor and floor_s <= stamp_s < exact_s:
+            if gap <= lim.exact_motor and stamp_s < exact_s:
                 exact_s = stamp_s
             if gap < best:
                 best = gap
@@ -352,6 +363,7 @@ class FollowMonitor:
             exact_s,
             received_s,
             best <= lim.motor_command,
+            best > lim.hold_motor,
             self._motors[0][0],
             MOTOR_HOLD_AFTER_S,
             f"motor outputs {best:.2f} (of full scale) from what was sent",
@@ -376,6 +388,7 @@ class FollowMonitor:
         exact_s: float,
         received_s: float,
         near: bool,
+        beyond_hold: bool,
         oldest_s: float,
         hold_after_s: float,
         reason: str,
@@ -383,7 +396,8 @@ class FollowMonitor:
     ) -> GateVerdict:
         """The verdict on an echo of time ``t_s`` that equals the setpoint stamped
         ``exact_s`` (inf: none; then received no earlier than ``received_s``), or is ``near``
-        one, against a history whose oldest stamp is ``oldest_s``."""
+        one, or is ``beyond_hold`` (further from every one than the vehicle's own level hold
+        goes), against a history whose oldest stamp is ``oldest_s``."""
         self.reports += 1
         if exact_s < math.inf:
             self.exact += 1
@@ -392,8 +406,11 @@ class FollowMonitor:
             self._received_s = max(self._received_s, received_s)
             self._followed = self._followed or counts_as_followed
             return PASS
-        # the history must still hold every setpoint sent since the proven one
-        if near or not self._live(t_s, hold_after_s) or oldest_s > self._proven_stamp_s:
+        if near:
+            return PASS
+        # live: the history must still hold every setpoint sent since the proven one
+        live = self._live(t_s, hold_after_s) and oldest_s <= self._proven_stamp_s
+        if not (live or (beyond_hold and self._followed)):
             return PASS
         self.foreign += 1
         window = self._foreign_s

@@ -148,6 +148,15 @@ def test_after_a_late_setpoint_foreign_looking_echoes_are_the_vehicles_own_hold(
     assert monitor.foreign == 0
 
 
+def test_outputs_beyond_any_level_hold_are_foreign_even_when_the_vehicle_may_hold():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    flood = [0.9, 0.1, 0.1, 0.9]  # 0.4 from ours: no level hold goes that far
+    assert monitor.reported_motors(flood, 1.1).ok
+    verdict = monitor.reported_motors(flood, 1.104)
+    assert not verdict.ok and "motor outputs 0.40" in verdict.reason
+
+
 def test_echoes_before_any_exact_match_are_not_judged():
     monitor = FollowMonitor()
     monitor.sent_motors(OURS, 1.0)
