@@ -200,10 +200,10 @@ class FollowLimits:
     """A reported motor output within this of a sent one (2 us of a 1000 us PWM span: float32
     and whole-microsecond rounding) is that command: the vehicle had received it."""
     hold_motor: float = 0.35
-    """A reported motor output beyond this from every recent command is not the vehicle's own
-    level hold either (level at hover thrust: measured within 0.06 of the commands of a
-    clean flight, 0.28 while recovering from a tilt), so it is foreign even when the
-    vehicle might be holding."""
+    """A reported motor output beyond this from the hover commands and from every recent
+    command is not the vehicle's own level hold either (level at hover thrust: the hover
+    commands plus the torque that levels it), so it is foreign even when the vehicle might
+    be holding."""
     exact_attitude_rad: float = 0.001
     """ATTITUDE_TARGET's attitude within this of a sent one is that setpoint (PX4 and the SITL
     echo the quaternion received, as float32)."""
@@ -254,8 +254,14 @@ class FollowMonitor:
     before the first match) says nothing: the vehicle may be holding level on its own.
     """
 
-    def __init__(self, limits: FollowLimits | None = None) -> None:
+    def __init__(
+        self, limits: FollowLimits | None = None, hover_motors: list[float] | None = None
+    ) -> None:
+        """``hover_motors``: the normalised motor commands of a level hover (what the
+        vehicle's own level hold outputs, torque aside); None: no echo is judged beyond a
+        level hold."""
         self.limits = limits or FollowLimits()
+        self.hover_motors = hover_motors
         self._attitude: deque[tuple[float, list[float], float]] = deque(maxlen=FOLLOW_HISTORY)
         self._motors: deque[tuple[float, list[float]]] = deque(maxlen=FOLLOW_HISTORY)
         self._proven_stamp_s = -math.inf
@@ -363,12 +369,21 @@ class FollowMonitor:
             exact_s,
             received_s,
             best <= lim.motor_command,
-            best > lim.hold_motor,
+            not off and best > lim.hold_motor and self._beyond_hover(commands),
             self._motors[0][0],
             MOTOR_HOLD_AFTER_S,
             f"motor outputs {best:.2f} (of full scale) from what was sent",
             counts_as_followed=not off,
         )
+
+    def _beyond_hover(self, commands: list[float]) -> bool:
+        """Outputs further than ``hold_motor`` from the hover commands (on the ground the
+        level hold idles: outputs off are never beyond it)."""
+        hover = self.hover_motors
+        if hover is None:
+            return False
+        gap = max(abs(c - h) for c, h in zip(commands, hover, strict=True))
+        return gap > self.limits.hold_motor
 
     def _in_order(self, t_s: float) -> bool:
         """An echo later than the last one (one out of order or repeated is not judged)."""

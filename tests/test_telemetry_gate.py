@@ -148,13 +148,27 @@ def test_after_a_late_setpoint_foreign_looking_echoes_are_the_vehicles_own_hold(
     assert monitor.foreign == 0
 
 
+HOVER = [0.25] * 4
+
+
 def test_outputs_beyond_any_level_hold_are_foreign_even_when_the_vehicle_may_hold():
-    monitor = FollowMonitor()
+    monitor = FollowMonitor(hover_motors=HOVER)
     _proven(monitor, 1.0)
-    flood = [0.9, 0.1, 0.1, 0.9]  # 0.4 from ours: no level hold goes that far
+    flood = [0.9, 0.1, 0.1, 0.9]  # 0.4 from ours, 0.65 from hover: no level hold goes so far
     assert monitor.reported_motors(flood, 1.1).ok
     verdict = monitor.reported_motors(flood, 1.104)
     assert not verdict.ok and "motor outputs 0.40" in verdict.reason
+
+
+def test_a_level_hold_far_from_our_commands_is_not_foreign():
+    monitor = FollowMonitor(hover_motors=HOVER)
+    climb = [0.65] * 4  # the companion asks for much more than hover: the vehicle sank
+    _proven(monitor, 1.0, climb)
+    for k in range(5):  # the vehicle's own hold near hover, 0.4 below our commands
+        assert monitor.reported_motors([0.28, 0.22, 0.25, 0.26], 1.1 + PERIOD_S * k).ok
+    for k in range(5):  # idle on the ground
+        assert monitor.reported_motors([0.0] * 4, 1.2 + PERIOD_S * k).ok
+    assert monitor.foreign == 0
 
 
 def test_echoes_before_any_exact_match_are_not_judged():
