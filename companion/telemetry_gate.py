@@ -199,11 +199,6 @@ class FollowLimits:
     exact_motor: float = 0.002
     """A reported motor output within this of a sent one (2 us of a 1000 us PWM span: float32
     and whole-microsecond rounding) is that command: the vehicle had received it."""
-    hold_motor: float = 0.35
-    """A reported motor output beyond this from the hover commands and from every recent
-    command is not the vehicle's own level hold either (level at hover thrust: the hover
-    commands plus the torque that levels it), so it is foreign even when the vehicle might
-    be holding."""
     exact_attitude_rad: float = 0.001
     """ATTITUDE_TARGET's attitude within this of a sent one is that setpoint (PX4 and the SITL
     echo the quaternion received, as float32)."""
@@ -251,17 +246,14 @@ class FollowMonitor:
       them within ``foreign_window_s`` are the verdict that the vehicle flies someone else's.
 
     A foreign-looking echo while nothing is proven recent enough (after a late setpoint,
-    before the first match) says nothing: the vehicle may be holding level on its own.
+    before the first match) says nothing: the vehicle may be holding level on its own;
+    unless it repeats the previous cycle's motor outputs float for float, none at a limit:
+    a setpoint passed straight through (a level hold's controller never repeats so), and
+    so foreign as well.
     """
 
-    def __init__(
-        self, limits: FollowLimits | None = None, hover_motors: list[float] | None = None
-    ) -> None:
-        """``hover_motors``: the normalised motor commands of a level hover (what the
-        vehicle's own level hold outputs, torque aside); None: no echo is judged beyond a
-        level hold."""
+    def __init__(self, limits: FollowLimits | None = None) -> None:
         self.limits = limits or FollowLimits()
-        self.hover_motors = hover_motors
         self._attitude: deque[tuple[float, list[float], float]] = deque(maxlen=FOLLOW_HISTORY)
         self._motors: deque[tuple[float, list[float]]] = deque(maxlen=FOLLOW_HISTORY)
         self._proven_stamp_s = -math.inf
@@ -354,6 +346,10 @@ class FollowMonitor:
                 best = gap
         received_s = exact_s
         last, self._last_motors = self._last_motors, (t_s, commands)
+        # The same outputs, float for float, as the previous cycle's and none at a limit: a
+        # setpoint passed straight through (the vehicle's own controllers never repeat so).
+        repeated = last is not None and last[1] == commands
+        repeated = repeated and min(commands) > 0.0 and max(commands) < 1.0
         if last is not None:
             p1, p2, p3, p4 = last[1]
             changed = max(abs(p1 - c1), abs(p2 - c2), abs(p3 - c3), abs(p4 - c4))
@@ -369,21 +365,12 @@ class FollowMonitor:
             exact_s,
             received_s,
             best <= lim.motor_command,
-            not off and best > lim.hold_motor and self._beyond_hover(commands),
+            repeated,
             self._motors[0][0],
             MOTOR_HOLD_AFTER_S,
             f"motor outputs {best:.2f} (of full scale) from what was sent",
             counts_as_followed=not off,
         )
-
-    def _beyond_hover(self, commands: list[float]) -> bool:
-        """Outputs further than ``hold_motor`` from the hover commands (on the ground the
-        level hold idles: outputs off are never beyond it)."""
-        hover = self.hover_motors
-        if hover is None:
-            return False
-        gap = max(abs(c - h) for c, h in zip(commands, hover, strict=True))
-        return gap > self.limits.hold_motor
 
     def _in_order(self, t_s: float) -> bool:
         """An echo later than the last one (one out of order or repeated is not judged)."""
@@ -403,7 +390,7 @@ class FollowMonitor:
         exact_s: float,
         received_s: float,
         near: bool,
-        beyond_hold: bool,
+        passed_through: bool,
         oldest_s: float,
         hold_after_s: float,
         reason: str,
@@ -411,8 +398,8 @@ class FollowMonitor:
     ) -> GateVerdict:
         """The verdict on an echo of time ``t_s`` that equals the setpoint stamped
         ``exact_s`` (inf: none; then received no earlier than ``received_s``), or is ``near``
-        one, or is ``beyond_hold`` (further from every one than the vehicle's own level hold
-        goes), against a history whose oldest stamp is ``oldest_s``."""
+        one, or is ``passed_through`` (a setpoint the vehicle flies, not its own hold),
+        against a history whose oldest stamp is ``oldest_s``."""
         self.reports += 1
         if exact_s < math.inf:
             self.exact += 1
@@ -425,7 +412,7 @@ class FollowMonitor:
             return PASS
         # live: the history must still hold every setpoint sent since the proven one
         live = self._live(t_s, hold_after_s) and oldest_s <= self._proven_stamp_s
-        if not (live or (beyond_hold and self._followed)):
+        if not (live or (passed_through and self._followed)):
             return PASS
         self.foreign += 1
         window = self._foreign_s

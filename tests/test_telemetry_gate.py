@@ -102,6 +102,13 @@ LEVEL = [1.0, 0.0, 0.0, 0.0]
 OURS = [0.5] * 4
 FOREIGN = [0.7, 0.3, 0.3, 0.7]
 """A third party's motor flood: 0.2 from ours, beyond the 0.15 of a near echo."""
+
+
+def _varying(k: int) -> list[float]:
+    """As far from ours as FOREIGN but never the same twice, as a level hold's outputs."""
+    return [0.7 + 0.001 * k, 0.3, 0.3, 0.7]
+
+
 PERIOD_S = 0.004
 
 
@@ -144,30 +151,29 @@ def test_after_a_late_setpoint_foreign_looking_echoes_are_the_vehicles_own_hold(
     # more than MOTOR_HOLD_AFTER_S after the state the proven command answered: the vehicle
     # may have expired it and hold level on its own
     for k in range(5):
-        assert monitor.reported_motors(FOREIGN, 1.021 + PERIOD_S * k).ok
+        assert monitor.reported_motors(_varying(k), 1.021 + PERIOD_S * k).ok
     assert monitor.foreign == 0
 
 
-HOVER = [0.25] * 4
-
-
-def test_outputs_beyond_any_level_hold_are_foreign_even_when_the_vehicle_may_hold():
-    monitor = FollowMonitor(hover_motors=HOVER)
+def test_a_foreign_setpoint_passed_through_is_foreign_even_when_the_vehicle_may_hold():
+    monitor = FollowMonitor()
     _proven(monitor, 1.0)
-    flood = [0.9, 0.1, 0.1, 0.9]  # 0.4 from ours, 0.65 from hover: no level hold goes so far
-    assert monitor.reported_motors(flood, 1.1).ok
-    verdict = monitor.reported_motors(flood, 1.104)
-    assert not verdict.ok and "motor outputs 0.40" in verdict.reason
+    # long after the proven command: repeated float for float, it is no level hold
+    assert monitor.reported_motors(FOREIGN, 1.1).ok
+    assert monitor.reported_motors(FOREIGN, 1.104).ok
+    verdict = monitor.reported_motors(FOREIGN, 1.108)
+    assert not verdict.ok and "motor outputs 0.20" in verdict.reason
 
 
 def test_a_level_hold_far_from_our_commands_is_not_foreign():
-    monitor = FollowMonitor(hover_motors=HOVER)
-    climb = [0.65] * 4  # the companion asks for much more than hover: the vehicle sank
-    _proven(monitor, 1.0, climb)
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0, [0.65] * 4)  # the companion asks for much more than hover
     for k in range(5):  # the vehicle's own hold near hover, 0.4 below our commands
-        assert monitor.reported_motors([0.28, 0.22, 0.25, 0.26], 1.1 + PERIOD_S * k).ok
-    for k in range(5):  # idle on the ground
-        assert monitor.reported_motors([0.0] * 4, 1.2 + PERIOD_S * k).ok
+        hold = [0.28 + 0.001 * k, 0.22, 0.25, 0.26]
+        assert monitor.reported_motors(hold, 1.1 + PERIOD_S * k).ok
+    for k in range(5):  # saturated or idle: a hold may repeat at a limit
+        assert monitor.reported_motors([1.0, 0.0, 0.2, 0.9], 1.2 + PERIOD_S * k).ok
+        assert monitor.reported_motors([0.0] * 4, 1.3 + PERIOD_S * k).ok
     assert monitor.foreign == 0
 
 
@@ -176,6 +182,7 @@ def test_echoes_before_any_exact_match_are_not_judged():
     monitor.sent_motors(OURS, 1.0)
     for k in range(5):  # what the vehicle flew before the companion's commands arrived
         assert monitor.reported_motors(FOREIGN, 1.0 + PERIOD_S * k).ok
+    assert monitor.foreign == 0
 
 
 def test_a_command_sent_twice_is_proven_by_its_oldest_stamp():
@@ -184,7 +191,7 @@ def test_a_command_sent_twice_is_proven_by_its_oldest_stamp():
     monitor.sent_motors(OURS, 1.015)
     assert monitor.reported_motors(OURS, 1.016).ok  # which of the two: the older, to be safe
     for k in range(3):
-        assert monitor.reported_motors(FOREIGN, 1.021 + PERIOD_S * k).ok
+        assert monitor.reported_motors(_varying(k), 1.021 + PERIOD_S * k).ok
 
 
 def test_a_history_that_lost_the_proven_command_judges_nothing():

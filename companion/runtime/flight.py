@@ -17,7 +17,6 @@ from companion.connect_url import waiting_text
 from companion.control import (
     Controller,
     ControlOutput,
-    MotorCommandMap,
     ParameterEstimate,
     Trajectory,
     TrajectoryPoint,
@@ -157,8 +156,7 @@ class FlightRuntime:
         self._prebuilt: dict[str, Controller] = {}
         self._freeze_gc = False
         self._gate = TelemetryGate(self.config.gate)
-        hover_motors = MotorCommandMap(nominal).commands(nominal.hover_thrusts_n())
-        follow = FollowMonitor(hover_motors=hover_motors)
+        follow = FollowMonitor()
         self.setpoints = SetpointSender(link, nominal, self.config, follow, wall_clock)
         self.obedience = ObedienceWatch(nominal, follow, self.config.output == OUTPUT_MOTORS)
         self.motor_feed = MotorOutputFeed(nominal, self.config, applied_factory, self._say)
