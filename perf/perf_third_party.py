@@ -10,12 +10,16 @@ LOCAL_POSITION_NED and attacks as system 66):
   time from the attack (the failsafe's ``t_s`` in its JSON against the vehicle time the
   watcher last saw before the first attacking packet, so an upper bound) and exit non-zero,
   every trial; the wall time to its exit (the landing request, the report) is printed apart;
+* clean: the control, flights without an attack (the watcher only watches): the companion's
+  trust checks must raise nothing, its echo check must find no foreign echo, and the flight
+  lands (exit 0), every trial;
 * signing: a signed client and an attacker sending unsigned and wrongly signed frames to a
   `sitl serve --signing-key`: 100 % of the attacker's frames rejected, 0 signed frames lost;
 * kill: `companion fly` on the motor path SIGKILLed mid-trajectory: the largest tilt the
   watcher sees until the SITL's failsafe holds must stay below 30 deg, every trial.
 
-    python perf/perf_third_party.py [--trials 20] [--part detection|signing|kill] [--smoke]
+    python perf/perf_third_party.py [--trials 20] [--part detection|clean|signing|kill]
+        [--attack KIND] [--clean-trials 5] [--verbose] [--smoke]
 """
 
 from __future__ import annotations
@@ -56,6 +60,9 @@ AFTER_KILL_S = 3.0
 """Watched after the kill: the motor command expiry, the level hold and the loss failsafe."""
 FLOOD_RATE_HZ = 250.0
 FLOOD_S = 1.0
+CLEAN_DURATION_S = 10.0
+"""Trajectory of a clean-flight control, s (with take-off and landing about 20 s)."""
+CLEAN_EXIT_TIMEOUT_S = 60.0
 START_TIMEOUT_S = 60.0
 EXIT_TIMEOUT_S = 10.0
 SIGNING_FRAMES = 500
@@ -293,6 +300,53 @@ def detection(
     return ok
 
 
+def clean_part(trials: int, seed: int) -> bool:
+    """Flights without an attack: exit 0, no failsafe, no foreign echo, every trial."""
+    good = 0
+    lines = []
+    for i in range(trials):
+        comp_port, watch_port = free_udp_port(), free_udp_port()
+        with (
+            _process(_sitl(comp_port, watch_port, seed + i), ready_line=True),
+            _process(_companion(comp_port, CLEAN_DURATION_S)) as fly,
+        ):
+            watcher = Watcher(watch_port)
+            try:
+                flew = watcher.wait_flying(fly)
+                end = time.monotonic() + CLEAN_EXIT_TIMEOUT_S
+                while fly.poll() is None and time.monotonic() < end:
+                    watcher.pump(0.5)
+            finally:
+                watcher.close()
+            if fly.poll() is None:
+                lines.append(f"seed {seed + i}: still flying")
+                continue
+            assert fly.stdout is not None
+            try:
+                report = json.loads(fly.stdout.read())
+            except ValueError:
+                lines.append(f"seed {seed + i}: no report, {_why(fly)}")
+                continue
+        failsafes = [f"{f.get('kind')}: {f.get('detail')}" for f in report["failsafes"]]
+        foreign = report["link"].get("echoes_foreign")
+        exact = report["link"].get("echoes_exact")
+        judged = report["link"].get("echoes_judged")
+        ok = flew and fly.returncode == 0 and not failsafes and foreign == 0
+        good += ok
+        lines.append(
+            f"seed {seed + i}: exit {fly.returncode}, echoes judged {judged}, exact {exact}, "
+            f"foreign {foreign}, failsafes {failsafes or 'none'}"
+        )
+    verdict = "PASS" if good == trials else "FAIL"
+    print(
+        f"clean flight (no attack): landed with no failsafe and no foreign echo in "
+        f"{good}/{trials} trials  {verdict}"
+    )
+    for line in lines:
+        print(f"  {line}")
+    return verdict == "PASS"
+
+
 def _signed_client(port: int, secret: bytes | None, sysid: int, link_id: int) -> Any:
     conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid)
     if secret is not None:
@@ -397,7 +451,12 @@ def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=20, help="trials per attack and for the kill")
-    parser.add_argument("--part", choices=("detection", "signing", "kill"), action="append")
+    parser.add_argument(
+        "--part", choices=("detection", "clean", "signing", "kill"), action="append"
+    )
+    parser.add_argument(
+        "--clean-trials", type=int, default=5, help="clean part: flights without an attack"
+    )
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument(
         "--motor-expiry",
@@ -421,7 +480,7 @@ def main() -> int:
         ok_kill = kill_part(1, args.seed)
         ok_mode = detection(1, args.seed, ("mode change",))
         return 0 if ok_sign and ok_kill and ok_mode else 1
-    parts = args.part or ["signing", "kill", "detection"]
+    parts = args.part or ["signing", "kill", "detection", "clean"]
     results = []
     if "signing" in parts:
         results.append(signing_part(SIGNING_FRAMES, args.seed))
@@ -430,6 +489,8 @@ def main() -> int:
     if "detection" in parts:
         kinds = tuple(args.attack) if args.attack else ATTACKS
         results.append(detection(args.trials, args.seed, kinds, args.verbose))
+    if "clean" in parts:
+        results.append(clean_part(args.clean_trials, args.seed))
     return 0 if all(results) else 1
 
 
