@@ -36,6 +36,7 @@ from companion.link import (
     resolve_autopilot,
     state_from_mavlink,
 )
+from companion.link.vehicle_info import ECHO_BACKLOG
 from companion.signing import LinkSigning
 
 mavlink = mavutil.mavlink
@@ -507,7 +508,19 @@ def test_motor_output_reports_arrive_stamped_on_the_vehicle_clock(peer):
     ]
     assert reports[0].values == (1500.0, 1510.0, 1520.0, 1530.0)
     assert reports[2].values == (6000.0, -6100.0, 6200.0, 6300.0)
+    # the PWM reports wait, each with its time, for the obedience watch to judge them all
+    assert link.vehicle.motor_echoes == [
+        (1.234, (1500.0, 1510.0, 1520.0, 1530.0)),
+        (1.238, (1400.0, 1410.0, 1420.0, 1430.0)),
+    ]
     link.close()
+
+
+def test_the_echoes_waiting_to_be_judged_are_bounded_to_the_newest():
+    vehicle = VehicleInfo(1, 1, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
+    for k in range(ECHO_BACKLOG + 5):
+        vehicle.add_echo(vehicle.motor_echoes, (float(k), (1500.0,) * 4))
+    assert [t for t, _ in vehicle.motor_echoes] == [float(k) for k in range(5, ECHO_BACKLOG + 5)]
 
 
 @settings(max_examples=30, deadline=None)
@@ -538,4 +551,7 @@ def test_the_attitude_target_echo_is_read_on_the_fast_path_as_pymavlink_reads_it
     np.testing.assert_allclose(target, q, rtol=1e-6)
     assert thrust == pytest.approx(0.55, rel=1e-6)
     assert link.vehicle.attitude_targets == 1
+    [(t_s, echo_q, echo_thrust)] = link.vehicle.attitude_echoes
+    assert t_s == 1.234 and echo_thrust == pytest.approx(0.55, rel=1e-6)
+    np.testing.assert_allclose(echo_q, q, rtol=1e-6)
     link.close()
