@@ -209,13 +209,17 @@ class Trial:
     exit_s: float | None
     """Wall time from the first attacking packet to the companion's exit, s."""
     exit_code: int | None
+    after_applied_s: float | None = None
+    """Vehicle time from the SITL's taking the first attacking frame to the decision, s."""
     note: str = ""
     """Why the trial measured nothing."""
     reason: str = ""
     """The failsafe's decision time, kind and detail."""
 
 
-def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
+def _attack(
+    watcher: Watcher, proc: subprocess.Popen[str], kind: str, sitl: subprocess.Popen[str]
+) -> Trial:
     attacked_vehicle_s = watcher.vehicle_time_s
     t0 = time.monotonic()
     if kind in ("disarm", "mode change"):
@@ -232,14 +236,28 @@ def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
     try:
         proc.wait(timeout=EXIT_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        return Trial(None, None, None, "still flying")
+        return Trial(None, None, None, note="still flying")
     exit_s = time.monotonic() - t0
     failsafe = _first_failsafe(proc)
     if failsafe is None:
-        return Trial(None, exit_s, proc.returncode, f"no failsafe reported: {_why(proc)}")
+        return Trial(None, exit_s, proc.returncode, note=f"no failsafe reported: {_why(proc)}")
     detected_s = failsafe["t_s"] - attacked_vehicle_s
-    reason = f"{detected_s * 1000:.0f} ms: {failsafe.get('kind')}: {failsafe.get('detail')}"
-    return Trial(detected_s, exit_s, proc.returncode, reason=reason)
+    applied_s = _attack_applied_s(sitl)
+    after_s = None if applied_s is None else failsafe["t_s"] - applied_s
+    after = "" if after_s is None else f" ({after_s * 1000:.0f} ms after the SITL took it)"
+    reason = f"{detected_s * 1000:.0f} ms{after}: {failsafe.get('kind')}: {failsafe.get('detail')}"
+    return Trial(detected_s, exit_s, proc.returncode, after_s, reason=reason)
+
+
+def _attack_applied_s(sitl: subprocess.Popen[str]) -> float | None:
+    """Vehicle time at which the SITL (ended here) took the attacker's first frame."""
+    sitl.terminate()
+    try:
+        out, _ = sitl.communicate(timeout=EXIT_TIMEOUT_S)
+        stats = json.loads(out.strip().splitlines()[-1])["stats"]
+    except (subprocess.TimeoutExpired, ValueError, IndexError, KeyError):
+        return None
+    return stats.get("first_frame_s", {}).get(str(ATTACKER_SYSID))
 
 
 def _first_failsafe(proc: subprocess.Popen[str]) -> dict[str, Any] | None:
@@ -265,15 +283,17 @@ def detection(
         for i in range(trials):
             comp_port, watch_port = free_udp_port(), free_udp_port()
             with (
-                _process(_sitl(comp_port, watch_port, seed + i), ready_line=True),
+                _process(_sitl(comp_port, watch_port, seed + i), ready_line=True) as sitl,
                 _process(_companion(comp_port, 30.0)) as fly,
             ):
                 watcher = Watcher(watch_port)
                 try:
                     if not watcher.wait_flying(fly):
-                        results.append(Trial(None, None, fly.poll(), f"never flew: {_why(fly)}"))
+                        results.append(
+                            Trial(None, None, fly.poll(), note=f"never flew: {_why(fly)}")
+                        )
                         continue
-                    results.append(_attack(watcher, fly, kind))
+                    results.append(_attack(watcher, fly, kind, sitl))
                 finally:
                     watcher.close()
         good = [
@@ -283,6 +303,8 @@ def detection(
         times = [r.detected_s for r in results if r.detected_s is not None]
         exits = [r.exit_s for r in results if r.exit_s is not None]
         worst = f"{max(times) * 1000:.0f} ms" if times else "n/a"
+        afters = [r.after_applied_s for r in results if r.after_applied_s is not None]
+        worst_after = f"{max(afters) * 1000:.0f} ms" if afters else "n/a"
         worst_exit = f"{max(exits) * 1000:.0f} ms" if exits else "n/a"
         verdict = "PASS" if len(good) == trials else "FAIL"
         ok = ok and verdict == "PASS"
@@ -290,7 +312,8 @@ def detection(
         print(
             f"third-party {kind}: failsafe decided within {TARGET_DETECTION_S * 1000:.0f} ms "
             f"of vehicle time and exit non-zero in {len(good)}/{trials} trials (slowest "
-            f"decision {worst}; exit after {worst_exit} wall; exit codes {codes})  {verdict}"
+            f"decision {worst}, {worst_after} after the SITL took the attack; exit after "
+            f"{worst_exit} wall; exit codes {codes})  {verdict}"
         )
         for r in results:
             if r.note:

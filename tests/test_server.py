@@ -733,6 +733,27 @@ def test_with_trust_set_a_foreign_system_gets_no_telemetry_and_no_obedience(clie
         hb = owner.wait("HEARTBEAT", 2.0)
         assert hb.base_mode & ARMED and hb.custom_mode == fcm.HOLD.custom_mode
         assert len(server.endpoints[0].partners) == 1
+        assert ATTACKER_SYSID not in server.stats.first_frame_s
+
+
+def test_the_first_frame_accepted_from_each_system_is_stamped_on_the_vehicle_clock(
+    client_factory,
+):
+    with serving(airborne=True, speed=2.0) as (server, port):
+        owner = client_factory(port)
+        assert owner.wait("HEARTBEAT", 2.0) is not None
+        attacker = client_factory(port, sysid=ATTACKER_SYSID)
+        attacker.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert _wait_for(lambda: len(server.endpoints[0].partners) == 2)
+        assert ATTACKER_SYSID not in server.stats.first_frame_s  # a heartbeat controls nothing
+        before_s = server.sim.t_s
+        attacker.motor_setpoint([0.3] * 4)
+        assert _wait_for(lambda: ATTACKER_SYSID in server.stats.first_frame_s)
+        first_s = server.stats.first_frame_s[ATTACKER_SYSID]
+        assert before_s <= first_s <= server.sim.t_s
+        attacker.motor_setpoint([0.3] * 4)
+        assert _wait_for(lambda: server.stats.setpoints >= 2)
+        assert server.stats.first_frame_s[ATTACKER_SYSID] == first_s  # the first one only
 
 
 def test_failsafe_parameters_cannot_be_loosened_in_flight_even_by_a_trusted_peer(client_factory):

@@ -66,7 +66,8 @@ class ServerStats:
     ``untrusted``: frames from a system id not in ``--trust-sysid``, refused;
     ``foreign_peers``: valid frames from an address a full udpin endpoint does not answer;
     ``handler_errors``: frames a handler could not process (always a defect: the fuzz tests
-    expect 0); ``signing``: signed frames accepted and frames rejected by kind.
+    expect 0); ``signing``: signed frames accepted and frames rejected by kind;
+    ``first_frame_s``: see the field.
     """
 
     datagrams: int = 0
@@ -86,6 +87,9 @@ class ServerStats:
     lockstep_steps: int = 0
     free_run_episodes: int = 0
     signing: SigningCounters = field(default_factory=SigningCounters)
+    first_frame_s: dict[int, float] = field(default_factory=dict)
+    """Vehicle time of the first command, parameter write or setpoint accepted from each
+    system id, s (when a third party's attack took effect)."""
 
     def as_dict(self) -> dict[str, Any]:
         """Every counter, for a JSON report."""

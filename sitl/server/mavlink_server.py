@@ -60,6 +60,10 @@ SIGNATURE_ERROR = "Invalid signature"
 """pymavlink's MAVError text for a frame its signing check refused."""
 _COMMAND_IDS = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT})
 _SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+_CONTROLLING = frozenset(
+    {"COMMAND_LONG", "COMMAND_INT", "PARAM_SET", "HIL_ACTUATOR_CONTROLS", "SET_ATTITUDE_TARGET"}
+)
+"""Frames that control the vehicle: the first accepted from each system is stamped."""
 _SETPOINT_LAYOUTS = {m.id: m for m in (wire.HIL_ACTUATOR_CONTROLS, wire.SET_ATTITUDE_TARGET)}
 
 
@@ -371,6 +375,8 @@ class MavlinkServer:
                 f"{len(ep.partners)} peers",
             )
             return False
+        if what in _CONTROLLING:
+            self.stats.first_frame_s.setdefault(src_system, self.sim.t_s)
         return True
 
     def _deny_untrusted_command(self, ep: Endpoint, addr: Address, msg: Any) -> None:
