@@ -51,6 +51,8 @@ mavlink = mavutil.mavlink
 TARGET_DETECTION_S = 0.1
 TARGET_TILT_DEG = 30.0
 ATTACKER_SYSID = 66
+WATCHER_SYSID = 67
+"""The watcher's own requests (message intervals) come from this system."""
 WATCH_RATE_HZ = 200.0
 FLYING_ALTITUDE_M = 1.0
 """The trajectory is under way once the vehicle is this high in OFFBOARD (it flies at 1.5 m)."""
@@ -126,6 +128,9 @@ class Watcher:
 
     def start(self) -> None:
         self._heartbeat()
+        # asked as another system, so that the SITL's first frame from the attacker's is
+        # the attack (its stats.first_frame_s)
+        self.mav.srcSystem = WATCHER_SYSID
         for msg_id, hz in (
             (mavlink.MAVLINK_MSG_ID_ATTITUDE, WATCH_RATE_HZ),
             (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0),
@@ -133,6 +138,7 @@ class Watcher:
             self.mav.command_long_send(
                 1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0
             )
+        self.mav.srcSystem = ATTACKER_SYSID
 
     def _heartbeat(self) -> None:
         # a ground station's 1 Hz heartbeat: it keeps the watcher a partner of the endpoint
