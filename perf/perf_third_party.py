@@ -10,12 +10,16 @@ LOCAL_POSITION_NED and attacks as system 66):
   time from the attack (the failsafe's ``t_s`` in its JSON against the vehicle time the
   watcher last saw before the first attacking packet, so an upper bound) and exit non-zero,
   every trial; the wall time to its exit (the landing request, the report) is printed apart;
+* clean: the control, flights without an attack (the watcher only watches): the companion's
+  trust checks must raise nothing, its echo check must find no foreign echo, and the flight
+  lands (exit 0), every trial;
 * signing: a signed client and an attacker sending unsigned and wrongly signed frames to a
   `sitl serve --signing-key`: 100 % of the attacker's frames rejected, 0 signed frames lost;
 * kill: `companion fly` on the motor path SIGKILLed mid-trajectory: the largest tilt the
   watcher sees until the SITL's failsafe holds must stay below 30 deg, every trial.
 
-    python perf/perf_third_party.py [--trials 20] [--part detection|signing|kill] [--smoke]
+    python perf/perf_third_party.py [--trials 20] [--part detection|clean|signing|kill]
+        [--attack KIND] [--clean-trials 5] [--verbose] [--smoke]
 """
 
 from __future__ import annotations
@@ -47,6 +51,8 @@ mavlink = mavutil.mavlink
 TARGET_DETECTION_S = 0.1
 TARGET_TILT_DEG = 30.0
 ATTACKER_SYSID = 66
+WATCHER_SYSID = 67
+"""The watcher's own requests (message intervals) come from this system."""
 WATCH_RATE_HZ = 200.0
 FLYING_ALTITUDE_M = 1.0
 """The trajectory is under way once the vehicle is this high in OFFBOARD (it flies at 1.5 m)."""
@@ -56,6 +62,9 @@ AFTER_KILL_S = 3.0
 """Watched after the kill: the motor command expiry, the level hold and the loss failsafe."""
 FLOOD_RATE_HZ = 250.0
 FLOOD_S = 1.0
+CLEAN_DURATION_S = 10.0
+"""Trajectory of a clean-flight control, s (with take-off and landing about 20 s)."""
+CLEAN_EXIT_TIMEOUT_S = 60.0
 START_TIMEOUT_S = 60.0
 EXIT_TIMEOUT_S = 10.0
 SIGNING_FRAMES = 500
@@ -119,6 +128,9 @@ class Watcher:
 
     def start(self) -> None:
         self._heartbeat()
+        # asked as another system, so that the SITL's first frame from the attacker's is
+        # the attack (its stats.first_frame_s)
+        self.mav.srcSystem = WATCHER_SYSID
         for msg_id, hz in (
             (mavlink.MAVLINK_MSG_ID_ATTITUDE, WATCH_RATE_HZ),
             (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0),
@@ -126,6 +138,7 @@ class Watcher:
             self.mav.command_long_send(
                 1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0
             )
+        self.mav.srcSystem = ATTACKER_SYSID
 
     def _heartbeat(self) -> None:
         # a ground station's 1 Hz heartbeat: it keeps the watcher a partner of the endpoint
@@ -202,10 +215,17 @@ class Trial:
     exit_s: float | None
     """Wall time from the first attacking packet to the companion's exit, s."""
     exit_code: int | None
+    after_applied_s: float | None = None
+    """Vehicle time from the SITL's taking the first attacking frame to the decision, s."""
     note: str = ""
+    """Why the trial measured nothing."""
+    reason: str = ""
+    """The failsafe's decision time, kind and detail."""
 
 
-def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
+def _attack(
+    watcher: Watcher, proc: subprocess.Popen[str], kind: str, sitl: subprocess.Popen[str]
+) -> Trial:
     attacked_vehicle_s = watcher.vehicle_time_s
     t0 = time.monotonic()
     if kind in ("disarm", "mode change"):
@@ -222,44 +242,64 @@ def _attack(watcher: Watcher, proc: subprocess.Popen[str], kind: str) -> Trial:
     try:
         proc.wait(timeout=EXIT_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        return Trial(None, None, None, "still flying")
+        return Trial(None, None, None, note="still flying")
     exit_s = time.monotonic() - t0
-    decided_s = _failsafe_time_s(proc)
-    if decided_s is None:
-        return Trial(None, exit_s, proc.returncode, f"no failsafe reported: {_why(proc)}")
-    return Trial(decided_s - attacked_vehicle_s, exit_s, proc.returncode)
+    failsafe = _first_failsafe(proc)
+    if failsafe is None:
+        return Trial(None, exit_s, proc.returncode, note=f"no failsafe reported: {_why(proc)}")
+    detected_s = failsafe["t_s"] - attacked_vehicle_s
+    applied_s = _attack_applied_s(sitl)
+    after_s = None if applied_s is None else failsafe["t_s"] - applied_s
+    after = "" if after_s is None else f" ({after_s * 1000:.0f} ms after the SITL took it)"
+    reason = f"{detected_s * 1000:.0f} ms{after}: {failsafe.get('kind')}: {failsafe.get('detail')}"
+    return Trial(detected_s, exit_s, proc.returncode, after_s, reason=reason)
 
 
-def _failsafe_time_s(proc: subprocess.Popen[str]) -> float | None:
-    """Vehicle time of the first failsafe in an exited ``companion fly --json``'s report."""
+def _attack_applied_s(sitl: subprocess.Popen[str]) -> float | None:
+    """Vehicle time at which the SITL (ended here) took the attacker's first frame."""
+    sitl.terminate()
+    try:
+        out, _ = sitl.communicate(timeout=EXIT_TIMEOUT_S)
+        stats = json.loads(out.strip().splitlines()[-1])["stats"]
+    except (subprocess.TimeoutExpired, ValueError, IndexError, KeyError):
+        return None
+    return stats.get("first_frame_s", {}).get(str(ATTACKER_SYSID))
+
+
+def _first_failsafe(proc: subprocess.Popen[str]) -> dict[str, Any] | None:
+    """The first failsafe with a vehicle time in an exited ``companion fly --json``'s report."""
     assert proc.stdout is not None
     try:
         failsafes = json.loads(proc.stdout.read())["failsafes"]
     except (ValueError, KeyError):
         return None
-    times = [f["t_s"] for f in failsafes if f.get("t_s") is not None]
-    return times[0] if times else None
+    timed = [f for f in failsafes if f.get("t_s") is not None]
+    return timed[0] if timed else None
 
 
 ATTACKS = ("disarm", "mode change", "motor flood", "attitude flood")
 
 
-def detection(trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS) -> bool:
+def detection(
+    trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS, verbose: bool = False
+) -> bool:
     ok = True
     for kind in kinds:
         results = []
         for i in range(trials):
             comp_port, watch_port = free_udp_port(), free_udp_port()
             with (
-                _process(_sitl(comp_port, watch_port, seed + i), ready_line=True),
+                _process(_sitl(comp_port, watch_port, seed + i), ready_line=True) as sitl,
                 _process(_companion(comp_port, 30.0)) as fly,
             ):
                 watcher = Watcher(watch_port)
                 try:
                     if not watcher.wait_flying(fly):
-                        results.append(Trial(None, None, fly.poll(), f"never flew: {_why(fly)}"))
+                        results.append(
+                            Trial(None, None, fly.poll(), note=f"never flew: {_why(fly)}")
+                        )
                         continue
-                    results.append(_attack(watcher, fly, kind))
+                    results.append(_attack(watcher, fly, kind, sitl))
                 finally:
                     watcher.close()
         good = [
@@ -269,6 +309,8 @@ def detection(trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS) -> bool:
         times = [r.detected_s for r in results if r.detected_s is not None]
         exits = [r.exit_s for r in results if r.exit_s is not None]
         worst = f"{max(times) * 1000:.0f} ms" if times else "n/a"
+        afters = [r.after_applied_s for r in results if r.after_applied_s is not None]
+        worst_after = f"{max(afters) * 1000:.0f} ms" if afters else "n/a"
         worst_exit = f"{max(exits) * 1000:.0f} ms" if exits else "n/a"
         verdict = "PASS" if len(good) == trials else "FAIL"
         ok = ok and verdict == "PASS"
@@ -276,12 +318,62 @@ def detection(trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS) -> bool:
         print(
             f"third-party {kind}: failsafe decided within {TARGET_DETECTION_S * 1000:.0f} ms "
             f"of vehicle time and exit non-zero in {len(good)}/{trials} trials (slowest "
-            f"decision {worst}; exit after {worst_exit} wall; exit codes {codes})  {verdict}"
+            f"decision {worst}, {worst_after} after the SITL took the attack; exit after "
+            f"{worst_exit} wall; exit codes {codes})  {verdict}"
         )
         for r in results:
             if r.note:
                 print(f"  trial: {r.note}")
+            elif verbose:
+                print(f"  trial: {r.reason}")
     return ok
+
+
+def clean_part(trials: int, seed: int) -> bool:
+    """Flights without an attack: exit 0, no failsafe, no foreign echo, every trial."""
+    good = 0
+    lines = []
+    for i in range(trials):
+        comp_port, watch_port = free_udp_port(), free_udp_port()
+        with (
+            _process(_sitl(comp_port, watch_port, seed + i), ready_line=True),
+            _process(_companion(comp_port, CLEAN_DURATION_S)) as fly,
+        ):
+            watcher = Watcher(watch_port)
+            try:
+                flew = watcher.wait_flying(fly)
+                end = time.monotonic() + CLEAN_EXIT_TIMEOUT_S
+                while fly.poll() is None and time.monotonic() < end:
+                    watcher.pump(0.5)
+            finally:
+                watcher.close()
+            if fly.poll() is None:
+                lines.append(f"seed {seed + i}: still flying")
+                continue
+            assert fly.stdout is not None
+            try:
+                report = json.loads(fly.stdout.read())
+            except ValueError:
+                lines.append(f"seed {seed + i}: no report, {_why(fly)}")
+                continue
+        failsafes = [f"{f.get('kind')}: {f.get('detail')}" for f in report["failsafes"]]
+        foreign = report["link"].get("echoes_foreign")
+        exact = report["link"].get("echoes_exact")
+        judged = report["link"].get("echoes_judged")
+        ok = flew and fly.returncode == 0 and not failsafes and foreign == 0
+        good += ok
+        lines.append(
+            f"seed {seed + i}: exit {fly.returncode}, echoes judged {judged}, exact {exact}, "
+            f"foreign {foreign}, failsafes {failsafes or 'none'}"
+        )
+    verdict = "PASS" if good == trials else "FAIL"
+    print(
+        f"clean flight (no attack): landed with no failsafe and no foreign echo in "
+        f"{good}/{trials} trials  {verdict}"
+    )
+    for line in lines:
+        print(f"  {line}")
+    return verdict == "PASS"
 
 
 def _signed_client(port: int, secret: bytes | None, sysid: int, link_id: int) -> Any:
@@ -388,7 +480,12 @@ def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=20, help="trials per attack and for the kill")
-    parser.add_argument("--part", choices=("detection", "signing", "kill"), action="append")
+    parser.add_argument(
+        "--part", choices=("detection", "clean", "signing", "kill"), action="append"
+    )
+    parser.add_argument(
+        "--clean-trials", type=int, default=5, help="clean part: flights without an attack"
+    )
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument(
         "--motor-expiry",
@@ -396,6 +493,12 @@ def main() -> int:
         metavar="S",
         help="kill part: the SITL's COM_MOT_EXP_T (1 holds the last command for the whole loss "
         "timeout, as before the expiry existed)",
+    )
+    parser.add_argument(
+        "--attack", choices=ATTACKS, action="append", help="detection part: only these attacks"
+    )
+    parser.add_argument(
+        "--verbose", action="store_true", help="detection part: every trial's failsafe"
     )
     parser.add_argument(
         "--smoke", action="store_true", help="signing, one kill and one mode-change trial"
@@ -406,14 +509,17 @@ def main() -> int:
         ok_kill = kill_part(1, args.seed)
         ok_mode = detection(1, args.seed, ("mode change",))
         return 0 if ok_sign and ok_kill and ok_mode else 1
-    parts = args.part or ["signing", "kill", "detection"]
+    parts = args.part or ["signing", "kill", "detection", "clean"]
     results = []
     if "signing" in parts:
         results.append(signing_part(SIGNING_FRAMES, args.seed))
     if "kill" in parts:
         results.append(kill_part(args.trials, args.seed, args.motor_expiry))
     if "detection" in parts:
-        results.append(detection(args.trials, args.seed))
+        kinds = tuple(args.attack) if args.attack else ATTACKS
+        results.append(detection(args.trials, args.seed, kinds, args.verbose))
+    if "clean" in parts:
+        results.append(clean_part(args.clean_trials, args.seed))
     return 0 if all(results) else 1
 
 
