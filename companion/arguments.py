@@ -11,7 +11,8 @@ import argparse
 import math
 from collections.abc import Callable
 
-MAX_PORT = 65535
+from companion.connect_url import PORT_MAX
+
 MAX_SEED = 2**64 - 1
 """numpy's generators take any non-negative seed; a 64-bit one is plenty and prints."""
 
@@ -79,7 +80,7 @@ non_negative = number(at_least=0.0)
 """A finite number >= 0 (wind speeds, margins)."""
 finite = number()
 """Any finite number (headings, offsets)."""
-port = integer(at_least=1, at_most=MAX_PORT)
+port = integer(at_least=1, at_most=PORT_MAX)
 """A UDP or TCP port, 1..65535."""
 seed = integer(at_least=0, at_most=MAX_SEED)
 """A random seed, 0..2**64-1."""

@@ -74,7 +74,6 @@ MAX_MESSAGES_PER_RECV = 64
 MAX_DATAGRAMS_PER_PUMP = 64
 """Bound on how many waiting datagrams one :meth:`Link.pump` call handles."""
 UDP_MAX_DATAGRAM = 65535
-MAX_PORT = 65535
 MS_PER_S_INT = 1000
 
 
