@@ -44,6 +44,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
+from companion import arguments
+from companion.arguments import integer
 from companion.signing import LinkSigning, write_key
 from sitl import fc as fcm
 
@@ -479,14 +481,19 @@ def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=20, help="trials per attack and for the kill")
+    parser.add_argument(
+        "--trials", type=integer(at_least=1), default=20, help="trials per attack and for the kill"
+    )
     parser.add_argument(
         "--part", choices=("detection", "clean", "signing", "kill"), action="append"
     )
     parser.add_argument(
-        "--clean-trials", type=int, default=5, help="clean part: flights without an attack"
+        "--clean-trials",
+        type=integer(at_least=1),
+        default=5,
+        help="clean part: flights without an attack",
     )
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed", type=arguments.seed, default=1)
     parser.add_argument(
         "--motor-expiry",
         type=float,
