@@ -65,7 +65,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.identification import IdentifierConfig
+from companion.identification import IdentifierConfig, mass_forgetting
 from companion.model import drag_force_nwu
 from companion.motor_outputs import KIND_PWM, KIND_RPM
 from companion.vehicle import FAMILY, Vehicle, family_paths, load_vehicle
@@ -220,7 +220,7 @@ def fly(case: Case) -> Outcome:
     truth = load_vehicle(case.truth_path)
     floor = abs(
         gust_drag_floor(
-            result.series, truth, ident.forgetting, ident.update_period_s,
+            result.series, truth, mass_forgetting(ident), ident.update_period_s,
             result.summary["identification_start_s"], result.summary["mass_rows_start_s"],
         )
     )  # fmt: skip

@@ -142,6 +142,7 @@ FIRST_EIGHT_S = 9.1
 """Ramp 1 s, hold 0.1 s, one 8 s eight."""
 TARGET_PRINCIPAL_PCT = 0.5
 TARGET_NORM_PCT = 2.0
+TARGET_MASS_PCT = 0.5
 
 
 def _fly_realistic(tmp_path, nominal, identifier=None, turbulence="none", seed=0):
@@ -245,6 +246,18 @@ def test_take_off_keeps_the_first_moments_on_the_wrong_belief_out_of_the_inertia
     s = _fly_first_eight(*family_paths("racer5"), turbulence="light", seed=5, start="takeoff")
     assert s["healthy"]
     assert s["identification_error_pct"]["principal_max"] <= TARGET_PRINCIPAL_PCT
+
+
+@pytest.mark.slow
+def test_the_mass_weighs_every_row_alike_so_a_late_downdraft_stays_under_the_target():
+    # the paper's vehicle from the ground, light turbulence, seed 3: downdrafts of 1-1.7 m/s
+    # in the eight's last three seconds, whose drag the identifier cannot model (it does not
+    # know the wind) and which looks like extra weight; with the paper's forgetting on the
+    # mass the rows of those seconds weighed twice the first ones and the mass ended 0.52 %
+    # off, with every row alike 0.44 %
+    s = _fly_first_eight(*family_paths("paper"), turbulence="light", seed=3, start="takeoff")
+    assert s["healthy"]
+    assert s["identification_error_pct"]["mass"] <= 0.9 * TARGET_MASS_PCT
 
 
 @pytest.mark.slow

@@ -4,7 +4,14 @@ from dataclasses import replace
 
 import pytest
 
-from companion.identification import IdentificationError, IdentifierConfig, k1_error_prior_std
+from companion.identification import (
+    PAPER_FORGETTING,
+    IdentificationError,
+    Identifier,
+    IdentifierConfig,
+    k1_error_prior_std,
+    mass_forgetting,
+)
 from companion.identification.config import K1_PRIOR_STD_MIN
 from companion.vehicle import default_nominal_path, load_vehicle
 
@@ -12,6 +19,21 @@ from companion.vehicle import default_nominal_path, load_vehicle
 def test_running_mass_gate_must_be_non_negative():
     with pytest.raises(IdentificationError, match="running_mass_min_excitation"):
         IdentifierConfig(running_mass_min_excitation=-1.0)
+
+
+@pytest.mark.parametrize("value", [0.0, -0.5, 1.5, float("nan")])
+def test_mass_forgetting_must_be_in_the_unit_interval(value):
+    with pytest.raises(IdentificationError, match="mass_forgetting"):
+        IdentifierConfig(mass_forgetting=value)
+
+
+def test_the_mass_forgets_nothing_by_default_and_follows_lambda_when_unset():
+    nominal = load_vehicle(default_nominal_path())
+    assert Identifier(nominal).mass.forgetting == 1.0
+    assert Identifier(nominal).rotation.forgetting == PAPER_FORGETTING
+    unset = IdentifierConfig(forgetting=0.9, mass_forgetting=None)
+    assert mass_forgetting(unset) == 0.9
+    assert Identifier(nominal, unset).mass.forgetting == 0.9
 
 
 def test_the_k1_prior_is_the_configs_where_the_file_has_no_measured_k1():

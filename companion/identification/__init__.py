@@ -101,12 +101,14 @@ guards); the public names are importable from ``companion.identification``.
 """
 
 from companion.identification.config import (
+    MASS_FORGETTING,
     PAPER_FORGETTING,
     PAPER_P0,
     WARMUP_LAG_TAUS,
     IdentificationError,
     IdentifierConfig,
     k1_error_prior_std,
+    mass_forgetting,
 )
 from companion.identification.filter import RegressionFilter
 from companion.identification.identifier import ROTATION_SETTLE_FILTER_TAUS, Identifier
@@ -123,6 +125,7 @@ from companion.identification.rls import RecursiveLeastSquares
 
 __all__ = [
     "ACTUATION_NAMES",
+    "MASS_FORGETTING",
     "PAPER_FORGETTING",
     "PAPER_P0",
     "PARAMETER_NAMES",
@@ -136,6 +139,7 @@ __all__ = [
     "inertia_from_phi",
     "is_physical_inertia",
     "k1_error_prior_std",
+    "mass_forgetting",
     "phi_from_parameters",
     "rotation_regressor",
     "rotation_rows",

@@ -13,6 +13,7 @@ from companion.identification.config import (
     WARMUP_LAG_TAUS,
     IdentifierConfig,
     k1_error_prior_std,
+    mass_forgetting,
 )
 from companion.identification.filter import RegressionFilter
 from companion.identification.regressors import (
@@ -151,7 +152,9 @@ class Identifier:
             min_excitation=cfg.min_excitation_rotation,
         )
         self._good_actuation = [0.0] * len(ACTUATION_NAMES)
-        self.mass = _ScalarRLS(float(phi0[6]), cfg.forgetting, cfg.p0, cfg.min_excitation_mass)
+        self.mass = _ScalarRLS(
+            float(phi0[6]), mass_forgetting(cfg), cfg.p0, cfg.min_excitation_mass
+        )
         self.filter = RegressionFilter(_N_CH, cfg.filter_hz)
         self._good = phi0.copy()
         self._nominal_mass = float(nominal.mass_kg)
@@ -299,7 +302,7 @@ class Identifier:
         n_win = self._samples_per_window()
         mass = self.mass
         m_gg = self._m_gg
-        info = self.config.forgetting * mass.info + m_gg / n_win
+        info = mass.forgetting * mass.info + m_gg / n_win
         if info <= 0.0:
             return math.inf
         phi = float(self._good[6])
@@ -323,7 +326,7 @@ class Identifier:
     def _mass_info_now(self) -> float:
         """The mass block's information with the open window counted pro rata."""
         n_win = self._samples_per_window()
-        return self.config.forgetting * self.mass.info + self._m_gg / n_win
+        return self.mass.forgetting * self.mass.info + self._m_gg / n_win
 
     def _mass_residual_var(self) -> float:
         phi = float(self._good[6])
@@ -557,7 +560,7 @@ class Identifier:
             if n_win < 1.0:
                 n_win = 1.0
             mass = self.mass
-            info = cfg.forgetting * mass.info + m_gg / n_win
+            info = mass.forgetting * mass.info + m_gg / n_win
             if info <= 0.0:
                 self.mass_std_now = math.inf
                 return False
