@@ -12,8 +12,8 @@ PACKAGES = ("companion", "sitl", "bench")
 PURE_CORES = {
     "companion": (
         "adaptive", "control", "controllers", "evaluation", "frames", "gcs_stream",
-        "identification", "model", "motor_outputs", "rate_params", "scheduler", "state", "takeoff",
-        "telemetry_gate", "trajectory",
+        "identification", "inter_sample_fit", "model", "motor_output_model", "motor_outputs",
+        "rate_params", "scheduler", "state", "takeoff", "telemetry_gate", "trajectory",
     ),
     "sitl": ("fc", "plant", "sensors", "simulation", "wind"),
     "bench": ("board_info", "fit", "fsr", "limits", "protocol", "rig_model"),

@@ -1,70 +1,17 @@
-"""The flight controller's motor outputs as the identifier's applied command."""
+"""The flight controller's motor outputs paired in time with the measured states."""
 
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
-from companion.identification import IdentifierConfig
-from companion.model import allocation_matrix
-from companion.motor_outputs import (
-    FIT_MIN_REPORTS_PER_INPUT,
-    RAD_S_PER_RPM,
-    RATE_DOT_TERMS,
-    RATE_LOOP_INPUTS,
-    InterSampleFit,
-    MotorOutputAligner,
-    MotorOutputError,
-    MotorOutputModel,
-    identifier_for_motor_outputs,
-    rate_loop_inputs,
-)
+from companion.inter_sample_fit import RATE_DOT_TERMS, RATE_LOOP_INPUTS, rate_loop_inputs
+from companion.motor_output_model import RAD_S_PER_RPM, MotorOutputModel
+from companion.motor_outputs import MotorOutputAligner
 from companion.vehicle import default_nominal_path, load_vehicle
 
 NOMINAL = load_vehicle(default_nominal_path())
 MODEL = MotorOutputModel(NOMINAL)
-LO, HI = NOMINAL.omega_min_rad_s, NOMINAL.omega_max_rad_s
-# speeds whose thrust every motor's curve covers
-CURVE_LO = max(LO, *(math.sqrt(m.curve.thrust_n[0] / NOMINAL.k2_n_s2) for m in NOMINAL.motors))
-CURVE_HI = min(HI, *(math.sqrt(m.curve.thrust_n[-1] / NOMINAL.k2_n_s2) for m in NOMINAL.motors))
-
-
-@settings(max_examples=50, deadline=None)
-@given(st.lists(st.floats(CURVE_LO * 1.01, CURVE_HI * 0.99), min_size=4, max_size=4))
-def test_pwm_of_a_rotor_speed_through_the_curves_gives_the_speed_back(omega):
-    pwm = [
-        float(m.curve.pwm_for_thrust_us(NOMINAL.k2_n_s2 * w * w))
-        for m, w in zip(NOMINAL.motors, omega, strict=True)
-    ]
-    assert MODEL.omega_from_pwm(pwm) == pytest.approx(omega, rel=1e-9)
-
-
-def test_pwm_below_the_curve_settles_at_the_minimum_speed_and_rpm_converts():
-    floor = [max(LO, math.sqrt(m.curve.thrust_n[0] / NOMINAL.k2_n_s2)) for m in NOMINAL.motors]
-    assert MODEL.omega_from_pwm([0.0] * 4) == pytest.approx(floor)
-    assert MODEL.omega_from_rpm([6000, 0, -60, 60]) == pytest.approx(
-        [6000 * RAD_S_PER_RPM, 0.0, 60 * RAD_S_PER_RPM, 60 * RAD_S_PER_RPM]
-    )
-    with pytest.raises(MotorOutputError):
-        MODEL.omega_from_pwm([1500.0, math.nan, 1500.0, 1500.0])
-    with pytest.raises(MotorOutputError):
-        MODEL.omega("dshot", [1, 2, 3, 4])
-
-
-def test_wrench_is_eq_2_of_the_nominal_file():
-    omega = np.array([610.0, 640.0, 600.0, 655.0])
-    assert MODEL.wrench(omega.tolist()) == pytest.approx(allocation_matrix(NOMINAL) @ omega**2)
-
-
-def test_measured_speeds_switch_the_lag_model_off_and_commanded_ones_keep_it():
-    base = IdentifierConfig(mass_only=True)
-    assert identifier_for_motor_outputs(base, "rpm").command_lag_s == 0.0
-    assert identifier_for_motor_outputs(base, "rpm").mass_only is False
-    assert not identifier_for_motor_outputs(base, "rpm").identify_thrust_mismatch
-    pwm = identifier_for_motor_outputs(base, "pwm")
-    assert pwm.command_lag_s is None and pwm.identify_thrust_mismatch and not pwm.mass_only
 
 
 def _pwm(t_s: float) -> list[float]:
@@ -125,18 +72,6 @@ def test_sparse_reports_leave_periods_unpaired_and_stale_states_are_dropped():
     assert aligner.dropped > 24 + 20
     aligner.add_report(0.05, _pwm(0.05))  # out of order: ignored
     assert aligner.reports == 2
-
-
-def test_rate_loop_inputs_are_the_attitude_error_the_targets_the_rates_and_the_thrust():
-    roll = 0.02  # the target rolled 0.02 rad from level, the vehicle level
-    target = (math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0)
-    dots = [(1.0, 2.0, 3.0)] + [(0.0, 0.0, 0.0)] * (RATE_DOT_TERMS - 1)
-    x = rate_loop_inputs((0.0, 0.0, 0.3), (0.1, 0.2, 0.3), dots, target, (0.4, 0.5, 0.6), 12.0)
-    assert len(x) == RATE_LOOP_INPUTS
-    # the yaw of the vehicle is 0.3 rad off the target's: the error shows it, and the roll
-    assert x[0] == pytest.approx(roll, abs=1e-3) and x[2] == pytest.approx(-0.3, abs=1e-2)
-    assert x[3:12] == pytest.approx([0.4, 0.5, 0.6, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0])
-    assert x[12:-1] == [0.0] * (3 * RATE_DOT_TERMS - 3) and x[-1] == 12.0
 
 
 def _fc_inputs(rng: np.random.Generator, t_s: float) -> tuple:
@@ -214,36 +149,3 @@ def test_periods_between_sparse_reports_get_what_the_rate_loop_did_in_between(ki
         )
     assert errors["with"] < 0.1  # rad/s, of about 350
     assert errors["without"] > 1.0
-
-
-def test_the_inter_sample_fit_waits_for_enough_reports_and_rejects_bad_settings():
-    fit = InterSampleFit(2)
-    for k in range(2 * FIT_MIN_REPORTS_PER_INPUT + 2):  # two reports before a difference
-        assert fit.gain() is None
-        fit.add(0.02 * k, [math.sin(k), math.cos(3 * k)], [600.0 + math.sin(k)] * 4)
-    assert fit.gain() is not None and fit.gain().shape == (2, 4)
-    fit.add(1.0, [math.nan, 0.0], [600.0] * 4)  # a bad input is skipped
-    with pytest.raises(MotorOutputError):
-        InterSampleFit(0)
-    with pytest.raises(MotorOutputError):
-        InterSampleFit(3, memory_s=0.0)
-
-
-def test_the_inter_sample_fit_stays_bounded_along_inputs_its_reports_barely_moved_apart():
-    """Two inputs that moved together in every report but for a trace (as exact sensors'
-    rate quotients do) leave their difference all but unseen: the fit does not read the
-    speeds' noise as a gain along it (which a later step in that direction, a take-off's
-    setpoint step, would turn into a large correction)."""
-    rng = np.random.default_rng(5)
-    fit = InterSampleFit(2)
-    for k in range(200):
-        u = float(rng.standard_normal())
-        x = [u, u + 1e-3 * rng.standard_normal()]
-        # omega^2 = 360^2 + 100 u (+ noise): the gain is 100 along the inputs' common direction
-        w2 = 360.0**2 + 100.0 * u + rng.standard_normal()
-        fit.add(0.02 * k, x, [math.sqrt(w2)] * 4)
-    gain = fit.gain()
-    assert gain is not None
-    assert gain[0] + gain[1] == pytest.approx([100.0] * 4, rel=0.01)
-    # along the difference the data say next to nothing: no gain of the noise's making
-    assert np.all(np.abs(gain[1] - gain[0]) < 10.0)
