@@ -1,7 +1,7 @@
 """Flight-controller emulation: what a PX4 multicopter does between MAVLink and its motors.
 
 The package: :mod:`~sitl.fc.controller` (:class:`FlightController`, the mode machine),
-:mod:`~sitl.fc.setpoints` (offboard setpoints checked and converted),
+:mod:`~sitl.fc.output` (which loop drives the motors), :mod:`~sitl.fc.setpoints` (offboard setpoints checked and converted),
 :mod:`~sitl.fc.position` (position loop), :mod:`~sitl.fc.attitude` (attitude and rate
 loops), :mod:`~sitl.fc.mixer` (:class:`Allocator`), :mod:`~sitl.fc.modes` (modes, results,
 replies), :mod:`~sitl.fc.land_detector` (:class:`LandDetector`) and :mod:`~sitl.fc.params`

@@ -1,10 +1,10 @@
 """The mode machine of the PX4-like flight controller: arming, modes, the offboard handshake,
-failsafes, the land detector, and which loop drives the motors.
+failsafes and the land detector; which loop drives the motors is :mod:`sitl.fc.output`.
 
 Pure core: every call takes the simulated time ``t_s`` and the sensor
 :class:`~sitl.sensors.Measurement`; :meth:`FlightController.update` returns the normalised
 motor command. The loops are :mod:`sitl.fc.position`, :mod:`sitl.fc.attitude` and
-:mod:`sitl.fc.mixer`; see :mod:`sitl.fc` for what is emulated.
+:mod:`sitl.fc.mixer`, run by :mod:`sitl.fc.output`; see :mod:`sitl.fc` for what is emulated.
 """
 
 from __future__ import annotations
@@ -13,21 +13,12 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from companion import frames
-from companion.control import max_collective_thrust_n
 from companion.vehicle import MOTOR_COUNT, Vehicle
 from sitl.errors import FlightControllerError
 from sitl.fc.attitude import (
-    AttitudeTarget,
-    RateController,
-    attitude_rate_setpoint,
-    quat_from_thrust_yaw,
     yaw_of,
 )
 from sitl.fc.land_detector import LandDetector
-from sitl.fc.mixer import Allocator
 from sitl.fc.modes import (
     ACCEPTED,
     CANONICAL_MODES,
@@ -46,8 +37,8 @@ from sitl.fc.modes import (
     Severity,
     StatusEvent,
 )
+from sitl.fc.output import OutputSelection
 from sitl.fc.params import PARAM_SPECS, param_refusal
-from sitl.fc.position import PositionController
 from sitl.fc.setpoints import parse_attitude_setpoint, parse_motor_setpoint
 from sitl.sensors import FlatMeasurement
 
@@ -60,8 +51,9 @@ OFFBOARD_STREAM_MAX_GAP_S = 0.5
 TAKEOFF_REACHED_M = 0.15
 
 
-class FlightController:
-    """A PX4-like multicopter flight controller (see the module docstring).
+class FlightController(OutputSelection):
+    """A PX4-like multicopter flight controller (see the module docstring): the mode machine
+    here, which loop drives the motors in :class:`~sitl.fc.output.OutputSelection`.
 
     Args:
         vehicle: the vehicle file the autopilot is configured with (allocation, inertia for
@@ -71,11 +63,8 @@ class FlightController:
     """
 
     def __init__(self, vehicle: Vehicle, params: dict[str, float] | None = None) -> None:
+        super().__init__(vehicle)
         self.vehicle = vehicle
-        self.allocator = Allocator(vehicle)
-        self.max_thrust_n = max_collective_thrust_n(vehicle)
-        self._rate_loop = RateController(vehicle.inertia_kg_m2)
-        self._position_loop = PositionController(vehicle.gravity_m_s2)
         self.params: dict[str, float] = {name: spec.default for name, spec in PARAM_SPECS.items()}
         self.armed = False
         hover = vehicle.mass_kg * vehicle.gravity_m_s2 / self.max_thrust_n
@@ -103,23 +92,10 @@ class FlightController:
         self._sp_type_mask = 0
         self._sp_motors: list[float] = [0.0] * MOTOR_COUNT
         self._sp_motors_armed = False
-        # yaw the motor path's expiry hold keeps; None while motor commands are fresh
-        self._motor_hold_yaw: float | None = None
 
         self._capture_pending = True
         self._pos_target = [0.0, 0.0, 0.0]
         self._yaw_target = 0.0
-
-        self.motor_command: list[float] = [0.0] * MOTOR_COUNT
-        self._collective = 0.0
-        # motor path: the command whose collective is not computed yet (done when read)
-        self._collective_cmd: list[float] | None = None
-        # None: the demand is the collective (the motor path)
-        self._thrust_demand: float | None = 0.0
-        self._last_motor_cmd: list[float] | None = None
-        self._target_q: tuple[float, float, float, float] | None = None
-        self._target_rates = (0.0, 0.0, 0.0)
-        self._target_type_mask = 0
 
     # ------------------------------------------------------------ parameters
 
@@ -161,36 +137,6 @@ class FlightController:
             if self.mode == TAKEOFF:
                 return LandedState.TAKEOFF
         return self.landed_state
-
-    @property
-    def collective_thrust(self) -> float:
-        """The collective thrust now, fraction 0..1 of the maximum (ATTITUDE_TARGET.thrust)."""
-        cmd = self._collective_cmd
-        if cmd is not None:
-            # computed when read: the motor path changes its command every cycle, and only
-            # the land detector and ATTITUDE_TARGET look at this
-            self._collective = sum(self.allocator.thrusts_for_commands(cmd)) / self.max_thrust_n
-            self._collective_cmd = None
-        return self._collective
-
-    @collective_thrust.setter
-    def collective_thrust(self, value: float) -> None:
-        self._collective = value
-        self._collective_cmd = None
-
-    @property
-    def attitude_target(self) -> AttitudeTarget | None:
-        """What the attitude loop tracks now, in MAVLink frames; None when it is idle."""
-        if self._target_q is None:
-            return None
-        q = frames.quat_nwu_flu_to_ned_frd(np.array(self._target_q)).tolist()
-        rates = frames.flu_to_frd(np.array(self._target_rates)).tolist()
-        return AttitudeTarget(
-            q_ned_frd=(q[0], q[1], q[2], q[3]),
-            rate_frd_rad_s=(rates[0], rates[1], rates[2]),
-            thrust=self.collective_thrust,
-            type_mask=self._target_type_mask,
-        )
 
     def offboard_stream_ok(self, t_s: float) -> bool:
         """True while setpoints stream at >= 2 Hz (what OFFBOARD needs to be accepted)."""
@@ -376,11 +322,6 @@ class FlightController:
         if self.mode == TAKEOFF:
             self._pos_target[2] = self._land.ground_z + self.params["MIS_TAKEOFF_ALT"]
 
-    def _thrust_for_land_detector(self) -> float:
-        """The collective thrust the land detector judges: the demand, or on the motor path
-        (no demand) the collective of the motor command."""
-        return self.collective_thrust if self._thrust_demand is None else self._thrust_demand
-
     def _check_auto_disarm(self, t_s: float) -> None:
         land = self._land
         if not self.armed or land.state != LandedState.ON_GROUND:
@@ -401,132 +342,3 @@ class FlightController:
             and pos[2] >= self._pos_target[2] - TAKEOFF_REACHED_M
         ):
             self._enter_mode(t_s, HOLD, "Takeoff complete, Hold", Severity.INFO)
-
-    # ------------------------------------------------------------ control
-
-    def _reset_integrators(self) -> None:
-        self._rate_loop.reset()
-        self._position_loop.reset()
-
-    def _idle(self) -> list[float]:
-        self._target_q = None
-        self.collective_thrust = 0.0
-        self._thrust_demand = 0.0
-        self._last_motor_cmd = None
-        return [0.0] * MOTOR_COUNT
-
-    def _output(
-        self, t_s: float, dt: float, pos: list[float], vel: list[float], meas: Measurement
-    ) -> list[float]:
-        if not self.armed:
-            return self._idle()
-        landed = self._land.state == LandedState.ON_GROUND
-        if self.mode == OFFBOARD:
-            if self._sp_kind == SetpointKind.MOTORS:
-                if t_s - self._sp_times[0] > self.params["COM_MOT_EXP_T"]:
-                    return self._motors_expired(t_s, dt, meas, landed)
-                self._motor_hold_yaw = None
-                self._target_q = None
-                cmd = list(self._sp_motors) if self._sp_motors_armed else [0.0] * MOTOR_COUNT
-                if cmd != self._last_motor_cmd:
-                    self._last_motor_cmd = cmd
-                    self._collective_cmd = cmd
-                self._thrust_demand = None
-                return cmd
-            if self._sp_kind == SetpointKind.ATTITUDE:
-                return self._offboard_attitude(dt, meas, landed)
-            return self._idle()
-        if landed and self.mode != TAKEOFF:
-            self._reset_integrators()
-            return self._idle()
-        q_sp, thrust = self._position_control(dt, pos, vel, meas)
-        self._target_type_mask = 0
-        return self._attitude_control(
-            dt, meas, q_sp, (0.0, 0.0, 0.0), (False, False, False), thrust, landed
-        )
-
-    def _motors_expired(
-        self, t_s: float, dt: float, meas: Measurement, landed: bool
-    ) -> list[float]:
-        """The motor path's command is older than COM_MOT_EXP_T: level at hover thrust (idle
-        on the ground) until new commands come or the setpoint-loss failsafe takes over."""
-        if self._motor_hold_yaw is None:
-            self._motor_hold_yaw = yaw_of(meas.quat_nwu_flu.tolist())
-            # the rate loop has not run on the motor path: its integrators are stale
-            self._reset_integrators()
-            self._say(t_s, Severity.WARNING, "Motor commands stopped: holding level")
-        if landed:
-            return self._idle()
-        hover = self.params["MPC_THR_HOVER"]
-        self._target_type_mask = 0
-        self._thrust_demand = hover
-        q_level = quat_from_thrust_yaw((0.0, 0.0, 1.0), self._motor_hold_yaw)
-        return self._attitude_control(
-            dt, meas, q_level, (0.0, 0.0, 0.0), (False, False, False), hover, landed
-        )
-
-    def _offboard_attitude(self, dt: float, meas: Measurement, landed: bool) -> list[float]:
-        thrust = self._sp_thrust if self._sp_thrust is not None else self.params["MPC_THR_HOVER"]
-        # attitude_setpoint admits only an attitude or roll and pitch rates: q_sp None means
-        # a rate setpoint
-        q_sp = self._sp_q
-        self._target_type_mask = self._sp_type_mask
-        self._thrust_demand = thrust
-        return self._attitude_control(
-            dt, meas, q_sp, self._sp_rates, self._sp_rate_given, thrust, landed
-        )
-
-    def _position_control(
-        self, dt: float, pos: list[float], vel: list[float], meas: Measurement
-    ) -> tuple[tuple[float, float, float, float], float]:
-        """The position loop's thrust vector as an attitude (at the held yaw) and thrust."""
-        descent = self.params["MPC_LAND_SPEED"] if self.mode == LAND else None
-        hover = self.params["MPC_THR_HOVER"]
-        tx, ty, tz, norm = self._position_loop.thrust_vector(
-            dt, pos, vel, self._pos_target, descent, hover
-        )
-        # the land detector looks at the vertical demand: tilt and torque on the ground
-        # (integrators pushing against it) must not look like flying
-        self._thrust_demand = tz
-        return quat_from_thrust_yaw((tx, ty, tz), self._yaw_target), norm
-
-    def _attitude_control(
-        self,
-        dt: float,
-        meas: Measurement,
-        q_sp: tuple[float, float, float, float] | None,
-        rate_ff: tuple[float, float, float],
-        rate_given: tuple[bool, bool, bool],
-        thrust: float,
-        landed: bool,
-    ) -> list[float]:
-        """Attitude P (PX4) + rate PID on angular acceleration, then allocation."""
-        if type(meas) is FlatMeasurement:
-            flat = meas.flat
-            q, rate = flat[12:16], flat[0:3]
-        else:
-            q = meas.quat_nwu_flu.tolist()
-            rate = meas.gyro_flu_rad_s.tolist()
-        p = self.params
-        limits = (
-            math.radians(p["MC_ROLLRATE_MAX"]),
-            math.radians(p["MC_PITCHRATE_MAX"]),
-            math.radians(p["MC_YAWRATE_MAX"]),
-        )
-        if q_sp is not None:
-            att_rate = attitude_rate_setpoint(
-                q, q_sp, (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"])
-            )
-            rate_sp = [att_rate[i] + rate_ff[i] for i in range(3)]
-        else:
-            rate_sp = [rate_ff[i] if rate_given[i] else 0.0 for i in range(3)]
-        rate_sp = [min(max(rate_sp[i], -limits[i]), limits[i]) for i in range(3)]
-        self._target_q = q_sp if q_sp is not None else (q[0], q[1], q[2], q[3])
-        self._target_rates = (rate_sp[0], rate_sp[1], rate_sp[2])
-
-        torque = self._rate_loop.torque_flu_n_m(dt, rate, rate_sp, landed)
-        thrust_n = thrust * self.max_thrust_n
-        motor_thrust = self.allocator.motor_thrusts_n(torque, thrust_n)
-        self.collective_thrust = sum(motor_thrust) / self.max_thrust_n
-        self._last_motor_cmd = None
-        return self.allocator.commands_for_thrusts(motor_thrust)
