@@ -16,6 +16,7 @@ Malformed or unknown input is counted and dropped; it never raises out of :meth:
 The wall clock is injected (``clock``) so timeouts are testable; the maths it calls is pure.
 
 The package, one concept per module: :mod:`.transport` (the connection, :class:`Link`),
+:mod:`.receive` (the receive path and the state every frame writes, :class:`LinkReceiver`),
 the fast MAVLink v2 frames from :mod:`companion.wire`, :mod:`.telemetry` (states from ATTITUDE and
 LOCAL_POSITION_NED), :mod:`.motor_reports`, :mod:`.vehicle_info` (what the heartbeats say),
 :mod:`.profiles` (PX4, ArduCopter), :mod:`.preflight` (parameter verdicts), :mod:`.resend`
@@ -88,6 +89,13 @@ from companion.link.profiles import (
     px4_offboard,
     resolve_autopilot,
 )
+from companion.link.receive import (
+    MAX_DATAGRAMS_PER_PUMP,
+    MAX_MESSAGES_PER_RECV,
+    UDP_MAX_DATAGRAM,
+    LinkReceiver,
+    LinkStats,
+)
 from companion.link.requests import PARAM_ID_LEN, PARAM_INDEX_BY_NAME, Requests
 from companion.link.resend import (
     PendingCommand,
@@ -111,13 +119,9 @@ from companion.link.transport import (
     HEARTBEAT_PERIOD_S,
     HEARTBEAT_SLACK_S,
     HIL_CONTROLS_COUNT,
-    MAX_DATAGRAMS_PER_PUMP,
-    MAX_MESSAGES_PER_RECV,
     MS_PER_S_INT,
     PARAM_FLOAT_TOLERANCE,
-    UDP_MAX_DATAGRAM,
     Link,
-    LinkStats,
 )
 from companion.link.vehicle_info import (
     VehicleInfo,
@@ -196,6 +200,7 @@ __all__ = [
     "FrameEncoder",
     "Link",
     "LinkError",
+    "LinkReceiver",
     "LinkStats",
     "MotorReport",
     "ParamMismatchError",

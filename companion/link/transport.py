@@ -1,15 +1,12 @@
-"""The transport: a pymavlink connection speaking for the companion."""
+"""The transport: a pymavlink connection speaking for the companion (its identity, heartbeat,
+commands, parameters and setpoints); the receive path is :mod:`companion.link.receive`."""
 
 from __future__ import annotations
 
 import contextlib
 import math
-import select
-import struct
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -25,33 +22,18 @@ from companion.link.errors import (
     VehicleNotFoundError,
 )
 from companion.link.motor_reports import (
-    _ESC_STATUS_UNKNOWN,
     MOTOR_COUNT,
-    MOTOR_REPORT_TYPES,
     US_PER_S,
-    MotorReport,
-    actuator_output_report,
-    esc_status_from_frame,
-    motor_report_from_message,
 )
+from companion.link.receive import LinkReceiver, LinkStats
 from companion.link.requests import Requests
 from companion.link.resend import PendingCommand, PendingParam
-from companion.link.telemetry import MS_PER_S, TelemetryAssembler
-from companion.link.vehicle_info import VehicleInfo, is_vehicle_heartbeat
+from companion.link.telemetry import MS_PER_S
+from companion.link.vehicle_info import VehicleInfo
 from companion.scheduler import DeadlineScheduler
 from companion.signing import LinkSigning
-from companion.state import VehicleState
 from companion.wire import (
-    INCOMPAT_SIGNED,
-    MAGIC_V1,
-    MAGIC_V2,
-    V2_CHECKSUM_LEN,
-    V2_HEADER_LEN,
-    FastFrame,
     FrameEncoder,
-    frame_size,
-    next_magic,
-    x25_crc,
 )
 
 mavlink = mavutil.mavlink
@@ -67,13 +49,6 @@ HEARTBEAT_SLACK_S = 1e-3
 """Polled this early before a heartbeat deadline (the scheduler has its own tolerance)."""
 COMMAND_TIMEOUT_S = 1.0
 COMMAND_RETRIES = 3
-
-
-MAX_MESSAGES_PER_RECV = 64
-"""Bound on how many buffered messages one :meth:`Link.drain` call handles."""
-MAX_DATAGRAMS_PER_PUMP = 64
-"""Bound on how many waiting datagrams one :meth:`Link.pump` call handles."""
-UDP_MAX_DATAGRAM = 65535
 MS_PER_S_INT = 1000
 
 
@@ -85,36 +60,9 @@ HIL_CONTROLS_COUNT = 16
 _IDLE_12 = (0.0,) * (HIL_CONTROLS_COUNT - MOTOR_COUNT)
 
 
-_PARSE_ERRORS = (
-    mavlink.MAVError,
-    struct.error,
-    ValueError,
-    TypeError,
-    IndexError,
-    KeyError,
-    UnicodeDecodeError,
-    AttributeError,
-)
-"""What pymavlink raises on garbage; caught so bad input never stops the companion."""
-
-
-@dataclass
-class LinkStats:
-    """Counters of the link, reported at the end of a flight."""
-
-    received: int = 0
-    sent: int = 0
-    bad_packets: int = 0
-    foreign: int = 0
-    """Messages from another system or component than the vehicle's."""
-    foreign_address: int = 0
-    """Datagrams from another UDP address than the vehicle's (dropped unread)."""
-    command_resends: int = 0
-    statustexts: list[str] = field(default_factory=list)
-
-
-class Link:
-    """A pymavlink connection with the companion's identity, commands and setpoints."""
+class Link(LinkReceiver):
+    """A pymavlink connection with the companion's identity, commands and setpoints; what it
+    receives is handled by :class:`~companion.link.receive.LinkReceiver`."""
 
     def __init__(
         self,
@@ -156,53 +104,16 @@ class Link:
         """MAVLink 2 signing (every frame out signed, every frame in checked), or None."""
         if signing is not None:
             signing.attach(self._mav, link_id=COMPANION_SIGNING_LINK_ID, unix_time_s=wall())
-        self._datagrams = isinstance(self._conn, mavutil.mavudp)
-        self.log = log
-        self.clock = clock
-        self.wall = wall
-        self.stats = LinkStats()
-        self.telemetry = TelemetryAssembler()
-        self.vehicle: VehicleInfo | None = None
+        stats = LinkStats()
+        requests = Requests(self._mav, self._send, self._target, clock, stats)
+        super().__init__(
+            self._conn, stats, requests, log=log, clock=clock, wall=wall, signed=signing is not None
+        )
         self._heartbeat = DeadlineScheduler(heartbeat_period_s)
         self._heartbeat_due_s = -math.inf
-        self.requests = Requests(self._mav, self._send, self._target, clock, self.stats)
-        """The commands and parameter reads and writes in flight."""
         self.params = self.requests.params
         """Every parameter value the vehicle sent (PARAM_VALUE), by name."""
-        self.last_rx_s = -math.inf
-        self._datagram_address: tuple[str, int] | None = None
-        """The sender of the datagram being handled (None on a stream link)."""
-        self._fresh: list[VehicleState] = []
-        self._motor_reports: list[MotorReport] = []
         self._mav.set_send_callback(self._on_send)
-        # The fast path: datagrams straight from the socket, the loop's messages framed here.
-        self._sock = self._conn.port if self._datagrams else None
-        self._poller: Any = None
-        if self._sock is not None:
-            self._poller = select.poll()
-            self._poller.register(self._sock.fileno(), select.POLLIN)
-        self._inbox: deque[Any] = deque()
-        self.last_datagram_s = 0.0
-        """How long handling the last datagram took (decode, states, log), s."""
-        # msg id -> (unpacker, full payload size, crc_extra byte, handler, type name); the
-        # handler takes the wire-order fields and returns a fresh state or None.
-        self._fast_rx = {
-            cls.id: (cls.unpacker, cls.unpacker.size, bytes([cls.crc_extra]), feed, cls.msgname)
-            for cls, feed in (
-                (mavlink.MAVLink_attitude_message, self.telemetry.attitude_fields),
-                (
-                    mavlink.MAVLink_local_position_ned_message,
-                    self.telemetry.local_position_fields,
-                ),
-                # the setpoint echoes, at the echo rate
-                (mavlink.MAVLink_actuator_output_status_message, self._on_actuator_outputs),
-                (mavlink.MAVLink_attitude_target_message, self._on_attitude_target),
-            )
-        }
-        if signing is not None:
-            # The fast path takes only unsigned frames: on a signed link every frame goes
-            # through pymavlink, whose decode asks the signing check.
-            self._fast_rx = {}
         v2 = float(mavlink.WIRE_PROTOCOL_VERSION) == 2.0
         self._fast_tx = v2 and self._sock is not None
         self._actuator_encoder = FrameEncoder(
@@ -260,348 +171,6 @@ class Link:
     def _fast_sending(self) -> bool:
         # Signed links keep pymavlink's packing (it signs); the fast frames are unsigned.
         return self._fast_tx and not self._mav.signing.sign_outgoing
-
-    def recv(self, timeout_s: float = 0.0) -> Any | None:
-        """Receive and handle one message, waiting up to ``timeout_s``; None when nothing
-        (or nothing valid) arrived. Never raises on bad input. Telemetry decoded on the fast
-        path comes back as a :class:`FastFrame`, the rest as pymavlink messages."""
-        msg = self._recv_one()
-        if msg is None and timeout_s > 0:
-            if not self._wait_readable(timeout_s):
-                return None
-            msg = self._recv_one()
-        return msg
-
-    def _wait_readable(self, timeout_s: float) -> bool:
-        try:
-            if self._poller is not None:
-                return bool(self._poller.poll(timeout_s * MS_PER_S))
-            self._conn.select(timeout_s)
-        except (OSError, ValueError):
-            return False
-        return True
-
-    def drain(self, timeout_s: float = 0.0) -> list[Any]:
-        """Every message already waiting (after waiting up to ``timeout_s`` for the first)."""
-        first = self.recv(timeout_s)
-        if first is None:
-            return []
-        out = [first]
-        while len(out) < MAX_MESSAGES_PER_RECV:
-            msg = self._recv_one()
-            if msg is None:
-                break
-            out.append(msg)
-        return out
-
-    def pump(self, timeout_s: float = 0.0) -> int:
-        """Handle every waiting datagram (after waiting up to ``timeout_s`` for the first)
-        without returning the messages; how many messages were handled. The control loop's
-        receive: states come out of :meth:`take_states`."""
-        if self._sock is None:
-            return len(self.drain(timeout_s))
-        handled = len(self._inbox)
-        self._inbox.clear()
-        poll = self._poller.poll
-        try:
-            ready = poll(timeout_s * MS_PER_S if timeout_s > 0 else 0)
-        except (OSError, ValueError):
-            return handled
-        datagrams = 0
-        while ready and datagrams < MAX_DATAGRAMS_PER_PUMP:
-            data = self._read_datagram()
-            if data is None:
-                break
-            datagrams += 1
-            handled += self._process_datagram(data, None)
-            ready = poll(0)
-        return handled
-
-    def _read_datagram(self) -> bytes | None:
-        """The next datagram (empty when it came from an address other than the vehicle's,
-        counted in ``stats.foreign_address``); None when nothing is waiting."""
-        conn = self._conn
-        try:
-            data, address = self._sock.recvfrom(UDP_MAX_DATAGRAM)
-        except OSError:  # nothing waiting (EAGAIN), or ICMP refused from a dead peer
-            return None
-        vehicle = self.vehicle
-        if vehicle is not None and vehicle.address is not None and address != vehicle.address:
-            self.stats.foreign_address += 1
-            return b""
-        self._datagram_address = address
-        if conn.udp_server:
-            if address not in conn.clients:
-                conn.clients.add(address)
-            if conn.timeout > 0:
-                conn.clients_last_alive[address] = time.time()
-        elif conn.broadcast:
-            conn.last_address = address
-        return data
-
-    def _process_datagram(self, data: bytes, inbox: deque[Any] | None) -> int:
-        """Handle every frame of one datagram (a frame never continues in the next one over
-        UDP); frames go to ``inbox`` when given. How many valid messages it held."""
-        now = self.clock()
-        stats = self.stats
-        size_total = len(data)
-        pos = 0
-        handled = 0
-        records: list[bytes] | None = [] if self.log is not None else None
-        fast_rx = self._fast_rx
-        crc = x25_crc
-        while pos < size_total:
-            magic = data[pos]
-            if magic == MAGIC_V2 and pos + V2_HEADER_LEN <= size_total:
-                # The loop's telemetry, inline: this runs twice per control period.
-                payload_end = pos + V2_HEADER_LEN + data[pos + 1]
-                fast = fast_rx.get(data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16)
-                if (
-                    fast is not None
-                    and payload_end + V2_CHECKSUM_LEN <= size_total
-                    and not data[pos + 2] & INCOMPAT_SIGNED
-                ):
-                    unpacker, full, crc_extra, feed, mtype = fast
-                    frame_end = payload_end + V2_CHECKSUM_LEN
-                    # The CRC over header, payload, crc_extra and the sent CRC is 0 when intact.
-                    checked = data[pos + 1 : payload_end] + crc_extra + data[payload_end:frame_end]
-                    if crc(checked) != 0:
-                        stats.bad_packets += 1
-                        pos += 1
-                        continue
-                    if payload_end - pos - V2_HEADER_LEN >= full:
-                        fields = unpacker.unpack_from(data, pos + V2_HEADER_LEN)
-                    else:  # MAVLink 2 trims trailing zeros
-                        payload = data[pos + V2_HEADER_LEN : payload_end]
-                        fields = unpacker.unpack(payload + bytes(full - len(payload)))
-                    sysid = data[pos + 5]
-                    vehicle = self.vehicle
-                    if (
-                        vehicle is None
-                        or sysid != vehicle.system_id
-                        or data[pos + 6] != vehicle.component_id
-                    ):
-                        stats.foreign += 1
-                    else:
-                        self.last_rx_s = now
-                        state = feed(fields)
-                        if state is not None:
-                            self._fresh.append(state)
-                    handled += 1
-                    if records is not None:
-                        records.append(data[pos:frame_end])
-                    if inbox is not None:
-                        inbox.append(FastFrame(mtype, sysid, data[pos + 6]))
-                    pos = frame_end
-                    continue
-            if magic != MAGIC_V2 and magic != MAGIC_V1:
-                stats.bad_packets += 1
-                pos = next_magic(data, pos + 1)
-                if pos < 0:
-                    break
-                continue
-            size = frame_size(data, pos)
-            if size == 0 or pos + size > size_total:
-                stats.bad_packets += 1  # a cut frame: the rest of the datagram is lost
-                break
-            msg = self._frame(data, pos, size, now)
-            if msg is None:
-                stats.bad_packets += 1
-                pos += 1  # resynchronise on the next start byte
-                continue
-            handled += 1
-            if records is not None:
-                records.append(data[pos : pos + size])
-            if inbox is not None:
-                inbox.append(msg)
-            pos += size
-        stats.received += handled
-        if records:
-            self.log.packets(records, self.wall(), now)
-        self.last_datagram_s = self.clock() - now
-        return handled
-
-    def _frame(self, data: bytes, pos: int, size: int, now: float) -> Any | None:
-        """Decode and handle one complete frame with pymavlink; None when it is not valid."""
-        try:
-            msg = self._mav.decode(bytearray(data[pos : pos + size]))
-        except _PARSE_ERRORS:
-            return None
-        if msg is None:
-            return None
-        mtype = self._message_type(msg)
-        if mtype is None:
-            return None
-        try:
-            self._handle(msg, mtype, now)
-        except _PARSE_ERRORS:
-            return None
-        return msg
-
-    def _message_type(self, msg: Any) -> str | None:
-        """The type of a decoded message to handle; None for one that is not: garbage, an
-        unknown message, or an ESC_STATUS (which the dialect may not know: handled here)."""
-        mtype = msg.get_type()
-        if mtype == _ESC_STATUS_UNKNOWN:
-            self._on_esc_status_frame(msg.data)
-            return None
-        if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
-            return None
-        return mtype
-
-    def _next_message(self) -> Any | None:
-        return self._conn.recv_msg()
-
-    def _recv_one(self) -> Any | None:
-        if self._sock is not None:
-            inbox = self._inbox
-            while not inbox:
-                data = self._read_datagram()
-                if data is None:
-                    return None
-                self._process_datagram(data, inbox)
-            return inbox.popleft()
-        try:
-            msg = self._next_message()
-        except _PARSE_ERRORS:
-            self.stats.bad_packets += 1
-            return None
-        except OSError:
-            return None
-        if msg is None:
-            return None
-        mtype = self._message_type(msg)
-        if mtype is None:
-            if msg.get_type() != _ESC_STATUS_UNKNOWN:
-                self.stats.bad_packets += 1
-            return None
-        self.stats.received += 1
-        now = self.clock()
-        if self.log is not None:
-            self.log.packet(msg.get_msgbuf(), self.wall(), now)
-        try:
-            self._handle(msg, mtype, now)
-        except _PARSE_ERRORS:
-            self.stats.bad_packets += 1
-            return None
-        return msg
-
-    def _from_vehicle(self, msg: Any) -> bool:
-        vehicle = self.vehicle
-        if vehicle is None:
-            return False
-        return (msg.get_srcSystem(), msg.get_srcComponent()) == (
-            vehicle.system_id,
-            vehicle.component_id,
-        )
-
-    def _handle(self, msg: Any, mtype: str, now: float) -> None:
-        if mtype == "HEARTBEAT":
-            self._on_heartbeat(msg, now)
-            return
-        if not self._from_vehicle(msg):
-            self.stats.foreign += 1
-            return
-        self.last_rx_s = now
-        if mtype == "ATTITUDE":
-            state = self.telemetry.attitude(
-                msg.time_boot_ms,
-                (msg.roll, msg.pitch, msg.yaw),
-                (msg.rollspeed, msg.pitchspeed, msg.yawspeed),
-            )
-            if state is not None:
-                self._fresh.append(state)
-        elif mtype == "LOCAL_POSITION_NED":
-            state = self.telemetry.local_position(
-                msg.time_boot_ms, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)
-            )
-            if state is not None:
-                self._fresh.append(state)
-        elif mtype in MOTOR_REPORT_TYPES:
-            report = motor_report_from_message(msg, mtype)
-            if report is not None:
-                self._on_motor_report(report)
-        elif mtype == "COMMAND_ACK":
-            self.requests.on_ack(msg, now)
-        elif mtype == "EXTENDED_SYS_STATE":
-            self.vehicle.landed_state = int(msg.landed_state)
-            self.vehicle.sys_states += 1
-        elif mtype == "ATTITUDE_TARGET":
-            self._on_attitude_target((msg.time_boot_ms, *msg.q, 0.0, 0.0, 0.0, msg.thrust))
-        elif mtype == "PARAM_VALUE":
-            self.requests.on_param_value(msg)
-        elif mtype == "STATUSTEXT":
-            self.stats.statustexts.append(str(msg.text))
-
-    def _on_heartbeat(self, msg: Any, now: float) -> None:
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if self.vehicle is None:
-            if not is_vehicle_heartbeat(msg.type, msg.autopilot):
-                self.stats.foreign += 1
-                return
-            self.vehicle = VehicleInfo(src[0], src[1], int(msg.type), int(msg.autopilot))
-            self._bind(self._datagram_address)
-        elif src != (self.vehicle.system_id, self.vehicle.component_id):
-            self.stats.foreign += 1
-            return
-        self.vehicle.base_mode = int(msg.base_mode)
-        self.vehicle.custom_mode = int(msg.custom_mode)
-        self.vehicle.system_status = int(msg.system_status)
-        self.vehicle.last_heartbeat_s = now
-        self.vehicle.heartbeats += 1
-        self.last_rx_s = now
-
-    def _bind(self, address: tuple[str, int] | None) -> None:
-        """From now on hear only the vehicle's UDP address, and send only there."""
-        assert self.vehicle is not None
-        self.vehicle.address = address
-        conn = self._conn
-        if address is not None and self._datagrams and conn.udp_server:
-            conn.clients.intersection_update({address})
-
-    def take_states(self) -> list[VehicleState]:
-        """Fresh states assembled since the last call, oldest first."""
-        out, self._fresh = self._fresh, []
-        return out
-
-    def _on_motor_report(self, report: MotorReport) -> None:
-        self._motor_reports.append(report)
-        if report.kind == "pwm":  # the echo the runtime checks obedience against
-            vehicle = self.vehicle
-            assert vehicle is not None
-            vehicle.motor_outputs_pwm_us = report.values
-            vehicle.motor_outputs_time_s = report.t_s
-            vehicle.motor_output_reports += 1
-            vehicle.add_echo(vehicle.motor_echoes, (report.t_s, report.values))
-
-    def _on_attitude_target(self, fields: tuple) -> None:
-        """An ATTITUDE_TARGET from the vehicle, in wire-order fields (time_boot_ms, q[4],
-        the three body rates, thrust, ...): the attitude and thrust it flies."""
-        vehicle = self.vehicle
-        assert vehicle is not None
-        q = (fields[1], fields[2], fields[3], fields[4])
-        vehicle.attitude_target = (q, fields[8])
-        vehicle.attitude_targets += 1
-        vehicle.add_echo(vehicle.attitude_echoes, (fields[0] / MS_PER_S, q, fields[8]))
-
-    def _on_actuator_outputs(self, fields: tuple) -> None:
-        """An ACTUATOR_OUTPUT_STATUS from the vehicle, in wire-order fields (fast path)."""
-        report = actuator_output_report(fields)
-        if report is not None:
-            self._on_motor_report(report)
-
-    def _on_esc_status_frame(self, frame: bytes | bytearray) -> None:
-        decoded = esc_status_from_frame(frame)
-        if decoded is None:
-            self.stats.bad_packets += 1
-        elif self.vehicle is not None and decoded[0] == self.vehicle.system_id:
-            self._motor_reports.append(decoded[1])
-
-    def take_motor_reports(self) -> list[MotorReport]:
-        """Motor-output reports (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, ESC_STATUS)
-        received since the last call, in arrival order."""
-        out, self._motor_reports = self._motor_reports, []
-        return out
 
     # ----- heartbeat, commands ----------------------------------------------------------
 
