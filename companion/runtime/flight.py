@@ -54,7 +54,7 @@ from companion.runtime.motor_feed import (
     MotorOutputFeed,
 )
 from companion.runtime.obedience import ObedienceWatch, Verdict, disobedience
-from companion.runtime.phase import AIRBORNE, Phase
+from companion.runtime.phase import AIRBORNE, Phase, transition
 from companion.runtime.profiling import TickProfile
 from companion.runtime.references import (
     Brake,
@@ -166,7 +166,7 @@ class FlightRuntime:
         self.link.send_statustext(f"companion {kind}: {action}")
 
     def _set_phase(self, phase: Phase) -> None:
-        self.phase = phase
+        self.phase = transition(self.phase, phase)
         # Enum members hash in Python: the loop asks this every period, so keep the answer.
         self._airborne = phase in AIRBORNE
         self._phase_start_s = None if self._last_state is None else self._last_state.t_s
