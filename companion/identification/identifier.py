@@ -5,6 +5,7 @@ measured state, the RLS iterations per window and the guards (described in
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,6 +54,32 @@ _ROTATION_CHANNELS = (
     *range(_CH_OMEGA_SQ.start, _CH_OMEGA_SQ.stop),
 )
 """The filter channels only the rotation rows read."""
+_SLOTS_ROTATION = (0, 1, 2, 6)
+"""The offsets (rates, velocity, rotor momentum) the rotation rows' channels read."""
+_SLOTS_VELOCITY = (3, 4, 5)
+"""The offsets the mass rows' channels read."""
+
+
+@dataclass(frozen=True)
+class _RowsStart:
+    """A one-time start of a block's rows after the regression's (see
+    :meth:`Identifier._start_rows`): once the lag model has converged for the mass rows
+    (``mass_warmup_s``), and once it has reached the rotors' speeds and the law's first
+    moments on the unidentified belief are over for the rotation rows
+    (``rotation_lag_settle_taus``, ``rotation_start_s``). Nothing of the periods before,
+    which the filter would otherwise carry on, reaches the rows: the lag model's start error
+    in the thrust (mass rows) or the torques (rotation rows)."""
+
+    time_s: float
+    """The first period that ends at or after this time (samples' clock) is the first row."""
+    channels: tuple[int, ...] | slice
+    offset_slots: tuple[int, ...]
+    mass_window: bool
+    """The open window's mass sums start afresh too: the rows before gave the running mass
+    only (flying the nominal mass until then would cost height), and no iteration has taken
+    them (the first closes a window later)."""
+
+
 ROTATION_SETTLE_FILTER_TAUS = 6.0
 """After a period whose torques are not known the rotation rows wait this many time
 constants 1/wf of the regression filter (its impulse response t wf^2 exp(-wf t) is then
@@ -93,7 +120,6 @@ class Identifier:
             if cfg.mass_warmup_s is None
             else cfg.mass_warmup_s
         )
-        self._mass_rows = False
         pos = nominal.motor_positions_flu_m
         k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
         self._alloc = (
@@ -167,9 +193,9 @@ class Identifier:
         self._prev_state: list[float] | None = None
         self._offsets: tuple[float, ...] | None = None
         self._rotation_from = -math.inf
-        self._rotation_start = math.inf
-        """When the rotation rows' filter channels restart from rest (once: see
-        ``rotation_lag_settle_taus`` and ``rotation_start_s``)."""
+        self._row_starts: list[_RowsStart] = []
+        """The rows still to start, earliest first (set at the first sample)."""
+        self._next_row_start_s = math.inf
         self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
@@ -405,8 +431,15 @@ class Identifier:
             # the unidentified belief are over (see the settings)
             delay = max(cfg.rotation_lag_settle_taus * self._lag, cfg.rotation_start_s)
             if delay > 0.0:
-                self._rotation_start = t + delay
                 self._rotation_from = max(self._rotation_from, t + delay)
+            self._row_starts = sorted(
+                (
+                    _RowsStart(t + self._mass_warmup_s, _CH_MASS, _SLOTS_VELOCITY, True),
+                    _RowsStart(t + delay, _ROTATION_CHANNELS, _SLOTS_ROTATION, False),
+                ),
+                key=lambda start: start.time_s,
+            )
+            self._next_row_start_s = self._row_starts[0].time_s
         else:
             dt = t - last_t
             if not dt > 0.0:
@@ -492,22 +525,8 @@ class Identifier:
             # used, so the offsets change nothing else.
             self._offsets = o = (p_, q_, r_, vx_, vy_, vz_, h_start)
             self.filter.start_at_rest()
-        if not self._mass_rows and t - self._t0 >= self._mass_warmup_s - 1e-9:
-            # the mass rows start once the lag model has converged, their channels from rest
-            # as the whole filter did above (so that nothing of the periods before, whose
-            # thrust carries the lag model's start error, reaches them); the rows before
-            # gave the running mass only (flying the nominal mass until now would cost
-            # height), and no iteration has taken them (the first closes a window later)
-            self._mass_rows = True
-            self._offsets = o = (*o[:3], vx_, vy_, vz_, o[6])
-            self.filter.restart_at_rest(_CH_MASS)
-            self._m_gg = self._m_gu = self._m_uu = 0.0
-        if self._rotation_start <= t - dt + 1e-9:
-            # the rotation rows' channels start again from rest, as above, at the start of
-            # this period: nothing of the lag model's settling is kept
-            self._offsets = o = (p_, q_, r_, o[3], o[4], o[5], h_start)
-            self.filter.restart_at_rest(_ROTATION_CHANNELS)
-            self._rotation_start = math.inf
+        if t >= self._next_row_start_s - 1e-9:
+            o = self._start_rows(t, (p_, q_, r_, vx_, vy_, vz_, h_start))
         # the command describes the period that ends now: take the state at its middle
         mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
         sample = [
@@ -587,6 +606,23 @@ class Identifier:
         self._rls_step()
         self.mass_std_now = self.mass_relative_std()
         return True
+
+    def _start_rows(self, t: float, now: tuple[float, ...]) -> tuple[float, ...]:
+        """Start the rows due by ``t`` (the period that ends at ``t`` is their first): their
+        filter channels from rest, as the whole filter started, their offsets the values at
+        this period's start (``now``, laid out as the offsets). Returns the offsets."""
+        offsets = list(self._offsets or now)
+        starts = self._row_starts
+        while starts and starts[0].time_s <= t + 1e-9:
+            start = starts.pop(0)
+            for slot in start.offset_slots:
+                offsets[slot] = now[slot]
+            self.filter.restart_at_rest(start.channels)
+            if start.mass_window:
+                self._m_gg = self._m_gu = self._m_uu = 0.0
+        self._next_row_start_s = starts[0].time_s if starts else math.inf
+        self._offsets = tuple(offsets)
+        return self._offsets
 
     def _fold_rows(self) -> None:
         """Add the pending periods' z z^T to the window's sum."""
