@@ -95,6 +95,7 @@ The package, one concept per module: :mod:`~companion.identification.regressors`
 rotation rows of eq (15) and the physical test of an inertia),
 :mod:`~companion.identification.rls` (eq (16)-(18)),
 :mod:`~companion.identification.filter` (the regression filter H(s)),
+:mod:`~companion.identification.applied` (the period's applied wrench along the motor lag),
 :mod:`~companion.identification.config` (:class:`IdentifierConfig`, :class:`IdentificationError`)
 and :mod:`~companion.identification.identifier` (:class:`Identifier`, the regression and the
 guards); the public names are importable from ``companion.identification``.

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.control import ParameterEstimate
+from companion.identification.applied import AppliedWrench
 from companion.identification.config import (
     WARMUP_LAG_TAUS,
     IdentifierConfig,
@@ -110,41 +111,20 @@ class Identifier:
         self.nominal = nominal
         self._g = float(nominal.gravity_m_s2)
         self._drag = tuple(float(v) for v in nominal.drag_coefficient_n_s2_m2)
-        self._im = float(nominal.motor_inertia_kg_m2)
-        self._spin = tuple(float(s) for s in nominal.spin_signs)
-        self._lag = float(
-            nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
+        self._applied = AppliedWrench(
+            nominal, nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
         )
+        self._lag = self._applied.lag_s
         self._mass_warmup_s = (
             max(cfg.warmup_s, WARMUP_LAG_TAUS * self._lag)
             if cfg.mass_warmup_s is None
             else cfg.mass_warmup_s
         )
-        pos = nominal.motor_positions_flu_m
-        k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
-        self._alloc = (
-            tuple(k2 * float(y) for y in pos[:, 1]),
-            tuple(-k2 * float(x) for x in pos[:, 0]),
-            tuple(-k1 * s for s in self._spin),
-            k2,
-        )
-        self._alloc_flat = (*self._alloc[0], *self._alloc[1], *self._alloc[2], k2)
-        self._k1 = k1
-        # the speeds each motor can reach: the allocation's limits, and the ends of the
-        # motor's thrust curve (a thrust beyond the curve is clipped to its end by the
-        # command map, whatever the allocation asked)
-        w_lo, w_hi = float(nominal.omega_min_rad_s), float(nominal.omega_max_rad_s)
-        limits = []
-        for m in nominal.motors:
-            lo = math.sqrt(float(m.curve.thrust_n[0]) / k2) if k2 > 0.0 else w_lo
-            hi = math.sqrt(float(m.curve.thrust_n[-1]) / k2) if k2 > 0.0 else w_hi
-            limits += [min(max(lo, w_lo), w_hi), min(max(hi, w_lo), w_hi)]
-        self._omega_limits = tuple(limits)
-        # (dt, exp(-dt/lag), c1, c2) of the lag model for the last period length
-        self._lag_coef = (-1.0, 1.0, 1.0, 1.0)
+        self._k1 = float(nominal.k1_n_m_s2)
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
         # rows r of [Gamma_rot | U] = _row_map[r] @ z (rotation_rows is linear in z)
-        basis = [rotation_rows(tuple(e), self._alloc_flat) for e in np.eye(_N_Z).tolist()]
+        alloc = self._applied.allocation_flat
+        basis = [rotation_rows(tuple(e), alloc) for e in np.eye(_N_Z).tolist()]
         self._row_map = np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
         self._row_map_gram = RowMapGram(self._row_map)
         # the rotation block's columns of the full regression (inertia, then the actuation
@@ -189,7 +169,6 @@ class Identifier:
         self._last_t: float | None = None
         self._next_rls_t: float | None = None
         self._rejections = 0
-        self._omega_lag: tuple[float, ...] | None = None
         self._prev_state: list[float] | None = None
         self._offsets: tuple[float, ...] | None = None
         self._rotation_from = -math.inf
@@ -458,56 +437,9 @@ class Identifier:
             return False
         if type(omega_rad_s) is not list:
             omega_rad_s = [float(w) for w in omega_rad_s]
-        o0, o1, o2, o3 = omega_rad_s
-        # the speeds the motors can reach (a saturated command gives no more)
-        lo0, hi0, lo1, hi1, lo2, hi2, lo3, hi3 = self._omega_limits
-        o0 = lo0 if o0 < lo0 else (hi0 if o0 > hi0 else o0)
-        o1 = lo1 if o1 < lo1 else (hi1 if o1 > hi1 else o1)
-        o2 = lo2 if o2 < lo2 else (hi2 if o2 > hi2 else o2)
-        o3 = lo3 if o3 < lo3 else (hi3 if o3 > hi3 else o3)
-        s0, s1, s2, s3 = self._spin
-        lag = self._lag
-        if lag > 0.0:
-            # rotor speeds along the lag w' = (w_cmd - w) / tau over the period, the period's
-            # mean of w^2 (thrust, torques) and of w (rotor momentum), in closed form
-            w0 = self._omega_lag
-            if w0 is None or dt <= 0.0:
-                w0 = (o0, o1, o2, o3)
-            if dt > 0.0:
-                lag_coef = self._lag_coef
-                if lag_coef[0] == dt:  # the usual case: the same period as the last
-                    _, a, c1, c2 = lag_coef
-                else:
-                    a = math.exp(-dt / lag)
-                    c1 = lag * (1.0 - a) / dt
-                    c2 = lag * (1.0 - a * a) / (2.0 * dt)
-                    self._lag_coef = (dt, a, c1, c2)
-            else:
-                a = c1 = c2 = 1.0
-            d0, d1, d2, d3 = w0[0] - o0, w0[1] - o1, w0[2] - o2, w0[3] - o3
-            h_start = self._im * (s0 * w0[0] + s1 * w0[1] + s2 * w0[2] + s3 * w0[3])
-            self._omega_lag = (o0 + d0 * a, o1 + d1 * a, o2 + d2 * a, o3 + d3 * a)
-            m0 = o0 * o0 + 2.0 * o0 * d0 * c1 + d0 * d0 * c2
-            m1 = o1 * o1 + 2.0 * o1 * d1 * c1 + d1 * d1 * c2
-            m2 = o2 * o2 + 2.0 * o2 * d2 * c1 + d2 * d2 * c2
-            m3 = o3 * o3 + 2.0 * o3 * d3 * c1 + d3 * d3 * c2
-            (bx0, bx1, bx2, bx3, by0, by1, by2, by3,
-             bz0, bz1, bz2, bz3, k2) = self._alloc_flat  # fmt: skip
-            u1 = bx0 * m0 + bx1 * m1 + bx2 * m2 + bx3 * m3
-            u2 = by0 * m0 + by1 * m1 + by2 * m2 + by3 * m3
-            u3 = bz0 * m0 + bz1 * m1 + bz2 * m2 + bz3 * m3
-            u0 = k2 * (m0 + m1 + m2 + m3)
-            hz = self._im * (
-                s0 * (o0 + d0 * c1)
-                + s1 * (o1 + d1 * c1)
-                + s2 * (o2 + d2 * c1)
-                + s3 * (o3 + d3 * c1)
-            )
-        else:
-            u1, u2, u3 = (float(v) for v in torque_flu_n_m)
-            u0 = float(thrust_n)
-            hz = h_start = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
-            m0, m1, m2, m3 = o0 * o0, o1 * o1, o2 * o2, o3 * o3
+        (u0, u1, u2, u3, hz, h_start, m0, m1, m2, m3) = self._applied.period(
+            dt, omega_rad_s, torque_flu_n_m, thrust_n
+        )
         # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
         pq, pr, qr, pp, qq, rr = p * q, p * r, q * r, p * p, q * q, r * r
         prev = self._prev_state
