@@ -6,7 +6,8 @@ from a nominal belief 30 % wrong, in light turbulence the mass and the principal
 within 0.5 % and the inertia tensor norm (||I_est - I||_F / ||I||_F) within 2 %; in
 moderate turbulence the mass within 1.1x the gust-drag floor below (or the 0.5 % target
 where the floor is under it) and the inertia to the same targets as in light turbulence.
-Judged on the identifier's defaults (the paper's lambda = 0.95 and P0 = 1e5 E, the lag model
+Judged on the identifier's defaults (the paper's lambda = 0.95 on the inertia block and no
+forgetting on the mass, :data:`companion.identification.MASS_FORGETTING`; P0 = 1e5 E, the lag model
 on the nominal file's time constant, the actuation parameters of
 :mod:`companion.identification`) for every seed: the seed draws the turbulence and the
 sensors' noise and turn-on biases, so one lucky seed says little. PASS only if every seed of
@@ -24,7 +25,8 @@ The floors. The identifier models drag on the ground velocity (the wind is unkno
 companion), so the drag of the gusts is an unmodelled force. Its mean over the rows the
 identifier fits (from its regression's start: not the take-off's rest on the ground and
 climb to the hand-over, which it never sees), projected on the mass regressor and weighted
-as the identifier's forgetting weights the data (:func:`gust_drag_floor`, computed from the
+as the mass block's forgetting weights the data (none by default: every row alike;
+:func:`gust_drag_floor`, computed from the
 truth: an evaluation, not something the companion could know), is the mass error the gusts
 alone leave a least-squares estimate on the same data; it is printed beside each seed's mass
 error. The inertia has no such floor
@@ -65,7 +67,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.identification import IdentifierConfig, mass_forgetting
+from companion.identification import IdentifierConfig, RegressionFilter, mass_forgetting
 from companion.model import drag_force_nwu
 from companion.motor_outputs import KIND_PWM, KIND_RPM
 from companion.vehicle import FAMILY, Vehicle, family_paths, load_vehicle
@@ -164,29 +166,40 @@ def gust_drag_floor(
     period_s: float,
     start_s: float,
     rows_start_s: float | None = None,
+    filter_hz: float = IdentifierConfig().filter_hz,
 ) -> float:
-    """Relative mass error the unmodelled gust drag alone gives a least-squares estimate.
+    """Relative mass error the unmodelled gust drag alone leaves the identifier's estimate.
 
     The identifier's translational rows read M (dv/dt + g e_z) = R T e_z - F_res(v), F_res
     of eq (8) on the ground velocity v; the plant's drag acts on the air-relative velocity
     v - w. The difference d = F_res(v - w) - F_res(v) (NWU, N) is a force the regression
     cannot explain, and the estimate it leaves is M + sum(r . d) / sum(|r|^2), r the mass
-    regressor (dv/dt + g e_z). Returns sum(r . d) / (M sum(|r|^2)) over the rows the
-    identifier fits and weighted as it weights them: from ``rows_start_s`` (its mass rows'
-    start, the summary's ``mass_rows_start_s``; default ``start_s``) on, each row weighted
-    by ``forgetting`` per RLS iteration that has run since its window closed, the
-    iterations every ``period_s`` from ``start_s`` (the regression's start, the summary's
-    ``identification_start_s``); the open window at the end counts in full.
+    regressor (dv/dt + g e_z). Returns sum(r . d) / (M sum(|r|^2)) on the rows the
+    identifier fits, filtered and weighted as it filters and weights them: from
+    ``rows_start_s`` (its mass rows' start, the summary's ``mass_rows_start_s``; default
+    ``start_s``) on, each period's mean (of its two ends) through the regression filter
+    H(s) = wf^2 / (s + wf)^2 (``filter_hz``) from rest at that start, r from the filtered
+    velocity's derivative and the filtered constant 1, as the identifier's rows; each row
+    weighted by ``forgetting`` (the mass block's lambda,
+    :func:`companion.identification.mass_forgetting`; 1 by default, every row alike) per
+    RLS iteration that has run since its window closed, the iterations every ``period_s``
+    from ``start_s`` (the regression's start, the summary's ``identification_start_s``); the
+    open window at the end counts in full. Since the estimate is linear in the rows' force
+    side, the identifier replayed with d taken out of its rows misses the truth by its
+    error minus this floor (a few thousandths of a percent: docs/companion.md).
 
     The rows before do not count: on the take-off start they are the rest on the ground and
     the nominal law's climb to the hand-over (about 0.8 s), which no identifier sees, and at
     rest the ground's contact force, not the gust drag, is what the regression would not
     explain. Counting them (as this floor first did, over the whole series) put the
-    take-off floors 7-11 % below what the gusts leave on the identifier's own rows.
+    take-off floors 7-11 % below what the gusts leave on the identifier's own rows; so did,
+    by up to 9 %, the rows unfiltered (the filter's start from rest weighs a row by its rise).
     """
-    t = series["t_s"]
-    rows = t >= (start_s if rows_start_s is None else rows_start_s) - 1e-9
-    t = t[rows]
+    t_all = series["t_s"]
+    first = int(np.searchsorted(t_all, (start_s if rows_start_s is None else rows_start_s) - 1e-9))
+    # the first row is the period that ends at the first sample at or after the start
+    rows = slice(max(first - 1, 0), None)
+    t = t_all[rows]
     vel = series["vel_nwu_m_s"][rows]
     k = np.asarray(truth.drag_coefficient_n_s2_m2, dtype=float)
     d = np.array(
@@ -197,12 +210,22 @@ def gust_drag_floor(
             )
         ]
     )
-    r = np.gradient(vel, t, axis=0)
-    r[:, 2] += truth.gravity_m_s2
+    # channels: velocity (relative to the first row's start), the constant 1, the drag
+    samples = np.concatenate([vel - vel[0], np.ones((len(t), 1)), d], axis=1)
+    mid = 0.5 * (samples[1:] + samples[:-1])
+    h = RegressionFilter(samples.shape[1], filter_hz)
+    h.start_at_rest()
+    r = np.empty((len(mid), 3))
+    d_rows = np.empty((len(mid), 3))
+    for i, (dt, sample) in enumerate(zip(np.diff(t), mid.tolist(), strict=True)):
+        y, dy = h.advance_floats(float(dt), sample)
+        r[i] = (dy[0], dy[1], dy[2] + truth.gravity_m_s2 * y[3])
+        d_rows[i] = y[4:7]
+    t = t[1:]
     # the RLS window each row falls in (1 for the first), as the identifier closes them
     window = np.maximum(np.ceil((t - start_s) / period_s - 1e-9), 1.0)
     weight = forgetting ** (window[-1] - window)
-    num = float(np.sum(weight * np.einsum("ni,ni->n", r, d)))
+    num = float(np.sum(weight * np.einsum("ni,ni->n", r, d_rows)))
     den = float(np.sum(weight * np.einsum("ni,ni->n", r, r)))
     return num / (truth.mass_kg * den) if den > 0.0 else math.nan
 
@@ -222,6 +245,7 @@ def fly(case: Case) -> Outcome:
         gust_drag_floor(
             result.series, truth, mass_forgetting(ident), ident.update_period_s,
             result.summary["identification_start_s"], result.summary["mass_rows_start_s"],
+            ident.filter_hz,
         )
     )  # fmt: skip
     com = result.summary["identified"].get("com_offset_xy_flu_m")

@@ -174,32 +174,38 @@ def test_identification_benchmark_smoke_prints_each_error_beside_its_floor():
     assert "principal max" in line and "CoM offset" in line
 
 
-def test_gust_drag_floor_counts_the_identifiers_rows_weighted_as_it_weights_them():
+def test_gust_drag_floor_counts_the_identifiers_rows_filtered_and_weighted_as_it_does():
     sys.path.insert(0, str(PERF))
     from perf_identification import gust_drag_floor
 
     from companion.vehicle import default_truth_path, load_vehicle
 
     truth = load_vehicle(default_truth_path())
-    lam, period_s, rate_hz = 0.9, 0.5, 250
+    period_s, rate_hz = 0.5, 250
     t = np.arange(-250, 751) / rate_hz  # 1 s at rest on the ground, then 3 s of hover
     wind = np.zeros((t.size, 3))
-    wind[t < 0.0, 2] = 2.0  # an updraft on the ground, where the identifier takes no row
-    last = t > 2.5  # the RLS window open at the end (from the regression's start at 0)
-    wind[last, 2] = -1.0
+    # an updraft on the ground, where the identifier takes no row, and a steady downdraft
+    # over the rows (the first is the period that ends at the rows' start, t = 0)
+    rows = t >= -1.0 / rate_hz
+    wind[~rows, 2] = 2.0
+    wind[rows, 2] = -1.0
     series = {"t_s": t, "vel_nwu_m_s": np.zeros((t.size, 3)), "euler_rad": np.zeros((t.size, 3)),
               "wind_nwu_m_s": wind}  # fmt: skip
-    # at hover r = g e_z and the gust drag is k_z w^2 along z in the last window only, which
-    # counts in full; each earlier window of the regression once per iteration since
-    windows = np.ceil(np.maximum(t[t >= 0.0], 1e-9) / period_s)
-    weight = lam ** (windows.max() - windows)
+    # at hover the rows' regressor is g H[1] and the gust drag k_z w^2 H[1], both along z:
+    # whatever the filter's rise from rest and the rows' weights, the floor is k_z / (M g)
     k_z, g = truth.drag_coefficient_n_s2_m2[2], truth.gravity_m_s2
-    expected = k_z * int(last.sum()) / (truth.mass_kg * g * float(weight.sum()))
-    assert gust_drag_floor(series, truth, lam, period_s, 0.0) == pytest.approx(expected)
+    steady = k_z / (truth.mass_kg * g)
+    for lam in (1.0, 0.9):
+        assert gust_drag_floor(series, truth, lam, period_s, 0.0) == pytest.approx(steady)
     # the rest on the ground would change it: a floor over the whole series is not the
     # identifier's
-    whole = gust_drag_floor(series, truth, lam, period_s, float(t[0]))
-    assert abs(whole - expected) > 0.5 * expected
+    whole = gust_drag_floor(series, truth, 1.0, period_s, float(t[0]))
+    assert abs(whole - steady) > 0.5 * steady
+    # the downdraft in the window open at the end only: forgetting weighs it more
+    late = np.where((t > 2.5)[:, None], wind, 0.0)
+    series["wind_nwu_m_s"] = late
+    equal, forgetting = (gust_drag_floor(series, truth, lam, period_s, 0.0) for lam in (1.0, 0.9))
+    assert 0.0 < equal < forgetting < steady
 
 
 def test_identification_benchmark_refuses_an_unknown_vehicle():
