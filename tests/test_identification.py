@@ -251,10 +251,10 @@ def test_take_off_keeps_the_first_moments_on_the_wrong_belief_out_of_the_inertia
 @pytest.mark.slow
 def test_the_mass_weighs_every_row_alike_so_a_late_downdraft_stays_under_the_target():
     # the paper's vehicle from the ground, light turbulence, seed 3: downdrafts of 1-1.7 m/s
-    # in the eight's last three seconds, whose drag the identifier cannot model (it does not
-    # know the wind) and which looks like extra weight; with the paper's forgetting on the
-    # mass the rows of those seconds weighed twice the first ones and the mass ended 0.52 %
-    # off, with every row alike 0.44 %
+    # late in the eight, whose drag the identifier cannot model (it does not know the wind)
+    # and which looks like extra weight; with the paper's forgetting on the mass those rows
+    # weighed up to 2.4 times the first ones and the mass ended 0.52 % off, with every row
+    # alike 0.44 %
     s = _fly_first_eight(*family_paths("paper"), turbulence="light", seed=3, start="takeoff")
     assert s["healthy"]
     assert s["identification_error_pct"]["mass"] <= 0.9 * TARGET_MASS_PCT

@@ -68,7 +68,8 @@ the rotors' speeds (``rotation_lag_settle_taus``), and not before the law's firs
 the unidentified belief are over (``rotation_start_s``; see both settings).
 
 RLS, eq (16)-(18) with forgetting lambda and P0 = p0 * E (eq 19; the paper's lambda = 0.95
-and P0 = 1e5 E are the defaults). Rows of the two blocks share no parameter, so P stays block
+and P0 = 1e5 E are the defaults, but for the mass block, which forgets nothing by default:
+:data:`~companion.identification.config.MASS_FORGETTING` says why). Rows of the two blocks share no parameter, so P stays block
 diagonal and is kept as a rotation block (the inertia and the actuation parameters) and a
 scalar mass block (the 7x7 matrix of Phi is assembled on request). The RLS step runs every ``update_period_s`` on the filtered regression
 (the filter is the anti-aliasing for that decimation); the forgetting factor is per RLS step.
