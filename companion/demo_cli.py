@@ -126,8 +126,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    from companion.fly_cli import add_signing_argument
+    from companion.fly_cli import add_motor_output_arguments, add_signing_argument
 
+    add_motor_output_arguments(parser)
     add_signing_argument(parser)
 
 
@@ -366,6 +367,8 @@ def run(args: argparse.Namespace) -> int:
         period=args.period,
         altitude=args.altitude,
         control_rate=args.control_rate,
+        motor_outputs=args.motor_outputs,
+        motor_output_rate=args.motor_output_rate,
         lockstep=True,
         wait=30.0,
         stale_timeout=2.0,

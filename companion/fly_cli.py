@@ -98,21 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
     )
-    parser.add_argument(
-        "--motor-outputs",
-        choices=("auto", "off"),
-        default="auto",
-        help="attitude path: auto asks for the stack's motor outputs (PX4 "
-        "ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW) and, when they come at >= 20 Hz, "
-        "identifies mass and inertia from them; off identifies the mass only",
-    )
-    parser.add_argument(
-        "--motor-output-rate",
-        type=float,
-        default=250.0,
-        metavar="HZ",
-        help="rate asked for the motor outputs, Hz",
-    )
+    add_motor_output_arguments(parser)
     parser.add_argument(
         "--write-rate-params",
         metavar="FILE",
@@ -165,6 +151,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_signing_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_motor_output_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--motor-outputs`` and ``--motor-output-rate``: what the attitude path identifies
+    from (``companion fly`` and ``companion demo``)."""
+    from companion.runtime.config import MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_CHOICES
+
+    parser.add_argument(
+        "--motor-outputs",
+        choices=MOTOR_OUTPUTS_CHOICES,
+        default=MOTOR_OUTPUTS_AUTO,
+        help="attitude path: what to identify mass and inertia from. auto asks for the "
+        "stack's motor outputs (PX4 ACTUATOR_OUTPUT_STATUS and ESC_STATUS, ArduPilot "
+        "SERVO_OUTPUT_RAW) and takes PWM from 45 Hz, else the rotor speeds, else slower PWM; "
+        "pwm only the PWM reports; rpm only the rotor speeds (ESC_STATUS); each needs >= 20 Hz, "
+        "else (and with off) the mass only is identified",
+    )
+    parser.add_argument(
+        "--motor-output-rate",
+        type=arguments.control_rate,
+        default=250.0,
+        metavar="HZ",
+        help="rate asked for the motor outputs (MAV_CMD_SET_MESSAGE_INTERVAL), Hz",
+    )
 
 
 def add_signing_argument(parser: argparse.ArgumentParser) -> None:

@@ -50,7 +50,7 @@ def test_fast_outputs_build_the_flight_law_that_identifies_from_them():
     assert feed.decide() is not None
     assert built == ["pwm"] and feed.kind == "pwm" and not feed.watching
     assert feed.info["used"] and abs(feed.info["rate_hz"] - 250.0) < 1e-6
-    assert said == ["motor outputs: ACTUATOR_OUTPUT_STATUS at 250 Hz; identifying mass and "
+    assert said == ["motor outputs: ACTUATOR_OUTPUT_STATUS at 250 Hz (pwm); identifying mass and "
                     "inertia from them"]  # fmt: skip
 
 

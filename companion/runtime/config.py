@@ -16,7 +16,12 @@ from companion.telemetry_gate import GateLimits
 OUTPUT_MOTORS = "motors"
 OUTPUT_ATTITUDE = "attitude"
 MOTOR_OUTPUTS_AUTO = "auto"
+MOTOR_OUTPUTS_PWM = "pwm"
+MOTOR_OUTPUTS_RPM = "rpm"
 MOTOR_OUTPUTS_OFF = "off"
+MOTOR_OUTPUTS_CHOICES = (MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_PWM, MOTOR_OUTPUTS_RPM, MOTOR_OUTPUTS_OFF)
+"""The attitude path's motor-output sources: auto (PWM from 45 Hz, else the rotor speeds),
+pwm only (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW), rpm only (ESC_STATUS), off (mass only)."""
 
 
 EXIT_OK = 0
@@ -69,15 +74,17 @@ class FlightConfig:
     """Airborne distance from the reference beyond this: the vehicle is not following."""
     motor_outputs: str = MOTOR_OUTPUTS_AUTO
     """Attitude path: auto (ask for the stack's motor outputs and identify the whole body
-    from them when they come) or off (mass only)."""
+    from them when they come), pwm or rpm (only that source) or off (mass only); see
+    :data:`MOTOR_OUTPUTS_CHOICES`."""
     motor_output_rate_hz: float = 250.0
     """The rate asked for the motor-output report (PX4 sends it at most once per mixer
     cycle, ArduPilot at most 0.8 SCHED_LOOP_RATE; see docs/sitl.md)."""
 
     def __post_init__(self) -> None:
-        if self.motor_outputs not in (MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_OFF):
+        if self.motor_outputs not in MOTOR_OUTPUTS_CHOICES:
             raise RuntimeConfigError(
-                f"motor_outputs must be auto or off, got {self.motor_outputs!r}"
+                f"motor_outputs must be one of {', '.join(MOTOR_OUTPUTS_CHOICES)}, "
+                f"got {self.motor_outputs!r}"
             )
         if self.output not in (OUTPUT_MOTORS, OUTPUT_ATTITUDE):
             raise RuntimeConfigError(f"output must be motors or attitude, got {self.output!r}")

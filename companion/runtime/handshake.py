@@ -10,8 +10,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from companion.esc_status import ESC_STATUS_ID
 from companion.link import AutopilotProfile, Link, PendingCommand, PendingParam, mavlink
-from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
+from companion.runtime.config import (
+    MOTOR_OUTPUTS_PWM,
+    MOTOR_OUTPUTS_RPM,
+    OUTPUT_MOTORS,
+    FlightConfig,
+)
 
 HEARTBEAT_HZ = 50.0
 """Rate asked for the vehicle's HEARTBEAT (PX4 streams it at 1 Hz unless asked): its armed
@@ -62,9 +68,21 @@ def message_intervals(
         # not essential: without them the attitude path identifies the mass only
         out += [
             IntervalRequest(m, config.motor_output_rate_hz, False)
-            for m in profile.motor_report_messages
+            for m in motor_report_messages(config.motor_outputs, profile)
         ]
     return out
+
+
+def motor_report_messages(source: str, profile: AutopilotProfile) -> tuple[int, ...]:
+    """The stack's motor-output reports to ask for when ``source`` (auto, pwm or rpm) is
+    wanted: all of them, or only the PWM ones, or only ESC_STATUS (none on a stack that
+    has no such report: the flight then says so once and identifies the mass only)."""
+    messages = profile.motor_report_messages
+    if source == MOTOR_OUTPUTS_RPM:
+        return tuple(m for m in messages if m == ESC_STATUS_ID)
+    if source == MOTOR_OUTPUTS_PWM:
+        return tuple(m for m in messages if m != ESC_STATUS_ID)
+    return messages
 
 
 class Commander:

@@ -18,7 +18,14 @@ from typing import Any
 from companion.control import Controller, ControlOutput
 from companion.link import MotorReport
 from companion.motor_outputs import MotorOutputAligner, MotorOutputModel
-from companion.runtime.config import MOTOR_OUTPUTS_AUTO, OUTPUT_ATTITUDE, FlightConfig
+from companion.runtime.config import (
+    MOTOR_OUTPUTS_AUTO,
+    MOTOR_OUTPUTS_OFF,
+    MOTOR_OUTPUTS_PWM,
+    MOTOR_OUTPUTS_RPM,
+    OUTPUT_ATTITUDE,
+    FlightConfig,
+)
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
@@ -42,20 +49,38 @@ speeds' whole rpm cost the paper vehicle (k1/k2 = 5 m) up to 1.2 % on a principa
 against PWM's 0.3 % (docs/companion.md, the attitude-path benchmark)."""
 
 
-def choose_motor_outputs(rates_hz: dict[str, float]) -> tuple[str, str] | None:
+RPM_MESSAGE = "ESC_STATUS"
+"""The report of measured rotor speeds (rpm); the others carry the mixer's PWM."""
+
+
+def report_kind(message: str) -> str:
+    """``rpm`` for :data:`RPM_MESSAGE`, ``pwm`` for the other motor-output reports."""
+    return MOTOR_OUTPUTS_RPM if message == RPM_MESSAGE else MOTOR_OUTPUTS_PWM
+
+
+def choose_motor_outputs(
+    rates_hz: dict[str, float], source: str = MOTOR_OUTPUTS_AUTO
+) -> tuple[str, str] | None:
     """(message, kind) to identify from, given each motor-output message's rate; None when
-    none comes at :data:`MIN_MOTOR_OUTPUT_RATE_HZ`."""
-    usable = {m: r for m, r in rates_hz.items() if r >= MIN_MOTOR_OUTPUT_RATE_HZ}
+    none of ``source`` comes at :data:`MIN_MOTOR_OUTPUT_RATE_HZ`.
+
+    ``source`` auto takes PWM from :data:`FAST_MOTOR_OUTPUT_RATE_HZ`, else the rotor speeds,
+    else slower PWM; ``pwm`` or ``rpm`` only that kind (the fastest of it)."""
+    usable = {
+        m: r
+        for m, r in rates_hz.items()
+        if r >= MIN_MOTOR_OUTPUT_RATE_HZ and source in (MOTOR_OUTPUTS_AUTO, report_kind(m))
+    }
     if not usable:
         return None
-    pwm = {m: r for m, r in usable.items() if m != "ESC_STATUS"}
+    pwm = {m: r for m, r in usable.items() if m != RPM_MESSAGE}
     best_pwm = max(pwm, key=pwm.__getitem__) if pwm else None
     if best_pwm is not None and pwm[best_pwm] >= FAST_MOTOR_OUTPUT_RATE_HZ:
-        return best_pwm, "pwm"
-    if "ESC_STATUS" in usable:
-        return "ESC_STATUS", "rpm"
+        return best_pwm, MOTOR_OUTPUTS_PWM
+    if RPM_MESSAGE in usable:
+        return RPM_MESSAGE, MOTOR_OUTPUTS_RPM
     assert best_pwm is not None
-    return best_pwm, "pwm"
+    return best_pwm, MOTOR_OUTPUTS_PWM
 
 
 class MotorOutputFeed:
@@ -73,10 +98,12 @@ class MotorOutputFeed:
         self.nominal = nominal
         self.applied_factory = applied_factory
         self.say = say
+        self.source = config.motor_outputs
+        """What the user asked for: auto, pwm or rpm (off: nothing is watched)."""
         self.watching = (
             config.output == OUTPUT_ATTITUDE
             and config.adaptive
-            and config.motor_outputs == MOTOR_OUTPUTS_AUTO
+            and config.motor_outputs != MOTOR_OUTPUTS_OFF
         )
         """Counting the reports to judge their rate (before arming)."""
         self.aligner: MotorOutputAligner | None = None
@@ -125,14 +152,15 @@ class MotorOutputFeed:
             message: ((n - 1) / (t1 - t0) if n >= 2 and t1 > t0 else 0.0)
             for message, (n, t0, t1) in self._seen.items()
         }
-        choice = choose_motor_outputs(rates)
-        self.info = {"rates_hz": rates, "used": False}
+        choice = choose_motor_outputs(rates, self.source)
+        self.info = {"source": self.source, "rates_hz": rates, "used": False}
         if choice is None or self.applied_factory is None:
             if choice is not None:
                 why = "the controller cannot take them"
             else:
                 came = ", ".join(f"{m} at {r:.0f} Hz" for m, r in rates.items()) or "none came"
-                why = f"none at {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz or more ({came})"
+                wanted = "none" if self.source == MOTOR_OUTPUTS_AUTO else f"no {self.source}"
+                why = f"{wanted} at {MIN_MOTOR_OUTPUT_RATE_HZ:g} Hz or more ({came})"
             self.say(f"motor outputs not used: {why}; identifying the mass only")
             return None
         message, kind = choice
@@ -145,7 +173,7 @@ class MotorOutputFeed:
         self.message = message
         self.info.update(used=True, kind=kind, message=message, rate_hz=rates[message])
         self.say(
-            f"motor outputs: {message} at {rates[message]:.0f} Hz; "
+            f"motor outputs: {message} at {rates[message]:.0f} Hz ({kind}); "
             "identifying mass and inertia from them"
         )
         return flight
