@@ -512,12 +512,19 @@ class ArduCopterFake(FakeVehicle):
 
 
 def fly_runtime(
-    fake, nominal, trajectory, config, factory=None, interrupt_at_s=None, applied_factory=None
+    fake,
+    nominal,
+    trajectory,
+    config,
+    factory=None,
+    interrupt_at_s=None,
+    applied_factory=None,
+    err=None,
 ):
     """Fly a :class:`~companion.runtime.FlightRuntime` against a started fake vehicle (on the
     point-mass controller unless ``factory`` is given; ``applied_factory`` as the runtime's),
     interrupting it at the fake's ``interrupt_at_s``; return the report and the fake's
-    record."""
+    record. The runtime's news goes to ``err`` (a text stream; by default discarded)."""
     import io
 
     from companion.link import Link
@@ -530,7 +537,7 @@ def fly_runtime(
         trajectory,
         factory or (lambda v, adaptive: PointMassController(v, adaptive)),
         config,
-        err=io.StringIO(),
+        err=io.StringIO() if err is None else err,
         applied_factory=applied_factory,
     )
     if interrupt_at_s is not None:

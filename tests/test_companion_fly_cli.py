@@ -232,6 +232,26 @@ def test_attitude_path_identifies_the_whole_body_from_pwm_at_50_hz():
     assert np.linalg.norm(identified - truth) < 0.01 * np.linalg.norm(truth)
 
 
+@pytest.mark.slow
+def test_attitude_path_identifies_the_whole_body_from_the_rotor_speeds_when_asked():
+    # --motor-outputs rpm: ESC_STATUS alone is asked for (at 50 Hz, a serial ESC telemetry's
+    # pace) and flown on, although the SITL would send PWM as well
+    result = _sitl_flight("attitude", "--motor-outputs", "rpm", "--motor-output-rate", "50")
+    assert result["outcome"] == "landed and disarmed"
+    outputs = result["motor_outputs"]
+    assert outputs["source"] == "rpm" and list(outputs["rates_hz"]) == ["ESC_STATUS"]
+    assert outputs["used"] and outputs["message"] == "ESC_STATUS" and outputs["kind"] == "rpm"
+    assert outputs["rate_hz"] == pytest.approx(50.0, rel=0.02)
+    assert outputs["paired"] > 4000
+    truth = load_vehicle(default_truth_path())
+    assert abs(result["identified"]["mass_kg"] - truth.mass_kg) < 0.005 * truth.mass_kg
+    # the mass-only attitude path leaves every moment 30 % wrong; the 50 Hz targets
+    identified = np.array(result["identified"]["inertia_kg_m2"])
+    inertia = truth.inertia_kg_m2
+    np.testing.assert_allclose(np.diag(identified), np.diag(inertia), rtol=0.02)
+    assert np.linalg.norm(identified - inertia) < 0.05 * np.linalg.norm(inertia)
+
+
 def test_summary_says_what_the_attitude_path_identified_from():
     from companion.fly_cli import summary_lines
 

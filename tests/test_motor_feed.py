@@ -23,6 +23,19 @@ def test_motor_report_choice_prefers_fast_pwm_then_measured_speeds():
     assert choose_motor_outputs({}) is None
 
 
+def test_a_forced_source_is_the_only_one_chosen_and_needs_the_same_rate():
+    both = {"ACTUATOR_OUTPUT_STATUS": 250.0, "ESC_STATUS": 50.0}
+    assert choose_motor_outputs(both, "rpm") == ("ESC_STATUS", "rpm")
+    assert choose_motor_outputs(both, "pwm") == ("ACTUATOR_OUTPUT_STATUS", "pwm")
+    assert choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 25.0, "ESC_STATUS": 250.0}, "pwm") == (
+        "ACTUATOR_OUTPUT_STATUS", "pwm")  # fmt: skip
+    assert (
+        choose_motor_outputs({"ACTUATOR_OUTPUT_STATUS": 250.0, "ESC_STATUS": 10.0}, "rpm") is None
+    )
+    assert choose_motor_outputs({"SERVO_OUTPUT_RAW": 50.0}, "rpm") is None
+    assert choose_motor_outputs({"ESC_STATUS": 250.0}, "pwm") is None
+
+
 def _reports(rate_hz: float, n: int) -> list[MotorReport]:
     return [
         MotorReport("ACTUATOR_OUTPUT_STATUS", "pwm", 1.0 + k / rate_hz, (1500.0,) * 4)

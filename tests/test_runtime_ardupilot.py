@@ -1,5 +1,6 @@
 """The flight state machine against a scripted ArduCopter-like vehicle on loopback UDP."""
 
+import io
 import os
 import sys
 
@@ -176,3 +177,26 @@ def test_ardupilot_without_fast_servo_outputs_identifies_the_mass_only(hz):
     assert report.exit_code == EXIT_OK, report.outcome
     assert report.extra["motor_outputs"]["used"] is False
     assert made == []
+
+
+def test_ardupilot_asked_for_rotor_speeds_says_it_has_none_once_and_identifies_the_mass_only():
+    # ArduPilot reports its ESCs' speeds in ESC_TELEMETRY_1_TO_4, without a timestamp to pair
+    # them with the states (docs/sitl.md): with --motor-outputs rpm nothing is asked for, the
+    # SERVO_OUTPUT_RAW that comes is not used, and the flight says so once
+    made, news = [], io.StringIO()
+    with ArduCopterFake(Script(servo_output_hz=50.0)) as fake:
+        config = FlightConfig(**FAST, output="attitude", lockstep=True, motor_outputs="rpm")
+        report, rec = fly_runtime(
+            fake, NOMINAL, SHORT_EIGHT, config, err=news,
+            applied_factory=lambda v, kind: made.append(kind),
+        )  # fmt: skip
+    assert report.exit_code == EXIT_OK, report.outcome
+    assert mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW not in rec.message_intervals
+    info = report.extra["motor_outputs"]
+    assert info["source"] == "rpm" and info["used"] is False and made == []
+    assert info["rates_hz"]["SERVO_OUTPUT_RAW"] == pytest.approx(50.0, rel=0.05)
+    said = [line for line in news.getvalue().splitlines() if "motor outputs" in line]
+    assert said == [
+        "companion: motor outputs not used: no rpm at 20 Hz or more (SERVO_OUTPUT_RAW at "
+        "50 Hz); identifying the mass only"
+    ]
