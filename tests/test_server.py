@@ -180,16 +180,28 @@ def test_heartbeat_says_px4_quadrotor_in_posctl_standby(client_factory):
         assert c.conn.mavlink20()
 
 
+TELEMETRY_SPAN_MS = 3000
+"""Simulated time the rate test collects (about 1 s of wall time at 3x)."""
+COLLECT_DEADLINE_S = 60.0
+"""Wall-clock safety net only: a server that stops advancing fails instead of hanging."""
+
+
 def test_telemetry_arrives_at_the_requested_rates_in_sim_time(client_factory):
-    with serving(speed=3.0, airborne=True) as (_, port):
+    with serving(speed=3.0, airborne=True) as (server, port):
+        # the speed factor is the real-time clock's rate (its wall-to-ticks mapping is
+        # proven with given times in tests/test_server_clock.py)
+        assert server.clock.rate == pytest.approx(3.0 * server.sim.physics_rate_hz)
         c = client_factory(port)
         c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE, 50.0)
         c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 25.0)
         c.set_rate(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 100.0)
         c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, -1)
         stamps: dict[str, list[int]] = {}
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
+        # collect a span of simulated time, however slowly a loaded machine runs it
+        deadline = time.monotonic() + COLLECT_DEADLINE_S
+        attitude = stamps.setdefault("ATTITUDE", [])
+        while not attitude or attitude[-1] - attitude[0] < TELEMETRY_SPAN_MS:
+            assert time.monotonic() < deadline, f"simulated time stalled at {attitude[-1:]} ms"
             msg = c.conn.recv_match(blocking=True, timeout=0.1)
             if msg is None:
                 continue
@@ -209,9 +221,6 @@ def test_telemetry_arrives_at_the_requested_rates_in_sim_time(client_factory):
             assert np.all(np.diff(t) > 0), kind
         assert len(stamps.get("ATTITUDE_QUATERNION", [])) <= 2  # disabled (maybe one in flight)
         assert "ODOMETRY" not in stamps  # off by default
-        # the simulator's clock runs 3x the wall clock
-        span = (stamps["ATTITUDE"][-1] - stamps["ATTITUDE"][0]) / 1000.0
-        assert 2.0 < span < 3.5
 
 
 def test_arm_ack_and_offboard_refused_without_setpoints_then_accepted(client_factory):
@@ -635,6 +644,30 @@ def test_motor_outputs_are_stamped_with_the_mixer_cycle_and_sent_once_per_cycle(
     assert [raw.servo1_raw, raw.servo2_raw, raw.servo3_raw, raw.servo4_raw] == [
         round(v) for v in expected_pwm
     ]
+
+
+def test_in_real_time_each_motor_output_stream_sends_once_per_mixer_cycle_at_most(client_factory):
+    # real time runs several physics steps (1 ms) per flight-controller cycle (4 ms): asked
+    # for 1 kHz, each stream still sends once per cycle, as PX4's (ESC_STATUS on each new
+    # esc_status, which ESC telemetry publishes once per output cycle at most)
+    with serving(airborne=True) as (_, port):
+        c = client_factory(port)
+        for msg_id in (mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, ESC_STATUS_ID):
+            c.set_rate(msg_id, 1000.0)
+        got: dict[str, list[int]] = {"ACTUATOR_OUTPUT_STATUS": [], "ESC_STATUS": []}
+        deadline = time.monotonic() + COLLECT_DEADLINE_S
+        while min(len(v) for v in got.values()) < 50:
+            assert time.monotonic() < deadline, {k: len(v) for k, v in got.items()}
+            msg = c.wait(["ACTUATOR_OUTPUT_STATUS", f"UNKNOWN_{ESC_STATUS_ID}"], 1.0)
+            if msg is None:
+                continue
+            if msg.get_type() == "ACTUATOR_OUTPUT_STATUS":
+                got["ACTUATOR_OUTPUT_STATUS"].append(msg.time_usec)
+            else:
+                got["ESC_STATUS"].append(round(esc_status_from_frame(msg.data)[1].t_s * 1e6))
+    for kind, stamps in got.items():
+        gaps_us = np.diff(stamps[1:])  # the first may predate the new rate
+        assert np.all(gaps_us >= CONTROL_PERIOD_MS * 1000), (kind, gaps_us.min())
 
 
 def test_sys_status_reports_the_geofence_healthy_and_health_covers_what_is_present(

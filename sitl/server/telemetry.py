@@ -375,10 +375,12 @@ class Telemetry:
         """ESC_STATUS (PX4): the rotors' speeds in rpm, once per cycle; unsigned links only."""
         # PX4 with ESC telemetry: the rotors' speeds now (int32 rpm), ESCs 1-4 (index 0).
         # Framed by companion.wire (pymavlink here lacks the message), so unsigned links only.
+        # Once per mixer cycle (PX4 sends on each new esc_status, which ESC telemetry
+        # publishes at most once per output cycle), stamped with when the speeds were read.
         t_us = self.sim.t_us
         if not ep.fast_pack or ep.mav.signing.sign_outgoing:
             return None
-        if not self.fresh_motor_output(ep, ESC_STATUS_ID, t_us):
+        if not self.fresh_motor_output(ep, ESC_STATUS_ID, self.sim.motor_command_t_us):
             return None
         rpm = [round(w / RAD_S_PER_RPM) for w in self.sim.plant.omega_rad_s]
         payload = pack_esc_status(0, t_us, rpm, [ESC_VOLTAGE_V] * 4, [0.0] * 4)
