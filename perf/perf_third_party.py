@@ -70,6 +70,8 @@ CLEAN_EXIT_TIMEOUT_S = 60.0
 START_TIMEOUT_S = 60.0
 EXIT_TIMEOUT_S = 10.0
 SIGNING_FRAMES = 500
+LAST_ANSWER_TIMEOUT_S = 30.0
+"""Wall-clock safety net only: the signing part waits for the answer to its last frame."""
 SECRET = bytes(range(50, 82))
 WRONG_SECRET = bytes(range(51, 83))
 
@@ -108,9 +110,15 @@ def _sitl(comp_port: int, watch_port: int, seed: int, *extra: str) -> list[str]:
             "--mavlink", f"udpin:127.0.0.1:{watch_port}", "--json", *extra]  # fmt: skip
 
 
-def _companion(comp_port: int, duration_s: float) -> list[str]:
+def _companion(comp_port: int, duration_s: float, *extra: str) -> list[str]:
     return [sys.executable, "-m", "companion.cli", "fly", "--connect",
-            f"udpin:127.0.0.1:{comp_port}", "--duration", f"{duration_s:g}", "--json"]  # fmt: skip
+            f"udpin:127.0.0.1:{comp_port}", "--duration", f"{duration_s:g}", "--json",
+            *extra]  # fmt: skip
+
+
+LOCKSTEP = ("--lockstep",)
+"""Both processes lock-stepped: the vehicle's clock advances only on the companion's setpoints,
+so a busy machine (a process waiting for a core) changes no vehicle-time figure."""
 
 
 class Watcher:
@@ -283,16 +291,26 @@ ATTACKS = ("disarm", "mode change", "motor flood", "attitude flood")
 
 
 def detection(
-    trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS, verbose: bool = False
+    trials: int,
+    seed: int,
+    kinds: tuple[str, ...] = ATTACKS,
+    verbose: bool = False,
+    lockstep: bool = False,
 ) -> bool:
+    """Each attack ``trials`` times: the failsafe decided within TARGET_DETECTION_S of vehicle
+    time and a non-zero exit. In real time the time is counted from the watcher's last view
+    of the vehicle before the attack (an upper bound); ``lockstep`` counts it from the SITL's
+    own stamp of taking the attack, the only start a lock-stepped vehicle's clock gives
+    exactly (the watcher's view lags it by however long the watcher waited for a core)."""
     ok = True
+    extra = LOCKSTEP if lockstep else ()
     for kind in kinds:
         results = []
         for i in range(trials):
             comp_port, watch_port = free_udp_port(), free_udp_port()
             with (
-                _process(_sitl(comp_port, watch_port, seed + i), ready_line=True) as sitl,
-                _process(_companion(comp_port, 30.0)) as fly,
+                _process(_sitl(comp_port, watch_port, seed + i, *extra), ready_line=True) as sitl,
+                _process(_companion(comp_port, 30.0, *extra)) as fly,
             ):
                 watcher = Watcher(watch_port)
                 try:
@@ -304,11 +322,15 @@ def detection(
                     results.append(_attack(watcher, fly, kind, sitl))
                 finally:
                     watcher.close()
+
+        def judged_s(r: Trial) -> float | None:
+            return r.after_applied_s if lockstep else r.detected_s
+
         good = [
             r for r in results
-            if r.detected_s is not None and r.detected_s <= TARGET_DETECTION_S and r.exit_code
+            if (t := judged_s(r)) is not None and t <= TARGET_DETECTION_S and r.exit_code
         ]  # fmt: skip
-        times = [r.detected_s for r in results if r.detected_s is not None]
+        times = [t for r in results if (t := judged_s(r)) is not None]
         exits = [r.exit_s for r in results if r.exit_s is not None]
         worst = f"{max(times) * 1000:.0f} ms" if times else "n/a"
         afters = [r.after_applied_s for r in results if r.after_applied_s is not None]
@@ -317,11 +339,16 @@ def detection(
         verdict = "PASS" if len(good) == trials else "FAIL"
         ok = ok and verdict == "PASS"
         codes = sorted({r.exit_code for r in results}, key=str)
+        after = (
+            "after the SITL took the attack, lock-step"
+            if lockstep
+            else f"from the attack, {worst_after} after the SITL took it"
+        )
         print(
             f"third-party {kind}: failsafe decided within {TARGET_DETECTION_S * 1000:.0f} ms "
             f"of vehicle time and exit non-zero in {len(good)}/{trials} trials (slowest "
-            f"decision {worst}, {worst_after} after the SITL took the attack; exit after "
-            f"{worst_exit} wall; exit codes {codes})  {verdict}"
+            f"decision {worst} {after}; exit after {worst_exit} wall; exit codes {codes})  "
+            f"{verdict}"
         )
         for r in results:
             if r.note:
@@ -397,19 +424,22 @@ def signing_part(frames: int, seed: int) -> bool:
             wrong = _signed_client(port, WRONG_SECRET, 255, 2)
             try:
                 sent = 0
+                last_seen = False
                 for k in range(frames):
-                    for conn in (good, plain, wrong):
+                    # the signed frame last: its answer comes once the SITL has read the
+                    # attacker's frames sent before it (one socket, read in order)
+                    for conn in (plain, wrong, good):
                         conn.mav.timesync_send(0, k + 1)
                     sent += 1
                     if k % 50 == 49:
                         # paced so loopback never drops: the replies come back first
-                        good.recv_match(type="TIMESYNC", blocking=True, timeout=1.0)
-                answered = 0
-                end = time.monotonic() + 3.0
-                while time.monotonic() < end:
+                        msg = good.recv_match(type="TIMESYNC", blocking=True, timeout=1.0)
+                        last_seen = msg is not None and msg.ts1 == frames
+                # the answer to the last frame, however busy the machine
+                end = time.monotonic() + LAST_ANSWER_TIMEOUT_S
+                while not last_seen and time.monotonic() < end:
                     msg = good.recv_match(type="TIMESYNC", blocking=True, timeout=0.2)
-                    if msg is not None:
-                        answered += 1
+                    last_seen = msg is not None and msg.ts1 == frames
             finally:
                 for conn in (good, plain, wrong):
                     conn.close()
@@ -508,13 +538,15 @@ def main() -> int:
         "--verbose", action="store_true", help="detection part: every trial's failsafe"
     )
     parser.add_argument(
-        "--smoke", action="store_true", help="signing, one kill and one mode-change trial"
+        "--smoke",
+        action="store_true",
+        help="signing, one kill and one mode-change trial (lock-stepped)",
     )
     args = parser.parse_args()
     if args.smoke:
         ok_sign = signing_part(50, args.seed)
         ok_kill = kill_part(1, args.seed)
-        ok_mode = detection(1, args.seed, ("mode change",))
+        ok_mode = detection(1, args.seed, ("mode change",), lockstep=True)
         return 0 if ok_sign and ok_kill and ok_mode else 1
     parts = args.part or ["signing", "kill", "detection", "clean"]
     results = []
