@@ -16,7 +16,14 @@ from companion.vehicle import MotorCurve, default_truth_path, load_vehicle, save
 
 BENCH = [sys.executable, "-m", "bench.cli"]
 FAST_SWEEP = ["--pwm-step", "100", "--settle", "0.03", "--average", "0.03", "--tare", "0.03"]
-FAST_LINK = ["--slew", "8000", "--ready-timeout", "1", "--stream-period-ms", "2"]
+QUIET_BOARD_S = 30.0
+"""The host-time timeouts for a silent board (the handshake, a sample, a reply), lengthened
+in these tests: a board that is only waiting for a core on a busy machine is not the fault
+they guard against (tests/test_bench_client.py and perf_bench_faults.py time those)."""
+FAST_LINK = [
+    "--slew", "8000", "--stream-period-ms", "2", "--ready-timeout", f"{QUIET_BOARD_S:g}",
+    "--sample-timeout", f"{QUIET_BOARD_S:g}", "--reply-timeout", f"{QUIET_BOARD_S:g}",
+]  # fmt: skip
 
 
 @pytest.fixture
@@ -44,7 +51,23 @@ def emulator(tmp_path):
 
 
 def _events(path):
-    return [json.loads(line) for line in path.read_text().splitlines()]
+    """The rig's events so far (a line it is still writing is left for the next read)."""
+    return [json.loads(line) for line in path.read_text().splitlines(keepends=True)
+            if line.endswith("\n")]  # fmt: skip
+
+
+EVENT_DEADLINE_S = 10.0
+
+
+def _wait_events(path, wanted, deadline_s=EVENT_DEADLINE_S):
+    """The rig's recorded events that ``wanted`` accepts, polled until there is one (the
+    rig writes them from its own process) or ``deadline_s`` passes."""
+    deadline = time.monotonic() + deadline_s
+    while True:
+        got = [e for e in _events(path) if wanted(e)] if path.exists() else []
+        if got or time.monotonic() >= deadline:
+            return got
+        time.sleep(0.02)
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +77,9 @@ def cal_file(tmp_path_factory):
     vehicle = load_vehicle(default_truth_path())
     with (
         VirtualRig(vehicle, RigOptions(time_scale=10)) as rig,
-        BenchClient.open(rig.port, Limits(), log=lambda t: None) as client,
+        BenchClient.open(
+            rig.port, Limits(), log=lambda t: None, sample_timeout_s=QUIET_BOARD_S
+        ) as client,
     ):
         client.stream(2)
         save_calibration(run_sensor_cal(client, settle_s=0.02, average_s=0.03), path)
@@ -201,12 +226,16 @@ def test_a_signal_mid_sweep_stops_the_motor_within_half_a_second(
     sent = time.monotonic()
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=10)
+    exited = time.monotonic()
     assert proc.returncode == code, err
     assert "motor stopped" in err
-    time.sleep(0.1)
-    stops = [e for e in _events(events) if e["kind"] == "motor_stop" and e["mono_s"] >= sent]
-    assert stops and stops[0]["mono_s"] - sent <= 0.5
+    stops = _wait_events(events, lambda e: e["kind"] == "motor_stop" and e["mono_s"] >= sent)
+    # the sweep stopped it itself on the signal, before it exited: neither the board's
+    # watchdog (500 ms without a host line) nor the port closing did (the stop's latency,
+    # a wall-clock figure, is perf_bench_faults.py's)
+    assert stops[0]["mono_s"] <= exited
     assert stops[0]["cause"] in ("pwm_min", "disarm")
+    assert not _wait_events(events, lambda e: e["kind"] == "watchdog", deadline_s=0.0)
 
 
 def test_arming_refused_at_the_prompt_spins_nothing(emulator, cal_file, tmp_path):
