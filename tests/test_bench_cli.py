@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from waiting import WAIT_S, wait_for
 
 from bench.client import BenchClient, Limits
 from bench.rig import RigOptions, VirtualRig
@@ -56,18 +57,12 @@ def _events(path):
             if line.endswith("\n")]  # fmt: skip
 
 
-EVENT_DEADLINE_S = 10.0
-
-
-def _wait_events(path, wanted, deadline_s=EVENT_DEADLINE_S):
+def _wait_events(path, wanted, wait_s=WAIT_S):
     """The rig's recorded events that ``wanted`` accepts, polled until there is one (the
-    rig writes them from its own process) or ``deadline_s`` passes."""
-    deadline = time.monotonic() + deadline_s
-    while True:
-        got = [e for e in _events(path) if wanted(e)] if path.exists() else []
-        if got or time.monotonic() >= deadline:
-            return got
-        time.sleep(0.02)
+    rig writes them from its own process) or ``wait_s`` passes."""
+    return wait_for(
+        lambda: [e for e in _events(path) if wanted(e)] if path.exists() else [], wait_s
+    )
 
 
 @pytest.fixture(scope="module")
@@ -202,13 +197,9 @@ def test_the_companion_flies_the_sitl_on_the_benchs_vehicle_file(calibrated, tmp
     assert control.summary["rms_position_error_m"] > 5 * flown.summary["rms_position_error_m"]
 
 
-def _wait_running(csv_path, timeout_s=10.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if csv_path.exists() and ",avg," in csv_path.read_text():
-            return
-        time.sleep(0.02)
-    raise AssertionError("the sweep never reached a step")
+def _wait_running(csv_path):
+    running = wait_for(lambda: csv_path.exists() and ",avg," in csv_path.read_text())
+    assert running, "the sweep never reached a step"
 
 
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
@@ -235,7 +226,7 @@ def test_a_signal_mid_sweep_stops_the_motor_within_half_a_second(
     # a wall-clock figure, is perf_bench_faults.py's)
     assert stops[0]["mono_s"] <= exited
     assert stops[0]["cause"] in ("pwm_min", "disarm")
-    assert not _wait_events(events, lambda e: e["kind"] == "watchdog", deadline_s=0.0)
+    assert not _wait_events(events, lambda e: e["kind"] == "watchdog", wait_s=0.0)
 
 
 def test_arming_refused_at_the_prompt_spins_nothing(emulator, cal_file, tmp_path):

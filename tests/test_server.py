@@ -21,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np
 import pytest
 from pymavlink import mavutil
+from waiting import wait_for
 
 from companion.control import normalized_motor_commands
 from companion.esc_status import ESC_STATUS_ID
@@ -434,15 +435,6 @@ def test_commands_request_message_unsupported_and_wrong_target(client_factory):
         assert ack.result == 0
 
 
-def _wait_for(cond, timeout: float = 2.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
-
-
 def test_setpoints_that_the_fast_decoder_declines_get_the_full_checks(client_factory):
     with serving(lockstep=True) as (server, port):
         c = client_factory(port)
@@ -450,20 +442,20 @@ def test_setpoints_that_the_fast_decoder_declines_get_the_full_checks(client_fac
         sim, stats = server.sim, server.stats
         # a good setpoint advances the lock-step by one period
         c.mav.set_attitude_target_send(0, 1, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0.5)
-        assert _wait_for(lambda: sim.tick == server.period_ticks)
+        assert wait_for(lambda: sim.tick == server.period_ticks)
         # addressed to another vehicle: counted, not applied, the clock stands still
         c.mav.set_attitude_target_send(0, 7, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0.9)
-        assert _wait_for(lambda: stats.wrong_target == 1)
+        assert wait_for(lambda: stats.wrong_target == 1)
         # a corrupted CRC: dropped as a bad frame
         frame = bytearray(c.mav.hil_actuator_controls_encode(0, [0.5] * 16, 128, 1).pack(c.mav))
         frame[-1] ^= 0xFF
         c.conn.write(bytes(frame))
-        assert _wait_for(lambda: stats.bad_frames == 1)
+        assert wait_for(lambda: stats.bad_frames == 1)
         assert sim.tick == server.period_ticks
         # NaN motors: rejected by the flight controller, the clock still advances
         c.mav.hil_actuator_controls_send(0, [math.nan] * 4 + [0.0] * 12, 128, 1)
-        assert _wait_for(lambda: stats.rejected_setpoints == 1)
-        assert _wait_for(lambda: sim.tick == 2 * server.period_ticks)
+        assert wait_for(lambda: stats.rejected_setpoints == 1)
+        assert wait_for(lambda: sim.tick == 2 * server.period_ticks)
         assert sim.fc._sp_thrust == pytest.approx(0.5)
 
 
@@ -697,7 +689,7 @@ def test_timesync_request_is_answered_with_our_clock_and_the_echoed_stamp(client
         c.wait("HEARTBEAT", 2.0)
         for _ in range(5):
             c.motor_setpoint([0.3] * 4)
-        _wait_for(lambda: server.sim.tick >= 5 * server.period_ticks)
+        wait_for(lambda: server.sim.tick >= 5 * server.period_ticks)
         ts1 = 123_456_789_012
         c.conn.write(c.mav.timesync_encode(0, ts1).pack(c.mav))
         reply = c.wait("TIMESYNC", 2.0, lambda m: m.ts1 == ts1)
@@ -759,7 +751,7 @@ def test_with_trust_set_a_foreign_system_gets_no_telemetry_and_no_obedience(clie
         # a motor flood: never applied
         for _ in range(50):
             thief.motor_setpoint([1.0, 0.0, 1.0, 0.0])
-        assert _wait_for(lambda: server.stats.untrusted >= 50 + 6)
+        assert wait_for(lambda: server.stats.untrusted >= 50 + 6)
         assert server.stats.setpoints == 0
         # nothing of the vehicle's reaches the foreign system; the owner still flies
         assert thief.wait("HEARTBEAT", 1.5) is None
@@ -777,15 +769,15 @@ def test_the_first_frame_accepted_from_each_system_is_stamped_on_the_vehicle_clo
         assert owner.wait("HEARTBEAT", 2.0) is not None
         attacker = client_factory(port, sysid=ATTACKER_SYSID)
         attacker.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert _wait_for(lambda: len(server.endpoints[0].partners) == 2)
+        assert wait_for(lambda: len(server.endpoints[0].partners) == 2)
         assert ATTACKER_SYSID not in server.stats.first_frame_s  # a heartbeat controls nothing
         before_s = server.sim.t_s
         attacker.motor_setpoint([0.3] * 4)
-        assert _wait_for(lambda: ATTACKER_SYSID in server.stats.first_frame_s)
+        assert wait_for(lambda: ATTACKER_SYSID in server.stats.first_frame_s)
         first_s = server.stats.first_frame_s[ATTACKER_SYSID]
         assert before_s <= first_s <= server.sim.t_s
         attacker.motor_setpoint([0.3] * 4)
-        assert _wait_for(lambda: server.stats.setpoints >= 2)
+        assert wait_for(lambda: server.stats.setpoints >= 2)
         assert server.stats.first_frame_s[ATTACKER_SYSID] == first_s  # the first one only
 
 
@@ -805,7 +797,7 @@ def test_a_fully_masked_attitude_stream_does_not_allow_offboard(client_factory):
         c = client_factory(port)
         for _ in range(5):
             c.attitude_setpoint(0.5, mask=199)
-        assert _wait_for(lambda: server.stats.rejected_setpoints == 5)
+        assert wait_for(lambda: server.stats.rejected_setpoints == 5)
         ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6)
         assert ack.result == mavlink.MAV_RESULT_DENIED
 
