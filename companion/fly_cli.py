@@ -365,7 +365,10 @@ def fly(
         )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
         if getattr(args, "apply_rate_params", False):
-            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal)
+            why_not = inertia_not_identified(
+                args.output, args.adaptive, report.extra.get("motor_outputs")
+            )
+            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal, why_not)
     finally:
         link.close()
         if log is not None:
@@ -416,13 +419,36 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
+def inertia_not_identified(
+    output: str, adaptive: bool, motor_outputs: dict[str, Any] | None
+) -> str | None:
+    """Why a flight identified no inertia (None when it did): without adaptation nothing is,
+    and on the attitude path only the motor outputs the stack reports tell the torques (the
+    estimate is then the belief flown, whatever its error)."""
+    if not adaptive:
+        return "not adaptive: no inertia identified"
+    if output == "attitude" and not (motor_outputs or {}).get("used"):
+        return (
+            "the inertia was not identified (attitude path without usable motor outputs: "
+            "the mass only)"
+        )
+    return None
+
+
 def proposed_rate_gains(
-    stack: str, identified: Any, healthy: bool | None, nominal_inertia: Any
+    stack: str,
+    identified: Any,
+    healthy: bool | None,
+    nominal_inertia: Any,
+    not_identified: str | None = None,
 ) -> dict[str, float]:
     """The stack's rate gains scaled to the identified moments (companion.rate_params);
-    RateParamsError when there is no healthy estimate to scale them to."""
+    RateParamsError when there is no healthy estimate to scale them to, or the flight
+    identified none (``not_identified`` says why, :func:`inertia_not_identified`)."""
     from companion.rate_params import RateParamsError, scaled_rate_gains
 
+    if not_identified is not None:
+        raise RateParamsError(not_identified)
     if identified is None or not healthy:
         raise RateParamsError("no healthy inertia estimate")
     ident = [float(identified[i][i]) for i in range(3)]
@@ -430,9 +456,12 @@ def proposed_rate_gains(
     return scaled_rate_gains(stack, ident, tuned)
 
 
-def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
+def apply_rate_params(
+    link: Any, report: Any, nominal: Any, not_identified: str | None = None
+) -> dict[str, Any]:
     """Set the proposed rate gains on the vehicle, each read back, once it has landed and
-    disarmed; what was set (or why not) for the result."""
+    disarmed; what was set (or why not: ``not_identified``, a flight that identified no
+    inertia, sets nothing) for the result."""
 
     done: dict[str, Any] = {"applied": {}, "error": None}
     vehicle = link.vehicle
@@ -450,6 +479,7 @@ def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
                 None if est is None else est.inertia_kg_m2,
                 None if est is None else est.healthy,
                 nominal.inertia_kg_m2,
+                not_identified,
             )
             for name, value in gains.items():
                 done["applied"][name] = link.set_param(name, value)
@@ -475,6 +505,9 @@ def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
             None if ident is None else ident["inertia_kg_m2"],
             result.get("identifier_healthy"),
             result["nominal"]["inertia_kg_m2"],
+            inertia_not_identified(
+                result["output"], result["adaptive"], result.get("motor_outputs")
+            ),
         )
         write_parameter_file(path, stack, gains)
         done["written"] = True

@@ -67,9 +67,10 @@ def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
 
 @pytest.mark.slow
 def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
+    # the motor path: the law identifies the inertia from its own commands
     with FakeVehicle() as fake:
         proc = _fly(
-            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "motors",
             "--json", *SHORT, "--apply-rate-params",
         )  # fmt: skip
         out, err = proc.communicate(timeout=60)
@@ -82,6 +83,28 @@ def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
     applied = json.loads(out)["rate_params_applied"]
     assert applied["error"] is None
     assert applied["applied"] == pytest.approx(PX4_DEFAULT_GAINS, rel=1e-6)
+
+
+def test_a_flight_that_identified_the_mass_only_proposes_no_rate_gains(tmp_path):
+    # the attitude path without motor outputs: the inertia is still the belief flown, so
+    # no file claims gains scaled to it and nothing is set on the vehicle
+    params = tmp_path / "rates.params"
+    with FakeVehicle() as fake:
+        proc = _fly(
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--json", *SHORT, "--write-rate-params", str(params), "--apply-rate-params",
+        )  # fmt: skip
+        out, err = proc.communicate(timeout=60)
+        assert fake.record.param_sets == []
+    assert proc.returncode == 0, err
+    result = json.loads(out)
+    assert not result["motor_outputs"]["used"]
+    assert result["rate_params"]["written"] is False and not params.exists()
+    assert "not identified" in result["rate_params"]["reason"]
+    assert result["rate_params_applied"]["applied"] == {}
+    assert "not identified" in result["rate_params_applied"]["error"]
+    assert err.count("rate parameters not written: the inertia was not identified") == 1
+    assert err.count("rate parameters not applied: the inertia was not identified") == 1
 
 
 def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
