@@ -148,6 +148,8 @@ class Script:
     """Send SERVO_OUTPUT_RAW (port 0, ``servo_output_pwm_us`` on servos 1-4) at this rate of
     simulated time; 0: never (the fake has no motors of its own)."""
     servo_output_pwm_us: tuple[int, int, int, int] = (1500, 1500, 1500, 1500)
+    servo_output_stops_at_s: float | None = None
+    """From this simulated time no more SERVO_OUTPUT_RAW (the stream stopped)."""
 
 
 @dataclass
@@ -277,6 +279,9 @@ class FakeVehicle:
         self.conn.mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
         self.conn.mav.local_position_ned_send(ms, p[0], p[1], p[2], v[0], v[1], v[2])
         hz = self.script.servo_output_hz
+        servo_stop = self.script.servo_output_stops_at_s
+        if servo_stop is not None and self.t_s >= servo_stop:
+            hz = 0.0
         if hz > 0.0 and self.t_s - self._last_servo_s >= 1.0 / hz - 1e-9:
             self._last_servo_s = self.t_s
             pwm = self.script.servo_output_pwm_us

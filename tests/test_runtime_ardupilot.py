@@ -166,6 +166,29 @@ def test_ardupilot_servo_outputs_feed_the_identifier_paired_with_the_states():
     assert law.observed[-1][1] == pytest.approx(expected, rel=1e-9)
 
 
+def test_servo_outputs_that_stop_in_flight_are_said_once_and_the_flight_goes_on():
+    made: list[_ObservingController] = []
+
+    def applied(vehicle, kind):
+        made.append(_ObservingController(vehicle, kind))
+        return made[-1]
+
+    news = io.StringIO()
+    stop_s = 2.0
+    with ArduCopterFake(Script(servo_output_hz=50.0, servo_output_stops_at_s=stop_s)) as fake:
+        report, _ = fly_runtime(
+            fake, NOMINAL, SHORT_EIGHT, FlightConfig(**FAST, output="attitude", lockstep=True),
+            applied_factory=applied, err=news,
+        )  # fmt: skip
+    assert report.exit_code == EXIT_OK, report.outcome
+    said = [line for line in news.getvalue().splitlines() if "motor outputs stopped" in line]
+    assert len(said) == 1, news.getvalue()
+    (law,) = made
+    # the identifier was fed up to the last report only
+    assert law.observed and max(t for t, _ in law.observed) <= stop_s
+    assert report.extra["motor_outputs"]["used"]
+
+
 @pytest.mark.parametrize("hz", [0.0, 5.0])
 def test_ardupilot_without_fast_servo_outputs_identifies_the_mass_only(hz):
     made = []
