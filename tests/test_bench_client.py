@@ -178,15 +178,21 @@ def test_the_client_repeats_hello_until_the_board_answers_and_takes_its_stream_p
         board.close()
 
 
+SECOND_READY_TIMEOUT_S = 30.0
+
+
 def test_a_second_session_opens_without_waiting_for_ready(rig):
     with _client(rig):
         pass
     opened = time.monotonic()
-    with _client(rig) as client:
+    with BenchClient.open(
+        rig.port, ready_timeout_s=SECOND_READY_TIMEOUT_S, log=lambda text: None
+    ) as client:
         assert client.info is not None
     # The board sends READY only until the first HELLO: the client no longer waits for one
-    # (it used to wait its whole 3 s READY timeout here).
-    assert time.monotonic() - opened < 1.5
+    # (it used to wait its whole READY timeout here). A timeout far longer than any busy
+    # machine's delay tells the two apart without a tight wall-clock bound.
+    assert time.monotonic() - opened < SECOND_READY_TIMEOUT_S / 2
 
 
 class _SlowClockBoard:
