@@ -14,7 +14,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink import mavutil
-from test_server import Client, _wait_for, serving
+from test_server import Client, serving
+from waiting import wait_for
 
 from companion.wire import split_frames
 from sitl import fc as fcm
@@ -139,7 +140,7 @@ def test_fuzzed_input_from_untrusted_systems_leaves_the_vehicle_holding():
         client = Client(port)
         try:
             _campaign(port, UNTRUSTED, examples=60)
-            assert _wait_for(lambda: server.stats.untrusted > 500)
+            assert wait_for(lambda: server.stats.untrusted > 500)
             hb = client.wait("HEARTBEAT", 3.0)
             assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             assert hb.custom_mode == fcm.HOLD.custom_mode
