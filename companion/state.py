@@ -30,13 +30,3 @@ class VehicleState:
     vel_nwu_m_s: np.ndarray
     euler_rad: np.ndarray
     rate_flu_rad_s: np.ndarray
-
-    def is_finite(self) -> bool:
-        """True when every component is a finite number."""
-        return bool(
-            np.isfinite(self.t_s)
-            and np.all(np.isfinite(self.pos_nwu_m))
-            and np.all(np.isfinite(self.vel_nwu_m_s))
-            and np.all(np.isfinite(self.euler_rad))
-            and np.all(np.isfinite(self.rate_flu_rad_s))
-        )

@@ -47,6 +47,8 @@ import numpy as np
 from companion import frames
 from companion.control import (
     SATURATION_AXES,
+    AdaptiveControl,
+    Controller,
     MotorCommandMap,
     ParameterEstimate,
     normalized_thrust,
@@ -274,7 +276,7 @@ class _AttitudePath:
             values = [float(round(w / RAD_S_PER_RPM)) for w in omega_rad_s]  # int32 rpm
         self._in_flight.append((t_s + self._latency_s, t_s, values))
 
-    def observe(self, ctrl: Any, t_s: float, state: VehicleState) -> None:
+    def observe(self, ctrl: AdaptiveControl, t_s: float, state: VehicleState) -> None:
         """Buffer the state, take the reports that arrived by ``t_s`` and feed the periods
         they cover to the controller's identifier."""
         aligner = self.aligner
@@ -383,7 +385,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
             ident_cfg = identifier_for_motor_outputs(ident_cfg, config.motor_outputs)
         if config.identifier is not None or reported:
             options["identifier"] = ident_cfg
-    ctrl: Any = make_controller(config.controller, nominal, config.adaptive, **options)
+    ctrl: Controller = make_controller(config.controller, nominal, config.adaptive, **options)
     attitude = _AttitudePath(sim.fc, nominal, config) if config.output == "attitude" else None
     observe = attitude.observe if attitude is not None and config.adaptive else None
 
@@ -481,7 +483,7 @@ def run_flight(config: FlightConfig) -> FlightResult:
     max_err = math.sqrt(max_err)
 
     ident = ctrl.identified()
-    identifier = getattr(ctrl, "identifier", None)
+    identifier = ctrl.identifier
     starts = [None, None] if identifier is None else [
         identifier.regression_start_s, identifier.mass_rows_start_s
     ]  # fmt: skip

@@ -12,7 +12,7 @@ Models (all per sample; set a figure to 0 to switch that part off, or use
   (rad/s per sqrt(s), over the time between measurements);
 - accelerometer, body FLU: true specific force + bias + white noise, the bias as the gyro's;
 - position and velocity, NWU: truth + white noise, like a motion-capture system (or a GPS
-  with larger figures, see :meth:`SensorConfig.gps_like`);
+  with larger figures);
 - attitude: the true quaternion turned by a small random body-frame rotation vector.
 
 Default figures: an MPU-6000-class IMU in a flying airframe at 250 Hz (gyro noise 0.003 rad/s,
@@ -73,11 +73,6 @@ class SensorConfig:
     def ideal(cls) -> SensorConfig:
         """Every sensor exact: no noise, no bias."""
         return cls(**{name: 0.0 for name in cls.__dataclass_fields__})
-
-    @classmethod
-    def gps_like(cls) -> SensorConfig:
-        """The default IMU with GPS-class position (0.5 m) and velocity (0.1 m/s) noise."""
-        return cls(position_noise_m=0.5, velocity_noise_m_s=0.1)
 
 
 @dataclass(slots=True)

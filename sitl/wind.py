@@ -339,12 +339,6 @@ class Wind:
         vel = np.asarray(vel_nwu_m_s, dtype=float).reshape(3)
         return np.array(self.step_floats(dt_s, pos[2], vel[0], vel[1], vel[2]))
 
-    def step_xyz(
-        self, dt_s: float, pos_nwu_m: Sequence[float], vel_nwu_m_s: Sequence[float]
-    ) -> tuple[float, float, float]:
-        """:meth:`step` on plain sequences of floats: returns (x, y, z) NWU m/s."""
-        return self.step_floats(dt_s, pos_nwu_m[2], vel_nwu_m_s[0], vel_nwu_m_s[1], vel_nwu_m_s[2])
-
     def step_floats(
         self, dt_s: float, height_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float
     ) -> tuple[float, float, float]:

@@ -136,16 +136,6 @@ def _weights(gains: StateFeedbackGains) -> tuple[np.ndarray, np.ndarray]:
     return np.diag(1.0 / state_max**2), np.diag(1.0 / input_max**2)
 
 
-def lqr_gain(
-    mass_kg: float, inertia_kg_m2: np.ndarray, gravity_m_s2: float, gains: StateFeedbackGains
-) -> tuple[np.ndarray, np.ndarray]:
-    """The LQR gain K (4x12) and the closed-loop poles eig(A - B K)."""
-    a, b = linearized_hover_model(mass_kg, inertia_kg_m2, gravity_m_s2)
-    q, r = _weights(gains)
-    k, _ = _riccati(a, b, q, r, None)
-    return k, np.linalg.eigvals(a - b @ k)
-
-
 class StateFeedbackController(FixedBelief):
     """Eq (14) with LQR gains; implements :class:`companion.control.ControlLaw`."""
 

@@ -96,11 +96,6 @@ class TelemetryAssembler:
         self.rejected = 0
         self.states = 0
 
-    @property
-    def last_time_s(self) -> float | None:
-        """Time of the last fresh state, or None."""
-        return None if self._last_ms < 0 else self._last_ms / MS_PER_S
-
     def attitude(
         self,
         time_boot_ms: int,

@@ -72,16 +72,6 @@ class VehicleInfo:
         return bool(self.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
     @property
-    def px4_main_mode(self) -> int:
-        """PX4 main mode from custom_mode (main_mode << 16 | sub_mode << 24)."""
-        return (self.custom_mode >> 16) & 0xFF
-
-    @property
-    def px4_sub_mode(self) -> int:
-        """PX4 sub mode from custom_mode."""
-        return (self.custom_mode >> 24) & 0xFF
-
-    @property
     def offboard(self) -> bool:
         """The vehicle reports PX4 OFFBOARD."""
         return px4_offboard(self.base_mode, self.custom_mode)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.frames import euler_from_unit_quat
+
 # The rate loop, on angular acceleration (rad/s^2 per rad/s): tuned for the 20 ms motor lag of
 # a 0.7 kg quad, close-loop bandwidth about 50 rad/s on roll and pitch.
 RATE_P = (38.0, 38.0, 20.0)
@@ -119,9 +121,10 @@ def quat_from_rotation(r: np.ndarray) -> tuple[float, float, float, float]:
 
 
 def yaw_of(q: Sequence[float]) -> float:
-    """Heading (ZYX yaw, rad) of a unit quaternion (w, x, y, z)."""
+    """Heading (ZYX yaw, rad) of a unit quaternion (w, x, y, z): the yaw of
+    :func:`companion.frames.euler_from_unit_quat`."""
     w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return euler_from_unit_quat(w, x, y, z)[2]
 
 
 def attitude_rate_setpoint(

@@ -11,9 +11,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from sitl.plant.rigid_body import rotation_coefficients
+from sitl.plant.rigid_body import level_at_yaw, rotation_coefficients
 
 if TYPE_CHECKING:
     from sitl.plant.plant import Plant
@@ -79,7 +77,6 @@ def integrate(plant: Plant, n_steps: int) -> None:
     nkx, nky = -kx, -ky
     sqrt, cos, sin = math.sqrt, math.cos, math.sin
     wind_fast = plant._wind_fast
-    wind_slow = plant.wind if wind_fast is None else None
     wx, wy, wz = plant._wind_v
     wind_every = plant._wind_every
     wind_dt = dt * wind_every
@@ -129,15 +126,6 @@ def integrate(plant: Plant, n_steps: int) -> None:
         elif wind_fast is not None:
             # the wind for the next wind_every steps, advanced over all of them at once
             wx, wy, wz = wind_fast((wind_dt, pz, vx, vy, vz))
-            wind_phase = wind_every - 1
-        elif wind_slow is not None:
-            out = wind_slow.step(
-                wind_dt,
-                np.array([px, py, pz]),
-                np.array([vx, vy, vz]),
-                np.array([qw, qx, qy, qz]),
-            )
-            wx, wy, wz = float(out[0]), float(out[1]), float(out[2])
             wind_phase = wind_every - 1
 
         if on_ground:
@@ -242,8 +230,7 @@ def integrate(plant: Plant, n_steps: int) -> None:
         if pz <= 0.0 and vz <= 0.0:
             # touchdown: perfectly inelastic, settles level at its yaw
             touchdown = sqrt(vx * vx + vy * vy + vz * vz)
-            yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-            qw, qx, qy, qz = cos(0.5 * yaw), 0.0, 0.0, sin(0.5 * yaw)
+            qw, qx, qy, qz = level_at_yaw([qw, qx, qy, qz])
             pz = vx = vy = vz = 0.0
             p0 = q0 = r0 = u0 = v0 = s0 = 0.0
             sfx, sfy, sfz = 0.0, 0.0, g

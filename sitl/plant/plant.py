@@ -165,8 +165,8 @@ class Plant:
         self._consts = step_constants(
             self.dt_s, self._lag_keep, self._g, self._mass, self._drag, motor_coef, self._P, self._D
         )
-        # the wind's plain-float entry point when it has one (sitl.wind.Wind does)
-        self._wind_fast = getattr(wind, "unchecked_step", None) if wind is not None else None
+        # the wind's plain-float entry point, None in still air
+        self._wind_fast = None if wind is None else wind.unchecked_step
         self._wind_every = max(1, round(WIND_UPDATE_PERIOD_S * rate))
         self._wind_phase = 0
         self.reset()
@@ -228,10 +228,9 @@ class Plant:
         self.last_touchdown_speed_m_s = 0.0
         if self._on_ground:
             self._settle_on_ground()
-        mean = getattr(self.wind, "mean_nwu_m_s", None)
-        if mean is not None:
+        if self.wind is not None:
             # until the first step: the mean wind here (the turbulence advances only in steps)
-            self._wind_v = tuple(float(c) for c in mean(self._p))
+            self._wind_v = tuple(float(c) for c in self.wind.mean_nwu_m_s(self._p))
         if self._on_ground:
             self._update_specific_force_at_rest()
         else:
@@ -333,10 +332,6 @@ class Plant:
     def hover_command(self) -> np.ndarray:
         """Normalised motor commands 0..1 whose thrust curves give :meth:`hover_thrusts_n`."""
         return commands_for_thrusts(self.vehicle, self.hover_thrusts_n())
-
-    def command_from_thrusts(self, thrust_n: Sequence[float]) -> np.ndarray:
-        """Normalised commands whose steady-state thrusts are ``thrust_n`` (through each curve)."""
-        return commands_for_thrusts(self.vehicle, _finite_vector(thrust_n, MOTOR_COUNT, "thrust_n"))
 
     # ------------------------------------------------------------------ stepping
 
