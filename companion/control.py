@@ -25,6 +25,7 @@ from companion.vehicle import Vehicle
 
 if TYPE_CHECKING:
     from companion.identification import Identifier
+    from companion.model import Allocation
 
 
 class TrajectoryPoint:
@@ -399,11 +400,46 @@ class ControlLaw(Controller, Protocol):
 
 class FixedBelief:
     """The part of :class:`ControlLaw` that a law without identification shares: it flies
-    on the mass and inertia of its last :meth:`set_parameters` (``_mass``, ``_inertia``)."""
+    on the mass and inertia of its last :meth:`set_parameters` (``_mass``, ``_inertia``),
+    and its wrench goes through the saturating inverse of eq (2) (``allocation``, with
+    k2 ``_k2``) into its output (:meth:`allocated_output`)."""
 
     identifier: None = None
     _mass: float
     _inertia: np.ndarray
+    _k2: float
+    allocation: Allocation
+    omega_rad_s: list[float]
+
+    def allocated_output(
+        self,
+        t_s: float,
+        wrench: tuple[float, float, float, float],
+        attitude_q: tuple[float, float, float, float],
+        body_rates_flu_rad_s: tuple[float, ...],
+    ) -> ControlOutput:
+        """The output for the wrench (U1, U2, U3, U0) asked for: the rotor speeds of the
+        saturating inverse of eq (2) (kept in ``omega_rad_s``), the wrench and the motor
+        thrusts they give, and the attitude path's targets ``attitude_q`` (w, x, y, z, FLU
+        in NWU) and ``body_rates_flu_rad_s``."""
+        alloc = self.allocation.solve(*wrench)
+        w0, w1, w2, w3 = alloc.omega_sq_rad2_s2
+        sqrt = math.sqrt
+        self.omega_rad_s = [sqrt(w0), sqrt(w1), sqrt(w2), sqrt(w3)]
+        k2 = self._k2
+        wr0, wr1, wr2, wr3 = alloc.wrench
+        return ControlOutput.from_floats(
+            t_s,
+            (
+                wr0, wr1, wr2,
+                k2 * w0, k2 * w1, k2 * w2, k2 * w3,
+                *attitude_q,
+                *body_rates_flu_rad_s,
+            ),
+            wr3,
+            alloc.saturated,
+            alloc.saturated_axes,
+        )  # fmt: skip
 
     def estimate(self) -> ParameterEstimate:
         """The mass and inertia the law flies on."""

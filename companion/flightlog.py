@@ -134,7 +134,24 @@ class _Flusher:
         self.dirty = False
 
 
-class TlogWriter:
+class _LogFile:
+    """A log file flushed on the caller's clock (``_handle``, ``_flusher``)."""
+
+    _handle: io.IOBase
+    _flusher: _Flusher
+
+    def poll(self, now_s: float) -> None:
+        """Flush if data has waited a full interval."""
+        self._flusher.poll(now_s)
+
+    def close(self) -> None:
+        """Flush and close."""
+        if not self._handle.closed:
+            self._handle.flush()
+            self._handle.close()
+
+
+class TlogWriter(_LogFile):
     """Writes MAVLink packets with their timestamps in the tlog format."""
 
     def __init__(self, path: str | Path, flush_interval_s: float = FLUSH_INTERVAL_S) -> None:
@@ -163,16 +180,6 @@ class TlogWriter:
         self._handle.write(stamp + stamp.join(packets))
         self.packets += len(packets)
         self._flusher.wrote(wall_s if now_s is None else now_s)
-
-    def poll(self, now_s: float) -> None:
-        """Flush if data has waited a full interval."""
-        self._flusher.poll(now_s)
-
-    def close(self) -> None:
-        """Flush and close."""
-        if not self._handle.closed:
-            self._handle.flush()
-            self._handle.close()
 
 
 @dataclass(frozen=True)
@@ -252,7 +259,7 @@ class TableRow:
         return table_line(self.t_s, self.phase, numbers, saturated, tail, self.healthy, self.event)
 
 
-class TableWriter:
+class TableWriter(_LogFile):
     """Writes the per-tick CSV table with a header line."""
 
     def __init__(self, path: str | Path, flush_interval_s: float = FLUSH_INTERVAL_S) -> None:
@@ -277,16 +284,6 @@ class TableWriter:
         self._handle.write(line)
         self.rows += 1
         self._flusher.wrote(now_s)
-
-    def poll(self, now_s: float) -> None:
-        """Flush if data has waited a full interval."""
-        self._flusher.poll(now_s)
-
-    def close(self) -> None:
-        """Flush and close."""
-        if not self._handle.closed:
-            self._handle.flush()
-            self._handle.close()
 
 
 def log_paths(base: str | Path) -> tuple[Path, Path]:

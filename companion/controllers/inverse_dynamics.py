@@ -41,7 +41,6 @@ from companion.controllers.laws import (
 from companion.frames import unit_quat_from_euler
 from companion.model import (
     Allocation,
-    AllocationResult,
     body_rates,
     euler_rates,
     state_kinematics,
@@ -124,7 +123,6 @@ class InverseDynamicsController(FixedBelief):
         self.set_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
         hover = math.sqrt(nominal.mass_kg * self._g / (4.0 * self._k2))
         self.omega_rad_s = [hover] * 4
-        self.last_allocation: AllocationResult | None = None
 
     def set_parameters(self, mass_kg: float, inertia_kg_m2: np.ndarray) -> None:
         """Fly on another mass and inertia tensor from now on (the adaptive variant's hook)."""
@@ -180,27 +178,14 @@ class InverseDynamicsController(FixedBelief):
         hz = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
         u1, u2, u3 = rotation_torque(self._I_flat, trig, deta, ddeta, rate, hz)  # eq (13)
 
-        alloc = self.allocation.solve(u1, u2, u3, u0)
-        self.last_allocation = alloc
-        w0, w1, w2, w3 = alloc.omega_sq_rad2_s2
-        sqrt = math.sqrt
-        self.omega_rad_s = [sqrt(w0), sqrt(w1), sqrt(w2), sqrt(w3)]
-        k2 = self._k2
-        wr0, wr1, wr2, wr3 = alloc.wrench
         # the attitude path's targets: the attitude (phi~, theta~, psi_tr) and the body
         # rates Lambda(eta~) d(eta~)
         ph0, th0 = phi_d[0], theta_d[0]
         cos, sin = math.cos, math.sin
         target_trig = (cos(ph0), sin(ph0), cos(th0), sin(th0))
-        return ControlOutput.from_floats(
+        return self.allocated_output(
             state.t_s,
-            (
-                wr0, wr1, wr2,
-                k2 * w0, k2 * w1, k2 * w2, k2 * w3,
-                *unit_quat_from_euler(ph0, th0, yaw_ref[0]),
-                *body_rates(target_trig, (phi_d[1], theta_d[1], yaw_ref[1])),
-            ),
-            wr3,
-            alloc.saturated,
-            alloc.saturated_axes,
-        )  # fmt: skip
+            (u1, u2, u3, u0),
+            unit_quat_from_euler(ph0, th0, yaw_ref[0]),
+            body_rates(target_trig, (phi_d[1], theta_d[1], yaw_ref[1])),
+        )

@@ -47,7 +47,6 @@ from companion.controllers.laws import (
 from companion.frames import unit_quat_from_euler
 from companion.model import (
     Allocation,
-    AllocationResult,
     body_rates,
     euler_rates,
     state_kinematics,
@@ -162,7 +161,6 @@ class StateFeedbackController(FixedBelief):
         self._drag = tuple(float(v) for v in nominal.drag_coefficient_n_s2_m2)
         self._k2 = float(nominal.k2_n_s2)
         self.omega_rad_s = [math.sqrt(nominal.mass_kg * self._g / (4.0 * self._k2))] * 4
-        self.last_allocation: AllocationResult | None = None
         self.redesigns = 0
         outer = InverseDynamicsGains()
         self._outer = (outer.c1, outer.c2)
@@ -268,13 +266,6 @@ class StateFeedbackController(FixedBelief):
         kz = self._drag[2]
         u0 = collective_thrust(M * (raz + g) + kz * vz * abs(vz) + fb[3], cf, ct)
 
-        alloc = self.allocation.solve(u1, u2, u3, u0)
-        self.last_allocation = alloc
-        w0, w1, w2, w3 = alloc.omega_sq_rad2_s2
-        sqrt = math.sqrt
-        self.omega_rad_s = [sqrt(w0), sqrt(w1), sqrt(w2), sqrt(w3)]
-        k2 = self._k2
-        wr0, wr1, wr2, wr3 = alloc.wrench
         # the attitude target for the attitude path (where the SITL's own loop makes the
         # torques): eq (10) on the force of eq (9)'s acceleration (a PD on the position error)
         c1, c2 = self._outer
@@ -282,15 +273,6 @@ class StateFeedbackController(FixedBelief):
             (px, py, pz), (vx, vy, vz), (rx, ry, rz), (rvx, rvy, rvz), ref_acc, c1, c2
         )
         ph_t, th_t = desired_tilt(rotor_force(M, acc, _NO_FORCE, g), psi_r)
-        return ControlOutput.from_floats(
-            state.t_s,
-            (
-                wr0, wr1, wr2,
-                k2 * w0, k2 * w1, k2 * w2, k2 * w3,
-                *unit_quat_from_euler(ph_t, th_t, psi_r),
-                *ref_rate,
-            ),
-            wr3,
-            alloc.saturated,
-            alloc.saturated_axes,
-        )  # fmt: skip
+        return self.allocated_output(
+            state.t_s, (u1, u2, u3, u0), unit_quat_from_euler(ph_t, th_t, psi_r), ref_rate
+        )
