@@ -20,7 +20,7 @@ from bench.client import (
 from bench.errors import ArmingRefusedError, BenchError, TerminatedError
 from bench.sweep import SweepSettings
 from companion import arguments
-from companion.vehicle import VehicleFileError
+from companion.errors import CompanionError
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -184,6 +184,6 @@ def guarded(body: Callable[[], int]) -> int:
     except KeyboardInterrupt:
         print("bench: interrupted (Ctrl-C); motor stopped", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except (BenchError, VehicleFileError) as exc:
+    except (BenchError, CompanionError) as exc:
         print(f"bench: error: {exc}", file=sys.stderr)
         return EXIT_ERROR

@@ -16,13 +16,15 @@ import threading
 from pathlib import Path
 
 from bench._options import EXIT_ERROR, EXIT_USAGE
-from bench.hil.build import BOARDS, DEFAULT_BOARD, BuildError
+from bench.errors import BenchError
+from bench.hil.build import BOARDS, DEFAULT_BOARD
 from bench.hil.hands import HandsCommandError, command_for, parse_command
 from bench.hil.rig import FirmwareRig, FirmwareRigOptions
-from bench.rig import FAULT_KINDS, RigError, RigOptions, VirtualRig
+from bench.rig import FAULT_KINDS, RigOptions, VirtualRig
 from bench.rig_model import PWM_GRID_US, RigTruth
 from companion import arguments
-from companion.vehicle import VehicleFileError, default_truth_path, load_vehicle
+from companion.errors import CompanionError
+from companion.vehicle import default_truth_path, load_vehicle
 
 DEPRECATED = {"--vehicle": "--truth"}
 
@@ -134,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
                 supports_load=not args.manual_loads,
             ),
         )
-    except (VehicleFileError, RigError) as exc:
+    except (BenchError, CompanionError) as exc:
         print(f"bench emulate: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     stop = _stop_on_signals(rig)
@@ -183,7 +185,7 @@ def _run_firmware(args: argparse.Namespace) -> int:
                 build_dir=args.build_dir,
             ),
         )
-    except (VehicleFileError, RigError, BuildError) as exc:
+    except (BenchError, CompanionError) as exc:
         print(f"bench emulate: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     stop = _stop_on_signals(rig)

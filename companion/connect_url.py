@@ -22,13 +22,12 @@ class ConnectUrlError(CompanionError, ValueError):
 def check_connect_url(url: str) -> str:
     """``url`` unchanged when it is a network URL with a host and a usable port, or anything
     else (a serial device, checked when opened); :class:`ConnectUrlError` otherwise."""
+    if "://" in url:  # a web-style URL (udp://HOST:PORT is MAVSDK's), also for our kinds
+        raise ConnectUrlError(
+            f"{url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device"
+        )
     kind, sep, rest = url.partition(":")
     if not sep or kind not in NETWORK_KINDS:
-        if "://" in url:
-            raise ConnectUrlError(
-                f"{url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a "
-                "serial device"
-            )
         return url
     host, sep, port_text = rest.rpartition(":")
     if not sep or not host:

@@ -20,6 +20,15 @@ PURE_CORES = {
 }  # fmt: skip
 """Modules (or packages) of the model floor: numbers in, numbers out."""
 
+SHARED_WITH_SITL_AND_BENCH = (
+    "vehicle", "errors", "wire", "esc_status", "signing", "arguments", "dispatch", "progress",
+    "plotting",
+)  # fmt: skip
+"""Beyond its pure cores, what of companion sitl and bench may import (docs/DESIGN.md
+section 1): the vehicle schema, the error root, the MAVLink framer and the ESC_STATUS layout
+it frames, link signing, and the console scripts' shared option types, dispatch, progress
+bar and log axes."""
+
 SHELL_ONLY = ("socket", "time", "pymavlink", "serial", "select", "selectors", "subprocess",
               "threading", "signal", "asyncio")  # fmt: skip
 """What only a shell may import: I/O, clocks, processes, threads."""
@@ -128,3 +137,23 @@ def test_sitl_and_bench_use_only_companions_public_modules_and_names(package):
             if private:
                 bad.append(f"{_module_name(p)}:{line} imports {m} {private}")
     assert bad == []
+
+
+@pytest.mark.parametrize("package", ("sitl", "bench"))
+def test_sitl_and_bench_import_of_companion_only_its_cores_and_the_shared_modules(package):
+    allowed = (*PURE_CORES["companion"], *SHARED_WITH_SITL_AND_BENCH)
+    bad = []
+    for p in _modules(package):
+        for m, names, line in _imports(p):
+            if _top(m) != "companion":
+                continue
+            # ``from companion import frames`` is the module frames (see _imports)
+            parts = m.split(".")
+            if len(parts) == 1 or parts[1] not in allowed:
+                bad.append(f"{_module_name(p)}:{line} imports {m} {list(names)}")
+    assert bad == []
+
+
+def test_the_shared_modules_named_exist():
+    for name in SHARED_WITH_SITL_AND_BENCH:
+        assert _exists(f"companion.{name}"), name
