@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -133,7 +133,6 @@ class FigureEight:
     hold_s: float = 0.1
     ramp_s: float = 1.0
     laps: float = 1.0
-    duration_s: float = field(init=False)
 
     def __post_init__(self) -> None:
         checks = {
@@ -149,9 +148,11 @@ class FigureEight:
                 raise TrajectoryError(f"FigureEight.{name} out of range: {value!r}")
         if 2.0 * self.ramp_s > self.laps * self.period_s + self.ramp_s:
             raise TrajectoryError("FigureEight.ramp_s is longer than the manoeuvre itself")
-        object.__setattr__(
-            self, "duration_s", self.hold_s + self.laps * self.period_s + self.ramp_s
-        )
+
+    @property
+    def duration_s(self) -> float:
+        """The whole manoeuvre: the hold, the laps and the ramp down, s."""
+        return self.hold_s + self.laps * self.period_s + self.ramp_s
 
     @property
     def start_pos_nwu_m(self) -> np.ndarray:

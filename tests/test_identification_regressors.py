@@ -52,3 +52,15 @@ def test_row_map_gram_leaves_a_non_finite_window_to_einsum():
     expected = np.einsum("rij,jk,rlk->il", row_map, s, row_map)
     assert np.array_equal(RowMapGram(row_map)(s), expected, equal_nan=True)
     assert np.isnan(expected).any()
+
+
+def test_the_row_map_gives_the_rows_of_rotation_rows_for_any_period():
+    # the identifier flies eq (15) through this map (sum z z^T per window, then the rows'
+    # normal equations): it holds because rotation_rows is linear in z
+    rng = np.random.default_rng(7)
+    alloc_flat = tuple(rng.normal(size=13).tolist())
+    row_map = _row_map(alloc_flat)
+    for _ in range(50):
+        z = tuple((rng.normal(size=18) * rng.uniform(1e-3, 1e3, size=18)).tolist())
+        rows = np.array(rotation_rows(z, alloc_flat)).reshape(3, 14)
+        np.testing.assert_allclose(row_map @ np.array(z), rows, rtol=1e-12, atol=1e-9)
