@@ -2,9 +2,9 @@
 
 import csv
 import json
-import time
 
 import pytest
+from waiting import wait_for
 
 from bench.client import BenchClient, Limits
 from bench.errors import LimitError, PortLostError, SweepFileError
@@ -81,10 +81,8 @@ def test_thrust_limit_stops_the_sweep_and_the_motor(vehicle, cal, tmp_path):
     with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
         with _client(rig, max_thrust_n=2.0) as client, pytest.raises(LimitError, match="thrust"):
             run_sweep(client, cal, FAST, path)
-        deadline = time.monotonic() + 1.0
-        while rig.board.armed and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert rig.board.pwm_us[0] == 1000 and not rig.board.armed
+        assert wait_for(lambda: not rig.board.armed), "the board stayed armed"
+        assert rig.board.pwm_us[0] == 1000
     thrust = [float(r["thrust_n"]) for r in read_log(path) if r["thrust_n"]]
     assert max(thrust) > 1.5
 

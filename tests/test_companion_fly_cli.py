@@ -7,7 +7,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -17,6 +16,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 
 from companion_fakes import ArduCopterFake, FakeVehicle
+from waiting import wait_for
 
 from companion.link import Link, mavlink
 from companion.rate_params import PX4_DEFAULT_GAINS, parse_parameter_file
@@ -46,9 +46,7 @@ def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
             "--duration", "20", "--json", "--log", str(tmp_path / "f"),
         )  # fmt: skip
         try:
-            deadline = time.monotonic() + 30
-            while fake.t_s < 4.0 and time.monotonic() < deadline and proc.poll() is None:
-                time.sleep(0.02)
+            wait_for(lambda: fake.t_s >= 4.0 or proc.poll() is not None, wait_s=30.0)
             assert fake.record.max_altitude_m > 0.5, "never took off"
             proc.send_signal(signal.SIGINT)
             out, err = proc.communicate(timeout=30)
