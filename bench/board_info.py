@@ -30,7 +30,8 @@ def board_info_from_reply(reply: p.Message) -> BoardInfo:
         raise HandshakeError(
             f"board refused HELLO,{p.PROTOCOL_VERSION}: {reply.code} {reply.detail}"
         )
-    assert isinstance(reply, p.Version)
+    if not isinstance(reply, p.Version):
+        raise HandshakeError(f"board answered HELLO with {type(reply).__name__}, not VER")
     if reply.version != p.PROTOCOL_VERSION:
         raise HandshakeError(
             f"board speaks protocol {reply.version}, this host {p.PROTOCOL_VERSION}"

@@ -11,9 +11,9 @@ PACKAGES = ("companion", "sitl", "bench")
 
 PURE_CORES = {
     "companion": (
-        "adaptive", "control", "controllers", "evaluation", "frames", "gcs_stream",
-        "identification", "model", "motor_outputs", "rate_params", "scheduler", "state", "takeoff",
-        "telemetry_gate", "trajectory",
+        "adaptive", "connect_url", "control", "controllers", "esc_status", "evaluation", "frames",
+        "gcs_stream", "identification", "model", "motor_outputs", "plotting", "rate_params",
+        "scheduler", "state", "takeoff", "telemetry_gate", "trajectory",
     ),
     "sitl": ("fc", "plant", "sensors", "simulation", "wind"),
     "bench": ("board_info", "fit", "fsr", "limits", "protocol", "rig_model"),
@@ -21,13 +21,11 @@ PURE_CORES = {
 """Modules (or packages) of the model floor: numbers in, numbers out."""
 
 SHARED_WITH_SITL_AND_BENCH = (
-    "vehicle", "errors", "wire", "esc_status", "signing", "arguments", "dispatch", "progress",
-    "plotting",
+    "vehicle", "errors", "wire", "signing", "arguments", "dispatch", "progress",
 )  # fmt: skip
 """Beyond its pure cores, what of companion sitl and bench may import (docs/DESIGN.md
-section 1): the vehicle schema, the error root, the MAVLink framer and the ESC_STATUS layout
-it frames, link signing, and the console scripts' shared option types, dispatch, progress
-bar and log axes."""
+section 1): the vehicle schema, the error root, the MAVLink framer, link signing, and the
+console scripts' shared option types, dispatch and progress bar."""
 
 SHELL_ONLY = ("socket", "time", "pymavlink", "serial", "select", "selectors", "subprocess",
               "threading", "signal", "asyncio")  # fmt: skip
@@ -157,3 +155,68 @@ def test_sitl_and_bench_import_of_companion_only_its_cores_and_the_shared_module
 def test_the_shared_modules_named_exist():
     for name in SHARED_WITH_SITL_AND_BENCH:
         assert _exists(f"companion.{name}"), name
+
+
+TESTED_ELSEWHERE = {
+    # the console scripts' plumbing: run as real subprocesses by the CLI tests
+    "bench/_options.py": "test_bench_cli.py", "bench/calibrate_cli.py": "test_bench_cli.py",
+    "bench/emulate_cli.py": "test_bench_cli.py", "bench/fit_cli.py": "test_bench_cli.py",
+    "bench/sensor_cal_cli.py": "test_bench_cli.py", "bench/sweep_cli.py": "test_bench_cli.py",
+    "companion/cli.py": "test_dispatch.py", "sitl/cli.py": "test_dispatch.py",
+    "sitl/report_cli.py": "test_report.py", "sitl/sweep_cli.py": "test_sweep.py",
+    # the firmware-in-the-loop rig's parts: one test module, as they need one built firmware
+    "bench/hil/build.py": "test_bench_hil.py", "bench/hil/hands.py": "test_bench_hil.py",
+    "bench/hil/raw.py": "test_bench_hil.py", "bench/hil/timing.py": "test_bench_hil.py",
+    # parts of a package tested through the package's entry points (the link's transport
+    # over real loopback sockets, the runtime's flights against a fake vehicle)
+    "companion/identification/identifier.py": "test_identification.py",
+    "companion/link/motor_reports.py": "test_link.py", "companion/link/preflight.py": "test_link.py",
+    "companion/link/profiles.py": "test_link.py", "companion/link/resend.py": "test_link_requests.py",
+    "companion/link/telemetry.py": "test_link.py", "companion/link/transport.py": "test_link.py",
+    "companion/link/vehicle_info.py": "test_link.py",
+    "companion/runtime/config.py": "test_runtime.py", "companion/runtime/finite.py": "test_runtime.py",
+    "companion/runtime/flight.py": "test_runtime.py", "companion/runtime/phase.py": "test_runtime.py",
+    "companion/runtime/profiling.py": "test_runtime.py",
+    "companion/esc_status.py": "test_link.py",  # packed by the SITL, read by the link
+    "companion/state.py": "test_model.py",  # a value type without behaviour of its own
+    "sitl/plant/integrator.py": "test_plant.py",  # Plant.step and advance are its loop
+    "sitl/server/handlers.py": "test_server.py", "sitl/server/mavlink_server.py": "test_server.py",
+}  # fmt: skip
+"""Modules without a tests/test_<module>.py of their own, and the test module that covers
+each (docs/DESIGN.md, "Tests")."""
+
+
+def _mirror_names(path: Path) -> list[str]:
+    """The test file names that mirror ``path``: test_<module>.py, with the package and the
+    sub-package as prefixes or not (``sitl/fc/modes.py``: test_modes, test_fc_modes, ...)."""
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    package, subs, module = parts[0], parts[1:-1], parts[-1]
+    prefixes = ["", f"{package}_"]
+    if subs:
+        sub = "_".join(subs)
+        prefixes += [f"{sub}_", f"{package}_{sub}_"]
+    return [f"test_{prefix}{module}.py" for prefix in prefixes]
+
+
+def _source_modules() -> list[Path]:
+    return [p for package in PACKAGES for p in _modules(package) if p.name != "__init__.py"]
+
+
+def test_every_module_has_its_test_module_or_names_the_one_that_covers_it():
+    missing = []
+    for path in _source_modules():
+        rel = str(path.relative_to(ROOT))
+        if rel in TESTED_ELSEWHERE:
+            continue
+        if not any((ROOT / "tests" / name).exists() for name in _mirror_names(path)):
+            missing.append(rel)
+    assert missing == []
+
+
+def test_the_modules_tested_elsewhere_exist_lack_a_mirror_and_name_a_test_that_exists():
+    for rel, test in TESTED_ELSEWHERE.items():
+        path = ROOT / rel
+        assert path.exists(), rel
+        assert (ROOT / "tests" / test).exists(), test
+        mirrors = [name for name in _mirror_names(path) if (ROOT / "tests" / name).exists()]
+        assert mirrors == [], f"{rel} has {mirrors}: drop it from TESTED_ELSEWHERE"
