@@ -147,11 +147,12 @@ def limits(args: argparse.Namespace) -> Limits:
     return Limits(args.min_pwm, args.max_pwm, args.max_thrust, args.max_current, args.slew)
 
 
-def open_client(args: argparse.Namespace) -> BenchClient:
-    """Open the port, handshake, start the stream."""
+def open_client(args: argparse.Namespace, *, with_limits: bool = True) -> BenchClient:
+    """Open the port, handshake, start the stream; with the limits of :func:`add_limits`'s
+    options unless ``with_limits`` is False (a command that runs no motor has none)."""
     client = BenchClient.open(
         args.port,
-        limits(args) if hasattr(args, "max_pwm") else None,
+        limits(args) if with_limits else None,
         baud=args.baud,
         ready_timeout_s=args.ready_timeout,
         sample_timeout_s=args.sample_timeout,

@@ -71,8 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def quiet(args: argparse.Namespace) -> bool:
-    """No progress bar: ``--quiet``, or ``--json`` (where the command has it)."""
-    return bool(args.quiet or getattr(args, "json", False))
+    """No progress bar: ``--quiet`` or ``--json`` (both commands that calibrate have them)."""
+    return bool(args.quiet or args.json)
 
 
 def prompt_user(text: str) -> None:
@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     """Calibrate and save."""
 
     def body() -> int:
-        with _options.open_client(args) as client:
+        with _options.open_client(args, with_limits=False) as client:
             cal = calibrate_sensors(client, args, args.sensor_cal)
         print(summary(cal), file=sys.stderr)
         if args.json:
