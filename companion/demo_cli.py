@@ -152,7 +152,7 @@ def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
     ]
     if args.truth:
         cmd += ["--truth", args.truth]
-    if getattr(args, "signing_key", None):
+    if args.signing_key:
         cmd += ["--signing-key", args.signing_key]
     if not args.sensor_noise:
         cmd.append("--no-sensor-noise")
@@ -327,7 +327,7 @@ def write_plots(table_path: Path, out_dir: Path, truth: Any) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion demo``."""
     from companion.flightlog import FlightLog
-    from companion.fly_cli import finite_or_none, fly, link_signing, summary_lines
+    from companion.fly_cli import finite_or_none, flight_options, fly, link_signing, summary_lines
     from companion.link import Link
     from companion.vehicle import default_truth_path, load_vehicle
 
@@ -353,7 +353,7 @@ def run(args: argparse.Namespace) -> int:
     port = link.local_port
     assert port is not None
     sitl = SitlProcess(sitl_command(args, port))
-    fly_args = argparse.Namespace(
+    fly_args = flight_options(
         connect=f"udpin:127.0.0.1:{port}",
         baud=57600,
         controller=args.controller,

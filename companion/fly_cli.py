@@ -178,6 +178,20 @@ def add_signing_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def flight_options(**given: Any) -> argparse.Namespace:
+    """The options of ``companion fly`` at their defaults, with ``given`` in place (for a
+    caller that flies without a command line: ``companion demo``); an unknown name is a
+    TypeError, as a misspelt keyword argument."""
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    options = parser.parse_args([])
+    unknown = sorted(set(given) - set(vars(options)))
+    if unknown:
+        raise TypeError(f"not options of companion fly: {', '.join(unknown)}")
+    vars(options).update(given)
+    return options
+
+
 def link_signing(path: str | None) -> Any:
     """The :class:`~companion.signing.LinkSigning` of ``--signing-key`` (None without one);
     a bad key file is an :class:`InputError`."""
@@ -302,7 +316,7 @@ def fly(
     it. ``link`` is an already open :class:`~companion.link.Link` (``--connect`` is then
     ignored, and the link is not logged unless it was opened with the log)."""
     from companion.flightlog import FlightLog
-    from companion.link import AUTOPILOT_AUTO, Link
+    from companion.link import Link
     from companion.runtime import FlightConfig, FlightRuntime
     from companion.vehicle import default_nominal_path, load_vehicle
 
@@ -321,10 +335,9 @@ def fly(
             adaptive=args.adaptive,
             lockstep=args.lockstep,
             stale_timeout_wall_s=args.stale_timeout,
-            # Callers that build their own namespace (companion demo) leave the choice to auto.
-            autopilot=getattr(args, "autopilot", AUTOPILOT_AUTO),
-            motor_outputs=getattr(args, "motor_outputs", "auto"),
-            motor_output_rate_hz=getattr(args, "motor_output_rate", 250.0),
+            autopilot=args.autopilot,
+            motor_outputs=args.motor_outputs,
+            motor_output_rate_hz=args.motor_output_rate,
         )
     except CompanionError as exc:
         raise InputError(str(exc)) from exc
@@ -340,7 +353,7 @@ def fly(
                 args.connect,
                 baud=args.baud,
                 log=log,
-                signing=link_signing(getattr(args, "signing_key", None)),
+                signing=link_signing(args.signing_key),
             )
         except CompanionError as exc:
             if log is not None:
@@ -354,7 +367,7 @@ def fly(
             applied_factory=_applied_factory(args.controller),
         )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
-        if getattr(args, "apply_rate_params", False):
+        if args.apply_rate_params:
             report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal)
     finally:
         link.close()
@@ -380,7 +393,7 @@ class InputError(CompanionError):
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion fly``."""
-    path = getattr(args, "write_rate_params", None)
+    path = args.write_rate_params
     if path and not Path(path).resolve().parent.is_dir():
         # said before anything is armed, not after the flight the file was for
         print(

@@ -240,3 +240,14 @@ def test_summary_says_what_the_attitude_path_identified_from():
     lines = summary_lines({**base, "motor_outputs": {"used": False, "rates_hz": {}}})
     assert "motor outputs: none usable, the mass only identified" in lines
     assert not any(x.startswith("motor outputs") for x in summary_lines(base))
+
+
+def test_flight_options_are_the_fly_defaults_with_the_given_ones_and_refuse_a_misspelling():
+    from companion.fly_cli import flight_options
+
+    options = flight_options(duration=5.0, output="attitude")
+    assert (options.duration, options.output) == (5.0, "attitude")
+    assert options.autopilot == "auto" and options.motor_output_rate == 250.0
+    assert options.signing_key is None and not options.apply_rate_params
+    with pytest.raises(TypeError, match="not options of companion fly: durration"):
+        flight_options(durration=5.0)

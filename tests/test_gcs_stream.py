@@ -150,9 +150,8 @@ def test_an_independent_client_receives_the_identification_during_a_flight():
     """Lock-step SITL in a thread with two endpoints: the companion's, and a ground station's
     that only listens. The ground station sees id_* at >= 2 Hz of vehicle time while the
     companion flies, and the convergence STATUSTEXT."""
-    import argparse
 
-    from companion.fly_cli import fly
+    from companion.fly_cli import flight_options, fly
     from companion.link import Link
 
     gcs, gcs_port = _listen()
@@ -180,7 +179,7 @@ def test_an_independent_client_receives_the_identification_during_a_flight():
     listener = threading.Thread(target=ground_station, daemon=True)
     thread.start()
     listener.start()
-    args = argparse.Namespace(
+    args = flight_options(
         connect="", baud=57600, controller="inverse-dynamics", adaptive=True, output="motors",
         nominal=str(default_nominal_path()), param_error=0.3, duration=9.0, size=3.0,
         period=8.0, altitude=1.5, control_rate=250.0, lockstep=True, wait=10.0,
