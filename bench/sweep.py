@@ -27,7 +27,6 @@ from bench.errors import SweepFileError
 from bench.sensor_cal import SensorCalibration
 
 SWEEP_SCHEMA = "bench-sweep/1"
-PHASES = ("tare_open", "settle", "avg", "tare_close")
 
 
 @dataclass(frozen=True)
