@@ -57,14 +57,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _make_out_dir(path: Path) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ReportError(f"cannot write to --out-dir {path}: {exc}") from exc
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``sitl report``."""
     try:
-        args.out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"sitl report: cannot write to --out-dir {args.out_dir}: {exc}", file=sys.stderr)
-        return 2
-    try:
+        _make_out_dir(args.out_dir)
         rows = read_results(args.results)
         if not rows:
             raise ReportError(f"{args.results} has no results; run `sitl sweep` first")

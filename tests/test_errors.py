@@ -1,4 +1,5 @@
-"""companion.errors: one error root for the companion, the only one its CLIs catch."""
+"""companion.errors: one error root for the companion, the only one its CLIs catch; the sitl's
+and the bench's CLIs catch their own root and the companion's."""
 
 from __future__ import annotations
 
@@ -83,3 +84,44 @@ def test_a_companion_error_keeps_its_builtin_base():
     assert issubclass(FlightLogError, OSError)
     assert issubclass(LinkError, RuntimeError)
     assert issubclass(RequestError, ValueError)
+
+
+OTHER_CLIS = {
+    "sitl": ("sitl.fly_cli", "sitl.serve_cli", "sitl.sweep_cli", "sitl.report_cli"),
+    "bench": ("bench._options", "bench.emulate_cli"),
+}
+"""The entry points of the other console scripts (bench's commands run in _options.guarded)."""
+
+
+def _entry_handlers(module_name: str) -> list[tuple[str, str]]:
+    """(function, caught name) of every except clause in ``run``, ``_run_*`` and ``guarded``."""
+    path = Path(importlib.import_module(module_name).__file__)
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out = []
+    for node in tree.body:
+        entry = isinstance(node, ast.FunctionDef) and (
+            node.name in ("run", "guarded") or node.name.startswith("_run_")
+        )
+        if not entry:
+            continue
+        for handler in ast.walk(node):
+            if isinstance(handler, ast.ExceptHandler):
+                assert handler.type is not None, f"{module_name}.{node.name}: a bare except"
+                types = handler.type.elts if isinstance(handler.type, ast.Tuple) else [handler.type]
+                out += [(node.name, ast.unparse(t)) for t in types]
+    return out
+
+
+@pytest.mark.parametrize(
+    ("package", "module_name"), [(pkg, m) for pkg, ms in OTHER_CLIS.items() for m in ms]
+)
+def test_sitl_and_bench_entry_points_catch_their_root_and_the_companions(package, module_name):
+    root = importlib.import_module(f"{package}.errors")
+    own = root.SitlError if package == "sitl" else root.BenchError
+    module = importlib.import_module(module_name)
+    caught = _entry_handlers(module_name)
+    assert caught, "the entry points handle errors"
+    for function, name in caught:
+        error = eval(name, vars(module))  # a name the module imports or defines
+        ok = issubclass(error, (own, CompanionError)) or error is KeyboardInterrupt
+        assert ok, f"{module_name}.{function} catches {name}"
