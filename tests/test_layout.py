@@ -12,8 +12,9 @@ PACKAGES = ("companion", "sitl", "bench")
 PURE_CORES = {
     "companion": (
         "adaptive", "connect_url", "control", "controllers", "esc_status", "evaluation", "frames",
-        "gcs_stream", "identification", "model", "motor_outputs", "plotting", "rate_params",
-        "scheduler", "state", "takeoff", "telemetry_gate", "trajectory",
+        "gcs_stream", "identification", "inter_sample_fit", "model", "motor_output_model",
+        "motor_outputs", "plotting", "rate_params", "scheduler", "state", "takeoff",
+        "telemetry_gate", "trajectory",
     ),
     "sitl": ("fc", "plant", "sensors", "simulation", "wind"),
     "bench": ("board_info", "fit", "fsr", "limits", "protocol", "rig_model"),
@@ -175,7 +176,7 @@ TESTED_ELSEWHERE = {
     "companion/link/telemetry.py": "test_link.py", "companion/link/transport.py": "test_link.py",
     "companion/link/vehicle_info.py": "test_link.py",
     "companion/runtime/config.py": "test_runtime.py", "companion/runtime/finite.py": "test_runtime.py",
-    "companion/runtime/flight.py": "test_runtime.py", "companion/runtime/phase.py": "test_runtime.py",
+    "companion/runtime/flight.py": "test_runtime.py",
     "companion/runtime/profiling.py": "test_runtime.py",
     "companion/esc_status.py": "test_link.py",  # packed by the SITL, read by the link
     "companion/state.py": "test_model.py",  # a value type without behaviour of its own
