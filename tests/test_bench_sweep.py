@@ -81,7 +81,7 @@ def test_thrust_limit_stops_the_sweep_and_the_motor(vehicle, cal, tmp_path):
     with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
         with _client(rig, max_thrust_n=2.0) as client, pytest.raises(LimitError, match="thrust"):
             run_sweep(client, cal, FAST, path)
-        assert wait_for(lambda: not rig.board.armed)
+        assert wait_for(lambda: not rig.board.armed), "the board stayed armed"
         assert rig.board.pwm_us[0] == 1000
     thrust = [float(r["thrust_n"]) for r in read_log(path) if r["thrust_n"]]
     assert max(thrust) > 1.5
