@@ -7,7 +7,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -17,6 +16,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 
 from companion_fakes import ArduCopterFake, FakeVehicle
+from waiting import wait_for
 
 from companion.link import Link, mavlink
 from companion.rate_params import PX4_DEFAULT_GAINS, parse_parameter_file
@@ -46,9 +46,7 @@ def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
             "--duration", "20", "--json", "--log", str(tmp_path / "f"),
         )  # fmt: skip
         try:
-            deadline = time.monotonic() + 30
-            while fake.t_s < 4.0 and time.monotonic() < deadline and proc.poll() is None:
-                time.sleep(0.02)
+            wait_for(lambda: fake.t_s >= 4.0 or proc.poll() is not None, wait_s=30.0)
             assert fake.record.max_altitude_m > 0.5, "never took off"
             proc.send_signal(signal.SIGINT)
             out, err = proc.communicate(timeout=30)
@@ -67,9 +65,10 @@ def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
 
 @pytest.mark.slow
 def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
+    # the motor path: the law identifies the inertia from its own commands
     with FakeVehicle() as fake:
         proc = _fly(
-            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "motors",
             "--json", *SHORT, "--apply-rate-params",
         )  # fmt: skip
         out, err = proc.communicate(timeout=60)
@@ -82,6 +81,28 @@ def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
     applied = json.loads(out)["rate_params_applied"]
     assert applied["error"] is None
     assert applied["applied"] == pytest.approx(PX4_DEFAULT_GAINS, rel=1e-6)
+
+
+def test_a_flight_that_identified_the_mass_only_proposes_no_rate_gains(tmp_path):
+    # the attitude path without motor outputs: the inertia is still the belief flown, so
+    # no file claims gains scaled to it and nothing is set on the vehicle
+    params = tmp_path / "rates.params"
+    with FakeVehicle() as fake:
+        proc = _fly(
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--json", *SHORT, "--write-rate-params", str(params), "--apply-rate-params",
+        )  # fmt: skip
+        out, err = proc.communicate(timeout=60)
+        assert fake.record.param_sets == []
+    assert proc.returncode == 0, err
+    result = json.loads(out)
+    assert not result["motor_outputs"]["used"]
+    assert result["rate_params"]["written"] is False and not params.exists()
+    assert "not identified" in result["rate_params"]["reason"]
+    assert result["rate_params_applied"]["applied"] == {}
+    assert "not identified" in result["rate_params_applied"]["error"]
+    assert err.count("rate parameters not written: the inertia was not identified") == 1
+    assert err.count("rate parameters not applied: the inertia was not identified") == 1
 
 
 def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
@@ -232,6 +253,26 @@ def test_attitude_path_identifies_the_whole_body_from_pwm_at_50_hz():
     assert np.linalg.norm(identified - truth) < 0.01 * np.linalg.norm(truth)
 
 
+@pytest.mark.slow
+def test_attitude_path_identifies_the_whole_body_from_the_rotor_speeds_when_asked():
+    # --motor-outputs rpm: ESC_STATUS alone is asked for (at 50 Hz, a serial ESC telemetry's
+    # pace) and flown on, although the SITL would send PWM as well
+    result = _sitl_flight("attitude", "--motor-outputs", "rpm", "--motor-output-rate", "50")
+    assert result["outcome"] == "landed and disarmed"
+    outputs = result["motor_outputs"]
+    assert outputs["source"] == "rpm" and list(outputs["rates_hz"]) == ["ESC_STATUS"]
+    assert outputs["used"] and outputs["message"] == "ESC_STATUS" and outputs["kind"] == "rpm"
+    assert outputs["rate_hz"] == pytest.approx(50.0, rel=0.02)
+    assert outputs["paired"] > 4000
+    truth = load_vehicle(default_truth_path())
+    assert abs(result["identified"]["mass_kg"] - truth.mass_kg) < 0.005 * truth.mass_kg
+    # the mass-only attitude path leaves every moment 30 % wrong; the 50 Hz targets
+    identified = np.array(result["identified"]["inertia_kg_m2"])
+    inertia = truth.inertia_kg_m2
+    np.testing.assert_allclose(np.diag(identified), np.diag(inertia), rtol=0.02)
+    assert np.linalg.norm(identified - inertia) < 0.05 * np.linalg.norm(inertia)
+
+
 def test_summary_says_what_the_attitude_path_identified_from():
     from companion.fly_cli import summary_lines
 
@@ -242,3 +283,14 @@ def test_summary_says_what_the_attitude_path_identified_from():
     lines = summary_lines({**base, "motor_outputs": {"used": False, "rates_hz": {}}})
     assert "motor outputs: none usable, the mass only identified" in lines
     assert not any(x.startswith("motor outputs") for x in summary_lines(base))
+
+
+def test_flight_options_are_the_fly_defaults_with_the_given_ones_and_refuse_a_misspelling():
+    from companion.fly_cli import flight_options
+
+    options = flight_options(duration=5.0, output="attitude")
+    assert (options.duration, options.output) == (5.0, "attitude")
+    assert options.autopilot == "auto" and options.motor_output_rate == 250.0
+    assert options.signing_key is None and not options.apply_rate_params
+    with pytest.raises(TypeError, match="not options of companion fly: durration"):
+        flight_options(durration=5.0)
