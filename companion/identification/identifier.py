@@ -56,9 +56,10 @@ _ROTATION_CHANNELS = (
 )
 """The filter channels only the rotation rows read."""
 _SLOTS_ROTATION = (0, 1, 2, 6)
-"""The offsets (rates, velocity, rotor momentum) the rotation rows' channels read."""
+"""The offsets the rotation rows' channels read: the rates and the rotor momentum (the
+offsets are the rates p, q, r, the velocity x, y, z and the rotor momentum, in that order)."""
 _SLOTS_VELOCITY = (3, 4, 5)
-"""The offsets the mass rows' channels read."""
+"""The offsets the mass rows' channels read: the velocity."""
 
 
 @dataclass(frozen=True)
