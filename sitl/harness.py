@@ -155,16 +155,15 @@ class FlightConfig:
     record: bool = False
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLER_NAMES:
-            raise HarnessError(
-                f"controller must be one of {CONTROLLER_NAMES}, got {self.controller!r}"
-            )
-        if self.output not in OUTPUTS:
-            raise HarnessError(f"output must be one of {OUTPUTS}, got {self.output!r}")
-        if self.motor_outputs not in MOTOR_OUTPUTS:
-            raise HarnessError(
-                f"motor_outputs must be one of {MOTOR_OUTPUTS}, got {self.motor_outputs!r}"
-            )
+        choices = (
+            ("controller", CONTROLLER_NAMES), ("output", OUTPUTS),
+            ("motor_outputs", MOTOR_OUTPUTS), ("start", STARTS),
+            ("param_error_target", PARAM_ERROR_TARGETS), ("turbulence", sorted(PRESET_W20_KT)),
+        )  # fmt: skip
+        for name, allowed in choices:
+            value = getattr(self, name)
+            if value not in allowed:
+                raise HarnessError(f"{name} must be one of {allowed}, got {value!r}")
         if not (math.isfinite(self.motor_output_rate_hz) and self.motor_output_rate_hz > 0):
             raise HarnessError(
                 f"motor_output_rate_hz must be finite and > 0, got {self.motor_output_rate_hz}"
@@ -172,16 +171,6 @@ class FlightConfig:
         if not (math.isfinite(self.motor_output_latency_s) and self.motor_output_latency_s >= 0):
             raise HarnessError(
                 f"motor_output_latency_s must be finite and >= 0, got {self.motor_output_latency_s}"
-            )
-        if self.start not in STARTS:
-            raise HarnessError(f"start must be one of {STARTS}, got {self.start!r}")
-        if self.param_error_target not in PARAM_ERROR_TARGETS:
-            raise HarnessError(
-                f"param_error_target must be one of {PARAM_ERROR_TARGETS}, got {self.param_error_target!r}"
-            )
-        if self.turbulence not in PRESET_W20_KT:
-            raise HarnessError(
-                f"turbulence must be one of {sorted(PRESET_W20_KT)}, got {self.turbulence!r}"
             )
         if not (math.isfinite(self.param_error) and self.param_error > -1.0):
             raise HarnessError(f"param_error must be finite and > -1, got {self.param_error}")
