@@ -98,21 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
     )
-    parser.add_argument(
-        "--motor-outputs",
-        choices=("auto", "off"),
-        default="auto",
-        help="attitude path: auto asks for the stack's motor outputs (PX4 "
-        "ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW) and, when they come at >= 20 Hz, "
-        "identifies mass and inertia from them; off identifies the mass only",
-    )
-    parser.add_argument(
-        "--motor-output-rate",
-        type=float,
-        default=250.0,
-        metavar="HZ",
-        help="rate asked for the motor outputs, Hz",
-    )
+    add_motor_output_arguments(parser)
     parser.add_argument(
         "--write-rate-params",
         metavar="FILE",
@@ -165,6 +151,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_signing_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_motor_output_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--motor-outputs`` and ``--motor-output-rate``: what the attitude path identifies
+    from (``companion fly`` and ``companion demo``)."""
+    from companion.runtime.config import MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_CHOICES
+
+    parser.add_argument(
+        "--motor-outputs",
+        choices=MOTOR_OUTPUTS_CHOICES,
+        default=MOTOR_OUTPUTS_AUTO,
+        help="attitude path: what to identify mass and inertia from. auto asks for the "
+        "stack's motor outputs (PX4 ACTUATOR_OUTPUT_STATUS and ESC_STATUS, ArduPilot "
+        "SERVO_OUTPUT_RAW) and takes PWM from 45 Hz, else the rotor speeds, else slower PWM; "
+        "pwm only the PWM reports; rpm only the rotor speeds (ESC_STATUS); each needs >= 20 Hz, "
+        "else (and with off) the mass only is identified",
+    )
+    parser.add_argument(
+        "--motor-output-rate",
+        type=arguments.control_rate,
+        default=250.0,
+        metavar="HZ",
+        help="rate asked for the motor outputs (MAV_CMD_SET_MESSAGE_INTERVAL), Hz",
+    )
 
 
 def add_signing_argument(parser: argparse.ArgumentParser) -> None:
@@ -368,7 +378,10 @@ def fly(
         )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
         if args.apply_rate_params:
-            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal)
+            why_not = inertia_not_identified(
+                args.output, args.adaptive, report.extra.get("motor_outputs")
+            )
+            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal, why_not)
     finally:
         link.close()
         if log is not None:
@@ -419,13 +432,36 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
+def inertia_not_identified(
+    output: str, adaptive: bool, motor_outputs: dict[str, Any] | None
+) -> str | None:
+    """Why a flight identified no inertia (None when it did): without adaptation nothing is,
+    and on the attitude path only the motor outputs the stack reports tell the torques (the
+    estimate is then the belief flown, whatever its error)."""
+    if not adaptive:
+        return "not adaptive: no inertia identified"
+    if output == "attitude" and not (motor_outputs or {}).get("used"):
+        return (
+            "the inertia was not identified (attitude path without usable motor outputs: "
+            "the mass only)"
+        )
+    return None
+
+
 def proposed_rate_gains(
-    stack: str, identified: Any, healthy: bool | None, nominal_inertia: Any
+    stack: str,
+    identified: Any,
+    healthy: bool | None,
+    nominal_inertia: Any,
+    not_identified: str | None = None,
 ) -> dict[str, float]:
     """The stack's rate gains scaled to the identified moments (companion.rate_params);
-    RateParamsError when there is no healthy estimate to scale them to."""
+    RateParamsError when there is no healthy estimate to scale them to, or the flight
+    identified none (``not_identified`` says why, :func:`inertia_not_identified`)."""
     from companion.rate_params import RateParamsError, scaled_rate_gains
 
+    if not_identified is not None:
+        raise RateParamsError(not_identified)
     if identified is None or not healthy:
         raise RateParamsError("no healthy inertia estimate")
     ident = [float(identified[i][i]) for i in range(3)]
@@ -433,9 +469,12 @@ def proposed_rate_gains(
     return scaled_rate_gains(stack, ident, tuned)
 
 
-def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
+def apply_rate_params(
+    link: Any, report: Any, nominal: Any, not_identified: str | None = None
+) -> dict[str, Any]:
     """Set the proposed rate gains on the vehicle, each read back, once it has landed and
-    disarmed; what was set (or why not) for the result."""
+    disarmed; what was set (or why not: ``not_identified``, a flight that identified no
+    inertia, sets nothing) for the result."""
 
     done: dict[str, Any] = {"applied": {}, "error": None}
     vehicle = link.vehicle
@@ -453,6 +492,7 @@ def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
                 None if est is None else est.inertia_kg_m2,
                 None if est is None else est.healthy,
                 nominal.inertia_kg_m2,
+                not_identified,
             )
             for name, value in gains.items():
                 done["applied"][name] = link.set_param(name, value)
@@ -478,6 +518,9 @@ def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
             None if ident is None else ident["inertia_kg_m2"],
             result.get("identifier_healthy"),
             result["nominal"]["inertia_kg_m2"],
+            inertia_not_identified(
+                result["output"], result["adaptive"], result.get("motor_outputs")
+            ),
         )
         write_parameter_file(path, stack, gains)
         done["written"] = True

@@ -65,9 +65,10 @@ def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
 
 @pytest.mark.slow
 def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
+    # the motor path: the law identifies the inertia from its own commands
     with FakeVehicle() as fake:
         proc = _fly(
-            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "motors",
             "--json", *SHORT, "--apply-rate-params",
         )  # fmt: skip
         out, err = proc.communicate(timeout=60)
@@ -80,6 +81,28 @@ def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
     applied = json.loads(out)["rate_params_applied"]
     assert applied["error"] is None
     assert applied["applied"] == pytest.approx(PX4_DEFAULT_GAINS, rel=1e-6)
+
+
+def test_a_flight_that_identified_the_mass_only_proposes_no_rate_gains(tmp_path):
+    # the attitude path without motor outputs: the inertia is still the belief flown, so
+    # no file claims gains scaled to it and nothing is set on the vehicle
+    params = tmp_path / "rates.params"
+    with FakeVehicle() as fake:
+        proc = _fly(
+            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
+            "--json", *SHORT, "--write-rate-params", str(params), "--apply-rate-params",
+        )  # fmt: skip
+        out, err = proc.communicate(timeout=60)
+        assert fake.record.param_sets == []
+    assert proc.returncode == 0, err
+    result = json.loads(out)
+    assert not result["motor_outputs"]["used"]
+    assert result["rate_params"]["written"] is False and not params.exists()
+    assert "not identified" in result["rate_params"]["reason"]
+    assert result["rate_params_applied"]["applied"] == {}
+    assert "not identified" in result["rate_params_applied"]["error"]
+    assert err.count("rate parameters not written: the inertia was not identified") == 1
+    assert err.count("rate parameters not applied: the inertia was not identified") == 1
 
 
 def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
@@ -228,6 +251,26 @@ def test_attitude_path_identifies_the_whole_body_from_pwm_at_50_hz():
     identified = np.array(result["identified"]["inertia_kg_m2"])
     np.testing.assert_allclose(np.diag(identified), np.diag(truth), rtol=0.01)
     assert np.linalg.norm(identified - truth) < 0.01 * np.linalg.norm(truth)
+
+
+@pytest.mark.slow
+def test_attitude_path_identifies_the_whole_body_from_the_rotor_speeds_when_asked():
+    # --motor-outputs rpm: ESC_STATUS alone is asked for (at 50 Hz, a serial ESC telemetry's
+    # pace) and flown on, although the SITL would send PWM as well
+    result = _sitl_flight("attitude", "--motor-outputs", "rpm", "--motor-output-rate", "50")
+    assert result["outcome"] == "landed and disarmed"
+    outputs = result["motor_outputs"]
+    assert outputs["source"] == "rpm" and list(outputs["rates_hz"]) == ["ESC_STATUS"]
+    assert outputs["used"] and outputs["message"] == "ESC_STATUS" and outputs["kind"] == "rpm"
+    assert outputs["rate_hz"] == pytest.approx(50.0, rel=0.02)
+    assert outputs["paired"] > 4000
+    truth = load_vehicle(default_truth_path())
+    assert abs(result["identified"]["mass_kg"] - truth.mass_kg) < 0.005 * truth.mass_kg
+    # the mass-only attitude path leaves every moment 30 % wrong; the 50 Hz targets
+    identified = np.array(result["identified"]["inertia_kg_m2"])
+    inertia = truth.inertia_kg_m2
+    np.testing.assert_allclose(np.diag(identified), np.diag(inertia), rtol=0.02)
+    assert np.linalg.norm(identified - inertia) < 0.05 * np.linalg.norm(inertia)
 
 
 def test_summary_says_what_the_attitude_path_identified_from():
