@@ -37,7 +37,8 @@ outputs when they come fast enough (:mod:`.motor_feed`); otherwise the mass only
 
 The package, one concept per module: :mod:`.flight` (:class:`FlightRuntime`, the
 coordinator of the phase machine), :mod:`.handshake` (the requests to the vehicle),
-:mod:`.config`, :mod:`.phase`, :mod:`.references` (:class:`Brake`, the landing descent,
+:mod:`.config`, :mod:`.phase` (the phases and their transitions), :mod:`.ground` (the
+phases on the ground: their commands, each answer's next step as a value), :mod:`.references` (:class:`Brake`, the landing descent,
 the follower), :mod:`.obedience` (the failsafe policy on what the vehicle reports),
 :mod:`.setpoints` (output encoding), :mod:`.motor_feed` (the attitude path's motor
 outputs), :mod:`.laws` (which control law flies, phase by phase), :mod:`.finite`,
@@ -66,16 +67,19 @@ from companion.runtime.finite import (
     output_is_finite,
 )
 from companion.runtime.flight import (
-    DISARM_ATTEMPTS,
-    DISARM_RETRY_S,
-    DISARM_SPOOL_DOWN_S,
-    DISARM_WAIT_LANDED_S,
     LANDED_ALTITUDE_M,
     LANDED_CONFIRM_S,
     LANDED_SPEED_M_S,
     MAX_WAIT_S,
     MS_PER_S,
     FlightRuntime,
+)
+from companion.runtime.ground import (
+    DISARM_ATTEMPTS,
+    DISARM_RETRY_S,
+    DISARM_SPOOL_DOWN_S,
+    DISARM_WAIT_LANDED_S,
+    GroundPhases,
 )
 from companion.runtime.handshake import (
     TELEMETRY_CONTROL,
@@ -91,7 +95,10 @@ from companion.runtime.motor_feed import (
 )
 from companion.runtime.phase import (
     AIRBORNE,
+    TRANSITIONS,
     Phase,
+    PhaseTransitionError,
+    transition,
 )
 from companion.runtime.references import (
     Brake,
@@ -135,6 +142,7 @@ __all__ = [
     "SLOW_TELEMETRY_HZ",
     "TELEMETRY_CONTROL",
     "TELEMETRY_SLOW",
+    "TRANSITIONS",
     "AppliedControllerFactory",
     "Brake",
     "ControllerFactory",
@@ -143,10 +151,13 @@ __all__ = [
     "FlightLaws",
     "FlightReport",
     "FlightRuntime",
+    "GroundPhases",
     "Phase",
+    "PhaseTransitionError",
     "RuntimeConfigError",
     "body_json",
     "choose_motor_outputs",
     "estimate_is_finite",
     "output_is_finite",
+    "transition",
 ]

@@ -24,18 +24,11 @@ from companion.control import (
 from companion.flightlog import FlightLog
 from companion.gcs_stream import EventWatch, IdentifierReport, StreamSchedule, named_values
 from companion.link import (
-    PX4_PROFILE,
     AutopilotProfile,
-    CommandError,
     Link,
     LinkError,
     PendingCommand,
-    PendingParam,
-    autopilot_name,
     mavlink,
-    motor_output_refusal,
-    preflight_verdict,
-    resolve_autopilot,
 )
 from companion.runtime.config import (
     EXIT_ABORTED,
@@ -47,7 +40,15 @@ from companion.runtime.config import (
     FlightConfig,
 )
 from companion.runtime.finite import estimate_is_finite
-from companion.runtime.handshake import Commander, IntervalRequest, message_intervals
+from companion.runtime.ground import (
+    DISARM_SPOOL_DOWN_S,
+    Abort,
+    Go,
+    GroundPhases,
+    Refuse,
+    Step,
+)
+from companion.runtime.handshake import Commander
 from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import (
     AppliedControllerFactory,
@@ -74,10 +75,6 @@ from companion.vehicle import Vehicle
 LANDED_ALTITUDE_M = 0.08
 LANDED_SPEED_M_S = 0.15
 LANDED_CONFIRM_S = 0.3
-DISARM_SPOOL_DOWN_S = 0.3
-DISARM_WAIT_LANDED_S = 3.0
-DISARM_RETRY_S = 0.5
-DISARM_ATTEMPTS = 4
 MAX_WAIT_S = 0.01
 MS_PER_S = 1000.0
 
@@ -121,13 +118,9 @@ class FlightRuntime:
         self._scheduler = DeadlineScheduler(1.0 / self.config.rate_hz)
         self._last_state: VehicleState | None = None
         self._last_state_wall = -math.inf
-        self._pending: PendingCommand | None = None
-        self._config_queue: list[IntervalRequest] = []
         self.commander = Commander(link, self.config)
-        self.profile: AutopilotProfile = PX4_PROFILE
-        """The flight stack's profile; resolved from the vehicle's heartbeat in :meth:`run`."""
-        self._preflight_queue: list[str] = []
-        self._param_read: PendingParam | None = None
+        self.ground = GroundPhases(self.commander, self.config, self.report, self._say)
+        """The commands of the phases on the ground."""
         self._phase_start_s: float | None = None
         self._ground: VehicleState | None = None
         self._takeoff: Takeoff | None = None
@@ -141,10 +134,6 @@ class FlightRuntime:
         self.tracking = TrackingStats()
         self.profiling = TickProfile()
         self._failsafe_land_sent = False
-        self._disarm_at_s = math.inf
-        self._touchdown_s = math.inf
-        self._disarm_attempts = 0
-        self._arm_accepted = False
         self._freeze_gc = False
         self._gate = TelemetryGate(self.config.gate)
         follow = FollowMonitor()
@@ -310,82 +299,42 @@ class FlightRuntime:
         self._distrust(judgement.kind, judgement.detail)
         return False
 
+    @property
+    def profile(self) -> AutopilotProfile:
+        """The flight stack's profile; resolved from the vehicle's heartbeat in :meth:`run`."""
+        return self.ground.profile
+
     def _advance_commands(self) -> None:
-        if self.phase is Phase.PREFLIGHT:
-            self._advance_preflight()
+        last_t = None if self._last_state is None else self._last_state.t_s
+        self._apply(self.ground.advance(self.phase, last_t))
+
+    def _apply(self, step: Step) -> None:
+        """The one transition path of the ground phases: what their handler said."""
+        if step is None:
             return
-        pending = self._pending
-        if pending is not None and pending.pending:
-            return
-        if pending is not None and pending.error is not None:
-            self._pending = None
-            self._on_command_error(pending.error)
-            return
-        self._pending = None
-        if self.phase is Phase.CONFIGURE:
-            if pending is not None:
-                self._config_queue.pop(0)
-            if self._config_queue:
-                self._pending = self.commander.interval(self._config_queue[0])
-            else:
-                self._set_phase(Phase.PRESTREAM)
-        elif self.phase is Phase.OFFBOARD:
-            if pending is None:
-                self._pending = self._command(
-                    mavlink.MAV_CMD_DO_SET_MODE, self.profile.control_mode_params
-                )
-            else:
-                self._say(f"vehicle accepted {self.profile.control_mode}")
-                self._set_phase(Phase.ARMING)
-                self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
-        elif self.phase is Phase.ARMING and pending is not None:
-            self._arm_accepted = True
-        elif self.phase is Phase.DISARMING and pending is not None and pending.params[0] == 0:
+        if type(step) is Go:
+            self._go(step.phase)
+        elif type(step) is Abort:
+            self._abort(step.kind, step.detail)
+        elif type(step) is Refuse:
+            self._event(step.kind, step.detail, "abort")
+            self._finish(EXIT_ABORTED, f"refused: {step.detail}")
+        else:  # Disarmed
             code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
             if self._interrupts:
                 code = EXIT_INTERRUPTED
             self._say("landed and disarmed")
             self._finish(code, "landed and disarmed")
 
-    def _advance_preflight(self) -> None:
-        """Judge the parameter read that came back, then read the next one or configure."""
-        read = self._param_read
-        if read is not None and read.pending:
-            return
-        if read is not None:
-            self._param_read = None
-            name = self._preflight_queue.pop(0)
-            verdict = preflight_verdict(name, read.value, read.waited_s)
-            if not verdict.ok:
-                self._event("preflight refused", verdict.message, "abort")
-                self._finish(EXIT_ABORTED, f"refused: {verdict.message}")
-                return
-            if verdict.message:
-                self._say(f"warning: {verdict.message}")
-                self.report.extra.setdefault("warnings", []).append(verdict.message)
-            else:
-                self._say(f"{name} = {read.value:g}: ok")
-        if self._preflight_queue:
-            self._param_read = self.commander.read_param(self._preflight_queue[0])
-            return
-        self._configure()
-
-    def _on_command_error(self, error: CommandError) -> None:
-        if self.phase is Phase.CONFIGURE:
-            request = self._config_queue.pop(0)
-            self._say(f"message interval for {request.name} not set: {error}")
-            if request.essential:
-                self._abort("command refused", str(error))
-                return
+    def _go(self, phase: Phase) -> None:
+        """Enter a ground ``phase`` and send its first command."""
+        self._set_phase(phase)
+        if phase is Phase.CONFIGURE:
+            self.ground.configure(self.motor_feed.watching)
+        if phase in (Phase.PREFLIGHT, Phase.CONFIGURE, Phase.OFFBOARD):
             self._advance_commands()
-            return
-        if self.phase is Phase.DISARMING and self._disarm_attempts < DISARM_ATTEMPTS:
-            # The vehicle's land detector may need a moment longer than ours.
-            self._say(f"{error}; retrying")
-            assert self._last_state is not None
-            self._disarm_at_s = self._last_state.t_s + DISARM_RETRY_S
-            return
-        self._abort("command refused", str(error))
+        elif phase is Phase.ARMING:
+            self.ground.enter_arming()
 
     # ----- setpoints -----------------------------------------------------------------------
 
@@ -537,8 +486,7 @@ class FlightRuntime:
             if t - self._landed_since >= LANDED_CONFIRM_S:
                 self._say("touched down; motors to idle, disarming")
                 self._set_phase(Phase.DISARMING)
-                self._disarm_at_s = t + DISARM_SPOOL_DOWN_S
-                self._touchdown_s = t
+                self.ground.enter_disarming(t + DISARM_SPOOL_DOWN_S, t)
         else:
             self._landed_since = None
         if t > self.references.end_s + cfg.land_timeout_s and self.phase is Phase.LANDING:
@@ -553,20 +501,11 @@ class FlightRuntime:
                     flight = self.motor_feed.decide()
                     if flight is not None:
                         self.laws.prebuilt_flight_law(flight)
-                self._set_phase(Phase.OFFBOARD)
-                self._advance_commands()
-        elif self.phase is Phase.ARMING and self._arm_accepted:
+                self._go(Phase.OFFBOARD)
+        elif self.phase is Phase.ARMING and self.ground.arm_accepted:
             self._start_takeoff(state)
-        elif self.phase is Phase.DISARMING and self._pending is None:
-            vehicle = self.link.vehicle
-            landed = vehicle is None or vehicle.landed_state in (
-                mavlink.MAV_LANDED_STATE_UNDEFINED,  # the vehicle does not say: trust ours
-                mavlink.MAV_LANDED_STATE_ON_GROUND,
-            )
-            waited = state.t_s - self._touchdown_s >= DISARM_WAIT_LANDED_S
-            if state.t_s >= self._disarm_at_s and (landed or waited):
-                self._disarm_attempts += 1
-                self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
+        elif self.phase is Phase.DISARMING and self.ground.pending is None:
+            self.ground.disarm_when_landed(state.t_s, self.link.vehicle)
 
     # ----- the loop ---------------------------------------------------------------------------
 
@@ -629,48 +568,9 @@ class FlightRuntime:
         elif self.phase is Phase.ARMING:
             # Arming may already be accepted: disarm rather than leave it spinning.
             self._set_phase(Phase.DISARMING)
-            self._disarm_at_s = -math.inf
-            self._touchdown_s = -math.inf
+            self.ground.enter_disarming(-math.inf, -math.inf)
         elif self.phase not in (Phase.LANDING, Phase.DISARMING):
             self._finish(EXIT_INTERRUPTED, "interrupted before take-off")
-
-    def _choose_profile(self, heartbeat_autopilot: int) -> bool:
-        """Take the flight stack's profile; False (the flight refused) when it cannot fly the
-        chosen output."""
-        self.profile = resolve_autopilot(heartbeat_autopilot, self.config.autopilot)
-        self.report.extra["autopilot"] = self.profile.name
-        detected = resolve_autopilot(heartbeat_autopilot)
-        self._say(
-            f"autopilot {autopilot_name(heartbeat_autopilot)}: flying it as "
-            f"{self.profile.name} ({self.profile.control_mode})"
-        )
-        if detected is not self.profile:
-            self._say(
-                f"warning: the heartbeat says {detected.name}; flying it as {self.profile.name} "
-                f"as asked, although {self.profile.control_mode}'s mode number may mean another "
-                f"mode on {detected.name}"
-            )
-        if self.config.output == OUTPUT_MOTORS:
-            refusal = motor_output_refusal(self.profile)
-            if refusal is not None:
-                self._event("unsupported output", refusal, "abort")
-                self._finish(EXIT_ABORTED, f"refused: {refusal}")
-                return False
-        return True
-
-    def _start_preflight(self) -> None:
-        """Read the stack's pre-flight parameters (none on PX4), then configure."""
-        self._preflight_queue = list(self.profile.preflight_params)
-        if not self._preflight_queue:
-            self._configure()
-            return
-        self._set_phase(Phase.PREFLIGHT)
-        self._advance_preflight()
-
-    def _configure(self) -> None:
-        self._config_queue = message_intervals(self.config, self.profile, self.motor_feed.watching)
-        self._set_phase(Phase.CONFIGURE)
-        self._advance_commands()
 
     def run(
         self, wait_vehicle_s: float = 30.0, handle_signals: bool = True, freeze_gc: bool = False
@@ -701,14 +601,16 @@ class FlightRuntime:
             self._finish(EXIT_ABORTED, f"aborted: {exc}")
             return
         self._say(f"vehicle {vehicle.system_id}/{vehicle.component_id} found")
-        if not self._choose_profile(vehicle.autopilot):
+        refusal = self.ground.choose_profile(vehicle.autopilot)
+        if refusal is not None:
+            self._apply(refusal)
             return
         self.laws.prebuild()
         if self._freeze_gc:
             gc.collect()
             gc.freeze()
         self._last_state_wall = self.clock()
-        self._start_preflight()
+        self._apply(self.ground.start())
         clock = self.clock
         link = self.link
         kick_s = self.config.kick_wall_s
@@ -743,7 +645,7 @@ class FlightRuntime:
             link.service(now)
             if self.phase is Phase.DONE:
                 break
-            if self._pending is not None or not self._airborne:
+            if self.ground.pending is not None or not self._airborne:
                 # In flight with no command out, there is nothing to advance.
                 self._advance_commands()
             if self.phase is Phase.DONE:
