@@ -38,7 +38,8 @@ outputs when they come fast enough (:mod:`.motor_feed`); otherwise the mass only
 The package, one concept per module: :mod:`.flight` (:class:`FlightRuntime`, the
 coordinator of the phase machine), :mod:`.handshake` (the requests to the vehicle),
 :mod:`.config`, :mod:`.phase` (the phases and their transitions), :mod:`.ground` (the
-phases on the ground: their commands, each answer's next step as a value), :mod:`.references` (:class:`Brake`, the landing descent,
+phases on the ground: their commands, each answer's next step as a value), :mod:`.airborne`
+(the phases in the air: their references and ends), :mod:`.references` (:class:`Brake`, the landing descent,
 the follower), :mod:`.obedience` (the failsafe policy on what the vehicle reports),
 :mod:`.setpoints` (output encoding), :mod:`.motor_feed` (the attitude path's motor
 outputs), :mod:`.laws` (which control law flies, phase by phase), :mod:`.finite`,
@@ -47,6 +48,12 @@ outputs), :mod:`.laws` (which control law flies, phase by phase), :mod:`.finite`
 
 from __future__ import annotations
 
+from companion.runtime.airborne import (
+    LANDED_ALTITUDE_M,
+    LANDED_CONFIRM_S,
+    LANDED_SPEED_M_S,
+    AirbornePhases,
+)
 from companion.runtime.config import (
     DEFAULT_GATE,
     EXIT_ABORTED,
@@ -67,9 +74,6 @@ from companion.runtime.finite import (
     output_is_finite,
 )
 from companion.runtime.flight import (
-    LANDED_ALTITUDE_M,
-    LANDED_CONFIRM_S,
-    LANDED_SPEED_M_S,
     MAX_WAIT_S,
     MS_PER_S,
     FlightRuntime,
@@ -143,6 +147,7 @@ __all__ = [
     "TELEMETRY_CONTROL",
     "TELEMETRY_SLOW",
     "TRANSITIONS",
+    "AirbornePhases",
     "AppliedControllerFactory",
     "Brake",
     "ControllerFactory",

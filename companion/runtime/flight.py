@@ -30,6 +30,7 @@ from companion.link import (
     PendingCommand,
     mavlink,
 )
+from companion.runtime.airborne import AirbornePhases
 from companion.runtime.config import (
     EXIT_ABORTED,
     EXIT_FAILSAFE,
@@ -40,14 +41,7 @@ from companion.runtime.config import (
     FlightConfig,
 )
 from companion.runtime.finite import estimate_is_finite
-from companion.runtime.ground import (
-    DISARM_SPOOL_DOWN_S,
-    Abort,
-    Go,
-    GroundPhases,
-    Refuse,
-    Step,
-)
+from companion.runtime.ground import DISARM_SPOOL_DOWN_S, GroundPhases
 from companion.runtime.handshake import Commander
 from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import (
@@ -55,26 +49,28 @@ from companion.runtime.motor_feed import (
     MotorOutputFeed,
 )
 from companion.runtime.obedience import ObedienceWatch, Verdict, disobedience
-from companion.runtime.phase import AIRBORNE, Phase, transition
+from companion.runtime.phase import (
+    AIRBORNE,
+    Abort,
+    Go,
+    Land,
+    Phase,
+    Refuse,
+    Step,
+    VehicleLand,
+    transition,
+)
 from companion.runtime.profiling import TickProfile
 from companion.runtime.references import (
-    Brake,
     ReferenceFollower,
-    at_rest,
-    landing_descent,
-    yaw_shifted,
 )
 from companion.runtime.report import FailsafeEvent, FlightReport, TrackingStats, table_row_line
 from companion.runtime.setpoints import SetpointSender
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
-from companion.takeoff import Takeoff
 from companion.telemetry_gate import FollowMonitor, TelemetryGate
 from companion.vehicle import Vehicle
 
-LANDED_ALTITUDE_M = 0.08
-LANDED_SPEED_M_S = 0.15
-LANDED_CONFIRM_S = 0.3
 MAX_WAIT_S = 0.01
 MS_PER_S = 1000.0
 
@@ -122,10 +118,6 @@ class FlightRuntime:
         self.ground = GroundPhases(self.commander, self.config, self.report, self._say)
         """The commands of the phases on the ground."""
         self._phase_start_s: float | None = None
-        self._ground: VehicleState | None = None
-        self._takeoff: Takeoff | None = None
-        self._yaw_shift_rad = 0.0
-        self._landed_since: float | None = None
         self._interrupts = 0
         self._handled_interrupts = 0
         self._pending_event = ""
@@ -141,6 +133,8 @@ class FlightRuntime:
         self.obedience = ObedienceWatch(nominal, follow, self.config.output == OUTPUT_MOTORS)
         self.motor_feed = MotorOutputFeed(nominal, self.config, applied_factory, self._say)
         self.laws = FlightLaws(nominal, controller_factory, self.config.adaptive, self.motor_feed)
+        self.airborne = AirbornePhases(self.config, trajectory, self.references, self.laws)
+        """The references and ends of the phases in the air."""
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -181,51 +175,23 @@ class FlightRuntime:
     # ----- references ----------------------------------------------------------------------
 
     def _start_takeoff(self, state: VehicleState) -> None:
-        cfg = self.config
-        takeoff = Takeoff.plan(
-            state.pos_nwu_m, float(state.euler_rad[2]), self.trajectory.sample(0.0),
-            cfg.takeoff_speed_m_s, cfg.takeoff_min_s, cfg.settle_s,
-        )  # fmt: skip
-        self._takeoff = takeoff
-        self._ground = state
-        self._yaw_shift_rad = takeoff.yaw_shift_rad
-        self.references.follow(takeoff.sample, state.t_s, takeoff.duration_s)
-        self.laws.start_takeoff()
+        takeoff = self.airborne.take_off(state)
         self._set_phase(Phase.TAKEOFF)
         end = np.round(takeoff.climb.end_nwu_m, 2)
         self._say(f"armed; taking off to {end} (NWU) in {takeoff.climb.duration_s:.1f} s")
 
     def _start_trajectory(self, t_s: float) -> None:
-        fn = yaw_shifted(self.trajectory, self._yaw_shift_rad)
-        self.references.follow(fn, t_s, float(self.trajectory.duration_s))
-        self.laws.start_trajectory()
+        self.airborne.fly_trajectory(t_s)
         self._set_phase(Phase.TRAJECTORY)
         self._say("flying the trajectory")
 
-    # ----- motor outputs (the attitude path's identification) --------------------------------
-
-    def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
-        if self.references.fn is not None:
-            return self.references.at(t_s)
-        assert self._last_state is not None
-        return at_rest(self._last_state)
-
     def _start_hold(self, t_s: float) -> None:
-        brake = Brake(self._current_ref_point(t_s), self.config.brake_s)
-        self.references.follow(brake.sample, t_s, self.config.brake_s + self.config.hold_s)
+        self.airborne.hold(t_s, self._last_state)
         self._set_phase(Phase.HOLD)
 
     def _start_landing(self, t_s: float, controller: Controller | None = None) -> None:
-        if self._ground is None:
+        if not self.airborne.land(t_s, self._last_state, controller):
             return
-        cfg = self.config
-        ground_z = float(self._ground.pos_nwu_m[2]) - cfg.land_below_ground_m
-        fn, duration = landing_descent(
-            self._current_ref_point(t_s), ground_z, cfg.brake_s, cfg.descent_speed_m_s
-        )
-        self.references.follow(fn, t_s, duration)
-        self.laws.current = controller or self.laws.landing_law()
-        self._landed_since = None
         self._set_phase(Phase.LANDING)
         self._say("landing")
 
@@ -309,11 +275,16 @@ class FlightRuntime:
         self._apply(self.ground.advance(self.phase, last_t))
 
     def _apply(self, step: Step) -> None:
-        """The one transition path of the ground phases: what their handler said."""
+        """The one transition path: what a phase's handler said happens next."""
         if step is None:
             return
         if type(step) is Go:
             self._go(step.phase)
+        elif type(step) is Land:
+            assert self._last_state is not None
+            self._start_landing(self._last_state.t_s, step.controller)
+        elif type(step) is VehicleLand:
+            self._vehicle_land(step.kind, step.detail)
         elif type(step) is Abort:
             self._abort(step.kind, step.detail)
         elif type(step) is Refuse:
@@ -327,7 +298,17 @@ class FlightRuntime:
             self._finish(code, "landed and disarmed")
 
     def _go(self, phase: Phase) -> None:
-        """Enter a ground ``phase`` and send its first command."""
+        """Enter ``phase``: its reference in the air, its first command on the ground."""
+        if phase is Phase.TRAJECTORY or phase is Phase.DISARMING:
+            assert self._last_state is not None
+            t = self._last_state.t_s
+            if phase is Phase.TRAJECTORY:
+                self._start_trajectory(t)
+            else:  # touched down
+                self._say("touched down; motors to idle, disarming")
+                self._set_phase(Phase.DISARMING)
+                self.ground.enter_disarming(t + DISARM_SPOOL_DOWN_S, t)
+            return
         self._set_phase(phase)
         if phase is Phase.CONFIGURE:
             self.ground.configure(self.motor_feed.watching)
@@ -351,20 +332,9 @@ class FlightRuntime:
             self.setpoints.idle(state)
             self._idle_transitions(state)
             return
-        if self.phase is Phase.TAKEOFF and t >= self.references.end_s:
-            self._start_trajectory(t)
-        elif (
-            self.phase is Phase.TAKEOFF
-            and self.laws.flight is None
-            and self._takeoff is not None
-            and self._takeoff.flight_law_takes_over(t - self.references.t0_s, state.pos_nwu_m)
-        ):
-            self.laws.start_flight_law()
-        elif self.phase is Phase.TRAJECTORY and t >= self.references.end_s:
-            self.laws.identified = self.laws.estimate()
-            self._start_landing(t)
-        elif self.phase is Phase.HOLD and t >= self.references.end_s:
-            self._start_landing(t, self.laws.current)
+        step = self.airborne.before_control(self.phase, state)
+        if step is not None:
+            self._apply(step)
         ref = self.references.at(t)
         if not self._check_obeys(state, ref):
             return
@@ -404,7 +374,7 @@ class FlightRuntime:
         if controller is laws.flight and self._gcs_schedule.due(t):
             self._report_identification(t, controller)
         if self.phase is Phase.LANDING:
-            self._check_landed(state)
+            self._apply(self.airborne.landing_step(state, self.link.vehicle))
         if self._airborne:
             self.references.prefetch(t)
 
@@ -467,31 +437,6 @@ class FlightRuntime:
         self.log.row_line(line, self.setpoints.last_wall_s)
         self._pending_event = ""
 
-    def _check_landed(self, state: VehicleState) -> None:
-        assert self._ground is not None
-        cfg = self.config
-        t = state.t_s
-        vehicle = self.link.vehicle
-        on_ground = vehicle is not None and (
-            vehicle.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
-        )
-        low = abs(state.pos_nwu_m[2] - self._ground.pos_nwu_m[2]) < LANDED_ALTITUDE_M
-        slow = float(np.linalg.norm(state.vel_nwu_m_s)) < LANDED_SPEED_M_S
-        descended = t >= self.references.end_s - 0.25 * (
-            self.references.end_s - self.references.t0_s
-        )
-        if descended and (on_ground or (low and slow)):
-            if self._landed_since is None:
-                self._landed_since = t
-            if t - self._landed_since >= LANDED_CONFIRM_S:
-                self._say("touched down; motors to idle, disarming")
-                self._set_phase(Phase.DISARMING)
-                self.ground.enter_disarming(t + DISARM_SPOOL_DOWN_S, t)
-        else:
-            self._landed_since = None
-        if t > self.references.end_s + cfg.land_timeout_s and self.phase is Phase.LANDING:
-            self._vehicle_land("landing timeout", "no touchdown detected")
-
     def _idle_transitions(self, state: VehicleState) -> None:
         if self.phase is Phase.PRESTREAM:
             if self._phase_start_s is None:
@@ -530,7 +475,11 @@ class FlightRuntime:
                 self._event("stale telemetry", "no ATTITUDE + LOCAL_POSITION_NED", "abort")
                 self._finish(EXIT_ABORTED, "aborted: no telemetry")
         judgement = self.obedience.judge(
-            vehicle, self.profile, self.phase, self._airborne, self._landed_since is not None
+            vehicle,
+            self.profile,
+            self.phase,
+            self._airborne,
+            self.airborne.landed_since is not None,
         )
         if judgement is None:
             return

@@ -6,16 +6,15 @@ runtime's tick), asks for the control mode (OFFBOARD: PX4 OFFBOARD, ArduCopter G
 arms (ARMING); after touch-down it disarms (DISARMING), retrying while the vehicle's land
 detector has not caught up. :class:`GroundPhases` keeps the command or parameter read in
 flight and, per phase, one small handler of its answer. A handler does not change the phase
-itself: it returns what happens next as a value (:class:`Go`, :class:`Abort`,
-:class:`Refuse`, :class:`Disarmed`, or None to wait), and the runtime applies it on its one
-transition path (:meth:`companion.runtime.flight.FlightRuntime._apply`).
+itself: it returns what happens next as a value (a :data:`companion.runtime.phase.Step`:
+``Go``, ``Abort``, ``Refuse``, ``Disarmed``, or None to wait), and the runtime applies it on
+its one transition path (:meth:`companion.runtime.flight.FlightRuntime._apply`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from companion.link import (
     PX4_PROFILE,
@@ -32,46 +31,13 @@ from companion.link import (
 )
 from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
 from companion.runtime.handshake import Commander, IntervalRequest, message_intervals
-from companion.runtime.phase import Phase
+from companion.runtime.phase import Abort, Disarmed, Go, Phase, Refuse, Step
 from companion.runtime.report import FlightReport
 
 DISARM_SPOOL_DOWN_S = 0.3
 DISARM_WAIT_LANDED_S = 3.0
 DISARM_RETRY_S = 0.5
 DISARM_ATTEMPTS = 4
-
-
-@dataclass(frozen=True)
-class Go:
-    """Move to ``phase`` (and run its entry: the first command of CONFIGURE, OFFBOARD and
-    PREFLIGHT, the arm command of ARMING)."""
-
-    phase: Phase
-
-
-@dataclass(frozen=True)
-class Abort:
-    """A command the flight needs was refused: abort (land first when airborne)."""
-
-    kind: str
-    detail: str
-
-
-@dataclass(frozen=True)
-class Refuse:
-    """The flight cannot be flown on this vehicle: say why and stop before arming."""
-
-    kind: str
-    detail: str
-
-
-@dataclass(frozen=True)
-class Disarmed:
-    """The vehicle acknowledged the disarm after touch-down: the flight is over."""
-
-
-Step = Go | Abort | Refuse | Disarmed | None
-"""What a ground phase's handler says happens next (None: wait)."""
 
 
 class GroundPhases:

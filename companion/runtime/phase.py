@@ -1,9 +1,13 @@
-"""Where the flight is: the phases of the flight state machine and the transitions between
-them (:data:`TRANSITIONS`, checked by :func:`transition` on every change of phase)."""
+"""Where the flight is: the phases of the flight state machine, the transitions between them
+(:data:`TRANSITIONS`, checked by :func:`transition` on every change of phase) and the steps
+a phase's handler returns to say what happens next (:data:`Step`), which the runtime applies
+on its one transition path."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 from companion.errors import CompanionError
 
@@ -59,3 +63,53 @@ def transition(current: Phase, to: Phase) -> Phase:
     if to is Phase.DONE or to in TRANSITIONS[current]:
         return to
     raise PhaseTransitionError(f"no transition from {current.value} to {to.value}")
+
+
+# ----- what a phase's handler says happens next ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Go:
+    """Move to ``phase`` (and run its entry)."""
+
+    phase: Phase
+
+
+@dataclass(frozen=True)
+class Land:
+    """Descend and land on ``controller`` (None: the landing law)."""
+
+    controller: Any = None
+
+
+@dataclass(frozen=True)
+class Abort:
+    """A command the flight needs was refused: abort (land first when airborne)."""
+
+    kind: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class VehicleLand:
+    """The companion cannot finish the flight itself: ask the vehicle to land, then stop."""
+
+    kind: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class Refuse:
+    """The flight cannot be flown on this vehicle: say why and stop before arming."""
+
+    kind: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class Disarmed:
+    """The vehicle acknowledged the disarm after touch-down: the flight is over."""
+
+
+Step = Go | Land | Abort | VehicleLand | Refuse | Disarmed | None
+"""What a phase's handler says happens next (None: stay)."""
