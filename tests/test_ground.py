@@ -10,14 +10,10 @@ from companion.runtime.config import OUTPUT_ATTITUDE, OUTPUT_MOTORS, FlightConfi
 from companion.runtime.ground import (
     DISARM_ATTEMPTS,
     DISARM_RETRY_S,
-    Abort,
-    Disarmed,
-    Go,
     GroundPhases,
-    Refuse,
 )
 from companion.runtime.handshake import Commander
-from companion.runtime.phase import Phase
+from companion.runtime.phase import Abort, Disarmed, Go, Phase, Stop
 from companion.runtime.report import FlightReport
 
 
@@ -55,7 +51,7 @@ def test_the_motor_output_is_refused_on_ardupilot_before_any_command(peer):
     link = connected(peer)
     ground, _ = _ground(link, output=OUTPUT_MOTORS)
     step = ground.choose_profile(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
-    assert type(step) is Refuse and step.kind == "unsupported output"
+    assert type(step) is Stop and step.kind == "unsupported output"
     assert ground.pending is None
     link.close()
 

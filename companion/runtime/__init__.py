@@ -39,7 +39,8 @@ The package, one concept per module: :mod:`.flight` (:class:`FlightRuntime`, the
 coordinator of the phase machine), :mod:`.handshake` (the requests to the vehicle),
 :mod:`.config`, :mod:`.phase` (the phases and their transitions), :mod:`.ground` (the
 phases on the ground: their commands, each answer's next step as a value), :mod:`.airborne`
-(the phases in the air: their references and ends), :mod:`.references` (:class:`Brake`, the landing descent,
+(the phases in the air: their references and ends), :mod:`.failsafes` (the failsafe policy
+as steps), :mod:`.references` (:class:`Brake`, the landing descent,
 the follower), :mod:`.obedience` (the failsafe policy on what the vehicle reports),
 :mod:`.setpoints` (output encoding), :mod:`.motor_feed` (the attitude path's motor
 outputs), :mod:`.laws` (which control law flies, phase by phase), :mod:`.finite`,

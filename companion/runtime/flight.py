@@ -40,6 +40,7 @@ from companion.runtime.config import (
     OUTPUT_MOTORS,
     FlightConfig,
 )
+from companion.runtime.failsafes import judged, lost_link, stale_telemetry
 from companion.runtime.finite import estimate_is_finite
 from companion.runtime.ground import DISARM_SPOOL_DOWN_S, GroundPhases
 from companion.runtime.handshake import Commander
@@ -48,15 +49,17 @@ from companion.runtime.motor_feed import (
     AppliedControllerFactory,
     MotorOutputFeed,
 )
-from companion.runtime.obedience import ObedienceWatch, Verdict, disobedience
+from companion.runtime.obedience import ObedienceWatch, disobedience
 from companion.runtime.phase import (
     AIRBORNE,
     Abort,
+    Distrust,
     Go,
     Land,
     Phase,
-    Refuse,
     Step,
+    Stop,
+    VehicleDisarmed,
     VehicleLand,
     transition,
 )
@@ -287,9 +290,15 @@ class FlightRuntime:
             self._vehicle_land(step.kind, step.detail)
         elif type(step) is Abort:
             self._abort(step.kind, step.detail)
-        elif type(step) is Refuse:
-            self._event(step.kind, step.detail, "abort")
-            self._finish(EXIT_ABORTED, f"refused: {step.detail}")
+        elif type(step) is Stop:
+            self._event(step.kind, step.detail, step.action)
+            self._finish(step.code, step.outcome)
+        elif type(step) is Distrust:
+            self._distrust(step.kind, step.detail)
+        elif type(step) is VehicleDisarmed:
+            self._say(step.detail)
+            code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
+            self._finish(code, "landed and disarmed")
         else:  # Disarmed
             code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
             if self._interrupts:
@@ -455,25 +464,16 @@ class FlightRuntime:
     # ----- the loop ---------------------------------------------------------------------------
 
     def _check_link(self, now: float) -> None:
-        cfg = self.config
         vehicle = self.link.vehicle
         if vehicle is None:
             return
-        if now - vehicle.last_heartbeat_s > cfg.link_timeout_wall_s:
-            if self._airborne:
-                self._vehicle_land("lost link", f"no heartbeat for {cfg.link_timeout_wall_s:g} s")
-            else:
-                self._event("lost link", "no vehicle heartbeat", "abort")
-                self._finish(EXIT_ABORTED, "aborted: lost link")
+        lost = lost_link(now, vehicle, self.config, self._airborne)
+        if lost is not None:
+            self._apply(lost)
             return
-        if now - self._last_state_wall > cfg.stale_timeout_wall_s:
-            if self._airborne:
-                self._vehicle_land(
-                    "stale telemetry", f"no fresh state for {cfg.stale_timeout_wall_s:g} s"
-                )
-            elif self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING):
-                self._event("stale telemetry", "no ATTITUDE + LOCAL_POSITION_NED", "abort")
-                self._finish(EXIT_ABORTED, "aborted: no telemetry")
+        self._apply(
+            stale_telemetry(now, self._last_state_wall, self.config, self._airborne, self.phase)
+        )
         judgement = self.obedience.judge(
             vehicle,
             self.profile,
@@ -481,18 +481,8 @@ class FlightRuntime:
             self._airborne,
             self.airborne.landed_since is not None,
         )
-        if judgement is None:
-            return
-        if judgement.verdict is Verdict.DISTRUST:
-            self._distrust(judgement.kind, judgement.detail)
-        elif judgement.verdict is Verdict.LANDED:
-            self._say(judgement.detail)
-            code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
-            self._finish(code, "landed and disarmed")
-        else:
-            mode = self.profile.control_mode
-            self._event(judgement.kind, judgement.detail, "stop (vehicle in charge)")
-            self._finish(EXIT_ABORTED, f"vehicle left {mode.lower()}")
+        if judgement is not None:
+            self._apply(judged(judgement, self.profile))
 
     def _handle_interrupts(self) -> None:
         if self._interrupts == self._handled_interrupts:

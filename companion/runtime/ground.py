@@ -7,7 +7,7 @@ arms (ARMING); after touch-down it disarms (DISARMING), retrying while the vehic
 detector has not caught up. :class:`GroundPhases` keeps the command or parameter read in
 flight and, per phase, one small handler of its answer. A handler does not change the phase
 itself: it returns what happens next as a value (a :data:`companion.runtime.phase.Step`:
-``Go``, ``Abort``, ``Refuse``, ``Disarmed``, or None to wait), and the runtime applies it on
+``Go``, ``Abort``, ``Stop``, ``Disarmed``, or None to wait), and the runtime applies it on
 its one transition path (:meth:`companion.runtime.flight.FlightRuntime._apply`).
 """
 
@@ -29,9 +29,9 @@ from companion.link import (
     preflight_verdict,
     resolve_autopilot,
 )
-from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
+from companion.runtime.config import EXIT_ABORTED, OUTPUT_MOTORS, FlightConfig
 from companion.runtime.handshake import Commander, IntervalRequest, message_intervals
-from companion.runtime.phase import Abort, Disarmed, Go, Phase, Refuse, Step
+from companion.runtime.phase import Abort, Disarmed, Go, Phase, Step, Stop
 from companion.runtime.report import FlightReport
 
 DISARM_SPOOL_DOWN_S = 0.3
@@ -76,8 +76,8 @@ class GroundPhases:
     # ----- before the first command ----------------------------------------------------------
 
     def choose_profile(self, heartbeat_autopilot: int) -> Step:
-        """Take the flight stack's profile; a :class:`Refuse` when it cannot fly the chosen
-        output."""
+        """Take the flight stack's profile; a :class:`~companion.runtime.phase.Stop` when it
+        cannot fly the chosen output."""
         self.profile = resolve_autopilot(heartbeat_autopilot, self.config.autopilot)
         self.report.extra["autopilot"] = self.profile.name
         detected = resolve_autopilot(heartbeat_autopilot)
@@ -94,7 +94,7 @@ class GroundPhases:
         if self.config.output == OUTPUT_MOTORS:
             refusal = motor_output_refusal(self.profile)
             if refusal is not None:
-                return Refuse("unsupported output", refusal)
+                return Stop("unsupported output", refusal, EXIT_ABORTED, f"refused: {refusal}")
         return None
 
     def start(self) -> Step:
@@ -144,7 +144,8 @@ class GroundPhases:
             name = self._preflight_queue.pop(0)
             verdict = preflight_verdict(name, read.value, read.waited_s)
             if not verdict.ok:
-                return Refuse("preflight refused", verdict.message)
+                message = verdict.message
+                return Stop("preflight refused", message, EXIT_ABORTED, f"refused: {message}")
             if verdict.message:
                 self._say(f"warning: {verdict.message}")
                 self.report.extra.setdefault("warnings", []).append(verdict.message)

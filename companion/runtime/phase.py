@@ -99,10 +99,30 @@ class VehicleLand:
 
 
 @dataclass(frozen=True)
-class Refuse:
-    """The flight cannot be flown on this vehicle: say why and stop before arming."""
+class Stop:
+    """Stop the flight where it is: the failsafe event (``kind``, ``detail``, ``action``),
+    then the end with exit ``code`` and ``outcome`` (a refusal before arming, a lost link
+    on the ground, a vehicle that took charge)."""
 
     kind: str
+    detail: str
+    code: int
+    outcome: str
+    action: str = "abort"
+
+
+@dataclass(frozen=True)
+class Distrust:
+    """The vehicle does not obey or its telemetry is implausible: never fly on it."""
+
+    kind: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class VehicleDisarmed:
+    """The vehicle disarmed itself on the ground in the landing: the flight is over."""
+
     detail: str
 
 
@@ -111,5 +131,5 @@ class Disarmed:
     """The vehicle acknowledged the disarm after touch-down: the flight is over."""
 
 
-Step = Go | Land | Abort | VehicleLand | Refuse | Disarmed | None
+Step = Go | Land | Abort | VehicleLand | Stop | Distrust | Disarmed | VehicleDisarmed | None
 """What a phase's handler says happens next (None: stay)."""
