@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -77,6 +78,21 @@ class IdentifierReport:
     iterations: int
     rejected: int
     reason: str = ""
+
+
+def identifier_report(identifier: Any) -> IdentifierReport:
+    """The :class:`IdentifierReport` of an identifier now (its estimate, the relative standard
+    deviations, health and counters)."""
+    est = identifier.estimate()
+    return IdentifierReport(
+        mass_kg=est.mass_kg,
+        inertia_kg_m2=est.inertia_kg_m2,
+        relative_std=identifier.relative_std().tolist(),
+        healthy=bool(identifier.healthy),
+        iterations=int(identifier.iterations),
+        rejected=int(identifier.rejected),
+        reason=str(identifier.reason),
+    )
 
 
 def named_values(report: IdentifierReport) -> list[tuple[str, float]]:

@@ -18,6 +18,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
+from companion.controllers import make_controller
 from companion.gcs_stream import (
     CONVERGED_RELATIVE_STD,
     NAME_MAX_CHARS,
@@ -28,6 +29,7 @@ from companion.gcs_stream import (
     EventWatch,
     IdentifierReport,
     StreamSchedule,
+    identifier_report,
     named_values,
 )
 from companion.vehicle import default_nominal_path, default_truth_path, load_vehicle
@@ -204,3 +206,14 @@ def test_an_independent_client_receives_the_identification_during_a_flight():
     # the estimate moves from the 30 % heavy belief towards the true 0.7 kg
     assert received[-1][1] == pytest.approx(0.7, rel=0.02)
     assert any(t.startswith("id converged") for t in texts), texts
+
+
+def test_an_identifier_report_is_the_identifiers_estimate_confidence_and_health():
+    ident = make_controller("inverse-dynamics", load_vehicle(default_nominal_path()), True)
+    ident = ident.identifier
+    report = identifier_report(ident)
+    est = ident.estimate()
+    assert report.mass_kg == est.mass_kg
+    assert np.array_equal(report.inertia_kg_m2, est.inertia_kg_m2)
+    assert report.relative_std == ident.relative_std().tolist() and len(report.relative_std) == 7
+    assert (report.healthy, report.iterations, report.rejected) == (True, 0, 0)

@@ -22,7 +22,7 @@ from companion.control import (
     TrajectoryPoint,
 )
 from companion.flightlog import FlightLog
-from companion.gcs_stream import EventWatch, IdentifierReport, StreamSchedule, named_values
+from companion.gcs_stream import EventWatch, StreamSchedule, identifier_report, named_values
 from companion.link import (
     AutopilotProfile,
     Link,
@@ -67,7 +67,13 @@ from companion.runtime.profiling import TickProfile
 from companion.runtime.references import (
     ReferenceFollower,
 )
-from companion.runtime.report import FailsafeEvent, FlightReport, TrackingStats, table_row_line
+from companion.runtime.report import (
+    FailsafeEvent,
+    FlightReport,
+    TrackingStats,
+    link_counters,
+    table_row_line,
+)
 from companion.runtime.setpoints import SetpointSender
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
@@ -393,16 +399,7 @@ class FlightRuntime:
         ident = controller.identifier
         if ident is None:
             return
-        est = ident.estimate()
-        report = IdentifierReport(
-            mass_kg=est.mass_kg,
-            inertia_kg_m2=est.inertia_kg_m2,
-            relative_std=ident.relative_std().tolist(),
-            healthy=bool(ident.healthy),
-            iterations=int(ident.iterations),
-            rejected=int(ident.rejected),
-            reason=str(ident.reason),
-        )
+        report = identifier_report(ident)
         self.link.send_named_values(round(t_s * 1000.0), named_values(report))
         for text in self._gcs_events.texts(report, t_s):
             self._say(text)
@@ -612,22 +609,11 @@ class FlightRuntime:
         self.tracking.fill(rep, 1.0 / self.config.rate_hz)
         rep.identified = self.laws.identified
         self.motor_feed.fill(rep)
-        s = self.link.stats
-        rep.link = {
-            "received": s.received,
-            "sent": s.sent,
-            "bad_packets": s.bad_packets,
-            "foreign": s.foreign,
-            "foreign_address": s.foreign_address,
-            "implausible_states": self._gate.failed,
-            "echoes_judged": self.setpoints.follow.reports,
-            "echoes_exact": self.setpoints.follow.exact,
-            "echoes_foreign": self.setpoints.follow.foreign,
-            "command_resends": s.command_resends,
-            "statustext": s.statustexts[-20:],
-        }
-        signing = getattr(self.link, "signing", None)
-        if signing is not None:
-            rep.link["signing"] = signing.counters.as_dict()
+        rep.link = link_counters(
+            self.link.stats,
+            self._gate.failed,
+            self.setpoints.follow,
+            getattr(self.link, "signing", None),
+        )
         if self.log is not None:
             self.log.poll(math.inf)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +20,10 @@ from companion.runtime.config import EXIT_OK
 from companion.runtime.finite import estimate_is_finite
 from companion.runtime.phase import Phase
 from companion.state import VehicleState
+
+if TYPE_CHECKING:
+    from companion.link import LinkStats
+    from companion.telemetry_gate import FollowMonitor
 
 
 def body_json(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:
@@ -175,3 +179,26 @@ def table_row_line(
         est.healthy,
         event,
     )
+
+
+def link_counters(
+    stats: LinkStats, implausible_states: int, follow: FollowMonitor, signing: Any
+) -> dict[str, Any]:
+    """The report's ``link`` object: the link's counters, the telemetry gate's rejections,
+    the setpoint echoes judged, and (``signing`` not None) the signing counters."""
+    out: dict[str, Any] = {
+        "received": stats.received,
+        "sent": stats.sent,
+        "bad_packets": stats.bad_packets,
+        "foreign": stats.foreign,
+        "foreign_address": stats.foreign_address,
+        "implausible_states": implausible_states,
+        "echoes_judged": follow.reports,
+        "echoes_exact": follow.exact,
+        "echoes_foreign": follow.foreign,
+        "command_resends": stats.command_resends,
+        "statustext": stats.statustexts[-20:],
+    }
+    if signing is not None:
+        out["signing"] = signing.counters.as_dict()
+    return out
