@@ -1,5 +1,6 @@
 """The flight state machine against a scripted ArduCopter-like vehicle on loopback UDP."""
 
+import io
 import os
 import sys
 
@@ -165,6 +166,29 @@ def test_ardupilot_servo_outputs_feed_the_identifier_paired_with_the_states():
     assert law.observed[-1][1] == pytest.approx(expected, rel=1e-9)
 
 
+def test_servo_outputs_that_stop_in_flight_are_said_once_and_the_flight_goes_on():
+    made: list[_ObservingController] = []
+
+    def applied(vehicle, kind):
+        made.append(_ObservingController(vehicle, kind))
+        return made[-1]
+
+    news = io.StringIO()
+    stop_s = 2.0
+    with ArduCopterFake(Script(servo_output_hz=50.0, servo_output_stops_at_s=stop_s)) as fake:
+        report, _ = fly_runtime(
+            fake, NOMINAL, SHORT_EIGHT, FlightConfig(**FAST, output="attitude", lockstep=True),
+            applied_factory=applied, err=news,
+        )  # fmt: skip
+    assert report.exit_code == EXIT_OK, report.outcome
+    said = [line for line in news.getvalue().splitlines() if "motor outputs stopped" in line]
+    assert len(said) == 1, news.getvalue()
+    (law,) = made
+    # the identifier was fed up to the last report only
+    assert law.observed and max(t for t, _ in law.observed) <= stop_s
+    assert report.extra["motor_outputs"]["used"]
+
+
 @pytest.mark.parametrize("hz", [0.0, 5.0])
 def test_ardupilot_without_fast_servo_outputs_identifies_the_mass_only(hz):
     made = []
@@ -176,3 +200,26 @@ def test_ardupilot_without_fast_servo_outputs_identifies_the_mass_only(hz):
     assert report.exit_code == EXIT_OK, report.outcome
     assert report.extra["motor_outputs"]["used"] is False
     assert made == []
+
+
+def test_ardupilot_asked_for_rotor_speeds_says_it_has_none_once_and_identifies_the_mass_only():
+    # ArduPilot reports its ESCs' speeds in ESC_TELEMETRY_1_TO_4, without a timestamp to pair
+    # them with the states (docs/sitl.md): with --motor-outputs rpm nothing is asked for, the
+    # SERVO_OUTPUT_RAW that comes is not used, and the flight says so once
+    made, news = [], io.StringIO()
+    with ArduCopterFake(Script(servo_output_hz=50.0)) as fake:
+        config = FlightConfig(**FAST, output="attitude", lockstep=True, motor_outputs="rpm")
+        report, rec = fly_runtime(
+            fake, NOMINAL, SHORT_EIGHT, config, err=news,
+            applied_factory=lambda v, kind: made.append(kind),
+        )  # fmt: skip
+    assert report.exit_code == EXIT_OK, report.outcome
+    assert mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW not in rec.message_intervals
+    info = report.extra["motor_outputs"]
+    assert info["source"] == "rpm" and info["used"] is False and made == []
+    assert info["rates_hz"]["SERVO_OUTPUT_RAW"] == pytest.approx(50.0, rel=0.05)
+    said = [line for line in news.getvalue().splitlines() if "motor outputs" in line]
+    assert said == [
+        "companion: motor outputs not used: no rpm at 20 Hz or more (SERVO_OUTPUT_RAW at "
+        "50 Hz); identifying the mass only"
+    ]

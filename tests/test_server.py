@@ -21,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np
 import pytest
 from pymavlink import mavutil
+from waiting import wait_for
 
 from companion.control import normalized_motor_commands
 from companion.esc_status import ESC_STATUS_ID
@@ -180,16 +181,28 @@ def test_heartbeat_says_px4_quadrotor_in_posctl_standby(client_factory):
         assert c.conn.mavlink20()
 
 
+TELEMETRY_SPAN_MS = 3000
+"""Simulated time the rate test collects (about 1 s of wall time at 3x)."""
+COLLECT_DEADLINE_S = 60.0
+"""Wall-clock safety net only: a server that stops advancing fails instead of hanging."""
+
+
 def test_telemetry_arrives_at_the_requested_rates_in_sim_time(client_factory):
-    with serving(speed=3.0, airborne=True) as (_, port):
+    with serving(speed=3.0, airborne=True) as (server, port):
+        # the speed factor is the real-time clock's rate (its wall-to-ticks mapping is
+        # proven with given times in tests/test_server_clock.py)
+        assert server.clock.rate == pytest.approx(3.0 * server.sim.physics_rate_hz)
         c = client_factory(port)
         c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE, 50.0)
         c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 25.0)
         c.set_rate(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 100.0)
         c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, -1)
         stamps: dict[str, list[int]] = {}
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
+        # collect a span of simulated time, however slowly a loaded machine runs it
+        deadline = time.monotonic() + COLLECT_DEADLINE_S
+        attitude = stamps.setdefault("ATTITUDE", [])
+        while not attitude or attitude[-1] - attitude[0] < TELEMETRY_SPAN_MS:
+            assert time.monotonic() < deadline, f"simulated time stalled at {attitude[-1:]} ms"
             msg = c.conn.recv_match(blocking=True, timeout=0.1)
             if msg is None:
                 continue
@@ -209,9 +222,6 @@ def test_telemetry_arrives_at_the_requested_rates_in_sim_time(client_factory):
             assert np.all(np.diff(t) > 0), kind
         assert len(stamps.get("ATTITUDE_QUATERNION", [])) <= 2  # disabled (maybe one in flight)
         assert "ODOMETRY" not in stamps  # off by default
-        # the simulator's clock runs 3x the wall clock
-        span = (stamps["ATTITUDE"][-1] - stamps["ATTITUDE"][0]) / 1000.0
-        assert 2.0 < span < 3.5
 
 
 def test_arm_ack_and_offboard_refused_without_setpoints_then_accepted(client_factory):
@@ -425,15 +435,6 @@ def test_commands_request_message_unsupported_and_wrong_target(client_factory):
         assert ack.result == 0
 
 
-def _wait_for(cond, timeout: float = 2.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
-
-
 def test_setpoints_that_the_fast_decoder_declines_get_the_full_checks(client_factory):
     with serving(lockstep=True) as (server, port):
         c = client_factory(port)
@@ -441,20 +442,20 @@ def test_setpoints_that_the_fast_decoder_declines_get_the_full_checks(client_fac
         sim, stats = server.sim, server.stats
         # a good setpoint advances the lock-step by one period
         c.mav.set_attitude_target_send(0, 1, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0.5)
-        assert _wait_for(lambda: sim.tick == server.period_ticks)
+        assert wait_for(lambda: sim.tick == server.period_ticks)
         # addressed to another vehicle: counted, not applied, the clock stands still
         c.mav.set_attitude_target_send(0, 7, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0.9)
-        assert _wait_for(lambda: stats.wrong_target == 1)
+        assert wait_for(lambda: stats.wrong_target == 1)
         # a corrupted CRC: dropped as a bad frame
         frame = bytearray(c.mav.hil_actuator_controls_encode(0, [0.5] * 16, 128, 1).pack(c.mav))
         frame[-1] ^= 0xFF
         c.conn.write(bytes(frame))
-        assert _wait_for(lambda: stats.bad_frames == 1)
+        assert wait_for(lambda: stats.bad_frames == 1)
         assert sim.tick == server.period_ticks
         # NaN motors: rejected by the flight controller, the clock still advances
         c.mav.hil_actuator_controls_send(0, [math.nan] * 4 + [0.0] * 12, 128, 1)
-        assert _wait_for(lambda: stats.rejected_setpoints == 1)
-        assert _wait_for(lambda: sim.tick == 2 * server.period_ticks)
+        assert wait_for(lambda: stats.rejected_setpoints == 1)
+        assert wait_for(lambda: sim.tick == 2 * server.period_ticks)
         assert sim.fc._sp_thrust == pytest.approx(0.5)
 
 
@@ -637,6 +638,30 @@ def test_motor_outputs_are_stamped_with_the_mixer_cycle_and_sent_once_per_cycle(
     ]
 
 
+def test_in_real_time_each_motor_output_stream_sends_once_per_mixer_cycle_at_most(client_factory):
+    # real time runs several physics steps (1 ms) per flight-controller cycle (4 ms): asked
+    # for 1 kHz, each stream still sends once per cycle, as PX4's (ESC_STATUS on each new
+    # esc_status, which ESC telemetry publishes once per output cycle at most)
+    with serving(airborne=True) as (_, port):
+        c = client_factory(port)
+        for msg_id in (mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, ESC_STATUS_ID):
+            c.set_rate(msg_id, 1000.0)
+        got: dict[str, list[int]] = {"ACTUATOR_OUTPUT_STATUS": [], "ESC_STATUS": []}
+        deadline = time.monotonic() + COLLECT_DEADLINE_S
+        while min(len(v) for v in got.values()) < 50:
+            assert time.monotonic() < deadline, {k: len(v) for k, v in got.items()}
+            msg = c.wait(["ACTUATOR_OUTPUT_STATUS", f"UNKNOWN_{ESC_STATUS_ID}"], 1.0)
+            if msg is None:
+                continue
+            if msg.get_type() == "ACTUATOR_OUTPUT_STATUS":
+                got["ACTUATOR_OUTPUT_STATUS"].append(msg.time_usec)
+            else:
+                got["ESC_STATUS"].append(round(esc_status_from_frame(msg.data)[1].t_s * 1e6))
+    for kind, stamps in got.items():
+        gaps_us = np.diff(stamps[1:])  # the first may predate the new rate
+        assert np.all(gaps_us >= CONTROL_PERIOD_MS * 1000), (kind, gaps_us.min())
+
+
 def test_sys_status_reports_the_geofence_healthy_and_health_covers_what_is_present(
     client_factory,
 ):
@@ -664,7 +689,7 @@ def test_timesync_request_is_answered_with_our_clock_and_the_echoed_stamp(client
         c.wait("HEARTBEAT", 2.0)
         for _ in range(5):
             c.motor_setpoint([0.3] * 4)
-        _wait_for(lambda: server.sim.tick >= 5 * server.period_ticks)
+        wait_for(lambda: server.sim.tick >= 5 * server.period_ticks)
         ts1 = 123_456_789_012
         c.conn.write(c.mav.timesync_encode(0, ts1).pack(c.mav))
         reply = c.wait("TIMESYNC", 2.0, lambda m: m.ts1 == ts1)
@@ -726,7 +751,7 @@ def test_with_trust_set_a_foreign_system_gets_no_telemetry_and_no_obedience(clie
         # a motor flood: never applied
         for _ in range(50):
             thief.motor_setpoint([1.0, 0.0, 1.0, 0.0])
-        assert _wait_for(lambda: server.stats.untrusted >= 50 + 6)
+        assert wait_for(lambda: server.stats.untrusted >= 50 + 6)
         assert server.stats.setpoints == 0
         # nothing of the vehicle's reaches the foreign system; the owner still flies
         assert thief.wait("HEARTBEAT", 1.5) is None
@@ -744,15 +769,15 @@ def test_the_first_frame_accepted_from_each_system_is_stamped_on_the_vehicle_clo
         assert owner.wait("HEARTBEAT", 2.0) is not None
         attacker = client_factory(port, sysid=ATTACKER_SYSID)
         attacker.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert _wait_for(lambda: len(server.endpoints[0].partners) == 2)
+        assert wait_for(lambda: len(server.endpoints[0].partners) == 2)
         assert ATTACKER_SYSID not in server.stats.first_frame_s  # a heartbeat controls nothing
         before_s = server.sim.t_s
         attacker.motor_setpoint([0.3] * 4)
-        assert _wait_for(lambda: ATTACKER_SYSID in server.stats.first_frame_s)
+        assert wait_for(lambda: ATTACKER_SYSID in server.stats.first_frame_s)
         first_s = server.stats.first_frame_s[ATTACKER_SYSID]
         assert before_s <= first_s <= server.sim.t_s
         attacker.motor_setpoint([0.3] * 4)
-        assert _wait_for(lambda: server.stats.setpoints >= 2)
+        assert wait_for(lambda: server.stats.setpoints >= 2)
         assert server.stats.first_frame_s[ATTACKER_SYSID] == first_s  # the first one only
 
 
@@ -772,7 +797,7 @@ def test_a_fully_masked_attitude_stream_does_not_allow_offboard(client_factory):
         c = client_factory(port)
         for _ in range(5):
             c.attitude_setpoint(0.5, mask=199)
-        assert _wait_for(lambda: server.stats.rejected_setpoints == 5)
+        assert wait_for(lambda: server.stats.rejected_setpoints == 5)
         ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6)
         assert ack.result == mavlink.MAV_RESULT_DENIED
 
