@@ -83,40 +83,35 @@ class Land:
 
 
 @dataclass(frozen=True)
-class Abort:
+class Failsafe:
+    """A failsafe's ``kind`` and ``detail`` (the report's, the log's and the STATUSTEXT's);
+    the subclass says what the flight does about it."""
+
+    kind: str
+    detail: str
+
+
+class Abort(Failsafe):
     """A command the flight needs was refused: abort (land first when airborne)."""
 
-    kind: str
-    detail: str
 
-
-@dataclass(frozen=True)
-class VehicleLand:
+class VehicleLand(Failsafe):
     """The companion cannot finish the flight itself: ask the vehicle to land, then stop."""
 
-    kind: str
-    detail: str
-
 
 @dataclass(frozen=True)
-class Stop:
+class Stop(Failsafe):
     """Stop the flight where it is: the failsafe event (``kind``, ``detail``, ``action``),
     then the end with exit ``code`` and ``outcome`` (a refusal before arming, a lost link
     on the ground, a vehicle that took charge)."""
 
-    kind: str
-    detail: str
     code: int
     outcome: str
     action: str = "abort"
 
 
-@dataclass(frozen=True)
-class Distrust:
+class Distrust(Failsafe):
     """The vehicle does not obey or its telemetry is implausible: never fly on it."""
-
-    kind: str
-    detail: str
 
 
 @dataclass(frozen=True)
