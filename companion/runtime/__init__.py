@@ -37,7 +37,10 @@ outputs when they come fast enough (:mod:`.motor_feed`); otherwise the mass only
 
 The package, one concept per module: :mod:`.flight` (:class:`FlightRuntime`, the
 coordinator of the phase machine), :mod:`.handshake` (the requests to the vehicle),
-:mod:`.config`, :mod:`.phase`, :mod:`.references` (:class:`Brake`, the landing descent,
+:mod:`.config`, :mod:`.phase` (the phases and their transitions), :mod:`.ground` (the
+phases on the ground: their commands, each answer's next step as a value), :mod:`.airborne`
+(the phases in the air: their references and ends), :mod:`.failsafes` (the failsafe policy
+as steps), :mod:`.references` (:class:`Brake`, the landing descent,
 the follower), :mod:`.obedience` (the failsafe policy on what the vehicle reports),
 :mod:`.setpoints` (output encoding), :mod:`.motor_feed` (the attitude path's motor
 outputs), :mod:`.laws` (which control law flies, phase by phase), :mod:`.finite`,
@@ -46,6 +49,12 @@ outputs), :mod:`.laws` (which control law flies, phase by phase), :mod:`.finite`
 
 from __future__ import annotations
 
+from companion.runtime.airborne import (
+    LANDED_ALTITUDE_M,
+    LANDED_CONFIRM_S,
+    LANDED_SPEED_M_S,
+    AirbornePhases,
+)
 from companion.runtime.config import (
     DEFAULT_GATE,
     EXIT_ABORTED,
@@ -69,16 +78,16 @@ from companion.runtime.finite import (
     output_is_finite,
 )
 from companion.runtime.flight import (
+    MAX_WAIT_S,
+    MS_PER_S,
+    FlightRuntime,
+)
+from companion.runtime.ground import (
     DISARM_ATTEMPTS,
     DISARM_RETRY_S,
     DISARM_SPOOL_DOWN_S,
     DISARM_WAIT_LANDED_S,
-    LANDED_ALTITUDE_M,
-    LANDED_CONFIRM_S,
-    LANDED_SPEED_M_S,
-    MAX_WAIT_S,
-    MS_PER_S,
-    FlightRuntime,
+    GroundPhases,
 )
 from companion.runtime.handshake import (
     TELEMETRY_CONTROL,
@@ -94,7 +103,10 @@ from companion.runtime.motor_feed import (
 )
 from companion.runtime.phase import (
     AIRBORNE,
+    TRANSITIONS,
     Phase,
+    PhaseTransitionError,
+    transition,
 )
 from companion.runtime.references import (
     Brake,
@@ -141,6 +153,8 @@ __all__ = [
     "SLOW_TELEMETRY_HZ",
     "TELEMETRY_CONTROL",
     "TELEMETRY_SLOW",
+    "TRANSITIONS",
+    "AirbornePhases",
     "AppliedControllerFactory",
     "Brake",
     "ControllerFactory",
@@ -149,10 +163,13 @@ __all__ = [
     "FlightLaws",
     "FlightReport",
     "FlightRuntime",
+    "GroundPhases",
     "Phase",
+    "PhaseTransitionError",
     "RuntimeConfigError",
     "body_json",
     "choose_motor_outputs",
     "estimate_is_finite",
     "output_is_finite",
+    "transition",
 ]
