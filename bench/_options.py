@@ -75,7 +75,8 @@ def add_port(parser: argparse.ArgumentParser) -> None:
         default="board",
         help="what times the settle, average and tare windows and the ramps: the board's"
         " sample timestamps (default; a busy computer or a board slower than real time, as"
-        " a simulated one, then changes no window) or this computer's clock",
+        " a simulated one, then changes no window), this computer's clock, or 'step': this"
+        " computer steps the clock of a lock-step virtual rig (bench emulate --lockstep)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
 

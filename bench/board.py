@@ -17,7 +17,11 @@ Rules (see docs/bench_protocol.md):
 - watchdog: armed and no valid host line for :data:`WATCHDOG_S` -> every motor to the
   minimum, disarmed, ``WDT`` sent; PWM refused until an explicit ``ARM`` (latched);
 - a line with a bad checksum, truncated, unknown or malformed gets ``ERR,<kind>`` and does
-  not feed the watchdog.
+  not feed the watchdog;
+- ``STEP`` (lock-step boards only, :attr:`BoardConfig.lockstep`; others answer
+  ``ERR,UNSUPPORTED``) feeds the watchdog and asks the shell to run the board's clock that
+  far (:attr:`BoardCore.step_s`); the shell sends :meth:`BoardCore.step_done`'s ACK after
+  the step's last sample.
 """
 
 from __future__ import annotations
@@ -38,6 +42,9 @@ READY_REPEAT_S = 1.0
 VIRTUAL_READY_REPEAT_S = 0.2
 """The virtual rig announces faster so that a test opening its port waits little."""
 FIRMWARE_NAME = "virtual-rig"
+LOCKSTEP_FIRMWARE_NAME = "virtual-rig-lockstep"
+"""What a lock-step virtual rig calls itself in VER, so that a host which does not step
+it is told why no sample comes."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +74,8 @@ class BoardConfig:
     link_baud: int | None = None
     """The serial link's baud rate, which bounds the stream period as on the firmware;
     None for a pseudo-terminal, which carries any rate."""
+    lockstep: bool = False
+    """The board's clock is advanced by the host's ``STEP`` lines instead of running."""
 
     def min_stream_period_ms(self) -> int:
         """The shortest stream period the link carries (1 ms without a baud limit)."""
@@ -93,6 +102,8 @@ class BoardCore:
         self.last_valid_s = now_s
         self._next_ready_s = now_s
         self._next_sample_s = now_s
+        self.step_s = 0.0
+        """Board seconds a ``STEP`` asked for that the shell has not run yet."""
 
     # -- helpers ------------------------------------------------------------------------
     def _running(self) -> list[int]:
@@ -130,7 +141,8 @@ class BoardCore:
                 else "MALFORMED"
             )
             return [self._err(code, str(exc))], [BoardEvent("bad_line", now_s, {"code": code})]
-        if not isinstance(msg, p.Hello | p.Arm | p.Disarm | p.Pwm | p.Ping | p.Stream | p.Load):
+        host_messages = p.Hello | p.Arm | p.Disarm | p.Pwm | p.Ping | p.Stream | p.Load | p.Step
+        if not isinstance(msg, host_messages):
             return [self._err("UNKNOWN", f"not a host message: {type(msg).__name__}")], []
         if isinstance(msg, p.Hello):
             return self._hello(msg, now_s)
@@ -191,6 +203,11 @@ class BoardCore:
                 return [p.encode(p.Ack("LOAD", detail))], [BoardEvent("load", now_s, {"g": g})]
             case p.Pwm(motor=m, pwm_us=us):
                 return self._pwm(m, us, now_s)
+            case p.Step(ms=ms):
+                if not c.lockstep:
+                    return [self._err("UNSUPPORTED", "this board keeps its own time")], []
+                self.step_s += ms / 1000.0
+                return [], []
         return [self._err("UNKNOWN", type(msg).__name__)], []
 
     def _pwm(self, motor: int, us: int, now_s: float) -> tuple[list[bytes], list[BoardEvent]]:
@@ -214,6 +231,11 @@ class BoardCore:
         self.pwm_us[motor - 1] = us
         self.active_motor = motor
         return [p.encode(p.Ack("PWM", (str(motor), str(us))))], events
+
+    def step_done(self, now_s: float) -> bytes:
+        """The ACK of the ``STEP`` the shell has run, at board time ``now_s``."""
+        self.step_s = 0.0
+        return p.encode(p.Ack("STEP", (str(round(now_s * 1000)),)))
 
     def tick(self, now_s: float) -> tuple[list[bytes], list[BoardEvent]]:
         """Periodic work at board time ``now_s``: READY announcements and the watchdog."""

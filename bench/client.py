@@ -17,6 +17,10 @@ Safety rules it enforces:
   busy host or a board slower than real time (a simulated one) changes neither the samples
   a window holds nor the slew; ``"host"`` times them by the host's clock instead. The
   timeouts for a silent board (late samples, replies, the handshake) are host time;
+- ``window_clock="step"`` drives a lock-step virtual rig (``bench emulate --lockstep``):
+  its clock stands still until the host's ``STEP`` lines run it, a window's length at a
+  time, so the same rig gives the same samples however busy the machine; a sample is then
+  late only when a ``STEP`` goes unanswered (the reply timeout);
 - any fault (a bad line, a lost port, late samples, a stuck sensor, a limit, the board's
   watchdog) trips the client from whichever thread saw it: PWM minimum and DISARM are sent
   at once, and the main thread gets the typed error at its next call;
@@ -40,6 +44,7 @@ from collections.abc import Callable
 import serial
 
 from bench import protocol as p
+from bench.board import LOCKSTEP_FIRMWARE_NAME
 from bench.board_info import BoardInfo, board_info_from_reply
 from bench.errors import (
     BenchError,
@@ -70,9 +75,12 @@ HEARTBEAT_STALE_S = 1.0
 SAMPLE_TIMEOUT_S = 0.25
 STUCK_WINDOW_S = 0.2
 RAMP_PERIOD_S = 0.02
-WINDOW_CLOCKS = ("board", "host")
-"""What times the measurement windows and ramps: the samples' board timestamps, or the
-host's clock."""
+WINDOW_CLOCKS = ("board", "host", "step")
+"""What times the measurement windows and ramps: the samples' board timestamps, the
+host's clock, or the host itself stepping a lock-step board's clock (``STEP``)."""
+STEP_CHUNK_MS = 100
+"""A window is stepped in chunks this long, so that the board's 500 ms watchdog, which
+runs in its stepped time, sees a host line often enough."""
 
 
 class BenchClient:
@@ -174,6 +182,14 @@ class BenchClient:
                 f" at {self.link.baudrate} baud?"
             )
         self.info = board_info_from_reply(ver)
+        stepped = self.info.firmware == LOCKSTEP_FIRMWARE_NAME
+        if stepped != (self.window_clock == "step"):
+            raise HandshakeError(
+                f"{port} is a lock-step rig: pass --window-clock step"
+                if stepped
+                else f"{port} keeps its own time ({self.info.firmware}): --window-clock step"
+                " needs a lock-step virtual rig (bench emulate --lockstep)"
+            )
         self._keeper.start()
 
     # -- plumbing -----------------------------------------------------------------------
@@ -295,7 +311,12 @@ class BenchClient:
                     continue
                 self._dispatch(msg, now)
             late = now - self._last_sample_s
-            if self._streaming and self._fault is None and late > self.sample_timeout_s:
+            if (
+                self._streaming
+                and self.window_clock != "step"
+                and self._fault is None
+                and late > self.sample_timeout_s
+            ):
                 self.trip(
                     SamplesLateError(
                         f"no sample from the board for {late:.2f} s"
@@ -329,8 +350,8 @@ class BenchClient:
             self._reply_cv.notify_all()
 
     def _board_timed(self) -> bool:
-        """True when windows and ramps go by the samples' timestamps (which need a stream)."""
-        return self.window_clock == "board" and self._streaming
+        """True when windows and ramps go by the board's time (which needs a stream)."""
+        return self.window_clock in ("board", "step") and self._streaming
 
     def _keep_loop(self) -> None:
         sched = PacedLoop(self.keepalive_s, self._clock)
@@ -464,9 +485,28 @@ class BenchClient:
         when a user has placed a weight fall before it), and it closes at the first sample
         stamped at or after its end, which stays buffered for the next window: consecutive
         windows share no sample and lose none, however late the host reads them."""
+        if self.window_clock == "step" and self._streaming:
+            return self._step(duration_s, on_sample)
         if self._board_timed():
             return self._windows.collect_board(duration_s, on_sample)
         return self._windows.collect_host(duration_s, on_sample)
+
+    def _step(
+        self, duration_s: float, on_sample: Callable[[TimedSample], None] | None
+    ) -> list[TimedSample]:
+        """Run a lock-step board's clock ``duration_s`` on (whole ms, in chunks); every
+        sample of the window has arrived when the last ``ACK,STEP`` does."""
+        left_ms = max(1, round(duration_s * MS_PER_S))
+        while left_ms > 0:
+            chunk_ms = min(left_ms, STEP_CHUNK_MS)
+            self.request(p.Step(chunk_ms), "STEP")
+            left_ms -= chunk_ms
+        out: list[TimedSample] = []
+        for ts in self._windows.drain():
+            if on_sample is not None:
+                on_sample(ts)
+            out.append(ts)
+        return out
 
     # -- closing ------------------------------------------------------------------------
     def close(self) -> None:

@@ -80,6 +80,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--manual-loads", action="store_true", help="no load changer (LOAD gets UNSUPPORTED)"
     )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the board's clock runs only as the host steps it (bench calibrate --window-clock"
+        " step): the same --seed gives the same calibration however busy the computer",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON line when ready")
     parser.add_argument(
         "--firmware",
@@ -109,6 +115,7 @@ def _truth_info(truth: RigTruth, args: argparse.Namespace, port: str) -> dict:
         "r_m_ohm": truth.r_m_ohm,
         "seed": args.seed,
         "time_scale": args.time_scale,
+        "lockstep": args.lockstep,
     }
 
 
@@ -132,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
                 events_path=args.events,
                 fields=fields,
                 supports_load=not args.manual_loads,
+                lockstep=args.lockstep,
             ),
         )
     except (VehicleFileError, RigError) as exc:
@@ -161,13 +169,18 @@ def _run_firmware(args: argparse.Namespace) -> int:
     """Serve the firmware on a simulated board until stopped (or until it ends)."""
     refused = [
         name
-        for name, given in (("--fault", args.fault), ("--fields", args.fields is not None))
+        for name, given in (
+            ("--fault", args.fault),
+            ("--fields", args.fields is not None),
+            ("--lockstep", args.lockstep),
+        )
         if given
     ]
     if refused:
         print(
-            f"bench emulate: {' and '.join(refused)} apply to the Python rig, not --firmware"
-            " (the sketch measures no optional channel and takes no injected fault)",
+            f"bench emulate: {' and '.join(refused)}: the Python rig's, not --firmware's"
+            " (the sketch measures no optional channel, takes no injected fault and keeps"
+            " its own time)",
             file=sys.stderr,
         )
         return EXIT_USAGE

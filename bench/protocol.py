@@ -39,6 +39,9 @@ TIME_DIGITS = 10
 """A board's millisecond clock is 32 bits: up to 10 digits."""
 PWM_DIGITS = 4
 OPTIONAL_DIGITS = {"R": 6, "V": 5, "I": 6, "T": 8}
+STEP_MAX_MS = 1000
+"""Longest ``STEP`` a host may ask for (ms): more than the 500 ms watchdog, which a step
+of a lock-step board runs in, so a host that steps too far sees the watchdog fire."""
 """Widest value of each optional sample field (rpm, mV, mA, uN*m)."""
 
 
@@ -201,6 +204,17 @@ class Load:
 
 
 @dataclass(frozen=True)
+class Step:
+    """Host -> board: advance a lock-step board's clock by ``ms`` (a virtual rig started
+    with ``bench emulate --lockstep``; its clock stands still between steps). The board
+    runs its physics, samples and watchdog through those ``ms`` and answers
+    ``ACK,STEP,<board ms>`` after the step's last sample; a board that keeps its own time
+    (every real one) answers ``ERR,UNSUPPORTED`` or ``ERR,UNKNOWN``."""
+
+    ms: int
+
+
+@dataclass(frozen=True)
 class Ready:
     """Board -> host: sent after reset (and every second until HELLO)."""
 
@@ -271,6 +285,7 @@ Message = (
     | Ping
     | Stream
     | Load
+    | Step
     | Ready
     | Version
     | Ack
@@ -305,6 +320,8 @@ def body_of(msg: Message) -> str:
             return f"STREAM,{int(p)}"
         case Load(grams=g):
             return "LOAD,OFF" if g is None else f"LOAD,{_fmt_grams(g)}"
+        case Step(ms=ms):
+            return f"STEP,{int(ms)}"
         case Ready(version=v, firmware=f):
             return f"READY,{int(v)},{f}"
         case Version():
@@ -402,6 +419,9 @@ def parse_body(body: str) -> Message:
         if not (0.0 <= grams <= 100000.0):
             raise MalformedMessageError(f"LOAD grams: {grams} outside 0..100000")
         return Load(grams)
+    if kind == "STEP":
+        _count(fields, 2, kind)
+        return Step(_int(fields[1], "STEP ms", 1, STEP_MAX_MS))
     if kind == "READY":
         _count(fields, 3, kind)
         return Ready(_int(fields[1], "READY version", 0), _ident(fields[2], "READY firmware"))

@@ -31,7 +31,14 @@ from pathlib import Path
 import numpy as np
 
 from bench import rig_model
-from bench.board import VIRTUAL_READY_REPEAT_S, BoardConfig, BoardCore, BoardEvent
+from bench.board import (
+    FIRMWARE_NAME,
+    LOCKSTEP_FIRMWARE_NAME,
+    VIRTUAL_READY_REPEAT_S,
+    BoardConfig,
+    BoardCore,
+    BoardEvent,
+)
 from bench.errors import BenchError
 from bench.protocol import LineFramer
 from companion.vehicle import Vehicle
@@ -39,6 +46,7 @@ from companion.vehicle import Vehicle
 FAULT_KINDS = ("unplug", "garbage", "truncated", "stuck", "late")
 IDLE_POLL_S = 0.05
 """Longest wait of the serve loop when nothing is scheduled (it also wakes on input)."""
+MS_PER_S = 1000.0
 OUTBOX_LIMIT_BYTES = 16384
 """Like a UART with nobody listening, output beyond this is dropped."""
 
@@ -59,6 +67,10 @@ class RigOptions:
     events_path: Path | None = None
     fields: str = "RVIT"
     supports_load: bool = True
+    lockstep: bool = False
+    """The board's clock advances only by the host's ``STEP`` lines (``bench calibrate
+    --window-clock step``), so the same seed gives the same samples whatever the load of
+    the machine; otherwise it runs in real time."""
 
 
 class VirtualRig:
@@ -84,6 +96,8 @@ class VirtualRig:
                 fields=self.options.fields,
                 supports_load=self.options.supports_load,
                 ready_repeat_s=VIRTUAL_READY_REPEAT_S,
+                firmware=LOCKSTEP_FIRMWARE_NAME if self.options.lockstep else FIRMWARE_NAME,
+                lockstep=self.options.lockstep,
             )
         )
         self.state = rig_model.initial_rig_state(self.truth)
@@ -104,6 +118,8 @@ class VirtualRig:
         self._close_lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._t0 = time.monotonic()
+        self._board_s = 0.0
+        self._last_phys_s = 0.0
         self._first_arm_s: float | None = None
         self._scheduled = sorted(self.options.faults, key=lambda f: f[1])
         self._stuck: dict[int, int] = {}
@@ -115,7 +131,10 @@ class VirtualRig:
 
     # -- public -----------------------------------------------------------------------
     def now_s(self) -> float:
-        """Board time in seconds since the rig started."""
+        """Board time in seconds since the rig started (in lock-step, the time the host's
+        ``STEP`` lines have run)."""
+        if self.options.lockstep:
+            return self._board_s
         return time.monotonic() - self._t0
 
     def inject(self, kind: str) -> None:
@@ -178,51 +197,77 @@ class VirtualRig:
 
     # -- loop -------------------------------------------------------------------------
     def serve(self) -> None:
-        """Run until :meth:`stop` or an ``unplug`` fault; a deadline loop, woken by input."""
+        """Run until :meth:`stop` or an ``unplug`` fault; a deadline loop, woken by input.
+        In lock-step the board's clock stands between the host's ``STEP`` lines."""
         framer = LineFramer()
-        last_phys_s = self.now_s()
+        self._last_phys_s = self.now_s()
         while not self._stop.is_set() and not self.closed:
             now = self.now_s()
-            deadline = min(self.board.next_deadline_s(), now + IDLE_POLL_S, self._next_fault_s())
-            timeout = max(0.0, deadline - now)
+            if self.options.lockstep:
+                deadline = now + IDLE_POLL_S
+            else:
+                deadline = min(
+                    self.board.next_deadline_s(), now + IDLE_POLL_S, self._next_fault_s()
+                )
             try:
-                ready, _, _ = select.select([self._master], [], [], timeout)
+                ready, _, _ = select.select([self._master], [], [], max(0.0, deadline - now))
             except (OSError, ValueError):
                 break
             now = self.now_s()
             if ready:
                 try:
                     data = os.read(self._master, 4096)
-                except BlockingIOError:
-                    data = b""
-                except OSError:
+                except OSError:  # BlockingIOError included: nothing after all
                     data = b""
                 for line in framer.feed(data):
                     out, events = self.board.on_line(line, now)
                     self._send(b"".join(out))
                     self._record(events)
-            self._apply_faults(now)
-            if self.closed:
-                break
-            out, events = self.board.tick(now)
-            self._send(b"".join(out))
-            self._record(events)
-            dt = (now - last_phys_s) * self.options.time_scale
-            self.state = rig_model.advance(
-                self.truth,
-                self.state,
-                np.array(self.board.pwm_us, dtype=float),
-                self.board.armed,
-                dt,
-                self.board.load_g,
-            )
-            if self._plates_pending:
-                self.board.load_g, self._plates_pending = None, False
-            last_phys_s = now
-            if self.board.sample_due(now):
-                self._emit_sample(now)
+            if self.options.lockstep:
+                if self.board.step_s > 0:
+                    self._run_step()
+            else:
+                self._advance_to(now)
             self._flush()
         self._close()
+
+    def _run_step(self) -> None:
+        """Run the board's clock through a ``STEP`` (every deadline on the way, the physics
+        in steps of the stream period), then ACK it. Nothing is dropped: the output waits
+        for the host to read it."""
+        end_s = round((self._board_s + self.board.step_s) * MS_PER_S) / MS_PER_S
+        while not self._stop.is_set() and not self.closed:
+            t = min(max(self.board.next_deadline_s(), self._board_s), self._next_fault_s(), end_s)
+            self._board_s = t
+            self._advance_to(t)
+            self._flush(wait=True)
+            if t >= end_s:
+                break
+        if not self.closed:
+            self._send(self.board.step_done(self._board_s))
+
+    def _advance_to(self, now: float) -> None:
+        """Faults, the board's periodic work, the physics and a sample due at ``now``."""
+        self._apply_faults(now)
+        if self.closed:
+            return
+        out, events = self.board.tick(now)
+        self._send(b"".join(out))
+        self._record(events)
+        dt = (now - self._last_phys_s) * self.options.time_scale
+        self.state = rig_model.advance(
+            self.truth,
+            self.state,
+            np.array(self.board.pwm_us, dtype=float),
+            self.board.armed,
+            dt,
+            self.board.load_g,
+        )
+        if self._plates_pending:
+            self.board.load_g, self._plates_pending = None, False
+        self._last_phys_s = now
+        if self.board.sample_due(now):
+            self._emit_sample(now)
 
     def _emit_sample(self, now: float) -> None:
         if now < self._late_until_s:
@@ -297,16 +342,22 @@ class VirtualRig:
             if len(self._outbox) > OUTBOX_LIMIT_BYTES:
                 self._outbox.clear()
 
-    def _flush(self) -> None:
-        if not self._outbox or self.closed:
-            return
-        try:
-            written = os.write(self._master, self._outbox)
-        except BlockingIOError:
-            return
-        except OSError:
-            return
-        del self._outbox[:written]
+    def _flush(self, wait: bool = False) -> None:
+        """Write what the pty takes; with ``wait``, until the outbox is empty (a lock-step
+        rig waits for its host to read instead of dropping samples)."""
+        while self._outbox and not self.closed:
+            try:
+                written = os.write(self._master, self._outbox)
+            except BlockingIOError:
+                written = 0
+            except OSError:
+                return
+            del self._outbox[:written]
+            if not wait or self._stop.is_set():
+                return
+            if self._outbox:
+                with contextlib.suppress(OSError, ValueError):
+                    select.select([], [self._master], [], IDLE_POLL_S)
 
     def _close(self) -> None:
         with self._close_lock:

@@ -22,7 +22,10 @@ can separate from mass and inertia), the k1 and k2 errors; per seed the identifi
 errors after the flight (mass, principal, tensor norm, products) and the tracking RMS.
 Targets (issue 9): principal <= 1 % and tensor norm <= 3 % for every vehicle and seed.
 The rig runs ten times faster than real time with windows a tenth as long (the same
-physics as the default 1 s settle and averaging).
+physics as the default 1 s settle and averaging), in lock-step (``bench emulate
+--lockstep``, ``bench calibrate --window-clock step``): its clock runs only as the host
+steps it, so a rig seed gives the same calibrated file however busy the machine is;
+``--rig-clock realtime`` runs it on the wall clock instead, as before.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +59,7 @@ TURBULENCE = "light"
 FLIGHT_S = 9.1
 """The hold, the ramp and one figure-eight."""
 RIG_SEED = 1
+RIG_CLOCKS = ("step", "realtime")
 SEEDS = tuple(range(10))
 CLI_TIMEOUT_S = 600.0
 LINK_TIMEOUT_S = 2.0
@@ -75,11 +79,13 @@ class BenchSettings:
     tare_s: float = 0.1
     cal_window_s: float = 0.1
     pwm_step_us: int = 50
+    rig_clock: str = "step"
 
     def options(self) -> list[str]:
         """The ``bench calibrate`` options for these settings."""
         slew = f"{1000.0 * TIME_SCALE:g}"
-        return ["--settle", f"{self.settle_s:g}", "--average", f"{self.average_s:g}",
+        clock = "step" if self.rig_clock == "step" else "board"
+        return ["--window-clock", clock, "--reply-timeout", f"{LINK_TIMEOUT_S:g}", "--settle", f"{self.settle_s:g}", "--average", f"{self.average_s:g}",
                 "--tare", f"{self.tare_s:g}", "--cal-settle", f"{self.cal_window_s:g}",
                 "--cal-average", f"{self.cal_window_s:g}", "--pwm-step", str(self.pwm_step_us),
                 "--slew", slew, "--stream-period-ms", "2", "--yes", "--no-plots",
@@ -111,7 +117,9 @@ def bench_errors(truth_path: Path, calibrated_path: Path) -> dict:
 def calibrate_in_process(name: str, out_dir: Path, rig_seed: int, settings: BenchSettings) -> Path:
     """``bench calibrate`` against a virtual rig of ``name``'s truth; the calibrated file."""
     truth_path, nominal_path = family_paths(name)
-    rig_options = RigOptions(seed=rig_seed, time_scale=TIME_SCALE)
+    rig_options = RigOptions(
+        seed=rig_seed, time_scale=TIME_SCALE, lockstep=settings.rig_clock == "step"
+    )
     with VirtualRig(load_vehicle(truth_path), rig_options) as rig:
         argv = ["calibrate", "--port", rig.port, "--nominal", str(nominal_path),
                 "--out-dir", str(out_dir), *settings.options()]  # fmt: skip
@@ -159,7 +167,8 @@ def cli_chain(
     nominal_path = nominal_path or family_nominal
     emulate = subprocess.Popen(
         _cli("bench.cli", "emulate", "--truth", str(truth_path), "--json",
-             "--time-scale", f"{TIME_SCALE:g}", "--seed", str(RIG_SEED)),
+             "--time-scale", f"{TIME_SCALE:g}", "--seed", str(RIG_SEED),
+             *(["--lockstep"] if settings.rig_clock == "step" else [])),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
     try:
@@ -243,17 +252,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--vehicles", default=",".join(FAMILY), help="family members to run")
     parser.add_argument("--seeds", type=int, default=len(SEEDS), help="flight seeds 0..N-1")
     parser.add_argument("--rig-seed", type=int, default=RIG_SEED, help="the virtual rig's seed")
+    parser.add_argument(
+        "--rig-clock",
+        choices=RIG_CLOCKS,
+        default="step",
+        help="the virtual rig's clock: stepped by the host (default) or real time",
+    )
     parser.add_argument("--cli", metavar="VEHICLE", help="also run the whole CLI chain once")
     parser.add_argument("--json", action="store_true", help="one JSON line at the end")
     args = parser.parse_args(argv)
     names = ["paper"] if args.smoke else args.vehicles.split(",")
     seeds = (0,) if args.smoke else tuple(range(args.seeds))
-    settings = QUICK if args.smoke else BenchSettings()
+    settings = replace(QUICK if args.smoke else BenchSettings(), rig_clock=args.rig_clock)
     duration = 3.0 if args.smoke else FLIGHT_S
     print(
         f"bench-to-flight chain: bench calibrate on the virtual rig (x{TIME_SCALE:g}, step "
         f"{settings.pwm_step_us} us, settle/average {settings.settle_s:g}/{settings.average_s:g} s"
-        f" wall, rig seed {args.rig_seed}), template = the vehicle's nominal; then in-process "
+        f" board, rig seed {args.rig_seed}, clock {args.rig_clock}), template = the vehicle's nominal; then in-process "
         f"flights on the calibrated file (take-off + {duration:g} s, {TURBULENCE} turbulence, "
         f"belief {PARAM_ERROR:+.0%} mass/inertia); targets principal <= "
         f"{TARGET_PRINCIPAL_PCT:g} %, norm <= {TARGET_NORM_PCT:g} %"

@@ -129,3 +129,24 @@ def test_hello_is_answered_in_mid_session_with_a_fresh_session():
     board.on_line(p.encode(p.Arm()), 0.1)
     (ver,) = _replies(board.on_line(p.encode(p.Hello()), 0.2))
     assert isinstance(ver, p.Version) and not board.armed
+
+
+def test_a_board_that_keeps_its_own_time_refuses_a_step():
+    board = _session()
+    (err,) = _replies(board.on_line(p.encode(p.Step(100)), 0.1))
+    assert err.code == "UNSUPPORTED" and board.step_s == 0.0
+
+
+def test_a_lockstep_board_takes_steps_for_its_shell_and_they_feed_the_watchdog():
+    board = BoardCore(BoardConfig(lockstep=True))
+    board.on_line(p.encode(p.Hello()), 0.0)
+    board.on_line(p.encode(p.Arm()), 0.0)
+    board.on_line(p.encode(p.Pwm(1, 1500)), 0.0)
+    assert _replies(board.on_line(p.encode(p.Step(40)), 0.3)) == []  # ACKed after the step
+    assert board.step_s == pytest.approx(0.040)
+    board.on_line(p.encode(p.Step(60)), 0.3)
+    assert board.step_s == pytest.approx(0.100)
+    assert p.decode(board.step_done(0.4)) == p.Ack("STEP", ("400",))
+    assert board.step_s == 0.0
+    assert _replies(board.tick(0.3 + WATCHDOG_S - 0.001)) == []
+    assert board.armed

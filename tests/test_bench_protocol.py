@@ -25,6 +25,7 @@ messages = st.one_of(
     st.builds(p.Ping, st.integers(0, 10**6)),
     st.builds(p.Stream, st.integers(0, 60000)),
     st.builds(p.Load, st.none() | st.integers(0, 100000).map(lambda g: g / 8)),
+    st.builds(p.Step, st.integers(1, p.STEP_MAX_MS)),
     st.builds(p.Ready, st.integers(0, 99), ident),
     st.builds(
         p.Version,
@@ -115,8 +116,10 @@ def test_unknown_type_raises_unknown_message_error():
 
 
 @pytest.mark.parametrize(
-    "body", ["PWM,1", "PWM,1,3000", "PWM,0,1500", "S,1,1,1500,1,2,5", "VER,1,x,4,2,10,1023,Q"]
-)
+    "body",
+    ["PWM,1", "PWM,1,3000", "PWM,0,1500", "S,1,1,1500,1,2,5", "VER,1,x,4,2,10,1023,Q",
+     "STEP,0", f"STEP,{p.STEP_MAX_MS + 1}", "STEP"],
+)  # fmt: skip
 def test_known_type_with_bad_fields_raises_malformed_message_error(body):
     with pytest.raises(MalformedMessageError):
         p.decode(p.frame(body))

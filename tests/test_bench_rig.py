@@ -1,4 +1,5 @@
-"""The virtual rig on a real pty: every injected fault stops the motor within 0.5 s."""
+"""The virtual rig on a real pty: every injected fault stops the motor within 0.5 s; in
+lock-step, the same seed gives the same samples however the host is paced."""
 
 import pytest
 import serial
@@ -9,6 +10,7 @@ from bench.board import WATCHDOG_S
 from bench.client import BenchClient, Limits
 from bench.errors import (
     FramingError,
+    HandshakeError,
     PortLostError,
     SamplesLateError,
     StuckSensorError,
@@ -116,3 +118,51 @@ def test_scheduled_faults_fire_after_the_first_arm(vehicle):
 def test_unknown_fault_is_refused(vehicle):
     with pytest.raises(RigError, match="unknown fault"):
         VirtualRig(vehicle, RigOptions(faults=[("fire", 1.0)]))
+
+
+def _stepped_run(vehicle, on_sample=None):
+    """Calibration-like traffic against a lock-step rig of seed 1: every sample received."""
+    samples = []
+
+    def record(ts):
+        samples.append(ts.sample)
+        if on_sample is not None:
+            on_sample(ts)
+
+    with VirtualRig(vehicle, RigOptions(time_scale=10, lockstep=True)) as rig:
+        client = BenchClient.open(
+            rig.port, Limits(slew_us_s=10000), log=lambda text: None, window_clock="step"
+        )
+        client.stream(2)
+        client.collect(0.05, record)
+        client.arm()
+        client.ramp_to(1, 1600, record)
+        window = client.collect(0.25, record)
+        client.ramp_to(1, 1000, record)
+        client.close()
+        board_s = rig.now_s()
+    return samples, window, board_s
+
+
+def test_a_lockstep_rig_gives_the_same_samples_however_slowly_the_host_reads(vehicle):
+    quick, window, board_s = _stepped_run(vehicle)
+
+    def slow_reader(ts):
+        # Host work per sample (what a loaded machine does to the reader): the rig waits
+        # for the host instead of running on or dropping samples.
+        sum(range(20000))
+
+    slow, _, _ = _stepped_run(vehicle, slow_reader)
+    assert slow == quick
+    assert len(window) == 0.25 / 0.002  # a window holds exactly its board time's samples
+    assert max(ts.sample.adc[0] for ts in window) > min(s.adc[0] for s in quick)
+    assert board_s == pytest.approx(quick[-1].t_ms / 1000, abs=0.003)
+
+
+def test_a_step_needs_a_lockstep_rig_and_a_lockstep_rig_needs_steps(vehicle):
+    rig = VirtualRig(vehicle, RigOptions(time_scale=10))
+    with rig, pytest.raises(HandshakeError, match="keeps its own time"):
+        BenchClient.open(rig.port, log=lambda text: None, window_clock="step")
+    rig = VirtualRig(vehicle, RigOptions(time_scale=10, lockstep=True))
+    with rig, pytest.raises(HandshakeError, match="pass --window-clock step"):
+        BenchClient.open(rig.port, log=lambda text: None)
