@@ -126,6 +126,20 @@ def add_sweep(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--motors", default=",".join(map(str, d.motors)), help="motors to sweep (default 1,2,3,4)"
     )
+    parser.add_argument(
+        "--dwell",
+        type=arguments.number(at_least=0.0, at_most=arguments.MAX_DURATION_S),
+        default=d.dwell_s,
+        help="hold each motor this long before its steps, s, so that the fit measures the"
+        " force sensors' creep and takes it out (about their creep time constant, a minute"
+        " for FSR-402s; default 0: no dwell, no creep correction)",
+    )
+    parser.add_argument(
+        "--dwell-pwm",
+        type=arguments.pwm_us,
+        default=None,
+        help="where the dwell holds the motor, us (default: the step nearest mid-range)",
+    )
 
 
 def sweep_settings(args: argparse.Namespace) -> SweepSettings:
@@ -135,7 +149,15 @@ def sweep_settings(args: argparse.Namespace) -> SweepSettings:
     except ValueError as exc:
         raise BenchError(f"--motors: expected e.g. 1,2,3,4, got {args.motors!r}") from exc
     settings = SweepSettings(
-        args.pwm_start, args.pwm_stop, args.pwm_step, args.settle, args.average, args.tare, motors
+        args.pwm_start,
+        args.pwm_stop,
+        args.pwm_step,
+        args.settle,
+        args.average,
+        args.tare,
+        motors,
+        args.dwell,
+        args.dwell_pwm,
     )
     settings.validate()
     return settings

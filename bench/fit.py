@@ -25,11 +25,12 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from scipy import stats
 
+from bench.creep import CreepFit, creep_n, fit_creep
 from bench.errors import CalibrationError
 
 PWM_CENTRE_US = 1500.0
@@ -121,6 +122,8 @@ class MotorFit:
     px4_thr_mdl_fac_raw: float = 0.0
     warnings: tuple[str, ...] = ()
     pwm_range_us: tuple[float, float] = (0.0, 0.0)
+    creep: CreepFit | None = None
+    """The sensors' creep measured on the sweep's dwell (:func:`measure_creep`)."""
 
     def thrust_n(self, pwm_us: float | np.ndarray) -> np.ndarray:
         """Fitted thrust (N) at PWM (us), hysteresis removed (the end levels outside)."""
@@ -468,6 +471,34 @@ def fit_motor(
         pwm_range_us=(p_min, p_max),
         **fit_kwargs,
     )
+
+
+def measure_creep(rows: Iterable[Mapping[str, str]]) -> dict[int, CreepFit]:
+    """The sensors' creep per motor, from every run of a motor that has a dwell
+    (:mod:`bench.creep`; the low pass starts at the run's opening tare), with the share of
+    its step means that was creep. It is reported, not subtracted: the sensor calibration
+    was made under creep too and holds part of it, so subtracting it alone biases the
+    curves low by about as much (docs/bench.md)."""
+    runs: dict[tuple[int, int], list[Mapping[str, str]]] = defaultdict(list)
+    for r in rows:
+        runs[(int(r["motor"]), int(r["run"]))].append(r)
+    dwelt = []
+    for (motor, _), run in sorted(runs.items()):
+        phases = np.array([r["phase"] for r in run])
+        if not (phases == "dwell").any() or not (phases == "tare_open").any():
+            continue
+        t_s = np.array([float(r["board_time_ms"]) for r in run]) / 1000.0
+        force = np.array([float(r["force_n"]) for r in run])
+        dwelt.append((motor, t_s, force - float(force[phases == "tare_open"].mean()), phases))
+    if not dwelt:
+        return {}
+    fits = fit_creep([(t_s, force, phases == "dwell") for _, t_s, force, phases in dwelt])
+    out = {}
+    for (motor, t_s, force, phases), fit in zip(dwelt, fits, strict=True):
+        avg = phases == "avg"
+        carried = creep_n(t_s, force, fit)[avg].sum() / max(force[avg].sum(), MIN_THRUST_N)
+        out[motor] = replace(fit, step_share=float(carried))
+    return out
 
 
 def step_means(rows: Iterable[Mapping[str, str]]) -> dict[int, list[StepMean]]:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.errors import CalibrationError
-from bench.fit import MotorFit, StepMean, fit_motor, measured_k1, step_means
+from bench.fit import MotorFit, StepMean, fit_motor, measure_creep, measured_k1, step_means
 from bench.rig_model import PWM_GRID_US
 from companion.vehicle import MotorCurve, Vehicle, load_vehicle, save_vehicle
 
@@ -23,12 +23,14 @@ FIT_SCHEMA = "bench-fit/1"
 def fit_rows(
     rows: list[dict[str, str]], vehicle: Vehicle
 ) -> tuple[dict[int, MotorFit], dict[int, list[StepMean]]]:
-    """Fit every motor present in sweep-log rows; also return the step means."""
+    """Fit every motor present in sweep-log rows (with the creep a dwell measured); also
+    return the step means."""
+    creep = measure_creep(rows)
     means = step_means(rows)
     if not means:
         raise CalibrationError("the sweep log has no complete averaging window")
     fits = {
-        m: fit_motor(m, steps, vehicle.pwm_min_us, vehicle.pwm_max_us)
+        m: replace(fit_motor(m, steps, vehicle.pwm_min_us, vehicle.pwm_max_us), creep=creep.get(m))
         for m, steps in sorted(means.items())
     }
     return fits, means
@@ -62,6 +64,8 @@ def motor_report(fit: MotorFit) -> dict:
         report["k2_intercept_flag"] = fit.k2_intercept_flag
     if fit.torque_ratio_m is not None:
         report["torque_ratio_m"] = fit.torque_ratio_m.to_dict()
+    if fit.creep is not None:
+        report["creep"] = fit.creep.to_dict()
     return report
 
 

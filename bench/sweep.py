@@ -5,10 +5,12 @@ Pure part: :class:`SweepSettings` and :func:`plan` (which steps, in which order)
 (flushed per row, so a lost port keeps every row already measured) and a manifest beside the
 CSV (``<csv>.json``) listing the steps done, which ``resume=True`` continues from.
 
-Per motor: an opening tare (disarmed, the plate's weight alone), then each step: ramp at the
-slew limit, a settle window, an averaging window; after the top, the steps back down, a ramp
-to the minimum and a closing tare. The fit references rising steps to the opening tare and
-falling ones to the closing tare, which cancels the sensors' hysteresis in the tare.
+Per motor: an opening tare (disarmed, the plate's weight alone), with ``dwell_s`` a dwell
+(the motor held at ``dwell_pwm_us`` that long, logged as phase ``dwell``: the FSRs' creep
+measured at constant force, :mod:`bench.creep`), then each step: ramp at the slew limit, a
+settle window, an averaging window; after the top, the steps back down, a ramp to the
+minimum and a closing tare. The fit references rising steps to the opening tare and falling
+ones to the closing tare, which cancels the sensors' hysteresis in the tare.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from bench.errors import SweepFileError
 from bench.sensor_cal import SensorCalibration
 
 SWEEP_SCHEMA = "bench-sweep/1"
-PHASES = ("tare_open", "settle", "avg", "tare_close")
+PHASES = ("tare_open", "dwell", "settle", "avg", "tare_close")
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,20 @@ class SweepSettings:
     average_s: float = 1.0
     tare_s: float = 1.0
     motors: tuple[int, ...] = (1, 2, 3, 4)
+    dwell_s: float = 0.0
+    """How long each motor is held at :attr:`dwell_pwm_us` before its steps (0: no dwell,
+    no creep correction); about the sensors' creep time constant (a minute for an
+    FSR-402) lets the fit measure the creep and take it out."""
+    dwell_pwm_us: int | None = None
+    """Where the dwell holds the motor (default: the step nearest the middle of the range)."""
+
+    def dwell_at_us(self) -> int:
+        """The PWM of the dwell (us)."""
+        if self.dwell_pwm_us is not None:
+            return self.dwell_pwm_us
+        middle = (self.pwm_start_us + self.pwm_stop_us) / 2
+        steps = round((middle - self.pwm_start_us) / self.pwm_step_us)
+        return min(self.pwm_start_us + steps * self.pwm_step_us, self.pwm_stop_us)
 
     def validate(self) -> None:
         """Raise :class:`SweepFileError` for an impossible sweep."""
@@ -53,6 +69,13 @@ class SweepSettings:
             raise SweepFileError("settle, average and tare windows must be > 0 s")
         if not self.motors or len(set(self.motors)) != len(self.motors):
             raise SweepFileError(f"motors must be distinct, got {self.motors}")
+        if self.dwell_s < 0:
+            raise SweepFileError(f"the dwell must be >= 0 s, got {self.dwell_s}")
+        if not self.pwm_start_us <= self.dwell_at_us() <= self.pwm_stop_us:
+            raise SweepFileError(
+                f"dwell PWM {self.dwell_at_us()} us outside the sweep's range"
+                f" {self.pwm_start_us}..{self.pwm_stop_us}"
+            )
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
@@ -444,6 +467,10 @@ def _sweep_motor(
     rows.tare_n = float(np.mean([rows.force_n(ts.sample) for ts in window])) if window else 0.0
     client.thrust_of = rows.thrust_n
     client.arm()
+    if settings.dwell_s > 0 and pending and pending[0].index == 0:
+        # Only in a motor's first run: a resumed run has lost the creep history it needs.
+        client.ramp_to(motor, settings.dwell_at_us(), rows.phase("settle", None))
+        client.collect(settings.dwell_s, rows.phase("dwell", None))
     for step in pending:
         client.ramp_to(motor, step.pwm_us, rows.phase("settle", step))
         client.collect(settings.settle_s, rows.phase("settle", step))

@@ -231,3 +231,19 @@ def test_bad_input_is_a_clear_error():
     assert proc.returncode == 2 and "unknown command" in proc.stderr
     proc = subprocess.run([*BENCH, "emulate", "--fault", "fire@1"], capture_output=True, text=True)
     assert proc.returncode == 2 and "choose from" in proc.stderr
+    proc = subprocess.run(
+        [*BENCH, "emulate", "--firmware", "--lockstep"], capture_output=True, text=True
+    )
+    assert proc.returncode == 2 and "--lockstep: the Python rig's" in proc.stderr
+    for bad, words in (
+        (["--window-clock", "wall"], "invalid choice"),
+        (["--dwell", "-1"], "must be a finite number >= 0"),
+        (["--dwell", "5", "--dwell-pwm", "2100"], "outside the sweep's range"),
+    ):
+        proc = subprocess.run(
+            [*BENCH, "calibrate", "--port", "/nonexistent/tty", "--yes", *bad],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode in (1, 2) and words in proc.stderr, proc.stderr
+        assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) <= 3

@@ -3,12 +3,14 @@
 import csv
 import json
 import time
+from dataclasses import replace
 
 import pytest
 
+from bench import fsr
 from bench.client import BenchClient, Limits
 from bench.errors import LimitError, PortLostError, SweepFileError
-from bench.fit import step_means
+from bench.fit import measure_creep, step_means
 from bench.rig import RigOptions, VirtualRig
 from bench.sensor_cal import run_sensor_cal
 from bench.sweep import SweepSettings, csv_header, plan, read_log, read_manifest, run_sweep
@@ -186,3 +188,32 @@ def test_a_malformed_manifest_is_a_clear_error_naming_the_entry(swept, mutate, e
     path.write_text(json.dumps(manifest))
     with pytest.raises(SweepFileError, match=f"sweep.csv.json: {entry}"):
         read_manifest(swept)
+
+
+def test_a_dwell_measures_the_sensors_creep_apart_from_the_curve(vehicle, cal, tmp_path):
+    # At 60x the FSR-402's 60 s creep time constant is 1 s of board time: a 3 s dwell
+    # near full thrust.
+    path = tmp_path / "sweep.csv"
+    settings = replace(FAST, motors=(1,), dwell_s=3.0, pwm_step_us=200, dwell_pwm_us=1800)
+    rig = VirtualRig(vehicle, RigOptions(time_scale=60, lockstep=True))
+    with rig, BenchClient.open(rig.port, Limits(slew_us_s=8000), log=lambda t: None,
+                               window_clock="step") as client:  # fmt: skip
+        client.stream(2)
+        run_sweep(client, cal, settings, path)
+    rows = read_log(path)
+    dwell = [r for r in rows if r["phase"] == "dwell"]
+    assert {r["pwm_us"] for r in dwell} == {str(settings.dwell_at_us())} == {"1800"}
+    creep = measure_creep(rows)[1]
+    # Within 30 %: the plates' own creep, still building on a rig just started, adds to
+    # the dwell's rise (measured: kappa +27 %, tau -14 %).
+    assert creep.kappa == pytest.approx(fsr.CREEP, rel=0.3)
+    assert creep.tau_s == pytest.approx(fsr.CREEP_TAU_S / 60, rel=0.3)
+    assert 0 < creep.step_share < 2 * fsr.CREEP
+    assert measure_creep([r for r in rows if r["phase"] != "dwell"]) == {}
+
+
+def test_a_dwell_outside_the_sweep_or_negative_is_refused():
+    with pytest.raises(SweepFileError, match="outside the sweep's range"):
+        SweepSettings(dwell_s=1.0, dwell_pwm_us=2100).validate()
+    with pytest.raises(SweepFileError, match="dwell must be >= 0"):
+        SweepSettings(dwell_s=-1.0).validate()
