@@ -9,7 +9,8 @@ from pathlib import Path
 
 from bench import _options
 from bench.outputs import fit_rows, write_outputs
-from bench.sweep import read_log
+from bench.sensor_cal import SensorCalibration, load_calibration
+from bench.sweep import manifest_path, read_log, read_manifest
 from companion.vehicle import default_nominal_path, load_vehicle
 
 DEPRECATED = {"--base-vehicle": "--nominal"}
@@ -74,11 +75,24 @@ def text_summary(report: dict) -> str:
     return "\n".join(lines)
 
 
+def _sweep_calibration(csv_path: Path) -> tuple[SensorCalibration | None, int]:
+    """The sensor calibration a sweep log's manifest names, and the rig's sensors per
+    motor (None, 0 without a manifest or that file: the creep is then only measured)."""
+    if not manifest_path(Path(csv_path)).exists():
+        return None, 0
+    manifest = read_manifest(Path(csv_path))
+    cal_path = manifest.get("sensor_cal")
+    if not cal_path or not Path(cal_path).exists():
+        return None, 0
+    return load_calibration(cal_path), int(manifest["board"]["sensors_per_motor"])
+
+
 def fit_and_write(args: argparse.Namespace, extra: dict | None = None) -> dict:
     """Fit the log in ``args.csv`` and write every output; return the report."""
     base = args.nominal or default_nominal_path()
     nominal = load_vehicle(base)
-    fits, means = fit_rows(read_log(args.csv), nominal)
+    cal, sensors_per_motor = _sweep_calibration(args.csv)
+    fits, means = fit_rows(read_log(args.csv), nominal, cal, sensors_per_motor)
     report, _ = write_outputs(
         fits, base, args.out_dir, plots=not args.no_plots, extra=extra, means=means
     )

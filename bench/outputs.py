@@ -12,28 +12,59 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.creep import CreepFit
 from bench.errors import CalibrationError
-from bench.fit import MotorFit, StepMean, fit_motor, measure_creep, measured_k1, step_means
+from bench.fit import (
+    MotorFit,
+    StepMean,
+    fit_motor,
+    measure_creep,
+    measured_k1,
+    remove_creep,
+    step_means,
+)
 from bench.rig_model import PWM_GRID_US
+from bench.sensor_cal import SensorCalibration
 from companion.vehicle import MotorCurve, Vehicle, load_vehicle, save_vehicle
 
 FIT_SCHEMA = "bench-fit/1"
 
 
 def fit_rows(
-    rows: list[dict[str, str]], vehicle: Vehicle
+    rows: list[dict[str, str]],
+    vehicle: Vehicle,
+    cal: SensorCalibration | None = None,
+    sensors_per_motor: int = 0,
 ) -> tuple[dict[int, MotorFit], dict[int, list[StepMean]]]:
-    """Fit every motor present in sweep-log rows (with the creep a dwell measured); also
-    return the step means."""
-    creep = measure_creep(rows)
+    """Fit every motor present in sweep-log rows; also return the step means. Where the
+    sweep dwelt, the sensors' creep is measured; with the sweep's sensor calibration
+    ``cal`` (and the rig's ``sensors_per_motor``) it is also taken out
+    (:func:`bench.fit.remove_creep`)."""
+    removed = cal is not None and bool(cal.points) and sensors_per_motor > 0
+    if removed:
+        rows, creep = remove_creep(rows, cal, sensors_per_motor)
+    else:
+        creep = measure_creep(rows)
     means = step_means(rows)
     if not means:
         raise CalibrationError("the sweep log has no complete averaging window")
-    fits = {
-        m: replace(fit_motor(m, steps, vehicle.pwm_min_us, vehicle.pwm_max_us), creep=creep.get(m))
-        for m, steps in sorted(means.items())
-    }
+    fits = {}
+    for m, steps in sorted(means.items()):
+        fit = replace(
+            fit_motor(m, steps, vehicle.pwm_min_us, vehicle.pwm_max_us), creep=creep.get(m)
+        )
+        if fit.creep is not None and not removed:
+            fit = replace(fit, warnings=(*fit.warnings, _creep_left(m, fit.creep)))
+        fits[m] = fit
     return fits, means
+
+
+def _creep_left(motor: int, creep: CreepFit) -> str:
+    share = 100 * (creep.step_share or 0.0)
+    return (
+        f"motor {motor}: the sensors' creep was measured ({share:.2f} % of the steps) but not"
+        " taken out: the sweep's sensor calibration, with its points, was not found"
+    )
 
 
 def motor_report(fit: MotorFit) -> dict:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.client import BenchClient
+from bench.creep import CreepFit, creep_n
 from bench.errors import CalibrationError
 from bench.fsr import GRAVITY_M_S2, PowerLawFit, fit_power_law, resistance_from_adc
 
@@ -28,6 +29,24 @@ DEFAULT_AVERAGE_S = 1.0
 
 
 @dataclass(frozen=True)
+class CalPoint:
+    """One point of the schedule as measured: the load on every sensor, its hysteresis
+    branch, every sensor's mean count, and when (board s) the load was placed and the
+    averaging window's mean time: what the sensors' creep needs (:func:`felt_loads_n`)."""
+
+    grams: float
+    loading: bool
+    adc: tuple[float, ...]
+    placed_s: float
+    averaged_s: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (units in the keys)."""
+        return {"load_g": self.grams, "loading": self.loading, "adc_counts": list(self.adc),
+                "placed_s": self.placed_s, "averaged_s": self.averaged_s}  # fmt: skip
+
+
+@dataclass(frozen=True)
 class SensorCalibration:
     """One power law per force sensor (index order = the samples' ADC order)."""
 
@@ -35,6 +54,8 @@ class SensorCalibration:
     adc_max: int
     fits: tuple[PowerLawFit, ...]
     loads_g: tuple[float, ...] = ()
+    points: tuple[CalPoint, ...] = ()
+    """The measured points, when the calibration was made by :func:`run_sensor_cal`."""
 
     def forces_n(self, adc: Sequence[int]) -> np.ndarray:
         """Force on each sensor (N) for one sample's ADC counts."""
@@ -46,6 +67,11 @@ class SensorCalibration:
         forces = self.forces_n(adc)
         return float(sum(forces[i] for i in sensors))
 
+    def station_forces_n(self, adc: np.ndarray, sensors: range) -> np.ndarray:
+        """:meth:`station_force_n` of every row of counts (samples x sensors)."""
+        r = resistance_from_adc(np.asarray(adc), self.r_m_ohm, self.adc_max)
+        return np.sum([self.fits[i].force_n(r[:, i]) for i in sensors], axis=0)
+
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {
@@ -53,6 +79,7 @@ class SensorCalibration:
             "r_m_ohm": self.r_m_ohm,
             "adc_max": self.adc_max,
             "loads_g": list(self.loads_g),
+            "points": [pt.to_dict() for pt in self.points],
             "model": "log(F_N) = log_a + b * log(R_ohm), R = R_M * (ADC_max / ADC - 1)",
             "sensors": [
                 {
@@ -85,11 +112,18 @@ class SensorCalibration:
                 )
                 for s in data["sensors"]
             )
+            points = tuple(
+                CalPoint(float(pt["load_g"]), bool(pt["loading"]),
+                         tuple(float(a) for a in pt["adc_counts"]),
+                         float(pt["placed_s"]), float(pt["averaged_s"]))
+                for pt in data.get("points", ())
+            )  # fmt: skip
             cal = cls(
                 int(data["r_m_ohm"]),
                 int(data["adc_max"]),
                 fits,
                 tuple(float(g) for g in data.get("loads_g", ())),
+                points,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise CalibrationError(f"{source}: bad entry: {exc}") from exc
@@ -135,26 +169,61 @@ def load_schedule(loads_g: Sequence[float]) -> list[tuple[float, bool]]:
 
 
 def fit_calibration(
-    points: Sequence[tuple[float, bool, Sequence[float]]],
+    points: Sequence[tuple[float, bool, Sequence[float]]] | Sequence[CalPoint],
     r_m_ohm: int,
     adc_max: int,
+    felt_n: np.ndarray | None = None,
 ) -> SensorCalibration:
-    """Fit every sensor from (grams, loading, mean ADC per sensor) points."""
+    """Fit every sensor from (grams, loading, mean ADC per sensor) points, or from
+    :class:`CalPoint` points (which the calibration keeps). ``felt_n`` (points x sensors) is
+    the force each sensor felt, when it is known better than the loads (their creep,
+    :func:`felt_loads_n`)."""
     if not points:
         raise CalibrationError("no calibration points")
-    grams = np.array([pt[0] for pt in points], dtype=float)
-    loading = np.array([pt[1] for pt in points], dtype=bool)
-    adc = np.array([pt[2] for pt in points], dtype=float)
-    force = grams * 1e-3 * GRAVITY_M_S2
+    kept = tuple(pt for pt in points if isinstance(pt, CalPoint))
+    rows = [(pt.grams, pt.loading, pt.adc) if isinstance(pt, CalPoint) else pt for pt in points]
+    grams = np.array([pt[0] for pt in rows], dtype=float)
+    loading = np.array([pt[1] for pt in rows], dtype=bool)
+    adc = np.array([pt[2] for pt in rows], dtype=float)
+    load_n = grams * 1e-3 * GRAVITY_M_S2
     fits = []
     for i in range(adc.shape[1]):
         r = resistance_from_adc(adc[:, i], r_m_ohm, adc_max)
+        force = load_n if felt_n is None else np.where(load_n > 0, felt_n[:, i], 0.0)
         try:
             fits.append(fit_power_law(force, r, loading))
         except CalibrationError as exc:
             raise CalibrationError(f"sensor {i + 1}: {exc}") from exc
     loads = tuple(sorted(set(grams[grams > 0].tolist())))
-    return SensorCalibration(r_m_ohm, adc_max, tuple(fits), loads)
+    return SensorCalibration(r_m_ohm, adc_max, tuple(fits), loads, kept)
+
+
+def felt_loads_n(points: Sequence[CalPoint], creep: Sequence[CreepFit]) -> np.ndarray:
+    """The force every sensor felt at every point (points x sensors, N): its load plus the
+    creep of the schedule's load history (``creep`` per sensor, :mod:`bench.creep`), from
+    no creep at the first point (the opening 0 g)."""
+    placed = np.array([pt.placed_s for pt in points])
+    averaged = np.array([pt.averaged_s for pt in points])
+    load_n = np.array([pt.grams for pt in points]) * 1e-3 * GRAVITY_M_S2
+    # The load history as held values: each load from its placing, sampled again at its
+    # window's mean time, where the low pass is read.
+    t_s = np.ravel(np.column_stack([placed, averaged]))
+    held = np.repeat(load_n, 2)
+    felt = np.empty((len(points), len(creep)))
+    for i, fit in enumerate(creep):
+        felt[:, i] = load_n + creep_n(t_s, held, fit)[1::2]
+    return felt
+
+
+def creep_corrected(cal: SensorCalibration, creep: Sequence[CreepFit]) -> SensorCalibration:
+    """``cal`` refitted on the forces its sensors felt (their creep, ``creep`` per sensor,
+    taken into the loads): the laws then read the felt force, of which a sweep's own creep
+    is taken out (:func:`bench.fit.remove_creep`). :class:`CalibrationError` without the
+    measured points (a calibration file from before they were kept)."""
+    if not cal.points:
+        raise CalibrationError("the sensor calibration has no measured points to correct")
+    felt = felt_loads_n(cal.points, creep)
+    return fit_calibration(cal.points, cal.r_m_ohm, cal.adc_max, felt)
 
 
 def _instruction(grams: float, up: bool) -> str:
@@ -184,7 +253,7 @@ def run_sensor_cal(
     if info is None:
         raise CalibrationError("the client has not completed its handshake")
     schedule = load_schedule(loads_g)
-    points: list[tuple[float, bool, list[float]]] = []
+    points: list[CalPoint] = []
     automatic = True
     try:
         for k, (grams, up) in enumerate(schedule):
@@ -194,12 +263,15 @@ def run_sensor_cal(
                 if prompt is None:
                     raise CalibrationError("the rig cannot place weights and nobody to ask")
                 prompt(_instruction(grams, up))
-            client.collect(settle_s)
+            settle = client.collect(settle_s)
             window = client.collect(average_s)
             if not window:
                 raise CalibrationError(f"no samples at {grams:g} g")
             mean = np.mean([ts.sample.adc for ts in window], axis=0)
-            points.append((grams, up, mean.tolist()))
+            placed_ms = (settle or window)[0].sample.t_ms
+            averaged_ms = np.mean([ts.sample.t_ms for ts in window])
+            points.append(CalPoint(grams, up, tuple(mean.tolist()), placed_ms / 1000.0,
+                                   float(averaged_ms) / 1000.0))  # fmt: skip
             if progress is not None:
                 progress(k + 1, len(schedule), f"{grams:g} g {'up' if up else 'down'}")
     finally:

@@ -5,7 +5,8 @@ Pure part: :class:`SweepSettings` and :func:`plan` (which steps, in which order)
 (flushed per row, so a lost port keeps every row already measured) and a manifest beside the
 CSV (``<csv>.json``) listing the steps done, which ``resume=True`` continues from.
 
-Per motor: an opening tare (disarmed, the plate's weight alone), with ``dwell_s`` a dwell
+With ``dwell_s``, the sweep opens by leaving the plates to settle on the sensors that long
+(disarmed, not logged). Per motor: an opening tare (disarmed, the plate's weight alone), with ``dwell_s`` a dwell
 (the motor held at ``dwell_pwm_us`` that long, logged as phase ``dwell``: the FSRs' creep
 measured at constant force, :mod:`bench.creep`), then each step: ramp at the slew limit, a
 settle window, an averaging window; after the top, the steps back down, a ramp to the
@@ -402,6 +403,12 @@ def run_sweep(
     log = SweepLog(csv_path, info.sensor_count, append=resume)
     total = len(steps)
     done_count = sum(len(v) for v in manifest["done"].values())
+    if settings.dwell_s > 0 and not resume:
+        # The plates were just put back on the sensors (the sensor calibration lifts
+        # them): their own creep would rise through the first motor's dwell and read as
+        # thrust creep. Disarmed, they settle for a dwell's length first.
+        client.discard_samples()
+        client.collect(settings.dwell_s)
     try:
         for motor in settings.motors:
             key = str(motor)

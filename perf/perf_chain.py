@@ -45,6 +45,7 @@ import numpy as np
 
 from bench.cli import main as bench_main
 from bench.rig import RigOptions, VirtualRig
+from companion import arguments
 from companion.evaluation import identification_errors_pct
 from companion.vehicle import FAMILY, family_paths, load_vehicle
 from sitl.harness import FlightConfig, run_flight
@@ -60,6 +61,8 @@ FLIGHT_S = 9.1
 """The hold, the ramp and one figure-eight."""
 RIG_SEED = 1
 RIG_CLOCKS = ("step", "realtime")
+DWELL_S = 6.0
+"""Each motor's creep dwell (board s): the FSR-402's 60 s creep time constant at x10."""
 SEEDS = tuple(range(10))
 CLI_TIMEOUT_S = 600.0
 LINK_TIMEOUT_S = 2.0
@@ -80,21 +83,24 @@ class BenchSettings:
     cal_window_s: float = 0.1
     pwm_step_us: int = 50
     rig_clock: str = "step"
+    dwell_s: float = DWELL_S
 
     def options(self) -> list[str]:
         """The ``bench calibrate`` options for these settings."""
         slew = f"{1000.0 * TIME_SCALE:g}"
         clock = "step" if self.rig_clock == "step" else "board"
-        return ["--window-clock", clock, "--reply-timeout", f"{LINK_TIMEOUT_S:g}", "--settle", f"{self.settle_s:g}", "--average", f"{self.average_s:g}",
-                "--tare", f"{self.tare_s:g}", "--cal-settle", f"{self.cal_window_s:g}",
+        return ["--window-clock", clock, "--settle", f"{self.settle_s:g}",
+                "--average", f"{self.average_s:g}", "--tare", f"{self.tare_s:g}", "--cal-settle", f"{self.cal_window_s:g}",
                 "--cal-average", f"{self.cal_window_s:g}", "--pwm-step", str(self.pwm_step_us),
+                "--dwell", f"{self.dwell_s:g}",
                 "--slew", slew, "--stream-period-ms", "2", "--yes", "--no-plots",
                 # wall-clock link checks, loose: the rig shares the machine with the flights
-                "--sample-timeout", f"{LINK_TIMEOUT_S:g}", "--stuck-window", f"{LINK_TIMEOUT_S:g}"]  # fmt: skip
+                "--sample-timeout", f"{LINK_TIMEOUT_S:g}", "--stuck-window", f"{LINK_TIMEOUT_S:g}",
+                "--reply-timeout", f"{LINK_TIMEOUT_S:g}"]  # fmt: skip
 
 
 QUICK = BenchSettings(
-    settle_s=0.03, average_s=0.03, tare_s=0.03, cal_window_s=0.03, pwm_step_us=100
+    settle_s=0.03, average_s=0.03, tare_s=0.03, cal_window_s=0.03, pwm_step_us=100, dwell_s=1.0
 )
 
 
@@ -258,18 +264,27 @@ def main(argv: list[str] | None = None) -> int:
         default="step",
         help="the virtual rig's clock: stepped by the host (default) or real time",
     )
+    parser.add_argument(
+        "--dwell",
+        type=arguments.number(at_least=0.0, at_most=600.0),
+        default=None,
+        metavar="S",
+        help=f"creep dwell per motor, board s (default {DWELL_S:g}; 0: none)",
+    )
     parser.add_argument("--cli", metavar="VEHICLE", help="also run the whole CLI chain once")
     parser.add_argument("--json", action="store_true", help="one JSON line at the end")
     args = parser.parse_args(argv)
     names = ["paper"] if args.smoke else args.vehicles.split(",")
     seeds = (0,) if args.smoke else tuple(range(args.seeds))
     settings = replace(QUICK if args.smoke else BenchSettings(), rig_clock=args.rig_clock)
+    if args.dwell is not None:
+        settings = replace(settings, dwell_s=args.dwell)
     duration = 3.0 if args.smoke else FLIGHT_S
     print(
         f"bench-to-flight chain: bench calibrate on the virtual rig (x{TIME_SCALE:g}, step "
         f"{settings.pwm_step_us} us, settle/average {settings.settle_s:g}/{settings.average_s:g} s"
-        f" board, rig seed {args.rig_seed}, clock {args.rig_clock}), template = the vehicle's nominal; then in-process "
-        f"flights on the calibrated file (take-off + {duration:g} s, {TURBULENCE} turbulence, "
+        f" board, dwell {settings.dwell_s:g} s, rig seed {args.rig_seed}, clock {args.rig_clock}),"
+        " template = the vehicle's nominal; then in-process flights on the calibrated file (take-off + {duration:g} s, {TURBULENCE} turbulence, "
         f"belief {PARAM_ERROR:+.0%} mass/inertia); targets principal <= "
         f"{TARGET_PRINCIPAL_PCT:g} %, norm <= {TARGET_NORM_PCT:g} %"
     )

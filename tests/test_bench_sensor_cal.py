@@ -7,13 +7,16 @@ import numpy as np
 import pytest
 
 from bench.client import BenchClient, Limits
+from bench.creep import CreepFit
 from bench.errors import CalibrationError
-from bench.fsr import HYSTERESIS, felt_force_n, resistance_ohm
+from bench.fsr import GRAVITY_M_S2, HYSTERESIS, felt_force_n, resistance_ohm
 from bench.rig import RigOptions, VirtualRig
 from bench.rig_model import advance, initial_rig_state, make_rig_truth
 from bench.sensor_cal import (
     DEFAULT_LOADS_G,
+    CalPoint,
     SensorCalibration,
+    felt_loads_n,
     fit_calibration,
     load_calibration,
     load_schedule,
@@ -107,3 +110,24 @@ def test_bad_schedules_and_files_are_clear_errors(tmp_path):
         load_calibration(tmp_path / "missing.json")
     with pytest.raises(CalibrationError):
         SensorCalibration.from_dict({"schema": "bench-sensor-cal/1", "sensors": []})
+
+
+def test_the_calibration_keeps_its_points_and_their_times_through_its_file(tmp_path):
+    points = [CalPoint(g, True, (500.0 + g, 400.0 + g), 2.0 * k, 2.0 * k + 1.5)
+              for k, g in enumerate((0.0, 50.0, 100.0, 200.0))]  # fmt: skip
+    counts = {50.0: (300.0, 280.0), 100.0: (450.0, 430.0), 200.0: (600.0, 590.0)}
+    points = [replace(pt, adc=counts.get(pt.grams, (0.0, 0.0))) for pt in points]
+    cal = fit_calibration(points, 10000, 1023)
+    save_calibration(cal, tmp_path / "cal.json")
+    assert load_calibration(tmp_path / "cal.json").points == cal.points == tuple(points)
+
+
+def test_felt_loads_carry_the_creep_of_the_schedules_history():
+    creep = CreepFit(kappa=0.02, tau_s=10.0, residual_rms_n=0.0)
+    points = [CalPoint(0.0, True, (0.0,), 0.0, 1.0), CalPoint(100.0, True, (0.0,), 1.0, 1000.0),
+              CalPoint(300.0, True, (0.0,), 1000.0, 1000.0)]  # fmt: skip
+    load_n = np.array([0.0, 100.0, 300.0]) * 1e-3 * GRAVITY_M_S2
+    (felt,) = felt_loads_n(points, [creep]).T
+    assert felt[0] == 0.0
+    assert felt[1] == pytest.approx(load_n[1] * 1.02)  # held a hundred time constants
+    assert felt[2] == pytest.approx(load_n[2] + 0.02 * load_n[1])  # just placed

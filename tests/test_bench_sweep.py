@@ -5,12 +5,14 @@ import json
 import time
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from bench import fsr
 from bench.client import BenchClient, Limits
 from bench.errors import LimitError, PortLostError, SweepFileError
 from bench.fit import measure_creep, step_means
+from bench.outputs import fit_rows
 from bench.rig import RigOptions, VirtualRig
 from bench.sensor_cal import run_sensor_cal
 from bench.sweep import SweepSettings, csv_header, plan, read_log, read_manifest, run_sweep
@@ -190,7 +192,7 @@ def test_a_malformed_manifest_is_a_clear_error_naming_the_entry(swept, mutate, e
         read_manifest(swept)
 
 
-def test_a_dwell_measures_the_sensors_creep_apart_from_the_curve(vehicle, cal, tmp_path):
+def test_a_dwell_measures_the_sensors_creep_apart_from_the_curve(vehicle, tmp_path):
     # At 60x the FSR-402's 60 s creep time constant is 1 s of board time: a 3 s dwell
     # near full thrust.
     path = tmp_path / "sweep.csv"
@@ -199,17 +201,30 @@ def test_a_dwell_measures_the_sensors_creep_apart_from_the_curve(vehicle, cal, t
     with rig, BenchClient.open(rig.port, Limits(slew_us_s=8000), log=lambda t: None,
                                window_clock="step") as client:  # fmt: skip
         client.stream(2)
+        cal = run_sensor_cal(client, settle_s=0.05, average_s=0.05)
         run_sweep(client, cal, settings, path)
     rows = read_log(path)
     dwell = [r for r in rows if r["phase"] == "dwell"]
     assert {r["pwm_us"] for r in dwell} == {str(settings.dwell_at_us())} == {"1800"}
     creep = measure_creep(rows)[1]
-    # Within 30 %: the plates' own creep, still building on a rig just started, adds to
-    # the dwell's rise (measured: kappa +27 %, tau -14 %).
-    assert creep.kappa == pytest.approx(fsr.CREEP, rel=0.3)
-    assert creep.tau_s == pytest.approx(fsr.CREEP_TAU_S / 60, rel=0.3)
+    # Measured: kappa -1 %, tau +16 % (without the plates' settling first, +27 % and -14 %:
+    # their own creep rose through the dwell).
+    assert creep.kappa == pytest.approx(fsr.CREEP, rel=0.1)
+    assert creep.tau_s == pytest.approx(fsr.CREEP_TAU_S / 60, rel=0.25)
     assert 0 < creep.step_share < 2 * fsr.CREEP
     assert measure_creep([r for r in rows if r["phase"] != "dwell"]) == {}
+
+    # Taken out (the calibration refitted on what its sensors felt, then the sweep's own
+    # creep subtracted), the curve is near the truth; left in, it reads the creep.
+    pwm = np.array([1300.0, 1500.0, 1700.0])  # steps: no interpolation between them
+    truth = rig.truth.static_thrust_n(1, pwm)
+    (removed,) = fit_rows(rows, vehicle, cal, 2)[0].values()
+    (kept,) = fit_rows(rows, vehicle)[0].values()
+    removed_error = np.mean(removed.thrust_n(pwm) / truth - 1)
+    kept_error = np.mean(kept.thrust_n(pwm) / truth - 1)
+    assert abs(removed_error) < 0.3 * kept_error, (removed_error, kept_error)
+    assert not any("not taken out" in w for w in removed.warnings)
+    assert "not taken out" in kept.warnings[-1]
 
 
 def test_a_dwell_outside_the_sweep_or_negative_is_refused():
