@@ -284,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
         f"bench-to-flight chain: bench calibrate on the virtual rig (x{TIME_SCALE:g}, step "
         f"{settings.pwm_step_us} us, settle/average {settings.settle_s:g}/{settings.average_s:g} s"
         f" board, dwell {settings.dwell_s:g} s, rig seed {args.rig_seed}, clock {args.rig_clock}),"
-        " template = the vehicle's nominal; then in-process flights on the calibrated file (take-off + {duration:g} s, {TURBULENCE} turbulence, "
+        " template = the vehicle's nominal; then in-process flights on the calibrated file"
+        f" (take-off + {duration:g} s, {TURBULENCE} turbulence, "
         f"belief {PARAM_ERROR:+.0%} mass/inertia); targets principal <= "
         f"{TARGET_PRINCIPAL_PCT:g} %, norm <= {TARGET_NORM_PCT:g} %"
     )
