@@ -100,7 +100,7 @@ class BenchSettings:
 
 
 QUICK = BenchSettings(
-    settle_s=0.03, average_s=0.03, tare_s=0.03, cal_window_s=0.03, pwm_step_us=100, dwell_s=1.0
+    settle_s=0.03, average_s=0.03, tare_s=0.03, cal_window_s=0.03, pwm_step_us=100, dwell_s=0.0
 )
 
 

@@ -247,3 +247,33 @@ def test_bad_input_is_a_clear_error():
         )
         assert proc.returncode in (1, 2) and words in proc.stderr, proc.stderr
         assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) <= 3
+
+
+@pytest.mark.slow
+def test_a_lockstep_calibration_with_a_dwell_takes_the_creep_out(tmp_path):
+    # At 60x the FSR-402's 60 s creep time constant is 1 s of board time.
+    emu = subprocess.Popen(
+        [*BENCH, "emulate", "--json", "--time-scale", "60", "--lockstep"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        info = json.loads(emu.stdout.readline())
+        out = tmp_path / "out"
+        proc = subprocess.run(
+            [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--out-dir", str(out),
+             "--window-clock", "step", "--motors", "1", "--dwell", "1.5", "--pwm-step", "200",
+             "--no-plots",
+             "--settle", "0.03", "--average", "0.03", "--tare", "0.03", "--cal-settle", "0.03",
+             "--cal-average", "0.03", *FAST_LINK],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        assert emu.wait(timeout=5) == 0
+    assert info["lockstep"] is True
+    assert proc.returncode == 0, proc.stderr
+    motor = json.loads((out / "fit.json").read_text())["motors"]["1"]
+    assert motor["creep"]["kappa"] == pytest.approx(0.02, rel=0.15)
+    assert not any("not taken out" in w for w in motor["warnings"])
+    cal = json.loads((out / "sensor_cal.json").read_text())
+    assert len(cal["points"]) == 15 and cal["points"][1]["placed_s"] > 0
