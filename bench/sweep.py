@@ -474,15 +474,17 @@ def _sweep_motor(
     rows.tare_n = float(np.mean([rows.force_n(ts.sample) for ts in window])) if window else 0.0
     client.thrust_of = rows.thrust_n
     client.arm()
-    if settings.dwell_s > 0 and pending and pending[0].index == 0:
-        # Only in a motor's first run: a resumed run has lost the creep history it needs.
-        client.ramp_to(motor, settings.dwell_at_us(), rows.phase("settle", None))
-        client.collect(settings.dwell_s, rows.phase("dwell", None))
+    # Only in a motor's first run: a resumed run has lost the creep history it needs.
+    dwell = settings.dwell_s > 0 and bool(pending) and pending[0].index == 0
     for step in pending:
         client.ramp_to(motor, step.pwm_us, rows.phase("settle", step))
         client.collect(settings.settle_s, rows.phase("settle", step))
         client.collect(settings.average_s, rows.phase("avg", step))
         yield step
+    if dwell:
+        # After the steps: its creep then reaches no step, only the closing tare.
+        client.ramp_to(motor, settings.dwell_at_us(), rows.phase("settle", None))
+        client.collect(settings.dwell_s, rows.phase("dwell", None))
     client.ramp_to(motor, client.limits.pwm_min_us, rows.phase("settle", None))
     client.collect(settings.settle_s, rows.phase("settle", None))
     client.collect(settings.tare_s, rows.phase("tare_close", None))
