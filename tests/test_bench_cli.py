@@ -70,27 +70,35 @@ def test_emulate_prints_its_port_and_the_truth_grid(emulator):
         assert info["truth_thrust_n"][str(m.index)] == pytest.approx(expected)
 
 
-@pytest.fixture(scope="module")
-def calibrated(tmp_path_factory):
-    """``bench calibrate --json`` against a ``bench emulate`` subprocess: (truth, report, dir)."""
-    tmp = tmp_path_factory.mktemp("calibrate")
+def _emulate_and_calibrate(out, emulate_args, calibrate_args):
+    """``bench calibrate --json`` against a ``bench emulate --json`` subprocess: (the
+    rig's JSON line, the calibration's JSON)."""
     emu = subprocess.Popen(
-        [*BENCH, "emulate", "--json", "--time-scale", "10"],
+        [*BENCH, "emulate", "--json", *emulate_args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
         info = json.loads(emu.stdout.readline())
-        out = tmp / "out"
         proc = subprocess.run(
             [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--out-dir", str(out),
-             "--cal-settle", "0.02", "--cal-average", "0.03", *FAST_SWEEP, *FAST_LINK],
+             *calibrate_args, *FAST_LINK],
             capture_output=True, text=True, timeout=120,
         )  # fmt: skip
     finally:
         emu.send_signal(signal.SIGTERM)
         assert emu.wait(timeout=5) == 0
     assert proc.returncode == 0, proc.stderr
-    return info, json.loads(proc.stdout), out
+    return info, json.loads(proc.stdout)
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    """``bench calibrate --json`` against a ``bench emulate`` subprocess: (truth, report, dir)."""
+    out = tmp_path_factory.mktemp("calibrate") / "out"
+    info, report = _emulate_and_calibrate(
+        out, ["--time-scale", "10"], ["--cal-settle", "0.02", "--cal-average", "0.03", *FAST_SWEEP]
+    )
+    return info, report, out
 
 
 def test_calibrate_recovers_the_rigs_thrust_curves_within_2_percent(calibrated):
@@ -253,26 +261,14 @@ def test_bad_input_is_a_clear_error():
 def test_a_lockstep_calibration_with_a_dwell_takes_the_creep_out(tmp_path):
     # At 60x the FSR-402's 60 s creep time constant is 1 s of board time; the sensor
     # calibration's windows short against it, as a real one's 1 s windows are.
-    emu = subprocess.Popen(
-        [*BENCH, "emulate", "--json", "--time-scale", "60", "--lockstep"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    out = tmp_path / "out"
+    info, _ = _emulate_and_calibrate(
+        out, ["--time-scale", "60", "--lockstep"],
+        ["--window-clock", "step", "--motors", "1", "--dwell", "2", "--pwm-step", "200",
+         "--no-plots", "--settle", "0.03", "--average", "0.03", "--tare", "0.03",
+         "--cal-settle", "0.01", "--cal-average", "0.02"],
     )  # fmt: skip
-    try:
-        info = json.loads(emu.stdout.readline())
-        out = tmp_path / "out"
-        proc = subprocess.run(
-            [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--out-dir", str(out),
-             "--window-clock", "step", "--motors", "1", "--dwell", "2", "--pwm-step", "200",
-             "--no-plots",
-             "--settle", "0.03", "--average", "0.03", "--tare", "0.03", "--cal-settle", "0.01",
-             "--cal-average", "0.02", *FAST_LINK],
-            capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
-    finally:
-        emu.send_signal(signal.SIGTERM)
-        assert emu.wait(timeout=5) == 0
     assert info["lockstep"] is True
-    assert proc.returncode == 0, proc.stderr
     motor = json.loads((out / "fit.json").read_text())["motors"]["1"]
     # The plumbing: the fit found the calibration through the manifest and took the creep
     # out (how well a dwell measures it: tests/test_bench_sweep.py; this short one after
