@@ -130,7 +130,7 @@ def add_sweep(parser: argparse.ArgumentParser) -> None:
         "--dwell",
         type=arguments.number(at_least=0.0, at_most=arguments.MAX_DURATION_S),
         default=d.dwell_s,
-        help="hold each motor this long after its steps, s, so that the fit measures the"
+        help="hold each motor this long before its steps, s, so that the fit measures the"
         " force sensors' creep and takes it out (about their creep time constant, a minute"
         " for FSR-402s; default 0: no dwell, no creep correction)",
     )

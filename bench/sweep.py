@@ -6,11 +6,11 @@ Pure part: :class:`SweepSettings` and :func:`plan` (which steps, in which order)
 CSV (``<csv>.json``) listing the steps done, which ``resume=True`` continues from.
 
 With ``dwell_s``, the sweep opens by leaving the plates to settle on the sensors that long
-(disarmed, not logged). Per motor: an opening tare (disarmed, the plate's weight alone),
-then each step: ramp at the slew limit, a settle window, an averaging window; after the
-top, the steps back down; with ``dwell_s`` a dwell (the motor held at ``dwell_pwm_us`` that
-long, logged as phase ``dwell``: the FSRs' creep measured at constant force,
-:mod:`bench.creep`); a ramp to the minimum and a closing tare. The fit references rising steps to the opening tare and falling
+(disarmed, not logged). Per motor: an opening tare (disarmed, the plate's weight alone);
+with ``dwell_s`` a dwell (the motor held at ``dwell_pwm_us`` that long, logged as phase
+``dwell``: the FSRs' creep measured at constant force, :mod:`bench.creep`); then each
+step: ramp at the slew limit, a settle window, an averaging window; after the top, the
+steps back down, a ramp to the minimum and a closing tare. The fit references rising steps to the opening tare and falling
 ones to the closing tare, which cancels the sensors' hysteresis in the tare.
 """
 
@@ -45,7 +45,7 @@ class SweepSettings:
     tare_s: float = 1.0
     motors: tuple[int, ...] = (1, 2, 3, 4)
     dwell_s: float = 0.0
-    """How long each motor is held at :attr:`dwell_pwm_us` after its steps (0: no dwell,
+    """How long each motor is held at :attr:`dwell_pwm_us` before its steps (0: no dwell,
     no creep correction); about the sensors' creep time constant (a minute for an
     FSR-402) lets the fit measure the creep and take it out."""
     dwell_pwm_us: int | None = None
@@ -474,17 +474,18 @@ def _sweep_motor(
     rows.tare_n = float(np.mean([rows.force_n(ts.sample) for ts in window])) if window else 0.0
     client.thrust_of = rows.thrust_n
     client.arm()
-    # Only in a motor's first run: a resumed run has lost the creep history it needs.
-    dwell = settings.dwell_s > 0 and bool(pending) and pending[0].index == 0
+    if settings.dwell_s > 0 and pending and pending[0].index == 0:
+        # Only in a motor's first run: a resumed run has lost the creep history it needs.
+        # Before the steps: the creep's low pass starts from the tare, so the dwell sees
+        # the whole rise (after them, half up already, it measured kappa to +-50 %, and
+        # its creep went into the closing tare the falling steps are referenced to).
+        client.ramp_to(motor, settings.dwell_at_us(), rows.phase("settle", None))
+        client.collect(settings.dwell_s, rows.phase("dwell", None))
     for step in pending:
         client.ramp_to(motor, step.pwm_us, rows.phase("settle", step))
         client.collect(settings.settle_s, rows.phase("settle", step))
         client.collect(settings.average_s, rows.phase("avg", step))
         yield step
-    if dwell:
-        # After the steps: its creep then reaches no step, only the closing tare.
-        client.ramp_to(motor, settings.dwell_at_us(), rows.phase("settle", None))
-        client.collect(settings.dwell_s, rows.phase("dwell", None))
     client.ramp_to(motor, client.limits.pwm_min_us, rows.phase("settle", None))
     client.collect(settings.settle_s, rows.phase("settle", None))
     client.collect(settings.tare_s, rows.phase("tare_close", None))

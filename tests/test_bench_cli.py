@@ -259,21 +259,17 @@ def test_bad_input_is_a_clear_error():
 
 @pytest.mark.slow
 def test_a_lockstep_calibration_with_a_dwell_takes_the_creep_out(tmp_path):
-    # At 60x the FSR-402's 60 s creep time constant is 1 s of board time; the sensor
-    # calibration's windows short against it, as a real one's 1 s windows are.
+    # At 60x the FSR-402's 60 s creep time constant is 1 s of board time.
     out = tmp_path / "out"
     info, _ = _emulate_and_calibrate(
         out, ["--time-scale", "60", "--lockstep"],
-        ["--window-clock", "step", "--motors", "1", "--dwell", "2", "--pwm-step", "200",
+        ["--window-clock", "step", "--motors", "1", "--dwell", "1.5", "--pwm-step", "200",
          "--no-plots", "--settle", "0.03", "--average", "0.03", "--tare", "0.03",
-         "--cal-settle", "0.01", "--cal-average", "0.02"],
+         "--cal-settle", "0.03", "--cal-average", "0.03"],
     )  # fmt: skip
     assert info["lockstep"] is True
     motor = json.loads((out / "fit.json").read_text())["motors"]["1"]
-    # The plumbing: the fit found the calibration through the manifest and took the creep
-    # out (how well a dwell measures it: tests/test_bench_sweep.py; this short one after
-    # the steps, with the creep's low pass already half up, does it only roughly).
-    assert 0 < motor["creep"]["kappa"] < 5 * 0.02 and motor["creep"]["tau_s"] > 0
+    assert motor["creep"]["kappa"] == pytest.approx(0.02, rel=0.15)
     assert not any("not taken out" in w for w in motor["warnings"])
     cal = json.loads((out / "sensor_cal.json").read_text())
     assert len(cal["points"]) == 15 and cal["points"][1]["placed_s"] > 0

@@ -194,21 +194,21 @@ def test_a_malformed_manifest_is_a_clear_error_naming_the_entry(swept, mutate, e
 
 def test_a_dwell_measures_the_sensors_creep_apart_from_the_curve(vehicle, tmp_path):
     # At 60x the FSR-402's 60 s creep time constant is 1 s of board time: a 3 s dwell
-    # near full thrust after the steps, the calibration's windows short (as at 10x).
+    # near full thrust.
     path = tmp_path / "sweep.csv"
-    settings = replace(FAST, motors=(1,), dwell_s=3.0, pwm_step_us=200, dwell_pwm_us=1900)
+    settings = replace(FAST, motors=(1,), dwell_s=3.0, pwm_step_us=200, dwell_pwm_us=1800)
     rig = VirtualRig(vehicle, RigOptions(time_scale=60, lockstep=True))
     with rig, BenchClient.open(rig.port, Limits(slew_us_s=8000), log=lambda t: None,
                                window_clock="step") as client:  # fmt: skip
         client.stream(2)
-        cal = run_sensor_cal(client, settle_s=0.01, average_s=0.02)
+        cal = run_sensor_cal(client, settle_s=0.05, average_s=0.05)
         run_sweep(client, cal, settings, path)
     rows = read_log(path)
     dwell = [r for r in rows if r["phase"] == "dwell"]
-    assert {r["pwm_us"] for r in dwell} == {str(settings.dwell_at_us())} == {"1900"}
+    assert {r["pwm_us"] for r in dwell} == {str(settings.dwell_at_us())} == {"1800"}
     creep = measure_creep(rows)[1]
-    # Measured: kappa -5 %, tau +5 % (a dwell before the steps and without the plates'
-    # settling first: +27 % and -14 %, their own creep rose through the dwell).
+    # Measured: kappa -1 %, tau +16 % (without the plates' settling first, +27 % and -14 %:
+    # their own creep rose through the dwell).
     assert creep.kappa == pytest.approx(fsr.CREEP, rel=0.1)
     assert creep.tau_s == pytest.approx(fsr.CREEP_TAU_S / 60, rel=0.25)
     assert 0 < creep.step_share < 2 * fsr.CREEP
@@ -222,9 +222,7 @@ def test_a_dwell_measures_the_sensors_creep_apart_from_the_curve(vehicle, tmp_pa
     (kept,) = fit_rows(rows, vehicle)[0].values()
     removed_error = np.mean(removed.thrust_n(pwm) / truth - 1)
     kept_error = np.mean(kept.thrust_n(pwm) / truth - 1)
-    # Measured: -0.43 % against -1.20 % (the calibration, at 60x, held more creep than the
-    # steps carry).
-    assert abs(removed_error) < 0.5 * abs(kept_error), (removed_error, kept_error)
+    assert abs(removed_error) < 0.3 * kept_error, (removed_error, kept_error)  # -0.05, +0.54 %
     assert not any("not taken out" in w for w in removed.warnings)
     assert "not taken out" in kept.warnings[-1]
 
