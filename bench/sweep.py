@@ -10,8 +10,9 @@ With ``dwell_s``, the sweep opens by leaving the plates to settle on the sensors
 with ``dwell_s`` a dwell (the motor held at ``dwell_pwm_us`` that long, logged as phase
 ``dwell``: the FSRs' creep measured at constant force, :mod:`bench.creep`); then each
 step: ramp at the slew limit, a settle window, an averaging window; after the top, the
-steps back down, a ramp to the minimum and a closing tare. The fit references rising steps to the opening tare and falling
-ones to the closing tare, which cancels the sensors' hysteresis in the tare.
+steps back down, a ramp to the minimum and a closing tare. The fit references rising steps
+to the opening tare and falling ones to the closing tare, which cancels the sensors'
+hysteresis in the tare.
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ from bench.errors import SweepFileError
 from bench.sensor_cal import SensorCalibration
 
 SWEEP_SCHEMA = "bench-sweep/1"
-PHASES = ("tare_open", "dwell", "settle", "avg", "tare_close")
 
 
 @dataclass(frozen=True)

@@ -126,8 +126,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    from companion.fly_cli import add_signing_argument
+    from companion.fly_cli import add_motor_output_arguments, add_signing_argument
 
+    add_motor_output_arguments(parser)
     add_signing_argument(parser)
 
 
@@ -152,7 +153,7 @@ def sitl_command(args: argparse.Namespace, port: int) -> list[str]:
     ]
     if args.truth:
         cmd += ["--truth", args.truth]
-    if getattr(args, "signing_key", None):
+    if args.signing_key:
         cmd += ["--signing-key", args.signing_key]
     if not args.sensor_noise:
         cmd.append("--no-sensor-noise")
@@ -327,7 +328,7 @@ def write_plots(table_path: Path, out_dir: Path, truth: Any) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion demo``."""
     from companion.flightlog import FlightLog
-    from companion.fly_cli import finite_or_none, fly, link_signing, summary_lines
+    from companion.fly_cli import finite_or_none, flight_options, fly, link_signing, summary_lines
     from companion.link import Link
     from companion.vehicle import default_truth_path, load_vehicle
 
@@ -353,7 +354,7 @@ def run(args: argparse.Namespace) -> int:
     port = link.local_port
     assert port is not None
     sitl = SitlProcess(sitl_command(args, port))
-    fly_args = argparse.Namespace(
+    fly_args = flight_options(
         connect=f"udpin:127.0.0.1:{port}",
         baud=57600,
         controller=args.controller,
@@ -366,6 +367,8 @@ def run(args: argparse.Namespace) -> int:
         period=args.period,
         altitude=args.altitude,
         control_rate=args.control_rate,
+        motor_outputs=args.motor_outputs,
+        motor_output_rate=args.motor_output_rate,
         lockstep=True,
         wait=30.0,
         stale_timeout=2.0,

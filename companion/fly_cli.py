@@ -98,21 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="nominal vehicle file, the controller's belief (default: the shipped paper_nominal)",
     )
-    parser.add_argument(
-        "--motor-outputs",
-        choices=("auto", "off"),
-        default="auto",
-        help="attitude path: auto asks for the stack's motor outputs (PX4 "
-        "ACTUATOR_OUTPUT_STATUS, ArduPilot SERVO_OUTPUT_RAW) and, when they come at >= 20 Hz, "
-        "identifies mass and inertia from them; off identifies the mass only",
-    )
-    parser.add_argument(
-        "--motor-output-rate",
-        type=float,
-        default=250.0,
-        metavar="HZ",
-        help="rate asked for the motor outputs, Hz",
-    )
+    add_motor_output_arguments(parser)
     parser.add_argument(
         "--write-rate-params",
         metavar="FILE",
@@ -167,6 +153,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def add_motor_output_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--motor-outputs`` and ``--motor-output-rate``: what the attitude path identifies
+    from (``companion fly`` and ``companion demo``)."""
+    from companion.runtime.config import MOTOR_OUTPUTS_AUTO, MOTOR_OUTPUTS_CHOICES
+
+    parser.add_argument(
+        "--motor-outputs",
+        choices=MOTOR_OUTPUTS_CHOICES,
+        default=MOTOR_OUTPUTS_AUTO,
+        help="attitude path: what to identify mass and inertia from. auto asks for the "
+        "stack's motor outputs (PX4 ACTUATOR_OUTPUT_STATUS and ESC_STATUS, ArduPilot "
+        "SERVO_OUTPUT_RAW) and takes PWM from 45 Hz, else the rotor speeds, else slower PWM; "
+        "pwm only the PWM reports; rpm only the rotor speeds (ESC_STATUS); each needs >= 20 Hz, "
+        "else (and with off) the mass only is identified",
+    )
+    parser.add_argument(
+        "--motor-output-rate",
+        type=arguments.control_rate,
+        default=250.0,
+        metavar="HZ",
+        help="rate asked for the motor outputs (MAV_CMD_SET_MESSAGE_INTERVAL), Hz",
+    )
+
+
 def add_signing_argument(parser: argparse.ArgumentParser) -> None:
     """``--signing-key FILE``: MAVLink 2 signing with the vehicle."""
     parser.add_argument(
@@ -176,6 +186,20 @@ def add_signing_argument(parser: argparse.ArgumentParser) -> None:
         "32-byte key in FILE (64 hexadecimal digits, readable by its owner only); unsigned "
         "and wrongly signed frames are dropped and counted",
     )
+
+
+def flight_options(**given: Any) -> argparse.Namespace:
+    """The options of ``companion fly`` at their defaults, with ``given`` in place (for a
+    caller that flies without a command line: ``companion demo``); an unknown name is a
+    TypeError, as a misspelt keyword argument."""
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    options = parser.parse_args([])
+    unknown = sorted(set(given) - set(vars(options)))
+    if unknown:
+        raise TypeError(f"not options of companion fly: {', '.join(unknown)}")
+    vars(options).update(given)
+    return options
 
 
 def link_signing(path: str | None) -> Any:
@@ -302,7 +326,7 @@ def fly(
     it. ``link`` is an already open :class:`~companion.link.Link` (``--connect`` is then
     ignored, and the link is not logged unless it was opened with the log)."""
     from companion.flightlog import FlightLog
-    from companion.link import AUTOPILOT_AUTO, Link
+    from companion.link import Link
     from companion.runtime import FlightConfig, FlightRuntime
     from companion.vehicle import default_nominal_path, load_vehicle
 
@@ -321,10 +345,9 @@ def fly(
             adaptive=args.adaptive,
             lockstep=args.lockstep,
             stale_timeout_wall_s=args.stale_timeout,
-            # Callers that build their own namespace (companion demo) leave the choice to auto.
-            autopilot=getattr(args, "autopilot", AUTOPILOT_AUTO),
-            motor_outputs=getattr(args, "motor_outputs", "auto"),
-            motor_output_rate_hz=getattr(args, "motor_output_rate", 250.0),
+            autopilot=args.autopilot,
+            motor_outputs=args.motor_outputs,
+            motor_output_rate_hz=args.motor_output_rate,
         )
     except CompanionError as exc:
         raise InputError(str(exc)) from exc
@@ -340,7 +363,7 @@ def fly(
                 args.connect,
                 baud=args.baud,
                 log=log,
-                signing=link_signing(getattr(args, "signing_key", None)),
+                signing=link_signing(args.signing_key),
             )
         except CompanionError as exc:
             if log is not None:
@@ -354,8 +377,11 @@ def fly(
             applied_factory=_applied_factory(args.controller),
         )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)
-        if getattr(args, "apply_rate_params", False):
-            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal)
+        if args.apply_rate_params:
+            why_not = inertia_not_identified(
+                args.output, args.adaptive, report.extra.get("motor_outputs")
+            )
+            report.extra["rate_params_applied"] = apply_rate_params(link, report, nominal, why_not)
     finally:
         link.close()
         if log is not None:
@@ -380,7 +406,7 @@ class InputError(CompanionError):
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``companion fly``."""
-    path = getattr(args, "write_rate_params", None)
+    path = args.write_rate_params
     if path and not Path(path).resolve().parent.is_dir():
         # said before anything is armed, not after the flight the file was for
         print(
@@ -406,13 +432,36 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
+def inertia_not_identified(
+    output: str, adaptive: bool, motor_outputs: dict[str, Any] | None
+) -> str | None:
+    """Why a flight identified no inertia (None when it did): without adaptation nothing is,
+    and on the attitude path only the motor outputs the stack reports tell the torques (the
+    estimate is then the belief flown, whatever its error)."""
+    if not adaptive:
+        return "not adaptive: no inertia identified"
+    if output == "attitude" and not (motor_outputs or {}).get("used"):
+        return (
+            "the inertia was not identified (attitude path without usable motor outputs: "
+            "the mass only)"
+        )
+    return None
+
+
 def proposed_rate_gains(
-    stack: str, identified: Any, healthy: bool | None, nominal_inertia: Any
+    stack: str,
+    identified: Any,
+    healthy: bool | None,
+    nominal_inertia: Any,
+    not_identified: str | None = None,
 ) -> dict[str, float]:
     """The stack's rate gains scaled to the identified moments (companion.rate_params);
-    RateParamsError when there is no healthy estimate to scale them to."""
+    RateParamsError when there is no healthy estimate to scale them to, or the flight
+    identified none (``not_identified`` says why, :func:`inertia_not_identified`)."""
     from companion.rate_params import RateParamsError, scaled_rate_gains
 
+    if not_identified is not None:
+        raise RateParamsError(not_identified)
     if identified is None or not healthy:
         raise RateParamsError("no healthy inertia estimate")
     ident = [float(identified[i][i]) for i in range(3)]
@@ -420,9 +469,12 @@ def proposed_rate_gains(
     return scaled_rate_gains(stack, ident, tuned)
 
 
-def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
+def apply_rate_params(
+    link: Any, report: Any, nominal: Any, not_identified: str | None = None
+) -> dict[str, Any]:
     """Set the proposed rate gains on the vehicle, each read back, once it has landed and
-    disarmed; what was set (or why not) for the result."""
+    disarmed; what was set (or why not: ``not_identified``, a flight that identified no
+    inertia, sets nothing) for the result."""
 
     done: dict[str, Any] = {"applied": {}, "error": None}
     vehicle = link.vehicle
@@ -440,6 +492,7 @@ def apply_rate_params(link: Any, report: Any, nominal: Any) -> dict[str, Any]:
                 None if est is None else est.inertia_kg_m2,
                 None if est is None else est.healthy,
                 nominal.inertia_kg_m2,
+                not_identified,
             )
             for name, value in gains.items():
                 done["applied"][name] = link.set_param(name, value)
@@ -465,6 +518,9 @@ def write_rate_params(path: str, result: dict[str, Any]) -> dict[str, Any]:
             None if ident is None else ident["inertia_kg_m2"],
             result.get("identifier_healthy"),
             result["nominal"]["inertia_kg_m2"],
+            inertia_not_identified(
+                result["output"], result["adaptive"], result.get("motor_outputs")
+            ),
         )
         write_parameter_file(path, stack, gains)
         done["written"] = True
