@@ -68,6 +68,7 @@ curve, which its 5 m yaw ratio makes fail (docs/bench.md)."""
 SEEDS = tuple(range(10))
 CLI_TIMEOUT_S = 600.0
 LINK_TIMEOUT_S = 2.0
+STEP_REPLY_TIMEOUT_S = 30.0
 SMOKE_CURVE_PCT = 3.0
 SMOKE_MASS_PCT = 5.0
 """The smoke run's bounds: a quick bench (100 us steps) and 3 s of flight; loose, but a
@@ -98,7 +99,9 @@ class BenchSettings:
                 "--slew", slew, "--stream-period-ms", "2", "--yes", "--no-plots",
                 # wall-clock link checks, loose: the rig shares the machine with the flights
                 "--sample-timeout", f"{LINK_TIMEOUT_S:g}", "--stuck-window", f"{LINK_TIMEOUT_S:g}",
-                "--reply-timeout", f"{LINK_TIMEOUT_S:g}"]  # fmt: skip
+                # lock-step: no answer's timing changes a sample, so the bound is only for a
+                # rig that died (a loaded machine held a PWM's ACK over 2 s)
+                "--reply-timeout", f"{STEP_REPLY_TIMEOUT_S:g}"]  # fmt: skip
 
 
 QUICK = BenchSettings(
