@@ -32,7 +32,6 @@ from scipy import stats
 
 from bench.creep import CreepFit, creep_n, fit_creep
 from bench.errors import CalibrationError
-from bench.sensor_cal import SensorCalibration, creep_corrected
 
 PWM_CENTRE_US = 1500.0
 PWM_HALF_SPAN_US = 500.0
@@ -474,8 +473,10 @@ def fit_motor(
     )
 
 
-def _dwelt_runs(rows: list[Mapping[str, str]]) -> list[tuple[int, list[int], np.ndarray]]:
-    """(motor, row indices, phases) of every run of a motor that has a dwell and a tare."""
+def dwelt_runs(rows: list[Mapping[str, str]]) -> list[tuple[int, list[int], np.ndarray]]:
+    """(motor, row indices, phases) of every run of a motor that has a dwell and a tare
+    (the runs :func:`measure_creep` measures and :func:`bench.outputs.remove_creep`
+    corrects)."""
     runs: dict[tuple[int, int], list[int]] = defaultdict(list)
     for i, r in enumerate(rows):
         runs[(int(r["motor"]), int(r["run"]))].append(i)
@@ -487,7 +488,7 @@ def _dwelt_runs(rows: list[Mapping[str, str]]) -> list[tuple[int, list[int], np.
     return out
 
 
-def _run_forces(
+def run_forces(
     rows: list[Mapping[str, str]], index: list[int], phases: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Board times (s) of a run's rows and their force over its opening tare (N)."""
@@ -501,10 +502,10 @@ def measure_creep(rows: Iterable[Mapping[str, str]]) -> dict[int, CreepFit]:
     (:mod:`bench.creep`; the low pass starts at the run's opening tare), with the share of
     its step means that was creep."""
     rows = list(rows)
-    dwelt = _dwelt_runs(rows)
+    dwelt = dwelt_runs(rows)
     if not dwelt:
         return {}
-    forces = [_run_forces(rows, index, phases) for _, index, phases in dwelt]
+    forces = [run_forces(rows, index, phases) for _, index, phases in dwelt]
     dwells = [phases == "dwell" for _, _, phases in dwelt]
     fits = fit_creep([(t, f, d) for (t, f), d in zip(forces, dwells, strict=True)])
     out = {}
@@ -513,39 +514,6 @@ def measure_creep(rows: Iterable[Mapping[str, str]]) -> dict[int, CreepFit]:
         carried = creep_n(t_s, force, fit)[avg].sum() / max(force[avg].sum(), MIN_THRUST_N)
         out[motor] = replace(fit, step_share=float(carried))
     return out
-
-
-def remove_creep(
-    rows: Iterable[Mapping[str, str]], cal: SensorCalibration, sensors_per_motor: int
-) -> tuple[list[Mapping[str, str]], dict[int, CreepFit]]:
-    """The rows with the sensors' creep taken out of ``force_n``, and the creep measured
-    per motor (:func:`measure_creep`). The calibration ``cal`` the sweep used was made
-    under creep too and holds part of it: it is refitted on the forces its sensors felt
-    (:func:`bench.sensor_cal.creep_corrected`), every row's force recomputed from its
-    counts, and then the creep of the run's own history subtracted. Without a dwell, or
-    without the calibration's measured points, the rows are returned as they are."""
-    rows = list(rows)
-    creep = measure_creep(rows)
-    if not creep or not cal.points:
-        return rows, creep
-    none = CreepFit(kappa=0.0, tau_s=1.0, residual_rms_n=0.0)
-    per_sensor = [creep.get(i // sensors_per_motor + 1, none) for i in range(len(cal.fits))]
-    felt_cal = creep_corrected(cal, per_sensor)
-    adc_columns = [k for k in rows[0] if k.startswith("adc_")]
-    by_motor: dict[int, list[int]] = defaultdict(list)
-    for i, r in enumerate(rows):
-        by_motor[int(r["motor"])].append(i)
-    for motor, index in by_motor.items():
-        adc = np.array([[float(rows[i][k]) for k in adc_columns] for i in index])
-        first = (motor - 1) * sensors_per_motor
-        forces = felt_cal.station_forces_n(adc, range(first, first + sensors_per_motor))
-        for i, f in zip(index, forces, strict=True):
-            rows[i] = {**rows[i], "force_n": f"{f:.9g}"}
-    for motor, index, phases in _dwelt_runs(rows):
-        t_s, force = _run_forces(rows, index, phases)
-        for i, c in zip(index, creep_n(t_s, force, creep[motor]), strict=True):
-            rows[i] = {**rows[i], "force_n": f"{float(rows[i]['force_n']) - c:.9g}"}
-    return rows, creep
 
 
 def step_means(rows: Iterable[Mapping[str, str]]) -> dict[int, list[StepMean]]:

@@ -7,27 +7,63 @@ directory and returns the paths it wrote.
 from __future__ import annotations
 
 import json
+from collections import defaultdict
+from collections.abc import Iterable, Mapping
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from bench.creep import CreepFit
+from bench.creep import CreepFit, creep_n
 from bench.errors import CalibrationError
 from bench.fit import (
     MotorFit,
     StepMean,
+    dwelt_runs,
     fit_motor,
     measure_creep,
     measured_k1,
-    remove_creep,
+    run_forces,
     step_means,
 )
 from bench.rig_model import PWM_GRID_US
-from bench.sensor_cal import SensorCalibration
+from bench.sensor_cal import SensorCalibration, creep_corrected
 from companion.vehicle import MotorCurve, Vehicle, load_vehicle, save_vehicle
 
 FIT_SCHEMA = "bench-fit/1"
+
+
+def remove_creep(
+    rows: Iterable[Mapping[str, str]], cal: SensorCalibration, sensors_per_motor: int
+) -> tuple[list[Mapping[str, str]], dict[int, CreepFit]]:
+    """The rows with the sensors' creep taken out of ``force_n``, and the creep measured
+    per motor (:func:`measure_creep`). The calibration ``cal`` the sweep used was made
+    under creep too and holds part of it: it is refitted on the forces its sensors felt
+    (:func:`bench.sensor_cal.creep_corrected`), every row's force recomputed from its
+    counts, and then the creep of the run's own history subtracted. Without a dwell, or
+    without the calibration's measured points, the rows are returned as they are."""
+    rows = list(rows)
+    creep = measure_creep(rows)
+    if not creep or not cal.points:
+        return rows, creep
+    none = CreepFit(kappa=0.0, tau_s=1.0, residual_rms_n=0.0)
+    per_sensor = [creep.get(i // sensors_per_motor + 1, none) for i in range(len(cal.fits))]
+    felt_cal = creep_corrected(cal, per_sensor)
+    adc_columns = [k for k in rows[0] if k.startswith("adc_")]
+    by_motor: dict[int, list[int]] = defaultdict(list)
+    for i, r in enumerate(rows):
+        by_motor[int(r["motor"])].append(i)
+    for motor, index in by_motor.items():
+        adc = np.array([[float(rows[i][k]) for k in adc_columns] for i in index])
+        first = (motor - 1) * sensors_per_motor
+        forces = felt_cal.station_forces_n(adc, range(first, first + sensors_per_motor))
+        for i, f in zip(index, forces, strict=True):
+            rows[i] = {**rows[i], "force_n": f"{f:.9g}"}
+    for motor, index, phases in dwelt_runs(rows):
+        t_s, force = run_forces(rows, index, phases)
+        for i, c in zip(index, creep_n(t_s, force, creep[motor]), strict=True):
+            rows[i] = {**rows[i], "force_n": f"{float(rows[i]['force_n']) - c:.9g}"}
+    return rows, creep
 
 
 def fit_rows(
@@ -39,7 +75,7 @@ def fit_rows(
     """Fit every motor present in sweep-log rows; also return the step means. Where the
     sweep dwelt, the sensors' creep is measured; with the sweep's sensor calibration
     ``cal`` (and the rig's ``sensors_per_motor``) it is also taken out
-    (:func:`bench.fit.remove_creep`)."""
+    (:func:`remove_creep`)."""
     removed = cal is not None and bool(cal.points) and sensors_per_motor > 0
     if removed:
         rows, creep = remove_creep(rows, cal, sensors_per_motor)

@@ -218,7 +218,7 @@ def felt_loads_n(points: Sequence[CalPoint], creep: Sequence[CreepFit]) -> np.nd
 def creep_corrected(cal: SensorCalibration, creep: Sequence[CreepFit]) -> SensorCalibration:
     """``cal`` refitted on the forces its sensors felt (their creep, ``creep`` per sensor,
     taken into the loads): the laws then read the felt force, of which a sweep's own creep
-    is taken out (:func:`bench.fit.remove_creep`). :class:`CalibrationError` without the
+    is taken out (:func:`bench.outputs.remove_creep`). :class:`CalibrationError` without the
     measured points (a calibration file from before they were kept)."""
     if not cal.points:
         raise CalibrationError("the sensor calibration has no measured points to correct")
