@@ -1,9 +1,13 @@
-"""Where the flight is: the phases of the flight state machine and the transitions between
-them (:data:`TRANSITIONS`, checked by :func:`transition` on every change of phase)."""
+"""Where the flight is: the phases of the flight state machine, the transitions between them
+(:data:`TRANSITIONS`, checked by :func:`transition` on every change of phase) and the steps
+a phase's handler returns to say what happens next (:data:`Step`), which the runtime applies
+on its one transition path."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 from companion.errors import CompanionError
 
@@ -59,3 +63,68 @@ def transition(current: Phase, to: Phase) -> Phase:
     if to is Phase.DONE or to in TRANSITIONS[current]:
         return to
     raise PhaseTransitionError(f"no transition from {current.value} to {to.value}")
+
+
+# ----- what a phase's handler says happens next ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Go:
+    """Move to ``phase`` (and run its entry)."""
+
+    phase: Phase
+
+
+@dataclass(frozen=True)
+class Land:
+    """Descend and land on ``controller`` (None: the landing law)."""
+
+    controller: Any = None
+
+
+@dataclass(frozen=True)
+class Failsafe:
+    """A failsafe's ``kind`` and ``detail`` (the report's, the log's and the STATUSTEXT's);
+    the subclass says what the flight does about it."""
+
+    kind: str
+    detail: str
+
+
+class Abort(Failsafe):
+    """A command the flight needs was refused: abort (land first when airborne)."""
+
+
+class VehicleLand(Failsafe):
+    """The companion cannot finish the flight itself: ask the vehicle to land, then stop."""
+
+
+@dataclass(frozen=True)
+class Stop(Failsafe):
+    """Stop the flight where it is: the failsafe event (``kind``, ``detail``, ``action``),
+    then the end with exit ``code`` and ``outcome`` (a refusal before arming, a lost link
+    on the ground, a vehicle that took charge)."""
+
+    code: int
+    outcome: str
+    action: str = "abort"
+
+
+class Distrust(Failsafe):
+    """The vehicle does not obey or its telemetry is implausible: never fly on it."""
+
+
+@dataclass(frozen=True)
+class VehicleDisarmed:
+    """The vehicle disarmed itself on the ground in the landing: the flight is over."""
+
+    detail: str
+
+
+@dataclass(frozen=True)
+class Disarmed:
+    """The vehicle acknowledged the disarm after touch-down: the flight is over."""
+
+
+Step = Go | Land | Abort | VehicleLand | Stop | Distrust | Disarmed | VehicleDisarmed | None
+"""What a phase's handler says happens next (None: stay)."""
