@@ -5,10 +5,14 @@ Pure part: :class:`SweepSettings` and :func:`plan` (which steps, in which order)
 (flushed per row, so a lost port keeps every row already measured) and a manifest beside the
 CSV (``<csv>.json``) listing the steps done, which ``resume=True`` continues from.
 
-Per motor: an opening tare (disarmed, the plate's weight alone), then each step: ramp at the
-slew limit, a settle window, an averaging window; after the top, the steps back down, a ramp
-to the minimum and a closing tare. The fit references rising steps to the opening tare and
-falling ones to the closing tare, which cancels the sensors' hysteresis in the tare.
+With ``dwell_s``, the sweep opens by leaving the plates to settle on the sensors that long
+(disarmed, not logged). Per motor: an opening tare (disarmed, the plate's weight alone);
+with ``dwell_s`` a dwell (the motor held at ``dwell_pwm_us`` that long, logged as phase
+``dwell``: the FSRs' creep measured at constant force, :mod:`bench.creep`); then each
+step: ramp at the slew limit, a settle window, an averaging window; after the top, the
+steps back down, a ramp to the minimum and a closing tare. The fit references rising steps
+to the opening tare and falling ones to the closing tare, which cancels the sensors'
+hysteresis in the tare.
 """
 
 from __future__ import annotations
@@ -40,6 +44,20 @@ class SweepSettings:
     average_s: float = 1.0
     tare_s: float = 1.0
     motors: tuple[int, ...] = (1, 2, 3, 4)
+    dwell_s: float = 0.0
+    """How long each motor is held at :attr:`dwell_pwm_us` before its steps (0: no dwell,
+    no creep correction); about the sensors' creep time constant (a minute for an
+    FSR-402) lets the fit measure the creep and take it out."""
+    dwell_pwm_us: int | None = None
+    """Where the dwell holds the motor (default: the step nearest the middle of the range)."""
+
+    def dwell_at_us(self) -> int:
+        """The PWM of the dwell (us)."""
+        if self.dwell_pwm_us is not None:
+            return self.dwell_pwm_us
+        middle = (self.pwm_start_us + self.pwm_stop_us) / 2
+        steps = round((middle - self.pwm_start_us) / self.pwm_step_us)
+        return min(self.pwm_start_us + steps * self.pwm_step_us, self.pwm_stop_us)
 
     def validate(self) -> None:
         """Raise :class:`SweepFileError` for an impossible sweep."""
@@ -52,6 +70,13 @@ class SweepSettings:
             raise SweepFileError("settle, average and tare windows must be > 0 s")
         if not self.motors or len(set(self.motors)) != len(self.motors):
             raise SweepFileError(f"motors must be distinct, got {self.motors}")
+        if self.dwell_s < 0:
+            raise SweepFileError(f"the dwell must be >= 0 s, got {self.dwell_s}")
+        if not self.pwm_start_us <= self.dwell_at_us() <= self.pwm_stop_us:
+            raise SweepFileError(
+                f"dwell PWM {self.dwell_at_us()} us outside the sweep's range"
+                f" {self.pwm_start_us}..{self.pwm_stop_us}"
+            )
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
@@ -378,6 +403,12 @@ def run_sweep(
     log = SweepLog(csv_path, info.sensor_count, append=resume)
     total = len(steps)
     done_count = sum(len(v) for v in manifest["done"].values())
+    if settings.dwell_s > 0 and not resume:
+        # The plates were just put back on the sensors (the sensor calibration lifts
+        # them): their own creep would rise through the first motor's dwell and read as
+        # thrust creep. Disarmed, they settle for a dwell's length first.
+        client.discard_samples()
+        client.collect(settings.dwell_s)
     try:
         for motor in settings.motors:
             key = str(motor)
@@ -443,6 +474,13 @@ def _sweep_motor(
     rows.tare_n = float(np.mean([rows.force_n(ts.sample) for ts in window])) if window else 0.0
     client.thrust_of = rows.thrust_n
     client.arm()
+    if settings.dwell_s > 0 and pending and pending[0].index == 0:
+        # Only in a motor's first run: a resumed run has lost the creep history it needs.
+        # Before the steps: the creep's low pass starts from the tare, so the dwell sees
+        # the whole rise (after them, half up already, it measured kappa to +-50 %, and
+        # its creep went into the closing tare the falling steps are referenced to).
+        client.ramp_to(motor, settings.dwell_at_us(), rows.phase("settle", None))
+        client.collect(settings.dwell_s, rows.phase("dwell", None))
     for step in pending:
         client.ramp_to(motor, step.pwm_us, rows.phase("settle", step))
         client.collect(settings.settle_s, rows.phase("settle", step))

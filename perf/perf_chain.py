@@ -22,7 +22,10 @@ can separate from mass and inertia), the k1 and k2 errors; per seed the identifi
 errors after the flight (mass, principal, tensor norm, products) and the tracking RMS.
 Targets (issue 9): principal <= 1 % and tensor norm <= 3 % for every vehicle and seed.
 The rig runs ten times faster than real time with windows a tenth as long (the same
-physics as the default 1 s settle and averaging).
+physics as the default 1 s settle and averaging), in lock-step (``bench emulate
+--lockstep``, ``bench calibrate --window-clock step``): its clock runs only as the host
+steps it, so a rig seed gives the same calibrated file however busy the machine is;
+``--rig-clock realtime`` runs it on the wall clock instead, as before.
 """
 
 from __future__ import annotations
@@ -35,13 +38,14 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from bench.cli import main as bench_main
 from bench.rig import RigOptions, VirtualRig
+from companion import arguments
 from companion.evaluation import identification_errors_pct
 from companion.vehicle import FAMILY, family_paths, load_vehicle
 from sitl.harness import FlightConfig, run_flight
@@ -56,9 +60,15 @@ TURBULENCE = "light"
 FLIGHT_S = 9.1
 """The hold, the ramp and one figure-eight."""
 RIG_SEED = 1
+RIG_CLOCKS = ("step", "realtime")
+DWELL_S = 0.0
+"""Each motor's creep dwell (board s; 6 is the FSR-402's 60 s creep time constant at x10).
+None by default: it halves the propeller vehicles' errors but bends the paper quad's low
+curve, which its 5 m yaw ratio makes fail (docs/bench.md)."""
 SEEDS = tuple(range(10))
 CLI_TIMEOUT_S = 600.0
 LINK_TIMEOUT_S = 2.0
+STEP_REPLY_TIMEOUT_S = 30.0
 SMOKE_CURVE_PCT = 3.0
 SMOKE_MASS_PCT = 5.0
 """The smoke run's bounds: a quick bench (100 us steps) and 3 s of flight; loose, but a
@@ -75,20 +85,27 @@ class BenchSettings:
     tare_s: float = 0.1
     cal_window_s: float = 0.1
     pwm_step_us: int = 50
+    rig_clock: str = "step"
+    dwell_s: float = DWELL_S
 
     def options(self) -> list[str]:
         """The ``bench calibrate`` options for these settings."""
         slew = f"{1000.0 * TIME_SCALE:g}"
-        return ["--settle", f"{self.settle_s:g}", "--average", f"{self.average_s:g}",
-                "--tare", f"{self.tare_s:g}", "--cal-settle", f"{self.cal_window_s:g}",
+        clock = "step" if self.rig_clock == "step" else "board"
+        return ["--window-clock", clock, "--settle", f"{self.settle_s:g}",
+                "--average", f"{self.average_s:g}", "--tare", f"{self.tare_s:g}", "--cal-settle", f"{self.cal_window_s:g}",
                 "--cal-average", f"{self.cal_window_s:g}", "--pwm-step", str(self.pwm_step_us),
+                "--dwell", f"{self.dwell_s:g}",
                 "--slew", slew, "--stream-period-ms", "2", "--yes", "--no-plots",
                 # wall-clock link checks, loose: the rig shares the machine with the flights
-                "--sample-timeout", f"{LINK_TIMEOUT_S:g}", "--stuck-window", f"{LINK_TIMEOUT_S:g}"]  # fmt: skip
+                "--sample-timeout", f"{LINK_TIMEOUT_S:g}", "--stuck-window", f"{LINK_TIMEOUT_S:g}",
+                # lock-step: no answer's timing changes a sample, so the bound is only for a
+                # rig that died (a loaded machine held a PWM's ACK over 2 s)
+                "--reply-timeout", f"{STEP_REPLY_TIMEOUT_S:g}"]  # fmt: skip
 
 
 QUICK = BenchSettings(
-    settle_s=0.03, average_s=0.03, tare_s=0.03, cal_window_s=0.03, pwm_step_us=100
+    settle_s=0.03, average_s=0.03, tare_s=0.03, cal_window_s=0.03, pwm_step_us=100, dwell_s=0.0
 )
 
 
@@ -111,7 +128,9 @@ def bench_errors(truth_path: Path, calibrated_path: Path) -> dict:
 def calibrate_in_process(name: str, out_dir: Path, rig_seed: int, settings: BenchSettings) -> Path:
     """``bench calibrate`` against a virtual rig of ``name``'s truth; the calibrated file."""
     truth_path, nominal_path = family_paths(name)
-    rig_options = RigOptions(seed=rig_seed, time_scale=TIME_SCALE)
+    rig_options = RigOptions(
+        seed=rig_seed, time_scale=TIME_SCALE, lockstep=settings.rig_clock == "step"
+    )
     with VirtualRig(load_vehicle(truth_path), rig_options) as rig:
         argv = ["calibrate", "--port", rig.port, "--nominal", str(nominal_path),
                 "--out-dir", str(out_dir), *settings.options()]  # fmt: skip
@@ -159,7 +178,8 @@ def cli_chain(
     nominal_path = nominal_path or family_nominal
     emulate = subprocess.Popen(
         _cli("bench.cli", "emulate", "--truth", str(truth_path), "--json",
-             "--time-scale", f"{TIME_SCALE:g}", "--seed", str(RIG_SEED)),
+             "--time-scale", f"{TIME_SCALE:g}", "--seed", str(RIG_SEED),
+             *(["--lockstep"] if settings.rig_clock == "step" else [])),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
     try:
@@ -243,18 +263,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--vehicles", default=",".join(FAMILY), help="family members to run")
     parser.add_argument("--seeds", type=int, default=len(SEEDS), help="flight seeds 0..N-1")
     parser.add_argument("--rig-seed", type=int, default=RIG_SEED, help="the virtual rig's seed")
+    parser.add_argument(
+        "--rig-clock",
+        choices=RIG_CLOCKS,
+        default="step",
+        help="the virtual rig's clock: stepped by the host (default) or real time",
+    )
+    parser.add_argument(
+        "--dwell",
+        type=arguments.number(at_least=0.0, at_most=600.0),
+        default=None,
+        metavar="S",
+        help=f"creep dwell per motor, board s (default {DWELL_S:g}; 0: none)",
+    )
     parser.add_argument("--cli", metavar="VEHICLE", help="also run the whole CLI chain once")
     parser.add_argument("--json", action="store_true", help="one JSON line at the end")
     args = parser.parse_args(argv)
     names = ["paper"] if args.smoke else args.vehicles.split(",")
     seeds = (0,) if args.smoke else tuple(range(args.seeds))
-    settings = QUICK if args.smoke else BenchSettings()
+    settings = replace(QUICK if args.smoke else BenchSettings(), rig_clock=args.rig_clock)
+    if args.dwell is not None:
+        settings = replace(settings, dwell_s=args.dwell)
     duration = 3.0 if args.smoke else FLIGHT_S
     print(
         f"bench-to-flight chain: bench calibrate on the virtual rig (x{TIME_SCALE:g}, step "
         f"{settings.pwm_step_us} us, settle/average {settings.settle_s:g}/{settings.average_s:g} s"
-        f" wall, rig seed {args.rig_seed}), template = the vehicle's nominal; then in-process "
-        f"flights on the calibrated file (take-off + {duration:g} s, {TURBULENCE} turbulence, "
+        f" board, dwell {settings.dwell_s:g} s, rig seed {args.rig_seed}, clock {args.rig_clock}),"
+        " template = the vehicle's nominal; then in-process flights on the calibrated file"
+        f" (take-off + {duration:g} s, {TURBULENCE} turbulence, "
         f"belief {PARAM_ERROR:+.0%} mass/inertia); targets principal <= "
         f"{TARGET_PRINCIPAL_PCT:g} %, norm <= {TARGET_NORM_PCT:g} %"
     )
