@@ -176,7 +176,6 @@ class Identifier:
         self._row_starts: list[_RowsStart] = []
         """The rows still to start, earliest first (set at the first sample)."""
         self._next_row_start_s = math.inf
-        self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
         self._mean_dt = 0.0
@@ -263,11 +262,6 @@ class Identifier:
             yaw_torque_per_thrust_m=yaw_per_thrust if cfg.identify_com_offset else None,
             k1_n_m_s2=self._k1 * (1.0 + k1_error) if cfg.identify_yaw_coefficient else None,
         )
-
-    def motor_thrust_errors(self) -> tuple[float, float, float, float]:
-        """Each motor's identified relative thrust error about the motors' mean (sum 0)."""
-        e1, e2, e3 = self._good_actuation[4:]
-        return (e1, e2, e3, -(e1 + e2 + e3))
 
     @property
     def actuation(self) -> dict[str, float]:
@@ -693,7 +687,7 @@ class Identifier:
         if not mass_ok:
             # undo the iteration: neither its estimate nor its information is kept
             self.mass.phi = float(self._good[6])
-            self.mass.info = getattr(self, "_mass_info_before", self.mass.info)
+            self.mass.info = self._mass_info_before
         # undo the iteration, its information with its estimate (see revert)
         if not (inertia_ok or mass_only or self.rotation.revert()):
             self.rotation.phi = np.array(
