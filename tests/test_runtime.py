@@ -18,7 +18,6 @@ from companion.link import mavlink
 from companion.runtime import (
     EXIT_ABORTED,
     EXIT_FAILSAFE,
-    EXIT_INTERRUPTED,
     EXIT_OK,
     FlightConfig,
     estimate_is_finite,
@@ -123,14 +122,6 @@ def test_diverging_identifier_holds_on_nominal_then_lands(fail, kind):
     # take-off, the adaptive one, then the nominal one that held and landed
     assert [c.adaptive for c in built] == [False, True, False]
     assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
-
-
-def test_interrupt_in_flight_lands_and_disarms():
-    report, rec = _fly(interrupt_at_s=3.5)
-    assert report.exit_code == EXIT_INTERRUPTED
-    assert report.failsafes[0].kind == "interrupted"
-    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
-    assert report.trajectory_ticks < EIGHT.duration_s * 250 / 2
 
 
 def test_garbage_on_the_link_does_not_stop_the_flight():

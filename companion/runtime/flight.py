@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import gc
 import math
-import signal
 import sys
 import time
 from collections.abc import Callable
-from typing import Any, TextIO
+from typing import TextIO
 
 import numpy as np
 
@@ -44,6 +42,7 @@ from companion.runtime.failsafes import judged, lost_link, stale_telemetry
 from companion.runtime.finite import estimate_is_finite
 from companion.runtime.ground import DISARM_SPOOL_DOWN_S, GroundPhases
 from companion.runtime.handshake import Commander
+from companion.runtime.interrupts import InterruptHandling
 from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import (
     AppliedControllerFactory,
@@ -87,7 +86,7 @@ MS_PER_S = 1000.0
 # ----- the runtime -------------------------------------------------------------------------
 
 
-class FlightRuntime:
+class FlightRuntime(InterruptHandling):
     """Flies one flight over a :class:`~companion.link.Link` (see the module docstring)."""
 
     def __init__(
@@ -167,19 +166,6 @@ class FlightRuntime:
             self._last_state_wall = self.clock()
         if phase is not Phase.DONE:
             self.report.phase_reached = phase.value
-
-    # ----- signals -----------------------------------------------------------------------
-
-    def interrupt(self) -> None:
-        """Ask the flight to land and disarm (a second call: ask the vehicle to land)."""
-        self._interrupts += 1
-
-    def _install_signals(self) -> dict[int, Any]:
-        previous = {}
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(ValueError):  # not the main thread
-                previous[sig] = signal.signal(sig, lambda _s, _f: self.interrupt())
-        return previous
 
     # ----- references ----------------------------------------------------------------------
 
@@ -481,33 +467,6 @@ class FlightRuntime:
         if judgement is not None:
             self._apply(judged(judgement, self.profile))
 
-    def _handle_interrupts(self) -> None:
-        if self._interrupts == self._handled_interrupts:
-            return
-        self._handled_interrupts = self._interrupts
-        if self._interrupts >= 2:
-            if self.phase in AIRBORNE or self.phase is Phase.DISARMING:
-                self._vehicle_land("interrupted twice", "second interrupt")
-            else:
-                self._finish(EXIT_INTERRUPTED, "interrupted")
-            return
-        if self.phase in (Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD):
-            assert self._last_state is not None
-            self._say("interrupted: landing and disarming")
-            self.report.failsafes.append(
-                FailsafeEvent(self._last_state.t_s, "interrupted", "signal", "land and disarm")
-            )
-            self._pending_event = "interrupted: land and disarm"
-            if self.phase is Phase.TRAJECTORY:
-                self.laws.identified = self.laws.estimate()
-            self._start_landing(self._last_state.t_s)
-        elif self.phase is Phase.ARMING:
-            # Arming may already be accepted: disarm rather than leave it spinning.
-            self._set_phase(Phase.DISARMING)
-            self.ground.enter_disarming(-math.inf, -math.inf)
-        elif self.phase not in (Phase.LANDING, Phase.DISARMING):
-            self._finish(EXIT_INTERRUPTED, "interrupted before take-off")
-
     def run(
         self, wait_vehicle_s: float = 30.0, handle_signals: bool = True, freeze_gc: bool = False
     ) -> FlightReport:
@@ -523,8 +482,7 @@ class FlightRuntime:
         try:
             self._run(wait_vehicle_s)
         finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+            self._restore_signals(previous)
             self._fill_report()
         return self.report
 
