@@ -11,13 +11,12 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from companion_fakes import FakeVehicle, PointMassController, Script, fly_runtime
+from companion_fakes import FakeVehicle, Script, fly_runtime
 
 from companion.control import ParameterEstimate
 from companion.link import mavlink
 from companion.runtime import (
     EXIT_ABORTED,
-    EXIT_FAILSAFE,
     EXIT_OK,
     FlightConfig,
     estimate_is_finite,
@@ -97,31 +96,6 @@ def test_lost_link_in_flight_asks_the_vehicle_to_land():
     assert report.exit_code == EXIT_ABORTED
     assert report.failsafes[0].kind == "lost link"
     assert mavlink.MAV_CMD_NAV_LAND in rec.command_ids()
-
-
-@pytest.mark.parametrize(
-    ("fail", "kind"),
-    [
-        ("unhealthy", "identifier unhealthy"),
-        ("nan", "NaN estimate"),
-        ("raise", "controller failure"),
-    ],
-)
-def test_diverging_identifier_holds_on_nominal_then_lands(fail, kind):
-    built = []
-
-    def factory(vehicle, adaptive):
-        c = PointMassController(vehicle, adaptive, fail_after=100, fail=fail)
-        built.append(c)
-        return c
-
-    report, rec = _fly(factory=factory)
-    assert report.exit_code == EXIT_FAILSAFE, report.outcome
-    assert [e.kind for e in report.failsafes] == [kind]
-    assert "nominal" in report.failsafes[0].action
-    # take-off, the adaptive one, then the nominal one that held and landed
-    assert [c.adaptive for c in built] == [False, True, False]
-    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
 
 
 def test_garbage_on_the_link_does_not_stop_the_flight():

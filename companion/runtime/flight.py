@@ -20,13 +20,12 @@ from companion.control import (
     TrajectoryPoint,
 )
 from companion.flightlog import FlightLog
-from companion.gcs_stream import EventWatch, StreamSchedule, identifier_report, named_values
+from companion.gcs_stream import EventWatch, StreamSchedule
 from companion.link import (
     AutopilotProfile,
     Link,
     LinkError,
     PendingCommand,
-    mavlink,
 )
 from companion.runtime.airborne import AirbornePhases
 from companion.runtime.config import (
@@ -42,6 +41,7 @@ from companion.runtime.failsafes import judged, lost_link, stale_telemetry
 from companion.runtime.finite import estimate_is_finite
 from companion.runtime.ground import DISARM_SPOOL_DOWN_S, GroundPhases
 from companion.runtime.handshake import Commander
+from companion.runtime.identification_health import IdentificationHealth
 from companion.runtime.interrupts import InterruptHandling
 from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import (
@@ -86,7 +86,7 @@ MS_PER_S = 1000.0
 # ----- the runtime -------------------------------------------------------------------------
 
 
-class FlightRuntime(InterruptHandling):
+class FlightRuntime(InterruptHandling, IdentificationHealth):
     """Flies one flight over a :class:`~companion.link.Link` (see the module docstring)."""
 
     def __init__(
@@ -378,39 +378,6 @@ class FlightRuntime(InterruptHandling):
             self._apply(self.airborne.landing_step(state, self.link.vehicle))
         if self._airborne:
             self.references.prefetch(t)
-
-    def _report_identification(self, t_s: float, controller: Controller) -> None:
-        """The identifier's estimate, confidence and health to the ground station
-        (:mod:`companion.gcs_stream`); nothing for a controller without an identifier."""
-        ident = controller.identifier
-        if ident is None:
-            return
-        report = identifier_report(ident)
-        self.link.send_named_values(round(t_s * 1000.0), named_values(report))
-        for text in self._gcs_events.texts(report, t_s):
-            self._say(text)
-            self.link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
-
-    def _identification_failsafe(
-        self, state: VehicleState, step: tuple[ControlOutput, ParameterEstimate] | None
-    ) -> bool:
-        """Swap to the nominal controller and hold; False when there is nothing to swap to."""
-        laws = self.laws
-        if laws.current is not laws.flight or laws.flight is None:
-            self._vehicle_land("controller failure", f"{self.phase.value} controller: {laws.error}")
-            return False
-        if step is None:
-            kind, detail = "controller failure", laws.error
-        elif not estimate_is_finite(step[1]):
-            kind, detail = "NaN estimate", "the identifier's estimate is not finite"
-        else:
-            kind, detail = "identifier unhealthy", "the identifier froze itself (diverging)"
-            laws.identified = step[1]
-        self._event(kind, detail, "identification stopped; nominal parameters; hold then land")
-        laws.fall_back_to_nominal()
-        self.report.extra["identifier_healthy"] = False
-        self._start_hold(state.t_s)
-        return True
 
     def _log_row(
         self,
