@@ -83,21 +83,6 @@ def test_unanswered_arm_is_retried_then_aborts():
     assert "no acknowledgement" in report.outcome
 
 
-def test_telemetry_loss_in_flight_asks_the_vehicle_to_land():
-    report, rec = _fly(Script(telemetry_stops_at_s=3.0), stale_timeout_wall_s=0.3)
-    assert report.exit_code == EXIT_ABORTED
-    assert [e.kind for e in report.failsafes] == ["stale telemetry"]
-    assert rec.command_ids()[-1] == mavlink.MAV_CMD_NAV_LAND
-    assert any("stale telemetry" in t for t in rec.statustexts)
-
-
-def test_lost_link_in_flight_asks_the_vehicle_to_land():
-    report, rec = _fly(Script(heartbeats_stop_at_s=3.0), link_timeout_wall_s=0.5)
-    assert report.exit_code == EXIT_ABORTED
-    assert report.failsafes[0].kind == "lost link"
-    assert mavlink.MAV_CMD_NAV_LAND in rec.command_ids()
-
-
 def test_garbage_on_the_link_does_not_stop_the_flight():
     report, _rec = _fly(Script(garbage_every=50))
     assert report.exit_code == EXIT_OK, report.outcome

@@ -37,7 +37,6 @@ from companion.runtime.config import (
     OUTPUT_MOTORS,
     FlightConfig,
 )
-from companion.runtime.failsafes import judged, lost_link, stale_telemetry
 from companion.runtime.finite import estimate_is_finite
 from companion.runtime.ground import DISARM_SPOOL_DOWN_S, GroundPhases
 from companion.runtime.handshake import Commander
@@ -48,7 +47,7 @@ from companion.runtime.motor_feed import (
     AppliedControllerFactory,
     MotorOutputFeed,
 )
-from companion.runtime.obedience import ObedienceWatch, disobedience
+from companion.runtime.obedience import ObedienceWatch
 from companion.runtime.phase import (
     AIRBORNE,
     Abort,
@@ -74,6 +73,7 @@ from companion.runtime.report import (
     table_row_line,
 )
 from companion.runtime.setpoints import SetpointSender
+from companion.runtime.vehicle_checks import VehicleChecks
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.telemetry_gate import FollowMonitor, TelemetryGate
@@ -86,7 +86,7 @@ MS_PER_S = 1000.0
 # ----- the runtime -------------------------------------------------------------------------
 
 
-class FlightRuntime(InterruptHandling, IdentificationHealth):
+class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
     """Flies one flight over a :class:`~companion.link.Link` (see the module docstring)."""
 
     def __init__(
@@ -239,27 +239,6 @@ class FlightRuntime(InterruptHandling, IdentificationHealth):
         self._event(kind, detail, "abort")
         self._finish(EXIT_UNTRUSTED, f"aborted: {detail}")
 
-    def _believe(self, states: list[VehicleState], now: float) -> bool:
-        """Pass fresh states through the plausibility gate; False (after the failsafe) when one
-        fails."""
-        gate = self._gate
-        for state in states:
-            verdict = gate.check(state, now)
-            if not verdict.ok:
-                self._distrust("implausible telemetry", verdict.reason)
-                return False
-        return True
-
-    def _check_obeys(self, state: VehicleState, ref: TrajectoryPoint) -> bool:
-        """Airborne: the vehicle is where the commands take it; False after the failsafe
-        when it is not (:func:`~companion.runtime.obedience.disobedience`)."""
-        cfg = self.config
-        judgement = disobedience(state, ref, cfg.max_tilt_rad, cfg.max_tracking_error_m)
-        if judgement is None:
-            return True
-        self._distrust(judgement.kind, judgement.detail)
-        return False
-
     @property
     def profile(self) -> AutopilotProfile:
         """The flight stack's profile; resolved from the vehicle's heartbeat in :meth:`run`."""
@@ -317,8 +296,6 @@ class FlightRuntime(InterruptHandling, IdentificationHealth):
             self._advance_commands()
         elif phase is Phase.ARMING:
             self.ground.enter_arming()
-
-    # ----- setpoints -----------------------------------------------------------------------
 
     # ----- the control tick ----------------------------------------------------------------
 
@@ -412,27 +389,6 @@ class FlightRuntime(InterruptHandling, IdentificationHealth):
             self.ground.disarm_when_landed(state.t_s, self.link.vehicle)
 
     # ----- the loop ---------------------------------------------------------------------------
-
-    def _check_link(self, now: float) -> None:
-        vehicle = self.link.vehicle
-        if vehicle is None:
-            return
-        lost = lost_link(now, vehicle, self.config, self._airborne)
-        if lost is not None:
-            self._apply(lost)
-            return
-        self._apply(
-            stale_telemetry(now, self._last_state_wall, self.config, self._airborne, self.phase)
-        )
-        judgement = self.obedience.judge(
-            vehicle,
-            self.profile,
-            self.phase,
-            self._airborne,
-            self.airborne.landed_since is not None,
-        )
-        if judgement is not None:
-            self._apply(judged(judgement, self.profile))
 
     def run(
         self, wait_vehicle_s: float = 30.0, handle_signals: bool = True, freeze_gc: bool = False
