@@ -26,7 +26,9 @@ from companion.control import (
     ParameterEstimate,
     max_collective_thrust_n,
 )
+from companion.runtime import FlightConfig
 from companion.state import VehicleState
+from companion.trajectory import FigureEight
 from companion.vehicle import (
     Vehicle,
     default_nominal_path,
@@ -35,6 +37,20 @@ from companion.vehicle import (
 
 mavlink = mavutil.mavlink
 PX4_OFFBOARD = 6 << 16
+NOMINAL = load_vehicle(default_nominal_path())
+QUICK_EIGHT = FigureEight(size_m=1.0, period_s=3.0, altitude_m=0.8, ramp_s=0.5)
+"""A short figure eight for the runtime's flights against the fake vehicle."""
+FAST_PHASES = MappingProxyType(
+    {"takeoff_min_s": 1.5, "settle_s": 0.3, "descent_speed_m_s": 1.0, "brake_s": 0.5}
+)
+"""Short take-off, settling, descent and braking, for quick flights against the fake."""
+
+
+def fast_config(**options) -> FlightConfig:
+    """A lock-step attitude-path flight with :data:`FAST_PHASES` (``options`` override)."""
+    return FlightConfig(**{**FAST_PHASES, "output": "attitude", "lockstep": True, **options})
+
+
 STEP_S = 0.004
 COPTER_STABILIZE = mavlink.COPTER_MODE_STABILIZE
 COPTER_GUIDED = mavlink.COPTER_MODE_GUIDED

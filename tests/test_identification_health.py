@@ -12,17 +12,17 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from companion_fakes import FakeVehicle, PointMassController, fly_runtime
+from companion_fakes import (
+    NOMINAL,
+    QUICK_EIGHT,
+    FakeVehicle,
+    PointMassController,
+    fast_config,
+    fly_runtime,
+)
 
 from companion.link import mavlink
-from companion.runtime import EXIT_ABORTED, EXIT_FAILSAFE, FlightConfig
-from companion.trajectory import FigureEight
-from companion.vehicle import default_nominal_path, load_vehicle
-
-NOMINAL = load_vehicle(default_nominal_path())
-EIGHT = FigureEight(size_m=1.0, period_s=3.0, altitude_m=0.8, ramp_s=0.5)
-FAST = {"takeoff_min_s": 1.5, "settle_s": 0.3, "descent_speed_m_s": 1.0, "brake_s": 0.5}
-CONFIG = FlightConfig(**{**FAST, "output": "attitude", "lockstep": True})
+from companion.runtime import EXIT_ABORTED, EXIT_FAILSAFE
 
 
 @pytest.mark.parametrize(
@@ -42,7 +42,7 @@ def test_diverging_identifier_holds_on_nominal_then_lands(fail, kind):
         return c
 
     with FakeVehicle() as fake:
-        report, rec = fly_runtime(fake, NOMINAL, EIGHT, CONFIG, factory)
+        report, rec = fly_runtime(fake, NOMINAL, QUICK_EIGHT, fast_config(), factory)
     assert report.exit_code == EXIT_FAILSAFE, report.outcome
     assert [e.kind for e in report.failsafes] == [kind]
     assert "nominal" in report.failsafes[0].action
@@ -62,7 +62,7 @@ class _TakeOffLawThatFails(PointMassController):
 
 def test_a_failing_take_off_law_asks_the_vehicle_to_land():
     with FakeVehicle() as fake:
-        report, rec = fly_runtime(fake, NOMINAL, EIGHT, CONFIG, _TakeOffLawThatFails)
+        report, rec = fly_runtime(fake, NOMINAL, QUICK_EIGHT, fast_config(), _TakeOffLawThatFails)
     assert report.exit_code == EXIT_ABORTED, report.outcome
     assert [e.kind for e in report.failsafes] == ["controller failure"]
     assert report.failsafes[0].detail.startswith("takeoff controller")

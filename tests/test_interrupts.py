@@ -11,23 +11,24 @@ os.environ.setdefault("MAVLINK20", "1")
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from companion_fakes import FakeVehicle, PointMassController, fly_runtime
+from companion_fakes import (
+    NOMINAL,
+    QUICK_EIGHT,
+    FakeVehicle,
+    PointMassController,
+    fast_config,
+    fly_runtime,
+)
 
 from companion.link import Link, mavlink
-from companion.runtime import EXIT_INTERRUPTED, FlightConfig, FlightRuntime
-from companion.trajectory import FigureEight
-from companion.vehicle import default_nominal_path, load_vehicle
-
-NOMINAL = load_vehicle(default_nominal_path())
-EIGHT = FigureEight(size_m=1.0, period_s=3.0, altitude_m=0.8, ramp_s=0.5)
-FAST = {"takeoff_min_s": 1.5, "settle_s": 0.3, "descent_speed_m_s": 1.0, "brake_s": 0.5}
-CONFIG = FlightConfig(**{**FAST, "output": "attitude", "lockstep": True})
+from companion.runtime import EXIT_INTERRUPTED, FlightRuntime
 
 
 def _runtime(fake):
     link = Link(fake.url)
     rt = FlightRuntime(
-        link, NOMINAL, EIGHT, lambda v, adaptive: PointMassController(v, adaptive), CONFIG,
+        link, NOMINAL, QUICK_EIGHT, lambda v, adaptive: PointMassController(v, adaptive),
+        fast_config(),
         err=open(os.devnull, "w"),  # noqa: SIM115 -- the runtime's news, discarded
     )  # fmt: skip
     return link, rt
@@ -50,11 +51,11 @@ def _interrupt_when(fake, rt, at_s, times, on_interrupt):
 
 def test_interrupt_in_flight_lands_and_disarms():
     with FakeVehicle() as fake:
-        report, rec = fly_runtime(fake, NOMINAL, EIGHT, CONFIG, None, 3.5)
+        report, rec = fly_runtime(fake, NOMINAL, QUICK_EIGHT, fast_config(), None, 3.5)
     assert report.exit_code == EXIT_INTERRUPTED
     assert report.failsafes[0].kind == "interrupted"
     assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
-    assert report.trajectory_ticks < EIGHT.duration_s * 250 / 2
+    assert report.trajectory_ticks < QUICK_EIGHT.duration_s * 250 / 2
 
 
 def test_a_second_interrupt_in_flight_asks_the_vehicle_to_land():

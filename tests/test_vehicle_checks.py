@@ -10,22 +10,23 @@ os.environ.setdefault("MAVLINK20", "1")
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from companion_fakes import FakeVehicle, Script, fly_runtime
+from companion_fakes import (
+    NOMINAL,
+    QUICK_EIGHT,
+    FakeVehicle,
+    Script,
+    fast_config,
+    fly_runtime,
+)
 
 from companion.link import mavlink
-from companion.runtime import EXIT_ABORTED, FlightConfig
-from companion.trajectory import FigureEight
-from companion.vehicle import default_nominal_path, load_vehicle
-
-NOMINAL = load_vehicle(default_nominal_path())
-EIGHT = FigureEight(size_m=1.0, period_s=3.0, altitude_m=0.8, ramp_s=0.5)
-FAST = {"takeoff_min_s": 1.5, "settle_s": 0.3, "descent_speed_m_s": 1.0, "brake_s": 0.5}
+from companion.runtime import EXIT_ABORTED
 
 
 def _fly(script, **cfg):
-    config = FlightConfig(**{**FAST, "output": "attitude", "lockstep": True, **cfg})
+    config = fast_config(**cfg)
     with FakeVehicle(script) as fake:
-        return fly_runtime(fake, NOMINAL, EIGHT, config)
+        return fly_runtime(fake, NOMINAL, QUICK_EIGHT, config)
 
 
 def test_telemetry_loss_in_flight_asks_the_vehicle_to_land():
