@@ -87,7 +87,11 @@ MS_PER_S = 1000.0
 
 
 class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
-    """Flies one flight over a :class:`~companion.link.Link` (see the module docstring)."""
+    """Flies one flight over a :class:`~companion.link.Link`: the loop, its tick and the one
+    transition path that applies the phases' steps. Its bases bring the interrupt handling
+    (:mod:`~companion.runtime.interrupts`), the checks of the vehicle
+    (:mod:`~companion.runtime.vehicle_checks`) and the identification's report and failsafe
+    (:mod:`~companion.runtime.identification_health`)."""
 
     def __init__(
         self,
