@@ -25,7 +25,6 @@ from companion.link import (
     AutopilotProfile,
     Link,
     LinkError,
-    PendingCommand,
 )
 from companion.runtime.airborne import AirbornePhases
 from companion.runtime.config import (
@@ -81,9 +80,6 @@ from companion.vehicle import Vehicle
 
 MAX_WAIT_S = 0.01
 MS_PER_S = 1000.0
-
-
-# ----- the runtime -------------------------------------------------------------------------
 
 
 class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
@@ -196,9 +192,6 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
 
     # ----- commands ------------------------------------------------------------------------
 
-    def _command(self, command: int, params: tuple[float, ...]) -> PendingCommand:
-        return self.commander.command(command, params)
-
     def _abort(self, kind: str, detail: str) -> None:
         airborne = self.phase in AIRBORNE
         if airborne and self.phase is not Phase.LANDING and self._last_state is not None:
@@ -221,7 +214,7 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         self._event(kind, detail, f"vehicle asked to land ({profile.land_action})")
         if not self._failsafe_land_sent:
             self._failsafe_land_sent = True
-            pending = self._command(profile.land_command, profile.land_params)
+            pending = self.commander.command(profile.land_command, profile.land_params)
             while pending.pending:
                 self.link.drain(0.01)
                 self.link.service()
