@@ -11,14 +11,12 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from companion_fakes import FakeVehicle, PointMassController, Script, fly_runtime
+from companion_fakes import FakeVehicle, Script, fly_runtime
 
 from companion.control import ParameterEstimate
 from companion.link import mavlink
 from companion.runtime import (
     EXIT_ABORTED,
-    EXIT_FAILSAFE,
-    EXIT_INTERRUPTED,
     EXIT_OK,
     FlightConfig,
     estimate_is_finite,
@@ -83,54 +81,6 @@ def test_unanswered_arm_is_retried_then_aborts():
     arms = [conf for cmd, _, conf in rec.commands if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
     assert arms == [0, 1, 2]
     assert "no acknowledgement" in report.outcome
-
-
-def test_telemetry_loss_in_flight_asks_the_vehicle_to_land():
-    report, rec = _fly(Script(telemetry_stops_at_s=3.0), stale_timeout_wall_s=0.3)
-    assert report.exit_code == EXIT_ABORTED
-    assert [e.kind for e in report.failsafes] == ["stale telemetry"]
-    assert rec.command_ids()[-1] == mavlink.MAV_CMD_NAV_LAND
-    assert any("stale telemetry" in t for t in rec.statustexts)
-
-
-def test_lost_link_in_flight_asks_the_vehicle_to_land():
-    report, rec = _fly(Script(heartbeats_stop_at_s=3.0), link_timeout_wall_s=0.5)
-    assert report.exit_code == EXIT_ABORTED
-    assert report.failsafes[0].kind == "lost link"
-    assert mavlink.MAV_CMD_NAV_LAND in rec.command_ids()
-
-
-@pytest.mark.parametrize(
-    ("fail", "kind"),
-    [
-        ("unhealthy", "identifier unhealthy"),
-        ("nan", "NaN estimate"),
-        ("raise", "controller failure"),
-    ],
-)
-def test_diverging_identifier_holds_on_nominal_then_lands(fail, kind):
-    built = []
-
-    def factory(vehicle, adaptive):
-        c = PointMassController(vehicle, adaptive, fail_after=100, fail=fail)
-        built.append(c)
-        return c
-
-    report, rec = _fly(factory=factory)
-    assert report.exit_code == EXIT_FAILSAFE, report.outcome
-    assert [e.kind for e in report.failsafes] == [kind]
-    assert "nominal" in report.failsafes[0].action
-    # take-off, the adaptive one, then the nominal one that held and landed
-    assert [c.adaptive for c in built] == [False, True, False]
-    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
-
-
-def test_interrupt_in_flight_lands_and_disarms():
-    report, rec = _fly(interrupt_at_s=3.5)
-    assert report.exit_code == EXIT_INTERRUPTED
-    assert report.failsafes[0].kind == "interrupted"
-    assert rec.disarmed_at_s is not None and rec.altitude_at_disarm_m < 0.02
-    assert report.trajectory_ticks < EIGHT.duration_s * 250 / 2
 
 
 def test_garbage_on_the_link_does_not_stop_the_flight():

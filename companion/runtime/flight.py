@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import gc
 import math
-import signal
 import sys
 import time
 from collections.abc import Callable
-from typing import Any, TextIO
+from typing import TextIO
 
 import numpy as np
 
@@ -22,13 +20,11 @@ from companion.control import (
     TrajectoryPoint,
 )
 from companion.flightlog import FlightLog
-from companion.gcs_stream import EventWatch, StreamSchedule, identifier_report, named_values
+from companion.gcs_stream import EventWatch, StreamSchedule
 from companion.link import (
     AutopilotProfile,
     Link,
     LinkError,
-    PendingCommand,
-    mavlink,
 )
 from companion.runtime.airborne import AirbornePhases
 from companion.runtime.config import (
@@ -40,16 +36,17 @@ from companion.runtime.config import (
     OUTPUT_MOTORS,
     FlightConfig,
 )
-from companion.runtime.failsafes import judged, lost_link, stale_telemetry
 from companion.runtime.finite import estimate_is_finite
 from companion.runtime.ground import DISARM_SPOOL_DOWN_S, GroundPhases
 from companion.runtime.handshake import Commander
+from companion.runtime.identification_health import IdentificationHealth
+from companion.runtime.interrupts import InterruptHandling
 from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import (
     AppliedControllerFactory,
     MotorOutputFeed,
 )
-from companion.runtime.obedience import ObedienceWatch, disobedience
+from companion.runtime.obedience import ObedienceWatch
 from companion.runtime.phase import (
     AIRBORNE,
     Abort,
@@ -75,6 +72,7 @@ from companion.runtime.report import (
     table_row_line,
 )
 from companion.runtime.setpoints import SetpointSender
+from companion.runtime.vehicle_checks import VehicleChecks
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
 from companion.telemetry_gate import FollowMonitor, TelemetryGate
@@ -84,11 +82,12 @@ MAX_WAIT_S = 0.01
 MS_PER_S = 1000.0
 
 
-# ----- the runtime -------------------------------------------------------------------------
-
-
-class FlightRuntime:
-    """Flies one flight over a :class:`~companion.link.Link` (see the module docstring)."""
+class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
+    """Flies one flight over a :class:`~companion.link.Link`: the loop, its tick and the one
+    transition path that applies the phases' steps. Its bases bring the interrupt handling
+    (:mod:`~companion.runtime.interrupts`), the checks of the vehicle
+    (:mod:`~companion.runtime.vehicle_checks`) and the identification's report and failsafe
+    (:mod:`~companion.runtime.identification_health`)."""
 
     def __init__(
         self,
@@ -168,19 +167,6 @@ class FlightRuntime:
         if phase is not Phase.DONE:
             self.report.phase_reached = phase.value
 
-    # ----- signals -----------------------------------------------------------------------
-
-    def interrupt(self) -> None:
-        """Ask the flight to land and disarm (a second call: ask the vehicle to land)."""
-        self._interrupts += 1
-
-    def _install_signals(self) -> dict[int, Any]:
-        previous = {}
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(ValueError):  # not the main thread
-                previous[sig] = signal.signal(sig, lambda _s, _f: self.interrupt())
-        return previous
-
     # ----- references ----------------------------------------------------------------------
 
     def _start_takeoff(self, state: VehicleState) -> None:
@@ -206,9 +192,6 @@ class FlightRuntime:
 
     # ----- commands ------------------------------------------------------------------------
 
-    def _command(self, command: int, params: tuple[float, ...]) -> PendingCommand:
-        return self.commander.command(command, params)
-
     def _abort(self, kind: str, detail: str) -> None:
         airborne = self.phase in AIRBORNE
         if airborne and self.phase is not Phase.LANDING and self._last_state is not None:
@@ -231,7 +214,7 @@ class FlightRuntime:
         self._event(kind, detail, f"vehicle asked to land ({profile.land_action})")
         if not self._failsafe_land_sent:
             self._failsafe_land_sent = True
-            pending = self._command(profile.land_command, profile.land_params)
+            pending = self.commander.command(profile.land_command, profile.land_params)
             while pending.pending:
                 self.link.drain(0.01)
                 self.link.service()
@@ -252,27 +235,6 @@ class FlightRuntime:
             return
         self._event(kind, detail, "abort")
         self._finish(EXIT_UNTRUSTED, f"aborted: {detail}")
-
-    def _believe(self, states: list[VehicleState], now: float) -> bool:
-        """Pass fresh states through the plausibility gate; False (after the failsafe) when one
-        fails."""
-        gate = self._gate
-        for state in states:
-            verdict = gate.check(state, now)
-            if not verdict.ok:
-                self._distrust("implausible telemetry", verdict.reason)
-                return False
-        return True
-
-    def _check_obeys(self, state: VehicleState, ref: TrajectoryPoint) -> bool:
-        """Airborne: the vehicle is where the commands take it; False after the failsafe
-        when it is not (:func:`~companion.runtime.obedience.disobedience`)."""
-        cfg = self.config
-        judgement = disobedience(state, ref, cfg.max_tilt_rad, cfg.max_tracking_error_m)
-        if judgement is None:
-            return True
-        self._distrust(judgement.kind, judgement.detail)
-        return False
 
     @property
     def profile(self) -> AutopilotProfile:
@@ -331,8 +293,6 @@ class FlightRuntime:
             self._advance_commands()
         elif phase is Phase.ARMING:
             self.ground.enter_arming()
-
-    # ----- setpoints -----------------------------------------------------------------------
 
     # ----- the control tick ----------------------------------------------------------------
 
@@ -393,39 +353,6 @@ class FlightRuntime:
         if self._airborne:
             self.references.prefetch(t)
 
-    def _report_identification(self, t_s: float, controller: Controller) -> None:
-        """The identifier's estimate, confidence and health to the ground station
-        (:mod:`companion.gcs_stream`); nothing for a controller without an identifier."""
-        ident = controller.identifier
-        if ident is None:
-            return
-        report = identifier_report(ident)
-        self.link.send_named_values(round(t_s * 1000.0), named_values(report))
-        for text in self._gcs_events.texts(report, t_s):
-            self._say(text)
-            self.link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
-
-    def _identification_failsafe(
-        self, state: VehicleState, step: tuple[ControlOutput, ParameterEstimate] | None
-    ) -> bool:
-        """Swap to the nominal controller and hold; False when there is nothing to swap to."""
-        laws = self.laws
-        if laws.current is not laws.flight or laws.flight is None:
-            self._vehicle_land("controller failure", f"{self.phase.value} controller: {laws.error}")
-            return False
-        if step is None:
-            kind, detail = "controller failure", laws.error
-        elif not estimate_is_finite(step[1]):
-            kind, detail = "NaN estimate", "the identifier's estimate is not finite"
-        else:
-            kind, detail = "identifier unhealthy", "the identifier froze itself (diverging)"
-            laws.identified = step[1]
-        self._event(kind, detail, "identification stopped; nominal parameters; hold then land")
-        laws.fall_back_to_nominal()
-        self.report.extra["identifier_healthy"] = False
-        self._start_hold(state.t_s)
-        return True
-
     def _log_row(
         self,
         state: VehicleState,
@@ -460,54 +387,6 @@ class FlightRuntime:
 
     # ----- the loop ---------------------------------------------------------------------------
 
-    def _check_link(self, now: float) -> None:
-        vehicle = self.link.vehicle
-        if vehicle is None:
-            return
-        lost = lost_link(now, vehicle, self.config, self._airborne)
-        if lost is not None:
-            self._apply(lost)
-            return
-        self._apply(
-            stale_telemetry(now, self._last_state_wall, self.config, self._airborne, self.phase)
-        )
-        judgement = self.obedience.judge(
-            vehicle,
-            self.profile,
-            self.phase,
-            self._airborne,
-            self.airborne.landed_since is not None,
-        )
-        if judgement is not None:
-            self._apply(judged(judgement, self.profile))
-
-    def _handle_interrupts(self) -> None:
-        if self._interrupts == self._handled_interrupts:
-            return
-        self._handled_interrupts = self._interrupts
-        if self._interrupts >= 2:
-            if self.phase in AIRBORNE or self.phase is Phase.DISARMING:
-                self._vehicle_land("interrupted twice", "second interrupt")
-            else:
-                self._finish(EXIT_INTERRUPTED, "interrupted")
-            return
-        if self.phase in (Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD):
-            assert self._last_state is not None
-            self._say("interrupted: landing and disarming")
-            self.report.failsafes.append(
-                FailsafeEvent(self._last_state.t_s, "interrupted", "signal", "land and disarm")
-            )
-            self._pending_event = "interrupted: land and disarm"
-            if self.phase is Phase.TRAJECTORY:
-                self.laws.identified = self.laws.estimate()
-            self._start_landing(self._last_state.t_s)
-        elif self.phase is Phase.ARMING:
-            # Arming may already be accepted: disarm rather than leave it spinning.
-            self._set_phase(Phase.DISARMING)
-            self.ground.enter_disarming(-math.inf, -math.inf)
-        elif self.phase not in (Phase.LANDING, Phase.DISARMING):
-            self._finish(EXIT_INTERRUPTED, "interrupted before take-off")
-
     def run(
         self, wait_vehicle_s: float = 30.0, handle_signals: bool = True, freeze_gc: bool = False
     ) -> FlightReport:
@@ -523,8 +402,7 @@ class FlightRuntime:
         try:
             self._run(wait_vehicle_s)
         finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+            self._restore_signals(previous)
             self._fill_report()
         return self.report
 
