@@ -491,7 +491,7 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
             self.link.stats,
             self._gate.failed,
             self.setpoints.follow,
-            getattr(self.link, "signing", None),
+            self.link.signing,
         )
         if self.log is not None:
             self.log.poll(math.inf)
