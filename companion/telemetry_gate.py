@@ -20,6 +20,7 @@ companion sent, as its echoes (ATTITUDE_TARGET, the motor outputs) say?
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -202,6 +203,9 @@ class FollowLimits:
     exact_attitude_rad: float = 0.001
     """ATTITUDE_TARGET's attitude within this of a sent one is that setpoint (PX4 and the SITL
     echo the quaternion received, as float32)."""
+    foreign_tilt_rad: float = 0.1
+    """Motor path: an ATTITUDE_TARGET tilted beyond this from level is no target of ours
+    nor of the vehicle's own level hold (both level): someone else's attitude setpoint."""
     foreign_echoes: int = 2
     """Echoes of setpoints never sent, within ``foreign_window_s``, that judge the vehicle to
     fly someone else's (counted, not consecutive: a flood interleaves with ours)."""
@@ -212,6 +216,12 @@ class FollowLimits:
     disarmed: float = -0.5
     """Reported motor outputs all below this (normalised: well below pwm_min) are a disarmed
     vehicle's."""
+
+
+def tilt_rad(q: list[float]) -> float:
+    """The angle between a unit quaternion's (w, x, y, z) body z axis and the vertical."""
+    _, x, y, _ = q
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
 
 
 def quat_angle_rad(q1: list[float], q2: list[float]) -> float:
@@ -250,6 +260,15 @@ class FollowMonitor:
     unless it repeats the previous cycle's motor outputs float for float, none at a limit:
     a setpoint passed straight through (a level hold's controller never repeats so), and
     so foreign as well.
+
+    On the motor path an ATTITUDE_TARGET is an echo too (:meth:`reported_target`): flying
+    per-motor commands the vehicle runs no attitude loop; it tracks an attitude only for
+    an attitude setpoint (PX4 publishes one only then, and stamps ATTITUDE_TARGET with its
+    time) or for its own level hold after late commands. The companion's own attitude
+    setpoints on this path are level holds, sent after :meth:`forget`. So once the
+    vehicle flew our motor commands, a target stamped after the newest proven one and
+    tilted beyond ``foreign_tilt_rad`` is someone else's setpoint, proven or not: a
+    foreign echo, counted in the same window.
     """
 
     def __init__(self, limits: FollowLimits | None = None) -> None:
@@ -263,7 +282,10 @@ class FollowMonitor:
         self._last_motors: tuple[float, list[float]] | None = None
         """The previous motor-output echo: its time and outputs."""
         self._last_echo_s = -math.inf
-        self._foreign_s: deque[float] = deque()
+        self._last_target_s = -math.inf
+        """The newest motor-path ATTITUDE_TARGET judged (its own order: another stream)."""
+        self._foreign_s: list[float] = []
+        """Times of the foreign echoes, sorted (two streams arrive in their own orders)."""
         self._followed = False
         self.reports = 0
         """Echoes judged."""
@@ -372,6 +394,23 @@ class FollowMonitor:
             counts_as_followed=not off,
         )
 
+    def reported_target(self, q_nwu_flu: list[float], t_s: float) -> GateVerdict:
+        """Motor path: judge an ATTITUDE_TARGET (converted to NWU/FLU) of vehicle time
+        ``t_s`` (see the class docstring); before the vehicle flew our motor commands, or
+        stamped no later than the newest proven one, nothing to judge."""
+        if not (self._motors and self._followed) or t_s <= self._proven_stamp_s:
+            return PASS
+        if t_s <= self._last_target_s:
+            return PASS
+        self._last_target_s = t_s
+        self.reports += 1
+        tilt = tilt_rad(q_nwu_flu)
+        if tilt <= self.limits.foreign_tilt_rad:
+            return PASS
+        return self._foreign(
+            t_s, f"ATTITUDE_TARGET tilted {math.degrees(tilt):.0f} deg while flying motor commands"
+        )
+
     def _in_order(self, t_s: float) -> bool:
         """An echo later than the last one (one out of order or repeated is not judged)."""
         if t_s <= self._last_echo_s:
@@ -414,11 +453,19 @@ class FollowMonitor:
         live = self._live(t_s, hold_after_s) and oldest_s <= self._proven_stamp_s
         if not (live or (passed_through and self._followed)):
             return PASS
+        return self._foreign(t_s, reason)
+
+    def _foreign(self, t_s: float, reason: str) -> GateVerdict:
+        """Count a foreign echo of time ``t_s``: the verdict once ``foreign_echoes`` of them
+        fall within ``foreign_window_s``."""
         self.foreign += 1
+        lim = self.limits
         window = self._foreign_s
-        window.append(t_s)
-        while window and window[0] < t_s - self.limits.foreign_window_s:
-            window.popleft()
-        if len(window) >= self.limits.foreign_echoes:
+        bisect.insort(window, t_s)
+        del window[: bisect.bisect_left(window, window[-1] - 2.0 * lim.foreign_window_s)]
+        near = window[bisect.bisect_left(window, t_s - lim.foreign_window_s) :]
+        near = near[: bisect.bisect_right(near, t_s + lim.foreign_window_s)]
+        n = lim.foreign_echoes
+        if any(near[i + n - 1] - near[i] <= lim.foreign_window_s for i in range(len(near) - n + 1)):
             return GateVerdict(False, reason)
         return PASS

@@ -11,7 +11,7 @@ from companion.runtime.handshake import (
 )
 
 
-def test_the_motor_path_asks_for_telemetry_and_its_echo_at_the_control_rate_then_status():
+def test_the_motor_path_asks_for_telemetry_and_its_echoes_at_the_control_rate_then_status():
     config = FlightConfig(output="motors", rate_hz=250.0, slow_telemetry_hz=2.0)
     got = message_intervals(config, PX4_PROFILE, motor_outputs=False)
     assert [(r.name, r.rate_hz, r.essential) for r in got] == [
@@ -20,6 +20,7 @@ def test_the_motor_path_asks_for_telemetry_and_its_echo_at_the_control_rate_then
         ("EXTENDED_SYS_STATE", 2.0, False),
         ("SYS_STATUS", 2.0, False),
         ("ACTUATOR_OUTPUT_STATUS", 250.0, False),
+        ("ATTITUDE_TARGET", 250.0, False),
         ("HEARTBEAT", HEARTBEAT_HZ, False),
     ]
 

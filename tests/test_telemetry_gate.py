@@ -262,3 +262,52 @@ def test_an_inverted_attitude_target_does_not_follow_and_forget_clears_the_histo
 )
 def test_a_quaternion_and_its_negative_are_the_same_attitude(q):
     assert quat_angle_rad(q, [-v for v in q]) == pytest.approx(0.0, abs=1e-6)
+
+
+TILTED = [math.cos(0.3), math.sin(0.3), 0.0, 0.0]
+"""A third party's attitude setpoint: 34 deg of roll."""
+
+
+def test_a_tilted_attitude_target_on_the_motor_path_is_foreign_without_a_recent_proof():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    # far later than MOTOR_HOLD_AFTER_S: the motor outputs could be the vehicle's own level
+    # hold, but a level hold targets level; a tilted target is someone else's setpoint
+    assert monitor.reported_target(TILTED, 1.2).ok
+    verdict = monitor.reported_target(TILTED, 1.204)
+    assert not verdict.ok and "ATTITUDE_TARGET tilted 34 deg" in verdict.reason
+    assert monitor.foreign == 2
+
+
+def test_level_attitude_targets_on_the_motor_path_are_the_vehicles_own_hold():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    yawed = [math.cos(1.0), 0.0, 0.0, math.sin(1.0)]  # level at any heading
+    for k in range(10):
+        assert monitor.reported_target(yawed if k % 2 else LEVEL, 1.1 + PERIOD_S * k).ok
+    assert monitor.foreign == 0
+
+
+def test_motor_path_targets_before_our_commands_were_flown_are_not_judged():
+    monitor = FollowMonitor()
+    monitor.sent_motors(OURS, 1.0)
+    for k in range(3):  # no exact echo yet: the vehicle may still fly its take-off
+        assert monitor.reported_target(TILTED, 1.0 + PERIOD_S * k).ok
+    _proven(monitor, 1.1, [0.45] * 4)
+    # stamped no later than the proven command's state: an old target (PX4 resends its last
+    # attitude setpoint, with its old time, twice a second)
+    assert monitor.reported_target(TILTED, 1.05).ok
+    assert monitor.reported_target(TILTED, 1.1).ok
+    monitor.forget()  # the companion's own level hold: the motor history is gone
+    assert monitor.reported_target(TILTED, 1.2).ok
+    assert monitor.reported_target(TILTED, 1.204).ok
+    assert monitor.foreign == 0
+
+
+def test_a_foreign_target_and_a_foreign_motor_echo_count_together_in_any_arrival_order():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    assert monitor.reported_target(TILTED, 1.012).ok
+    # the motor outputs of an earlier cycle, read after the target: still within the window
+    verdict = monitor.reported_motors(FOREIGN, 1.008)
+    assert not verdict.ok and "motor outputs 0.20" in verdict.reason

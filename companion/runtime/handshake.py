@@ -45,17 +45,20 @@ def message_intervals(
     """The messages to ask for, in order: the control loop's telemetry and the setpoint echo
     at the control rate (the telemetry essential), the slow status, the heartbeat, and (``motor_outputs``, the attitude
     path identifying from them) the stack's motor-output reports."""
-    echo = (
-        mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
+    # The motor path's echoes are the motor outputs and the attitude loop's target (which a
+    # vehicle flying per-motor commands sends only for someone's attitude setpoint or its
+    # own level hold), the attitude path's the target.
+    echoes = (
+        (mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET)
         if config.output == OUTPUT_MOTORS
-        else mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET
+        else (mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET,)
     )
     out = [IntervalRequest(m, config.rate_hz, True) for m in TELEMETRY_CONTROL]
     out += [IntervalRequest(m, config.slow_telemetry_hz, False) for m in TELEMETRY_SLOW]
-    # The echo at the control rate: each is judged against the setpoint it shows, and one
+    # The echoes at the control rate: each is judged against the setpoint it shows, and one
     # proves the vehicle flies ours for a few periods only (see FollowMonitor). Non-essential:
     # a vehicle that does not echo is flown unchecked on this point.
-    out.append(IntervalRequest(echo, config.rate_hz, False))
+    out += [IntervalRequest(m, config.rate_hz, False) for m in echoes]
     # Non-essential: a vehicle that keeps its 1 Hz heartbeat is judged at that rate.
     out.append(IntervalRequest(mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_HZ, False))
     if motor_outputs:

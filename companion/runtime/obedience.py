@@ -109,7 +109,8 @@ class ObedienceWatch:
                     "landed",
                     "the vehicle reports on the ground during the trajectory",
                 )
-        judgement = self._echoes(vehicle) if airborne else None
+        in_charge = profile.in_charge(vehicle.base_mode, vehicle.custom_mode)
+        judgement = self._echoes(vehicle, in_charge) if airborne else None
         vehicle.motor_echoes.clear()
         vehicle.attitude_echoes.clear()
         if judgement is not None:
@@ -122,7 +123,6 @@ class ObedienceWatch:
         judgement = self._armed(vehicle.armed, phase, airborne, touched_down)
         if judgement is not None:
             return judgement
-        in_charge = profile.in_charge(vehicle.base_mode, vehicle.custom_mode)
         if self.seen_in_charge and not in_charge and airborne:
             mode = profile.control_mode
             return Judgement(Verdict.LEFT_MODE, f"{mode.lower()} lost", f"the vehicle left {mode}")
@@ -147,10 +147,12 @@ class ObedienceWatch:
             )
         return Judgement(Verdict.DISTRUST, "disarmed", "the vehicle reports disarmed while flying")
 
-    def _echoes(self, vehicle: VehicleInfo) -> Judgement | None:
+    def _echoes(self, vehicle: VehicleInfo, in_charge: bool) -> Judgement | None:
         """The vehicle's echoes of the setpoints it flies since the last call, each judged
         (see :class:`~companion.telemetry_gate.FollowMonitor`): a judgement when they say it
-        flies someone else's setpoints, or its motor outputs are off."""
+        flies someone else's setpoints, or its motor outputs are off. On the motor path the
+        ATTITUDE_TARGETs are judged too, while the heartbeat says the vehicle is in the
+        control mode (in its own modes it targets attitudes of its own)."""
         follow = self.follow
         verdict = PASS
         if self.motors:
@@ -163,6 +165,11 @@ class ObedienceWatch:
                 return Judgement(
                     Verdict.DISTRUST, "disarmed", "the vehicle's motor outputs are off while flying"
                 )
+            for t_s, q_ned_frd, _thrust in vehicle.attitude_echoes if in_charge else ():
+                if not verdict.ok:
+                    break
+                q = frames.quat_ned_frd_to_nwu_flu(np.array(q_ned_frd)).tolist()
+                verdict = follow.reported_target(q, t_s)
         else:
             for t_s, q_ned_frd, thrust in vehicle.attitude_echoes:
                 q = frames.quat_ned_frd_to_nwu_flu(np.array(q_ned_frd)).tolist()
