@@ -157,20 +157,27 @@ class Watcher:
             if left <= 0:
                 return
             msg = self.conn.recv_match(blocking=True, timeout=min(left, 0.05))
-            if msg is None:
-                continue
-            kind = msg.get_type()
-            if kind == "ATTITUDE":
-                self.vehicle_time_s = max(self.vehicle_time_s, msg.time_boot_ms / 1000.0)
-                tilt = math.degrees(math.acos(min(1.0, math.cos(msg.roll) * math.cos(msg.pitch))))
-                self.max_tilt_deg = max(self.max_tilt_deg, tilt)
-            elif kind == "LOCAL_POSITION_NED":
-                self.altitude_m = -msg.z
-            elif kind == "HEARTBEAT" and msg.get_srcSystem() == 1:
-                self.offboard_armed = (
-                    bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-                    and msg.custom_mode == fcm.OFFBOARD.custom_mode
-                )
+            if msg is not None:
+                self._take(msg)
+
+    def drain(self) -> None:
+        """Read everything already waiting, without waiting."""
+        while (msg := self.conn.recv_match(blocking=False)) is not None:
+            self._take(msg)
+
+    def _take(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            self.vehicle_time_s = max(self.vehicle_time_s, msg.time_boot_ms / 1000.0)
+            tilt = math.degrees(math.acos(min(1.0, math.cos(msg.roll) * math.cos(msg.pitch))))
+            self.max_tilt_deg = max(self.max_tilt_deg, tilt)
+        elif kind == "LOCAL_POSITION_NED":
+            self.altitude_m = -msg.z
+        elif kind == "HEARTBEAT" and msg.get_srcSystem() == 1:
+            self.offboard_armed = (
+                bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                and msg.custom_mode == fcm.OFFBOARD.custom_mode
+            )
 
     def wait_flying(self, proc: subprocess.Popen[str]) -> bool:
         """Until the companion flies its trajectory (or exits, or START_TIMEOUT_S)."""
@@ -219,6 +226,9 @@ class Trial:
     exit_code: int | None
     after_applied_s: float | None = None
     """Vehicle time from the SITL's taking the first attacking frame to the decision, s."""
+    after_flown_s: float | None = None
+    """Vehicle time from the first controller cycle that flew an attacking setpoint to the
+    decision, s (floods only: until then the vehicle flew ours)."""
     note: str = ""
     """Why the trial measured nothing."""
     reason: str = ""
@@ -228,6 +238,7 @@ class Trial:
 def _attack(
     watcher: Watcher, proc: subprocess.Popen[str], kind: str, sitl: subprocess.Popen[str]
 ) -> Trial:
+    watcher.drain()  # the freshest view of the vehicle clock the watcher can have
     attacked_vehicle_s = watcher.vehicle_time_s
     t0 = time.monotonic()
     if kind in ("disarm", "mode change"):
@@ -250,22 +261,29 @@ def _attack(
     if failsafe is None:
         return Trial(None, exit_s, proc.returncode, note=f"no failsafe reported: {_why(proc)}")
     detected_s = failsafe["t_s"] - attacked_vehicle_s
-    applied_s = _attack_applied_s(sitl)
+    applied_s, flown_s = _attack_applied_s(sitl)
     after_s = None if applied_s is None else failsafe["t_s"] - applied_s
-    after = "" if after_s is None else f" ({after_s * 1000:.0f} ms after the SITL took it)"
+    after = "" if after_s is None else f" ({after_s * 1000:.0f} ms after the SITL took it"
+    flown_after_s = None
+    if flown_s is not None and kind in FLOODS:
+        flown_after_s = failsafe["t_s"] - flown_s
+        after += f", {flown_after_s * 1000:.0f} ms after it first flew it"
+    after += ")" if after else ""
     reason = f"{detected_s * 1000:.0f} ms{after}: {failsafe.get('kind')}: {failsafe.get('detail')}"
-    return Trial(detected_s, exit_s, proc.returncode, after_s, reason=reason)
+    return Trial(detected_s, exit_s, proc.returncode, after_s, flown_after_s, reason=reason)
 
 
-def _attack_applied_s(sitl: subprocess.Popen[str]) -> float | None:
-    """Vehicle time at which the SITL (ended here) took the attacker's first frame."""
+def _attack_applied_s(sitl: subprocess.Popen[str]) -> tuple[float | None, float | None]:
+    """Vehicle times at which the SITL (ended here) took the attacker's first frame and
+    first flew an attacker's setpoint (None: never, or no report)."""
     sitl.terminate()
     try:
         out, _ = sitl.communicate(timeout=EXIT_TIMEOUT_S)
         stats = json.loads(out.strip().splitlines()[-1])["stats"]
     except (subprocess.TimeoutExpired, ValueError, IndexError, KeyError):
-        return None
-    return stats.get("first_frame_s", {}).get(str(ATTACKER_SYSID))
+        return None, None
+    key = str(ATTACKER_SYSID)
+    return stats.get("first_frame_s", {}).get(key), stats.get("first_flown_s", {}).get(key)
 
 
 def _first_failsafe(proc: subprocess.Popen[str]) -> dict[str, Any] | None:
@@ -279,7 +297,8 @@ def _first_failsafe(proc: subprocess.Popen[str]) -> dict[str, Any] | None:
     return timed[0] if timed else None
 
 
-ATTACKS = ("disarm", "mode change", "motor flood", "attitude flood")
+FLOODS = ("motor flood", "attitude flood")
+ATTACKS = ("disarm", "mode change", *FLOODS)
 
 
 def detection(
@@ -314,13 +333,15 @@ def detection(
         afters = [r.after_applied_s for r in results if r.after_applied_s is not None]
         worst_after = f"{max(afters) * 1000:.0f} ms" if afters else "n/a"
         worst_exit = f"{max(exits) * 1000:.0f} ms" if exits else "n/a"
+        flowns = [r.after_flown_s for r in results if r.after_flown_s is not None]
+        worst_flown = f", {max(flowns) * 1000:.0f} ms after it first flew it" if flowns else ""
         verdict = "PASS" if len(good) == trials else "FAIL"
         ok = ok and verdict == "PASS"
         codes = sorted({r.exit_code for r in results}, key=str)
         print(
             f"third-party {kind}: failsafe decided within {TARGET_DETECTION_S * 1000:.0f} ms "
             f"of vehicle time and exit non-zero in {len(good)}/{trials} trials (slowest "
-            f"decision {worst}, {worst_after} after the SITL took the attack; exit after "
+            f"decision {worst}, {worst_after} after the SITL took the attack{worst_flown}; exit after "
             f"{worst_exit} wall; exit codes {codes})  {verdict}"
         )
         for r in results:

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
+
+from link_peer import connected
 
 from companion.link import PX4_PROFILE, VehicleInfo, mavlink
 from companion.runtime.obedience import ObedienceWatch, Verdict, disobedience
@@ -125,3 +128,71 @@ def test_every_echo_since_the_last_tick_is_judged_not_only_the_newest():
     judgement = watch.judge(vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
     assert judgement is not None and judgement.kind == "not following commands"
     assert vehicle.motor_echoes == []
+
+
+# ----- the motor path's ATTITUDE_TARGET, over real UDP from a pymavlink vehicle end -----------
+
+TILTED_NED_FRD = [math.cos(0.3), math.sin(0.3), 0.0, 0.0]
+"""A third party's attitude setpoint as PX4 echoes it: 34 deg of roll."""
+YAWED_LEVEL_NED_FRD = [math.cos(0.5), 0.0, 0.0, math.sin(0.5)]
+"""A level hold at a heading of 57 deg."""
+
+
+def _pump_until(link, done) -> None:
+    deadline = time.monotonic() + 2.0
+    while not done() and time.monotonic() < deadline:
+        link.pump(0.05)
+    assert done(), "the vehicle's frames never arrived"
+
+
+def _motor_path_after_an_exact_echo(peer, custom_mode=OFFBOARD):
+    """A link to ``peer`` (the vehicle, armed in ``custom_mode``) and a watch on the motor
+    path that has seen the vehicle fly one motor command exactly, at vehicle time 1.004 s."""
+    link = connected(peer)
+    peer.mav.heartbeat_send(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, ARMED_OFFBOARD, custom_mode, 4
+    )
+    _pump_until(link, lambda: link.vehicle.heartbeats >= 2)
+    follow = FollowMonitor()
+    watch = ObedienceWatch(NOMINAL, follow, motors=True)
+    follow.sent_motors([0.5] * 4, 1.0)
+    span = NOMINAL.pwm_max_us - NOMINAL.pwm_min_us
+    peer.mav.actuator_output_status_send(1_004_000, 4, [NOMINAL.pwm_min_us + 0.5 * span] * 32)
+    _pump_until(link, lambda: link.vehicle.motor_echoes)
+    assert watch.judge(link.vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False) is None
+    assert follow.exact == 1
+    return link, watch
+
+
+def _targets(peer, link, q_ned_frd, times_ms) -> None:
+    for t_ms in times_ms:
+        peer.mav.attitude_target_send(t_ms, 0, q_ned_frd, 0.0, 0.0, 0.0, 0.6)
+    _pump_until(link, lambda: len(link.vehicle.attitude_echoes) >= len(times_ms))
+
+
+def test_tilted_attitude_targets_on_the_motor_path_are_someone_elses_setpoint(peer):
+    link, watch = _motor_path_after_an_exact_echo(peer)
+    # 200 ms after the proven command: its motor outputs could be the vehicle's own hold,
+    # the tilted target cannot
+    _targets(peer, link, TILTED_NED_FRD, (1200, 1204))
+    judgement = watch.judge(link.vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+    link.close()
+    assert judgement is not None and judgement.verdict is Verdict.DISTRUST
+    assert judgement.detail == "ATTITUDE_TARGET tilted 34 deg while flying motor commands"
+
+
+def test_level_attitude_targets_on_the_motor_path_are_the_vehicles_own_hold(peer):
+    link, watch = _motor_path_after_an_exact_echo(peer)
+    _targets(peer, link, YAWED_LEVEL_NED_FRD, (1200, 1204, 1208))
+    judgement = watch.judge(link.vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+    link.close()
+    assert judgement is None and watch.follow.foreign == 0
+
+
+def test_motor_path_attitude_targets_out_of_the_control_mode_are_the_vehicles_own(peer):
+    link, watch = _motor_path_after_an_exact_echo(peer, custom_mode=4 << 16)  # AUTO
+    _targets(peer, link, TILTED_NED_FRD, (1200, 1204))
+    judgement = watch.judge(link.vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+    link.close()
+    assert judgement is None or judgement.verdict is not Verdict.DISTRUST
+    assert watch.follow.foreign == 0

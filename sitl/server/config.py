@@ -67,7 +67,7 @@ class ServerStats:
     ``foreign_peers``: valid frames from an address a full udpin endpoint does not answer;
     ``handler_errors``: frames a handler could not process (always a defect: the fuzz tests
     expect 0); ``signing``: signed frames accepted and frames rejected by kind;
-    ``first_frame_s``: see the field.
+    ``first_frame_s``, ``first_flown_s``: see the fields.
     """
 
     datagrams: int = 0
@@ -90,6 +90,9 @@ class ServerStats:
     first_frame_s: dict[int, float] = field(default_factory=dict)
     """Vehicle time of the first command, parameter write or setpoint accepted from each
     system id, s (when a third party's attack took effect)."""
+    first_flown_s: dict[int, float] = field(default_factory=dict)
+    """Vehicle time of the first controller cycle that flew a setpoint of each system id, s
+    (a setpoint replaced by another before the next cycle is never flown)."""
 
     def as_dict(self) -> dict[str, Any]:
         """Every counter, for a JSON report."""

@@ -95,6 +95,10 @@ class MavlinkServer:
         )
         self._free_running = False
         self._last_setpoint_wall = time.monotonic()
+        self._setpoint_source: int | None = None
+        """System id of the newest setpoint taken (stats.first_flown_s)."""
+        self._unflown_source: int | None = None
+        """System id of an accepted setpoint no flight-controller cycle has flown yet."""
         self._duration_ticks = (
             None if config.duration_s is None else sim.ticks_for(config.duration_s)
         )
@@ -235,10 +239,21 @@ class MavlinkServer:
         if self._duration_ticks is not None:
             ticks = min(ticks, self._duration_ticks - self.sim.tick)
         if ticks > 0:
+            if self._unflown_source is not None:
+                self._note_flown(ticks)
             self.sim.advance(ticks)
         self._send_due_telemetry()
         if self._duration_ticks is not None and self.sim.tick >= self._duration_ticks:
             self.finished = True
+
+    def _note_flown(self, ticks: int) -> None:
+        """The next ``ticks`` run a controller cycle: it flies the newest setpoint."""
+        sim = self.sim
+        cycle = -(-sim.tick // sim.fc_every) * sim.fc_every
+        if cycle < sim.tick + ticks:
+            source, self._unflown_source = self._unflown_source, None
+            assert source is not None
+            self.stats.first_flown_s.setdefault(source, cycle / sim.physics_rate_hz)
 
     def _catch_up(self, ticks: int) -> None:
         """:meth:`_advance` for the real-time clock, in steps that end where telemetry falls
@@ -377,6 +392,7 @@ class MavlinkServer:
             return False
         if what in _CONTROLLING:
             self.stats.first_frame_s.setdefault(src_system, self.sim.t_s)
+        self._setpoint_source = src_system
         return True
 
     def _deny_untrusted_command(self, ep: Endpoint, addr: Address, msg: Any) -> None:
@@ -425,6 +441,8 @@ class MavlinkServer:
             self.stats.rejected_setpoints += 1
             if self.reporter.log("setpoint", reply.reason):
                 self._statustext(Severity.WARNING, reply.reason)
+        else:
+            self._unflown_source = self._setpoint_source
         if self.config.lockstep:
             self._last_setpoint_wall = time.monotonic()
             if self._free_running:
