@@ -6,7 +6,6 @@ import math
 import time
 
 import numpy as np
-
 from link_peer import connected
 
 from companion.link import PX4_PROFILE, VehicleInfo, mavlink
