@@ -146,15 +146,18 @@ def _free_udp_port() -> int:
         return sock.getsockname()[1]
 
 
-def _attacked_sitl_flight(output: str, attack) -> tuple[int, dict, str]:
+def _attacked_sitl_flight(
+    output: str, attack, sitl_stats: dict | None = None
+) -> tuple[int, dict, str]:
     """Fly `companion fly` against `sitl serve --lockstep`, which also listens on a second
-    endpoint that a third party uses: ``attack(mav)`` runs once the companion is flying."""
+    endpoint that a third party uses: ``attack(mav)`` runs once the companion is flying
+    (None: a clean flight). ``sitl_stats`` gets the SITL's counters."""
     companion_port, open_port = _free_udp_port(), _free_udp_port()
     sitl = subprocess.Popen(
         [sys.executable, "-m", "sitl.cli", "serve", "--lockstep", "--seed", "3",
          "--mavlink", f"udpout:127.0.0.1:{companion_port}",
-         "--mavlink", f"udpin:127.0.0.1:{open_port}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+         "--mavlink", f"udpin:127.0.0.1:{open_port}", "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
     other = ThirdParty(open_port, system_id=255, component_id=190)
     try:
@@ -174,12 +177,15 @@ def _attacked_sitl_flight(output: str, attack) -> tuple[int, dict, str]:
             msg = other.conn.recv_match(type="EXTENDED_SYS_STATE", blocking=True, timeout=0.5)
             in_air = msg is not None and msg.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
         assert in_air, "the companion never took off"
-        attack(other.conn.mav)
+        if attack is not None:
+            attack(other.conn.mav)
         out, err = fly.communicate(timeout=120)
     finally:
         other.close()
         sitl.terminate()
-        sitl.wait(timeout=10)
+        sitl_out, _ = sitl.communicate(timeout=10)
+    if sitl_stats is not None:
+        sitl_stats.update(json.loads(sitl_out.strip().splitlines()[-1])["stats"])
     return fly.returncode, json.loads(out), err
 
 
@@ -230,3 +236,28 @@ def test_a_third_party_flood_of_inverted_attitude_setpoints_ends_companion_fly_w
     code, result, err = _attacked_sitl_flight("attitude", flood)
     assert code == EXIT_UNTRUSTED, err
     assert result["failsafes"][0]["kind"] == "not following commands"
+
+
+@pytest.mark.slow
+def test_a_tilted_attitude_flood_on_the_motor_path_is_a_failsafe_within_a_tenth_of_a_second():
+    tilted = [math.cos(0.3), math.sin(0.3), 0.0, 0.0]  # 34 deg of roll
+    flood = _flood_sitl(lambda mav: mav.set_attitude_target_send(0, 1, 1, 7, tilted, 0, 0, 0, 0.6))
+    stats: dict = {}
+    code, result, err = _attacked_sitl_flight("motors", flood, stats)
+    assert code == EXIT_UNTRUSTED, err
+    failsafe = result["failsafes"][0]
+    assert failsafe["kind"] == "not following commands", failsafe
+    # from the first controller cycle that flew the third party's setpoint (system 255)
+    assert failsafe["t_s"] - stats["first_flown_s"]["255"] < 0.1
+    assert result["link"]["echoes_foreign"] >= 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("output", ["motors", "attitude"])
+def test_a_clean_flight_of_the_sitl_finds_no_foreign_echo(output):
+    code, result, err = _attacked_sitl_flight(output, None)
+    assert code == EXIT_OK, err
+    assert result["failsafes"] == []
+    link = result["link"]
+    assert link["echoes_foreign"] == 0
+    assert link["echoes_exact"] > 0.9 * link["echoes_judged"]
