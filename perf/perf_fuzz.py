@@ -11,8 +11,9 @@ fuzzing starts with the processes, before the companion has found its vehicle).
 
 Prints: crashes (a process killed by a signal, a traceback, an exit the CLI does not define,
 a SITL handler error; target 0), whether the flight completed, the tracking RMS against a
-clean flight of the same seed (lock-step: the same trajectory; target within 1.2x) and the
-rejected inputs counted by kind from both sides' JSON.
+clean flight of the same seed (lock-step: the same trajectory; target within 1.2x), the
+rejected inputs counted by kind from both sides' JSON and the companion's control-loop
+overruns and missed ticks in both flights.
 
     python perf/perf_fuzz.py [--packets 100000] [--seed 1] [--duration 60] [--from-start] [--smoke]
 """
@@ -315,6 +316,12 @@ def main() -> int:
     link = _counts(fuzzed.fly.get("link", {}))
     print("rejected by companion fly: " + ", ".join(
         f"{k} {v}" for k, v in sorted(link.items()) if k not in ("received", "sent")))  # fmt: skip
+    print(
+        "control deadlines (companion fly): " + "; ".join(
+            f"{name} overruns {f.fly.get('overruns')}, missed ticks {f.fly.get('missed_ticks')}"
+            for name, f in (("clean", clean), ("fuzzed", fuzzed))
+        )
+    )  # fmt: skip
     print(
         f"wall: clean {clean.wall_s:.1f} s, fuzzed {fuzzed.wall_s:.1f} s; "
         f"sitl messages in: clean {clean.sitl.get('stats', {}).get('messages')}, "

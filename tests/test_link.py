@@ -2,6 +2,7 @@
 
 import math
 import os
+import socket
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -18,6 +19,7 @@ from companion.esc_status import pack_esc_status
 from companion.link import (
     ARDUPILOT_PROFILE,
     COMPANION_COMPONENT_ID,
+    MAX_DATAGRAMS_PER_PUMP,
     PX4_PROFILE,
     ConnectError,
     Link,
@@ -423,6 +425,22 @@ def test_once_bound_the_link_hears_only_the_vehicles_address(peer):
         assert len(_states_after(link, lambda: _telemetry(peer.mav, 6000))) == 1
     finally:
         intruder.close()
+        link.close()
+
+
+def test_one_pump_sheds_a_flood_from_another_address_and_reads_the_vehicle_behind_it(peer):
+    link = connected(peer)
+    flood = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    datagrams = 3 * MAX_DATAGRAMS_PER_PUMP  # few and small: the socket's buffer holds them
+    try:
+        for _ in range(datagrams):
+            flood.sendto(b"\xfd" * 8, ("127.0.0.1", link.local_port))
+        _telemetry(peer.mav, 7000)  # queued behind the flood (loopback delivers at once)
+        link.pump(1.0)
+        assert link.stats.foreign_address == datagrams
+        assert len(link.take_states()) == 1
+    finally:
+        flood.close()
         link.close()
 
 

@@ -72,7 +72,11 @@ COMMAND_RETRIES = 3
 MAX_MESSAGES_PER_RECV = 64
 """Bound on how many buffered messages one :meth:`Link.drain` call handles."""
 MAX_DATAGRAMS_PER_PUMP = 64
-"""Bound on how many waiting datagrams one :meth:`Link.pump` call handles."""
+"""Bound on how many waiting datagrams of the vehicle's one :meth:`Link.pump` call handles."""
+MAX_FOREIGN_PER_PUMP = 4096
+"""Bound on how many datagrams from other addresses one :meth:`Link.pump` call drops unread
+(a few microseconds each): a flood is shed at the rate it comes, not 64 a pump, so the
+socket's buffer never fills and drops the vehicle's."""
 UDP_MAX_DATAGRAM = 65535
 MS_PER_S_INT = 1000
 
@@ -308,13 +312,17 @@ class Link:
         except (OSError, ValueError):
             return handled
         datagrams = 0
-        while ready and datagrams < MAX_DATAGRAMS_PER_PUMP:
+        shed = 0
+        while ready and datagrams < MAX_DATAGRAMS_PER_PUMP and shed < MAX_FOREIGN_PER_PUMP:
             data = self._read_datagram()
             if data is None:
                 break
-            datagrams += 1
-            handled += self._process_datagram(data, None)
-            ready = poll(0)
+            if data:
+                datagrams += 1
+                handled += self._process_datagram(data, None)
+                ready = poll(0)
+            else:  # another address's, dropped unread: read on (EAGAIN ends the loop)
+                shed += 1
         return handled
 
     def _read_datagram(self) -> bytes | None:
