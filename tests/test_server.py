@@ -756,6 +756,26 @@ def test_the_first_frame_accepted_from_each_system_is_stamped_on_the_vehicle_clo
         assert server.stats.first_frame_s[ATTACKER_SYSID] == first_s  # the first one only
 
 
+def test_the_first_cycle_that_flew_each_systems_setpoint_is_stamped_on_the_vehicle_clock(
+    client_factory,
+):
+    with serving(lockstep=True, airborne=True) as (server, port):
+        owner = client_factory(port)
+        attacker = client_factory(port, sysid=ATTACKER_SYSID)
+        owner.motor_setpoint([0.4] * 4)
+        assert _wait_for(lambda: server.stats.setpoints == 1)
+        assert ATTACKER_SYSID not in server.stats.first_flown_s
+        attacker.motor_setpoint([0.3] * 4)
+        assert _wait_for(lambda: server.stats.setpoints == 2)
+        # lock-step: each setpoint is flown by the cycle its own period starts with
+        flown = server.stats.first_flown_s
+        assert flown[255] == 0.0
+        assert flown[ATTACKER_SYSID] == server.stats.first_frame_s[ATTACKER_SYSID] > 0.0
+        owner.motor_setpoint([0.4] * 4)
+        assert _wait_for(lambda: server.stats.setpoints == 3)
+        assert server.stats.first_flown_s == flown  # the first one only
+
+
 def test_failsafe_parameters_cannot_be_loosened_in_flight_even_by_a_trusted_peer(client_factory):
     with serving(airborne=True, speed=2.0, trusted=frozenset({255})) as (server, port):
         c = client_factory(port)
