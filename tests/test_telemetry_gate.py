@@ -295,7 +295,7 @@ def test_motor_path_targets_before_our_commands_were_flown_are_not_judged():
         assert monitor.reported_target(TILTED, 1.0 + PERIOD_S * k).ok
     _proven(monitor, 1.1, [0.45] * 4)
     # stamped no later than the proven command's state: an old target (PX4 resends its last
-    # attitude setpoint, with its old time, twice a second)
+    # attitude setpoint with its old time after 0.5 s without a new one)
     assert monitor.reported_target(TILTED, 1.05).ok
     assert monitor.reported_target(TILTED, 1.1).ok
     monitor.forget()  # the companion's own level hold: the motor history is gone
