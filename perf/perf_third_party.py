@@ -8,8 +8,12 @@ LOCAL_POSITION_NED and attacks as system 66):
   attitude flood, each once the companion flies its trajectory, with a SITL that obeys
   anyone (PX4's default): the companion must decide its failsafe within 0.1 s of vehicle
   time from the attack (the failsafe's ``t_s`` in its JSON against the vehicle time the
-  watcher last saw before the first attacking packet, so an upper bound) and exit non-zero,
-  every trial; the wall time to its exit (the landing request, the report) is printed apart;
+  watcher last saw before the first attacking packet, its backlog read first, so an upper
+  bound) and exit non-zero, every trial; the wall time to its exit (the landing request, the
+  report) is printed apart, and so are the times from the SITL's taking the first attacking
+  frame and, for the floods, from the first controller cycle that flew an attacking setpoint
+  (``stats.first_flown_s``: until then every attacking setpoint was replaced by the
+  companion's before a cycle flew it, and no echo can show it);
 * clean: the control, flights without an attack (the watcher only watches): the companion's
   trust checks must raise nothing, its echo check must find no foreign echo, and the flight
   lands (exit 0), every trial;
