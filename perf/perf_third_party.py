@@ -306,8 +306,15 @@ ATTACKS = ("disarm", "mode change", *FLOODS)
 
 
 def detection(
-    trials: int, seed: int, kinds: tuple[str, ...] = ATTACKS, verbose: bool = False
+    trials: int,
+    seed: int,
+    kinds: tuple[str, ...] = ATTACKS,
+    verbose: bool = False,
+    deadline_s: float | None = TARGET_DETECTION_S,
 ) -> bool:
+    """Each attack ``trials`` times; a trial passes when the failsafe was decided (within
+    ``deadline_s`` of vehicle time; None: the smoke run, which times nothing on a machine
+    it shares) and the companion exited non-zero."""
     ok = True
     for kind in kinds:
         results = []
@@ -327,9 +334,10 @@ def detection(
                     results.append(_attack(watcher, fly, kind, sitl))
                 finally:
                     watcher.close()
+        limit_s = math.inf if deadline_s is None else deadline_s
         good = [
             r for r in results
-            if r.detected_s is not None and r.detected_s <= TARGET_DETECTION_S and r.exit_code
+            if r.detected_s is not None and r.detected_s <= limit_s and r.exit_code
         ]  # fmt: skip
         times = [r.detected_s for r in results if r.detected_s is not None]
         exits = [r.exit_s for r in results if r.exit_s is not None]
@@ -342,9 +350,10 @@ def detection(
         verdict = "PASS" if len(good) == trials else "FAIL"
         ok = ok and verdict == "PASS"
         codes = sorted({r.exit_code for r in results}, key=str)
+        within = "" if deadline_s is None else f" within {deadline_s * 1000:.0f} ms of vehicle time"
         print(
-            f"third-party {kind}: failsafe decided within {TARGET_DETECTION_S * 1000:.0f} ms "
-            f"of vehicle time and exit non-zero in {len(good)}/{trials} trials (slowest "
+            f"third-party {kind}: failsafe decided{within} "
+            f"and exit non-zero in {len(good)}/{trials} trials (slowest "
             f"decision {worst}, {worst_after} after the SITL took the attack{worst_flown}; exit after "
             f"{worst_exit} wall; exit codes {codes})  {verdict}"
         )
@@ -533,13 +542,15 @@ def main() -> int:
         "--verbose", action="store_true", help="detection part: every trial's failsafe"
     )
     parser.add_argument(
-        "--smoke", action="store_true", help="signing, one kill and one mode-change trial"
+        "--smoke",
+        action="store_true",
+        help="signing, one kill and one mode-change trial (its decision time printed, not judged)",
     )
     args = parser.parse_args()
     if args.smoke:
         ok_sign = signing_part(50, args.seed)
         ok_kill = kill_part(1, args.seed)
-        ok_mode = detection(1, args.seed, ("mode change",))
+        ok_mode = detection(1, args.seed, ("mode change",), deadline_s=None)
         return 0 if ok_sign and ok_kill and ok_mode else 1
     parts = args.part or ["signing", "kill", "detection", "clean"]
     results = []
