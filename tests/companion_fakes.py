@@ -148,6 +148,8 @@ class Script:
     """Send SERVO_OUTPUT_RAW (port 0, ``servo_output_pwm_us`` on servos 1-4) at this rate of
     simulated time; 0: never (the fake has no motors of its own)."""
     servo_output_pwm_us: tuple[int, int, int, int] = (1500, 1500, 1500, 1500)
+    servo_output_stops_at_s: float | None = None
+    """From this simulated time no more SERVO_OUTPUT_RAW (the stream stopped)."""
 
 
 @dataclass
@@ -277,6 +279,9 @@ class FakeVehicle:
         self.conn.mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
         self.conn.mav.local_position_ned_send(ms, p[0], p[1], p[2], v[0], v[1], v[2])
         hz = self.script.servo_output_hz
+        servo_stop = self.script.servo_output_stops_at_s
+        if servo_stop is not None and self.t_s >= servo_stop:
+            hz = 0.0
         if hz > 0.0 and self.t_s - self._last_servo_s >= 1.0 / hz - 1e-9:
             self._last_servo_s = self.t_s
             pwm = self.script.servo_output_pwm_us
@@ -512,12 +517,19 @@ class ArduCopterFake(FakeVehicle):
 
 
 def fly_runtime(
-    fake, nominal, trajectory, config, factory=None, interrupt_at_s=None, applied_factory=None
+    fake,
+    nominal,
+    trajectory,
+    config,
+    factory=None,
+    interrupt_at_s=None,
+    applied_factory=None,
+    err=None,
 ):
     """Fly a :class:`~companion.runtime.FlightRuntime` against a started fake vehicle (on the
     point-mass controller unless ``factory`` is given; ``applied_factory`` as the runtime's),
     interrupting it at the fake's ``interrupt_at_s``; return the report and the fake's
-    record."""
+    record. The runtime's news goes to ``err`` (a text stream; by default discarded)."""
     import io
 
     from companion.link import Link
@@ -530,7 +542,7 @@ def fly_runtime(
         trajectory,
         factory or (lambda v, adaptive: PointMassController(v, adaptive)),
         config,
-        err=io.StringIO(),
+        err=io.StringIO() if err is None else err,
         applied_factory=applied_factory,
     )
     if interrupt_at_s is not None:

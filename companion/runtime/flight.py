@@ -22,21 +22,15 @@ from companion.control import (
     TrajectoryPoint,
 )
 from companion.flightlog import FlightLog
-from companion.gcs_stream import EventWatch, IdentifierReport, StreamSchedule, named_values
+from companion.gcs_stream import EventWatch, StreamSchedule, identifier_report, named_values
 from companion.link import (
-    PX4_PROFILE,
     AutopilotProfile,
-    CommandError,
     Link,
     LinkError,
     PendingCommand,
-    PendingParam,
-    autopilot_name,
     mavlink,
-    motor_output_refusal,
-    preflight_verdict,
-    resolve_autopilot,
 )
+from companion.runtime.airborne import AirbornePhases
 from companion.runtime.config import (
     EXIT_ABORTED,
     EXIT_FAILSAFE,
@@ -46,38 +40,46 @@ from companion.runtime.config import (
     OUTPUT_MOTORS,
     FlightConfig,
 )
+from companion.runtime.failsafes import judged, lost_link, stale_telemetry
 from companion.runtime.finite import estimate_is_finite
-from companion.runtime.handshake import Commander, IntervalRequest, message_intervals
+from companion.runtime.ground import DISARM_SPOOL_DOWN_S, GroundPhases
+from companion.runtime.handshake import Commander
 from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import (
     AppliedControllerFactory,
     MotorOutputFeed,
 )
-from companion.runtime.obedience import ObedienceWatch, Verdict, disobedience
-from companion.runtime.phase import AIRBORNE, Phase, transition
+from companion.runtime.obedience import ObedienceWatch, disobedience
+from companion.runtime.phase import (
+    AIRBORNE,
+    Abort,
+    Distrust,
+    Go,
+    Land,
+    Phase,
+    Step,
+    Stop,
+    VehicleDisarmed,
+    VehicleLand,
+    transition,
+)
 from companion.runtime.profiling import TickProfile
 from companion.runtime.references import (
-    Brake,
     ReferenceFollower,
-    at_rest,
-    landing_descent,
-    yaw_shifted,
 )
-from companion.runtime.report import FailsafeEvent, FlightReport, TrackingStats, table_row_line
+from companion.runtime.report import (
+    FailsafeEvent,
+    FlightReport,
+    TrackingStats,
+    link_counters,
+    table_row_line,
+)
 from companion.runtime.setpoints import SetpointSender
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
-from companion.takeoff import Takeoff
 from companion.telemetry_gate import FollowMonitor, TelemetryGate
 from companion.vehicle import Vehicle
 
-LANDED_ALTITUDE_M = 0.08
-LANDED_SPEED_M_S = 0.15
-LANDED_CONFIRM_S = 0.3
-DISARM_SPOOL_DOWN_S = 0.3
-DISARM_WAIT_LANDED_S = 3.0
-DISARM_RETRY_S = 0.5
-DISARM_ATTEMPTS = 4
 MAX_WAIT_S = 0.01
 MS_PER_S = 1000.0
 
@@ -121,18 +123,10 @@ class FlightRuntime:
         self._scheduler = DeadlineScheduler(1.0 / self.config.rate_hz)
         self._last_state: VehicleState | None = None
         self._last_state_wall = -math.inf
-        self._pending: PendingCommand | None = None
-        self._config_queue: list[IntervalRequest] = []
         self.commander = Commander(link, self.config)
-        self.profile: AutopilotProfile = PX4_PROFILE
-        """The flight stack's profile; resolved from the vehicle's heartbeat in :meth:`run`."""
-        self._preflight_queue: list[str] = []
-        self._param_read: PendingParam | None = None
+        self.ground = GroundPhases(self.commander, self.config, self.report, self._say)
+        """The commands of the phases on the ground."""
         self._phase_start_s: float | None = None
-        self._ground: VehicleState | None = None
-        self._takeoff: Takeoff | None = None
-        self._yaw_shift_rad = 0.0
-        self._landed_since: float | None = None
         self._interrupts = 0
         self._handled_interrupts = 0
         self._pending_event = ""
@@ -141,10 +135,6 @@ class FlightRuntime:
         self.tracking = TrackingStats()
         self.profiling = TickProfile()
         self._failsafe_land_sent = False
-        self._disarm_at_s = math.inf
-        self._touchdown_s = math.inf
-        self._disarm_attempts = 0
-        self._arm_accepted = False
         self._freeze_gc = False
         self._gate = TelemetryGate(self.config.gate)
         follow = FollowMonitor()
@@ -152,6 +142,8 @@ class FlightRuntime:
         self.obedience = ObedienceWatch(nominal, follow, self.config.output == OUTPUT_MOTORS)
         self.motor_feed = MotorOutputFeed(nominal, self.config, applied_factory, self._say)
         self.laws = FlightLaws(nominal, controller_factory, self.config.adaptive, self.motor_feed)
+        self.airborne = AirbornePhases(self.config, trajectory, self.references, self.laws)
+        """The references and ends of the phases in the air."""
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -192,51 +184,23 @@ class FlightRuntime:
     # ----- references ----------------------------------------------------------------------
 
     def _start_takeoff(self, state: VehicleState) -> None:
-        cfg = self.config
-        takeoff = Takeoff.plan(
-            state.pos_nwu_m, float(state.euler_rad[2]), self.trajectory.sample(0.0),
-            cfg.takeoff_speed_m_s, cfg.takeoff_min_s, cfg.settle_s,
-        )  # fmt: skip
-        self._takeoff = takeoff
-        self._ground = state
-        self._yaw_shift_rad = takeoff.yaw_shift_rad
-        self.references.follow(takeoff.sample, state.t_s, takeoff.duration_s)
-        self.laws.start_takeoff()
+        takeoff = self.airborne.take_off(state)
         self._set_phase(Phase.TAKEOFF)
         end = np.round(takeoff.climb.end_nwu_m, 2)
         self._say(f"armed; taking off to {end} (NWU) in {takeoff.climb.duration_s:.1f} s")
 
     def _start_trajectory(self, t_s: float) -> None:
-        fn = yaw_shifted(self.trajectory, self._yaw_shift_rad)
-        self.references.follow(fn, t_s, float(self.trajectory.duration_s))
-        self.laws.start_trajectory()
+        self.airborne.fly_trajectory(t_s)
         self._set_phase(Phase.TRAJECTORY)
         self._say("flying the trajectory")
 
-    # ----- motor outputs (the attitude path's identification) --------------------------------
-
-    def _current_ref_point(self, t_s: float) -> TrajectoryPoint:
-        if self.references.fn is not None:
-            return self.references.at(t_s)
-        assert self._last_state is not None
-        return at_rest(self._last_state)
-
     def _start_hold(self, t_s: float) -> None:
-        brake = Brake(self._current_ref_point(t_s), self.config.brake_s)
-        self.references.follow(brake.sample, t_s, self.config.brake_s + self.config.hold_s)
+        self.airborne.hold(t_s, self._last_state)
         self._set_phase(Phase.HOLD)
 
     def _start_landing(self, t_s: float, controller: Controller | None = None) -> None:
-        if self._ground is None:
+        if not self.airborne.land(t_s, self._last_state, controller):
             return
-        cfg = self.config
-        ground_z = float(self._ground.pos_nwu_m[2]) - cfg.land_below_ground_m
-        fn, duration = landing_descent(
-            self._current_ref_point(t_s), ground_z, cfg.brake_s, cfg.descent_speed_m_s
-        )
-        self.references.follow(fn, t_s, duration)
-        self.laws.current = controller or self.laws.landing_law()
-        self._landed_since = None
         self._set_phase(Phase.LANDING)
         self._say("landing")
 
@@ -310,82 +274,63 @@ class FlightRuntime:
         self._distrust(judgement.kind, judgement.detail)
         return False
 
+    @property
+    def profile(self) -> AutopilotProfile:
+        """The flight stack's profile; resolved from the vehicle's heartbeat in :meth:`run`."""
+        return self.ground.profile
+
     def _advance_commands(self) -> None:
-        if self.phase is Phase.PREFLIGHT:
-            self._advance_preflight()
+        last_t = None if self._last_state is None else self._last_state.t_s
+        self._apply(self.ground.advance(self.phase, last_t))
+
+    def _apply(self, step: Step) -> None:
+        """The one transition path: what a phase's handler said happens next."""
+        if step is None:
             return
-        pending = self._pending
-        if pending is not None and pending.pending:
-            return
-        if pending is not None and pending.error is not None:
-            self._pending = None
-            self._on_command_error(pending.error)
-            return
-        self._pending = None
-        if self.phase is Phase.CONFIGURE:
-            if pending is not None:
-                self._config_queue.pop(0)
-            if self._config_queue:
-                self._pending = self.commander.interval(self._config_queue[0])
-            else:
-                self._set_phase(Phase.PRESTREAM)
-        elif self.phase is Phase.OFFBOARD:
-            if pending is None:
-                self._pending = self._command(
-                    mavlink.MAV_CMD_DO_SET_MODE, self.profile.control_mode_params
-                )
-            else:
-                self._say(f"vehicle accepted {self.profile.control_mode}")
-                self._set_phase(Phase.ARMING)
-                self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
-        elif self.phase is Phase.ARMING and pending is not None:
-            self._arm_accepted = True
-        elif self.phase is Phase.DISARMING and pending is not None and pending.params[0] == 0:
+        if type(step) is Go:
+            self._go(step.phase)
+        elif type(step) is Land:
+            assert self._last_state is not None
+            self._start_landing(self._last_state.t_s, step.controller)
+        elif type(step) is VehicleLand:
+            self._vehicle_land(step.kind, step.detail)
+        elif type(step) is Abort:
+            self._abort(step.kind, step.detail)
+        elif type(step) is Stop:
+            self._event(step.kind, step.detail, step.action)
+            self._finish(step.code, step.outcome)
+        elif type(step) is Distrust:
+            self._distrust(step.kind, step.detail)
+        elif type(step) is VehicleDisarmed:
+            self._say(step.detail)
+            code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
+            self._finish(code, "landed and disarmed")
+        else:  # Disarmed
             code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
             if self._interrupts:
                 code = EXIT_INTERRUPTED
             self._say("landed and disarmed")
             self._finish(code, "landed and disarmed")
 
-    def _advance_preflight(self) -> None:
-        """Judge the parameter read that came back, then read the next one or configure."""
-        read = self._param_read
-        if read is not None and read.pending:
-            return
-        if read is not None:
-            self._param_read = None
-            name = self._preflight_queue.pop(0)
-            verdict = preflight_verdict(name, read.value, read.waited_s)
-            if not verdict.ok:
-                self._event("preflight refused", verdict.message, "abort")
-                self._finish(EXIT_ABORTED, f"refused: {verdict.message}")
-                return
-            if verdict.message:
-                self._say(f"warning: {verdict.message}")
-                self.report.extra.setdefault("warnings", []).append(verdict.message)
-            else:
-                self._say(f"{name} = {read.value:g}: ok")
-        if self._preflight_queue:
-            self._param_read = self.commander.read_param(self._preflight_queue[0])
-            return
-        self._configure()
-
-    def _on_command_error(self, error: CommandError) -> None:
-        if self.phase is Phase.CONFIGURE:
-            request = self._config_queue.pop(0)
-            self._say(f"message interval for {request.name} not set: {error}")
-            if request.essential:
-                self._abort("command refused", str(error))
-                return
-            self._advance_commands()
-            return
-        if self.phase is Phase.DISARMING and self._disarm_attempts < DISARM_ATTEMPTS:
-            # The vehicle's land detector may need a moment longer than ours.
-            self._say(f"{error}; retrying")
+    def _go(self, phase: Phase) -> None:
+        """Enter ``phase``: its reference in the air, its first command on the ground."""
+        if phase is Phase.TRAJECTORY or phase is Phase.DISARMING:
             assert self._last_state is not None
-            self._disarm_at_s = self._last_state.t_s + DISARM_RETRY_S
+            t = self._last_state.t_s
+            if phase is Phase.TRAJECTORY:
+                self._start_trajectory(t)
+            else:  # touched down
+                self._say("touched down; motors to idle, disarming")
+                self._set_phase(Phase.DISARMING)
+                self.ground.enter_disarming(t + DISARM_SPOOL_DOWN_S, t)
             return
-        self._abort("command refused", str(error))
+        self._set_phase(phase)
+        if phase is Phase.CONFIGURE:
+            self.ground.configure(self.motor_feed.watching)
+        if phase in (Phase.PREFLIGHT, Phase.CONFIGURE, Phase.OFFBOARD):
+            self._advance_commands()
+        elif phase is Phase.ARMING:
+            self.ground.enter_arming()
 
     # ----- setpoints -----------------------------------------------------------------------
 
@@ -402,20 +347,9 @@ class FlightRuntime:
             self.setpoints.idle(state)
             self._idle_transitions(state)
             return
-        if self.phase is Phase.TAKEOFF and t >= self.references.end_s:
-            self._start_trajectory(t)
-        elif (
-            self.phase is Phase.TAKEOFF
-            and self.laws.flight is None
-            and self._takeoff is not None
-            and self._takeoff.flight_law_takes_over(t - self.references.t0_s, state.pos_nwu_m)
-        ):
-            self.laws.start_flight_law()
-        elif self.phase is Phase.TRAJECTORY and t >= self.references.end_s:
-            self.laws.identified = self.laws.estimate()
-            self._start_landing(t)
-        elif self.phase is Phase.HOLD and t >= self.references.end_s:
-            self._start_landing(t, self.laws.current)
+        step = self.airborne.before_control(self.phase, state)
+        if step is not None:
+            self._apply(step)
         ref = self.references.at(t)
         if not self._check_obeys(state, ref):
             return
@@ -455,7 +389,7 @@ class FlightRuntime:
         if controller is laws.flight and self._gcs_schedule.due(t):
             self._report_identification(t, controller)
         if self.phase is Phase.LANDING:
-            self._check_landed(state)
+            self._apply(self.airborne.landing_step(state, self.link.vehicle))
         if self._airborne:
             self.references.prefetch(t)
 
@@ -465,16 +399,7 @@ class FlightRuntime:
         ident = controller.identifier
         if ident is None:
             return
-        est = ident.estimate()
-        report = IdentifierReport(
-            mass_kg=est.mass_kg,
-            inertia_kg_m2=est.inertia_kg_m2,
-            relative_std=ident.relative_std().tolist(),
-            healthy=bool(ident.healthy),
-            iterations=int(ident.iterations),
-            rejected=int(ident.rejected),
-            reason=str(ident.reason),
-        )
+        report = identifier_report(ident)
         self.link.send_named_values(round(t_s * 1000.0), named_values(report))
         for text in self._gcs_events.texts(report, t_s):
             self._say(text)
@@ -518,32 +443,6 @@ class FlightRuntime:
         self.log.row_line(line, self.setpoints.last_wall_s)
         self._pending_event = ""
 
-    def _check_landed(self, state: VehicleState) -> None:
-        assert self._ground is not None
-        cfg = self.config
-        t = state.t_s
-        vehicle = self.link.vehicle
-        on_ground = vehicle is not None and (
-            vehicle.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
-        )
-        low = abs(state.pos_nwu_m[2] - self._ground.pos_nwu_m[2]) < LANDED_ALTITUDE_M
-        slow = float(np.linalg.norm(state.vel_nwu_m_s)) < LANDED_SPEED_M_S
-        descended = t >= self.references.end_s - 0.25 * (
-            self.references.end_s - self.references.t0_s
-        )
-        if descended and (on_ground or (low and slow)):
-            if self._landed_since is None:
-                self._landed_since = t
-            if t - self._landed_since >= LANDED_CONFIRM_S:
-                self._say("touched down; motors to idle, disarming")
-                self._set_phase(Phase.DISARMING)
-                self._disarm_at_s = t + DISARM_SPOOL_DOWN_S
-                self._touchdown_s = t
-        else:
-            self._landed_since = None
-        if t > self.references.end_s + cfg.land_timeout_s and self.phase is Phase.LANDING:
-            self._vehicle_land("landing timeout", "no touchdown detected")
-
     def _idle_transitions(self, state: VehicleState) -> None:
         if self.phase is Phase.PRESTREAM:
             if self._phase_start_s is None:
@@ -553,58 +452,34 @@ class FlightRuntime:
                     flight = self.motor_feed.decide()
                     if flight is not None:
                         self.laws.prebuilt_flight_law(flight)
-                self._set_phase(Phase.OFFBOARD)
-                self._advance_commands()
-        elif self.phase is Phase.ARMING and self._arm_accepted:
+                self._go(Phase.OFFBOARD)
+        elif self.phase is Phase.ARMING and self.ground.arm_accepted:
             self._start_takeoff(state)
-        elif self.phase is Phase.DISARMING and self._pending is None:
-            vehicle = self.link.vehicle
-            landed = vehicle is None or vehicle.landed_state in (
-                mavlink.MAV_LANDED_STATE_UNDEFINED,  # the vehicle does not say: trust ours
-                mavlink.MAV_LANDED_STATE_ON_GROUND,
-            )
-            waited = state.t_s - self._touchdown_s >= DISARM_WAIT_LANDED_S
-            if state.t_s >= self._disarm_at_s and (landed or waited):
-                self._disarm_attempts += 1
-                self._pending = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
+        elif self.phase is Phase.DISARMING and self.ground.pending is None:
+            self.ground.disarm_when_landed(state.t_s, self.link.vehicle)
 
     # ----- the loop ---------------------------------------------------------------------------
 
     def _check_link(self, now: float) -> None:
-        cfg = self.config
         vehicle = self.link.vehicle
         if vehicle is None:
             return
-        if now - vehicle.last_heartbeat_s > cfg.link_timeout_wall_s:
-            if self._airborne:
-                self._vehicle_land("lost link", f"no heartbeat for {cfg.link_timeout_wall_s:g} s")
-            else:
-                self._event("lost link", "no vehicle heartbeat", "abort")
-                self._finish(EXIT_ABORTED, "aborted: lost link")
+        lost = lost_link(now, vehicle, self.config, self._airborne)
+        if lost is not None:
+            self._apply(lost)
             return
-        if now - self._last_state_wall > cfg.stale_timeout_wall_s:
-            if self._airborne:
-                self._vehicle_land(
-                    "stale telemetry", f"no fresh state for {cfg.stale_timeout_wall_s:g} s"
-                )
-            elif self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING):
-                self._event("stale telemetry", "no ATTITUDE + LOCAL_POSITION_NED", "abort")
-                self._finish(EXIT_ABORTED, "aborted: no telemetry")
-        judgement = self.obedience.judge(
-            vehicle, self.profile, self.phase, self._airborne, self._landed_since is not None
+        self._apply(
+            stale_telemetry(now, self._last_state_wall, self.config, self._airborne, self.phase)
         )
-        if judgement is None:
-            return
-        if judgement.verdict is Verdict.DISTRUST:
-            self._distrust(judgement.kind, judgement.detail)
-        elif judgement.verdict is Verdict.LANDED:
-            self._say(judgement.detail)
-            code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
-            self._finish(code, "landed and disarmed")
-        else:
-            mode = self.profile.control_mode
-            self._event(judgement.kind, judgement.detail, "stop (vehicle in charge)")
-            self._finish(EXIT_ABORTED, f"vehicle left {mode.lower()}")
+        judgement = self.obedience.judge(
+            vehicle,
+            self.profile,
+            self.phase,
+            self._airborne,
+            self.airborne.landed_since is not None,
+        )
+        if judgement is not None:
+            self._apply(judged(judgement, self.profile))
 
     def _handle_interrupts(self) -> None:
         if self._interrupts == self._handled_interrupts:
@@ -629,48 +504,9 @@ class FlightRuntime:
         elif self.phase is Phase.ARMING:
             # Arming may already be accepted: disarm rather than leave it spinning.
             self._set_phase(Phase.DISARMING)
-            self._disarm_at_s = -math.inf
-            self._touchdown_s = -math.inf
+            self.ground.enter_disarming(-math.inf, -math.inf)
         elif self.phase not in (Phase.LANDING, Phase.DISARMING):
             self._finish(EXIT_INTERRUPTED, "interrupted before take-off")
-
-    def _choose_profile(self, heartbeat_autopilot: int) -> bool:
-        """Take the flight stack's profile; False (the flight refused) when it cannot fly the
-        chosen output."""
-        self.profile = resolve_autopilot(heartbeat_autopilot, self.config.autopilot)
-        self.report.extra["autopilot"] = self.profile.name
-        detected = resolve_autopilot(heartbeat_autopilot)
-        self._say(
-            f"autopilot {autopilot_name(heartbeat_autopilot)}: flying it as "
-            f"{self.profile.name} ({self.profile.control_mode})"
-        )
-        if detected is not self.profile:
-            self._say(
-                f"warning: the heartbeat says {detected.name}; flying it as {self.profile.name} "
-                f"as asked, although {self.profile.control_mode}'s mode number may mean another "
-                f"mode on {detected.name}"
-            )
-        if self.config.output == OUTPUT_MOTORS:
-            refusal = motor_output_refusal(self.profile)
-            if refusal is not None:
-                self._event("unsupported output", refusal, "abort")
-                self._finish(EXIT_ABORTED, f"refused: {refusal}")
-                return False
-        return True
-
-    def _start_preflight(self) -> None:
-        """Read the stack's pre-flight parameters (none on PX4), then configure."""
-        self._preflight_queue = list(self.profile.preflight_params)
-        if not self._preflight_queue:
-            self._configure()
-            return
-        self._set_phase(Phase.PREFLIGHT)
-        self._advance_preflight()
-
-    def _configure(self) -> None:
-        self._config_queue = message_intervals(self.config, self.profile, self.motor_feed.watching)
-        self._set_phase(Phase.CONFIGURE)
-        self._advance_commands()
 
     def run(
         self, wait_vehicle_s: float = 30.0, handle_signals: bool = True, freeze_gc: bool = False
@@ -701,14 +537,16 @@ class FlightRuntime:
             self._finish(EXIT_ABORTED, f"aborted: {exc}")
             return
         self._say(f"vehicle {vehicle.system_id}/{vehicle.component_id} found")
-        if not self._choose_profile(vehicle.autopilot):
+        refusal = self.ground.choose_profile(vehicle.autopilot)
+        if refusal is not None:
+            self._apply(refusal)
             return
         self.laws.prebuild()
         if self._freeze_gc:
             gc.collect()
             gc.freeze()
         self._last_state_wall = self.clock()
-        self._start_preflight()
+        self._apply(self.ground.start())
         clock = self.clock
         link = self.link
         kick_s = self.config.kick_wall_s
@@ -743,7 +581,7 @@ class FlightRuntime:
             link.service(now)
             if self.phase is Phase.DONE:
                 break
-            if self._pending is not None or not self._airborne:
+            if self.ground.pending is not None or not self._airborne:
                 # In flight with no command out, there is nothing to advance.
                 self._advance_commands()
             if self.phase is Phase.DONE:
@@ -771,22 +609,11 @@ class FlightRuntime:
         self.tracking.fill(rep, 1.0 / self.config.rate_hz)
         rep.identified = self.laws.identified
         self.motor_feed.fill(rep)
-        s = self.link.stats
-        rep.link = {
-            "received": s.received,
-            "sent": s.sent,
-            "bad_packets": s.bad_packets,
-            "foreign": s.foreign,
-            "foreign_address": s.foreign_address,
-            "implausible_states": self._gate.failed,
-            "echoes_judged": self.setpoints.follow.reports,
-            "echoes_exact": self.setpoints.follow.exact,
-            "echoes_foreign": self.setpoints.follow.foreign,
-            "command_resends": s.command_resends,
-            "statustext": s.statustexts[-20:],
-        }
-        signing = getattr(self.link, "signing", None)
-        if signing is not None:
-            rep.link["signing"] = signing.counters.as_dict()
+        rep.link = link_counters(
+            self.link.stats,
+            self._gate.failed,
+            self.setpoints.follow,
+            getattr(self.link, "signing", None),
+        )
         if self.log is not None:
             self.log.poll(math.inf)
