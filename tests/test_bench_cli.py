@@ -90,27 +90,35 @@ def test_emulate_prints_its_port_and_the_truth_grid(emulator):
         assert info["truth_thrust_n"][str(m.index)] == pytest.approx(expected)
 
 
-@pytest.fixture(scope="module")
-def calibrated(tmp_path_factory):
-    """``bench calibrate --json`` against a ``bench emulate`` subprocess: (truth, report, dir)."""
-    tmp = tmp_path_factory.mktemp("calibrate")
+def _emulate_and_calibrate(out, emulate_args, calibrate_args):
+    """``bench calibrate --json`` against a ``bench emulate --json`` subprocess: (the
+    rig's JSON line, the calibration's JSON)."""
     emu = subprocess.Popen(
-        [*BENCH, "emulate", "--json", "--time-scale", "10"],
+        [*BENCH, "emulate", "--json", *emulate_args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
         info = json.loads(emu.stdout.readline())
-        out = tmp / "out"
         proc = subprocess.run(
             [*BENCH, "calibrate", "--port", info["port"], "--yes", "--json", "--out-dir", str(out),
-             "--cal-settle", "0.02", "--cal-average", "0.03", *FAST_SWEEP, *FAST_LINK],
+             *calibrate_args, *FAST_LINK],
             capture_output=True, text=True, timeout=120,
         )  # fmt: skip
     finally:
         emu.send_signal(signal.SIGTERM)
         assert emu.wait(timeout=5) == 0
     assert proc.returncode == 0, proc.stderr
-    return info, json.loads(proc.stdout), out
+    return info, json.loads(proc.stdout)
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    """``bench calibrate --json`` against a ``bench emulate`` subprocess: (truth, report, dir)."""
+    out = tmp_path_factory.mktemp("calibrate") / "out"
+    info, report = _emulate_and_calibrate(
+        out, ["--time-scale", "10"], ["--cal-settle", "0.02", "--cal-average", "0.03", *FAST_SWEEP]
+    )
+    return info, report, out
 
 
 def test_calibrate_recovers_the_rigs_thrust_curves_within_2_percent(calibrated):
@@ -251,3 +259,37 @@ def test_bad_input_is_a_clear_error():
     assert proc.returncode == 2 and "unknown command" in proc.stderr
     proc = subprocess.run([*BENCH, "emulate", "--fault", "fire@1"], capture_output=True, text=True)
     assert proc.returncode == 2 and "choose from" in proc.stderr
+    proc = subprocess.run(
+        [*BENCH, "emulate", "--firmware", "--lockstep"], capture_output=True, text=True
+    )
+    assert proc.returncode == 2 and "--lockstep: the Python rig's" in proc.stderr
+    for bad, words in (
+        (["--window-clock", "wall"], "invalid choice"),
+        (["--dwell", "-1"], "must be a finite number >= 0"),
+        (["--dwell", "5", "--dwell-pwm", "2100"], "outside the sweep's range"),
+    ):
+        proc = subprocess.run(
+            [*BENCH, "calibrate", "--port", "/nonexistent/tty", "--yes", *bad],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode in (1, 2) and words in proc.stderr, proc.stderr
+        assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) <= 3
+
+
+@pytest.mark.slow
+def test_a_lockstep_calibration_with_a_dwell_takes_the_creep_out(tmp_path):
+    # At 60x the FSR-402's 60 s creep time constant is 1 s of board time.
+    out = tmp_path / "out"
+    info, _ = _emulate_and_calibrate(
+        out, ["--time-scale", "60", "--lockstep"],
+        ["--window-clock", "step", "--motors", "1", "--dwell", "1.5", "--pwm-step", "200",
+         "--no-plots", "--settle", "0.03", "--average", "0.03", "--tare", "0.03",
+         "--cal-settle", "0.03", "--cal-average", "0.03"],
+    )  # fmt: skip
+    assert info["lockstep"] is True
+    motor = json.loads((out / "fit.json").read_text())["motors"]["1"]
+    assert motor["creep"]["kappa"] == pytest.approx(0.02, rel=0.15)
+    assert not any("not taken out" in w for w in motor["warnings"])
+    cal = json.loads((out / "sensor_cal.json").read_text())
+    assert len(cal["points"]) == 15 and cal["points"][1]["placed_s"] > 0

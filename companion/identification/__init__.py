@@ -68,7 +68,8 @@ the rotors' speeds (``rotation_lag_settle_taus``), and not before the law's firs
 the unidentified belief are over (``rotation_start_s``; see both settings).
 
 RLS, eq (16)-(18) with forgetting lambda and P0 = p0 * E (eq 19; the paper's lambda = 0.95
-and P0 = 1e5 E are the defaults). Rows of the two blocks share no parameter, so P stays block
+and P0 = 1e5 E are the defaults, but for the mass block, which forgets nothing by default:
+:data:`~companion.identification.config.MASS_FORGETTING` says why). Rows of the two blocks share no parameter, so P stays block
 diagonal and is kept as a rotation block (the inertia and the actuation parameters) and a
 scalar mass block (the 7x7 matrix of Phi is assembled on request). The RLS step runs every ``update_period_s`` on the filtered regression
 (the filter is the anti-aliasing for that decimation); the forgetting factor is per RLS step.
@@ -95,18 +96,21 @@ The package, one concept per module: :mod:`~companion.identification.regressors`
 rotation rows of eq (15) and the physical test of an inertia),
 :mod:`~companion.identification.rls` (eq (16)-(18)),
 :mod:`~companion.identification.filter` (the regression filter H(s)),
+:mod:`~companion.identification.applied` (the period's applied wrench along the motor lag),
 :mod:`~companion.identification.config` (:class:`IdentifierConfig`, :class:`IdentificationError`)
 and :mod:`~companion.identification.identifier` (:class:`Identifier`, the regression and the
 guards); the public names are importable from ``companion.identification``.
 """
 
 from companion.identification.config import (
+    MASS_FORGETTING,
     PAPER_FORGETTING,
     PAPER_P0,
     WARMUP_LAG_TAUS,
     IdentificationError,
     IdentifierConfig,
     k1_error_prior_std,
+    mass_forgetting,
 )
 from companion.identification.filter import RegressionFilter
 from companion.identification.identifier import ROTATION_SETTLE_FILTER_TAUS, Identifier
@@ -123,6 +127,7 @@ from companion.identification.rls import RecursiveLeastSquares
 
 __all__ = [
     "ACTUATION_NAMES",
+    "MASS_FORGETTING",
     "PAPER_FORGETTING",
     "PAPER_P0",
     "PARAMETER_NAMES",
@@ -136,6 +141,7 @@ __all__ = [
     "inertia_from_phi",
     "is_physical_inertia",
     "k1_error_prior_std",
+    "mass_forgetting",
     "phi_from_parameters",
     "rotation_regressor",
     "rotation_rows",

@@ -5,14 +5,17 @@ measured state, the RLS iterations per window and the guards (described in
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from companion.control import ParameterEstimate
+from companion.identification.applied import AppliedWrench
 from companion.identification.config import (
     WARMUP_LAG_TAUS,
     IdentifierConfig,
     k1_error_prior_std,
+    mass_forgetting,
 )
 from companion.identification.filter import RegressionFilter
 from companion.identification.regressors import (
@@ -52,6 +55,33 @@ _ROTATION_CHANNELS = (
     *range(_CH_OMEGA_SQ.start, _CH_OMEGA_SQ.stop),
 )
 """The filter channels only the rotation rows read."""
+_SLOTS_ROTATION = (0, 1, 2, 6)
+"""The offsets the rotation rows' channels read: the rates and the rotor momentum (the
+offsets are the rates p, q, r, the velocity x, y, z and the rotor momentum, in that order)."""
+_SLOTS_VELOCITY = (3, 4, 5)
+"""The offsets the mass rows' channels read: the velocity."""
+
+
+@dataclass(frozen=True)
+class _RowsStart:
+    """A one-time start of a block's rows after the regression's (see
+    :meth:`Identifier._start_rows`): once the lag model has converged for the mass rows
+    (``mass_warmup_s``), and once it has reached the rotors' speeds and the law's first
+    moments on the unidentified belief are over for the rotation rows
+    (``rotation_lag_settle_taus``, ``rotation_start_s``). Nothing of the periods before,
+    which the filter would otherwise carry on, reaches the rows: the lag model's start error
+    in the thrust (mass rows) or the torques (rotation rows)."""
+
+    time_s: float
+    """The first period that ends at or after this time (samples' clock) is the first row."""
+    channels: tuple[int, ...] | slice
+    offset_slots: tuple[int, ...]
+    mass_window: bool
+    """The open window's mass sums start afresh too: the rows before gave the running mass
+    only (flying the nominal mass until then would cost height), and no iteration has taken
+    them (the first closes a window later)."""
+
+
 ROTATION_SETTLE_FILTER_TAUS = 6.0
 """After a period whose torques are not known the rotation rows wait this many time
 constants 1/wf of the regression filter (its impulse response t wf^2 exp(-wf t) is then
@@ -82,42 +112,20 @@ class Identifier:
         self.nominal = nominal
         self._g = float(nominal.gravity_m_s2)
         self._drag = tuple(float(v) for v in nominal.drag_coefficient_n_s2_m2)
-        self._im = float(nominal.motor_inertia_kg_m2)
-        self._spin = tuple(float(s) for s in nominal.spin_signs)
-        self._lag = float(
-            nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
+        self._applied = AppliedWrench(
+            nominal, nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
         )
+        self._lag = self._applied.lag_s
         self._mass_warmup_s = (
             max(cfg.warmup_s, WARMUP_LAG_TAUS * self._lag)
             if cfg.mass_warmup_s is None
             else cfg.mass_warmup_s
         )
-        self._mass_rows = False
-        pos = nominal.motor_positions_flu_m
-        k1, k2 = float(nominal.k1_n_m_s2), float(nominal.k2_n_s2)
-        self._alloc = (
-            tuple(k2 * float(y) for y in pos[:, 1]),
-            tuple(-k2 * float(x) for x in pos[:, 0]),
-            tuple(-k1 * s for s in self._spin),
-            k2,
-        )
-        self._alloc_flat = (*self._alloc[0], *self._alloc[1], *self._alloc[2], k2)
-        self._k1 = k1
-        # the speeds each motor can reach: the allocation's limits, and the ends of the
-        # motor's thrust curve (a thrust beyond the curve is clipped to its end by the
-        # command map, whatever the allocation asked)
-        w_lo, w_hi = float(nominal.omega_min_rad_s), float(nominal.omega_max_rad_s)
-        limits = []
-        for m in nominal.motors:
-            lo = math.sqrt(float(m.curve.thrust_n[0]) / k2) if k2 > 0.0 else w_lo
-            hi = math.sqrt(float(m.curve.thrust_n[-1]) / k2) if k2 > 0.0 else w_hi
-            limits += [min(max(lo, w_lo), w_hi), min(max(hi, w_lo), w_hi)]
-        self._omega_limits = tuple(limits)
-        # (dt, exp(-dt/lag), c1, c2) of the lag model for the last period length
-        self._lag_coef = (-1.0, 1.0, 1.0, 1.0)
+        self._k1 = float(nominal.k1_n_m_s2)
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
         # rows r of [Gamma_rot | U] = _row_map[r] @ z (rotation_rows is linear in z)
-        basis = [rotation_rows(tuple(e), self._alloc_flat) for e in np.eye(_N_Z).tolist()]
+        alloc = self._applied.allocation_flat
+        basis = [rotation_rows(tuple(e), alloc) for e in np.eye(_N_Z).tolist()]
         self._row_map = np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
         self._row_map_gram = RowMapGram(self._row_map)
         # the rotation block's columns of the full regression (inertia, then the actuation
@@ -151,7 +159,9 @@ class Identifier:
             min_excitation=cfg.min_excitation_rotation,
         )
         self._good_actuation = [0.0] * len(ACTUATION_NAMES)
-        self.mass = _ScalarRLS(float(phi0[6]), cfg.forgetting, cfg.p0, cfg.min_excitation_mass)
+        self.mass = _ScalarRLS(
+            float(phi0[6]), mass_forgetting(cfg), cfg.p0, cfg.min_excitation_mass
+        )
         self.filter = RegressionFilter(_N_CH, cfg.filter_hz)
         self._good = phi0.copy()
         self._nominal_mass = float(nominal.mass_kg)
@@ -160,13 +170,12 @@ class Identifier:
         self._last_t: float | None = None
         self._next_rls_t: float | None = None
         self._rejections = 0
-        self._omega_lag: tuple[float, ...] | None = None
         self._prev_state: list[float] | None = None
         self._offsets: tuple[float, ...] | None = None
         self._rotation_from = -math.inf
-        self._rotation_start = math.inf
-        """When the rotation rows' filter channels restart from rest (once: see
-        ``rotation_lag_settle_taus`` and ``rotation_start_s``)."""
+        self._row_starts: list[_RowsStart] = []
+        """The rows still to start, earliest first (set at the first sample)."""
+        self._next_row_start_s = math.inf
         self._window_start: float | None = None
         self._reset_window()
         self._mass_samples = 0
@@ -299,7 +308,7 @@ class Identifier:
         n_win = self._samples_per_window()
         mass = self.mass
         m_gg = self._m_gg
-        info = self.config.forgetting * mass.info + m_gg / n_win
+        info = mass.forgetting * mass.info + m_gg / n_win
         if info <= 0.0:
             return math.inf
         phi = float(self._good[6])
@@ -323,7 +332,7 @@ class Identifier:
     def _mass_info_now(self) -> float:
         """The mass block's information with the open window counted pro rata."""
         n_win = self._samples_per_window()
-        return self.config.forgetting * self.mass.info + self._m_gg / n_win
+        return self.mass.forgetting * self.mass.info + self._m_gg / n_win
 
     def _mass_residual_var(self) -> float:
         phi = float(self._good[6])
@@ -402,8 +411,15 @@ class Identifier:
             # the unidentified belief are over (see the settings)
             delay = max(cfg.rotation_lag_settle_taus * self._lag, cfg.rotation_start_s)
             if delay > 0.0:
-                self._rotation_start = t + delay
                 self._rotation_from = max(self._rotation_from, t + delay)
+            self._row_starts = sorted(
+                (
+                    _RowsStart(t + self._mass_warmup_s, _CH_MASS, _SLOTS_VELOCITY, True),
+                    _RowsStart(t + delay, _ROTATION_CHANNELS, _SLOTS_ROTATION, False),
+                ),
+                key=lambda start: start.time_s,
+            )
+            self._next_row_start_s = self._row_starts[0].time_s
         else:
             dt = t - last_t
             if not dt > 0.0:
@@ -422,56 +438,9 @@ class Identifier:
             return False
         if type(omega_rad_s) is not list:
             omega_rad_s = [float(w) for w in omega_rad_s]
-        o0, o1, o2, o3 = omega_rad_s
-        # the speeds the motors can reach (a saturated command gives no more)
-        lo0, hi0, lo1, hi1, lo2, hi2, lo3, hi3 = self._omega_limits
-        o0 = lo0 if o0 < lo0 else (hi0 if o0 > hi0 else o0)
-        o1 = lo1 if o1 < lo1 else (hi1 if o1 > hi1 else o1)
-        o2 = lo2 if o2 < lo2 else (hi2 if o2 > hi2 else o2)
-        o3 = lo3 if o3 < lo3 else (hi3 if o3 > hi3 else o3)
-        s0, s1, s2, s3 = self._spin
-        lag = self._lag
-        if lag > 0.0:
-            # rotor speeds along the lag w' = (w_cmd - w) / tau over the period, the period's
-            # mean of w^2 (thrust, torques) and of w (rotor momentum), in closed form
-            w0 = self._omega_lag
-            if w0 is None or dt <= 0.0:
-                w0 = (o0, o1, o2, o3)
-            if dt > 0.0:
-                lag_coef = self._lag_coef
-                if lag_coef[0] == dt:  # the usual case: the same period as the last
-                    _, a, c1, c2 = lag_coef
-                else:
-                    a = math.exp(-dt / lag)
-                    c1 = lag * (1.0 - a) / dt
-                    c2 = lag * (1.0 - a * a) / (2.0 * dt)
-                    self._lag_coef = (dt, a, c1, c2)
-            else:
-                a = c1 = c2 = 1.0
-            d0, d1, d2, d3 = w0[0] - o0, w0[1] - o1, w0[2] - o2, w0[3] - o3
-            h_start = self._im * (s0 * w0[0] + s1 * w0[1] + s2 * w0[2] + s3 * w0[3])
-            self._omega_lag = (o0 + d0 * a, o1 + d1 * a, o2 + d2 * a, o3 + d3 * a)
-            m0 = o0 * o0 + 2.0 * o0 * d0 * c1 + d0 * d0 * c2
-            m1 = o1 * o1 + 2.0 * o1 * d1 * c1 + d1 * d1 * c2
-            m2 = o2 * o2 + 2.0 * o2 * d2 * c1 + d2 * d2 * c2
-            m3 = o3 * o3 + 2.0 * o3 * d3 * c1 + d3 * d3 * c2
-            (bx0, bx1, bx2, bx3, by0, by1, by2, by3,
-             bz0, bz1, bz2, bz3, k2) = self._alloc_flat  # fmt: skip
-            u1 = bx0 * m0 + bx1 * m1 + bx2 * m2 + bx3 * m3
-            u2 = by0 * m0 + by1 * m1 + by2 * m2 + by3 * m3
-            u3 = bz0 * m0 + bz1 * m1 + bz2 * m2 + bz3 * m3
-            u0 = k2 * (m0 + m1 + m2 + m3)
-            hz = self._im * (
-                s0 * (o0 + d0 * c1)
-                + s1 * (o1 + d1 * c1)
-                + s2 * (o2 + d2 * c1)
-                + s3 * (o3 + d3 * c1)
-            )
-        else:
-            u1, u2, u3 = (float(v) for v in torque_flu_n_m)
-            u0 = float(thrust_n)
-            hz = h_start = self._im * (s0 * o0 + s1 * o1 + s2 * o2 + s3 * o3)
-            m0, m1, m2, m3 = o0 * o0, o1 * o1, o2 * o2, o3 * o3
+        (u0, u1, u2, u3, hz, h_start, m0, m1, m2, m3) = self._applied.period(
+            dt, omega_rad_s, torque_flu_n_m, thrust_n
+        )
         # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
         pq, pr, qr, pp, qq, rr = p * q, p * r, q * r, p * p, q * q, r * r
         prev = self._prev_state
@@ -489,22 +458,8 @@ class Identifier:
             # used, so the offsets change nothing else.
             self._offsets = o = (p_, q_, r_, vx_, vy_, vz_, h_start)
             self.filter.start_at_rest()
-        if not self._mass_rows and t - self._t0 >= self._mass_warmup_s - 1e-9:
-            # the mass rows start once the lag model has converged, their channels from rest
-            # as the whole filter did above (so that nothing of the periods before, whose
-            # thrust carries the lag model's start error, reaches them); the rows before
-            # gave the running mass only (flying the nominal mass until now would cost
-            # height), and no iteration has taken them (the first closes a window later)
-            self._mass_rows = True
-            self._offsets = o = (*o[:3], vx_, vy_, vz_, o[6])
-            self.filter.restart_at_rest(_CH_MASS)
-            self._m_gg = self._m_gu = self._m_uu = 0.0
-        if self._rotation_start <= t - dt + 1e-9:
-            # the rotation rows' channels start again from rest, as above, at the start of
-            # this period: nothing of the lag model's settling is kept
-            self._offsets = o = (p_, q_, r_, o[3], o[4], o[5], h_start)
-            self.filter.restart_at_rest(_ROTATION_CHANNELS)
-            self._rotation_start = math.inf
+        if t >= self._next_row_start_s - 1e-9:
+            o = self._start_rows(t, (p_, q_, r_, vx_, vy_, vz_, h_start))
         # the command describes the period that ends now: take the state at its middle
         mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
         sample = [
@@ -557,7 +512,7 @@ class Identifier:
             if n_win < 1.0:
                 n_win = 1.0
             mass = self.mass
-            info = cfg.forgetting * mass.info + m_gg / n_win
+            info = mass.forgetting * mass.info + m_gg / n_win
             if info <= 0.0:
                 self.mass_std_now = math.inf
                 return False
@@ -584,6 +539,23 @@ class Identifier:
         self._rls_step()
         self.mass_std_now = self.mass_relative_std()
         return True
+
+    def _start_rows(self, t: float, now: tuple[float, ...]) -> tuple[float, ...]:
+        """Start the rows due by ``t`` (the period that ends at ``t`` is their first): their
+        filter channels from rest, as the whole filter started, their offsets the values at
+        this period's start (``now``, laid out as the offsets). Returns the offsets."""
+        offsets = list(self._offsets or now)
+        starts = self._row_starts
+        while starts and starts[0].time_s <= t + 1e-9:
+            start = starts.pop(0)
+            for slot in start.offset_slots:
+                offsets[slot] = now[slot]
+            self.filter.restart_at_rest(start.channels)
+            if start.mass_window:
+                self._m_gg = self._m_gu = self._m_uu = 0.0
+        self._next_row_start_s = starts[0].time_s if starts else math.inf
+        self._offsets = tuple(offsets)
+        return self._offsets
 
     def _fold_rows(self) -> None:
         """Add the pending periods' z z^T to the window's sum."""
