@@ -88,3 +88,19 @@ def test_scalar_mass_step_is_the_rls_step_of_one_parameter():
         assert scalar.update_normal(gg, gu, uu) == rls.update_normal(np.array([[gg]]), [gu])
         assert scalar.phi == pytest.approx(float(rls.phi[0]), rel=1e-12)
         assert pytest.approx(float(rls.P[0, 0]), rel=1e-12) == scalar.P
+
+
+def test_scalar_peek_is_the_iteration_it_would_make_without_applying_it():
+    # the running mass asks peek_normal every control period; above the trace floor it is
+    # exactly the iteration update_normal then makes
+    rng = np.random.default_rng(5)
+    scalar = _ScalarRLS(0.5, 0.95, 10.0, 0.0)
+    for _ in range(20):
+        g = rng.normal(size=3)
+        u = 0.7 * g + 0.01 * rng.normal(size=3)
+        gg, gu, uu = float(g @ g), float(g @ u), float(u @ u)
+        before = (scalar.phi, scalar.info)
+        info, phi = scalar.peek_normal(gg, gu)
+        assert (scalar.phi, scalar.info) == before
+        assert scalar.update_normal(gg, gu, uu)
+        assert (info, phi) == (scalar.info, scalar.phi)

@@ -513,8 +513,7 @@ class Identifier:
             good_phi = self._good
             good = float(good_phi[6])
             if m_gg / n >= cfg.running_mass_min_excitation:
-                phi = mass.phi
-                candidate = phi + (self._m_gu / n_win - (m_gg / n_win) * phi) / info
+                info, candidate = mass.peek_normal(m_gg / n_win, self._m_gu / n_win)
                 band = cfg.mass_band
                 nominal = self._nominal_mass
                 if isfinite(candidate) and (nominal / band < candidate < nominal * band):

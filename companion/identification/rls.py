@@ -206,6 +206,13 @@ class _ScalarRLS:
         self.residual_var = max(e2, 0.0) / 3.0
         return True
 
+    def peek_normal(self, gg: float, gu: float) -> tuple[float, float]:
+        """The iteration :meth:`update_normal` would make now (eq 16-17), not applied: its
+        information P^-1 and estimate, (info, phi). No excitation gate and no trace floor:
+        the running mass asks it every control period of the open window."""
+        info = self.forgetting * self.info + gg
+        return info, self.phi + (gu - gg * self.phi) / info
+
     @property
     def P(self) -> float:
         return 1.0 / self.info
