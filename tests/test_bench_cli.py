@@ -216,9 +216,12 @@ def test_a_signal_mid_sweep_stops_the_motor_within_half_a_second(
 ):
     info, events = emulator()
     csv_path = tmp_path / "sweep.csv"
+    # steps of 25 us: about 5 s of sweep, so that a busy machine's late poll still signals
+    # a running sweep (steps of 100 us are done in 1.4 s)
     proc = subprocess.Popen(
         [*BENCH, "sweep", "--port", info["port"], "--yes", "--sensor-cal", str(cal_file),
-         "--csv", str(csv_path), "--motors", "1", *FAST_SWEEP, *FAST_LINK],
+         "--csv", str(csv_path), "--motors", "1", *FAST_SWEEP, "--pwm-step", "25",
+         *FAST_LINK],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     _wait_running(csv_path)
