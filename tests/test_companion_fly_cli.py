@@ -247,7 +247,7 @@ def test_attitude_path_identifies_the_whole_body_from_pwm_at_50_hz():
     outputs = result["motor_outputs"]
     assert outputs["used"] and outputs["message"] == "ACTUATOR_OUTPUT_STATUS"
     assert outputs["rate_hz"] == pytest.approx(50.0, rel=0.01)
-    # the 50 Hz targets (quiet runs give about 0.3 %; a loaded machine's overruns
+    # the 50 Hz targets (quiet runs give 0.1-0.2 %; a loaded machine's overruns
     # move the lock-step flight, once to 1.2 %); the mass-only path leaves every moment 30 %
     truth = load_vehicle(default_truth_path()).inertia_kg_m2
     identified = np.array(result["identified"]["inertia_kg_m2"])
