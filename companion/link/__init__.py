@@ -51,6 +51,7 @@ from companion.link.errors import (
 )
 from companion.link.motor_reports import (
     MOTOR_COUNT,
+    MOTOR_REPORT_KINDS,
     MOTOR_REPORT_TYPES,
     US_PER_S,
     MotorReport,
@@ -172,6 +173,7 @@ __all__ = [
     "MAX_MESSAGES_PER_RECV",
     "MAX_SKEW_S",
     "MOTOR_COUNT",
+    "MOTOR_REPORT_KINDS",
     "MOTOR_REPORT_TYPES",
     "MS_PER_S",
     "MS_PER_S_INT",

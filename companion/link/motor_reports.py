@@ -19,8 +19,15 @@ US_PER_S = 1_000_000
 
 MOTOR_COUNT = 4
 """The motors a report is read for (a quadrotor's)."""
-MOTOR_REPORT_TYPES = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "ESC_STATUS"})
-"""Messages with the mixer's outputs (ESC_STATUS: rotor speeds from ESC telemetry)."""
+MOTOR_REPORT_KINDS = {
+    "ACTUATOR_OUTPUT_STATUS": "pwm",
+    "SERVO_OUTPUT_RAW": "pwm",
+    "ESC_STATUS": "rpm",
+}
+"""Each message with the mixer's outputs and what it carries: ``pwm`` (us) or ``rpm``
+(ESC_STATUS: rotor speeds from ESC telemetry)."""
+MOTOR_REPORT_TYPES = frozenset(MOTOR_REPORT_KINDS)
+"""Messages with the mixer's outputs."""
 _ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
 _ESC_STATUS_LAYOUTS = {wire.ESC_STATUS.id: wire.ESC_STATUS}
 

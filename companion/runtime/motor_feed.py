@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from companion.control import Controller, ControlOutput
-from companion.link import MotorReport
+from companion.link import MOTOR_REPORT_KINDS, MotorReport
 from companion.motor_outputs import MotorOutputAligner, MotorOutputModel
 from companion.runtime.config import (
     MOTOR_OUTPUTS_AUTO,
@@ -54,8 +54,9 @@ RPM_MESSAGE = "ESC_STATUS"
 
 
 def report_kind(message: str) -> str:
-    """``rpm`` for :data:`RPM_MESSAGE`, ``pwm`` for the other motor-output reports."""
-    return MOTOR_OUTPUTS_RPM if message == RPM_MESSAGE else MOTOR_OUTPUTS_PWM
+    """``rpm`` or ``pwm``: what the motor-output report ``message`` carries, as the link
+    reads it (:data:`companion.link.MOTOR_REPORT_KINDS`)."""
+    return MOTOR_REPORT_KINDS[message]
 
 
 def choose_motor_outputs(
