@@ -566,7 +566,7 @@ def fly_runtime(
         def watch():
             while fake.t_s < interrupt_at_s and runtime.phase.value != "done":
                 threading.Event().wait(0.005)
-            runtime.interrupt()
+            runtime.interrupts.interrupt()
 
         threading.Thread(target=watch, daemon=True).start()
     report = runtime.run(wait_vehicle_s=5.0, handle_signals=False)

@@ -43,7 +43,7 @@ def _interrupt_when(fake, rt, at_s, times, on_interrupt):
             threading.Event().wait(0.005)
         for _ in range(times):
             on_interrupt()
-            while rt._handled_interrupts < rt._interrupts and rt.phase.value != "done":
+            while rt.interrupts.pending and rt.phase.value != "done":
                 threading.Event().wait(0.005)
 
     threading.Thread(target=watch, daemon=True).start()
@@ -61,7 +61,7 @@ def test_interrupt_in_flight_lands_and_disarms():
 def test_a_second_interrupt_in_flight_asks_the_vehicle_to_land():
     with FakeVehicle() as fake:
         link, rt = _runtime(fake)
-        _interrupt_when(fake, rt, 3.5, 2, rt.interrupt)
+        _interrupt_when(fake, rt, 3.5, 2, rt.interrupts.interrupt)
         report = rt.run(wait_vehicle_s=5.0, handle_signals=False)
         link.close()
         rec = fake.record
@@ -73,7 +73,7 @@ def test_a_second_interrupt_in_flight_asks_the_vehicle_to_land():
 def test_an_interrupt_before_take_off_stops_without_arming():
     with FakeVehicle() as fake:
         link, rt = _runtime(fake)
-        rt.interrupt()
+        rt.interrupts.interrupt()
         report = rt.run(wait_vehicle_s=5.0, handle_signals=False)
         link.close()
         rec = fake.record

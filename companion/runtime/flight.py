@@ -20,12 +20,7 @@ from companion.control import (
     TrajectoryPoint,
 )
 from companion.flightlog import FlightLog
-from companion.gcs_stream import EventWatch, StreamSchedule
-from companion.link import (
-    AutopilotProfile,
-    Link,
-    LinkError,
-)
+from companion.link import AutopilotProfile, Link, LinkError
 from companion.runtime.airborne import AirbornePhases
 from companion.runtime.config import (
     EXIT_ABORTED,
@@ -39,20 +34,24 @@ from companion.runtime.config import (
 from companion.runtime.finite import estimate_is_finite
 from companion.runtime.ground import DISARM_SPOOL_DOWN_S, GroundPhases
 from companion.runtime.handshake import Commander
-from companion.runtime.identification_health import IdentificationHealth
-from companion.runtime.interrupts import InterruptHandling
-from companion.runtime.laws import ControllerFactory, FlightLaws
-from companion.runtime.motor_feed import (
-    AppliedControllerFactory,
-    MotorOutputFeed,
+from companion.runtime.identification_health import (
+    IdentificationReporter,
+    identification_failsafe,
 )
+from companion.runtime.interrupts import Interrupts, interrupt_step
+from companion.runtime.laws import ControllerFactory, FlightLaws
+from companion.runtime.motor_feed import AppliedControllerFactory, MotorOutputFeed
 from companion.runtime.obedience import ObedienceWatch
 from companion.runtime.phase import (
     AIRBORNE,
     Abort,
+    Disarm,
     Distrust,
+    Finish,
     Go,
+    InterruptLand,
     Land,
+    NominalHold,
     Phase,
     Step,
     Stop,
@@ -61,9 +60,7 @@ from companion.runtime.phase import (
     transition,
 )
 from companion.runtime.profiling import TickProfile
-from companion.runtime.references import (
-    ReferenceFollower,
-)
+from companion.runtime.references import ReferenceFollower
 from companion.runtime.report import (
     FailsafeEvent,
     FlightReport,
@@ -82,11 +79,11 @@ MAX_WAIT_S = 0.01
 MS_PER_S = 1000.0
 
 
-class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
+class FlightRuntime:
     """Flies one flight over a :class:`~companion.link.Link`: the loop, its tick and the one
-    transition path that applies the phases' steps. Its bases bring the interrupt handling
-    (:mod:`~companion.runtime.interrupts`), the checks of the vehicle
-    (:mod:`~companion.runtime.vehicle_checks`) and the identification's report and failsafe
+    transition path that applies the steps of the phases, of the failsafes, of the
+    interrupts (:mod:`~companion.runtime.interrupts`), of the checks of the vehicle
+    (:mod:`~companion.runtime.vehicle_checks`) and of the identification's health
     (:mod:`~companion.runtime.identification_health`)."""
 
     def __init__(
@@ -126,11 +123,9 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         self.ground = GroundPhases(self.commander, self.config, self.report, self._say)
         """The commands of the phases on the ground."""
         self._phase_start_s: float | None = None
-        self._interrupts = 0
-        self._handled_interrupts = 0
+        self.interrupts = Interrupts()
         self._pending_event = ""
-        self._gcs_schedule = StreamSchedule()
-        self._gcs_events = EventWatch()
+        self.identification = IdentificationReporter(link, self._say)
         self.tracking = TrackingStats()
         self.profiling = TickProfile()
         self._failsafe_land_sent = False
@@ -139,6 +134,7 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         follow = FollowMonitor()
         self.setpoints = SetpointSender(link, nominal, self.config, follow, wall_clock)
         self.obedience = ObedienceWatch(nominal, follow, self.config.output == OUTPUT_MOTORS)
+        self.checks = VehicleChecks(link, self.config, self._gate, self.obedience)
         self.motor_feed = MotorOutputFeed(nominal, self.config, applied_factory, self._say)
         self.laws = FlightLaws(nominal, controller_factory, self.config.adaptive, self.motor_feed)
         self.airborne = AirbornePhases(self.config, trajectory, self.references, self.laws)
@@ -149,11 +145,16 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
     def _say(self, text: str) -> None:
         print(f"companion: {text}", file=self.err, flush=True)
 
-    def _event(self, kind: str, detail: str, action: str) -> None:
+    def _note(self, kind: str, detail: str, action: str) -> None:
+        """A failsafe event in the report and the log."""
         t = None if self._last_state is None else self._last_state.t_s
         self.report.failsafes.append(FailsafeEvent(t, kind, detail, action))
-        self._say(f"FAILSAFE {kind}: {detail} -> {action}")
         self._pending_event = f"{kind}: {action}"
+
+    def _event(self, kind: str, detail: str, action: str) -> None:
+        """A failsafe event in the report and the log, on stderr and to the vehicle."""
+        self._note(kind, detail, action)
+        self._say(f"FAILSAFE {kind}: {detail} -> {action}")
         self.link.send_statustext(f"companion {kind}: {action}")
 
     def _set_phase(self, phase: Phase) -> None:
@@ -179,10 +180,6 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         self.airborne.fly_trajectory(t_s)
         self._set_phase(Phase.TRAJECTORY)
         self._say("flying the trajectory")
-
-    def _start_hold(self, t_s: float) -> None:
-        self.airborne.hold(t_s, self._last_state)
-        self._set_phase(Phase.HOLD)
 
     def _start_landing(self, t_s: float, controller: Controller | None = None) -> None:
         if not self.airborne.land(t_s, self._last_state, controller):
@@ -263,13 +260,32 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
             self._finish(step.code, step.outcome)
         elif type(step) is Distrust:
             self._distrust(step.kind, step.detail)
+        elif type(step) is NominalHold:
+            self._event(step.kind, step.detail, step.action)
+            self.laws.fall_back_to_nominal(step.identified)
+            self.report.extra["identifier_healthy"] = False
+            assert self._last_state is not None
+            self.airborne.hold(self._last_state.t_s, self._last_state)
+            self._set_phase(Phase.HOLD)
+        elif type(step) is InterruptLand:
+            self._say("interrupted: landing and disarming")
+            self._note(step.kind, step.detail, step.action)
+            if self.phase is Phase.TRAJECTORY:
+                self.laws.identified = self.laws.estimate()
+            assert self._last_state is not None
+            self._start_landing(self._last_state.t_s)
+        elif type(step) is Disarm:
+            self._set_phase(Phase.DISARMING)
+            self.ground.enter_disarming(-math.inf, -math.inf)
+        elif type(step) is Finish:
+            self._finish(step.code, step.outcome)
         elif type(step) is VehicleDisarmed:
             self._say(step.detail)
             code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
             self._finish(code, "landed and disarmed")
         else:  # Disarmed
             code = EXIT_OK if not self.report.failsafes else EXIT_FAILSAFE
-            if self._interrupts:
+            if self.interrupts.count:
                 code = EXIT_INTERRUPTED
             self._say("landed and disarmed")
             self._finish(code, "landed and disarmed")
@@ -311,7 +327,9 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         if step is not None:
             self._apply(step)
         ref = self.references.at(t)
-        if not self._check_obeys(state, ref):
+        step = self.checks.disobeying(state, ref)
+        if step is not None:
+            self._apply(step)
             return
         laws = self.laws
         controller = laws.current
@@ -323,7 +341,9 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         step = laws.control(controller, state, ref)
         law_us = (clock() - law0) * 1e6
         if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
-            if not self._identification_failsafe(state, step):
+            failsafe = identification_failsafe(self.phase, laws, step)
+            self._apply(failsafe)
+            if type(failsafe) is not NominalHold:
                 return
             controller = laws.current
             assert controller is not None
@@ -346,8 +366,8 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
                 laws.identified = est
         if self.log is not None:
             self._log_row(state, ref, out, cmds, thrust_norm, est)
-        if controller is laws.flight and self._gcs_schedule.due(t):
-            self._report_identification(t, controller)
+        if controller is laws.flight:
+            self.identification.report(t, controller)
         if self.phase is Phase.LANDING:
             self._apply(self.airborne.landing_step(state, self.link.vehicle))
         if self._airborne:
@@ -397,12 +417,11 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         ``freeze_gc`` (for a process that exists to fly, like ``companion fly``): once the
         controllers are built, everything allocated so far is exempt from the cyclic garbage
         collector, whose full passes over the imported libraries would stall the loop."""
-        previous = self._install_signals() if handle_signals else {}
         self._freeze_gc = freeze_gc
         try:
-            self._run(wait_vehicle_s)
+            with self.interrupts.signals(handle_signals):
+                self._run(wait_vehicle_s)
         finally:
-            self._restore_signals(previous)
             self._fill_report()
         return self.report
 
@@ -430,9 +449,11 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         kick_s = self.config.kick_wall_s
         scheduler = self._scheduler
         setpoints = self.setpoints
+        interrupts = self.interrupts
+        checks = self.checks
         while self.phase is not Phase.DONE:
-            if self._interrupts != self._handled_interrupts:
-                self._handle_interrupts()
+            if interrupts.count != interrupts.handled:
+                self._apply(interrupt_step(self.phase, interrupts.take()))
                 if self.phase is Phase.DONE:
                     break
             wait = setpoints.last_wall_s + kick_s - clock()
@@ -444,7 +465,9 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
                 feed.take(reports, states, self.phase is Phase.PRESTREAM)
             if states:
                 now = clock()
-                if not self._believe(states, now):
+                step = checks.implausible(states, now)
+                if step is not None:
+                    self._apply(step)
                     break
                 state = states[-1]
                 self._last_state = state
@@ -474,7 +497,9 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
                     setpoints.level_hold(self._last_state)
                 else:
                     setpoints.resend()
-            self._check_link(now)
+            touched_down = self.airborne.landed_since is not None
+            self._apply(checks.link_step(now, self._last_state_wall, self.phase, self._airborne,
+                                         self.profile, touched_down))  # fmt: skip
             if self.log is not None:
                 self.log.poll(now)
         self.profiling.stop()

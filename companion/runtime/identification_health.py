@@ -1,57 +1,69 @@
 """The identifier in flight, seen from the runtime: its estimate, confidence and health sent
-to the ground station, and the failsafe when it or its flight law fails (the nominal
-controller takes over, holds, then lands).
+to the ground station (:class:`IdentificationReporter`), and the failsafe when it or its
+flight law fails (:func:`identification_failsafe`: the nominal controller takes over, holds,
+then lands), as a :data:`companion.runtime.phase.Step` the runtime applies.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
 from companion.control import Controller, ControlOutput, ParameterEstimate
-from companion.gcs_stream import identifier_report, named_values
-from companion.link import mavlink
+from companion.gcs_stream import EventWatch, StreamSchedule, identifier_report, named_values
+from companion.link import Link, mavlink
 from companion.runtime.finite import estimate_is_finite
-from companion.state import VehicleState
+from companion.runtime.laws import FlightLaws
+from companion.runtime.phase import NominalHold, Phase, Step, VehicleLand
 
-if TYPE_CHECKING:
-    from companion.runtime.flight import FlightRuntime
+MS_PER_S = 1000.0
 
 
-class IdentificationHealth:
-    """The identification report and failsafe of
-    :class:`~companion.runtime.flight.FlightRuntime`."""
+class IdentificationReporter:
+    """Sends the flight law's identification to the ground station over ``link`` on the
+    stream's schedule (NAMED_VALUE_FLOATs), and the events ``events`` notices as
+    STATUSTEXTs, each also passed to ``say``."""
 
-    def _report_identification(self: FlightRuntime, t_s: float, controller: Controller) -> None:
-        """The identifier's estimate, confidence and health to the ground station
-        (:mod:`companion.gcs_stream`); nothing for a controller without an identifier."""
+    def __init__(
+        self,
+        link: Link,
+        say: Callable[[str], None],
+        events: EventWatch | None = None,
+        schedule: StreamSchedule | None = None,
+    ) -> None:
+        self.link = link
+        self.say = say
+        self.events = events or EventWatch()
+        self.schedule = schedule or StreamSchedule()
+
+    def report(self, t_s: float, controller: Controller) -> None:
+        """At vehicle time ``t_s``, when the stream is due: the estimate, confidence and
+        health of ``controller``'s identifier (:mod:`companion.gcs_stream`); nothing for a
+        controller without one."""
+        if not self.schedule.due(t_s):
+            return
         ident = controller.identifier
         if ident is None:
             return
         report = identifier_report(ident)
-        self.link.send_named_values(round(t_s * 1000.0), named_values(report))
-        for text in self._gcs_events.texts(report, t_s):
-            self._say(text)
-            self.link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
+        link = self.link
+        link.send_named_values(round(t_s * MS_PER_S), named_values(report))
+        for text in self.events.texts(report, t_s):
+            self.say(text)
+            link.send_statustext(text, mavlink.MAV_SEVERITY_INFO)
 
-    def _identification_failsafe(
-        self: FlightRuntime,
-        state: VehicleState,
-        step: tuple[ControlOutput, ParameterEstimate] | None,
-    ) -> bool:
-        """Swap to the nominal controller and hold; False when there is nothing to swap to."""
-        laws = self.laws
-        if laws.current is not laws.flight or laws.flight is None:
-            self._vehicle_land("controller failure", f"{self.phase.value} controller: {laws.error}")
-            return False
-        if step is None:
-            kind, detail = "controller failure", laws.error
-        elif not estimate_is_finite(step[1]):
-            kind, detail = "NaN estimate", "the identifier's estimate is not finite"
-        else:
-            kind, detail = "identifier unhealthy", "the identifier froze itself (diverging)"
-            laws.identified = step[1]
-        self._event(kind, detail, "identification stopped; nominal parameters; hold then land")
-        laws.fall_back_to_nominal()
-        self.report.extra["identifier_healthy"] = False
-        self._start_hold(state.t_s)
-        return True
+
+def identification_failsafe(
+    phase: Phase, laws: FlightLaws, step: tuple[ControlOutput, ParameterEstimate] | None
+) -> Step:
+    """The failsafe when the law flying in ``phase`` failed (``step`` None: it raised or
+    gave a non-finite command, the reason in ``laws.error``) or gave a non-finite or
+    unhealthy estimate: the nominal law holds then lands
+    (:class:`~companion.runtime.phase.NominalHold`); the vehicle's own landing when the law
+    that failed is not the flight law, so there is nothing to fall back to."""
+    if laws.current is not laws.flight or laws.flight is None:
+        return VehicleLand("controller failure", f"{phase.value} controller: {laws.error}")
+    if step is None:
+        return NominalHold("controller failure", laws.error)
+    if not estimate_is_finite(step[1]):
+        return NominalHold("NaN estimate", "the identifier's estimate is not finite")
+    return NominalHold("identifier unhealthy", "the identifier froze itself (diverging)", step[1])

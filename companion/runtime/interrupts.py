@@ -1,5 +1,7 @@
-"""Interrupts of a flight (SIGINT, SIGTERM, or :meth:`FlightRuntime.interrupt`): the
-handlers installed for the flight, and what the control loop does on one in each phase.
+"""Interrupts of a flight (SIGINT, SIGTERM, or :meth:`Interrupts.interrupt`): the count the
+signal handlers raise while the flight flies, and what the control loop does on one in each
+phase (:func:`interrupt_step`, a :data:`companion.runtime.phase.Step` the runtime applies on
+its one transition path).
 
 The first interrupt lands and disarms (disarms while arming; stops before take-off); a
 second asks the vehicle to land by itself. The signal handler only counts: the loop acts on
@@ -9,64 +11,76 @@ the count between its ticks.
 from __future__ import annotations
 
 import contextlib
-import math
 import signal
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterator
 
 from companion.runtime.config import EXIT_INTERRUPTED
-from companion.runtime.phase import AIRBORNE, Phase
-from companion.runtime.report import FailsafeEvent
+from companion.runtime.phase import (
+    AIRBORNE,
+    Disarm,
+    Finish,
+    InterruptLand,
+    Phase,
+    Step,
+    VehicleLand,
+)
 
-if TYPE_CHECKING:
-    from companion.runtime.flight import FlightRuntime
+INTERRUPTED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+LANDING_ON_INTERRUPT = frozenset({Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD})
+"""The phases in which a first interrupt starts the landing."""
+LANDING_ALREADY = frozenset({Phase.LANDING, Phase.DISARMING})
+"""The phases in which a first interrupt changes nothing: the flight is ending already."""
 
 
-class InterruptHandling:
-    """The interrupt handling of :class:`~companion.runtime.flight.FlightRuntime` (its
-    ``_interrupts`` count, raised by :meth:`interrupt`, and ``_handled_interrupts``)."""
+class Interrupts:
+    """The interrupts of one flight: how many came (:attr:`count`) and how many the loop has
+    acted on (:attr:`handled`)."""
 
-    _interrupts: int
-    _handled_interrupts: int
+    def __init__(self) -> None:
+        self.count = 0
+        self.handled = 0
 
     def interrupt(self) -> None:
-        """Ask the flight to land and disarm (a second call: ask the vehicle to land)."""
-        self._interrupts += 1
+        """One more interrupt (safe from a signal handler or another thread: it only counts)."""
+        self.count += 1
 
-    def _install_signals(self) -> dict[int, Any]:
+    @property
+    def pending(self) -> bool:
+        """An interrupt came that the loop has not acted on."""
+        return self.count != self.handled
+
+    def take(self) -> int:
+        """Mark the interrupts so far handled; their count."""
+        self.handled = self.count
+        return self.count
+
+    @contextlib.contextmanager
+    def signals(self, install: bool = True) -> Iterator[None]:
+        """While inside, SIGINT and SIGTERM count as interrupts (when ``install``; outside the
+        main thread, where no handler can be set, nothing changes); the previous handlers
+        come back on the way out."""
         previous = {}
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(ValueError):  # not the main thread
-                previous[sig] = signal.signal(sig, lambda _s, _f: self.interrupt())
-        return previous
+        if install:
+            for sig in INTERRUPTED_SIGNALS:
+                with contextlib.suppress(ValueError):  # not the main thread
+                    previous[sig] = signal.signal(sig, lambda _s, _f: self.interrupt())
+        try:
+            yield
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
-    @staticmethod
-    def _restore_signals(previous: dict[int, Any]) -> None:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
-    def _handle_interrupts(self: FlightRuntime) -> None:
-        if self._interrupts == self._handled_interrupts:
-            return
-        self._handled_interrupts = self._interrupts
-        if self._interrupts >= 2:
-            if self.phase in AIRBORNE or self.phase is Phase.DISARMING:
-                self._vehicle_land("interrupted twice", "second interrupt")
-            else:
-                self._finish(EXIT_INTERRUPTED, "interrupted")
-            return
-        if self.phase in (Phase.TAKEOFF, Phase.TRAJECTORY, Phase.HOLD):
-            assert self._last_state is not None
-            self._say("interrupted: landing and disarming")
-            self.report.failsafes.append(
-                FailsafeEvent(self._last_state.t_s, "interrupted", "signal", "land and disarm")
-            )
-            self._pending_event = "interrupted: land and disarm"
-            if self.phase is Phase.TRAJECTORY:
-                self.laws.identified = self.laws.estimate()
-            self._start_landing(self._last_state.t_s)
-        elif self.phase is Phase.ARMING:
-            # Arming may already be accepted: disarm rather than leave it spinning.
-            self._set_phase(Phase.DISARMING)
-            self.ground.enter_disarming(-math.inf, -math.inf)
-        elif self.phase not in (Phase.LANDING, Phase.DISARMING):
-            self._finish(EXIT_INTERRUPTED, "interrupted before take-off")
+def interrupt_step(phase: Phase, count: int) -> Step:
+    """What the loop does in ``phase`` on the ``count``-th interrupt of the flight."""
+    if count >= 2:
+        if phase in AIRBORNE or phase is Phase.DISARMING:
+            return VehicleLand("interrupted twice", "second interrupt")
+        return Finish(EXIT_INTERRUPTED, "interrupted")
+    if phase in LANDING_ON_INTERRUPT:
+        return InterruptLand("interrupted", "signal")
+    if phase is Phase.ARMING:
+        return Disarm()
+    if phase in LANDING_ALREADY:
+        return None
+    return Finish(EXIT_INTERRUPTED, "interrupted before take-off")

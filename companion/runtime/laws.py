@@ -104,8 +104,11 @@ class FlightLaws:
                 pass
         return self.nominal_law()
 
-    def fall_back_to_nominal(self) -> None:
-        """The identification failsafe: the nominal law flies, the flight law is dropped."""
+    def fall_back_to_nominal(self, identified: ParameterEstimate | None = None) -> None:
+        """The identification failsafe: the nominal law flies, the flight law is dropped;
+        ``identified``, when given, is kept as what was identified."""
+        if identified is not None:
+            self.identified = identified
         self.current = self.nominal_law()
         self.flight = None
 

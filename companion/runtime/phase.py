@@ -115,6 +115,39 @@ class Distrust(Failsafe):
 
 
 @dataclass(frozen=True)
+class NominalHold(Failsafe):
+    """The flight law or its identifier failed: identification stops, the nominal law flies,
+    holds, then lands. ``identified``: the estimate to keep (the last one of an identifier
+    that froze itself), None to keep the one taken before."""
+
+    identified: Any = None
+    action: str = "identification stopped; nominal parameters; hold then land"
+
+
+@dataclass(frozen=True)
+class InterruptLand(Failsafe):
+    """The first interrupt in the air: land and disarm on the landing law (said on stderr, in
+    the report and the log; no STATUSTEXT, nothing failed on the vehicle)."""
+
+    action: str = "land and disarm"
+
+
+@dataclass(frozen=True)
+class Disarm:
+    """Disarm now, without waiting for a touch-down (an interrupt while arming: the arm may
+    already be accepted)."""
+
+
+@dataclass(frozen=True)
+class Finish:
+    """End the flight with exit ``code`` and ``outcome``, no failsafe event (an interrupt on
+    the ground)."""
+
+    code: int
+    outcome: str
+
+
+@dataclass(frozen=True)
 class VehicleDisarmed:
     """The vehicle disarmed itself on the ground in the landing: the flight is over."""
 
@@ -126,5 +159,8 @@ class Disarmed:
     """The vehicle acknowledged the disarm after touch-down: the flight is over."""
 
 
-Step = Go | Land | Abort | VehicleLand | Stop | Distrust | Disarmed | VehicleDisarmed | None
+Step = (
+    Go | Land | Abort | VehicleLand | Stop | Distrust | NominalHold | InterruptLand | Disarm
+    | Finish | Disarmed | VehicleDisarmed | None
+)  # fmt: skip
 """What a phase's handler says happens next (None: stay)."""

@@ -1,63 +1,74 @@
 """The runtime's checks of the vehicle: its telemetry plausible (the telemetry gate), the
 vehicle where the commands take it (obedience), its link alive and its telemetry fresh, and
 its own judgement (the obedience watch). A failed check is a failsafe step
-(:mod:`companion.runtime.failsafes`) applied on the runtime's one transition path.
+(:mod:`companion.runtime.failsafes`) that the runtime applies on its one transition path.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from companion.control import TrajectoryPoint
+from companion.link import AutopilotProfile, Link
+from companion.runtime.config import FlightConfig
 from companion.runtime.failsafes import judged, lost_link, stale_telemetry
-from companion.runtime.obedience import disobedience
+from companion.runtime.obedience import ObedienceWatch, disobedience
+from companion.runtime.phase import Distrust, Phase, Step
 from companion.state import VehicleState
-
-if TYPE_CHECKING:
-    from companion.runtime.flight import FlightRuntime
+from companion.telemetry_gate import TelemetryGate
 
 
 class VehicleChecks:
-    """The vehicle checks of :class:`~companion.runtime.flight.FlightRuntime`."""
+    """The checks of one flight's vehicle, each returning the failsafe step it calls for
+    (None: all is well)."""
 
-    def _believe(self: FlightRuntime, states: list[VehicleState], now: float) -> bool:
-        """Pass fresh states through the plausibility gate; False (after the failsafe) when one
-        fails."""
-        gate = self._gate
+    def __init__(
+        self, link: Link, config: FlightConfig, gate: TelemetryGate, obedience: ObedienceWatch
+    ) -> None:
+        self.link = link
+        self.config = config
+        self.gate = gate
+        self.obedience = obedience
+        # read at every control tick
+        self._max_tilt_rad = config.max_tilt_rad
+        self._max_tracking_error_m = config.max_tracking_error_m
+
+    def implausible(self, states: list[VehicleState], now_s: float) -> Step:
+        """Fresh ``states`` noticed at ``now_s`` (the wall clock) through the plausibility
+        gate: :class:`~companion.runtime.phase.Distrust` at the first that fails."""
+        gate = self.gate
         for state in states:
-            verdict = gate.check(state, now)
+            verdict = gate.check(state, now_s)
             if not verdict.ok:
-                self._distrust("implausible telemetry", verdict.reason)
-                return False
-        return True
+                return Distrust("implausible telemetry", verdict.reason)
+        return None
 
-    def _check_obeys(self: FlightRuntime, state: VehicleState, ref: TrajectoryPoint) -> bool:
-        """Airborne: the vehicle is where the commands take it; False after the failsafe
-        when it is not (:func:`~companion.runtime.obedience.disobedience`)."""
-        cfg = self.config
-        judgement = disobedience(state, ref, cfg.max_tilt_rad, cfg.max_tracking_error_m)
-        if judgement is None:
-            return True
-        self._distrust(judgement.kind, judgement.detail)
-        return False
+    def disobeying(self, state: VehicleState, ref: TrajectoryPoint) -> Step:
+        """Airborne: :class:`~companion.runtime.phase.Distrust` when the vehicle is not where
+        the commands take it (:func:`~companion.runtime.obedience.disobedience`)."""
+        judgement = disobedience(state, ref, self._max_tilt_rad, self._max_tracking_error_m)
+        return None if judgement is None else Distrust(judgement.kind, judgement.detail)
 
-    def _check_link(self: FlightRuntime, now: float) -> None:
+    def link_step(
+        self,
+        now_s: float,
+        last_state_wall_s: float,
+        phase: Phase,
+        airborne: bool,
+        profile: AutopilotProfile,
+        touched_down: bool,
+    ) -> Step:
+        """At ``now_s`` (the wall clock), in ``phase``: a lost link, else telemetry stale
+        since ``last_state_wall_s``, else what the vehicle's reports since the last call say
+        (``touched_down``: the landing has seen the vehicle on the ground). Nothing before
+        the vehicle is heard."""
         vehicle = self.link.vehicle
         if vehicle is None:
-            return
-        lost = lost_link(now, vehicle, self.config, self._airborne)
-        if lost is not None:
-            self._apply(lost)
-            return
-        self._apply(
-            stale_telemetry(now, self._last_state_wall, self.config, self._airborne, self.phase)
-        )
-        judgement = self.obedience.judge(
-            vehicle,
-            self.profile,
-            self.phase,
-            self._airborne,
-            self.airborne.landed_since is not None,
-        )
-        if judgement is not None:
-            self._apply(judged(judgement, self.profile))
+            return None
+        config = self.config
+        step = lost_link(now_s, vehicle, config, airborne)
+        if step is None:
+            step = stale_telemetry(now_s, last_state_wall_s, config, airborne, phase)
+        if step is not None:
+            # Either ends the flight; the vehicle's reports no longer matter.
+            return step
+        judgement = self.obedience.judge(vehicle, profile, phase, airborne, touched_down)
+        return None if judgement is None else judged(judgement, profile)
