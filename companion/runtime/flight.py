@@ -134,7 +134,7 @@ class FlightRuntime:
         follow = FollowMonitor()
         self.setpoints = SetpointSender(link, nominal, self.config, follow, wall_clock)
         self.obedience = ObedienceWatch(nominal, follow, self.config.output == OUTPUT_MOTORS)
-        self.checks = VehicleChecks(link, self.config, self._gate, self.obedience)
+        self.checks = VehicleChecks(self.config, self._gate, self.obedience)
         self.motor_feed = MotorOutputFeed(nominal, self.config, applied_factory, self._say)
         self.laws = FlightLaws(nominal, controller_factory, self.config.adaptive, self.motor_feed)
         self.airborne = AirbornePhases(self.config, trajectory, self.references, self.laws)
@@ -498,8 +498,8 @@ class FlightRuntime:
                 else:
                     setpoints.resend()
             touched_down = self.airborne.landed_since is not None
-            self._apply(checks.link_step(now, self._last_state_wall, self.phase, self._airborne,
-                                         self.profile, touched_down))  # fmt: skip
+            self._apply(checks.link_step(link.vehicle, now, self._last_state_wall, self.phase,
+                                         self._airborne, self.profile, touched_down))  # fmt: skip
             if self.log is not None:
                 self.log.poll(now)
         self.profiling.stop()

@@ -7,7 +7,7 @@ its own judgement (the obedience watch). A failed check is a failsafe step
 from __future__ import annotations
 
 from companion.control import TrajectoryPoint
-from companion.link import AutopilotProfile, Link
+from companion.link import AutopilotProfile, VehicleInfo
 from companion.runtime.config import FlightConfig
 from companion.runtime.failsafes import judged, lost_link, stale_telemetry
 from companion.runtime.obedience import ObedienceWatch, disobedience
@@ -21,9 +21,8 @@ class VehicleChecks:
     (None: all is well)."""
 
     def __init__(
-        self, link: Link, config: FlightConfig, gate: TelemetryGate, obedience: ObedienceWatch
+        self, config: FlightConfig, gate: TelemetryGate, obedience: ObedienceWatch
     ) -> None:
-        self.link = link
         self.config = config
         self.gate = gate
         self.obedience = obedience
@@ -49,6 +48,7 @@ class VehicleChecks:
 
     def link_step(
         self,
+        vehicle: VehicleInfo | None,
         now_s: float,
         last_state_wall_s: float,
         phase: Phase,
@@ -56,11 +56,10 @@ class VehicleChecks:
         profile: AutopilotProfile,
         touched_down: bool,
     ) -> Step:
-        """At ``now_s`` (the wall clock), in ``phase``: a lost link, else telemetry stale
-        since ``last_state_wall_s``, else what the vehicle's reports since the last call say
-        (``touched_down``: the landing has seen the vehicle on the ground). Nothing before
-        the vehicle is heard."""
-        vehicle = self.link.vehicle
+        """At ``now_s`` (the wall clock), in ``phase``: the link to ``vehicle`` lost, else
+        telemetry stale since ``last_state_wall_s``, else what the vehicle's reports since the
+        last call say (``touched_down``: the landing has seen the vehicle on the ground).
+        Nothing before the vehicle is heard (``vehicle`` None)."""
         if vehicle is None:
             return None
         config = self.config
