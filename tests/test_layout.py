@@ -221,3 +221,22 @@ def test_the_modules_tested_elsewhere_exist_lack_a_mirror_and_name_a_test_that_e
         assert (ROOT / "tests" / test).exists(), test
         mirrors = [name for name in _mirror_names(path) if (ROOT / "tests" / name).exists()]
         assert mirrors == [], f"{rel} has {mirrors}: drop it from TESTED_ELSEWHERE"
+
+
+def _imports_the_flight_runtime(path: Path) -> bool:
+    return any(
+        module == "companion.runtime.flight" or "FlightRuntime" in names
+        for module, names, _ in _imports(path)
+    )
+
+
+def test_the_runtimes_pieces_are_its_collaborators_not_its_bases():
+    """docs/DESIGN.md section 1: each piece of the runtime takes what it reads and returns its
+    step; none imports the flight runtime (not even for a ``self: FlightRuntime``), and
+    FlightRuntime has no bases."""
+    runtime = ROOT / "companion" / "runtime"
+    pieces = [p for p in sorted(runtime.glob("*.py")) if p.name not in ("flight.py", "__init__.py")]
+    assert [p.name for p in pieces if _imports_the_flight_runtime(p)] == []
+    tree = ast.parse((runtime / "flight.py").read_text(encoding="utf-8"))
+    (flight,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "FlightRuntime"]
+    assert flight.bases == []

@@ -50,6 +50,19 @@ def test_takeoff_and_flight_laws_are_the_prebuilt_ones_then_built_on_demand():
     assert laws.flight is None and laws.current.identifier is None
 
 
+def test_the_fallback_keeps_the_estimate_it_is_given_and_the_one_taken_before_otherwise():
+    laws = _laws()
+    taken = ParameterEstimate(NOMINAL.mass_kg * 1.1, NOMINAL.inertia_kg_m2)
+    laws.identified = taken
+    laws.start_takeoff()
+    laws.start_flight_law()
+    laws.fall_back_to_nominal()
+    assert laws.identified is taken
+    frozen = ParameterEstimate(NOMINAL.mass_kg * 1.2, NOMINAL.inertia_kg_m2, healthy=False)
+    laws.fall_back_to_nominal(frozen)
+    assert laws.identified is frozen and laws.current.identifier is None
+
+
 def test_the_landing_law_flies_a_healthy_identified_belief_and_the_nominal_otherwise():
     built = []
     laws = _laws(built)

@@ -40,7 +40,10 @@ coordinator of the phase machine), :mod:`.handshake` (the requests to the vehicl
 :mod:`.config`, :mod:`.phase` (the phases and their transitions), :mod:`.ground` (the
 phases on the ground: their commands, each answer's next step as a value), :mod:`.airborne`
 (the phases in the air: their references and ends), :mod:`.failsafes` (the failsafe policy
-as steps), :mod:`.references` (:class:`Brake`, the landing descent,
+as steps), :mod:`.interrupts` (the interrupt count and its step per phase),
+:mod:`.vehicle_checks` (each check of the vehicle's telemetry, obedience and link as a
+failsafe step), :mod:`.identification_health` (the identification to the ground station, the
+identification failsafe as a step), :mod:`.references` (:class:`Brake`, the landing descent,
 the follower), :mod:`.obedience` (the failsafe policy on what the vehicle reports),
 :mod:`.setpoints` (output encoding), :mod:`.motor_feed` (the attitude path's motor
 outputs), :mod:`.laws` (which control law flies, phase by phase), :mod:`.finite`,
