@@ -1,7 +1,8 @@
 """Where the flight is: the phases of the flight state machine, the transitions between them
 (:data:`TRANSITIONS`, checked by :func:`transition` on every change of phase) and the steps
-a phase's handler returns to say what happens next (:data:`Step`), which the runtime applies
-on its one transition path."""
+that say what happens next (:data:`Step`), returned by the phases' handlers, the failsafe
+policy, the checks of the vehicle, the identification's health and the interrupts, and
+applied by the runtime on its one transition path."""
 
 from __future__ import annotations
 
@@ -65,7 +66,7 @@ def transition(current: Phase, to: Phase) -> Phase:
     raise PhaseTransitionError(f"no transition from {current.value} to {to.value}")
 
 
-# ----- what a phase's handler says happens next ------------------------------------------------
+# ----- what happens next ------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -163,4 +164,5 @@ Step = (
     Go | Land | Abort | VehicleLand | Stop | Distrust | NominalHold | InterruptLand | Disarm
     | Finish | Disarmed | VehicleDisarmed | None
 )  # fmt: skip
-"""What a phase's handler says happens next (None: stay)."""
+"""What happens next (None: stay), as a phase's handler, a failsafe, a check, the
+identification's health or an interrupt says."""
