@@ -243,7 +243,7 @@ class FlightRuntime:
         self._apply(self.ground.advance(self.phase, last_t))
 
     def _apply(self, step: Step) -> None:
-        """The one transition path: what a phase's handler said happens next."""
+        """The one transition path: what a step says happens next (:mod:`.phase`)."""
         if step is None:
             return
         if type(step) is Go:
