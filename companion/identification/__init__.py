@@ -113,7 +113,8 @@ from companion.identification.config import (
     mass_forgetting,
 )
 from companion.identification.filter import RegressionFilter
-from companion.identification.identifier import ROTATION_SETTLE_FILTER_TAUS, Identifier
+from companion.identification.identifier import Identifier
+from companion.identification.regression import ROTATION_SETTLE_FILTER_TAUS
 from companion.identification.regressors import (
     ACTUATION_NAMES,
     PARAMETER_NAMES,

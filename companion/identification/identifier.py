@@ -1,94 +1,44 @@
-"""The identifier: the filtered regression of eq (15) from the applied command and the
-measured state, the RLS iterations per window and the guards (described in
+"""The identifier: the RLS iterations (eq 16-18) on the window's normal equations of the
+filtered regression of eq (15) (:mod:`~companion.identification.regression`), the running
+mass between them, the guards, and the estimate with its confidence (described in
 :mod:`companion.identification`)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from companion.control import ParameterEstimate
-from companion.identification.applied import AppliedWrench
 from companion.identification.config import (
-    WARMUP_LAG_TAUS,
     IdentifierConfig,
     k1_error_prior_std,
     mass_forgetting,
 )
-from companion.identification.filter import RegressionFilter
+from companion.identification.regression import NonFiniteStateError, Regression
 from companion.identification.regressors import (
     _COLS_COM,
     _COLS_K1,
     _COLS_THRUST,
     _N_ROT_COLS,
-    _N_Z,
     ACTUATION_NAMES,
-    RowMapGram,
     _is_physical_entries,
     inertia_from_phi,
     phi_from_parameters,
-    rotation_rows,
 )
-from companion.identification.rls import RecursiveLeastSquares, _ScalarRLS
+from companion.identification.rls import (
+    ROWS_PER_PERIOD,
+    RecursiveLeastSquares,
+    _ScalarRLS,
+    normal_residual,
+    scalar_normal_residual,
+)
 from companion.model import state_kinematics
 from companion.state import VehicleState
 from companion.vehicle import Vehicle
 
-# Filter channel layout: rates, rate products, torque side, rotor momentum, velocity,
-# force side, the constant 1 (for g e_z filtered alike).
-_CH_RATE = slice(0, 3)
-_CH_PROD = slice(3, 9)  # pq, pr, qr, p^2, q^2, r^2
-_CH_TORQUE = slice(9, 12)
-_CH_H = 12
-_CH_VEL = slice(13, 16)
-_CH_MASS = slice(13, 20)  # the mass rows' channels: velocity, force side, the constant 1
-_CH_FORCE = slice(16, 19)
-_CH_ONE = 19
-_CH_THRUST = 20
-_CH_OMEGA_SQ = slice(21, 25)  # the period's mean omega_i^2 per motor
-_N_CH = 25
-_ROTATION_CHANNELS = (
-    *range(_CH_RATE.start, _CH_H + 1),
-    _CH_THRUST,
-    *range(_CH_OMEGA_SQ.start, _CH_OMEGA_SQ.stop),
-)
-"""The filter channels only the rotation rows read."""
-_SLOTS_ROTATION = (0, 1, 2, 6)
-"""The offsets the rotation rows' channels read: the rates and the rotor momentum (the
-offsets are the rates p, q, r, the velocity x, y, z and the rotor momentum, in that order)."""
-_SLOTS_VELOCITY = (3, 4, 5)
-"""The offsets the mass rows' channels read: the velocity."""
-
-
-@dataclass(frozen=True)
-class _RowsStart:
-    """A one-time start of a block's rows after the regression's (see
-    :meth:`Identifier._start_rows`): once the lag model has converged for the mass rows
-    (``mass_warmup_s``), and once it has reached the rotors' speeds and the law's first
-    moments on the unidentified belief are over for the rotation rows
-    (``rotation_lag_settle_taus``, ``rotation_start_s``). Nothing of the periods before,
-    which the filter would otherwise carry on, reaches the rows: the lag model's start error
-    in the thrust (mass rows) or the torques (rotation rows)."""
-
-    time_s: float
-    """The first period that ends at or after this time (samples' clock) is the first row."""
-    channels: tuple[int, ...] | slice
-    offset_slots: tuple[int, ...]
-    mass_window: bool
-    """The open window's mass sums start afresh too: the rows before gave the running mass
-    only (flying the nominal mass until then would cost height), and no iteration has taken
-    them (the first closes a window later)."""
-
-
-ROTATION_SETTLE_FILTER_TAUS = 6.0
-"""After a period whose torques are not known the rotation rows wait this many time
-constants 1/wf of the regression filter (its impulse response t wf^2 exp(-wf t) is then
-down to 1.5 % of its peak), so that what the filter kept of that period has died out."""
-_Z_CHUNK_FLOATS = _N_Z * 25
-"""Pending per-period quantities folded into the window's second moments at once: 25
-periods, 0.1 s at 250 Hz."""
+_DEFAULT_DT_S = 0.004
+"""The control period taken before the second sample gives one, s (250 Hz)."""
 
 
 class Identifier:
@@ -110,24 +60,11 @@ class Identifier:
         self.config = config or IdentifierConfig()
         cfg = self.config
         self.nominal = nominal
-        self._g = float(nominal.gravity_m_s2)
         self._drag = tuple(float(v) for v in nominal.drag_coefficient_n_s2_m2)
-        self._applied = AppliedWrench(
-            nominal, nominal.time_constant_s if cfg.command_lag_s is None else cfg.command_lag_s
-        )
-        self._lag = self._applied.lag_s
-        self._mass_warmup_s = (
-            max(cfg.warmup_s, WARMUP_LAG_TAUS * self._lag)
-            if cfg.mass_warmup_s is None
-            else cfg.mass_warmup_s
-        )
         self._k1 = float(nominal.k1_n_m_s2)
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
-        # rows r of [Gamma_rot | U] = _row_map[r] @ z (rotation_rows is linear in z)
-        alloc = self._applied.allocation_flat
-        basis = [rotation_rows(tuple(e), alloc) for e in np.eye(_N_Z).tolist()]
-        self._row_map = np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
-        self._row_map_gram = RowMapGram(self._row_map)
+        self._regression = Regression(nominal, cfg)
+        self._window = self._regression.window
         # the rotation block's columns of the full regression (inertia, then the actuation
         # parameters asked for) and the column of U after them
         extra = [
@@ -162,23 +99,11 @@ class Identifier:
         self.mass = _ScalarRLS(
             float(phi0[6]), mass_forgetting(cfg), cfg.p0, cfg.min_excitation_mass
         )
-        self.filter = RegressionFilter(_N_CH, cfg.filter_hz)
         self._good = phi0.copy()
         self._nominal_mass = float(nominal.mass_kg)
         self._nominal_trace = float(np.trace(nominal.inertia_kg_m2))
-        self._t0: float | None = None
-        self._last_t: float | None = None
         self._next_rls_t: float | None = None
         self._rejections = 0
-        self._prev_state: list[float] | None = None
-        self._offsets: tuple[float, ...] | None = None
-        self._rotation_from = -math.inf
-        self._row_starts: list[_RowsStart] = []
-        """The rows still to start, earliest first (set at the first sample)."""
-        self._next_row_start_s = math.inf
-        self._reset_window()
-        self._mass_samples = 0
-        self._mean_dt = 0.0
         self._mass_info_before = self.mass.info
         self.iterations = 0
         self.rejected = 0
@@ -187,18 +112,6 @@ class Identifier:
         self.mass_std_now = math.inf
         """:meth:`mass_relative_std` as of the last :meth:`update` (kept by it, so that the
         adaptive wrapper reads it every period for free)."""
-
-    def _reset_window(self) -> None:
-        self._n = 0
-        self._m_gg = 0.0
-        self._m_gu = 0.0
-        self._m_uu = 0.0
-        # the window's per-period quantities z of rotation_rows, 18 floats per control
-        # period, folded into the window's sum(z z^T) (one product) every 25 periods
-        # (_Z_CHUNK_FLOATS), so that no single period carries the whole window's
-        # conversion to an array
-        self._zs: list[float] = []
-        self._zz = np.zeros((_N_Z, _N_Z))
 
     # ------------------------------------------------------------------ queries
 
@@ -222,24 +135,26 @@ class Identifier:
         """The time from which periods enter the regression, s on the samples' clock (the
         first sample's time plus ``warmup_s``; the RLS iterations run every
         ``update_period_s`` from it); None before the first sample."""
-        return None if self._t0 is None else self._t0 + self.config.warmup_s
+        t0 = self._regression.t0_s
+        return None if t0 is None else t0 + self.config.warmup_s
 
     @property
     def mass_warmup_s(self) -> float:
         """How long after its first sample the mass rows start, s (``mass_warmup_s``, or
         :data:`WARMUP_LAG_TAUS` time constants of the lag model, at least ``warmup_s``)."""
-        return self._mass_warmup_s
+        return self._regression.mass_warmup_s
 
     @property
     def mass_rows_start_s(self) -> float | None:
         """The time from which periods enter the mass rows, s on the samples' clock (the
         first sample's time plus :attr:`mass_warmup_s`); None before the first sample."""
-        return None if self._t0 is None else self._t0 + self._mass_warmup_s
+        reg = self._regression
+        return None if reg.t0_s is None else reg.t0_s + reg.mass_warmup_s
 
     @property
     def window_periods(self) -> int:
         """Control periods in the RLS window open now."""
-        return self._n
+        return self._window.periods
 
     def covariance(self) -> np.ndarray:
         """The 7x7 P (block diagonal: inertia block and mass)."""
@@ -288,55 +203,44 @@ class Identifier:
             diag = self.rotation.P.diagonal()[:6].tolist()
             out[:6] = [sqrt(max(k * v, 0.0)) / scale for v in diag]
         info = self._mass_info_now()
-        if self._mass_samples >= 2 and info > 0.0:
-            out[6] = math.sqrt(self._mass_residual_var() / (info * n_win)) / max(
-                float(self._good[6]), 1e-12
-            )
+        if info > 0.0:
+            out[6] = self._mass_std(info, n_win)
         return np.array(out)
 
     def mass_relative_std(self) -> float:
-        """The mass entry of :meth:`relative_std` alone (plain floats, every period)."""
-        if self._mass_samples < 2:
-            return math.inf
-        # _mass_info_now and _mass_residual_var written out (called every control period)
-        n_win = self._samples_per_window()
-        mass = self.mass
-        m_gg = self._m_gg
-        info = mass.forgetting * mass.info + m_gg / n_win
-        if info <= 0.0:
-            return math.inf
-        phi = float(self._good[6])
-        var_win = 0.0
-        n = self._n
-        if n:
-            e2 = self._m_uu - 2.0 * phi * self._m_gu + phi * phi * m_gg
-            var_win = max(e2, 0.0) / (3.0 * n)
-        res = var_win if mass.updates == 0 else max(mass.residual_var, var_win)
-        return math.sqrt(res / (info * n_win)) / max(phi, 1e-12)
+        """The mass entry of :meth:`relative_std` alone (plain floats)."""
+        return self._mass_std(self._mass_info_now(), self._samples_per_window())
 
     @property
     def mass_samples(self) -> int:
         """Control periods that have entered the mass regression so far."""
-        return self._mass_samples
+        return self._regression.mass_samples
 
     def _samples_per_window(self) -> float:
-        dt = self._mean_dt if self._mean_dt > 0.0 else 0.004
-        return max(self.config.update_period_s / dt, 1.0)
+        mean_dt = self._regression.mean_dt_s
+        return max(self.config.update_period_s / (mean_dt if mean_dt > 0.0 else _DEFAULT_DT_S), 1.0)
 
     def _mass_info_now(self) -> float:
         """The mass block's information with the open window counted pro rata."""
-        n_win = self._samples_per_window()
-        return self.mass.forgetting * self.mass.info + self._m_gg / n_win
+        return self.mass.forgetting * self.mass.info + self._window.gg / self._samples_per_window()
 
-    def _mass_residual_var(self) -> float:
+    def _mass_std(self, info: float, n_win: float) -> float:
+        """The mass's relative standard deviation given the block's information ``info``
+        with the open window counted pro rata (``n_win`` periods per window): from the
+        residual variance of the rows (the last iteration's, or the open window's if
+        larger), the periods taken as independent; infinite before two periods."""
+        if self._regression.mass_samples < 2:
+            return math.inf
         phi = float(self._good[6])
         var_win = 0.0
-        if self._n:
-            e2 = self._m_uu - 2.0 * phi * self._m_gu + phi * phi * self._m_gg
-            var_win = max(e2, 0.0) / (3.0 * self._n)
-        if self.mass.updates == 0:
-            return var_win
-        return max(self.mass.residual_var, var_win)
+        window = self._window
+        n = window.periods
+        if n:
+            residual = scalar_normal_residual(window.gg, window.gu, window.uu, phi)
+            var_win = residual / (ROWS_PER_PERIOD * n)
+        mass = self.mass
+        res = var_win if mass.updates == 0 else max(mass.residual_var, var_win)
+        return math.sqrt(res / (info * n_win)) / max(phi, 1e-12)
 
     # ------------------------------------------------------------------ update
 
@@ -358,7 +262,7 @@ class Identifier:
         ``rotation_known`` False: the period's thrust is good but its torques are not (motor
         outputs too sparse to tell, :mod:`companion.motor_outputs`): the mass rows take it,
         the rotation rows skip it and the regression filter's settling after it
-        (:data:`ROTATION_SETTLE_FILTER_TAUS`).
+        (:data:`~companion.identification.regression.ROTATION_SETTLE_FILTER_TAUS`).
         """
         if not self.healthy:
             return False
@@ -392,139 +296,19 @@ class Identifier:
             return False
         cfg = self.config
         t = float(t_s)
-        if not rotation_known:
-            settled = t + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
-            self._rotation_from = max(self._rotation_from, settled)
-        last_t = self._last_t
-        if last_t is None:
-            dt = 0.0
-            self._t0 = t
-            self._mean_dt = 0.0
+        if self._next_rls_t is None:  # the first sample: the iterations' clock starts
             self._next_rls_t = t + cfg.warmup_s + cfg.update_period_s
-            # once the lag model's speeds have reached the rotors' and the first moments on
-            # the unidentified belief are over (see the settings)
-            delay = max(cfg.rotation_lag_settle_taus * self._lag, cfg.rotation_start_s)
-            if delay > 0.0:
-                self._rotation_from = max(self._rotation_from, t + delay)
-            self._row_starts = sorted(
-                (
-                    _RowsStart(t + self._mass_warmup_s, _CH_MASS, _SLOTS_VELOCITY, True),
-                    _RowsStart(t + delay, _ROTATION_CHANNELS, _SLOTS_ROTATION, False),
-                ),
-                key=lambda start: start.time_s,
+        try:
+            entered = self._regression.add_period(
+                t, kin, torque_flu_n_m, thrust_n, omega_rad_s, rotation_known
             )
-            self._next_row_start_s = self._row_starts[0].time_s
-        else:
-            dt = t - last_t
-            if not dt > 0.0:
-                return False
-            mean_dt = self._mean_dt
-            self._mean_dt = dt if mean_dt == 0.0 else 0.9 * mean_dt + 0.1 * dt
-        self._last_t = t
-        if kin is None:
-            self._fail("non-finite state")
+        except NonFiniteStateError as exc:
+            self._fail(str(exc))
             return False
-        (_, _, _, vx, vy, vz, phi_e, theta_e, psi_e, p, q, r,
-         _, _, _, _, r02, r12, r22, fx, fy, fz) = kin  # fmt: skip
-        isfinite = math.isfinite
-        if not (isfinite(p + q + r + vx + vy + vz + phi_e + theta_e + psi_e) and isfinite(t)):
-            self._fail("non-finite state")
+        if not entered:
             return False
-        if type(omega_rad_s) is not list:
-            omega_rad_s = [float(w) for w in omega_rad_s]
-        (u0, u1, u2, u3, hz, h_start, m0, m1, m2, m3) = self._applied.period(
-            dt, omega_rad_s, torque_flu_n_m, thrust_n
-        )
-        # state-only quantities at this instant: rates, products, velocity, thrust axis, drag
-        pq, pr, qr, pp, qq, rr = p * q, p * r, q * r, p * p, q * q, r * r
-        prev = self._prev_state
-        self._prev_state = (p, q, r, pq, pr, qr, pp, qq, rr, vx, vy, vz, r02, r12, r22, fx, fy, fz)
-        if prev is None or t - self._t0 < cfg.warmup_s - 1e-9:
-            return False
-        (p_, q_, r_, pq_, pr_, qr_, pp_, qq_, rr_,
-         vx_, vy_, vz_, r02_, r12_, r22_, fx_, fy_, fz_) = prev  # fmt: skip
-        o = self._offsets
-        if o is None:
-            # The filter starts from rest here with the rates, the rotor momentum and the
-            # velocity taken relative to their values at the start of this period: then the
-            # filtered equations hold exactly from the first sample on (no guessed history),
-            # whatever the vehicle was doing. Only the derivatives of those channels are
-            # used, so the offsets change nothing else.
-            self._offsets = o = (p_, q_, r_, vx_, vy_, vz_, h_start)
-            self.filter.start_at_rest()
-        if t >= self._next_row_start_s - 1e-9:
-            o = self._start_rows(t, (p_, q_, r_, vx_, vy_, vz_, h_start))
-        # the command describes the period that ends now: take the state at its middle
-        mp, mq = 0.5 * (p + p_), 0.5 * (q + q_)
-        sample = [
-            mp - o[0], mq - o[1], 0.5 * (r + r_) - o[2],
-            0.5 * (pq + pq_), 0.5 * (pr + pr_), 0.5 * (qr + qr_),
-            0.5 * (pp + pp_), 0.5 * (qq + qq_), 0.5 * (rr + rr_),
-            u1 - mq * hz, u2 + mp * hz, u3,
-            hz - o[6],
-            0.5 * (vx + vx_) - o[3], 0.5 * (vy + vy_) - o[4], 0.5 * (vz + vz_) - o[5],
-            0.5 * (r02 + r02_) * u0 - 0.5 * (fx + fx_),
-            0.5 * (r12 + r12_) * u0 - 0.5 * (fy + fy_),
-            0.5 * (r22 + r22_) * u0 - 0.5 * (fz + fz_),
-            1.0,
-            u0,
-            m0, m1, m2, m3,
-        ]  # fmt: skip
-        y, dy = self.filter.advance_floats(dt, sample)
-
-        # the window's normal equations (plain floats, written out: a hot path)
-        gz = dy[15] + self._g * y[19]
-        if cfg.horizontal_mass_rows:
-            gx, gy = dy[13], dy[14]
-            fx, fy, fz = y[16], y[17], y[18]
-            m_gg = self._m_gg + (gx * gx + gy * gy + gz * gz)
-            self._m_gu += gx * fx + gy * fy + gz * fz
-            self._m_uu += fx * fx + fy * fy + fz * fz
-        else:
-            fz = y[18]
-            m_gg = self._m_gg + gz * gz
-            self._m_gu += gz * fz
-            self._m_uu += fz * fz
-        self._m_gg = m_gg
-        self._mass_samples += 1
-        self._n = n = self._n + 1
-        if not cfg.mass_only and t >= self._rotation_from:
-            # z of rotation_rows (its rows are built per window from sum(z z^T))
-            zs = self._zs
-            zs += dy[:3]
-            zs += y[3:12]
-            zs.append(y[11] - dy[12] if cfg.motor_reaction_torque else y[11])
-            zs += y[20:25]
-            if len(zs) >= _Z_CHUNK_FLOATS:
-                self._fold_rows()
-
         if t + 1e-9 < self._next_rls_t:
-            # the running mass: the mass the open window would give if it ended now
-            # (guarded like an iteration), and mass_std_now in the same pass
-            mean_dt = self._mean_dt
-            n_win = cfg.update_period_s / (mean_dt if mean_dt > 0.0 else 0.004)
-            if n_win < 1.0:
-                n_win = 1.0
-            mass = self.mass
-            info = mass.forgetting * mass.info + m_gg / n_win
-            if info <= 0.0:
-                self.mass_std_now = math.inf
-                return False
-            good_phi = self._good
-            good = float(good_phi[6])
-            if m_gg / n >= cfg.running_mass_min_excitation:
-                info, candidate = mass.peek_normal(m_gg / n_win, self._m_gu / n_win)
-                band = cfg.mass_band
-                nominal = self._nominal_mass
-                if isfinite(candidate) and (nominal / band < candidate < nominal * band):
-                    good_phi[6] = good = candidate
-            if self._mass_samples < 2:
-                self.mass_std_now = math.inf
-                return False
-            e2 = self._m_uu - 2.0 * good * self._m_gu + good * good * m_gg
-            var_win = max(e2, 0.0) / (3.0 * n)
-            res = max(mass.residual_var, var_win) if mass.updates else var_win
-            self.mass_std_now = math.sqrt(res / (info * n_win)) / max(good, 1e-12)
+            self._update_running_mass()
             return False
         self._next_rls_t += cfg.update_period_s
         if self._next_rls_t <= t:
@@ -533,63 +317,46 @@ class Identifier:
         self.mass_std_now = self.mass_relative_std()
         return True
 
-    def _start_rows(self, t: float, now: tuple[float, ...]) -> tuple[float, ...]:
-        """Start the rows due by ``t`` (the period that ends at ``t`` is their first): their
-        filter channels from rest, as the whole filter started, their offsets the values at
-        this period's start (``now``, laid out as the offsets). Returns the offsets."""
-        offsets = list(self._offsets or now)
-        starts = self._row_starts
-        while starts and starts[0].time_s <= t + 1e-9:
-            start = starts.pop(0)
-            for slot in start.offset_slots:
-                offsets[slot] = now[slot]
-            self.filter.restart_at_rest(start.channels)
-            if start.mass_window:
-                self._m_gg = self._m_gu = self._m_uu = 0.0
-        self._next_row_start_s = starts[0].time_s if starts else math.inf
-        self._offsets = tuple(offsets)
-        return self._offsets
-
-    def _fold_rows(self) -> None:
-        """Add the pending periods' z z^T to the window's sum."""
-        if self._zs:
-            z = np.array(self._zs).reshape(-1, _N_Z)
-            self._zz += z.T @ z
-            self._zs = []
-
-    def _window_normal_equations(self) -> np.ndarray:
-        """[Gamma_rot | U]^T [Gamma_rot | U] summed over the open window (14x14: the
-        inertia's six columns, the seven actuation columns, U): sum over the three rows r of
-        L_r (sum z z^T) L_r^T."""
-        self._fold_rows()
-        return self._row_map_gram(self._zz)
+    def _update_running_mass(self) -> None:
+        """The running mass: the mass the open window would give if it ended now (the
+        iteration's estimate, guarded like one), and :attr:`mass_std_now` in the same pass
+        on the same information."""
+        window = self._window
+        n_win = self._samples_per_window()
+        gg = window.gg
+        info, candidate = self.mass.peek_normal(gg / n_win, window.gu / n_win)
+        cfg = self.config
+        if gg / window.periods >= cfg.running_mass_min_excitation:
+            band = cfg.mass_band
+            nominal = self._nominal_mass
+            if math.isfinite(candidate) and (nominal / band < candidate < nominal * band):
+                self._good[6] = candidate
+        self.mass_std_now = self._mass_std(info, n_win)
 
     def _rls_step(self) -> None:
-        n = self._n
+        window = self._window
+        n = window.periods
         self._mass_info_before = self.mass.info
         if n:
             inv = 1.0 / n
-            self.mass.update_normal(self._m_gg * inv, self._m_gu * inv, self._m_uu * inv)
+            self.mass.update_normal(window.gg * inv, window.gu * inv, window.uu * inv)
             if not self.config.mass_only:
                 aug, gram, rhs = self._rotation_normal_equations()
                 rot = self.rotation
                 # the dead-zone on the inertia's columns: the thrust's columns are excited by
                 # gravity alone, and would let P forget without the rotation excited
                 if rot.update_normal(gram, rhs, float(gram[:6, :6].trace())):
-                    # the residual of the averaged rows: w^T aug w with w = (-Phi, 1)
-                    w = np.append(-rot.phi, 1.0)
-                    e2 = float(w @ aug @ w)
-                    rot.residual_var = max(e2, 0.0) / 3.0
-        self._reset_window()
+                    rot.residual_var = normal_residual(aug, rot.phi) / ROWS_PER_PERIOD
+        window.reset()
         self.iterations += 1
         self._accept_or_reject()
 
     def _rotation_normal_equations(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The open window's averaged [Gamma | U]^T [Gamma | U] over the rotation block's
         columns, and from it the normal equations (gram, rhs) with the priors added."""
-        n = self._n
+        n = self._window.periods
         cols = self._rot_cols
-        aug = self._window_normal_equations()[np.ix_(cols, cols)] * (1.0 / n)
+        aug = self._window.rotation_normal_equations()[np.ix_(cols, cols)] * (1.0 / n)
         gram, rhs = aug[:-1, :-1], aug[:-1, -1]
         prior = self._prior_slots
         if prior:
@@ -608,7 +375,7 @@ class Identifier:
         can arrive just after an iteration, and every period flown on the wrong inertia
         then costs tracking until the next one.
         """
-        n = self._n
+        n = self._window.periods
         if self.config.mass_only or not self.healthy or n == 0:
             return None
         aug, gram, rhs = self._rotation_normal_equations()
@@ -629,8 +396,7 @@ class Identifier:
             and _is_physical_entries(ix, ixy, ixz, iy, iyz, iz)
         ):
             return None
-        w = np.append(-phi, 1.0)
-        res = max(float(w @ aug @ w), 0.0) / 3.0
+        res = normal_residual(aug, phi) / ROWS_PER_PERIOD
         if rot.updates:
             res = max(res, rot.residual_var)
         k = res / n_win
@@ -645,8 +411,7 @@ class Identifier:
         rot = self.rotation
         res = rot.residual_var
         if not rot.updates:
-            w = np.append(-rot.phi, 1.0)
-            res = max(float(w @ aug @ w), 0.0) / 3.0
+            res = normal_residual(aug, rot.phi) / ROWS_PER_PERIOD
         return (1.0 - self.config.forgetting) * res / n
 
     def _accept_or_reject(self) -> None:

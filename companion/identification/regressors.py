@@ -1,6 +1,7 @@
 """Phi and the regressors of eq (15): the inertia tensor of Phi, the physical test of an
-inertia, and the rotation rows linear in the inertia and the actuation parameters (the
-regression is described in :mod:`companion.identification`)."""
+inertia, the translational regressor of the mass, and the rotation rows linear in the inertia
+and the actuation parameters (the regression is described in
+:mod:`companion.identification`)."""
 
 from __future__ import annotations
 
@@ -82,6 +83,19 @@ def rotation_regressor(rate_dot_flu: np.ndarray, products: np.ndarray) -> np.nda
     )
 
 
+def translation_regressor(
+    dv_x: float, dv_y: float, dv_z: float, one: float, gravity_m_s2: float
+) -> tuple[float, float, float]:
+    """Gamma_trans (3x1, NWU) of eq (15)'s translational part: G(eta) U0 - F_res = M (dv + g
+    e_z) is U_trans = Gamma_trans M with Gamma_trans = dv + g e_z.
+
+    In the filtered regression ``dv_*`` is the filtered acceleration s H[v] and ``one`` the
+    constant 1 as the filter leaves it, H[1] (it starts from rest with the other channels,
+    so that both sides of the rows hold from the first sample on).
+    """
+    return dv_x, dv_y, dv_z + gravity_m_s2 * one
+
+
 def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[float, ...]:
     """The three rotation rows [Gamma_rot | U] (14 floats each: the six inertia columns of
     :func:`rotation_regressor`, the actuation columns of ``ACTUATION_NAMES``, U) of one
@@ -90,7 +104,7 @@ def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[
     omega_4^2) and the nominal allocation ``alloc_flat`` (k2 y_i, -k2 x_i, -k1 s_i, k2).
 
     Linear in ``z``: the identifier keeps only sum(z z^T) per window and gets the rows'
-    normal equations from it (:attr:`Identifier` ``_row_map``, built from this function).
+    normal equations from it (through :func:`rotation_row_map`, built from this function).
     """
     t1, t2, yaw, t3, thrust, w0, w1, w2, w3 = z[9:]
     inertia_rows = rotation_regressor(z[0:3], z[3:9]).tolist()
@@ -112,6 +126,14 @@ def rotation_rows(z: tuple[float, ...], alloc_flat: tuple[float, ...]) -> tuple[
         for row, act, u in zip(inertia_rows, actuation, (t1, t2, t3), strict=True)
         for v in (*row, *act, u)
     )
+
+
+def rotation_row_map(alloc_flat: tuple[float, ...]) -> np.ndarray:
+    """:func:`rotation_rows` as a matrix L (3 x 14 x 18): row r of [Gamma_rot | U] is
+    ``L[r] @ z`` (the rows are linear in ``z``), built from the function on the unit
+    vectors."""
+    basis = [rotation_rows(tuple(e), alloc_flat) for e in np.eye(_N_Z).tolist()]
+    return np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
 
 
 class RowMapGram:

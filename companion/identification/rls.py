@@ -11,6 +11,23 @@ from scipy.linalg import lapack
 from companion.identification.config import PAPER_FORGETTING, PAPER_P0, IdentificationError
 from companion.identification.regressors import _N_ROT_COLS
 
+ROWS_PER_PERIOD = 3.0
+"""Rows of a block per control period (x, y, z; roll, pitch, yaw): the residual variances
+kept are per row of the averaged rows."""
+
+
+def normal_residual(aug: np.ndarray, phi: np.ndarray) -> float:
+    """||U - G Phi||^2 of rows from their augmented normal equations ``aug`` =
+    [G | U]^T [G | U]: w^T aug w with w = (-Phi, 1), floored at 0 (rounding)."""
+    w = np.append(-phi, 1.0)
+    return max(float(w @ aug @ w), 0.0)
+
+
+def scalar_normal_residual(gg: float, gu: float, uu: float, phi: float) -> float:
+    """:func:`normal_residual` of one parameter in plain floats: sum (u - g phi)^2 =
+    sum u^2 - 2 phi sum g u + phi^2 sum g^2, floored at 0 (rounding)."""
+    return max(uu - 2.0 * phi * gu + phi * phi * gg, 0.0)
+
 
 class RecursiveLeastSquares:
     """Eq (16)-(18) for ``n`` parameters, any number of rows per step, with guards.
@@ -181,7 +198,8 @@ def _spd_inverse(a: np.ndarray) -> np.ndarray | None:
 class _ScalarRLS:
     """The mass block: :meth:`RecursiveLeastSquares.update_normal` for one parameter in
     plain floats (its state is read every control period by the running mass estimate);
-    a test pins the two equal. The trace bound of one parameter is a floor on P^-1."""
+    a test pins the two equal. The trace bound of one parameter is a floor on P^-1: the
+    information stays positive (>= 1/p0), and so does every one :meth:`peek_normal` gives."""
 
     def __init__(self, phi0: float, forgetting: float, p0: float, min_excitation: float) -> None:
         self.phi = float(phi0)
@@ -202,8 +220,7 @@ class _ScalarRLS:
         self.info = max(lam * self.info + gg, self.info_min)
         self.phi = phi + (gu - gg * phi) / self.info
         self.updates += 1
-        e2 = uu - 2.0 * self.phi * gu + self.phi * self.phi * gg
-        self.residual_var = max(e2, 0.0) / 3.0
+        self.residual_var = scalar_normal_residual(gg, gu, uu, self.phi) / ROWS_PER_PERIOD
         return True
 
     def peek_normal(self, gg: float, gu: float) -> tuple[float, float]:
