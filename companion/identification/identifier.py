@@ -322,7 +322,11 @@ class Identifier:
         iteration's estimate, guarded like one), and :attr:`mass_std_now` in the same pass
         on the same information."""
         window = self._window
-        n_win = self._samples_per_window()
+        # _samples_per_window written out (every control period)
+        mean_dt = self._regression.mean_dt_s
+        n_win = self.config.update_period_s / (mean_dt if mean_dt > 0.0 else _DEFAULT_DT_S)
+        if n_win < 1.0:
+            n_win = 1.0
         gg = window.gg
         info, candidate = self.mass.peek_normal(gg / n_win, window.gu / n_win)
         cfg = self.config
