@@ -93,13 +93,16 @@ Guards (DESIGN section 3 names the hazards):
   and freezes the identifier; the controller flies on its last good belief.
 
 The package, one concept per module: :mod:`~companion.identification.regressors` (Phi, the
-rotation rows of eq (15) and the physical test of an inertia),
+regressors of eq (15) and the physical test of an inertia),
 :mod:`~companion.identification.rls` (eq (16)-(18)),
 :mod:`~companion.identification.filter` (the regression filter H(s)),
 :mod:`~companion.identification.applied` (the period's applied wrench along the motor lag),
+:mod:`~companion.identification.regression` (the per-period sample of eq (15), filtered, and
+the rows' starts), :mod:`~companion.identification.window` (the window's normal equations),
 :mod:`~companion.identification.config` (:class:`IdentifierConfig`, :class:`IdentificationError`)
-and :mod:`~companion.identification.identifier` (:class:`Identifier`, the regression and the
-guards); the public names are importable from ``companion.identification``.
+and :mod:`~companion.identification.identifier` (:class:`Identifier`, the RLS iterations, the
+running mass, the guards and the estimate); the public names are importable from
+``companion.identification``.
 """
 
 from companion.identification.config import (

@@ -59,7 +59,6 @@ class Identifier:
     def __init__(self, nominal: Vehicle, config: IdentifierConfig | None = None) -> None:
         self.config = config or IdentifierConfig()
         cfg = self.config
-        self.nominal = nominal
         self._drag = tuple(float(v) for v in nominal.drag_coefficient_n_s2_m2)
         self._k1 = float(nominal.k1_n_m_s2)
         phi0 = phi_from_parameters(nominal.mass_kg, nominal.inertia_kg_m2)
@@ -141,7 +140,8 @@ class Identifier:
     @property
     def mass_warmup_s(self) -> float:
         """How long after its first sample the mass rows start, s (``mass_warmup_s``, or
-        :data:`WARMUP_LAG_TAUS` time constants of the lag model, at least ``warmup_s``)."""
+        :data:`~companion.identification.config.WARMUP_LAG_TAUS` time
+        constants of the lag model, at least ``warmup_s``)."""
         return self._regression.mass_warmup_s
 
     @property

@@ -245,6 +245,8 @@ class Regression:
         y, dy = self.filter.advance_floats(dt, regression_sample(prev, now, wrench, o))
 
         window = self.window
+        # the mass rows, eq (15)'s translational part: the velocity's filtered derivative
+        # and the constant 1 (channels 13-15, 19) against the force side (16-18)
         gx, gy, gz = translation_regressor(dy[13], dy[14], dy[15], y[_CH_ONE], self._g)
         if cfg.horizontal_mass_rows:
             window.add_mass_rows(gx, gy, gz, y[16], y[17], y[18])
