@@ -67,7 +67,12 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.identification import IdentifierConfig, RegressionFilter, mass_forgetting
+from companion.identification import (
+    IdentifierConfig,
+    RegressionFilter,
+    mass_forgetting,
+    translation_regressor,
+)
 from companion.model import drag_force_nwu
 from companion.motor_outputs import KIND_PWM, KIND_RPM
 from companion.vehicle import FAMILY, Vehicle, family_paths, load_vehicle
@@ -219,7 +224,7 @@ def gust_drag_floor(
     d_rows = np.empty((len(mid), 3))
     for i, (dt, sample) in enumerate(zip(np.diff(t), mid.tolist(), strict=True)):
         y, dy = h.advance_floats(float(dt), sample)
-        r[i] = (dy[0], dy[1], dy[2] + truth.gravity_m_s2 * y[3])
+        r[i] = translation_regressor(dy[0], dy[1], dy[2], y[3], truth.gravity_m_s2)
         d_rows[i] = y[4:7]
     t = t[1:]
     # the RLS window each row falls in (1 for the first), as the identifier closes them

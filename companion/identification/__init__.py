@@ -126,6 +126,7 @@ from companion.identification.regressors import (
     phi_from_parameters,
     rotation_regressor,
     rotation_rows,
+    translation_regressor,
 )
 from companion.identification.rls import RecursiveLeastSquares
 
@@ -149,4 +150,5 @@ __all__ = [
     "phi_from_parameters",
     "rotation_regressor",
     "rotation_rows",
+    "translation_regressor",
 ]
