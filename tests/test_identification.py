@@ -65,6 +65,22 @@ def test_periods_with_unknown_torques_feed_the_mass_and_not_the_inertia():
     assert biased > 5 * error
 
 
+def test_the_running_mass_is_found_before_the_first_iteration_with_its_confidence():
+    # a belief 30 % heavy; the first RLS iteration closes at warmup_s + update_period_s
+    ident = Identifier(rotorless(NOMINAL.with_param_error(0.3)), WRENCH_GIVEN)
+    first_iteration_s = WRENCH_GIVEN.warmup_s + WRENCH_GIVEN.update_period_s
+    stds = []
+    for state, torque, thrust in rigid_body_samples(NOMINAL, first_iteration_s - 0.1):
+        assert not ident.update(state, torque, thrust, np.zeros(4))
+        # the running pass keeps the confidence the accessor computes afresh
+        assert ident.mass_std_now == ident.mass_relative_std()
+        stds.append(ident.mass_std_now)
+    assert ident.iterations == 0
+    assert ident.mass_kg == pytest.approx(NOMINAL.mass_kg, rel=1e-3)
+    assert math.isinf(stds[0]) and 0.0 < stds[-1] < 1e-3
+    assert ident.relative_std()[6] == ident.mass_std_now
+
+
 def test_rejected_iteration_leaves_neither_its_estimate_nor_its_information():
     # one window of data implying -I: non-physical, rejected; restoring only the estimate
     # would keep the window's information and pin the estimate at the nominal
