@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from companion.identification import RecursiveLeastSquares, phi_from_parameters
-from companion.identification.rls import _ScalarRLS
+from companion.identification.rls import _ScalarRLS, normal_residual, scalar_normal_residual
 from companion.vehicle import default_nominal_path, load_vehicle
 
 NOMINAL = load_vehicle(default_nominal_path())
@@ -104,3 +104,30 @@ def test_scalar_peek_is_the_iteration_it_would_make_without_applying_it():
         assert (scalar.phi, scalar.info) == before
         assert scalar.update_normal(gg, gu, uu)
         assert (info, phi) == (scalar.info, scalar.phi)
+
+
+def test_the_residual_of_normal_equations_is_the_rows_residual():
+    rng = np.random.default_rng(8)
+    gamma = rng.normal(size=(30, 5))
+    u = gamma @ rng.normal(size=5) + 0.1 * rng.normal(size=30)
+    phi = rng.normal(size=5)
+    rows = np.column_stack([gamma, u])
+    expected = float(np.sum((u - gamma @ phi) ** 2))
+    assert normal_residual(rows.T @ rows, phi) == pytest.approx(expected, rel=1e-10)
+    g, v = gamma[:, 0], u
+    scalar = scalar_normal_residual(float(g @ g), float(g @ v), float(v @ v), 0.3)
+    assert scalar == pytest.approx(float(np.sum((v - 0.3 * g) ** 2)), rel=1e-10)
+    # an exact fit: rounding may leave a tiny negative sum, floored at 0
+    exact = np.column_stack([gamma, gamma @ phi])
+    assert normal_residual(exact.T @ exact, phi) >= 0.0
+
+
+def test_the_mass_blocks_information_never_falls_below_its_floor():
+    # what the running mass relies on: peek_normal's information is always positive
+    rng = np.random.default_rng(9)
+    scalar = _ScalarRLS(0.5, 0.5, 10.0, 0.0)
+    for k in range(200):
+        gg = 0.0 if k % 3 else float(rng.uniform(0.0, 1e-3))
+        scalar.update_normal(gg, 0.7 * gg, 0.5 * gg)
+        assert scalar.info >= 1.0 / 10.0
+        assert scalar.peek_normal(0.0, 0.0)[0] > 0.0
