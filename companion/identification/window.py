@@ -3,9 +3,10 @@ since the last iteration, summed into the G^T G, G^T U, U^T U that eq (16)-(18) 
 information form (:meth:`~companion.identification.rls.RecursiveLeastSquares.update_normal`).
 
 The mass block sums its translational rows' terms as plain floats
-(:meth:`RegressionWindow.add_mass_rows`); the rotation block keeps the period's 18 filtered quantities z of
-:func:`~companion.identification.regressors.rotation_rows` and sums z z^T, from which the
-rows' normal equations follow through the row map (the rows are linear in z)."""
+(:meth:`RegressionWindow.add_mass_rows`); the rotation block keeps the period's 18 filtered
+quantities z of :func:`~companion.identification.regressors.rotation_rows` and sums z z^T,
+from which the rows' normal equations follow through the row map (the rows are linear in
+z)."""
 
 from __future__ import annotations
 
