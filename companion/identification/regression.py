@@ -23,18 +23,16 @@ from companion.identification.regressors import (
 from companion.identification.window import Z_CHUNK_FLOATS, RegressionWindow
 from companion.vehicle import Vehicle
 
-# Filter channel layout: rates, rate products, torque side, rotor momentum, velocity,
-# force side, the constant 1 (for g e_z filtered alike).
+# Filter channel layout (regression_sample): 0-2 the rates, 3-8 their products pq, pr, qr,
+# p^2, q^2, r^2, 9-11 the torque side, 12 the rotor momentum, 13-15 the velocity, 16-18 the
+# force side, 19 the constant 1 (for g e_z filtered alike), 20 the thrust U0, 21-24 the
+# period's mean omega_i^2 per motor.
 _CH_RATE = slice(0, 3)
-_CH_PROD = slice(3, 9)  # pq, pr, qr, p^2, q^2, r^2
-_CH_TORQUE = slice(9, 12)
 _CH_H = 12
-_CH_VEL = slice(13, 16)
 _CH_MASS = slice(13, 20)  # the mass rows' channels: velocity, force side, the constant 1
-_CH_FORCE = slice(16, 19)
 _CH_ONE = 19
 _CH_THRUST = 20
-_CH_OMEGA_SQ = slice(21, 25)  # the period's mean omega_i^2 per motor
+_CH_OMEGA_SQ = slice(21, 25)
 N_CHANNELS = 25
 _ROTATION_CHANNELS = (
     *range(_CH_RATE.start, _CH_H + 1),
