@@ -2,7 +2,10 @@
 
 Every motor's fitted thrust must be within 2 % of the rig's truth over the usable range.
 Runs the real flow in-process: the rig on a real pseudo-terminal, the pyserial client,
-sensor calibration, the sweep (CSV log), the fit. ``--smoke`` does one short run.
+sensor calibration, the sweep (CSV log), the fit. ``--smoke`` does one short run, on the
+lock-step rig (``--rig-clock step``): the accuracy it judges needs no real time, and a rig
+stepped by the host gives the same samples however loaded the machine is; the full run keeps
+the real-time rig by default.
 """
 
 from __future__ import annotations
@@ -24,13 +27,25 @@ from companion.vehicle import default_truth_path, load_vehicle
 
 TARGET_REL = 0.02
 TIME_SCALE = 10.0
+RIG_CLOCKS = ("realtime", "step")
+"""The virtual rig's clock: the wall clock, or stepped by the host (lock-step)."""
+STEP_REPLY_TIMEOUT_S = 30.0
+"""Lock-step: no reply's timing changes a sample, so the bound on a STEP's ACK is only for a
+rig that died (a loaded machine can hold one for over a second)."""
 
 
-def one_run(seed: int, settings: SweepSettings, cal_window_s: float, workdir: Path) -> dict:
+def one_run(
+    seed: int, settings: SweepSettings, cal_window_s: float, workdir: Path, rig_clock: str
+) -> dict:
     """Calibrate one rig; per motor worst relative error over the usable range."""
     vehicle = load_vehicle(default_truth_path())
-    with VirtualRig(vehicle, RigOptions(seed=seed, time_scale=TIME_SCALE)) as rig:
-        with BenchClient.open(rig.port, Limits(slew_us_s=8000), log=lambda t: None) as client:
+    stepped = rig_clock == "step"
+    rig_options = RigOptions(seed=seed, time_scale=TIME_SCALE, lockstep=stepped)
+    link = {"window_clock": "step", "reply_timeout_s": STEP_REPLY_TIMEOUT_S} if stepped else {}
+    with VirtualRig(vehicle, rig_options) as rig:
+        with BenchClient.open(
+            rig.port, Limits(slew_us_s=8000), log=lambda t: None, **link
+        ) as client:
             client.stream(2)
             cal = run_sensor_cal(client, settle_s=cal_window_s, average_s=cal_window_s)
             csv_path = workdir / f"sweep_{seed}.csv"
@@ -58,7 +73,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--smoke", action="store_true", help="one short run (a few seconds)")
     parser.add_argument("--seeds", type=int, default=3, help="rigs to calibrate (full mode)")
+    parser.add_argument(
+        "--rig-clock",
+        choices=RIG_CLOCKS,
+        default=None,
+        help="the virtual rig's clock (default: step with --smoke, realtime otherwise)",
+    )
     args = parser.parse_args(argv)
+    rig_clock = args.rig_clock or ("step" if args.smoke else "realtime")
     if args.smoke:
         seeds = [1]
         settings = SweepSettings(
@@ -72,14 +94,14 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"bench fit accuracy: virtual rig, default noise, time scale {TIME_SCALE:g}, "
         f"step {settings.pwm_step_us} us, settle {settings.settle_s} s, "
-        f"average {settings.average_s} s (wall)"
+        f"average {settings.average_s} s (board), rig clock {rig_clock}"
     )
     print("seed motor  usable range (us)   max |fit/truth - 1|   target   k2 err   torque err")
     worst = 0.0
     started = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
-            for m, r in one_run(seed, settings, cal_window, Path(tmp)).items():
+            for m, r in one_run(seed, settings, cal_window, Path(tmp), rig_clock).items():
                 worst = max(worst, r["err"])
                 verdict = "PASS" if r["err"] <= TARGET_REL else "FAIL"
                 lo, hi = r["range"]
