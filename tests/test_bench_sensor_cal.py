@@ -1,10 +1,14 @@
-"""Sensor calibration on the virtual rig: automatic load changer, or the user placing weights."""
+"""Sensor calibration on the virtual rig: automatic load changer, or the user placing weights.
+
+The rig is the lock-step one, so the samples of each load's windows follow the host's steps
+whatever the machine's load."""
 
 import re
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from waiting import STEPPED_LINK
 
 from bench.client import BenchClient, Limits
 from bench.creep import CreepFit
@@ -34,7 +38,7 @@ def vehicle():
 
 
 def _calibrate(rig, prompt=None):
-    with BenchClient.open(rig.port, Limits(), log=lambda t: None) as client:
+    with BenchClient.open(rig.port, Limits(), log=lambda t: None, **STEPPED_LINK) as client:
         client.stream(2)
         return run_sensor_cal(client, settle_s=0.02, average_s=0.03, prompt=prompt)
 
@@ -50,7 +54,7 @@ def _check_against_truth(rig, cal):
 
 
 def test_rig_with_a_load_changer_calibrates_every_sensor(vehicle, tmp_path):
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
+    with VirtualRig(vehicle, RigOptions(time_scale=10, lockstep=True)) as rig:
         cal = _calibrate(rig)
         _check_against_truth(rig, cal)
         assert any(e["kind"] == "load" and e["g"] is None for e in rig.events)
@@ -61,7 +65,7 @@ def test_rig_with_a_load_changer_calibrates_every_sensor(vehicle, tmp_path):
 
 def test_manual_rig_prompts_the_user_for_each_weight(vehicle):
     asked = []
-    with VirtualRig(vehicle, RigOptions(time_scale=10, supports_load=False)) as rig:
+    with VirtualRig(vehicle, RigOptions(time_scale=10, lockstep=True, supports_load=False)) as rig:
 
         def user(text):
             asked.append(text)

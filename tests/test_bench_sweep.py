@@ -1,4 +1,8 @@
-"""Sweeps on the virtual rig over a real pty: CSV log, lost port, resume, limits."""
+"""Sweeps on the virtual rig over a real pty: CSV log, lost port, resume, limits.
+
+The rig is the lock-step one: what a sweep logs, where a fault cuts it and what it resumes
+then follow the host's steps, whatever the machine's load (the real-time rig's own tests
+are tests/test_bench_rig.py and tests/test_bench_client.py)."""
 
 import csv
 import json
@@ -6,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from waiting import wait_for
+from waiting import STEPPED_LINK, wait_for
 
 from bench import fsr
 from bench.client import BenchClient, Limits
@@ -26,15 +30,22 @@ def vehicle():
     return load_vehicle(default_truth_path())
 
 
+def _rig(vehicle, **options):
+    """A lock-step rig at ten times real time."""
+    return VirtualRig(vehicle, RigOptions(time_scale=10, lockstep=True, **options))
+
+
 def _client(rig, **limits):
-    client = BenchClient.open(rig.port, Limits(slew_us_s=8000, **limits), log=lambda t: None)
+    client = BenchClient.open(
+        rig.port, Limits(slew_us_s=8000, **limits), log=lambda t: None, **STEPPED_LINK
+    )
     client.stream(2)
     return client
 
 
 @pytest.fixture(scope="module")
 def cal(vehicle):
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+    with _rig(vehicle) as rig, _client(rig) as client:
         return run_sensor_cal(client, settle_s=0.02, average_s=0.03)
 
 
@@ -56,8 +67,7 @@ def test_csv_header_carries_units():
 
 def test_lost_port_keeps_every_row_and_resume_completes_the_sweep(vehicle, cal, tmp_path):
     path = tmp_path / "sweep.csv"
-    opts = RigOptions(time_scale=10, faults=[("unplug", 0.5)])
-    with VirtualRig(vehicle, opts) as rig, _client(rig) as client:
+    with _rig(vehicle, faults=[("unplug", 0.5)]) as rig, _client(rig) as client:
         with pytest.raises(PortLostError):
             run_sweep(client, cal, FAST, path)
         assert rig.stop_latency_s("unplug") == 0.0
@@ -67,7 +77,7 @@ def test_lost_port_keeps_every_row_and_resume_completes_the_sweep(vehicle, cal, 
     # Every sample received before the cut is in the file: the last one is from after the
     # last completed step.
     assert first_rows[-1]["phase"] in ("settle", "avg")
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+    with _rig(vehicle) as rig, _client(rig) as client:
         run_sweep(client, cal, FAST, path, resume=True)
     rows = read_log(path)
     assert rows[: len(first_rows)] == first_rows
@@ -82,7 +92,7 @@ def test_lost_port_keeps_every_row_and_resume_completes_the_sweep(vehicle, cal, 
 
 def test_thrust_limit_stops_the_sweep_and_the_motor(vehicle, cal, tmp_path):
     path = tmp_path / "sweep.csv"
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
+    with _rig(vehicle) as rig:
         with _client(rig, max_thrust_n=2.0) as client, pytest.raises(LimitError, match="thrust"):
             run_sweep(client, cal, FAST, path)
         assert wait_for(lambda: not rig.board.armed), "the board stayed armed"
@@ -94,7 +104,7 @@ def test_thrust_limit_stops_the_sweep_and_the_motor(vehicle, cal, tmp_path):
 def test_an_existing_log_is_never_overwritten(vehicle, cal, tmp_path):
     path = tmp_path / "sweep.csv"
     path.write_text("precious\n")
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+    with _rig(vehicle) as rig, _client(rig) as client:
         with pytest.raises(SweepFileError, match="--resume"):
             run_sweep(client, cal, FAST, path)
         with pytest.raises(SweepFileError, match="cannot read"):
@@ -106,7 +116,7 @@ def test_resume_with_other_settings_is_refused(vehicle, cal, tmp_path):
     path = tmp_path / "sweep.csv"
     short = SweepSettings(pwm_start_us=1100, pwm_stop_us=1300, pwm_step_us=100,
                           settle_s=0.02, average_s=0.02, tare_s=0.02, motors=(1,))  # fmt: skip
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+    with _rig(vehicle) as rig, _client(rig) as client:
         run_sweep(client, cal, short, path)
         with pytest.raises(SweepFileError, match="other settings"):
             run_sweep(client, cal, FAST, path, resume=True)
@@ -122,13 +132,13 @@ SHORT = SweepSettings(pwm_start_us=1100, pwm_stop_us=1300, pwm_step_us=100,
 def swept(vehicle, cal, tmp_path):
     """A finished short sweep log and its manifest."""
     path = tmp_path / "sweep.csv"
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+    with _rig(vehicle) as rig, _client(rig) as client:
         run_sweep(client, cal, SHORT, path)
     return path
 
 
 def _resume(vehicle, cal, path):
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+    with _rig(vehicle) as rig, _client(rig) as client:
         run_sweep(client, cal, SHORT, path, resume=True)
 
 
@@ -165,7 +175,7 @@ def test_a_bad_log_line_refuses_the_resume_before_a_motor_spins(
 ):
     bad = corrupt(swept.read_bytes())
     swept.write_bytes(bad)
-    with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig, _client(rig) as client:
+    with _rig(vehicle) as rig, _client(rig) as client:
         with pytest.raises(SweepFileError, match=rf"sweep.csv:\d+: {words}"):
             run_sweep(client, cal, SHORT, swept, resume=True)
         assert not rig.board.armed and max(rig.board.pwm_us) <= SHORT.pwm_start_us - 100
@@ -196,9 +206,7 @@ def test_a_dwell_measures_the_sensors_creep_apart_from_the_curve(vehicle, tmp_pa
     path = tmp_path / "sweep.csv"
     settings = replace(FAST, motors=(1,), dwell_s=3.0, pwm_step_us=200, dwell_pwm_us=1800)
     rig = VirtualRig(vehicle, RigOptions(time_scale=60, lockstep=True))
-    with rig, BenchClient.open(rig.port, Limits(slew_us_s=8000), log=lambda t: None,
-                               window_clock="step") as client:  # fmt: skip
-        client.stream(2)
+    with rig, _client(rig) as client:
         cal = run_sensor_cal(client, settle_s=0.05, average_s=0.05)
         run_sweep(client, cal, settings, path)
     rows = read_log(path)

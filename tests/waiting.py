@@ -16,3 +16,12 @@ def wait_for(condition, wait_s=WAIT_S):
     while not (value := condition()) and time.monotonic() < deadline:
         time.sleep(POLL_S)
     return value
+
+
+PATIENT_LINK = {"sample_timeout_s": WAIT_S, "reply_timeout_s": WAIT_S, "ready_timeout_s": WAIT_S}
+"""``BenchClient.open``'s host-time timeouts for a silent board, at this patience: a rig that
+is only waiting for a core on a busy machine is not what a test guards against, unless it
+sets those timeouts itself (tests/test_bench_rig.py and perf_bench_faults.py time them)."""
+STEPPED_LINK = {**PATIENT_LINK, "window_clock": "step"}
+"""The same, to drive a lock-step rig (``RigOptions(lockstep=True)``): its samples then
+follow the host's steps, not the machine's load."""
