@@ -25,6 +25,7 @@ import select
 import threading
 import time
 import tty
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,7 +107,8 @@ class VirtualRig:
         os.set_blocking(self._master, False)
         self.port = os.ttyname(self._slave)
         self.events: list[dict] = []
-        self._events_lock = threading.Lock()
+        self._events_lock = threading.Condition()
+        """Guards :attr:`events`; notified at each new event (:meth:`wait_for_events`)."""
         self._events_file = (
             open(self.options.events_path, "a", encoding="utf-8")  # noqa: SIM115
             if self.options.events_path
@@ -180,6 +182,12 @@ class VirtualRig:
         """Recorded events of one kind, in order."""
         with self._events_lock:
             return [e for e in self.events if e["kind"] == kind]
+
+    def wait_for_events(self, ready: Callable[[list[dict]], object], timeout_s: float) -> bool:
+        """Wait, woken by each new event, until ``ready`` (given the recorded events) is
+        truthy, for at most ``timeout_s`` of host time; whether it is."""
+        with self._events_lock:
+            return bool(self._events_lock.wait_for(lambda: ready(self.events), timeout_s))
 
     def stop_latency_s(self, fault_kind: str) -> float | None:
         """Seconds from the first injected ``fault_kind`` to the next motor stop, or None."""
@@ -332,6 +340,7 @@ class VirtualRig:
             }
             with self._events_lock:
                 self.events.append(entry)
+                self._events_lock.notify_all()
                 if self._events_file is not None:
                     self._events_file.write(json.dumps(entry) + "\n")
                     self._events_file.flush()

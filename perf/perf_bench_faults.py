@@ -5,32 +5,46 @@ Each run is the real thing: the rig on a real pseudo-terminal, the pyserial clie
 keepalive, a motor ramped to a random PWM, the fault injected at a random moment. A silent
 host (the client's process hanging) is covered by the board's watchdog, reported beside.
 ``--smoke`` runs each kind once.
+
+The rig runs in real time (what is timed is how fast the client and the board react), and
+latencies are the rig's board times. Until the fault the client waits for a loaded
+machine's rig with the patience of :data:`PATIENCE_S` (a late sample then is not the fault
+under test), and from the fault on with its own sample timeout.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
 import serial
 
 from bench import protocol as p
 from bench.board import WATCHDOG_S
-from bench.client import BenchClient, Limits
+from bench.client import SAMPLE_TIMEOUT_S, BenchClient, Limits
 from bench.errors import BenchError
 from bench.rig import FAULT_KINDS, RigOptions, VirtualRig
 from companion.vehicle import default_truth_path, load_vehicle
 
 TARGET_S = 0.5
 WATCHDOG_SLACK_S = 0.02
+PATIENCE_S = 30.0
+"""Host time to wait for the rig (its answers before the fault, its record of a stop): far
+beyond any busy machine's delay; what is judged is in the rig's board time."""
 
 
 def fault_run(vehicle, kind: str, rng: np.random.Generator) -> tuple[float | None, str]:  # type: ignore[no-untyped-def]
     """One injection: (stop latency in s or None, the client's message)."""
     with VirtualRig(vehicle, RigOptions(seed=int(rng.integers(1 << 30)), time_scale=10)) as rig:
-        client = BenchClient.open(rig.port, Limits(slew_us_s=10000), log=lambda t: None)
+        client = BenchClient.open(
+            rig.port,
+            Limits(slew_us_s=10000),
+            log=lambda t: None,
+            sample_timeout_s=PATIENCE_S,
+            reply_timeout_s=PATIENCE_S,
+            ready_timeout_s=PATIENCE_S,
+        )
         message = ""
         try:
             client.stream(2)
@@ -38,26 +52,28 @@ def fault_run(vehicle, kind: str, rng: np.random.Generator) -> tuple[float | Non
             motor = int(rng.integers(1, 5))
             client.ramp_to(motor, int(rng.integers(1200, 1900)))
             client.collect(float(rng.uniform(0.02, 0.2)))
+            client.sample_timeout_s = SAMPLE_TIMEOUT_S
             rig.inject(kind)
             client.collect(1.5)
         except BenchError as exc:
             message = f"{type(exc).__name__}: {exc}"
         finally:
             client.close()
-        deadline = time.monotonic() + 1.0
-        while rig.stop_latency_s(kind) is None and time.monotonic() < deadline:
-            time.sleep(0.01)
+        rig.wait_for_events(lambda _: rig.stop_latency_s(kind) is not None, PATIENCE_S)
         return rig.stop_latency_s(kind), message
 
 
 def silent_host_run(vehicle) -> float:  # type: ignore[no-untyped-def]
-    """A host that arms, commands, then says nothing: seconds from its last line to the stop."""
+    """A host that arms, commands, then says nothing: board seconds from its last line to the
+    stop (infinite if the watchdog never fired)."""
     with VirtualRig(vehicle, RigOptions(time_scale=10)) as rig:
         link = serial.serial_for_url(rig.port, 115200, timeout=0.05)
         for msg in (p.Hello(), p.Arm(), p.Pwm(1, 1500)):
             link.write(p.encode(msg))
-        time.sleep(WATCHDOG_S + 0.3)
+        fired = rig.wait_for_events(lambda _: rig.events_of("watchdog"), PATIENCE_S)
         link.close()
+        if not fired:
+            return float("inf")
         (wd,) = rig.events_of("watchdog")
         return wd["t_s"] - wd["last_valid_s"]
 
