@@ -62,6 +62,9 @@ MAX_FOREIGN_PER_PUMP = 4096
 (a few microseconds each): a flood is shed at the rate it comes, not 64 a pump, so the
 socket's buffer never fills and drops the vehicle's."""
 UDP_MAX_DATAGRAM = 65535
+RECENT_DATAGRAMS = 4
+"""How many of the vehicle's last datagrams a repeat is looked for among (lock-step): MAVLink's
+sequence number, one per frame and wrapping at 256, makes any two sends this close differ."""
 
 
 _PARSE_ERRORS = (
@@ -89,6 +92,8 @@ class LinkStats:
     foreign_address: int = 0
     """Datagrams from another UDP address than the vehicle's (dropped unread)."""
     command_resends: int = 0
+    repeats: int = 0
+    """Datagrams equal to one just received: a lock-step vehicle's answer sent again."""
     statustexts: list[str] = field(default_factory=list)
 
 
@@ -133,6 +138,12 @@ class LinkReceiver:
             self._poller = select.poll()
             self._poller.register(self._sock.fileno(), select.POLLIN)
         self._inbox: deque[Any] = deque()
+        self.drop_repeats = False
+        """Lock-step (set by the runtime): a datagram equal to one of the vehicle's last few
+        is dropped (a step's telemetry sent again for a setpoint sent again), and
+        :meth:`pump` ends with the datagram that completes a state, so that what the control
+        loop has read when it ticks never depends on how fast the datagrams came."""
+        self._recent: deque[bytes] = deque(maxlen=RECENT_DATAGRAMS)
         self.last_datagram_s = 0.0
         """How long handling the last datagram took (decode, states, log), s."""
         # msg id -> (unpacker, full payload size, crc_extra byte, handler, type name); the
@@ -203,6 +214,7 @@ class LinkReceiver:
             return handled
         datagrams = 0
         shed = 0
+        stop_at_state = self.drop_repeats
         while ready and datagrams < MAX_DATAGRAMS_PER_PUMP and shed < MAX_FOREIGN_PER_PUMP:
             data = self._read_datagram()
             if data is None:
@@ -210,6 +222,8 @@ class LinkReceiver:
             if data:
                 datagrams += 1
                 handled += self._process_datagram(data, None)
+                if stop_at_state and self._fresh:
+                    break
                 ready = poll(0)
             else:  # another address's, dropped unread: read on (EAGAIN ends the loop)
                 shed += 1
@@ -217,7 +231,8 @@ class LinkReceiver:
 
     def _read_datagram(self) -> bytes | None:
         """The next datagram (empty when it came from an address other than the vehicle's,
-        counted in ``stats.foreign_address``); None when nothing is waiting."""
+        counted in ``stats.foreign_address``, or repeats a recent one while
+        :attr:`drop_repeats`); None when nothing is waiting."""
         conn = self._conn
         try:
             data, address = self._sock.recvfrom(UDP_MAX_DATAGRAM)
@@ -227,6 +242,12 @@ class LinkReceiver:
         if vehicle is not None and vehicle.address is not None and address != vehicle.address:
             self.stats.foreign_address += 1
             return b""
+        if self.drop_repeats:
+            recent = self._recent
+            if data in recent:
+                self.stats.repeats += 1
+                return b""
+            recent.append(data)
         self._datagram_address = address
         if conn.udp_server:
             if address not in conn.clients:

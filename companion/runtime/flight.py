@@ -79,6 +79,10 @@ from companion.telemetry_gate import FollowMonitor, TelemetryGate
 from companion.vehicle import Vehicle
 
 MAX_WAIT_S = 0.01
+UNSTEPPED = frozenset({Phase.CONFIGURE, Phase.PREFLIGHT})
+"""Lock-step: the phases before the stream, in which the vehicle's clock stands still (no
+setpoint goes out, states are not taken), so that the configuration's commands meet the
+vehicle at time 0 however long their answers take on the wall clock."""
 MS_PER_S = 1000.0
 
 
@@ -428,6 +432,8 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
         clock = self.clock
         link = self.link
         kick_s = self.config.kick_wall_s
+        lockstep = self.config.lockstep
+        link.drop_repeats = lockstep
         scheduler = self._scheduler
         setpoints = self.setpoints
         while self.phase is not Phase.DONE:
@@ -436,8 +442,12 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
                 if self.phase is Phase.DONE:
                     break
             wait = setpoints.last_wall_s + kick_s - clock()
+            if wait < 0.0 and not self._may_kick(lockstep):
+                wait = MAX_WAIT_S
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
             states = link.take_states()
+            if lockstep and self.phase in UNSTEPPED:
+                states = []  # see UNSTEPPED
             feed = self.motor_feed
             reports = link.take_motor_reports()  # taken always: unused ones are dropped
             if feed.active:
@@ -454,7 +464,7 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
                 elif setpoints.last is not None:
                     # Hold the last command between ticks; a lock-step vehicle needs one
                     # setpoint per step to advance.
-                    setpoints.resend()
+                    setpoints.hold(state)
             now = clock()
             link.service(now)
             if self.phase is Phase.DONE:
@@ -464,7 +474,7 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
                 self._advance_commands()
             if self.phase is Phase.DONE:
                 break
-            if now - setpoints.last_wall_s >= kick_s:
+            if now - setpoints.last_wall_s >= kick_s and self._may_kick(lockstep):
                 # Keep setpoints flowing (a lock-step vehicle advances only on them). No
                 # state came for a kick period: a per-motor command computed from the last
                 # one is not resent; the vehicle is asked to hold level instead.
@@ -478,6 +488,18 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
             if self.log is not None:
                 self.log.poll(now)
         self.profiling.stop()
+
+    def _may_kick(self, lockstep: bool) -> bool:
+        """Whether a setpoint may go out for want of a state. A lock-step vehicle's clock
+        stands still before the stream (:data:`UNSTEPPED`); the stream's first setpoint,
+        stamped 0 before any state, is not sent again, as the vehicle could not tell it
+        from a new step (a stamped one sent again is not a step: ``sitl serve``'s
+        retransmission rule), so a late answer costs wall time only."""
+        if not lockstep:
+            return True
+        if self.phase in UNSTEPPED:
+            return False
+        return self.setpoints.last is None or self._last_state is not None
 
     def _fill_report(self) -> None:
         rep = self.report

@@ -5,6 +5,11 @@ A :class:`SetpointSender` turns a control output into the setpoint of the flown 
 the :class:`~companion.telemetry_gate.FollowMonitor` what went out, and keeps the last
 setpoint so that the loop can hold it between ticks (a lock-step vehicle advances only on
 setpoints). Idle and level-hold setpoints are sent the same way.
+
+Each setpoint is stamped with the vehicle time of the state it answers. A setpoint sent again
+because its answer is late keeps its stamp (:meth:`SetpointSender.resend`): a lock-step
+vehicle takes it as the same setpoint, not as another step. One held for a newer state is
+stamped with that state's time (:meth:`SetpointSender.hold`).
 """
 
 from __future__ import annotations
@@ -48,8 +53,10 @@ class SetpointSender:
             1.0, nominal.mass_kg * nominal.gravity_m_s2 / self._max_thrust_n
         )
         """The nominal hover thrust as a fraction of the maximum (the level hold's)."""
-        self.last: Callable[[], None] | None = None
-        """Sends the last setpoint again; None before the first."""
+        self.last: Callable[[float], None] | None = None
+        """Sends the last setpoint again, given its stamp (s); None before the first."""
+        self.last_t_s = 0.0
+        """The last setpoint's stamp: the vehicle time of the state it answered, s."""
         self.last_wall_s = -math.inf
         """When the last setpoint went out (wall clock)."""
         self.presend_wall_s = 0.0
@@ -64,15 +71,15 @@ class SetpointSender:
             armed = link.vehicle is not None and link.vehicle.armed
             lockstep = self.config.lockstep
 
-            def send() -> None:
+            def send(t: float) -> None:
                 link.send_actuator_controls(t, np.zeros(4), armed, lockstep)
         else:
             q = _level(state)
 
-            def send() -> None:
+            def send(t: float) -> None:
                 link.send_attitude_target(t, q, np.zeros(3), 0.0)
 
-        self.emit(send)
+        self.emit(send, t)
 
     def level_hold(self, state: VehicleState | None) -> None:
         """Level attitude at the nominal hover thrust: what the motor path sends while no
@@ -84,10 +91,10 @@ class SetpointSender:
         thrust = self.hover_thrust_norm
         link = self.link
 
-        def send() -> None:
+        def send(t: float) -> None:
             link.send_attitude_target(t, q, np.zeros(3), thrust)
 
-        self.emit(send)
+        self.emit(send, t)
 
     def output(self, out: ControlOutput) -> tuple[list[float], float]:
         """Send a control output; (the motor commands sent, the normalised thrust)."""
@@ -98,9 +105,9 @@ class SetpointSender:
         if self.motors:
             cmds = self._motor_map.commands(out.motor_thrust_n)
             self.follow.sent_motors(cmds, out.t_s)
-            t_s, lockstep = out.t_s, self.config.lockstep
+            lockstep = self.config.lockstep
 
-            def send() -> None:
+            def send(t_s: float) -> None:
                 link.send_actuator_controls(t_s, cmds, True, lockstep)
         else:
             cmds = NO_MOTOR_COMMANDS
@@ -108,25 +115,31 @@ class SetpointSender:
                 np.asarray(out.attitude_target_nwu_flu, dtype=float).tolist(), thrust_norm, out.t_s
             )
 
-            def send() -> None:
+            def send(t_s: float) -> None:
                 link.send_attitude_target(
-                    out.t_s, out.attitude_target_nwu_flu, out.rate_target_flu_rad_s, thrust_norm
+                    t_s, out.attitude_target_nwu_flu, out.rate_target_flu_rad_s, thrust_norm
                 )
 
         self.presend_wall_s = self.clock()
-        self.emit(send)
+        self.emit(send, out.t_s)
         return cmds, thrust_norm
 
-    def emit(self, send: Callable[[], None]) -> None:
-        """Send now and remember ``send`` as the last setpoint."""
-        send()
+    def emit(self, send: Callable[[float], None], t_s: float) -> None:
+        """Send now, stamped ``t_s``, and remember ``send`` as the last setpoint."""
+        send(t_s)
         self.last = send
+        self.last_t_s = t_s
         self.last_wall_s = self.clock()
 
     def resend(self) -> None:
-        """Send the last setpoint again."""
+        """Send the last setpoint again, as it was (its answer is late)."""
         assert self.last is not None
-        self.emit(self.last)
+        self.emit(self.last, self.last_t_s)
+
+    def hold(self, state: VehicleState) -> None:
+        """Send the last setpoint again as the answer to the newer ``state``."""
+        assert self.last is not None
+        self.emit(self.last, state.t_s)
 
 
 def _level(state: VehicleState | None) -> np.ndarray:

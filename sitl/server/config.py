@@ -11,7 +11,10 @@ from sitl.errors import ServerError
 from sitl.server.endpoint import EndpointSpec
 
 DEFAULT_LOCKSTEP_RATE_HZ = 250.0
-DEFAULT_LOCKSTEP_TIMEOUT_S = 1.0
+DEFAULT_LOCKSTEP_TIMEOUT_S = 5.0
+"""Long enough that a client slowed by a loaded machine never sees the clock free-run (the
+clock stands still meanwhile, so waiting costs no simulated time); short enough that the
+failsafe of a client that died still plays out soon."""
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,9 @@ class ServerStats:
     handler_errors: int = 0
     lockstep_steps: int = 0
     free_run_episodes: int = 0
+    lockstep_retransmissions: int = 0
+    """Lock-step setpoints sent again by a client whose telemetry was late or lost, answered
+    without a step (see :meth:`~sitl.server.mavlink_server.MavlinkServer._retransmitted`)."""
     signing: SigningCounters = field(default_factory=SigningCounters)
     first_frame_s: dict[int, float] = field(default_factory=dict)
     """Vehicle time of the first command, parameter write or setpoint accepted from each

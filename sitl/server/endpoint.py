@@ -118,6 +118,9 @@ class Endpoint:
         self.active: list[tuple[int, Stream]] = []
         self.recompute_next_due()
         self.last_heartbeat_wall = -math.inf
+        self.last_batch: list[bytes] = []
+        """The datagrams of the last telemetry batch (a lock-step step's answer, sent again
+        to a client that retransmits the setpoint it answered)."""
         self.sent = 0
         self.send_errors = 0
 
@@ -194,17 +197,21 @@ class Endpoint:
         self, msgs: list[mavlink.MAVLink_message | tuple[wire.FrameEncoder, bytes]]
     ) -> None:
         """Send several messages, packed into as few datagrams as :data:`BATCH_BYTES` allows."""
+        datagrams: list[bytes] = []
+        self.last_batch = datagrams
         if not self.remotes or not msgs:
             return
         buf = bytearray()
         for msg in msgs:
             packed = self.pack(msg)
             if buf and len(buf) + len(packed) > BATCH_BYTES:
-                self.send_bytes(bytes(buf))
+                datagrams.append(bytes(buf))
+                self.send_bytes(datagrams[-1])
                 buf = bytearray()
             buf += packed
             self.sent += 1
-        self.send_bytes(bytes(buf))
+        datagrams.append(bytes(buf))
+        self.send_bytes(datagrams[-1])
 
     def send_bytes(self, data: bytes) -> None:
         """Send packed frames to every partner."""

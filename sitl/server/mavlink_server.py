@@ -40,6 +40,7 @@ from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry, statustext_chunks
 from sitl.simulation import Simulation
 
 HEARTBEAT_WALL_PERIOD_S = 1.0
+US_PER_MS = 1000.0
 SELECT_MAX_S = 0.2
 MAX_DATAGRAM = 65535
 FORWARDED_IDS = frozenset(
@@ -95,6 +96,8 @@ class MavlinkServer:
         )
         self._free_running = False
         self._last_setpoint_wall = time.monotonic()
+        self._last_step: tuple[int, int] | None = None
+        """(system id, stamp in ms) of the setpoint that made the last lock-step step."""
         self._setpoint_source: int | None = None
         """System id of the newest setpoint taken (stats.first_flown_s)."""
         self._unflown_source: int | None = None
@@ -191,7 +194,8 @@ class MavlinkServer:
                 timeout = SELECT_MAX_S
                 if self.sim.fc.armed:
                     timeout = self._last_setpoint_wall + self.config.lockstep_timeout_s - now
-            self._wall_heartbeats(now)
+            if not self._stepped_recently(now):
+                self._wall_heartbeats(now)
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
             try:
                 events = poller.poll(timeout * 1000.0)
@@ -234,6 +238,17 @@ class MavlinkServer:
             )
             return True
         return False
+
+    def _stepped_recently(self, now: float) -> bool:
+        """Lock-step: a client steps the clock (a setpoint within the lock-step timeout).
+
+        Its heartbeats are then the simulated clock's stream; one sent on the wall clock
+        would reach the client at a point of its stream that depends on the machine's load."""
+        return (
+            self.config.lockstep
+            and self.stats.lockstep_steps > 0
+            and now - self._last_setpoint_wall <= self.config.lockstep_timeout_s
+        )
 
     def _advance(self, ticks: int) -> None:
         if self._duration_ticks is not None:
@@ -420,6 +435,8 @@ class MavlinkServer:
             self.stats.messages += 1
             if not self._accept_source(ep, addr, src_system, "HIL_ACTUATOR_CONTROLS"):
                 return True
+            if self._retransmitted(ep, addr, src_system, round(f[0] / US_PER_MS)):
+                return True
             armed_flag = bool(f[18] & _SAFETY_ARMED)
             reply = self.sim.fc.actuator_setpoint(self.sim.t_s, f[2:18], armed_flag)
         else:
@@ -429,11 +446,35 @@ class MavlinkServer:
             self.stats.messages += 1
             if not self._accept_source(ep, addr, src_system, "SET_ATTITUDE_TARGET"):
                 return True
+            if self._retransmitted(ep, addr, src_system, f[0]):
+                return True
             reply = self.sim.fc.attitude_setpoint(self.sim.t_s, f[1:5], f[5:8], f[8], f[11])
         self._setpoint_done(reply)
         return True
 
     # ------------------------------------------------------------ setpoints
+
+    def _retransmitted(self, ep: Endpoint, addr: Address, src_system: int, stamp_ms: int) -> bool:
+        """Lock-step: True for a setpoint sent again, answered with the last step's telemetry.
+
+        A client that stamps each setpoint with the time of the telemetry it answers (as
+        ``companion fly`` does) resends it when that telemetry is late. The same nonzero
+        stamp from the system that made the last step is that setpoint again: it neither
+        advances the clock a second time nor replaces what the step flew, and the step's
+        telemetry is sent again (in case that was lost). So a slow client and a lost datagram
+        cost wall time only, never a step. A client that stamps 0 (no time) is stepped on
+        every setpoint, as before."""
+        if not self.config.lockstep or self._free_running or stamp_ms == 0:
+            return False
+        step = (src_system, stamp_ms)
+        if step != self._last_step:
+            self._last_step = step
+            return False
+        self.stats.lockstep_retransmissions += 1
+        self._last_setpoint_wall = time.monotonic()
+        for datagram in ep.last_batch:
+            ep.send_to(datagram, addr)
+        return True
 
     def _setpoint_done(self, reply: Reply) -> None:
         self.stats.setpoints += 1
@@ -456,12 +497,16 @@ class MavlinkServer:
             self._flush_events()
 
     def _on_actuator_controls(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        if self._retransmitted(ep, addr, msg.get_srcSystem(), round(msg.time_usec / US_PER_MS)):
+            return
         armed_flag = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         reply = self.sim.fc.actuator_setpoint(self.sim.t_s, msg.controls, armed_flag)
         self._setpoint_done(reply)
 
     def _on_set_attitude_target(self, ep: Endpoint, msg: Any, addr: Address) -> None:
         if not self.requests.addressed_to_us(msg):
+            return
+        if self._retransmitted(ep, addr, msg.get_srcSystem(), msg.time_boot_ms):
             return
         reply = self.sim.fc.attitude_setpoint(
             self.sim.t_s,

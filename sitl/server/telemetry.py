@@ -153,6 +153,7 @@ class Telemetry:
         builders = self.builders
         for ep in endpoints:
             if not ep.remotes or t_us < ep.next_any_due_us:
+                ep.last_batch = []
                 continue
             batch = []
             next_due = 1 << 62
