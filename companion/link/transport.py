@@ -331,7 +331,7 @@ class Link(LinkReceiver):
         rates = frames.flu_to_frd(rate_flu_rad_s).tolist()
         thrust = float(thrust_norm)
         thrust = 0.0 if thrust < 0.0 else (1.0 if thrust > 1.0 else thrust)
-        time_ms = int(time_s * MS_PER_S) & 0xFFFFFFFF
+        time_ms = round(time_s * MS_PER_S) & 0xFFFFFFFF  # int() can fall a ms short
         if self._fast_sending():
             # Wire order: time_boot_ms, q, rates, thrust, target system, component, type_mask.
             self._send_frame(

@@ -448,10 +448,15 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
             states = link.take_states()
             if lockstep and self.phase in UNSTEPPED:
                 states = []  # see UNSTEPPED
-            feed = self.motor_feed
-            reports = link.take_motor_reports()  # taken always: unused ones are dropped
-            if feed.active:
-                feed.take(reports, states, self.phase is Phase.PRESTREAM)
+            # Lock-step, once the stream runs: what the vehicle said is acted on with the
+            # state of its step, never at a point of the stream that depends on how fast
+            # the datagrams came.
+            stepped = not lockstep or bool(states) or self.phase in UNSTEPPED
+            if stepped:
+                feed = self.motor_feed
+                reports = link.take_motor_reports()  # taken always: unused ones are dropped
+                if feed.active:
+                    feed.take(reports, states, self.phase is Phase.PRESTREAM)
             if states:
                 now = clock()
                 if not self._believe(states, now):
@@ -469,7 +474,7 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
             link.service(now)
             if self.phase is Phase.DONE:
                 break
-            if self.ground.pending is not None or not self._airborne:
+            if stepped and (self.ground.pending is not None or not self._airborne):
                 # In flight with no command out, there is nothing to advance.
                 self._advance_commands()
             if self.phase is Phase.DONE:
@@ -484,7 +489,7 @@ class FlightRuntime(InterruptHandling, IdentificationHealth, VehicleChecks):
                     setpoints.level_hold(self._last_state)
                 else:
                     setpoints.resend()
-            self._check_link(now)
+            self._check_link(now, judge=stepped)
             if self.log is not None:
                 self.log.poll(now)
         self.profiling.stop()

@@ -41,7 +41,9 @@ class VehicleChecks:
         self._distrust(judgement.kind, judgement.detail)
         return False
 
-    def _check_link(self: FlightRuntime, now: float) -> None:
+    def _check_link(self: FlightRuntime, now: float, judge: bool = True) -> None:
+        """The link alive and the telemetry fresh (wall clock), then, when ``judge``, the
+        vehicle's own judgement (from what it sent)."""
         vehicle = self.link.vehicle
         if vehicle is None:
             return
@@ -52,6 +54,8 @@ class VehicleChecks:
         self._apply(
             stale_telemetry(now, self._last_state_wall, self.config, self._airborne, self.phase)
         )
+        if not judge:
+            return
         judgement = self.obedience.judge(
             vehicle,
             self.profile,
