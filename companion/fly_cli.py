@@ -16,6 +16,8 @@ import json
 import math
 import os
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -318,13 +320,17 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
 
 
 def fly(
-    args: argparse.Namespace, truth: Any = None, link: Any = None
+    args: argparse.Namespace,
+    truth: Any = None,
+    link: Any = None,
+    wall_clock: Callable[[], float] = time.monotonic,
 ) -> tuple[int, dict[str, Any]]:
     """Run one flight from parsed options; returns (exit code, JSON result).
 
     ``truth`` (a Vehicle) only adds the comparison to the result; the controller never sees
     it. ``link`` is an already open :class:`~companion.link.Link` (``--connect`` is then
-    ignored, and the link is not logged unless it was opened with the log)."""
+    ignored, and the link is not logged unless it was opened with the log). ``wall_clock``
+    is the flight loop's wall clock (s)."""
     from companion.flightlog import FlightLog
     from companion.link import Link
     from companion.runtime import FlightConfig, FlightRuntime
@@ -373,7 +379,7 @@ def fly(
         log = link.log
     try:
         runtime = FlightRuntime(
-            link, nominal, trajectory, factory, config, log=log,
+            link, nominal, trajectory, factory, config, log=log, wall_clock=wall_clock,
             applied_factory=_applied_factory(args.controller),
         )  # fmt: skip
         report = runtime.run(wait_vehicle_s=args.wait, freeze_gc=True)

@@ -2,7 +2,9 @@
 
 import math
 import os
+import subprocess
 import sys
+import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -14,7 +16,9 @@ sys.path.insert(0, os.path.dirname(__file__))
 from companion_fakes import FakeVehicle, Script, fly_runtime
 
 from companion.control import ParameterEstimate
-from companion.link import mavlink
+from companion.flightlog import FlightLog
+from companion.fly_cli import flight_options, fly
+from companion.link import Link, mavlink
 from companion.runtime import (
     EXIT_ABORTED,
     EXIT_OK,
@@ -103,3 +107,59 @@ def test_a_non_finite_number_anywhere_in_an_estimate_is_caught(bad, where):
         cov[6, 3] = bad
     assert estimate_is_finite(ParameterEstimate(0.7, np.diag([0.01, 0.01, 0.02]), np.eye(7)))
     assert not estimate_is_finite(ParameterEstimate(mass, inertia, cov))
+
+
+# ----- lock-step determinism: `sitl serve --lockstep` as a subprocess -----------------------
+
+
+class LateClock:
+    """The wall clock, :attr:`jump_s` later every :attr:`every` readings: to the flight loop,
+    a vehicle whose answers keep coming late (as on a loaded machine), so that setpoints are
+    sent again for want of an answer."""
+
+    def __init__(self, jump_s: float = 0.15, every: int = 97) -> None:
+        self.jump_s = jump_s
+        self.every = every
+        self.readings = 0
+        self.late_s = 0.0
+
+    def __call__(self) -> float:
+        self.readings += 1
+        if self.readings % self.every == 0:
+            self.late_s += self.jump_s
+        return time.monotonic() + self.late_s
+
+
+def _lockstep_flight(tmp_path, name: str, wall_clock) -> tuple[dict, bytes]:
+    """A short attitude-path flight of `sitl serve --lockstep --seed 3` (identifying the whole
+    body from its 50 Hz PWM); the JSON result and the per-tick table."""
+    log = FlightLog(tmp_path / name, sim_time=True)
+    link = Link("udpin:127.0.0.1:0", log=log, clock=wall_clock)
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "sitl.cli", "serve", "--lockstep", "--seed", "3",
+         "--mavlink", f"udpout:127.0.0.1:{link.local_port}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    options = flight_options(
+        output="attitude", lockstep=True, param_error=0.3, motor_output_rate=50.0,
+        duration=3.0, size=1.0, period=3.0, altitude=0.8,
+    )  # fmt: skip
+    try:
+        code, result = fly(options, link=link, wall_clock=wall_clock)
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=10)
+    assert code == EXIT_OK, result["outcome"]
+    return result, log.table_path.read_bytes()
+
+
+@pytest.mark.slow
+def test_a_lockstep_flight_is_the_same_however_late_the_answers_come(tmp_path):
+    on_time, table = _lockstep_flight(tmp_path, "on_time", time.monotonic)
+    late, late_table = _lockstep_flight(tmp_path, "late", LateClock())
+    # the late flight did send setpoints again, and got their steps' telemetry twice
+    assert late["link"]["repeats"] > 0 and on_time["link"]["repeats"] == 0
+    assert late_table == table
+    for key in ("rms_position_error_m", "max_position_error_m", "identified", "ticks"):
+        assert late[key] == on_time[key], key
+    assert late["overruns"] == on_time["overruns"] == 0

@@ -197,6 +197,7 @@ def link_counters(
         "echoes_exact": follow.exact,
         "echoes_foreign": follow.foreign,
         "command_resends": stats.command_resends,
+        "repeats": stats.repeats,
         "statustext": stats.statustexts[-20:],
     }
     if signing is not None:
