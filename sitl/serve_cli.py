@@ -109,7 +109,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=arguments.positive,
         default=DEFAULT_LOCKSTEP_TIMEOUT_S,
         metavar="S",
-        help="wall seconds without setpoints while armed before the lock-step runs in real time",
+        help=(
+            "wall seconds without setpoints while armed before the lock-step runs in real time "
+            "(long: the clock stands still meanwhile)"
+        ),
     )
     parser.add_argument(
         "--speed", type=arguments.positive, default=1.0, metavar="X", help="real-time speed factor"

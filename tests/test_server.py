@@ -357,6 +357,36 @@ def test_lockstep_runs_are_deterministic_for_a_seed(client_factory):
     assert first != other
 
 
+@pytest.mark.parametrize("path", ["attitude", "motors"])
+def test_a_lockstep_setpoint_sent_again_with_its_stamp_is_answered_without_a_step(
+    client_factory, path
+):
+    def send(stamp_ms: int) -> None:
+        if path == "attitude":
+            c.mav.set_attitude_target_send(stamp_ms, 1, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0)
+        else:  # HIL_ACTUATOR_CONTROLS is stamped in microseconds
+            c.mav.hil_actuator_controls_send(stamp_ms * 1000, [0.0] * 16, 0, 1)
+
+    with serving(lockstep=True) as (server, port):
+        c = client_factory(port)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE, 250.0)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250.0)
+        stamp = c.step(lambda: send(0)).time_boot_ms  # no time (0): a step
+        answer = c.step(lambda: send(stamp))  # the answer to that telemetry: a step
+        assert answer.time_boot_ms == stamp + CONTROL_PERIOD_MS
+        send(stamp)  # the same again (its answer was late): that answer again, no step
+        again = c.wait("LOCAL_POSITION_NED", 2.0)
+        assert again.to_dict() == answer.to_dict()
+        assert server.stats.lockstep_retransmissions == 1
+        step = c.step(lambda: send(answer.time_boot_ms))
+        assert step.time_boot_ms == answer.time_boot_ms + CONTROL_PERIOD_MS
+        # a client that stamps nothing is stepped on every setpoint
+        for _ in range(2):
+            t_ms = c.last_ms
+            assert c.step(lambda: send(0)).time_boot_ms == t_ms + CONTROL_PERIOD_MS
+        assert server.stats.lockstep_steps == 5
+
+
 def test_parameters_listed_and_set(client_factory):
     with serving(lockstep=True) as (_, port):
         c = client_factory(port)
