@@ -247,12 +247,13 @@ def test_attitude_path_identifies_the_whole_body_from_pwm_at_50_hz():
     outputs = result["motor_outputs"]
     assert outputs["used"] and outputs["message"] == "ACTUATOR_OUTPUT_STATUS"
     assert outputs["rate_hz"] == pytest.approx(50.0, rel=0.01)
-    # the 50 Hz targets (quiet runs give 0.1-0.2 %; a loaded machine's overruns
-    # move the lock-step flight, once to 1.2 %); the mass-only path leaves every moment 30 %
+    # the 50 Hz targets (the flight gives 0.06-0.09 %, the same whatever the load:
+    # lock-step, docs/sitl.md); the mass-only path leaves every moment 30 %
     truth = load_vehicle(default_truth_path()).inertia_kg_m2
     identified = np.array(result["identified"]["inertia_kg_m2"])
     np.testing.assert_allclose(np.diag(identified), np.diag(truth), rtol=0.02)
     assert np.linalg.norm(identified - truth) < 0.05 * np.linalg.norm(truth)
+    assert result["overruns"] == 0 and result["missed_ticks"] == 0
 
 
 @pytest.mark.slow

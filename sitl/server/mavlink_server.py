@@ -240,14 +240,17 @@ class MavlinkServer:
         return False
 
     def _stepped_recently(self, now: float) -> bool:
-        """Lock-step: a client steps the clock (a setpoint within the lock-step timeout).
+        """Lock-step: a client steps the clock (a setpoint within the last wall-heartbeat
+        period).
 
         Its heartbeats are then the simulated clock's stream; one sent on the wall clock
-        would reach the client at a point of its stream that depends on the machine's load."""
+        would reach the client at a point of its stream that depends on the machine's load.
+        Once it stops stepping (after its flight, still waiting for the heartbeat that says
+        disarmed), the wall's heartbeats resume within a period."""
         return (
             self.config.lockstep
             and self.stats.lockstep_steps > 0
-            and now - self._last_setpoint_wall <= self.config.lockstep_timeout_s
+            and now - self._last_setpoint_wall <= HEARTBEAT_WALL_PERIOD_S
         )
 
     def _advance(self, ticks: int) -> None:
