@@ -387,6 +387,30 @@ def test_a_lockstep_setpoint_sent_again_with_its_stamp_is_answered_without_a_ste
         assert server.stats.lockstep_steps == 5
 
 
+def test_a_lockstep_client_sending_a_setpoint_again_is_alive_one_gone_quiet_is_not(
+    client_factory,
+):
+    # armed: silence beyond the lock-step timeout free-runs the clock (the failsafe must play
+    # out for a client that died); a slow client resending its setpoint never triggers it
+    with serving(lockstep=True, lockstep_timeout_s=0.3) as (server, port):
+        c = client_factory(port)
+        _arm_offboard(c, lambda: c.attitude_setpoint(0.0))
+        answer = c.step(lambda: c.mav.set_attitude_target_send(
+            c.last_ms, 1, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0.0))  # fmt: skip
+        end = time.monotonic() + 3 * server.config.lockstep_timeout_s
+        while time.monotonic() < end:
+            c.mav.set_attitude_target_send(
+                answer.time_boot_ms - CONTROL_PERIOD_MS, 1, 1, RATES_IGNORED, LEVEL_NED,
+                0, 0, 0, 0.0,
+            )  # fmt: skip
+            again = c.wait("LOCAL_POSITION_NED", 2.0)
+            assert again.time_boot_ms == answer.time_boot_ms
+        assert server.stats.free_run_episodes == 0
+        assert server.stats.lockstep_retransmissions > 1
+        later = c.wait("LOCAL_POSITION_NED", 5.0, lambda m: m.time_boot_ms > answer.time_boot_ms)
+        assert later is not None and server.stats.free_run_episodes == 1
+
+
 def test_parameters_listed_and_set(client_factory):
     with serving(lockstep=True) as (_, port):
         c = client_factory(port)
