@@ -76,6 +76,10 @@ from companion.telemetry_gate import FollowMonitor, TelemetryGate
 from companion.vehicle import Vehicle
 
 MAX_WAIT_S = 0.01
+UNSTEPPED = frozenset({Phase.CONFIGURE, Phase.PREFLIGHT})
+"""Lock-step: the phases before the stream, in which the vehicle's clock stands still (no
+setpoint goes out, states are not taken), so that the configuration's commands meet the
+vehicle at time 0 however long their answers take on the wall clock."""
 MS_PER_S = 1000.0
 
 
@@ -447,6 +451,8 @@ class FlightRuntime:
         clock = self.clock
         link = self.link
         kick_s = self.config.kick_wall_s
+        lockstep = self.config.lockstep
+        link.drop_repeats = lockstep
         scheduler = self._scheduler
         setpoints = self.setpoints
         interrupts = self.interrupts
@@ -457,12 +463,21 @@ class FlightRuntime:
                 if self.phase is Phase.DONE:
                     break
             wait = setpoints.last_wall_s + kick_s - clock()
+            if wait < 0.0 and not self._may_kick(lockstep):
+                wait = MAX_WAIT_S
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
             states = link.take_states()
-            feed = self.motor_feed
-            reports = link.take_motor_reports()  # taken always: unused ones are dropped
-            if feed.active:
-                feed.take(reports, states, self.phase is Phase.PRESTREAM)
+            if lockstep and self.phase in UNSTEPPED:
+                states = []  # see UNSTEPPED
+            # Lock-step, once the stream runs: what the vehicle said is acted on with the
+            # state of its step, never at a point of the stream that depends on how fast
+            # the datagrams came.
+            stepped = not lockstep or bool(states) or self.phase in UNSTEPPED
+            if stepped:
+                feed = self.motor_feed
+                reports = link.take_motor_reports()  # taken always: unused ones are dropped
+                if feed.active:
+                    feed.take(reports, states, self.phase is Phase.PRESTREAM)
             if states:
                 now = clock()
                 step = checks.implausible(states, now)
@@ -477,17 +492,17 @@ class FlightRuntime:
                 elif setpoints.last is not None:
                     # Hold the last command between ticks; a lock-step vehicle needs one
                     # setpoint per step to advance.
-                    setpoints.resend()
+                    setpoints.hold(state)
             now = clock()
             link.service(now)
             if self.phase is Phase.DONE:
                 break
-            if self.ground.pending is not None or not self._airborne:
+            if stepped and (self.ground.pending is not None or not self._airborne):
                 # In flight with no command out, there is nothing to advance.
                 self._advance_commands()
             if self.phase is Phase.DONE:
                 break
-            if now - setpoints.last_wall_s >= kick_s:
+            if now - setpoints.last_wall_s >= kick_s and self._may_kick(lockstep):
                 # Keep setpoints flowing (a lock-step vehicle advances only on them). No
                 # state came for a kick period: a per-motor command computed from the last
                 # one is not resent; the vehicle is asked to hold level instead.
@@ -499,10 +514,23 @@ class FlightRuntime:
                     setpoints.resend()
             touched_down = self.airborne.landed_since is not None
             self._apply(checks.link_step(link.vehicle, now, self._last_state_wall, self.phase,
-                                         self._airborne, self.profile, touched_down))  # fmt: skip
+                                         self._airborne, self.profile, touched_down,
+                                         judge=stepped))  # fmt: skip
             if self.log is not None:
                 self.log.poll(now)
         self.profiling.stop()
+
+    def _may_kick(self, lockstep: bool) -> bool:
+        """Whether a setpoint may go out for want of a state. A lock-step vehicle's clock
+        stands still before the stream (:data:`UNSTEPPED`); the stream's first setpoint,
+        stamped 0 before any state, is not sent again, as the vehicle could not tell it
+        from a new step (a stamped one sent again is not a step: ``sitl serve``'s
+        retransmission rule), so a late answer costs wall time only."""
+        if not lockstep:
+            return True
+        if self.phase in UNSTEPPED:
+            return False
+        return self.setpoints.last is None or self._last_state is not None
 
     def _fill_report(self) -> None:
         rep = self.report
