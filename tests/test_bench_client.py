@@ -9,7 +9,7 @@ import tty
 
 import numpy as np
 import pytest
-from waiting import WAIT_S, wait_for
+from waiting import PATIENT_LINK, WAIT_S, wait_for
 
 from bench import protocol as p
 from bench.board import WATCHDOG_S, BoardConfig, BoardCore
@@ -39,7 +39,7 @@ def rig(vehicle):
 
 
 def _client(rig, **limits):
-    client = BenchClient.open(rig.port, Limits(**limits), log=lambda text: None)
+    client = BenchClient.open(rig.port, Limits(**limits), log=lambda text: None, **PATIENT_LINK)
     client.stream(2)
     return client
 
@@ -253,7 +253,7 @@ def slow_board():
 
 
 def test_windows_are_timed_by_the_boards_stamps_and_share_no_sample(slow_board):
-    with BenchClient.open(slow_board.port, log=lambda text: None) as client:
+    with BenchClient.open(slow_board.port, log=lambda text: None, **PATIENT_LINK) as client:
         client.stream(10)
         client.collect(0.05)
         first = client.collect(0.1)
@@ -267,7 +267,9 @@ def test_windows_are_timed_by_the_boards_stamps_and_share_no_sample(slow_board):
 
 
 def test_a_ramp_holds_the_slew_limit_in_board_time_on_a_slow_board(slow_board):
-    with BenchClient.open(slow_board.port, Limits(slew_us_s=1000), log=lambda text: None) as c:
+    with BenchClient.open(
+        slow_board.port, Limits(slew_us_s=1000), log=lambda text: None, **PATIENT_LINK
+    ) as c:
         c.stream(10)
         c.arm()
         seen = []

@@ -1,13 +1,17 @@
 """The virtual rig on a real pty: every injected fault stops the motor within 0.5 s; in
-lock-step, the same seed gives the same samples however the host is paced."""
+lock-step, the same seed gives the same samples however the host is paced.
+
+The fault tests run the real-time rig. Until a fault the client waits for a loaded machine's
+rig with the tests' patience (a late sample then is not the fault under test), from the
+fault on with its own sample timeout."""
 
 import pytest
 import serial
-from waiting import wait_for
+from waiting import PATIENT_LINK, wait_for
 
 from bench import protocol as p
 from bench.board import WATCHDOG_S
-from bench.client import BenchClient, Limits
+from bench.client import SAMPLE_TIMEOUT_S, BenchClient, Limits
 from bench.errors import (
     FramingError,
     HandshakeError,
@@ -49,11 +53,14 @@ def vehicle():
 @pytest.fixture
 def running(vehicle):
     rig = VirtualRig(vehicle, RigOptions(time_scale=10)).start()
-    client = BenchClient.open(rig.port, Limits(slew_us_s=10000), log=lambda text: None)
+    client = BenchClient.open(
+        rig.port, Limits(slew_us_s=10000), log=lambda text: None, **PATIENT_LINK
+    )
     client.stream(2)
     client.arm()
     client.ramp_to(1, 1500)
     client.collect(0.05)
+    client.sample_timeout_s = SAMPLE_TIMEOUT_S
     yield rig, client
     client.close()
     rig.stop()
@@ -103,7 +110,7 @@ def test_a_silent_host_is_stopped_by_the_board_watchdog_and_latched(vehicle):
 def test_scheduled_faults_fire_after_the_first_arm(vehicle):
     opts = RigOptions(time_scale=10, faults=[("garbage", 0.2)])
     with VirtualRig(vehicle, opts) as rig:
-        client = BenchClient.open(rig.port, log=lambda text: None)
+        client = BenchClient.open(rig.port, log=lambda text: None, **PATIENT_LINK)
         client.stream(2)
         client.collect(0.4)
         assert not rig.events_of("fault")
