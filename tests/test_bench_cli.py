@@ -73,7 +73,11 @@ def cal_file(tmp_path_factory):
     with (
         VirtualRig(vehicle, RigOptions(time_scale=10)) as rig,
         BenchClient.open(
-            rig.port, Limits(), log=lambda t: None, sample_timeout_s=QUIET_BOARD_S
+            rig.port,
+            Limits(),
+            log=lambda t: None,
+            sample_timeout_s=QUIET_BOARD_S,
+            reply_timeout_s=QUIET_BOARD_S,
         ) as client,
     ):
         client.stream(2)
