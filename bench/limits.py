@@ -12,6 +12,8 @@ from bench.board_info import BoardInfo
 from bench.errors import BenchError, LimitError, StuckSensorError
 
 MA_PER_A = 1000.0
+STUCK_MIN_SAMPLES = 3
+"""A stuck sensor shows its count on this many samples at least, besides the window."""
 
 
 @dataclass(frozen=True)
@@ -27,12 +29,17 @@ class Limits:
 
 class SampleMonitor:
     """The limits and the stuck-sensor check, one sample after another: a sensor under the
-    running motor that reads the same count for ``stuck_window_s`` is stuck."""
+    running motor that reads the same count for ``stuck_window_s`` is stuck. The samples
+    must show it: at least :data:`STUCK_MIN_SAMPLES`, none more than the window after the
+    one before (two samples either side of a gap in the stream, a busy host's rig or a
+    stalled link, may read the same count by chance; a gap is the sample timeout's
+    business)."""
 
     def __init__(self, limits: Limits, stuck_window_s: float) -> None:
         self.limits = limits
         self.stuck_window_s = stuck_window_s
-        self._stuck_since: dict[int, tuple[int, float]] = {}
+        self._stuck_since: dict[int, tuple[int, float, float, int]] = {}
+        """Per sensor: (its count, since when, the last sample's time, samples showing it)."""
 
     def check(
         self,
@@ -61,11 +68,14 @@ class SampleMonitor:
         for i in info.sensors_of(s.motor) if s.motor else ():
             value = s.adc[i]
             seen = self._stuck_since.get(i)
-            if seen is None or seen[0] != value:
-                self._stuck_since[i] = (value, now)
-            elif now - seen[1] >= self.stuck_window_s:
+            if seen is None or seen[0] != value or now - seen[2] > self.stuck_window_s:
+                self._stuck_since[i] = (value, now, now, 1)
+                continue
+            since, count = seen[1], seen[3] + 1
+            self._stuck_since[i] = (value, since, now, count)
+            if now - since >= self.stuck_window_s and count >= STUCK_MIN_SAMPLES:
                 return StuckSensorError(
-                    f"sensor {i + 1} has read {value} counts for {now - seen[1]:.2f} s"
+                    f"sensor {i + 1} has read {value} counts for {now - since:.2f} s"
                     f" while motor {s.motor} runs at {s.pwm_us} us"
                 )
         return None

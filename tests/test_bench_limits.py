@@ -44,3 +44,21 @@ def test_a_stopped_motor_forgets_what_the_sensors_read():
     assert monitor.check(_sample(), 0.15, INFO, None) is None
     assert monitor.check(_sample(), 0.3, INFO, None) is None
     assert isinstance(monitor.check(_sample(), 0.4, INFO, None), StuckSensorError)
+
+
+def test_two_equal_counts_either_side_of_a_gap_in_the_stream_are_not_a_stuck_sensor():
+    # A rig that sent nothing for 0.8 s (a busy machine): the counts around the gap match
+    # by chance; the samples after it must show the window again.
+    monitor = SampleMonitor(Limits(), stuck_window_s=0.2)
+    assert monitor.check(_sample(adc=(730, 600, 0, 0)), 0.0, INFO, None) is None
+    assert monitor.check(_sample(adc=(730, 601, 0, 0)), 0.8, INFO, None) is None
+    assert monitor.check(_sample(adc=(730, 602, 0, 0)), 0.9, INFO, None) is None
+    err = monitor.check(_sample(adc=(730, 603, 0, 0)), 1.05, INFO, None)
+    assert isinstance(err, StuckSensorError) and "730 counts for 0.25 s" in str(err)
+
+
+def test_a_stuck_sensor_needs_more_than_two_samples_over_the_window():
+    monitor = SampleMonitor(Limits(), stuck_window_s=0.2)
+    assert monitor.check(_sample(), 0.0, INFO, None) is None
+    assert monitor.check(_sample(), 0.2, INFO, None) is None
+    assert isinstance(monitor.check(_sample(), 0.21, INFO, None), StuckSensorError)
