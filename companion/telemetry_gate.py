@@ -181,6 +181,9 @@ setpoint until COM_OF_LOSS_T, so this is the shorter of the two)."""
 ATTITUDE_HOLD_AFTER_S = 0.5
 """The same for an attitude setpoint: PX4 flies it until COM_OF_LOSS_T (1 s by default),
 ArduPilot until GUID_TIMEOUT (3 s)."""
+FAR_ECHOES_KEPT = 16
+"""Motor echoes far from every command sent kept for the interleaved-flood rule (the foreign
+window holds 13 cycles at 250 Hz)."""
 
 
 @dataclass(frozen=True)
@@ -257,9 +260,19 @@ class FollowMonitor:
 
     A foreign-looking echo while nothing is proven recent enough (after a late setpoint,
     before the first match) says nothing: the vehicle may be holding level on its own;
-    unless it repeats the previous cycle's motor outputs float for float, none at a limit:
-    a setpoint passed straight through (a level hold's controller never repeats so), and
-    so foreign as well.
+    unless it repeats the previous cycle's motor outputs float for float, none at a limit,
+    on a link that does not round them (below): a setpoint passed straight through (a level
+    hold's controller never repeats so), and so foreign as well.
+
+    A flood flown in single cycles between ours needs no proof of recent receipt either:
+    two motor echoes far from every command sent (beyond ``motor_command``), equal float
+    for float, none at a limit, at most ``foreign_window_s`` apart, with an exact echo of
+    ours between them, are both foreign. A flood repeats its one setpoint; the vehicle's
+    own hold is a controller's output and does not repeat an unrounded 4-vector, let alone
+    across a cycle that flew our command (after which a hold resumes only once that command
+    expired). A link whose reports are whole microseconds (PX4's PWM outputs are integers)
+    could repeat a steady hold's outputs exactly, so the rule is off once an exact echo of
+    ours came back on the whole-microsecond grid (``whole_us``).
 
     On the motor path an ATTITUDE_TARGET is an echo too (:meth:`reported_target`): flying
     per-motor commands the vehicle runs no attitude loop; it tracks an attitude only for
@@ -287,6 +300,12 @@ class FollowMonitor:
         self._foreign_s: list[float] = []
         """Times of the foreign echoes, sorted (two streams arrive in their own orders)."""
         self._followed = False
+        self._last_exact_motors_s = -math.inf
+        """Time of the newest motor echo equal to a command of ours."""
+        self._far: deque[tuple[float, list[float], bool]] = deque(maxlen=FAR_ECHOES_KEPT)
+        """Recent motor echoes far from every command sent: time, outputs, counted foreign."""
+        self._link_rounds = False
+        """The link reports motor outputs on the whole-microsecond grid."""
         self.reports = 0
         """Echoes judged."""
         self.exact = 0
@@ -311,6 +330,8 @@ class FollowMonitor:
         self._received_s = -math.inf
         self._foreign_s.clear()
         self._followed = False
+        self._last_exact_motors_s = -math.inf
+        self._far.clear()
 
     def reported_attitude(self, q_nwu_flu: list[float], thrust: float, t_s: float) -> GateVerdict:
         """Judge an ATTITUDE_TARGET (converted to NWU/FLU) of vehicle time ``t_s``; nothing
@@ -341,11 +362,13 @@ class FollowMonitor:
             f"ATTITUDE_TARGET {best[0]:.2f} rad and thrust {best[1]:.2f} from what was sent",
         )
 
-    def reported_motors(self, commands: list[float], t_s: float) -> GateVerdict:
+    def reported_motors(
+        self, commands: list[float], t_s: float, whole_us: bool = False
+    ) -> GateVerdict:
         """Judge the motor outputs of the mixer cycle at vehicle time ``t_s`` (normalised
-        0..1, PX4 order). Outputs all below ``disarmed`` fail at once once the vehicle
-        followed, and so do outputs all off while the vehicle cannot be holding on its own
-        (reason ``motor outputs off ...``)."""
+        0..1, PX4 order; ``whole_us``: reported as whole microseconds). Outputs all below
+        ``disarmed`` fail at once once the vehicle followed, and so do outputs all off while
+        the vehicle cannot be holding on its own (reason ``motor outputs off ...``)."""
         if not self._motors or not self._in_order(t_s):
             return PASS
         lim = self.limits
@@ -372,6 +395,7 @@ class FollowMonitor:
         # setpoint passed straight through (the vehicle's own controllers never repeat so).
         repeated = last is not None and last[1] == commands
         repeated = repeated and min(commands) > 0.0 and max(commands) < 1.0
+        repeated = repeated and not self._link_rounds  # a rounded hold may repeat
         if last is not None:
             p1, p2, p3, p4 = last[1]
             changed = max(abs(p1 - c1), abs(p2 - c2), abs(p3 - c3), abs(p4 - c4))
@@ -382,7 +406,13 @@ class FollowMonitor:
             self.reports += 1
             self.foreign += 1
             return GateVerdict(False, "motor outputs off while flying")
-        return self._judge(
+        within = min(commands) > 0.0 and top < 1.0
+        if exact_s < math.inf:
+            self._last_exact_motors_s = t_s
+            self._link_rounds = self._link_rounds or (whole_us and within)
+        reason = f"motor outputs {best:.2f} (of full scale) from what was sent"
+        foreign_before = self.foreign
+        verdict = self._judge(
             t_s,
             exact_s,
             received_s,
@@ -390,9 +420,41 @@ class FollowMonitor:
             repeated,
             self._motors[0][0],
             MOTOR_HOLD_AFTER_S,
-            f"motor outputs {best:.2f} (of full scale) from what was sent",
+            reason,
             counts_as_followed=not off,
         )
+        if exact_s < math.inf or best <= lim.motor_command or off:
+            return verdict
+        counted = self.foreign > foreign_before
+        if verdict.ok:
+            verdict, counted = self._interleaved(commands, t_s, within, counted, reason)
+        self._far.append((t_s, commands, counted))
+        return verdict
+
+    def _interleaved(
+        self, commands: list[float], t_s: float, within: bool, counted: bool, reason: str
+    ) -> tuple[GateVerdict, bool]:
+        """The interleaved-flood rule (class docstring) for a far motor echo of time
+        ``t_s``: the verdict, and whether this echo is now counted foreign."""
+        if not within or self._link_rounds:
+            return PASS, counted
+        far = self._far
+        for i in range(len(far) - 1, -1, -1):
+            t1_s, earlier, earlier_counted = far[i]
+            if t_s - t1_s > self.limits.foreign_window_s:
+                break
+            if t1_s < self._last_exact_motors_s and earlier == commands:
+                # the same far outputs on both sides of a cycle that flew our command
+                verdicts = [PASS]
+                if not earlier_counted:
+                    far[i] = (t1_s, earlier, True)
+                    verdicts.append(self._foreign(t1_s, reason))
+                if not counted:
+                    verdicts.append(self._foreign(t_s, reason))
+                if all(v.ok for v in verdicts):
+                    return PASS, True
+                return GateVerdict(False, f"{reason}, interleaved with ours"), True
+        return PASS, counted
 
     def reported_target(self, q_nwu_flu: list[float], t_s: float) -> GateVerdict:
         """Motor path: judge an ATTITUDE_TARGET (converted to NWU/FLU) of vehicle time

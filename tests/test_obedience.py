@@ -195,3 +195,50 @@ def test_motor_path_attitude_targets_out_of_the_control_mode_are_the_vehicles_ow
     link.close()
     assert judgement is None or judgement.verdict is not Verdict.DISTRUST
     assert watch.follow.foreign == 0
+
+
+# ----- a motor flood flown in single cycles between ours, over real UDP -----------------------
+
+FLOOD = [0.7, 0.3, 0.3, 0.7]
+"""The third party's motor command: 0.2 from ours, beyond a near echo's 0.15."""
+
+
+def _interleaved_flood(peer, rounds_us: bool) -> tuple[ObedienceWatch, list]:
+    """The vehicle (``peer``) flies ours late (each answers the state of 1.0 s: no echo proves
+    a recent receipt) with the flood in single cycles between, reporting PWM rounded to whole
+    microseconds when ``rounds_us``; the judgement after each echo, with its vehicle time."""
+    link = connected(peer)
+    follow = FollowMonitor()
+    watch = ObedienceWatch(NOMINAL, follow, motors=True)
+    span = NOMINAL.pwm_max_us - NOMINAL.pwm_min_us
+    judgements = []
+    for k, (t_us, flood) in enumerate(
+        ((1_004_000, False), (1_040_000, True), (1_044_000, False), (1_072_000, True))
+    ):
+        outputs = FLOOD if flood else [0.5037 + 0.01 * k] * 4
+        if not flood:
+            follow.sent_motors(outputs, 1.0)
+        pwm = [NOMINAL.pwm_min_us + c * span for c in outputs]
+        pwm = [float(round(p)) if rounds_us else p for p in pwm]
+        peer.mav.actuator_output_status_send(t_us, 4, pwm + [0.0] * 28)
+        _pump_until(link, lambda: link.vehicle.motor_echoes)
+        judgement = watch.judge(link.vehicle, PX4_PROFILE, Phase.TRAJECTORY, True, False)
+        judgements.append((t_us / 1e6, judgement))
+    link.close()
+    return watch, judgements
+
+
+def test_a_flood_flown_in_single_cycles_between_ours_is_judged_within_a_tenth_of_a_second(peer):
+    watch, judgements = _interleaved_flood(peer, rounds_us=False)
+    decided = [(t_s, j) for t_s, j in judgements if j is not None]
+    assert len(decided) == 1, judgements
+    t_s, judgement = decided[0]
+    assert judgement.verdict is Verdict.DISTRUST and "interleaved with ours" in judgement.detail
+    assert t_s - 1.040 < 0.1  # from the first cycle that flew the flood
+    assert watch.follow.foreign == 2
+
+
+def test_repeated_outputs_prove_nothing_on_a_link_that_rounds_to_whole_microseconds(peer):
+    watch, judgements = _interleaved_flood(peer, rounds_us=True)
+    assert [j for _t, j in judgements] == [None] * 4
+    assert watch.follow.exact == 2 and watch.follow.foreign == 0

@@ -177,6 +177,50 @@ def test_a_level_hold_far_from_our_commands_is_not_foreign():
     assert monitor.foreign == 0
 
 
+def _stale_ours_then(monitor: FollowMonitor, echoes, whole_us: bool = False) -> list[bool]:
+    """Ours (0.5, 0.51, 0.52... each answering a state of 1.0 s: a stalling vehicle flies them
+    late, so no echo proves a recent receipt) echoed at the ``None`` entries of ``echoes``
+    (time, outputs or None); the verdicts' ``ok``."""
+    oks = []
+    for k, (t_s, outputs) in enumerate(echoes):
+        if outputs is None:
+            outputs = [0.5 + 0.01 * k] * 4
+            monitor.sent_motors(outputs, 1.0)
+        oks.append(monitor.reported_motors(outputs, t_s, whole_us).ok)
+    return oks
+
+
+def test_a_flood_flown_in_single_cycles_between_ours_is_foreign_without_a_recent_proof():
+    monitor = FollowMonitor()
+    # each flood cycle more than MOTOR_HOLD_AFTER_S after anything proving a receipt
+    echoes = [(1.004, None), (1.040, FOREIGN), (1.044, None), (1.072, FOREIGN)]
+    assert _stale_ours_then(monitor, echoes) == [True, True, True, False]
+    assert monitor.foreign == 2
+    # the same flood cycles with outputs that differ: a hold's, not judged
+    varying = FollowMonitor()
+    echoes = [(1.004, None), (1.040, _varying(1)), (1.044, None), (1.072, _varying(2))]
+    assert all(_stale_ours_then(varying, echoes)) and varying.foreign == 0
+
+
+def test_repeated_far_outputs_need_a_cycle_of_ours_between_them_and_the_window():
+    monitor = FollowMonitor()
+    # the vehicle's own hold repeating one output, nothing of ours flown in between
+    echoes = [(1.004, None), (1.040, FOREIGN), (1.048, _varying(1)), (1.056, FOREIGN)]
+    assert all(_stale_ours_then(monitor, echoes)) and monitor.foreign == 0
+    apart = FollowMonitor()  # a cycle of ours between them, but further apart than 50 ms
+    echoes = [(1.004, None), (1.040, FOREIGN), (1.044, None), (1.096, FOREIGN)]
+    assert all(_stale_ours_then(apart, echoes)) and apart.foreign == 0
+
+
+def test_a_link_that_reports_whole_microseconds_proves_nothing_by_repetition():
+    # ours came back rounded to whole microseconds: a steady hold's outputs may repeat
+    monitor = FollowMonitor()
+    echoes = [(1.004, None), (1.040, FOREIGN), (1.044, None), (1.072, FOREIGN)]
+    assert all(_stale_ours_then(monitor, echoes, whole_us=True))
+    assert monitor.reported_motors(FOREIGN, 1.076).ok  # two cycles in a row: no proof either
+    assert monitor.foreign == 0
+
+
 def test_echoes_before_any_exact_match_are_not_judged():
     monitor = FollowMonitor()
     monitor.sent_motors(OURS, 1.0)

@@ -158,7 +158,8 @@ class ObedienceWatch:
         if self.motors:
             for t_s, pwm in vehicle.motor_echoes:
                 commands = self.nominal.normalized_from_pwm(np.array(pwm)).tolist()
-                verdict = follow.reported_motors(commands, t_s)
+                whole_us = all(float(p).is_integer() for p in pwm)
+                verdict = follow.reported_motors(commands, t_s, whole_us)
                 if not verdict.ok:
                     break
             if verdict.reason.startswith("motor outputs off"):
