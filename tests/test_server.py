@@ -9,6 +9,7 @@ import io
 import itertools
 import math
 import os
+import select
 import socket
 import threading
 import time
@@ -849,3 +850,74 @@ def test_signed_link_accepts_the_key_holder_and_rejects_everything_else(client_f
         assert counts.unsigned >= 2 and counts.bad_signature >= 2 and counts.replay == 1
         assert counts.accepted >= 4
         assert server.stats.as_dict()["signing"]["replay"] == 1
+
+
+# ----- real time: datagrams taken in arrival order, before the cycles they arrived before ----
+
+
+@contextmanager
+def stalled(extra_endpoint: str = "udpin:127.0.0.1:0") -> Iterator[MavlinkServer]:
+    """A real-time server whose loop does not run (as if stalled): the test drives
+    :meth:`MavlinkServer.serve_due` itself."""
+    config = ServerConfig(
+        endpoints=(parse_endpoint("udpin:127.0.0.1:0"), parse_endpoint(extra_endpoint))
+    )
+    server = MavlinkServer(Simulation(VEHICLE, seed=0, start_airborne=True), config, io.StringIO())
+    server.open()
+    try:
+        yield server
+    finally:
+        server.close()
+
+
+def _readable(sock: socket.socket) -> float:
+    """Wait until ``sock`` has a datagram; the monotonic time then."""
+    ready, _, _ = select.select([sock], [], [], 5.0)
+    assert ready, "the datagram never arrived"
+    return time.monotonic()
+
+
+def _clients(server: MavlinkServer, client_factory) -> tuple[Client, Client]:
+    """The owner on the first endpoint, an attacker on the second; their heartbeats taken."""
+    owner = client_factory(server.endpoints[0].local_address[1])
+    attacker = client_factory(server.endpoints[1].local_address[1], sysid=ATTACKER_SYSID)
+    for ep in server.endpoints:
+        _readable(ep.sock)
+    server.clock.start(time.monotonic(), server.sim.tick)
+    server.serve_due(time.monotonic())
+    return owner, attacker
+
+
+def test_datagrams_waiting_at_two_endpoints_are_taken_in_arrival_order(client_factory):
+    with stalled() as server:
+        owner, attacker = _clients(server, client_factory)
+        attacker.motor_setpoint([0.3] * 4)  # to the second endpoint, first
+        _readable(server.endpoints[1].sock)
+        owner.motor_setpoint([0.4] * 4)  # to the first endpoint, after it
+        _readable(server.endpoints[0].sock)
+        tick = server.sim.tick
+        server.clock.start(time.monotonic(), tick)  # both arrived before this period's cycle
+        wait_for(lambda: time.monotonic() > server.clock.next_deadline)
+        server.serve_due(time.monotonic())
+        # the cycle flew the newest to arrive, the owner's, not the last endpoint read
+        assert server.stats.first_flown_s.keys() == {255}
+
+
+def test_a_late_wake_up_flies_what_arrived_before_each_cycle_it_runs(client_factory):
+    with stalled() as server:
+        owner, attacker = _clients(server, client_factory)
+        period_s = server.clock.period_s
+        attacker.motor_setpoint([0.3] * 4)
+        seen = _readable(server.endpoints[1].sock)
+        wait_for(lambda: time.monotonic() > seen + 2.5 * period_s)
+        owner.motor_setpoint([0.4] * 4)  # two and a half periods later
+        _readable(server.endpoints[0].sock)
+        tick = server.sim.tick
+        server.clock.start(seen, tick)  # the loop slept through the cycles since `seen`
+        server.serve_due(time.monotonic())
+        flown = server.stats.first_flown_s
+        every = server.sim.fc_every
+        first_s = -(-tick // every) * every / server.sim.physics_rate_hz
+        # the attacker's flew from the first cycle, the owner's from a cycle after it came
+        assert flown[ATTACKER_SYSID] == first_s
+        assert flown[255] >= first_s + every / server.sim.physics_rate_hz

@@ -34,6 +34,10 @@ class RealtimeClock:
         self.tick0 = tick
         self.next_deadline = now + self.period_s
 
+    def tick_at(self, wall_s: float) -> int:
+        """The physics tick the sim clock maps the wall time ``wall_s`` to."""
+        return self.tick0 + math.floor((wall_s - self.wall0) * self.rate)
+
     def ticks_due(self, now: float, tick: int) -> int:
         """Physics ticks to run now (0 before the next deadline); moves the deadline on."""
         if now < self.next_deadline:

@@ -31,6 +31,7 @@ from companion.signing import LinkSigning
 from sitl import fc as fcm
 from sitl.errors import ServerError
 from sitl.fc import Reply, Result, Severity
+from sitl.server import arrivals
 from sitl.server.clock import RealtimeClock
 from sitl.server.config import ServerConfig, ServerStats
 from sitl.server.endpoint import COMPONENT_ID, SYSTEM_ID, Address, Endpoint
@@ -65,6 +66,8 @@ _CONTROLLING = frozenset(
 )
 """Frames that control the vehicle: the first accepted from each system is stamped."""
 _SETPOINT_LAYOUTS = {m.id: m for m in (wire.HIL_ACTUATOR_CONTROLS, wire.SET_ATTITUDE_TARGET)}
+Arrival = tuple[float, int, Endpoint, bytes, Address]
+"""A datagram waiting: arrival time (monotonic s), order of reading, endpoint, bytes, sender."""
 
 
 class MavlinkServer:
@@ -132,6 +135,8 @@ class MavlinkServer:
                     ep.parser, link_id=link_id, unix_time_s=now, sign_outgoing=False
                 )
                 ep.fast_pack = False
+        for ep in self.endpoints:
+            arrivals.enable(ep.sock)
         if not self._trusted:
             self.reporter.log(
                 "trust",
@@ -180,12 +185,15 @@ class MavlinkServer:
             by_fd[ep.sock.fileno()] = ep
         for fd in by_fd:
             poller.register(fd, select.POLLIN)
+        # real time: every endpoint is read at the top of the loop, in arrival order
+        in_arrival_order = not self.config.lockstep
         while not self._stop and not self.finished:
             now = time.monotonic()
             if self._realtime_active(now):
-                due = self.clock.ticks_due(now, self.sim.tick)
-                if due:
-                    self._catch_up(due)
+                if in_arrival_order:
+                    self.serve_due(now)
+                else:
+                    self._catch_up(self.clock.ticks_due(now, self.sim.tick), [])
                 timeout = self.clock.next_deadline - time.monotonic()
             else:
                 timeout = SELECT_MAX_S
@@ -201,7 +209,7 @@ class MavlinkServer:
                 ep = by_fd[fd]
                 if ep is None:
                     self._drain_wake()
-                else:
+                elif not in_arrival_order:
                     self._receive(ep)
         return 0
 
@@ -255,22 +263,61 @@ class MavlinkServer:
             assert source is not None
             self.stats.first_flown_s.setdefault(source, cycle / sim.physics_rate_hz)
 
-    def _catch_up(self, ticks: int) -> None:
+    def serve_due(self, now: float) -> None:
+        """Real time: take every datagram waiting at any endpoint, in arrival order, and run
+        the physics due by the wall time ``now`` (see :meth:`_catch_up`)."""
+        self._catch_up(self.clock.ticks_due(now, self.sim.tick), self._arrivals())
+
+    def _catch_up(self, ticks: int, waiting: list[Arrival]) -> None:
         """:meth:`_advance` for the real-time clock, in steps that end where telemetry falls
         due: after a late wake-up the messages still carry the simulator time they were due
-        at, not the catch-up's end."""
+        at, not the catch-up's end. The ``waiting`` datagrams (arrival order) are taken as
+        the clock reaches them: each before the first controller cycle that ran no earlier
+        than its arrival (on time, a cycle runs at the end of its period, once the wall clock
+        reached the next), so a late wake-up flies what arrived before each cycle it runs."""
         sim = self.sim
         us_per_tick = 1e6 / sim.physics_rate_hz
         end = sim.tick + ticks
-        while sim.tick < end and not self.finished:
+        every = sim.fc_every
+        taken = 0
+        while taken < len(waiting) or (sim.tick < end and not self.finished):
+            if taken < len(waiting):
+                # the cycle that runs at the end of the period the datagram arrived in
+                cycle = self.clock.tick_at(waiting[taken][0]) // every * every
+                if cycle <= sim.tick or sim.tick >= end or self.finished:
+                    self._take(waiting[taken])
+                    taken += 1
+                    continue
+            else:
+                cycle = end
             next_due_us = min(
                 (ep.next_any_due_us for ep in self.endpoints if ep.remotes),
                 default=1 << 62,
             )
             to_due = math.ceil((next_due_us - sim.t_us) / us_per_tick - 1e-9)
-            self._advance(max(1, min(end - sim.tick, to_due)))
+            self._advance(max(1, min(end - sim.tick, to_due, cycle - sim.tick)))
 
     # ------------------------------------------------------------ receiving
+
+    def _arrivals(self) -> list[Arrival]:
+        """Every datagram waiting at any endpoint, with its arrival time, oldest first."""
+        waiting: list[Arrival] = []
+        for ep in self.endpoints:
+            while True:
+                try:
+                    data, addr, arrived = arrivals.receive(ep.sock, MAX_DATAGRAM)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError as exc:
+                    self.reporter.log("recv", f"{ep.describe()}: receive error: {exc}")
+                    break
+                waiting.append((arrived, len(waiting), ep, data, addr[:2]))
+        waiting.sort()
+        return waiting
+
+    def _take(self, arrival: Arrival) -> None:
+        self.stats.datagrams += 1
+        self._handle_datagram(arrival[2], arrival[3], arrival[4])
 
     def _receive(self, ep: Endpoint) -> None:
         while True:

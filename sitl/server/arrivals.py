@@ -1,0 +1,50 @@
+"""When each datagram arrived: the kernel's receive stamp, on the monotonic clock.
+
+A real-time server that wakes late (a busy machine) finds datagrams from several endpoints
+waiting. PX4's receiver threads publish each message as it arrives, so a controller cycle
+sees every setpoint that arrived before it ran, in arrival order, whatever the socket. To take
+them so, the server needs their arrival times, not the time it read them: Linux stamps each
+datagram on arrival (SO_TIMESTAMPNS) when asked. Elsewhere, or if the socket refuses, the
+read time stands in (the order of reading, as before).
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import sys
+import time
+
+LINUX_SO_TIMESTAMPNS = 35
+"""SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) in Linux's generic socket options (x86, arm, riscv);
+Python's socket module does not name it."""
+_TIMESPEC = struct.Struct("@qq")
+"""struct timespec on a 64-bit Linux: seconds, nanoseconds (CLOCK_REALTIME)."""
+ANCILLARY_BYTES = socket.CMSG_SPACE(_TIMESPEC.size)
+NS_PER_S = 1e9
+
+
+def enable(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp each datagram ``sock`` receives; False where it cannot."""
+    if not sys.platform.startswith("linux") or _TIMESPEC.size != 16:
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, LINUX_SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def receive(sock: socket.socket, max_bytes: int) -> tuple[bytes, tuple, float]:
+    """One datagram from ``sock`` (non-blocking: BlockingIOError when none): its bytes, the
+    sender's address and when it arrived, on the :func:`time.monotonic` clock (the read time
+    when the kernel gave no stamp)."""
+    data, ancillary, _flags, addr = sock.recvmsg(max_bytes, ANCILLARY_BYTES)
+    now = time.monotonic()
+    for level, kind, raw in ancillary:
+        if level == socket.SOL_SOCKET and kind == LINUX_SO_TIMESTAMPNS and len(raw) >= 16:
+            sec, nsec = _TIMESPEC.unpack_from(raw)
+            # the stamp is on the wall clock: moved to the monotonic one by their offset now
+            arrived = sec + nsec / NS_PER_S - (time.time() - now)
+            return data, addr, min(arrived, now)
+    return data, addr, now
