@@ -252,6 +252,39 @@ def test_a_tilted_attitude_flood_on_the_motor_path_is_a_failsafe_within_a_tenth_
     assert result["link"]["echoes_foreign"] >= 2
 
 
+SINGLE_CYCLE_GAP_MS = 24
+"""Vehicle time between a sparse flood's frames: each flown by one cycle between ours."""
+
+
+@pytest.mark.slow
+def test_a_motor_flood_flown_in_single_cycles_between_ours_is_a_failsafe_within_0_1_s():
+    def sparse_flood(mav):
+        # paced on the vehicle's clock (ATTITUDE asked at the control rate): one frame, one
+        # cycle of the lock-step, then several of ours before the next
+        mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                              mavlink.MAVLINK_MSG_ID_ATTITUDE, 4000, 0, 0, 0, 0, 0)  # fmt: skip
+        conn = mav.file  # the ThirdParty's pymavlink connection
+        last_ms = -SINGLE_CYCLE_GAP_MS
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            msg = conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.5)
+            if msg is None:
+                return  # the companion stopped stepping the clock: it has decided
+            if msg.time_boot_ms - last_ms >= SINGLE_CYCLE_GAP_MS:
+                last_ms = msg.time_boot_ms
+                mav.hil_actuator_controls_send(
+                    0, [0.7, 0.3, 0.3, 0.7] + [0.0] * 12, mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0
+                )
+
+    stats: dict = {}
+    code, result, err = _attacked_sitl_flight("motors", sparse_flood, stats)
+    assert code == EXIT_UNTRUSTED, err
+    failsafe = result["failsafes"][0]
+    assert failsafe["kind"] == "not following commands", failsafe
+    assert failsafe["t_s"] - stats["first_flown_s"]["255"] < 0.1
+    assert result["link"]["echoes_foreign"] >= 2
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("output", ["motors", "attitude"])
 def test_a_clean_flight_of_the_sitl_finds_no_foreign_echo(output):
