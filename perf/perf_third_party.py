@@ -274,6 +274,13 @@ def _attack(
         return Trial(None, exit_s, proc.returncode, note=f"no failsafe reported: {_why(proc)}")
     detected_s = failsafe["t_s"] - attacked_vehicle_s
     applied_s, flown_s = _attack_applied_s(sitl)
+    taken_s = attacked_vehicle_s if applied_s is None else applied_s
+    if failsafe["t_s"] < taken_s:
+        # the flight ended by itself before the SITL took the attack: nothing to time
+        early_ms = (taken_s - failsafe["t_s"]) * 1000
+        what = f"{failsafe.get('kind')}: {failsafe.get('detail')}"
+        return Trial(None, exit_s, proc.returncode, note=f"failsafe {early_ms:.0f} ms before "
+                     f"the SITL took the attack: {what}")  # fmt: skip
     after_s = None if applied_s is None else failsafe["t_s"] - applied_s
     after = "" if after_s is None else f" ({after_s * 1000:.0f} ms after the SITL took it"
     flown_after_s = None

@@ -242,18 +242,26 @@ def test_a_third_party_flood_of_inverted_attitude_setpoints_ends_companion_fly_w
 def test_a_tilted_attitude_flood_on_the_motor_path_is_a_failsafe_within_a_tenth_of_a_second():
     tilted = [math.cos(0.3), math.sin(0.3), 0.0, 0.0]  # 34 deg of roll
     flood = _flood_sitl(lambda mav: mav.set_attitude_target_send(0, 1, 1, 7, tilted, 0, 0, 0, 0.6))
+    _motor_path_failsafe_within_a_tenth_of_a_second(flood)
+
+
+def _motor_path_failsafe_within_a_tenth_of_a_second(attack) -> None:
+    """``attack`` against the motor path ends the flight with a failsafe decided within 0.1 s
+    of the first controller cycle that flew the third party's setpoint (system 255)."""
     stats: dict = {}
-    code, result, err = _attacked_sitl_flight("motors", flood, stats)
+    code, result, err = _attacked_sitl_flight("motors", attack, stats)
     assert code == EXIT_UNTRUSTED, err
     failsafe = result["failsafes"][0]
     assert failsafe["kind"] == "not following commands", failsafe
-    # from the first controller cycle that flew the third party's setpoint (system 255)
     assert failsafe["t_s"] - stats["first_flown_s"]["255"] < 0.1
     assert result["link"]["echoes_foreign"] >= 2
 
 
 SINGLE_CYCLE_GAP_MS = 24
 """Vehicle time between a sparse flood's frames: each flown by one cycle between ours."""
+CONTROL_PERIOD_US = 4000
+SPARSE_FLOOD_WALL_S = 10.0
+"""Wall-clock safety net only: the sparse flood ends when the flight does."""
 
 
 @pytest.mark.slow
@@ -262,10 +270,11 @@ def test_a_motor_flood_flown_in_single_cycles_between_ours_is_a_failsafe_within_
         # paced on the vehicle's clock (ATTITUDE asked at the control rate): one frame, one
         # cycle of the lock-step, then several of ours before the next
         mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                              mavlink.MAVLINK_MSG_ID_ATTITUDE, 4000, 0, 0, 0, 0, 0)  # fmt: skip
+                              mavlink.MAVLINK_MSG_ID_ATTITUDE, CONTROL_PERIOD_US,
+                              0, 0, 0, 0, 0)  # fmt: skip
         conn = mav.file  # the ThirdParty's pymavlink connection
         last_ms = -SINGLE_CYCLE_GAP_MS
-        end = time.monotonic() + 10.0
+        end = time.monotonic() + SPARSE_FLOOD_WALL_S
         while time.monotonic() < end:
             msg = conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.5)
             if msg is None:
@@ -276,13 +285,7 @@ def test_a_motor_flood_flown_in_single_cycles_between_ours_is_a_failsafe_within_
                     0, [0.7, 0.3, 0.3, 0.7] + [0.0] * 12, mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0
                 )
 
-    stats: dict = {}
-    code, result, err = _attacked_sitl_flight("motors", sparse_flood, stats)
-    assert code == EXIT_UNTRUSTED, err
-    failsafe = result["failsafes"][0]
-    assert failsafe["kind"] == "not following commands", failsafe
-    assert failsafe["t_s"] - stats["first_flown_s"]["255"] < 0.1
-    assert result["link"]["echoes_foreign"] >= 2
+    _motor_path_failsafe_within_a_tenth_of_a_second(sparse_flood)
 
 
 @pytest.mark.slow
