@@ -261,8 +261,10 @@ class FollowMonitor:
     A foreign-looking echo while nothing is proven recent enough (after a late setpoint,
     before the first match) says nothing: the vehicle may be holding level on its own;
     unless it repeats the previous cycle's motor outputs float for float, none at a limit,
-    on a link that does not round them (below): a setpoint passed straight through (a level
-    hold's controller never repeats so), and so foreign as well.
+    on a link that does not round them (below), once the vehicle has flown a motor command
+    of ours (even before a :meth:`forget`: a vehicle that flies only a flood after the
+    companion's own level hold shows no match again): a setpoint passed straight through
+    (a level hold's controller never repeats so), and so foreign as well.
 
     A flood flown in single cycles between ours needs no proof of recent receipt either:
     two motor echoes far from every command sent (beyond ``motor_command``), equal float
@@ -306,6 +308,12 @@ class FollowMonitor:
         """Recent motor echoes far from every command sent: time, outputs, counted foreign."""
         self._link_rounds = False
         """The link reports motor outputs on the whole-microsecond grid."""
+        self._flew_motors = False
+        """The vehicle has flown a motor command of ours (kept across :meth:`forget`: it says
+        what the vehicle does with motor commands, not which ones it flies now)."""
+        self._forgotten: list[list[float]] = []
+        """The motor commands sent before the last :meth:`forget`: one of them, received late,
+        may still be flown for a cycle or two, and is no foreign setpoint."""
         self.reports = 0
         """Echoes judged."""
         self.exact = 0
@@ -324,6 +332,8 @@ class FollowMonitor:
 
     def forget(self) -> None:
         """Something else was sent: earlier setpoints are no longer what the vehicle flies."""
+        if self._motors:
+            self._forgotten = [commands for _stamp_s, commands in self._motors]
         self._attitude.clear()
         self._motors.clear()
         self._proven_stamp_s = -math.inf
@@ -396,6 +406,12 @@ class FollowMonitor:
         repeated = last is not None and last[1] == commands
         repeated = repeated and min(commands) > 0.0 and max(commands) < 1.0
         repeated = repeated and not self._link_rounds  # a rounded hold may repeat
+        repeated = repeated and self._flew_motors
+        if repeated and not self._followed:  # since a forget: not one we sent before it
+            repeated = all(
+                max(abs(a - b) for a, b in zip(before, commands, strict=True)) > lim.motor_command
+                for before in self._forgotten
+            )
         if last is not None:
             p1, p2, p3, p4 = last[1]
             changed = max(abs(p1 - c1), abs(p2 - c2), abs(p3 - c3), abs(p4 - c4))
@@ -410,6 +426,7 @@ class FollowMonitor:
         if exact_s < math.inf:
             self._last_exact_motors_s = t_s
             self._link_rounds = self._link_rounds or (whole_us and within)
+            self._flew_motors = self._flew_motors or not off
         reason = f"motor outputs {best:.2f} (of full scale) from what was sent"
         foreign_before = self.foreign
         verdict = self._judge(
@@ -513,7 +530,7 @@ class FollowMonitor:
             return PASS
         # live: the history must still hold every setpoint sent since the proven one
         live = self._live(t_s, hold_after_s) and oldest_s <= self._proven_stamp_s
-        if not (live or (passed_through and self._followed)):
+        if not (live or passed_through):
             return PASS
         return self._foreign(t_s, reason)
 

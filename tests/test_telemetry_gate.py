@@ -165,6 +165,28 @@ def test_a_foreign_setpoint_passed_through_is_foreign_even_when_the_vehicle_may_
     assert not verdict.ok and "motor outputs 0.20" in verdict.reason
 
 
+def test_a_flood_flown_alone_after_our_own_level_hold_is_passed_through():
+    monitor = FollowMonitor()
+    _proven(monitor, 1.0)
+    monitor.forget()  # the companion held level (stale telemetry), then resumed its commands
+    monitor.sent_motors(OURS, 1.2)
+    # the vehicle flies only the flood: no echo of ours comes back, the flood repeats
+    assert monitor.reported_motors(FOREIGN, 1.204).ok
+    assert monitor.reported_motors(FOREIGN, 1.208).ok
+    verdict = monitor.reported_motors(FOREIGN, 1.212)
+    assert not verdict.ok and "motor outputs 0.20" in verdict.reason
+    # one of our commands from before the forget, flown late over two cycles: ours
+    late = FollowMonitor()
+    _proven(late, 1.0, FOREIGN)
+    late.forget()
+    late.sent_motors(OURS, 1.2)
+    assert all(late.reported_motors(FOREIGN, 1.204 + PERIOD_S * k).ok for k in range(3))
+    # before the vehicle ever flew a command of ours, the same says nothing
+    fresh = FollowMonitor()
+    fresh.sent_motors(OURS, 1.2)
+    assert all(fresh.reported_motors(FOREIGN, 1.204 + PERIOD_S * k).ok for k in range(3))
+
+
 def test_a_level_hold_far_from_our_commands_is_not_foreign():
     monitor = FollowMonitor()
     _proven(monitor, 1.0, [0.65] * 4)  # the companion asks for much more than hover
