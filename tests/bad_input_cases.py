@@ -1,24 +1,39 @@
-"""A table of bad files and arguments for the real console scripts, and how to run one.
+"""A table of bad files and arguments for the real console scripts, and how to run them.
 
 Shared by tests/test_bad_inputs.py (every case must end in one clear error line naming the
 input and a non-zero exit, with no traceback and no hang) and perf/perf_bad_inputs.py
 (which prints the table's totals). ``{tmp}`` in a case's arguments or expected words is the
 directory :func:`make_files` filled.
+
+A case runs either as its own subprocess (:func:`run_case`, the console script exactly as a
+user starts it) or, with others, through the scripts' ``main(argv)`` in one fresh interpreter
+(:func:`run_cases_in_one_process`, this file run as a script): the interpreter's start-up,
+most of a case's second, is paid once.
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib
+import json
 import os
 import re
+import signal
 import subprocess
 import sys
-from dataclasses import dataclass
+import tempfile
+import threading
+import traceback
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from companion.vehicle import default_truth_path
 
 TIMEOUT_S = 60.0
 """A case still running after this long hangs (a rejected input takes about a second)."""
+START_UP_S = 30.0
+"""Ample for an interpreter's start-up and imports on a loaded machine."""
 NOT_A_PORT = "udpin:127.0.0.1:0"
 """A connection that opens but where no vehicle ever answers."""
 
@@ -256,10 +271,22 @@ CASES: tuple[Case, ...] = (
 )
 
 
+def _expanded(case: Case, tmp: Path) -> tuple[list[str], str]:
+    """The case's arguments and the words its error must name, ``{tmp}`` expanded."""
+    args = [a.replace("{tmp}", str(tmp)) for a in case.args]
+    return args, case.names.replace("{tmp}", str(tmp))
+
+
+def _outcome(exit_code: int | None, stderr: str, names: str) -> Outcome:
+    """How a case ended from its exit code (None: hung) and what it wrote on stderr."""
+    lines = [ln for ln in stderr.splitlines() if ln.strip() and "warning:" not in ln]
+    line = lines[-1] if lines else ""
+    return Outcome(exit_code, "Traceback" in stderr, line, exit_code is not None and names in line)
+
+
 def run_case(case: Case, tmp: Path, timeout_s: float = TIMEOUT_S) -> Outcome:
     """Run one case as a subprocess of this interpreter; how it ended."""
-    args = [a.replace("{tmp}", str(tmp)) for a in case.args]
-    names = case.names.replace("{tmp}", str(tmp))
+    args, names = _expanded(case, tmp)
     env = dict(os.environ, MAVLINK20="1")
     try:
         proc = subprocess.run(
@@ -272,7 +299,113 @@ def run_case(case: Case, tmp: Path, timeout_s: float = TIMEOUT_S) -> Outcome:
         )
     except subprocess.TimeoutExpired as exc:
         err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else ""
-        return Outcome(None, "Traceback" in (err or ""), "", False)
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and "warning:" not in ln]
-    line = lines[-1] if lines else ""
-    return Outcome(proc.returncode, "Traceback" in proc.stderr, line, names in line)
+        return _outcome(None, err or "", names)
+    return _outcome(proc.returncode, proc.stderr, names)
+
+
+def run_cases_in_one_process(
+    cases: Sequence[Case], tmp: Path, timeout_s: float = TIMEOUT_S
+) -> list[Outcome]:
+    """Run ``cases`` one after another through the console scripts' ``main(argv)`` in one
+    fresh interpreter; how each ended. A case still running after ``timeout_s`` hangs; so
+    do the cases never reached when the interpreter as a whole outlives two hangs."""
+    table = json.dumps([asdict(c) for c in cases])
+    command = [sys.executable, __file__, str(tmp), str(timeout_s), table]
+    env = dict(os.environ, MAVLINK20="1")
+    try:
+        proc = subprocess.run(
+            command,
+            capture_output=True,
+            text=True,
+            timeout=2 * timeout_s + START_UP_S,
+            env=env,
+            stdin=subprocess.DEVNULL,
+        )
+        stdout = proc.stdout
+    except subprocess.TimeoutExpired as exc:
+        stdout = exc.stdout.decode(errors="replace") if isinstance(exc.stdout, bytes) else ""
+    outcomes = [Outcome(**json.loads(line)) for line in (stdout or "").splitlines()]
+    return outcomes + [Outcome(None, False, "", False)] * (len(cases) - len(outcomes))
+
+
+class _Hung(BaseException):
+    """A case outlived its time (a BaseException: the code under test catches Exception)."""
+
+
+@contextlib.contextmanager
+def _fd_captured(fd: int) -> Iterator[list[str]]:
+    """Everything written to file descriptor ``fd`` (by Python or not) meanwhile, as the one
+    item of the list yielded, once the block ends."""
+    text: list[str] = []
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), fd)
+        try:
+            yield text
+        finally:
+            for stream in (sys.stdout, sys.stderr):
+                stream.flush()
+            os.dup2(saved, fd)
+            os.close(saved)
+            sink.seek(0)
+            text.append(sink.read().decode(errors="replace"))
+
+
+def _exit_code(exc: SystemExit) -> int:
+    """The process's exit code for ``exc`` (a message, as Python does, printed and 1)."""
+    if exc.code is None or isinstance(exc.code, int):
+        return exc.code or 0
+    print(exc.code, file=sys.stderr)
+    return 1
+
+
+def _run_in_this_process(case: Case, tmp: Path, timeout_s: float) -> Outcome:
+    """Run one case through its console script's ``main(argv)`` here, as ``python -m
+    PROGRAM.cli`` would end: its exit code, an uncaught exception's traceback on stderr, a
+    hang when it or a thread it left running outlives ``timeout_s``."""
+    args, names = _expanded(case, tmp)
+    main = importlib.import_module(f"{case.program}.cli").main
+    before = set(threading.enumerate())
+
+    def hung(signum: int, frame: object) -> None:
+        raise _Hung
+
+    exit_code: int | None
+    with _fd_captured(2) as stderr, _fd_captured(1):
+        signal.signal(signal.SIGALRM, hung)
+        signal.setitimer(signal.ITIMER_REAL, timeout_s)
+        try:
+            exit_code = int(main(args) or 0)
+        except SystemExit as exc:
+            exit_code = _exit_code(exc)
+        except _Hung:
+            exit_code = None
+        except Exception:  # the interpreter would print it and exit 1
+            traceback.print_exc()
+            exit_code = 1
+        finally:
+            left_s, _ = signal.setitimer(signal.ITIMER_REAL, 0)
+        # the interpreter waits for the threads the command left running before it exits
+        for thread in set(threading.enumerate()) - before:
+            if not thread.daemon:
+                thread.join(left_s)
+                if thread.is_alive():
+                    exit_code = None
+    return _outcome(exit_code, stderr[0], names)
+
+
+def _main(argv: Sequence[str]) -> int:
+    """``bad_input_cases.py TMP TIMEOUT_S CASES_JSON``: run the cases here, one JSON
+    :class:`Outcome` a line on stdout as each ends."""
+    tmp, timeout_s, table = argv
+    for fields in json.loads(table):
+        case = Case(**{**fields, "args": tuple(fields["args"])})
+        outcome = _run_in_this_process(case, Path(tmp), float(timeout_s))
+        print(json.dumps(asdict(outcome)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main(sys.argv[1:]))
