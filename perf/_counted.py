@@ -38,7 +38,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 os.environ.setdefault("MAVLINK20", "1")
 
 CONTROL_RATE_HZ = 250.0
-CONTROLLER_UPDATES = {"full": 1000, "smoke": 250}
+CONTROLLER_UPDATES = {"full": 1000, "smoke": 50}
 """Adaptive inverse-dynamics updates replayed on recorded states (perf_controller's work)."""
 FLY_DURATION_S = 2.0
 """Each controller's in-process flight (perf_harness's work, `sitl fly`)."""

@@ -13,7 +13,8 @@ of native runs beside them for reference.
     python perf/perf_compare.py [--base 9ac0f02] [--workloads controller,lockstep] [--repeat 5]
 
 ``--smoke`` counts one small workload on this tree against itself (ratio 1.000 expected).
-Callgrind runs Python about 50-100x slower: the full comparison takes a few minutes.
+Callgrind runs Python about 50-100x slower: the full comparison takes a few minutes (the two
+trees are counted at the same time, a callgrind each: a count does not depend on the load).
 ``--keep DIR`` keeps the callgrind profiles (``callgrind_annotate DIR/<tree>/cg.out.N``
 shows where a workload's instructions go).
 """
@@ -30,6 +31,7 @@ import subprocess
 import sys
 import tarfile
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from _counted import WORKLOADS
@@ -161,9 +163,13 @@ def main(argv: list[str] | None = None) -> int:
         try:
             base_tree = ROOT if args.smoke else export_tree(args.base, Path(tmp))
             trees = {"base": base_tree, "this": ROOT}
-            counts = {
-                k: count_instructions(t, workloads, size, profiles / k) for k, t in trees.items()
-            }
+            # one core each: an instruction count does not depend on what else runs
+            with ThreadPoolExecutor(len(trees)) as pool:
+                counted = {
+                    k: pool.submit(count_instructions, t, workloads, size, profiles / k)
+                    for k, t in trees.items()
+                }
+                counts = {k: future.result() for k, future in counted.items()}
             walls = {k: wall_medians(t, workloads, size, args.repeat) for k, t in trees.items()}
         except CompareError as exc:
             print(f"perf_compare: {exc}", file=sys.stderr)

@@ -15,7 +15,8 @@ simulated ATmega2560 (simavr) with the virtual rig's physics. It prints:
 The simulated board runs slower than real time when the machine is busy; the client times
 its windows and ramps by the samples' board timestamps (its default, as ``bench calibrate``
 does), so both flows get the same windows and ramps in board seconds with the same client.
-``--smoke`` runs one motor, four calibration loads and one watchdog trial.
+``--smoke`` runs one motor, four calibration loads and one watchdog trial, the Python rigs'
+flows at the same time as the firmware's.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ import argparse
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +50,8 @@ SERVO_FRAME_S = 0.020
 TIME_SCALE = 10.0
 JUDGED_RANGE_US = (1200.0, 1900.0)
 SMOKE_LOADS_G = (50.0, 150.0, 250.0, 350.0)
+PYTHON_RIGS = {"hands": False, "load changer": True}
+"""The Python rig's flows: the column each fills and whether the rig changes its loads."""
 
 
 def calibrate(
@@ -90,6 +95,20 @@ def calibrate(
     return worst
 
 
+def python_fit(
+    vehicle: Vehicle,
+    seed: int,
+    supports_load: bool,
+    flow: tuple[BoardWindows, int, tuple[int, ...], tuple[float, ...], int],
+    tmp: Path,
+) -> dict[int, float]:
+    """:func:`calibrate`'s errors on a Python rig (``bench emulate``), with its load changer
+    or without (its weights then placed by hands, as the firmware's)."""
+    options = RigOptions(seed=seed, time_scale=TIME_SCALE, supports_load=supports_load)
+    with VirtualRig(vehicle, options) as virtual:
+        return calibrate(virtual, vehicle, *flow, tmp / f"py_{supports_load}.csv")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print the figures with their targets."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -122,17 +141,20 @@ def main(argv: list[str] | None = None) -> int:
         flow = (windows, step_us, motors, loads_g, held_ms)
         # The calibration first, on a rig as fresh as the Python rigs: the watchdog trials
         # run motor 1 for seconds, which would leave its sensors' creep apart from theirs.
-        fw = calibrate(rig, vehicle, *flow, Path(tmp) / "fw.csv")
-        with RawLink(rig.port) as link:
-            latencies = [watchdog_trial(rig, link).latency_s for _ in range(trials)]
-        cycles_per_s = rig.speed_cycles_per_s()
-        real_time = cycles_per_s / rig.board.f_cpu_hz
-        py = {}
-        for hands, supports_load in (("hands", False), ("load changer", True)):
-            options = RigOptions(seed=args.seed, time_scale=TIME_SCALE, supports_load=supports_load)
-            with VirtualRig(vehicle, options) as virtual:
-                csv_path = Path(tmp) / f"py_{supports_load}.csv"
-                py[hands] = calibrate(virtual, vehicle, *flow, csv_path)
+        python_flows = {
+            hands: partial(python_fit, vehicle, args.seed, supports_load, flow, Path(tmp))
+            for hands, supports_load in PYTHON_RIGS.items()
+        }
+        with ThreadPoolExecutor(len(python_flows)) as pool:
+            # in smoke mode the Python rigs' flows run beside the firmware's (their windows
+            # are board seconds, mostly waited out): the smoke takes one flow's time, not three
+            beside = {h: pool.submit(f) for h, f in python_flows.items()} if args.smoke else {}
+            fw = calibrate(rig, vehicle, *flow, Path(tmp) / "fw.csv")
+            with RawLink(rig.port) as link:
+                latencies = [watchdog_trial(rig, link).latency_s for _ in range(trials)]
+            cycles_per_s = rig.speed_cycles_per_s()
+            real_time = cycles_per_s / rig.board.f_cpu_hz
+            py = {h: beside[h].result() if h in beside else f() for h, f in python_flows.items()}
     lo_ms = 1000 * (WATCHDOG_S - SERVO_FRAME_S)
     hi_ms = 1000 * (WATCHDOG_S + SERVO_FRAME_S)
     ms = 1000 * np.array(latencies)
