@@ -6,6 +6,7 @@ import shutil
 import subprocess
 import sys
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,13 @@ SCRIPTS = sorted(
 )
 SLOW_SMOKES = {"perf_compare"}
 """Smoke runs that take more than a few seconds (perf_compare: two runs under callgrind)."""
+LONG_SMOKES = {"perf_compare", "perf_firmware", "perf_third_party"}
+"""The longest smoke runs (about ten seconds each on two quiet cores)."""
+SMOKE_PARALLEL = 2
+"""Smoke runs at a time: one a core of the two CI has."""
+ALONE_SMOKES = {"perf_bench_faults", "perf_bench_fit"}
+"""Smoke runs that hold the virtual rig to wall-clock windows (its samples' timeout, the
+motor's stop within 0.5 s): they run with no other smoke run beside them."""
 MUST_PRINT = {
     "perf_firmware": (
         "1 of 1 trials within 480..520 ms",
@@ -121,17 +129,54 @@ def test_a_figure_is_parsed_from_the_printed_line():
     assert figure(rf"max difference {NUMBER}", "max difference 0.0e+00") == 0.0
 
 
+def _cannot_run(script: Path) -> str | None:
+    """Why ``script`` cannot run here, or None."""
+    if script.stem == "perf_compare" and shutil.which("valgrind") is None:
+        return "perf_compare counts instructions under valgrind, which is not installed"
+    return None
+
+
+def _smoke(script: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(script), "--smoke"], capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.fixture(scope="module")
+def smoke_runs(request):
+    """The smoke runs of the scripts whose smoke test is selected, but ALONE_SMOKES, started
+    together on SMOKE_PARALLEL workers when the first such test asks: what the tests judge
+    of them are counts and simulated or board time, not wall time, so sharing the cores
+    changes no verdict."""
+    selected = [
+        item.callspec.params["script"]
+        for item in request.session.items
+        if item.originalname == "test_benchmark_runs_in_smoke_mode"
+        and _cannot_run(item.callspec.params["script"]) is None
+        and item.callspec.params["script"].stem not in ALONE_SMOKES
+    ]
+    # the longest first, so that the last to start are short ones
+    selected.sort(key=lambda script: script.stem not in LONG_SMOKES)
+    with ThreadPoolExecutor(SMOKE_PARALLEL) as pool:
+        runs = {script: pool.submit(_smoke, script) for script in selected}
+        yield runs
+        for run in runs.values():
+            run.cancel()
+
+
 @pytest.mark.parametrize(
     "script",
     [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_SMOKES else p for p in SCRIPTS],
     ids=lambda p: p.stem,
 )
-def test_benchmark_runs_in_smoke_mode(script):
-    if script.stem == "perf_compare" and shutil.which("valgrind") is None:
-        pytest.skip("perf_compare counts instructions under valgrind, which is not installed")
-    proc = subprocess.run(
-        [sys.executable, str(script), "--smoke"], capture_output=True, text=True, timeout=300
-    )
+def test_benchmark_runs_in_smoke_mode(script, smoke_runs):
+    if _cannot_run(script) is not None:
+        pytest.skip(_cannot_run(script))
+    if script.stem in ALONE_SMOKES:
+        wait(smoke_runs.values())
+        proc = _smoke(script)
+    else:
+        proc = smoke_runs[script].result()
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip(), "a benchmark must print its figures"
     if script.stem == "perf_firmware" and missing_tools() is not None:
