@@ -61,6 +61,8 @@ class Outcome:
     """The last line on stderr that is not a warning."""
     named: bool
     """The error line names the input."""
+    stderr: str = ""
+    stdout: str = ""
 
     @property
     def ok(self) -> bool:
@@ -277,30 +279,41 @@ def _expanded(case: Case, tmp: Path) -> tuple[list[str], str]:
     return args, case.names.replace("{tmp}", str(tmp))
 
 
-def _outcome(exit_code: int | None, stderr: str, names: str) -> Outcome:
-    """How a case ended from its exit code (None: hung) and what it wrote on stderr."""
+def _text(output: str | bytes | None) -> str:
+    """What a timed-out subprocess had written (bytes or text, whatever Python kept)."""
+    return output.decode(errors="replace") if isinstance(output, bytes) else output or ""
+
+
+def _outcome(exit_code: int | None, stderr: str, names: str, stdout: str) -> Outcome:
+    """How a case ended from its exit code (None: hung) and what it wrote."""
     lines = [ln for ln in stderr.splitlines() if ln.strip() and "warning:" not in ln]
     line = lines[-1] if lines else ""
-    return Outcome(exit_code, "Traceback" in stderr, line, exit_code is not None and names in line)
+    named = exit_code is not None and names in line
+    return Outcome(exit_code, "Traceback" in stderr, line, named, stderr, stdout)
+
+
+def _python(args: Sequence[str], timeout_s: float) -> tuple[int | None, str, str]:
+    """Run this interpreter with ``args``, no input: (exit code or None if killed after
+    ``timeout_s``, stdout, stderr)."""
+    try:
+        proc = subprocess.run(
+            [sys.executable, *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            env=dict(os.environ, MAVLINK20="1"),
+            stdin=subprocess.DEVNULL,
+        )
+    except subprocess.TimeoutExpired as exc:
+        return None, _text(exc.stdout), _text(exc.stderr)
+    return proc.returncode, proc.stdout, proc.stderr
 
 
 def run_case(case: Case, tmp: Path, timeout_s: float = TIMEOUT_S) -> Outcome:
     """Run one case as a subprocess of this interpreter; how it ended."""
     args, names = _expanded(case, tmp)
-    env = dict(os.environ, MAVLINK20="1")
-    try:
-        proc = subprocess.run(
-            [sys.executable, "-m", f"{case.program}.cli", *args],
-            capture_output=True,
-            text=True,
-            timeout=timeout_s,
-            env=env,
-            stdin=subprocess.DEVNULL,
-        )
-    except subprocess.TimeoutExpired as exc:
-        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else ""
-        return _outcome(None, err or "", names)
-    return _outcome(proc.returncode, proc.stderr, names)
+    exit_code, stdout, stderr = _python(["-m", f"{case.program}.cli", *args], timeout_s)
+    return _outcome(exit_code, stderr, names, stdout)
 
 
 def run_cases_in_one_process(
@@ -310,22 +323,12 @@ def run_cases_in_one_process(
     fresh interpreter; how each ended. A case still running after ``timeout_s`` hangs; so
     do the cases never reached when the interpreter as a whole outlives two hangs."""
     table = json.dumps([asdict(c) for c in cases])
-    command = [sys.executable, __file__, str(tmp), str(timeout_s), table]
-    env = dict(os.environ, MAVLINK20="1")
-    try:
-        proc = subprocess.run(
-            command,
-            capture_output=True,
-            text=True,
-            timeout=2 * timeout_s + START_UP_S,
-            env=env,
-            stdin=subprocess.DEVNULL,
-        )
-        stdout = proc.stdout
-    except subprocess.TimeoutExpired as exc:
-        stdout = exc.stdout.decode(errors="replace") if isinstance(exc.stdout, bytes) else ""
-    outcomes = [Outcome(**json.loads(line)) for line in (stdout or "").splitlines()]
-    return outcomes + [Outcome(None, False, "", False)] * (len(cases) - len(outcomes))
+    _, stdout, stderr = _python([__file__, str(tmp), str(timeout_s), table],
+                                2 * timeout_s + START_UP_S)  # fmt: skip
+    outcomes = [Outcome(**json.loads(line)) for line in stdout.splitlines()]
+    # the cases never reached carry what the interpreter said as it ended
+    never = Outcome(None, "Traceback" in stderr, "", False, stderr)
+    return outcomes + [never] * (len(cases) - len(outcomes))
 
 
 class _Hung(BaseException):
@@ -373,7 +376,7 @@ def _run_in_this_process(case: Case, tmp: Path, timeout_s: float) -> Outcome:
         raise _Hung
 
     exit_code: int | None
-    with _fd_captured(2) as stderr, _fd_captured(1):
+    with _fd_captured(2) as stderr, _fd_captured(1) as stdout:
         signal.signal(signal.SIGALRM, hung)
         signal.setitimer(signal.ITIMER_REAL, timeout_s)
         try:
@@ -393,7 +396,7 @@ def _run_in_this_process(case: Case, tmp: Path, timeout_s: float) -> Outcome:
                 thread.join(left_s)
                 if thread.is_alive():
                     exit_code = None
-    return _outcome(exit_code, stderr[0], names)
+    return _outcome(exit_code, stderr[0], names, stdout[0])
 
 
 def _main(argv: Sequence[str]) -> int:

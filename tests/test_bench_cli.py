@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from bad_input_cases import Case, run_cases_in_one_process
 from waiting import WAIT_S, wait_for
 
 from bench.client import BenchClient, Limits
@@ -252,32 +253,26 @@ def test_arming_refused_at_the_prompt_spins_nothing(emulator, cal_file, tmp_path
     assert not [e for e in _events(events) if e["kind"] == "arm"]
 
 
-def test_bad_input_is_a_clear_error():
-    proc = subprocess.run(
-        [*BENCH, "fit", "--csv", "/nonexistent/sweep.csv"], capture_output=True, text=True
-    )
-    assert proc.returncode == 1
-    assert "cannot read" in proc.stderr and "Traceback" not in proc.stderr
-    proc = subprocess.run([*BENCH, "wobble"], capture_output=True, text=True)
-    assert proc.returncode == 2 and "unknown command" in proc.stderr
-    proc = subprocess.run([*BENCH, "emulate", "--fault", "fire@1"], capture_output=True, text=True)
-    assert proc.returncode == 2 and "choose from" in proc.stderr
-    proc = subprocess.run(
-        [*BENCH, "emulate", "--firmware", "--lockstep"], capture_output=True, text=True
-    )
-    assert proc.returncode == 2 and "--lockstep: the Python rig's" in proc.stderr
-    for bad, words in (
-        (["--window-clock", "wall"], "invalid choice"),
-        (["--dwell", "-1"], "must be a finite number >= 0"),
-        (["--dwell", "5", "--dwell-pwm", "2100"], "outside the sweep's range"),
+def test_bad_input_is_a_clear_error(tmp_path):
+    calibrate = ("calibrate", "--port", "/nonexistent/tty", "--yes")
+    cases = [  # (arguments, exit codes, words on stderr)
+        (("fit", "--csv", "/nonexistent/sweep.csv"), (1,), "cannot read"),
+        (("wobble",), (2,), "unknown command"),
+        (("emulate", "--fault", "fire@1"), (2,), "choose from"),
+        (("emulate", "--firmware", "--lockstep"), (2,), "--lockstep: the Python rig's"),
+        ((*calibrate, "--window-clock", "wall"), (1, 2), "invalid choice"),
+        ((*calibrate, "--dwell", "-1"), (1, 2), "must be a finite number >= 0"),
+        ((*calibrate, "--dwell", "5", "--dwell-pwm", "2100"), (1, 2), "outside the sweep's range"),
+    ]
+    # all through `bench`'s main(argv) in one fresh interpreter (tests/bad_input_cases.py)
+    table = [Case(" ".join(args), "bench", args, words) for args, _, words in cases]
+    for (args, codes, words), proc in zip(
+        cases, run_cases_in_one_process(table, tmp_path), strict=True
     ):
-        proc = subprocess.run(
-            [*BENCH, "calibrate", "--port", "/nonexistent/tty", "--yes", *bad],
-            capture_output=True,
-            text=True,
-        )
-        assert proc.returncode in (1, 2) and words in proc.stderr, proc.stderr
-        assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) <= 3
+        assert proc.exit_code in codes and words in proc.stderr, (args, proc.stderr)
+        assert "Traceback" not in proc.stderr
+        if args[0] == "calibrate":
+            assert len(proc.stderr.strip().splitlines()) <= 3, proc.stderr
 
 
 @pytest.mark.slow

@@ -12,6 +12,7 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from bad_input_cases import Case, run_cases_in_one_process
 from pymavlink import mavutil
 
 from companion.signing import LinkSigning, write_key
@@ -95,14 +96,10 @@ def test_serve_refuses_bad_options_with_a_clear_message(tmp_path):
         (["--truth", "/nonexistent/vehicle.toml"], "cannot read"),
         (["--speed", "0"], "--speed: must be"),
     ]
-    for args, message in cases:
-        proc = subprocess.run(
-            [sys.executable, "-m", "sitl.cli", "serve", *args],
-            capture_output=True,
-            text=True,
-            timeout=30,
-        )
-        assert proc.returncode == 2, (args, proc.stderr)
+    # all through `sitl`'s main(argv) in one fresh interpreter (tests/bad_input_cases.py)
+    table = [Case(" ".join(args), "sitl", ("serve", *args), message) for args, message in cases]
+    for (args, message), proc in zip(cases, run_cases_in_one_process(table, tmp_path), strict=True):
+        assert proc.exit_code == 2, (args, proc.stderr)
         assert message in proc.stderr, (args, proc.stderr)
         assert proc.stdout == ""
         # one error line (after argparse's usage line for its own checks), never a traceback
