@@ -292,7 +292,9 @@ def _outcome(exit_code: int | None, stderr: str, names: str, stdout: str) -> Out
     return Outcome(exit_code, "Traceback" in stderr, line, named, stderr, stdout)
 
 
-def _python(args: Sequence[str], timeout_s: float) -> tuple[int | None, str, str]:
+def _python(
+    args: Sequence[str], timeout_s: float, cwd: Path | None = None
+) -> tuple[int | None, str, str]:
     """Run this interpreter with ``args``, no input: (exit code or None if killed after
     ``timeout_s``, stdout, stderr)."""
     try:
@@ -303,6 +305,7 @@ def _python(args: Sequence[str], timeout_s: float) -> tuple[int | None, str, str
             timeout=timeout_s,
             env=dict(os.environ, MAVLINK20="1"),
             stdin=subprocess.DEVNULL,
+            cwd=cwd,
         )
     except subprocess.TimeoutExpired as exc:
         return None, _text(exc.stdout), _text(exc.stderr)
@@ -320,11 +323,12 @@ def run_cases_in_one_process(
     cases: Sequence[Case], tmp: Path, timeout_s: float = TIMEOUT_S
 ) -> list[Outcome]:
     """Run ``cases`` one after another through the console scripts' ``main(argv)`` in one
-    fresh interpreter; how each ended. A case still running after ``timeout_s`` hangs; so
-    do the cases never reached when the interpreter as a whole outlives two hangs."""
+    fresh interpreter working in ``tmp``; how each ended. A case still running after
+    ``timeout_s`` hangs; so do the cases never reached when the interpreter as a whole
+    outlives two hangs."""
     table = json.dumps([asdict(c) for c in cases])
     _, stdout, stderr = _python([__file__, str(tmp), str(timeout_s), table],
-                                2 * timeout_s + START_UP_S)  # fmt: skip
+                                2 * timeout_s + START_UP_S, cwd=tmp)  # fmt: skip
     outcomes = [Outcome(**json.loads(line)) for line in stdout.splitlines()]
     # the cases never reached carry what the interpreter said as it ended
     never = Outcome(None, "Traceback" in stderr, "", False, stderr)

@@ -1,5 +1,6 @@
-"""A user's mistakes with addresses, ports, paths and flags, across the three CLIs, run as real
-subprocesses: each ends in a non-zero exit and a message naming the input, never a traceback.
+"""A user's mistakes with addresses, ports, paths and flags, across the three CLIs: each ends
+in a non-zero exit and a message naming the input, never a traceback. The table runs through
+the scripts' main(argv) in one fresh interpreter; the other tests run the real scripts.
 
 (Bad values and bad vehicle-file contents are tests/test_bad_inputs.py's table.)
 """
@@ -13,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from bad_input_cases import Case, Outcome, run_cases_in_one_process
 
 ENV = {**os.environ, "MAVLINK20": "1"}
 MISSING = "/nonexistent-asymquad/none"
@@ -134,20 +136,30 @@ def test_the_table_has_at_least_thirty_bad_inputs():
     assert len(set(_case_ids())) == len(_case_ids())
 
 
-@pytest.mark.parametrize("case_id", _case_ids())
-def test_bad_input_is_one_line_and_a_nonzero_exit(case_id, tmp_path):
+@pytest.fixture(scope="module")
+def outcomes(tmp_path_factory) -> dict[str, tuple[str, Outcome]]:
+    """Each case's id: (the text its message must contain, how it ended), the whole table
+    run through the scripts' main(argv) in one fresh interpreter (tests/bad_input_cases.py)
+    working in the cases' directory, while a port is held busy."""
+    tmp = tmp_path_factory.mktemp("cli_errors")
     sock, busy_port = _bound_udp_port()
     try:
-        cases = {c[0]: c for c in _cases(tmp_path, busy_port)}
-        _, argv, named = cases[case_id]
-        proc = _run(argv, tmp_path)
+        cases = _cases(tmp, busy_port)
+        table = [Case(case_id, prog, tuple(rest), named) for case_id, (prog, *rest), named in cases]
+        ended = run_cases_in_one_process(table, tmp, TIMEOUT_S)
     finally:
         sock.close()
+    return {case_id: (named, o) for (case_id, _, named), o in zip(cases, ended, strict=True)}
+
+
+@pytest.mark.parametrize("case_id", _case_ids())
+def test_bad_input_is_one_line_and_a_nonzero_exit(case_id, outcomes):
+    named, proc = outcomes[case_id]
     assert "Traceback" not in proc.stderr, proc.stderr
-    assert proc.returncode != 0, (proc.stdout, proc.stderr)
+    assert proc.exit_code not in (None, 0), (proc.stdout, proc.stderr)
     message = [line for line in proc.stderr.splitlines() if "error" in line or named in line]
     assert any(named in line for line in message), proc.stderr
-    assert proc.stdout.strip() == "" or proc.returncode == 2, proc.stdout
+    assert proc.stdout.strip() == "" or proc.exit_code == 2, proc.stdout
 
 
 def test_sweep_on_a_bad_vehicle_leaves_no_empty_results_file(tmp_path):
