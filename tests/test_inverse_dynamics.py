@@ -15,7 +15,12 @@ from companion.vehicle import default_nominal_path, load_vehicle
 NOMINAL = load_vehicle(default_nominal_path())
 
 
-def _own_model_flight(vehicle, traj, duration_s, dt_s=1e-3, offset_m=(0.0, 0.0, 0.0)):
+OWN_MODEL_STEP_S = 4e-3
+"""RK4's step on the own-model flights: its integration error over 4 s of the eight is
+5e-10 m (1e-3 s: 2e-12 m), far below what the tests judge."""
+
+
+def _own_model_flight(vehicle, traj, duration_s, dt_s=OWN_MODEL_STEP_S, offset_m=(0.0, 0.0, 0.0)):
     """Integrate eq (1) (RK4) with the controller evaluated at every stage."""
     ctrl = InverseDynamicsController(vehicle)
     g = vehicle.gravity_m_s2
@@ -66,7 +71,7 @@ def test_inverse_dynamics_rejects_an_initial_offset_on_its_own_model():
     )
 
     traj = FigureEight(size_m=2.0, period_s=6.0)
-    err = _own_model_flight(vehicle, traj, 4.0, dt_s=2e-3, offset_m=(0.3, -0.2, 0.1))
+    err = _own_model_flight(vehicle, traj, 4.0, offset_m=(0.3, -0.2, 0.1))
     assert err[0] > 0.3 and err[-1] < 0.01
 
 
