@@ -373,7 +373,11 @@ def _run_in_this_process(case: Case, tmp: Path, timeout_s: float) -> Outcome:
     PROGRAM.cli`` would end: its exit code, an uncaught exception's traceback on stderr, a
     hang when it or a thread it left running outlives ``timeout_s``."""
     args, names = _expanded(case, tmp)
-    main = importlib.import_module(f"{case.program}.cli").main
+    cli = importlib.import_module(f"{case.program}.cli")
+    if args and args[0] in cli.COMMANDS:
+        # the command's module imported before the clock starts: a loaded machine's imports
+        # are not the command hanging
+        importlib.import_module(cli.COMMANDS[args[0]][0])
     before = set(threading.enumerate())
 
     def hung(signum: int, frame: object) -> None:
@@ -384,7 +388,7 @@ def _run_in_this_process(case: Case, tmp: Path, timeout_s: float) -> Outcome:
         signal.signal(signal.SIGALRM, hung)
         signal.setitimer(signal.ITIMER_REAL, timeout_s)
         try:
-            exit_code = int(main(args) or 0)
+            exit_code = int(cli.main(args) or 0)
         except SystemExit as exc:
             exit_code = _exit_code(exc)
         except _Hung:

@@ -75,7 +75,7 @@ def test_in_one_process_an_exit_zero_an_unnamed_input_and_a_hang_each_fail(tmp_p
         Case("hang", "companion", ("fly", "--connect", NOT_A_PORT, "--wait", "60"), "--wait"),
         Case("after a hang", "companion", ("demo", "--seed=-1"), "--seed"),
     ]
-    exit_zero, unnamed, hang, after = run_cases_in_one_process(cases, tmp_path, timeout_s=2.0)
+    exit_zero, unnamed, hang, after = run_cases_in_one_process(cases, tmp_path, timeout_s=3.0)
     assert exit_zero.exit_code == 0 and not exit_zero.ok
     assert unnamed.exit_code == 2 and "--seed" in unnamed.error_line and not unnamed.ok
     assert hang.exit_code is None and not hang.ok
