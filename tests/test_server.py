@@ -9,6 +9,7 @@ import io
 import itertools
 import math
 import os
+import select
 import socket
 import threading
 import time
@@ -355,6 +356,60 @@ def test_lockstep_runs_are_deterministic_for_a_seed(client_factory):
     other = _scripted_lockstep_flight(6, client_factory)
     assert first == second
     assert first != other
+
+
+@pytest.mark.parametrize("path", ["attitude", "motors"])
+def test_a_lockstep_setpoint_sent_again_with_its_stamp_is_answered_without_a_step(
+    client_factory, path
+):
+    def send(stamp_ms: int) -> None:
+        if path == "attitude":
+            c.mav.set_attitude_target_send(stamp_ms, 1, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0)
+        else:  # HIL_ACTUATOR_CONTROLS is stamped in microseconds
+            c.mav.hil_actuator_controls_send(stamp_ms * 1000, [0.0] * 16, 0, 1)
+
+    with serving(lockstep=True) as (server, port):
+        c = client_factory(port)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE, 250.0)
+        c.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250.0)
+        stamp = c.step(lambda: send(0)).time_boot_ms  # no time (0): a step
+        answer = c.step(lambda: send(stamp))  # the answer to that telemetry: a step
+        assert answer.time_boot_ms == stamp + CONTROL_PERIOD_MS
+        send(stamp)  # the same again (its answer was late): that answer again, no step
+        again = c.wait("LOCAL_POSITION_NED", 2.0)
+        assert again.to_dict() == answer.to_dict()
+        assert server.stats.lockstep_retransmissions == 1
+        step = c.step(lambda: send(answer.time_boot_ms))
+        assert step.time_boot_ms == answer.time_boot_ms + CONTROL_PERIOD_MS
+        # a client that stamps nothing is stepped on every setpoint
+        for _ in range(2):
+            t_ms = c.last_ms
+            assert c.step(lambda: send(0)).time_boot_ms == t_ms + CONTROL_PERIOD_MS
+        assert server.stats.lockstep_steps == 5
+
+
+def test_a_lockstep_client_sending_a_setpoint_again_is_alive_one_gone_quiet_is_not(
+    client_factory,
+):
+    # armed: silence beyond the lock-step timeout free-runs the clock (the failsafe must play
+    # out for a client that died); a slow client resending its setpoint never triggers it
+    with serving(lockstep=True, lockstep_timeout_s=0.3) as (server, port):
+        c = client_factory(port)
+        _arm_offboard(c, lambda: c.attitude_setpoint(0.0))
+        answer = c.step(lambda: c.mav.set_attitude_target_send(
+            c.last_ms, 1, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0.0))  # fmt: skip
+        end = time.monotonic() + 3 * server.config.lockstep_timeout_s
+        while time.monotonic() < end:
+            c.mav.set_attitude_target_send(
+                answer.time_boot_ms - CONTROL_PERIOD_MS, 1, 1, RATES_IGNORED, LEVEL_NED,
+                0, 0, 0, 0.0,
+            )  # fmt: skip
+            again = c.wait("LOCAL_POSITION_NED", 2.0)
+            assert again.time_boot_ms == answer.time_boot_ms
+        assert server.stats.free_run_episodes == 0
+        assert server.stats.lockstep_retransmissions > 1
+        later = c.wait("LOCAL_POSITION_NED", 5.0, lambda m: m.time_boot_ms > answer.time_boot_ms)
+        assert later is not None and server.stats.free_run_episodes == 1
 
 
 def test_parameters_listed_and_set(client_factory):
@@ -849,3 +904,74 @@ def test_signed_link_accepts_the_key_holder_and_rejects_everything_else(client_f
         assert counts.unsigned >= 2 and counts.bad_signature >= 2 and counts.replay == 1
         assert counts.accepted >= 4
         assert server.stats.as_dict()["signing"]["replay"] == 1
+
+
+# ----- real time: datagrams taken in arrival order, before the cycles they arrived before ----
+
+
+@contextmanager
+def stalled(extra_endpoint: str = "udpin:127.0.0.1:0") -> Iterator[MavlinkServer]:
+    """A real-time server whose loop does not run (as if stalled): the test drives
+    :meth:`MavlinkServer.serve_due` itself."""
+    config = ServerConfig(
+        endpoints=(parse_endpoint("udpin:127.0.0.1:0"), parse_endpoint(extra_endpoint))
+    )
+    server = MavlinkServer(Simulation(VEHICLE, seed=0, start_airborne=True), config, io.StringIO())
+    server.open()
+    try:
+        yield server
+    finally:
+        server.close()
+
+
+def _readable(sock: socket.socket) -> float:
+    """Wait until ``sock`` has a datagram; the monotonic time then."""
+    ready, _, _ = select.select([sock], [], [], 5.0)
+    assert ready, "the datagram never arrived"
+    return time.monotonic()
+
+
+def _clients(server: MavlinkServer, client_factory) -> tuple[Client, Client]:
+    """The owner on the first endpoint, an attacker on the second; their heartbeats taken."""
+    owner = client_factory(server.endpoints[0].local_address[1])
+    attacker = client_factory(server.endpoints[1].local_address[1], sysid=ATTACKER_SYSID)
+    for ep in server.endpoints:
+        _readable(ep.sock)
+    server.clock.start(time.monotonic(), server.sim.tick)
+    server.serve_due(time.monotonic())
+    return owner, attacker
+
+
+def test_datagrams_waiting_at_two_endpoints_are_taken_in_arrival_order(client_factory):
+    with stalled() as server:
+        owner, attacker = _clients(server, client_factory)
+        attacker.motor_setpoint([0.3] * 4)  # to the second endpoint, first
+        _readable(server.endpoints[1].sock)
+        owner.motor_setpoint([0.4] * 4)  # to the first endpoint, after it
+        _readable(server.endpoints[0].sock)
+        tick = server.sim.tick
+        server.clock.start(time.monotonic(), tick)  # both arrived before this period's cycle
+        wait_for(lambda: time.monotonic() > server.clock.next_deadline)
+        server.serve_due(time.monotonic())
+        # the cycle flew the newest to arrive, the owner's, not the last endpoint read
+        assert server.stats.first_flown_s.keys() == {255}
+
+
+def test_a_late_wake_up_flies_what_arrived_before_each_cycle_it_runs(client_factory):
+    with stalled() as server:
+        owner, attacker = _clients(server, client_factory)
+        period_s = server.clock.period_s
+        attacker.motor_setpoint([0.3] * 4)
+        seen = _readable(server.endpoints[1].sock)
+        wait_for(lambda: time.monotonic() > seen + 2.5 * period_s)
+        owner.motor_setpoint([0.4] * 4)  # two and a half periods later
+        _readable(server.endpoints[0].sock)
+        tick = server.sim.tick
+        server.clock.start(seen, tick)  # the loop slept through the cycles since `seen`
+        server.serve_due(time.monotonic())
+        flown = server.stats.first_flown_s
+        every = server.sim.fc_every
+        first_s = -(-tick // every) * every / server.sim.physics_rate_hz
+        # the attacker's flew from the first cycle, the owner's from a cycle after it came
+        assert flown[ATTACKER_SYSID] == first_s
+        assert flown[255] >= first_s + every / server.sim.physics_rate_hz

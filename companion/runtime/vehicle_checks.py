@@ -55,11 +55,13 @@ class VehicleChecks:
         airborne: bool,
         profile: AutopilotProfile,
         touched_down: bool,
+        judge: bool = True,
     ) -> Step:
         """At ``now_s`` (the wall clock), in ``phase``: the link to ``vehicle`` lost, else
-        telemetry stale since ``last_state_wall_s``, else what the vehicle's reports since the
-        last call say (``touched_down``: the landing has seen the vehicle on the ground).
-        Nothing before the vehicle is heard (``vehicle`` None)."""
+        telemetry stale since ``last_state_wall_s``, else (when ``judge``; a lock-step flight
+        judges them with the state of their step) what the vehicle's reports since the last
+        call say (``touched_down``: the landing has seen the vehicle on the ground). Nothing
+        before the vehicle is heard (``vehicle`` None)."""
         if vehicle is None:
             return None
         config = self.config
@@ -69,5 +71,7 @@ class VehicleChecks:
         if step is not None:
             # Either ends the flight; the vehicle's reports no longer matter.
             return step
+        if not judge:
+            return None
         judgement = self.obedience.judge(vehicle, profile, phase, airborne, touched_down)
         return None if judgement is None else judged(judgement, profile)

@@ -31,6 +31,7 @@ from companion.signing import LinkSigning
 from sitl import fc as fcm
 from sitl.errors import ServerError
 from sitl.fc import Reply, Result, Severity
+from sitl.server import arrivals
 from sitl.server.clock import RealtimeClock
 from sitl.server.config import ServerConfig, ServerStats
 from sitl.server.endpoint import COMPONENT_ID, SYSTEM_ID, Address, Endpoint
@@ -40,6 +41,7 @@ from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry, statustext_chunks
 from sitl.simulation import Simulation
 
 HEARTBEAT_WALL_PERIOD_S = 1.0
+US_PER_MS = 1000.0
 SELECT_MAX_S = 0.2
 MAX_DATAGRAM = 65535
 FORWARDED_IDS = frozenset(
@@ -65,6 +67,8 @@ _CONTROLLING = frozenset(
 )
 """Frames that control the vehicle: the first accepted from each system is stamped."""
 _SETPOINT_LAYOUTS = {m.id: m for m in (wire.HIL_ACTUATOR_CONTROLS, wire.SET_ATTITUDE_TARGET)}
+Arrival = tuple[float, int, Endpoint, bytes, Address]
+"""A datagram waiting: arrival time (monotonic s), order of reading, endpoint, bytes, sender."""
 
 
 class MavlinkServer:
@@ -95,6 +99,8 @@ class MavlinkServer:
         )
         self._free_running = False
         self._last_setpoint_wall = time.monotonic()
+        self._last_step: tuple[int, int] | None = None
+        """(system id, stamp in ms) of the setpoint that made the last lock-step step."""
         self._setpoint_source: int | None = None
         """System id of the newest setpoint taken (stats.first_flown_s)."""
         self._unflown_source: int | None = None
@@ -132,6 +138,8 @@ class MavlinkServer:
                     ep.parser, link_id=link_id, unix_time_s=now, sign_outgoing=False
                 )
                 ep.fast_pack = False
+        for ep in self.endpoints:
+            arrivals.enable(ep.sock)
         if not self._trusted:
             self.reporter.log(
                 "trust",
@@ -180,18 +188,22 @@ class MavlinkServer:
             by_fd[ep.sock.fileno()] = ep
         for fd in by_fd:
             poller.register(fd, select.POLLIN)
+        # real time: every endpoint is read at the top of the loop, in arrival order
+        in_arrival_order = not self.config.lockstep
         while not self._stop and not self.finished:
             now = time.monotonic()
             if self._realtime_active(now):
-                due = self.clock.ticks_due(now, self.sim.tick)
-                if due:
-                    self._catch_up(due)
+                if in_arrival_order:
+                    self.serve_due(now)
+                else:
+                    self._catch_up(self.clock.ticks_due(now, self.sim.tick), [])
                 timeout = self.clock.next_deadline - time.monotonic()
             else:
                 timeout = SELECT_MAX_S
                 if self.sim.fc.armed:
                     timeout = self._last_setpoint_wall + self.config.lockstep_timeout_s - now
-            self._wall_heartbeats(now)
+            if not self._stepped_recently(now):
+                self._wall_heartbeats(now)
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
             try:
                 events = poller.poll(timeout * 1000.0)
@@ -201,7 +213,7 @@ class MavlinkServer:
                 ep = by_fd[fd]
                 if ep is None:
                     self._drain_wake()
-                else:
+                elif not in_arrival_order:
                     self._receive(ep)
         return 0
 
@@ -235,6 +247,20 @@ class MavlinkServer:
             return True
         return False
 
+    def _stepped_recently(self, now: float) -> bool:
+        """Lock-step: a client steps the clock (a setpoint within the last wall-heartbeat
+        period).
+
+        Its heartbeats are then the simulated clock's stream; one sent on the wall clock
+        would reach the client at a point of its stream that depends on the machine's load.
+        Once it stops stepping (after its flight, still waiting for the heartbeat that says
+        disarmed), the wall's heartbeats resume within a period."""
+        return (
+            self.config.lockstep
+            and self.stats.lockstep_steps > 0
+            and now - self._last_setpoint_wall <= HEARTBEAT_WALL_PERIOD_S
+        )
+
     def _advance(self, ticks: int) -> None:
         if self._duration_ticks is not None:
             ticks = min(ticks, self._duration_ticks - self.sim.tick)
@@ -255,22 +281,61 @@ class MavlinkServer:
             assert source is not None
             self.stats.first_flown_s.setdefault(source, cycle / sim.physics_rate_hz)
 
-    def _catch_up(self, ticks: int) -> None:
+    def serve_due(self, now: float) -> None:
+        """Real time: take every datagram waiting at any endpoint, in arrival order, and run
+        the physics due by the wall time ``now`` (see :meth:`_catch_up`)."""
+        self._catch_up(self.clock.ticks_due(now, self.sim.tick), self._arrivals())
+
+    def _catch_up(self, ticks: int, waiting: list[Arrival]) -> None:
         """:meth:`_advance` for the real-time clock, in steps that end where telemetry falls
         due: after a late wake-up the messages still carry the simulator time they were due
-        at, not the catch-up's end."""
+        at, not the catch-up's end. The ``waiting`` datagrams (arrival order) are taken as
+        the clock reaches them: each before the first controller cycle that ran no earlier
+        than its arrival (on time, a cycle runs at the end of its period, once the wall clock
+        reached the next), so a late wake-up flies what arrived before each cycle it runs."""
         sim = self.sim
         us_per_tick = 1e6 / sim.physics_rate_hz
         end = sim.tick + ticks
-        while sim.tick < end and not self.finished:
+        every = sim.fc_every
+        taken = 0
+        while taken < len(waiting) or (sim.tick < end and not self.finished):
+            if taken < len(waiting):
+                # the cycle that runs at the end of the period the datagram arrived in
+                cycle = self.clock.tick_at(waiting[taken][0]) // every * every
+                if cycle <= sim.tick or sim.tick >= end or self.finished:
+                    self._take(waiting[taken])
+                    taken += 1
+                    continue
+            else:
+                cycle = end
             next_due_us = min(
                 (ep.next_any_due_us for ep in self.endpoints if ep.remotes),
                 default=1 << 62,
             )
             to_due = math.ceil((next_due_us - sim.t_us) / us_per_tick - 1e-9)
-            self._advance(max(1, min(end - sim.tick, to_due)))
+            self._advance(max(1, min(end - sim.tick, to_due, cycle - sim.tick)))
 
     # ------------------------------------------------------------ receiving
+
+    def _arrivals(self) -> list[Arrival]:
+        """Every datagram waiting at any endpoint, with its arrival time, oldest first."""
+        waiting: list[Arrival] = []
+        for ep in self.endpoints:
+            while True:
+                try:
+                    data, addr, arrived = arrivals.receive(ep.sock, MAX_DATAGRAM)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError as exc:
+                    self.reporter.log("recv", f"{ep.describe()}: receive error: {exc}")
+                    break
+                waiting.append((arrived, len(waiting), ep, data, addr[:2]))
+        waiting.sort()
+        return waiting
+
+    def _take(self, arrival: Arrival) -> None:
+        self.stats.datagrams += 1
+        self._handle_datagram(arrival[2], arrival[3], arrival[4])
 
     def _receive(self, ep: Endpoint) -> None:
         while True:
@@ -420,6 +485,8 @@ class MavlinkServer:
             self.stats.messages += 1
             if not self._accept_source(ep, addr, src_system, "HIL_ACTUATOR_CONTROLS"):
                 return True
+            if self._retransmitted(ep, addr, src_system, round(f[0] / US_PER_MS)):
+                return True
             armed_flag = bool(f[18] & _SAFETY_ARMED)
             reply = self.sim.fc.actuator_setpoint(self.sim.t_s, f[2:18], armed_flag)
         else:
@@ -429,11 +496,35 @@ class MavlinkServer:
             self.stats.messages += 1
             if not self._accept_source(ep, addr, src_system, "SET_ATTITUDE_TARGET"):
                 return True
+            if self._retransmitted(ep, addr, src_system, f[0]):
+                return True
             reply = self.sim.fc.attitude_setpoint(self.sim.t_s, f[1:5], f[5:8], f[8], f[11])
         self._setpoint_done(reply)
         return True
 
     # ------------------------------------------------------------ setpoints
+
+    def _retransmitted(self, ep: Endpoint, addr: Address, src_system: int, stamp_ms: int) -> bool:
+        """Lock-step: True for a setpoint sent again, answered with the last step's telemetry.
+
+        A client that stamps each setpoint with the time of the telemetry it answers (as
+        ``companion fly`` does) resends it when that telemetry is late. The same nonzero
+        stamp from the system that made the last step is that setpoint again: it neither
+        advances the clock a second time nor replaces what the step flew, and the step's
+        telemetry is sent again (in case that was lost). So a slow client and a lost datagram
+        cost wall time only, never a step. A client that stamps 0 (no time) is stepped on
+        every setpoint, as before."""
+        if not self.config.lockstep or self._free_running or stamp_ms == 0:
+            return False
+        step = (src_system, stamp_ms)
+        if step != self._last_step:
+            self._last_step = step
+            return False
+        self.stats.lockstep_retransmissions += 1
+        self._last_setpoint_wall = time.monotonic()
+        for datagram in ep.last_batch:
+            ep.send_to(datagram, addr)
+        return True
 
     def _setpoint_done(self, reply: Reply) -> None:
         self.stats.setpoints += 1
@@ -456,12 +547,16 @@ class MavlinkServer:
             self._flush_events()
 
     def _on_actuator_controls(self, ep: Endpoint, msg: Any, addr: Address) -> None:
+        if self._retransmitted(ep, addr, msg.get_srcSystem(), round(msg.time_usec / US_PER_MS)):
+            return
         armed_flag = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         reply = self.sim.fc.actuator_setpoint(self.sim.t_s, msg.controls, armed_flag)
         self._setpoint_done(reply)
 
     def _on_set_attitude_target(self, ep: Endpoint, msg: Any, addr: Address) -> None:
         if not self.requests.addressed_to_us(msg):
+            return
+        if self._retransmitted(ep, addr, msg.get_srcSystem(), msg.time_boot_ms):
             return
         reply = self.sim.fc.attitude_setpoint(
             self.sim.t_s,
