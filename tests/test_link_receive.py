@@ -312,3 +312,53 @@ def test_the_attitude_target_echo_is_read_on_the_fast_path_as_pymavlink_reads_it
     assert t_s == 1.234 and echo_thrust == pytest.approx(0.55, rel=1e-6)
     np.testing.assert_allclose(echo_q, q, rtol=1e-6)
     link.close()
+
+
+def _esc_status_frame(mav, time_usec):
+    encoder = wire.FrameEncoder(wire.ESC_STATUS, mav.srcSystem, mav.srcComponent)
+    payload = pack_esc_status(0, time_usec, [6000, 6100, 6200, 6300], [12.0] * 4, [1.0] * 4)
+    return encoder.frame_payload(mav.seq, payload)
+
+
+def test_an_esc_status_among_the_telemetry_of_one_datagram_is_received_not_bad(peer):
+    link = connected(peer)
+    received = link.stats.received
+    mav = peer.mav
+    peer.write(
+        mav.attitude_encode(3000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(mav)
+        + _esc_status_frame(mav, 3_000_000)
+        + mav.local_position_ned_encode(3000, 1.0, 2.0, -3.0, 0.0, 0.0, 0.0).pack(mav)
+    )
+    reports, states = [], []
+    for _ in range(40):
+        link.pump(0.05)
+        reports += link.take_motor_reports()
+        states += link.take_states()
+        if states:
+            break
+    assert [(r.message, r.t_s, r.values) for r in reports] == [
+        ("ESC_STATUS", 3.0, (6000.0, 6100.0, 6200.0, 6300.0))
+    ]
+    assert [s.t_s for s in states] == [3.0]
+    assert link.stats.bad_packets == 0
+    assert link.stats.received == received + 3
+    link.close()
+
+
+def test_a_corrupted_esc_status_is_bad_once_and_the_frame_after_it_still_decodes(peer):
+    link = connected(peer)
+    mav = peer.mav
+    frame = bytearray(_esc_status_frame(mav, 4_000_000))
+    frame[12] ^= 0x01  # one bit of the payload: the checksum no longer holds
+    peer.write(bytes(frame) + mav.attitude_encode(4000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav))
+    peer.mav.local_position_ned_send(4000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    states = []
+    for _ in range(40):
+        link.pump(0.05)
+        states += link.take_states()
+        if states:
+            break
+    assert [s.t_s for s in states] == [4.0]
+    assert link.take_motor_reports() == []
+    assert link.stats.bad_packets >= 1
+    link.close()

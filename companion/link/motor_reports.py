@@ -32,17 +32,56 @@ _ESC_STATUS_UNKNOWN = f"UNKNOWN_{ESC_STATUS_ID}"
 _ESC_STATUS_LAYOUTS = {wire.ESC_STATUS.id: wire.ESC_STATUS}
 
 
-def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
-    """(source system, report) of a raw unsigned MAVLink 2 ESC_STATUS frame with ESCs 1-4;
-    None for anything else or a bad checksum (decoded by :func:`companion.wire.decode_frame`)."""
+@dataclass(frozen=True)
+class EscStatusMessage:
+    """An ESC_STATUS decoded from its raw frame (the installed dialect lacks it), read the way
+    pymavlink messages are: its sender, ``index`` of the first ESC, ``time_usec`` on the
+    vehicle's clock and the four ESCs' ``rpm``."""
+
+    src_system: int
+    src_component: int
+    index: int
+    time_usec: int
+    rpm: tuple[int, int, int, int]
+
+    def get_type(self) -> str:
+        """The message type name, as pymavlink messages say it."""
+        return "ESC_STATUS"
+
+    def get_srcSystem(self) -> int:  # pymavlink's spelling
+        """The sender's system id."""
+        return self.src_system
+
+    def get_srcComponent(self) -> int:  # pymavlink's spelling
+        """The sender's component id."""
+        return self.src_component
+
+
+def esc_status_message(frame: bytes | bytearray) -> EscStatusMessage | None:
+    """The ESC_STATUS of a raw unsigned MAVLink 2 frame (exactly one frame); None for
+    anything else or a bad checksum (decoded by :func:`companion.wire.decode_frame`)."""
     decoded = wire.decode_frame(frame, _ESC_STATUS_LAYOUTS)
     if decoded is None:
         return None
-    _, system, _, fields = decoded
+    _, system, component, fields = decoded
     # wire order: time_usec, rpm x4, voltage x4, current x4, index
-    index, t_us, rpm = fields[13], fields[0], fields[1:5]
-    report = motor_report("ESC_STATUS", "rpm", t_us, rpm) if index == 0 else None
-    return None if report is None else (system, report)
+    return EscStatusMessage(system, component, fields[13], fields[0], fields[1:5])
+
+
+def esc_status_report(fields: Sequence[Any]) -> MotorReport | None:
+    """The report of an ESC_STATUS in its wire-order fields (time_usec, rpm[4], voltage[4],
+    current[4], index); None for another batch of ESCs than 1-4 or no time."""
+    if fields[13] != 0:
+        return None
+    return motor_report("ESC_STATUS", "rpm", fields[0], fields[1:5])
+
+
+def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
+    """(source system, report) of a raw unsigned MAVLink 2 ESC_STATUS frame with ESCs 1-4;
+    None for anything else or a bad checksum."""
+    msg = esc_status_message(frame)
+    report = None if msg is None else motor_report_from_message(msg, msg.get_type())
+    return None if report is None else (msg.src_system, report)
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ from companion.link.motor_reports import (
     MOTOR_REPORT_TYPES,
     MotorReport,
     actuator_output_report,
-    esc_status_from_frame,
+    esc_status_message,
+    esc_status_report,
     motor_report_from_message,
 )
 from companion.link.requests import Requests
@@ -40,6 +41,7 @@ from companion.link.telemetry import MS_PER_S, TelemetryAssembler
 from companion.link.vehicle_info import VehicleInfo, is_vehicle_heartbeat
 from companion.state import VehicleState
 from companion.wire import (
+    ESC_STATUS,
     INCOMPAT_SIGNED,
     MAGIC_V1,
     MAGIC_V2,
@@ -78,6 +80,19 @@ _PARSE_ERRORS = (
     AttributeError,
 )
 """What pymavlink raises on garbage; caught so bad input never stops the companion."""
+
+
+def _known(msg: Any) -> Any | None:
+    """A message pymavlink decoded, as the receiver handles it; None for one it does not:
+    garbage or an unknown message. ESC_STATUS, which the dialect lacks and pymavlink hence
+    passes on unchecked as an unknown message, comes back decoded (checksum checked) as an
+    :class:`~companion.link.motor_reports.EscStatusMessage`."""
+    mtype = msg.get_type()
+    if mtype == _ESC_STATUS_UNKNOWN:
+        return esc_status_message(msg.get_msgbuf())
+    if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
+        return None
+    return msg
 
 
 @dataclass
@@ -161,6 +176,15 @@ class LinkReceiver:
                 (mavlink.MAVLink_attitude_target_message, self._on_attitude_target),
             )
         }
+        # ESC_STATUS, which the dialect lacks: framed here whatever its rate, so that it is
+        # decoded once (pymavlink would give it as an unknown message)
+        self._fast_rx[ESC_STATUS.id] = (
+            ESC_STATUS.struct,
+            ESC_STATUS.size,
+            ESC_STATUS.extra_byte,
+            self._on_esc_status_fields,
+            "ESC_STATUS",
+        )
         if signed:
             # The fast path takes only unsigned frames: on a signed link every frame goes
             # through pymavlink, whose decode asks the signing check.
@@ -348,25 +372,14 @@ class LinkReceiver:
             return None
         if msg is None:
             return None
-        mtype = self._message_type(msg)
-        if mtype is None:
+        msg = _known(msg)
+        if msg is None:
             return None
         try:
-            self._handle(msg, mtype, now)
+            self._handle(msg, msg.get_type(), now)
         except _PARSE_ERRORS:
             return None
         return msg
-
-    def _message_type(self, msg: Any) -> str | None:
-        """The type of a decoded message to handle; None for one that is not: garbage, an
-        unknown message, or an ESC_STATUS (which the dialect may not know: handled here)."""
-        mtype = msg.get_type()
-        if mtype == _ESC_STATUS_UNKNOWN:
-            self._on_esc_status_frame(msg.data)
-            return None
-        if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
-            return None
-        return mtype
 
     def _next_message(self) -> Any | None:
         return self._conn.recv_msg()
@@ -389,17 +402,17 @@ class LinkReceiver:
             return None
         if msg is None:
             return None
-        mtype = self._message_type(msg)
-        if mtype is None:
-            if msg.get_type() != _ESC_STATUS_UNKNOWN:
-                self.stats.bad_packets += 1
+        known = _known(msg)
+        if known is None:
+            self.stats.bad_packets += 1
             return None
         self.stats.received += 1
         now = self.clock()
         if self.log is not None:
             self.log.packet(msg.get_msgbuf(), self.wall(), now)
+        msg = known
         try:
-            self._handle(msg, mtype, now)
+            self._handle(msg, msg.get_type(), now)
         except _PARSE_ERRORS:
             self.stats.bad_packets += 1
             return None
@@ -509,12 +522,11 @@ class LinkReceiver:
         if report is not None:
             self._on_motor_report(report)
 
-    def _on_esc_status_frame(self, frame: bytes | bytearray) -> None:
-        decoded = esc_status_from_frame(frame)
-        if decoded is None:
-            self.stats.bad_packets += 1
-        elif self.vehicle is not None and decoded[0] == self.vehicle.system_id:
-            self._motor_reports.append(decoded[1])
+    def _on_esc_status_fields(self, fields: tuple) -> None:
+        """An ESC_STATUS from the vehicle, in wire-order fields (fast path)."""
+        report = esc_status_report(fields)
+        if report is not None:
+            self._motor_reports.append(report)
 
     def take_motor_reports(self) -> list[MotorReport]:
         """Motor-output reports (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, ESC_STATUS)
