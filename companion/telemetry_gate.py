@@ -191,8 +191,11 @@ class FollowLimits:
     """ATTITUDE_TARGET's attitude against a sent SET_ATTITUDE_TARGET's beyond this: not ours
     (an attacker's setpoint is tilted tenths of a radian)."""
     thrust: float = 0.05
-    """ATTITUDE_TARGET's thrust (fraction 0..1) against the sent one; the vehicle reports the
-    thrust its mixer achieved, which saturation lowers."""
+    """ATTITUDE_TARGET's thrust (fraction 0..1) against the sent one. The vehicle reports the
+    thrust its mixer achieved, which saturation moves either way by any amount (a motor
+    clipped at its top lowers it, one clipped at idle raises it: an aggressive manoeuvre's
+    torque demands), so the thrust is judged only for an attitude that is not exactly
+    (``exact_attitude_rad``) a sent one."""
     motor_command: float = 0.15
     """A reported motor output (normalised 0..1) beyond this from every sent
     HIL_ACTUATOR_CONTROLS: not ours (an output mapping with a thrust curve or a slew limit,
@@ -325,7 +328,11 @@ class FollowMonitor:
         for stamp_s, q, sent_thrust in self._attitude:
             if stamp_s < floor_s:
                 continue
-            gap = (quat_angle_rad(q, q_nwu_flu), abs(sent_thrust - thrust))
+            angle = quat_angle_rad(q, q_nwu_flu)
+            # The thrust of the setpoint's own attitude (its float32 echo) is not judged: a
+            # saturated mixer's achieved thrust differs from the setpoint's either way.
+            exact = angle <= lim.exact_attitude_rad
+            gap = (angle, 0.0 if exact else abs(sent_thrust - thrust))
             if gap[0] <= lim.exact_attitude_rad and gap[1] <= lim.thrust:
                 exact_s = min(exact_s, stamp_s)
             near = near or (gap[0] <= lim.attitude_rad and gap[1] <= lim.thrust)

@@ -255,6 +255,22 @@ def test_an_inverted_attitude_target_does_not_follow_and_forget_clears_the_histo
     assert monitor.reported_attitude(inverted, 0.4, 1.02).ok  # nothing sent: nothing to judge
 
 
+def test_a_saturated_mixers_thrust_either_way_of_the_setpoints_is_ours_with_its_attitude():
+    # companion demo --duration 2.5 --size 1 --period 2 on the attitude path: the vehicle
+    # echoed the setpoint's quaternion exactly while its mixer, clipped at idle, achieved
+    # 0.07 more thrust than sent; that was judged someone else's setpoint
+    monitor = FollowMonitor()
+    tilted = [0.995, 0.0, 0.0998, 0.0]
+    monitor.sent_attitude(tilted, 0.48, 1.0)
+    for i, thrust in enumerate((0.55, 0.41, 0.55, 0.41)):
+        assert monitor.reported_attitude(tilted, thrust, 1.004 + 0.004 * i).ok
+    assert monitor.exact == 4
+    # the same thrust with an attitude not exactly sent is still not ours
+    other = [0.999, 0.04, 0.0, 0.0]
+    verdicts = [monitor.reported_attitude(other, 0.55, t) for t in (1.02, 1.024, 1.028)]
+    assert not verdicts[-1].ok and "thrust 0.07" in verdicts[-1].reason
+
+
 @given(
     st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
         lambda q: sum(v * v for v in q) > 0.01
