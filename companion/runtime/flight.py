@@ -12,13 +12,7 @@ from typing import TextIO
 import numpy as np
 
 from companion.connect_url import waiting_text
-from companion.control import (
-    Controller,
-    ControlOutput,
-    ParameterEstimate,
-    Trajectory,
-    TrajectoryPoint,
-)
+from companion.control import Controller, Trajectory
 from companion.flightlog import FlightLog
 from companion.link import AutopilotProfile, Link, LinkError
 from companion.runtime.airborne import AirbornePhases
@@ -42,6 +36,7 @@ from companion.runtime.interrupts import Interrupts, interrupt_step
 from companion.runtime.laws import ControllerFactory, FlightLaws
 from companion.runtime.motor_feed import AppliedControllerFactory, MotorOutputFeed
 from companion.runtime.obedience import ObedienceWatch
+from companion.runtime.pacing import may_kick, stepped_states
 from companion.runtime.phase import (
     AIRBORNE,
     Abort,
@@ -60,14 +55,9 @@ from companion.runtime.phase import (
     transition,
 )
 from companion.runtime.profiling import TickProfile
+from companion.runtime.record import FlightRecord
 from companion.runtime.references import ReferenceFollower
-from companion.runtime.report import (
-    FailsafeEvent,
-    FlightReport,
-    TrackingStats,
-    link_counters,
-    table_row_line,
-)
+from companion.runtime.report import FlightReport, TrackingStats, link_counters
 from companion.runtime.setpoints import SetpointSender
 from companion.runtime.vehicle_checks import VehicleChecks
 from companion.scheduler import DeadlineScheduler
@@ -76,10 +66,6 @@ from companion.telemetry_gate import FollowMonitor, TelemetryGate
 from companion.vehicle import Vehicle
 
 MAX_WAIT_S = 0.01
-UNSTEPPED = frozenset({Phase.CONFIGURE, Phase.PREFLIGHT})
-"""Lock-step: the phases before the stream, in which the vehicle's clock stands still (no
-setpoint goes out, states are not taken), so that the configuration's commands meet the
-vehicle at time 0 however long their answers take on the wall clock."""
 MS_PER_S = 1000.0
 
 
@@ -111,9 +97,13 @@ class FlightRuntime:
         self.trajectory = trajectory
         self.config = config or FlightConfig()
         self.log = log
-        self.err = sys.stderr if err is None else err
         self.clock = wall_clock
         self.report = FlightReport()
+        self.record = FlightRecord(
+            self.report, log, sys.stderr if err is None else err, link.send_statustext
+        )
+        """The messages, failsafe events and log rows."""
+        self._say = self.record.say
         self.phase = Phase.CONFIGURE
         self._airborne = False
         period_ms = MS_PER_S / self.config.rate_hz
@@ -128,7 +118,6 @@ class FlightRuntime:
         """The commands of the phases on the ground."""
         self._phase_start_s: float | None = None
         self.interrupts = Interrupts()
-        self._pending_event = ""
         self.identification = IdentificationReporter(link, self._say)
         self.tracking = TrackingStats()
         self.profiling = TickProfile()
@@ -146,20 +135,13 @@ class FlightRuntime:
 
     # ----- reporting ---------------------------------------------------------------------
 
-    def _say(self, text: str) -> None:
-        print(f"companion: {text}", file=self.err, flush=True)
-
-    def _note(self, kind: str, detail: str, action: str) -> None:
-        """A failsafe event in the report and the log."""
-        t = None if self._last_state is None else self._last_state.t_s
-        self.report.failsafes.append(FailsafeEvent(t, kind, detail, action))
-        self._pending_event = f"{kind}: {action}"
+    @property
+    def _last_t_s(self) -> float | None:
+        """The vehicle time of the last state; None before the first."""
+        return None if self._last_state is None else self._last_state.t_s
 
     def _event(self, kind: str, detail: str, action: str) -> None:
-        """A failsafe event in the report and the log, on stderr and to the vehicle."""
-        self._note(kind, detail, action)
-        self._say(f"FAILSAFE {kind}: {detail} -> {action}")
-        self.link.send_statustext(f"companion {kind}: {action}")
+        self.record.event(self._last_t_s, kind, detail, action)
 
     def _set_phase(self, phase: Phase) -> None:
         self.phase = transition(self.phase, phase)
@@ -243,8 +225,7 @@ class FlightRuntime:
         return self.ground.profile
 
     def _advance_commands(self) -> None:
-        last_t = None if self._last_state is None else self._last_state.t_s
-        self._apply(self.ground.advance(self.phase, last_t))
+        self._apply(self.ground.advance(self.phase, self._last_t_s))
 
     def _apply(self, step: Step) -> None:
         """The one transition path: what a step says happens next (:mod:`.phase`)."""
@@ -273,7 +254,7 @@ class FlightRuntime:
             self._set_phase(Phase.HOLD)
         elif type(step) is InterruptLand:
             self._say("interrupted: landing and disarming")
-            self._note(step.kind, step.detail, step.action)
+            self.record.note(self._last_t_s, step.kind, step.detail, step.action)
             if self.phase is Phase.TRAJECTORY:
                 self.laws.identified = self.laws.estimate()
             assert self._last_state is not None
@@ -369,30 +350,14 @@ class FlightRuntime:
             if controller is laws.flight:
                 laws.identified = est
         if self.log is not None:
-            self._log_row(state, ref, out, cmds, thrust_norm, est)
+            self.record.row(state, ref, out, cmds, thrust_norm, est, self.phase,
+                            setpoints.last_wall_s)  # fmt: skip
         if controller is laws.flight:
             self.identification.report(t, controller)
         if self.phase is Phase.LANDING:
             self._apply(self.airborne.landing_step(state, self.link.vehicle))
         if self._airborne:
             self.references.prefetch(t)
-
-    def _log_row(
-        self,
-        state: VehicleState,
-        ref: TrajectoryPoint,
-        out: ControlOutput,
-        cmds: list[float],
-        thrust_norm: float,
-        est: ParameterEstimate,
-    ) -> None:
-        if self.log is None:
-            return
-        line = table_row_line(
-            state, ref, out, cmds, thrust_norm, est, self.phase.value, self._pending_event
-        )
-        self.log.row_line(line, self.setpoints.last_wall_s)
-        self._pending_event = ""
 
     def _idle_transitions(self, state: VehicleState) -> None:
         if self.phase is Phase.PRESTREAM:
@@ -466,13 +431,7 @@ class FlightRuntime:
             if wait < 0.0 and not self._may_kick(lockstep):
                 wait = MAX_WAIT_S
             link.pump(0.0 if wait < 0.0 else (MAX_WAIT_S if wait > MAX_WAIT_S else wait))
-            states = link.take_states()
-            if lockstep and self.phase in UNSTEPPED:
-                states = []  # see UNSTEPPED
-            # Lock-step, once the stream runs: what the vehicle said is acted on with the
-            # state of its step, never at a point of the stream that depends on how fast
-            # the datagrams came.
-            stepped = not lockstep or bool(states) or self.phase in UNSTEPPED
+            states, stepped = stepped_states(link.take_states(), self.phase, lockstep)
             if stepped:
                 feed = self.motor_feed
                 reports = link.take_motor_reports()  # taken always: unused ones are dropped
@@ -521,16 +480,9 @@ class FlightRuntime:
         self.profiling.stop()
 
     def _may_kick(self, lockstep: bool) -> bool:
-        """Whether a setpoint may go out for want of a state. A lock-step vehicle's clock
-        stands still before the stream (:data:`UNSTEPPED`); the stream's first setpoint,
-        stamped 0 before any state, is not sent again, as the vehicle could not tell it
-        from a new step (a stamped one sent again is not a step: ``sitl serve``'s
-        retransmission rule), so a late answer costs wall time only."""
-        if not lockstep:
-            return True
-        if self.phase in UNSTEPPED:
-            return False
-        return self.setpoints.last is None or self._last_state is not None
+        """:func:`~companion.runtime.pacing.may_kick` for this flight now."""
+        sent_any = self.setpoints.last is not None
+        return may_kick(lockstep, self.phase, sent_any, self._last_state is not None)
 
     def _fill_report(self) -> None:
         rep = self.report
