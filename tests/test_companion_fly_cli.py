@@ -239,6 +239,18 @@ def test_attitude_path_identifies_the_whole_body_and_sets_the_rate_gains_on_the_
 
 
 @pytest.mark.slow
+def test_a_short_aggressive_eight_on_the_attitude_path_flies_without_a_false_failsafe():
+    # a 1 m eight in 2 s (peak acceleration 10.5 m/s^2, within the thrust): the SITL's mixer
+    # saturates and its ATTITUDE_TARGET reports an achieved thrust 0.07 from the one sent
+    # with the sent attitude exactly; that was judged someone else's setpoint
+    result = _sitl_flight("attitude", "--duration", "2.5", "--size", "1", "--period", "2")
+    assert result["outcome"] == "landed and disarmed" and result["failsafes"] == []
+    link = result["link"]
+    assert link["echoes_exact"] >= 0.99 * link["echoes_judged"] > 0
+    assert result["max_position_error_m"] < 0.5
+
+
+@pytest.mark.slow
 def test_attitude_path_identifies_the_whole_body_from_pwm_at_50_hz():
     # one mixer cycle in five: the periods between are reconstructed from the rate loop's
     # inputs (companion.motor_outputs.InterSampleFit); PWM is then preferred to ESC_STATUS
