@@ -350,14 +350,10 @@ def test_a_corrupted_esc_status_is_bad_once_and_the_frame_after_it_still_decodes
     mav = peer.mav
     frame = bytearray(_esc_status_frame(mav, 4_000_000))
     frame[12] ^= 0x01  # one bit of the payload: the checksum no longer holds
-    peer.write(bytes(frame) + mav.attitude_encode(4000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav))
-    peer.mav.local_position_ned_send(4000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    states = []
-    for _ in range(40):
-        link.pump(0.05)
-        states += link.take_states()
-        if states:
-            break
+    attitude = mav.attitude_encode(4000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav)
+    peer.write(bytes(frame) + attitude)
+    position = (4000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    states = _states_after(link, lambda: mav.local_position_ned_send(*position))
     assert [s.t_s for s in states] == [4.0]
     assert link.take_motor_reports() == []
     assert link.stats.bad_packets >= 1
