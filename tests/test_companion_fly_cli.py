@@ -279,6 +279,10 @@ def test_attitude_path_identifies_the_whole_body_from_the_rotor_speeds_when_aske
     assert outputs["used"] and outputs["message"] == "ESC_STATUS" and outputs["kind"] == "rpm"
     assert outputs["rate_hz"] == pytest.approx(50.0, rel=0.02)
     assert outputs["paired"] > 4000
+    # each ESC_STATUS decoded once and counted received (it was counted bad, about 2 266 a
+    # flight, and its bytes rescanned)
+    assert result["link"]["bad_packets"] == 0
+    assert result["link"]["received"] > outputs["reports"]
     truth = load_vehicle(default_truth_path())
     assert abs(result["identified"]["mass_kg"] - truth.mass_kg) < 0.005 * truth.mass_kg
     # the mass-only attitude path leaves every moment 30 % wrong; the 50 Hz targets
