@@ -358,3 +358,19 @@ def test_a_corrupted_esc_status_is_bad_once_and_the_frame_after_it_still_decodes
     assert link.take_motor_reports() == []
     assert link.stats.bad_packets >= 1
     link.close()
+
+
+def test_a_signed_link_refuses_an_esc_status_it_cannot_check_the_signature_of(peer):
+    # pymavlink passes an unknown message on without its signature check
+    secret = bytes(range(32))
+    link = link_to(peer, signing=LinkSigning(secret))
+    _signed(peer, secret)
+    link.send_heartbeat()
+    recv_type(peer, "HEARTBEAT")
+    vehicle_heartbeat(peer)
+    link.wait_vehicle(2.0)
+    peer.write(_esc_status_frame(peer.mav, 5_000_000))
+    assert len(_states_after(link, lambda: _telemetry(peer.mav, 5000))) == 1
+    assert link.take_motor_reports() == []
+    assert link.stats.bad_packets >= 1
+    link.close()

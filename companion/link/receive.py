@@ -82,14 +82,15 @@ _PARSE_ERRORS = (
 """What pymavlink raises on garbage; caught so bad input never stops the companion."""
 
 
-def _known(msg: Any) -> Any | None:
+def _known(msg: Any, signed: bool) -> Any | None:
     """A message pymavlink decoded, as the receiver handles it; None for one it does not:
     garbage or an unknown message. ESC_STATUS, which the dialect lacks and pymavlink hence
     passes on unchecked as an unknown message, comes back decoded (checksum checked) as an
-    :class:`~companion.link.motor_reports.EscStatusMessage`."""
+    :class:`~companion.link.motor_reports.EscStatusMessage`; on a ``signed`` link it is
+    refused, as pymavlink checks no signature of an unknown message."""
     mtype = msg.get_type()
     if mtype == _ESC_STATUS_UNKNOWN:
-        return esc_status_message(msg.get_msgbuf())
+        return None if signed else esc_status_message(msg.get_msgbuf())
     if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
         return None
     return msg
@@ -185,6 +186,7 @@ class LinkReceiver:
             self._on_esc_status_fields,
             "ESC_STATUS",
         )
+        self._signed = signed
         if signed:
             # The fast path takes only unsigned frames: on a signed link every frame goes
             # through pymavlink, whose decode asks the signing check.
@@ -372,7 +374,7 @@ class LinkReceiver:
             return None
         if msg is None:
             return None
-        msg = _known(msg)
+        msg = _known(msg, self._signed)
         if msg is None:
             return None
         try:
@@ -402,7 +404,7 @@ class LinkReceiver:
             return None
         if msg is None:
             return None
-        known = _known(msg)
+        known = _known(msg, self._signed)
         if known is None:
             self.stats.bad_packets += 1
             return None
