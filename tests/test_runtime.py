@@ -157,8 +157,9 @@ def _lockstep_flight(tmp_path, name: str, wall_clock) -> tuple[dict, bytes]:
 def test_a_lockstep_flight_is_the_same_however_late_the_answers_come(tmp_path):
     on_time, table = _lockstep_flight(tmp_path, "on_time", time.monotonic)
     late, late_table = _lockstep_flight(tmp_path, "late", LateClock())
-    # the late flight did send setpoints again, and got their steps' telemetry twice
-    assert late["link"]["repeats"] > 0 and on_time["link"]["repeats"] == 0
+    # the late flight did send setpoints again, and got their steps' telemetry twice (the
+    # on-time one may too, on a loaded machine: its wall clock is the real one)
+    assert late["link"]["repeats"] > 0
     assert late_table == table
     for key in ("rms_position_error_m", "max_position_error_m", "identified", "ticks"):
         assert late[key] == on_time[key], key
