@@ -33,11 +33,13 @@ from sitl import fc as fcm
 from sitl.plant import Plant
 from sitl.sensors import SensorConfig
 from sitl.server import (
+    DEFAULT_LOCKSTEP_RATE_HZ,
     MavlinkServer,
     ServerConfig,
     Simulation,
     parse_endpoint,
 )
+from sitl.simulation import DEFAULT_PHYSICS_RATE_HZ
 from sitl.wind import WindConfig
 
 mavlink = mavutil.mavlink
@@ -62,10 +64,13 @@ def serving(
     extra_endpoints: tuple[str, ...] = (),
     trusted: frozenset[int] = frozenset(),
     signing_key: bytes | None = None,
+    physics_rate_hz: float = DEFAULT_PHYSICS_RATE_HZ,
+    lockstep_rate_hz: float = DEFAULT_LOCKSTEP_RATE_HZ,
 ) -> Iterator[tuple[MavlinkServer, int]]:
     """A server on an ephemeral loopback udpin port, run in a thread."""
     sim = Simulation(
         VEHICLE,
+        physics_rate_hz=physics_rate_hz,
         seed=seed,
         start_airborne=airborne,
         sensor_config=SensorConfig() if noise else SensorConfig.ideal(),
@@ -76,6 +81,7 @@ def serving(
         lockstep=lockstep,
         speed=speed,
         lockstep_timeout_s=lockstep_timeout_s,
+        lockstep_rate_hz=lockstep_rate_hz,
         trusted_sysids=trusted,
         signing_key=signing_key,
     )
@@ -386,6 +392,22 @@ def test_a_lockstep_setpoint_sent_again_with_its_stamp_is_answered_without_a_ste
             t_ms = c.last_ms
             assert c.step(lambda: send(0)).time_boot_ms == t_ms + CONTROL_PERIOD_MS
         assert server.stats.lockstep_steps == 5
+
+
+def test_a_lockstep_shorter_than_a_stamp_millisecond_steps_on_every_setpoint(client_factory):
+    # at 2 kHz two steps' telemetry can share a time_boot_ms: the answer to the second must
+    # not be taken for the first sent again (it would be answered without a step for ever)
+    with serving(lockstep=True, physics_rate_hz=4000.0, lockstep_rate_hz=2000.0) as (
+        server,
+        port,
+    ):
+        c = client_factory(port)
+        stats = server.stats
+        for k in range(1, 4):
+            c.mav.set_attitude_target_send(8, 1, 1, RATES_IGNORED, LEVEL_NED, 0, 0, 0, 0)
+            assert wait_for(lambda k=k: stats.lockstep_steps + stats.lockstep_retransmissions >= k)
+        assert stats.lockstep_retransmissions == 0
+        assert stats.lockstep_steps == 3
 
 
 def test_a_lockstep_client_sending_a_setpoint_again_is_alive_one_gone_quiet_is_not(

@@ -42,6 +42,8 @@ from sitl.simulation import Simulation
 
 HEARTBEAT_WALL_PERIOD_S = 1.0
 US_PER_MS = 1000.0
+STAMP_RESOLUTION_S = 1e-3
+"""Setpoint stamps are compared in whole milliseconds (SET_ATTITUDE_TARGET's unit)."""
 SELECT_MAX_S = 0.2
 MAX_DATAGRAM = 65535
 FORWARDED_IDS = frozenset(
@@ -101,6 +103,9 @@ class MavlinkServer:
         self._last_setpoint_wall = time.monotonic()
         self._last_step: tuple[int, int] | None = None
         """(system id, stamp in ms) of the setpoint that made the last lock-step step."""
+        self._stamps_tell_steps = self.period_ticks / sim.physics_rate_hz >= STAMP_RESOLUTION_S
+        """One lock-step period spans at least a stamp's resolution, so consecutive steps'
+        telemetry (time_boot_ms) and the setpoints answering it carry different stamps."""
         self._setpoint_source: int | None = None
         """System id of the newest setpoint taken (stats.first_flown_s)."""
         self._unflown_source: int | None = None
@@ -513,8 +518,12 @@ class MavlinkServer:
         advances the clock a second time nor replaces what the step flew, and the step's
         telemetry is sent again (in case that was lost). So a slow client and a lost datagram
         cost wall time only, never a step. A client that stamps 0 (no time) is stepped on
-        every setpoint, as before."""
+        every setpoint, as before; so is every client when a period is shorter than a stamp's
+        millisecond (two steps' telemetry can share a time_boot_ms, and the answer to the
+        second would be taken for the first sent again, for ever)."""
         if not self.config.lockstep or self._free_running or stamp_ms == 0:
+            return False
+        if not self._stamps_tell_steps:
             return False
         step = (src_system, stamp_ms)
         if step != self._last_step:
