@@ -18,15 +18,17 @@ import time
 LINUX_SO_TIMESTAMPNS = 35
 """SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) in Linux's generic socket options (x86, arm, riscv);
 Python's socket module does not name it."""
-_TIMESPEC = struct.Struct("@qq")
-"""struct timespec on a 64-bit Linux: seconds, nanoseconds (CLOCK_REALTIME)."""
+_TIMESPEC = struct.Struct("@ll")
+"""The struct timespec SO_TIMESTAMPNS delivers: seconds, nanoseconds (CLOCK_REALTIME), each
+a C long (8 bytes on a 64-bit Linux, 4 on a 32-bit one, whose kernels send the 32-bit
+layout for this option)."""
 ANCILLARY_BYTES = socket.CMSG_SPACE(_TIMESPEC.size)
 NS_PER_S = 1e9
 
 
 def enable(sock: socket.socket) -> bool:
     """Ask the kernel to stamp each datagram ``sock`` receives; False where it cannot."""
-    if not sys.platform.startswith("linux") or _TIMESPEC.size != 16:
+    if not sys.platform.startswith("linux"):
         return False
     try:
         sock.setsockopt(socket.SOL_SOCKET, LINUX_SO_TIMESTAMPNS, 1)
@@ -42,7 +44,11 @@ def receive(sock: socket.socket, max_bytes: int) -> tuple[bytes, tuple, float]:
     data, ancillary, _flags, addr = sock.recvmsg(max_bytes, ANCILLARY_BYTES)
     now = time.monotonic()
     for level, kind, raw in ancillary:
-        if level == socket.SOL_SOCKET and kind == LINUX_SO_TIMESTAMPNS and len(raw) >= 16:
+        if (
+            level == socket.SOL_SOCKET
+            and kind == LINUX_SO_TIMESTAMPNS
+            and len(raw) >= _TIMESPEC.size
+        ):
             sec, nsec = _TIMESPEC.unpack_from(raw)
             # the stamp is on the wall clock: moved to the monotonic one by their offset now
             arrived = sec + nsec / NS_PER_S - (time.time() - now)
