@@ -138,7 +138,7 @@ class LinkReceiver:
             self._poller = select.poll()
             self._poller.register(self._sock.fileno(), select.POLLIN)
         self._inbox: deque[Any] = deque()
-        self.drop_repeats = False
+        self.lockstep = False
         """Lock-step (set by the runtime): a datagram equal to one of the vehicle's last few
         is dropped (a step's telemetry sent again for a setpoint sent again), and
         :meth:`pump` ends with the datagram that completes a state, so that what the control
@@ -214,7 +214,7 @@ class LinkReceiver:
             return handled
         datagrams = 0
         shed = 0
-        stop_at_state = self.drop_repeats
+        stop_at_state = self.lockstep
         while ready and datagrams < MAX_DATAGRAMS_PER_PUMP and shed < MAX_FOREIGN_PER_PUMP:
             data = self._read_datagram()
             if data is None:
@@ -232,7 +232,7 @@ class LinkReceiver:
     def _read_datagram(self) -> bytes | None:
         """The next datagram (empty when it came from an address other than the vehicle's,
         counted in ``stats.foreign_address``, or repeats a recent one while
-        :attr:`drop_repeats`); None when nothing is waiting."""
+        :attr:`lockstep`); None when nothing is waiting."""
         conn = self._conn
         try:
             data, address = self._sock.recvfrom(UDP_MAX_DATAGRAM)
@@ -242,7 +242,7 @@ class LinkReceiver:
         if vehicle is not None and vehicle.address is not None and address != vehicle.address:
             self.stats.foreign_address += 1
             return b""
-        if self.drop_repeats:
+        if self.lockstep:
             recent = self._recent
             if data in recent:
                 self.stats.repeats += 1

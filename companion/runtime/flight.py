@@ -452,7 +452,7 @@ class FlightRuntime:
         link = self.link
         kick_s = self.config.kick_wall_s
         lockstep = self.config.lockstep
-        link.drop_repeats = lockstep
+        link.lockstep = lockstep
         scheduler = self._scheduler
         setpoints = self.setpoints
         interrupts = self.interrupts
