@@ -20,7 +20,7 @@ _COLS_COM = (6, 7, 8)
 _COLS_K1 = (9,)
 _COLS_THRUST = (10, 11, 12)
 _N_ROT_COLS = 6 + len(ACTUATION_NAMES)
-_N_Z = 18
+ROTATION_Z_PER_PERIOD = 18
 """Filtered quantities per control period the rotation rows are linear in (see
 :func:`rotation_rows`)."""
 
@@ -132,8 +132,8 @@ def rotation_row_map(alloc_flat: tuple[float, ...]) -> np.ndarray:
     """:func:`rotation_rows` as a matrix L (3 x 14 x 18): row r of [Gamma_rot | U] is
     ``L[r] @ z`` (the rows are linear in ``z``), built from the function on the unit
     vectors."""
-    basis = [rotation_rows(tuple(e), alloc_flat) for e in np.eye(_N_Z).tolist()]
-    return np.array(basis).T.reshape(3, _N_ROT_COLS + 1, _N_Z)
+    basis = [rotation_rows(tuple(e), alloc_flat) for e in np.eye(ROTATION_Z_PER_PERIOD).tolist()]
+    return np.array(basis).T.reshape(3, _N_ROT_COLS + 1, ROTATION_Z_PER_PERIOD)
 
 
 class RowMapGram:

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.identification.regressors import _N_Z, RowMapGram
+from companion.identification.regressors import ROTATION_Z_PER_PERIOD, RowMapGram
 
-Z_CHUNK_FLOATS = _N_Z * 25
+Z_CHUNK_FLOATS = ROTATION_Z_PER_PERIOD * 25
 """Pending per-period quantities folded into the window's second moments at once: 25
 periods, 0.1 s at 250 Hz."""
 
@@ -40,7 +40,7 @@ class RegressionWindow:
         self.periods = 0
         self.reset_mass()
         self.zs: list[float] = []
-        self._zz = np.zeros((_N_Z, _N_Z))
+        self._zz = np.zeros((ROTATION_Z_PER_PERIOD, ROTATION_Z_PER_PERIOD))
 
     def reset_mass(self) -> None:
         """The mass block's sums afresh (its rows start: what came before is not kept)."""
@@ -63,7 +63,7 @@ class RegressionWindow:
     def fold(self) -> None:
         """Add the pending periods' z z^T to the window's sum."""
         if self.zs:
-            z = np.array(self.zs).reshape(-1, _N_Z)
+            z = np.array(self.zs).reshape(-1, ROTATION_Z_PER_PERIOD)
             self._zz += z.T @ z
             self.zs = []
 
