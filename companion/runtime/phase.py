@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
 
+from companion.control import Controller, ParameterEstimate
 from companion.errors import CompanionError
 
 
@@ -80,7 +80,7 @@ class Go:
 class Land:
     """Descend and land on ``controller`` (None: the landing law)."""
 
-    controller: Any = None
+    controller: Controller | None = None
 
 
 @dataclass(frozen=True)
@@ -121,7 +121,7 @@ class NominalHold(Failsafe):
     holds, then lands. ``identified``: the estimate to keep (the last one of an identifier
     that froze itself), None to keep the one taken before."""
 
-    identified: Any = None
+    identified: ParameterEstimate | None = None
     action: str = "identification stopped; nominal parameters; hold then land"
 
 
