@@ -458,7 +458,7 @@ class FlightRuntime:
         interrupts = self.interrupts
         checks = self.checks
         while self.phase is not Phase.DONE:
-            if interrupts.count != interrupts.handled:
+            if interrupts.pending:
                 self._apply(interrupt_step(self.phase, interrupts.take()))
                 if self.phase is Phase.DONE:
                     break
