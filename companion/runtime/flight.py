@@ -417,13 +417,13 @@ class FlightRuntime:
         link = self.link
         kick_s = self.config.kick_wall_s
         lockstep = self.config.lockstep
-        link.drop_repeats = lockstep
+        link.lockstep = lockstep
         scheduler = self._scheduler
         setpoints = self.setpoints
         interrupts = self.interrupts
         checks = self.checks
         while self.phase is not Phase.DONE:
-            if interrupts.count != interrupts.handled:
+            if interrupts.pending:
                 self._apply(interrupt_step(self.phase, interrupts.take()))
                 if self.phase is Phase.DONE:
                     break
