@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from companion.identification import RecursiveLeastSquares, phi_from_parameters
-from companion.identification.rls import _ScalarRLS, normal_residual, scalar_normal_residual
+from companion.identification.rls import ScalarRLS, normal_residual, scalar_normal_residual
 from companion.vehicle import default_nominal_path, load_vehicle
 
 NOMINAL = load_vehicle(default_nominal_path())
@@ -79,7 +79,7 @@ def test_rls_step_is_eq_16_to_18_as_printed():
 
 def test_scalar_mass_step_is_the_rls_step_of_one_parameter():
     rng = np.random.default_rng(4)
-    scalar = _ScalarRLS(0.5, 0.95, 10.0, 0.0)
+    scalar = ScalarRLS(0.5, 0.95, 10.0, 0.0)
     rls = RecursiveLeastSquares(np.array([0.5]), 0.95, 10.0)
     for k in range(30):
         g = rng.normal(size=3) * (1e-3 if k % 7 == 3 else 1.0)  # some steps hit the P bound
@@ -94,7 +94,7 @@ def test_scalar_peek_is_the_iteration_it_would_make_without_applying_it():
     # the running mass asks peek_normal every control period; above the trace floor it is
     # exactly the iteration update_normal then makes
     rng = np.random.default_rng(5)
-    scalar = _ScalarRLS(0.5, 0.95, 10.0, 0.0)
+    scalar = ScalarRLS(0.5, 0.95, 10.0, 0.0)
     for _ in range(20):
         g = rng.normal(size=3)
         u = 0.7 * g + 0.01 * rng.normal(size=3)
@@ -125,7 +125,7 @@ def test_the_residual_of_normal_equations_is_the_rows_residual():
 def test_the_mass_blocks_information_never_falls_below_its_floor():
     # what the running mass relies on: peek_normal's information is always positive
     rng = np.random.default_rng(9)
-    scalar = _ScalarRLS(0.5, 0.5, 10.0, 0.0)
+    scalar = ScalarRLS(0.5, 0.5, 10.0, 0.0)
     for k in range(200):
         gg = 0.0 if k % 3 else float(rng.uniform(0.0, 1e-3))
         scalar.update_normal(gg, 0.7 * gg, 0.5 * gg)

@@ -37,6 +37,7 @@ from sitl.server import (
     MavlinkServer,
     ServerConfig,
     Simulation,
+    arrivals,
     parse_endpoint,
 )
 from sitl.simulation import DEFAULT_PHYSICS_RATE_HZ
@@ -49,6 +50,15 @@ CONTROL_PERIOD_MS = 4
 LEVEL_NED = [1.0, 0.0, 0.0, 0.0]
 RATES_IGNORED = 7
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def _kernel_stamps() -> bool:
+    """This machine stamps datagrams on arrival (without it the read order stands in)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        return arrivals.enable(sock)
+
+
+needs_kernel_stamps = pytest.mark.skipif(not _kernel_stamps(), reason="no kernel receive stamps")
 
 
 @contextmanager
@@ -964,6 +974,7 @@ def _clients(server: MavlinkServer, client_factory) -> tuple[Client, Client]:
     return owner, attacker
 
 
+@needs_kernel_stamps
 def test_datagrams_waiting_at_two_endpoints_are_taken_in_arrival_order(client_factory):
     with stalled() as server:
         owner, attacker = _clients(server, client_factory)
@@ -979,6 +990,7 @@ def test_datagrams_waiting_at_two_endpoints_are_taken_in_arrival_order(client_fa
         assert server.stats.first_flown_s.keys() == {255}
 
 
+@needs_kernel_stamps
 def test_a_late_wake_up_flies_what_arrived_before_each_cycle_it_runs(client_factory):
     with stalled() as server:
         owner, attacker = _clients(server, client_factory)

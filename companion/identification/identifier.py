@@ -29,7 +29,7 @@ from companion.identification.regressors import (
 from companion.identification.rls import (
     ROWS_PER_PERIOD,
     RecursiveLeastSquares,
-    _ScalarRLS,
+    ScalarRLS,
     normal_residual,
     scalar_normal_residual,
 )
@@ -95,9 +95,7 @@ class Identifier:
             min_excitation=cfg.min_excitation_rotation,
         )
         self._good_actuation = [0.0] * len(ACTUATION_NAMES)
-        self.mass = _ScalarRLS(
-            float(phi0[6]), mass_forgetting(cfg), cfg.p0, cfg.min_excitation_mass
-        )
+        self.mass = ScalarRLS(float(phi0[6]), mass_forgetting(cfg), cfg.p0, cfg.min_excitation_mass)
         self._good = phi0.copy()
         self._nominal_mass = float(nominal.mass_kg)
         self._nominal_trace = float(np.trace(nominal.inertia_kg_m2))

@@ -170,50 +170,50 @@ class Regression:
 
     def add_period(
         self,
-        t: float,
+        t_s: float,
         kin: tuple[float, ...] | None,
         torque_flu_n_m: np.ndarray,
         thrust_n: float,
         omega_rad_s: np.ndarray | list[float],
         rotation_known: bool,
     ) -> bool:
-        """Feed the period that ends at ``t`` (s): ``kin`` the state then
+        """Feed the period that ends at ``t_s`` (s): ``kin`` the state then
         (:func:`companion.model.state_kinematics`, None if it could not be computed), the
         wrench and rotor speeds commanded over it. True when its rows entered the window;
         raises :class:`NonFiniteStateError` for a state that is not finite."""
         cfg = self.config
         if not rotation_known:
-            settled = t + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
+            settled = t_s + ROTATION_SETTLE_FILTER_TAUS / self.filter.wf
             self._rotation_from = max(self._rotation_from, settled)
         last_t = self._last_t
         if last_t is None:
             dt = 0.0
-            self.t0_s = t
+            self.t0_s = t_s
             self.mean_dt_s = 0.0
             delay = self._rotation_delay_s
             if delay > 0.0:
-                self._rotation_from = max(self._rotation_from, t + delay)
+                self._rotation_from = max(self._rotation_from, t_s + delay)
             self._row_starts = sorted(
                 (
-                    _RowsStart(t + self.mass_warmup_s, _CH_MASS, _SLOTS_VELOCITY, True),
-                    _RowsStart(t + delay, _ROTATION_CHANNELS, _SLOTS_ROTATION, False),
+                    _RowsStart(t_s + self.mass_warmup_s, _CH_MASS, _SLOTS_VELOCITY, True),
+                    _RowsStart(t_s + delay, _ROTATION_CHANNELS, _SLOTS_ROTATION, False),
                 ),
                 key=lambda start: start.time_s,
             )
             self._next_row_start_s = self._row_starts[0].time_s
         else:
-            dt = t - last_t
+            dt = t_s - last_t
             if not dt > 0.0:
                 return False
             mean_dt = self.mean_dt_s
             self.mean_dt_s = dt if mean_dt == 0.0 else 0.9 * mean_dt + 0.1 * dt
-        self._last_t = t
+        self._last_t = t_s
         if kin is None:
             raise NonFiniteStateError("non-finite state")
         (_, _, _, vx, vy, vz, phi_e, theta_e, psi_e, p, q, r,
          _, _, _, _, r02, r12, r22, fx, fy, fz) = kin  # fmt: skip
         isfinite = math.isfinite
-        if not (isfinite(p + q + r + vx + vy + vz + phi_e + theta_e + psi_e) and isfinite(t)):
+        if not (isfinite(p + q + r + vx + vy + vz + phi_e + theta_e + psi_e) and isfinite(t_s)):
             raise NonFiniteStateError("non-finite state")
         if type(omega_rad_s) is not list:
             omega_rad_s = [float(w) for w in omega_rad_s]
@@ -223,10 +223,10 @@ class Regression:
         now = (p, q, r, p * q, p * r, q * r, p * p, q * q, r * r,
                vx, vy, vz, r02, r12, r22, fx, fy, fz)  # fmt: skip
         self._prev_state = now
-        if prev is None or t - self.t0_s < cfg.warmup_s - 1e-9:
+        if prev is None or t_s - self.t0_s < cfg.warmup_s - 1e-9:
             return False
         o = self._offsets
-        rows_due = t >= self._next_row_start_s - 1e-9
+        rows_due = t_s >= self._next_row_start_s - 1e-9
         if o is None or rows_due:
             # the offsets' values at this period's start: rates, velocity, rotor momentum
             start = (prev[0], prev[1], prev[2], prev[9], prev[10], prev[11], wrench[5])
@@ -239,7 +239,7 @@ class Regression:
                 self._offsets = o = start
                 self.filter.start_at_rest()
             if rows_due:
-                o = self._start_rows(t, start)
+                o = self._start_rows(t_s, start)
         y, dy = self.filter.advance_floats(dt, regression_sample(prev, now, wrench, o))
 
         window = self.window
@@ -252,7 +252,7 @@ class Regression:
             window.add_mass_rows(0.0, 0.0, gz, 0.0, 0.0, y[18])
         self.mass_samples += 1
         window.periods += 1
-        if not cfg.mass_only and t >= self._rotation_from:
+        if not cfg.mass_only and t_s >= self._rotation_from:
             # z of rotation_rows (its rows are built per window from sum(z z^T))
             zs = window.zs
             zs += dy[:3]
@@ -263,13 +263,13 @@ class Regression:
                 window.fold()
         return True
 
-    def _start_rows(self, t: float, now: tuple[float, ...]) -> tuple[float, ...]:
-        """Start the rows due by ``t`` (the period that ends at ``t`` is their first): their
+    def _start_rows(self, t_s: float, now: tuple[float, ...]) -> tuple[float, ...]:
+        """Start the rows due by ``t_s`` (the period that ends at ``t_s`` is their first): their
         filter channels from rest, as the whole filter started, their offsets the values at
         this period's start (``now``, laid out as the offsets). Returns the offsets."""
         offsets = list(self._offsets or now)
         starts = self._row_starts
-        while starts and starts[0].time_s <= t + 1e-9:
+        while starts and starts[0].time_s <= t_s + 1e-9:
             start = starts.pop(0)
             for slot in start.offset_slots:
                 offsets[slot] = now[slot]

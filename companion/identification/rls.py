@@ -195,7 +195,7 @@ def _spd_inverse(a: np.ndarray) -> np.ndarray | None:
     return x
 
 
-class _ScalarRLS:
+class ScalarRLS:
     """The mass block: :meth:`RecursiveLeastSquares.update_normal` for one parameter in
     plain floats (its state is read every control period by the running mass estimate);
     a test pins the two equal. The trace bound of one parameter is a floor on P^-1: the

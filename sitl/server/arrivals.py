@@ -10,6 +10,7 @@ read time stands in (the order of reading, as before).
 
 from __future__ import annotations
 
+import platform
 import socket
 import struct
 import sys
@@ -18,6 +19,8 @@ import time
 LINUX_SO_TIMESTAMPNS = 35
 """SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) in Linux's generic socket options (x86, arm, riscv);
 Python's socket module does not name it."""
+_OTHER_OPTION_NUMBERS = ("alpha", "mips", "parisc", "ppc", "powerpc", "sparc")
+"""Linux architectures whose socket options are numbered apart: there 35 is another option."""
 _TIMESPEC = struct.Struct("@ll")
 """The struct timespec SO_TIMESTAMPNS delivers: seconds, nanoseconds (CLOCK_REALTIME), each
 a C long (8 bytes on a 64-bit Linux, 4 on a 32-bit one, whose kernels send the 32-bit
@@ -29,6 +32,8 @@ NS_PER_S = 1e9
 def enable(sock: socket.socket) -> bool:
     """Ask the kernel to stamp each datagram ``sock`` receives; False where it cannot."""
     if not sys.platform.startswith("linux"):
+        return False
+    if platform.machine().lower().startswith(_OTHER_OPTION_NUMBERS):
         return False
     try:
         sock.setsockopt(socket.SOL_SOCKET, LINUX_SO_TIMESTAMPNS, 1)
