@@ -91,7 +91,7 @@ class ServerStats:
     free_run_episodes: int = 0
     lockstep_retransmissions: int = 0
     """Lock-step setpoints sent again by a client whose telemetry was late or lost, answered
-    without a step (see :meth:`~sitl.server.mavlink_server.MavlinkServer._retransmitted`)."""
+    without a step (see :meth:`~sitl.server.lockstep.Lockstep.is_resend`)."""
     signing: SigningCounters = field(default_factory=SigningCounters)
     first_frame_s: dict[int, float] = field(default_factory=dict)
     """Vehicle time of the first command, parameter write or setpoint accepted from each

@@ -36,14 +36,13 @@ from sitl.server.clock import RealtimeClock
 from sitl.server.config import ServerConfig, ServerStats
 from sitl.server.endpoint import COMPONENT_ID, SYSTEM_ID, Address, Endpoint
 from sitl.server.handlers import Handler, RequestHandlers
+from sitl.server.lockstep import Lockstep, Pace
 from sitl.server.reporter import Reporter
 from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry, statustext_chunks
 from sitl.simulation import Simulation
 
 HEARTBEAT_WALL_PERIOD_S = 1.0
 US_PER_MS = 1000.0
-STAMP_RESOLUTION_S = 1e-3
-"""Setpoint stamps are compared in whole milliseconds (SET_ATTITUDE_TARGET's unit)."""
 SELECT_MAX_S = 0.2
 MAX_DATAGRAM = 65535
 FORWARDED_IDS = frozenset(
@@ -99,13 +98,15 @@ class MavlinkServer:
             sim.physics_rate_hz * config.speed,
             self.period_ticks / sim.physics_rate_hz / config.speed,
         )
-        self._free_running = False
-        self._last_setpoint_wall = time.monotonic()
-        self._last_step: tuple[int, int] | None = None
-        """(system id, stamp in ms) of the setpoint that made the last lock-step step."""
-        self._stamps_tell_steps = self.period_ticks / sim.physics_rate_hz >= STAMP_RESOLUTION_S
-        """One lock-step period spans at least a stamp's resolution, so consecutive steps'
-        telemetry (time_boot_ms) and the setpoints answering it carry different stamps."""
+        self.lockstep: Lockstep | None = None
+        """The lock-step pacing policy (None: real time)."""
+        if config.lockstep:
+            self.lockstep = Lockstep(
+                config.lockstep_timeout_s,
+                self.period_ticks / sim.physics_rate_hz,
+                HEARTBEAT_WALL_PERIOD_S,
+                time.monotonic(),
+            )
         self._setpoint_source: int | None = None
         """System id of the newest setpoint taken (stats.first_flown_s)."""
         self._unflown_source: int | None = None
@@ -185,7 +186,9 @@ class MavlinkServer:
             self.open()
         now = time.monotonic()
         self.clock.start(now, self.sim.tick)
-        self._last_setpoint_wall = now
+        lockstep = self.lockstep
+        if lockstep is not None:
+            lockstep.start(now)
         self._send_due_telemetry()
         poller = select.poll()
         by_fd: dict[int, Endpoint | None] = {self._wake_r.fileno(): None}
@@ -194,20 +197,18 @@ class MavlinkServer:
         for fd in by_fd:
             poller.register(fd, select.POLLIN)
         # real time: every endpoint is read at the top of the loop, in arrival order
-        in_arrival_order = not self.config.lockstep
+        in_arrival_order = lockstep is None
         while not self._stop and not self.finished:
             now = time.monotonic()
-            if self._realtime_active(now):
-                if in_arrival_order:
-                    self.serve_due(now)
-                else:
-                    self._catch_up(self.clock.ticks_due(now, self.sim.tick), [])
+            if lockstep is None:
+                self.serve_due(now)
+                timeout = self.clock.next_deadline - time.monotonic()
+            elif self._lockstep_clock_runs(lockstep, now):
+                self._catch_up(self.clock.ticks_due(now, self.sim.tick), [])
                 timeout = self.clock.next_deadline - time.monotonic()
             else:
-                timeout = SELECT_MAX_S
-                if self.sim.fc.armed:
-                    timeout = self._last_setpoint_wall + self.config.lockstep_timeout_s - now
-            if not self._stepped_recently(now):
+                timeout = lockstep.until_free_run_s(now, self.sim.fc.armed)
+            if lockstep is None or lockstep.wall_heartbeats(now):
                 self._wall_heartbeats(now)
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
             try:
@@ -229,42 +230,23 @@ class MavlinkServer:
         except (BlockingIOError, OSError):
             pass
 
-    def _realtime_active(self, now: float) -> bool:
-        if not self.config.lockstep:
-            return True
-        if self._free_running:
-            if not (self.sim.fc.armed or self.sim.fc.landed_state != fcm.LandedState.ON_GROUND):
-                self._free_running = False
-                self.reporter.log(
-                    "lockstep", "lock-step: vehicle disarmed, clock frozen", limited=False
-                )
-            return self._free_running
-        if self.sim.fc.armed and now - self._last_setpoint_wall > self.config.lockstep_timeout_s:
-            self._free_running = True
+    def _lockstep_clock_runs(self, lockstep: Lockstep, now: float) -> bool:
+        fc = self.sim.fc
+        pace = lockstep.pace(now, fc.armed, fc.landed_state == fcm.LandedState.ON_GROUND)
+        if pace is Pace.FREE_RUN_BEGINS:
             self.stats.free_run_episodes += 1
             self.clock.start(now, self.sim.tick)
             self.reporter.log(
                 "lockstep",
-                f"lock-step: no setpoint for {self.config.lockstep_timeout_s:g} s while armed, "
+                f"lock-step: no setpoint for {lockstep.timeout_s:g} s while armed, "
                 "running in real time",
                 limited=False,
             )
-            return True
-        return False
-
-    def _stepped_recently(self, now: float) -> bool:
-        """Lock-step: a client steps the clock (a setpoint within the last wall-heartbeat
-        period).
-
-        Its heartbeats are then the simulated clock's stream; one sent on the wall clock
-        would reach the client at a point of its stream that depends on the machine's load.
-        Once it stops stepping (after its flight, still waiting for the heartbeat that says
-        disarmed), the wall's heartbeats resume within a period."""
-        return (
-            self.config.lockstep
-            and self.stats.lockstep_steps > 0
-            and now - self._last_setpoint_wall <= HEARTBEAT_WALL_PERIOD_S
-        )
+        elif pace is Pace.FREE_RUN_ENDS:
+            self.reporter.log(
+                "lockstep", "lock-step: vehicle disarmed, clock frozen", limited=False
+            )
+        return pace.clock_runs
 
     def _advance(self, ticks: int) -> None:
         if self._duration_ticks is not None:
@@ -510,27 +492,12 @@ class MavlinkServer:
     # ------------------------------------------------------------ setpoints
 
     def _retransmitted(self, ep: Endpoint, addr: Address, src_system: int, stamp_ms: int) -> bool:
-        """Lock-step: True for a setpoint sent again, answered with the last step's telemetry.
-
-        A client that stamps each setpoint with the time of the telemetry it answers (as
-        ``companion fly`` does) resends it when that telemetry is late. The same nonzero
-        stamp from the system that made the last step is that setpoint again: it neither
-        advances the clock a second time nor replaces what the step flew, and the step's
-        telemetry is sent again (in case that was lost). So a slow client and a lost datagram
-        cost wall time only, never a step. A client that stamps 0 (no time) is stepped on
-        every setpoint, as before; so is every client when a period is shorter than a stamp's
-        millisecond (two steps' telemetry can share a time_boot_ms, and the answer to the
-        second would be taken for the first sent again, for ever)."""
-        if not self.config.lockstep or self._free_running or stamp_ms == 0:
-            return False
-        if not self._stamps_tell_steps:
-            return False
-        step = (src_system, stamp_ms)
-        if step != self._last_step:
-            self._last_step = step
+        """Lock-step: True for a setpoint sent again (:meth:`Lockstep.is_resend`); the last
+        step's telemetry goes out again to its sender."""
+        lockstep = self.lockstep
+        if lockstep is None or not lockstep.is_resend(src_system, stamp_ms, time.monotonic()):
             return False
         self.stats.lockstep_retransmissions += 1
-        self._last_setpoint_wall = time.monotonic()
         for datagram in ep.last_batch:
             ep.send_to(datagram, addr)
         return True
@@ -543,10 +510,8 @@ class MavlinkServer:
                 self._statustext(Severity.WARNING, reply.reason)
         else:
             self._unflown_source = self._setpoint_source
-        if self.config.lockstep:
-            self._last_setpoint_wall = time.monotonic()
-            if self._free_running:
-                self._free_running = False
+        if self.lockstep is not None:
+            if self.lockstep.stepped(time.monotonic()):
                 self.reporter.log(
                     "lockstep", "lock-step: setpoints back, lock-step resumed", limited=False
                 )
