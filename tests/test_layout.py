@@ -182,6 +182,7 @@ TESTED_ELSEWHERE = {
     "companion/state.py": "test_model.py",  # a value type without behaviour of its own
     "sitl/plant/integrator.py": "test_plant.py",  # Plant.step and advance are its loop
     "sitl/server/handlers.py": "test_server.py", "sitl/server/mavlink_server.py": "test_server.py",
+    "sitl/server/decode.py": "test_server.py",  # bad, unsigned, unknown frames over UDP
 }  # fmt: skip
 """Modules without a tests/test_<module>.py of their own, and the test module that covers
 each (docs/DESIGN.md, "Tests")."""

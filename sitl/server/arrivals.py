@@ -16,6 +16,9 @@ import struct
 import sys
 import time
 
+from sitl.server.endpoint import Address, Endpoint
+from sitl.server.reporter import Reporter
+
 LINUX_SO_TIMESTAMPNS = 35
 """SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) in Linux's generic socket options (x86, arm, riscv);
 Python's socket module does not name it."""
@@ -27,6 +30,9 @@ a C long (8 bytes on a 64-bit Linux, 4 on a 32-bit one, whose kernels send the 3
 layout for this option)."""
 ANCILLARY_BYTES = socket.CMSG_SPACE(_TIMESPEC.size)
 NS_PER_S = 1e9
+MAX_DATAGRAM = 65535
+Arrival = tuple[float, int, Endpoint, bytes, Address]
+"""A datagram waiting: arrival time (monotonic s), order of reading, endpoint, bytes, sender."""
 
 
 def enable(sock: socket.socket) -> bool:
@@ -59,3 +65,21 @@ def receive(sock: socket.socket, max_bytes: int) -> tuple[bytes, tuple, float]:
             arrived = sec + nsec / NS_PER_S - (time.time() - now)
             return data, addr, min(arrived, now)
     return data, addr, now
+
+
+def waiting(endpoints: list[Endpoint], reporter: Reporter) -> list[Arrival]:
+    """Every datagram waiting at any of ``endpoints``, with its arrival time, oldest first (a
+    receive error ends that endpoint's reading, logged)."""
+    out: list[Arrival] = []
+    for ep in endpoints:
+        while True:
+            try:
+                data, addr, arrived = receive(ep.sock, MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                reporter.log("recv", f"{ep.describe()}: receive error: {exc}")
+                break
+            out.append((arrived, len(out), ep, data, addr[:2]))
+    out.sort()
+    return out

@@ -32,8 +32,10 @@ from sitl import fc as fcm
 from sitl.errors import ServerError
 from sitl.fc import Reply, Result, Severity
 from sitl.server import arrivals
+from sitl.server.arrivals import MAX_DATAGRAM, Arrival
 from sitl.server.clock import RealtimeClock
 from sitl.server.config import ServerConfig, ServerStats
+from sitl.server.decode import decode_frame
 from sitl.server.endpoint import COMPONENT_ID, SYSTEM_ID, Address, Endpoint
 from sitl.server.handlers import Handler, RequestHandlers
 from sitl.server.lockstep import Lockstep, Pace
@@ -44,7 +46,6 @@ from sitl.simulation import Simulation
 HEARTBEAT_WALL_PERIOD_S = 1.0
 US_PER_MS = 1000.0
 SELECT_MAX_S = 0.2
-MAX_DATAGRAM = 65535
 FORWARDED_IDS = frozenset(
     {
         mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
@@ -59,8 +60,6 @@ FORWARDED_IDS = frozenset(
 every other endpoint with a peer, as PX4 does with MAVLink forwarding on (MAV_x_FORWARD): a
 ground station on 14550 sees the companion's reports. Only reports: forwarding heartbeats
 or commands would let one client see another as a vehicle."""
-SIGNATURE_ERROR = "Invalid signature"
-"""pymavlink's MAVError text for a frame its signing check refused."""
 _COMMAND_IDS = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT})
 _SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 _CONTROLLING = frozenset(
@@ -68,8 +67,6 @@ _CONTROLLING = frozenset(
 )
 """Frames that control the vehicle: the first accepted from each system is stamped."""
 _SETPOINT_LAYOUTS = {m.id: m for m in (wire.HIL_ACTUATOR_CONTROLS, wire.SET_ATTITUDE_TARGET)}
-Arrival = tuple[float, int, Endpoint, bytes, Address]
-"""A datagram waiting: arrival time (monotonic s), order of reading, endpoint, bytes, sender."""
 
 
 class MavlinkServer:
@@ -271,7 +268,8 @@ class MavlinkServer:
     def serve_due(self, now: float) -> None:
         """Real time: take every datagram waiting at any endpoint, in arrival order, and run
         the physics due by the wall time ``now`` (see :meth:`_catch_up`)."""
-        self._catch_up(self.clock.ticks_due(now, self.sim.tick), self._arrivals())
+        waiting = arrivals.waiting(self.endpoints, self.reporter)
+        self._catch_up(self.clock.ticks_due(now, self.sim.tick), waiting)
 
     def _catch_up(self, ticks: int, waiting: list[Arrival]) -> None:
         """:meth:`_advance` for the real-time clock, in steps that end where telemetry falls
@@ -303,22 +301,6 @@ class MavlinkServer:
             self._advance(max(1, min(end - sim.tick, to_due, cycle - sim.tick)))
 
     # ------------------------------------------------------------ receiving
-
-    def _arrivals(self) -> list[Arrival]:
-        """Every datagram waiting at any endpoint, with its arrival time, oldest first."""
-        waiting: list[Arrival] = []
-        for ep in self.endpoints:
-            while True:
-                try:
-                    data, addr, arrived = arrivals.receive(ep.sock, MAX_DATAGRAM)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError as exc:
-                    self.reporter.log("recv", f"{ep.describe()}: receive error: {exc}")
-                    break
-                waiting.append((arrived, len(waiting), ep, data, addr[:2]))
-        waiting.sort()
-        return waiting
 
     def _take(self, arrival: Arrival) -> None:
         self.stats.datagrams += 1
@@ -358,7 +340,7 @@ class MavlinkServer:
             fast = None if signed else wire.decode_frame(frame, _SETPOINT_LAYOUTS)
             if fast is not None and self._fast_setpoint(ep, addr, fast):
                 continue
-            msg = self._decode(ep, frame, addr)
+            msg = decode_frame(ep.parser, frame, addr, self.stats, self.reporter)
             if msg is None:
                 continue
             if msg.get_srcSystem() == SYSTEM_ID and msg.get_srcComponent() == COMPONENT_ID:
@@ -387,43 +369,6 @@ class MavlinkServer:
             if ep is not source and ep.remotes:
                 ep.send_bytes(frame)
                 self.stats.forwarded += 1
-
-    def _decode(self, ep: Endpoint, frame: bytearray, addr: Address) -> Any:
-        """The message in ``frame``, or None (bad, unsigned or unknown: counted and logged)."""
-        try:
-            msg = ep.parser.decode(frame)
-        except mavlink.MAVError as exc:
-            if str(exc) == SIGNATURE_ERROR:
-                # counted by kind in stats.signing
-                self.reporter.log(
-                    "signing", f"frame from {addr[0]}:{addr[1]} dropped: {self._signing_kinds()}"
-                )
-                return None
-            self.stats.bad_frames += 1
-            self.reporter.log("bad-frame", f"bad frame from {addr[0]}:{addr[1]} dropped: {exc}")
-            return None
-        except (struct_error, ValueError, TypeError, IndexError, UnicodeDecodeError) as exc:
-            self.stats.bad_frames += 1
-            self.reporter.log(
-                "bad-frame", f"undecodable frame from {addr[0]}:{addr[1]} dropped: {exc!r}"
-            )
-            return None
-        self.stats.messages += 1
-        if isinstance(msg, mavlink.MAVLink_unknown):
-            self.stats.unknown_messages += 1
-            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16) if frame[0] == 0xFD else frame[5]
-            self.reporter.log(
-                "unknown", f"unknown message id {msg_id} from {addr[0]}:{addr[1]} ignored"
-            )
-            return None
-        return msg
-
-    def _signing_kinds(self) -> str:
-        c = self.stats.signing
-        return (
-            f"unsigned or wrongly signed (so far {c.unsigned} unsigned, "
-            f"{c.bad_signature} bad signatures, {c.replay} replays)"
-        )
 
     def _accept_source(self, ep: Endpoint, addr: Address, src_system: int, what: str) -> bool:
         """True for a frame from a trusted system id; its sender becomes a partner if room."""
