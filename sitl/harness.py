@@ -47,11 +47,9 @@ import numpy as np
 from companion import frames
 from companion.control import (
     SATURATION_AXES,
-    AdaptiveControl,
     Controller,
     MotorCommandMap,
     ParameterEstimate,
-    normalized_thrust,
 )
 from companion.controllers import CONTROLLER_NAMES, make_controller
 from companion.evaluation import identification_errors_pct
@@ -59,9 +57,6 @@ from companion.identification import IdentifierConfig, phi_from_parameters
 from companion.motor_outputs import (
     KIND_PWM,
     KIND_RPM,
-    RAD_S_PER_RPM,
-    MotorOutputAligner,
-    MotorOutputModel,
     identifier_for_motor_outputs,
 )
 from companion.state import VehicleState
@@ -75,8 +70,8 @@ from companion.vehicle import (
     default_truth_path,
     load_vehicle,
 )
+from sitl.attitude_path import AttitudePath
 from sitl.errors import HarnessError
-from sitl.fc import OFFBOARD, FlightController
 from sitl.sensors import SensorConfig
 from sitl.simulation import Simulation
 from sitl.wind import PRESET_W20_KT, WindConfig
@@ -232,71 +227,6 @@ def _laps(config: FlightConfig, hold_s: float) -> float:
     return float(max(1, math.ceil(usable / config.period_s - 1e-9)))
 
 
-class _AttitudePath:
-    """The SITL's PX4-like attitude loop fed with the companion's attitude targets, and its
-    motor outputs reported back (when ``config.motor_outputs`` is not "none")."""
-
-    def __init__(self, fc: FlightController, nominal: Vehicle, config: FlightConfig) -> None:
-        self.fc = fc
-        self.nominal = nominal
-        self._offboard = OFFBOARD
-        self._in_offboard = False
-        self.kind = config.motor_outputs
-        self.aligner = (
-            None
-            if self.kind == "none"
-            else MotorOutputAligner(MotorOutputModel(nominal), self.kind)
-        )
-        self._interval_s = 1.0 / config.motor_output_rate_hz
-        self._latency_s = config.motor_output_latency_s
-        self._next_report_s = -math.inf
-        # reports sent, not yet arrived: (arrival time, stamp, values)
-        self._in_flight: list[tuple[float, float, list[float]]] = []
-
-    def report(self, t_s: float, cmd: list[float], omega_rad_s: list[float]) -> None:
-        """The motor-output stream at FC time ``t_s``: the command the mixer wrote (as PWM)
-        or the rotors' speeds (as rpm), sent when the stream's interval has passed."""
-        if self.aligner is None or t_s + 1e-9 < self._next_report_s:
-            return
-        self._next_report_s = max(self._next_report_s + self._interval_s, t_s)
-        if self.kind == KIND_PWM:
-            values = self.fc.allocator.pwm_for_commands_us(cmd)
-        else:
-            values = [float(round(w / RAD_S_PER_RPM)) for w in omega_rad_s]  # int32 rpm
-        self._in_flight.append((t_s + self._latency_s, t_s, values))
-
-    def observe(self, ctrl: AdaptiveControl, t_s: float, state: VehicleState) -> None:
-        """Buffer the state, take the reports that arrived by ``t_s`` and feed the periods
-        they cover to the controller's identifier."""
-        aligner = self.aligner
-        if aligner is None:
-            return
-        aligner.add_state(t_s, state)
-        flight = self._in_flight
-        while flight and flight[0][0] <= t_s + 1e-9:
-            _, stamp, values = flight.pop(0)
-            aligner.add_report(stamp, values)
-        for s in aligner.take_ready():
-            ctrl.observe(s.state, s.torque_flu_n_m, s.thrust_n, s.omega_rad_s, s.torque_known)
-
-    def command(self, t_s: float, out: Any, meas: Any, state: VehicleState) -> np.ndarray:
-        if self.aligner is not None:
-            # what the flight controller's loops act on, for the fit between sparse reports
-            self.aligner.add_inputs(
-                t_s, state.euler_rad, state.rate_flu_rad_s, out.attitude_target_nwu_flu,
-                out.rate_target_flu_rad_s, out.thrust_n,
-            )  # fmt: skip
-        q = frames.quat_nwu_flu_to_ned_frd(out.attitude_target_nwu_flu)
-        rates = frames.flu_to_frd(out.rate_target_flu_rad_s)
-        thrust = normalized_thrust(self.nominal, out.thrust_n)
-        self.fc.attitude_setpoint(t_s, q, rates, thrust, 0)
-        if not self._in_offboard and self.fc.offboard_stream_ok(t_s):
-            self._in_offboard = self.fc.command_set_mode(t_s, self._offboard).accepted
-        if self._in_offboard and not self.fc.armed:
-            self.fc.command_arm(t_s, True)
-        return np.array(self.fc.update(t_s, meas))
-
-
 HOLD_S = 0.1
 """The hold at the start point before the eight (the paper's 0.1 s)."""
 
@@ -375,7 +305,17 @@ def run_flight(config: FlightConfig) -> FlightResult:
         if config.identifier is not None or reported:
             options["identifier"] = ident_cfg
     ctrl: Controller = make_controller(config.controller, nominal, config.adaptive, **options)
-    attitude = _AttitudePath(sim.fc, nominal, config) if config.output == "attitude" else None
+    attitude = (
+        AttitudePath(
+            sim.fc,
+            nominal,
+            config.motor_outputs,
+            config.motor_output_rate_hz,
+            config.motor_output_latency_s,
+        )
+        if config.output == "attitude"
+        else None
+    )
     observe = attitude.observe if attitude is not None and config.adaptive else None
 
     dt = 1.0 / config.control_rate_hz

@@ -16,7 +16,7 @@ PURE_CORES = {
         "motor_outputs", "plotting", "rate_params", "scheduler", "state", "takeoff",
         "telemetry_gate", "trajectory",
     ),
-    "sitl": ("fc", "plant", "sensors", "simulation", "wind"),
+    "sitl": ("attitude_path", "fc", "plant", "sensors", "simulation", "wind"),
     "bench": ("board_info", "creep", "fit", "fsr", "limits", "protocol", "rig_model"),
 }  # fmt: skip
 """Modules (or packages) of the model floor: numbers in, numbers out."""
@@ -183,6 +183,7 @@ TESTED_ELSEWHERE = {
     "sitl/plant/integrator.py": "test_plant.py",  # Plant.step and advance are its loop
     "sitl/server/handlers.py": "test_server.py", "sitl/server/mavlink_server.py": "test_server.py",
     "sitl/server/decode.py": "test_server.py",  # bad, unsigned, unknown frames over UDP
+    "sitl/attitude_path.py": "test_harness.py",  # the harness's attitude-path flights
 }  # fmt: skip
 """Modules without a tests/test_<module>.py of their own, and the test module that covers
 each (docs/DESIGN.md, "Tests")."""
