@@ -7,7 +7,11 @@ The pure simulation (:mod:`sitl.simulation`) apart from the shell around it:
 - :mod:`sitl.server.handlers`: the answers to commands, parameter requests and TIMESYNC;
 - :mod:`sitl.server.endpoint`: the UDP endpoints, their peers and stream rates;
 - :mod:`sitl.server.clock`: :class:`RealtimeClock`, wall time to physics ticks;
-- :mod:`sitl.server.arrivals`: when each datagram arrived (the kernel's stamp);
+- :mod:`sitl.server.lockstep`: :class:`Lockstep`, the lock-step pacing policy (when the
+  clock stands, when it free-runs, what a setpoint sent again is);
+- :mod:`sitl.server.arrivals`: when each datagram arrived (the kernel's stamp), every
+  datagram waiting in arrival order;
+- :mod:`sitl.server.decode`: one frame decoded, or its drop counted and logged;
 - :mod:`sitl.server.commands`: what a command or parameter request does;
 - :mod:`sitl.server.telemetry`: the messages the server sends about the simulation;
 - :mod:`sitl.server.config`: :class:`ServerConfig` and :class:`ServerStats`;

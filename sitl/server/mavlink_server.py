@@ -4,7 +4,8 @@
 the sockets and the clocks: it decodes MAVLink 2 from every endpoint, turns messages into flight
 controller calls, advances the simulation in real time (deadline scheduler, speed factor) or
 in lock-step (one control period per setpoint received) and sends the telemetry that is due,
-stamped with the simulator's clock.
+stamped with the simulator's clock. When the lock-step clock stands or free-runs and what
+a setpoint sent again is are :class:`~sitl.server.lockstep.Lockstep`'s decisions.
 
 Frames: the simulation is in the paper's NWU/FLU; everything on the wire is NED/FRD,
 converted with :mod:`companion.frames` only.
