@@ -243,6 +243,9 @@ class Trial:
     decision, s (floods only: until then the vehicle flew ours)."""
     note: str = ""
     """Why the trial measured nothing."""
+    unflown: bool = False
+    """A flood no controller cycle flew (every attacking setpoint replaced by the companion's
+    first): the vehicle flew only ours, so there was nothing to detect."""
     reason: str = ""
     """The failsafe's decision time, kind and detail."""
 
@@ -267,7 +270,10 @@ def _attack(
     try:
         proc.wait(timeout=EXIT_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        return Trial(None, None, None, note="still flying")
+        _, flown_s = _attack_applied_s(sitl)
+        if flown_s is None:
+            return Trial(None, None, None, note="still flying: no cycle flew it", unflown=True)
+        return Trial(None, None, None, note=f"still flying: a cycle flew it at {flown_s:.3f} s")
     exit_s = time.monotonic() - t0
     failsafe = _first_failsafe(proc)
     if failsafe is None:
@@ -382,6 +388,18 @@ def detection(
             f"decision {worst} {after}; exit after {worst_exit} wall; exit codes {codes})  "
             f"{verdict}"
         )
+        if kind in FLOODS and not lockstep:
+            flew = [r for r in results if not r.unflown]
+            quick = [
+                r for r in flew
+                if r.after_flown_s is not None and r.after_flown_s <= TARGET_DETECTION_S
+                and r.exit_code
+            ]  # fmt: skip
+            print(
+                f"  from the first controller cycle that flew it: {len(quick)}/{len(flew)} "
+                f"within {TARGET_DETECTION_S * 1000:.0f} ms; never flown in the flood's "
+                f"{FLOOD_S:g} s: {trials - len(flew)}"
+            )
         for r in results:
             if r.note:
                 print(f"  trial: {r.note}")
