@@ -1,7 +1,5 @@
 """The lock-step pacing policy's decisions (sitl/server/lockstep.py): pure, times in."""
 
-import math
-
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -21,13 +19,12 @@ def _lockstep(period_s: float = PERIOD_S, now_s: float = 100.0) -> Lockstep:
 def test_the_clock_stands_while_disarmed_however_long_no_setpoint_comes():
     ls = _lockstep()
     assert ls.pace(100.0 + 10 * TIMEOUT_S, armed=False, on_ground=True) is Pace.STANDS
-    assert ls.until_free_run_s(100.0 + 10 * TIMEOUT_S, armed=False) == math.inf
 
 
 def test_armed_the_clock_stands_until_the_timeout_then_free_runs():
     ls = _lockstep()
     assert ls.pace(100.0 + TIMEOUT_S, armed=True, on_ground=False) is Pace.STANDS
-    assert ls.until_free_run_s(102.0, armed=True) == pytest.approx(TIMEOUT_S - 2.0)
+    assert ls.free_run_at_s == pytest.approx(100.0 + TIMEOUT_S)
     pace = ls.pace(100.0 + TIMEOUT_S + 0.01, armed=True, on_ground=False)
     assert pace is Pace.FREE_RUN_BEGINS and pace.clock_runs
     assert ls.free_running
@@ -56,6 +53,7 @@ def test_a_step_ends_a_free_run_and_restarts_the_timeout():
     assert ls.stepped(201.0) is True
     assert not ls.free_running
     assert ls.stepped(201.004) is False
+    assert ls.free_run_at_s == pytest.approx(201.004 + TIMEOUT_S)
     assert ls.pace(201.004 + TIMEOUT_S, armed=True, on_ground=False) is Pace.STANDS
 
 

@@ -11,7 +11,6 @@ the behaviour.
 from __future__ import annotations
 
 import enum
-import math
 
 STAMP_RESOLUTION_S = 1e-3
 """Setpoint stamps are compared in whole milliseconds (SET_ATTITUDE_TARGET's unit)."""
@@ -54,33 +53,34 @@ class Lockstep:
         (time_boot_ms) and the setpoints answering it carry different stamps."""
         self.free_running = False
         self._last_setpoint_s = now_s
+        self.free_run_at_s = now_s + timeout_s
+        """Wall time at which the standing clock free-runs if the vehicle is armed (the
+        last setpoint's, or resend's, plus the timeout)."""
         self._last_step: tuple[int, int] | None = None
         """(system id, stamp in ms) of the setpoint that made the last step."""
         self._stepped = False
 
     def start(self, now_s: float) -> None:
         """The server starts serving at ``now_s``: the timeout counts from there."""
+        self._alive(now_s)
+
+    def _alive(self, now_s: float) -> None:
         self._last_setpoint_s = now_s
+        self.free_run_at_s = now_s + self.timeout_s
 
     def pace(self, now_s: float, armed: bool, on_ground: bool) -> Pace:
         """What the clock does at ``now_s``: it free-runs after ``timeout_s`` without a
-        setpoint while armed, until the vehicle is disarmed on the ground."""
+        setpoint while armed, until the vehicle is disarmed on the ground (``on_ground`` is
+        read only while it free-runs)."""
         if self.free_running:
             if not armed and on_ground:
                 self.free_running = False
                 return Pace.FREE_RUN_ENDS
             return Pace.FREE_RUNS
-        if armed and now_s - self._last_setpoint_s > self.timeout_s:
+        if armed and now_s > self.free_run_at_s:
             self.free_running = True
             return Pace.FREE_RUN_BEGINS
         return Pace.STANDS
-
-    def until_free_run_s(self, now_s: float, armed: bool) -> float:
-        """Wall seconds the standing clock may wait before it free-runs (inf: disarmed, it
-        waits for ever)."""
-        if not armed:
-            return math.inf
-        return self._last_setpoint_s + self.timeout_s - now_s
 
     def is_resend(self, src_system: int, stamp_ms: int, now_s: float) -> bool:
         """True for a setpoint sent again: the server answers it with the last step's
@@ -102,13 +102,13 @@ class Lockstep:
         if step != self._last_step:
             self._last_step = step
             return False
-        self._last_setpoint_s = now_s
+        self._alive(now_s)
         return True
 
     def stepped(self, now_s: float) -> bool:
         """A setpoint (not a resend) stepped the clock at ``now_s``; True if it ended a
         free-run (lock-step resumes)."""
-        self._last_setpoint_s = now_s
+        self._alive(now_s)
         self._stepped = True
         resumed, self.free_running = self.free_running, False
         return resumed

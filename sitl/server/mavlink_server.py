@@ -201,11 +201,16 @@ class MavlinkServer:
             if lockstep is None:
                 self.serve_due(now)
                 timeout = self.clock.next_deadline - time.monotonic()
-            elif self._lockstep_clock_runs(lockstep, now):
-                self._catch_up(self.clock.ticks_due(now, self.sim.tick), [])
-                timeout = self.clock.next_deadline - time.monotonic()
             else:
-                timeout = lockstep.until_free_run_s(now, self.sim.fc.armed)
+                fc = self.sim.fc
+                # the land detector matters only to a free-run (the standing loop is hot)
+                on_ground = lockstep.free_running and fc.landed_state == fcm.LandedState.ON_GROUND
+                pace = lockstep.pace(now, fc.armed, on_ground)
+                if pace is not Pace.STANDS and self._free_run(lockstep, pace, now):
+                    self._catch_up(self.clock.ticks_due(now, self.sim.tick), [])
+                    timeout = self.clock.next_deadline - time.monotonic()
+                else:
+                    timeout = lockstep.free_run_at_s - now if fc.armed else SELECT_MAX_S
             if lockstep is None or lockstep.wall_heartbeats(now):
                 self._wall_heartbeats(now)
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
@@ -228,9 +233,8 @@ class MavlinkServer:
         except (BlockingIOError, OSError):
             pass
 
-    def _lockstep_clock_runs(self, lockstep: Lockstep, now: float) -> bool:
-        fc = self.sim.fc
-        pace = lockstep.pace(now, fc.armed, fc.landed_state == fcm.LandedState.ON_GROUND)
+    def _free_run(self, lockstep: Lockstep, pace: Pace, now: float) -> bool:
+        """Act on a free-run's ``pace`` (its start, its end); True while the clock runs."""
         if pace is Pace.FREE_RUN_BEGINS:
             self.stats.free_run_episodes += 1
             self.clock.start(now, self.sim.tick)
