@@ -11,10 +11,10 @@ PACKAGES = ("companion", "sitl", "bench")
 
 PURE_CORES = {
     "companion": (
-        "adaptive", "connect_url", "control", "controllers", "esc_status", "evaluation", "frames",
-        "gcs_stream", "identification", "inter_sample_fit", "model", "motor_output_model",
-        "motor_outputs", "plotting", "rate_params", "scheduler", "state", "takeoff",
-        "telemetry_gate", "trajectory",
+        "adaptive", "connect_url", "control", "controllers", "esc_status", "evaluation",
+        "follow_monitor", "frames", "gcs_stream", "identification", "inter_sample_fit", "model",
+        "motor_output_model", "motor_outputs", "plotting", "rate_params", "scheduler", "state",
+        "takeoff", "telemetry_gate", "trajectory",
     ),
     "sitl": ("fc", "plant", "sensors", "simulation", "wind"),
     "bench": ("board_info", "creep", "fit", "fsr", "limits", "protocol", "rig_model"),

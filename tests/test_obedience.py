@@ -8,11 +8,11 @@ import time
 import numpy as np
 from link_peer import connected
 
+from companion.follow_monitor import FollowMonitor
 from companion.link import PX4_PROFILE, VehicleInfo, mavlink
 from companion.runtime.obedience import ObedienceWatch, Verdict, disobedience
 from companion.runtime.phase import Phase
 from companion.state import VehicleState
-from companion.telemetry_gate import FollowMonitor
 from companion.trajectory import FigureEight
 from companion.vehicle import default_nominal_path, load_vehicle
 

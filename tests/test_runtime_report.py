@@ -1,8 +1,8 @@
 """companion.runtime.report: the flight report's pieces."""
 
+from companion.follow_monitor import FollowMonitor
 from companion.link import LinkStats
 from companion.runtime.report import link_counters
-from companion.telemetry_gate import FollowMonitor
 
 
 def test_the_link_object_carries_the_counters_and_the_newest_twenty_statustexts():

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from companion.control import ControlOutput
+from companion.follow_monitor import FollowMonitor
 from companion.link import Link, mavlink
 from companion.runtime.config import FlightConfig
 from companion.runtime.setpoints import NO_MOTOR_COMMANDS, SetpointSender
-from companion.telemetry_gate import FollowMonitor
 from companion.vehicle import default_nominal_path, load_vehicle
 
 NOMINAL = load_vehicle(default_nominal_path())

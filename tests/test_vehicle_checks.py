@@ -24,6 +24,7 @@ from companion_fakes import (
     fly_runtime,
 )
 
+from companion.follow_monitor import FollowMonitor
 from companion.link import PX4_PROFILE, VehicleInfo, mavlink
 from companion.runtime import EXIT_ABORTED
 from companion.runtime.config import FlightConfig
@@ -32,7 +33,7 @@ from companion.runtime.phase import Distrust, Phase, Stop, VehicleLand
 from companion.runtime.references import at_rest
 from companion.runtime.vehicle_checks import VehicleChecks
 from companion.state import VehicleState
-from companion.telemetry_gate import FollowMonitor, TelemetryGate
+from companion.telemetry_gate import TelemetryGate
 
 CONFIG = FlightConfig()
 NOW_S = 100.0

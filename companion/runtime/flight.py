@@ -14,6 +14,7 @@ import numpy as np
 from companion.connect_url import waiting_text
 from companion.control import Controller, Trajectory
 from companion.flightlog import FlightLog
+from companion.follow_monitor import FollowMonitor
 from companion.link import AutopilotProfile, Link, LinkError
 from companion.runtime.airborne import AirbornePhases
 from companion.runtime.config import (
@@ -62,7 +63,7 @@ from companion.runtime.setpoints import SetpointSender
 from companion.runtime.vehicle_checks import VehicleChecks
 from companion.scheduler import DeadlineScheduler
 from companion.state import VehicleState
-from companion.telemetry_gate import FollowMonitor, TelemetryGate
+from companion.telemetry_gate import TelemetryGate
 from companion.vehicle import Vehicle
 
 MAX_WAIT_S = 0.01

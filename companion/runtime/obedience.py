@@ -23,10 +23,11 @@ import numpy as np
 
 from companion import frames
 from companion.control import TrajectoryPoint
+from companion.follow_monitor import FollowMonitor
 from companion.link import AutopilotProfile, VehicleInfo, mavlink
 from companion.runtime.phase import Phase
 from companion.state import VehicleState
-from companion.telemetry_gate import PASS, FollowMonitor
+from companion.telemetry_gate import PASS
 from companion.vehicle import Vehicle
 
 
@@ -149,7 +150,7 @@ class ObedienceWatch:
 
     def _echoes(self, vehicle: VehicleInfo, in_charge: bool) -> Judgement | None:
         """The vehicle's echoes of the setpoints it flies since the last call, each judged
-        (see :class:`~companion.telemetry_gate.FollowMonitor`): a judgement when they say it
+        (see :class:`~companion.follow_monitor.FollowMonitor`): a judgement when they say it
         flies someone else's setpoints, or its motor outputs are off. On the motor path the
         ATTITUDE_TARGETs are judged too, while the heartbeat says the vehicle is in the
         control mode (in its own modes it targets attitudes of its own)."""

@@ -22,8 +22,8 @@ from companion.runtime.phase import Phase
 from companion.state import VehicleState
 
 if TYPE_CHECKING:
+    from companion.follow_monitor import FollowMonitor
     from companion.link import LinkStats
-    from companion.telemetry_gate import FollowMonitor
 
 
 def body_json(mass_kg: float, inertia_kg_m2: np.ndarray) -> dict[str, Any]:

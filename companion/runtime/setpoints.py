@@ -2,7 +2,7 @@
 
 A :class:`SetpointSender` turns a control output into the setpoint of the flown path
 (HIL_ACTUATOR_CONTROLS on the motor path, SET_ATTITUDE_TARGET on the attitude path), tells
-the :class:`~companion.telemetry_gate.FollowMonitor` what went out, and keeps the last
+the :class:`~companion.follow_monitor.FollowMonitor` what went out, and keeps the last
 setpoint so that the loop can hold it between ticks (a lock-step vehicle advances only on
 setpoints). Idle and level-hold setpoints are sent the same way.
 
@@ -21,10 +21,10 @@ import numpy as np
 
 from companion import frames
 from companion.control import ControlOutput, MotorCommandMap, max_collective_thrust_n
+from companion.follow_monitor import FollowMonitor
 from companion.link import Link
 from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
 from companion.state import VehicleState
-from companion.telemetry_gate import FollowMonitor
 from companion.vehicle import Vehicle
 
 NO_MOTOR_COMMANDS = [math.nan] * 4
