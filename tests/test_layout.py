@@ -171,7 +171,9 @@ TESTED_ELSEWHERE = {
     # parts of a package tested through the package's entry points (the link's transport
     # over real loopback sockets, the runtime's flights against a fake vehicle)
     "companion/identification/identifier.py": "test_identification.py",
+    "companion/link/messages.py": "test_link_receive.py",
     "companion/link/motor_reports.py": "test_link.py", "companion/link/preflight.py": "test_link.py",
+    "companion/link/stats.py": "test_link_receive.py",
     "companion/link/profiles.py": "test_link.py", "companion/link/resend.py": "test_link_requests.py",
     "companion/link/telemetry.py": "test_link.py", "companion/link/transport.py": "test_link.py",
     "companion/link/vehicle_info.py": "test_link.py",

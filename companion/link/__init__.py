@@ -95,13 +95,13 @@ from companion.link.receive import (
     MAX_MESSAGES_PER_RECV,
     UDP_MAX_DATAGRAM,
     LinkReceiver,
-    LinkStats,
 )
 from companion.link.requests import PARAM_ID_LEN, PARAM_INDEX_BY_NAME, Requests
 from companion.link.resend import (
     PendingCommand,
     PendingParam,
 )
+from companion.link.stats import LinkStats
 from companion.link.telemetry import (
     MAX_SKEW_S,
     MS_PER_S,

@@ -4,7 +4,7 @@
 socket, the control loop's telemetry (ATTITUDE, LOCAL_POSITION_NED and the setpoint echoes
 ACTUATOR_OUTPUT_STATUS and ATTITUDE_TARGET) decoded inline from MAVLink v2 frames, the rest
 through pymavlink; on a stream link (serial, TCP) everything through pymavlink. Each frame is
-checked (CRC, the vehicle's system, component and UDP address), counted (:class:`LinkStats`),
+checked (CRC, the vehicle's system, component and UDP address), counted (:class:`~companion.link.stats.LinkStats`),
 logged, and written where the runtime reads it: the states assembled in the paper's frames
 (:meth:`LinkReceiver.take_states`), the motor-output reports
 (:meth:`LinkReceiver.take_motor_reports`), what the heartbeats and echoes say
@@ -17,26 +17,24 @@ from __future__ import annotations
 
 import math
 import select
-import struct
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink import mavutil
 
 from companion.flightlog import FlightLog
+from companion.link.messages import PARSE_ERRORS, known_message
 from companion.link.motor_reports import (
-    _ESC_STATUS_UNKNOWN,
     MOTOR_REPORT_TYPES,
     MotorReport,
     actuator_output_report,
-    esc_status_message,
     esc_status_report,
     motor_report_from_message,
 )
 from companion.link.requests import Requests
+from companion.link.stats import LinkStats
 from companion.link.telemetry import MS_PER_S, TelemetryAssembler
 from companion.link.vehicle_info import VehicleInfo, is_vehicle_heartbeat
 from companion.state import VehicleState
@@ -67,50 +65,6 @@ UDP_MAX_DATAGRAM = 65535
 RECENT_DATAGRAMS = 4
 """How many of the vehicle's last datagrams a repeat is looked for among (lock-step): MAVLink's
 sequence number, one per frame and wrapping at 256, makes any two sends this close differ."""
-
-
-_PARSE_ERRORS = (
-    mavlink.MAVError,
-    struct.error,
-    ValueError,
-    TypeError,
-    IndexError,
-    KeyError,
-    UnicodeDecodeError,
-    AttributeError,
-)
-"""What pymavlink raises on garbage; caught so bad input never stops the companion."""
-
-
-def _known(msg: Any, signed: bool) -> Any | None:
-    """A message pymavlink decoded, as the receiver handles it; None for one it does not:
-    garbage or an unknown message. ESC_STATUS, which the dialect lacks and pymavlink hence
-    passes on unchecked as an unknown message, comes back decoded (checksum checked) as an
-    :class:`~companion.link.motor_reports.EscStatusMessage`; on a ``signed`` link it is
-    refused, as pymavlink checks no signature of an unknown message."""
-    mtype = msg.get_type()
-    if mtype == _ESC_STATUS_UNKNOWN:
-        return None if signed else esc_status_message(msg.get_msgbuf())
-    if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
-        return None
-    return msg
-
-
-@dataclass
-class LinkStats:
-    """Counters of the link, reported at the end of a flight."""
-
-    received: int = 0
-    sent: int = 0
-    bad_packets: int = 0
-    foreign: int = 0
-    """Messages from another system or component than the vehicle's."""
-    foreign_address: int = 0
-    """Datagrams from another UDP address than the vehicle's (dropped unread)."""
-    command_resends: int = 0
-    repeats: int = 0
-    """Datagrams equal to one just received: a lock-step vehicle's answer sent again."""
-    statustexts: list[str] = field(default_factory=list)
 
 
 class LinkReceiver:
@@ -370,16 +324,16 @@ class LinkReceiver:
         """Decode and handle one complete frame with pymavlink; None when it is not valid."""
         try:
             msg = self._mav.decode(bytearray(data[pos : pos + size]))
-        except _PARSE_ERRORS:
+        except PARSE_ERRORS:
             return None
         if msg is None:
             return None
-        msg = _known(msg, self._signed)
+        msg = known_message(msg, self._signed)
         if msg is None:
             return None
         try:
             self._handle(msg, msg.get_type(), now)
-        except _PARSE_ERRORS:
+        except PARSE_ERRORS:
             return None
         return msg
 
@@ -397,14 +351,14 @@ class LinkReceiver:
             return inbox.popleft()
         try:
             msg = self._next_message()
-        except _PARSE_ERRORS:
+        except PARSE_ERRORS:
             self.stats.bad_packets += 1
             return None
         except OSError:
             return None
         if msg is None:
             return None
-        known = _known(msg, self._signed)
+        known = known_message(msg, self._signed)
         if known is None:
             self.stats.bad_packets += 1
             return None
@@ -415,7 +369,7 @@ class LinkReceiver:
         msg = known
         try:
             self._handle(msg, msg.get_type(), now)
-        except _PARSE_ERRORS:
+        except PARSE_ERRORS:
             self.stats.bad_packets += 1
             return None
         return msg

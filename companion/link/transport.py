@@ -25,9 +25,10 @@ from companion.link.motor_reports import (
     MOTOR_COUNT,
     US_PER_S,
 )
-from companion.link.receive import LinkReceiver, LinkStats
+from companion.link.receive import LinkReceiver
 from companion.link.requests import Requests
 from companion.link.resend import PendingCommand, PendingParam
+from companion.link.stats import LinkStats
 from companion.link.telemetry import MS_PER_S
 from companion.link.vehicle_info import VehicleInfo
 from companion.scheduler import DeadlineScheduler
