@@ -1,7 +1,7 @@
 """Test doubles for the companion runtime: scripted PX4-like and ArduCopter-like vehicles on
 real loopback UDP (pymavlink on both ends) and a small point-mass controller implementing the
 Controller protocol. Used by tests/test_runtime.py, tests/test_runtime_ardupilot.py and
-tests/test_companion_fly_cli.py (also from a ``companion fly`` subprocess through
+tests/test_companion_fly_cli.py and tests/test_rate_params_cli.py (also from a ``companion fly`` subprocess through
 ``--controller companion_fakes:make_pd_controller``).
 """
 
@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -36,6 +38,11 @@ from companion.vehicle import (
 )
 
 mavlink = mavutil.mavlink
+TESTS = os.path.dirname(os.path.abspath(__file__))
+FAKE_CONTROLLER = "companion_fakes:make_pd_controller"
+"""``--controller`` for a ``companion fly`` subprocess: :func:`make_pd_controller`."""
+SHORT_FLIGHT = ["--duration", "3", "--size", "1", "--period", "2", "--altitude", "0.8"]
+"""``companion fly`` options of a short flight."""
 PX4_OFFBOARD = 6 << 16
 NOMINAL = load_vehicle(default_nominal_path())
 QUICK_EIGHT = FigureEight(size_m=1.0, period_s=3.0, altitude_m=0.8, ramp_s=0.5)
@@ -585,3 +592,17 @@ class ThirdParty:
 
     def close(self) -> None:
         self.conn.close()
+
+
+def fly_subprocess(*args: str, **kwargs) -> subprocess.Popen:
+    """``companion fly ARGS`` as a subprocess (stdout and stderr piped, text) that can import
+    this module (for :data:`FAKE_CONTROLLER`)."""
+    env = dict(os.environ, PYTHONPATH=TESTS + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen(
+        [sys.executable, "-m", "companion.cli", "fly", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        **kwargs,
+    )

@@ -15,33 +15,23 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from companion_fakes import ArduCopterFake, FakeVehicle
+from companion_fakes import (
+    FAKE_CONTROLLER,
+    SHORT_FLIGHT,
+    ArduCopterFake,
+    FakeVehicle,
+    fly_subprocess,
+)
 from waiting import wait_for
 
 from companion.link import Link, mavlink
 from companion.rate_params import PX4_DEFAULT_GAINS, parse_parameter_file
 from companion.vehicle import default_nominal_path, default_truth_path, load_vehicle
 
-TESTS = os.path.dirname(os.path.abspath(__file__))
-ENV = dict(os.environ, PYTHONPATH=TESTS + os.pathsep + os.environ.get("PYTHONPATH", ""))
-FAKE_CONTROLLER = "companion_fakes:make_pd_controller"
-SHORT = ["--duration", "3", "--size", "1", "--period", "2", "--altitude", "0.8"]
-
-
-def _fly(*args, **kwargs):
-    return subprocess.Popen(
-        [sys.executable, "-m", "companion.cli", "fly", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=ENV,
-        **kwargs,
-    )
-
 
 def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
     with FakeVehicle() as fake:
-        proc = _fly(
+        proc = fly_subprocess(
             "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
             "--duration", "20", "--json", "--log", str(tmp_path / "f"),
         )  # fmt: skip
@@ -63,53 +53,11 @@ def test_sigint_in_flight_lands_and_disarms_before_exiting(tmp_path):
     assert (tmp_path / "f.csv").stat().st_size > 0 and (tmp_path / "f.tlog").stat().st_size > 0
 
 
-@pytest.mark.slow
-def test_rate_gains_are_set_on_the_vehicle_when_asked_after_disarming():
-    # the motor path: the law identifies the inertia from its own commands
-    with FakeVehicle() as fake:
-        proc = _fly(
-            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "motors",
-            "--json", *SHORT, "--apply-rate-params",
-        )  # fmt: skip
-        out, err = proc.communicate(timeout=60)
-        sets = fake.record.param_sets
-    assert proc.returncode == 0, err
-    # the point-mass law's estimate is its belief: the gains stay the defaults
-    assert [n for n, _, _ in sets] == list(PX4_DEFAULT_GAINS)
-    assert [v for _, v, _ in sets] == pytest.approx(list(PX4_DEFAULT_GAINS.values()))
-    assert not any(armed for _, _, armed in sets)
-    applied = json.loads(out)["rate_params_applied"]
-    assert applied["error"] is None
-    assert applied["applied"] == pytest.approx(PX4_DEFAULT_GAINS, rel=1e-6)
-
-
-def test_a_flight_that_identified_the_mass_only_proposes_no_rate_gains(tmp_path):
-    # the attitude path without motor outputs: the inertia is still the belief flown, so
-    # no file claims gains scaled to it and nothing is set on the vehicle
-    params = tmp_path / "rates.params"
-    with FakeVehicle() as fake:
-        proc = _fly(
-            "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
-            "--json", *SHORT, "--write-rate-params", str(params), "--apply-rate-params",
-        )  # fmt: skip
-        out, err = proc.communicate(timeout=60)
-        assert fake.record.param_sets == []
-    assert proc.returncode == 0, err
-    result = json.loads(out)
-    assert not result["motor_outputs"]["used"]
-    assert result["rate_params"]["written"] is False and not params.exists()
-    assert "not identified" in result["rate_params"]["reason"]
-    assert result["rate_params_applied"]["applied"] == {}
-    assert "not identified" in result["rate_params_applied"]["error"]
-    assert err.count("rate parameters not written: the inertia was not identified") == 1
-    assert err.count("rate parameters not applied: the inertia was not identified") == 1
-
-
 def test_json_has_the_agreed_keys_and_no_truth(tmp_path):
     with FakeVehicle() as fake:
-        proc = _fly(
+        proc = fly_subprocess(
             "--connect", fake.url, "--controller", FAKE_CONTROLLER, "--output", "attitude",
-            "--json", *SHORT,
+            "--json", *SHORT_FLIGHT,
         )  # fmt: skip
         out, err = proc.communicate(timeout=60)
         assert fake.record.param_sets == []  # no parameter is set unless asked
@@ -132,20 +80,20 @@ def test_a_bad_vehicle_file_is_one_clear_line(tmp_path):
     bad = tmp_path / "v.toml"
     text = default_nominal_path().read_text()
     bad.write_text(re.sub(r"(?m)^mass_kg = .*$", "mass_kg = -1.0", text, count=1))
-    proc = _fly("--nominal", str(bad), "--connect", "udpin:127.0.0.1:0")
+    proc = fly_subprocess("--nominal", str(bad), "--connect", "udpin:127.0.0.1:0")
     _out, err = proc.communicate(timeout=30)
     assert proc.returncode == 1
     assert "body.mass_kg" in err and "Traceback" not in err
 
 
 def test_an_unknown_controller_is_refused():
-    proc = _fly("--controller", "no_such_module:thing", "--connect", "udpin:127.0.0.1:0")
+    proc = fly_subprocess("--controller", "no_such_module:thing", "--connect", "udpin:127.0.0.1:0")
     _out, err = proc.communicate(timeout=30)
     assert proc.returncode == 1 and "no_such_module" in err
 
 
 def test_no_vehicle_aborts_after_the_wait():
-    proc = _fly("--connect", "udpin:127.0.0.1:0", "--wait", "0.5", "--json")
+    proc = fly_subprocess("--connect", "udpin:127.0.0.1:0", "--wait", "0.5", "--json")
     out, _err = proc.communicate(timeout=30)
     assert proc.returncode == 3
     assert json.loads(out)["failsafes"][0]["kind"] == "no vehicle"
@@ -153,7 +101,7 @@ def test_no_vehicle_aborts_after_the_wait():
 
 def test_an_ardupilot_vehicle_refuses_the_default_motor_output_in_one_clear_line():
     with ArduCopterFake() as fake:
-        proc = _fly("--connect", fake.url, "--json", "--wait", "5")
+        proc = fly_subprocess("--connect", fake.url, "--json", "--wait", "5")
         out, err = proc.communicate(timeout=30)
         rec = fake.record
     assert proc.returncode == 3, err
@@ -165,7 +113,7 @@ def test_an_ardupilot_vehicle_refuses_the_default_motor_output_in_one_clear_line
 
 
 def test_an_unknown_autopilot_is_a_usage_error():
-    proc = _fly("--autopilot", "betaflight", "--connect", "udpin:127.0.0.1:0")
+    proc = fly_subprocess("--autopilot", "betaflight", "--connect", "udpin:127.0.0.1:0")
     _out, err = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "--autopilot" in err
 
@@ -183,7 +131,7 @@ def _sitl_flight(output: str, *extra: str) -> dict:
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
-        proc = _fly(
+        proc = fly_subprocess(
             "--connect", f"udpin:127.0.0.1:{port}", "--lockstep", "--output", output,
             "--param-error", "0.3", "--duration", "9.1", "--json", *extra,
         )  # fmt: skip
