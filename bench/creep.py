@@ -39,7 +39,7 @@ class CreepFit:
     tau_s: float
     residual_rms_n: float
     step_share: float | None = None
-    """What share of the sweep's step means was creep (set by :func:`bench.fit.measure_creep`)."""
+    """What share of the sweep's step means was creep (set by :func:`bench.sweep_rows.measure_creep`)."""
 
     def to_dict(self) -> dict:
         """JSON-ready form (units in the keys)."""

@@ -16,18 +16,10 @@ import numpy as np
 
 from bench.creep import CreepFit, creep_n
 from bench.errors import CalibrationError
-from bench.fit import (
-    MotorFit,
-    StepMean,
-    dwelt_runs,
-    fit_motor,
-    measure_creep,
-    measured_k1,
-    run_forces,
-    step_means,
-)
+from bench.fit import MotorFit, StepMean, fit_motor, measured_k1
 from bench.rig_model import PWM_GRID_US
 from bench.sensor_cal import SensorCalibration, creep_corrected
+from bench.sweep_rows import dwelt_runs, measure_creep, run_forces, step_means
 from companion.vehicle import MotorCurve, Vehicle, load_vehicle, save_vehicle
 
 FIT_SCHEMA = "bench-fit/1"

@@ -12,7 +12,6 @@ from bench.fit import (
     closed_form_expo,
     fit_motor,
     measured_k1,
-    step_means,
     through_origin,
 )
 
@@ -140,35 +139,6 @@ def test_autopilot_parameters_from_a_concave_curve():
 def test_too_few_steps_is_a_clear_error():
     with pytest.raises(CalibrationError, match="need at least 4"):
         fit_motor(2, _sweep(np.random.default_rng(5))[:3])
-
-
-def test_step_means_reference_each_branch_to_its_own_tare():
-    rows = []
-
-    def row(phase, force, step="", direction="", pwm=1000):
-        rows.append(
-            {
-                "motor": "1",
-                "run": "1",
-                "phase": phase,
-                "force_n": str(force),
-                "step": str(step),
-                "direction": direction,
-                "pwm_us": str(pwm),
-                "rpm": "",
-                "torque_n_m": "",
-                "current_a": "",
-            }
-        )
-
-    row("tare_open", 1.0)
-    row("avg", 2.0, 0, "up", 1500)
-    row("avg", 2.2, 0, "up", 1500)
-    row("avg", 2.5, 1, "down", 1500)
-    row("tare_close", 1.3)
-    (up, down) = step_means(rows)[1]
-    assert up.thrust_n == pytest.approx(1.1) and up.direction == -1 and up.n == 2
-    assert down.thrust_n == pytest.approx(1.2) and down.direction == 1
 
 
 def test_without_rpm_or_torque_there_is_no_k2_and_no_torque_ratio():

@@ -15,11 +15,11 @@ from waiting import STEPPED_LINK, wait_for
 from bench import fsr
 from bench.client import BenchClient, Limits
 from bench.errors import LimitError, PortLostError, SweepFileError
-from bench.fit import measure_creep, step_means
 from bench.outputs import fit_rows
 from bench.rig import RigOptions, VirtualRig
 from bench.sensor_cal import run_sensor_cal
 from bench.sweep import SweepSettings, csv_header, plan, read_log, read_manifest, run_sweep
+from bench.sweep_rows import measure_creep, step_means
 from companion.vehicle import default_truth_path, load_vehicle
 
 FAST = SweepSettings(pwm_step_us=100, settle_s=0.03, average_s=0.03, tare_s=0.03, motors=(1, 2))

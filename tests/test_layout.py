@@ -17,7 +17,7 @@ PURE_CORES = {
         "telemetry_gate", "trajectory",
     ),
     "sitl": ("fc", "plant", "sensors", "simulation", "wind"),
-    "bench": ("board_info", "creep", "fit", "fsr", "limits", "protocol", "rig_model"),
+    "bench": ("board_info", "creep", "fit", "fsr", "limits", "protocol", "rig_model", "sweep_rows"),
 }  # fmt: skip
 """Modules (or packages) of the model floor: numbers in, numbers out."""
 
