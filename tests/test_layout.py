@@ -11,13 +11,13 @@ PACKAGES = ("companion", "sitl", "bench")
 
 PURE_CORES = {
     "companion": (
-        "adaptive", "connect_url", "control", "controllers", "esc_status", "evaluation", "frames",
-        "gcs_stream", "identification", "inter_sample_fit", "model", "motor_output_model",
-        "motor_outputs", "plotting", "rate_params", "scheduler", "state", "takeoff",
-        "telemetry_gate", "trajectory",
+        "adaptive", "connect_url", "control", "controllers", "esc_status", "evaluation",
+        "follow_monitor", "frames", "gcs_stream", "identification", "inter_sample_fit", "model",
+        "motor_output_model", "motor_outputs", "plotting", "rate_params", "scheduler", "state",
+        "takeoff", "telemetry_gate", "trajectory",
     ),
     "sitl": ("attitude_path", "fc", "plant", "sensors", "simulation", "wind"),
-    "bench": ("board_info", "creep", "fit", "fsr", "limits", "protocol", "rig_model"),
+    "bench": ("board_info", "creep", "fit", "fsr", "limits", "protocol", "rig_model", "sweep_rows"),
 }  # fmt: skip
 """Modules (or packages) of the model floor: numbers in, numbers out."""
 
@@ -171,7 +171,9 @@ TESTED_ELSEWHERE = {
     # parts of a package tested through the package's entry points (the link's transport
     # over real loopback sockets, the runtime's flights against a fake vehicle)
     "companion/identification/identifier.py": "test_identification.py",
+    "companion/link/messages.py": "test_link_receive.py",
     "companion/link/motor_reports.py": "test_link.py", "companion/link/preflight.py": "test_link.py",
+    "companion/link/stats.py": "test_link_receive.py",
     "companion/link/profiles.py": "test_link.py", "companion/link/resend.py": "test_link_requests.py",
     "companion/link/telemetry.py": "test_link.py", "companion/link/transport.py": "test_link.py",
     "companion/link/vehicle_info.py": "test_link.py",
