@@ -41,10 +41,9 @@ from sitl.server.endpoint import COMPONENT_ID, SYSTEM_ID, Address, Endpoint
 from sitl.server.handlers import Handler, RequestHandlers
 from sitl.server.lockstep import Lockstep, Pace
 from sitl.server.reporter import Reporter
-from sitl.server.telemetry import DEFAULT_RATES_HZ, Telemetry, statustext_chunks
+from sitl.server.telemetry import DEFAULT_RATES_HZ, HEARTBEAT_WALL_PERIOD_S, Telemetry
 from sitl.simulation import Simulation
 
-HEARTBEAT_WALL_PERIOD_S = 1.0
 US_PER_MS = 1000.0
 SELECT_MAX_S = 0.2
 FORWARDED_IDS = frozenset(
@@ -212,7 +211,7 @@ class MavlinkServer:
                 else:
                     timeout = lockstep.free_run_at_s - now if fc.armed else SELECT_MAX_S
             if lockstep is None or lockstep.wall_heartbeats(now):
-                self._wall_heartbeats(now)
+                self.telemetry.wall_heartbeats(self.endpoints, now)
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
             try:
                 events = poller.poll(timeout * 1000.0)
@@ -494,23 +493,12 @@ class MavlinkServer:
     # ------------------------------------------------------------ sending
 
     def _statustext(self, severity: Severity, text: str) -> None:
-        """STATUSTEXT to every endpoint; long texts go out in MAVLink 2 chunks."""
-        chunks = statustext_chunks(text)
-        text_id = 0 if len(chunks) == 1 else (self.stats.messages % 65535) + 1
-        for ep in self.endpoints:
-            for seq, chunk in enumerate(chunks):
-                ep.send(ep.mav.statustext_encode(int(severity), chunk, text_id, seq))
+        self.telemetry.statustext(self.endpoints, severity, text, self.stats.messages)
 
     def _flush_events(self) -> None:
         for event in self.sim.fc.take_events():
             self.reporter.log("event", f"t={event.t_s:.3f} s: {event.text}", limited=False)
             self._statustext(event.severity, event.text)
-
-    def _wall_heartbeats(self, now: float) -> None:
-        for ep in self.endpoints:
-            due = now - ep.last_heartbeat_wall >= HEARTBEAT_WALL_PERIOD_S
-            if due and ep.send(self.telemetry.heartbeat(ep)):
-                ep.last_heartbeat_wall = now
 
     def _send_due_telemetry(self) -> None:
         if self.sim.fc.events:

@@ -106,6 +106,12 @@ _LOCAL_POSITION_ENCODER = wire.FrameEncoder(wire.LOCAL_POSITION_NED, SYSTEM_ID, 
 _ESC_STATUS_ENCODER = wire.FrameEncoder(wire.ESC_STATUS, SYSTEM_ID, COMPONENT_ID)
 
 
+HEARTBEAT_WALL_PERIOD_S = 1.0
+"""Heartbeats go out at least this often on the wall clock (wall s), whatever the simulator's."""
+TEXT_IDS = 65535
+"""STATUSTEXT ids of chunked texts: 1 to this (0: a text in one message)."""
+
+
 def statustext_chunks(text: str) -> list[bytes]:
     """``text`` (UTF-8) cut into STATUSTEXT's 50-byte pieces; one empty piece for ""."""
     raw = text.encode("utf-8", errors="replace")
@@ -146,6 +152,24 @@ class Telemetry:
             ESC_STATUS_ID: self.esc_status,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
         }
+
+    def wall_heartbeats(self, endpoints: list[Endpoint], now_s: float) -> None:
+        """HEARTBEAT to every endpoint whose last one is a wall period old (``now_s``: wall)."""
+        for ep in endpoints:
+            due = now_s - ep.last_heartbeat_wall >= HEARTBEAT_WALL_PERIOD_S
+            if due and ep.send(self.heartbeat(ep)):
+                ep.last_heartbeat_wall = now_s
+
+    def statustext(
+        self, endpoints: list[Endpoint], severity: fcm.Severity, text: str, count: int
+    ) -> None:
+        """STATUSTEXT to every endpoint; long texts go out in MAVLink 2 chunks, their id
+        from ``count`` (the messages received so far)."""
+        chunks = statustext_chunks(text)
+        text_id = 0 if len(chunks) == 1 else (count % TEXT_IDS) + 1
+        for ep in endpoints:
+            for seq, chunk in enumerate(chunks):
+                ep.send(ep.mav.statustext_encode(int(severity), chunk, text_id, seq))
 
     def send_due(self, endpoints: list[Endpoint]) -> None:
         """Every stream of ``endpoints`` that is due at the simulation's tick, batched."""
