@@ -61,6 +61,11 @@ class FollowLimits:
     fly someone else's (counted, not consecutive: a flood interleaves with ours)."""
     foreign_window_s: float = 0.05
     """Vehicle time over which foreign echoes are counted."""
+    interleaved_window_s: float = 0.25
+    """Vehicle time over which the same far motor outputs on both sides of a cycle that flew
+    our command are paired (the interleaved-flood rule): a flood locked near the phase where
+    ours replaces it is flown only now and then, and it is the float-for-float equality
+    across our command, not the nearness in time, that tells it from a hold."""
     outputs_off: float = 0.01
     """Reported motor outputs all at or below this (normalised) are off."""
     disarmed: float = -0.5
@@ -115,8 +120,8 @@ class FollowMonitor:
 
     A flood flown in single cycles between ours needs no proof of recent receipt either:
     two motor echoes far from every command sent (beyond ``motor_command``), equal float
-    for float, none at a limit, at most ``foreign_window_s`` apart, with an exact echo of
-    ours between them, are both foreign. A flood repeats its one setpoint; the vehicle's
+    for float, none at a limit, at most ``interleaved_window_s`` apart, with an exact echo
+    of ours between them, are both foreign, and the verdict. A flood repeats its one setpoint; the vehicle's
     own hold is a controller's output and does not repeat an unrounded 4-vector, let alone
     across a cycle that flew our command (after which a hold resumes only once that command
     expired). A link whose reports are whole microseconds (PX4's PWM outputs are integers)
@@ -307,20 +312,19 @@ class FollowMonitor:
         if not within or self._link_rounds:
             return PASS, counted
         far = self._far
+        window_s = self.limits.interleaved_window_s
         for i in range(len(far) - 1, -1, -1):
             t1_s, earlier, earlier_counted = far[i]
-            if t_s - t1_s > self.limits.foreign_window_s:
+            if t_s - t1_s > window_s:
                 break
             if t1_s < self._last_exact_motors_s and earlier == commands:
-                # the same far outputs on both sides of a cycle that flew our command
-                verdicts = [PASS]
+                # the same far outputs on both sides of a cycle that flew our command: one
+                # setpoint repeated, not ours, whatever the foreign window says
                 if not earlier_counted:
                     far[i] = (t1_s, earlier, True)
-                    verdicts.append(self._foreign(t1_s, reason))
+                    self._foreign(t1_s, reason)
                 if not counted:
-                    verdicts.append(self._foreign(t_s, reason))
-                if all(v.ok for v in verdicts):
-                    return PASS, True
+                    self._foreign(t_s, reason)
                 return GateVerdict(False, f"{reason}, interleaved with ours"), True
         return PASS, counted
 

@@ -51,7 +51,8 @@ def test_foreign_echoes_further_apart_than_the_window_are_no_verdict():
     for k in range(3):
         t = 1.0 + 0.1 * k
         _proven(monitor, t, [0.5 + 0.01 * k] * 4)
-        assert monitor.reported_motors(FOREIGN, t + 2 * PERIOD_S).ok
+        # each other's value: not one setpoint repeated (the interleaved-flood rule)
+        assert monitor.reported_motors(_varying(k), t + 2 * PERIOD_S).ok
     assert monitor.foreign == 3
 
 
@@ -139,9 +140,17 @@ def test_repeated_far_outputs_need_a_cycle_of_ours_between_them_and_the_window()
     # the vehicle's own hold repeating one output, nothing of ours flown in between
     echoes = [(1.004, None), (1.040, FOREIGN), (1.048, _varying(1)), (1.056, FOREIGN)]
     assert all(_stale_ours_then(monitor, echoes)) and monitor.foreign == 0
-    apart = FollowMonitor()  # a cycle of ours between them, but further apart than 50 ms
-    echoes = [(1.004, None), (1.040, FOREIGN), (1.044, None), (1.096, FOREIGN)]
+    apart = FollowMonitor()  # a cycle of ours between them, but further apart than 0.25 s
+    echoes = [(1.004, None), (1.040, FOREIGN), (1.044, None), (1.296, FOREIGN)]
     assert all(_stale_ours_then(apart, echoes)) and apart.foreign == 0
+
+
+def test_a_flood_flown_now_and_then_is_paired_beyond_the_foreign_window():
+    # a flood locked near the phase where ours replaces it: flown 150 ms apart, ours between
+    monitor = FollowMonitor()
+    echoes = [(1.004, None), (1.040, FOREIGN), (1.044, None), (1.120, None), (1.190, FOREIGN)]
+    assert _stale_ours_then(monitor, echoes) == [True, True, True, True, False]
+    assert monitor.foreign == 2
 
 
 def test_a_link_that_reports_whole_microseconds_proves_nothing_by_repetition():
