@@ -74,6 +74,7 @@ CLEAN_EXIT_TIMEOUT_S = 60.0
 START_TIMEOUT_S = 60.0
 EXIT_TIMEOUT_S = 10.0
 SIGNING_FRAMES = 500
+PACE_ANSWER_TIMEOUT_S = 5.0
 LAST_ANSWER_TIMEOUT_S = 30.0
 """Wall-clock safety net only: the signing part waits for the answer to its last frame."""
 SECRET = bytes(range(50, 82))
@@ -462,6 +463,20 @@ def _signed_client(port: int, secret: bytes | None, sysid: int, link_id: int) ->
     return conn
 
 
+def _answered(conn: Any, ts1: int, timeout_s: float) -> int | None:
+    """Read TIMESYNC answers until the one to request ``ts1`` (or a later one) or
+    ``timeout_s`` of wall time; the last answer's ``ts1`` (None: none came)."""
+    end = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < end:
+        msg = conn.recv_match(type="TIMESYNC", blocking=True, timeout=0.2)
+        if msg is not None:
+            last = msg.ts1
+            if last >= ts1:
+                break
+    return last
+
+
 def signing_part(frames: int, seed: int) -> bool:
     comp_port, port = free_udp_port(), free_udp_port()
     with tempfile.TemporaryDirectory() as tmp:
@@ -482,14 +497,12 @@ def signing_part(frames: int, seed: int) -> bool:
                         conn.mav.timesync_send(0, k + 1)
                     sent += 1
                     if k % 50 == 49:
-                        # paced so loopback never drops: the replies come back first
-                        msg = good.recv_match(type="TIMESYNC", blocking=True, timeout=1.0)
-                        last_seen = msg is not None and msg.ts1 == frames
+                        # paced so loopback never drops: the answer to this frame comes back
+                        # before more are sent (the SITL has read everything sent before it)
+                        last_seen = _answered(good, k + 1, PACE_ANSWER_TIMEOUT_S) == frames
                 # the answer to the last frame, however busy the machine
-                end = time.monotonic() + LAST_ANSWER_TIMEOUT_S
-                while not last_seen and time.monotonic() < end:
-                    msg = good.recv_match(type="TIMESYNC", blocking=True, timeout=0.2)
-                    last_seen = msg is not None and msg.ts1 == frames
+                if not last_seen:
+                    _answered(good, frames, LAST_ANSWER_TIMEOUT_S)
             finally:
                 for conn in (good, plain, wrong):
                     conn.close()
