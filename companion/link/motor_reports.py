@@ -68,12 +68,12 @@ def esc_status_message(frame: bytes | bytearray) -> EscStatusMessage | None:
     return EscStatusMessage(system, component, fields[13], fields[0], fields[1:5])
 
 
-def esc_status_report(fields: Sequence[Any]) -> MotorReport | None:
-    """The report of an ESC_STATUS in its wire-order fields (time_usec, rpm[4], voltage[4],
-    current[4], index); None for another batch of ESCs than 1-4 or no time."""
-    if fields[13] != 0:
+def esc_status_report(index: int, time_usec: int, rpm: Sequence[int]) -> MotorReport | None:
+    """The report of an ESC_STATUS whose first ESC is ``index`` (of its ``rpm``, the first
+    four are read); None for another batch of ESCs than 1-4 or no time."""
+    if index != 0:
         return None
-    return motor_report("ESC_STATUS", "rpm", fields[0], fields[1:5])
+    return motor_report("ESC_STATUS", "rpm", time_usec, rpm[:MOTOR_COUNT])
 
 
 def esc_status_from_frame(frame: bytes | bytearray) -> tuple[int, MotorReport] | None:
@@ -132,6 +132,4 @@ def motor_report_from_message(msg: Any, mtype: str) -> MotorReport | None:
             return None
         servos = (msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw)
         return motor_report(mtype, "pwm", msg.time_usec, servos)
-    if msg.index != 0:
-        return None
-    return motor_report(mtype, "rpm", msg.time_usec, msg.rpm[:MOTOR_COUNT])
+    return esc_status_report(msg.index, msg.time_usec, msg.rpm)

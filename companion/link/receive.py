@@ -479,10 +479,11 @@ class LinkReceiver:
             self._on_motor_report(report)
 
     def _on_esc_status_fields(self, fields: tuple) -> None:
-        """An ESC_STATUS from the vehicle, in wire-order fields (fast path)."""
-        report = esc_status_report(fields)
+        """An ESC_STATUS from the vehicle, in wire-order fields (fast path: time_usec,
+        rpm[4], voltage[4], current[4], index)."""
+        report = esc_status_report(fields[13], fields[0], fields[1:5])
         if report is not None:
-            self._motor_reports.append(report)
+            self._on_motor_report(report)
 
     def take_motor_reports(self) -> list[MotorReport]:
         """Motor-output reports (ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, ESC_STATUS)
