@@ -8,7 +8,6 @@ plausibility of the telemetry itself is :mod:`companion.telemetry_gate`'s questi
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -25,9 +24,9 @@ setpoint until COM_OF_LOSS_T, so this is the shorter of the two)."""
 ATTITUDE_HOLD_AFTER_S = 0.5
 """The same for an attitude setpoint: PX4 flies it until COM_OF_LOSS_T (1 s by default),
 ArduPilot until GUID_TIMEOUT (3 s)."""
-FAR_ECHOES_KEPT = 16
-"""Motor echoes far from every command sent kept for the interleaved-flood rule (the foreign
-window holds 13 cycles at 250 Hz)."""
+FAR_ECHOES_KEPT = 64
+"""Motor echoes far from every command sent kept for the interleaved-flood rule (its window,
+``FollowLimits.interleaved_window_s``, holds 63 cycles at 250 Hz)."""
 
 
 @dataclass(frozen=True)
@@ -56,11 +55,6 @@ class FollowLimits:
     foreign_tilt_rad: float = 0.1
     """Motor path: an ATTITUDE_TARGET tilted beyond this from level is no target of ours
     nor of the vehicle's own level hold (both level): someone else's attitude setpoint."""
-    foreign_echoes: int = 2
-    """Echoes of setpoints never sent, within ``foreign_window_s``, that judge the vehicle to
-    fly someone else's (counted, not consecutive: a flood interleaves with ours)."""
-    foreign_window_s: float = 0.05
-    """Vehicle time over which foreign echoes are counted."""
     interleaved_window_s: float = 0.25
     """Vehicle time over which the same far motor outputs on both sides of a cycle that flew
     our command are paired (the interleaved-flood rule): a flood locked near the phase where
@@ -107,8 +101,10 @@ class FollowMonitor:
     - *near* when within the loose limits of one: not judged (an inexact output mapping, or
       the vehicle's own level hold after a late setpoint);
     - *foreign* when far from every setpoint sent since the newest proven one while the
-      vehicle cannot be holding on its own: someone else's setpoint. ``foreign_echoes`` of
-      them within ``foreign_window_s`` are the verdict that the vehicle flies someone else's.
+      vehicle cannot be holding on its own: someone else's setpoint, and the verdict. One is
+      enough: the exact echo proves the vehicle flies a setpoint, not its own hold, and the
+      history holds every one sent since (a flood flown once in a while between ours gives
+      no second echo for a long time).
 
     A foreign-looking echo while nothing is proven recent enough (after a late setpoint,
     before the first match) says nothing: the vehicle may be holding level on its own;
@@ -135,7 +131,7 @@ class FollowMonitor:
     setpoints on this path are level holds, sent after :meth:`forget`. So once the
     vehicle flew our motor commands, a target stamped after the newest proven one and
     tilted beyond ``foreign_tilt_rad`` is someone else's setpoint, proven or not: a
-    foreign echo, counted in the same window.
+    foreign echo, and the verdict.
     """
 
     def __init__(self, limits: FollowLimits | None = None) -> None:
@@ -151,13 +147,11 @@ class FollowMonitor:
         self._last_echo_s = -math.inf
         self._last_target_s = -math.inf
         """The newest motor-path ATTITUDE_TARGET judged (its own order: another stream)."""
-        self._foreign_s: list[float] = []
-        """Times of the foreign echoes, sorted (two streams arrive in their own orders)."""
         self._followed = False
         self._last_exact_motors_s = -math.inf
         """Time of the newest motor echo equal to a command of ours."""
-        self._far: deque[tuple[float, list[float], bool]] = deque(maxlen=FAR_ECHOES_KEPT)
-        """Recent motor echoes far from every command sent: time, outputs, counted foreign."""
+        self._far: deque[tuple[float, list[float]]] = deque(maxlen=FAR_ECHOES_KEPT)
+        """Recent motor echoes far from every command sent, not judged foreign: time, outputs."""
         self._link_rounds = False
         """The link reports motor outputs on the whole-microsecond grid."""
         self._flew_motors = False
@@ -190,7 +184,6 @@ class FollowMonitor:
         self._motors.clear()
         self._proven_stamp_s = -math.inf
         self._received_s = -math.inf
-        self._foreign_s.clear()
         self._followed = False
         self._last_exact_motors_s = -math.inf
         self._far.clear()
@@ -284,7 +277,6 @@ class FollowMonitor:
             self._link_rounds = self._link_rounds or (whole_us and within)
             self._flew_motors = self._flew_motors or not off
         reason = f"motor outputs {best:.2f} (of full scale) from what was sent"
-        foreign_before = self.foreign
         verdict = self._judge(
             t_s,
             exact_s,
@@ -296,37 +288,23 @@ class FollowMonitor:
             reason,
             counts_as_followed=not off,
         )
-        if exact_s < math.inf or best <= lim.motor_command or off:
+        if exact_s < math.inf or best <= lim.motor_command or off or not verdict.ok:
             return verdict
-        counted = self.foreign > foreign_before
-        if verdict.ok:
-            verdict, counted = self._interleaved(commands, t_s, within, counted, reason)
-        self._far.append((t_s, commands, counted))
+        if within and not self._link_rounds and self._interleaved(commands, t_s):
+            self.foreign += 1  # the earlier echo of the pair, not judged foreign alone
+            return self._foreign(f"{reason}, interleaved with ours")
+        self._far.append((t_s, commands))
         return verdict
 
-    def _interleaved(
-        self, commands: list[float], t_s: float, within: bool, counted: bool, reason: str
-    ) -> tuple[GateVerdict, bool]:
-        """The interleaved-flood rule (class docstring) for a far motor echo of time
-        ``t_s``: the verdict, and whether this echo is now counted foreign."""
-        if not within or self._link_rounds:
-            return PASS, counted
-        far = self._far
-        window_s = self.limits.interleaved_window_s
-        for i in range(len(far) - 1, -1, -1):
-            t1_s, earlier, earlier_counted = far[i]
-            if t_s - t1_s > window_s:
-                break
+    def _interleaved(self, commands: list[float], t_s: float) -> bool:
+        """The interleaved-flood rule (class docstring): a far motor echo of time ``t_s``
+        repeats, float for float, one of before the newest exact echo of ours."""
+        for t1_s, earlier in reversed(self._far):
+            if t_s - t1_s > self.limits.interleaved_window_s:
+                return False
             if t1_s < self._last_exact_motors_s and earlier == commands:
-                # the same far outputs on both sides of a cycle that flew our command: one
-                # setpoint repeated, not ours, whatever the foreign window says
-                if not earlier_counted:
-                    far[i] = (t1_s, earlier, True)
-                    self._foreign(t1_s, reason)
-                if not counted:
-                    self._foreign(t_s, reason)
-                return GateVerdict(False, f"{reason}, interleaved with ours"), True
-        return PASS, counted
+                return True
+        return False
 
     def reported_target(self, q_nwu_flu: list[float], t_s: float) -> GateVerdict:
         """Motor path: judge an ATTITUDE_TARGET (converted to NWU/FLU) of vehicle time
@@ -342,7 +320,7 @@ class FollowMonitor:
         if tilt <= self.limits.foreign_tilt_rad:
             return PASS
         return self._foreign(
-            t_s, f"ATTITUDE_TARGET tilted {math.degrees(tilt):.0f} deg while flying motor commands"
+            f"ATTITUDE_TARGET tilted {math.degrees(tilt):.0f} deg while flying motor commands"
         )
 
     def _in_order(self, t_s: float) -> bool:
@@ -387,19 +365,9 @@ class FollowMonitor:
         live = self._live(t_s, hold_after_s) and oldest_s <= self._proven_stamp_s
         if not (live or passed_through):
             return PASS
-        return self._foreign(t_s, reason)
+        return self._foreign(reason)
 
-    def _foreign(self, t_s: float, reason: str) -> GateVerdict:
-        """Count a foreign echo of time ``t_s``: the verdict once ``foreign_echoes`` of them
-        fall within ``foreign_window_s``."""
+    def _foreign(self, reason: str) -> GateVerdict:
+        """Count a foreign echo: the verdict."""
         self.foreign += 1
-        lim = self.limits
-        window = self._foreign_s
-        bisect.insort(window, t_s)
-        del window[: bisect.bisect_left(window, window[-1] - 2.0 * lim.foreign_window_s)]
-        near = window[bisect.bisect_left(window, t_s - lim.foreign_window_s) :]
-        near = near[: bisect.bisect_right(near, t_s + lim.foreign_window_s)]
-        n = lim.foreign_echoes
-        if any(near[i + n - 1] - near[i] <= lim.foreign_window_s for i in range(len(near) - n + 1)):
-            return GateVerdict(False, reason)
-        return PASS
+        return GateVerdict(False, reason)

@@ -36,24 +36,26 @@ def test_an_exact_echo_is_ours_and_a_near_one_is_not_judged():
     assert monitor.foreign == 0
 
 
-def test_foreign_echoes_interleaved_with_ours_are_counted_not_needed_in_a_row():
+def test_one_foreign_echo_while_the_vehicle_cannot_be_holding_is_the_verdict():
     monitor = FollowMonitor()
     _proven(monitor, 1.000)
-    assert monitor.reported_motors(FOREIGN, 1.008).ok  # one foreign echo: not yet
-    _proven(monitor, 1.004, [0.51] * 4)  # ours again in between
+    _proven(monitor, 1.004, [0.51] * 4)
+    # a flood flown once between ours: the vehicle received 0.51 no earlier than the echo of
+    # 1.004 (it flew 0.50 then), so 12 ms later it cannot be holding on its own
     verdict = monitor.reported_motors(FOREIGN, 1.016)
-    assert not verdict.ok and "motor outputs 0.20" in verdict.reason
-    assert monitor.foreign == 2
+    assert not verdict.ok and "motor outputs 0.21" in verdict.reason
+    assert monitor.foreign == 1
 
 
-def test_foreign_echoes_further_apart_than_the_window_are_no_verdict():
+def test_far_echoes_each_after_a_late_setpoint_are_no_verdict():
     monitor = FollowMonitor()
     for k in range(3):
         t = 1.0 + 0.1 * k
         _proven(monitor, t, [0.5 + 0.01 * k] * 4)
-        # each other's value: not one setpoint repeated (the interleaved-flood rule)
-        assert monitor.reported_motors(_varying(k), t + 2 * PERIOD_S).ok
-    assert monitor.foreign == 3
+        # more than MOTOR_HOLD_AFTER_S after the proven receipt, each other's value (not one
+        # setpoint repeated): the vehicle's own hold after a late command
+        assert monitor.reported_motors(_varying(k), t + 0.03).ok
+    assert monitor.foreign == 0
 
 
 def test_after_a_late_setpoint_foreign_looking_echoes_are_the_vehicles_own_hold():
@@ -71,8 +73,7 @@ def test_a_foreign_setpoint_passed_through_is_foreign_even_when_the_vehicle_may_
     _proven(monitor, 1.0)
     # long after the proven command: repeated float for float, it is no level hold
     assert monitor.reported_motors(FOREIGN, 1.1).ok
-    assert monitor.reported_motors(FOREIGN, 1.104).ok
-    verdict = monitor.reported_motors(FOREIGN, 1.108)
+    verdict = monitor.reported_motors(FOREIGN, 1.104)
     assert not verdict.ok and "motor outputs 0.20" in verdict.reason
 
 
@@ -83,8 +84,7 @@ def test_a_flood_flown_alone_after_our_own_level_hold_is_passed_through():
     monitor.sent_motors(OURS, 1.2)
     # the vehicle flies only the flood: no echo of ours comes back, the flood repeats
     assert monitor.reported_motors(FOREIGN, 1.204).ok
-    assert monitor.reported_motors(FOREIGN, 1.208).ok
-    verdict = monitor.reported_motors(FOREIGN, 1.212)
+    verdict = monitor.reported_motors(FOREIGN, 1.208)
     assert not verdict.ok and "motor outputs 0.20" in verdict.reason
     # one of our commands from before the forget, flown late over two cycles: ours
     late = FollowMonitor()
@@ -208,14 +208,18 @@ def test_a_late_command_is_live_from_the_cycle_it_first_appeared_in():
     # but the cycle before showed the previous command: OURS arrived after 1.028
     assert monitor.reported_motors([0.4] * 4, 1.028).ok
     assert monitor.reported_motors(OURS, 1.032).ok
-    assert monitor.reported_motors(FOREIGN, 1.036).ok
-    assert not monitor.reported_motors(FOREIGN, 1.040).ok
+    assert not monitor.reported_motors(FOREIGN, 1.036).ok
+    # without the cycle before, the same late round trip proves nothing recent
+    unproven = FollowMonitor()
+    unproven.sent_motors(OURS, 1.0)
+    assert unproven.reported_motors(OURS, 1.032).ok
+    assert unproven.reported_motors(_varying(0), 1.036).ok
 
 
 def test_an_echo_out_of_order_is_not_judged():
     monitor = FollowMonitor()
     _proven(monitor, 1.0)
-    assert monitor.reported_motors(FOREIGN, 1.008).ok
+    assert not monitor.reported_motors(FOREIGN, 1.008).ok
     assert monitor.reported_motors(FOREIGN, 1.006).ok  # older than the last: skipped
     assert monitor.foreign == 1
 
@@ -233,8 +237,7 @@ def test_an_inverted_attitude_target_does_not_follow_and_forget_clears_the_histo
     assert monitor.reported_attitude(LEVEL, 0.4, 1.004).ok
     assert monitor.reported_attitude([0.999, 0.04, 0.0, 0.0], 0.45, 1.008).ok  # near
     inverted = [0.0, 1.0, 0.0, 0.0]
-    assert monitor.reported_attitude(inverted, 0.4, 1.012).ok
-    verdict = monitor.reported_attitude(inverted, 0.4, 1.016)
+    verdict = monitor.reported_attitude(inverted, 0.4, 1.012)
     assert not verdict.ok and "ATTITUDE_TARGET 3.14 rad" in verdict.reason
     monitor.forget()
     assert monitor.reported_attitude(inverted, 0.4, 1.02).ok  # nothing sent: nothing to judge
@@ -274,10 +277,9 @@ def test_a_tilted_attitude_target_on_the_motor_path_is_foreign_without_a_recent_
     _proven(monitor, 1.0)
     # far later than MOTOR_HOLD_AFTER_S: the motor outputs could be the vehicle's own level
     # hold, but a level hold targets level; a tilted target is someone else's setpoint
-    assert monitor.reported_target(TILTED, 1.2).ok
-    verdict = monitor.reported_target(TILTED, 1.204)
+    verdict = monitor.reported_target(TILTED, 1.2)
     assert not verdict.ok and "ATTITUDE_TARGET tilted 34 deg" in verdict.reason
-    assert monitor.foreign == 2
+    assert monitor.foreign == 1
 
 
 def test_level_attitude_targets_on_the_motor_path_are_the_vehicles_own_hold():
@@ -305,10 +307,10 @@ def test_motor_path_targets_before_our_commands_were_flown_are_not_judged():
     assert monitor.foreign == 0
 
 
-def test_a_foreign_target_and_a_foreign_motor_echo_count_together_in_any_arrival_order():
+def test_motor_outputs_read_after_a_newer_target_are_still_judged():
     monitor = FollowMonitor()
     _proven(monitor, 1.0)
-    assert monitor.reported_target(TILTED, 1.012).ok
-    # the motor outputs of an earlier cycle, read after the target: still within the window
+    assert monitor.reported_target(LEVEL, 1.012).ok
+    # the motor outputs of an earlier cycle, read after the target: their own stream's order
     verdict = monitor.reported_motors(FOREIGN, 1.008)
     assert not verdict.ok and "motor outputs 0.20" in verdict.reason

@@ -254,7 +254,7 @@ def _motor_path_failsafe_within_a_tenth_of_a_second(attack) -> None:
     failsafe = result["failsafes"][0]
     assert failsafe["kind"] == "not following commands", failsafe
     assert failsafe["t_s"] - stats["first_flown_s"]["255"] < 0.1
-    assert result["link"]["echoes_foreign"] >= 2
+    assert result["link"]["echoes_foreign"] >= 1
 
 
 SINGLE_CYCLE_GAP_MS = 24
