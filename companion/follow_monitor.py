@@ -128,10 +128,13 @@ class FollowMonitor:
     per-motor commands the vehicle runs no attitude loop; it tracks an attitude only for
     an attitude setpoint (PX4 publishes one only then, and stamps ATTITUDE_TARGET with its
     time) or for its own level hold after late commands. The companion's own attitude
-    setpoints on this path are level holds, sent after :meth:`forget`. So once the
-    vehicle flew our motor commands, a target stamped after the newest proven one and
-    tilted beyond ``foreign_tilt_rad`` is someone else's setpoint, proven or not: a
-    foreign echo, and the verdict.
+    setpoints on this path are level holds, sent after :meth:`forget`. So a target
+    stamped after the first cycle that flew a motor command of ours since the last
+    :meth:`forget` and tilted beyond ``foreign_tilt_rad`` is someone else's setpoint,
+    proven recent or not: a foreign echo, and the verdict. PX4 stamps the target when the
+    setpoint arrived and streams the newest, so this shows an attitude flood even when our
+    next command replaced each of its setpoints before a cycle flew it; a target of the
+    vehicle's own modes from before our commands flew carries its older stamp.
     """
 
     def __init__(self, limits: FollowLimits | None = None) -> None:
@@ -150,6 +153,9 @@ class FollowMonitor:
         self._followed = False
         self._last_exact_motors_s = -math.inf
         """Time of the newest motor echo equal to a command of ours."""
+        self._first_exact_motors_s = math.inf
+        """Time of the first motor echo equal to a command of ours since :meth:`forget`: from
+        that cycle on the vehicle flies per-motor commands."""
         self._far: deque[tuple[float, list[float]]] = deque(maxlen=FAR_ECHOES_KEPT)
         """Recent motor echoes far from every command sent, not judged foreign: time, outputs."""
         self._link_rounds = False
@@ -186,6 +192,7 @@ class FollowMonitor:
         self._received_s = -math.inf
         self._followed = False
         self._last_exact_motors_s = -math.inf
+        self._first_exact_motors_s = math.inf
         self._far.clear()
 
     def reported_attitude(self, q_nwu_flu: list[float], thrust: float, t_s: float) -> GateVerdict:
@@ -274,6 +281,8 @@ class FollowMonitor:
         within = min(commands) > 0.0 and top < 1.0
         if exact_s < math.inf:
             self._last_exact_motors_s = t_s
+            if not off:
+                self._first_exact_motors_s = min(self._first_exact_motors_s, t_s)
             self._link_rounds = self._link_rounds or (whole_us and within)
             self._flew_motors = self._flew_motors or not off
         reason = f"motor outputs {best:.2f} (of full scale) from what was sent"
@@ -309,8 +318,8 @@ class FollowMonitor:
     def reported_target(self, q_nwu_flu: list[float], t_s: float) -> GateVerdict:
         """Motor path: judge an ATTITUDE_TARGET (converted to NWU/FLU) of vehicle time
         ``t_s`` (see the class docstring); before the vehicle flew our motor commands, or
-        stamped no later than the newest proven one, nothing to judge."""
-        if not (self._motors and self._followed) or t_s <= self._proven_stamp_s:
+        stamped no later than the first cycle that flew one, nothing to judge."""
+        if not (self._motors and self._followed) or t_s <= self._first_exact_motors_s:
             return PASS
         if t_s <= self._last_target_s:
             return PASS

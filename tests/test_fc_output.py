@@ -11,6 +11,7 @@ import pytest
 from fc_cases import (
     FC_PERIOD_S,
     LEVEL_NED,
+    RATES_IGNORED,
     VEHICLE,
     enter_offboard_hovering,
     fc_sim,
@@ -95,6 +96,31 @@ def test_motor_path_applies_commands_only_in_offboard_while_armed():
     sim.fc.actuator_setpoint(sim.t_s, cmd, False)  # the frame says its outputs are disarmed
     sim.advance(4)
     assert sim.fc.motor_command == [0.0] * 4
+
+
+def test_an_attitude_setpoint_replaced_before_a_cycle_flew_it_is_still_the_target():
+    sim = fc_sim(noise=False)
+    enter_offboard_hovering(sim)
+    hover_cmd = sim.fc.allocator.commands_for_thrusts(sim.plant.hover_thrusts_n())
+    for _ in range(5):  # the motor path: no attitude loop, no target
+        sim.fc.actuator_setpoint(sim.t_s, hover_cmd, True)
+        sim.advance(sim.fc_every)
+    assert sim.fc.attitude_target is None
+    tilted = (math.cos(0.3), math.sin(0.3), 0.0, 0.0)
+    taken_s = sim.t_s
+    sim.fc.attitude_setpoint(taken_s, tilted, (0.0, 0.0, 0.0), 0.6, RATES_IGNORED)
+    sim.fc.actuator_setpoint(taken_s, hover_cmd, True)  # ours replaces it before the cycle
+    sim.advance(sim.fc_every)
+    assert sim.fc.motor_command == hover_cmd  # the cycle flew the motor command
+    # PX4 publishes vehicle_attitude_setpoint on receipt, stamped then, and streams the newest
+    target = sim.fc.attitude_target
+    assert target is not None and target.stamp_s == taken_s
+    assert target.q_ned_frd == pytest.approx(tilted) and target.thrust == 0.6
+    # once the attitude loop runs its own target is the newest, of the cycle just run
+    fly_attitude(sim, FC_PERIOD_S, LEVEL_NED, sim.fc.params["MPC_THR_HOVER"])
+    target = sim.fc.attitude_target
+    assert target is not None and target.stamp_s is None
+    assert target.q_ned_frd == pytest.approx(LEVEL_NED)
 
 
 def _max_tilt_after_motor_commands_stop(expiry_s: float) -> tuple[float, list[str]]:

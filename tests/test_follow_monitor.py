@@ -282,6 +282,18 @@ def test_a_tilted_attitude_target_on_the_motor_path_is_foreign_without_a_recent_
     assert monitor.foreign == 1
 
 
+def test_a_tilted_target_stamped_before_the_newest_proven_command_is_still_foreign():
+    monitor = FollowMonitor()
+    for k in range(3):  # the vehicle flies ours cycle after cycle
+        _proven(monitor, 1.0 + PERIOD_S * k, [0.5 + 0.01 * k] * 4)
+    # a flood's setpoint taken at 1.006 (after the cycle of 1.004 flew ours), replaced by our
+    # next command before a cycle flew it: the vehicle reports it stamped when it arrived,
+    # and it is judged after the echoes that proved ours of 1.008
+    assert monitor.reported_target(TILTED, 1.004).ok  # no later than the first that flew ours
+    verdict = monitor.reported_target(TILTED, 1.006)
+    assert not verdict.ok and "ATTITUDE_TARGET tilted 34 deg" in verdict.reason
+
+
 def test_level_attitude_targets_on_the_motor_path_are_the_vehicles_own_hold():
     monitor = FollowMonitor()
     _proven(monitor, 1.0)

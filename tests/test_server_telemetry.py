@@ -107,6 +107,27 @@ def test_motor_outputs_are_reported_once_per_flight_controller_cycle(endpoint):
     assert telemetry.actuator_output_status(endpoint) is not None
 
 
+def test_an_attitude_setpoint_no_cycle_flew_is_echoed_stamped_when_taken(endpoint):
+    sim = _flying(2, 40)
+    telemetry = Telemetry(sim)
+    hover = [0.5] * 4
+    for _ in range(3):
+        sim.fc.actuator_setpoint(sim.t_s, hover, True)
+        sim.advance(sim.fc_every)
+    assert sim.fc.command_set_mode(sim.t_s, fcm.OFFBOARD).accepted
+    sim.fc.actuator_setpoint(sim.t_s, hover, True)
+    sim.advance(sim.fc_every)
+    assert telemetry.attitude_target(endpoint) is None  # per-motor commands: no target
+    taken_ms = sim.t_us // 1000
+    rolled = [0.955336, 0.29552, 0.0, 0.0]
+    sim.fc.attitude_setpoint(sim.t_s, rolled, (0.0, 0.0, 0.0), 0.6, 7)
+    sim.fc.actuator_setpoint(sim.t_s, hover, True)
+    sim.advance(sim.fc_every)
+    msg = telemetry.attitude_target(endpoint)
+    assert msg is not None and msg.time_boot_ms == taken_ms < sim.t_us // 1000
+    assert list(msg.q) == pytest.approx(rolled) and msg.thrust == pytest.approx(0.6)
+
+
 def test_statustext_is_cut_into_fifty_byte_chunks_that_join_to_the_text():
     text = "Failsafe: " + "é" * 60
     chunks = statustext_chunks(text)

@@ -32,12 +32,16 @@ class AttitudeTarget:
         rate_frd_rad_s: body-rate setpoint out of the attitude loop, FRD.
         thrust: collective thrust, fraction 0..1 of the maximum.
         type_mask: the setpoint's SET_ATTITUDE_TARGET type_mask (0 for internal targets).
+        stamp_s: vehicle time an offboard attitude setpoint no cycle flew yet was taken (PX4
+            stamps its ``vehicle_attitude_setpoint`` on receipt); None: the loop's target of
+            the cycle just run.
     """
 
     q_ned_frd: tuple[float, float, float, float]
     rate_frd_rad_s: tuple[float, float, float]
     thrust: float
     type_mask: int
+    stamp_s: float | None = None
 
 
 def qmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:

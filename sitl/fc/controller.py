@@ -246,6 +246,9 @@ class FlightController(OutputSelection):
             self._sp_thrust = sp.thrust
         self._sp_type_mask = sp.type_mask
         self._note_setpoint(t_s, SetpointKind.ATTITUDE)
+        if self.mode == OFFBOARD and sp.q_nwu_flu is not None:
+            thrust = self.params["MPC_THR_HOVER"] if sp.thrust is None else sp.thrust
+            self._published = (t_s, sp.q_nwu_flu, thrust, sp.type_mask)
         return ACCEPTED
 
     def actuator_setpoint(self, t_s: float, controls: Sequence[float], armed_flag: bool) -> Reply:

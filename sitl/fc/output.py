@@ -79,6 +79,11 @@ class OutputSelection:
         self._target_q: tuple[float, float, float, float] | None = None
         self._target_rates = (0.0, 0.0, 0.0)
         self._target_type_mask = 0
+        self._published: tuple[float, tuple[float, float, float, float], float, int] | None = None
+        """An offboard attitude setpoint taken since the attitude loop last ran: its time, its
+        attitude (NWU/FLU), thrust and type mask. PX4's receiver publishes each one in OFFBOARD
+        as ``vehicle_attitude_setpoint``, and its ATTITUDE_TARGET stream sends the newest, so
+        the echo shows it even when a per-motor command replaced it before a cycle flew it."""
 
     @property
     def collective_thrust(self) -> float:
@@ -98,14 +103,21 @@ class OutputSelection:
 
     @property
     def attitude_target(self) -> AttitudeTarget | None:
-        """What the attitude loop tracks now, in MAVLink frames; None when it is idle."""
+        """The newest attitude target, in MAVLink frames: an offboard attitude setpoint taken
+        since the attitude loop last ran (stamped when taken), else what the loop tracks
+        now; None when the loop is idle and no such setpoint came."""
+        rates = frames.flu_to_frd(np.array(self._target_rates)).tolist()
+        rate_frd = (rates[0], rates[1], rates[2])
+        if self._published is not None:
+            stamp_s, q_sp, thrust, type_mask = self._published
+            q = frames.quat_nwu_flu_to_ned_frd(np.array(q_sp)).tolist()
+            return AttitudeTarget((q[0], q[1], q[2], q[3]), rate_frd, thrust, type_mask, stamp_s)
         if self._target_q is None:
             return None
         q = frames.quat_nwu_flu_to_ned_frd(np.array(self._target_q)).tolist()
-        rates = frames.flu_to_frd(np.array(self._target_rates)).tolist()
         return AttitudeTarget(
             q_ned_frd=(q[0], q[1], q[2], q[3]),
-            rate_frd_rad_s=(rates[0], rates[1], rates[2]),
+            rate_frd_rad_s=rate_frd,
             thrust=self.collective_thrust,
             type_mask=self._target_type_mask,
         )
@@ -121,6 +133,7 @@ class OutputSelection:
 
     def _idle(self) -> list[float]:
         self._target_q = None
+        self._published = None
         self.collective_thrust = 0.0
         self._thrust_demand = 0.0
         self._last_motor_cmd = None
@@ -233,6 +246,7 @@ class OutputSelection:
             rate_sp = [rate_ff[i] if rate_given[i] else 0.0 for i in range(3)]
         rate_sp = [min(max(rate_sp[i], -limits[i]), limits[i]) for i in range(3)]
         self._target_q = q_sp if q_sp is not None else (q[0], q[1], q[2], q[3])
+        self._published = None
         self._target_rates = (rate_sp[0], rate_sp[1], rate_sp[2])
 
         torque = self._rate_loop.torque_flu_n_m(dt, rate, rate_sp, landed)

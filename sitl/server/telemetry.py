@@ -283,8 +283,9 @@ class Telemetry:
         if target is None:
             return None
         wx, wy, wz = target.rate_frd_rad_s
+        stamp_us = self.sim.t_us if target.stamp_s is None else round(target.stamp_s * 1e6)
         return ep.mav.attitude_target_encode(
-            self.sim.t_us // 1000,
+            stamp_us // 1000,
             target.type_mask,
             list(target.q_ned_frd),
             wx,
