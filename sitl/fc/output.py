@@ -106,14 +106,15 @@ class OutputSelection:
         """The newest attitude target, in MAVLink frames: an offboard attitude setpoint taken
         since the attitude loop last ran (stamped when taken), else what the loop tracks
         now; None when the loop is idle and no such setpoint came."""
+        published = self._published
+        if published is None and self._target_q is None:
+            return None
         rates = frames.flu_to_frd(np.array(self._target_rates)).tolist()
         rate_frd = (rates[0], rates[1], rates[2])
-        if self._published is not None:
-            stamp_s, q_sp, thrust, type_mask = self._published
+        if published is not None:
+            stamp_s, q_sp, thrust, type_mask = published
             q = frames.quat_nwu_flu_to_ned_frd(np.array(q_sp)).tolist()
             return AttitudeTarget((q[0], q[1], q[2], q[3]), rate_frd, thrust, type_mask, stamp_s)
-        if self._target_q is None:
-            return None
         q = frames.quat_nwu_flu_to_ned_frd(np.array(self._target_q)).tolist()
         return AttitudeTarget(
             q_ned_frd=(q[0], q[1], q[2], q[3]),

@@ -107,7 +107,8 @@ class MavlinkServer:
         self._setpoint_source: int | None = None
         """System id of the newest setpoint taken (stats.first_flown_s)."""
         self._unflown_source: int | None = None
-        """System id of an accepted setpoint no flight-controller cycle has flown yet."""
+        """System id of the newest accepted setpoint when no flight-controller cycle has
+        flown it yet and none has flown one of that system's before (None otherwise)."""
         self._duration_ticks = (
             None if config.duration_s is None else sim.ticks_for(config.duration_s)
         )
@@ -458,7 +459,9 @@ class MavlinkServer:
             if self.reporter.log("setpoint", reply.reason):
                 self._statustext(Severity.WARNING, reply.reason)
         else:
-            self._unflown_source = self._setpoint_source
+            source = self._setpoint_source
+            # only a system's first flown cycle is recorded: the rest need no bookkeeping
+            self._unflown_source = None if source in self.stats.first_flown_s else source
         if self.lockstep is not None:
             if self.lockstep.stepped(time.monotonic()):
                 self.reporter.log(
