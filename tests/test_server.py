@@ -749,6 +749,51 @@ def test_in_real_time_each_motor_output_stream_sends_once_per_mixer_cycle_at_mos
         assert np.all(gaps_us >= CONTROL_PERIOD_MS * 1000), (kind, gaps_us.min())
 
 
+RACE_ATTEMPTS = 3
+"""Tries at a third party's setpoint replaced by ours within one cycle (both are sent right
+after a state; a cycle boundary between them, a few microseconds apart, is rare)."""
+
+
+def _replaced_attitude_setpoint(seed: int, client_factory) -> tuple[Any, Any, bool]:
+    """On the motor path a third party (system 66) sends a tilted SET_ATTITUDE_TARGET and
+    ours a motor command right after it: the state before, the first tilted ATTITUDE_TARGET
+    that comes back, and whether a cycle flew the third party's setpoint."""
+    hover = normalized_motor_commands(VEHICLE, HOVER_THRUSTS_N).tolist()
+    tilted = [math.cos(0.3), math.sin(0.3), 0.0, 0.0]
+    with serving(airborne=True, seed=seed, extra_endpoints=("udpin:127.0.0.1:0",)) as (
+        server,
+        port,
+    ):
+        ours = client_factory(port)
+        theirs = client_factory(server.endpoints[1].local_address[1], sysid=66)
+        ours.set_rate(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250.0)
+        ours.set_rate(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 250.0)
+        for _ in range(10):
+            ours.motor_setpoint(hover)
+            assert ours.wait("LOCAL_POSITION_NED", 1.0) is not None
+        assert ours.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6).result == 0
+        for _ in range(10):
+            ours.motor_setpoint(hover)
+            state = ours.wait("LOCAL_POSITION_NED", 1.0)
+            assert state is not None
+        theirs.attitude_setpoint(0.6, tilted)
+        ours.motor_setpoint(hover)
+        echo = ours.wait("ATTITUDE_TARGET", 1.0, lambda m: abs(m.q[1]) > 0.2)
+        return state, echo, 66 in server.stats.first_flown_s
+
+
+def test_an_attitude_setpoint_replaced_before_a_cycle_flew_it_is_still_echoed(client_factory):
+    # PX4 publishes vehicle_attitude_setpoint on receipt (in OFFBOARD), stamped then, and its
+    # ATTITUDE_TARGET stream sends the newest: the echo shows it though no cycle flew it
+    for seed in range(RACE_ATTEMPTS):
+        state, echo, flown = _replaced_attitude_setpoint(seed, client_factory)
+        assert echo is not None, "the third party's attitude setpoint was not echoed"
+        assert echo.time_boot_ms >= state.time_boot_ms
+        if not flown:
+            break
+    assert not flown, "a cycle flew the third party's setpoint in every attempt"
+
+
 def test_sys_status_reports_the_geofence_healthy_and_health_covers_what_is_present(
     client_factory,
 ):

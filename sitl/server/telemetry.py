@@ -278,7 +278,8 @@ class Telemetry:
         return _hot(ep, _LOCAL_POSITION_ENCODER, encode, s.t_ms, x, y, z, vx, vy, vz)
 
     def attitude_target(self, ep: Endpoint) -> Any:
-        """ATTITUDE_TARGET: what the attitude loop tracks; None while it is idle."""
+        """ATTITUDE_TARGET: the flight controller's newest attitude target (stamped when an
+        offboard setpoint was taken, or now for the attitude loop's); None when it has none."""
         target = self.sim.fc.attitude_target
         if target is None:
             return None
