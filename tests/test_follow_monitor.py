@@ -145,7 +145,7 @@ def test_repeated_far_outputs_need_a_cycle_of_ours_between_them_and_the_window()
     assert all(_stale_ours_then(apart, echoes)) and apart.foreign == 0
 
 
-def test_a_flood_flown_now_and_then_is_paired_beyond_the_foreign_window():
+def test_a_flood_flown_now_and_then_is_paired_over_a_quarter_second():
     # a flood locked near the phase where ours replaces it: flown 150 ms apart, ours between
     monitor = FollowMonitor()
     echoes = [(1.004, None), (1.040, FOREIGN), (1.044, None), (1.120, None), (1.190, FOREIGN)]
