@@ -123,6 +123,26 @@ def test_an_attitude_setpoint_replaced_before_a_cycle_flew_it_is_still_the_targe
     assert target.q_ned_frd == pytest.approx(LEVEL_NED)
 
 
+def test_a_motor_setpoint_replaced_before_every_cycle_is_never_flown():
+    # a third party's per-motor flood that loses every race to ours: the flight is the one
+    # without it, bit for bit (nothing of it reaches the mixer, the plant or the echoes)
+    flights = []
+    for flooded in (False, True):
+        sim = fc_sim(noise=True, seed=5)
+        enter_offboard_hovering(sim)
+        hover_cmd = sim.fc.allocator.commands_for_thrusts(sim.plant.hover_thrusts_n())
+        outputs = []
+        for _ in range(100):
+            if flooded:
+                sim.fc.actuator_setpoint(sim.t_s, [0.7, 0.3, 0.3, 0.7], True)
+            sim.fc.actuator_setpoint(sim.t_s, hover_cmd, True)
+            sim.advance(sim.fc_every)
+            outputs.append(list(sim.fc.motor_command))
+        assert sim.fc.attitude_target is None
+        flights.append((outputs, sim.plant.state.pos_nwu_m.tolist()))
+    assert flights[0] == flights[1]
+
+
 def _max_tilt_after_motor_commands_stop(expiry_s: float) -> tuple[float, list[str]]:
     """Hover on the motor path, send one roll-heavy command, go silent: the largest tilt over
     the next 1.5 s (the offboard-loss failsafe comes at 1 s) and the events."""
