@@ -23,7 +23,8 @@ LOCAL_POSITION_NED and attacks as system 66):
   watcher sees until the SITL's failsafe holds must stay below 30 deg, every trial.
 
     python perf/perf_third_party.py [--trials 20] [--part detection|clean|signing|kill]
-        [--attack KIND] [--clean-trials 5] [--verbose] [--smoke]
+        [--attack KIND] [--clean-trials 5] [--vehicle paper|racer5|x450|x650] [--verbose]
+        [--smoke]
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from pymavlink import mavutil
 from companion import arguments
 from companion.arguments import integer
 from companion.signing import LinkSigning, write_key
+from companion.vehicle import FAMILY, family_paths
 from sitl import fc as fcm
 
 mavlink = mavutil.mavlink
@@ -119,6 +121,13 @@ def _companion(comp_port: int, duration_s: float, *extra: str) -> list[str]:
     return [sys.executable, "-m", "companion.cli", "fly", "--connect",
             f"udpin:127.0.0.1:{comp_port}", "--duration", f"{duration_s:g}", "--json",
             *extra]  # fmt: skip
+
+
+def _vehicle_args(vehicle: str) -> tuple[tuple[str, str], tuple[str, str]]:
+    """The options giving `sitl serve` the truth and `companion fly` the nominal belief of
+    the shipped ``vehicle``."""
+    truth, nominal = family_paths(vehicle)
+    return ("--truth", str(truth)), ("--nominal", str(nominal))
 
 
 LOCKSTEP = ("--lockstep",)
@@ -333,6 +342,7 @@ def detection(
     kinds: tuple[str, ...] = ATTACKS,
     verbose: bool = False,
     lockstep: bool = False,
+    vehicle: str = "paper",
 ) -> bool:
     """Each attack ``trials`` times: the failsafe decided within TARGET_DETECTION_S of vehicle
     time and a non-zero exit. In real time the time is counted from the watcher's last view
@@ -341,13 +351,16 @@ def detection(
     exactly (the watcher's view lags it by however long the watcher waited for a core)."""
     ok = True
     extra = LOCKSTEP if lockstep else ()
+    truth, nominal = _vehicle_args(vehicle)
     for kind in kinds:
         results = []
         for i in range(trials):
             comp_port, watch_port = free_udp_port(), free_udp_port()
             with (
-                _process(_sitl(comp_port, watch_port, seed + i, *extra), ready_line=True) as sitl,
-                _process(_companion(comp_port, 30.0, *extra)) as fly,
+                _process(
+                    _sitl(comp_port, watch_port, seed + i, *truth, *extra), ready_line=True
+                ) as sitl,
+                _process(_companion(comp_port, 30.0, *nominal, *extra)) as fly,
             ):
                 watcher = Watcher(watch_port)
                 try:
@@ -409,15 +422,16 @@ def detection(
     return ok
 
 
-def clean_part(trials: int, seed: int) -> bool:
+def clean_part(trials: int, seed: int, vehicle: str = "paper") -> bool:
     """Flights without an attack: exit 0, no failsafe, no foreign echo, every trial."""
     good = 0
     lines = []
+    truth, nominal = _vehicle_args(vehicle)
     for i in range(trials):
         comp_port, watch_port = free_udp_port(), free_udp_port()
         with (
-            _process(_sitl(comp_port, watch_port, seed + i), ready_line=True),
-            _process(_companion(comp_port, CLEAN_DURATION_S)) as fly,
+            _process(_sitl(comp_port, watch_port, seed + i, *truth), ready_line=True),
+            _process(_companion(comp_port, CLEAN_DURATION_S, *nominal)) as fly,
         ):
             watcher = Watcher(watch_port)
             try:
@@ -531,10 +545,13 @@ def _why(proc: subprocess.Popen[str]) -> str:
     return f"exit {proc.returncode}: {lines[-1] if lines else ''}"
 
 
-def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
+def kill_part(
+    trials: int, seed: int, expiry_s: float | None = None, vehicle: str = "paper"
+) -> bool:
     tilts = []
     notes = []
     extra = () if expiry_s is None else ("--param", f"COM_MOT_EXP_T={expiry_s:g}")
+    truth, nominal = _vehicle_args(vehicle)
     attempt = 0
     # a start that never reaches the trajectory measures nothing: it is reported and another
     # attempt made (at most as many again)
@@ -543,8 +560,8 @@ def kill_part(trials: int, seed: int, expiry_s: float | None = None) -> bool:
         attempt += 1
         comp_port, watch_port = free_udp_port(), free_udp_port()
         with (
-            _process(_sitl(comp_port, watch_port, seed + i, *extra), ready_line=True),
-            _process(_companion(comp_port, 30.0)) as fly,
+            _process(_sitl(comp_port, watch_port, seed + i, *truth, *extra), ready_line=True),
+            _process(_companion(comp_port, 30.0, *nominal)) as fly,
         ):
             watcher = Watcher(watch_port)
             try:
@@ -601,6 +618,13 @@ def main() -> int:
         "--verbose", action="store_true", help="detection part: every trial's failsafe"
     )
     parser.add_argument(
+        "--vehicle",
+        choices=FAMILY,
+        default="paper",
+        help="detection, clean and kill parts: the shipped vehicle flown (its truth to the SITL, "
+        "its nominal belief to the companion)",
+    )
+    parser.add_argument(
         "--smoke",
         action="store_true",
         help="signing, one kill and one mode-change trial (lock-stepped)",
@@ -615,13 +639,15 @@ def main() -> int:
     results = []
     if "signing" in parts:
         results.append(signing_part(SIGNING_FRAMES, args.seed))
+    if args.vehicle != "paper":
+        print(f"vehicle: {args.vehicle}")
     if "kill" in parts:
-        results.append(kill_part(args.trials, args.seed, args.motor_expiry))
+        results.append(kill_part(args.trials, args.seed, args.motor_expiry, args.vehicle))
     if "detection" in parts:
         kinds = tuple(args.attack) if args.attack else ATTACKS
-        results.append(detection(args.trials, args.seed, kinds, args.verbose))
+        results.append(detection(args.trials, args.seed, kinds, args.verbose, vehicle=args.vehicle))
     if "clean" in parts:
-        results.append(clean_part(args.clean_trials, args.seed))
+        results.append(clean_part(args.clean_trials, args.seed, args.vehicle))
     return 0 if all(results) else 1
 
 
