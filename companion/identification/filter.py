@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg
 
 from companion.identification.config import IdentificationError
 
@@ -45,10 +44,19 @@ class RegressionFilter:
         return self._bufs[self._cur][1].copy()
 
     def _discretise(self, dt_s: float) -> None:
+        """The zero-order-hold step of the double pole at -wf in closed form: the rows
+        (y, dy) of exp([[0, 1, 0], [-wf^2, -2 wf, wf^2], [0, 0, 0]] dt). (A matrix
+        exponential costs more, and scipy's wakes the BLAS threads, which then spin: the
+        period changes whenever a tick is missed or a state left unanswered.)"""
         wf = self.wf
-        a = np.array([[0.0, 1.0, 0.0], [-wf * wf, -2.0 * wf, wf * wf], [0.0, 0.0, 0.0]])
-        ed = scipy.linalg.expm(a * dt_s)
-        self._coef = np.ascontiguousarray(ed[:2, :3])
+        wt = wf * dt_s
+        e = math.exp(-wt)
+        self._coef = np.array(
+            [
+                [e * (1.0 + wt), e * dt_s, 1.0 - e * (1.0 + wt)],
+                [-e * wf * wt, e * (1.0 - wt), e * wf * wt],
+            ]
+        )
         self._dt = dt_s
 
     def step(self, dt_s: float, u: np.ndarray) -> None:
