@@ -107,6 +107,22 @@ pwm_step_us = integer(at_least=1, at_most=MAX_PWM_US)
 """A PWM step, us."""
 stream_period_ms = integer(at_least=1, at_most=60_000)
 """A sample period, ms."""
+MAX_FLOOD_PROBE_TICKS = 10_000
+
+
+def flood_probe(text: str) -> int:
+    """Control ticks per state left unanswered: 0 (never) or 2..10000 (1 would answer none)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value != 0 and not 2 <= value <= MAX_FLOOD_PROBE_TICKS:
+        raise argparse.ArgumentTypeError(
+            f"must be 0 (never) or an integer from 2 to {MAX_FLOOD_PROBE_TICKS}, got {text!r}"
+        )
+    return value
+
+
 MAX_TIME_SCALE = 1000.0
 time_scale = number(above=0.0, at_most=MAX_TIME_SCALE)
 """Simulated seconds per wall second."""

@@ -53,6 +53,7 @@ def _connect_url(text: str) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``companion fly``."""
+    from companion.flood_probe import FLOOD_PROBE_EVERY_TICKS
     from companion.link import AUTOPILOT_AUTO, AUTOPILOT_CHOICES, DEFAULT_URL
 
     parser.add_argument(
@@ -146,6 +147,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         metavar="S",
         help="wall seconds without fresh telemetry before the failsafe",
+    )
+    parser.add_argument(
+        "--flood-probe",
+        type=arguments.flood_probe,
+        default=FLOOD_PROBE_EVERY_TICKS,
+        metavar="N",
+        help="motor path in real time without signing: leave one state in N unanswered, so "
+        "that a third party's per-motor flood that loses every race to our commands is "
+        "flown for a period and seen; 0: never (default %(default)s)",
     )
     parser.add_argument(
         "--log", metavar="PATH", help="write PATH.tlog (all MAVLink) and PATH.csv (per tick)"
@@ -353,6 +363,7 @@ def fly(
             autopilot=args.autopilot,
             motor_outputs=args.motor_outputs,
             motor_output_rate_hz=args.motor_output_rate,
+            flood_probe_every_ticks=args.flood_probe,
         )
     except CompanionError as exc:
         raise InputError(str(exc)) from exc

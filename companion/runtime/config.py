@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 from companion.errors import CompanionError
+from companion.flood_probe import FLOOD_PROBE_EVERY_TICKS
 from companion.link import (
     AUTOPILOT_AUTO,
     AUTOPILOT_CHOICES,
@@ -84,6 +85,10 @@ class FlightConfig:
     motor_output_rate_hz: float = 250.0
     """The rate asked for the motor-output report (PX4 sends it at most once per mixer
     cycle, ArduPilot at most 0.8 SCHED_LOOP_RATE; see docs/sitl.md)."""
+    flood_probe_every_ticks: int = FLOOD_PROBE_EVERY_TICKS
+    """Motor path in real time, unsigned: one control tick in this many leaves its state
+    unanswered (0: never), so that a per-motor flood that loses every race to our commands
+    is flown and seen (:mod:`companion.flood_probe`)."""
 
     def __post_init__(self) -> None:
         if self.motor_outputs not in MOTOR_OUTPUTS_CHOICES:
@@ -111,6 +116,12 @@ class FlightConfig:
             "max_tracking_error_m",
             "motor_output_rate_hz",
         )
+        probe = self.flood_probe_every_ticks
+        if type(probe) is not int or probe < 0 or probe == 1:
+            raise RuntimeConfigError(
+                f"flood_probe_every_ticks must be 0 (never) or an integer of at least 2, "
+                f"got {probe!r}"
+            )
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

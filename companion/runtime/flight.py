@@ -14,6 +14,7 @@ import numpy as np
 from companion.connect_url import waiting_text
 from companion.control import Controller, Trajectory
 from companion.flightlog import FlightLog
+from companion.flood_probe import FloodProbe
 from companion.follow_monitor import FollowMonitor
 from companion.link import AutopilotProfile, Link, LinkError
 from companion.runtime.airborne import AirbornePhases
@@ -133,6 +134,10 @@ class FlightRuntime:
         self.laws = FlightLaws(nominal, controller_factory, self.config.adaptive, self.motor_feed)
         self.airborne = AirbornePhases(self.config, trajectory, self.references, self.laws)
         """The references and ends of the phases in the air."""
+        cfg = self.config
+        floodable = cfg.output == OUTPUT_MOTORS and not cfg.lockstep and link.signing is None
+        self.probe = FloodProbe(cfg.flood_probe_every_ticks if floodable else 0)
+        """Which airborne ticks leave their state unanswered (:mod:`companion.flood_probe`)."""
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -423,6 +428,7 @@ class FlightRuntime:
         setpoints = self.setpoints
         interrupts = self.interrupts
         checks = self.checks
+        probe = self.probe
         while self.phase is not Phase.DONE:
             if interrupts.pending:
                 self._apply(interrupt_step(self.phase, interrupts.take()))
@@ -448,7 +454,8 @@ class FlightRuntime:
                 self._last_state = state
                 self._last_state_wall = now
                 if scheduler.poll(state.t_s) is not None:
-                    self._tick(state, now)
+                    if not (self._airborne and probe.skip()):
+                        self._tick(state, now)
                 elif setpoints.last is not None:
                     # Hold the last command between ticks; a lock-step vehicle needs one
                     # setpoint per step to advance.
@@ -499,5 +506,6 @@ class FlightRuntime:
             self.setpoints.follow,
             self.link.signing,
         )
+        rep.link["flood_probe_states"] = self.probe.skipped
         if self.log is not None:
             self.log.poll(math.inf)
