@@ -147,14 +147,20 @@ def _free_udp_port() -> int:
 
 
 def _attacked_sitl_flight(
-    output: str, attack, sitl_stats: dict | None = None
+    output: str,
+    attack,
+    sitl_stats: dict | None = None,
+    lockstep: bool = True,
+    fly_args: tuple[str, ...] = (),
 ) -> tuple[int, dict, str]:
-    """Fly `companion fly` against `sitl serve --lockstep`, which also listens on a second
-    endpoint that a third party uses: ``attack(mav)`` runs once the companion is flying
-    (None: a clean flight). ``sitl_stats`` gets the SITL's counters."""
+    """Fly `companion fly` against `sitl serve --lockstep` (``lockstep`` False: both in real
+    time), which also listens on a second endpoint that a third party uses: ``attack(mav)``
+    runs once the companion is flying (None: a clean flight). ``sitl_stats`` gets the SITL's
+    counters."""
     companion_port, open_port = _free_udp_port(), _free_udp_port()
+    step = ["--lockstep"] if lockstep else []
     sitl = subprocess.Popen(
-        [sys.executable, "-m", "sitl.cli", "serve", "--lockstep", "--seed", "3",
+        [sys.executable, "-m", "sitl.cli", "serve", *step, "--seed", "3",
          "--mavlink", f"udpout:127.0.0.1:{companion_port}",
          "--mavlink", f"udpin:127.0.0.1:{open_port}", "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
@@ -163,8 +169,8 @@ def _attacked_sitl_flight(
     try:
         fly = subprocess.Popen(
             [sys.executable, "-m", "companion.cli", "fly", "--connect",
-             f"udpin:127.0.0.1:{companion_port}", "--lockstep", "--output", output,
-             "--duration", "9.1", "--json"],
+             f"udpin:127.0.0.1:{companion_port}", *step, "--output", output,
+             "--duration", "9.1", "--json", *fly_args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         # Listen as a ground station would until the vehicle says it is in the air.
@@ -297,3 +303,41 @@ def test_a_clean_flight_of_the_sitl_finds_no_foreign_echo(output):
     link = result["link"]
     assert link["echoes_foreign"] == 0
     assert link["echoes_exact"] > 0.9 * link["echoes_judged"]
+
+
+REACTIVE_FLOOD_WALL_S = 2.0
+"""Wall-clock safety net only: the reactive flood ends when the vehicle's states stop."""
+
+
+@pytest.mark.slow
+def test_a_motor_flood_sent_as_each_state_goes_out_is_a_failsafe_within_0_1_s_in_real_time():
+    """The flood that loses every race: each frame sent as the attacker sees a state, so it
+    arrives before the companion's answer to that state, which replaces it before the next
+    cycle. Only the states the companion leaves unanswered (the flood probe) let a cycle fly
+    it; the first that does is echoed and decided."""
+    first_s: list[float] = []
+
+    def reactive_flood(mav):
+        mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                              mavlink.MAVLINK_MSG_ID_ATTITUDE, CONTROL_PERIOD_US,
+                              0, 0, 0, 0, 0)  # fmt: skip
+        conn = mav.file
+        end = time.monotonic() + REACTIVE_FLOOD_WALL_S
+        while time.monotonic() < end:
+            msg = conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.5)
+            if msg is None:
+                return
+            if not first_s:
+                first_s.append(msg.time_boot_ms / 1000.0)
+            mav.hil_actuator_controls_send(
+                0, [0.7, 0.3, 0.3, 0.7] + [0.0] * 12, mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0
+            )
+
+    stats: dict = {}
+    code, result, err = _attacked_sitl_flight("motors", reactive_flood, stats, lockstep=False)
+    assert code == EXIT_UNTRUSTED, err
+    failsafe = result["failsafes"][0]
+    assert failsafe["kind"] == "not following commands", failsafe
+    assert failsafe["t_s"] - first_s[0] < 0.1
+    assert "255" in stats["first_flown_s"]
+    assert result["link"]["flood_probe_states"] >= 1
