@@ -24,9 +24,9 @@ from __future__ import annotations
 
 FLOOD_PROBE_EVERY_TICKS = 10
 """Ticks per state left unanswered: at 250 Hz one in 40 ms, so a flood in the losing phase
-is flown within 44 ms of its first frame (the detection target is 100 ms); one in ten
-periods flown on a command a period old costs the figure-eight no measurable tracking
-(docs/safety.md)."""
+is flown within 44 ms of its first frame (the detection target is 100 ms). One period in ten
+flown on a command a period old moved the real-time figure-eight's tracking RMS by less
+than its spread from flight to flight (docs/safety.md, "Measured")."""
 
 
 class FloodProbe:

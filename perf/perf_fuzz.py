@@ -246,6 +246,8 @@ SITL_REJECTIONS = (
     "rejected_commands", "rejected_params", "untrusted", "foreign_peers", "handler_errors",
     "signing.unsigned", "signing.bad_signature", "signing.replay",
 )  # fmt: skip
+NOT_REJECTIONS = ("received", "sent", "flood_probe_states")
+"""companion fly's link counters that count no rejected input."""
 
 
 def main() -> int:
@@ -315,7 +317,7 @@ def main() -> int:
         f"{k} {sitl_counts.get(k, 0)}" for k in SITL_REJECTIONS))  # fmt: skip
     link = _counts(fuzzed.fly.get("link", {}))
     print("rejected by companion fly: " + ", ".join(
-        f"{k} {v}" for k, v in sorted(link.items()) if k not in ("received", "sent")))  # fmt: skip
+        f"{k} {v}" for k, v in sorted(link.items()) if k not in NOT_REJECTIONS))  # fmt: skip
     print(
         "control deadlines (companion fly): " + "; ".join(
             f"{name} overruns {f.fly.get('overruns')}, missed ticks {f.fly.get('missed_ticks')}"
