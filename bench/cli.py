@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from companion.dispatch import dispatch
+from companion import process_env
+
+process_env.prepare()
+
+from companion.dispatch import dispatch  # noqa: E402 (after the environment is set)
 
 COMMANDS = {
     "emulate": ("bench.emulate_cli", "serve a virtual rig on a pseudo-terminal"),

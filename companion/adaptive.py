@@ -43,6 +43,7 @@ applied (the attitude path with the flight controller's motor outputs,
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import replace
 from typing import Any
 
@@ -68,6 +69,11 @@ flying the first moments of a manoeuvre on a wrong roll-pitch inertia is what co
 (the state feedback's gains and torque feed-forward); so each group is adopted once its own
 entries are identified."""
 _ENTRY_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+OUTPUTS_KEPT = 8
+"""Outputs remembered for :meth:`AdaptiveController.flew` (a late answer leaves the one
+before flying for a cycle or two)."""
 
 
 def _positive_definite(inertia: np.ndarray) -> bool:
@@ -120,6 +126,8 @@ class AdaptiveController:
         self._inertia = np.array(nominal.inertia_kg_m2, dtype=float)
         self._last: ControlOutput | None = None
         self._last_omega = list(inner.omega_rad_s)
+        # the last outputs with their rotor speeds, by the time of the state each answered
+        self._outputs: deque[tuple[float, ControlOutput, list[float]]] = deque(maxlen=OUTPUTS_KEPT)
         self.redesigns = 0
         self.mass_min_samples = int(mass_min_samples)
         self.inertia_min_iterations = int(inertia_min_iterations)
@@ -186,7 +194,20 @@ class AdaptiveController:
             out = inner.update(state, ref)
         self._last = out
         self._last_omega = inner.omega_rad_s
+        self._outputs.append((out.t_s, out, self._last_omega))
         return out
+
+    def flew(self, stamp_s: float) -> bool:
+        """The period that the next :meth:`update` ends was flown on the output that answered
+        the state of vehicle time ``stamp_s``, not on the last one: a real-time vehicle
+        whose cycle came before our last answer arrived flew an older command. The
+        identifier pairs that period with it. True when that output is among the last
+        :data:`OUTPUTS_KEPT`."""
+        for t_s, out, omega in reversed(self._outputs):
+            if t_s == stamp_s:
+                self._last, self._last_omega = out, omega
+                return True
+        return False
 
     def _adopt(self, iteration_ran: bool) -> None:
         # plain floats: this runs every control period

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 
-os.environ.setdefault("MAVLINK20", "1")
+from companion import process_env
 
-from companion.dispatch import dispatch
+process_env.prepare()
+
+from companion.dispatch import dispatch  # noqa: E402 (after the environment is set)
 
 COMMANDS = {
     "serve": ("sitl.serve_cli", "simulated PX4-like vehicle answering MAVLink on UDP"),

@@ -120,3 +120,70 @@ def test_roll_pitch_inertia_is_adopted_before_a_yaw_identifies_iz():
         assert belief[r, c] == pytest.approx(true_i[r, c], abs=0.02 * scale)
     assert belief[2, 2] == wrong.inertia_kg_m2[2, 2]
     assert ctrl.identifier.relative_std()[5] > ctrl.adopt_relative_std
+
+
+def _eight_with_late_answers(told: bool, late_fraction: float, seed: int = 3) -> dict:
+    """8 s of a figure-eight of the SITL's plant (paper truth) on an adaptive law whose belief
+    is 30 % heavy, where at a ``late_fraction`` of the cycles (seeded) the vehicle flies the
+    command it flew before instead of our answer, as a real-time vehicle does when an answer
+    arrives after its cycle; ``told``: the law is told so (:meth:`AdaptiveController.flew`).
+    Returns the identification errors, percent."""
+    from companion import frames
+    from companion.control import MotorCommandMap
+    from companion.evaluation import identification_errors_pct
+    from companion.trajectory import FigureEight
+    from companion.vehicle import default_truth_path
+    from sitl.sensors import SensorConfig
+    from sitl.simulation import Simulation
+
+    truth = load_vehicle(default_truth_path())
+    traj = FigureEight(size_m=1.0, period_s=4.0, altitude_m=1.5, ramp_s=0.5)
+    ref0 = traj.sample(0.0)
+    sim = Simulation(truth, sensor_config=SensorConfig.ideal(), seed=seed, start_airborne=True,
+                     start_pos_nwu_m=tuple(ref0.pos_nwu_m), start_yaw_rad=ref0.yaw_rad)  # fmt: skip
+    plant, sensors = sim.plant, sim.sensors
+    ctrl = make_controller("inverse-dynamics", NOMINAL.with_param_error(0.3), True)
+    commands = MotorCommandMap(NOMINAL.with_param_error(0.3)).commands
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / 250.0
+    flying = answer = None
+    for k in range(2000):
+        inputs = plant.measurement_inputs()
+        m = sensors.measure_plant_flat(plant, inputs[0]).flat
+        euler = frames.euler_from_unit_quat(*m[12:16])
+        state = VehicleState(k * dt, np.array(m[6:9]), np.array(m[9:12]), np.array(euler),
+                             np.array(m[0:3]))  # fmt: skip
+        if told and flying is not None and flying[0] < answer[0]:
+            assert ctrl.flew(flying[0])
+        out = ctrl.update(state, traj.sample(k * dt))
+        answer = (k * dt, commands(out.floats[3:7]))
+        if flying is None or rng.random() >= late_fraction:
+            flying = answer
+        plant.advance(dt, np.array(flying[1]), True)
+    est = ctrl.identified()
+    return identification_errors_pct(
+        est.mass_kg, est.inertia_kg_m2, truth.mass_kg, truth.inertia_kg_m2
+    )
+
+
+@pytest.mark.slow
+def test_periods_flown_on_an_older_command_are_identified_with_it_once_told():
+    on_time = _eight_with_late_answers(told=False, late_fraction=0.0)
+    untold = _eight_with_late_answers(told=False, late_fraction=0.15)
+    told = _eight_with_late_answers(told=True, late_fraction=0.15)
+    # paired with the command it did not fly, one period in seven biases the inertia
+    assert untold["tensor_norm"] > 1.0
+    # told, the late periods cost nothing: as accurate as a vehicle that is never late
+    assert told["tensor_norm"] < 0.1 and told["principal_max"] < 0.1
+    assert abs(told["tensor_norm"] - on_time["tensor_norm"]) < 0.05
+
+
+def test_an_output_the_law_no_longer_remembers_cannot_be_named_as_flown():
+    ctrl = make_controller("inverse-dynamics", NOMINAL, True)
+    ref = Hover((0.0, 0.0, 1.0)).sample(0.0)
+    for k in range(12):
+        st = VehicleState(k * 0.004, np.array([0, 0, 1.0]), np.zeros(3), np.zeros(3), np.zeros(3))
+        ctrl.update(st, ref)
+    assert ctrl.flew(11 * 0.004) and ctrl.flew(4 * 0.004)
+    assert not ctrl.flew(3 * 0.004)  # older than the last OUTPUTS_KEPT (8)
+    assert not ctrl.flew(0.5)

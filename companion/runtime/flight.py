@@ -68,6 +68,8 @@ from companion.telemetry_gate import TelemetryGate
 from companion.vehicle import Vehicle
 
 MAX_WAIT_S = 0.01
+SAME_CYCLE_S = 1e-6
+"""Vehicle times this close are the same cycle (states in ms, motor outputs in us)."""
 MS_PER_S = 1000.0
 
 
@@ -138,6 +140,12 @@ class FlightRuntime:
         floodable = cfg.output == OUTPUT_MOTORS and not cfg.lockstep and link.signing is None
         self.probe = FloodProbe(cfg.flood_probe_every_ticks if floodable else 0)
         """Which airborne ticks leave their state unanswered (:mod:`companion.flood_probe`)."""
+        self._late_answers_possible = cfg.output == OUTPUT_MOTORS and not cfg.lockstep
+        """A real-time vehicle flies an answer only if it arrived before its next cycle."""
+        self._last_tick_s: float | None = None
+        self.late_periods = 0
+        """Periods flown on an older command than the answer to their first state (a late
+        answer), that the identifier was told of."""
 
     # ----- reporting ---------------------------------------------------------------------
 
@@ -329,6 +337,8 @@ class FlightRuntime:
         law0 = clock()
         if self.motor_feed.aligner is not None and laws.feed_motor_outputs(controller, t):
             self.report.extra.setdefault("warnings", []).append("motor outputs stopped")
+        if self._late_answers_possible:
+            self._pair_late_period(controller, state.t_s)
         step = laws.control(controller, state, ref)
         law_us = (clock() - law0) * 1e6
         if step is None or not estimate_is_finite(step[1]) or not step[1].healthy:
@@ -364,6 +374,25 @@ class FlightRuntime:
             self._apply(self.airborne.landing_step(state, self.link.vehicle))
         if self._airborne:
             self.references.prefetch(t)
+
+    def _pair_late_period(self, controller: Controller, t_s: float) -> None:
+        """The period this tick (state of vehicle time ``t_s``) ends began with the cycle of
+        the last tick's state, whose motor outputs came with this state: when they are an
+        older command of ours than the answer to that state (it arrived after the cycle),
+        the flight law's identifier is told so (``flew``, an adaptive law's)."""
+        start_s = self._last_tick_s
+        self._last_tick_s = t_s
+        flew = getattr(controller, "flew", None)
+        vehicle = self.link.vehicle
+        if flew is None or vehicle is None or start_s is None:
+            return
+        for echo_s, pwm in vehicle.motor_echoes:
+            if abs(echo_s - start_s) < SAME_CYCLE_S:
+                outputs = self.nominal.normalized_from_pwm(np.array(pwm)).tolist()
+                stamp_s = self.setpoints.flown(outputs)
+                if stamp_s is not None and stamp_s < start_s and flew(stamp_s):
+                    self.late_periods += 1
+                return
 
     def _idle_transitions(self, state: VehicleState) -> None:
         if self.phase is Phase.PRESTREAM:
@@ -507,5 +536,7 @@ class FlightRuntime:
             self.link.signing,
         )
         rep.link["flood_probe_states"] = self.probe.skipped
+        if self._late_answers_possible:
+            rep.extra["late_answer_periods"] = self.late_periods
         if self.log is not None:
             self.log.poll(math.inf)
