@@ -21,8 +21,8 @@ SCRIPTS = sorted(
 )
 SLOW_SMOKES = {"perf_compare"}
 """Smoke runs that take more than a few seconds (perf_compare: two runs under callgrind)."""
-LONG_SMOKES = {"perf_compare", "perf_firmware", "perf_third_party"}
-"""The longest smoke runs (about ten seconds each on two quiet cores)."""
+LONG_SMOKES = {"perf_compare", "perf_firmware", "perf_third_party", "perf_realtime"}
+"""The longest smoke runs (ten to twenty seconds each on two quiet cores)."""
 SMOKE_PARALLEL = 2
 """Smoke runs at a time: one a core of the two CI has."""
 ALONE_SMOKES = {"perf_bench_faults", "perf_bench_fit"}
@@ -86,6 +86,10 @@ FIGURES: dict[str, list[tuple[str, Callable[[float], bool]]]] = {
     "perf_plant": [
         (rf"simulated 1\.0 s \({NUMBER} steps\)", lambda v: v == 1000),
         (rf"cost per physics step: {NUMBER} us", lambda v: v > 0),
+    ],
+    "perf_realtime": [
+        (rf"real time: exit {NUMBER}", lambda v: v == 0),  # landed, however loaded the machine
+        (rf"lock-step: exit 0, rms {NUMBER} mm", lambda v: 0 < v < 20),  # deterministic
     ],
     "perf_sitl_lockstep": [
         (rf"steps: {NUMBER}, simulated 1\.00 s", lambda v: v == 250),
