@@ -175,6 +175,7 @@ CASES: tuple[Case, ...] = (
     _fly("--duration nan", "--duration", "nan", names="--duration"),
     _fly("--size 1e9", "--size", "1e9", names="--size"),
     _fly("--stale-timeout 0", "--stale-timeout", "0", names="--stale-timeout"),
+    _fly("--flood-probe 1", "--flood-probe", "1", names="--flood-probe"),
     _fly("--baud abc", "--baud", "abc", names="--baud"),
     Case(
         "--connect port 99999",

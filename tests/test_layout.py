@@ -22,11 +22,11 @@ PURE_CORES = {
 """Modules (or packages) of the model floor: numbers in, numbers out."""
 
 SHARED_WITH_SITL_AND_BENCH = (
-    "vehicle", "errors", "wire", "signing", "arguments", "dispatch", "progress",
+    "vehicle", "errors", "wire", "signing", "arguments", "dispatch", "process_env", "progress",
 )  # fmt: skip
 """Beyond its pure cores, what of companion sitl and bench may import (docs/DESIGN.md
 section 1): the vehicle schema, the error root, the MAVLink framer, link signing, and the
-console scripts' shared option types, dispatch and progress bar."""
+console scripts' shared option types, dispatch, environment and progress bar."""
 
 SHELL_ONLY = ("socket", "time", "pymavlink", "serial", "select", "selectors", "subprocess",
               "threading", "signal", "asyncio")  # fmt: skip
