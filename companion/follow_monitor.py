@@ -182,6 +182,17 @@ class FollowMonitor:
         vehicle time ``t_s``."""
         self._motors.append((t_s, commands))
 
+    def sent_stamp(self, commands: list[float]) -> float | None:
+        """The stamp of the newest motor command sent since the last :meth:`forget` that
+        equals the motor ``commands`` an echo shows (normalised, within ``exact_motor``);
+        None when none does."""
+        c1, c2, c3, c4 = commands
+        exact = self.limits.exact_motor
+        for stamp_s, (s1, s2, s3, s4) in reversed(self._motors):
+            if max(abs(s1 - c1), abs(s2 - c2), abs(s3 - c3), abs(s4 - c4)) <= exact:
+                return stamp_s
+        return None
+
     def forget(self) -> None:
         """Something else was sent: earlier setpoints are no longer what the vehicle flies."""
         if self._motors:

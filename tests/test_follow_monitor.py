@@ -326,3 +326,17 @@ def test_motor_outputs_read_after_a_newer_target_are_still_judged():
     # the motor outputs of an earlier cycle, read after the target: their own stream's order
     verdict = monitor.reported_motors(FOREIGN, 1.008)
     assert not verdict.ok and "motor outputs 0.20" in verdict.reason
+
+
+def test_the_motor_outputs_a_vehicle_echoes_name_the_newest_command_sent_and_its_stamp():
+    monitor = FollowMonitor()
+    monitor.sent_motors(OURS, 0.1)
+    monitor.sent_motors(FOREIGN, 0.2)
+    monitor.sent_motors(OURS, 0.3)
+    # an echo in whole-ish microseconds: 1 us off is still the command, and the newest of
+    # equal ones is named
+    assert monitor.sent_stamp([c + 0.001 for c in OURS]) == 0.3
+    assert monitor.sent_stamp(FOREIGN) == 0.2
+    assert monitor.sent_stamp([c + 0.01 for c in FOREIGN]) is None
+    monitor.forget()
+    assert monitor.sent_stamp(OURS) is None

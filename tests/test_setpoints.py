@@ -42,9 +42,9 @@ def _sender(peer, output: str) -> tuple[SetpointSender, Link]:
     return SetpointSender(link, NOMINAL, config, FollowMonitor(), StepClock()), link
 
 
-def _output(thrust_n: float, t_s: float = 1.5) -> ControlOutput:
+def _output(thrust_n: float) -> ControlOutput:
     return ControlOutput(
-        t_s=t_s,
+        t_s=1.5,
         torque_flu_n_m=np.zeros(3),
         thrust_n=thrust_n,
         motor_thrust_n=np.full(4, thrust_n / 4),
@@ -89,15 +89,4 @@ def test_an_attitude_output_goes_out_as_set_attitude_target(peer):
     sender.idle(None)
     idle = _recv(peer, "SET_ATTITUDE_TARGET")
     assert idle.thrust == 0.0
-    link.close()
-
-
-def test_the_motor_outputs_a_vehicle_echoes_name_the_command_sent_and_its_stamp(peer):
-    sender, link = _sender(peer, "motors")
-    hover_n = NOMINAL.mass_kg * NOMINAL.gravity_m_s2
-    sent = {t_s: sender.output(_output(hover_n * (0.9 + t_s), t_s))[0] for t_s in (0.1, 0.2)}
-    # the echo is float32 PWM in whole-ish microseconds: 1 us off is still the command
-    assert sender.flown([c + 0.001 for c in sent[0.1]]) == 0.1
-    assert sender.flown(sent[0.2]) == 0.2
-    assert sender.flown([c + 0.01 for c in sent[0.2]]) is None
     link.close()

@@ -137,11 +137,11 @@ class FlightRuntime:
         self.airborne = AirbornePhases(self.config, trajectory, self.references, self.laws)
         """The references and ends of the phases in the air."""
         cfg = self.config
-        floodable = cfg.output == OUTPUT_MOTORS and not cfg.lockstep and link.signing is None
-        self.probe = FloodProbe(cfg.flood_probe_every_ticks if floodable else 0)
-        """Which airborne ticks leave their state unanswered (:mod:`companion.flood_probe`)."""
         self._late_answers_possible = cfg.output == OUTPUT_MOTORS and not cfg.lockstep
         """A real-time vehicle flies an answer only if it arrived before its next cycle."""
+        floodable = self._late_answers_possible and link.signing is None
+        self.probe = FloodProbe(cfg.flood_probe_every_ticks if floodable else 0)
+        """Which airborne ticks leave their state unanswered (:mod:`companion.flood_probe`)."""
         self._last_tick_s: float | None = None
         self.late_periods = 0
         """Periods flown on an older command than the answer to their first state (a late
@@ -389,7 +389,7 @@ class FlightRuntime:
         for echo_s, pwm in vehicle.motor_echoes:
             if abs(echo_s - start_s) < SAME_CYCLE_S:
                 outputs = self.nominal.normalized_from_pwm(np.array(pwm)).tolist()
-                stamp_s = self.setpoints.flown(outputs)
+                stamp_s = self.setpoints.follow.sent_stamp(outputs)
                 if stamp_s is not None and stamp_s < start_s and flew(stamp_s):
                     self.late_periods += 1
                 return

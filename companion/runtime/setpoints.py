@@ -15,14 +15,13 @@ stamped with that state's time (:meth:`SetpointSender.hold`).
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Callable
 
 import numpy as np
 
 from companion import frames
 from companion.control import ControlOutput, MotorCommandMap, max_collective_thrust_n
-from companion.follow_monitor import FollowLimits, FollowMonitor
+from companion.follow_monitor import FollowMonitor
 from companion.link import Link
 from companion.runtime.config import OUTPUT_MOTORS, FlightConfig
 from companion.state import VehicleState
@@ -30,10 +29,6 @@ from companion.vehicle import Vehicle
 
 NO_MOTOR_COMMANDS = [math.nan] * 4
 """The table's motor commands on the attitude path (the vehicle allocates)."""
-MOTOR_COMMANDS_KEPT = 8
-"""Motor commands remembered to name the one an echo shows (:meth:`SetpointSender.flown`)."""
-EXACT_MOTOR = FollowLimits().exact_motor
-"""A motor output this close to a command sent (normalised) is that command."""
 
 
 class SetpointSender:
@@ -66,7 +61,6 @@ class SetpointSender:
         """When the last setpoint went out (wall clock)."""
         self.presend_wall_s = 0.0
         """When the last control output was encoded and about to be sent (wall clock)."""
-        self._motor_commands: deque[tuple[float, list[float]]] = deque(maxlen=MOTOR_COMMANDS_KEPT)
 
     def idle(self, state: VehicleState | None) -> None:
         """Zero motor commands, or a level attitude at zero thrust (before take-off)."""
@@ -111,7 +105,6 @@ class SetpointSender:
         if self.motors:
             cmds = self._motor_map.commands(out.motor_thrust_n)
             self.follow.sent_motors(cmds, out.t_s)
-            self._motor_commands.append((out.t_s, cmds))
             lockstep = self.config.lockstep
 
             def send(t_s: float) -> None:
@@ -130,16 +123,6 @@ class SetpointSender:
         self.presend_wall_s = self.clock()
         self.emit(send, out.t_s)
         return cmds, thrust_norm
-
-    def flown(self, outputs: list[float]) -> float | None:
-        """The stamp of the newest control output's motor commands sent equal to the motor
-        ``outputs`` a vehicle echoed (normalised, within 2 us of PWM); None when none is."""
-        o1, o2, o3, o4 = outputs
-        for stamp_s, (c1, c2, c3, c4) in reversed(self._motor_commands):
-            gap = max(abs(c1 - o1), abs(c2 - o2), abs(c3 - o3), abs(c4 - o4))
-            if gap <= EXACT_MOTOR:
-                return stamp_s
-        return None
 
     def emit(self, send: Callable[[float], None], t_s: float) -> None:
         """Send now, stamped ``t_s``, and remember ``send`` as the last setpoint."""
