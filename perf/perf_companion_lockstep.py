@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import subprocess
 import sys
+
+from _udp import free_udp_port
 
 TARGET_RTF = 10.0
 PERIOD_US = 4000.0
@@ -23,13 +24,6 @@ PERIOD_US = 4000.0
 TARGET_REST_US = 80.0
 """The companion's receive-to-send path outside the controller (datagram decode, then state
 to the setpoint's send call) that 10x leaves it, beside the SITL's step and the controller."""
-
-
-def free_udp_port() -> int:
-    """A loopback UDP port free right now (the companion binds it just after)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def main() -> int:

@@ -35,6 +35,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
+from _udp import free_udp_port
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -56,13 +57,6 @@ SMOKE_PACKETS = 2000
 FUZZ_SHARE_OF_CLEAN_WALL = 0.6
 """The fuzzer spreads its packets over this share of the clean flight's wall time (a fuzzed
 lock-step flight is never faster), so they all land while the pair flies."""
-
-
-def free_udp_port() -> int:
-    """A loopback UDP port free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def make_packets(seed: int, count: int) -> list[tuple[int, str, bytes]]:

@@ -23,19 +23,11 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from _udp import free_udp_port
 from pymavlink import mavutil
 
 TARGET_HZ = 2.0
 ONBOARD = mavutil.mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-
-
-def free_udp_port() -> int:
-    """A loopback UDP port free right now (the companion binds it just after)."""
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def rate_hz(times: list[float]) -> float:

@@ -18,13 +18,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import warnings
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
+
+from _udp import free_udp_port
 
 from companion.evaluation import identification_errors_pct
 from companion.vehicle import FAMILY, family_paths, load_vehicle
@@ -38,16 +39,10 @@ SMOKE_DURATION_S = 3.0
 """Trajectory seconds of a smoke flight (the hold and part of the eight)."""
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def fly(vehicle: str, seed: int, lockstep: bool, duration_s: float | None) -> dict[str, Any]:
     """One `sitl serve` + `companion fly --json` flight; the companion's report."""
     truth, nominal = family_paths(vehicle)
-    port = _free_port()
+    port = free_udp_port()
     step = ["--lockstep"] if lockstep else []
     sitl = subprocess.Popen(
         [sys.executable, "-m", "sitl.cli", "serve", *step, "--seed", str(seed),

@@ -34,7 +34,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -47,6 +46,7 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from _udp import free_udp_port
 from pymavlink import mavutil
 
 from companion import arguments
@@ -81,13 +81,6 @@ LAST_ANSWER_TIMEOUT_S = 30.0
 """Wall-clock safety net only: the signing part waits for the answer to its last frame."""
 SECRET = bytes(range(50, 82))
 WRONG_SECRET = bytes(range(51, 83))
-
-
-def free_udp_port() -> int:
-    """A loopback UDP port free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 @contextmanager
