@@ -151,7 +151,6 @@ def _attacked_sitl_flight(
     attack,
     sitl_stats: dict | None = None,
     lockstep: bool = True,
-    fly_args: tuple[str, ...] = (),
 ) -> tuple[int, dict, str]:
     """Fly `companion fly` against `sitl serve --lockstep` (``lockstep`` False: both in real
     time), which also listens on a second endpoint that a third party uses: ``attack(mav)``
@@ -170,7 +169,7 @@ def _attacked_sitl_flight(
         fly = subprocess.Popen(
             [sys.executable, "-m", "companion.cli", "fly", "--connect",
              f"udpin:127.0.0.1:{companion_port}", *step, "--output", output,
-             "--duration", "9.1", "--json", *fly_args],
+             "--duration", "9.1", "--json"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         # Listen as a ground station would until the vehicle says it is in the air.
